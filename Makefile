@@ -1,0 +1,63 @@
+# cbf_filter developer entry points.
+#   make demo    run the demo in a local virtual environment (.venv)
+#   make test    run the test suite
+#   make bench   run the timing benchmark
+#   make venv    create/refresh .venv only (a no-op when it is up to date)
+#   make clean   remove build outputs (keeps .venv; `make distclean` removes it too)
+
+VENV    := .venv
+VPY     := $(VENV)/bin/python
+STAMP   := $(VENV)/.installed
+# Files whose change means the venv must be refreshed.
+DEPS    := requirements.txt setup.py setup.cfg package.xml
+
+# ROS 2 settings for everything run from here: the Fast DDS middleware that
+# requirements.txt installs, and discovery kept on this machine.
+export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export PIP_NO_INPUT := 1
+export PIP_DISABLE_PIP_VERSION_CHECK := 1
+
+# Interpreters tried, in order, for a new venv; PYTHON=... overrides.
+PYTHON_CANDIDATES := python3.11 python3.12 python3.13 python3.10 python3
+
+.PHONY: venv test demo bench clean distclean
+
+venv: $(STAMP)
+
+$(VPY):
+	@set -e; py="$(PYTHON)"; \
+	if [ -z "$$py" ]; then \
+	  for c in $(PYTHON_CANDIDATES); do \
+	    if command -v "$$c" >/dev/null 2>&1 && "$$c" -c 'import sys, venv, ensurepip; sys.exit(not ((3, 10) <= sys.version_info[:2] < (3, 14)))' >/dev/null 2>&1; then \
+	      py="$$c"; break; \
+	    fi; \
+	  done; \
+	fi; \
+	if [ -z "$$py" ]; then \
+	  echo "error: need Python >=3.10,<3.14 with the venv module (tried: $(PYTHON_CANDIDATES))" >&2; exit 1; \
+	fi; \
+	echo "creating $(VENV) with $$("$$py" -c 'import sys; print(sys.executable, sys.version.split()[0])')"; \
+	"$$py" -m venv $(VENV)
+
+$(STAMP): $(DEPS) | $(VPY)
+	$(VPY) -m pip install --upgrade pip
+	$(VPY) -m pip install -r requirements.txt
+	$(VPY) -m pip install --no-deps --no-build-isolation -e .
+	@touch $@
+
+test: venv
+	$(VPY) -m pytest -q test
+
+demo: venv
+	$(VENV)/bin/cbf-filter demo
+
+bench: venv
+	$(VENV)/bin/cbf-filter bench --timing
+
+clean:
+	rm -rf build install log out .pytest_cache .hypothesis *.egg-info
+	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
+
+distclean: clean
+	rm -rf $(VENV)
