@@ -1,0 +1,399 @@
+"""SCSOS-CBF (paper eq. 17): a concave quadratic barrier from SDF samples.
+
+Local, normalised coordinates: ``y = (q − q_k)/r`` (the reachable ball is the
+unit ball) and ``ĥ = (h − margin)/ℓ`` (``ℓ`` a length scale, so that
+``‖H‖_F ≤ 1`` means the same in every scene). The barrier is::
+
+    b(y) = yᵀ H y + gᵀ y + d,        H ≺ 0
+
+(the paper's ``xᵀHx + d`` written about the current state has no gradient
+there; see DESIGN.md). The program, solved with Clarabel::
+
+    maximise  d
+    s.t.      b(y_i) ≤ ĥ_i                         every scenario (and y = 0)
+              [[−H − σI, −g/2], [−gᵀ/2, σ − d]] ⪰ 0 S-procedure: B ⊆ C, i.e.
+                                                  −b + σ(1 − ‖y‖²) is SOS
+              σ ≥ ε                                with the LMI: H ⪯ −σI ⪯ −εI
+              ‖H‖_F ≤ 1
+              optionally (16c) at every sample, with a fixed input u_i:
+              ∇b(y_i)·u_i/r + κ b(y_i) ≥ 0
+
+``σ ≥ ε`` replaces the separate cone ``H ⪯ −εI`` (it implies it through the
+LMI and saves one PSD cone per iteration); it restricts ``σ`` only below
+``ε``. ``structure='diagonal'`` restricts ``H`` to a diagonal, which turns the
+LMI into ``n`` rotated second-order cones (arrow matrix, Schur complement).
+``structure='aligned'`` is diagonal in a per-tick orthonormal basis ``V``
+whose first axis is the weighted least-squares gradient of ``ĥ`` over the
+samples (a Householder reflection), ``H = V D Vᵀ``: the ball, ``‖H‖_F`` and
+the S-procedure are rotation invariant, so it is the same cones in rotated
+coordinates ``y' = Vᵀy``, and the ellipsoid can be flat along the obstacle
+normal and wide along it.
+
+Active set. Most of the ``N`` rows are slack. The solver is set up once with
+a fixed number of row slots and fixed sparsity; each tick it is loaded with
+the lowest-``ĥ`` rows, solved, every row is checked, violated rows are added
+and it is solved again. When no row is violated the solution is the optimum
+of the program with all rows (a relaxation whose optimum is feasible for the
+full program is optimal for it). Free slots hold the trivial row ``0 ≤ 1``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import clarabel
+import numpy as np
+from scipy import sparse
+
+
+@dataclass(frozen=True)
+class QuadraticBarrier:
+    """``b(q) = ℓ · (yᵀHy + gᵀy + d)`` with ``y = (q − center)/radius``, in
+    metres of clearance above the margin (``b ≤ h − margin`` at the samples)."""
+
+    H: np.ndarray
+    g: np.ndarray
+    d: float
+    center: np.ndarray
+    radius: float
+    scale: float
+
+    def local(self, q: np.ndarray) -> np.ndarray:
+        return (np.asarray(q) - self.center) / self.radius
+
+    def value(self, q: np.ndarray) -> float | np.ndarray:
+        y = self.local(q)
+        if y.ndim == 1:
+            return float(self.scale * (y @ self.H @ y + self.g @ y + self.d))
+        return self.scale * (np.einsum("ij,jk,ik->i", y, self.H, y) + y @ self.g + self.d)
+
+    def gradient(self, q: np.ndarray) -> np.ndarray:
+        """``∇_q b = (ℓ/r) (2 H y + g)``."""
+        y = self.local(q)
+        return self.scale / self.radius * (2.0 * self.H @ y + self.g)
+
+    @property
+    def peak(self) -> float:
+        """``max_y b`` in normalised units: ``d + ¼ gᵀ(−H)⁻¹g`` (< 0: B is empty)."""
+        return float(self.d + 0.25 * self.g @ np.linalg.solve(-self.H, self.g))
+
+
+@dataclass
+class ConstructionConfig:
+    """Options of the SCSOS-CBF program (see module docstring)."""
+
+    structure: str = "aligned"  # 'full' | 'diagonal' | 'aligned'
+    epsilon: float = 1e-4  # H ⪯ −εI (normalised units)
+    tolerance: float = 1e-8  # Clarabel gap/feasibility tolerance
+    max_iter: int = 100
+    slots: int = 48  # active-set row capacity
+    initial_rows: int = 16  # lowest-ĥ rows loaded first
+    violation_tol: float = 1e-7  # normalised units
+    max_rounds: int = 8
+    cbf_rows: bool = False  # impose (16c) at the samples
+    kappa_dt: float = 1.0  # κ·dt for the (16c) rows
+    support_dual_tol: float = 1e-6
+
+
+@dataclass
+class ConstructionResult:
+    barrier: QuadraticBarrier | None
+    status: str  # 'solved' or the reason it is not
+    solve_ms: float
+    iterations: int
+    rounds: int
+    support: int  # number of support (active, non-zero dual) scenario rows
+    rows_used: int
+    max_violation: float = 0.0
+    sigma: float = math.nan
+
+    @property
+    def ok(self) -> bool:
+        return self.barrier is not None
+
+
+def _triu_pairs(n: int) -> list[tuple[int, int]]:
+    return [(j, l) for j in range(n) for l in range(j, n)]
+
+
+class BarrierBuilder:
+    """Holds the Clarabel solver(s) for one dimension and structure; call
+    :meth:`build` every tick."""
+
+    def __init__(self, n: int, config: ConstructionConfig | None = None) -> None:
+        self.n = n
+        self.cfg = config or ConstructionConfig()
+        if self.cfg.structure not in ("full", "diagonal", "aligned"):
+            raise ValueError(f"construction.structure must be 'full', 'diagonal' or 'aligned', "
+                             f"got {self.cfg.structure!r}")
+        self._diag = self.cfg.structure != "full"
+        self._layout()
+        self._setup(self.cfg.slots)
+
+    # ------------------------------------------------------------ structure
+    def _layout(self) -> None:
+        n = self.n
+        if self.cfg.structure == "full":
+            self.hpairs = _triu_pairs(n)
+        else:
+            self.hpairs = [(j, j) for j in range(n)]
+        p = len(self.hpairs)
+        self.ih = np.arange(p)
+        self.ig = p + np.arange(n)
+        self.id = p + n
+        self.isig = p + n + 1
+        self.m = p + n + 2 + (n if self._diag else 0)
+        self.it = p + n + 2 + np.arange(n)  # diagonal only: Schur slacks
+        hj = np.array([a for a, _ in self.hpairs])
+        hl = np.array([b for _, b in self.hpairs])
+        self._hj, self._hl = hj, hl
+        self._hmult = np.where(hj == hl, 1.0, 2.0)  # yᵀHy = Σ mult·h_jl y_j y_l
+
+    def features(self, Y: np.ndarray) -> np.ndarray:
+        """Rows φ(y) with ``b(y) = φ(y)·z`` (N, m)."""
+        F = np.zeros((Y.shape[0], self.m))
+        F[:, self.ih] = self._hmult * Y[:, self._hj] * Y[:, self._hl]
+        F[:, self.ig] = Y
+        F[:, self.id] = 1.0
+        return F
+
+    def cbf_features(self, Y: np.ndarray, U: np.ndarray, kappa_dt: float) -> np.ndarray:
+        """Rows ψ with ``ψ·z ≤ 0`` ⇔ (16c): ``(2Hy + g)·v + γ b(y) ≥ 0`` where
+        ``v = u·dt/r`` (the input in normalised units per tick) and ``γ = κ dt``."""
+        hj, hl = self._hj, self._hl
+        Fh = 2.0 * np.where(hj == hl, Y[:, hj] * U[:, hj], Y[:, hl] * U[:, hj] + Y[:, hj] * U[:, hl])
+        F = kappa_dt * self.features(Y)
+        F[:, self.ih] += Fh
+        F[:, self.ig] += U
+        return -F
+
+    def _fixed_rows(self) -> tuple[list, list, list]:
+        """Dense rows (A, b) and cones after the scenario block."""
+        n, m = self.n, self.m
+        A_rows: list[np.ndarray] = []
+        b_rows: list[float] = []
+        cones = []
+        # σ ≥ ε
+        a = np.zeros(m)
+        a[self.isig] = -1.0
+        A_rows.append(a)
+        b_rows.append(-self.cfg.epsilon)
+        if self._diag:
+            # Σ t_j ≤ σ − d
+            a = np.zeros(m)
+            a[self.it] = 1.0
+            a[self.isig] = -1.0
+            a[self.id] = 1.0
+            A_rows.append(a)
+            b_rows.append(0.0)
+        cones.append(clarabel.NonnegativeConeT(len(A_rows)))
+        # ‖H‖_F ≤ 1: s = (1, w ⊙ h)
+        a = np.zeros(m)
+        A_rows.append(a)
+        b_rows.append(1.0)
+        w = np.where(self._hj == self._hl, 1.0, math.sqrt(2.0))
+        for k in range(len(self.hpairs)):
+            a = np.zeros(m)
+            a[self.ih[k]] = -w[k]
+            A_rows.append(a)
+            b_rows.append(0.0)
+        cones.append(clarabel.SecondOrderConeT(1 + len(self.hpairs)))
+        if self.cfg.structure == "full":
+            # svec of M = [[−H − σI, −g/2], [−gᵀ/2, σ − d]], upper triangle by
+            # columns, off-diagonals × √2; s = svec(M) = −A z.
+            hidx = {pair: k for k, pair in enumerate(self.hpairs)}
+            r2 = math.sqrt(2.0)
+            for c in range(n + 1):
+                for r in range(c + 1):
+                    a = np.zeros(m)  # a = −(coefficients of M_rc)
+                    if c < n:
+                        a[self.ih[hidx[(r, c)]]] = 1.0 if r == c else r2
+                        if r == c:
+                            a[self.isig] = 1.0
+                    elif r < n:
+                        a[self.ig[r]] = 0.5 * r2
+                    else:
+                        a[self.isig] = -1.0
+                        a[self.id] = 1.0
+                    A_rows.append(a)
+                    b_rows.append(0.0)
+            cones.append(clarabel.PSDTriangleConeT(n + 1))
+        else:
+            # 4 D_j t_j ≥ g_j², D_j = −h_j − σ: s = (D_j + t_j, g_j, D_j − t_j)
+            for j in range(n):
+                for sign_t, use_g in ((1.0, False), (0.0, True), (-1.0, False)):
+                    a = np.zeros(m)
+                    if use_g:
+                        a[self.ig[j]] = -1.0
+                    else:
+                        a[self.ih[j]] = 1.0
+                        a[self.isig] = 1.0
+                        a[self.it[j]] = -sign_t
+                    A_rows.append(a)
+                    b_rows.append(0.0)
+                cones.append(clarabel.SecondOrderConeT(3))
+        return A_rows, b_rows, cones
+
+    def _settings(self) -> clarabel.DefaultSettings:
+        s = clarabel.DefaultSettings()
+        s.verbose = False
+        s.presolve_enable = False
+        s.input_sparse_dropzeros = False
+        s.chordal_decomposition_enable = False
+        s.max_iter = self.cfg.max_iter
+        tol = self.cfg.tolerance
+        s.tol_gap_abs = tol
+        s.tol_gap_rel = tol
+        s.tol_feas = tol
+        s.tol_ktratio = max(1e-6, min(1e-2, tol))
+        s.max_threads = 1
+        return s
+
+    def _setup(self, slots: int) -> None:
+        """Create the solver for ``slots`` scenario rows (done once; again only
+        if a tick needs more rows than there are slots)."""
+        self.slots = slots
+        fixed_A, fixed_b, cones = self._fixed_rows()
+        m = self.m
+        scen = np.zeros((slots, m))
+        scen[:, self.ih] = 1.0
+        scen[:, self.ig] = 1.0
+        scen[:, self.id] = 1.0
+        A = np.vstack([scen, np.array(fixed_A)])
+        self._A = np.zeros_like(A)
+        self._A[slots:] = A[slots:]
+        self._mask_T = (A != 0).T  # structural pattern, column-major = CSC order
+        self._b = np.concatenate([np.ones(slots), fixed_b])
+        rows, cols = np.nonzero(A)
+        self._csc_shape = A.shape
+        pattern = sparse.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=A.shape)
+        pattern.sort_indices()
+        # Build with the real (zero) values but explicit structure.
+        data = self._A.T[self._mask_T]
+        Acsc = sparse.csc_matrix((data, pattern.indices.copy(), pattern.indptr.copy()), shape=A.shape)
+        self._cones = [clarabel.NonnegativeConeT(slots)] + cones
+        P = sparse.csc_matrix((m, m))
+        qv = np.zeros(m)
+        qv[self.id] = -1.0
+        self._solver = clarabel.DefaultSolver(P, qv, Acsc, self._b.copy(), self._cones, self._settings())
+
+    # ---------------------------------------------------------------- build
+    def build(self, Y: np.ndarray, h_hat: np.ndarray, h_center_hat: float, center: np.ndarray,
+              radius: float, scale: float, U: np.ndarray | None = None) -> ConstructionResult:
+        """Solve (17) for samples ``Y`` (N, n, unit-ball coordinates) with
+        normalised clearances ``h_hat`` and the current state's ``h_center_hat``.
+        ``U`` (N, n): the per-sample inputs in normalised units per tick for
+        the optional (16c) rows. Never raises on numerical trouble: a failure
+        comes back as ``status``."""
+        t0 = time.perf_counter()
+        cfg = self.cfg
+        V = None
+        if cfg.structure == "aligned":
+            V = self.aligned_basis(Y, h_hat)
+            Y = Y @ V
+            if U is not None:
+                U = U @ V
+        try:
+            F = np.vstack([np.eye(1, self.m, self.id), self.features(Y)])
+            rhs = np.concatenate([[h_center_hat], h_hat])
+            kinds = np.zeros(len(rhs), dtype=np.int8)  # 0 centre, 1 scenario, 2 cbf
+            kinds[1:] = 1
+            if cfg.cbf_rows and U is not None:
+                F = np.vstack([F, self.cbf_features(Y, U, cfg.kappa_dt)])
+                rhs = np.concatenate([rhs, np.zeros(len(Y))])
+                kinds = np.concatenate([kinds, np.full(len(Y), 2, dtype=np.int8)])
+            if not np.all(np.isfinite(F)) or not np.all(np.isfinite(rhs)):
+                return self._fail("non-finite samples", t0)
+            R = len(rhs)
+            order = np.argsort(rhs[1: len(h_hat) + 1]) + 1
+            active = [0] + list(order[: max(0, min(cfg.initial_rows, self.slots) - 1)])
+            total_iter = 0
+            for rnd in range(1, cfg.max_rounds + 2):
+                if len(active) > self.slots:
+                    self._setup(max(2 * self.slots, len(active)))
+                z, zdual, status, iters = self._solve(F[active], rhs[active])
+                total_iter += iters
+                if z is None:
+                    return self._fail(status, t0, total_iter, rnd)
+                viol = F @ z - rhs
+                worst = float(viol.max())
+                bad = np.flatnonzero(viol > cfg.violation_tol)
+                in_set = np.zeros(R, dtype=bool)
+                in_set[active] = True
+                bad = bad[~in_set[bad]]
+                if bad.size == 0 or rnd > cfg.max_rounds:
+                    break
+                bad = bad[np.argsort(-viol[bad])]
+                free = self.slots - len(active)
+                if bad.size > free:
+                    # Drop slack rows (zero dual, not the centre) to make room.
+                    keep = [a for a, du in zip(active, zdual) if a == 0 or du > cfg.support_dual_tol]
+                    active = keep
+                active = active + list(bad)
+            else:  # pragma: no cover
+                pass
+            if worst > 10 * cfg.violation_tol + 1e-6:
+                return self._fail(f"active set did not converge (violation {worst:.2e})", t0,
+                                  total_iter, rnd)
+            thresh = cfg.support_dual_tol * max(1.0, float(np.sum(zdual)))
+            support = int(sum(1 for a, du in zip(active, zdual) if a != 0 and du > thresh))
+            H = np.zeros((self.n, self.n))
+            H[self._hj, self._hl] = z[self.ih]
+            H[self._hl, self._hj] = z[self.ih]
+            g = z[self.ig].copy()
+            if V is not None:
+                H = V @ H @ V.T
+                g = V @ g
+            barrier = QuadraticBarrier(H, g, float(z[self.id]), np.array(center, float),
+                                       float(radius), float(scale))
+            return ConstructionResult(barrier, "solved", (time.perf_counter() - t0) * 1e3, total_iter,
+                                      rnd, support, len(active), max(0.0, worst), float(z[self.isig]))
+        except (ValueError, np.linalg.LinAlgError, RuntimeError) as exc:
+            return self._fail(f"error: {' '.join(str(exc).split())}", t0)
+
+    @staticmethod
+    def aligned_basis(Y: np.ndarray, h_hat: np.ndarray, width: float = 0.2) -> np.ndarray:
+        """Orthonormal ``V`` with ``V e₁`` = the direction in which ``ĥ`` grows,
+        fitted by least squares weighted towards the low samples (the ones
+        that shape the barrier): weights ``exp(−(ĥ − min ĥ)/width)``."""
+        n = Y.shape[1]
+        w = np.exp(-(h_hat - h_hat.min()) / width)
+        X = np.empty((len(Y), n + 1))
+        X[:, :n] = Y
+        X[:, n] = 1.0
+        coef = np.linalg.lstsq(X * w[:, None], h_hat * w, rcond=None)[0][:n]
+        norm = np.linalg.norm(coef)
+        V = np.eye(n)
+        if norm < 1e-12:
+            return V
+        u = coef / norm
+        u[0] -= 1.0
+        uu = u @ u
+        if uu > 1e-24:
+            V -= 2.0 * np.outer(u, u) / uu
+        return V
+
+    def _solve(self, Fa: np.ndarray, ra: np.ndarray):
+        k = Fa.shape[0]
+        A = self._A
+        A[: self.slots] = 0.0
+        A[:k] = Fa
+        b = self._b
+        b[: self.slots] = 1.0
+        b[:k] = ra
+        self._solver.update(A=A.T[self._mask_T], b=b)
+        sol = self._solver.solve()
+        status = str(sol.status)
+        iters = int(sol.iterations)
+        if not status.endswith("Solved"):  # Solved, AlmostSolved
+            return None, None, status, iters
+        z = np.array(sol.x)
+        zdual = np.array(sol.z)[:k]
+        if not np.all(np.isfinite(z)):
+            return None, None, "non-finite solution", iters
+        return z, zdual, status, iters
+
+    def _fail(self, status: str, t0: float, iters: int = 0, rounds: int = 0) -> ConstructionResult:
+        return ConstructionResult(None, status, (time.perf_counter() - t0) * 1e3, iters, rounds, 0, 0)

@@ -1,0 +1,231 @@
+"""Signed distance ``h(q) = min(sd_out(q), sd_in(q))`` (paper eqs. 8–10) with coal.
+
+``sd_out`` is the smallest signed distance (negative = penetration depth)
+between a moving robot body and an obstacle, ``sd_in`` the smallest between two
+robot bodies whose pair is not excluded (same link, or listed in the SRDF).
+Bodies fixed to the world are left out of robot-vs-obstacle pairs: nothing the
+filter commands can change their distance.
+
+All pairs live in one pinocchio ``GeometryModel`` (robot bodies plus the
+obstacles as world-fixed objects), so a whole configuration is one C++ call
+(``pin.computeDistances``: kinematics, placements and every active pair).
+
+Pruning for the batch form. A body's point moves by at most
+``Σ_j ρ_j |Δq_j|`` when the joints move by ``Δq`` (``ρ_j`` bounds its
+distance from joint ``j``'s axis, see ``robot.CollisionBody.reach``), and a
+set distance is 1-Lipschitz in the displacement of either set. For a pair
+``p`` and any ``q`` in the ball ``‖q − q_c‖ ≤ r``::
+
+    |d_p(q) − d_p(q_c)| ≤ L_p r,   L_p = ‖ρ_p‖
+
+(for a self pair only the joints between the two bodies count: the common
+upstream joints move both rigidly). A pair whose lower bound ``d_p(q_c) −
+L_p r`` exceeds the smallest upper bound ``min_p' d_p'(q_c) + L_p' r`` can
+never attain the minimum inside the ball and is switched off. The batch
+result is therefore the brute-force all-pairs minimum, computed by the same
+coal calls.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from .robot import Robot
+
+
+@dataclass(frozen=True)
+class Pair:
+    """One checked pair: ``a`` is always a robot body; ``b`` an obstacle
+    (``kind == 'obstacle'``) or a robot body (``kind == 'self'``)."""
+
+    kind: str
+    name_a: str
+    name_b: str
+    body_a: int
+    body_b: int  # robot body index, or obstacle index for kind == 'obstacle'
+    lipschitz: float
+
+
+@dataclass
+class DistanceReport:
+    """``h`` with the pair that attains it and its nearest points (world)."""
+
+    h: float
+    pair: Pair | None
+    point_a: np.ndarray
+    point_b: np.ndarray
+    normal: np.ndarray  # unit vector from a to b
+
+    @property
+    def label(self) -> str:
+        return f"{self.pair.name_a}-{self.pair.name_b}" if self.pair else "none"
+
+
+@dataclass(frozen=True)
+class ObstacleGeometry:
+    """What distance.py needs of an obstacle: a coal shape and its placement."""
+
+    name: str
+    geometry: object
+    placement: pin.SE3
+
+
+class DistanceModel:
+    """h(q) for one configuration or a batch, over a robot and a set of obstacles."""
+
+    def __init__(self, robot: Robot, obstacles: Sequence[ObstacleGeometry] = ()) -> None:
+        self.robot = robot
+        self.set_obstacles(obstacles)
+
+    # ---------------------------------------------------------------- set-up
+    def set_obstacles(self, obstacles: Sequence[ObstacleGeometry]) -> None:
+        """Rebuild the geometry model for a new obstacle set (not per tick)."""
+        r = self.robot
+        gm = pin.GeometryModel()
+        for b in r.bodies:
+            gm.addGeometryObject(r.geom_model.geometryObjects[b.geom_index].copy())
+        self._obs_gid = []
+        for o in obstacles:
+            go = pin.GeometryObject(f"obstacle/{o.name}", 0, 0, o.placement, o.geometry)
+            self._obs_gid.append(gm.addGeometryObject(go))
+        pairs: list[Pair] = []
+        for ia, A in enumerate(r.bodies):
+            if A.joint < 0:
+                continue
+            L = float(np.linalg.norm(A.reach))
+            for io, o in enumerate(obstacles):
+                gm.addCollisionPair(pin.CollisionPair(ia, self._obs_gid[io]))
+                pairs.append(Pair("obstacle", A.link, o.name, ia, io, L))
+        for ia, ib in r.self_pairs:
+            A, B = r.bodies[ia], r.bodies[ib]
+            lo, hi = sorted((A.joint, B.joint))
+            far = B if B.joint == hi else A
+            L = float(np.linalg.norm(far.reach[lo + 1: hi + 1]))
+            gm.addCollisionPair(pin.CollisionPair(ia, ib))
+            pairs.append(Pair("self", A.link, B.link, ia, ib, L))
+        self.geom_model = gm
+        self.geom_data = pin.GeometryData(gm)
+        # GJK warm starts from the previous call would make a result depend on
+        # the order of queries; the batch must equal the brute-force loop.
+        import warnings
+
+        import coal
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            for req in self.geom_data.distanceRequests:
+                req.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
+                req.enable_cached_gjk_guess = False
+        self.pairs = pairs
+        self.obstacle_names = [o.name for o in obstacles]
+        self._lip = np.array([p.lipschitz for p in pairs])
+        self._active = np.ones(len(pairs), dtype=bool)
+        self._data = r.model.createData()
+
+    def update_placements(self, placements: Sequence[pin.SE3]) -> None:
+        """Move the obstacles (same set, new poses): cheap, per tick if needed."""
+        for gid, M in zip(self._obs_gid, placements):
+            self.geom_model.geometryObjects[gid].placement = M
+
+    def _set_active(self, mask: np.ndarray) -> None:
+        if np.array_equal(mask, self._active):
+            return
+        gd = self.geom_data
+        for k in np.flatnonzero(mask != self._active):
+            if mask[k]:
+                gd.activateCollisionPair(int(k))
+            else:
+                gd.deactivateCollisionPair(int(k))
+        self._active = mask.copy()
+
+    # --------------------------------------------------------------- queries
+    def pair_distances(self, q: np.ndarray) -> np.ndarray:
+        """Signed distance of every pair at ``q`` (brute force, all pairs)."""
+        self._set_active(np.ones(len(self.pairs), dtype=bool))
+        pin.computeDistances(self.robot.model, self._data, self.geom_model, self.geom_data,
+                             self.robot.to_pin(q))
+        res = self.geom_data.distanceResults
+        return np.array([res[k].min_distance for k in range(len(self.pairs))])
+
+    def report(self, q: np.ndarray) -> DistanceReport:
+        """``h(q)`` over all pairs with the attaining pair and nearest points."""
+        if not self.pairs:
+            z = np.zeros(3)
+            return DistanceReport(np.inf, None, z, z, z)
+        d = self.pair_distances(q)
+        k = int(np.argmin(d))
+        res = self.geom_data.distanceResults[k]
+        pa, pb = np.array(res.getNearestPoint1()), np.array(res.getNearestPoint2())
+        nrm = np.array(res.normal)
+        return DistanceReport(float(d[k]), self.pairs[k], pa, pb, nrm)
+
+    def h(self, q: np.ndarray) -> float:
+        return self.report(q).h
+
+    def candidate_pairs(self, d_center: np.ndarray, radius: float) -> np.ndarray:
+        """Mask of the pairs that can attain the minimum somewhere in the ball."""
+        spread = self._lip * radius
+        return d_center - spread <= np.min(d_center + spread)
+
+    def lower_bound(self, d_center: np.ndarray, radius: float) -> float:
+        """A certain lower bound of ``h`` over the whole ball (Lipschitz)."""
+        if len(d_center) == 0:
+            return np.inf
+        return float(np.min(d_center - self._lip * radius))
+
+    def batch(self, Q: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        """``h`` at each row of ``Q`` (N, n), over the pairs in ``mask`` (all
+        pairs when None). Use :meth:`candidate_pairs` for a mask that gives
+        exactly the all-pairs result inside a ball."""
+        N = Q.shape[0]
+        if not self.pairs:
+            return np.full(N, np.inf)
+        self._set_active(np.ones(len(self.pairs), dtype=bool) if mask is None else mask)
+        model, data, gm, gd = self.robot.model, self._data, self.geom_model, self.geom_data
+        res = gd.distanceResults
+        QP = self.robot.to_pin(Q)
+        out = np.empty(N)
+        compute = pin.computeDistances
+        for i in range(N):
+            k = compute(model, data, gm, gd, QP[i])
+            out[i] = res[k].min_distance
+        return out
+
+    def batch_brute_force(self, Q: np.ndarray) -> np.ndarray:
+        """Reference: all pairs, one configuration at a time (for tests)."""
+        return np.array([np.min(self.pair_distances(q)) if self.pairs else np.inf for q in Q])
+
+    def pair_gradients(self, q: np.ndarray, pair_ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Distances and joint-space gradients ``∇d_p(q)`` of the given pairs
+        (ref. [8]'s linearisation): ``∇d = nᵀ (J_b(p_b) − J_a(p_a))`` with
+        ``n`` the unit normal from a to b and ``J`` the point Jacobians."""
+        r = self.robot
+        qp = r.to_pin(q)
+        self._set_active(np.ones(len(self.pairs), dtype=bool))
+        pin.computeDistances(r.model, self._data, self.geom_model, self.geom_data, qp)
+        pin.computeJointJacobians(r.model, self._data, qp)
+        dists = np.empty(len(pair_ids))
+        grads = np.zeros((len(pair_ids), r.n))
+        for row, k in enumerate(int(i) for i in pair_ids):
+            p = self.pairs[k]
+            res = self.geom_data.distanceResults[k]
+            dists[row] = res.min_distance
+            nrm = np.array(res.normal)
+            grads[row] -= nrm @ self._point_jacobian(p.body_a, np.array(res.getNearestPoint1()))
+            if p.kind == "self":
+                grads[row] += nrm @ self._point_jacobian(p.body_b, np.array(res.getNearestPoint2()))
+        return dists, grads
+
+    def _point_jacobian(self, body: int, point: np.ndarray) -> np.ndarray:
+        r = self.robot
+        k = r.bodies[body].joint
+        if k < 0:
+            return np.zeros((3, r.n))
+        jid = r._jid[k]
+        J6 = pin.getJointJacobian(r.model, self._data, jid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        rr = point - self._data.oMi[jid].translation
+        Jv = J6[:3] + np.cross(J6[3:].T, rr).T
+        return Jv[:, r.idx_v]

@@ -1,0 +1,36 @@
+"""Where the package's data (config/, urdf/) lives: a colcon install
+(ament index), a pip/venv install (<prefix>/share/cbf_filter) or the source tree."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+
+def share_dir() -> Path:
+    """The folder holding package.xml, config/ and urdf/."""
+    src = Path(__file__).resolve().parent.parent
+    if (src / "package.xml").is_file() and (src / "urdf").is_dir():
+        return src
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory("cbf_filter"))
+    except Exception:  # not in a colcon workspace / no ament index
+        pass
+    cand = Path(sys.prefix) / "share" / "cbf_filter"
+    if (cand / "package.xml").is_file():
+        return cand
+    return src
+
+
+def default_urdf() -> Path:
+    return share_dir() / "urdf" / "gen3.urdf"
+
+
+def scene_path(name_or_file: str) -> Path:
+    """A scene given by file path, or by name (``window`` → config/scenes/window.yaml)."""
+    p = Path(name_or_file)
+    if p.suffix in (".yaml", ".yml") or p.is_file():
+        return p
+    return share_dir() / "config" / "scenes" / f"{name_or_file}.yaml"

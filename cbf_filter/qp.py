@@ -1,0 +1,175 @@
+"""SCB-QP: the command closest to the nominal that keeps the state in ``B``.
+
+    min_u ½‖u − u_nom‖²   s.t.   lo ≤ u ≤ hi,   barrier row(s)
+
+``lo``/``hi`` merge the velocity box (scaled) with the joint-position-limit
+barriers ``u_j ≤ κ_q (upper_j − q_j)``, ``u_j ≥ −κ_q (q_j − lower_j)``
+(discrete-time, ``κ_q ≤ 1/dt``: the joint cannot pass its limit in one tick).
+
+Barrier forms for the quadratic barrier ``b(v) = d + gᵀv − vᵀPv``
+(``P = −H ≻ 0``, ``v = u·dt/r`` the step in normalised units, ``γ = κ·dt``):
+
+* ``ExactBarrierQP`` (Clarabel, one second-order cone): the discrete-time
+  condition ``b(v) ≥ (1 − γ) b(0)`` exactly. With ``P = LLᵀ`` it is
+  ``‖Lᵀv − ½L⁻¹g‖² ≤ γd + ¼‖L⁻¹g‖²`` — the state is inside ``B`` at the next
+  tick when ``γ = 1``. The linearised row ``gᵀv ≥ −γd`` over-estimates a
+  concave ``b`` along the step (DESIGN.md, trap 2).
+* ``LinearQP`` (OSQP, linear rows only): ``a_k·u ≥ c_k``. Used by the
+  linearised-SDF method and by the conservative linear form of the barrier,
+  ``gᵀv − λ_max(P)·ρ² ≥ −γd`` with ``ρ ≥ ‖v‖`` over the box.
+
+Both are set up once with fixed sparsity and updated in place each tick.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import clarabel
+import numpy as np
+import osqp
+from scipy import sparse
+
+
+@dataclass
+class QPResult:
+    u: np.ndarray | None
+    status: str
+    solve_ms: float
+
+    @property
+    def ok(self) -> bool:
+        return self.u is not None
+
+
+def joint_bounds(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, vmax: np.ndarray,
+                 kappa_q: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per-joint ``lo ≤ u ≤ hi`` from the velocity box and the position-limit
+    barriers. A joint beyond a limit gets a bound that drives it back (never
+    an empty interval: the box always wins)."""
+    hi = np.minimum(vmax, kappa_q * (upper - q))
+    lo = np.maximum(-vmax, -kappa_q * (q - lower))
+    hi = np.clip(hi, -vmax, vmax)
+    lo = np.clip(lo, -vmax, vmax)
+    bad = lo > hi
+    if np.any(bad):
+        mid = np.clip(0.5 * (lo + hi), -vmax, vmax)
+        lo = np.where(bad, mid, lo)
+        hi = np.where(bad, mid, hi)
+    return lo, hi
+
+
+class ExactBarrierQP:
+    """Clarabel SOCP with ``n`` variables: box rows and one cone of size n+1."""
+
+    def __init__(self, n: int, tolerance: float = 1e-8) -> None:
+        self.n = n
+        P = sparse.identity(n, format="csc")
+        # rows: u ≤ hi (n), −u ≤ −lo (n), SOC: s = (√ρ, Lᵀ α u − c) = b − A u
+        A = np.vstack([np.eye(n), -np.eye(n), np.zeros((1, n)), np.ones((n, n))])
+        self._mask_T = (A != 0).T
+        self._A = np.vstack([np.eye(n), -np.eye(n), np.zeros((1, n)), np.zeros((n, n))])
+        rows, cols = np.nonzero(A)
+        pat = sparse.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=A.shape)
+        pat.sort_indices()
+        Acsc = sparse.csc_matrix((self._A.T[self._mask_T], pat.indices.copy(), pat.indptr.copy()),
+                                 shape=A.shape)
+        self._b = np.zeros(3 * n + 1)
+        self._b[: 2 * n] = 1.0
+        self._b[2 * n] = 1.0
+        cones = [clarabel.NonnegativeConeT(2 * n), clarabel.SecondOrderConeT(n + 1)]
+        s = clarabel.DefaultSettings()
+        s.verbose = False
+        s.presolve_enable = False
+        s.input_sparse_dropzeros = False
+        s.tol_gap_abs = s.tol_gap_rel = s.tol_feas = tolerance
+        s.max_iter = 60
+        s.max_threads = 1
+        self._solver = clarabel.DefaultSolver(P, np.zeros(n), Acsc, self._b.copy(), cones, s)
+
+    def solve(self, u_nom: np.ndarray, lo: np.ndarray, hi: np.ndarray, H: np.ndarray, g: np.ndarray,
+              d: float, alpha: float, gamma: float) -> QPResult:
+        """``alpha = dt/r`` maps a velocity to a normalised step; ``gamma = κ dt``."""
+        t0 = time.perf_counter()
+        n = self.n
+        try:
+            L = np.linalg.cholesky(-H)
+        except np.linalg.LinAlgError:
+            return QPResult(None, "barrier Hessian not negative definite", 0.0)
+        w = np.linalg.solve(L, g)  # L⁻¹ g
+        rho = gamma * d + 0.25 * float(w @ w)
+        if not rho >= 0.0:
+            return QPResult(None, "barrier set unreachable (empty or behind the state)",
+                            (time.perf_counter() - t0) * 1e3)
+        A, b = self._A, self._b
+        A[2 * n + 1:] = -alpha * L.T
+        b[:n] = hi
+        b[n: 2 * n] = -lo
+        b[2 * n] = math.sqrt(rho)
+        b[2 * n + 1:] = -0.5 * w
+        self._solver.update(q=-np.asarray(u_nom, float), A=A.T[self._mask_T], b=b)
+        sol = self._solver.solve()
+        status = str(sol.status)
+        ms = (time.perf_counter() - t0) * 1e3
+        if not status.endswith("Solved"):
+            return QPResult(None, f"SOCP {status}", ms)
+        u = np.array(sol.x)
+        if not np.all(np.isfinite(u)):
+            return QPResult(None, "SOCP non-finite solution", ms)
+        return QPResult(np.clip(u, lo, hi), "solved", ms)
+
+
+class LinearQP:
+    """OSQP with the box and up to ``rows`` linear rows ``a_k·u ≥ c_k``."""
+
+    def __init__(self, n: int, rows: int, tolerance: float = 1e-7) -> None:
+        self.n, self.rows = n, rows
+        P = sparse.identity(n, format="csc")
+        A = np.vstack([np.eye(n), np.ones((rows, n))])
+        self._mask_T = (A != 0).T
+        self._A = np.vstack([np.eye(n), np.zeros((rows, n))])
+        rws, cols = np.nonzero(A)
+        pat = sparse.csc_matrix((np.ones(len(rws)), (rws, cols)), shape=A.shape)
+        pat.sort_indices()
+        Acsc = sparse.csc_matrix((self._A.T[self._mask_T], pat.indices.copy(), pat.indptr.copy()),
+                                 shape=A.shape)
+        self._l = np.full(n + rows, -np.inf)
+        self._u = np.full(n + rows, np.inf)
+        self._l[:n], self._u[:n] = -1.0, 1.0
+        self._prob = osqp.OSQP()
+        self._prob.setup(P, np.zeros(n), Acsc, self._l.copy(), self._u.copy(), verbose=False,
+                         eps_abs=tolerance, eps_rel=tolerance, polishing=False, warm_starting=True,
+                         max_iter=4000)
+        self.force_failure = False  # test hook: pretend OSQP failed
+
+    def solve(self, u_nom: np.ndarray, lo: np.ndarray, hi: np.ndarray, G: np.ndarray,
+              c: np.ndarray) -> QPResult:
+        t0 = time.perf_counter()
+        n, k = self.n, G.shape[0]
+        if k > self.rows:
+            order = np.argsort(c)[::-1][: self.rows]  # keep the most demanding rows
+            G, c = G[order], c[order]
+            k = self.rows
+        A = self._A
+        A[n:] = 0.0
+        A[n: n + k] = G
+        self._l[:n], self._u[:n] = lo, hi
+        self._l[n:] = -np.inf
+        self._l[n: n + k] = c
+        self._prob.update(q=-np.asarray(u_nom, float), l=self._l, u=self._u, Ax=A.T[self._mask_T])
+        res = self._prob.solve()
+        ms = (time.perf_counter() - t0) * 1e3
+        status = str(res.info.status)
+        if self.force_failure:
+            return QPResult(None, "OSQP failure (forced by test hook)", ms)
+        if status not in ("solved", "solved inaccurate", "solved_inaccurate") or res.x is None:
+            return QPResult(None, f"OSQP {status}", ms)
+        u = np.asarray(res.x, dtype=float)
+        if not np.all(np.isfinite(u)):
+            return QPResult(None, "OSQP non-finite solution", ms)
+        u = np.clip(u, lo, hi)
+        if k and np.min(G[:k] @ u - c[:k]) < -1e-5 * (1.0 + np.abs(c[:k]).max()):
+            return QPResult(None, "OSQP solution violates a barrier row", ms)
+        return QPResult(u, "solved", ms)

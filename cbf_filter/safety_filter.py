@@ -1,0 +1,222 @@
+"""``SafetyFilter.step(q, u_nom, t)``: the whole tick, free of ROS.
+
+Per tick: validate the inputs, place moving obstacles at time ``t``, compute
+every pair's distance at ``q``, bound the command by the velocity box and the
+joint-limit barriers, run the configured method, and apply the fallback when
+the method cannot produce a command. The result always carries a finite
+command within the limits, and says which path produced it and why.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+
+from .construction import ConstructionConfig
+from .distance import DistanceModel, DistanceReport, ObstacleGeometry
+from .methods import METHODS, LinearizedSDF, MethodOutput, Passthrough, SampledCBF, TickInput
+from .qp import joint_bounds
+from .risk import sample_count
+from .robot import Robot
+from .sampling import reachable_radius
+from .scene import Scene
+
+
+@dataclass
+class FilterConfig:
+    """Filter parameters; units in the comments. :meth:`validate` names the
+    first bad field."""
+
+    method: str = "sampled_cbf"  # sampled_cbf | linearized_sdf | passthrough
+    rate_hz: float = 100.0  # tick rate (Hz); dt = 1/rate_hz
+    risk: float = 0.2  # target violation probability ε → N by Lemma 3
+    beta: float = 0.05  # confidence parameter β
+    risk_dim: int = 50  # e in the a-priori sample count (paper: n²+1)
+    samples: int = 0  # N; 0 = from risk
+    kappa: float = 100.0  # CBF gain (1/s); γ = min(1, κ·dt)
+    margin: float = 0.003  # safe set h ≥ margin (m)
+    velocity_scale: float = 1.0  # fraction of the URDF velocity limits
+    latency_factor: float = 1.0  # reachable ball uses dt·latency_factor
+    joint_limit_gain: float = 50.0  # κ_q of the position-limit barriers (1/s)
+    joint_limit_margin: float = 0.01  # rad kept from position limits
+    seed: int = 0  # sampler seed
+    fallback: str = "zero"  # zero
+    structure: str = "aligned"  # full | diagonal | aligned
+    barrier_form: str = "exact"  # exact (SOCP, Clarabel) | linear (OSQP)
+    h_scale: float = 0.0  # ℓ (m); 0 = automatic
+    solver_tolerance: float = 1e-8
+    cbf_rows: bool = False  # impose (16c) at the samples
+    activation_distance: float = 0.1  # linearized_sdf: pairs closer than this (m)
+
+    def validate(self) -> "FilterConfig":
+        def bad(name: str, why: str) -> ValueError:
+            return ValueError(f"{name}: {why}, got {getattr(self, name)!r}")
+
+        for name in ("rate_hz", "kappa", "beta", "risk", "velocity_scale", "latency_factor",
+                     "joint_limit_gain", "solver_tolerance", "activation_distance"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise bad(name, "must be a positive finite number")
+        for name in ("margin", "joint_limit_margin", "h_scale"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise bad(name, "must be a finite number >= 0")
+        if self.method not in METHODS:
+            raise bad("method", f"must be one of {', '.join(METHODS)}")
+        if not self.risk < 1:
+            raise bad("risk", "must be in (0, 1)")
+        if not self.beta < 1:
+            raise bad("beta", "must be in (0, 1)")
+        if self.velocity_scale > 1:
+            raise bad("velocity_scale", "must be in (0, 1]")
+        if self.latency_factor < 1:
+            raise bad("latency_factor", "must be >= 1")
+        if not isinstance(self.samples, int) or isinstance(self.samples, bool) or not (
+                self.samples == 0 or 1 <= self.samples <= 100000):
+            raise bad("samples", "must be 0 (from risk) or an integer in [1, 100000]")
+        if self.fallback != "zero":
+            raise bad("fallback", "must be 'zero'")
+        if self.structure not in ("full", "diagonal", "aligned"):
+            raise bad("structure", "must be full, diagonal or aligned")
+        if self.barrier_form not in ("exact", "linear"):
+            raise bad("barrier_form", "must be exact or linear")
+        return self
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.rate_hz
+
+    def sample_count(self) -> int:
+        return self.samples or sample_count(self.risk, self.beta, self.risk_dim)
+
+
+@dataclass
+class FilterResult:
+    """Everything a user needs to see about one tick."""
+
+    u: np.ndarray
+    path: str  # 'fast' | 'constructed' | 'fallback' | 'passthrough'
+    reason: str
+    h: float  # true clearance at q (m)
+    barrier_value: float = math.nan
+    min_sample_h: float = math.nan
+    samples: int = 0
+    support: int = 0
+    risk_bound: float = math.nan
+    times: dict = field(default_factory=dict)
+    closest: DistanceReport | None = None
+    fallbacks: int = 0
+    modified: bool = False  # u differs from the nominal
+
+
+def obstacle_geometries(scene: Scene | None, t: float = 0.0) -> list[ObstacleGeometry]:
+    if scene is None:
+        return []
+    return [ObstacleGeometry(o.name, o.geometry(), o.pose_at(t).to_se3()) for o in scene.obstacles]
+
+
+class SafetyFilter:
+    """The filter core shared by the ROS node, the benchmark and the CLI."""
+
+    def __init__(self, robot: Robot, scene: Scene | None = None, config: FilterConfig | None = None) -> None:
+        self.robot = robot
+        self.config = (config or FilterConfig()).validate()
+        self.distance = DistanceModel(robot)
+        self.fallbacks = 0
+        self.set_scene(scene)
+        self._build_method()
+
+    # ------------------------------------------------------------- set-up
+    def set_scene(self, scene: Scene | None) -> None:
+        """Use a new or changed obstacle set (rebuilds the pair structure)."""
+        self.scene = scene
+        self._scene_version = scene.version if scene is not None else -1
+        self._moving = bool(scene is not None and scene.has_moving())
+        self._obstacle_speed = scene.max_obstacle_speed() if self._moving else 0.0
+        self.distance.set_obstacles(obstacle_geometries(scene, 0.0))
+
+    def update_config(self, **changes: Any) -> None:
+        """Change parameters (validated; effective from the next tick)."""
+        names = {f.name for f in fields(FilterConfig)}
+        unknown = [k for k in changes if k not in names]
+        if unknown:
+            raise ValueError(f"{unknown[0]}: unknown filter parameter")
+        new = replace(self.config, **changes).validate()
+        self.config = new
+        self._build_method()
+
+    def _build_method(self) -> None:
+        c = self.config
+        self.samples = c.sample_count()
+        if c.method == "passthrough":
+            self.method = Passthrough()
+        elif c.method == "linearized_sdf":
+            self.method = LinearizedSDF(self.distance, c.kappa, c.activation_distance)
+        else:
+            cc = ConstructionConfig(structure=c.structure, tolerance=c.solver_tolerance,
+                                    cbf_rows=c.cbf_rows, kappa_dt=min(1.0, c.kappa * c.dt))
+            self.method = SampledCBF(self.distance, self.samples, c.beta, c.kappa, c.seed, cc,
+                                     c.barrier_form, c.h_scale, c.solver_tolerance)
+        self.vmax = self.robot.velocity * c.velocity_scale
+        self.radius = reachable_radius(self.vmax, c.dt, c.latency_factor)
+
+    # --------------------------------------------------------------- tick
+    def zero(self, reason: str, h: float = math.nan) -> FilterResult:
+        """The command that is safe by construction for the kinematic model."""
+        return FilterResult(np.zeros(self.robot.n), "fallback", reason, h, fallbacks=self.fallbacks)
+
+    def step(self, q: np.ndarray, u_nom: np.ndarray, t: float = 0.0) -> FilterResult:
+        t0 = time.perf_counter()
+        n = self.robot.n
+        q = np.asarray(q, dtype=float).reshape(-1)
+        u_nom = np.asarray(u_nom, dtype=float).reshape(-1)
+        if q.shape != (n,) or not np.all(np.isfinite(q)):
+            self.fallbacks += 1
+            return self.zero(f"invalid joint positions (need {n} finite values)")
+        if u_nom.shape != (n,) or not np.all(np.isfinite(u_nom)):
+            self.fallbacks += 1
+            return self.zero(f"invalid nominal command (need {n} finite values)")
+        if self.scene is not None and self.scene.version != self._scene_version:
+            self.set_scene(self.scene)
+        c = self.config
+        if self._moving:
+            self.distance.update_placements([o.pose_at(t).to_se3() for o in self.scene.obstacles])
+        lo, hi = joint_bounds(q, self.robot.lower + c.joint_limit_margin,
+                              self.robot.upper - c.joint_limit_margin, self.vmax,
+                              min(c.joint_limit_gain, c.rate_hz))
+        try:
+            d_center = self.distance.pair_distances(q)
+            # A moving obstacle can close the gap by speed·dt before the next tick.
+            margin = c.margin + self._obstacle_speed * c.dt * c.latency_factor
+            x = TickInput(q, u_nom, lo, hi, c.dt, self.radius, margin, d_center)
+            out: MethodOutput = self.method.compute(x)
+        except Exception as exc:  # never let numerical trouble escape the control path
+            out = MethodOutput(None, "failed", f"error: {type(exc).__name__}: {' '.join(str(exc).split())}")
+            d_center = np.array([])
+        closest = None
+        h = math.inf
+        if d_center.size:
+            k = int(np.argmin(d_center))
+            h = float(d_center[k])
+            closest = self._closest(k, h)
+        if out.u is None or not np.all(np.isfinite(out.u)):
+            self.fallbacks += 1
+            res = self.zero(out.reason or "method failed", h)
+            path, u = "fallback", res.u
+        else:
+            u = np.clip(out.u, -self.vmax, self.vmax)
+            path = out.path
+        times = dict(out.times)
+        times["total"] = (time.perf_counter() - t0) * 1e3
+        return FilterResult(u, path, out.reason, h, out.barrier_value, out.min_sample_h,
+                            out.samples, out.support, out.risk_bound, times, closest,
+                            self.fallbacks, bool(not np.array_equal(u, u_nom)))
+
+    def _closest(self, k: int, h: float) -> DistanceReport:
+        res = self.distance.geom_data.distanceResults[k]
+        return DistanceReport(h, self.distance.pairs[k], np.array(res.getNearestPoint1()),
+                              np.array(res.getNearestPoint2()), np.array(res.normal))
