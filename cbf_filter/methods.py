@@ -80,6 +80,10 @@ class SampledCBF:
         self.builder = BarrierBuilder(n, construction)
         self.exact_qp = ExactBarrierQP(n, qp_tolerance)
         self.linear_qp = LinearQP(n, 1)
+        # Eq. (19) costs ~2 ms per new (N, k); fill the cache off the hot path
+        # for every support count the program can have (≤ its variable count).
+        for k in range(min(samples, self.builder.m + 1)):
+            a_posteriori_bound(samples, k, beta)
 
     def scale_for(self, radius: float) -> float:
         if self.h_scale > 0:
