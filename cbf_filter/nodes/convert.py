@@ -1,0 +1,224 @@
+"""Message <-> core conversions for the nodes (no node state here).
+
+Inputs are checked as they are converted: every problem raises
+:class:`InputError` with one line naming it, so a node can refuse the message
+with a throttled warning and stay up.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from visualization_msgs.msg import Marker, MarkerArray
+
+from cbf_filter.scene import Obstacle, Pose, SceneError, obstacle_from_marker_fields
+
+
+class InputError(ValueError):
+    """An input message that is refused; the message is one line."""
+
+
+# --------------------------------------------------------------------- inputs
+def joint_positions(msg, joints: Sequence[str]) -> np.ndarray:
+    """Positions of ``joints`` (in that order) from a ``sensor_msgs/JointState``.
+
+    Extra joints are ignored; a missing joint or a non-finite position is refused."""
+    names = list(msg.name)
+    pos = list(msg.position)
+    if len(pos) != len(names):
+        raise InputError(f'joint state has {len(names)} names but {len(pos)} positions')
+    index = {n: i for i, n in enumerate(names)}
+    missing = [j for j in joints if j not in index]
+    if missing:
+        raise InputError(f"joint state is missing joint '{missing[0]}'"
+                         + (f' (and {len(missing) - 1} more)' if len(missing) > 1 else ''))
+    q = np.array([pos[index[j]] for j in joints], dtype=float)
+    bad = np.flatnonzero(~np.isfinite(q))
+    if bad.size:
+        raise InputError(f"joint state position of '{joints[bad[0]]}' is {q[bad[0]]}")
+    return q
+
+
+def command_vector(msg, n: int, what: str = 'nominal command') -> np.ndarray:
+    """A ``Float64MultiArray`` velocity command of exactly ``n`` finite values."""
+    u = np.asarray(msg.data, dtype=float).reshape(-1)
+    if u.size != n:
+        raise InputError(f'{what} has {u.size} values, expected {n} (one per joint)')
+    bad = np.flatnonzero(~np.isfinite(u))
+    if bad.size:
+        raise InputError(f'{what} value {bad[0]} is {u[bad[0]]}')
+    return u
+
+
+@dataclass(frozen=True)
+class MarkerUpdate:
+    """What one ``Marker`` asks for: ``action`` is 'add', 'delete' or 'clear'
+    (``key`` is the namespace for 'clear', '' = everything)."""
+
+    action: str
+    key: str
+    obstacle: Obstacle | None = None
+
+
+def marker_key(marker) -> str:
+    return f'{marker.ns}/{marker.id}'
+
+
+def marker_update(marker, frame: str) -> MarkerUpdate:
+    """Convert one obstacle marker (CUBE, SPHERE, CYLINDER; ADD, DELETE, DELETEALL)."""
+    key = marker_key(marker)
+    if marker.action == Marker.DELETEALL:
+        return MarkerUpdate('clear', marker.ns)
+    if marker.action == Marker.DELETE:
+        return MarkerUpdate('delete', key)
+    if marker.action != Marker.ADD:
+        raise InputError(f"obstacles marker '{key}': action {marker.action} is not "
+                         'ADD (0), DELETE (2) or DELETEALL (3)')
+    got = marker.header.frame_id.lstrip('/')
+    if got != frame:
+        raise InputError(f"obstacles marker '{key}': frame '{got}' is not the scene frame "
+                         f"'{frame}' (no TF lookup is done)")
+    p, o, s = marker.pose.position, marker.pose.orientation, marker.scale
+    try:
+        pose = Pose.from_marker([p.x, p.y, p.z], [o.x, o.y, o.z, o.w])
+        ob = obstacle_from_marker_fields(key, int(marker.type), [s.x, s.y, s.z], pose)
+    except SceneError as exc:
+        msg = str(exc)
+        raise InputError(msg if key in msg else f"obstacles marker '{key}': {msg}") from None
+    return MarkerUpdate('add', key, ob)
+
+
+# -------------------------------------------------------------------- outputs
+def float_array(values: Sequence[float], labels: Sequence[str] | None = None) -> Float64MultiArray:
+    """A ``Float64MultiArray``; with ``labels``, one layout dim per field
+    (``dim[i].label`` names ``data[i]``), so a generic tool can read it."""
+    msg = Float64MultiArray()
+    msg.data = [float(v) for v in values]
+    if labels is not None:
+        msg.layout.dim = [MultiArrayDimension(label=str(lab), size=1, stride=1)
+                          for lab in labels]
+    return msg
+
+
+#: ``~/status`` fields, in order (the layout dims carry these labels).
+STATUS_FIELDS: tuple[str, ...] = (
+    'state',            # STATE_CODES
+    'time',             # s since the node started
+    'h',                # true clearance at the current q [m]
+    'barrier_value',    # b(q) [m], nan when no barrier was built
+    'min_sample_h',     # smallest sampled clearance [m]
+    'samples',          # N
+    'support',          # support constraints c*
+    'risk_bound',       # a-posteriori violation-probability bound
+    'tick_ms',          # total filter time this tick [ms]
+    'sampling_ms',
+    'construction_ms',
+    'qp_ms',
+    'fallbacks',        # running count
+    'correction',       # |u - u_nom| [rad/s]
+)
+
+#: ``state`` codes of ``~/status`` (and the diagnostics 'state' value).
+STATE_CODES: dict[str, int] = {
+    'fast': 0,          # every sample safe: u = u_nom
+    'constructed': 1,   # barrier built, QP solved
+    'passthrough': 2,   # method passthrough: u = u_nom (clamped)
+    'fallback': 3,      # construction/QP failed: fallback command
+    'stale': 4,         # command or joint state older than command_timeout: zero
+    'invalid': 5,       # refused input (command, joint state, obstacle): zero
+}
+
+
+def diagnostics(stamp, name: str, level: int, message: str, values: dict) -> DiagnosticArray:
+    """One ``DiagnosticStatus`` in a ``DiagnosticArray``."""
+    st = DiagnosticStatus(level=bytes([level]), name=name, message=message,
+                          hardware_id='cbf_filter')
+    st.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
+    arr = DiagnosticArray()
+    arr.header.stamp = stamp
+    arr.status = [st]
+    return arr
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return 'nan' if math.isnan(v) else f'{v:.6g}'
+    return str(v)
+
+
+def _marker(frame: str, stamp, ns: str, mid: int, mtype: int) -> Marker:
+    m = Marker()
+    m.header.frame_id = frame
+    m.header.stamp = stamp
+    m.ns, m.id, m.type, m.action = ns, mid, mtype, Marker.ADD
+    m.pose.orientation.w = 1.0
+    m.lifetime = Duration(sec=1)  # vanish if the node stops
+    return m
+
+
+def obstacle_marker(ob: Obstacle, pose: Pose, frame: str, stamp, mid: int) -> Marker:
+    """An RViz marker drawing ``ob`` at ``pose``."""
+    shape = ob.shape
+    if shape == 'box':
+        m = _marker(frame, stamp, 'obstacles', mid, Marker.CUBE)
+        sx, sy, sz = ob.size
+    elif shape == 'sphere':
+        m = _marker(frame, stamp, 'obstacles', mid, Marker.SPHERE)
+        sx = sy = sz = 2 * ob.radius
+    elif shape == 'ellipsoid':
+        m = _marker(frame, stamp, 'obstacles', mid, Marker.SPHERE)
+        sx, sy, sz = 2 * ob.radii
+    elif shape in ('cylinder', 'capsule'):
+        m = _marker(frame, stamp, 'obstacles', mid, Marker.CYLINDER)
+        sx = sy = 2 * ob.radius
+        sz = ob.length + (2 * ob.radius if shape == 'capsule' else 0.0)
+    else:
+        m = _marker(frame, stamp, 'obstacles', mid, Marker.TRIANGLE_LIST)
+        verts, faces = ob.hull()
+        m.points = [Point(x=float(x), y=float(y), z=float(z)) for f in faces
+                    for x, y, z in verts[f]]
+        sx = sy = sz = 1.0
+    m.scale.x, m.scale.y, m.scale.z = float(sx), float(sy), float(sz)
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in pose.position)
+    x, y, z, w = (float(v) for v in pose.quaternion)
+    m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z = x, y, z
+    m.pose.orientation.w = w
+    m.color.r, m.color.g, m.color.b, m.color.a = 0.8, 0.3, 0.2, 0.6
+    m.text = ob.name
+    return m
+
+
+def scene_markers(obstacles: Sequence[Obstacle], t: float, frame: str, stamp,
+                  closest=None) -> MarkerArray:
+    """Obstacles, the closest pair (a line between the nearest points) and the
+    minimum distance as text. ``closest`` is a ``DistanceReport`` or None."""
+    arr = MarkerArray()
+    clear = Marker()
+    clear.action = Marker.DELETEALL
+    arr.markers.append(clear)
+    for i, ob in enumerate(obstacles):
+        arr.markers.append(obstacle_marker(ob, ob.pose_at(t), frame, stamp, i))
+    if closest is not None and closest.pair is not None and math.isfinite(closest.h):
+        a, b = np.asarray(closest.point_a, float), np.asarray(closest.point_b, float)
+        line = _marker(frame, stamp, 'closest_pair', 0, Marker.LINE_LIST)
+        line.points = [Point(x=float(v[0]), y=float(v[1]), z=float(v[2])) for v in (a, b)]
+        line.scale.x = 0.005
+        danger = closest.h < 0.01
+        line.color.r, line.color.g, line.color.b, line.color.a = (
+            (1.0, 0.0, 0.0, 1.0) if danger else (0.1, 0.9, 0.1, 1.0))
+        arr.markers.append(line)
+        text = _marker(frame, stamp, 'closest_pair', 1, Marker.TEXT_VIEW_FACING)
+        mid = (a + b) / 2
+        text.pose.position.x, text.pose.position.y = float(mid[0]), float(mid[1])
+        text.pose.position.z = float(mid[2]) + 0.05
+        text.scale.z = 0.04
+        text.color.r = text.color.g = text.color.b = text.color.a = 1.0
+        text.text = f'h = {closest.h * 1000:.1f} mm ({closest.label})'
+        arr.markers.append(text)
+    return arr

@@ -1,0 +1,244 @@
+"""filter_node: the safety filter between a planner and a velocity controller.
+
+Subscribes ``joint_states`` and ``~/nominal_command``; every ``1/rate_hz`` s
+it runs ``SafetyFilter.step`` and publishes ``~/filtered_command``, plus
+``~/status`` (every tick), ``/diagnostics`` and ``~/markers``. Nothing is
+commanded before both inputs have arrived; stale or refused input gives zero
+velocity with the reason in diagnostics. Obstacles: the ``scene_file`` plus
+live ``obstacles`` markers. See the README "ROS interface" for the contract.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from visualization_msgs.msg import MarkerArray
+
+from cbf_filter.nodes import convert as cv
+from cbf_filter.nodes.params import (Param, StartupError, Throttle, declare, dynamic_changes,
+                                     load_robot, load_scene_param, run)
+from cbf_filter.safety_filter import FilterConfig, SafetyFilter
+
+_D = FilterConfig()
+PARAMS = (
+    Param('joints', [], 'Joint order of the commands; empty = the URDF\'s movable joints',
+          array=str),
+    Param('robot_description', '', 'URDF XML (ROS convention); empty = read urdf_path'),
+    Param('robot_description_semantic', '', 'SRDF XML (disabled self-collision pairs) for '
+          'robot_description'),
+    Param('urdf_path', '', 'URDF file (an SRDF beside it is used); empty = the package\'s '
+          'urdf/gen3.urdf'),
+    Param('scene_file', '', 'Scene name (config/scenes/<name>.yaml) or YAML path; empty = no '
+          'static obstacles'),
+    Param('method', _D.method, 'Filter method', choices=('sampled_cbf', 'linearized_sdf',
+                                                         'passthrough'), dynamic=True),
+    Param('rate_hz', _D.rate_hz, 'Filter tick rate (dt = 1/rate_hz)', 'Hz', 1.0, 1000.0),
+    Param('risk', _D.risk, 'Target violation probability; sets the sample count when '
+          'samples = 0', '1', 0.0, 1.0, True, True, dynamic=True),
+    Param('samples', _D.samples, 'Samples per tick; 0 = from risk (Lemma 3)', '', 0, 100000,
+          dynamic=True),
+    Param('beta', _D.beta, 'Confidence parameter of the scenario bound', '1', 0.0, 1.0,
+          True, True),
+    Param('kappa', _D.kappa, 'CBF gain (class-K slope); kappa*dt is capped at 1', '1/s',
+          0.0, 1e6, open_lo=True, dynamic=True),
+    Param('margin', _D.margin, 'Safe set is h >= margin', 'm', 0.0, 1.0),
+    Param('velocity_scale', _D.velocity_scale, 'Fraction of the URDF velocity limits', '1',
+          0.0, 1.0, open_lo=True, dynamic=True),
+    Param('latency_factor', _D.latency_factor, 'Reachable ball uses dt * latency_factor', '1',
+          1.0, 100.0),
+    Param('seed', _D.seed, 'Sampler seed', '', 0, 2**31 - 1),
+    Param('fallback', _D.fallback, 'Command when the method fails', choices=('zero',)),
+    Param('structure', _D.structure, 'Barrier Hessian structure',
+          choices=('full', 'diagonal', 'aligned')),
+    Param('barrier_form', _D.barrier_form, 'QP barrier row: exact (SOCP) or conservative '
+          'linear (OSQP)', choices=('exact', 'linear')),
+    Param('activation_distance', _D.activation_distance, 'linearized_sdf: pairs closer than '
+          'this get a row', 'm', 0.0, 10.0, open_lo=True),
+    Param('command_timeout', 0.1, 'Zero output when the nominal command or joint state is '
+          'older than this', 's', 0.0, 10.0, open_lo=True, dynamic=True),
+    Param('diagnostics_rate_hz', 5.0, 'Rate of /diagnostics (also sent on every state '
+          'change)', 'Hz', 0.1, 100.0),
+    Param('markers_rate_hz', 10.0, 'Rate of ~/markers; 0 = off', 'Hz', 0.0, 100.0),
+)
+_FILTER_KEYS = ('method', 'rate_hz', 'risk', 'samples', 'beta', 'kappa', 'margin',
+                'velocity_scale', 'latency_factor', 'seed', 'fallback', 'structure',
+                'barrier_form', 'activation_distance')
+_LEVEL = {'fast': 0, 'constructed': 0, 'passthrough': 1, 'fallback': 1, 'stale': 1,
+          'invalid': 2, 'waiting': 1}
+
+
+class FilterNode(Node):
+    def __init__(self) -> None:
+        super().__init__('filter_node')
+        p = declare(self, PARAMS)
+        self.robot = load_robot(p['robot_description'], p['urdf_path'], p['joints'],
+                                p['robot_description_semantic'])
+        self.scene = load_scene_param(p['scene_file'])
+        try:
+            self.filter = SafetyFilter(self.robot, self.scene,
+                                       FilterConfig(**{k: p[k] for k in _FILTER_KEYS}))
+        except ValueError as exc:
+            raise StartupError(f'parameter {exc}') from None
+        self.timeout, self.t0, n = p['command_timeout'], time.monotonic(), self.robot.n
+        self.q = self.u_nom = self.q_time = self.u_time = self.last = None
+        self.errors: dict[str, str] = {}  # 'command' / 'state' / marker key -> reason
+        self.live: set[str] = set()
+        self.state, self.min_h, self.next_diag = 'waiting', math.inf, 0.0
+        self.warn = Throttle(self.get_logger())
+        self.pub_cmd = self.create_publisher(Float64MultiArray, '~/filtered_command', 10)
+        self.pub_status = self.create_publisher(Float64MultiArray, '~/status', 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.pub_markers = self.create_publisher(MarkerArray, '~/markers', 1)
+        self.create_subscription(JointState, 'joint_states', self.on_state, 10)
+        self.create_subscription(Float64MultiArray, '~/nominal_command', self.on_command, 10)
+        self.create_subscription(MarkerArray, 'obstacles', self.on_obstacles, 10)
+        self.add_on_set_parameters_callback(self.on_set)
+        self.diag_period = 1.0 / p['diagnostics_rate_hz']
+        self.create_timer(1.0 / p['rate_hz'], self.tick)
+        if p['markers_rate_hz'] > 0:
+            self.create_timer(1.0 / p['markers_rate_hz'], self.publish_markers)
+        self.get_logger().info(
+            f"filtering {n} joints at {p['rate_hz']:g} Hz, method {p['method']}, "
+            f"{len(self.scene)} obstacles in '{self.scene.frame}', N = {self.filter.samples}")
+
+    # ------------------------------------------------------------------ inputs
+    def _refuse(self, key: str, exc: Exception) -> None:
+        self.errors[key] = str(exc)
+        self.warn.warn(key, f'refused: {exc}; commanding zero velocity until valid input')
+
+    def on_state(self, msg: JointState) -> None:
+        try:
+            self.q = cv.joint_positions(msg, self.robot.joint_names)
+            self.q_time = time.monotonic()
+            self.errors.pop('state', None)
+        except Exception as exc:  # never crash on input
+            self.q_time = self.q_time or time.monotonic()
+            self._refuse('state', exc)
+
+    def on_command(self, msg: Float64MultiArray) -> None:
+        try:
+            self.u_nom = cv.command_vector(msg, self.robot.n)
+            self.u_time = time.monotonic()
+            self.errors.pop('command', None)
+        except Exception as exc:
+            self.u_time = self.u_time or time.monotonic()
+            self._refuse('command', exc)
+
+    def on_obstacles(self, msg: MarkerArray) -> None:
+        for m in msg.markers:
+            key = 'marker ' + cv.marker_key(m)
+            try:
+                up = cv.marker_update(m, self.scene.frame)
+            except Exception as exc:
+                self._refuse(key, exc)
+                continue
+            if up.action == 'add':
+                self.scene.add_or_replace(up.obstacle)
+                self.live.add(up.key)
+                self.errors.pop(key, None)
+                continue
+            known = self.live | {e[7:] for e in self.errors if e.startswith('marker ')}
+            gone = [up.key] if up.action == 'delete' else [
+                k for k in known if not up.key or k.rsplit('/', 1)[0] == up.key]
+            for k in gone:  # DELETEALL leaves the scene_file's obstacles alone
+                self.scene.remove(k)
+                self.live.discard(k)
+                self.errors.pop('marker ' + k, None)
+        try:
+            self.filter.set_scene(self.scene)
+            self.errors.pop('scene', None)
+        except Exception as exc:
+            self._refuse('scene', exc)
+
+    def on_set(self, params) -> SetParametersResult:
+        changes, reason = dynamic_changes(PARAMS, params)
+        try:
+            timeout = changes.pop('command_timeout', self.timeout)
+            if reason is None and changes:
+                self.filter.update_config(**changes)
+        except ValueError as exc:
+            reason = f'parameter {exc}'
+        if reason:
+            self.get_logger().warning(f'parameter change refused: {reason}')
+            return SetParametersResult(successful=False, reason=reason)
+        self.timeout = timeout
+        self.get_logger().info(f'parameters changed: {[(p.name, p.value) for p in params]}')
+        return SetParametersResult(successful=True)
+
+    # -------------------------------------------------------------------- tick
+    def tick(self) -> None:
+        if self.q_time is None or self.u_time is None:
+            return self.publish_diagnostics(None, 'waiting for joint_states and '
+                                            '~/nominal_command')
+        now, n = time.monotonic(), self.robot.n
+        reason, res = None, None
+        if self.errors:
+            self.state, reason = 'invalid', next(iter(self.errors.values()))
+        elif now - self.u_time > self.timeout or now - self.q_time > self.timeout:
+            which, age = max(('nominal command', now - self.u_time),
+                             ('joint state', now - self.q_time), key=lambda x: x[1])
+            self.state = 'stale'
+            reason = f'{which} is {age * 1e3:.0f} ms old (command_timeout {self.timeout * 1e3:g} ms)'
+        else:
+            try:
+                res = self.filter.step(self.q, self.u_nom, now - self.t0)
+                self.state, reason = res.path, res.reason
+            except Exception as exc:  # the control path must not die
+                self.filter.fallbacks += 1
+                self.state, reason = 'fallback', f'filter error: {type(exc).__name__}: {exc}'
+        u = res.u if res is not None else np.zeros(n)
+        vmax = self.robot.velocity * self.filter.config.velocity_scale
+        u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else np.zeros(n)
+        self.pub_cmd.publish(cv.float_array(u))
+        if res is not None and math.isfinite(res.h):
+            self.min_h = min(self.min_h, res.h)
+        self.last = res
+        self.pub_status.publish(cv.float_array(self.status(now, res, u), cv.STATUS_FIELDS))
+        self.publish_diagnostics(res, reason)
+
+    def status(self, now: float, res, u) -> list[float]:
+        nan, t = math.nan, (res.times if res is not None else {})
+        corr = float(np.linalg.norm(u - self.u_nom)) if self.u_nom is not None else nan
+        vals = (res.h, res.barrier_value, res.min_sample_h, res.samples, res.support,
+                res.risk_bound) if res is not None else (nan,) * 6
+        return [cv.STATE_CODES[self.state], now - self.t0, *vals, t.get('total', nan),
+                t.get('sampling', nan), t.get('construction', nan), t.get('qp', nan),
+                self.filter.fallbacks, corr]
+
+    def publish_diagnostics(self, res, reason: str) -> None:
+        now = time.monotonic()
+        changed = getattr(self, '_diag_state', None) != self.state
+        if not changed and now < self.next_diag:
+            return
+        self._diag_state, self.next_diag = self.state, now + self.diag_period
+        values = {'state': self.state, 'reason': reason, 'method': self.filter.config.method,
+                  'fallbacks': self.filter.fallbacks, 'min_h_m': self.min_h,
+                  'obstacles': len(self.scene)}
+        if res is not None:
+            values.update(tick_ms=res.times.get('total', math.nan), h_m=res.h,
+                          barrier_value_m=res.barrier_value, samples=res.samples,
+                          support=res.support, risk_bound=res.risk_bound)
+        self.pub_diag.publish(cv.diagnostics(self.get_clock().now().to_msg(),
+                                             f'{self.get_name()}: safety filter',
+                                             _LEVEL[self.state], f'{self.state}: {reason}',
+                                             values))
+
+    def publish_markers(self) -> None:
+        closest = self.last.closest if self.last is not None else None
+        self.pub_markers.publish(cv.scene_markers(
+            self.scene.obstacles, time.monotonic() - self.t0, self.scene.frame,
+            self.get_clock().now().to_msg(), closest))
+
+
+def main(args=None) -> int:
+    return run(FilterNode, 'filter_node', args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,272 @@
+"""Parameter declaration and validation shared by the nodes.
+
+Each node lists its parameters as :class:`Param` specs (name, default, unit,
+range, choices, whether it may change at run time). :func:`declare` declares
+them all with a ``ParameterDescriptor`` (type, ``FloatingPointRange`` /
+``IntegerRange``, the unit in the description, ``read_only``) and validates
+the start-up values; an invalid value raises :class:`StartupError` with one
+line naming the parameter. :func:`check` validates one runtime change.
+:func:`run` is the common ``main``: start-up errors become one line on stderr
+and exit code 2, Ctrl-C and ``ros2 lifecycle``-free shutdown exit 0.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType)
+
+_TYPES = {
+    bool: ParameterType.PARAMETER_BOOL,
+    int: ParameterType.PARAMETER_INTEGER,
+    float: ParameterType.PARAMETER_DOUBLE,
+    str: ParameterType.PARAMETER_STRING,
+}
+_TYPE_NAMES = {
+    ParameterType.PARAMETER_BOOL: 'a bool',
+    ParameterType.PARAMETER_INTEGER: 'an integer',
+    ParameterType.PARAMETER_DOUBLE: 'a double (write 1.0, not 1)',
+    ParameterType.PARAMETER_STRING: 'a string',
+    ParameterType.PARAMETER_STRING_ARRAY: 'a list of strings',
+    ParameterType.PARAMETER_DOUBLE_ARRAY: 'a list of doubles',
+}
+
+
+class StartupError(Exception):
+    """A node cannot start; the message is one line naming the cause."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter. ``lo``/``hi`` bound numbers (``open_lo``/``open_hi``
+    make the bound exclusive); ``choices`` restricts strings; ``dynamic``
+    parameters may change at run time, all others are read-only."""
+
+    name: str
+    default: Any
+    description: str
+    unit: str = ''
+    lo: float | None = None
+    hi: float | None = None
+    open_lo: bool = False
+    open_hi: bool = False
+    choices: tuple[str, ...] = ()
+    dynamic: bool = False
+    array: type | None = None  # element type for list parameters (str or float)
+
+    @property
+    def ptype(self) -> int:
+        if self.array is str:
+            return ParameterType.PARAMETER_STRING_ARRAY
+        if self.array is float:
+            return ParameterType.PARAMETER_DOUBLE_ARRAY
+        return _TYPES[type(self.default)]
+
+    def range_text(self) -> str:
+        if self.choices:
+            return ' | '.join(self.choices)
+        if self.lo is None and self.hi is None:
+            return ''
+        left = '(' if self.open_lo or self.lo is None else '['
+        right = ')' if self.open_hi or self.hi is None else ']'
+        lo = '-inf' if self.lo is None else _num(self.lo)
+        hi = 'inf' if self.hi is None else _num(self.hi)
+        return f'{left}{lo}, {hi}{right}'
+
+    def descriptor(self) -> ParameterDescriptor:
+        desc = self.description + (f' [{self.unit}]' if self.unit else '')
+        d = ParameterDescriptor(name=self.name, type=self.ptype, description=desc,
+                                read_only=not self.dynamic,
+                                additional_constraints=self.range_text())
+        # rclpy only knows closed, finite ranges; open ends are checked by check().
+        if self.ptype == ParameterType.PARAMETER_DOUBLE and self.lo is not None \
+                and self.hi is not None:
+            d.floating_point_range = [FloatingPointRange(
+                from_value=float(self.lo), to_value=float(self.hi), step=0.0)]
+        if self.ptype == ParameterType.PARAMETER_INTEGER and self.lo is not None \
+                and self.hi is not None:
+            d.integer_range = [IntegerRange(from_value=int(self.lo), to_value=int(self.hi),
+                                            step=1)]
+        return d
+
+
+def _num(v: float) -> str:
+    return f'{v:g}'
+
+
+def check(spec: Param, value: Any, strict: bool = False) -> str | None:
+    """Why ``value`` is not acceptable for ``spec`` (None if it is).
+
+    ``strict``: an integer is not accepted for a double (as rclpy does)."""
+    name = spec.name
+    if spec.array is not None:
+        if not isinstance(value, (list, tuple)) or not all(
+                isinstance(v, spec.array) for v in value):
+            return f"parameter '{name}' must be {_TYPE_NAMES[spec.ptype]}, got {value!r}"
+        if spec.array is float and not all(math.isfinite(v) for v in value):
+            return f"parameter '{name}' must contain finite numbers, got {list(value)!r}"
+        return None
+    want = type(spec.default)
+    if not strict and want is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, want) or (want is int and isinstance(value, bool)):
+        return f"parameter '{name}' must be {_TYPE_NAMES[spec.ptype]}, got {value!r}"
+    if spec.choices and value not in spec.choices:
+        return f"parameter '{name}' must be one of {', '.join(spec.choices)}, got {value!r}"
+    if want in (int, float):
+        if want is float and not math.isfinite(value):
+            return f"parameter '{name}' must be finite, got {value!r}"
+        bad = ((spec.lo is not None and (value < spec.lo or (spec.open_lo and value == spec.lo)))
+               or (spec.hi is not None and (value > spec.hi
+                                            or (spec.open_hi and value == spec.hi))))
+        if bad:
+            unit = f' {spec.unit}' if spec.unit and spec.unit != '1' else ''
+            return f"parameter '{name}' must be in {spec.range_text()}{unit}, got {value!r}"
+    return None
+
+
+def declare(node, specs: Sequence[Param]) -> dict[str, Any]:
+    """Declare every spec on ``node`` and return the validated start-up values.
+
+    Raises :class:`StartupError` (one line) on a wrong type or value."""
+    from rclpy.exceptions import ParameterException
+
+    values: dict[str, Any] = {}
+    overrides = getattr(node, '_parameter_overrides', {})
+    for spec in specs:
+        try:
+            if spec.array is not None and not spec.default:
+                # An empty list has no inferable type: give the type explicitly.
+                from rclpy.parameter import Parameter
+                ptype = (Parameter.Type.STRING_ARRAY if spec.array is str
+                         else Parameter.Type.DOUBLE_ARRAY)
+                p = node.declare_parameter(spec.name, ptype, spec.descriptor())
+                values[spec.name] = list(p.value) if p.value is not None else []
+            else:
+                p = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+                values[spec.name] = p.value
+        except ParameterException:
+            given = overrides.get(spec.name)
+            given = given.value if given is not None else None
+            raise StartupError(check(spec, given, strict=True) or
+                               f"parameter '{spec.name}' has an invalid value {given!r}") from None
+        if spec.array is not None:
+            values[spec.name] = list(values[spec.name] or [])
+        reason = check(spec, values[spec.name])
+        if reason:
+            raise StartupError(reason)
+    return values
+
+
+def dynamic_changes(specs: Sequence[Param], params) -> tuple[dict[str, Any], str | None]:
+    """Validate a batch of runtime changes (``rclpy.Parameter`` list).
+
+    Returns ``(changes, None)`` or ``({}, reason)``. Read-only parameters are
+    refused by rclpy itself (their descriptor says so)."""
+    by_name = {s.name: s for s in specs}
+    changes: dict[str, Any] = {}
+    for p in params:
+        spec = by_name.get(p.name)
+        if spec is None:
+            continue
+        if not spec.dynamic:
+            return {}, f"parameter '{p.name}' is read-only at run time"
+        reason = check(spec, p.value)
+        if reason:
+            return {}, reason
+        changes[p.name] = float(p.value) if isinstance(spec.default, float) else p.value
+    return changes, None
+
+
+def markdown_table(specs: Sequence[Param]) -> str:
+    """The README table of a node's parameters."""
+    rows = ['| name | type | default | unit | range | runtime | description |',
+            '|---|---|---|---|---|---|---|']
+    for s in specs:
+        t = {bool: 'bool', int: 'int', float: 'double', str: 'string'}[type(s.default)] \
+            if s.array is None else ('string[]' if s.array is str else 'double[]')
+        default = repr(s.default) if isinstance(s.default, str) else str(s.default)
+        if isinstance(s.default, bool):
+            default = str(s.default).lower()
+        rows.append(f'| `{s.name}` | {t} | `{default}` | {s.unit or "-"} | '
+                    f'{s.range_text() or "-"} | {"yes" if s.dynamic else "no"} | '
+                    f'{s.description} |')
+    return '\n'.join(rows)
+
+
+def run(make_node: Callable[[], Any], name: str, args=None) -> int:
+    """Init rclpy, build the node, spin; one-line errors, clean exit on Ctrl-C."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = make_node()
+        rclpy.spin(node)
+    except StartupError as exc:
+        print(f'[{name}] error: {exc}', file=sys.stderr, flush=True)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            try:
+                getattr(node, 'close', lambda: None)()
+            except Exception:  # shutting down: nothing left to report to
+                pass
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+# ------------------------------------------------------------ start-up helpers
+def load_robot(robot_description: str, urdf_path: str, joints: Sequence[str],
+               semantic: str = ''):
+    """The robot from a URDF string (ROS convention) or a file (default: the
+    package's gen3.urdf). Raises :class:`StartupError`."""
+    from cbf_filter.paths import default_urdf
+    from cbf_filter.robot import Robot, RobotLoadError
+
+    try:
+        if robot_description.strip():
+            return Robot(robot_description, source='<robot_description>',
+                         joints=list(joints) or None, srdf_xml=semantic or None,
+                         srdf_source='<robot_description_semantic>')
+        return Robot.from_file(urdf_path or default_urdf(), joints=list(joints) or None)
+    except RobotLoadError as exc:
+        raise StartupError(str(exc)) from None
+
+
+def load_scene_param(scene_file: str):
+    """The scene named by a ``scene_file`` parameter ('' = an empty scene)."""
+    from cbf_filter.paths import scene_path
+    from cbf_filter.scene import Scene, SceneError, load_scene
+
+    if not scene_file.strip():
+        return Scene()
+    try:
+        return load_scene(scene_path(scene_file))
+    except SceneError as exc:
+        raise StartupError(f"parameter 'scene_file': {exc}") from None
+
+
+class Throttle:
+    """Log a warning at most once per ``period`` seconds per problem kind."""
+
+    def __init__(self, logger, period: float = 1.0) -> None:
+        import time
+        self._now = time.monotonic
+        self.logger, self.period = logger, period
+        self._last: dict[str, float] = {}
+
+    def warn(self, kind: str, message: str) -> None:
+        now = self._now()
+        if now - self._last.get(kind, -math.inf) >= self.period:
+            self._last[kind] = now
+            self.logger.warning(message)
