@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .construction import ConstructionConfig
+from .construction import ConstructionConfig, QuadraticBarrier
 from .distance import DistanceModel, DistanceReport, ObstacleGeometry
 from .methods import METHODS, LinearizedSDF, MethodOutput, Passthrough, SampledCBF, TickInput
 from .qp import joint_bounds
@@ -111,6 +111,7 @@ class FilterResult:
     closest: DistanceReport | None = None
     fallbacks: int = 0
     modified: bool = False  # u differs from the nominal
+    barrier: QuadraticBarrier | None = None  # the tick's barrier (path 'constructed' and QP failures)
 
 
 def obstacle_geometries(scene: Scene | None, t: float = 0.0) -> list[ObstacleGeometry]:
@@ -214,7 +215,7 @@ class SafetyFilter:
         times["total"] = (time.perf_counter() - t0) * 1e3
         return FilterResult(u, path, out.reason, h, out.barrier_value, out.min_sample_h,
                             out.samples, out.support, out.risk_bound, times, closest,
-                            self.fallbacks, bool(not np.array_equal(u, u_nom)))
+                            self.fallbacks, bool(not np.array_equal(u, u_nom)), out.barrier)
 
     def _closest(self, k: int, h: float) -> DistanceReport:
         res = self.distance.geom_data.distanceResults[k]
