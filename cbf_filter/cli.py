@@ -1,0 +1,180 @@
+"""``cbf-filter``: the command-line front end.
+
+Every subcommand imports its implementation lazily, so ``cbf-filter --help``
+does not pay for pinocchio/coal/Clarabel and a subcommand whose module is not
+installed (or not written yet) fails with one clean line instead of a trace.
+
+Errors caused by user input (``ValueError`` and its subclasses such as
+``RobotLoadError``/``SceneError``, missing files) print one line
+``cbf-filter: error: ...`` on stderr and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from typing import Callable, Sequence
+
+PROG = "cbf-filter"
+
+#: subcommands whose own module parses the rest of the command line
+_BAG_COMMANDS = ("record", "replay", "refilter", "bag-info")
+
+
+class UsageError(Exception):
+    """A user-input problem reported as one line with exit status 2."""
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    if isinstance(exc, FileNotFoundError) and exc.filename and str(exc.filename) not in text:
+        text = f"{text}: {exc.filename}" if text else f"file not found: {exc.filename}"
+    return text or type(exc).__name__
+
+
+def _load(module: str, attr: str, what: str) -> Callable:
+    """Import ``cbf_filter.<module>`` and return its ``attr``, or a clean error."""
+    name = f"cbf_filter.{module}"
+    try:
+        mod = importlib.import_module(name)
+    except ModuleNotFoundError as exc:
+        if exc.name == name:
+            raise UsageError(f"'{what}' is not available: module {name} is not installed") from None
+        raise UsageError(f"'{what}' needs the Python module '{exc.name}', which is not installed") from None
+    fn = getattr(mod, attr, None)
+    if fn is None:
+        raise UsageError(f"'{what}' is not available: {name} has no {attr}()")
+    return fn
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not v > 0 or v != v or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
+    return v
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return v
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a bad command line in one line, exit 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{PROG}: error: {' '.join(message.split())}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, description="Sampled control-barrier-function safety filter "
+                "(Ding et al., online CBF construction) for robot-arm joint-velocity commands.")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    s = sub.add_parser("samples", help="sample count and risk bounds for a target risk "
+                       "(Theorem 2 / Lemma 3 of the paper)")
+    s.add_argument("--risk", type=_positive_float, required=True, metavar="EPS",
+                   help="target violation probability, in (0, 1)")
+    s.add_argument("--beta", type=_positive_float, default=0.05, metavar="B",
+                   help="confidence parameter beta, in (0, 1) (default 0.05)")
+    s.add_argument("--dim", type=_positive_int, default=50, metavar="E",
+                   help="number of decision variables e (default 50 = n^2+1 for n = 7)")
+
+    s = sub.add_parser("example-2d", help="the paper's 2-D numerical example (section IV-A): "
+                       "barrier, printed H and d, phase portrait")
+    s.add_argument("--out", default="example2d.png", metavar="FILE.png",
+                   help="phase-portrait image to write (default example2d.png)")
+    s.add_argument("--samples", type=_positive_int, default=368, metavar="N",
+                   help="number of SDF samples in the ball (default 368)")
+    s.add_argument("--seed", type=int, default=0, help="sampler seed (default 0)")
+
+    s = sub.add_parser("demo", help="run the closed-loop demo on a scene")
+    s.add_argument("--scene", default=None, metavar="S", help="scene name or YAML file")
+    s.add_argument("--method", default=None, metavar="M",
+                   help="sampled_cbf | linearized_sdf | passthrough")
+    s.add_argument("--duration", type=_positive_float, default=None, metavar="T", help="seconds")
+    s.add_argument("--record", default=None, metavar="OUT.mcap", help="record the run to a bag")
+    s.add_argument("--out-dir", default=None, metavar="DIR", help="folder for figures and logs")
+
+    sub.add_parser("bench", help="benchmark methods on scenes (options: cbf-filter bench --help)",
+                   add_help=False)
+    helps = {
+        "record": "record topics to an MCAP bag",
+        "replay": "replay an MCAP bag",
+        "refilter": "re-run the filter over a recorded bag",
+        "bag-info": "summarise an MCAP bag",
+    }
+    for name in _BAG_COMMANDS:
+        sub.add_parser(name, help=f"{helps[name]} (options: cbf-filter {name} --help)",
+                       add_help=False)
+    sub.add_parser("soak", help="long-running reliability test (options: cbf-filter soak --help)",
+                   add_help=False)
+    return p
+
+
+def _run(args: argparse.Namespace, rest: list[str]) -> int:
+    cmd = args.command
+    if cmd == "samples":
+        if not args.risk < 1:
+            raise UsageError(f"--risk must be in (0, 1), got {args.risk:g}")
+        if not args.beta < 1:
+            raise UsageError(f"--beta must be in (0, 1), got {args.beta:g}")
+        format_report = _load("risk", "format_report", cmd)
+        print(format_report(args.risk, args.beta, args.dim))
+        return 0
+    if cmd == "example-2d":
+        return int(_load("example2d", "main", cmd)(args) or 0)
+    if cmd == "demo":
+        run_demo = _load("demo", "run_demo", cmd)
+        ret = run_demo(scene=args.scene, method=args.method, duration=args.duration,
+                       record=args.record, out_dir=args.out_dir)
+        return ret if isinstance(ret, int) else 0
+    if cmd == "bench":
+        return int(_load("bench", "main", cmd)(rest) or 0)
+    if cmd in _BAG_COMMANDS:
+        return int(_load("bag", "main", cmd)(cmd, rest) or 0)
+    if cmd == "soak":
+        return int(_load("soak", "main", cmd)(rest) or 0)
+    raise UsageError(f"unknown command {cmd!r}")  # pragma: no cover (argparse catches it)
+
+
+_PASSTHROUGH = ("bench", "soak") + _BAG_COMMANDS
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    # Subcommands owned by other modules get the rest of the line untouched
+    # (including their own --help).
+    if argv and argv[0] in _PASSTHROUGH:
+        args, rest = argparse.Namespace(command=argv[0]), argv[1:]
+    else:
+        args = parser.parse_args(argv)
+        rest = []
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return _run(args, rest)
+    except (UsageError, ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError,
+            PermissionError) as exc:
+        print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # e.g. `cbf-filter samples ... | head`
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
