@@ -326,11 +326,10 @@ class BarrierBuilder:
                 if bad.size == 0 or rnd > cfg.max_rounds:
                     break
                 bad = bad[np.argsort(-viol[bad])]
-                free = self.slots - len(active)
-                if bad.size > free:
-                    # Drop slack rows (zero dual, not the centre) to make room.
-                    keep = [a for a, du in zip(active, zdual) if a == 0 or du > cfg.support_dual_tol]
-                    active = keep
+                # Never drop rows: with a non-unique optimum (e.g. d pinned by
+                # the centre row, every other dual zero) dropping zero-dual
+                # rows lets the solution wander and the loop cycles. The set
+                # only grows (more slots are allocated once when needed).
                 active = active + list(bad)
             else:  # pragma: no cover
                 pass
