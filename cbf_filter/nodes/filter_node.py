@@ -225,7 +225,7 @@ class FilterNode(Node):
                           barrier_value_m=res.barrier_value, samples=res.samples,
                           support=res.support, risk_bound=res.risk_bound)
         self.pub_diag.publish(cv.diagnostics(self.get_clock().now().to_msg(),
-                                             f'{self.get_name()}: safety filter',
+                                             f'{self.get_fully_qualified_name()}: safety filter',
                                              _LEVEL[self.state], f'{self.state}: {reason}',
                                              values))
 

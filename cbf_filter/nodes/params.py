@@ -198,16 +198,29 @@ def markdown_table(specs: Sequence[Param]) -> str:
 
 
 def run(make_node: Callable[[], Any], name: str, args=None) -> int:
-    """Init rclpy, build the node, spin; one-line errors, clean exit on Ctrl-C."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
+    """Init rclpy, build the node, spin; one-line errors, clean exit on Ctrl-C.
 
-    rclpy.init(args=args)
+    SIGINT/SIGTERM only set a flag: rclpy's own handler raises
+    KeyboardInterrupt wherever the main thread is, which inside a message
+    conversion surfaces as a RuntimeError trace instead of a clean exit."""
+    import signal
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(True))
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
     try:
         node = make_node()
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except StartupError as exc:
         print(f'[{name}] error: {exc}', file=sys.stderr, flush=True)
         code = 2

@@ -28,7 +28,8 @@ PARAMS = (
           array=str),
     Param('robot_description', '', 'URDF XML (for the velocity limits); empty = urdf_path'),
     Param('urdf_path', '', 'URDF file; empty = the package\'s urdf/gen3.urdf'),
-    Param('scene_file', 'example_min', 'Scene name or YAML path with the waypoints'),
+    Param('scene_file', 'window', 'Scene name (config/scenes/<name>.yaml) or YAML path with '
+          'the waypoints'),
     Param('rate_hz', 100.0, 'Command rate', 'Hz', 1.0, 1000.0),
     Param('kp', 1.0, 'Proportional gain', '1/s', 0.0, 100.0, open_lo=True),
     Param('velocity_scale', 0.5, 'Fraction of the URDF velocity limits the command may use',

@@ -1,0 +1,333 @@
+"""The demo: mock_arm -> filter_node -> waypoint_follower as three processes.
+
+``run_demo`` starts the three nodes on a ROS domain of their own (a free
+``ROS_DOMAIN_ID``, discovery kept on this host) with the remappings
+
+    waypoint_follower/nominal_command -> filter_node/nominal_command
+    filter_node/filtered_command      -> /forward_velocity_controller/commands (mock_arm)
+
+and watches the loop from a monitor node in this process: ``joint_states``
+(the true clearance is recomputed from them with the core ``DistanceModel``),
+``filter_node/status`` and ``waypoint_follower/arrived``. It prints a progress
+line while it runs and a summary at the end, writes a PNG of clearance and
+barrier value over time, and shuts the processes down (SIGINT, wait, kill).
+"""
+from __future__ import annotations
+
+import math
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+NODES = ('mock_arm', 'filter_node', 'waypoint_follower')
+
+
+@dataclass
+class DemoResult:
+    """What a demo run measured (``run`` returns it; ``run_demo`` prints it)."""
+
+    scene: str
+    method: str
+    goal_reached: bool = False
+    min_clearance_mm: float = math.nan   # recomputed from joint_states
+    min_status_h_mm: float = math.nan    # as the filter reported it
+    tick_median_ms: float = math.nan
+    tick_p99_ms: float = math.nan
+    fast_share: float = math.nan
+    fallbacks: int = 0
+    ticks: int = 0
+    elapsed: float = 0.0
+    plot: str = ''
+    error: str = ''
+    logs: dict = field(default_factory=dict)
+    status: np.ndarray | None = field(default=None, repr=False)  # rows of ~/status
+    clearance: list = field(default_factory=list, repr=False)    # (t, h) from joint_states
+
+    @property
+    def collided(self) -> bool:
+        return not (self.min_clearance_mm > 0.0)
+
+
+def free_domain_id(avoid: int | None = None) -> int:
+    """A ROS domain (101..232) with no participant on this host.
+
+    Fast DDS's first participant of domain d takes the unicast port
+    7400 + 250 d + 10; if it can be bound, nobody here uses the domain."""
+    ids = list(range(101, 233))
+    random.shuffle(ids)
+    for d in ids:
+        if d == avoid:
+            continue
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind(('127.0.0.1', 7400 + 250 * d + 10))
+            except OSError:
+                continue
+        return d
+    raise RuntimeError('no free ROS_DOMAIN_ID in 101..232')
+
+
+def _node_cmd(node: str, params_file: Path, overrides: dict, remaps: dict) -> list[str]:
+    cmd = [sys.executable, '-m', f'cbf_filter.nodes.{node}', '--ros-args',
+           '--params-file', str(params_file)]
+    for k, v in overrides.items():
+        cmd += ['-p', f'{k}:={v}']
+    for k, v in remaps.items():
+        cmd += ['-r', f'{k}:={v}']
+    return cmd
+
+
+def stop(procs: dict, timeout: float = 5.0) -> dict:
+    """SIGINT every process, wait up to ``timeout`` s, then kill; exit codes."""
+    for p in procs.values():
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + timeout
+    codes = {}
+    for name, p in procs.items():
+        try:
+            codes[name] = p.wait(max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            codes[name] = p.wait(5.0)
+    return codes
+
+
+def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60.0,
+        out_dir: str | os.PathLike = 'out', progress: bool = True,
+        extra_params: dict | None = None, follower_params: dict | None = None) -> DemoResult:
+    """Run the loop once and measure it (no printing except the progress line)."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Bool, Float64MultiArray
+
+    from cbf_filter.distance import DistanceModel
+    from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS, joint_positions
+    from cbf_filter.paths import default_urdf, scene_path, share_dir
+    from cbf_filter.robot import Robot
+    from cbf_filter.safety_filter import obstacle_geometries
+    from cbf_filter.scene import load_scene
+
+    spath = scene_path(scene).resolve()
+    res = DemoResult(scene=str(scene), method=method)
+    out = Path(out_dir)
+    (out / 'logs').mkdir(parents=True, exist_ok=True)
+    sc = load_scene(spath)
+    robot = Robot.from_file(default_urdf())
+    dist = DistanceModel(robot, obstacle_geometries(sc, 0.0))
+    domain = free_domain_id(avoid=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1')
+    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    params_file = share_dir() / 'config' / 'gen3_filter.yaml'
+    cmds = {
+        'mock_arm': _node_cmd('mock_arm', params_file, {'scene_file': spath}, {}),
+        'filter_node': _node_cmd('filter_node', params_file,
+                                 {'scene_file': spath, 'method': method, **(extra_params or {})},
+                                 {'/filter_node/filtered_command':
+                                  '/forward_velocity_controller/commands'}),
+        'waypoint_follower': _node_cmd('waypoint_follower', params_file,
+                                       {'scene_file': spath, **(follower_params or {})},
+                                       {'/waypoint_follower/nominal_command':
+                                        '/filter_node/nominal_command'}),
+    }
+    logs = {n: open(out / 'logs' / f'{n}.log', 'w') for n in NODES}  # noqa: SIM115
+    res.logs = {n: str(out / 'logs' / f'{n}.log') for n in NODES}
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node('demo_monitor', context=ctx)
+    states, status, arrived = [], [], [False]
+    t_ref = [None]
+
+    def on_state(msg):
+        try:
+            q = joint_positions(msg, robot.joint_names)
+        except ValueError:
+            return
+        t = time.monotonic()
+        states.append((t, dist.h(q)))
+
+    node.create_subscription(JointState, '/joint_states', on_state, 50)
+    node.create_subscription(Float64MultiArray, '/filter_node/status',
+                             lambda m: status.append(list(m.data)), 50)
+    node.create_subscription(Bool, '/waypoint_follower/arrived',
+                             lambda m: arrived.__setitem__(0, arrived[0] or m.data), 10)
+    executor = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    diag = []
+    node.create_subscription(DiagnosticArray, '/diagnostics', diag.append, 10)
+
+    def start(n: str) -> None:
+        procs[n] = subprocess.Popen(cmds[n], env=env, stdin=subprocess.DEVNULL, stdout=logs[n],
+                                    stderr=subprocess.STDOUT, start_new_session=True)
+
+    # The follower starts once the monitor hears the arm and the filter, so
+    # that the whole motion is on record.
+    procs: dict = {}
+    start('mock_arm')
+    start('filter_node')
+    col = {f: i for i, f in enumerate(STATUS_FIELDS)}
+    names = {v: k for k, v in STATE_CODES.items()}
+    t_start = time.monotonic()
+    next_print, t_arrived = 0.0, None
+    try:
+        while True:
+            executor.spin_once(timeout_sec=0.05)
+            now = time.monotonic()
+            dead = [n for n, p in procs.items() if p.poll() is not None]
+            if dead:
+                res.error = f'{dead[0]} exited with code {procs[dead[0]].returncode}'
+                break
+            if t_ref[0] is None:
+                if 'waypoint_follower' not in procs and states and diag:
+                    start('waypoint_follower')
+                if status:
+                    t_ref[0] = now
+                elif now - t_start > 60.0:
+                    res.error = 'the loop did not start within 60 s'
+                    break
+                continue
+            if arrived[0] and t_arrived is None:
+                t_arrived = now
+            if (t_arrived is not None and now - t_arrived > 0.5) or now - t_ref[0] > duration:
+                break
+            if progress and now >= next_print and status:
+                s = status[-1]
+                h = min((h for _, h in states), default=math.nan)
+                sys.stdout.write(
+                    f'\r t {now - t_ref[0]:5.1f}/{duration:g} s | {names.get(int(s[0]), "?"):11s}'
+                    f' | h {s[col["h"]] * 1e3:7.1f} mm (min {h * 1e3:6.1f}) | tick '
+                    f'{s[col["tick_ms"]]:5.2f} ms | fallbacks {int(s[col["fallbacks"]])}   ')
+                sys.stdout.flush()
+                next_print = now + 0.2
+    finally:
+        if progress:
+            sys.stdout.write('\n')
+        codes = stop(procs)
+        for f in logs.values():
+            f.close()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
+    if bad and not res.error:
+        res.error = 'unclean shutdown: ' + ', '.join(f'{n} exit {c}' for n, c in bad.items())
+    res.elapsed = (time.monotonic() - t_ref[0]) if t_ref[0] else 0.0
+    res.goal_reached = bool(arrived[0])
+    if states:
+        res.min_clearance_mm = min(h for _, h in states) * 1e3
+    if status:
+        S = np.array(status, dtype=float)
+        res.status, res.clearance = S, states
+        ok = S[:, col['state']] <= STATE_CODES['fallback']
+        tick = S[ok, col['tick_ms']]
+        tick = tick[np.isfinite(tick)]
+        if tick.size:
+            res.tick_median_ms = float(np.median(tick))
+            res.tick_p99_ms = float(np.percentile(tick, 99))
+        res.ticks = len(S)
+        res.fast_share = float(np.mean(S[:, col['state']] == STATE_CODES['fast']))
+        res.fallbacks = int(np.nanmax(S[:, col['fallbacks']]))
+        hs = S[:, col['h']]
+        if np.any(np.isfinite(hs)):
+            res.min_status_h_mm = float(np.nanmin(hs)) * 1e3
+        res.plot = str(plot(S, col, states, t_ref[0] or t_start, out, sc.name or str(scene),
+                            method))
+    return res
+
+
+def plot(S: np.ndarray, col: dict, states: list, t0: float, out: Path, scene: str,
+         method: str) -> Path:
+    """PNG of clearance h and barrier value b(q) over time (like the paper's Figs. 4-7)."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    t = S[:, col['time']] - S[0, col['time']]
+    fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(8, 5.5))
+    if states:
+        ts = np.array([s[0] for s in states]) - t0
+        a1.plot(ts, [s[1] * 1e3 for s in states], label='h(q) from joint_states')
+    a1.plot(t, S[:, col['h']] * 1e3, '--', lw=0.8, label='h reported by the filter')
+    a1.axhline(0.0, color='r', lw=0.8)
+    a1.set_ylabel('clearance h [mm]')
+    a1.legend(loc='best')
+    a1.set_title(f'cbf_filter demo: scene {scene}, method {method}')
+    a2.plot(t, S[:, col['barrier_value']] * 1e3, '.', ms=2, label='barrier value b(q)')
+    a2.plot(t, S[:, col['min_sample_h']] * 1e3, lw=0.8, label='min sampled h')
+    a2.axhline(0.0, color='r', lw=0.8)
+    a2.set_ylabel('[mm]')
+    a2.set_xlabel('time [s]')
+    a2.legend(loc='best')
+    fig.tight_layout()
+    path = out / f'demo_{scene}_{method}.png'
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def summary(r: DemoResult) -> str:
+    lines = [f'scene {r.scene}, method {r.method}, {r.elapsed:.1f} s, {r.ticks} ticks']
+    if r.error:
+        lines.append(f'error: {r.error} (logs: {Path(r.logs.get("filter_node", "")).parent})')
+    lines += [
+        f'goal reached:           {"yes" if r.goal_reached else "no"}',
+        f'min true clearance:     {r.min_clearance_mm:.1f} mm'
+        + ('  (COLLISION)' if r.collided else ''),
+        f'tick time median / p99: {r.tick_median_ms:.2f} / {r.tick_p99_ms:.2f} ms',
+        f'fast-path ticks:        {r.fast_share * 100:.1f} %',
+        f'fallbacks:              {r.fallbacks}',
+    ]
+    if r.plot:
+        lines.append(f'plot:                   {r.plot}')
+    return '\n'.join(lines)
+
+
+def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
+             duration: float = 60.0, record: str | None = None, out_dir: str = 'out') -> int:
+    """Run the demo and print the summary. ``args`` may be an argparse
+    namespace with the same names. Exit code: 0 goal reached without
+    collision, 1 goal missed or collision, 2 the run failed."""
+    if args is not None:
+        scene = getattr(args, 'scene', scene) or scene
+        method = getattr(args, 'method', method) or method
+        duration = getattr(args, 'duration', duration) or duration
+        record = getattr(args, 'record', record)
+        out_dir = getattr(args, 'out_dir', None) or getattr(args, 'out', None) or out_dir
+    if record:
+        print('note: --record is not supported by the demo yet; use cbf-filter record '
+              'alongside it', file=sys.stderr)
+    try:
+        r = run(scene, method, float(duration), out_dir, progress=True)
+    except Exception as exc:  # a summary line beats a trace for a demo
+        print(f'demo failed: {type(exc).__name__}: {exc}', file=sys.stderr)
+        return 2
+    print(summary(r))
+    if r.error:
+        return 2
+    return 0 if r.goal_reached and not r.collided else 1
+
+
+def main(argv=None) -> int:
+    import argparse
+    ap = argparse.ArgumentParser(prog='cbf-filter demo', description=__doc__.splitlines()[0])
+    ap.add_argument('--scene', default='window')
+    ap.add_argument('--method', default='sampled_cbf',
+                    choices=('sampled_cbf', 'linearized_sdf', 'passthrough'))
+    ap.add_argument('--duration', type=float, default=60.0)
+    ap.add_argument('--out-dir', dest='out_dir', default='out')
+    return run_demo(ap.parse_args(argv))
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

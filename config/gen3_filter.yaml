@@ -1,0 +1,99 @@
+# cbf_filter node parameters for the Kinova Gen3 (all defaults, with units).
+# Use:  ros2 run cbf_filter filter_node --ros-args --params-file config/gen3_filter.yaml
+# Parameters marked "runtime" may be changed with `ros2 param set`; the others
+# are read-only once the node runs. Doubles must be written with a decimal
+# point (1.0, not 1): ROS parameters are typed.
+
+filter_node:
+  ros__parameters:
+    # Joint order of the commands; empty = the URDF's movable joints
+    joints: [joint_1, joint_2, joint_3, joint_4, joint_5, joint_6, joint_7]
+    # URDF XML (ROS convention); empty = read urdf_path
+    robot_description: ""
+    # SRDF XML (disabled self-collision pairs) for robot_description
+    robot_description_semantic: ""
+    # URDF file (an SRDF beside it is used); empty = the package's urdf/gen3.urdf
+    urdf_path: ""
+    # Scene name (config/scenes/<name>.yaml) or YAML path; empty = no static obstacles
+    scene_file: ""
+    # Filter method sampled_cbf | linearized_sdf | passthrough, runtime
+    method: "sampled_cbf"
+    # Filter tick rate (dt = 1/rate_hz) [Hz] [1, 1000]
+    rate_hz: 100.0
+    # Target violation probability; sets the sample count when samples = 0 (0, 1), runtime
+    risk: 0.2
+    # Samples per tick; 0 = from risk (Lemma 3) [0, 100000], runtime
+    samples: 0
+    # Confidence parameter of the scenario bound (0, 1)
+    beta: 0.05
+    # CBF gain (class-K slope); kappa*dt is capped at 1 [1/s] (0, 1e+06], runtime
+    kappa: 100.0
+    # Safe set is h >= margin [m] [0, 1]
+    margin: 0.003
+    # Fraction of the URDF velocity limits (0, 1], runtime
+    velocity_scale: 1.0
+    # Reachable ball uses dt * latency_factor [1, 100]
+    latency_factor: 1.0
+    # Sampler seed [0, 2.14748e+09]
+    seed: 0
+    # Command when the method fails zero
+    fallback: "zero"
+    # Barrier Hessian structure full | diagonal | aligned
+    structure: "aligned"
+    # QP barrier row: exact (SOCP) or conservative linear (OSQP) exact | linear
+    barrier_form: "exact"
+    # linearized_sdf: pairs closer than this get a row [m] (0, 10]
+    activation_distance: 0.1
+    # Zero output when the nominal command or joint state is older than this [s] (0, 10], runtime
+    command_timeout: 0.1
+    # Rate of /diagnostics (also sent on every state change) [Hz] [0.1, 100]
+    diagnostics_rate_hz: 5.0
+    # Rate of ~/markers; 0 = off [Hz] [0, 100]
+    markers_rate_hz: 10.0
+
+mock_arm:
+  ros__parameters:
+    # Joint order of commands and joint_states; empty = the URDF's movable joints
+    joints: [joint_1, joint_2, joint_3, joint_4, joint_5, joint_6, joint_7]
+    # URDF XML; empty = read urdf_path
+    robot_description: ""
+    # URDF file; empty = the package's urdf/gen3.urdf
+    urdf_path: ""
+    # Scene name or YAML path whose start is the initial configuration (when initial_positions is empty)
+    scene_file: ""
+    # initial_positions: [...]   # Start configuration, one per joint; empty = scene start or zeros (clamped to the limits) [rad] (an empty list cannot be written in a params file)
+    # Integration and joint_states rate [Hz] [1, 2000]
+    rate_hz: 100.0
+    # First-order velocity lag time constant; 0 = none [s] [0, 10]
+    lag_tau: 0.0
+    # Gaussian noise on the published positions [rad] [0, 1]
+    noise_std: 0.0
+    # Delay before a received command acts [s] [0, 1]
+    latency: 0.0
+    # Stop when the newest command is older than this [s] (0, 10]
+    command_timeout: 0.1
+    # Noise seed [0, 2.14748e+09]
+    seed: 0
+
+waypoint_follower:
+  ros__parameters:
+    # Joint order of the command; empty = the URDF's movable joints
+    joints: [joint_1, joint_2, joint_3, joint_4, joint_5, joint_6, joint_7]
+    # URDF XML (for the velocity limits); empty = urdf_path
+    robot_description: ""
+    # URDF file; empty = the package's urdf/gen3.urdf
+    urdf_path: ""
+    # Scene name (config/scenes/<name>.yaml) or YAML path with the waypoints
+    scene_file: "window"
+    # Command rate [Hz] [1, 1000]
+    rate_hz: 100.0
+    # Proportional gain [1/s] (0, 100]
+    kp: 1.0
+    # Fraction of the URDF velocity limits the command may use (0, 1]
+    velocity_scale: 0.5
+    # Switch to the next waypoint within this distance [rad] (0, 10]
+    switch_tolerance: 0.05
+    # Switch when progress stalls this long (not the final waypoint) [s] (0, 3600]
+    stall_time: 3.0
+    # Progress that counts as not stalled [rad] [0, 10]
+    stall_progress: 0.01
