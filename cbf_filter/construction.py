@@ -290,12 +290,14 @@ class BarrierBuilder:
         t0 = time.perf_counter()
         cfg = self.cfg
         V = None
-        if cfg.structure == "aligned":
-            V = self.aligned_basis(Y, h_hat)
-            Y = Y @ V
-            if U is not None:
-                U = U @ V
         try:
+            if not np.all(np.isfinite(h_hat)) or not math.isfinite(h_center_hat):
+                return self._fail("non-finite samples", t0)
+            if cfg.structure == "aligned":
+                V = self.aligned_basis(Y, h_hat)
+                Y = Y @ V
+                if U is not None:
+                    U = U @ V
             F = np.vstack([np.eye(1, self.m, self.id), self.features(Y)])
             rhs = np.concatenate([[h_center_hat], h_hat])
             kinds = np.zeros(len(rhs), dtype=np.int8)  # 0 centre, 1 scenario, 2 cbf
