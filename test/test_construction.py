@@ -1,0 +1,165 @@
+"""SCSOS-CBF construction: feasibility of every returned barrier, the ball
+inclusion, the active set's optimum, failures as a status."""
+import math
+
+import numpy as np
+import pytest
+
+from cbf_filter.construction import BarrierBuilder, ConstructionConfig
+from cbf_filter.sampling import BallSampler
+
+STRUCTURES = ("full", "diagonal", "aligned")
+
+
+def _data(n, N, seed, kind="planes"):
+    """Unit-ball samples and a normalised clearance ĥ: the min of a few
+    planes (a non-convex obstacle corner, like a sampled SDF)."""
+    rng = np.random.default_rng(seed)
+    Y = BallSampler(n, seed).unit(N).copy()
+    if kind == "planes":
+        W = rng.standard_normal((3, n))
+        W /= np.linalg.norm(W, axis=1, keepdims=True)
+        off = rng.uniform(0.2, 0.8, 3)
+        h = np.min(off + 0.6 * Y @ W.T, axis=1)
+        hc = float(np.min(off))
+    else:  # a ball obstacle outside the unit ball
+        c = np.zeros(n)
+        c[0] = 1.6
+        h = np.linalg.norm(Y - c, axis=1) - 0.9
+        hc = 0.7
+    return Y, h, hc
+
+
+def _local(res):
+    B = res.barrier
+    return lambda Y: np.einsum("ij,jk,ik->i", Y, B.H, Y) + Y @ B.g + B.d
+
+
+def _build(n, structure, Y, h, hc, **kw):
+    b = BarrierBuilder(n, ConstructionConfig(structure=structure, **kw))
+    return b.build(Y, h, hc, np.zeros(n), 1.0, 1.0)
+
+
+@pytest.mark.parametrize("structure", STRUCTURES)
+@pytest.mark.parametrize("n,N,seed,kind", [(7, 368, 0, "planes"), (7, 200, 1, "ball"),
+                                           (2, 100, 2, "planes"), (3, 150, 3, "ball")])
+def test_barrier_properties(structure, n, N, seed, kind):
+    Y, h, hc = _data(n, N, seed, kind)
+    res = _build(n, structure, Y, h, hc)
+    assert res.ok, res.status
+    assert res.status == "solved"
+    B = res.barrier
+    b = _local(res)
+    tol = 1e-6
+    assert np.all(b(Y) <= h + tol), np.max(b(Y) - h)
+    assert B.d <= hc + tol  # the centre is a scenario
+    assert B.value(np.zeros(n)) == pytest.approx(B.d)
+    eig = np.linalg.eigvalsh(B.H)
+    assert eig.max() <= -ConstructionConfig().epsilon * (1 - 1e-6)
+    assert np.linalg.norm(B.H) <= 1 + 1e-6
+    if structure == "diagonal":
+        assert np.count_nonzero(B.H - np.diag(np.diag(B.H))) == 0
+    # every point of {b >= 0} lies in the unit ball: sample a wider ball
+    P = 2.0 * BallSampler(n, 99).unit(20000)
+    inside = b(P) >= 0
+    assert np.all(np.linalg.norm(P[inside], axis=1) <= 1 + 1e-6)
+    if B.peak > 0:  # the maximiser of b is in the ball too
+        ystar = np.linalg.solve(-2 * B.H, B.g)
+        assert np.linalg.norm(ystar) <= 1 + 1e-6
+    # gradient in absolute coordinates: (ℓ/r)(2Hy + g)
+    y = Y[0]
+    eps = 1e-6
+    fd = np.array([(B.value(y + eps * e) - B.value(y - eps * e)) / (2 * eps) for e in np.eye(n)])
+    np.testing.assert_allclose(B.gradient(y), fd, atol=1e-6)
+
+
+@pytest.mark.parametrize("structure", STRUCTURES)
+@pytest.mark.parametrize("seed", [0, 4])
+def test_active_set_equals_one_shot(structure, seed):
+    n, N = 7, 368
+    Y, h, hc = _data(n, N, seed)
+    small = _build(n, structure, Y, h, hc)
+    big = _build(n, structure, Y, h, hc, slots=N + 1, initial_rows=N + 1)
+    assert small.ok and big.ok
+    assert big.rounds == 1 and big.rows_used == N + 1
+    assert small.rows_used < N + 1
+    assert small.barrier.d == pytest.approx(big.barrier.d, abs=1e-5)
+
+
+def test_active_set_converges_with_non_unique_optimum():
+    """2-D example where d is pinned by the centre row (every other dual is
+    zero): the active set used to drop those rows and cycle."""
+    Y = BallSampler(2, 0).unit(368).copy()
+    r = math.sqrt(22.0)
+    from cbf_filter.example2d import signed_distance
+
+    h = signed_distance(r * Y) / r ** 2
+    hc = float(signed_distance(np.zeros((1, 2)))[0]) / r ** 2
+    for s in STRUCTURES:
+        res = _build(2, s, Y, h, hc)
+        assert res.ok, (s, res.status)
+        assert np.all(_local(res)(Y) <= h + 1e-7)
+        assert res.barrier.d == pytest.approx(hc, abs=1e-7)
+
+
+def test_full_matches_cvxpy():
+    cp = pytest.importorskip("cvxpy")
+    n, N = 4, 120
+    Y, h, hc = _data(n, N, 6)
+    res = _build(n, "full", Y, h, hc)
+    assert res.ok
+    H = cp.Variable((n, n), symmetric=True)
+    g = cp.Variable(n)
+    d = cp.Variable()
+    s = cp.Variable()
+    M = cp.bmat([[-H - s * np.eye(n), -cp.reshape(g, (n, 1), order="C") / 2],
+                 [-cp.reshape(g, (1, n), order="C") / 2, cp.reshape(s - d, (1, 1), order="C")]])
+    quad = cp.hstack([Y[i] @ H @ Y[i] for i in range(N)])
+    cons = [quad + Y @ g + d <= h, d <= hc, (M + M.T) / 2 >> 0, s >= 1e-4, cp.norm(H, "fro") <= 1]
+    prob = cp.Problem(cp.Maximize(d), cons)
+    prob.solve(solver=cp.CLARABEL)
+    assert prob.status == "optimal"
+    assert res.barrier.d == pytest.approx(float(d.value), abs=1e-5)
+
+
+@pytest.mark.parametrize("structure", STRUCTURES)
+def test_failure_is_a_status(structure):
+    n = 7
+    Y, h, hc = _data(n, 100, 0)
+    h = h.copy()
+    h[5] = np.nan
+    res = _build(n, structure, Y, h, hc)
+    assert not res.ok and res.barrier is None
+    assert "non-finite" in res.status
+    res = _build(n, structure, Y, h, math.inf)
+    assert not res.ok
+    # the builder still works afterwards
+    Y, h, hc = _data(n, 100, 0)
+    assert _build(n, structure, Y, h, hc).ok
+
+
+def test_bad_structure_is_rejected():
+    with pytest.raises(ValueError, match="structure"):
+        BarrierBuilder(3, ConstructionConfig(structure="round"))
+
+
+def test_cbf_rows_option():
+    """(16c) rows with a fixed input per sample. With v = 0 they read
+    ``γ b(y_i) ≥ 0`` (every sample inside B), feasible for a clear ball."""
+    n, N = 7, 200
+    Y = BallSampler(n, 2).unit(N).copy()
+    h = 0.5 + 0.1 * Y[:, 0]
+    b = BarrierBuilder(n, ConstructionConfig(structure="full", cbf_rows=True, kappa_dt=1.0))
+    res = b.build(Y, h, 0.5, np.zeros(n), 1.0, 1.0, np.zeros((N, n)))
+    assert res.ok, res.status
+    bv = _local(res)(Y)
+    assert np.all(bv >= -1e-6) and np.all(bv <= h + 1e-6)
+    # A demanding input may make the program infeasible: a status, never an exception.
+    Y, h, hc = _data(n, N, 2)
+    res = b.build(Y, h, hc, np.zeros(n), 1.0, 1.0, np.tile(np.full(n, 0.1), (N, 1)))
+    if res.ok:
+        B = res.barrier
+        grad = 2 * Y @ B.H + B.g
+        assert np.all((grad * 0.1).sum(1) + _local(res)(Y) >= -1e-6)
+    else:
+        assert res.status and res.barrier is None
