@@ -1,0 +1,118 @@
+"""SCB-QP: the exact one-cone form (Clarabel) and the linear form (OSQP)."""
+import numpy as np
+import pytest
+
+from cbf_filter.qp import ExactBarrierQP, LinearQP, joint_bounds
+
+N = 7
+
+
+def _barrier(rng, d=0.3):
+    A = rng.standard_normal((N, N))
+    P = A @ A.T / N + 0.05 * np.eye(N)
+    H = -P / np.linalg.norm(P)
+    g = rng.standard_normal(N) * 0.3
+    return H, g, d
+
+
+def _b(H, g, d, v):
+    return d + g @ v + v @ H @ v
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_exact_meets_box_and_cone(seed):
+    rng = np.random.default_rng(seed)
+    H, g, d = _barrier(rng, d=rng.uniform(0.01, 0.5))
+    vmax = np.full(N, 1.3)
+    lo, hi = -vmax, vmax * rng.uniform(0.3, 1.0, N)
+    u_nom = rng.uniform(-3, 3, N)
+    alpha, gamma = 0.01 / 0.036, 1.0
+    qp = ExactBarrierQP(N)
+    r = qp.solve(u_nom, lo, hi, H, g, d, alpha, gamma)
+    assert r.ok, r.status
+    u = r.u
+    assert np.all(u >= lo - 1e-12) and np.all(u <= hi + 1e-12)
+    assert _b(H, g, d, alpha * u) >= (1 - gamma) * d - 1e-6
+    # optimality: no feasible point on the segment to u_nom's projection is closer
+    assert np.linalg.norm(u - u_nom) <= np.linalg.norm(np.clip(0 * u_nom, lo, hi) - u_nom) + 1e-6 \
+        or _b(H, g, d, 0 * u) < (1 - gamma) * d
+
+
+def test_exact_equals_nominal_when_inactive():
+    rng = np.random.default_rng(1)
+    H, g, d = _barrier(rng, d=0.5)
+    lo, hi = np.full(N, -1.0), np.full(N, 1.0)
+    alpha = 0.1
+    u_nom = 0.05 * g / np.linalg.norm(g)  # a small step up the barrier
+    assert _b(H, g, d, alpha * u_nom) > 0.5 * d
+    qp = ExactBarrierQP(N)
+    for gamma in (1.0, 0.5):
+        r = qp.solve(u_nom, lo, hi, H, g, d, alpha, gamma)
+        assert r.ok
+        np.testing.assert_allclose(r.u, u_nom, atol=1e-6)
+
+
+def test_exact_active_row_binds():
+    rng = np.random.default_rng(2)
+    H, g, d = _barrier(rng, d=0.05)
+    lo, hi = np.full(N, -1.3), np.full(N, 1.3)
+    alpha, gamma = 1.0, 1.0
+    u_nom = -1.3 * g / np.linalg.norm(g) * 3  # straight down the barrier, clipped
+    u_nom = np.clip(u_nom, lo, hi)
+    assert _b(H, g, d, alpha * u_nom) < 0
+    r = ExactBarrierQP(N).solve(u_nom, lo, hi, H, g, d, alpha, gamma)
+    assert r.ok
+    assert abs(_b(H, g, d, alpha * r.u)) < 1e-5  # on the boundary of B
+    assert not np.allclose(r.u, u_nom)
+
+
+def test_exact_infeasible_is_a_status():
+    H = -0.5 * np.eye(N)
+    qp = ExactBarrierQP(N)
+    r = qp.solve(np.zeros(N), -np.ones(N), np.ones(N), H, np.zeros(N), -1.0, 1.0, 0.5)
+    assert not r.ok and r.u is None and "unreachable" in r.status
+    r = qp.solve(np.zeros(N), -np.ones(N), np.ones(N), np.eye(N), np.zeros(N), 1.0, 1.0, 1.0)
+    assert not r.ok and "negative definite" in r.status
+    # B exists but cannot be reached within the box (far from the state)
+    g = np.zeros(N)
+    g[0] = 4.0
+    H = -np.eye(N)
+    r = qp.solve(np.zeros(N), -0.01 * np.ones(N), 0.01 * np.ones(N), H, g, -3.0, 1.0, 1.0)
+    assert not r.ok
+    assert qp.solve(np.zeros(N), -np.ones(N), np.ones(N), H, g, 0.2, 1.0, 1.0).ok
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_linear_rows_satisfied(seed):
+    rng = np.random.default_rng(seed)
+    k = 6
+    G = rng.standard_normal((k, N))
+    c = rng.uniform(-1.0, 0.2, k)
+    lo, hi = np.full(N, -1.5), np.full(N, 1.5)
+    u_nom = rng.uniform(-3, 3, N)
+    qp = LinearQP(N, 8)
+    r = qp.solve(u_nom, lo, hi, G, c)
+    assert r.ok, r.status
+    assert np.all(G @ r.u >= c - 1e-5)
+    assert np.all(r.u >= lo) and np.all(r.u <= hi)
+    # inactive rows: the nominal inside the box comes back
+    u_in = np.zeros(N)
+    r2 = qp.solve(u_in, lo, hi, G, np.full(k, -10.0))
+    np.testing.assert_allclose(r2.u, u_in, atol=1e-6)
+
+
+def test_linear_infeasible_is_a_status():
+    qp = LinearQP(N, 2)
+    G = np.zeros((1, N))
+    G[0, 0] = 1.0
+    r = qp.solve(np.zeros(N), -np.ones(N), np.ones(N), G, np.array([5.0]))
+    assert not r.ok and r.u is None
+    assert qp.solve(np.zeros(N), -np.ones(N), np.ones(N), G, np.array([0.5])).ok
+
+
+def test_joint_bounds():
+    vmax = np.ones(3)
+    lo, hi = joint_bounds(np.array([0.0, 0.95, -2.0]), np.full(3, -1.0), np.full(3, 1.0), vmax, 10.0)
+    np.testing.assert_allclose(hi[:2], [1.0, 0.5])
+    np.testing.assert_allclose(lo[:2], [-1.0, -1.0])
+    assert lo[2] <= hi[2] and lo[2] >= 0  # beyond the lower limit: driven back
