@@ -1,0 +1,1260 @@
+"""MCAP bags: ``record``, ``replay``, ``refilter`` and ``bag-info``.
+
+The files are ordinary ROS 2 bags (MCAP profile ``ros2``, schema encoding
+``ros2msg``, message encoding ``cdr``), so ``ros2 bag info``/``play`` and
+Foxglove open them. Message definitions are read from the installed interface
+packages (``share/<pkg>/msg/*.msg``) and written in the concatenated form that
+rosbag2 and mcap-ros2-support use (the type's text, then one
+``MSG: pkg/Type`` section per nested type).
+
+Values are exact: the recorder subscribes with ``raw=True`` and writes the
+serialized CDR bytes it received; replay publishes those bytes unchanged.
+
+* ``record`` writes 64 KiB zstd chunks and flushes at least once a second, so a
+  recorder killed with SIGKILL leaves a file whose complete chunks are still
+  readable (it then has no summary section: see below). SIGINT/SIGTERM stop it
+  cleanly; the per-topic counts it prints are the counts in the file.
+* ``refilter`` runs :class:`~cbf_filter.safety_filter.SafetyFilter` offline
+  (no DDS) over the recorded joint states and nominal commands at the
+  recorded filtered-command ticks and compares. With a recorded
+  ``/filter_node/status`` it also reproduces the node's time argument and its
+  held (stale/invalid input) ticks.
+* A file without a summary section (a killed or still running recorder) is
+  *truncated*: ``bag-info`` prints what its complete chunks hold and exits 2;
+  ``replay``/``refilter`` refuse it (exit 2) unless ``--allow-truncated``.
+
+Every user-facing problem is a :class:`BagError`: one line, exit status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import bisect
+import importlib
+import math
+import os
+import re
+import signal
+import struct
+import sys
+import time
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, Sequence
+
+__all__ = [
+    "BagError", "BagWriter", "Bag", "Recorder", "message_definition", "message_class",
+    "DEFAULT_TOPICS", "main",
+]
+
+#: Topics ``record`` subscribes to when ``--topics`` is not given.
+DEFAULT_TOPICS: tuple[str, ...] = (
+    "/joint_states",
+    "/filter_node/nominal_command",
+    "/filter_node/filtered_command",
+    "/obstacles",
+    "/diagnostics",
+    "/filter_node/status",
+    "/forward_velocity_controller/commands",
+)
+REFILTERED_TOPIC_SUFFIX = "_refiltered"
+CHUNK_SIZE = 64 * 1024
+FLUSH_PERIOD = 1.0  # s; bound on what a SIGKILL can lose
+PROGRESS_THRESHOLD = 2000  # messages; longer bags get a progress bar
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+# Metadata keys on each channel: the QoS the recorded publishers offered, so
+# replay can offer the same (transient-local topics stay latched).
+QOS_RELIABILITY_KEY = "cbf_filter.reliability"
+QOS_DURABILITY_KEY = "cbf_filter.durability"
+
+
+class BagError(Exception):
+    """A problem the user must fix; ``str()`` is one line."""
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+# =========================================================================
+# Message definitions and classes from the installed interface packages
+# =========================================================================
+_PRIMITIVES = frozenset({
+    "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
+    "int32", "uint32", "int64", "uint64", "string", "wstring",
+})
+_SEPARATOR = "=" * 80
+_CONSTANT = re.compile(r"^\S+\s+[A-Za-z_][A-Za-z0-9_]*\s*=")
+
+
+def split_type(type_name: str) -> tuple[str, str]:
+    """``pkg/msg/Type`` or ``pkg/Type`` -> ``(pkg, Type)``."""
+    parts = type_name.strip().split("/")
+    if len(parts) == 3 and parts[1] == "msg" and all(parts):
+        return parts[0], parts[2]
+    if len(parts) == 2 and all(parts):
+        return parts[0], parts[1]
+    raise BagError(f"'{type_name}' is not a message type name (pkg/msg/Type)")
+
+
+def _share_dirs(pkg: str) -> list[Path]:
+    """Candidate ``share`` folders for ``pkg``: the ament index, the folder
+    above the Python package (a wheel or colcon install), ``sys.prefix``."""
+    out: list[Path] = []
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix:
+            out.append(Path(prefix) / "share")
+    try:
+        spec = importlib.util.find_spec(pkg)
+    except (ImportError, ValueError):
+        spec = None
+    if spec is not None and spec.origin:
+        out.extend(p / "share" for p in Path(spec.origin).resolve().parents)
+    out.append(Path(sys.prefix) / "share")
+    return out
+
+
+def _msg_file(pkg: str, name: str) -> Path:
+    for share in _share_dirs(pkg):
+        f = share / pkg / "msg" / f"{name}.msg"
+        if f.is_file():
+            return f
+    raise BagError(f"message type '{pkg}/msg/{name}' is not installed "
+                   f"(no share/{pkg}/msg/{name}.msg found)")
+
+
+def _field_types(pkg: str, text: str) -> list[tuple[str, str]]:
+    """The (type, name) of every field of a .msg text (constants excluded);
+    nested types as ``pkg/Type``."""
+    out = []
+    for line in text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = line.split()
+        if len(parts) < 2 or _CONSTANT.match(line):
+            continue  # a constant ('int8 FOO=1') or junk
+        t = re.sub(r"\[[^\]]*\]$", "", parts[0])
+        t = re.sub(r"<=\d+$", "", t)
+        if t in _PRIMITIVES:
+            out.append((t, parts[1]))
+            continue
+        if "/" in t:
+            tp, tn = split_type(t)
+        elif t == "Header":
+            tp, tn = "std_msgs", "Header"
+        else:
+            tp, tn = pkg, t
+        out.append((f"{tp}/{tn}", parts[1]))
+    return out
+
+
+_DEFINITIONS: dict[str, str] = {}
+
+
+def message_definition(type_name: str) -> str:
+    """The full ``ros2msg`` definition of ``type_name`` (with every nested type)."""
+    pkg, name = split_type(type_name)
+    key = f"{pkg}/{name}"
+    if key in _DEFINITIONS:
+        return _DEFINITIONS[key]
+    main_text = _msg_file(pkg, name).read_text()
+    sections: list[str] = [main_text.rstrip("\n")]
+    seen = {key}
+    stack = [t for t, _ in reversed(_field_types(pkg, main_text)) if "/" in t]
+    while stack:
+        dep = stack.pop()
+        if dep in seen:
+            continue
+        seen.add(dep)
+        dpkg, dname = dep.split("/")
+        text = _msg_file(dpkg, dname).read_text()
+        sections.append(f"{_SEPARATOR}\nMSG: {dep}\n{text.rstrip(chr(10))}")
+        stack.extend(t for t, _ in reversed(_field_types(dpkg, text)) if "/" in t)
+    _DEFINITIONS[key] = "\n".join(sections) + "\n"
+    return _DEFINITIONS[key]
+
+
+def has_header(type_name: str) -> bool:
+    """True if the type's first field is a ``std_msgs/Header`` (its stamp is
+    the first 8 CDR bytes after the encapsulation)."""
+    pkg, name = split_type(type_name)
+    ft = _field_types(pkg, _msg_file(pkg, name).read_text())
+    return bool(ft) and ft[0][0] == "std_msgs/Header"
+
+
+def header_stamp_ns(data: bytes) -> int:
+    """The header stamp (ns) of a CDR message whose first field is a Header; 0 if unreadable."""
+    if len(data) < 12:
+        return 0
+    endian = "<" if data[1] & 1 else ">"
+    sec, nsec = struct.unpack_from(endian + "iI", data, 4)
+    return sec * 1_000_000_000 + nsec if sec >= 0 and nsec < 1_000_000_000 else 0
+
+
+def message_class(type_name: str) -> type:
+    """The installed Python class of ``pkg/msg/Type``."""
+    pkg, name = split_type(type_name)
+    try:
+        cls = getattr(importlib.import_module(f"{pkg}.msg"), name)
+    except (ImportError, AttributeError):
+        raise BagError(f"message type '{pkg}/msg/{name}' is not installed "
+                       f"(cannot import {pkg}.msg.{name})") from None
+    return cls
+
+
+# =========================================================================
+# Writing
+# =========================================================================
+class BagWriter:
+    """A ROS 2 MCAP file written from serialized CDR messages.
+
+    Small zstd chunks plus :meth:`flush` keep a killed writer's file readable up
+    to its last complete chunk. Counts per topic are what a reader will find."""
+
+    def __init__(self, path: str | os.PathLike, chunk_size: int = CHUNK_SIZE,
+                 overwrite: bool = True) -> None:
+        from mcap.writer import CompressionType, Writer
+        try:
+            import zstandard  # noqa: F401
+            compression = CompressionType.ZSTD
+        except ImportError:  # pragma: no cover - zstandard comes with mcap's extras
+            compression = CompressionType.NONE
+        self.path = Path(path)
+        if self.path.exists() and not overwrite:
+            raise BagError(f"{self.path}: already exists (give another name or --overwrite)")
+        try:
+            self._stream = open(self.path, "wb")
+        except OSError as exc:
+            raise BagError(f"{self.path}: cannot write: {exc.strerror or _one_line(exc)}") from None
+        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=compression)
+        try:
+            import mcap_ros2
+            library = f"cbf_filter bag.py; mcap-ros2-support/{mcap_ros2.__version__}"
+        except Exception:  # pragma: no cover
+            library = "cbf_filter bag.py"
+        self._writer.start(profile="ros2", library=library)
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self.types: dict[str, str] = {}
+        self.counts: dict[str, int] = {}
+        self.first_ns: int | None = None
+        self.last_ns: int | None = None
+        self._topic_of: dict[int, str] = {}
+        self._closed = False
+
+    def add_channel(self, topic: str, type_name: str, definition: str | None = None,
+                    metadata: dict[str, str] | None = None) -> int:
+        """Register ``topic`` (once) with its schema; returns the channel id."""
+        if topic in self._channels:
+            return self._channels[topic]
+        pkg, name = split_type(type_name)
+        full = f"{pkg}/msg/{name}"
+        if full not in self._schemas:
+            text = definition if definition is not None else message_definition(full)
+            self._schemas[full] = self._writer.register_schema(full, "ros2msg", text.encode())
+        cid = self._writer.register_channel(topic, "cdr", self._schemas[full], metadata or {})
+        self._channels[topic] = cid
+        self._topic_of[cid] = topic
+        self.types[topic] = full
+        self.counts[topic] = 0
+        return cid
+
+    def write(self, channel_id: int, data: bytes, log_time: int, publish_time: int | None = None,
+              sequence: int = 0) -> None:
+        self._writer.add_message(channel_id=channel_id, log_time=log_time, data=bytes(data),
+                                 publish_time=log_time if publish_time is None else publish_time,
+                                 sequence=sequence)
+        self.counts[self._topic_of[channel_id]] += 1
+        self.first_ns = log_time if self.first_ns is None else min(self.first_ns, log_time)
+        self.last_ns = log_time if self.last_ns is None else max(self.last_ns, log_time)
+
+    def flush(self) -> None:
+        """Close the chunk in progress and hand everything to the OS."""
+        self._writer.flush()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.finish()
+        finally:
+            self._stream.close()
+
+    def __enter__(self) -> "BagWriter":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+# =========================================================================
+# Reading
+# =========================================================================
+@dataclass
+class TopicInfo:
+    topic: str
+    type: str
+    count: int = 0
+    first_ns: int | None = None
+    last_ns: int | None = None
+
+
+@dataclass
+class RawMessage:
+    topic: str
+    type: str
+    log_time: int
+    publish_time: int
+    data: bytes
+    channel_id: int
+    sequence: int = 0
+
+
+class Bag:
+    """A ROS 2 MCAP file opened for reading, complete or truncated.
+
+    ``truncated`` is None for a complete file, else why it is not (then only
+    a linear read of its complete chunks is possible)."""
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        from mcap.reader import SeekingReader
+
+        self.path = Path(path)
+        if not self.path.exists():
+            raise BagError(f"{self.path}: no such file")
+        if self.path.is_dir():
+            mc = sorted(self.path.glob("*.mcap"))
+            hint = f" (did you mean {mc[0]}?)" if mc else ""
+            raise BagError(f"{self.path}: is a folder, not an MCAP file{hint}")
+        try:
+            with open(self.path, "rb") as f:
+                head = f.read(len(MCAP_MAGIC))
+        except OSError as exc:
+            raise BagError(f"{self.path}: cannot read: {exc.strerror or _one_line(exc)}") from None
+        if head != MCAP_MAGIC:
+            raise BagError(f"{self.path}: not an MCAP file" + (" (empty)" if not head else ""))
+        self.truncated: str | None = None
+        self.summary = None
+        try:
+            with open(self.path, "rb") as f:
+                self.summary = SeekingReader(f).get_summary()
+        except Exception as exc:
+            self.truncated = f"no valid summary section ({_one_line(exc)})"
+        if self.summary is None and self.truncated is None:
+            self.truncated = "no summary section"
+        self._scan: tuple[dict[int, Any], dict[int, Any], list, str | None] | None = None
+        self._topics: dict[str, TopicInfo] | None = None
+        self._spans = False
+
+    # -- linear scan of an incomplete file ------------------------------- #
+    def _linear(self) -> tuple[dict[int, Any], dict[int, Any], list, str | None]:
+        """Schemas, channels and messages of the complete chunks, plus why the
+        read stopped early (None if it reached the footer)."""
+        if self._scan is not None:
+            return self._scan
+        from mcap.records import Channel, Message, Schema
+        from mcap.stream_reader import StreamReader
+
+        schemas: dict[int, Any] = {}
+        channels: dict[int, Any] = {}
+        messages: list = []
+        stop = None
+        with open(self.path, "rb") as f:
+            try:
+                for rec in StreamReader(f, validate_crcs=True).records:
+                    if isinstance(rec, Schema):
+                        schemas[rec.id] = rec
+                    elif isinstance(rec, Channel):
+                        channels[rec.id] = rec
+                    elif isinstance(rec, Message):
+                        messages.append(rec)
+            except Exception as exc:  # the torn end of the file
+                stop = _one_line(exc)
+        self._scan = (schemas, channels, messages, stop)
+        return self._scan
+
+    # -- queries --------------------------------------------------------- #
+    def topics(self, full_scan: bool = False) -> dict[str, TopicInfo]:
+        """Topic -> type and message count; with ``full_scan`` (or when the file
+        has no statistics) every message is read, which also gives each
+        topic's time span and checks every chunk."""
+        if self._topics is not None and (self._spans or not full_scan):
+            return self._topics
+        out: dict[str, TopicInfo] = {}
+        if self.truncated is None:
+            s = self.summary
+            for cid, ch in sorted(s.channels.items()):
+                schema = s.schemas.get(ch.schema_id)
+                out.setdefault(ch.topic, TopicInfo(ch.topic, schema.name if schema else "?"))
+            if s.statistics is not None and not full_scan:
+                for cid, ch in s.channels.items():
+                    out[ch.topic].count += s.statistics.channel_message_counts.get(cid, 0)
+            else:
+                for m in self.raw_messages(log_time_order=False):
+                    ti = out[m.topic]
+                    ti.count += 1
+                    ti.first_ns = m.log_time if ti.first_ns is None else min(ti.first_ns, m.log_time)
+                    ti.last_ns = m.log_time if ti.last_ns is None else max(ti.last_ns, m.log_time)
+                self._spans = True
+        else:
+            schemas, channels, messages, _ = self._linear()
+            for cid, ch in sorted(channels.items()):
+                schema = schemas.get(ch.schema_id)
+                out.setdefault(ch.topic, TopicInfo(ch.topic, schema.name if schema else "?"))
+            for m in messages:
+                ch = channels.get(m.channel_id)
+                if ch is None:
+                    continue
+                ti = out[ch.topic]
+                ti.count += 1
+                ti.first_ns = m.log_time if ti.first_ns is None else min(ti.first_ns, m.log_time)
+                ti.last_ns = m.log_time if ti.last_ns is None else max(ti.last_ns, m.log_time)
+            self._spans = True
+        self._topics = out
+        return out
+
+    def message_count(self) -> int:
+        return sum(t.count for t in self.topics().values())
+
+    def require_complete(self, allow_truncated: bool) -> None:
+        if self.truncated is not None and not allow_truncated:
+            _, _, messages, _ = self._linear()
+            raise BagError(f"{self.path}: truncated or corrupt ({self.truncated}); "
+                           f"{len(messages)} messages are readable up to the last complete "
+                           "chunk: use --allow-truncated to use them")
+
+    def raw_messages(self, topics: Iterable[str] | None = None,
+                     log_time_order: bool = True) -> Iterator[RawMessage]:
+        """Messages (serialized) of ``topics`` (all if None), in log-time order."""
+        want = None if topics is None else set(topics)
+        if self.truncated is not None:
+            schemas, channels, messages, _ = self._linear()
+            sel = []
+            for m in messages:
+                ch = channels.get(m.channel_id)
+                if ch is None or (want is not None and ch.topic not in want):
+                    continue
+                sel.append((m, ch))
+            if log_time_order:
+                sel.sort(key=lambda mc: mc[0].log_time)
+            for m, ch in sel:
+                schema = schemas.get(ch.schema_id)
+                yield RawMessage(ch.topic, schema.name if schema else "?", m.log_time,
+                                 m.publish_time, m.data, m.channel_id, m.sequence)
+            return
+        from mcap.reader import SeekingReader
+        try:
+            with open(self.path, "rb") as f:
+                reader = SeekingReader(f, validate_crcs=True)
+                for schema, ch, m in reader.iter_messages(
+                        topics=None if want is None else sorted(want),
+                        log_time_order=log_time_order):
+                    yield RawMessage(ch.topic, schema.name if schema else "?", m.log_time,
+                                     m.publish_time, m.data, m.channel_id, m.sequence)
+        except BagError:
+            raise
+        except Exception as exc:
+            raise BagError(f"{self.path}: corrupt: {_one_line(exc)}") from None
+
+    def schema_of(self, topic: str):
+        """The Schema record of ``topic``'s channel."""
+        if self.truncated is None:
+            s = self.summary
+            for ch in s.channels.values():
+                if ch.topic == topic:
+                    return s.schemas.get(ch.schema_id)
+            return None
+        schemas, channels, _, _ = self._linear()
+        for ch in channels.values():
+            if ch.topic == topic:
+                return schemas.get(ch.schema_id)
+        return None
+
+    def channel_metadata(self, topic: str) -> dict[str, str]:
+        chans = (self.summary.channels if self.truncated is None else self._linear()[1])
+        for ch in chans.values():
+            if ch.topic == topic:
+                return dict(ch.metadata)
+        return {}
+
+    def decoder(self, topic: str) -> Callable[[bytes], Any]:
+        """A function decoding ``topic``'s CDR bytes with the schema in the file."""
+        from mcap_ros2.decoder import DecoderFactory
+
+        schema = self.schema_of(topic)
+        if schema is None:
+            raise BagError(f"{self.path}: topic {topic} has no schema")
+        try:
+            dec = DecoderFactory().decoder_for("cdr", schema)
+        except Exception as exc:
+            raise BagError(f"{self.path}: cannot parse the definition of {schema.name}: "
+                           f"{_one_line(exc)}") from None
+        if dec is None:
+            raise BagError(f"{self.path}: topic {topic}: schema encoding '{schema.encoding}' "
+                           "is not ros2msg")
+
+        def decode(data: bytes) -> Any:
+            try:
+                return dec(data)
+            except Exception as exc:
+                raise BagError(f"{self.path}: cannot decode a {schema.name} message on "
+                               f"{topic}: {_one_line(exc)}") from None
+        return decode
+
+
+# =========================================================================
+# Formatting helpers
+# =========================================================================
+def _fmt_time(ns: int | None) -> str:
+    if ns is None:
+        return "-"
+    t = ns / 1e9
+    lt = time.localtime(t)
+    return time.strftime("%Y-%m-%d %H:%M:%S", lt) + f".{int(ns % 1_000_000_000) // 1_000_000:03d}" \
+        + f" ({t:.3f})"
+
+
+def _fmt_size(n: int) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n} B"  # pragma: no cover
+
+
+def _topic_table(rows: Sequence[tuple[str, str, int, str]]) -> list[str]:
+    if not rows:
+        return ["  (none)"]
+    w0 = max(len(r[0]) for r in rows)
+    w1 = max(len(r[1]) for r in rows)
+    w2 = max(len(str(r[2])) for r in rows)
+    return [f"  {t:<{w0}}  {ty:<{w1}}  {c:>{w2}}{('  ' + extra) if extra else ''}"
+            for t, ty, c, extra in rows]
+
+
+def _resolve_topic(name: str) -> str:
+    name = name.strip()
+    return name if name.startswith("/") else "/" + name
+
+
+# =========================================================================
+# bag-info
+# =========================================================================
+def cmd_info(argv: list[str]) -> int:
+    p = _parser("bag-info", "Summarise an MCAP bag: topics, types, counts, time span.")
+    p.add_argument("bag", metavar="IN.mcap")
+    a = p.parse_args(argv)
+    bag = Bag(a.bag)
+    topics = bag.topics(full_scan=True)
+    total = sum(t.count for t in topics.values())
+    starts = [t.first_ns for t in topics.values() if t.first_ns is not None]
+    ends = [t.last_ns for t in topics.values() if t.last_ns is not None]
+    start, end = (min(starts), max(ends)) if starts else (None, None)
+    dur = (end - start) / 1e9 if starts else 0.0
+    lines = [f"file:      {bag.path} ({_fmt_size(bag.path.stat().st_size)})",
+             f"state:     {'complete' if bag.truncated is None else 'TRUNCATED: ' + bag.truncated}",
+             f"messages:  {total}",
+             f"start:     {_fmt_time(start)}",
+             f"end:       {_fmt_time(end)}",
+             f"duration:  {dur:.3f} s",
+             f"topics:    {len(topics)}"]
+    rows = []
+    for t in sorted(topics.values(), key=lambda t: t.topic):
+        span = ((t.last_ns - t.first_ns) / 1e9) if t.count > 1 else 0.0
+        rate = f"{(t.count - 1) / span:.1f} Hz" if span > 0 else ""
+        rows.append((t.topic, t.type, t.count, rate))
+    print("\n".join(lines + _topic_table(rows)))
+    if bag.truncated is not None:
+        raise BagError(f"{bag.path}: truncated or corrupt ({bag.truncated}); shown are the "
+                       f"{total} messages of its complete chunks")
+    return 0
+
+
+# =========================================================================
+# record
+# =========================================================================
+class Recorder:
+    """Subscribes (raw) to ``topics`` on ``node`` as their publishers appear and
+    writes every message to ``writer`` with its receive time.
+
+    Call :meth:`poll` now and then (it subscribes newly published topics);
+    the node must be spun by the caller. ``error`` is set (and the topic left
+    out) when a topic's type is not installed."""
+
+    def __init__(self, node, writer: BagWriter, topics: Sequence[str]) -> None:
+        self.node = node
+        self.writer = writer
+        self.wanted = [_resolve_topic(t) for t in topics]
+        self.subs: dict[str, Any] = {}
+        self.error: str | None = None
+        self._bad: set[str] = set()
+
+    def poll(self) -> None:
+        from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
+                               ReliabilityPolicy)
+        names = dict(self.node.get_topic_names_and_types())
+        for topic in self.wanted:
+            if topic in self.subs or topic in self._bad or topic not in names:
+                continue
+            pubs = self.node.get_publishers_info_by_topic(topic)
+            pubs = [p for p in pubs if p.node_name != self.node.get_name()]
+            if not pubs:
+                continue  # only subscribers so far: wait for a publisher's QoS
+            type_name = names[topic][0]
+            try:
+                cls = message_class(type_name)
+                definition = message_definition(type_name)
+                stamped = has_header(type_name)
+            except BagError as exc:
+                self._bad.add(topic)
+                self.error = f"topic {topic}: {exc}"
+                continue
+            reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
+            latched = all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                          for p in pubs)
+            qos = QoSProfile(
+                history=HistoryPolicy.KEEP_LAST, depth=1000,
+                reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                            else DurabilityPolicy.VOLATILE))
+            cid = self.writer.add_channel(topic, type_name, definition, {
+                QOS_RELIABILITY_KEY: "reliable" if reliable else "best_effort",
+                QOS_DURABILITY_KEY: "transient_local" if latched else "volatile"})
+
+            def callback(data: bytes, cid: int = cid, stamped: bool = stamped) -> None:
+                now = time.time_ns()
+                stamp = header_stamp_ns(data) if stamped else 0
+                self.writer.write(cid, data, now, stamp or now)
+
+            self.subs[topic] = self.node.create_subscription(cls, topic, callback, qos, raw=True)
+
+    def close(self) -> None:
+        for sub in self.subs.values():
+            self.node.destroy_subscription(sub)
+        self.subs.clear()
+
+
+def cmd_record(argv: list[str]) -> int:
+    p = _parser("record", "Record topics to an MCAP bag (ROS 2 profile, CDR). Ctrl-C or "
+                "SIGTERM stops and closes the file.")
+    p.add_argument("out", metavar="OUT.mcap")
+    p.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
+                   help="topics to record (default: " + " ".join(DEFAULT_TOPICS) + ")")
+    p.add_argument("--duration", type=_positive_float, default=None, metavar="T",
+                   help="stop after T seconds (default: until Ctrl-C)")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT.mcap if it exists")
+    a = p.parse_args(argv)
+    topics = list(dict.fromkeys(_resolve_topic(t) for t in (a.topics or DEFAULT_TOPICS)))
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = {"why": None}
+
+    def on_signal(signum, _frame) -> None:
+        stop["why"] = signal.Signals(signum).name
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    writer = BagWriter(a.out, overwrite=a.overwrite)
+    context = rclpy.Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node(f"cbf_filter_recorder_{os.getpid()}", context=context,
+                             start_parameter_services=False)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    rec = Recorder(node, writer, topics)
+    t_start = time.monotonic()
+    interactive = sys.stderr.isatty()
+    print(f"recording {len(topics)} topics to {writer.path} (Ctrl-C to stop)", file=sys.stderr)
+    try:
+        next_poll = next_flush = next_progress = t_start
+        while stop["why"] is None:
+            now = time.monotonic()
+            if a.duration is not None and now - t_start >= a.duration:
+                stop["why"] = "duration"
+                break
+            if now >= next_poll:
+                rec.poll()
+                if rec.error:
+                    break
+                next_poll = now + (0.1 if len(rec.subs) < len(topics) and now - t_start < 2 else 0.5)
+            if now >= next_flush:
+                writer.flush()
+                next_flush = now + FLUSH_PERIOD
+            if interactive and now >= next_progress:
+                n = sum(writer.counts.values())
+                print(f"\r  {now - t_start:7.1f} s  {n} messages", end="", file=sys.stderr)
+                next_progress = now + 1.0
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        rec.close()
+        writer.close()
+        executor.shutdown(timeout_sec=0.5)
+        node.destroy_node()
+        if context.ok():
+            rclpy.shutdown(context=context)
+        for s, h in old.items():
+            signal.signal(s, h)
+    if interactive:
+        print(file=sys.stderr)
+    elapsed = time.monotonic() - t_start
+    total = sum(writer.counts.values())
+    span = (writer.last_ns - writer.first_ns) / 1e9 if total else 0.0
+    print(f"recorded {total} messages in {elapsed:.2f} s (message span {span:.2f} s) "
+          f"to {writer.path}")
+    rows = [(t, writer.types.get(t, "(not published)"), writer.counts.get(t, 0), "")
+            for t in topics]
+    print("\n".join(_topic_table(rows)))
+    if rec.error:
+        raise BagError(rec.error)
+    return 0
+
+
+# =========================================================================
+# replay
+# =========================================================================
+def cmd_replay(argv: list[str]) -> int:
+    p = _parser("replay", "Publish the messages of an MCAP bag with their recorded timing.")
+    p.add_argument("bag", metavar="IN.mcap")
+    p.add_argument("--rate", type=_positive_float, default=1.0, metavar="R",
+                   help="time scale: 2 = twice as fast (default 1)")
+    p.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
+                   help="replay only these topics (default: all)")
+    p.add_argument("--loop", action="store_true", help="start over at the end (until Ctrl-C)")
+    p.add_argument("--delay", type=_nonneg_float, default=1.0, metavar="D",
+                   help="seconds between creating the publishers and the first message, "
+                        "for discovery (default 1)")
+    p.add_argument("--wait-for-subscribers", type=_nonneg_float, default=0.0, metavar="S",
+                   help="first wait up to S seconds until every replayed topic has a "
+                        "subscriber (then --delay)")
+    p.add_argument("--allow-truncated", action="store_true",
+                   help="replay the complete chunks of a truncated bag")
+    a = p.parse_args(argv)
+    bag = Bag(a.bag)
+    bag.require_complete(a.allow_truncated)
+    topics = bag.topics()
+    if a.topics:
+        want = [_resolve_topic(t) for t in a.topics]
+        missing = [t for t in want if t not in topics]
+        if missing:
+            raise BagError(f"{bag.path}: has no topic {missing[0]} "
+                           f"(topics: {', '.join(sorted(topics)) or 'none'})")
+    else:
+        want = sorted(topics)
+    want = [t for t in want if topics[t].count > 0]
+    if not want:
+        raise BagError(f"{bag.path}: no messages to replay")
+    classes = {t: message_class(topics[t].type) for t in want}
+
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = {"why": None}
+
+    def on_signal(signum, _frame) -> None:
+        stop["why"] = signal.Signals(signum).name
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    context = rclpy.Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node(f"cbf_filter_replay_{os.getpid()}", context=context,
+                             start_parameter_services=False)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    pubs = {}
+    for t in want:
+        md = bag.channel_metadata(t)
+        latched = md.get(QOS_DURABILITY_KEY) == "transient_local"
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000 if not latched else 100,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                     else DurabilityPolicy.VOLATILE))
+        pubs[t] = node.create_publisher(classes[t], t, qos)
+    counts = {t: 0 for t in want}
+    total = sum(topics[t].count for t in want)
+
+    def wait_until(deadline: float) -> None:
+        while stop["why"] is None:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return
+            executor.spin_once(timeout_sec=min(left, 0.05))
+
+    print(f"replaying {total} messages on {len(want)} topics from {bag.path} "
+          f"at rate {a.rate:g}{' (looping)' if a.loop else ''}", file=sys.stderr)
+    try:
+        deadline = time.monotonic() + a.wait_for_subscribers
+        while (stop["why"] is None and time.monotonic() < deadline
+               and any(pub.get_subscription_count() == 0 for pub in pubs.values())):
+            executor.spin_once(timeout_sec=0.05)
+        lonely = [t for t, pub in pubs.items() if pub.get_subscription_count() == 0]
+        if a.wait_for_subscribers and lonely:
+            print(f"warning: no subscriber on {', '.join(lonely)} after "
+                  f"{a.wait_for_subscribers:g} s; replaying anyway", file=sys.stderr)
+        wait_until(time.monotonic() + a.delay)
+        while stop["why"] is None:
+            t0_bag = t0_wall = None
+            for m in bag.raw_messages(want):
+                if stop["why"] is not None:
+                    break
+                if t0_bag is None:
+                    t0_bag, t0_wall = m.log_time, time.monotonic()
+                wait_until(t0_wall + (m.log_time - t0_bag) / 1e9 / a.rate)
+                if stop["why"] is not None:
+                    break
+                pubs[m.topic].publish(bytes(m.data))
+                counts[m.topic] += 1
+            if not a.loop:
+                break
+        for pub in pubs.values():  # let reliable subscribers get the tail
+            pub.wait_for_all_acked(Duration(seconds=2.0))
+    finally:
+        for pub in pubs.values():
+            node.destroy_publisher(pub)
+        executor.shutdown(timeout_sec=0.5)
+        node.destroy_node()
+        if context.ok():
+            rclpy.shutdown(context=context)
+        for s, h in old.items():
+            signal.signal(s, h)
+    print(f"published {sum(counts.values())} messages")
+    print("\n".join(_topic_table([(t, topics[t].type, counts[t], "") for t in want])))
+    return 0
+
+
+# =========================================================================
+# refilter
+# =========================================================================
+@dataclass
+class RefilterResult:
+    """Per-tick comparison of recorded and re-computed filtered commands."""
+
+    times: "Any"  # (T,) s since the first message
+    recorded: "Any"  # (T, n)
+    refiltered: "Any"  # (T, n)
+    held: "Any"  # (T,) bool: not filtered by the node (stale/invalid input)
+    joint_names: list[str]
+    tolerance: float
+    skipped: int = 0  # filtered commands before both inputs were recorded
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def diff(self):
+        import numpy as np
+        return np.abs(self.refiltered - self.recorded) if len(self.times) else np.zeros((0, 0))
+
+    @property
+    def beyond(self) -> int:
+        d = self.diff
+        return int((d.max(axis=1) > self.tolerance).sum()) if d.size else 0
+
+
+def _decode_status_fields(msg) -> dict[str, int]:
+    labels = [d.label for d in msg.layout.dim]
+    return {lab: i for i, lab in enumerate(labels)} if labels else {"state": 0, "time": 1}
+
+
+def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_topic: str,
+             status_topic: str | None, obstacles_topic: str | None, tolerance: float,
+             writer: BagWriter | None = None, out_topic: str | None = None,
+             progress: bool = False) -> RefilterResult:
+    """Step ``filt`` at every recorded filtered command with the latest recorded
+    joint state and nominal command; optionally copy the bag to ``writer``
+    with the refiltered commands on ``out_topic``."""
+    import numpy as np
+
+    robot = filt.robot
+    n = robot.n
+    topics = bag.topics()
+    expect = {state_topic: "sensor_msgs/msg/JointState", nominal_topic:
+              "std_msgs/msg/Float64MultiArray", filtered_topic: "std_msgs/msg/Float64MultiArray"}
+    for t, ty in expect.items():
+        if t not in topics or topics[t].count == 0:
+            raise BagError(f"{bag.path}: no messages on {t} (topics: "
+                           f"{', '.join(sorted(k for k, v in topics.items() if v.count)) or 'none'})")
+        if topics[t].type != ty:
+            raise BagError(f"{bag.path}: {t} has type {topics[t].type}, expected {ty}")
+    warnings: list[str] = []
+    # Status: per tick the node's state code and the time it gave step().
+    status_t: list[int] = []
+    status_v: list[tuple[float, float]] = []
+    if status_topic and topics.get(status_topic) and topics[status_topic].count:
+        dec = bag.decoder(status_topic)
+        idx = None
+        for m in bag.raw_messages([status_topic]):
+            msg = dec(m.data)
+            idx = idx or _decode_status_fields(msg)
+            data = list(msg.data)
+            if "state" in idx and "time" in idx and len(data) > max(idx["state"], idx["time"]):
+                status_t.append(m.log_time)
+                status_v.append((data[idx["state"]], data[idx["time"]]))
+    period_ns = int(1e9 / filt.config.rate_hz)
+
+    def status_for(log_time: int) -> tuple[float, float] | None:
+        if not status_t:
+            return None
+        k = bisect.bisect_left(status_t, log_time)
+        best = None
+        for j in (k - 1, k):
+            if 0 <= j < len(status_t):
+                d = abs(status_t[j] - log_time)
+                if d < period_ns / 2 and (best is None or d < best[0]):
+                    best = (d, j)
+        return status_v[best[1]] if best else None
+
+    scene = filt.scene
+    if scene is None:
+        from .scene import Scene
+        scene = Scene()
+        filt.set_scene(scene)
+    live: set[str] = set()
+
+    def apply_markers(msg) -> None:
+        from .nodes import convert as cv
+        for mk in msg.markers:
+            try:
+                up = cv.marker_update(mk, scene.frame)
+            except Exception as exc:
+                if len(warnings) < 20:
+                    warnings.append(f"obstacle marker refused: {_one_line(exc)}")
+                continue
+            if up.action == "add":
+                scene.add_or_replace(up.obstacle)
+                live.add(up.key)
+                continue
+            gone = [up.key] if up.action == "delete" else [
+                k for k in list(live) if not up.key or k.rsplit("/", 1)[0] == up.key]
+            for k in gone:
+                scene.remove(k)
+                live.discard(k)
+        filt.set_scene(scene)
+
+    dec_state = bag.decoder(state_topic)
+    dec_nom = bag.decoder(nominal_topic)
+    dec_filt = bag.decoder(filtered_topic)
+    dec_obs = (bag.decoder(obstacles_topic) if obstacles_topic and topics.get(obstacles_topic)
+               and topics[obstacles_topic].count else None)
+    need = [state_topic, nominal_topic, filtered_topic] + ([obstacles_topic] if dec_obs else [])
+    read = None if writer is not None else need
+    if writer is not None:
+        from mcap_ros2._dynamic import serialize_dynamic
+        schema = bag.schema_of(filtered_topic)
+        encode = serialize_dynamic(schema.name, schema.data.decode())[schema.name]
+        chan = {}
+        for t, ti in topics.items():
+            s = bag.schema_of(t)
+            chan[t] = writer.add_channel(t, ti.type, s.data.decode() if s else None,
+                                         bag.channel_metadata(t))
+        out_cid = writer.add_channel(out_topic, "std_msgs/msg/Float64MultiArray",
+                                     schema.data.decode())
+
+    q = u_nom = None
+    t_first = None
+    times, rec, ref, held = [], [], [], []
+    skipped = 0
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=topics[filtered_topic].count, unit="tick", file=sys.stderr,
+                   desc="refilter", leave=False)
+    name_index = None
+    try:
+        for m in bag.raw_messages(read):
+            if t_first is None:
+                t_first = m.log_time
+            if writer is not None:
+                writer.write(chan[m.topic], m.data, m.log_time, m.publish_time, m.sequence)
+            if m.topic == state_topic:
+                js = dec_state(m.data)
+                names, pos = list(js.name), list(js.position)
+                try:
+                    if name_index is None or name_index[0] != names:
+                        index = {nm: i for i, nm in enumerate(names)}
+                        name_index = (names, [index[j] for j in robot.joint_names])
+                    q = np.array([pos[i] for i in name_index[1]], dtype=float)
+                except (KeyError, IndexError):
+                    name_index = None
+                    if len(warnings) < 20:
+                        warnings.append(f"joint state at {(m.log_time - t_first) / 1e9:.3f} s "
+                                        f"lacks some of {', '.join(robot.joint_names)}")
+            elif m.topic == nominal_topic:
+                u_nom = np.asarray(dec_nom(m.data).data, dtype=float)
+            elif dec_obs is not None and m.topic == obstacles_topic:
+                apply_markers(dec_obs(m.data))
+            elif m.topic == filtered_topic:
+                u_rec = np.asarray(dec_filt(m.data).data, dtype=float)
+                if bar is not None:
+                    bar.update(1)
+                if q is None or u_nom is None:
+                    skipped += 1
+                    continue
+                if u_rec.shape != (n,):
+                    raise BagError(f"{bag.path}: {filtered_topic} has {u_rec.size} values, "
+                                   f"the robot has {n} joints")
+                st = status_for(m.log_time)
+                t = (m.log_time - t_first) / 1e9 if st is None else st[1]
+                if st is not None and st[0] >= 4:  # stale/invalid: the node held zero
+                    u, h = np.zeros(n), True
+                else:
+                    u, h = filt.step(q, u_nom, t).u, False
+                times.append((m.log_time - t_first) / 1e9)
+                rec.append(u_rec)
+                ref.append(np.asarray(u, dtype=float))
+                held.append(h)
+                if writer is not None:
+                    writer.write(out_cid, encode({"layout": {"dim": [], "data_offset": 0},
+                                                  "data": [float(x) for x in u]}),
+                                 m.log_time, m.publish_time)
+    finally:
+        if bar is not None:
+            bar.close()
+    if not status_t:
+        warnings.insert(0, f"no {status_topic} in the bag: ticks use t = seconds since the "
+                        "first message and every tick is filtered")
+    shape = (0, n)
+    return RefilterResult(np.array(times), np.array(rec).reshape(-1, n) if rec else np.zeros(shape),
+                          np.array(ref).reshape(-1, n) if ref else np.zeros(shape),
+                          np.array(held, dtype=bool), list(robot.joint_names), tolerance,
+                          skipped, warnings)
+
+
+def plot_report(res: RefilterResult, path: str | os.PathLike, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    n = len(res.joint_names)
+    fig, axes = plt.subplots(n, 2, figsize=(12, 1.7 * n + 1), sharex=True, squeeze=False)
+    d = res.refiltered - res.recorded
+    for j, name in enumerate(res.joint_names):
+        ax = axes[j][0]
+        ax.plot(res.times, res.recorded[:, j], label="recorded", lw=1.6)
+        ax.plot(res.times, res.refiltered[:, j], "--", label="refiltered", lw=1.0)
+        ax.set_ylabel(f"{name}\n[rad/s]", fontsize=8)
+        ax.grid(alpha=0.3)
+        ax2 = axes[j][1]
+        ax2.plot(res.times, d[:, j], color="C3", lw=1.0)
+        ax2.axhline(res.tolerance, color="k", lw=0.5, ls=":")
+        ax2.axhline(-res.tolerance, color="k", lw=0.5, ls=":")
+        ax2.set_ylabel("refiltered −\nrecorded", fontsize=8)
+        ax2.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=8, loc="upper right")
+    axes[0][0].set_title("filtered command per joint")
+    axes[0][1].set_title(f"difference (dotted: ±tolerance {res.tolerance:g} rad/s)")
+    for ax in axes[-1]:
+        ax.set_xlabel("time since the first message [s]")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    try:
+        fig.savefig(path, dpi=90)
+    except OSError as exc:
+        raise BagError(f"{path}: cannot write the report: {exc.strerror or _one_line(exc)}") from None
+    finally:
+        plt.close(fig)
+
+
+def _parse_set(items: Sequence[str]) -> dict[str, Any]:
+    from .safety_filter import FilterConfig
+    types = {f.name: type(getattr(FilterConfig(), f.name)) for f in fields(FilterConfig)}
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise BagError(f"--set {item}: expected NAME=VALUE")
+        k, v = item.split("=", 1)
+        k = k.strip()
+        if k not in types:
+            raise BagError(f"--set {k}: unknown filter parameter (one of {', '.join(types)})")
+        try:
+            if types[k] is bool:
+                if v.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(v)
+                out[k] = v.lower() in ("true", "1")
+            else:
+                out[k] = types[k](v)
+        except ValueError:
+            raise BagError(f"--set {k}={v}: not a valid {types[k].__name__}") from None
+    return out
+
+
+def cmd_refilter(argv: list[str]) -> int:
+    p = _parser("refilter", "Re-run the safety filter offline over a recorded bag and compare "
+                "with the recorded filtered commands.")
+    p.add_argument("bag", metavar="IN.mcap")
+    p.add_argument("--method", default=None, metavar="M",
+                   help="sampled_cbf | linearized_sdf | passthrough (default sampled_cbf)")
+    p.add_argument("--kappa", type=_positive_float, default=None, metavar="K",
+                   help="CBF gain in 1/s (default the FilterConfig default)")
+    p.add_argument("--scene", default=None, metavar="S",
+                   help="scene name or YAML file the node ran with (default: no static "
+                        "obstacles; recorded /obstacles markers are applied either way)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="any other FilterConfig field, e.g. --set rate_hz=50 (repeatable)")
+    p.add_argument("--urdf", default=None, metavar="FILE", help="robot URDF (default the Gen3)")
+    p.add_argument("--out", default=None, metavar="OUT.mcap",
+                   help="write a copy of the bag plus the refiltered commands")
+    p.add_argument("--report", default=None, metavar="FILE.png", help="plot the comparison")
+    p.add_argument("--tolerance", type=_nonneg_float, default=1e-6, metavar="TOL",
+                   help="a tick differs when some joint differs by more (rad/s; default 1e-6)")
+    p.add_argument("--check", action="store_true",
+                   help="exit 1 when some tick differs beyond the tolerance")
+    p.add_argument("--allow-truncated", action="store_true",
+                   help="use the complete chunks of a truncated bag")
+    p.add_argument("--joint-states-topic", default="/joint_states", metavar="TOPIC")
+    p.add_argument("--nominal-topic", default="/filter_node/nominal_command", metavar="TOPIC")
+    p.add_argument("--filtered-topic", default="/filter_node/filtered_command", metavar="TOPIC")
+    p.add_argument("--status-topic", default="/filter_node/status", metavar="TOPIC")
+    p.add_argument("--obstacles-topic", default="/obstacles", metavar="TOPIC")
+    a = p.parse_args(argv)
+    bag = Bag(a.bag)
+    bag.require_complete(a.allow_truncated)
+    if a.out is not None and Path(a.out).resolve() == bag.path.resolve():
+        raise BagError("--out must differ from the input bag")
+    bag.topics()  # validates the whole index before the slow imports
+
+    from .paths import default_urdf, scene_path
+    from .robot import Robot
+    from .safety_filter import FilterConfig, SafetyFilter
+    from .scene import Scene, load_scene
+
+    changes = _parse_set(a.set)
+    if a.method is not None:
+        changes["method"] = a.method
+    if a.kappa is not None:
+        changes["kappa"] = a.kappa
+    try:
+        config = FilterConfig(**changes).validate()
+    except ValueError as exc:
+        raise BagError(f"filter parameter {exc}") from None
+    try:
+        robot = Robot.from_file(a.urdf or default_urdf())
+    except (ValueError, OSError) as exc:
+        raise BagError(f"robot: {exc}") from None
+    if a.scene:
+        try:
+            scene = load_scene(scene_path(a.scene))
+        except (ValueError, OSError) as exc:
+            raise BagError(f"scene: {exc}") from None
+    else:
+        scene = Scene()
+        print("warning: no --scene: refiltering without static obstacles (give the scene the "
+              "node ran with)", file=sys.stderr)
+    filt = SafetyFilter(robot, scene, config)
+    writer = BagWriter(a.out) if a.out else None
+    tr = _resolve_topic
+    ok = False
+    try:
+        res = refilter(bag, filt, state_topic=tr(a.joint_states_topic),
+                       nominal_topic=tr(a.nominal_topic), filtered_topic=tr(a.filtered_topic),
+                       status_topic=tr(a.status_topic), obstacles_topic=tr(a.obstacles_topic),
+                       tolerance=a.tolerance, writer=writer,
+                       out_topic=tr(a.filtered_topic) + REFILTERED_TOPIC_SUFFIX,
+                       progress=bag.message_count() > PROGRESS_THRESHOLD)
+        ok = True
+    finally:
+        if writer is not None:
+            writer.close()
+            if not ok:
+                writer.path.unlink(missing_ok=True)
+    for w in res.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    T = len(res.times)
+    if T == 0:
+        raise BagError(f"{bag.path}: no filtered command after both a joint state and a "
+                       "nominal command")
+    d = res.diff
+    k = int(d.argmax())
+    tick, joint = divmod(k, d.shape[1])
+    c = config
+    print(f"refilter {bag.path}: method {c.method}, kappa {c.kappa:g} 1/s, rate {c.rate_hz:g} Hz, "
+          f"scene {a.scene or '(none)'} ({len(filt.scene) if filt.scene else 0} obstacles at the end)")
+    print(f"ticks compared:   {T} ({int(res.held.sum())} held at zero by the node for "
+          f"stale/invalid input; {res.skipped} before both inputs were recorded, not compared)")
+    print(f"max |diff|:       {d.max():.3e} rad/s ({res.joint_names[joint]} at "
+          f"t = {res.times[tick]:.3f} s)")
+    print(f"mean |diff|:      {d.mean():.3e} rad/s")
+    print(f"beyond tolerance: {res.beyond} of {T} ticks (tolerance {res.tolerance:g} rad/s)")
+    if a.report:
+        plot_report(res, a.report, f"{bag.path.name}: recorded vs refiltered ({c.method}, "
+                    f"kappa {c.kappa:g}); {res.beyond}/{T} ticks beyond {res.tolerance:g} rad/s")
+        print(f"report:           {a.report}")
+    if writer is not None:
+        print(f"refiltered bag:   {writer.path} (topic "
+              f"{tr(a.filtered_topic) + REFILTERED_TOPIC_SUFFIX})")
+    return 1 if a.check and res.beyond else 0
+
+
+# =========================================================================
+# Entry point
+# =========================================================================
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2 (argparse's status)
+        raise BagError(f"{message} (see {self.prog} --help)")
+
+
+def _parser(cmd: str, description: str) -> argparse.ArgumentParser:
+    return _Parser(prog=f"cbf-filter {cmd}", description=description)
+
+
+def _positive_float(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {s!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {s}")
+    return v
+
+
+def _nonneg_float(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {s!r}") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {s}")
+    return v
+
+
+COMMANDS: dict[str, Callable[[list[str]], int]] = {
+    "record": cmd_record,
+    "replay": cmd_replay,
+    "refilter": cmd_refilter,
+    "bag-info": cmd_info,
+    "info": cmd_info,
+}
+
+
+def main(subcommand: str, argv: list[str]) -> int:
+    """Run one bag subcommand; returns the exit status (2 on any BagError)."""
+    cmd = COMMANDS.get(subcommand)
+    if cmd is None:
+        print(f"cbf-filter: unknown bag command '{subcommand}' "
+              f"(one of {', '.join(k for k in COMMANDS if k != 'info')})", file=sys.stderr)
+        return 2
+    try:
+        return int(cmd(list(argv)) or 0)
+    except BagError as exc:
+        print(f"cbf-filter {subcommand}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"cbf-filter {subcommand}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 1
+    except Exception as exc:  # the contract: never a traceback
+        if os.environ.get("CBF_FILTER_DEBUG"):
+            raise
+        print(f"cbf-filter {subcommand}: internal error: {_one_line(exc)} "
+              "(CBF_FILTER_DEBUG=1 shows the traceback)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main(sys.argv[1] if len(sys.argv) > 1 else "", sys.argv[2:]))
