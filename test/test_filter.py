@@ -1,0 +1,120 @@
+"""SafetyFilter: fast path, invalid input, closed loop where passthrough
+collides, determinism, parameter validation."""
+from pathlib import Path
+
+import coal
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from cbf_filter.distance import DistanceModel
+from cbf_filter.robot import Robot
+from cbf_filter.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
+from cbf_filter.scene import Obstacle, Pose, Scene, load_scene
+
+ROOT = Path(__file__).resolve().parent.parent
+Q0 = np.array([0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57])
+Q1 = np.array([0.9, 0.6, 3.14, -1.8, 0.0, 0.96, 1.57])
+DT = 0.01
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return Robot.from_file(ROOT / "urdf" / "gen3.urdf")
+
+
+@pytest.fixture(scope="module")
+def one_ball():
+    return load_scene(ROOT / "config" / "scenes" / "one_ball.yaml")
+
+
+def _far_scene():
+    return Scene(obstacles=[Obstacle(name="far", shape="sphere", radius=0.1,
+                                     pose=Pose.from_xyz_rpy((4.0, 0.0, 0.5)))])
+
+
+def test_fast_path_returns_nominal_untouched(robot):
+    f = SafetyFilter(robot, _far_scene(), FilterConfig())
+    u_nom = np.array([0.1, -0.2, 0.3, 0.05, -0.4, 0.2, 0.123456789])
+    r = f.step(Q0, u_nom)
+    assert r.path == "fast"
+    assert np.array_equal(r.u, u_nom)
+    assert not r.modified and r.fallbacks == 0
+    assert np.isfinite(r.h) and r.h > 0  # (the closest pair at home is a self pair)
+
+
+def _closed_loop(robot, scene, cfg, ticks=600):
+    f = SafetyFilter(robot, scene, cfg)
+    dm = DistanceModel(robot, obstacle_geometries(scene))
+    q = Q0.copy()
+    hmin, paths, us = np.inf, {}, []
+    for k in range(ticks):
+        u_nom = np.clip(2.0 * (Q1 - q), -robot.velocity, robot.velocity)
+        r = f.step(q, u_nom, k * DT)
+        assert np.all(np.isfinite(r.u)) and np.all(np.abs(r.u) <= robot.velocity + 1e-12)
+        paths[r.path] = paths.get(r.path, 0) + 1
+        for s in range(1, 11):  # true clearance between ticks
+            hmin = min(hmin, dm.h(q + r.u * DT * s / 10))
+        us.append(r.u.copy())
+        q = q + r.u * DT
+    return q, hmin, paths, np.array(us)
+
+
+def test_closed_loop_passthrough_collides_sampled_cbf_does_not(robot, one_ball):
+    q, hmin, paths, _ = _closed_loop(robot, one_ball, FilterConfig(method="passthrough"))
+    assert hmin < 0, "the scene must make the nominal collide"
+    assert np.abs(q - Q1).max() < 0.02
+    q, hmin, paths, _ = _closed_loop(robot, one_ball, FilterConfig(method="sampled_cbf", seed=3))
+    assert hmin >= 0, hmin
+    assert np.abs(q - Q1).max() < 0.02, (q, paths)
+    assert paths.get("constructed", 0) > 0 and paths.get("fallback", 0) == 0
+
+
+def test_closed_loop_linearized_sdf_runs(robot, one_ball):
+    q, hmin, paths, _ = _closed_loop(robot, one_ball, FilterConfig(method="linearized_sdf"), 300)
+    assert paths.get("constructed", 0) > 0
+    assert np.all(np.isfinite(q))
+
+
+def test_determinism_for_a_fixed_seed(robot, one_ball):
+    cfg = FilterConfig(method="sampled_cbf", seed=11)
+    _, _, _, a = _closed_loop(robot, one_ball, cfg, 250)
+    _, _, _, b = _closed_loop(robot, one_ball, cfg, 250)
+    assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("q,u,what", [
+    (np.full(7, np.nan), np.zeros(7), "joint positions"),
+    (np.zeros(6), np.zeros(7), "joint positions"),
+    (Q0, np.array([0, 0, np.inf, 0, 0, 0, 0]), "nominal"),
+    (Q0, np.zeros(8), "nominal"),
+])
+def test_invalid_input_gives_zero_with_reason(robot, one_ball, q, u, what):
+    f = SafetyFilter(robot, one_ball)
+    r = f.step(q, u)
+    assert r.path == "fallback"
+    assert np.array_equal(r.u, np.zeros(7))
+    assert what in r.reason and "invalid" in r.reason
+    assert r.fallbacks == 1
+
+
+@pytest.mark.parametrize("field,value", [
+    ("kappa", -1.0), ("rate_hz", 0.0), ("risk", 1.5), ("margin", float("nan")),
+    ("method", "magic"), ("samples", -3), ("structure", "round"), ("velocity_scale", 2.0),
+])
+def test_update_config_validation_names_the_field(robot, field, value):
+    f = SafetyFilter(robot, _far_scene())
+    before = f.config
+    with pytest.raises(ValueError) as e:
+        f.update_config(**{field: value})
+    assert str(e.value).startswith(field)
+    assert f.config is before  # unchanged
+
+
+def test_update_config_unknown_and_valid(robot):
+    f = SafetyFilter(robot, _far_scene())
+    with pytest.raises(ValueError, match="nonsense"):
+        f.update_config(nonsense=1)
+    f.update_config(risk=0.1, method="linearized_sdf")
+    assert f.config.risk == 0.1 and f.samples == 750
+    assert f.method.name == "linearized_sdf"
