@@ -403,6 +403,10 @@ def main(args=None) -> int:
     out = getattr(args, "out", None) or "example2d.png"
     samples = int(getattr(args, "samples", 368) or 368)
     seed = int(getattr(args, "seed", 0) or 0)
+    from pathlib import Path
+
+    if not Path(out).resolve().parent.is_dir():
+        raise FileNotFoundError(f"{out}: output folder does not exist")
     res = run(samples, seed)
     if not res.core.status == "solved":
         raise RuntimeError(f"example-2d: construction failed: {res.core.status}")
