@@ -1,0 +1,482 @@
+"""``cbf-filter soak``: a long closed-loop run of one ``SafetyFilter`` under
+random commands, random obstacle motion and injected bad input (issue 7).
+
+Per tick ``k`` (``t = k·dt``):
+
+* the nominal command is a proportional pull towards a target (the scene's
+  start and waypoints in turn, each with a random offset, a new one on
+  arrival or after ``--hold`` s) plus a random walk in velocity
+  (Ornstein-Uhlenbeck, ``--walk`` × the velocity limits), sometimes larger
+  than the limits; at rate ``--bad-rate`` it is replaced by garbage (NaN,
+  ±Inf, 1e308, a wrong length, empty);
+* the obstacles move by the scene's own motion plus a random smooth jitter
+  (one random sinusoid per obstacle, amplitude ≤ ``--jitter`` m, known to the
+  filter through its speed bound like any scene motion); every ``--reshuffle``
+  s one obstacle that is more than 5 cm from the arm is moved by up to 1 cm
+  through ``Scene.add_or_replace`` (the filter rebuilds its pair structure);
+* ``u = filter.step(q, u_nom, t)``, the arm integrates ``q̇ = u`` exactly;
+* ground truth: the true ``h`` (all pairs, a separate ``DistanceModel``) at
+  ``--substeps`` points along the tick's segment, the robot and the
+  obstacles both moving. A collision is a tick with ``h < 0`` at any of them.
+
+Reported: collisions (must be 0), NaN outputs (0), over-limit outputs (0),
+garbage that leaked (an injected tick whose command is not zero; 0), paths,
+fallbacks and their reasons, tick time median/p99/max, and memory: RSS and
+Python's allocated blocks at start, after warm-up and at the end, with the
+least-squares slope after warm-up. Exit status 1 if any of the "must be 0"
+counts is not 0, 2 on a usage error, else 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+PROG = "cbf-filter soak"
+
+
+# --------------------------------------------------------------- helpers
+def rss_mb() -> float:
+    """Resident set size of this process (MB) from /proc/self/status (nan elsewhere)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return math.nan
+
+
+def _slope_per_10k(ticks: list[int], values: list[float]) -> float:
+    """Least-squares slope of ``values`` over ``ticks``, per 10 000 ticks."""
+    if len(ticks) < 2:
+        return 0.0
+    x, y = np.asarray(ticks, float), np.asarray(values, float)
+    if np.ptp(x) == 0:
+        return 0.0
+    return float(np.polyfit(x, y, 1)[0] * 1e4)
+
+
+def _jitter_motion_cls():
+    from .scene import Motion, Sinusoid
+
+    @dataclass(eq=False)
+    class Jittered(Motion):
+        """The scene's own motion (or none) plus one random sinusoid."""
+
+        base: Motion | None
+        extra: Sinusoid
+
+        def offset(self, t: float) -> np.ndarray:
+            off = self.extra.offset(t)
+            return off if self.base is None else off + self.base.offset(t)
+
+        def velocity(self, t: float) -> np.ndarray:
+            v = self.extra.velocity(t)
+            return v if self.base is None else v + self.base.velocity(t)
+
+        def max_speed(self) -> float:
+            return self.extra.max_speed() + (self.base.max_speed() if self.base else 0.0)
+
+        def max_displacement(self) -> float:
+            return self.extra.max_displacement() + (
+                self.base.max_displacement() if self.base else 0.0)
+
+        def to_dict(self) -> dict:
+            return {"base": None if self.base is None else self.base.to_dict(),
+                    "jitter": self.extra.to_dict()}
+
+    return Jittered, Sinusoid
+
+
+def add_jitter(scene, rng: np.random.Generator, amplitude: float) -> None:
+    """Give every obstacle an extra random sinusoid of amplitude ≤ ``amplitude`` (m)."""
+    if amplitude <= 0:
+        return
+    Jittered, Sinusoid = _jitter_motion_cls()
+    for ob in list(scene.obstacles):
+        direction = rng.standard_normal(3)
+        direction /= np.linalg.norm(direction)
+        extra = Sinusoid(direction * rng.uniform(0.2, 1.0) * amplitude,
+                         float(rng.uniform(0.1, 1.0)), float(rng.uniform(0, 2 * math.pi)))
+        scene.add_or_replace(replace(ob, motion=Jittered(ob.motion, extra)))
+
+
+class Placer:
+    """Obstacle placements at time t without building a ``Pose`` per call
+    (the ground truth asks for them ``substeps`` times per tick)."""
+
+    def __init__(self, scene) -> None:
+        import pinocchio as pin
+
+        self._se3 = pin.SE3
+        self.base = [o.pose.to_se3() for o in scene.obstacles]
+        self.motions = [o.motion for o in scene.obstacles]
+        self.moving = any(m is not None for m in self.motions)
+
+    def at(self, t: float) -> list:
+        out = []
+        for M, m in zip(self.base, self.motions):
+            if m is None:
+                out.append(M)
+            else:
+                out.append(self._se3(M.rotation, M.translation + m.offset(t)))
+        return out
+
+
+def garbage(rng: np.random.Generator, n: int) -> tuple[str, np.ndarray]:
+    kind = rng.choice(["nan", "inf", "-inf", "huge", "short", "long", "empty"])
+    u = rng.uniform(-1, 1, n)
+    if kind == "nan":
+        u[rng.integers(n)] = math.nan
+    elif kind == "inf":
+        u[rng.integers(n)] = math.inf
+    elif kind == "-inf":
+        u[:] = -math.inf
+    elif kind == "huge":
+        u[rng.integers(n)] = 1e308
+    elif kind == "short":
+        u = u[: n - 1]
+    elif kind == "long":
+        u = np.append(u, 0.1)
+    else:
+        u = np.array([])
+    return str(kind), u
+
+
+def clear_start(robot, dm, q0: np.ndarray, rng: np.random.Generator, need: float) -> np.ndarray:
+    """``q0`` if its clearance is at least ``need``, else the nearest of a few
+    random perturbations that is (the loop must not start in contact)."""
+    if dm.h(q0) >= need:
+        return q0
+    for scale in (0.05, 0.1, 0.2, 0.4, 0.8):
+        for _ in range(200):
+            q = robot.clamp_positions(q0 + rng.normal(0, scale, q0.shape))
+            if dm.h(q) >= need:
+                return q
+    raise ValueError(f"no configuration with clearance >= {need} m near the scene start")
+
+
+# ------------------------------------------------------------------ run
+@dataclass
+class SoakOptions:
+    ticks: int = 100000
+    scene: str = "window_moving"
+    seed: int = 0
+    method: str = "sampled_cbf"
+    samples: int = 0
+    rate_hz: float = 100.0
+    substeps: int = 4
+    bad_rate: float = 0.005
+    jitter: float = 0.005
+    reshuffle: float = 2.0
+    hold: float = 4.0
+    walk: float = 0.3
+    gain: float = 2.0
+    warmup: int = 0  # 0 = min(2000, ticks // 10)
+    memory_every: int = 500
+    progress: bool = True
+
+
+def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dict:
+    from .distance import DistanceModel
+    from .paths import default_urdf, scene_path
+    from .robot import Robot
+    from .safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
+    from .scene import load_scene
+
+    rng = np.random.default_rng(opt.seed)
+    robot = Robot.from_file(default_urdf())
+    scene = load_scene(scene_path(opt.scene))
+    n = robot.n
+    add_jitter(scene, rng, opt.jitter)
+    cfg = FilterConfig(method=opt.method, samples=opt.samples, rate_hz=opt.rate_hz, seed=opt.seed)
+    filt = SafetyFilter(robot, scene, cfg)
+    dt, vmax = cfg.dt, filt.vmax
+    truth = DistanceModel(robot, obstacle_geometries(scene, 0.0))
+    truth_version = scene.version
+    placer = Placer(scene)
+
+    q = clear_start(robot, truth, np.asarray(scene.start if scene.start is not None
+                                             else np.zeros(n), float), rng, cfg.margin + 0.01)
+    targets = [q.copy()] + [np.asarray(w, float) for w in scene.waypoints]
+    target_i, target, target_until = 0, q.copy(), 0.0
+    walk = np.zeros(n)
+    theta = 1.0  # 1/s, OU mean reversion
+
+    warmup = opt.warmup or min(2000, max(1, opt.ticks // 10))
+    counts = Counter()
+    reasons: Counter = Counter()
+    paths: Counter = Counter()
+    injected: Counter = Counter()
+    collision_pairs: Counter = Counter()
+    tick_ms = np.empty(opt.ticks)
+    h_min_true, h_min_tick = math.inf, -1
+    collision_ticks: list[int] = []
+    mem_ticks: list[int] = []
+    mem_rss: list[float] = []
+    mem_blocks: list[int] = []
+    next_shuffle = opt.reshuffle
+    lower = np.where(np.isfinite(robot.lower), robot.lower, -np.inf)
+    upper = np.where(np.isfinite(robot.upper), robot.upper, np.inf)
+
+    def sample_memory(k: int) -> None:
+        mem_ticks.append(k)
+        mem_rss.append(rss_mb())
+        mem_blocks.append(sys.getallocatedblocks())
+
+    bar = None
+    if opt.progress:
+        try:
+            from tqdm import tqdm
+
+            bar = tqdm(total=opt.ticks, desc="soak", unit="tick", file=out, mininterval=1.0,
+                       dynamic_ncols=True)
+        except ImportError:  # pragma: no cover
+            bar = None
+
+    sample_memory(0)
+    rss_start = mem_rss[0]
+    wall0 = time.perf_counter()
+    for k in range(opt.ticks):
+        t = k * dt
+        # -- nominal: pull towards a target plus a random walk
+        if t >= target_until or np.linalg.norm(target - q) < 0.05:
+            target_i = (target_i + 1) % len(targets)
+            target = targets[target_i] + rng.normal(0, 0.15, n)
+            target_until = t + opt.hold * rng.uniform(0.5, 1.5)
+        walk += -theta * walk * dt + opt.walk * vmax * math.sqrt(2 * theta * dt) * rng.standard_normal(n)
+        u_nom = np.clip(opt.gain * (target - q), -vmax, vmax) + walk
+        if rng.random() < 0.01:
+            u_nom = u_nom * rng.uniform(1.5, 10.0)  # beyond the limits now and then
+        bad = None
+        if rng.random() < opt.bad_rate:
+            bad, u_nom = garbage(rng, n)
+            injected[bad] += 1
+
+        # -- obstacles: a far one is moved a little now and then (scene change)
+        if opt.reshuffle > 0 and t >= next_shuffle and len(scene):
+            next_shuffle = t + opt.reshuffle
+            d = truth.pair_distances(q)
+            far = {truth.pairs[i].name_b for i in range(len(d)) if truth.pairs[i].kind == "obstacle"}
+            for i, p in enumerate(truth.pairs):
+                if p.kind == "obstacle" and d[i] < 0.05:
+                    far.discard(p.name_b)
+            if far:
+                name = sorted(far)[rng.integers(len(far))]
+                ob = scene.get(name)
+                shift = rng.normal(0, 1, 3)
+                shift *= rng.uniform(0, 0.01) / np.linalg.norm(shift)
+                scene.add_or_replace(replace(ob, pose=ob.pose.translated(shift)))
+                counts["scene_changes"] += 1
+
+        # -- the filter
+        t0 = time.perf_counter()
+        res = filt.step(q, u_nom, t)
+        tick_ms[k] = (time.perf_counter() - t0) * 1e3
+        u = res.u
+        paths[res.path] += 1
+        if res.path == "fallback":
+            reasons[_reason_key(res.reason)] += 1
+        finite = u.shape == (n,) and bool(np.all(np.isfinite(u)))
+        if not finite:
+            counts["nan_outputs"] += 1
+            u = np.zeros(n)
+        elif np.any(np.abs(u) > vmax * (1 + 1e-9)):
+            counts["over_limit_outputs"] += 1
+        if bad not in (None, "huge") and not np.array_equal(u, np.zeros(n)):
+            # (a finite 1e308 is a valid command to the core: it is filtered and clipped)
+            counts["garbage_leaked"] += 1
+
+        # -- ground truth along the segment (robot and obstacles moving)
+        if scene.version != truth_version:
+            truth.set_obstacles(obstacle_geometries(scene, t))
+            truth_version = scene.version
+            placer = Placer(scene)
+        h_seg, seg_pair = math.inf, None
+        for s in range(1, opt.substeps + 1):
+            ts = t + dt * s / opt.substeps
+            if placer.moving:
+                truth.update_placements(placer.at(ts))
+            d = truth.pair_distances(q + u * dt * s / opt.substeps)
+            if d.size and d.min() < h_seg:
+                h_seg, seg_pair = float(d.min()), truth.pairs[int(np.argmin(d))]
+        if h_seg < h_min_true:
+            h_min_true, h_min_tick = h_seg, k
+        if trace is not None:
+            trace.append((k, res.path, res.reason, res.h, h_seg, res.closest.label if res.closest
+                          else "", float(np.linalg.norm(u)), float(np.linalg.norm(u_nom))
+                          if u_nom.shape == (n,) else math.nan))
+        if h_seg < 0:
+            counts["collision_ticks"] += 1
+            collision_pairs[f"{seg_pair.name_a}-{seg_pair.name_b}"] += 1
+            if not np.any(u):
+                counts["collision_ticks_stopped"] += 1
+            if len(collision_ticks) < 20:
+                collision_ticks.append(k)
+        q = q + u * dt
+        if np.any(q < lower - 1e-9) or np.any(q > upper + 1e-9):
+            counts["position_limit_ticks"] += 1
+
+        if (k + 1) % opt.memory_every == 0 or k + 1 == warmup:
+            sample_memory(k + 1)
+        if bar is not None and (k + 1) % 200 == 0:
+            bar.update(200)
+            bar.set_postfix(coll=counts["collision_ticks"], fb=paths["fallback"],
+                            hmin=f"{h_min_true * 1e3:.1f}mm", refresh=False)
+    wall = time.perf_counter() - wall0
+    if bar is not None:
+        bar.update(opt.ticks - bar.n)
+        bar.close()
+    sample_memory(opt.ticks)
+
+    after = [i for i, kk in enumerate(mem_ticks) if kk >= warmup]
+    i_w = after[0] if after else 0
+    rss_w = mem_rss[i_w]
+    ticks_after = [mem_ticks[i] for i in after]
+    report = {
+        "scene": str(scene_path(opt.scene)),
+        "method": opt.method,
+        "seed": opt.seed,
+        "ticks": opt.ticks,
+        "rate_hz": opt.rate_hz,
+        "samples": filt.samples,
+        "substeps": opt.substeps,
+        "wall_s": wall,
+        "collision_ticks": counts["collision_ticks"],
+        "first_collision_ticks": collision_ticks,
+        "collision_ticks_stopped": counts["collision_ticks_stopped"],
+        "collision_pairs": dict(collision_pairs.most_common(10)),
+        "nan_outputs": counts["nan_outputs"],
+        "over_limit_outputs": counts["over_limit_outputs"],
+        "garbage_injected": sum(injected.values()),
+        "garbage_by_kind": dict(injected),
+        "garbage_leaked": counts["garbage_leaked"],
+        "position_limit_ticks": counts["position_limit_ticks"],
+        "scene_changes": counts["scene_changes"],
+        "min_true_h_m": h_min_true,
+        "min_true_h_tick": h_min_tick,
+        "paths": dict(paths),
+        "fallbacks": filt.fallbacks,
+        "fallback_reasons": dict(reasons.most_common(10)),
+        "tick_ms": {"median": float(np.median(tick_ms)), "p99": float(np.percentile(tick_ms, 99)),
+                    "max": float(np.max(tick_ms)), "mean": float(np.mean(tick_ms))},
+        "memory": {
+            "warmup_ticks": warmup,
+            "rss_start_mb": rss_start,
+            "rss_after_warmup_mb": rss_w,
+            "rss_end_mb": mem_rss[-1],
+            "rss_growth_after_warmup_mb": mem_rss[-1] - rss_w,
+            "rss_slope_mb_per_10k_ticks": _slope_per_10k(ticks_after, [mem_rss[i] for i in after]),
+            "blocks_after_warmup": mem_blocks[i_w],
+            "blocks_end": mem_blocks[-1],
+            "blocks_slope_per_10k_ticks": _slope_per_10k(ticks_after,
+                                                         [mem_blocks[i] for i in after]),
+            "samples": len(mem_ticks),
+        },
+    }
+    report["ok"] = (report["collision_ticks"] == 0 and report["nan_outputs"] == 0
+                    and report["over_limit_outputs"] == 0 and report["garbage_leaked"] == 0)
+    return report
+
+
+def _reason_key(reason: str) -> str:
+    """Group fallback reasons (drop numbers so that similar ones add up)."""
+    import re
+
+    return re.sub(r"[-+]?\d[\d.e+-]*", "#", reason)[:80]
+
+
+def format_report(r: dict) -> str:
+    m, tm = r["memory"], r["tick_ms"]
+    lines = [
+        f"soak: {r['ticks']} ticks of {r['method']} at {r['rate_hz']:g} Hz on {r['scene']} "
+        f"(seed {r['seed']}, N = {r['samples']}, {r['substeps']} substeps), {r['wall_s']:.1f} s",
+        f"  collisions (true h < 0 on a tick's segment): {r['collision_ticks']}"
+        f" ({r['collision_ticks_stopped']} with the arm stopped: an obstacle moved into it)"
+        f"   min true h: {r['min_true_h_m'] * 1e3:.2f} mm (tick {r['min_true_h_tick']})",
+        f"  NaN outputs: {r['nan_outputs']}   over-limit outputs: {r['over_limit_outputs']}"
+        f"   garbage injected: {r['garbage_injected']}, leaked: {r['garbage_leaked']}",
+        f"  paths: {', '.join(f'{k} {v}' for k, v in sorted(r['paths'].items()))}"
+        f"   fallbacks: {r['fallbacks']}   scene changes: {r['scene_changes']}"
+        f"   position-limit ticks: {r['position_limit_ticks']}",
+        f"  tick time: median {tm['median']:.2f} ms, p99 {tm['p99']:.2f} ms, max {tm['max']:.2f} ms",
+        f"  memory (RSS): start {m['rss_start_mb']:.1f} MB, after warm-up ({m['warmup_ticks']} "
+        f"ticks) {m['rss_after_warmup_mb']:.1f} MB, end {m['rss_end_mb']:.1f} MB, growth "
+        f"{m['rss_growth_after_warmup_mb']:+.2f} MB, slope {m['rss_slope_mb_per_10k_ticks']:+.3f}"
+        f" MB/10k ticks; Python blocks slope {m['blocks_slope_per_10k_ticks']:+.0f}/10k ticks",
+    ]
+    if r["collision_pairs"]:
+        lines.append("  collision pairs: " + ", ".join(
+            f"{k} {v}" for k, v in r["collision_pairs"].items()))
+    if r["fallback_reasons"]:
+        lines.append("  fallback reasons: " + "; ".join(
+            f"{v}× {k}" for k, v in r["fallback_reasons"].items()))
+    lines.append("  result: " + ("OK" if r["ok"] else "FAILED (collision, NaN, over-limit or "
+                                 "leaked garbage)"))
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d = SoakOptions()
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p.add_argument("--ticks", type=int, default=d.ticks, help="ticks to run (default %(default)s)")
+    p.add_argument("--scene", default=d.scene, help="scene name or YAML path (default %(default)s)")
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--method", default=d.method,
+                   choices=("sampled_cbf", "linearized_sdf", "passthrough"))
+    p.add_argument("--samples", type=int, default=d.samples, help="N per tick; 0 = from risk")
+    p.add_argument("--rate", dest="rate_hz", type=float, default=d.rate_hz, help="tick rate (Hz)")
+    p.add_argument("--substeps", type=int, default=d.substeps,
+                   help="ground-truth checks per tick segment (default %(default)s)")
+    p.add_argument("--bad-rate", type=float, default=d.bad_rate,
+                   help="fraction of ticks with a garbage nominal (default %(default)s)")
+    p.add_argument("--jitter", type=float, default=d.jitter,
+                   help="random obstacle jitter amplitude (m, default %(default)s)")
+    p.add_argument("--reshuffle", type=float, default=d.reshuffle,
+                   help="seconds between moves of a far obstacle; 0 = never")
+    p.add_argument("--hold", type=float, default=d.hold, help="mean seconds per target")
+    p.add_argument("--walk", type=float, default=d.walk,
+                   help="random-walk size (fraction of the velocity limits)")
+    p.add_argument("--warmup", type=int, default=d.warmup,
+                   help="ticks before the memory baseline; 0 = min(2000, ticks/10)")
+    p.add_argument("--json", dest="json_out", default=None, help="write the report here")
+    p.add_argument("--no-progress", dest="progress", action="store_false")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        ns = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
+        return int(exc.code or 0)
+    if ns.ticks < 1 or ns.substeps < 1 or not 0 <= ns.bad_rate <= 1 or ns.jitter < 0:
+        print(f"{PROG}: error: need --ticks >= 1, --substeps >= 1, 0 <= --bad-rate <= 1, "
+              f"--jitter >= 0", file=sys.stderr)
+        return 2
+    json_out = ns.json_out
+    opt = SoakOptions(**{k: v for k, v in vars(ns).items() if k != "json_out"})
+    try:
+        report = run_soak(opt)
+    except (ValueError, OSError) as exc:
+        print(f"{PROG}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    print(format_report(report))
+    if json_out:
+        Path(json_out).parent.mkdir(parents=True, exist_ok=True)
+        Path(json_out).write_text(json.dumps(report, indent=2) + "\n")
+    return 0 if report["ok"] else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
