@@ -15,10 +15,14 @@ serialized CDR bytes it received; replay publishes those bytes unchanged.
   readable (it then has no summary section: see below). SIGINT/SIGTERM stop it
   cleanly; the per-topic counts it prints are the counts in the file.
 * ``refilter`` runs :class:`~cbf_filter.safety_filter.SafetyFilter` offline
-  (no DDS) over the recorded joint states and nominal commands at the
-  recorded filtered-command ticks and compares. With a recorded
-  ``/filter_node/status`` it also reproduces the node's time argument and its
-  held (stale/invalid input) ticks.
+  (no DDS) once per recorded filtered command, with the latest recorded joint
+  state and nominal command, and compares. With a recorded
+  ``/filter_node/status`` (paired with the commands by order) it uses the
+  node's own tick time, both as ``step``'s ``t`` and to pick the inputs, and
+  reproduces the ticks the node held at zero for stale/invalid input. The
+  recorder cannot see which inputs a node that falls behind had consumed, so
+  a live recording reproduces exactly only when the node keeps up; a bag whose
+  commands were computed offline reproduces bit for bit.
 * A file without a summary section (a killed or still running recorder) is
   *truncated*: ``bag-info`` prints what its complete chunks hold and exits 2;
   ``replay``/``refilter`` refuse it (exit 2) unless ``--allow-truncated``.
@@ -414,6 +418,14 @@ class Bag:
             self._spans = True
         self._topics = out
         return out
+
+    def start_ns(self) -> int:
+        """Log time of the first message (0 for an empty bag)."""
+        if self.truncated is None and self.summary.statistics is not None:
+            return int(self.summary.statistics.message_start_time)
+        starts = [t.first_ns for t in self.topics(full_scan=True).values()
+                  if t.first_ns is not None]
+        return min(starts) if starts else 0
 
     def message_count(self) -> int:
         return sum(t.count for t in self.topics().values())
@@ -864,9 +876,16 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
              status_topic: str | None, obstacles_topic: str | None, tolerance: float,
              writer: BagWriter | None = None, out_topic: str | None = None,
              progress: bool = False) -> RefilterResult:
-    """Step ``filt`` at every recorded filtered command with the latest recorded
-    joint state and nominal command; optionally copy the bag to ``writer``
-    with the refiltered commands on ``out_topic``."""
+    """Step ``filt`` once per recorded filtered command with the joint state and
+    nominal command the node had at that tick; optionally copy the bag to
+    ``writer`` with the refiltered commands on ``out_topic``.
+
+    The tick time: with a recorded status topic, the node's own ``time``
+    (seconds since it started, the argument it gave ``step``) mapped onto the
+    recorder's clock by the smallest status delay seen; without one, the
+    receive time of the filtered command. The inputs are the latest ones
+    received before it. A tick whose status says stale/invalid input (the
+    node then sends zero without calling ``step``) is reproduced as zero."""
     import numpy as np
 
     robot = filt.robot
@@ -881,24 +900,25 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
         if topics[t].type != ty:
             raise BagError(f"{bag.path}: {t} has type {topics[t].type}, expected {ty}")
     warnings: list[str] = []
-    # Status: per tick the node's state code and the time it gave step().
+    have_status = bool(status_topic and topics.get(status_topic) and topics[status_topic].count)
+
+    # Pass 1: the ticks (recorded command, status) -----------------------
     status_t: list[int] = []
     status_v: list[tuple[float, float]] = []
-    if status_topic and topics.get(status_topic) and topics[status_topic].count:
+    if have_status:
         dec = bag.decoder(status_topic)
         idx = None
         for m in bag.raw_messages([status_topic]):
             msg = dec(m.data)
             idx = idx or _decode_status_fields(msg)
             data = list(msg.data)
-            if "state" in idx and "time" in idx and len(data) > max(idx["state"], idx["time"]):
+            if "state" in idx and "time" in idx and len(data) > max(idx["state"], idx["time"]) \
+                    and math.isfinite(data[idx["time"]]):
                 status_t.append(m.log_time)
                 status_v.append((data[idx["state"]], data[idx["time"]]))
     period_ns = int(1e9 / filt.config.rate_hz)
 
-    def status_for(log_time: int) -> tuple[float, float] | None:
-        if not status_t:
-            return None
+    def status_for(log_time: int) -> int | None:
         k = bisect.bisect_left(status_t, log_time)
         best = None
         for j in (k - 1, k):
@@ -906,8 +926,46 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
                 d = abs(status_t[j] - log_time)
                 if d < period_ns / 2 and (best is None or d < best[0]):
                     best = (d, j)
-        return status_v[best[1]] if best else None
+        return best[1] if best else None
 
+    dec_filt = bag.decoder(filtered_topic)
+    ticks = []  # [tick_ns, log_time, publish_time, u_rec, status index]
+    for m in bag.raw_messages([filtered_topic]):
+        u_rec = np.asarray(dec_filt(m.data).data, dtype=float)
+        if u_rec.shape != (n,):
+            raise BagError(f"{bag.path}: {filtered_topic} has {u_rec.size} values, "
+                           f"the robot has {n} joints")
+        ticks.append([m.log_time, m.log_time, m.publish_time, u_rec, status_for(m.log_time)])
+    # The node publishes a tick's command and status back to back, so pair
+    # them by order (the recorder's receive times jitter under load); find the
+    # shift that a recording starting or ending mid-tick introduces.
+    if status_t and ticks:
+        import statistics
+        best = None
+        for shift in range(-3, 4):
+            d = [abs(tk[1] - status_t[i + shift]) for i, tk in enumerate(ticks)
+                 if 0 <= i + shift < len(status_t)]
+            if d and (best is None or statistics.median(d) < best[0]):
+                best = (statistics.median(d), shift)
+        if best is not None and best[0] < period_ns:
+            for i, tk in enumerate(ticks):
+                j = i + best[1]
+                tk[4] = j if 0 <= j < len(status_t) else None
+    paired = [tk[4] for tk in ticks if tk[4] is not None]
+    if paired:
+        offset = min(status_t[j] - int(round(status_v[j][1] * 1e9)) for j in paired)
+        for tk in ticks:
+            if tk[4] is not None:
+                tk[0] = int(round(status_v[tk[4]][1] * 1e9)) + offset
+        ticks.sort(key=lambda tk: tk[0])
+    if have_status and len(paired) < len(ticks):
+        warnings.append(f"{len(ticks) - len(paired)} filtered commands have no {status_topic} "
+                        "message of the same tick: not compared")
+    if not have_status:
+        warnings.append(f"no {status_topic} in the bag: ticks are timed by the receive time of "
+                        "the filtered commands and every tick is filtered")
+
+    # The scene: static obstacles plus the recorded markers ---------------
     scene = filt.scene
     if scene is None:
         from .scene import Scene
@@ -930,18 +988,16 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
                 continue
             gone = [up.key] if up.action == "delete" else [
                 k for k in list(live) if not up.key or k.rsplit("/", 1)[0] == up.key]
-            for k in gone:
+            for k in gone:  # DELETEALL leaves the static scene alone, as the node does
                 scene.remove(k)
                 live.discard(k)
         filt.set_scene(scene)
 
     dec_state = bag.decoder(state_topic)
     dec_nom = bag.decoder(nominal_topic)
-    dec_filt = bag.decoder(filtered_topic)
     dec_obs = (bag.decoder(obstacles_topic) if obstacles_topic and topics.get(obstacles_topic)
                and topics[obstacles_topic].count else None)
-    need = [state_topic, nominal_topic, filtered_topic] + ([obstacles_topic] if dec_obs else [])
-    read = None if writer is not None else need
+    need = [state_topic, nominal_topic] + ([obstacles_topic] if dec_obs else [])
     if writer is not None:
         from mcap_ros2._dynamic import serialize_dynamic
         schema = bag.schema_of(filtered_topic)
@@ -954,20 +1010,43 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
         out_cid = writer.add_channel(out_topic, "std_msgs/msg/Float64MultiArray",
                                      schema.data.decode())
 
-    q = u_nom = None
-    t_first = None
-    times, rec, ref, held = [], [], [], []
+    # Pass 2: inputs in log-time order, each tick run when its time comes --
+    state = {"q": None, "u": None}
+    rows: list[tuple[int, Any, Any, bool]] = []
     skipped = 0
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=topics[filtered_topic].count, unit="tick", file=sys.stderr,
-                   desc="refilter", leave=False)
+        bar = tqdm(total=len(ticks), unit="tick", file=sys.stderr, desc="refilter", leave=False)
+    t_first = bag.start_ns()
+
+    def run_tick(tk) -> None:
+        nonlocal skipped
+        tick_ns, log_time, publish_time, u_rec, j = tk
+        if bar is not None:
+            bar.update(1)
+        if state["q"] is None or state["u"] is None or (j is None and status_t):
+            skipped += 1  # no inputs yet, or a tick whose status was not recorded
+            return
+        st = status_v[j] if j is not None else None
+        if st is not None and st[0] >= 4:  # stale/invalid input: the node held zero
+            u, h = np.zeros(n), True
+        else:
+            t = st[1] if st is not None else (log_time - t_first) / 1e9
+            u, h = np.asarray(filt.step(state["q"], state["u"], t).u, dtype=float), False
+        rows.append((log_time, u_rec, u, h))
+        if writer is not None:
+            writer.write(out_cid, encode({"layout": {"dim": [], "data_offset": 0},
+                                          "data": [float(x) for x in u]}),
+                         log_time, publish_time)
+
     name_index = None
+    k = 0
     try:
-        for m in bag.raw_messages(read):
-            if t_first is None:
-                t_first = m.log_time
+        for m in bag.raw_messages(None if writer is not None else need):
+            while k < len(ticks) and ticks[k][0] < m.log_time:
+                run_tick(ticks[k])
+                k += 1
             if writer is not None:
                 writer.write(chan[m.topic], m.data, m.log_time, m.publish_time, m.sequence)
             if m.topic == state_topic:
@@ -976,52 +1055,32 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
                 try:
                     if name_index is None or name_index[0] != names:
                         index = {nm: i for i, nm in enumerate(names)}
-                        name_index = (names, [index[j] for j in robot.joint_names])
-                    q = np.array([pos[i] for i in name_index[1]], dtype=float)
+                        name_index = (names, [index[jn] for jn in robot.joint_names])
+                    state["q"] = np.array([pos[i] for i in name_index[1]], dtype=float)
                 except (KeyError, IndexError):
                     name_index = None
                     if len(warnings) < 20:
-                        warnings.append(f"joint state at {(m.log_time - t_first) / 1e9:.3f} s "
-                                        f"lacks some of {', '.join(robot.joint_names)}")
+                        warnings.append(f"a joint state lacks some of "
+                                        f"{', '.join(robot.joint_names)}: ignored")
             elif m.topic == nominal_topic:
-                u_nom = np.asarray(dec_nom(m.data).data, dtype=float)
+                state["u"] = np.asarray(dec_nom(m.data).data, dtype=float)
             elif dec_obs is not None and m.topic == obstacles_topic:
                 apply_markers(dec_obs(m.data))
-            elif m.topic == filtered_topic:
-                u_rec = np.asarray(dec_filt(m.data).data, dtype=float)
-                if bar is not None:
-                    bar.update(1)
-                if q is None or u_nom is None:
-                    skipped += 1
-                    continue
-                if u_rec.shape != (n,):
-                    raise BagError(f"{bag.path}: {filtered_topic} has {u_rec.size} values, "
-                                   f"the robot has {n} joints")
-                st = status_for(m.log_time)
-                t = (m.log_time - t_first) / 1e9 if st is None else st[1]
-                if st is not None and st[0] >= 4:  # stale/invalid: the node held zero
-                    u, h = np.zeros(n), True
-                else:
-                    u, h = filt.step(q, u_nom, t).u, False
-                times.append((m.log_time - t_first) / 1e9)
-                rec.append(u_rec)
-                ref.append(np.asarray(u, dtype=float))
-                held.append(h)
-                if writer is not None:
-                    writer.write(out_cid, encode({"layout": {"dim": [], "data_offset": 0},
-                                                  "data": [float(x) for x in u]}),
-                                 m.log_time, m.publish_time)
+        while k < len(ticks):
+            run_tick(ticks[k])
+            k += 1
     finally:
         if bar is not None:
             bar.close()
-    if not status_t:
-        warnings.insert(0, f"no {status_topic} in the bag: ticks use t = seconds since the "
-                        "first message and every tick is filtered")
+    t0 = t_first
+    rows.sort(key=lambda r: r[0])
     shape = (0, n)
-    return RefilterResult(np.array(times), np.array(rec).reshape(-1, n) if rec else np.zeros(shape),
-                          np.array(ref).reshape(-1, n) if ref else np.zeros(shape),
-                          np.array(held, dtype=bool), list(robot.joint_names), tolerance,
-                          skipped, warnings)
+    return RefilterResult(
+        np.array([(r[0] - t0) / 1e9 for r in rows]),
+        np.array([r[1] for r in rows]).reshape(-1, n) if rows else np.zeros(shape),
+        np.array([r[2] for r in rows]).reshape(-1, n) if rows else np.zeros(shape),
+        np.array([r[3] for r in rows], dtype=bool), list(robot.joint_names), tolerance,
+        skipped, warnings)
 
 
 def plot_report(res: RefilterResult, path: str | os.PathLike, title: str) -> None:
@@ -1175,7 +1234,7 @@ def cmd_refilter(argv: list[str]) -> int:
     print(f"refilter {bag.path}: method {c.method}, kappa {c.kappa:g} 1/s, rate {c.rate_hz:g} Hz, "
           f"scene {a.scene or '(none)'} ({len(filt.scene) if filt.scene else 0} obstacles at the end)")
     print(f"ticks compared:   {T} ({int(res.held.sum())} held at zero by the node for "
-          f"stale/invalid input; {res.skipped} before both inputs were recorded, not compared)")
+          f"stale/invalid input; {res.skipped} not compared: before both inputs or without status)")
     print(f"max |diff|:       {d.max():.3e} rad/s ({res.joint_names[joint]} at "
           f"t = {res.times[tick]:.3f} s)")
     print(f"mean |diff|:      {d.mean():.3e} rad/s")

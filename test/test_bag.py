@@ -14,7 +14,6 @@ import subprocess
 import sys
 import textwrap
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -317,6 +316,7 @@ SCENE = {
 }
 TICKS = 120
 RATE = 100.0
+HELD = range(100, 110)  # ticks the "node" held at zero (stale input)
 
 
 @pytest.fixture(scope='module')
@@ -355,26 +355,33 @@ def synthetic(tmp_path_factory):
             w.write(cs, serialize_message(js), tk)
             w.write(cn, serialize_message(Float64MultiArray(data=u_nom.tolist())), tk + 10**6)
             t = 0.5 + k / RATE
-            res = filt.step(q, u_nom, t)
-            paths[res.path] = paths.get(res.path, 0) + 1
-            w.write(cf, serialize_message(Float64MultiArray(data=res.u.tolist())), tk + 3 * 10**6)
-            st = Float64MultiArray(data=[1.0, t, res.h])
+            if k in HELD:  # like the node on stale input: zero, step() not called
+                u, code, h = np.zeros(7), 4.0, float('nan')
+            else:
+                res = filt.step(q, u_nom, t)
+                paths[res.path] = paths.get(res.path, 0) + 1
+                u, code, h = res.u, 1.0, res.h
+            # Under load the status may be received before the command.
+            lag = -2 * 10**6 if k % 7 == 0 else 1000
+            w.write(cf, serialize_message(Float64MultiArray(data=u.tolist())), tk + 3 * 10**6)
+            st = Float64MultiArray(data=[code, t, h])
             st.layout.dim = [MultiArrayDimension(label=lab, size=1, stride=1) for lab in labels]
-            w.write(cst, serialize_message(st), tk + 3 * 10**6 + 1000)
-            q = q + res.u / RATE
+            w.write(cst, serialize_message(st), tk + 3 * 10**6 + lag)
+            q = q + u / RATE
     assert paths.get('constructed', 0) > 20, paths  # the filter is active
     return path, scene_file
 
 
-def test_refilter_same_parameters_reproduces(synthetic, tmp_path):
+def test_refilter_same_parameters_reproduces(synthetic, tmp_path, capsys):
     path, scene = synthetic
     out, report = tmp_path / 'refiltered.mcap', tmp_path / 'report.png'
-    r = _run(RUN_BAG + ['refilter', str(path), '--scene', str(scene), '--kappa', '100',
-                        '--out', str(out), '--report', str(report)])
-    assert r.returncode == 0, r.stderr
-    assert 'Traceback' not in r.stderr
-    assert re.search(rf'beyond tolerance: 0 of {TICKS} ticks', r.stdout), r.stdout
-    assert re.search(r'max \|diff\|:\s+0\.000e\+00', r.stdout), r.stdout
+    # In-process (the heavy imports are paid once); the CLI path is the same main().
+    assert bagmod.main('refilter', [str(path), '--scene', str(scene), '--kappa', '100',
+                                    '--out', str(out), '--report', str(report)]) == 0
+    stdout = capsys.readouterr().out
+    assert re.search(rf'beyond tolerance: 0 of {TICKS} ticks', stdout), stdout
+    assert re.search(r'max \|diff\|:\s+0\.000e\+00', stdout), stdout
+    assert f'({len(HELD)} held at zero' in stdout and '; 0 not compared' in stdout
     assert report.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
     counts = _reader_counts(out)
     assert counts['/filter_node/filtered_command_refiltered'] == TICKS
@@ -386,13 +393,14 @@ def test_refilter_same_parameters_reproduces(synthetic, tmp_path):
     assert ref == rec
 
 
-def test_refilter_other_kappa_differs(synthetic):
+def test_refilter_other_kappa_differs(synthetic, capsys):
     path, scene = synthetic
-    r = _run(RUN_BAG + ['refilter', str(path), '--scene', str(scene), '--kappa', '10',
-                        '--check'])
-    assert r.returncode == 1, r.stderr  # --check: differences found
-    m = re.search(r'beyond tolerance: (\d+) of (\d+) ticks', r.stdout)
-    assert m and int(m.group(2)) == TICKS and int(m.group(1)) > 0, r.stdout
+    # --check: exit 1 when differences are found
+    assert bagmod.main('refilter', [str(path), '--scene', str(scene), '--kappa', '10',
+                                    '--check']) == 1
+    stdout = capsys.readouterr().out
+    m = re.search(r'beyond tolerance: (\d+) of (\d+) ticks', stdout)
+    assert m and int(m.group(2)) == TICKS and int(m.group(1)) > 0, stdout
 
 
 def test_refilter_in_process_and_missing_topics(synthetic, tmp_path, capsys):
@@ -413,8 +421,3 @@ def test_refilter_in_process_and_missing_topics(synthetic, tmp_path, capsys):
     assert len(err) == 1 and 'no messages on /filter_node/nominal_command' in err[0]
     assert bagmod.main('refilter', [str(path), '--set', 'bogus=1']) == 2
     assert bagmod.main('refilter', [str(path), '--kappa', '-1']) == 2
-
-
-def test_filter_node_replay_is_a_later_integration_test():
-    pytest.importorskip('cbf_filter.nodes.filter_node')
-    pytest.skip('replay into a running filter_node: integration test not written yet')
