@@ -65,9 +65,9 @@ class Param:
             return ParameterType.PARAMETER_DOUBLE_ARRAY
         return _TYPES[type(self.default)]
 
-    def range_text(self) -> str:
+    def range_text(self, sep: str = ' | ') -> str:
         if self.choices:
-            return ' | '.join(self.choices)
+            return sep.join(self.choices)
         if self.lo is None and self.hi is None:
             return ''
         left = '(' if self.open_lo or self.lo is None else '['
@@ -94,7 +94,7 @@ class Param:
 
 
 def _num(v: float) -> str:
-    return f'{v:g}'
+    return str(int(v)) if float(v).is_integer() and abs(v) < 1e12 else f'{v:g}'
 
 
 def check(spec: Param, value: Any, strict: bool = False) -> str | None:
@@ -192,7 +192,7 @@ def markdown_table(specs: Sequence[Param]) -> str:
         if isinstance(s.default, bool):
             default = str(s.default).lower()
         rows.append(f'| `{s.name}` | {t} | `{default}` | {s.unit or "-"} | '
-                    f'{s.range_text() or "-"} | {"yes" if s.dynamic else "no"} | '
+                    f'{s.range_text(", ") or "-"} | {"yes" if s.dynamic else "no"} | '
                     f'{s.description} |')
     return '\n'.join(rows)
 
