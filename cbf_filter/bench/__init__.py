@@ -1,0 +1,154 @@
+"""Benchmarks: the paper's scenes in closed loop (:mod:`.runner`) and the
+construction timing of Table II / Fig. 3 (:mod:`.timing`).
+
+``main(argv)`` is ``cbf-filter bench``::
+
+    bench --scene NAME_OR_FILE --method M [--urdf FILE] [--package-path DIR]
+          [--trials K] [--seed S] [--json OUT.json] [--plot OUT.png]
+          [--samples N | --risk R] [--rate HZ] [--set FIELD=VALUE ...]
+    bench --timing [--json OUT.json] [--plot OUT.png] [--repeats R]
+
+Set ``OPENBLAS_NUM_THREADS=1`` (and OMP_/MKL_) on a shared machine: the
+matrices are tiny and BLAS threads fighting for cores cost more than they
+gain.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")  # effective only if numpy is not imported yet
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import fields
+
+#: FilterConfig changes a scene needs (the scene YAML has no filter section).
+#: shelf_*: the slot leaves 1.4 mm per side, below the default 3 mm margin.
+SCENE_FILTER_DEFAULTS = {
+    "shelf_left": {"margin": 0.0005},
+    "shelf_right": {"margin": 0.0005},
+}
+
+
+def _parse_set(items, config_cls):
+    names = {f.name: f for f in fields(config_cls)}
+    out = {}
+    for it in items or []:
+        k, sep, v = it.partition("=")
+        if not sep or k not in names:
+            raise SystemExit(f"bench: --set {it!r}: expected FIELD=VALUE with FIELD one of "
+                             f"{', '.join(names)}")
+        cur = getattr(config_cls(), k)
+        if isinstance(cur, bool):
+            out[k] = v.lower() in ("1", "true", "yes")
+        elif isinstance(cur, int):
+            out[k] = int(v)
+        elif isinstance(cur, float):
+            out[k] = float(v)
+        else:
+            out[k] = v
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="cbf-filter bench", description=__doc__.split("\n\n")[0])
+    p.add_argument("--scene", help="scene name (config/scenes) or YAML file")
+    p.add_argument("--method", default="sampled_cbf",
+                   choices=("sampled_cbf", "linearized_sdf", "passthrough"))
+    p.add_argument("--urdf", help="robot URDF (default: the package's Gen3)")
+    p.add_argument("--package-path", action="append", default=[],
+                   help="folder holding package:// mesh packages (repeatable)")
+    p.add_argument("--trials", type=int, default=20)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", help="write results to this file")
+    p.add_argument("--plot", help="write a PNG plot to this file")
+    p.add_argument("--samples", type=int, default=None, help="N (default: from --risk)")
+    p.add_argument("--risk", type=float, default=None, help="target risk ε (default 0.2 → N = 368)")
+    p.add_argument("--rate", type=float, default=None, help="tick rate (Hz, default 100)")
+    p.add_argument("--set", action="append", metavar="FIELD=VALUE",
+                   help="any other FilterConfig field (repeatable)")
+    p.add_argument("--start-perturbation", type=float, default=0.05, help="rad per joint")
+    p.add_argument("--obstacle-perturbation", type=float, default=0.005, help="m")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--timing", action="store_true", help="construction timing (Table II, Fig. 3)")
+    p.add_argument("--repeats", type=int, default=20, help="--timing: builder repeats per cell")
+    p.add_argument("--cvxpy-repeats", type=int, default=3)
+    p.add_argument("--structures", default="aligned,full", help="--timing: comma list")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    progress = not args.no_progress
+    if args.timing:
+        from . import timing
+        res = timing.run_timing(args.repeats, args.cvxpy_repeats,
+                                tuple(s for s in args.structures.split(",") if s),
+                                progress=progress)
+        print(timing.format_table(res))
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump(res, f, indent=1, default=_jsonable)
+        if args.plot:
+            from .plots import plot_timing
+            plot_timing(res, args.plot)
+        return 0
+    if not args.scene:
+        print("bench: give --scene NAME_OR_FILE (or --timing)", file=sys.stderr)
+        return 2
+    from ..paths import scene_path
+    from ..safety_filter import FilterConfig
+    from .runner import run_bench
+
+    name = scene_path(args.scene).stem
+    kw = dict(SCENE_FILTER_DEFAULTS.get(name, {}))
+    kw.update(_parse_set(args.set, FilterConfig))
+    kw["method"] = args.method
+    if args.samples is not None:
+        kw["samples"] = args.samples
+    if args.risk is not None:
+        kw["risk"] = args.risk
+    if args.rate is not None:
+        kw["rate_hz"] = args.rate
+    try:
+        cfg = FilterConfig(**kw).validate()
+        out, results = run_bench(args.scene, cfg, args.trials, args.seed, args.urdf,
+                                 args.package_path, progress=progress,
+                                 start_perturbation=args.start_perturbation,
+                                 obstacle_perturbation=args.obstacle_perturbation)
+    except (ValueError, OSError) as exc:
+        print(f"bench: {exc}", file=sys.stderr)
+        return 2
+    s = out["summary"]
+    print(f"{out['scene']} / {out['method']}: success {s['success_rate'] * 100:.0f}% "
+          f"({sum(t['success'] for t in out['trials'])}/{len(out['trials'])}), collisions "
+          f"{s['collision_rate'] * 100:.0f}%, min clearance {s['min_clearance_m'] * 1e3:.2f} mm, "
+          f"tick median {s['tick_ms_median']:.2f} ms, p99 {s['tick_ms_p99']:.2f} ms")
+    for t in out["trials"]:
+        ttg = "-" if t["time_to_goal_s"] is None else f"{t['time_to_goal_s']:.2f} s"
+        print(f"  seed {t['seed']}: {'ok  ' if t['success'] else 'FAIL'} collided={t['collided']} "
+              f"min {t['min_clearance_m'] * 1e3:7.2f} mm  goal {ttg:>8}  ticks {t['ticks']}  "
+              f"fast {t['fast_path_share'] * 100:3.0f}%  fallbacks {t['fallbacks']}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1, default=_jsonable)
+    if args.plot:
+        from .plots import plot_trials
+        plot_trials(results, out, args.plot)
+    return 0
+
+
+def _jsonable(o):
+    import numpy as np
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+__all__ = ["main", "SCENE_FILTER_DEFAULTS"]

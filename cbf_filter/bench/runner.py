@@ -1,0 +1,276 @@
+"""Closed-loop benchmark: nominal follower → SafetyFilter → ``q̇ = u``, K trials.
+
+Everything runs in-process with the same :class:`SafetyFilter` the ROS node
+runs. Per trial:
+
+* the start is perturbed by up to ``start_perturbation`` rad per joint
+  (uniform), static obstacles by up to ``obstacle_perturbation`` m (uniform
+  direction, uniform length), both from the trial's seed. Obstacles whose
+  names share the prefix before their first ``_``, unless the rest is a
+  number (``board_top``, ``board_left`` …; ``shelf_*``) form one rigid part and move together:
+  shifting the pieces of one board independently would close the very gap
+  the scene is built around; ``ball_3`` or ``block`` move on their own;
+* every tick (``dt = 1/rate``) the follower gives ``u_nom``, the filter
+  returns ``u``, and ``q`` is integrated exactly (``q̇ = u`` is constant over
+  the tick);
+* ground truth: the true signed distance over *all* pairs, from a separate
+  :class:`DistanceModel` that never sees the filter's samples, at
+  ``check_rate`` (1 kHz) along the executed trajectory, with moving
+  obstacles placed at each sub-step's time;
+* success: the final waypoint reached within ``goal_tolerance`` (rad,
+  joint-space norm) before ``time_limit`` with no collision (true clearance
+  never below 0).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..distance import DistanceModel
+from ..paths import default_urdf, scene_path
+from ..robot import Robot
+from ..safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
+from ..scene import Scene, load_scene, scene_from_dict
+
+
+# --------------------------------------------------------------------------- follower
+@dataclass
+class FollowerConfig:
+    """The paper's IV-B nominal controller (same defaults as the
+    ``waypoint_follower`` node)."""
+
+    kp: float = 1.0  # 1/s
+    velocity_scale: float = 0.5  # fraction of the URDF velocity limits
+    switch_tolerance: float = 0.01  # rad: switch to the next waypoint within this distance
+    stall_time: float = 3.0  # s without stall_progress → switch (never past the last one)
+    stall_progress: float = 0.01  # rad
+
+
+class WaypointFollower:
+    """``u = kp (w_k − q)`` scaled uniformly into the velocity box, with the
+    waypoint switch of paper IV-B. ROS-free; ``command(q, t)`` per tick."""
+
+    def __init__(self, waypoints: Sequence[np.ndarray], vmax: np.ndarray, continuous: np.ndarray,
+                 goal_tolerance: float, cfg: FollowerConfig | None = None) -> None:
+        if not waypoints:
+            raise ValueError("follower: need at least one waypoint")
+        self.waypoints = [np.asarray(w, float) for w in waypoints]
+        self.cfg = cfg or FollowerConfig()
+        self.vmax = np.asarray(vmax, float) * self.cfg.velocity_scale
+        self.continuous = np.asarray(continuous, bool)
+        self.goal_tolerance = goal_tolerance
+        self.k = 0
+        self.best = math.inf
+        self.t_progress = 0.0
+
+    def error(self, q: np.ndarray, w: np.ndarray) -> np.ndarray:
+        e = w - q
+        c = self.continuous
+        e[c] = (e[c] + math.pi) % (2 * math.pi) - math.pi
+        return e
+
+    def goal_distance(self, q: np.ndarray) -> float:
+        return float(np.linalg.norm(self.error(q, self.waypoints[-1])))
+
+    def arrived(self, q: np.ndarray) -> bool:
+        return self.goal_distance(q) <= self.goal_tolerance
+
+    def command(self, q: np.ndarray, t: float) -> np.ndarray:
+        c, last = self.cfg, len(self.waypoints) - 1
+        e = self.error(q, self.waypoints[self.k])
+        dist = float(np.linalg.norm(e))
+        if dist < self.best - c.stall_progress:
+            self.best, self.t_progress = dist, t
+        if self.k < last and (dist <= c.switch_tolerance or t - self.t_progress > c.stall_time):
+            self.k += 1
+            self.best, self.t_progress = math.inf, t
+            e = self.error(q, self.waypoints[self.k])
+        u = c.kp * e
+        ratio = float(np.max(np.abs(u) / self.vmax))
+        return u / ratio if ratio > 1.0 else u
+
+
+# --------------------------------------------------------------------------- set-up
+def scene_joint_order(robot: Robot, scene: Scene, q: np.ndarray) -> np.ndarray:
+    """A scene vector (in ``scene.joints`` order) in the robot's joint order."""
+    order = scene.joints or robot.joint_names
+    d = dict(zip(order, np.asarray(q, float)))
+    missing = [j for j in robot.joint_names if j not in d]
+    if missing:
+        raise ValueError(f"scene '{scene.name}' gives no value for joint '{missing[0]}'")
+    return np.array([d[j] for j in robot.joint_names])
+
+
+def load_robot_for(scene: Scene, urdf: str | None = None, package_paths: Sequence[str] = ()) -> Robot:
+    """The robot of a benchmark: ``urdf`` (default: the package's Gen3), joints
+    from the scene file."""
+    path = Path(urdf) if urdf else default_urdf()
+    return Robot.from_file(path, joints=scene.joints or None, package_dirs=list(package_paths))
+
+
+def rigid_group(name: str) -> str:
+    head, sep, tail = name.partition("_")
+    return head if sep and head and not tail.isdigit() else name
+
+
+def perturbed_scene(scene: Scene, rng: np.random.Generator, amount: float) -> Scene:
+    """A copy with every static rigid group shifted by up to ``amount`` m."""
+    d = scene.to_dict()
+    d["name"] = scene.name
+    shifts: dict[str, np.ndarray] = {}
+    for o in d["obstacles"]:
+        if o.get("motion") is not None or amount <= 0:
+            continue
+        g = rigid_group(o["name"])
+        if g not in shifts:
+            v = rng.standard_normal(3)
+            shifts[g] = v / np.linalg.norm(v) * amount * rng.random()
+        o["position"] = (np.asarray(o["position"]) + shifts[g]).tolist()
+    return scene_from_dict(d, source=scene.source or "<perturbed>")
+
+
+# --------------------------------------------------------------------------- trials
+@dataclass
+class TrialTrace:
+    t: np.ndarray
+    clearance: np.ndarray  # true min clearance over each tick's sub-steps (m)
+    barrier: np.ndarray  # barrier value at q_k (m), NaN when no barrier was built
+    path: list
+
+
+@dataclass
+class TrialResult:
+    seed: int
+    success: bool
+    collided: bool
+    min_clearance_m: float
+    time_to_goal_s: float | None
+    ticks: int
+    tick_ms: dict
+    fast_path_share: float
+    fallbacks: int
+    stage_ms: dict = field(default_factory=dict)
+    trace: TrialTrace | None = None
+
+    def to_json(self) -> dict:
+        return {"seed": self.seed, "success": self.success, "collided": self.collided,
+                "min_clearance_m": self.min_clearance_m, "time_to_goal_s": self.time_to_goal_s,
+                "ticks": self.ticks, "tick_ms": self.tick_ms,
+                "fast_path_share": self.fast_path_share, "fallbacks": self.fallbacks,
+                "stage_ms_median": self.stage_ms}
+
+
+def _stats(x: Sequence[float]) -> dict:
+    a = np.asarray(x, float)
+    if a.size == 0:
+        return {"median": math.nan, "p99": math.nan, "max": math.nan}
+    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
+
+
+def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
+              follower: FollowerConfig | None = None, start_perturbation: float = 0.05,
+              obstacle_perturbation: float = 0.005, check_rate: float = 1000.0,
+              time_limit: float | None = None, keep_trace: bool = True) -> tuple[TrialResult, list]:
+    rng = np.random.default_rng(seed)
+    n = robot.n
+    q = scene_joint_order(robot, scene, scene.start) + rng.uniform(-1, 1, n) * start_perturbation
+    q = np.clip(q, robot.lower, robot.upper)
+    sc = perturbed_scene(scene, rng, obstacle_perturbation)
+    waypoints = [scene_joint_order(robot, scene, w) for w in scene.waypoints]
+    filt = SafetyFilter(robot, sc, replace(config, seed=int(seed)))
+    truth = DistanceModel(robot, obstacle_geometries(sc, 0.0))
+    moving = sc.has_moving()
+    fol = WaypointFollower(waypoints, robot.velocity, robot.continuous, scene.goal_tolerance, follower)
+    dt = config.dt
+    sub = max(1, int(math.ceil(check_rate * dt)))
+    limit = scene.time_limit if time_limit is None else time_limit
+    max_ticks = int(math.ceil(limit / dt))
+
+    def true_h(qq: np.ndarray, tt: float) -> float:
+        if moving:
+            truth.update_placements([o.pose_at(tt).to_se3() for o in sc.obstacles])
+        d = truth.pair_distances(qq)
+        return float(d.min()) if d.size else math.inf
+
+    ts, hs, bs, paths, tick_ms = [], [], [], [], []
+    stages: dict[str, list] = {}
+    min_h = true_h(q, 0.0)
+    fast = fallbacks = 0
+    t = 0.0
+    reached_at = None
+    k = 0
+    for k in range(max_ticks):
+        t = k * dt
+        if fol.arrived(q):
+            reached_at = t
+            break
+        u_nom = fol.command(q, t)
+        c0 = time.perf_counter()
+        res = filt.step(q, u_nom, t)
+        tick_ms.append((time.perf_counter() - c0) * 1e3)
+        for key, v in res.times.items():
+            stages.setdefault(key, []).append(v)
+        fast += res.path == "fast"
+        fallbacks += res.path == "fallback"
+        h_tick = math.inf
+        for s in range(1, sub + 1):
+            h_tick = min(h_tick, true_h(q + res.u * (dt * s / sub), t + dt * s / sub))
+        q = q + res.u * dt
+        min_h = min(min_h, h_tick)
+        ts.append(t)
+        hs.append(h_tick)
+        bs.append(res.barrier_value)
+        paths.append(res.path)
+    else:
+        if fol.arrived(q):
+            reached_at = max_ticks * dt
+    ticks = len(tick_ms)
+    collided = min_h < 0.0
+    trace = TrialTrace(np.array(ts), np.array(hs), np.array(bs), paths) if keep_trace else None
+    return TrialResult(int(seed), bool(reached_at is not None and not collided), bool(collided),
+                       float(min_h), reached_at, ticks, _stats(tick_ms),
+                       fast / ticks if ticks else 0.0, int(fallbacks),
+                       {key: float(np.median(v)) for key, v in stages.items()}, trace), tick_ms
+
+
+def summarize(trials: Sequence[TrialResult], all_ticks: Sequence[float]) -> dict:
+    K = len(trials)
+    return {"success_rate": sum(t.success for t in trials) / K if K else 0.0,
+            "collision_rate": sum(t.collided for t in trials) / K if K else 0.0,
+            "min_clearance_m": float(min(t.min_clearance_m for t in trials)) if K else math.nan,
+            "tick_ms_median": float(np.median(all_ticks)) if len(all_ticks) else math.nan,
+            "tick_ms_p99": float(np.percentile(all_ticks, 99)) if len(all_ticks) else math.nan}
+
+
+def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int = 0,
+              urdf: str | None = None, package_paths: Sequence[str] = (),
+              follower: FollowerConfig | None = None, progress: bool = True,
+              **trial_kwargs) -> tuple[dict, list[TrialResult]]:
+    """K trials of one scene and method; returns (JSON dict, trial results)."""
+    scene = load_scene(scene_path(scene_name))
+    if scene.start is None or not scene.waypoints:
+        raise ValueError(f"scene '{scene.name}' needs a start and waypoints for the benchmark")
+    robot = load_robot_for(scene, urdf, package_paths)
+    results, all_ticks = [], []
+    seeds = [seed + i for i in range(trials)]
+    it = seeds
+    if progress:
+        from tqdm import tqdm
+        it = tqdm(seeds, desc=f"{scene.name}/{config.method}", unit="trial", leave=False)
+    for s in it:
+        r, tk = run_trial(robot, scene, config, s, follower, **trial_kwargs)
+        results.append(r)
+        all_ticks.extend(tk)
+        if progress:
+            it.set_postfix(ok=sum(x.success for x in results), coll=sum(x.collided for x in results))
+    out = {"scene": scene.name, "method": config.method, "robot": robot.source,
+           "config": {k: v for k, v in config.__dict__.items()},
+           "samples": config.sample_count() if config.method == "sampled_cbf" else 0,
+           "trials": [r.to_json() for r in results], "summary": summarize(results, all_ticks)}
+    return out, results
