@@ -1,0 +1,88 @@
+"""Benchmark plumbing: follower, perturbation, JSON keys, CVXPY equivalence."""
+
+import json
+
+import numpy as np
+import pytest
+
+from cbf_filter.bench import main
+from cbf_filter.bench.runner import (FollowerConfig, WaypointFollower, perturbed_scene,
+                                     rigid_group)
+from cbf_filter.paths import scene_path
+from cbf_filter.scene import load_scene
+
+
+def test_follower_switches_and_scales():
+    wps = [np.array([1.0, 0.0]), np.array([1.0, 1.0])]
+    f = WaypointFollower(wps, np.array([1.0, 1.0]), np.array([False, False]), 0.02,
+                         FollowerConfig(kp=1.0, velocity_scale=0.5, switch_tolerance=0.05))
+    u = f.command(np.zeros(2), 0.0)
+    assert np.allclose(u, [0.5, 0.0])  # scaled into the 0.5 box, direction kept
+    f.command(np.array([0.97, 0.0]), 0.1)
+    assert f.k == 1
+    assert not f.arrived(np.array([0.97, 0.0])) and f.arrived(np.array([1.0, 0.99]))
+
+
+def test_follower_switches_on_stall_but_never_past_the_last():
+    wps = [np.array([1.0]), np.array([2.0])]
+    f = WaypointFollower(wps, np.array([1.0]), np.array([False]), 0.01,
+                         FollowerConfig(stall_time=1.0))
+    q = np.array([0.0])
+    for k in range(30):
+        f.command(q, 0.1 * k)  # never moves: stalled
+    assert f.k == 1
+    for k in range(30, 80):
+        f.command(q, 0.1 * k)
+    assert f.k == 1
+
+
+def test_continuous_joint_error_goes_the_short_way():
+    f = WaypointFollower([np.array([3.1])], np.array([10.0]), np.array([True]), 0.01,
+                         FollowerConfig(velocity_scale=1.0))
+    assert f.command(np.array([-3.1]), 0.0)[0] < 0
+
+
+def test_rigid_groups_move_together():
+    assert rigid_group("board_top") == rigid_group("board_left") == "board"
+    assert rigid_group("shelf_side_left") == "shelf"
+    assert rigid_group("ball_3") == "ball_3" and rigid_group("desk") == "desk"
+    scene = load_scene(scene_path("window"))
+    p = perturbed_scene(scene, np.random.default_rng(1), 0.005)
+    shifts = {o.name: p.get(o.name).pose.position - o.pose.position for o in scene.obstacles}
+    assert np.allclose(shifts["board_top"], shifts["board_bottom"])
+    assert all(np.linalg.norm(s) <= 0.005 + 1e-12 for s in shifts.values())
+    mv = load_scene(scene_path("window_moving"))
+    pm = perturbed_scene(mv, np.random.default_rng(1), 0.005)
+    assert np.allclose(pm.get("ball_1").pose.position, mv.get("ball_1").pose.position)
+
+
+def test_bench_main_json_keys(tmp_path):
+    out = tmp_path / "r.json"
+    rc = main(["--scene", "window", "--method", "passthrough", "--trials", "1", "--seed", "3",
+               "--json", str(out), "--no-progress", "--plot", str(tmp_path / "r.png")])
+    assert rc == 0
+    d = json.loads(out.read_text())
+    assert {"scene", "method", "robot", "trials", "summary"} <= set(d)
+    t = d["trials"][0]
+    assert {"seed", "success", "collided", "min_clearance_m", "time_to_goal_s", "ticks", "tick_ms",
+            "fast_path_share", "fallbacks"} <= set(t)
+    assert set(t["tick_ms"]) >= {"median", "p99", "max"}
+    assert set(d["summary"]) == {"success_rate", "collision_rate", "min_clearance_m",
+                                 "tick_ms_median", "tick_ms_p99"}
+    assert t["seed"] == 3 and (tmp_path / "r.png").stat().st_size > 0
+
+
+def test_bench_main_rejects_bad_input(capsys):
+    assert main(["--method", "passthrough"]) == 2
+    with pytest.raises(SystemExit):
+        main(["--scene", "window", "--set", "nonsense=1"])
+
+
+@pytest.mark.parametrize("structure", ["aligned", "full"])
+def test_cvxpy_formulation_has_the_builders_optimum(structure):
+    from cbf_filter.bench.timing import cvxpy_construct, time_builder, window_samples
+    Y, hh, hc, *_ = window_samples(138)
+    _, res = time_builder(Y, hh, hc, structure, 1e-8, 1)
+    d_cvx, _, status = cvxpy_construct(Y, hh, hc, structure, 1e-8)
+    assert res.ok and status == "optimal"
+    assert abs(res.barrier.d - d_cvx) <= 1e-5 * max(1.0, abs(d_cvx))
