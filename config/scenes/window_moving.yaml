@@ -34,7 +34,7 @@ obstacles:
     shape: sphere
     radius: 0.05
     position: [0.5200, 0.0600, 0.4200]
-    motion: {type: sinusoid, amplitude: [0.0000, 0.0300, 0.0000], frequency: 0.20, phase: 0.00}
+    motion: {type: sinusoid, amplitude: [0.0000, 0.0300, 0.0000], frequency: 0.20, phase: 3.14}
   - name: ball_2
     shape: sphere
     radius: 0.05
