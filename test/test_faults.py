@@ -120,12 +120,6 @@ def test_nan_samples_fall_back_and_recover(robot, near_scene, monkeypatch):
     _assert_recovers(filt, u)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG construction.py BarrierBuilder.build: aligned_basis(Y, h_hat) runs before the "
-    "try block and the finiteness check, so NaN samples raise LinAlgError out of build() "
-    "(documented 'never raises'); the filter still falls back to zero (catch-all in "
-    "SafetyFilter.step) but the reason is 'error: LinAlgError: SVD did not converge in "
-    "Linear Least Squares' instead of 'construction: non-finite samples'"))
 def test_nan_samples_reason_names_the_fault(robot, near_scene, monkeypatch):
     filt = _filter(robot, near_scene)
     u = _nominal(filt)
@@ -218,3 +212,555 @@ def test_invalid_inputs_count_as_fallbacks_and_recover(robot, near_scene):
     res = filt.step(Q0, np.full(7, 1e308))  # finite but huge: clipped, not refused
     assert np.all(np.abs(res.u) <= filt.vmax) and np.all(np.isfinite(res.u))
     _assert_recovers(filt, u)
+
+
+# =========================================================================
+# Part 2 — the running filter_node (real rclpy processes).
+#
+# One filter_node process (module fixture) with a scene of one far ball; the
+# test process is planner, arm and obstacle source at 100 Hz. Each test
+# first establishes normal operation (fast path: the command is the nominal),
+# injects one fault for a short window, checks every command published in it
+# (finite, 7 values, within the velocity limits; zero where the input is
+# refused or stale), looks for a diagnostic naming the fault, restores valid
+# input and waits for normal operation again. Tests run in file order on the
+# same process, so each one also checks recovery from the previous one.
+# =========================================================================
+import os  # noqa: E402
+import signal  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+
+import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
+
+from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS  # noqa: E402
+
+JOINTS = [f"joint_{i}" for i in range(1, 8)]
+U_OK = np.array([0.05, -0.05, 0.05, 0.05, -0.05, 0.05, 0.05])
+COL = {f: i for i, f in enumerate(STATUS_FIELDS)}
+NORMAL = (STATE_CODES["fast"], STATE_CODES["constructed"])
+REFUSED = (STATE_CODES["fallback"], STATE_CODES["stale"], STATE_CODES["invalid"])
+NODE_SCENE = """name: far_ball
+frame: base_link
+obstacles:
+  - name: far_ball
+    shape: sphere
+    radius: 0.05
+    position: [-0.5, -0.6, 1.1]
+"""
+FAULT_WINDOW = 0.6  # s
+
+
+def _start_filter(tmp_path, *ros_args: str, tag: str = "") -> subprocess.Popen:
+    log = open(tmp_path / f"filter_node{tag}.log", "w")  # noqa: SIM115 (closed in _stop)
+    p = subprocess.Popen([sys.executable, "-m", "cbf_filter.nodes.filter_node", "--ros-args",
+                          *ros_args], stdin=subprocess.DEVNULL, stdout=log,
+                         stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    p.logfile = log
+    return p
+
+
+def _stop(p: subprocess.Popen) -> int | None:
+    if p.poll() is None:
+        p.send_signal(signal.SIGINT)
+    try:
+        rc = p.wait(8)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait(5)
+        rc = None
+    p.logfile.close()
+    return rc
+
+
+class Driver:
+    """Planner + arm + obstacle source for one filter_node, and its observer."""
+
+    def __init__(self, node, executor, robot: Robot) -> None:
+        self.node, self.ex = node, executor
+        self.vmax = robot.velocity
+        self.pub_q = node.create_publisher(JointState, "joint_states", 10)
+        self.pub_u = node.create_publisher(Float64MultiArray, "filter_node/nominal_command", 10)
+        self.pub_obs = node.create_publisher(MarkerArray, "obstacles", 10)
+        self.cmds: list[tuple[float, np.ndarray]] = []
+        self.status: list[tuple[float, np.ndarray]] = []
+        self.diag: list[tuple[float, str, dict]] = []
+        node.create_subscription(Float64MultiArray, "filter_node/filtered_command",
+                                 lambda m: self.cmds.append((time.monotonic(), np.array(m.data))),
+                                 100)
+        node.create_subscription(Float64MultiArray, "filter_node/status",
+                                 lambda m: self.status.append((time.monotonic(), np.array(m.data))),
+                                 100)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 100)
+        self.params = node.create_client(SetParameters, "filter_node/set_parameters")
+        self.reset()
+
+    def _on_diag(self, msg) -> None:
+        for s in msg.status:
+            if s.name.startswith("/filter_node"):
+                self.diag.append((time.monotonic(), s.message,
+                                  {kv.key: kv.value for kv in s.values}))
+
+    # -- inputs
+    def reset(self) -> None:
+        self.q = Q0.copy()
+        self.names = list(JOINTS)
+        self.u: list[float] | None = list(U_OK)
+        self.send_q = True
+        self.stamp_fn = None  # None: now
+        self._next = 0.0
+
+    def state_msg(self) -> JointState:
+        msg = JointState(name=list(self.names), position=[float(v) for v in self.q])
+        msg.header.stamp = (self.stamp_fn() if self.stamp_fn else
+                            self.node.get_clock().now().to_msg())
+        return msg
+
+    def _publish(self) -> None:
+        now = time.monotonic()
+        if now < self._next:
+            return
+        self._next = now + 0.01
+        if self.send_q:
+            self.pub_q.publish(self.state_msg())
+        if self.u is not None:
+            self.pub_u.publish(Float64MultiArray(data=[float(v) for v in self.u]))
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self._publish()
+            self.ex.spin_once(timeout_sec=0.002)
+
+    def wait(self, pred, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            self._publish()
+            self.ex.spin_once(timeout_sec=0.002)
+            if pred():
+                return True
+        return False
+
+    def markers(self, *ms: Marker) -> None:
+        self.pub_obs.publish(MarkerArray(markers=list(ms)))
+
+    def set_params(self, **values):
+        assert self.params.wait_for_service(timeout_sec=5.0)
+        req = SetParameters.Request(parameters=[
+            Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        fut = self.params.call_async(req)
+        assert self.wait(fut.done, 5.0), "set_parameters timed out"
+        return fut.result().results
+
+    # -- checks
+    def normal(self, timeout: float = 5.0) -> None:
+        """Valid inputs; wait for a tick in a normal state whose command is U_OK."""
+        self.reset()
+        k = len(self.status)
+        ok = self.wait(lambda: len(self.status) > k and self.status[-1][1][COL["state"]] in NORMAL
+                       and self.cmds and np.allclose(self.cmds[-1][1], U_OK, atol=1e-12),
+                       timeout)
+        assert ok, f"no recovery: last status {self.status[-1] if self.status else None}, " \
+                   f"last diag {self.diag[-1][1] if self.diag else None}"
+
+    def mark(self) -> tuple[int, int, int]:
+        return len(self.cmds), len(self.status), len(self.diag)
+
+    def check_outputs(self, since: tuple[int, int, int]) -> list[np.ndarray]:
+        cmds = [u for _, u in self.cmds[since[0]:]]
+        assert cmds, "no command published during the fault"
+        for u in cmds:
+            assert u.shape == (7,), u
+            assert np.all(np.isfinite(u)), u
+            assert np.all(np.abs(u) <= self.vmax + 1e-9), u
+        return cmds
+
+    def check_zero_after(self, since: tuple[int, int, int], t_start: float,
+                         window: float) -> None:
+        """In the second half of the window (the fault persists, so the node
+        must have seen it by then even on a loaded machine) every status is a
+        refused/stale/fallback state and every command is zero."""
+        half = t_start + 0.5 * window
+        states = [int(s[COL["state"]]) for t, s in self.status[since[1]:] if t > half]
+        assert states and all(st in REFUSED for st in states), states
+        late = [u for t, u in self.cmds[since[0]:] if t > half]
+        assert late, "no command in the second half of the fault window"
+        assert all(np.all(u == 0.0) for u in late), [u for u in late if np.any(u)][:3]
+
+    def diag_names(self, since: tuple[int, int, int], *words: str) -> str:
+        """A diagnostic message (or value) published in the window names the fault."""
+        texts = [m + " " + " ".join(f"{k}={v}" for k, v in vals.items())
+                 for _, m, vals in self.diag[since[2]:]]
+        for text in texts:
+            if all(w.lower() in text.lower() for w in words):
+                return text
+        raise AssertionError(f"no diagnostic naming {words}; got {texts[-5:]}")
+
+
+@pytest.fixture(scope="module")
+def node_scene_file(tmp_path_factory):
+    p = tmp_path_factory.mktemp("faults") / "far_ball.yaml"
+    p.write_text(NODE_SCENE)
+    return p
+
+
+@pytest.fixture(scope="module")
+def filter_proc(node_scene_file, tmp_path_factory):
+    p = _start_filter(tmp_path_factory.mktemp("faultlog"), "-p", f"scene_file:={node_scene_file}")
+    yield p
+    _stop(p)  # clean shutdown is test_nodes.py's business (10 000 markers may wedge it)
+
+
+@pytest.fixture(scope="module")
+def drv(filter_proc, robot):
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("fault_driver", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    d = Driver(node, ex, robot)
+    d.proc = filter_proc
+    d.normal(timeout=30.0)  # start-up (imports, robot, scene)
+    yield d
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+
+def _alive(d: Driver) -> None:
+    assert d.proc.poll() is None, f"filter_node died with code {d.proc.returncode}"
+
+
+def fault(d: Driver, inject, *words: str, zero: bool = True, window: float = FAULT_WINDOW,
+          restore=None):
+    d.normal()
+    since = d.mark()
+    t_start = time.monotonic()
+    inject(d)
+    d.spin(window)
+    _alive(d)
+    d.check_outputs(since)
+    if zero:
+        d.check_zero_after(since, t_start, window)
+    text = d.diag_names(since, *words) if words else None
+    if restore is not None:
+        restore(d)
+    d.normal()
+    return text
+
+
+# ------------------------------------------------------------ nominal command
+@pytest.mark.parametrize("values,words", [
+    ([math.nan] * 7, ("nominal", "nan")),
+    ([0.0, 0.0, math.inf, 0.0, 0.0, 0.0, 0.0], ("nominal", "inf")),
+    ([-math.inf] * 7, ("nominal", "-inf")),
+    ([0.1] * 6, ("nominal", "6 values")),
+    ([], ("nominal", "0 values")),
+], ids=["nan", "inf", "-inf", "wrong_length", "empty"])
+def test_node_nominal_refused(drv, values, words):
+    def inject(d):
+        d.u = values
+    fault(drv, inject, *words)
+
+
+def test_node_nominal_huge_stays_within_limits(drv):
+    def inject(d):
+        d.u = [1e308, -1e308, 0.0, 0.0, 0.0, 0.0, 1e308]
+    fault(drv, inject, zero=False)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG nodes/convert.py command_vector: any finite value is accepted, so 1e308 is "
+    "filtered and clipped to the velocity limit: the node publishes full speed on those "
+    "joints in state 'fast' with no diagnostic naming the absurd nominal"))
+def test_node_nominal_huge_is_diagnosed(drv):
+    def inject(d):
+        d.u = [1e308, -1e308, 0.0, 0.0, 0.0, 0.0, 1e308]
+    fault(drv, inject, "nominal", zero=False)
+
+
+def test_node_nominal_burst_10khz(drv):
+    """1000 valid nominals in ~0.1 s: the node keeps ticking at its rate,
+    every output within the limits, no crash."""
+    drv.normal()
+    since = drv.mark()
+    rng = np.random.default_rng(3)
+    t0 = time.monotonic()
+    for i in range(1000):
+        drv.pub_u.publish(Float64MultiArray(data=list(rng.uniform(-0.5, 0.5, 7) * drv.vmax)))
+        if i % 50 == 0:
+            drv.pub_q.publish(drv.state_msg())
+            drv.ex.spin_once(timeout_sec=0.0)
+    burst_s = time.monotonic() - t0
+    drv.spin(0.5)
+    _alive(drv)
+    cmds = drv.check_outputs(since)
+    span = drv.cmds[-1][0] - drv.cmds[since[0]][0]
+    assert len(cmds) >= 0.5 * 100 * span, (len(cmds), span, burst_s)
+    drv.normal()
+
+
+def test_node_nominal_silence(drv):
+    def inject(d):
+        d.u = None
+    fault(drv, inject, "nominal command", "old")
+
+
+# ---------------------------------------------------------------- joint_states
+def test_node_state_missing_joint(drv):
+    def inject(d):
+        d.names = [j for j in JOINTS if j != "joint_3"]
+        d.q = np.delete(Q0, 2)
+    fault(drv, inject, "missing joint", "joint_3")
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG nodes/convert.py joint_positions: duplicate joint names are not refused; "
+    "index = {n: i ...} keeps the last occurrence, so a state with joint_2 twice is used "
+    "with whichever value came last (here 2.0 rad instead of 0.26), no diagnostic"))
+def test_node_state_duplicate_names(drv):
+    def inject(d):
+        d.names = JOINTS + ["joint_2"]
+        d.q = np.append(Q0, 2.0)
+    fault(drv, inject, "duplicate")
+
+
+def test_node_state_nan_position(drv):
+    def inject(d):
+        d.q = Q0.copy()
+        d.q[3] = math.nan
+    fault(drv, inject, "joint_4", "nan")
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG nodes/filter_node.py on_state: header.stamp is never read, so joint states whose "
+    "stamps run backwards are used as fresh, with no diagnostic"))
+def test_node_state_stamps_backwards(drv):
+    base = drv.node.get_clock().now().nanoseconds
+    count = [0]
+
+    def stamp():
+        count[0] += 1
+        ns = base - count[0] * 10_000_000
+        from builtin_interfaces.msg import Time
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def inject(d):
+        d.stamp_fn = stamp
+    fault(drv, inject, "stamp")
+
+
+def test_node_state_stream_stops(drv):
+    def inject(d):
+        d.send_q = False
+    fault(drv, inject, "joint state", "old")
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG nodes/filter_node.py on_state: freshness is the arrival time, not header.stamp, "
+    "so a frozen stream (the same message, same stamp, re-sent by a hung driver or relay) "
+    "is never stale: the node keeps filtering on a state that no longer moves"))
+def test_node_state_frozen_stamps(drv):
+    frozen = drv.node.get_clock().now().to_msg()
+
+    def inject(d):
+        d.stamp_fn = lambda: frozen
+    fault(drv, inject, "joint state")
+
+
+def test_node_state_jump_outputs_valid(drv):
+    def inject(d):
+        d.q = Q0.copy()
+        d.q[0] += 1.0
+    fault(drv, inject, zero=False)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG nodes/filter_node.py on_state: no plausibility check between consecutive joint "
+    "states; a 1 rad jump in 10 ms (70x the joint's velocity limit) is accepted silently"))
+def test_node_state_jump_is_diagnosed(drv):
+    def inject(d):
+        d.q = Q0.copy()
+        d.q[0] += 1.0
+    fault(drv, inject, "jump", zero=False)
+
+
+# ------------------------------------------------------------------- obstacles
+def _marker(mid: int, mtype=Marker.SPHERE, scale=(0.1, 0.1, 0.1), pos=(-0.5, 0.6, 1.1),
+            frame="base_link", action=Marker.ADD, ns="faults") -> Marker:
+    m = Marker(ns=ns, id=mid, type=mtype, action=action)
+    m.header.frame_id = frame
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in pos)
+    m.pose.orientation.w = 1.0
+    m.scale.x, m.scale.y, m.scale.z = (float(v) for v in scale)
+    return m
+
+
+def _delete(mid: int):
+    return lambda d: d.markers(_marker(mid, action=Marker.DELETE))
+
+
+@pytest.mark.parametrize("mid,kw,words", [
+    (1, {"mtype": Marker.ARROW}, ("faults/1", "type")),
+    (2, {"scale": (0.0, 0.0, 0.0)}, ("faults/2", "scale")),
+    (3, {"scale": (-0.1, 0.1, 0.1)}, ("faults/3", "scale")),
+    (4, {"scale": (math.nan, 0.1, 0.1)}, ("faults/4", "scale")),
+    (5, {"frame": "world"}, ("faults/5", "frame")),
+], ids=["unknown_type", "zero_scale", "negative_scale", "nan_scale", "other_frame"])
+def test_node_marker_refused(drv, mid, kw, words):
+    """A refused marker makes the node stop (it cannot know what is there)
+    until the marker is deleted or replaced by a valid one."""
+    fault(drv, lambda d: d.markers(_marker(mid, **kw)), *words, restore=_delete(mid))
+
+
+def test_node_marker_refused_then_replaced(drv):
+    def restore(d):
+        d.markers(_marker(6))  # the same key, now valid
+        d.spin(0.2)
+        d.markers(_marker(6, action=Marker.DELETE))
+    fault(drv, lambda d: d.markers(_marker(6, scale=(0.0, 0.1, 0.1))), "faults/6", "scale",
+          restore=restore)
+
+
+def _clearance_marker(robot, mid: int, clearance: float, radius: float = 0.05) -> Marker:
+    n = np.array([1.0, 0.0, 0.0])
+    c = np.array(robot.frame_placement(Q0, "bracelet_link").translation) + 0.13 * n
+    ob = {"name": "m", "shape": "sphere", "radius": radius}
+    for _ in range(4):
+        ob["position"] = c.tolist()
+        dm = DistanceModel(robot, obstacle_geometries(scene_from_dict({"obstacles": [ob]})))
+        d = min(v for v, p in zip(dm.pair_distances(Q0), dm.pairs) if p.kind == "obstacle")
+        c = c + n * (clearance - d)
+    return _marker(mid, scale=(2 * radius,) * 3, pos=c)
+
+
+def test_node_robot_in_collision(drv, robot):
+    """A ball 2 cm into the bracelet: only commands that increase the clearance,
+    or zero."""
+    dm = DistanceModel(robot)
+    m = _clearance_marker(robot, 20, -0.02)
+    drv.normal()
+    since = drv.mark()
+    drv.markers(m)
+    drv.spin(FAULT_WINDOW)
+    _alive(drv)
+    cmds = drv.check_outputs(since)
+    hs = [s[COL["h"]] for _, s in drv.status[since[1]:]]
+    assert min(hs) < 0, hs
+    scene = scene_from_dict({"obstacles": [{"name": "m", "shape": "sphere", "radius": 0.05,
+                                            "position": [m.pose.position.x, m.pose.position.y,
+                                                         m.pose.position.z]}]})
+    dm = DistanceModel(robot, obstacle_geometries(scene))
+    h0 = dm.h(Q0)
+    for u in cmds[len(cmds) // 3:]:
+        assert np.all(u == 0) or dm.h(Q0 + u * 0.01) >= h0 - 1e-4, u
+    drv.diag_names(since, "h_m=-")
+    _delete(20)(drv)
+    drv.normal()
+
+
+def test_node_deleteall_mid_run(drv, robot):
+    drv.normal()
+    drv.markers(_clearance_marker(robot, 30, 0.006))
+    assert drv.wait(lambda: drv.status and drv.status[-1][1][COL["state"]] == STATE_CODES[
+        "constructed"], 3.0), drv.status[-1]
+    since = drv.mark()
+    drv.markers(_marker(0, action=Marker.DELETEALL, ns="faults"))
+    drv.spin(0.3)
+    drv.check_outputs(since)
+    drv.normal()
+    assert any(vals.get("obstacles") == "1" for _, _, vals in drv.diag[since[2]:]), \
+        [vals.get("obstacles") for _, _, vals in drv.diag[since[2]:]]
+
+
+# ------------------------------------------------------------------ parameters
+def test_node_runtime_parameters_refused(drv):
+    drv.normal()
+    for name, value, word in [("kappa", -1.0, "kappa"), ("velocity_scale", 2.0, "velocity_scale"),
+                              ("samples", -3, "samples"), ("method", "bogus", "method"),
+                              ("margin", 0.5, "margin")]:
+        res = drv.set_params(**{name: value})
+        assert not res[0].successful, (name, value)
+        assert word in res[0].reason, res[0].reason
+        _alive(drv)
+    drv.normal()
+    # a valid change is taken and bounds the output at once; then back
+    assert drv.set_params(velocity_scale=0.5)[0].successful
+    since = drv.mark()
+    drv.u = list(2 * drv.vmax)
+    drv.spin(0.3)
+    late = [u for _, u in drv.cmds[since[0]:]][5:]
+    assert late and all(np.all(np.abs(u) <= 0.5 * drv.vmax + 1e-9) for u in late)
+    assert drv.set_params(velocity_scale=1.0)[0].successful
+    drv.normal()
+
+
+@pytest.mark.parametrize("arg,name", [
+    ("rate_hz:=0.0", "rate_hz"), ("kappa:=-1.0", "kappa"), ("risk:=1.5", "risk"),
+    ("samples:=-3", "samples"), ("method:=bogus", "method"), ("margin:=-0.01", "margin"),
+])
+def test_node_startup_parameter_out_of_range(tmp_path, arg, name):
+    p = _start_filter(tmp_path, "-p", arg, tag=name)
+    try:
+        rc = p.wait(60)
+    except subprocess.TimeoutExpired:
+        rc = None
+    _stop(p)
+    text = (tmp_path / f"filter_node{name}.log").read_text()
+    assert rc not in (None, 0), f"filter_node started with {arg}: {text[-500:]}"
+    lines = [ln for ln in text.splitlines() if "error" in ln.lower()]
+    assert len(lines) == 1 and f"'{name}'" in lines[0], text[-800:]
+    assert "Traceback" not in text
+
+
+_MANY: dict = {}
+
+
+def test_node_ten_thousand_markers_no_crash(drv):
+    """10 000 valid far spheres in one MarkerArray: the node stays up and
+    every command it publishes is finite and within the limits."""
+    drv.normal()
+    since = drv.mark()
+    ms = [_marker(1000 + i, scale=(0.02, 0.02, 0.02),
+                  pos=(3.0 + 0.05 * (i % 100), 3.0 + 0.05 * (i // 100), 2.0), ns="many")
+          for i in range(10000)]
+    drv.markers(*ms)
+    _MANY["since"] = since
+    drv.spin(4.0)
+    _alive(drv)
+    drv.check_outputs(since)
+    ticks = [s[COL["tick_ms"]] for _, s in drv.status[since[1]:]]
+    _MANY["ticks"] = ticks
+    print(f"10 000 markers: {len(drv.cmds) - since[0]} commands in 4 s, "
+          f"worst tick {np.nanmax(ticks) if ticks else math.nan:.1f} ms")
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG nodes/filter_node.py tick: the tick time is measured (status tick_ms) but never "
+    "compared with the period 1/rate_hz; overrunning ticks (10 000 obstacles: every pair "
+    "is checked every tick) are not reported in diagnostics; there is no cap on the "
+    "number of live obstacles either"))
+def test_node_ten_thousand_markers_overrun_is_diagnosed(drv):
+    assert "since" in _MANY
+    drv.spin(0.5)
+    drv.diag_names(_MANY["since"], "overrun")
+
+
+@pytest.mark.xfail(strict=False, reason=(
+    "BUG nodes/filter_node.py on_obstacles + scene.py add_or_replace/remove: each marker "
+    "is a linear search over the obstacle list (10 000 markers = ~5e7 steps, once to add "
+    "and again for DELETEALL), each tick then computes all 70 000 pairs, and the "
+    "single-threaded executor starves the joint_states callback: the node reports "
+    "'joint state is ... old' (zero output, safe) and does not come back to normal "
+    "within 20 s of DELETEALL, nor exit within 8 s of SIGINT; timing-dependent, so not "
+    "strict"))
+def test_node_ten_thousand_markers_deleteall_recovers(drv):
+    drv.markers(_marker(0, action=Marker.DELETEALL, ns="many"))
+    drv.normal(timeout=20.0)
