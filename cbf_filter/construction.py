@@ -281,12 +281,18 @@ class BarrierBuilder:
 
     # ---------------------------------------------------------------- build
     def build(self, Y: np.ndarray, h_hat: np.ndarray, h_center_hat: float, center: np.ndarray,
-              radius: float, scale: float, U: np.ndarray | None = None) -> ConstructionResult:
+              radius: float, scale: float, U: np.ndarray | None = None,
+              target: np.ndarray | None = None) -> ConstructionResult:
         """Solve (17) for samples ``Y`` (N, n, unit-ball coordinates) with
         normalised clearances ``h_hat`` and the current state's ``h_center_hat``.
         ``U`` (N, n): the per-sample inputs in normalised units per tick for
-        the optional (16c) rows. Never raises on numerical trouble: a failure
-        comes back as ``status``."""
+        the optional (16c) rows. ``target`` (unit-ball coordinates): maximise
+        ``b(target)`` instead of ``d = b(0)``. The filter uses it when the
+        state is already inside the margin: there ``d`` is pinned by the
+        centre row at a negative value, every ``(H, g)`` is then optimal and
+        the solver may return an empty ``B``; maximising ``b`` at a point
+        towards larger clearance puts ``B`` where the state can go. Never
+        raises on numerical trouble: a failure comes back as ``status``."""
         t0 = time.perf_counter()
         cfg = self.cfg
         V = None
@@ -298,6 +304,12 @@ class BarrierBuilder:
                 Y = Y @ V
                 if U is not None:
                     U = U @ V
+            objective = np.zeros(self.m)
+            objective[self.id] = -1.0
+            if target is not None:
+                tgt = np.asarray(target, dtype=float)[None, :]
+                objective = -self.features(tgt @ V if V is not None else tgt)[0]
+            self._objective = objective
             F = np.vstack([np.eye(1, self.m, self.id), self.features(Y)])
             rhs = np.concatenate([[h_center_hat], h_hat])
             kinds = np.zeros(len(rhs), dtype=np.int8)  # 0 centre, 1 scenario, 2 cbf
@@ -384,7 +396,7 @@ class BarrierBuilder:
         b = self._b
         b[: self.slots] = 1.0
         b[:k] = ra
-        self._solver.update(A=A.T[self._mask_T], b=b)
+        self._solver.update(q=self._objective, A=A.T[self._mask_T], b=b)
         sol = self._solver.solve()
         status = str(sol.status)
         iters = int(sol.iterations)

@@ -113,7 +113,13 @@ class SampledCBF:
         U = None
         if self.builder.cfg.cbf_rows:
             U = np.tile(x.u_nom * x.dt / x.radius, (len(Y), 1))
-        res = self.builder.build(Y, (h - x.margin) / ell, (h_c - x.margin) / ell, x.q, x.radius, ell, U)
+        h_hat = (h - x.margin) / ell
+        target = None
+        if h_c < x.margin:
+            # Inside the margin: aim B half-way across the ball, the way the
+            # clearance grows (see BarrierBuilder.build).
+            target = 0.5 * BarrierBuilder.aligned_basis(Y, h_hat)[:, 0]
+        res = self.builder.build(Y, h_hat, (h_c - x.margin) / ell, x.q, x.radius, ell, U, target)
         t2 = time.perf_counter()
         times["construction"] = (t2 - t1) * 1e3
         out = MethodOutput(None, "failed", min_sample_h=hmin, samples=self.samples, times=times,

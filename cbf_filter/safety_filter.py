@@ -44,7 +44,8 @@ class FilterConfig:
     joint_limit_gain: float = 50.0  # κ_q of the position-limit barriers (1/s)
     joint_limit_margin: float = 0.01  # rad kept from position limits
     seed: int = 0  # sampler seed
-    fallback: str = "zero"  # zero
+    fallback: str = "zero"  # zero | recover (linearised-SDF step away, else zero)
+    predict_state: bool = True  # advance q by the last command over the measurement's age
     structure: str = "aligned"  # full | diagonal | aligned
     barrier_form: str = "exact"  # exact (SOCP, Clarabel) | linear (OSQP)
     h_scale: float = 0.0  # ℓ (m); 0 = automatic
@@ -78,8 +79,8 @@ class FilterConfig:
         if not isinstance(self.samples, int) or isinstance(self.samples, bool) or not (
                 self.samples == 0 or 1 <= self.samples <= 100000):
             raise bad("samples", "must be 0 (from risk) or an integer in [1, 100000]")
-        if self.fallback != "zero":
-            raise bad("fallback", "must be 'zero'")
+        if self.fallback not in ("zero", "recover"):
+            raise bad("fallback", "must be 'zero' or 'recover'")
         if self.structure not in ("full", "diagonal", "aligned"):
             raise bad("structure", "must be full, diagonal or aligned")
         if self.barrier_form not in ("exact", "linear"):
@@ -162,16 +163,30 @@ class SafetyFilter:
                                     cbf_rows=c.cbf_rows, kappa_dt=min(1.0, c.kappa * c.dt))
             self.method = SampledCBF(self.distance, self.samples, c.beta, c.kappa, c.seed, cc,
                                      c.barrier_form, c.h_scale, c.solver_tolerance)
+        self.recovery = (LinearizedSDF(self.distance, c.kappa, c.activation_distance)
+                         if c.fallback == "recover" else None)
         self.vmax = self.robot.velocity * c.velocity_scale
-        self.radius = reachable_radius(self.vmax, c.dt, c.latency_factor)
+        # The command may act for up to dt·latency_factor (late ticks, a
+        # driver's delay): the ball and the QP's step both use that horizon.
+        self.horizon = c.dt * c.latency_factor
+        self.radius = reachable_radius(self.vmax, self.horizon)
+        self._u_last = np.zeros(self.robot.n)
 
     # --------------------------------------------------------------- tick
     def zero(self, reason: str, h: float = math.nan) -> FilterResult:
         """The command that is safe by construction for the kinematic model."""
         return FilterResult(np.zeros(self.robot.n), "fallback", reason, h, fallbacks=self.fallbacks)
 
-    def step(self, q: np.ndarray, u_nom: np.ndarray, t: float = 0.0) -> FilterResult:
+    def step(self, q: np.ndarray, u_nom: np.ndarray, t: float = 0.0, q_age: float = 0.0) -> FilterResult:
+        """One tick. ``q_age`` (s): how old the measurement ``q`` is; with
+        ``predict_state`` the filter works on ``q + u_last·q_age`` (the arm
+        kept executing the last command since the measurement)."""
         t0 = time.perf_counter()
+        res = self._step(q, u_nom, t, q_age, t0)
+        self._u_last = res.u
+        return res
+
+    def _step(self, q, u_nom, t: float, q_age: float, t0: float) -> FilterResult:
         n = self.robot.n
         q = np.asarray(q, dtype=float).reshape(-1)
         u_nom = np.asarray(u_nom, dtype=float).reshape(-1)
@@ -181,6 +196,8 @@ class SafetyFilter:
         if u_nom.shape != (n,) or not np.all(np.isfinite(u_nom)):
             self.fallbacks += 1
             return self.zero(f"invalid nominal command (need {n} finite values)")
+        if self.config.predict_state and q_age > 0 and math.isfinite(q_age):
+            q = q + self._u_last * min(q_age, 0.5)
         if self.scene is not None and self.scene.version != self._scene_version:
             self.set_scene(self.scene)
         c = self.config
@@ -193,8 +210,14 @@ class SafetyFilter:
             d_center = self.distance.pair_distances(q)
             # A moving obstacle can close the gap by speed·dt before the next tick.
             margin = c.margin + self._obstacle_speed * c.dt * c.latency_factor
-            x = TickInput(q, u_nom, lo, hi, c.dt, self.radius, margin, d_center)
+            x = TickInput(q, u_nom, lo, hi, self.horizon, self.radius, margin, d_center)
             out: MethodOutput = self.method.compute(x)
+            if out.u is None and self.recovery is not None:
+                rec = self.recovery.compute(x)
+                if rec.u is not None:
+                    rec.reason = f"recovery after {out.reason}"
+                    rec.path = "fallback"
+                    out = rec
         except Exception as exc:  # never let numerical trouble escape the control path
             out = MethodOutput(None, "failed", f"error: {type(exc).__name__}: {' '.join(str(exc).split())}")
             d_center = np.array([])
@@ -211,6 +234,8 @@ class SafetyFilter:
         else:
             u = np.clip(out.u, -self.vmax, self.vmax)
             path = out.path
+            if path == "fallback":  # the recovery step
+                self.fallbacks += 1
         times = dict(out.times)
         times["total"] = (time.perf_counter() - t0) * 1e3
         return FilterResult(u, path, out.reason, h, out.barrier_value, out.min_sample_h,
