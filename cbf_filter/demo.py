@@ -48,6 +48,7 @@ class DemoResult:
     plot: str = ''
     error: str = ''
     logs: dict = field(default_factory=dict)
+    record: str | None = None
     status: np.ndarray | None = field(default=None, repr=False)  # rows of ~/status
     clearance: list = field(default_factory=list, repr=False)    # (t, h) from joint_states
 
@@ -103,7 +104,8 @@ def stop(procs: dict, timeout: float = 5.0) -> dict:
 
 def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60.0,
         out_dir: str | os.PathLike = 'out', progress: bool = True,
-        extra_params: dict | None = None, follower_params: dict | None = None) -> DemoResult:
+        extra_params: dict | None = None, follower_params: dict | None = None,
+        record: str | None = None) -> DemoResult:
     """Run the loop once and measure it (no printing except the progress line)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -174,6 +176,14 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     # The follower starts once the monitor hears the arm and the filter, so
     # that the whole motion is on record.
     procs: dict = {}
+    recorder: dict = {}
+    if record:
+        # A separate recorder process on the demo's domain (cbf-filter record).
+        recorder['recorder'] = subprocess.Popen(
+            [sys.executable, '-m', 'cbf_filter.cli', 'record', str(record), '--overwrite'],
+            env=env, stdin=subprocess.DEVNULL, stdout=open(out / 'logs' / 'recorder.log', 'w'),  # noqa: SIM115
+            stderr=subprocess.STDOUT, start_new_session=True)
+        time.sleep(1.0)  # let it subscribe before the motion starts
     start('mock_arm')
     start('filter_node')
     col = {f: i for i, f in enumerate(STATUS_FIELDS)}
@@ -201,7 +211,13 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
                 t_arrived = now
             if (t_arrived is not None and now - t_arrived > 0.5) or now - t_ref[0] > duration:
                 break
-            if progress and now >= next_print and status:
+            if progress and now >= next_print and status and not sys.stdout.isatty():
+                s = status[-1]  # a log, not a terminal: one line every 2 s
+                sys.stdout.write(f' t {now - t_ref[0]:5.1f}/{duration:g} s | '
+                                 f'{names.get(int(s[0]), "?")} | h {s[col["h"]] * 1e3:.1f} mm | '
+                                 f'fallbacks {int(s[col["fallbacks"]])}\n')
+                next_print = now + 2.0
+            elif progress and now >= next_print and status:
                 s = status[-1]
                 h = min((h for _, h in states), default=math.nan)
                 sys.stdout.write(
@@ -211,9 +227,12 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
                 sys.stdout.flush()
                 next_print = now + 0.2
     finally:
-        if progress:
+        if progress and sys.stdout.isatty():
             sys.stdout.write('\n')
         codes = stop(procs)
+        if recorder:
+            codes.update(stop(recorder, timeout=10.0))
+            res.record = str(record)
         for f in logs.values():
             f.close()
         executor.shutdown()
@@ -290,6 +309,8 @@ def summary(r: DemoResult) -> str:
     ]
     if r.plot:
         lines.append(f'plot:                   {r.plot}')
+    if r.record:
+        lines.append(f'bag:                    {r.record}  (cbf-filter bag-info {r.record})')
     return '\n'.join(lines)
 
 
@@ -298,17 +319,19 @@ def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
     """Run the demo and print the summary. ``args`` may be an argparse
     namespace with the same names. Exit code: 0 goal reached without
     collision, 1 goal missed or collision, 2 the run failed."""
+    # None from the CLI means "the default".
+    scene = scene or 'window'
+    method = method or 'sampled_cbf'
+    duration = duration or 60.0
+    out_dir = out_dir or 'out'
     if args is not None:
         scene = getattr(args, 'scene', scene) or scene
         method = getattr(args, 'method', method) or method
         duration = getattr(args, 'duration', duration) or duration
         record = getattr(args, 'record', record)
         out_dir = getattr(args, 'out_dir', None) or getattr(args, 'out', None) or out_dir
-    if record:
-        print('note: --record is not supported by the demo yet; use cbf-filter record '
-              'alongside it', file=sys.stderr)
     try:
-        r = run(scene, method, float(duration), out_dir, progress=True)
+        r = run(scene, method, float(duration), out_dir, progress=True, record=record)
     except Exception as exc:  # a summary line beats a trace for a demo
         print(f'demo failed: {type(exc).__name__}: {exc}', file=sys.stderr)
         return 2

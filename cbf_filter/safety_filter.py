@@ -177,16 +177,24 @@ class SafetyFilter:
         """The command that is safe by construction for the kinematic model."""
         return FilterResult(np.zeros(self.robot.n), "fallback", reason, h, fallbacks=self.fallbacks)
 
-    def step(self, q: np.ndarray, u_nom: np.ndarray, t: float = 0.0, q_age: float = 0.0) -> FilterResult:
+    def step(self, q: np.ndarray, u_nom: np.ndarray, t: float = 0.0, q_age: float = 0.0,
+             horizon: float | None = None) -> FilterResult:
         """One tick. ``q_age`` (s): how old the measurement ``q`` is; with
         ``predict_state`` the filter works on ``q + u_last·q_age`` (the arm
-        kept executing the last command since the measurement)."""
+        kept executing the last command since the measurement). ``horizon``
+        (s): how long this command may act, when the caller knows better than
+        ``dt·latency_factor`` (a node whose ticks run late); the larger wins."""
         t0 = time.perf_counter()
-        res = self._step(q, u_nom, t, q_age, t0)
+        res = self._step(q, u_nom, t, q_age, t0, horizon)
         self._u_last = res.u
         return res
 
-    def _step(self, q, u_nom, t: float, q_age: float, t0: float) -> FilterResult:
+    def record_command(self, u: np.ndarray) -> None:
+        """The command actually sent (e.g. zeros on a stale tick); the state
+        prediction of the next tick uses it."""
+        self._u_last = np.asarray(u, dtype=float).copy()
+
+    def _step(self, q, u_nom, t: float, q_age: float, t0: float, horizon: float | None) -> FilterResult:
         n = self.robot.n
         q = np.asarray(q, dtype=float).reshape(-1)
         u_nom = np.asarray(u_nom, dtype=float).reshape(-1)
@@ -210,7 +218,11 @@ class SafetyFilter:
             d_center = self.distance.pair_distances(q)
             # A moving obstacle can close the gap by speed·dt before the next tick.
             margin = c.margin + self._obstacle_speed * c.dt * c.latency_factor
-            x = TickInput(q, u_nom, lo, hi, self.horizon, self.radius, margin, d_center)
+            T, radius = self.horizon, self.radius
+            if horizon is not None and math.isfinite(horizon) and horizon > T:
+                T = min(horizon, 10.0 * self.horizon)
+                radius = reachable_radius(self.vmax, T)
+            x = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center)
             out: MethodOutput = self.method.compute(x)
             if out.u is None and self.recovery is not None:
                 rec = self.recovery.compute(x)

@@ -95,8 +95,10 @@ class FilterNode(Node):
         self.pub_status = self.create_publisher(Float64MultiArray, '~/status', 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.pub_markers = self.create_publisher(MarkerArray, '~/markers', 1)
-        self.create_subscription(JointState, 'joint_states', self.on_state, 10)
-        self.create_subscription(Float64MultiArray, '~/nominal_command', self.on_command, 10)
+        # Depth 1: a tick that ran late must see the newest state, not a queue.
+        self.q_lag = 0.0
+        self.create_subscription(JointState, 'joint_states', self.on_state, 1)
+        self.create_subscription(Float64MultiArray, '~/nominal_command', self.on_command, 1)
         self.create_subscription(MarkerArray, 'obstacles', self.on_obstacles, 10)
         self.add_on_set_parameters_callback(self.on_set)
         self.diag_period = 1.0 / p['diagnostics_rate_hz']
@@ -116,6 +118,11 @@ class FilterNode(Node):
         try:
             self.q = cv.joint_positions(msg, self.robot.joint_names)
             self.q_time = time.monotonic()
+            # Age of the measurement when it arrived (stamp vs. this clock),
+            # for the state prediction; 0 for unstamped or implausible stamps.
+            lag = (self.get_clock().now().nanoseconds - (msg.header.stamp.sec * 10**9
+                                                         + msg.header.stamp.nanosec)) * 1e-9
+            self.q_lag = lag if 0.0 < lag < self.timeout else 0.0
             self.errors.pop('state', None)
         except Exception as exc:  # never crash on input
             self.q_time = self.q_time or time.monotonic()
@@ -187,7 +194,8 @@ class FilterNode(Node):
             reason = f'{which} is {age * 1e3:.0f} ms old (command_timeout {self.timeout * 1e3:g} ms)'
         else:
             try:
-                res = self.filter.step(self.q, self.u_nom, now - self.t0)
+                res = self.filter.step(self.q, self.u_nom, now - self.t0, q_age=now - self.q_time + self.q_lag,
+                                       horizon=self.horizon(now))
                 self.state, reason = res.path, res.reason
             except Exception as exc:  # the control path must not die
                 self.filter.fallbacks += 1
@@ -195,12 +203,25 @@ class FilterNode(Node):
         u = res.u if res is not None else np.zeros(n)
         vmax = self.robot.velocity * self.filter.config.velocity_scale
         u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else np.zeros(n)
+        self.filter.record_command(u)  # what the arm executes until the next tick
         self.pub_cmd.publish(cv.float_array(u))
         if res is not None and math.isfinite(res.h):
             self.min_h = min(self.min_h, res.h)
         self.last = res
         self.pub_status.publish(cv.float_array(self.status(now, res, u), cv.STATUS_FIELDS))
         self.publish_diagnostics(res, reason)
+
+    def horizon(self, now: float) -> float:
+        """How long this tick's command may act: 1.5 × the longest of the last
+        20 tick periods (a loaded machine runs the timer late, and the arm
+        keeps the command until the next one arrives)."""
+        last = getattr(self, '_last_tick', None)
+        self._last_tick = now
+        periods = self.__dict__.setdefault('_periods', [])
+        if last is not None:
+            periods.append(now - last)
+            del periods[:-20]
+        return 1.5 * max(periods, default=0.0)
 
     def status(self, now: float, res, u) -> list[float]:
         nan, t = math.nan, (res.times if res is not None else {})
