@@ -364,27 +364,17 @@ def test_startup_validation(tmp_path, args, message):
     assert 'Traceback' not in log
 
 
-def _overloaded() -> bool:
-    return os.getloadavg()[0] > 1.5 * (os.cpu_count() or 1)
-
-
-@pytest.mark.skipif(_overloaded(), reason='machine oversubscribed (load average > 1.5 x cores): '
-                    'filter ticks overrun and the one-tick safety horizon does not hold')
 def test_closed_loop_reaches_goal_where_passthrough_collides(scene_file, tmp_path):
-    """mock_arm -> filter_node -> waypoint_follower as processes (the demo runner).
-
-    The margin and latency factor cover the state age and command hold time
-    of three Python processes sharing two cores (ticks overrun under load)."""
+    """mock_arm -> filter_node -> waypoint_follower as processes (the demo
+    runner), default parameters. Runs whatever the machine's load: the node
+    predicts the state over the measurement's age and widens the horizon to
+    its measured tick periods."""
     from cbf_filter.demo import run, summary
-    slow = {'velocity_scale': 0.3}
-    robust = {'margin': 0.01, 'latency_factor': 2.0}
-    safe = run(str(scene_file), 'sampled_cbf', 25.0, tmp_path / 'cbf', progress=False,
-               follower_params=slow, extra_params=robust)
+    safe = run(str(scene_file), 'sampled_cbf', 25.0, tmp_path / 'cbf', progress=False)
     assert not safe.error, summary(safe)
     assert safe.goal_reached, summary(safe)
     assert safe.min_clearance_mm > 0.0, summary(safe)
     assert Path(safe.plot).is_file()
-    raw = run(str(scene_file), 'passthrough', 25.0, tmp_path / 'raw', progress=False,
-              follower_params=slow)
+    raw = run(str(scene_file), 'passthrough', 25.0, tmp_path / 'raw', progress=False)
     assert not raw.error, summary(raw)
     assert raw.min_clearance_mm < 0.0, summary(raw)
