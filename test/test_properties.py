@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, event, given, note, settings
+from hypothesis import HealthCheck, assume, event, example, given, note, settings
 from hypothesis import strategies as st
 
 from cbf_filter.distance import DistanceModel
@@ -307,9 +307,26 @@ def _garbage_filter() -> SafetyFilter:
 
 
 # ----------------------------------------------------------------------- (f)
+@pytest.mark.parametrize("method", [
+    pytest.param("sampled_cbf", marks=pytest.mark.xfail(strict=True, reason=(
+        "BUG (core, since b7793d8 'construction targets b at a point towards clearance when "
+        "the state is inside the margin'): in contact the constructed command can reduce the "
+        "clearance; hypothesis finds q = [-3.016, -2.314, -3.016, -2.554, -3.016, -1.130, "
+        "-3.016], a 0.0625 m sphere at (0, 0, 0.399) and two 0.25 m boxes, u_nom = 0: "
+        "h = -3.94 mm, the filter commands |u| ~ 1.3 rad/s and h one tick later is -4.13 mm"))),
+    "linearized_sdf"])
 @settings(max_examples=40, **SETTINGS)
-@given(data=scenes_and_states(spread(-0.01, -0.0002)),
-       method=st.sampled_from(["sampled_cbf", "linearized_sdf"]))
+@given(data=scenes_and_states(spread(-0.01, -0.0002)))
+@example(data=(np.array([-3.01592895, -2.3136, -3.01592895, -2.5536, -3.01592895, -1.13005135,
+                         -3.01592895]),
+               {"obstacles": [
+                   {"name": "o0", "shape": "sphere", "radius": 0.0625,
+                    "position": [0.0, 0.0, 0.3991664837613732]},
+                   {"name": "o1", "shape": "box", "size": [0.25, 0.25, 0.25], "rpy": [0, 0, 0],
+                    "position": [0.0, 0.0, 0.4629912190756496]},
+                   {"name": "o2", "shape": "box", "size": [0.25, 0.25, 0.25],
+                    "rpy": [1.0, -2.0, 0.0], "position": [0.0, 0.0, -0.035951550587523765]}]},
+               np.zeros(7)))
 def test_in_collision_stops_or_increases_clearance(data, method):
     q, layout, u_nom = data
     r = _robot()
