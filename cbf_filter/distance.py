@@ -122,6 +122,17 @@ class DistanceModel:
         self.pairs = pairs
         self.obstacle_names = [o.name for o in obstacles]
         self._lip = np.array([p.lipschitz for p in pairs])
+        # Per-joint reach of each pair (P, n): |Δd_p| ≤ Σ_j ρ_pj |Δq_j|.
+        self._rho = np.zeros((len(pairs), r.n))
+        for k, p in enumerate(pairs):
+            A = r.bodies[p.body_a]
+            if p.kind == "obstacle":
+                self._rho[k] = A.reach
+            else:
+                B = r.bodies[p.body_b]
+                lo, hi = sorted((A.joint, B.joint))
+                far = B if B.joint == hi else A
+                self._rho[k, lo + 1: hi + 1] = far.reach[lo + 1: hi + 1]
         self._active = np.ones(len(pairs), dtype=bool)
         self._data = r.model.createData()
 
@@ -192,6 +203,52 @@ class DistanceModel:
         for i in range(N):
             k = compute(model, data, gm, gd, QP[i])
             out[i] = res[k].min_distance
+        return out
+
+    def batch_lazy(self, Q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
+                   mask: np.ndarray | None = None, cap: np.ndarray | None = None) -> np.ndarray:
+        """``h`` at each row of ``Q``, exactly the all-pairs minimum, computing
+        per sample only the pairs that can still attain it.
+
+        Per sample ``i`` and pair ``p`` the bound ``LB_ip = d_p(q_c) − Σ_j
+        ρ_pj |q_ij − q_cj|`` is a certain lower bound of ``d_p(q_i)``. Pairs are
+        evaluated in increasing ``LB_ip``; once the smallest distance found is
+        ``≤`` the next pair's bound, no remaining pair can be smaller. In a
+        cluttered scene this skips most of the pairs that the ball-wide
+        pruning keeps.
+
+        ``cap`` (N,): values above which the caller does not need ``h_i``
+        exactly. A sample stops as soon as no remaining pair can go below
+        ``min(best, cap_i)``; the result is then exact where it is
+        ``< cap_i`` and an upper bound of an ``h_i ≥ cap_i`` elsewhere. Without
+        ``cap`` every result is exact."""
+        N = Q.shape[0]
+        if not self.pairs:
+            return np.full(N, np.inf)
+        cand = np.flatnonzero(self.candidate_pairs(d_center, float(np.max(
+            np.linalg.norm(Q - q_center, axis=1)))) if mask is None else mask)
+        LB = d_center[cand][None, :] - np.abs(Q - q_center) @ self._rho[cand].T
+        order = np.argsort(LB, axis=1)
+        LBs = np.take_along_axis(LB, order, axis=1).tolist()
+        pair_ids = cand[order].tolist()
+        model, data, gm, gd = self.robot.model, self._data, self.geom_model, self.geom_data
+        QP = self.robot.to_pin(Q)
+        place, dist = pin.updateGeometryPlacements, pin.computeDistance
+        out = np.empty(N)
+        caps = np.full(N, np.inf) if cap is None else np.asarray(cap, dtype=float)
+        for i in range(N):
+            place(model, data, gm, gd, QP[i])
+            best = np.inf
+            stop = caps[i]
+            for lb, k in zip(LBs[i], pair_ids[i]):
+                if lb >= best or lb >= stop:
+                    break
+                d = dist(gm, gd, k).min_distance
+                if d < best:
+                    best = d
+            # best ≥ stop: only h_i ≥ cap_i is known; cap_i is returned when no
+            # pair had to be evaluated at all.
+            out[i] = best if best < np.inf else stop
         return out
 
     def batch_brute_force(self, Q: np.ndarray) -> np.ndarray:

@@ -102,14 +102,18 @@ class SampledCBF:
                                 min_sample_h=lower, times={"sampling": (time.perf_counter() - t0) * 1e3})
         Y = self.sampler.unit(self.samples)
         Q = x.q + x.radius * Y
-        h = dm.batch(Q, dm.candidate_pairs(x.d_center, x.radius))
+        ell = self.scale_for(x.radius)
+        # Any feasible barrier has b(y) ≤ σ(1 − ‖y‖²) ≤ (1 − ‖y‖²)/√n (S-procedure,
+        # σ ≤ λmin(−H) ≤ ‖H‖_F/√n): a sample whose clearance exceeds this cap
+        # cannot constrain the program, so its h need not be exact.
+        cap = x.margin + ell * (1.0 - np.einsum("ij,ij->i", Y, Y)) / np.sqrt(Y.shape[1])
+        h = dm.batch_lazy(Q, x.q, x.d_center, dm.candidate_pairs(x.d_center, x.radius), cap)
         t1 = time.perf_counter()
         times = {"sampling": (t1 - t0) * 1e3}
         hmin = float(min(h.min(), h_c))
         if hmin >= x.margin:
             return MethodOutput(np.clip(x.u_nom, x.lo, x.hi), "fast", "all samples clear",
                                 min_sample_h=hmin, samples=self.samples, times=times)
-        ell = self.scale_for(x.radius)
         U = None
         if self.builder.cfg.cbf_rows:
             U = np.tile(x.u_nom * x.dt / x.radius, (len(Y), 1))
