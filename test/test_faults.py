@@ -540,8 +540,10 @@ def test_node_state_nan_position(drv):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "BUG nodes/filter_node.py on_state: header.stamp is never read, so joint states whose "
-    "stamps run backwards are used as fresh, with no diagnostic"))
+    "BUG nodes/filter_node.py on_state: header.stamp is read only for the measurement "
+    "lag (state prediction; implausible stamps give lag 0), never compared with the "
+    "previous stamp, so joint states whose stamps run backwards are used as fresh, "
+    "with no diagnostic"))
 def test_node_state_stamps_backwards(drv):
     base = drv.node.get_clock().now().nanoseconds
     count = [0]
@@ -564,8 +566,8 @@ def test_node_state_stream_stops(drv):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "BUG nodes/filter_node.py on_state: freshness is the arrival time, not header.stamp, "
-    "so a frozen stream (the same message, same stamp, re-sent by a hung driver or relay) "
+    "BUG nodes/filter_node.py on_state/tick: freshness (command_timeout) is the arrival "
+    "time, not header.stamp, so a frozen stream (the same message, same stamp, re-sent by a hung driver or relay) "
     "is never stale: the node keeps filtering on a state that no longer moves"))
 def test_node_state_frozen_stamps(drv):
     frozen = drv.node.get_clock().now().to_msg()
