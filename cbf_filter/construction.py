@@ -88,8 +88,8 @@ class ConstructionConfig:
     epsilon: float = 1e-4  # H ⪯ −εI (normalised units)
     tolerance: float = 1e-8  # Clarabel gap/feasibility tolerance
     max_iter: int = 100
-    slots: int = 48  # active-set row capacity
-    initial_rows: int = 16  # lowest-ĥ rows loaded first
+    slots: int = 64  # active-set row capacity (grows ×2 when a tick needs more)
+    initial_rows: int = 40  # rows loaded first (lowest ĥ against the S-procedure cap)
     violation_tol: float = 1e-7  # normalised units
     max_rounds: int = 8
     cbf_rows: bool = False  # impose (16c) at the samples
@@ -321,7 +321,10 @@ class BarrierBuilder:
             if not np.all(np.isfinite(F)) or not np.all(np.isfinite(rhs)):
                 return self._fail("non-finite samples", t0)
             R = len(rhs)
-            order = np.argsort(rhs[1: len(h_hat) + 1]) + 1
+            # Rows most likely to bind: the lowest clearance measured against
+            # the unconstrained optimum b = (1 − ‖y‖²)/√n (the S-procedure cap).
+            ideal = (1.0 - np.einsum("ij,ij->i", Y, Y)) / math.sqrt(self.n)
+            order = np.argsort(rhs[1: len(h_hat) + 1] - ideal) + 1
             active = [0] + list(order[: max(0, min(cfg.initial_rows, self.slots) - 1)])
             total_iter = 0
             for rnd in range(1, cfg.max_rounds + 2):

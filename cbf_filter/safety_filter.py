@@ -224,6 +224,10 @@ class SafetyFilter:
                 radius = reachable_radius(self.vmax, T)
             x = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center)
             out: MethodOutput = self.method.compute(x)
+            if out.u is not None and c.method != "passthrough":
+                why = self._worsens_penetration(q, out.u, d_center)
+                if why:
+                    out = MethodOutput(None, "failed", why)
             if out.u is None and self.recovery is not None:
                 rec = self.recovery.compute(x)
                 if rec.u is not None:
@@ -234,7 +238,7 @@ class SafetyFilter:
             out = MethodOutput(None, "failed", f"error: {type(exc).__name__}: {' '.join(str(exc).split())}")
             d_center = np.array([])
         closest = None
-        h = math.inf
+        h = math.inf if self.distance.pairs == [] else math.nan
         if d_center.size:
             k = int(np.argmin(d_center))
             h = float(d_center[k])
@@ -253,6 +257,22 @@ class SafetyFilter:
         return FilterResult(u, path, out.reason, h, out.barrier_value, out.min_sample_h,
                             out.samples, out.support, out.risk_bound, times, closest,
                             self.fallbacks, bool(not np.array_equal(u, u_nom)), out.barrier)
+
+    def _worsens_penetration(self, q: np.ndarray, u: np.ndarray, d_center: np.ndarray) -> str:
+        """In penetration the filter may only command what increases clearance
+        (or stop): every penetrating pair's ``∇d_p·u`` must be ≥ 0 (first
+        order). Returns the reason when ``u`` fails that, else ''."""
+        bad = np.flatnonzero(d_center < 0.0)
+        if bad.size == 0 or not np.any(u):
+            return ""
+        d, G = self.distance.pair_gradients(q, bad)
+        rate = G @ u
+        worst = int(np.argmin(rate))
+        if rate[worst] >= 0.0:
+            return ""
+        p = self.distance.pairs[int(bad[worst])]
+        return (f"in collision ({p.name_a}-{p.name_b} {d[worst] * 1e3:.1f} mm): the command "
+                f"would reduce clearance")
 
     def _closest(self, k: int, h: float) -> DistanceReport:
         res = self.distance.geom_data.distanceResults[k]

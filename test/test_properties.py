@@ -308,12 +308,7 @@ def _garbage_filter() -> SafetyFilter:
 
 # ----------------------------------------------------------------------- (f)
 @pytest.mark.parametrize("method", [
-    pytest.param("sampled_cbf", marks=pytest.mark.xfail(strict=True, reason=(
-        "BUG (core, since b7793d8 'construction targets b at a point towards clearance when "
-        "the state is inside the margin'): in contact the constructed command can reduce the "
-        "clearance; hypothesis finds q = [-3.016, -2.314, -3.016, -2.554, -3.016, -1.130, "
-        "-3.016], a 0.0625 m sphere at (0, 0, 0.399) and two 0.25 m boxes, u_nom = 0: "
-        "h = -3.94 mm, the filter commands |u| ~ 1.3 rad/s and h one tick later is -4.13 mm"))),
+    "sampled_cbf",
     "linearized_sdf"])
 @settings(max_examples=40, **SETTINGS)
 @given(data=scenes_and_states(spread(-0.01, -0.0002)))
