@@ -159,7 +159,7 @@ class LinearQP:
         self._l[n:] = -np.inf
         self._l[n: n + k] = c
         self._prob.update(q=-np.asarray(u_nom, float), l=self._l, u=self._u, Ax=A.T[self._mask_T])
-        res = self._prob.solve()
+        res = self._prob.solve(raise_error=False)  # a failure is a status here
         ms = (time.perf_counter() - t0) * 1e3
         status = str(res.info.status)
         if self.force_failure:
