@@ -45,6 +45,8 @@ class FilterConfig:
     joint_limit_margin: float = 0.01  # rad kept from position limits
     seed: int = 0  # sampler seed
     fallback: str = "zero"  # zero | recover (linearised-SDF step away, else zero)
+    min_ball_scale: float = 0.1  # sampled_cbf: smallest input-set scale s (1 = the paper's fixed ball)
+    ball_headroom: float = 1.25  # s = clip(headroom · max_j |u_nom_j|/v_j, min_ball_scale, 1)
     predict_state: bool = True  # advance q by the last command over the measurement's age
     structure: str = "aligned"  # full | diagonal | aligned
     barrier_form: str = "exact"  # exact (SOCP, Clarabel) | linear (OSQP)
@@ -62,6 +64,11 @@ class FilterConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise bad(name, "must be a positive finite number")
+        if not (isinstance(self.min_ball_scale, (int, float)) and 0 < self.min_ball_scale <= 1):
+            raise bad("min_ball_scale", "must be in (0, 1]")
+        if not (isinstance(self.ball_headroom, (int, float)) and self.ball_headroom >= 1
+                and math.isfinite(self.ball_headroom)):
+            raise bad("ball_headroom", "must be a finite number >= 1")
         for name in ("margin", "joint_limit_margin", "h_scale"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
@@ -211,17 +218,25 @@ class SafetyFilter:
         c = self.config
         if self._moving:
             self.distance.update_placements([o.pose_at(t).to_se3() for o in self.scene.obstacles])
+        # Input set of this tick: the velocity box scaled by s. A slow nominal
+        # needs only a small reachable ball, and the same N samples then
+        # resolve millimetre gaps (the ball's radius scales with s).
+        scale = 1.0
+        if c.method == "sampled_cbf" and c.min_ball_scale < 1.0:
+            scale = float(np.clip(c.ball_headroom * np.max(np.abs(u_nom) / self.vmax),
+                                  c.min_ball_scale, 1.0))
+        vmax = self.vmax * scale
         lo, hi = joint_bounds(q, self.robot.lower + c.joint_limit_margin,
-                              self.robot.upper - c.joint_limit_margin, self.vmax,
+                              self.robot.upper - c.joint_limit_margin, vmax,
                               min(c.joint_limit_gain, c.rate_hz))
         try:
             d_center = self.distance.pair_distances(q)
             # A moving obstacle can close the gap by speed·dt before the next tick.
             margin = c.margin + self._obstacle_speed * c.dt * c.latency_factor
-            T, radius = self.horizon, self.radius
+            T = self.horizon
             if horizon is not None and math.isfinite(horizon) and horizon > T:
                 T = min(horizon, 10.0 * self.horizon)
-                radius = reachable_radius(self.vmax, T)
+            radius = self.radius if (scale == 1.0 and T == self.horizon) else reachable_radius(vmax, T)
             x = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center)
             out: MethodOutput = self.method.compute(x)
             if out.u is not None and c.method != "passthrough":
