@@ -240,10 +240,12 @@ def test_allowed_nominal_is_not_changed(data, t, form):
     """Filter A (seed s) constructs a barrier B and a command u*. A nominal
     strictly inside B's condition and the bounds (t·u*, by concavity of b when
     b(q) > 0) is given to filter B (same seed → same samples, same B): it must
-    come back unchanged within the QP tolerance."""
+    come back unchanged within the QP tolerance. The ball is fixed
+    (min_ball_scale = 1): with the speed-scaled ball a slower nominal gets a
+    smaller ball and so a different barrier."""
     q, layout, u_nom = data
     r = _robot()
-    cfg = FilterConfig(barrier_form=form)
+    cfg = FilterConfig(barrier_form=form, min_ball_scale=1.0)
     fa = SafetyFilter(r, scene_from_dict(layout), cfg)
     ra = fa.step(q, u_nom)
     event(f"path {ra.path}")
@@ -370,5 +372,7 @@ def test_fixed_scene_exercises_the_constructed_path():
         assert np.all(res.u >= lo - BOX_TOL) and np.all(res.u <= hi + BOX_TOL)
         assert res.modified
     # zero is allowed (b(q) = h − margin > 0): unchanged by a fresh same-seed filter
+    # (with the speed-scaled ball a zero nominal gets the smallest ball, which
+    # the Lipschitz bound may clear: the fast path, also unchanged)
     res0 = SafetyFilter(r, scene_from_dict(scene)).step(q, np.zeros(r.n))
-    assert res0.path == "constructed" and np.linalg.norm(res0.u) <= UNCHANGED_TOL
+    assert res0.path in ("constructed", "fast") and np.linalg.norm(res0.u) <= UNCHANGED_TOL

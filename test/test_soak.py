@@ -42,11 +42,6 @@ def test_soak_outputs_are_valid(report):
     assert report["garbage_leaked"] == 0
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "collisions: with N = 138 (the risk-0.5 row of Table II) this run has 47 collision "
-    "ticks, min true h -2.9 mm (ball_6 against forearm/half_arm_2 while the arm moves); "
-    "before b7793d8 the arm also froze in contact and the balls ran into it. The "
-    "100 000-tick run with N = 368 is the reference (issue 7 report)"))
 def test_soak_has_no_collision(report):
     assert report["collision_ticks"] == 0, (report["first_collision_ticks"],
                                             report["collision_pairs"])
