@@ -50,6 +50,12 @@ filter_node:
     diagnostics_rate_hz: 5.0
     # Rate of ~/markers; 0 = off [Hz] [0, 100]
     markers_rate_hz: 10.0
+    # Refuse (not clip) a nominal command whose magnitude on a joint exceeds this times its URDF velocity limit [1, 1e+06]
+    max_nominal_factor: 10.0
+    # Refuse a joint state moving a joint by more than this + 3 x velocity limit x elapsed since the last accepted one [rad] [0, 10]
+    max_jump: 0.2
+    # Refuse an obstacles MarkerArray that would make more obstacles than this (scene_file + markers) [1, 100000]
+    max_obstacles: 256
 
 mock_arm:
   ros__parameters:

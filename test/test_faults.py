@@ -236,6 +236,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
@@ -283,8 +284,8 @@ def _stop(p: subprocess.Popen) -> int | None:
 class Driver:
     """Planner + arm + obstacle source for one filter_node, and its observer."""
 
-    def __init__(self, node, executor, robot: Robot) -> None:
-        self.node, self.ex = node, executor
+    def __init__(self, node, executor, robot: Robot, prefix: str = "/filter_node") -> None:
+        self.node, self.ex, self.prefix = node, executor, prefix
         self.vmax = robot.velocity
         self.pub_q = node.create_publisher(JointState, "joint_states", 10)
         self.pub_u = node.create_publisher(Float64MultiArray, "filter_node/nominal_command", 10)
@@ -304,7 +305,7 @@ class Driver:
 
     def _on_diag(self, msg) -> None:
         for s in msg.status:
-            if s.name.startswith("/filter_node"):
+            if s.name.startswith(self.prefix + ":"):
                 self.diag.append((time.monotonic(), s.message,
                                   {kv.key: kv.value for kv in s.values}))
 
@@ -476,14 +477,22 @@ def test_node_nominal_huge_stays_within_limits(drv):
     fault(drv, inject, zero=False)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG nodes/convert.py command_vector: any finite value is accepted, so 1e308 is "
-    "filtered and clipped to the velocity limit: the node publishes full speed on those "
-    "joints in state 'fast' with no diagnostic naming the absurd nominal"))
-def test_node_nominal_huge_is_diagnosed(drv):
+def test_node_nominal_huge_is_refused(drv):
+    """|u_j| above max_nominal_factor (10) x the URDF limit: refused, not clipped."""
     def inject(d):
         d.u = [1e308, -1e308, 0.0, 0.0, 0.0, 0.0, 1e308]
-    fault(drv, inject, "nominal", zero=False)
+    fault(drv, inject, "nominal", "joint_1", "1e+308", "max_nominal_factor")
+
+
+def test_node_nominal_above_limit_but_plausible_is_clipped(drv):
+    """2x the velocity limit is within the plausibility bound: filtered and
+    clipped to the limit (check_outputs), never refused."""
+    def inject(d):
+        d.u = list(2.0 * d.vmax)
+    since = drv.mark()
+    fault(drv, inject, zero=False)
+    states = {int(s[COL["state"]]) for _, s in drv.status[since[1]:]}
+    assert STATE_CODES["invalid"] not in states, states
 
 
 def test_node_nominal_burst_10khz(drv):
@@ -521,15 +530,11 @@ def test_node_state_missing_joint(drv):
     fault(drv, inject, "missing joint", "joint_3")
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG nodes/convert.py joint_positions: duplicate joint names are not refused; "
-    "index = {n: i ...} keeps the last occurrence, so a state with joint_2 twice is used "
-    "with whichever value came last (here 2.0 rad instead of 0.26), no diagnostic"))
 def test_node_state_duplicate_names(drv):
     def inject(d):
         d.names = JOINTS + ["joint_2"]
         d.q = np.append(Q0, 2.0)
-    fault(drv, inject, "duplicate")
+    fault(drv, inject, "duplicate", "joint_2")
 
 
 def test_node_state_nan_position(drv):
@@ -539,11 +544,6 @@ def test_node_state_nan_position(drv):
     fault(drv, inject, "joint_4", "nan")
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG nodes/filter_node.py on_state: header.stamp is read only for the measurement "
-    "lag (state prediction; implausible stamps give lag 0), never compared with the "
-    "previous stamp, so joint states whose stamps run backwards are used as fresh, "
-    "with no diagnostic"))
 def test_node_state_stamps_backwards(drv):
     base = drv.node.get_clock().now().nanoseconds
     count = [0]
@@ -556,7 +556,29 @@ def test_node_state_stamps_backwards(drv):
 
     def inject(d):
         d.stamp_fn = stamp
-    fault(drv, inject, "stamp")
+    fault(drv, inject, "joint state stamp", "older")
+
+
+def test_node_state_new_time_base_is_taken(drv):
+    """A publisher that restarts its clock (stamps 5 s behind, advancing):
+    refused at first, then taken as the new time base after command_timeout
+    of consistently advancing stamps; stamps jumping forward again are fine."""
+    drv.normal()
+    since = drv.mark()
+
+    def stamp():
+        from builtin_interfaces.msg import Time
+        ns = drv.node.get_clock().now().nanoseconds - 5_000_000_000
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    drv.stamp_fn = stamp
+    k = len(drv.status)
+    assert drv.wait(lambda: any(int(s[COL["state"]]) == STATE_CODES["invalid"]
+                                for _, s in drv.status[k:]), 2.0)
+    assert drv.wait(lambda: drv.status[-1][1][COL["state"]] in NORMAL, 3.0), drv.status[-1]
+    drv.check_outputs(since)
+    drv.diag_names(since, "stamp", "older")
+    drv.normal()
 
 
 def test_node_state_stream_stops(drv):
@@ -565,16 +587,13 @@ def test_node_state_stream_stops(drv):
     fault(drv, inject, "joint state", "old")
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG nodes/filter_node.py on_state/tick: freshness (command_timeout) is the arrival "
-    "time, not header.stamp, so a frozen stream (the same message, same stamp, re-sent by a hung driver or relay) "
-    "is never stale: the node keeps filtering on a state that no longer moves"))
 def test_node_state_frozen_stamps(drv):
-    frozen = drv.node.get_clock().now().to_msg()
-
+    """The same stamp re-sent (a hung driver or relay) is no new measurement:
+    stale after command_timeout, and the diagnostic says the stream is frozen."""
     def inject(d):
+        frozen = d.node.get_clock().now().to_msg()  # newer than any accepted so far
         d.stamp_fn = lambda: frozen
-    fault(drv, inject, "joint state")
+    fault(drv, inject, "joint state", "frozen")
 
 
 def test_node_state_jump_outputs_valid(drv):
@@ -584,14 +603,16 @@ def test_node_state_jump_outputs_valid(drv):
     fault(drv, inject, zero=False)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG nodes/filter_node.py on_state: no plausibility check between consecutive joint "
-    "states; a 1 rad jump in 10 ms (70x the joint's velocity limit) is accepted silently"))
 def test_node_state_jump_is_diagnosed(drv):
+    """1 rad in 10 ms: refused (zero, a diagnostic naming the joint and the
+    jump) until 3 consistent messages make it the new baseline."""
     def inject(d):
         d.q = Q0.copy()
         d.q[0] += 1.0
-    fault(drv, inject, "jump", zero=False)
+    since = drv.mark()
+    fault(drv, inject, "jump", "joint_1", "+1.000 rad", zero=False)
+    states = [int(s[COL["state"]]) for _, s in drv.status[since[1]:]]
+    assert STATE_CODES["invalid"] in states, states
 
 
 # ------------------------------------------------------------------- obstacles
@@ -722,47 +743,67 @@ def test_node_startup_parameter_out_of_range(tmp_path, arg, name):
     assert "Traceback" not in text
 
 
-_MANY: dict = {}
+def _many(n: int, ns: str = "many") -> list[Marker]:
+    return [_marker(1000 + i, scale=(0.02, 0.02, 0.02),
+                    pos=(3.0 + 0.05 * (i % 100), 3.0 + 0.05 * (i // 100), 2.0), ns=ns)
+            for i in range(n)]
 
 
-def test_node_ten_thousand_markers_no_crash(drv):
-    """10 000 valid far spheres in one MarkerArray: the node stays up and
-    every command it publishes is finite and within the limits."""
-    drv.normal()
+def test_node_ten_thousand_markers_refused(drv):
+    """10 000 markers (max_obstacles 256): the MarkerArray is refused as a
+    whole, quickly; zero until the next accepted obstacle message (here
+    DELETEALL of the namespace), the scene_file's ball stays."""
+    data = serialize_message(MarkerArray(markers=_many(10000)))  # ~1 s in Python
+
+    def inject(d):
+        d.pub_obs.publish(data)
+
+    def restore(d):
+        d.markers(_marker(0, action=Marker.DELETEALL, ns="many"))
+        assert d.wait(lambda: d.status[-1][1][COL["state"]] in NORMAL, 3.0), d.status[-1]
+
     since = drv.mark()
-    ms = [_marker(1000 + i, scale=(0.02, 0.02, 0.02),
-                  pos=(3.0 + 0.05 * (i % 100), 3.0 + 0.05 * (i // 100), 2.0), ns="many")
-          for i in range(10000)]
-    drv.markers(*ms)
-    _MANY["since"] = since
-    drv.spin(4.0)
-    _alive(drv)
-    drv.check_outputs(since)
-    ticks = [s[COL["tick_ms"]] for _, s in drv.status[since[1]:]]
-    _MANY["ticks"] = ticks
-    print(f"10 000 markers: {len(drv.cmds) - since[0]} commands in 4 s, "
-          f"worst tick {np.nanmax(ticks) if ticks else math.nan:.1f} ms")
+    fault(drv, inject, "10000 markers", "max_obstacles 256", "refused as a whole",
+          restore=restore)
+    counts = {vals.get("obstacles") for _, _, vals in drv.diag[since[2]:]}
+    assert counts == {"1"}, counts
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG nodes/filter_node.py tick: the tick time is measured (status tick_ms) but never "
-    "compared with the period 1/rate_hz; overrunning ticks (10 000 obstacles: every pair "
-    "is checked every tick) are not reported in diagnostics; there is no cap on the "
-    "number of live obstacles either"))
-def test_node_ten_thousand_markers_overrun_is_diagnosed(drv):
-    assert "since" in _MANY
-    drv.spin(0.5)
-    drv.diag_names(_MANY["since"], "overrun")
-
-
-@pytest.mark.xfail(strict=False, reason=(
-    "BUG nodes/filter_node.py on_obstacles + scene.py add_or_replace/remove: each marker "
-    "is a linear search over the obstacle list (10 000 markers = ~5e7 steps, once to add "
-    "and again for DELETEALL), each tick then computes all 70 000 pairs, and the "
-    "single-threaded executor starves the joint_states callback: the node reports "
-    "'joint state is ... old' (zero output, safe) and does not come back to normal "
-    "within 20 s of DELETEALL, nor exit within 8 s of SIGINT; timing-dependent, so not "
-    "strict"))
-def test_node_ten_thousand_markers_deleteall_recovers(drv):
-    drv.markers(_marker(0, action=Marker.DELETEALL, ns="many"))
-    drv.normal(timeout=20.0)
+def test_node_overrun_many_obstacles_and_shutdown(tmp_path, node_scene_file, robot, drv):
+    """A filter at 1 kHz with 256 obstacles overruns its period: the
+    diagnostics count it and say so; the node still commands within the
+    limits, recovers after DELETEALL and exits on SIGINT within 5 s."""
+    p = _start_filter(tmp_path, "-r", "__ns:=/ovr", "-p", f"scene_file:={node_scene_file}",
+                      "-p", "rate_hz:=1000.0", tag="ovr")
+    ctx = drv.node.context
+    node = rclpy.create_node("overrun_driver", namespace="/ovr", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        d = Driver(node, ex, robot, prefix="/ovr/filter_node")
+        d.proc = p
+        d.normal(timeout=30.0)
+        since = d.mark()
+        d.markers(*_many(255))  # + the scene_file's ball = max_obstacles
+        assert d.wait(lambda: d.diag and d.diag[-1][2].get("obstacles") == "256", 10.0), \
+            d.diag[-1:]
+        k = len(d.diag)
+        assert d.wait(lambda: any("overran" in m for _, m, _ in d.diag[k:]), 5.0), \
+            [m for _, m, _ in d.diag[k:]][-3:]
+        last = d.diag[-1][2]
+        assert int(last["overruns"]) > 0 and float(last["last_overrun_ms"]) > 1.0, last
+        d.diag_names((0, 0, k), "tick overran its period", "period 1 ms", "obstacles=256")
+        d.spin(0.5)
+        d.check_outputs(since)
+        d.markers(_marker(0, action=Marker.DELETEALL, ns="many"))
+        assert d.wait(lambda: d.diag[-1][2].get("obstacles") == "1", 3.0), d.diag[-1:]
+        d.normal(timeout=3.0)
+        _alive(d)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        t0 = time.monotonic()
+        rc = _stop(p)
+        took = time.monotonic() - t0
+    assert rc == 0 and took < 5.0, (rc, took)
+    assert "Traceback" not in (tmp_path / "filter_nodeovr.log").read_text()

@@ -1,13 +1,14 @@
-"""Message <-> core conversions for the nodes (no node state here).
+"""Message <-> core conversions and input checks for the nodes.
 
 Inputs are checked as they are converted: every problem raises
 :class:`InputError` with one line naming it, so a node can refuse the message
-with a throttled warning and stay up.
+with a throttled warning and stay up. The only state kept here is what a check
+between consecutive messages needs (:class:`JointStateGate`, :class:`MarkerSet`).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
@@ -28,12 +29,18 @@ class InputError(ValueError):
 def joint_positions(msg, joints: Sequence[str]) -> np.ndarray:
     """Positions of ``joints`` (in that order) from a ``sensor_msgs/JointState``.
 
-    Extra joints are ignored; a missing joint or a non-finite position is refused."""
+    Extra joints are ignored; a missing or duplicated joint name or a
+    non-finite position is refused."""
     names = list(msg.name)
     pos = list(msg.position)
     if len(pos) != len(names):
         raise InputError(f'joint state has {len(names)} names but {len(pos)} positions')
     index = {n: i for i, n in enumerate(names)}
+    if len(index) != len(names):
+        seen: set[str] = set()
+        dup = next(n for n in names if n in seen or seen.add(n))
+        raise InputError(f"joint state has duplicate joint name '{dup}' "
+                         f'({names.count(dup)} times)')
     missing = [j for j in joints if j not in index]
     if missing:
         raise InputError(f"joint state is missing joint '{missing[0]}'"
@@ -45,15 +52,107 @@ def joint_positions(msg, joints: Sequence[str]) -> np.ndarray:
     return q
 
 
-def command_vector(msg, n: int, what: str = 'nominal command') -> np.ndarray:
-    """A ``Float64MultiArray`` velocity command of exactly ``n`` finite values."""
+def command_vector(msg, n: int, what: str = 'nominal command', bound=None,
+                   names: Sequence[str] = (), factor: float | None = None) -> np.ndarray:
+    """A ``Float64MultiArray`` velocity command of exactly ``n`` finite values.
+
+    ``bound`` (per joint, rad/s): a value with ``|u_j| > bound_j`` is refused as
+    implausible, not clipped (``factor`` only names where the bound comes from)."""
     u = np.asarray(msg.data, dtype=float).reshape(-1)
     if u.size != n:
         raise InputError(f'{what} has {u.size} values, expected {n} (one per joint)')
     bad = np.flatnonzero(~np.isfinite(u))
     if bad.size:
         raise InputError(f'{what} value {bad[0]} is {u[bad[0]]}')
+    if bound is not None:
+        over = np.flatnonzero(np.abs(u) > bound)
+        if over.size:
+            j = over[0]
+            joint = f" ({names[j]})" if j < len(names) else ''
+            src = f'max_nominal_factor {factor:g} x the velocity limit, ' if factor else ''
+            raise InputError(f'{what} value {j}{joint} is {u[j]:.6g} rad/s, beyond the '
+                             f'plausibility bound ({src}{bound[j]:.6g} rad/s)')
     return u
+
+
+def stamp_ns(stamp) -> int:
+    """A ``builtin_interfaces/Time`` in integer nanoseconds (0 = unstamped)."""
+    return int(stamp.sec) * 10**9 + int(stamp.nanosec)
+
+
+class JointStateGate:
+    """Checks between consecutive joint states (the last accepted one is the
+    baseline). :meth:`check` returns True for a new measurement, False for one
+    whose stamp does not advance (a repeat: no new measurement, so a frozen
+    stream goes stale), and raises :class:`InputError` for a refused one:
+
+    - a stamp older than the last accepted one (both non-zero). A new time
+      base (a publisher that restarted its clock) is accepted once its own
+      stamps have advanced consistently for more than ``timeout`` seconds;
+      a stream running backwards never is;
+    - a jump: some joint moved more than ``max_jump + 3 · v_j · dt`` (``dt``:
+      the larger of the stamp and arrival intervals; continuous joints the
+      short way round). Once ``confirm`` consecutive messages agree with
+      each other on the new position, it becomes the baseline.
+    """
+
+    def __init__(self, names: Sequence[str], vmax, continuous, max_jump: float,
+                 timeout: float, confirm: int = 3) -> None:
+        self.names, self.vmax = list(names), np.asarray(vmax, dtype=float)
+        self.continuous = np.asarray(continuous, dtype=bool)
+        self.max_jump, self.timeout, self.confirm = max_jump, timeout, confirm
+        self.q: np.ndarray | None = None
+        self.stamp, self.t = 0, 0.0  # last accepted non-zero stamp [ns], its arrival
+        self._rebase: tuple[float, int] | None = None  # (since, last stamp) of a new base
+        self._cand: list[tuple[np.ndarray, float]] = []  # a jump being confirmed
+
+    def _excess(self, q, q0, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        d = np.asarray(q, dtype=float) - q0
+        d = np.where(self.continuous, (d + math.pi) % (2 * math.pi) - math.pi, d)
+        return d, self.max_jump + 3.0 * self.vmax * max(dt, 0.0)
+
+    def check(self, q: np.ndarray, stamp: int, now: float) -> bool:
+        if self.q is None:
+            return self._accept(q, stamp, now)
+        s0 = self.stamp
+        if stamp and s0 and stamp == s0:
+            return False
+        if stamp and s0 and stamp < s0:
+            since, last = self._rebase or (now, stamp)
+            since = since if stamp > last else now
+            self._rebase = (since, stamp)
+            if now - since <= self.timeout:
+                raise InputError(f'joint state stamp {stamp * 1e-9:.3f} s is older than the '
+                                 f'last accepted one ({s0 * 1e-9:.3f} s, '
+                                 f'{(s0 - stamp) * 1e-6:.0f} ms back)')
+            s0 = 0  # a new time base: stamp intervals across it mean nothing
+        else:
+            self._rebase = None
+        dt = max(now - self.t, (stamp - s0) * 1e-9 if stamp and s0 else 0.0)
+        d, allowed = self._excess(q, self.q, dt)
+        over = np.flatnonzero(np.abs(d) > allowed)
+        if over.size == 0:
+            self._cand = []
+            return self._accept(q, stamp, now)
+        c = self._cand
+        if c:
+            dc, ac = self._excess(q, c[-1][0], now - c[-1][1])
+            if np.any(np.abs(dc) > ac):
+                c.clear()
+        c.append((np.asarray(q, dtype=float), now))
+        if len(c) >= self.confirm:
+            self._cand = []
+            return self._accept(q, stamp, now)
+        j = over[np.argmax(np.abs(d[over]) - allowed[over])]
+        raise InputError(f"joint state jump: '{self.names[j]}' moved {d[j]:+.3f} rad in "
+                         f'{dt * 1e3:.0f} ms (allowed {allowed[j]:.3f} rad = max_jump + 3 x '
+                         f'velocity limit x elapsed); taken as the new position after '
+                         f'{self.confirm} consistent messages ({len(c)} so far)')
+
+    def _accept(self, q, stamp: int, now: float) -> bool:
+        self.q, self.t = np.asarray(q, dtype=float).copy(), now
+        self.stamp = stamp or self.stamp
+        return True
 
 
 @dataclass(frozen=True)
@@ -92,6 +191,75 @@ def marker_update(marker, frame: str) -> MarkerUpdate:
         msg = str(exc)
         raise InputError(msg if key in msg else f"obstacles marker '{key}': {msg}") from None
     return MarkerUpdate('add', key, ob)
+
+
+@dataclass
+class MarkerSet:
+    """The obstacles a node filters with: ``obstacles`` by name (the
+    scene_file's first, then live markers by ``ns/id``, in insertion order),
+    ``live`` the marker keys among them, ``refused`` marker keys -> reason."""
+
+    obstacles: dict[str, Obstacle]
+    live: set[str] = field(default_factory=set)
+    refused: dict[str, str] = field(default_factory=dict)
+
+
+def _cleared(keys, ns: str) -> list[str]:
+    return [k for k in keys if not ns or k.rsplit('/', 1)[0] == ns]
+
+
+def cdr_sequence_length(data: bytes) -> int | None:
+    """The length of a serialized message's first field when that is a
+    sequence (``MarkerArray.markers``), read from the CDR bytes without
+    deserializing; None for an encoding other than plain CDR (XCDR1)."""
+    if len(data) < 8 or data[0] != 0 or data[1] not in (0, 1):
+        return None
+    return int.from_bytes(data[4:8], 'little' if data[1] == 1 else 'big')
+
+
+def apply_markers(markers, frame: str, ms: MarkerSet, limit: int) -> tuple[MarkerSet, list[str]]:
+    """A new :class:`MarkerSet` after one ``MarkerArray`` (``ms`` is not changed)
+    and the keys of the markers refused in it. O(markers + obstacles).
+
+    Raises :class:`InputError` (the whole array refused) if afterwards more than
+    ``limit`` obstacles (scene_file + live + refused markers) would be known;
+    that is decided on the keys alone, before any marker is converted."""
+    static = len(ms.obstacles) - len(ms.live)
+    keys = ms.live | ms.refused.keys()
+    for m in markers:
+        if m.action == Marker.DELETEALL:
+            keys.difference_update(_cleared(keys, m.ns))
+        elif m.action == Marker.DELETE:
+            keys.discard(marker_key(m))
+        else:
+            keys.add(marker_key(m))
+    if static + len(keys) > limit:
+        raise InputError(f'obstacles: a MarkerArray of {len(markers)} markers would make '
+                         f'{static + len(keys)} obstacles, more than max_obstacles {limit}; '
+                         'refused as a whole (the obstacles stay as they were)')
+    new = MarkerSet(dict(ms.obstacles), set(ms.live), dict(ms.refused))
+    refused = []
+    for m in markers:
+        key = marker_key(m)
+        try:
+            up = marker_update(m, frame)
+        except Exception as exc:  # never crash on input
+            new.refused[key] = str(exc)
+            refused.append(key)
+            continue
+        if up.action == 'add':
+            new.obstacles[key] = up.obstacle
+            new.live.add(key)
+            new.refused.pop(key, None)
+            continue
+        gone = [up.key] if up.action == 'delete' else _cleared(new.live | new.refused.keys(),
+                                                               up.key)
+        for k in gone:  # DELETEALL leaves the scene_file's obstacles alone
+            if k in new.live:
+                del new.obstacles[k]
+            new.live.discard(k)
+            new.refused.pop(k, None)
+    return new, refused
 
 
 # -------------------------------------------------------------------- outputs

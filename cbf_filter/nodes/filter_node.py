@@ -5,10 +5,11 @@ it runs ``SafetyFilter.step`` and publishes ``~/filtered_command``, plus
 ``~/status`` (every tick), ``/diagnostics`` and ``~/markers``. Nothing is
 commanded before both inputs have arrived; stale or refused input gives zero
 velocity with the reason in diagnostics. Obstacles: the ``scene_file`` plus
-live ``obstacles`` markers. See the README "ROS interface" for the contract.
+live ``obstacles`` markers. See docs_ros_interface.md for the contract.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -16,6 +17,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
@@ -65,6 +67,12 @@ PARAMS = (
     Param('diagnostics_rate_hz', 5.0, 'Rate of /diagnostics (also sent on every state '
           'change)', 'Hz', 0.1, 100.0),
     Param('markers_rate_hz', 10.0, 'Rate of ~/markers; 0 = off', 'Hz', 0.0, 100.0),
+    Param('max_nominal_factor', 10.0, 'Refuse (not clip) a nominal command whose magnitude '
+          'on a joint exceeds this times its URDF velocity limit', '1', 1.0, 1e6),
+    Param('max_jump', 0.2, 'Refuse a joint state moving a joint by more than this + 3 x '
+          'velocity limit x elapsed since the last accepted one', 'rad', 0.0, 10.0),
+    Param('max_obstacles', 256, 'Refuse an obstacles MarkerArray that would make more '
+          'obstacles than this (scene_file + markers)', '', 1, 100000),
 )
 _FILTER_KEYS = ('method', 'rate_hz', 'risk', 'samples', 'beta', 'kappa', 'margin',
                 'velocity_scale', 'latency_factor', 'seed', 'fallback', 'structure',
@@ -87,8 +95,14 @@ class FilterNode(Node):
             raise StartupError(f'parameter {exc}') from None
         self.timeout, self.t0, n = p['command_timeout'], time.monotonic(), self.robot.n
         self.q = self.u_nom = self.q_time = self.u_time = self.last = None
-        self.errors: dict[str, str] = {}  # 'command' / 'state' / marker key -> reason
-        self.live: set[str] = set()
+        self.q_repeat = -math.inf  # arrival of the last joint state that did not advance
+        self.errors: dict[str, str] = {}  # 'command' / 'state' / 'marker <key>' -> reason
+        self.markers = cv.MarkerSet({o.name: o for o in self.scene.obstacles})
+        self.max_obstacles, self.max_nominal = p['max_obstacles'], p['max_nominal_factor']
+        self.gate = cv.JointStateGate(self.robot.joint_names, self.robot.velocity,
+                                      self.robot.continuous, p['max_jump'], self.timeout)
+        self.period, self.overruns, self.overrun = 1.0 / p['rate_hz'], 0, ''
+        self.last_overrun_ms = math.nan
         self.state, self.min_h, self.next_diag = 'waiting', math.inf, 0.0
         self.warn = Throttle(self.get_logger())
         self.pub_cmd = self.create_publisher(Float64MultiArray, '~/filtered_command', 10)
@@ -99,10 +113,10 @@ class FilterNode(Node):
         self.q_lag = 0.0
         self.create_subscription(JointState, 'joint_states', self.on_state, 1)
         self.create_subscription(Float64MultiArray, '~/nominal_command', self.on_command, 1)
-        self.create_subscription(MarkerArray, 'obstacles', self.on_obstacles, 10)
+        self.create_subscription(MarkerArray, 'obstacles', self.on_obstacles_raw, 10, raw=True)
         self.add_on_set_parameters_callback(self.on_set)
         self.diag_period = 1.0 / p['diagnostics_rate_hz']
-        self.create_timer(1.0 / p['rate_hz'], self.tick)
+        self.create_timer(self.period, self.tick)
         if p['markers_rate_hz'] > 0:
             self.create_timer(1.0 / p['markers_rate_hz'], self.publish_markers)
         self.get_logger().info(
@@ -116,12 +130,15 @@ class FilterNode(Node):
 
     def on_state(self, msg: JointState) -> None:
         try:
-            self.q = cv.joint_positions(msg, self.robot.joint_names)
-            self.q_time = time.monotonic()
+            q, now = cv.joint_positions(msg, self.robot.joint_names), time.monotonic()
+            stamp = cv.stamp_ns(msg.header.stamp)
+            if not self.gate.check(q, stamp, now):  # stamps, jumps
+                self.q_repeat = now  # same stamp again: no new measurement
+                return
+            self.q, self.q_time = q, now
             # Age of the measurement when it arrived (stamp vs. this clock),
             # for the state prediction; 0 for unstamped or implausible stamps.
-            lag = (self.get_clock().now().nanoseconds - (msg.header.stamp.sec * 10**9
-                                                         + msg.header.stamp.nanosec)) * 1e-9
+            lag = (self.get_clock().now().nanoseconds - stamp) * 1e-9
             self.q_lag = lag if 0.0 < lag < self.timeout else 0.0
             self.errors.pop('state', None)
         except Exception as exc:  # never crash on input
@@ -130,33 +147,48 @@ class FilterNode(Node):
 
     def on_command(self, msg: Float64MultiArray) -> None:
         try:
-            self.u_nom = cv.command_vector(msg, self.robot.n)
+            self.u_nom = cv.command_vector(msg, self.robot.n, names=self.robot.joint_names,
+                                           bound=self.max_nominal * self.robot.velocity,
+                                           factor=self.max_nominal)
             self.u_time = time.monotonic()
             self.errors.pop('command', None)
         except Exception as exc:
             self.u_time = self.u_time or time.monotonic()
             self._refuse('command', exc)
 
+    def on_obstacles_raw(self, data: bytes) -> None:
+        """Count the markers before paying for deserialization (~0.1 ms each):
+        no valid update needs more than max_obstacles deletes, one DELETEALL
+        and max_obstacles adds."""
+        n = cv.cdr_sequence_length(data)
+        if n is not None and n > 2 * self.max_obstacles + 1:
+            return self._refuse('obstacles', cv.InputError(
+                f'obstacles: a MarkerArray of {n} markers is more than 2 x max_obstacles '
+                f'{self.max_obstacles} + 1; refused as a whole, unread (the obstacles stay '
+                'as they were)'))
+        try:
+            msg = deserialize_message(data, MarkerArray)
+        except Exception as exc:
+            return self._refuse('obstacles', exc)
+        self.on_obstacles(msg)
+
     def on_obstacles(self, msg: MarkerArray) -> None:
-        for m in msg.markers:
-            key = 'marker ' + cv.marker_key(m)
-            try:
-                up = cv.marker_update(m, self.scene.frame)
-            except Exception as exc:
-                self._refuse(key, exc)
-                continue
-            if up.action == 'add':
-                self.scene.add_or_replace(up.obstacle)
-                self.live.add(up.key)
-                self.errors.pop(key, None)
-                continue
-            known = self.live | {e[7:] for e in self.errors if e.startswith('marker ')}
-            gone = [up.key] if up.action == 'delete' else [
-                k for k in known if not up.key or k.rsplit('/', 1)[0] == up.key]
-            for k in gone:  # DELETEALL leaves the scene_file's obstacles alone
-                self.scene.remove(k)
-                self.live.discard(k)
-                self.errors.pop('marker ' + k, None)
+        try:
+            new, refused = cv.apply_markers(msg.markers, self.scene.frame, self.markers,
+                                            self.max_obstacles)
+        except Exception as exc:
+            return self._refuse('obstacles', exc)
+        self.errors.pop('obstacles', None)
+        for key in [k for k in self.errors if k.startswith('marker ')]:
+            del self.errors[key]
+        self.errors.update(('marker ' + k, why) for k, why in new.refused.items())
+        if refused:
+            more = f' (and {len(refused) - 1} more markers)' if len(refused) > 1 else ''
+            self.warn.warn('marker ' + refused[0], f'refused: {new.refused[refused[0]]}{more}; '
+                           'commanding zero velocity until valid input')
+        self.markers = new  # one scene rebuild per MarkerArray, not per marker
+        self.scene = dataclasses.replace(self.scene, obstacles=list(new.obstacles.values()),
+                                         version=self.scene.version + 1)
         try:
             self.filter.set_scene(self.scene)
             self.errors.pop('scene', None)
@@ -174,7 +206,7 @@ class FilterNode(Node):
         if reason:
             self.get_logger().warning(f'parameter change refused: {reason}')
             return SetParametersResult(successful=False, reason=reason)
-        self.timeout = timeout
+        self.timeout = self.gate.timeout = timeout
         self.get_logger().info(f'parameters changed: {[(p.name, p.value) for p in params]}')
         return SetParametersResult(successful=True)
 
@@ -190,6 +222,8 @@ class FilterNode(Node):
         elif now - self.u_time > self.timeout or now - self.q_time > self.timeout:
             which, age = max(('nominal command', now - self.u_time),
                              ('joint state', now - self.q_time), key=lambda x: x[1])
+            if which == 'joint state' and self.q_repeat > self.q_time:
+                which = 'joint state is frozen (header stamp not advancing): last new one'
             self.state = 'stale'
             reason = f'{which} is {age * 1e3:.0f} ms old (command_timeout {self.timeout * 1e3:g} ms)'
         else:
@@ -208,6 +242,7 @@ class FilterNode(Node):
         if res is not None and math.isfinite(res.h):
             self.min_h = min(self.min_h, res.h)
         self.last = res
+        self.check_overrun(now)
         self.pub_status.publish(cv.float_array(self.status(now, res, u), cv.STATUS_FIELDS))
         self.publish_diagnostics(res, reason)
 
@@ -222,6 +257,21 @@ class FilterNode(Node):
             periods.append(now - last)
             del periods[:-20]
         return 1.5 * max(periods, default=0.0)
+
+    def check_overrun(self, start: float) -> None:
+        """Count a tick that took longer than its period, or that started more
+        than two periods after the previous one (the executor was blocked)."""
+        took, prev = time.monotonic() - start, getattr(self, '_tick_start', start)
+        late, self._tick_start = start - prev, start
+        self.overrun = ''
+        if took > self.period:
+            self.overrun = f'tick overran its period: took {took * 1e3:.1f} ms'
+        elif late > 2 * self.period:
+            self.overrun = f'tick overran its period: started {late * 1e3:.1f} ms after the last'
+        if self.overrun:
+            self.overruns += 1
+            self.last_overrun_ms = max(took, late) * 1e3
+            self.overrun += f' (period {self.period * 1e3:g} ms, {self.overruns} overruns)'
 
     def status(self, now: float, res, u) -> list[float]:
         nan, t = math.nan, (res.times if res is not None else {})
@@ -240,14 +290,16 @@ class FilterNode(Node):
         self._diag_state, self.next_diag = self.state, now + self.diag_period
         values = {'state': self.state, 'reason': reason, 'method': self.filter.config.method,
                   'fallbacks': self.filter.fallbacks, 'min_h_m': self.min_h,
-                  'obstacles': len(self.scene)}
+                  'obstacles': len(self.scene), 'overruns': self.overruns,
+                  'last_overrun_ms': self.last_overrun_ms}
         if res is not None:
             values.update(tick_ms=res.times.get('total', math.nan), h_m=res.h,
                           barrier_value_m=res.barrier_value, samples=res.samples,
                           support=res.support, risk_bound=res.risk_bound)
         self.pub_diag.publish(cv.diagnostics(self.get_clock().now().to_msg(),
                                              f'{self.get_fully_qualified_name()}: safety filter',
-                                             _LEVEL[self.state], f'{self.state}: {reason}',
+                                             _LEVEL[self.state], f'{self.state}: {reason}'
+                                             + (f'; {self.overrun}' if self.overrun else ''),
                                              values))
 
     def publish_markers(self) -> None:
