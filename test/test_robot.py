@@ -75,21 +75,18 @@ def test_fk_matches_published_kinematics(gen3, seed):
     q = np.zeros(7) if seed == 0 else rng.uniform(-2.2, 2.2, 7)
     if seed == 1:
         q = np.array([0, 0.26, 3.14, -2.27, 0, 0.96, 1.57])
-    # gen3.urdf writes the angles with 8 decimals (π = 3.14159265): with the
-    # same rounding the product must agree to 1e-9 m; against exact π the
-    # rounding (3.6e-9 rad per joint) shows up as a few 1e-8 m at the tip.
-    ref = reference_fk(q, digits=8)
+    # gen3.urdf writes every number at full double precision: the product of
+    # the GEN3.md transforms (exact π) must agree to 1e-9 m.
     exact = reference_fk(q)
-    for link, T in ref.items():
+    for link, T in exact.items():
         M = gen3.frame_placement(q, link)
         assert np.abs(M.translation - T[:3, 3]).max() < 1e-9, link
         assert np.abs(M.rotation - T[:3, :3]).max() < 1e-9, link
-        assert np.abs(M.translation - exact[link][:3, 3]).max() < 1e-7, link
 
 
 def test_fk_total_lengths_match_dh(gen3):
     # GEN3.md check: at q = 0 the arm is straight up, d1 + d3 + d5 + d7 up to the end effector.
-    T = reference_fk(np.zeros(7), digits=8)["bracelet_link"]
+    T = reference_fk(np.zeros(7))["bracelet_link"]
     M = gen3.frame_placement(np.zeros(7), "bracelet_link")
     np.testing.assert_allclose(M.translation, T[:3, 3], atol=1e-9)
     # Kinova's modified-DH lengths d1 + d3 + d5 + d7 = 1.1873 m sum to the
