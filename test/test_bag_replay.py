@@ -1,0 +1,335 @@
+"""Issue 5 end to end on a live run: record the demo, read it back, replay it
+into a fresh filter_node, refilter it offline.
+
+Real processes and real DDS. The demo (``cbf_filter.demo.run``) runs its three
+nodes and its ``cbf-filter record`` subprocess on a free domain of its own; the
+replay stage (a fresh filter_node, a recorder, ``cbf-filter replay``) runs on
+the isolated domain of conftest.py.
+
+What a live run can and cannot reproduce
+----------------------------------------
+* The demo remaps the filter's output ``/filter_node/filtered_command`` to
+  the arm's ``/forward_velocity_controller/commands`` (demo.py), so a demo bag
+  holds the filtered commands under the latter name; ``/obstacles`` is never
+  published in the demo. Every other default topic is there.
+* The demo's recorder sees a topic only once it has a publisher and polls
+  for new ones every 0.5 s after its first 2 s, while the follower starts
+  late: the first ~0.5-1 s of nominal commands is usually not in the bag (the
+  node had them: its commands and status of those ticks are). Replayed, the
+  fresh node therefore starts ticking at the first *recorded* nominal; the
+  comparison starts there.
+* Replay is open loop and live: the fresh node predicts the state over the
+  measurement's age (arrival time plus header-stamp lag, and the replayed
+  stamps are old, so the lag term is 0 instead of the original ~1 ms), uses
+  its own measured tick periods for the horizon, its timer has its own phase
+  against the replayed inputs, and its sampler's random stream advances on its
+  own non-fast ticks. Exact reproduction is impossible; the fast-path ticks
+  (u = clipped nominal) agree, the constructed ones agree to a few 0.01 rad/s.
+  Measured on this machine under load (2 cores, a benchmark running), per
+  tick max over joints of |u_replay - u_orig|: median 0.01-0.02 rad/s, 95th
+  percentile ~0.05 rad/s, max 0.08-0.3 rad/s (a few ticks); on the constructed ticks the
+  median difference (~0.045 rad/s, norm) is a tenth of the filter's own
+  correction |u - u_nom| (~0.5 rad/s). Stated tolerance (asserted): median
+  < 0.05 rad/s, 95th percentile < 0.15 rad/s, mean per-joint |diff| < 0.02
+  rad/s, constructed-tick median < 0.25 x the median correction; every
+  replayed command finite and inside the velocity limits.
+* ``refilter`` of the live bag with the node's parameters is not zero either:
+  it calls ``SafetyFilter.step(q, u, t)`` with neither the node's ``q_age``
+  (state prediction) nor its measured ``horizon`` (neither is in the bag),
+  and its sampler's random stream starts at the first tick with both inputs
+  recorded, while the node had drawn samples on most of the ticks before it
+  (~70 of ~87 in one run: the nominals the recorder missed). Measured: ~700-780 ticks compared;
+  fast-path ticks reproduce within ~4e-3 rad/s (most exactly: the inputs line
+  up), constructed ticks differ by a median ~0.03 rad/s, max 0.07-0.32 rad/s
+  (heavy-tailed); mean |diff| 7e-3 to 9e-3 rad/s. Asserted: mean < 0.02,
+  95th percentile of the per-tick max < 0.15 rad/s, 98 % of the fast ticks
+  within 0.01 rad/s. (The exact-zero case, commands computed offline, is in
+  test_bag.py.)
+* A different kappa (10 instead of 100) makes ``--check`` exit 1, but on a
+  live bag that alone proves little (the same parameters exceed 1e-6 too) and
+  its aggregate figures are of the same size as the live noise above. The
+  test therefore also compares the two offline refiltered streams (``--out``),
+  which are deterministic: kappa changes hundreds of constructed ticks.
+"""
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+import warnings
+
+import numpy as np
+import pytest
+
+from cbf_filter import bag as bagmod
+
+SCENE = 'one_ball'
+STATE = '/joint_states'
+NOMINAL = '/filter_node/nominal_command'
+FILTERED = '/filter_node/filtered_command'
+STATUS = '/filter_node/status'
+DIAG = '/diagnostics'
+ARM_CMD = '/forward_velocity_controller/commands'  # the demo's filtered commands
+# The default topics a demo run publishes (see the module docstring).
+DEMO_TOPICS = {STATE, NOMINAL, ARM_CMD, DIAG, STATUS}
+TICK = 0.01  # s, rate_hz 100 in config/gen3_filter.yaml
+HELD = 4  # status codes >= 4 (stale, invalid): the node sent zero without filtering
+
+
+def read_ros2_messages(path, topics=None):
+    """mcap-ros2-support's own reader (deprecated in 0.6 in favour of
+    make_reader + DecoderFactory, the same decoder)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', DeprecationWarning)
+        from mcap_ros2.reader import read_ros2_messages as read
+    return read(str(path), topics=topics)
+
+
+def _series(path, topic):
+    """(log times [ns], rows of data) of a Float64MultiArray topic."""
+    t, v = [], []
+    for m in read_ros2_messages(path, topics=[topic]):
+        t.append(m.log_time_ns)
+        v.append(list(m.ros_msg.data))
+    return np.array(t, dtype=np.int64), np.array(v, dtype=float)
+
+
+def _table_counts(stdout):
+    """topic -> count from bag-info's / record's topic table."""
+    out = {}
+    for ln in stdout.splitlines():
+        m = re.match(r'^\s+(/\S+)\s+(\(not published\)|\S+)\s+(\d+)(?:\s+\S+ Hz)?\s*$', ln)
+        if m:
+            out[m.group(1)] = int(m.group(3))
+    return out
+
+
+def _paired_status(cmd_t, st_t, st):
+    """The status row of each command: the node publishes a tick's command and
+    status back to back, so they pair by order (as refilter does)."""
+    assert abs(len(cmd_t) - len(st_t)) <= 2, (len(cmd_t), len(st_t))
+    k = min(len(cmd_t), len(st_t))
+    lag = np.abs(cmd_t[:k] - st_t[:k]) / 1e9
+    assert np.median(lag) < TICK / 2, np.median(lag)
+    return k, st[:k]
+
+
+def _stop(proc, timeout=20.0):
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.communicate(timeout=10)
+
+
+@pytest.fixture(scope='module')
+def demo_bag(tmp_path_factory):
+    from cbf_filter.demo import run
+    d = tmp_path_factory.mktemp('demo')
+    res = run(SCENE, 'sampled_cbf', duration=12.0, out_dir=d, progress=False,
+              record=str(d / 'run.mcap'))
+    logs = {n: open(p).read()[-2000:] for n, p in res.logs.items()}
+    assert not res.error, (res.error, logs)
+    assert res.record == str(d / 'run.mcap')
+    assert res.ticks > 300, res
+    return d / 'run.mcap', res
+
+
+# ----------------------------------------------------------------- 1. read
+def test_demo_bag_reads_back_with_mcap_ros2(demo_bag):
+    path, res = demo_bag
+    from cbf_filter.nodes.convert import STATUS_FIELDS
+    joints = [f'joint_{i}' for i in range(1, 8)]
+    counts, status_rows = {}, []
+    for m in read_ros2_messages(path):
+        topic, msg = m.channel.topic, m.ros_msg
+        assert m.schema.encoding == 'ros2msg' and m.channel.message_encoding == 'cdr'
+        counts[topic] = counts.get(topic, 0) + 1
+        if topic == STATE:
+            assert m.schema.name == 'sensor_msgs/msg/JointState'
+            assert list(msg.name) == joints
+            assert len(msg.position) == 7 and np.all(np.isfinite(msg.position))
+            stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            assert stamp > 0 and m.publish_time_ns == stamp  # the header stamp
+        elif topic in (NOMINAL, ARM_CMD):
+            assert m.schema.name == 'std_msgs/msg/Float64MultiArray'
+            assert len(msg.data) == 7 and np.all(np.isfinite(msg.data))
+        elif topic == STATUS:
+            assert [dm.label for dm in msg.layout.dim] == list(STATUS_FIELDS)
+            status_rows.append(np.array(msg.data, dtype=float))
+        elif topic == DIAG:
+            assert m.schema.name == 'diagnostic_msgs/msg/DiagnosticArray'
+            assert any('filter_node' in s.name for s in msg.status)
+    assert set(counts) == DEMO_TOPICS, sorted(counts)
+    assert FILTERED not in counts  # remapped to ARM_CMD by the demo
+    # Same values as published: the demo's monitor subscribed to the status
+    # too; every row it got is in the bag, bit for bit and in order.
+    got = [np.asarray(r, dtype=float).tobytes() for r in res.status]
+    rec = [r.tobytes() for r in status_rows]
+    it = iter(rec)
+    assert all(any(g == r for r in it) for g in got), 'a monitor status row is not in the bag'
+    assert len(rec) >= len(got) - 2  # the recorder misses no more than the monitor
+    # Counts: bag-info and the recorder's own summary say what the reader finds.
+    r = subprocess.run([sys.executable, '-m', 'cbf_filter.cli', 'bag-info', str(path)],
+                       stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert 'state:     complete' in r.stdout
+    assert f'messages:  {sum(counts.values())}' in r.stdout
+    assert _table_counts(r.stdout) == counts
+    log = (path.parent / 'logs' / 'recorder.log').read_text()
+    printed = _table_counts(log)
+    assert {t: c for t, c in printed.items() if c} == counts, log
+    assert printed[FILTERED] == 0 and printed['/obstacles'] == 0
+
+
+# --------------------------------------------------------------- 2. replay
+def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
+    """Replay the demo's inputs into a fresh filter_node and compare its
+    commands with the demo's (tolerance and why: module docstring)."""
+    from cbf_filter.paths import default_urdf, scene_path, share_dir
+    from cbf_filter.robot import Robot
+
+    path, _ = demo_bag
+    out2 = tmp_path / 'out2.mcap'
+    env = dict(os.environ, PYTHONUNBUFFERED='1')
+    node_log = open(tmp_path / 'filter_node.log', 'w+')  # noqa: SIM115
+    node = subprocess.Popen(
+        [sys.executable, '-m', 'cbf_filter.nodes.filter_node', '--ros-args', '--params-file',
+         str(share_dir() / 'config' / 'gen3_filter.yaml'),
+         '-p', f'scene_file:={scene_path(SCENE)}'],
+        env=env, stdin=subprocess.DEVNULL, stdout=node_log, stderr=subprocess.STDOUT)
+    # The replayed joint states too: their header stamps align the two runs.
+    rec = subprocess.Popen(
+        [sys.executable, '-m', 'cbf_filter.cli', 'record', str(out2), '--topics', FILTERED,
+         STATUS, STATE, '--overwrite'],
+        env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True)
+    try:
+        deadline = time.monotonic() + 60.0
+        while 'filtering 7 joints' not in open(node_log.name).read():
+            assert node.poll() is None, open(node_log.name).read()
+            assert time.monotonic() < deadline, 'filter_node did not start in 60 s'
+            time.sleep(0.2)
+        r = subprocess.run(
+            [sys.executable, '-m', 'cbf_filter.cli', 'replay', str(path), '--topics', STATE,
+             NOMINAL, '--wait-for-subscribers', '10'],
+            env=env, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        assert 'warning' not in r.stderr, r.stderr
+        time.sleep(0.3)
+        rec_out, rec_err = _stop(rec)
+        assert rec.returncode == 0, rec_err
+    finally:
+        if rec.poll() is None:
+            _stop(rec)
+        _stop(node, 10.0)
+        node_log.close()
+
+    replayed = _table_counts(r.stdout)
+    counts = {t: 0 for t in (STATE, NOMINAL)}
+    for m in read_ros2_messages(path, topics=[STATE, NOMINAL]):
+        counts[m.channel.topic] += 1
+    assert replayed == counts
+
+    # Align: the replayed joint states carry the original header stamps.
+    def stamps(p):
+        return {m.publish_time_ns: m.log_time_ns for m in read_ros2_messages(p, topics=[STATE])}
+    s1, s2 = stamps(path), stamps(out2)
+    common = sorted(set(s1) & set(s2))
+    assert len(common) > 0.9 * len(s1), (len(common), len(s1))
+    offset = int(np.median([s2[s] - s1[s] for s in common]))
+
+    to, uo = _series(path, ARM_CMD)
+    k, so = _paired_status(to, *_series(path, STATUS))
+    to, uo = to[:k], uo[:k]
+    tr, ur = _series(out2, FILTERED)
+    k, sr = _paired_status(tr, *_series(out2, STATUS))
+    tr, ur = tr[:k], ur[:k]
+
+    robot = Robot.from_file(default_urdf())
+    assert np.all(np.isfinite(ur))
+    assert np.all(np.abs(ur) <= robot.velocity + 1e-9)  # velocity_scale 1.0 in the yaml
+
+    x = tr - offset  # replayed command times on the original clock
+    j = np.clip(np.searchsorted(to, x), 1, len(to) - 1)
+    j = np.where(np.abs(to[j - 1] - x) <= np.abs(to[j] - x), j - 1, j)
+    near = np.abs(to[j] - x) <= TICK * 1e9
+    ok = near & (sr[:, 0] < HELD) & (so[j, 0] < HELD)
+    t_nom0 = next(iter(read_ros2_messages(path, topics=[NOMINAL]))).log_time_ns
+    expected = int(((to > t_nom0) & (so[:, 0] < HELD)).sum())  # ticks after the first recorded nominal
+    assert ok.sum() > 0.85 * expected, (int(ok.sum()), expected)
+    diff = np.abs(ur[ok] - uo[j[ok]])
+    per_tick = diff.max(axis=1)
+    med, p95, mx, mean = (np.median(per_tick), np.percentile(per_tick, 95), per_tick.max(),
+                          diff.mean())
+    print(f'replay vs original: {ok.sum()} ticks compared ({expected} expected), offset '
+          f'{offset / 1e9:.3f} s; per-tick max |diff| median {med:.4f}, p95 {p95:.4f}, '
+          f'max {mx:.4f} rad/s; mean per-joint |diff| {mean:.4f} rad/s')
+    # The comparison can tell: the commands move far more than the tolerance,
+    # and the filter's own correction |u - u_nom| on its constructed ticks is
+    # much larger than the replay's difference there.
+    from cbf_filter.nodes.convert import STATUS_FIELDS
+    built = so[j[ok], 0] == 1
+    corr = np.median(so[j[ok]][built, STATUS_FIELDS.index('correction')])
+    d_built = np.median(np.linalg.norm(ur[ok] - uo[j[ok]], axis=1)[built])
+    print(f'constructed ticks {built.sum()}: median correction {corr:.4f}, median |diff| '
+          f'{d_built:.4f} rad/s; command range {np.ptp(uo[j[ok]], axis=0).max():.3f} rad/s')
+    assert np.ptp(uo[j[ok]], axis=0).max() > 0.2
+    assert d_built < 0.25 * corr, (d_built, corr)
+    assert med < 0.05 and p95 < 0.15 and mean < 0.02, (med, p95, mx, mean)
+
+
+# ------------------------------------------------------------- 3. refilter
+def _figures(stdout):
+    f = {}
+    f['compared'] = int(re.search(r'ticks compared:\s+(\d+)', stdout).group(1))
+    f['max'] = float(re.search(r'max \|diff\|:\s+(\S+) rad/s', stdout).group(1))
+    f['mean'] = float(re.search(r'mean \|diff\|:\s+(\S+) rad/s', stdout).group(1))
+    f['beyond'] = int(re.search(r'beyond tolerance: (\d+) of', stdout).group(1))
+    return f
+
+
+def test_refilter_live_bag(demo_bag, tmp_path, capsys):
+    path, _ = demo_bag
+    common = [str(path), '--scene', SCENE, '--filtered-topic', ARM_CMD]
+    same, other = tmp_path / 'k100.mcap', tmp_path / 'k10.mcap'
+    # In-process (the heavy imports paid once); the CLI runs the same main().
+    assert bagmod.main('refilter', common + ['--out', str(same)]) == 0
+    f_same = _figures(capsys.readouterr().out)
+    assert bagmod.main('refilter', common + ['--kappa', '10', '--check', '--out', str(other)]) == 1
+    f_other = _figures(capsys.readouterr().out)
+    print(f'refilter same parameters: {f_same}; kappa 10: {f_other}')
+
+    to, _ = _series(path, ARM_CMD)
+    assert f_same['compared'] > 0.7 * len(to)
+    assert f_same['mean'] < 0.02, f_same  # live: not zero (docstring)
+    assert f_other['compared'] == f_same['compared'] and f_other['beyond'] > 0
+
+    # Per tick, from the --out copies: the recorded command and both refiltered ones.
+    t_rec, u_rec = _series(same, ARM_CMD)
+    k, st = _paired_status(t_rec, *_series(same, STATUS))
+    t100, u100 = _series(same, ARM_CMD + bagmod.REFILTERED_TOPIC_SUFFIX)
+    t10, u10 = _series(other, ARM_CMD + bagmod.REFILTERED_TOPIC_SUFFIX)
+    assert np.array_equal(t100, t10) and len(t100) == f_same['compared']
+    i = np.searchsorted(t_rec, t100)  # refiltered commands carry the recorded command's time
+    assert np.array_equal(t_rec[i], t100) and i.max() < k
+    code = st[i, 0]
+    d_same = np.abs(u100 - u_rec[i]).max(axis=1)
+    fast = code == 0
+    p95 = np.percentile(d_same, 95)
+    d_kappa = np.abs(u10 - u100).max(axis=1)  # kappa's own effect, deterministic offline
+    print(f'fast ticks {fast.sum()}: max |diff| {d_same[fast].max():.2e}, exact '
+          f'{(d_same[fast] == 0).sum()}; constructed ticks {(code == 1).sum()}: median |diff| '
+          f'{np.median(d_same[code == 1]):.3f}; all: p95 {p95:.3f}; kappa 10 vs 100 offline: '
+          f'{(d_kappa > 1e-6).sum()} ticks differ, max {d_kappa.max():.3f} rad/s')
+    assert fast.sum() > 20
+    # u = clipped nominal: the inputs line up (a nominal a tick off at most).
+    assert (d_same[fast] < 0.01).mean() > 0.98, np.sort(d_same[fast])[-10:]
+    assert p95 < 0.15, p95
+    # On the node's fast ticks the refiltered path is mostly fast too, and
+    # kappa does not enter the fast path.
+    assert (d_kappa[fast] == 0).mean() > 0.9
+    assert (d_kappa > 1e-3).sum() > 20 and d_kappa.max() > 0.02
