@@ -48,16 +48,16 @@ def test_passthrough_collides(name):
     assert res.min_clearance_m < 0.0 and res.collided and not res.success
 
 
-_STALLS = "known: the filter keeps the arm safe but stalls in the gap (see docs_bench.md)"
+_STALLS = ("known limitation (README, Benchmarks): in the 1.4 mm slot one ellipsoidal barrier "
+           "leaves almost no room to slide; the arm stays safe but crawls and misses the "
+           "time limit")
 
 
 @pytest.mark.parametrize("name", [
     "window",
-    pytest.param("window_moving", marks=pytest.mark.xfail(reason=_STALLS, strict=False)),
-    pytest.param("shelf_left", marks=pytest.mark.xfail(
-        reason=_STALLS, strict=False)),
-    pytest.param("shelf_right", marks=pytest.mark.xfail(
-        reason=_STALLS, strict=False)),
+    "window_moving",
+    pytest.param("shelf_left", marks=pytest.mark.xfail(reason=_STALLS, strict=True)),
+    pytest.param("shelf_right", marks=pytest.mark.xfail(reason=_STALLS, strict=True)),
 ])
 def test_sampled_cbf_reaches_goal_without_collision(name):
     scene, robot = _load(name)
