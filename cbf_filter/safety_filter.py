@@ -47,6 +47,8 @@ class FilterConfig:
     fallback: str = "zero"  # zero | recover (linearised-SDF step away, else zero)
     min_ball_scale: float = 0.1  # sampled_cbf: smallest input-set scale s (1 = the paper's fixed ball)
     ball_headroom: float = 1.25  # s = clip(headroom · max_j |u_nom_j|/v_j, min_ball_scale, 1)
+    step_per_clearance: float = 0.0  # sampled_cbf: body motion per tick ≤ this·h + min_step (0 = off)
+    min_step: float = 0.001  # m
     predict_state: bool = True  # advance q by the last command over the measurement's age
     structure: str = "aligned"  # full | diagonal | aligned
     barrier_form: str = "exact"  # exact (SOCP, Clarabel) | linear (OSQP)
@@ -69,7 +71,7 @@ class FilterConfig:
         if not (isinstance(self.ball_headroom, (int, float)) and self.ball_headroom >= 1
                 and math.isfinite(self.ball_headroom)):
             raise bad("ball_headroom", "must be a finite number >= 1")
-        for name in ("margin", "joint_limit_margin", "h_scale"):
+        for name in ("margin", "joint_limit_margin", "h_scale", "step_per_clearance", "min_step"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise bad(name, "must be a finite number >= 0")
@@ -218,19 +220,26 @@ class SafetyFilter:
         c = self.config
         if self._moving:
             self.distance.update_placements([o.pose_at(t).to_se3() for o in self.scene.obstacles])
-        # Input set of this tick: the velocity box scaled by s. A slow nominal
-        # needs only a small reachable ball, and the same N samples then
-        # resolve millimetre gaps (the ball's radius scales with s).
-        scale = 1.0
-        if c.method == "sampled_cbf" and c.min_ball_scale < 1.0:
-            scale = float(np.clip(c.ball_headroom * np.max(np.abs(u_nom) / self.vmax),
-                                  c.min_ball_scale, 1.0))
-        vmax = self.vmax * scale
-        lo, hi = joint_bounds(q, self.robot.lower + c.joint_limit_margin,
-                              self.robot.upper - c.joint_limit_margin, vmax,
-                              min(c.joint_limit_gain, c.rate_hz))
         try:
             d_center = self.distance.pair_distances(q)
+            # Input set of this tick: the velocity box scaled by s. A slow nominal
+            # needs only a small reachable ball, and the same N samples then
+            # resolve millimetre gaps (the ball's radius scales with s).
+            scale = 1.0
+            if c.method == "sampled_cbf" and c.min_ball_scale < 1.0:
+                scale = float(np.clip(c.ball_headroom * np.max(np.abs(u_nom) / self.vmax),
+                                      c.min_ball_scale, 1.0))
+                if c.step_per_clearance > 0 and d_center.size:
+                    # Near an obstacle also bound how far any body can move in
+                    # the tick by the clearance: the samples get finer where
+                    # the gap is small (no body moves more than the bound).
+                    step = c.step_per_clearance * max(float(d_center.min()), 0.0) + c.min_step
+                    full = self.radius * float(self.distance._lip.max())
+                    scale = float(np.clip(min(scale, step / full), 0.02, 1.0))
+            vmax = self.vmax * scale
+            lo, hi = joint_bounds(q, self.robot.lower + c.joint_limit_margin,
+                                  self.robot.upper - c.joint_limit_margin, vmax,
+                                  min(c.joint_limit_gain, c.rate_hz))
             # A moving obstacle can close the gap by speed·dt before the next tick.
             margin = c.margin + self._obstacle_speed * c.dt * c.latency_factor
             T = self.horizon
