@@ -36,8 +36,12 @@ filter_node:
     latency_factor: 1.0
     # Sampler seed [0, 2.14748e+09]
     seed: 0
-    # Command when the method fails zero
+    # Command when the method fails: zero, or recover (one linearised-SDF step away, else zero) zero | recover
     fallback: "zero"
+    # sampled_cbf: smallest scale of the input set and reachable ball, which follow the nominal speed (1 = the paper's fixed ball) (0, 1]
+    min_ball_scale: 0.1
+    # sampled_cbf: near obstacles a body moves at most this x clearance + 1 mm per tick; 0 = off [0, 100]
+    step_per_clearance: 0.0
     # Barrier Hessian structure full | diagonal | aligned
     structure: "aligned"
     # QP barrier row: exact (SOCP) or conservative linear (OSQP) exact | linear

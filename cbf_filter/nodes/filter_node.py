@@ -55,7 +55,13 @@ PARAMS = (
     Param('latency_factor', _D.latency_factor, 'Reachable ball uses dt * latency_factor', '1',
           1.0, 100.0),
     Param('seed', _D.seed, 'Sampler seed', '', 0, 2**31 - 1),
-    Param('fallback', _D.fallback, 'Command when the method fails', choices=('zero',)),
+    Param('fallback', _D.fallback, 'Command when the method fails: zero, or recover (one '
+          'linearised-SDF step away, else zero)', choices=('zero', 'recover')),
+    Param('min_ball_scale', _D.min_ball_scale, 'sampled_cbf: smallest scale of the input set '
+          'and reachable ball, which follow the nominal speed (1 = the paper\'s fixed ball)',
+          '1', 0.0, 1.0, open_lo=True),
+    Param('step_per_clearance', _D.step_per_clearance, 'sampled_cbf: near obstacles a body '
+          'moves at most this x clearance + 1 mm per tick; 0 = off', '1', 0.0, 100.0),
     Param('structure', _D.structure, 'Barrier Hessian structure',
           choices=('full', 'diagonal', 'aligned')),
     Param('barrier_form', _D.barrier_form, 'QP barrier row: exact (SOCP) or conservative '
@@ -76,7 +82,7 @@ PARAMS = (
 )
 _FILTER_KEYS = ('method', 'rate_hz', 'risk', 'samples', 'beta', 'kappa', 'margin',
                 'velocity_scale', 'latency_factor', 'seed', 'fallback', 'structure',
-                'barrier_form', 'activation_distance')
+                'barrier_form', 'activation_distance', 'min_ball_scale', 'step_per_clearance')
 _LEVEL = {'fast': 0, 'constructed': 0, 'passthrough': 1, 'fallback': 1, 'stale': 1,
           'invalid': 2, 'waiting': 1}
 
