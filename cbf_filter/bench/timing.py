@@ -110,10 +110,11 @@ def tick_breakdown(samples: int, seed: int = 0, structure: str = "aligned") -> d
     from ..safety_filter import SafetyFilter
     orig = SafetyFilter.step
 
-    def step(self, q, u, t=0.0):
-        r = orig(self, q, u, t)
-        for k, v in r.times.items():
-            stages.setdefault(k, []).append(v)
+    def step(self, q, u, t=0.0, *args, **kwargs):
+        r = orig(self, q, u, t, *args, **kwargs)
+        if r.path == "constructed":  # the stage medians are over constructed ticks
+            for k, v in r.times.items():
+                stages.setdefault(k, []).append(v)
         stages.setdefault("constructed", []).append(r.path == "constructed")
         return r
 

@@ -5,7 +5,7 @@ it runs ``SafetyFilter.step`` and publishes ``~/filtered_command``, plus
 ``~/status`` (every tick), ``/diagnostics`` and ``~/markers``. Nothing is
 commanded before both inputs have arrived; stale or refused input gives zero
 velocity with the reason in diagnostics. Obstacles: the ``scene_file`` plus
-live ``obstacles`` markers. See docs_ros_interface.md for the contract.
+live ``obstacles`` markers. See README.md, "ROS interface", for the contract.
 """
 from __future__ import annotations
 
