@@ -102,7 +102,7 @@ waypoint_follower:
     # Fraction of the URDF velocity limits the command may use (0, 1]
     velocity_scale: 0.5
     # Switch to the next waypoint within this distance [rad] (0, 10]
-    switch_tolerance: 0.05
+    switch_tolerance: 0.01
     # Switch when progress stalls this long (not the final waypoint) [s] (0, 3600]
     stall_time: 3.0
     # Progress that counts as not stalled [rad] [0, 10]

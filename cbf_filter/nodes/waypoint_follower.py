@@ -34,7 +34,7 @@ PARAMS = (
     Param('kp', 1.0, 'Proportional gain', '1/s', 0.0, 100.0, open_lo=True),
     Param('velocity_scale', 0.5, 'Fraction of the URDF velocity limits the command may use',
           '1', 0.0, 1.0, open_lo=True),
-    Param('switch_tolerance', 0.05, 'Switch to the next waypoint within this distance',
+    Param('switch_tolerance', 0.01, 'Switch to the next waypoint within this distance',
           'rad', 0.0, 10.0, open_lo=True),
     Param('stall_time', 3.0, 'Switch when progress stalls this long (not the final '
           'waypoint)', 's', 0.0, 3600.0, open_lo=True),
