@@ -45,6 +45,8 @@ class FilterConfig:
     joint_limit_margin: float = 0.01  # rad kept from position limits
     seed: int = 0  # sampler seed
     fallback: str = "zero"  # zero | recover (linearised-SDF step away, else zero)
+    moving_fallback: str = "recover"  # the fallback when the scene has moving obstacles
+    recovery_gain: float = 10.0  # 1/s: the step away asks ḋ ≥ gain·(margin − d)
     min_ball_scale: float = 0.1  # sampled_cbf: smallest input-set scale s (1 = the paper's fixed ball)
     ball_headroom: float = 1.25  # s = clip(headroom · max_j |u_nom_j|/v_j, min_ball_scale, 1)
     step_per_clearance: float = 0.0  # sampled_cbf: body motion per tick ≤ this·h + min_step (0 = off)
@@ -90,6 +92,11 @@ class FilterConfig:
             raise bad("samples", "must be 0 (from risk) or an integer in [1, 100000]")
         if self.fallback not in ("zero", "recover"):
             raise bad("fallback", "must be 'zero' or 'recover'")
+        if self.moving_fallback not in ("zero", "recover"):
+            raise bad("moving_fallback", "must be 'zero' or 'recover'")
+        if not (isinstance(self.recovery_gain, (int, float)) and self.recovery_gain > 0
+                and math.isfinite(self.recovery_gain)):
+            raise bad("recovery_gain", "must be a positive finite number")
         if self.structure not in ("full", "diagonal", "aligned"):
             raise bad("structure", "must be full, diagonal or aligned")
         if self.barrier_form not in ("exact", "linear"):
@@ -172,8 +179,10 @@ class SafetyFilter:
                                     cbf_rows=c.cbf_rows, kappa_dt=min(1.0, c.kappa * c.dt))
             self.method = SampledCBF(self.distance, self.samples, c.beta, c.kappa, c.seed, cc,
                                      c.barrier_form, c.h_scale, c.solver_tolerance)
-        self.recovery = (LinearizedSDF(self.distance, c.kappa, c.activation_distance)
-                         if c.fallback == "recover" else None)
+        # Zero velocity is safe only while nothing moves: with moving
+        # obstacles a stopped arm can still be hit, so there the fallback
+        # first tries a gentle linearised-SDF step away (moving_fallback).
+        self.recovery = LinearizedSDF(self.distance, c.recovery_gain, c.activation_distance)
         self.vmax = self.robot.velocity * c.velocity_scale
         # The command may act for up to dt·latency_factor (late ticks, a
         # driver's delay): the ball and the QP's step both use that horizon.
@@ -252,7 +261,8 @@ class SafetyFilter:
                 why = self._worsens_penetration(q, out.u, d_center)
                 if why:
                     out = MethodOutput(None, "failed", why)
-            if out.u is None and self.recovery is not None:
+            mode = c.moving_fallback if self._moving else c.fallback
+            if out.u is None and mode == "recover":
                 rec = self.recovery.compute(x)
                 if rec.u is not None:
                     rec.reason = f"recovery after {out.reason}"

@@ -99,16 +99,25 @@ def _jitter_motion_cls():
 
 
 def add_jitter(scene, rng: np.random.Generator, amplitude: float) -> None:
-    """Give every obstacle an extra random sinusoid of amplitude ≤ ``amplitude`` (m)."""
+    """Give every rigid part an extra random sinusoid of amplitude ≤ ``amplitude``
+    (m). The pieces of one part (``board_top``, ``board_left`` …; see
+    ``bench.runner.rigid_group``) share it: moving them independently would
+    shrink the window itself below the wrist's size, a crush no filter can
+    avoid."""
     if amplitude <= 0:
         return
+    from .bench.runner import rigid_group
+
     Jittered, Sinusoid = _jitter_motion_cls()
+    shared: dict[str, object] = {}
     for ob in list(scene.obstacles):
-        direction = rng.standard_normal(3)
-        direction /= np.linalg.norm(direction)
-        extra = Sinusoid(direction * rng.uniform(0.2, 1.0) * amplitude,
-                         float(rng.uniform(0.1, 1.0)), float(rng.uniform(0, 2 * math.pi)))
-        scene.add_or_replace(replace(ob, motion=Jittered(ob.motion, extra)))
+        group = rigid_group(ob.name)
+        if group not in shared:
+            direction = rng.standard_normal(3)
+            direction /= np.linalg.norm(direction)
+            shared[group] = Sinusoid(direction * rng.uniform(0.2, 1.0) * amplitude,
+                                     float(rng.uniform(0.1, 1.0)), float(rng.uniform(0, 2 * math.pi)))
+        scene.add_or_replace(replace(ob, motion=Jittered(ob.motion, shared[group])))
 
 
 class Placer:
@@ -173,6 +182,7 @@ class SoakOptions:
     scene: str = "window_moving"
     seed: int = 0
     method: str = "sampled_cbf"
+    fallback: str = "zero"
     samples: int = 0
     rate_hz: float = 100.0
     substeps: int = 4
@@ -199,7 +209,8 @@ def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dic
     scene = load_scene(scene_path(opt.scene))
     n = robot.n
     add_jitter(scene, rng, opt.jitter)
-    cfg = FilterConfig(method=opt.method, samples=opt.samples, rate_hz=opt.rate_hz, seed=opt.seed)
+    cfg = FilterConfig(method=opt.method, samples=opt.samples, rate_hz=opt.rate_hz, seed=opt.seed,
+                       fallback=opt.fallback)
     filt = SafetyFilter(robot, scene, cfg)
     dt, vmax = cfg.dt, filt.vmax
     truth = DistanceModel(robot, obstacle_geometries(scene, 0.0))
@@ -435,6 +446,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", default=d.method,
                    choices=("sampled_cbf", "linearized_sdf", "passthrough"))
     p.add_argument("--samples", type=int, default=d.samples, help="N per tick; 0 = from risk")
+    p.add_argument("--fallback", default=d.fallback, choices=("zero", "recover"),
+                   help="the filter's fallback (default %(default)s)")
     p.add_argument("--rate", dest="rate_hz", type=float, default=d.rate_hz, help="tick rate (Hz)")
     p.add_argument("--substeps", type=int, default=d.substeps,
                    help="ground-truth checks per tick segment (default %(default)s)")
