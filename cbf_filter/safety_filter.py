@@ -231,6 +231,9 @@ class SafetyFilter:
             self.distance.update_placements([o.pose_at(t).to_se3() for o in self.scene.obstacles])
         try:
             d_center = self.distance.pair_distances(q)
+            # Read the nearest points now: the sampling reuses the same results.
+            closest = self._closest(int(np.argmin(d_center)), float(np.min(d_center))) \
+                if d_center.size else None
             # Input set of this tick: the velocity box scaled by s. A slow nominal
             # needs only a small reachable ball, and the same N samples then
             # resolve millimetre gaps (the ball's radius scales with s).
@@ -271,12 +274,11 @@ class SafetyFilter:
         except Exception as exc:  # never let numerical trouble escape the control path
             out = MethodOutput(None, "failed", f"error: {type(exc).__name__}: {' '.join(str(exc).split())}")
             d_center = np.array([])
-        closest = None
         h = math.inf if self.distance.pairs == [] else math.nan
         if d_center.size:
-            k = int(np.argmin(d_center))
-            h = float(d_center[k])
-            closest = self._closest(k, h)
+            h = float(np.min(d_center))
+        else:
+            closest = None
         if out.u is None or not np.all(np.isfinite(out.u)):
             self.fallbacks += 1
             res = self.zero(out.reason or "method failed", h)

@@ -118,3 +118,17 @@ def test_update_config_unknown_and_valid(robot):
     f.update_config(risk=0.1, method="linearized_sdf")
     assert f.config.risk == 0.1 and f.samples == 750
     assert f.method.name == "linearized_sdf"
+
+
+def test_closest_pair_is_the_one_at_q_not_at_a_sample(robot, one_ball):
+    """After a tick that sampled (the samples reuse the distance results), the
+    reported closest pair and its nearest points are those at q itself."""
+    f = SafetyFilter(robot, one_ball, FilterConfig())
+    q = np.array(one_ball.start) + 0.33 * (np.array(one_ball.waypoints[0]) - np.array(one_ball.start))
+    r = f.step(q, np.clip(2.0 * (np.array(one_ball.waypoints[0]) - q), -robot.velocity, robot.velocity))
+    assert r.path in ("constructed", "fallback")  # it did sample
+    ref = DistanceModel(robot, obstacle_geometries(one_ball)).report(q)
+    assert r.closest.h == pytest.approx(ref.h, abs=1e-12)
+    assert r.closest.label == ref.label
+    np.testing.assert_allclose(r.closest.point_a, ref.point_a, atol=1e-9)
+    np.testing.assert_allclose(r.closest.point_b, ref.point_b, atol=1e-9)
