@@ -312,12 +312,9 @@ class BarrierBuilder:
             self._objective = objective
             F = np.vstack([np.eye(1, self.m, self.id), self.features(Y)])
             rhs = np.concatenate([[h_center_hat], h_hat])
-            kinds = np.zeros(len(rhs), dtype=np.int8)  # 0 centre, 1 scenario, 2 cbf
-            kinds[1:] = 1
             if cfg.cbf_rows and U is not None:
                 F = np.vstack([F, self.cbf_features(Y, U, cfg.kappa_dt)])
                 rhs = np.concatenate([rhs, np.zeros(len(Y))])
-                kinds = np.concatenate([kinds, np.full(len(Y), 2, dtype=np.int8)])
             if not np.all(np.isfinite(F)) or not np.all(np.isfinite(rhs)):
                 return self._fail("non-finite samples", t0)
             R = len(rhs)

@@ -205,6 +205,7 @@ class Robot:
         else:
             model, geom = full, gfull
         self.model: pin.Model = model
+        self._neutral = pin.neutral(model)
         self.data: pin.Data = model.createData()
         self.geom_model: pin.GeometryModel = geom
         jid = [model.getJointId(n) for n in self.joint_names]
@@ -274,7 +275,7 @@ class Robot:
         q = np.asarray(q, dtype=float)
         single = q.ndim == 1
         Q = np.atleast_2d(q)
-        out = np.tile(pin.neutral(self.model), (Q.shape[0], 1))
+        out = np.tile(self._neutral, (Q.shape[0], 1))
         for k in range(self.n):
             i = self.idx_q[k]
             if self.continuous[k]:
@@ -303,20 +304,6 @@ class Robot:
             raise KeyError(f"frame '{frame}' not in the model")
         pin.framesForwardKinematics(self.model, self.data, self.to_pin(q))
         return self.data.oMf[fid]
-
-    def joint_jacobian(self, q: np.ndarray, joint_index: int, point_world: np.ndarray) -> np.ndarray:
-        """Linear-velocity Jacobian (3, n) of a world point rigidly attached to
-        the link of configured joint ``joint_index``, w.r.t. joint angle rates.
-        For continuous joints pinocchio's tangent coordinate is the angle rate,
-        so columns map one-to-one."""
-        qp = self.to_pin(q)
-        jid = self._jid[joint_index]
-        pin.computeJointJacobians(self.model, self.data, qp)
-        J6 = pin.getJointJacobian(self.model, self.data, jid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        r = np.asarray(point_world) - self.data.oMi[jid].translation
-        # v_p = v_o + ω × r
-        Jv = J6[:3] + np.cross(J6[3:].T, r).T
-        return Jv[:, self.idx_v]
 
     def clamp_positions(self, q: np.ndarray) -> np.ndarray:
         return np.clip(q, self.lower, self.upper)
