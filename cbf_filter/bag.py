@@ -45,6 +45,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
+from .cli import _nonneg_float, _positive_float  # the CLI's argparse number types
+
 __all__ = [
     "BagError", "BagWriter", "Bag", "Recorder", "message_definition", "message_class",
     "DEFAULT_TOPICS", "main",
@@ -1261,24 +1263,6 @@ def _parser(cmd: str, description: str) -> argparse.ArgumentParser:
     return _Parser(prog=f"cbf-filter {cmd}", description=description)
 
 
-def _positive_float(s: str) -> float:
-    try:
-        v = float(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {s!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {s}")
-    return v
-
-
-def _nonneg_float(s: str) -> float:
-    try:
-        v = float(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {s!r}") from None
-    if not (math.isfinite(v) and v >= 0):
-        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {s}")
-    return v
 
 
 COMMANDS: dict[str, Callable[[list[str]], int]] = {

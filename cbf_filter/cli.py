@@ -48,14 +48,24 @@ def _load(module: str, attr: str, what: str) -> Callable:
     return fn
 
 
-def _positive_float(text: str) -> float:
+def _finite_float(text: str, minimum: float, strict: bool) -> float:
+    """argparse type: a finite number > minimum (strict) or >= minimum."""
     try:
         v = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not v > 0 or v != v or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
+    if not (v == v and abs(v) != float("inf") and (v > minimum if strict else v >= minimum)):
+        what = f"> {minimum:g}" if strict else f">= {minimum:g}"
+        raise argparse.ArgumentTypeError(f"must be a finite number {what}, got {text!r}")
     return v
+
+
+def _positive_float(text: str) -> float:
+    return _finite_float(text, 0.0, strict=True)
+
+
+def _nonneg_float(text: str) -> float:
+    return _finite_float(text, 0.0, strict=False)
 
 
 def _positive_int(text: str) -> int:
