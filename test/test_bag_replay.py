@@ -215,7 +215,10 @@ def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
             time.sleep(0.2)
         r = subprocess.run(
             [sys.executable, '-m', 'cbf_filter.cli', 'replay', str(path), '--topics', STATE,
-             NOMINAL, '--wait-for-subscribers', '10'],
+             NOMINAL, '--wait-for-subscribers', '10',
+             # the second recorder subscribes only once it sees the replay's
+             # publishers (it polls every 0.5 s): give it time before the first message
+             '--delay', '3'],
             env=env, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120)
         assert r.returncode == 0, r.stderr
         assert 'warning' not in r.stderr, r.stderr
