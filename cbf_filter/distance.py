@@ -135,6 +135,17 @@ class DistanceModel:
                 self._rho[k, lo + 1: hi + 1] = far.reach[lo + 1: hi + 1]
         self._active = np.ones(len(pairs), dtype=bool)
         self._data = r.model.createData()
+        self.offset = np.zeros(len(pairs))
+
+    def set_pair_offsets(self, offsets: np.ndarray) -> None:
+        """Per-pair clearance kept on top of the margin (m, ≥ 0): every query
+        returns ``d_p − offset_p``. The filter keeps a moving obstacle's
+        travel over a reaction time this way (static pairs: 0). The Lipschitz
+        bounds are unchanged (a constant shift)."""
+        off = np.asarray(offsets, dtype=float).reshape(-1)
+        if off.shape != (len(self.pairs),) or not np.all(np.isfinite(off)) or np.any(off < 0):
+            raise ValueError(f"pair offsets: need {len(self.pairs)} finite values >= 0")
+        self.offset = off.copy()
 
     def update_placements(self, placements: Sequence[pin.SE3]) -> None:
         """Move the obstacles (same set, new poses): cheap, per tick if needed."""
@@ -153,13 +164,15 @@ class DistanceModel:
         self._active = mask.copy()
 
     # --------------------------------------------------------------- queries
-    def pair_distances(self, q: np.ndarray) -> np.ndarray:
-        """Signed distance of every pair at ``q`` (brute force, all pairs)."""
+    def pair_distances(self, q: np.ndarray, raw: bool = False) -> np.ndarray:
+        """Signed distance of every pair at ``q`` (brute force, all pairs),
+        less the pair offsets unless ``raw``."""
         self._set_active(np.ones(len(self.pairs), dtype=bool))
         pin.computeDistances(self.robot.model, self._data, self.geom_model, self.geom_data,
                              self.robot.to_pin(q))
         res = self.geom_data.distanceResults
-        return np.array([res[k].min_distance for k in range(len(self.pairs))])
+        d = np.array([res[k].min_distance for k in range(len(self.pairs))])
+        return d if raw else d - self.offset
 
     def report(self, q: np.ndarray) -> DistanceReport:
         """``h(q)`` over all pairs with the attaining pair and nearest points."""
@@ -200,6 +213,13 @@ class DistanceModel:
         QP = self.robot.to_pin(Q)
         out = np.empty(N)
         compute = pin.computeDistances
+        if np.any(self.offset):
+            act = np.flatnonzero(self._active)
+            off = self.offset[act]
+            for i in range(N):
+                compute(model, data, gm, gd, QP[i])
+                out[i] = min(res[int(k)].min_distance - o for k, o in zip(act, off))
+            return out
         for i in range(N):
             k = compute(model, data, gm, gd, QP[i])
             out[i] = res[k].min_distance
@@ -234,6 +254,7 @@ class DistanceModel:
         model, data, gm, gd = self.robot.model, self._data, self.geom_model, self.geom_data
         QP = self.robot.to_pin(Q)
         place, dist = pin.updateGeometryPlacements, pin.computeDistance
+        off = self.offset.tolist()
         out = np.empty(N)
         caps = np.full(N, np.inf) if cap is None else np.asarray(cap, dtype=float)
         for i in range(N):
@@ -243,7 +264,7 @@ class DistanceModel:
             for lb, k in zip(LBs[i], pair_ids[i]):
                 if lb >= best or lb >= stop:
                     break
-                d = dist(gm, gd, k).min_distance
+                d = dist(gm, gd, k).min_distance - off[k]
                 if d < best:
                     best = d
             # best ≥ stop: only h_i ≥ cap_i is known; cap_i is returned when no
@@ -269,7 +290,7 @@ class DistanceModel:
         for row, k in enumerate(int(i) for i in pair_ids):
             p = self.pairs[k]
             res = self.geom_data.distanceResults[k]
-            dists[row] = res.min_distance
+            dists[row] = res.min_distance - self.offset[k]
             nrm = np.array(res.normal)
             grads[row] -= nrm @ self._point_jacobian(p.body_a, np.array(res.getNearestPoint1()))
             if p.kind == "self":

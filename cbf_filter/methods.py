@@ -21,7 +21,7 @@ import numpy as np
 
 from .construction import BarrierBuilder, ConstructionConfig, ConstructionResult, QuadraticBarrier
 from .distance import DistanceModel
-from .qp import ExactBarrierQP, LinearQP
+from .qp import ExactBarrierQP, LinearQP, SoftLinearQP
 from .risk import a_posteriori_bound
 from .sampling import BallSampler
 
@@ -51,6 +51,8 @@ class MethodOutput:
     risk_bound: float = math.nan
     times: dict = field(default_factory=dict)
     construction: ConstructionResult | None = None
+    end_h: float = math.nan  # sampled_cbf: exact clearance at the end point q + u·dt (m)
+    verify_rounds: int = 0  # sampled_cbf: rebuilds after a violated end point
 
 
 class Passthrough:
@@ -68,7 +70,8 @@ class SampledCBF:
 
     def __init__(self, distance: DistanceModel, samples: int, beta: float, kappa: float,
                  seed: int, construction: ConstructionConfig, barrier_form: str = "exact",
-                 h_scale: float = 0.0, qp_tolerance: float = 1e-8) -> None:
+                 h_scale: float = 0.0, qp_tolerance: float = 1e-8, verify_rounds: int = 3,
+                 verify_fraction: float = 0.9) -> None:
         n = distance.robot.n
         self.distance = distance
         self.samples = samples
@@ -76,6 +79,8 @@ class SampledCBF:
         self.kappa = kappa
         self.h_scale = h_scale
         self.barrier_form = barrier_form
+        self.verify_rounds = verify_rounds
+        self.verify_fraction = verify_fraction
         self.sampler = BallSampler(n, seed)
         self.builder = BarrierBuilder(n, construction)
         self.exact_qp = ExactBarrierQP(n, qp_tolerance)
@@ -107,13 +112,24 @@ class SampledCBF:
         # σ ≤ λmin(−H) ≤ ‖H‖_F/√n): a sample whose clearance exceeds this cap
         # cannot constrain the program, so its h need not be exact.
         cap = x.margin + ell * (1.0 - np.einsum("ij,ij->i", Y, Y)) / np.sqrt(Y.shape[1])
-        h = dm.batch_lazy(Q, x.q, x.d_center, dm.candidate_pairs(x.d_center, x.radius), cap)
+        cand = dm.candidate_pairs(x.d_center, x.radius)
+        h = dm.batch_lazy(Q, x.q, x.d_center, cand, cap)
         t1 = time.perf_counter()
         times = {"sampling": (t1 - t0) * 1e3}
         hmin = float(min(h.min(), h_c))
         if hmin >= x.margin:
-            return MethodOutput(np.clip(x.u_nom, x.lo, x.hi), "fast", "all samples clear",
-                                min_sample_h=hmin, samples=self.samples, times=times)
+            u = np.clip(x.u_nom, x.lo, x.hi)
+            y_end = u * x.dt / x.radius
+            h_end = float(dm.batch_lazy((x.q + x.radius * y_end)[None, :], x.q, x.d_center,
+                                        cand)[0])
+            if h_end >= x.margin:
+                return MethodOutput(u, "fast", "all samples clear", min_sample_h=hmin,
+                                    samples=self.samples, times=times, end_h=h_end)
+            # The nominal's own end point falls between the samples into the
+            # margin: it is a sample too, and the barrier is built.
+            Y = np.vstack([Y, y_end[None, :]])
+            h = np.append(h, h_end)
+            hmin = h_end
         U = None
         if self.builder.cfg.cbf_rows:
             U = np.tile(x.u_nom * x.dt / x.radius, (len(Y), 1))
@@ -123,36 +139,80 @@ class SampledCBF:
             # Inside the margin: aim B half-way across the ball, the way the
             # clearance grows (see BarrierBuilder.build).
             target = 0.5 * BarrierBuilder.aligned_basis(Y, h_hat)[:, 0]
-        res = self.builder.build(Y, h_hat, (h_c - x.margin) / ell, x.q, x.radius, ell, U, target)
-        t2 = time.perf_counter()
-        times["construction"] = (t2 - t1) * 1e3
-        out = MethodOutput(None, "failed", min_sample_h=hmin, samples=self.samples, times=times,
-                           construction=res)
-        if not res.ok:
-            out.reason = f"construction: {res.status}"
-            return out
-        B = res.barrier
-        out.barrier = B
-        out.barrier_value = B.value(x.q)
-        out.support = res.support
-        out.risk_bound = a_posteriori_bound(self.samples, res.support, self.beta)
+        h_c_hat = (h_c - x.margin) / ell
+        accept = self.verify_fraction * x.margin
+        out = MethodOutput(None, "failed", min_sample_h=hmin, samples=self.samples, times=times)
+        times["construction"] = times["qp"] = times["verify"] = 0.0
+        for rnd in range(self.verify_rounds + 1):
+            t1 = time.perf_counter()
+            res = self.builder.build(Y, h_hat, h_c_hat, x.q, x.radius, ell, U, target)
+            t2 = time.perf_counter()
+            times["construction"] += (t2 - t1) * 1e3
+            out.construction = res
+            if not res.ok:
+                out.reason = f"construction: {res.status}"
+                return out
+            B = res.barrier
+            out.barrier, out.barrier_value, out.support = B, B.value(x.q), res.support
+            out.risk_bound = a_posteriori_bound(self.samples, res.support, self.beta)
+            qp = self._solve_qp(B, x)
+            t3 = time.perf_counter()
+            times["qp"] += (t3 - t2) * 1e3
+            if not qp.ok:
+                out.reason = f"qp: {qp.status}"
+                return out
+            # Verify the end point. The QP drives q' to the edge of B in the
+            # nominal's direction, which is exactly where B is least supported
+            # by samples (the scenario bound holds for a random point, not for
+            # the optimiser's choice). One exact distance query at q' tells;
+            # a violated q' becomes a sample of its own and B is rebuilt.
+            y_end = qp.u * x.dt / x.radius
+            h_end = float(dm.batch_lazy((x.q + x.radius * y_end)[None, :], x.q, x.d_center,
+                                        cand)[0])
+            times["verify"] += (time.perf_counter() - t3) * 1e3
+            out.end_h, out.verify_rounds = h_end, rnd
+            if h_end >= accept:
+                break
+            if rnd == self.verify_rounds:
+                # Still short: shorten the step along the same direction until
+                # its end point is no closer than the state is now (or than
+                # the acceptance level, whichever is lower).
+                need = min(h_c, accept)
+                u = qp.u
+                for lam in (1.0, 0.5, 0.25, 0.125):
+                    q_end = x.q + lam * x.dt * u
+                    h_end = float(dm.batch_lazy(q_end[None, :], x.q, x.d_center, cand)[0])
+                    if h_end >= need:
+                        break
+                times["verify"] += (time.perf_counter() - t3) * 1e3
+                out.end_h = h_end
+                if h_end < need:
+                    out.reason = (f"verification: end point {h_end * 1e3:.2f} mm < "
+                                  f"{need * 1e3:.2f} mm after {rnd} rebuilds")
+                    return out
+                out.u, out.path = lam * u, "constructed"
+                out.reason = f"barrier active ({rnd} rebuilds, step × {lam:g})"
+                return out
+            Y = np.vstack([Y, y_end[None, :]])
+            h_hat = np.append(h_hat, (h_end - x.margin) / ell)
+            if U is not None:
+                U = np.vstack([U, U[:1]])
+        out.u, out.path = qp.u, "constructed"
+        out.reason = "barrier active" if out.verify_rounds == 0 else \
+            f"barrier active ({out.verify_rounds} rebuilds)"
+        return out
+
+    def _solve_qp(self, B: QuadraticBarrier, x: TickInput):
         gamma = min(1.0, self.kappa * x.dt)
         alpha = x.dt / x.radius
         if self.barrier_form == "exact":
-            qp = self.exact_qp.solve(x.u_nom, x.lo, x.hi, B.H, B.g, B.d, alpha, gamma)
-        else:
-            # Conservative linear row: b(v) ≥ d + gᵀv − λmax(−H) ρ², ρ ≥ ‖v‖ on the box.
-            lam = float(np.linalg.eigvalsh(-B.H).max())
-            rho2 = float(np.sum((alpha * np.maximum(np.abs(x.lo), np.abs(x.hi))) ** 2))
-            G = (alpha * B.g)[None, :]
-            c = np.array([lam * rho2 - gamma * B.d])
-            qp = self.linear_qp.solve(x.u_nom, x.lo, x.hi, G, c)
-        times["qp"] = (time.perf_counter() - t2) * 1e3
-        if not qp.ok:
-            out.reason = f"qp: {qp.status}"
-            return out
-        out.u, out.path, out.reason = qp.u, "constructed", "barrier active"
-        return out
+            return self.exact_qp.solve(x.u_nom, x.lo, x.hi, B.H, B.g, B.d, alpha, gamma)
+        # Conservative linear row: b(v) ≥ d + gᵀv − λmax(−H) ρ², ρ ≥ ‖v‖ on the box.
+        lam = float(np.linalg.eigvalsh(-B.H).max())
+        rho2 = float(np.sum((alpha * np.maximum(np.abs(x.lo), np.abs(x.hi))) ** 2))
+        G = (alpha * B.g)[None, :]
+        c = np.array([lam * rho2 - gamma * B.d])
+        return self.linear_qp.solve(x.u_nom, x.lo, x.hi, G, c)
 
 
 class LinearizedSDF:
@@ -162,11 +222,12 @@ class LinearizedSDF:
     name = "linearized_sdf"
 
     def __init__(self, distance: DistanceModel, kappa: float, activation: float = 0.1,
-                 max_rows: int = 32) -> None:
+                 max_rows: int = 32, soft: bool = False) -> None:
         self.distance = distance
         self.kappa = kappa
         self.activation = activation
         self.qp = LinearQP(distance.robot.n, max_rows)
+        self.soft = SoftLinearQP(distance.robot.n, max_rows) if soft else None
 
     def compute(self, x: TickInput) -> MethodOutput:
         t0 = time.perf_counter()
@@ -180,11 +241,17 @@ class LinearizedSDF:
         c = -kappa * (d - x.margin)
         t1 = time.perf_counter()
         qp = self.qp.solve(x.u_nom, x.lo, x.hi, G, c)
+        soft = False
+        if not qp.ok and self.soft is not None:
+            # Recovery: when no command in the box meets every row (two close
+            # pairs pulling a link apart, a gain the box cannot deliver), take
+            # the one that meets them best in least squares.
+            qp, soft = self.soft.solve(x.u_nom, x.lo, x.hi, G, c), True
         times = {"sampling": (t1 - t0) * 1e3, "qp": (time.perf_counter() - t1) * 1e3}
         if not qp.ok:
             return MethodOutput(None, "failed", f"qp: {qp.status}", min_sample_h=hmin, times=times)
-        return MethodOutput(qp.u, "constructed", f"{close.size} linearised rows",
-                            min_sample_h=hmin, times=times)
+        why = f"{close.size} linearised rows" + (" (soft)" if soft else "")
+        return MethodOutput(qp.u, "constructed", why, min_sample_h=hmin, times=times)
 
 
 METHODS = ("sampled_cbf", "linearized_sdf", "passthrough")

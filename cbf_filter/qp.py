@@ -173,3 +173,69 @@ class LinearQP:
         if k and np.min(G[:k] @ u - c[:k]) < -1e-5 * (1.0 + np.abs(c[:k]).max()):
             return QPResult(None, "OSQP solution violates a barrier row", ms)
         return QPResult(u, "solved", ms)
+
+
+class SoftLinearQP:
+    """The recovery's last resort: the rows ``a_k·u ≥ c_k`` made soft.
+
+        min_{u, s}  ½ w ‖u − u_nom‖² + ½ ‖s‖²   s.t.  lo ≤ u ≤ hi,  a_k·u + s_k ≥ c_k,  s ≥ 0
+
+    Always feasible (``u`` in the box, ``s`` large enough) and strongly
+    convex, so it always returns the command that meets the demanded
+    clearance rates best in least squares — e.g. when two close pairs pull
+    a link in opposite directions and no command meets both rows. ``w``
+    (small) only breaks ties towards the nominal. OSQP, set up once."""
+
+    def __init__(self, n: int, rows: int, weight: float = 1e-3, tolerance: float = 1e-6) -> None:
+        self.n, self.rows = n, rows
+        m = n + rows
+        P = sparse.diags(np.concatenate([np.full(n, weight), np.ones(rows)]), format="csc")
+        self.weight = weight
+        # Constraint rows: [I 0] u-box, [G I] soft rows, [0 I] s ≥ 0.
+        A = np.zeros((n + 2 * rows, m))
+        A[:n, :n] = np.eye(n)
+        A[n: n + rows, :n] = 1.0
+        A[n: n + rows, n:] = np.eye(rows)
+        A[n + rows:, n:] = np.eye(rows)
+        self._mask_T = (A != 0).T
+        self._A = A.copy()
+        self._A[n: n + rows, :n] = 0.0
+        rws, cols = np.nonzero(A)
+        pat = sparse.csc_matrix((np.ones(len(rws)), (rws, cols)), shape=A.shape)
+        pat.sort_indices()
+        Acsc = sparse.csc_matrix((self._A.T[self._mask_T], pat.indices.copy(), pat.indptr.copy()),
+                                 shape=A.shape)
+        self._l = np.zeros(n + 2 * rows)
+        self._u = np.full(n + 2 * rows, np.inf)
+        self._l[:n], self._u[:n] = -1.0, 1.0
+        self._q = np.zeros(m)
+        self._prob = osqp.OSQP()
+        self._prob.setup(P, self._q.copy(), Acsc, self._l.copy(), self._u.copy(), verbose=False,
+                         eps_abs=tolerance, eps_rel=tolerance, polishing=False, warm_starting=True,
+                         max_iter=10000)
+
+    def solve(self, u_nom: np.ndarray, lo: np.ndarray, hi: np.ndarray, G: np.ndarray,
+              c: np.ndarray) -> QPResult:
+        t0 = time.perf_counter()
+        n, k = self.n, G.shape[0]
+        if k > self.rows:
+            order = np.argsort(c)[::-1][: self.rows]
+            G, c = G[order], c[order]
+            k = self.rows
+        A = self._A
+        A[n: n + self.rows, :n] = 0.0
+        A[n: n + k, :n] = G
+        self._l[:n], self._u[:n] = lo, hi
+        self._l[n: n + self.rows] = 0.0  # unused slots: 0·u + s ≥ 0
+        self._l[n: n + k] = c
+        self._q[:n] = -self.weight * np.asarray(u_nom, float)
+        self._prob.update(q=self._q, l=self._l, u=self._u, Ax=A.T[self._mask_T])
+        res = self._prob.solve(raise_error=False)
+        ms = (time.perf_counter() - t0) * 1e3
+        status = str(res.info.status)
+        if status not in ("solved", "solved inaccurate", "solved_inaccurate") or res.x is None:
+            return QPResult(None, f"OSQP {status}", ms)
+        u = np.clip(np.asarray(res.x[:n], dtype=float), lo, hi)
+        if not np.all(np.isfinite(u)):
+            return QPResult(None, "OSQP non-finite solution", ms)
+        return QPResult(u, "solved", ms)

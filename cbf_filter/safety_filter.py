@@ -46,7 +46,8 @@ class FilterConfig:
     seed: int = 0  # sampler seed
     fallback: str = "zero"  # zero | recover (linearised-SDF step away, else zero)
     moving_fallback: str = "recover"  # the fallback when the scene has moving obstacles
-    recovery_gain: float = 10.0  # 1/s: the step away asks ḋ ≥ gain·(margin − d)
+    moving_clearance_time: float = 0.1  # s: keep a moving obstacle's travel over this time too
+    recovery_gain: float = 100.0  # 1/s: the step away asks ḋ ≥ gain·(margin − d) (capped at 1/dt)
     min_ball_scale: float = 0.1  # sampled_cbf: smallest input-set scale s (1 = the paper's fixed ball)
     ball_headroom: float = 1.25  # s = clip(headroom · max_j |u_nom_j|/v_j, min_ball_scale, 1)
     step_per_clearance: float = 0.0  # sampled_cbf: body motion per tick ≤ this·h + min_step (0 = off)
@@ -57,6 +58,8 @@ class FilterConfig:
     h_scale: float = 0.0  # ℓ (m); 0 = automatic
     solver_tolerance: float = 1e-8
     cbf_rows: bool = False  # impose (16c) at the samples
+    verify_rounds: int = 3  # sampled_cbf: rebuilds with a violated end point added as a sample
+    verify_fraction: float = 0.9  # sampled_cbf: end point accepted when h ≥ this · margin
     activation_distance: float = 0.1  # linearized_sdf: pairs closer than this (m)
 
     def validate(self) -> "FilterConfig":
@@ -73,10 +76,16 @@ class FilterConfig:
         if not (isinstance(self.ball_headroom, (int, float)) and self.ball_headroom >= 1
                 and math.isfinite(self.ball_headroom)):
             raise bad("ball_headroom", "must be a finite number >= 1")
-        for name in ("margin", "joint_limit_margin", "h_scale", "step_per_clearance", "min_step"):
+        for name in ("margin", "joint_limit_margin", "h_scale", "step_per_clearance", "min_step",
+                     "moving_clearance_time"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise bad(name, "must be a finite number >= 0")
+        if not (isinstance(self.verify_rounds, int) and not isinstance(self.verify_rounds, bool)
+                and 0 <= self.verify_rounds <= 20):
+            raise bad("verify_rounds", "must be an integer in [0, 20]")
+        if not (isinstance(self.verify_fraction, (int, float)) and 0 <= self.verify_fraction <= 1):
+            raise bad("verify_fraction", "must be in [0, 1]")
         if self.method not in METHODS:
             raise bad("method", f"must be one of {', '.join(METHODS)}")
         if not self.risk < 1:
@@ -154,8 +163,20 @@ class SafetyFilter:
         self.scene = scene
         self._scene_version = scene.version if scene is not None else -1
         self._moving = bool(scene is not None and scene.has_moving())
-        self._obstacle_speed = scene.max_obstacle_speed() if self._moving else 0.0
         self.distance.set_obstacles(obstacle_geometries(scene, 0.0))
+        if hasattr(self, "horizon"):
+            self._apply_offsets()
+
+    def _apply_offsets(self) -> None:
+        """Each moving obstacle's pairs keep, on top of the margin, the
+        distance it can travel in the tick plus ``moving_clearance_time``:
+        the arm then has that long to get out of the way of an obstacle that
+        keeps coming (a stopped arm or a one-tick margin is run into)."""
+        c, dm = self.config, self.distance
+        speed = {o.name: o.max_speed() for o in self.scene.obstacles} if self._moving else {}
+        reach = c.moving_clearance_time + c.dt * c.latency_factor
+        dm.set_pair_offsets(np.array([speed.get(p.name_b, 0.0) * reach if p.kind == "obstacle"
+                                      else 0.0 for p in dm.pairs]))
 
     def update_config(self, **changes: Any) -> None:
         """Change parameters (validated; effective from the next tick)."""
@@ -178,17 +199,20 @@ class SafetyFilter:
             cc = ConstructionConfig(structure=c.structure, tolerance=c.solver_tolerance,
                                     cbf_rows=c.cbf_rows, kappa_dt=min(1.0, c.kappa * c.dt))
             self.method = SampledCBF(self.distance, self.samples, c.beta, c.kappa, c.seed, cc,
-                                     c.barrier_form, c.h_scale, c.solver_tolerance)
+                                     c.barrier_form, c.h_scale, c.solver_tolerance,
+                                    c.verify_rounds, c.verify_fraction)
         # Zero velocity is safe only while nothing moves: with moving
         # obstacles a stopped arm can still be hit, so there the fallback
         # first tries a gentle linearised-SDF step away (moving_fallback).
-        self.recovery = LinearizedSDF(self.distance, c.recovery_gain, c.activation_distance)
+        self.recovery = LinearizedSDF(self.distance, c.recovery_gain, c.activation_distance,
+                                      soft=True)
         self.vmax = self.robot.velocity * c.velocity_scale
         # The command may act for up to dt·latency_factor (late ticks, a
         # driver's delay): the ball and the QP's step both use that horizon.
         self.horizon = c.dt * c.latency_factor
         self.radius = reachable_radius(self.vmax, self.horizon)
         self._u_last = np.zeros(self.robot.n)
+        self._apply_offsets()
 
     # --------------------------------------------------------------- tick
     def zero(self, reason: str, h: float = math.nan) -> FilterResult:
@@ -227,13 +251,28 @@ class SafetyFilter:
         if self.scene is not None and self.scene.version != self._scene_version:
             self.set_scene(self.scene)
         c = self.config
-        if self._moving:
-            self.distance.update_placements([o.pose_at(t).to_se3() for o in self.scene.obstacles])
+        T = self.horizon
+        if horizon is not None and math.isfinite(horizon) and horizon > T:
+            T = min(horizon, 10.0 * self.horizon)
+        d_now = np.array([])
         try:
-            d_center = self.distance.pair_distances(q)
+            if self._moving:
+                self.distance.update_placements([o.pose_at(t).to_se3() for o in self.scene.obstacles])
+            d_now = self.distance.pair_distances(q, raw=True)
             # Read the nearest points now: the sampling reuses the same results.
-            closest = self._closest(int(np.argmin(d_center)), float(np.min(d_center))) \
-                if d_center.size else None
+            closest = self._closest(int(np.argmin(d_now)), float(np.min(d_now))) \
+                if d_now.size else None
+            d_center = d_now - self.distance.offset
+            if self._moving:
+                # Known motion: the command must be safe against where the
+                # obstacles will be when it has acted, so the SDF is sampled
+                # at t + T. (At t alone the arm only keeps its distance from
+                # the obstacles' current places and an approaching ball walks
+                # into it by speed·dt every tick.) The margin below still
+                # covers the motion within the tick.
+                self.distance.update_placements(
+                    [o.pose_at(t + T).to_se3() for o in self.scene.obstacles])
+                d_center = self.distance.pair_distances(q)  # less the pair offsets
             # Input set of this tick: the velocity box scaled by s. A slow nominal
             # needs only a small reachable ball, and the same N samples then
             # resolve millimetre gaps (the ball's radius scales with s).
@@ -252,11 +291,7 @@ class SafetyFilter:
             lo, hi = joint_bounds(q, self.robot.lower + c.joint_limit_margin,
                                   self.robot.upper - c.joint_limit_margin, vmax,
                                   min(c.joint_limit_gain, c.rate_hz))
-            # A moving obstacle can close the gap by speed·dt before the next tick.
-            margin = c.margin + self._obstacle_speed * c.dt * c.latency_factor
-            T = self.horizon
-            if horizon is not None and math.isfinite(horizon) and horizon > T:
-                T = min(horizon, 10.0 * self.horizon)
+            margin = c.margin  # (moving obstacles: their travel is in the pair offsets)
             radius = self.radius if (scale == 1.0 and T == self.horizon) else reachable_radius(vmax, T)
             x = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center)
             out: MethodOutput = self.method.compute(x)
@@ -273,10 +308,10 @@ class SafetyFilter:
                     out = rec
         except Exception as exc:  # never let numerical trouble escape the control path
             out = MethodOutput(None, "failed", f"error: {type(exc).__name__}: {' '.join(str(exc).split())}")
-            d_center = np.array([])
+            d_now = np.array([])
         h = math.inf if self.distance.pairs == [] else math.nan
-        if d_center.size:
-            h = float(np.min(d_center))
+        if d_now.size:
+            h = float(np.min(d_now))
         else:
             closest = None
         if out.u is None or not np.all(np.isfinite(out.u)):
@@ -298,10 +333,11 @@ class SafetyFilter:
         """In penetration the filter may only command what increases clearance
         (or stop): every penetrating pair's ``∇d_p·u`` must be ≥ 0 (first
         order). Returns the reason when ``u`` fails that, else ''."""
-        bad = np.flatnonzero(d_center < 0.0)
+        bad = np.flatnonzero(d_center + self.distance.offset < 0.0)  # true contact
         if bad.size == 0 or not np.any(u):
             return ""
         d, G = self.distance.pair_gradients(q, bad)
+        d = d + self.distance.offset[bad]
         rate = G @ u
         worst = int(np.argmin(rate))
         if rate[worst] >= 0.0:

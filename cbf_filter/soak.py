@@ -35,7 +35,7 @@ import math
 import sys
 import time
 from collections import Counter
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -195,6 +195,7 @@ class SoakOptions:
     warmup: int = 0  # 0 = min(2000, ticks // 10)
     memory_every: int = 500
     progress: bool = True
+    config: dict = field(default_factory=dict)  # further FilterConfig fields (--set)
 
 
 def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dict:
@@ -209,8 +210,8 @@ def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dic
     scene = load_scene(scene_path(opt.scene))
     n = robot.n
     add_jitter(scene, rng, opt.jitter)
-    cfg = FilterConfig(method=opt.method, samples=opt.samples, rate_hz=opt.rate_hz, seed=opt.seed,
-                       fallback=opt.fallback)
+    cfg = FilterConfig(**{**dict(method=opt.method, samples=opt.samples, rate_hz=opt.rate_hz,
+                                 seed=opt.seed, fallback=opt.fallback), **opt.config})
     filt = SafetyFilter(robot, scene, cfg)
     dt, vmax = cfg.dt, filt.vmax
     truth = DistanceModel(robot, obstacle_geometries(scene, 0.0))
@@ -462,6 +463,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="random-walk size (fraction of the velocity limits)")
     p.add_argument("--warmup", type=int, default=d.warmup,
                    help="ticks before the memory baseline; 0 = min(2000, ticks/10)")
+    p.add_argument("--set", dest="config", action="append", metavar="FIELD=VALUE", default=[],
+                   help="any other FilterConfig field (repeatable)")
     p.add_argument("--json", dest="json_out", default=None, help="write the report here")
     p.add_argument("--no-progress", dest="progress", action="store_false")
     return p
@@ -478,9 +481,16 @@ def main(argv: list[str] | None = None) -> int:
               f"--jitter >= 0", file=sys.stderr)
         return 2
     json_out = ns.json_out
-    opt = SoakOptions(**{k: v for k, v in vars(ns).items() if k != "json_out"})
+    from .bench import _parse_set
+    from .safety_filter import FilterConfig
+
     try:
+        ns.config = _parse_set(ns.config, FilterConfig)
+        opt = SoakOptions(**{k: v for k, v in vars(ns).items() if k != "json_out"})
         report = run_soak(opt)
+    except SystemExit as exc:  # _parse_set's one-line usage error
+        print(f"{PROG}: error: {str(exc).removeprefix('bench: ')}", file=sys.stderr)
+        return 2
     except (ValueError, OSError) as exc:
         print(f"{PROG}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
