@@ -191,7 +191,8 @@ class SampledCBF:
                                   f"{need * 1e3:.2f} mm after {rnd} rebuilds")
                     return out
                 out.u, out.path = lam * u, "constructed"
-                out.reason = f"barrier active ({rnd} rebuilds, step × {lam:g})"
+                out.reason = f"barrier active ({rnd} rebuilds" + (
+                    f", step × {lam:g})" if lam < 1.0 else ", end point no closer than now)")
                 return out
             Y = np.vstack([Y, y_end[None, :]])
             h_hat = np.append(h_hat, (h_end - x.margin) / ell)

@@ -138,6 +138,7 @@ class FilterResult:
     fallbacks: int = 0
     modified: bool = False  # u differs from the nominal
     barrier: QuadraticBarrier | None = None  # the tick's barrier (path 'constructed' and QP failures)
+    end_h: float = math.nan  # sampled_cbf: checked clearance at q + u·T, less pair offsets (m)
 
 
 def obstacle_geometries(scene: Scene | None, t: float = 0.0) -> list[ObstacleGeometry]:
@@ -277,7 +278,10 @@ class SafetyFilter:
             # needs only a small reachable ball, and the same N samples then
             # resolve millimetre gaps (the ball's radius scales with s).
             scale = 1.0
-            if c.method == "sampled_cbf" and c.min_ball_scale < 1.0:
+            inside = bool(d_center.size) and float(d_center.min()) < c.margin
+            # Inside the margin the state has to get out, maybe faster than the
+            # nominal moves (an obstacle coming at it): the whole box then.
+            if c.method == "sampled_cbf" and c.min_ball_scale < 1.0 and not inside:
                 scale = float(np.clip(c.ball_headroom * np.max(np.abs(u_nom) / self.vmax),
                                       c.min_ball_scale, 1.0))
                 if c.step_per_clearance > 0 and d_center.size:
@@ -301,6 +305,10 @@ class SafetyFilter:
                     out = MethodOutput(None, "failed", why)
             mode = c.moving_fallback if self._moving else c.fallback
             if out.u is None and mode == "recover":
+                if scale < 1.0:  # the step away may use the whole velocity box
+                    x.lo, x.hi = joint_bounds(q, self.robot.lower + c.joint_limit_margin,
+                                              self.robot.upper - c.joint_limit_margin, self.vmax,
+                                              min(c.joint_limit_gain, c.rate_hz))
                 rec = self.recovery.compute(x)
                 if rec.u is not None:
                     rec.reason = f"recovery after {out.reason}"
@@ -327,7 +335,8 @@ class SafetyFilter:
         times["total"] = (time.perf_counter() - t0) * 1e3
         return FilterResult(u, path, out.reason, h, out.barrier_value, out.min_sample_h,
                             out.samples, out.support, out.risk_bound, times, closest,
-                            self.fallbacks, bool(not np.array_equal(u, u_nom)), out.barrier)
+                            self.fallbacks, bool(not np.array_equal(u, u_nom)), out.barrier,
+                            out.end_h if path in ("fast", "constructed") else math.nan)
 
     def _worsens_penetration(self, q: np.ndarray, u: np.ndarray, d_center: np.ndarray) -> str:
         """In penetration the filter may only command what increases clearance

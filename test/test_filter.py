@@ -132,3 +132,75 @@ def test_closest_pair_is_the_one_at_q_not_at_a_sample(robot, one_ball):
     assert r.closest.label == ref.label
     np.testing.assert_allclose(r.closest.point_a, ref.point_a, atol=1e-9)
     np.testing.assert_allclose(r.closest.point_b, ref.point_b, atol=1e-9)
+
+
+def _constructed_end_points(robot, scene, cfg, ticks=400):
+    """Closed loop towards Q1; for every constructed tick the true clearance
+    at the end point q + u·dt (an independent distance model)."""
+    f = SafetyFilter(robot, scene, cfg)
+    dm = DistanceModel(robot, obstacle_geometries(scene))
+    q, ends = Q0.copy(), []
+    for k in range(ticks):
+        r = f.step(q, np.clip(2.0 * (Q1 - q), -robot.velocity, robot.velocity), k * DT)
+        if r.path == "constructed":
+            ends.append((dm.h(q + r.u * DT), r.end_h, r.h))
+        q = q + r.u * DT
+    return np.array(ends)
+
+
+def test_end_point_is_verified(robot, one_ball):
+    """The QP puts the end point on the edge of the barrier's set, where the
+    samples say least. With verification every constructed command's end
+    point keeps at least verify_fraction × margin (or the clearance the state
+    had), and the reported end_h is that exact clearance. (N = 40: few
+    samples make the gaps between them, and the check's work, visible.)"""
+    cfg = FilterConfig(seed=3, samples=40)
+    ends = _constructed_end_points(robot, one_ball, cfg)
+    assert len(ends) > 50
+    np.testing.assert_allclose(ends[:, 0], ends[:, 1], atol=1e-9)
+    need = np.minimum(cfg.verify_fraction * cfg.margin, ends[:, 2])
+    assert np.all(ends[:, 0] >= need - 1e-9), ends[ends[:, 0] < need - 1e-9]
+    # Not vacuous: without it some end points do fall short.
+    raw = _constructed_end_points(robot, one_ball, FilterConfig(seed=3, samples=40, verify_rounds=0,
+                                                                 verify_fraction=0.0))
+    assert np.any(raw[:, 0] < cfg.verify_fraction * cfg.margin)
+
+
+def test_moving_obstacle_pairs_keep_its_travel(robot):
+    """A ball swinging into the arm standing still (zero nominal): the pair
+    offset holds its travel over moving_clearance_time, the filter moves the
+    arm out of the way, and the true clearance never goes below zero."""
+    from cbf_filter.scene import LinearOscillation
+
+    wrist = robot.frame_placement(Q0, "bracelet_link").translation.copy()
+    axis = np.array([1.0, 0.0, 0.0])
+    # ±8 cm at 0.4 Hz (peak 0.2 m/s), from 23 cm out to 7 cm from the bracelet.
+    scene = Scene(obstacles=[Obstacle(
+        name="ball", shape="sphere", radius=0.04,
+        pose=Pose.from_xyz_rpy(tuple(wrist + 0.15 * axis)),
+        motion=LinearOscillation(axis, 0.08, 0.4, np.pi / 2))])
+    truth = DistanceModel(robot, obstacle_geometries(scene))
+    standing = []
+    for t in np.arange(0, 3.0, DT):
+        truth.update_placements([o.pose_at(t).to_se3() for o in scene.obstacles])
+        standing.append(truth.h(Q0))
+    assert standing[0] > 0.03 and min(standing) < 0  # a stopped arm is hit
+    cfg = FilterConfig(seed=1)
+    f = SafetyFilter(robot, scene, cfg)
+    off = f.distance.offset
+    ball = np.array([p.name_b == "ball" for p in f.distance.pairs])
+    speed = scene.obstacles[0].max_speed()
+    np.testing.assert_allclose(off[ball], speed * (cfg.moving_clearance_time + cfg.dt))
+    assert np.all(off[~ball] == 0)
+    q, hmin, moved = Q0.copy(), np.inf, 0
+    for k in range(300):
+        t = k * DT
+        r = f.step(q, np.zeros(robot.n), t)
+        assert np.all(np.isfinite(r.u)) and np.all(np.abs(r.u) <= robot.velocity + 1e-12)
+        moved += bool(np.any(r.u))
+        for s in (0.5, 1.0):
+            truth.update_placements([o.pose_at(t + s * DT).to_se3() for o in scene.obstacles])
+            hmin = min(hmin, truth.h(q + r.u * DT * s))
+        q = q + r.u * DT
+    assert moved > 0
+    assert hmin > 0, hmin

@@ -239,8 +239,9 @@ def test_deterministic_for_fixed_seed(data, seed, method):
 def test_allowed_nominal_is_not_changed(data, t, form):
     """Filter A (seed s) constructs a barrier B and a command u*. A nominal
     strictly inside B's condition and the bounds (t·u*, by concavity of b when
-    b(q) > 0) is given to filter B (same seed → same samples, same B): it must
-    come back unchanged within the QP tolerance. The ball is fixed
+    b(q) > 0) whose end point is truly clear is given to filter B (same seed
+    → same samples, same B): it must come back unchanged within the QP
+    tolerance. The ball is fixed
     (min_ball_scale = 1): with the speed-scaled ball a slower nominal gets a
     smaller ball and so a different barrier."""
     q, layout, u_nom = data
@@ -265,6 +266,10 @@ def test_allowed_nominal_is_not_changed(data, t, form):
         rho2 = float(np.sum((alpha * np.maximum(np.abs(lo), np.abs(hi))) ** 2))
         row = alpha * B.g @ u2 - (lam * rho2 - gamma * B.d)
         assume(row > 1e-5)
+    # ... and its end point really is clear: the filter checks it exactly
+    # (verify_fraction) and rebuilds B when the samples missed a violation.
+    h_end = fa.distance.batch((q + u2 * dt)[None, :])[0]
+    assume(h_end >= cfg.verify_fraction * cfg.margin + 1e-6)
     fb = SafetyFilter(r, scene_from_dict(layout), cfg)
     rb = fb.step(q, u2)
     assert rb.path in ("constructed", "fast")
