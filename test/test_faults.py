@@ -186,9 +186,9 @@ def test_overrun_tick_still_returns_a_valid_command(robot, near_scene, monkeypat
     period_ms = filt.config.dt * 1e3
     real = DistanceModel.pair_distances
 
-    def slow(self, q):
+    def slow(self, q, **kw):
         time.sleep(3 * filt.config.dt)
-        return real(self, q)
+        return real(self, q, **kw)
 
     monkeypatch.setattr(DistanceModel, "pair_distances", slow)
     res = filt.step(Q0, u)

@@ -42,10 +42,6 @@ def test_soak_outputs_are_valid(report):
     assert report["garbage_leaked"] == 0
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "known (README, Soak): with moving balls and a random nominal pushing into them the arm "
-    "lingers inside the margin and touches (this run: ~100 collision ticks, min true h about "
-    "-3 mm; before moving_fallback 'recover' the stopped arm was run through, -51 mm)"))
 def test_soak_has_no_collision(report):
     assert report["collision_ticks"] == 0, (report["first_collision_ticks"],
                                             report["collision_pairs"])

@@ -127,7 +127,7 @@ def tick_breakdown(samples: int, seed: int = 0, structure: str = "aligned") -> d
     built = np.array(stages.pop("constructed"))
     out = {"samples": samples, "structure": structure, "ticks": len(ticks),
            "constructed_ticks": int(built.sum()), "success": res.success}
-    for k in ("sampling", "construction", "qp"):
+    for k in ("sampling", "construction", "qp", "verify"):
         v = np.array(stages.get(k, []))
         out[k] = float(np.median(v)) if v.size else math.nan
         out[k + "_p99"] = float(np.percentile(v, 99)) if v.size else math.nan
