@@ -38,6 +38,16 @@ filter_node:
     seed: 0
     # Command when the method fails: zero, or recover (one linearised-SDF step away, else zero) zero | recover
     fallback: "zero"
+    # The fallback when the scene has moving obstacles (a stopped arm can still be hit) zero | recover
+    moving_fallback: "recover"
+    # recover: the step away asks for d_dot >= gain x (margin - d) per close pair (soft when the box cannot) [1/s] (0, 1e+06]
+    recovery_gain: 100.0
+    # Moving obstacles: also keep the distance they travel in this time (at their speed bound) [s] [0, 10]
+    moving_clearance_time: 0.1
+    # sampled_cbf: rebuilds with the QP end point added as a sample when its exact clearance falls short [0, 20]
+    verify_rounds: 3
+    # sampled_cbf: the end point is accepted when its clearance is at least this x margin [0, 1]
+    verify_fraction: 0.9
     # sampled_cbf: smallest scale of the input set and reachable ball, which follow the nominal speed (1 = the paper's fixed ball) (0, 1]
     min_ball_scale: 0.1
     # sampled_cbf: near obstacles a body moves at most this x clearance + 1 mm per tick; 0 = off [0, 100]

@@ -57,6 +57,17 @@ PARAMS = (
     Param('seed', _D.seed, 'Sampler seed', '', 0, 2**31 - 1),
     Param('fallback', _D.fallback, 'Command when the method fails: zero, or recover (one '
           'linearised-SDF step away, else zero)', choices=('zero', 'recover')),
+    Param('moving_fallback', _D.moving_fallback, 'The fallback when the scene has moving '
+          'obstacles (a stopped arm can still be hit)', choices=('zero', 'recover')),
+    Param('recovery_gain', _D.recovery_gain, 'recover: the step away asks for d_dot >= '
+          'gain x (margin - d) per close pair (soft when the box cannot)', '1/s', 0.0, 1e6,
+          open_lo=True),
+    Param('moving_clearance_time', _D.moving_clearance_time, 'Moving obstacles: also keep '
+          'the distance they travel in this time (at their speed bound)', 's', 0.0, 10.0),
+    Param('verify_rounds', _D.verify_rounds, 'sampled_cbf: rebuilds with the QP end point '
+          'added as a sample when its exact clearance falls short', '', 0, 20),
+    Param('verify_fraction', _D.verify_fraction, 'sampled_cbf: the end point is accepted '
+          'when its clearance is at least this x margin', '1', 0.0, 1.0),
     Param('min_ball_scale', _D.min_ball_scale, 'sampled_cbf: smallest scale of the input set '
           'and reachable ball, which follow the nominal speed (1 = the paper\'s fixed ball)',
           '1', 0.0, 1.0, open_lo=True),
@@ -82,7 +93,9 @@ PARAMS = (
 )
 _FILTER_KEYS = ('method', 'rate_hz', 'risk', 'samples', 'beta', 'kappa', 'margin',
                 'velocity_scale', 'latency_factor', 'seed', 'fallback', 'structure',
-                'barrier_form', 'activation_distance', 'min_ball_scale', 'step_per_clearance')
+                'barrier_form', 'activation_distance', 'min_ball_scale', 'step_per_clearance',
+                'moving_fallback', 'recovery_gain', 'moving_clearance_time', 'verify_rounds',
+                'verify_fraction')
 _LEVEL = {'fast': 0, 'constructed': 0, 'passthrough': 1, 'fallback': 1, 'stale': 1,
           'invalid': 2, 'waiting': 1}
 
