@@ -282,7 +282,8 @@ class BarrierBuilder:
     # ---------------------------------------------------------------- build
     def build(self, Y: np.ndarray, h_hat: np.ndarray, h_center_hat: float, center: np.ndarray,
               radius: float, scale: float, U: np.ndarray | None = None,
-              target: np.ndarray | None = None) -> ConstructionResult:
+              target: np.ndarray | None = None,
+              basis: np.ndarray | None = None) -> ConstructionResult:
         """Solve (17) for samples ``Y`` (N, n, unit-ball coordinates) with
         normalised clearances ``h_hat`` and the current state's ``h_center_hat``.
         ``U`` (N, n): the per-sample inputs in normalised units per tick for
@@ -291,8 +292,10 @@ class BarrierBuilder:
         state is already inside the margin: there ``d`` is pinned by the
         centre row at a negative value, every ``(H, g)`` is then optimal and
         the solver may return an empty ``B``; maximising ``b`` at a point
-        towards larger clearance puts ``B`` where the state can go. Never
-        raises on numerical trouble: a failure comes back as ``status``."""
+        towards larger clearance puts ``B`` where the state can go.
+        ``basis`` (n, n orthonormal): the ``aligned`` structure's ``V``
+        (default :meth:`aligned_basis` of the samples). Never raises on
+        numerical trouble: a failure comes back as ``status``."""
         t0 = time.perf_counter()
         cfg = self.cfg
         V = None
@@ -300,7 +303,7 @@ class BarrierBuilder:
             if not np.all(np.isfinite(h_hat)) or not math.isfinite(h_center_hat):
                 return self._fail("non-finite samples", t0)
             if cfg.structure == "aligned":
-                V = self.aligned_basis(Y, h_hat)
+                V = self.aligned_basis(Y, h_hat) if basis is None else basis
                 Y = Y @ V
                 if U is not None:
                     U = U @ V
@@ -387,6 +390,41 @@ class BarrierBuilder:
         if uu > 1e-24:
             V -= 2.0 * np.outer(u, u) / uu
         return V
+
+    @staticmethod
+    def contact_basis(normals: np.ndarray, min_residual: float = 0.3) -> np.ndarray | None:
+        """Orthonormal ``V`` whose first columns span the given joint-space
+        contact normals (rows, most important first; Gram–Schmidt, a normal
+        whose part orthogonal to the previous ones is below ``min_residual`` of
+        its length adds no axis), completed to a basis. ``None`` if no normal
+        is usable.
+
+        Why: in a slot between two surfaces the clearance's gradient flips
+        across the slot, and a least-squares gradient of the samples points
+        anywhere; the two pairs' own gradients are (anti)parallel and give the
+        slot's normal. A second contact (a side wall) gives a second flat axis."""
+        n = normals.shape[1] if normals.ndim == 2 else 0
+        cols: list[np.ndarray] = []
+        for v in normals:
+            nv = float(np.linalg.norm(v))
+            if not math.isfinite(nv) or nv < 1e-12:
+                continue
+            w = v / nv
+            for c in cols:
+                w = w - (c @ w) * c
+            r = float(np.linalg.norm(w))
+            if r >= min_residual:
+                cols.append(w / r)
+            if len(cols) == n:
+                break
+        if not cols:
+            return None
+        A = np.column_stack(cols)
+        # Completion: the complete QR of A keeps A's span in the first columns.
+        Q, R = np.linalg.qr(A, mode="complete")
+        k = A.shape[1]
+        Q[:, :k] *= np.sign(np.diag(R))  # first columns equal A's (|R_ii| = 1)
+        return Q
 
     def _solve(self, Fa: np.ndarray, ra: np.ndarray):
         k = Fa.shape[0]

@@ -71,7 +71,8 @@ class SampledCBF:
     def __init__(self, distance: DistanceModel, samples: int, beta: float, kappa: float,
                  seed: int, construction: ConstructionConfig, barrier_form: str = "exact",
                  h_scale: float = 0.0, qp_tolerance: float = 1e-8, verify_rounds: int = 3,
-                 verify_fraction: float = 0.9) -> None:
+                 verify_fraction: float = 0.9, basis: str = "contacts", contacts: int = 3,
+                 objective: str = "nominal") -> None:
         n = distance.robot.n
         self.distance = distance
         self.samples = samples
@@ -81,6 +82,9 @@ class SampledCBF:
         self.barrier_form = barrier_form
         self.verify_rounds = verify_rounds
         self.verify_fraction = verify_fraction
+        self.basis = basis
+        self.objective = objective
+        self.contacts = contacts
         self.sampler = BallSampler(n, seed)
         self.builder = BarrierBuilder(n, construction)
         self.exact_qp = ExactBarrierQP(n, qp_tolerance)
@@ -134,18 +138,25 @@ class SampledCBF:
         if self.builder.cfg.cbf_rows:
             U = np.tile(x.u_nom * x.dt / x.radius, (len(Y), 1))
         h_hat = (h - x.margin) / ell
-        target = None
-        if h_c < x.margin:
-            # Inside the margin: aim B half-way across the ball, the way the
-            # clearance grows (see BarrierBuilder.build).
-            target = 0.5 * BarrierBuilder.aligned_basis(Y, h_hat)[:, 0]
         h_c_hat = (h_c - x.margin) / ell
+        basis, normals = None, np.zeros((0, len(x.q)))
+        if self.basis == "contacts" or self.objective == "nominal":
+            ids = np.flatnonzero(cand)
+            ids = ids[np.argsort(x.d_center[ids])][: self.contacts]
+            if ids.size:
+                d_ids, G = dm.pair_gradients(x.q, ids)
+                normals = G[d_ids < x.margin + 0.5 * ell]  # the pairs B must respect
+                if self.basis == "contacts" and self.builder.cfg.structure == "aligned":
+                    # The flat axes of B along the joint-space normals of the
+                    # closest pairs (see BarrierBuilder.contact_basis).
+                    basis = BarrierBuilder.contact_basis(G)
+        target = self._target(x, Y, h_hat, h_c, normals)
         accept = self.verify_fraction * x.margin
         out = MethodOutput(None, "failed", min_sample_h=hmin, samples=self.samples, times=times)
         times["construction"] = times["qp"] = times["verify"] = 0.0
         for rnd in range(self.verify_rounds + 1):
             t1 = time.perf_counter()
-            res = self.builder.build(Y, h_hat, h_c_hat, x.q, x.radius, ell, U, target)
+            res = self.builder.build(Y, h_hat, h_c_hat, x.q, x.radius, ell, U, target, basis)
             t2 = time.perf_counter()
             times["construction"] += (t2 - t1) * 1e3
             out.construction = res
@@ -177,9 +188,12 @@ class SampledCBF:
                 # Still short: shorten the step along the same direction until
                 # its end point is no closer than the state is now (or than
                 # the acceptance level, whichever is lower).
+                # A shorter step keeps the barrier condition only while the
+                # state is in B (b concave): b(q + λuT) ≥ λ b(q + uT) + (1 − λ) b(q).
                 need = min(h_c, accept)
                 u = qp.u
-                for lam in (1.0, 0.5, 0.25, 0.125):
+                lams = (1.0, 0.5, 0.25, 0.125) if out.barrier_value >= 0.0 else (1.0,)
+                for lam in lams:
                     q_end = x.q + lam * x.dt * u
                     h_end = float(dm.batch_lazy(q_end[None, :], x.q, x.d_center, cand)[0])
                     if h_end >= need:
@@ -202,6 +216,35 @@ class SampledCBF:
         out.reason = "barrier active" if out.verify_rounds == 0 else \
             f"barrier active ({out.verify_rounds} rebuilds)"
         return out
+
+    def _target(self, x: TickInput, Y: np.ndarray, h_hat: np.ndarray, h_c: float,
+                normals: np.ndarray) -> np.ndarray | None:
+        """The point ``y*`` (unit-ball coordinates) whose barrier value the
+        construction maximises; ``None`` = the paper's ``d = b(0)``.
+
+        ``objective = 'nominal'``: the nominal's step ``v = u_nom·T/r`` with its
+        parts into the close pairs removed (``v ← v − (v·n̂)n̂`` for every
+        normal with ``v·n̂ < 0``), i.e. the way the nominal can still go along
+        the walls. Near a wall ``d`` is pinned by the centre row at about 0,
+        every ``(H, g)`` is then optimal and the solver returns a round ``B``
+        that the QP can only leave by backing off; maximising ``b`` along the
+        wall makes ``B`` reach where the nominal wants to slide. Inside the
+        margin (both objectives): plus half the ball along the way out."""
+        y = None
+        if self.objective == "nominal" and np.any(x.u_nom):
+            v = np.clip(x.u_nom, x.lo, x.hi) * x.dt / x.radius
+            for g in normals:
+                ng = float(np.linalg.norm(g))
+                if ng > 1e-12 and v @ g < 0.0:
+                    v = v - (v @ g) / ng ** 2 * g
+            nv = float(np.linalg.norm(v))
+            y = v * (0.9 / nv) if nv > 0.9 else v
+        if h_c < x.margin:
+            # Inside the margin: aim B half-way across the ball, the way the
+            # clearance grows (see BarrierBuilder.build).
+            out = 0.5 * BarrierBuilder.aligned_basis(Y, h_hat)[:, 0]
+            y = out if y is None else 0.5 * y + out
+        return y
 
     def _solve_qp(self, B: QuadraticBarrier, x: TickInput):
         gamma = min(1.0, self.kappa * x.dt)

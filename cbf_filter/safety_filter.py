@@ -54,6 +54,8 @@ class FilterConfig:
     min_step: float = 0.001  # m
     predict_state: bool = True  # advance q by the last command over the measurement's age
     structure: str = "aligned"  # full | diagonal | aligned
+    basis: str = "contacts"  # aligned: V from the closest pairs' normals (contacts) or the samples
+    objective: str = "nominal"  # sampled_cbf: maximise b along the nominal's free step, or d (state)
     barrier_form: str = "exact"  # exact (SOCP, Clarabel) | linear (OSQP)
     h_scale: float = 0.0  # ℓ (m); 0 = automatic
     solver_tolerance: float = 1e-8
@@ -108,6 +110,10 @@ class FilterConfig:
             raise bad("recovery_gain", "must be a positive finite number")
         if self.structure not in ("full", "diagonal", "aligned"):
             raise bad("structure", "must be full, diagonal or aligned")
+        if self.objective not in ("nominal", "state"):
+            raise bad("objective", "must be nominal or state")
+        if self.basis not in ("contacts", "samples"):
+            raise bad("basis", "must be contacts or samples")
         if self.barrier_form not in ("exact", "linear"):
             raise bad("barrier_form", "must be exact or linear")
         return self
@@ -201,7 +207,7 @@ class SafetyFilter:
                                     cbf_rows=c.cbf_rows, kappa_dt=min(1.0, c.kappa * c.dt))
             self.method = SampledCBF(self.distance, self.samples, c.beta, c.kappa, c.seed, cc,
                                      c.barrier_form, c.h_scale, c.solver_tolerance,
-                                    c.verify_rounds, c.verify_fraction)
+                                    c.verify_rounds, c.verify_fraction, c.basis, 3, c.objective)
         # Zero velocity is safe only while nothing moves: with moving
         # obstacles a stopped arm can still be hit, so there the fallback
         # first tries a gentle linearised-SDF step away (moving_fallback).
@@ -278,9 +284,9 @@ class SafetyFilter:
             # needs only a small reachable ball, and the same N samples then
             # resolve millimetre gaps (the ball's radius scales with s).
             scale = 1.0
-            inside = bool(d_center.size) and float(d_center.min()) < c.margin
-            # Inside the margin the state has to get out, maybe faster than the
-            # nominal moves (an obstacle coming at it): the whole box then.
+            inside = self._moving and bool(d_center.size) and float(d_center.min()) < c.margin
+            # Inside the margin of a moving obstacle the state may have to get
+            # out faster than the nominal moves: the whole box then.
             if c.method == "sampled_cbf" and c.min_ball_scale < 1.0 and not inside:
                 scale = float(np.clip(c.ball_headroom * np.max(np.abs(u_nom) / self.vmax),
                                       c.min_ball_scale, 1.0))
