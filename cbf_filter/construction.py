@@ -108,6 +108,7 @@ class ConstructionResult:
     rows_used: int
     max_violation: float = 0.0
     sigma: float = math.nan
+    active: tuple = ()  # the final active rows (0 = the centre row, i + 1 = sample i)
 
     @property
     def ok(self) -> bool:
@@ -283,7 +284,8 @@ class BarrierBuilder:
     def build(self, Y: np.ndarray, h_hat: np.ndarray, h_center_hat: float, center: np.ndarray,
               radius: float, scale: float, U: np.ndarray | None = None,
               target: np.ndarray | None = None,
-              basis: np.ndarray | None = None) -> ConstructionResult:
+              basis: np.ndarray | None = None,
+              initial: tuple | None = None) -> ConstructionResult:
         """Solve (17) for samples ``Y`` (N, n, unit-ball coordinates) with
         normalised clearances ``h_hat`` and the current state's ``h_center_hat``.
         ``U`` (N, n): the per-sample inputs in normalised units per tick for
@@ -294,7 +296,9 @@ class BarrierBuilder:
         the solver may return an empty ``B``; maximising ``b`` at a point
         towards larger clearance puts ``B`` where the state can go.
         ``basis`` (n, n orthonormal): the ``aligned`` structure's ``V``
-        (default :meth:`aligned_basis` of the samples). Never raises on
+        (default :meth:`aligned_basis` of the samples). ``initial``: rows to
+        load first instead of the lowest ones (a rebuild after adding a
+        sample passes the previous active set plus the new row). Never raises on
         numerical trouble: a failure comes back as ``status``."""
         t0 = time.perf_counter()
         cfg = self.cfg
@@ -325,7 +329,10 @@ class BarrierBuilder:
             # the unconstrained optimum b = (1 − ‖y‖²)/√n (the S-procedure cap).
             ideal = (1.0 - np.einsum("ij,ij->i", Y, Y)) / math.sqrt(self.n)
             order = np.argsort(rhs[1: len(h_hat) + 1] - ideal) + 1
-            active = [0] + list(order[: max(0, min(cfg.initial_rows, self.slots) - 1)])
+            if initial is not None:
+                active = sorted({0, *(int(i) for i in initial if 0 <= int(i) < R)})
+            else:
+                active = [0] + list(order[: max(0, min(cfg.initial_rows, self.slots) - 1)])
             total_iter = 0
             for rnd in range(1, cfg.max_rounds + 2):
                 if len(active) > self.slots:
@@ -365,7 +372,8 @@ class BarrierBuilder:
             barrier = QuadraticBarrier(H, g, float(z[self.id]), np.array(center, float),
                                        float(radius), float(scale))
             return ConstructionResult(barrier, "solved", (time.perf_counter() - t0) * 1e3, total_iter,
-                                      rnd, support, len(active), max(0.0, worst), float(z[self.isig]))
+                                      rnd, support, len(active), max(0.0, worst), float(z[self.isig]),
+                                      tuple(active))
         except (ValueError, np.linalg.LinAlgError, RuntimeError) as exc:
             return self._fail(f"error: {' '.join(str(exc).split())}", t0)
 

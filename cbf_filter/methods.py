@@ -154,9 +154,11 @@ class SampledCBF:
         accept = self.verify_fraction * x.margin
         out = MethodOutput(None, "failed", min_sample_h=hmin, samples=self.samples, times=times)
         times["construction"] = times["qp"] = times["verify"] = 0.0
+        initial = None
         for rnd in range(self.verify_rounds + 1):
             t1 = time.perf_counter()
-            res = self.builder.build(Y, h_hat, h_c_hat, x.q, x.radius, ell, U, target, basis)
+            res = self.builder.build(Y, h_hat, h_c_hat, x.q, x.radius, ell, U, target, basis,
+                                     initial)
             t2 = time.perf_counter()
             times["construction"] += (t2 - t1) * 1e3
             out.construction = res
@@ -212,6 +214,10 @@ class SampledCBF:
             h_hat = np.append(h_hat, (h_end - x.margin) / ell)
             if U is not None:
                 U = np.vstack([U, U[:1]])
+            # Rebuild from where the last solve ended, plus the new row (its
+            # index in the program is len(Y)): usually one round.
+            if U is None:
+                initial = res.active + (len(Y),)
         out.u, out.path = qp.u, "constructed"
         out.reason = "barrier active" if out.verify_rounds == 0 else \
             f"barrier active ({out.verify_rounds} rebuilds)"

@@ -7,6 +7,7 @@ run time modest."""
 import numpy as np
 import pytest
 
+from cbf_filter.bench import SCENE_FILTER_DEFAULTS
 from cbf_filter.bench.runner import load_robot_for, run_trial, scene_joint_order
 from cbf_filter.distance import DistanceModel
 from cbf_filter.paths import scene_path
@@ -14,7 +15,7 @@ from cbf_filter.safety_filter import FilterConfig, obstacle_geometries
 from cbf_filter.scene import load_scene
 
 SCENES = ["window", "window_moving", "shelf_left", "shelf_right"]
-MARGIN = {"shelf_left": 0.0005, "shelf_right": 0.0005}
+MARGIN = {k: v["margin"] for k, v in SCENE_FILTER_DEFAULTS.items() if "margin" in v}
 
 
 def _load(name):
@@ -48,17 +49,7 @@ def test_passthrough_collides(name):
     assert res.min_clearance_m < 0.0 and res.collided and not res.success
 
 
-_STALLS = ("known limitation (README, Benchmarks): in the 1.4 mm slot one ellipsoidal barrier "
-           "leaves almost no room to slide; the arm stays safe but crawls and misses the "
-           "time limit")
-
-
-@pytest.mark.parametrize("name", [
-    "window",
-    "window_moving",
-    pytest.param("shelf_left", marks=pytest.mark.xfail(reason=_STALLS, strict=True)),
-    pytest.param("shelf_right", marks=pytest.mark.xfail(reason=_STALLS, strict=True)),
-])
+@pytest.mark.parametrize("name", SCENES)
 def test_sampled_cbf_reaches_goal_without_collision(name):
     scene, robot = _load(name)
     cfg = FilterConfig(method="sampled_cbf", samples=138, margin=MARGIN.get(name, 0.003))
