@@ -79,10 +79,11 @@ def test_bench_main_rejects_bad_input(capsys):
 
 
 @pytest.mark.parametrize("structure", ["aligned", "full"])
-def test_cvxpy_formulation_has_the_builders_optimum(structure):
+@pytest.mark.parametrize("style", ["per_scenario", "vectorised"])
+def test_cvxpy_formulation_has_the_builders_optimum(structure, style):
     from cbf_filter.bench.timing import cvxpy_construct, time_builder, window_samples
     Y, hh, hc, *_ = window_samples(138)
     _, res = time_builder(Y, hh, hc, structure, 1e-8, 1)
-    d_cvx, _, status = cvxpy_construct(Y, hh, hc, structure, 1e-8)
+    d_cvx, _, status = cvxpy_construct(Y, hh, hc, structure, 1e-8, style=style)
     assert res.ok and status == "optimal"
     assert abs(res.barrier.d - d_cvx) <= 1e-5 * max(1.0, abs(d_cvx))

@@ -57,8 +57,11 @@ def window_samples(N: int, seed: int = 0, scene_name: str = "window", waypoint: 
 
 
 def cvxpy_construct(Y: np.ndarray, h_hat: np.ndarray, h_c: float, structure: str, tol: float,
-                    epsilon: float = 1e-4):
-    """SCSOS-CBF in CVXPY (built and solved per call, Clarabel). Returns (d, ms)."""
+                    epsilon: float = 1e-4, style: str = "per_scenario"):
+    """SCSOS-CBF in CVXPY (built and solved per call, Clarabel). Returns
+    (d, ms, status). ``style``: ``per_scenario`` writes (17b) as it reads,
+    one constraint ``b(y_i) ≤ ĥ_i`` per sample (what a user writes first);
+    ``vectorised`` writes all scenario rows as one matrix expression."""
     import cvxpy as cp
 
     t0 = time.perf_counter()
@@ -78,11 +81,15 @@ def cvxpy_construct(Y: np.ndarray, h_hat: np.ndarray, h_c: float, structure: str
         D = cp.Variable(n)
         quad = (Y ** 2) @ D
         Hm = cp.diag(D)
-    b = quad + Y @ g + d
+    if style == "per_scenario":
+        Hq = Hm if structure == "full" else None
+        rows = [(Y[i] @ Hq @ Y[i] if Hq is not None else (Y[i] ** 2) @ D) + Y[i] @ g + d
+                <= h_hat[i] for i in range(len(Y))]
+    else:
+        rows = [quad + Y @ g + d <= h_hat]
     M = cp.bmat([[-Hm - sigma * np.eye(n), -cp.reshape(g, (n, 1), order="F") / 2],
                  [-cp.reshape(g, (1, n), order="F") / 2, cp.reshape(sigma - d, (1, 1), order="F")]])
-    cons = [b <= h_hat, d <= h_c, (M + M.T) / 2 >> 0, sigma >= epsilon,
-            cp.norm(Hm, "fro") <= 1]
+    cons = rows + [d <= h_c, (M + M.T) / 2 >> 0, sigma >= epsilon, cp.norm(Hm, "fro") <= 1]
     prob = cp.Problem(cp.Maximize(d), cons)
     prob.solve(solver=cp.CLARABEL, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol,
                tol_ktratio=max(1e-6, min(1e-2, tol)), max_iter=100)
@@ -157,6 +164,9 @@ def run_timing(repeats: int = 20, cvxpy_repeats: int = 3, structures=("aligned",
         ts, res = time_builder(Y, hh, hc, structure, tol, repeats)
         cv = [cvxpy_construct(Y, hh, hc, structure, tol) for _ in range(cvxpy_repeats)]
         cms = np.array([c[1] for c in cv])
+        cvv = [cvxpy_construct(Y, hh, hc, structure, tol, style="vectorised")
+               for _ in range(cvxpy_repeats)]
+        vms = np.array([c[1] for c in cvv])
         d_b = res.barrier.d if res.ok else math.nan
         risk = RISKS[SAMPLES.index(N)] if N in SAMPLES else None
         rows.append({"samples": N, "risk": risk, "tolerance": tol, "structure": structure,
@@ -166,6 +176,9 @@ def run_timing(repeats: int = 20, cvxpy_repeats: int = 3, structures=("aligned",
                      "cvxpy_ms_median": float(np.median(cms)), "cvxpy_ms_min": float(cms.min()),
                      "cvxpy_ms_max": float(cms.max()),
                      "ratio": float(np.median(cms) / np.median(ts)),
+                     "cvxpy_vectorised_ms_median": float(np.median(vms)),
+                     "ratio_vectorised": float(np.median(vms) / np.median(ts)),
+                     "d_cvxpy_vectorised": cvv[0][0],
                      "d_builder": d_b, "d_cvxpy": cv[0][0], "cvxpy_status": cv[0][2],
                      "builder_status": res.status, "support": res.support,
                      "paper_ms": PAPER_MS[N][TOLERANCES.index(tol)] if N in PAPER_MS and tol in TOLERANCES else None})
@@ -181,12 +194,14 @@ def run_timing(repeats: int = 20, cvxpy_repeats: int = 3, structures=("aligned",
 
 def format_table(result: dict) -> str:
     lines = [f"{'structure':9} {'N':>5} {'risk':>5} {'tol':>6} {'median':>8} {'p99':>8} {'min':>7} "
-             f"{'max':>7} {'cvxpy':>8} {'ratio':>6} {'paper':>6}  (ms)"]
+             f"{'max':>7} {'cvxpy':>8} {'ratio':>6} {'vect.':>7} {'ratio':>6} {'paper':>6}  (ms)"]
     for r in result["rows"]:
         lines.append(f"{r['structure']:9} {r['samples']:5d} {r['risk'] or 0:5.2f} {r['tolerance']:6.0e} "
                      f"{r['construction_ms_median']:8.2f} {r['construction_ms_p99']:8.2f} "
                      f"{r['construction_ms_min']:7.2f} {r['construction_ms_max']:7.2f} "
-                     f"{r['cvxpy_ms_median']:8.1f} {r['ratio']:6.1f} {r['paper_ms'] or math.nan:6.1f}")
+                     f"{r['cvxpy_ms_median']:8.1f} {r['ratio']:6.1f} "
+                     f"{r['cvxpy_vectorised_ms_median']:7.1f} {r['ratio_vectorised']:6.1f} "
+                     f"{r['paper_ms'] or math.nan:6.1f}")
     for N, t in result["tick_ms"].get("by_samples", {}).items():
         lines.append(f"window tick, N={N}: sampling {t['sampling']:.2f} / construction "
                      f"{t['construction']:.2f} / QP {t['qp']:.2f} ms (medians over constructed ticks); "
