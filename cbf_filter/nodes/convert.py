@@ -290,6 +290,9 @@ STATUS_FIELDS: tuple[str, ...] = (
     'qp_ms',
     'fallbacks',        # running count
     'correction',       # |u - u_nom| [rad/s]
+    'end_h',            # sampled_cbf: checked clearance at q + u*T, less moving-obstacle offsets [m]
+    'q_age',            # s: age of the joint state the filter predicted over
+    'horizon',          # s: how long this command may act (the filter's T)
 )
 
 #: ``state`` codes of ``~/status`` (and the diagnostics 'state' value).

@@ -235,7 +235,7 @@ class FilterNode(Node):
             return self.publish_diagnostics(None, 'waiting for joint_states and '
                                             '~/nominal_command')
         now, n = time.monotonic(), self.robot.n
-        reason, res = None, None
+        reason, res, self.tick_inputs = None, None, (math.nan, math.nan)
         if self.errors:
             self.state, reason = 'invalid', next(iter(self.errors.values()))
         elif now - self.u_time > self.timeout or now - self.q_time > self.timeout:
@@ -247,8 +247,8 @@ class FilterNode(Node):
             reason = f'{which} is {age * 1e3:.0f} ms old (command_timeout {self.timeout * 1e3:g} ms)'
         else:
             try:
-                res = self.filter.step(self.q, self.u_nom, now - self.t0, q_age=now - self.q_time + self.q_lag,
-                                       horizon=self.horizon(now))
+                self.tick_inputs = (now - self.q_time + self.q_lag, self.horizon(now))
+                res = self.filter.step(self.q, self.u_nom, now - self.t0, *self.tick_inputs)
                 self.state, reason = res.path, res.reason
             except Exception as exc:  # the control path must not die
                 self.filter.fallbacks += 1
@@ -299,7 +299,8 @@ class FilterNode(Node):
                 res.risk_bound) if res is not None else (nan,) * 6
         return [cv.STATE_CODES[self.state], now - self.t0, *vals, t.get('total', nan),
                 t.get('sampling', nan), t.get('construction', nan), t.get('qp', nan),
-                self.filter.fallbacks, corr]
+                self.filter.fallbacks, corr, res.end_h if res is not None else nan,
+                *self.tick_inputs]
 
     def publish_diagnostics(self, res, reason: str) -> None:
         now = time.monotonic()
