@@ -163,3 +163,18 @@ def test_cbf_rows_option():
         assert np.all((grad * 0.1).sum(1) + _local(res)(Y) >= -1e-6)
     else:
         assert res.status and res.barrier is None
+
+
+def test_contact_basis_spans_the_normals():
+    """Orthonormal; the first columns span the given normals, in order;
+    (anti)parallel normals add one axis; zero normals are skipped."""
+    rng = np.random.default_rng(2)
+    a, b = rng.standard_normal(7), rng.standard_normal(7)
+    normals = np.vstack([a, -3.0 * a + 1e-9, np.zeros(7), b])
+    V = BarrierBuilder.contact_basis(normals)
+    np.testing.assert_allclose(V.T @ V, np.eye(7), atol=1e-12)
+    np.testing.assert_allclose(V[:, 0], a / np.linalg.norm(a), atol=1e-12)
+    # b lies in the span of the first two columns
+    proj = V[:, :2] @ (V[:, :2].T @ b)
+    np.testing.assert_allclose(proj, b, atol=1e-10)
+    assert BarrierBuilder.contact_basis(np.zeros((2, 7))) is None

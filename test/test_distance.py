@@ -242,3 +242,30 @@ def test_pair_gradients_vs_finite_differences():
     tight = _fd_errors(dm, np.random.default_rng(5))
     bad = [(e, p.name_a, p.name_b) for e, p in tight if e > 1e-4]
     assert not bad, bad
+
+
+def test_pair_offsets_shift_every_query(gen3_dm):
+    """Pair offsets (kept clearance of moving obstacles) subtract from every
+    query: pair_distances, batch, batch_lazy (still exactly the all-pairs
+    minimum) and pair_gradients; raw=True gives the true distances."""
+    dm, rng = gen3_dm, np.random.default_rng(3)
+    q = np.array([0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57])
+    raw = dm.pair_distances(q)
+    off = np.where([p.kind == "obstacle" for p in dm.pairs], rng.uniform(0, 0.05, len(dm.pairs)),
+                   0.0)
+    try:
+        dm.set_pair_offsets(off)
+        np.testing.assert_array_equal(dm.pair_distances(q), raw - off)
+        np.testing.assert_array_equal(dm.pair_distances(q, raw=True), raw)
+        Q = q + 0.1 * rng.uniform(-1, 1, (25, 7))
+        ref = np.array([np.min(dm.pair_distances(x)) for x in Q])
+        np.testing.assert_array_equal(dm.batch(Q), ref)
+        d_c = dm.pair_distances(q)
+        np.testing.assert_array_equal(dm.batch_lazy(Q, q, d_c), ref)
+        ids = np.argsort(d_c)[:3]
+        d, _ = dm.pair_gradients(q, ids)
+        np.testing.assert_allclose(d, d_c[ids], atol=1e-12)
+        with pytest.raises(ValueError, match="pair offsets"):
+            dm.set_pair_offsets(-off - 1.0)
+    finally:
+        dm.set_pair_offsets(np.zeros(len(dm.pairs)))

@@ -116,3 +116,30 @@ def test_joint_bounds():
     np.testing.assert_allclose(hi[:2], [1.0, 0.5])
     np.testing.assert_allclose(lo[:2], [-1.0, -1.0])
     assert lo[2] <= hi[2] and lo[2] >= 0  # beyond the lower limit: driven back
+
+
+def test_soft_rows_always_give_a_command():
+    """Two rows that no command meets together (a link pulled apart): the
+    hard QP reports infeasible, the soft one returns the least-squares
+    compromise inside the box; feasible rows are met as the hard QP does."""
+    from cbf_filter.qp import SoftLinearQP
+
+    g = np.zeros(N)
+    g[0] = 1.0
+    G = np.vstack([g, -g])
+    c = np.array([0.5, 0.5])  # u0 >= 0.5 and -u0 >= 0.5
+    lo, hi = -np.ones(N), np.ones(N)
+    u_nom = np.full(N, 0.3)
+    assert not LinearQP(N, 4).solve(u_nom, lo, hi, G, c).ok
+    soft = SoftLinearQP(N, 4)
+    r = soft.solve(u_nom, lo, hi, G, c)
+    assert r.ok and np.all(r.u >= lo) and np.all(r.u <= hi)
+    assert abs(r.u[0]) < 1e-2  # both rows short by the same amount
+    np.testing.assert_allclose(r.u[1:], u_nom[1:], atol=1e-3)  # the rest follows the nominal
+    # feasible rows: the same command as the hard QP (up to the tie-break weight)
+    c2 = np.array([0.5, -1.0])
+    hard = LinearQP(N, 4).solve(u_nom, lo, hi, G, c2)
+    r2 = soft.solve(u_nom, lo, hi, G, c2)
+    assert hard.ok and r2.ok
+    np.testing.assert_allclose(r2.u, hard.u, atol=2e-3)
+    assert r2.u[0] >= 0.5 - 2e-3

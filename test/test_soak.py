@@ -81,4 +81,8 @@ def test_cli_main(tmp_path, capsys):
     assert data["ticks"] == 30 and data["ok"] == (code == 0)
     assert "tick time" in capsys.readouterr().out
     assert soak.main(["--ticks", "0"]) == 2
+    assert soak.main(["--ticks", "5", "--set", "nonsense=1", "--no-progress"]) == 2
+    assert soak.main(["--ticks", "5", "--set", "verify_rounds=abc", "--no-progress"]) == 2
+    assert soak.main(["--ticks", "5", "--scene", "example_min", "--samples", "20", "--set",
+                      "verify_rounds=1", "--no-progress"]) in (0, 1)
     assert soak.main(["--scene", "no_such_scene", "--ticks", "5", "--no-progress"]) == 2
