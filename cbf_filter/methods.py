@@ -124,8 +124,7 @@ class SampledCBF:
         if hmin >= x.margin:
             u = np.clip(x.u_nom, x.lo, x.hi)
             y_end = u * x.dt / x.radius
-            h_end = float(dm.batch_lazy((x.q + x.radius * y_end)[None, :], x.q, x.d_center,
-                                        cand)[0])
+            h_end = self._h_at(x, cand, x.q + x.radius * y_end)
             if h_end >= x.margin:
                 return MethodOutput(u, "fast", "all samples clear", min_sample_h=hmin,
                                     samples=self.samples, times=times, end_h=h_end)
@@ -180,8 +179,7 @@ class SampledCBF:
             # the optimiser's choice). One exact distance query at q' tells;
             # a violated q' becomes a sample of its own and B is rebuilt.
             y_end = qp.u * x.dt / x.radius
-            h_end = float(dm.batch_lazy((x.q + x.radius * y_end)[None, :], x.q, x.d_center,
-                                        cand)[0])
+            h_end = self._h_at(x, cand, x.q + x.radius * y_end)
             times["verify"] += (time.perf_counter() - t3) * 1e3
             out.end_h, out.verify_rounds = h_end, rnd
             if h_end >= accept:
@@ -197,7 +195,7 @@ class SampledCBF:
                 lams = (1.0, 0.5, 0.25, 0.125) if out.barrier_value >= 0.0 else (1.0,)
                 for lam in lams:
                     q_end = x.q + lam * x.dt * u
-                    h_end = float(dm.batch_lazy(q_end[None, :], x.q, x.d_center, cand)[0])
+                    h_end = self._h_at(x, cand, q_end)
                     if h_end >= need:
                         break
                 times["verify"] += (time.perf_counter() - t3) * 1e3
@@ -222,6 +220,10 @@ class SampledCBF:
         out.reason = "barrier active" if out.verify_rounds == 0 else \
             f"barrier active ({out.verify_rounds} rebuilds)"
         return out
+
+    def _h_at(self, x: TickInput, cand: np.ndarray, q: np.ndarray) -> float:
+        """Exact clearance (less pair offsets) at one configuration in the ball."""
+        return float(self.distance.batch_lazy(q[None, :], x.q, x.d_center, cand)[0])
 
     def _target(self, x: TickInput, Y: np.ndarray, h_hat: np.ndarray, h_c: float,
                 normals: np.ndarray) -> np.ndarray | None:
