@@ -109,10 +109,14 @@ def time_builder(Y, h_hat, h_c, structure: str, tol: float, repeats: int):
 
 
 def tick_breakdown(samples: int, seed: int = 0, structure: str = "aligned") -> dict:
-    """Per-stage tick times of one unperturbed window closed-loop trial."""
+    """Per-stage tick times of one unperturbed window closed-loop trial
+    (the benchmark's window configuration: margin 1.5 mm)."""
     scene = load_scene(scene_path("window"))
     robot = load_robot_for(scene)
-    cfg = FilterConfig(samples=samples, structure=structure)
+    from . import SCENE_FILTER_DEFAULTS  # the same configuration as `bench --scene window`
+
+    cfg = FilterConfig(**{**SCENE_FILTER_DEFAULTS.get("window", {}), "samples": samples,
+                          "structure": structure})
     stages: dict[str, list] = {}
     from ..safety_filter import SafetyFilter
     orig = SafetyFilter.step
