@@ -906,7 +906,7 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
 
     # Pass 1: the ticks (recorded command, status) -----------------------
     status_t: list[int] = []
-    status_v: list[tuple[float, float]] = []
+    status_v: list[tuple[float, float, float, float]] = []  # state, time, q_age, horizon
     if have_status:
         dec = bag.decoder(status_topic)
         idx = None
@@ -917,7 +917,9 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
             if "state" in idx and "time" in idx and len(data) > max(idx["state"], idx["time"]) \
                     and math.isfinite(data[idx["time"]]):
                 status_t.append(m.log_time)
-                status_v.append((data[idx["state"]], data[idx["time"]]))
+                extra = [data[idx[k]] if k in idx and idx[k] < len(data) else math.nan
+                         for k in ("q_age", "horizon")]
+                status_v.append((data[idx["state"]], data[idx["time"]], *extra))
     period_ns = int(1e9 / filt.config.rate_hz)
 
     def status_for(log_time: int) -> int | None:
@@ -1033,9 +1035,15 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
         st = status_v[j] if j is not None else None
         if st is not None and st[0] >= 4:  # stale/invalid input: the node held zero
             u, h = np.zeros(n), True
+            filt.record_command(u)  # (the node's state prediction continues from it)
         else:
             t = st[1] if st is not None else (log_time - t_first) / 1e9
-            u, h = np.asarray(filt.step(state["q"], state["u"], t).u, dtype=float), False
+            # The node's own prediction age and horizon when it recorded them
+            # (~/status fields q_age, horizon; older bags: none).
+            q_age = st[2] if st is not None and math.isfinite(st[2]) else 0.0
+            hor = st[3] if st is not None and math.isfinite(st[3]) else None
+            u = np.asarray(filt.step(state["q"], state["u"], t, q_age, hor).u, dtype=float)
+            h = False
         rows.append((log_time, u_rec, u, h))
         if writer is not None:
             writer.write(out_cid, encode({"layout": {"dim": [], "data_offset": 0},
