@@ -72,7 +72,7 @@ class SampledCBF:
                  seed: int, construction: ConstructionConfig, barrier_form: str = "exact",
                  h_scale: float = 0.0, qp_tolerance: float = 1e-8, verify_rounds: int = 3,
                  verify_fraction: float = 0.9, basis: str = "contacts", contacts: int = 3,
-                 objective: str = "state") -> None:
+                 objective: str = "nominal") -> None:
         n = distance.robot.n
         self.distance = distance
         self.samples = samples

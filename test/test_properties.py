@@ -243,10 +243,13 @@ def test_allowed_nominal_is_not_changed(data, t, form):
     → same samples, same B): it must come back unchanged within the QP
     tolerance. The ball is fixed
     (min_ball_scale = 1): with the speed-scaled ball a slower nominal gets a
-    smaller ball and so a different barrier."""
+    smaller ball and so a different barrier. So is the objective (``state``,
+    the paper's ``d``): the default ``nominal`` objective shapes B by the
+    nominal itself; :func:`test_nominal_inside_its_own_barrier_is_unchanged`
+    covers it."""
     q, layout, u_nom = data
     r = _robot()
-    cfg = FilterConfig(barrier_form=form, min_ball_scale=1.0)
+    cfg = FilterConfig(barrier_form=form, min_ball_scale=1.0, objective="state")
     fa = SafetyFilter(r, scene_from_dict(layout), cfg)
     ra = fa.step(q, u_nom)
     event(f"path {ra.path}")
@@ -274,6 +277,37 @@ def test_allowed_nominal_is_not_changed(data, t, form):
     rb = fb.step(q, u2)
     assert rb.path in ("constructed", "fast")
     assert np.linalg.norm(rb.u - u2) <= UNCHANGED_TOL, (rb.u - u2, rb.reason)
+
+
+_OWN_BARRIER_CASES: list[int] = []
+
+
+@settings(max_examples=60, **SETTINGS)
+@given(data=scenes_and_states(spread(0.0035, 0.015)), t=st.floats(0.05, 0.6))
+def _nominal_inside_own_barrier(data, t):
+    """Default filter (objective ``nominal``: B depends on the nominal). A slow
+    nominal (``t`` × the drawn one) that the barrier built for it allows,
+    strictly and within the bounds, with its end point clear, is returned
+    unchanged within the QP tolerance."""
+    q, layout, u_nom = data
+    r = _robot()
+    filt = SafetyFilter(r, scene_from_dict(layout), FilterConfig())
+    u2 = t * u_nom
+    res = filt.step(q, u2)
+    assume(res.path == "constructed" and res.barrier is not None)
+    B, dt, gamma = res.barrier, filt.config.dt, _gamma(filt)
+    lo, hi = _bounds(filt, q)
+    assume(np.all(u2 > lo + 1e-6) and np.all(u2 < hi - 1e-6))
+    assume(B.value(q + u2 * dt) - (1.0 - gamma) * B.value(q) > 1e-5)
+    assume(filt.distance.batch((q + u2 * dt)[None, :])[0] >= filt.config.margin + 1e-6)
+    _OWN_BARRIER_CASES.append(1)
+    assert np.linalg.norm(res.u - u2) <= UNCHANGED_TOL, (res.u - u2, res.reason)
+
+
+def test_nominal_inside_its_own_barrier_is_unchanged():
+    _OWN_BARRIER_CASES.clear()
+    _nominal_inside_own_barrier()
+    assert _OWN_BARRIER_CASES, "no example reached the check"
 
 
 # ----------------------------------------------------------------------- (e)
