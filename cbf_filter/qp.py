@@ -180,8 +180,7 @@ class SoftLinearQP:
 
         min_{u, s}  ½ w ‖u − u_nom‖² + ½ ‖s‖²   s.t.  lo ≤ u ≤ hi,  a_k·u + s_k ≥ c_k,  s ≥ 0
 
-    with every row scaled to ``‖a_k‖ = 1`` (the shortfall ``s`` in joint
-    speed). Always feasible (``u`` in the box, ``s`` large enough) and strongly
+    Always feasible (``u`` in the box, ``s`` large enough) and strongly
     convex, so it always returns the command that meets the demanded
     clearance rates best in least squares — e.g. when two close pairs pull
     a link in opposite directions and no command meets both rows. ``w``
@@ -223,16 +222,12 @@ class SoftLinearQP:
             order = np.argsort(c)[::-1][: self.rows]
             G, c = G[order], c[order]
             k = self.rows
-        # Rows scaled to unit gradient: the shortfall is then measured in
-        # joint speed, so a pair that moves slowly with the joints (a point
-        # near the base) is not traded away for one that is easy to move.
-        norm = np.maximum(np.linalg.norm(G[:k], axis=1), 1e-6)
         A = self._A
         A[n: n + self.rows, :n] = 0.0
-        A[n: n + k, :n] = G[:k] / norm[:, None]
+        A[n: n + k, :n] = G
         self._l[:n], self._u[:n] = lo, hi
         self._l[n: n + self.rows] = 0.0  # unused slots: 0·u + s ≥ 0
-        self._l[n: n + k] = c[:k] / norm
+        self._l[n: n + k] = c
         self._q[:n] = -self.weight * np.asarray(u_nom, float)
         self._prob.update(q=self._q, l=self._l, u=self._u, Ax=A.T[self._mask_T])
         res = self._prob.solve(raise_error=False)
