@@ -46,7 +46,7 @@ class FilterConfig:
     seed: int = 0  # sampler seed
     fallback: str = "zero"  # zero | recover (linearised-SDF step away, else zero)
     moving_fallback: str = "recover"  # the fallback when the scene has moving obstacles
-    moving_clearance_time: float = 0.1  # s: keep a moving obstacle's travel over this time too
+    moving_clearance_time: float = 0.3  # s: keep a moving obstacle's travel over this time too
     recovery_gain: float = 100.0  # 1/s: the step away asks ḋ ≥ gain·(margin − d) (capped at 1/dt)
     min_ball_scale: float = 0.1  # sampled_cbf: smallest input-set scale s (1 = the paper's fixed ball)
     ball_headroom: float = 1.25  # s = clip(headroom · max_j |u_nom_j|/v_j, min_ball_scale, 1)

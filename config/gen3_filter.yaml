@@ -43,7 +43,7 @@ filter_node:
     # recover: the step away asks for d_dot >= gain x (margin - d) per close pair (soft when the box cannot) [1/s] (0, 1e+06]
     recovery_gain: 100.0
     # Moving obstacles: also keep the distance they travel in this time (at their speed bound) [s] [0, 10]
-    moving_clearance_time: 0.1
+    moving_clearance_time: 0.3
     # sampled_cbf: rebuilds with the QP end point added as a sample when its exact clearance falls short [0, 20]
     verify_rounds: 3
     # sampled_cbf: the end point is accepted when its clearance is at least this x margin [0, 1]
