@@ -54,7 +54,11 @@ def plot_timing(res: dict, path: str, tolerance: float = 1e-5) -> None:
         lo = med - np.array([r["construction_ms_min"] for r in rr])
         hi = np.array([r["construction_ms_max"] for r in rr]) - med
         ax.errorbar(risk, med, yerr=[lo, hi], marker=mk, capsize=3, label=f"BarrierBuilder ({structure})")
-        ax.plot(risk, [r["cvxpy_ms_median"] for r in rr], marker=mk, ls=":", label=f"CVXPY ({structure})")
+        ax.plot(risk, [r["cvxpy_ms_median"] for r in rr], marker=mk, ls=":",
+                label=f"CVXPY per scenario ({structure})")
+        if all("cvxpy_vectorised_ms_median" in r for r in rr):
+            ax.plot(risk, [r["cvxpy_vectorised_ms_median"] for r in rr], marker=mk, ls="-.",
+                    mfc="none", label=f"CVXPY vectorised ({structure})")
     pr = sorted({(r["risk"], r["paper_ms"]) for r in rows if r.get("paper_ms")})
     if pr:
         ax.plot([p[0] for p in pr], [p[1] for p in pr], "k--", label="paper Table II (other machine)")
