@@ -171,8 +171,7 @@ class SafetyFilter:
         self._scene_version = scene.version if scene is not None else -1
         self._moving = bool(scene is not None and scene.has_moving())
         self.distance.set_obstacles(obstacle_geometries(scene, 0.0))
-        if hasattr(self, "horizon"):
-            self._apply_offsets()
+        self._apply_offsets()
 
     def _apply_offsets(self) -> None:
         """Each moving obstacle's pairs keep, on top of the margin, the
@@ -207,10 +206,12 @@ class SafetyFilter:
                                     cbf_rows=c.cbf_rows, kappa_dt=min(1.0, c.kappa * c.dt))
             self.method = SampledCBF(self.distance, self.samples, c.beta, c.kappa, c.seed, cc,
                                      c.barrier_form, c.h_scale, c.solver_tolerance,
-                                    c.verify_rounds, c.verify_fraction, c.basis, 3, c.objective)
+                                     verify_rounds=c.verify_rounds,
+                                     verify_fraction=c.verify_fraction, basis=c.basis,
+                                     objective=c.objective)
         # Zero velocity is safe only while nothing moves: with moving
         # obstacles a stopped arm can still be hit, so there the fallback
-        # first tries a gentle linearised-SDF step away (moving_fallback).
+        # first tries a linearised-SDF step away (moving_fallback).
         self.recovery = LinearizedSDF(self.distance, c.recovery_gain, c.activation_distance,
                                       soft=True)
         self.vmax = self.robot.velocity * c.velocity_scale
@@ -219,7 +220,7 @@ class SafetyFilter:
         self.horizon = c.dt * c.latency_factor
         self.radius = reachable_radius(self.vmax, self.horizon)
         self._u_last = np.zeros(self.robot.n)
-        self._apply_offsets()
+        self._apply_offsets()  # (they depend on dt and moving_clearance_time)
 
     # --------------------------------------------------------------- tick
     def zero(self, reason: str, h: float = math.nan) -> FilterResult:
@@ -298,9 +299,7 @@ class SafetyFilter:
                     full = self.radius * float(self.distance._lip.max())
                     scale = float(np.clip(min(scale, step / full), 0.02, 1.0))
             vmax = self.vmax * scale
-            lo, hi = joint_bounds(q, self.robot.lower + c.joint_limit_margin,
-                                  self.robot.upper - c.joint_limit_margin, vmax,
-                                  min(c.joint_limit_gain, c.rate_hz))
+            lo, hi = self._bounds(q, vmax)
             margin = c.margin  # (moving obstacles: their travel is in the pair offsets)
             radius = self.radius if (scale == 1.0 and T == self.horizon) else reachable_radius(vmax, T)
             x = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center)
@@ -312,9 +311,7 @@ class SafetyFilter:
             mode = c.moving_fallback if self._moving else c.fallback
             if out.u is None and mode == "recover":
                 if scale < 1.0:  # the step away may use the whole velocity box
-                    x.lo, x.hi = joint_bounds(q, self.robot.lower + c.joint_limit_margin,
-                                              self.robot.upper - c.joint_limit_margin, self.vmax,
-                                              min(c.joint_limit_gain, c.rate_hz))
+                    x.lo, x.hi = self._bounds(q, self.vmax)
                 rec = self.recovery.compute(x)
                 if rec.u is not None:
                     rec.reason = f"recovery after {out.reason}"
@@ -343,6 +340,13 @@ class SafetyFilter:
                             out.samples, out.support, out.risk_bound, times, closest,
                             self.fallbacks, bool(not np.array_equal(u, u_nom)), out.barrier,
                             out.end_h if path in ("fast", "constructed") else math.nan)
+
+    def _bounds(self, q: np.ndarray, vmax: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The velocity box ``±vmax`` intersected with the position-limit barriers."""
+        c = self.config
+        return joint_bounds(q, self.robot.lower + c.joint_limit_margin,
+                            self.robot.upper - c.joint_limit_margin, vmax,
+                            min(c.joint_limit_gain, c.rate_hz))
 
     def _worsens_penetration(self, q: np.ndarray, u: np.ndarray, d_center: np.ndarray) -> str:
         """In penetration the filter may only command what increases clearance
