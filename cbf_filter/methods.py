@@ -191,14 +191,14 @@ class SampledCBF:
                 # A shorter step keeps the barrier condition only while the
                 # state is in B (b concave): b(q + λuT) ≥ λ b(q + uT) + (1 − λ) b(q).
                 need = min(h_c, accept)
-                u = qp.u
-                lams = (1.0, 0.5, 0.25, 0.125) if out.barrier_value >= 0.0 else (1.0,)
-                for lam in lams:
-                    q_end = x.q + lam * x.dt * u
-                    h_end = self._h_at(x, cand, q_end)
-                    if h_end >= need:
-                        break
-                times["verify"] += (time.perf_counter() - t3) * 1e3
+                u, lam = qp.u, 1.0  # (h_end at λ = 1 is known)
+                if h_end < need and out.barrier_value >= 0.0:
+                    t4 = time.perf_counter()
+                    for lam in (0.5, 0.25, 0.125):
+                        h_end = self._h_at(x, cand, x.q + lam * x.dt * u)
+                        if h_end >= need:
+                            break
+                    times["verify"] += (time.perf_counter() - t4) * 1e3
                 out.end_h = h_end
                 if h_end < need:
                     out.reason = (f"verification: end point {h_end * 1e3:.2f} mm < "
