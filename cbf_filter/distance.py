@@ -282,14 +282,15 @@ class DistanceModel:
         ``n`` the unit normal from a to b and ``J`` the point Jacobians."""
         r = self.robot
         qp = r.to_pin(q)
-        self._set_active(np.ones(len(self.pairs), dtype=bool))
-        pin.computeDistances(r.model, self._data, self.geom_model, self.geom_data, qp)
+        # Only the requested pairs (a few of ~130): placements once, then one
+        # distance call each (9× cheaper than all pairs in the window scene).
+        pin.updateGeometryPlacements(r.model, self._data, self.geom_model, self.geom_data, qp)
         pin.computeJointJacobians(r.model, self._data, qp)
         dists = np.empty(len(pair_ids))
         grads = np.zeros((len(pair_ids), r.n))
         for row, k in enumerate(int(i) for i in pair_ids):
             p = self.pairs[k]
-            res = self.geom_data.distanceResults[k]
+            res = pin.computeDistance(self.geom_model, self.geom_data, k)
             dists[row] = res.min_distance - self.offset[k]
             nrm = np.array(res.normal)
             grads[row] -= nrm @ self._point_jacobian(p.body_a, np.array(res.getNearestPoint1()))
