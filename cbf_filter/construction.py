@@ -47,6 +47,8 @@ import clarabel
 import numpy as np
 from scipy import sparse
 
+from .qp import fixed_pattern_csc
+
 
 @dataclass(frozen=True)
 class QuadraticBarrier:
@@ -265,15 +267,9 @@ class BarrierBuilder:
         A = np.vstack([scen, np.array(fixed_A)])
         self._A = np.zeros_like(A)
         self._A[slots:] = A[slots:]
-        self._mask_T = (A != 0).T  # structural pattern, column-major = CSC order
         self._b = np.concatenate([np.ones(slots), fixed_b])
-        rows, cols = np.nonzero(A)
-        self._csc_shape = A.shape
-        pattern = sparse.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=A.shape)
-        pattern.sort_indices()
-        # Build with the real (zero) values but explicit structure.
-        data = self._A.T[self._mask_T]
-        Acsc = sparse.csc_matrix((data, pattern.indices.copy(), pattern.indptr.copy()), shape=A.shape)
+        # Built with the real (zero) values but the full structure.
+        Acsc, self._mask_T = fixed_pattern_csc(A, self._A)
         self._cones = [clarabel.NonnegativeConeT(slots)] + cones
         P = sparse.csc_matrix((m, m))
         qv = np.zeros(m)

@@ -33,6 +33,19 @@ import osqp
 from scipy import sparse
 
 
+def fixed_pattern_csc(pattern: np.ndarray, values: np.ndarray) -> tuple[sparse.csc_matrix, np.ndarray]:
+    """A CSC matrix with the structural nonzeros of ``pattern`` holding
+    ``values`` (explicit zeros kept), and the transposed mask that reads a
+    dense matrix's entries in CSC order: ``dense.T[mask_T]`` is the data
+    array a solver's in-place update expects, with the sparsity fixed once."""
+    mask_T = (pattern != 0).T
+    rows, cols = np.nonzero(pattern)
+    pat = sparse.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=pattern.shape)
+    pat.sort_indices()
+    return (sparse.csc_matrix((values.T[mask_T], pat.indices.copy(), pat.indptr.copy()),
+                              shape=pattern.shape), mask_T)
+
+
 @dataclass
 class QPResult:
     u: np.ndarray | None
@@ -69,13 +82,8 @@ class ExactBarrierQP:
         P = sparse.identity(n, format="csc")
         # rows: u ≤ hi (n), −u ≤ −lo (n), SOC: s = (√ρ, Lᵀ α u − c) = b − A u
         A = np.vstack([np.eye(n), -np.eye(n), np.zeros((1, n)), np.ones((n, n))])
-        self._mask_T = (A != 0).T
         self._A = np.vstack([np.eye(n), -np.eye(n), np.zeros((1, n)), np.zeros((n, n))])
-        rows, cols = np.nonzero(A)
-        pat = sparse.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=A.shape)
-        pat.sort_indices()
-        Acsc = sparse.csc_matrix((self._A.T[self._mask_T], pat.indices.copy(), pat.indptr.copy()),
-                                 shape=A.shape)
+        Acsc, self._mask_T = fixed_pattern_csc(A, self._A)
         self._b = np.zeros(3 * n + 1)
         self._b[: 2 * n] = 1.0
         self._b[2 * n] = 1.0
@@ -128,13 +136,8 @@ class LinearQP:
         self.n, self.rows = n, rows
         P = sparse.identity(n, format="csc")
         A = np.vstack([np.eye(n), np.ones((rows, n))])
-        self._mask_T = (A != 0).T
         self._A = np.vstack([np.eye(n), np.zeros((rows, n))])
-        rws, cols = np.nonzero(A)
-        pat = sparse.csc_matrix((np.ones(len(rws)), (rws, cols)), shape=A.shape)
-        pat.sort_indices()
-        Acsc = sparse.csc_matrix((self._A.T[self._mask_T], pat.indices.copy(), pat.indptr.copy()),
-                                 shape=A.shape)
+        Acsc, self._mask_T = fixed_pattern_csc(A, self._A)
         self._l = np.full(n + rows, -np.inf)
         self._u = np.full(n + rows, np.inf)
         self._l[:n], self._u[:n] = -1.0, 1.0
@@ -197,14 +200,9 @@ class SoftLinearQP:
         A[n: n + rows, :n] = 1.0
         A[n: n + rows, n:] = np.eye(rows)
         A[n + rows:, n:] = np.eye(rows)
-        self._mask_T = (A != 0).T
         self._A = A.copy()
         self._A[n: n + rows, :n] = 0.0
-        rws, cols = np.nonzero(A)
-        pat = sparse.csc_matrix((np.ones(len(rws)), (rws, cols)), shape=A.shape)
-        pat.sort_indices()
-        Acsc = sparse.csc_matrix((self._A.T[self._mask_T], pat.indices.copy(), pat.indptr.copy()),
-                                 shape=A.shape)
+        Acsc, self._mask_T = fixed_pattern_csc(A, self._A)
         self._l = np.zeros(n + 2 * rows)
         self._u = np.full(n + 2 * rows, np.inf)
         self._l[:n], self._u[:n] = -1.0, 1.0
