@@ -112,22 +112,29 @@ def add_jitter(scene, rng: np.random.Generator, amplitude: float,
     does (measured: 5 mm there gave the bracelet 14 contact ticks in 100 000)."""
     if amplitude <= 0:
         return
-    from collections import Counter as _Counter
-
     from .bench.runner import rigid_group
 
     Jittered, Sinusoid = _jitter_motion_cls()
-    pieces = _Counter(rigid_group(o.name) for o in scene.obstacles)
+    single = single_piece(scene)
     shared: dict[str, object] = {}
     for ob in list(scene.obstacles):
         group = rigid_group(ob.name)
         if group not in shared:
             direction = rng.standard_normal(3)
             direction /= np.linalg.norm(direction)
-            amp = amplitude if pieces[group] == 1 else min(amplitude, part_amplitude)
+            amp = amplitude if single[ob.name] else min(amplitude, part_amplitude)
             shared[group] = Sinusoid(direction * rng.uniform(0.2, 1.0) * amp,
                                      float(rng.uniform(0.1, 1.0)), float(rng.uniform(0, 2 * math.pi)))
         scene.add_or_replace(replace(ob, motion=Jittered(ob.motion, shared[group])))
+
+
+def single_piece(scene) -> dict[str, bool]:
+    """Obstacle name → whether its rigid part (``bench.runner.rigid_group``)
+    is that one obstacle alone."""
+    from .bench.runner import rigid_group
+
+    pieces = Counter(rigid_group(o.name) for o in scene.obstacles)
+    return {o.name: pieces[rigid_group(o.name)] == 1 for o in scene.obstacles}
 
 
 class Placer:
@@ -221,10 +228,7 @@ def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dic
     scene = load_scene(scene_path(opt.scene))
     n = robot.n
     add_jitter(scene, rng, opt.jitter, opt.part_jitter)
-    from .bench.runner import rigid_group
-
-    groups = Counter(rigid_group(o.name) for o in scene.obstacles)
-    single = {o.name: groups[rigid_group(o.name)] == 1 for o in scene.obstacles}
+    single = single_piece(scene)
     cfg = FilterConfig(**{**dict(method=opt.method, samples=opt.samples, rate_hz=opt.rate_hz,
                                  seed=opt.seed, fallback=opt.fallback), **opt.config})
     filt = SafetyFilter(robot, scene, cfg)
