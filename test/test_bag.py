@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import yaml
 
+from bagtable import topic_counts
 from cbf_filter import bag as bagmod
 
 
@@ -134,16 +135,6 @@ def _one_line_error(proc):
     return lines[0]
 
 
-def _summary_counts(stdout):
-    """topic -> count from record's/replay's summary table."""
-    out = {}
-    for ln in stdout.splitlines():
-        m = re.match(r'^\s+(/\S+)\s+(\(not published\)|\S+)\s+(\d+)(?:\s+\S+ Hz)?\s*$', ln)
-        if m:
-            out[m.group(1)] = int(m.group(3))
-    return out
-
-
 def _reader_counts(path):
     counts = {}
     for m in read_ros2_messages(str(path)):
@@ -180,7 +171,7 @@ def test_record_reads_back_with_mcap_ros2(recorded):
     path, _, out, _ = recorded
     counts = _reader_counts(path)
     assert counts == {STATE_TOPIC: N_MSGS, NOMINAL_TOPIC: N_MSGS}
-    printed = _summary_counts(out)
+    printed = topic_counts(out)
     assert {t: c for t, c in printed.items() if c} == counts  # summary == what a reader finds
     assert printed['/filter_node/filtered_command'] == 0  # listed, never published
     assert f'recorded {2 * N_MSGS} messages' in out
@@ -212,7 +203,7 @@ def test_bag_info(recorded):
     assert r.returncode == 0, r.stderr
     assert 'state:     complete' in r.stdout
     assert f'messages:  {2 * N_MSGS}' in r.stdout
-    counts = _summary_counts(r.stdout)
+    counts = topic_counts(r.stdout)
     assert counts == {STATE_TOPIC: N_MSGS, NOMINAL_TOPIC: N_MSGS}
     assert 'sensor_msgs/msg/JointState' in r.stdout and 'Hz' in r.stdout
 
@@ -234,7 +225,7 @@ def test_killed_recorder_leaves_readable_chunks(recorded):
     line = _one_line_error(r)
     assert 'truncated' in line
     assert 'TRUNCATED' in r.stdout
-    assert sum(_summary_counts(r.stdout).values()) == n
+    assert sum(topic_counts(r.stdout).values()) == n
     r = _run(RUN_BAG + ['replay', str(killed)])
     assert 'allow-truncated' in _one_line_error(r)
 
@@ -245,7 +236,7 @@ def test_truncated_and_corrupt_files(recorded, tmp_path):
     cut.write_bytes(data[:int(0.6 * len(data))])
     r = _run(RUN_BAG + ['bag-info', str(cut)])
     assert 'truncated' in _one_line_error(r)
-    assert sum(_summary_counts(r.stdout).values()) < 2 * N_MSGS
+    assert sum(topic_counts(r.stdout).values()) < 2 * N_MSGS
     assert 'truncated' in _one_line_error(_run(RUN_BAG + ['refilter', str(cut)]))
     # The readable part has no filtered commands: a bag without the needed topics.
     r = _run(RUN_BAG + ['refilter', str(cut), '--allow-truncated'])
@@ -287,7 +278,7 @@ def test_replay_into_subscriber(recorded):
         r = _run(RUN_BAG + ['replay', str(path), '--rate', '3', '--delay', '0.5',
                             '--wait-for-subscribers', '15'], timeout=40)
         assert r.returncode == 0, r.stderr
-        assert _summary_counts(r.stdout) == {STATE_TOPIC: N_MSGS, NOMINAL_TOPIC: N_MSGS}
+        assert topic_counts(r.stdout) == {STATE_TOPIC: N_MSGS, NOMINAL_TOPIC: N_MSGS}
         out, err = sub.communicate(timeout=30)
     finally:
         _kill(sub)

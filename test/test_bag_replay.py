@@ -62,6 +62,7 @@ import warnings
 import numpy as np
 import pytest
 
+from bagtable import topic_counts
 from cbf_filter import bag as bagmod
 
 SCENE = 'one_ball'
@@ -93,16 +94,6 @@ def _series(path, topic):
         t.append(m.log_time_ns)
         v.append(list(m.ros_msg.data))
     return np.array(t, dtype=np.int64), np.array(v, dtype=float)
-
-
-def _table_counts(stdout):
-    """topic -> count from bag-info's / record's topic table."""
-    out = {}
-    for ln in stdout.splitlines():
-        m = re.match(r'^\s+(/\S+)\s+(\(not published\)|\S+)\s+(\d+)(?:\s+\S+ Hz)?\s*$', ln)
-        if m:
-            out[m.group(1)] = int(m.group(3))
-    return out
 
 
 def _paired_status(cmd_t, st_t, st):
@@ -178,9 +169,9 @@ def test_demo_bag_reads_back_with_mcap_ros2(demo_bag):
     assert r.returncode == 0, r.stderr
     assert 'state:     complete' in r.stdout
     assert f'messages:  {sum(counts.values())}' in r.stdout
-    assert _table_counts(r.stdout) == counts
+    assert topic_counts(r.stdout) == counts
     log = (path.parent / 'logs' / 'recorder.log').read_text()
-    printed = _table_counts(log)
+    printed = topic_counts(log)
     assert {t: c for t, c in printed.items() if c} == counts, log
     assert printed[FILTERED] == 0 and printed['/obstacles'] == 0
 
@@ -231,7 +222,7 @@ def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
         _stop(node, 10.0)
         node_log.close()
 
-    replayed = _table_counts(r.stdout)
+    replayed = topic_counts(r.stdout)
     counts = {t: 0 for t in (STATE, NOMINAL)}
     for m in read_ros2_messages(path, topics=[STATE, NOMINAL]):
         counts[m.channel.topic] += 1
