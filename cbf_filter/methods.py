@@ -250,8 +250,8 @@ class SampledCBF:
         if h_c < x.margin:
             # Inside the margin: aim B half-way across the ball, the way the
             # clearance grows (see BarrierBuilder.build).
-            out = 0.5 * BarrierBuilder.aligned_basis(Y, h_hat)[:, 0]
-            y = out if y is None else 0.5 * y + out
+            away = 0.5 * BarrierBuilder.aligned_basis(Y, h_hat)[:, 0]
+            y = away if y is None else 0.5 * y + away
         return y
 
     def _solve_qp(self, B: QuadraticBarrier, x: TickInput):
