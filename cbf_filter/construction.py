@@ -29,8 +29,8 @@ the S-procedure are rotation invariant, so it is the same cones in rotated
 coordinates ``y' = Vᵀy``, and the ellipsoid can be flat along the obstacle
 normal and wide along it.
 
-Active set. Most of the ``N`` rows are slack. The solver is set up once with
-a fixed number of row slots and fixed sparsity; each tick it is loaded with
+Active set. Most of the ``N`` rows are slack. Solvers are set up once, one per
+row count (multiples of ``slot_step``), with fixed sparsity; each tick one is loaded with
 the lowest-``ĥ`` rows, solved, every row is checked, violated rows are added
 and it is solved again. When no row is violated the solution is the optimum
 of the program with all rows (a relaxation whose optimum is feasible for the
@@ -90,8 +90,9 @@ class ConstructionConfig:
     epsilon: float = 1e-4  # H ⪯ −εI (normalised units)
     tolerance: float = 1e-8  # Clarabel gap/feasibility tolerance
     max_iter: int = 100
-    slots: int = 64  # active-set row capacity (grows ×2 when a tick needs more)
-    initial_rows: int = 40  # rows loaded first (lowest ĥ against the S-procedure cap)
+    slots: int = 64  # active-set rows prepared for at start-up (more: set up once when first needed)
+    slot_step: int = 8  # one solver per multiple of this many rows (trivial rows are not free)
+    initial_rows: int = 24  # rows loaded first (lowest ĥ against the S-procedure cap)
     violation_tol: float = 1e-7  # normalised units
     max_rounds: int = 8
     cbf_rows: bool = False  # impose (16c) at the samples
@@ -117,6 +118,18 @@ class ConstructionResult:
         return self.barrier is not None
 
 
+@dataclass
+class _Slots:
+    """One prepared Clarabel solver for a fixed number of scenario rows,
+    with its reused ``A``/``b`` buffers and the CSC update mask."""
+
+    slots: int
+    solver: object
+    A: np.ndarray
+    b: np.ndarray
+    mask_T: np.ndarray
+
+
 def _triu_pairs(n: int) -> list[tuple[int, int]]:
     return [(j, l) for j in range(n) for l in range(j, n)]
 
@@ -132,8 +145,13 @@ class BarrierBuilder:
             raise ValueError(f"construction.structure must be 'full', 'diagonal' or 'aligned', "
                              f"got {self.cfg.structure!r}")
         self._diag = self.cfg.structure != "full"
+        if self.cfg.slot_step < 1 or self.cfg.slots < 1:
+            raise ValueError("construction.slots and construction.slot_step must be >= 1")
         self._layout()
-        self._setup(self.cfg.slots)
+        self._pool: dict[int, _Slots] = {}
+        step = self.cfg.slot_step
+        for k in range(step, self.cfg.slots + step, step):
+            self._slots_for(k)
 
     # ------------------------------------------------------------ structure
     def _layout(self) -> None:
@@ -254,10 +272,22 @@ class BarrierBuilder:
         s.max_threads = 1
         return s
 
-    def _setup(self, slots: int) -> None:
-        """Create the solver for ``slots`` scenario rows (done once; again only
-        if a tick needs more rows than there are slots)."""
-        self.slots = slots
+    def _slots_for(self, rows: int) -> "_Slots":
+        """The solver for ``rows`` scenario rows: the smallest prepared one
+        with room (a multiple of ``slot_step``). A free slot holds the trivial
+        row ``0 ≤ 1`` but still costs the interior-point method work (128
+        slots for 40 rows took 2.4× the time of 40), so there is one solver
+        per size, each set up once (at start-up up to ``slots``, later sizes
+        the first time a tick needs them) and reused from then on."""
+        step = self.cfg.slot_step
+        size = max(step, -(-rows // step) * step)
+        pool = self._pool.get(size)
+        if pool is None:
+            pool = self._pool[size] = self._setup(size)
+        return pool
+
+    def _setup(self, slots: int) -> "_Slots":
+        """A solver for ``slots`` scenario rows, with fixed sparsity."""
         fixed_A, fixed_b, cones = self._fixed_rows()
         m = self.m
         scen = np.zeros((slots, m))
@@ -265,16 +295,17 @@ class BarrierBuilder:
         scen[:, self.ig] = 1.0
         scen[:, self.id] = 1.0
         A = np.vstack([scen, np.array(fixed_A)])
-        self._A = np.zeros_like(A)
-        self._A[slots:] = A[slots:]
-        self._b = np.concatenate([np.ones(slots), fixed_b])
+        A_buf = np.zeros_like(A)
+        A_buf[slots:] = A[slots:]
+        b_buf = np.concatenate([np.ones(slots), fixed_b])
         # Built with the real (zero) values but the full structure.
-        Acsc, self._mask_T = fixed_pattern_csc(A, self._A)
-        self._cones = [clarabel.NonnegativeConeT(slots)] + cones
+        Acsc, mask_T = fixed_pattern_csc(A, A_buf)
         P = sparse.csc_matrix((m, m))
         qv = np.zeros(m)
         qv[self.id] = -1.0
-        self._solver = clarabel.DefaultSolver(P, qv, Acsc, self._b.copy(), self._cones, self._settings())
+        solver = clarabel.DefaultSolver(P, qv, Acsc, b_buf.copy(),
+                                        [clarabel.NonnegativeConeT(slots)] + cones, self._settings())
+        return _Slots(slots, solver, A_buf, b_buf, mask_T)
 
     # ---------------------------------------------------------------- build
     def build(self, Y: np.ndarray, h_hat: np.ndarray, h_center_hat: float, center: np.ndarray,
@@ -328,11 +359,9 @@ class BarrierBuilder:
             if initial is not None:
                 active = sorted({0, *(int(i) for i in initial if 0 <= int(i) < R)})
             else:
-                active = [0] + list(order[: max(0, min(cfg.initial_rows, self.slots) - 1)])
+                active = [0] + list(order[: max(0, cfg.initial_rows - 1)])
             total_iter = 0
             for rnd in range(1, cfg.max_rounds + 2):
-                if len(active) > self.slots:
-                    self._setup(max(2 * self.slots, len(active)))
                 z, zdual, status, iters = self._solve(F[active], rhs[active])
                 total_iter += iters
                 if z is None:
@@ -349,7 +378,7 @@ class BarrierBuilder:
                 # Never drop rows: with a non-unique optimum (e.g. d pinned by
                 # the centre row, every other dual zero) dropping zero-dual
                 # rows lets the solution wander and the loop cycles. The set
-                # only grows (more slots are allocated once when needed).
+                # only grows (a larger solver is taken from the pool).
                 active = active + list(bad)
             else:  # pragma: no cover
                 pass
@@ -432,14 +461,14 @@ class BarrierBuilder:
 
     def _solve(self, Fa: np.ndarray, ra: np.ndarray):
         k = Fa.shape[0]
-        A = self._A
-        A[: self.slots] = 0.0
+        pool = self._slots_for(k)
+        A, b = pool.A, pool.b
+        A[: pool.slots] = 0.0
         A[:k] = Fa
-        b = self._b
-        b[: self.slots] = 1.0
+        b[: pool.slots] = 1.0
         b[:k] = ra
-        self._solver.update(q=self._objective, A=A.T[self._mask_T], b=b)
-        sol = self._solver.solve()
+        pool.solver.update(q=self._objective, A=A.T[pool.mask_T], b=b)
+        sol = pool.solver.solve()
         status = str(sol.status)
         iters = int(sol.iterations)
         if not status.endswith("Solved"):  # Solved, AlmostSolved

@@ -86,6 +86,30 @@ def test_active_set_equals_one_shot(structure, seed):
     assert small.barrier.d == pytest.approx(big.barrier.d, abs=1e-5)
 
 
+def test_solver_pool_sizes_do_not_change_the_optimum():
+    """One solver per row count: a builder prepared for 8 rows grows its pool
+    when a tick needs more, and a later small tick on a smaller solver gives
+    the same optimum as a fresh builder (the buffers of one size never spill
+    into another's)."""
+    n = 7
+    Y, h, hc = _data(n, 368, 0)
+    Y2, h2, hc2 = _data(n, 200, 1, "ball")
+    pooled = BarrierBuilder(n, ConstructionConfig(slots=8, slot_step=8, initial_rows=20))
+    assert sorted(pooled._pool) == [8]
+    a = pooled.build(Y, h, hc, np.zeros(n), 1.0, 1.0)
+    assert a.ok and a.rows_used > 8 and max(pooled._pool) >= a.rows_used
+    b = pooled.build(Y2, h2, hc2, np.zeros(n), 1.0, 1.0)
+    ref_a = _build(n, "aligned", Y, h, hc, slots=N_ALL, initial_rows=N_ALL)
+    ref_b = _build(n, "aligned", Y2, h2, hc2)
+    assert a.barrier.d == pytest.approx(ref_a.barrier.d, abs=1e-5)
+    assert b.ok and b.barrier.d == pytest.approx(ref_b.barrier.d, abs=1e-5)
+    with pytest.raises(ValueError, match="slot_step"):
+        BarrierBuilder(n, ConstructionConfig(slot_step=0))
+
+
+N_ALL = 369
+
+
 def test_active_set_converges_with_non_unique_optimum():
     """2-D example where d is pinned by the centre row (every other dual is
     zero): the active set used to drop those rows and cycle."""
