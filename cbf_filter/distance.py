@@ -34,6 +34,7 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
+from .kinematics import ChainKinematics
 from .robot import Robot
 
 
@@ -79,6 +80,9 @@ class DistanceModel:
 
     def __init__(self, robot: Robot, obstacles: Sequence[ObstacleGeometry] = ()) -> None:
         self.robot = robot
+        # Batched kinematics for the per-sample bound in batch_lazy (None for
+        # a chain with a joint that is neither revolute nor prismatic).
+        self._chain = ChainKinematics.from_robot(robot)
         self.set_obstacles(obstacles)
 
     # ---------------------------------------------------------------- set-up
@@ -248,6 +252,8 @@ class DistanceModel:
         cand = np.flatnonzero(self.candidate_pairs(d_center, float(np.max(
             np.linalg.norm(Q - q_center, axis=1)))) if mask is None else mask)
         LB = d_center[cand][None, :] - np.abs(Q - q_center) @ self._rho[cand].T
+        if self._chain is not None and N >= self.displacement_min_rows:
+            LB = np.maximum(LB, d_center[cand][None, :] - self._pair_displacement(Q, q_center, cand))
         order = np.argsort(LB, axis=1)
         LBs = np.take_along_axis(LB, order, axis=1).tolist()
         pair_ids = cand[order].tolist()
@@ -258,12 +264,15 @@ class DistanceModel:
         out = np.empty(N)
         caps = np.full(N, np.inf) if cap is None else np.asarray(cap, dtype=float)
         for i in range(N):
-            place(model, data, gm, gd, QP[i])
             best = np.inf
             stop = caps[i]
+            placed = False
             for lb, k in zip(LBs[i], pair_ids[i]):
                 if lb >= best or lb >= stop:
                     break
+                if not placed:  # (a sample certain above its cap needs no kinematics)
+                    place(model, data, gm, gd, QP[i])
+                    placed = True
                 d = dist(gm, gd, k).min_distance - off[k]
                 if d < best:
                     best = d
@@ -271,6 +280,29 @@ class DistanceModel:
             # pair had to be evaluated at all.
             out[i] = best if best < np.inf else stop
         return out
+
+    #: batch_lazy computes the displacement bound from this many rows on (for
+    #: one or two configurations the batched kinematics cost more than they save).
+    displacement_min_rows = 16
+
+    def _pair_displacement(self, Q: np.ndarray, q_center: np.ndarray, pair_ids: np.ndarray) -> np.ndarray:
+        """(N, len(pair_ids)): ``δ_a + δ_b``, how far the pair's bodies move
+        between ``q_center`` and each row (:meth:`ChainKinematics.displacement`;
+        an obstacle or a world-fixed body moves 0). Then ``d_p(q_i) ≥ d_p(q_c)
+        − δ_a − δ_b``: the bodies' actual motion instead of the joint-space
+        bound ``Σ_j ρ_pj |Δq_j|``, which adds every joint's worst case (in
+        the window scene 1.6 instead of 3.6 coal calls per sample)."""
+        pairs = [self.pairs[int(k)] for k in pair_ids]
+        bodies = sorted({p.body_a for p in pairs} |
+                        {p.body_b for p in pairs if p.kind == "self"})
+        moving = [b for b in bodies if self.robot.bodies[b].joint >= 0]
+        col = {b: i for i, b in enumerate(moving)}
+        delta = np.zeros((Q.shape[0], len(moving) + 1))  # last column: a body that never moves
+        if moving:
+            delta[:, :-1] = self._chain.displacement(Q, q_center, [self.robot.bodies[b] for b in moving])
+        ia = np.array([col.get(p.body_a, -1) for p in pairs])
+        ib = np.array([col.get(p.body_b, -1) if p.kind == "self" else -1 for p in pairs])
+        return delta[:, ia] + delta[:, ib]
 
     def batch_brute_force(self, Q: np.ndarray) -> np.ndarray:
         """Reference: all pairs, one configuration at a time (for tests)."""

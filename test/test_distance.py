@@ -186,6 +186,42 @@ def test_batch_equals_brute_force_exactly(gen3_dm):
     assert dm.batch(q[None])[0] == dm.batch(np.vstack([centres[5], q]))[1]
 
 
+@pytest.mark.parametrize("cap", [False, True])
+def test_batch_lazy_equals_brute_force_in_the_window(cap):
+    """The lazy batch (per-sample bounds: joint-space Σρ|Δq| and the bodies'
+    displacement from batched kinematics) is exactly the all-pairs minimum
+    where it is below the cap, and ≥ the cap elsewhere; the same with the
+    displacement bound switched off. Cluttered scene, wrist in the window,
+    so that most pairs are pruned per sample."""
+    robot = Robot.from_file(ROOT / "urdf" / "gen3.urdf")
+    scene = load_scene(ROOT / "config" / "scenes" / "window.yaml")
+    dm = DistanceModel(robot, obstacle_geometries(scene))
+    q = np.array(scene.waypoints[2], float)
+    rng = np.random.default_rng(5)
+    r = 0.035
+    Y = rng.standard_normal((120, 7))
+    Y *= (rng.random(120) ** (1 / 7) / np.linalg.norm(Y, axis=1))[:, None]
+    Q = q + r * Y
+    d_c = dm.pair_distances(q)
+    cand = dm.candidate_pairs(d_c, r)
+    ref = np.array([np.min(dm.pair_distances(x)) for x in Q])
+    # a cap with samples on both sides of it
+    caps = np.median(ref) + 0.002 * (1 - np.sum(Y * Y, axis=1)) if cap else None
+    deltas = dm._pair_displacement(Q, q, np.flatnonzero(cand))
+    rho = np.abs(Q - q) @ dm._rho[cand].T
+    assert np.mean(deltas < rho) > 0.9  # the displacement bound is the tighter one
+    for chain in (dm._chain, None):
+        dm._chain = chain
+        h = dm.batch_lazy(Q, q, d_c, cand, caps)
+        if caps is None:
+            np.testing.assert_array_equal(h, ref)
+        else:
+            below = ref < caps
+            np.testing.assert_array_equal(h[below], ref[below])
+            assert np.all(h[~below] >= caps[~below])
+            assert below.any() and (~below).any()
+
+
 def test_lipschitz_bound(gen3_dm):
     dm, rng = gen3_dm, np.random.default_rng(11)
     L = np.array([p.lipschitz for p in dm.pairs])

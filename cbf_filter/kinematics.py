@@ -1,0 +1,135 @@
+"""Forward kinematics of a serial chain for many configurations at once (numpy).
+
+pinocchio computes one configuration per call; the sampler needs where each
+collision body is at N = 368 configurations, only to bound how far the body
+moved (see :meth:`ChainKinematics.displacement`). One call per joint over all
+N rows costs about as much as a handful of pinocchio calls.
+
+World pose of configured joint ``k`` (a chain, ``robot.py`` checks it)::
+
+    M_k(q) = M_{k-1}(q) · P_k · J_k(q_k),   M_{-1} = pose of the chain's root
+
+with ``P_k`` the fixed joint placement and ``J_k`` a rotation by ``q_k`` about
+a unit axis (revolute, continuous) or a translation by ``q_k`` along it
+(prismatic). The axes are read off the pinocchio model once, numerically,
+so any URDF axis works; a joint that is neither (a planar or spherical joint
+in a reduced model) makes :meth:`ChainKinematics.from_robot` return ``None``
+and the caller keeps its other bound.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+
+@dataclass(frozen=True)
+class ChainKinematics:
+    """Batched ``M_k(q)`` for the configured joints of a :class:`~cbf_filter.robot.Robot`."""
+
+    root_R: np.ndarray  # (3, 3) pose of the first joint's parent
+    root_t: np.ndarray  # (3,)
+    place_R: np.ndarray  # (n, 3, 3) P_k
+    place_t: np.ndarray  # (n, 3)
+    axis: np.ndarray  # (n, 3) unit axes in the joint frame
+    prismatic: np.ndarray  # (n,) bool
+
+    @classmethod
+    def from_robot(cls, robot, tol: float = 1e-9) -> "ChainKinematics | None":
+        model, data = robot.model, robot.model.createData()
+        jid = robot._jid
+        pin.forwardKinematics(model, data, robot.to_pin(np.zeros(robot.n)))
+        root = data.oMi[model.parents[jid[0]]]
+        axes, prism = np.zeros((robot.n, 3)), np.zeros(robot.n, dtype=bool)
+        for k, j in enumerate(jid):
+            P = model.jointPlacements[j]
+            motions = []
+            for theta in (0.5, 1.3):  # two angles: the motion must be linear in q
+                q = np.zeros(robot.n)
+                q[k] = theta
+                pin.forwardKinematics(model, data, robot.to_pin(q))
+                J = P.actInv(data.liMi[j])  # the joint's own motion J_k(θ)
+                w = pin.log3(J.rotation) / theta
+                v = J.translation / theta
+                motions.append((w, v))
+            (w1, v1), (w2, v2) = motions
+            if np.linalg.norm(v1) < tol and np.linalg.norm(v2) < tol and \
+                    abs(np.linalg.norm(w1) - 1.0) < 1e-6 and np.allclose(w1, w2, atol=1e-6):
+                axes[k] = w1 / np.linalg.norm(w1)
+            elif np.linalg.norm(w1) < tol and np.linalg.norm(w2) < tol and \
+                    abs(np.linalg.norm(v1) - 1.0) < 1e-6 and np.allclose(v1, v2, atol=1e-6):
+                axes[k], prism[k] = v1 / np.linalg.norm(v1), True
+            else:
+                return None
+        return cls(root.rotation.copy(), root.translation.copy(),
+                   np.array([model.jointPlacements[j].rotation for j in jid]),
+                   np.array([model.jointPlacements[j].translation for j in jid]), axes, prism)
+
+    def __post_init__(self) -> None:
+        # Per joint one (3, 10) block B_k = [P(I − aaᵀ), P·K, P·aaᵀ, p] so
+        # that the whole step is one matrix product over all N rows (R · B_k):
+        #   R·P·Rot(a, θ) = cos θ·RP(I − aaᵀ) + sin θ·RPK + RPaaᵀ   (Rodrigues)
+        #   t' = t + R p
+        # (for a prismatic joint the first and third blocks add up to R·P).
+        blocks = []
+        for k in range(len(self.axis)):
+            a, P = self.axis[k], self.place_R[k]
+            K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+            Pa = P @ np.outer(a, a)
+            blocks.append(np.hstack([P - Pa, P @ K, Pa, self.place_t[k][:, None]]))
+        object.__setattr__(self, "_blocks_T", [np.ascontiguousarray(B.T) for B in blocks])
+
+    def joint_poses(self, Q: np.ndarray, upto: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """World rotations (N, 3, 3) and origins (N, 3) of joints ``0..upto``
+        at the rows of ``Q`` (N, n)."""
+        Rs, ts = self._poses(Q, upto)
+        return [R.transpose(2, 0, 1) for R in Rs], [t.T for t in ts]
+
+    def _poses(self, Q: np.ndarray, upto: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """As :meth:`joint_poses` with the rows last: R (3, 3, N), t (3, N)
+        (every elementwise step then runs over contiguous N-vectors)."""
+        N = Q.shape[0]
+        R = np.repeat(self.root_R[:, :, None], N, axis=2)
+        t = np.repeat(self.root_t[:, None], N, axis=1)
+        BT = self._blocks_T
+        Rs, ts = [], []
+        for k in range(upto + 1):
+            X = np.matmul(BT[k], R)  # (3, 10, N): row r of R·B_k
+            t = t + X[:, 9]
+            th = Q[:, k]
+            if self.prismatic[k]:
+                R = X[:, 0:3] + X[:, 6:9]
+                t = t + th * np.einsum("rcn,c->rn", R, self.axis[k])
+            else:
+                R = X[:, 0:3] * np.cos(th)
+                R += X[:, 3:6] * np.sin(th)
+                R += X[:, 6:9]
+            Rs.append(R)
+            ts.append(t)
+        return Rs, ts
+
+    def displacement(self, Q: np.ndarray, q_center: np.ndarray, bodies) -> np.ndarray:
+        """``δ`` (N, len(bodies)): how far any point of each body moves between
+        ``q_center`` and each row of ``Q``, bounded through the body's
+        bounding sphere (centre ``c`` in its joint frame, radius ``ρ``)::
+
+            ‖Δp‖ ≤ ‖c_i − c_0‖ + ‖R_i − R_0‖₂ ρ,   ‖R_i − R_0‖₂ = √(3 − tr(R_0ᵀ R_i))
+
+        (``2 sin(θ/2)`` for the relative rotation angle ``θ``). A signed
+        distance is 1-Lipschitz in the largest point displacement of either
+        set, so ``d_p(q_i) ≥ d_p(q_c) − δ_a − δ_b`` exactly."""
+        upto = max(b.joint for b in bodies)
+        Rs, ts = self._poses(np.vstack([q_center[None, :], Q]), upto)
+        out = np.empty((len(bodies), Q.shape[0]))
+        for col, b in enumerate(bodies):
+            R, t = Rs[b.joint], ts[b.joint]
+            c = t + np.einsum("rcn,c->rn", R, b.local_center)
+            dc = c[:, 1:] - c[:, :1]
+            tr = np.einsum("rc,rcn->n", R[:, :, 0], R[:, :, 1:])
+            out[col] = np.sqrt(np.einsum("rn,rn->n", dc, dc)) + \
+                np.sqrt(np.maximum(3.0 - tr, 0.0)) * b.radius
+        # Rounding in the products above is ~1e-15 m; keep a margin far below
+        # any clearance that matters.
+        return out.T + 1e-9
