@@ -253,56 +253,100 @@ class DistanceModel:
             np.linalg.norm(Q - q_center, axis=1)))) if mask is None else mask)
         LB = d_center[cand][None, :] - np.abs(Q - q_center) @ self._rho[cand].T
         if self._chain is not None and N >= self.displacement_min_rows:
-            LB = np.maximum(LB, d_center[cand][None, :] - self._pair_displacement(Q, q_center, cand))
+            LB = np.maximum(LB, self._pair_bounds(Q, q_center, d_center, cand))
+        caps = np.full(N, np.inf) if cap is None else np.asarray(cap, dtype=float)
+        # A sample whose every bound is at or above its cap needs no query: it
+        # returns the cap (its h is only known to be ≥ cap).
+        out = caps.copy()
+        todo = np.flatnonzero(LB.min(axis=1) < caps)
+        LB = LB[todo]
         order = np.argsort(LB, axis=1)
         LBs = np.take_along_axis(LB, order, axis=1).tolist()
         pair_ids = cand[order].tolist()
         model, data, gm, gd = self.robot.model, self._data, self.geom_model, self.geom_data
-        QP = self.robot.to_pin(Q)
+        QP = self.robot.to_pin(Q[todo])
         place, dist = pin.updateGeometryPlacements, pin.computeDistance
         off = self.offset.tolist()
-        out = np.empty(N)
-        caps = np.full(N, np.inf) if cap is None else np.asarray(cap, dtype=float)
-        for i in range(N):
+        for row, i in enumerate(todo.tolist()):
             best = np.inf
             stop = caps[i]
-            placed = False
-            for lb, k in zip(LBs[i], pair_ids[i]):
+            place(model, data, gm, gd, QP[row])
+            for lb, k in zip(LBs[row], pair_ids[row]):
                 if lb >= best or lb >= stop:
                     break
-                if not placed:  # (a sample certain above its cap needs no kinematics)
-                    place(model, data, gm, gd, QP[i])
-                    placed = True
                 d = dist(gm, gd, k).min_distance - off[k]
                 if d < best:
                     best = d
-            # best ≥ stop: only h_i ≥ cap_i is known; cap_i is returned when no
-            # pair had to be evaluated at all.
-            out[i] = best if best < np.inf else stop
+            # best ≥ stop: only h_i ≥ cap_i is known (the first pair is always
+            # evaluated here, its bound being below the cap).
+            out[i] = best
         return out
 
-    #: batch_lazy computes the displacement bound from this many rows on (for
-    #: one or two configurations the batched kinematics cost more than they save).
+    #: batch_lazy computes the motion bounds from this many rows on (for one
+    #: or two configurations the batched kinematics cost more than they save).
     displacement_min_rows = 16
+    #: Pairs closer than this at the centre (m) get the isotropic bound only:
+    #: their contact normal is not a reliable separating direction.
+    separation_min = 1e-4
+    #: Kept below the directional bound (m): coal's distance and normal are
+    #: converged to ~1e-6, and along a slightly wrong normal the gap is smaller.
+    normal_slack = 1e-6
 
-    def _pair_displacement(self, Q: np.ndarray, q_center: np.ndarray, pair_ids: np.ndarray) -> np.ndarray:
-        """(N, len(pair_ids)): ``δ_a + δ_b``, how far the pair's bodies move
-        between ``q_center`` and each row (:meth:`ChainKinematics.displacement`;
-        an obstacle or a world-fixed body moves 0). Then ``d_p(q_i) ≥ d_p(q_c)
-        − δ_a − δ_b``: the bodies' actual motion instead of the joint-space
-        bound ``Σ_j ρ_pj |Δq_j|``, which adds every joint's worst case (in
-        the window scene 1.6 instead of 3.6 coal calls per sample)."""
-        pairs = [self.pairs[int(k)] for k in pair_ids]
-        bodies = sorted({p.body_a for p in pairs} |
-                        {p.body_b for p in pairs if p.kind == "self"})
-        moving = [b for b in bodies if self.robot.bodies[b].joint >= 0]
-        col = {b: i for i, b in enumerate(moving)}
-        delta = np.zeros((Q.shape[0], len(moving) + 1))  # last column: a body that never moves
-        if moving:
-            delta[:, :-1] = self._chain.displacement(Q, q_center, [self.robot.bodies[b] for b in moving])
-        ia = np.array([col.get(p.body_a, -1) for p in pairs])
-        ib = np.array([col.get(p.body_b, -1) if p.kind == "self" else -1 for p in pairs])
-        return delta[:, ia] + delta[:, ib]
+    def _pair_bounds(self, Q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
+                     pair_ids: np.ndarray) -> np.ndarray:
+        """(N, len(pair_ids)) certain lower bounds of ``d_p(q_i)`` (less the
+        offsets) from how the pair's bodies actually move (batched
+        kinematics, :class:`~cbf_filter.kinematics.BodyMotion`).
+
+        For convex sets the signed distance is the largest gap along any unit
+        direction, ``d(A, B) = max_u [min_{a∈A} u·a − max_{b∈B} u·b]``, so the
+        gap along the centre's contact normal ``u`` (from B to A) bounds it
+        from below at every sample, and it shifts by at least the bodies'
+        :meth:`~cbf_filter.kinematics.BodyMotion.support_shift`::
+
+            d_p(q_i) ≥ d_p(q_c) + s_A(u) + s_B(−u) − slack
+
+        A sample that moves the wrist away from one board gets a bound above
+        that board's centre distance, and the pair is not evaluated at all
+        (window scene: 0.8 coal calls per sample, against 3.6 with the
+        joint-space bound ``Σ_j ρ_pj |Δq_j|``). Pairs in contact at the centre
+        (no reliable normal) get ``d_p(q_c) − δ_A − δ_B`` with ``δ`` the
+        largest point displacement of the body."""
+        r = self.robot
+        ids = [int(k) for k in pair_ids]
+        pairs = [self.pairs[k] for k in ids]
+        m = len(ids)
+        # Contact normals at the centre (coal's normal points from a to b).
+        pin.updateGeometryPlacements(r.model, self._data, self.geom_model, self.geom_data,
+                                     r.to_pin(q_center))
+        U = np.zeros((m, 3))
+        sep = np.zeros(m, dtype=bool)
+        for j, k in enumerate(ids):
+            res = pin.computeDistance(self.geom_model, self.geom_data, k)
+            if res.min_distance > self.separation_min:
+                U[j] = -np.asarray(res.normal)
+                sep[j] = True
+        LB = np.repeat((d_center[ids] - np.where(sep, self.normal_slack, 0.0))[:, None],
+                       Q.shape[0], axis=1)
+        moving = sorted({b for p in pairs for b in ((p.body_a, p.body_b) if p.kind == "self"
+                                                     else (p.body_a,))
+                         if r.bodies[b].joint >= 0})
+        if not moving:
+            return LB.T
+        motions = self._chain.body_motion(Q, q_center, [r.bodies[b] for b in moving])
+        for b, mo in zip(moving, motions):
+            iso = None
+            for sign, cols in ((1.0, [j for j, p in enumerate(pairs) if p.body_a == b]),
+                               (-1.0, [j for j, p in enumerate(pairs)
+                                       if p.kind == "self" and p.body_b == b])):
+                directional = [j for j in cols if sep[j]]
+                if directional:
+                    LB[directional] += mo.support_shift(sign * U[directional])
+                isotropic = [j for j in cols if not sep[j]]
+                if isotropic:
+                    iso = mo.displacement() if iso is None else iso
+                    LB[isotropic] -= iso
+        return LB.T
 
     def batch_brute_force(self, Q: np.ndarray) -> np.ndarray:
         """Reference: all pairs, one configuration at a time (for tests)."""

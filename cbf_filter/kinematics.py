@@ -110,6 +110,18 @@ class ChainKinematics:
             ts.append(t)
         return Rs, ts
 
+    def body_motion(self, Q: np.ndarray, q_center: np.ndarray, bodies) -> list["BodyMotion"]:
+        """How each body (its bounding sphere's centre and its orientation)
+        moves from ``q_center`` to each row of ``Q``."""
+        upto = max(b.joint for b in bodies)
+        Rs, ts = self._poses(np.vstack([q_center[None, :], Q]), upto)
+        out = []
+        for b in bodies:
+            R, t = Rs[b.joint], ts[b.joint]
+            c = t + np.einsum("rcn,c->rn", R, b.local_center)
+            out.append(BodyMotion(c[:, 1:] - c[:, :1], R[:, :, 0], R[:, :, 1:], b.radius))
+        return out
+
     def displacement(self, Q: np.ndarray, q_center: np.ndarray, bodies) -> np.ndarray:
         """``δ`` (N, len(bodies)): how far any point of each body moves between
         ``q_center`` and each row of ``Q``, bounded through the body's
@@ -120,16 +132,36 @@ class ChainKinematics:
         (``2 sin(θ/2)`` for the relative rotation angle ``θ``). A signed
         distance is 1-Lipschitz in the largest point displacement of either
         set, so ``d_p(q_i) ≥ d_p(q_c) − δ_a − δ_b`` exactly."""
-        upto = max(b.joint for b in bodies)
-        Rs, ts = self._poses(np.vstack([q_center[None, :], Q]), upto)
-        out = np.empty((len(bodies), Q.shape[0]))
-        for col, b in enumerate(bodies):
-            R, t = Rs[b.joint], ts[b.joint]
-            c = t + np.einsum("rcn,c->rn", R, b.local_center)
-            dc = c[:, 1:] - c[:, :1]
-            tr = np.einsum("rc,rcn->n", R[:, :, 0], R[:, :, 1:])
-            out[col] = np.sqrt(np.einsum("rn,rn->n", dc, dc)) + \
-                np.sqrt(np.maximum(3.0 - tr, 0.0)) * b.radius
-        # Rounding in the products above is ~1e-15 m; keep a margin far below
-        # any clearance that matters.
-        return out.T + 1e-9
+        return np.column_stack([m.displacement() for m in self.body_motion(Q, q_center, bodies)])
+
+
+@dataclass(frozen=True)
+class BodyMotion:
+    """One body's motion from the centre configuration to N others: centre
+    shift ``dc`` (3, N), rotations ``R0`` (3, 3) and ``R`` (3, 3, N), and
+    the radius ``rho`` of its bounding sphere."""
+
+    dc: np.ndarray
+    R0: np.ndarray
+    R: np.ndarray
+    rho: float
+
+    def displacement(self) -> np.ndarray:
+        """(N,) the isotropic bound of :meth:`ChainKinematics.displacement`."""
+        tr = np.einsum("rc,rcn->n", self.R0, self.R)
+        # Rounding in the products is ~1e-15 m; 1e-9 keeps the bound certain.
+        return np.sqrt(np.einsum("rn,rn->n", self.dc, self.dc)) + \
+            np.sqrt(np.maximum(3.0 - tr, 0.0)) * self.rho + 1e-9
+
+    def support_shift(self, U: np.ndarray) -> np.ndarray:
+        """(len(U), N): the least change of ``min_{p ∈ body} u·p`` over the
+        motion, for unit directions ``u`` (rows of ``U``)::
+
+            min_p u·p' ≥ min_p u·p + u·Δc − ρ ‖(R_i − R_0)ᵀ u‖
+
+        (``p' − c_i = R_i R_0ᵀ (p − c_0)`` and ``‖p − c_0‖ ≤ ρ``). Negated
+        ``U`` gives the largest change of ``max_p u·p`` with the sign flipped."""
+        V = np.einsum("scn,ms->mcn", self.R, U)  # R_iᵀ u
+        V -= (U @ self.R0)[:, :, None]  # − R_0ᵀ u
+        rot = np.sqrt(np.einsum("mcn,mcn->mn", V, V))
+        return U @ self.dc - self.rho * rot - 1e-9

@@ -207,9 +207,6 @@ def test_batch_lazy_equals_brute_force_in_the_window(cap):
     ref = np.array([np.min(dm.pair_distances(x)) for x in Q])
     # a cap with samples on both sides of it
     caps = np.median(ref) + 0.002 * (1 - np.sum(Y * Y, axis=1)) if cap else None
-    deltas = dm._pair_displacement(Q, q, np.flatnonzero(cand))
-    rho = np.abs(Q - q) @ dm._rho[cand].T
-    assert np.mean(deltas < rho) > 0.9  # the displacement bound is the tighter one
     for chain in (dm._chain, None):
         dm._chain = chain
         h = dm.batch_lazy(Q, q, d_c, cand, caps)
@@ -220,6 +217,34 @@ def test_batch_lazy_equals_brute_force_in_the_window(cap):
             np.testing.assert_array_equal(h[below], ref[below])
             assert np.all(h[~below] >= caps[~below])
             assert below.any() and (~below).any()
+
+
+def _ball(rng, q, r, N):
+    Y = rng.standard_normal((N, len(q)))
+    Y *= (rng.random(N) ** (1 / len(q)) / np.linalg.norm(Y, axis=1))[:, None]
+    return q + r * Y
+
+
+@pytest.mark.parametrize("scene_name,waypoint,radius", [
+    ("window", 2, 0.035), ("window", 1, 0.1), ("shelf_left", 2, 0.02), ("shelf_right", 1, 0.05)])
+def test_pair_bounds_are_lower_bounds(scene_name, waypoint, radius):
+    """The motion bounds of batch_lazy (contact normal + support shift, or
+    the bodies' displacement) never exceed a pair's true distance at any
+    sample, every pair of the scene (self pairs included), and are tighter
+    than the joint-space bound for most sample-pairs."""
+    robot = Robot.from_file(ROOT / "urdf" / "gen3.urdf")
+    scene = load_scene(ROOT / "config" / "scenes" / f"{scene_name}.yaml")
+    dm = DistanceModel(robot, obstacle_geometries(scene))
+    q = np.array(scene.waypoints[waypoint], float)
+    Q = _ball(np.random.default_rng(waypoint), q, radius, 150)
+    d_c = dm.pair_distances(q)
+    ids = np.arange(len(dm.pairs))
+    LB = dm._pair_bounds(Q, q, d_c, ids)
+    D = np.array([dm.pair_distances(x) for x in Q])
+    assert np.all(LB <= D), float(np.max(LB - D))
+    rho = d_c[None, :] - np.abs(Q - q) @ dm._rho.T
+    assert np.mean(LB > rho) > 0.8
+    assert {dm.pairs[k].kind for k in ids} == {"self", "obstacle"}
 
 
 def test_lipschitz_bound(gen3_dm):
