@@ -174,8 +174,9 @@ class DistanceModel:
         self._set_active(np.ones(len(self.pairs), dtype=bool))
         pin.computeDistances(self.robot.model, self._data, self.geom_model, self.geom_data,
                              self.robot.to_pin(q))
-        res = self.geom_data.distanceResults
-        d = np.array([res[k].min_distance for k in range(len(self.pairs))])
+        # Iterating the result vector is 2.4x faster than indexing it (133 pairs: 42 vs 99 µs).
+        d = np.fromiter((res.min_distance for res in self.geom_data.distanceResults), float,
+                        len(self.pairs))
         return d if raw else d - self.offset
 
     def report(self, q: np.ndarray) -> DistanceReport:
@@ -375,12 +376,17 @@ class DistanceModel:
         return dists, grads
 
     def _point_jacobian(self, body: int, point: np.ndarray) -> np.ndarray:
+        """(3, n) Jacobian of a world point fixed to ``body``. From the world-
+        frame joint Jacobian of the body's joint (columns ``[v_j; ω_j]`` about
+        the world origin, zero for joints downstream of the body):
+        ``J_p = v + ω × p`` per column."""
         r = self.robot
         k = r.bodies[body].joint
         if k < 0:
             return np.zeros((3, r.n))
-        jid = r._jid[k]
-        J6 = pin.getJointJacobian(r.model, self._data, jid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        rr = point - self._data.oMi[jid].translation
-        Jv = J6[:3] + np.cross(J6[3:].T, rr).T
-        return Jv[:, r.idx_v]
+        J6 = pin.getJointJacobian(r.model, self._data, r._jid[k], pin.ReferenceFrame.WORLD)[:, r.idx_v]
+        wx, wy, wz = J6[3], J6[4], J6[5]
+        px, py, pz = (float(c) for c in point)
+        # ω × p written out (np.cross costs ~15 µs of overhead for a 3-vector)
+        return np.array([J6[0] + wy * pz - wz * py, J6[1] + wz * px - wx * pz,
+                         J6[2] + wx * py - wy * px])

@@ -275,14 +275,13 @@ class Robot:
         q = np.asarray(q, dtype=float)
         single = q.ndim == 1
         Q = np.atleast_2d(q)
-        out = np.tile(self._neutral, (Q.shape[0], 1))
-        for k in range(self.n):
-            i = self.idx_q[k]
-            if self.continuous[k]:
-                out[:, i] = np.cos(Q[:, k])
-                out[:, i + 1] = np.sin(Q[:, k])
-            else:
-                out[:, i] = Q[:, k]
+        out = np.empty((Q.shape[0], len(self._neutral)))
+        out[:] = self._neutral
+        # (index arrays instead of a loop over joints: called several times per tick)
+        c, o = self.continuous, ~self.continuous
+        out[:, self.idx_q[o]] = Q[:, o]
+        out[:, self.idx_q[c]] = np.cos(Q[:, c])
+        out[:, self.idx_q[c] + 1] = np.sin(Q[:, c])
         return out[0] if single else out
 
     def from_pin(self, qp: np.ndarray) -> np.ndarray:
