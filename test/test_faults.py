@@ -690,8 +690,12 @@ def test_node_robot_in_collision(drv, robot):
 
 
 def test_node_deleteall_mid_run(drv, robot):
+    # 3.5 mm against the node's 3 mm margin: the samples of a slow nominal
+    # (ball scaled to 10 %) reach below the margin on every tick, so the
+    # barrier is being built when the obstacles go. (At 6 mm only a wider
+    # ball did, e.g. a 30 ms horizon after late ticks: timing-dependent.)
     drv.normal()
-    drv.markers(_clearance_marker(robot, 30, 0.006))
+    drv.markers(_clearance_marker(robot, 30, 0.0035))
     assert drv.wait(lambda: drv.status and drv.status[-1][1][COL["state"]] == STATE_CODES[
         "constructed"], 3.0), drv.status[-1]
     since = drv.mark()
