@@ -108,9 +108,16 @@ def time_builder(Y, h_hat, h_c, structure: str, tol: float, repeats: int):
     return np.array(ts), res
 
 
-def tick_breakdown(samples: int, seed: int = 0, structure: str = "aligned") -> dict:
+def tick_breakdown(samples: int, seed: int = 0, structure: str = "aligned",
+                   reference: bool = True) -> dict:
     """Per-stage tick times of one unperturbed window closed-loop trial
-    (the benchmark's window configuration: margin 1.5 mm)."""
+    (the benchmark's window configuration: margin 1.5 mm).
+
+    ``reference``: the same trial again in the same process with the
+    sampler's per-sample bound reduced to the joint-space one (``Σ_j ρ_pj
+    |Δq_j|``, no batched kinematics: what this package did before the motion
+    bounds), reported as ``reference_*`` with the ratios. Both compute the
+    same exact samples; only the number of coal calls differs."""
     scene = load_scene(scene_path("window"))
     robot = load_robot_for(scene)
     from . import SCENE_FILTER_DEFAULTS  # the same configuration as `bench --scene window`
@@ -136,6 +143,22 @@ def tick_breakdown(samples: int, seed: int = 0, structure: str = "aligned") -> d
     finally:
         SafetyFilter.step = orig
     built = np.array(stages.pop("constructed"))
+    out = _tick_stats(samples, structure, res, ticks, built, stages)
+    if reference:
+        keep = DistanceModel.displacement_min_rows
+        DistanceModel.displacement_min_rows = 1 << 62  # joint-space bound only
+        try:
+            ref = tick_breakdown(samples, seed, structure, reference=False)
+        finally:
+            DistanceModel.displacement_min_rows = keep
+        for k in ("sampling", "total_constructed_median", "total_constructed_p99", "total", "total_p99"):
+            out["reference_" + k] = ref[k]
+            out["ratio_" + k] = ref[k] / out[k] if out[k] > 0 else math.nan
+    return out
+
+
+def _tick_stats(samples, structure, res, ticks, built, stages) -> dict:
+    """Medians and p99 of the stage timers (over constructed ticks) and of the whole tick."""
     out = {"samples": samples, "structure": structure, "ticks": len(ticks),
            "constructed_ticks": int(built.sum()), "success": res.success}
     for k in ("sampling", "construction", "qp", "verify"):
@@ -212,4 +235,10 @@ def format_table(result: dict) -> str:
                      f"whole tick median {t['total']:.2f}, p99 {t['total_p99']:.2f} ms over {t['ticks']} "
                      f"ticks ({t['constructed_ticks']} constructed: median {t['total_constructed_median']:.2f}, "
                      f"p99 {t['total_constructed_p99']:.2f})")
+        if "reference_total_p99" in t:
+            lines.append(f"  same trial, joint-space sample bound only (reference, same process): sampling "
+                         f"{t['reference_sampling']:.2f} ({t['ratio_sampling']:.2f}x), constructed tick "
+                         f"median {t['reference_total_constructed_median']:.2f} "
+                         f"({t['ratio_total_constructed_median']:.2f}x), whole tick p99 "
+                         f"{t['reference_total_p99']:.2f} ({t['ratio_total_p99']:.2f}x)")
     return "\n".join(lines)
