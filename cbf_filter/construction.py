@@ -93,7 +93,7 @@ class ConstructionConfig:
     slots: int = 64  # active-set rows prepared for at start-up (more: set up once when first needed)
     slot_step: int = 8  # one solver per multiple of this many rows (trivial rows are not free)
     initial_rows: int = 24  # rows loaded first (lowest ĥ against the S-procedure cap)
-    violation_tol: float = 1e-7  # normalised units
+    violation_tol: float = 1e-7  # normalised units (at least the solver tolerance is used)
     max_rounds: int = 8
     cbf_rows: bool = False  # impose (16c) at the samples
     kappa_dt: float = 1.0  # κ·dt for the (16c) rows
@@ -361,6 +361,10 @@ class BarrierBuilder:
             else:
                 active = [0] + list(order[: max(0, cfg.initial_rows - 1)])
             total_iter = 0
+            # A row is violated beyond what the solver itself guarantees: with
+            # tolerance 1e-1 its optimum misses rows by ~1e-3 by design, and a
+            # 1e-7 test then never converged (every 1e-1 build failed).
+            vtol = max(cfg.violation_tol, cfg.tolerance)
             for rnd in range(1, cfg.max_rounds + 2):
                 z, zdual, status, iters = self._solve(F[active], rhs[active])
                 total_iter += iters
@@ -368,7 +372,7 @@ class BarrierBuilder:
                     return self._fail(status, t0, total_iter, rnd)
                 viol = F @ z - rhs
                 worst = float(viol.max())
-                bad = np.flatnonzero(viol > cfg.violation_tol)
+                bad = np.flatnonzero(viol > vtol)
                 in_set = np.zeros(R, dtype=bool)
                 in_set[active] = True
                 bad = bad[~in_set[bad]]
@@ -382,7 +386,7 @@ class BarrierBuilder:
                 active = active + list(bad)
             else:  # pragma: no cover
                 pass
-            if worst > 10 * cfg.violation_tol + 1e-6:
+            if worst > 10 * vtol + 1e-6:
                 return self._fail(f"active set did not converge (violation {worst:.2e})", t0,
                                   total_iter, rnd)
             thresh = cfg.support_dual_tol * max(1.0, float(np.sum(zdual)))
