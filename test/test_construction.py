@@ -202,3 +202,14 @@ def test_contact_basis_spans_the_normals():
     proj = V[:, :2] @ (V[:, :2].T @ b)
     np.testing.assert_allclose(proj, b, atol=1e-10)
     assert BarrierBuilder.contact_basis(np.zeros((2, 7))) is None
+
+
+@pytest.mark.parametrize("tol", [1e-1, 1e-3])
+def test_loose_solver_tolerance_still_builds(tol):
+    """The active set counts a row as violated only beyond the solver's own
+    tolerance: at 1e-1 every build used to fail ('did not converge')."""
+    for seed in range(4):
+        Y, h, hc = _data(7, 368, seed)
+        res = _build(7, "aligned", Y, h, hc, tolerance=tol)
+        assert res.ok, res.status
+        assert np.max(_local(res)(Y) - h) <= 10 * tol + 1e-6
