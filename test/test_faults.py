@@ -226,10 +226,7 @@ def test_invalid_inputs_count_as_fallbacks_and_recover(robot, near_scene):
 # input and waits for normal operation again. Tests run in file order on the
 # same process, so each one also checks recovery from the previous one.
 # =========================================================================
-import os  # noqa: E402
-import signal  # noqa: E402
 import subprocess  # noqa: E402
-import sys  # noqa: E402
 
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
@@ -242,6 +239,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS  # noqa: E402
+from rosproc import sphere_marker, start_node, stop_node  # noqa: E402
 
 JOINTS = [f"joint_{i}" for i in range(1, 8)]
 U_OK = np.array([0.05, -0.05, 0.05, 0.05, -0.05, 0.05, 0.05])
@@ -260,25 +258,7 @@ FAULT_WINDOW = 0.6  # s
 
 
 def _start_filter(tmp_path, *ros_args: str, tag: str = "") -> subprocess.Popen:
-    log = open(tmp_path / f"filter_node{tag}.log", "w")  # noqa: SIM115 (closed in _stop)
-    p = subprocess.Popen([sys.executable, "-m", "cbf_filter.nodes.filter_node", "--ros-args",
-                          *ros_args], stdin=subprocess.DEVNULL, stdout=log,
-                         stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
-    p.logfile = log
-    return p
-
-
-def _stop(p: subprocess.Popen) -> int | None:
-    if p.poll() is None:
-        p.send_signal(signal.SIGINT)
-    try:
-        rc = p.wait(8)
-    except subprocess.TimeoutExpired:
-        p.kill()
-        p.wait(5)
-        rc = None
-    p.logfile.close()
-    return rc
+    return start_node(tmp_path, "filter_node", *ros_args, tag=tag)
 
 
 class Driver:
@@ -416,7 +396,7 @@ def node_scene_file(tmp_path_factory):
 def filter_proc(node_scene_file, tmp_path_factory):
     p = _start_filter(tmp_path_factory.mktemp("faultlog"), "-p", f"scene_file:={node_scene_file}")
     yield p
-    _stop(p)  # clean shutdown is test_nodes.py's business (10 000 markers may wedge it)
+    stop_node(p)  # clean shutdown is test_nodes.py's business (10 000 markers may wedge it)
 
 
 @pytest.fixture(scope="module")
@@ -618,12 +598,7 @@ def test_node_state_jump_is_diagnosed(drv):
 # ------------------------------------------------------------------- obstacles
 def _marker(mid: int, mtype=Marker.SPHERE, scale=(0.1, 0.1, 0.1), pos=(-0.5, 0.6, 1.1),
             frame="base_link", action=Marker.ADD, ns="faults") -> Marker:
-    m = Marker(ns=ns, id=mid, type=mtype, action=action)
-    m.header.frame_id = frame
-    m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in pos)
-    m.pose.orientation.w = 1.0
-    m.scale.x, m.scale.y, m.scale.z = (float(v) for v in scale)
-    return m
+    return sphere_marker(mid, pos, scale, frame, action, mtype, ns)
 
 
 def _delete(mid: int):
@@ -739,7 +714,7 @@ def test_node_startup_parameter_out_of_range(tmp_path, arg, name):
         rc = p.wait(60)
     except subprocess.TimeoutExpired:
         rc = None
-    _stop(p)
+    stop_node(p)
     text = (tmp_path / f"filter_node{name}.log").read_text()
     assert rc not in (None, 0), f"filter_node started with {arg}: {text[-500:]}"
     lines = [ln for ln in text.splitlines() if "error" in ln.lower()]
@@ -807,7 +782,7 @@ def test_node_overrun_many_obstacles_and_shutdown(tmp_path, node_scene_file, rob
         ex.shutdown()
         node.destroy_node()
         t0 = time.monotonic()
-        rc = _stop(p)
+        rc = stop_node(p)
         took = time.monotonic() - t0
     assert rc == 0 and took < 5.0, (rc, took)
     assert "Traceback" not in (tmp_path / "filter_nodeovr.log").read_text()

@@ -6,10 +6,6 @@ nominal command, watches ``filtered_command``, ``~/status`` and
 Every wait is bounded.
 """
 import math
-import os
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -25,6 +21,7 @@ from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS
+from rosproc import sphere_marker, start_node, stop_node
 
 JOINTS = [f'joint_{i}' for i in range(1, 8)]
 START = [0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57]
@@ -50,29 +47,6 @@ RATE = 100.0
 
 
 # ---------------------------------------------------------------- helpers
-def start_node(tmp_path: Path, node: str, *args: str, tag: str = '') -> tuple:
-    log = tmp_path / f'{node}{tag}.log'
-    fh = open(log, 'w')  # noqa: SIM115 (closed by stop_node)
-    p = subprocess.Popen([sys.executable, '-m', f'cbf_filter.nodes.{node}', '--ros-args', *args],
-                         stdin=subprocess.DEVNULL, stdout=fh, stderr=subprocess.STDOUT,
-                         env=dict(os.environ, PYTHONUNBUFFERED='1'))
-    p.log, p.fh = log, fh
-    return p
-
-
-def stop_node(p, timeout: float = 8.0) -> int:
-    if p.poll() is None:
-        p.send_signal(signal.SIGINT)
-    try:
-        rc = p.wait(timeout)
-    except subprocess.TimeoutExpired:
-        p.kill()
-        p.wait(5)
-        rc = None
-    p.fh.close()
-    return rc
-
-
 class Probe:
     """Publishes the inputs of one filter (namespace ``ns``) at 100 Hz while spinning."""
 
@@ -146,12 +120,7 @@ class Probe:
 
 def marker(mid, scale=(0.1, 0.1, 0.1), pos=BALL, frame='base_link', action=Marker.ADD,
            mtype=Marker.SPHERE, ns='test'):
-    m = Marker(ns=ns, id=mid, type=mtype, action=action)
-    m.header.frame_id = frame
-    m.pose.position.x, m.pose.position.y, m.pose.position.z = pos
-    m.pose.orientation.w = 1.0
-    m.scale.x, m.scale.y, m.scale.z = scale
-    return MarkerArray(markers=[m])
+    return MarkerArray(markers=[sphere_marker(mid, pos, scale, frame, action, mtype, ns)])
 
 
 def is_zero(u):

@@ -1,0 +1,47 @@
+"""Helpers shared by the node tests (test_nodes.py, test_faults.py): a node
+started as its own process with its output in a log file, stopped with
+SIGINT like ``ros2 run`` on Ctrl-C, and RViz sphere markers."""
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+from visualization_msgs.msg import Marker
+
+
+def start_node(tmp_path: Path, node: str, *args: str, tag: str = '') -> subprocess.Popen:
+    """``python -m cbf_filter.nodes.<node> --ros-args <args>``; its output
+    goes to ``tmp_path/<node><tag>.log`` (``p.log``)."""
+    log = tmp_path / f'{node}{tag}.log'
+    fh = open(log, 'w')  # noqa: SIM115 (closed by stop_node)
+    p = subprocess.Popen([sys.executable, '-m', f'cbf_filter.nodes.{node}', '--ros-args', *args],
+                         stdin=subprocess.DEVNULL, stdout=fh, stderr=subprocess.STDOUT,
+                         env=dict(os.environ, PYTHONUNBUFFERED='1'))
+    p.log, p.fh = log, fh
+    return p
+
+
+def stop_node(p: subprocess.Popen, timeout: float = 8.0) -> int | None:
+    """SIGINT, then kill after ``timeout``; the exit code (None if killed)."""
+    if p.poll() is None:
+        p.send_signal(signal.SIGINT)
+    try:
+        rc = p.wait(timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait(5)
+        rc = None
+    p.fh.close()
+    return rc
+
+
+def sphere_marker(mid: int, pos, scale=(0.1, 0.1, 0.1), frame: str = 'base_link',
+                  action: int = Marker.ADD, mtype: int = Marker.SPHERE, ns: str = 'test') -> Marker:
+    """One marker as the filter's obstacle topic takes it."""
+    m = Marker(ns=ns, id=mid, type=mtype, action=action)
+    m.header.frame_id = frame
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in pos)
+    m.pose.orientation.w = 1.0
+    m.scale.x, m.scale.y, m.scale.z = (float(v) for v in scale)
+    return m
