@@ -123,13 +123,12 @@ class SampledCBF:
         hmin = float(min(h.min(), h_c))
         if hmin >= x.margin:
             u = np.clip(x.u_nom, x.lo, x.hi)
-            y_end = u * x.dt / x.radius
-            h_end = self._h_at(x, cand, x.q + x.radius * y_end)
+            h_end, y_end = self._check_step(x, cand, h_c, u)
             if h_end >= x.margin:
                 return MethodOutput(u, "fast", "all samples clear", min_sample_h=hmin,
                                     samples=self.samples, times=times, end_h=h_end)
-            # The nominal's own end point falls between the samples into the
-            # margin: it is a sample too, and the barrier is built.
+            # The nominal's own step falls between the samples into the
+            # margin: that point is a sample too, and the barrier is built.
             Y = np.vstack([Y, y_end[None, :]])
             h = np.append(h, h_end)
             hmin = h_end
@@ -138,18 +137,15 @@ class SampledCBF:
             U = np.tile(x.u_nom * x.dt / x.radius, (len(Y), 1))
         h_hat = (h - x.margin) / ell
         h_c_hat = (h_c - x.margin) / ell
-        basis, normals = None, np.zeros((0, len(x.q)))
-        if self.basis == "contacts" or self.objective == "nominal":
+        basis = None
+        if self.basis == "contacts" and self.builder.cfg.structure == "aligned":
             ids = np.flatnonzero(cand)
             ids = ids[np.argsort(x.d_center[ids])][: self.contacts]
             if ids.size:
-                d_ids, G = dm.pair_gradients(x.q, ids)
-                normals = G[d_ids < x.margin + 0.5 * ell]  # the pairs B must respect
-                if self.basis == "contacts" and self.builder.cfg.structure == "aligned":
-                    # The flat axes of B along the joint-space normals of the
-                    # closest pairs (see BarrierBuilder.contact_basis).
-                    basis = BarrierBuilder.contact_basis(G)
-        target = self._target(x, Y, h_hat, h_c, normals)
+                # The flat axes of B along the joint-space normals of the
+                # closest pairs (see BarrierBuilder.contact_basis).
+                basis = BarrierBuilder.contact_basis(dm.pair_gradients(x.q, ids)[1])
+        target = self._target(x, Y, h_hat, h_c)
         accept = self.verify_fraction * x.margin
         out = MethodOutput(None, "failed", min_sample_h=hmin, samples=self.samples, times=times)
         times["construction"] = times["qp"] = times["verify"] = 0.0
@@ -178,8 +174,7 @@ class SampledCBF:
             # by samples (the scenario bound holds for a random point, not for
             # the optimiser's choice). One exact distance query at q' tells;
             # a violated q' becomes a sample of its own and B is rebuilt.
-            y_end = qp.u * x.dt / x.radius
-            h_end = self._h_at(x, cand, x.q + x.radius * y_end)
+            h_end, y_end = self._check_step(x, cand, h_c, qp.u)
             times["verify"] += (time.perf_counter() - t3) * 1e3
             out.end_h, out.verify_rounds = h_end, rnd
             if h_end >= accept:
@@ -195,7 +190,7 @@ class SampledCBF:
                 if h_end < need and out.barrier_value >= 0.0:
                     t4 = time.perf_counter()
                     for lam in (0.5, 0.25, 0.125):
-                        h_end = self._h_at(x, cand, x.q + lam * x.dt * u)
+                        h_end, _ = self._check_step(x, cand, h_c, lam * u)
                         if h_end >= need:
                             break
                     times["verify"] += (time.perf_counter() - t4) * 1e3
@@ -221,30 +216,76 @@ class SampledCBF:
             f"barrier active ({out.verify_rounds} rebuilds)"
         return out
 
+    #: Halvings of a step whose inside the motion bound cannot clear (≤ 2^k − 1 queries).
+    segment_depth = 4
+
+    def _check_step(self, x: TickInput, cand: np.ndarray, h_c: float,
+                    u: np.ndarray) -> tuple[float, np.ndarray]:
+        """Exact check of the straight step ``q → q + uT``: ``(h, y)`` with
+        ``h`` the clearance the step is credited with and ``y`` (unit-ball
+        coordinates) the point that decides it.
+
+        The end point is queried exactly. The inside of the step is covered
+        by the Lipschitz bound: between two checked points ``a, b`` whose
+        joints differ by ``Δ`` every candidate pair moves by at most
+        ``δ = max_p Σ_j ρ_pj |Δ_j|``, so ``h ≥ (h_a + h_b − δ)/2`` on the
+        chord; where that is below ``min(0, h(q))`` the chord is halved and
+        its midpoint queried, up to ``segment_depth`` times. A step that
+        dips into an obstacle between two clear ends (a corner the straight
+        line cuts: measured on a shelf edge, both ends 0.6–0.8 mm, −0.09 mm
+        in between) is credited with the clearance found there (below the
+        floor; an unresolved chord: 0), and that point becomes a sample like
+        a short end point."""
+        step = u * x.dt
+        q_end = x.q + step
+        h_end = self._h_at(x, cand, q_end)
+        y_end = step / x.radius
+        floor = min(0.0, h_c)
+        delta = float(np.max(self.distance._rho[cand] @ np.abs(step))) if np.any(cand) else 0.0
+        stack = [(0.0, 1.0, h_c, h_end, self.segment_depth)]
+        while stack:
+            a, b, ha, hb, depth = stack.pop()
+            if 0.5 * (ha + hb - delta * (b - a)) >= floor:
+                continue  # certain: no point of this chord is below the floor
+            if depth == 0:
+                # Not resolved: credit the step with no clearance at the chord's middle.
+                return min(h_end, 0.0), 0.5 * (a + b) * y_end
+            m = 0.5 * (a + b)
+            hm = self._h_at(x, cand, x.q + m * step)
+            if hm < floor:
+                return hm, m * y_end
+            stack.append((a, m, ha, hm, depth - 1))
+            stack.append((m, b, hm, hb, depth - 1))
+        return h_end, y_end  # the inside is certain to stay above the floor
+
     def _h_at(self, x: TickInput, cand: np.ndarray, q: np.ndarray) -> float:
         """Exact clearance (less pair offsets) at one configuration in the ball."""
         return float(self.distance.batch_lazy(q[None, :], x.q, x.d_center, cand)[0])
 
-    def _target(self, x: TickInput, Y: np.ndarray, h_hat: np.ndarray, h_c: float,
-                normals: np.ndarray) -> np.ndarray | None:
+    def _target(self, x: TickInput, Y: np.ndarray, h_hat: np.ndarray,
+                h_c: float) -> np.ndarray | None:
         """The point ``y*`` (unit-ball coordinates) whose barrier value the
         construction maximises; ``None`` = the paper's ``d = b(0)``.
 
-        ``objective = 'nominal'``: the nominal's step ``v = u_nom·T/r`` with its
-        parts into the close pairs removed (``v ← v − (v·n̂)n̂`` for every
-        normal with ``v·n̂ < 0``), i.e. the way the nominal can still go along
-        the walls. Near a wall ``d`` is pinned by the centre row at about 0,
-        every ``(H, g)`` is then optimal and the solver returns a round ``B``
-        that the QP can only leave by backing off; maximising ``b`` along the
-        wall makes ``B`` reach where the nominal wants to slide. Inside the
-        margin (both objectives): plus half the ball along the way out."""
+        ``objective = 'nominal'``: the clear sample (``h ≥ margin``) nearest
+        to the nominal's step ``v = u_nom·T/r``: the samples say where the
+        free space is in the direction the nominal wants to go, and ``B`` is
+        grown towards it. Near a wall ``d`` is pinned by the centre row at
+        about 0, every ``(H, g)`` is then optimal and the solver returns a
+        round ``B`` that the QP can only leave by backing off. (The earlier
+        rule, the nominal's step with its parts into the closest pairs'
+        joint-space normals removed, trusted the linearisation: at a shelf
+        block's top edge the removed part of a fast nominal drove the wrist
+        80 mm/s down in front of the block, which the samples showed was not
+        the way in.) Inside the margin (both objectives): plus half the ball
+        along the way out.
+        """
         y = None
         if self.objective == "nominal" and np.any(x.u_nom):
             v = np.clip(x.u_nom, x.lo, x.hi) * x.dt / x.radius
-            for g in normals:
-                ng = float(np.linalg.norm(g))
-                if ng > 1e-12 and v @ g < 0.0:
-                    v = v - (v @ g) / ng ** 2 * g
+            clear = np.flatnonzero(h_hat > 0.0)
+            if clear.size:
+                v = Y[clear[np.argmin(np.linalg.norm(Y[clear] - v, axis=1))]].copy()
             nv = float(np.linalg.norm(v))
             y = v * (0.9 / nv) if nv > 0.9 else v
         if h_c < x.margin:

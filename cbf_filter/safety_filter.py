@@ -55,7 +55,7 @@ class FilterConfig:
     predict_state: bool = True  # advance q by the last command over the measurement's age
     structure: str = "aligned"  # full | diagonal | aligned
     basis: str = "contacts"  # aligned: V from the closest pairs' normals (contacts) or the samples
-    objective: str = "nominal"  # sampled_cbf: maximise b along the nominal's free step, or d = b(q) (state, the paper)
+    objective: str = "nominal"  # sampled_cbf: maximise b at the clear sample nearest the nominal's step, or d = b(q) (state, the paper)
     barrier_form: str = "exact"  # exact (SOCP, Clarabel) | linear (OSQP)
     h_scale: float = 0.0  # ℓ (m); 0 = automatic
     solver_tolerance: float = 1e-8

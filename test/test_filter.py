@@ -204,3 +204,60 @@ def test_moving_obstacle_pairs_keep_its_travel(robot):
         q = q + r.u * DT
     assert moved > 0
     assert hmin > 0, hmin
+
+
+# One revolute joint about z; the link's sphere (radius 0.1) sits 0.5 m out.
+SWING = """<?xml version="1.0"?>
+<robot name="swing">
+  <link name="base"/>
+  <link name="arm"><collision><origin xyz="0.5 0 0"/><geometry><sphere radius="0.1"/></geometry></collision></link>
+  <joint name="j1" type="revolute">
+    <parent link="base"/><child link="arm"/><origin xyz="0 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" velocity="1.0" effort="1"/>
+  </joint>
+</robot>
+"""
+
+
+def _swing_check(tmp_path, obstacle_radius_out: float):
+    """SampledCBF._check_step for a 0.2 rad swing of the link sphere past a
+    small ball at half the swing, ``obstacle_radius_out`` from the axis."""
+    from cbf_filter.construction import ConstructionConfig
+    from cbf_filter.methods import SampledCBF, TickInput
+
+    p = tmp_path / "swing.urdf"
+    p.write_text(SWING)
+    robot = Robot.from_file(p)
+    c = obstacle_radius_out * np.array([np.cos(0.1), np.sin(0.1), 0.0])
+    dm = DistanceModel(robot, obstacle_geometries(Scene(obstacles=[
+        Obstacle(name="pin", shape="sphere", radius=0.01, pose=Pose.from_xyz_rpy(tuple(c)))])))
+    m = SampledCBF(dm, 20, 0.05, 100.0, 0, ConstructionConfig())
+    q, u, dt = np.zeros(1), np.array([1.0]), 0.2
+    d_c = dm.pair_distances(q)
+    x = TickInput(q, u, np.array([-1.0]), np.array([1.0]), dt, 0.2, 0.001, d_c)
+    calls = []
+    real = m._h_at
+    m._h_at = lambda *a: calls.append(a[2].copy()) or real(*a)
+    h, y = m._check_step(x, dm.candidate_pairs(d_c, 0.2), float(d_c.min()), u)
+    truth = [dm.h(np.array([s * 0.2])) for s in np.linspace(0, 1, 201)]
+    return h, y, calls, truth
+
+
+def test_step_through_a_corner_is_caught(tmp_path):
+    """Both ends of the step are clear (8.8 mm) but the straight swing passes
+    through the ball (−5 mm at half way): the end point alone would pass, the
+    step check finds the dip and names the point."""
+    h, y, calls, truth = _swing_check(tmp_path, 0.605)
+    assert truth[0] > 0.008 and truth[-1] > 0.008 and min(truth) < -0.004
+    assert h < 0.0
+    assert y[0] == pytest.approx(0.5, abs=0.26)  # the halving that found it (unit-ball coords)
+    assert len(calls) >= 2  # the end point, then at least one point inside
+
+
+def test_clear_step_needs_only_the_end_point(tmp_path):
+    """The same swing 60 mm further out: the motion bound covers the inside
+    and the step costs one query (its end point)."""
+    h, y, calls, truth = _swing_check(tmp_path, 0.75)
+    assert min(truth) > 0.02
+    assert h == pytest.approx(truth[-1], abs=1e-9)
+    assert len(calls) == 1
