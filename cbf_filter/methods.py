@@ -137,15 +137,18 @@ class SampledCBF:
             U = np.tile(x.u_nom * x.dt / x.radius, (len(Y), 1))
         h_hat = (h - x.margin) / ell
         h_c_hat = (h_c - x.margin) / ell
-        basis = None
-        if self.basis == "contacts" and self.builder.cfg.structure == "aligned":
+        basis, normals = None, np.zeros((0, len(x.q)))
+        if self.basis == "contacts" or self.objective == "nominal":
             ids = np.flatnonzero(cand)
             ids = ids[np.argsort(x.d_center[ids])][: self.contacts]
             if ids.size:
-                # The flat axes of B along the joint-space normals of the
-                # closest pairs (see BarrierBuilder.contact_basis).
-                basis = BarrierBuilder.contact_basis(dm.pair_gradients(x.q, ids)[1])
-        target = self._target(x, Y, h_hat, h_c)
+                d_ids, G = dm.pair_gradients(x.q, ids)
+                normals = G[d_ids < x.margin + 0.5 * ell]  # the pairs B must respect
+                if self.basis == "contacts" and self.builder.cfg.structure == "aligned":
+                    # The flat axes of B along the joint-space normals of the
+                    # closest pairs (see BarrierBuilder.contact_basis).
+                    basis = BarrierBuilder.contact_basis(G)
+        target = self._target(x, Y, h_hat, h_c, normals)
         accept = self.verify_fraction * x.margin
         out = MethodOutput(None, "failed", min_sample_h=hmin, samples=self.samples, times=times)
         times["construction"] = times["qp"] = times["verify"] = 0.0
@@ -262,30 +265,42 @@ class SampledCBF:
         """Exact clearance (less pair offsets) at one configuration in the ball."""
         return float(self.distance.batch_lazy(q[None, :], x.q, x.d_center, cand)[0])
 
-    def _target(self, x: TickInput, Y: np.ndarray, h_hat: np.ndarray,
-                h_c: float) -> np.ndarray | None:
+    def _target(self, x: TickInput, Y: np.ndarray, h_hat: np.ndarray, h_c: float,
+                normals: np.ndarray) -> np.ndarray | None:
         """The point ``y*`` (unit-ball coordinates) whose barrier value the
         construction maximises; ``None`` = the paper's ``d = b(0)``.
 
-        ``objective = 'nominal'``: the clear sample (``h ≥ margin``) nearest
-        to the nominal's step ``v = u_nom·T/r``: the samples say where the
-        free space is in the direction the nominal wants to go, and ``B`` is
-        grown towards it. Near a wall ``d`` is pinned by the centre row at
-        about 0, every ``(H, g)`` is then optimal and the solver returns a
-        round ``B`` that the QP can only leave by backing off. (The earlier
-        rule, the nominal's step with its parts into the closest pairs'
-        joint-space normals removed, trusted the linearisation: at a shelf
-        block's top edge the removed part of a fast nominal drove the wrist
-        80 mm/s down in front of the block, which the samples showed was not
-        the way in.) Inside the margin (both objectives): plus half the ball
-        along the way out.
-        """
+        ``objective = 'nominal'`` (default): the nominal's step ``v =
+        u_nom·T/r`` with its parts into the close pairs removed (``v ← v −
+        (v·n̂)n̂`` for every joint-space normal with ``v·n̂ < 0``), i.e. the way
+        the nominal can still go along the walls. Near a wall ``d`` is pinned
+        by the centre row at about 0, every ``(H, g)`` is then optimal and the
+        solver returns a round ``B`` that the QP can only leave by backing
+        off; maximising ``b`` along the wall makes ``B`` reach where the
+        nominal wants to slide.
+
+        ``objective = 'clear_sample'``: the clear sample (``h ≥ margin``)
+        nearest to ``v``: where the samples show free space in the direction
+        the nominal wants to go. At a shelf block's top edge the 'nominal'
+        rule's removed part of a fast nominal, mapped through the arm's
+        Jacobian, drove the wrist 80 mm/s down in front of the block; the
+        clear sample got over it. But the target then jumps with the
+        tick's random samples: 1.7–4.4× the tick-to-tick command change, and
+        replays reproduce a recorded run less closely.
+
+        Inside the margin (every objective): plus half the ball along the way out."""
         y = None
-        if self.objective == "nominal" and np.any(x.u_nom):
+        if self.objective in ("nominal", "clear_sample") and np.any(x.u_nom):
             v = np.clip(x.u_nom, x.lo, x.hi) * x.dt / x.radius
-            clear = np.flatnonzero(h_hat > 0.0)
-            if clear.size:
-                v = Y[clear[np.argmin(np.linalg.norm(Y[clear] - v, axis=1))]].copy()
+            if self.objective == "clear_sample":
+                clear = np.flatnonzero(h_hat > 0.0)
+                if clear.size:
+                    v = Y[clear[np.argmin(np.linalg.norm(Y[clear] - v, axis=1))]].copy()
+            else:
+                for g in normals:
+                    ng = float(np.linalg.norm(g))
+                    if ng > 1e-12 and v @ g < 0.0:
+                        v = v - (v @ g) / ng ** 2 * g
             nv = float(np.linalg.norm(v))
             y = v * (0.9 / nv) if nv > 0.9 else v
         if h_c < x.margin:

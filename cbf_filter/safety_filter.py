@@ -55,7 +55,7 @@ class FilterConfig:
     predict_state: bool = True  # advance q by the last command over the measurement's age
     structure: str = "aligned"  # full | diagonal | aligned
     basis: str = "contacts"  # aligned: V from the closest pairs' normals (contacts) or the samples
-    objective: str = "nominal"  # sampled_cbf: maximise b at the clear sample nearest the nominal's step, or d = b(q) (state, the paper)
+    objective: str = "nominal"  # sampled_cbf: maximise b along the nominal's free step, at the clear sample nearest it (clear_sample), or d = b(q) (state, the paper)
     barrier_form: str = "exact"  # exact (SOCP, Clarabel) | linear (OSQP)
     h_scale: float = 0.0  # ℓ (m); 0 = automatic
     solver_tolerance: float = 1e-8
@@ -110,8 +110,8 @@ class FilterConfig:
             raise bad("recovery_gain", "must be a positive finite number")
         if self.structure not in ("full", "diagonal", "aligned"):
             raise bad("structure", "must be full, diagonal or aligned")
-        if self.objective not in ("nominal", "state"):
-            raise bad("objective", "must be nominal or state")
+        if self.objective not in ("nominal", "clear_sample", "state"):
+            raise bad("objective", "must be nominal, clear_sample or state")
         if self.basis not in ("contacts", "samples"):
             raise bad("basis", "must be contacts or samples")
         if self.barrier_form not in ("exact", "linear"):
