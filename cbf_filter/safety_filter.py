@@ -60,7 +60,7 @@ class FilterConfig:
     h_scale: float = 0.0  # ℓ (m); 0 = automatic
     solver_tolerance: float = 1e-8
     cbf_rows: bool = False  # impose (16c) at the samples
-    verify_rounds: int = 3  # sampled_cbf: rebuilds with a violated end point added as a sample
+    verify_rounds: int = 3  # sampled_cbf: rebuilds with the step's failing point added as a sample
     verify_fraction: float = 0.9  # sampled_cbf: end point accepted when h ≥ this · margin
     activation_distance: float = 0.1  # linearized_sdf: pairs closer than this (m)
 

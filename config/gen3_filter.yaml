@@ -44,7 +44,7 @@ filter_node:
     recovery_gain: 100.0
     # Moving obstacles: also keep the distance they travel in this time (at their speed bound) [s] [0, 10]
     moving_clearance_time: 0.3
-    # sampled_cbf: rebuilds with the QP end point added as a sample when its exact clearance falls short [0, 20]
+    # sampled_cbf: rebuilds with the failing point of the QP step (its end point, or a dip inside it) added as a sample [0, 20]
     verify_rounds: 3
     # sampled_cbf: the end point is accepted when its clearance is at least this x margin [0, 1]
     verify_fraction: 0.9

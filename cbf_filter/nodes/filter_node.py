@@ -64,8 +64,8 @@ PARAMS = (
           open_lo=True),
     Param('moving_clearance_time', _D.moving_clearance_time, 'Moving obstacles: also keep '
           'the distance they travel in this time (at their speed bound)', 's', 0.0, 10.0),
-    Param('verify_rounds', _D.verify_rounds, 'sampled_cbf: rebuilds with the QP end point '
-          'added as a sample when its exact clearance falls short', '', 0, 20),
+    Param('verify_rounds', _D.verify_rounds, 'sampled_cbf: rebuilds with the failing point of '
+          'the QP step (its end point, or a dip inside it) added as a sample', '', 0, 20),
     Param('verify_fraction', _D.verify_fraction, 'sampled_cbf: the end point is accepted '
           'when its clearance is at least this x margin', '1', 0.0, 1.0),
     Param('min_ball_scale', _D.min_ball_scale, 'sampled_cbf: smallest scale of the input set '
