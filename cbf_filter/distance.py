@@ -199,6 +199,11 @@ class DistanceModel:
         spread = self._lip * radius
         return d_center - spread <= np.min(d_center + spread)
 
+    def motion_bound(self, dQ: np.ndarray, pair_ids: np.ndarray) -> np.ndarray:
+        """``Σ_j ρ_pj |Δq_j|`` (N, len(pair_ids)) for joint changes ``dQ`` (N, n):
+        how far each pair's distance can move (see the module docstring)."""
+        return np.abs(np.atleast_2d(dQ)) @ self._rho[pair_ids].T
+
     def lower_bound(self, d_center: np.ndarray, radius: float) -> float:
         """A certain lower bound of ``h`` over the whole ball (Lipschitz)."""
         if len(d_center) == 0:
@@ -252,7 +257,7 @@ class DistanceModel:
             return np.full(N, np.inf)
         cand = np.flatnonzero(self.candidate_pairs(d_center, float(np.max(
             np.linalg.norm(Q - q_center, axis=1)))) if mask is None else mask)
-        LB = d_center[cand][None, :] - np.abs(Q - q_center) @ self._rho[cand].T
+        LB = d_center[cand][None, :] - self.motion_bound(Q - q_center, cand)
         if self._chain is not None and N >= self.displacement_min_rows:
             LB = np.maximum(LB, self._pair_bounds(Q, q_center, d_center, cand))
         caps = np.full(N, np.inf) if cap is None else np.asarray(cap, dtype=float)
@@ -318,6 +323,8 @@ class DistanceModel:
         pairs = [self.pairs[k] for k in ids]
         m = len(ids)
         # Contact normals at the centre (coal's normal points from a to b).
+        # Recomputed for the few candidate pairs: reading all ~130 normals of
+        # the tick's pair_distances from Python would cost more.
         pin.updateGeometryPlacements(r.model, self._data, self.geom_model, self.geom_data,
                                      r.to_pin(q_center))
         U = np.zeros((m, 3))

@@ -2,7 +2,7 @@
 
 pinocchio computes one configuration per call; the sampler needs where each
 collision body is at N = 368 configurations, only to bound how far the body
-moved (see :meth:`ChainKinematics.displacement`). One call per joint over all
+moved (see :class:`BodyMotion`). One call per joint over all
 N rows costs about as much as a handful of pinocchio calls.
 
 World pose of configured joint ``k`` (a chain, ``robot.py`` checks it)::
@@ -122,18 +122,6 @@ class ChainKinematics:
             out.append(BodyMotion(c[:, 1:] - c[:, :1], R[:, :, 0], R[:, :, 1:], b.radius))
         return out
 
-    def displacement(self, Q: np.ndarray, q_center: np.ndarray, bodies) -> np.ndarray:
-        """``δ`` (N, len(bodies)): how far any point of each body moves between
-        ``q_center`` and each row of ``Q``, bounded through the body's
-        bounding sphere (centre ``c`` in its joint frame, radius ``ρ``)::
-
-            ‖Δp‖ ≤ ‖c_i − c_0‖ + ‖R_i − R_0‖₂ ρ,   ‖R_i − R_0‖₂ = √(3 − tr(R_0ᵀ R_i))
-
-        (``2 sin(θ/2)`` for the relative rotation angle ``θ``). A signed
-        distance is 1-Lipschitz in the largest point displacement of either
-        set, so ``d_p(q_i) ≥ d_p(q_c) − δ_a − δ_b`` exactly."""
-        return np.column_stack([m.displacement() for m in self.body_motion(Q, q_center, bodies)])
-
 
 @dataclass(frozen=True)
 class BodyMotion:
@@ -147,7 +135,14 @@ class BodyMotion:
     rho: float
 
     def displacement(self) -> np.ndarray:
-        """(N,) the isotropic bound of :meth:`ChainKinematics.displacement`."""
+        """(N,) how far any point of the body moves, bounded through its
+        bounding sphere (centre ``c``, radius ``ρ``)::
+
+            ‖Δp‖ ≤ ‖c_i − c_0‖ + ‖R_i − R_0‖₂ ρ,   ‖R_i − R_0‖₂ = √(3 − tr(R_0ᵀ R_i))
+
+        (``2 sin(θ/2)`` for the relative rotation angle ``θ``). A signed
+        distance is 1-Lipschitz in the largest point displacement of either
+        set, so ``d_p(q_i) ≥ d_p(q_c) − δ_a − δ_b`` exactly."""
         tr = np.einsum("rc,rcn->n", self.R0, self.R)
         # Rounding in the products is ~1e-15 m; 1e-9 keeps the bound certain.
         return np.sqrt(np.einsum("rn,rn->n", self.dc, self.dc)) + \

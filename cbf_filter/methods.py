@@ -244,7 +244,7 @@ class SampledCBF:
         h_end = self._h_at(x, cand, q_end)
         y_end = step / x.radius
         floor = min(0.0, h_c)
-        delta = float(np.max(self.distance._rho[cand] @ np.abs(step))) if np.any(cand) else 0.0
+        delta = float(self.distance.motion_bound(step, cand).max()) if np.any(cand) else 0.0
         stack = [(0.0, 1.0, h_c, h_end, self.segment_depth)]
         while stack:
             a, b, ha, hb, depth = stack.pop()

@@ -12,26 +12,9 @@ from cbf_filter.distance import DistanceModel, ObstacleGeometry
 from cbf_filter.robot import Robot
 from cbf_filter.safety_filter import obstacle_geometries
 from cbf_filter.scene import load_scene
+from tinyrobot import TINY
 
 ROOT = Path(__file__).resolve().parent.parent
-
-# One revolute joint about z at the origin; the link carries a sphere of
-# radius 0.1 at (0.5, 0, 0) and a 0.2 m cube at (-0.5, 0, 0).
-TINY = """<?xml version="1.0"?>
-<robot name="tiny">
-  <link name="base"/>
-  <link name="arm">
-    <collision><origin xyz="0.5 0 0"/><geometry><sphere radius="0.1"/></geometry></collision>
-    <collision><origin xyz="-0.5 0 0"/><geometry><box size="0.2 0.2 0.2"/></geometry></collision>
-  </link>
-  <joint name="j1" type="revolute">
-    <parent link="base"/><child link="arm"/>
-    <origin xyz="0 0 0"/><axis xyz="0 0 1"/>
-    <limit lower="-3" upper="3" velocity="1.0" effort="1"/>
-  </joint>
-</robot>
-"""
-
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
@@ -242,7 +225,7 @@ def test_pair_bounds_are_lower_bounds(scene_name, waypoint, radius):
     LB = dm._pair_bounds(Q, q, d_c, ids)
     D = np.array([dm.pair_distances(x) for x in Q])
     assert np.all(LB <= D), float(np.max(LB - D))
-    rho = d_c[None, :] - np.abs(Q - q) @ dm._rho.T
+    rho = d_c[None, :] - dm.motion_bound(Q - q, ids)
     assert np.mean(LB > rho) > 0.8
     assert {dm.pairs[k].kind for k in ids} == {"self", "obstacle"}
 

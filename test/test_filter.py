@@ -210,27 +210,16 @@ def test_moving_obstacle_pairs_keep_its_travel(robot):
     assert hmin > 0, hmin
 
 
-# One revolute joint about z; the link's sphere (radius 0.1) sits 0.5 m out.
-SWING = """<?xml version="1.0"?>
-<robot name="swing">
-  <link name="base"/>
-  <link name="arm"><collision><origin xyz="0.5 0 0"/><geometry><sphere radius="0.1"/></geometry></collision></link>
-  <joint name="j1" type="revolute">
-    <parent link="base"/><child link="arm"/><origin xyz="0 0 0"/><axis xyz="0 0 1"/>
-    <limit lower="-3" upper="3" velocity="1.0" effort="1"/>
-  </joint>
-</robot>
-"""
-
-
 def _swing_check(tmp_path, obstacle_radius_out: float):
     """SampledCBF._check_step for a 0.2 rad swing of the link sphere past a
     small ball at half the swing, ``obstacle_radius_out`` from the axis."""
     from cbf_filter.construction import ConstructionConfig
     from cbf_filter.methods import SampledCBF, TickInput
 
-    p = tmp_path / "swing.urdf"
-    p.write_text(SWING)
+    from tinyrobot import TINY  # (its cube, 0.5 m the other way, stays far from the ball)
+
+    p = tmp_path / "tiny.urdf"
+    p.write_text(TINY)
     robot = Robot.from_file(p)
     c = obstacle_radius_out * np.array([np.cos(0.1), np.sin(0.1), 0.0])
     dm = DistanceModel(robot, obstacle_geometries(Scene(obstacles=[

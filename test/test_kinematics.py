@@ -73,7 +73,7 @@ def test_displacement_bounds_every_point_of_the_body(tmp_path):
         bodies = [b for b in robot.bodies if b.joint >= 0]
         qc = rng.uniform(-1, 1, robot.n) * 0.2
         Q = qc + 0.05 * rng.uniform(-1, 1, (30, robot.n))
-        delta = chain.displacement(Q, qc, bodies)
+        delta = np.column_stack([m.displacement() for m in chain.body_motion(Q, qc, bodies)])
         U = rng.standard_normal((200, 3))
         U /= np.linalg.norm(U, axis=1, keepdims=True)
         ratios = []
