@@ -80,6 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="any other FilterConfig field (repeatable)")
     p.add_argument("--start-perturbation", type=float, default=0.05, help="rad per joint")
     p.add_argument("--obstacle-perturbation", type=float, default=0.005, help="m")
+    p.add_argument("--replan", action="store_true",
+                   help="the follower shifts the rest of its route when the arm stalls (replan.py)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--timing", action="store_true", help="construction timing (Table II, Fig. 3)")
     p.add_argument("--repeats", type=int, default=20, help="--timing: builder repeats per cell")
@@ -109,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from ..paths import scene_path
     from ..safety_filter import FilterConfig
-    from .runner import run_bench
+    from ..replan import ReplanConfig
+    from .runner import FollowerConfig, run_bench
 
     name = scene_path(args.scene).stem
     kw = dict(SCENE_FILTER_DEFAULTS.get(name, {}))
@@ -124,7 +127,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = FilterConfig(**kw).validate()
         out, results = run_bench(args.scene, cfg, args.trials, args.seed, args.urdf,
-                                 args.package_path, progress=progress,
+                                 args.package_path,
+                                 FollowerConfig(replan=ReplanConfig(enabled=args.replan)),
+                                 progress=progress,
                                  start_perturbation=args.start_perturbation,
                                  obstacle_perturbation=args.obstacle_perturbation)
     except (ValueError, OSError) as exc:
@@ -139,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
         ttg = "-" if t["time_to_goal_s"] is None else f"{t['time_to_goal_s']:.2f} s"
         print(f"  seed {t['seed']}: {'ok  ' if t['success'] else 'FAIL'} collided={t['collided']} "
               f"min {t['min_clearance_m'] * 1e3:7.2f} mm  goal {ttg:>8}  ticks {t['ticks']}  "
-              f"fast {t['fast_path_share'] * 100:3.0f}%  fallbacks {t['fallbacks']}")
+              f"fast {t['fast_path_share'] * 100:3.0f}%  fallbacks {t['fallbacks']}"
+              + (f"  replans {t['replans']}" if args.replan else ""))
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=1, default=_jsonable)
