@@ -82,6 +82,14 @@ class RouteShifter:
         self.candidates = np.vstack([np.zeros((1, 3))] + [
             shift_directions() * s for s in self.cfg.shifts])
 
+    @classmethod
+    def for_scene(cls, robot: Robot, scene, cfg: ReplanConfig | None = None) -> "RouteShifter":
+        """A shifter that scores against the scene's static obstacles (and self pairs)."""
+        from .safety_filter import obstacle_geometries
+        static = [g for g, o in zip(obstacle_geometries(scene, 0.0), scene.obstacles)
+                  if o.motion is None]
+        return cls(robot, DistanceModel(robot, static), cfg)
+
     def placement(self, q: np.ndarray) -> pin.SE3:
         pin.forwardKinematics(self.robot.model, self._data, self.robot.to_pin(q))
         return self._data.oMi[self.joint].copy()

@@ -117,3 +117,5 @@ waypoint_follower:
     stall_time: 3.0
     # Progress that counts as not stalled [rad] [0, 10]
     stall_progress: 0.01
+    # Shift the rest of the route (scene's static obstacles) when the arm stalls
+    replan: false

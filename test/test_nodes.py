@@ -333,6 +333,33 @@ def test_startup_validation(tmp_path, args, message):
     assert 'Traceback' not in log
 
 
+def test_follower_replans_when_the_arm_is_held(ros, tmp_path):
+    """waypoint_follower with replan:=true (shelf_left): an arm that does not
+    move although commanded is a deadlock; the node decides on a route (a
+    shift, or keeping it) and logs it, and its commands stay inside
+    velocity_scale x the limits. Without replan the same hold logs nothing."""
+    from cbf_filter.paths import default_urdf
+    from cbf_filter.robot import Robot
+    vmax = 0.5 * Robot.from_file(default_urdf()).velocity
+    for replan, ns in ((True, '/rp'), (False, '/norp')):
+        probe = Probe(*ros, ns=ns)
+        cmds = []
+        probe.node.create_subscription(Float64MultiArray, f'{ns}/waypoint_follower/nominal_command',
+                                       lambda m: cmds.append(np.array(m.data)), 50)
+        p = start_node(tmp_path, 'waypoint_follower', '-r', f'__ns:={ns}', '-p',
+                       'scene_file:=shelf_left', '-p', f'replan:={str(replan).lower()}',
+                       tag=ns[1:])
+        try:
+            probe.q = probe.joint_state([-0.0089, -0.4383, 3.1522, -2.1559, 0.0153, 0.1476,
+                                         1.5590])  # the scene's start, held there
+            assert probe.wait(lambda: len(cmds) > 10, 20.0), 'no nominal command'
+            logged = _log_has(p, 'stalled:', 4.0, probe)
+            assert logged == replan, p.log.read_text()
+            assert all(np.all(np.abs(c) <= vmax + 1e-9) for c in cmds)
+        finally:
+            stop_node(p)
+
+
 def test_closed_loop_reaches_goal_where_passthrough_collides(scene_file, tmp_path):
     """mock_arm -> filter_node -> waypoint_follower as processes (the demo
     runner), default parameters. Runs whatever the machine's load: the node

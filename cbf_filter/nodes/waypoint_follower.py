@@ -1,17 +1,17 @@
-"""waypoint_follower: the paper's nominal controller (IV-B).
+"""waypoint_follower: the paper's nominal controller (IV-B), as a node.
 
-P-control in joint space toward the next waypoint of a scene,
-``u = kp (w_k − q)``, scaled down uniformly (the direction is kept) so that no
-joint exceeds ``velocity_scale`` × its URDF velocity limit. The follower
-moves to the next waypoint when ``‖q − w_k‖ ≤ switch_tolerance`` or when the
-distance to ``w_k`` has not shrunk by ``stall_progress`` for ``stall_time``
-(the filter is holding the arm back: try the next one). The final waypoint is
-never skipped; reaching it within the scene's ``goal_tolerance`` is logged
-and reported on ``~/arrived``.
+The controller is ``cbf_filter.follower.WaypointFollower`` (the benchmark's):
+P-control in joint space toward the next waypoint of a scene, scaled into
+``velocity_scale`` × the URDF velocity limits, switching at
+``switch_tolerance`` or after ``stall_time`` without ``stall_progress``
+(never past the final waypoint). With ``replan`` a deadlock (the arm covering
+less than a fifth of what it is commanded, over a second) shifts the rest of
+the route in the workspace against the scene's static obstacles
+(``cbf_filter.replan``). Reaching the final waypoint within the scene's
+``goal_tolerance`` is logged and reported on ``~/arrived``.
 """
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -19,9 +19,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 
+from cbf_filter.follower import FollowerConfig, WaypointFollower as Follower
 from cbf_filter.nodes.convert import InputError, float_array, joint_positions
 from cbf_filter.nodes.params import (Param, StartupError, Throttle, declare, load_robot,
                                      load_scene_param, run)
+from cbf_filter.replan import ReplanConfig, RouteShifter
 
 PARAMS = (
     Param('joints', [], 'Joint order of the command; empty = the URDF\'s movable joints',
@@ -39,6 +41,8 @@ PARAMS = (
     Param('stall_time', 3.0, 'Switch when progress stalls this long (not the final '
           'waypoint)', 's', 0.0, 3600.0, open_lo=True),
     Param('stall_progress', 0.01, 'Progress that counts as not stalled', 'rad', 0.0, 10.0),
+    Param('replan', False, 'Shift the rest of the route (scene\'s static obstacles) when the '
+          'arm stalls'),
 )
 
 
@@ -46,7 +50,6 @@ class WaypointFollower(Node):
     def __init__(self) -> None:
         super().__init__('waypoint_follower')
         p = declare(self, PARAMS)
-        self.p = p
         self.robot = load_robot(p['robot_description'], p['urdf_path'], p['joints'])
         scene = load_scene_param(p['scene_file'])
         if not scene.waypoints:
@@ -58,19 +61,22 @@ class WaypointFollower(Node):
         if missing:
             raise StartupError(f"scene '{scene.name}' gives no waypoint value for joint "
                                f"'{missing[0]}'")
-        self.waypoints = [np.array([dict(zip(order, np.asarray(w, float)))[j] for j in names])
-                          for w in scene.waypoints]
-        self.goal_tolerance = float(scene.goal_tolerance)
-        self.vmax = self.robot.velocity * p['velocity_scale']
-        self.k, self.q, self.arrived = 0, None, False
-        self.best, self.t_progress = math.inf, time.monotonic()
+        waypoints = [np.array([dict(zip(order, np.asarray(w, float)))[j] for j in names])
+                     for w in scene.waypoints]
+        cfg = FollowerConfig(p['kp'], p['velocity_scale'], p['switch_tolerance'],
+                             p['stall_time'], p['stall_progress'],
+                             ReplanConfig(enabled=bool(p['replan'])))
+        shifter = RouteShifter.for_scene(self.robot, scene, cfg.replan) if p['replan'] else None
+        self.follower = Follower(waypoints, self.robot.velocity, self.robot.continuous,
+                                 float(scene.goal_tolerance), cfg, shifter)
+        self.q, self.arrived, self.t0 = None, False, time.monotonic()
         self.warn = Throttle(self.get_logger())
         self.pub = self.create_publisher(Float64MultiArray, '~/nominal_command', 10)
         self.pub_arrived = self.create_publisher(Bool, '~/arrived', 10)
         self.create_subscription(JointState, 'joint_states', self.on_state, 10)
         self.create_timer(1.0 / p['rate_hz'], self.tick)
-        self.get_logger().info(f"following {len(self.waypoints)} waypoints of scene "
-                               f"'{scene.name}'")
+        self.get_logger().info(f"following {len(waypoints)} waypoints of scene '{scene.name}'"
+                               + (' (replanning on stalls)' if shifter else ''))
 
     def on_state(self, msg: JointState) -> None:
         try:
@@ -78,37 +84,23 @@ class WaypointFollower(Node):
         except InputError as exc:
             self.warn.warn('state', f'refused: {exc}')
 
-    def error(self, q: np.ndarray, w: np.ndarray) -> np.ndarray:
-        e = w - q
-        c = self.robot.continuous
-        e[c] = (e[c] + math.pi) % (2 * math.pi) - math.pi  # the short way round
-        return e
-
     def tick(self) -> None:
         if self.q is None:
             return
-        now, last = time.monotonic(), len(self.waypoints) - 1
-        e = self.error(self.q, self.waypoints[self.k])
-        dist = float(np.linalg.norm(e))
-        if dist < self.best - self.p['stall_progress']:
-            self.best, self.t_progress = dist, now
-        if self.k < last and (dist <= self.p['switch_tolerance']
-                              or now - self.t_progress > self.p['stall_time']):
-            why = 'reached' if dist <= self.p['switch_tolerance'] else 'stalled at'
-            self.get_logger().info(f'{why} waypoint {self.k + 1}/{last + 1} '
-                                   f'(distance {dist:.3f} rad)')
-            self.k += 1
-            self.best, self.t_progress = math.inf, now
-            e = self.error(self.q, self.waypoints[self.k])
-            dist = float(np.linalg.norm(e))
-        if self.k == last and not self.arrived and dist <= self.goal_tolerance:
+        f, k, shifts = self.follower, self.follower.k, len(self.follower.replans)
+        u = f.command(self.q, time.monotonic() - self.t0)
+        log = self.get_logger()
+        if len(f.replans) > shifts:
+            t, delta, score = f.replans[-1]
+            log.info(f'stalled: route shifted by {np.round(delta * 1e3, 2).tolist()} mm '
+                     f'(clearance {score * 1e3:.2f} mm)' if np.any(delta) else
+                     'stalled: no shifted route is clearer; keeping the route')
+        elif f.k != k:
+            log.info(f'left waypoint {k + 1}/{len(f.waypoints)} for the next')
+        if not self.arrived and f.arrived(self.q):
             self.arrived = True
-            self.get_logger().info(f'arrived at the final waypoint (distance {dist:.4f} rad '
-                                   f'<= goal tolerance {self.goal_tolerance:g})')
-        u = self.p['kp'] * e
-        ratio = np.max(np.abs(u) / self.vmax)
-        if ratio > 1.0:
-            u = u / ratio
+            log.info(f'arrived at the final waypoint (distance {f.goal_distance(self.q):.4f} '
+                     f'rad <= goal tolerance {f.goal_tolerance:g})')
         self.pub.publish(float_array(u))
         self.pub_arrived.publish(Bool(data=self.arrived))
 
