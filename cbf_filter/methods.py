@@ -36,6 +36,7 @@ class TickInput:
     radius: float  # reachable-ball radius (rad)
     margin: float  # effective margin (m), widened for moving obstacles
     d_center: np.ndarray  # every pair's signed distance at q
+    t: float | None = None  # the tick's time (s): keys the sampler (BallSampler.unit)
 
 
 @dataclass
@@ -109,7 +110,7 @@ class SampledCBF:
             # Certain for the whole ball (Lipschitz bound): no sample needed.
             return MethodOutput(np.clip(x.u_nom, x.lo, x.hi), "fast", "ball clear (bound)",
                                 min_sample_h=lower, times={"sampling": (time.perf_counter() - t0) * 1e3})
-        Y = self.sampler.unit(self.samples)
+        Y = self.sampler.unit(self.samples, x.t)
         Q = x.q + x.radius * Y
         ell = self.scale_for(x.radius)
         # Any feasible barrier has b(y) ≤ σ(1 − ‖y‖²) ≤ (1 − ‖y‖²)/√n (S-procedure,

@@ -302,7 +302,7 @@ class SafetyFilter:
             lo, hi = self._bounds(q, vmax)
             margin = c.margin  # (moving obstacles: their travel is in the pair offsets)
             radius = self.radius if (scale == 1.0 and T == self.horizon) else reachable_radius(vmax, T)
-            x = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center)
+            x = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center, t)
             out: MethodOutput = self.method.compute(x)
             if out.u is not None and c.method != "passthrough":
                 why = self._worsens_penetration(q, out.u, d_center)

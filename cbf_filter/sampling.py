@@ -33,14 +33,30 @@ class BallSampler:
 
     def __init__(self, dim: int, seed: int | None = 0) -> None:
         self.dim = dim
+        self.seed = seed
         self.rng = np.random.default_rng(seed)
+        self._key: float | None = None
         self._buf = np.empty((0, dim))
 
     def reseed(self, seed: int | None) -> None:
+        self.seed = seed
         self.rng = np.random.default_rng(seed)
+        self._key = None
 
-    def unit(self, count: int) -> np.ndarray:
-        """(count, dim) uniform points in the unit ball."""
+    def unit(self, count: int, key: float | None = None) -> np.ndarray:
+        """(count, dim) uniform points in the unit ball.
+
+        ``key`` (the tick's time): the stream is restarted from ``(seed,
+        key)`` whenever the key changes, so a tick's samples depend only on
+        the seed and the tick's time, not on how many ticks drew samples
+        before (an offline re-run of a recorded tick draws the same
+        samples). A repeated key (a caller that does not pass the time)
+        continues the stream, so consecutive ticks never share samples."""
+        if key is not None and self.seed is not None and key != self._key:
+            # The exact bits of the time: equal floats, equal streams.
+            self.rng = np.random.default_rng(
+                [int(self.seed), int(np.float64(key).view(np.uint64))])
+            self._key = key
         if self._buf.shape[0] != count:
             self._buf = np.empty((count, self.dim))
         x = self._buf

@@ -22,8 +22,8 @@ What a live run can and cannot reproduce
   measurement's age (arrival time plus header-stamp lag, and the replayed
   stamps are old, so the lag term is 0 instead of the original ~1 ms), uses
   its own measured tick periods for the horizon, its timer has its own phase
-  against the replayed inputs, and its sampler's random stream advances on its
-  own non-fast ticks. Exact reproduction is impossible; the fast-path ticks
+  against the replayed inputs, and its sampler is keyed by its own tick
+  times, not the original node's. Exact reproduction is impossible; the fast-path ticks
   (u = clipped nominal) agree, the constructed ones agree to a few 0.01 rad/s.
   Measured on this machine under load (2 cores, a benchmark running), per
   tick max over joints of |u_replay - u_orig|: median 0.01-0.02 rad/s, 95th
@@ -33,18 +33,21 @@ What a live run can and cannot reproduce
   < 0.05 rad/s, 95th percentile < 0.15 rad/s, mean per-joint |diff| < 0.02
   rad/s, constructed-tick median < 0.25 x the median correction; every
   replayed command finite and inside the velocity limits.
-* ``refilter`` of the live bag with the node's parameters is not zero either:
-  it calls ``SafetyFilter.step(q, u, t)`` with neither the node's ``q_age``
-  (state prediction) nor its measured ``horizon`` (neither is in the bag),
-  and its sampler's random stream starts at the first tick with both inputs
-  recorded, while the node had drawn samples on most of the ticks before it
-  (~70 of ~87 in one run: the nominals the recorder missed). Measured: ~700-780 ticks compared;
-  fast-path ticks reproduce within ~4e-3 rad/s (most exactly: the inputs line
-  up), constructed ticks differ by a median ~0.03 rad/s, max 0.07-0.32 rad/s
-  (heavy-tailed); mean |diff| 7e-3 to 9e-3 rad/s. Asserted: mean < 0.02,
-  95th percentile of the per-tick max < 0.15 rad/s, 98 % of the fast ticks
-  within 0.01 rad/s. (The exact-zero case, commands computed offline, is in
-  test_bag.py.)
+* ``refilter`` of the live bag with the node's parameters is not zero either,
+  but close: it calls ``SafetyFilter.step(q, u, t, q_age, horizon)`` with
+  the node's own tick time, prediction age and horizon (``~/status``), and the
+  sampler is keyed by the tick's time (``BallSampler.unit``), so a tick draws
+  the node's samples whatever came before it. What remains is the inputs:
+  refilter pairs each tick with the newest joint state and nominal in log
+  time, and the node sometimes had another one (a message logged just
+  before the tick arrived just after it, or the reverse). Measured (one run,
+  a benchmark sharing the machine): 594 ticks compared; fast ticks 270 of
+  306 exact, max 3.7e-3 rad/s; constructed ticks median |diff| 0.002 rad/s
+  (0.03 before the keyed sampler, whose stream started at the bag's first
+  tick), p95 over all 0.08, mean 4.6e-3. Asserted: mean < 0.02, 95th
+  percentile of the per-tick max < 0.15 rad/s, 98 % of the fast ticks within
+  0.01 rad/s, constructed-tick median < 0.01 rad/s. (The exact-zero case,
+  commands computed offline, is in test_bag.py.)
 * A different kappa (10 instead of 100) makes ``--check`` exit 1, but on a
   live bag that alone proves little (the same parameters exceed 1e-6 too) and
   its aggregate figures are of the same size as the live noise above. The
@@ -323,6 +326,9 @@ def test_refilter_live_bag(demo_bag, tmp_path, capsys):
     # u = clipped nominal: the inputs line up (a nominal a tick off at most).
     assert (d_same[fast] < 0.01).mean() > 0.98, np.sort(d_same[fast])[-10:]
     assert p95 < 0.15, p95
+    # Constructed ticks: the node's own samples (keyed sampler), so only the
+    # odd tick with other inputs differs.
+    assert np.median(d_same[code == 1]) < 0.01, np.median(d_same[code == 1])
     # On the node's fast ticks the refiltered path is mostly fast too, and
     # kappa does not enter the fast path.
     assert (d_kappa[fast] == 0).mean() > 0.9

@@ -87,6 +87,33 @@ def test_determinism_for_a_fixed_seed(robot, one_ball):
     assert np.array_equal(a, b)
 
 
+def test_a_tick_depends_on_its_time_not_on_the_ticks_before(robot, one_ball):
+    """The sampler is keyed by the tick's time: a filter that starts at tick
+    k (refilter of a bag that begins late) computes tick k exactly as one
+    that ran ticks 0..k-1 before it, on constructed ticks too."""
+    cfg = FilterConfig(method="sampled_cbf", seed=5)
+    f = SafetyFilter(robot, one_ball, cfg)
+    q, rows = Q0.copy(), []
+    for k in range(250):
+        u_nom = np.clip(2.0 * (Q1 - q), -robot.velocity, robot.velocity)
+        r = f.step(q, u_nom, k * DT)
+        rows.append((q.copy(), u_nom, k * DT, r.path, r.u.copy()))
+        q = q + r.u * DT
+    built = [row for row in rows if row[3] == "constructed"]
+    assert len(built) >= 5
+    for qk, uk, tk, _, u in built[::max(1, len(built) // 5)]:
+        fresh = SafetyFilter(robot, one_ball, cfg)
+        assert np.array_equal(fresh.step(qk, uk, tk).u, u)
+    # A different time draws other samples (and a repeated one continues the stream).
+    from cbf_filter.sampling import BallSampler
+    s = BallSampler(7, 5)
+    a = s.unit(50, 0.5).copy()
+    assert not np.array_equal(s.unit(50, 0.5), a)
+    assert np.array_equal(BallSampler(7, 5).unit(50, 0.5), a)
+    assert not np.array_equal(BallSampler(7, 5).unit(50, 0.51), a)
+    assert not np.array_equal(BallSampler(7, 6).unit(50, 0.5), a)
+
+
 @pytest.mark.parametrize("q,u,what", [
     (np.full(7, np.nan), np.zeros(7), "joint positions"),
     (np.zeros(6), np.zeros(7), "joint positions"),
