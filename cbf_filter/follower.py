@@ -43,10 +43,14 @@ class WaypointFollower:
     ``replan.window`` seconds the distance to the current waypoint shrank by
     less than ``min_progress`` × what the commands would have covered in free
     space (``Σ|u|·dt``: a free arm closes the distance at exactly ``|u|``,
-    the command pointing at the waypoint), the route from the previous
-    waypoint on is replaced by its best-scoring shift and followed from that
-    (shifted) previous waypoint. ``goal_distance`` and ``arrived`` keep
-    measuring against the original goal."""
+    the command pointing at the waypoint), the route from the last planner
+    waypoint passed on is replaced by its best-scoring shift (with
+    pass-through points, approached at the speed the P-controller has for
+    the rest of their segment) and followed from that shifted waypoint.
+    ``goal_distance`` and ``arrived`` keep measuring against the original
+    goal; the shift keeps the new goal within ``goal_fraction`` of its
+    tolerance. At most ``max_replans`` decisions per run; the search
+    (~130 candidate routes) takes 0.3–0.9 s, once per stall."""
 
     def __init__(self, waypoints: Sequence[np.ndarray], vmax: np.ndarray, continuous: np.ndarray,
                  goal_tolerance: float, cfg: FollowerConfig | None = None,
