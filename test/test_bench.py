@@ -70,6 +70,13 @@ def test_bench_main_json_keys(tmp_path):
     assert set(d["summary"]) == {"success_rate", "collision_rate", "min_clearance_m",
                                  "tick_ms_median", "tick_ms_p99"}
     assert t["seed"] == 3 and (tmp_path / "r.png").stat().st_size > 0
+    assert d["follower"] == {"replan": False} and t["replans"] == 0
+    # --replan reaches the follower (passthrough never stalls: the arm goes
+    # where it is told, through the board, so there is nothing to replan).
+    rc = main(["--scene", "window", "--method", "passthrough", "--trials", "1", "--seed", "3",
+               "--json", str(out), "--no-progress", "--replan"])
+    d = json.loads(out.read_text())
+    assert rc == 0 and d["follower"] == {"replan": True} and d["trials"][0]["replans"] == 0
 
 
 def test_bench_main_rejects_bad_input(capsys):
