@@ -96,18 +96,19 @@ class WaypointFollower:
             self.k += 1
             self.best, self.t_progress = math.inf, t
             e = self.error(q, self.waypoints[self.k])
+            dist = float(np.linalg.norm(e))
         u = c.kp * e
         if self.through[self.k]:
             # Toward a pass-through point at the speed the P-controller has for
             # the rest of the way to the next planner waypoint.
-            rest, j = float(np.linalg.norm(e)), self.k
+            rest, j = dist, self.k
             while self.through[j]:
                 rest += float(np.linalg.norm(self.waypoints[j + 1] - self.waypoints[j]))
                 j += 1
-            u *= rest / max(float(np.linalg.norm(e)), 1e-9)
+            u *= rest / max(dist, 1e-9)
         ratio = float(np.max(np.abs(u) / self.vmax))
         u = u / ratio if ratio > 1.0 else u
-        if self.shifter is not None and self._stalled(t, float(np.linalg.norm(e)), u):
+        if self.shifter is not None and self._stalled(t, dist, u):
             self._replan(q, t)
             u = self.command(q, t)
         return u
@@ -127,7 +128,7 @@ class WaypointFollower:
             h.popleft()
         t0, d0, s0 = h[0]
         travel = self._travel - s0
-        if t - t0 < 0.9 * rc.window or travel < 0.02 or len(self.replans) >= rc.max_replans:
+        if t - t0 < 0.9 * rc.window or travel < rc.min_travel or len(self.replans) >= rc.max_replans:
             return False
         return (d0 - dist) < rc.min_progress * travel
 

@@ -45,6 +45,7 @@ import pinocchio as pin
 
 from .distance import DistanceModel
 from .robot import Robot
+from .safety_filter import obstacle_geometries
 
 
 @dataclass
@@ -54,6 +55,7 @@ class ReplanConfig:
     enabled: bool = False
     window: float = 1.0  # s: progress is judged over this window
     min_progress: float = 0.2  # stalled below this fraction of the free arm's progress
+    min_travel: float = 0.02  # rad: less commanded travel in a window is no stall (a waypoint's slow end)
     shifts: tuple[float, ...] = (0.0015, 0.003, 0.0045, 0.006)  # m, per direction
     max_replans: int = 3  # per trial
     step: float = 0.01  # rad between checked points of a route
@@ -85,7 +87,6 @@ class RouteShifter:
     @classmethod
     def for_scene(cls, robot: Robot, scene, cfg: ReplanConfig | None = None) -> "RouteShifter":
         """A shifter that scores against the scene's static obstacles (and self pairs)."""
-        from .safety_filter import obstacle_geometries
         static = [g for g, o in zip(obstacle_geometries(scene, 0.0), scene.obstacles)
                   if o.motion is None]
         return cls(robot, DistanceModel(robot, static), cfg)
@@ -113,11 +114,15 @@ class RouteShifter:
             q = q + J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(6), e)
         return None
 
-    def shifted(self, route: Sequence[np.ndarray], delta: np.ndarray) -> list[np.ndarray] | None:
-        """Every waypoint of ``route`` with its last joint moved by ``delta`` (m)."""
+    def shifted(self, route: Sequence[np.ndarray], delta: np.ndarray,
+                placements: Sequence[pin.SE3] | None = None) -> list[np.ndarray] | None:
+        """Every waypoint of ``route`` with its last joint moved by ``delta`` (m).
+        ``placements``: the waypoints' own :meth:`placement` (computed when None;
+        :meth:`best` passes them once for all its candidates)."""
+        if placements is None:
+            placements = [self.placement(w) for w in route]
         out = []
-        for w in route:
-            M = self.placement(w)
+        for w, M in zip(route, placements):
             q = self.solve(w, pin.SE3(M.rotation, M.translation + delta))
             if q is None:
                 return None
@@ -159,11 +164,12 @@ class RouteShifter:
         flags, its clearance, δ), or None when none beats ``route`` itself by
         ``min_gain``."""
         base = self.clearance(route)
+        placements = [self.placement(w) for w in route]
         best = None
 
         def trial(delta: np.ndarray):
             nonlocal best
-            new = self.shifted(route, delta)
+            new = self.shifted(route, delta, placements)
             if new is None or np.linalg.norm(new[-1] - goal) > self.cfg.goal_fraction * goal_tolerance:
                 return
             new, through = self.straightened(new)

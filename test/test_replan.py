@@ -6,7 +6,7 @@ import pytest
 
 from cbf_filter.bench import SCENE_FILTER_DEFAULTS
 from cbf_filter.bench.runner import (FollowerConfig, WaypointFollower, load_robot_for,
-                                     perturbed_scene, run_trial, scene_joint_order)
+                                     run_trial, scene_joint_order, trial_world)
 from cbf_filter.distance import DistanceModel
 from cbf_filter.paths import scene_path
 from cbf_filter.replan import ReplanConfig, RouteShifter, shift_directions
@@ -19,13 +19,6 @@ def shelf():
     scene = load_scene(scene_path("shelf_left"))
     robot = load_robot_for(scene)
     return scene, robot
-
-
-def _shelf_trial_world(scene, robot, seed):
-    """The perturbed shelf of bench trial ``seed`` (same draws as run_trial)."""
-    rng = np.random.default_rng(seed)
-    rng.uniform(-1, 1, robot.n)
-    return perturbed_scene(scene, rng, 0.005)
 
 
 def test_shift_directions_are_the_26_unit_grid_directions():
@@ -65,7 +58,7 @@ def test_best_shift_clears_a_route_the_perturbation_blocked(shelf):
     """Trial 9 lifts the shelf 4.3 mm against a 1.4 mm slot: the planned
     insertion runs into the block; the best shifted, straightened route clears."""
     scene, robot = shelf
-    world = _shelf_trial_world(scene, robot, 9)
+    _, world = trial_world(robot, scene, 9)
     sh = RouteShifter(robot, DistanceModel(robot, obstacle_geometries(world, 0.0)))
     route = [scene_joint_order(robot, scene, w) for w in scene.waypoints[-2:]]
     assert sh.clearance(route) < -1e-3

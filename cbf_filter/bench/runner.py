@@ -40,7 +40,8 @@ from ..robot import Robot
 from ..safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
 from ..scene import Scene, load_scene, scene_from_dict
 
-__all__ = ["FollowerConfig", "WaypointFollower", "run_trial", "run_bench", "perturbed_scene"]
+__all__ = ["FollowerConfig", "WaypointFollower", "run_trial", "run_bench", "perturbed_scene",
+           "trial_world"]
 
 
 # --------------------------------------------------------------------------- set-up
@@ -121,15 +122,19 @@ def _stats(x: Sequence[float]) -> dict:
     return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
 
 
+def trial_world(robot: Robot, scene: Scene, seed: int, start_perturbation: float = 0.05,
+                obstacle_perturbation: float = 0.005) -> tuple[np.ndarray, Scene]:
+    """Trial ``seed``'s perturbed start (robot joint order) and perturbed scene."""
+    rng = np.random.default_rng(seed)
+    q = scene_joint_order(robot, scene, scene.start) + rng.uniform(-1, 1, robot.n) * start_perturbation
+    return np.clip(q, robot.lower, robot.upper), perturbed_scene(scene, rng, obstacle_perturbation)
+
+
 def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
               follower: FollowerConfig | None = None, start_perturbation: float = 0.05,
               obstacle_perturbation: float = 0.005, check_rate: float = 1000.0,
               time_limit: float | None = None, keep_trace: bool = True) -> tuple[TrialResult, list]:
-    rng = np.random.default_rng(seed)
-    n = robot.n
-    q = scene_joint_order(robot, scene, scene.start) + rng.uniform(-1, 1, n) * start_perturbation
-    q = np.clip(q, robot.lower, robot.upper)
-    sc = perturbed_scene(scene, rng, obstacle_perturbation)
+    q, sc = trial_world(robot, scene, seed, start_perturbation, obstacle_perturbation)
     waypoints = [scene_joint_order(robot, scene, w) for w in scene.waypoints]
     filt = SafetyFilter(robot, sc, replace(config, seed=int(seed)))
     truth = DistanceModel(robot, obstacle_geometries(sc, 0.0))
