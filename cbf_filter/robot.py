@@ -27,6 +27,14 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
+from .description import (DescriptionError, PackageResolver, find_srdf, one_line, read_xml,
+                          resolve_collision_meshes, strip_declaration)
+
+#: Collision geometry the filter uses: ``hull`` replaces every mesh by its
+#: convex hull (contains the mesh, so clearances are never over-estimated;
+#: 5x faster per distance), ``mesh`` keeps the exact, non-convex BVH.
+COLLISION_GEOMETRIES = ("hull", "mesh")
+
 
 class RobotLoadError(ValueError):
     """A URDF/SRDF that cannot be used; the message is one line naming the problem."""
@@ -53,27 +61,13 @@ class CollisionBody:
 
 
 def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return text or type(exc).__name__
-
-
-def _resolve_package(uri: str, package_dirs: Sequence[str]) -> str:
-    """Map ``package://pkg/rest`` to a file under one of ``package_dirs``."""
-    if not uri.startswith("package://"):
-        return uri[len("file://"):] if uri.startswith("file://") else uri
-    rest = uri[len("package://"):]
-    pkg, _, sub = rest.partition("/")
-    for base in package_dirs:
-        for cand in (Path(base) / pkg / sub, Path(base) / sub):
-            if cand.exists():
-                return str(cand)
-    return uri
+    return one_line(exc)
 
 
 def parse_disabled_pairs(srdf_text: str, source: str) -> set[frozenset[str]]:
     """Link pairs listed as ``<disable_collisions link1= link2=/>`` in an SRDF."""
     try:
-        root = ET.fromstring(srdf_text)
+        root = ET.fromstring(strip_declaration(srdf_text))
     except ET.ParseError as exc:
         raise RobotLoadError(f"{source}: malformed SRDF: {_one_line(exc)}") from None
     pairs = set()
@@ -82,6 +76,24 @@ def parse_disabled_pairs(srdf_text: str, source: str) -> set[frozenset[str]]:
         if not a or not b:
             raise RobotLoadError(f"{source}: disable_collisions needs link1 and link2")
         pairs.add(frozenset((a, b)))
+    return pairs
+
+
+def adjacent_link_pairs(udf) -> set[frozenset[str]]:
+    """Pairs of links joined by a joint, as the MoveIt Setup Assistant's
+    ``Adjacent``: a link without collision geometry is looked through, so a
+    hand on a geometry-less flange is adjacent to the link before it."""
+    has_geom = {l.name: bool(l.collisions) for l in udf.robot.links}
+    parent = {j.child: j.parent for j in udf.robot.joints}
+    pairs = set()
+    for link, geom in has_geom.items():
+        if not geom:
+            continue
+        up = parent.get(link)
+        while up is not None and not has_geom.get(up, False):
+            up = parent.get(up)
+        if up is not None:
+            pairs.add(frozenset((link, up)))
     return pairs
 
 
@@ -103,11 +115,29 @@ class Robot:
         package_dirs: Sequence[str] = (),
         srdf_xml: str | None = None,
         srdf_source: str = "<srdf>",
+        base_dir: str | None = None,
+        collision_geometry: str = "hull",
     ) -> None:
+        if collision_geometry not in COLLISION_GEOMETRIES:
+            raise RobotLoadError(f"collision_geometry '{collision_geometry}': must be one of "
+                                 f"{', '.join(COLLISION_GEOMETRIES)}")
         self.source = source
         self.package_dirs = [str(p) for p in package_dirs]
-        self.urdf_xml = urdf_xml
-        udf = self._validate_with_yourdfpy(urdf_xml)
+        self.urdf_xml = urdf_xml  # as given (what a bag records)
+        self.srdf_xml = srdf_xml
+        self.srdf_source = srdf_source if srdf_xml else None
+        self.collision_geometry = collision_geometry
+        #: Lines worth telling the user at start-up (pairs excluded without an SRDF, ...).
+        self.notes: list[str] = []
+        if not urdf_xml or not urdf_xml.strip():
+            raise RobotLoadError(f"{source}: empty URDF")
+        resolver = PackageResolver(self.package_dirs, base_dir)
+        try:
+            xml = resolve_collision_meshes(strip_declaration(urdf_xml), resolver, source)
+        except DescriptionError as exc:
+            raise RobotLoadError(str(exc)) from None
+        udf = self._validate_with_yourdfpy(xml)
+        self.name = udf.robot.name or ""
         actuated = [
             j.name for j in udf.robot.joints
             if j.type in ("revolute", "continuous", "prismatic") and j.mimic is None
@@ -123,50 +153,56 @@ class Robot:
             raise RobotLoadError(f"{source}: duplicate joint names in {list(joints)}")
         self.joint_names: list[str] = list(joints)
         self.n = len(self.joint_names)
-        self._build_pinocchio(urdf_xml, udf)
-        disabled = parse_disabled_pairs(srdf_xml, srdf_source) if srdf_xml else set()
+        self._build_pinocchio(xml, udf)
+        if srdf_xml:
+            disabled = parse_disabled_pairs(srdf_xml, srdf_source)
+        else:
+            disabled = adjacent_link_pairs(udf)
+            self.notes.append(f"{source}: no SRDF; {len(disabled)} adjacent link pairs are not "
+                              "checked for self-collision (give srdf_path, "
+                              "robot_description_semantic or --srdf; `cbf-filter srdf` writes one)")
         self._build_bodies(udf, disabled)
+        if not srdf_xml:
+            self._exclude_default_contacts()
 
     # ------------------------------------------------------------------ loading
     @classmethod
     def from_file(cls, path: str | os.PathLike, *, joints: Sequence[str] | None = None,
                   package_dirs: Sequence[str] = (), srdf_path: str | os.PathLike | None = None,
-                  ) -> "Robot":
-        """Load ``path``; an SRDF with the same stem beside it is used when
-        ``srdf_path`` is not given."""
+                  collision_geometry: str = "hull") -> "Robot":
+        """Load ``path``. Without ``srdf_path`` the SRDF is looked for beside it
+        and in ``../srdf/`` (see :func:`description.find_srdf`). The URDF's
+        folder and the one above it are package folders of last resort."""
         p = Path(path)
-        if not p.is_file():
-            raise RobotLoadError(f"{p}: URDF file not found")
         try:
-            xml = p.read_text()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise RobotLoadError(f"{p}: cannot read URDF: {_one_line(exc)}") from None
-        if srdf_path is None and p.with_suffix(".srdf").is_file():
-            srdf_path = p.with_suffix(".srdf")
-        srdf = Path(srdf_path).read_text() if srdf_path else None
+            xml = read_xml(p, "URDF")
+            if srdf_path is None:
+                srdf_path = find_srdf(p, xml)
+            srdf = read_xml(srdf_path, "SRDF") if srdf_path else None
+        except DescriptionError as exc:
+            raise RobotLoadError(str(exc)) from None
         dirs = list(package_dirs) + [str(p.parent), str(p.parent.parent)]
         return cls(xml, source=str(p), joints=joints, package_dirs=dirs, srdf_xml=srdf,
-                   srdf_source=str(srdf_path))
+                   srdf_source=str(srdf_path), base_dir=str(p.parent),
+                   collision_geometry=collision_geometry)
 
     @classmethod
     def from_string(cls, xml: str, **kwargs) -> "Robot":
         return cls(xml, **kwargs)
 
     def _validate_with_yourdfpy(self, xml: str):
+        """``xml`` has its collision meshes resolved to absolute paths already."""
         import yourdfpy
 
-        if not xml or not xml.strip():
-            raise RobotLoadError(f"{self.source}: empty URDF")
         try:
             ET.fromstring(xml)
         except ET.ParseError as exc:
             raise RobotLoadError(f"{self.source}: malformed URDF XML: {_one_line(exc)}") from None
-        dirs = self.package_dirs
         try:
             udf = yourdfpy.URDF.load(
-                io.StringIO(xml), build_scene_graph=False, load_meshes=False,
+                io.BytesIO(xml.encode()), build_scene_graph=False, load_meshes=False,
                 build_collision_scene_graph=False, load_collision_meshes=False,
-                filename_handler=lambda fn: _resolve_package(fn, dirs))
+                filename_handler=lambda fn: fn)
         except Exception as exc:  # yourdfpy raises bare ValueError/KeyError/...
             raise RobotLoadError(f"{self.source}: invalid URDF: {_one_line(exc)}") from None
         if not udf.robot.links:
@@ -175,27 +211,17 @@ class Robot:
             if j.type in ("revolute", "prismatic") and (j.limit is None or j.limit.lower is None
                                                        or j.limit.upper is None):
                 raise RobotLoadError(f"{self.source}: joint '{j.name}' has no position limit")
-            if j.type in ("revolute", "prismatic", "continuous"):
+            if j.type in ("revolute", "prismatic", "continuous") and j.mimic is None:
                 if j.limit is None or j.limit.velocity is None or not j.limit.velocity > 0:
                     raise RobotLoadError(
                         f"{self.source}: joint '{j.name}': limit velocity must be positive")
-        for link in udf.robot.links:
-            for c in link.collisions:
-                m = c.geometry.mesh
-                if m is not None:
-                    f = _resolve_package(m.filename, dirs)
-                    if not Path(f).is_file():
-                        raise RobotLoadError(
-                            f"{self.source}: link '{link.name}': collision mesh "
-                            f"'{m.filename}' not found (give its package folder)")
         return udf
 
     def _build_pinocchio(self, xml: str, udf) -> None:
         try:
             full = pin.buildModelFromXML(xml)
-            dirs = self.package_dirs or None
-            gfull = (pin.buildGeomFromUrdfString(full, xml, pin.COLLISION, package_dirs=dirs)
-                     if dirs else pin.buildGeomFromUrdfString(full, xml, pin.COLLISION))
+            # Mesh file names are absolute already (resolve_collision_meshes).
+            gfull = pin.buildGeomFromUrdfString(full, xml, pin.COLLISION)
         except Exception as exc:
             raise RobotLoadError(f"{self.source}: pinocchio cannot build it: {_one_line(exc)}") from None
         lock = [full.getJointId(n) for n in full.names[1:] if n not in self.joint_names]
@@ -207,6 +233,8 @@ class Robot:
         self.model: pin.Model = model
         self._neutral = pin.neutral(model)
         self.data: pin.Data = model.createData()
+        if self.collision_geometry == "hull":
+            self._meshes_to_hulls(geom)
         self.geom_model: pin.GeometryModel = geom
         jid = [model.getJointId(n) for n in self.joint_names]
         self._jid = jid
@@ -228,6 +256,29 @@ class Robot:
                 raise RobotLoadError(
                     f"{self.source}: joints {self.joint_names} are not a serial chain in "
                     f"this order (the parent of '{model.names[b]}' is '{model.names[model.parents[b]]}')")
+
+    def _meshes_to_hulls(self, geom: pin.GeometryModel) -> None:
+        """Replace every BVH mesh by its convex hull (qhull, once at load time).
+
+        The hull contains the mesh, so any distance to it is at most the
+        distance to the mesh: conservative. It costs free space at concave
+        links only; a convex-convex query is GJK instead of a BVH traversal."""
+        import coal
+
+        hulls = 0
+        for go in geom.geometryObjects:
+            g = go.geometry
+            if isinstance(g, coal.BVHModelBase):
+                try:
+                    g.buildConvexHull(True, "Qt")
+                    go.geometry = g.convex
+                except Exception as exc:
+                    raise RobotLoadError(f"{self.source}: convex hull of the collision mesh "
+                                         f"of '{go.name}': {_one_line(exc)}") from None
+                hulls += 1
+        if hulls:
+            self.notes.append(f"{self.source}: {hulls} collision meshes replaced by their "
+                              "convex hulls (collision_geometry: hull)")
 
     def _build_bodies(self, udf, disabled: set[frozenset[str]]) -> None:
         jid_to_k = {j: k for k, j in enumerate(self._jid)}
@@ -261,6 +312,52 @@ class Robot:
                     continue
                 pairs.append((a, b))
         self.self_pairs: list[tuple[int, int]] = pairs
+
+    def default_configuration(self) -> np.ndarray:
+        """The default pose as the MoveIt Setup Assistant takes it: 0 where
+        the joint allows it, else the middle of its range."""
+        q = np.zeros(self.n)
+        out = (q < self.lower) | (q > self.upper)
+        q[out] = 0.5 * (self.lower[out] + self.upper[out])
+        return q
+
+    def self_pair_distances(self, q: np.ndarray) -> np.ndarray:
+        """Signed distance of every pair in ``self_pairs`` at ``q`` (m)."""
+        import coal
+
+        data = self.model.createData()
+        gdata = pin.GeometryData(self.geom_model)
+        pin.updateGeometryPlacements(self.model, data, self.geom_model, gdata, self.to_pin(q))
+        req, out = coal.DistanceRequest(), np.empty(len(self.self_pairs))
+        for k, (a, b) in enumerate(self.self_pairs):
+            ga = self.bodies[a].geom_index
+            gb = self.bodies[b].geom_index
+            res = coal.DistanceResult()
+            coal.distance(self.geom_model.geometryObjects[ga].geometry, gdata.oMg[ga],
+                          self.geom_model.geometryObjects[gb].geometry, gdata.oMg[gb], req, res)
+            out[k] = res.min_distance
+        return out
+
+    def contact_pairs(self, q: np.ndarray, tol: float = 0.0) -> list[tuple[int, int, float]]:
+        """Self pairs whose distance at ``q`` is at most ``tol``: (a, b, distance)."""
+        d = self.self_pair_distances(q)
+        return [(a, b, float(x)) for (a, b), x in zip(self.self_pairs, d) if x <= tol]
+
+    def exclude_pairs(self, pairs: Sequence[tuple[int, int]]) -> None:
+        drop = {tuple(p) for p in pairs}
+        self.self_pairs = [p for p in self.self_pairs if p not in drop]
+
+    def _exclude_default_contacts(self) -> None:
+        """Without an SRDF: pairs touching at the default pose can never be
+        kept apart (the Setup Assistant's ``Default``); checking them would
+        hold the arm still from the first tick. Excluded, one line each."""
+        q = self.default_configuration()
+        hits = self.contact_pairs(q)
+        for a, b, d in hits:
+            self.notes.append(f"{self.source}: links '{self.bodies[a].link}' and "
+                              f"'{self.bodies[b].link}' touch at the default pose "
+                              f"({d * 1e3:.1f} mm): not checked for self-collision")
+        self.exclude_pairs([(a, b) for a, b, _ in hits])
 
     def _joint_offsets(self) -> np.ndarray:
         """``offsets[j]`` = distance from joint j-1's origin to joint j's origin."""
