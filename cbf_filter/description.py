@@ -160,6 +160,17 @@ class PackageResolver:
         return ", ".join(parts)
 
 
+def locate(uri: str, what: str, package_dirs: Sequence[str] = (),
+           base_dir: str | None = None) -> Path:
+    """An existing file for a path, ``file://`` or ``package://`` URI
+    (``what`` names it in the error)."""
+    resolver = PackageResolver(list(package_dirs), base_dir)
+    path = resolver.resolve(uri)
+    if path is None:
+        raise DescriptionError(f"{what} '{uri}' not found (looked in {resolver.where()})")
+    return path
+
+
 def resolve_collision_meshes(urdf_xml: str, resolver: PackageResolver, source: str) -> str:
     """The URDF with every ``<collision>`` mesh file name made an absolute path.
 

@@ -69,7 +69,7 @@ _SIZE_FIELDS = ("size", "radius", "length", "radii", "path", "scale")
 
 _SCENE_KEYS = {
     "name", "frame", "joints", "start", "waypoints", "goal_tolerance",
-    "time_limit", "description", "obstacles",
+    "time_limit", "description", "obstacles", "robot", "srdf",
 }
 _OBSTACLE_KEYS = {
     "name", "shape", "type", "size", "radius", "length", "radii", "path", "mesh",
@@ -635,6 +635,10 @@ class Scene:
     source: str = ""
     description: str = ""
     version: int = 0
+    #: The robot the task is written for: a URDF file or ``package://`` URI
+    #: (None: the package's Gen3), and its SRDF (None: found beside it).
+    robot: str | None = None
+    srdf: str | None = None
 
     def __post_init__(self) -> None:
         seen: dict[str, int] = {}
@@ -704,6 +708,10 @@ class Scene:
         d: dict[str, Any] = {"name": self.name, "frame": self.frame}
         if self.description:
             d["description"] = self.description
+        if self.robot is not None:
+            d["robot"] = self.robot
+        if self.srdf is not None:
+            d["srdf"] = self.srdf
         if self.joints is not None:
             d["joints"] = list(self.joints)
         if self.start is not None:
@@ -763,6 +771,9 @@ def scene_from_dict(d: Any, source: str = "<dict>", base_dir: str | None = None)
     if not isinstance(description, str):
         raise ctx.field_error("description", "must be a string", description)
 
+    robot = ctx.string(d["robot"], "robot") if d.get("robot") is not None else None
+    srdf = ctx.string(d["srdf"], "srdf") if d.get("srdf") is not None else None
+
     joints: list[str] | None = None
     if d.get("joints") is not None:
         js = d["joints"]
@@ -812,7 +823,7 @@ def scene_from_dict(d: Any, source: str = "<dict>", base_dir: str | None = None)
 
     return Scene(obstacles=obstacles, frame=frame, joints=joints, start=start,
                  waypoints=waypoints, goal_tolerance=goal_tolerance, time_limit=time_limit,
-                 name=name, source=source, description=description)
+                 name=name, source=source, description=description, robot=robot, srdf=srdf)
 
 
 def obstacle_from_dict(d: Any, index: int = 0, source: str = "<dict>",

@@ -69,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--urdf", help="robot URDF (default: the package's Gen3)")
     p.add_argument("--package-path", action="append", default=[],
                    help="folder holding package:// mesh packages (repeatable)")
+    p.add_argument("--srdf", help="SRDF (default: beside the URDF or in ../srdf/)")
+    p.add_argument("--collision-geometry", default="hull", choices=("hull", "mesh"),
+                   help="what the filter checks (the true clearance always uses the meshes)")
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", help="write results to this file")
@@ -129,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
         out, results = run_bench(args.scene, cfg, args.trials, args.seed, args.urdf,
                                  args.package_path,
                                  FollowerConfig(replan=ReplanConfig(enabled=args.replan)),
-                                 progress=progress,
+                                 progress=progress, srdf=args.srdf,
+                                 collision_geometry=args.collision_geometry,
                                  start_perturbation=args.start_perturbation,
                                  obstacle_perturbation=args.obstacle_perturbation)
     except (ValueError, OSError) as exc:
@@ -139,7 +143,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{out['scene']} / {out['method']}: success {s['success_rate'] * 100:.0f}% "
           f"({sum(t['success'] for t in out['trials'])}/{len(out['trials'])}), collisions "
           f"{s['collision_rate'] * 100:.0f}%, min clearance {s['min_clearance_m'] * 1e3:.2f} mm, "
-          f"tick median {s['tick_ms_median']:.2f} ms, p99 {s['tick_ms_p99']:.2f} ms")
+          f"tick median {s['tick_ms_median']:.2f} ms, p99 {s['tick_ms_p99']:.2f} ms, "
+          f"constructed p99 {s['constructed_tick_ms_p99']:.2f} ms ({s['constructed_ticks']} "
+          f"ticks); robot {out['robot_name']} ({out['collision_geometry']}), "
+          f"load {s['load_s']:.2f} s")
     for t in out["trials"]:
         ttg = "-" if t["time_to_goal_s"] is None else f"{t['time_to_goal_s']:.2f} s"
         print(f"  seed {t['seed']}: {'ok  ' if t['success'] else 'FAIL'} collided={t['collided']} "

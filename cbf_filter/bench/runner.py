@@ -36,7 +36,8 @@ from ..distance import DistanceModel
 from ..follower import FollowerConfig, WaypointFollower
 from ..paths import default_urdf, scene_path
 from ..replan import RouteShifter
-from ..robot import Robot
+from ..description import DescriptionError, locate
+from ..robot import Robot, RobotLoadError
 from ..safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
 from ..scene import Scene, load_scene, scene_from_dict
 
@@ -55,11 +56,34 @@ def scene_joint_order(robot: Robot, scene: Scene, q: np.ndarray) -> np.ndarray:
     return np.array([d[j] for j in robot.joint_names])
 
 
-def load_robot_for(scene: Scene, urdf: str | None = None, package_paths: Sequence[str] = ()) -> Robot:
-    """The robot of a benchmark: ``urdf`` (default: the package's Gen3), joints
-    from the scene file."""
-    path = Path(urdf) if urdf else default_urdf()
-    return Robot.from_file(path, joints=scene.joints or None, package_dirs=list(package_paths))
+def load_robot_for(scene: Scene, urdf: str | None = None, package_paths: Sequence[str] = (),
+                   srdf: str | None = None, collision_geometry: str = "hull") -> Robot:
+    """The robot of a benchmark: ``urdf``, else the scene's ``robot`` field,
+    else the package's Gen3; joints from the scene file."""
+    path, srdf_path = robot_files(scene, urdf, package_paths, srdf)
+    return Robot.from_file(path, srdf_path=srdf_path, joints=scene.joints or None, package_dirs=list(package_paths),
+                           collision_geometry=collision_geometry)
+
+
+def robot_files(scene: Scene, urdf: str | None = None, package_paths: Sequence[str] = (),
+                srdf: str | None = None) -> tuple[Path, Path | None]:
+    """(URDF, SRDF or None) of a scene's robot: the options win over the
+    scene's ``robot``/``srdf`` fields (resolved like mesh URIs, relative to
+    the scene file), which win over the package's Gen3."""
+    base = str(Path(scene.source).parent) if scene.source and scene.source != "<dict>" else None
+    try:
+        if urdf:
+            path = Path(urdf)
+        elif scene.robot:
+            path = locate(scene.robot, f"scene '{scene.name}': robot", package_paths, base)
+        else:
+            path = default_urdf()
+        srdf_uri = srdf or (scene.srdf if not urdf else None)
+        srdf_path = (locate(srdf_uri, "SRDF", package_paths, None if srdf else base)
+                     if srdf_uri else None)
+    except DescriptionError as exc:
+        raise RobotLoadError(str(exc)) from None
+    return path, srdf_path
 
 
 def rigid_group(name: str) -> str:
@@ -106,13 +130,15 @@ class TrialResult:
     stage_ms: dict = field(default_factory=dict)
     trace: TrialTrace | None = None
     replans: int = 0  # route shifts the follower made (0 unless replanning is on)
+    constructed_tick_ms: dict = field(default_factory=dict)  # ticks that built a barrier
 
     def to_json(self) -> dict:
         return {"seed": self.seed, "success": self.success, "collided": self.collided,
                 "min_clearance_m": self.min_clearance_m, "time_to_goal_s": self.time_to_goal_s,
                 "ticks": self.ticks, "tick_ms": self.tick_ms,
                 "fast_path_share": self.fast_path_share, "fallbacks": self.fallbacks,
-                "stage_ms_median": self.stage_ms, "replans": self.replans}
+                "stage_ms_median": self.stage_ms, "replans": self.replans,
+                "constructed_tick_ms": self.constructed_tick_ms}
 
 
 def _stats(x: Sequence[float]) -> dict:
@@ -133,11 +159,15 @@ def trial_world(robot: Robot, scene: Scene, seed: int, start_perturbation: float
 def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
               follower: FollowerConfig | None = None, start_perturbation: float = 0.05,
               obstacle_perturbation: float = 0.005, check_rate: float = 1000.0,
-              time_limit: float | None = None, keep_trace: bool = True) -> tuple[TrialResult, list]:
+              time_limit: float | None = None, keep_trace: bool = True,
+              truth_robot: Robot | None = None) -> tuple[TrialResult, list]:
+    """One closed-loop trial. ``truth_robot`` (default ``robot``) is the model
+    the true clearance is measured on: the exact meshes when the filter
+    uses their hulls, so that "no collision" is about the real shape."""
     q, sc = trial_world(robot, scene, seed, start_perturbation, obstacle_perturbation)
     waypoints = [scene_joint_order(robot, scene, w) for w in scene.waypoints]
     filt = SafetyFilter(robot, sc, replace(config, seed=int(seed)))
-    truth = DistanceModel(robot, obstacle_geometries(sc, 0.0))
+    truth = DistanceModel(truth_robot or robot, obstacle_geometries(sc, 0.0))
     moving = sc.has_moving()
     shifter = None
     if follower is not None and follower.replan.enabled:
@@ -155,7 +185,7 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
         d = truth.pair_distances(qq)
         return float(d.min()) if d.size else math.inf
 
-    ts, hs, bs, paths, tick_ms = [], [], [], [], []
+    ts, hs, bs, paths, tick_ms, built_ms = [], [], [], [], [], []
     stages: dict[str, list] = {}
     min_h = true_h(q, 0.0)
     fast = fallbacks = 0
@@ -171,6 +201,8 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
         c0 = time.perf_counter()
         res = filt.step(q, u_nom, t)
         tick_ms.append((time.perf_counter() - c0) * 1e3)
+        if res.path == "constructed":
+            built_ms.append(tick_ms[-1])
         for key, v in res.times.items():
             stages.setdefault(key, []).append(v)
         fast += res.path == "fast"
@@ -194,7 +226,8 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
                        float(min_h), reached_at, ticks, _stats(tick_ms),
                        fast / ticks if ticks else 0.0, int(fallbacks),
                        {key: float(np.median(v)) for key, v in stages.items()}, trace,
-                       sum(1 for r in fol.replans if np.any(r[1]))), tick_ms
+                       sum(1 for r in fol.replans if np.any(r[1])),
+                       _stats(built_ms)), tick_ms
 
 
 def summarize(trials: Sequence[TrialResult], all_ticks: Sequence[float]) -> dict:
@@ -209,27 +242,42 @@ def summarize(trials: Sequence[TrialResult], all_ticks: Sequence[float]) -> dict
 def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int = 0,
               urdf: str | None = None, package_paths: Sequence[str] = (),
               follower: FollowerConfig | None = None, progress: bool = True,
+              srdf: str | None = None, collision_geometry: str = "hull",
               **trial_kwargs) -> tuple[dict, list[TrialResult]]:
     """K trials of one scene and method; returns (JSON dict, trial results)."""
     scene = load_scene(scene_path(scene_name))
     if scene.start is None or not scene.waypoints:
         raise ValueError(f"scene '{scene.name}' needs a start and waypoints for the benchmark")
-    robot = load_robot_for(scene, urdf, package_paths)
-    results, all_ticks = [], []
+    t_load = time.perf_counter()
+    robot = load_robot_for(scene, urdf, package_paths, srdf, collision_geometry)
+    SafetyFilter(robot, scene, config)  # what a node does before its first tick
+    load_s = time.perf_counter() - t_load
+    truth = robot
+    if robot.collision_geometry != "mesh" and any("convex hulls" in n for n in robot.notes):
+        truth = load_robot_for(scene, urdf, package_paths, srdf, "mesh")
+        truth.self_pairs = list(robot.self_pairs)  # the same pairs, exact shapes
+    results, all_ticks, built = [], [], []
     seeds = [seed + i for i in range(trials)]
     it = seeds
     if progress:
         from tqdm import tqdm
         it = tqdm(seeds, desc=f"{scene.name}/{config.method}", unit="trial", leave=False)
     for s in it:
-        r, tk = run_trial(robot, scene, config, s, follower, **trial_kwargs)
+        r, tk = run_trial(robot, scene, config, s, follower, truth_robot=truth, **trial_kwargs)
         results.append(r)
+        built.extend(t for t, p in zip(tk, r.trace.path) if p == "constructed") if r.trace else None
         all_ticks.extend(tk)
         if progress:
             it.set_postfix(ok=sum(x.success for x in results), coll=sum(x.collided for x in results))
+    summary = summarize(results, all_ticks)
+    summary["constructed_tick_ms_p99"] = (float(np.percentile(built, 99)) if built else math.nan)
+    summary["constructed_ticks"] = len(built)
+    summary["load_s"] = load_s
     out = {"scene": scene.name, "method": config.method, "robot": robot.source,
+           "robot_name": robot.name, "collision_geometry": robot.collision_geometry,
+           "truth_geometry": truth.collision_geometry,
            "config": {k: v for k, v in config.__dict__.items()},
            "follower": {"replan": bool(follower is not None and follower.replan.enabled)},
            "samples": config.sample_count() if config.method == "sampled_cbf" else 0,
-           "trials": [r.to_json() for r in results], "summary": summarize(results, all_ticks)}
+           "trials": [r.to_json() for r in results], "summary": summary}
     return out, results
