@@ -16,7 +16,8 @@ runs. Per trial:
 * ground truth: the true signed distance over *all* pairs, from a separate
   :class:`DistanceModel` that never sees the filter's samples, at
   ``check_rate`` (1 kHz) along the executed trajectory, with moving
-  obstacles placed at each sub-step's time;
+  obstacles placed at each sub-step's time; on the exact meshes when the
+  filter checks their convex hulls (:class:`TrueClearance`);
 * success: the final waypoint reached within ``goal_tolerance`` (rad,
   joint-space norm) before ``time_limit`` with no collision (true clearance
   never below 0).
@@ -31,6 +32,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+import pinocchio as pin
 
 from ..distance import DistanceModel
 from ..follower import FollowerConfig, WaypointFollower
@@ -141,6 +143,45 @@ class TrialResult:
                 "constructed_tick_ms": self.constructed_tick_ms}
 
 
+class TrueClearance:
+    """Ground-truth clearance ``min_p d_p(q)`` over all pairs, on the exact
+    shapes, at a fraction of the cost of exact meshes everywhere.
+
+    ``filter_model`` is a model of the same pairs whose shapes contain the
+    exact ones (the hulls): its distance is a lower bound of the exact one.
+    Pairs whose bound is below ``exact_below`` get their exact (mesh)
+    distance; the result is therefore exact whenever the true clearance is
+    below ``exact_below`` (all that a collision or a min clearance needs),
+    and a lower bound that is at least ``exact_below`` otherwise. Without an
+    ``exact_model`` it is the plain all-pairs minimum of ``filter_model``."""
+
+    def __init__(self, filter_model: DistanceModel, exact_model: DistanceModel | None = None,
+                 exact_below: float = 0.01) -> None:
+        self.bound, self.exact, self.exact_below = filter_model, exact_model, exact_below
+
+    def update_placements(self, placements: list) -> None:
+        self.bound.update_placements(placements)
+        if self.exact is not None:
+            self.exact.update_placements(placements)
+
+    def __call__(self, q: np.ndarray) -> float:
+        d = self.bound.pair_distances(q)
+        if not d.size:
+            return math.inf
+        if self.exact is None:
+            return float(d.min())
+        close = d < self.exact_below
+        if not close.any():
+            return float(d.min())
+        ex = self.exact
+        ex._set_active(close)
+        pin.computeDistances(ex.robot.model, ex._data, ex.geom_model, ex.geom_data,
+                             ex.robot.to_pin(q))
+        res = ex.geom_data.distanceResults
+        exact = min(res[int(k)].min_distance for k in np.flatnonzero(close))
+        return float(min(exact, d[~close].min())) if (~close).any() else float(exact)
+
+
 def _stats(x: Sequence[float]) -> dict:
     a = np.asarray(x, float)
     if a.size == 0:
@@ -167,7 +208,9 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
     q, sc = trial_world(robot, scene, seed, start_perturbation, obstacle_perturbation)
     waypoints = [scene_joint_order(robot, scene, w) for w in scene.waypoints]
     filt = SafetyFilter(robot, sc, replace(config, seed=int(seed)))
-    truth = DistanceModel(truth_robot or robot, obstacle_geometries(sc, 0.0))
+    obs = obstacle_geometries(sc, 0.0)
+    truth = TrueClearance(DistanceModel(robot, obs), DistanceModel(truth_robot, obs)
+                          if truth_robot is not None and truth_robot is not robot else None)
     moving = sc.has_moving()
     shifter = None
     if follower is not None and follower.replan.enabled:
@@ -182,8 +225,7 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
     def true_h(qq: np.ndarray, tt: float) -> float:
         if moving:
             truth.update_placements([o.pose_at(tt).to_se3() for o in sc.obstacles])
-        d = truth.pair_distances(qq)
-        return float(d.min()) if d.size else math.inf
+        return truth(qq)
 
     ts, hs, bs, paths, tick_ms, built_ms = [], [], [], [], [], []
     stages: dict[str, list] = {}
