@@ -135,7 +135,9 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     cmds = {
         'mock_arm': _node_cmd('mock_arm', params_file, {'scene_file': spath}, {}),
         'filter_node': _node_cmd('filter_node', params_file,
-                                 {'scene_file': spath, 'method': method, **(extra_params or {})},
+                                 {'scene_file': spath, 'method': method,
+                                  'allow_passthrough': str(method == 'passthrough').lower(),
+                                  **(extra_params or {})},
                                  {'/filter_node/filtered_command':
                                   '/forward_velocity_controller/commands'}),
         'waypoint_follower': _node_cmd('waypoint_follower', params_file,

@@ -1,7 +1,9 @@
 # cbf_filter node parameters for the Kinova Gen3 (all defaults, with units).
 # Use:  ros2 run cbf_filter filter_node --ros-args --params-file config/gen3_filter.yaml
-# Parameters marked "runtime" may be changed with `ros2 param set`; the others
-# are read-only once the node runs. Doubles must be written with a decimal
+# Parameters marked "runtime" may be changed with `ros2 param set`, to stricter
+# values only (lower risk, kappa, velocity_scale, command_timeout; more samples;
+# a method other than passthrough) unless allow_runtime_relaxation is true; the
+# others are read-only once the node runs. Doubles must be written with a decimal
 # point (1.0, not 1): ROS parameters are typed.
 
 filter_node:
@@ -16,8 +18,12 @@ filter_node:
     urdf_path: ""
     # Scene name (config/scenes/<name>.yaml) or YAML path; empty = no static obstacles
     scene_file: ""
-    # Filter method sampled_cbf | linearized_sdf | passthrough, runtime
+    # Filter method sampled_cbf | linearized_sdf | passthrough, runtime (passthrough < {linearized_sdf, sampled_cbf})
     method: "sampled_cbf"
+    # Allow method passthrough (no filtering: benchmarks); diagnostics stay at WARN once it was used
+    allow_passthrough: false
+    # Allow run-time parameter changes that loosen the filter (otherwise only stricter values are taken); diagnostics stay at WARN once one was taken
+    allow_runtime_relaxation: false
     # Filter tick rate (dt = 1/rate_hz) [Hz] [1, 1000]
     rate_hz: 100.0
     # Target violation probability; sets the sample count when samples = 0 (0, 1), runtime

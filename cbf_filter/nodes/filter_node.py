@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import time
 
 import numpy as np
@@ -23,8 +24,9 @@ from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from cbf_filter.nodes import convert as cv
-from cbf_filter.nodes.params import (Param, StartupError, Throttle, declare, dynamic_changes,
-                                     load_robot, load_scene_param, run)
+from cbf_filter.nodes.params import (Param, StartupError, Throttle, ZeroOnExit, declare,
+                                     dynamic_changes, load_robot, load_scene_param, loosens, run,
+                                     value_text)
 from cbf_filter.safety_filter import FilterConfig, SafetyFilter
 
 _D = FilterConfig()
@@ -39,19 +41,26 @@ PARAMS = (
     Param('scene_file', '', 'Scene name (config/scenes/<name>.yaml) or YAML path; empty = no '
           'static obstacles'),
     Param('method', _D.method, 'Filter method', choices=('sampled_cbf', 'linearized_sdf',
-                                                         'passthrough'), dynamic=True),
+                                                         'passthrough'), dynamic=True,
+          stricter=('passthrough', 'linearized_sdf|sampled_cbf')),
+    Param('allow_passthrough', False, 'Allow method passthrough (no filtering: benchmarks); '
+          'diagnostics stay at WARN once it was used'),
+    Param('allow_runtime_relaxation', False, 'Allow run-time parameter changes that loosen '
+          'the filter (otherwise only stricter values are taken); diagnostics stay at WARN '
+          'once one was taken'),
     Param('rate_hz', _D.rate_hz, 'Filter tick rate (dt = 1/rate_hz)', 'Hz', 1.0, 1000.0),
     Param('risk', _D.risk, 'Target violation probability; sets the sample count when '
-          'samples = 0', '1', 0.0, 1.0, True, True, dynamic=True),
+          'samples = 0', '1', 0.0, 1.0, True, True, dynamic=True, stricter='lower'),
+    # 'higher' compares the sample counts used: 0 stands for the count from risk.
     Param('samples', _D.samples, 'Samples per tick; 0 = from risk (Lemma 3)', '', 0, 100000,
-          dynamic=True),
+          dynamic=True, stricter='higher'),
     Param('beta', _D.beta, 'Confidence parameter of the scenario bound', '1', 0.0, 1.0,
           True, True),
     Param('kappa', _D.kappa, 'CBF gain (class-K slope); kappa*dt is capped at 1', '1/s',
-          0.0, 1e6, open_lo=True, dynamic=True),
+          0.0, 1e6, open_lo=True, dynamic=True, stricter='lower'),
     Param('margin', _D.margin, 'Safe set is h >= margin', 'm', 0.0, 1.0),
     Param('velocity_scale', _D.velocity_scale, 'Fraction of the URDF velocity limits', '1',
-          0.0, 1.0, open_lo=True, dynamic=True),
+          0.0, 1.0, open_lo=True, dynamic=True, stricter='lower'),
     Param('latency_factor', _D.latency_factor, 'Reachable ball uses dt * latency_factor', '1',
           1.0, 100.0),
     Param('seed', _D.seed, 'Sampler seed', '', 0, 2**31 - 1),
@@ -80,7 +89,7 @@ PARAMS = (
     Param('activation_distance', _D.activation_distance, 'linearized_sdf: pairs closer than '
           'this get a row', 'm', 0.0, 10.0, open_lo=True),
     Param('command_timeout', 0.1, 'Zero output when the nominal command or joint state is '
-          'older than this', 's', 0.0, 10.0, open_lo=True, dynamic=True),
+          'older than this', 's', 0.0, 10.0, open_lo=True, dynamic=True, stricter='lower'),
     Param('diagnostics_rate_hz', 5.0, 'Rate of /diagnostics (also sent on every state '
           'change)', 'Hz', 0.1, 100.0),
     Param('markers_rate_hz', 10.0, 'Rate of ~/markers; 0 = off', 'Hz', 0.0, 100.0),
@@ -98,12 +107,29 @@ _FILTER_KEYS = ('method', 'rate_hz', 'risk', 'samples', 'beta', 'kappa', 'margin
                 'verify_fraction')
 _LEVEL = {'fast': 0, 'constructed': 0, 'passthrough': 1, 'fallback': 1, 'stale': 1,
           'invalid': 2, 'waiting': 1}
+_SPECS = {s.name: s for s in PARAMS}
+_RUNTIME = tuple(s.name for s in PARAMS if s.dynamic)
+
+
+def _kind(reason: str) -> str:
+    """A reason without its numbers: the log is throttled per kind of reason."""
+    return re.sub(r'\d+(\.\d*)?(e[-+]?\d+)?', '#', reason)
 
 
 class FilterNode(Node):
-    def __init__(self) -> None:
-        super().__init__('filter_node')
+    def __init__(self, **node_args) -> None:  # node_args: rclpy Node's (context, namespace, ...)
+        super().__init__('filter_node', **node_args)
         p = declare(self, PARAMS)
+        if p['method'] == 'passthrough' and not p['allow_passthrough']:
+            raise StartupError("parameter 'method': passthrough does not filter; it needs "
+                               'allow_passthrough:=true')
+        self.allow_passthrough = p['allow_passthrough']
+        self.allow_relaxation = p['allow_runtime_relaxation']
+        # Accepted run-time changes and what keeps diagnostics at WARN, until restart.
+        self.runtime_changes: list[str] = []
+        self.integrity: dict[str, str] = {}
+        if p['method'] == 'passthrough':
+            self.integrity['passthrough'] = 'started unfiltered (method passthrough)'
         self.robot = load_robot(p['robot_description'], p['urdf_path'], p['joints'],
                                 p['robot_description_semantic'])
         self.scene = load_scene_param(p['scene_file'])
@@ -124,7 +150,7 @@ class FilterNode(Node):
         self.last_overrun_ms = math.nan
         self.state, self.min_h, self.next_diag = 'waiting', math.inf, 0.0
         self.warn = Throttle(self.get_logger())
-        self.pub_cmd = self.create_publisher(Float64MultiArray, '~/filtered_command', 10)
+        self.pub_cmd = ZeroOnExit(self, '~/filtered_command', n)  # zero on the way out
         self.pub_status = self.create_publisher(Float64MultiArray, '~/status', 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.pub_markers = self.create_publisher(MarkerArray, '~/markers', 1)
@@ -141,6 +167,12 @@ class FilterNode(Node):
         self.get_logger().info(
             f"filtering {n} joints at {p['rate_hz']:g} Hz, method {p['method']}, "
             f"{len(self.scene)} obstacles in '{self.scene.frame}', N = {self.filter.samples}")
+        for why in self.integrity.values():
+            self.get_logger().warning(why)
+
+    def close(self) -> None:
+        """On the way out (see params.run): zero velocity, the last command."""
+        self.pub_cmd.stop()
 
     # ------------------------------------------------------------------ inputs
     def _refuse(self, key: str, exc: Exception) -> None:
@@ -214,23 +246,63 @@ class FilterNode(Node):
         except Exception as exc:
             self._refuse('scene', exc)
 
+    def runtime_values(self, config: FilterConfig, timeout: float) -> dict:
+        """The run-time parameters' values; ``samples`` as the count used
+        (0 stands for the count from risk)."""
+        values = {k: getattr(config, k) for k in _RUNTIME if k != 'command_timeout'}
+        return dict(values, samples=config.sample_count(), command_timeout=timeout)
+
     def on_set(self, params) -> SetParametersResult:
+        """Run-time changes: valid, and stricter than the values now (each
+        parameter's ``stricter``) unless allow_runtime_relaxation; passthrough
+        only with allow_passthrough."""
         changes, reason = dynamic_changes(PARAMS, params)
+        timeout = changes.pop('command_timeout', self.timeout)
+        config = self.filter.config
+        old, new, looser = self.runtime_values(config, self.timeout), None, []
         try:
-            timeout = changes.pop('command_timeout', self.timeout)
-            if reason is None and changes:
-                self.filter.update_config(**changes)
+            new_config = dataclasses.replace(config, **changes).validate()
+            new = self.runtime_values(new_config, timeout)
         except ValueError as exc:
-            reason = f'parameter {exc}'
+            reason = reason or f'parameter {exc}'
+        if reason is None:
+            looser = [why for k in _RUNTIME if (why := loosens(_SPECS[k], old[k], new[k]))]
+            if new['method'] == 'passthrough' != old['method'] and not self.allow_passthrough:
+                reason = ("parameter 'method': passthrough does not filter; it needs the "
+                          'start-up flag allow_passthrough:=true')
+            elif looser and not self.allow_relaxation:
+                reason = ('; '.join(looser) + ': a run-time change may only make the filter '
+                          'stricter (start-up flag allow_runtime_relaxation:=true allows it)')
         if reason:
-            self.get_logger().warning(f'parameter change refused: {reason}')
+            self.warn.warn(f'parameters {_kind(reason)}', f'parameter change refused: {reason}')
             return SetParametersResult(successful=False, reason=reason)
+        if changes:
+            self.filter.update_config(**changes)
         self.timeout = self.gate.timeout = timeout
-        self.get_logger().info(f'parameters changed: {[(p.name, p.value) for p in params]}')
+        parts = [f'{k} {value_text(getattr(config, k))} -> {value_text(v)}'
+                 for k, v in changes.items() if getattr(config, k) != v]
+        if timeout != old['command_timeout']:
+            parts.append(f'command_timeout {old["command_timeout"]:g} -> {timeout:g}')
+        if old['samples'] != new['samples'] and new_config.samples == 0:
+            parts.append(f'samples (from risk) {old["samples"]} -> {new["samples"]}')
+        text = ', '.join(parts)
+        if not text:
+            return SetParametersResult(successful=True)
+        kind = 'LOOSER, allowed by allow_runtime_relaxation' if looser else 'stricter'
+        self.runtime_changes.append(f'{text} ({kind}, at {time.monotonic() - self.t0:.1f} s)')
+        if looser:
+            self.integrity['relaxed'] = (f'loosened at run time ({len(self.runtime_changes)} '
+                                         f'changes so far): {"; ".join(looser)}')
+        if new['method'] == 'passthrough':
+            self.integrity['passthrough'] = 'switched to passthrough (unfiltered) at run time'
+        self.get_logger().warning(f'parameters changed at run time: {text} ({kind})')
+        self._diag_state = None  # publish at once
         return SetParametersResult(successful=True)
 
     # -------------------------------------------------------------------- tick
     def tick(self) -> None:
+        if self.pub_cmd.stopped:  # on the way out: zero was the last command
+            return
         if self.q_time is None or self.u_time is None:
             return self.publish_diagnostics(None, 'waiting for joint_states and '
                                             '~/nominal_command')
@@ -261,9 +333,23 @@ class FilterNode(Node):
         if res is not None and math.isfinite(res.h):
             self.min_h = min(self.min_h, res.h)
         self.last = res
+        self.log_state(reason)
         self.check_overrun(now)
         self.pub_status.publish(cv.float_array(self.status(now, res, u), cv.STATUS_FIELDS))
         self.publish_diagnostics(res, reason)
+
+    def log_state(self, reason: str) -> None:
+        """WARN with the reason, throttled per kind of reason: every change
+        between filtering (fast/constructed) and the other states, and every
+        fallback or stale tick. Entering ``invalid`` was logged by the
+        refusal itself."""
+        group = 'filtering' if self.state in ('fast', 'constructed') else self.state
+        prev, self._group = getattr(self, '_group', 'waiting'), group
+        if group != prev and group != 'invalid':
+            self.warn.warn(f'{prev} -> {group}: {_kind(reason)}',
+                           f'state {prev} -> {self.state}: {reason}')
+        elif group == prev and group in ('fallback', 'stale'):
+            self.warn.warn(f'{group}: {_kind(reason)}', f'state {group}: {reason}')
 
     def horizon(self, now: float) -> float:
         """How long this tick's command may act: 1.5 × the longest of the last
@@ -311,15 +397,19 @@ class FilterNode(Node):
         values = {'state': self.state, 'reason': reason, 'method': self.filter.config.method,
                   'fallbacks': self.filter.fallbacks, 'min_h_m': self.min_h,
                   'obstacles': len(self.scene), 'overruns': self.overruns,
-                  'last_overrun_ms': self.last_overrun_ms}
+                  'last_overrun_ms': self.last_overrun_ms,
+                  'runtime_changes': '; '.join(self.runtime_changes[-20:]) or 'none',
+                  'runtime_change_count': len(self.runtime_changes)}
         if res is not None:
             values.update(tick_ms=res.times.get('total', math.nan), h_m=res.h,
                           barrier_value_m=res.barrier_value, samples=res.samples,
                           support=res.support, risk_bound=res.risk_bound)
         self.pub_diag.publish(cv.diagnostics(self.get_clock().now().to_msg(),
                                              f'{self.get_fully_qualified_name()}: safety filter',
-                                             _LEVEL[self.state], f'{self.state}: {reason}'
-                                             + (f'; {self.overrun}' if self.overrun else ''),
+                                             max(_LEVEL[self.state], 1 if self.integrity else 0),
+                                             f'{self.state}: {reason}'
+                                             + (f'; {self.overrun}' if self.overrun else '')
+                                             + ''.join(f'; {v}' for v in self.integrity.values()),
                                              values))
 
     def publish_markers(self) -> None:

@@ -43,7 +43,13 @@ class StartupError(Exception):
 class Param:
     """One parameter. ``lo``/``hi`` bound numbers (``open_lo``/``open_hi``
     make the bound exclusive); ``choices`` restricts strings; ``dynamic``
-    parameters may change at run time, all others are read-only."""
+    parameters may change at run time, all others are read-only.
+
+    ``stricter`` (dynamic parameters of a safety component): the direction
+    in which a change tightens it, ``'lower'`` or ``'higher'`` for numbers;
+    for choices the levels from weakest to strictest, values of one level
+    joined by ``'|'`` (neither is stricter than the other). See
+    :func:`loosens`."""
 
     name: str
     default: Any
@@ -56,6 +62,16 @@ class Param:
     choices: tuple[str, ...] = ()
     dynamic: bool = False
     array: type | None = None  # element type for list parameters (str or float)
+    stricter: str | tuple[str, ...] = ''
+
+    def stricter_text(self) -> str:
+        """The tightening direction in words, for the docs ('' if none)."""
+        if isinstance(self.stricter, tuple):
+            levels = ['{' + level.replace('|', ', ') + '}' if '|' in level else level
+                      for level in self.stricter]
+            return ' < '.join(levels) + (' (in braces: neither is stricter)'
+                                         if any('|' in lv for lv in self.stricter) else '')
+        return f'{self.stricter} is stricter' if self.stricter else ''
 
     @property
     def ptype(self) -> int:
@@ -165,13 +181,14 @@ def dynamic_changes(specs: Sequence[Param], params) -> tuple[dict[str, Any], str
     """Validate a batch of runtime changes (``rclpy.Parameter`` list).
 
     Returns ``(changes, None)`` or ``({}, reason)``. Read-only parameters are
-    refused by rclpy itself (their descriptor says so)."""
+    refused by rclpy itself (their descriptor says so); so are the ones not
+    in ``specs`` (``use_sim_time`` would swap the clock under the node)."""
     by_name = {s.name: s for s in specs}
     changes: dict[str, Any] = {}
     for p in params:
         spec = by_name.get(p.name)
         if spec is None:
-            continue
+            return {}, f"parameter '{p.name}' cannot change at run time"
         if not spec.dynamic:
             return {}, f"parameter '{p.name}' is read-only at run time"
         reason = check(spec, p.value)
@@ -179,6 +196,29 @@ def dynamic_changes(specs: Sequence[Param], params) -> tuple[dict[str, Any], str
             return {}, reason
         changes[p.name] = float(p.value) if isinstance(spec.default, float) else p.value
     return changes, None
+
+
+def loosens(spec: Param, old: Any, new: Any) -> str | None:
+    """Why changing ``spec`` from ``old`` to ``new`` loosens the component
+    (None: the same or stricter). A change between values of one level of a
+    choice order, or of a parameter without a direction, counts as loosening:
+    only a change known to tighten is one."""
+    if old == new:
+        return None
+    s, name = spec.stricter, spec.name
+    if isinstance(s, tuple):
+        level = {v: i for i, lv in enumerate(s) for v in lv.split('|')}
+        if level.get(new, -1) > level.get(old, len(s)):
+            return None
+    elif (s == 'lower' and new < old) or (s == 'higher' and new > old):
+        return None
+    order = f' ({spec.stricter_text()})' if s else ''
+    return f"parameter '{name}': {value_text(old)} -> {value_text(new)} is not stricter{order}"
+
+
+def value_text(v: Any) -> str:
+    """A parameter value for a message: 0.2, 100, passthrough."""
+    return _num(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else str(v)
 
 
 def markdown_table(specs: Sequence[Param]) -> str:
@@ -192,9 +232,15 @@ def markdown_table(specs: Sequence[Param]) -> str:
         if isinstance(s.default, bool):
             default = str(s.default).lower()
         rows.append(f'| `{s.name}` | {t} | `{default}` | {s.unit or "-"} | '
-                    f'{s.range_text(", ") or "-"} | {"yes" if s.dynamic else "no"} | '
+                    f'{s.range_text(", ") or "-"} | {_runtime_text(s)} | '
                     f'{s.description} |')
     return '\n'.join(rows)
+
+
+def _runtime_text(s: Param) -> str:
+    if not s.dynamic:
+        return 'no'
+    return f'yes; {s.stricter_text()}' if s.stricter else 'yes'
 
 
 def run(make_node: Callable[[], Any], name: str, args=None) -> int:
@@ -238,6 +284,78 @@ def run(make_node: Callable[[], Any], name: str, args=None) -> int:
     return code
 
 
+# ------------------------------------------------------------ the way out
+def before_shutdown(context, fn: Callable[[], None]) -> None:
+    """Call ``fn`` when ``context`` is shut down from Python (``rclpy.shutdown()``
+    or ``try_shutdown()``, from any thread), *before* it goes down: rclpy's own
+    ``Context.on_shutdown`` callbacks run after it, when nothing can be
+    published any more. ``fn`` must be idempotent; its errors are dropped."""
+    for name in ('shutdown', 'try_shutdown'):
+        def wrapped(*args, _original=getattr(context, name), **kwargs):
+            try:
+                fn()
+            except Exception:  # the shutdown itself must go on
+                pass
+            return _original(*args, **kwargs)
+        setattr(context, name, wrapped)
+
+
+class ZeroOnExit:
+    """A velocity command publisher whose last message is zero.
+
+    ``publish`` forwards until :meth:`stop`, which publishes zero velocity
+    ``repeats`` times (best effort: some subscriber may have missed one) and
+    waits up to ``ack_timeout`` for every reliable subscriber to acknowledge
+    it. ``stop`` runs on every exit the process controls: from
+    :func:`run` (SIGINT, SIGTERM, an uncaught error; through the node's
+    ``close``) and before a shutdown of the node's context
+    (:func:`before_shutdown`). ``n`` (joints) may be set later; None: nothing
+    to send."""
+
+    def __init__(self, node, topic: str, n: int | None, depth: int = 10,
+                 repeats: int = 3, ack_timeout: float = 0.5) -> None:
+        import threading
+
+        from std_msgs.msg import Float64MultiArray
+        self.node, self.n, self.repeats, self.ack_timeout = node, n, repeats, ack_timeout
+        self._msg = Float64MultiArray
+        self.pub = node.create_publisher(Float64MultiArray, topic, depth)
+        self._lock = threading.Lock()  # a tick in another thread must not publish after zero
+        self.stopped = False
+        before_shutdown(node.context, self.stop)
+
+    def publish(self, msg) -> None:
+        with self._lock:
+            if not self.stopped:
+                self.pub.publish(msg)
+
+    def stop(self) -> None:
+        import time
+
+        from rclpy.duration import Duration
+        with self._lock:
+            if self.stopped:
+                return
+            self.stopped = True
+            if not self.n:
+                return
+            log = self.node.get_logger()
+            try:
+                for k in range(self.repeats):
+                    if k:
+                        time.sleep(0.01)
+                    self.pub.publish(self._msg(data=[0.0] * self.n))
+                acked = self.pub.wait_for_all_acked(Duration(seconds=self.ack_timeout))
+            except Exception as exc:  # e.g. the context is already gone (rcl-level shutdown)
+                log.error(f'exiting: could not publish zero velocity on {self.pub.topic_name}: '
+                          f'{exc}')
+                return
+            log.warning(f'exiting: zero velocity published {self.repeats} times on '
+                        f'{self.pub.topic_name} ('
+                        + ('acknowledged by every subscriber)' if acked else
+                           f'not acknowledged by every subscriber within {self.ack_timeout:g} s)'))
+
+
 # ------------------------------------------------------------ start-up helpers
 def load_robot(robot_description: str, urdf_path: str, joints: Sequence[str],
                semantic: str = ''):
@@ -270,16 +388,22 @@ def load_scene_param(scene_file: str):
 
 
 class Throttle:
-    """Log a warning at most once per ``period`` seconds per problem kind."""
+    """Log a warning at most once per ``period`` seconds per problem kind; the
+    next one logged says how many were left out since the last."""
 
     def __init__(self, logger, period: float = 1.0) -> None:
         import time
         self._now = time.monotonic
         self.logger, self.period = logger, period
-        self._last: dict[str, float] = {}
+        self._last: dict[str, tuple[float, int]] = {}  # kind -> (logged at, left out since)
 
     def warn(self, kind: str, message: str) -> None:
         now = self._now()
-        if now - self._last.get(kind, -math.inf) >= self.period:
-            self._last[kind] = now
-            self.logger.warning(message)
+        last, skipped = self._last.get(kind, (-math.inf, 0))
+        if now - last < self.period:
+            self._last[kind] = (last, skipped + 1)
+            return
+        self._last[kind] = (now, 0)
+        if skipped:
+            message += f' [repeated {skipped} more times in the last {now - last:.1f} s]'
+        self.logger.warning(message)
