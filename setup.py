@@ -52,6 +52,7 @@ setup(
             'filter_node = cbf_filter.nodes.filter_node:main',
             'mock_arm = cbf_filter.nodes.mock_arm:main',
             'waypoint_follower = cbf_filter.nodes.waypoint_follower:main',
+            'command_watchdog = cbf_filter.nodes.command_watchdog:main',
             'cbf-filter = cbf_filter.cli:main',
         ],
     },

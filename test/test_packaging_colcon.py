@@ -22,7 +22,7 @@ REPO = Path(__file__).resolve().parents[1]
 # outputs or tests).
 PACKAGE_ITEMS = ['package.xml', 'setup.py', 'setup.cfg', 'README.md',
                  'resource', 'cbf_filter', 'config', 'urdf']
-SCRIPTS = ['filter_node', 'mock_arm', 'waypoint_follower', 'cbf-filter']
+SCRIPTS = ['filter_node', 'mock_arm', 'waypoint_follower', 'command_watchdog', 'cbf-filter']
 
 
 def _copy_package(dest: Path) -> None:
