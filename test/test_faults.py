@@ -664,6 +664,30 @@ def test_node_robot_in_collision(drv, robot):
     drv.normal()
 
 
+def test_node_fallback_reason_in_log(drv, robot):
+    """A fallback (a ball 2 cm into the bracelet, the nominal pushing on) is
+    in the node's log at WARN with the reason diagnostics give."""
+    m = _clearance_marker(robot, 21, -0.02)
+    drv.normal()
+    since = drv.mark()
+    drv.markers(m)
+    fallback = STATE_CODES["fallback"]
+    assert drv.wait(lambda: any(s[COL["state"]] == fallback for _, s in drv.status[since[1]:]),
+                    5.0), "no fallback"
+    assert drv.wait(lambda: any(v.get("state") == "fallback" for _, _, v in drv.diag[since[2]:]),
+                    5.0)
+    reason = next(v["reason"] for _, _, v in drv.diag[since[2]:] if v.get("state") == "fallback")
+    stem = reason.split(":")[0]  # the reason's kind, before its numbers
+    log = drv.proc.log
+
+    def logged():
+        return [ln for ln in log.read_text().splitlines() if "fallback" in ln and stem in ln]
+    assert drv.wait(logged, 5.0), (reason, log.read_text()[-2000:])
+    assert all(ln.startswith("[WARN]") for ln in logged()), logged()
+    _delete(21)(drv)
+    drv.normal()
+
+
 def test_node_deleteall_mid_run(drv, robot):
     # 3.5 mm against the node's 3 mm margin: the samples of a slow nominal
     # (ball scaled to 10 %) reach below the margin on every tick, so the
@@ -700,7 +724,9 @@ def test_node_runtime_parameters_refused(drv):
     drv.spin(0.3)
     late = [u for _, u in drv.cmds[since[0]:]][5:]
     assert late and all(np.all(np.abs(u) <= 0.5 * drv.vmax + 1e-9) for u in late)
-    assert drv.set_params(velocity_scale=1.0)[0].successful
+    # back up is loosening: refused (no allow_runtime_relaxation); U_OK is within both
+    res = drv.set_params(velocity_scale=1.0)
+    assert not res[0].successful and "'velocity_scale'" in res[0].reason, res[0].reason
     drv.normal()
 
 

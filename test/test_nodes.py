@@ -212,9 +212,12 @@ def test_nothing_before_inputs_stale_and_clean_shutdown(ros, tmp_path):
 
 @pytest.fixture(scope='module')
 def filt(ros, tmp_path_factory):
-    """One filter_node (no static obstacles) shared by the input tests."""
+    """One filter_node (no static obstacles) shared by the input tests.
+    test_runtime_parameters loosens it again (and switches to passthrough):
+    both need their start-up flags."""
     tmp = tmp_path_factory.mktemp('filter')
-    p = start_node(tmp, 'filter_node')
+    p = start_node(tmp, 'filter_node', '-p', 'allow_runtime_relaxation:=true', '-p',
+                   'allow_passthrough:=true')
     probe = Probe(*ros)
     probe.q = probe.joint_state(START)
     probe.u = np.full(7, 0.2)
