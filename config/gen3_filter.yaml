@@ -125,3 +125,12 @@ waypoint_follower:
     stall_progress: 0.01
     # Shift the rest of the route (scene's static obstacles) when the arm stalls
     replan: false
+
+command_watchdog:
+  ros__parameters:
+    # Publish zero velocity when the newest valid command is older than this [s] (0, 10]
+    timeout: 0.1
+    # Rate of the age check, and of the zero commands while the input is quiet [Hz] [1, 1000]
+    rate_hz: 100.0
+    # Values per command; 0 = the length of the first command (no zeros before it) [0, 1000]
+    joint_count: 7
