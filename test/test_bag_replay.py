@@ -99,10 +99,14 @@ def _series(path, topic):
     return np.array(t, dtype=np.int64), np.array(v, dtype=float)
 
 
+EXIT_ZEROS = 3  # filter_node's zero commands on its way out (params.ZeroOnExit), no status
+
+
 def _paired_status(cmd_t, st_t, st):
     """The status row of each command: the node publishes a tick's command and
-    status back to back, so they pair by order (as refilter does)."""
-    assert abs(len(cmd_t) - len(st_t)) <= 2, (len(cmd_t), len(st_t))
+    status back to back, so they pair by order (as refilter does); the exit
+    zeros come last, without status."""
+    assert -2 <= len(cmd_t) - len(st_t) <= 2 + EXIT_ZEROS, (len(cmd_t), len(st_t))
     k = min(len(cmd_t), len(st_t))
     lag = np.abs(cmd_t[:k] - st_t[:k]) / 1e9
     assert np.median(lag) < TICK / 2, np.median(lag)
