@@ -292,10 +292,11 @@ def test_watchdog_stops_the_arm_when_the_filter_is_killed(ros, tmp_path):
         filt.wait(10)
         assert probe.wait(lambda: out and is_zero(out[-1][1]) and vel
                           and np.all(vel[-1][1] == 0.0), 20.0), (out[-1:], vel[-1:])
-        probe.spin(3 * timeout)
-        t_zero = next(t for t, u in out if t > t_kill and is_zero(u))
-        last_moving = max(t for t, u in out if np.allclose(u, U))
-        assert all(is_zero(u) for t, u in out if t > t_zero), 'non-zero after the watchdog zero'
+        k = len(out)
+        probe.spin(5 * timeout)  # and it stays zero, published at its rate
+        assert len(out) - k >= 3 and all(is_zero(u) for _, u in out[k:]), out[k:][-3:]
+        last_moving = max(t for t, u in out if not is_zero(u))
+        t_zero = min(t for t, u in out if t > last_moving)
         print(f'\nwatchdog (timeout {timeout} s): zero {1e3 * (t_zero - last_moving):.0f} ms '
               f'after the last forwarded command, {1e3 * (t_zero - t_kill):.0f} ms after SIGKILL')
     finally:
