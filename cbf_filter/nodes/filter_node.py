@@ -267,7 +267,8 @@ class FilterNode(Node):
             reason = reason or f'parameter {exc}'
         if reason is None:
             looser = [why for k in _RUNTIME if (why := loosens(_SPECS[k], old[k], new[k]))]
-            if new['method'] == 'passthrough' != old['method'] and not self.allow_passthrough:
+            to_passthrough = new['method'] == 'passthrough' and old['method'] != 'passthrough'
+            if to_passthrough and not self.allow_passthrough:
                 reason = ("parameter 'method': passthrough does not filter; it needs the "
                           'start-up flag allow_passthrough:=true')
             elif looser and not self.allow_relaxation:

@@ -6,8 +6,11 @@ them all with a ``ParameterDescriptor`` (type, ``FloatingPointRange`` /
 ``IntegerRange``, the unit in the description, ``read_only``) and validates
 the start-up values; an invalid value raises :class:`StartupError` with one
 line naming the parameter. :func:`check` validates one runtime change.
-:func:`run` is the common ``main``: start-up errors become one line on stderr
-and exit code 2, Ctrl-C and ``ros2 lifecycle``-free shutdown exit 0.
+:func:`loosens` tells whether a run-time change goes against a parameter's
+``stricter`` direction. :func:`run` is the common ``main``: start-up errors
+become one line on stderr and exit code 2, Ctrl-C and ``ros2 lifecycle``-free
+shutdown exit 0, and on every way out it calls the node's ``close`` (where
+:class:`ZeroOnExit` sends the last, zero, command).
 """
 from __future__ import annotations
 
@@ -323,6 +326,11 @@ class ZeroOnExit:
         self._lock = threading.Lock()  # a tick in another thread must not publish after zero
         self.stopped = False
         before_shutdown(node.context, self.stop)
+
+    def __getattr__(self, name: str):  # the rest of the Publisher interface
+        if name == 'pub':
+            raise AttributeError(name)
+        return getattr(self.pub, name)
 
     def publish(self, msg) -> None:
         with self._lock:
