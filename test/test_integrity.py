@@ -180,6 +180,8 @@ def test_signal_ends_with_zero(ros, tmp_path, sig):
     assert rc == 0, p.log.read_text()
     moving = [k for k, (_, c) in enumerate(probe.cmds) if np.allclose(c, U)]
     assert moving and is_zero(probe.last_cmd()), probe.cmds[-5:]
+    zeros = len(probe.cmds) - 1 - max(k for k, (_, c) in enumerate(probe.cmds) if not is_zero(c))
+    print(f'\n{sig.name}: the last {zeros} commands received are zero')
     log = p.log.read_text()
     assert 'exiting: zero velocity published 3 times' in log, log
 
