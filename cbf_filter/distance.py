@@ -31,6 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Sequence
 
+import coal
 import numpy as np
 import pinocchio as pin
 
@@ -117,13 +118,20 @@ class DistanceModel:
         # the order of queries; the batch must equal the brute-force loop.
         import warnings
 
-        import coal
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
             for req in self.geom_data.distanceRequests:
                 req.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
                 req.enable_cached_gjk_guess = False
         self.pairs = pairs
+        # The directional bound of _pair_bounds holds for convex sets only;
+        # a pair with an exact (BVH) mesh gets the isotropic one.
+        shapes = [go.geometry for go in gm.geometryObjects]
+        convex = [not isinstance(g, coal.BVHModelBase) for g in shapes]
+        self._convex = np.array([convex[ia] and convex[self._obs_gid[ib]] if p.kind == "obstacle"
+                                 else convex[ia] and convex[ib]
+                                 for p, (ia, ib) in zip(pairs, [(p.body_a, p.body_b)
+                                                                for p in pairs])], dtype=bool)
         self.obstacle_names = [o.name for o in obstacles]
         self._lip = np.array([p.lipschitz for p in pairs])
         # Per-joint reach of each pair (P, n): |Δd_p| ≤ Σ_j ρ_pj |Δq_j|.
@@ -316,8 +324,9 @@ class DistanceModel:
         that board's centre distance, and the pair is not evaluated at all
         (window scene: 0.8 coal calls per sample, against 3.6 with the
         joint-space bound ``Σ_j ρ_pj |Δq_j|``). Pairs in contact at the centre
-        (no reliable normal) get ``d_p(q_c) − δ_A − δ_B`` with ``δ`` the
-        largest point displacement of the body."""
+        (no reliable normal) and pairs with a non-convex (exact mesh) body
+        get ``d_p(q_c) − δ_A − δ_B`` with ``δ`` the largest point
+        displacement of the body."""
         r = self.robot
         ids = [int(k) for k in pair_ids]
         pairs = [self.pairs[k] for k in ids]
@@ -331,7 +340,7 @@ class DistanceModel:
         sep = np.zeros(m, dtype=bool)
         for j, k in enumerate(ids):
             res = pin.computeDistance(self.geom_model, self.geom_data, k)
-            if res.min_distance > self.separation_min:
+            if res.min_distance > self.separation_min and self._convex[k]:
                 U[j] = -np.asarray(res.normal)
                 sep[j] = True
         LB = np.repeat((d_center[ids] - np.where(sep, self.normal_slack, 0.0))[:, None],
