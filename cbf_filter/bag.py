@@ -61,6 +61,9 @@ DEFAULT_TOPICS: tuple[str, ...] = (
     "/diagnostics",
     "/filter_node/status",
     "/forward_velocity_controller/commands",
+    "/filter_node/run_info",
+    "/filter_node/tick_input",
+    "/parameter_events",
 )
 REFILTERED_TOPIC_SUFFIX = "_refiltered"
 CHUNK_SIZE = 64 * 1024
@@ -248,6 +251,8 @@ class BagWriter:
         self.last_ns: int | None = None
         self._topic_of: dict[int, str] = {}
         self._closed = False
+        self.metadata_count = self.attachment_count = 0
+        self._attached: dict[str, bytes] = {}
 
     def add_channel(self, topic: str, type_name: str, definition: str | None = None,
                     metadata: dict[str, str] | None = None) -> int:
@@ -274,6 +279,26 @@ class BagWriter:
         self.counts[self._topic_of[channel_id]] += 1
         self.first_ns = log_time if self.first_ns is None else min(self.first_ns, log_time)
         self.last_ns = log_time if self.last_ns is None else max(self.last_ns, log_time)
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """An MCAP metadata record (``mcap list metadata`` shows it)."""
+        self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+        self.metadata_count += 1
+
+    def add_attachment(self, name: str, media_type: str, data: bytes, log_time: int) -> None:
+        """An MCAP attachment (``mcap list attachments`` shows it)."""
+        self._writer.add_attachment(log_time, log_time, name, media_type, bytes(data))
+        self.attachment_count += 1
+
+    def add_run_info(self, info: dict, log_time: int) -> None:
+        """A filter node's run_info as metadata, its texts as attachments
+        (each text once, again only if it changed)."""
+        from . import runinfo
+        self.add_metadata(runinfo.METADATA_NAME, runinfo.to_metadata(info))
+        for name, media, data in runinfo.attachments(info):
+            if self._attached.get(name) != data:
+                self._attached[name] = data
+                self.add_attachment(name, media, data, log_time)
 
     def flush(self) -> None:
         """Close the chunk in progress and hand everything to the OS."""
@@ -360,17 +385,20 @@ class Bag:
         read stopped early (None if it reached the footer)."""
         if self._scan is not None:
             return self._scan
-        from mcap.records import Channel, Message, Schema
+        from mcap.records import Attachment, Channel, Message, Metadata, Schema
         from mcap.stream_reader import StreamReader
 
         schemas: dict[int, Any] = {}
         channels: dict[int, Any] = {}
         messages: list = []
         stop = None
+        self._extras: tuple[list, list] = ([], [])
         with open(self.path, "rb") as f:
             try:
                 for rec in StreamReader(f, validate_crcs=True).records:
-                    if isinstance(rec, Schema):
+                    if isinstance(rec, (Metadata, Attachment)):
+                        self._extras[isinstance(rec, Attachment)].append(rec)
+                    elif isinstance(rec, Schema):
                         schemas[rec.id] = rec
                     elif isinstance(rec, Channel):
                         channels[rec.id] = rec
@@ -493,6 +521,26 @@ class Bag:
                 return dict(ch.metadata)
         return {}
 
+    def metadata(self) -> list:
+        """The MCAP metadata records (``.name``, ``.metadata``), in file order."""
+        return self._records(0)
+
+    def attachments(self) -> list:
+        """The MCAP attachments (``.name``, ``.media_type``, ``.log_time``, ``.data``)."""
+        return self._records(1)
+
+    def _records(self, which: int) -> list:
+        if self.truncated is not None:
+            self._linear()
+            return list(self._extras[which])
+        from mcap.reader import SeekingReader
+        try:
+            with open(self.path, "rb") as f:
+                r = SeekingReader(f, validate_crcs=True)
+                return list(r.iter_attachments() if which else r.iter_metadata())
+        except Exception as exc:
+            raise BagError(f"{self.path}: corrupt: {_one_line(exc)}") from None
+
     def decoder(self, topic: str) -> Callable[[bytes], Any]:
         """A function decoding ``topic``'s CDR bytes with the schema in the file."""
         from mcap_ros2.decoder import DecoderFactory
@@ -556,8 +604,62 @@ def _resolve_topic(name: str) -> str:
 # =========================================================================
 # bag-info
 # =========================================================================
+def _short(v: Any, width: int = 70) -> str:
+    import json
+    text = json.dumps(v)
+    return text if len(text) <= width else f"{text[:width - 10]}... ({len(text)} chars)"
+
+
+def _run_lines(bag: Bag, run: Run) -> list[str]:
+    """bag-info's account of what ran: robot, scene, topic roles, parameters
+    at start and every change."""
+    from . import runinfo
+    first = run.first
+    r, sc = first["robot"], first["scene"]
+    joints = r.get("joints") or []
+    lines = [f"run:       filter node {first['node']} (from the bag's {run.source}; "
+             f"{len(run.infos)} configuration version{'s' if len(run.infos) != 1 else ''})",
+             f"robot:     {r.get('name', '?')}, {len(joints)} joints "
+             f"({', '.join(joints)}); URDF {r.get('urdf_source') or '-'}; "
+             f"SRDF {r.get('srdf_source') or '-'}",
+             f"scene:     {sc.get('name') or '-'}, {sc.get('obstacles', '?')} obstacles in "
+             f"'{sc.get('frame', '?')}'; file {sc.get('file') or '(none)'}",
+             "roles:"]
+    topics = bag.topics()
+    for role, title in runinfo.ROLES.items():
+        t = first["topics"].get(role)
+        if t:
+            have = topics.get(t)
+            n = f"{have.count} messages" if have else "not recorded"
+            lines.append(f"  {title:<26} {t} ({n})")
+    params = first["parameters"]
+    lines.append(f"parameters at start ({len(params)}):")
+    lines += [f"  {k} = {_short(v)}" for k, v in sorted(params.items())]
+    lines.append("changes during the run:")
+    changed = []
+    for old, new in zip(run.infos, run.infos[1:]):
+        diff = runinfo.changes(old, new)
+        text = ", ".join(f"{k} {_short(x, 30)} -> {_short(y, 30)}" for k, (x, y) in diff.items())
+        changed.append(f"  configuration version {new['version']} from tick {new['tick']}: "
+                       f"{text or 'no parameter value changed'}")
+    for md in bag.metadata():
+        if md.name == runinfo.PARAMETER_CHANGE_METADATA:
+            m = md.metadata
+            vals = ", ".join(f"{k[6:]} = {v}" for k, v in sorted(m.items())
+                             if k.startswith("param."))
+            changed.append(f"  parameter event at {_fmt_time(int(m.get('log_time_ns', 0)))}: "
+                           f"{m.get('node', '?')} {vals}")
+    lines += changed or ["  none"]
+    atts = bag.attachments()
+    lines.append("attachments: " + ("; ".join(f"{x.name} ({x.media_type}, "
+                                              f"{_fmt_size(len(x.data))})" for x in atts)
+                                    or "none"))
+    return lines
+
+
 def cmd_info(argv: list[str]) -> int:
-    p = _parser("bag-info", "Summarise an MCAP bag: topics, types, counts, time span.")
+    p = _parser("bag-info", "Summarise an MCAP bag: topics, types, counts, time span, and "
+                "what ran (a filter node's robot, scene, parameters, topic roles).")
     p.add_argument("bag", metavar="IN.mcap")
     a = p.parse_args(argv)
     bag = Bag(a.bag)
@@ -580,6 +682,10 @@ def cmd_info(argv: list[str]) -> int:
         rate = f"{(t.count - 1) / span:.1f} Hz" if span > 0 else ""
         rows.append((t.topic, t.type, t.count, rate))
     print("\n".join(lines + _topic_table(rows)))
+    run = load_run(bag)
+    print("\n".join(_run_lines(bag, run)) if run is not None else
+          "run:       no run_info of a filter node in this bag (robot, scene, parameters and "
+          "topic roles unknown: refilter needs them as options)")
     if bag.truncated is not None:
         raise BagError(f"{bag.path}: truncated or corrupt ({bag.truncated}); shown are the "
                        f"{total} messages of its complete chunks")
@@ -597,13 +703,53 @@ class Recorder:
     the node must be spun by the caller. ``error`` is set (and the topic left
     out) when a topic's type is not installed."""
 
-    def __init__(self, node, writer: BagWriter, topics: Sequence[str]) -> None:
+    def __init__(self, node, writer: BagWriter, topics: Sequence[str],
+                 follow_roles: bool = False) -> None:
         self.node = node
         self.writer = writer
         self.wanted = [_resolve_topic(t) for t in topics]
         self.subs: dict[str, Any] = {}
         self.error: str | None = None
         self._bad: set[str] = set()
+        self.follow_roles = follow_roles  # also record the topics a run_info names
+        self.run_infos: list[dict] = []
+
+    # A filter node's run_info becomes metadata and attachments; parameter
+    # changes on /parameter_events become metadata too (runinfo.py).
+    def _on_run_info(self, data: bytes, now: int) -> None:
+        from rclpy.serialization import deserialize_message
+        from std_msgs.msg import String
+
+        from . import runinfo
+        info = runinfo.decode(deserialize_message(data, String).data)
+        if info is None:
+            return
+        self.writer.add_run_info(info, now)
+        self.run_infos.append(info)
+        if self.follow_roles:
+            for role in ("state", "nominal", "obstacles", "filtered_command", "status",
+                         "tick_input"):
+                t = info["topics"].get(role)
+                if t and t not in self.wanted:
+                    self.wanted.append(t)
+
+    def _on_parameter_event(self, data: bytes, now: int) -> None:
+        import json
+
+        from rcl_interfaces.msg import ParameterEvent
+        from rclpy.parameter import parameter_value_to_python
+        from rclpy.serialization import deserialize_message
+
+        from . import runinfo
+        ev = deserialize_message(data, ParameterEvent)
+        if not ev.changed_parameters:
+            return  # new_parameters: the declarations at start-up (the run_info has them)
+        md = {"node": ev.node, "stamp_ns": str(ev.stamp.sec * 10**9 + ev.stamp.nanosec),
+              "log_time_ns": str(now)}
+        for prm in ev.changed_parameters:
+            md[f"param.{prm.name}"] = json.dumps(runinfo._plain(
+                parameter_value_to_python(prm.value)))
+        self.writer.add_metadata(runinfo.PARAMETER_CHANGE_METADATA, md)
 
     def poll(self) -> None:
         from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
@@ -637,10 +783,18 @@ class Recorder:
                 QOS_RELIABILITY_KEY: "reliable" if reliable else "best_effort",
                 QOS_DURABILITY_KEY: "transient_local" if latched else "volatile"})
 
-            def callback(data: bytes, cid: int = cid, stamped: bool = stamped) -> None:
+            special = (self._on_run_info if type_name == "std_msgs/msg/String"
+                       and topic.endswith("/run_info") else
+                       self._on_parameter_event if type_name == "rcl_interfaces/msg/ParameterEvent"
+                       else None)
+
+            def callback(data: bytes, cid: int = cid, stamped: bool = stamped,
+                         special=special) -> None:
                 now = time.time_ns()
                 stamp = header_stamp_ns(data) if stamped else 0
                 self.writer.write(cid, data, now, stamp or now)
+                if special is not None:
+                    special(data, now)
 
             self.subs[topic] = self.node.create_subscription(cls, topic, callback, qos, raw=True)
 
@@ -679,7 +833,7 @@ def cmd_record(argv: list[str]) -> int:
                              start_parameter_services=False)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    rec = Recorder(node, writer, topics)
+    rec = Recorder(node, writer, topics, follow_roles=a.topics is None)
     t_start = time.monotonic()
     interactive = sys.stderr.isatty()
     print(f"recording {len(topics)} topics to {writer.path} (Ctrl-C to stop)", file=sys.stderr)
@@ -694,7 +848,8 @@ def cmd_record(argv: list[str]) -> int:
                 rec.poll()
                 if rec.error:
                     break
-                next_poll = now + (0.1 if len(rec.subs) < len(topics) and now - t_start < 2 else 0.5)
+                next_poll = now + (0.1 if len(rec.subs) < len(rec.wanted) and now - t_start < 2
+                                   else 0.5)
             if now >= next_flush:
                 writer.flush()
                 next_flush = now + FLUSH_PERIOD
@@ -720,8 +875,10 @@ def cmd_record(argv: list[str]) -> int:
     print(f"recorded {total} messages in {elapsed:.2f} s (message span {span:.2f} s) "
           f"to {writer.path}")
     rows = [(t, writer.types.get(t, "(not published)"), writer.counts.get(t, 0), "")
-            for t in topics]
+            for t in rec.wanted]
     print("\n".join(_topic_table(rows)))
+    print(f"metadata: {writer.metadata_count} records ({len(rec.run_infos)} run_info of a "
+          f"filter node), {writer.attachment_count} attachments")
     if rec.error:
         raise BagError(rec.error)
     return 0
@@ -737,6 +894,9 @@ def cmd_replay(argv: list[str]) -> int:
                    help="time scale: 2 = twice as fast (default 1)")
     p.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
                    help="replay only these topics (default: all)")
+    p.add_argument("--inputs", action="store_true",
+                   help="replay only the filter node's inputs (its joint state, nominal and "
+                        "obstacle topics, named by the bag's run_info) to feed a fresh node")
     p.add_argument("--loop", action="store_true", help="start over at the end (until Ctrl-C)")
     p.add_argument("--delay", type=_nonneg_float, default=1.0, metavar="D",
                    help="seconds between creating the publishers and the first message, "
@@ -750,7 +910,18 @@ def cmd_replay(argv: list[str]) -> int:
     bag = Bag(a.bag)
     bag.require_complete(a.allow_truncated)
     topics = bag.topics()
-    if a.topics:
+    if a.inputs and a.topics:
+        raise BagError("give --inputs or --topics, not both")
+    if a.inputs:
+        run = load_run(bag)
+        if run is None:
+            print(f"warning: {bag.path.name} has no run_info of a filter node: --inputs "
+                  "replays the default input topics", file=sys.stderr)
+        want = [(run.topic(r) if run else None) or d for r, d in
+                (("state", "/joint_states"), ("nominal", "/filter_node/nominal_command"),
+                 ("obstacles", "/obstacles"))]
+        want = [t for t in want if t in topics]
+    elif a.topics:
         want = [_resolve_topic(t) for t in a.topics]
         missing = [t for t in want if t not in topics]
         if missing:
@@ -843,6 +1014,81 @@ def cmd_replay(argv: list[str]) -> int:
 
 
 # =========================================================================
+# What ran: the run_info of a filter node, from the bag (runinfo.py)
+# =========================================================================
+@dataclass
+class Run:
+    """The run_infos of one filter node in a bag (by version) and their source."""
+
+    infos: list[dict]
+    source: str  # 'metadata' or 'topic <name>'
+
+    @property
+    def first(self) -> dict:
+        return self.infos[0]
+
+    def topic(self, role: str) -> str | None:
+        return self.first["topics"].get(role)
+
+    def configs(self) -> dict[int, dict]:
+        return {i["version"]: i["filter_config"] for i in self.infos}
+
+
+def load_run(bag: Bag, warnings: list[str] | None = None) -> Run | None:
+    """The run_infos of the bag's filter node: from the MCAP metadata the
+    recorder wrote, else from a recorded ``*/run_info`` topic (a bag of
+    ``ros2 bag record``); None if there are none."""
+    from . import runinfo
+    infos: list[dict] = []
+    md = [m for m in bag.metadata() if m.name == runinfo.METADATA_NAME]
+    source = "metadata"
+    if md:
+        files = {a.name: a.data for a in bag.attachments()}
+        infos = [runinfo.from_metadata(m.metadata, files) for m in md]
+    else:
+        for t, ti in sorted(bag.topics().items()):
+            if t.endswith("/run_info") and ti.type == "std_msgs/msg/String" and ti.count:
+                dec = bag.decoder(t)
+                infos = [i for i in (runinfo.decode(dec(m.data).data)
+                                     for m in bag.raw_messages([t])) if i is not None]
+                source = f"topic {t}"
+                if infos:
+                    break
+    if not infos:
+        return None
+    nodes = list(dict.fromkeys(i["node"] for i in infos))
+    if len(nodes) > 1 and warnings is not None:
+        warnings.append(f"run_info of {len(nodes)} nodes ({', '.join(nodes)}): using {nodes[0]}")
+    by_version: dict[int, dict] = {}
+    for i in infos:
+        if i["node"] == nodes[0]:
+            by_version.setdefault(i["version"], i)
+    return Run([by_version[v] for v in sorted(by_version)], source)
+
+
+def robot_from_run(info: dict):
+    """The robot the node loaded, from the URDF and SRDF texts in the bag."""
+    from .robot import Robot
+    r = info["robot"]
+    return Robot(r["urdf"], source=r.get("urdf_source") or "<robot_description>",
+                 joints=r.get("joints") or None, package_dirs=r.get("package_dirs", []),
+                 srdf_xml=r.get("srdf") or None, srdf_source=r.get("srdf_source") or "<srdf>")
+
+
+def scene_from_run(info: dict):
+    """The scene the node loaded (its file's text in the bag); empty if none."""
+    import yaml
+
+    from .scene import Scene, scene_from_dict
+    sc = info["scene"]
+    if not sc.get("text"):
+        return Scene()
+    src = sc.get("file") or "<scene from the bag>"
+    return scene_from_dict(yaml.safe_load(sc["text"]), source=src,
+                           base_dir=os.path.dirname(os.path.abspath(src)))
+
+
+# =========================================================================
 # refilter
 # =========================================================================
 @dataclass
@@ -857,6 +1103,8 @@ class RefilterResult:
     tolerance: float
     skipped: int = 0  # filtered commands before both inputs were recorded
     warnings: list[str] = field(default_factory=list)
+    uncompared: list[str] = field(default_factory=list)  # ticks not compared, and why
+    checks: list[str] = field(default_factory=list)  # consistency checks of the recording
 
     @property
     def diff(self):
@@ -1093,6 +1341,184 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
         skipped, warnings)
 
 
+class _SceneReplay:
+    """The obstacle set as the node had it: the recorded MarkerArrays applied
+    in log order, each as the node applies one (convert.apply_markers, one
+    version per applied array, refused arrays leave it), up to the version a
+    tick record names."""
+
+    def __init__(self, filt, max_obstacles: int, arrays: list[bytes]) -> None:
+        from collections import deque
+
+        from .nodes import convert as cv
+        self.cv, self.filt, self.limit = cv, filt, max_obstacles
+        self.scene = filt.scene
+        self.markers = cv.MarkerSet({o.name: o for o in self.scene.obstacles})
+        self.queue = deque(arrays)
+
+    def advance(self, version: int) -> bool:
+        """Apply arrays until the scene has ``version``; False if it cannot."""
+        import dataclasses
+
+        from rclpy.serialization import deserialize_message
+        from visualization_msgs.msg import MarkerArray
+        cv = self.cv
+        while self.scene.version < version and self.queue:
+            data = self.queue.popleft()
+            k = cv.cdr_sequence_length(data)
+            if k is not None and k > 2 * self.limit + 1:
+                continue  # the node refuses it unread
+            try:
+                msg = deserialize_message(data, MarkerArray)
+                new, _ = cv.apply_markers(msg.markers, self.scene.frame, self.markers, self.limit)
+            except Exception:
+                continue  # refused as a whole: no new version
+            self.markers = new
+            self.scene = dataclasses.replace(self.scene, obstacles=list(new.obstacles.values()),
+                                             version=self.scene.version + 1)
+            try:
+                self.filt.set_scene(self.scene)
+            except Exception:
+                pass  # the node then holds zero (its tick records say so)
+        return self.scene.version == version
+
+
+def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
+                 first_version: int, max_obstacles: int, obstacles_topic: str | None,
+                 filtered_topic: str | None, overrides: dict[str, Any], tolerance: float,
+                 writer: BagWriter | None = None, out_topic: str | None = None,
+                 progress: bool = False) -> RefilterResult:
+    """Re-run every recorded tick of ``tick_topic`` (the node's ~/tick_input)
+    in order, exactly as the node ran it: the configuration version and the
+    obstacle set version it names are applied first (run_info configs, plus
+    ``overrides``; recorded markers), the state prediction starts from the
+    recorded previous command, and ``step`` gets the recorded q, u_nom, t,
+    q_age and horizon. Ticks the node held at zero (stale/invalid input) are
+    zero. The recorded command of a tick is the one in its record; it is
+    checked against ``filtered_topic``."""
+    import numpy as np
+
+    from . import runinfo
+    robot, n = filt.robot, filt.robot.n
+    warnings: list[str] = []
+    topics = bag.topics()
+    dec = bag.decoder(tick_topic)
+    recs = []
+    for m in bag.raw_messages([tick_topic]):
+        msg = dec(m.data)
+        layout = [(d.label, d.size) for d in msg.layout.dim]
+        r = runinfo.decode_tick(layout, list(msg.data))
+        if any(k not in r for k in runinfo.TICK_SCALARS + runinfo.TICK_VECTORS):
+            raise BagError(f"{bag.path}: {tick_topic} lacks fields "
+                           f"{[k for k in runinfo.TICK_SCALARS + runinfo.TICK_VECTORS if k not in r]}")
+        if len(r["u"]) != n:
+            raise BagError(f"{bag.path}: {tick_topic} has {len(r['u'])} joints, the robot {n}")
+        recs.append((int(r["tick"]), m.log_time, m.publish_time, r))
+    recs.sort(key=lambda x: x[0])
+    uncompared: list[str] = []
+    checks: list[str] = []
+    if recs and recs[0][0] > 0:
+        uncompared.append(f"{recs[0][0]} ticks before the recording started")
+    gaps = sum(b[0] - a[0] - 1 for a, b in zip(recs, recs[1:]) if b[0] > a[0] + 1)
+    if gaps:
+        uncompared.append(f"{gaps} ticks missing in the bag (the recorder lost them)")
+    dup = sum(1 for a, b in zip(recs, recs[1:]) if b[0] == a[0])
+    if dup:
+        recs = [x for i, x in enumerate(recs) if i == 0 or x[0] != recs[i - 1][0]]
+    arrays = ([m.data for m in bag.raw_messages([obstacles_topic])]
+              if obstacles_topic and topics.get(obstacles_topic) else [])
+    scenes = _SceneReplay(filt, max_obstacles, arrays)
+    version = first_version
+    if writer is not None:
+        from mcap_ros2._dynamic import serialize_dynamic
+        schema = bag.schema_of(tick_topic)  # a Float64MultiArray, like the commands
+        chan = {}
+        for t, ti in topics.items():
+            s = bag.schema_of(t)
+            chan[t] = writer.add_channel(t, ti.type, s.data.decode() if s else None,
+                                         bag.channel_metadata(t))
+        for md in bag.metadata():
+            writer.add_metadata(md.name, dict(md.metadata))
+        for at in bag.attachments():
+            writer.add_attachment(at.name, at.media_type, at.data, at.log_time)
+        for m in bag.raw_messages(None):
+            writer.write(chan[m.topic], m.data, m.log_time, m.publish_time, m.sequence)
+        out_cid = writer.add_channel(out_topic, "std_msgs/msg/Float64MultiArray",
+                                     schema.data.decode())
+        encode = serialize_dynamic(schema.name, schema.data.decode())[schema.name]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(recs), unit="tick", file=sys.stderr, desc="refilter", leave=False)
+    rows = []
+    missing_cfg: set[int] = set()
+    scene_off = 0
+    for _, log_time, publish_time, r in recs:
+        if bar is not None:
+            bar.update(1)
+        v = int(r["config_version"])
+        if v != version:
+            if v in configs:
+                filt.update_config(**{**configs[v], **overrides})
+            else:
+                missing_cfg.add(v)
+            version = v
+        if not scenes.advance(int(r["scene_version"])):
+            scene_off += 1
+        u_rec = np.asarray(r["u"], dtype=float)
+        held = r["state"] >= 4  # stale/invalid: the node sent zero without step()
+        if held:
+            u = np.zeros(n)
+        else:
+            filt.record_command(np.asarray(r["u_prev"], dtype=float))
+            try:
+                u = np.asarray(filt.step(np.asarray(r["q"], dtype=float),
+                                         np.asarray(r["u_nom"], dtype=float), r["t"],
+                                         r["q_age"], r["horizon"]).u, dtype=float)
+            except Exception:  # the node sends zero on a filter error too
+                u = np.zeros(n)
+            vmax = robot.velocity * filt.config.velocity_scale
+            u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else np.zeros(n)
+        rows.append((log_time, u_rec, u, held))
+        if writer is not None:
+            writer.write(out_cid, encode({"layout": {"dim": [], "data_offset": 0},
+                                      "data": [float(x) for x in u]}), log_time, publish_time)
+    if bar is not None:
+        bar.close()
+    if missing_cfg:
+        warnings.append(f"run_info versions {sorted(missing_cfg)} are not in the bag: their "
+                        "ticks ran with the version before")
+    if scene_off:
+        warnings.append(f"{scene_off} ticks name an obstacle set version that the recorded "
+                        f"markers on {obstacles_topic} do not reach (markers before the "
+                        "recording started, or lost)")
+    # The recorded commands: the records' own, checked against the command topic.
+    if filtered_topic and topics.get(filtered_topic) and topics[filtered_topic].count:
+        dec_f = bag.decoder(filtered_topic)
+        sent = [np.asarray(dec_f(m.data).data, dtype=float).tobytes()
+                for m in bag.raw_messages([filtered_topic])]
+        found, j = 0, 0
+        for x in recs:  # in order; a command the recorder lost does not stop the search
+            u = np.asarray(x[3]["u"], dtype=float).tobytes()
+            k = next((k for k in range(j, min(j + 50, len(sent))) if sent[k] == u), None)
+            if k is not None:
+                found, j = found + 1, k + 1
+        checks.append(f"{found} of the {len(recs)} recorded ticks' commands are, in order, "
+                     f"among the {len(sent)} messages on {filtered_topic}")
+    else:
+        warnings.append(f"no messages on {filtered_topic}: the recorded commands are the tick "
+                        "records' own")
+    t0 = bag.start_ns()
+    shape = (0, n)
+    res = RefilterResult(
+        np.array([(x[0] - t0) / 1e9 for x in rows]),
+        np.array([x[1] for x in rows]).reshape(-1, n) if rows else np.zeros(shape),
+        np.array([x[2] for x in rows]).reshape(-1, n) if rows else np.zeros(shape),
+        np.array([x[3] for x in rows], dtype=bool), list(robot.joint_names), tolerance,
+        0, warnings, uncompared, checks)
+    return res
+
+
 def plot_report(res: RefilterResult, path: str | os.PathLike, title: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
@@ -1154,18 +1580,23 @@ def _parse_set(items: Sequence[str]) -> dict[str, Any]:
 
 def cmd_refilter(argv: list[str]) -> int:
     p = _parser("refilter", "Re-run the safety filter offline over a recorded bag and compare "
-                "with the recorded filtered commands.")
+                "with the recorded filtered commands. A bag with the filter node's run_info "
+                "and tick records needs no options: robot, scene, parameters and topics come "
+                "from the bag; options override them.")
     p.add_argument("bag", metavar="IN.mcap")
     p.add_argument("--method", default=None, metavar="M",
-                   help="sampled_cbf | linearized_sdf | passthrough (default sampled_cbf)")
+                   help="sampled_cbf | linearized_sdf | passthrough (default: the bag's, "
+                        "else sampled_cbf)")
     p.add_argument("--kappa", type=_positive_float, default=None, metavar="K",
-                   help="CBF gain in 1/s (default the FilterConfig default)")
+                   help="CBF gain in 1/s (default: the bag's, else the FilterConfig default)")
     p.add_argument("--scene", default=None, metavar="S",
-                   help="scene name or YAML file the node ran with (default: no static "
-                        "obstacles; recorded /obstacles markers are applied either way)")
+                   help="scene name or YAML file (default: the bag's scene file; without "
+                        "one no static obstacles; recorded markers are applied either way)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="any other FilterConfig field, e.g. --set rate_hz=50 (repeatable)")
-    p.add_argument("--urdf", default=None, metavar="FILE", help="robot URDF (default the Gen3)")
+                   help="any other FilterConfig field, e.g. --set rate_hz=50 (repeatable; "
+                        "overrides every configuration version of the bag)")
+    p.add_argument("--urdf", default=None, metavar="FILE",
+                   help="robot URDF (default: the bag's robot description, else the Gen3)")
     p.add_argument("--out", default=None, metavar="OUT.mcap",
                    help="write a copy of the bag plus the refiltered commands")
     p.add_argument("--report", default=None, metavar="FILE.png", help="plot the comparison")
@@ -1175,56 +1606,106 @@ def cmd_refilter(argv: list[str]) -> int:
                    help="exit 1 when some tick differs beyond the tolerance")
     p.add_argument("--allow-truncated", action="store_true",
                    help="use the complete chunks of a truncated bag")
-    p.add_argument("--joint-states-topic", default="/joint_states", metavar="TOPIC")
-    p.add_argument("--nominal-topic", default="/filter_node/nominal_command", metavar="TOPIC")
-    p.add_argument("--filtered-topic", default="/filter_node/filtered_command", metavar="TOPIC")
-    p.add_argument("--status-topic", default="/filter_node/status", metavar="TOPIC")
-    p.add_argument("--obstacles-topic", default="/obstacles", metavar="TOPIC")
+    roles = (("joint-states", "state", "/joint_states"),
+             ("nominal", "nominal", "/filter_node/nominal_command"),
+             ("filtered", "filtered_command", "/filter_node/filtered_command"),
+             ("status", "status", "/filter_node/status"),
+             ("obstacles", "obstacles", "/obstacles"),
+             ("tick", "tick_input", "/filter_node/tick_input"))
+    for opt, role, default in roles:
+        p.add_argument(f"--{opt}-topic", default=None, metavar="TOPIC",
+                       help=f"(default: the bag's {role} topic, else {default})")
     a = p.parse_args(argv)
     bag = Bag(a.bag)
     bag.require_complete(a.allow_truncated)
     if a.out is not None and Path(a.out).resolve() == bag.path.resolve():
         raise BagError("--out must differ from the input bag")
-    bag.topics()  # validates the whole index before the slow imports
+    topics = bag.topics()  # validates the whole index before the slow imports
 
     from .paths import default_urdf, scene_path
     from .robot import Robot
     from .safety_filter import FilterConfig, SafetyFilter
     from .scene import Scene, load_scene
 
+    early: list[str] = []
+    run = load_run(bag, early)
+    tr = _resolve_topic
+    topic = {}
+    for opt, role, default in roles:
+        given = getattr(a, f"{opt.replace('-', '_')}_topic")
+        topic[role] = tr(given) if given else (run.topic(role) if run and run.topic(role)
+                                               else default)
+    ticks = topics.get(topic["tick_input"])
+    tick_topic = topic["tick_input"] if ticks and ticks.count else None
     changes = _parse_set(a.set)
     if a.method is not None:
         changes["method"] = a.method
     if a.kappa is not None:
         changes["kappa"] = a.kappa
+    known = {f.name for f in fields(FilterConfig)}
+    configs = {}
+    if run is not None:
+        for v, cfg in run.configs().items():
+            unknown = sorted(set(cfg) - known)
+            if unknown:
+                early.append(f"the bag's filter parameters {', '.join(unknown)} are unknown "
+                             "here: ignored")
+            configs[v] = {k: x for k, x in cfg.items() if k in known}
     try:
-        config = FilterConfig(**changes).validate()
+        config = FilterConfig(**{**(configs[run.first["version"]] if run else {}),
+                                 **changes}).validate()
     except ValueError as exc:
         raise BagError(f"filter parameter {exc}") from None
     try:
-        robot = Robot.from_file(a.urdf or default_urdf())
+        if a.urdf or run is None:
+            robot = Robot.from_file(a.urdf or default_urdf())
+        else:
+            robot = robot_from_run(run.first)
     except (ValueError, OSError) as exc:
         raise BagError(f"robot: {exc}") from None
-    if a.scene:
-        try:
-            scene = load_scene(scene_path(a.scene))
-        except (ValueError, OSError) as exc:
-            raise BagError(f"scene: {exc}") from None
-    else:
-        scene = Scene()
-        print("warning: no --scene: refiltering without static obstacles (give the scene the "
-              "node ran with)", file=sys.stderr)
+    try:
+        if a.scene:
+            scene, scene_name = load_scene(scene_path(a.scene)), a.scene
+        elif run is not None:
+            scene = scene_from_run(run.first)
+            scene_name = scene.name or run.first["scene"].get("file") or "(none)"
+        else:
+            scene, scene_name = Scene(), "(none)"
+            early.append("no --scene: refiltering without static obstacles (give the scene "
+                         "the node ran with)")
+    except (ValueError, OSError) as exc:
+        raise BagError(f"scene: {exc}") from None
+    if run is None or tick_topic is None:
+        missing = [w for w, ok in (("no run_info of a filter node (robot, scene, parameters, "
+                                    "topic roles)", run is not None),
+                                   (f"no tick records ({topic['tick_input']})",
+                                    tick_topic is not None)) if not ok]
+        how = ("ticks are paired with the inputs by log time and may not reproduce exactly"
+               if tick_topic is None else "every tick is re-run from its record")
+        early.append(f"{bag.path.name} has {' and '.join(missing)}: using the options and "
+                     f"their defaults; {how}")
+    for w in early:
+        print(f"warning: {w}", file=sys.stderr)
     filt = SafetyFilter(robot, scene, config)
     writer = BagWriter(a.out) if a.out else None
-    tr = _resolve_topic
+    out_topic = topic["filtered_command"] + REFILTERED_TOPIC_SUFFIX
     ok = False
     try:
-        res = refilter(bag, filt, state_topic=tr(a.joint_states_topic),
-                       nominal_topic=tr(a.nominal_topic), filtered_topic=tr(a.filtered_topic),
-                       status_topic=tr(a.status_topic), obstacles_topic=tr(a.obstacles_topic),
-                       tolerance=a.tolerance, writer=writer,
-                       out_topic=tr(a.filtered_topic) + REFILTERED_TOPIC_SUFFIX,
-                       progress=bag.message_count() > PROGRESS_THRESHOLD)
+        if tick_topic is not None:
+            res = refilter_run(bag, filt, tick_topic=tick_topic, configs=configs,
+                               first_version=run.first["version"] if run else 0,
+                               max_obstacles=int(run.first["parameters"].get("max_obstacles", 256))
+                               if run else 256,
+                               obstacles_topic=topic["obstacles"],
+                               filtered_topic=topic["filtered_command"], overrides=changes,
+                               tolerance=a.tolerance, writer=writer, out_topic=out_topic,
+                               progress=bag.message_count() > PROGRESS_THRESHOLD)
+        else:
+            res = refilter(bag, filt, state_topic=topic["state"], nominal_topic=topic["nominal"],
+                           filtered_topic=topic["filtered_command"], status_topic=topic["status"],
+                           obstacles_topic=topic["obstacles"], tolerance=a.tolerance,
+                           writer=writer, out_topic=out_topic,
+                           progress=bag.message_count() > PROGRESS_THRESHOLD)
         ok = True
     finally:
         if writer is not None:
@@ -1242,9 +1723,23 @@ def cmd_refilter(argv: list[str]) -> int:
     tick, joint = divmod(k, d.shape[1])
     c = config
     print(f"refilter {bag.path}: method {c.method}, kappa {c.kappa:g} 1/s, rate {c.rate_hz:g} Hz, "
-          f"scene {a.scene or '(none)'} ({len(filt.scene) if filt.scene else 0} obstacles at the end)")
-    print(f"ticks compared:   {T} ({int(res.held.sum())} held at zero by the node for "
-          f"stale/invalid input; {res.skipped} not compared: before both inputs or without status)")
+          f"scene {scene_name} ({len(filt.scene) if filt.scene else 0} obstacles at the end)")
+    if run is not None:
+        given = [k for k in ("urdf", "scene") if getattr(a, k)] + sorted(changes)
+        print(f"what ran:         from the bag's {run.source} (node {run.first['node']}, robot "
+              f"{run.first['robot'].get('name', '?')}, {len(run.infos)} configuration "
+              f"version{'s' if len(run.infos) != 1 else ''})"
+              + (f"; overridden: {', '.join(given)}" if given else ""))
+    held = int(res.held.sum())
+    if tick_topic is not None:
+        print(f"ticks compared:   {T} of {T} tick records ({held} held at zero by the node for "
+              f"stale/invalid input, re-run as zero); not compared: "
+              f"{'; '.join(res.uncompared) or 'none'}")
+    else:
+        print(f"ticks compared:   {T} ({held} held at zero by the node for stale/invalid input; "
+              f"{res.skipped} not compared: before both inputs or without status)")
+    for note in res.checks:
+        print(f"check:            {note}")
     print(f"max |diff|:       {d.max():.3e} rad/s ({res.joint_names[joint]} at "
           f"t = {res.times[tick]:.3f} s)")
     print(f"mean |diff|:      {d.mean():.3e} rad/s")
@@ -1254,8 +1749,7 @@ def cmd_refilter(argv: list[str]) -> int:
                     f"kappa {c.kappa:g}); {res.beyond}/{T} ticks beyond {res.tolerance:g} rad/s")
         print(f"report:           {a.report}")
     if writer is not None:
-        print(f"refiltered bag:   {writer.path} (topic "
-              f"{tr(a.filtered_topic) + REFILTERED_TOPIC_SUFFIX})")
+        print(f"refiltered bag:   {writer.path} (topic {out_topic})")
     return 1 if a.check and res.beyond else 0
 
 

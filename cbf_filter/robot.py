@@ -107,6 +107,7 @@ class Robot:
         self.source = source
         self.package_dirs = [str(p) for p in package_dirs]
         self.urdf_xml = urdf_xml
+        self.srdf_xml, self.srdf_source = srdf_xml, (srdf_source if srdf_xml else "")
         udf = self._validate_with_yourdfpy(urdf_xml)
         actuated = [
             j.name for j in udf.robot.joints

@@ -145,6 +145,7 @@ class FilterResult:
     modified: bool = False  # u differs from the nominal
     barrier: QuadraticBarrier | None = None  # the tick's barrier (path 'constructed' and QP failures)
     end_h: float = math.nan  # sampled_cbf: checked clearance at q + u·T, less pair offsets (m)
+    q_used: np.ndarray | None = None  # the state the tick filtered (q after the prediction)
 
 
 def obstacle_geometries(scene: Scene | None, t: float = 0.0) -> list[ObstacleGeometry]:
@@ -238,6 +239,11 @@ class SafetyFilter:
         res = self._step(q, u_nom, t, q_age, t0, horizon)
         self._u_last = res.u
         return res
+
+    @property
+    def last_command(self) -> np.ndarray:
+        """The command the next tick's state prediction starts from."""
+        return self._u_last
 
     def record_command(self, u: np.ndarray) -> None:
         """The command actually sent (e.g. zeros on a stale tick); the state
@@ -339,7 +345,7 @@ class SafetyFilter:
         return FilterResult(u, path, out.reason, h, out.barrier_value, out.min_sample_h,
                             out.samples, out.support, out.risk_bound, times, closest,
                             self.fallbacks, bool(not np.array_equal(u, u_nom)), out.barrier,
-                            out.end_h if path in ("fast", "constructed") else math.nan)
+                            out.end_h if path in ("fast", "constructed") else math.nan, q)
 
     def _bounds(self, q: np.ndarray, vmax: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The velocity box ``±vmax`` intersected with the position-limit barriers."""

@@ -25,6 +25,7 @@ from visualization_msgs.msg import MarkerArray
 from cbf_filter.nodes import convert as cv
 from cbf_filter.nodes.params import (Param, StartupError, Throttle, declare, dynamic_changes,
                                      load_robot, load_scene_param, run)
+from cbf_filter.nodes.run_record import RunRecord
 from cbf_filter.safety_filter import FilterConfig, SafetyFilter
 
 _D = FilterConfig()
@@ -134,6 +135,13 @@ class FilterNode(Node):
         self.create_subscription(Float64MultiArray, '~/nominal_command', self.on_command, 1)
         self.create_subscription(MarkerArray, 'obstacles', self.on_obstacles_raw, 10, raw=True)
         self.add_on_set_parameters_callback(self.on_set)
+        # What ran (~/run_info) and what each tick decided on (~/tick_input).
+        self.run_record = RunRecord(self, {
+            'state': self.resolve_topic_name('joint_states'),
+            'nominal': self.resolve_topic_name('~/nominal_command'),
+            'obstacles': self.resolve_topic_name('obstacles'),
+            'filtered_command': self.pub_cmd.topic_name, 'status': self.pub_status.topic_name,
+            'diagnostics': self.pub_diag.topic_name, 'markers': self.pub_markers.topic_name})
         self.diag_period = 1.0 / p['diagnostics_rate_hz']
         self.create_timer(self.period, self.tick)
         if p['markers_rate_hz'] > 0:
@@ -231,11 +239,13 @@ class FilterNode(Node):
 
     # -------------------------------------------------------------------- tick
     def tick(self) -> None:
+        self.run_record.check()
         if self.q_time is None or self.u_time is None:
             return self.publish_diagnostics(None, 'waiting for joint_states and '
                                             '~/nominal_command')
         now, n = time.monotonic(), self.robot.n
         reason, res, self.tick_inputs = None, None, (math.nan, math.nan)
+        u_prev = self.filter.last_command
         if self.errors:
             self.state, reason = 'invalid', next(iter(self.errors.values()))
         elif now - self.u_time > self.timeout or now - self.q_time > self.timeout:
@@ -258,6 +268,8 @@ class FilterNode(Node):
         u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else np.zeros(n)
         self.filter.record_command(u)  # what the arm executes until the next tick
         self.pub_cmd.publish(cv.float_array(u))
+        self.run_record.tick(cv.STATE_CODES[self.state], now - self.t0, *self.tick_inputs, self.q,
+                             self.u_nom, u_prev, res, u)
         if res is not None and math.isfinite(res.h):
             self.min_h = min(self.min_h, res.h)
         self.last = res

@@ -1,0 +1,73 @@
+"""filter_node's ``~/run_info`` and ``~/tick_input`` publishers (layouts:
+:mod:`cbf_filter.runinfo`). A recording of them re-runs every tick exactly
+(``cbf-filter refilter``)."""
+from __future__ import annotations
+
+import array
+import dataclasses
+import math
+
+import numpy as np
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+
+from cbf_filter import runinfo
+
+
+class RunRecord:
+    """Call :meth:`check` at the start of every timer tick (it publishes the
+    run_info when the filter's configuration is new) and :meth:`tick` after
+    each published command."""
+
+    def __init__(self, node, topics: dict[str, str]) -> None:
+        self.node, self.topics = node, topics
+        latched = QoSProfile(depth=16, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.pub_info = node.create_publisher(String, '~/run_info', latched)
+        self.pub_tick = node.create_publisher(Float64MultiArray, '~/tick_input', 10)
+        self.topics.update(run_info=self.pub_info.topic_name, tick_input=self.pub_tick.topic_name)
+        self.config, self.version, self.count = None, -1, 0
+        self.scene_text: str | None = None
+        n = node.robot.n
+        self.layout = [MultiArrayDimension(label=k, size=s, stride=s)
+                       for k, s in runinfo.tick_layout(n)]
+        self.msg = Float64MultiArray()
+        self.msg.layout.dim = self.layout
+
+    def check(self) -> None:
+        filt = self.node.filter
+        if filt.config is self.config:
+            return
+        self.config, self.version = filt.config, self.version + 1
+        node = self.node
+        params = {k: p.value for k, p in node.get_parameters_by_prefix('').items()}
+        if self.scene_text is None:  # the file the node loaded, read once
+            self.scene_text = ''
+            if node.scene.source:
+                try:
+                    with open(node.scene.source, encoding='utf-8') as fh:
+                        self.scene_text = fh.read()
+                except OSError:
+                    pass
+        info = runinfo.make_run_info(
+            node=node.get_fully_qualified_name(), version=self.version, tick=self.count,
+            stamp_ns=node.get_clock().now().nanoseconds, parameters=params,
+            filter_config=dataclasses.asdict(filt.config), robot=node.robot,
+            scene_file=node.scene.source, scene=node.scene, scene_text=self.scene_text,
+            topics=self.topics)
+        self.pub_info.publish(String(data=runinfo.encode(info)))
+
+    def tick(self, state: int, t: float, q_age: float, horizon: float, q, u_nom, u_prev,
+             res, u) -> None:
+        n, nan = self.node.robot.n, math.nan
+        filt = self.node.filter
+        scene_version = filt.scene.version if filt.scene is not None else -1
+        head = [self.count, state, t, q_age, horizon, scene_version, self.version]
+        vecs = [q, u_nom, u_prev, res.q_used if res is not None else None, u]
+        data = array.array('d')
+        data.frombytes(np.concatenate(
+            [np.asarray(head, dtype=float)] + [np.full(n, nan) if v is None else
+                                               np.asarray(v, dtype=float) for v in vecs]).tobytes())
+        self.msg.data = data
+        self.pub_tick.publish(self.msg)
+        self.count += 1
