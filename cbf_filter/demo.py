@@ -49,6 +49,7 @@ class DemoResult:
     error: str = ''
     logs: dict = field(default_factory=dict)
     record: str | None = None
+    param_results: list = field(default_factory=list)  # (names, successful, reason) per change
     status: np.ndarray | None = field(default=None, repr=False)  # rows of ~/status
     clearance: list = field(default_factory=list, repr=False)    # (t, h) from joint_states
 
@@ -86,6 +87,14 @@ def _node_cmd(node: str, params_file: Path, overrides: dict, remaps: dict) -> li
     return cmd
 
 
+def _outcome(future) -> tuple[bool, str]:
+    """(successful, reasons) of a SetParameters call."""
+    if not future.done() or future.result() is None:
+        return False, 'no answer'
+    rs = future.result().results
+    return all(r.successful for r in rs), '; '.join(r.reason for r in rs if r.reason)
+
+
 def stop(procs: dict, timeout: float = 5.0) -> dict:
     """SIGINT every process, wait up to ``timeout`` s, then kill; exit codes."""
     for p in procs.values():
@@ -105,8 +114,12 @@ def stop(procs: dict, timeout: float = 5.0) -> dict:
 def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60.0,
         out_dir: str | os.PathLike = 'out', progress: bool = True,
         extra_params: dict | None = None, follower_params: dict | None = None,
-        record: str | None = None) -> DemoResult:
-    """Run the loop once and measure it (no printing except the progress line)."""
+        record: str | None = None, param_changes: list | None = None) -> DemoResult:
+    """Run the loop once and measure it (no printing except the progress line).
+
+    ``param_changes``: ``[(seconds after the loop started, {name: value}), ...]``
+    set on filter_node at run time (its set_parameters service), as ``ros2
+    param set`` would; the outcome of each is in ``param_results``."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
@@ -186,6 +199,12 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
         time.sleep(1.0)  # let it subscribe before the motion starts
     start('mock_arm')
     start('filter_node')
+    changes = sorted(param_changes or [], key=lambda c: c[0])
+    pending: list = []
+    if changes:
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        set_client = node.create_client(SetParameters, '/filter_node/set_parameters')
     col = {f: i for i, f in enumerate(STATUS_FIELDS)}
     names = {v: k for k, v in STATE_CODES.items()}
     t_start = time.monotonic()
@@ -207,6 +226,11 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
                     res.error = 'the loop did not start within 60 s'
                     break
                 continue
+            if changes and now - t_ref[0] >= changes[0][0]:
+                values = changes.pop(0)[1]
+                req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                                        for k, v in values.items()])
+                pending.append((sorted(values), set_client.call_async(req)))
             if arrived[0] and t_arrived is None:
                 t_arrived = now
             if (t_arrived is not None and now - t_arrived > 0.5) or now - t_ref[0] > duration:
@@ -226,6 +250,10 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
                     f'{s[col["tick_ms"]]:5.2f} ms | fallbacks {int(s[col["fallbacks"]])}   ')
                 sys.stdout.flush()
                 next_print = now + 0.2
+        deadline = time.monotonic() + 5.0
+        while any(not f.done() for _, f in pending) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        res.param_results = [(k, *_outcome(f)) for k, f in pending]
     finally:
         if progress and sys.stdout.isatty():
             sys.stdout.write('\n')
