@@ -63,7 +63,6 @@ DEFAULT_TOPICS: tuple[str, ...] = (
     "/forward_velocity_controller/commands",
     "/filter_node/run_info",
     "/filter_node/tick_input",
-    "/parameter_events",
 )
 REFILTERED_TOPIC_SUFFIX = "_refiltered"
 CHUNK_SIZE = 64 * 1024
@@ -726,10 +725,10 @@ class Recorder:
             return
         self.writer.add_run_info(info, now)
         self.run_infos.append(info)
-        if self.follow_roles:
-            for role in ("state", "nominal", "obstacles", "filtered_command", "status",
-                         "tick_input"):
-                t = info["topics"].get(role)
+        if self.follow_roles:  # its topics, wherever remapped, and its parameter changes
+            for t in [info["topics"].get(role) for role in (
+                    "state", "nominal", "obstacles", "filtered_command", "status",
+                    "tick_input")] + ["/parameter_events"]:
                 if t and t not in self.wanted:
                     self.wanted.append(t)
 
@@ -809,7 +808,9 @@ def cmd_record(argv: list[str]) -> int:
                 "SIGTERM stops and closes the file.")
     p.add_argument("out", metavar="OUT.mcap")
     p.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
-                   help="topics to record (default: " + " ".join(DEFAULT_TOPICS) + ")")
+                   help="topics to record (default: " + " ".join(DEFAULT_TOPICS) + "; and "
+                        "once a filter node's run_info arrives, the topics it names and "
+                        "/parameter_events)")
     p.add_argument("--duration", type=_positive_float, default=None, metavar="T",
                    help="stop after T seconds (default: until Ctrl-C)")
     p.add_argument("--overwrite", action="store_true", help="replace OUT.mcap if it exists")

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 import yaml
 
-from bagtable import topic_counts
+from bagtable import BALL_SCENE, topic_counts
 from cbf_filter import bag as bagmod
 
 
@@ -298,13 +298,7 @@ def test_replay_topic_filter_errors(recorded):
 
 
 # ---------------------------------------------------------------- refilter
-SCENE = {
-    'name': 'bag_test_ball', 'frame': 'base_link', 'joints': JOINTS,
-    'start': [0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57],
-    'waypoints': [[0.9, 0.6, 3.14, -1.8, 0.0, 0.96, 1.57]],
-    'obstacles': [{'name': 'ball', 'shape': 'sphere', 'radius': 0.05,
-                   'position': [0.4312, -0.2061, 0.4291]}],
-}
+SCENE = BALL_SCENE
 TICKS = 120
 RATE = 100.0
 HELD = range(100, 110)  # ticks the "node" held at zero (stale input)

@@ -33,26 +33,15 @@ What a live run can and cannot reproduce
   < 0.05 rad/s, 95th percentile < 0.15 rad/s, mean per-joint |diff| < 0.02
   rad/s, constructed-tick median < 0.25 x the median correction; every
   replayed command finite and inside the velocity limits.
-* ``refilter`` of the live bag with the node's parameters is not zero either,
-  but close: it calls ``SafetyFilter.step(q, u, t, q_age, horizon)`` with
-  the node's own tick time, prediction age and horizon (``~/status``), and the
-  sampler is keyed by the tick's time (``BallSampler.unit``), so a tick draws
-  the node's samples whatever came before it. What remains is the inputs:
-  refilter pairs each tick with the newest joint state and nominal in log
-  time, and the node sometimes had another one (a message logged just
-  before the tick arrived just after it, or the reverse). Measured (one run,
-  a benchmark sharing the machine): 594 ticks compared; fast ticks 270 of
-  306 exact, max 3.7e-3 rad/s; constructed ticks median |diff| 0.002 rad/s
-  (0.03 before the keyed sampler, whose stream started at the bag's first
-  tick), p95 over all 0.08, mean 4.6e-3. Asserted: mean < 0.02, 95th
-  percentile of the per-tick max < 0.15 rad/s, 98 % of the fast ticks within
-  0.01 rad/s, constructed-tick median < 0.01 rad/s. (The exact-zero case,
-  commands computed offline, is in test_bag.py.)
-* A different kappa (10 instead of 100) makes ``--check`` exit 1, but on a
-  live bag that alone proves little (the same parameters exceed 1e-6 too) and
-  its aggregate figures are of the same size as the live noise above. The
-  test therefore also compares the two offline refiltered streams (``--out``),
-  which are deterministic: kappa changes hundreds of constructed ticks.
+* ``refilter`` of the live bag with no option is exact: the node records
+  every tick's inputs (``~/tick_input``) and what ran (``~/run_info``, kept
+  as MCAP metadata and attachments by the recorder), so refilter takes the
+  robot, scene, parameters and topic roles from the bag and re-runs each
+  tick with what the node had (issue 15; before, pairing the inputs with the
+  ticks by log time left some ticks off by up to 0.62 rad/s). Asserted:
+  every tick record compared, max |diff| <= 1e-9 rad/s, ``--check`` exit 0.
+* A different kappa (10 instead of 100) makes ``--check`` exit 1; the
+  offline refiltered streams (``--out``) of both show kappa's own effect.
 """
 import os
 import re
@@ -76,7 +65,8 @@ STATUS = '/filter_node/status'
 DIAG = '/diagnostics'
 ARM_CMD = '/forward_velocity_controller/commands'  # the demo's filtered commands
 # The default topics a demo run publishes (see the module docstring).
-DEMO_TOPICS = {STATE, NOMINAL, ARM_CMD, DIAG, STATUS}
+RUN_INFO, TICK_INPUT = '/filter_node/run_info', '/filter_node/tick_input'
+DEMO_TOPICS = {STATE, NOMINAL, ARM_CMD, DIAG, STATUS, RUN_INFO, TICK_INPUT}
 TICK = 0.01  # s, rate_hz 100 in config/gen3_filter.yaml
 HELD = 4  # status codes >= 4 (stale, invalid): the node sent zero without filtering
 
@@ -172,7 +162,7 @@ def test_demo_bag_reads_back_with_mcap_ros2(demo_bag):
     assert r.returncode == 0, r.stderr
     assert 'state:     complete' in r.stdout
     assert f'messages:  {sum(counts.values())}' in r.stdout
-    assert topic_counts(r.stdout) == counts
+    assert {t: c for t, c in topic_counts(r.stdout).items() if c} == counts
     log = (path.parent / 'logs' / 'recorder.log').read_text()
     printed = topic_counts(log)
     assert {t: c for t, c in printed.items() if c} == counts, log
@@ -208,8 +198,9 @@ def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
             assert time.monotonic() < deadline, 'filter_node did not start in 60 s'
             time.sleep(0.2)
         r = subprocess.run(
-            [sys.executable, '-m', 'cbf_filter.cli', 'replay', str(path), '--topics', STATE,
-             NOMINAL, '--wait-for-subscribers', '10',
+            # --inputs: the filter node's input topics, by their roles in the bag
+            [sys.executable, '-m', 'cbf_filter.cli', 'replay', str(path), '--inputs',
+             '--wait-for-subscribers', '10',
              # the second recorder subscribes only once it sees the replay's
              # publishers (it polls every 0.5 s): give it time before the first message
              '--delay', '3'],
@@ -290,46 +281,38 @@ def _figures(stdout):
 
 
 def test_refilter_live_bag(demo_bag, tmp_path, capsys):
+    """No option: robot, scene, parameters and topics from the bag, and every
+    tick re-run exactly; another kappa differs (module docstring)."""
     path, _ = demo_bag
-    common = [str(path), '--scene', SCENE, '--filtered-topic', ARM_CMD]
     same, other = tmp_path / 'k100.mcap', tmp_path / 'k10.mcap'
     # In-process (the heavy imports paid once); the CLI runs the same main().
-    assert bagmod.main('refilter', common + ['--out', str(same)]) == 0
-    f_same = _figures(capsys.readouterr().out)
-    assert bagmod.main('refilter', common + ['--kappa', '10', '--check', '--out', str(other)]) == 1
+    assert bagmod.main('refilter', [str(path), '--check', '--tolerance', '1e-9',
+                                    '--out', str(same)]) == 0
+    out = capsys.readouterr().out
+    f_same = _figures(out)
+    assert bagmod.main('refilter', [str(path), '--kappa', '10', '--check',
+                                    '--out', str(other)]) == 1
     f_other = _figures(capsys.readouterr().out)
     print(f'refilter same parameters: {f_same}; kappa 10: {f_other}')
 
+    from cbf_filter import runinfo
     to, _ = _series(path, ARM_CMD)
-    assert f_same['compared'] > 0.7 * len(to)
-    assert f_same['mean'] < 0.02, f_same  # live: not zero (docstring)
+    tt, rows = _series(path, TICK_INPUT)
+    state = rows[:, runinfo.TICK_SCALARS.index('state')]
+    assert len(tt) >= len(to) - 2  # a record per published command
+    assert f_same['compared'] == len(tt) and f_same['max'] <= 1e-9, out
+    assert f_same['beyond'] == 0 and 'not compared: none' in out, out
     assert f_other['compared'] == f_same['compared'] and f_other['beyond'] > 0
 
-    # Per tick, from the --out copies: the recorded command and both refiltered ones.
-    t_rec, u_rec = _series(same, ARM_CMD)
-    k, st = _paired_status(t_rec, *_series(same, STATUS))
+    # Per tick, from the --out copies: both refiltered streams.
     t100, u100 = _series(same, ARM_CMD + bagmod.REFILTERED_TOPIC_SUFFIX)
     t10, u10 = _series(other, ARM_CMD + bagmod.REFILTERED_TOPIC_SUFFIX)
-    assert np.array_equal(t100, t10) and len(t100) == f_same['compared']
-    i = np.searchsorted(t_rec, t100)  # refiltered commands carry the recorded command's time
-    assert np.array_equal(t_rec[i], t100) and i.max() < k
-    code = st[i, 0]
-    d_same = np.abs(u100 - u_rec[i]).max(axis=1)
-    fast = code == 0
-    p95 = np.percentile(d_same, 95)
+    assert np.array_equal(t100, t10) and np.array_equal(t100, tt)
     d_kappa = np.abs(u10 - u100).max(axis=1)  # kappa's own effect, deterministic offline
-    print(f'fast ticks {fast.sum()}: max |diff| {d_same[fast].max():.2e}, exact '
-          f'{(d_same[fast] == 0).sum()}; constructed ticks {(code == 1).sum()}: median |diff| '
-          f'{np.median(d_same[code == 1]):.3f}; all: p95 {p95:.3f}; kappa 10 vs 100 offline: '
+    fast = state == 0
+    print(f'fast ticks {fast.sum()}, constructed {(state == 1).sum()}; kappa 10 vs 100: '
           f'{(d_kappa > 1e-6).sum()} ticks differ, max {d_kappa.max():.3f} rad/s')
     assert fast.sum() > 20
-    # u = clipped nominal: the inputs line up (a nominal a tick off at most).
-    assert (d_same[fast] < 0.01).mean() > 0.98, np.sort(d_same[fast])[-10:]
-    assert p95 < 0.15, p95
-    # Constructed ticks: the node's own samples (keyed sampler), so only the
-    # odd tick with other inputs differs.
-    assert np.median(d_same[code == 1]) < 0.01, np.median(d_same[code == 1])
-    # On the node's fast ticks the refiltered path is mostly fast too, and
     # kappa does not enter the fast path.
     assert (d_kappa[fast] == 0).mean() > 0.9
     assert (d_kappa > 1e-3).sum() > 20 and d_kappa.max() > 0.02

@@ -26,17 +26,11 @@ import numpy as np
 import pytest
 import yaml
 
+from bagtable import BALL_SCENE, JOINTS
 from cbf_filter import bag as bagmod
 from cbf_filter import runinfo
 
-JOINTS = [f'joint_{i}' for i in range(1, 8)]
-SCENE = {
-    'name': 'run_test_ball', 'frame': 'base_link', 'joints': JOINTS,
-    'start': [0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57],
-    'waypoints': [[0.9, 0.6, 3.14, -1.8, 0.0, 0.96, 1.57]],
-    'obstacles': [{'name': 'ball', 'shape': 'sphere', 'radius': 0.05,
-                   'position': [0.4312, -0.2061, 0.4291]}],
-}
+SCENE = dict(BALL_SCENE, name='run_test_ball')
 TICKS, RATE = 140, 100.0
 MARKER_TICK = 31      # the node applies the marker before this tick ...
 CHANGE_TICK = 60      # ... and kappa 100 -> 40 before this one
