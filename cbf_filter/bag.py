@@ -1676,15 +1676,18 @@ def cmd_refilter(argv: list[str]) -> int:
                          "the node ran with)")
     except (ValueError, OSError) as exc:
         raise BagError(f"scene: {exc}") from None
-    if run is None or tick_topic is None:
-        missing = [w for w, ok in (("no run_info of a filter node (robot, scene, parameters, "
-                                    "topic roles)", run is not None),
-                                   (f"no tick records ({topic['tick_input']})",
-                                    tick_topic is not None)) if not ok]
-        how = ("ticks are paired with the inputs by log time and may not reproduce exactly"
-               if tick_topic is None else "every tick is re-run from its record")
-        early.append(f"{bag.path.name} has {' and '.join(missing)}: using the options and "
-                     f"their defaults; {how}")
+    no_run = ("no run_info of a filter node (robot, scene, parameters, topic roles)")
+    no_ticks = f"no tick records ({topic['tick_input']})"
+    by_time = "ticks are paired with the inputs by log time and may not reproduce exactly"
+    if run is None and tick_topic is None:
+        early.append(f"{bag.path.name} has {no_run} and {no_ticks}: using the options and "
+                     f"their defaults; {by_time}")
+    elif tick_topic is None:
+        early.append(f"{bag.path.name} has {no_ticks}: {by_time} (robot, scene, parameters "
+                     "and topics from its run_info)")
+    elif run is None:
+        early.append(f"{bag.path.name} has {no_run}: using the options and their defaults; "
+                     "every tick is re-run from its record")
     for w in early:
         print(f"warning: {w}", file=sys.stderr)
     filt = SafetyFilter(robot, scene, config)
