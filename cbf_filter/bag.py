@@ -629,7 +629,8 @@ def _run_lines(bag: Bag, run: Run) -> list[str]:
         t = first["topics"].get(role)
         if t:
             have = topics.get(t)
-            n = f"{have.count} messages" if have else "not recorded"
+            n = (f"{have.count} message{'s' if have.count != 1 else ''}" if have
+                 else "not recorded")
             lines.append(f"  {title:<26} {t} ({n})")
     params = first["parameters"]
     lines.append(f"parameters at start ({len(params)}):")
@@ -793,7 +794,11 @@ class Recorder:
                 stamp = header_stamp_ns(data) if stamped else 0
                 self.writer.write(cid, data, now, stamp or now)
                 if special is not None:
-                    special(data, now)
+                    try:
+                        special(data, now)
+                    except Exception as exc:  # a malformed message: recorded, not explained
+                        if self.error is None:
+                            print(f"warning: {topic}: {_one_line(exc)}", file=sys.stderr)
 
             self.subs[topic] = self.node.create_subscription(cls, topic, callback, qos, raw=True)
 
@@ -1415,9 +1420,15 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
         if len(r["u"]) != n:
             raise BagError(f"{bag.path}: {tick_topic} has {len(r['u'])} joints, the robot {n}")
         recs.append((int(r["tick"]), m.log_time, m.publish_time, r))
-    recs.sort(key=lambda x: x[0])
     uncompared: list[str] = []
     checks: list[str] = []
+    # In log order (one publisher, reliable: its order); a tick index going
+    # back means the node restarted: its later run is not compared.
+    restart = next((i for i in range(1, len(recs)) if recs[i][0] < recs[i - 1][0]), None)
+    if restart is not None:
+        uncompared.append(f"{len(recs) - restart} ticks of a later run of the node (it "
+                          f"restarted at {(recs[restart][1] - bag.start_ns()) / 1e9:.3f} s)")
+        recs = recs[:restart]
     if recs and recs[0][0] > 0:
         uncompared.append(f"{recs[0][0]} ticks before the recording started")
     gaps = sum(b[0] - a[0] - 1 for a, b in zip(recs, recs[1:]) if b[0] > a[0] + 1)
@@ -1460,7 +1471,11 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
         v = int(r["config_version"])
         if v != version:
             if v in configs:
-                filt.update_config(**{**configs[v], **overrides})
+                try:
+                    filt.update_config(**{**configs[v], **overrides})
+                except ValueError as exc:
+                    raise BagError(f"configuration version {v} with the options: "
+                                   f"filter parameter {exc}") from None
             else:
                 missing_cfg.add(v)
             version = v

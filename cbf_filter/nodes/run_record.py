@@ -35,9 +35,23 @@ class RunRecord:
         self.msg.layout.dim = self.layout
 
     def check(self) -> None:
+        if self.node.filter.config is not self.config:
+            self._guard(self._publish_info)
+
+    def tick(self, *args) -> None:
+        """After a published command: ``state, t, q_age, horizon, q, u_nom,
+        u_prev, res, u`` (``res`` the FilterResult or None)."""
+        self._guard(self._publish_tick, *args)
+
+    def _guard(self, fn, *args) -> None:
+        try:  # the record must never take the control path down
+            fn(*args)
+        except Exception as exc:
+            self.node.get_logger().warning(f'run record: {type(exc).__name__}: {exc}',
+                                           throttle_duration_sec=5.0)
+
+    def _publish_info(self) -> None:
         filt = self.node.filter
-        if filt.config is self.config:
-            return
         self.config, self.version = filt.config, self.version + 1
         node = self.node
         params = {k: p.value for k, p in node.get_parameters_by_prefix('').items()}
@@ -57,8 +71,8 @@ class RunRecord:
             topics=self.topics)
         self.pub_info.publish(String(data=runinfo.encode(info)))
 
-    def tick(self, state: int, t: float, q_age: float, horizon: float, q, u_nom, u_prev,
-             res, u) -> None:
+    def _publish_tick(self, state: int, t: float, q_age: float, horizon: float, q, u_nom,
+                      u_prev, res, u) -> None:
         n, nan = self.node.robot.n, math.nan
         filt = self.node.filter
         scene_version = filt.scene.version if filt.scene is not None else -1

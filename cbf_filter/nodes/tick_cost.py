@@ -11,7 +11,11 @@ alternate, so that both see the same phases of the motion and the same
 drift of a shared machine. Prints the median
 and 99th percentile of the whole tick with and without, their ratio, and the
 record's own cost (the ``RunRecord`` calls alone, timed inside the ticks
-with the record on). No DDS subscriber: publishing with none listening.
+with the record on): the direct figure. The whole-tick ratios carry the
+noise of a tick time that is bimodal (fast path ~0.3 ms, constructed ticks
+several ms): when the median falls between the two (short runs) its ratio
+swings by tens of per cent either way. No DDS subscriber: publishing with
+none listening.
 """
 from __future__ import annotations
 
@@ -76,6 +80,7 @@ def measure(scene: str = 'window', ticks: int = 2000) -> dict:
                 'on_median_ms': float(np.median(on)), 'on_p99_ms': float(np.percentile(on, 99)),
                 'off_median_ms': float(np.median(off_)),
                 'off_p99_ms': float(np.percentile(off_, 99)),
+                'on_mean_ms': float(on.mean()), 'off_mean_ms': float(off_.mean()),
                 'ratio_median': float(np.median(on) / np.median(off_)),
                 'ratio_p99': float(np.percentile(on, 99) / np.percentile(off_, 99)),
                 'record_median_ms': float(np.median(own_ms)),
@@ -95,9 +100,11 @@ def main(argv=None) -> int:
     r = measure(a.scene, a.ticks)
     print(f"filter_node tick(), scene {a.scene}, {r['ticks_on']} ticks with the record, "
           f"{r['ticks_off']} without (alternating)")
-    print(f"with record:    median {r['on_median_ms']:.3f} ms, p99 {r['on_p99_ms']:.3f} ms")
-    print(f"without record: median {r['off_median_ms']:.3f} ms, p99 {r['off_p99_ms']:.3f} ms")
-    print(f"ratio:          median {r['ratio_median']:.3f}, p99 {r['ratio_p99']:.3f}")
+    for k, what in (('on', 'with record:   '), ('off', 'without record:')):
+        print(f"{what} median {r[k + '_median_ms']:.3f} ms, p99 {r[k + '_p99_ms']:.3f} ms, "
+              f"mean {r[k + '_mean_ms']:.3f} ms")
+    print(f"ratio:          median {r['ratio_median']:.3f}, p99 {r['ratio_p99']:.3f}, mean "
+          f"{r['on_mean_ms'] / r['off_mean_ms']:.3f}")
     print(f"the record alone (RunRecord.tick): median {r['record_median_ms'] * 1e3:.1f} us, "
           f"p99 {r['record_p99_ms'] * 1e3:.1f} us")
     return 0
