@@ -14,15 +14,22 @@ serialized CDR bytes it received; replay publishes those bytes unchanged.
   recorder killed with SIGKILL leaves a file whose complete chunks are still
   readable (it then has no summary section: see below). SIGINT/SIGTERM stop it
   cleanly; the per-topic counts it prints are the counts in the file.
+* ``record`` also turns a filter node's ``~/run_info`` (cbf_filter/runinfo.py)
+  into MCAP metadata and attachments (robot description, SRDF, scene file)
+  and parameter changes on ``/parameter_events`` into metadata; ``bag-info``
+  prints them.
 * ``refilter`` runs :class:`~cbf_filter.safety_filter.SafetyFilter` offline
-  (no DDS) once per recorded filtered command, with the latest recorded joint
-  state and nominal command, and compares. With a recorded
+  (no DDS) and compares with the recorded commands. With the node's tick
+  records (``~/tick_input``) it re-runs every tick in order from what the
+  node had (:func:`refilter_run`: configuration and obstacle-set versions,
+  the previous command, the step's arguments): exact, with robot, scene,
+  parameters and topics from the run_info. Without them (older bags) it runs
+  once per recorded filtered command with the latest recorded joint state
+  and nominal command (:func:`refilter`); with a recorded
   ``/filter_node/status`` (paired with the commands by order) it uses the
   node's own tick time, both as ``step``'s ``t`` and to pick the inputs, and
-  reproduces the ticks the node held at zero for stale/invalid input. The
-  recorder cannot see which inputs a node that falls behind had consumed, so
-  a live recording reproduces exactly only when the node keeps up; a bag whose
-  commands were computed offline reproduces bit for bit.
+  reproduces the ticks the node held at zero for stale/invalid input; the
+  inputs are then paired by log time and some ticks differ.
 * A file without a summary section (a killed or still running recorder) is
   *truncated*: ``bag-info`` prints what its complete chunks hold and exits 2;
   ``replay``/``refilter`` refuse it (exit 2) unless ``--allow-truncated``.
@@ -1464,7 +1471,7 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
         bar = tqdm(total=len(recs), unit="tick", file=sys.stderr, desc="refilter", leave=False)
     rows = []
     missing_cfg: set[int] = set()
-    scene_off = 0
+    scene_off = stepped = same_q = 0
     for _, log_time, publish_time, r in recs:
         if bar is not None:
             bar.update(1)
@@ -1488,9 +1495,14 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
         else:
             filt.record_command(np.asarray(r["u_prev"], dtype=float))
             try:
-                u = np.asarray(filt.step(np.asarray(r["q"], dtype=float),
-                                         np.asarray(r["u_nom"], dtype=float), r["t"],
-                                         r["q_age"], r["horizon"]).u, dtype=float)
+                res = filt.step(np.asarray(r["q"], dtype=float),
+                                np.asarray(r["u_nom"], dtype=float), r["t"], r["q_age"],
+                                r["horizon"])
+                u = np.asarray(res.u, dtype=float)
+                stepped += 1
+                if res.q_used is not None and np.array_equal(
+                        res.q_used, np.asarray(r["q_used"], dtype=float)):
+                    same_q += 1
             except Exception:  # the node sends zero on a filter error too
                 u = np.zeros(n)
             vmax = robot.velocity * filt.config.velocity_scale
@@ -1508,6 +1520,8 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
         warnings.append(f"{scene_off} ticks name an obstacle set version that the recorded "
                         f"markers on {obstacles_topic} do not reach (markers before the "
                         "recording started, or lost)")
+    checks.append(f"the predicted state (q_used) equals the node's on {same_q} of the "
+                  f"{stepped} ticks re-run through step")
     # The recorded commands: the records' own, checked against the command topic.
     if filtered_topic and topics.get(filtered_topic) and topics[filtered_topic].count:
         dec_f = bag.decoder(filtered_topic)

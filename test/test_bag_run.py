@@ -158,6 +158,7 @@ def test_synthetic_refilter_without_options_is_exact(synthetic, tmp_path, capsys
     assert 'from the bag\'s topic /filter_node/run_info' in cap.out
     assert f'{len(HELD)} held at zero' in cap.out
     assert f'{TICKS} of the {TICKS} recorded ticks\' commands are, in order, among' in cap.out
+    assert f"equals the node's on {TICKS - len(HELD)} of the {TICKS - len(HELD)} ticks" in cap.out
     assert 'scene run_test_ball (2 obstacles at the end)' in cap.out
     assert 'warning' not in cap.err, cap.err
     # The copy carries the refiltered commands next to the recorded ones.
@@ -269,6 +270,7 @@ def test_live_refilter_without_options_is_exact(live, capsys):
     m = re.search(r'(\d+) of the (\d+) recorded ticks\' commands are, in order, among the '
                   rf'(\d+) messages on {ARM_CMD}', out)
     assert m and int(m.group(1)) == int(m.group(2)) == len(recs), out
+    assert re.search(r"q_used\) equals the node's on (\d+) of the \1 ticks", out), out
     # Changed parameters: the difference per tick, as before.
     assert bagmod.main('refilter', [str(live), '--check', '--set', 'velocity_scale=0.5']) == 1
     assert _figures(capsys.readouterr().out)['beyond'] > 0
