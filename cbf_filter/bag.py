@@ -1083,9 +1083,11 @@ def robot_from_run(info: dict):
     """The robot the node loaded, from the URDF and SRDF texts in the bag."""
     from .robot import Robot
     r = info["robot"]
+    extra = {k: r[k] for k in ("base_dir", "collision_geometry") if r.get(k)}
     return Robot(r["urdf"], source=r.get("urdf_source") or "<robot_description>",
                  joints=r.get("joints") or None, package_dirs=r.get("package_dirs", []),
-                 srdf_xml=r.get("srdf") or None, srdf_source=r.get("srdf_source") or "<srdf>")
+                 srdf_xml=r.get("srdf") or None, srdf_source=r.get("srdf_source") or "<srdf>",
+                 **extra)
 
 
 def scene_from_run(info: dict):

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import xml.etree.ElementTree as ET
 from typing import Any, Mapping, Sequence
 
@@ -115,8 +116,11 @@ def make_run_info(*, node: str, version: int, tick: int, stamp_ns: int,
         "filter_config": {k: _plain(v) for k, v in filter_config.items()},
         "robot": {"name": robot_name(robot.urdf_xml), "joints": list(robot.joint_names),
                   "urdf_source": robot.source, "urdf": robot.urdf_xml,
-                  "srdf_source": robot.srdf_source, "srdf": robot.srdf_xml or "",
-                  "package_dirs": list(robot.package_dirs)},
+                  "srdf_source": robot.srdf_source or "", "srdf": robot.srdf_xml or "",
+                  "package_dirs": list(robot.package_dirs),
+                  "base_dir": getattr(robot, "base_dir", None) or (
+                      os.path.dirname(robot.source) if os.path.isfile(robot.source) else ""),
+                  "collision_geometry": getattr(robot, "collision_geometry", "")},
         "scene": {"file": scene_file, "name": scene.name, "frame": scene.frame,
                   "obstacles": len(scene.obstacles), "text": scene_text or ""},
         "topics": dict(topics),
@@ -172,8 +176,8 @@ def from_metadata(md: Mapping[str, str], files: Mapping[str, bytes]) -> dict[str
                             "version": int(md.get("version", 0)), "tick": int(md.get("tick", 0)),
                             "stamp_ns": int(md.get("stamp_ns", 0)), "robot": {}, "scene": {},
                             "topics": {}, "parameters": {}, "filter_config": {}}
-    plain = {"robot.name", "robot.urdf_source", "robot.srdf_source", "scene.file", "scene.name",
-             "scene.frame"}
+    plain = {"robot.name", "robot.urdf_source", "robot.srdf_source", "robot.base_dir",
+             "robot.collision_geometry", "scene.file", "scene.name", "scene.frame"}
     for k, v in md.items():
         head, _, rest = k.partition(".")
         if head in ("robot", "scene"):

@@ -299,7 +299,9 @@ def test_refilter_live_bag(demo_bag, tmp_path, capsys):
     to, _ = _series(path, ARM_CMD)
     tt, rows = _series(path, TICK_INPUT)
     state = rows[:, runinfo.TICK_SCALARS.index('state')]
-    assert len(tt) >= len(to) - 2  # a record per published command
+    # A record per published command of a tick: at most 2 lost at the start,
+    # and commands sent outside a tick (zeros on the node's way out) have none.
+    assert -2 <= len(to) - len(tt) <= 2 + 3, (len(to), len(tt))
     assert f_same['compared'] == len(tt) and f_same['max'] <= 1e-9, out
     assert f_same['beyond'] == 0 and 'not compared: none' in out, out
     assert f_other['compared'] == f_same['compared'] and f_other['beyond'] > 0

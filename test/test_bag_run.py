@@ -319,7 +319,9 @@ def _spec_attachment(body):
 
 def test_live_metadata_and_attachments(live):
     from cbf_filter.paths import default_urdf
-    urdf = default_urdf().read_text()
+    from cbf_filter.robot import Robot
+    robot = Robot.from_file(default_urdf())
+    urdf = robot.urdf_xml  # the text the node loaded (the file, as read_xml reads it)
     # 1. The independent reader (top-level Metadata 0x0C and Attachment 0x09 records).
     recs = _spec_records(live)
     md = [_spec_metadata(b) for op, b in recs if op == 0x0C]
@@ -333,8 +335,7 @@ def test_live_metadata_and_attachments(live):
     assert json.loads(runs[1]['param.kappa']) == 50.0
     assert json.loads(runs[1]['filter.velocity_scale']) == 0.8
     assert att['robot_description.urdf'][1:] == ('application/xml', urdf.encode())
-    assert att['robot_description_semantic.srdf'][2] == \
-        default_urdf().with_suffix('.srdf').read_bytes()
+    assert att['robot_description_semantic.srdf'][2] == robot.srdf_xml.encode()
     assert b'one_ball' in att['scene.yaml'][2]
     changes = [m for name, m in md if name == runinfo.PARAMETER_CHANGE_METADATA]
     got = {k: json.loads(v) for m in changes if m['node'] == '/filter_node'
