@@ -27,8 +27,8 @@ from visualization_msgs.msg import MarkerArray
 from cbf_filter.nodes import convert as cv
 from cbf_filter.nodes.params import (Param, StartupError, Throttle, declare, dynamic_changes,
                                      load_robot, load_scene_param, run)
-from cbf_filter.nodes.run_record import RunRecord
 from cbf_filter.safety_filter import FilterConfig, SafetyFilter
+from cbf_filter.nodes.run_record import RunRecord
 
 _D = FilterConfig()
 PARAMS = (
@@ -241,7 +241,6 @@ class FilterNode(Node):
 
     # -------------------------------------------------------------------- tick
     def tick(self) -> None:
-        self.run_record.check()
         if self.q_time is None or self.u_time is None:
             return self.publish_diagnostics(None, 'waiting for joint_states and '
                                             '~/nominal_command')

@@ -15,9 +15,11 @@ from cbf_filter import runinfo
 
 
 class RunRecord:
-    """Call :meth:`check` at the start of every timer tick (it publishes the
-    run_info when the filter's configuration is new) and :meth:`tick` after
-    each published command."""
+    """Call :meth:`tick` after each published command. The run_info is
+    published when the filter's configuration is new: checked before every
+    tick record (so the record names the version its tick ran with: no
+    parameter callback runs between a tick's step and its record) and once a
+    second (a node still waiting for its inputs says what it is)."""
 
     def __init__(self, node, topics: dict[str, str]) -> None:
         self.node, self.topics = node, topics
@@ -33,6 +35,7 @@ class RunRecord:
                        for k, s in runinfo.tick_layout(n)]
         self.msg = Float64MultiArray()
         self.msg.layout.dim = self.layout
+        node.create_timer(1.0, self.check)
 
     def check(self) -> None:
         if self.node.filter.config is not self.config:
@@ -73,6 +76,7 @@ class RunRecord:
 
     def _publish_tick(self, state: int, t: float, q_age: float, horizon: float, q, u_nom,
                       u_prev, res, u) -> None:
+        self.check()
         n, nan = self.node.robot.n, math.nan
         filt = self.node.filter
         scene_version = filt.scene.version if filt.scene is not None else -1
