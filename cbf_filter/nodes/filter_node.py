@@ -2,7 +2,9 @@
 
 Subscribes ``joint_states`` and ``~/nominal_command``; every ``1/rate_hz`` s
 it runs ``SafetyFilter.step`` and publishes ``~/filtered_command``, plus
-``~/status`` (every tick), ``/diagnostics`` and ``~/markers``. Nothing is
+``~/status`` (every tick), ``/diagnostics`` and ``~/markers``, and for
+recordings ``~/tick_input`` (every tick's inputs, to re-run it exactly) and
+``~/run_info`` (what ran; see cbf_filter/runinfo.py). Nothing is
 commanded before both inputs have arrived; stale or refused input gives zero
 velocity with the reason in diagnostics. Obstacles: the ``scene_file`` plus
 live ``obstacles`` markers. See README.md, "ROS interface", for the contract.
@@ -28,6 +30,7 @@ from cbf_filter.nodes.params import (Param, StartupError, Throttle, ZeroOnExit, 
                                      dynamic_changes, load_robot, load_scene_param, loosens, run,
                                      value_text)
 from cbf_filter.safety_filter import FilterConfig, SafetyFilter
+from cbf_filter.nodes.run_record import RunRecord
 
 _D = FilterConfig()
 PARAMS = (
@@ -160,6 +163,13 @@ class FilterNode(Node):
         self.create_subscription(Float64MultiArray, '~/nominal_command', self.on_command, 1)
         self.create_subscription(MarkerArray, 'obstacles', self.on_obstacles_raw, 10, raw=True)
         self.add_on_set_parameters_callback(self.on_set)
+        # What ran (~/run_info) and what each tick decided on (~/tick_input).
+        self.run_record = RunRecord(self, {
+            'state': self.resolve_topic_name('joint_states'),
+            'nominal': self.resolve_topic_name('~/nominal_command'),
+            'obstacles': self.resolve_topic_name('obstacles'),
+            'filtered_command': self.pub_cmd.topic_name, 'status': self.pub_status.topic_name,
+            'diagnostics': self.pub_diag.topic_name, 'markers': self.pub_markers.topic_name})
         self.diag_period = 1.0 / p['diagnostics_rate_hz']
         self.create_timer(self.period, self.tick)
         if p['markers_rate_hz'] > 0:
@@ -309,6 +319,7 @@ class FilterNode(Node):
                                             '~/nominal_command')
         now, n = time.monotonic(), self.robot.n
         reason, res, self.tick_inputs = None, None, (math.nan, math.nan)
+        u_prev = self.filter.last_command
         if self.errors:
             self.state, reason = 'invalid', next(iter(self.errors.values()))
         elif now - self.u_time > self.timeout or now - self.q_time > self.timeout:
@@ -331,6 +342,8 @@ class FilterNode(Node):
         u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else np.zeros(n)
         self.filter.record_command(u)  # what the arm executes until the next tick
         self.pub_cmd.publish(cv.float_array(u))
+        self.run_record.tick(cv.STATE_CODES[self.state], now - self.t0, *self.tick_inputs, self.q,
+                             self.u_nom, u_prev, res, u)
         if res is not None and math.isfinite(res.h):
             self.min_h = min(self.min_h, res.h)
         self.last = res
