@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
 from .cli import _nonneg_float, _positive_float  # the CLI's argparse number types
+from .robot_args import add_robot_args
 
 __all__ = [
     "BagError", "BagWriter", "Bag", "Recorder", "message_definition", "message_class",
@@ -1165,7 +1166,7 @@ def cmd_refilter(argv: list[str]) -> int:
                         "obstacles; recorded /obstacles markers are applied either way)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="any other FilterConfig field, e.g. --set rate_hz=50 (repeatable)")
-    p.add_argument("--urdf", default=None, metavar="FILE", help="robot URDF (default the Gen3)")
+    add_robot_args(p)
     p.add_argument("--out", default=None, metavar="OUT.mcap",
                    help="write a copy of the bag plus the refiltered commands")
     p.add_argument("--report", default=None, metavar="FILE.png", help="plot the comparison")
@@ -1187,8 +1188,8 @@ def cmd_refilter(argv: list[str]) -> int:
         raise BagError("--out must differ from the input bag")
     bag.topics()  # validates the whole index before the slow imports
 
-    from .paths import default_urdf, scene_path
-    from .robot import Robot
+    from .paths import scene_path
+    from .robot_args import RobotFiles
     from .safety_filter import FilterConfig, SafetyFilter
     from .scene import Scene, load_scene
 
@@ -1201,10 +1202,6 @@ def cmd_refilter(argv: list[str]) -> int:
         config = FilterConfig(**changes).validate()
     except ValueError as exc:
         raise BagError(f"filter parameter {exc}") from None
-    try:
-        robot = Robot.from_file(a.urdf or default_urdf())
-    except (ValueError, OSError) as exc:
-        raise BagError(f"robot: {exc}") from None
     if a.scene:
         try:
             scene = load_scene(scene_path(a.scene))
@@ -1214,6 +1211,10 @@ def cmd_refilter(argv: list[str]) -> int:
         scene = Scene()
         print("warning: no --scene: refiltering without static obstacles (give the scene the "
               "node ran with)", file=sys.stderr)
+    try:
+        robot = RobotFiles.from_args(a).load(joints=scene.joints or None)
+    except (ValueError, OSError) as exc:
+        raise BagError(f"robot: {exc}") from None
     filt = SafetyFilter(robot, scene, config)
     writer = BagWriter(a.out) if a.out else None
     tr = _resolve_topic

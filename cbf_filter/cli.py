@@ -16,6 +16,8 @@ import importlib
 import sys
 from typing import Callable, Sequence
 
+from .robot_args import RobotFiles, add_robot_args
+
 PROG = "cbf-filter"
 
 #: subcommands whose own module parses the rest of the command line
@@ -114,6 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=_positive_float, default=None, metavar="T", help="seconds")
     s.add_argument("--record", default=None, metavar="OUT.mcap", help="record the run to a bag")
     s.add_argument("--out-dir", default=None, metavar="DIR", help="folder for figures and logs")
+    add_robot_args(s)
 
     sub.add_parser("bench", help="benchmark methods on scenes (options: cbf-filter bench --help)",
                    add_help=False)
@@ -146,7 +149,8 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
     if cmd == "demo":
         run_demo = _load("demo", "run_demo", cmd)
         ret = run_demo(scene=args.scene, method=args.method, duration=args.duration,
-                       record=args.record, out_dir=args.out_dir)
+                       record=args.record, out_dir=args.out_dir,
+                       robot_files=RobotFiles.from_args(args))
         return ret if isinstance(ret, int) else 0
     if cmd == "bench":
         return int(_load("bench", "main", cmd)(rest) or 0)

@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cbf_filter.robot_args import RobotFiles, add_robot_args
+
 NODES = ('mock_arm', 'filter_node', 'waypoint_follower')
 
 
@@ -105,8 +107,9 @@ def stop(procs: dict, timeout: float = 5.0) -> dict:
 def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60.0,
         out_dir: str | os.PathLike = 'out', progress: bool = True,
         extra_params: dict | None = None, follower_params: dict | None = None,
-        record: str | None = None) -> DemoResult:
-    """Run the loop once and measure it (no printing except the progress line)."""
+        record: str | None = None, robot_files: RobotFiles | None = None) -> DemoResult:
+    """Run the loop once and measure it (no printing except the progress line).
+    ``robot_files``: the robot of all three nodes (default the Gen3)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
@@ -114,8 +117,7 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
 
     from cbf_filter.distance import DistanceModel
     from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS, joint_positions
-    from cbf_filter.paths import default_urdf, scene_path, share_dir
-    from cbf_filter.robot import Robot
+    from cbf_filter.paths import scene_path, share_dir
     from cbf_filter.safety_filter import obstacle_geometries
     from cbf_filter.scene import load_scene
 
@@ -124,7 +126,10 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     out = Path(out_dir)
     (out / 'logs').mkdir(parents=True, exist_ok=True)
     sc = load_scene(spath)
-    robot = Robot.from_file(default_urdf())
+    robot_files = robot_files or RobotFiles()
+    # The true clearance is measured on the exact meshes (the filter checks hulls).
+    robot = robot_files.load(joints=sc.joints or None, collision_geometry='mesh')
+    rp = robot_files.node_params(robot.joint_names)  # the same robot in every node
     dist = DistanceModel(robot, obstacle_geometries(sc, 0.0))
     domain = free_domain_id(avoid=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
@@ -133,13 +138,14 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     env.pop('ROS_LOCALHOST_ONLY', None)
     params_file = share_dir() / 'config' / 'gen3_filter.yaml'
     cmds = {
-        'mock_arm': _node_cmd('mock_arm', params_file, {'scene_file': spath}, {}),
+        'mock_arm': _node_cmd('mock_arm', params_file, {**rp, 'scene_file': spath}, {}),
         'filter_node': _node_cmd('filter_node', params_file,
-                                 {'scene_file': spath, 'method': method, **(extra_params or {})},
+                                 {**rp, 'scene_file': spath, 'method': method,
+                                  **(extra_params or {})},
                                  {'/filter_node/filtered_command':
                                   '/forward_velocity_controller/commands'}),
         'waypoint_follower': _node_cmd('waypoint_follower', params_file,
-                                       {'scene_file': spath, **(follower_params or {})},
+                                       {**rp, 'scene_file': spath, **(follower_params or {})},
                                        {'/waypoint_follower/nominal_command':
                                         '/filter_node/nominal_command'}),
     }
@@ -315,7 +321,8 @@ def summary(r: DemoResult) -> str:
 
 
 def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
-             duration: float = 60.0, record: str | None = None, out_dir: str = 'out') -> int:
+             duration: float = 60.0, record: str | None = None, out_dir: str = 'out',
+             robot_files: RobotFiles | None = None) -> int:
     """Run the demo and print the summary. ``args`` may be an argparse
     namespace with the same names. Exit code: 0 goal reached without
     collision, 1 goal missed or collision, 2 the run failed."""
@@ -330,8 +337,11 @@ def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
         duration = getattr(args, 'duration', duration) or duration
         record = getattr(args, 'record', record)
         out_dir = getattr(args, 'out_dir', None) or getattr(args, 'out', None) or out_dir
+        if hasattr(args, 'urdf'):
+            robot_files = RobotFiles.from_args(args)
     try:
-        r = run(scene, method, float(duration), out_dir, progress=True, record=record)
+        r = run(scene, method, float(duration), out_dir, progress=True, record=record,
+                robot_files=robot_files)
     except Exception as exc:  # a summary line beats a trace for a demo
         print(f'demo failed: {type(exc).__name__}: {exc}', file=sys.stderr)
         return 2
@@ -349,6 +359,7 @@ def main(argv=None) -> int:
                     choices=('sampled_cbf', 'linearized_sdf', 'passthrough'))
     ap.add_argument('--duration', type=float, default=60.0)
     ap.add_argument('--out-dir', dest='out_dir', default='out')
+    add_robot_args(ap)
     return run_demo(ap.parse_args(argv))
 
 

@@ -34,3 +34,22 @@ def scene_path(name_or_file: str) -> Path:
     if p.suffix in (".yaml", ".yml") or p.is_file():
         return p
     return share_dir() / "config" / "scenes" / f"{name_or_file}.yaml"
+
+
+def resolve_uri(uri: str, package_dirs=()) -> Path:
+    """A robot file named by a path, a ``file://`` or a ``package://`` URI
+    (``package://cbf_filter/...`` is this package's own data, wherever it is
+    installed; other packages through :class:`description.PackageResolver`).
+    A path is returned as it is (a missing file is reported by its reader)."""
+    from .description import PackageResolver
+
+    if uri.startswith("package://"):
+        pkg, _, rest = uri[len("package://"):].partition("/")
+        if pkg == "cbf_filter" and (share_dir() / rest).is_file():
+            return share_dir() / rest
+        resolver = PackageResolver(list(package_dirs))
+        path = resolver.resolve(uri)
+        if path is None:
+            raise FileNotFoundError(f"{uri}: not found (looked in {resolver.where()})")
+        return path
+    return Path(uri[len("file://"):] if uri.startswith("file://") else uri)

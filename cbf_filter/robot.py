@@ -169,21 +169,25 @@ class Robot:
     @classmethod
     def from_file(cls, path: str | os.PathLike, *, joints: Sequence[str] | None = None,
                   package_dirs: Sequence[str] = (), srdf_path: str | os.PathLike | None = None,
-                  collision_geometry: str = "hull") -> "Robot":
-        """Load ``path``. Without ``srdf_path`` the SRDF is looked for beside it
-        and in ``../srdf/`` (see :func:`description.find_srdf`). The URDF's
-        folder and the one above it are package folders of last resort."""
+                  collision_geometry: str = "hull", srdf_xml: str | None = None,
+                  srdf_source: str = "<srdf>") -> "Robot":
+        """Load ``path``. Without ``srdf_path`` (or an SRDF given as text,
+        ``srdf_xml``) the SRDF is looked for beside it and in ``../srdf/``
+        (see :func:`description.find_srdf`). The URDF's folder and the one
+        above it are package folders of last resort."""
         p = Path(path)
         try:
             xml = read_xml(p, "URDF")
-            if srdf_path is None:
-                srdf_path = find_srdf(p, xml)
-            srdf = read_xml(srdf_path, "SRDF") if srdf_path else None
+            if srdf_xml is None:
+                if srdf_path is None:
+                    srdf_path = find_srdf(p, xml)
+                srdf_xml = read_xml(srdf_path, "SRDF") if srdf_path else None
+                srdf_source = str(srdf_path)
         except DescriptionError as exc:
             raise RobotLoadError(str(exc)) from None
         dirs = list(package_dirs) + [str(p.parent), str(p.parent.parent)]
-        return cls(xml, source=str(p), joints=joints, package_dirs=dirs, srdf_xml=srdf,
-                   srdf_source=str(srdf_path), base_dir=str(p.parent),
+        return cls(xml, source=str(p), joints=joints, package_dirs=dirs, srdf_xml=srdf_xml,
+                   srdf_source=srdf_source, base_dir=str(p.parent),
                    collision_geometry=collision_geometry)
 
     @classmethod

@@ -41,6 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .robot_args import add_robot_args
+
 PROG = "cbf-filter soak"
 
 
@@ -214,18 +216,22 @@ class SoakOptions:
     memory_every: int = 500
     progress: bool = True
     config: dict = field(default_factory=dict)  # further FilterConfig fields (--set)
+    urdf: str | None = None  # the robot (robot_args.RobotFiles; default the Gen3)
+    srdf: str | None = None
+    package_path: list = field(default_factory=list)
 
 
 def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dict:
     from .distance import DistanceModel
-    from .paths import default_urdf, scene_path
-    from .robot import Robot
+    from .paths import scene_path
+    from .robot_args import RobotFiles
     from .safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
     from .scene import load_scene
 
     rng = np.random.default_rng(opt.seed)
-    robot = Robot.from_file(default_urdf())
     scene = load_scene(scene_path(opt.scene))
+    files = RobotFiles(opt.urdf, opt.srdf, tuple(opt.package_path))
+    robot = files.load(joints=scene.joints or None)
     n = robot.n
     add_jitter(scene, rng, opt.jitter, opt.part_jitter)
     single = single_piece(scene)
@@ -491,6 +497,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="any other FilterConfig field (repeatable)")
     p.add_argument("--json", dest="json_out", default=None, help="write the report here")
     p.add_argument("--no-progress", dest="progress", action="store_false")
+    add_robot_args(p)
     return p
 
 

@@ -8,12 +8,19 @@ filter_node:
   ros__parameters:
     # Joint order of the commands; empty = the URDF's movable joints
     joints: [joint_1, joint_2, joint_3, joint_4, joint_5, joint_6, joint_7]
-    # URDF XML (ROS convention); empty = read urdf_path
+    # URDF XML (ROS convention); empty = urdf_path, or the robot_description topic when both are empty
     robot_description: ""
-    # SRDF XML (disabled self-collision pairs) for robot_description
+    # SRDF XML (disabled self-collision pairs); empty = srdf_path, the SRDF beside the URDF or the robot_description_semantic topic
     robot_description_semantic: ""
-    # URDF file (an SRDF beside it is used); empty = the package's urdf/gen3.urdf
-    urdf_path: ""
+    # URDF file or package:// URI (an SRDF beside it or in ../srdf/ is used); empty = robot_description
+    urdf_path: "package://cbf_filter/urdf/gen3.urdf"
+    # SRDF file or package:// URI; empty = robot_description_semantic, found beside the URDF, or the topic
+    srdf_path: ""
+    # package_path: [...]   # Folders holding package:// packages (a package folder or its parent), searched before the ament index (AMENT_PREFIX_PATH) (an empty list cannot be written in a params file)
+    # Collision meshes as their convex hulls (conservative, fast) or exact hull | mesh
+    collision_geometry: "hull"
+    # Topic route: how long to wait for robot_description_semantic after the URDF, then go on without an SRDF [s] [0, 600]
+    semantic_timeout: 2.0
     # Scene name (config/scenes/<name>.yaml) or YAML path; empty = no static obstacles
     scene_file: ""
     # Filter method sampled_cbf | linearized_sdf | passthrough, runtime
@@ -75,10 +82,19 @@ mock_arm:
   ros__parameters:
     # Joint order of commands and joint_states; empty = the URDF's movable joints
     joints: [joint_1, joint_2, joint_3, joint_4, joint_5, joint_6, joint_7]
-    # URDF XML; empty = read urdf_path
+    # URDF XML (ROS convention); empty = urdf_path, or the robot_description topic when both are empty
     robot_description: ""
-    # URDF file; empty = the package's urdf/gen3.urdf
-    urdf_path: ""
+    # SRDF XML (disabled self-collision pairs); empty = srdf_path, the SRDF beside the URDF or the robot_description_semantic topic
+    robot_description_semantic: ""
+    # URDF file or package:// URI (an SRDF beside it or in ../srdf/ is used); empty = robot_description
+    urdf_path: "package://cbf_filter/urdf/gen3.urdf"
+    # SRDF file or package:// URI; empty = robot_description_semantic, found beside the URDF, or the topic
+    srdf_path: ""
+    # package_path: [...]   # Folders holding package:// packages (a package folder or its parent), searched before the ament index (AMENT_PREFIX_PATH) (an empty list cannot be written in a params file)
+    # Collision meshes as their convex hulls (conservative, fast) or exact hull | mesh
+    collision_geometry: "hull"
+    # Topic route: how long to wait for robot_description_semantic after the URDF, then go on without an SRDF [s] [0, 600]
+    semantic_timeout: 2.0
     # Scene name or YAML path whose start is the initial configuration (when initial_positions is empty)
     scene_file: ""
     # initial_positions: [...]   # Start configuration, one per joint; empty = scene start or zeros (clamped to the limits) [rad] (an empty list cannot be written in a params file)
@@ -99,10 +115,19 @@ waypoint_follower:
   ros__parameters:
     # Joint order of the command; empty = the URDF's movable joints
     joints: [joint_1, joint_2, joint_3, joint_4, joint_5, joint_6, joint_7]
-    # URDF XML (for the velocity limits); empty = urdf_path
+    # URDF XML (ROS convention); empty = urdf_path, or the robot_description topic when both are empty
     robot_description: ""
-    # URDF file; empty = the package's urdf/gen3.urdf
-    urdf_path: ""
+    # SRDF XML (disabled self-collision pairs); empty = srdf_path, the SRDF beside the URDF or the robot_description_semantic topic
+    robot_description_semantic: ""
+    # URDF file or package:// URI (an SRDF beside it or in ../srdf/ is used); empty = robot_description
+    urdf_path: "package://cbf_filter/urdf/gen3.urdf"
+    # SRDF file or package:// URI; empty = robot_description_semantic, found beside the URDF, or the topic
+    srdf_path: ""
+    # package_path: [...]   # Folders holding package:// packages (a package folder or its parent), searched before the ament index (AMENT_PREFIX_PATH) (an empty list cannot be written in a params file)
+    # Collision meshes as their convex hulls (conservative, fast) or exact hull | mesh
+    collision_geometry: "hull"
+    # Topic route: how long to wait for robot_description_semantic after the URDF, then go on without an SRDF [s] [0, 600]
+    semantic_timeout: 2.0
     # Scene name (config/scenes/<name>.yaml) or YAML path with the waypoints
     scene_file: "window"
     # Command rate [Hz] [1, 1000]

@@ -10,14 +10,20 @@ from pathlib import Path
 from visualization_msgs.msg import Marker
 
 
-def start_node(tmp_path: Path, node: str, *args: str, tag: str = '') -> subprocess.Popen:
+def start_node(tmp_path: Path, node: str, *args: str, tag: str = '', gen3: bool = True,
+               env: dict | None = None) -> subprocess.Popen:
     """``python -m cbf_filter.nodes.<node> --ros-args <args>``; its output
-    goes to ``tmp_path/<node><tag>.log`` (``p.log``)."""
+    goes to ``tmp_path/<node><tag>.log`` (``p.log``). ``gen3``: the robot is
+    the package's Gen3 (``urdf_path``, before ``args`` so that they can
+    override it); without it and without a robot in ``args`` the node waits
+    for the ``robot_description`` topic. ``env``: added to the environment."""
     log = tmp_path / f'{node}{tag}.log'
     fh = open(log, 'w')  # noqa: SIM115 (closed by stop_node)
-    p = subprocess.Popen([sys.executable, '-m', f'cbf_filter.nodes.{node}', '--ros-args', *args],
+    robot = ['-p', 'urdf_path:=package://cbf_filter/urdf/gen3.urdf'] if gen3 else []
+    p = subprocess.Popen([sys.executable, '-m', f'cbf_filter.nodes.{node}', '--ros-args', *robot,
+                          *args],
                          stdin=subprocess.DEVNULL, stdout=fh, stderr=subprocess.STDOUT,
-                         env=dict(os.environ, PYTHONUNBUFFERED='1'))
+                         env=dict(os.environ, PYTHONUNBUFFERED='1', **(env or {})))
     p.log, p.fh = log, fh
     return p
 

@@ -3,7 +3,7 @@ construction timing of Table II / Fig. 3 (:mod:`.timing`).
 
 ``main(argv)`` is ``cbf-filter bench``::
 
-    bench --scene NAME_OR_FILE --method M [--urdf FILE] [--package-path DIR]
+    bench --scene NAME_OR_FILE --method M [--urdf FILE] [--srdf FILE] [--package-path DIR]
           [--trials K] [--seed S] [--json OUT.json] [--plot OUT.png]
           [--samples N | --risk R] [--rate HZ] [--set FIELD=VALUE ...]
     bench --timing [--json OUT.json] [--plot OUT.png] [--repeats R]
@@ -25,6 +25,8 @@ import json
 import math
 import sys
 from dataclasses import fields
+
+from ..robot_args import RobotFiles, add_robot_args
 
 #: FilterConfig changes a scene needs (the scene YAML has no filter section),
 #: the same for every method.
@@ -66,9 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", help="scene name (config/scenes) or YAML file")
     p.add_argument("--method", default="sampled_cbf",
                    choices=("sampled_cbf", "linearized_sdf", "passthrough"))
-    p.add_argument("--urdf", help="robot URDF (default: the package's Gen3)")
-    p.add_argument("--package-path", action="append", default=[],
-                   help="folder holding package:// mesh packages (repeatable)")
+    add_robot_args(p)
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", help="write results to this file")
@@ -126,12 +126,14 @@ def main(argv: list[str] | None = None) -> int:
         kw["rate_hz"] = args.rate
     try:
         cfg = FilterConfig(**kw).validate()
-        out, results = run_bench(args.scene, cfg, args.trials, args.seed, args.urdf,
+        urdf, srdf = RobotFiles.from_args(args).paths()
+        out, results = run_bench(args.scene, cfg, args.trials, args.seed, str(urdf),
                                  args.package_path,
                                  FollowerConfig(replan=ReplanConfig(enabled=args.replan)),
                                  progress=progress,
                                  start_perturbation=args.start_perturbation,
-                                 obstacle_perturbation=args.obstacle_perturbation)
+                                 obstacle_perturbation=args.obstacle_perturbation,
+                                 srdf=srdf)
     except (ValueError, OSError) as exc:
         print(f"bench: {exc}", file=sys.stderr)
         return 2

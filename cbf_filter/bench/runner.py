@@ -55,11 +55,13 @@ def scene_joint_order(robot: Robot, scene: Scene, q: np.ndarray) -> np.ndarray:
     return np.array([d[j] for j in robot.joint_names])
 
 
-def load_robot_for(scene: Scene, urdf: str | None = None, package_paths: Sequence[str] = ()) -> Robot:
+def load_robot_for(scene: Scene, urdf: str | None = None, package_paths: Sequence[str] = (),
+                   srdf: str | None = None) -> Robot:
     """The robot of a benchmark: ``urdf`` (default: the package's Gen3), joints
-    from the scene file."""
+    from the scene file; ``srdf`` (default: found beside the URDF)."""
     path = Path(urdf) if urdf else default_urdf()
-    return Robot.from_file(path, joints=scene.joints or None, package_dirs=list(package_paths))
+    return Robot.from_file(path, joints=scene.joints or None, package_dirs=list(package_paths),
+                           srdf_path=srdf)
 
 
 def rigid_group(name: str) -> str:
@@ -209,12 +211,12 @@ def summarize(trials: Sequence[TrialResult], all_ticks: Sequence[float]) -> dict
 def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int = 0,
               urdf: str | None = None, package_paths: Sequence[str] = (),
               follower: FollowerConfig | None = None, progress: bool = True,
-              **trial_kwargs) -> tuple[dict, list[TrialResult]]:
+              srdf: str | None = None, **trial_kwargs) -> tuple[dict, list[TrialResult]]:
     """K trials of one scene and method; returns (JSON dict, trial results)."""
     scene = load_scene(scene_path(scene_name))
     if scene.start is None or not scene.waypoints:
         raise ValueError(f"scene '{scene.name}' needs a start and waypoints for the benchmark")
-    robot = load_robot_for(scene, urdf, package_paths)
+    robot = load_robot_for(scene, urdf, package_paths, srdf)
     results, all_ticks = [], []
     seeds = [seed + i for i in range(trials)]
     it = seeds

@@ -24,18 +24,13 @@ from visualization_msgs.msg import MarkerArray
 
 from cbf_filter.nodes import convert as cv
 from cbf_filter.nodes.params import (Param, StartupError, Throttle, declare, dynamic_changes,
-                                     load_robot, load_scene_param, run)
+                                     load_scene_param, robot_params, run)
+from cbf_filter.nodes.robot_source import report_contacts, start_robot
 from cbf_filter.safety_filter import FilterConfig, SafetyFilter
 
 _D = FilterConfig()
 PARAMS = (
-    Param('joints', [], 'Joint order of the commands; empty = the URDF\'s movable joints',
-          array=str),
-    Param('robot_description', '', 'URDF XML (ROS convention); empty = read urdf_path'),
-    Param('robot_description_semantic', '', 'SRDF XML (disabled self-collision pairs) for '
-          'robot_description'),
-    Param('urdf_path', '', 'URDF file (an SRDF beside it is used); empty = the package\'s '
-          'urdf/gen3.urdf'),
+    *robot_params('Joint order of the commands; empty = the URDF\'s movable joints'),
     Param('scene_file', '', 'Scene name (config/scenes/<name>.yaml) or YAML path; empty = no '
           'static obstacles'),
     Param('method', _D.method, 'Filter method', choices=('sampled_cbf', 'linearized_sdf',
@@ -103,10 +98,19 @@ _LEVEL = {'fast': 0, 'constructed': 0, 'passthrough': 1, 'fallback': 1, 'stale':
 class FilterNode(Node):
     def __init__(self) -> None:
         super().__init__('filter_node')
-        p = declare(self, PARAMS)
-        self.robot = load_robot(p['robot_description'], p['urdf_path'], p['joints'],
-                                p['robot_description_semantic'])
+        self.p = p = declare(self, PARAMS)
         self.scene = load_scene_param(p['scene_file'])
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        # No parameter change before the robot is known (it would be lost).
+        self._early = lambda _: SetParametersResult(successful=False,
+                                                    reason='the node is waiting for its robot')
+        self.add_on_set_parameters_callback(self._early)
+        start_robot(self, p, self._start, self.waiting, 1.0 / p['diagnostics_rate_hz'])
+
+    def _start(self, robot) -> None:
+        """Everything that needs the robot: the filter, inputs and outputs."""
+        p, self.robot = self.p, robot
+        self.remove_on_set_parameters_callback(self._early)
         try:
             self.filter = SafetyFilter(self.robot, self.scene,
                                        FilterConfig(**{k: p[k] for k in _FILTER_KEYS}))
@@ -126,7 +130,6 @@ class FilterNode(Node):
         self.warn = Throttle(self.get_logger())
         self.pub_cmd = self.create_publisher(Float64MultiArray, '~/filtered_command', 10)
         self.pub_status = self.create_publisher(Float64MultiArray, '~/status', 10)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.pub_markers = self.create_publisher(MarkerArray, '~/markers', 1)
         # Depth 1: a tick that ran late must see the newest state, not a queue.
         self.q_lag = 0.0
@@ -154,6 +157,8 @@ class FilterNode(Node):
             if not self.gate.check(q, stamp, now):  # stamps, jumps
                 self.q_repeat = now  # same stamp again: no new measurement
                 return
+            if self.q is None:
+                report_contacts(self.get_logger(), self.robot, q, self.filter.config.fallback)
             self.q, self.q_time = q, now
             # Age of the measurement when it arrived (stamp vs. this clock),
             # for the state prediction; 0 for unstamped or implausible stamps.
@@ -301,6 +306,13 @@ class FilterNode(Node):
                 t.get('sampling', nan), t.get('construction', nan), t.get('qp', nan),
                 self.filter.fallbacks, corr, res.end_h if res is not None else nan,
                 *self.tick_inputs]
+
+    def waiting(self, reason: str, error: bool) -> None:
+        """Diagnostics before the robot is known (topic route)."""
+        self.pub_diag.publish(cv.diagnostics(
+            self.get_clock().now().to_msg(), f'{self.get_fully_qualified_name()}: safety filter',
+            2 if error else _LEVEL['waiting'], f'waiting: {reason}',
+            {'state': 'waiting', 'reason': reason}))
 
     def publish_diagnostics(self, res, reason: str) -> None:
         now = time.monotonic()

@@ -19,14 +19,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from cbf_filter.nodes.convert import InputError, command_vector
-from cbf_filter.nodes.params import (Param, StartupError, Throttle, declare, load_robot,
-                                     load_scene_param, run)
+from cbf_filter.nodes.params import (Param, StartupError, Throttle, declare, load_scene_param,
+                                     robot_params, run)
+from cbf_filter.nodes.robot_source import start_robot
 
 PARAMS = (
-    Param('joints', [], 'Joint order of commands and joint_states; empty = the URDF\'s '
-          'movable joints', array=str),
-    Param('robot_description', '', 'URDF XML; empty = read urdf_path'),
-    Param('urdf_path', '', 'URDF file; empty = the package\'s urdf/gen3.urdf'),
+    *robot_params('Joint order of commands and joint_states; empty = the URDF\'s movable '
+                 'joints'),
     Param('scene_file', '', 'Scene name or YAML path whose start is the initial '
           'configuration (when initial_positions is empty)'),
     Param('initial_positions', [], 'Start configuration, one per joint; empty = scene start '
@@ -44,9 +43,11 @@ PARAMS = (
 class MockArm(Node):
     def __init__(self) -> None:
         super().__init__('mock_arm')
-        p = declare(self, PARAMS)
-        self.robot = load_robot(p['robot_description'], p['urdf_path'], p['joints'])
-        self.p, n = p, self.robot.n
+        self.p = declare(self, PARAMS)
+        start_robot(self, self.p, self._start)
+
+    def _start(self, robot) -> None:
+        p, self.robot, n = self.p, robot, robot.n
         self.q = self._initial(p)
         self.v = np.zeros(n)
         self.pending: collections.deque = collections.deque()  # (t_receive, u)

@@ -21,15 +21,13 @@ from std_msgs.msg import Bool, Float64MultiArray
 
 from cbf_filter.follower import FollowerConfig, WaypointFollower as Follower
 from cbf_filter.nodes.convert import InputError, float_array, joint_positions
-from cbf_filter.nodes.params import (Param, StartupError, Throttle, declare, load_robot,
-                                     load_scene_param, run)
+from cbf_filter.nodes.params import (Param, StartupError, Throttle, declare, load_scene_param,
+                                     robot_params, run)
+from cbf_filter.nodes.robot_source import start_robot
 from cbf_filter.replan import ReplanConfig, RouteShifter
 
 PARAMS = (
-    Param('joints', [], 'Joint order of the command; empty = the URDF\'s movable joints',
-          array=str),
-    Param('robot_description', '', 'URDF XML (for the velocity limits); empty = urdf_path'),
-    Param('urdf_path', '', 'URDF file; empty = the package\'s urdf/gen3.urdf'),
+    *robot_params('Joint order of the command; empty = the URDF\'s movable joints'),
     Param('scene_file', 'window', 'Scene name (config/scenes/<name>.yaml) or YAML path with '
           'the waypoints'),
     Param('rate_hz', 100.0, 'Command rate', 'Hz', 1.0, 1000.0),
@@ -49,8 +47,11 @@ PARAMS = (
 class WaypointFollower(Node):
     def __init__(self) -> None:
         super().__init__('waypoint_follower')
-        p = declare(self, PARAMS)
-        self.robot = load_robot(p['robot_description'], p['urdf_path'], p['joints'])
+        self.p = declare(self, PARAMS)
+        start_robot(self, self.p, self._start)
+
+    def _start(self, robot) -> None:
+        p, self.robot = self.p, robot
         scene = load_scene_param(p['scene_file'])
         if not scene.waypoints:
             raise StartupError(f"parameter 'scene_file': scene '{p['scene_file']}' has no "
