@@ -118,6 +118,32 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out-dir", default=None, metavar="DIR", help="folder for figures and logs")
     add_robot_args(s)
 
+    s = sub.add_parser("srdf", help="write an SRDF (self-collision pairs to disable) the way "
+                       "the MoveIt Setup Assistant computes it",
+                       description="Disable link pairs that are Adjacent (joined by a joint), "
+                       "in contact at the Default pose, or in contact in (almost) Always all "
+                       "random configurations; with --never also those Never seen in contact.")
+    s.add_argument("urdf", metavar="ROBOT.urdf", help="URDF file or package:// URI")
+    s.add_argument("--samples", type=_positive_int, default=1000, metavar="K",
+                   help="random configurations for Always/Never (default 1000)")
+    s.add_argument("--always-fraction", type=_positive_float, default=0.95, metavar="F",
+                   help="Always: in contact in at least this fraction of the samples "
+                        "(default 0.95, the Setup Assistant's)")
+    s.add_argument("--never", action="store_true",
+                   help="also disable pairs never in contact over the K samples. RISK: a pair "
+                        "that collides only in a small part of the joint space may be missed "
+                        "by every sample and is then never checked by the filter; off by "
+                        "default, use a large K if you need the speed")
+    s.add_argument("--collision-geometry", choices=("hull", "mesh"), default="hull",
+                   help="geometry the contacts are computed on; use the filter's "
+                        "(collision_geometry, default hull)")
+    s.add_argument("--padding", type=_nonneg_float, default=0.0, metavar="M",
+                   help="bodies closer than this (m) count as in contact (default 0)")
+    s.add_argument("--seed", type=int, default=0, help="sampler seed (default 0)")
+    s.add_argument("--out", default=None, metavar="FILE.srdf", help="write here (default stdout)")
+    s.add_argument("--package-path", action="append", default=[], metavar="DIR",
+                   help="folder holding package:// packages (repeatable)")
+
     sub.add_parser("bench", help="benchmark methods on scenes (options: cbf-filter bench --help)",
                    add_help=False)
     helps = {
@@ -152,6 +178,8 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
                        record=args.record, out_dir=args.out_dir,
                        robot_files=RobotFiles.from_args(args))
         return ret if isinstance(ret, int) else 0
+    if cmd == "srdf":
+        return int(_load("srdf", "main", cmd)(args) or 0)
     if cmd == "bench":
         return int(_load("bench", "main", cmd)(rest) or 0)
     if cmd in _BAG_COMMANDS:

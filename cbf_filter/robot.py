@@ -138,6 +138,8 @@ class Robot:
             raise RobotLoadError(str(exc)) from None
         udf = self._validate_with_yourdfpy(xml)
         self.name = udf.robot.name or ""
+        #: Link pairs joined by a joint (the Setup Assistant's ``Adjacent``).
+        self.adjacent_pairs = adjacent_link_pairs(udf)
         actuated = [
             j.name for j in udf.robot.joints
             if j.type in ("revolute", "continuous", "prismatic") and j.mimic is None
@@ -157,7 +159,7 @@ class Robot:
         if srdf_xml:
             disabled = parse_disabled_pairs(srdf_xml, srdf_source)
         else:
-            disabled = adjacent_link_pairs(udf)
+            disabled = self.adjacent_pairs
             self.notes.append(f"{source}: no SRDF; {len(disabled)} adjacent link pairs are not "
                               "checked for self-collision (give srdf_path, "
                               "robot_description_semantic or --srdf; `cbf-filter srdf` writes one)")
