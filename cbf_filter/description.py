@@ -189,6 +189,49 @@ def resolve_collision_meshes(urdf_xml: str, resolver: PackageResolver, source: s
     return ET.tostring(root, encoding="unicode") if changed else urdf_xml
 
 
+JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
+
+
+def check_structure(urdf_xml: str, source: str) -> None:
+    """The elements a URDF parser needs, each checked with a message naming
+    it (a parser's own error seldom says which element it choked on): every
+    link and joint named, joint types known, parent and child links that
+    exist, numeric origins and limits. Raises :class:`DescriptionError`."""
+    root = ET.fromstring(urdf_xml)
+    links = set()
+    # Top level only: <transmission> holds <joint> elements of another kind.
+    for link in root.findall("link"):
+        if not link.get("name"):
+            raise DescriptionError(f"{source}: a <link> without a name")
+        links.add(link.get("name"))
+    for j in root.findall("joint"):
+        name = j.get("name")
+        if not name:
+            raise DescriptionError(f"{source}: a <joint> without a name")
+        where = f"{source}: joint '{name}'"
+        if j.get("type") not in JOINT_TYPES:
+            raise DescriptionError(f"{where}: type {j.get('type')!r} is not one of "
+                                   f"{', '.join(JOINT_TYPES)}")
+        for tag in ("parent", "child"):
+            el = j.find(tag)
+            if el is None or not el.get("link"):
+                raise DescriptionError(f"{where}: no <{tag} link=...>")
+            if el.get("link") not in links:
+                raise DescriptionError(f"{where}: {tag} link '{el.get('link')}' is not a "
+                                       "link of the URDF")
+        for tag, attrs in (("origin", ("xyz", "rpy")), ("axis", ("xyz",)),
+                           ("limit", ("lower", "upper", "velocity", "effort"))):
+            el = j.find(tag)
+            for a in attrs if el is not None else ():
+                text = el.get(a)
+                try:
+                    if text is not None:
+                        [float(v) for v in text.split()]
+                except ValueError:
+                    raise DescriptionError(f"{where}: <{tag} {a}={text!r}> is not "
+                                           "numeric") from None
+
+
 def robot_name(urdf_xml: str) -> str:
     """The ``<robot name=...>`` of a URDF or SRDF ('' when missing/unparsable)."""
     try:

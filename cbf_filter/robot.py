@@ -27,8 +27,8 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
-from .description import (DescriptionError, PackageResolver, find_srdf, one_line, read_xml,
-                          resolve_collision_meshes, strip_declaration)
+from .description import (DescriptionError, PackageResolver, check_structure, find_srdf,
+                          one_line, read_xml, resolve_collision_meshes, strip_declaration)
 
 #: Collision geometry the filter uses: ``hull`` replaces every mesh by its
 #: convex hull (contains the mesh, so clearances are never over-estimated;
@@ -201,9 +201,11 @@ class Robot:
         import yourdfpy
 
         try:
-            ET.fromstring(xml)
+            check_structure(xml, self.source)
         except ET.ParseError as exc:
             raise RobotLoadError(f"{self.source}: malformed URDF XML: {_one_line(exc)}") from None
+        except DescriptionError as exc:
+            raise RobotLoadError(str(exc)) from None
         try:
             udf = yourdfpy.URDF.load(
                 io.BytesIO(xml.encode()), build_scene_graph=False, load_meshes=False,
