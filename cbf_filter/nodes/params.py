@@ -267,10 +267,11 @@ def robot_params(joints_doc: str) -> tuple[Param, ...]:
     )
 
 
-def load_robot(p: dict, urdf_xml: str = '', srdf_xml: str = ''):
+def load_robot(p: dict, urdf_xml: str = '', srdf_xml: str = '',
+               topics: tuple[str, str] = ('robot_description', 'robot_description_semantic')):
     """The robot the parameters ``p`` (see :func:`robot_params`) name, or None
     when they name none: the topic route, where the caller passes what the
-    topics gave as ``urdf_xml`` / ``srdf_xml``. Raises :class:`StartupError`."""
+    ``topics`` gave as ``urdf_xml`` / ``srdf_xml``. Raises :class:`StartupError`."""
     from cbf_filter.description import read_xml
     from cbf_filter.paths import resolve_uri
     from cbf_filter.robot import Robot, RobotLoadError
@@ -286,13 +287,13 @@ def load_robot(p: dict, urdf_xml: str = '', srdf_xml: str = ''):
             path = resolve_uri(p['srdf_path'], dirs)
             kw.update(srdf_xml=read_xml(path, 'SRDF'), srdf_source=str(path))
         elif srdf_xml.strip() and not p['urdf_path'].strip():
-            kw.update(srdf_xml=srdf_xml, srdf_source='topic robot_description_semantic')
+            kw.update(srdf_xml=srdf_xml, srdf_source=f'topic {topics[1]}')
         if p['robot_description'].strip():
             return Robot(p['robot_description'], source='<robot_description>', **kw)
         if p['urdf_path'].strip():
             return Robot.from_file(resolve_uri(p['urdf_path'], dirs), **kw)
         if urdf_xml.strip():
-            return Robot(urdf_xml, source='topic robot_description', **kw)
+            return Robot(urdf_xml, source=f'topic {topics[0]}', **kw)
         return None
     except (RobotLoadError, ValueError, OSError) as exc:
         raise StartupError(str(exc)) from None

@@ -88,7 +88,8 @@ class RobotFromTopics:
             reason = f'URDF received; waiting up to {timeout:g} s for the SRDF on {self.srdf_topic}'
         elif not reason:
             try:
-                robot = load_robot(self.p, self.urdf, self.srdf or '')
+                robot = load_robot(self.p, self.urdf, self.srdf or '',
+                                   (self.urdf_topic, self.srdf_topic or ''))
             except StartupError as exc:
                 self.error = reason = (f'the URDF on {self.urdf_topic} cannot be used: {exc}; '
                                        'waiting for a new one')
@@ -129,7 +130,11 @@ def log_robot(logger, robot) -> None:
                 f"pairs checked, SRDF {robot.srdf_source or 'none'}, collision geometry "
                 f'{robot.collision_geometry}')
     for note in robot.notes:
-        (logger.warning if 'not checked for self-collision' in note else logger.info)(note)
+        # (rclpy wants one severity per call site: two calls, not a chosen method)
+        if 'not checked for self-collision' in note:
+            logger.warning(note)
+        else:
+            logger.info(note)
 
 
 def report_contacts(logger, robot, q, fallback: str) -> None:
@@ -138,10 +143,11 @@ def report_contacts(logger, robot, q, fallback: str) -> None:
         hits = robot.contact_pairs(q)
     except Exception as exc:  # a report, never a reason to stop
         return logger.warning(f'self-contact check at the first joint state failed: {exc}')
+    does = ('falls back to zero velocity every tick: the arm will not move' if fallback == 'zero'
+            else 'falls back to a recovery step that drives the links apart')
     for a, b, d in hits:
         logger.warning(
             f"links '{robot.bodies[a].link}' and '{robot.bodies[b].link}' are in contact at the "
             f'first joint state ({d * 1e3:.1f} mm): the filter counts it as a collision and '
-            f"allows only motion that separates them (fallback '{fallback}' when it cannot), so "
-            'the arm may not move; if they always touch, disable the pair in an SRDF '
-            '(cbf-filter srdf)')
+            f"{does} (fallback '{fallback}'); if these links always touch, disable the pair in "
+            'an SRDF (cbf-filter srdf)')
