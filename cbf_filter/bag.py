@@ -1212,7 +1212,7 @@ def cmd_refilter(argv: list[str]) -> int:
         print("warning: no --scene: refiltering without static obstacles (give the scene the "
               "node ran with)", file=sys.stderr)
     try:
-        robot = RobotFiles.from_args(a).load(joints=scene.joints or None)
+        robot = RobotFiles.from_args(a).load(scene)
     except (ValueError, OSError) as exc:
         raise BagError(f"robot: {exc}") from None
     filt = SafetyFilter(robot, scene, config)

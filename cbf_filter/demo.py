@@ -109,7 +109,7 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
         extra_params: dict | None = None, follower_params: dict | None = None,
         record: str | None = None, robot_files: RobotFiles | None = None) -> DemoResult:
     """Run the loop once and measure it (no printing except the progress line).
-    ``robot_files``: the robot of all three nodes (default the Gen3)."""
+    ``robot_files``: the robot of all three nodes (default: the scene's, else the Gen3)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
@@ -128,8 +128,8 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     sc = load_scene(spath)
     robot_files = robot_files or RobotFiles()
     # The true clearance is measured on the exact meshes (the filter checks hulls).
-    robot = robot_files.load(joints=sc.joints or None, collision_geometry='mesh')
-    rp = robot_files.node_params(robot.joint_names)  # the same robot in every node
+    robot = robot_files.load(sc, collision_geometry='mesh')
+    rp = robot_files.node_params(robot)  # the same robot in every node
     dist = DistanceModel(robot, obstacle_geometries(sc, 0.0))
     domain = free_domain_id(avoid=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',

@@ -126,6 +126,9 @@ class PackageResolver:
                 return base
             if (base / pkg).is_dir():
                 return base / pkg
+        if pkg == "cbf_filter":  # this package's own data, even from a source tree
+            from .paths import share_dir
+            return share_dir()
         return None
 
     def resolve(self, uri: str) -> Path | None:
@@ -158,6 +161,17 @@ class PackageResolver:
         if self.env.get("ROS_PACKAGE_PATH"):
             parts.append("ROS_PACKAGE_PATH")
         return ", ".join(parts)
+
+
+def locate(uri: str, what: str, package_dirs: Sequence[str] = (),
+           base_dir: str | None = None) -> Path:
+    """An existing file for a path, ``file://`` or ``package://`` URI
+    (``what`` names it in the error)."""
+    resolver = PackageResolver(list(package_dirs), base_dir)
+    path = resolver.resolve(uri)
+    if path is None:
+        raise DescriptionError(f"{what} '{uri}' not found (looked in {resolver.where()})")
+    return path
 
 
 def resolve_collision_meshes(urdf_xml: str, resolver: PackageResolver, source: str) -> str:

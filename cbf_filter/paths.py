@@ -36,20 +36,10 @@ def scene_path(name_or_file: str) -> Path:
     return share_dir() / "config" / "scenes" / f"{name_or_file}.yaml"
 
 
-def resolve_uri(uri: str, package_dirs=()) -> Path:
+def resolve_uri(uri: str, package_dirs=(), what: str = "file") -> Path:
     """A robot file named by a path, a ``file://`` or a ``package://`` URI
-    (``package://cbf_filter/...`` is this package's own data, wherever it is
-    installed; other packages through :class:`description.PackageResolver`).
-    A path is returned as it is (a missing file is reported by its reader)."""
-    from .description import PackageResolver
+    (:func:`description.locate`). A plain path is returned as it is: its
+    reader reports a missing file."""
+    from .description import locate
 
-    if uri.startswith("package://"):
-        pkg, _, rest = uri[len("package://"):].partition("/")
-        if pkg == "cbf_filter" and (share_dir() / rest).is_file():
-            return share_dir() / rest
-        resolver = PackageResolver(list(package_dirs))
-        path = resolver.resolve(uri)
-        if path is None:
-            raise FileNotFoundError(f"{uri}: not found (looked in {resolver.where()})")
-        return path
-    return Path(uri[len("file://"):] if uri.startswith("file://") else uri)
+    return locate(uri, what, package_dirs) if "://" in uri else Path(uri)

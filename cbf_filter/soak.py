@@ -231,7 +231,7 @@ def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dic
     rng = np.random.default_rng(opt.seed)
     scene = load_scene(scene_path(opt.scene))
     files = RobotFiles(opt.urdf, opt.srdf, tuple(opt.package_path))
-    robot = files.load(joints=scene.joints or None)
+    robot = files.load(scene)
     n = robot.n
     add_jitter(scene, rng, opt.jitter, opt.part_jitter)
     single = single_piece(scene)

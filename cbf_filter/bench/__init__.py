@@ -26,7 +26,7 @@ import math
 import sys
 from dataclasses import fields
 
-from ..robot_args import RobotFiles, add_robot_args
+from ..robot_args import add_robot_args
 
 #: FilterConfig changes a scene needs (the scene YAML has no filter section),
 #: the same for every method.
@@ -68,7 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", help="scene name (config/scenes) or YAML file")
     p.add_argument("--method", default="sampled_cbf",
                    choices=("sampled_cbf", "linearized_sdf", "passthrough"))
-    add_robot_args(p)
+    add_robot_args(p)  # --urdf, --srdf, --package-path (the scene's robot: field without)
+    p.add_argument("--collision-geometry", default="hull", choices=("hull", "mesh"),
+                   help="what the filter checks (the true clearance always uses the meshes)")
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", help="write results to this file")
@@ -126,14 +128,13 @@ def main(argv: list[str] | None = None) -> int:
         kw["rate_hz"] = args.rate
     try:
         cfg = FilterConfig(**kw).validate()
-        urdf, srdf = RobotFiles.from_args(args).paths()
-        out, results = run_bench(args.scene, cfg, args.trials, args.seed, str(urdf),
+        out, results = run_bench(args.scene, cfg, args.trials, args.seed, args.urdf,
                                  args.package_path,
                                  FollowerConfig(replan=ReplanConfig(enabled=args.replan)),
-                                 progress=progress,
+                                 progress=progress, srdf=args.srdf,
+                                 collision_geometry=args.collision_geometry,
                                  start_perturbation=args.start_perturbation,
-                                 obstacle_perturbation=args.obstacle_perturbation,
-                                 srdf=srdf)
+                                 obstacle_perturbation=args.obstacle_perturbation)
     except (ValueError, OSError) as exc:
         print(f"bench: {exc}", file=sys.stderr)
         return 2
@@ -141,7 +142,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{out['scene']} / {out['method']}: success {s['success_rate'] * 100:.0f}% "
           f"({sum(t['success'] for t in out['trials'])}/{len(out['trials'])}), collisions "
           f"{s['collision_rate'] * 100:.0f}%, min clearance {s['min_clearance_m'] * 1e3:.2f} mm, "
-          f"tick median {s['tick_ms_median']:.2f} ms, p99 {s['tick_ms_p99']:.2f} ms")
+          f"tick median {s['tick_ms_median']:.2f} ms, p99 {s['tick_ms_p99']:.2f} ms, "
+          f"constructed p99 {s['constructed_tick_ms_p99']:.2f} ms ({s['constructed_ticks']} "
+          f"ticks); robot {out['robot_name']} ({out['collision_geometry']}), "
+          f"load {s['load_s']:.2f} s")
     for t in out["trials"]:
         ttg = "-" if t["time_to_goal_s"] is None else f"{t['time_to_goal_s']:.2f} s"
         print(f"  seed {t['seed']}: {'ok  ' if t['success'] else 'FAIL'} collided={t['collided']} "

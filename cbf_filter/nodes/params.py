@@ -284,14 +284,14 @@ def load_robot(p: dict, urdf_xml: str = '', srdf_xml: str = '',
             kw.update(srdf_xml=p['robot_description_semantic'],
                       srdf_source='<robot_description_semantic>')
         elif p['srdf_path'].strip():
-            path = resolve_uri(p['srdf_path'], dirs)
+            path = resolve_uri(p['srdf_path'], dirs, 'SRDF')
             kw.update(srdf_xml=read_xml(path, 'SRDF'), srdf_source=str(path))
         elif srdf_xml.strip() and not p['urdf_path'].strip():
             kw.update(srdf_xml=srdf_xml, srdf_source=f'topic {topics[1]}')
         if p['robot_description'].strip():
             return Robot(p['robot_description'], source='<robot_description>', **kw)
         if p['urdf_path'].strip():
-            return Robot.from_file(resolve_uri(p['urdf_path'], dirs), **kw)
+            return Robot.from_file(resolve_uri(p['urdf_path'], dirs, 'URDF'), **kw)
         if urdf_xml.strip():
             return Robot(urdf_xml, source=f'topic {topics[0]}', **kw)
         return None
