@@ -34,7 +34,7 @@ import numpy as np
 
 from ..distance import DistanceModel
 from ..follower import FollowerConfig, WaypointFollower
-from ..paths import default_urdf, scene_path
+from ..paths import default_urdf, resolve_uri, scene_path
 from ..replan import RouteShifter
 from ..description import DescriptionError, locate
 from ..robot import Robot, RobotLoadError
@@ -73,7 +73,7 @@ def robot_files(scene: Scene, urdf: str | None = None, package_paths: Sequence[s
     base = str(Path(scene.source).parent) if scene.source and scene.source != "<dict>" else None
     try:
         if urdf:
-            path = locate(urdf, "URDF", package_paths)
+            path = resolve_uri(urdf, package_paths, "URDF")
         elif scene.robot:
             path = locate(scene.robot, f"scene '{scene.name}': robot", package_paths, base)
         else:
