@@ -65,3 +65,10 @@ def test_never_help_says_the_risk(capsys):
         cli.main(['srdf', '--help'])
     help_text = ' '.join(capsys.readouterr().out.split())
     assert '--never' in help_text and 'RISK' in help_text and 'never checked' in help_text
+
+
+def test_gen3_matrix_is_the_bundled_srdf():
+    from cbf_filter.paths import default_urdf
+    robot = Robot.from_file(default_urdf(), srdf_path='')
+    bundled = _pairs(default_urdf().with_suffix('.srdf').read_text())
+    assert compute_matrix(robot, samples=100).disabled == bundled

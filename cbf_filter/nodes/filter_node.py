@@ -158,7 +158,9 @@ class FilterNode(Node):
                 self.q_repeat = now  # same stamp again: no new measurement
                 return
             if self.q is None:
-                report_contacts(self.get_logger(), self.robot, q, self.filter.config.fallback)
+                c = self.filter.config
+                report_contacts(self.get_logger(), self.robot, q, c.moving_fallback
+                                if self.scene.has_moving() else c.fallback)
             self.q, self.q_time = q, now
             # Age of the measurement when it arrived (stamp vs. this clock),
             # for the state prediction; 0 for unstamped or implausible stamps.
