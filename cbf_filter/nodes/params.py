@@ -286,7 +286,7 @@ def load_robot(p: dict, urdf_xml: str = '', srdf_xml: str = '',
         elif p['srdf_path'].strip():
             path = resolve_uri(p['srdf_path'], dirs, 'SRDF')
             kw.update(srdf_xml=read_xml(path, 'SRDF'), srdf_source=str(path))
-        elif srdf_xml.strip() and not p['urdf_path'].strip():
+        elif srdf_xml.strip():  # (topic route: no urdf_path)
             kw.update(srdf_xml=srdf_xml, srdf_source=f'topic {topics[1]}')
         if p['robot_description'].strip():
             return Robot(p['robot_description'], source='<robot_description>', **kw)

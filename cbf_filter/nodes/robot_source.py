@@ -14,9 +14,9 @@ once with the robot:
   and pairs touching at the default pose are not checked) and that is logged;
   an SRDF given by parameter (``robot_description_semantic``, ``srdf_path``)
   wins and is not waited for;
-- a URDF that cannot be used is logged at ERROR (one line) and the node keeps
-  waiting for a newer one (robot_state_publisher republishes when its
-  parameter changes);
+- a description that cannot be used (URDF or SRDF) is logged at ERROR (one
+  line) and the node keeps waiting for a newer one (robot_state_publisher
+  republishes when its parameter changes);
 - a different description arriving after the robot was built is ignored with
   a WARN: a running node never changes its robot (restart it).
 
@@ -91,8 +91,9 @@ class RobotFromTopics:
                 robot = load_robot(self.p, self.urdf, self.srdf or '',
                                    (self.urdf_topic, self.srdf_topic or ''))
             except StartupError as exc:
-                self.error = reason = (f'the URDF on {self.urdf_topic} cannot be used: {exc}; '
-                                       'waiting for a new one')
+                what = self.urdf_topic + (f' and {self.srdf_topic}' if self.srdf else '')
+                self.error = reason = (f'the robot from {what} cannot be used: {exc}; waiting '
+                                       'for a new description')
                 self.node.get_logger().error(reason)
             else:
                 if self.want_srdf and self.srdf is None:
