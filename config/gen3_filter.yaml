@@ -1,7 +1,9 @@
 # cbf_filter node parameters for the Kinova Gen3 (all defaults, with units).
 # Use:  ros2 run cbf_filter filter_node --ros-args --params-file config/gen3_filter.yaml
-# Parameters marked "runtime" may be changed with `ros2 param set`; the others
-# are read-only once the node runs. Doubles must be written with a decimal
+# Parameters marked "runtime" may be changed with `ros2 param set`, to stricter
+# values only (lower risk, kappa, velocity_scale, command_timeout; more samples;
+# a method other than passthrough) unless allow_runtime_relaxation is true; the
+# others are read-only once the node runs. Doubles must be written with a decimal
 # point (1.0, not 1): ROS parameters are typed.
 
 filter_node:
@@ -23,8 +25,12 @@ filter_node:
     semantic_timeout: 2.0
     # Scene name (config/scenes/<name>.yaml) or YAML path; empty = no static obstacles
     scene_file: ""
-    # Filter method sampled_cbf | linearized_sdf | passthrough, runtime
+    # Filter method sampled_cbf | linearized_sdf | passthrough, runtime (passthrough < {linearized_sdf, sampled_cbf})
     method: "sampled_cbf"
+    # Allow method passthrough (no filtering: benchmarks); diagnostics stay at WARN once it was used
+    allow_passthrough: false
+    # Allow run-time parameter changes that loosen the filter (otherwise only stricter values are taken); diagnostics stay at WARN once one was taken
+    allow_runtime_relaxation: false
     # Filter tick rate (dt = 1/rate_hz) [Hz] [1, 1000]
     rate_hz: 100.0
     # Target violation probability; sets the sample count when samples = 0 (0, 1), runtime
@@ -144,3 +150,12 @@ waypoint_follower:
     stall_progress: 0.01
     # Shift the rest of the route (scene's static obstacles) when the arm stalls
     replan: false
+
+command_watchdog:
+  ros__parameters:
+    # Publish zero velocity when the newest valid command is older than this [s] (0, 10]
+    timeout: 0.1
+    # Rate of the age check, and of the zero commands while the input is quiet [Hz] [1, 1000]
+    rate_hz: 100.0
+    # Values per command; 0 = the length of the first command (no zeros before it) [0, 1000]
+    joint_count: 7

@@ -10,6 +10,16 @@ from pathlib import Path
 from visualization_msgs.msg import Marker
 
 
+GEN3 = 'package://cbf_filter/urdf/gen3.urdf'
+
+
+def gen3_overrides() -> list:
+    """``parameter_overrides`` of a node built in-process on the Gen3 (without
+    a robot it would wait for the robot_description topic)."""
+    from rclpy.parameter import Parameter
+    return [Parameter('urdf_path', value=GEN3)]
+
+
 def start_node(tmp_path: Path, node: str, *args: str, tag: str = '', gen3: bool = True,
                env: dict | None = None) -> subprocess.Popen:
     """``python -m cbf_filter.nodes.<node> --ros-args <args>``; its output
@@ -19,7 +29,7 @@ def start_node(tmp_path: Path, node: str, *args: str, tag: str = '', gen3: bool 
     for the ``robot_description`` topic. ``env``: added to the environment."""
     log = tmp_path / f'{node}{tag}.log'
     fh = open(log, 'w')  # noqa: SIM115 (closed by stop_node)
-    robot = ['-p', 'urdf_path:=package://cbf_filter/urdf/gen3.urdf'] if gen3 else []
+    robot = ['-p', f'urdf_path:={GEN3}'] if gen3 else []
     p = subprocess.Popen([sys.executable, '-m', f'cbf_filter.nodes.{node}', '--ros-args', *robot,
                           *args],
                          stdin=subprocess.DEVNULL, stdout=fh, stderr=subprocess.STDOUT,
