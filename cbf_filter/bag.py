@@ -53,6 +53,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
 from .cli import _nonneg_float, _positive_float  # the CLI's argparse number types
+from .robot_args import add_robot_args
 
 __all__ = [
     "BagError", "BagWriter", "Bag", "Recorder", "message_definition", "message_class",
@@ -1079,13 +1080,15 @@ def load_run(bag: Bag, warnings: list[str] | None = None) -> Run | None:
     return Run([by_version[v] for v in sorted(by_version)], source)
 
 
-def robot_from_run(info: dict):
-    """The robot the node loaded, from the URDF and SRDF texts in the bag."""
+def robot_from_run(info: dict, package_path: Sequence[str] = ()):
+    """The robot the node loaded, from the URDF and SRDF texts in the bag
+    (``package_path`` is searched first for its meshes)."""
     from .robot import Robot
     r = info["robot"]
     extra = {k: r[k] for k in ("base_dir", "collision_geometry") if r.get(k)}
     return Robot(r["urdf"], source=r.get("urdf_source") or "<robot_description>",
-                 joints=r.get("joints") or None, package_dirs=r.get("package_dirs", []),
+                 joints=r.get("joints") or None,
+                 package_dirs=list(package_path) + list(r.get("package_dirs", [])),
                  srdf_xml=r.get("srdf") or None, srdf_source=r.get("srdf_source") or "<srdf>",
                  **extra)
 
@@ -1627,8 +1630,7 @@ def cmd_refilter(argv: list[str]) -> int:
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="any other FilterConfig field, e.g. --set rate_hz=50 (repeatable; "
                         "overrides every configuration version of the bag)")
-    p.add_argument("--urdf", default=None, metavar="FILE",
-                   help="robot URDF (default: the bag's robot description, else the Gen3)")
+    add_robot_args(p)
     p.add_argument("--out", default=None, metavar="OUT.mcap",
                    help="write a copy of the bag plus the refiltered commands")
     p.add_argument("--report", default=None, metavar="FILE.png", help="plot the comparison")
@@ -1654,8 +1656,8 @@ def cmd_refilter(argv: list[str]) -> int:
         raise BagError("--out must differ from the input bag")
     topics = bag.topics()  # validates the whole index before the slow imports
 
-    from .paths import default_urdf, scene_path
-    from .robot import Robot
+    from .paths import scene_path
+    from .robot_args import RobotFiles
     from .safety_filter import FilterConfig, SafetyFilter
     from .scene import Scene, load_scene
 
@@ -1689,13 +1691,6 @@ def cmd_refilter(argv: list[str]) -> int:
     except ValueError as exc:
         raise BagError(f"filter parameter {exc}") from None
     try:
-        if a.urdf or run is None:
-            robot = Robot.from_file(a.urdf or default_urdf())
-        else:
-            robot = robot_from_run(run.first)
-    except (ValueError, OSError) as exc:
-        raise BagError(f"robot: {exc}") from None
-    try:
         if a.scene:
             scene, scene_name = load_scene(scene_path(a.scene)), a.scene
         elif run is not None:
@@ -1707,6 +1702,14 @@ def cmd_refilter(argv: list[str]) -> int:
                          "the node ran with)")
     except (ValueError, OSError) as exc:
         raise BagError(f"scene: {exc}") from None
+    try:
+        # Robot options win; else the robot the node loaded (from the bag).
+        if a.urdf or a.srdf or run is None:
+            robot = RobotFiles.from_args(a).load(scene)
+        else:
+            robot = robot_from_run(run.first, a.package_path)
+    except (ValueError, OSError) as exc:
+        raise BagError(f"robot: {exc}") from None
     no_run = ("no run_info of a filter node (robot, scene, parameters, topic roles)")
     no_ticks = f"no tick records ({topic['tick_input']})"
     by_time = "ticks are paired with the inputs by log time and may not reproduce exactly"

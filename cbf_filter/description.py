@@ -126,6 +126,9 @@ class PackageResolver:
                 return base
             if (base / pkg).is_dir():
                 return base / pkg
+        if pkg == "cbf_filter":  # this package's own data, even from a source tree
+            from .paths import share_dir
+            return share_dir()
         return None
 
     def resolve(self, uri: str) -> Path | None:
@@ -198,6 +201,49 @@ def resolve_collision_meshes(urdf_xml: str, resolver: PackageResolver, source: s
                     mesh.set("filename", str(path))
                     changed = True
     return ET.tostring(root, encoding="unicode") if changed else urdf_xml
+
+
+JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
+
+
+def check_structure(urdf_xml: str, source: str) -> None:
+    """The elements a URDF parser needs, each checked with a message naming
+    it (a parser's own error seldom says which element it choked on): every
+    link and joint named, joint types known, parent and child links that
+    exist, numeric origins and limits. Raises :class:`DescriptionError`."""
+    root = ET.fromstring(urdf_xml)
+    links = set()
+    # Top level only: <transmission> holds <joint> elements of another kind.
+    for link in root.findall("link"):
+        if not link.get("name"):
+            raise DescriptionError(f"{source}: a <link> without a name")
+        links.add(link.get("name"))
+    for j in root.findall("joint"):
+        name = j.get("name")
+        if not name:
+            raise DescriptionError(f"{source}: a <joint> without a name")
+        where = f"{source}: joint '{name}'"
+        if j.get("type") not in JOINT_TYPES:
+            raise DescriptionError(f"{where}: type {j.get('type')!r} is not one of "
+                                   f"{', '.join(JOINT_TYPES)}")
+        for tag in ("parent", "child"):
+            el = j.find(tag)
+            if el is None or not el.get("link"):
+                raise DescriptionError(f"{where}: no <{tag} link=...>")
+            if el.get("link") not in links:
+                raise DescriptionError(f"{where}: {tag} link '{el.get('link')}' is not a "
+                                       "link of the URDF")
+        for tag, attrs in (("origin", ("xyz", "rpy")), ("axis", ("xyz",)),
+                           ("limit", ("lower", "upper", "velocity", "effort"))):
+            el = j.find(tag)
+            for a in attrs if el is not None else ():
+                text = el.get(a)
+                try:
+                    if text is not None:
+                        [float(v) for v in text.split()]
+                except ValueError:
+                    raise DescriptionError(f"{where}: <{tag} {a}={text!r}> is not "
+                                           "numeric") from None
 
 
 def robot_name(urdf_xml: str) -> str:

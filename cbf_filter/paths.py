@@ -34,3 +34,12 @@ def scene_path(name_or_file: str) -> Path:
     if p.suffix in (".yaml", ".yml") or p.is_file():
         return p
     return share_dir() / "config" / "scenes" / f"{name_or_file}.yaml"
+
+
+def resolve_uri(uri: str, package_dirs=(), what: str = "file") -> Path:
+    """A robot file named by a path, a ``file://`` or a ``package://`` URI
+    (:func:`description.locate`). A plain path is returned as it is: its
+    reader reports a missing file."""
+    from .description import locate
+
+    return locate(uri, what, package_dirs) if "://" in uri else Path(uri)

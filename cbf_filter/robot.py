@@ -27,8 +27,8 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
-from .description import (DescriptionError, PackageResolver, find_srdf, one_line, read_xml,
-                          resolve_collision_meshes, strip_declaration)
+from .description import (DescriptionError, PackageResolver, check_structure, find_srdf,
+                          one_line, read_xml, resolve_collision_meshes, strip_declaration)
 
 #: Collision geometry the filter uses: ``hull`` replaces every mesh by its
 #: convex hull (contains the mesh, so clearances are never over-estimated;
@@ -138,6 +138,8 @@ class Robot:
             raise RobotLoadError(str(exc)) from None
         udf = self._validate_with_yourdfpy(xml)
         self.name = udf.robot.name or ""
+        #: Link pairs joined by a joint (the Setup Assistant's ``Adjacent``).
+        self.adjacent_pairs = adjacent_link_pairs(udf)
         actuated = [
             j.name for j in udf.robot.joints
             if j.type in ("revolute", "continuous", "prismatic") and j.mimic is None
@@ -157,7 +159,7 @@ class Robot:
         if srdf_xml:
             disabled = parse_disabled_pairs(srdf_xml, srdf_source)
         else:
-            disabled = adjacent_link_pairs(udf)
+            disabled = self.adjacent_pairs
             self.notes.append(f"{source}: no SRDF; {len(disabled)} adjacent link pairs are not "
                               "checked for self-collision (give srdf_path, "
                               "robot_description_semantic or --srdf; `cbf-filter srdf` writes one)")
@@ -169,21 +171,25 @@ class Robot:
     @classmethod
     def from_file(cls, path: str | os.PathLike, *, joints: Sequence[str] | None = None,
                   package_dirs: Sequence[str] = (), srdf_path: str | os.PathLike | None = None,
-                  collision_geometry: str = "hull") -> "Robot":
-        """Load ``path``. Without ``srdf_path`` the SRDF is looked for beside it
-        and in ``../srdf/`` (see :func:`description.find_srdf`). The URDF's
-        folder and the one above it are package folders of last resort."""
+                  collision_geometry: str = "hull", srdf_xml: str | None = None,
+                  srdf_source: str = "<srdf>") -> "Robot":
+        """Load ``path``. Without ``srdf_path`` (or an SRDF given as text,
+        ``srdf_xml``) the SRDF is looked for beside it and in ``../srdf/``
+        (see :func:`description.find_srdf`). The URDF's folder and the one
+        above it are package folders of last resort."""
         p = Path(path)
         try:
             xml = read_xml(p, "URDF")
-            if srdf_path is None:
-                srdf_path = find_srdf(p, xml)
-            srdf = read_xml(srdf_path, "SRDF") if srdf_path else None
+            if srdf_xml is None:
+                if srdf_path is None:
+                    srdf_path = find_srdf(p, xml)
+                srdf_xml = read_xml(srdf_path, "SRDF") if srdf_path else None
+                srdf_source = str(srdf_path)
         except DescriptionError as exc:
             raise RobotLoadError(str(exc)) from None
         dirs = list(package_dirs) + [str(p.parent), str(p.parent.parent)]
-        return cls(xml, source=str(p), joints=joints, package_dirs=dirs, srdf_xml=srdf,
-                   srdf_source=str(srdf_path), base_dir=str(p.parent),
+        return cls(xml, source=str(p), joints=joints, package_dirs=dirs, srdf_xml=srdf_xml,
+                   srdf_source=srdf_source, base_dir=str(p.parent),
                    collision_geometry=collision_geometry)
 
     @classmethod
@@ -195,9 +201,11 @@ class Robot:
         import yourdfpy
 
         try:
-            ET.fromstring(xml)
+            check_structure(xml, self.source)
         except ET.ParseError as exc:
             raise RobotLoadError(f"{self.source}: malformed URDF XML: {_one_line(exc)}") from None
+        except DescriptionError as exc:
+            raise RobotLoadError(str(exc)) from None
         try:
             udf = yourdfpy.URDF.load(
                 io.BytesIO(xml.encode()), build_scene_graph=False, load_meshes=False,

@@ -24,7 +24,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS
-from rosproc import start_node, stop_node
+from rosproc import gen3_overrides, start_node, stop_node
 from test_nodes import START, Probe, is_zero, ros  # noqa: F401 (ros: the probe's fixture)
 
 COL = {f: i for i, f in enumerate(STATUS_FIELDS)}
@@ -204,7 +204,7 @@ def test_rclpy_shutdown_ends_with_zero(ros):
     probe = Probe(*ros, ns='/inproc')
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    node = FilterNode(context=ctx, namespace='/inproc')
+    node = FilterNode(context=ctx, namespace='/inproc', parameter_overrides=gen3_overrides())
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     t = _spin_in_thread(ex)
@@ -252,7 +252,8 @@ def test_uncaught_error_ends_with_zero(ros):
     t.start()
     try:
         with pytest.raises(RuntimeError, match='injected'):
-            run(lambda: Failing(namespace='/failing'), 'filter_node', [])
+            run(lambda: Failing(namespace='/failing', parameter_overrides=gen3_overrides()),
+                'filter_node', [])
     finally:
         done.set()
         t.join(5.0)

@@ -3,7 +3,7 @@ construction timing of Table II / Fig. 3 (:mod:`.timing`).
 
 ``main(argv)`` is ``cbf-filter bench``::
 
-    bench --scene NAME_OR_FILE --method M [--urdf FILE] [--package-path DIR]
+    bench --scene NAME_OR_FILE --method M [--urdf FILE] [--srdf FILE] [--package-path DIR]
           [--trials K] [--seed S] [--json OUT.json] [--plot OUT.png]
           [--samples N | --risk R] [--rate HZ] [--set FIELD=VALUE ...]
     bench --timing [--json OUT.json] [--plot OUT.png] [--repeats R]
@@ -25,6 +25,8 @@ import json
 import math
 import sys
 from dataclasses import fields
+
+from ..robot_args import add_robot_args
 
 #: FilterConfig changes a scene needs (the scene YAML has no filter section),
 #: the same for every method.
@@ -66,10 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", help="scene name (config/scenes) or YAML file")
     p.add_argument("--method", default="sampled_cbf",
                    choices=("sampled_cbf", "linearized_sdf", "passthrough"))
-    p.add_argument("--urdf", help="robot URDF (default: the package's Gen3)")
-    p.add_argument("--package-path", action="append", default=[],
-                   help="folder holding package:// mesh packages (repeatable)")
-    p.add_argument("--srdf", help="SRDF (default: beside the URDF or in ../srdf/)")
+    add_robot_args(p)  # --urdf, --srdf, --package-path (the scene's robot: field without)
     p.add_argument("--collision-geometry", default="hull", choices=("hull", "mesh"),
                    help="what the filter checks (the true clearance always uses the meshes)")
     p.add_argument("--trials", type=int, default=20)

@@ -27,20 +27,15 @@ from visualization_msgs.msg import MarkerArray
 
 from cbf_filter.nodes import convert as cv
 from cbf_filter.nodes.params import (Param, StartupError, Throttle, ZeroOnExit, declare,
-                                     dynamic_changes, load_robot, load_scene_param, loosens, run,
-                                     value_text)
+                                     dynamic_changes, load_scene_param, loosens, robot_params,
+                                     run, value_text)
+from cbf_filter.nodes.robot_source import report_contacts, start_robot
 from cbf_filter.safety_filter import FilterConfig, SafetyFilter
 from cbf_filter.nodes.run_record import RunRecord
 
 _D = FilterConfig()
 PARAMS = (
-    Param('joints', [], 'Joint order of the commands; empty = the URDF\'s movable joints',
-          array=str),
-    Param('robot_description', '', 'URDF XML (ROS convention); empty = read urdf_path'),
-    Param('robot_description_semantic', '', 'SRDF XML (disabled self-collision pairs) for '
-          'robot_description'),
-    Param('urdf_path', '', 'URDF file (an SRDF beside it is used); empty = the package\'s '
-          'urdf/gen3.urdf'),
+    *robot_params('Joint order of the commands; empty = the URDF\'s movable joints'),
     Param('scene_file', '', 'Scene name (config/scenes/<name>.yaml) or YAML path; empty = no '
           'static obstacles'),
     Param('method', _D.method, 'Filter method', choices=('sampled_cbf', 'linearized_sdf',
@@ -122,7 +117,7 @@ def _kind(reason: str) -> str:
 class FilterNode(Node):
     def __init__(self, **node_args) -> None:  # node_args: rclpy Node's (context, namespace, ...)
         super().__init__('filter_node', **node_args)
-        p = declare(self, PARAMS)
+        self.p = p = declare(self, PARAMS)
         if p['method'] == 'passthrough' and not p['allow_passthrough']:
             raise StartupError("parameter 'method': passthrough does not filter; it needs "
                                'allow_passthrough:=true')
@@ -133,9 +128,18 @@ class FilterNode(Node):
         self.integrity: dict[str, str] = {}
         if p['method'] == 'passthrough':
             self.integrity['passthrough'] = 'started unfiltered (method passthrough)'
-        self.robot = load_robot(p['robot_description'], p['urdf_path'], p['joints'],
-                                p['robot_description_semantic'])
         self.scene = load_scene_param(p['scene_file'])
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        # No parameter change before the robot is known (it would be lost).
+        self._early = lambda _: SetParametersResult(successful=False,
+                                                    reason='the node is waiting for its robot')
+        self.add_on_set_parameters_callback(self._early)
+        start_robot(self, p, self._start, self.waiting, 1.0 / p['diagnostics_rate_hz'])
+
+    def _start(self, robot) -> None:
+        """Everything that needs the robot: the filter, inputs and outputs."""
+        p, self.robot = self.p, robot
+        self.remove_on_set_parameters_callback(self._early)
         try:
             self.filter = SafetyFilter(self.robot, self.scene,
                                        FilterConfig(**{k: p[k] for k in _FILTER_KEYS}))
@@ -155,7 +159,6 @@ class FilterNode(Node):
         self.warn = Throttle(self.get_logger())
         self.pub_cmd = ZeroOnExit(self, '~/filtered_command', n)  # zero on the way out
         self.pub_status = self.create_publisher(Float64MultiArray, '~/status', 10)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.pub_markers = self.create_publisher(MarkerArray, '~/markers', 1)
         # Depth 1: a tick that ran late must see the newest state, not a queue.
         self.q_lag = 0.0
@@ -181,8 +184,10 @@ class FilterNode(Node):
             self.get_logger().warning(why)
 
     def close(self) -> None:
-        """On the way out (see params.run): zero velocity, the last command."""
-        self.pub_cmd.stop()
+        """On the way out (see params.run): zero velocity, the last command
+        (none while waiting for the robot: nothing was ever commanded)."""
+        if hasattr(self, 'pub_cmd'):
+            self.pub_cmd.stop()
 
     # ------------------------------------------------------------------ inputs
     def _refuse(self, key: str, exc: Exception) -> None:
@@ -196,6 +201,10 @@ class FilterNode(Node):
             if not self.gate.check(q, stamp, now):  # stamps, jumps
                 self.q_repeat = now  # same stamp again: no new measurement
                 return
+            if self.q is None:
+                c = self.filter.config
+                report_contacts(self.get_logger(), self.robot, q, c.moving_fallback
+                                if self.scene.has_moving() else c.fallback)
             self.q, self.q_time = q, now
             # Age of the measurement when it arrived (stamp vs. this clock),
             # for the state prediction; 0 for unstamped or implausible stamps.
@@ -401,6 +410,13 @@ class FilterNode(Node):
                 t.get('sampling', nan), t.get('construction', nan), t.get('qp', nan),
                 self.filter.fallbacks, corr, res.end_h if res is not None else nan,
                 *self.tick_inputs]
+
+    def waiting(self, reason: str, error: bool) -> None:
+        """Diagnostics before the robot is known (topic route)."""
+        self.pub_diag.publish(cv.diagnostics(
+            self.get_clock().now().to_msg(), f'{self.get_fully_qualified_name()}: safety filter',
+            2 if error else _LEVEL['waiting'], f'waiting: {reason}',
+            {'state': 'waiting', 'reason': reason}))
 
     def publish_diagnostics(self, res, reason: str) -> None:
         now = time.monotonic()
