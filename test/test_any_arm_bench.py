@@ -5,11 +5,11 @@ closed-loop trial of each robot's scene with the filter and without."""
 import numpy as np
 import pytest
 
-from cbf_filter.bench.runner import TrueClearance, load_robot_for, run_trial
-from cbf_filter.distance import DistanceModel
-from cbf_filter.paths import scene_path
-from cbf_filter.safety_filter import FilterConfig, obstacle_geometries
-from cbf_filter.scene import load_scene
+from cbf_filter.tools.bench.runner import TrueClearance, load_robot_for, run_trial
+from cbf_filter.core.distance import DistanceModel
+from cbf_filter.core.paths import scene_path
+from cbf_filter.core.safety_filter import FilterConfig, obstacle_geometries
+from cbf_filter.core.scene import load_scene
 
 SCENES = ("panda_block", "ur5_block")
 

@@ -20,7 +20,7 @@ import pytest
 import yaml
 
 from bagtable import BALL_SCENE, topic_counts
-from cbf_filter import bag as bagmod
+from cbf_filter.tools import bag as bagmod
 
 
 
@@ -38,7 +38,7 @@ JOINTS = [f'joint_{i}' for i in range(1, 8)]
 STATE_TOPIC = '/joint_states'
 NOMINAL_TOPIC = '/filter_node/nominal_command'
 RUN_BAG = [sys.executable, '-c',
-           'import sys; from cbf_filter.bag import main; sys.exit(main(sys.argv[1], sys.argv[2:]))']
+           'import sys; from cbf_filter.tools.bag import main; sys.exit(main(sys.argv[1], sys.argv[2:]))']
 
 
 def position(k, i):
@@ -312,10 +312,10 @@ def synthetic(tmp_path_factory):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-    from cbf_filter.paths import default_urdf
-    from cbf_filter.robot import Robot
-    from cbf_filter.safety_filter import FilterConfig, SafetyFilter
-    from cbf_filter.scene import scene_from_dict
+    from cbf_filter.core.paths import default_urdf
+    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
+    from cbf_filter.core.scene import scene_from_dict
 
     d = tmp_path_factory.mktemp('syn')
     scene_file = d / 'ball.yaml'

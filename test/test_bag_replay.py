@@ -1,7 +1,7 @@
 """Issue 5 end to end on a live run: record the demo, read it back, replay it
 into a fresh filter_node, refilter it offline.
 
-Real processes and real DDS. The demo (``cbf_filter.demo.run``) runs its three
+Real processes and real DDS. The demo (``cbf_filter.tools.demo.run``) runs its three
 nodes and its ``cbf-filter record`` subprocess on a free domain of its own; the
 replay stage (a fresh filter_node, a recorder, ``cbf-filter replay``) runs on
 the isolated domain of conftest.py.
@@ -55,7 +55,7 @@ import numpy as np
 import pytest
 
 from bagtable import topic_counts
-from cbf_filter import bag as bagmod
+from cbf_filter.tools import bag as bagmod
 
 SCENE = 'one_ball'
 STATE = '/joint_states'
@@ -115,7 +115,7 @@ def _stop(proc, timeout=20.0):
 
 @pytest.fixture(scope='module')
 def demo_bag(tmp_path_factory):
-    from cbf_filter.demo import run
+    from cbf_filter.tools.demo import run
     d = tmp_path_factory.mktemp('demo')
     res = run(SCENE, 'sampled_cbf', duration=12.0, out_dir=d, progress=False,
               record=str(d / 'run.mcap'))
@@ -161,7 +161,7 @@ def test_demo_bag_reads_back_with_mcap_ros2(demo_bag):
     assert all(any(g == r for r in it) for g in got), 'a monitor status row is not in the bag'
     assert len(rec) >= len(got) - 2  # the recorder misses no more than the monitor
     # Counts: bag-info and the recorder's own summary say what the reader finds.
-    r = subprocess.run([sys.executable, '-m', 'cbf_filter.cli', 'bag-info', str(path)],
+    r = subprocess.run([sys.executable, '-m', 'cbf_filter.tools.cli', 'bag-info', str(path)],
                        stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert 'state:     complete' in r.stdout
@@ -177,8 +177,8 @@ def test_demo_bag_reads_back_with_mcap_ros2(demo_bag):
 def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
     """Replay the demo's inputs into a fresh filter_node and compare its
     commands with the demo's (tolerance and why: module docstring)."""
-    from cbf_filter.paths import default_urdf, scene_path, share_dir
-    from cbf_filter.robot import Robot
+    from cbf_filter.core.paths import default_urdf, scene_path, share_dir
+    from cbf_filter.core.robot import Robot
 
     path, _ = demo_bag
     out2 = tmp_path / 'out2.mcap'
@@ -191,7 +191,7 @@ def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
         env=env, stdin=subprocess.DEVNULL, stdout=node_log, stderr=subprocess.STDOUT)
     # The replayed joint states too: their header stamps align the two runs.
     rec = subprocess.Popen(
-        [sys.executable, '-m', 'cbf_filter.cli', 'record', str(out2), '--topics', FILTERED,
+        [sys.executable, '-m', 'cbf_filter.tools.cli', 'record', str(out2), '--topics', FILTERED,
          STATUS, STATE, '--overwrite'],
         env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         text=True)
@@ -203,7 +203,7 @@ def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
             time.sleep(0.2)
         r = subprocess.run(
             # --inputs: the filter node's input topics, by their roles in the bag
-            [sys.executable, '-m', 'cbf_filter.cli', 'replay', str(path), '--inputs',
+            [sys.executable, '-m', 'cbf_filter.tools.cli', 'replay', str(path), '--inputs',
              '--wait-for-subscribers', '10',
              # the second recorder subscribes only once it sees the replay's
              # publishers (it polls every 0.5 s): give it time before the first message
@@ -299,7 +299,7 @@ def test_refilter_live_bag(demo_bag, tmp_path, capsys):
     f_other = _figures(capsys.readouterr().out)
     print(f'refilter same parameters: {f_same}; kappa 10: {f_other}')
 
-    from cbf_filter import runinfo
+    from cbf_filter.core import runinfo
     to, _ = _series(path, ARM_CMD)
     tt, rows = _series(path, TICK_INPUT)
     state = rows[:, runinfo.TICK_SCALARS.index('state')]

@@ -27,8 +27,8 @@ import pytest
 import yaml
 
 from bagtable import BALL_SCENE, JOINTS
-from cbf_filter import bag as bagmod
-from cbf_filter import runinfo
+from cbf_filter.tools import bag as bagmod
+from cbf_filter.core import runinfo
 
 SCENE = dict(BALL_SCENE, name='run_test_ball')
 TICKS, RATE = 140, 100.0
@@ -64,10 +64,10 @@ def synthetic(tmp_path_factory):
     from visualization_msgs.msg import MarkerArray
 
     from cbf_filter.nodes import convert as cv
-    from cbf_filter.paths import default_urdf
-    from cbf_filter.robot import Robot
-    from cbf_filter.safety_filter import FilterConfig, SafetyFilter
-    from cbf_filter.scene import scene_from_dict
+    from cbf_filter.core.paths import default_urdf
+    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
+    from cbf_filter.core.scene import scene_from_dict
     from rosproc import sphere_marker
 
     d = tmp_path_factory.mktemp('run')
@@ -221,7 +221,7 @@ ARM_CMD = '/forward_velocity_controller/commands'
 
 @pytest.fixture(scope='module')
 def live(tmp_path_factory):
-    from cbf_filter.demo import run
+    from cbf_filter.tools.demo import run
     d = tmp_path_factory.mktemp('live')
     res = run('one_ball', 'sampled_cbf', duration=7.0, out_dir=d, progress=False,
               record=str(d / 'run.mcap'), param_changes=[(2.5, CHANGE)])
@@ -250,8 +250,8 @@ def test_live_refilter_without_options_is_exact(live, capsys):
     assert versions == [0, 1], versions  # the change reached the filter mid-run
     first = next(i for i, r in enumerate(recs) if r['config_version'] == 1)
     assert 10 < first < len(recs) - 10, (first, len(recs))
-    from cbf_filter.paths import default_urdf
-    from cbf_filter.robot import Robot
+    from cbf_filter.core.paths import default_urdf
+    from cbf_filter.core.robot import Robot
     vmax = Robot.from_file(default_urdf()).velocity
     after = np.array([r['u'] for r in recs if r['config_version'] == 1])
     assert np.all(np.abs(after) <= 0.8 * vmax + 1e-12)  # velocity_scale 0.8 in force
@@ -318,8 +318,8 @@ def _spec_attachment(body):
 
 
 def test_live_metadata_and_attachments(live):
-    from cbf_filter.paths import default_urdf
-    from cbf_filter.robot import Robot
+    from cbf_filter.core.paths import default_urdf
+    from cbf_filter.core.robot import Robot
     robot = Robot.from_file(default_urdf())
     urdf = robot.urdf_xml  # the text the node loaded (the file, as read_xml reads it)
     # 1. The independent reader (top-level Metadata 0x0C and Attachment 0x09 records).
@@ -360,7 +360,7 @@ def test_live_metadata_and_attachments(live):
 
 
 def test_live_bag_info(live):
-    r = subprocess.run([sys.executable, '-m', 'cbf_filter.cli', 'bag-info', str(live)],
+    r = subprocess.run([sys.executable, '-m', 'cbf_filter.tools.cli', 'bag-info', str(live)],
                        stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     out = r.stdout

@@ -5,11 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from cbf_filter.bench import main
-from cbf_filter.bench.runner import (FollowerConfig, WaypointFollower, perturbed_scene,
+from cbf_filter.tools.bench import main
+from cbf_filter.tools.bench.runner import (FollowerConfig, WaypointFollower, perturbed_scene,
                                      rigid_group)
-from cbf_filter.paths import scene_path
-from cbf_filter.scene import load_scene
+from cbf_filter.core.paths import scene_path
+from cbf_filter.core.scene import load_scene
 
 
 def test_follower_switches_and_scales():
@@ -88,7 +88,7 @@ def test_bench_main_rejects_bad_input(capsys):
 @pytest.mark.parametrize("structure", ["aligned", "full"])
 @pytest.mark.parametrize("style", ["per_scenario", "vectorised"])
 def test_cvxpy_formulation_has_the_builders_optimum(structure, style):
-    from cbf_filter.bench.timing import cvxpy_construct, time_builder, window_samples
+    from cbf_filter.tools.bench.timing import cvxpy_construct, time_builder, window_samples
     Y, hh, hc, *_ = window_samples(138)
     _, res = time_builder(Y, hh, hc, structure, 1e-8, 1)
     d_cvx, _, status = cvxpy_construct(Y, hh, hc, structure, 1e-8, style=style)

@@ -5,13 +5,13 @@ from pathlib import Path
 
 import pytest
 
-from cbf_filter import cli
+from cbf_filter.tools import cli
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def _run(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "cbf_filter.cli", *args], cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "cbf_filter.tools.cli", *args], cwd=ROOT,
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -62,7 +62,7 @@ def test_missing_module_is_clean(monkeypatch, capsys):
     real = importlib.import_module
 
     def fake(name, *a, **k):
-        if name == "cbf_filter.bench":
+        if name == "cbf_filter.tools.bench":
             raise ModuleNotFoundError(f"No module named '{name}'", name=name)
         return real(name, *a, **k)
 
@@ -75,13 +75,13 @@ def test_missing_module_is_clean(monkeypatch, capsys):
 def test_value_error_from_a_subcommand_is_one_line(monkeypatch, capsys):
     import types
 
-    from cbf_filter.robot import RobotLoadError
+    from cbf_filter.core.robot import RobotLoadError
 
     def main(argv):
         assert argv == ["--urdf", "x.urdf"]
         raise RobotLoadError("x.urdf: URDF file not found")
 
-    monkeypatch.setitem(sys.modules, "cbf_filter.bench", types.SimpleNamespace(main=main))
+    monkeypatch.setitem(sys.modules, "cbf_filter.tools.bench", types.SimpleNamespace(main=main))
     assert cli.main(["bench", "--urdf", "x.urdf"]) == 2
     err = capsys.readouterr().err
     assert err == "cbf-filter: error: x.urdf: URDF file not found\n"
@@ -91,7 +91,7 @@ def test_bag_commands_get_their_argv(monkeypatch):
     import types
 
     seen = []
-    monkeypatch.setitem(sys.modules, "cbf_filter.bag",
+    monkeypatch.setitem(sys.modules, "cbf_filter.tools.bag",
                         types.SimpleNamespace(main=lambda cmd, rest: seen.append((cmd, rest)) or 0))
     assert cli.main(["refilter", "in.mcap", "--method", "linearized_sdf", "--kappa", "50"]) == 0
     assert cli.main(["bag-info", "in.mcap"]) == 0
@@ -106,7 +106,7 @@ def test_help_is_fast_and_lists_commands():
               "bag-info", "soak"):
         assert c in p.stdout
     # --help must not import the heavy core
-    code = ("import sys; from cbf_filter import cli\n"
+    code = ("import sys; from cbf_filter.tools import cli\n"
             "try:\n    cli.main(['--help'])\nexcept SystemExit:\n    pass\n"
             "print(sorted(m for m in ('pinocchio', 'coal', 'clarabel', 'cvxpy') if m in sys.modules))")
     q = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,

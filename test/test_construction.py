@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from cbf_filter.construction import BarrierBuilder, ConstructionConfig
-from cbf_filter.sampling import BallSampler
+from cbf_filter.core.construction import BarrierBuilder, ConstructionConfig
+from cbf_filter.core.sampling import BallSampler
 
 STRUCTURES = ("full", "diagonal", "aligned")
 
@@ -115,7 +115,7 @@ def test_active_set_converges_with_non_unique_optimum():
     zero): the active set used to drop those rows and cycle."""
     Y = BallSampler(2, 0).unit(368).copy()
     r = math.sqrt(22.0)
-    from cbf_filter.example2d import signed_distance
+    from cbf_filter.tools.example2d import signed_distance
 
     h = signed_distance(r * Y) / r ** 2
     hc = float(signed_distance(np.zeros((1, 2)))[0]) / r ** 2

@@ -17,13 +17,13 @@ import time
 import numpy as np
 import pytest
 
-from cbf_filter.construction import BarrierBuilder, ConstructionResult
-from cbf_filter.distance import DistanceModel
-from cbf_filter.paths import default_urdf
-from cbf_filter.qp import ExactBarrierQP, QPResult
-from cbf_filter.robot import Robot
-from cbf_filter.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
-from cbf_filter.scene import scene_from_dict
+from cbf_filter.core.construction import BarrierBuilder, ConstructionResult
+from cbf_filter.core.distance import DistanceModel
+from cbf_filter.core.paths import default_urdf
+from cbf_filter.core.qp import ExactBarrierQP, QPResult
+from cbf_filter.core.robot import Robot
+from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
+from cbf_filter.core.scene import scene_from_dict
 
 Q0 = np.array([0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57])
 

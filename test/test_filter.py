@@ -7,10 +7,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cbf_filter.distance import DistanceModel
-from cbf_filter.robot import Robot
-from cbf_filter.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
-from cbf_filter.scene import Obstacle, Pose, Scene, load_scene
+from cbf_filter.core.distance import DistanceModel
+from cbf_filter.core.robot import Robot
+from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
+from cbf_filter.core.scene import Obstacle, Pose, Scene, load_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 Q0 = np.array([0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57])
@@ -105,7 +105,7 @@ def test_a_tick_depends_on_its_time_not_on_the_ticks_before(robot, one_ball):
         fresh = SafetyFilter(robot, one_ball, cfg)
         assert np.array_equal(fresh.step(qk, uk, tk).u, u)
     # A different time draws other samples (and a repeated one continues the stream).
-    from cbf_filter.sampling import BallSampler
+    from cbf_filter.core.sampling import BallSampler
     s = BallSampler(7, 5)
     a = s.unit(50, 0.5).copy()
     assert not np.array_equal(s.unit(50, 0.5), a)
@@ -201,7 +201,7 @@ def test_moving_obstacle_pairs_keep_its_travel(robot):
     """A ball swinging into the arm standing still (zero nominal): the pair
     offset holds its travel over moving_clearance_time, the filter moves the
     arm out of the way, and the true clearance never goes below zero."""
-    from cbf_filter.scene import LinearOscillation
+    from cbf_filter.core.scene import LinearOscillation
 
     wrist = robot.frame_placement(Q0, "bracelet_link").translation.copy()
     axis = np.array([1.0, 0.0, 0.0])
@@ -240,8 +240,8 @@ def test_moving_obstacle_pairs_keep_its_travel(robot):
 def _swing_check(tmp_path, obstacle_radius_out: float):
     """SampledCBF._check_step for a 0.2 rad swing of the link sphere past a
     small ball at half the swing, ``obstacle_radius_out`` from the axis."""
-    from cbf_filter.construction import ConstructionConfig
-    from cbf_filter.methods import SampledCBF, TickInput
+    from cbf_filter.core.construction import ConstructionConfig
+    from cbf_filter.core.methods import SampledCBF, TickInput
 
     from tinyrobot import TINY  # (its cube, 0.5 m the other way, stays far from the ball)
 

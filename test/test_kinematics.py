@@ -1,4 +1,4 @@
-"""Batched chain kinematics (cbf_filter.kinematics) against pinocchio, and the
+"""Batched chain kinematics (cbf_filter.core.kinematics) against pinocchio, and the
 body-displacement bound the sampler prunes with."""
 import math
 from pathlib import Path
@@ -7,8 +7,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cbf_filter.kinematics import ChainKinematics
-from cbf_filter.robot import Robot
+from cbf_filter.core.kinematics import ChainKinematics
+from cbf_filter.core.robot import Robot
 
 ROOT = Path(__file__).resolve().parent.parent
 

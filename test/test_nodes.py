@@ -151,10 +151,10 @@ def scene_file(tmp_path_factory) -> Path:
 def near_ball():
     """A configuration just before the ball and the follower's command there,
     found offline with the core: the ball must change this command."""
-    from cbf_filter.paths import default_urdf
-    from cbf_filter.robot import Robot
-    from cbf_filter.safety_filter import FilterConfig, SafetyFilter
-    from cbf_filter.scene import scene_from_dict
+    from cbf_filter.core.paths import default_urdf
+    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
+    from cbf_filter.core.scene import scene_from_dict
 
     import yaml
     robot = Robot.from_file(default_urdf())
@@ -341,8 +341,8 @@ def test_follower_replans_when_the_arm_is_held(ros, tmp_path):
     move although commanded is a deadlock; the node decides on a route (a
     shift, or keeping it) and logs it, and its commands stay inside
     velocity_scale x the limits. Without replan the same hold logs nothing."""
-    from cbf_filter.paths import default_urdf
-    from cbf_filter.robot import Robot
+    from cbf_filter.core.paths import default_urdf
+    from cbf_filter.core.robot import Robot
     vmax = 0.5 * Robot.from_file(default_urdf()).velocity
     for replan, ns in ((True, '/rp'), (False, '/norp')):
         probe = Probe(*ros, ns=ns)
@@ -368,7 +368,7 @@ def test_closed_loop_reaches_goal_where_passthrough_collides(scene_file, tmp_pat
     runner), default parameters. Runs whatever the machine's load: the node
     predicts the state over the measurement's age and widens the horizon to
     its measured tick periods."""
-    from cbf_filter.demo import run, summary
+    from cbf_filter.tools.demo import run, summary
     safe = run(str(scene_file), 'sampled_cbf', 25.0, tmp_path / 'cbf', progress=False)
     assert not safe.error, summary(safe)
     assert safe.goal_reached, summary(safe)

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from cbf_filter.qp import ExactBarrierQP, LinearQP, joint_bounds
+from cbf_filter.core.qp import ExactBarrierQP, LinearQP, joint_bounds
 
 N = 7
 
@@ -122,7 +122,7 @@ def test_soft_rows_always_give_a_command():
     """Two rows that no command meets together (a link pulled apart): the
     hard QP reports infeasible, the soft one returns the least-squares
     compromise inside the box; feasible rows are met as the hard QP does."""
-    from cbf_filter.qp import SoftLinearQP
+    from cbf_filter.core.qp import SoftLinearQP
 
     g = np.zeros(N)
     g[0] = 1.0

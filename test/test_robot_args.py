@@ -3,10 +3,10 @@
 import pytest
 
 from arms import UR5_JOINTS, cmeel_prefix, panda_urdf, ur5_urdf
-from cbf_filter import cli
-from cbf_filter.paths import default_urdf, scene_path
-from cbf_filter.robot_args import RobotFiles
-from cbf_filter.scene import load_scene
+from cbf_filter.tools import cli
+from cbf_filter.core.paths import default_urdf, scene_path
+from cbf_filter.tools.robot_args import RobotFiles
+from cbf_filter.core.scene import load_scene
 
 
 @pytest.mark.parametrize('cmd', ['demo', 'bench', 'soak', 'refilter'])

@@ -16,8 +16,8 @@ import json
 
 import pytest
 
-from cbf_filter import soak
-from cbf_filter.soak import SoakOptions, run_soak
+from cbf_filter.tools import soak
+from cbf_filter.tools.soak import SoakOptions, run_soak
 
 TICKS = 5000
 SAMPLES = 138  # Table II: risk 0.5 (the default risk 0.2 gives 368)

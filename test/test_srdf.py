@@ -4,9 +4,9 @@ import xml.etree.ElementTree as ET
 import pytest
 
 from arms import PANDA_JOINTS, panda_urdf
-from cbf_filter import cli
-from cbf_filter.robot import Robot
-from cbf_filter.srdf import compute_matrix
+from cbf_filter.tools import cli
+from cbf_filter.core.robot import Robot
+from cbf_filter.core.srdf import compute_matrix
 
 # base (sphere at the origin) - j1 - mid (far sphere, adjacent to base) - j2 - tip (a
 # sphere 0.15 m out from j2's axis at x = 0.3: it reaches the base only for |q2| > 2.5
@@ -68,7 +68,7 @@ def test_never_help_says_the_risk(capsys):
 
 
 def test_gen3_matrix_is_the_bundled_srdf():
-    from cbf_filter.paths import default_urdf
+    from cbf_filter.core.paths import default_urdf
     robot = Robot.from_file(default_urdf(), srdf_path='')
     bundled = _pairs(default_urdf().with_suffix('.srdf').read_text())
     assert compute_matrix(robot, samples=100).disabled == bundled

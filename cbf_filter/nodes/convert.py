@@ -18,7 +18,7 @@ from geometry_msgs.msg import Point
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import Marker, MarkerArray
 
-from cbf_filter.scene import Obstacle, Pose, SceneError, obstacle_from_marker_fields
+from cbf_filter.core.scene import Obstacle, Pose, SceneError, obstacle_from_marker_fields
 
 
 class InputError(ValueError):

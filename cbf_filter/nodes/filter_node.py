@@ -30,7 +30,7 @@ from cbf_filter.nodes.params import (Param, StartupError, Throttle, ZeroOnExit, 
                                      dynamic_changes, load_scene_param, loosens, robot_params,
                                      run, value_text)
 from cbf_filter.nodes.robot_source import report_contacts, start_robot
-from cbf_filter.safety_filter import FilterConfig, SafetyFilter
+from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
 from cbf_filter.nodes.run_record import RunRecord
 
 _D = FilterConfig()

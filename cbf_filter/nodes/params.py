@@ -398,9 +398,9 @@ def load_robot(p: dict, urdf_xml: str = '', srdf_xml: str = '',
     """The robot the parameters ``p`` (see :func:`robot_params`) name, or None
     when they name none: the topic route, where the caller passes what the
     ``topics`` gave as ``urdf_xml`` / ``srdf_xml``. Raises :class:`StartupError`."""
-    from cbf_filter.description import read_xml
-    from cbf_filter.paths import resolve_uri
-    from cbf_filter.robot import Robot, RobotLoadError
+    from cbf_filter.core.description import read_xml
+    from cbf_filter.core.paths import resolve_uri
+    from cbf_filter.core.robot import Robot, RobotLoadError
 
     dirs = list(p['package_path'])
     kw = dict(joints=list(p['joints']) or None, package_dirs=dirs,
@@ -427,8 +427,8 @@ def load_robot(p: dict, urdf_xml: str = '', srdf_xml: str = '',
 
 def load_scene_param(scene_file: str):
     """The scene named by a ``scene_file`` parameter ('' = an empty scene)."""
-    from cbf_filter.paths import scene_path
-    from cbf_filter.scene import Scene, SceneError, load_scene
+    from cbf_filter.core.paths import scene_path
+    from cbf_filter.core.scene import Scene, SceneError, load_scene
 
     if not scene_file.strip():
         return Scene()

@@ -31,8 +31,8 @@ def measure(scene: str = 'window', ticks: int = 2000) -> dict:
     from std_msgs.msg import Float64MultiArray
 
     from cbf_filter.nodes.filter_node import FilterNode
-    from cbf_filter.paths import scene_path, share_dir
-    from cbf_filter.scene import load_scene
+    from cbf_filter.core.paths import scene_path, share_dir
+    from cbf_filter.core.scene import load_scene
 
     spath = scene_path(scene).resolve()
     sc = load_scene(spath)

@@ -1,13 +1,13 @@
 """waypoint_follower: the paper's nominal controller (IV-B), as a node.
 
-The controller is ``cbf_filter.follower.WaypointFollower`` (the benchmark's):
+The controller is ``cbf_filter.planner.follower.WaypointFollower`` (the benchmark's):
 P-control in joint space toward the next waypoint of a scene, scaled into
 ``velocity_scale`` × the URDF velocity limits, switching at
 ``switch_tolerance`` or after ``stall_time`` without ``stall_progress``
 (never past the final waypoint). With ``replan`` a deadlock (the arm covering
 less than a fifth of what it is commanded, over a second) shifts the rest of
 the route in the workspace against the scene's static obstacles
-(``cbf_filter.replan``). Reaching the final waypoint within the scene's
+(``cbf_filter.planner.replan``). Reaching the final waypoint within the scene's
 ``goal_tolerance`` is logged and reported on ``~/arrived``.
 """
 from __future__ import annotations
@@ -19,12 +19,12 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 
-from cbf_filter.follower import FollowerConfig, WaypointFollower as Follower
+from cbf_filter.planner.follower import FollowerConfig, WaypointFollower as Follower
 from cbf_filter.nodes.convert import InputError, float_array, joint_positions
 from cbf_filter.nodes.params import (Param, StartupError, Throttle, declare, load_scene_param,
                                      robot_params, run)
 from cbf_filter.nodes.robot_source import start_robot
-from cbf_filter.replan import ReplanConfig, RouteShifter
+from cbf_filter.planner.replan import ReplanConfig, RouteShifter
 
 PARAMS = (
     *robot_params('Joint order of the command; empty = the URDF\'s movable joints'),

@@ -111,9 +111,9 @@ def main(argv: list[str] | None = None) -> int:
     if not args.scene:
         print("bench: give --scene NAME_OR_FILE (or --timing)", file=sys.stderr)
         return 2
-    from ..paths import scene_path
-    from ..safety_filter import FilterConfig
-    from ..replan import ReplanConfig
+    from cbf_filter.core.paths import scene_path
+    from cbf_filter.core.safety_filter import FilterConfig
+    from cbf_filter.planner.replan import ReplanConfig
     from .runner import FollowerConfig, run_bench
 
     name = scene_path(args.scene).stem

@@ -22,7 +22,7 @@ What the paper leaves open, and what is chosen here:
 
 Three barriers are computed from the same samples (plus the centre):
 
-1. ``core``: this package's :class:`~cbf_filter.construction.BarrierBuilder`
+1. ``core``: this package's :class:`~cbf_filter.core.construction.BarrierBuilder`
    (full ``H``, the general form with a linear term ``g``, DESIGN.md §2);
 2. ``paper form``: form (14) itself (``g = 0``), same program otherwise, solved
    with cvxpy/Clarabel here (the builder has no option to fix ``g``);
@@ -162,7 +162,7 @@ class ExampleResult:
 def build_core(Y: np.ndarray, h: np.ndarray, h_center: float, radius: float,
                structure: str = "full") -> Barrier2D:
     """The barrier from this package's BarrierBuilder, in absolute coordinates."""
-    from .construction import BarrierBuilder, ConstructionConfig
+    from cbf_filter.core.construction import BarrierBuilder, ConstructionConfig
 
     ell = radius ** 2
     builder = BarrierBuilder(2, ConstructionConfig(structure=structure))
@@ -209,7 +209,7 @@ def build_paper_form(X: np.ndarray, h: np.ndarray, radius: float, norm: str = "f
 
 
 def run(samples: int = 368, seed: int = 0, dt: float = 1.0) -> ExampleResult:
-    from .sampling import BallSampler
+    from cbf_filter.core.sampling import BallSampler
 
     center = np.zeros(2)
     radius = math.sqrt(U_NORM_SQ) * dt  # eq. (13) at x = 0: max ‖−0 + u‖·dt
@@ -243,7 +243,7 @@ def run(samples: int = 368, seed: int = 0, dt: float = 1.0) -> ExampleResult:
     res.notes["flipped_ok_radius"] = float(rr[np.argmin(ok)] if not ok.all() else radius)
     # Empirical violation probability V(z) = P{x ∈ C : b(x) > h(x)} (Monte
     # Carlo with fresh samples) beside the a-posteriori bound ε̄(c*).
-    from .risk import a_posteriori_bound
+    from cbf_filter.core.risk import a_posteriori_bound
 
     Xt = center + radius * BallSampler(2, seed + 12345).unit(100000)
     ht = signed_distance(Xt)
@@ -422,7 +422,7 @@ if __name__ == "__main__":  # pragma: no cover
     import argparse
     import sys
 
-    ap = argparse.ArgumentParser(prog="python -m cbf_filter.example2d")
+    ap = argparse.ArgumentParser(prog="python -m cbf_filter.tools.example2d")
     ap.add_argument("--out", default="example2d.png")
     ap.add_argument("--samples", type=int, default=368)
     ap.add_argument("--seed", type=int, default=0)

@@ -167,25 +167,25 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
             raise UsageError(f"--risk must be in (0, 1), got {args.risk:g}")
         if not args.beta < 1:
             raise UsageError(f"--beta must be in (0, 1), got {args.beta:g}")
-        format_report = _load("risk", "format_report", cmd)
+        format_report = _load("core.risk", "format_report", cmd)
         print(format_report(args.risk, args.beta, args.dim))
         return 0
     if cmd == "example-2d":
-        return int(_load("example2d", "main", cmd)(args) or 0)
+        return int(_load("tools.example2d", "main", cmd)(args) or 0)
     if cmd == "demo":
-        run_demo = _load("demo", "run_demo", cmd)
+        run_demo = _load("tools.demo", "run_demo", cmd)
         ret = run_demo(scene=args.scene, method=args.method, duration=args.duration,
                        record=args.record, out_dir=args.out_dir,
                        robot_files=RobotFiles.from_args(args))
         return ret if isinstance(ret, int) else 0
     if cmd == "srdf":
-        return int(_load("srdf", "main", cmd)(args) or 0)
+        return int(_load("core.srdf", "main", cmd)(args) or 0)
     if cmd == "bench":
-        return int(_load("bench", "main", cmd)(rest) or 0)
+        return int(_load("tools.bench", "main", cmd)(rest) or 0)
     if cmd in _BAG_COMMANDS:
-        return int(_load("bag", "main", cmd)(cmd, rest) or 0)
+        return int(_load("tools.bag", "main", cmd)(cmd, rest) or 0)
     if cmd == "soak":
-        return int(_load("soak", "main", cmd)(rest) or 0)
+        return int(_load("tools.soak", "main", cmd)(rest) or 0)
     raise UsageError(f"unknown command {cmd!r}")  # pragma: no cover (argparse catches it)
 
 

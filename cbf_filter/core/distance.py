@@ -310,13 +310,13 @@ class DistanceModel:
                      pair_ids: np.ndarray) -> np.ndarray:
         """(N, len(pair_ids)) certain lower bounds of ``d_p(q_i)`` (less the
         offsets) from how the pair's bodies actually move (batched
-        kinematics, :class:`~cbf_filter.kinematics.BodyMotion`).
+        kinematics, :class:`~cbf_filter.core.kinematics.BodyMotion`).
 
         For convex sets the signed distance is the largest gap along any unit
         direction, ``d(A, B) = max_u [min_{a∈A} u·a − max_{b∈B} u·b]``, so the
         gap along the centre's contact normal ``u`` (from B to A) bounds it
         from below at every sample, and it shifts by at least the bodies'
-        :meth:`~cbf_filter.kinematics.BodyMotion.support_shift`::
+        :meth:`~cbf_filter.core.kinematics.BodyMotion.support_shift`::
 
             d_p(q_i) ≥ d_p(q_c) + s_A(u) + s_B(−u) − slack
 

@@ -34,14 +34,14 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
-from ..distance import DistanceModel
-from ..follower import FollowerConfig, WaypointFollower
-from ..paths import default_urdf, resolve_uri, scene_path
-from ..replan import RouteShifter
-from ..description import DescriptionError, locate
-from ..robot import Robot, RobotLoadError
-from ..safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
-from ..scene import Scene, load_scene, scene_from_dict
+from cbf_filter.core.distance import DistanceModel
+from cbf_filter.planner.follower import FollowerConfig, WaypointFollower
+from cbf_filter.core.paths import default_urdf, resolve_uri, scene_path
+from cbf_filter.planner.replan import RouteShifter
+from cbf_filter.core.description import DescriptionError, locate
+from cbf_filter.core.robot import Robot, RobotLoadError
+from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
+from cbf_filter.core.scene import Scene, load_scene, scene_from_dict
 
 __all__ = ["FollowerConfig", "WaypointFollower", "run_trial", "run_bench", "perturbed_scene",
            "trial_world"]

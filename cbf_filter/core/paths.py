@@ -9,7 +9,7 @@ from pathlib import Path
 
 def share_dir() -> Path:
     """The folder holding package.xml, config/ and urdf/."""
-    src = Path(__file__).resolve().parent.parent
+    src = Path(__file__).resolve().parents[2]  # cbf_filter/core/paths.py -> the source tree
     if (src / "package.xml").is_file() and (src / "urdf").is_dir():
         return src
     try:

@@ -27,7 +27,7 @@ import pinocchio as pin
 
 @dataclass(frozen=True)
 class ChainKinematics:
-    """Batched ``M_k(q)`` for the configured joints of a :class:`~cbf_filter.robot.Robot`."""
+    """Batched ``M_k(q)`` for the configured joints of a :class:`~cbf_filter.core.robot.Robot`."""
 
     root_R: np.ndarray  # (3, 3) pose of the first joint's parent
     root_t: np.ndarray  # (3,)

@@ -70,7 +70,7 @@ def _slope_per_10k(ticks: list[int], values: list[float]) -> float:
 
 
 def _jitter_motion_cls():
-    from .scene import Motion, Sinusoid
+    from cbf_filter.core.scene import Motion, Sinusoid
 
     @dataclass(eq=False)
     class Jittered(Motion):
@@ -222,11 +222,11 @@ class SoakOptions:
 
 
 def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dict:
-    from .distance import DistanceModel
-    from .paths import scene_path
+    from cbf_filter.core.distance import DistanceModel
+    from cbf_filter.core.paths import scene_path
     from .robot_args import RobotFiles
-    from .safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
-    from .scene import load_scene
+    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
+    from cbf_filter.core.scene import load_scene
 
     rng = np.random.default_rng(opt.seed)
     scene = load_scene(scene_path(opt.scene))
@@ -513,7 +513,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     json_out = ns.json_out
     from .bench import _parse_set
-    from .safety_filter import FilterConfig
+    from cbf_filter.core.safety_filter import FilterConfig
 
     try:
         ns.config = _parse_set(ns.config, FilterConfig)

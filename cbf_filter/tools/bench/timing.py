@@ -23,14 +23,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..construction import BarrierBuilder, ConstructionConfig
-from ..distance import DistanceModel
-from ..methods import SampledCBF
-from ..paths import scene_path
-from ..risk import sample_count
-from ..safety_filter import FilterConfig, obstacle_geometries
-from ..sampling import BallSampler, reachable_radius
-from ..scene import load_scene
+from cbf_filter.core.construction import BarrierBuilder, ConstructionConfig
+from cbf_filter.core.distance import DistanceModel
+from cbf_filter.core.methods import SampledCBF
+from cbf_filter.core.paths import scene_path
+from cbf_filter.core.risk import sample_count
+from cbf_filter.core.safety_filter import FilterConfig, obstacle_geometries
+from cbf_filter.core.sampling import BallSampler, reachable_radius
+from cbf_filter.core.scene import load_scene
 from .runner import load_robot_for, run_trial, scene_joint_order
 
 SAMPLES = (138, 177, 240, 368, 750, 1513)
@@ -125,7 +125,7 @@ def tick_breakdown(samples: int, seed: int = 0, structure: str = "aligned",
     cfg = FilterConfig(**{**SCENE_FILTER_DEFAULTS.get("window", {}), "samples": samples,
                           "structure": structure})
     stages: dict[str, list] = {}
-    from ..safety_filter import SafetyFilter
+    from cbf_filter.core.safety_filter import SafetyFilter
     orig = SafetyFilter.step
 
     def step(self, q, u, t=0.0, *args, **kwargs):

@@ -18,7 +18,7 @@ serialized CDR bytes it received; replay publishes those bytes unchanged.
   into MCAP metadata and attachments (robot description, SRDF, scene file)
   and parameter changes on ``/parameter_events`` into metadata; ``bag-info``
   prints them.
-* ``refilter`` runs :class:`~cbf_filter.safety_filter.SafetyFilter` offline
+* ``refilter`` runs :class:`~cbf_filter.core.safety_filter.SafetyFilter` offline
   (no DDS) and compares with the recorded commands. With the node's tick
   records (``~/tick_input``) it re-runs every tick in order from what the
   node had (:func:`refilter_run`: configuration and obstacle-set versions,
@@ -300,7 +300,7 @@ class BagWriter:
     def add_run_info(self, info: dict, log_time: int) -> None:
         """A filter node's run_info as metadata, its texts as attachments
         (each text once, again only if it changed)."""
-        from . import runinfo
+        from cbf_filter.core import runinfo
         self.add_metadata(runinfo.METADATA_NAME, runinfo.to_metadata(info))
         for name, media, data in runinfo.attachments(info):
             if self._attached.get(name) != data:
@@ -620,7 +620,7 @@ def _short(v: Any, width: int = 70) -> str:
 def _run_lines(bag: Bag, run: Run) -> list[str]:
     """bag-info's account of what ran: robot, scene, topic roles, parameters
     at start and every change."""
-    from . import runinfo
+    from cbf_filter.core import runinfo
     first = run.first
     r, sc = first["robot"], first["scene"]
     joints = r.get("joints") or []
@@ -728,7 +728,7 @@ class Recorder:
         from rclpy.serialization import deserialize_message
         from std_msgs.msg import String
 
-        from . import runinfo
+        from cbf_filter.core import runinfo
         info = runinfo.decode(deserialize_message(data, String).data)
         if info is None:
             return
@@ -748,7 +748,7 @@ class Recorder:
         from rclpy.parameter import parameter_value_to_python
         from rclpy.serialization import deserialize_message
 
-        from . import runinfo
+        from cbf_filter.core import runinfo
         ev = deserialize_message(data, ParameterEvent)
         if not ev.changed_parameters:
             return  # new_parameters: the declarations at start-up (the run_info has them)
@@ -1052,7 +1052,7 @@ def load_run(bag: Bag, warnings: list[str] | None = None) -> Run | None:
     """The run_infos of the bag's filter node: from the MCAP metadata the
     recorder wrote, else from a recorded ``*/run_info`` topic (a bag of
     ``ros2 bag record``); None if there are none."""
-    from . import runinfo
+    from cbf_filter.core import runinfo
     infos: list[dict] = []
     md = [m for m in bag.metadata() if m.name == runinfo.METADATA_NAME]
     source = "metadata"
@@ -1083,7 +1083,7 @@ def load_run(bag: Bag, warnings: list[str] | None = None) -> Run | None:
 def robot_from_run(info: dict, package_path: Sequence[str] = ()):
     """The robot the node loaded, from the URDF and SRDF texts in the bag
     (``package_path`` is searched first for its meshes)."""
-    from .robot import Robot
+    from cbf_filter.core.robot import Robot
     r = info["robot"]
     extra = {k: r[k] for k in ("base_dir", "collision_geometry") if r.get(k)}
     return Robot(r["urdf"], source=r.get("urdf_source") or "<robot_description>",
@@ -1097,7 +1097,7 @@ def scene_from_run(info: dict):
     """The scene the node loaded (its file's text in the bag); empty if none."""
     import yaml
 
-    from .scene import Scene, scene_from_dict
+    from cbf_filter.core.scene import Scene, scene_from_dict
     sc = info["scene"]
     if not sc.get("text"):
         return Scene()
@@ -1238,13 +1238,13 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
     # The scene: static obstacles plus the recorded markers ---------------
     scene = filt.scene
     if scene is None:
-        from .scene import Scene
+        from cbf_filter.core.scene import Scene
         scene = Scene()
         filt.set_scene(scene)
     live: set[str] = set()
 
     def apply_markers(msg) -> None:
-        from .nodes import convert as cv
+        from cbf_filter.nodes import convert as cv
         for mk in msg.markers:
             try:
                 up = cv.marker_update(mk, scene.frame)
@@ -1368,7 +1368,7 @@ class _SceneReplay:
     def __init__(self, filt, max_obstacles: int, arrays: list[bytes]) -> None:
         from collections import deque
 
-        from .nodes import convert as cv
+        from cbf_filter.nodes import convert as cv
         self.cv, self.filt, self.limit = cv, filt, max_obstacles
         self.scene = filt.scene
         self.markers = cv.MarkerSet({o.name: o for o in self.scene.obstacles})
@@ -1416,7 +1416,7 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
     checked against ``filtered_topic``."""
     import numpy as np
 
-    from . import runinfo
+    from cbf_filter.core import runinfo
     robot, n = filt.robot, filt.robot.n
     warnings: list[str] = []
     topics = bag.topics()
@@ -1591,7 +1591,7 @@ def plot_report(res: RefilterResult, path: str | os.PathLike, title: str) -> Non
 
 
 def _parse_set(items: Sequence[str]) -> dict[str, Any]:
-    from .safety_filter import FilterConfig
+    from cbf_filter.core.safety_filter import FilterConfig
     types = {f.name: type(getattr(FilterConfig(), f.name)) for f in fields(FilterConfig)}
     out: dict[str, Any] = {}
     for item in items:
@@ -1656,10 +1656,10 @@ def cmd_refilter(argv: list[str]) -> int:
         raise BagError("--out must differ from the input bag")
     topics = bag.topics()  # validates the whole index before the slow imports
 
-    from .paths import scene_path
+    from cbf_filter.core.paths import scene_path
     from .robot_args import RobotFiles
-    from .safety_filter import FilterConfig, SafetyFilter
-    from .scene import Scene, load_scene
+    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
+    from cbf_filter.core.scene import Scene, load_scene
 
     early: list[str] = []
     run = load_run(bag, early)

@@ -47,8 +47,8 @@ class RobotFiles:
         """The URDF and SRDF files: the options, else the ``robot``/``srdf``
         fields of ``scene`` (a :class:`scene.Scene`), else the Gen3."""
         from .bench.runner import robot_files
-        from .paths import resolve_uri
-        from .scene import Scene
+        from cbf_filter.core.paths import resolve_uri
+        from cbf_filter.core.scene import Scene
 
         dirs = self.package_path
         urdf = str(resolve_uri(self.urdf, dirs, "URDF")) if self.urdf else None
@@ -57,7 +57,7 @@ class RobotFiles:
 
     def load(self, scene=None, collision_geometry: str = "hull"):
         """The robot, joints from ``scene`` (default: the URDF's movable joints)."""
-        from .robot import Robot
+        from cbf_filter.core.robot import Robot
 
         urdf, srdf = self.paths(scene)
         joints = scene.joints if scene is not None and scene.joints else None

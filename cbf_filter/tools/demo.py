@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cbf_filter.robot_args import RobotFiles, add_robot_args
+from cbf_filter.tools.robot_args import RobotFiles, add_robot_args
 
 NODES = ('mock_arm', 'filter_node', 'waypoint_follower')
 
@@ -129,11 +129,11 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Bool, Float64MultiArray
 
-    from cbf_filter.distance import DistanceModel
+    from cbf_filter.core.distance import DistanceModel
     from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS, joint_positions
-    from cbf_filter.paths import scene_path, share_dir
-    from cbf_filter.safety_filter import obstacle_geometries
-    from cbf_filter.scene import load_scene
+    from cbf_filter.core.paths import scene_path, share_dir
+    from cbf_filter.core.safety_filter import obstacle_geometries
+    from cbf_filter.core.scene import load_scene
 
     spath = scene_path(scene).resolve()
     res = DemoResult(scene=str(scene), method=method)
@@ -201,7 +201,7 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     if record:
         # A separate recorder process on the demo's domain (cbf-filter record).
         recorder['recorder'] = subprocess.Popen(
-            [sys.executable, '-m', 'cbf_filter.cli', 'record', str(record), '--overwrite'],
+            [sys.executable, '-m', 'cbf_filter.tools.cli', 'record', str(record), '--overwrite'],
             env=env, stdin=subprocess.DEVNULL, stdout=open(out / 'logs' / 'recorder.log', 'w'),  # noqa: SIM115
             stderr=subprocess.STDOUT, start_new_session=True)
         time.sleep(1.0)  # let it subscribe before the motion starts

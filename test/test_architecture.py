@@ -1,0 +1,121 @@
+"""The layout's dependency rule, checked on the source (every import statement,
+including the ones inside functions):
+
+* ``cbf_filter.core`` is ROS-free: it imports only itself and plain Python
+  libraries, never rclpy, a ROS message/interface package, nor
+  ``cbf_filter.planner`` / ``cbf_filter.nodes`` / ``cbf_filter.tools``;
+* ``cbf_filter.planner`` imports the core only (no rclpy, no ROS messages,
+  no nodes, no tools);
+* ``cbf_filter.nodes`` never imports ``cbf_filter.tools``.
+"""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "cbf_filter"
+
+#: top-level modules that are ROS (the client library, the ament index is
+#: allowed: cbf_filter.core.paths uses it, guarded, to find the package share)
+ROS_MODULES = ("rclpy", "rcl_interfaces", "rosidl_runtime_py", "rosidl_parser", "rosbag2_py",
+               "builtin_interfaces", "launch", "launch_ros")
+
+
+def _is_ros(top: str) -> bool:
+    return (top in ROS_MODULES or top.endswith("_msgs") or top.endswith("_srvs")
+            or top.endswith("_interfaces") or top.startswith("rosidl") or top.startswith("rcl"))
+
+
+def module_name(path: Path, root: Path = PKG) -> str:
+    rel = path.relative_to(root.parent).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def imports(path: Path, root: Path = PKG) -> list[tuple[int, str]]:
+    """(line, absolute module name) of every import in ``path``; a relative
+    import is resolved against the module's package, and ``from X import a``
+    yields both ``X`` and ``X.a`` (``a`` may be a submodule)."""
+    name = module_name(path, root)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[:len(base) - (node.level - 1)]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            out.append((node.lineno, mod))
+            out += [(node.lineno, f"{mod}.{a.name}") for a in node.names if a.name != "*"]
+    return out
+
+
+def violations(part: str, forbidden_parts: tuple[str, ...], ros: bool,
+               root: Path = PKG) -> list[str]:
+    bad = []
+    for path in sorted((root / part).rglob("*.py")):
+        for line, mod in imports(path, root):
+            top = mod.split(".")[0]
+            inner = mod.split(".")[1] if top == "cbf_filter" and "." in mod else None
+            if (ros and _is_ros(top)) or inner in forbidden_parts:
+                bad.append(f"{path.relative_to(root.parent)}:{line}: imports {mod}")
+    return bad
+
+
+def test_core_is_ros_free_and_imports_only_core():
+    assert (PKG / "core").is_dir()
+    assert violations("core", ("planner", "nodes", "tools"), ros=True) == []
+
+
+def test_planner_imports_only_core():
+    assert violations("planner", ("nodes", "tools"), ros=True) == []
+
+
+def test_nodes_do_not_import_tools():
+    assert violations("nodes", ("tools",), ros=False) == []
+
+
+def test_the_package_root_holds_only_the_parts():
+    modules = sorted(p.name for p in PKG.glob("*.py"))
+    assert modules == ["__init__.py"], modules
+    parts = sorted(p.name for p in PKG.iterdir() if p.is_dir() and p.name != "__pycache__")
+    assert parts == ["core", "nodes", "planner", "tools"], parts
+
+
+@pytest.mark.parametrize("src, bad", [
+    ("import rclpy\n", True),
+    ("def f():\n    from std_msgs.msg import String\n", True),
+    ("from rcl_interfaces.msg import ParameterDescriptor\n", True),
+    ("from ..nodes import convert\n", True),
+    ("from cbf_filter.tools.bag import main\n", True),
+    ("from cbf_filter import tools\n", True),
+    ("from . import robot\nimport numpy\nfrom cbf_filter.core.scene import Scene\n", False),
+])
+def test_the_checker_sees_a_forbidden_import(tmp_path, src, bad):
+    """The rule above is only as good as its parser: a planted import is caught."""
+    fake = tmp_path / "cbf_filter"
+    (fake / "core" / "scene").mkdir(parents=True)
+    (fake / "core" / "scene" / "planted.py").write_text(src.replace("from ..", "from ..."))
+    found = violations("core", ("planner", "nodes", "tools"), ros=True, root=fake)
+    assert bool(found) == bad, found
+
+
+def test_console_scripts_name_existing_functions():
+    """setup.py's entry points follow the layout (``module:function`` exists)."""
+    import importlib
+    import re
+
+    setup = (PKG.parent / "setup.py").read_text()
+    entries = re.findall(r"'([\w-]+) = ([\w.]+):(\w+)'", setup)
+    assert {name for name, _, _ in entries} >= {"cbf-filter", "filter_node", "mock_arm",
+                                                "waypoint_follower", "command_watchdog"}
+    for name, module, func in entries:
+        assert callable(getattr(importlib.import_module(module), func, None)), (name, module, func)
