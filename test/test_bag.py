@@ -1,4 +1,4 @@
-"""MCAP record / replay / refilter / bag-info (cbf_filter/bag.py).
+"""MCAP record / replay / refilter / bag-info (cbf_filter/tools/bag/).
 
 Real rclpy processes on the isolated domain of conftest.py: a publisher of
 deterministic JointState + Float64MultiArray messages, the recorder (stopped

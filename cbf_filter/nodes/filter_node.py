@@ -4,7 +4,7 @@ Subscribes ``joint_states`` and ``~/nominal_command``; every ``1/rate_hz`` s
 it runs ``SafetyFilter.step`` and publishes ``~/filtered_command``, plus
 ``~/status`` (every tick), ``/diagnostics`` and ``~/markers``, and for
 recordings ``~/tick_input`` (every tick's inputs, to re-run it exactly) and
-``~/run_info`` (what ran; see cbf_filter/runinfo.py). Nothing is
+``~/run_info`` (what ran; see cbf_filter/core/runinfo.py). Nothing is
 commanded before both inputs have arrived; stale or refused input gives zero
 velocity with the reason in diagnostics. Obstacles: the ``scene_file`` plus
 live ``obstacles`` markers. See README.md, "ROS interface", for the contract.
