@@ -119,3 +119,10 @@ def test_console_scripts_name_existing_functions():
                                                 "waypoint_follower", "command_watchdog"}
     for name, module, func in entries:
         assert callable(getattr(importlib.import_module(module), func, None)), (name, module, func)
+
+
+def test_no_module_is_a_wall():
+    """One concept per file: no module much over 500 lines."""
+    long = {str(p.relative_to(PKG.parent)): n for p in sorted(PKG.rglob("*.py"))
+            if (n := len(p.read_text().splitlines())) > 550}
+    assert not long, long
