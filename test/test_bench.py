@@ -68,7 +68,11 @@ def test_bench_main_json_keys(tmp_path):
             "fast_path_share", "fallbacks"} <= set(t)
     assert set(t["tick_ms"]) >= {"median", "p99", "max"}
     assert set(d["summary"]) == {"success_rate", "collision_rate", "min_clearance_m",
-                                 "tick_ms_median", "tick_ms_p99"}
+                                 "tick_ms_median", "tick_ms_p99", "constructed_tick_ms_p99",
+                                 "constructed_ticks", "load_s"}
+    assert d["robot_name"] == "gen3" and d["collision_geometry"] == "primitives"
+    assert d["summary"]["constructed_ticks"] == 0  # passthrough builds no barrier
+    assert 0 < d["summary"]["load_s"] < 60
     assert t["seed"] == 3 and (tmp_path / "r.png").stat().st_size > 0
     assert d["follower"] == {"replan": False} and t["replans"] == 0
     # --replan reaches the follower (passthrough never stalls: the arm goes
@@ -77,6 +81,24 @@ def test_bench_main_json_keys(tmp_path):
                "--json", str(out), "--no-progress", "--replan"])
     d = json.loads(out.read_text())
     assert rc == 0 and d["follower"] == {"replan": True} and d["trials"][0]["replans"] == 0
+
+
+def test_bench_table_of_scenes_and_methods(tmp_path, capsys):
+    """A comma list of scenes and methods runs each and prints one table, the
+    first row being the timing reference (ratio 1.00)."""
+    out = tmp_path / "r.json"
+    rc = main(["--scene", "window,ur5_block", "--method", "passthrough", "--trials", "1",
+               "--json", str(out), "--no-progress"])
+    assert rc == 0
+    d = json.loads(out.read_text())
+    assert [(o["scene"], o["robot_name"], o["collision_geometry"]) for o in d] == [
+        ("window", "gen3", "primitives"), ("ur5_block", "ur5", "hull")]
+    table = [l for l in capsys.readouterr().out.splitlines() if l.startswith("| ")]
+    assert len(table) == 3 and "| window | passthrough | 0/1 | 1/1 |" in table[1]
+    assert table[1].split("|")[-3].strip() == "1.00"
+    with pytest.raises(SystemExit) as e:
+        main(["--scene", "window", "--method", "sampled_cbf,bogus"])
+    assert e.value.code == 2
 
 
 def test_bench_main_rejects_bad_input(capsys):

@@ -65,9 +65,10 @@ def _parse_set(items, config_cls):
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="cbf-filter bench", description=__doc__.split("\n\n")[0])
-    p.add_argument("--scene", help="scene name (config/scenes) or YAML file")
-    p.add_argument("--method", default="sampled_cbf",
-                   choices=("sampled_cbf", "linearized_sdf", "passthrough"))
+    p.add_argument("--scene", help="scene name (config/scenes) or YAML file; a comma list "
+                   "runs each and prints a table (the first row is the timing reference)")
+    p.add_argument("--method", default="sampled_cbf", type=_methods,
+                   help="sampled_cbf | linearized_sdf | passthrough, or a comma list")
     add_robot_args(p)  # --urdf, --srdf, --package-path (the scene's robot: field without)
     p.add_argument("--collision-geometry", default="hull", choices=("hull", "mesh"),
                    help="what the filter checks (the true clearance always uses the meshes)")
@@ -92,6 +93,15 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _methods(text: str) -> list[str]:
+    ms = [m for m in text.split(",") if m]
+    bad = [m for m in ms if m not in ("sampled_cbf", "linearized_sdf", "passthrough")]
+    if bad or not ms:
+        raise argparse.ArgumentTypeError(f"unknown method '{bad[0] if bad else text}' "
+                                         "(sampled_cbf, linearized_sdf, passthrough)")
+    return ms
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
     progress = not args.no_progress
@@ -111,15 +121,34 @@ def main(argv: list[str] | None = None) -> int:
     if not args.scene:
         print("bench: give --scene NAME_OR_FILE (or --timing)", file=sys.stderr)
         return 2
+    scenes = [x for x in args.scene.split(",") if x]
+    runs = [(sc, m) for sc in scenes for m in args.method]
+    outs = []
+    for sc, m in runs:
+        out = run_one(args, sc, m, progress, single=len(runs) == 1)
+        if out is None:
+            return 2
+        outs.append(out)
+    if len(runs) > 1:
+        from .suite import format_table
+        print(format_table(outs))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(outs[0] if len(outs) == 1 else outs, f, indent=1, default=_jsonable)
+    return 0
+
+
+def run_one(args, scene: str, method: str, progress: bool, single: bool = True) -> dict | None:
+    """One scene x method: run, print, plot; the JSON dict (None on bad input)."""
     from ..paths import scene_path
     from ..safety_filter import FilterConfig
     from ..replan import ReplanConfig
     from .runner import FollowerConfig, run_bench
 
-    name = scene_path(args.scene).stem
+    name = scene_path(scene).stem
     kw = dict(SCENE_FILTER_DEFAULTS.get(name, {}))
     kw.update(_parse_set(args.set, FilterConfig))
-    kw["method"] = args.method
+    kw["method"] = method
     if args.samples is not None:
         kw["samples"] = args.samples
     if args.risk is not None:
@@ -128,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         kw["rate_hz"] = args.rate
     try:
         cfg = FilterConfig(**kw).validate()
-        out, results = run_bench(args.scene, cfg, args.trials, args.seed, args.urdf,
+        out, results = run_bench(scene, cfg, args.trials, args.seed, args.urdf,
                                  args.package_path,
                                  FollowerConfig(replan=ReplanConfig(enabled=args.replan)),
                                  progress=progress, srdf=args.srdf,
@@ -137,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
                                  obstacle_perturbation=args.obstacle_perturbation)
     except (ValueError, OSError) as exc:
         print(f"bench: {exc}", file=sys.stderr)
-        return 2
+        return None
     s = out["summary"]
     print(f"{out['scene']} / {out['method']}: success {s['success_rate'] * 100:.0f}% "
           f"({sum(t['success'] for t in out['trials'])}/{len(out['trials'])}), collisions "
@@ -146,19 +175,18 @@ def main(argv: list[str] | None = None) -> int:
           f"constructed p99 {s['constructed_tick_ms_p99']:.2f} ms ({s['constructed_ticks']} "
           f"ticks); robot {out['robot_name']} ({out['collision_geometry']}), "
           f"load {s['load_s']:.2f} s")
-    for t in out["trials"]:
+    for t in out["trials"] if single else []:
         ttg = "-" if t["time_to_goal_s"] is None else f"{t['time_to_goal_s']:.2f} s"
         print(f"  seed {t['seed']}: {'ok  ' if t['success'] else 'FAIL'} collided={t['collided']} "
               f"min {t['min_clearance_m'] * 1e3:7.2f} mm  goal {ttg:>8}  ticks {t['ticks']}  "
               f"fast {t['fast_path_share'] * 100:3.0f}%  fallbacks {t['fallbacks']}"
               + (f"  replans {t['replans']}" if args.replan else ""))
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=1, default=_jsonable)
-    if args.plot:
+    if args.plot and single:
         from .plots import plot_trials
         plot_trials(results, out, args.plot)
-    return 0
+    return out
+
+
 
 
 def _jsonable(o):

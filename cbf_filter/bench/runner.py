@@ -316,7 +316,11 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
     summary["constructed_ticks"] = len(built)
     summary["load_s"] = load_s
     out = {"scene": scene.name, "method": config.method, "robot": robot.source,
-           "robot_name": robot.name, "collision_geometry": robot.collision_geometry,
+           "robot_name": robot.name,
+           # what the filter checked: hulls of meshes, exact meshes, or the
+           # URDF's own primitives (no mesh to replace)
+           "collision_geometry": (robot.collision_geometry if truth is not robot
+                                  or robot.collision_geometry == "mesh" else "primitives"),
            "truth_geometry": truth.collision_geometry,
            "config": {k: v for k, v in config.__dict__.items()},
            "follower": {"replan": bool(follower is not None and follower.replan.enabled)},
