@@ -11,6 +11,7 @@ including the ones inside functions):
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -126,3 +127,67 @@ def test_no_module_is_a_wall():
     long = {str(p.relative_to(PKG.parent)): n for p in sorted(PKG.rglob("*.py"))
             if (n := len(p.read_text().splitlines())) > 550}
     assert not long, long
+
+
+
+def _module_file(mod: str) -> Path | None:
+    """The source of module or package ``mod`` (cbf_filter.a.b) in this tree."""
+    base = PKG.parent.joinpath(*mod.split("."))
+    for f in (base.with_suffix(".py"), base / "__init__.py"):
+        if f.is_file():
+            return f
+    return None
+
+
+def stale_imports(path: Path, root: Path = PKG) -> list[str]:
+    """The ``cbf_filter`` imports of ``path`` that name no module of this tree
+    (``import a.b``, ``from a.b import c``: ``a.b`` must be a module; ``c`` a
+    submodule or a name the package's ``__init__`` defines)."""
+    inside = root in path.parents
+    package = ""
+    if inside:
+        name = module_name(path, root)
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    bad = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            mods, names = [a.name for a in node.names], []
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                if not inside:
+                    continue
+                base = package.split(".")
+                base = base[:len(base) - (node.level - 1)]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            mods, names = [mod], [a.name for a in node.names if a.name != "*"]
+        else:
+            continue
+        for mod in mods:
+            if mod.split(".")[0] != "cbf_filter":
+                continue
+            f = _module_file(mod)
+            if f is None:
+                bad.append(f"{path.name}:{node.lineno}: {mod}")
+                continue
+            for n in names:
+                if (f.name == "__init__.py" and _module_file(f"{mod}.{n}") is None
+                        and not re.search(rf"\b{re.escape(n)}\b", f.read_text())):
+                    bad.append(f"{path.name}:{node.lineno}: {mod}.{n}")
+    return bad
+
+
+def test_every_cbf_filter_import_is_in_this_tree():
+    """A stale path (say ``cbf_filter.scene`` after the move to core/) fails here,
+    even where an editable install of another checkout would still import it."""
+    files = sorted(PKG.rglob("*.py")) + sorted(Path(__file__).parent.glob("*.py"))
+    assert [b for f in files for b in stale_imports(f)] == []
+
+
+@pytest.mark.parametrize("src", ["import cbf_filter.scene\n", "from cbf_filter import scene\n",
+                                 "def f():\n    from cbf_filter.bench.runner import x\n"])
+def test_a_stale_import_is_seen(tmp_path, src):
+    f = tmp_path / "test_planted.py"
+    f.write_text(src)
+    assert stale_imports(f)
