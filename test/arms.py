@@ -12,7 +12,7 @@ def cmeel_prefix() -> Path:
         p = Path(sp) / 'cmeel.prefix'
         if (p / 'share' / 'example-robot-data' / 'robots').is_dir():
             return p
-    pytest.skip('example-robot-data is not installed (requirements.txt, test section)')
+    pytest.fail('example-robot-data is not installed (requirements.txt, test section)')
 
 
 def robots() -> Path:

@@ -130,3 +130,39 @@ def test_topic_published_before_mock_arm_and_filter_start(ros, tmp_path):  # noq
     assert 'SRDF topic /tc/robot_description_semantic' in log, log
     assert 'not checked for self-collision' not in log  # the SRDF, not the fallback rule
     assert 'Traceback' not in log + _log(arm)
+
+
+def test_ur5_as_shipped_from_a_package_uri(ros, tmp_path):  # noqa: F811
+    """UR5's URDF as shipped (an XML declaration with an encoding, xacro
+    output) named by a package:// URI that only the ament index resolves,
+    its SRDF found in ../srdf/ under the robot's name (ur5.srdf beside
+    urdf/ur5_robot.urdf); mock_arm and filter_node run it."""
+    from arms import UR5_JOINTS, ur5_urdf
+    assert ur5_urdf().read_text().startswith('<?xml version="1.0" encoding="utf-8"?>')
+    uri = 'package://example-robot-data/robots/ur_description/urdf/ur5_robot.urdf'
+    env = {'AMENT_PREFIX_PATH': os.pathsep.join(filter(None, [
+        str(cmeel_prefix()), os.environ.get('AMENT_PREFIX_PATH')]))}
+    args = ['-r', '__ns:=/u5', '-p', f'urdf_path:={uri}',
+            '-p', 'joints:=[' + ','.join(UR5_JOINTS) + ']']
+    node, _ = ros
+    states = []
+    node.create_subscription(JointState, '/u5/joint_states', states.append, 10)
+    probe = Probe(*ros, ns='/u5')
+    probe.u = np.full(6, 0.05)
+    q0 = [0.0, -1.3, 1.6, -1.9, -1.57, 0.0]
+    arm = start_node(tmp_path, 'mock_arm', *args, '-p', f'initial_positions:={q0}',
+                     gen3=False, env=env)
+    filt = start_node(tmp_path, 'filter_node', *args, gen3=False, env=env)
+    try:
+        assert probe.wait(lambda: states and probe.cmds or filt.poll() is not None, START), \
+            _log(arm) + _log(filt)
+        assert list(states[-1].name) == UR5_JOINTS
+        assert probe.wait_cmd(lambda c: np.allclose(c, probe.u), 5.0), _log(filt)
+    finally:
+        codes = stop_node(filt), stop_node(arm)
+    assert codes == (0, 0), _log(arm) + _log(filt)
+    log = _log(filt)
+    assert "robot 'ur5'" in log and '6 joints' in log, log
+    assert 'srdf/ur5.srdf' in log, log
+    assert 'not checked for self-collision' not in log  # the SRDF, not the fallback rule
+    assert 'Traceback' not in log + _log(arm)
