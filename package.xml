@@ -14,6 +14,8 @@
 
   <!-- ROS 2 Jazzy runtime: client library and message packages. -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -24,10 +26,16 @@
   <!-- Python libraries, by rosdep key. pinocchio and coal are ROS packages
        (ros-jazzy-pinocchio, ros-jazzy-coal). Libraries that have no system
        rosdep key use the pip-style key python3-<name>-pip, which rosdep
-       resolves with pip. The exact versions we test with are pinned in
+       resolves with pip. Four of those are not in the official rosdistro:
+       rosdep/cbf_filter.yaml defines them (README, "In your ROS 2 Jazzy
+       workspace", registers it); rosdep/official_keys.txt lists the others,
+       with the date they were checked. The exact versions we test with are pinned in
        requirements.txt. -->
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>coal</exec_depend>
   <exec_depend>python3-clarabel-pip</exec_depend>

@@ -157,6 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
                        add_help=False)
     sub.add_parser("soak", help="long-running reliability test (options: cbf-filter soak --help)",
                    add_help=False)
+    sub.add_parser("params", help="the nodes' parameter tables and topic fields, from the code "
+                   "(options: cbf-filter params --help)", add_help=False)
     return p
 
 
@@ -186,10 +188,12 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
         return int(_load("bag", "main", cmd)(cmd, rest) or 0)
     if cmd == "soak":
         return int(_load("soak", "main", cmd)(rest) or 0)
+    if cmd == "params":
+        return int(_load("nodes.reference", "main", cmd)(rest) or 0)
     raise UsageError(f"unknown command {cmd!r}")  # pragma: no cover (argparse catches it)
 
 
-_PASSTHROUGH = ("bench", "soak") + _BAG_COMMANDS
+_PASSTHROUGH = ("bench", "soak", "params") + _BAG_COMMANDS
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -21,7 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 # What a source checkout of the package consists of (no .venv, .git, build
 # outputs or tests).
 PACKAGE_ITEMS = ['package.xml', 'setup.py', 'setup.cfg', 'README.md',
-                 'resource', 'cbf_filter', 'config', 'urdf']
+                 'resource', 'cbf_filter', 'config', 'urdf', 'rosdep']
 SCRIPTS = ['filter_node', 'mock_arm', 'waypoint_follower', 'command_watchdog', 'cbf-filter']
 
 

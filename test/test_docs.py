@@ -1,0 +1,162 @@
+"""The documentation agrees with the code and the repository.
+
+- docs/ros-interface.md's generated blocks (parameter tables of every node,
+  ``~/status``, state codes, ``~/tick_input``) are exactly what
+  :mod:`cbf_filter.nodes.reference` renders from the declarations; when this
+  fails, run ``python -m cbf_filter.nodes.reference --write docs/ros-interface.md``;
+- every relative link and image in README.md and docs/*.md points at a file
+  that exists;
+- every rosdep key of package.xml is either known to the official rosdistro
+  (rosdep/official_keys.txt, with the date it was checked) or defined by the
+  shipped rosdep source file rosdep/cbf_filter.yaml;
+- config/gen3_filter.yaml sets only parameters the nodes declare.
+"""
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+import yaml
+
+from cbf_filter.nodes import reference
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / 'docs'
+PAGES = sorted(DOCS.glob('*.md'))
+INTERFACE = DOCS / 'ros-interface.md'
+
+
+# ------------------------------------------------------------ generated reference
+def test_generated_blocks_match_the_code():
+    diffs = reference.differences(INTERFACE.read_text(encoding='utf-8'))
+    assert not diffs, ('docs/ros-interface.md disagrees with the code; regenerate with '
+                       '`python -m cbf_filter.nodes.reference --write docs/ros-interface.md`:\n'
+                       + '\n'.join(diffs))
+
+
+def test_every_node_has_a_parameter_block():
+    found = reference.found_blocks(INTERFACE.read_text(encoding='utf-8'))
+    for node in reference.NODES:
+        block = found[f'{node} parameters']
+        for p in reference.node_params(node):
+            assert f'| `{p.name}` |' in block
+
+
+def test_a_changed_declaration_is_caught():
+    text = INTERFACE.read_text(encoding='utf-8')
+    gen = reference.blocks()
+    changed = dict(gen, **{'filter_node parameters':
+                           gen['filter_node parameters'].replace('`0.2`', '`0.25`', 1)})
+    assert changed != gen
+    assert any('filter_node parameters' in d for d in reference.differences(text, changed))
+    assert reference.differences(reference.update(text, changed), changed) == []
+
+
+def test_undocumented_status_field_fails(monkeypatch):
+    from cbf_filter.nodes import convert
+    monkeypatch.setattr(convert, 'STATUS_FIELDS', convert.STATUS_FIELDS + ('new_field',))
+    with pytest.raises(RuntimeError, match='new_field'):
+        reference.status_table()
+
+
+def test_params_command_prints_the_blocks(capsys):
+    from cbf_filter import cli
+    assert cli.main(['params', '--markdown']) == 0
+    out = capsys.readouterr().out
+    for name in reference.blocks():
+        assert f'<!-- BEGIN generated: {name} -->' in out
+
+
+def test_check_option(tmp_path):
+    f = tmp_path / 'x.md'
+    f.write_text(INTERFACE.read_text(encoding='utf-8').replace('| `risk` | double | `0.2`',
+                                                               '| `risk` | double | `0.3`'))
+    assert reference.main(['--check', str(f)]) == 1
+    assert reference.main(['--write', str(f)]) == 0
+    assert reference.main(['--check', str(f)]) == 0
+    assert f.read_text(encoding='utf-8') == INTERFACE.read_text(encoding='utf-8')
+
+
+# ------------------------------------------------------------ links
+_LINK = re.compile(r'!?\[[^\]]*\]\(([^)\s]+)(?:\s+"[^"]*")?\)')
+
+
+def _links(path: Path):
+    text = path.read_text(encoding='utf-8')
+    text = re.sub(r'```.*?```', '', text, flags=re.S)  # code blocks hold no links
+    text = re.sub(r'`[^`\n]*`', '', text)
+    for target in _LINK.findall(text):
+        if re.match(r'[a-z][a-z0-9+.-]*:', target) or target.startswith('#'):
+            continue  # http:, mailto:, in-page anchors
+        yield target.split('#', 1)[0]
+
+
+@pytest.mark.parametrize('page', [ROOT / 'README.md', *PAGES], ids=lambda p: p.name)
+def test_relative_links_exist(page):
+    missing = [t for t in _links(page) if not (page.parent / t).exists()]
+    assert not missing, f'{page.relative_to(ROOT)}: links to missing files: {missing}'
+
+
+def test_docs_pages_exist_and_open_with_a_summary():
+    names = {p.name for p in PAGES}
+    for want in ('method.md', 'ros-interface.md', 'scenes.md', 'robots.md', 'bags.md',
+                 'benchmarks.md', 'safety.md', 'development.md'):
+        assert want in names
+    for p in PAGES:
+        lines = p.read_text(encoding='utf-8').splitlines()
+        assert lines[0].startswith('# '), p.name
+        assert lines[1] == '' and lines[2].strip() and not lines[2].startswith('#'), p.name
+
+
+def test_readme_is_short():
+    assert len((ROOT / 'README.md').read_text(encoding='utf-8').splitlines()) <= 260
+
+
+# ------------------------------------------------------------ rosdep keys
+def _package_keys() -> list[str]:
+    root = ET.parse(ROOT / 'package.xml').getroot()
+    return [e.text.strip() for e in root if e.tag.endswith('depend') and e.text]
+
+
+def _official_keys() -> set[str]:
+    lines = (ROOT / 'rosdep' / 'official_keys.txt').read_text(encoding='utf-8').splitlines()
+    return {ln.split()[0] for ln in lines if ln.strip() and not ln.startswith('#')}
+
+
+def test_official_key_list_is_dated():
+    head = (ROOT / 'rosdep' / 'official_keys.txt').read_text(encoding='utf-8')
+    assert re.search(r'checked on \d{4}-\d{2}-\d{2}', head)
+
+
+def test_shipped_rosdep_file_format():
+    data = yaml.safe_load((ROOT / 'rosdep' / 'cbf_filter.yaml').read_text(encoding='utf-8'))
+    assert data
+    for key, rule in data.items():
+        assert set(rule) >= {'ubuntu'}, key
+        for os_name, how in rule.items():
+            pkgs = how['pip']['packages']
+            assert pkgs and all(isinstance(p, str) and p for p in pkgs), (key, os_name)
+
+
+def test_every_package_xml_key_resolves():
+    shipped = set(yaml.safe_load((ROOT / 'rosdep' / 'cbf_filter.yaml').read_text()))
+    official = _official_keys()
+    keys = _package_keys()
+    assert keys
+    unknown = [k for k in keys if k not in official and k not in shipped]
+    assert not unknown, f'package.xml keys neither official nor in rosdep/cbf_filter.yaml: {unknown}'
+    assert not (shipped & official), 'a shipped key shadows an official one'
+    assert not (shipped - set(keys)), 'rosdep/cbf_filter.yaml defines keys package.xml does not use'
+
+
+def test_setup_installs_the_rosdep_file():
+    assert "'rosdep'" in (ROOT / 'setup.py').read_text(encoding='utf-8')
+
+
+# ------------------------------------------------------------ params file
+def test_params_file_sets_only_declared_parameters():
+    data = yaml.safe_load((ROOT / 'config' / 'gen3_filter.yaml').read_text(encoding='utf-8'))
+    for node, body in data.items():
+        declared = {p.name for p in reference.node_params(node)}
+        extra = set(body['ros__parameters']) - declared
+        assert not extra, (node, extra)
