@@ -84,17 +84,36 @@ _LINK = re.compile(r'!?\[[^\]]*\]\(([^)\s]+)(?:\s+"[^"]*")?\)')
 def _links(path: Path):
     text = path.read_text(encoding='utf-8')
     text = re.sub(r'```.*?```', '', text, flags=re.S)  # code blocks hold no links
-    text = re.sub(r'`[^`\n]*`', '', text)
+    text = re.sub(r'(?<!\[)`[^`\n]*`(?!\])', '', text)  # inline code, but not link texts
     for target in _LINK.findall(text):
-        if re.match(r'[a-z][a-z0-9+.-]*:', target) or target.startswith('#'):
-            continue  # http:, mailto:, in-page anchors
-        yield target.split('#', 1)[0]
+        if re.match(r'[a-z][a-z0-9+.-]*:', target):
+            continue  # http:, mailto:
+        yield target
+
+
+def _anchors(path: Path) -> set[str]:
+    """The anchors GitHub makes of a page's headings (and explicit ids)."""
+    text = re.sub(r'```.*?```', '', path.read_text(encoding='utf-8'), flags=re.S)
+    out, seen = set(re.findall(r'<a id="([^"]+)">', text)), {}
+    for title in re.findall(r'^#{1,6} (.+)$', text, flags=re.M):
+        slug = re.sub(r'[^\w\- ]', '', title.strip().lower()).replace(' ', '-')
+        n = seen.get(slug, 0)
+        seen[slug] = n + 1
+        out.add(slug if n == 0 else f'{slug}-{n}')
+    return out
 
 
 @pytest.mark.parametrize('page', [ROOT / 'README.md', *PAGES], ids=lambda p: p.name)
 def test_relative_links_exist(page):
-    missing = [t for t in _links(page) if not (page.parent / t).exists()]
-    assert not missing, f'{page.relative_to(ROOT)}: links to missing files: {missing}'
+    bad = []
+    for target in _links(page):
+        file, _, anchor = target.partition('#')
+        dest = (page.parent / file) if file else page
+        if not dest.exists():
+            bad.append(f'{target} (no such file)')
+        elif anchor and dest.suffix == '.md' and anchor not in _anchors(dest):
+            bad.append(f'{target} (no such heading)')
+    assert not bad, f'{page.relative_to(ROOT)}: broken links: {bad}'
 
 
 def test_docs_pages_exist_and_open_with_a_summary():
@@ -125,7 +144,7 @@ def _official_keys() -> set[str]:
 
 def test_official_key_list_is_dated():
     head = (ROOT / 'rosdep' / 'official_keys.txt').read_text(encoding='utf-8')
-    assert re.search(r'checked on \d{4}-\d{2}-\d{2}', head)
+    assert re.search(r'checked on\s+(# )?\d{4}-\d{2}-\d{2}', head)
 
 
 def test_shipped_rosdep_file_format():
