@@ -164,6 +164,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _run(args: argparse.Namespace, rest: list[str]) -> int:
     cmd = args.command
+    if cmd == "params":
+        return int(_load("nodes.reference", "main", cmd)(rest) or 0)
     if cmd == "samples":
         if not args.risk < 1:
             raise UsageError(f"--risk must be in (0, 1), got {args.risk:g}")
@@ -188,8 +190,6 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
         return int(_load("bag", "main", cmd)(cmd, rest) or 0)
     if cmd == "soak":
         return int(_load("soak", "main", cmd)(rest) or 0)
-    if cmd == "params":
-        return int(_load("nodes.reference", "main", cmd)(rest) or 0)
     raise UsageError(f"unknown command {cmd!r}")  # pragma: no cover (argparse catches it)
 
 
