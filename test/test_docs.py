@@ -11,6 +11,7 @@
   shipped rosdep source file rosdep/cbf_filter.yaml;
 - config/gen3_filter.yaml sets only parameters the nodes declare.
 """
+import importlib
 import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -60,7 +61,9 @@ def test_undocumented_status_field_fails(monkeypatch):
 
 
 def test_params_command_prints_the_blocks(capsys):
-    from cbf_filter import cli
+    import importlib.util
+    cli = importlib.import_module('cbf_filter.tools.cli'
+                                  if importlib.util.find_spec('cbf_filter.tools') else 'cbf_filter.cli')
     assert cli.main(['params', '--markdown']) == 0
     out = capsys.readouterr().out
     for name in reference.blocks():
