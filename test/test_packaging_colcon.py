@@ -91,7 +91,7 @@ def test_share_and_ament_index(colcon_install):
 
 def test_data_files_installed(colcon_install):
     share = colcon_install / 'share' / 'cbf_filter'
-    patterns = ['config/*.yaml', 'config/scenes/*.yaml', 'urdf/**/*']
+    patterns = ['config/*.yaml', 'config/scenes/*.yaml', 'urdf/**/*', 'rosdep/*']
     sources = sorted({Path(p).relative_to(REPO)
                       for pat in patterns
                       for p in glob(str(REPO / pat), recursive=True)
