@@ -246,8 +246,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f'regenerate: python -m cbf_filter.nodes.reference --write {path}',
                       file=sys.stderr)
             return 1 if diffs else 0
-        new = update(text)
-        missing = [d for d in differences(new)]
+        try:
+            new = update(text)
+        except KeyError as exc:
+            print(f'{path}: {exc.args[0]}', file=sys.stderr)
+            return 1
+        missing = differences(new)
         if new != text:
             with open(path, 'w', encoding='utf-8') as fh:
                 fh.write(new)
