@@ -182,3 +182,55 @@ def test_params_file_sets_only_declared_parameters():
         declared = {p.name for p in reference.node_params(node)}
         extra = set(body['ros__parameters']) - declared
         assert not extra, (node, extra)
+
+
+# ------------------------------------------------------------ paths named in the docs
+_PATH = re.compile(r'(?<![\w/.])((?:cbf_filter/)?(?:core|planner|nodes|tools)/[\w/.]*\w/?'
+                   r'|cbf_filter/[\w/.]*\w/?|test/test_\w+\.py)')
+_MODULE = re.compile(r'`(cbf_filter(?:\.\w+)+)')
+
+
+def _named_paths():
+    for page in [ROOT / 'README.md', *PAGES]:
+        text = page.read_text(encoding='utf-8')
+        for m in _PATH.finditer(text):
+            yield page.name, m.group(1)
+
+
+def test_paths_named_in_the_docs_exist():
+    if not (ROOT / 'cbf_filter' / 'core').is_dir():
+        pytest.skip('the docs name the subpackage layout (cbf_filter/core, ...), not in this tree')
+    bad = []
+    for page, p in _named_paths():
+        rel = p if p.startswith(('cbf_filter/', 'test/')) else f'cbf_filter/{p}'
+        if rel.startswith('cbf_filter/rosdep/') or rel.startswith('cbf_filter/urdf/'):
+            continue  # package:// URIs and the install layout, not source paths
+        if not (ROOT / rel).exists():
+            bad.append(f'{page}: {p}')
+    assert not bad, bad
+
+
+def test_modules_named_in_the_docs_exist():
+    if not (ROOT / 'cbf_filter' / 'core').is_dir():
+        pytest.skip('the docs name the subpackage layout (cbf_filter.tools, ...), not in this tree')
+    import importlib.util
+    bad = []
+    for page in [ROOT / 'README.md', *PAGES]:
+        for name in set(_MODULE.findall(page.read_text(encoding='utf-8'))):
+            parts = name.split('.')
+            # the longest importable prefix, the rest an attribute of it
+            for k in range(len(parts), 1, -1):
+                try:
+                    spec = importlib.util.find_spec('.'.join(parts[:k]))
+                except ModuleNotFoundError:
+                    spec = None
+                if spec is not None:
+                    obj = importlib.import_module('.'.join(parts[:k]))
+                    for attr in parts[k:]:
+                        obj = getattr(obj, attr, None)
+                    if obj is None:
+                        bad.append(f'{page.name}: {name}')
+                    break
+            else:
+                bad.append(f'{page.name}: {name}')
+    assert not bad, bad
