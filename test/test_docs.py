@@ -187,7 +187,7 @@ def test_params_file_sets_only_declared_parameters():
 # ------------------------------------------------------------ paths named in the docs
 _PATH = re.compile(r'(?<![\w/.])((?:cbf_filter/)?(?:core|planner|nodes|tools)/[\w/.]*\w/?'
                    r'|cbf_filter/[\w/.]*\w/?|test/test_\w+\.py)')
-_MODULE = re.compile(r'`(cbf_filter(?:\.\w+)+)')
+_MODULE = re.compile(r'`(cbf_filter\.(?:core|planner|nodes|tools)(?:\.\w+)*)')
 
 
 def _named_paths():
