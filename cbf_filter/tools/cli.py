@@ -157,11 +157,15 @@ def build_parser() -> argparse.ArgumentParser:
                        add_help=False)
     sub.add_parser("soak", help="long-running reliability test (options: cbf-filter soak --help)",
                    add_help=False)
+    sub.add_parser("params", help="the nodes' parameter tables and topic fields, from the code "
+                   "(options: cbf-filter params --help)", add_help=False)
     return p
 
 
 def _run(args: argparse.Namespace, rest: list[str]) -> int:
     cmd = args.command
+    if cmd == "params":
+        return int(_load("nodes.reference", "main", cmd)(rest) or 0)
     if cmd == "samples":
         if not args.risk < 1:
             raise UsageError(f"--risk must be in (0, 1), got {args.risk:g}")
@@ -189,7 +193,7 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
     raise UsageError(f"unknown command {cmd!r}")  # pragma: no cover (argparse catches it)
 
 
-_PASSTHROUGH = ("bench", "soak") + _BAG_COMMANDS
+_PASSTHROUGH = ("bench", "soak", "params") + _BAG_COMMANDS
 
 
 def main(argv: Sequence[str] | None = None) -> int:
