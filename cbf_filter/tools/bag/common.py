@@ -3,8 +3,11 @@ the default topics and channel metadata keys, and the text formatting of
 topic tables and times."""
 from __future__ import annotations
 
+import os
+import signal
 import time
-from typing import Sequence
+from contextlib import contextmanager
+from typing import Iterator, Sequence
 
 #: Topics ``record`` subscribes to when ``--topics`` is not given.
 DEFAULT_TOPICS: tuple[str, ...] = (
@@ -68,3 +71,39 @@ def _topic_table(rows: Sequence[tuple[str, str, int, str]]) -> list[str]:
 def _resolve_topic(name: str) -> str:
     name = name.strip()
     return name if name.startswith("/") else "/" + name
+
+
+@contextmanager
+def private_node(role: str) -> Iterator[tuple]:
+    """``(node, executor, stop)``: a node ``cbf_filter_<role>_<pid>`` on an rclpy
+    context of its own, for a command-line tool. SIGINT and SIGTERM set
+    ``stop["why"]`` (the signal's name) instead of tearing the context down
+    under the tool's feet; on exit the node and context are shut down and
+    the previous signal handlers restored."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    stop: dict = {"why": None}
+
+    def on_signal(signum, _frame) -> None:
+        stop["why"] = signal.Signals(signum).name
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    context = rclpy.Context()
+    try:
+        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node(f"cbf_filter_{role}_{os.getpid()}", context=context,
+                                 start_parameter_services=False)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        try:
+            yield node, executor, stop
+        finally:
+            executor.shutdown(timeout_sec=0.5)
+            node.destroy_node()
+    finally:
+        if context.ok():
+            rclpy.shutdown(context=context)
+        for s, h in old.items():
+            signal.signal(s, h)

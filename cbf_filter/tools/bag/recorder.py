@@ -3,15 +3,13 @@ publishers appear, with a filter node's run_info and parameter changes as
 metadata."""
 from __future__ import annotations
 
-import os
-import signal
 import sys
 import time
 from dataclasses import dataclass
 from typing import Any, Sequence
 
 from .common import (DEFAULT_TOPICS, FLUSH_PERIOD, QOS_DURABILITY_KEY, QOS_RELIABILITY_KEY,
-                     BagError, _one_line, _resolve_topic, _topic_table)
+                     BagError, _one_line, _resolve_topic, _topic_table, private_node)
 from .schema import has_header, header_stamp_ns, message_class, message_definition
 from .writer import BagWriter
 
@@ -142,57 +140,37 @@ def record(opt: RecordOptions) -> int:
     """Record until ``opt.duration`` or a signal; prints what was recorded."""
     topics = list(dict.fromkeys(_resolve_topic(t) for t in (opt.topics or DEFAULT_TOPICS)))
 
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
-
-    stop = {"why": None}
-
-    def on_signal(signum, _frame) -> None:
-        stop["why"] = signal.Signals(signum).name
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     writer = BagWriter(opt.out, overwrite=opt.overwrite)
-    context = rclpy.Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node(f"cbf_filter_recorder_{os.getpid()}", context=context,
-                             start_parameter_services=False)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    rec = Recorder(node, writer, topics, follow_roles=opt.topics is None)
-    t_start = time.monotonic()
-    interactive = sys.stderr.isatty()
-    print(f"recording {len(topics)} topics to {writer.path} (Ctrl-C to stop)", file=sys.stderr)
-    try:
-        next_poll = next_flush = next_progress = t_start
-        while stop["why"] is None:
-            now = time.monotonic()
-            if opt.duration is not None and now - t_start >= opt.duration:
-                stop["why"] = "duration"
-                break
-            if now >= next_poll:
-                rec.poll()
-                if rec.error:
+    with private_node("recorder") as (node, executor, stop):
+        rec = Recorder(node, writer, topics, follow_roles=opt.topics is None)
+        t_start = time.monotonic()
+        interactive = sys.stderr.isatty()
+        print(f"recording {len(topics)} topics to {writer.path} (Ctrl-C to stop)",
+              file=sys.stderr)
+        try:
+            next_poll = next_flush = next_progress = t_start
+            while stop["why"] is None:
+                now = time.monotonic()
+                if opt.duration is not None and now - t_start >= opt.duration:
+                    stop["why"] = "duration"
                     break
-                next_poll = now + (0.1 if len(rec.subs) < len(rec.wanted) and now - t_start < 2
-                                   else 0.5)
-            if now >= next_flush:
-                writer.flush()
-                next_flush = now + FLUSH_PERIOD
-            if interactive and now >= next_progress:
-                n = sum(writer.counts.values())
-                print(f"\r  {now - t_start:7.1f} s  {n} messages", end="", file=sys.stderr)
-                next_progress = now + 1.0
-            executor.spin_once(timeout_sec=0.05)
-    finally:
-        rec.close()
-        writer.close()
-        executor.shutdown(timeout_sec=0.5)
-        node.destroy_node()
-        if context.ok():
-            rclpy.shutdown(context=context)
-        for s, h in old.items():
-            signal.signal(s, h)
+                if now >= next_poll:
+                    rec.poll()
+                    if rec.error:
+                        break
+                    starting = len(rec.subs) < len(rec.wanted) and now - t_start < 2
+                    next_poll = now + (0.1 if starting else 0.5)
+                if now >= next_flush:
+                    writer.flush()
+                    next_flush = now + FLUSH_PERIOD
+                if interactive and now >= next_progress:
+                    n = sum(writer.counts.values())
+                    print(f"\r  {now - t_start:7.1f} s  {n} messages", end="", file=sys.stderr)
+                    next_progress = now + 1.0
+                executor.spin_once(timeout_sec=0.05)
+        finally:
+            rec.close()
+            writer.close()
     if interactive:
         print(file=sys.stderr)
     elapsed = time.monotonic() - t_start

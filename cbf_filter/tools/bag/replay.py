@@ -1,14 +1,12 @@
 """``replay``: publish a bag's messages with their recorded timing."""
 from __future__ import annotations
 
-import os
-import signal
 import sys
 import time
 from dataclasses import dataclass
 from typing import Sequence
 
-from .common import QOS_DURABILITY_KEY, BagError, _resolve_topic, _topic_table
+from .common import QOS_DURABILITY_KEY, BagError, _resolve_topic, _topic_table, private_node
 from .reader import Bag
 from .run import load_run
 from .schema import message_class
@@ -57,80 +55,60 @@ def replay(opt: ReplayOptions) -> int:
         raise BagError(f"{bag.path}: no messages to replay")
     classes = {t: message_class(topics[t].type) for t in want}
 
-    import rclpy
     from rclpy.duration import Duration
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from rclpy.signals import SignalHandlerOptions
 
-    stop = {"why": None}
+    with private_node("replay") as (node, executor, stop):
+        pubs = {}
+        for t in want:
+            md = bag.channel_metadata(t)
+            latched = md.get(QOS_DURABILITY_KEY) == "transient_local"
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000 if not latched else 100,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                         else DurabilityPolicy.VOLATILE))
+            pubs[t] = node.create_publisher(classes[t], t, qos)
+        counts = {t: 0 for t in want}
+        total = sum(topics[t].count for t in want)
 
-    def on_signal(signum, _frame) -> None:
-        stop["why"] = signal.Signals(signum).name
+        def wait_until(deadline: float) -> None:
+            while stop["why"] is None:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return
+                executor.spin_once(timeout_sec=min(left, 0.05))
 
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    context = rclpy.Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node(f"cbf_filter_replay_{os.getpid()}", context=context,
-                             start_parameter_services=False)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    pubs = {}
-    for t in want:
-        md = bag.channel_metadata(t)
-        latched = md.get(QOS_DURABILITY_KEY) == "transient_local"
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000 if not latched else 100,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
-                                     else DurabilityPolicy.VOLATILE))
-        pubs[t] = node.create_publisher(classes[t], t, qos)
-    counts = {t: 0 for t in want}
-    total = sum(topics[t].count for t in want)
-
-    def wait_until(deadline: float) -> None:
-        while stop["why"] is None:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return
-            executor.spin_once(timeout_sec=min(left, 0.05))
-
-    print(f"replaying {total} messages on {len(want)} topics from {bag.path} "
-          f"at rate {opt.rate:g}{' (looping)' if opt.loop else ''}", file=sys.stderr)
-    try:
-        deadline = time.monotonic() + opt.wait_for_subscribers
-        while (stop["why"] is None and time.monotonic() < deadline
-               and any(pub.get_subscription_count() == 0 for pub in pubs.values())):
-            executor.spin_once(timeout_sec=0.05)
-        lonely = [t for t, pub in pubs.items() if pub.get_subscription_count() == 0]
-        if opt.wait_for_subscribers and lonely:
-            print(f"warning: no subscriber on {', '.join(lonely)} after "
-                  f"{opt.wait_for_subscribers:g} s; replaying anyway", file=sys.stderr)
-        wait_until(time.monotonic() + opt.delay)
-        while stop["why"] is None:
-            t0_bag = t0_wall = None
-            for m in bag.raw_messages(want):
-                if stop["why"] is not None:
+        print(f"replaying {total} messages on {len(want)} topics from {bag.path} "
+              f"at rate {opt.rate:g}{' (looping)' if opt.loop else ''}", file=sys.stderr)
+        try:
+            deadline = time.monotonic() + opt.wait_for_subscribers
+            while (stop["why"] is None and time.monotonic() < deadline
+                   and any(pub.get_subscription_count() == 0 for pub in pubs.values())):
+                executor.spin_once(timeout_sec=0.05)
+            lonely = [t for t, pub in pubs.items() if pub.get_subscription_count() == 0]
+            if opt.wait_for_subscribers and lonely:
+                print(f"warning: no subscriber on {', '.join(lonely)} after "
+                      f"{opt.wait_for_subscribers:g} s; replaying anyway", file=sys.stderr)
+            wait_until(time.monotonic() + opt.delay)
+            while stop["why"] is None:
+                t0_bag = t0_wall = None
+                for m in bag.raw_messages(want):
+                    if stop["why"] is not None:
+                        break
+                    if t0_bag is None:
+                        t0_bag, t0_wall = m.log_time, time.monotonic()
+                    wait_until(t0_wall + (m.log_time - t0_bag) / 1e9 / opt.rate)
+                    if stop["why"] is not None:
+                        break
+                    pubs[m.topic].publish(bytes(m.data))
+                    counts[m.topic] += 1
+                if not opt.loop:
                     break
-                if t0_bag is None:
-                    t0_bag, t0_wall = m.log_time, time.monotonic()
-                wait_until(t0_wall + (m.log_time - t0_bag) / 1e9 / opt.rate)
-                if stop["why"] is not None:
-                    break
-                pubs[m.topic].publish(bytes(m.data))
-                counts[m.topic] += 1
-            if not opt.loop:
-                break
-        for pub in pubs.values():  # let reliable subscribers get the tail
-            pub.wait_for_all_acked(Duration(seconds=2.0))
-    finally:
-        for pub in pubs.values():
-            node.destroy_publisher(pub)
-        executor.shutdown(timeout_sec=0.5)
-        node.destroy_node()
-        if context.ok():
-            rclpy.shutdown(context=context)
-        for s, h in old.items():
-            signal.signal(s, h)
+            for pub in pubs.values():  # let reliable subscribers get the tail
+                pub.wait_for_all_acked(Duration(seconds=2.0))
+        finally:
+            for pub in pubs.values():
+                node.destroy_publisher(pub)
     print(f"published {sum(counts.values())} messages")
     print("\n".join(_topic_table([(t, topics[t].type, counts[t], "") for t in want])))
     return 0
