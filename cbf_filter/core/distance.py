@@ -187,6 +187,15 @@ class DistanceModel:
                         len(self.pairs))
         return d if raw else d - self.offset
 
+    def some_pair_distances(self, q: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """Signed distance at ``q`` of the pairs in ``mask`` only (less the
+        pair offsets), in the order of ``np.flatnonzero(mask)``."""
+        self._set_active(mask)
+        pin.computeDistances(self.robot.model, self._data, self.geom_model, self.geom_data,
+                             self.robot.to_pin(q))
+        res = self.geom_data.distanceResults
+        return np.array([res[int(k)].min_distance - self.offset[k] for k in np.flatnonzero(mask)])
+
     def report(self, q: np.ndarray) -> DistanceReport:
         """``h(q)`` over all pairs with the attaining pair and nearest points."""
         if not self.pairs:

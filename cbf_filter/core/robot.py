@@ -127,6 +127,8 @@ class Robot:
         self.srdf_xml = srdf_xml
         self.srdf_source = srdf_source if srdf_xml else None
         self.collision_geometry = collision_geometry
+        #: Collision meshes replaced by their convex hulls (collision_geometry: hull).
+        self.hull_count = 0
         #: Lines worth telling the user at start-up (pairs excluded without an SRDF, ...).
         self.notes: list[str] = []
         if not urdf_xml or not urdf_xml.strip():
@@ -284,6 +286,7 @@ class Robot:
                     raise RobotLoadError(f"{self.source}: convex hull of the collision mesh "
                                          f"of '{go.name}': {_one_line(exc)}") from None
                 hulls += 1
+        self.hull_count = hulls
         if hulls:
             self.notes.append(f"{self.source}: {hulls} collision meshes replaced by their "
                               "convex hulls (collision_geometry: hull)")

@@ -32,7 +32,6 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
-import pinocchio as pin
 
 from cbf_filter.core.distance import DistanceModel
 from cbf_filter.planner.follower import FollowerConfig, WaypointFollower
@@ -132,7 +131,11 @@ class TrialResult:
     stage_ms: dict = field(default_factory=dict)
     trace: TrialTrace | None = None
     replans: int = 0  # route shifts the follower made (0 unless replanning is on)
-    constructed_tick_ms: dict = field(default_factory=dict)  # ticks that built a barrier
+    constructed_ms: list = field(default_factory=list, repr=False)  # ticks that built a barrier
+
+    @property
+    def constructed_tick_ms(self) -> dict:
+        return _stats(self.constructed_ms)
 
     def to_json(self) -> dict:
         return {"seed": self.seed, "success": self.success, "collided": self.collided,
@@ -173,12 +176,7 @@ class TrueClearance:
         close = d < self.exact_below
         if not close.any():
             return float(d.min())
-        ex = self.exact
-        ex._set_active(close)
-        pin.computeDistances(ex.robot.model, ex._data, ex.geom_model, ex.geom_data,
-                             ex.robot.to_pin(q))
-        res = ex.geom_data.distanceResults
-        exact = min(res[int(k)].min_distance for k in np.flatnonzero(close))
+        exact = float(self.exact.some_pair_distances(q, close).min())
         return float(min(exact, d[~close].min())) if (~close).any() else float(exact)
 
 
@@ -269,7 +267,7 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
                        fast / ticks if ticks else 0.0, int(fallbacks),
                        {key: float(np.median(v)) for key, v in stages.items()}, trace,
                        sum(1 for r in fol.replans if np.any(r[1])),
-                       _stats(built_ms)), tick_ms
+                       built_ms), tick_ms
 
 
 def summarize(trials: Sequence[TrialResult], all_ticks: Sequence[float]) -> dict:
@@ -295,10 +293,10 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
     SafetyFilter(robot, scene, config)  # what a node does before its first tick
     load_s = time.perf_counter() - t_load
     truth = robot
-    if robot.collision_geometry != "mesh" and any("convex hulls" in n for n in robot.notes):
+    if robot.hull_count:
         truth = load_robot_for(scene, urdf, package_paths, srdf, "mesh")
         truth.self_pairs = list(robot.self_pairs)  # the same pairs, exact shapes
-    results, all_ticks, built = [], [], []
+    results, all_ticks = [], []
     seeds = [seed + i for i in range(trials)]
     it = seeds
     if progress:
@@ -307,11 +305,11 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
     for s in it:
         r, tk = run_trial(robot, scene, config, s, follower, truth_robot=truth, **trial_kwargs)
         results.append(r)
-        built.extend(t for t, p in zip(tk, r.trace.path) if p == "constructed") if r.trace else None
         all_ticks.extend(tk)
         if progress:
             it.set_postfix(ok=sum(x.success for x in results), coll=sum(x.collided for x in results))
     summary = summarize(results, all_ticks)
+    built = [t for r in results for t in r.constructed_ms]
     summary["constructed_tick_ms_p99"] = (float(np.percentile(built, 99)) if built else math.nan)
     summary["constructed_ticks"] = len(built)
     summary["load_s"] = load_s
@@ -319,7 +317,7 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
            "robot_name": robot.name,
            # what the filter checked: hulls of meshes, exact meshes, or the
            # URDF's own primitives (no mesh to replace)
-           "collision_geometry": (robot.collision_geometry if truth is not robot
+           "collision_geometry": (robot.collision_geometry if robot.hull_count
                                   or robot.collision_geometry == "mesh" else "primitives"),
            "truth_geometry": truth.collision_geometry,
            "config": {k: v for k, v in config.__dict__.items()},
