@@ -128,10 +128,9 @@ class DistanceModel:
         # a pair with an exact (BVH) mesh gets the isotropic one.
         shapes = [go.geometry for go in gm.geometryObjects]
         convex = [not isinstance(g, coal.BVHModelBase) for g in shapes]
-        self._convex = np.array([convex[ia] and convex[self._obs_gid[ib]] if p.kind == "obstacle"
-                                 else convex[ia] and convex[ib]
-                                 for p, (ia, ib) in zip(pairs, [(p.body_a, p.body_b)
-                                                                for p in pairs])], dtype=bool)
+        other = [self._obs_gid[p.body_b] if p.kind == "obstacle" else p.body_b for p in pairs]
+        self._convex = np.array([convex[p.body_a] and convex[g] for p, g in zip(pairs, other)],
+                                dtype=bool)
         self.obstacle_names = [o.name for o in obstacles]
         self._lip = np.array([p.lipschitz for p in pairs])
         # Per-joint reach of each pair (P, n): |Δd_p| ≤ Σ_j ρ_pj |Δq_j|.
