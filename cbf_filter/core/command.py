@@ -1,0 +1,116 @@
+"""How long a filtered command may act, and the motion that enforces it.
+
+A velocity command ``u`` is proven safe for a horizon ``T``: the filter checks
+the straight step ``q → q + u·s`` for ``s ∈ [0, T]``. A driver executes a
+command until the next one arrives, so the proof must cover the real hold
+time. Every command therefore carries a *validity* ``V ≤ T`` and the routes
+downstream stop the arm by then:
+
+* as a trajectory (joint_trajectory_controller): ``u`` held for
+  ``V − ramp``, then a linear ramp to rest at ``V``
+  (:class:`ValidityProfile`); the controller holds the last point at rest
+  when no newer trajectory arrives;
+* as a velocity array (forward command controllers): the absolute expiry
+  ``t + V`` travels in the message and ``command_watchdog`` zeroes the
+  command at that time.
+
+Along the profile the joints move by ``u·φ(t)`` with ``0 ≤ φ(t) ≤ V ≤ T``:
+every point it reaches lies on the verified step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ValidityProfile:
+    """Velocity ``u`` for ``hold`` s, then linearly to zero at ``validity`` s.
+
+    ``ramp = min(period, validity / 2)``: with ticks on time only the constant
+    part is executed (the arm moves at ``u``, as the filter modelled); a late
+    tick costs speed, and a missing one stops the arm at ``validity``.
+    """
+
+    validity: float  # V (s)
+    period: float  # the tick period (s)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.validity) and math.isfinite(self.period)
+                and 0 < self.period <= self.validity):
+            raise ValueError(f"validity profile: need 0 < period <= validity, got period "
+                             f"{self.period!r}, validity {self.validity!r}")
+
+    @property
+    def ramp(self) -> float:
+        return min(self.period, 0.5 * self.validity)
+
+    @property
+    def hold(self) -> float:
+        return self.validity - self.ramp
+
+    def times(self) -> np.ndarray:
+        """Knot times (s from the command's start): start, end of hold, rest."""
+        return np.array([0.0, self.hold, self.validity])
+
+    def speed(self, t: np.ndarray | float) -> np.ndarray:
+        """The velocity factor ``φ'(t)`` in ``[0, 1]``."""
+        t = np.asarray(t, dtype=float)
+        return np.clip((self.validity - t) / self.ramp, 0.0, 1.0) * (t >= 0.0)
+
+    def travel(self, t: np.ndarray | float) -> np.ndarray:
+        """``φ(t) = ∫₀ᵗ φ'`` (s): the displacement is ``u·φ(t)``; ``φ ≤ V``."""
+        t = np.clip(np.asarray(t, dtype=float), 0.0, self.validity)
+        late = np.maximum(t - self.hold, 0.0)
+        return t - 0.5 * late ** 2 / self.ramp
+
+    def knots(self, q: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The profile as trajectory points from state ``q``.
+
+        Returns:
+            ``(times (3,), positions (3, n), velocities (3, n))``: cubic Hermite
+            interpolation of these knots reproduces the profile exactly (each
+            segment is a polynomial of degree ≤ 2 in ``t``).
+        """
+        t = self.times()
+        phi = self.travel(t)
+        s = self.speed(t)
+        return t, q[None, :] + phi[:, None] * u[None, :], s[:, None] * u[None, :]
+
+
+def hermite_sample(times: np.ndarray, positions: np.ndarray | None, velocities: np.ndarray,
+                   t: float) -> tuple[np.ndarray | None, np.ndarray]:
+    """Sample a trajectory the way a trajectory controller interpolates it.
+
+    Args:
+        times: knot times (K,), increasing, relative to the trajectory start.
+        positions: (K, n) or None (velocity-only points: linear in velocity).
+        velocities: (K, n).
+        t: time since the start (s).
+
+    Returns:
+        ``(position or None, velocity)`` at ``t``. Before the first knot: the
+        first point; after the last: the last position at rest (zero
+        velocity), as joint_trajectory_controller holds the last point.
+    """
+    times = np.asarray(times, dtype=float)
+    V = np.asarray(velocities, dtype=float)
+    P = None if positions is None else np.asarray(positions, dtype=float)
+    if t >= times[-1]:
+        return (None if P is None else P[-1].copy()), np.zeros(V.shape[1])
+    if t <= times[0]:
+        return (None if P is None else P[0].copy()), V[0].copy()
+    k = int(np.searchsorted(times, t, side="right")) - 1
+    h = times[k + 1] - times[k]
+    s = (t - times[k]) / h
+    if P is None:
+        return None, (1 - s) * V[k] + s * V[k + 1]
+    # Cubic Hermite basis and its derivative (in s; velocities scaled by h).
+    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+    d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
+    p = h00 * P[k] + h10 * h * V[k] + h01 * P[k + 1] + h11 * h * V[k + 1]
+    v = (d00 * P[k] + d10 * h * V[k] + d01 * P[k + 1] + d11 * h * V[k + 1]) / h
+    return p, v
