@@ -22,6 +22,7 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
 
   <!-- Python libraries, by rosdep key. pinocchio and coal are ROS packages
        (ros-jazzy-pinocchio, ros-jazzy-coal). Libraries that have no system

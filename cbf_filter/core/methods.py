@@ -37,12 +37,17 @@ class TickInput:
     margin: float  # effective margin (m), widened for moving obstacles
     d_center: np.ndarray  # every pair's signed distance at q
     t: float | None = None  # the tick's time (s): keys the sampler (BallSampler.unit)
+    deadline: float = math.inf  # time.perf_counter() by which the answer is due
+
+    def late(self) -> bool:
+        """The tick is out of time: a method stops and returns path 'deadline'."""
+        return time.perf_counter() >= self.deadline
 
 
 @dataclass
 class MethodOutput:
     u: np.ndarray | None
-    path: str  # 'fast' | 'constructed' | 'passthrough' | 'failed'
+    path: str  # 'fast' | 'constructed' | 'passthrough' | 'failed' | 'deadline' (out of time)
     reason: str = ""
     barrier: QuadraticBarrier | None = None
     barrier_value: float = math.nan
@@ -133,6 +138,8 @@ class SampledCBF:
             Y = np.vstack([Y, y_end[None, :]])
             h = np.append(h, h_end)
             hmin = h_end
+        if x.late():
+            return MethodOutput(None, "deadline", times=times)
         U = None
         if self.builder.cfg.cbf_rows:
             U = np.tile(x.u_nom * x.dt / x.radius, (len(Y), 1))
@@ -155,6 +162,8 @@ class SampledCBF:
         times["construction"] = times["qp"] = times["verify"] = 0.0
         initial = None
         for rnd in range(self.verify_rounds + 1):
+            if rnd and x.late():
+                return MethodOutput(None, "deadline", times=times)
             t1 = time.perf_counter()
             res = self.builder.build(Y, h_hat, h_c_hat, x.q, x.radius, ell, U, target, basis,
                                      initial)
@@ -167,6 +176,8 @@ class SampledCBF:
             B = res.barrier
             out.barrier, out.barrier_value, out.support = B, B.value(x.q), res.support
             out.risk_bound = a_posteriori_bound(self.samples, res.support, self.beta)
+            if x.late():
+                return MethodOutput(None, "deadline", times=times)
             qp = self._solve_qp(B, x)
             t3 = time.perf_counter()
             times["qp"] += (t3 - t2) * 1e3

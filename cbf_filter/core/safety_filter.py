@@ -9,6 +9,7 @@ command within the limits, and says which path produced it and why.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -41,6 +42,8 @@ class FilterConfig:
     margin: float = 0.003  # safe set h ≥ margin (m)
     velocity_scale: float = 1.0  # fraction of the URDF velocity limits
     latency_factor: float = 1.0  # reachable ball uses dt·latency_factor
+    command_validity: float = 0.0  # s a command may act (enforced downstream); the horizon is max(dt·latency_factor, this)
+    tick_budget: float = 0.0  # fraction of the period a tick may compute; past it, the deadline command (0 = no deadline)
     joint_limit_gain: float = 50.0  # κ_q of the position-limit barriers (1/s)
     joint_limit_margin: float = 0.01  # rad kept from position limits
     seed: int = 0  # sampler seed
@@ -79,7 +82,7 @@ class FilterConfig:
                 and math.isfinite(self.ball_headroom)):
             raise bad("ball_headroom", "must be a finite number >= 1")
         for name in ("margin", "joint_limit_margin", "h_scale", "step_per_clearance", "min_step",
-                     "moving_clearance_time"):
+                     "moving_clearance_time", "command_validity", "tick_budget"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise bad(name, "must be a finite number >= 0")
@@ -98,6 +101,10 @@ class FilterConfig:
             raise bad("velocity_scale", "must be in (0, 1]")
         if self.latency_factor < 1:
             raise bad("latency_factor", "must be >= 1")
+        if self.command_validity and not self.dt <= self.command_validity <= 1.0:
+            raise bad("command_validity", f"must be 0 or in [1/rate_hz = {self.dt:g}, 1] s")
+        if self.tick_budget > 1:
+            raise bad("tick_budget", "must be in [0, 1] (a fraction of the period)")
         if not isinstance(self.samples, int) or isinstance(self.samples, bool) or not (
                 self.samples == 0 or 1 <= self.samples <= 100000):
             raise bad("samples", "must be 0 (from risk) or an integer in [1, 100000]")
@@ -121,6 +128,12 @@ class FilterConfig:
     @property
     def dt(self) -> float:
         return 1.0 / self.rate_hz
+
+    @property
+    def horizon(self) -> float:
+        """T (s): how long a command is proven for, ``max(dt·latency_factor,
+        command_validity)``; the routes downstream stop it by ``command_validity``."""
+        return max(self.dt * self.latency_factor, self.command_validity)
 
     def sample_count(self) -> int:
         return self.samples or sample_count(self.risk, self.beta, self.risk_dim)
@@ -146,6 +159,8 @@ class FilterResult:
     barrier: QuadraticBarrier | None = None  # the tick's barrier (path 'constructed' and QP failures)
     end_h: float = math.nan  # sampled_cbf: checked clearance at q + u·T, less pair offsets (m)
     q_used: np.ndarray | None = None  # the state the tick filtered (q after the prediction)
+    deadlines: int = 0  # ticks so far that answered with the deadline command
+    horizon: float = math.nan  # T (s) the command was verified for
 
 
 def obstacle_geometries(scene: Scene | None, t: float = 0.0) -> list[ObstacleGeometry]:
@@ -162,6 +177,7 @@ class SafetyFilter:
         self.config = (config or FilterConfig()).validate()
         self.distance = DistanceModel(robot)
         self.fallbacks = 0
+        self.deadlines = 0
         self.set_scene(scene)
         self._build_method()
 
@@ -218,7 +234,7 @@ class SafetyFilter:
         self.vmax = self.robot.velocity * c.velocity_scale
         # The command may act for up to dt·latency_factor (late ticks, a
         # driver's delay): the ball and the QP's step both use that horizon.
-        self.horizon = c.dt * c.latency_factor
+        self.horizon = c.horizon
         self.radius = reachable_radius(self.vmax, self.horizon)
         self._u_last = np.zeros(self.robot.n)
         self._apply_offsets()  # (they depend on dt and moving_clearance_time)
@@ -229,14 +245,32 @@ class SafetyFilter:
         return FilterResult(np.zeros(self.robot.n), "fallback", reason, h, fallbacks=self.fallbacks)
 
     def step(self, q: np.ndarray, u_nom: np.ndarray, t: float = 0.0, q_age: float = 0.0,
-             horizon: float | None = None) -> FilterResult:
-        """One tick. ``q_age`` (s): how old the measurement ``q`` is; with
-        ``predict_state`` the filter works on ``q + u_last·q_age`` (the arm
-        kept executing the last command since the measurement). ``horizon``
-        (s): how long this command may act, when the caller knows better than
-        ``dt·latency_factor`` (a node whose ticks run late); the larger wins."""
+             horizon: float | None = None, deadline: float | None = None) -> FilterResult:
+        """One tick.
+
+        Args:
+            q: measured joint positions (rad).
+            u_nom: nominal joint velocities (rad/s).
+            t: the tick's time (s): keys the sampler and places moving obstacles.
+            q_age: how old ``q`` is (s); with ``predict_state`` the filter works
+                on ``q + u_last·min(q_age, T)`` (the arm kept executing the last
+                command, for no longer than it was valid).
+            horizon: how long this command may act (s), when the caller knows
+                better than ``config.horizon``; the larger wins (at most 10×).
+            deadline: ``time.perf_counter()`` value by which the tick must have
+                its answer; None = ``tick_budget`` × the period from now (no
+                deadline when the budget is 0). Past it, the method is cut
+                short and the tick answers with :meth:`deadline_command`.
+                ``-inf`` takes that answer at once (a replay of such a tick).
+
+        Returns:
+            The tick's :class:`FilterResult`: a finite command within the limits.
+        """
         t0 = time.perf_counter()
-        res = self._step(q, u_nom, t, q_age, t0, horizon)
+        if deadline is None:
+            budget = self.config.tick_budget * self.config.dt
+            deadline = t0 + budget if budget > 0 else math.inf
+        res = self._step(q, u_nom, t, q_age, t0, horizon, deadline)
         self._u_last = res.u
         return res
 
@@ -250,7 +284,8 @@ class SafetyFilter:
         prediction of the next tick uses it."""
         self._u_last = np.asarray(u, dtype=float).copy()
 
-    def _step(self, q, u_nom, t: float, q_age: float, t0: float, horizon: float | None) -> FilterResult:
+    def _step(self, q, u_nom, t: float, q_age: float, t0: float, horizon: float | None,
+              deadline: float) -> FilterResult:
         n = self.robot.n
         q = np.asarray(q, dtype=float).reshape(-1)
         u_nom = np.asarray(u_nom, dtype=float).reshape(-1)
@@ -260,8 +295,9 @@ class SafetyFilter:
         if u_nom.shape != (n,) or not np.all(np.isfinite(u_nom)):
             self.fallbacks += 1
             return self.zero(f"invalid nominal command (need {n} finite values)")
+        c_valid = self.config.command_validity > 0  # commands stop by their validity
         if self.config.predict_state and q_age > 0 and math.isfinite(q_age):
-            q = q + self._u_last * min(q_age, 0.5)
+            q = q + self._u_last * min(q_age, self.horizon if c_valid else 0.5)
         if self.scene is not None and self.scene.version != self._scene_version:
             self.set_scene(self.scene)
         c = self.config
@@ -308,14 +344,17 @@ class SafetyFilter:
             lo, hi = self._bounds(q, vmax)
             margin = c.margin  # (moving obstacles: their travel is in the pair offsets)
             radius = self.radius if (scale == 1.0 and T == self.horizon) else reachable_radius(vmax, T)
-            x = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center, t)
-            out: MethodOutput = self.method.compute(x)
+            x = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center, t, deadline)
+            out = MethodOutput(None, "deadline") if time.perf_counter() >= deadline \
+                else self.method.compute(x)
+            if out.path == "deadline":
+                out = dataclasses.replace(self.deadline_command(x), times=out.times)
             if out.u is not None and c.method != "passthrough":
                 why = self._worsens_penetration(q, out.u, d_center)
                 if why:
                     out = MethodOutput(None, "failed", why)
             mode = c.moving_fallback if self._moving else c.fallback
-            if out.u is None and mode == "recover":
+            if out.u is None and mode == "recover" and time.perf_counter() < deadline:
                 if scale < 1.0:  # the step away may use the whole velocity box
                     x.lo, x.hi = self._bounds(q, self.vmax)
                 rec = self.recovery.compute(x)
@@ -340,12 +379,49 @@ class SafetyFilter:
             path = out.path
             if path == "fallback":  # the recovery step
                 self.fallbacks += 1
+            elif path == "deadline":
+                self.deadlines += 1
         times = dict(out.times)
         times["total"] = (time.perf_counter() - t0) * 1e3
         return FilterResult(u, path, out.reason, h, out.barrier_value, out.min_sample_h,
                             out.samples, out.support, out.risk_bound, times, closest,
                             self.fallbacks, bool(not np.array_equal(u, u_nom)), out.barrier,
-                            out.end_h if path in ("fast", "constructed") else math.nan, q)
+                            out.end_h if path in ("fast", "constructed") else math.nan, q,
+                            deadlines=self.deadlines, horizon=T)
+
+    def deadline_command(self, x: TickInput) -> MethodOutput:
+        """The answer of a tick out of time: the nominal, scaled so that the
+        Lipschitz bound alone proves the whole step clear.
+
+        Every pair's distance moves by at most ``Σ_j ρ_pj |Δq_j|`` (see
+        :mod:`.distance`), so with ``u = s·clip(u_nom)`` every point of
+        ``q + u·[0, T]`` keeps ``d_p ≥ margin`` when
+        ``s·Σ_j ρ_pj |u_j| T ≤ d_p(q) − margin`` for every pair:
+        ``s = clip(min_p (d_p − margin) / (Σ_j ρ_pj |u_j| T), 0, 1)``. It
+        needs only the distances the tick computed first (microseconds), and
+        it is zero inside the margin. A replay gets the same command from the
+        same inputs, whenever the live tick ran out of time.
+
+        Args:
+            x: the tick's input (``dt`` is the horizon T).
+
+        Returns:
+            A command (path ``'deadline'``) within ``[x.lo, x.hi]``.
+        """
+        u = np.clip(x.u_nom, x.lo, x.hi)
+        s = 1.0
+        dm = self.distance
+        if dm.pairs and np.any(u):
+            travel = dm.motion_bound(u * x.dt, np.arange(len(dm.pairs)))[0]
+            slack = x.d_center - x.margin
+            moving = travel > 0
+            if np.any(moving):
+                s = float(np.clip(np.min(slack[moving] / travel[moving]), 0.0, 1.0))
+        u = s * u
+        if np.any(u < x.lo) or np.any(u > x.hi):  # a state beyond a position limit
+            u, s = np.zeros_like(u), 0.0
+        return MethodOutput(u, "deadline", f"out of time (tick_budget): nominal x {s:.3f}, "
+                            f"clear over {x.dt * 1e3:.3g} ms by the Lipschitz bound")
 
     def _bounds(self, q: np.ndarray, vmax: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The velocity box ``±vmax`` intersected with the position-limit barriers."""

@@ -293,17 +293,10 @@ STATUS_FIELDS: tuple[str, ...] = (
     'end_h',            # sampled_cbf: checked clearance at q + u*T, less moving-obstacle offsets [m]
     'q_age',            # s: age of the joint state the filter predicted over
     'horizon',          # s: how long this command may act (the filter's T)
+    'deadlines',        # running count of ticks answered with the deadline command
 )
 
-#: ``state`` codes of ``~/status`` (and the diagnostics 'state' value).
-STATE_CODES: dict[str, int] = {
-    'fast': 0,          # every sample safe: u = u_nom
-    'constructed': 1,   # barrier built, QP solved
-    'passthrough': 2,   # method passthrough: u = u_nom (clamped)
-    'fallback': 3,      # construction/QP failed: fallback command
-    'stale': 4,         # command or joint state older than command_timeout: zero
-    'invalid': 5,       # refused input (command, joint state, obstacle): zero
-}
+from cbf_filter.core.states import HELD_STATES, STATE_CODES  # noqa: E402,F401 (re-exported)
 
 
 def diagnostics(stamp, name: str, level: int, message: str, values: dict) -> DiagnosticArray:

@@ -25,10 +25,15 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
+from trajectory_msgs.msg import JointTrajectory
+
+from cbf_filter.core.command import ValidityProfile
 from cbf_filter.nodes import convert as cv
+from cbf_filter.nodes.command_msgs import trajectory_command, velocity_command
 from cbf_filter.nodes.params import (Param, StartupError, Throttle, ZeroOnExit, declare,
                                      dynamic_changes, load_scene_param, loosens, robot_params,
                                      run, value_text)
+from cbf_filter.nodes.realtime import set_thread_priority
 from cbf_filter.nodes.robot_source import report_contacts, start_robot
 from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
 from cbf_filter.nodes.run_record import RunRecord
@@ -61,6 +66,19 @@ PARAMS = (
           0.0, 1.0, open_lo=True, dynamic=True, stricter='lower'),
     Param('latency_factor', _D.latency_factor, 'Reachable ball uses dt * latency_factor', '1',
           1.0, 100.0),
+    Param('command_validity', 0.03, 'How long a command may act: the horizon it is verified '
+          'for; ~/filtered_trajectory comes to rest by then and ~/filtered_command carries '
+          'the expiry (at least one period)', 's', 0.001, 1.0),
+    Param('tick_budget', 0.8, 'Fraction of the period a tick may compute; past it the tick '
+          'answers on time with the nominal scaled by the Lipschitz bound (state deadline); '
+          '0 = no deadline', '1', 0.0, 1.0),
+    Param('command_out_type', 'trajectory', 'Command output: trajectory publishes '
+          '~/filtered_trajectory (JointTrajectory, for joint_trajectory_controller) besides '
+          '~/filtered_command; velocity publishes ~/filtered_command only (Float64MultiArray, '
+          'for a forward command controller behind command_watchdog)',
+          choices=('trajectory', 'velocity')),
+    Param('thread_priority', 0, 'SCHED_FIFO priority of the node\'s thread when the system '
+          'permits (one WARN line when not); 0 = off', '', 0, 99),
     Param('seed', _D.seed, 'Sampler seed', '', 0, 2**31 - 1),
     Param('fallback', _D.fallback, 'Command when the method fails: zero, or recover (one '
           'linearised-SDF step away, else zero)', choices=('zero', 'recover')),
@@ -102,9 +120,9 @@ _FILTER_KEYS = ('method', 'rate_hz', 'risk', 'samples', 'beta', 'kappa', 'margin
                 'velocity_scale', 'latency_factor', 'seed', 'fallback', 'structure',
                 'barrier_form', 'activation_distance', 'min_ball_scale', 'step_per_clearance',
                 'moving_fallback', 'recovery_gain', 'moving_clearance_time', 'verify_rounds',
-                'verify_fraction')
+                'verify_fraction', 'command_validity', 'tick_budget')
 _LEVEL = {'fast': 0, 'constructed': 0, 'passthrough': 1, 'fallback': 1, 'stale': 1,
-          'invalid': 2, 'waiting': 1}
+          'invalid': 2, 'waiting': 1, 'deadline': 1}
 _SPECS = {s.name: s for s in PARAMS}
 _RUNTIME = tuple(s.name for s in PARAMS if s.dynamic)
 
@@ -154,10 +172,16 @@ class FilterNode(Node):
         self.gate = cv.JointStateGate(self.robot.joint_names, self.robot.velocity,
                                       self.robot.continuous, p['max_jump'], self.timeout)
         self.period, self.overruns, self.overrun = 1.0 / p['rate_hz'], 0, ''
+        # The command's validity: the trajectory ends at rest by then, the
+        # velocity array carries its expiry, and the filter verified that long.
+        self.profile = ValidityProfile(p['command_validity'], self.period)
+        self.budget = p['tick_budget'] * self.period or math.inf
         self.last_overrun_ms = math.nan
         self.state, self.min_h, self.next_diag = 'waiting', math.inf, 0.0
         self.warn = Throttle(self.get_logger())
         self.pub_cmd = ZeroOnExit(self, '~/filtered_command', n)  # zero on the way out
+        self.pub_traj = self.create_publisher(JointTrajectory, '~/filtered_trajectory', 10) \
+            if p['command_out_type'] == 'trajectory' else None
         self.pub_status = self.create_publisher(Float64MultiArray, '~/status', 10)
         self.pub_markers = self.create_publisher(MarkerArray, '~/markers', 1)
         # Depth 1: a tick that ran late must see the newest state, not a queue.
@@ -172,6 +196,7 @@ class FilterNode(Node):
             'nominal': self.resolve_topic_name('~/nominal_command'),
             'obstacles': self.resolve_topic_name('obstacles'),
             'filtered_command': self.pub_cmd.topic_name, 'status': self.pub_status.topic_name,
+            **({'filtered_trajectory': self.pub_traj.topic_name} if self.pub_traj else {}),
             'diagnostics': self.pub_diag.topic_name, 'markers': self.pub_markers.topic_name})
         self.diag_period = 1.0 / p['diagnostics_rate_hz']
         self.create_timer(self.period, self.tick)
@@ -182,11 +207,15 @@ class FilterNode(Node):
             f"{len(self.scene)} obstacles in '{self.scene.frame}', N = {self.filter.samples}")
         for why in self.integrity.values():
             self.get_logger().warning(why)
+        set_thread_priority(p['thread_priority'], self.get_logger())
 
     def close(self) -> None:
         """On the way out (see params.run): zero velocity, the last command
         (none while waiting for the robot: nothing was ever commanded)."""
         if hasattr(self, 'pub_cmd'):
+            if self.pub_traj is not None and self.q is not None and not self.pub_cmd.stopped:
+                self.publish_command(np.zeros(self.robot.n), self.q,
+                                     self.get_clock().now().nanoseconds)
             self.pub_cmd.stop()
 
     # ------------------------------------------------------------------ inputs
@@ -326,6 +355,7 @@ class FilterNode(Node):
         if self.q_time is None or self.u_time is None:
             return self.publish_diagnostics(None, 'waiting for joint_states and '
                                             '~/nominal_command')
+        start, stamp_ns = time.perf_counter(), self.get_clock().now().nanoseconds
         now, n = time.monotonic(), self.robot.n
         reason, res, self.tick_inputs = None, None, (math.nan, math.nan)
         u_prev = self.filter.last_command
@@ -340,8 +370,9 @@ class FilterNode(Node):
             reason = f'{which} is {age * 1e3:.0f} ms old (command_timeout {self.timeout * 1e3:g} ms)'
         else:
             try:
-                self.tick_inputs = (now - self.q_time + self.q_lag, self.horizon(now))
-                res = self.filter.step(self.q, self.u_nom, now - self.t0, *self.tick_inputs)
+                self.tick_inputs = (now - self.q_time + self.q_lag, self.filter.horizon)
+                res = self.filter.step(self.q, self.u_nom, now - self.t0, *self.tick_inputs,
+                                       deadline=start + self.budget)
                 self.state, reason = res.path, res.reason
             except Exception as exc:  # the control path must not die
                 self.filter.fallbacks += 1
@@ -350,7 +381,7 @@ class FilterNode(Node):
         vmax = self.robot.velocity * self.filter.config.velocity_scale
         u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else np.zeros(n)
         self.filter.record_command(u)  # what the arm executes until the next tick
-        self.pub_cmd.publish(cv.float_array(u))
+        self.publish_command(u, res.q_used if res is not None else self.q, stamp_ns)
         self.run_record.tick(cv.STATE_CODES[self.state], now - self.t0, *self.tick_inputs, self.q,
                              self.u_nom, u_prev, res, u)
         if res is not None and math.isfinite(res.h):
@@ -374,17 +405,15 @@ class FilterNode(Node):
         elif group == prev and group in ('fallback', 'stale'):
             self.warn.warn(f'{group}: {_kind(reason)}', f'state {group}: {reason}')
 
-    def horizon(self, now: float) -> float:
-        """How long this tick's command may act: 1.5 × the longest of the last
-        20 tick periods (a loaded machine runs the timer late, and the arm
-        keeps the command until the next one arrives)."""
-        last = getattr(self, '_last_tick', None)
-        self._last_tick = now
-        periods = self.__dict__.setdefault('_periods', [])
-        if last is not None:
-            periods.append(now - last)
-            del periods[:-20]
-        return 1.5 * max(periods, default=0.0)
+    def publish_command(self, u: np.ndarray, q, stamp_ns: int) -> None:
+        """``u`` valid for ``command_validity`` from the tick's start
+        (``stamp_ns``, ROS clock): as a velocity array with its expiry, and as
+        a trajectory from ``q`` that is at rest by then."""
+        expiry = stamp_ns + int(round(self.profile.validity * 1e9))
+        self.pub_cmd.publish(velocity_command(u, expiry))
+        if self.pub_traj is not None and q is not None and not self.pub_cmd.stopped:
+            self.pub_traj.publish(trajectory_command(self.robot.joint_names, q, u, stamp_ns,
+                                                     self.profile))
 
     def check_overrun(self, start: float) -> None:
         """Count a tick that took longer than its period, or that started more
@@ -409,7 +438,7 @@ class FilterNode(Node):
         return [cv.STATE_CODES[self.state], now - self.t0, *vals, t.get('total', nan),
                 t.get('sampling', nan), t.get('construction', nan), t.get('qp', nan),
                 self.filter.fallbacks, corr, res.end_h if res is not None else nan,
-                *self.tick_inputs]
+                *self.tick_inputs, self.filter.deadlines]
 
     def waiting(self, reason: str, error: bool) -> None:
         """Diagnostics before the robot is known (topic route)."""
@@ -425,7 +454,8 @@ class FilterNode(Node):
             return
         self._diag_state, self.next_diag = self.state, now + self.diag_period
         values = {'state': self.state, 'reason': reason, 'method': self.filter.config.method,
-                  'fallbacks': self.filter.fallbacks, 'min_h_m': self.min_h,
+                  'fallbacks': self.filter.fallbacks, 'deadlines': self.filter.deadlines,
+                  'min_h_m': self.min_h,
                   'obstacles': len(self.scene), 'overruns': self.overruns,
                   'last_overrun_ms': self.last_overrun_ms,
                   'runtime_changes': '; '.join(self.runtime_changes[-20:]) or 'none',

@@ -51,7 +51,8 @@ STATUS_DOCS: dict[str, tuple[str, str]] = {
     'end_h': ('m', 'sampled_cbf: the exactly checked clearance at the end point q + u·T '
               '(less moving-obstacle offsets); nan when not checked'),
     'q_age': ('s', 'age of the joint state the filter predicted over (predict_state)'),
-    'horizon': ('s', "how long this command may act (the filter's T)"),
+    'horizon': ('s', "how long this command may act (the filter's T: command_validity)"),
+    'deadlines': ('', 'running count of ticks answered with the deadline command'),
 }
 
 #: ``state`` codes of ``~/status`` and of the diagnostics value ``state``.
@@ -62,12 +63,15 @@ STATE_DOCS: dict[str, str] = {
     'fallback': 'the method failed (construction, QP, step check): the fallback command',
     'stale': 'nominal command or joint state older than command_timeout, or frozen: zero',
     'invalid': 'refused input (command, joint state, obstacles): zero',
+    'deadline': 'out of time (tick_budget): the nominal scaled until the Lipschitz bound clears '
+                'its step over the horizon (zero inside the margin)',
 }
 
 #: ``~/tick_input`` fields: label -> meaning (sizes come from the layout).
 TICK_DOCS: dict[str, str] = {
     'tick': 'index of the published command since the node started (0, 1, ...)',
-    'state': 'the `~/status` state code; ≥ 4 means zero was sent without running the filter',
+    'state': 'the `~/status` state code; 4 (stale) and 5 (invalid) mean zero was sent without '
+             'running the filter',
     't': "step's `t`: the tick time, which keys the sampler and places moving obstacles [s]",
     'q_age': "step's `q_age`: age of the joint state [s] (nan when step did not run)",
     'horizon': "step's `horizon` [s] (nan when step did not run)",

@@ -116,6 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=_positive_float, default=None, metavar="T", help="seconds")
     s.add_argument("--record", default=None, metavar="OUT.mcap", help="record the run to a bag")
     s.add_argument("--out-dir", default=None, metavar="DIR", help="folder for figures and logs")
+    _load("tools.demo", "add_demo_args", "demo")(s)
     add_robot_args(s)
 
     s = sub.add_parser("srdf", help="write an SRDF (self-collision pairs to disable) the way "
@@ -180,7 +181,8 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
         run_demo = _load("tools.demo", "run_demo", cmd)
         ret = run_demo(scene=args.scene, method=args.method, duration=args.duration,
                        record=args.record, out_dir=args.out_dir,
-                       robot_files=RobotFiles.from_args(args))
+                       robot_files=RobotFiles.from_args(args), load=args.load,
+                       route=args.route, runs=args.runs)
         return ret if isinstance(ret, int) else 0
     if cmd == "srdf":
         return int(_load("core.srdf", "main", cmd)(args) or 0)

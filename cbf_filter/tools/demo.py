@@ -1,10 +1,16 @@
-"""The demo: mock_arm -> filter_node -> waypoint_follower as three processes.
+"""The demo: mock_arm -> filter_node -> waypoint_follower as processes.
 
-``run_demo`` starts the three nodes on a ROS domain of their own (a free
+``run_demo`` starts the nodes on a ROS domain of their own (a free
 ``ROS_DOMAIN_ID``, discovery kept on this host) with the remappings
 
     waypoint_follower/nominal_command -> filter_node/nominal_command
-    filter_node/filtered_command      -> /forward_velocity_controller/commands (mock_arm)
+    route trajectory (default): filter_node/filtered_trajectory
+        -> /joint_trajectory_controller/joint_trajectory (mock_arm)
+    route velocity: filter_node/filtered_command -> command_watchdog
+        -> /forward_velocity_controller/commands (mock_arm)
+
+Either way the arm stops by the command's validity when no newer command
+arrives. ``--load K`` runs K busy processes beside the loop.
 
 and watches the loop from a monitor node in this process: ``joint_states``
 (the true clearance is recomputed from them with the core ``DistanceModel``),
@@ -30,6 +36,13 @@ import numpy as np
 from cbf_filter.tools.robot_args import RobotFiles, add_robot_args
 
 NODES = ('mock_arm', 'filter_node', 'waypoint_follower')
+#: The command routes: filter_node parameters and remaps, and extra nodes.
+ROUTES = {
+    'trajectory': ({'command_out_type': 'trajectory'},
+                   {'/filter_node/filtered_trajectory':
+                    '/joint_trajectory_controller/joint_trajectory'}, ()),
+    'velocity': ({'command_out_type': 'velocity'}, {}, ('command_watchdog',)),
+}
 
 
 @dataclass
@@ -45,6 +58,8 @@ class DemoResult:
     tick_p99_ms: float = math.nan
     fast_share: float = math.nan
     fallbacks: int = 0
+    deadlines: int = 0  # ticks answered with the deadline command
+    overruns: int = 0  # ticks over their period (from the last diagnostics)
     ticks: int = 0
     elapsed: float = 0.0
     plot: str = ''
@@ -97,6 +112,20 @@ def _outcome(future) -> tuple[bool, str]:
     return all(r.successful for r in rs), '; '.join(r.reason for r in rs if r.reason)
 
 
+def _last_diag_int(diag: list, name_part: str, key: str) -> int:
+    """The newest integer value ``key`` of a diagnostic status named ``*name_part*``."""
+    for msg in reversed(diag):
+        for st in msg.status:
+            if name_part in st.name:
+                for kv in st.values:
+                    if kv.key == key:
+                        try:
+                            return int(float(kv.value))
+                        except ValueError:
+                            return 0
+    return 0
+
+
 def stop(procs: dict, timeout: float = 5.0) -> dict:
     """SIGINT every process, wait up to ``timeout`` s, then kill; exit codes."""
     for p in procs.values():
@@ -117,13 +146,14 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
         out_dir: str | os.PathLike = 'out', progress: bool = True,
         extra_params: dict | None = None, follower_params: dict | None = None,
         record: str | None = None, param_changes: list | None = None,
-        robot_files: RobotFiles | None = None) -> DemoResult:
+        robot_files: RobotFiles | None = None, route: str = 'trajectory') -> DemoResult:
     """Run the loop once and measure it (no printing except the progress line).
 
     ``param_changes``: ``[(seconds after the loop started, {name: value}), ...]``
     set on filter_node at run time (its set_parameters service), as ``ros2
     param set`` would; the outcome of each is in ``param_results``.
-    ``robot_files``: the robot of all three nodes (default: the scene's, else the Gen3)."""
+    ``robot_files``: the robot of all the nodes (default: the scene's, else the Gen3).
+    ``route``: how the filtered command reaches the arm (:data:`ROUTES`)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
@@ -151,21 +181,21 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     env.pop('ROS_LOCALHOST_ONLY', None)
     params_file = share_dir() / 'config' / 'gen3_filter.yaml'
+    route_params, route_remaps, route_nodes = ROUTES[route]
     cmds = {
         'mock_arm': _node_cmd('mock_arm', params_file, {**rp, 'scene_file': spath}, {}),
         'filter_node': _node_cmd('filter_node', params_file,
                                  {**rp, 'scene_file': spath, 'method': method,
                                   'allow_passthrough': str(method == 'passthrough').lower(),
-                                  **(extra_params or {})},
-                                 {'/filter_node/filtered_command':
-                                  '/forward_velocity_controller/commands'}),
+                                  **route_params, **(extra_params or {})}, route_remaps),
+        **{n: _node_cmd(n, params_file, {}, {}) for n in route_nodes},
         'waypoint_follower': _node_cmd('waypoint_follower', params_file,
                                        {**rp, 'scene_file': spath, **(follower_params or {})},
                                        {'/waypoint_follower/nominal_command':
                                         '/filter_node/nominal_command'}),
     }
-    logs = {n: open(out / 'logs' / f'{n}.log', 'w') for n in NODES}  # noqa: SIM115
-    res.logs = {n: str(out / 'logs' / f'{n}.log') for n in NODES}
+    logs = {n: open(out / 'logs' / f'{n}.log', 'w') for n in cmds}  # noqa: SIM115
+    res.logs = {n: str(out / 'logs' / f'{n}.log') for n in cmds}
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node('demo_monitor', context=ctx)
@@ -205,6 +235,8 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
             env=env, stdin=subprocess.DEVNULL, stdout=open(out / 'logs' / 'recorder.log', 'w'),  # noqa: SIM115
             stderr=subprocess.STDOUT, start_new_session=True)
         time.sleep(1.0)  # let it subscribe before the motion starts
+    for n in route_nodes:
+        start(n)
     start('mock_arm')
     start('filter_node')
     changes = sorted(param_changes or [], key=lambda c: c[0])
@@ -279,12 +311,13 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
         res.error = 'unclean shutdown: ' + ', '.join(f'{n} exit {c}' for n, c in bad.items())
     res.elapsed = (time.monotonic() - t_ref[0]) if t_ref[0] else 0.0
     res.goal_reached = bool(arrived[0])
+    res.overruns = _last_diag_int(diag, 'safety filter', 'overruns')
     if states:
         res.min_clearance_mm = min(h for _, h in states) * 1e3
     if status:
         S = np.array(status, dtype=float)
         res.status, res.clearance = S, states
-        ok = S[:, col['state']] <= STATE_CODES['fallback']
+        ok = ~np.isin(S[:, col['state']], [STATE_CODES[s] for s in ('stale', 'invalid')])
         tick = S[ok, col['tick_ms']]
         tick = tick[np.isfinite(tick)]
         if tick.size:
@@ -293,6 +326,7 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
         res.ticks = len(S)
         res.fast_share = float(np.mean(S[:, col['state']] == STATE_CODES['fast']))
         res.fallbacks = int(np.nanmax(S[:, col['fallbacks']]))
+        res.deadlines = int(np.nanmax(S[:, col['deadlines']]))
         hs = S[:, col['h']]
         if np.any(np.isfinite(hs)):
             res.min_status_h_mm = float(np.nanmin(hs)) * 1e3
@@ -342,6 +376,8 @@ def summary(r: DemoResult) -> str:
         f'tick time median / p99: {r.tick_median_ms:.2f} / {r.tick_p99_ms:.2f} ms',
         f'fast-path ticks:        {r.fast_share * 100:.1f} %',
         f'fallbacks:              {r.fallbacks}',
+        f'deadline ticks:         {r.deadlines}',
+        f'overruns:               {r.overruns}',
     ]
     if r.plot:
         lines.append(f'plot:                   {r.plot}')
@@ -352,33 +388,67 @@ def summary(r: DemoResult) -> str:
 
 def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
              duration: float = 60.0, record: str | None = None, out_dir: str = 'out',
-             robot_files: RobotFiles | None = None) -> int:
-    """Run the demo and print the summary. ``args`` may be an argparse
-    namespace with the same names. Exit code: 0 goal reached without
-    collision, 1 goal missed or collision, 2 the run failed."""
-    # None from the CLI means "the default".
-    scene = scene or 'window'
-    method = method or 'sampled_cbf'
-    duration = duration or 60.0
-    out_dir = out_dir or 'out'
+             robot_files: RobotFiles | None = None, load: int = 0, route: str = 'trajectory',
+             runs: int = 1) -> int:
+    """Run the demo ``runs`` times with ``load`` busy processes beside it and
+    print each summary (and, for several runs, the tally). ``args`` may be an
+    argparse namespace with the same names. Exit code: 0 every run reached
+    the goal without collision, 1 a goal missed or a collision, 2 a run failed."""
+    from cbf_filter.tools.load import busy_load
     if args is not None:
         scene = getattr(args, 'scene', scene) or scene
         method = getattr(args, 'method', method) or method
         duration = getattr(args, 'duration', duration) or duration
         record = getattr(args, 'record', record)
         out_dir = getattr(args, 'out_dir', None) or getattr(args, 'out', None) or out_dir
+        load, route = getattr(args, 'load', load) or 0, getattr(args, 'route', route) or route
+        runs = getattr(args, 'runs', runs) or runs
         if hasattr(args, 'urdf'):
             robot_files = RobotFiles.from_args(args)
-    try:
-        r = run(scene, method, float(duration), out_dir, progress=True, record=record,
-                robot_files=robot_files)
-    except Exception as exc:  # a summary line beats a trace for a demo
-        print(f'demo failed: {type(exc).__name__}: {exc}', file=sys.stderr)
+    # None from the CLI means "the default".
+    scene, method = scene or 'window', method or 'sampled_cbf'
+    duration, out_dir = duration or 60.0, out_dir or 'out'
+    results = []
+    with busy_load(load):
+        for k in range(runs):
+            bag = record if runs == 1 or not record else str(Path(record).with_suffix(
+                f'.{k}{Path(record).suffix}'))
+            try:
+                r = run(scene, method, float(duration), Path(out_dir) / (f'run{k}' if runs > 1
+                                                                         else ''),
+                        progress=True, record=bag, robot_files=robot_files, route=route)
+            except Exception as exc:  # a summary line beats a trace for a demo
+                print(f'demo failed: {type(exc).__name__}: {exc}', file=sys.stderr)
+                return 2
+            print(summary(r) + (f'\n(run {k + 1}/{runs}, --load {load}, route {route})'
+                                if runs > 1 else ''), flush=True)
+            results.append(r)
+    if runs > 1:
+        print(tally(results, load, route))
+    if any(r.error for r in results):
         return 2
-    print(summary(r))
-    if r.error:
-        return 2
-    return 0 if r.goal_reached and not r.collided else 1
+    return 0 if all(r.goal_reached and not r.collided for r in results) else 1
+
+
+def tally(results: list[DemoResult], load: int, route: str) -> str:
+    """One line over several runs: collisions, goals, the smallest clearance."""
+    worst = min(r.min_clearance_mm for r in results)
+    p99 = max(r.tick_p99_ms for r in results)
+    return (f'{len(results)} runs (--load {load}, route {route}): '
+            f'{sum(r.collided for r in results)} collisions, '
+            f'{sum(r.goal_reached for r in results)} reached the goal, min true clearance '
+            f'{worst:.2f} mm, worst tick p99 {p99:.1f} ms, deadline ticks '
+            f'{sum(r.deadlines for r in results)}, overruns {sum(r.overruns for r in results)}')
+
+
+def add_demo_args(ap) -> None:
+    """The demo's options beyond scene/method/duration (shared with the CLI)."""
+    from cbf_filter.tools.load import add_load_arg
+    add_load_arg(ap)
+    ap.add_argument('--route', default='trajectory', choices=tuple(ROUTES),
+                    help='how the filtered command reaches the arm (default trajectory)')
+    ap.add_argument('--runs', type=int, default=1, metavar='R',
+                    help='run the demo R times and print the tally (default 1)')
 
 
 def main(argv=None) -> int:
@@ -389,6 +459,8 @@ def main(argv=None) -> int:
                     choices=('sampled_cbf', 'linearized_sdf', 'passthrough'))
     ap.add_argument('--duration', type=float, default=60.0)
     ap.add_argument('--out-dir', dest='out_dir', default='out')
+    ap.add_argument('--record', default=None, metavar='OUT.mcap')
+    add_demo_args(ap)
     add_robot_args(ap)
     return run_demo(ap.parse_args(argv))
 

@@ -41,6 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .realtime_arm import RealTime, segment_truth
+from .soak_report import format_report  # noqa: F401 (the report's text; re-exported)
 from .robot_args import add_robot_args
 
 PROG = "cbf-filter soak"
@@ -219,6 +221,8 @@ class SoakOptions:
     urdf: str | None = None  # the robot (robot_args.RobotFiles; default the Gen3)
     srdf: str | None = None
     package_path: list = field(default_factory=list)
+    realtime: bool = False  # ticks paced on the wall clock; the arm follows each command's profile
+    load: int = 0  # busy processes beside the run (main() runs them)
 
 
 def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dict:
@@ -284,8 +288,9 @@ def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dic
     sample_memory(0)
     rss_start = mem_rss[0]
     wall0 = time.perf_counter()
+    clock = RealTime(truth, cfg, opt.substeps, wall0) if opt.realtime else None
     for k in range(opt.ticks):
-        t = k * dt
+        t = k * dt if clock is None else clock.wait(k)
         # -- nominal: pull towards a target plus a random walk
         if t >= target_until or np.linalg.norm(target - q) < 0.05:
             target_i = (target_i + 1) % len(targets)
@@ -319,7 +324,9 @@ def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dic
                 scene.add_or_replace(replace(ob, pose=ob.pose.translated(shift)))
                 counts["scene_changes"] += 1
 
-        # -- the filter
+        # -- the filter (real time: the arm moves on while it computes)
+        if clock is not None:
+            q = clock.before_step(q, t)
         t0 = time.perf_counter()
         res = filt.step(q, u_nom, t)
         tick_ms[k] = (time.perf_counter() - t0) * 1e3
@@ -342,14 +349,11 @@ def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dic
             truth.set_obstacles(obstacle_geometries(scene, t))
             truth_version = scene.version
             placer = Placer(scene)
-        h_seg, seg_pair = math.inf, None
-        for s in range(1, opt.substeps + 1):
-            ts = t + dt * s / opt.substeps
-            if placer.moving:
-                truth.update_placements(placer.at(ts))
-            d = truth.pair_distances(q + u * dt * s / opt.substeps)
-            if d.size and d.min() < h_seg:
-                h_seg, seg_pair = float(d.min()), truth.pairs[int(np.argmin(d))]
+        if clock is None:  # simulated time: the command acts for exactly dt
+            h_seg, seg_pair = segment_truth(truth, placer, q, u * dt, t, dt, opt.substeps)
+        else:  # real time: the motion since the last check, under the commands that ran
+            h_seg, seg_pair = clock.worst
+            clock.worst = (math.inf, None)
         if h_seg < h_min_true:
             h_min_true, h_min_tick = h_seg, k
         if trace is not None:
@@ -363,7 +367,10 @@ def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dic
                 counts["collision_ticks_stopped"] += 1
             if len(collision_ticks) < 20:
                 collision_ticks.append(k)
-        q = q + u * dt
+        if clock is None:
+            q = q + u * dt
+        else:
+            q = clock.after_step(q, u, placer)
         if np.any(q < lower - 1e-9) or np.any(q > upper + 1e-9):
             counts["position_limit_ticks"] += 1
 
@@ -424,6 +431,8 @@ def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dic
             "samples": len(mem_ticks),
         },
     }
+    if clock is not None:
+        report["realtime"] = clock.report()
     report["ok"] = (report["collision_ticks"] == 0 and report["nan_outputs"] == 0
                     and report["over_limit_outputs"] == 0 and report["garbage_leaked"] == 0)
     return report
@@ -434,36 +443,6 @@ def _reason_key(reason: str) -> str:
     import re
 
     return re.sub(r"[-+]?\d[\d.e+-]*", "#", reason)[:80]
-
-
-def format_report(r: dict) -> str:
-    m, tm = r["memory"], r["tick_ms"]
-    lines = [
-        f"soak: {r['ticks']} ticks of {r['method']} at {r['rate_hz']:g} Hz on {r['scene']} "
-        f"(seed {r['seed']}, N = {r['samples']}, {r['substeps']} substeps), {r['wall_s']:.1f} s",
-        f"  collisions (true h < 0 on a tick's segment): {r['collision_ticks']}"
-        f" ({r['collision_ticks_stopped']} with the arm stopped: an obstacle moved into it)"
-        f"   min true h: {r['min_true_h_m'] * 1e3:.2f} mm (tick {r['min_true_h_tick']})",
-        f"  NaN outputs: {r['nan_outputs']}   over-limit outputs: {r['over_limit_outputs']}"
-        f"   garbage injected: {r['garbage_injected']}, leaked: {r['garbage_leaked']}",
-        f"  paths: {', '.join(f'{k} {v}' for k, v in sorted(r['paths'].items()))}"
-        f"   fallbacks: {r['fallbacks']}   scene changes: {r['scene_changes']}"
-        f"   position-limit ticks: {r['position_limit_ticks']}",
-        f"  tick time: median {tm['median']:.2f} ms, p99 {tm['p99']:.2f} ms, max {tm['max']:.2f} ms",
-        f"  memory (RSS): start {m['rss_start_mb']:.1f} MB, after warm-up ({m['warmup_ticks']} "
-        f"ticks) {m['rss_after_warmup_mb']:.1f} MB, end {m['rss_end_mb']:.1f} MB, growth "
-        f"{m['rss_growth_after_warmup_mb']:+.2f} MB, slope {m['rss_slope_mb_per_10k_ticks']:+.3f}"
-        f" MB/10k ticks; Python blocks slope {m['blocks_slope_per_10k_ticks']:+.0f}/10k ticks",
-    ]
-    if r["collision_pairs"]:
-        lines.append("  collision pairs: " + ", ".join(
-            f"{k} {v}" for k, v in r["collision_pairs"].items()))
-    if r["fallback_reasons"]:
-        lines.append("  fallback reasons: " + "; ".join(
-            f"{v}× {k}" for k, v in r["fallback_reasons"].items()))
-    lines.append("  result: " + ("OK" if r["ok"] else "FAILED (collision, NaN, over-limit or "
-                                 "leaked garbage)"))
-    return "\n".join(lines)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -497,6 +476,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="any other FilterConfig field (repeatable)")
     p.add_argument("--json", dest="json_out", default=None, help="write the report here")
     p.add_argument("--no-progress", dest="progress", action="store_false")
+    p.add_argument("--realtime", action="store_true",
+                   help="pace the ticks on the wall clock (the arm executes each command from "
+                        "its publication to the next, along its validity profile); the filter "
+                        "then gets command_validity 0.03 s and tick_budget 0.8 unless --set")
+    from .load import add_load_arg
+    add_load_arg(p)
     add_robot_args(p)
     return p
 
@@ -517,8 +502,13 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         ns.config = _parse_set(ns.config, FilterConfig)
+        if ns.realtime:  # the node's defaults (filter_node PARAMS)
+            ns.config = {"command_validity": 0.03, "tick_budget": 0.8, **ns.config}
         opt = SoakOptions(**{k: v for k, v in vars(ns).items() if k != "json_out"})
-        report = run_soak(opt)
+        from .load import busy_load
+        with busy_load(opt.load):
+            report = run_soak(opt)
+        report["load_processes"] = opt.load
     except SystemExit as exc:  # _parse_set's one-line usage error
         print(f"{PROG}: error: {str(exc).removeprefix('bench: ')}", file=sys.stderr)
         return 2

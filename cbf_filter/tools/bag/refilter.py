@@ -9,9 +9,20 @@ import sys
 from dataclasses import dataclass, field
 from typing import Any
 
+from cbf_filter.core.states import HELD_STATES, STATE_CODES
+
 from .common import BagError, _one_line
 from .reader import Bag
 from .writer import BagWriter
+
+_HELD = {STATE_CODES[s] for s in HELD_STATES}
+
+
+def replay_deadline(state: float | None) -> float:
+    """The ``deadline`` argument that repeats a recorded tick's decision: a
+    tick the node answered out of time (state ``deadline``) takes the deadline
+    command at once; any other runs to the end (no clock in a replay)."""
+    return -math.inf if state is not None and int(state) == STATE_CODES['deadline'] else math.inf
 
 @dataclass
 class RefilterResult:
@@ -203,7 +214,7 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
             skipped += 1  # no inputs yet, or a tick whose status was not recorded
             return
         st = status_v[j] if j is not None else None
-        if st is not None and st[0] >= 4:  # stale/invalid input: the node held zero
+        if st is not None and int(st[0]) in _HELD:  # stale/invalid input: the node held zero
             u, h = np.zeros(n), True
             filt.record_command(u)  # (the node's state prediction continues from it)
         else:
@@ -212,7 +223,9 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
             # (~/status fields q_age, horizon; older bags: none).
             q_age = st[2] if st is not None and math.isfinite(st[2]) else 0.0
             hor = st[3] if st is not None and math.isfinite(st[3]) else None
-            u = np.asarray(filt.step(state["q"], state["u"], t, q_age, hor).u, dtype=float)
+            u = np.asarray(filt.step(state["q"], state["u"], t, q_age, hor,
+                                     deadline=replay_deadline(st[0] if st else None)).u,
+                           dtype=float)
             h = False
         rows.append((log_time, u_rec, u, h))
         if writer is not None:

@@ -7,7 +7,7 @@ from typing import Any
 
 from .common import BagError
 from .reader import Bag
-from .refilter import RefilterResult
+from .refilter import _HELD, RefilterResult, replay_deadline
 from .writer import BagWriter
 
 class _SceneReplay:
@@ -145,7 +145,7 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
         if not scenes.advance(int(r["scene_version"])):
             scene_off += 1
         u_rec = np.asarray(r["u"], dtype=float)
-        held = r["state"] >= 4  # stale/invalid: the node sent zero without step()
+        held = int(r["state"]) in _HELD  # stale/invalid: the node sent zero without step()
         if held:
             u = np.zeros(n)
         else:
@@ -153,7 +153,7 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
             try:
                 res = filt.step(np.asarray(r["q"], dtype=float),
                                 np.asarray(r["u_nom"], dtype=float), r["t"], r["q_age"],
-                                r["horizon"])
+                                r["horizon"], deadline=replay_deadline(r["state"]))
                 u = np.asarray(res.u, dtype=float)
                 stepped += 1
                 if res.q_used is not None and np.array_equal(

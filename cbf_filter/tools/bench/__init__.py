@@ -86,6 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--replan", action="store_true",
                    help="the follower shifts the rest of its route when the arm stalls (replan.py)")
     p.add_argument("--no-progress", action="store_true")
+    from cbf_filter.tools.load import add_load_arg
+    add_load_arg(p)
     p.add_argument("--timing", action="store_true", help="construction timing (Table II, Fig. 3)")
     p.add_argument("--repeats", type=int, default=20, help="--timing: builder repeats per cell")
     p.add_argument("--cvxpy-repeats", type=int, default=3)
@@ -124,11 +126,14 @@ def main(argv: list[str] | None = None) -> int:
     scenes = [x for x in args.scene.split(",") if x]
     runs = [(sc, m) for sc in scenes for m in args.method]
     outs = []
-    for sc, m in runs:
-        out = run_one(args, sc, m, progress, single=len(runs) == 1)
-        if out is None:
-            return 2
-        outs.append(out)
+    from cbf_filter.tools.load import busy_load
+    with busy_load(args.load):
+        for sc, m in runs:
+            out = run_one(args, sc, m, progress, single=len(runs) == 1)
+            if out is None:
+                return 2
+            out["load_processes"] = args.load
+            outs.append(out)
     if len(runs) > 1:
         from .suite import format_table
         print(format_table(outs))
