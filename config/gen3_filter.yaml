@@ -5,8 +5,18 @@
 # a method other than passthrough) unless allow_runtime_relaxation is true; the
 # others are read-only once the node runs. Doubles must be written with a decimal
 # point (1.0, not 1): ROS parameters are typed.
+#
+# Keys apply under any namespace (rcl's wildcards; docs/integration.md#namespaces):
+#   /**                  every node given this file: only the robot parameters, which
+#                        mean the same in every node that declares them (the others
+#                        ignore them);
+#   /**/<node>           that node name in any namespace (/filter_node, /arm1/filter_node);
+#                        rate_hz, command_timeout, scene_file, seed and velocity_scale
+#                        mean different things in different nodes, so they live here.
+# A later matching block overrides an earlier one. A renamed node (-r __node:=my_filter)
+# still gets the /** block; give it its own block too: /**/my_filter.
 
-filter_node:
+/**:
   ros__parameters:
     # Joint order of the commands; empty = the URDF's movable joints
     joints: [joint_1, joint_2, joint_3, joint_4, joint_5, joint_6, joint_7]
@@ -23,6 +33,9 @@ filter_node:
     collision_geometry: "hull"
     # Topic route: how long to wait for robot_description_semantic after the URDF, then go on without an SRDF [s] [0, 600]
     semantic_timeout: 2.0
+
+/**/filter_node:
+  ros__parameters:
     # Scene name (config/scenes/<name>.yaml) or YAML path; empty = no static obstacles
     scene_file: ""
     # Filter method sampled_cbf | linearized_sdf | passthrough, runtime (passthrough < {linearized_sdf, sampled_cbf})
@@ -84,23 +97,8 @@ filter_node:
     # Refuse an obstacles MarkerArray that would make more obstacles than this (scene_file + markers) [1, 100000]
     max_obstacles: 256
 
-mock_arm:
+/**/mock_arm:
   ros__parameters:
-    # Joint order of commands and joint_states; empty = the URDF's movable joints
-    joints: [joint_1, joint_2, joint_3, joint_4, joint_5, joint_6, joint_7]
-    # URDF XML (ROS convention); empty = urdf_path, or the robot_description topic when both are empty
-    robot_description: ""
-    # SRDF XML (disabled self-collision pairs); empty = srdf_path, the SRDF beside the URDF or the robot_description_semantic topic
-    robot_description_semantic: ""
-    # URDF file or package:// URI (an SRDF beside it or in ../srdf/ is used); empty = robot_description
-    urdf_path: "package://cbf_filter/urdf/gen3.urdf"
-    # SRDF file or package:// URI; empty = robot_description_semantic, found beside the URDF, or the topic
-    srdf_path: ""
-    # package_path: [...]   # Folders holding package:// packages (a package folder or its parent), searched before the ament index (AMENT_PREFIX_PATH) (an empty list cannot be written in a params file)
-    # Collision meshes as their convex hulls (conservative, fast) or exact hull | mesh
-    collision_geometry: "hull"
-    # Topic route: how long to wait for robot_description_semantic after the URDF, then go on without an SRDF [s] [0, 600]
-    semantic_timeout: 2.0
     # Scene name or YAML path whose start is the initial configuration (when initial_positions is empty)
     scene_file: ""
     # initial_positions: [...]   # Start configuration, one per joint; empty = scene start or zeros (clamped to the limits) [rad] (an empty list cannot be written in a params file)
@@ -117,23 +115,8 @@ mock_arm:
     # Noise seed [0, 2.14748e+09]
     seed: 0
 
-waypoint_follower:
+/**/waypoint_follower:
   ros__parameters:
-    # Joint order of the command; empty = the URDF's movable joints
-    joints: [joint_1, joint_2, joint_3, joint_4, joint_5, joint_6, joint_7]
-    # URDF XML (ROS convention); empty = urdf_path, or the robot_description topic when both are empty
-    robot_description: ""
-    # SRDF XML (disabled self-collision pairs); empty = srdf_path, the SRDF beside the URDF or the robot_description_semantic topic
-    robot_description_semantic: ""
-    # URDF file or package:// URI (an SRDF beside it or in ../srdf/ is used); empty = robot_description
-    urdf_path: "package://cbf_filter/urdf/gen3.urdf"
-    # SRDF file or package:// URI; empty = robot_description_semantic, found beside the URDF, or the topic
-    srdf_path: ""
-    # package_path: [...]   # Folders holding package:// packages (a package folder or its parent), searched before the ament index (AMENT_PREFIX_PATH) (an empty list cannot be written in a params file)
-    # Collision meshes as their convex hulls (conservative, fast) or exact hull | mesh
-    collision_geometry: "hull"
-    # Topic route: how long to wait for robot_description_semantic after the URDF, then go on without an SRDF [s] [0, 600]
-    semantic_timeout: 2.0
     # Scene name (config/scenes/<name>.yaml) or YAML path with the waypoints
     scene_file: "window"
     # Command rate [Hz] [1, 1000]
@@ -151,7 +134,7 @@ waypoint_follower:
     # Shift the rest of the route (scene's static obstacles) when the arm stalls
     replan: false
 
-command_watchdog:
+/**/command_watchdog:
   ros__parameters:
     # Publish zero velocity when the newest valid command is older than this [s] (0, 10]
     timeout: 0.1

@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 from visualization_msgs.msg import Marker
@@ -50,6 +51,25 @@ def stop_node(p: subprocess.Popen, timeout: float = 8.0) -> int | None:
         rc = None
     p.fh.close()
     return rc
+
+
+@contextmanager
+def probe_node(name: str):
+    """A test's own rclpy node, on its own context, with an executor:
+    ``with probe_node('x') as (node, ex): ...``."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node(name, context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        yield node, ex
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
 
 
 def sphere_marker(mid: int, pos, scale=(0.1, 0.1, 0.1), frame: str = 'base_link',

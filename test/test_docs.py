@@ -176,12 +176,47 @@ def test_setup_installs_the_rosdep_file():
 
 
 # ------------------------------------------------------------ params file
-def test_params_file_sets_only_declared_parameters():
+def _node_blocks() -> dict[str, dict]:
+    """config/gen3_filter.yaml's blocks by the node they are for ('/**': all)."""
     data = yaml.safe_load((ROOT / 'config' / 'gen3_filter.yaml').read_text(encoding='utf-8'))
-    for node, body in data.items():
+    out = {}
+    for key, body in data.items():
+        assert key == '/**' or key.startswith('/**/'), f'config/gen3_filter.yaml: key {key!r} ' \
+            'applies only to one namespace; use /** or /**/<node>'
+        out[key.removeprefix('/**/') if key != '/**' else '/**'] = body['ros__parameters']
+    return out
+
+
+def test_params_file_sets_only_declared_parameters():
+    for node, body in _node_blocks().items():
+        if node == '/**':
+            continue
         declared = {p.name for p in reference.node_params(node)}
-        extra = set(body['ros__parameters']) - declared
+        extra = set(body) - declared
         assert not extra, (node, extra)
+
+
+# The same name, the same meaning in every node that declares it (their
+# descriptions differ only in what the joint order is the order of).
+_SAME_MEANING = {'joints'}
+
+
+def test_params_file_shared_block_holds_only_parameters_of_one_meaning():
+    """A /** block reaches every node: a parameter in it must mean the same in
+    each node that declares it (rate_hz, command_timeout, ... do not)."""
+    blocks = _node_blocks()
+    shared = blocks['/**']
+    assert shared, 'no /** block'
+    for name in shared:
+        specs = [p for node in reference.NODES for p in reference.node_params(node)
+                 if p.name == name]
+        assert specs, f'/** sets {name!r}, which no node declares'
+        if name not in _SAME_MEANING:
+            assert len({(p.description, repr(p.default)) for p in specs}) == 1, name
+        for node in reference.NODES:  # not set twice (the later block would win)
+            assert name not in blocks.get(node, {}), (node, name)
+    for node in reference.NODES:
+        assert node in blocks, f'no /**/{node} block'
 
 
 # ------------------------------------------------------------ paths named in the docs
