@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.srv import GetParameters
 from rclpy.parameter import parameter_value_to_python
 
@@ -75,8 +76,17 @@ def test_test_values_are_not_the_defaults():
     assert SEMANTIC_TIMEOUT != f['semantic_timeout'] and WATCHDOG_RATE != w['rate_hz']
 
 
+def _aggregator_filter_analyzer() -> dict:
+    """The safety filter analyzer of config/diagnostics_aggregator.yaml."""
+    data = yaml.safe_load((ROOT / 'config' / 'diagnostics_aggregator.yaml').read_text())
+    return data['analyzers']['ros__parameters']['cbf_filter']['analyzers']['filter']
+
+
 def test_namespaced_and_renamed_nodes_read_the_file(tmp_path, params_file, probe):
     args = ['--params-file', str(params_file)]
+    names = set()
+    sub = probe[0].create_subscription(DiagnosticArray, '/diagnostics',
+                                       lambda m: names.update(s.name for s in m.status), 50)
     procs = {
         '/arm1/filter_node': start_node(tmp_path, 'filter_node', *args, '-r', '__ns:=/arm1',
                                         tag='_ns', gen3=False),
@@ -89,7 +99,12 @@ def test_namespaced_and_renamed_nodes_read_the_file(tmp_path, params_file, probe
         ns = _get(probe, '/arm1/filter_node', ['rate_hz', 'semantic_timeout', 'urdf_path'])
         renamed = _get(probe, '/my_filter', ['rate_hz', 'semantic_timeout'])
         dog = _get(probe, '/arm1/command_watchdog', ['rate_hz'])
+        want = {'/arm1/filter_node: safety filter', '/my_filter: safety filter'}
+        end = time.monotonic() + 20.0
+        while not want <= names and time.monotonic() < end:
+            probe[1].spin_once(timeout_sec=0.05)
     finally:
+        probe[0].destroy_subscription(sub)
         for p in procs.values():
             stop_node(p)
     logs = {k: p.log.read_text() for k, p in procs.items()}
@@ -98,6 +113,11 @@ def test_namespaced_and_renamed_nodes_read_the_file(tmp_path, params_file, probe
     assert renamed == {'rate_hz': RENAMED_RATE, 'semantic_timeout': SEMANTIC_TIMEOUT}, \
         logs['/my_filter']
     assert dog == {'rate_hz': WATCHDOG_RATE}, logs['/arm1/command_watchdog']
+    # Status names '<fully qualified node name>: safety filter', which the
+    # aggregator example's 'contains' sorts under the filter in any namespace.
+    assert want <= names, (names, logs)
+    contains = _aggregator_filter_analyzer()['contains']
+    assert all(any(c in n for c in contains) for n in want)
 
 
 def test_renamed_node_without_its_block_keeps_the_defaults(tmp_path, params_file, probe):
