@@ -22,6 +22,10 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <!-- launch/filter.launch.py (`ros2 launch cbf_filter filter.launch.py`). -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ros2launch</exec_depend>
 
   <!-- Python libraries, by rosdep key. pinocchio and coal are ROS packages
        (ros-jazzy-pinocchio, ros-jazzy-coal). Libraries that have no system

@@ -28,6 +28,7 @@ data_files = [
     (os.path.join(share, 'config'), _files('config/*.yaml')),
     (os.path.join(share, 'config', 'scenes'), _files('config/scenes/*.yaml')),
     (os.path.join(share, 'rosdep'), _files('rosdep/*')),
+    (os.path.join(share, 'launch'), _files('launch/*.launch.py')),
 ]
 # urdf/ may hold meshes in subfolders: keep the tree as it is.
 for root, _dirs, _names in sorted(os.walk('urdf')):

@@ -21,7 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 # What a source checkout of the package consists of (no .venv, .git, build
 # outputs or tests).
 PACKAGE_ITEMS = ['package.xml', 'setup.py', 'setup.cfg', 'README.md',
-                 'resource', 'cbf_filter', 'config', 'urdf', 'rosdep']
+                 'resource', 'cbf_filter', 'config', 'urdf', 'rosdep', 'launch']
 SCRIPTS = ['filter_node', 'mock_arm', 'waypoint_follower', 'command_watchdog', 'cbf-filter']
 
 
@@ -91,7 +91,8 @@ def test_share_and_ament_index(colcon_install):
 
 def test_data_files_installed(colcon_install):
     share = colcon_install / 'share' / 'cbf_filter'
-    patterns = ['config/*.yaml', 'config/scenes/*.yaml', 'urdf/**/*', 'rosdep/*']
+    patterns = ['config/*.yaml', 'config/scenes/*.yaml', 'urdf/**/*', 'rosdep/*',
+                'launch/*.launch.py']
     sources = sorted({Path(p).relative_to(REPO)
                       for pat in patterns
                       for p in glob(str(REPO / pat), recursive=True)
@@ -100,6 +101,8 @@ def test_data_files_installed(colcon_install):
     assert not missing, f'not installed into {share}: {missing}'
     if (REPO / 'urdf' / 'gen3.urdf').is_file():
         assert (share / 'urdf' / 'gen3.urdf').is_file()
+    # `ros2 launch cbf_filter filter.launch.py` looks in share/cbf_filter (any subfolder).
+    assert (share / 'launch' / 'filter.launch.py').is_file()
 
 
 def test_python_package_installed(colcon_install):

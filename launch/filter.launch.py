@@ -1,0 +1,132 @@
+"""Launch cbf_filter's filter_node and, by default, its command_watchdog.
+
+    ros2 launch cbf_filter filter.launch.py params_file:=my_arm_filter.yaml \\
+        namespace:=arm1 nominal_command:=/servo_node/commands \\
+        velocity_command:=/arm1/my_velocity_controller/commands
+
+Arguments (``ros2 launch cbf_filter filter.launch.py --show-args``): the
+parameters file (default: the installed config/gen3_filter.yaml, whose
+``/**/<node>`` keys apply in any namespace), the namespace of both nodes,
+whether to start the watchdog, a few parameter overrides (empty: the file's
+value), and where each topic goes. Topic arguments are names as ``-r`` takes
+them: relative ones resolve in the nodes' namespace, ``~/x`` under the node.
+
+The Float64MultiArray command goes to ``velocity_command``: through the
+watchdog (which forwards ``filter_node/filtered_command`` and sends zero when
+it goes quiet) or, with ``use_watchdog:=false``, straight from the filter. The
+JointTrajectory command goes to ``trajectory_command`` (for
+joint_trajectory_controller: ``joint_trajectory_controller/joint_trajectory``).
+
+The node layout is :func:`node_specs`, plain Python without the launch
+packages (test/test_launch.py checks it); :func:`generate_launch_description`
+wraps it in launch_ros actions. docs/integration.md#launch.
+"""
+from __future__ import annotations
+
+import os
+
+PACKAGE = 'cbf_filter'
+
+# name: (default, description)
+ARGUMENTS = {
+    'params_file': ('', 'Parameters file; empty = config/gen3_filter.yaml of the package'),
+    'namespace': ('', 'Namespace of both nodes; empty = the root namespace'),
+    'use_watchdog': ('true', 'Start command_watchdog between the filter and the velocity '
+                     'controller (true | false)'),
+    'scene_file': ('', 'filter_node scene_file override; empty = the parameters file\'s'),
+    'watchdog_timeout': ('', 'command_watchdog timeout override [s]; empty = the file\'s'),
+    'watchdog_joint_count': ('', 'command_watchdog joint_count override; empty = the file\'s'),
+    'nominal_command': ('~/nominal_command', 'Topic of the Float64MultiArray nominal '
+                        '(MoveIt Servo: its command_out_topic)'),
+    'nominal_trajectory': ('~/nominal_trajectory', 'Topic of the JointTrajectory nominal '
+                           '(MoveIt Servo\'s default output type)'),
+    'joint_states': ('joint_states', 'Topic of the sensor_msgs/JointState input'),
+    'obstacles': ('obstacles', 'Topic of the visualization_msgs/MarkerArray obstacles'),
+    'velocity_command': ('forward_velocity_controller/commands', 'Where the Float64MultiArray '
+                         'command goes (the velocity controller\'s ~/commands)'),
+    'trajectory_command': ('~/filtered_trajectory', 'Where the filter\'s JointTrajectory goes '
+                           '(joint_trajectory_controller/joint_trajectory)'),
+}
+
+# The topic names each node uses (as it creates them) -> the argument they are remapped to.
+FILTER_REMAPS = {
+    '~/nominal_command': 'nominal_command',
+    '~/nominal_trajectory': 'nominal_trajectory',
+    'joint_states': 'joint_states',
+    'obstacles': 'obstacles',
+    '~/filtered_trajectory': 'trajectory_command',
+}
+FILTER_DIRECT = {'~/filtered_command': 'velocity_command'}  # without the watchdog
+WATCHDOG_REMAPS = {'forward_velocity_controller/commands': 'velocity_command'}
+# Parameter -> (argument, type): set only when the argument is not empty.
+FILTER_OVERRIDES = {'scene_file': ('scene_file', str)}
+WATCHDOG_OVERRIDES = {'timeout': ('watchdog_timeout', float),
+                      'joint_count': ('watchdog_joint_count', int)}
+
+
+def _remaps(table: dict[str, str], args: dict[str, str]) -> list[tuple[str, str]]:
+    """``(from, to)`` for every entry whose argument names another topic."""
+    return [(src, args[arg]) for src, arg in table.items() if args[arg] and args[arg] != src]
+
+
+def _overrides(table: dict, args: dict[str, str]) -> dict:
+    out = {}
+    for name, (arg, kind) in table.items():
+        if args[arg] != '':
+            try:
+                out[name] = kind(args[arg])
+            except ValueError:
+                raise ValueError(f'launch argument {arg}: {args[arg]!r} is not '
+                                 f'{kind.__name__}') from None
+    return out
+
+
+def node_specs(args: dict[str, str], share_dir: str) -> list[dict]:
+    """The nodes to start, as keyword arguments of ``launch_ros.actions.Node``.
+
+    Args:
+        args: every name of :data:`ARGUMENTS` with its (string) value.
+        share_dir: the package's share directory (for the default params file).
+    """
+    unknown = set(args) - set(ARGUMENTS)
+    if unknown:
+        raise ValueError(f'unknown launch arguments: {sorted(unknown)}')
+    args = {k: args.get(k, d) for k, (d, _) in ARGUMENTS.items()}
+    watchdog = args['use_watchdog'].strip().lower()
+    if watchdog not in ('true', 'false'):
+        raise ValueError(f"launch argument use_watchdog: {args['use_watchdog']!r} is not "
+                         'true or false')
+    params = args['params_file'] or os.path.join(share_dir, 'config', 'gen3_filter.yaml')
+    filter_remaps = dict(FILTER_REMAPS, **({} if watchdog == 'true' else FILTER_DIRECT))
+    specs = [dict(executable='filter_node', name='filter_node', namespace=args['namespace'],
+                  parameters=[params, _overrides(FILTER_OVERRIDES, args)],
+                  remappings=_remaps(filter_remaps, args))]
+    if watchdog == 'true':
+        specs.append(dict(executable='command_watchdog', name='command_watchdog',
+                          namespace=args['namespace'],
+                          parameters=[params, _overrides(WATCHDOG_OVERRIDES, args)],
+                          remappings=_remaps(WATCHDOG_REMAPS, args)))
+    for spec in specs:
+        spec['parameters'] = [p for p in spec['parameters'] if p]  # no empty dict
+    return specs
+
+
+def _launch_setup(context, *_args, **_kwargs):
+    from ament_index_python.packages import get_package_share_directory
+    from launch.substitutions import LaunchConfiguration
+    from launch_ros.actions import Node
+
+    values = {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS}
+    return [Node(package=PACKAGE, output='screen', emulate_tty=True, **spec)
+            for spec in node_specs(values, get_package_share_directory(PACKAGE))]
+
+
+def generate_launch_description():
+    """The entry point of ``ros2 launch``."""
+    from launch import LaunchDescription
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+
+    return LaunchDescription(
+        [DeclareLaunchArgument(name, default_value=default, description=text)
+         for name, (default, text) in ARGUMENTS.items()]
+        + [OpaqueFunction(function=_launch_setup)])

@@ -1,0 +1,234 @@
+"""launch/filter.launch.py, without the launch packages.
+
+``launch`` and ``launch_ros`` are not on the package index the project installs
+from (only an unrelated ``launch`` 0.1.3 of 2017 is), so ``ros2 launch`` cannot
+run here. What can be checked without them:
+
+- the file parses, and imports without them (they are imported inside
+  ``generate_launch_description``);
+- every executable it starts is a console script of setup.py, under the name
+  the node gives itself (so config/gen3_filter.yaml's ``/**/<node>`` keys
+  reach it);
+- every parameter it overrides is declared by that node, with the type;
+- every remap names a topic that node creates;
+- the layout it builds is wired: started as the processes launch_ros would
+  start (``--ros-args -r __node:= -r __ns:= --params-file -p -r``), in a
+  namespace, the watchdog forwards the filter's command to the remapped
+  controller topic.
+
+That it is installed into share/cbf_filter/launch is checked by the colcon
+build in test/test_packaging_colcon.py.
+"""
+import ast
+import importlib.util
+import os
+import re
+import sys
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from rosproc import probe_node, stop_node
+
+ROOT = Path(__file__).resolve().parent.parent
+LAUNCH = ROOT / 'launch' / 'filter.launch.py'
+
+
+@pytest.fixture(scope='module')
+def launch_file():
+    """The launch file as a module (it must not need launch to import)."""
+    spec = importlib.util.spec_from_file_location('filter_launch', LAUNCH)
+    mod = importlib.util.module_from_spec(spec)
+    before = set(sys.modules)
+    spec.loader.exec_module(mod)
+    assert not {m for m in set(sys.modules) - before if m.split('.')[0] in
+                ('launch', 'launch_ros')}, 'imports launch at module level'
+    return mod
+
+
+def _console_scripts() -> dict[str, str]:
+    """setup.py's console scripts: name -> module."""
+    tree = ast.parse((ROOT / 'setup.py').read_text(encoding='utf-8'))
+    out = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str):
+            m = re.fullmatch(r'\s*([\w-]+)\s*=\s*([\w.]+):main\s*', node.value)
+            if m:
+                out[m.group(1)] = m.group(2)
+    return out
+
+
+def _module_source(executable: str) -> str:
+    module = _console_scripts()[executable]
+    return (ROOT / Path(*module.split('.'))).with_suffix('.py').read_text(encoding='utf-8')
+
+
+def _node_name(executable: str) -> str:
+    """The name in the node's ``super().__init__('<name>', ...)``."""
+    for node in ast.walk(ast.parse(_module_source(executable))):
+        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                and node.func.attr == '__init__' and node.args
+                and isinstance(node.args[0], ast.Constant)):
+            return node.args[0].value
+    raise AssertionError(f'{executable}: no super().__init__(name)')
+
+
+def _topics(executable: str) -> set[str]:
+    """The topic names a node module creates publishers and subscriptions
+    on (create_publisher/create_subscription, ZeroOnExit: the 2nd argument)."""
+    out = set()
+    for node in ast.walk(ast.parse(_module_source(executable))):
+        if isinstance(node, ast.Call):
+            name = getattr(node.func, 'attr', getattr(node.func, 'id', ''))
+            if name in ('create_publisher', 'create_subscription', 'ZeroOnExit') \
+                    and len(node.args) >= 2 and isinstance(node.args[1], ast.Constant):
+                out.add(node.args[1].value)
+    return out
+
+
+def _all_specs(mod) -> list[dict]:
+    """The node specs of both layouts (with and without the watchdog), with
+    every override set."""
+    values = {'scene_file': 'window', 'watchdog_timeout': '0.05', 'watchdog_joint_count': '7'}
+    return (mod.node_specs(dict(values, use_watchdog='true'), '/share')
+            + mod.node_specs(dict(values, use_watchdog='false'), '/share'))
+
+
+def test_parses_and_declares_every_argument_it_reads(launch_file):
+    tree = ast.parse(LAUNCH.read_text(encoding='utf-8'))
+    assert any(isinstance(n, ast.FunctionDef) and n.name == 'generate_launch_description'
+               for n in tree.body)
+    used = set(launch_file.FILTER_REMAPS.values()) | set(launch_file.FILTER_DIRECT.values()) \
+        | set(launch_file.WATCHDOG_REMAPS.values()) \
+        | {a for a, _ in launch_file.FILTER_OVERRIDES.values()} \
+        | {a for a, _ in launch_file.WATCHDOG_OVERRIDES.values()}
+    assert used <= set(launch_file.ARGUMENTS)
+
+
+def test_executables_are_console_scripts_under_their_own_names(launch_file):
+    scripts = _console_scripts()
+    for spec in _all_specs(launch_file):
+        assert spec['executable'] in scripts, spec['executable']
+        assert spec['name'] == _node_name(spec['executable'])
+
+
+def test_overrides_are_declared_parameters_of_their_type(launch_file):
+    from cbf_filter.nodes import reference
+    for spec in _all_specs(launch_file):
+        declared = {p.name: p for p in reference.node_params(spec['executable'])}
+        overrides = [p for p in spec['parameters'] if isinstance(p, dict)]
+        assert overrides, spec['executable']
+        for name, value in overrides[0].items():
+            assert name in declared, (spec['executable'], name)
+            assert type(value) is type(declared[name].default), (name, value)
+
+
+# The filter's trajectory input and output come with the concurrent filter_node
+# change (issue 21); until it is merged, filter_node does not create them.
+# Strict: once it does, these pass and the marks must go.
+_PENDING = {('filter_node', '~/nominal_trajectory'), ('filter_node', '~/filtered_trajectory')}
+
+
+def _remap_cases():
+    spec = importlib.util.spec_from_file_location('filter_launch_cases', LAUNCH)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    cases = [('filter_node', t) for t in {**mod.FILTER_REMAPS, **mod.FILTER_DIRECT}]
+    cases += [('command_watchdog', t) for t in mod.WATCHDOG_REMAPS]
+    return [pytest.param(*c, marks=pytest.mark.xfail(strict=True, reason='filter_node change '
+                                                     'pending')) if c in _PENDING else c
+            for c in cases]
+
+
+@pytest.mark.parametrize('executable, topic', _remap_cases())
+def test_remaps_name_topics_the_node_uses(executable, topic):
+    assert topic in _topics(executable), sorted(_topics(executable))
+
+
+def test_layouts(launch_file):
+    with_dog = launch_file.node_specs({'namespace': 'arm1',
+                                       'velocity_command': '/arm1/vc/commands',
+                                       'nominal_command': '/servo_node/commands'}, '/share')
+    assert [s['executable'] for s in with_dog] == ['filter_node', 'command_watchdog']
+    assert all(s['namespace'] == 'arm1' for s in with_dog)
+    assert with_dog[0]['parameters'] == ['/share/config/gen3_filter.yaml']
+    assert ('~/nominal_command', '/servo_node/commands') in with_dog[0]['remappings']
+    assert not any(src == '~/filtered_command' for src, _ in with_dog[0]['remappings'])
+    assert with_dog[1]['remappings'] == [('forward_velocity_controller/commands',
+                                          '/arm1/vc/commands')]
+    alone = launch_file.node_specs({'use_watchdog': 'False', 'params_file': 'my.yaml',
+                                    'velocity_command': 'vc/commands'}, '/share')
+    assert [s['executable'] for s in alone] == ['filter_node']
+    assert alone[0]['parameters'] == ['my.yaml']
+    assert ('~/filtered_command', 'vc/commands') in alone[0]['remappings']
+
+
+@pytest.mark.parametrize('args, match', [
+    ({'use_watchdog': 'maybe'}, 'use_watchdog'),
+    ({'watchdog_timeout': 'fast'}, 'watchdog_timeout'),
+    ({'nominal': 'x'}, 'unknown'),
+])
+def test_bad_arguments_are_one_line_errors(launch_file, args, match):
+    with pytest.raises(ValueError, match=match):
+        launch_file.node_specs(args, '/share')
+
+
+# ------------------------------------------------------------------ wired, for real
+def ros_args(spec: dict, tmp_path: Path) -> list[str]:
+    """The command line launch_ros gives a Node action of these arguments."""
+    out = ['--ros-args', '-r', f"__node:={spec['name']}"]
+    if spec['namespace']:
+        out += ['-r', f"__ns:=/{spec['namespace'].strip('/')}"]
+    for i, p in enumerate(spec['parameters']):
+        if isinstance(p, dict):
+            f = tmp_path / f"{spec['name']}_{i}.yaml"
+            f.write_text(yaml.safe_dump({'/**': {'ros__parameters': p}}))
+            p = f
+        out += ['--params-file', str(p)]
+    for src, dst in spec['remappings']:
+        out += ['-r', f'{src}:={dst}']
+    return out
+
+
+def test_layout_is_wired_in_a_namespace(launch_file, tmp_path):
+    specs = launch_file.node_specs({'namespace': 'arm1', 'velocity_command': 'vc/commands',
+                                    'watchdog_joint_count': '7'}, str(ROOT))
+    procs = []
+    for spec in specs:
+        log = open(tmp_path / f"{spec['name']}.log", 'w')  # noqa: SIM115
+        p = subprocess.Popen([sys.executable, '-m', _console_scripts()[spec['executable']],
+                              *ros_args(spec, tmp_path)], stdin=subprocess.DEVNULL,
+                             stdout=log, stderr=subprocess.STDOUT,
+                             env=dict(os.environ, PYTHONUNBUFFERED='1'))
+        p.log, p.fh = tmp_path / f"{spec['name']}.log", log
+        procs.append(p)
+    got = []
+    try:
+        with probe_node('test_launch_probe') as (node, ex):
+            pub_q = node.create_publisher(JointState, '/arm1/joint_states', 10)
+            pub_u = node.create_publisher(Float64MultiArray, '/arm1/filter_node/nominal_command',
+                                          10)
+            node.create_subscription(Float64MultiArray, '/arm1/vc/commands',
+                                     lambda m: got.append(np.array(m.data)), 10)
+            names = [f'joint_{i}' for i in range(1, 8)]
+            u = [0.0, 0.05, 0.0, 0.0, 0.0, 0.0, 0.0]
+            end = time.monotonic() + 40.0
+            while time.monotonic() < end and not any(np.any(c != 0.0) for c in got):
+                pub_q.publish(JointState(name=names, position=[0.0, 0.3, 0.0, 1.5, 0.0, 0.5,
+                                                               0.0]))
+                pub_u.publish(Float64MultiArray(data=u))
+                ex.spin_once(timeout_sec=0.01)
+    finally:
+        for p in procs:
+            stop_node(p)
+    logs = '\n'.join(p.log.read_text() for p in procs)
+    moving = [c for c in got if np.any(c != 0.0)]
+    assert moving, f'nothing but zeros on /arm1/vc/commands ({len(got)} messages):\n{logs}'
+    assert all(c.size == 7 for c in got)
+    assert np.allclose(moving[-1], u, atol=1e-9), moving[-1]  # far from anything: unchanged
