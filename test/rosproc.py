@@ -1,6 +1,7 @@
 """Helpers shared by the node tests (test_nodes.py, test_faults.py): a node
 started as its own process with its output in a log file, stopped with
-SIGINT like ``ros2 run`` on Ctrl-C, and RViz sphere markers."""
+SIGINT like ``ros2 run`` on Ctrl-C, a probe node, a params file as rcl reads
+it (:func:`rcl_params`), and RViz sphere markers."""
 import os
 import signal
 import subprocess
@@ -70,6 +71,35 @@ def probe_node(name: str):
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
+
+
+def _param_types() -> dict:
+    from rclpy.parameter import Parameter
+    return {Parameter.Type.BOOL: 'bool', Parameter.Type.INTEGER: 'int',
+            Parameter.Type.DOUBLE: 'double', Parameter.Type.STRING: 'string',
+            Parameter.Type.STRING_ARRAY: 'string_array',
+            Parameter.Type.DOUBLE_ARRAY: 'double_array'}
+
+
+def rcl_params(path: Path, node: str, namespace: str = '/') -> dict[str, tuple[str, object]]:
+    """What a node named ``node`` in ``namespace`` gets from the params file
+    ``path``, as rcl parses it: ``{dotted name: (type, value)}``."""
+    import rclpy
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, args=['--ros-args', '--params-file', str(path)])
+    try:
+        n = rclpy.create_node(node, namespace=namespace, context=ctx,
+                              automatically_declare_parameters_from_overrides=True)
+        try:
+            types = _param_types()
+            out = {k: (types[p.type_], p.value)
+                   for k, p in n.get_parameters_by_prefix('').items()
+                   if k not in ('use_sim_time', 'start_type_description_service')}
+        finally:
+            n.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+    return out
 
 
 def sphere_marker(mid: int, pos, scale=(0.1, 0.1, 0.1), frame: str = 'base_link',

@@ -16,36 +16,12 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
-from rclpy.parameter import Parameter
 
 import upstream_params as up
+from rosproc import rcl_params
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / 'config'
-_TYPES = {Parameter.Type.BOOL: 'bool', Parameter.Type.INTEGER: 'int',
-          Parameter.Type.DOUBLE: 'double', Parameter.Type.STRING: 'string',
-          Parameter.Type.STRING_ARRAY: 'string_array',
-          Parameter.Type.DOUBLE_ARRAY: 'double_array'}
-
-
-def rcl_params(path: Path, node: str, namespace: str = '/') -> dict[str, tuple[str, object]]:
-    """What a node named ``node`` in ``namespace`` gets from the params file
-    ``path``, as rcl parses it: ``{dotted name: (type, value)}``."""
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, args=['--ros-args', '--params-file', str(path)])
-    try:
-        n = rclpy.create_node(node, namespace=namespace, context=ctx,
-                              automatically_declare_parameters_from_overrides=True)
-        try:
-            out = {k: (_TYPES[p.type_], p.value) for k, p in n.get_parameters_by_prefix('').items()
-                   if k not in ('use_sim_time', 'start_type_description_service')}
-        finally:
-            n.destroy_node()
-    finally:
-        rclpy.shutdown(context=ctx)
-    return out
-
-
 def _spec(table: dict, name: str, tokens: dict[str, str]):
     """The entry of ``table`` for ``name``; placeholders match ``tokens``'
     patterns (``<joint>``: one of the joints, ``<controller>``: any name)."""

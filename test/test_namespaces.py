@@ -23,7 +23,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.srv import GetParameters
 from rclpy.parameter import parameter_value_to_python
 
-from rosproc import probe_node, start_node, stop_node
+from rosproc import probe_node, rcl_params, start_node, stop_node
 
 ROOT = Path(__file__).resolve().parent.parent
 # Values that are not the defaults (checked below against the declarations).
@@ -129,3 +129,16 @@ def test_renamed_node_without_its_block_keeps_the_defaults(tmp_path, params_file
     finally:
         stop_node(p)
     assert got == {'rate_hz': 100.0, 'semantic_timeout': SEMANTIC_TIMEOUT}, p.log.read_text()
+
+
+@pytest.mark.parametrize('namespace', ['/', '/arm1', '/a/b'])
+def test_every_node_gets_the_shared_block_and_its_own(namespace):
+    """As rcl parses the shipped file: each node of the package, in any
+    namespace, gets exactly the /** block overlaid with its /**/<node> block."""
+    from cbf_filter.nodes import reference
+    path = ROOT / 'config' / 'gen3_filter.yaml'
+    data = yaml.safe_load(path.read_text(encoding='utf-8'))
+    for node in reference.NODES:
+        want = dict(data['/**']['ros__parameters'], **data[f'/**/{node}']['ros__parameters'])
+        got = {k: v for k, (_, v) in rcl_params(path, node, namespace).items()}
+        assert got == want, node
