@@ -132,7 +132,7 @@ def test_overrides_are_declared_parameters_of_their_type(launch_file):
 # The filter's trajectory input and output come with the concurrent filter_node
 # change (issue 21); until it is merged, filter_node does not create them.
 # Strict: once it does, these pass and the marks must go.
-_PENDING = {('filter_node', '~/nominal_trajectory'), ('filter_node', '~/filtered_trajectory')}
+_PENDING: set = set()  # (node, topic) remaps the node does not create yet
 
 
 def _remap_cases():

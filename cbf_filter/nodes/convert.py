@@ -65,14 +65,21 @@ def command_vector(msg, n: int, what: str = 'nominal command', bound=None,
     if bad.size:
         raise InputError(f'{what} value {bad[0]} is {u[bad[0]]}')
     if bound is not None:
-        over = np.flatnonzero(np.abs(u) > bound)
-        if over.size:
-            j = over[0]
-            joint = f" ({names[j]})" if j < len(names) else ''
-            src = f'max_nominal_factor {factor:g} x the velocity limit, ' if factor else ''
-            raise InputError(f'{what} value {j}{joint} is {u[j]:.6g} rad/s, beyond the '
-                             f'plausibility bound ({src}{bound[j]:.6g} rad/s)')
+        check_plausible(u, bound, names, factor, what)
     return u
+
+
+def check_plausible(u: np.ndarray, bound: np.ndarray, names: Sequence[str] = (),
+                    factor: float | None = None, what: str = 'nominal command') -> None:
+    """Refuse (not clip) a velocity with ``|u_j| > bound_j`` as implausible;
+    ``factor`` only names where the bound comes from."""
+    over = np.flatnonzero(np.abs(u) > bound)
+    if over.size:
+        j = over[0]
+        joint = f" ({names[j]})" if j < len(names) else ''
+        src = f'max_nominal_factor {factor:g} x the velocity limit, ' if factor else ''
+        raise InputError(f'{what} value {j}{joint} is {u[j]:.6g} rad/s, beyond the '
+                         f'plausibility bound ({src}{bound[j]:.6g} rad/s)')
 
 
 def stamp_ns(stamp) -> int:

@@ -29,7 +29,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from cbf_filter.core.command import ValidityProfile
 from cbf_filter.nodes import convert as cv
-from cbf_filter.nodes.command_msgs import trajectory_command, velocity_command
+from cbf_filter.core.command import hermite_sample
+from cbf_filter.nodes.command_msgs import trajectory_arrays, trajectory_command, velocity_command
 from cbf_filter.nodes.params import (Param, StartupError, Throttle, ZeroOnExit, declare,
                                      dynamic_changes, load_scene_param, loosens, robot_params,
                                      run, value_text)
@@ -188,6 +189,9 @@ class FilterNode(Node):
         self.q_lag = 0.0
         self.create_subscription(JointState, 'joint_states', self.on_state, 1)
         self.create_subscription(Float64MultiArray, '~/nominal_command', self.on_command, 1)
+        # MoveIt Servo's default output: sampled at each tick's time, by joint name.
+        self.u_traj = None  # (start ns, times, positions, velocities) of the newest one
+        self.create_subscription(JointTrajectory, '~/nominal_trajectory', self.on_trajectory, 1)
         self.create_subscription(MarkerArray, 'obstacles', self.on_obstacles_raw, 10, raw=True)
         self.add_on_set_parameters_callback(self.on_set)
         # What ran (~/run_info) and what each tick decided on (~/tick_input).
@@ -249,11 +253,35 @@ class FilterNode(Node):
             self.u_nom = cv.command_vector(msg, self.robot.n, names=self.robot.joint_names,
                                            bound=self.max_nominal * self.robot.velocity,
                                            factor=self.max_nominal)
+            self.u_time, self.u_traj = time.monotonic(), None
+            self.errors.pop('command', None)
+        except Exception as exc:
+            self.u_time = self.u_time or time.monotonic()
+            self._refuse('command', exc)
+
+    def on_trajectory(self, msg: JointTrajectory) -> None:
+        """A nominal trajectory (joint_trajectory_controller semantics: from
+        ``header.stamp``, zero = on arrival; at rest after its last point).
+        Every point's velocities must pass the plausibility bound."""
+        try:
+            start, times, pos, vel = trajectory_arrays(msg, self.robot.joint_names,
+                                                       'nominal trajectory')
+            for row in vel:
+                cv.check_plausible(row, self.max_nominal * self.robot.velocity,
+                                   self.robot.joint_names, self.max_nominal,
+                                   'nominal trajectory')
+            self.u_traj = (start or self.get_clock().now().nanoseconds, times, pos, vel)
+            self.u_nom = self.nominal_at(self.get_clock().now().nanoseconds)
             self.u_time = time.monotonic()
             self.errors.pop('command', None)
         except Exception as exc:
             self.u_time = self.u_time or time.monotonic()
             self._refuse('command', exc)
+
+    def nominal_at(self, stamp_ns: int) -> np.ndarray:
+        """The nominal trajectory's velocity at ``stamp_ns`` (ROS clock)."""
+        start, times, pos, vel = self.u_traj
+        return hermite_sample(times, pos, vel, (stamp_ns - start) * 1e-9)[1]
 
     def on_obstacles_raw(self, data: bytes) -> None:
         """Count the markers before paying for deserialization (~0.1 ms each):
@@ -370,6 +398,8 @@ class FilterNode(Node):
             reason = f'{which} is {age * 1e3:.0f} ms old (command_timeout {self.timeout * 1e3:g} ms)'
         else:
             try:
+                if self.u_traj is not None:
+                    self.u_nom = self.nominal_at(stamp_ns)
                 self.tick_inputs = (now - self.q_time + self.q_lag, self.filter.horizon)
                 res = self.filter.step(self.q, self.u_nom, now - self.t0, *self.tick_inputs,
                                        deadline=start + self.budget)

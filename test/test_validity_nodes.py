@@ -1,0 +1,146 @@
+"""The command's validity and the tick's deadline, through a real filter_node.
+
+The test process plays planner and arm: it publishes ``joint_states`` and a
+nominal (a JointTrajectory, as MoveIt Servo sends it, or a Float64MultiArray)
+and reads ``~/filtered_trajectory``, ``~/filtered_command`` and ``~/status``.
+"""
+import math
+import signal
+import time
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Duration
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from cbf_filter.core.command import hermite_sample
+from cbf_filter.nodes.command_msgs import command_expiry, trajectory_arrays
+from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS
+from rosproc import probe_node, start_node, stop_node
+
+JOINTS = [f'joint_{i}' for i in range(1, 8)]
+Q = [0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57]
+COL = {f: i for i, f in enumerate(STATUS_FIELDS)}
+BALL_SCENE = """name: near
+frame: base_link
+obstacles:
+  - name: ball
+    shape: sphere
+    radius: 0.05
+    position: [0.405, -0.169, 0.512]
+"""
+
+
+class Loop:
+    """Publishes ``joint_states`` and a nominal at 100 Hz, collects the outputs."""
+
+    def __init__(self, node, ex, nominal) -> None:
+        self.node, self.ex, self.nominal = node, ex, nominal
+        self.pub_q = node.create_publisher(JointState, '/joint_states', 10)
+        self.pub_u = node.create_publisher(type(nominal), '/filter_node/' + (
+            'nominal_trajectory' if isinstance(nominal, JointTrajectory) else 'nominal_command'), 10)
+        self.trajs, self.cmds, self.status = [], [], []
+        node.create_subscription(JointTrajectory, '/filter_node/filtered_trajectory',
+                                 lambda m: self.trajs.append((time.monotonic(), m)), 50)
+        node.create_subscription(Float64MultiArray, '/filter_node/filtered_command',
+                                 lambda m: self.cmds.append(m), 50)
+        node.create_subscription(Float64MultiArray, '/filter_node/status',
+                                 lambda m: self.status.append(np.array(m.data)), 50)
+        self.publishing, self._next = True, 0.0
+
+    def wait(self, pred, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            now = time.monotonic()
+            if self.publishing and now >= self._next:
+                self._next = now + 0.01
+                self.pub_q.publish(JointState(name=JOINTS, position=Q))
+                self.pub_u.publish(self.nominal)
+            self.ex.spin_once(timeout_sec=0.002)
+            if pred():
+                return True
+        return False
+
+
+def _servo_like(u_by_joint: dict) -> JointTrajectory:
+    """Joint order reversed, zero stamp ("now"), velocities only, like Servo's
+    publish_joint_velocities output."""
+    names = list(reversed(JOINTS))
+    pts = [JointTrajectoryPoint(velocities=[u_by_joint[j] for j in names],
+                                time_from_start=Duration(sec=0, nanosec=int(t * 1e9)))
+           for t in (0.0, 0.5)]
+    return JointTrajectory(joint_names=names, points=pts)
+
+
+@pytest.fixture(scope='module')
+def ros():
+    with probe_node('test_validity_probe') as probe:
+        yield probe
+
+
+def test_trajectory_nominal_by_name_and_a_trajectory_out_that_ends_at_rest(ros, tmp_path):
+    """No obstacles: the command is the nominal (mapped by name); the output
+    trajectory starts at the state, holds the command and is at rest at the
+    validity; the velocity array carries the same expiry. After SIGKILL of
+    the filter no newer trajectory comes, and the last one is at rest by its
+    end: a trajectory controller stops the arm with no watchdog."""
+    u = {j: 0.05 * (i + 1) for i, j in enumerate(JOINTS)}
+    loop = Loop(*ros, _servo_like(u))
+    p = start_node(tmp_path, 'filter_node', '-p', 'command_validity:=0.04')
+    try:
+        assert loop.wait(lambda: len(loop.trajs) > 20, 30.0), p.log.read_text()
+        _, traj = loop.trajs[-1]
+        start, times, pos, vel = trajectory_arrays(traj, JOINTS)
+        assert list(traj.joint_names) == JOINTS
+        assert times[-1] == pytest.approx(0.04) and not np.any(vel[-1])
+        assert np.allclose(vel[0], [u[j] for j in JOINTS])
+        assert np.allclose(pos[0], Q, atol=0.01)  # the (predicted) state
+        expiry = command_expiry(loop.cmds[-1])
+        assert expiry is not None and 0.03e9 <= expiry - start <= 0.05e9
+        p.send_signal(signal.SIGKILL)
+        p.wait(10)
+        n = len(loop.trajs)
+        loop.wait(lambda: False, 0.3)
+        assert len(loop.trajs) == n  # nothing newer
+        _, last = loop.trajs[-1]
+        _, times, pos, vel = trajectory_arrays(last, JOINTS)
+        assert not np.any(hermite_sample(times, pos, vel, times[-1] + 1e-3)[1])
+    finally:
+        stop_node(p)
+
+
+def test_a_tick_over_budget_answers_on_time_and_keeps_the_step_clear(ros, tmp_path):
+    """tick_budget 0.01 (0.1 ms): every tick that needs samples runs out of
+    time and answers with the deadline command, counted in ~/status, with a
+    tick time under the period, and the command's whole step keeps the
+    margin (exact distances, in this process)."""
+    from cbf_filter.core.distance import DistanceModel
+    from cbf_filter.core.paths import default_urdf
+    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.safety_filter import obstacle_geometries
+    from cbf_filter.core.scene import load_scene
+    scene_file = tmp_path / 'near.yaml'
+    scene_file.write_text(BALL_SCENE)
+    robot = Robot.from_file(default_urdf())
+    truth = DistanceModel(robot, obstacle_geometries(load_scene(scene_file)))
+    q = np.array(Q)
+    toward = 0.5 * robot.velocity * np.array([1, 1, 0, 1, 0, 0, 0])  # toward the ball
+    loop = Loop(*ros, Float64MultiArray(data=toward.tolist()))
+    p = start_node(tmp_path, 'filter_node', '-p', f'scene_file:={scene_file}',
+                   '-p', 'tick_budget:=0.01', '-p', 'command_validity:=0.03')
+    dl = STATE_CODES['deadline']
+    try:
+        assert loop.wait(lambda: sum(s[COL['state']] == dl for s in loop.status) > 20, 30.0), \
+            p.log.read_text()
+        rows = [s for s in loop.status if s[COL['state']] == dl]
+        assert rows[-1][COL['deadlines']] >= len(rows)
+        assert np.median([s[COL['tick_ms']] for s in rows]) < 10.0  # the period
+        for m in loop.cmds[-10:]:
+            uu = np.array(m.data)
+            hs = [truth.h(q + uu * 0.03 * a) for a in np.linspace(0, 1, 7)]
+            assert min(hs) >= 0.003 - 1e-6 or not np.any(uu)
+        assert 'deadline' in p.log.read_text()  # the reason is in the log
+    finally:
+        stop_node(p)
