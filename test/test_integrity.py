@@ -305,4 +305,4 @@ def test_watchdog_stops_the_arm_when_the_filter_is_killed(ros, tmp_path):
     finally:
         for p in procs:
             stop_node(p)
-    assert 'no valid command for' in dog.log.read_text()
+    assert 'publishing zero velocity' in dog.log.read_text()

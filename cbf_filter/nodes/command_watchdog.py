@@ -1,85 +1,194 @@
-"""command_watchdog: zero velocity when the filter goes quiet.
+"""command_watchdog: zero velocity when a command runs out.
 
 Forwards ``filter_node/filtered_command`` to
 ``forward_velocity_controller/commands`` (Float64MultiArray, one velocity per
-joint) as it arrives, and publishes zero velocity at ``rate_hz`` whenever no
-valid command has arrived for ``timeout`` s: a filter that was killed, crashed
-or lost its network leaves the arm at zero, not at its last command (which
-ros2_control's forward command controllers hold). A command with a wrong
-length or a NaN/Inf is replaced by zero. Run it next to the driver (the same
-host, supervised): it protects against the filter going away, not against
-itself going away.
+joint, the expiry it carries kept in the layout: ``command_msgs``) as it
+arrives, and publishes zero velocity when the command runs out:
+
+* at the command's own expiry (``valid_until`` in its layout, on this node's
+  ROS clock; ``expiry_lead`` s earlier if set), when it carries one, or
+  ``timeout`` s after it arrived, whichever comes first; a command that
+  arrives already expired is not forwarded;
+* then at ``rate_hz`` until a new valid command arrives.
+
+The zero is not polled for: one timer is reset to the deadline on every
+command (``timer_period_ns`` + ``reset``), and how late the zero came
+(publish time − deadline) is kept in the diagnostics and the exit log.
+ros2_control's forward command controllers hold the last command they got,
+so a filter that was killed, crashed or lost its network would otherwise
+leave the arm running. A command with a wrong length or a NaN/Inf is
+replaced by zero at once. ``/diagnostics``: '<node>: command watchdog', OK
+while forwarding, WARN while zeroing (and why), ERROR after a refused input.
+Run it next to the driver (the same host, supervised): it protects against
+the filter going away, not against itself going away.
 """
 from __future__ import annotations
 
-import math
-import time
-
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from cbf_filter.nodes.convert import InputError, command_vector, float_array
-from cbf_filter.nodes.params import Param, Throttle, ZeroOnExit, declare, run
+from cbf_filter.nodes.command_msgs import command_expiry, velocity_command
+from cbf_filter.nodes.convert import InputError, command_vector, diagnostics, float_array
+from cbf_filter.nodes.params import Param, StartupError, Throttle, ZeroOnExit, declare, run
 
+NS = 1_000_000_000
 PARAMS = (
     Param('timeout', 0.1, 'Publish zero velocity when the newest valid command is older '
-          'than this', 's', 0.0, 10.0, open_lo=True),
-    Param('rate_hz', 100.0, 'Rate of the age check, and of the zero commands while the '
-          'input is quiet', 'Hz', 1.0, 1000.0),
-    Param('joint_count', 0, 'Values per command; 0 = the length of the first command (no '
-          'zeros before it)', '', 0, 1000),
+          'than this (a command carrying an expiry: at the earlier of the two)', 's', 0.0,
+          10.0, open_lo=True),
+    Param('expiry_lead', 0.0, 'Publish the zero this long before a command\'s expiry (its '
+          'wake-up and the transport to the controller; see docs/safety.md)', 's', 0.0, 1.0),
+    Param('rate_hz', 100.0, 'Rate of the zero commands while no valid command is in force',
+          'Hz', 1.0, 1000.0),
+    Param('joint_count', 0, 'Values per command; 0 = the number of joints, else the length '
+          'of the first command (no zeros before it)', '', 0, 1000),
+    Param('joints', [], 'Joint names of the command, in order (their number is checked '
+          'against joint_count when both are given)', array=str),
+    Param('diagnostics_rate_hz', 1.0, 'Rate of /diagnostics (also sent on every state change)',
+          'Hz', 0.1, 100.0),
 )
+#: diagnostic_msgs/DiagnosticStatus levels: OK 0, WARN 1, ERROR 2.
+LEVELS = {'forwarding': 0, 'waiting': 1, 'zeroing': 1, 'refused': 2}
+
+
+def joint_count(p: dict) -> int | None:
+    """The command length from ``joint_count`` and ``joints`` (None: the first
+    command's). Raises StartupError when they disagree."""
+    n, names = p['joint_count'], p['joints']
+    if n and names and n != len(names):
+        raise StartupError(f"parameter 'joint_count' is {n} but 'joints' names {len(names)} "
+                           f"joints ({', '.join(names)})")
+    return n or len(names) or None
 
 
 class CommandWatchdog(Node):
     def __init__(self) -> None:
         super().__init__('command_watchdog')
         p = declare(self, PARAMS)
-        self.timeout, self.rate = p['timeout'], p['rate_hz']
-        self.out = ZeroOnExit(self, 'forward_velocity_controller/commands',
-                              p['joint_count'] or None)
-        self.last = -math.inf  # arrival of the newest valid command (steady clock)
-        self.quiet = True
+        self.timeout_ns, self.rate = int(round(p['timeout'] * NS)), p['rate_hz']
+        self.lead_ns = int(round(p['expiry_lead'] * NS))
+        self.out = ZeroOnExit(self, 'forward_velocity_controller/commands', joint_count(p))
+        self.state, self.reason = 'waiting', 'no command yet'
+        self.deadline: tuple[int, str] | None = None  # (ns, 'expiry' | 'timeout') of the zero
+        self.stats = dict(forwarded=0, zeroed_at_expiry=0, zeroed_at_timeout=0,
+                          expired_on_arrival=0, refused=0)
+        self.late_ms: list[float] = []  # publish time - deadline of every deadline zero
         self.warn = Throttle(self.get_logger())
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.diag_name = f'{self.get_fully_qualified_name()}: command watchdog'
         self.create_subscription(Float64MultiArray, 'filter_node/filtered_command',
                                  self.on_command, 10)
-        self.create_timer(1.0 / self.rate, self.tick)
+        self.quiet_ns = int(round(NS / self.rate))
+        self.timer = self.create_timer(1.0 / self.rate, self.on_timer)
+        self.create_timer(1.0 / p['diagnostics_rate_hz'], self.publish_diagnostics)
         sub = self.resolve_topic_name('filter_node/filtered_command')
         self.get_logger().info(
-            f'forwarding {sub} to {self.out.pub.topic_name}; zero velocity after '
-            f'{self.timeout:g} s without a valid command'
+            f'forwarding {sub} to {self.out.pub.topic_name}; zero velocity at a command\'s '
+            f'expiry, or {p["timeout"]:g} s after it arrived'
             + (f' ({self.out.n} joints)' if self.out.n else ''))
+
+    def _now(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _zero(self) -> None:
+        if self.out.n:
+            self.out.publish(float_array([0.0] * self.out.n))
+
+    def _arm(self, period_ns: int) -> None:
+        """The next timer call ``period_ns`` from now (then every ``period_ns``)."""
+        self.timer.timer_period_ns = max(int(period_ns), 1)
+        self.timer.reset()
+
+    def _set(self, state: str, reason: str) -> None:
+        changed = (state, reason) != (self.state, self.reason)
+        self.state, self.reason = state, reason
+        if changed:
+            self.publish_diagnostics()
 
     def close(self) -> None:
         """On the way out (see params.run): zero velocity, the last command."""
         self.out.stop()
+        self.get_logger().info(f'command_watchdog: exiting: {self._summary()}')
 
+    # ------------------------------------------------------------ input
     def on_command(self, msg: Float64MultiArray) -> None:
+        now = self._now()
         try:
             u = command_vector(msg, self.out.n or len(msg.data) or 1, 'filtered command')
         except InputError as exc:
-            self.last, self.quiet = -math.inf, True
-            self.warn.warn('input', f'refused: {exc}; publishing zero velocity')
-            if self.out.n:
-                self.out.publish(float_array([0.0] * self.out.n))
-            return
+            return self._refuse(str(exc))
         if self.out.n is None:
             self.out.n = u.size
-        if self.quiet:
+        expiry = command_expiry(msg)
+        deadline, kind = now + self.timeout_ns, 'timeout'
+        if expiry is not None and expiry - self.lead_ns <= deadline:
+            deadline, kind = expiry - self.lead_ns, 'expiry'
+        if deadline <= now:
+            self.stats['expired_on_arrival'] += 1
+            self.deadline = None
+            self._zero()
+            self._arm(self.quiet_ns)
+            self.warn.warn('expired', f'a command arrived {(now - expiry) / 1e6:.1f} ms after '
+                                      'its expiry (less expiry_lead): not forwarded, zero '
+                                      'velocity instead')
+            return self._set('zeroing', 'the last command arrived after its expiry')
+        if self.state != 'forwarding':
             self.get_logger().warning('command arrived: forwarding')
-        self.last, self.quiet = time.monotonic(), False
-        self.out.publish(float_array(u))
+        self.stats['forwarded'] += 1
+        self.out.publish(velocity_command(u, expiry))
+        self.deadline = (deadline, kind)
+        self._arm(deadline - now)
+        self._set('forwarding', 'valid commands arrive')
 
-    def tick(self) -> None:
-        age = time.monotonic() - self.last
-        if self.out.n is None or age <= self.timeout:
-            return
-        if not self.quiet:
-            self.quiet = True
-            self.get_logger().warning(
-                f'no valid command for {age * 1e3:.0f} ms (timeout {self.timeout * 1e3:g} ms): '
-                f'publishing zero velocity at {self.rate:g} Hz')
-        self.out.publish(float_array([0.0] * self.out.n))
+    def _refuse(self, why: str) -> None:
+        self.stats['refused'] += 1
+        self.deadline = None
+        self.warn.warn('input', f'refused: {why}; publishing zero velocity')
+        self._zero()
+        self._arm(self.quiet_ns)
+        self._set('refused', f'refused: {why}')
+
+    # ------------------------------------------------------------ the zero
+    def on_timer(self) -> None:
+        now = self._now()
+        if self.deadline is not None:
+            deadline, kind = self.deadline
+            if now < deadline:  # woken early (a clock adjustment): wait for the rest
+                return self._arm(deadline - now)
+            self._zero()
+            late = (now - deadline) / 1e6
+            self.late_ms.append(late)
+            self.stats[f'zeroed_at_{kind}'] += 1
+            self.deadline = None
+            self._arm(self.quiet_ns)
+            why = ('the command expired' if kind == 'expiry' else
+                   f'no valid command for {self.timeout_ns / 1e6:g} ms (timeout)')
+            self.get_logger().warning(f'{why}: publishing zero velocity ({late:.2f} ms after '
+                                      f'the deadline), then at {self.rate:g} Hz')
+            return self._set('zeroing', why)
+        self._zero()
+
+    # ------------------------------------------------------------ reports
+    def _late_text(self) -> str:
+        if not self.late_ms:
+            return 'no deadline zero yet'
+        s = sorted(self.late_ms)
+        return (f'zero {s[len(s) // 2]:.2f} ms (median), {s[-1]:.2f} ms (max) after the '
+                f'deadline, {len(s)} times')
+
+    def _summary(self) -> str:
+        return ', '.join(f'{k.replace("_", " ")} {v}' for k, v in self.stats.items()) + \
+            f'; {self._late_text()}'
+
+    def publish_diagnostics(self) -> None:
+        values = dict(state=self.state, **self.stats,
+                      zero_late_ms_last=self.late_ms[-1] if self.late_ms else float('nan'),
+                      zero_late_ms_max=max(self.late_ms, default=float('nan')),
+                      joint_count=self.out.n or 0, timeout_s=self.timeout_ns / NS)
+        self.pub_diag.publish(diagnostics(self.get_clock().now().to_msg(), self.diag_name,
+                                          LEVELS[self.state], f'{self.state}: {self.reason}',
+                                          values))
 
 
 def main(args=None) -> int:
