@@ -110,10 +110,12 @@ mock_arm:
     lag_tau: 0.0
     # Gaussian noise on the published positions [rad] [0, 1]
     noise_std: 0.0
-    # Delay before a received command acts [s] [0, 1]
+    # Delay before a received command or trajectory acts [s] [0, 1]
     latency: 0.0
-    # Stop when the newest command is older than this [s] (0, 10]
+    # Driver-side stand-in: stop a velocity command older than this (a forward command controller holds it); 0 = hold it, as the controller does; trajectories are not affected [s] [0, 10]
     command_timeout: 0.1
+    # Rate of ~/execution (also sent on the way out) [Hz] [0.1, 100]
+    execution_rate_hz: 10.0
     # Noise seed [0, 2.14748e+09]
     seed: 0
 
@@ -153,9 +155,15 @@ waypoint_follower:
 
 command_watchdog:
   ros__parameters:
-    # Publish zero velocity when the newest valid command is older than this [s] (0, 10]
+    # Publish zero velocity when the newest valid command is older than this (a command carrying an expiry: at the earlier of the two) [s] (0, 10]
     timeout: 0.1
-    # Rate of the age check, and of the zero commands while the input is quiet [Hz] [1, 1000]
+    # Publish the zero this long before a command's expiry (its wake-up and the transport to the controller; see docs/safety.md) [s] [0, 1]
+    expiry_lead: 0.0
+    # Rate of the zero commands while no valid command is in force [Hz] [1, 1000]
     rate_hz: 100.0
-    # Values per command; 0 = the length of the first command (no zeros before it) [0, 1000]
+    # Values per command; 0 = the number of joints, else the length of the first command (no zeros before it) [0, 1000]
     joint_count: 7
+    # Joint names of the command, in order (their number is checked against joint_count when both are given)
+    joints: [joint_1, joint_2, joint_3, joint_4, joint_5, joint_6, joint_7]
+    # Rate of /diagnostics (also sent on every state change) [Hz] [0.1, 100]
+    diagnostics_rate_hz: 1.0

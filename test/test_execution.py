@@ -108,3 +108,10 @@ def test_no_motion_from_the_end_on_even_when_time_from_start_rounds_up():
     for a in range(traj.end_ns - 20_000_000, traj.end_ns + 50_000_000, 3_333_333):
         assert c.trajectory_segment(traj, a, a + 10_000_000) == set(), a - traj.end_ns
     assert not np.any(traj.displacement(traj.end_ns, traj.end_ns + NS))
+
+
+def test_every_execution_field_is_documented():
+    from pathlib import Path
+    text = (Path(__file__).resolve().parent.parent / 'docs' / 'ros-interface.md').read_text()
+    missing = [f for f in ExecutionCounts.labels() if f'| `{f}` |' not in text]
+    assert not missing, f'docs/ros-interface.md (mock_arm, ~/execution) lacks {missing}'
