@@ -84,8 +84,10 @@ def test_watchdog_zeroes_a_command_at_its_expiry(ros, tmp_path, lead):
             fwd = [(t, u, e) for t, u, e in out[k:] if np.allclose(u, U)]
             assert fwd and fwd[0][2] == expiry, out[k:]  # forwarded, with its expiry
             assert all(t < expiry for t, _, _ in fwd), 'forwarded after its expiry'
-            zeros = [t for t, u, _ in out[k:] if not np.any(u)]
-            assert zeros and zeros[0] > fwd[-1][0], out[k:]  # zero only after the command
+            # (zeros sent at rate_hz before the command may arrive just after k: one
+            # publisher's messages arrive in order, so those come before it)
+            zeros = [t for t, u, _ in out[k:] if not np.any(u) and t > fwd[0][0]]
+            assert zeros, out[k:]
             # the watchdog zeroes at the expiry (less the lead): on its clock (= ours) never
             # before it, and well before the 5 s timeout
             assert expiry - lead_ns <= zeros[0] < expiry + 1000 * MS, (zeros[0] - expiry) / MS
@@ -271,5 +273,29 @@ def test_mock_arm_command_timeout_still_stops_a_velocity_command(ros, tmp_path, 
         travel = _q(arm.states[-1]) - q0
         assert np.allclose(travel, U * timeout, rtol=0.35), travel / U
         assert arm.counts()['velocity_timeouts'] == 1
+    finally:
+        assert stop_node(arm.p) == 0
+
+
+def test_mock_arm_latency_lag_and_noise_still_apply(ros, tmp_path):
+    """latency 0.2 s: nothing moves before it; lag_tau 0.05 s: the velocity
+    approaches the command; noise_std: the published positions scatter at rest."""
+    arm = Arm(ros, tmp_path, '/fvl', '-p', 'command_timeout:=0.0', '-p', 'latency:=0.2', '-p',
+              'lag_tau:=0.05', '-p', 'noise_std:=0.001')
+    node = arm.node
+    try:
+        arm.spin(lambda: False, 0.2)
+        rest = [_q(s) for s in arm.states[-10:]]
+        assert np.std(rest, axis=0).min() > 1e-5, rest  # noise on the positions
+        t_pub = _now(node)
+        arm.vel.publish(velocity_command(U, None))
+        late = arm.state_at(t_pub + 900 * MS)
+        early = [s for s in arm.states if t_pub <= _stamp(s) < t_pub + 190 * MS]
+        assert early and all(not np.any(s.velocity) for s in early), early[-1]
+        moving = [s for s in arm.states if _stamp(s) > t_pub + 200 * MS]
+        first = next(s for s in moving if np.any(s.velocity))
+        v = np.array(first.velocity)
+        assert np.all(np.abs(v) < 0.9 * np.abs(U)), v  # the lag: not at once
+        assert np.allclose(late.velocity, U, rtol=1e-3), late.velocity  # 14 time constants
     finally:
         assert stop_node(arm.p) == 0

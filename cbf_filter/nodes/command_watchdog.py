@@ -134,7 +134,7 @@ class CommandWatchdog(Node):
                                       'velocity instead')
             return self._set('zeroing', 'the last command arrived after its expiry')
         if self.state != 'forwarding':
-            self.get_logger().warning('command arrived: forwarding')
+            self.warn.warn('forwarding', 'command arrived: forwarding')
         self.stats['forwarded'] += 1
         self.out.publish(velocity_command(u, expiry))
         self.deadline = (deadline, kind)
@@ -164,8 +164,8 @@ class CommandWatchdog(Node):
             self._arm(self.quiet_ns)
             why = ('the command expired' if kind == 'expiry' else
                    f'no valid command for {self.timeout_ns / 1e6:g} ms (timeout)')
-            self.get_logger().warning(f'{why}: publishing zero velocity ({late:.2f} ms after '
-                                      f'the deadline), then at {self.rate:g} Hz')
+            self.warn.warn(f'zero {kind}', f'{why}: publishing zero velocity ({late:.2f} ms '
+                                            f'after the deadline), then at {self.rate:g} Hz')
             return self._set('zeroing', why)
         self._zero()
 
