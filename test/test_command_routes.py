@@ -98,6 +98,8 @@ def test_watchdog_zeroes_a_command_at_its_expiry(ros, tmp_path, lead):
             wd_late.append(float(_values(diag[-1])['zero_late_ms_last']))
             _spin_until(ex, lambda: False, 0.1)
         assert _level(diag[-1]) == 1, diag[-1]
+        forwarding = [d for d in diag if d.message.startswith('forwarding')]
+        assert len(forwarding) >= 5 and all(_level(d) == 0 for d in forwarding), forwarding
         print(f'\nwatchdog, expiry_lead {lead:g} s: zero received {np.median(late):.2f} ms '
               f'(median), {max(late):.2f} ms (max) after the expiry, 5 commands; published '
               f'(its own count) {np.median(wd_late):.2f} / {max(wd_late):.2f} ms after its '

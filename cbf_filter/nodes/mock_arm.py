@@ -195,9 +195,9 @@ class MockArm(Node):
         start, t, P, V = cmd
         traj = ActiveTrajectory(start or at_ns, t, P, V, at_ns, self.v.copy())
         if start and traj.end_ns < at_ns:
-            return self._reject('late', f'trajectory on {TRAJECTORY_TOPIC}: starts at {start / NS:.3f} '
-                                f's and ends {(at_ns - traj.end_ns) / 1e6:.1f} ms before it '
-                                'arrived')
+            return self._reject('late', f'trajectory on {TRAJECTORY_TOPIC}: starts at '
+                                f'{start / NS:.3f} s and ends '
+                                f'{(at_ns - traj.end_ns) / 1e6:.1f} ms before it arrived')
         self.counts.trajectories += 1
         self.mode = traj
 
