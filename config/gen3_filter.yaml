@@ -13,26 +13,9 @@
 #   /**/<node>           that node name in any namespace (/filter_node, /arm1/filter_node);
 #                        rate_hz, command_timeout, scene_file, seed and velocity_scale
 #                        mean different things in different nodes, so they live here.
-# A later matching block overrides an earlier one. A renamed node (-r __node:=my_filter)
+# A later matching block overrides an earlier one, and a -p on the command line joins the
+# /** block: /** stays last so that the command line wins. A renamed node (-r __node:=my_filter)
 # still gets the /** block; give it its own block too: /**/my_filter.
-
-/**:
-  ros__parameters:
-    # Joint order of the commands; empty = the URDF's movable joints
-    joints: [joint_1, joint_2, joint_3, joint_4, joint_5, joint_6, joint_7]
-    # URDF XML (ROS convention); empty = urdf_path, or the robot_description topic when both are empty
-    robot_description: ""
-    # SRDF XML (disabled self-collision pairs); empty = srdf_path, the SRDF beside the URDF or the robot_description_semantic topic
-    robot_description_semantic: ""
-    # URDF file or package:// URI (an SRDF beside it or in ../srdf/ is used); empty = robot_description
-    urdf_path: "package://cbf_filter/urdf/gen3.urdf"
-    # SRDF file or package:// URI; empty = robot_description_semantic, found beside the URDF, or the topic
-    srdf_path: ""
-    # package_path: [...]   # Folders holding package:// packages (a package folder or its parent), searched before the ament index (AMENT_PREFIX_PATH) (an empty list cannot be written in a params file)
-    # Collision meshes as their convex hulls (conservative, fast) or exact hull | mesh
-    collision_geometry: "hull"
-    # Topic route: how long to wait for robot_description_semantic after the URDF, then go on without an SRDF [s] [0, 600]
-    semantic_timeout: 2.0
 
 /**/filter_node:
   ros__parameters:
@@ -146,7 +129,24 @@
     rate_hz: 100.0
     # Values per command; 0 = the number of joints, else the length of the first command (no zeros before it) [0, 1000]
     joint_count: 7
-    # Joint names of the command, in order (their number is checked against joint_count when both are given)
-    joints: [joint_1, joint_2, joint_3, joint_4, joint_5, joint_6, joint_7]
+    # joints: the /** block's (the command's joint names; checked against joint_count)
     # Rate of /diagnostics (also sent on every state change) [Hz] [0.1, 100]
     diagnostics_rate_hz: 1.0
+
+/**:
+  ros__parameters:
+    # Joint order of the commands; empty = the URDF's movable joints
+    joints: [joint_1, joint_2, joint_3, joint_4, joint_5, joint_6, joint_7]
+    # URDF XML (ROS convention); empty = urdf_path, or the robot_description topic when both are empty
+    robot_description: ""
+    # SRDF XML (disabled self-collision pairs); empty = srdf_path, the SRDF beside the URDF or the robot_description_semantic topic
+    robot_description_semantic: ""
+    # URDF file or package:// URI (an SRDF beside it or in ../srdf/ is used); empty = robot_description
+    urdf_path: "package://cbf_filter/urdf/gen3.urdf"
+    # SRDF file or package:// URI; empty = robot_description_semantic, found beside the URDF, or the topic
+    srdf_path: ""
+    # package_path: [...]   # Folders holding package:// packages (a package folder or its parent), searched before the ament index (AMENT_PREFIX_PATH) (an empty list cannot be written in a params file)
+    # Collision meshes as their convex hulls (conservative, fast) or exact hull | mesh
+    collision_geometry: "hull"
+    # Topic route: how long to wait for robot_description_semantic after the URDF, then go on without an SRDF [s] [0, 600]
+    semantic_timeout: 2.0

@@ -73,17 +73,18 @@ def _constructed_states(robot, scene, count=8):
 
 
 def test_a_tick_cut_short_answers_what_a_replay_answers(robot, window, monkeypatch):
-    """The live tick runs out of time inside the construction (a QP made slow);
-    the replay takes the deadline command at once: the same command, bit for bit."""
+    """The live tick runs out of time inside the construction (as if the
+    first barrier had taken the rest of the budget); the replay takes the
+    deadline command at once: the same command, bit for bit."""
     states = _constructed_states(robot, window)
-    cfg = FilterConfig(command_validity=0.03, tick_budget=0.5)
-    slow = SampledCBF._solve_qp
+    cfg = FilterConfig(command_validity=0.03)  # no wall-clock budget: only the patch decides
+    target = SampledCBF._target
 
-    def late_qp(self, B, x):
-        x.deadline = -math.inf  # as if the solve had used the rest of the budget
-        return slow(self, B, x)
+    def slow_target(self, x, *args):
+        x.deadline = -math.inf  # the construction starts, then time runs out
+        return target(self, x, *args)
 
-    monkeypatch.setattr(SampledCBF, "_solve_qp", late_qp)
+    monkeypatch.setattr(SampledCBF, "_target", slow_target)
     live, replay = SafetyFilter(robot, window, cfg), SafetyFilter(robot, window, cfg)
     for q, u_nom, t in states:
         a = live.step(q, u_nom, t)

@@ -142,3 +142,17 @@ def test_every_node_gets_the_shared_block_and_its_own(namespace):
         want = dict(data['/**']['ros__parameters'], **data[f'/**/{node}']['ros__parameters'])
         got = {k: v for k, (_, v) in rcl_params(path, node, namespace).items()}
         assert got == want, node
+
+
+def test_command_line_overrides_the_file(tmp_path, params_file, probe):
+    """`--params-file gen3_filter.yaml -p rate_hz:=...` (the README's wiring):
+    the command line wins over the file's /**/filter_node block. rcl merges a
+    -p into the file's /** block, and rclpy applies the matching blocks in
+    their order in the file, so the file keeps /** last."""
+    p = start_node(tmp_path, 'filter_node', '--params-file', str(params_file),
+                   '-p', 'rate_hz:=77.0', '-r', '__ns:=/cli', tag='_cli', gen3=False)
+    try:
+        got = _get(probe, '/cli/filter_node', ['rate_hz', 'semantic_timeout'])
+    finally:
+        stop_node(p)
+    assert got == {'rate_hz': 77.0, 'semantic_timeout': SEMANTIC_TIMEOUT}, p.log.read_text()

@@ -67,9 +67,9 @@ PARAMS = (
           0.0, 1.0, open_lo=True, dynamic=True, stricter='lower'),
     Param('latency_factor', _D.latency_factor, 'Reachable ball uses dt * latency_factor', '1',
           1.0, 100.0),
-    Param('command_validity', 0.03, 'How long a command may act: the horizon it is verified '
+    Param('command_validity', 0.0, 'How long a command may act: the horizon it is verified '
           'for; ~/filtered_trajectory comes to rest by then and ~/filtered_command carries '
-          'the expiry (at least one period)', 's', 0.001, 1.0),
+          'the expiry (at least one period); 0 = 3 periods', 's', 0.0, 1.0),
     Param('tick_budget', 0.8, 'Fraction of the period a tick may compute; past it the tick '
           'answers on time with the nominal scaled by the Lipschitz bound (state deadline); '
           '0 = no deadline', '1', 0.0, 1.0),
@@ -121,10 +121,11 @@ _FILTER_KEYS = ('method', 'rate_hz', 'risk', 'samples', 'beta', 'kappa', 'margin
                 'velocity_scale', 'latency_factor', 'seed', 'fallback', 'structure',
                 'barrier_form', 'activation_distance', 'min_ball_scale', 'step_per_clearance',
                 'moving_fallback', 'recovery_gain', 'moving_clearance_time', 'verify_rounds',
-                'verify_fraction', 'command_validity', 'tick_budget')
+                'verify_fraction', 'tick_budget')  # (+ command_validity, resolved)
 _LEVEL = {'fast': 0, 'constructed': 0, 'passthrough': 1, 'fallback': 1, 'stale': 1,
           'invalid': 2, 'waiting': 1, 'deadline': 1}
 _SPECS = {s.name: s for s in PARAMS}
+VALIDITY_PERIODS = 3  # command_validity 0: this many periods
 _RUNTIME = tuple(s.name for s in PARAMS if s.dynamic)
 
 
@@ -159,9 +160,11 @@ class FilterNode(Node):
         """Everything that needs the robot: the filter, inputs and outputs."""
         p, self.robot = self.p, robot
         self.remove_on_set_parameters_callback(self._early)
+        validity = p['command_validity'] or VALIDITY_PERIODS / p['rate_hz']
         try:
             self.filter = SafetyFilter(self.robot, self.scene,
-                                       FilterConfig(**{k: p[k] for k in _FILTER_KEYS}))
+                                       FilterConfig(**{k: p[k] for k in _FILTER_KEYS},
+                                                    command_validity=validity))
         except ValueError as exc:
             raise StartupError(f'parameter {exc}') from None
         self.timeout, self.t0, n = p['command_timeout'], time.monotonic(), self.robot.n
@@ -175,7 +178,7 @@ class FilterNode(Node):
         self.period, self.overruns, self.overrun = 1.0 / p['rate_hz'], 0, ''
         # The command's validity: the trajectory ends at rest by then, the
         # velocity array carries its expiry, and the filter verified that long.
-        self.profile = ValidityProfile(p['command_validity'], self.period)
+        self.profile = ValidityProfile(validity, self.period)
         self.budget = p['tick_budget'] * self.period or math.inf
         self.last_overrun_ms = math.nan
         self.state, self.min_h, self.next_diag = 'waiting', math.inf, 0.0
