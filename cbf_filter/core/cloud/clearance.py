@@ -1,0 +1,203 @@
+"""Per-body lower bounds of the distance from the arm to the cloud.
+
+The cloud is a set of voxel centres ``C`` (see :mod:`.preprocess`): every
+measured point lies within ``h`` (half a voxel diagonal) of a centre, so for
+a body ``B``
+
+    d(B, points) ≥ d(B, C) − h.
+
+Each representation bounds ``d(B, C)`` from below through a **sphere
+cover** of the body (spheres ``(c_k, r_k)`` whose union contains ``B``,
+:meth:`~.shapes.Shape.sphere_cover`): ``d(B, C) ≥ min_k (d(c_k, C) − r_k)``.
+
+* :class:`KDTreeClearance` — ``scipy.spatial.cKDTree`` over the centres,
+  nearest-neighbour queries of the sphere centres with
+  ``distance_upper_bound`` (a sphere farther than ``cutoff`` gets the bound
+  ``cutoff − r_k``: the distance is only known to be at least that).
+* :class:`FieldClearance` — a Euclidean distance transform of the occupied
+  cells on the voxel grid (``scipy.ndimage.distance_transform_edt``): ``D(g)``
+  is the distance from cell centre ``g`` to the nearest occupied centre, and
+  for any point ``x`` of cell ``g``, ``d(x, C) ≥ D(g) − |x − g|`` (1-Lipschitz).
+  Built once per cloud, queried by indexing.
+
+Both return the same thing: for each moving body a certain lower bound of
+its distance to the measured points, never above the true one (tested
+against the exact distance). The result is 1-Lipschitz in the body's
+displacement like the primitive pairs of :mod:`cbf_filter.core.distance`:
+a point of body ``b`` moves by at most ``Σ_j ρ_bj |Δq_j|`` (:attr:`rho`)
+and the cloud does not move, so ``|d_b(q) − d_b(q_c)| ≤ ‖ρ_b‖ ‖q − q_c‖``
+(:attr:`lipschitz`); the bound itself is a minimum of 1-Lipschitz functions
+of the sphere centres, which move with the body, so the same pruning holds
+for it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .arm import ArmBodies
+from .preprocess import VoxelCloud
+
+
+class CloudClearance:
+    """The common part: sphere covers of the moving bodies, placements, per-body minima.
+
+    Args:
+        bodies: the arm.
+        cover_spacing: largest cell edge of the sphere covers (m); smaller
+            gives tighter bounds and more queries.
+        cutoff: distances beyond this are not resolved (m): the bound is then
+            ``cutoff − r_k − h`` (still a lower bound).
+    """
+
+    name = "base"
+
+    def __init__(self, bodies: ArmBodies, cover_spacing: float = 0.04,
+                 cutoff: float = 0.5) -> None:
+        self.bodies = bodies
+        self.cutoff = float(cutoff)
+        self.ids = bodies.moving
+        C, R, owner = [], [], []
+        for j, b in enumerate(self.ids):
+            c, r = bodies.shapes[b].sphere_cover(cover_spacing)
+            C.append(c)
+            R.append(r)
+            owner.append(np.full(len(r), j))
+        self.cover_local = np.vstack(C) if C else np.zeros((0, 3))
+        self.cover_radius = np.concatenate(R) if R else np.zeros(0)
+        self.cover_owner = np.concatenate(owner) if owner else np.zeros(0, dtype=int)
+        self._starts = np.searchsorted(self.cover_owner, np.arange(len(self.ids)))
+        #: (B, n) per-joint reach and (B,) its norm: the Lipschitz constants
+        self.rho = bodies.reach[self.ids]
+        self.lipschitz = np.linalg.norm(self.rho, axis=1)
+        self.half_diagonal = 0.0
+        self.size = 0
+
+    @property
+    def names(self) -> list[str]:
+        return [self.bodies.names[b] for b in self.ids]
+
+    def set_cloud(self, cloud: VoxelCloud) -> None:
+        """Build the structure over the cloud's centres (once per cloud)."""
+        self.half_diagonal = cloud.half_diagonal
+        self.size = len(cloud.centres)
+        self._build(cloud)
+
+    def _build(self, cloud: VoxelCloud) -> None:
+        raise NotImplementedError
+
+    def _sphere_distances(self, X: np.ndarray) -> np.ndarray:
+        """Lower bounds (M,) of ``d(x, C)`` at the points ``X`` (M, 3), capped."""
+        raise NotImplementedError
+
+    def _cover_world(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Sphere centres (…, S, 3) for body placements ``R`` (…, B, 3, 3), ``t`` (…, B, 3)."""
+        Rb = R[..., self.ids[self.cover_owner], :, :]
+        tb = t[..., self.ids[self.cover_owner], :]
+        return np.einsum("...sij,sj->...si", Rb, self.cover_local) + tb
+
+    def _per_body(self, d: np.ndarray) -> np.ndarray:
+        """Per-body minima (…, B) of sphere bounds (…, S) (the cover is stored
+        body by body, so one ``minimum.reduceat`` does it)."""
+        lb = d - self.cover_radius - self.half_diagonal
+        return np.minimum.reduceat(lb, self._starts, axis=-1)
+
+    def body_distances(self, q: np.ndarray) -> np.ndarray:
+        """Lower bounds (B,) of each moving body's distance to the cloud at ``q``
+        (``inf`` for an empty cloud)."""
+        R, t = self.bodies.placements(q)
+        return self.at_placements(R, t)
+
+    def at_placements(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """:meth:`body_distances` from all bodies' placements (B, 3, 3), (B, 3)."""
+        if self.size == 0:
+            return np.full(len(self.ids), np.inf)
+        return self._per_body(self._sphere_distances(self._cover_world(R, t)))
+
+    def batch(self, Q: np.ndarray) -> np.ndarray:
+        """Lower bounds (N, B) at each row of ``Q`` (N, n): one query of all
+        N·S sphere centres (batched kinematics)."""
+        Q = np.atleast_2d(Q)
+        if self.size == 0:
+            return np.full((Q.shape[0], len(self.ids)), np.inf)
+        R, t = self.bodies.placements_batch(Q)
+        X = self._cover_world(R, t)  # (N, S, 3)
+        d = self._sphere_distances(X.reshape(-1, 3)).reshape(X.shape[:2])
+        return self._per_body(d)
+
+    def motion_bound(self, dQ: np.ndarray) -> np.ndarray:
+        """``Σ_j ρ_bj |Δq_j|`` (N, B): how far each body's bound can move."""
+        return np.abs(np.atleast_2d(dQ)) @ self.rho.T
+
+
+class KDTreeClearance(CloudClearance):
+    """Nearest voxel centre of each cover sphere's centre (``cKDTree``)."""
+
+    name = "kdtree"
+
+    def _build(self, cloud: VoxelCloud) -> None:
+        from scipy.spatial import cKDTree
+
+        self._tree = cKDTree(cloud.centres) if len(cloud.centres) else None
+        self._cap = self.cutoff + float(self.cover_radius.max(initial=0.0))
+
+    def _sphere_distances(self, X: np.ndarray) -> np.ndarray:
+        d, _ = self._tree.query(X, k=1, distance_upper_bound=self._cap)
+        return np.minimum(d, self._cap)  # inf: the nearest is at least the cap away
+
+
+class FieldClearance(CloudClearance):
+    """Euclidean distance transform of the occupied cells on the voxel grid.
+
+    The field covers the occupied cells' bounding box grown by ``cutoff``
+    (clipped to the grid): a point outside that box is at least ``cutoff``
+    from every centre, which is all the capped bound needs. Inside it the
+    lookup is the cell ``g`` containing the point, ``d(x, C) ≥ D(g) − |x − g|``."""
+
+    name = "field"
+
+    def _build(self, cloud: VoxelCloud) -> None:
+        from scipy.ndimage import distance_transform_edt
+
+        g = cloud.grid
+        self._cap = self.cutoff + float(self.cover_radius.max(initial=0.0))
+        if len(cloud.keys) == 0:
+            return
+        ny, nz = g.dims[1], g.dims[2]
+        ijk = np.column_stack([cloud.keys // (ny * nz), (cloud.keys // nz) % ny,
+                               cloud.keys % nz])
+        grow = int(np.ceil(self._cap / g.voxel))
+        lo = np.maximum(ijk.min(0) - grow, 0)
+        hi = np.minimum(ijk.max(0) + grow + 1, np.array(g.dims))
+        free = np.ones(tuple(hi - lo), dtype=bool)
+        free[tuple((ijk - lo).T)] = False
+        self._D = distance_transform_edt(free, sampling=g.voxel).astype(np.float32)
+        self._last = hi - lo - 1
+        self._origin = g.lo + lo * g.voxel
+        self._box = (self._origin, g.lo + hi * g.voxel)
+        self._voxel = g.voxel
+
+    def _sphere_distances(self, X: np.ndarray) -> np.ndarray:
+        idx = np.floor((X - self._origin) / self._voxel).astype(np.int64)
+        np.clip(idx, 0, self._last, out=idx)
+        centre = self._origin + (idx + 0.5) * self._voxel
+        gap = np.linalg.norm(X - centre, axis=1)
+        d = self._D[idx[:, 0], idx[:, 1], idx[:, 2]] - gap
+        # outside the field's box every centre is at least the cap away
+        outside = np.any((X < self._box[0]) | (X > self._box[1]), axis=1)
+        return np.minimum(np.where(outside, self._cap, d), self._cap)
+
+
+REPRESENTATIONS = {"kdtree": KDTreeClearance, "field": FieldClearance}
+
+
+def exact_body_distances(bodies: ArmBodies, q: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Reference: each moving body's exact distance (B,) to ``points`` (M, 3)
+    at ``q`` (``Shape.sdf`` of every point; for tests and the benchmark)."""
+    R, t = bodies.placements(q)
+    out = np.full(len(bodies.moving), np.inf)
+    if len(points) == 0:
+        return out
+    for j, b in enumerate(bodies.moving):
+        out[j] = float(bodies.shapes[b].sdf((points - t[b]) @ R[b]).min())
+    return out

@@ -1,0 +1,143 @@
+"""A ``sensor_msgs/PointCloud2`` buffer, as plain values, to and from (N, 3) points.
+
+ROS-free: the node passes the message's fields as Python values. The x, y, z
+coordinates are found through the message's ``fields`` (name, offset,
+datatype, count), not assumed at offsets 0/4/8, so a cloud with rgb or
+intensity interleaved parses the same. One structured numpy dtype with
+``itemsize = point_step`` reads the whole buffer without a loop over points;
+an organised cloud's row padding (``row_step > width · point_step``) is cut
+off by viewing the buffer as ``(height, row_step)`` bytes first.
+
+Only float32 x/y/z (``count`` 1) are accepted; every other layout is
+refused with a :class:`CloudFormatError` of one line naming the field.
+Points with a NaN or an infinite coordinate (no return, a driver's "invalid"
+marker) are dropped; :attr:`Points.index` keeps the flat pixel index of each
+kept point (row-major), so an organised cloud's points can still be matched
+to its pixels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+#: sensor_msgs/PointField datatype codes
+INT8, UINT8, INT16, UINT16, INT32, UINT32, FLOAT32, FLOAT64 = range(1, 9)
+DATATYPE_NAMES = {INT8: "int8", UINT8: "uint8", INT16: "int16", UINT16: "uint16",
+                  INT32: "int32", UINT32: "uint32", FLOAT32: "float32", FLOAT64: "float64"}
+
+#: A field as the message has it: (name, offset, datatype, count).
+Field = tuple[str, int, int, int]
+
+#: The layout :func:`pack_xyz` writes: x, y, z float32, 16-byte points (the
+#: padding to 16 keeps each point aligned, as depth drivers publish it).
+XYZ_FIELDS: tuple[Field, ...] = (("x", 0, FLOAT32, 1), ("y", 4, FLOAT32, 1),
+                                 ("z", 8, FLOAT32, 1))
+XYZ_POINT_STEP = 16
+
+
+class CloudFormatError(ValueError):
+    """A cloud whose layout cannot be read; the message is one line naming the field."""
+
+
+@dataclass(frozen=True)
+class Points:
+    """Finite points of a cloud: ``xyz`` (N, 3) float32 in the cloud's frame,
+    ``index`` (N,) their flat pixel index ``row · width + column``, and the
+    cloud's ``width`` × ``height``."""
+
+    xyz: np.ndarray
+    index: np.ndarray
+    width: int
+    height: int
+
+    @property
+    def received(self) -> int:
+        """Points in the message, finite or not."""
+        return self.width * self.height
+
+
+def _xyz_dtype(fields: Sequence[Field], point_step: int, bigendian: bool) -> np.dtype:
+    by_name = {}
+    for f in fields:
+        if len(f) != 4:
+            raise CloudFormatError(f"field {f!r}: expected (name, offset, datatype, count)")
+        by_name.setdefault(str(f[0]), f)
+    names, offsets = [], []
+    for axis in ("x", "y", "z"):
+        f = by_name.get(axis)
+        if f is None:
+            have = ", ".join(by_name) or "none"
+            raise CloudFormatError(f"field '{axis}' is missing (fields: {have})")
+        _, off, dtype, count = f
+        if dtype != FLOAT32:
+            raise CloudFormatError(f"field '{axis}': datatype {DATATYPE_NAMES.get(dtype, dtype)}, "
+                                   "only float32 is accepted")
+        if count != 1:
+            raise CloudFormatError(f"field '{axis}': count {count}, expected 1")
+        if off < 0 or off + 4 > point_step:
+            raise CloudFormatError(f"field '{axis}': offset {off} does not fit in point_step "
+                                   f"{point_step}")
+        names.append(axis)
+        offsets.append(int(off))
+    f4 = ">f4" if bigendian else "<f4"
+    return np.dtype({"names": names, "formats": [f4] * 3, "offsets": offsets,
+                     "itemsize": int(point_step)})
+
+
+def parse_xyz(fields: Sequence[Field], point_step: int, row_step: int, width: int, height: int,
+              is_bigendian: bool, data: bytes | bytearray | memoryview | np.ndarray) -> Points:
+    """The finite x/y/z of a PointCloud2 (see the module docstring).
+
+    Args:
+        fields: the message's ``fields`` as (name, offset, datatype, count).
+        point_step, row_step, width, height, is_bigendian: as in the message.
+        data: the message's ``data`` (bytes, or a uint8 array: rclpy gives an
+            ``array.array``; anything with the buffer protocol works).
+
+    Returns:
+        :class:`Points` with the NaN/Inf points dropped.
+
+    Raises:
+        CloudFormatError: x, y or z missing or not float32 ×1, or steps and
+            sizes that do not match the buffer.
+    """
+    if width < 0 or height < 0:
+        raise CloudFormatError(f"field 'width'/'height': {width} x {height} is negative")
+    if point_step <= 0 and width * height > 0:
+        raise CloudFormatError(f"field 'point_step': {point_step} must be positive")
+    dt = _xyz_dtype(fields, max(point_step, 1), bool(is_bigendian))
+    if row_step < width * point_step:
+        raise CloudFormatError(f"field 'row_step': {row_step} is less than width x point_step "
+                               f"= {width * point_step}")
+    buf = np.frombuffer(data, dtype=np.uint8)
+    if buf.size != row_step * height:
+        raise CloudFormatError(f"field 'data': {buf.size} bytes, expected row_step x height "
+                               f"= {row_step * height}")
+    n = width * height
+    if n == 0:
+        return Points(np.zeros((0, 3), dtype=np.float32), np.zeros(0, dtype=np.int64), width,
+                      height)
+    rows = buf.reshape(height, row_step)[:, :width * point_step]
+    rec = np.ascontiguousarray(rows).view(dt).reshape(n)
+    x, y, z = rec["x"], rec["y"], rec["z"]
+    # NaN and ±inf propagate through the sum (inf − inf is NaN): one test per
+    # point instead of three (a sum overflowing float32 needs |x| ~ 1e38)
+    index = np.flatnonzero(np.isfinite(x + y + z))
+    xyz = np.empty((len(index), 3), dtype=np.float32)
+    xyz[:, 0], xyz[:, 1], xyz[:, 2] = x[index], y[index], z[index]
+    return Points(xyz, index, width, height)
+
+
+def pack_xyz(xyz: np.ndarray) -> tuple[bytes, int, int]:
+    """``(data, point_step, row_step)`` of an (H, W, 3) or (N, 3) array in the
+    :data:`XYZ_FIELDS` layout (little-endian float32, 16-byte points; NaN kept:
+    an organised cloud marks its missing pixels so)."""
+    a = np.asarray(xyz, dtype=np.float32)
+    width = a.shape[-2] if a.ndim == 3 else a.shape[0]
+    flat = a.reshape(-1, 3)
+    out = np.zeros((flat.shape[0], 4), dtype="<f4")
+    out[:, :3] = flat
+    return out.tobytes(), XYZ_POINT_STEP, XYZ_POINT_STEP * width
