@@ -1,0 +1,120 @@
+"""The cloud code on the Gen3: the ray caster's ground truth scores the
+self-filter, and the per-body distance bounds are checked against the exact
+distance (never above it; the KD-tree bound's Lipschitz property)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cbf_filter.core.cloud.arm import ArmBodies
+from cbf_filter.core.cloud.camera import DepthCamera, arm_targets, look_at, scene_targets
+from cbf_filter.core.cloud.clearance import (FieldClearance, KDTreeClearance,
+                                             exact_body_distances)
+from cbf_filter.core.cloud.groundtruth import measure_self_filter
+from cbf_filter.core.cloud.pipeline import CloudPipeline
+from cbf_filter.core.cloud.preprocess import CloudConfig
+from cbf_filter.core.cloud.selffilter import SelfFilter
+from cbf_filter.core.paths import default_urdf, scene_path
+from cbf_filter.core.robot import Robot
+from cbf_filter.core.scene import load_scene
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return ArmBodies(Robot.from_file(default_urdf()))
+
+
+@pytest.fixture(scope="module")
+def window():
+    return load_scene(scene_path("window"))
+
+
+def _camera(eye, **kw):
+    R, t = look_at(eye, [0.35, 0.0, 0.35])
+    return DepthCamera(320, 240, 70.0, R, t, **kw)
+
+
+@pytest.mark.parametrize("wp", [0, 2])
+@pytest.mark.parametrize("eye", [[0.4, -1.4, 0.8], [-0.9, 0.9, 1.2]])
+def test_self_filter_on_the_ray_casters_ground_truth(arm, window, wp, eye):
+    q = np.asarray(window.waypoints[wp])
+    cam = _camera(eye, noise_std=0.002, dropout=0.02)
+    frame = cam.render(arm_targets(arm, q) + scene_targets(window), np.random.default_rng(wp))
+    sf = SelfFilter(arm, padding=0.05)
+    pipe = CloudPipeline(CloudConfig(), cam.R, cam.t, sf)
+    st = measure_self_filter(frame, len(arm), pipe, q)
+    assert st.arm_points > 1000 and st.obstacle_points > 1000
+    assert st.arm_removed >= 0.99
+    assert st.obstacle_far_removed == 0
+
+
+def test_no_self_filter_keeps_the_arm(arm, window):
+    q = np.asarray(window.waypoints[0])
+    cam = _camera([0.4, -1.4, 0.8])
+    frame = cam.render(arm_targets(arm, q))
+    st = measure_self_filter(frame, len(arm), CloudPipeline(CloudConfig(), cam.R, cam.t), q)
+    assert st.arm_points > 1000 and st.arm_removed < 0.2
+
+
+def test_occlusion_nearest_hit_wins(arm):
+    from cbf_filter.core.cloud.camera import Target
+    from cbf_filter.core.cloud.shapes import Shape
+
+    cam = DepthCamera(16, 12, 60.0)  # at the origin looking along +z
+    near = Target("near", Shape("sphere", np.array([0.1])), np.eye(3), np.array([0, 0, 1.0]))
+    far = Target("far", Shape("box", np.array([2.0, 2.0, 0.1])), np.eye(3), np.array([0, 0, 2.0]))
+    fr = cam.render([far, near])
+    centre = fr.label[6, 8]
+    assert centre == 1 and fr.xyz[6, 8, 2] == pytest.approx(0.9, abs=0.02)
+    assert fr.label[0, 0] == 0 and fr.xyz[0, 0, 2] == pytest.approx(1.9, abs=1e-9)
+
+
+@pytest.fixture(scope="module")
+def cloud(arm, window):
+    q = np.asarray(window.waypoints[2])
+    cam = _camera([0.4, -1.4, 0.8], noise_std=0.002)
+    frame = cam.render(arm_targets(arm, q) + scene_targets(window))
+    pts = frame.xyz.reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    return CloudPipeline(CloudConfig(), cam.R, cam.t, SelfFilter(arm)).run(pts, q).cloud
+
+
+@pytest.mark.parametrize("cls", [KDTreeClearance, FieldClearance])
+def test_distance_bounds_never_exceed_the_true_distance(arm, window, cloud, cls):
+    c = cls(arm)
+    c.set_cloud(cloud)
+    rng = np.random.default_rng(8)
+    q0 = np.asarray(window.waypoints[2])
+    Q = q0 + rng.normal(0.0, 0.15, (40, 7))
+    B = c.batch(Q)
+    for q, row in zip(Q, B):
+        # a lower bound of the distance (not of a penetration depth: a body
+        # in the cloud gets a bound <= -h, which is all a barrier needs)
+        exact = np.maximum(exact_body_distances(arm, q, cloud.centres), 0.0) \
+            - cloud.half_diagonal
+        assert np.all(row <= exact + 1e-9)
+        assert np.allclose(row, c.body_distances(q), atol=1e-6)
+        # and useful where it matters: near bodies within the cover's end
+        # overhang (3.4 cm at a 4 cm spacing, docs/perception.md) of the
+        # exact value, the field within that plus a cell's half-diagonal
+        near = (exact > -cloud.half_diagonal + 1e-9) & (exact < 0.2)  # separated, near
+        slack = 0.035 + (0.02 if cls is FieldClearance else 0.0)
+        assert np.all(exact[near] - row[near] < slack)
+
+
+def test_kdtree_bound_is_lipschitz_in_the_joints(arm, window, cloud):
+    c = KDTreeClearance(arm)
+    c.set_cloud(cloud)
+    q0 = np.asarray(window.waypoints[2])
+    Q = q0 + np.random.default_rng(9).normal(0.0, 0.05, (200, 7))
+    d0, D = c.body_distances(q0), c.batch(Q)
+    assert np.all(np.abs(D - d0) <= c.motion_bound(Q - q0) + 1e-9)
+    assert np.all(c.motion_bound(Q - q0) <= c.lipschitz * np.linalg.norm(Q - q0, axis=1)[:, None]
+                  + 1e-12)
+
+
+def test_empty_cloud_gives_no_constraint(arm, cloud):
+    for cls in (KDTreeClearance, FieldClearance):
+        c = cls(arm)
+        c.set_cloud(cloud.subset(np.zeros(len(cloud.keys), dtype=bool)))
+        assert np.all(np.isinf(c.body_distances(np.zeros(7))))
