@@ -54,6 +54,7 @@ setup(
             'mock_arm = cbf_filter.nodes.mock_arm:main',
             'waypoint_follower = cbf_filter.nodes.waypoint_follower:main',
             'command_watchdog = cbf_filter.nodes.command_watchdog:main',
+            'mock_camera = cbf_filter.nodes.mock_camera:main',
             'cbf-filter = cbf_filter.tools.cli:main',
         ],
     },

@@ -30,7 +30,8 @@ import sys
 from typing import Any, Sequence
 
 #: The nodes whose parameters are documented, in the order of the docs.
-NODES: tuple[str, ...] = ('filter_node', 'mock_arm', 'waypoint_follower', 'command_watchdog')
+NODES: tuple[str, ...] = ('filter_node', 'mock_arm', 'waypoint_follower', 'command_watchdog',
+                          'mock_camera')
 
 #: ``~/status`` fields: label -> (unit, meaning).
 STATUS_DOCS: dict[str, tuple[str, str]] = {

@@ -1,0 +1,44 @@
+"""sensor_msgs/PointCloud2 <-> arrays: the message side of cbf_filter.core.cloud.
+
+:func:`cloud_message` builds a message from an (H, W, 3) organised or (N, 3)
+array (x, y, z float32, 16-byte points, NaN kept for pixels without a
+return); :func:`cloud_points` reads the finite x/y/z of any message whose
+fields hold float32 x, y, z (core/cloud/pointcloud.py does the work and
+refuses other layouts with one line naming the field), and refuses a cloud
+in a frame other than the expected one with the frame's name.
+"""
+from __future__ import annotations
+
+import numpy as np
+from sensor_msgs.msg import PointCloud2, PointField
+
+from cbf_filter.core.cloud.pointcloud import XYZ_FIELDS, CloudFormatError, Points, pack_xyz, parse_xyz
+
+
+def cloud_message(xyz: np.ndarray, frame_id: str, stamp) -> PointCloud2:
+    """A PointCloud2 of ``xyz`` (H, W, 3: organised, or N, 3: one row)."""
+    a = np.asarray(xyz)
+    height, width = (a.shape[0], a.shape[1]) if a.ndim == 3 else (1, a.shape[0])
+    data, point_step, row_step = pack_xyz(a)
+    msg = PointCloud2()
+    msg.header.frame_id = frame_id
+    msg.header.stamp = stamp
+    msg.height, msg.width = int(height), int(width)
+    msg.fields = [PointField(name=n, offset=o, datatype=d, count=c) for n, o, d, c in XYZ_FIELDS]
+    msg.is_bigendian = False
+    msg.point_step, msg.row_step = point_step, row_step
+    msg.is_dense = bool(np.isfinite(a).all())
+    msg.data = data
+    return msg
+
+
+def cloud_points(msg: PointCloud2, frame_id: str | None = None) -> Points:
+    """The finite points of ``msg`` in its own frame. Raises
+    :class:`~cbf_filter.core.cloud.pointcloud.CloudFormatError` (one line) for
+    a layout it cannot read or a ``frame_id`` other than the expected one."""
+    if frame_id is not None and msg.header.frame_id != frame_id:
+        raise CloudFormatError(f"field 'header.frame_id': cloud in frame "
+                               f"'{msg.header.frame_id}', expected '{frame_id}'")
+    fields = [(f.name, f.offset, f.datatype, f.count) for f in msg.fields]
+    return parse_xyz(fields, msg.point_step, msg.row_step, msg.width, msg.height,
+                     msg.is_bigendian, msg.data)
