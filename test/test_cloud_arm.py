@@ -118,3 +118,23 @@ def test_empty_cloud_gives_no_constraint(arm, cloud):
         c = cls(arm)
         c.set_cloud(cloud.subset(np.zeros(len(cloud.keys), dtype=bool)))
         assert np.all(np.isinf(c.body_distances(np.zeros(7))))
+
+
+@pytest.mark.parametrize("cls", [KDTreeClearance, FieldClearance])
+def test_pruned_batch_equals_the_batch_where_it_matters(arm, window, cloud, cls):
+    c = cls(arm)
+    c.set_cloud(cloud)
+    q0 = np.asarray(window.waypoints[2])
+    Q = q0 + np.random.default_rng(10).normal(0.0, 0.05, (100, 7))
+    full = c.batch(Q)
+    cap = np.full(100, 0.05)
+    pruned = c.batch_pruned(Q, q0, c.body_distances(q0), cap)
+    below = full < cap[:, None]
+    assert below.any() and not below.all()
+    assert np.allclose(pruned[below], full[below])
+    # every entry is a lower bound of the distance: where pruned, at least cap
+    # (the KD-tree bound is 1-Lipschitz, so even below the batch's value)
+    skipped = ~np.isclose(pruned, full)
+    assert np.all(pruned[skipped] >= cap[np.nonzero(skipped)[0]])
+    if cls is KDTreeClearance:
+        assert np.all(pruned <= full + 1e-9)

@@ -157,6 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
                        add_help=False)
     sub.add_parser("soak", help="long-running reliability test (options: cbf-filter soak --help)",
                    add_help=False)
+    sub.add_parser("cloud-bench", help="the depth-cloud path on the simulated camera: "
+                   "preprocessing, self-filter, distance queries (options: cbf-filter "
+                   "cloud-bench --help)", add_help=False)
     sub.add_parser("params", help="the nodes' parameter tables and topic fields, from the code "
                    "(options: cbf-filter params --help)", add_help=False)
     return p
@@ -190,10 +193,12 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
         return int(_load("tools.bag", "main", cmd)(cmd, rest) or 0)
     if cmd == "soak":
         return int(_load("tools.soak", "main", cmd)(rest) or 0)
+    if cmd == "cloud-bench":
+        return int(_load("tools.cloud_bench", "main", cmd)(rest) or 0)
     raise UsageError(f"unknown command {cmd!r}")  # pragma: no cover (argparse catches it)
 
 
-_PASSTHROUGH = ("bench", "soak", "params") + _BAG_COMMANDS
+_PASSTHROUGH = ("bench", "soak", "params", "cloud-bench") + _BAG_COMMANDS
 
 
 def main(argv: Sequence[str] | None = None) -> int:

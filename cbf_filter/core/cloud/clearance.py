@@ -129,6 +129,35 @@ class CloudClearance:
         """``Σ_j ρ_bj |Δq_j|`` (N, B): how far each body's bound can move."""
         return np.abs(np.atleast_2d(dQ)) @ self.rho.T
 
+    def batch_pruned(self, Q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
+                     cap: np.ndarray) -> np.ndarray:
+        """(N, B) per-body bounds at the rows of ``Q``, computed only where they
+        can fall below ``cap`` (N,) (the smallest clearance the caller still
+        needs resolved, e.g. the primitive pairs' minimum for that sample).
+
+        ``LB_ib = d_b(q_c) − Σ_j ρ_bj |q_ij − q_cj|`` is a lower bound of the
+        distance (the Lipschitz argument of the module docstring); entries with
+        ``LB_ib ≥ cap_i`` are returned as ``LB_ib`` without a query. The rest
+        equal :meth:`batch`. All sphere centres still needed go to the
+        structure in one call."""
+        Q = np.atleast_2d(Q)
+        LB = np.asarray(d_center)[None, :] - self.motion_bound(Q - q_center)
+        need = LB < np.asarray(cap, dtype=float).reshape(-1, 1)
+        rows = np.flatnonzero(need.any(axis=1))
+        if rows.size == 0 or self.size == 0:
+            return LB if self.size else np.full_like(LB, np.inf)
+        R, t = self.bodies.placements_batch(Q[rows])
+        X = self._cover_world(R, t)  # (n, S, 3)
+        sel = need[rows][:, self.cover_owner]  # (n, S): spheres of the bodies still needed
+        d = np.full(sel.shape, np.inf)
+        d[sel] = self._sphere_distances(X[sel])
+        got = self._per_body(d)
+        out = LB.copy()
+        sub = out[rows]
+        sub[need[rows]] = got[need[rows]]
+        out[rows] = sub
+        return out
+
 
 class KDTreeClearance(CloudClearance):
     """Nearest voxel centre of each cover sphere's centre (``cKDTree``)."""
