@@ -33,7 +33,8 @@ PARAMS = (
           'obstacles; empty = only the arm)'),
     Param('render_arm', True, 'Ray-cast the arm\'s collision bodies at the newest joint_states '
           '(and wait for the first one)'),
-    Param('rate_hz', 10.0, 'Frames per second', 'Hz', 0.1, 100.0),
+    Param('rate_hz', 5.0, 'Frames per second (a 160x120 frame costs ~70 ms of a loaded 2-core '
+          'machine)', 'Hz', 0.1, 100.0),
     Param('width', 160, 'Image width', 'px', 1, 4096),
     Param('height', 120, 'Image height', 'px', 1, 4096),
     Param('fov_deg', 70.0, 'Horizontal field of view', 'deg', 1.0, 170.0),

@@ -92,9 +92,9 @@ class DepthCamera:
         self._dirs = self._ray_directions()
 
     def _ray_directions(self) -> np.ndarray:
-        f = 0.5 * self.width / math.tan(math.radians(self.fov_deg) / 2)
-        u = (np.arange(self.width) + 0.5 - 0.5 * self.width) / f
-        v = (np.arange(self.height) + 0.5 - 0.5 * self.height) / f
+        self._f = 0.5 * self.width / math.tan(math.radians(self.fov_deg) / 2)
+        u = (np.arange(self.width) + 0.5 - 0.5 * self.width) / self._f
+        v = (np.arange(self.height) + 0.5 - 0.5 * self.height) / self._f
         U, V = np.meshgrid(u, v)  # (H, W), row-major like the image
         D = np.stack([U, V, np.ones_like(U)], axis=-1).reshape(-1, 3)
         return D / np.linalg.norm(D, axis=1, keepdims=True)
@@ -104,25 +104,55 @@ class DepthCamera:
         """Unit ray directions (H·W, 3) in the camera frame, row-major."""
         return self._dirs
 
+    def _pixels_seeing(self, c: np.ndarray, rad: float) -> np.ndarray | None:
+        """Flat indices of the pixels whose rays can meet the sphere ``(c, rad)``
+        (camera frame): the image rectangle of its bounding cube's corners
+        (the cube contains the sphere, so its projection contains the
+        sphere's). None: every pixel (the cube reaches behind the camera)."""
+        if c[2] - rad <= 1e-6:
+            return None
+        corners = c + rad * np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1)
+                                      for sz in (-1, 1)])
+        x = corners[:, 0] / corners[:, 2] * self._f + 0.5 * self.width - 0.5
+        y = corners[:, 1] / corners[:, 2] * self._f + 0.5 * self.height - 0.5
+        u0, u1 = max(int(math.floor(x.min())), 0), min(int(math.ceil(x.max())), self.width - 1)
+        v0, v1 = max(int(math.floor(y.min())), 0), min(int(math.ceil(y.max())), self.height - 1)
+        if u0 > u1 or v0 > v1:
+            return np.zeros(0, dtype=np.int64)
+        return (np.arange(v0, v1 + 1)[:, None] * self.width + np.arange(u0, u1 + 1)).reshape(-1)
+
     def render(self, targets: Sequence[Target], rng: np.random.Generator | None = None) -> Frame:
         """Ray-cast ``targets`` (nearest hit per pixel), then noise and dropouts."""
         D = self._dirs
         n = len(D)
         depth = np.full(n, np.inf)
         label = np.full(n, -1, dtype=np.int64)
+        # the targets in the camera frame (x_cam = Rcᵀ (R_t x_local + t_t − t_c)),
+        # nearest first: a ray already hit nearer than a target's bounding
+        # sphere is not tested against it
+        local = []
         for i, tg in enumerate(targets):
-            # the target in the camera frame: x_cam = Rcᵀ (R_t x_local + t_t − t_c)
-            Rl = self.R.T @ tg.R
             tl = self.R.T @ (tg.t - self.t)
             rad = tg.shape.bounding_radius()
-            b = D @ tl  # ray-sphere about tl: |s D − tl|² = rad²
+            if tl[2] + rad > 0:  # else behind the camera
+                local.append((float(np.linalg.norm(tl)) - rad, i, tg, self.R.T @ tg.R, tl, rad))
+        for near, i, tg, Rl, tl, rad in sorted(local, key=lambda e: e[:2]):
+            pix = self._pixels_seeing(tl, rad)
+            Dp = D if pix is None else D[pix]
+            # ray-sphere about tl (|s d − tl|² = rad²), column by column
+            b = Dp[:, 0] * tl[0] + Dp[:, 1] * tl[1] + Dp[:, 2] * tl[2]
             disc = b * b - (tl @ tl - rad * rad)
-            cand = np.flatnonzero((disc >= 0) & (b + np.sqrt(np.maximum(disc, 0)) > 0))
-            if cand.size == 0:
+            open_ = depth if pix is None else depth[pix]
+            keep = np.flatnonzero((disc >= 0) & (b + np.sqrt(np.maximum(disc, 0)) > 0)
+                                  & (open_ > near))
+            if keep.size == 0:
                 continue
-            # rays in the target's local frame: o = Rlᵀ(0 − tl), d = Rlᵀ D
-            O = np.broadcast_to(-(Rl.T @ tl), (cand.size, 3))
-            s = tg.shape.ray(np.ascontiguousarray(O), D[cand] @ Rl)
+            cand = keep if pix is None else pix[keep]
+            # rays in the target's local frame: o = −Rlᵀ tl (one origin), d = Rlᵀ D
+            O = -(Rl.T @ tl)[None, :]
+            Dl = np.column_stack([Dp[keep, 0] * Rl[0, j] + Dp[keep, 1] * Rl[1, j]
+                                  + Dp[keep, 2] * Rl[2, j] for j in range(3)])
+            s = tg.shape.ray(O, Dl)
             closer = s < depth[cand]
             depth[cand[closer]] = s[closer]
             label[cand[closer]] = i

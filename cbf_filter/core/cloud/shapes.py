@@ -114,7 +114,8 @@ class Shape:
 
     # ---------------------------------------------------------------- rays
     def ray(self, O: np.ndarray, D: np.ndarray) -> np.ndarray:
-        """Entry distance (N,) of unit rays ``O + t D`` (local frame); inf on a miss."""
+        """Entry distance (N,) of unit rays ``O + t D`` (local frame); inf on a miss.
+        ``O`` may be (1, 3): one origin for all rays (a camera)."""
         k, s = self.kind, self.size
         if k == "sphere":
             return _ray_sphere(O, D, s[0])
@@ -188,22 +189,21 @@ def _entry(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 
 def _slabs(O: np.ndarray, D: np.ndarray, lo: np.ndarray, hi: np.ndarray):
-    """Ray interval inside the axis-aligned slabs ``lo ≤ x ≤ hi`` (per column)."""
+    """Ray interval inside the axis-aligned slabs ``lo ≤ x ≤ hi`` (per column).
+
+    Branch-free with IEEE infinities: a ray parallel to a slab gets
+    ``±inf`` for both ends (inside: the slab never bounds it; outside: the
+    interval is empty). ``fmin``/``fmax`` skip the NaN of ``0 · inf`` (a
+    parallel ray exactly on a face), which then counts as inside."""
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / D
         t1, t2 = (lo - O) * inv, (hi - O) * inv
-    tmin, tmax = np.fmin(t1, t2), np.fmax(t1, t2)
-    # a ray parallel to a slab: inside it for all t, or never
-    par = D == 0.0
-    inside = (O >= lo) & (O <= hi)
-    tmin = np.where(par, np.where(inside, -np.inf, np.inf), tmin)
-    tmax = np.where(par, np.where(inside, np.inf, -np.inf), tmax)
-    return tmin.max(axis=1), tmax.min(axis=1)
+    return np.fmin(t1, t2).max(axis=1), np.fmax(t1, t2).min(axis=1)
 
 
 def _ray_sphere(O: np.ndarray, D: np.ndarray, r: float) -> np.ndarray:
-    b = np.einsum("ij,ij->i", O, D)
-    c = np.einsum("ij,ij->i", O, O) - r * r
+    b = (O * D).sum(axis=1)
+    c = (O * O).sum(axis=1) - r * r
     disc = b * b - c
     sq = np.sqrt(np.maximum(disc, 0.0))
     return _entry(np.where(disc >= 0, -b - sq, np.inf), np.where(disc >= 0, -b + sq, -np.inf))
