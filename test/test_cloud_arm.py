@@ -138,3 +138,31 @@ def test_pruned_batch_equals_the_batch_where_it_matters(arm, window, cloud, cls)
     assert np.all(pruned[skipped] >= cap[np.nonzero(skipped)[0]])
     if cls is KDTreeClearance:
         assert np.all(pruned <= full + 1e-9)
+
+
+def test_hull_bodies_of_a_mesh_robot():
+    """The Panda's links are convex hulls: the camera sees the hulls, the
+    self-filter removes their points, the obstacle points it removes are
+    within padding (exact distance), and the bounds stay below the exact
+    distance (GJK) of the hulls."""
+    from arms import PANDA_JOINTS, panda_urdf
+
+    robot = Robot.from_file(panda_urdf(), joints=PANDA_JOINTS)
+    arm = ArmBodies(robot)
+    assert sum(s.kind == "convex" for s in arm.shapes) >= 7
+    scene = load_scene(scene_path("panda_block"))
+    q = np.asarray(scene.start)
+    cam = _camera([0.4, -1.4, 0.8], noise_std=0.002)
+    frame = cam.render(arm_targets(arm, q) + scene_targets(scene))
+    sf = SelfFilter(arm, padding=0.05)
+    st = measure_self_filter(frame, len(arm), CloudPipeline(CloudConfig(), cam.R, cam.t, sf), q)
+    assert st.arm_points > 1000 and st.obstacle_points > 100
+    assert st.arm_removed >= 0.99 and st.obstacle_far_removed == 0
+    pts = frame.xyz.reshape(-1, 3)
+    cloud = CloudPipeline(CloudConfig(), cam.R, cam.t, sf).run(
+        pts[np.isfinite(pts).all(axis=1)], q).cloud
+    c = KDTreeClearance(arm)
+    c.set_cloud(cloud)
+    for qq in q + np.random.default_rng(11).normal(0.0, 0.2, (5, 7)):
+        exact = np.maximum(exact_body_distances(arm, qq, cloud.centres), 0) - cloud.half_diagonal
+        assert np.all(c.body_distances(qq) <= exact + 1e-9)

@@ -35,6 +35,7 @@ from cbf_filter.core.cloud.pipeline import CloudPipeline
 from cbf_filter.core.cloud.pointcloud import XYZ_FIELDS, pack_xyz, parse_xyz
 from cbf_filter.core.cloud.preprocess import CloudConfig
 from cbf_filter.core.cloud.selffilter import SelfFilter
+from cbf_filter.tools.robot_args import RobotFiles, add_robot_args
 
 #: Camera placements (eye, target) of the benchmark: beside the arm, and high behind it.
 VIEWS = {"side": ([0.4, -1.4, 0.8], [0.35, 0.0, 0.35]),
@@ -70,6 +71,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--voxel", type=float, default=0.02)
     p.add_argument("--padding", type=float, default=0.05)
     p.add_argument("--json", default=None, metavar="FILE", help="write the figures here")
+    add_robot_args(p)
     return p.parse_args(argv)
 
 
@@ -178,7 +180,8 @@ def bench_distance(arm: ArmBodies, scene, frames, cfg, sf, samples: int, repeats
 
 
 def _print(res: dict) -> None:
-    print(f"cloud-bench: {res['width']}x{res['height']}, scene {res['scene']}, voxel "
+    print(f"cloud-bench: {res['width']}x{res['height']}, scene {res['scene']}, robot "
+          f"{res['robot']}, voxel "
           f"{res['voxel']} m, padding {res['padding']} m")
     print("\npreprocessing per cloud (parse + crops + voxels + self-filter), ms:")
     print("  view  wp  points  voxels  arm  total med/p99   parse med  pipeline bincount  unique")
@@ -218,18 +221,18 @@ def _print(res: dict) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from cbf_filter.core.paths import default_urdf, scene_path
-    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.paths import scene_path
     from cbf_filter.core.scene import load_scene
 
     a = parse_args(argv)
-    arm = ArmBodies(Robot.from_file(default_urdf()))
     scene = load_scene(scene_path(a.scene))
+    robot = RobotFiles.from_args(a).load(scene)
+    arm = ArmBodies(robot)
     cfg = CloudConfig(voxel=a.voxel)
     sf = SelfFilter(arm, padding=a.padding)
     t0 = time.perf_counter()
     frames = _frames(arm, scene, a.width, a.height)
-    res = {"scene": scene.name, "width": a.width, "height": a.height, "voxel": a.voxel,
+    res = {"scene": scene.name, "robot": robot.name, "width": a.width, "height": a.height, "voxel": a.voxel,
            "padding": a.padding,
            "render_ms_per_frame": (time.perf_counter() - t0) * 1e3 / len(frames),
            "preprocessing": bench_preprocessing(frames, cfg, sf, a.repeats),

@@ -37,6 +37,7 @@ import numpy as np
 
 from .arm import ArmBodies
 from .preprocess import VoxelCloud
+from .shapes import exact_min_distance
 
 
 class CloudClearance:
@@ -222,11 +223,11 @@ REPRESENTATIONS = {"kdtree": KDTreeClearance, "field": FieldClearance}
 
 def exact_body_distances(bodies: ArmBodies, q: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Reference: each moving body's exact distance (B,) to ``points`` (M, 3)
-    at ``q`` (``Shape.sdf`` of every point; for tests and the benchmark)."""
+    at ``q`` (:func:`~.shapes.exact_min_distance`; for tests and the benchmark)."""
     R, t = bodies.placements(q)
     out = np.full(len(bodies.moving), np.inf)
     if len(points) == 0:
         return out
     for j, b in enumerate(bodies.moving):
-        out[j] = float(bodies.shapes[b].sdf((points - t[b]) @ R[b]).min())
+        out[j] = exact_min_distance(bodies.shapes[b], (points - t[b]) @ R[b])
     return out

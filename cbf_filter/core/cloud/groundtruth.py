@@ -8,7 +8,8 @@ cropped. Two figures come out (the goals of the issue):
 * ``arm_removed``: the fraction of the arm's own points removed (≥ 99 %);
 * ``obstacle_far_removed``: obstacle points farther than ``padding`` from
   every scaled arm body that were removed by the self-filter (must be 0),
-  with ``obstacle_removed_max_distance`` the largest such distance.
+  with ``obstacle_removed_max_distance`` the largest distance of a removed
+  obstacle point (exact, also for hull bodies: :func:`exact_distances`).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from .camera import Frame
 from .pipeline import CloudPipeline
 from .pointcloud import parse_xyz, pack_xyz, XYZ_FIELDS
 from .preprocess import crop_and_transform
+from .shapes import exact_distances
 
 
 @dataclass(frozen=True)
@@ -61,7 +63,8 @@ def measure_self_filter(frame: Frame, arm_targets: int, pipeline: CloudPipeline,
         R, t = sf.bodies.placements(q)
         Ps = crop_and_transform(pts.xyz[obs_self], pipeline.R, pipeline.t,
                                 pipeline.cfg)[0].astype(float)
-        dist = np.min([s.sdf((Ps - t[b]) @ R[b]) for b, s in enumerate(sf.shapes)], axis=0)
+        dist = np.min([exact_distances(s, (Ps - t[b]) @ R[b]) for b, s in enumerate(sf.shapes)],
+                      axis=0)
     n_arm = int(is_arm.sum())
     return SelfFilterStats(
         arm_points=n_arm,

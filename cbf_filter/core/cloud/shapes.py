@@ -258,3 +258,45 @@ def shape_from_coal(geometry, what: str) -> Shape:
         return Shape.convex(np.array([np.asarray(g.vertices(i)) for i in range(g.num_vertices)]))
     raise ShapeError(f"{what}: geometry {type(g).__name__} is not supported by the cloud code "
                      f"(sphere, box, cylinder, capsule, ellipsoid, convex, mesh)")
+
+
+def _coal_hull(shape: Shape):
+    import coal
+
+    pts = coal.StdVec_Vec3s()
+    for v in shape.V:
+        pts.append(np.asarray(v, dtype=float))
+    return coal.ConvexBase.convexHull(pts, False, "Qt")
+
+
+def exact_distances(shape: Shape, P: np.ndarray) -> np.ndarray:
+    """Signed distances of local points ``P`` (N, 3), exact for every kind:
+    :meth:`Shape.sdf`, except outside a polytope, where coal's GJK gives the
+    true distance (one call per point: for tests and measurements)."""
+    import coal
+
+    d = shape.sdf(P)
+    if shape.kind != "convex":
+        return d
+    hull, probe = _coal_hull(shape), coal.Sphere(1e-12)
+    req, ident = coal.DistanceRequest(), coal.Transform3s()
+    for i in np.flatnonzero(d > 0):
+        res = coal.DistanceResult()
+        coal.distance(hull, ident, probe, coal.Transform3s(np.eye(3), P[i]), req, res)
+        d[i] = res.min_distance
+    return d
+
+
+def exact_min_distance(shape: Shape, P: np.ndarray) -> float:
+    """``min_i d(P_i, shape)``, exact (see :func:`exact_distances`). For a
+    polytope the plane bound (a lower bound outside) orders the points and
+    GJK runs only until the bound reaches the best distance found."""
+    lb = shape.sdf(P)
+    if shape.kind != "convex" or len(P) == 0 or lb.min() <= 0:
+        return float(lb.min()) if len(P) else float("inf")
+    best = np.inf
+    for i in np.argsort(lb):
+        if lb[i] >= best:
+            break
+        best = min(best, float(exact_distances(shape, P[i:i + 1])[0]))
+    return best
