@@ -51,12 +51,17 @@ def _stats(times: Sequence[float]) -> dict:
     return {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99))}
 
 
-def _timed(f: Callable, repeats: int) -> tuple[list[float], object]:
+def _timed(f: Callable, repeats: int, cpu: list | None = None) -> tuple[list[float], object]:
+    """Wall-clock times of ``repeats`` calls (and their CPU times into ``cpu``:
+    on a loaded machine the process waits for a core, which the wall clock
+    counts and the CPU time does not)."""
     out, ts = None, []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         out = f()
         ts.append(time.perf_counter() - t0)
+        if cpu is not None:
+            cpu.append(time.process_time() - c0)
     return ts, out
 
 
@@ -99,7 +104,8 @@ def bench_preprocessing(frames, cfg: CloudConfig, sf: SelfFilter, repeats: int) 
             pts = parse_xyz(XYZ_FIELDS, ps, rs, w, h, False, data)
             return pts, pipe.run(pts.xyz, q)
 
-        ts, (pts, res) = _timed(whole, repeats)
+        cpu: list[float] = []
+        ts, (pts, res) = _timed(whole, repeats, cpu)
         t_parse, _ = _timed(lambda: parse_xyz(XYZ_FIELDS, ps, rs, w, h, False, data), repeats)
         dense, _ = _timed(lambda: pipe.run(pts.xyz, q), repeats)
         saved = prep.DENSE_CELLS
@@ -110,7 +116,7 @@ def bench_preprocessing(frames, cfg: CloudConfig, sf: SelfFilter, repeats: int) 
             prep.DENSE_CELLS = saved
         rows.append({"view": view, "waypoint": i, "finite_points": len(pts.xyz),
                      "voxels_kept": len(res.cloud.keys), "arm_voxels": res.arm_cells,
-                     "total": _stats(ts), "parse": _stats(t_parse),
+                     "total": _stats(ts), "total_cpu": _stats(cpu), "parse": _stats(t_parse),
                      "pipeline_bincount": _stats(dense), "pipeline_unique": _stats(uniq),
                      "stages_last_ms": res.times_ms})
     return rows
@@ -184,11 +190,12 @@ def _print(res: dict) -> None:
           f"{res['robot']}, voxel "
           f"{res['voxel']} m, padding {res['padding']} m")
     print("\npreprocessing per cloud (parse + crops + voxels + self-filter), ms:")
-    print("  view  wp  points  voxels  arm  total med/p99   parse med  pipeline bincount  unique")
+    print("  view  wp  points  voxels  arm  total med/p99   cpu med  parse med  pipeline bincount"
+          "  unique")
     for r in res["preprocessing"]:
         print(f"  {r['view']:<5} {r['waypoint']:>2} {r['finite_points']:>7} {r['voxels_kept']:>7} "
               f"{r['arm_voxels']:>4}  {r['total']['median_ms']:6.1f}/{r['total']['p99_ms']:6.1f}"
-              f"   {r['parse']['median_ms']:6.2f}   {r['pipeline_bincount']['median_ms']:10.1f}"
+              f"  {r['total_cpu']['median_ms']:7.1f}   {r['parse']['median_ms']:6.2f}   {r['pipeline_bincount']['median_ms']:10.1f}"
               f"  {r['pipeline_unique']['median_ms']:9.1f}")
     print("\nself-filter against the ray caster's ground truth:")
     print("  view  wp  arm points  removed %  obstacle points  removed by self  farther than "
@@ -200,13 +207,13 @@ def _print(res: dict) -> None:
               f"{r['obstacle_far_removed']:>21} {md * 1e3 if md == md else float('nan'):>11.1f}")
     d = res["distance"]
     print(f"\ndistance to the cloud ({d['voxels']} voxels; batch of {d['samples']} configurations):")
-    print("  representation  build ms  one config ms  batch ms  per sample us  pruned us"
+    print("  representation  spheres  build ms  one config ms  batch ms  per sample us  pruned us"
           "  gap near mean/max mm  never above exact")
     for name in REPRESENTATIONS:
         r = d[name]
         gm = "-" if r["gap_near_mean_mm"] is None else \
             f"{r['gap_near_mean_mm']:.1f}/{r['gap_near_max_mm']:.1f}"
-        print(f"  {name:<14} {r['build']['median_ms']:9.1f} {r['one_config']['median_ms']:14.3f} "
+        print(f"  {name:<14} {r['spheres']:>3} {r['build']['median_ms']:9.1f} {r['one_config']['median_ms']:14.3f} "
               f"{r['batch']['median_ms']:9.1f} {r['per_sample_us']:14.1f} "
               f"{r['pruned_per_sample_us']:10.1f} {gm:>21}  "
               f"{r['never_above_exact']}")
