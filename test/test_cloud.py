@@ -191,8 +191,10 @@ def test_convex_hull_of_a_box_equals_the_box():
         Shape.convex(np.eye(3))
 
 
-@pytest.mark.parametrize("shape", [s for s, _ in SHAPES] + [Shape("ellipsoid", np.array(
-    [0.1, 0.05, 0.2]))], ids=lambda s: s.kind)
+@pytest.mark.parametrize("shape", [s for s, _ in SHAPES] + [
+    Shape("ellipsoid", np.array([0.1, 0.05, 0.2])),
+    Shape.convex(np.random.default_rng(12).normal(size=(40, 3)) * [0.05, 0.04, 0.15])],
+    ids=lambda s: s.kind)
 def test_sphere_cover_contains_the_shape(shape):
     rng = np.random.default_rng(7)
     P = rng.uniform(-0.3, 0.3, (20000, 3))

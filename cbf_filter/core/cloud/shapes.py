@@ -148,7 +148,9 @@ class Shape:
         about the cell centre through its corners covers it. Cells the shape
         does not reach (centre farther than the half-diagonal) are dropped. A
         cylinder or capsule is cut along its axis only (each slab's disc is
-        covered by one sphere on the axis: radius ``√(r² + (s/2)²)``)."""
+        covered by one sphere on the axis: radius ``√(r² + (s/2)²)``), a
+        polytope into slabs along its principal axis (see
+        :func:`_polytope_slab_cover`)."""
         if not spacing > 0:
             raise ShapeError(f"sphere cover spacing {spacing} must be > 0")
         k, s = self.kind, self.size
@@ -161,17 +163,53 @@ class Shape:
             C = np.column_stack([np.zeros(m), np.zeros(m), z])
             R = np.full(m, math.hypot(s[0], h) if k == "cylinder" else s[0] + h)
             return C, R
-        lo, hi = (-s, s) if k in ("box", "ellipsoid") else (self.V.min(0), self.V.max(0))
-        m = np.maximum(1, np.ceil((hi - lo) / spacing)).astype(int)
-        step = (hi - lo) / m
-        axes = [lo[i] + step[i] * (np.arange(m[i]) + 0.5) for i in range(3)]
+        if k == "convex":
+            return _polytope_slab_cover(self.V, spacing)
+        m = np.maximum(1, np.ceil(2 * s / spacing)).astype(int)
+        step = 2 * s / m
+        axes = [-s[i] + step[i] * (np.arange(m[i]) + 0.5) for i in range(3)]
         C = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
         half = 0.5 * float(np.linalg.norm(step))
-        C = C[self.sdf(C) <= half] if k == "convex" else C
         return C, np.full(len(C), half)
 
 
 # ------------------------------------------------------------------ helpers
+def _polytope_slab_cover(V: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Spheres covering the hull of ``V``, one per slab of at most ``spacing``
+    along the principal axis (largest spread of the vertices).
+
+    The hull's part inside a slab ``a ≤ u·x ≤ b`` is the convex hull of the
+    vertices inside it and of the points where hull edges cross the planes
+    ``u·x = a`` and ``u·x = b``; a sphere containing those points contains
+    that part (a ball is convex). Centre: their bounding box's middle."""
+    from scipy.spatial import ConvexHull
+
+    hull = ConvexHull(V)
+    tri = hull.simplices
+    E = np.unique(np.sort(np.vstack([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [0, 2]]]), axis=1),
+                  axis=0)
+    c0 = V.mean(axis=0)
+    u = np.linalg.svd(V - c0, full_matrices=False)[2][0]
+    z = (V - c0) @ u
+    lo, hi = float(z.min()), float(z.max())
+    m = max(1, math.ceil((hi - lo) / spacing))
+    cuts = np.linspace(lo, hi, m + 1)
+    za, zb = z[E[:, 0]], z[E[:, 1]]
+    C, R = [], []
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        parts = [V[(z >= a) & (z <= b)]]
+        for plane in (a, b):
+            cross = (za - plane) * (zb - plane) < 0
+            if cross.any():
+                w = ((plane - za[cross]) / (zb[cross] - za[cross]))[:, None]
+                parts.append(V[E[cross, 0]] + w * (V[E[cross, 1]] - V[E[cross, 0]]))
+        P = np.vstack(parts)
+        centre = 0.5 * (P.min(axis=0) + P.max(axis=0))
+        C.append(centre)
+        R.append(float(np.linalg.norm(P - centre, axis=1).max()))
+    return np.array(C), np.array(R)
+
+
 def _rect_sdf(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Signed distance of a 2-D point given by its offsets past two half-widths."""
     return np.hypot(np.maximum(x, 0.0), np.maximum(y, 0.0)) + np.minimum(np.maximum(x, y), 0.0)
