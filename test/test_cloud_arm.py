@@ -166,3 +166,21 @@ def test_hull_bodies_of_a_mesh_robot():
     for qq in q + np.random.default_rng(11).normal(0.0, 0.2, (5, 7)):
         exact = np.maximum(exact_body_distances(arm, qq, cloud.centres), 0) - cloud.half_diagonal
         assert np.all(c.body_distances(qq) <= exact + 1e-9)
+
+
+def test_cloud_bench_command_prints_its_figures(tmp_path, capsys):
+    import json
+
+    from cbf_filter.tools.cli import main
+
+    out = tmp_path / "cb.json"
+    assert main(["cloud-bench", "--width", "96", "--height", "72", "--repeats", "2",
+                 "--samples", "16", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    for line in ("preprocessing per cloud", "self-filter against the ray caster's ground truth",
+                 "kdtree", "field", "coal OcTree", "reference: the scene as primitives"):
+        assert line in text
+    res = json.loads(out.read_text())
+    assert {r["view"] for r in res["self_filter"]} == {"side", "back"}
+    assert all(r["obstacle_far_removed"] == 0 for r in res["self_filter"])
+    assert res["distance"]["kdtree"]["never_above_exact"]

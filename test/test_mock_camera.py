@@ -94,3 +94,22 @@ def test_mock_camera_publishes_valid_clouds(tmp_path):
         d = np.minimum(d, np.abs(s.sdf((P - tb[b]) @ Rb[b])))
     assert np.max(np.abs(d)) < 1e-4
     assert np.sum(np.abs(Shape('box', np.full(3, 0.1)).sdf(P - BOX)) < 1e-4) > 100
+
+
+def test_camera_pose_parameters():
+    from cbf_filter.core.scene import Pose
+    from cbf_filter.nodes.mock_camera import camera_pose
+    from cbf_filter.nodes.params import StartupError
+
+    p = {'camera_position': [1.0, 2.0, 3.0], 'camera_quaternion': [0.0, 0.0, 0.0, 0.0],
+         'camera_target': [1.0, 2.0, 0.0]}
+    R, t = camera_pose(p)  # straight down: image-up falls back to the scene's +y
+    assert np.allclose(R[:, 2], [0, 0, -1]) and np.allclose(t, [1, 2, 3])
+    assert np.allclose(R[:, 1], [0, -1, 0]) and np.isclose(np.linalg.det(R), 1.0)
+    q = [0.1, 0.2, 0.3, 0.9]
+    R, _ = camera_pose(dict(p, camera_quaternion=q))
+    assert np.allclose(R, Pose(np.zeros(3), np.array(q)).rotation())
+    with pytest.raises(StartupError, match="'camera_position' has 2 values"):
+        camera_pose(dict(p, camera_position=[1.0, 2.0]))
+    with pytest.raises(StartupError, match="'camera_target': look_at: eye and target coincide"):
+        camera_pose(dict(p, camera_target=[1.0, 2.0, 3.0]))

@@ -43,7 +43,7 @@ PARAMS = (
     Param('camera_quaternion', [0.0, 0.0, 0.0, 0.0], 'Optical frame orientation (x, y, z, w) '
           'in the scene frame; all zero = looking at camera_target', array=float),
     Param('camera_target', [0.3, 0.0, 0.3], 'Point looked at when camera_quaternion is all '
-          'zero (image up = scene +z)', unit='m', array=float),
+          'zero (image up = scene +z; +y when looking straight down)', unit='m', array=float),
     Param('frame_id', 'camera_optical_frame', 'frame_id of the published clouds'),
     Param('max_range', 4.0, 'No return beyond this', 'm', 0.1, 100.0),
     Param('noise_std', 0.002, 'Gaussian noise along each ray', 'm', 0.0, 1.0),
