@@ -1,0 +1,189 @@
+"""The cloud side of the filter, ROS-free: accept or refuse each cloud, keep the
+newest good one ready for the tick, and say what state it is in.
+
+A node (or a preprocessing thread/process) calls :meth:`CloudMonitor.add_joint_state`
+for every joint state and :meth:`CloudMonitor.on_cloud` for every cloud; the tick
+calls :meth:`CloudMonitor.snapshot`. Each accepted cloud is preprocessed with the
+joint state nearest its stamp (:class:`JointHistory`), self-filtered, and a new
+:class:`~.clearance.CloudClearance` is built over it; the snapshot is swapped in
+as one reference assignment, so a tick running in another thread always reads one
+consistent cloud with its own stamp.
+
+States (:meth:`CloudMonitor.state`), the reason always one line:
+
+* ``waiting``: no cloud accepted yet;
+* ``invalid``: the newest cloud was refused (frame, layout, no finite point,
+  over the voxel bound, no joint state near its stamp) — the filter must not
+  keep using an older one as if nothing happened;
+* ``stale``: the newest accepted cloud is older than ``cloud_timeout``;
+* ``fresh``: usable, with the margin ``max_obstacle_speed · (age + horizon)``.
+
+Clouds arriving faster than ``max_update_rate`` (by stamp) are dropped
+before any work (MoveIt's ``max_update_rate``): a 1 kHz burst costs a
+comparison each.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .arm import ArmBodies
+from .clearance import REPRESENTATIONS, CloudClearance
+from .pipeline import CloudPipeline
+from .pointcloud import CloudFormatError, Points
+from .preprocess import CloudConfig, CloudLimitError
+from .selffilter import SelfFilter
+from .staleness import age_margin, cloud_state
+
+
+@dataclass(frozen=True)
+class CloudSettings:
+    """What the monitor needs besides the arm (lengths m, times s, speeds m/s).
+
+    ``R``, ``t``: the cloud frame's pose in the scene frame; ``frame_id``: the
+    frame clouds must be stamped in; ``joint_tolerance``: the largest gap
+    between a cloud's stamp and the joint state used for its self-filter."""
+
+    R: np.ndarray = field(default_factory=lambda: np.eye(3))
+    t: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    frame_id: str = "camera_optical_frame"
+    config: CloudConfig = field(default_factory=CloudConfig)
+    padding: float = 0.05
+    scale: float = 1.0
+    cloud_timeout: float = 0.5
+    max_obstacle_speed: float = 0.0
+    max_update_rate: float = 30.0
+    joint_tolerance: float = 0.05
+    representation: str = "kdtree"
+    empty_is_invalid: bool = True
+
+    def __post_init__(self) -> None:
+        if self.representation not in REPRESENTATIONS:
+            raise ValueError(f"cloud settings 'representation': '{self.representation}', "
+                             f"must be one of {', '.join(REPRESENTATIONS)}")
+        for name in ("cloud_timeout", "max_obstacle_speed", "max_update_rate",
+                     "joint_tolerance"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"cloud settings '{name}': {getattr(self, name)} must be >= 0")
+
+
+class JointHistory:
+    """The last ``size`` joint states by stamp; :meth:`nearest` to a time."""
+
+    def __init__(self, size: int = 256) -> None:
+        self._stamps: deque[float] = deque(maxlen=size)
+        self._q: deque[np.ndarray] = deque(maxlen=size)
+
+    def add(self, stamp: float, q: np.ndarray) -> None:
+        """Append (a stamp older than the newest is ignored: out of order)."""
+        if self._stamps and stamp < self._stamps[-1]:
+            return
+        self._stamps.append(float(stamp))
+        self._q.append(np.asarray(q, dtype=float).copy())
+
+    def nearest(self, stamp: float) -> tuple[np.ndarray, float] | None:
+        """``(q, |gap|)`` of the state nearest ``stamp``, or None when empty."""
+        if not self._stamps:
+            return None
+        s = list(self._stamps)
+        i = bisect.bisect_left(s, stamp)
+        best = min((j for j in (i - 1, i) if 0 <= j < len(s)), key=lambda j: abs(s[j] - stamp))
+        return self._q[best], abs(s[best] - stamp)
+
+
+@dataclass(frozen=True)
+class CloudSnapshot:
+    """One accepted cloud ready for the tick: its clearance structure, stamp,
+    the joint state it was self-filtered at, and its size."""
+
+    clearance: CloudClearance
+    stamp: float
+    q: np.ndarray
+    voxels: int
+    arm_voxels: int
+    times_ms: dict
+
+    def margin(self, now: float, max_obstacle_speed: float, horizon: float = 0.0) -> float:
+        """``v · (age + horizon)``: the clearance to keep against this cloud."""
+        return age_margin(now - self.stamp, max_obstacle_speed, horizon)
+
+
+class CloudMonitor:
+    """Accepts clouds, keeps the newest good one, reports the state (module docstring)."""
+
+    def __init__(self, bodies: ArmBodies, settings: CloudSettings) -> None:
+        self.bodies = bodies
+        self.settings = settings
+        sf = SelfFilter(bodies, settings.padding, settings.scale)
+        self.pipeline = CloudPipeline(settings.config, settings.R, settings.t, sf)
+        self.joints = JointHistory()
+        self.snapshot: CloudSnapshot | None = None
+        self._refused: tuple[float, str] | None = None  # (stamp, reason) of the newest refusal
+        self._last_stamp: float | None = None
+        self.counts = {"received": 0, "accepted": 0, "dropped_rate": 0, "refused": 0}
+
+    def add_joint_state(self, stamp: float, q: np.ndarray) -> None:
+        self.joints.add(stamp, q)
+
+    def on_cloud(self, stamp: float, frame_id: str, parse: Callable[[], Points]) -> str | None:
+        """Handle one cloud: ``parse`` gives its points (called only if the cloud
+        is not dropped for the rate). Returns None when accepted, else the reason
+        (one line; a refused cloud also sets the ``invalid`` state)."""
+        self.counts["received"] += 1
+        rate = self.settings.max_update_rate
+        if rate > 0 and self._last_stamp is not None and stamp - self._last_stamp < 1.0 / rate:
+            self.counts["dropped_rate"] += 1
+            return f"dropped: {stamp - self._last_stamp:.4f} s after the last cloud " \
+                   f"(max_update_rate {rate:g} Hz)"
+        self._last_stamp = stamp
+        reason = self._process(stamp, frame_id, parse)
+        if reason is None:
+            self.counts["accepted"] += 1
+            self._refused = None
+        else:
+            self.counts["refused"] += 1
+            self._refused = (stamp, reason)
+        return reason
+
+    def _process(self, stamp: float, frame_id: str, parse: Callable[[], Points]) -> str | None:
+        s = self.settings
+        if frame_id != s.frame_id:
+            return f"cloud in frame '{frame_id}', expected '{s.frame_id}'"
+        try:
+            pts = parse()
+        except CloudFormatError as exc:
+            return f"cloud refused: {exc}"
+        if len(pts.xyz) == 0 and s.empty_is_invalid:
+            return f"cloud has no finite point ({pts.received} points, all NaN/Inf)"
+        near = self.joints.nearest(stamp)
+        if near is None or near[1] > s.joint_tolerance:
+            gap = "no joint state" if near is None else f"nearest joint state {near[1]:.3f} s away"
+            return f"cloud at {stamp:.3f} s: {gap} (joint_tolerance {s.joint_tolerance:g} s)"
+        q = near[0]
+        try:
+            res = self.pipeline.run(pts.xyz, q)
+        except CloudLimitError as exc:
+            return f"cloud refused: {exc}"
+        clearance = REPRESENTATIONS[s.representation](self.bodies)
+        clearance.set_cloud(res.cloud)
+        self.snapshot = CloudSnapshot(clearance, stamp, q, len(res.cloud.keys), res.arm_cells,
+                                      res.times_ms)
+        return None
+
+    def state(self, now: float) -> tuple[str, str]:
+        """``(state, reason)`` at time ``now`` (same clock as the stamps)."""
+        if self._refused is not None:
+            return "invalid", self._refused[1]
+        snap = self.snapshot
+        st = cloud_state(now, None if snap is None else snap.stamp, self.settings.cloud_timeout)
+        if st == "waiting":
+            return st, "no cloud received yet"
+        if st == "stale":
+            return st, (f"newest cloud is {now - snap.stamp:.3f} s old (cloud_timeout "
+                        f"{self.settings.cloud_timeout:g} s)")
+        return st, ""
