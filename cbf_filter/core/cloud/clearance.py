@@ -26,9 +26,11 @@ against the exact distance). The result is 1-Lipschitz in the body's
 displacement like the primitive pairs of :mod:`cbf_filter.core.distance`:
 a point of body ``b`` moves by at most ``Σ_j ρ_bj |Δq_j|`` (:attr:`rho`)
 and the cloud does not move, so ``|d_b(q) − d_b(q_c)| ≤ ‖ρ_b‖ ‖q − q_c‖``
-(:attr:`lipschitz`); the bound itself is a minimum of 1-Lipschitz functions
-of the sphere centres, which move with the body, so the same pruning holds
-for it.
+(:attr:`lipschitz`), so ``d_b(q_c) − Σ_j ρ_bj |Δq_j|`` from a bound at the
+centre is a lower bound of the true distance anywhere in the ball: the pruning
+of the primitive pairs carries over. The KD-tree bound is itself 1-Lipschitz
+in the body's motion (a nearest-neighbour distance of points fixed to the
+body, less constants); the field's bound jumps by up to ``h`` at cell faces.
 """
 
 from __future__ import annotations
