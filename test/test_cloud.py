@@ -106,6 +106,7 @@ def test_voxel_counts_min_points_and_both_counting_paths(monkeypatch):
     P = np.vstack([rng.uniform(0.1, 0.2, (5, 3)), rng.uniform(0.5, 0.6, (2, 3)),
                    rng.uniform(0.0, 1.0, (200, 3))]).astype(np.float32)
     grid = VoxelGrid.of(cfg)
+    monkeypatch.setattr(prep, "DENSE_RATIO", 1 << 40)
     dense = voxelize(P, grid, 3)
     monkeypatch.setattr(prep, "DENSE_CELLS", 0)
     sparse = voxelize(P, grid, 3)

@@ -184,3 +184,20 @@ def test_cloud_bench_command_prints_its_figures(tmp_path, capsys):
     assert {r["view"] for r in res["self_filter"]} == {"side", "back"}
     assert all(r["obstacle_far_removed"] == 0 for r in res["self_filter"])
     assert res["distance"]["kdtree"]["never_above_exact"]
+
+
+def test_exact_distances_remove_the_cover_overhang(arm, window, cloud):
+    c = KDTreeClearance(arm)
+    c.set_cloud(cloud)
+    q0 = np.asarray(window.waypoints[2])
+    cap, seen = 0.1, 0
+    for q in q0 + np.random.default_rng(12).normal(0.0, 0.1, (10, 7)):
+        ex = c.exact_distances(q, cap)
+        truth = exact_body_distances(arm, q, cloud.centres) - cloud.half_diagonal
+        cover = c.body_distances(q)
+        near = truth < cap - cloud.half_diagonal
+        assert np.allclose(ex[near], truth[near])
+        assert np.all(ex <= np.maximum(truth, -cloud.half_diagonal) + 1e-9)
+        assert np.all(ex[near] >= cover[near] - 1e-9)
+        seen += int(near.sum())
+    assert seen >= 10

@@ -107,13 +107,14 @@ def bench_preprocessing(frames, cfg: CloudConfig, sf: SelfFilter, repeats: int) 
         cpu: list[float] = []
         ts, (pts, res) = _timed(whole, repeats, cpu)
         t_parse, _ = _timed(lambda: parse_xyz(XYZ_FIELDS, ps, rs, w, h, False, data), repeats)
-        dense, _ = _timed(lambda: pipe.run(pts.xyz, q), repeats)
-        saved = prep.DENSE_CELLS
-        prep.DENSE_CELLS = 0  # the np.unique path, same run
+        saved = prep.DENSE_CELLS, prep.DENSE_RATIO
         try:
+            prep.DENSE_RATIO = 1 << 40  # always np.bincount, same run
+            dense, _ = _timed(lambda: pipe.run(pts.xyz, q), repeats)
+            prep.DENSE_CELLS = 0  # always np.unique
             uniq, _ = _timed(lambda: pipe.run(pts.xyz, q), repeats)
         finally:
-            prep.DENSE_CELLS = saved
+            prep.DENSE_CELLS, prep.DENSE_RATIO = saved
         rows.append({"view": view, "waypoint": i, "finite_points": len(pts.xyz),
                      "voxels_kept": len(res.cloud.keys), "arm_voxels": res.arm_cells,
                      "total": _stats(ts), "total_cpu": _stats(cpu), "parse": _stats(t_parse),
@@ -164,6 +165,9 @@ def bench_distance(arm: ArmBodies, scene, frames, cfg, sf, samples: int, repeats
         tb, _ = _timed(lambda: c.set_cloud(cloud), 5)
         t1, _ = _timed(lambda: c.body_distances(q), repeats)
         tn, B = _timed(lambda: c.batch(Q), max(3, repeats // 3))
+        if hasattr(c, "exact_distances"):
+            te, _ = _timed(lambda: c.exact_distances(q, 0.1), repeats)
+            out["kdtree_exact_one_config"] = _stats(te)
         d0 = c.body_distances(q)
         cap = np.full(samples, PRUNE_CAP)
         tpr, _ = _timed(lambda: c.batch_pruned(Q, q, d0, cap), max(3, repeats // 3))
@@ -217,6 +221,9 @@ def _print(res: dict) -> None:
               f"{r['batch']['median_ms']:9.1f} {r['per_sample_us']:14.1f} "
               f"{r['pruned_per_sample_us']:10.1f} {gm:>21}  "
               f"{r['never_above_exact']}")
+    if "kdtree_exact_one_config" in d:
+        print(f"  kdtree exact_distances (one configuration, bodies within 0.1 m): "
+              f"{d['kdtree_exact_one_config']['median_ms']:.2f} ms")
     o = d["coal_octree"]
     print(f"  coal OcTree     build {o['build']['median_ms']:.1f} ms, per body query median "
           f"{o['per_body_query']['median_ms'] * 1e3:.0f} us (p99 {o['per_body_query']['p99_ms'] * 1e3:.0f})")

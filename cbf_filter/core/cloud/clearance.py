@@ -171,11 +171,34 @@ class KDTreeClearance(CloudClearance):
         from scipy.spatial import cKDTree
 
         self._tree = cKDTree(cloud.centres) if len(cloud.centres) else None
+        self._centres = cloud.centres
         self._cap = self.cutoff + float(self.cover_radius.max(initial=0.0))
 
     def _sphere_distances(self, X: np.ndarray) -> np.ndarray:
         d, _ = self._tree.query(X, k=1, distance_upper_bound=self._cap)
         return np.minimum(d, self._cap)  # inf: the nearest is at least the cap away
+
+    def exact_distances(self, q: np.ndarray, cap: float = 0.1) -> np.ndarray:
+        """(B,) ``d(B, C) − h`` exactly (no cover overhang) for the bodies closer
+        than ``cap``; the others get ``min(cover bound, cap − h)``, still lower
+        bounds. For one configuration (the tick's centre, the end point): a
+        ball query around each body's bounding sphere and
+        :func:`~.shapes.exact_min_distance` over the centres it returns."""
+        R, t = self.bodies.placements(q)
+        out = self.at_placements(R, t)
+        if self.size == 0:
+            return out
+        for j, b in enumerate(self.ids):
+            if out[j] >= cap - self.half_diagonal:
+                continue
+            shape = self.bodies.shapes[b]
+            idx = self._tree.query_ball_point(t[b], shape.bounding_radius() + cap)
+            if not idx:
+                out[j] = cap - self.half_diagonal
+                continue
+            d = exact_min_distance(shape, (self._centres[idx] - t[b]) @ R[b])
+            out[j] = min(d, cap) - self.half_diagonal
+        return out
 
 
 class FieldClearance(CloudClearance):

@@ -11,7 +11,9 @@ Steps, each one numpy pass over the points (no Python loop over them):
 4. **voxel filter**: each point gets the 1-D integer key of its cell in a
    grid anchored at ``lo`` with edge ``voxel``; the occupied cells and their
    point counts come from ``np.bincount`` over the keys when the grid has at
-   most :data:`DENSE_CELLS` cells (no sort), else from ``np.unique``;
+   most :data:`DENSE_CELLS` cells and the points are many enough to pay for
+   a pass over every cell (:data:`DENSE_RATIO`; no sort), else from
+   ``np.unique``;
 5. **noise filter**: cells with fewer than ``min_points_per_voxel`` points
    are dropped (isolated speckle, flying pixels at depth edges);
 6. a **bound on the cells kept**: more than ``max_voxels`` raises
@@ -30,8 +32,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-#: Grids up to this many cells count points with ``np.bincount`` (8 MB of counts).
+#: Grids up to this many cells count points with ``np.bincount`` (8 MB of counts) ...
 DENSE_CELLS = 1 << 23
+#: ... when there are at least ``cells / DENSE_RATIO`` points: below that the
+#: pass over every cell costs more than sorting the keys (measured on the
+#: default 1.2 M-cell grid: 20 k points 4.5 ms with bincount, 0.6 ms with
+#: np.unique; equal near 66 k; 300 k points 35 vs 38 ms).
+DENSE_RATIO = 16
 
 
 class CloudLimitError(ValueError):
@@ -163,7 +170,7 @@ def crop_and_transform(xyz: np.ndarray, R: np.ndarray, t: np.ndarray,
 def voxelize(P: np.ndarray, grid: VoxelGrid, min_points: int) -> VoxelCloud:
     """Steps 4–5 on scene-frame points ``P`` (K, 3) inside the grid."""
     keys = grid.keys(P)
-    if grid.cells <= DENSE_CELLS:
+    if grid.cells <= DENSE_CELLS and len(keys) * DENSE_RATIO >= grid.cells:
         counts = np.bincount(keys, minlength=grid.cells)
         occupied = np.flatnonzero(counts >= min_points)
         counts = counts[occupied]
