@@ -201,3 +201,15 @@ def test_exact_distances_remove_the_cover_overhang(arm, window, cloud):
         assert np.all(ex[near] >= cover[near] - 1e-9)
         seen += int(near.sum())
     assert seen >= 10
+
+
+def test_offload_bench_runs_the_three_settings(arm, window):
+    from cbf_filter.tools.cloud_offload import offload_bench
+
+    q = np.asarray(window.waypoints[0])
+    cam = _camera([0.4, -1.4, 0.8])
+    frame = cam.render(arm_targets(arm, q) + scene_targets(window))
+    res = offload_bench(arm, window, frame, cam, q, 0.5)
+    assert set(res) == {"alone", "thread", "process"}
+    assert all(r["ticks"] > 10 for r in res.values())
+    assert res["thread"]["clouds_per_s"] > 0 and res["process"]["clouds_per_s"] > 0

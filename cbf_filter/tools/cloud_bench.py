@@ -76,6 +76,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--voxel", type=float, default=0.02)
     p.add_argument("--padding", type=float, default=0.05)
     p.add_argument("--json", default=None, metavar="FILE", help="write the figures here")
+    p.add_argument("--offload", type=float, default=0.0, metavar="SECONDS",
+                   help="also compare preprocessing in a thread and in a process beside a "
+                        "stand-in tick, SECONDS each (default 0: skip)")
     add_robot_args(p)
     return p.parse_args(argv)
 
@@ -252,7 +255,16 @@ def main(argv: Sequence[str] | None = None) -> int:
            "preprocessing": bench_preprocessing(frames, cfg, sf, a.repeats),
            "self_filter": bench_self_filter(frames, cfg, sf),
            "distance": bench_distance(arm, scene, frames, cfg, sf, a.samples, a.repeats)}
+    if a.offload > 0:
+        from cbf_filter.tools.cloud_offload import offload_bench
+
+        view, i, cam, frame, q = frames[1] if len(frames) > 1 else frames[0]
+        res["offload"] = offload_bench(arm, scene, frame, cam, q, a.offload)
     _print(res)
+    if "offload" in res:
+        from cbf_filter.tools.cloud_offload import print_offload
+
+        print_offload(res["offload"])
     print(f"\n(ray casting took {res['render_ms_per_frame']:.0f} ms per frame; not a goal)")
     if a.json:
         with open(a.json, "w") as fh:
