@@ -213,3 +213,13 @@ def test_offload_bench_runs_the_three_settings(arm, window):
     assert set(res) == {"alone", "thread", "process"}
     assert all(r["ticks"] > 10 for r in res.values())
     assert res["thread"]["clouds_per_s"] > 0 and res["process"]["clouds_per_s"] > 0
+
+
+def test_a_static_base_cast_once_gives_the_same_frame(arm, window):
+    q = np.asarray(window.waypoints[2])
+    cam = _camera([0.4, -1.4, 0.8])
+    full = cam.render(arm_targets(arm, q) + scene_targets(window))
+    d, l = cam.cast(scene_targets(window), offset=len(arm))
+    layered = cam.finish(*cam.cast(arm_targets(arm, q), d.copy(), l.copy()))
+    assert np.array_equal(full.label, layered.label)
+    assert np.allclose(full.xyz, layered.xyz, equal_nan=True)

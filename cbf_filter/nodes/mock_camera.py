@@ -4,7 +4,9 @@ At ``rate_hz`` it ray-casts (cbf_filter/core/cloud/camera.py) the obstacles
 of its own ``scene_file`` (which may hold obstacles the filter's scene does
 not: things only the camera knows of; moving ones move with the node's
 time) and, when ``render_arm`` is set, the arm's collision bodies at the
-newest ``joint_states``, then publishes an organised cloud (NaN where
+newest ``joint_states`` (the static obstacles are cast once at start, each
+frame casts the arm and the moving obstacles over them), then publishes an
+organised cloud (NaN where
 nothing was hit, a dropout, or beyond ``max_range``) on ``points`` in the
 frame ``frame_id``. ``camera_position`` / ``camera_quaternion`` place the
 optical frame (x right, y down, z forward) in the scene frame: what
@@ -33,8 +35,8 @@ PARAMS = (
           'obstacles; empty = only the arm)'),
     Param('render_arm', True, 'Ray-cast the arm\'s collision bodies at the newest joint_states '
           '(and wait for the first one)'),
-    Param('rate_hz', 5.0, 'Frames per second (a 160x120 frame costs ~70 ms of a loaded 2-core '
-          'machine)', 'Hz', 0.1, 100.0),
+    Param('rate_hz', 10.0, 'Frames per second (static obstacles are cast once; the arm and '
+          'moving ones per frame: ~3 ms at 160x120, ~30 ms at 640x480 here)', 'Hz', 0.1, 100.0),
     Param('width', 160, 'Image width', 'px', 1, 4096),
     Param('height', 120, 'Image height', 'px', 1, 4096),
     Param('fov_deg', 70.0, 'Horizontal field of view', 'deg', 1.0, 170.0),
@@ -95,6 +97,13 @@ class MockCamera(Node):
         self.camera = DepthCamera(p['width'], p['height'], p['fov_deg'], R, t, p['max_range'],
                                   p['noise_std'], p['dropout'])
         self.arm = ArmBodies(robot) if p['render_arm'] else None
+        # static obstacles are cast once; every frame adds the arm and the moving ones
+        from cbf_filter.core.cloud.camera import scene_targets
+        from cbf_filter.core.scene import Scene
+
+        self.moving = Scene([o for o in self.scene.obstacles if o.is_moving])
+        static = Scene([o for o in self.scene.obstacles if not o.is_moving])
+        self.base = self.camera.cast(scene_targets(static))
         self.q: np.ndarray | None = None
         self.rng = np.random.default_rng(p['seed'])
         self.warn = Throttle(self.get_logger())
@@ -116,14 +125,15 @@ class MockCamera(Node):
     def tick(self) -> None:
         from cbf_filter.core.cloud.camera import arm_targets, scene_targets
 
-        targets = scene_targets(self.scene, time.monotonic() - self.t0)
+        targets = scene_targets(self.moving, time.monotonic() - self.t0)
         if self.arm is not None:
             if self.q is None:
                 self.warn.warn('waiting', 'waiting for joint_states (render_arm is set)')
                 return
             targets = arm_targets(self.arm, self.q) + targets
         stamp = self.get_clock().now().to_msg()
-        frame = self.camera.render(targets, self.rng)
+        depth, label = self.camera.cast(targets, self.base[0].copy(), self.base[1].copy())
+        frame = self.camera.finish(depth, label, self.rng)
         self.pub.publish(cloud_message(frame.xyz, self.p['frame_id'], stamp))
 
 

@@ -128,10 +128,18 @@ class DepthCamera:
 
     def render(self, targets: Sequence[Target], rng: np.random.Generator | None = None) -> Frame:
         """Ray-cast ``targets`` (nearest hit per pixel), then noise and dropouts."""
+        return self.finish(*self.cast(targets), rng)
+
+    def cast(self, targets: Sequence[Target], depth: np.ndarray | None = None,
+             label: np.ndarray | None = None, offset: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """Exact ray distances (H·W,) and target labels (H·W,) of ``targets``,
+        numbered from ``offset``, over a previous ``depth`` / ``label`` (updated
+        in place; a cast of the static targets, done once, is the base of every
+        frame that adds the arm and the moving ones)."""
         D = self._dirs
         n = len(D)
-        depth = np.full(n, np.inf)
-        label = np.full(n, -1, dtype=np.int64)
+        depth = np.full(n, np.inf) if depth is None else depth
+        label = np.full(n, -1, dtype=np.int64) if label is None else label
         # the targets in the camera frame (x_cam = Rcᵀ (R_t x_local + t_t − t_c)),
         # nearest first: a ray already hit nearer than a target's bounding
         # sphere is not tested against it
@@ -160,8 +168,16 @@ class DepthCamera:
             s = tg.shape.ray(O, Dl)
             closer = s < depth[cand]
             depth[cand[closer]] = s[closer]
-            label[cand[closer]] = i
+            label[cand[closer]] = i + offset
+        return depth, label
+
+    def finish(self, depth: np.ndarray, label: np.ndarray,
+               rng: np.random.Generator | None = None) -> Frame:
+        """The frame of a :meth:`cast`: range limit, noise along the rays, dropouts."""
+        D = self._dirs
+        n = len(D)
         hit = depth <= self.max_range
+        label = label.copy()
         rng = rng if rng is not None else np.random.default_rng(0)
         if self.noise_std > 0:
             depth = depth + rng.normal(0.0, self.noise_std, n)
