@@ -85,12 +85,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 def _frames(arm: ArmBodies, scene, width: int, height: int):
     """(view, waypoint index, camera, frame, q) for each view at two waypoints."""
-    qs = [np.asarray(w) for w in scene.waypoints[:3:2]] or [np.zeros(arm.robot.n)]
+    qs = [(i, np.asarray(scene.waypoints[i])) for i in (0, 2) if i < len(scene.waypoints)] \
+        or [(0, np.zeros(arm.robot.n))]
     out = []
     for view, (eye, target) in VIEWS.items():
         R, t = look_at(eye, target)
         cam = DepthCamera(width, height, 70.0, R, t, noise_std=0.002, dropout=0.01)
-        for i, q in enumerate(qs):
+        for i, q in qs:
             out.append((view, i, cam, cam.render(arm_targets(arm, q) + scene_targets(scene),
                                                  np.random.default_rng(i)), q))
     return out
