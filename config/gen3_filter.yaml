@@ -133,6 +133,37 @@
     # Rate of /diagnostics (also sent on every state change) [Hz] [0.1, 100]
     diagnostics_rate_hz: 1.0
 
+/**/mock_camera:
+  ros__parameters:
+    # Scene name or YAML path of what the camera sees (its own obstacles; empty = only the arm)
+    scene_file: ""
+    # Ray-cast the arm's collision bodies at the newest joint_states (and wait for the first one)
+    render_arm: true
+    # Frames per second (static obstacles are cast once; the arm and moving ones per frame: ~3 ms at 160x120, ~30 ms at 640x480 here) [Hz]
+    rate_hz: 10.0
+    # Image width [px]
+    width: 160
+    # Image height [px]
+    height: 120
+    # Horizontal field of view [deg]
+    fov_deg: 70.0
+    # Optical frame origin in the scene frame [m]
+    camera_position: [1.2, -1.2, 1.0]
+    # Optical frame orientation (x, y, z, w) in the scene frame; all zero = looking at camera_target
+    camera_quaternion: [0.0, 0.0, 0.0, 0.0]
+    # Point looked at when camera_quaternion is all zero (image up = scene +z; +y when looking straight down) [m]
+    camera_target: [0.3, 0.0, 0.3]
+    # frame_id of the published clouds
+    frame_id: "camera_optical_frame"
+    # No return beyond this [m]
+    max_range: 4.0
+    # Gaussian noise along each ray [m]
+    noise_std: 0.002
+    # Fraction of pixels without a return
+    dropout: 0.01
+    # Noise seed
+    seed: 0
+
 /**:
   ros__parameters:
     # Joint order of the commands; empty = the URDF's movable joints
