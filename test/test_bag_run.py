@@ -16,6 +16,7 @@
 """
 import dataclasses
 import json
+import math
 import re
 import struct
 import subprocess
@@ -35,6 +36,7 @@ TICKS, RATE = 140, 100.0
 MARKER_TICK = 31      # the node applies the marker before this tick ...
 CHANGE_TICK = 60      # ... and kappa 100 -> 40 before this one
 HELD = range(100, 104)
+DEADLINE = (20, 21, 75, 120)  # the node ran out of time (state deadline): replayed as such
 TOL = 1e-9
 
 
@@ -130,7 +132,8 @@ def synthetic(tmp_path_factory):
                 state, u, q_used = 4, np.zeros(n), np.full(n, np.nan)
                 q_age = horizon = float('nan')
             else:
-                res = filt.step(q, u_nom, t, q_age, horizon)
+                res = filt.step(q, u_nom, t, q_age, horizon,
+                                deadline=-math.inf if k in DEADLINE else math.inf)
                 paths[res.path] = paths.get(res.path, 0) + 1
                 state, u, q_used = cv.STATE_CODES[res.path], res.u, res.q_used
             filt.record_command(u)
@@ -143,6 +146,7 @@ def synthetic(tmp_path_factory):
                     info(1, k, filt.config)))), tk + 2 * 10**6)
             q = q + u / RATE
     assert paths.get('constructed', 0) > 20, paths  # the filter is active
+    assert paths.get('deadline', 0) == len(DEADLINE), paths
     return path, scene_file
 
 

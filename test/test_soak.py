@@ -86,3 +86,23 @@ def test_cli_main(tmp_path, capsys):
     assert soak.main(["--ticks", "5", "--scene", "example_min", "--samples", "20", "--set",
                       "verify_rounds=1", "--no-progress"]) in (0, 1)
     assert soak.main(["--scene", "no_such_scene", "--ticks", "5", "--no-progress"]) == 2
+
+
+def test_realtime_soak_with_busy_processes_beside_it():
+    """--realtime --load 2: ticks on the wall clock with two busy processes on
+    the cores, the arm executing each command until the next one arrives (at
+    rest after its validity). Late ticks and deadline answers are expected
+    on a loaded machine; a collision is not."""
+    from cbf_filter.tools.load import busy_load
+    opt = SoakOptions(ticks=600, samples=SAMPLES, seed=3, substeps=2, progress=False,
+                      warmup=100, realtime=True, bad_rate=0.0, load=2,
+                      config={"command_validity": 0.03, "tick_budget": 0.8})
+    with busy_load(opt.load) as pids:
+        assert len(pids) == 2
+        r = run_soak(opt)
+    print(soak.format_report(r))
+    rt = r["realtime"]
+    assert r["collision_ticks"] == 0, soak.format_report(r)
+    assert r["nan_outputs"] == 0 and r["over_limit_outputs"] == 0
+    assert rt["validity_s"] == 0.03 and rt["late_ticks"] >= 0
+    assert sum(r["paths"].values()) == 600

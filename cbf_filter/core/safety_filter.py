@@ -348,7 +348,7 @@ class SafetyFilter:
             out = MethodOutput(None, "deadline") if time.perf_counter() >= deadline \
                 else self.method.compute(x)
             if out.path == "deadline":
-                out = dataclasses.replace(self.deadline_command(x), times=out.times)
+                out = dataclasses.replace(self._deadline_answer(x), times=out.times)
             if out.u is not None and c.method != "passthrough":
                 why = self._worsens_penetration(q, out.u, d_center)
                 if why:
@@ -388,6 +388,20 @@ class SafetyFilter:
                             self.fallbacks, bool(not np.array_equal(u, u_nom)), out.barrier,
                             out.end_h if path in ("fast", "constructed") else math.nan, q,
                             deadlines=self.deadlines, horizon=T)
+
+    def _deadline_answer(self, x: TickInput) -> MethodOutput:
+        """Out of time: the deadline command; with moving obstacles and
+        ``moving_fallback: recover`` first the recovery step over the whole
+        box (a stopped or slowed arm can still be hit), as a method failure
+        would get. One small QP, no construction."""
+        if self._moving and self.config.moving_fallback == "recover":
+            full = dataclasses.replace(x, lo=self._bounds(x.q, self.vmax)[0],
+                                       hi=self._bounds(x.q, self.vmax)[1])
+            rec = self.recovery.compute(full)
+            if rec.u is not None:
+                return MethodOutput(rec.u, "deadline", "out of time (tick_budget): recovery "
+                                    "step (moving obstacles)")
+        return self.deadline_command(x)
 
     def deadline_command(self, x: TickInput) -> MethodOutput:
         """The answer of a tick out of time: the nominal, scaled so that the

@@ -399,6 +399,7 @@ def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dic
         "samples": filt.samples,
         "substeps": opt.substeps,
         "wall_s": wall,
+        "load_processes": opt.load,
         "collision_ticks": counts["collision_ticks"],
         "first_collision_ticks": collision_ticks,
         "collision_ticks_stopped": counts["collision_ticks_stopped"],
@@ -508,7 +509,7 @@ def main(argv: list[str] | None = None) -> int:
         from .load import busy_load
         with busy_load(opt.load):
             report = run_soak(opt)
-        report["load_processes"] = opt.load
+
     except SystemExit as exc:  # _parse_set's one-line usage error
         print(f"{PROG}: error: {str(exc).removeprefix('bench: ')}", file=sys.stderr)
         return 2
