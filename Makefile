@@ -9,7 +9,7 @@ VENV    := .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 # Files whose change means the venv must be refreshed.
-DEPS    := requirements.txt setup.py setup.cfg package.xml
+DEPS    := requirements.txt requirements-ray.txt setup.py setup.cfg package.xml
 
 # ROS 2 settings for everything run from here: the Fast DDS middleware that
 # requirements.txt installs, and discovery kept on this machine.
@@ -42,7 +42,7 @@ $(VPY):
 
 $(STAMP): $(DEPS) | $(VPY)
 	$(VPY) -m pip install --upgrade pip
-	$(VPY) -m pip install -r requirements.txt
+	$(VPY) -m pip install -r requirements.txt -r requirements-ray.txt
 	$(VPY) -m pip install --no-deps --no-build-isolation -e .
 	@touch $@
 

@@ -41,6 +41,9 @@ setup(
     packages=find_packages(exclude=['test', 'test.*']),
     data_files=data_files,
     install_requires=[],
+    # `pip install .[ray]`: the Ray engine of `cbf-filter sweep` (the same pin
+    # as requirements-ray.txt).
+    extras_require={'ray': ['ray==2.60.0']},
     zip_safe=False,
     python_requires='>=3.10,<3.14',
     maintainer='cbf_filter maintainers',

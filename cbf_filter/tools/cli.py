@@ -157,6 +157,10 @@ def build_parser() -> argparse.ArgumentParser:
                        add_help=False)
     sub.add_parser("soak", help="long-running reliability test (options: cbf-filter soak --help)",
                    add_help=False)
+    sub.add_parser("sweep", help="parameter sweep over scenes, methods and seeds on all cores "
+                   "or Ray, resumable (options: cbf-filter sweep --help)", add_help=False)
+    sub.add_parser("tune", help="the parameter set for one arm, as a filter_node params file "
+                   "(options: cbf-filter tune --help)", add_help=False)
     sub.add_parser("params", help="the nodes' parameter tables and topic fields, from the code "
                    "(options: cbf-filter params --help)", add_help=False)
     return p
@@ -190,10 +194,14 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
         return int(_load("tools.bag", "main", cmd)(cmd, rest) or 0)
     if cmd == "soak":
         return int(_load("tools.soak", "main", cmd)(rest) or 0)
+    if cmd == "sweep":
+        return int(_load("tools.sweep", "main_sweep", cmd)(rest) or 0)
+    if cmd == "tune":
+        return int(_load("tools.sweep", "main_tune", cmd)(rest) or 0)
     raise UsageError(f"unknown command {cmd!r}")  # pragma: no cover (argparse catches it)
 
 
-_PASSTHROUGH = ("bench", "soak", "params") + _BAG_COMMANDS
+_PASSTHROUGH = ("bench", "soak", "params", "sweep", "tune") + _BAG_COMMANDS
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -83,6 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="any other FilterConfig field (repeatable)")
     p.add_argument("--start-perturbation", type=float, default=0.05, help="rad per joint")
     p.add_argument("--obstacle-perturbation", type=float, default=0.005, help="m")
+    p.add_argument("--time-limit", type=float, default=None,
+                   help="s per trial (default: the scene's time_limit)")
     p.add_argument("--replan", action="store_true",
                    help="the follower shifts the rest of its route when the arm stalls (replan.py)")
     p.add_argument("--no-progress", action="store_true")
@@ -163,7 +165,8 @@ def run_one(args, scene: str, method: str, progress: bool, single: bool = True) 
                                  progress=progress, srdf=args.srdf,
                                  collision_geometry=args.collision_geometry,
                                  start_perturbation=args.start_perturbation,
-                                 obstacle_perturbation=args.obstacle_perturbation)
+                                 obstacle_perturbation=args.obstacle_perturbation,
+                                 time_limit=args.time_limit)
     except (ValueError, OSError) as exc:
         print(f"bench: {exc}", file=sys.stderr)
         return None

@@ -42,8 +42,8 @@ from cbf_filter.core.robot import Robot, RobotLoadError
 from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
 from cbf_filter.core.scene import Scene, load_scene, scene_from_dict
 
-__all__ = ["FollowerConfig", "WaypointFollower", "run_trial", "run_bench", "perturbed_scene",
-           "trial_world"]
+__all__ = ["FollowerConfig", "WaypointFollower", "run_trial", "run_bench", "bench_world",
+           "perturbed_scene", "trial_world"]
 
 
 # --------------------------------------------------------------------------- set-up
@@ -279,12 +279,12 @@ def summarize(trials: Sequence[TrialResult], all_ticks: Sequence[float]) -> dict
             "tick_ms_p99": float(np.percentile(all_ticks, 99)) if len(all_ticks) else math.nan}
 
 
-def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int = 0,
-              urdf: str | None = None, package_paths: Sequence[str] = (),
-              follower: FollowerConfig | None = None, progress: bool = True,
-              srdf: str | None = None, collision_geometry: str = "hull",
-              **trial_kwargs) -> tuple[dict, list[TrialResult]]:
-    """K trials of one scene and method; returns (JSON dict, trial results)."""
+def bench_world(scene_name: str, config: FilterConfig, urdf: str | None = None,
+                package_paths: Sequence[str] = (), srdf: str | None = None,
+                collision_geometry: str = "hull") -> tuple[Scene, Robot, Robot, float]:
+    """What every trial of a benchmark shares: (scene, the filter's robot, the
+    robot the true clearance is measured on, load time in s). Also used by
+    ``cbf-filter sweep``, so that a sweep's trial is the bench's trial."""
     scene = load_scene(scene_path(scene_name))
     if scene.start is None or not scene.waypoints:
         raise ValueError(f"scene '{scene.name}' needs a start and waypoints for the benchmark")
@@ -296,6 +296,17 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
     if robot.hull_count:
         truth = load_robot_for(scene, urdf, package_paths, srdf, "mesh")
         truth.self_pairs = list(robot.self_pairs)  # the same pairs, exact shapes
+    return scene, robot, truth, load_s
+
+
+def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int = 0,
+              urdf: str | None = None, package_paths: Sequence[str] = (),
+              follower: FollowerConfig | None = None, progress: bool = True,
+              srdf: str | None = None, collision_geometry: str = "hull",
+              **trial_kwargs) -> tuple[dict, list[TrialResult]]:
+    """K trials of one scene and method; returns (JSON dict, trial results)."""
+    scene, robot, truth, load_s = bench_world(scene_name, config, urdf, package_paths, srdf,
+                                              collision_geometry)
     results, all_ticks = [], []
     seeds = [seed + i for i in range(trials)]
     it = seeds

@@ -1,0 +1,63 @@
+"""One sweep trial from its key: the benchmark's own trial.
+
+:func:`run_key` rebuilds the objects ``cbf-filter bench`` builds
+(:func:`..bench.runner.bench_world`: scene, filter robot, ground-truth robot)
+and calls the bench's :func:`..bench.runner.run_trial` with the same seed and
+keyword arguments, so a row of a sweep is the bench's result for that trial.
+Loading a robot takes seconds; a worker process keeps the worlds it has
+loaded (keyed by scene and robot files), since a sweep sends it many trials
+of the same scene.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+
+from cbf_filter.core.safety_filter import FilterConfig
+
+from ..bench.runner import bench_world, run_trial
+from .spec import follower_config, key_id
+
+#: worlds loaded by this process: (scene, scene digest, robot options) -> (scene, robot, truth)
+_WORLDS: dict[tuple, tuple] = {}
+
+def filter_config(key: dict) -> FilterConfig:
+    """The FilterConfig of a key (its seed is set per trial by run_trial)."""
+    return FilterConfig(**key["filter"]).validate()
+
+
+def _world(key: dict, cfg: FilterConfig) -> tuple:
+    r = key["robot"]
+    wkey = (key["scene"], key["scene_sha"], r["urdf"], r["srdf"], tuple(r["package_path"]),
+            r["collision_geometry"])
+    if wkey not in _WORLDS:
+        scene, robot, truth, _load_s = bench_world(key["scene"], cfg, r["urdf"],
+                                                   r["package_path"], r["srdf"],
+                                                   r["collision_geometry"])
+        _WORLDS[wkey] = (scene, robot, truth)
+    return _WORLDS[wkey]
+
+
+def run_key(key: dict) -> dict:
+    """Run one trial; the result row (without the engine's bookkeeping).
+
+    Returns:
+        ``{"id", "key", "result", "ticks_ms", "wall_s", "pid", "host"}``:
+        ``result`` is ``TrialResult.to_json()`` exactly as the bench's JSON
+        has it, ``ticks_ms`` every tick's filter time (ms, rounded to 1 µs)
+        for the pooled tick figures of a summary."""
+    kid = key_id(key)
+    t0 = time.perf_counter()
+    cfg = filter_config(key)
+    scene, robot, truth = _world(key, cfg)
+    tr = key["trial"]
+    res, ticks = run_trial(robot, scene, cfg, key["seed"], follower_config(key["follower"]),
+                           start_perturbation=tr["start_perturbation"],
+                           obstacle_perturbation=tr["obstacle_perturbation"],
+                           check_rate=tr["check_rate"], time_limit=tr["time_limit"],
+                           keep_trace=False, truth_robot=truth)
+    return {"id": kid, "key": key, "result": res.to_json(),
+            "ticks_ms": [round(t, 3) for t in ticks], "wall_s": time.perf_counter() - t0,
+            "pid": os.getpid(), "host": socket.gethostname()}

@@ -1,0 +1,201 @@
+"""``cbf-filter tune``: the parameter set to ship for one arm.
+
+Over the sweep's scenes (all of one arm), a candidate is a (method,
+parameter set) with its trials in every scene. It qualifies when it has no
+collision and no lost trial in any scene and its tick p99 is within the
+budget in every scene; among those the most successes win, ties going to
+the lower worst-scene tick p99. The winner is written as a params file for
+``filter_node`` (a ``/**:`` block, so it applies under any node name and
+namespace) with the evidence table (Markdown) beside it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from cbf_filter.core.paths import scene_path
+from cbf_filter.core.scene import load_scene
+
+from .spec import group_of
+from .summary import Group, format_table, groups
+
+
+@dataclass
+class Candidate:
+    """One (method, parameter set) over all scenes."""
+
+    method: str
+    params: str
+    per_scene: list[Group] = field(default_factory=list)
+
+    @property
+    def successes(self) -> int:
+        return sum(g.successes for g in self.per_scene)
+
+    @property
+    def trials(self) -> int:
+        return sum(g.trials for g in self.per_scene)
+
+    @property
+    def collisions(self) -> int:
+        return sum(g.collisions for g in self.per_scene)
+
+    @property
+    def worst_p99(self) -> float:
+        ps = [g.tick_p99 for g in self.per_scene]
+        return max(ps) if ps and all(math.isfinite(p) for p in ps) else math.inf
+
+    def why_not(self, scenes: int, budget_ms: float) -> str:
+        """'' when the candidate qualifies, else the first reason it does not."""
+        if len(self.per_scene) < scenes:
+            return "not run in every scene"
+        if any(g.errors for g in self.per_scene):
+            return "lost trials"
+        if self.collisions:
+            return f"{self.collisions} collision(s)"
+        if self.method == "passthrough":
+            return "passthrough does not filter"
+        if not self.worst_p99 <= budget_ms:
+            return f"tick p99 {self.worst_p99:.2f} ms > {budget_ms:g} ms"
+        return ""
+
+
+def candidates(rows: list[dict]) -> list[Candidate]:
+    """The sweep's groups gathered per (method, parameter set)."""
+    out: dict[tuple, Candidate] = {}
+    for g in groups(rows):
+        out.setdefault((g.method, g.params), Candidate(g.method, g.params)).per_scene.append(g)
+    return list(out.values())
+
+
+def choose(cands: list[Candidate], scenes: int, budget_ms: float) -> Candidate | None:
+    """The qualifying candidate with the most successes (then the lowest worst p99)."""
+    ok = [c for c in cands if not c.why_not(scenes, budget_ms)]
+    return min(ok, key=lambda c: (-c.successes, c.worst_p99)) if ok else None
+
+
+def node_parameters(row: dict) -> dict:
+    """filter_node parameters of a trial key: the arm (URDF, joints, collision
+    geometry) and every FilterConfig field the node declares."""
+    from cbf_filter.nodes.filter_node import PARAMS  # the node's own declarations
+
+    key = row["key"]
+    declared = {p.name for p in PARAMS}
+    scene = load_scene(scene_path(key["scene"]))
+    urdf = key["robot"]["urdf"] or scene.robot or "package://cbf_filter/urdf/gen3.urdf"
+    out: dict = {"urdf_path": urdf}
+    if key["robot"]["srdf"] or (scene.srdf and not key["robot"]["urdf"]):
+        out["srdf_path"] = key["robot"]["srdf"] or scene.srdf
+    if scene.joints:
+        out["joints"] = list(scene.joints)
+    out["collision_geometry"] = key["robot"]["collision_geometry"]
+    out.update({k: v for k, v in key["filter"].items() if k in declared})
+    return out
+
+
+def evidence(cands: list[Candidate], chosen: Candidate | None, rows: list[dict],
+             scenes: int, budget_ms: float, command: str) -> str:
+    """The Markdown beside the params file: ranking, rule, per-scene table."""
+    lines = ["# cbf-filter tune: evidence", "", f"Command: `{command}`", "",
+             f"Rule: no collision and no lost trial in any of the {scenes} scene(s), tick p99 "
+             f"<= {budget_ms:g} ms in every scene; then the most successes, then the lowest "
+             "worst-scene tick p99.", "",
+             "| method | parameters | success | collisions | worst tick p99 (ms) | verdict |",
+             "|---|---|---|---|---|---|"]
+    for c in sorted(cands, key=lambda c: (bool(c.why_not(scenes, budget_ms)), -c.successes,
+                                          c.worst_p99)):
+        verdict = "**chosen**" if c is chosen else (c.why_not(scenes, budget_ms) or "qualifies")
+        lines.append(f"| {c.method} | {c.params} | {c.successes}/{c.trials} | "
+                     f"{c.collisions}/{c.trials} | {c.worst_p99:.2f} | {verdict} |")
+    lines += ["", "Per scene:", "", format_table(groups(rows)), ""]
+    return "\n".join(lines)
+
+
+def write_params(path: Path, params: dict, header: str) -> None:
+    """A params file ``filter_node --ros-args --params-file`` takes."""
+    body = yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False,
+                          default_flow_style=None)
+    path.write_text("".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
+                    + body)
+
+
+def check_params(params: dict) -> None:
+    """Every key a filter_node parameter, every value of its declared type
+    and within its bounds or choices (ValueError naming the first bad one)."""
+    from cbf_filter.nodes.filter_node import PARAMS
+
+    specs = {p.name: p for p in PARAMS}
+    for k, v in params.items():
+        s = specs.get(k)
+        if s is None:
+            raise ValueError(f"params: '{k}' is not a filter_node parameter")
+        if s.array is not None:
+            if not isinstance(v, list) or not all(isinstance(x, s.array) for x in v):
+                raise ValueError(f"params: '{k}' must be a list of {s.array.__name__}")
+            continue
+        if type(v) is not type(s.default):
+            raise ValueError(f"params: '{k}' must be {type(s.default).__name__}, got {v!r}")
+        if s.choices and v not in s.choices:
+            raise ValueError(f"params: '{k}' must be one of {', '.join(s.choices)}, got {v!r}")
+        lo_bad = s.lo is not None and (v <= s.lo if s.open_lo else v < s.lo)
+        hi_bad = s.hi is not None and (v >= s.hi if s.open_hi else v > s.hi)
+        if lo_bad or hi_bad:
+            raise ValueError(f"params: '{k}' = {v!r} is outside [{s.lo}, {s.hi}]")
+
+
+def _undeclared(rows: list[dict]) -> list[str]:
+    """Swept or fixed FilterConfig fields the node does not declare (it runs
+    its default for them: the params file cannot carry them)."""
+    from cbf_filter.nodes.filter_node import PARAMS
+
+    declared = {p.name for p in PARAMS}
+    names = {k for r in rows for k in r["key"]["params"] if not k.startswith("follower.")}
+    return sorted(n for n in names if n not in declared)
+
+
+def write_tuned(sweep, rows: list[dict], out: Path, budget_ms: float | None,
+                command: str) -> int:
+    """Choose among the sweep's rows and write ``out`` (params) and ``out.md``
+    (evidence); 0 when a set was chosen, 1 when none qualifies (only the
+    evidence is written then)."""
+    arms = {(r["key"]["robot"]["urdf"], load_scene(scene_path(r["key"]["scene"])).robot)
+            for r in rows}
+    if len(arms) > 1:
+        raise ValueError(f"{sweep.source}: tune wants the scenes of one arm, got "
+                         f"{len(arms)} robots")
+    rate = rows[0]["key"]["filter"]["rate_hz"] if rows else 100.0
+    budget = 1000.0 / rate if budget_ms is None else budget_ms
+    cands = candidates(rows)
+    chosen = choose(cands, len(sweep.scenes), budget)
+    md = out.with_suffix(".md")
+    md.write_text(evidence(cands, chosen, rows, len(sweep.scenes), budget, command))
+    if chosen is None:
+        print(f"tune: no parameter set qualifies (evidence: {md}); nothing written to {out}")
+        return 1
+    row = next(r for r in rows if group_of(r["key"])[1:] == (chosen.method, chosen.params))
+    params = node_parameters(row)
+    check_params(params)
+    skipped = _undeclared(rows)
+    follower = {k: v for k, v in row["key"]["params"].items() if k.startswith("follower.")}
+    header = "\n".join([
+        f"filter_node parameters chosen by `{command}`",
+        f"over {', '.join(sweep.scenes)}: {chosen.method}, {chosen.params};",
+        f"{chosen.successes}/{chosen.trials} successes, {chosen.collisions} collisions, "
+        f"worst tick p99 {chosen.worst_p99:.2f} ms (budget {budget:g} ms, "
+        f"{'under load: parallel workers' if any(r.get('under_load') for r in rows) else 'one process'}).",
+        f"Evidence: {md.name}. Use: filter_node --ros-args --params-file {out.name} "
+        "-p scene_file:=<your cell>",
+        *([f"Not node parameters (the node keeps its defaults): {', '.join(skipped)}"]
+          if skipped else []),
+        *([f"Follower settings of this set (waypoint_follower, not this node): {follower}"]
+          if follower else []),
+    ])
+    write_params(out, params, header)
+    print(f"tune: {chosen.method}, {chosen.params}: {chosen.successes}/{chosen.trials} "
+          f"successes, no collision, worst tick p99 {chosen.worst_p99:.2f} ms -> {out} "
+          f"(evidence {md})")
+    return 0
