@@ -230,11 +230,17 @@ def parse_spec(d: Any, source: str = "<spec>") -> Sweep:
     robot = _section(source, d, "robot", _ROBOT_DEFAULTS)
     if robot["collision_geometry"] not in ("hull", "mesh"):
         raise _err(source, "robot.collision_geometry", "expected hull or mesh")
-    return Sweep(str(d.get("name") or Path(source).stem), source, tuple(scenes),
-                 _names(source, d, "methods", METHODS),
-                 _seeds(source, d.get("seeds", {"start": 0, "count": 1})), robot,
-                 _section(source, d, "trial", _TRIAL_DEFAULTS), _section(source, d, "filter", None),
-                 _section(source, d, "follower", None), tuple(sets or [{}]))
+    sweep = Sweep(str(d.get("name") or Path(source).stem), source, tuple(scenes),
+                  _names(source, d, "methods", METHODS),
+                  _seeds(source, d.get("seeds", {"start": 0, "count": 1})), robot,
+                  _section(source, d, "trial", _TRIAL_DEFAULTS),
+                  _section(source, d, "filter", None),
+                  _section(source, d, "follower", None), tuple(sets or [{}]))
+    try:
+        sweep.trials()  # every set must make a valid FilterConfig / FollowerConfig
+    except (ValueError, TypeError) as exc:
+        raise SpecError(f"{source}: {' '.join(str(exc).split())}") from None
+    return sweep
 
 
 def load_spec(path: str | Path) -> Sweep:
