@@ -139,7 +139,7 @@ def main_sweep(argv: list[str] | None = None) -> int:
 
 def main_tune(argv: list[str] | None = None) -> int:
     """``cbf-filter tune``: sweep, choose, write the params file and its evidence."""
-    from .tune import write_tuned
+    from .tune import check_closed_loop, write_tuned
 
     p = argparse.ArgumentParser(prog="cbf-filter tune", description=(
         "The parameter set with no collision and the most successes within a tick budget, "
@@ -150,6 +150,10 @@ def main_tune(argv: list[str] | None = None) -> int:
                         "trials (resumed when present)")
     p.add_argument("--budget-ms", type=float, default=None,
                    help="tick p99 budget (ms; default: the tick period 1000/rate_hz)")
+    p.add_argument("--check", action="store_true",
+                   help="then run the closed loop (the demo's three nodes) on every scene with "
+                        "the written parameters; exit 1 unless each reaches its goal without "
+                        "collision")
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
     sweep = load_spec(args.spec)
     out = Path(args.out)
@@ -160,4 +164,7 @@ def main_tune(argv: list[str] | None = None) -> int:
     if run.interrupted:
         return 130
     command = "cbf-filter tune " + shlex.join(sys.argv[1:] if argv is None else argv)
-    return write_tuned(sweep, spec_rows(sweep, results), out, args.budget_ms, command)
+    rc = write_tuned(sweep, spec_rows(sweep, results), out, args.budget_ms, command)
+    if rc == 0 and args.check:
+        rc = check_closed_loop(sweep, out)
+    return rc

@@ -199,3 +199,35 @@ def write_tuned(sweep, rows: list[dict], out: Path, budget_ms: float | None,
           f"successes, no collision, worst tick p99 {chosen.worst_p99:.2f} ms -> {out} "
           f"(evidence {md})")
     return 0
+
+
+def check_closed_loop(sweep, params_path: Path, duration: float | None = None) -> int:
+    """Run the demo loop (mock_arm -> filter_node -> waypoint_follower, real
+    processes) on each scene of the sweep with the filter parameters of
+    ``params_path``; print and append to the evidence whether it reached the
+    goal without collision. 0 when every scene did, else 1."""
+    from cbf_filter.tools.demo import run
+
+    params = yaml.safe_load(params_path.read_text())["/**"]["ros__parameters"]
+    robot_keys = ("urdf_path", "srdf_path", "joints", "collision_geometry")
+    extra = {k: (str(v).lower() if isinstance(v, bool) else v) for k, v in params.items()
+             if k not in robot_keys}
+    lines, ok = ["", "Closed loop with these parameters (`cbf-filter tune --check`: mock_arm, "
+                 "filter_node, waypoint_follower as processes; the demo's measurement):", "",
+                 "| scene | goal reached | min true clearance (mm) | collision | ticks |",
+                 "|---|---|---|---|---|"], True
+    for sc in sweep.scenes:
+        limit = duration or load_scene(scene_path(sc)).time_limit or 60.0
+        r = run(sc, params["method"], float(limit), params_path.parent / f"{params_path.stem}_check",
+                progress=False, extra_params=extra)
+        good = r.goal_reached and not r.collided and not r.error
+        ok &= good
+        lines.append(f"| {Path(sc).stem} | {'yes' if r.goal_reached else 'no'} | "
+                     f"{r.min_clearance_mm:.2f} | {'yes' if r.collided else 'no'} | {r.ticks} |"
+                     + (f" error: {r.error}" if r.error else ""))
+        print(f"tune --check: {Path(sc).stem}: goal {'reached' if r.goal_reached else 'MISSED'}, "
+              f"min clearance {r.min_clearance_mm:.2f} mm"
+              + (", COLLISION" if r.collided else "") + (f", error: {r.error}" if r.error else ""))
+    md = params_path.with_suffix(".md")
+    md.write_text(md.read_text() + "\n".join(lines) + "\n")
+    return 0 if ok else 1

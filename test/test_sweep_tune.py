@@ -1,0 +1,93 @@
+"""cbf-filter tune: the choice rule, the params file it writes and that a
+real filter_node process takes that file (its parameter declarations)."""
+
+import os
+
+import numpy as np
+import pytest
+import yaml
+
+from arms import cmeel_prefix
+from cbf_filter.nodes.filter_node import PARAMS
+from cbf_filter.tools.sweep import main_tune
+from cbf_filter.tools.sweep.tune import check_params
+from rosproc import start_node, stop_node
+from test_nodes import Probe, ros  # noqa: F401 (ros: the probe node fixture)
+
+UR5_JOINTS = ['shoulder_pan_joint', 'shoulder_lift_joint', 'elbow_joint', 'wrist_1_joint',
+              'wrist_2_joint', 'wrist_3_joint']
+START = 60.0  # s: a process start under a loaded machine, not a timing claim
+
+
+@pytest.fixture(scope='module')
+def tuned(tmp_path_factory):
+    """A small tune on the UR5 block scene (0.3 s trials: nothing reaches the
+    goal, so the rule decides on collisions, the budget and tick p99)."""
+    d = tmp_path_factory.mktemp('tune')
+    spec = d / 'spec.yaml'
+    spec.write_text(yaml.safe_dump({
+        'name': 'tune_ur5', 'scenes': ['ur5_block'], 'seeds': [0, 1],
+        'methods': ['sampled_cbf', 'linearized_sdf', 'passthrough'],
+        'trial': {'time_limit': 0.3}, 'grid': {'kappa': [50.0, 100.0]}}))
+    out = d / 'ur5_filter.yaml'
+    rc = main_tune([str(spec), '--out', str(out), '--workers', '2', '--budget-ms', '1000',
+                    '--no-progress'])
+    return rc, spec, out
+
+
+def test_tune_writes_a_params_file_of_node_parameters(tuned):
+    rc, _spec, out = tuned
+    assert rc == 0
+    doc = yaml.safe_load(out.read_text())
+    params = doc['/**']['ros__parameters']
+    names = {p.name for p in PARAMS}
+    assert set(params) <= names and params['method'] in ('sampled_cbf', 'linearized_sdf')
+    assert params['kappa'] in (50.0, 100.0) and isinstance(params['kappa'], float)
+    assert params['joints'] == UR5_JOINTS and params['urdf_path'].endswith('ur5_robot.urdf')
+    check_params(params)
+    md = out.with_suffix('.md').read_text()
+    assert '**chosen**' in md
+    assert 'passthrough does not filter' in md or 'collision(s)' in md  # never chosen
+    assert 'tick times taken under load' in md  # two workers
+    assert '# filter_node parameters chosen by' in out.read_text()
+
+
+def test_tune_without_a_qualifying_set_writes_no_params(tuned, tmp_path):
+    _rc, spec, _out = tuned
+    out = tmp_path / 'none.yaml'
+    # the same trials (resumed from their results file) against a budget nothing meets
+    (tmp_path / 'none.jsonl').write_text(_out.with_suffix('.jsonl').read_text())
+    assert main_tune([str(spec), '--out', str(out), '--workers', '1', '--budget-ms', '0.001',
+                      '--no-progress']) == 1
+    assert not out.exists() and 'tick p99' in out.with_suffix('.md').read_text()
+
+
+@pytest.mark.parametrize('params, what', [
+    ({'kapa': 1.0}, "'kapa' is not a filter_node parameter"),
+    ({'kappa': 100}, "'kappa' must be float"),
+    ({'risk': 1.0}, "'risk' = 1.0 is outside"),
+    ({'method': 'fast'}, "'method' must be one of"),
+    ({'joints': [1, 2]}, "'joints' must be a list of str"),
+])
+def test_check_params_refuses_what_the_node_would(params, what):
+    with pytest.raises(ValueError, match=what):
+        check_params(params)
+
+
+def test_filter_node_starts_with_the_tuned_file(ros, tuned, tmp_path):  # noqa: F811
+    """A real filter_node given the file (plus its cell) loads the UR5 and filters."""
+    _rc, _spec, out = tuned
+    probe = Probe(*ros, ns='/tu')
+    probe.q = probe.joint_state([-0.9, -1.3, 1.6, -1.9, -1.57, 0.0], UR5_JOINTS)
+    probe.u = np.zeros(6)
+    prefix = os.pathsep.join(filter(None, [str(cmeel_prefix()),
+                                           os.environ.get('AMENT_PREFIX_PATH')]))
+    p = start_node(tmp_path, 'filter_node', '-r', '__ns:=/tu', '--params-file', str(out),
+                   '-p', 'scene_file:=ur5_block', gen3=False, env={'AMENT_PREFIX_PATH': prefix})
+    try:
+        assert probe.wait(lambda: probe.cmds or p.poll() is not None, START), p.log.read_text()
+        assert probe.wait_cmd(lambda c: c.shape == (6,) and np.all(c == 0.0), 5.0)
+    finally:
+        assert stop_node(p) == 0
+    log = p.log.read_text()
+    assert "robot 'ur5'" in log and 'Traceback' not in log, log
