@@ -94,6 +94,11 @@ def summarize(sweep, out: Path, title: str = "") -> str:
     return table
 
 
+def _cores(rows: list[dict], wall_s: float) -> float:
+    """Trial CPU seconds per wall second: the cores a pass actually had."""
+    return sum(r.get("cpu_s", 0.0) for r in rows) / wall_s if wall_s > 0 else float("nan")
+
+
 def _baseline(sweep, out: Path, args, workers: int) -> int:
     seq = out.with_name(out.stem + ".sequential.jsonl")
     for p in (seq, out):
@@ -104,10 +109,13 @@ def _baseline(sweep, out: Path, args, workers: int) -> int:
     _report(b, out)
     if a.interrupted or b.interrupted:
         return 130
-    n, diff = compare(spec_rows(sweep, seq), spec_rows(sweep, out))
+    rows_a, rows_b = spec_rows(sweep, seq), spec_rows(sweep, out)
+    n, diff = compare(rows_a, rows_b)
     print(f"sweep: sequential {a.wall_s:.1f} s, {args.engine} x{workers} {b.wall_s:.1f} s: "
           f"speed-up {a.wall_s / b.wall_s:.2f}x ({n} trials; load average "
           f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores at the end)")
+    print(f"sweep: cores the trials got (trial CPU time / wall time): sequential "
+          f"{_cores(rows_a, a.wall_s):.2f}, {args.engine} x{workers} {_cores(rows_b, b.wall_s):.2f}")
     print(f"sweep: per-trial success/collision/clearance/ticks: "
           f"{'identical' if not diff else f'{len(diff)} differ'} ({n - len(diff)}/{n})")
     return 1 if diff else 0

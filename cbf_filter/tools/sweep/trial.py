@@ -44,12 +44,13 @@ def run_key(key: dict) -> dict:
     """Run one trial; the result row (without the engine's bookkeeping).
 
     Returns:
-        ``{"id", "key", "result", "ticks_ms", "wall_s", "pid", "host"}``:
+        ``{"id", "key", "result", "ticks_ms", "wall_s", "cpu_s", "pid", "host"}``:
         ``result`` is ``TrialResult.to_json()`` exactly as the bench's JSON
         has it, ``ticks_ms`` every tick's filter time (ms, rounded to 1 µs)
-        for the pooled tick figures of a summary."""
+        for the pooled tick figures of a summary; ``cpu_s`` the CPU time the
+        trial got (with ``wall_s``: how much of a core it had)."""
     kid = key_id(key)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     cfg = filter_config(key)
     scene, robot, truth = _world(key, cfg)
     tr = key["trial"]
@@ -60,4 +61,5 @@ def run_key(key: dict) -> dict:
                            keep_trace=False, truth_robot=truth)
     return {"id": kid, "key": key, "result": res.to_json(),
             "ticks_ms": [round(t, 3) for t in ticks], "wall_s": time.perf_counter() - t0,
+            "cpu_s": time.process_time() - c0,
             "pid": os.getpid(), "host": socket.gethostname()}

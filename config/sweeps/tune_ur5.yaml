@@ -1,0 +1,11 @@
+# Per-arm tuning spec for the UR5 (one arm per run: the scenes must share
+# their robot). Add your cells to `scenes` and seeds for more evidence; this
+# small grid (2 methods x 4 sets x 3 seeds = 24 trials) takes minutes.
+#   cbf-filter tune config/sweeps/tune_ur5.yaml --out out/ur5_filter.yaml --check
+name: tune_ur5
+scenes: [ur5_block]
+methods: [sampled_cbf, linearized_sdf]
+seeds: {start: 0, count: 3}
+grid:
+  kappa: [50.0, 100.0]
+  margin: [0.003, 0.005]
