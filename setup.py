@@ -27,6 +27,7 @@ data_files = [
     (share, ['package.xml']),
     (os.path.join(share, 'config'), _files('config/*.yaml')),
     (os.path.join(share, 'config', 'scenes'), _files('config/scenes/*.yaml')),
+    (os.path.join(share, 'config', 'sweeps'), _files('config/sweeps/*.yaml')),
     (os.path.join(share, 'rosdep'), _files('rosdep/*')),
 ]
 # urdf/ may hold meshes in subfolders: keep the tree as it is.

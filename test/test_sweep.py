@@ -54,6 +54,10 @@ def test_grid_and_random_expand_to_keyed_trials():
     assert [p["margin"] for p in again.param_sets] == [p["margin"] for p in sw.param_sets[2:]]
     other = dict(k, filter=dict(k["filter"], kappa=51.0))
     assert key_id(other) != key_id(k) and key_id(dict(k)) == key_id(k)
+    # the shipped example specs load, by file or by name
+    assert len(load_spec("quick").trials()) == 40
+    for p in (Path(__file__).parent.parent / "config" / "sweeps").glob("*.yaml"):
+        assert load_spec(p).trials()
 
 
 @pytest.mark.parametrize("spec, field", [
@@ -232,3 +236,18 @@ def test_ctrl_c_leaves_a_valid_file_and_resume_runs_only_the_rest(tmp_path):
     rows = read_rows(out)
     assert len(rows) == 6 and len({r["id"] for r in rows}) == 6
     assert rows[:len(first)] == first  # the old rows untouched
+
+
+def test_cli_lists_and_dispatches_sweep_and_tune(capsys):
+    from cbf_filter.tools.cli import main
+    with pytest.raises(SystemExit) as e:
+        main(["--help"])
+    assert e.value.code == 0
+    text = capsys.readouterr().out
+    assert "sweep" in text and "tune" in text
+    for cmd in ("sweep", "tune"):
+        with pytest.raises(SystemExit) as e:
+            main([cmd, "--help"])
+        assert e.value.code == 0 and f"cbf-filter {cmd}" in capsys.readouterr().out
+    assert main(["sweep", "/nonexistent/spec.yaml"]) == 2
+    assert "spec.yaml" in capsys.readouterr().err

@@ -49,6 +49,10 @@ def test_tune_writes_a_params_file_of_node_parameters(tuned):
     assert '**chosen**' in md
     assert 'passthrough does not filter' in md or 'collision(s)' in md  # never chosen
     assert 'tick times taken under load' in md  # two workers
+    # the budget was judged on a dedicated rerun, which reproduced the outcomes
+    assert 'judged on a dedicated rerun' in md
+    chosen = [ln for ln in md.splitlines() if '**chosen**' in ln][0].split('|')
+    assert float(chosen[6]) > 0  # its dedicated tick p99 (ms)
     assert '# filter_node parameters chosen by' in out.read_text()
 
 
@@ -58,7 +62,7 @@ def test_tune_without_a_qualifying_set_writes_no_params(tuned, tmp_path):
     # the same trials (resumed from their results file) against a budget nothing meets
     (tmp_path / 'none.jsonl').write_text(_out.with_suffix('.jsonl').read_text())
     assert main_tune([str(spec), '--out', str(out), '--workers', '1', '--budget-ms', '0.001',
-                      '--no-progress']) == 1
+                      '--timing-trials', '1', '--no-progress']) == 1
     assert not out.exists() and 'tick p99' in out.with_suffix('.md').read_text()
 
 
@@ -91,3 +95,29 @@ def test_filter_node_starts_with_the_tuned_file(ros, tuned, tmp_path):  # noqa: 
         assert stop_node(p) == 0
     log = p.log.read_text()
     assert "robot 'ur5'" in log and 'Traceback' not in log, log
+
+
+def _row(method, kappa, seed, success, collided, tick_ms):
+    key = {'scene': 'ur5_block', 'method': method, 'params': {'kappa': kappa},
+           'robot': {'urdf': None}, 'seed': seed}
+    return {'id': f'{method}{kappa}{seed}', 'key': key, 'ticks_ms': [tick_ms] * 10,
+            'under_load': True,
+            'result': {'success': success, 'collided': collided, 'min_clearance_m': 0.001}}
+
+
+def test_choice_rule_collisions_first_then_successes_then_budget():
+    from cbf_filter.tools.sweep.tune import candidates, choose
+    rows = [_row('sampled_cbf', 50.0, s, True, s == 1, 1.0) for s in range(3)]  # a collision
+    rows += [_row('sampled_cbf', 100.0, s, s < 2, False, 20.0) for s in range(3)]  # 2/3, slow
+    rows += [_row('linearized_sdf', 50.0, s, s < 1, False, 2.0) for s in range(3)]  # 1/3, fast
+    rows += [_row('passthrough', 50.0, s, True, False, 0.1) for s in range(3)]  # never
+    cands = candidates(rows)
+    by = {(c.method, c.params): c for c in cands}
+    assert by[('sampled_cbf', 'kappa=50')].unsafe(1) == '1 collision(s)'
+    assert by[('passthrough', 'kappa=50')].unsafe(1) == 'passthrough does not filter'
+    best = choose(cands, 1, budget_ms=50.0)
+    assert (best.method, best.params, best.successes) == ('sampled_cbf', 'kappa=100', 2)
+    best = choose(cands, 1, budget_ms=10.0)  # the slow set is out: the fast one
+    assert (best.method, best.successes) == ('linearized_sdf', 1)
+    assert choose(cands, 1, budget_ms=1.0) is None
+    assert choose(cands, 2, budget_ms=50.0) is None  # a scene not run

@@ -158,6 +158,10 @@ def main_tune(argv: list[str] | None = None) -> int:
                         "trials (resumed when present)")
     p.add_argument("--budget-ms", type=float, default=None,
                    help="tick p99 budget (ms; default: the tick period 1000/rate_hz)")
+    p.add_argument("--timing-trials", type=int, default=2, metavar="K",
+                   help="judge the budget on K trials per scene rerun one after another in this "
+                        "process, not on the parallel sweep's tick times (default 2; 0 = the "
+                        "sweep's)")
     p.add_argument("--check", action="store_true",
                    help="then run the closed loop (the demo's three nodes) on every scene with "
                         "the written parameters; exit 1 unless each reaches its goal without "
@@ -172,7 +176,8 @@ def main_tune(argv: list[str] | None = None) -> int:
     if run.interrupted:
         return 130
     command = "cbf-filter tune " + shlex.join(sys.argv[1:] if argv is None else argv)
-    rc = write_tuned(sweep, spec_rows(sweep, results), out, args.budget_ms, command)
+    rc = write_tuned(sweep, spec_rows(sweep, results), out, args.budget_ms, command,
+                     args.timing_trials)
     if rc == 0 and args.check:
         rc = check_closed_loop(sweep, out)
     return rc

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from cbf_filter.core.paths import scene_path
+from cbf_filter.core.paths import scene_path, share_dir
 from cbf_filter.core.safety_filter import FilterConfig
 from cbf_filter.planner.follower import FollowerConfig
 from cbf_filter.planner.replan import ReplanConfig
@@ -244,8 +244,11 @@ def parse_spec(d: Any, source: str = "<spec>") -> Sweep:
 
 
 def load_spec(path: str | Path) -> Sweep:
-    """Read and parse a spec file."""
+    """Read and parse a spec file, or a spec by name (``quick`` ->
+    the package's config/sweeps/quick.yaml)."""
     p = Path(path)
+    if not p.exists() and not p.suffix and p.name == str(path):
+        p = share_dir() / "config" / "sweeps" / f"{p.name}.yaml"
     try:
         d = yaml.safe_load(p.read_text())
     except yaml.YAMLError as exc:

@@ -31,6 +31,8 @@ class Candidate:
     method: str
     params: str
     per_scene: list[Group] = field(default_factory=list)
+    rows: list = field(default_factory=list, repr=False)
+    timed_p99: float | None = None  # worst-scene tick p99 of a dedicated run (ms)
 
     @property
     def successes(self) -> int:
@@ -46,11 +48,17 @@ class Candidate:
 
     @property
     def worst_p99(self) -> float:
+        """Worst-scene tick p99 of the sweep itself (under load when parallel)."""
         ps = [g.tick_p99 for g in self.per_scene]
         return max(ps) if ps and all(math.isfinite(p) for p in ps) else math.inf
 
-    def why_not(self, scenes: int, budget_ms: float) -> str:
-        """'' when the candidate qualifies, else the first reason it does not."""
+    @property
+    def budget_p99(self) -> float:
+        """The tick p99 the budget is judged on: the dedicated run's if there was one."""
+        return self.worst_p99 if self.timed_p99 is None else self.timed_p99
+
+    def unsafe(self, scenes: int) -> str:
+        """'' when the outcomes allow the candidate, else why not."""
         if len(self.per_scene) < scenes:
             return "not run in every scene"
         if any(g.errors for g in self.per_scene):
@@ -59,9 +67,14 @@ class Candidate:
             return f"{self.collisions} collision(s)"
         if self.method == "passthrough":
             return "passthrough does not filter"
-        if not self.worst_p99 <= budget_ms:
-            return f"tick p99 {self.worst_p99:.2f} ms > {budget_ms:g} ms"
         return ""
+
+    def why_not(self, scenes: int, budget_ms: float) -> str:
+        """'' when the candidate qualifies, else the first reason it does not."""
+        why = self.unsafe(scenes)
+        if not why and not self.budget_p99 <= budget_ms:
+            why = f"tick p99 {self.budget_p99:.2f} ms > {budget_ms:g} ms"
+        return why
 
 
 def candidates(rows: list[dict]) -> list[Candidate]:
@@ -69,13 +82,48 @@ def candidates(rows: list[dict]) -> list[Candidate]:
     out: dict[tuple, Candidate] = {}
     for g in groups(rows):
         out.setdefault((g.method, g.params), Candidate(g.method, g.params)).per_scene.append(g)
+    for r in rows:
+        out[group_of(r["key"])[1:]].rows.append(r)
     return list(out.values())
 
 
-def choose(cands: list[Candidate], scenes: int, budget_ms: float) -> Candidate | None:
-    """The qualifying candidate with the most successes (then the lowest worst p99)."""
-    ok = [c for c in cands if not c.why_not(scenes, budget_ms)]
-    return min(ok, key=lambda c: (-c.successes, c.worst_p99)) if ok else None
+def dedicated_p99(cand: Candidate, per_scene: int) -> float:
+    """Rerun the first ``per_scene`` trials of each scene of ``cand`` one after
+    another in this process (no parallel workers of the sweep's own) and
+    return the worst scene's tick p99 (ms). Each rerun must reproduce its
+    sweep row's outcome (the trial is deterministic); RuntimeError if not."""
+    import numpy as np
+
+    from .summary import deterministic
+    from .trial import run_key
+
+    ticks: dict[str, list] = {}
+    for r in cand.rows:
+        sc = r["key"]["scene"]
+        if "error" in r or len(ticks.setdefault(sc, [])) >= per_scene:
+            continue
+        again = run_key(r["key"])
+        if deterministic(again) != deterministic(r):
+            raise RuntimeError(f"trial {r['id']} did not reproduce its sweep result")
+        ticks[sc].append(again["ticks_ms"])
+    return max(float(np.percentile([t for run in runs for t in run], 99))
+               for runs in ticks.values())
+
+
+def choose(cands: list[Candidate], scenes: int, budget_ms: float,
+           timing_trials: int = 0) -> Candidate | None:
+    """The allowed candidate with the most successes (then the lowest sweep
+    tick p99) whose tick p99 meets the budget. With ``timing_trials`` the
+    budget is judged on a dedicated rerun of that many trials per scene
+    (:func:`dedicated_p99`), candidate by candidate in that order."""
+    ok = sorted((c for c in cands if not c.unsafe(scenes)),
+                key=lambda c: (-c.successes, c.worst_p99))
+    for c in ok:
+        if timing_trials > 0:
+            c.timed_p99 = dedicated_p99(c, timing_trials)
+        if c.budget_p99 <= budget_ms:
+            return c
+    return None
 
 
 def node_parameters(row: dict) -> dict:
@@ -100,17 +148,25 @@ def node_parameters(row: dict) -> dict:
 def evidence(cands: list[Candidate], chosen: Candidate | None, rows: list[dict],
              scenes: int, budget_ms: float, command: str) -> str:
     """The Markdown beside the params file: ranking, rule, per-scene table."""
+    timing = any(c.timed_p99 is not None for c in cands)
+    judged = ("a dedicated rerun's tick p99 (its first trials per scene, one after another in "
+              "this process: the sweep's parallel tick times are taken under load)" if timing
+              else "the sweep's tick p99")
     lines = ["# cbf-filter tune: evidence", "", f"Command: `{command}`", "",
-             f"Rule: no collision and no lost trial in any of the {scenes} scene(s), tick p99 "
-             f"<= {budget_ms:g} ms in every scene; then the most successes, then the lowest "
-             "worst-scene tick p99.", "",
-             "| method | parameters | success | collisions | worst tick p99 (ms) | verdict |",
-             "|---|---|---|---|---|---|"]
+             f"Rule: no collision and no lost trial in any of the {scenes} scene(s); in order "
+             f"of most successes, then lowest sweep tick p99, the first set whose worst-scene "
+             f"tick p99 is <= {budget_ms:g} ms, judged on {judged}.", "",
+             "| method | parameters | success | collisions | worst tick p99, sweep (ms) | "
+             "worst tick p99, dedicated (ms) | verdict |",
+             "|---|---|---|---|---|---|---|"]
     for c in sorted(cands, key=lambda c: (bool(c.why_not(scenes, budget_ms)), -c.successes,
                                           c.worst_p99)):
         verdict = "**chosen**" if c is chosen else (c.why_not(scenes, budget_ms) or "qualifies")
+        if timing and c is not chosen and not c.unsafe(scenes) and c.timed_p99 is None:
+            verdict = "allowed, not timed (ranked below the chosen set)"
+        timed = "-" if c.timed_p99 is None else f"{c.timed_p99:.2f}"
         lines.append(f"| {c.method} | {c.params} | {c.successes}/{c.trials} | "
-                     f"{c.collisions}/{c.trials} | {c.worst_p99:.2f} | {verdict} |")
+                     f"{c.collisions}/{c.trials} | {c.worst_p99:.2f} | {timed} | {verdict} |")
     lines += ["", "Per scene:", "", format_table(groups(rows)), ""]
     return "\n".join(lines)
 
@@ -158,7 +214,7 @@ def _undeclared(rows: list[dict]) -> list[str]:
 
 
 def write_tuned(sweep, rows: list[dict], out: Path, budget_ms: float | None,
-                command: str) -> int:
+                command: str, timing_trials: int = 0) -> int:
     """Choose among the sweep's rows and write ``out`` (params) and ``out.md``
     (evidence); 0 when a set was chosen, 1 when none qualifies (only the
     evidence is written then)."""
@@ -170,7 +226,8 @@ def write_tuned(sweep, rows: list[dict], out: Path, budget_ms: float | None,
     rate = rows[0]["key"]["filter"]["rate_hz"] if rows else 100.0
     budget = 1000.0 / rate if budget_ms is None else budget_ms
     cands = candidates(rows)
-    chosen = choose(cands, len(sweep.scenes), budget)
+    loaded = any(r.get("under_load") for r in rows)
+    chosen = choose(cands, len(sweep.scenes), budget, timing_trials if loaded else 0)
     md = out.with_suffix(".md")
     md.write_text(evidence(cands, chosen, rows, len(sweep.scenes), budget, command))
     if chosen is None:
@@ -185,8 +242,9 @@ def write_tuned(sweep, rows: list[dict], out: Path, budget_ms: float | None,
         f"filter_node parameters chosen by `{command}`",
         f"over {', '.join(sweep.scenes)}: {chosen.method}, {chosen.params};",
         f"{chosen.successes}/{chosen.trials} successes, {chosen.collisions} collisions, "
-        f"worst tick p99 {chosen.worst_p99:.2f} ms (budget {budget:g} ms, "
-        f"{'under load: parallel workers' if any(r.get('under_load') for r in rows) else 'one process'}).",
+        f"worst tick p99 {chosen.budget_p99:.2f} ms (budget {budget:g} ms; "
+        + ("a dedicated rerun in one process" if chosen.timed_p99 is not None else
+           "the sweep's, under load" if loaded else "the sweep's, one process") + ").",
         f"Evidence: {md.name}. Use: filter_node --ros-args --params-file {out.name} "
         "-p scene_file:=<your cell>",
         *([f"Not node parameters (the node keeps its defaults): {', '.join(skipped)}"]
@@ -196,7 +254,7 @@ def write_tuned(sweep, rows: list[dict], out: Path, budget_ms: float | None,
     ])
     write_params(out, params, header)
     print(f"tune: {chosen.method}, {chosen.params}: {chosen.successes}/{chosen.trials} "
-          f"successes, no collision, worst tick p99 {chosen.worst_p99:.2f} ms -> {out} "
+          f"successes, no collision, worst tick p99 {chosen.budget_p99:.2f} ms -> {out} "
           f"(evidence {md})")
     return 0
 
