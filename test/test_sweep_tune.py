@@ -54,11 +54,13 @@ def test_tune_writes_a_params_file_of_node_parameters(tuned):
     chosen = [ln for ln in md.splitlines() if '**chosen**' in ln][0].split('|')
     assert float(chosen[6]) > 0  # its dedicated tick p99 (ms)
     assert '# filter_node parameters chosen by' in out.read_text()
+    assert out.with_suffix('.png').stat().st_size > 0
 
 
 def test_tune_without_a_qualifying_set_writes_no_params(tuned, tmp_path):
     _rc, spec, _out = tuned
     out = tmp_path / 'none.yaml'
+    out.write_text('# an earlier choice\n')  # must not survive a run that rejects every set
     # the same trials (resumed from their results file) against a budget nothing meets
     (tmp_path / 'none.jsonl').write_text(_out.with_suffix('.jsonl').read_text())
     assert main_tune([str(spec), '--out', str(out), '--workers', '1', '--budget-ms', '0.001',

@@ -154,8 +154,8 @@ def main_tune(argv: list[str] | None = None) -> int:
         "over the spec's scenes (one arm), as a filter_node params file."))
     _common(p)
     p.add_argument("--out", required=True, metavar="PARAMS.yaml",
-                   help="params file to write; PARAMS.md gets the evidence, PARAMS.jsonl the "
-                        "trials (resumed when present)")
+                   help="params file to write; PARAMS.md gets the evidence, PARAMS.png the "
+                        "Pareto plot, PARAMS.jsonl the trials (resumed when present)")
     p.add_argument("--budget-ms", type=float, default=None,
                    help="tick p99 budget (ms; default: the tick period 1000/rate_hz)")
     p.add_argument("--timing-trials", type=int, default=2, metavar="K",

@@ -21,7 +21,7 @@ from cbf_filter.core.paths import scene_path
 from cbf_filter.core.scene import load_scene
 
 from .spec import group_of
-from .summary import Group, format_table, groups
+from .summary import Group, format_table, groups, plot_pareto
 
 
 @dataclass
@@ -230,8 +230,13 @@ def write_tuned(sweep, rows: list[dict], out: Path, budget_ms: float | None,
     chosen = choose(cands, len(sweep.scenes), budget, timing_trials if loaded else 0)
     md = out.with_suffix(".md")
     md.write_text(evidence(cands, chosen, rows, len(sweep.scenes), budget, command))
+    plot_pareto(groups(rows), str(out.with_suffix(".png")),
+                f"tune {sweep.name}: success vs tick p99 (numbers: per-scene table rows)")
     if chosen is None:
-        print(f"tune: no parameter set qualifies (evidence: {md}); nothing written to {out}")
+        stale = out.exists()
+        out.unlink(missing_ok=True)  # a params file beside evidence that rejects it would mislead
+        print(f"tune: no parameter set qualifies (evidence: {md}); "
+              + (f"removed the earlier {out}" if stale else f"nothing written to {out}"))
         return 1
     row = next(r for r in rows if group_of(r["key"])[1:] == (chosen.method, chosen.params))
     params = node_parameters(row)
