@@ -167,7 +167,8 @@ def _sweep_proc(tmp_path: Path, spec: Path, out: Path, *args: str) -> subprocess
     log = open(tmp_path / "sweep.log", "w")  # noqa: SIM115
     p = subprocess.Popen([sys.executable, "-m", "cbf_filter.tools.cli", "sweep", str(spec),
                           "--out", str(out), "--no-progress", *args],
-                         stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+                         stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                         start_new_session=True)  # its own process group, as in a terminal
     p.logfile = tmp_path / "sweep.log"
     return p
 
@@ -214,13 +215,14 @@ def test_sigkilled_worker_its_trial_retried_nothing_lost(tmp_path):
     assert any(r["attempt"] == 2 for r in rows), log  # the retried trial's row says so
 
 
-def test_ctrl_c_leaves_a_valid_file_and_resume_runs_only_the_rest(tmp_path):
-    spec = spec_file(tmp_path, seeds={"start": 0, "count": 6})
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_ctrl_c_leaves_a_valid_file_and_resume_runs_only_the_rest(tmp_path, workers):
+    spec = spec_file(tmp_path, seeds={"start": 0, "count": 6}, trial={"time_limit": 0.5})
     out = tmp_path / "r.jsonl"
-    p = _sweep_proc(tmp_path, spec, out, "--workers", "1")
+    p = _sweep_proc(tmp_path, spec, out, "--workers", workers)
     try:
         _wait_rows(out, 2, p)
-        p.send_signal(signal.SIGINT)
+        os.killpg(p.pid, signal.SIGINT)  # Ctrl-C: the driver and its workers
         assert p.wait(60) == 130, p.logfile.read_text()
     finally:
         if p.poll() is None:
@@ -229,7 +231,7 @@ def test_ctrl_c_leaves_a_valid_file_and_resume_runs_only_the_rest(tmp_path):
     lines = out.read_text().splitlines()
     first = [json.loads(line) for line in lines]  # every line is a whole JSON row
     assert 2 <= len(first) < 6
-    p = _sweep_proc(tmp_path, spec, out, "--workers", "1")
+    p = _sweep_proc(tmp_path, spec, out, "--workers", workers)
     assert p.wait(240) == 0
     log = p.logfile.read_text()
     assert f"{len(first)} already in" in log and f"running {6 - len(first)} " in log, log
