@@ -14,7 +14,6 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Iterator
 
 
 def _clean(o):
@@ -85,7 +84,3 @@ class ResultsFile:
     def __exit__(self, *exc) -> None:
         self.close()
 
-
-def iter_done(path: str | Path) -> Iterator[str]:
-    """Ids of the trials a results file holds."""
-    return iter(latest(read_rows(path)))
