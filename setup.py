@@ -27,6 +27,7 @@ data_files = [
     (share, ['package.xml']),
     (os.path.join(share, 'config'), _files('config/*.yaml')),
     (os.path.join(share, 'config', 'scenes'), _files('config/scenes/*.yaml')),
+    (os.path.join(share, 'config', 'sweeps'), _files('config/sweeps/*.yaml')),
     (os.path.join(share, 'rosdep'), _files('rosdep/*')),
     (os.path.join(share, 'launch'), _files('launch/*.launch.py')),
 ]
@@ -42,6 +43,9 @@ setup(
     packages=find_packages(exclude=['test', 'test.*']),
     data_files=data_files,
     install_requires=[],
+    # `pip install .[ray]`: the Ray engine of `cbf-filter sweep` (the same pin
+    # as requirements-ray.txt).
+    extras_require={'ray': ['ray==2.60.0']},
     zip_safe=False,
     python_requires='>=3.10,<3.14',
     maintainer='cbf_filter maintainers',
