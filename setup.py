@@ -52,6 +52,7 @@ setup(
     entry_points={
         'console_scripts': [
             'filter_node = cbf_filter.nodes.filter_node:main',
+            'filter_lifecycle_node = cbf_filter.nodes.filter_lifecycle_node:main',
             'mock_arm = cbf_filter.nodes.mock_arm:main',
             'waypoint_follower = cbf_filter.nodes.waypoint_follower:main',
             'command_watchdog = cbf_filter.nodes.command_watchdog:main',

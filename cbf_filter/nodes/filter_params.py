@@ -1,0 +1,101 @@
+"""filter_node's parameters (one list for the plain and the managed node).
+
+``PARAMS`` are the :class:`~cbf_filter.nodes.params.Param` declarations,
+from which the node declares its parameters and ``docs/ros-interface.md``'s
+table is generated; ``FILTER_KEYS`` are those passed on to
+:class:`~cbf_filter.core.safety_filter.FilterConfig`; ``LEVEL`` maps the
+node's states to diagnostic levels.
+"""
+from __future__ import annotations
+
+from cbf_filter.core.safety_filter import FilterConfig
+from cbf_filter.nodes.params import Param, robot_params
+
+_D = FilterConfig()
+PARAMS = (
+    *robot_params('Joint order of the commands; empty = the URDF\'s movable joints'),
+    Param('scene_file', '', 'Scene name (config/scenes/<name>.yaml) or YAML path; empty = no '
+          'static obstacles'),
+    Param('method', _D.method, 'Filter method', choices=('sampled_cbf', 'linearized_sdf',
+                                                         'passthrough'), dynamic=True,
+          stricter=('passthrough', 'linearized_sdf|sampled_cbf')),
+    Param('allow_passthrough', False, 'Allow method passthrough (no filtering: benchmarks); '
+          'diagnostics stay at WARN once it was used'),
+    Param('allow_runtime_relaxation', False, 'Allow run-time parameter changes that loosen '
+          'the filter (otherwise only stricter values are taken); diagnostics stay at WARN '
+          'once one was taken'),
+    Param('rate_hz', _D.rate_hz, 'Filter tick rate (dt = 1/rate_hz)', 'Hz', 1.0, 1000.0),
+    Param('risk', _D.risk, 'Target violation probability; sets the sample count when '
+          'samples = 0', '1', 0.0, 1.0, True, True, dynamic=True, stricter='lower'),
+    # 'higher' compares the sample counts used: 0 stands for the count from risk.
+    Param('samples', _D.samples, 'Samples per tick; 0 = from risk (Lemma 3)', '', 0, 100000,
+          dynamic=True, stricter='higher'),
+    Param('beta', _D.beta, 'Confidence parameter of the scenario bound', '1', 0.0, 1.0,
+          True, True),
+    Param('kappa', _D.kappa, 'CBF gain (class-K slope); kappa*dt is capped at 1', '1/s',
+          0.0, 1e6, open_lo=True, dynamic=True, stricter='lower'),
+    Param('margin', _D.margin, 'Safe set is h >= margin', 'm', 0.0, 1.0),
+    Param('velocity_scale', _D.velocity_scale, 'Fraction of the URDF velocity limits', '1',
+          0.0, 1.0, open_lo=True, dynamic=True, stricter='lower'),
+    Param('latency_factor', _D.latency_factor, 'Reachable ball uses dt * latency_factor', '1',
+          1.0, 100.0),
+    Param('command_validity', 0.03, 'How long a command may act: the horizon it is verified '
+          'for; ~/filtered_trajectory comes to rest by then and ~/filtered_command carries '
+          'the expiry (at least one period)', 's', 0.001, 1.0),
+    Param('tick_budget', 0.8, 'Fraction of the period a tick may compute; past it the tick '
+          'answers on time with the nominal scaled by the Lipschitz bound (state deadline); '
+          '0 = no deadline', '1', 0.0, 1.0),
+    Param('command_out_type', 'trajectory', 'Command output: trajectory publishes '
+          '~/filtered_trajectory (JointTrajectory, for joint_trajectory_controller) besides '
+          '~/filtered_command; velocity publishes ~/filtered_command only (Float64MultiArray, '
+          'for a forward command controller behind command_watchdog)',
+          choices=('trajectory', 'velocity')),
+    Param('thread_priority', 0, 'SCHED_FIFO priority of the node\'s thread when the system '
+          'permits (one WARN line when not); 0 = off', '', 0, 99),
+    Param('seed', _D.seed, 'Sampler seed', '', 0, 2**31 - 1),
+    Param('fallback', _D.fallback, 'Command when the method fails: zero, or recover (one '
+          'linearised-SDF step away, else zero)', choices=('zero', 'recover')),
+    Param('moving_fallback', _D.moving_fallback, 'The fallback when the scene has moving '
+          'obstacles (a stopped arm can still be hit)', choices=('zero', 'recover')),
+    Param('recovery_gain', _D.recovery_gain, 'recover: the step away asks for d_dot >= '
+          'gain x (margin - d) per close pair (soft when the box cannot)', '1/s', 0.0, 1e6,
+          open_lo=True),
+    Param('moving_clearance_time', _D.moving_clearance_time, 'Moving obstacles: also keep '
+          'the distance they travel in this time (at their speed bound)', 's', 0.0, 10.0),
+    Param('verify_rounds', _D.verify_rounds, 'sampled_cbf: rebuilds with the failing point of '
+          'the QP step (its end point, or a dip inside it) added as a sample', '', 0, 20),
+    Param('verify_fraction', _D.verify_fraction, 'sampled_cbf: the end point is accepted '
+          'when its clearance is at least this x margin', '1', 0.0, 1.0),
+    Param('min_ball_scale', _D.min_ball_scale, 'sampled_cbf: smallest scale of the input set '
+          'and reachable ball, which follow the nominal speed (1 = the paper\'s fixed ball)',
+          '1', 0.0, 1.0, open_lo=True),
+    Param('step_per_clearance', _D.step_per_clearance, 'sampled_cbf: near obstacles a body '
+          'moves at most this x clearance + 1 mm per tick; 0 = off', '1', 0.0, 100.0),
+    Param('structure', _D.structure, 'Barrier Hessian structure',
+          choices=('full', 'diagonal', 'aligned')),
+    Param('barrier_form', _D.barrier_form, 'QP barrier row: exact (SOCP) or conservative '
+          'linear (OSQP)', choices=('exact', 'linear')),
+    Param('activation_distance', _D.activation_distance, 'linearized_sdf: pairs closer than '
+          'this get a row', 'm', 0.0, 10.0, open_lo=True),
+    Param('command_timeout', 0.1, 'Zero output when the nominal command or joint state is '
+          'older than this (arrival age on the node\'s ROS clock: sim time with '
+          'use_sim_time)', 's', 0.0, 10.0, open_lo=True, dynamic=True, stricter='lower'),
+    Param('diagnostics_rate_hz', 5.0, 'Rate of /diagnostics (also sent on every state '
+          'change)', 'Hz', 0.1, 100.0),
+    Param('markers_rate_hz', 10.0, 'Rate of ~/markers; 0 = off', 'Hz', 0.0, 100.0),
+    Param('max_nominal_factor', 10.0, 'Refuse (not clip) a nominal command whose magnitude '
+          'on a joint exceeds this times its URDF velocity limit', '1', 1.0, 1e6),
+    Param('max_jump', 0.2, 'Refuse a joint state moving a joint by more than this + 3 x '
+          'velocity limit x elapsed since the last accepted one', 'rad', 0.0, 10.0),
+    Param('max_obstacles', 256, 'Refuse an obstacles MarkerArray that would make more '
+          'obstacles than this (scene_file + markers)', '', 1, 100000),
+)
+FILTER_KEYS = ('method', 'rate_hz', 'risk', 'samples', 'beta', 'kappa', 'margin',
+               'velocity_scale', 'latency_factor', 'seed', 'fallback', 'structure',
+               'barrier_form', 'activation_distance', 'min_ball_scale', 'step_per_clearance',
+               'moving_fallback', 'recovery_gain', 'moving_clearance_time', 'verify_rounds',
+               'verify_fraction', 'command_validity', 'tick_budget')
+LEVEL = {'fast': 0, 'constructed': 0, 'passthrough': 1, 'fallback': 1, 'stale': 1,
+         'invalid': 2, 'waiting': 1, 'deadline': 1}
+SPECS = {s.name: s for s in PARAMS}
+RUNTIME = tuple(s.name for s in PARAMS if s.dynamic)

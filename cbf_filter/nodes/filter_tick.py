@@ -1,0 +1,182 @@
+"""The filter's tick and what it publishes, shared by filter_node and
+filter_lifecycle_node (:class:`TickMixin`; the state it reads is set up by
+:class:`cbf_filter.nodes.filter_node.FilterBase`).
+
+One clock: every time here but the deadline is the node's ROS clock, the
+clock of the tick timer (``use_sim_time``: the ``/clock`` topic). Input ages
+(``command_timeout``), the ``t`` and horizon given to ``SafetyFilter.step``,
+the command's stamp and expiry, overruns and the diagnostics period all read
+it, so a simulation that runs slower or faster than real time, or pauses,
+sees a consistent filter. Only the tick's compute deadline (``tick_budget``)
+is on ``time.perf_counter``: it bounds real computation, which a simulated
+clock does not measure (rclpy updates sim time between callbacks, so inside
+a tick the ROS clock stands still).
+"""
+from __future__ import annotations
+
+import math
+import re
+import time
+
+import numpy as np
+
+from cbf_filter.nodes import convert as cv
+from cbf_filter.nodes.command_msgs import trajectory_command, velocity_command
+from cbf_filter.nodes.filter_params import LEVEL
+
+
+def kind(reason: str) -> str:
+    """A reason without its numbers: the log is throttled per kind of reason."""
+    return re.sub(r'\d+(\.\d*)?(e[-+]?\d+)?', '#', reason)
+
+
+class TickMixin:
+    """``tick`` and the outputs: commands, ``~/status``, diagnostics, markers."""
+
+    def now_s(self) -> float:
+        """The node's ROS clock [s] (sim time with use_sim_time)."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def tick(self) -> None:
+        if self.pub_cmd is None or self.pub_cmd.stopped:  # released, or zero was the last
+            return
+        if self.q_time is None or self.u_time is None:
+            return self.publish_diagnostics(None, 'waiting for joint_states and '
+                                            '~/nominal_command')
+        start, stamp_ns = time.perf_counter(), self.get_clock().now().nanoseconds
+        now, n = stamp_ns * 1e-9, self.robot.n
+        reason, res, self.tick_inputs = None, None, (math.nan, math.nan)
+        u_prev = self.filter.last_command
+        if self.errors:
+            self.state, reason = 'invalid', next(iter(self.errors.values()))
+        elif (why := self.stale_reason(now)) is not None:
+            self.state, reason = 'stale', why
+        else:
+            try:
+                if self.u_traj is not None:
+                    self.u_nom = self.nominal_at(stamp_ns)
+                self.tick_inputs = (now - self.q_time + self.q_lag, self.filter.horizon)
+                res = self.filter.step(self.q, self.u_nom, now - self.t0, *self.tick_inputs,
+                                       deadline=start + self.budget)
+                self.state, reason = res.path, res.reason
+            except Exception as exc:  # the control path must not die
+                self.filter.fallbacks += 1
+                self.state, reason = 'fallback', f'filter error: {type(exc).__name__}: {exc}'
+        u = res.u if res is not None else np.zeros(n)
+        vmax = self.robot.velocity * self.filter.config.velocity_scale
+        u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else np.zeros(n)
+        self.filter.record_command(u)  # what the arm executes until the next tick
+        self.publish_command(u, res.q_used if res is not None else self.q, stamp_ns)
+        self.run_record.tick(cv.STATE_CODES[self.state], now - self.t0, *self.tick_inputs, self.q,
+                             self.u_nom, u_prev, res, u)
+        if res is not None and math.isfinite(res.h):
+            self.min_h = min(self.min_h, res.h)
+        self.last = res
+        self.log_state(reason)
+        self.check_overrun(now)
+        self.pub_status.publish(cv.float_array(self.status(now, res, u), cv.STATUS_FIELDS))
+        self.publish_diagnostics(res, reason)
+
+    def stale_reason(self, now: float) -> str | None:
+        """Why the inputs are too old at ``now`` (ROS clock), None if fresh."""
+        if now - self.u_time <= self.timeout and now - self.q_time <= self.timeout:
+            return None
+        which, age = max(('nominal command', now - self.u_time),
+                         ('joint state', now - self.q_time), key=lambda x: x[1])
+        if which == 'joint state' and self.q_repeat > self.q_time:
+            which = 'joint state is frozen (header stamp not advancing): last new one'
+        return f'{which} is {age * 1e3:.0f} ms old (command_timeout {self.timeout * 1e3:g} ms)'
+
+    def log_state(self, reason: str) -> None:
+        """WARN with the reason, throttled per kind of reason: every change
+        between filtering (fast/constructed) and the other states, and every
+        fallback or stale tick. Entering ``invalid`` was logged by the
+        refusal itself."""
+        group = 'filtering' if self.state in ('fast', 'constructed') else self.state
+        prev, self.group = self.group, group
+        if group != prev and group != 'invalid':
+            self.warn.warn(f'{prev} -> {group}: {kind(reason)}',
+                           f'state {prev} -> {self.state}: {reason}')
+        elif group == prev and group in ('fallback', 'stale'):
+            self.warn.warn(f'{group}: {kind(reason)}', f'state {group}: {reason}')
+
+    def publish_command(self, u: np.ndarray, q, stamp_ns: int) -> None:
+        """``u`` valid for ``command_validity`` from the tick's start
+        (``stamp_ns``, ROS clock): as a velocity array with its expiry, and as
+        a trajectory from ``q`` that is at rest by then."""
+        expiry = stamp_ns + int(round(self.profile.validity * 1e9))
+        self.pub_cmd.publish(velocity_command(u, expiry))
+        if self.pub_traj is not None and q is not None and not self.pub_cmd.stopped:
+            self.pub_traj.publish(trajectory_command(self.robot.joint_names, q, u, stamp_ns,
+                                                     self.profile))
+
+    def publish_zero(self) -> None:
+        """Zero velocity now: the array, and (trajectory output) a trajectory
+        at rest at the last joint state (none before one arrived)."""
+        if self.pub_cmd is None or self.pub_cmd.stopped:
+            return
+        self.publish_command(np.zeros(self.robot.n), self.q, self.get_clock().now().nanoseconds)
+
+    def check_overrun(self, start: float) -> None:
+        """Count a tick that took longer than its period, or that started more
+        than two periods after the previous one (the executor was blocked),
+        both on the ROS clock ``start`` was read from (the timer's)."""
+        took = self.now_s() - start
+        prev = self.tick_start if self.tick_start is not None else start
+        late, self.tick_start = start - prev, start
+        self.overrun = ''
+        if took > self.period:
+            self.overrun = f'tick overran its period: took {took * 1e3:.1f} ms'
+        elif late > 2 * self.period:
+            self.overrun = f'tick overran its period: started {late * 1e3:.1f} ms after the last'
+        if self.overrun:
+            self.overruns += 1
+            self.last_overrun_ms = max(took, late) * 1e3
+            self.overrun += f' (period {self.period * 1e3:g} ms, {self.overruns} overruns)'
+
+    def status(self, now: float, res, u) -> list[float]:
+        nan, t = math.nan, (res.times if res is not None else {})
+        corr = float(np.linalg.norm(u - self.u_nom)) if self.u_nom is not None else nan
+        vals = (res.h, res.barrier_value, res.min_sample_h, res.samples, res.support,
+                res.risk_bound) if res is not None else (nan,) * 6
+        return [cv.STATE_CODES[self.state], now - self.t0, *vals, t.get('total', nan),
+                t.get('sampling', nan), t.get('construction', nan), t.get('qp', nan),
+                self.filter.fallbacks, corr, res.end_h if res is not None else nan,
+                *self.tick_inputs, self.filter.deadlines]
+
+    def waiting(self, reason: str, error: bool) -> None:
+        """Diagnostics before the robot is known (topic route)."""
+        self.pub_diag.publish(cv.diagnostics(
+            self.get_clock().now().to_msg(), f'{self.get_fully_qualified_name()}: safety filter',
+            2 if error else LEVEL['waiting'], f'waiting: {reason}',
+            {'state': 'waiting', 'reason': reason}))
+
+    def publish_diagnostics(self, res, reason: str) -> None:
+        now = self.now_s()
+        if self.diag_state == self.state and now < self.next_diag:
+            return
+        self.diag_state, self.next_diag = self.state, now + self.diag_period
+        values = {'state': self.state, 'reason': reason, 'method': self.filter.config.method,
+                  'fallbacks': self.filter.fallbacks, 'deadlines': self.filter.deadlines,
+                  'min_h_m': self.min_h,
+                  'obstacles': len(self.scene), 'overruns': self.overruns,
+                  'last_overrun_ms': self.last_overrun_ms,
+                  'runtime_changes': '; '.join(self.runtime_changes[-20:]) or 'none',
+                  'runtime_change_count': len(self.runtime_changes)}
+        if res is not None:
+            values.update(tick_ms=res.times.get('total', math.nan), h_m=res.h,
+                          barrier_value_m=res.barrier_value, samples=res.samples,
+                          support=res.support, risk_bound=res.risk_bound)
+        self.pub_diag.publish(cv.diagnostics(self.get_clock().now().to_msg(),
+                                             f'{self.get_fully_qualified_name()}: safety filter',
+                                             max(LEVEL[self.state], 1 if self.integrity else 0),
+                                             f'{self.state}: {reason}'
+                                             + (f'; {self.overrun}' if self.overrun else '')
+                                             + ''.join(f'; {v}' for v in self.integrity.values()),
+                                             values))
+
+    def publish_markers(self) -> None:
+        closest = self.last.closest if self.last is not None else None
+        self.pub_markers.publish(cv.scene_markers(
+            self.scene.obstacles, self.now_s() - self.t0, self.scene.frame,
+            self.get_clock().now().to_msg(), closest))
