@@ -45,6 +45,8 @@ class TickMixin:
                                             '~/nominal_command')
         start, stamp_ns = time.perf_counter(), self.get_clock().now().nanoseconds
         now, n = stamp_ns * 1e-9, self.robot.n
+        if self.t0 == 0.0:  # sim time without /clock yet at start: count from here
+            self.t0 = now
         reason, res, self.tick_inputs = None, None, (math.nan, math.nan)
         u_prev = self.filter.last_command
         if self.errors:

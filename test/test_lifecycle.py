@@ -1,0 +1,161 @@
+"""filter_lifecycle_node through the lifecycle_msgs services, as a real process.
+
+The test process plays supervisor, planner and arm: it calls
+``/filter_lifecycle_node/change_state`` and ``get_state``, publishes
+``joint_states`` and ``~/nominal_command`` and reads ``~/filtered_command``
+and ``~/filtered_trajectory``.
+"""
+import time
+
+import numpy as np
+import pytest
+from lifecycle_msgs.msg import State, Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
+
+from rosproc import probe_node, start_node, stop_node
+
+NODE = '/filter_lifecycle_node'
+JOINTS = [f'joint_{i}' for i in range(1, 8)]
+Q = [0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57]
+U = [0.0, 0.05, 0.0, 0.0, 0.0, 0.0, 0.0]
+T = Transition
+
+
+class Supervisor:
+    def __init__(self, node, ex) -> None:
+        self.node, self.ex = node, ex
+        self.change = node.create_client(ChangeState, f'{NODE}/change_state')
+        self.get = node.create_client(GetState, f'{NODE}/get_state')
+        self.params = node.create_client(SetParameters, f'{NODE}/set_parameters')
+        self.pub_q = node.create_publisher(JointState, '/joint_states', 10)
+        self.pub_u = node.create_publisher(Float64MultiArray, f'{NODE}/nominal_command', 10)
+        self.cmds, self.trajs = [], []
+        node.create_subscription(Float64MultiArray, f'{NODE}/filtered_command',
+                                 lambda m: self.cmds.append(np.array(m.data)), 50)
+        node.create_subscription(JointTrajectory, f'{NODE}/filtered_trajectory',
+                                 lambda m: self.trajs.append(m), 50)
+        self.q = None  # joint state published with the nominal; None: neither
+
+    def spin(self, wall: float, pred=lambda: False) -> bool:
+        end, nxt = time.monotonic() + wall, 0.0
+        while time.monotonic() < end:
+            if self.q is not None and time.monotonic() >= nxt:
+                nxt = time.monotonic() + 0.01
+                self.pub_q.publish(JointState(name=JOINTS, position=self.q))
+                self.pub_u.publish(Float64MultiArray(data=U))
+            self.ex.spin_once(timeout_sec=0.005)
+            if pred():
+                return True
+        return False
+
+    def call(self, client, request, timeout: float = 20.0):
+        assert client.wait_for_service(timeout_sec=timeout), client.srv_name
+        future = client.call_async(request)
+        assert self.spin(timeout, future.done), f'{client.srv_name}: no answer'
+        return future.result()
+
+    def transition(self, tid: int) -> bool:
+        return self.call(self.change, ChangeState.Request(transition=T(id=tid))).success
+
+    def state(self) -> int:
+        return self.call(self.get, GetState.Request()).current_state.id
+
+
+@pytest.fixture(scope='module')
+def ros():
+    with probe_node('test_lifecycle_probe') as probe:
+        yield probe
+
+
+def _log(p) -> str:
+    return p.log.read_text()
+
+
+def _is_zero(c) -> bool:
+    return c is not None and np.allclose(c, 0.0)
+
+
+def test_configure_activate_deactivate_cleanup_shutdown(ros, tmp_path):
+    p = start_node(tmp_path, 'filter_lifecycle_node')
+    try:
+        s = Supervisor(*ros)
+        assert s.state() == State.PRIMARY_STATE_UNCONFIGURED
+        assert s.transition(T.TRANSITION_CONFIGURE), _log(p)
+        assert s.state() == State.PRIMARY_STATE_INACTIVE
+        # Configured, inactive: inputs are taken, nothing is commanded.
+        assert not s.transition(T.TRANSITION_ACTIVATE)  # no joint state yet
+        s.q = [float('nan')] * 7
+        s.spin(1.0)
+        assert not s.transition(T.TRANSITION_ACTIVATE)
+        assert s.state() == State.PRIMARY_STATE_INACTIVE
+        assert not s.cmds, 'commanded while inactive'
+        log = _log(p)
+        assert 'activate refused, staying inactive: no joint state accepted yet' in log, log
+        assert "activate refused, staying inactive: state input refused: joint state position " \
+               "of 'joint_1' is nan" in log, log
+        # Valid inputs: activate, commands flow.
+        s.q = Q
+        s.spin(0.5)
+        assert s.transition(T.TRANSITION_ACTIVATE), _log(p)
+        assert s.state() == State.PRIMARY_STATE_ACTIVE
+        assert s.spin(20.0, lambda: len(s.cmds) > 20 and np.allclose(s.cmds[-1], U)), s.cmds[-3:]
+        # Deactivate: zero (array, and a trajectory at rest at the last state), then silence.
+        assert s.transition(T.TRANSITION_DEACTIVATE)
+        s.spin(0.5)
+        assert _is_zero(s.cmds[-1]), s.cmds[-3:]
+        last = s.trajs[-1]
+        assert np.allclose(last.points[0].positions, Q) and np.allclose(
+            [v for pt in last.points for v in pt.velocities], 0.0)
+        n = len(s.cmds)
+        s.spin(1.0)
+        assert len(s.cmds) == n, 'commands after deactivate'
+        # Cleanup: zero, unconfigured, its topics gone; configure works again.
+        assert s.transition(T.TRANSITION_CLEANUP)
+        s.spin(0.5)
+        assert s.state() == State.PRIMARY_STATE_UNCONFIGURED
+        assert _is_zero(s.cmds[-1])
+        assert s.node.count_publishers(f'{NODE}/filtered_command') == 0
+        assert s.node.count_subscribers('/joint_states') == 0
+        res = s.call(s.params, SetParameters.Request(parameters=[
+            Parameter('kappa', value=5.0).to_parameter_msg()]))
+        assert not res.results[0].successful and 'not configured' in res.results[0].reason
+        assert s.transition(T.TRANSITION_CONFIGURE), _log(p)
+        assert s.node.count_publishers(f'{NODE}/filtered_command') == 1
+        s.spin(0.5)
+        assert s.transition(T.TRANSITION_ACTIVATE), _log(p)
+        n = len(s.cmds)
+        assert s.spin(20.0, lambda: len(s.cmds) > n + 10 and np.allclose(s.cmds[-1], U))
+        # Shutdown from active: zero, finalized.
+        assert s.transition(T.TRANSITION_ACTIVE_SHUTDOWN)
+        s.spin(0.5)
+        assert s.state() == State.PRIMARY_STATE_FINALIZED
+        assert _is_zero(s.cmds[-1])
+        n = len(s.cmds)
+        s.spin(0.5)
+        assert len(s.cmds) == n
+    finally:
+        rc = stop_node(p)
+    assert rc == 0, _log(p)
+
+
+@pytest.mark.parametrize('args, gen3, reason', [
+    (('-p', 'scene_file:=no_such_scene'), True, "parameter 'scene_file'"),
+    ((), False, 'the robot_description topic route is not supported here'),
+    (('-p', 'urdf_path:=/nonexistent/arm.urdf'), False, 'arm.urdf'),
+])
+def test_configure_failure_stays_unconfigured(ros, tmp_path, args, gen3, reason):
+    p = start_node(tmp_path, 'filter_lifecycle_node', *args, gen3=gen3)
+    try:
+        s = Supervisor(*ros)
+        assert not s.transition(T.TRANSITION_CONFIGURE)
+        assert s.state() == State.PRIMARY_STATE_UNCONFIGURED
+        assert s.node.count_publishers(f'{NODE}/filtered_command') == 0
+    finally:
+        stop_node(p)
+    log = _log(p)
+    assert 'configure failed, staying unconfigured: ' in log and reason in log, log
