@@ -35,7 +35,7 @@ from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
 from cbf_filter.nodes import convert as cv
 from cbf_filter.nodes.command_msgs import trajectory_arrays
 from cbf_filter.nodes.filter_params import FILTER_KEYS, PARAMS, RUNTIME, SPECS
-from cbf_filter.nodes.filter_tick import TickMixin, kind
+from cbf_filter.nodes.filter_tick import TickMixin, reason_kind
 from cbf_filter.nodes.params import (StartupError, Throttle, ZeroOnExit, declare,
                                      dynamic_changes, load_scene_param, loosens, run,
                                      value_text)
@@ -325,7 +325,8 @@ class FilterBase(TickMixin):
                 reason = ('; '.join(looser) + ': a run-time change may only make the filter '
                           'stricter (start-up flag allow_runtime_relaxation:=true allows it)')
         if reason:
-            self.warn.warn(f'parameters {kind(reason)}', f'parameter change refused: {reason}')
+            self.warn.warn(f'parameters {reason_kind(reason)}',
+                           f'parameter change refused: {reason}')
             return SetParametersResult(successful=False, reason=reason)
         if changes:
             self.filter.update_config(**changes)

@@ -25,7 +25,7 @@ from cbf_filter.nodes.command_msgs import trajectory_command, velocity_command
 from cbf_filter.nodes.filter_params import LEVEL
 
 
-def kind(reason: str) -> str:
+def reason_kind(reason: str) -> str:
     """A reason without its numbers: the log is throttled per kind of reason."""
     return re.sub(r'\d+(\.\d*)?(e[-+]?\d+)?', '#', reason)
 
@@ -97,10 +97,10 @@ class TickMixin:
         group = 'filtering' if self.state in ('fast', 'constructed') else self.state
         prev, self.group = self.group, group
         if group != prev and group != 'invalid':
-            self.warn.warn(f'{prev} -> {group}: {kind(reason)}',
+            self.warn.warn(f'{prev} -> {group}: {reason_kind(reason)}',
                            f'state {prev} -> {self.state}: {reason}')
         elif group == prev and group in ('fallback', 'stale'):
-            self.warn.warn(f'{group}: {kind(reason)}', f'state {group}: {reason}')
+            self.warn.warn(f'{group}: {reason_kind(reason)}', f'state {group}: {reason}')
 
     def publish_command(self, u: np.ndarray, q, stamp_ns: int) -> None:
         """``u`` valid for ``command_validity`` from the tick's start
