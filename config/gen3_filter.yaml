@@ -84,7 +84,7 @@
     barrier_form: "exact"
     # linearized_sdf: pairs closer than this get a row [m] (0, 10]
     activation_distance: 0.1
-    # Zero output when the nominal command or joint state is older than this [s] (0, 10], runtime
+    # Zero output when the nominal command or joint state is older than this (arrival age on the node's ROS clock: sim time with use_sim_time) [s] (0, 10], runtime
     command_timeout: 0.1
     # Rate of /diagnostics (also sent on every state change) [Hz] [0.1, 100]
     diagnostics_rate_hz: 5.0

@@ -7,7 +7,9 @@
 Arguments (``ros2 launch cbf_filter filter.launch.py --show-args``): the
 parameters file (default: the installed config/gen3_filter.yaml, whose
 ``/**/<node>`` keys apply in any namespace), the namespace of both nodes,
-whether to start the watchdog, a few parameter overrides (empty: the file's
+whether to start the watchdog, whether the filter is the managed
+``filter_lifecycle_node`` (``lifecycle:=true``; its transitions are left to a
+lifecycle manager or ``ros2 lifecycle set``), a few parameter overrides (empty: the file's
 value), and where each topic goes. Topic arguments are names as ``-r`` takes
 them: relative ones resolve in the nodes' namespace, ``~/x`` under the node.
 
@@ -33,6 +35,8 @@ ARGUMENTS = {
     'namespace': ('', 'Namespace of both nodes; empty = the root namespace'),
     'use_watchdog': ('true', 'Start command_watchdog between the filter and the velocity '
                      'controller (true | false)'),
+    'lifecycle': ('false', 'Start filter_lifecycle_node (a managed node: something must '
+                  'configure and activate it) in place of filter_node (true | false)'),
     'scene_file': ('', 'filter_node scene_file override; empty = the parameters file\'s'),
     'watchdog_timeout': ('', 'command_watchdog timeout override [s]; empty = the file\'s'),
     'watchdog_joint_count': ('', 'command_watchdog joint_count override; empty = the file\'s'),
@@ -58,6 +62,9 @@ FILTER_REMAPS = {
 }
 FILTER_DIRECT = {'~/filtered_command': 'velocity_command'}  # without the watchdog
 WATCHDOG_REMAPS = {'forward_velocity_controller/commands': 'velocity_command'}
+# The watchdog's input, the filter's ~/filtered_command: where it is under each filter name.
+WATCHDOG_INPUT = 'filter_node/filtered_command'
+FILTERS = {'false': 'filter_node', 'true': 'filter_lifecycle_node'}  # lifecycle -> executable
 # Parameter -> (argument, type): set only when the argument is not empty.
 FILTER_OVERRIDES = {'scene_file': ('scene_file', str)}
 WATCHDOG_OVERRIDES = {'timeout': ('watchdog_timeout', float),
@@ -81,6 +88,13 @@ def _overrides(table: dict, args: dict[str, str]) -> dict:
     return out
 
 
+def _flag(args: dict[str, str], name: str) -> str:
+    value = args[name].strip().lower()
+    if value not in ('true', 'false'):
+        raise ValueError(f'launch argument {name}: {args[name]!r} is not true or false')
+    return value
+
+
 def node_specs(args: dict[str, str], share_dir: str) -> list[dict]:
     """The nodes to start, as keyword arguments of ``launch_ros.actions.Node``.
 
@@ -92,13 +106,10 @@ def node_specs(args: dict[str, str], share_dir: str) -> list[dict]:
     if unknown:
         raise ValueError(f'unknown launch arguments: {sorted(unknown)}')
     args = {k: args.get(k, d) for k, (d, _) in ARGUMENTS.items()}
-    watchdog = args['use_watchdog'].strip().lower()
-    if watchdog not in ('true', 'false'):
-        raise ValueError(f"launch argument use_watchdog: {args['use_watchdog']!r} is not "
-                         'true or false')
+    watchdog, filter_exe = _flag(args, 'use_watchdog'), FILTERS[_flag(args, 'lifecycle')]
     params = args['params_file'] or os.path.join(share_dir, 'config', 'gen3_filter.yaml')
     filter_remaps = dict(FILTER_REMAPS, **({} if watchdog == 'true' else FILTER_DIRECT))
-    specs = [dict(executable='filter_node', name='filter_node', namespace=args['namespace'],
+    specs = [dict(executable=filter_exe, name=filter_exe, namespace=args['namespace'],
                   parameters=[params, _overrides(FILTER_OVERRIDES, args)],
                   remappings=_remaps(filter_remaps, args))]
     if watchdog == 'true':
@@ -106,6 +117,8 @@ def node_specs(args: dict[str, str], share_dir: str) -> list[dict]:
                           namespace=args['namespace'],
                           parameters=[params, _overrides(WATCHDOG_OVERRIDES, args)],
                           remappings=_remaps(WATCHDOG_REMAPS, args)))
+        if filter_exe != 'filter_node':
+            specs[-1]['remappings'].append((WATCHDOG_INPUT, f'{filter_exe}/filtered_command'))
     for spec in specs:
         spec['parameters'] = [p for p in spec['parameters'] if p]  # no empty dict
     return specs

@@ -169,8 +169,31 @@ def test_layouts(launch_file):
     assert ('~/filtered_command', 'vc/commands') in alone[0]['remappings']
 
 
+def test_lifecycle_layout(launch_file):
+    """lifecycle:=true: the managed node in place of filter_node, the same remaps
+    (its topics are filter_node's: both are FilterBase), the watchdog fed from it."""
+    from cbf_filter.nodes.filter_lifecycle_node import LifecycleFilterNode
+    from cbf_filter.nodes.filter_node import FilterBase
+    args = {'lifecycle': 'true', 'nominal_command': '/servo_node/commands'}
+    managed, plain = (launch_file.node_specs(dict(args, lifecycle=v), '/share')
+                      for v in ('true', 'false'))
+    assert [s['executable'] for s in managed] == ['filter_lifecycle_node', 'command_watchdog']
+    assert managed[0]['name'] == _node_name('filter_lifecycle_node')
+    assert managed[0]['executable'] in _console_scripts()
+    assert managed[0]['remappings'] == plain[0]['remappings']
+    assert issubclass(LifecycleFilterNode, FilterBase)
+    assert {src for src, _ in managed[0]['remappings']} <= _topics('filter_node')
+    assert (launch_file.WATCHDOG_INPUT, 'filter_lifecycle_node/filtered_command') \
+        in managed[1]['remappings']
+    assert launch_file.WATCHDOG_INPUT in _topics('command_watchdog')
+    assert not any(src == launch_file.WATCHDOG_INPUT for src, _ in plain[1]['remappings'])
+    alone = launch_file.node_specs(dict(args, use_watchdog='false'), '/share')
+    assert [s['executable'] for s in alone] == ['filter_lifecycle_node']
+
+
 @pytest.mark.parametrize('args, match', [
     ({'use_watchdog': 'maybe'}, 'use_watchdog'),
+    ({'lifecycle': 'yes'}, 'lifecycle'),
     ({'watchdog_timeout': 'fast'}, 'watchdog_timeout'),
     ({'nominal': 'x'}, 'unknown'),
 ])
