@@ -22,7 +22,8 @@ REPO = Path(__file__).resolve().parents[1]
 # outputs or tests).
 PACKAGE_ITEMS = ['package.xml', 'setup.py', 'setup.cfg', 'README.md',
                  'resource', 'cbf_filter', 'config', 'urdf', 'rosdep', 'launch']
-SCRIPTS = ['filter_node', 'mock_arm', 'waypoint_follower', 'command_watchdog', 'cbf-filter']
+SCRIPTS = ['filter_node', 'filter_lifecycle_node', 'mock_arm', 'waypoint_follower',
+           'command_watchdog', 'cbf-filter']
 
 
 def _copy_package(dest: Path) -> None:
