@@ -158,6 +158,8 @@ class FilterBase(TickMixin):
         the timers, subscriptions and publishers :meth:`open_filter` made."""
         if self.timers_started:
             self.stop_timers()
+        # After stop() the ZeroOnExit's shutdown hook (params.before_shutdown) is a no-op,
+        # so destroying its publisher leaves nothing that would publish later.
         self.close()
         for destroy, entity in self.created:
             destroy(entity)
