@@ -76,7 +76,7 @@ class FilterBase(TickMixin):
         self.robot = self.filter = self.scene = self.gate = self.profile = None
         self.pub_cmd = self.pub_traj = self.pub_status = self.pub_markers = None
         self.run_record = None
-        self.created: list = []  # (destroy, entity) of everything open_filter/start_timers made
+        self.created: list = []  # (destroy, entity) of everything open_filter made
         self.timer_entities: list = []  # (destroy, entity) of start_timers' timers
         self.timers_started = False
         self.timeout, self.t0 = self.p['command_timeout'], 0.0
