@@ -213,3 +213,32 @@ def test_loose_solver_tolerance_still_builds(tol):
         res = _build(7, "aligned", Y, h, hc, tolerance=tol)
         assert res.ok, res.status
         assert np.max(_local(res)(Y) - h) <= 10 * tol + 1e-6
+
+
+@pytest.mark.parametrize("structure", ("full", "aligned"))
+def test_lazy_rows_give_the_fully_known_result(structure):
+    """build() with most samples known only by a lower bound (refine() gives
+    the value on demand) returns bit for bit the barrier of the fully known
+    samples, refining only some of the rows."""
+    n, N = 7, 368
+    Y, h, hc = _data(n, N, 4)
+    rng = np.random.default_rng(0)
+    lower = h - rng.uniform(0.0, 0.05, N)  # certain lower bounds, a little below
+    exact = rng.random(N) < 0.1
+    lower[exact] = h[exact]
+    asked = []
+
+    def refine(idx):
+        asked.extend(int(i) for i in idx)
+        return h[idx]
+
+    basis = np.linalg.qr(rng.standard_normal((n, n)))[0] if structure == "aligned" else None
+    b = BarrierBuilder(n, ConstructionConfig(structure=structure))
+    full = b.build(Y, h.copy(), hc, np.zeros(n), 1.0, 1.0, basis=basis)
+    lazy = b.build(Y, lower.copy(), hc, np.zeros(n), 1.0, 1.0, basis=basis,
+                   refine=refine, exact=exact)
+    assert full.ok and lazy.ok
+    np.testing.assert_array_equal(lazy.barrier.H, full.barrier.H)
+    np.testing.assert_array_equal(lazy.barrier.g, full.barrier.g)
+    assert lazy.barrier.d == full.barrier.d and lazy.active == full.active
+    assert 0 < len(asked) < N // 2 and not exact[asked].any()

@@ -313,3 +313,34 @@ def test_pair_offsets_shift_every_query(gen3_dm):
             dm.set_pair_offsets(-off - 1.0)
     finally:
         dm.set_pair_offsets(np.zeros(len(dm.pairs)))
+
+
+def test_lazy_batch_rows_on_demand_equal_batch_lazy():
+    """LazyBatch: every row, once evaluated, is bit for bit batch_lazy's
+    (capped) result; an unevaluated row's value is a lower bound of it;
+    minimum() is the exact smallest result while evaluating fewer rows than
+    there are samples; smallest() makes the k lowest of value − offset known."""
+    robot = Robot.from_file(ROOT / "urdf" / "gen3.urdf")
+    scene = load_scene(ROOT / "config" / "scenes" / "window.yaml")
+    dm = DistanceModel(robot, obstacle_geometries(scene))
+    q = np.array(scene.waypoints[2], float)
+    r = 0.035
+    Q = _ball(np.random.default_rng(11), q, r, 200)
+    d_c = dm.pair_distances(q)
+    cand = dm.candidate_pairs(d_c, r)
+    Y = (Q - q) / r
+    caps = np.min(d_c) + 0.004 * (1 - np.sum(Y * Y, axis=1))
+    ref = dm.batch_lazy(Q, q, d_c, cand, caps)
+    lazy = dm.lazy_batch(Q, q, d_c, cand, caps)
+    assert np.all(lazy.value <= ref)
+    np.testing.assert_array_equal(lazy.value[lazy.known], ref[lazy.known])
+    assert lazy.minimum() == ref.min()
+    assert 0 < lazy.evaluated < len(Q) // 2
+    offset = 0.5 * caps
+    lazy.smallest(offset, 20)
+    lowest = np.argsort(ref - offset)[:20]
+    assert lazy.known[lowest].all()
+    rows = np.array([3, 7, 7, 150])
+    np.testing.assert_array_equal(lazy.ensure(rows), ref[rows])
+    np.testing.assert_array_equal(lazy.all(), ref)
+    assert lazy.evaluated == int(np.sum(dm.lazy_batch(Q, q, d_c, cand, caps).value < caps))

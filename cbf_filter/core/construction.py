@@ -42,6 +42,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import clarabel
 import numpy as np
@@ -312,7 +313,9 @@ class BarrierBuilder:
               radius: float, scale: float, U: np.ndarray | None = None,
               target: np.ndarray | None = None,
               basis: np.ndarray | None = None,
-              initial: tuple | None = None) -> ConstructionResult:
+              initial: tuple | None = None,
+              refine: "Callable[[np.ndarray], np.ndarray] | None" = None,
+              exact: np.ndarray | None = None) -> ConstructionResult:
         """Solve (17) for samples ``Y`` (N, n, unit-ball coordinates) with
         normalised clearances ``h_hat`` and the current state's ``h_center_hat``.
         ``U`` (N, n): the per-sample inputs in normalised units per tick for
@@ -325,8 +328,15 @@ class BarrierBuilder:
         ``basis`` (n, n orthonormal): the ``aligned`` structure's ``V``
         (default :meth:`aligned_basis` of the samples). ``initial``: rows to
         load first instead of the lowest ones (a rebuild after adding a
-        sample passes the previous active set plus the new row). Never raises on
-        numerical trouble: a failure comes back as ``status``."""
+        sample passes the previous active set plus the new row).
+        ``refine`` and ``exact`` (N,): lazily known samples. Where ``exact`` is
+        False, ``h_hat`` is only a lower bound and ``refine(idx)`` returns the
+        true values of those samples. A row is refined before it is loaded
+        into the solver and whenever its bound is violated; a row satisfied
+        at a lower bound is satisfied at its value, so the result is that of
+        the fully known samples (the same rows are loaded first and the same
+        rows found violated). Never raises on numerical trouble: a failure
+        comes back as ``status``."""
         t0 = time.perf_counter()
         cfg = self.cfg
         V = None
@@ -355,11 +365,12 @@ class BarrierBuilder:
             # Rows most likely to bind: the lowest clearance measured against
             # the unconstrained optimum b = (1 − ‖y‖²)/√n (the S-procedure cap).
             ideal = (1.0 - np.einsum("ij,ij->i", Y, Y)) / math.sqrt(self.n)
-            order = np.argsort(rhs[1: len(h_hat) + 1] - ideal) + 1
+            lazy = _LazyRows(rhs, len(h_hat), refine, exact)
             if initial is not None:
                 active = sorted({0, *(int(i) for i in initial if 0 <= int(i) < R)})
             else:
-                active = [0] + list(order[: max(0, cfg.initial_rows - 1)])
+                active = [0] + list(lazy.lowest(ideal, max(0, cfg.initial_rows - 1)) + 1)
+            lazy.ensure(np.asarray(active[1:], dtype=int) - 1)
             total_iter = 0
             # A row is violated beyond what the solver itself guarantees: with
             # tolerance 1e-1 its optimum misses rows by ~1e-3 by design, and a
@@ -371,6 +382,7 @@ class BarrierBuilder:
                 if z is None:
                     return self._fail(status, t0, total_iter, rnd)
                 viol = F @ z - rhs
+                lazy.settle(viol, F, z, vtol)
                 worst = float(viol.max())
                 bad = np.flatnonzero(viol > vtol)
                 in_set = np.zeros(R, dtype=bool)
@@ -485,3 +497,46 @@ class BarrierBuilder:
 
     def _fail(self, status: str, t0: float, iters: int = 0, rounds: int = 0) -> ConstructionResult:
         return ConstructionResult(None, status, (time.perf_counter() - t0) * 1e3, iters, rounds, 0, 0)
+
+
+class _LazyRows:
+    """The scenario rows ``rhs[1 : N + 1]`` of :meth:`BarrierBuilder.build`
+    when some are only lower bounds (``exact`` False): refined in place."""
+
+    def __init__(self, rhs: np.ndarray, N: int, refine, exact: np.ndarray | None) -> None:
+        self.rhs, self.N, self.refine = rhs, N, refine
+        self.exact = np.ones(N, dtype=bool) if refine is None or exact is None \
+            else np.asarray(exact, dtype=bool).copy()
+
+    def ensure(self, idx: np.ndarray) -> np.ndarray:
+        """Refine the samples ``idx`` not known yet; returns the refined ones."""
+        idx = np.asarray(idx, dtype=int)
+        idx = idx[(idx >= 0) & (idx < self.N)]
+        todo = np.unique(idx[~self.exact[idx]])
+        if todo.size:
+            vals = self.refine(todo)
+            if not np.all(np.isfinite(vals)):
+                raise ValueError("non-finite samples")
+            self.rhs[todo + 1] = vals
+            self.exact[todo] = True
+        return todo
+
+    def lowest(self, ideal: np.ndarray, k: int) -> np.ndarray:
+        """Sample indices of the ``k`` lowest ``ĥ − ideal``, in increasing order
+        (``np.argsort`` of the known values; bounds are refined until no
+        unknown row can be among the ``k``)."""
+        extra = k // 2  # the first pass also refines the next few (usually all it takes)
+        while True:
+            order = np.argsort(self.rhs[1: self.N + 1] - ideal)
+            if self.exact[order[:k]].all():
+                return order[:k]
+            self.ensure(order[:k + extra])
+            extra = 0
+
+    def settle(self, viol: np.ndarray, F: np.ndarray, z: np.ndarray, vtol: float) -> None:
+        """Refine the rows whose bound is violated and update ``viol`` (the
+        whole product again: the same bits as with every row known)."""
+        if self.exact.all():
+            return
+        if self.ensure(np.flatnonzero(viol[1: self.N + 1] > vtol)).size:
+            viol[:] = F @ z - self.rhs

@@ -267,33 +267,46 @@ class DistanceModel:
         exactly. A sample stops as soon as no remaining pair can go below
         ``min(best, cap_i)``; the result is then exact where it is
         ``< cap_i`` and an upper bound of an ``h_i ≥ cap_i`` elsewhere. Without
-        ``cap`` every result is exact."""
+        ``cap`` every result is exact. (:meth:`lazy_batch` is the same
+        result, one row at a time on demand.)"""
+        return self.lazy_batch(Q, q_center, d_center, mask, cap).all()
+
+    def lazy_batch(self, Q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
+                   mask: np.ndarray | None = None, cap: np.ndarray | None = None) -> "LazyBatch":
+        """The bounds of :meth:`batch_lazy` for every row of ``Q``, no row
+        evaluated yet: a :class:`LazyBatch` whose rows, once evaluated, are
+        bit for bit those of :meth:`batch_lazy` (same bounds, same order of
+        coal calls per row)."""
         N = Q.shape[0]
+        caps = np.full(N, np.inf) if cap is None else np.asarray(cap, dtype=float)
         if not self.pairs:
-            return np.full(N, np.inf)
+            return LazyBatch(self, Q, np.empty(0, dtype=int), np.full((N, 0), np.inf),
+                             np.full(N, np.inf))
         cand = np.flatnonzero(self.candidate_pairs(d_center, float(np.max(
             np.linalg.norm(Q - q_center, axis=1)))) if mask is None else mask)
         LB = d_center[cand][None, :] - self.motion_bound(Q - q_center, cand)
         if self._chain is not None and N >= self.displacement_min_rows:
             LB = np.maximum(LB, self._pair_bounds(Q, q_center, d_center, cand))
-        caps = np.full(N, np.inf) if cap is None else np.asarray(cap, dtype=float)
-        # A sample whose every bound is at or above its cap needs no query: it
-        # returns the cap (its h is only known to be ≥ cap).
-        out = caps.copy()
-        todo = np.flatnonzero(LB.min(axis=1) < caps)
-        LB = LB[todo]
+        return LazyBatch(self, Q, cand, LB, caps)
+
+    def _evaluate_rows(self, QP: np.ndarray, LB: np.ndarray, pair_ids: np.ndarray,
+                       caps: np.ndarray) -> np.ndarray:
+        """The per-row loop of :meth:`batch_lazy`: for each row of ``QP``
+        (pinocchio configurations) the smallest distance over the pairs
+        ``pair_ids`` (row ``i``'s bounds in ``LB[i]``), visiting pairs in
+        increasing bound and stopping once the next bound is at or above
+        ``min(best, caps[i])``."""
         order = np.argsort(LB, axis=1)
         LBs = np.take_along_axis(LB, order, axis=1).tolist()
-        pair_ids = cand[order].tolist()
+        ids = pair_ids[order].tolist()
         model, data, gm, gd = self.robot.model, self._data, self.geom_model, self.geom_data
-        QP = self.robot.to_pin(Q[todo])
         place, dist = pin.updateGeometryPlacements, pin.computeDistance
         off = self.offset.tolist()
-        for row, i in enumerate(todo.tolist()):
+        out = np.empty(len(QP))
+        for row, stop in enumerate(caps.tolist()):
             best = np.inf
-            stop = caps[i]
             place(model, data, gm, gd, QP[row])
-            for lb, k in zip(LBs[row], pair_ids[row]):
+            for lb, k in zip(LBs[row], ids[row]):
                 if lb >= best or lb >= stop:
                     break
                 d = dist(gm, gd, k).min_distance - off[k]
@@ -301,7 +314,7 @@ class DistanceModel:
                     best = d
             # best ≥ stop: only h_i ≥ cap_i is known (the first pair is always
             # evaluated here, its bound being below the cap).
-            out[i] = best
+            out[row] = best
         return out
 
     #: batch_lazy computes the motion bounds from this many rows on (for one
@@ -414,3 +427,75 @@ class DistanceModel:
         # ω × p written out (np.cross costs ~15 µs of overhead for a 3-vector)
         return np.array([J6[0] + wy * pz - wz * py, J6[1] + wz * px - wx * pz,
                          J6[2] + wx * py - wy * px])
+
+
+class LazyBatch:
+    """:meth:`DistanceModel.batch_lazy` one row at a time, on demand.
+
+    ``value`` holds, per row, the result of ``batch_lazy`` where ``known``
+    and a certain lower bound of it elsewhere: ``min_p LB_ip`` (the bound of
+    every pair, so of the minimum and of any upper bound the capped loop
+    returns). A row whose every bound is at or above its cap is known from
+    the start (its value is the cap, as in ``batch_lazy``). The sampled
+    method asks only for the rows it needs (the smallest value, the rows the
+    construction loads or finds violated) and the remaining rows keep their
+    bound: a row satisfied at its lower bound is satisfied at its value."""
+
+    def __init__(self, model: DistanceModel, Q: np.ndarray, cand: np.ndarray,
+                 LB: np.ndarray, caps: np.ndarray) -> None:
+        self._model, self._cand, self._LB, self._caps = model, cand, LB, caps
+        self._QP = model.robot.to_pin(Q)
+        lbmin = LB.min(axis=1) if LB.shape[1] else np.full(len(Q), np.inf)
+        self.known = ~(lbmin < caps)
+        self.value = np.where(self.known, caps, lbmin)
+        self.evaluated = 0  # rows that needed coal calls
+
+    def __len__(self) -> int:
+        return len(self._QP)
+
+    def ensure(self, rows: np.ndarray) -> np.ndarray:
+        """Evaluate the given rows (those not known yet); their values."""
+        rows = np.asarray(rows, dtype=int)
+        todo = rows[~self.known[rows]]
+        if todo.size:
+            todo = np.unique(todo)
+            self.value[todo] = self._model._evaluate_rows(self._QP[todo], self._LB[todo],
+                                                          self._cand, self._caps[todo])
+            self.known[todo] = True
+            self.evaluated += int(todo.size)
+        return self.value[rows]
+
+    def all(self) -> np.ndarray:
+        """Every row evaluated: exactly ``batch_lazy``'s result (a copy)."""
+        self.ensure(np.flatnonzero(~self.known))
+        return self.value.copy()
+
+    def minimum(self) -> float:
+        """The smallest value of ``batch_lazy``'s result, evaluating rows in
+        increasing bound until no unevaluated bound is below the best value."""
+        chunk = 4  # first the few lowest bounds, then every row still below the best
+        while True:
+            lo = np.flatnonzero(~self.known)
+            if lo.size == 0:
+                break
+            best = float(self.value[self.known].min()) if self.known.any() else np.inf
+            below = lo[self.value[lo] < best]
+            if below.size == 0:
+                break
+            if below.size > chunk:
+                below = below[np.argpartition(self.value[below], chunk - 1)[:chunk]]
+            self.ensure(below)
+            chunk = len(self.value)
+        return float(self.value.min()) if len(self.value) else np.inf
+
+    def smallest(self, offset: np.ndarray, k: int) -> None:
+        """Evaluate rows until the ``k`` smallest of ``value − offset`` are
+        all known (bounds only ever rise to their values, so an unevaluated
+        row outside the ``k`` smallest stays outside)."""
+        k = min(k, len(self.value))
+        while k > 0:
+            first = np.argpartition(self.value - offset, k - 1)[:k]
+            missing = first[~self.known[first]]
+            if missing.size == 0:
+                return
+            self.ensure(missing)

@@ -118,10 +118,13 @@ class SampledCBF:
         # cannot constrain the program, so its h need not be exact.
         cap = x.margin + ell * (1.0 - np.einsum("ij,ij->i", Y, Y)) / np.sqrt(Y.shape[1])
         cand = dm.candidate_pairs(x.d_center, x.radius)
-        h = dm.batch_lazy(Q, x.q, x.d_center, cand, cap)
+        # Per-sample bounds now, exact clearances only where a decision needs
+        # them (the smallest here, the rows the construction loads or finds
+        # violated): each is what batch_lazy would return for that sample.
+        lazy = dm.lazy_batch(Q, x.q, x.d_center, cand, cap)
+        hmin = float(min(lazy.minimum(), h_c))
         t1 = time.perf_counter()
         times = {"sampling": (t1 - t0) * 1e3}
-        hmin = float(min(h.min(), h_c))
         if hmin >= x.margin:
             u = np.clip(x.u_nom, x.lo, x.hi)
             h_end, y_end = self._check_step(x, cand, h_c, u)
@@ -131,13 +134,27 @@ class SampledCBF:
             # The nominal's own step falls between the samples into the
             # margin: that point is a sample too, and the barrier is built.
             Y = np.vstack([Y, y_end[None, :]])
-            h = np.append(h, h_end)
             hmin = h_end
+        else:
+            y_end = h_end = None
+        # ĥ of every row: exact where known, a lower bound elsewhere
+        # (refine() replaces it by the exact value; rows past the samples,
+        # the end points added below, are always exact).
+        known = np.append(lazy.known, True) if y_end is not None else lazy.known.copy()
+        h = np.append(lazy.value, h_end) if y_end is not None else lazy.value.copy()
         U = None
         if self.builder.cfg.cbf_rows:
             U = np.tile(x.u_nom * x.dt / x.radius, (len(Y), 1))
         h_hat = (h - x.margin) / ell
         h_c_hat = (h_c - x.margin) / ell
+
+        def refine(idx: np.ndarray) -> np.ndarray:
+            # Writes into the current round's ĥ (a closure reads h_hat late).
+            vals = (lazy.ensure(idx) - x.margin) / ell
+            h_hat[idx] = vals
+            known[idx] = True
+            return vals
+
         basis, normals = None, np.zeros((0, len(x.q)))
         if self.basis == "contacts" or self.objective == "nominal":
             ids = np.flatnonzero(cand)
@@ -149,6 +166,9 @@ class SampledCBF:
                     # The flat axes of B along the joint-space normals of the
                     # closest pairs (see BarrierBuilder.contact_basis).
                     basis = BarrierBuilder.contact_basis(G)
+        if not known.all() and (not self.lazy_rows or self._needs_every_sample(x, h_c, basis)):
+            h_hat[: len(lazy)] = (lazy.all() - x.margin) / ell
+            known[:] = True
         target = self._target(x, Y, h_hat, h_c, normals)
         accept = self.verify_fraction * x.margin
         out = MethodOutput(None, "failed", min_sample_h=hmin, samples=self.samples, times=times)
@@ -157,7 +177,7 @@ class SampledCBF:
         for rnd in range(self.verify_rounds + 1):
             t1 = time.perf_counter()
             res = self.builder.build(Y, h_hat, h_c_hat, x.q, x.radius, ell, U, target, basis,
-                                     initial)
+                                     initial, refine, np.append(known, [True] * (len(Y) - len(known))))
             t2 = time.perf_counter()
             times["construction"] += (t2 - t1) * 1e3
             out.construction = res
@@ -219,6 +239,19 @@ class SampledCBF:
         out.reason = "barrier active" if out.verify_rounds == 0 else \
             f"barrier active ({out.verify_rounds} rebuilds)"
         return out
+
+    #: Exact clearances only for the rows a decision needs (False: every
+    #: sample, as before; the same result, kept to measure the difference).
+    lazy_rows = True
+
+    def _needs_every_sample(self, x: TickInput, h_c: float, basis: np.ndarray | None) -> bool:
+        """Whether a stage reads every sample's ĥ, not only the rows the
+        construction loads: the least-squares gradient of
+        :meth:`BarrierBuilder.aligned_basis` (the target inside the margin,
+        or no contact basis), the clear-sample target, the (16c) rows."""
+        cfg = self.builder.cfg
+        return (h_c < x.margin or self.objective == "clear_sample" or cfg.cbf_rows
+                or (cfg.structure == "aligned" and basis is None))
 
     #: Halvings of a step whose inside the motion bound cannot clear (≤ 2^k − 1 queries).
     segment_depth = 4

@@ -1,0 +1,140 @@
+"""Tick times of this tree against a reference commit, measured in one run.
+
+``python -m cbf_filter.tools.bench.compare --ref 99ae4d8 --scene window,panda_block,ur5_block
+--trials 4`` exports the reference commit with ``git archive`` (no network, no
+worktree), then runs the same closed-loop trials (:func:`.runner.run_bench`,
+same seeds, same scene defaults) once on each source tree, each in a
+subprocess of its own whose ``PYTHONPATH`` starts with that tree. Scenes
+alternate between the two trees (``ref, cur`` for one scene, ``cur, ref`` for
+the next) so that a drifting machine load does not favour one side. It prints,
+per scene and tree, the constructed-tick median / p99 and the whole-tick
+median / p99 (ms), success and collisions, and the reference-over-current
+ratios.
+
+The worker uses only what both trees have (``run_bench``,
+``SCENE_FILTER_DEFAULTS``, ``FilterConfig``, ``TrialResult.constructed_ms``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+#: Run inside the subprocess (``python -c``), on whichever tree comes first on sys.path.
+_WORKER = r"""
+import json, sys
+import numpy as np
+import cbf_filter
+from cbf_filter.tools.bench import SCENE_FILTER_DEFAULTS, _parse_set
+from cbf_filter.tools.bench.runner import run_bench
+from cbf_filter.core.paths import scene_path
+from cbf_filter.core.safety_filter import FilterConfig
+scene, method, trials, seed, sets = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5:]
+kw = dict(SCENE_FILTER_DEFAULTS.get(scene_path(scene).stem, {}))
+kw.update(_parse_set(sets, FilterConfig))
+kw["method"] = method
+out, results = run_bench(scene, FilterConfig(**kw).validate(), trials, seed, progress=False)
+built = [t for r in results for t in r.constructed_ms]
+print(json.dumps({"tree": cbf_filter.__file__, "summary": out["summary"], "built": built,
+                  "success": sum(r.success for r in results),
+                  "collided": sum(r.collided for r in results), "trials": len(results)}))
+"""
+
+
+def export_commit(commit: str, repo: Path, dest: Path) -> Path:
+    """``git archive commit`` of ``repo`` unpacked into ``dest`` (the source tree)."""
+    dest.mkdir(parents=True, exist_ok=True)
+    archive = subprocess.run(["git", "-C", str(repo), "archive", commit], check=True,
+                             capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+    return dest
+
+
+def run_tree(tree: Path, scene: str, method: str, trials: int, seed: int,
+             sets: list[str]) -> dict:
+    """One scene's trials on one source tree, in a fresh interpreter."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(tree) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(v, "1")
+    proc = subprocess.run([sys.executable, "-c", _WORKER, scene, method, str(trials), str(seed),
+                           *sets], cwd=str(tree), env=env, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"compare: {scene} on {tree} failed:\n{proc.stderr[-2000:]}")
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    if not Path(res["tree"]).resolve().is_relative_to(tree.resolve()):
+        raise RuntimeError(f"compare: the worker imported {res['tree']}, not the tree {tree}")
+    return res
+
+
+def figures(res: dict) -> dict:
+    """Constructed-tick median / p99 and whole-tick median / p99 (ms)."""
+    b = np.asarray(res["built"], float)
+    s = res["summary"]
+    return {"built_median": float(np.median(b)) if b.size else math.nan,
+            "built_p99": float(np.percentile(b, 99)) if b.size else math.nan,
+            "built_n": int(b.size), "tick_median": s["tick_ms_median"], "tick_p99": s["tick_ms_p99"],
+            "ok": f"{res['success']}/{res['trials']}", "coll": f"{res['collided']}/{res['trials']}",
+            "min_mm": s["min_clearance_m"] * 1e3}
+
+
+def format_rows(rows: list[tuple[str, str, dict]]) -> str:
+    head = ("| scene | tree | constructed median (ms) | constructed p99 (ms) | constructed ticks | "
+            "whole median (ms) | whole p99 (ms) | success | collisions | min clearance (mm) |")
+    out = [head, "|" + "---|" * (head.count("|") - 1)]
+    for scene, tree, f in rows:
+        out.append(f"| {scene} | {tree} | {f['built_median']:.2f} | {f['built_p99']:.2f} | "
+                   f"{f['built_n']} | {f['tick_median']:.3f} | {f['tick_p99']:.2f} | {f['ok']} | "
+                   f"{f['coll']} | {f['min_mm']:.2f} |")
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m cbf_filter.tools.bench.compare",
+                                description=__doc__.split("\n\n")[0])
+    p.add_argument("--ref", default="99ae4d8", help="reference commit (default 99ae4d8)")
+    p.add_argument("--ref-tree", help="an existing source tree of the reference instead")
+    p.add_argument("--scene", default="window,panda_block,ur5_block")
+    p.add_argument("--method", default="sampled_cbf")
+    p.add_argument("--trials", type=int, default=4)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="FilterConfig override for both trees")
+    a = p.parse_args(argv)
+    here = Path(__file__).resolve().parents[3]
+    with tempfile.TemporaryDirectory(prefix="cbf_ref_") as tmp:
+        ref = Path(a.ref_tree) if a.ref_tree else export_commit(a.ref, here, Path(tmp) / "ref")
+        rows, ratios = [], []
+        from tqdm import tqdm
+        scenes = [s for s in a.scene.split(",") if s]
+        bar = tqdm(total=2 * len(scenes), desc="compare", unit="run", leave=False)
+        for i, scene in enumerate(scenes):
+            order = [("ref", ref), ("current", here)]
+            got = {}
+            for name, tree in (order if i % 2 == 0 else order[::-1]):
+                got[name] = figures(run_tree(tree, scene, a.method, a.trials, a.seed, a.set))
+                bar.update()
+            rows += [(scene, f"ref {a.ref if not a.ref_tree else ref}", got["ref"]),
+                     (scene, "current", got["current"])]
+            ratios.append((scene, *(got["ref"][k] / got["current"][k] for k in
+                                    ("built_median", "built_p99", "tick_median", "tick_p99"))))
+        bar.close()
+    print(format_rows(rows))
+    print()
+    print("| scene | ref / current: constructed median | constructed p99 | whole median | whole p99 |")
+    print("|---|---|---|---|---|")
+    for scene, *r in ratios:
+        print(f"| {scene} | " + " | ".join(f"{x:.2f}" for x in r) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
