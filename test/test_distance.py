@@ -344,3 +344,17 @@ def test_lazy_batch_rows_on_demand_equal_batch_lazy():
     np.testing.assert_array_equal(lazy.ensure(rows), ref[rows])
     np.testing.assert_array_equal(lazy.all(), ref)
     assert lazy.evaluated == int(np.sum(dm.lazy_batch(Q, q, d_c, cand, caps).value < caps))
+
+
+def test_h_near_is_the_exact_minimum():
+    """h_near (one configuration, the step check's query) equals batch_lazy
+    and the brute-force minimum over the candidate pairs, bit for bit."""
+    robot = Robot.from_file(ROOT / "urdf" / "gen3.urdf")
+    scene = load_scene(ROOT / "config" / "scenes" / "window.yaml")
+    dm = DistanceModel(robot, obstacle_geometries(scene))
+    q = np.array(scene.waypoints[2], float)
+    d_c = dm.pair_distances(q)
+    cand = dm.candidate_pairs(d_c, 0.035)
+    for x in _ball(np.random.default_rng(3), q, 0.035, 25):
+        ref = float(dm.batch_lazy(x[None, :], q, d_c, cand)[0])
+        assert dm.h_near(x, q, d_c, cand) == ref == float(np.min(dm.pair_distances(x)))

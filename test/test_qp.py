@@ -143,3 +143,35 @@ def test_soft_rows_always_give_a_command():
     assert hard.ok and r2.ok
     np.testing.assert_allclose(r2.u, hard.u, atol=2e-3)
     assert r2.u[0] >= 0.5 - 2e-3
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_exact_shortcut_when_the_clipped_nominal_is_feasible(seed):
+    """Without a solve, clip(u_nom) is returned exactly when it meets the
+    barrier row, and it is the optimum the cone solver finds (to its
+    tolerance); a clipped nominal outside B still goes to the solver."""
+    rng = np.random.default_rng(10 + seed)
+    H, g, d = _barrier(rng, d=rng.uniform(0.05, 0.5))
+    lo, hi = np.full(N, -1.0), np.full(N, 1.0) * rng.uniform(0.2, 1.0, N)
+    alpha, gamma = 1.0, rng.uniform(0.3, 1.0)
+    qp, solver = ExactBarrierQP(N), ExactBarrierQP(N)
+    solver.shortcut = False
+    hits = 0
+    for _ in range(20):
+        u_nom = rng.uniform(-3, 3, N) * rng.choice([0.05, 1.0])
+        r = qp.solve(u_nom, lo, hi, H, g, d, alpha, gamma)
+        assert r.ok
+        box = np.clip(u_nom, lo, hi)
+        if _b(H, g, d, alpha * box) >= (1 - gamma) * d:
+            hits += 1
+            np.testing.assert_array_equal(r.u, box)
+            assert "nominal" in r.status
+            # no farther from u_nom than the interior-point optimum (which
+            # stops 1e-6..1e-5 short of an active bound)
+            ref = solver.solve(u_nom, lo, hi, H, g, d, alpha, gamma)
+            assert np.linalg.norm(r.u - u_nom) <= np.linalg.norm(ref.u - u_nom) + 1e-12
+            np.testing.assert_allclose(r.u, ref.u, atol=1e-4)
+        else:
+            assert "nominal" not in r.status
+            assert _b(H, g, d, alpha * r.u) >= (1 - gamma) * d - 1e-6
+    assert 0 < hits < 20

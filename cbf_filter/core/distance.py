@@ -271,6 +271,29 @@ class DistanceModel:
         result, one row at a time on demand.)"""
         return self.lazy_batch(Q, q_center, d_center, mask, cap).all()
 
+    def h_near(self, q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
+               mask: np.ndarray) -> float:
+        """``h(q)`` over the pairs in ``mask``, exactly (for one configuration
+        near the centre: the joint-space bound orders the pairs and stops the
+        loop, as :meth:`batch_lazy` does for a single row, without its
+        batch set-up)."""
+        cand = np.flatnonzero(mask)
+        if cand.size == 0:
+            return np.inf
+        lb = d_center[cand] - np.abs(q - q_center) @ self._rho[cand].T
+        order = np.argsort(lb)
+        r = self.robot
+        pin.updateGeometryPlacements(r.model, self._data, self.geom_model, self.geom_data,
+                                     r.to_pin(q))
+        best, off, dist = np.inf, self.offset, pin.computeDistance
+        for bound, k in zip(lb[order].tolist(), cand[order].tolist()):
+            if bound >= best:
+                break
+            d = dist(self.geom_model, self.geom_data, k).min_distance - off[k]
+            if d < best:
+                best = d
+        return float(best)
+
     def lazy_batch(self, Q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
                    mask: np.ndarray | None = None, cap: np.ndarray | None = None) -> "LazyBatch":
         """The bounds of :meth:`batch_lazy` for every row of ``Q``, no row

@@ -297,7 +297,7 @@ class SampledCBF:
 
     def _h_at(self, x: TickInput, cand: np.ndarray, q: np.ndarray) -> float:
         """Exact clearance (less pair offsets) at one configuration in the ball."""
-        return float(self.distance.batch_lazy(q[None, :], x.q, x.d_center, cand)[0])
+        return self.distance.h_near(q, x.q, x.d_center, cand)
 
     def _target(self, x: TickInput, Y: np.ndarray, h_hat: np.ndarray, h_c: float,
                 normals: np.ndarray) -> np.ndarray | None:

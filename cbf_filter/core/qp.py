@@ -92,6 +92,10 @@ def joint_bounds(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, vmax: np.n
 class ExactBarrierQP:
     """Clarabel SOCP with ``n`` variables: box rows and one cone of size n+1."""
 
+    #: Return clip(u_nom) without a solve when it meets the barrier row
+    #: (False: always solve; tests compare the two).
+    shortcut = True
+
     def __init__(self, n: int, tolerance: float = 1e-8) -> None:
         self.n = n
         P = sparse.identity(n, format="csc")
@@ -125,6 +129,15 @@ class ExactBarrierQP:
         rho = gamma * d + 0.25 * float(w @ w)
         if not rho >= 0.0:
             return QPResult(None, "barrier set unreachable (empty or behind the state)",
+                            (time.perf_counter() - t0) * 1e3)
+        # The box's own minimiser clip(u_nom) is the optimum whenever it meets
+        # the barrier row (a minimiser over a superset that lies in the set):
+        # vᵀHv + gᵀv + γd ≥ 0 at v = α·clip(u_nom). Most constructed ticks
+        # (window scene: 9 in 10) need no solve.
+        u_box = np.clip(np.asarray(u_nom, float), lo, hi)
+        v = alpha * u_box
+        if self.shortcut and v @ H @ v + g @ v + gamma * d >= 0.0:
+            return QPResult(u_box, "solved (nominal in the barrier set)",
                             (time.perf_counter() - t0) * 1e3)
         A, b = self._A, self._b
         A[2 * n + 1:] = -alpha * L.T
