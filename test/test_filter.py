@@ -281,3 +281,47 @@ def test_clear_step_needs_only_the_end_point(tmp_path):
     assert min(truth) > 0.02
     assert h == pytest.approx(truth[-1], abs=1e-9)
     assert len(calls) == 1
+
+
+def test_lazy_rows_change_no_command():
+    """SampledCBF evaluates only the samples its decisions need; with every
+    sample evaluated up front (lazy_rows False, the previous behaviour) the
+    same ticks give bit for bit the same commands, paths and barriers."""
+    import copy
+
+    from cbf_filter.core.methods import SampledCBF
+    from cbf_filter.core.paths import scene_path
+
+    scene = load_scene(scene_path("window"))
+    robot = Robot.from_file(Path(__file__).resolve().parents[1] / "urdf" / "gen3.urdf")
+    filt = SafetyFilter(robot, scene, FilterConfig(margin=0.0015))
+    m = filt.method
+    assert isinstance(m, SampledCBF)
+    captured = []
+    real = SampledCBF.compute
+
+    def keep(self, x):
+        captured.append(copy.deepcopy(x))
+        return real(self, x)
+
+    q = np.array(scene.waypoints[2], float)
+    m.compute = keep.__get__(m)
+    for k in range(6):
+        filt.step(q + 0.01 * np.sin(np.arange(7) + k), np.full(7, 0.3) * (-1) ** k, 0.01 * k)
+    del m.compute
+    built = 0
+    for x in captured:
+        outs = []
+        for lazy in (True, False):
+            m.lazy_rows = lazy
+            m.sampler.reseed(m.sampler.seed)
+            outs.append(m.compute(copy.deepcopy(x)))
+        a, b = outs
+        assert a.path == b.path and a.reason == b.reason
+        if a.u is not None:
+            np.testing.assert_array_equal(a.u, b.u)
+        if a.barrier is not None:
+            built += 1
+            np.testing.assert_array_equal(a.barrier.H, b.barrier.H)
+    m.lazy_rows = True
+    assert built > 0

@@ -122,6 +122,8 @@ class SampledCBF:
         # them (the smallest here, the rows the construction loads or finds
         # violated): each is what batch_lazy would return for that sample.
         lazy = dm.lazy_batch(Q, x.q, x.d_center, cand, cap)
+        if not self.lazy_rows:
+            lazy.all()
         hmin = float(min(lazy.minimum(), h_c))
         t1 = time.perf_counter()
         times = {"sampling": (t1 - t0) * 1e3}
@@ -166,7 +168,7 @@ class SampledCBF:
                     # The flat axes of B along the joint-space normals of the
                     # closest pairs (see BarrierBuilder.contact_basis).
                     basis = BarrierBuilder.contact_basis(G)
-        if not known.all() and (not self.lazy_rows or self._needs_every_sample(x, h_c, basis)):
+        if not known.all() and self._needs_every_sample(x, h_c, basis):
             h_hat[: len(lazy)] = (lazy.all() - x.margin) / ell
             known[:] = True
         target = self._target(x, Y, h_hat, h_c, normals)
@@ -240,8 +242,9 @@ class SampledCBF:
             f"barrier active ({out.verify_rounds} rebuilds)"
         return out
 
-    #: Exact clearances only for the rows a decision needs (False: every
-    #: sample, as before; the same result, kept to measure the difference).
+    #: Exact clearances only for the rows a decision needs. False: every
+    #: sample evaluated right after the bounds, as before this change (the
+    #: same result bit for bit; kept so that one process can measure both).
     lazy_rows = True
 
     def _needs_every_sample(self, x: TickInput, h_c: float, basis: np.ndarray | None) -> bool:
