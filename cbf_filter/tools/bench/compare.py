@@ -21,6 +21,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -108,8 +109,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="FilterConfig override for both trees")
+    p.add_argument("--json", help="write the figures to this file")
     a = p.parse_args(argv)
+    # SIGTERM as an exception, so that subprocess.run ends the running worker too.
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(SystemExit(143)))
     here = Path(__file__).resolve().parents[3]
+    load0 = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="cbf_ref_") as tmp:
         ref = Path(a.ref_tree) if a.ref_tree else export_commit(a.ref, here, Path(tmp) / "ref")
         rows, ratios = [], []
@@ -127,12 +132,19 @@ def main(argv: list[str] | None = None) -> int:
             ratios.append((scene, *(got["ref"][k] / got["current"][k] for k in
                                     ("built_median", "built_p99", "tick_median", "tick_p99"))))
         bar.close()
+    load1 = os.getloadavg()
+    print(f"machine: {os.cpu_count()} CPUs, load average {load0[0]:.2f} at the start, "
+          f"{load1[0]:.2f} at the end (1 min)")
     print(format_rows(rows))
     print()
     print("| scene | ref / current: constructed median | constructed p99 | whole median | whole p99 |")
     print("|---|---|---|---|---|")
     for scene, *r in ratios:
         print(f"| {scene} | " + " | ".join(f"{x:.2f}" for x in r) + " |")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump({"ref": a.ref, "load": [load0, load1], "trials": a.trials,
+                       "rows": [{"scene": sc, "tree": t, **fig} for sc, t, fig in rows]}, f, indent=1)
     return 0
 
 
