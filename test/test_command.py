@@ -8,26 +8,27 @@ from cbf_filter.nodes.command_msgs import (command_expiry, trajectory_arrays,
 from cbf_filter.nodes.convert import InputError
 
 
-@pytest.mark.parametrize('validity,period', [(0.03, 0.01), (0.02, 0.01), (0.01, 0.01)])
-def test_profile_interpolates_exactly_and_stays_on_the_verified_step(validity, period):
-    p = ValidityProfile(validity, period)
+@pytest.mark.parametrize('horizon,period', [(0.03, 0.01), (0.015, 0.01), (0.01, 0.01)])
+def test_profile_interpolates_exactly_and_stays_on_the_verified_step(horizon, period):
+    p = ValidityProfile(horizon, period)
     q, u = np.array([0.1, -0.2]), np.array([1.0, -2.0])
     t, P, V = p.knots(q, u)
-    assert t[-1] == pytest.approx(validity) and np.all(V[-1] == 0)
-    for s in np.linspace(0.0, validity + 0.01, 57):
+    assert t[-1] == pytest.approx(horizon + period / 2) and np.all(V[-1] == 0)
+    assert p.travel(t[-1]) == pytest.approx(horizon)  # the whole travel is u·T
+    for s in np.linspace(0.0, p.validity + 0.01, 57):
         pos, vel = hermite_sample(t, P, V, float(s))
         assert np.allclose(pos, q + u * p.travel(s)), s
-        assert np.allclose(vel, u * p.speed(s) * (s < validity)), s
-        assert 0.0 <= p.travel(s) <= validity  # on the step q + u·[0, V]
+        assert np.allclose(vel, u * p.speed(s) * (s < p.validity)), s
+        assert 0.0 <= p.travel(s) <= horizon + 1e-15  # on the step q + u·[0, T]
 
 
 def test_on_time_ticks_execute_only_the_constant_part():
-    p = ValidityProfile(0.03, 0.01)
-    assert p.hold == pytest.approx(0.02) and p.speed(0.0099) == 1.0
+    p = ValidityProfile(0.015, 0.01)  # the node's default: 1.5 periods
+    assert p.hold == pytest.approx(0.01) and p.speed(0.0099) == 1.0
 
 
 def test_profile_refuses_validity_shorter_than_period():
-    with pytest.raises(ValueError, match='period <= validity'):
+    with pytest.raises(ValueError, match='period <= horizon'):
         ValidityProfile(0.005, 0.01)
 
 

@@ -179,7 +179,7 @@ def test_filter_trajectories_end_at_rest():
     from cbf_filter.nodes.command_msgs import trajectory_command
     names = _filter_joints()
     msg = trajectory_command(names, np.zeros(len(names)), np.full(len(names), 0.3), 0,
-                             ValidityProfile(validity=0.05, period=0.01))
+                             ValidityProfile(horizon=0.05, period=0.01))
     assert msg.joint_names == names
     assert np.all(np.abs(msg.points[-1].velocities) <= np.finfo(np.float32).eps)
 

@@ -83,7 +83,8 @@ def ros():
 def test_trajectory_nominal_by_name_and_a_trajectory_out_that_ends_at_rest(ros, tmp_path):
     """No obstacles: the command is the nominal (mapped by name); the output
     trajectory starts at the state, holds the command and is at rest at the
-    validity; the velocity array carries the same expiry. After SIGKILL of
+    horizon T (travel u·T, at rest at T + period/2); the velocity array
+    expires at T. After SIGKILL of
     the filter no newer trajectory comes, and the last one is at rest by its
     end: a trajectory controller stops the arm with no watchdog."""
     u = {j: 0.05 * (i + 1) for i, j in enumerate(JOINTS)}
@@ -94,7 +95,7 @@ def test_trajectory_nominal_by_name_and_a_trajectory_out_that_ends_at_rest(ros, 
         _, traj = loop.trajs[-1]
         start, times, pos, vel = trajectory_arrays(traj, JOINTS)
         assert list(traj.joint_names) == JOINTS
-        assert times[-1] == pytest.approx(0.04) and not np.any(vel[-1])
+        assert times[-1] == pytest.approx(0.045) and not np.any(vel[-1])  # T + period/2
         assert np.allclose(vel[0], [u[j] for j in JOINTS])
         assert np.allclose(pos[0], Q, atol=0.01)  # the (predicted) state
         expiry = command_expiry(loop.cmds[-1])

@@ -2,20 +2,19 @@
 
 A velocity command ``u`` is proven safe for a horizon ``T``: the filter checks
 the straight step ``q → q + u·s`` for ``s ∈ [0, T]``. A driver executes a
-command until the next one arrives, so the proof must cover the real hold
-time. Every command therefore carries a *validity* ``V ≤ T`` and the routes
-downstream stop the arm by then:
+command until the next one arrives, so the proof must cover what really
+happens: every command travels at most ``u·T``, whatever comes after it.
 
-* as a trajectory (joint_trajectory_controller): ``u`` held for
-  ``V − ramp``, then a linear ramp to rest at ``V``
-  (:class:`ValidityProfile`); the controller holds the last point at rest
-  when no newer trajectory arrives;
-* as a velocity array (forward command controllers): the absolute expiry
-  ``t + V`` travels in the message and ``command_watchdog`` zeroes the
-  command at that time.
+* As a trajectory (joint_trajectory_controller): ``u`` held, then a linear
+  ramp to rest (:class:`ValidityProfile`), timed so that its whole travel is
+  exactly ``u·T``; the controller holds the last point at rest when no newer
+  trajectory arrives. The arm is at rest ``T + ramp/2`` after the tick.
+* As a velocity array (forward command controllers): the absolute expiry
+  ``t + T`` travels in the message and ``command_watchdog`` zeroes the
+  command at that time; at full speed until then, the travel is ``u·T``.
 
-Along the profile the joints move by ``u·φ(t)`` with ``0 ≤ φ(t) ≤ V ≤ T``:
-every point it reaches lies on the verified step.
+Along the profile the joints move by ``u·φ(t)`` with ``0 ≤ φ(t) ≤ T``:
+every point reached lies on the verified step.
 """
 
 from __future__ import annotations
@@ -28,29 +27,36 @@ import numpy as np
 
 @dataclass(frozen=True)
 class ValidityProfile:
-    """Velocity ``u`` for ``hold`` s, then linearly to zero at ``validity`` s.
+    """Velocity ``u`` for ``hold = T − ramp/2`` s, then linearly to zero at
+    ``validity = T + ramp/2`` s, with ``ramp = period``: the travel
+    ``φ(validity) = T``.
 
-    ``ramp = min(period, validity / 2)``: with ticks on time only the constant
-    part is executed (the arm moves at ``u``, as the filter modelled); a late
-    tick costs speed, and a missing one stops the arm at ``validity``.
+    With ticks on time the next command arrives within the hold when
+    ``T ≥ 1.5 × period`` (the arm moves at ``u``, as the filter modelled); a
+    late tick costs speed, and a missing one stops the arm at ``validity``.
     """
 
-    validity: float  # V (s)
-    period: float  # the tick period (s)
+    horizon: float  # T (s): the verified step; the whole travel is u·T
+    period: float  # the tick period (s): the ramp
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.validity) and math.isfinite(self.period)
-                and 0 < self.period <= self.validity):
-            raise ValueError(f"validity profile: need 0 < period <= validity, got period "
-                             f"{self.period!r}, validity {self.validity!r}")
+        if not (math.isfinite(self.horizon) and math.isfinite(self.period)
+                and 0 < self.period <= self.horizon):
+            raise ValueError(f"validity profile: need 0 < period <= horizon, got period "
+                             f"{self.period!r}, horizon {self.horizon!r}")
 
     @property
     def ramp(self) -> float:
-        return min(self.period, 0.5 * self.validity)
+        return self.period
 
     @property
     def hold(self) -> float:
-        return self.validity - self.ramp
+        return self.horizon - 0.5 * self.ramp
+
+    @property
+    def validity(self) -> float:
+        """When the trajectory is at rest (s from the command's start)."""
+        return self.horizon + 0.5 * self.ramp
 
     def times(self) -> np.ndarray:
         """Knot times (s from the command's start): start, end of hold, rest."""
@@ -62,7 +68,7 @@ class ValidityProfile:
         return np.clip((self.validity - t) / self.ramp, 0.0, 1.0) * (t >= 0.0)
 
     def travel(self, t: np.ndarray | float) -> np.ndarray:
-        """``φ(t) = ∫₀ᵗ φ'`` (s): the displacement is ``u·φ(t)``; ``φ ≤ V``."""
+        """``φ(t) = ∫₀ᵗ φ'`` (s): the displacement is ``u·φ(t)``; ``φ ≤ T``."""
         t = np.clip(np.asarray(t, dtype=float), 0.0, self.validity)
         late = np.maximum(t - self.hold, 0.0)
         return t - 0.5 * late ** 2 / self.ramp

@@ -39,9 +39,9 @@ PARAMS = (
           0.0, 1.0, open_lo=True, dynamic=True, stricter='lower'),
     Param('latency_factor', _D.latency_factor, 'Reachable ball uses dt * latency_factor', '1',
           1.0, 100.0),
-    Param('command_validity', 0.0, 'How long a command may act: the horizon it is verified '
-          'for; ~/filtered_trajectory comes to rest by then and ~/filtered_command carries '
-          'the expiry (at least one period); 0 = 3 periods', 's', 0.0, 1.0),
+    Param('command_validity', 0.0, 'T, the time a command is proven for (at least one '
+          'period): ~/filtered_command expires at T; ~/filtered_trajectory travels u x T and '
+          'is at rest at T + period/2; 0 = 1.5 periods', 's', 0.0, 1.0),
     Param('tick_budget', 0.8, 'Fraction of the period a tick may compute; past it the tick '
           'answers on time with the nominal scaled by the Lipschitz bound (state deadline); '
           '0 = no deadline', '1', 0.0, 1.0),
@@ -101,10 +101,11 @@ SPECS = {s.name: s for s in PARAMS}
 RUNTIME = tuple(s.name for s in PARAMS if s.dynamic)
 
 
-#: command_validity 0 means this many periods.
-VALIDITY_PERIODS = 3
+#: command_validity 0 means this many periods: the next command on time arrives
+#: within the trajectory's hold (T − period/2 = one period).
+VALIDITY_PERIODS = 1.5
 
 
 def validity(p) -> float:
-    """The command validity (s) the parameters ``p`` ask for (0: three periods)."""
+    """The command validity T (s) the parameters ``p`` ask for (0: 1.5 periods)."""
     return p['command_validity'] or VALIDITY_PERIODS / p['rate_hz']

@@ -103,10 +103,11 @@ class TickMixin:
             self.warn.warn(f'{group}: {reason_kind(reason)}', f'state {group}: {reason}')
 
     def publish_command(self, u: np.ndarray, q, stamp_ns: int) -> None:
-        """``u`` valid for ``command_validity`` from the tick's start
-        (``stamp_ns``, ROS clock): as a velocity array with its expiry, and as
-        a trajectory from ``q`` that is at rest by then."""
-        expiry = stamp_ns + int(round(self.profile.validity * 1e9))
+        """``u``, proven for ``T = command_validity`` from the tick's start
+        (``stamp_ns``, ROS clock): as a velocity array that expires at ``T``,
+        and as a trajectory from ``q`` whose whole travel is ``u·T`` (at rest
+        at ``T + period/2``)."""
+        expiry = stamp_ns + int(round(self.profile.horizon * 1e9))  # full speed: T
         self.pub_cmd.publish(velocity_command(u, expiry))
         if self.pub_traj is not None and q is not None and not self.pub_cmd.stopped:
             self.pub_traj.publish(trajectory_command(self.robot.joint_names, q, u, stamp_ns,

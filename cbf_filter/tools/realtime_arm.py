@@ -88,12 +88,13 @@ class RealTime:
         q = self._run(q, now)
         if self.u is not None:
             held = now - self.start
-            if held > self.profile.validity:
+            if held > self.profile.validity:  # the trajectory was at rest
                 self.expired += 1
-                self.outlive += held - self.profile.validity
+            # A held velocity command without a watchdog runs past its expiry T.
+            self.outlive += max(0.0, held - self.profile.horizon)
         self.u, self.start, self.published = np.asarray(u, float).copy(), self.tick_start, now
         return q
 
     def report(self) -> dict:
-        return {"validity_s": self.profile.validity, "late_ticks": self.late,
+        return {"validity_s": self.profile.horizon, "late_ticks": self.late,
                 "expired_before_next": self.expired, "would_outlive_s": self.outlive}
