@@ -27,13 +27,16 @@ robot, window = (pytest.fixture(scope="module", name=n)(lambda v=v: v)
                  for n, v in (("robot", ROBOT), ("window", WINDOW)))
 
 
-def test_deadline_command_keeps_the_whole_step_clear(robot, window):
-    cfg = FilterConfig(command_validity=0.03)
+@pytest.mark.parametrize("method", ["sampled_cbf", "linearized_sdf"])
+def test_deadline_command_keeps_the_whole_step_clear(robot, window, method):
+    """sampled_cbf certifies a linearised step when the scaled nominal is
+    slower than the nominal; other methods answer with the scaled nominal."""
+    cfg = FilterConfig(command_validity=0.03, method=method)
     f = SafetyFilter(robot, window, cfg)
     truth = DistanceModel(robot, obstacle_geometries(window))
     rng = np.random.default_rng(3)
     q0 = np.array(window.start, float)
-    scaled = 0
+    scaled = linear = 0
     for _ in range(40):
         q = q0 + rng.normal(0, 0.08, robot.n)
         u_nom = rng.normal(0, 0.6, robot.n)
@@ -43,14 +46,22 @@ def test_deadline_command_keeps_the_whole_step_clear(robot, window):
         if r.h < cfg.margin:
             assert not np.any(r.u)  # inside the margin: zero
             continue
-        # u is a multiple of the clipped nominal, no larger
+        h_step = [truth.h(q + r.u * cfg.horizon * a) for a in np.linspace(0, 1, 11)]
+        if "linearised step" in r.reason:
+            # certified like a constructed step: the end point keeps 0.9 x margin (or
+            # no less than now), no point of the step is in contact
+            linear += 1
+            assert h_step[-1] >= min(r.h, 0.9 * cfg.margin) - 1e-9, (h_step, r.reason)
+            assert min(h_step) >= 0.0, (h_step, r.reason)
+            continue
+        # u is a multiple of the clipped nominal, no larger, clear by the bound
         base = np.clip(u_nom, -f.vmax, f.vmax)
         s = float(r.u @ base / (base @ base))
         assert 0.0 <= s <= 1.0 + 1e-12 and np.allclose(r.u, s * base, atol=1e-12)
         scaled += s < 1.0
-        h_step = min(truth.h(q + r.u * cfg.horizon * a) for a in np.linspace(0, 1, 11))
-        assert h_step >= cfg.margin - 1e-9, (h_step, r.reason)
-    assert scaled > 0  # the scaling was exercised, not only clear balls
+        assert min(h_step) >= cfg.margin - 1e-9, (h_step, r.reason)
+    # the answer of each method was exercised, not only clear balls
+    assert (linear > 0) if method == "sampled_cbf" else (scaled > 0 and linear == 0)
     assert f.deadlines == 40
 
 

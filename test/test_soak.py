@@ -96,7 +96,7 @@ def test_realtime_soak_with_busy_processes_beside_it():
     from cbf_filter.tools.load import busy_load
     opt = SoakOptions(ticks=600, samples=SAMPLES, seed=3, substeps=2, progress=False,
                       warmup=100, realtime=True, bad_rate=0.0, load=2,
-                      config={"command_validity": 0.03, "tick_budget": 0.8})
+                      config={"command_validity": 0.015, "tick_budget": 0.6})
     with busy_load(opt.load) as pids:
         assert len(pids) == 2
         r = run_soak(opt)
@@ -104,5 +104,5 @@ def test_realtime_soak_with_busy_processes_beside_it():
     rt = r["realtime"]
     assert r["collision_ticks"] == 0, soak.format_report(r)
     assert r["nan_outputs"] == 0 and r["over_limit_outputs"] == 0
-    assert rt["validity_s"] == 0.03 and rt["late_ticks"] >= 0
+    assert rt["validity_s"] == 0.015 and rt["late_ticks"] >= 0
     assert sum(r["paths"].values()) == 600

@@ -309,6 +309,16 @@ class SampledCBF:
             stack.append((m, b, hm, hb, depth - 1))
         return h_end, y_end  # the inside is certain to stay above the floor
 
+    def certify_step(self, x: TickInput, u: np.ndarray) -> float:
+        """The clearance the straight step ``q → q + uT`` is credited with by
+        :meth:`_check_step` (the end point exact, the inside certain to stay
+        above ``min(0, h(q))``), for a command no barrier backs (a tick out
+        of time). ``u`` must lie in the tick's box (the ball's candidate
+        pairs cover its step)."""
+        cand = self.distance.candidate_pairs(x.d_center, x.radius)
+        h_c = float(np.min(x.d_center)) if x.d_center.size else math.inf
+        return self._check_step(x, cand, h_c, u)[0]
+
     def _h_at(self, x: TickInput, cand: np.ndarray, q: np.ndarray) -> float:
         """Exact clearance (less pair offsets) at one configuration in the ball."""
         return self.distance.h_near(q, x.q, x.d_center, cand)

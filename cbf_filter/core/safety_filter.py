@@ -231,6 +231,9 @@ class SafetyFilter:
         # first tries a linearised-SDF step away (moving_fallback).
         self.recovery = LinearizedSDF(self.distance, c.recovery_gain, c.activation_distance,
                                       soft=True)
+        # A tick out of time may slide along the walls with a linearised step
+        # that the method certifies exactly (sampled_cbf's step check).
+        self.linear_step = LinearizedSDF(self.distance, c.kappa, c.activation_distance)
         self.vmax = self.robot.velocity * c.velocity_scale
         # The command may act for up to dt·latency_factor (late ticks, a
         # driver's delay): the ball and the QP's step both use that horizon.
@@ -401,7 +404,20 @@ class SafetyFilter:
             if rec.u is not None:
                 return MethodOutput(rec.u, "deadline", "out of time (tick_budget): recovery "
                                     "step (moving obstacles)")
-        return self.deadline_command(x)
+        scaled = self.deadline_command(x)
+        certify = getattr(self.method, "certify_step", None)
+        if certify is None or np.array_equal(scaled.u, np.clip(x.u_nom, x.lo, x.hi)):
+            return scaled  # (the whole nominal is clear by the bound)
+        lin = self.linear_step.compute(x)
+        if lin.u is not None:
+            h_c = float(np.min(x.d_center)) if x.d_center.size else math.inf
+            need = min(h_c, self.config.verify_fraction * x.margin)
+            h_end = certify(x, lin.u)
+            if h_end >= need:  # the constructed path's acceptance of a step
+                return MethodOutput(lin.u, "deadline", "out of time (tick_budget): linearised "
+                                    f"step, certified (end point {h_end * 1e3:.2f} mm)",
+                                    end_h=h_end)
+        return scaled
 
     def deadline_command(self, x: TickInput) -> MethodOutput:
         """The answer of a tick out of time: the nominal, scaled so that the

@@ -42,8 +42,9 @@ PARAMS = (
     Param('command_validity', 0.0, 'T, the time a command is proven for (at least one '
           'period): ~/filtered_command expires at T; ~/filtered_trajectory travels u x T and '
           'is at rest at T + period/2; 0 = 1.5 periods', 's', 0.0, 1.0),
-    Param('tick_budget', 0.8, 'Fraction of the period a tick may compute; past it the tick '
-          'answers on time with the nominal scaled by the Lipschitz bound (state deadline); '
+    Param('tick_budget', 0.6, 'Fraction of the period a tick may compute; past it the tick '
+          'answers on time with a command that needs no construction: the nominal scaled by '
+          'the Lipschitz bound, or a certified linearised step (state deadline); '
           '0 = no deadline', '1', 0.0, 1.0),
     Param('command_out_type', 'trajectory', 'Command output: trajectory publishes '
           '~/filtered_trajectory (JointTrajectory, for joint_trajectory_controller) besides '

@@ -480,7 +480,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action="store_true",
                    help="pace the ticks on the wall clock (the arm executes each command from "
                         "its publication to the next, along its validity profile); the filter "
-                        "then gets command_validity 1.5 periods and tick_budget 0.8 unless --set")
+                        "then gets command_validity 1.5 periods and tick_budget 0.6 unless --set")
     from .load import add_load_arg
     add_load_arg(p)
     add_robot_args(p)
@@ -504,7 +504,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         ns.config = _parse_set(ns.config, FilterConfig)
         if ns.realtime:  # the node's defaults (filter_node PARAMS)
-            ns.config = {"command_validity": 1.5 / ns.rate_hz, "tick_budget": 0.8, **ns.config}
+            ns.config = {"command_validity": 1.5 / ns.rate_hz, "tick_budget": 0.6, **ns.config}
         opt = SoakOptions(**{k: v for k, v in vars(ns).items() if k != "json_out"})
         from .load import busy_load
         with busy_load(opt.load):
