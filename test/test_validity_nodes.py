@@ -145,3 +145,21 @@ def test_a_tick_over_budget_answers_on_time_and_keeps_the_step_clear(ros, tmp_pa
         assert 'deadline' in p.log.read_text()  # the reason is in the log
     finally:
         stop_node(p)
+
+
+def test_loaded_closed_loop_never_touches(tmp_path):
+    """mock_arm -> filter_node -> waypoint_follower (the demo, trajectory route)
+    with two busy processes on the two cores for the whole run: ticks run
+    late and out of time, and the true clearance from joint_states (exact
+    meshes, in this process) never goes below zero. Reaching the goal is not
+    asserted: on a loaded machine a late tick costs motion."""
+    from test_nodes import SCENE as BALL_LOOP
+    from cbf_filter.tools.demo import run, summary
+    from cbf_filter.tools.load import busy_load
+    scene = tmp_path / 'ball.yaml'
+    scene.write_text(BALL_LOOP)
+    with busy_load(2):
+        r = run(str(scene), 'sampled_cbf', 15.0, tmp_path / 'loaded', progress=False)
+    assert not r.error, summary(r)
+    assert r.ticks > 100, summary(r)
+    assert r.min_clearance_mm > 0.0, summary(r)
