@@ -12,7 +12,6 @@ the route in the workspace against the scene's static obstacles
 """
 from __future__ import annotations
 
-import time
 
 import numpy as np
 from rclpy.node import Node
@@ -70,7 +69,8 @@ class WaypointFollower(Node):
         shifter = RouteShifter.for_scene(self.robot, scene, cfg.replan) if p['replan'] else None
         self.follower = Follower(waypoints, self.robot.velocity, self.robot.continuous,
                                  float(scene.goal_tolerance), cfg, shifter)
-        self.q, self.arrived, self.t0 = None, False, time.monotonic()
+        # The node's clock (the timer's: sim time with use_sim_time) times the stall logic.
+        self.q, self.arrived, self.t0 = None, False, self.get_clock().now().nanoseconds
         self.warn = Throttle(self.get_logger())
         self.pub = self.create_publisher(Float64MultiArray, '~/nominal_command', 10)
         self.pub_arrived = self.create_publisher(Bool, '~/arrived', 10)
@@ -89,7 +89,7 @@ class WaypointFollower(Node):
         if self.q is None:
             return
         f, k, shifts = self.follower, self.follower.k, len(self.follower.replans)
-        u = f.command(self.q, time.monotonic() - self.t0)
+        u = f.command(self.q, (self.get_clock().now().nanoseconds - self.t0) * 1e-9)
         log = self.get_logger()
         if len(f.replans) > shifts:
             t, delta, score = f.replans[-1]
