@@ -8,10 +8,11 @@ the isolated domain of conftest.py.
 
 What a live run can and cannot reproduce
 ----------------------------------------
-* The demo remaps the filter's output ``/filter_node/filtered_command`` to
-  the arm's ``/forward_velocity_controller/commands`` (demo.py), so a demo bag
-  holds the filtered commands under the latter name; ``/obstacles`` is never
-  published in the demo. Every other default topic is there.
+* The demo (trajectory route) remaps the filter's ``~/filtered_trajectory``
+  to the arm's ``/joint_trajectory_controller/joint_trajectory`` (demo.py);
+  ``/filter_node/filtered_command`` (the velocity array with its expiry) is
+  recorded as published. ``/obstacles`` and the velocity-route topics are
+  never published in the demo. Every other default topic is there.
 * The demo's recorder sees a topic only once it has a publisher and polls
   for new ones every 0.5 s after its first 2 s, while the follower starts
   late: the first ~0.5-1 s of nominal commands is usually not in the bag (the
@@ -63,10 +64,11 @@ NOMINAL = '/filter_node/nominal_command'
 FILTERED = '/filter_node/filtered_command'
 STATUS = '/filter_node/status'
 DIAG = '/diagnostics'
-ARM_CMD = '/forward_velocity_controller/commands'  # the demo's filtered commands
+ARM_CMD = FILTERED  # the demo's filtered commands (velocity array, recorded as published)
+ARM_TRAJ = '/joint_trajectory_controller/joint_trajectory'  # what the demo's arm executes
 # The default topics a demo run publishes (see the module docstring).
 RUN_INFO, TICK_INPUT = '/filter_node/run_info', '/filter_node/tick_input'
-DEMO_TOPICS = {STATE, NOMINAL, ARM_CMD, DIAG, STATUS, RUN_INFO, TICK_INPUT}
+DEMO_TOPICS = {STATE, NOMINAL, ARM_CMD, ARM_TRAJ, DIAG, STATUS, RUN_INFO, TICK_INPUT}
 TICK = 0.01  # s, rate_hz 100 in config/gen3_filter.yaml
 HELD = 4  # status codes >= 4 (stale, invalid): the node sent zero without filtering
 
@@ -152,7 +154,7 @@ def test_demo_bag_reads_back_with_mcap_ros2(demo_bag):
             assert m.schema.name == 'diagnostic_msgs/msg/DiagnosticArray'
             assert any('filter_node' in s.name for s in msg.status)
     assert set(counts) == DEMO_TOPICS, sorted(counts)
-    assert FILTERED not in counts  # remapped to ARM_CMD by the demo
+    assert '/filter_node/filtered_trajectory' not in counts  # remapped to ARM_TRAJ
     # Same values as published: the demo's monitor subscribed to the status
     # too; every row it got is in the bag, bit for bit and in order.
     got = [np.asarray(r, dtype=float).tobytes() for r in res.status]

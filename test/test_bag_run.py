@@ -220,7 +220,7 @@ def test_old_bag_says_what_is_missing(tmp_path, capsys):
 
 # ------------------------------------------------------------------- live
 CHANGE = {'kappa': 50.0, 'velocity_scale': 0.8}
-ARM_CMD = '/forward_velocity_controller/commands'
+ARM_CMD = '/filter_node/filtered_command'  # the demo's trajectory route leaves it as it is
 
 
 @pytest.fixture(scope='module')

@@ -295,6 +295,7 @@ def test_watchdog_stops_the_arm_when_the_filter_is_killed(ros, tmp_path):
         filt.wait(10)
         assert probe.wait(lambda: out and is_zero(out[-1][1]) and vel
                           and np.all(vel[-1][1] == 0.0), 20.0), (out[-1:], vel[-1:])
+        probe.spin(timeout)  # (what the filter sent before it died is through)
         k = len(out)
         probe.spin(5 * timeout)  # and it stays zero, published at its rate
         assert len(out) - k >= 3 and all(is_zero(u) for _, u in out[k:]), out[k:][-3:]

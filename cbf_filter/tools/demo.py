@@ -297,7 +297,7 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     finally:
         if progress and sys.stdout.isatty():
             sys.stdout.write('\n')
-        codes = stop(procs)
+        codes = stop(procs, timeout=10.0)  # (a loaded machine: exits take seconds)
         if recorder:
             codes.update(stop(recorder, timeout=10.0))
             res.record = str(record)

@@ -13,11 +13,14 @@ from typing import Iterator, Sequence
 DEFAULT_TOPICS: tuple[str, ...] = (
     "/joint_states",
     "/filter_node/nominal_command",
+    "/filter_node/nominal_trajectory",
     "/filter_node/filtered_command",
+    "/filter_node/filtered_trajectory",
     "/obstacles",
     "/diagnostics",
     "/filter_node/status",
     "/forward_velocity_controller/commands",
+    "/joint_trajectory_controller/joint_trajectory",
     "/filter_node/run_info",
     "/filter_node/tick_input",
 )
