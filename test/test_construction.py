@@ -242,3 +242,28 @@ def test_lazy_rows_give_the_fully_known_result(structure):
     np.testing.assert_array_equal(lazy.barrier.g, full.barrier.g)
     assert lazy.barrier.d == full.barrier.d and lazy.active == full.active
     assert 0 < len(asked) < N // 2 and not exact[asked].any()
+
+
+def test_rebuild_from_the_binding_rows():
+    """binding: the active rows with a non-zero dual, centre row included
+    when it binds; a rebuild that loads only them plus a new row reaches the
+    optimum of the one that loads every previous active row."""
+    n, N = 7, 368
+    Y, h, hc = _data(n, N, 5)
+    b = BarrierBuilder(n, ConstructionConfig(structure="aligned"))
+    first = b.build(Y, h, hc, np.zeros(n), 1.0, 1.0)
+    assert first.ok
+    assert set(first.binding) <= set(first.active)
+    assert 0 < len(first.binding) < len(first.active)
+    assert first.support == sum(1 for a in first.binding if a != 0)
+    # a new sample where the barrier is highest, below it: violated
+    B = first.barrier
+    y_new = np.linalg.solve(-2.0 * B.H, B.g) * 0.5
+    y_new *= min(1.0, 0.9 / max(np.linalg.norm(y_new), 1e-9))
+    h_new = float(_local(first)(y_new[None, :])[0]) - 0.05
+    Y2, h2 = np.vstack([Y, y_new]), np.append(h, h_new)
+    full = b.build(Y2, h2, hc, np.zeros(n), 1.0, 1.0, initial=first.active + (N + 1,))
+    lean = b.build(Y2, h2, hc, np.zeros(n), 1.0, 1.0, initial=first.binding + (N + 1,))
+    assert full.ok and lean.ok
+    assert lean.barrier.d == pytest.approx(full.barrier.d, abs=1e-6)
+    assert float(_local(lean)(y_new[None, :])[0]) <= h_new + 1e-6

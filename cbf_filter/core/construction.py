@@ -113,6 +113,7 @@ class ConstructionResult:
     max_violation: float = 0.0
     sigma: float = math.nan
     active: tuple = ()  # the final active rows (0 = the centre row, i + 1 = sample i)
+    binding: tuple = ()  # the active rows with a non-zero dual (the centre row included)
 
     @property
     def ok(self) -> bool:
@@ -402,7 +403,8 @@ class BarrierBuilder:
                 return self._fail(f"active set did not converge (violation {worst:.2e})", t0,
                                   total_iter, rnd)
             thresh = cfg.support_dual_tol * max(1.0, float(np.sum(zdual)))
-            support = int(sum(1 for a, du in zip(active, zdual) if a != 0 and du > thresh))
+            binding = tuple(a for a, du in zip(active, zdual) if du > thresh)
+            support = sum(1 for a in binding if a != 0)
             H = np.zeros((self.n, self.n))
             H[self._hj, self._hl] = z[self.ih]
             H[self._hl, self._hj] = z[self.ih]
@@ -414,7 +416,7 @@ class BarrierBuilder:
                                        float(radius), float(scale))
             return ConstructionResult(barrier, "solved", (time.perf_counter() - t0) * 1e3, total_iter,
                                       rnd, support, len(active), max(0.0, worst), float(z[self.isig]),
-                                      tuple(active))
+                                      tuple(active), binding)
         except (ValueError, np.linalg.LinAlgError, RuntimeError) as exc:
             return self._fail(f"error: {' '.join(str(exc).split())}", t0)
 

@@ -233,14 +233,22 @@ class SampledCBF:
             h_hat = np.append(h_hat, (h_end - x.margin) / ell)
             if U is not None:
                 U = np.vstack([U, U[:1]])
-            # Rebuild from where the last solve ended, plus the new row (its
-            # index in the program is len(Y)): usually one round.
+            # Rebuild from the rows that bound the last solve, plus the new
+            # row (its index in the program is len(Y)): usually one round.
             if U is None:
-                initial = res.active + (len(Y),)
+                initial = (res.binding if self.rebuild_from == "binding" else res.active) + (len(Y),)
         out.u, out.path = qp.u, "constructed"
         out.reason = "barrier active" if out.verify_rounds == 0 else \
             f"barrier active ({out.verify_rounds} rebuilds)"
         return out
+
+    #: Rows a rebuild loads first, with the new end point: the previous
+    #: solve's binding rows (non-zero dual; 'active': every row it had
+    #: loaded). The program is the same (every row is still checked and the
+    #: set only grows from there); fewer rows make each rebuild's solve
+    #: cheaper (a three-rebuild tick 10–16 % faster in the replayed window
+    #: and Panda ticks, same rounds, commands within 1e-4 rad/s).
+    rebuild_from = "binding"
 
     #: Exact clearances only for the rows a decision needs. False: every
     #: sample evaluated right after the bounds, as before this change (the
