@@ -3,10 +3,12 @@
 ``python -m cbf_filter.tools.bench.compare --ref 99ae4d8 --scene window,panda_block,ur5_block
 --trials 4`` exports the reference commit with ``git archive`` (no network, no
 worktree), then runs the same closed-loop trials (:func:`.runner.run_bench`,
-same seeds, same scene defaults) once on each source tree, each in a
-subprocess of its own whose ``PYTHONPATH`` starts with that tree. Scenes
-alternate between the two trees (``ref, cur`` for one scene, ``cur, ref`` for
-the next) so that a drifting machine load does not favour one side. It prints,
+same seeds, same scene defaults) on each source tree, each run in a
+subprocess of its own whose ``PYTHONPATH`` starts with that tree. The order of
+the two trees alternates (``ref, cur`` for one scene or round, ``cur, ref`` for
+the next) so that a drifting machine load does not favour one side;
+``--rounds R`` repeats every scene R times per tree and reports each figure's
+median over the rounds. It prints,
 per scene and tree, the constructed-tick median / p99 and the whole-tick
 median / p99 (ms), success and collisions, and the reference-over-current
 ratios.
@@ -87,6 +89,16 @@ def figures(res: dict) -> dict:
             "min_mm": s["min_clearance_m"] * 1e3}
 
 
+def median_figures(runs: list[dict]) -> dict:
+    """Each numeric figure's median over repeated runs of the same trials
+    (outcomes are the same in every run: the first run's are kept)."""
+    out = dict(runs[0])
+    for k in ("built_median", "built_p99", "tick_median", "tick_p99"):
+        out[k] = float(np.median([r[k] for r in runs]))
+    out["rounds"] = len(runs)
+    return out
+
+
 def format_rows(rows: list[tuple[str, str, dict]]) -> str:
     head = ("| scene | tree | constructed median (ms) | constructed p99 (ms) | constructed ticks | "
             "whole median (ms) | whole p99 (ms) | success | collisions | min clearance (mm) |")
@@ -109,6 +121,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="FilterConfig override for both trees")
+    p.add_argument("--rounds", type=int, default=1,
+                   help="run every scene this many times per tree (alternating) and report "
+                        "each figure's median over the rounds (a loaded machine's spread)")
     p.add_argument("--json", help="write the figures to this file")
     a = p.parse_args(argv)
     # SIGTERM as an exception, so that subprocess.run ends the running worker too.
@@ -120,13 +135,16 @@ def main(argv: list[str] | None = None) -> int:
         rows, ratios = [], []
         from tqdm import tqdm
         scenes = [s for s in a.scene.split(",") if s]
-        bar = tqdm(total=2 * len(scenes), desc="compare", unit="run", leave=False)
+        bar = tqdm(total=2 * len(scenes) * a.rounds, desc="compare", unit="run", leave=False)
         for i, scene in enumerate(scenes):
             order = [("ref", ref), ("current", here)]
-            got = {}
-            for name, tree in (order if i % 2 == 0 else order[::-1]):
-                got[name] = figures(run_tree(tree, scene, a.method, a.trials, a.seed, a.set))
-                bar.update()
+            runs: dict[str, list] = {"ref": [], "current": []}
+            for k in range(a.rounds):
+                for name, tree in (order if (i + k) % 2 == 0 else order[::-1]):
+                    runs[name].append(figures(run_tree(tree, scene, a.method, a.trials, a.seed,
+                                                       a.set)))
+                    bar.update()
+            got = {name: median_figures(r) for name, r in runs.items()}
             rows += [(scene, f"ref {a.ref if not a.ref_tree else ref}", got["ref"]),
                      (scene, "current", got["current"])]
             ratios.append((scene, *(got["ref"][k] / got["current"][k] for k in
