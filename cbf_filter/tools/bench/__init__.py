@@ -1,5 +1,7 @@
-"""Benchmarks: the paper's scenes in closed loop (:mod:`.runner`) and the
-construction timing of Table II / Fig. 3 (:mod:`.timing`).
+"""Benchmarks: the paper's scenes in closed loop (:mod:`.runner`), the
+construction timing of Table II / Fig. 3 (:mod:`.timing`), and tick times
+against another commit in one run (:mod:`.compare`, ``python -m
+cbf_filter.tools.bench.compare``).
 
 ``main(argv)`` is ``cbf-filter bench``::
 
