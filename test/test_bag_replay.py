@@ -70,7 +70,7 @@ ARM_TRAJ = '/joint_trajectory_controller/joint_trajectory'  # what the demo's ar
 RUN_INFO, TICK_INPUT = '/filter_node/run_info', '/filter_node/tick_input'
 DEMO_TOPICS = {STATE, NOMINAL, ARM_CMD, ARM_TRAJ, DIAG, STATUS, RUN_INFO, TICK_INPUT}
 TICK = 0.01  # s, rate_hz 100 in config/gen3_filter.yaml
-HELD = 4  # status codes >= 4 (stale, invalid): the node sent zero without filtering
+HELD = 4  # status codes >= 4: stale, invalid (zero, not filtered) and deadline (decided by the clock)
 
 
 def read_ros2_messages(path, topics=None):
@@ -172,7 +172,7 @@ def test_demo_bag_reads_back_with_mcap_ros2(demo_bag):
     log = (path.parent / 'logs' / 'recorder.log').read_text()
     printed = topic_counts(log)
     assert {t: c for t, c in printed.items() if c} == counts, log
-    assert printed[FILTERED] == 0 and printed['/obstacles'] == 0
+    assert printed['/forward_velocity_controller/commands'] == 0 and printed['/obstacles'] == 0
 
 
 # --------------------------------------------------------------- 2. replay
@@ -189,7 +189,10 @@ def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
     node = subprocess.Popen(
         [sys.executable, '-m', 'cbf_filter.nodes.filter_node', '--ros-args', '--params-file',
          str(share_dir() / 'config' / 'gen3_filter.yaml'),
-         '-p', f'scene_file:={scene_path(SCENE)}'],
+         '-p', f'scene_file:={scene_path(SCENE)}',
+         # no deadline: its ticks run to the end, whatever the load (the original's
+         # deadline ticks, decided by its own timing, are left out of the comparison)
+         '-p', 'tick_budget:=0.0'],
         env=env, stdin=subprocess.DEVNULL, stdout=node_log, stderr=subprocess.STDOUT)
     # The replayed joint states too: their header stamps align the two runs.
     rec = subprocess.Popen(
