@@ -51,8 +51,9 @@ PARAMS = (
           '~/filtered_command; velocity publishes ~/filtered_command only (Float64MultiArray, '
           'for a forward command controller behind command_watchdog)',
           choices=('trajectory', 'velocity')),
-    Param('thread_priority', 0, 'SCHED_FIFO priority of the node\'s thread when the system '
-          'permits (one WARN line when not); 0 = off', '', 0, 99),
+    Param('thread_priority', 50, 'SCHED_FIFO priority of the node\'s thread when the system '
+          'permits (one WARN line when not; ros2_control\'s controller manager default); 0 = '
+          'off', '', 0, 99),
     Param('seed', _D.seed, 'Sampler seed', '', 0, 2**31 - 1),
     Param('fallback', _D.fallback, 'Command when the method fails: zero, or recover (one '
           'linearised-SDF step away, else zero)', choices=('zero', 'recover')),
