@@ -28,7 +28,6 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 
 from cbf_filter.nodes.filter_node import PARAMS, FilterBase
 from cbf_filter.nodes.params import StartupError, load_robot, load_scene_param, run
-from cbf_filter.nodes.realtime import set_thread_priority
 from cbf_filter.nodes.robot_source import log_robot
 
 __all__ = ['PARAMS', 'LifecycleFilterNode', 'main']
@@ -57,7 +56,6 @@ class LifecycleFilterNode(FilterBase, LifecycleNode):
         except StartupError as exc:
             self.get_logger().error(f'configure failed, staying unconfigured: {exc}')
             return FAILURE
-        set_thread_priority(self.p['thread_priority'], self.get_logger())
         self.get_logger().info(f'configured: {robot.n} joints, {len(self.scene)} obstacles; '
                                'receiving inputs, not commanding until activated')
         return SUCCESS

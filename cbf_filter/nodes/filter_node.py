@@ -39,7 +39,6 @@ from cbf_filter.nodes.filter_tick import TickMixin, reason_kind
 from cbf_filter.nodes.params import (StartupError, Throttle, ZeroOnExit, declare,
                                      dynamic_changes, load_scene_param, loosens, run,
                                      value_text)
-from cbf_filter.nodes.realtime import set_thread_priority
 from cbf_filter.nodes.robot_source import report_contacts, start_robot
 from cbf_filter.nodes.run_record import RunRecord
 
@@ -367,7 +366,6 @@ class FilterNode(FilterBase, Node):
         self.open_filter(robot, self.initial_scene)
         self.start_timers()
         self.log_started()
-        set_thread_priority(self.p['thread_priority'], self.get_logger())
 
 
 def main(args=None) -> int:

@@ -266,6 +266,12 @@ def run(make_node: Callable[[], Any], name: str, args=None) -> int:
     code = 0
     try:
         node = make_node()
+        # The process's executor thread (this one) under SCHED_FIFO when the node
+        # asks for it: only here, where the node is the process, never for a
+        # node built inside another program (a test, an embedding).
+        from cbf_filter.nodes.realtime import set_thread_priority
+        if node.has_parameter('thread_priority'):
+            set_thread_priority(node.get_parameter('thread_priority').value, node.get_logger())
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop and rclpy.ok():

@@ -1,4 +1,7 @@
-"""Real-time scheduling of a node's thread, where the system permits it.
+"""Real-time scheduling of a node process's executor thread, where the system permits it.
+
+Applied by :func:`cbf_filter.nodes.params.run` only, so a node built inside
+another program (a test, an embedding) leaves that program's scheduling alone.
 
 Like ros2_control's controller manager (its ``thread_priority``): SCHED_FIFO
 removes preemption by ordinary processes; it does not make a slow tick fast,
@@ -22,7 +25,9 @@ def set_thread_priority(priority: int, logger) -> bool:
     if priority <= 0:
         return False
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        # Reset on fork: a process this one starts does not inherit the policy.
+        os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK,
+                              os.sched_param(priority))
     except (OSError, AttributeError) as exc:  # no CAP_SYS_NICE / rtprio limit, or no such call
         logger.warning(f'thread_priority {priority}: SCHED_FIFO refused ({exc}); running with '
                        'normal scheduling (allow it with `ulimit -r` / CAP_SYS_NICE, or set 0)')
