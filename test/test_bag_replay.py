@@ -266,11 +266,15 @@ def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
           f'{offset / 1e9:.3f} s; per-tick max |diff| median {med:.4f}, p95 {p95:.4f}, '
           f'max {mx:.4f} rad/s; mean per-joint |diff| {mean:.4f} rad/s')
     # The comparison can tell: the commands move far more than the tolerance,
-    # and the filter's own correction |u - u_nom| on its constructed ticks is
-    # much larger than the replay's difference there.
+    # and the filter's own correction |u - u_nom| on its constructed ticks that
+    # changed the nominal (a constructed tick whose barrier row the clipped
+    # nominal meets sends it unchanged) is much larger than the replay's
+    # difference there.
     from cbf_filter.nodes.convert import STATUS_FIELDS
-    built = so[j[ok], 0] == 1
-    corr = np.median(so[j[ok]][built, STATUS_FIELDS.index('correction')])
+    col = STATUS_FIELDS.index('correction')
+    built = (so[j[ok], 0] == 1) & (so[j[ok], col] > 1e-6)
+    assert built.sum() > 0, 'no constructed tick changed the nominal near the ball'
+    corr = np.median(so[j[ok]][built, col])
     d_built = np.median(np.linalg.norm(ur[ok] - uo[j[ok]], axis=1)[built])
     print(f'constructed ticks {built.sum()}: median correction {corr:.4f}, median |diff| '
           f'{d_built:.4f} rad/s; command range {np.ptp(uo[j[ok]], axis=0).max():.3f} rad/s')
