@@ -398,8 +398,8 @@ class SafetyFilter:
         box (a stopped or slowed arm can still be hit), as a method failure
         would get. One small QP, no construction."""
         if self._moving and self.config.moving_fallback == "recover":
-            full = dataclasses.replace(x, lo=self._bounds(x.q, self.vmax)[0],
-                                       hi=self._bounds(x.q, self.vmax)[1])
+            lo, hi = self._bounds(x.q, self.vmax)  # the step away may use the whole box
+            full = dataclasses.replace(x, lo=lo, hi=hi)
             rec = self.recovery.compute(full)
             if rec.u is not None:
                 return MethodOutput(rec.u, "deadline", "out of time (tick_budget): recovery "
