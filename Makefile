@@ -1,6 +1,7 @@
 # cbf_filter developer entry points.
 #   make demo    run the demo in a local virtual environment (.venv)
-#   make test    run the test suite
+#   make test    run the lint gate, then the test suite
+#   make lint    ruff (package, tests) and mypy (cbf_filter/core)
 #   make bench   run the timing benchmark
 #   make venv    create/refresh .venv only (a no-op when it is up to date)
 #   make clean   remove build outputs (keeps .venv; `make distclean` removes it too)
@@ -10,6 +11,8 @@ VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 # Files whose change means the venv must be refreshed.
 DEPS    := requirements.txt requirements-ray.txt setup.py setup.cfg package.xml
+# What `make lint` checks with ruff (ruff.toml); mypy reads its files from mypy.ini.
+LINTED  := cbf_filter test launch setup.py
 
 # ROS 2 settings for everything run from here: the Fast DDS middleware that
 # requirements.txt installs, and discovery kept on this machine.
@@ -21,7 +24,7 @@ export PIP_DISABLE_PIP_VERSION_CHECK := 1
 # Interpreters tried, in order, for a new venv; PYTHON=... overrides.
 PYTHON_CANDIDATES := python3.11 python3.12 python3.13 python3.10 python3
 
-.PHONY: venv test demo bench clean distclean
+.PHONY: venv lint test demo bench clean distclean
 
 venv: $(STAMP)
 
@@ -46,7 +49,11 @@ $(STAMP): $(DEPS) | $(VPY)
 	$(VPY) -m pip install --no-deps --no-build-isolation -e .
 	@touch $@
 
-test: venv
+lint: venv
+	$(VENV)/bin/ruff check $(LINTED)
+	$(VENV)/bin/mypy
+
+test: lint
 	$(VPY) -m pytest -q test
 
 demo: venv
@@ -56,7 +63,7 @@ bench: venv
 	$(VENV)/bin/cbf-filter bench --timing
 
 clean:
-	rm -rf build install log out .pytest_cache .hypothesis *.egg-info
+	rm -rf build install log out .pytest_cache .hypothesis .mypy_cache .ruff_cache *.egg-info
 	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
 
 distclean: clean

@@ -6,7 +6,6 @@ and MoveIt publish them), published before or after the node starts."""
 import os
 
 import numpy as np
-import pytest
 import yaml
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String

@@ -79,7 +79,7 @@ def test_watchdog_zeroes_a_command_at_its_expiry(ros, tmp_path, lead):
             expiry = _now(node) + 50 * MS
             k = len(out)
             pub.publish(velocity_command(U, expiry))
-            assert _spin_until(ex, lambda: any(t > expiry for t, _, _ in out[k:]), 3.0)
+            assert _spin_until(ex, lambda: any(t > expiry for t, _, _ in out[k:]), 3.0)  # noqa: B023
             _spin_until(ex, lambda: False, 0.05)
             fwd = [(t, u, e) for t, u, e in out[k:] if np.allclose(u, U)]
             assert fwd and fwd[0][2] == expiry, out[k:]  # forwarded, with its expiry
@@ -92,7 +92,7 @@ def test_watchdog_zeroes_a_command_at_its_expiry(ros, tmp_path, lead):
             # before it, and well before the 5 s timeout
             assert expiry - lead_ns <= zeros[0] < expiry + 1000 * MS, (zeros[0] - expiry) / MS
             late.append((zeros[0] - expiry) / MS)
-            assert _spin_until(ex, lambda: _values(diag[-1])['zeroed_at_expiry'] == str(i + 1),
+            assert _spin_until(ex, lambda: _values(diag[-1])['zeroed_at_expiry'] == str(i + 1),  # noqa: B023
                                3.0), diag[-1]
             assert 'expired' in diag[-1].message, diag[-1]
             wd_late.append(float(_values(diag[-1])['zero_late_ms_last']))

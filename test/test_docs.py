@@ -11,7 +11,6 @@
   shipped rosdep source file rosdep/cbf_filter.yaml;
 - config/gen3_filter.yaml sets only parameters the nodes declare.
 """
-import importlib
 import re
 import xml.etree.ElementTree as ET
 from pathlib import Path

@@ -2,9 +2,7 @@
 collides, determinism, parameter validation."""
 from pathlib import Path
 
-import coal
 import numpy as np
-import pinocchio as pin
 import pytest
 
 from cbf_filter.core.distance import DistanceModel

@@ -70,7 +70,7 @@ def _tighten(probe: Probe, p) -> None:
         assert r.successful, (name, value, r.reason)
     assert probe.wait_cmd(_bounded_by(0.4), 5.0), probe.last_cmd()
     for text in LOGGED:
-        assert probe.wait(lambda: _warn_lines(p, text), 5.0), f'no log line with {text!r}'
+        assert probe.wait(lambda: _warn_lines(p, text), 5.0), f'no log line with {text!r}'  # noqa: B023
         (line,) = _warn_lines(p, text)
         assert line.startswith('[WARN]') and 'parameters changed at run time' in line, line
     assert probe.wait(lambda: all(t in _values(probe.diag[-1]).get('runtime_changes', '')

@@ -1,11 +1,9 @@
 """Batched chain kinematics (cbf_filter.core.kinematics) against pinocchio, and the
 body-displacement bound the sampler prunes with."""
-import math
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-import pytest
 
 from cbf_filter.core.kinematics import ChainKinematics
 from cbf_filter.core.robot import Robot
@@ -17,9 +15,12 @@ ROOT = Path(__file__).resolve().parent.parent
 ODD = """<?xml version="1.0"?>
 <robot name="odd">
   <link name="base"/>
-  <link name="l1"><collision><origin xyz="0.1 0 0.2"/><geometry><box size="0.1 0.05 0.3"/></geometry></collision></link>
-  <link name="l2"><collision><origin xyz="0 0.1 0"/><geometry><cylinder radius="0.03" length="0.2"/></geometry></collision></link>
-  <link name="l3"><collision><origin xyz="0.05 0 0.1" rpy="0.3 0 0"/><geometry><sphere radius="0.04"/></geometry></collision></link>
+  <link name="l1"><collision><origin xyz="0.1 0 0.2"/>
+    <geometry><box size="0.1 0.05 0.3"/></geometry></collision></link>
+  <link name="l2"><collision><origin xyz="0 0.1 0"/>
+    <geometry><cylinder radius="0.03" length="0.2"/></geometry></collision></link>
+  <link name="l3"><collision><origin xyz="0.05 0 0.1" rpy="0.3 0 0"/>
+    <geometry><sphere radius="0.04"/></geometry></collision></link>
   <joint name="j1" type="revolute">
     <parent link="base"/><child link="l1"/>
     <origin xyz="0.1 -0.2 0.3" rpy="0.4 -0.2 1.0"/><axis xyz="0.6 0 0.8"/>

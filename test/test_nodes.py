@@ -339,14 +339,14 @@ def test_follower_replans_when_the_arm_is_held(ros, tmp_path):
         probe = Probe(*ros, ns=ns)
         cmds = []
         probe.node.create_subscription(Float64MultiArray, f'{ns}/waypoint_follower/nominal_command',
-                                       lambda m: cmds.append(np.array(m.data)), 50)
+                                       lambda m, cmds=cmds: cmds.append(np.array(m.data)), 50)
         p = start_node(tmp_path, 'waypoint_follower', '-r', f'__ns:={ns}', '-p',
                        'scene_file:=shelf_left', '-p', f'replan:={str(replan).lower()}',
                        tag=ns[1:])
         try:
             probe.q = probe.joint_state([-0.0089, -0.4383, 3.1522, -2.1559, 0.0153, 0.1476,
                                          1.5590])  # the scene's start, held there
-            assert probe.wait(lambda: len(cmds) > 10, 20.0), 'no nominal command'
+            assert probe.wait(lambda: len(cmds) > 10, 20.0), 'no nominal command'  # noqa: B023 (waited on here)
             logged = _log_has(p, 'stalled:', 4.0, probe)
             assert logged == replan, p.log.read_text()
             assert all(np.all(np.abs(c) <= vmax + 1e-9) for c in cmds)

@@ -4,7 +4,6 @@ The test process plays planner and arm: it publishes ``joint_states`` and a
 nominal (a JointTrajectory, as MoveIt Servo sends it, or a Float64MultiArray)
 and reads ``~/filtered_trajectory``, ``~/filtered_command`` and ``~/status``.
 """
-import math
 import signal
 import time
 

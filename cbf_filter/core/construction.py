@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import clarabel
@@ -126,7 +126,7 @@ class _Slots:
     with its reused ``A``/``b`` buffers and the CSC update mask."""
 
     slots: int
-    solver: object
+    solver: clarabel.DefaultSolver
     A: np.ndarray
     b: np.ndarray
     mask_T: np.ndarray

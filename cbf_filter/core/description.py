@@ -236,7 +236,9 @@ def check_structure(urdf_xml: str, source: str) -> None:
         for tag, attrs in (("origin", ("xyz", "rpy")), ("axis", ("xyz",)),
                            ("limit", ("lower", "upper", "velocity", "effort"))):
             el = j.find(tag)
-            for a in attrs if el is not None else ():
+            if el is None:
+                continue
+            for a in attrs:
                 text = el.get(a)
                 try:
                     if text is not None:

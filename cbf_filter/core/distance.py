@@ -394,6 +394,7 @@ class DistanceModel:
                          if r.bodies[b].joint >= 0})
         if not moving:
             return LB.T
+        assert self._chain is not None  # (lazy_batch calls this only with a chain)
         motions = self._chain.body_motion(Q, q_center, [r.bodies[b] for b in moving])
         for b, mo in zip(moving, motions):
             iso = None
@@ -413,7 +414,8 @@ class DistanceModel:
         """Reference: all pairs, one configuration at a time (for tests)."""
         return np.array([np.min(self.pair_distances(q)) if self.pairs else np.inf for q in Q])
 
-    def pair_gradients(self, q: np.ndarray, pair_ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    def pair_gradients(self, q: np.ndarray,
+                       pair_ids: Sequence[int] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distances and joint-space gradients ``∇d_p(q)`` of the given pairs
         (ref. [8]'s linearisation): ``∇d = nᵀ (J_b(p_b) − J_a(p_a))`` with
         ``n`` the unit normal from a to b and ``J`` the point Jacobians."""

@@ -19,7 +19,7 @@ and the caller keeps its other bound.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
@@ -35,6 +35,8 @@ class ChainKinematics:
     place_t: np.ndarray  # (n, 3)
     axis: np.ndarray  # (n, 3) unit axes in the joint frame
     prismatic: np.ndarray  # (n,) bool
+    # per joint the (10, 3) block Bᵀ of __post_init__ (derived, not an argument)
+    _blocks_T: list[np.ndarray] = field(init=False, repr=False, compare=False)
 
     @classmethod
     def from_robot(cls, robot, tol: float = 1e-9) -> "ChainKinematics | None":

@@ -6,9 +6,13 @@
   ``∇d_p(q)·u ≥ −κ (d_p(q) − margin)`` per close pair, solved with OSQP.
 * ``passthrough`` — the nominal command clipped to the limits (no safety).
 
-Each method gets a :class:`TickInput` and returns a :class:`MethodOutput`;
+The interface is :class:`Method`: a ``name`` and ``compute(x: TickInput) ->
+MethodOutput``, built from the filter's configuration by ``from_config``;
 ``u is None`` means "could not produce a command" and the filter applies its
-fallback.
+fallback. A method that can also certify a straight step exactly implements
+:class:`StepCertifier` (the deadline path uses it). :data:`METHOD_CLASSES`
+maps each name to its class; adding a method is its class plus one entry
+there (``METHODS``, the parameter choices and ``SafetyFilter`` follow).
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -24,6 +29,9 @@ from .distance import DistanceModel
 from .qp import ExactBarrierQP, LinearQP, SoftLinearQP
 from .risk import a_posteriori_bound
 from .sampling import BallSampler
+
+if TYPE_CHECKING:
+    from .safety_filter import FilterConfig
 
 
 @dataclass
@@ -61,8 +69,52 @@ class MethodOutput:
     verify_rounds: int = 0  # sampled_cbf: rebuilds after a violated end point
 
 
+class Method(Protocol):
+    """A filtering method: what :class:`~.safety_filter.SafetyFilter` runs every tick."""
+
+    #: The ``method`` parameter's value that selects it.
+    name: ClassVar[str]
+
+    @classmethod
+    def from_config(cls, distance: DistanceModel, config: FilterConfig, samples: int) -> Method:
+        """The method for a validated configuration.
+
+        Args:
+            distance: the filter's distance model (shared, not copied).
+            config: the validated filter configuration.
+            samples: ``N``, the tick's sample count (``config.sample_count()``).
+        """
+        ...
+
+    def compute(self, x: TickInput) -> MethodOutput:
+        """One tick: a command in ``[x.lo, x.hi]`` (or ``u = None``) and how it was found.
+
+        Args:
+            x: the tick's input (state, nominal, bounds, horizon, ball, distances).
+
+        Returns:
+            The :class:`MethodOutput`; ``path`` ``'deadline'`` when it ran out of time.
+        """
+        ...
+
+
+@runtime_checkable
+class StepCertifier(Protocol):
+    """Optional capability of a method: an exact check of a straight step that
+    no barrier backs (the deadline path certifies a linearised step with it)."""
+
+    def certify_step(self, x: TickInput, u: np.ndarray) -> float:
+        """The clearance (m) the step ``q → q + u·x.dt`` is credited with; ``u``
+        must lie in ``[x.lo, x.hi]``."""
+        ...
+
+
 class Passthrough:
-    name = "passthrough"
+    name: ClassVar[str] = "passthrough"
+
+    @classmethod
+    def from_config(cls, distance: DistanceModel, config: FilterConfig, samples: int) -> Passthrough:
+        return cls()
 
     def compute(self, x: TickInput) -> MethodOutput:
         return MethodOutput(np.clip(x.u_nom, x.lo, x.hi), "passthrough", "no filtering")
@@ -72,7 +124,16 @@ class SampledCBF:
     """Paper method. ``h_scale`` ℓ normalises clearances (0 = automatic:
     the largest change of any pair distance across the ball, ``r·max L_p``)."""
 
-    name = "sampled_cbf"
+    name: ClassVar[str] = "sampled_cbf"
+
+    @classmethod
+    def from_config(cls, distance: DistanceModel, config: FilterConfig, samples: int) -> SampledCBF:
+        c = config
+        cc = ConstructionConfig(structure=c.structure, tolerance=c.solver_tolerance,
+                                cbf_rows=c.cbf_rows, kappa_dt=min(1.0, c.kappa * c.dt))
+        return cls(distance, samples, c.beta, c.kappa, c.seed, cc, c.barrier_form, c.h_scale,
+                   c.solver_tolerance, verify_rounds=c.verify_rounds,
+                   verify_fraction=c.verify_fraction, basis=c.basis, objective=c.objective)
 
     def __init__(self, distance: DistanceModel, samples: int, beta: float, kappa: float,
                  seed: int, construction: ConstructionConfig, barrier_form: str = "exact",
@@ -132,6 +193,7 @@ class SampledCBF:
         hmin = float(min(lazy.minimum(), h_c))
         t1 = time.perf_counter()
         times = {"sampling": (t1 - t0) * 1e3}
+        y_end: np.ndarray | None  # the nominal's end point, when it became a sample
         if hmin >= x.margin:
             u = np.clip(x.u_nom, x.lo, x.hi)
             h_end, y_end = self._check_step(x, cand, h_c, u)
@@ -143,7 +205,7 @@ class SampledCBF:
             Y = np.vstack([Y, y_end[None, :]])
             hmin = h_end
         else:
-            y_end = h_end = None
+            y_end, h_end = None, math.nan
         # ĥ of every row: exact where known, a lower bound elsewhere
         # (refine() replaces it by the exact value; rows past the samples,
         # the end points added below, are always exact).
@@ -196,7 +258,8 @@ class SampledCBF:
                 out.reason = f"construction: {res.status}"
                 return out
             B = res.barrier
-            out.barrier, out.barrier_value, out.support = B, B.value(x.q), res.support
+            assert B is not None  # (res.ok)
+            out.barrier, out.barrier_value, out.support = B, float(B.value(x.q)), res.support
             out.risk_bound = a_posteriori_bound(self.samples, res.support, self.beta)
             if x.late():
                 return MethodOutput(None, "deadline", times=times)
@@ -393,7 +456,12 @@ class LinearizedSDF:
     """Ref. [8]: linearised signed distance of every pair closer than
     ``activation`` (m), ``∇d_p·u ≥ −κ (d_p − margin)``."""
 
-    name = "linearized_sdf"
+    name: ClassVar[str] = "linearized_sdf"
+
+    @classmethod
+    def from_config(cls, distance: DistanceModel, config: FilterConfig,
+                    samples: int) -> LinearizedSDF:
+        return cls(distance, config.kappa, config.activation_distance)
 
     def __init__(self, distance: DistanceModel, kappa: float, activation: float = 0.1,
                  max_rows: int = 32, soft: bool = False) -> None:
@@ -428,4 +496,8 @@ class LinearizedSDF:
         return MethodOutput(qp.u, "constructed", why, min_sample_h=hmin, times=times)
 
 
-METHODS = ("sampled_cbf", "linearized_sdf", "passthrough")
+#: Every method by its name, in the order the choices are listed.
+METHOD_CLASSES: dict[str, type[Method]] = {
+    cls.name: cls for cls in (SampledCBF, LinearizedSDF, Passthrough)}
+#: The values of the ``method`` parameter.
+METHODS: tuple[str, ...] = tuple(METHOD_CLASSES)

@@ -12,14 +12,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
 
-from .construction import ConstructionConfig, QuadraticBarrier
+from .construction import QuadraticBarrier
 from .distance import DistanceModel, DistanceReport, ObstacleGeometry
-from .methods import METHODS, LinearizedSDF, MethodOutput, Passthrough, SampledCBF, TickInput
+from .methods import METHOD_CLASSES, METHODS, LinearizedSDF, Method, MethodOutput, StepCertifier, TickInput
 from .qp import joint_bounds
 from .risk import sample_count
 from .robot import Robot
@@ -42,8 +42,10 @@ class FilterConfig:
     margin: float = 0.003  # safe set h ≥ margin (m)
     velocity_scale: float = 1.0  # fraction of the URDF velocity limits
     latency_factor: float = 1.0  # reachable ball uses dt·latency_factor
-    command_validity: float = 0.0  # s a command may act (enforced downstream); the horizon is max(dt·latency_factor, this)
-    tick_budget: float = 0.0  # fraction of the period a tick may compute; past it, the deadline command (0 = no deadline)
+    # s a command may act (enforced downstream); the horizon is max(dt·latency_factor, this)
+    command_validity: float = 0.0
+    # fraction of the period a tick may compute; past it, the deadline command (0 = no deadline)
+    tick_budget: float = 0.0
     joint_limit_gain: float = 50.0  # κ_q of the position-limit barriers (1/s)
     joint_limit_margin: float = 0.01  # rad kept from position limits
     seed: int = 0  # sampler seed
@@ -58,7 +60,9 @@ class FilterConfig:
     predict_state: bool = True  # advance q by the last command over the measurement's age
     structure: str = "aligned"  # full | diagonal | aligned
     basis: str = "contacts"  # aligned: V from the closest pairs' normals (contacts) or the samples
-    objective: str = "nominal"  # sampled_cbf: maximise b along the nominal's free step, at the clear sample nearest it (clear_sample), or d = b(q) (state, the paper)
+    # sampled_cbf: maximise b along the nominal's free step, at the clear sample nearest it
+    # (clear_sample), or d = b(q) (state, the paper)
+    objective: str = "nominal"
     barrier_form: str = "exact"  # exact (SOCP, Clarabel) | linear (OSQP)
     h_scale: float = 0.0  # ℓ (m); 0 = automatic
     solver_tolerance: float = 1e-8
@@ -196,7 +200,8 @@ class SafetyFilter:
         the arm then has that long to get out of the way of an obstacle that
         keeps coming (a stopped arm or a one-tick margin is run into)."""
         c, dm = self.config, self.distance
-        speed = {o.name: o.max_speed() for o in self.scene.obstacles} if self._moving else {}
+        speed = ({o.name: o.max_speed() for o in self.scene.obstacles}
+                 if self._moving and self.scene is not None else {})
         reach = c.moving_clearance_time + c.dt * c.latency_factor
         dm.set_pair_offsets(np.array([speed.get(p.name_b, 0.0) * reach if p.kind == "obstacle"
                                       else 0.0 for p in dm.pairs]))
@@ -214,18 +219,7 @@ class SafetyFilter:
     def _build_method(self) -> None:
         c = self.config
         self.samples = c.sample_count()
-        if c.method == "passthrough":
-            self.method = Passthrough()
-        elif c.method == "linearized_sdf":
-            self.method = LinearizedSDF(self.distance, c.kappa, c.activation_distance)
-        else:
-            cc = ConstructionConfig(structure=c.structure, tolerance=c.solver_tolerance,
-                                    cbf_rows=c.cbf_rows, kappa_dt=min(1.0, c.kappa * c.dt))
-            self.method = SampledCBF(self.distance, self.samples, c.beta, c.kappa, c.seed, cc,
-                                     c.barrier_form, c.h_scale, c.solver_tolerance,
-                                     verify_rounds=c.verify_rounds,
-                                     verify_fraction=c.verify_fraction, basis=c.basis,
-                                     objective=c.objective)
+        self.method: Method = METHOD_CLASSES[c.method].from_config(self.distance, c, self.samples)
         # Zero velocity is safe only while nothing moves: with moving
         # obstacles a stopped arm can still be hit, so there the fallback
         # first tries a linearised-SDF step away (moving_fallback).
@@ -309,14 +303,14 @@ class SafetyFilter:
             T = min(horizon, 10.0 * self.horizon)
         d_now = np.array([])
         try:
-            if self._moving:
+            if self._moving and self.scene is not None:
                 self.distance.update_placements([o.pose_at(t).to_se3() for o in self.scene.obstacles])
             d_now = self.distance.pair_distances(q, raw=True)
             # Read the nearest points now: the sampling reuses the same results.
             closest = self._closest(int(np.argmin(d_now)), float(np.min(d_now))) \
                 if d_now.size else None
             d_center = d_now - self.distance.offset
-            if self._moving:
+            if self._moving and self.scene is not None:
                 # Known motion: the command must be safe against where the
                 # obstacles will be when it has acted, so the SDF is sampled
                 # at t + T. (At t alone the arm only keeps its distance from
@@ -405,14 +399,15 @@ class SafetyFilter:
                 return MethodOutput(rec.u, "deadline", "out of time (tick_budget): recovery "
                                     "step (moving obstacles)")
         scaled = self.deadline_command(x)
-        certify = getattr(self.method, "certify_step", None)
-        if certify is None or np.array_equal(scaled.u, np.clip(x.u_nom, x.lo, x.hi)):
+        assert scaled.u is not None  # (deadline_command always answers)
+        if not isinstance(self.method, StepCertifier) or \
+                np.array_equal(scaled.u, np.clip(x.u_nom, x.lo, x.hi)):
             return scaled  # (the whole nominal is clear by the bound)
         lin = self.linear_step.compute(x)
         if lin.u is not None:
             h_c = float(np.min(x.d_center)) if x.d_center.size else math.inf
             need = min(h_c, self.config.verify_fraction * x.margin)
-            h_end = certify(x, lin.u)
+            h_end = self.method.certify_step(x, lin.u)
             if h_end >= need:  # the constructed path's acceptance of a step
                 return MethodOutput(lin.u, "deadline", "out of time (tick_budget): linearised "
                                     f"step, certified (end point {h_end * 1e3:.2f} mm)",

@@ -94,7 +94,7 @@ class _Contacts:
             self.geoms.setdefault(b.link, []).append(b.geom_index)
 
     def __call__(self, q: np.ndarray, pairs) -> list[tuple[str, str]]:
-        pin, coal, gm = self.pin, self.coal, self.robot.geom_model
+        pin, gm = self.pin, self.robot.geom_model
         pin.updateGeometryPlacements(self.robot.model, self.data, gm, self.gdata,
                                      self.robot.to_pin(q))
         hits = []

@@ -8,6 +8,7 @@ node's states to diagnostic levels.
 """
 from __future__ import annotations
 
+from cbf_filter.core.methods import METHODS
 from cbf_filter.core.safety_filter import FilterConfig
 from cbf_filter.nodes.params import Param, robot_params
 
@@ -16,8 +17,7 @@ PARAMS = (
     *robot_params('Joint order of the commands; empty = the URDF\'s movable joints'),
     Param('scene_file', '', 'Scene name (config/scenes/<name>.yaml) or YAML path; empty = no '
           'static obstacles'),
-    Param('method', _D.method, 'Filter method', choices=('sampled_cbf', 'linearized_sdf',
-                                                         'passthrough'), dynamic=True,
+    Param('method', _D.method, 'Filter method', choices=METHODS, dynamic=True,
           stricter=('passthrough', 'linearized_sdf|sampled_cbf')),
     Param('allow_passthrough', False, 'Allow method passthrough (no filtering: benchmarks); '
           'diagnostics stay at WARN once it was used'),

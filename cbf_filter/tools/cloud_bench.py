@@ -203,7 +203,8 @@ def _print(res: dict) -> None:
     for r in res["preprocessing"]:
         print(f"  {r['view']:<5} {r['waypoint']:>2} {r['finite_points']:>7} {r['voxels_kept']:>7} "
               f"{r['arm_voxels']:>4}  {r['total']['median_ms']:6.1f}/{r['total']['p99_ms']:6.1f}"
-              f"  {r['total_cpu']['median_ms']:7.1f}   {r['parse']['median_ms']:6.2f}   {r['pipeline_bincount']['median_ms']:10.1f}"
+              f"  {r['total_cpu']['median_ms']:7.1f}   {r['parse']['median_ms']:6.2f}"
+              f"   {r['pipeline_bincount']['median_ms']:10.1f}"
               f"  {r['pipeline_unique']['median_ms']:9.1f}")
     print("\nself-filter against the ray caster's ground truth:")
     print("  view  wp  arm points  removed %  obstacle points  removed by self  farther than "
@@ -221,7 +222,8 @@ def _print(res: dict) -> None:
         r = d[name]
         gm = "-" if r["gap_near_mean_mm"] is None else \
             f"{r['gap_near_mean_mm']:.1f}/{r['gap_near_max_mm']:.1f}"
-        print(f"  {name:<14} {r['spheres']:>3} {r['build']['median_ms']:9.1f} {r['one_config']['median_ms']:14.3f} "
+        print(f"  {name:<14} {r['spheres']:>3} {r['build']['median_ms']:9.1f} "
+              f"{r['one_config']['median_ms']:14.3f} "
               f"{r['batch']['median_ms']:9.1f} {r['per_sample_us']:14.1f} "
               f"{r['pruned_per_sample_us']:10.1f} {gm:>21}  "
               f"{r['never_above_exact']}")

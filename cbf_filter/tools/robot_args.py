@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 
 def add_robot_args(parser: argparse.ArgumentParser) -> None:

@@ -57,19 +57,19 @@ def look_at(eye: Sequence[float], target: Sequence[float],
     ``target`` with image-up along ``up`` (columns: x right, y down, z forward).
     Looking along ``up`` (an overhead camera), image-up is the scene's +y
     instead (+x if that is the viewing direction too)."""
-    eye, target, up = (np.asarray(v, dtype=float) for v in (eye, target, up))
-    z = target - eye
+    e, tgt, upv = (np.asarray(v, dtype=float) for v in (eye, target, up))
+    z = tgt - e
     if not np.linalg.norm(z) > 0:
         raise ValueError("look_at: eye and target coincide")
     z /= np.linalg.norm(z)
-    for u in (up, np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])):
+    for u in (upv, np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])):
         y = -(u - (u @ z) * z)
-        if np.linalg.norm(y) > 1e-6 * max(np.linalg.norm(u), 1e-300):
+        if np.linalg.norm(y) > 1e-6 * max(float(np.linalg.norm(u)), 1e-300):
             break
     else:
         raise ValueError("look_at: up must be a non-zero vector")
     y /= np.linalg.norm(y)
-    return np.column_stack([np.cross(y, z), y, z]), eye
+    return np.column_stack([np.cross(y, z), y, z]), e
 
 
 @dataclass

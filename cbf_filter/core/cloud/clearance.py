@@ -35,6 +35,8 @@ body, less constants); the field's bound jumps by up to ``h`` at cell faces.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .arm import ArmBodies
@@ -170,7 +172,8 @@ class KDTreeClearance(CloudClearance):
     def _build(self, cloud: VoxelCloud) -> None:
         from scipy.spatial import cKDTree
 
-        self._tree = cKDTree(cloud.centres) if len(cloud.centres) else None
+        # None for an empty cloud (the queries run only while size > 0); scipy is untyped.
+        self._tree: Any = cKDTree(cloud.centres) if len(cloud.centres) else None
         self._centres = cloud.centres
         self._cap = self.cutoff + float(self.cover_radius.max(initial=0.0))
 

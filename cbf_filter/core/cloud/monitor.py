@@ -183,7 +183,7 @@ class CloudMonitor:
         st = cloud_state(now, None if snap is None else snap.stamp, self.settings.cloud_timeout)
         if st == "waiting":
             return st, "no cloud received yet"
-        if st == "stale":
+        if st == "stale" and snap is not None:
             return st, (f"newest cloud is {now - snap.stamp:.3f} s old (cloud_timeout "
                         f"{self.settings.cloud_timeout:g} s)")
         return st, ""

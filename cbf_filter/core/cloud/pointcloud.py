@@ -60,18 +60,18 @@ class Points:
 
 
 def _xyz_dtype(fields: Sequence[Field], point_step: int, bigendian: bool) -> np.dtype:
-    by_name = {}
+    by_name: dict[str, Field] = {}
     for f in fields:
         if len(f) != 4:
             raise CloudFormatError(f"field {f!r}: expected (name, offset, datatype, count)")
         by_name.setdefault(str(f[0]), f)
     names, offsets = [], []
     for axis in ("x", "y", "z"):
-        f = by_name.get(axis)
-        if f is None:
+        found = by_name.get(axis)
+        if found is None:
             have = ", ".join(by_name) or "none"
             raise CloudFormatError(f"field '{axis}' is missing (fields: {have})")
-        _, off, dtype, count = f
+        _, off, dtype, count = found
         if dtype != FLOAT32:
             raise CloudFormatError(f"field '{axis}': datatype {DATATYPE_NAMES.get(dtype, dtype)}, "
                                    "only float32 is accepted")

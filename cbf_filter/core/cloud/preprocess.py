@@ -95,7 +95,7 @@ class VoxelGrid:
     @classmethod
     def of(cls, cfg: CloudConfig) -> "VoxelGrid":
         dims = np.maximum(1, np.ceil((cfg.workspace_max - cfg.workspace_min) / cfg.voxel))
-        return cls(cfg.workspace_min.copy(), float(cfg.voxel), tuple(int(d) for d in dims))
+        return cls(cfg.workspace_min.copy(), float(cfg.voxel), (int(dims[0]), int(dims[1]), int(dims[2])))
 
     @property
     def cells(self) -> int:

@@ -7,7 +7,7 @@ import math
 import os
 import warnings
 from dataclasses import dataclass, field
-from typing import Any, Literal, Sequence
+from typing import Any, Literal, Sequence, TypeVar
 
 import coal
 import numpy as np
@@ -28,6 +28,15 @@ _SHAPE_FIELDS: dict[str, tuple[str, ...]] = {
     "ellipsoid": ("radii",),
     "mesh": ("path",),
 }
+
+_T = TypeVar("_T")
+
+
+def _given(value: _T | None) -> _T:
+    """A size field the obstacle's shape requires (``Obstacle.__post_init__``
+    has checked that it is set)."""
+    assert value is not None
+    return value
 
 # --------------------------------------------------------------------------- #
 # Pose
@@ -63,8 +72,8 @@ class Pose:
         return cls()
 
     @classmethod
-    def from_xyz_rpy(cls, xyz: Sequence[float] = (0.0, 0.0, 0.0),
-                     rpy: Sequence[float] = (0.0, 0.0, 0.0)) -> "Pose":
+    def from_xyz_rpy(cls, xyz: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0),
+                     rpy: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0)) -> "Pose":
         """Pose from a position and roll-pitch-yaw (URDF: ``Rz(y) Ry(p) Rx(r)``)."""
         r, p, y = (float(a) for a in rpy)
         cr, sr = math.cos(r / 2), math.sin(r / 2)
@@ -184,7 +193,7 @@ class Obstacle:
         if self._geometry is None:
             s = self.shape
             if s == "box":
-                g = coal.Box(*(float(v) for v in self.size))
+                g = coal.Box(*(float(v) for v in _given(self.size)))
             elif s == "sphere":
                 g = coal.Sphere(self.radius)
             elif s == "cylinder":
@@ -192,7 +201,7 @@ class Obstacle:
             elif s == "capsule":
                 g = coal.Capsule(self.radius, self.length)
             elif s == "ellipsoid":
-                g = coal.Ellipsoid(*(float(v) for v in self.radii))
+                g = coal.Ellipsoid(*(float(v) for v in _given(self.radii)))
             else:
                 verts, faces = self.hull()
                 pts = coal.StdVec_Vec3s()
@@ -215,22 +224,22 @@ class Obstacle:
             raise SceneError(f"obstacle '{self.name}': hull() is only defined for meshes")
         if self._hull_vertices is None:
             ctx = _Ctx(None, f"obstacle '{self.name}'")
-            self._hull_vertices, self._hull_faces = _load_hull(self.path, self.scale, ctx)
-        return self._hull_vertices, self._hull_faces
+            self._hull_vertices, self._hull_faces = _load_hull(_given(self.path), self.scale, ctx)
+        return self._hull_vertices, _given(self._hull_faces)
 
     def bounding_radius(self) -> float:
         """Radius of a sphere about the pose origin that encloses the shape."""
         s = self.shape
         if s == "box":
-            return 0.5 * float(np.linalg.norm(self.size))
+            return 0.5 * float(np.linalg.norm(_given(self.size)))
         if s == "sphere":
-            return float(self.radius)
+            return float(_given(self.radius))
         if s == "cylinder":
-            return math.hypot(self.radius, 0.5 * self.length)
+            return math.hypot(_given(self.radius), 0.5 * _given(self.length))
         if s == "capsule":
-            return 0.5 * self.length + self.radius
+            return 0.5 * _given(self.length) + _given(self.radius)
         if s == "ellipsoid":
-            return float(np.max(self.radii))
+            return float(np.max(_given(self.radii)))
         verts, _ = self.hull()
         return float(np.max(np.linalg.norm(verts, axis=1)))
 
@@ -283,7 +292,7 @@ def _load_hull(path: str, scale: np.ndarray, ctx: _Ctx,
         mesh = trimesh.load(path, force="mesh")
     except Exception as exc:  # trimesh raises many exception types
         raise ctx.field_error(fld, f"names a file that cannot be read as a mesh ({type(exc).__name__}: "
-                              f"{str(exc).splitlines()[0] if str(exc) else ''})", path)
+                              f"{str(exc).splitlines()[0] if str(exc) else ''})", path) from exc
     verts = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=float)
     if verts.ndim != 2 or verts.shape[0] < 4 or not np.all(np.isfinite(verts)):
         raise ctx.field_error(fld, "names a mesh with fewer than 4 finite vertices", path)
@@ -295,7 +304,7 @@ def _load_hull(path: str, scale: np.ndarray, ctx: _Ctx,
             volume = float(abs(hull.volume))
     except Exception as exc:
         raise ctx.field_error(fld, f"names a mesh whose convex hull failed ({type(exc).__name__}); "
-                              "is it flat?", path)
+                              "is it flat?", path) from exc
     hv = np.asarray(hull.vertices, dtype=float)
     hf = np.asarray(hull.faces, dtype=np.int64)
     if hv.shape[0] < 4 or hf.shape[0] < 4 or not volume > 1e-15:

@@ -5,13 +5,13 @@ the entry and the field."""
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import yaml
 
 from .errors import SceneError, _Ctx
-from .model import _SHAPE_FIELDS, SHAPES, Obstacle, Pose, Scene, _load_hull
+from .model import _SHAPE_FIELDS, SHAPES, Obstacle, Pose, Scene, ShapeName, _given, _load_hull
 from .motion import CircularMotion, LinearOscillation, Motion, Sinusoid
 
 _SIZE_FIELDS = ("size", "radius", "length", "radii", "path", "scale")
@@ -41,16 +41,16 @@ def load_scene(path: str | os.PathLike) -> Scene:
         with open(src, "r", encoding="utf-8") as fh:
             text = fh.read()
     except (OSError, UnicodeDecodeError) as exc:
-        raise ctx.error(f"cannot read scene file ({type(exc).__name__}: {exc})")
+        raise ctx.error(f"cannot read scene file ({type(exc).__name__}: {exc})") from exc
     try:
         data = yaml.safe_load(text)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = exc.problem or exc.context or "invalid YAML"
-        raise ctx.error(f"YAML syntax error{where}: {problem}")
+        raise ctx.error(f"YAML syntax error{where}: {problem}") from exc
     except yaml.YAMLError as exc:
-        raise ctx.error(f"YAML error: {str(exc).splitlines()[0] if str(exc) else exc!r}")
+        raise ctx.error(f"YAML error: {str(exc).splitlines()[0] if str(exc) else exc!r}") from exc
     if data is None:
         raise ctx.error("scene file is empty")
     return scene_from_dict(data, source=src, base_dir=os.path.dirname(os.path.abspath(src)))
@@ -214,10 +214,10 @@ def obstacle_from_dict(d: Any, index: int = 0, source: str = "<dict>",
         motion = motion_from_dict(d["motion"], ctx)
 
     try:
-        ob = Obstacle(name=name, shape=shape, pose=pose, motion=motion, **kw)
+        ob = Obstacle(name=name, shape=cast(ShapeName, shape), pose=pose, motion=motion, **kw)
         if shape == "mesh":
             # load the mesh now so a bad file is reported against this entry
-            ob._hull_vertices, ob._hull_faces = _load_hull(ob.path, ob.scale, ctx, pfield)
+            ob._hull_vertices, ob._hull_faces = _load_hull(_given(ob.path), ob.scale, ctx, pfield)
             ob.geometry()
     except SceneError as exc:
         msg = str(exc)

@@ -10,7 +10,6 @@ def plot_report(res: RefilterResult, path: str | os.PathLike, title: str) -> Non
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     n = len(res.joint_names)
     fig, axes = plt.subplots(n, 2, figsize=(12, 1.7 * n + 1), sharex=True, squeeze=False)

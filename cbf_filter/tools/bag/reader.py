@@ -104,7 +104,7 @@ class Bag:
         out: dict[str, TopicInfo] = {}
         if self.truncated is None:
             s = self.summary
-            for cid, ch in sorted(s.channels.items()):
+            for _cid, ch in sorted(s.channels.items()):
                 schema = s.schemas.get(ch.schema_id)
                 out.setdefault(ch.topic, TopicInfo(ch.topic, schema.name if schema else "?"))
             if s.statistics is not None and not full_scan:
@@ -119,7 +119,7 @@ class Bag:
                 self._spans = True
         else:
             schemas, channels, messages, _ = self._linear()
-            for cid, ch in sorted(channels.items()):
+            for _cid, ch in sorted(channels.items()):
                 schema = schemas.get(ch.schema_id)
                 out.setdefault(ch.topic, TopicInfo(ch.topic, schema.name if schema else "?"))
             for m in messages:

@@ -107,7 +107,7 @@ class Recorder:
                        else None)
 
             def callback(data: bytes, cid: int = cid, stamped: bool = stamped,
-                         special=special) -> None:
+                         special=special, topic: str = topic) -> None:
                 now = time.time_ns()
                 stamp = header_stamp_ns(data) if stamped else 0
                 self.writer.write(cid, data, now, stamp or now)

@@ -24,7 +24,6 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse
 import json
-import math
 import sys
 from dataclasses import fields
 
@@ -100,11 +99,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _methods(text: str) -> list[str]:
+    from cbf_filter.core.methods import METHODS
+
     ms = [m for m in text.split(",") if m]
-    bad = [m for m in ms if m not in ("sampled_cbf", "linearized_sdf", "passthrough")]
+    bad = [m for m in ms if m not in METHODS]
     if bad or not ms:
         raise argparse.ArgumentTypeError(f"unknown method '{bad[0] if bad else text}' "
-                                         "(sampled_cbf, linearized_sdf, passthrough)")
+                                         f"({', '.join(METHODS)})")
     return ms
 
 

@@ -62,8 +62,8 @@ def load_robot_for(scene: Scene, urdf: str | None = None, package_paths: Sequenc
     """The robot of a benchmark: ``urdf``, else the scene's ``robot`` field,
     else the package's Gen3; joints from the scene file."""
     path, srdf_path = robot_files(scene, urdf, package_paths, srdf)
-    return Robot.from_file(path, srdf_path=srdf_path, joints=scene.joints or None, package_dirs=list(package_paths),
-                           collision_geometry=collision_geometry)
+    return Robot.from_file(path, srdf_path=srdf_path, joints=scene.joints or None,
+                           package_dirs=list(package_paths), collision_geometry=collision_geometry)
 
 
 def robot_files(scene: Scene, urdf: str | None = None, package_paths: Sequence[str] = (),

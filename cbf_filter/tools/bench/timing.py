@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import replace
 
 import numpy as np
 
@@ -27,7 +26,6 @@ from cbf_filter.core.construction import BarrierBuilder, ConstructionConfig
 from cbf_filter.core.distance import DistanceModel
 from cbf_filter.core.methods import SampledCBF
 from cbf_filter.core.paths import scene_path
-from cbf_filter.core.risk import sample_count
 from cbf_filter.core.safety_filter import FilterConfig, obstacle_geometries
 from cbf_filter.core.sampling import BallSampler, reachable_radius
 from cbf_filter.core.scene import load_scene
@@ -208,7 +206,8 @@ def run_timing(repeats: int = 20, cvxpy_repeats: int = 3, structures=("aligned",
                      "d_cvxpy_vectorised": cvv[0][0],
                      "d_builder": d_b, "d_cvxpy": cv[0][0], "cvxpy_status": cv[0][2],
                      "builder_status": res.status, "support": res.support,
-                     "paper_ms": PAPER_MS[N][TOLERANCES.index(tol)] if N in PAPER_MS and tol in TOLERANCES else None})
+                     "paper_ms": (PAPER_MS[N][TOLERANCES.index(tol)]
+                                  if N in PAPER_MS and tol in TOLERANCES else None)})
     ticks = {}
     for N in tick_samples:
         ticks[str(N)] = tick_breakdown(N)
@@ -233,7 +232,8 @@ def format_table(result: dict) -> str:
         lines.append(f"window tick, N={N}: sampling {t['sampling']:.2f} / construction "
                      f"{t['construction']:.2f} / QP {t['qp']:.2f} ms (medians over constructed ticks); "
                      f"whole tick median {t['total']:.2f}, p99 {t['total_p99']:.2f} ms over {t['ticks']} "
-                     f"ticks ({t['constructed_ticks']} constructed: median {t['total_constructed_median']:.2f}, "
+                     f"ticks ({t['constructed_ticks']} constructed: "
+                     f"median {t['total_constructed_median']:.2f}, "
                      f"p99 {t['total_constructed_p99']:.2f})")
         if "reference_total_p99" in t:
             lines.append(f"  same trial, joint-space sample bound only (reference, same process): sampling "

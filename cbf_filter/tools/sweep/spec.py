@@ -44,13 +44,13 @@ import numpy as np
 import yaml
 
 from cbf_filter.core.paths import scene_path, share_dir
+from cbf_filter.core.methods import METHODS
 from cbf_filter.core.safety_filter import FilterConfig
 from cbf_filter.planner.follower import FollowerConfig
 from cbf_filter.planner.replan import ReplanConfig
 
 from ..bench import SCENE_FILTER_DEFAULTS
 
-METHODS = ("sampled_cbf", "linearized_sdf", "passthrough")
 _FILTER_FIELDS = {f.name for f in fields(FilterConfig)} - {"method", "seed"}
 _FOLLOWER_FIELDS = {f.name for f in fields(FollowerConfig)}  # 'replan' is a bool here
 _TRIAL_DEFAULTS = {"start_perturbation": 0.05, "obstacle_perturbation": 0.005,
