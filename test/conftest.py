@@ -1,11 +1,20 @@
-"""Shared test fixtures: ROS isolation and console-script lookup.
+"""Shared test fixtures: ROS isolation, console-script lookup, the ``ros`` marker.
 
 Importing this file (pytest does so before collecting any test) gives the
 whole test run its own ROS 2 domain, derived from the pid so that parallel
 runs on one machine do not hear each other, with discovery kept on this
 host. It is set in ``os.environ`` so that every node created in-process and
 every subprocess started by a test inherits it.
+
+The ``ros`` marker (registered in setup.cfg) goes on every test of a module
+that imports rclpy (except ``rclpy.serialization``, plain CDR bytes), launch,
+the ``rosproc`` helpers that start nodes, or the demo (which starts them), and
+on modules that say ``pytestmark = pytest.mark.ros`` because they start ROS
+processes from code they hand to a child interpreter. ``pytest -m "not ros"``
+runs the others: the core, the in-process closed loops, the docs checks.
 """
+import ast
+import functools
 import os
 import sys
 from pathlib import Path
@@ -23,6 +32,41 @@ os.environ['RMW_IMPLEMENTATION'] = 'rmw_fastrtps_cpp'
 # value only produces warnings (or overrides the range).
 os.environ.pop('ROS_LOCALHOST_ONLY', None)
 os.environ.pop('ROS_STATIC_PEERS', None)
+
+
+#: Imported modules that make a test module ``ros`` (by name, or a package prefix).
+ROS_IMPORTS = ('rclpy', 'launch', 'launch_ros', 'rosproc', 'cbf_filter.tools.demo')
+#: ... except these (no context, no process).
+ROS_FREE_IMPORTS = ('rclpy.serialization',)
+
+
+def _is_ros_import(name: str) -> bool:
+    if name in ROS_FREE_IMPORTS:
+        return False
+    return any(name == r or name.startswith(r + '.') for r in ROS_IMPORTS)
+
+
+@functools.lru_cache(maxsize=None)
+def imports_ros(path: Path) -> bool:
+    """Whether the module at ``path`` imports anything of :data:`ROS_IMPORTS`
+    (at any depth: inside functions too)."""
+    for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'), str(path))):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names = [node.module]
+        else:
+            continue
+        if any(_is_ros_import(n) for n in names):
+            return True
+    return False
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    for item in items:
+        path = Path(str(item.fspath))
+        if path.suffix == '.py' and imports_ros(path):
+            item.add_marker(pytest.mark.ros)
 
 
 @pytest.fixture(scope='session')

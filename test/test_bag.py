@@ -22,6 +22,9 @@ import yaml
 from bagtable import BALL_SCENE, topic_counts
 from cbf_filter.tools import bag as bagmod
 
+# The recorder and replay tests start rclpy processes (child code below).
+pytestmark = pytest.mark.ros
+
 
 
 def read_ros2_messages(path, topics=None):

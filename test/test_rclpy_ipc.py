@@ -10,6 +10,11 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
+# Both ends are rclpy processes (child code below).
+pytestmark = pytest.mark.ros
+
 NAMES = ['joint_1', 'joint_2', 'joint_3']
 POSITIONS = [0.1, -0.25, 1.5]
 TOPIC = 'cbf_filter_test/joint_states'
