@@ -25,12 +25,8 @@ What a live run can and cannot reproduce
   its own measured tick periods for the horizon, its timer has its own phase
   against the replayed inputs, and its sampler is keyed by its own tick
   times, not the original node's. Exact reproduction is impossible; the fast-path ticks
-  (u = clipped nominal) agree, the constructed ones agree to a few 0.01 rad/s.
-  Measured on this machine under load (2 cores, a benchmark running), per
-  tick max over joints of |u_replay - u_orig|: median 0.01-0.02 rad/s, 95th
-  percentile ~0.05 rad/s, max 0.08-0.3 rad/s (a few ticks); on the constructed ticks the
-  median difference (~0.045 rad/s, norm) is a tenth of the filter's own
-  correction |u - u_nom| (~0.5 rad/s). Stated tolerance (asserted): median
+  (u = clipped nominal) agree, the constructed ones agree to a few 0.01 rad/s
+  (docs/benchmarks.md, "Single measurements"). Stated tolerance (asserted): median
   < 0.05 rad/s, 95th percentile < 0.15 rad/s, mean per-joint |diff| < 0.02
   rad/s, constructed-tick median < 0.25 x the median correction; every
   replayed command finite and inside the velocity limits.

@@ -268,3 +268,37 @@ def test_modules_named_in_the_docs_exist():
             else:
                 bad.append(f'{page.name}: {name}')
     assert not bad, bad
+
+
+# ------------------------------------------------------------ citations from the code
+#: ``docs/<page>.md, "<heading>"`` (comma optional, may wrap) in a docstring or comment.
+_CITATION = re.compile(r'docs/([\w-]+\.md),?\s+(?:#:?\s*)?"([^"\n]+)"')
+
+
+def _code_files():
+    return sorted([*(ROOT / 'cbf_filter').rglob('*.py'), *(ROOT / 'test').glob('*.py')])
+
+
+def test_sections_cited_by_the_code_exist():
+    """Every ``docs/<page>.md, "<section>"`` that code cites names a page of docs/
+    and the beginning of one of its headings."""
+    bad, found = [], 0
+    for path in _code_files():
+        for page, section in _CITATION.findall(path.read_text(encoding='utf-8')):
+            found += 1
+            doc = DOCS / page
+            heads = [h.strip() for h in re.findall(r'^#+ (.+)$', doc.read_text(encoding='utf-8'),
+                                                    re.M)] if doc.is_file() else []
+            if not any(h.startswith(section) for h in heads):
+                bad.append(f'{path.relative_to(ROOT)}: docs/{page}, "{section}"')
+    assert found >= 5, 'the citation pattern found (almost) nothing: is it out of date?'
+    assert not bad, bad
+
+
+def test_no_reference_to_notes_outside_the_repository():
+    """The design notes the project started from are not in the repository:
+    nothing may send a reader there (their reasoning is in docs/method.md)."""
+    name = 'DESIGN' + '.md'
+    hits = [str(p.relative_to(ROOT)) for p in [ROOT / 'README.md', *PAGES, *_code_files()]
+            if name in p.read_text(encoding='utf-8')]
+    assert not hits, hits

@@ -66,9 +66,8 @@ def test_closed_loop_passthrough_collides_sampled_cbf_does_not(robot, one_ball):
     assert hmin >= 0, hmin
     assert np.abs(q - Q1).max() < 0.02, (q, paths)
     # A fallback tick (zero velocity) is allowed where no step survives the
-    # step check: at tick 27 of this run the QP's step dipped to −0.76 mm
-    # half-way while both its ends were clear, and the rebuilt steps stayed
-    # short of the margin.
+    # step check: a QP step can dip into the ball half-way while both its ends
+    # are clear, and the rebuilt steps can stay short of the margin.
     assert paths.get("constructed", 0) > 0 and paths.get("fallback", 0) <= 2, paths
 
 

@@ -7,7 +7,8 @@ unit ball) and ``ĥ = (h − margin)/ℓ`` (``ℓ`` a length scale, so that
     b(y) = yᵀ H y + gᵀ y + d,        H ≺ 0
 
 (the paper's ``xᵀHx + d`` written about the current state has no gradient
-there; see DESIGN.md). The program, solved with Clarabel::
+there; docs/method.md, "Local coordinates and a linear term"). The program,
+solved with Clarabel::
 
     maximise  d
     s.t.      b(y_i) ≤ ĥ_i                         every scenario (and y = 0)

@@ -320,8 +320,7 @@ class SampledCBF:
     #: solve's binding rows (non-zero dual; 'active': every row it had
     #: loaded). The program is the same (every row is still checked and the
     #: set only grows from there); fewer rows make each rebuild's solve
-    #: cheaper (a three-rebuild tick 10–16 % faster in the replayed window
-    #: and Panda ticks, same rounds, commands within 1e-4 rad/s).
+    #: cheaper (docs/benchmarks.md, "What changed").
     rebuild_from = "binding"
 
     #: Exact clearances only for the rows a decision needs. False: every
@@ -354,10 +353,10 @@ class SampledCBF:
         chord; where that is below ``min(0, h(q))`` the chord is halved and
         its midpoint queried, up to ``segment_depth`` times. A step that
         dips into an obstacle between two clear ends (a corner the straight
-        line cuts: measured on a shelf edge, both ends 0.6–0.8 mm, −0.09 mm
-        in between) is credited with the clearance found there (below the
-        floor; an unresolved chord: 0), and that point becomes a sample like
-        a short end point."""
+        line cuts; docs/method.md, "Where this differs from the paper") is
+        credited with the clearance found there (below the floor; an
+        unresolved chord: 0), and that point becomes a sample like a short
+        end point."""
         step = u * x.dt
         q_end = x.q + step
         h_end = self._h_at(x, cand, q_end)
@@ -410,12 +409,11 @@ class SampledCBF:
 
         ``objective = 'clear_sample'``: the clear sample (``h ≥ margin``)
         nearest to ``v``: where the samples show free space in the direction
-        the nominal wants to go. At a shelf block's top edge the 'nominal'
-        rule's removed part of a fast nominal, mapped through the arm's
-        Jacobian, drove the wrist 80 mm/s down in front of the block; the
-        clear sample got over it. But the target then jumps with the
-        tick's random samples: 1.7–4.4× the tick-to-tick command change, and
-        replays reproduce a recorded run less closely.
+        the nominal wants to go. It gets over a shelf block's top edge where
+        the 'nominal' rule's removed part, mapped through the arm's Jacobian,
+        drives the wrist down in front of the block; but the target then
+        jumps with the tick's random samples, and so does the command
+        (docs/benchmarks.md, "Objectives").
 
         Inside the margin (every objective): plus half the ball along the way out."""
         y = None

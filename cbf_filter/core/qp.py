@@ -13,17 +13,17 @@ Barrier forms for the quadratic barrier ``b(v) = d + gᵀv − vᵀPv``
   condition ``b(v) ≥ (1 − γ) b(0)`` exactly. With ``P = LLᵀ`` it is
   ``‖Lᵀv − ½L⁻¹g‖² ≤ γd + ¼‖L⁻¹g‖²`` — the state is inside ``B`` at the next
   tick when ``γ = 1``. The linearised row ``gᵀv ≥ −γd`` over-estimates a
-  concave ``b`` along the step (DESIGN.md, trap 2).
+  concave ``b`` along the step (docs/method.md, "Trap 2").
 * ``LinearQP`` (OSQP, linear rows only): ``a_k·u ≥ c_k``. Used by the
   linearised-SDF method and by the conservative linear form of the barrier,
   ``gᵀv − λ_max(P)·ρ² ≥ −γd`` with ``ρ ≥ ‖v‖`` over the box.
 
 Both are set up once with fixed sparsity and updated in place each tick.
 Every OSQP solve starts cold (x = y = 0, the initial ``rho``): a warm start
-and OSQP's adapted ``rho`` would carry earlier ticks into this one (measured
-up to 6.5e-7 rad/s on the linearised-SDF method), so a tick could not be
-re-run on its own from a bag (``cbf-filter refilter``). Cold starts cost
-nothing measurable here (median QP time 0.117 ms cold, 0.134 ms warm).
+and OSQP's adapted ``rho`` would carry earlier ticks into this one, so a
+tick could not be re-run on its own from a bag (``cbf-filter refilter``
+compares bit for bit). The QPs are small enough that a cold start is not
+measurably slower (docs/benchmarks.md, "Single measurements").
 """
 
 from __future__ import annotations

@@ -383,7 +383,8 @@ def decision_dimension(n: int, structure: str = "full") -> int:
       (all ``n*n`` entries of ``H`` plus ``d``; Theorem 2's proof).  50 for
       ``n = 7``.
     * ``'full'``: ``n(n+1)/2 + n + 1`` -- this project's local form
-      ``b(y) = y^T H y + g^T y + d`` with symmetric ``H`` (DESIGN.md).  36
+      ``b(y) = y^T H y + g^T y + d`` with symmetric ``H`` (docs/method.md,
+      "Local coordinates and a linear term").  36
       for ``n = 7``.
     * ``'diagonal'``: ``2n + 1`` -- diagonal ``H`` plus ``g`` and ``d``.  15
       for ``n = 7``.

@@ -12,7 +12,8 @@ What the paper leaves open, and what is chosen here:
   centres the ball ``C`` at the current state, so ``x^k = 0`` (also the
   equilibrium of ``ẋ = −x``). Eq. (13) at ``x = 0`` with no tick period given
   (``dt = 1``) is ``r = max ‖u‖ = √22 ≈ 4.69`` (the paper's square is read as
-  a length, as in DESIGN.md; the literal square would give 22).
+  a length, docs/method.md "The reachable-ball radius"; the literal square
+  would give 22).
 * ``h``: the exact signed distance to the polygon (negative inside),
   :func:`signed_distance`.
 * Scale: the builder works in ``y = x/r`` and ``ĥ = h/ℓ``; with ``ℓ = r²``
@@ -23,7 +24,8 @@ What the paper leaves open, and what is chosen here:
 Three barriers are computed from the same samples (plus the centre):
 
 1. ``core``: this package's :class:`~cbf_filter.core.construction.BarrierBuilder`
-   (full ``H``, the general form with a linear term ``g``, DESIGN.md §2);
+   (full ``H``, the general form with a linear term ``g``, docs/method.md
+   "Local coordinates and a linear term");
 2. ``paper form``: form (14) itself (``g = 0``), same program otherwise, solved
    with cvxpy/Clarabel here (the builder has no option to fix ``g``);
 3. ``paper form, ‖H‖₂ ≤ 1``: the same with the spectral norm the paper's

@@ -113,7 +113,7 @@ def add_jitter(scene, rng: np.random.Generator, amplitude: float,
     by at most ``part_amplitude``: it forms the scene's passage (4.2 mm per
     side in the window), and a passage that swings by more than its own
     clearance while the arm is in it crushes the arm whatever the filter
-    does (measured: 5 mm there gave the bracelet 14 contact ticks in 100 000)."""
+    does (docs/benchmarks.md, "Single measurements")."""
     if amplitude <= 0:
         return
     from .bench.runner import rigid_group
