@@ -42,35 +42,14 @@ from pathlib import Path
 import numpy as np
 
 from .realtime_arm import RealTime, segment_truth
-from .soak_report import format_report  # noqa: F401 (the report's text; re-exported)
 from .robot_args import add_robot_args
+from .soak_report import MemoryTrace, Tally, build_report
+from .soak_report import format_report, rss_mb  # noqa: F401 (re-exported)
 
 PROG = "cbf-filter soak"
 
 
 # --------------------------------------------------------------- helpers
-def rss_mb() -> float:
-    """Resident set size of this process (MB) from /proc/self/status (nan elsewhere)."""
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return math.nan
-
-
-def _slope_per_10k(ticks: list[int], values: list[float]) -> float:
-    """Least-squares slope of ``values`` over ``ticks``, per 10 000 ticks."""
-    if len(ticks) < 2:
-        return 0.0
-    x, y = np.asarray(ticks, float), np.asarray(values, float)
-    if np.ptp(x) == 0:
-        return 0.0
-    return float(np.polyfit(x, y, 1)[0] * 1e4)
-
-
 def _jitter_motion_cls():
     from cbf_filter.core.scene import Motion, Sinusoid
 
@@ -225,17 +204,115 @@ class SoakOptions:
     load: int = 0  # busy processes beside the run (main() runs them)
 
 
+@dataclass
+class Nominal:
+    """The soak's nominal command: a proportional pull towards a target (the
+    scene's start and waypoints in turn, each with a random offset, a new one
+    on arrival or after ``hold`` s on average) plus an Ornstein-Uhlenbeck walk
+    in velocity; now and then beyond the limits, at ``bad_rate`` garbage."""
+
+    opt: SoakOptions
+    rng: np.random.Generator
+    vmax: np.ndarray
+    targets: list[np.ndarray]
+    theta: float = 1.0  # 1/s, OU mean reversion
+
+    def __post_init__(self) -> None:
+        self.target_i, self.target, self.target_until = 0, self.targets[0].copy(), 0.0
+        self.walk = np.zeros(len(self.vmax))
+
+    def command(self, q: np.ndarray, t: float, dt: float) -> tuple[np.ndarray, str | None]:
+        """``(u_nom, bad)`` at state ``q`` and time ``t``; ``bad`` the kind of
+        garbage that replaced the command, or None."""
+        opt, rng, vmax, n = self.opt, self.rng, self.vmax, len(self.vmax)
+        if t >= self.target_until or np.linalg.norm(self.target - q) < 0.05:
+            self.target_i = (self.target_i + 1) % len(self.targets)
+            self.target = self.targets[self.target_i] + rng.normal(0, 0.15, n)
+            self.target_until = t + opt.hold * rng.uniform(0.5, 1.5)
+        theta = self.theta
+        self.walk += -theta * self.walk * dt + opt.walk * vmax * math.sqrt(2 * theta * dt) \
+            * rng.standard_normal(n)
+        u_nom = np.clip(opt.gain * (self.target - q), -vmax, vmax) + self.walk
+        if rng.random() < 0.01:
+            u_nom = u_nom * rng.uniform(1.5, 10.0)  # beyond the limits now and then
+        if rng.random() < opt.bad_rate:
+            bad, u_nom = garbage(rng, n)
+            return u_nom, bad
+        return u_nom, None
+
+
+def reshuffle(scene, truth, single: dict[str, bool], q: np.ndarray,
+              rng: np.random.Generator) -> bool:
+    """Move one single-piece obstacle that is more than 5 cm from the arm at
+    ``q`` by up to 1 cm (a scene change; moving one piece of a board would
+    reshape the passage itself). True when one was moved."""
+    d = truth.pair_distances(q)
+    far = {truth.pairs[i].name_b for i in range(len(d)) if truth.pairs[i].kind == "obstacle"
+           and single[truth.pairs[i].name_b]}
+    for i, p in enumerate(truth.pairs):
+        if p.kind == "obstacle" and d[i] < 0.05:
+            far.discard(p.name_b)
+    if not far:
+        return False
+    name = sorted(far)[rng.integers(len(far))]
+    ob = scene.get(name)
+    shift = rng.normal(0, 1, 3)
+    shift *= rng.uniform(0, 0.01) / np.linalg.norm(shift)
+    scene.add_or_replace(replace(ob, pose=ob.pose.translated(shift)))
+    return True
+
+
+class Truth:
+    """Ground truth on the scene's exact geometry (a ``DistanceModel`` of its
+    own), kept in step with the scene's changes."""
+
+    def __init__(self, robot, scene) -> None:
+        from cbf_filter.core.distance import DistanceModel
+        from cbf_filter.core.safety_filter import obstacle_geometries
+
+        self.scene, self._geometries = scene, obstacle_geometries
+        self.model = DistanceModel(robot, obstacle_geometries(scene, 0.0))
+        self.version = scene.version
+        self.placer = Placer(scene)
+
+    def sync(self, t: float) -> None:
+        """Take the scene's changes (obstacles placed at ``t``)."""
+        if self.scene.version != self.version:
+            self.model.set_obstacles(self._geometries(self.scene, t))
+            self.version = self.scene.version
+            self.placer = Placer(self.scene)
+
+
+def _progress(opt: SoakOptions, out):
+    """A tqdm bar over the ticks, or None (``progress`` off, or no tqdm)."""
+    if not opt.progress:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover
+        return None
+    return tqdm(total=opt.ticks, desc="soak", unit="tick", file=out, mininterval=1.0,
+                dynamic_ncols=True)
+
+
 def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dict:
-    from cbf_filter.core.distance import DistanceModel
+    """Run the soak (module docstring) and return its report (``build_report``).
+
+    Args:
+        opt: the run's options.
+        out: where the progress bar goes.
+        trace: when given, one tuple per tick is appended (tick, path, reason,
+            filter h, true h, closest pair, ‖u‖, ‖u_nom‖).
+    """
     from cbf_filter.core.paths import scene_path
-    from .robot_args import RobotFiles
-    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
+    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
     from cbf_filter.core.scene import load_scene
+
+    from .robot_args import RobotFiles
 
     rng = np.random.default_rng(opt.seed)
     scene = load_scene(scene_path(opt.scene))
-    files = RobotFiles(opt.urdf, opt.srdf, tuple(opt.package_path))
-    robot = files.load(scene)
+    robot = RobotFiles(opt.urdf, opt.srdf, tuple(opt.package_path)).load(scene)
     n = robot.n
     add_jitter(scene, rng, opt.jitter, opt.part_jitter)
     single = single_piece(scene)
@@ -243,207 +320,65 @@ def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dic
                                  seed=opt.seed, fallback=opt.fallback), **opt.config})
     filt = SafetyFilter(robot, scene, cfg)
     dt, vmax = cfg.dt, filt.vmax
-    truth = DistanceModel(robot, obstacle_geometries(scene, 0.0))
-    truth_version = scene.version
-    placer = Placer(scene)
-
-    q = clear_start(robot, truth, np.asarray(scene.start if scene.start is not None
-                                             else np.zeros(n), float), rng, cfg.margin + 0.01)
-    targets = [q.copy()] + [np.asarray(w, float) for w in scene.waypoints]
-    target_i, target, target_until = 0, q.copy(), 0.0
-    walk = np.zeros(n)
-    theta = 1.0  # 1/s, OU mean reversion
-
+    truth = Truth(robot, scene)
+    q = clear_start(robot, truth.model, np.asarray(scene.start if scene.start is not None
+                                                   else np.zeros(n), float), rng, cfg.margin + 0.01)
+    nominal = Nominal(opt, rng, vmax, [q.copy()] + [np.asarray(w, float) for w in scene.waypoints])
     warmup = opt.warmup or min(2000, max(1, opt.ticks // 10))
-    counts = Counter()
-    reasons: Counter = Counter()
-    paths: Counter = Counter()
-    injected: Counter = Counter()
-    collision_pairs: Counter = Counter()
+    tally, memory = Tally(), MemoryTrace()
     tick_ms = np.empty(opt.ticks)
-    h_min_true, h_min_tick = math.inf, -1
-    collision_ticks: list[int] = []
-    mem_ticks: list[int] = []
-    mem_rss: list[float] = []
-    mem_blocks: list[int] = []
     next_shuffle = opt.reshuffle
     lower = np.where(np.isfinite(robot.lower), robot.lower, -np.inf)
     upper = np.where(np.isfinite(robot.upper), robot.upper, np.inf)
-
-    def sample_memory(k: int) -> None:
-        mem_ticks.append(k)
-        mem_rss.append(rss_mb())
-        mem_blocks.append(sys.getallocatedblocks())
-
-    bar = None
-    if opt.progress:
-        try:
-            from tqdm import tqdm
-
-            bar = tqdm(total=opt.ticks, desc="soak", unit="tick", file=out, mininterval=1.0,
-                       dynamic_ncols=True)
-        except ImportError:  # pragma: no cover
-            bar = None
-
-    sample_memory(0)
-    rss_start = mem_rss[0]
+    bar = _progress(opt, out)
+    memory.sample(0)
     wall0 = time.perf_counter()
-    clock = RealTime(truth, cfg, opt.substeps, wall0) if opt.realtime else None
+    clock = RealTime(truth.model, cfg, opt.substeps, wall0) if opt.realtime else None
     for k in range(opt.ticks):
         t = k * dt if clock is None else clock.wait(k)
-        # -- nominal: pull towards a target plus a random walk
-        if t >= target_until or np.linalg.norm(target - q) < 0.05:
-            target_i = (target_i + 1) % len(targets)
-            target = targets[target_i] + rng.normal(0, 0.15, n)
-            target_until = t + opt.hold * rng.uniform(0.5, 1.5)
-        walk += -theta * walk * dt + opt.walk * vmax * math.sqrt(2 * theta * dt) * rng.standard_normal(n)
-        u_nom = np.clip(opt.gain * (target - q), -vmax, vmax) + walk
-        if rng.random() < 0.01:
-            u_nom = u_nom * rng.uniform(1.5, 10.0)  # beyond the limits now and then
-        bad = None
-        if rng.random() < opt.bad_rate:
-            bad, u_nom = garbage(rng, n)
-            injected[bad] += 1
-
-        # -- obstacles: a far one is moved a little now and then (scene change)
+        u_nom, bad = nominal.command(q, t, dt)
+        if bad is not None:
+            tally.injected[bad] += 1
         if opt.reshuffle > 0 and t >= next_shuffle and len(scene):
             next_shuffle = t + opt.reshuffle
-            d = truth.pair_distances(q)
-            # (single-piece obstacles only: moving one piece of a board would
-            # reshape the passage itself)
-            far = {truth.pairs[i].name_b for i in range(len(d)) if truth.pairs[i].kind == "obstacle"
-                   and single[truth.pairs[i].name_b]}
-            for i, p in enumerate(truth.pairs):
-                if p.kind == "obstacle" and d[i] < 0.05:
-                    far.discard(p.name_b)
-            if far:
-                name = sorted(far)[rng.integers(len(far))]
-                ob = scene.get(name)
-                shift = rng.normal(0, 1, 3)
-                shift *= rng.uniform(0, 0.01) / np.linalg.norm(shift)
-                scene.add_or_replace(replace(ob, pose=ob.pose.translated(shift)))
-                counts["scene_changes"] += 1
-
+            if reshuffle(scene, truth.model, single, q, rng):
+                tally.counts["scene_changes"] += 1
         # -- the filter (real time: the arm moves on while it computes)
         if clock is not None:
             q = clock.before_step(q, t)
         t0 = time.perf_counter()
         res = filt.step(q, u_nom, t)
         tick_ms[k] = (time.perf_counter() - t0) * 1e3
-        u = res.u
-        paths[res.path] += 1
-        if res.path == "fallback":
-            reasons[_reason_key(res.reason)] += 1
-        finite = u.shape == (n,) and bool(np.all(np.isfinite(u)))
-        if not finite:
-            counts["nan_outputs"] += 1
-            u = np.zeros(n)
-        elif np.any(np.abs(u) > vmax * (1 + 1e-9)):
-            counts["over_limit_outputs"] += 1
-        if bad not in (None, "huge") and not np.array_equal(u, np.zeros(n)):
-            # (a finite 1e308 is a valid command to the core: it is filtered and clipped)
-            counts["garbage_leaked"] += 1
-
+        u = tally.output(res, bad, vmax)
         # -- ground truth along the segment (robot and obstacles moving)
-        if scene.version != truth_version:
-            truth.set_obstacles(obstacle_geometries(scene, t))
-            truth_version = scene.version
-            placer = Placer(scene)
+        truth.sync(t)
         if clock is None:  # simulated time: the command acts for exactly dt
-            h_seg, seg_pair = segment_truth(truth, placer, q, u * dt, t, dt, opt.substeps)
+            h_seg, seg_pair = segment_truth(truth.model, truth.placer, q, u * dt, t, dt,
+                                            opt.substeps)
         else:  # real time: the motion since the last check, under the commands that ran
             h_seg, seg_pair = clock.worst
             clock.worst = (math.inf, None)
-        if h_seg < h_min_true:
-            h_min_true, h_min_tick = h_seg, k
+        tally.truth(k, h_seg, seg_pair, u)
         if trace is not None:
             trace.append((k, res.path, res.reason, res.h, h_seg, res.closest.label if res.closest
                           else "", float(np.linalg.norm(u)), float(np.linalg.norm(u_nom))
                           if u_nom.shape == (n,) else math.nan))
-        if h_seg < 0:
-            counts["collision_ticks"] += 1
-            collision_pairs[f"{seg_pair.name_a}-{seg_pair.name_b}"] += 1
-            if not np.any(u):
-                counts["collision_ticks_stopped"] += 1
-            if len(collision_ticks) < 20:
-                collision_ticks.append(k)
-        if clock is None:
-            q = q + u * dt
-        else:
-            q = clock.after_step(q, u, placer)
+        q = q + u * dt if clock is None else clock.after_step(q, u, truth.placer)
         if np.any(q < lower - 1e-9) or np.any(q > upper + 1e-9):
-            counts["position_limit_ticks"] += 1
-
+            tally.counts["position_limit_ticks"] += 1
         if (k + 1) % opt.memory_every == 0 or k + 1 == warmup:
-            sample_memory(k + 1)
+            memory.sample(k + 1)
         if bar is not None and (k + 1) % 200 == 0:
             bar.update(200)
-            bar.set_postfix(coll=counts["collision_ticks"], fb=paths["fallback"],
-                            hmin=f"{h_min_true * 1e3:.1f}mm", refresh=False)
+            bar.set_postfix(coll=tally.counts["collision_ticks"], fb=tally.paths["fallback"],
+                            hmin=f"{tally.h_min_true * 1e3:.1f}mm", refresh=False)
     wall = time.perf_counter() - wall0
     if bar is not None:
         bar.update(opt.ticks - bar.n)
         bar.close()
-    sample_memory(opt.ticks)
-
-    after = [i for i, kk in enumerate(mem_ticks) if kk >= warmup]
-    i_w = after[0] if after else 0
-    rss_w = mem_rss[i_w]
-    ticks_after = [mem_ticks[i] for i in after]
-    report = {
-        "scene": str(scene_path(opt.scene)),
-        "method": opt.method,
-        "seed": opt.seed,
-        "ticks": opt.ticks,
-        "rate_hz": opt.rate_hz,
-        "samples": filt.samples,
-        "substeps": opt.substeps,
-        "wall_s": wall,
-        "load_processes": opt.load,
-        "collision_ticks": counts["collision_ticks"],
-        "first_collision_ticks": collision_ticks,
-        "collision_ticks_stopped": counts["collision_ticks_stopped"],
-        "collision_pairs": dict(collision_pairs.most_common(10)),
-        "nan_outputs": counts["nan_outputs"],
-        "over_limit_outputs": counts["over_limit_outputs"],
-        "garbage_injected": sum(injected.values()),
-        "garbage_by_kind": dict(injected),
-        "garbage_leaked": counts["garbage_leaked"],
-        "position_limit_ticks": counts["position_limit_ticks"],
-        "scene_changes": counts["scene_changes"],
-        "min_true_h_m": h_min_true,
-        "min_true_h_tick": h_min_tick,
-        "paths": dict(paths),
-        "fallbacks": filt.fallbacks,
-        "fallback_reasons": dict(reasons.most_common(10)),
-        "tick_ms": {"median": float(np.median(tick_ms)), "p99": float(np.percentile(tick_ms, 99)),
-                    "max": float(np.max(tick_ms)), "mean": float(np.mean(tick_ms))},
-        "memory": {
-            "warmup_ticks": warmup,
-            "rss_start_mb": rss_start,
-            "rss_after_warmup_mb": rss_w,
-            "rss_end_mb": mem_rss[-1],
-            "rss_growth_after_warmup_mb": mem_rss[-1] - rss_w,
-            "rss_slope_mb_per_10k_ticks": _slope_per_10k(ticks_after, [mem_rss[i] for i in after]),
-            "blocks_after_warmup": mem_blocks[i_w],
-            "blocks_end": mem_blocks[-1],
-            "blocks_slope_per_10k_ticks": _slope_per_10k(ticks_after,
-                                                         [mem_blocks[i] for i in after]),
-            "samples": len(mem_ticks),
-        },
-    }
-    if clock is not None:
-        report["realtime"] = clock.report()
-    report["ok"] = (report["collision_ticks"] == 0 and report["nan_outputs"] == 0
-                    and report["over_limit_outputs"] == 0 and report["garbage_leaked"] == 0)
-    return report
-
-
-def _reason_key(reason: str) -> str:
-    """Group fallback reasons (drop numbers so that similar ones add up)."""
-    import re
-
-    return re.sub(r"[-+]?\d[\d.e+-]*", "#", reason)[:80]
+    memory.sample(opt.ticks)
+    return build_report(opt, str(scene_path(opt.scene)), filt, tally, memory, tick_ms, wall,
+                        warmup, clock.report() if clock is not None else None)
 
 
 def build_parser() -> argparse.ArgumentParser:

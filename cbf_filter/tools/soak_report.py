@@ -1,5 +1,168 @@
-"""The soak report as text (``cbf-filter soak`` prints it)."""
+"""What ``cbf-filter soak`` counts and reports: the per-tick tallies
+(:class:`Tally`), the memory trace (:class:`MemoryTrace`), the report's
+fields (:func:`build_report`) and its text (:func:`format_report`)."""
 from __future__ import annotations
+
+import math
+import sys
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def rss_mb() -> float:
+    """Resident set size of this process (MB) from /proc/self/status (nan elsewhere)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return math.nan
+
+
+def _slope_per_10k(ticks: list[int], values: list[float]) -> float:
+    """Least-squares slope of ``values`` over ``ticks``, per 10 000 ticks."""
+    if len(ticks) < 2:
+        return 0.0
+    x, y = np.asarray(ticks, float), np.asarray(values, float)
+    if np.ptp(x) == 0:
+        return 0.0
+    return float(np.polyfit(x, y, 1)[0] * 1e4)
+
+
+@dataclass
+class MemoryTrace:
+    """RSS and Python's allocated blocks, sampled at chosen ticks."""
+
+    ticks: list[int] = field(default_factory=list)
+    rss: list[float] = field(default_factory=list)
+    blocks: list[int] = field(default_factory=list)
+
+    def sample(self, k: int) -> None:
+        self.ticks.append(k)
+        self.rss.append(rss_mb())
+        self.blocks.append(sys.getallocatedblocks())
+
+    def report(self, warmup: int) -> dict:
+        """Start, after ``warmup`` ticks and end, with the least-squares slopes after warm-up."""
+        after = [i for i, kk in enumerate(self.ticks) if kk >= warmup]
+        i_w = after[0] if after else 0
+        rss_w = self.rss[i_w]
+        ticks_after = [self.ticks[i] for i in after]
+        return {
+            "warmup_ticks": warmup,
+            "rss_start_mb": self.rss[0],
+            "rss_after_warmup_mb": rss_w,
+            "rss_end_mb": self.rss[-1],
+            "rss_growth_after_warmup_mb": self.rss[-1] - rss_w,
+            "rss_slope_mb_per_10k_ticks": _slope_per_10k(ticks_after, [self.rss[i] for i in after]),
+            "blocks_after_warmup": self.blocks[i_w],
+            "blocks_end": self.blocks[-1],
+            "blocks_slope_per_10k_ticks": _slope_per_10k(ticks_after,
+                                                         [self.blocks[i] for i in after]),
+            "samples": len(self.ticks),
+        }
+
+
+def _reason_key(reason: str) -> str:
+    """Group fallback reasons (drop numbers so that similar ones add up)."""
+    import re
+
+    return re.sub(r"[-+]?\d[\d.e+-]*", "#", reason)[:80]
+
+
+@dataclass
+class Tally:
+    """The soak's counts: what the filter answered and what the truth saw."""
+
+    counts: Counter = field(default_factory=Counter)
+    reasons: Counter = field(default_factory=Counter)  # fallback reasons, numbers dropped
+    paths: Counter = field(default_factory=Counter)
+    injected: Counter = field(default_factory=Counter)  # garbage by kind
+    collision_pairs: Counter = field(default_factory=Counter)
+    collision_ticks: list[int] = field(default_factory=list)  # the first 20
+    h_min_true: float = math.inf
+    h_min_tick: int = -1
+
+    def output(self, res, bad: str | None, vmax: np.ndarray) -> np.ndarray:
+        """Count the tick's answer ``res`` (a ``FilterResult``; ``bad``: the kind
+        of garbage given as the nominal, or None); returns the command the arm
+        executes (zero for a non-finite one)."""
+        n = len(vmax)
+        u = res.u
+        self.paths[res.path] += 1
+        if res.path == "fallback":
+            self.reasons[_reason_key(res.reason)] += 1
+        finite = u.shape == (n,) and bool(np.all(np.isfinite(u)))
+        if not finite:
+            self.counts["nan_outputs"] += 1
+            u = np.zeros(n)
+        elif np.any(np.abs(u) > vmax * (1 + 1e-9)):
+            self.counts["over_limit_outputs"] += 1
+        if bad not in (None, "huge") and not np.array_equal(u, np.zeros(n)):
+            # (a finite 1e308 is a valid command to the core: it is filtered and clipped)
+            self.counts["garbage_leaked"] += 1
+        return u
+
+    def truth(self, k: int, h_seg: float, seg_pair, u: np.ndarray) -> None:
+        """Count tick ``k``'s true clearance ``h_seg`` along its segment (``seg_pair``
+        the pair that had it) under the executed command ``u``."""
+        if h_seg < self.h_min_true:
+            self.h_min_true, self.h_min_tick = h_seg, k
+        if h_seg < 0:
+            self.counts["collision_ticks"] += 1
+            self.collision_pairs[f"{seg_pair.name_a}-{seg_pair.name_b}"] += 1
+            if not np.any(u):
+                self.counts["collision_ticks_stopped"] += 1
+            if len(self.collision_ticks) < 20:
+                self.collision_ticks.append(k)
+
+
+def build_report(opt, scene_file: str, filt, tally: Tally, memory: MemoryTrace,
+                 tick_ms: np.ndarray, wall: float, warmup: int,
+                 realtime: dict | None = None) -> dict:
+    """The soak's report (``opt`` its ``SoakOptions``, ``filt`` its ``SafetyFilter``,
+    ``realtime`` the real-time arm's own report); ``ok`` when the "must be 0"
+    counts are 0."""
+    counts = tally.counts
+    report = {
+        "scene": scene_file,
+        "method": opt.method,
+        "seed": opt.seed,
+        "ticks": opt.ticks,
+        "rate_hz": opt.rate_hz,
+        "samples": filt.samples,
+        "substeps": opt.substeps,
+        "wall_s": wall,
+        "load_processes": opt.load,
+        "collision_ticks": counts["collision_ticks"],
+        "first_collision_ticks": tally.collision_ticks,
+        "collision_ticks_stopped": counts["collision_ticks_stopped"],
+        "collision_pairs": dict(tally.collision_pairs.most_common(10)),
+        "nan_outputs": counts["nan_outputs"],
+        "over_limit_outputs": counts["over_limit_outputs"],
+        "garbage_injected": sum(tally.injected.values()),
+        "garbage_by_kind": dict(tally.injected),
+        "garbage_leaked": counts["garbage_leaked"],
+        "position_limit_ticks": counts["position_limit_ticks"],
+        "scene_changes": counts["scene_changes"],
+        "min_true_h_m": tally.h_min_true,
+        "min_true_h_tick": tally.h_min_tick,
+        "paths": dict(tally.paths),
+        "fallbacks": filt.fallbacks,
+        "fallback_reasons": dict(tally.reasons.most_common(10)),
+        "tick_ms": {"median": float(np.median(tick_ms)), "p99": float(np.percentile(tick_ms, 99)),
+                    "max": float(np.max(tick_ms)), "mean": float(np.mean(tick_ms))},
+        "memory": memory.report(warmup),
+    }
+    if realtime is not None:
+        report["realtime"] = realtime
+    report["ok"] = (report["collision_ticks"] == 0 and report["nan_outputs"] == 0
+                    and report["over_limit_outputs"] == 0 and report["garbage_leaked"] == 0)
+    return report
 
 
 def format_report(r: dict) -> str:
