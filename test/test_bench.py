@@ -76,9 +76,10 @@ def test_bench_main_json_keys(tmp_path):
     assert t["seed"] == 3 and (tmp_path / "r.png").stat().st_size > 0
     assert d["follower"] == {"replan": False} and t["replans"] == 0
     # --replan reaches the follower (passthrough never stalls: the arm goes
-    # where it is told, through the board, so there is nothing to replan).
+    # where it is told, through the board, so there is nothing to replan; the
+    # first 2 s of the trial show that as well as the whole run).
     rc = main(["--scene", "window", "--method", "passthrough", "--trials", "1", "--seed", "3",
-               "--json", str(out), "--no-progress", "--replan"])
+               "--json", str(out), "--no-progress", "--replan", "--time-limit", "2"])
     d = json.loads(out.read_text())
     assert rc == 0 and d["follower"] == {"replan": True} and d["trials"][0]["replans"] == 0
 

@@ -41,11 +41,19 @@ def test_start_and_goal_are_collision_free(name):
     assert dm.h(goal) > MARGIN.get(name, 0.003)
 
 
+#: Seconds of the passthrough trial the collision check needs: the nominal
+#: enters the window's board within its first second (at 0.8-0.9 s); the rest
+#: of the run, through the board to the goal, adds nothing to check (and costs
+#: 20 s of ground truth on window_moving). The shelves: their whole time limit.
+PASSTHROUGH_TIME = {"window": 3.0, "window_moving": 3.0}
+
+
 @pytest.mark.parametrize("name", SCENES)
 def test_passthrough_collides(name):
     scene, robot = _load(name)
     res, _ = run_trial(robot, scene, FilterConfig(method="passthrough"), 0,
-                       start_perturbation=0.0, obstacle_perturbation=0.0, keep_trace=False)
+                       start_perturbation=0.0, obstacle_perturbation=0.0, keep_trace=False,
+                       time_limit=PASSTHROUGH_TIME.get(name))
     assert res.min_clearance_m < 0.0 and res.collided and not res.success
 
 
