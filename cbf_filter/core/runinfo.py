@@ -40,6 +40,7 @@ ROLES: dict[str, str] = {
     "state": "joint state (input)",
     "nominal": "nominal command (input)",
     "obstacles": "obstacle markers (input)",
+    "cloud": "point cloud (input; cloud_topic)",
     "filtered_command": "filtered command (output)",
     "status": "status",
     "tick_input": "tick records",
@@ -57,7 +58,7 @@ ATTACHMENTS: dict[tuple[str, str], tuple[str, str]] = {
 #: ``~/tick_input`` scalar fields, then the per-joint vectors (n values each).
 TICK_SCALARS: tuple[str, ...] = (
     "tick",            # index of the published command since the node started (0, 1, ...)
-    "state",           # ~/status state code (convert.STATE_CODES); >= 4: zero sent, step not run
+    "state",           # ~/status state code (states.STATE_CODES); HELD_STATES: zero sent, step not run
     "t",               # s: step's t (the tick time that keys the sampler and moving obstacles)
     "q_age",           # s: step's q_age (age of the joint state; nan when step did not run)
     "horizon",         # s: step's horizon (nan when step did not run)
@@ -73,9 +74,18 @@ TICK_VECTORS: tuple[str, ...] = (
 )
 
 
+#: The cloud a tick filtered with (all nan: none; docs/perception.md, "Bags"):
+#: the snapshot's stamp as the monitor had it (s, the cloud header's clock),
+#: the stamp given to ``set_cloud`` (s, the filter clock of ``t``), and the
+#: joint state the cloud was self-filtered at. Optional in older bags.
+TICK_CLOUD_SCALARS: tuple[str, ...] = ("cloud_stamp", "cloud_t")
+TICK_CLOUD_VECTORS: tuple[str, ...] = ("cloud_q",)
+
+
 def tick_layout(n: int) -> list[tuple[str, int]]:
     """(label, size) of every ``~/tick_input`` field for ``n`` joints."""
-    return [(k, 1) for k in TICK_SCALARS] + [(k, n) for k in TICK_VECTORS]
+    return ([(k, 1) for k in TICK_SCALARS] + [(k, n) for k in TICK_VECTORS]
+            + [(k, 1) for k in TICK_CLOUD_SCALARS] + [(k, n) for k in TICK_CLOUD_VECTORS])
 
 
 def decode_tick(layout: Sequence[tuple[str, int]], data: Sequence[float]) -> dict[str, Any]:
@@ -85,7 +95,8 @@ def decode_tick(layout: Sequence[tuple[str, int]], data: Sequence[float]) -> dic
     i = 0
     for label, size in layout:
         vals = list(data[i: i + size])
-        out[label] = vals[0] if size == 1 and label in TICK_SCALARS else vals
+        out[label] = (vals[0] if size == 1 and label in TICK_SCALARS + TICK_CLOUD_SCALARS
+                      else vals)
         i += size
     return out
 

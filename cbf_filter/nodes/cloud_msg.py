@@ -42,3 +42,26 @@ def cloud_points(msg: PointCloud2, frame_id: str | None = None) -> Points:
     fields = [(f.name, f.offset, f.datatype, f.count) for f in msg.fields]
     return parse_xyz(fields, msg.point_step, msg.row_step, msg.width, msg.height,
                      msg.is_bigendian, msg.data)
+
+
+def cdr_header(data: bytes) -> tuple[int, str] | None:
+    """``(stamp ns, frame_id)`` of a serialized message that starts with a
+    ``std_msgs/Header`` (PointCloud2), read from the CDR bytes without
+    deserializing the rest; None when the bytes are not plain CDR or too short.
+
+    CDR: 4 bytes of encapsulation (byte 1: 1 little-, 0 big-endian), then
+    ``stamp.sec`` (int32), ``stamp.nanosec`` (uint32), ``frame_id`` (uint32
+    length with the NUL, the characters)."""
+    if len(data) < 16 or data[0] != 0 or data[1] not in (0, 1):
+        return None
+    order = 'little' if data[1] == 1 else 'big'
+    sec = int.from_bytes(data[4:8], order, signed=True)
+    nsec = int.from_bytes(data[8:12], order)
+    length = int.from_bytes(data[12:16], order)
+    if length < 1 or 16 + length > len(data):
+        return None
+    try:
+        frame = data[16:16 + length - 1].decode('utf-8')
+    except UnicodeDecodeError:
+        return None
+    return sec * 10**9 + nsec, frame

@@ -8,7 +8,9 @@ recordings ``~/tick_input`` (every tick's inputs, to re-run it exactly) and
 ``~/run_info`` (what ran; see cbf_filter/core/runinfo.py). Nothing is
 commanded before both inputs have arrived; stale or refused input gives zero
 velocity with the reason in diagnostics. Obstacles: the ``scene_file`` plus
-live ``obstacles`` markers. See docs/ros-interface.md for the contract.
+live ``obstacles`` markers, and with ``cloud_topic`` a depth camera's
+PointCloud2 (:mod:`cbf_filter.nodes.cloud_input`: preprocessed off the tick;
+no cloud yet, a stale or a refused one: zero). See docs/ros-interface.md for the contract.
 
 :class:`FilterBase` is the filter shared by this plain node and the managed
 one (:mod:`cbf_filter.nodes.filter_lifecycle_node`): :meth:`FilterBase.open_filter`
@@ -34,7 +36,8 @@ from cbf_filter.core.command import ValidityProfile, hermite_sample
 from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
 from cbf_filter.nodes import convert as cv
 from cbf_filter.nodes.command_msgs import trajectory_arrays
-from cbf_filter.nodes.filter_params import FILTER_KEYS, PARAMS, RUNTIME, SPECS, validity
+from cbf_filter.nodes.filter_params import (FILTER_KEYS, PARAMS, RUNTIME, SPECS, cloud_settings,
+                                            validity)
 from cbf_filter.nodes.filter_tick import TickMixin, reason_kind
 from cbf_filter.nodes.params import (StartupError, Throttle, ZeroOnExit, declare,
                                      dynamic_changes, load_scene_param, loosens, run,
@@ -53,6 +56,7 @@ class FilterBase(TickMixin):
     def __init__(self, name: str, **node_args) -> None:  # node_args: rclpy Node's
         super().__init__(name, **node_args)
         self.p = p = declare(self, PARAMS)
+        self.cloud_settings = cloud_settings(p)  # None: no cloud_topic
         if p['method'] == 'passthrough' and not p['allow_passthrough']:
             raise StartupError("parameter 'method': passthrough does not filter; it needs "
                                'allow_passthrough:=true')
@@ -75,6 +79,8 @@ class FilterBase(TickMixin):
         self.robot = self.filter = self.scene = self.gate = self.profile = None
         self.pub_cmd = self.pub_traj = self.pub_status = self.pub_markers = None
         self.run_record = None
+        # The cloud input, what feeds set_cloud, this tick's snapshot and its record.
+        self.cloud = self.cloud_feed = self.cloud_snap = self.cloud_used = None
         self.created: list = []  # (destroy, entity) of everything open_filter made
         self.timer_entities: list = []  # (destroy, entity) of start_timers' timers
         self.timers_started = False
@@ -128,16 +134,31 @@ class FilterBase(TickMixin):
         # MoveIt Servo's default output: sampled at each tick's time, by joint name.
         self.create_subscription(JointTrajectory, '~/nominal_trajectory', self.on_trajectory, 1)
         self.create_subscription(MarkerArray, 'obstacles', self.on_obstacles_raw, 10, raw=True)
+        cloud_topic = self.open_cloud(robot)
         # What ran (~/run_info) and what each tick decided on (~/tick_input).
         self.run_record = RunRecord(self, {
             'state': self.resolve_topic_name('joint_states'),
             'nominal': self.resolve_topic_name('~/nominal_command'),
             'obstacles': self.resolve_topic_name('obstacles'),
+            **({'cloud': cloud_topic} if cloud_topic else {}),
             'filtered_command': self.pub_cmd.topic_name, 'status': self.pub_status.topic_name,
             **({'filtered_trajectory': self.pub_traj.topic_name} if self.pub_traj else {}),
             'diagnostics': self.pub_diag.topic_name, 'markers': self.pub_markers.topic_name})
         self.created = self._new_entities(before)
         self.not_ready = None
+
+    def open_cloud(self, robot) -> str | None:
+        """The cloud input when ``cloud_topic`` is set (its resolved name, else None)."""
+        if self.cloud_settings is None:
+            return None
+        from cbf_filter.core.cloud.arm import ArmBodies
+        from cbf_filter.core.cloud.feed import CloudFeed
+        from cbf_filter.nodes.cloud_input import CloudInput
+        topic = self.resolve_topic_name(self.p['cloud_topic'])
+        self.cloud = CloudInput(self, topic, self.cloud_settings, ArmBodies(robot),
+                                self.p['cloud_max_bytes'])
+        self.cloud_feed = CloudFeed(self.cloud_settings.max_obstacle_speed)
+        return topic
 
     def start_timers(self) -> None:
         """Start filtering: the tick and marker timers."""
@@ -161,6 +182,8 @@ class FilterBase(TickMixin):
         # After stop() the ZeroOnExit's shutdown hook (params.before_shutdown) is a no-op,
         # so destroying its publisher leaves nothing that would publish later.
         self.close()
+        if self.cloud is not None:
+            self.cloud.close()
         for destroy, entity in self.created:
             destroy(entity)
         self.reset()
@@ -209,6 +232,8 @@ class FilterBase(TickMixin):
                 report_contacts(self.get_logger(), self.robot, q, c.moving_fallback
                                 if self.scene.has_moving() else c.fallback)
             self.q, self.q_time = q, now
+            if self.cloud is not None:  # the self-filter's history (arrival when unstamped)
+                self.cloud.add_joint_state(stamp * 1e-9 if stamp else now, q)
             # Age of the measurement when it arrived (stamp vs. this clock),
             # for the state prediction; 0 for unstamped or implausible stamps.
             lag = (self.get_clock().now().nanoseconds - stamp) * 1e-9

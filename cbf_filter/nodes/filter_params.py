@@ -8,8 +8,92 @@ node's states to diagnostic levels.
 """
 from __future__ import annotations
 
+import numpy as np
+
+from cbf_filter.core.cloud.monitor import CloudSettings
+from cbf_filter.core.cloud.preprocess import CloudConfig
 from cbf_filter.core.safety_filter import FilterConfig
-from cbf_filter.nodes.params import Param, robot_params
+from cbf_filter.core.states import STATE_LEVELS
+from cbf_filter.nodes.params import Param, StartupError, robot_params
+
+_C, _CS = CloudConfig(), CloudSettings()
+#: The cloud input (docs/perception.md); all read-only. cloud_topic empty: no cloud.
+CLOUD_PARAMS = (
+    Param('cloud_topic', '', 'sensor_msgs/PointCloud2 topic of a depth camera whose points are '
+          'obstacles; empty = no cloud (the filter sees only the scene and markers)'),
+    Param('cloud_frame', _CS.frame_id, 'frame_id the clouds must be stamped in (others are '
+          'refused, with their frame)'),
+    Param('camera_position', [0.0, 0.0, 0.0], 'Origin of cloud_frame in the scene frame '
+          '(tf2_echo <scene frame> <cloud_frame>: Translation)', 'm', array=float),
+    Param('camera_quaternion', [0.0, 0.0, 0.0, 1.0], 'Orientation (x, y, z, w) of cloud_frame '
+          'in the scene frame (tf2_echo: Rotation in Quaternion); normalised, zero refused',
+          array=float),
+    Param('cloud_min_range', _C.min_range, 'Range crop in the sensor frame: points nearer are '
+          'dropped', 'm', 0.0, 100.0),
+    Param('cloud_max_range', _C.max_range, 'Range crop: points farther are dropped', 'm', 0.0,
+          100.0, open_lo=True),
+    Param('cloud_workspace_min', [float(v) for v in _C.workspace_min], 'Workspace box, lower '
+          'corner (scene frame): points outside are dropped', 'm', array=float),
+    Param('cloud_workspace_max', [float(v) for v in _C.workspace_max], 'Workspace box, upper '
+          'corner', 'm', array=float),
+    Param('voxel_size', _C.voxel, 'Voxel edge of the cloud filter', 'm', 0.001, 1.0),
+    Param('min_points_per_voxel', _C.min_points_per_voxel, 'Voxels with fewer points are '
+          'dropped (speckle)', '', 1, 100000),
+    Param('max_voxels', _C.max_voxels, 'Refuse a cloud (with the count) that keeps more voxels '
+          'than this, rather than slow down', '', 1, 10000000),
+    Param('self_filter_padding', _CS.padding, 'Self-filter: cloud points within this of the '
+          'arm\'s (scaled) collision bodies are removed (MoveIt\'s padding)', 'm', 0.0, 1.0),
+    Param('self_filter_scale', _CS.scale, 'Self-filter: the bodies are scaled by this first '
+          '(MoveIt\'s scale)', '1', 1.0, 10.0),
+    Param('cloud_timeout', _CS.cloud_timeout, 'Zero output when the newest accepted cloud is '
+          'older than this (nav2 source_timeout); 0 = never stale', 's', 0.0, 100.0),
+    Param('max_obstacle_speed', _CS.max_obstacle_speed, 'Speed cloud points may have (they '
+          'carry none): the clearance to the cloud keeps speed x (age + horizon); 1.6 for '
+          'people (ISO/TS 15066)', 'm/s', 0.0, 10.0),
+    Param('cloud_max_rate', _CS.max_update_rate, 'Clouds stamped closer than 1/rate after the '
+          'last one handled are dropped unread; 0 = no limit', 'Hz', 0.0, 1000.0),
+    Param('joint_tolerance', _CS.joint_tolerance, 'A cloud is refused when no joint state is '
+          'this close to its stamp (the self-filter needs the arm where the camera saw it); '
+          'unstamped joint states count at their arrival', 's', 0.0, 10.0),
+    Param('cloud_max_bytes', 64_000_000, 'Refuse a cloud message larger than this unread '
+          '(640x480 x 32-byte points is 9.8 MB)', 'B', 1, 2**31 - 1),
+)
+
+
+#: CloudConfig / CloudSettings field -> the parameter that sets it (for error lines).
+_CLOUD_NAMES = {'min_range': 'cloud_min_range', 'max_range': 'cloud_max_range',
+                'workspace_min': 'cloud_workspace_min', 'workspace_max': 'cloud_workspace_max',
+                'voxel': 'voxel_size', 'max_update_rate': 'cloud_max_rate'}
+
+
+def cloud_settings(p) -> CloudSettings | None:
+    """The :class:`CloudSettings` of the parameter values ``p`` (a node's, or a
+    run_info's), None when ``cloud_topic`` is empty. Raises StartupError
+    (one line naming the parameter)."""
+    if not p.get('cloud_topic'):
+        return None
+    from cbf_filter.core.scene import Pose, SceneError
+    pos, quat = (np.asarray(p[k], dtype=float) for k in ('camera_position', 'camera_quaternion'))
+    if pos.shape != (3,):
+        raise StartupError(f"parameter 'camera_position' has {pos.size} values, expected 3")
+    try:
+        pose = Pose(pos, quat)
+    except SceneError as exc:
+        raise StartupError(f"parameter 'camera_quaternion': {exc}") from None
+    try:
+        config = CloudConfig(p['cloud_min_range'], p['cloud_max_range'],
+                             p['cloud_workspace_min'], p['cloud_workspace_max'], p['voxel_size'],
+                             p['min_points_per_voxel'], p['max_voxels'])
+        return CloudSettings(pose.rotation(), pose.position, p['cloud_frame'], config,
+                             p['self_filter_padding'], p['self_filter_scale'],
+                             p['cloud_timeout'], p['max_obstacle_speed'], p['cloud_max_rate'],
+                             p['joint_tolerance'])
+    except ValueError as exc:
+        text = str(exc).replace('cloud config ', '').replace('cloud settings ', '')
+        for field_name, param in _CLOUD_NAMES.items():
+            text = text.replace(f"'{field_name}'", f"'{param}'")
+        raise StartupError(f'parameter {text}') from None
+
 
 _D = FilterConfig()
 PARAMS = (
@@ -91,14 +175,14 @@ PARAMS = (
           'velocity limit x elapsed since the last accepted one', 'rad', 0.0, 10.0),
     Param('max_obstacles', 256, 'Refuse an obstacles MarkerArray that would make more '
           'obstacles than this (scene_file + markers)', '', 1, 100000),
+    *CLOUD_PARAMS,
 )
 FILTER_KEYS = ('method', 'rate_hz', 'risk', 'samples', 'beta', 'kappa', 'margin',
                'velocity_scale', 'latency_factor', 'seed', 'fallback', 'structure',
                'barrier_form', 'activation_distance', 'min_ball_scale', 'step_per_clearance',
                'moving_fallback', 'recovery_gain', 'moving_clearance_time', 'verify_rounds',
                'verify_fraction', 'tick_budget')  # (+ command_validity: validity())
-LEVEL = {'fast': 0, 'constructed': 0, 'passthrough': 1, 'fallback': 1, 'stale': 1,
-         'invalid': 2, 'waiting': 1, 'deadline': 1}
+LEVEL = STATE_LEVELS  # (core/states.py: the one table)
 SPECS = {s.name: s for s in PARAMS}
 RUNTIME = tuple(s.name for s in PARAMS if s.dynamic)
 

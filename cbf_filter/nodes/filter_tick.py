@@ -48,15 +48,19 @@ class TickMixin:
         if self.t0 == 0.0:  # sim time without /clock yet at start: count from here
             self.t0 = now
         reason, res, self.tick_inputs = None, None, (math.nan, math.nan)
+        self.cloud_used = None
         u_prev = self.filter.last_command
         if self.errors:
             self.state, reason = 'invalid', next(iter(self.errors.values()))
         elif (why := self.stale_reason(now)) is not None:
             self.state, reason = 'stale', why
+        elif (held := self.cloud_hold(now)) is not None:
+            self.state, reason = held
         else:
             try:
                 if self.u_traj is not None:
                     self.u_nom = self.nominal_at(stamp_ns)
+                self.apply_cloud()
                 self.tick_inputs = (now - self.q_time + self.q_lag, self.filter.horizon)
                 res = self.filter.step(self.q, self.u_nom, now - self.t0, *self.tick_inputs,
                                        deadline=start + self.budget)
@@ -70,7 +74,7 @@ class TickMixin:
         self.filter.record_command(u)  # what the arm executes until the next tick
         self.publish_command(u, res.q_used if res is not None else self.q, stamp_ns)
         self.run_record.tick(cv.STATE_CODES[self.state], now - self.t0, *self.tick_inputs, self.q,
-                             self.u_nom, u_prev, res, u)
+                             self.u_nom, u_prev, res, u, cloud=self.cloud_used)
         if res is not None and math.isfinite(res.h):
             self.min_h = min(self.min_h, res.h)
         self.last = res
@@ -78,6 +82,30 @@ class TickMixin:
         self.check_overrun(now)
         self.pub_status.publish(cv.float_array(self.status(now, res, u), cv.STATUS_FIELDS))
         self.publish_diagnostics(res, reason)
+
+    def cloud_hold(self, now: float) -> tuple[str, str] | None:
+        """``(state, reason)`` when the cloud input holds the arm (no cloud
+        yet: waiting; older than cloud_timeout: stale; the newest refused:
+        invalid), None when the tick may filter (then ``self.cloud_snap`` is
+        the one snapshot it uses; None without a cloud_topic)."""
+        self.cloud_snap = None
+        if self.cloud is None:
+            return None
+        state, why, snap = self.cloud.gate(now)
+        if state != 'fresh':
+            return state, f'cloud on {self.cloud.sub.topic_name}: {why}'
+        self.cloud_snap = snap
+        return None
+
+    def apply_cloud(self) -> None:
+        """Give the filter the tick's cloud (core/cloud/feed.py: the path the
+        replay takes too) and note it for the tick record."""
+        snap = self.cloud_snap
+        if snap is None:
+            return
+        stamp = snap.stamp - self.t0  # on the clock of step's t
+        self.cloud_feed.apply(self.filter, snap, stamp)
+        self.cloud_used = (snap.stamp, stamp, snap.q)
 
     def stale_reason(self, now: float) -> str | None:
         """Why the inputs are too old at ``now`` (ROS clock), None if fresh."""
@@ -170,13 +198,19 @@ class TickMixin:
             values.update(tick_ms=res.times.get('total', math.nan), h_m=res.h,
                           barrier_value_m=res.barrier_value, samples=res.samples,
                           support=res.support, risk_bound=res.risk_bound)
-        self.pub_diag.publish(cv.diagnostics(self.get_clock().now().to_msg(),
-                                             f'{self.get_fully_qualified_name()}: safety filter',
-                                             max(LEVEL[self.state], 1 if self.integrity else 0),
-                                             f'{self.state}: {reason}'
-                                             + (f'; {self.overrun}' if self.overrun else '')
-                                             + ''.join(f'; {v}' for v in self.integrity.values()),
-                                             values))
+        stamp = self.get_clock().now().to_msg()
+        arr = cv.diagnostics(stamp, f'{self.get_fully_qualified_name()}: safety filter',
+                             max(LEVEL[self.state], 1 if self.integrity else 0),
+                             f'{self.state}: {reason}'
+                             + (f'; {self.overrun}' if self.overrun else '')
+                             + ''.join(f'; {v}' for v in self.integrity.values()), values)
+        if self.cloud is not None:  # its own entry: state, reason, counts, size, times
+            c = self.cloud.values(now)
+            arr.status.extend(cv.diagnostics(
+                stamp, f'{self.get_fully_qualified_name()}: cloud',
+                0 if c['cloud_state'] == 'fresh' else LEVEL[c['cloud_state']],
+                f"{c['cloud_state']}: {c['cloud_reason']}", c).status)
+        self.pub_diag.publish(arr)
 
     def publish_markers(self) -> None:
         closest = self.last.closest if self.last is not None else None

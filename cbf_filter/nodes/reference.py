@@ -62,17 +62,20 @@ STATE_DOCS: dict[str, str] = {
     'constructed': 'barrier built, QP solved',
     'passthrough': 'method passthrough: u = u_nom, clipped to the limits (no filtering)',
     'fallback': 'the method failed (construction, QP, step check): the fallback command',
-    'stale': 'nominal command or joint state older than command_timeout, or frozen: zero',
-    'invalid': 'refused input (command, joint state, obstacles): zero',
+    'stale': 'nominal command or joint state older than command_timeout, or frozen; or the '
+             'newest cloud older than cloud_timeout: zero',
+    'invalid': 'refused input (command, joint state, obstacles, the newest cloud): zero',
     'deadline': 'out of time (tick_budget): the nominal scaled until the Lipschitz bound clears '
                 'its step over the horizon (zero inside the margin)',
+    'waiting': 'cloud_topic is set and no cloud has been accepted yet: zero (nav2\'s '
+               'source_timeout semantics: no data, no motion)',
 }
 
 #: ``~/tick_input`` fields: label -> meaning (sizes come from the layout).
 TICK_DOCS: dict[str, str] = {
     'tick': 'index of the published command since the node started (0, 1, ...)',
-    'state': 'the `~/status` state code; 4 (stale) and 5 (invalid) mean zero was sent without '
-             'running the filter',
+    'state': 'the `~/status` state code; 4 (stale), 5 (invalid) and 7 (waiting) mean zero was '
+             'sent without running the filter',
     't': "step's `t`: the tick time, which keys the sampler and places moving obstacles [s]",
     'q_age': "step's `q_age`: age of the joint state [s] (nan when step did not run)",
     'horizon': "step's `horizon` [s] (nan when step did not run)",
@@ -83,6 +86,10 @@ TICK_DOCS: dict[str, str] = {
     'u_prev': 'the command the state prediction started from (the last one sent) [rad/s]',
     'q_used': 'the state step filtered: q after the prediction [rad] (nan: step did not run)',
     'u': 'the command published on `~/filtered_command` this tick [rad/s]',
+    'cloud_stamp': 'the cloud the tick filtered with: its header stamp as the node read it '
+                   '[s] (nan: no cloud)',
+    'cloud_t': 'that cloud\'s stamp on the filter clock of `t`, as given to `set_cloud` [s]',
+    'cloud_q': 'the joint state that cloud was self-filtered at [rad] (nan: no cloud)',
 }
 
 _BEGIN = '<!-- BEGIN generated: {} -->'
@@ -161,9 +168,11 @@ def tick_table() -> str:
     layout = run_record.runinfo.tick_layout(1)
     labels = [k for k, _ in layout]
     _same_keys('TICK_DOCS', labels, TICK_DOCS)
+    ri = run_record.runinfo
+    vectors = ri.TICK_VECTORS + ri.TICK_CLOUD_VECTORS
     rows = ['| label | size | meaning |', '|---|---|---|']
     for k, size in layout:
-        rows.append(f'| `{k}` | {"1" if size == 1 and k in run_record.runinfo.TICK_SCALARS else "n"}'
+        rows.append(f'| `{k}` | {"n" if k in vectors else "1"}'
                     f' | {TICK_DOCS[k]} |')
     return '\n'.join(rows)
 

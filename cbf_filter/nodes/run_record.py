@@ -41,10 +41,11 @@ class RunRecord:
         if self.node.filter.config is not self.config:
             self._guard(self._publish_info)
 
-    def tick(self, *args) -> None:
+    def tick(self, *args, cloud=None) -> None:
         """After a published command: ``state, t, q_age, horizon, q, u_nom,
-        u_prev, res, u`` (``res`` the FilterResult or None)."""
-        self._guard(self._publish_tick, *args)
+        u_prev, res, u`` (``res`` the FilterResult or None); ``cloud``: the
+        ``(cloud_stamp, cloud_t, cloud_q)`` the tick filtered with (None: no cloud)."""
+        self._guard(self._publish_tick, *args, cloud)
 
     def _guard(self, fn, *args) -> None:
         try:  # the record must never take the control path down
@@ -75,17 +76,20 @@ class RunRecord:
         self.pub_info.publish(String(data=runinfo.encode(info)))
 
     def _publish_tick(self, state: int, t: float, q_age: float, horizon: float, q, u_nom,
-                      u_prev, res, u) -> None:
+                      u_prev, res, u, cloud) -> None:
         self.check()
         n, nan = self.node.robot.n, math.nan
         filt = self.node.filter
         scene_version = filt.scene.version if filt.scene is not None else -1
         head = [self.count, state, t, q_age, horizon, scene_version, self.version]
         vecs = [q, u_nom, u_prev, res.q_used if res is not None else None, u]
+        c_stamp, c_t, c_q = cloud if cloud is not None else (nan, nan, None)
         data = array.array('d')
         data.frombytes(np.concatenate(
             [np.asarray(head, dtype=float)] + [np.full(n, nan) if v is None else
-                                               np.asarray(v, dtype=float) for v in vecs]).tobytes())
+                                               np.asarray(v, dtype=float) for v in vecs]
+            + [np.array([c_stamp, c_t]), np.full(n, nan) if c_q is None else
+               np.asarray(c_q, dtype=float)]).tobytes())
         self.msg.data = data
         self.pub_tick.publish(self.msg)
         self.count += 1

@@ -46,7 +46,7 @@ class Recorder:
         self.run_infos.append(info)
         if self.follow_roles:  # its topics, wherever remapped, and its parameter changes
             for t in [info["topics"].get(role) for role in (
-                    "state", "nominal", "obstacles", "filtered_command", "status",
+                    "state", "nominal", "obstacles", "cloud", "filtered_command", "status",
                     "tick_input")] + ["/parameter_events"]:
                 if t and t not in self.wanted:
                     self.wanted.append(t)

@@ -1,0 +1,197 @@
+"""filter_node with a cloud_topic, as a real process over real DDS: the cloud
+states (waiting, stale, invalid, fresh) on ~/status and in the diagnostics'
+cloud entry, each kind of bad cloud refused with its one-line reason while the
+tick keeps its rate, and a bad camera pose refused at start-up.
+
+The test process plays planner, arm and camera. Every wait is bounded.
+"""
+import time
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import PointCloud2, PointField
+
+from cbf_filter.nodes.cloud_msg import cloud_message
+from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS
+from rosproc import start_node, stop_node
+from test_nodes import START, Probe, ros  # noqa: F401 (ros: the probe fixture)
+
+COL = {f: i for i, f in enumerate(STATUS_FIELDS)}
+CAM = [0.0, 0.0, 1.5]  # camera frame origin in the scene; identity orientation
+TOPIC = '/cam/points'
+BOOT = 60.0  # s: a process start on a loaded machine, not a timing claim
+ARGS = ('-p', f'cloud_topic:={TOPIC}', '-p', 'cloud_frame:=cam', '-p',
+        f'camera_position:={CAM}', '-p', 'cloud_timeout:=0.5', '-p', 'max_voxels:=2000',
+        '-p', 'cloud_max_bytes:=3000000', '-p', 'cloud_max_rate:=30.0')
+
+
+def patch(centre, half=0.05, step=0.01) -> np.ndarray:
+    """A square of points (scene frame ``centre``, in the plane z = const),
+    as the camera at CAM sees it (its frame: scene minus CAM)."""
+    g = np.arange(-half, half + 1e-9, step)
+    x, y = np.meshgrid(g, g)
+    pts = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1) + np.asarray(centre)
+    return (pts - CAM).astype(np.float32)
+
+
+FAR = patch([1.0, 1.0, 1.0])            # a small obstacle far from the arm: accepted
+WIDE = patch([0.0, 0.0, 1.45], 1.0)     # 40 000 points, ~10 000 voxels: over max_voxels
+HUGE = np.zeros((210_000, 3), np.float32) + np.float32(0.3)  # 3.4 MB: over cloud_max_bytes
+
+
+class CloudProbe(Probe):
+    """Probe plus a camera: ``stream`` (xyz or None) is published at 10 Hz
+    with the current time; :meth:`send` publishes one message now."""
+
+    def __init__(self, node, ex) -> None:
+        super().__init__(node, ex)
+        self.pub_cloud = node.create_publisher(PointCloud2, TOPIC, 5)
+        self.stream, self._next_cloud = None, 0.0
+        self.cloud_diag = []
+        node.create_subscription(
+            DiagnosticArray, '/diagnostics', lambda m: self.cloud_diag.extend(
+                s for s in m.status if s.name == '/filter_node: cloud'), 50)
+
+    def now(self) -> Time:
+        return self.node.get_clock().now().to_msg()
+
+    def send(self, msg) -> None:
+        msg.header.stamp = self.now()
+        self.pub_cloud.publish(msg)
+
+    def _publish(self) -> None:
+        super()._publish()
+        now = time.monotonic()
+        if self.stream is not None and now >= self._next_cloud:
+            self._next_cloud = now + 0.1
+            self.pub_cloud.publish(cloud_message(self.stream, 'cam', self.now()))
+
+    def state(self):
+        return int(self.status[-1][COL['state']]) if self.status else None
+
+    def cloud_values(self) -> dict:
+        return {kv.key: kv.value for kv in self.cloud_diag[-1].values} if self.cloud_diag else {}
+
+    def wait_state(self, name: str, timeout: float = 5.0) -> bool:
+        return self.wait(lambda: self.state() == STATE_CODES[name], timeout)
+
+    def wait_reason(self, text: str, timeout: float = 5.0) -> bool:
+        return self.wait(lambda: bool(self.cloud_diag) and text in
+                         self.cloud_values().get('cloud_reason', ''), timeout)
+
+
+def missing_z() -> PointCloud2:
+    msg = cloud_message(FAR, 'cam', Time())
+    msg.fields = [PointField(name=n, offset=o, datatype=PointField.FLOAT32, count=1)
+                  for n, o in (('x', 0), ('y', 4))]
+    return msg
+
+
+@pytest.fixture(scope='module')
+def cloud_node(ros, tmp_path_factory):  # noqa: F811
+    tmp = tmp_path_factory.mktemp('cloud_node')
+    probe = CloudProbe(*ros)
+    probe.q, probe.u = probe.joint_state(START), np.full(7, 0.05)
+    p = start_node(tmp, 'filter_node', *ARGS)
+    try:
+        assert probe.wait(lambda: probe.status or p.poll() is not None, BOOT), p.log.read_text()
+        yield probe, p
+    finally:
+        probe.stream = None
+        assert stop_node(p) == 0, p.log.read_text()
+
+
+def test_no_cloud_yet_is_waiting_with_zero(cloud_node):
+    probe, p = cloud_node
+    assert probe.wait_state('waiting'), p.log.read_text()
+    assert probe.wait_cmd(lambda c: np.all(c == 0.0), 2.0)
+    assert probe.wait_reason('no cloud received yet'), probe.cloud_values()
+    assert probe.cloud_diag[-1].level == b'\x01'
+
+
+def test_a_cloud_then_none_is_fresh_then_stale(cloud_node):
+    probe, p = cloud_node
+    probe.stream = FAR
+    assert probe.wait(lambda: probe.state() in (STATE_CODES['fast'], STATE_CODES['constructed']),
+                      10.0), (probe.state(), probe.cloud_values(), p.log.read_text()[-2000:])
+    assert probe.wait_cmd(lambda c: np.allclose(c, probe.u), 3.0)  # far cloud: unchanged
+    vals = probe.cloud_values()
+    assert int(vals['cloud_accepted']) >= 1 and int(vals['cloud_voxels']) > 0, vals
+    probe.stream = None
+    assert probe.wait_state('stale', 3.0), probe.cloud_values()
+    assert probe.wait_reason('cloud_timeout 0.5 s')
+    assert probe.wait_cmd(lambda c: np.all(c == 0.0), 2.0)
+
+
+@pytest.mark.parametrize('kind, reason', [
+    ('frame', "cloud in frame 'other_frame', expected 'cam'"),
+    ('fields', "field 'z'"),
+    ('nan', 'no finite point'),
+    ('voxels', 'over the bound max_voxels = 2000'),
+    ('huge', 'over cloud_max_bytes 3000000'),
+])
+def test_a_bad_cloud_is_refused_with_its_reason_until_a_good_one(cloud_node, kind, reason):
+    probe, p = cloud_node
+    probe.stream = FAR
+    assert probe.wait(lambda: probe.state() in (STATE_CODES['fast'], STATE_CODES['constructed']),
+                      10.0), probe.cloud_values()
+    probe.stream = None
+    probe.spin(0.15)  # past the rate limit (30 Hz) since the last good cloud
+    msg = {'frame': lambda: cloud_message(FAR, 'other_frame', Time()),
+           'fields': missing_z,
+           'nan': lambda: cloud_message(np.full((20, 3), np.nan, np.float32), 'cam', Time()),
+           'voxels': lambda: cloud_message(WIDE, 'cam', Time()),
+           'huge': lambda: cloud_message(HUGE, 'cam', Time())}[kind]()
+    k = len(probe.cmds)
+    probe.send(msg)
+    assert probe.wait_state('invalid', 5.0), (probe.cloud_values(), p.log.read_text()[-2000:])
+    assert probe.wait_reason(reason), probe.cloud_values()
+    text = probe.cloud_values()['cloud_reason']
+    assert '\n' not in text and probe.cloud_diag[-1].level == b'\x02'
+    assert probe.wait_cmd(lambda c: np.all(c == 0.0), 2.0)
+    assert len(probe.cmds) > k  # the tick went on
+    probe.stream = FAR  # the next good cloud ends it
+    assert probe.wait(lambda: probe.state() in (STATE_CODES['fast'], STATE_CODES['constructed']),
+                      5.0), probe.cloud_values()
+    probe.stream = None
+
+
+def test_a_1khz_burst_does_not_stall_the_tick(cloud_node):
+    probe, p = cloud_node
+    probe.stream = FAR
+    assert probe.wait(lambda: probe.state() in (STATE_CODES['fast'], STATE_CODES['constructed']),
+                      10.0), probe.cloud_values()
+    dropped0 = int(probe.cloud_values().get('cloud_dropped', 0))
+    k = len(probe.cmds)
+    msg = cloud_message(FAR, 'cam', Time())
+    end, sent, nxt = time.monotonic() + 2.0, 0, time.monotonic()
+    while time.monotonic() < end:
+        if time.monotonic() >= nxt:
+            probe.send(msg)
+            sent, nxt = sent + 1, nxt + 0.001
+        probe._publish()
+        probe.ex.spin_once(timeout_sec=0.0)
+    probe.spin(0.5)
+    stamps = [t for t, _ in probe.cmds[k:]]
+    gaps = np.diff(stamps)
+    # 100 Hz ticks: ~250 commands in 2.5 s; a stall would leave a gap of the burst's length
+    assert len(stamps) > 100 and gaps.max() < 0.5, (len(stamps), gaps.max(), sent)
+    vals = probe.cloud_values()
+    assert int(vals['cloud_dropped']) - dropped0 > 100, (vals, sent)
+    assert probe.state() in (STATE_CODES['fast'], STATE_CODES['constructed']), vals
+    probe.stream = None
+
+
+def test_a_zero_camera_quaternion_is_refused_at_start(tmp_path):
+    p = start_node(tmp_path, 'filter_node', '-p', f'cloud_topic:={TOPIC}',
+                   '-p', 'camera_quaternion:=[0.0, 0.0, 0.0, 0.0]')
+    try:
+        p.wait(BOOT)
+    finally:
+        rc = stop_node(p)
+    log = p.log.read_text()
+    assert rc == 2, log
+    lines = [ln for ln in log.splitlines() if 'camera_quaternion' in ln]
+    assert lines and 'zero norm' in lines[0], log
