@@ -29,9 +29,8 @@ from sensor_msgs.msg import PointCloud2
 
 from cbf_filter.core.cloud.arm import ArmBodies
 from cbf_filter.core.cloud.monitor import CloudMonitor, CloudSettings, CloudSnapshot
-from cbf_filter.core.cloud.pointcloud import CloudFormatError
 from cbf_filter.core.cloud.staleness import cloud_state
-from cbf_filter.nodes.cloud_msg import cdr_header, cloud_points
+from cbf_filter.nodes.cloud_msg import raw_cloud
 
 #: Depth 1, best effort: the newest cloud only, and a camera publishing either
 #: reliable or best-effort (sensor data) matches.
@@ -151,21 +150,6 @@ class CloudInput:
 
     def _handle(self, data: bytes, arrival: float) -> str | None:
         """One cloud through the monitor; None when accepted, else the reason."""
-        from rclpy.serialization import deserialize_message
-        head = cdr_header(data)
-        stamp, frame = (head[0] * 1e-9, head[1]) if head else (arrival, self.monitor.settings.frame_id)
-        size, bound = len(data), self.max_bytes
-
-        def parse():
-            if head is None:
-                raise CloudFormatError('field \'header\': not readable from the serialized '
-                                       'message (not plain CDR)')
-            if size > bound:
-                raise CloudFormatError(f'message of {size} bytes is over cloud_max_bytes '
-                                       f'{bound}: refused unread')
-            try:
-                msg = deserialize_message(data, PointCloud2)
-            except Exception as exc:
-                raise CloudFormatError(f'not a PointCloud2: {exc}') from None
-            return cloud_points(msg)
+        stamp, frame, parse = raw_cloud(data, self.max_bytes, arrival,
+                                        self.monitor.settings.frame_id)
         return self.monitor.on_cloud(stamp, frame, parse)

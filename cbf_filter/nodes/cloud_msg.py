@@ -9,6 +9,8 @@ in a frame other than the expected one with the frame's name.
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 from sensor_msgs.msg import PointCloud2, PointField
 
@@ -65,3 +67,32 @@ def cdr_header(data: bytes) -> tuple[int, str] | None:
     except UnicodeDecodeError:
         return None
     return sec * 10**9 + nsec, frame
+
+
+def raw_cloud(data: bytes, max_bytes: int, arrival: float = 0.0,
+              frame_id: str = '') -> tuple[float, str, Callable[[], Points]]:
+    """A serialized PointCloud2 as :meth:`CloudMonitor.on_cloud` takes it:
+    ``(stamp s, frame_id, parse)`` from the header bytes, where ``parse``
+    deserializes and reads the points only when called (the monitor calls it
+    after the rate and frame checks). ``parse`` raises CloudFormatError for a
+    message over ``max_bytes`` (refused unread), an unreadable header (then
+    the stamp is ``arrival`` and the frame ``frame_id``) or bytes that are no
+    PointCloud2. The node and the replay both read clouds through here."""
+    from rclpy.serialization import deserialize_message
+    head = cdr_header(data)
+    stamp, frame = (head[0] * 1e-9, head[1]) if head else (arrival, frame_id)
+    size = len(data)
+
+    def parse() -> Points:
+        if head is None:
+            raise CloudFormatError("field 'header': not readable from the serialized message "
+                                   "(not plain CDR)")
+        if size > max_bytes:
+            raise CloudFormatError(f'message of {size} bytes is over cloud_max_bytes '
+                                   f'{max_bytes}: refused unread')
+        try:
+            msg = deserialize_message(data, PointCloud2)
+        except Exception as exc:
+            raise CloudFormatError(f'not a PointCloud2: {exc}') from None
+        return cloud_points(msg)
+    return stamp, frame, parse

@@ -164,7 +164,9 @@ def refilter_bag(opt: RefilterOptions) -> int:
                                obstacles_topic=topic["obstacles"],
                                filtered_topic=topic["filtered_command"], overrides=changes,
                                tolerance=opt.tolerance, writer=writer, out_topic=out_topic,
-                               progress=bag.message_count() > PROGRESS_THRESHOLD)
+                               progress=bag.message_count() > PROGRESS_THRESHOLD,
+                               cloud_topic=run.topic("cloud") if run else None,
+                               parameters=run.first["parameters"] if run else None)
         else:
             res = refilter(bag, filt, state_topic=topic["state"], nominal_topic=topic["nominal"],
                            filtered_topic=topic["filtered_command"], status_topic=topic["status"],

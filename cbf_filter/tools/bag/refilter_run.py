@@ -2,6 +2,7 @@
 re-run in order exactly as the node ran it (:func:`refilter_run`)."""
 from __future__ import annotations
 
+import math
 import sys
 from typing import Any
 
@@ -56,14 +57,16 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
                  first_version: int, max_obstacles: int, obstacles_topic: str | None,
                  filtered_topic: str | None, overrides: dict[str, Any], tolerance: float,
                  writer: BagWriter | None = None, out_topic: str | None = None,
-                 progress: bool = False) -> RefilterResult:
+                 progress: bool = False, cloud_topic: str | None = None,
+                 parameters: dict[str, Any] | None = None) -> RefilterResult:
     """Re-run every recorded tick of ``tick_topic`` (the node's ~/tick_input)
     in order, exactly as the node ran it: the configuration version and the
     obstacle set version it names are applied first (run_info configs, plus
     ``overrides``; recorded markers), the state prediction starts from the
     recorded previous command, and ``step`` gets the recorded q, u_nom, t,
-    q_age and horizon. Ticks the node held at zero (stale/invalid input) are
-    zero. The recorded command of a tick is the one in its record; it is
+    q_age and horizon, and the cloud it names (``cloud_topic``, with the
+    node's ``parameters``: :class:`~.refilter_cloud.CloudReplay`). Ticks the
+    node held at zero (stale/invalid/waiting input) are zero. The recorded command of a tick is the one in its record; it is
     checked against ``filtered_topic``."""
     import numpy as np
 
@@ -100,6 +103,14 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
     dup = sum(1 for a, b in zip(recs, recs[1:]) if b[0] == a[0])
     if dup:
         recs = [x for i, x in enumerate(recs) if i == 0 or x[0] != recs[i - 1][0]]
+    clouds = None
+    stamps = {r["cloud_stamp"] for *_, r in recs if math.isfinite(r.get("cloud_stamp", math.nan))}
+    if stamps:
+        if not (cloud_topic and topics.get(cloud_topic) and topics[cloud_topic].count):
+            raise BagError(f"{bag.path}: the tick records name {len(stamps)} clouds, but the bag "
+                           f"has no messages on the cloud topic {cloud_topic or '(none)'}")
+        from .refilter_cloud import CloudReplay
+        clouds = CloudReplay(bag, cloud_topic, parameters or {}, robot, stamps)
     arrays = ([m.data for m in bag.raw_messages([obstacles_topic])]
               if obstacles_topic and topics.get(obstacles_topic) else [])
     scenes = _SceneReplay(filt, max_obstacles, arrays)
@@ -127,7 +138,7 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
         bar = tqdm(total=len(recs), unit="tick", file=sys.stderr, desc="refilter", leave=False)
     rows = []
     missing_cfg: set[int] = set()
-    scene_off = stepped = same_q = 0
+    scene_off = stepped = same_q = cloud_off = 0
     for _, log_time, publish_time, r in recs:
         if bar is not None:
             bar.update(1)
@@ -150,6 +161,8 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
             u = np.zeros(n)
         else:
             filt.record_command(np.asarray(r["u_prev"], dtype=float))
+            if clouds is not None and not clouds.apply(filt, r):
+                cloud_off += 1
             try:
                 res = filt.step(np.asarray(r["q"], dtype=float),
                                 np.asarray(r["u_nom"], dtype=float), r["t"], r["q_age"],
@@ -176,6 +189,12 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
         warnings.append(f"{scene_off} ticks name an obstacle set version that the recorded "
                         f"markers on {obstacles_topic} do not reach (markers before the "
                         "recording started, or lost)")
+    if cloud_off:
+        warnings.append(f"{cloud_off} ticks' clouds could not be rebuilt (not in the bag: "
+                        f"{clouds.missing}; refused: {'; '.join(clouds.failed) or 'none'}): "
+                        "they ran with the cloud before")
+    if clouds is not None:
+        checks.append(f"{len(stamps)} clouds named by the tick records, read from {cloud_topic}")
     checks.append(f"the predicted state (q_used) equals the node's on {same_q} of the "
                   f"{stepped} ticks re-run through step")
     # The recorded commands: the records' own, checked against the command topic.
