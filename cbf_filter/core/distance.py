@@ -35,7 +35,9 @@ import coal
 import numpy as np
 import pinocchio as pin
 
+from .distance_cloud import CloudPairsMixin
 from .kinematics import ChainKinematics
+from .lazy import LazyBatch
 from .robot import Robot
 
 
@@ -76,14 +78,16 @@ class ObstacleGeometry:
     placement: pin.SE3
 
 
-class DistanceModel:
-    """h(q) for one configuration or a batch, over a robot and a set of obstacles."""
+class DistanceModel(CloudPairsMixin):
+    """h(q) for one configuration or a batch, over a robot and a set of obstacles
+    (and a depth cloud: :mod:`.distance_cloud`)."""
 
     def __init__(self, robot: Robot, obstacles: Sequence[ObstacleGeometry] = ()) -> None:
         self.robot = robot
         # Batched kinematics for the per-sample bound in batch_lazy (None for
         # a chain with a joint that is neither revolute nor prismatic).
         self._chain = ChainKinematics.from_robot(robot)
+        self.cloud = None
         self.set_obstacles(obstacles)
 
     # ---------------------------------------------------------------- set-up
@@ -147,6 +151,10 @@ class DistanceModel:
         self._active = np.ones(len(pairs), dtype=bool)
         self._data = r.model.createData()
         self.offset = np.zeros(len(pairs))
+        self._n_prim = len(pairs)
+        if self.cloud is not None:  # a cloud outlives an obstacle change
+            cloud, self.cloud = self.cloud, None
+            self.set_cloud(cloud)
 
     def set_pair_offsets(self, offsets: np.ndarray) -> None:
         """Per-pair clearance kept on top of the margin (m, ≥ 0): every query
@@ -164,6 +172,7 @@ class DistanceModel:
             self.geom_model.geometryObjects[gid].placement = M
 
     def _set_active(self, mask: np.ndarray) -> None:
+        mask = mask[: self._n_prim]  # (the cloud's pairs are not coal's)
         if np.array_equal(mask, self._active):
             return
         gd = self.geom_data
@@ -178,12 +187,14 @@ class DistanceModel:
     def pair_distances(self, q: np.ndarray, raw: bool = False) -> np.ndarray:
         """Signed distance of every pair at ``q`` (brute force, all pairs),
         less the pair offsets unless ``raw``."""
-        self._set_active(np.ones(len(self.pairs), dtype=bool))
+        self._set_active(np.ones(self._n_prim, dtype=bool))
         pin.computeDistances(self.robot.model, self._data, self.geom_model, self.geom_data,
                              self.robot.to_pin(q))
         # Iterating the result vector is 2.4x faster than indexing it (133 pairs: 42 vs 99 µs).
         d = np.fromiter((res.min_distance for res in self.geom_data.distanceResults), float,
-                        len(self.pairs))
+                        self._n_prim)
+        if self.cloud is not None:
+            d = np.concatenate([d, self.cloud.distances(q)])
         return d if raw else d - self.offset
 
     def some_pair_distances(self, q: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -193,7 +204,12 @@ class DistanceModel:
         pin.computeDistances(self.robot.model, self._data, self.geom_model, self.geom_data,
                              self.robot.to_pin(q))
         res = self.geom_data.distanceResults
-        return np.array([res[int(k)].min_distance - self.offset[k] for k in np.flatnonzero(mask)])
+        d = np.array([res[int(k)].min_distance - self.offset[k]
+                      for k in np.flatnonzero(mask[: self._n_prim])])
+        if self.cloud is not None:
+            ks = np.flatnonzero(mask[self._n_prim:]) + self._n_prim
+            d = np.concatenate([d, self.pair_distances(q)[ks]])
+        return d
 
     def report(self, q: np.ndarray) -> DistanceReport:
         """``h(q)`` over all pairs with the attaining pair and nearest points."""
@@ -202,6 +218,8 @@ class DistanceModel:
             return DistanceReport(np.inf, None, z, z, z)
         d = self.pair_distances(q)
         k = int(np.argmin(d))
+        if self.is_cloud_pair(k):
+            return self._cloud_report(q, k, float(d[k]))
         res = self.geom_data.distanceResults[k]
         pa, pb = np.array(res.getNearestPoint1()), np.array(res.getNearestPoint2())
         nrm = np.array(res.normal)
@@ -230,10 +248,15 @@ class DistanceModel:
         """``h`` at each row of ``Q`` (N, n), over the pairs in ``mask`` (all
         pairs when None). Use :meth:`candidate_pairs` for a mask that gives
         exactly the all-pairs result inside a ball."""
+        if self.cloud is not None:
+            return self._cloud_batch(Q, mask)
+        return self._prim_batch(Q, mask)
+
+    def _prim_batch(self, Q: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
         N = Q.shape[0]
-        if not self.pairs:
+        if not self._n_prim:
             return np.full(N, np.inf)
-        self._set_active(np.ones(len(self.pairs), dtype=bool) if mask is None else mask)
+        self._set_active(np.ones(self._n_prim, dtype=bool) if mask is None else mask)
         model, data, gm, gd = self.robot.model, self._data, self.geom_model, self.geom_data
         res = gd.distanceResults
         QP = self.robot.to_pin(Q)
@@ -278,6 +301,12 @@ class DistanceModel:
         loop, as :meth:`batch_lazy` does for a single row, without its
         batch set-up)."""
         cand = np.flatnonzero(mask)
+        if self.cloud is not None:
+            return self._cloud_h_near(q, q_center, d_center, cand)
+        return self._h_near_prim(q, q_center, d_center, cand)
+
+    def _h_near_prim(self, q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
+                     cand: np.ndarray) -> float:
         if cand.size == 0:
             return np.inf
         lb = d_center[cand] - np.abs(q - q_center) @ self._rho[cand].T
@@ -307,10 +336,13 @@ class DistanceModel:
                              np.full(N, np.inf))
         cand = np.flatnonzero(self.candidate_pairs(d_center, float(np.max(
             np.linalg.norm(Q - q_center, axis=1)))) if mask is None else mask)
+        cloud = None
+        if self.cloud is not None:
+            cloud, cand = self._cloud_bounds(Q, q_center, d_center, cand), cand[cand < self._n_prim]
         LB = d_center[cand][None, :] - self.motion_bound(Q - q_center, cand)
         if self._chain is not None and N >= self.displacement_min_rows:
             LB = np.maximum(LB, self._pair_bounds(Q, q_center, d_center, cand))
-        return LazyBatch(self, Q, cand, LB, caps)
+        return LazyBatch(self, Q, cand, LB, caps, cloud)
 
     def _evaluate_rows(self, QP: np.ndarray, LB: np.ndarray, pair_ids: np.ndarray,
                        caps: np.ndarray) -> np.ndarray:
@@ -426,6 +458,9 @@ class DistanceModel:
         dists = np.empty(len(pair_ids))
         grads = np.zeros((len(pair_ids), r.n))
         for row, k in enumerate(int(i) for i in pair_ids):
+            if k >= self._n_prim:
+                dists[row], grads[row] = self._cloud_gradient(q, k)
+                continue
             p = self.pairs[k]
             res = pin.computeDistance(self.geom_model, self.geom_data, k)
             dists[row] = res.min_distance - self.offset[k]
@@ -450,75 +485,3 @@ class DistanceModel:
         # ω × p written out (np.cross costs ~15 µs of overhead for a 3-vector)
         return np.array([J6[0] + wy * pz - wz * py, J6[1] + wz * px - wx * pz,
                          J6[2] + wx * py - wy * px])
-
-
-class LazyBatch:
-    """:meth:`DistanceModel.batch_lazy` one row at a time, on demand.
-
-    ``value`` holds, per row, the result of ``batch_lazy`` where ``known``
-    and a certain lower bound of it elsewhere: ``min_p LB_ip`` (the bound of
-    every pair, so of the minimum and of any upper bound the capped loop
-    returns). A row whose every bound is at or above its cap is known from
-    the start (its value is the cap, as in ``batch_lazy``). The sampled
-    method asks only for the rows it needs (the smallest value, the rows the
-    construction loads or finds violated) and the remaining rows keep their
-    bound: a row satisfied at its lower bound is satisfied at its value."""
-
-    def __init__(self, model: DistanceModel, Q: np.ndarray, cand: np.ndarray,
-                 LB: np.ndarray, caps: np.ndarray) -> None:
-        self._model, self._cand, self._LB, self._caps = model, cand, LB, caps
-        self._QP = model.robot.to_pin(Q)
-        lbmin = LB.min(axis=1) if LB.shape[1] else np.full(len(Q), np.inf)
-        self.known = ~(lbmin < caps)
-        self.value = np.where(self.known, caps, lbmin)
-        self.evaluated = 0  # rows that needed coal calls
-
-    def __len__(self) -> int:
-        return len(self._QP)
-
-    def ensure(self, rows: np.ndarray) -> np.ndarray:
-        """Evaluate the given rows (those not known yet); their values."""
-        rows = np.asarray(rows, dtype=int)
-        todo = rows[~self.known[rows]]
-        if todo.size:
-            todo = np.unique(todo)
-            self.value[todo] = self._model._evaluate_rows(self._QP[todo], self._LB[todo],
-                                                          self._cand, self._caps[todo])
-            self.known[todo] = True
-            self.evaluated += int(todo.size)
-        return self.value[rows]
-
-    def all(self) -> np.ndarray:
-        """Every row evaluated: exactly ``batch_lazy``'s result (a copy)."""
-        self.ensure(np.flatnonzero(~self.known))
-        return self.value.copy()
-
-    def minimum(self) -> float:
-        """The smallest value of ``batch_lazy``'s result, evaluating rows in
-        increasing bound until no unevaluated bound is below the best value."""
-        chunk = 4  # first the few lowest bounds, then every row still below the best
-        while True:
-            lo = np.flatnonzero(~self.known)
-            if lo.size == 0:
-                break
-            best = float(self.value[self.known].min()) if self.known.any() else np.inf
-            below = lo[self.value[lo] < best]
-            if below.size == 0:
-                break
-            if below.size > chunk:
-                below = below[np.argpartition(self.value[below], chunk - 1)[:chunk]]
-            self.ensure(below)
-            chunk = len(self.value)
-        return float(self.value.min()) if len(self.value) else np.inf
-
-    def smallest(self, offset: np.ndarray, k: int) -> None:
-        """Evaluate rows until the ``k`` smallest of ``value − offset`` are
-        all known (bounds only ever rise to their values, so an unevaluated
-        row outside the ``k`` smallest stays outside)."""
-        k = min(k, len(self.value))
-        while k > 0:
-            first = np.argpartition(self.value - offset, k - 1)[:k]
-            missing = first[~self.known[first]]
-            if missing.size == 0:
-                return
-            self.ensure(missing)

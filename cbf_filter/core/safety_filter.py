@@ -13,7 +13,7 @@ import dataclasses
 import math
 import time
 from dataclasses import asdict, dataclass, field, fields, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,6 +25,9 @@ from .risk import sample_count
 from .robot import Robot
 from .sampling import reachable_radius
 from .scene import Scene
+
+if TYPE_CHECKING:
+    from .cloud.monitor import CloudSnapshot
 
 
 @dataclass
@@ -178,6 +181,8 @@ class SafetyFilter:
         self.distance = DistanceModel(robot)
         self.fallbacks = 0
         self.deadlines = 0
+        self.cloud = None  # CloudSnapshot in use (set_cloud)
+        self.cloud_speed = 0.0
         self.set_scene(scene)
         self._build_method()
 
@@ -189,6 +194,46 @@ class SafetyFilter:
         self._moving = bool(scene is not None and scene.has_moving())
         self.distance.set_obstacles(obstacle_geometries(scene, 0.0))
         self._apply_offsets()
+
+    def set_cloud(self, snapshot: "CloudSnapshot | None", max_obstacle_speed: float = 0.0) -> None:
+        """Include a depth cloud in every tick's clearance, or remove it.
+
+        With a snapshot, ``h(q) = min(primitive pairs, cloud bodies)``: one pair
+        per moving body, ``d_b(q) − v·(age + T)`` (``age = t − snapshot.stamp``
+        at the tick's time ``t``, ``T`` the tick's horizon, ``v =
+        max_obstacle_speed``), pruned like the primitive pairs, in every path
+        that uses distances (sampled method, linearised method, recovery,
+        deadline command, report). See :mod:`.distance_cloud`.
+
+        Args:
+            snapshot: a :class:`~.cloud.monitor.CloudSnapshot` whose clearance is a
+                ``KDTreeClearance`` over ``arm_bodies_for(self.robot)``; None
+                removes the cloud (the ticks are then bit for bit those
+                without one).
+            max_obstacle_speed: how fast what the cloud shows may move (m/s);
+                with a speed > 0 the fallback is the moving one
+                (``moving_fallback``: a stopped arm can be walked into).
+
+        Raises:
+            ValueError: a bad speed, another robot's bodies, a field representation.
+        """
+        from .cloud.pairs import CloudPairs
+
+        v = max_obstacle_speed
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"max_obstacle_speed: must be a finite number >= 0, got {v!r}")
+        if snapshot is None:
+            self.cloud, self.cloud_speed = None, 0.0
+            self.distance.set_cloud(None)
+            return
+        self.distance.set_cloud(CloudPairs(self.robot, snapshot.clearance))
+        self.cloud, self.cloud_speed = snapshot, float(v)
+        self._apply_offsets()  # (the pair set may have grown by the cloud's bodies)
+
+    @property
+    def _reacts_to_motion(self) -> bool:
+        """Known moving obstacles, or a cloud whose contents may move."""
+        return self._moving or (self.cloud is not None and self.cloud_speed > 0)
 
     def _apply_offsets(self) -> None:
         """Each moving obstacle's pairs keep, on top of the margin, the
@@ -309,11 +354,13 @@ class SafetyFilter:
             T = min(horizon, 10.0 * self.horizon)
         d_now = np.array([])
         try:
+            if self.cloud is not None:
+                self.distance.set_cloud_margin(self.cloud.margin(t, self.cloud_speed, T))
             if self._moving:
                 self.distance.update_placements([o.pose_at(t).to_se3() for o in self.scene.obstacles])
             d_now = self.distance.pair_distances(q, raw=True)
             # Read the nearest points now: the sampling reuses the same results.
-            closest = self._closest(int(np.argmin(d_now)), float(np.min(d_now))) \
+            closest = self._closest(int(np.argmin(d_now)), float(np.min(d_now)), q) \
                 if d_now.size else None
             d_center = d_now - self.distance.offset
             if self._moving:
@@ -330,7 +377,8 @@ class SafetyFilter:
             # needs only a small reachable ball, and the same N samples then
             # resolve millimetre gaps (the ball's radius scales with s).
             scale = 1.0
-            inside = self._moving and bool(d_center.size) and float(d_center.min()) < c.margin
+            inside = self._reacts_to_motion and bool(d_center.size) and \
+                float(d_center.min()) < c.margin
             # Inside the margin of a moving obstacle the state may have to get
             # out faster than the nominal moves: the whole box then.
             if c.method == "sampled_cbf" and c.min_ball_scale < 1.0 and not inside:
@@ -356,7 +404,7 @@ class SafetyFilter:
                 why = self._worsens_penetration(q, out.u, d_center)
                 if why:
                     out = MethodOutput(None, "failed", why)
-            mode = c.moving_fallback if self._moving else c.fallback
+            mode = c.moving_fallback if self._reacts_to_motion else c.fallback
             if out.u is None and mode == "recover" and time.perf_counter() < deadline:
                 if scale < 1.0:  # the step away may use the whole velocity box
                     x.lo, x.hi = self._bounds(q, self.vmax)
@@ -397,7 +445,7 @@ class SafetyFilter:
         ``moving_fallback: recover`` first the recovery step over the whole
         box (a stopped or slowed arm can still be hit), as a method failure
         would get. One small QP, no construction."""
-        if self._moving and self.config.moving_fallback == "recover":
+        if self._reacts_to_motion and self.config.moving_fallback == "recover":
             lo, hi = self._bounds(x.q, self.vmax)  # the step away may use the whole box
             full = dataclasses.replace(x, lo=lo, hi=hi)
             rec = self.recovery.compute(full)
@@ -477,7 +525,9 @@ class SafetyFilter:
         return (f"in collision ({p.name_a}-{p.name_b} {d[worst] * 1e3:.1f} mm): the command "
                 f"would reduce clearance")
 
-    def _closest(self, k: int, h: float) -> DistanceReport:
+    def _closest(self, k: int, h: float, q: np.ndarray) -> DistanceReport:
+        if self.distance.is_cloud_pair(k):
+            return self.distance._cloud_report(q, k, h)
         res = self.distance.geom_data.distanceResults[k]
         return DistanceReport(h, self.distance.pairs[k], np.array(res.getNearestPoint1()),
                               np.array(res.getNearestPoint2()), np.array(res.normal))

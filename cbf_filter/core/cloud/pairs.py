@@ -1,0 +1,213 @@
+"""The cloud inside the sampled SDF: one distance "pair" per moving arm body.
+
+:class:`~cbf_filter.core.distance.DistanceModel` computes ``h(q)`` as the
+minimum over its pairs. With a cloud it appends one pair per moving body
+``b`` (kind ``'cloud'``, label ``'<link>-cloud'``) whose distance is
+
+    d_b(q) − m,    m = v · (age + T)   (:meth:`.monitor.CloudSnapshot.margin`)
+
+with ``d_b`` a certain lower bound of the body's distance to the measured
+points (the voxel centres less half a voxel diagonal ``h``, see
+:mod:`.clearance`), and ``m`` the pair's offset (as a moving primitive's
+travel is). Which value of ``d_b`` each query gets:
+
+* at one configuration (the tick's centre, the report, the end point and the
+  chord points of the step check): ``exact_distances`` — ``d(B, C) − h``
+  exactly for the bodies closer than ``exact_cap``, the sphere-cover bound
+  (capped at ``exact_cap − h``) beyond;
+* at the samples: ``max(cover_b(q_i), d_b(q_c) − Σ_j ρ_bj |q_ij − q_cj|)``.
+  Both terms are lower bounds of the true distance (the cover by
+  construction, the second by the Lipschitz argument of :mod:`.clearance`,
+  the cloud does not move), so their maximum is one, and never below the
+  per-sample bound ``LB_ib`` the lazy batch prunes with: a sample's value
+  only rises when it is evaluated, as for the primitive pairs.
+
+Bodies. The cloud's :class:`~.arm.ArmBodies` are built from the same
+:class:`~cbf_filter.core.robot.Robot` (:func:`arm_bodies_for`): body ``k``
+of the cloud module is ``robot.bodies[k]``, which is also body ``k`` of the
+``DistanceModel`` (``Pair.body_a``), and the cloud pair of
+``KDTreeClearance.ids[j]`` has the Lipschitz constant and per-joint reach of
+that body (``CollisionBody.reach``), exactly as its obstacle pairs.
+
+Everything here depends only on the cloud, the margin and ``q``: a replay
+with the same snapshot and tick time gets the same values bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..robot import Robot
+from .arm import ArmBodies
+from .clearance import KDTreeClearance
+
+
+def arm_bodies_for(robot: Robot) -> ArmBodies:
+    """The cloud module's bodies of ``robot``: ``ArmBodies(robot)``, whose body
+    ``k`` is ``robot.bodies[k]`` (the same coal geometry and placement), so its
+    indices are the ``DistanceModel``'s. Build a ``CloudMonitor`` (or a
+    ``KDTreeClearance``) with these for :meth:`SafetyFilter.set_cloud`."""
+    return ArmBodies(robot)
+
+
+def check_bodies(robot: Robot, bodies: ArmBodies) -> None:
+    """Raise ValueError (one line) unless ``bodies`` are ``robot``'s, in its order."""
+    names = [b.name for b in robot.bodies]
+    if bodies.robot.n != robot.n or list(bodies.names) != names:
+        raise ValueError(f"cloud: its arm bodies ({len(bodies.names)}: "
+                         f"{', '.join(bodies.names[:3])}...) are not the filter robot's "
+                         f"({len(names)}); build them with arm_bodies_for(robot)")
+
+
+class CloudPairs:
+    """The per-body cloud distances :class:`DistanceModel` needs (module docstring).
+
+    Args:
+        robot: the filter's robot.
+        clearance: a :class:`~.clearance.KDTreeClearance` over one cloud, built
+            on ``arm_bodies_for(robot)``.
+        exact_cap: bodies closer than this (m) get the exact distance at a
+            single configuration (farther: the cover bound).
+    """
+
+    def __init__(self, robot: Robot, clearance: KDTreeClearance, exact_cap: float = 0.1) -> None:
+        if not isinstance(clearance, KDTreeClearance):
+            raise ValueError(f"cloud: representation '{getattr(clearance, 'name', '?')}' is not "
+                             "supported in the filter (needs 'kdtree': exact distances, witnesses)")
+        check_bodies(robot, clearance.bodies)
+        self.robot = robot
+        self.clearance = clearance
+        self.exact_cap = float(exact_cap)
+        #: robot body index of each cloud pair (in DistanceModel's order)
+        self.body = np.asarray(clearance.ids, dtype=int)
+        self.rho = clearance.rho
+        self._cache: tuple[bytes, np.ndarray] | None = None
+
+    def __len__(self) -> int:
+        return len(self.body)
+
+    # ------------------------------------------------------ one configuration
+    def distances(self, q: np.ndarray) -> np.ndarray:
+        """(B,) raw ``d_b(q)`` (no margin): exact within ``exact_cap``. The last
+        configuration is cached (a tick asks for its centre more than once)."""
+        q = np.asarray(q, dtype=float)
+        key = q.tobytes()
+        if self._cache is None or self._cache[0] != key:
+            self._cache = (key, self.clearance.exact_distances(q, self.exact_cap))
+        return self._cache[1].copy()
+
+    def near(self, q: np.ndarray, js: np.ndarray, lb: np.ndarray, stop: float) -> float:
+        """``min_j d_j(q)`` (raw) over the cloud pairs ``js`` with lower bounds
+        ``lb`` (raw), exact where it can fall below ``stop``: the cover bound
+        first (one KD-tree query), the exact distance for the bodies whose
+        value is still below ``stop`` and ``exact_cap``. A result ``≥ stop``
+        is only known to be at least ``stop``... or exact; below it is exact."""
+        c = self.clearance
+        R, t = c.bodies.placements(q)
+        val = np.maximum(c.at_placements(R, t)[js], lb)
+        best = math.inf
+        for j, v, low in zip(js.tolist(), val.tolist(), lb.tolist()):
+            if v < min(stop, best) and v < self.exact_cap - c.half_diagonal:
+                v = max(self._exact_one(R, t, j), low)
+            best = min(best, v)
+        return best
+
+    def _exact_one(self, R: np.ndarray, t: np.ndarray, j: int) -> float:
+        """Exact ``d(B_j, C) − h`` (capped at ``exact_cap − h``) at the placements."""
+        c = self.clearance
+        b = int(c.ids[j])
+        shape = c.bodies.shapes[b]
+        idx = c._tree.query_ball_point(t[b], shape.bounding_radius() + self.exact_cap)
+        if not idx:
+            return self.exact_cap - c.half_diagonal
+        from .shapes import exact_min_distance
+
+        d = exact_min_distance(shape, (c._centres[idx] - t[b]) @ R[b])
+        return min(d, self.exact_cap) - c.half_diagonal
+
+    # ----------------------------------------------------------- many samples
+    def rows_min(self, Q: np.ndarray, LB: np.ndarray, js: np.ndarray, caps: np.ndarray,
+                 margin: float) -> np.ndarray:
+        """Per row of ``Q`` (n, dof) the smallest cloud value less ``margin``
+        over the pairs ``js``, given their bounds ``LB`` (n, len(js)) (less the
+        margin). Entries with ``LB ≥ cap`` keep ``LB`` (no query); the others
+        get ``max(cover − margin, LB)``; all the sphere centres needed go to
+        the KD-tree in one call. Exact where ``< cap``; ``≥ cap`` otherwise."""
+        n = len(Q)
+        if n == 0 or len(js) == 0:
+            return np.full(n, np.inf)
+        c = self.clearance
+        need = LB < caps[:, None]
+        rows = np.flatnonzero(need.any(axis=1))
+        out = LB.copy()
+        if rows.size and c.size:
+            R, t = c.bodies.placements_batch(Q[rows])
+            X = c._cover_world(R, t)  # (r, S, 3)
+            full = np.zeros((rows.size, len(c.ids)), dtype=bool)
+            full[:, js] = need[rows]
+            sel = full[:, c.cover_owner]
+            d = np.full(sel.shape, np.inf)
+            d[sel] = c._sphere_distances(X[sel])
+            got = c._per_body(d)[:, js] - margin
+            sub = out[rows]
+            sub[need[rows]] = np.maximum(got[need[rows]], sub[need[rows]])
+            out[rows] = sub
+        return out.min(axis=1)
+
+    def batch(self, Q: np.ndarray, js: np.ndarray) -> np.ndarray:
+        """(N, len(js)) raw cover bounds at the rows of ``Q`` (reference form)."""
+        return self.clearance.batch(Q)[:, js]
+
+    # ------------------------------------------------------------- witnesses
+    def witness(self, q: np.ndarray, j: int) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """``(d, p_body, p_cloud, normal)`` of cloud pair ``j`` at ``q``: the
+        nearest voxel centre to body ``j`` (exact), the body's nearest point to
+        it, the unit normal from the body to the centre, and ``d = |p_cloud −
+        p_body| − h`` (negative inside). With no cloud point: ``(inf, t, t, 0)``."""
+        import coal
+
+        c = self.clearance
+        b = int(c.ids[j])
+        R, t = c.bodies.placements(q)
+        if c.size == 0:
+            return math.inf, t[b].copy(), t[b].copy(), np.zeros(3)
+        shape = c.bodies.shapes[b]
+        # Any centre's distance bounds the nearest one's: the centre nearest
+        # the body's origin, then every centre within that distance of the body.
+        _, i0 = c._tree.query(t[b])
+        local = lambda P: (np.atleast_2d(P) - t[b]) @ R[b]  # noqa: E731
+        from .shapes import exact_distances
+
+        u0 = float(exact_distances(shape, local(c._centres[i0]))[0])
+        idx = np.asarray(c._tree.query_ball_point(t[b], max(u0, 0.0) + shape.bounding_radius()
+                                                  + 1e-9), dtype=int)
+        if idx.size == 0:
+            idx = np.array([i0])
+        d = exact_distances(shape, local(c._centres[idx])) if shape.kind != "convex" \
+            else self._convex_nearest(shape, local(c._centres[idx]))
+        centre = c._centres[int(idx[int(np.argmin(d))])]
+        geom = self.robot.geom_model.geometryObjects[self.robot.bodies[b].geom_index].geometry
+        res = coal.DistanceResult()
+        coal.distance(geom, coal.Transform3s(R[b], t[b]), coal.Sphere(1e-12),
+                      coal.Transform3s(np.eye(3), centre), coal.DistanceRequest(), res)
+        pa = np.array(res.getNearestPoint1())
+        nrm = np.array(res.normal)
+        return float(res.min_distance) - c.half_diagonal, pa, centre.copy(), nrm
+
+    @staticmethod
+    def _convex_nearest(shape, P: np.ndarray) -> np.ndarray:
+        """Distances for argmin over a hull: the plane bound, GJK only below the best."""
+        from .shapes import exact_distances
+
+        lb = shape.sdf(P)
+        out = lb.copy()
+        best = np.inf
+        for i in np.argsort(lb):
+            if lb[i] >= best:
+                break
+            out[i] = float(exact_distances(shape, P[i:i + 1])[0])
+            best = min(best, out[i])
+        out[lb >= best] = np.maximum(out[lb >= best], best)
+        return out

@@ -1,0 +1,125 @@
+"""The cloud's pairs of :class:`~cbf_filter.core.distance.DistanceModel`.
+
+With :meth:`CloudPairsMixin.set_cloud` the model's pairs are the primitive
+pairs ``0 … P−1`` (coal, as before) followed by one pair per moving body
+``P … P+B−1`` (kind ``'cloud'``, ``name_b == 'cloud'``): every array indexed
+by pair (``pairs``, ``_lip``, ``_rho``, ``offset``, ``d_center``, masks) has
+``P + B`` entries, so everything built on the pairs — the ball-wide pruning
+(``candidate_pairs``, ``lower_bound``), the per-sample bounds
+(``motion_bound``), the lazy batch, ``h_near`` (the sampled method's exact
+end-point and chord checks), the report, ``pair_gradients`` (linearised
+method, recovery, the contact basis, the penetration check) and the deadline
+command — sees the cloud with no change of its own. The cloud pairs'
+offset is the cloud's margin ``v · (age + T)``, set per tick
+(:meth:`set_cloud_margin`). Without a cloud nothing of this runs and the
+model is what it was (same pairs, same arrays, same calls).
+
+The values themselves come from :class:`~cbf_filter.core.cloud.pairs.CloudPairs`
+(see there: exact at one configuration, ``max(cover, Lipschitz bound)`` at
+the samples, both lower bounds of the true distance to the measured points).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class CloudPairsMixin:
+    """Cloud pairs for ``DistanceModel`` (which sets ``cloud`` and ``_n_prim``)."""
+
+    cloud = None  # CloudPairs | None
+    _n_prim = 0  # primitive pairs (the first in every per-pair array)
+
+    def set_cloud(self, cloud) -> None:
+        """Use ``cloud`` (a :class:`~cbf_filter.core.cloud.pairs.CloudPairs`)
+        as one more pair per moving body, or remove it (None: the model is then
+        exactly the primitive one again). Cheap when only the cloud changes
+        (the pairs stay; a new cloud every camera frame)."""
+        from .distance import Pair
+
+        P = self._n_prim
+        if cloud is None:
+            if self.cloud is not None:
+                self.cloud = None
+                self.pairs = self.pairs[:P]
+                self._lip, self._rho = self._lip[:P].copy(), self._rho[:P].copy()
+                self.offset = self.offset[:P].copy()
+            return
+        same = self.cloud is not None and np.array_equal(self.cloud.body, cloud.body)
+        self.cloud = cloud
+        if same:
+            return
+        bodies = self.robot.bodies
+        extra = [Pair("cloud", bodies[b].link, "cloud", int(b), j,
+                      float(np.linalg.norm(bodies[b].reach))) for j, b in enumerate(cloud.body)]
+        self.pairs = self.pairs[:P] + extra
+        self._lip = np.concatenate([self._lip[:P], [p.lipschitz for p in extra]])
+        self._rho = np.vstack([self._rho[:P], [bodies[b].reach for b in cloud.body]])
+        self.offset = np.concatenate([self.offset[:P], np.zeros(len(extra))])
+
+    def set_cloud_margin(self, margin: float) -> None:
+        """The clearance kept against the cloud (m, ≥ 0): its pairs' offset."""
+        if not (math.isfinite(margin) and margin >= 0):
+            raise ValueError(f"cloud margin {margin}: must be a finite number >= 0")
+        self.offset = self.offset.copy()
+        self.offset[self._n_prim:] = margin
+
+    @property
+    def cloud_margin(self) -> float:
+        return float(self.offset[self._n_prim]) if self.cloud is not None and len(self.cloud) else 0.0
+
+    def is_cloud_pair(self, k: int) -> bool:
+        return self.cloud is not None and k >= self._n_prim
+
+    # ----------------------------------------------------------- queries
+    def _cloud_batch(self, Q: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
+        """``batch`` with the cloud: the primitive minimum and the cover bounds."""
+        P = self._n_prim
+        m = np.ones(len(self.pairs), dtype=bool) if mask is None else np.asarray(mask)
+        out = self._prim_batch(Q, m) if m[:P].any() else np.full(len(Q), np.inf)
+        js = np.flatnonzero(m[P:])
+        if js.size:
+            out = np.minimum(out, (self.cloud.batch(Q, js) - self.cloud_margin).min(axis=1))
+        return out
+
+    def _cloud_bounds(self, Q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
+                      cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The lazy batch's cloud part: the candidate cloud pairs (cloud
+        indices) and their bounds ``d_b(q_c) − Σ_j ρ_bj |Δq_j|`` (N, ·)."""
+        ks = cand[cand >= self._n_prim]
+        return ks - self._n_prim, d_center[ks][None, :] - self.motion_bound(Q - q_center, ks)
+
+    def _cloud_rows(self, Q: np.ndarray, js: np.ndarray, LB: np.ndarray,
+                    caps: np.ndarray) -> np.ndarray:
+        return self.cloud.rows_min(Q, LB, js, caps, self.cloud_margin)
+
+    def _cloud_h_near(self, q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
+                      cand: np.ndarray) -> float:
+        """``h_near`` with the cloud: the primitive pairs as before, then the
+        cloud bodies whose bound is below the primitive minimum."""
+        P = self._n_prim
+        best = self._h_near_prim(q, q_center, d_center, cand[cand < P])
+        ks = cand[cand >= P]
+        if ks.size:
+            lb = d_center[ks] - np.abs(q - q_center) @ self._rho[ks].T
+            if float(lb.min()) < best:
+                m = self.cloud_margin
+                best = min(best, self.cloud.near(q, ks - P, lb + m, best + m) - m)
+        return float(best)
+
+    def _cloud_report(self, q: np.ndarray, k: int, h: float):
+        """The report of cloud pair ``k`` (its witness points) with value ``h``."""
+        from .distance import DistanceReport
+
+        _, pa, pb, nrm = self.cloud.witness(q, k - self._n_prim)
+        return DistanceReport(h, self.pairs[k], pa, pb, nrm)
+
+    def _cloud_gradient(self, q: np.ndarray, k: int) -> tuple[float, np.ndarray]:
+        """Distance (less the margin) and ``∇d = −nᵀ J_b(p_b)`` of cloud pair
+        ``k`` (the cloud does not move); needs the joint Jacobians at ``q``."""
+        d, pa, _, nrm = self.cloud.witness(q, k - self._n_prim)
+        if not math.isfinite(d):
+            return d, np.zeros(self.robot.n)
+        return d - float(self.offset[k]), -(nrm @ self._point_jacobian(self.pairs[k].body_a, pa))

@@ -1,0 +1,108 @@
+"""Lazy per-row evaluation of :meth:`DistanceModel.batch_lazy` (see there).
+
+Split from :mod:`.distance` (one concept per file): the bounds are computed
+there, the rows evaluated here on demand.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .distance import DistanceModel
+
+
+class LazyBatch:
+    """:meth:`DistanceModel.batch_lazy` one row at a time, on demand.
+
+    ``value`` holds, per row, the result of ``batch_lazy`` where ``known``
+    and a certain lower bound of it elsewhere: ``min_p LB_ip`` (the bound of
+    every pair, so of the minimum and of any upper bound the capped loop
+    returns). A row whose every bound is at or above its cap is known from
+    the start (its value is the cap, as in ``batch_lazy``). The sampled
+    method asks only for the rows it needs (the smallest value, the rows the
+    construction loads or finds violated) and the remaining rows keep their
+    bound: a row satisfied at its lower bound is satisfied at its value."""
+
+    def __init__(self, model: "DistanceModel", Q: np.ndarray, cand: np.ndarray,
+                 LB: np.ndarray, caps: np.ndarray,
+                 cloud: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        self._model, self._cand, self._LB, self._caps = model, cand, LB, caps
+        self._QP = model.robot.to_pin(Q)
+        lbmin = LB.min(axis=1) if LB.shape[1] else np.full(len(Q), np.inf)
+        # The cloud's pairs (cloud indices, bounds (N, ·)): evaluated first per
+        # row, their minimum then caps the primitive loop (see ensure).
+        self._cloud, self._Q = cloud, Q
+        if cloud is not None and cloud[1].shape[1]:
+            lbmin = np.minimum(lbmin, cloud[1].min(axis=1))
+        self.known = ~(lbmin < caps)
+        self.value = np.where(self.known, caps, lbmin)
+        self.evaluated = 0  # rows that needed coal calls
+
+    def __len__(self) -> int:
+        return len(self._QP)
+
+    def ensure(self, rows: np.ndarray) -> np.ndarray:
+        """Evaluate the given rows (those not known yet); their values."""
+        rows = np.asarray(rows, dtype=int)
+        todo = rows[~self.known[rows]]
+        if todo.size:
+            todo = np.unique(todo)
+            if self._cloud is not None:
+                self.value[todo] = self._with_cloud(todo)
+            else:
+                self.value[todo] = self._model._evaluate_rows(self._QP[todo], self._LB[todo],
+                                                              self._cand, self._caps[todo])
+            self.known[todo] = True
+            self.evaluated += int(todo.size)
+        return self.value[rows]
+
+    def _with_cloud(self, rows: np.ndarray) -> np.ndarray:
+        """The rows' values with the cloud: its minimum (one KD-tree query for
+        all rows), then the primitive pairs only below it (exact where the
+        result is below the cap, as without the cloud)."""
+        js, LBc = self._cloud
+        caps = self._caps[rows]
+        c = self._model._cloud_rows(self._Q[rows], js, LBc[rows], caps)
+        if self._cand.size == 0:
+            return c
+        prim = self._model._evaluate_rows(self._QP[rows], self._LB[rows], self._cand,
+                                          np.minimum(caps, c))
+        return np.minimum(prim, c)
+
+    def all(self) -> np.ndarray:
+        """Every row evaluated: exactly ``batch_lazy``'s result (a copy)."""
+        self.ensure(np.flatnonzero(~self.known))
+        return self.value.copy()
+
+    def minimum(self) -> float:
+        """The smallest value of ``batch_lazy``'s result, evaluating rows in
+        increasing bound until no unevaluated bound is below the best value."""
+        chunk = 4  # first the few lowest bounds, then every row still below the best
+        while True:
+            lo = np.flatnonzero(~self.known)
+            if lo.size == 0:
+                break
+            best = float(self.value[self.known].min()) if self.known.any() else np.inf
+            below = lo[self.value[lo] < best]
+            if below.size == 0:
+                break
+            if below.size > chunk:
+                below = below[np.argpartition(self.value[below], chunk - 1)[:chunk]]
+            self.ensure(below)
+            chunk = len(self.value)
+        return float(self.value.min()) if len(self.value) else np.inf
+
+    def smallest(self, offset: np.ndarray, k: int) -> None:
+        """Evaluate rows until the ``k`` smallest of ``value − offset`` are
+        all known (bounds only ever rise to their values, so an unevaluated
+        row outside the ``k`` smallest stays outside)."""
+        k = min(k, len(self.value))
+        while k > 0:
+            first = np.argpartition(self.value - offset, k - 1)[:k]
+            missing = first[~self.known[first]]
+            if missing.size == 0:
+                return
+            self.ensure(missing)
