@@ -32,10 +32,17 @@ from cbf_filter.core.cloud.monitor import CloudMonitor, CloudSettings, CloudSnap
 from cbf_filter.core.cloud.staleness import cloud_state
 from cbf_filter.nodes.cloud_msg import raw_cloud
 
-#: Depth 1, best effort: the newest cloud only, and a camera publishing either
-#: reliable or best-effort (sensor data) matches.
-CLOUD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                       reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def cloud_qos(best_effort: bool) -> QoSProfile:
+    """Depth 1 (the newest cloud only). Reliable by default: a best-effort
+    reader loses every multi-megabyte cloud one of whose UDP fragments is
+    lost (measured here: a 3.4 MB cloud never arrived over loopback); best
+    effort for a camera publishing sensor-data QoS (a reliable reader does
+    not match it)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
+                      else ReliabilityPolicy.RELIABLE)
 
 
 def _lower_priority() -> None:
@@ -57,10 +64,11 @@ class CloudInput:
         settings: the monitor's settings (filter_params.cloud_settings).
         bodies: the arm's collision bodies (self-filter, clearance).
         max_bytes: a serialized message longer than this is refused unread.
+        best_effort: subscribe best effort (:func:`cloud_qos`).
     """
 
     def __init__(self, node, topic: str, settings: CloudSettings, bodies: ArmBodies,
-                 max_bytes: int) -> None:
+                 max_bytes: int, best_effort: bool = False) -> None:
         self.node, self.max_bytes = node, int(max_bytes)
         self.monitor = CloudMonitor(bodies, settings)
         self._cv = threading.Condition()
@@ -70,7 +78,7 @@ class CloudInput:
         self.overwritten = 0
         self.last_reason = ''  # the newest refusal or drop, one line
         self.handle_ms = math.nan  # the worker's time for the newest cloud handled
-        self.sub = node.create_subscription(PointCloud2, topic, self.on_raw, CLOUD_QOS,
+        self.sub = node.create_subscription(PointCloud2, topic, self.on_raw, cloud_qos(best_effort),
                                             raw=True)
         self.thread = threading.Thread(target=self._run, name='cloud_input', daemon=True)
         self.thread.start()

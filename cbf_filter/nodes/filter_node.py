@@ -151,12 +151,12 @@ class FilterBase(TickMixin):
         """The cloud input when ``cloud_topic`` is set (its resolved name, else None)."""
         if self.cloud_settings is None:
             return None
-        from cbf_filter.core.cloud.arm import ArmBodies
+        from cbf_filter.core.cloud.pairs import arm_bodies_for
         from cbf_filter.core.cloud.feed import CloudFeed
         from cbf_filter.nodes.cloud_input import CloudInput
         topic = self.resolve_topic_name(self.p['cloud_topic'])
-        self.cloud = CloudInput(self, topic, self.cloud_settings, ArmBodies(robot),
-                                self.p['cloud_max_bytes'])
+        self.cloud = CloudInput(self, topic, self.cloud_settings, arm_bodies_for(robot),
+                                self.p['cloud_max_bytes'], self.p['cloud_best_effort'])
         self.cloud_feed = CloudFeed(self.cloud_settings.max_obstacle_speed)
         return topic
 

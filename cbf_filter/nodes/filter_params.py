@@ -55,6 +55,9 @@ CLOUD_PARAMS = (
     Param('joint_tolerance', _CS.joint_tolerance, 'A cloud is refused when no joint state is '
           'this close to its stamp (the self-filter needs the arm where the camera saw it); '
           'unstamped joint states count at their arrival', 's', 0.0, 10.0),
+    Param('cloud_best_effort', False, 'Subscribe cloud_topic best effort (for a camera '
+          'publishing sensor-data QoS); default reliable, depth 1 (a best-effort reader loses '
+          'a multi-megabyte cloud with any lost fragment)'),
     Param('cloud_max_bytes', 64_000_000, 'Refuse a cloud message larger than this unread '
           '(640x480 x 32-byte points is 9.8 MB)', 'B', 1, 2**31 - 1),
 )

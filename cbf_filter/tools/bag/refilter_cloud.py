@@ -28,7 +28,7 @@ class CloudReplay:
     """
 
     def __init__(self, bag, topic: str, parameters: dict[str, Any], robot, stamps) -> None:
-        from cbf_filter.core.cloud.arm import ArmBodies
+        from cbf_filter.core.cloud.pairs import arm_bodies_for
         from cbf_filter.core.cloud.feed import CloudFeed
         from cbf_filter.nodes.cloud_msg import raw_cloud
         from cbf_filter.nodes.filter_params import PARAMS, cloud_settings
@@ -41,7 +41,7 @@ class CloudReplay:
         except StartupError as exc:
             raise BagError(f"the run's cloud parameters: {exc}") from None
         self.max_bytes, self.raw_cloud = int(p['cloud_max_bytes']), raw_cloud
-        self.bodies = ArmBodies(robot)
+        self.bodies = arm_bodies_for(robot)
         self.feed = CloudFeed(self.settings.max_obstacle_speed)
         self.want = set(stamps)
         # Read in step with the ticks (both in log order): only the clouds
