@@ -24,7 +24,7 @@ TOPIC = '/cam/points'
 BOOT = 60.0  # s: a process start on a loaded machine, not a timing claim
 ARGS = ('-p', f'cloud_topic:={TOPIC}', '-p', 'cloud_frame:=cam', '-p',
         f'camera_position:={CAM}', '-p', 'cloud_timeout:=0.5', '-p', 'max_voxels:=2000',
-        '-p', 'cloud_max_bytes:=3000000', '-p', 'cloud_max_rate:=30.0')
+        '-p', 'cloud_max_bytes:=3000000', '-p', 'cloud_max_rate:=30.0', '-p', 'margin:=0.02')
 
 
 def patch(centre, half=0.05, step=0.01) -> np.ndarray:
@@ -184,14 +184,18 @@ def test_a_1khz_burst_does_not_stall_the_tick(cloud_node):
     probe.stream = None
 
 
-def test_a_zero_camera_quaternion_is_refused_at_start(tmp_path):
-    p = start_node(tmp_path, 'filter_node', '-p', f'cloud_topic:={TOPIC}',
-                   '-p', 'camera_quaternion:=[0.0, 0.0, 0.0, 0.0]')
+@pytest.mark.parametrize('args, name, text', [
+    (('-p', 'camera_quaternion:=[0.0, 0.0, 0.0, 0.0]', '-p', 'margin:=0.02'),
+     'camera_quaternion', 'zero norm'),
+    ((), 'margin', 'self_filter_padding'),  # margin 0.003 (default) < 0.05 - 0.035
+])
+def test_a_bad_cloud_setting_is_refused_at_start(tmp_path, args, name, text):
+    p = start_node(tmp_path, 'filter_node', '-p', f'cloud_topic:={TOPIC}', *args)
     try:
         p.wait(BOOT)
     finally:
         rc = stop_node(p)
     log = p.log.read_text()
     assert rc == 2, log
-    lines = [ln for ln in log.splitlines() if 'camera_quaternion' in ln]
-    assert lines and 'zero norm' in lines[0], log
+    lines = [ln for ln in log.splitlines() if f"parameter '{name}'" in ln]
+    assert len(lines) == 1 and text in lines[0], log

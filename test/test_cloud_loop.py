@@ -1,0 +1,115 @@
+"""The whole loop with a depth camera, as real processes: mock_camera (whose
+scene has a ball the filter's scene does not) -> filter_node (cloud_topic,
+no scene obstacles) -> mock_arm, the test's nominal driving the bracelet
+into the ball. The true clearance comes from the exact geometry (the ball
+and the arm's collision bodies at mock_arm's joint states): with the cloud
+it stays >= 0 and the arm stops in front of the ball; without the cloud
+topic the same run goes into the ball.
+"""
+import time
+
+import numpy as np
+import pytest
+from sensor_msgs.msg import JointState
+
+from rosproc import start_node, stop_node
+from test_nodes import GOAL, JOINTS, START, Probe, ros  # noqa: F401 (ros: the probe fixture)
+
+BALL, RADIUS = np.array([0.405, -0.169, 0.512]), 0.06  # on the bracelet's straight path
+# Below and in front of the gap the bracelet closes (it comes from +y, under the
+# ball's centre): the camera sees the ball's face the arm approaches.
+EYE, TARGET = [1.2, 0.0, 0.2], [0.42, -0.13, 0.47]
+CAMERA = ['-p', f'camera_position:={EYE}', '-p', f'camera_target:={TARGET}']
+SCENE = f"""name: camera_ball
+frame: base_link
+joints: {JOINTS}
+start: {START}
+waypoints:
+  - {GOAL}
+obstacles:
+  - name: ball
+    shape: sphere
+    radius: {RADIUS}
+    position: {BALL.tolist()}
+"""
+DRIVE = 12.0  # s of nominal motion: the straight line START -> GOAL takes ~8 s
+BOOT = 90.0   # s: three processes starting on a loaded machine, not a timing claim
+
+
+def clearance(qs: np.ndarray) -> np.ndarray:
+    """Exact distance between the arm's collision bodies and the ball, per row of ``qs``."""
+    from cbf_filter.core.cloud.arm import ArmBodies
+    from cbf_filter.core.paths import default_urdf
+    from cbf_filter.core.robot import Robot
+    arm = ArmBodies(Robot.from_file(default_urdf()))
+    out = []
+    for q in qs:
+        R, t = arm.placements(np.asarray(q, dtype=float))
+        out.append(min(float(s.sdf(((BALL - t[b]) @ R[b])[None])[0])
+                       for b, s in enumerate(arm.shapes)) - RADIUS)
+    return np.array(out)
+
+
+def drive(ros, tmp_path, ns: str, with_cloud: bool) -> tuple[np.ndarray, str]:  # noqa: F811
+    """One run; returns the joint states mock_arm published while driven, and the filter log."""
+    node, ex = ros
+    states = []
+    node.create_subscription(JointState, f'{ns}/joint_states',
+                             lambda m: states.append(np.array(m.position)), 100)
+    probe = Probe(node, ex, ns=ns)
+    scene = tmp_path / 'camera_ball.yaml'
+    scene.write_text(SCENE)
+    cloud = ['-p', f'cloud_topic:={ns}/points', '-p', 'cloud_frame:=camera_optical_frame',
+             '-p', f'camera_position:={EYE}']
+    procs = [start_node(tmp_path, 'mock_arm', '-r', f'__ns:={ns}', '-p',
+                        f'initial_positions:={START}', '-r',
+                        f'/joint_trajectory_controller/joint_trajectory:={ns}/filter_node/'
+                        'filtered_trajectory', tag=ns[1:])]
+    if with_cloud:
+        from scipy.spatial.transform import Rotation
+
+        from cbf_filter.core.cloud.camera import look_at
+        R, _ = look_at(EYE, TARGET)  # the camera's pose, as tf2_echo gives it
+        quat = Rotation.from_matrix(R).as_quat()  # (x, y, z, w)
+        cloud += ['-p', f'camera_quaternion:={[float(v) for v in quat]}']
+        procs.append(start_node(tmp_path, 'mock_camera', '-r', f'__ns:={ns}', '-p',
+                                f'scene_file:={scene}', '-p', 'rate_hz:=15.0', *CAMERA,
+                                tag=ns[1:]))
+    # margin 2 cm in both runs: above self_filter_padding - voxel diagonal (5 - 3.5 cm),
+    # which the node requires with a cloud_topic
+    filt = start_node(tmp_path, 'filter_node', '-r', f'__ns:={ns}', '-p', 'margin:=0.02',
+                      *(cloud if with_cloud else []), tag=ns[1:])
+    procs.append(filt)
+    try:
+        probe.u = np.zeros(7)  # (nothing is commanded before a nominal arrives)
+        assert probe.wait(lambda: probe.cmds or filt.poll() is not None, BOOT), \
+            filt.log.read_text()
+        # the nominal: straight towards GOAL at a constant joint velocity
+        probe.u = (np.array(GOAL) - np.array(START)) / 8.0
+        if with_cloud:  # the filter holds the arm until the first cloud is accepted
+            assert probe.wait(lambda: probe.status and probe.status[-1][0] in (0.0, 1.0), BOOT), \
+                filt.log.read_text()[-3000:]
+        k = len(states)
+        probe.spin(DRIVE)
+        probe.u = np.zeros(7)
+        probe.spin(0.3)
+    finally:
+        for p in procs:
+            stop_node(p)
+    return np.array(states[k:]), filt.log.read_text()
+
+
+@pytest.mark.parametrize('with_cloud', [True, False], ids=['cloud', 'no_cloud'])
+def test_the_camera_alone_keeps_the_arm_off_the_ball(ros, tmp_path, with_cloud):  # noqa: F811
+    qs, log = drive(ros, tmp_path, '/loop_cloud' if with_cloud else '/loop_blind', with_cloud)
+    assert len(qs) > 200, (len(qs), log[-2000:])
+    d = clearance(qs)
+    travel = np.abs(qs[-1] - np.array(START)).max()
+    print(f"\n{'with' if with_cloud else 'without'} the cloud: true clearance min "
+          f"{d.min() * 1e3:.1f} mm, end {d[-1] * 1e3:.1f} mm, travel {travel:.3f} rad")
+    if with_cloud:
+        assert d.min() >= 0.0, (d.min(), log[-3000:])
+        assert travel > 0.1, 'the arm never moved: nothing was shown'  # it drove, then stopped
+        assert np.abs(qs[-1] - np.array(GOAL)).max() > 0.05  # stopped short of the goal
+    else:
+        assert d.min() < 0.0, d.min()  # blind: the same drive goes into the ball
