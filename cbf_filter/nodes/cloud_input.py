@@ -30,7 +30,7 @@ from sensor_msgs.msg import PointCloud2
 from cbf_filter.core.cloud.arm import ArmBodies
 from cbf_filter.core.cloud.monitor import CloudMonitor, CloudSettings, CloudSnapshot
 from cbf_filter.core.cloud.staleness import cloud_state
-from cbf_filter.nodes.cloud_msg import raw_cloud
+from cbf_filter.nodes.cloud_msg import cdr_header, raw_cloud
 
 
 
@@ -75,6 +75,7 @@ class CloudInput:
         self._slot: tuple[bytes, float] | None = None  # (message, arrival s ROS clock)
         self._joints: deque = deque(maxlen=256)  # (stamp s, q) for the worker
         self._stop = False
+        self._newest_joint = -math.inf  # stamp of the newest joint state queued
         self.overwritten = 0
         self.last_reason = ''  # the newest refusal or drop, one line
         self.handle_ms = math.nan  # the worker's time for the newest cloud handled
@@ -95,7 +96,10 @@ class CloudInput:
 
     def add_joint_state(self, stamp: float, q: np.ndarray) -> None:
         """A joint state accepted by the node (stamp s; arrival for unstamped)."""
-        self._joints.append((stamp, np.array(q, dtype=float)))
+        with self._cv:
+            self._joints.append((stamp, np.array(q, dtype=float)))
+            self._newest_joint = max(self._newest_joint, stamp)
+            self._cv.notify()
 
     def gate(self, now: float) -> tuple[str, str, CloudSnapshot | None]:
         """``(state, reason, snapshot)`` for a tick at ``now`` (s, the stamps'
@@ -145,6 +149,7 @@ class CloudInput:
                 if self._stop:
                     return
                 (data, arrival), self._slot = self._slot, None
+                self._await_joints(data)
             while self._joints:
                 self.monitor.add_joint_state(*self._joints.popleft())
             start = time.perf_counter()
@@ -155,6 +160,25 @@ class CloudInput:
             self.handle_ms = (time.perf_counter() - start) * 1e3
             if reason is not None:
                 self.last_reason = reason
+                if not reason.startswith('dropped'):  # a refusal: the arm is held until the next
+                    self.node.get_logger().warning(
+                        f'cloud refused: {reason}; commanding zero velocity until a valid cloud',
+                        throttle_duration_sec=1.0)
+
+    def _await_joints(self, data: bytes) -> None:
+        """(Lock held.) A cloud stamped after the newest joint state waits, up
+        to joint_tolerance, for the state that brackets its stamp: joint states
+        come through the executor, which may be a tick behind the camera. The
+        wait is the worker's, never the tick's."""
+        head = cdr_header(data)
+        if head is None:
+            return
+        stamp, end = head[0] * 1e-9, time.monotonic() + self.monitor.settings.joint_tolerance
+        while self._newest_joint < stamp and not self._stop:
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            self._cv.wait(left)
 
     def _handle(self, data: bytes, arrival: float) -> str | None:
         """One cloud through the monitor; None when accepted, else the reason."""

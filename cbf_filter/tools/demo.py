@@ -11,6 +11,10 @@
 
 Either way the arm stops by the command's validity when no newer command
 arrives. ``--load K`` runs K busy processes beside the loop.
+``--obstacles cloud``: the filter's scene keeps no obstacle; a mock_camera
+(:data:`CLOUD_CAMERA`) ray-casts the scene's obstacles and the arm, and
+filter_node sees only its cloud on ``/points``; the true clearance is still
+measured against the scene's exact geometry.
 
 and watches the loop from a monitor node in this process: ``joint_states``
 (the true clearance is recomputed from them with the core ``DistanceModel``),
@@ -43,6 +47,35 @@ ROUTES = {
                     '/joint_trajectory_controller/joint_trajectory'}, ()),
     'velocity': ({'command_out_type': 'velocity'}, {}, ('command_watchdog',)),
 }
+#: --obstacles cloud: the camera, its image and rate, and the filter's margin
+#: (above self_filter_padding - the voxel diagonal, which filter_node requires
+#: with a cloud). A camera sees only the faces turned to it: this one is in
+#: front of and below the Gen3's wrist path of one_ball (the bracelet comes
+#: from +y, under the ball), so it sees the face the arm approaches.
+CLOUD_CAMERA = {'position': [1.2, 0.0, 0.2], 'target': [0.42, -0.15, 0.45], 'width': 160,
+                'height': 120, 'rate_hz': 15.0, 'margin': 0.02}
+
+
+def cloud_setup(spath: Path, out: Path, robot_params: dict) -> tuple[Path, dict, dict]:
+    """--obstacles cloud: the filter's scene file (the scene without its
+    obstacles), filter_node's cloud parameters and mock_camera's parameters."""
+    import yaml
+    from scipy.spatial.transform import Rotation
+
+    from cbf_filter.core.cloud.camera import look_at
+    c = CLOUD_CAMERA
+    doc = yaml.safe_load(spath.read_text())
+    doc['obstacles'] = []
+    blind = out / f'{spath.stem}_no_obstacles.yaml'
+    blind.write_text(yaml.safe_dump(doc))
+    R, _ = look_at(c['position'], c['target'])
+    quat = [float(v) for v in Rotation.from_matrix(R).as_quat()]  # (x, y, z, w), as tf2_echo
+    filt = {'cloud_topic': '/points', 'cloud_frame': 'camera_optical_frame',
+            'camera_position': c['position'], 'camera_quaternion': quat, 'margin': c['margin']}
+    cam = {**robot_params, 'scene_file': spath, 'camera_position': c['position'],
+           'camera_target': c['target'], 'width': c['width'], 'height': c['height'],
+           'rate_hz': c['rate_hz']}
+    return blind, filt, cam
 
 
 @dataclass
@@ -146,20 +179,24 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
         out_dir: str | os.PathLike = 'out', progress: bool = True,
         extra_params: dict | None = None, follower_params: dict | None = None,
         record: str | None = None, param_changes: list | None = None,
-        robot_files: RobotFiles | None = None, route: str = 'trajectory') -> DemoResult:
+        robot_files: RobotFiles | None = None, route: str = 'trajectory',
+        obstacles: str = 'scene') -> DemoResult:
     """Run the loop once and measure it (no printing except the progress line).
 
     ``param_changes``: ``[(seconds after the loop started, {name: value}), ...]``
     set on filter_node at run time (its set_parameters service), as ``ros2
     param set`` would; the outcome of each is in ``param_results``.
     ``robot_files``: the robot of all the nodes (default: the scene's, else the Gen3).
-    ``route``: how the filtered command reaches the arm (:data:`ROUTES`)."""
+    ``route``: how the filtered command reaches the arm (:data:`ROUTES`).
+    ``obstacles``: ``scene`` (the filter's scene file has them) or ``cloud``
+    (only a mock_camera's cloud of them: :func:`cloud_setup`)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Bool, Float64MultiArray
 
     from cbf_filter.core.distance import DistanceModel
+    from cbf_filter.core.states import HELD_STATES
     from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS, joint_positions
     from cbf_filter.core.paths import scene_path, share_dir
     from cbf_filter.core.safety_filter import obstacle_geometries
@@ -182,12 +219,17 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     env.pop('ROS_LOCALHOST_ONLY', None)
     params_file = share_dir() / 'config' / 'gen3_filter.yaml'
     route_params, route_remaps, route_nodes = ROUTES[route]
+    filter_scene, cloud_params, camera = spath, {}, None
+    if obstacles == 'cloud':
+        filter_scene, cloud_params, camera = cloud_setup(spath, out, rp)
     cmds = {
         'mock_arm': _node_cmd('mock_arm', params_file, {**rp, 'scene_file': spath}, {}),
         'filter_node': _node_cmd('filter_node', params_file,
-                                 {**rp, 'scene_file': spath, 'method': method,
+                                 {**rp, 'scene_file': filter_scene, 'method': method,
                                   'allow_passthrough': str(method == 'passthrough').lower(),
-                                  **route_params, **(extra_params or {})}, route_remaps),
+                                  **route_params, **cloud_params, **(extra_params or {})},
+                                 route_remaps),
+        **({'mock_camera': _node_cmd('mock_camera', params_file, camera, {})} if camera else {}),
         **{n: _node_cmd(n, params_file, {}, {}) for n in route_nodes},
         'waypoint_follower': _node_cmd('waypoint_follower', params_file,
                                        {**rp, 'scene_file': spath, **(follower_params or {})},
@@ -238,6 +280,8 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     for n in route_nodes:
         start(n)
     start('mock_arm')
+    if camera:
+        start('mock_camera')
     start('filter_node')
     changes = sorted(param_changes or [], key=lambda c: c[0])
     pending: list = []
@@ -317,7 +361,7 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     if status:
         S = np.array(status, dtype=float)
         res.status, res.clearance = S, states
-        ok = ~np.isin(S[:, col['state']], [STATE_CODES[s] for s in ('stale', 'invalid')])
+        ok = ~np.isin(S[:, col['state']], [STATE_CODES[s] for s in HELD_STATES])
         tick = S[ok, col['tick_ms']]
         tick = tick[np.isfinite(tick)]
         if tick.size:
@@ -389,7 +433,7 @@ def summary(r: DemoResult) -> str:
 def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
              duration: float = 60.0, record: str | None = None, out_dir: str = 'out',
              robot_files: RobotFiles | None = None, load: int = 0, route: str = 'trajectory',
-             runs: int = 1) -> int:
+             runs: int = 1, obstacles: str = 'scene') -> int:
     """Run the demo ``runs`` times with ``load`` busy processes beside it and
     print each summary (and, for several runs, the tally). ``args`` may be an
     argparse namespace with the same names. Exit code: 0 every run reached
@@ -403,6 +447,7 @@ def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
         out_dir = getattr(args, 'out_dir', None) or getattr(args, 'out', None) or out_dir
         load, route = getattr(args, 'load', load) or 0, getattr(args, 'route', route) or route
         runs = getattr(args, 'runs', runs) or runs
+        obstacles = getattr(args, 'obstacles', obstacles) or obstacles
         if hasattr(args, 'urdf'):
             robot_files = RobotFiles.from_args(args)
     # None from the CLI means "the default".
@@ -416,7 +461,8 @@ def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
             try:
                 r = run(scene, method, float(duration), Path(out_dir) / (f'run{k}' if runs > 1
                                                                          else ''),
-                        progress=True, record=bag, robot_files=robot_files, route=route)
+                        progress=True, record=bag, robot_files=robot_files, route=route,
+                        obstacles=obstacles)
             except Exception as exc:  # a summary line beats a trace for a demo
                 print(f'demo failed: {type(exc).__name__}: {exc}', file=sys.stderr)
                 return 2
@@ -449,6 +495,9 @@ def add_demo_args(ap) -> None:
                     help='how the filtered command reaches the arm (default trajectory)')
     ap.add_argument('--runs', type=int, default=1, metavar='R',
                     help='run the demo R times and print the tally (default 1)')
+    ap.add_argument('--obstacles', default='scene', choices=('scene', 'cloud'),
+                    help='scene: the filter has the scene\'s obstacles; cloud: only a mock '
+                         'depth camera\'s PointCloud2 of them (default scene)')
 
 
 def main(argv=None) -> int:

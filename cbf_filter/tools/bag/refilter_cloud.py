@@ -15,6 +15,9 @@ from typing import Any
 
 from .common import BagError
 
+#: s: a cloud not found before one stamped this much later is taken as lost.
+LOST_AFTER = 1.0
+
 
 class CloudReplay:
     """Snapshots by recorded stamp, built once each.
@@ -49,15 +52,21 @@ class CloudReplay:
         self._source = iter(bag.raw_messages([topic]))
         self._pending: dict[float, bytes] = {}
         self._last: tuple[float, Any] | None = None
+        self._seen = -math.inf  # the newest stamp read from the topic
         self.missing = 0
         self.failed: list[str] = []
 
     def _message(self, stamp: float) -> bytes | None:
         while stamp not in self._pending:
+            # Clouds are logged in about stamp order: one logged well after
+            # ``stamp`` means the recorder lost that one (or never had it).
+            if self._seen > stamp + LOST_AFTER:
+                return None
             m = next(self._source, None)
             if m is None:
                 return None
             st = self.raw_cloud(m.data, self.max_bytes)[0]
+            self._seen = max(self._seen, st)
             if st in self.want:
                 self._pending[st] = m.data
         data = self._pending.pop(stamp)
