@@ -147,16 +147,38 @@ def test_the_margin_grows_with_the_clouds_age(setup):
     robot, bodies, _, q0, q1 = setup
     f = SafetyFilter(robot, None, FilterConfig())
     f.set_cloud(_snapshot(bodies, _wall_near_wrist(bodies, q0), stamp=1.0), max_obstacle_speed=0.5)
-    T = f.horizon
+    T = f.horizon + f.config.moving_clearance_time
     kept = []
     for t in (1.0, 1.1, 1.3):
         f.step(q0, np.zeros(robot.n), t)
         kept.append(f.distance.cloud_margin)
     assert kept == pytest.approx([0.5 * T, 0.5 * (0.1 + T), 0.5 * (0.3 + T)])
+    assert f.cloud_margin(1.3) == pytest.approx(kept[-1])
     # the sampled clearance of the same state falls by the same amount
     d = [f.distance.pair_distances(q0)[f.distance._n_prim:] for _ in range(1)]
     f.distance.set_cloud_margin(0.0)
     assert np.allclose(f.distance.pair_distances(q0)[f.distance._n_prim:] - d[0], kept[-1])
+
+
+def test_the_self_filters_reach_is_kept_on_top(setup):
+    """A snapshot from the monitor says how close to the arm its self-filter
+    removed points; the filter keeps that much more from the cloud."""
+    from cbf_filter.core.cloud.selffilter import SelfFilter
+
+    robot, bodies, _, q0, _ = setup
+    assert SelfFilter(bodies, padding=0.04).reach == pytest.approx(0.04)
+    assert SelfFilter(bodies, padding=0.04, scale=1.1).reach > 0.04
+    base = _snapshot(bodies, _wall_near_wrist(bodies, q0))
+    guarded = CloudSnapshot(base.clearance, 0.0, q0, base.voxels, 0, {}, hidden_within=0.04)
+    f = SafetyFilter(robot, None, FilterConfig())
+    P = f.distance._n_prim
+    f.set_cloud(base)
+    f.step(q0, np.zeros(robot.n), 0.0)
+    d0 = f.distance.pair_distances(q0)[P:]
+    f.set_cloud(guarded)
+    f.step(q0, np.zeros(robot.n), 0.0)
+    assert f.distance.cloud_margin == pytest.approx(0.04)
+    assert np.allclose(f.distance.pair_distances(q0)[P:], d0 - 0.04)
 
 
 def test_cloud_gradients_match_finite_differences_of_the_exact_distance(setup):

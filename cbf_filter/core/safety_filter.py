@@ -230,6 +230,24 @@ class SafetyFilter:
         self.cloud, self.cloud_speed = snapshot, float(v)
         self._apply_offsets()  # (the pair set may have grown by the cloud's bodies)
 
+    def cloud_margin(self, t: float, horizon: float | None = None) -> float:
+        """The clearance kept against the cloud's points at tick time ``t`` (m)::
+
+            v · (age + T + moving_clearance_time) + hidden_within
+
+        ``age = t − stamp``, ``T`` the horizon. What the cloud shows may have
+        moved by ``v·age`` since its stamp and moves ``v·T`` while the command
+        acts; ``moving_clearance_time`` is the reaction time moving
+        primitives get too (a stopped arm can be walked into). ``hidden_within``:
+        the self-filter's reach (:class:`~.cloud.monitor.CloudSnapshot`): an
+        obstacle kept farther than that is never removed as the arm's."""
+        s = self.cloud
+        if s is None:
+            return 0.0
+        T = self.horizon if horizon is None else horizon
+        return s.margin(t, self.cloud_speed, T + self.config.moving_clearance_time) \
+            + s.hidden_within
+
     @property
     def _reacts_to_motion(self) -> bool:
         """Known moving obstacles, or a cloud whose contents may move."""
@@ -355,7 +373,7 @@ class SafetyFilter:
         d_now = np.array([])
         try:
             if self.cloud is not None:
-                self.distance.set_cloud_margin(self.cloud.margin(t, self.cloud_speed, T))
+                self.distance.set_cloud_margin(self.cloud_margin(t, T))
             if self._moving:
                 self.distance.update_placements([o.pose_at(t).to_se3() for o in self.scene.obstacles])
             d_now = self.distance.pair_distances(q, raw=True)

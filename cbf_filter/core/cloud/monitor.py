@@ -99,7 +99,13 @@ class JointHistory:
 @dataclass(frozen=True)
 class CloudSnapshot:
     """One accepted cloud ready for the tick: its clearance structure, stamp,
-    the joint state it was self-filtered at, and its size."""
+    the joint state it was self-filtered at, and its size.
+
+    ``hidden_within`` (m): the self-filter removed every cell within this of
+    the arm at ``q``, obstacle points included. A filter that keeps the arm
+    at least this far from the cloud's points never lets an obstacle get
+    that close, so the next cloud's self-filter has nothing of it to remove
+    (:meth:`SafetyFilter.set_cloud` adds it to the margin)."""
 
     clearance: CloudClearance
     stamp: float
@@ -107,6 +113,7 @@ class CloudSnapshot:
     voxels: int
     arm_voxels: int
     times_ms: dict
+    hidden_within: float = 0.0
 
     def margin(self, now: float, max_obstacle_speed: float, horizon: float = 0.0) -> float:
         """``v · (age + horizon)``: the clearance to keep against this cloud."""
@@ -172,7 +179,7 @@ class CloudMonitor:
         clearance = REPRESENTATIONS[s.representation](self.bodies)
         clearance.set_cloud(res.cloud)
         self.snapshot = CloudSnapshot(clearance, stamp, q, len(res.cloud.keys), res.arm_cells,
-                                      res.times_ms)
+                                      res.times_ms, self.pipeline.self_filter.reach)
         return None
 
     def state(self, now: float) -> tuple[str, str]:

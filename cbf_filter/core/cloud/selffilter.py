@@ -53,6 +53,10 @@ class SelfFilter:
         self.bodies = bodies
         self.padding = float(padding)
         self.scale = float(scale)
+        #: every removed point is within this of the (unscaled) arm: padding,
+        #: plus what a scale > 1 adds to a body (at most (scale − 1)·its radius)
+        self.reach = self.padding + max(self.scale - 1.0, 0.0) * max(
+            (s.bounding_radius() for s in bodies.shapes), default=0.0)
         self.shapes = [s.scaled_padded(scale, 0.0) for s in bodies.shapes]
         self.radius = np.array([s.bounding_radius() for s in self.shapes])
 
