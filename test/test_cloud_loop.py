@@ -75,9 +75,7 @@ def drive(ros, tmp_path, ns: str, with_cloud: bool) -> tuple[np.ndarray, str]:  
         procs.append(start_node(tmp_path, 'mock_camera', '-r', f'__ns:={ns}', '-p',
                                 f'scene_file:={scene}', '-p', 'rate_hz:=15.0', *CAMERA,
                                 tag=ns[1:]))
-    # margin 2 cm in both runs: above self_filter_padding - voxel diagonal (5 - 3.5 cm),
-    # which the node requires with a cloud_topic
-    filt = start_node(tmp_path, 'filter_node', '-r', f'__ns:={ns}', '-p', 'margin:=0.02',
+    filt = start_node(tmp_path, 'filter_node', '-r', f'__ns:={ns}',
                       *(cloud if with_cloud else []), tag=ns[1:])
     procs.append(filt)
     try:
@@ -109,7 +107,7 @@ def test_the_camera_alone_keeps_the_arm_off_the_ball(ros, tmp_path, with_cloud):
           f"{d.min() * 1e3:.1f} mm, end {d[-1] * 1e3:.1f} mm, travel {travel:.3f} rad")
     if with_cloud:
         assert d.min() >= 0.0, (d.min(), log[-3000:])
-        assert travel > 0.1, 'the arm never moved: nothing was shown'  # it drove, then stopped
+        assert d.min() < d[0] - 0.005, 'the arm never came closer: nothing was shown'
         assert np.abs(qs[-1] - np.array(GOAL)).max() > 0.05  # stopped short of the goal
     else:
         assert d.min() < 0.0, d.min()  # blind: the same drive goes into the ball

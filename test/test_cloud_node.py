@@ -24,7 +24,7 @@ TOPIC = '/cam/points'
 BOOT = 60.0  # s: a process start on a loaded machine, not a timing claim
 ARGS = ('-p', f'cloud_topic:={TOPIC}', '-p', 'cloud_frame:=cam', '-p',
         f'camera_position:={CAM}', '-p', 'cloud_timeout:=0.5', '-p', 'max_voxels:=2000',
-        '-p', 'cloud_max_bytes:=3000000', '-p', 'cloud_max_rate:=30.0', '-p', 'margin:=0.02')
+        '-p', 'cloud_max_bytes:=3000000', '-p', 'cloud_max_rate:=30.0')
 
 
 def patch(centre, half=0.05, step=0.01) -> np.ndarray:
@@ -185,7 +185,7 @@ def test_a_1khz_burst_does_not_stall_the_tick(cloud_node):
 
 
 @pytest.mark.parametrize('args, name, text', [
-    (('-p', 'camera_quaternion:=[0.0, 0.0, 0.0, 0.0]', '-p', 'margin:=0.02'),
+    (('-p', 'camera_quaternion:=[0.0, 0.0, 0.0, 0.0]'),
      'camera_quaternion', 'zero norm'),
     ((), 'margin', 'self_filter_padding'),  # margin 0.003 (default) < 0.05 - 0.035
 ])

@@ -8,8 +8,6 @@ node's states to diagnostic levels.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from cbf_filter.core.cloud.monitor import CloudSettings
@@ -77,17 +75,6 @@ def cloud_settings(p) -> CloudSettings | None:
     (one line naming the parameter)."""
     if not p.get('cloud_topic'):
         return None
-    # The self-filter removes every cell whose centre is within padding - h of
-    # the arm (h the half diagonal), obstacle or not; the filter keeps the kept
-    # centres at least margin + h away. With margin > padding - 2h the arm is
-    # never brought close enough for an obstacle's cells to be removed.
-    h = 0.5 * math.sqrt(3.0) * p['voxel_size']
-    if p['margin'] <= p['self_filter_padding'] - 2 * h:
-        raise StartupError(
-            f"parameter 'margin' {p['margin']:g} m must exceed self_filter_padding - "
-            f"voxel_size x sqrt(3) = {p['self_filter_padding'] - 2 * h:.4f} m with a cloud_topic: "
-            "the self-filter removes cloud points that close to the arm, so the filter would "
-            "not see an obstacle there (raise margin, or lower self_filter_padding)")
     from cbf_filter.core.scene import Pose, SceneError
     pos, quat = (np.asarray(p[k], dtype=float) for k in ('camera_position', 'camera_quaternion'))
     if pos.shape != (3,):

@@ -47,13 +47,12 @@ ROUTES = {
                     '/joint_trajectory_controller/joint_trajectory'}, ()),
     'velocity': ({'command_out_type': 'velocity'}, {}, ('command_watchdog',)),
 }
-#: --obstacles cloud: the camera, its image and rate, and the filter's margin
-#: (above self_filter_padding - the voxel diagonal, which filter_node requires
-#: with a cloud). A camera sees only the faces turned to it: this one is in
+#: --obstacles cloud: the camera, its image and rate. A camera sees only the
+#: faces turned to it: this one is in
 #: front of and below the Gen3's wrist path of one_ball (the bracelet comes
 #: from +y, under the ball), so it sees the face the arm approaches.
 CLOUD_CAMERA = {'position': [1.2, 0.0, 0.2], 'target': [0.42, -0.15, 0.45], 'width': 160,
-                'height': 120, 'rate_hz': 15.0, 'margin': 0.02}
+                'height': 120, 'rate_hz': 15.0}
 
 
 def cloud_setup(spath: Path, out: Path, robot_params: dict) -> tuple[Path, dict, dict]:
@@ -71,7 +70,7 @@ def cloud_setup(spath: Path, out: Path, robot_params: dict) -> tuple[Path, dict,
     R, _ = look_at(c['position'], c['target'])
     quat = [float(v) for v in Rotation.from_matrix(R).as_quat()]  # (x, y, z, w), as tf2_echo
     filt = {'cloud_topic': '/points', 'cloud_frame': 'camera_optical_frame',
-            'camera_position': c['position'], 'camera_quaternion': quat, 'margin': c['margin']}
+            'camera_position': c['position'], 'camera_quaternion': quat}
     cam = {**robot_params, 'scene_file': spath, 'camera_position': c['position'],
            'camera_target': c['target'], 'width': c['width'], 'height': c['height'],
            'rate_hz': c['rate_hz']}
@@ -304,7 +303,9 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
             if t_ref[0] is None:
                 if 'waypoint_follower' not in procs and states and diag:
                     start('waypoint_follower')
-                if status:
+                # With a camera, the run's time starts once the filter has its first
+                # cloud (until then it holds the arm: state waiting).
+                if status and (camera is None or status[-1][0] != STATE_CODES['waiting']):
                     t_ref[0] = now
                 elif now - t_start > 60.0:
                     res.error = 'the loop did not start within 60 s'
