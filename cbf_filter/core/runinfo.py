@@ -95,6 +95,8 @@ def decode_tick(layout: Sequence[tuple[str, int]], data: Sequence[float]) -> dic
     i = 0
     for label, size in layout:
         vals = list(data[i: i + size])
+        if len(vals) < size:  # a record shorter than its layout: the rest is missing
+            break
         out[label] = (vals[0] if size == 1 and label in TICK_SCALARS + TICK_CLOUD_SCALARS
                       else vals)
         i += size
