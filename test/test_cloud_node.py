@@ -199,3 +199,42 @@ def test_a_bad_cloud_setting_is_refused_at_start(tmp_path, args, name, text):
     assert rc == 2, log
     lines = [ln for ln in log.splitlines() if f"parameter '{name}'" in ln]
     assert len(lines) == 1 and text in lines[0], log
+
+
+def test_the_managed_node_takes_clouds_and_releases_them_on_cleanup(tmp_path):
+    """filter_lifecycle_node shares the cloud input: configure opens it,
+    activate filters with it (a far cloud: the nominal passes), cleanup
+    releases it, and a second configure opens a working one again."""
+    from std_msgs.msg import Float64MultiArray
+    from test_lifecycle import NODE, Q, U, Supervisor, T
+    from rosproc import probe_node
+    with probe_node('test_cloud_lifecycle_probe') as (node, ex):
+        sup = Supervisor(node, ex)
+        status = []
+        node.create_subscription(Float64MultiArray, f'{NODE}/status',
+                                 lambda m: status.append(int(m.data[0])), 50)
+        pub = node.create_publisher(PointCloud2, TOPIC, 5)
+        p = start_node(tmp_path, 'filter_lifecycle_node', *ARGS)
+        try:
+            sup.q = Q
+            for round_ in range(2):
+                assert sup.transition(T.TRANSITION_CONFIGURE), p.log.read_text()
+                k = len(status)
+                sup.spin(0.3)
+                pub.publish(cloud_message(FAR, 'cam', node.get_clock().now().to_msg()))
+                sup.spin(0.2)
+                assert sup.transition(T.TRANSITION_ACTIVATE), p.log.read_text()
+                filtering = (STATE_CODES['fast'], STATE_CODES['constructed'])
+                end = time.monotonic() + 10.0
+                while time.monotonic() < end and not (status[k:] and status[-1] in filtering):
+                    pub.publish(cloud_message(FAR, 'cam', node.get_clock().now().to_msg()))
+                    sup.spin(0.1)
+                assert status[k:] and status[-1] in filtering, (round_, status[-5:],
+                                                                 p.log.read_text()[-2000:])
+                assert sup.spin(2.0, lambda: sup.cmds and np.allclose(sup.cmds[-1], U))
+                assert sup.transition(T.TRANSITION_DEACTIVATE)
+                assert sup.transition(T.TRANSITION_CLEANUP)
+        finally:
+            rc = stop_node(p)
+    assert rc == 0, p.log.read_text()
+    assert 'Traceback' not in p.log.read_text()
