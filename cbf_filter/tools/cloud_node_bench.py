@@ -1,0 +1,147 @@
+"""What receiving clouds costs filter_node's tick, measured on the real process.
+
+``python -m cbf_filter.tools.cloud_node_bench [--seconds S] [--width W --height H] [--rate R]``
+
+Runs filter_node (Gen3, no scene obstacles) twice on a ROS domain of its
+own, this process playing arm, planner and camera: joint states and a small
+nominal at 100 Hz, and in the second run organised W×H clouds at R Hz (a
+wall 1.2 m in front of the camera, a box near the arm: ~300 000 points at
+640×480, the camera's NaN-free worst case). Prints per run, from
+``~/status``: the tick's compute time (``tick_ms``) and the interval between
+tick starts (the executor's jitter: what a cloud in the same process would
+steal), median and p99, the overruns, and for the cloud run the clouds
+accepted and the worker's time per cloud (diagnostics). Figures depend on the
+machine's load: compare the two runs of one invocation.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+START = [0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57]
+JOINTS = [f'joint_{i}' for i in range(1, 8)]
+
+
+def _frame(width: int, height: int) -> np.ndarray:
+    """An organised cloud in the camera frame (z forward): a wall at 1.2 m and
+    a 20 cm box 0.8 m out in the middle of the image."""
+    u = (np.arange(width) - width / 2) / (width / 2)
+    v = (np.arange(height) - height / 2) / (width / 2)
+    uu, vv = np.meshgrid(u, v)
+    z = np.full(uu.shape, 1.2)
+    z[(np.abs(uu) < 0.12) & (np.abs(vv) < 0.12)] = 0.8
+    return np.stack([uu * z * 0.7, vv * z * 0.7, z], axis=-1).astype(np.float32)
+
+
+def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int) -> dict:
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import JointState, PointCloud2
+    from std_msgs.msg import Float64MultiArray
+
+    from cbf_filter.nodes.cloud_msg import cloud_message
+    from cbf_filter.nodes.convert import STATUS_FIELDS
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1')
+    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    args = ['-p', 'urdf_path:=package://cbf_filter/urdf/gen3.urdf']
+    if cloud:  # camera 1.8 m in front of the arm, looking back at it (-x)
+        from scipy.spatial.transform import Rotation
+
+        from cbf_filter.core.cloud.camera import look_at
+        R, _ = look_at([1.8, 0.0, 0.5], [0.0, 0.0, 0.5])
+        quat = [round(float(v), 9) for v in Rotation.from_matrix(R).as_quat()]
+        args += ['-p', 'cloud_topic:=/points', '-p', 'cloud_frame:=cam', '-p',
+                 'camera_position:=[1.8, 0.0, 0.5]', '-p', f'camera_quaternion:={quat}']
+    node_proc = subprocess.Popen([sys.executable, '-m', 'cbf_filter.nodes.filter_node',
+                                  '--ros-args', *args], env=env, stdin=subprocess.DEVNULL,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node('cloud_node_bench', context=ctx)
+    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    col = {f: i for i, f in enumerate(STATUS_FIELDS)}
+    status, diag = [], []
+    node.create_subscription(Float64MultiArray, '/filter_node/status',
+                             lambda m: status.append(list(m.data)), 100)
+    node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: diag.extend(
+        s for s in m.status if s.name.endswith(': cloud')), 10)
+    pq = node.create_publisher(JointState, '/joint_states', 10)
+    pu = node.create_publisher(Float64MultiArray, '/filter_node/nominal_command', 10)
+    pc = node.create_publisher(PointCloud2, '/points', 2)
+    xyz = _frame(cloud[0], cloud[1]) if cloud else None
+    u = [0.0, 0.02, 0.0, 0.0, 0.0, 0.0, 0.0]
+    try:
+        end_boot = time.monotonic() + 90.0
+        nxt = nxt_c = 0.0
+        t_meas = None
+        while True:
+            now = time.monotonic()
+            if now >= nxt:
+                nxt = now + 0.01
+                pq.publish(JointState(name=JOINTS, position=START))
+                pu.publish(Float64MultiArray(data=u))
+            if cloud and now >= nxt_c:
+                nxt_c = now + 1.0 / cloud[2]
+                pc.publish(cloud_message(xyz, 'cam', node.get_clock().now().to_msg()))
+            ex.spin_once(timeout_sec=0.001)
+            if t_meas is None and status and status[-1][0] in (0.0, 1.0):
+                t_meas, k = now, len(status)  # filtering: measure from here
+            if t_meas is not None and now - t_meas > seconds:
+                break
+            if t_meas is None and now > end_boot:
+                raise RuntimeError('filter_node did not start filtering within 90 s')
+    finally:
+        node_proc.send_signal(2)
+        try:
+            node_proc.wait(15)
+        except subprocess.TimeoutExpired:
+            node_proc.kill()
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    S = np.array(status[k:])
+    tick = S[:, col['tick_ms']]
+    gaps = np.diff(S[:, col['time']]) * 1e3
+    out = {'ticks': len(S), 'tick_med': np.nanmedian(tick), 'tick_p99': np.nanpercentile(tick, 99),
+           'gap_med': np.median(gaps), 'gap_p99': np.percentile(gaps, 99),
+           'late': int((gaps > 20.0).sum())}
+    if diag:
+        v = {kv.key: kv.value for kv in diag[-1].values}
+        out.update(accepted=v.get('cloud_accepted'), handle_ms=v.get('cloud_handle_ms'),
+                   pre_ms=v.get('cloud_preprocess_ms'), voxels=v.get('cloud_voxels'),
+                   dropped=v.get('cloud_dropped'), state=v.get('cloud_state'))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='cloud_node_bench', description=__doc__.splitlines()[0])
+    ap.add_argument('--seconds', type=float, default=15.0)
+    ap.add_argument('--width', type=int, default=640)
+    ap.add_argument('--height', type=int, default=480)
+    ap.add_argument('--rate', type=float, default=30.0)
+    a = ap.parse_args(argv)
+    from cbf_filter.tools.demo import free_domain_id
+    domain = free_domain_id()
+    for name, cloud in (('no cloud_topic', None), (f'{a.width}x{a.height} at {a.rate:g} Hz',
+                                                   (a.width, a.height, a.rate))):
+        r = _run(a.seconds, cloud, domain)
+        line = (f"{name:22s}: {r['ticks']} ticks, tick_ms median {r['tick_med']:.2f} p99 "
+                f"{r['tick_p99']:.2f}; tick interval median {r['gap_med']:.1f} p99 "
+                f"{r['gap_p99']:.1f} ms, {r['late']} over 20 ms")
+        if 'accepted' in r:
+            line += (f"; clouds accepted {r['accepted']} (dropped {r['dropped']}, state "
+                     f"{r['state']}), worker {r['handle_ms']} ms per cloud, preprocessing "
+                     f"{r['pre_ms']} ms, {r['voxels']} voxels")
+        print(line, flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
