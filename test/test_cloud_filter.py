@@ -98,6 +98,9 @@ def test_samples_between_cloud_points_are_never_falsely_safe(setup):
     for q in Q[:20]:
         assert dm.h_near(q, q0, d_c, cloud_only) <= _true_h(bodies, q, P) + 1e-9
     assert np.all(dm.batch(Q[:20], cloud_only) <= exact[:20] + 1e-9)
+    # the lean sphere placement of the lazy rows is the clearance module's
+    c = dm.cloud.clearance
+    assert np.allclose(dm.cloud._cover_points(Q[:5]), c._cover_world(*bodies.placements_batch(Q[:5])))
 
 
 def _run(f, q0, q1, ticks=6):

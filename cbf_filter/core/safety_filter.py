@@ -218,7 +218,6 @@ class SafetyFilter:
             ValueError: a bad speed, another robot's bodies, a field representation.
         """
         from .cloud.pairs import CloudPairs
-
         v = max_obstacle_speed
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
             raise ValueError(f"max_obstacle_speed: must be a finite number >= 0, got {v!r}")
@@ -241,8 +240,7 @@ class SafetyFilter:
         primitives get too (a stopped arm can be walked into). ``hidden_within``:
         the self-filter's reach (:class:`~.cloud.monitor.CloudSnapshot`): an
         obstacle kept farther than that is never removed as the arm's."""
-        s = self.cloud
-        if s is None:
+        if (s := self.cloud) is None:
             return 0.0
         T = self.horizon if horizon is None else horizon
         return s.margin(t, self.cloud_speed, T + self.config.moving_clearance_time) \

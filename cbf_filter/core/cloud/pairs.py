@@ -84,11 +84,41 @@ class CloudPairs:
         self.body = np.asarray(clearance.ids, dtype=int)
         self.rho = clearance.rho
         self._cache: tuple[bytes, np.ndarray] | None = None
+        self._placed: tuple[bytes, tuple] | None = None
+        self._chain = clearance.bodies._chain
+        # Each cover sphere's centre in its joint's frame, grouped by joint:
+        # the batched kinematics then place only the spheres (rows last).
+        ab = clearance.bodies
+        body = clearance.ids[clearance.cover_owner]
+        joint = ab.joint[body]
+        local = np.einsum("sij,sj->si", ab.local_R[body], clearance.cover_local) + ab.local_t[body]
+        self._by_joint = [(int(k), np.flatnonzero(joint == k), local[joint == k])
+                          for k in np.unique(joint)]
 
     def __len__(self) -> int:
         return len(self.body)
 
     # ------------------------------------------------------ one configuration
+    def _placements(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The bodies' placements at ``q`` (the last ``q`` cached)."""
+        key = np.asarray(q, dtype=float).tobytes()
+        if self._placed is None or self._placed[0] != key:
+            self._placed = (key, self.clearance.bodies.placements(q))
+        return self._placed[1]
+
+    def _cover_points(self, Q: np.ndarray) -> np.ndarray:
+        """(N, S, 3) cover sphere centres at the rows of ``Q`` (batched chain
+        kinematics of the joints only: cheaper than every body's placement)."""
+        c = self.clearance
+        if self._chain is None:
+            R, t = c.bodies.placements_batch(Q)
+            return c._cover_world(R, t)
+        Rs, ts = self._chain._poses(Q, self._by_joint[-1][0])
+        X = np.empty((len(Q), len(c.cover_radius), 3))
+        for k, idx, P in self._by_joint:
+            X[:, idx] = np.einsum("rcn,sc->nsr", Rs[k], P) + ts[k].T[:, None, :]
+        return X
+
     def distances(self, q: np.ndarray) -> np.ndarray:
         """(B,) raw ``d_b(q)`` (no margin): exact within ``exact_cap``. The last
         configuration is cached (a tick asks for its centre more than once)."""
@@ -105,7 +135,7 @@ class CloudPairs:
         value is still below ``stop`` and ``exact_cap``. A result ``≥ stop``
         is only known to be at least ``stop``... or exact; below it is exact."""
         c = self.clearance
-        R, t = c.bodies.placements(q)
+        R, t = self._placements(q)
         val = np.maximum(c.at_placements(R, t)[js], lb)
         best = math.inf
         for j, v, low in zip(js.tolist(), val.tolist(), lb.tolist()):
@@ -143,8 +173,7 @@ class CloudPairs:
         rows = np.flatnonzero(need.any(axis=1))
         out = LB.copy()
         if rows.size and c.size:
-            R, t = c.bodies.placements_batch(Q[rows])
-            X = c._cover_world(R, t)  # (r, S, 3)
+            X = self._cover_points(Q[rows])  # (r, S, 3)
             full = np.zeros((rows.size, len(c.ids)), dtype=bool)
             full[:, js] = need[rows]
             sel = full[:, c.cover_owner]
@@ -170,7 +199,7 @@ class CloudPairs:
 
         c = self.clearance
         b = int(c.ids[j])
-        R, t = c.bodies.placements(q)
+        R, t = self._placements(q)
         if c.size == 0:
             return math.inf, t[b].copy(), t[b].copy(), np.zeros(3)
         shape = c.bodies.shapes[b]

@@ -14,6 +14,7 @@ import numpy as np
 
 from .preprocess import CloudConfig, VoxelCloud, VoxelGrid, check_bound, crop_and_transform, voxelize
 from .selffilter import SelfFilter
+from .shadow import add_shadows
 
 
 @dataclass
@@ -59,7 +60,17 @@ class CloudPipeline:
             arm = int(mask.sum())
             cloud = cloud.subset(~mask)
         t3 = time.perf_counter()
+        if self.cfg.shadow_depth > 0:
+            # the unseen space behind every obstacle cell (shadow.py); a shadow
+            # falling on the arm is removed like the arm's own cells
+            n0 = len(cloud.keys)
+            cloud, added = add_shadows(cloud, self.t, self.cfg.shadow_depth)
+            if added and self.self_filter is not None:
+                mask = self.self_filter.arm_mask(cloud.centres[n0:], q, cloud.half_diagonal)
+                cloud = cloud.subset(np.concatenate([np.ones(n0, dtype=bool), ~mask]))
+        t4 = time.perf_counter()
         check_bound(cloud, self.cfg.max_voxels)
-        ms = {"crop": (t1 - t0) * 1e3, "voxel": (t2 - t1) * 1e3, "self_filter": (t3 - t2) * 1e3}
-        ms["total"] = (t3 - t0) * 1e3
+        ms = {"crop": (t1 - t0) * 1e3, "voxel": (t2 - t1) * 1e3, "self_filter": (t3 - t2) * 1e3,
+              "shadow": (t4 - t3) * 1e3}
+        ms["total"] = (t4 - t0) * 1e3
         return CloudResult(cloud, arm, ms)

@@ -63,6 +63,7 @@ class CloudConfig:
     voxel: float = 0.02
     min_points_per_voxel: int = 2
     max_voxels: int = 30000
+    shadow_depth: float = 0.0  # unseen space behind each cell counted as occupied (m; 0: off)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "workspace_min", _vec3(self.workspace_min, "workspace_min"))
@@ -75,6 +76,8 @@ class CloudConfig:
                              "every axis")
         if not self.voxel > 0:
             raise ValueError(f"cloud config 'voxel': {self.voxel} must be > 0")
+        if not (self.shadow_depth >= 0 and math.isfinite(self.shadow_depth)):
+            raise ValueError(f"cloud config 'shadow_depth': {self.shadow_depth} must be >= 0")
         if self.min_points_per_voxel < 1 or self.max_voxels < 1:
             raise ValueError("cloud config 'min_points_per_voxel' and 'max_voxels' must be >= 1")
 

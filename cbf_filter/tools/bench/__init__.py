@@ -9,6 +9,12 @@ cbf_filter.tools.bench.compare``).
           [--trials K] [--seed S] [--json OUT.json] [--plot OUT.png]
           [--samples N | --risk R] [--rate HZ] [--set FIELD=VALUE ...]
     bench --timing [--json OUT.json] [--plot OUT.png] [--repeats R]
+    bench --scene box_in_path --obstacles cloud,primitives [--camera WxH] [--camera-rate HZ]
+          [--cloud-latency S] [--max-obstacle-speed V] [--voxel M] [--padding M]
+
+``--obstacles cloud``: the filter sees only a simulated depth camera's
+clouds (:mod:`.cloud`); a comma list runs each and prints the cloud /
+primitives tick-time ratios of each scene and method.
 
 Set ``OPENBLAS_NUM_THREADS=1`` (and OMP_/MKL_) on a shared machine: the
 matrices are tiny and BLAS threads fighting for cores cost more than they
@@ -89,6 +95,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="s per trial (default: the scene's time_limit)")
     p.add_argument("--replan", action="store_true",
                    help="the follower shifts the rest of its route when the arm stalls (replan.py)")
+    p.add_argument("--obstacles", default="primitives", type=_obstacles,
+                   help="primitives (the scene's shapes) | cloud (only the simulated camera's "
+                        "clouds), or a comma list")
+    p.add_argument("--camera", default="320x240", type=_size, help="cloud: image WxH")
+    p.add_argument("--camera-rate", type=float, default=30.0, help="cloud: frames per s")
+    p.add_argument("--cloud-latency", type=float, default=None,
+                   help="cloud: s from a frame's stamp to the filter (default one period)")
+    p.add_argument("--max-obstacle-speed", type=float, default=None,
+                   help="cloud: m/s (default: the scene's fastest obstacle)")
+    p.add_argument("--voxel", type=float, default=0.02, help="cloud: voxel edge (m)")
+    p.add_argument("--padding", type=float, default=0.05, help="cloud: self-filter padding (m)")
+    p.add_argument("--shadow-depth", type=float, default=0.4,
+                   help="cloud: unseen space behind each cell counted as occupied (m, 0 = off)")
     p.add_argument("--no-progress", action="store_true")
     from cbf_filter.tools.load import add_load_arg
     add_load_arg(p)
@@ -106,6 +125,27 @@ def _methods(text: str) -> list[str]:
         raise argparse.ArgumentTypeError(f"unknown method '{bad[0] if bad else text}' "
                                          "(sampled_cbf, linearized_sdf, passthrough)")
     return ms
+
+
+def _obstacles(text: str) -> list[str]:
+    kinds = [k for k in text.split(",") if k]
+    if not kinds or any(k not in ("primitives", "cloud") for k in kinds):
+        raise argparse.ArgumentTypeError(f"'{text}': expected primitives, cloud or both")
+    return kinds
+
+
+def _size(text: str) -> tuple[int, int]:
+    w, sep, h = text.lower().partition("x")
+    if not (sep and w.isdigit() and h.isdigit() and int(w) > 0 and int(h) > 0):
+        raise argparse.ArgumentTypeError(f"'{text}': expected WIDTHxHEIGHT, e.g. 640x480")
+    return int(w), int(h)
+
+
+def _cloud_options(args):
+    from .cloud import CloudOptions
+    return CloudOptions(width=args.camera[0], height=args.camera[1], rate_hz=args.camera_rate,
+                        latency=args.cloud_latency, max_obstacle_speed=args.max_obstacle_speed,
+                        voxel=args.voxel, padding=args.padding, shadow_depth=args.shadow_depth)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -128,26 +168,29 @@ def main(argv: list[str] | None = None) -> int:
         print("bench: give --scene NAME_OR_FILE (or --timing)", file=sys.stderr)
         return 2
     scenes = [x for x in args.scene.split(",") if x]
-    runs = [(sc, m) for sc in scenes for m in args.method]
+    runs = [(sc, m, k) for sc in scenes for m in args.method for k in args.obstacles]
     outs = []
     from cbf_filter.tools.load import busy_load
     with busy_load(args.load):
-        for sc, m in runs:
-            out = run_one(args, sc, m, progress, single=len(runs) == 1)
+        for sc, m, kind in runs:
+            out = run_one(args, sc, m, progress, single=len(runs) == 1, obstacles=kind)
             if out is None:
                 return 2
             out["load_processes"] = args.load
             outs.append(out)
     if len(runs) > 1:
-        from .suite import format_table
+        from .suite import cloud_ratios, format_table
         print(format_table(outs))
+        for line in cloud_ratios(outs):
+            print(line)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(outs[0] if len(outs) == 1 else outs, f, indent=1, default=_jsonable)
     return 0
 
 
-def run_one(args, scene: str, method: str, progress: bool, single: bool = True) -> dict | None:
+def run_one(args, scene: str, method: str, progress: bool, single: bool = True,
+            obstacles: str = "primitives") -> dict | None:
     """One scene x method: run, print, plot; the JSON dict (None on bad input)."""
     from cbf_filter.core.paths import scene_path
     from cbf_filter.core.safety_filter import FilterConfig
@@ -173,7 +216,8 @@ def run_one(args, scene: str, method: str, progress: bool, single: bool = True) 
                                  collision_geometry=args.collision_geometry,
                                  start_perturbation=args.start_perturbation,
                                  obstacle_perturbation=args.obstacle_perturbation,
-                                 time_limit=args.time_limit)
+                                 time_limit=args.time_limit,
+                                 cloud=_cloud_options(args) if obstacles == "cloud" else None)
     except (ValueError, OSError) as exc:
         print(f"bench: {exc}", file=sys.stderr)
         return None
@@ -184,7 +228,10 @@ def run_one(args, scene: str, method: str, progress: bool, single: bool = True) 
           f"tick median {s['tick_ms_median']:.2f} ms, p99 {s['tick_ms_p99']:.2f} ms, "
           f"constructed p99 {s['constructed_tick_ms_p99']:.2f} ms ({s['constructed_ticks']} "
           f"ticks); robot {out['robot_name']} ({out['collision_geometry']}), "
-          f"load {s['load_s']:.2f} s")
+          f"load {s['load_s']:.2f} s" + (" [obstacles: cloud]" if obstacles == "cloud" else ""))
+    if obstacles == "cloud":
+        from .suite import cloud_line
+        print(cloud_line(out))
     for t in out["trials"] if single else []:
         ttg = "-" if t["time_to_goal_s"] is None else f"{t['time_to_goal_s']:.2f} s"
         print(f"  seed {t['seed']}: {'ok  ' if t['success'] else 'FAIL'} collided={t['collided']} "

@@ -132,6 +132,7 @@ class TrialResult:
     trace: TrialTrace | None = None
     replans: int = 0  # route shifts the follower made (0 unless replanning is on)
     constructed_ms: list = field(default_factory=list, repr=False)  # ticks that built a barrier
+    cloud: object = field(default=None, repr=False)  # CloudStats of a cloud run (else None)
 
     @property
     def constructed_tick_ms(self) -> dict:
@@ -199,13 +200,19 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
               follower: FollowerConfig | None = None, start_perturbation: float = 0.05,
               obstacle_perturbation: float = 0.005, check_rate: float = 1000.0,
               time_limit: float | None = None, keep_trace: bool = True,
-              truth_robot: Robot | None = None) -> tuple[TrialResult, list]:
+              truth_robot: Robot | None = None, cloud=None) -> tuple[TrialResult, list]:
     """One closed-loop trial. ``truth_robot`` (default ``robot``) is the model
     the true clearance is measured on: the exact meshes when the filter
-    uses their hulls, so that "no collision" is about the real shape."""
+    uses their hulls, so that "no collision" is about the real shape.
+    ``cloud`` (:class:`.cloud.CloudOptions`): the filter sees no primitive
+    obstacle, only the simulated camera's clouds (passthrough needs none)."""
     q, sc = trial_world(robot, scene, seed, start_perturbation, obstacle_perturbation)
     waypoints = [scene_joint_order(robot, scene, w) for w in scene.waypoints]
-    filt = SafetyFilter(robot, sc, replace(config, seed=int(seed)))
+    filt = SafetyFilter(robot, None if cloud is not None else sc, replace(config, seed=int(seed)))
+    feed = None
+    if cloud is not None and config.method != "passthrough":
+        from .cloud import CloudFeed
+        feed = CloudFeed(robot, sc, cloud, int(seed))
     obs = obstacle_geometries(sc, 0.0)
     truth = TrueClearance(DistanceModel(robot, obs), DistanceModel(truth_robot, obs)
                           if truth_robot is not None and truth_robot is not robot else None)
@@ -238,8 +245,14 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
             reached_at = t
             break
         u_nom = fol.command(q, t)
+        snap = feed.update(t, q) if feed is not None else None
         c0 = time.perf_counter()
-        res = filt.step(q, u_nom, t)
+        if snap is not None:
+            filt.set_cloud(snap, feed.speed)
+        if feed is not None and filt.cloud is None:
+            res = filt.zero("waiting for the first cloud")  # the node's 'waiting'
+        else:
+            res = filt.step(q, u_nom, t)
         tick_ms.append((time.perf_counter() - c0) * 1e3)
         if res.path == "constructed":
             built_ms.append(tick_ms[-1])
@@ -267,7 +280,7 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
                        fast / ticks if ticks else 0.0, int(fallbacks),
                        {key: float(np.median(v)) for key, v in stages.items()}, trace,
                        sum(1 for r in fol.replans if np.any(r[1])),
-                       built_ms), tick_ms
+                       built_ms, feed.stats if feed is not None else None), tick_ms
 
 
 def summarize(trials: Sequence[TrialResult], all_ticks: Sequence[float]) -> dict:
@@ -302,7 +315,7 @@ def bench_world(scene_name: str, config: FilterConfig, urdf: str | None = None,
 def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int = 0,
               urdf: str | None = None, package_paths: Sequence[str] = (),
               follower: FollowerConfig | None = None, progress: bool = True,
-              srdf: str | None = None, collision_geometry: str = "hull",
+              srdf: str | None = None, collision_geometry: str = "hull", cloud=None,
               **trial_kwargs) -> tuple[dict, list[TrialResult]]:
     """K trials of one scene and method; returns (JSON dict, trial results)."""
     scene, robot, truth, load_s = bench_world(scene_name, config, urdf, package_paths, srdf,
@@ -314,7 +327,8 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
         from tqdm import tqdm
         it = tqdm(seeds, desc=f"{scene.name}/{config.method}", unit="trial", leave=False)
     for s in it:
-        r, tk = run_trial(robot, scene, config, s, follower, truth_robot=truth, **trial_kwargs)
+        r, tk = run_trial(robot, scene, config, s, follower, truth_robot=truth, cloud=cloud,
+                          **trial_kwargs)
         results.append(r)
         all_ticks.extend(tk)
         if progress:
@@ -335,4 +349,11 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
            "follower": {"replan": bool(follower is not None and follower.replan.enabled)},
            "samples": config.sample_count() if config.method == "sampled_cbf" else 0,
            "trials": [r.to_json() for r in results], "summary": summary}
+    if cloud is not None:  # (a primitives run's JSON stays what it was)
+        from .cloud import stats_json
+        out["obstacles"] = "cloud"
+        out["cloud"] = dict(cloud.to_json(scene), **stats_json(
+            [r.cloud for r in results if r.cloud is not None]))
+        # no collision and the goal not reached: stopped in front of what blocks the way
+        summary["stopped_safely"] = sum(not r.collided and not r.success for r in results)
     return out, results

@@ -28,10 +28,43 @@ def format_table(outs: list[dict]) -> str:
         ok = sum(t["success"] for t in o["trials"])
         coll = sum(t["collided"] for t in o["trials"])
         rows.append(
-            f"| {o['robot_name']} | {o['collision_geometry']} | {o['scene']} | {o['method']} | "
+            f"| {o['robot_name']} | {_geometry(o)} | {o['scene']} | {o['method']} | "
             f"{ok}/{k} | {coll}/{k} | {s['min_clearance_m'] * 1e3:.2f} | "
             f"{s['tick_ms_median']:.2f} | {s['tick_ms_p99']:.2f} | "
             f"{s['constructed_tick_ms_p99']:.2f} | {s['load_s']:.2f} | "
             f"{_ratio(s['tick_ms_median'], ref['tick_ms_median'])} | "
             f"{_ratio(s['constructed_tick_ms_p99'], ref['constructed_tick_ms_p99'])} |")
     return "\n".join(rows)
+
+
+def _geometry(o: dict) -> str:
+    return "cloud" if o.get("obstacles") == "cloud" else o["collision_geometry"]
+
+
+def cloud_line(o: dict) -> str:
+    """One line of a cloud run: the camera, the clouds' costs, safe stops."""
+    c, s = o["cloud"], o["summary"]
+    pre, ren = c["preprocess_ms"], c["render_ms"]
+    return (f"  cloud {c['width']}x{c['height']} at {c['rate_hz']:g} Hz (latency "
+            f"{c['latency_s'] * 1e3:.0f} ms, v = {c['max_obstacle_speed']:g} m/s): "
+            f"{c['accepted']} clouds ({c['refused']} refused), preprocessing median "
+            f"{pre['median']:.1f} ms p99 {pre['p99']:.1f} ms, rendering median "
+            f"{ren['median']:.1f} ms, voxels median {c['voxels']['median']:.0f}, arm voxels "
+            f"removed median {c['arm_voxels']['median']:.0f}; stopped safely (no collision, "
+            f"goal not reached) {s['stopped_safely']}/{len(o['trials'])}")
+
+
+def cloud_ratios(outs: list[dict]) -> list[str]:
+    """``cloud / primitives`` tick median and p99 per scene and method run both ways."""
+    prim = {(o["scene"], o["method"]): o["summary"] for o in outs if o.get("obstacles") != "cloud"}
+    lines = []
+    for o in outs:
+        ref = prim.get((o["scene"], o["method"]))
+        if o.get("obstacles") == "cloud" and ref is not None:
+            s = o["summary"]
+            lines.append(f"{o['scene']} / {o['method']}: tick median cloud / primitives "
+                         f"{_ratio(s['tick_ms_median'], ref['tick_ms_median'])} "
+                         f"({s['tick_ms_median']:.2f} / {ref['tick_ms_median']:.2f} ms), p99 "
+                         f"{_ratio(s['tick_ms_p99'], ref['tick_ms_p99'])} "
+                         f"({s['tick_ms_p99']:.2f} / {ref['tick_ms_p99']:.2f} ms)")
+    return lines
