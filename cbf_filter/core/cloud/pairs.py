@@ -136,13 +136,34 @@ class CloudPairs:
         is only known to be at least ``stop``... or exact; below it is exact."""
         c = self.clearance
         R, t = self._placements(q)
-        val = np.maximum(c.at_placements(R, t)[js], lb)
+        if c.size == 0:
+            return math.inf
+        X = c._cover_world(R, t)
+        val = np.maximum(self._cover_bounds(X, stop)[js], lb)
         best = math.inf
         for j, v, low in zip(js.tolist(), val.tolist(), lb.tolist()):
             if v < min(stop, best) and v < self.exact_cap - c.half_diagonal:
                 v = max(self._exact_one(R, t, j), low)
             best = min(best, v)
         return best
+
+    def _cover_bounds(self, X: np.ndarray, upto: float, sel: np.ndarray | None = None) -> np.ndarray:
+        """Per-body cover bounds (…, B) (raw) of sphere centres ``X`` (…, S, 3),
+        resolved only up to ``upto``: a KD-tree search with the smaller upper
+        bound ``upto + r_max + h`` stops early (a sphere farther than that gets
+        the bound itself, still a lower bound, and a body value ``≥ upto``).
+        ``sel`` (…, S): the spheres to query (the others count as infinitely far)."""
+        c = self.clearance
+        cap = c._cap
+        if math.isfinite(upto):
+            cap = min(cap, max(upto, 0.0) + float(c.cover_radius.max()) + c.half_diagonal)
+        d = np.full(X.shape[:-1], np.inf)
+        if sel is None:
+            sel = np.ones(X.shape[:-1], dtype=bool)
+        if sel.any():
+            got, _ = c._tree.query(X[sel], k=1, distance_upper_bound=cap)
+            d[sel] = np.minimum(got, cap)
+        return c._per_body(d)
 
     def _exact_one(self, R: np.ndarray, t: np.ndarray, j: int) -> float:
         """Exact ``d(B_j, C) − h`` (capped at ``exact_cap − h``) at the placements."""
@@ -177,9 +198,7 @@ class CloudPairs:
             full = np.zeros((rows.size, len(c.ids)), dtype=bool)
             full[:, js] = need[rows]
             sel = full[:, c.cover_owner]
-            d = np.full(sel.shape, np.inf)
-            d[sel] = c._sphere_distances(X[sel])
-            got = c._per_body(d)[:, js] - margin
+            got = self._cover_bounds(X, float(caps[rows].max()) + margin, sel)[:, js] - margin
             sub = out[rows]
             sub[need[rows]] = np.maximum(got[need[rows]], sub[need[rows]])
             out[rows] = sub
