@@ -41,6 +41,9 @@ CLOUD_PARAMS = (
           'dropped (speckle)', '', 1, 100000),
     Param('max_voxels', _C.max_voxels, 'Refuse a cloud (with the count) that keeps more voxels '
           'than this, rather than slow down', '', 1, 10000000),
+    Param('cloud_shadow_depth', _C.shadow_depth, 'The unseen space this deep behind every '
+          'seen cell (away from the camera) counts as occupied: a camera sees only the faces '
+          'turned to it; 0 = off', 'm', 0.0, 10.0),
     Param('self_filter_padding', _CS.padding, 'Self-filter: cloud points within this of the '
           'arm\'s (scaled) collision bodies are removed (MoveIt\'s padding)', 'm', 0.0, 1.0),
     Param('self_filter_scale', _CS.scale, 'Self-filter: the bodies are scaled by this first '
@@ -66,7 +69,8 @@ CLOUD_PARAMS = (
 #: CloudConfig / CloudSettings field -> the parameter that sets it (for error lines).
 _CLOUD_NAMES = {'min_range': 'cloud_min_range', 'max_range': 'cloud_max_range',
                 'workspace_min': 'cloud_workspace_min', 'workspace_max': 'cloud_workspace_max',
-                'voxel': 'voxel_size', 'max_update_rate': 'cloud_max_rate'}
+                'voxel': 'voxel_size', 'max_update_rate': 'cloud_max_rate',
+                'shadow_depth': 'cloud_shadow_depth'}
 
 
 def cloud_settings(p) -> CloudSettings | None:
@@ -86,7 +90,8 @@ def cloud_settings(p) -> CloudSettings | None:
     try:
         config = CloudConfig(p['cloud_min_range'], p['cloud_max_range'],
                              p['cloud_workspace_min'], p['cloud_workspace_max'], p['voxel_size'],
-                             p['min_points_per_voxel'], p['max_voxels'])
+                             p['min_points_per_voxel'], p['max_voxels'],
+                             p['cloud_shadow_depth'])
         return CloudSettings(pose.rotation(), pose.position, p['cloud_frame'], config,
                              p['self_filter_padding'], p['self_filter_scale'],
                              p['cloud_timeout'], p['max_obstacle_speed'], p['cloud_max_rate'],
