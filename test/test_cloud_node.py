@@ -185,9 +185,8 @@ def test_a_1khz_burst_does_not_stall_the_tick(cloud_node):
 
 
 @pytest.mark.parametrize('args, name, text', [
-    (('-p', 'camera_quaternion:=[0.0, 0.0, 0.0, 0.0]'),
-     'camera_quaternion', 'zero norm'),
-    ((), 'margin', 'self_filter_padding'),  # margin 0.003 (default) < 0.05 - 0.035
+    (('-p', 'camera_quaternion:=[0.0, 0.0, 0.0, 0.0]'), 'camera_quaternion', 'zero norm'),
+    (('-p', 'cloud_min_range:=4.0'), 'cloud_min_range', 'need 0 <= 4.0 < 3.0'),
 ])
 def test_a_bad_cloud_setting_is_refused_at_start(tmp_path, args, name, text):
     p = start_node(tmp_path, 'filter_node', '-p', f'cloud_topic:={TOPIC}', *args)
