@@ -210,3 +210,33 @@ def test_a_cloud_of_another_robot_or_a_bad_speed_is_refused(setup):
     other.bodies = other.bodies[:-1]
     with pytest.raises(ValueError, match="arm_bodies_for"):
         CloudPairs(other, snap.clearance)
+
+
+@pytest.mark.parametrize("method", ["sampled_cbf", "linearized_sdf"])
+def test_a_tick_out_of_time_is_clear_of_the_cloud_too(setup, method):
+    """The deadline command (Lipschitz-scaled nominal, or the certified
+    linearised step) counts the cloud's pairs: pushed at a wall it stops short."""
+    import math
+
+    robot, bodies, _, q0, _ = setup
+    P = _wall_near_wrist(bodies, q0, gap=0.05)
+    f = SafetyFilter(robot, None, FilterConfig(method=method))
+    f.set_cloud(_snapshot(bodies, P))
+    R, t = bodies.placements(q0)
+    # a nominal that drives the wrist at the wall: the Jacobian direction of +x
+    eps = 1e-4
+    J = np.array([(bodies.placements(q0 + eps * e)[1][bodies.moving[-1]] - t[bodies.moving[-1]])
+                  / eps for e in np.eye(robot.n)]).T
+    u = np.linalg.pinv(J) @ np.array([1.0, 0.0, 0.0])
+    u *= 1.0 / np.abs(u).max()
+    res = f.step(q0, u, 0.0, deadline=-math.inf)
+    assert res.path == "deadline"
+    blind = SafetyFilter(robot, None, FilterConfig(method=method)).step(q0, u, 0.0,
+                                                                      deadline=-math.inf)
+    assert np.linalg.norm(res.u) < np.linalg.norm(blind.u)  # the cloud cut it
+    dm = f.distance
+    for s in np.linspace(0.0, 1.0, 11):
+        q = q0 + s * res.u * res.horizon
+        assert _true_h(bodies, q, P) > 0.0
+        assert dm.pair_distances(q)[dm._n_prim:].min() >= min(
+            0.0, dm.pair_distances(q0)[dm._n_prim:].min()) - 1e-9
