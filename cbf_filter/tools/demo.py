@@ -219,6 +219,8 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     params_file = share_dir() / 'config' / 'gen3_filter.yaml'
     route_params, route_remaps, route_nodes = ROUTES[route]
     filter_scene, cloud_params, camera = spath, {}, None
+    if obstacles not in ('scene', 'cloud'):
+        raise ValueError(f"obstacles: '{obstacles}', must be scene or cloud")
     if obstacles == 'cloud':
         filter_scene, cloud_params, camera = cloud_setup(spath, out, rp)
     cmds = {
