@@ -129,6 +129,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     from cbf_filter.tools.demo import free_domain_id
     domain = free_domain_id()
+    runs = []
     for name, cloud in (('no cloud_topic', None), (f'{a.width}x{a.height} at {a.rate:g} Hz',
                                                    (a.width, a.height, a.rate))):
         r = _run(a.seconds, cloud, domain)
@@ -140,6 +141,12 @@ def main(argv=None) -> int:
                      f"{r['state']}), worker {r['handle_ms']} ms per cloud, preprocessing "
                      f"{r['pre_ms']} ms, {r['voxels']} voxels")
         print(line, flush=True)
+        runs.append(r)
+    a0, a1 = runs
+    print(f"ratio (clouds / none, same invocation): tick_ms median "
+          f"{a1['tick_med'] / a0['tick_med']:.2f}, "
+          f"p99 {a1['tick_p99'] / a0['tick_p99']:.2f}; tick interval p99 "
+          f"{a1['gap_p99'] / a0['gap_p99']:.2f}", flush=True)
     return 0
 
 

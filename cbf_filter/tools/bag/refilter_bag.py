@@ -149,6 +149,9 @@ def refilter_bag(opt: RefilterOptions) -> int:
     elif run is None:
         early.append(f"{bag.path.name} has {no_run}: using the options and their defaults; "
                      "every tick is re-run from its record")
+    if tick_topic is None and run is not None and run.topic("cloud"):
+        early.append(f"the run had a cloud_topic ({run.topic('cloud')}); without tick records "
+                     "its clouds are not replayed: the ticks that used one will differ")
     for w in early:
         print(f"warning: {w}", file=sys.stderr)
     filt = SafetyFilter(robot, scene, config)
