@@ -149,6 +149,9 @@ def refilter_bag(opt: RefilterOptions) -> int:
     elif run is None:
         early.append(f"{bag.path.name} has {no_run}: using the options and their defaults; "
                      "every tick is re-run from its record")
+    if tick_topic is None and run is not None and run.topic("cloud"):
+        early.append(f"the run had a cloud_topic ({run.topic('cloud')}); without tick records "
+                     "its clouds are not replayed: the ticks that used one will differ")
     for w in early:
         print(f"warning: {w}", file=sys.stderr)
     filt = SafetyFilter(robot, scene, config)
@@ -164,7 +167,9 @@ def refilter_bag(opt: RefilterOptions) -> int:
                                obstacles_topic=topic["obstacles"],
                                filtered_topic=topic["filtered_command"], overrides=changes,
                                tolerance=opt.tolerance, writer=writer, out_topic=out_topic,
-                               progress=bag.message_count() > PROGRESS_THRESHOLD)
+                               progress=bag.message_count() > PROGRESS_THRESHOLD,
+                               cloud_topic=run.topic("cloud") if run else None,
+                               parameters=run.first["parameters"] if run else None)
         else:
             res = refilter(bag, filt, state_topic=topic["state"], nominal_topic=topic["nominal"],
                            filtered_topic=topic["filtered_command"], status_topic=topic["status"],
