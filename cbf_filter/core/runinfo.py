@@ -74,7 +74,7 @@ TICK_VECTORS: tuple[str, ...] = (
 )
 
 
-#: The cloud a tick filtered with (all nan: none; docs/perception.md, "Bags"):
+#: The cloud a tick filtered with (all nan: none; docs/perception.md, "filter_node with a cloud"):
 #: the snapshot's stamp as the monitor had it (s, the cloud header's clock),
 #: the stamp given to ``set_cloud`` (s, the filter clock of ``t``), and the
 #: joint state the cloud was self-filtered at. Optional in older bags.
