@@ -325,3 +325,52 @@ def test_lazy_rows_change_no_command():
             np.testing.assert_array_equal(a.barrier.H, b.barrier.H)
     m.lazy_rows = True
     assert built > 0
+
+
+def test_contact_away_direction():
+    """SampledCBF.contact_away: the closest pairs' normalised gradients,
+    weighted towards the closest; None when they cancel (a slot)."""
+    from cbf_filter.core.methods import SampledCBF
+
+    g1, g2 = np.array([1.0, 0.0, 0.0]), np.array([0.0, 2.0, 0.0])
+    ell = 0.01
+    one = SampledCBF.contact_away(np.array([0.002]), g1[None, :] * 3.0, ell)
+    np.testing.assert_allclose(one, g1)
+    # The farther pair (10 ℓ·0.2 further away) barely counts: e^-10 of the weight.
+    near = SampledCBF.contact_away(np.array([0.002, 0.002 + 2 * ell]), np.vstack([g1, g2]), ell)
+    assert near @ g1 > 0.9999
+    even = SampledCBF.contact_away(np.array([0.002, 0.002]), np.vstack([g1, g2]), ell)
+    np.testing.assert_allclose(even, np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0))
+    # Two walls pushing opposite ways give no direction: the caller fits the samples.
+    assert SampledCBF.contact_away(np.array([0.002, 0.002]), np.vstack([g1, -g1]), ell) is None
+    assert SampledCBF.contact_away(np.array([0.002]), np.zeros((1, 3)), ell) is None
+
+
+def test_away_from_contacts_inside_the_margin(robot, one_ball):
+    """Inside the margin the target aims along the way out. From the
+    contacts (default) it is the same direction as the samples' least-squares
+    fit in a one-ball scene, and the tick builds a barrier whose end point
+    passes the exact check, with a command close to the fitted variant's."""
+    from cbf_filter.core.construction import BarrierBuilder
+    from cbf_filter.core.methods import SampledCBF
+
+    cfg = FilterConfig(margin=0.037)  # h(Q0) = 36.6 mm: inside the margin
+    u_nom = 0.3 * (Q1 - Q0) / np.linalg.norm(Q1 - Q0)
+    seen, real = {}, SampledCBF._target
+
+    def spy(self, x, Y, h_hat, h_c, normals, away=None):
+        seen[self.away_from] = away if away is not None else \
+            BarrierBuilder.aligned_basis(Y, h_hat)[:, 0]
+        return real(self, x, Y, h_hat, h_c, normals, away)
+
+    out = {}
+    for mode in ("contacts", "samples"):
+        f = SafetyFilter(robot, one_ball, cfg)
+        assert f.distance.h(Q0) < cfg.margin
+        f.method.away_from = mode
+        f.method._target = spy.__get__(f.method)
+        out[mode] = f.step(Q0, u_nom, 0.0)
+        assert out[mode].path == "constructed", out[mode].reason
+        assert out[mode].end_h >= cfg.verify_fraction * cfg.margin
+    assert seen["contacts"] @ seen["samples"] > 0.99
+    assert np.linalg.norm(out["contacts"].u - out["samples"].u) < 5e-3

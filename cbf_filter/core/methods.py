@@ -164,8 +164,8 @@ class SampledCBF:
             known[idx] = True
             return vals
 
-        basis, normals = None, np.zeros((0, len(x.q)))
-        if self.basis == "contacts" or self.objective == "nominal":
+        basis, normals, away = None, np.zeros((0, len(x.q))), None
+        if self.basis == "contacts" or self.objective == "nominal" or h_c < x.margin:
             ids = np.flatnonzero(cand)
             ids = ids[np.argsort(x.d_center[ids])][: self.contacts]
             if ids.size:
@@ -175,10 +175,12 @@ class SampledCBF:
                     # The flat axes of B along the joint-space normals of the
                     # closest pairs (see BarrierBuilder.contact_basis).
                     basis = BarrierBuilder.contact_basis(G)
-        if not known.all() and self._needs_every_sample(x, h_c, basis):
+                if h_c < x.margin and self.away_from == "contacts":
+                    away = self.contact_away(d_ids, G, ell)
+        if not known.all() and self._needs_every_sample(x, h_c, basis, away):
             h_hat[: len(lazy)] = (lazy.all() - x.margin) / ell
             known[:] = True
-        target = self._target(x, Y, h_hat, h_c, normals)
+        target = self._target(x, Y, h_hat, h_c, normals, away)
         accept = self.verify_fraction * x.margin
         out = MethodOutput(None, "failed", min_sample_h=hmin, samples=self.samples, times=times)
         times["construction"] = times["qp"] = times["verify"] = 0.0
@@ -266,14 +268,49 @@ class SampledCBF:
     #: same result bit for bit; kept so that one process can measure both).
     lazy_rows = True
 
-    def _needs_every_sample(self, x: TickInput, h_c: float, basis: np.ndarray | None) -> bool:
+    #: The way out of the margin that the target aims at when the state is
+    #: inside it: 'contacts' (default), the close pairs' joint-space
+    #: gradients (:meth:`contact_away`), when they agree on one; 'samples',
+    #: the least-squares gradient of every sample's ĥ
+    #: (:meth:`BarrierBuilder.aligned_basis`), which needs every sample
+    #: evaluated exactly (on the UR5 block half of the constructed ticks are
+    #: inside the margin, and these ~370 rows cost more than the solves).
+    away_from = "contacts"
+
+    @staticmethod
+    def contact_away(d: np.ndarray, G: np.ndarray, ell: float,
+                     width: float = 0.2, min_norm: float = 0.5) -> np.ndarray | None:
+        """The unit direction (joint space, so unit-ball coordinates too) in
+        which the clearance grows, from the close pairs' distances ``d`` and
+        gradients ``G`` (rows ``∇d_p(q)``): ``Σ_p w_p ∇d_p/‖∇d_p‖`` with
+        ``w_p = exp(−(d_p − min d)/(width·ℓ))`` — the weights
+        :meth:`BarrierBuilder.aligned_basis` gives the samples, on the pairs'
+        exact first-order clearances instead of a fit. ``None`` when the
+        weighted normals cancel (``‖Σ‖ < min_norm · Σ w``: a slot whose two
+        walls push opposite ways; the caller then fits the samples) or no
+        gradient is usable."""
+        ng = np.linalg.norm(G, axis=1)
+        ok = np.isfinite(d) & np.isfinite(ng) & (ng > 1e-12)
+        if not np.any(ok):
+            return None
+        d, G, ng = d[ok], G[ok], ng[ok]
+        w = np.exp(-(d - d.min()) / (width * ell))
+        v = (w / ng) @ G
+        nv = float(np.linalg.norm(v))
+        if nv < min_norm * float(w.sum()):
+            return None
+        return v / nv
+
+    def _needs_every_sample(self, x: TickInput, h_c: float, basis: np.ndarray | None,
+                            away: np.ndarray | None = None) -> bool:
         """Whether a stage reads every sample's ĥ, not only the rows the
         construction loads: the least-squares gradient of
-        :meth:`BarrierBuilder.aligned_basis` (the target inside the margin,
-        or no contact basis), the clear-sample target, the (16c) rows."""
+        :meth:`BarrierBuilder.aligned_basis` (the target inside the margin
+        when the contacts give no ``away`` direction, or no contact basis),
+        the clear-sample target, the (16c) rows."""
         cfg = self.builder.cfg
-        return (h_c < x.margin or self.objective == "clear_sample" or cfg.cbf_rows
-                or (cfg.structure == "aligned" and basis is None))
+        return ((h_c < x.margin and away is None) or self.objective == "clear_sample"
+                or cfg.cbf_rows or (cfg.structure == "aligned" and basis is None))
 
     #: Halvings of a step whose inside the motion bound cannot clear (≤ 2^k − 1 queries).
     segment_depth = 4
@@ -332,7 +369,7 @@ class SampledCBF:
         return self.distance.h_near(q, x.q, x.d_center, cand)
 
     def _target(self, x: TickInput, Y: np.ndarray, h_hat: np.ndarray, h_c: float,
-                normals: np.ndarray) -> np.ndarray | None:
+                normals: np.ndarray, away: np.ndarray | None = None) -> np.ndarray | None:
         """The point ``y*`` (unit-ball coordinates) whose barrier value the
         construction maximises; ``None`` = the paper's ``d = b(0)``.
 
@@ -354,7 +391,9 @@ class SampledCBF:
         tick's random samples: 1.7–4.4× the tick-to-tick command change, and
         replays reproduce a recorded run less closely.
 
-        Inside the margin (every objective): plus half the ball along the way out."""
+        Inside the margin (every objective): plus half the ball along the way
+        out: ``away`` (unit, from :meth:`contact_away`) when given, else the
+        samples' least-squares gradient."""
         y = None
         if self.objective in ("nominal", "clear_sample") and np.any(x.u_nom):
             v = np.clip(x.u_nom, x.lo, x.hi) * x.dt / x.radius
@@ -372,8 +411,8 @@ class SampledCBF:
         if h_c < x.margin:
             # Inside the margin: aim B half-way across the ball, the way the
             # clearance grows (see BarrierBuilder.build).
-            away = 0.5 * BarrierBuilder.aligned_basis(Y, h_hat)[:, 0]
-            y = away if y is None else 0.5 * y + away
+            way = away if away is not None else BarrierBuilder.aligned_basis(Y, h_hat)[:, 0]
+            y = 0.5 * way if y is None else 0.5 * y + 0.5 * way
         return y
 
     def _solve_qp(self, B: QuadraticBarrier, x: TickInput):
