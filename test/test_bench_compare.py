@@ -33,3 +33,17 @@ def test_rounds_report_the_median_of_each_figure():
     assert m["rounds"] == 3
     table = format_rows([("window", "current", m)])
     assert "| window | current | 3.00 |" in table and "3/3" in table
+
+
+def test_cpu_time_figures_when_the_worker_measured_them():
+    res = _result([9.0, 9.0, 9.0])
+    res["cpu_built"] = [1.0, 2.0, 3.0]
+    res["cpu_all"] = [0.1] * 99 + [3.0]
+    f = figures(res)
+    assert f["cpu_built_median"] == 2.0 and f["built_median"] == 9.0
+    assert f["cpu_tick_median"] == pytest.approx(0.1)
+    assert f["cpu_tick_p99"] == pytest.approx(np.percentile(res["cpu_all"], 99))
+    assert "| window | current | 2.00 |" in format_rows([("window", "current", f)], "cpu")
+    assert "| window | current | 9.00 |" in format_rows([("window", "current", f)])
+    # A worker of an older tree without CPU figures: NaN, not an error.
+    assert math.isnan(figures(_result([1.0]))["cpu_built_p99"])

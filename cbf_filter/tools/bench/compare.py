@@ -11,7 +11,9 @@ the next) so that a drifting machine load does not favour one side;
 median over the rounds. It prints,
 per scene and tree, the constructed-tick median / p99 and the whole-tick
 median / p99 (ms), success and collisions, and the reference-over-current
-ratios.
+ratios, in wall time and again in the tick's CPU time (``time.thread_time``
+around ``SafetyFilter.step``, the same in both trees): on a machine shared
+with other work the wall time's tail is mostly the neighbours' preemption.
 
 The worker uses only what both trees have (``run_bench``,
 ``SCENE_FILTER_DEFAULTS``, ``FilterConfig``, ``TrialResult.constructed_ms``).
@@ -33,7 +35,7 @@ import numpy as np
 
 #: Run inside the subprocess (``python -c``), on whichever tree comes first on sys.path.
 _WORKER = r"""
-import json, sys
+import json, sys, time
 import numpy as np
 import cbf_filter
 from cbf_filter.tools.bench import SCENE_FILTER_DEFAULTS, _parse_set
@@ -44,9 +46,23 @@ scene, method, trials, seed, sets = sys.argv[1], sys.argv[2], int(sys.argv[3]), 
 kw = dict(SCENE_FILTER_DEFAULTS.get(scene_path(scene).stem, {}))
 kw.update(_parse_set(sets, FilterConfig))
 kw["method"] = method
+# The tick's CPU time too (this thread's, time.thread_time): what a busy
+# neighbour on the same cores adds to the wall time stays out of it.
+from cbf_filter.core.safety_filter import SafetyFilter
+cpu_all, cpu_built, _step = [], [], SafetyFilter.step
+def _timed(self, *a, **k):
+    c0 = time.thread_time()
+    r = _step(self, *a, **k)
+    ms = (time.thread_time() - c0) * 1e3
+    cpu_all.append(ms)
+    if r.path == "constructed":
+        cpu_built.append(ms)
+    return r
+SafetyFilter.step = _timed
 out, results = run_bench(scene, FilterConfig(**kw).validate(), trials, seed, progress=False)
 built = [t for r in results for t in r.constructed_ms]
 print(json.dumps({"tree": cbf_filter.__file__, "summary": out["summary"], "built": built,
+                  "cpu_all": cpu_all, "cpu_built": cpu_built,
                   "success": sum(r.success for r in results),
                   "collided": sum(r.collided for r in results), "trials": len(results)}))
 """
@@ -82,31 +98,47 @@ def figures(res: dict) -> dict:
     """Constructed-tick median / p99 and whole-tick median / p99 (ms)."""
     b = np.asarray(res["built"], float)
     s = res["summary"]
-    return {"built_median": float(np.median(b)) if b.size else math.nan,
-            "built_p99": float(np.percentile(b, 99)) if b.size else math.nan,
-            "built_n": int(b.size), "tick_median": s["tick_ms_median"], "tick_p99": s["tick_ms_p99"],
-            "ok": f"{res['success']}/{res['trials']}", "coll": f"{res['collided']}/{res['trials']}",
-            "min_mm": s["min_clearance_m"] * 1e3}
+    out = {"built_median": _q(b, 50), "built_p99": _q(b, 99),
+           "built_n": int(b.size), "tick_median": s["tick_ms_median"], "tick_p99": s["tick_ms_p99"],
+           "ok": f"{res['success']}/{res['trials']}", "coll": f"{res['collided']}/{res['trials']}",
+           "min_mm": s["min_clearance_m"] * 1e3}
+    # CPU time of the tick (thread_time), when the worker measured it.
+    cb, ca = (np.asarray(res.get(k, []), float) for k in ("cpu_built", "cpu_all"))
+    out.update({"cpu_built_median": _q(cb, 50), "cpu_built_p99": _q(cb, 99),
+                "cpu_tick_median": _q(ca, 50), "cpu_tick_p99": _q(ca, 99)})
+    return out
+
+
+def _q(x: np.ndarray, pct: float) -> float:
+    return float(np.percentile(x, pct)) if x.size else math.nan
+
+
+#: The figures reported (and given as a median over rounds): wall, then CPU time.
+FIGURES = ("built_median", "built_p99", "tick_median", "tick_p99",
+           "cpu_built_median", "cpu_built_p99", "cpu_tick_median", "cpu_tick_p99")
 
 
 def median_figures(runs: list[dict]) -> dict:
     """Each numeric figure's median over repeated runs of the same trials
     (outcomes are the same in every run: the first run's are kept)."""
     out = dict(runs[0])
-    for k in ("built_median", "built_p99", "tick_median", "tick_p99"):
-        out[k] = float(np.median([r[k] for r in runs]))
+    for k in FIGURES:
+        out[k] = float(np.median([r.get(k, math.nan) for r in runs]))
     out["rounds"] = len(runs)
     return out
 
 
-def format_rows(rows: list[tuple[str, str, dict]]) -> str:
-    head = ("| scene | tree | constructed median (ms) | constructed p99 (ms) | constructed ticks | "
-            "whole median (ms) | whole p99 (ms) | success | collisions | min clearance (mm) |")
+def format_rows(rows: list[tuple[str, str, dict]], clock: str = "wall") -> str:
+    """The table of figures; ``clock='cpu'``: the CPU-time figures."""
+    c = "cpu_" if clock == "cpu" else ""
+    head = (f"| scene | tree | constructed median (ms, {clock}) | constructed p99 | constructed ticks | "
+            f"whole median ({clock}) | whole p99 | success | collisions | min clearance (mm) |")
     out = [head, "|" + "---|" * (head.count("|") - 1)]
     for scene, tree, f in rows:
-        out.append(f"| {scene} | {tree} | {f['built_median']:.2f} | {f['built_p99']:.2f} | "
-                   f"{f['built_n']} | {f['tick_median']:.3f} | {f['tick_p99']:.2f} | {f['ok']} | "
-                   f"{f['coll']} | {f['min_mm']:.2f} |")
+        out.append(f"| {scene} | {tree} | {f.get(c + 'built_median', math.nan):.2f} | "
+                   f"{f.get(c + 'built_p99', math.nan):.2f} | {f['built_n']} | "
+                   f"{f.get(c + 'tick_median', math.nan):.3f} | {f.get(c + 'tick_p99', math.nan):.2f} | "
+                   f"{f['ok']} | {f['coll']} | {f['min_mm']:.2f} |")
     return "\n".join(out)
 
 
@@ -147,16 +179,18 @@ def main(argv: list[str] | None = None) -> int:
             got = {name: median_figures(r) for name, r in runs.items()}
             rows += [(scene, f"ref {a.ref if not a.ref_tree else ref}", got["ref"]),
                      (scene, "current", got["current"])]
-            ratios.append((scene, *(got["ref"][k] / got["current"][k] for k in
-                                    ("built_median", "built_p99", "tick_median", "tick_p99"))))
+            ratios.append((scene, *(got["ref"][k] / got["current"][k] for k in FIGURES)))
         bar.close()
     load1 = os.getloadavg()
     print(f"machine: {os.cpu_count()} CPUs, load average {load0[0]:.2f} at the start, "
           f"{load1[0]:.2f} at the end (1 min)")
     print(format_rows(rows))
     print()
-    print("| scene | ref / current: constructed median | constructed p99 | whole median | whole p99 |")
-    print("|---|---|---|---|---|")
+    print(format_rows(rows, "cpu"))
+    print()
+    print("| scene | ref / current: constructed median | constructed p99 | whole median | "
+          "whole p99 | CPU: constructed median | constructed p99 | whole median | whole p99 |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for scene, *r in ratios:
         print(f"| {scene} | " + " | ".join(f"{x:.2f}" for x in r) + " |")
     if a.json:
