@@ -374,3 +374,51 @@ def test_away_from_contacts_inside_the_margin(robot, one_ball):
         assert out[mode].end_h >= cfg.verify_fraction * cfg.margin
     assert seen["contacts"] @ seen["samples"] > 0.99
     assert np.linalg.norm(out["contacts"].u - out["samples"].u) < 5e-3
+
+
+def test_rebuild_overshoot_accepts_in_fewer_rounds():
+    """A rebuild's new row enters with its clearance less the shortfall
+    (rebuild_overshoot 1, default): on window ticks that rebuild, fewer
+    rounds in all than with the exact value (0), none turned into a failure,
+    and every end point accepted as such passes the exact check."""
+    import copy
+
+    from cbf_filter.core.methods import SampledCBF
+    from cbf_filter.core.paths import scene_path
+
+    scene = load_scene(scene_path("window"))
+    robot = Robot.from_file(ROOT / "urdf" / "gen3.urdf")
+    cfg = FilterConfig(margin=0.0015)
+    filt = SafetyFilter(robot, scene, cfg)
+    m = filt.method
+    assert m.rebuild_overshoot == 1.0
+    caught, real = [], SampledCBF.compute
+
+    def keep(self, x):
+        out = real(self, x)
+        if out.verify_rounds:
+            caught.append(copy.deepcopy(x))
+        return out
+
+    m.compute = keep.__get__(m)
+    for w in scene.waypoints:
+        for k in range(12):
+            filt.step(np.array(w, float) + 0.01 * np.sin(np.arange(7) + k),
+                      np.full(7, 0.3) * (-1) ** k, 0.01 * k)
+    del m.compute
+    assert len(caught) >= 5
+    rounds = {0.0: 0, 1.0: 0}
+    for x in caught:
+        outs = {}
+        for o in rounds:
+            m.rebuild_overshoot = o
+            m.sampler.reseed(m.sampler.seed)  # the tick's own samples again
+            outs[o] = m.compute(copy.deepcopy(x))
+            rounds[o] += outs[o].verify_rounds
+        if outs[0.0].path == "constructed":
+            assert outs[1.0].path == "constructed", outs[1.0].reason
+        b = outs[1.0]
+        if b.path == "constructed" and "step" not in b.reason and "no closer" not in b.reason:
+            assert b.end_h >= cfg.verify_fraction * x.margin
+    m.rebuild_overshoot = 1.0
+    assert rounds[1.0] < rounds[0.0]

@@ -243,7 +243,11 @@ class SampledCBF:
                     f", step × {lam:g})" if lam < 1.0 else ", end point no closer than now)")
                 return out
             Y = np.vstack([Y, y_end[None, :]])
-            h_hat = np.append(h_hat, (h_end - x.margin) / ell)
+            # The new row's value, lowered by the shortfall times
+            # rebuild_overshoot (a lower value only shrinks B: still b ≤ h − margin);
+            # not inside the margin, where B must still reach out of it.
+            short = self.rebuild_overshoot * max(0.0, accept - h_end) if h_c >= x.margin else 0.0
+            h_hat = np.append(h_hat, (h_end - x.margin - short) / ell)
             if U is not None:
                 U = np.vstack([U, U[:1]])
             # Rebuild from the rows that bound the last solve, plus the new
@@ -262,6 +266,13 @@ class SampledCBF:
     #: cheaper (a three-rebuild tick 10–16 % faster in the replayed window
     #: and Panda ticks, same rounds, commands within 1e-4 rad/s).
     rebuild_from = "binding"
+
+    #: A rebuild's new row (the end point that fell short) enters with its
+    #: clearance less this times the shortfall ``accept − h_end``. The next
+    #: QP goes to B's edge near the same point again, and with the exact
+    #: value the end point crept up by ~0.6 of the gap per round (UR5 block:
+    #: −0.37, 1.05, 2.02, 2.50 mm against 2.70, then a halved step).
+    rebuild_overshoot = 1.0
 
     #: Exact clearances only for the rows a decision needs. False: every
     #: sample evaluated right after the bounds, as before this change (the
