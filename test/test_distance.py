@@ -358,3 +358,26 @@ def test_h_near_is_the_exact_minimum():
     for x in _ball(np.random.default_rng(3), q, 0.035, 25):
         ref = float(dm.batch_lazy(x[None, :], q, d_c, cand)[0])
         assert dm.h_near(x, q, d_c, cand) == ref == float(np.min(dm.pair_distances(x)))
+
+
+def test_pair_distances_read_the_latest_query(gen3_dm):
+    """pair_distances keeps the result wrappers (DistanceModel._results):
+    every call still returns that configuration's own distances (each pair
+    against one coal query), also after the GeometryData was replaced."""
+    dm, rng = gen3_dm, np.random.default_rng(3)
+    Q = _configs(dm.robot, rng, 4)
+
+    def one_by_one(q):
+        pin.updateGeometryPlacements(dm.robot.model, dm._data, dm.geom_model, dm.geom_data,
+                                     dm.robot.to_pin(q))
+        return np.array([pin.computeDistance(dm.geom_model, dm.geom_data, k).min_distance
+                         for k in range(len(dm.pairs))])
+
+    for q in Q:
+        np.testing.assert_array_equal(dm.pair_distances(q, raw=True), one_by_one(q))
+    dm.geom_data = pin.GeometryData(dm.geom_model)
+    for req in dm.geom_data.distanceRequests:  # as DistanceModel sets them: no GJK warm start
+        req.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
+        req.enable_cached_gjk_guess = False
+    for q in Q[::-1]:
+        np.testing.assert_array_equal(dm.pair_distances(q, raw=True), one_by_one(q))

@@ -29,6 +29,7 @@ coal calls.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from operator import attrgetter
 from typing import Sequence
 
 import coal
@@ -74,6 +75,9 @@ class ObstacleGeometry:
     name: str
     geometry: object
     placement: pin.SE3
+
+
+_MIN_DISTANCE = attrgetter("min_distance")  # a result's signed distance
 
 
 class DistanceModel:
@@ -181,10 +185,21 @@ class DistanceModel:
         self._set_active(np.ones(len(self.pairs), dtype=bool))
         pin.computeDistances(self.robot.model, self._data, self.geom_model, self.geom_data,
                              self.robot.to_pin(q))
-        # Iterating the result vector is 2.4x faster than indexing it (133 pairs: 42 vs 99 µs).
-        d = np.fromiter((res.min_distance for res in self.geom_data.distanceResults), float,
-                        len(self.pairs))
+        d = np.fromiter(map(_MIN_DISTANCE, self._results()), float, len(self.pairs))
         return d if raw else d - self.offset
+
+    def _results(self) -> list:
+        """The Python wrappers of ``geom_data.distanceResults``' elements,
+        made once: each refers to its element in place (and keeps the
+        ``GeometryData`` alive), so it reads the latest query's value. Making
+        the 133 wrappers anew cost 40 of the 67 µs that reading every pair's
+        distance took (window scene; 16 µs from the kept list). Made again
+        when the ``GeometryData`` or the number of pairs changes."""
+        gd = self.geom_data
+        cache = getattr(self, "_result_cache", None)
+        if cache is None or cache[0] is not gd or len(cache[1]) != len(self.pairs):
+            cache = self._result_cache = (gd, list(gd.distanceResults))
+        return cache[1]
 
     def some_pair_distances(self, q: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """Signed distance at ``q`` of the pairs in ``mask`` only (less the

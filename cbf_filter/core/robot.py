@@ -385,11 +385,18 @@ class Robot:
         Q = np.atleast_2d(q)
         out = np.empty((Q.shape[0], len(self._neutral)))
         out[:] = self._neutral
-        # (index arrays instead of a loop over joints: called several times per tick)
-        c, o = self.continuous, ~self.continuous
-        out[:, self.idx_q[o]] = Q[:, o]
-        out[:, self.idx_q[c]] = np.cos(Q[:, c])
-        out[:, self.idx_q[c] + 1] = np.sin(Q[:, c])
+        # (index arrays made once instead of a loop over joints: called
+        # several times per tick; the masks' fancy indexing was most of it)
+        ix = getattr(self, "_pin_index", None)
+        if ix is None or ix[0] is not self.continuous:
+            c = np.asarray(self.continuous, dtype=bool)
+            ix = self._pin_index = (self.continuous, np.flatnonzero(~c), self.idx_q[~c],
+                                    np.flatnonzero(c), self.idx_q[c], self.idx_q[c] + 1)
+        _, o, qo, c, qc, qs = ix
+        out[:, qo] = Q[:, o]
+        if c.size:
+            out[:, qc] = np.cos(Q[:, c])
+            out[:, qs] = np.sin(Q[:, c])
         return out[0] if single else out
 
     def from_pin(self, qp: np.ndarray) -> np.ndarray:
