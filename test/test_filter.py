@@ -322,3 +322,43 @@ def test_lazy_rows_change_no_command():
             np.testing.assert_array_equal(a.barrier.H, b.barrier.H)
     m.lazy_rows = True
     assert built > 0
+
+
+def test_every_checked_field_is_a_field_and_only_free_fields_are_unchecked():
+    from dataclasses import fields as dc_fields
+
+    from cbf_filter.core.safety_filter import FILTER_CHECKS
+    names = [f.name for f in dc_fields(FilterConfig)]
+    assert set(FILTER_CHECKS) <= set(names)
+    # any value of their type: the seed, e in Lemma 3 (sample_count checks it), two switches
+    assert set(names) - set(FILTER_CHECKS) == {"seed", "risk_dim", "predict_state", "cbf_rows"}
+    assert list(FILTER_CHECKS) == [n for n in names if n in FILTER_CHECKS]  # checked in field order
+
+
+@pytest.mark.parametrize("field,value,accepted", [
+    ("risk", 0.999, True), ("risk", 1.0, False), ("risk", 0.0, False),
+    ("velocity_scale", 1.0, True), ("velocity_scale", 0.0, False),
+    ("samples", 0, True), ("samples", 1, True), ("samples", 100000, True), ("samples", 100001, False),
+    ("samples", 5.0, False), ("verify_rounds", 20, True), ("verify_rounds", 21, False),
+    ("min_ball_scale", True, False), ("verify_fraction", 0, True), ("margin", 0.0, True),
+    ("margin", float("inf"), False), ("latency_factor", 1.0, True), ("latency_factor", 0.99, False),
+    ("command_validity", 0.0, True), ("command_validity", 0.01, True),
+    ("command_validity", 0.009, False), ("command_validity", 1.01, False),
+    ("method", "linearized_sdf", True), ("method", 3, False),
+])
+def test_checks_table_bounds(field, value, accepted):
+    cfg = FilterConfig(**{field: value})
+    if accepted:
+        assert cfg.validate() is cfg
+    else:
+        with pytest.raises(ValueError, match=f"^{field}: must be "):
+            cfg.validate()
+
+
+def test_check_descriptions():
+    from cbf_filter.core.checks import Choice, Number
+    assert Number(lo=0.0, hi=1.0, lo_open=True).describe() == "a finite number in (0, 1]"
+    assert Number(lo=1, hi=100000, integer=True, zero=True).describe() == \
+        "0 or an integer in [1, 100000]"
+    assert Number(lo=0.0).describe() == "a finite number >= 0"
+    assert Choice(("zero", "recover")).describe() == "one of zero, recover"

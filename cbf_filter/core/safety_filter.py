@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from .checks import Check, Choice, Number, first_violation
 from .construction import QuadraticBarrier
 from .distance import DistanceModel, DistanceReport, ObstacleGeometry
 from .methods import METHOD_CLASSES, METHODS, LinearizedSDF, Method, MethodOutput, StepCertifier, TickInput
@@ -72,61 +73,15 @@ class FilterConfig:
     activation_distance: float = 0.1  # linearized_sdf: pairs closer than this (m)
 
     def validate(self) -> "FilterConfig":
-        def bad(name: str, why: str) -> ValueError:
-            return ValueError(f"{name}: {why}, got {getattr(self, name)!r}")
-
-        for name in ("rate_hz", "kappa", "beta", "risk", "velocity_scale", "latency_factor",
-                     "joint_limit_gain", "solver_tolerance", "activation_distance"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise bad(name, "must be a positive finite number")
-        if not (isinstance(self.min_ball_scale, (int, float)) and 0 < self.min_ball_scale <= 1):
-            raise bad("min_ball_scale", "must be in (0, 1]")
-        if not (isinstance(self.ball_headroom, (int, float)) and self.ball_headroom >= 1
-                and math.isfinite(self.ball_headroom)):
-            raise bad("ball_headroom", "must be a finite number >= 1")
-        for name in ("margin", "joint_limit_margin", "h_scale", "step_per_clearance", "min_step",
-                     "moving_clearance_time", "command_validity", "tick_budget"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise bad(name, "must be a finite number >= 0")
-        if not (isinstance(self.verify_rounds, int) and not isinstance(self.verify_rounds, bool)
-                and 0 <= self.verify_rounds <= 20):
-            raise bad("verify_rounds", "must be an integer in [0, 20]")
-        if not (isinstance(self.verify_fraction, (int, float)) and 0 <= self.verify_fraction <= 1):
-            raise bad("verify_fraction", "must be in [0, 1]")
-        if self.method not in METHODS:
-            raise bad("method", f"must be one of {', '.join(METHODS)}")
-        if not self.risk < 1:
-            raise bad("risk", "must be in (0, 1)")
-        if not self.beta < 1:
-            raise bad("beta", "must be in (0, 1)")
-        if self.velocity_scale > 1:
-            raise bad("velocity_scale", "must be in (0, 1]")
-        if self.latency_factor < 1:
-            raise bad("latency_factor", "must be >= 1")
-        if self.command_validity and not self.dt <= self.command_validity <= 1.0:
-            raise bad("command_validity", f"must be 0 or in [1/rate_hz = {self.dt:g}, 1] s")
-        if self.tick_budget > 1:
-            raise bad("tick_budget", "must be in [0, 1] (a fraction of the period)")
-        if not isinstance(self.samples, int) or isinstance(self.samples, bool) or not (
-                self.samples == 0 or 1 <= self.samples <= 100000):
-            raise bad("samples", "must be 0 (from risk) or an integer in [1, 100000]")
-        if self.fallback not in ("zero", "recover"):
-            raise bad("fallback", "must be 'zero' or 'recover'")
-        if self.moving_fallback not in ("zero", "recover"):
-            raise bad("moving_fallback", "must be 'zero' or 'recover'")
-        if not (isinstance(self.recovery_gain, (int, float)) and self.recovery_gain > 0
-                and math.isfinite(self.recovery_gain)):
-            raise bad("recovery_gain", "must be a positive finite number")
-        if self.structure not in ("full", "diagonal", "aligned"):
-            raise bad("structure", "must be full, diagonal or aligned")
-        if self.objective not in ("nominal", "clear_sample", "state"):
-            raise bad("objective", "must be nominal, clear_sample or state")
-        if self.basis not in ("contacts", "samples"):
-            raise bad("basis", "must be contacts or samples")
-        if self.barrier_form not in ("exact", "linear"):
-            raise bad("barrier_form", "must be exact or linear")
+        """``self`` if every field passes :data:`FILTER_CHECKS` (and
+        ``command_validity`` is 0 or at least one period), else ValueError
+        naming the first bad field."""
+        err = first_violation(self, FILTER_CHECKS)
+        if err is not None:
+            raise err
+        if self.command_validity and self.command_validity < self.dt:
+            raise ValueError(f"command_validity: must be 0 or in [1/rate_hz = {self.dt:g}, 1] s, "
+                             f"got {self.command_validity!r}")
         return self
 
     @property
@@ -141,6 +96,48 @@ class FilterConfig:
 
     def sample_count(self) -> int:
         return self.samples or sample_count(self.risk, self.beta, self.risk_dim)
+
+
+_POSITIVE = Number(lo=0.0, lo_open=True)
+_NON_NEGATIVE = Number(lo=0.0)
+_FRACTION = Number(lo=0.0, hi=1.0)
+_FALLBACKS = Choice(("zero", "recover"))
+
+#: What each field of :class:`FilterConfig` accepts, in the order they are
+#: checked (``seed``, ``risk_dim``, ``predict_state`` and ``cbf_rows`` take any
+#: value of their type). ``command_validity`` also has to be at least one period.
+FILTER_CHECKS: dict[str, Check] = {
+    "method": Choice(METHODS),
+    "rate_hz": _POSITIVE,
+    "risk": Number(lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+    "beta": Number(lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+    "samples": Number(lo=1, hi=100000, integer=True, zero=True),
+    "kappa": _POSITIVE,
+    "margin": _NON_NEGATIVE,
+    "velocity_scale": Number(lo=0.0, hi=1.0, lo_open=True),
+    "latency_factor": Number(lo=1.0),
+    "command_validity": Number(lo=0.0, hi=1.0),
+    "tick_budget": _FRACTION,
+    "joint_limit_gain": _POSITIVE,
+    "joint_limit_margin": _NON_NEGATIVE,
+    "fallback": _FALLBACKS,
+    "moving_fallback": _FALLBACKS,
+    "moving_clearance_time": _NON_NEGATIVE,
+    "recovery_gain": _POSITIVE,
+    "min_ball_scale": Number(lo=0.0, hi=1.0, lo_open=True),
+    "ball_headroom": Number(lo=1.0),
+    "step_per_clearance": _NON_NEGATIVE,
+    "min_step": _NON_NEGATIVE,
+    "structure": Choice(("full", "diagonal", "aligned")),
+    "basis": Choice(("contacts", "samples")),
+    "objective": Choice(("nominal", "clear_sample", "state")),
+    "barrier_form": Choice(("exact", "linear")),
+    "h_scale": _NON_NEGATIVE,
+    "solver_tolerance": _POSITIVE,
+    "verify_rounds": Number(lo=0, hi=20, integer=True),
+    "verify_fraction": _FRACTION,
+    "activation_distance": _POSITIVE,
+}
 
 
 @dataclass
