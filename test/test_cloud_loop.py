@@ -6,7 +6,6 @@ and the arm's collision bodies at mock_arm's joint states): with the cloud
 it stays >= 0 and the arm stops in front of the ball; without the cloud
 topic the same run goes into the ball.
 """
-import time
 
 import numpy as np
 import pytest

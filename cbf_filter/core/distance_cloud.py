@@ -22,15 +22,42 @@ the samples, both lower bounds of the true distance to the measured points).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .cloud.pairs import CloudPairs
+    from .distance import DistanceReport, Pair
+    from .robot import Robot
 
 
 class CloudPairsMixin:
     """Cloud pairs for ``DistanceModel`` (which sets ``cloud`` and ``_n_prim``)."""
 
-    cloud = None  # CloudPairs | None
-    _n_prim = 0  # primitive pairs (the first in every per-pair array)
+    cloud: CloudPairs | None = None
+    _n_prim: int = 0  # primitive pairs (the first in every per-pair array)
+    # What the host (DistanceModel) provides; declared here for the type checker.
+    robot: Robot
+    pairs: list[Pair]
+    _lip: np.ndarray
+    _rho: np.ndarray
+    offset: np.ndarray
+
+    if TYPE_CHECKING:
+        def _prim_batch(self, Q: np.ndarray, mask: np.ndarray | None) -> np.ndarray: ...
+
+        def motion_bound(self, dQ: np.ndarray, pair_ids: np.ndarray) -> np.ndarray: ...
+
+        def _h_near_prim(self, q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
+                         cand: np.ndarray) -> float: ...
+
+        def _point_jacobian(self, body: int, point: np.ndarray) -> np.ndarray: ...
+
+    def _pairs(self) -> CloudPairs:
+        """The cloud, for the queries (called only with one set)."""
+        assert self.cloud is not None, "cloud query without a cloud"
+        return self.cloud
 
     def set_cloud(self, cloud) -> None:
         """Use ``cloud`` (a :class:`~cbf_filter.core.cloud.pairs.CloudPairs`)
@@ -81,7 +108,7 @@ class CloudPairsMixin:
         out = self._prim_batch(Q, m) if m[:P].any() else np.full(len(Q), np.inf)
         js = np.flatnonzero(m[P:])
         if js.size:
-            out = np.minimum(out, (self.cloud.batch(Q, js) - self.cloud_margin).min(axis=1))
+            out = np.minimum(out, (self._pairs().batch(Q, js) - self.cloud_margin).min(axis=1))
         return out
 
     def _cloud_bounds(self, Q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
@@ -93,7 +120,7 @@ class CloudPairsMixin:
 
     def _cloud_rows(self, Q: np.ndarray, js: np.ndarray, LB: np.ndarray,
                     caps: np.ndarray) -> np.ndarray:
-        return self.cloud.rows_min(Q, LB, js, caps, self.cloud_margin)
+        return self._pairs().rows_min(Q, LB, js, caps, self.cloud_margin)
 
     def _cloud_h_near(self, q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
                       cand: np.ndarray) -> float:
@@ -106,20 +133,20 @@ class CloudPairsMixin:
             lb = d_center[ks] - np.abs(q - q_center) @ self._rho[ks].T
             if float(lb.min()) < best:
                 m = self.cloud_margin
-                best = min(best, self.cloud.near(q, ks - P, lb + m, best + m) - m)
+                best = min(best, self._pairs().near(q, ks - P, lb + m, best + m) - m)
         return float(best)
 
-    def _cloud_report(self, q: np.ndarray, k: int, h: float):
+    def _cloud_report(self, q: np.ndarray, k: int, h: float) -> DistanceReport:
         """The report of cloud pair ``k`` (its witness points) with value ``h``."""
         from .distance import DistanceReport
 
-        _, pa, pb, nrm = self.cloud.witness(q, k - self._n_prim)
+        _, pa, pb, nrm = self._pairs().witness(q, k - self._n_prim)
         return DistanceReport(h, self.pairs[k], pa, pb, nrm)
 
     def _cloud_gradient(self, q: np.ndarray, k: int) -> tuple[float, np.ndarray]:
         """Distance (less the margin) and ``∇d = −nᵀ J_b(p_b)`` of cloud pair
         ``k`` (the cloud does not move); needs the joint Jacobians at ``q``."""
-        d, pa, _, nrm = self.cloud.witness(q, k - self._n_prim)
+        d, pa, _, nrm = self._pairs().witness(q, k - self._n_prim)
         if not math.isfinite(d):
             return d, np.zeros(self.robot.n)
         return d - float(self.offset[k]), -(nrm @ self._point_jacobian(self.pairs[k].body_a, pa))

@@ -63,6 +63,7 @@ class LazyBatch:
         """The rows' values with the cloud: its minimum (one KD-tree query for
         all rows), then the primitive pairs only below it (exact where the
         result is below the cap, as without the cloud)."""
+        assert self._cloud is not None  # (called only with a cloud)
         js, LBc = self._cloud
         caps = self._caps[rows]
         c = self._model._cloud_rows(self._Q[rows], js, LBc[rows], caps)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -182,7 +182,7 @@ class SafetyFilter:
         self.distance = DistanceModel(robot)
         self.fallbacks = 0
         self.deadlines = 0
-        self.cloud = None  # CloudSnapshot in use (set_cloud)
+        self.cloud: CloudSnapshot | None = None  # in use (set_cloud)
         self.cloud_speed = 0.0
         self.set_scene(scene)
         self._build_method()

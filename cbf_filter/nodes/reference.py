@@ -171,7 +171,7 @@ def tick_table() -> str:
     ri = run_record.runinfo
     vectors = ri.TICK_VECTORS + ri.TICK_CLOUD_VECTORS
     rows = ['| label | size | meaning |', '|---|---|---|']
-    for k, size in layout:
+    for k, _size in layout:
         rows.append(f'| `{k}` | {"n" if k in vectors else "1"}'
                     f' | {TICK_DOCS[k]} |')
     return '\n'.join(rows)

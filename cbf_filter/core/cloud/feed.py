@@ -44,6 +44,7 @@ class CloudFeed:
         if key != self._key:
             self._snap, self._key = dataclasses.replace(snap, stamp=float(stamp)), key
             filt.set_cloud(self._snap, self.max_obstacle_speed)
+        assert self._snap is not None  # (set with the key)
         return self._snap
 
 
@@ -62,4 +63,5 @@ def rebuild_snapshot(bodies: ArmBodies, settings: CloudSettings, stamp: float, f
     reason = monitor.on_cloud(stamp, frame_id, parse)
     if reason is not None:
         raise ValueError(reason)
+    assert monitor.snapshot is not None  # (an accepted cloud sets it)
     return monitor.snapshot

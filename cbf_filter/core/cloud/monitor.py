@@ -179,7 +179,7 @@ class CloudMonitor:
         clearance = REPRESENTATIONS[s.representation](self.bodies)
         clearance.set_cloud(res.cloud)
         self.snapshot = CloudSnapshot(clearance, stamp, q, len(res.cloud.keys), res.arm_cells,
-                                      res.times_ms, self.pipeline.self_filter.reach)
+                                      res.times_ms, sf.reach if (sf := self.pipeline.self_filter) else 0.0)
         return None
 
     def state(self, now: float) -> tuple[str, str]:

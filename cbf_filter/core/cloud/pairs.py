@@ -41,7 +41,7 @@ import numpy as np
 
 from ..robot import Robot
 from .arm import ArmBodies
-from .clearance import KDTreeClearance
+from .clearance import CloudClearance, KDTreeClearance
 
 
 def arm_bodies_for(robot: Robot) -> ArmBodies:
@@ -72,7 +72,7 @@ class CloudPairs:
             single configuration (farther: the cover bound).
     """
 
-    def __init__(self, robot: Robot, clearance: KDTreeClearance, exact_cap: float = 0.1) -> None:
+    def __init__(self, robot: Robot, clearance: CloudClearance, exact_cap: float = 0.1) -> None:
         if not isinstance(clearance, KDTreeClearance):
             raise ValueError(f"cloud: representation '{getattr(clearance, 'name', '?')}' is not "
                              "supported in the filter (needs 'kdtree': exact distances, witnesses)")

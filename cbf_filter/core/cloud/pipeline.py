@@ -65,7 +65,7 @@ class CloudPipeline:
             # falling on the arm is removed like the arm's own cells
             n0 = len(cloud.keys)
             cloud, added = add_shadows(cloud, self.t, self.cfg.shadow_depth)
-            if added and self.self_filter is not None:
+            if added and self.self_filter is not None and q is not None:
                 mask = self.self_filter.arm_mask(cloud.centres[n0:], q, cloud.half_diagonal)
                 cloud = cloud.subset(np.concatenate([np.ones(n0, dtype=bool), ~mask]))
         t4 = time.perf_counter()

@@ -66,8 +66,9 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
     recorded previous command, and ``step`` gets the recorded q, u_nom, t,
     q_age and horizon, and the cloud it names (``cloud_topic``, with the
     node's ``parameters``: :class:`~.refilter_cloud.CloudReplay`). Ticks the
-    node held at zero (stale/invalid/waiting input) are zero. The recorded command of a tick is the one in its record; it is
-    checked against ``filtered_topic``."""
+    node held at zero (stale/invalid/waiting input) are zero. The recorded
+    command of a tick is the one in its record; it is checked against
+    ``filtered_topic``."""
     import numpy as np
 
     from cbf_filter.core import runinfo

@@ -25,6 +25,7 @@ from the right side, above the arm.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections import deque
@@ -153,7 +154,7 @@ class CloudFeed:
         while self._pending and self._pending[0][0] + self.latency <= t + 1e-12:
             stamp, msg = self._pending.popleft()
             c0 = time.perf_counter()
-            reason = self.monitor.on_cloud(stamp, "camera", lambda: parse_xyz(**msg))
+            reason = self.monitor.on_cloud(stamp, "camera", functools.partial(parse_xyz, **msg))
             if reason is None:
                 self.stats.preprocess_ms.append((time.perf_counter() - c0) * 1e3)
                 new = self.monitor.snapshot
