@@ -238,7 +238,8 @@ def _swing_check(tmp_path, obstacle_radius_out: float):
     """SampledCBF._check_step for a 0.2 rad swing of the link sphere past a
     small ball at half the swing, ``obstacle_radius_out`` from the axis."""
     from cbf_filter.core.construction import ConstructionConfig
-    from cbf_filter.core.methods import SampledCBF, TickInput
+    from cbf_filter.core.method_api import TickInput
+    from cbf_filter.core.methods import SampledCBF
 
     from tinyrobot import TINY  # (its cube, 0.5 m the other way, stays far from the ball)
 

@@ -20,7 +20,8 @@ import numpy as np
 from .checks import Check, Choice, Number, first_violation
 from .construction import QuadraticBarrier
 from .distance import DistanceModel, DistanceReport, ObstacleGeometry
-from .methods import METHOD_CLASSES, METHODS, LinearizedSDF, Method, MethodOutput, StepCertifier, TickInput
+from .method_api import Method, MethodOutput, StepCertifier, TickInput
+from .methods import METHOD_CLASSES, METHODS, LinearizedSDF
 from .qp import joint_bounds
 from .risk import sample_count
 from .robot import Robot

@@ -158,12 +158,13 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
             scene_off += 1
         u_rec = np.asarray(r["u"], dtype=float)
         held = int(r["state"]) in _HELD  # stale/invalid: the node sent zero without step()
+        lost = False  # the tick's cloud is not in the bag: re-run, not compared
         if held:
             u = np.zeros(n)
         else:
             filt.record_command(np.asarray(r["u_prev"], dtype=float))
             if clouds is not None and not clouds.apply(filt, r):
-                cloud_off += 1
+                cloud_off, lost = cloud_off + 1, True
             try:
                 res = filt.step(np.asarray(r["q"], dtype=float),
                                 np.asarray(r["u_nom"], dtype=float), r["t"], r["q_age"],
@@ -177,7 +178,8 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
                 u = np.zeros(n)
             vmax = robot.velocity * filt.config.velocity_scale
             u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else np.zeros(n)
-        rows.append((log_time, u_rec, u, held))
+        if not lost:
+            rows.append((log_time, u_rec, u, held))
         if writer is not None:
             writer.write(out_cid, encode({"layout": {"dim": [], "data_offset": 0},
                                       "data": [float(x) for x in u]}), log_time, publish_time)
@@ -191,9 +193,10 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
                         f"markers on {obstacles_topic} do not reach (markers before the "
                         "recording started, or lost)")
     if cloud_off:
-        warnings.append(f"{cloud_off} ticks' clouds could not be rebuilt (not in the bag: "
-                        f"{clouds.missing}; refused: {'; '.join(clouds.failed) or 'none'}): "
-                        "they ran with the cloud before")
+        # Such a tick filtered with an input the replay does not have: it is re-run
+        # (the sampler's stream stays in step) but its command is not compared.
+        uncompared.append(f"{cloud_off} ticks whose cloud could not be rebuilt (not in the bag: "
+                          f"{clouds.missing}; refused: {'; '.join(clouds.failed) or 'none'})")
     if clouds is not None:
         checks.append(f"{len(stamps)} clouds named by the tick records, read from {cloud_topic}")
     checks.append(f"the predicted state (q_used) equals the node's on {same_q} of the "

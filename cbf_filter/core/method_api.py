@@ -1,0 +1,92 @@
+"""What a filtering method takes and returns: :class:`TickInput`,
+:class:`MethodOutput`, the :class:`Method` protocol and the optional
+:class:`StepCertifier` capability (the methods themselves: :mod:`.methods`)."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .construction import ConstructionResult, QuadraticBarrier
+    from .distance import DistanceModel
+    from .safety_filter import FilterConfig
+
+
+@dataclass
+class TickInput:
+    q: np.ndarray
+    u_nom: np.ndarray
+    lo: np.ndarray  # per-joint command bounds (box ∩ position-limit barriers)
+    hi: np.ndarray
+    dt: float
+    radius: float  # reachable-ball radius (rad)
+    margin: float  # effective margin (m), widened for moving obstacles
+    d_center: np.ndarray  # every pair's signed distance at q
+    t: float | None = None  # the tick's time (s): keys the sampler (BallSampler.unit)
+    deadline: float = math.inf  # time.perf_counter() by which the answer is due
+
+    def late(self) -> bool:
+        """The tick is out of time: a method stops and returns path 'deadline'."""
+        return time.perf_counter() >= self.deadline
+
+
+@dataclass
+class MethodOutput:
+    u: np.ndarray | None
+    path: str  # 'fast' | 'constructed' | 'passthrough' | 'failed' | 'deadline' (out of time)
+    reason: str = ""
+    barrier: QuadraticBarrier | None = None
+    barrier_value: float = math.nan
+    min_sample_h: float = math.nan
+    samples: int = 0
+    support: int = 0
+    risk_bound: float = math.nan
+    times: dict = field(default_factory=dict)
+    construction: ConstructionResult | None = None
+    end_h: float = math.nan  # sampled_cbf: exact clearance at the end point q + u·dt (m)
+    verify_rounds: int = 0  # sampled_cbf: rebuilds after a violated end point
+
+
+class Method(Protocol):
+    """A filtering method: what :class:`~.safety_filter.SafetyFilter` runs every tick."""
+
+    #: The ``method`` parameter's value that selects it.
+    name: ClassVar[str]
+
+    @classmethod
+    def from_config(cls, distance: DistanceModel, config: FilterConfig, samples: int) -> Method:
+        """The method for a validated configuration.
+
+        Args:
+            distance: the filter's distance model (shared, not copied).
+            config: the validated filter configuration.
+            samples: ``N``, the tick's sample count (``config.sample_count()``).
+        """
+        ...
+
+    def compute(self, x: TickInput) -> MethodOutput:
+        """One tick: a command in ``[x.lo, x.hi]`` (or ``u = None``) and how it was found.
+
+        Args:
+            x: the tick's input (state, nominal, bounds, horizon, ball, distances).
+
+        Returns:
+            The :class:`MethodOutput`; ``path`` ``'deadline'`` when it ran out of time.
+        """
+        ...
+
+
+@runtime_checkable
+class StepCertifier(Protocol):
+    """Optional capability of a method: an exact check of a straight step that
+    no barrier backs (the deadline path certifies a linearised step with it)."""
+
+    def certify_step(self, x: TickInput, u: np.ndarray) -> float:
+        """The clearance (m) the step ``q → q + u·x.dt`` is credited with; ``u``
+        must lie in ``[x.lo, x.hi]``."""
+        ...
