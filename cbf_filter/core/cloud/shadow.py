@@ -11,12 +11,17 @@ the camera's origin), sampled every half voxel. ``depth`` is how thick an
 obstacle is assumed to be at most (0: off).
 
 Only the shell of the shadow volume is kept (cells with a free neighbour
-among their 26: ``scipy.ndimage.binary_erosion``), which bounds the count;
+among their 26), which bounds the count;
 distances from outside to the volume are then those to its shell, within
 the cell quantisation (a distance to the shell's centres can exceed the one
 to a removed inner centre by at most ``h − voxel/2``: these cells stand for
 unknown space, not for measured points). Measured cells facing the camera
 are never inner cells (their neighbour towards the camera is free).
+
+The erosion by the 3×3×3 cube is done as three 1-D erosions by three cells
+(the cube is the Minkowski sum of three segments, so eroding by each in turn
+is eroding by the cube: the same cells as ``scipy.ndimage.binary_erosion``
+with the full structure, at six array ANDs instead of 27 shifted passes).
 """
 
 from __future__ import annotations
@@ -24,6 +29,18 @@ from __future__ import annotations
 import numpy as np
 
 from .preprocess import VoxelCloud
+
+
+def _erode_cube(occ: np.ndarray) -> np.ndarray:
+    """Erosion of ``occ`` by the 3×3×3 cube, the outside counted as free:
+    a cell stays iff all 27 cells around it (itself included) are set."""
+    out = occ.copy()
+    for axis in range(occ.ndim):
+        a = np.moveaxis(out, axis, 0)
+        e = np.zeros_like(a)
+        e[1:-1] = a[:-2] & a[1:-1] & a[2:]
+        out = np.moveaxis(e, 0, axis)
+    return out
 
 
 def add_shadows(cloud: VoxelCloud, origin: np.ndarray, depth: float) -> tuple[VoxelCloud, int]:
@@ -36,25 +53,28 @@ def add_shadows(cloud: VoxelCloud, origin: np.ndarray, depth: float) -> tuple[Vo
     """
     if depth <= 0 or len(cloud.keys) == 0:
         return cloud, 0
-    from scipy.ndimage import binary_erosion
-
     g = cloud.grid
     ray = cloud.centres - np.asarray(origin, dtype=float)
     ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-12)
     steps = np.arange(1, int(np.ceil(2 * depth / g.voxel)) + 1) * (0.5 * g.voxel)
     P = (cloud.centres[:, None, :] + steps[None, :, None] * ray[:, None, :]).reshape(-1, 3)
-    inside = np.all((P >= g.lo) & (P < g.lo + np.array(g.dims) * g.voxel), axis=1)
+    # cell indices of the samples; those outside the grid are dropped (on
+    # the integers: the same cells as testing lo <= P < hi first)
+    ijk = np.floor((P - g.lo) / g.voxel).astype(np.int64)
+    ijk = ijk[np.all((ijk >= 0) & (ijk < np.array(g.dims)), axis=1)]
     ny, nz = g.dims[1], g.dims[2]
-    ijk = np.floor((P[inside] - g.lo) / g.voxel).astype(np.int64)
     own = np.column_stack([cloud.keys // (ny * nz), (cloud.keys // nz) % ny, cloud.keys % nz])
-    allijk = np.vstack([own, ijk])
-    lo = allijk.min(axis=0) - 1
-    occ = np.zeros(tuple(allijk.max(axis=0) - lo + 2), dtype=bool)
-    occ[tuple((allijk - lo).T)] = True
-    shell = occ & ~binary_erosion(occ, structure=np.ones((3, 3, 3), dtype=bool))
-    cells = np.argwhere(shell) + lo
-    keys = (cells[:, 0] * ny + cells[:, 1]) * nz + cells[:, 2]
-    new = np.setdiff1d(keys, cloud.keys, assume_unique=False)
+    lo = np.minimum(own.min(axis=0), ijk.min(axis=0, initial=1 << 40)) - 1
+    hi = np.maximum(own.max(axis=0), ijk.max(axis=0, initial=-1))
+    occ = np.zeros(tuple(hi - lo + 2), dtype=bool)
+    occ[tuple((ijk - lo).T)] = True
+    mine = np.zeros_like(occ)
+    mine[tuple((own - lo).T)] = True
+    occ |= mine
+    # the shell less the kept cells, in increasing key order (C order of
+    # (i, j, k) is the order of the keys (i·ny + j)·nz + k)
+    cells = np.argwhere(occ & ~_erode_cube(occ) & ~mine) + lo
+    new = (cells[:, 0] * ny + cells[:, 1]) * nz + cells[:, 2]
     if new.size == 0:
         return cloud, 0
     keys = np.concatenate([cloud.keys, new])
