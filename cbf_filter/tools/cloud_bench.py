@@ -75,6 +75,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                    help="configurations per tick for the batch query (default 368)")
     p.add_argument("--voxel", type=float, default=0.02)
     p.add_argument("--padding", type=float, default=0.05)
+    p.add_argument("--shadow-depth", type=float, default=0.0,
+                   help="unseen space behind each kept cell counted as occupied (m; default 0: "
+                        "off; the closed-loop bench uses 0.4)")
     p.add_argument("--json", default=None, metavar="FILE", help="write the figures here")
     p.add_argument("--offload", type=float, default=0.0, metavar="SECONDS",
                    help="also compare preprocessing in a thread and in a process beside a "
@@ -84,11 +87,16 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 
 def _frames(arm: ArmBodies, scene, width: int, height: int):
-    """(view, waypoint index, camera, frame, q) for each view at two waypoints."""
+    """(view, waypoint index, camera, frame, q) for each view at two waypoints
+    (the views of :data:`VIEWS`, and ``bench``: the closed-loop bench's camera
+    of the scene where it has one, ``tools/bench/cloud.py``)."""
+    from cbf_filter.tools.bench.cloud import CAMERAS
+
     qs = [(i, np.asarray(scene.waypoints[i])) for i in (0, 2) if i < len(scene.waypoints)] \
         or [(0, np.zeros(arm.robot.n))]
     out = []
-    for view, (eye, target) in VIEWS.items():
+    views = dict(VIEWS, **({"bench": CAMERAS[scene.name]} if scene.name in CAMERAS else {}))
+    for view, (eye, target) in views.items():
         R, t = look_at(eye, target)
         cam = DepthCamera(width, height, 70.0, R, t, noise_std=0.002, dropout=0.01)
         for i, q in qs:
@@ -196,16 +204,17 @@ def bench_distance(arm: ArmBodies, scene, frames, cfg, sf, samples: int, repeats
 def _print(res: dict) -> None:
     print(f"cloud-bench: {res['width']}x{res['height']}, scene {res['scene']}, robot "
           f"{res['robot']}, voxel "
-          f"{res['voxel']} m, padding {res['padding']} m")
-    print("\npreprocessing per cloud (parse + crops + voxels + self-filter), ms:")
+          f"{res['voxel']} m, padding {res['padding']} m, shadow depth {res['shadow_depth']} m")
+    print("\npreprocessing per cloud (parse + crops + voxels + self-filter + shadows), ms:")
     print("  view  wp  points  voxels  arm  total med/p99   cpu med  parse med  pipeline bincount"
-          "  unique")
+          "  unique  shadow (last)")
     for r in res["preprocessing"]:
         print(f"  {r['view']:<5} {r['waypoint']:>2} {r['finite_points']:>7} {r['voxels_kept']:>7} "
               f"{r['arm_voxels']:>4}  {r['total']['median_ms']:6.1f}/{r['total']['p99_ms']:6.1f}"
               f"  {r['total_cpu']['median_ms']:7.1f}   {r['parse']['median_ms']:6.2f}"
               f"   {r['pipeline_bincount']['median_ms']:10.1f}"
-              f"  {r['pipeline_unique']['median_ms']:9.1f}")
+              f"  {r['pipeline_unique']['median_ms']:9.1f}"
+              f"  {r['stages_last_ms'].get('shadow', 0.0):8.1f}")
     print("\nself-filter against the ray caster's ground truth:")
     print("  view  wp  arm points  removed %  obstacle points  removed by self  farther than "
           "padding  max dist mm")
@@ -248,12 +257,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     scene = load_scene(scene_path(a.scene))
     robot = RobotFiles.from_args(a).load(scene)
     arm = ArmBodies(robot)
-    cfg = CloudConfig(voxel=a.voxel)
+    cfg = CloudConfig(voxel=a.voxel, shadow_depth=a.shadow_depth)
     sf = SelfFilter(arm, padding=a.padding)
     t0 = time.perf_counter()
     frames = _frames(arm, scene, a.width, a.height)
     res = {"scene": scene.name, "robot": robot.name, "width": a.width, "height": a.height, "voxel": a.voxel,
-           "padding": a.padding,
+           "padding": a.padding, "shadow_depth": a.shadow_depth,
            "render_ms_per_frame": (time.perf_counter() - t0) * 1e3 / len(frames),
            "preprocessing": bench_preprocessing(frames, cfg, sf, a.repeats),
            "self_filter": bench_self_filter(frames, cfg, sf),
