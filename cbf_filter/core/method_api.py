@@ -23,7 +23,7 @@ class TickInput:
     u_nom: np.ndarray
     lo: np.ndarray  # per-joint command bounds (box ∩ position-limit barriers)
     hi: np.ndarray
-    dt: float
+    horizon: float  # T (s): the step u is held for (q_end = q + u·T)
     radius: float  # reachable-ball radius (rad)
     margin: float  # effective margin (m), widened for moving obstacles
     d_center: np.ndarray  # every pair's signed distance at q
@@ -48,7 +48,7 @@ class MethodOutput:
     risk_bound: float = math.nan
     times: dict = field(default_factory=dict)
     construction: ConstructionResult | None = None
-    end_h: float = math.nan  # sampled_cbf: exact clearance at the end point q + u·dt (m)
+    end_h: float = math.nan  # sampled_cbf: exact clearance at the end point q + u·horizon (m)
     verify_rounds: int = 0  # sampled_cbf: rebuilds after a violated end point
 
 
@@ -69,11 +69,11 @@ class Method(Protocol):
         """
         ...
 
-    def compute(self, x: TickInput) -> MethodOutput:
-        """One tick: a command in ``[x.lo, x.hi]`` (or ``u = None``) and how it was found.
+    def compute(self, tick: TickInput) -> MethodOutput:
+        """One tick: a command in ``[tick.lo, tick.hi]`` (or ``u = None``) and how it was found.
 
         Args:
-            x: the tick's input (state, nominal, bounds, horizon, ball, distances).
+            tick: the tick's input (state, nominal, bounds, horizon, ball, distances).
 
         Returns:
             The :class:`MethodOutput`; ``path`` ``'deadline'`` when it ran out of time.
@@ -86,7 +86,7 @@ class StepCertifier(Protocol):
     """Optional capability of a method: an exact check of a straight step that
     no barrier backs (the deadline path certifies a linearised step with it)."""
 
-    def certify_step(self, x: TickInput, u: np.ndarray) -> float:
-        """The clearance (m) the step ``q → q + u·x.dt`` is credited with; ``u``
-        must lie in ``[x.lo, x.hi]``."""
+    def certify_step(self, tick: TickInput, u: np.ndarray) -> float:
+        """The clearance (m) the step ``q → q + u·tick.horizon`` is credited with; ``u``
+        must lie in ``[tick.lo, tick.hi]``."""
         ...

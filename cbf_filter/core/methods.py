@@ -6,7 +6,7 @@
   ``∇d_p(q)·u ≥ −κ (d_p(q) − margin)`` per close pair, solved with OSQP.
 * ``passthrough`` — the nominal command clipped to the limits (no safety).
 
-The interface is :class:`~.method_api.Method`: a ``name`` and ``compute(x: TickInput) ->
+The interface is :class:`~.method_api.Method`: a ``name`` and ``compute(tick: TickInput) ->
 MethodOutput``, built from the filter's configuration by ``from_config``;
 ``u is None`` means "could not produce a command" and the filter applies its
 fallback. A method that can also certify a straight step exactly implements
@@ -41,8 +41,8 @@ class Passthrough:
     def from_config(cls, distance: DistanceModel, config: FilterConfig, samples: int) -> Passthrough:
         return cls()
 
-    def compute(self, x: TickInput) -> MethodOutput:
-        return MethodOutput(np.clip(x.u_nom, x.lo, x.hi), "passthrough", "no filtering")
+    def compute(self, tick: TickInput) -> MethodOutput:
+        return MethodOutput(np.clip(tick.u_nom, tick.lo, tick.hi), "passthrough", "no filtering")
 
 
 class SampledCBF:
@@ -92,37 +92,37 @@ class SampledCBF:
         lip = self.distance._lip
         return float(radius * (lip.max() if lip.size else 1.0)) or 1e-3
 
-    def compute(self, x: TickInput) -> MethodOutput:
+    def compute(self, tick: TickInput) -> MethodOutput:
         dm = self.distance
         t0 = time.perf_counter()
-        lower = dm.lower_bound(x.d_center, x.radius)
-        h_c = float(np.min(x.d_center)) if x.d_center.size else math.inf
-        if lower >= x.margin:
+        lower = dm.lower_bound(tick.d_center, tick.radius)
+        h_c = float(np.min(tick.d_center)) if tick.d_center.size else math.inf
+        if lower >= tick.margin:
             # Certain for the whole ball (Lipschitz bound): no sample needed.
-            return MethodOutput(np.clip(x.u_nom, x.lo, x.hi), "fast", "ball clear (bound)",
+            return MethodOutput(np.clip(tick.u_nom, tick.lo, tick.hi), "fast", "ball clear (bound)",
                                 min_sample_h=lower, times={"sampling": (time.perf_counter() - t0) * 1e3})
-        Y = self.sampler.unit(self.samples, x.t)
-        Q = x.q + x.radius * Y
-        ell = self.scale_for(x.radius)
+        Y = self.sampler.unit(self.samples, tick.t)
+        Q = tick.q + tick.radius * Y
+        ell = self.scale_for(tick.radius)
         # Any feasible barrier has b(y) ≤ σ(1 − ‖y‖²) ≤ (1 − ‖y‖²)/√n (S-procedure,
         # σ ≤ λmin(−H) ≤ ‖H‖_F/√n): a sample whose clearance exceeds this cap
         # cannot constrain the program, so its h need not be exact.
-        cap = x.margin + ell * (1.0 - np.einsum("ij,ij->i", Y, Y)) / np.sqrt(Y.shape[1])
-        cand = dm.candidate_pairs(x.d_center, x.radius)
+        cap = tick.margin + ell * (1.0 - np.einsum("ij,ij->i", Y, Y)) / np.sqrt(Y.shape[1])
+        cand = dm.candidate_pairs(tick.d_center, tick.radius)
         # Per-sample bounds now, exact clearances only where a decision needs
         # them (the smallest here, the rows the construction loads or finds
         # violated): each is what batch_lazy would return for that sample.
-        lazy = dm.lazy_batch(Q, x.q, x.d_center, cand, cap)
+        lazy = dm.lazy_batch(Q, tick.q, tick.d_center, cand, cap)
         if not self.lazy_rows:
             lazy.all()
         hmin = float(min(lazy.minimum(), h_c))
         t1 = time.perf_counter()
         times = {"sampling": (t1 - t0) * 1e3}
         y_end: np.ndarray | None  # the nominal's end point, when it became a sample
-        if hmin >= x.margin:
-            u = np.clip(x.u_nom, x.lo, x.hi)
-            h_end, y_end = self._check_step(x, cand, h_c, u)
-            if h_end >= x.margin:
+        if hmin >= tick.margin:
+            u = np.clip(tick.u_nom, tick.lo, tick.hi)
+            h_end, y_end = self._check_step(tick, cand, h_c, u)
+            if h_end >= tick.margin:
                 return MethodOutput(u, "fast", "all samples clear", min_sample_h=hmin,
                                     samples=self.samples, times=times, end_h=h_end)
             # The nominal's own step falls between the samples into the
@@ -136,47 +136,47 @@ class SampledCBF:
         # the end points added below, are always exact).
         known = np.append(lazy.known, True) if y_end is not None else lazy.known.copy()
         h = np.append(lazy.value, h_end) if y_end is not None else lazy.value.copy()
-        if x.late():
+        if tick.late():
             return MethodOutput(None, "deadline", times=times)
         U = None
         if self.builder.cfg.cbf_rows:
-            U = np.tile(x.u_nom * x.dt / x.radius, (len(Y), 1))
-        h_hat = (h - x.margin) / ell
-        h_c_hat = (h_c - x.margin) / ell
+            U = np.tile(tick.u_nom * tick.horizon / tick.radius, (len(Y), 1))
+        h_hat = (h - tick.margin) / ell
+        h_c_hat = (h_c - tick.margin) / ell
 
         def refine(idx: np.ndarray) -> np.ndarray:
             # Writes into the current round's ĥ (a closure reads h_hat late).
-            vals = (lazy.ensure(idx) - x.margin) / ell
+            vals = (lazy.ensure(idx) - tick.margin) / ell
             h_hat[idx] = vals
             known[idx] = True
             return vals
 
-        basis, normals, away = None, np.zeros((0, len(x.q))), None
-        if self.basis == "contacts" or self.objective == "nominal" or h_c < x.margin:
+        basis, normals, away = None, np.zeros((0, len(tick.q))), None
+        if self.basis == "contacts" or self.objective == "nominal" or h_c < tick.margin:
             ids = np.flatnonzero(cand)
-            ids = ids[np.argsort(x.d_center[ids])][: self.contacts]
+            ids = ids[np.argsort(tick.d_center[ids])][: self.contacts]
             if ids.size:
-                d_ids, G = dm.pair_gradients(x.q, ids)
-                normals = G[d_ids < x.margin + 0.5 * ell]  # the pairs B must respect
+                d_ids, G = dm.pair_gradients(tick.q, ids)
+                normals = G[d_ids < tick.margin + 0.5 * ell]  # the pairs B must respect
                 if self.basis == "contacts" and self.builder.cfg.structure == "aligned":
                     # The flat axes of B along the joint-space normals of the
                     # closest pairs (see BarrierBuilder.contact_basis).
                     basis = BarrierBuilder.contact_basis(G)
-                if h_c < x.margin and self.away_from == "contacts":
+                if h_c < tick.margin and self.away_from == "contacts":
                     away = self.contact_away(d_ids, G, ell)
-        if not known.all() and self._needs_every_sample(x, h_c, basis, away):
-            h_hat[: len(lazy)] = (lazy.all() - x.margin) / ell
+        if not known.all() and self._needs_every_sample(tick, h_c, basis, away):
+            h_hat[: len(lazy)] = (lazy.all() - tick.margin) / ell
             known[:] = True
-        target = self._target(x, Y, h_hat, h_c, normals, away)
-        accept = self.verify_fraction * x.margin
+        target = self._target(tick, Y, h_hat, h_c, normals, away)
+        accept = self.verify_fraction * tick.margin
         out = MethodOutput(None, "failed", min_sample_h=hmin, samples=self.samples, times=times)
         times["construction"] = times["qp"] = times["verify"] = 0.0
         initial = None
         for rnd in range(self.verify_rounds + 1):
-            if rnd and x.late():
+            if rnd and tick.late():
                 return MethodOutput(None, "deadline", times=times)
             t1 = time.perf_counter()
-            res = self.builder.build(Y, h_hat, h_c_hat, x.q, x.radius, ell, U, target, basis,
+            res = self.builder.build(Y, h_hat, h_c_hat, tick.q, tick.radius, ell, U, target, basis,
                                      initial, refine, np.append(known, [True] * (len(Y) - len(known))))
             t2 = time.perf_counter()
             times["construction"] += (t2 - t1) * 1e3
@@ -186,11 +186,11 @@ class SampledCBF:
                 return out
             B = res.barrier
             assert B is not None  # (res.ok)
-            out.barrier, out.barrier_value, out.support = B, float(B.value(x.q)), res.support
+            out.barrier, out.barrier_value, out.support = B, float(B.value(tick.q)), res.support
             out.risk_bound = a_posteriori_bound(self.samples, res.support, self.beta)
-            if x.late():
+            if tick.late():
                 return MethodOutput(None, "deadline", times=times)
-            qp = self._solve_qp(B, x)
+            qp = self._solve_qp(B, tick)
             t3 = time.perf_counter()
             times["qp"] += (t3 - t2) * 1e3
             if not qp.ok:
@@ -201,7 +201,7 @@ class SampledCBF:
             # by samples (the scenario bound holds for a random point, not for
             # the optimiser's choice). One exact distance query at q' tells;
             # a violated q' becomes a sample of its own and B is rebuilt.
-            h_end, y_end = self._check_step(x, cand, h_c, qp.u)
+            h_end, y_end = self._check_step(tick, cand, h_c, qp.u)
             times["verify"] += (time.perf_counter() - t3) * 1e3
             out.end_h, out.verify_rounds = h_end, rnd
             if h_end >= accept:
@@ -217,7 +217,7 @@ class SampledCBF:
                 if h_end < need and out.barrier_value >= 0.0:
                     t4 = time.perf_counter()
                     for lam in (0.5, 0.25, 0.125):
-                        h_end, _ = self._check_step(x, cand, h_c, lam * u)
+                        h_end, _ = self._check_step(tick, cand, h_c, lam * u)
                         if h_end >= need:
                             break
                     times["verify"] += (time.perf_counter() - t4) * 1e3
@@ -234,8 +234,8 @@ class SampledCBF:
             # The new row's value, lowered by the shortfall times
             # rebuild_overshoot (a lower value only shrinks B: still b ≤ h − margin);
             # not inside the margin, where B must still reach out of it.
-            short = self.rebuild_overshoot * max(0.0, accept - h_end) if h_c >= x.margin else 0.0
-            h_hat = np.append(h_hat, (h_end - x.margin - short) / ell)
+            short = self.rebuild_overshoot * max(0.0, accept - h_end) if h_c >= tick.margin else 0.0
+            h_hat = np.append(h_hat, (h_end - tick.margin - short) / ell)
             if U is not None:
                 U = np.vstack([U, U[:1]])
             # Rebuild from the rows that bound the last solve, plus the new
@@ -299,7 +299,7 @@ class SampledCBF:
             return None
         return v / nv
 
-    def _needs_every_sample(self, x: TickInput, h_c: float, basis: np.ndarray | None,
+    def _needs_every_sample(self, tick: TickInput, h_c: float, basis: np.ndarray | None,
                             away: np.ndarray | None = None) -> bool:
         """Whether a stage reads every sample's ĥ, not only the rows the
         construction loads: the least-squares gradient of
@@ -307,13 +307,13 @@ class SampledCBF:
         when the contacts give no ``away`` direction, or no contact basis),
         the clear-sample target, the (16c) rows."""
         cfg = self.builder.cfg
-        return ((h_c < x.margin and away is None) or self.objective == "clear_sample"
+        return ((h_c < tick.margin and away is None) or self.objective == "clear_sample"
                 or cfg.cbf_rows or (cfg.structure == "aligned" and basis is None))
 
     #: Halvings of a step whose inside the motion bound cannot clear (≤ 2^k − 1 queries).
     segment_depth = 4
 
-    def _check_step(self, x: TickInput, cand: np.ndarray, h_c: float,
+    def _check_step(self, tick: TickInput, cand: np.ndarray, h_c: float,
                     u: np.ndarray) -> tuple[float, np.ndarray]:
         """Exact check of the straight step ``q → q + uT``: ``(h, y)`` with
         ``h`` the clearance the step is credited with and ``y`` (unit-ball
@@ -330,10 +330,10 @@ class SampledCBF:
         credited with the clearance found there (below the floor; an
         unresolved chord: 0), and that point becomes a sample like a short
         end point."""
-        step = u * x.dt
-        q_end = x.q + step
-        h_end = self._h_at(x, cand, q_end)
-        y_end = step / x.radius
+        step = u * tick.horizon
+        q_end = tick.q + step
+        h_end = self._h_at(tick, cand, q_end)
+        y_end = step / tick.radius
         floor = min(0.0, h_c)
         delta = float(self.distance.motion_bound(step, cand).max()) if np.any(cand) else 0.0
         stack = [(0.0, 1.0, h_c, h_end, self.segment_depth)]
@@ -345,28 +345,28 @@ class SampledCBF:
                 # Not resolved: credit the step with no clearance at the chord's middle.
                 return min(h_end, 0.0), 0.5 * (a + b) * y_end
             m = 0.5 * (a + b)
-            hm = self._h_at(x, cand, x.q + m * step)
+            hm = self._h_at(tick, cand, tick.q + m * step)
             if hm < floor:
                 return hm, m * y_end
             stack.append((a, m, ha, hm, depth - 1))
             stack.append((m, b, hm, hb, depth - 1))
         return h_end, y_end  # the inside is certain to stay above the floor
 
-    def certify_step(self, x: TickInput, u: np.ndarray) -> float:
+    def certify_step(self, tick: TickInput, u: np.ndarray) -> float:
         """The clearance the straight step ``q → q + uT`` is credited with by
         :meth:`_check_step` (the end point exact, the inside certain to stay
         above ``min(0, h(q))``), for a command no barrier backs (a tick out
         of time). ``u`` must lie in the tick's box (the ball's candidate
         pairs cover its step)."""
-        cand = self.distance.candidate_pairs(x.d_center, x.radius)
-        h_c = float(np.min(x.d_center)) if x.d_center.size else math.inf
-        return self._check_step(x, cand, h_c, u)[0]
+        cand = self.distance.candidate_pairs(tick.d_center, tick.radius)
+        h_c = float(np.min(tick.d_center)) if tick.d_center.size else math.inf
+        return self._check_step(tick, cand, h_c, u)[0]
 
-    def _h_at(self, x: TickInput, cand: np.ndarray, q: np.ndarray) -> float:
+    def _h_at(self, tick: TickInput, cand: np.ndarray, q: np.ndarray) -> float:
         """Exact clearance (less pair offsets) at one configuration in the ball."""
-        return self.distance.h_near(q, x.q, x.d_center, cand)
+        return self.distance.h_near(q, tick.q, tick.d_center, cand)
 
-    def _target(self, x: TickInput, Y: np.ndarray, h_hat: np.ndarray, h_c: float,
+    def _target(self, tick: TickInput, Y: np.ndarray, h_hat: np.ndarray, h_c: float,
                 normals: np.ndarray, away: np.ndarray | None = None) -> np.ndarray | None:
         """The point ``y*`` (unit-ball coordinates) whose barrier value the
         construction maximises; ``None`` = the paper's ``d = b(0)``.
@@ -392,8 +392,8 @@ class SampledCBF:
         out: ``away`` (unit, from :meth:`contact_away`) when given, else the
         samples' least-squares gradient."""
         y = None
-        if self.objective in ("nominal", "clear_sample") and np.any(x.u_nom):
-            v = np.clip(x.u_nom, x.lo, x.hi) * x.dt / x.radius
+        if self.objective in ("nominal", "clear_sample") and np.any(tick.u_nom):
+            v = np.clip(tick.u_nom, tick.lo, tick.hi) * tick.horizon / tick.radius
             if self.objective == "clear_sample":
                 clear = np.flatnonzero(h_hat > 0.0)
                 if clear.size:
@@ -405,24 +405,24 @@ class SampledCBF:
                         v = v - (v @ g) / ng ** 2 * g
             nv = float(np.linalg.norm(v))
             y = v * (0.9 / nv) if nv > 0.9 else v
-        if h_c < x.margin:
+        if h_c < tick.margin:
             # Inside the margin: aim B half-way across the ball, the way the
             # clearance grows (see BarrierBuilder.build).
             way = away if away is not None else BarrierBuilder.aligned_basis(Y, h_hat)[:, 0]
             y = 0.5 * way if y is None else 0.5 * y + 0.5 * way
         return y
 
-    def _solve_qp(self, B: QuadraticBarrier, x: TickInput):
-        gamma = min(1.0, self.kappa * x.dt)
-        alpha = x.dt / x.radius
+    def _solve_qp(self, B: QuadraticBarrier, tick: TickInput):
+        gamma = min(1.0, self.kappa * tick.horizon)
+        alpha = tick.horizon / tick.radius
         if self.barrier_form == "exact":
-            return self.exact_qp.solve(x.u_nom, x.lo, x.hi, B.H, B.g, B.d, alpha, gamma)
+            return self.exact_qp.solve(tick.u_nom, tick.lo, tick.hi, B.H, B.g, B.d, alpha, gamma)
         # Conservative linear row: b(v) ≥ d + gᵀv − λmax(−H) ρ², ρ ≥ ‖v‖ on the box.
         lam = float(np.linalg.eigvalsh(-B.H).max())
-        rho2 = float(np.sum((alpha * np.maximum(np.abs(x.lo), np.abs(x.hi))) ** 2))
+        rho2 = float(np.sum((alpha * np.maximum(np.abs(tick.lo), np.abs(tick.hi))) ** 2))
         G = (alpha * B.g)[None, :]
         c = np.array([lam * rho2 - gamma * B.d])
-        return self.linear_qp.solve(x.u_nom, x.lo, x.hi, G, c)
+        return self.linear_qp.solve(tick.u_nom, tick.lo, tick.hi, G, c)
 
 
 class LinearizedSDF:
@@ -444,24 +444,24 @@ class LinearizedSDF:
         self.qp = LinearQP(distance.robot.n, max_rows)
         self.soft = SoftLinearQP(distance.robot.n, max_rows) if soft else None
 
-    def compute(self, x: TickInput) -> MethodOutput:
+    def compute(self, tick: TickInput) -> MethodOutput:
         t0 = time.perf_counter()
-        close = np.flatnonzero(x.d_center < x.margin + self.activation)
-        hmin = float(np.min(x.d_center)) if x.d_center.size else math.inf
+        close = np.flatnonzero(tick.d_center < tick.margin + self.activation)
+        hmin = float(np.min(tick.d_center)) if tick.d_center.size else math.inf
         if close.size == 0:
-            return MethodOutput(np.clip(x.u_nom, x.lo, x.hi), "fast", "no pair within activation",
+            return MethodOutput(np.clip(tick.u_nom, tick.lo, tick.hi), "fast", "no pair within activation",
                                 min_sample_h=hmin, times={"sampling": (time.perf_counter() - t0) * 1e3})
-        d, G = self.distance.pair_gradients(x.q, close)
-        kappa = min(self.kappa, 1.0 / x.dt)
-        c = -kappa * (d - x.margin)
+        d, G = self.distance.pair_gradients(tick.q, close)
+        kappa = min(self.kappa, 1.0 / tick.horizon)
+        c = -kappa * (d - tick.margin)
         t1 = time.perf_counter()
-        qp = self.qp.solve(x.u_nom, x.lo, x.hi, G, c)
+        qp = self.qp.solve(tick.u_nom, tick.lo, tick.hi, G, c)
         soft = False
         if not qp.ok and self.soft is not None:
             # Recovery: when no command in the box meets every row (two close
             # pairs pulling a link apart, a gain the box cannot deliver), take
             # the one that meets them best in least squares.
-            qp, soft = self.soft.solve(x.u_nom, x.lo, x.hi, G, c), True
+            qp, soft = self.soft.solve(tick.u_nom, tick.lo, tick.hi, G, c), True
         times = {"sampling": (t1 - t0) * 1e3, "qp": (time.perf_counter() - t1) * 1e3}
         if not qp.ok:
             return MethodOutput(None, "failed", f"qp: {qp.status}", min_sample_h=hmin, times=times)

@@ -403,11 +403,11 @@ class SafetyFilter:
             lo, hi = self._bounds(q, vmax)
             margin = c.margin  # (moving obstacles: their travel is in the pair offsets)
             radius = self.radius if (scale == 1.0 and T == self.horizon) else reachable_radius(vmax, T)
-            x = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center, t, deadline)
+            tick = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center, t, deadline)
             out = MethodOutput(None, "deadline") if time.perf_counter() >= deadline \
-                else self.method.compute(x)
+                else self.method.compute(tick)
             if out.path == "deadline":
-                out = dataclasses.replace(self._deadline_answer(x), times=out.times)
+                out = dataclasses.replace(self._deadline_answer(tick), times=out.times)
             if out.u is not None and c.method != "passthrough":
                 why = self._worsens_penetration(q, out.u, d_center)
                 if why:
@@ -415,8 +415,8 @@ class SafetyFilter:
             mode = c.moving_fallback if self._reacts_to_motion else c.fallback
             if out.u is None and mode == "recover" and time.perf_counter() < deadline:
                 if scale < 1.0:  # the step away may use the whole velocity box
-                    x.lo, x.hi = self._bounds(q, self.vmax)
-                rec = self.recovery.compute(x)
+                    tick.lo, tick.hi = self._bounds(q, self.vmax)
+                rec = self.recovery.compute(tick)
                 if rec.u is not None:
                     rec.reason = f"recovery after {out.reason}"
                     rec.path = "fallback"
@@ -448,35 +448,35 @@ class SafetyFilter:
                             out.end_h if path in ("fast", "constructed") else math.nan, q,
                             deadlines=self.deadlines, horizon=T)
 
-    def _deadline_answer(self, x: TickInput) -> MethodOutput:
+    def _deadline_answer(self, tick: TickInput) -> MethodOutput:
         """Out of time: the deadline command; with moving obstacles and
         ``moving_fallback: recover`` first the recovery step over the whole
         box (a stopped or slowed arm can still be hit), as a method failure
         would get. One small QP, no construction."""
         if self._reacts_to_motion and self.config.moving_fallback == "recover":
-            lo, hi = self._bounds(x.q, self.vmax)  # the step away may use the whole box
-            full = dataclasses.replace(x, lo=lo, hi=hi)
+            lo, hi = self._bounds(tick.q, self.vmax)  # the step away may use the whole box
+            full = dataclasses.replace(tick, lo=lo, hi=hi)
             rec = self.recovery.compute(full)
             if rec.u is not None:
                 return MethodOutput(rec.u, "deadline", "out of time (tick_budget): recovery "
                                     "step (moving obstacles)")
-        scaled = self.deadline_command(x)
+        scaled = self.deadline_command(tick)
         assert scaled.u is not None  # (deadline_command always answers)
         if not isinstance(self.method, StepCertifier) or \
-                np.array_equal(scaled.u, np.clip(x.u_nom, x.lo, x.hi)):
+                np.array_equal(scaled.u, np.clip(tick.u_nom, tick.lo, tick.hi)):
             return scaled  # (the whole nominal is clear by the bound)
-        lin = self.linear_step.compute(x)
+        lin = self.linear_step.compute(tick)
         if lin.u is not None:
-            h_c = float(np.min(x.d_center)) if x.d_center.size else math.inf
-            need = min(h_c, self.config.verify_fraction * x.margin)
-            h_end = self.method.certify_step(x, lin.u)
+            h_c = float(np.min(tick.d_center)) if tick.d_center.size else math.inf
+            need = min(h_c, self.config.verify_fraction * tick.margin)
+            h_end = self.method.certify_step(tick, lin.u)
             if h_end >= need:  # the constructed path's acceptance of a step
                 return MethodOutput(lin.u, "deadline", "out of time (tick_budget): linearised "
                                     f"step, certified (end point {h_end * 1e3:.2f} mm)",
                                     end_h=h_end)
         return scaled
 
-    def deadline_command(self, x: TickInput) -> MethodOutput:
+    def deadline_command(self, tick: TickInput) -> MethodOutput:
         """The answer of a tick out of time: the nominal, scaled so that the
         Lipschitz bound alone proves the whole step clear.
 
@@ -490,25 +490,25 @@ class SafetyFilter:
         same inputs, whenever the live tick ran out of time.
 
         Args:
-            x: the tick's input (``dt`` is the horizon T).
+            tick: the tick's input (``horizon`` is T).
 
         Returns:
-            A command (path ``'deadline'``) within ``[x.lo, x.hi]``.
+            A command (path ``'deadline'``) within ``[tick.lo, tick.hi]``.
         """
-        u = np.clip(x.u_nom, x.lo, x.hi)
+        u = np.clip(tick.u_nom, tick.lo, tick.hi)
         s = 1.0
         dm = self.distance
         if dm.pairs and np.any(u):
-            travel = dm.motion_bound(u * x.dt, np.arange(len(dm.pairs)))[0]
-            slack = x.d_center - x.margin
+            travel = dm.motion_bound(u * tick.horizon, np.arange(len(dm.pairs)))[0]
+            slack = tick.d_center - tick.margin
             moving = travel > 0
             if np.any(moving):
                 s = float(np.clip(np.min(slack[moving] / travel[moving]), 0.0, 1.0))
         u = s * u
-        if np.any(u < x.lo) or np.any(u > x.hi):  # a state beyond a position limit
+        if np.any(u < tick.lo) or np.any(u > tick.hi):  # a state beyond a position limit
             u, s = np.zeros_like(u), 0.0
         return MethodOutput(u, "deadline", f"out of time (tick_budget): nominal x {s:.3f}, "
-                            f"clear over {x.dt * 1e3:.3g} ms by the Lipschitz bound")
+                            f"clear over {tick.horizon * 1e3:.3g} ms by the Lipschitz bound")
 
     def _bounds(self, q: np.ndarray, vmax: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The velocity box ``±vmax`` intersected with the position-limit barriers."""
