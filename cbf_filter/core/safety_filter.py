@@ -144,9 +144,9 @@ FILTER_CHECKS: dict[str, Check] = {
 }
 
 
-@dataclass
+@dataclass(kw_only=True)
 class FilterResult:
-    """Everything a user needs to see about one tick."""
+    """Everything a user needs to see about one tick (built by keyword: a wide record)."""
 
     u: np.ndarray
     path: str  # 'fast' | 'constructed' | 'fallback' | 'passthrough'
@@ -298,7 +298,8 @@ class SafetyFilter:
     # --------------------------------------------------------------- tick
     def zero(self, reason: str, h: float = math.nan) -> FilterResult:
         """The command that is safe by construction for the kinematic model."""
-        return FilterResult(np.zeros(self.robot.n), "fallback", reason, h, fallbacks=self.fallbacks)
+        return FilterResult(u=np.zeros(self.robot.n), path="fallback", reason=reason, h=h,
+                            fallbacks=self.fallbacks)
 
     def step(self, q: np.ndarray, u_nom: np.ndarray, t: float = 0.0, q_age: float = 0.0,
              horizon: float | None = None, deadline: float | None = None) -> FilterResult:
@@ -442,11 +443,13 @@ class SafetyFilter:
                 self.deadlines += 1
         times = dict(out.times)
         times["total"] = (time.perf_counter() - t0) * 1e3
-        return FilterResult(u, path, out.reason, h, out.barrier_value, out.min_sample_h,
-                            out.samples, out.support, out.risk_bound, times, closest,
-                            self.fallbacks, bool(not np.array_equal(u, u_nom)), out.barrier,
-                            out.end_h if path in ("fast", "constructed") else math.nan, q,
-                            deadlines=self.deadlines, horizon=T)
+        return FilterResult(
+            u=u, path=path, reason=out.reason, h=h, barrier_value=out.barrier_value,
+            min_sample_h=out.min_sample_h, samples=out.samples, support=out.support,
+            risk_bound=out.risk_bound, times=times, closest=closest, fallbacks=self.fallbacks,
+            modified=bool(not np.array_equal(u, u_nom)), barrier=out.barrier,
+            end_h=out.end_h if path in ("fast", "constructed") else math.nan, q_used=q,
+            deadlines=self.deadlines, horizon=T)
 
     def _deadline_answer(self, tick: TickInput) -> MethodOutput:
         """Out of time: the deadline command; with moving obstacles and
