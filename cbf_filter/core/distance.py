@@ -233,12 +233,25 @@ class DistanceModel(CloudPairsMixin):
             return DistanceReport(np.inf, None, z, z, z)
         d = self.pair_distances(q)
         k = int(np.argmin(d))
+        return self.pair_report(q, k, float(d[k]))
+
+    def pair_report(self, q: np.ndarray, k: int, h: float) -> DistanceReport:
+        """The nearest points of pair ``k`` as the last :meth:`pair_distances`
+        at ``q`` left them (no new distance query), reported with value ``h``.
+
+        Args:
+            q: the configuration of that last :meth:`pair_distances` call.
+            k: the pair's index in :attr:`pairs`.
+            h: the value to report (the caller's: with or without the pair offset).
+
+        Returns:
+            The :class:`DistanceReport` of pair ``k``.
+        """
         if self.is_cloud_pair(k):
-            return self._cloud_report(q, k, float(d[k]))
+            return self._cloud_report(q, k, h)
         res = self.geom_data.distanceResults[k]
         pa, pb = np.array(res.getNearestPoint1()), np.array(res.getNearestPoint2())
-        nrm = np.array(res.normal)
-        return DistanceReport(float(d[k]), self.pairs[k], pa, pb, nrm)
+        return DistanceReport(h, self.pairs[k], pa, pb, np.array(res.normal))
 
     def h(self, q: np.ndarray) -> float:
         return self.report(q).h

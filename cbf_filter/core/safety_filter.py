@@ -369,7 +369,7 @@ class SafetyFilter:
                 self.distance.update_placements([o.pose_at(t).to_se3() for o in self.scene.obstacles])
             d_now = self.distance.pair_distances(q, raw=True)
             # Read the nearest points now: the sampling reuses the same results.
-            closest = self._closest(int(np.argmin(d_now)), float(np.min(d_now)), q) \
+            closest = self.distance.pair_report(q, int(np.argmin(d_now)), float(np.min(d_now))) \
                 if d_now.size else None
             d_center = d_now - self.distance.offset
             if self._moving and self.scene is not None:
@@ -536,10 +536,3 @@ class SafetyFilter:
         p = self.distance.pairs[int(bad[worst])]
         return (f"in collision ({p.name_a}-{p.name_b} {d[worst] * 1e3:.1f} mm): the command "
                 f"would reduce clearance")
-
-    def _closest(self, k: int, h: float, q: np.ndarray) -> DistanceReport:
-        if self.distance.is_cloud_pair(k):
-            return self.distance._cloud_report(q, k, h)
-        res = self.distance.geom_data.distanceResults[k]
-        return DistanceReport(h, self.distance.pairs[k], np.array(res.getNearestPoint1()),
-                              np.array(res.getNearestPoint2()), np.array(res.normal))
