@@ -1,8 +1,8 @@
 """Fault injection (issue 7).
 
-Part 1 — the core (``SafetyFilter.step``), through test hooks: construction
-infeasible (a failed ``ConstructionResult``, NaN samples), an exception deep
-in the method, OSQP failing (``LinearQP.force_failure``), the SOCP failing,
+Part 1 — the core (``SafetyFilter.step``), faults injected with monkeypatch:
+construction infeasible (a failed ``ConstructionResult``, NaN samples), an
+exception deep in the method, OSQP failing (its solve reports no solution), the SOCP failing,
 and a tick that overruns its period. In every failure: zero command, path
 'fallback', a reason naming the fault, the fallback count goes up by one, and
 the next normal tick is a normal tick again.
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -20,6 +21,7 @@ import pytest
 from cbf_filter.core.construction import BarrierBuilder, ConstructionResult
 from cbf_filter.core.distance import DistanceModel
 from cbf_filter.core.paths import default_urdf
+from cbf_filter.core import qp as qp_module
 from cbf_filter.core.qp import ExactBarrierQP, QPResult
 from cbf_filter.core.robot import Robot
 from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
@@ -142,14 +144,20 @@ def test_exception_inside_the_method_falls_back(robot, near_scene, monkeypatch):
     _assert_recovers(filt, u)
 
 
-def test_osqp_failure_hook(robot, near_scene):
+def test_osqp_failure_falls_back(robot, near_scene, monkeypatch):
     filt = _filter(robot, near_scene, method="linearized_sdf")
     u = _nominal(filt)
-    qp = filt.method.qp
-    qp.force_failure = True
+    qp, real = filt.method.qp, qp_module.solve_cold
+
+    def fail(prob):  # the method's OSQP problem reports no solution; any other solves
+        if prob is not qp._prob:
+            return real(prob)
+        return SimpleNamespace(info=SimpleNamespace(status="maximum iterations reached"), x=None)
+
+    monkeypatch.setattr(qp_module, "solve_cold", fail)
     res = filt.step(Q0, u)
-    _assert_fallback(filt, res, 0, "qp", "OSQP", "forced")
-    qp.force_failure = False
+    _assert_fallback(filt, res, 0, "qp", "OSQP", "maximum iterations")
+    monkeypatch.undo()
     _assert_recovers(filt, u)
 
 

@@ -56,7 +56,7 @@ def test_joint_poses_equal_pinocchio(tmp_path):
         Rs, ts = chain.joint_poses(Q, robot.n - 1)
         for i in range(len(Q)):
             pin.forwardKinematics(robot.model, robot.data, robot.to_pin(Q[i]))
-            for k, j in enumerate(robot._jid):
+            for k, j in enumerate(robot.joint_ids):
                 M = robot.data.oMi[j]
                 np.testing.assert_allclose(Rs[k][i], M.rotation, atol=1e-12)
                 np.testing.assert_allclose(ts[k][i], M.translation, atol=1e-12)
@@ -81,10 +81,10 @@ def test_displacement_bounds_every_point_of_the_body(tmp_path):
         for col, b in enumerate(bodies):
             pts = b.local_center + b.radius * U  # on the bounding sphere, joint frame
             pin.forwardKinematics(robot.model, robot.data, robot.to_pin(qc))
-            M0 = robot.data.oMi[robot._jid[b.joint]].copy()
+            M0 = robot.data.oMi[robot.joint_ids[b.joint]].copy()
             for i in range(len(Q)):
                 pin.forwardKinematics(robot.model, robot.data, robot.to_pin(Q[i]))
-                Mi = robot.data.oMi[robot._jid[b.joint]]
+                Mi = robot.data.oMi[robot.joint_ids[b.joint]]
                 moved = np.linalg.norm((Mi.rotation @ pts.T).T + Mi.translation
                                        - (M0.rotation @ pts.T).T - M0.translation, axis=1).max()
                 assert delta[i, col] >= moved - 1e-12

@@ -188,6 +188,12 @@ class DistanceModel(CloudPairsMixin):
         self._active = mask.copy()
 
     # --------------------------------------------------------------- queries
+    @property
+    def lipschitz(self) -> np.ndarray:
+        """``L_p`` (m/rad) per pair: ``|d_p(q') − d_p(q)| ≤ L_p ‖q' − q‖`` (do not
+        write to it; the cloud pairs' entries change with the cloud)."""
+        return self._lip
+
     def pair_distances(self, q: np.ndarray, raw: bool = False) -> np.ndarray:
         """Signed distance of every pair at ``q`` (brute force, all pairs),
         less the pair offsets unless ``raw``."""
@@ -509,7 +515,7 @@ class DistanceModel(CloudPairsMixin):
         k = r.bodies[body].joint
         if k < 0:
             return np.zeros((3, r.n))
-        J6 = pin.getJointJacobian(r.model, self._data, r._jid[k], pin.ReferenceFrame.WORLD)[:, r.idx_v]
+        J6 = pin.getJointJacobian(r.model, self._data, r.joint_ids[k], pin.ReferenceFrame.WORLD)[:, r.idx_v]
         wx, wy, wz = J6[3], J6[4], J6[5]
         px, py, pz = (float(c) for c in point)
         # ω × p written out (np.cross costs ~15 µs of overhead for a 3-vector)

@@ -41,7 +41,7 @@ class ChainKinematics:
     @classmethod
     def from_robot(cls, robot, tol: float = 1e-9) -> "ChainKinematics | None":
         model, data = robot.model, robot.model.createData()
-        jid = robot._jid
+        jid = robot.joint_ids
         pin.forwardKinematics(model, data, robot.to_pin(np.zeros(robot.n)))
         root = data.oMi[model.parents[jid[0]]]
         axes, prism = np.zeros((robot.n, 3)), np.zeros(robot.n, dtype=bool)

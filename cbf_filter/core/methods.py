@@ -89,7 +89,7 @@ class SampledCBF:
     def scale_for(self, radius: float) -> float:
         if self.h_scale > 0:
             return self.h_scale
-        lip = self.distance._lip
+        lip = self.distance.lipschitz
         return float(radius * (lip.max() if lip.size else 1.0)) or 1e-3
 
     def compute(self, tick: TickInput) -> MethodOutput:

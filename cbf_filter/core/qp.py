@@ -174,7 +174,6 @@ class LinearQP:
                          rho=RHO, eps_abs=tolerance, eps_rel=tolerance, polishing=False,
                          warm_starting=True,
                          max_iter=4000)
-        self.force_failure = False  # test hook: pretend OSQP failed
 
     def solve(self, u_nom: np.ndarray, lo: np.ndarray, hi: np.ndarray, G: np.ndarray,
               c: np.ndarray) -> QPResult:
@@ -194,8 +193,6 @@ class LinearQP:
         res = solve_cold(self._prob)
         ms = (time.perf_counter() - t0) * 1e3
         status = str(res.info.status)
-        if self.force_failure:
-            return QPResult(None, "OSQP failure (forced by test hook)", ms)
         if status not in ("solved", "solved inaccurate", "solved_inaccurate") or res.x is None:
             return QPResult(None, f"OSQP {status}", ms)
         u = np.asarray(res.x, dtype=float)

@@ -247,7 +247,7 @@ class Robot:
             self._meshes_to_hulls(geom)
         self.geom_model: pin.GeometryModel = geom
         jid = [model.getJointId(n) for n in self.joint_names]
-        self._jid = jid
+        self._jid = tuple(jid)
         self.idx_q = np.array([model.joints[i].idx_q for i in jid])
         self.idx_v = np.array([model.joints[i].idx_v for i in jid])
         self.continuous = np.array([model.joints[i].nq == 2 for i in jid])
@@ -323,6 +323,12 @@ class Robot:
                     continue
                 pairs.append((a, b))
         self.self_pairs: list[tuple[int, int]] = pairs
+
+    @property
+    def joint_ids(self) -> tuple[int, ...]:
+        """The pinocchio joint index of each controlled joint, in the order of
+        :attr:`joint_names` (read only)."""
+        return self._jid
 
     def default_configuration(self) -> np.ndarray:
         """The default pose as the MoveIt Setup Assistant takes it: 0 where

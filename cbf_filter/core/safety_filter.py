@@ -336,6 +336,11 @@ class SafetyFilter:
         """The command the next tick's state prediction starts from."""
         return self._u_last
 
+    def count_fallback(self) -> None:
+        """Count a tick that answered with a fallback (``fallbacks``): the
+        filter's own, or a caller's whose call to :meth:`step` failed."""
+        self.fallbacks += 1
+
     def record_command(self, u: np.ndarray) -> None:
         """The command actually sent (e.g. zeros on a stale tick); the state
         prediction of the next tick uses it."""
@@ -347,10 +352,10 @@ class SafetyFilter:
         q = np.asarray(q, dtype=float).reshape(-1)
         u_nom = np.asarray(u_nom, dtype=float).reshape(-1)
         if q.shape != (n,) or not np.all(np.isfinite(q)):
-            self.fallbacks += 1
+            self.count_fallback()
             return self.zero(f"invalid joint positions (need {n} finite values)")
         if u_nom.shape != (n,) or not np.all(np.isfinite(u_nom)):
-            self.fallbacks += 1
+            self.count_fallback()
             return self.zero(f"invalid nominal command (need {n} finite values)")
         c_valid = self.config.command_validity > 0  # commands stop by their validity
         if self.config.predict_state and q_age > 0 and math.isfinite(q_age):
@@ -398,7 +403,7 @@ class SafetyFilter:
                     # the tick by the clearance: the samples get finer where
                     # the gap is small (no body moves more than the bound).
                     step = c.step_per_clearance * max(float(d_center.min()), 0.0) + c.min_step
-                    full = self.radius * float(self.distance._lip.max())
+                    full = self.radius * float(self.distance.lipschitz.max())
                     scale = float(np.clip(min(scale, step / full), 0.02, 1.0))
             vmax = self.vmax * scale
             lo, hi = self._bounds(q, vmax)
@@ -431,14 +436,14 @@ class SafetyFilter:
         else:
             closest = None
         if out.u is None or not np.all(np.isfinite(out.u)):
-            self.fallbacks += 1
+            self.count_fallback()
             res = self.zero(out.reason or "method failed", h)
             path, u = "fallback", res.u
         else:
             u = np.clip(out.u, -self.vmax, self.vmax)
             path = out.path
             if path == "fallback":  # the recovery step
-                self.fallbacks += 1
+                self.count_fallback()
             elif path == "deadline":
                 self.deadlines += 1
         times = dict(out.times)

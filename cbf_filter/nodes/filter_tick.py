@@ -66,7 +66,7 @@ class TickMixin:
                                        deadline=start + self.budget)
                 self.state, reason = res.path, res.reason
             except Exception as exc:  # the control path must not die
-                self.filter.fallbacks += 1
+                self.filter.count_fallback()
                 self.state, reason = 'fallback', f'filter error: {type(exc).__name__}: {exc}'
         u = res.u if res is not None else np.zeros(n)
         vmax = self.robot.velocity * self.filter.config.velocity_scale

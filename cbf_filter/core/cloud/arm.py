@@ -59,7 +59,7 @@ class ArmBodies:
             if k < 0:
                 R[b], t[b] = self.local_R[b], self.local_t[b]
                 continue
-            M = self._data.oMi[r._jid[k]]
+            M = self._data.oMi[r.joint_ids[k]]
             R[b] = M.rotation @ self.local_R[b]
             t[b] = M.rotation @ self.local_t[b] + M.translation
         return R, t
