@@ -1,6 +1,7 @@
 """What a filtering method takes and returns: :class:`TickInput`,
 :class:`MethodOutput`, the :class:`Method` protocol and the optional
-:class:`StepCertifier` capability (the methods themselves: :mod:`.methods`)."""
+:class:`StepCertifier` capability (the methods themselves: :mod:`.methods`);
+and :class:`FilterResult`, what the filter makes of it each tick."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from .construction import ConstructionResult, QuadraticBarrier
-    from .distance import DistanceModel
+    from .distance import DistanceModel, DistanceReport
     from .safety_filter import FilterConfig
 
 
@@ -50,6 +51,30 @@ class MethodOutput:
     construction: ConstructionResult | None = None
     end_h: float = math.nan  # sampled_cbf: exact clearance at the end point q + u·horizon (m)
     verify_rounds: int = 0  # sampled_cbf: rebuilds after a violated end point
+
+
+@dataclass(kw_only=True)
+class FilterResult:
+    """Everything a user needs to see about one tick (built by keyword: a wide record)."""
+
+    u: np.ndarray
+    path: str  # 'fast' | 'constructed' | 'fallback' | 'passthrough'
+    reason: str
+    h: float  # true clearance at q (m)
+    barrier_value: float = math.nan
+    min_sample_h: float = math.nan
+    samples: int = 0
+    support: int = 0
+    risk_bound: float = math.nan
+    times: dict = field(default_factory=dict)
+    closest: DistanceReport | None = None
+    fallbacks: int = 0
+    modified: bool = False  # u differs from the nominal
+    barrier: QuadraticBarrier | None = None  # the tick's barrier (path 'constructed' and QP failures)
+    end_h: float = math.nan  # sampled_cbf: checked clearance at q + u·T, less pair offsets (m)
+    q_used: np.ndarray | None = None  # the state the tick filtered (q after the prediction)
+    deadlines: int = 0  # ticks so far that answered with the deadline command
+    horizon: float = math.nan  # T (s) the command was verified for
 
 
 class Method(Protocol):

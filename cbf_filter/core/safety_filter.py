@@ -12,15 +12,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .checks import Check, Choice, Number, first_violation
-from .construction import QuadraticBarrier
 from .distance import DistanceModel, DistanceReport, ObstacleGeometry
-from .method_api import Method, MethodOutput, StepCertifier, TickInput
+from .method_api import FilterResult, Method, MethodOutput, StepCertifier, TickInput
 from .methods import METHOD_CLASSES, METHODS, LinearizedSDF
 from .qp import joint_bounds
 from .risk import sample_count
@@ -142,30 +141,6 @@ FILTER_CHECKS: dict[str, Check] = {
     "verify_fraction": _FRACTION,
     "activation_distance": _POSITIVE,
 }
-
-
-@dataclass(kw_only=True)
-class FilterResult:
-    """Everything a user needs to see about one tick (built by keyword: a wide record)."""
-
-    u: np.ndarray
-    path: str  # 'fast' | 'constructed' | 'fallback' | 'passthrough'
-    reason: str
-    h: float  # true clearance at q (m)
-    barrier_value: float = math.nan
-    min_sample_h: float = math.nan
-    samples: int = 0
-    support: int = 0
-    risk_bound: float = math.nan
-    times: dict = field(default_factory=dict)
-    closest: DistanceReport | None = None
-    fallbacks: int = 0
-    modified: bool = False  # u differs from the nominal
-    barrier: QuadraticBarrier | None = None  # the tick's barrier (path 'constructed' and QP failures)
-    end_h: float = math.nan  # sampled_cbf: checked clearance at q + u·T, less pair offsets (m)
-    q_used: np.ndarray | None = None  # the state the tick filtered (q after the prediction)
-    deadlines: int = 0  # ticks so far that answered with the deadline command
-    horizon: float = math.nan  # T (s) the command was verified for
 
 
 def obstacle_geometries(scene: Scene | None, t: float = 0.0) -> list[ObstacleGeometry]:
@@ -362,74 +337,102 @@ class SafetyFilter:
             q = q + self._u_last * min(q_age, self.horizon if c_valid else 0.5)
         if self.scene is not None and self.scene.version != self._scene_version:
             self.set_scene(self.scene)
-        c = self.config
         T = self.horizon
         if horizon is not None and math.isfinite(horizon) and horizon > T:
             T = min(horizon, 10.0 * self.horizon)
-        d_now = np.array([])
+        d_now, closest = np.array([]), None
         try:
-            if self.cloud is not None:
-                self.distance.set_cloud_margin(self.cloud_margin(t, T))
-            if self._moving and self.scene is not None:
-                self.distance.update_placements([o.pose_at(t).to_se3() for o in self.scene.obstacles])
-            d_now = self.distance.pair_distances(q, raw=True)
-            # Read the nearest points now: the sampling reuses the same results.
-            closest = self.distance.pair_report(q, int(np.argmin(d_now)), float(np.min(d_now))) \
-                if d_now.size else None
-            d_center = d_now - self.distance.offset
-            if self._moving and self.scene is not None:
-                # Known motion: the command must be safe against where the
-                # obstacles will be when it has acted, so the SDF is sampled
-                # at t + T. (At t alone the arm only keeps its distance from
-                # the obstacles' current places and an approaching ball walks
-                # into it by speed·dt every tick.) The margin below still
-                # covers the motion within the tick.
-                self.distance.update_placements(
-                    [o.pose_at(t + T).to_se3() for o in self.scene.obstacles])
-                d_center = self.distance.pair_distances(q)  # less the pair offsets
-            # Input set of this tick: the velocity box scaled by s. A slow nominal
-            # needs only a small reachable ball, and the same N samples then
-            # resolve millimetre gaps (the ball's radius scales with s).
-            scale = 1.0
-            inside = self._reacts_to_motion and bool(d_center.size) and \
-                float(d_center.min()) < c.margin
-            # Inside the margin of a moving obstacle the state may have to get
-            # out faster than the nominal moves: the whole box then.
-            if c.method == "sampled_cbf" and c.min_ball_scale < 1.0 and not inside:
-                scale = float(np.clip(c.ball_headroom * np.max(np.abs(u_nom) / self.vmax),
-                                      c.min_ball_scale, 1.0))
-                if c.step_per_clearance > 0 and d_center.size:
-                    # Near an obstacle also bound how far any body can move in
-                    # the tick by the clearance: the samples get finer where
-                    # the gap is small (no body moves more than the bound).
-                    step = c.step_per_clearance * max(float(d_center.min()), 0.0) + c.min_step
-                    full = self.radius * float(self.distance.lipschitz.max())
-                    scale = float(np.clip(min(scale, step / full), 0.02, 1.0))
-            vmax = self.vmax * scale
-            lo, hi = self._bounds(q, vmax)
-            margin = c.margin  # (moving obstacles: their travel is in the pair offsets)
-            radius = self.radius if (scale == 1.0 and T == self.horizon) else reachable_radius(vmax, T)
-            tick = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center, t, deadline)
-            out = MethodOutput(None, "deadline") if time.perf_counter() >= deadline \
-                else self.method.compute(tick)
-            if out.path == "deadline":
-                out = dataclasses.replace(self._deadline_answer(tick), times=out.times)
-            if out.u is not None and c.method != "passthrough":
-                why = self._worsens_penetration(q, out.u, d_center)
-                if why:
-                    out = MethodOutput(None, "failed", why)
-            mode = c.moving_fallback if self._reacts_to_motion else c.fallback
-            if out.u is None and mode == "recover" and time.perf_counter() < deadline:
-                if scale < 1.0:  # the step away may use the whole velocity box
-                    tick.lo, tick.hi = self._bounds(q, self.vmax)
-                rec = self.recovery.compute(tick)
-                if rec.u is not None:
-                    rec.reason = f"recovery after {out.reason}"
-                    rec.path = "fallback"
-                    out = rec
+            d_now, closest, d_center = self._tick_distances(q, t, T)
+            out = self._filter_tick(q, u_nom, t, T, d_center, deadline)
         except Exception as exc:  # never let numerical trouble escape the control path
             out = MethodOutput(None, "failed", f"error: {type(exc).__name__}: {' '.join(str(exc).split())}")
             d_now = np.array([])
+        return self._result(out, q, u_nom, T, d_now, closest, t0)
+
+    def _tick_distances(self, q: np.ndarray, t: float, T: float
+                        ) -> tuple[np.ndarray, DistanceReport | None, np.ndarray]:
+        """The pair distances at ``q``: raw at ``t`` (what the tick reports,
+        with its nearest points) and, less the pair offsets, those the method
+        keeps (moving obstacles: where they will be at ``t + T``)."""
+        if self.cloud is not None:
+            self.distance.set_cloud_margin(self.cloud_margin(t, T))
+        if self._moving and self.scene is not None:
+            self.distance.update_placements([o.pose_at(t).to_se3() for o in self.scene.obstacles])
+        d_now = self.distance.pair_distances(q, raw=True)
+        # Read the nearest points now: the sampling reuses the same results.
+        closest = self.distance.pair_report(q, int(np.argmin(d_now)), float(np.min(d_now))) \
+            if d_now.size else None
+        d_center = d_now - self.distance.offset
+        if self._moving and self.scene is not None:
+            # Known motion: the command must be safe against where the
+            # obstacles will be when it has acted, so the SDF is sampled
+            # at t + T. (At t alone the arm only keeps its distance from
+            # the obstacles' current places and an approaching ball walks
+            # into it by speed·dt every tick.) The margin below still
+            # covers the motion within the tick.
+            self.distance.update_placements(
+                [o.pose_at(t + T).to_se3() for o in self.scene.obstacles])
+            d_center = self.distance.pair_distances(q)  # less the pair offsets
+        return d_now, closest, d_center
+
+    def _input_set(self, q: np.ndarray, u_nom: np.ndarray, d_center: np.ndarray, T: float
+                   ) -> tuple[float, np.ndarray, np.ndarray, float]:
+        """The tick's input set: the velocity box scaled by ``s``, as
+        ``(s, lo, hi, r)`` with ``r`` the reachable-ball radius over ``T``."""
+        c = self.config
+        # A slow nominal needs only a small reachable ball, and the same N
+        # samples then resolve millimetre gaps (the ball's radius scales with s).
+        scale = 1.0
+        inside = self._reacts_to_motion and bool(d_center.size) and \
+            float(d_center.min()) < c.margin
+        # Inside the margin of a moving obstacle the state may have to get
+        # out faster than the nominal moves: the whole box then.
+        if c.method == "sampled_cbf" and c.min_ball_scale < 1.0 and not inside:
+            scale = float(np.clip(c.ball_headroom * np.max(np.abs(u_nom) / self.vmax),
+                                  c.min_ball_scale, 1.0))
+            if c.step_per_clearance > 0 and d_center.size:
+                # Near an obstacle also bound how far any body can move in
+                # the tick by the clearance: the samples get finer where
+                # the gap is small (no body moves more than the bound).
+                step = c.step_per_clearance * max(float(d_center.min()), 0.0) + c.min_step
+                full = self.radius * float(self.distance.lipschitz.max())
+                scale = float(np.clip(min(scale, step / full), 0.02, 1.0))
+        vmax = self.vmax * scale
+        lo, hi = self._bounds(q, vmax)
+        radius = self.radius if (scale == 1.0 and T == self.horizon) else reachable_radius(vmax, T)
+        return scale, lo, hi, radius
+
+    def _filter_tick(self, q: np.ndarray, u_nom: np.ndarray, t: float, T: float,
+                     d_center: np.ndarray, deadline: float) -> MethodOutput:
+        """The method's answer (or the deadline command), vetted, and the
+        recovery step when it has none and the fallback mode asks for one."""
+        c = self.config
+        scale, lo, hi, radius = self._input_set(q, u_nom, d_center, T)
+        margin = c.margin  # (moving obstacles: their travel is in the pair offsets)
+        tick = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center, t, deadline)
+        out = MethodOutput(None, "deadline") if time.perf_counter() >= deadline \
+            else self.method.compute(tick)
+        if out.path == "deadline":
+            out = dataclasses.replace(self._deadline_answer(tick), times=out.times)
+        if out.u is not None and c.method != "passthrough":
+            why = self._worsens_penetration(q, out.u, d_center)
+            if why:
+                out = MethodOutput(None, "failed", why)
+        mode = c.moving_fallback if self._reacts_to_motion else c.fallback
+        if out.u is None and mode == "recover" and time.perf_counter() < deadline:
+            if scale < 1.0:  # the step away may use the whole velocity box
+                tick.lo, tick.hi = self._bounds(q, self.vmax)
+            rec = self.recovery.compute(tick)
+            if rec.u is not None:
+                rec.reason = f"recovery after {out.reason}"
+                rec.path = "fallback"
+                out = rec
+        return out
+
+    def _result(self, out: MethodOutput, q: np.ndarray, u_nom: np.ndarray, T: float,
+                d_now: np.ndarray, closest: DistanceReport | None, t0: float) -> FilterResult:
+        """The tick's record: the command (zero when the method has none),
+        the counts, the clearance at ``q`` and the total time since ``t0``."""
         h = math.inf if self.distance.pairs == [] else math.nan
         if d_now.size:
             h = float(np.min(d_now))
