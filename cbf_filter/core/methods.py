@@ -31,6 +31,7 @@ from .risk import a_posteriori_bound
 from .sampling import BallSampler
 
 if TYPE_CHECKING:
+    from .lazy import LazyBatch
     from .safety_filter import FilterConfig
 
 
@@ -101,20 +102,7 @@ class SampledCBF:
             # Certain for the whole ball (Lipschitz bound): no sample needed.
             return MethodOutput(np.clip(tick.u_nom, tick.lo, tick.hi), "fast", "ball clear (bound)",
                                 min_sample_h=lower, times={"sampling": (time.perf_counter() - t0) * 1e3})
-        Y = self.sampler.unit(self.samples, tick.t)
-        Q = tick.q + tick.radius * Y
-        ell = self.scale_for(tick.radius)
-        # Any feasible barrier has b(y) ≤ σ(1 − ‖y‖²) ≤ (1 − ‖y‖²)/√n (S-procedure,
-        # σ ≤ λmin(−H) ≤ ‖H‖_F/√n): a sample whose clearance exceeds this cap
-        # cannot constrain the program, so its h need not be exact.
-        cap = tick.margin + ell * (1.0 - np.einsum("ij,ij->i", Y, Y)) / np.sqrt(Y.shape[1])
-        cand = dm.candidate_pairs(tick.d_center, tick.radius)
-        # Per-sample bounds now, exact clearances only where a decision needs
-        # them (the smallest here, the rows the construction loads or finds
-        # violated): each is what batch_lazy would return for that sample.
-        lazy = dm.lazy_batch(Q, tick.q, tick.d_center, cand, cap)
-        if not self.lazy_rows:
-            lazy.all()
+        Y, ell, cand, lazy = self._sample(tick)
         hmin = float(min(lazy.minimum(), h_c))
         t1 = time.perf_counter()
         times = {"sampling": (t1 - t0) * 1e3}
@@ -143,6 +131,61 @@ class SampledCBF:
             U = np.tile(tick.u_nom * tick.horizon / tick.radius, (len(Y), 1))
         h_hat = (h - tick.margin) / ell
         h_c_hat = (h_c - tick.margin) / ell
+        basis, normals, away = self._contacts(tick, cand, h_c, ell)
+        if not known.all() and self._needs_every_sample(tick, h_c, basis, away):
+            h_hat[: len(lazy)] = (lazy.all() - tick.margin) / ell
+            known[:] = True
+        target = self._target(tick, Y, h_hat, h_c, normals, away)
+        return self._construct(tick, Y, h_hat, h_c, h_c_hat, ell, U, target, basis, cand, lazy,
+                               known, hmin, times)
+
+    def _sample(self, tick: TickInput) -> tuple[np.ndarray, float, np.ndarray, LazyBatch]:
+        """The ``N`` unit samples ``y`` (``q = q_c + r·y``), the scale ``ℓ``
+        of ĥ, the candidate pairs and the samples' lazy clearances."""
+        dm = self.distance
+        Y = self.sampler.unit(self.samples, tick.t)
+        Q = tick.q + tick.radius * Y
+        ell = self.scale_for(tick.radius)
+        # Any feasible barrier has b(y) ≤ σ(1 − ‖y‖²) ≤ (1 − ‖y‖²)/√n (S-procedure,
+        # σ ≤ λmin(−H) ≤ ‖H‖_F/√n): a sample whose clearance exceeds this cap
+        # cannot constrain the program, so its h need not be exact.
+        cap = tick.margin + ell * (1.0 - np.einsum("ij,ij->i", Y, Y)) / np.sqrt(Y.shape[1])
+        cand = dm.candidate_pairs(tick.d_center, tick.radius)
+        # Per-sample bounds now, exact clearances only where a decision needs
+        # them (the smallest here, the rows the construction loads or finds
+        # violated): each is what batch_lazy would return for that sample.
+        lazy = dm.lazy_batch(Q, tick.q, tick.d_center, cand, cap)
+        if not self.lazy_rows:
+            lazy.all()
+        return Y, ell, cand, lazy
+
+    def _contacts(self, tick: TickInput, cand: np.ndarray, h_c: float, ell: float
+                  ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray | None]:
+        """``(basis, normals, away)`` from the closest candidate pairs: B's flat
+        axes (structure 'aligned'), the joint-space normals B must respect and,
+        inside the margin, the direction away from the contacts."""
+        basis, normals, away = None, np.zeros((0, len(tick.q))), None
+        if self.basis == "contacts" or self.objective == "nominal" or h_c < tick.margin:
+            ids = np.flatnonzero(cand)
+            ids = ids[np.argsort(tick.d_center[ids])][: self.contacts]
+            if ids.size:
+                d_ids, G = self.distance.pair_gradients(tick.q, ids)
+                normals = G[d_ids < tick.margin + 0.5 * ell]  # the pairs B must respect
+                if self.basis == "contacts" and self.builder.cfg.structure == "aligned":
+                    # The flat axes of B along the joint-space normals of the
+                    # closest pairs (see BarrierBuilder.contact_basis).
+                    basis = BarrierBuilder.contact_basis(G)
+                if h_c < tick.margin and self.away_from == "contacts":
+                    away = self.contact_away(d_ids, G, ell)
+        return basis, normals, away
+
+    def _construct(self, tick: TickInput, Y: np.ndarray, h_hat: np.ndarray, h_c: float,
+                   h_c_hat: float, ell: float, U: np.ndarray | None, target, basis,
+                   cand: np.ndarray, lazy: LazyBatch, known: np.ndarray, hmin: float,
+                   times: dict) -> MethodOutput:
+        """Build B, solve the QP and verify its end point; a violated end point
+        becomes a row and B is rebuilt (up to ``verify_rounds`` times), then
+        the step is shortened (:meth:`_shorten`)."""
 
         def refine(idx: np.ndarray) -> np.ndarray:
             # Writes into the current round's ĥ (a closure reads h_hat late).
@@ -151,23 +194,6 @@ class SampledCBF:
             known[idx] = True
             return vals
 
-        basis, normals, away = None, np.zeros((0, len(tick.q))), None
-        if self.basis == "contacts" or self.objective == "nominal" or h_c < tick.margin:
-            ids = np.flatnonzero(cand)
-            ids = ids[np.argsort(tick.d_center[ids])][: self.contacts]
-            if ids.size:
-                d_ids, G = dm.pair_gradients(tick.q, ids)
-                normals = G[d_ids < tick.margin + 0.5 * ell]  # the pairs B must respect
-                if self.basis == "contacts" and self.builder.cfg.structure == "aligned":
-                    # The flat axes of B along the joint-space normals of the
-                    # closest pairs (see BarrierBuilder.contact_basis).
-                    basis = BarrierBuilder.contact_basis(G)
-                if h_c < tick.margin and self.away_from == "contacts":
-                    away = self.contact_away(d_ids, G, ell)
-        if not known.all() and self._needs_every_sample(tick, h_c, basis, away):
-            h_hat[: len(lazy)] = (lazy.all() - tick.margin) / ell
-            known[:] = True
-        target = self._target(tick, Y, h_hat, h_c, normals, away)
         accept = self.verify_fraction * tick.margin
         out = MethodOutput(None, "failed", min_sample_h=hmin, samples=self.samples, times=times)
         times["construction"] = times["qp"] = times["verify"] = 0.0
@@ -207,29 +233,7 @@ class SampledCBF:
             if h_end >= accept:
                 break
             if rnd == self.verify_rounds:
-                # Still short: shorten the step along the same direction until
-                # its end point is no closer than the state is now (or than
-                # the acceptance level, whichever is lower).
-                # A shorter step keeps the barrier condition only while the
-                # state is in B (b concave): b(q + λuT) ≥ λ b(q + uT) + (1 − λ) b(q).
-                need = min(h_c, accept)
-                u, lam = qp.u, 1.0  # (h_end at λ = 1 is known)
-                if h_end < need and out.barrier_value >= 0.0:
-                    t4 = time.perf_counter()
-                    for lam in (0.5, 0.25, 0.125):
-                        h_end, _ = self._check_step(tick, cand, h_c, lam * u)
-                        if h_end >= need:
-                            break
-                    times["verify"] += (time.perf_counter() - t4) * 1e3
-                out.end_h = h_end
-                if h_end < need:
-                    out.reason = (f"verification: end point {h_end * 1e3:.2f} mm < "
-                                  f"{need * 1e3:.2f} mm after {rnd} rebuilds")
-                    return out
-                out.u, out.path = lam * u, "constructed"
-                out.reason = f"barrier active ({rnd} rebuilds" + (
-                    f", step × {lam:g})" if lam < 1.0 else ", end point no closer than now)")
-                return out
+                return self._shorten(tick, cand, h_c, qp.u, h_end, accept, out, rnd, times)
             Y = np.vstack([Y, y_end[None, :]])
             # The new row's value, lowered by the shortfall times
             # rebuild_overshoot (a lower value only shrinks B: still b ≤ h − margin);
@@ -245,6 +249,33 @@ class SampledCBF:
         out.u, out.path = qp.u, "constructed"
         out.reason = "barrier active" if out.verify_rounds == 0 else \
             f"barrier active ({out.verify_rounds} rebuilds)"
+        return out
+
+    def _shorten(self, tick: TickInput, cand: np.ndarray, h_c: float, u: np.ndarray,
+                 h_end: float, accept: float, out: MethodOutput, rnd: int,
+                 times: dict) -> MethodOutput:
+        """Still short after the last rebuild: shorten the step along the same
+        direction until its end point is no closer than the state is now (or
+        than the acceptance level, whichever is lower). A shorter step keeps
+        the barrier condition only while the state is in B (b concave):
+        ``b(q + λuT) ≥ λ b(q + uT) + (1 − λ) b(q)``."""
+        need = min(h_c, accept)
+        lam = 1.0  # (h_end at λ = 1 is known)
+        if h_end < need and out.barrier_value >= 0.0:
+            t4 = time.perf_counter()
+            for lam in (0.5, 0.25, 0.125):
+                h_end, _ = self._check_step(tick, cand, h_c, lam * u)
+                if h_end >= need:
+                    break
+            times["verify"] += (time.perf_counter() - t4) * 1e3
+        out.end_h = h_end
+        if h_end < need:
+            out.reason = (f"verification: end point {h_end * 1e3:.2f} mm < "
+                          f"{need * 1e3:.2f} mm after {rnd} rebuilds")
+            return out
+        out.u, out.path = lam * u, "constructed"
+        out.reason = f"barrier active ({rnd} rebuilds" + (
+            f", step × {lam:g})" if lam < 1.0 else ", end point no closer than now)")
         return out
 
     #: Rows a rebuild loads first, with the new end point: the previous
