@@ -49,39 +49,10 @@ import clarabel
 import numpy as np
 from scipy import sparse
 
+from .barrier import QuadraticBarrier
 from .qp import fixed_pattern_csc
 
-
-@dataclass(frozen=True)
-class QuadraticBarrier:
-    """``b(q) = ℓ · (yᵀHy + gᵀy + d)`` with ``y = (q − center)/radius``, in
-    metres of clearance above the margin (``b ≤ h − margin`` at the samples)."""
-
-    H: np.ndarray
-    g: np.ndarray
-    d: float
-    center: np.ndarray
-    radius: float
-    scale: float
-
-    def local(self, q: np.ndarray) -> np.ndarray:
-        return (np.asarray(q) - self.center) / self.radius
-
-    def value(self, q: np.ndarray) -> float | np.ndarray:
-        y = self.local(q)
-        if y.ndim == 1:
-            return float(self.scale * (y @ self.H @ y + self.g @ y + self.d))
-        return self.scale * (np.einsum("ij,jk,ik->i", y, self.H, y) + y @ self.g + self.d)
-
-    def gradient(self, q: np.ndarray) -> np.ndarray:
-        """``∇_q b = (ℓ/r) (2 H y + g)``."""
-        y = self.local(q)
-        return self.scale / self.radius * (2.0 * self.H @ y + self.g)
-
-    @property
-    def peak(self) -> float:
-        """``max_y b`` in normalised units: ``d + ¼ gᵀ(−H)⁻¹g`` (< 0: B is empty)."""
-        return float(self.d + 0.25 * self.g @ np.linalg.solve(-self.H, self.g))
+__all__ = ["BarrierBuilder", "ConstructionConfig", "ConstructionResult", "QuadraticBarrier"]
 
 
 @dataclass
@@ -341,26 +312,10 @@ class BarrierBuilder:
         comes back as ``status``."""
         t0 = time.perf_counter()
         cfg = self.cfg
-        V = None
         try:
             if not np.all(np.isfinite(h_hat)) or not math.isfinite(h_center_hat):
                 return self._fail("non-finite samples", t0)
-            if cfg.structure == "aligned":
-                V = self.aligned_basis(Y, h_hat) if basis is None else basis
-                Y = Y @ V
-                if U is not None:
-                    U = U @ V
-            objective = np.zeros(self.m)
-            objective[self.id] = -1.0
-            if target is not None:
-                tgt = np.asarray(target, dtype=float)[None, :]
-                objective = -self.features(tgt @ V if V is not None else tgt)[0]
-            self._objective = objective
-            F = np.vstack([np.eye(1, self.m, self.id), self.features(Y)])
-            rhs = np.concatenate([[h_center_hat], h_hat])
-            if cfg.cbf_rows and U is not None:
-                F = np.vstack([F, self.cbf_features(Y, U, cfg.kappa_dt)])
-                rhs = np.concatenate([rhs, np.zeros(len(Y))])
+            V, Y, F, rhs = self._program(Y, h_hat, h_center_hat, U, target, basis)
             if not np.all(np.isfinite(F)) or not np.all(np.isfinite(rhs)):
                 return self._fail("non-finite samples", t0)
             R = len(rhs)
@@ -373,53 +328,98 @@ class BarrierBuilder:
             else:
                 active = [0] + list(lazy.lowest(ideal, max(0, cfg.initial_rows - 1)) + 1)
             lazy.ensure(np.asarray(active[1:], dtype=int) - 1)
-            total_iter = 0
             # A row is violated beyond what the solver itself guarantees: with
             # tolerance 1e-1 its optimum misses rows by ~1e-3 by design, and a
             # 1e-7 test then never converged (every 1e-1 build failed).
             vtol = max(cfg.violation_tol, cfg.tolerance)
-            for rnd in range(1, cfg.max_rounds + 2):
-                z, zdual, status, iters = self._solve(F[active], rhs[active])
-                total_iter += iters
-                if z is None:
-                    return self._fail(status, t0, total_iter, rnd)
-                viol = F @ z - rhs
-                lazy.settle(viol, F, z, vtol)
-                worst = float(viol.max())
-                bad = np.flatnonzero(viol > vtol)
-                in_set = np.zeros(R, dtype=bool)
-                in_set[active] = True
-                bad = bad[~in_set[bad]]
-                if bad.size == 0 or rnd > cfg.max_rounds:
-                    break
-                bad = bad[np.argsort(-viol[bad])]
-                # Never drop rows: with a non-unique optimum (e.g. d pinned by
-                # the centre row, every other dual zero) dropping zero-dual
-                # rows lets the solution wander and the loop cycles. The set
-                # only grows (a larger solver is taken from the pool).
-                active = active + list(bad)
-            else:  # pragma: no cover
-                pass
+            z, zdual, status, active, worst, rnd, total_iter = self._active_set(F, rhs, active,
+                                                                                lazy, vtol)
+            if z is None:
+                return self._fail(status, t0, total_iter, rnd)
             if worst > 10 * vtol + 1e-6:
                 return self._fail(f"active set did not converge (violation {worst:.2e})", t0,
                                   total_iter, rnd)
-            thresh = cfg.support_dual_tol * max(1.0, float(np.sum(zdual)))
-            binding = tuple(a for a, du in zip(active, zdual) if du > thresh)
-            support = sum(1 for a in binding if a != 0)
-            H = np.zeros((self.n, self.n))
-            H[self._hj, self._hl] = z[self.ih]
-            H[self._hl, self._hj] = z[self.ih]
-            g = z[self.ig].copy()
-            if V is not None:
-                H = V @ H @ V.T
-                g = V @ g
-            barrier = QuadraticBarrier(H, g, float(z[self.id]), np.array(center, float),
-                                       float(radius), float(scale))
-            return ConstructionResult(barrier, "solved", (time.perf_counter() - t0) * 1e3, total_iter,
-                                      rnd, support, len(active), max(0.0, worst), float(z[self.isig]),
-                                      tuple(active), binding)
+            return self._solved(z, zdual, active, worst, rnd, total_iter, V, center, radius,
+                                scale, t0)
         except (ValueError, np.linalg.LinAlgError, RuntimeError) as exc:
             return self._fail(f"error: {' '.join(str(exc).split())}", t0)
+
+    def _program(self, Y: np.ndarray, h_hat: np.ndarray, h_center_hat: float,
+                 U: np.ndarray | None, target: np.ndarray | None, basis: np.ndarray | None
+                 ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray, np.ndarray]:
+        """The rows of (17) ``F z ≥ rhs`` (the centre row first, then one per
+        sample, then the optional (16c) rows) and the objective (set on
+        ``self``), as ``(V, Y, F, rhs)``: ``V`` the aligned basis (or None)
+        and ``Y`` the samples in it."""
+        cfg = self.cfg
+        V = None
+        if cfg.structure == "aligned":
+            V = self.aligned_basis(Y, h_hat) if basis is None else basis
+            Y = Y @ V
+            if U is not None:
+                U = U @ V
+        objective = np.zeros(self.m)
+        objective[self.id] = -1.0
+        if target is not None:
+            tgt = np.asarray(target, dtype=float)[None, :]
+            objective = -self.features(tgt @ V if V is not None else tgt)[0]
+        self._objective = objective
+        F = np.vstack([np.eye(1, self.m, self.id), self.features(Y)])
+        rhs = np.concatenate([[h_center_hat], h_hat])
+        if cfg.cbf_rows and U is not None:
+            F = np.vstack([F, self.cbf_features(Y, U, cfg.kappa_dt)])
+            rhs = np.concatenate([rhs, np.zeros(len(Y))])
+        return V, Y, F, rhs
+
+    def _active_set(self, F: np.ndarray, rhs: np.ndarray, active: list, lazy: _LazyRows,
+                    vtol: float) -> tuple:
+        """Solve on the ``active`` rows, add the violated ones, repeat (at most
+        ``max_rounds`` additions). Returns ``(z, zdual, status, active, worst,
+        rounds, iterations)``; ``z`` is None when a solve failed."""
+        cfg, R = self.cfg, len(rhs)
+        total_iter = 0
+        for rnd in range(1, cfg.max_rounds + 2):
+            z, zdual, status, iters = self._solve(F[active], rhs[active])
+            total_iter += iters
+            if z is None:
+                return None, None, status, active, math.nan, rnd, total_iter
+            viol = F @ z - rhs
+            lazy.settle(viol, F, z, vtol)
+            worst = float(viol.max())
+            bad = np.flatnonzero(viol > vtol)
+            in_set = np.zeros(R, dtype=bool)
+            in_set[active] = True
+            bad = bad[~in_set[bad]]
+            if bad.size == 0 or rnd > cfg.max_rounds:
+                break
+            bad = bad[np.argsort(-viol[bad])]
+            # Never drop rows: with a non-unique optimum (e.g. d pinned by
+            # the centre row, every other dual zero) dropping zero-dual
+            # rows lets the solution wander and the loop cycles. The set
+            # only grows (a larger solver is taken from the pool).
+            active = active + list(bad)
+        return z, zdual, status, active, worst, rnd, total_iter
+
+    def _solved(self, z: np.ndarray, zdual: np.ndarray, active: list, worst: float, rnd: int,
+                total_iter: int, V: np.ndarray | None, center: np.ndarray, radius: float,
+                scale: float, t0: float) -> ConstructionResult:
+        """The barrier of solution ``z`` (back in the original coordinates) and
+        its support: the sample rows whose dual exceeds ``support_dual_tol``."""
+        thresh = self.cfg.support_dual_tol * max(1.0, float(np.sum(zdual)))
+        binding = tuple(a for a, du in zip(active, zdual) if du > thresh)
+        support = sum(1 for a in binding if a != 0)
+        H = np.zeros((self.n, self.n))
+        H[self._hj, self._hl] = z[self.ih]
+        H[self._hl, self._hj] = z[self.ih]
+        g = z[self.ig].copy()
+        if V is not None:
+            H = V @ H @ V.T
+            g = V @ g
+        barrier = QuadraticBarrier(H, g, float(z[self.id]), np.array(center, float),
+                                   float(radius), float(scale))
+        return ConstructionResult(barrier, "solved", (time.perf_counter() - t0) * 1e3, total_iter,
+                                  rnd, support, len(active), max(0.0, worst), float(z[self.isig]),
+                                  tuple(active), binding)
 
     @staticmethod
     def aligned_basis(Y: np.ndarray, h_hat: np.ndarray, width: float = 0.2) -> np.ndarray:
