@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from .construction import BarrierBuilder, ConstructionConfig, QuadraticBarrier
+from .construction import BarrierBuilder, ConstructionConfig, ConstructionResult, QuadraticBarrier
 from .distance import DistanceModel
 from .method_api import Method, MethodOutput, TickInput
 from .qp import ExactBarrierQP, LinearQP, SoftLinearQP
@@ -234,22 +234,32 @@ class SampledCBF:
                 break
             if rnd == self.verify_rounds:
                 return self._shorten(tick, cand, h_c, qp.u, h_end, accept, out, rnd, times)
-            Y = np.vstack([Y, y_end[None, :]])
-            # The new row's value, lowered by the shortfall times
-            # rebuild_overshoot (a lower value only shrinks B: still b ≤ h − margin);
-            # not inside the margin, where B must still reach out of it.
-            short = self.rebuild_overshoot * max(0.0, accept - h_end) if h_c >= tick.margin else 0.0
-            h_hat = np.append(h_hat, (h_end - tick.margin - short) / ell)
-            if U is not None:
-                U = np.vstack([U, U[:1]])
-            # Rebuild from the rows that bound the last solve, plus the new
-            # row (its index in the program is len(Y)): usually one round.
-            if U is None:
-                initial = (res.binding if self.rebuild_from == "binding" else res.active) + (len(Y),)
+            # (h_hat is rebound here, in refine's scope: it writes into the new rows.)
+            Y, h_hat, U, initial = self._with_end_row(tick, Y, h_hat, U, y_end, h_end, h_c,
+                                                      accept, ell, res, initial)
         out.u, out.path = qp.u, "constructed"
         out.reason = "barrier active" if out.verify_rounds == 0 else \
             f"barrier active ({out.verify_rounds} rebuilds)"
         return out
+
+    def _with_end_row(self, tick: TickInput, Y: np.ndarray, h_hat: np.ndarray,
+                      U: np.ndarray | None, y_end: np.ndarray, h_end: float, h_c: float,
+                      accept: float, ell: float, res: ConstructionResult, initial):
+        """The program's rows with the violated end point ``y_end`` as one
+        more, and the rows a rebuild loads first: ``(Y, h_hat, U, initial)``."""
+        Y = np.vstack([Y, y_end[None, :]])
+        # The new row's value, lowered by the shortfall times
+        # rebuild_overshoot (a lower value only shrinks B: still b ≤ h − margin);
+        # not inside the margin, where B must still reach out of it.
+        short = self.rebuild_overshoot * max(0.0, accept - h_end) if h_c >= tick.margin else 0.0
+        h_hat = np.append(h_hat, (h_end - tick.margin - short) / ell)
+        if U is not None:
+            U = np.vstack([U, U[:1]])
+        # Rebuild from the rows that bound the last solve, plus the new
+        # row (its index in the program is len(Y)): usually one round.
+        if U is None:
+            initial = (res.binding if self.rebuild_from == "binding" else res.active) + (len(Y),)
+        return Y, h_hat, U, initial
 
     def _shorten(self, tick: TickInput, cand: np.ndarray, h_c: float, u: np.ndarray,
                  h_end: float, accept: float, out: MethodOutput, rnd: int,
