@@ -188,6 +188,12 @@ class DistanceModel(CloudPairsMixin):
         self._active = mask.copy()
 
     # --------------------------------------------------------------- queries
+    @property
+    def lipschitz(self) -> np.ndarray:
+        """``L_p`` (m/rad) per pair: ``|d_p(q') − d_p(q)| ≤ L_p ‖q' − q‖`` (do not
+        write to it; the cloud pairs' entries change with the cloud)."""
+        return self._lip
+
     def pair_distances(self, q: np.ndarray, raw: bool = False) -> np.ndarray:
         """Signed distance of every pair at ``q`` (brute force, all pairs),
         less the pair offsets unless ``raw``."""
@@ -233,12 +239,25 @@ class DistanceModel(CloudPairsMixin):
             return DistanceReport(np.inf, None, z, z, z)
         d = self.pair_distances(q)
         k = int(np.argmin(d))
+        return self.pair_report(q, k, float(d[k]))
+
+    def pair_report(self, q: np.ndarray, k: int, h: float) -> DistanceReport:
+        """The nearest points of pair ``k`` as the last :meth:`pair_distances`
+        at ``q`` left them (no new distance query), reported with value ``h``.
+
+        Args:
+            q: the configuration of that last :meth:`pair_distances` call.
+            k: the pair's index in :attr:`pairs`.
+            h: the value to report (the caller's: with or without the pair offset).
+
+        Returns:
+            The :class:`DistanceReport` of pair ``k``.
+        """
         if self.is_cloud_pair(k):
-            return self._cloud_report(q, k, float(d[k]))
+            return self._cloud_report(q, k, h)
         res = self.geom_data.distanceResults[k]
         pa, pb = np.array(res.getNearestPoint1()), np.array(res.getNearestPoint2())
-        nrm = np.array(res.normal)
-        return DistanceReport(float(d[k]), self.pairs[k], pa, pb, nrm)
+        return DistanceReport(h, self.pairs[k], pa, pb, np.array(res.normal))
 
     def h(self, q: np.ndarray) -> float:
         return self.report(q).h
@@ -496,7 +515,7 @@ class DistanceModel(CloudPairsMixin):
         k = r.bodies[body].joint
         if k < 0:
             return np.zeros((3, r.n))
-        J6 = pin.getJointJacobian(r.model, self._data, r._jid[k], pin.ReferenceFrame.WORLD)[:, r.idx_v]
+        J6 = pin.getJointJacobian(r.model, self._data, r.joint_ids[k], pin.ReferenceFrame.WORLD)[:, r.idx_v]
         wx, wy, wz = J6[3], J6[4], J6[5]
         px, py, pz = (float(c) for c in point)
         # ω × p written out (np.cross costs ~15 µs of overhead for a 3-vector)

@@ -12,15 +12,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .checks import Check, Choice, Number, first_violation
-from .construction import QuadraticBarrier
 from .distance import DistanceModel, DistanceReport, ObstacleGeometry
-from .method_api import Method, MethodOutput, StepCertifier, TickInput
+from .method_api import FilterResult, Method, MethodOutput, StepCertifier, TickInput
 from .methods import METHOD_CLASSES, METHODS, LinearizedSDF
 from .qp import joint_bounds
 from .risk import sample_count
@@ -142,30 +141,6 @@ FILTER_CHECKS: dict[str, Check] = {
     "verify_fraction": _FRACTION,
     "activation_distance": _POSITIVE,
 }
-
-
-@dataclass
-class FilterResult:
-    """Everything a user needs to see about one tick."""
-
-    u: np.ndarray
-    path: str  # 'fast' | 'constructed' | 'fallback' | 'passthrough'
-    reason: str
-    h: float  # true clearance at q (m)
-    barrier_value: float = math.nan
-    min_sample_h: float = math.nan
-    samples: int = 0
-    support: int = 0
-    risk_bound: float = math.nan
-    times: dict = field(default_factory=dict)
-    closest: DistanceReport | None = None
-    fallbacks: int = 0
-    modified: bool = False  # u differs from the nominal
-    barrier: QuadraticBarrier | None = None  # the tick's barrier (path 'constructed' and QP failures)
-    end_h: float = math.nan  # sampled_cbf: checked clearance at q + u·T, less pair offsets (m)
-    q_used: np.ndarray | None = None  # the state the tick filtered (q after the prediction)
-    deadlines: int = 0  # ticks so far that answered with the deadline command
-    horizon: float = math.nan  # T (s) the command was verified for
 
 
 def obstacle_geometries(scene: Scene | None, t: float = 0.0) -> list[ObstacleGeometry]:
@@ -298,7 +273,8 @@ class SafetyFilter:
     # --------------------------------------------------------------- tick
     def zero(self, reason: str, h: float = math.nan) -> FilterResult:
         """The command that is safe by construction for the kinematic model."""
-        return FilterResult(np.zeros(self.robot.n), "fallback", reason, h, fallbacks=self.fallbacks)
+        return FilterResult(u=np.zeros(self.robot.n), path="fallback", reason=reason, h=h,
+                            fallbacks=self.fallbacks)
 
     def step(self, q: np.ndarray, u_nom: np.ndarray, t: float = 0.0, q_age: float = 0.0,
              horizon: float | None = None, deadline: float | None = None) -> FilterResult:
@@ -335,6 +311,11 @@ class SafetyFilter:
         """The command the next tick's state prediction starts from."""
         return self._u_last
 
+    def count_fallback(self) -> None:
+        """Count a tick that answered with a fallback (``fallbacks``): the
+        filter's own, or a caller's whose call to :meth:`step` failed."""
+        self.fallbacks += 1
+
     def record_command(self, u: np.ndarray) -> None:
         """The command actually sent (e.g. zeros on a stale tick); the state
         prediction of the next tick uses it."""
@@ -346,137 +327,167 @@ class SafetyFilter:
         q = np.asarray(q, dtype=float).reshape(-1)
         u_nom = np.asarray(u_nom, dtype=float).reshape(-1)
         if q.shape != (n,) or not np.all(np.isfinite(q)):
-            self.fallbacks += 1
+            self.count_fallback()
             return self.zero(f"invalid joint positions (need {n} finite values)")
         if u_nom.shape != (n,) or not np.all(np.isfinite(u_nom)):
-            self.fallbacks += 1
+            self.count_fallback()
             return self.zero(f"invalid nominal command (need {n} finite values)")
         c_valid = self.config.command_validity > 0  # commands stop by their validity
         if self.config.predict_state and q_age > 0 and math.isfinite(q_age):
             q = q + self._u_last * min(q_age, self.horizon if c_valid else 0.5)
         if self.scene is not None and self.scene.version != self._scene_version:
             self.set_scene(self.scene)
-        c = self.config
         T = self.horizon
         if horizon is not None and math.isfinite(horizon) and horizon > T:
             T = min(horizon, 10.0 * self.horizon)
-        d_now = np.array([])
+        d_now, closest = np.array([]), None
         try:
-            if self.cloud is not None:
-                self.distance.set_cloud_margin(self.cloud_margin(t, T))
-            if self._moving and self.scene is not None:
-                self.distance.update_placements([o.pose_at(t).to_se3() for o in self.scene.obstacles])
-            d_now = self.distance.pair_distances(q, raw=True)
-            # Read the nearest points now: the sampling reuses the same results.
-            closest = self._closest(int(np.argmin(d_now)), float(np.min(d_now)), q) \
-                if d_now.size else None
-            d_center = d_now - self.distance.offset
-            if self._moving and self.scene is not None:
-                # Known motion: the command must be safe against where the
-                # obstacles will be when it has acted, so the SDF is sampled
-                # at t + T. (At t alone the arm only keeps its distance from
-                # the obstacles' current places and an approaching ball walks
-                # into it by speed·dt every tick.) The margin below still
-                # covers the motion within the tick.
-                self.distance.update_placements(
-                    [o.pose_at(t + T).to_se3() for o in self.scene.obstacles])
-                d_center = self.distance.pair_distances(q)  # less the pair offsets
-            # Input set of this tick: the velocity box scaled by s. A slow nominal
-            # needs only a small reachable ball, and the same N samples then
-            # resolve millimetre gaps (the ball's radius scales with s).
-            scale = 1.0
-            inside = self._reacts_to_motion and bool(d_center.size) and \
-                float(d_center.min()) < c.margin
-            # Inside the margin of a moving obstacle the state may have to get
-            # out faster than the nominal moves: the whole box then.
-            if c.method == "sampled_cbf" and c.min_ball_scale < 1.0 and not inside:
-                scale = float(np.clip(c.ball_headroom * np.max(np.abs(u_nom) / self.vmax),
-                                      c.min_ball_scale, 1.0))
-                if c.step_per_clearance > 0 and d_center.size:
-                    # Near an obstacle also bound how far any body can move in
-                    # the tick by the clearance: the samples get finer where
-                    # the gap is small (no body moves more than the bound).
-                    step = c.step_per_clearance * max(float(d_center.min()), 0.0) + c.min_step
-                    full = self.radius * float(self.distance._lip.max())
-                    scale = float(np.clip(min(scale, step / full), 0.02, 1.0))
-            vmax = self.vmax * scale
-            lo, hi = self._bounds(q, vmax)
-            margin = c.margin  # (moving obstacles: their travel is in the pair offsets)
-            radius = self.radius if (scale == 1.0 and T == self.horizon) else reachable_radius(vmax, T)
-            x = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center, t, deadline)
-            out = MethodOutput(None, "deadline") if time.perf_counter() >= deadline \
-                else self.method.compute(x)
-            if out.path == "deadline":
-                out = dataclasses.replace(self._deadline_answer(x), times=out.times)
-            if out.u is not None and c.method != "passthrough":
-                why = self._worsens_penetration(q, out.u, d_center)
-                if why:
-                    out = MethodOutput(None, "failed", why)
-            mode = c.moving_fallback if self._reacts_to_motion else c.fallback
-            if out.u is None and mode == "recover" and time.perf_counter() < deadline:
-                if scale < 1.0:  # the step away may use the whole velocity box
-                    x.lo, x.hi = self._bounds(q, self.vmax)
-                rec = self.recovery.compute(x)
-                if rec.u is not None:
-                    rec.reason = f"recovery after {out.reason}"
-                    rec.path = "fallback"
-                    out = rec
+            d_now, closest, d_center = self._tick_distances(q, t, T)
+            out = self._filter_tick(q, u_nom, t, T, d_center, deadline)
         except Exception as exc:  # never let numerical trouble escape the control path
             out = MethodOutput(None, "failed", f"error: {type(exc).__name__}: {' '.join(str(exc).split())}")
             d_now = np.array([])
+        return self._result(out, q, u_nom, T, d_now, closest, t0)
+
+    def _tick_distances(self, q: np.ndarray, t: float, T: float
+                        ) -> tuple[np.ndarray, DistanceReport | None, np.ndarray]:
+        """The pair distances at ``q``: raw at ``t`` (what the tick reports,
+        with its nearest points) and, less the pair offsets, those the method
+        keeps (moving obstacles: where they will be at ``t + T``)."""
+        if self.cloud is not None:
+            self.distance.set_cloud_margin(self.cloud_margin(t, T))
+        if self._moving and self.scene is not None:
+            self.distance.update_placements([o.pose_at(t).to_se3() for o in self.scene.obstacles])
+        d_now = self.distance.pair_distances(q, raw=True)
+        # Read the nearest points now: the sampling reuses the same results.
+        closest = self.distance.pair_report(q, int(np.argmin(d_now)), float(np.min(d_now))) \
+            if d_now.size else None
+        d_center = d_now - self.distance.offset
+        if self._moving and self.scene is not None:
+            # Known motion: the command must be safe against where the
+            # obstacles will be when it has acted, so the SDF is sampled
+            # at t + T. (At t alone the arm only keeps its distance from
+            # the obstacles' current places and an approaching ball walks
+            # into it by speed·dt every tick.) The margin below still
+            # covers the motion within the tick.
+            self.distance.update_placements(
+                [o.pose_at(t + T).to_se3() for o in self.scene.obstacles])
+            d_center = self.distance.pair_distances(q)  # less the pair offsets
+        return d_now, closest, d_center
+
+    def _input_set(self, q: np.ndarray, u_nom: np.ndarray, d_center: np.ndarray, T: float
+                   ) -> tuple[float, np.ndarray, np.ndarray, float]:
+        """The tick's input set: the velocity box scaled by ``s``, as
+        ``(s, lo, hi, r)`` with ``r`` the reachable-ball radius over ``T``."""
+        c = self.config
+        # A slow nominal needs only a small reachable ball, and the same N
+        # samples then resolve millimetre gaps (the ball's radius scales with s).
+        scale = 1.0
+        inside = self._reacts_to_motion and bool(d_center.size) and \
+            float(d_center.min()) < c.margin
+        # Inside the margin of a moving obstacle the state may have to get
+        # out faster than the nominal moves: the whole box then.
+        if c.method == "sampled_cbf" and c.min_ball_scale < 1.0 and not inside:
+            scale = float(np.clip(c.ball_headroom * np.max(np.abs(u_nom) / self.vmax),
+                                  c.min_ball_scale, 1.0))
+            if c.step_per_clearance > 0 and d_center.size:
+                # Near an obstacle also bound how far any body can move in
+                # the tick by the clearance: the samples get finer where
+                # the gap is small (no body moves more than the bound).
+                step = c.step_per_clearance * max(float(d_center.min()), 0.0) + c.min_step
+                full = self.radius * float(self.distance.lipschitz.max())
+                scale = float(np.clip(min(scale, step / full), 0.02, 1.0))
+        vmax = self.vmax * scale
+        lo, hi = self._bounds(q, vmax)
+        radius = self.radius if (scale == 1.0 and T == self.horizon) else reachable_radius(vmax, T)
+        return scale, lo, hi, radius
+
+    def _filter_tick(self, q: np.ndarray, u_nom: np.ndarray, t: float, T: float,
+                     d_center: np.ndarray, deadline: float) -> MethodOutput:
+        """The method's answer (or the deadline command), vetted, and the
+        recovery step when it has none and the fallback mode asks for one."""
+        c = self.config
+        scale, lo, hi, radius = self._input_set(q, u_nom, d_center, T)
+        margin = c.margin  # (moving obstacles: their travel is in the pair offsets)
+        tick = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center, t, deadline)
+        out = MethodOutput(None, "deadline") if time.perf_counter() >= deadline \
+            else self.method.compute(tick)
+        if out.path == "deadline":
+            out = dataclasses.replace(self._deadline_answer(tick), times=out.times)
+        if out.u is not None and c.method != "passthrough":
+            why = self._worsens_penetration(q, out.u, d_center)
+            if why:
+                out = MethodOutput(None, "failed", why)
+        mode = c.moving_fallback if self._reacts_to_motion else c.fallback
+        if out.u is None and mode == "recover" and time.perf_counter() < deadline:
+            if scale < 1.0:  # the step away may use the whole velocity box
+                tick.lo, tick.hi = self._bounds(q, self.vmax)
+            rec = self.recovery.compute(tick)
+            if rec.u is not None:
+                rec.reason = f"recovery after {out.reason}"
+                rec.path = "fallback"
+                out = rec
+        return out
+
+    def _result(self, out: MethodOutput, q: np.ndarray, u_nom: np.ndarray, T: float,
+                d_now: np.ndarray, closest: DistanceReport | None, t0: float) -> FilterResult:
+        """The tick's record: the command (zero when the method has none),
+        the counts, the clearance at ``q`` and the total time since ``t0``."""
         h = math.inf if self.distance.pairs == [] else math.nan
         if d_now.size:
             h = float(np.min(d_now))
         else:
             closest = None
         if out.u is None or not np.all(np.isfinite(out.u)):
-            self.fallbacks += 1
+            self.count_fallback()
             res = self.zero(out.reason or "method failed", h)
             path, u = "fallback", res.u
         else:
             u = np.clip(out.u, -self.vmax, self.vmax)
             path = out.path
             if path == "fallback":  # the recovery step
-                self.fallbacks += 1
+                self.count_fallback()
             elif path == "deadline":
                 self.deadlines += 1
         times = dict(out.times)
         times["total"] = (time.perf_counter() - t0) * 1e3
-        return FilterResult(u, path, out.reason, h, out.barrier_value, out.min_sample_h,
-                            out.samples, out.support, out.risk_bound, times, closest,
-                            self.fallbacks, bool(not np.array_equal(u, u_nom)), out.barrier,
-                            out.end_h if path in ("fast", "constructed") else math.nan, q,
-                            deadlines=self.deadlines, horizon=T)
+        return FilterResult(
+            u=u, path=path, reason=out.reason, h=h, barrier_value=out.barrier_value,
+            min_sample_h=out.min_sample_h, samples=out.samples, support=out.support,
+            risk_bound=out.risk_bound, times=times, closest=closest, fallbacks=self.fallbacks,
+            modified=bool(not np.array_equal(u, u_nom)), barrier=out.barrier,
+            end_h=out.end_h if path in ("fast", "constructed") else math.nan, q_used=q,
+            deadlines=self.deadlines, horizon=T)
 
-    def _deadline_answer(self, x: TickInput) -> MethodOutput:
+    def _deadline_answer(self, tick: TickInput) -> MethodOutput:
         """Out of time: the deadline command; with moving obstacles and
         ``moving_fallback: recover`` first the recovery step over the whole
         box (a stopped or slowed arm can still be hit), as a method failure
         would get. One small QP, no construction."""
         if self._reacts_to_motion and self.config.moving_fallback == "recover":
-            lo, hi = self._bounds(x.q, self.vmax)  # the step away may use the whole box
-            full = dataclasses.replace(x, lo=lo, hi=hi)
+            lo, hi = self._bounds(tick.q, self.vmax)  # the step away may use the whole box
+            full = dataclasses.replace(tick, lo=lo, hi=hi)
             rec = self.recovery.compute(full)
             if rec.u is not None:
                 return MethodOutput(rec.u, "deadline", "out of time (tick_budget): recovery "
                                     "step (moving obstacles)")
-        scaled = self.deadline_command(x)
+        scaled = self.deadline_command(tick)
         assert scaled.u is not None  # (deadline_command always answers)
         if not isinstance(self.method, StepCertifier) or \
-                np.array_equal(scaled.u, np.clip(x.u_nom, x.lo, x.hi)):
+                np.array_equal(scaled.u, np.clip(tick.u_nom, tick.lo, tick.hi)):
             return scaled  # (the whole nominal is clear by the bound)
-        lin = self.linear_step.compute(x)
+        lin = self.linear_step.compute(tick)
         if lin.u is not None:
-            h_c = float(np.min(x.d_center)) if x.d_center.size else math.inf
-            need = min(h_c, self.config.verify_fraction * x.margin)
-            h_end = self.method.certify_step(x, lin.u)
+            h_c = float(np.min(tick.d_center)) if tick.d_center.size else math.inf
+            need = min(h_c, self.config.verify_fraction * tick.margin)
+            h_end = self.method.certify_step(tick, lin.u)
             if h_end >= need:  # the constructed path's acceptance of a step
                 return MethodOutput(lin.u, "deadline", "out of time (tick_budget): linearised "
                                     f"step, certified (end point {h_end * 1e3:.2f} mm)",
                                     end_h=h_end)
         return scaled
 
-    def deadline_command(self, x: TickInput) -> MethodOutput:
+    def deadline_command(self, tick: TickInput) -> MethodOutput:
         """The answer of a tick out of time: the nominal, scaled so that the
         Lipschitz bound alone proves the whole step clear.
 
@@ -490,25 +501,25 @@ class SafetyFilter:
         same inputs, whenever the live tick ran out of time.
 
         Args:
-            x: the tick's input (``dt`` is the horizon T).
+            tick: the tick's input (``horizon`` is T).
 
         Returns:
-            A command (path ``'deadline'``) within ``[x.lo, x.hi]``.
+            A command (path ``'deadline'``) within ``[tick.lo, tick.hi]``.
         """
-        u = np.clip(x.u_nom, x.lo, x.hi)
+        u = np.clip(tick.u_nom, tick.lo, tick.hi)
         s = 1.0
         dm = self.distance
         if dm.pairs and np.any(u):
-            travel = dm.motion_bound(u * x.dt, np.arange(len(dm.pairs)))[0]
-            slack = x.d_center - x.margin
+            travel = dm.motion_bound(u * tick.horizon, np.arange(len(dm.pairs)))[0]
+            slack = tick.d_center - tick.margin
             moving = travel > 0
             if np.any(moving):
                 s = float(np.clip(np.min(slack[moving] / travel[moving]), 0.0, 1.0))
         u = s * u
-        if np.any(u < x.lo) or np.any(u > x.hi):  # a state beyond a position limit
+        if np.any(u < tick.lo) or np.any(u > tick.hi):  # a state beyond a position limit
             u, s = np.zeros_like(u), 0.0
         return MethodOutput(u, "deadline", f"out of time (tick_budget): nominal x {s:.3f}, "
-                            f"clear over {x.dt * 1e3:.3g} ms by the Lipschitz bound")
+                            f"clear over {tick.horizon * 1e3:.3g} ms by the Lipschitz bound")
 
     def _bounds(self, q: np.ndarray, vmax: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The velocity box ``±vmax`` intersected with the position-limit barriers."""
@@ -533,10 +544,3 @@ class SafetyFilter:
         p = self.distance.pairs[int(bad[worst])]
         return (f"in collision ({p.name_a}-{p.name_b} {d[worst] * 1e3:.1f} mm): the command "
                 f"would reduce clearance")
-
-    def _closest(self, k: int, h: float, q: np.ndarray) -> DistanceReport:
-        if self.distance.is_cloud_pair(k):
-            return self.distance._cloud_report(q, k, h)
-        res = self.distance.geom_data.distanceResults[k]
-        return DistanceReport(h, self.distance.pairs[k], np.array(res.getNearestPoint1()),
-                              np.array(res.getNearestPoint2()), np.array(res.normal))
