@@ -30,7 +30,8 @@ from std_msgs.msg import Float64MultiArray
 
 from cbf_filter.nodes.command_msgs import command_expiry, velocity_command
 from cbf_filter.nodes.convert import InputError, command_vector, diagnostics, float_array
-from cbf_filter.nodes.params import Param, StartupError, Throttle, ZeroOnExit, declare, run
+from cbf_filter.nodes.params import Param, StartupError, ZeroOnExit, declare, run
+from cbf_filter.nodes.throttle import Throttle
 
 NS = 1_000_000_000
 PARAMS = (

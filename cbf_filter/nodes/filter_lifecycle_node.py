@@ -79,7 +79,7 @@ class LifecycleFilterNode(FilterBase, LifecycleNode):
         if why is not None:
             self.get_logger().error(f'activate refused, staying inactive: {why}')
             return FAILURE
-        self.tick_start = None  # the pause is no overrun
+        self.overruns.resume()  # the pause is no overrun
         self.start_timers()
         self.log_started()
         return SUCCESS
@@ -87,7 +87,8 @@ class LifecycleFilterNode(FilterBase, LifecycleNode):
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.stop_timers()
         self.publish_zero()
-        self.state = self.group = 'waiting'
+        self.state = 'waiting'
+        self.state_log.reset()
         self.get_logger().warning(f'deactivated: zero velocity published on '
                                   f'{self.pub_cmd.topic_name}; not commanding until activated')
         return SUCCESS

@@ -38,10 +38,11 @@ from cbf_filter.nodes import convert as cv
 from cbf_filter.nodes.command_msgs import trajectory_arrays
 from cbf_filter.nodes.filter_params import (FILTER_KEYS, PARAMS, RUNTIME, SPECS, cloud_settings,
                                             validity)
-from cbf_filter.nodes.filter_tick import TickMixin, reason_kind
-from cbf_filter.nodes.params import (StartupError, Throttle, ZeroOnExit, declare,
-                                     dynamic_changes, load_scene_param, loosens, run,
-                                     value_text)
+from cbf_filter.nodes.filter_tick import TickMixin
+from cbf_filter.nodes.params import (StartupError, ZeroOnExit, declare, dynamic_changes,
+                                     load_scene_param, run)
+from cbf_filter.nodes.policy import OverrunMonitor, RuntimePolicy, StateLog, reason_kind
+from cbf_filter.nodes.throttle import Throttle
 from cbf_filter.nodes.robot_source import report_contacts, start_robot
 from cbf_filter.nodes.run_record import RunRecord
 
@@ -60,13 +61,11 @@ class FilterBase(TickMixin):
         if p['method'] == 'passthrough' and not p['allow_passthrough']:
             raise StartupError("parameter 'method': passthrough does not filter; it needs "
                                'allow_passthrough:=true')
-        self.allow_passthrough = p['allow_passthrough']
-        self.allow_relaxation = p['allow_runtime_relaxation']
-        # Accepted run-time changes and what keeps diagnostics at WARN, until restart.
-        self.runtime_changes: list[str] = []
-        self.integrity: dict[str, str] = {}
-        if p['method'] == 'passthrough':
-            self.integrity['passthrough'] = 'started unfiltered (method passthrough)'
+        # Which run-time changes are taken; the accepted ones and what keeps
+        # diagnostics at WARN, until restart.
+        self.policy = RuntimePolicy(SPECS, RUNTIME, allow_passthrough=p['allow_passthrough'],
+                                    allow_relaxation=p['allow_runtime_relaxation'],
+                                    method=p['method'])
         self.warn = Throttle(self.get_logger())
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         # Why a parameter change is refused while there is no filter (None: there is).
@@ -97,9 +96,10 @@ class FilterBase(TickMixin):
         self.errors: dict[str, str] = {}  # 'command' / 'state' / 'marker <key>' -> reason
         self.markers = None
         # What the ticks did.
-        self.overruns, self.overrun, self.last_overrun_ms = 0, '', math.nan
-        self.state, self.group, self.diag_state = 'waiting', 'waiting', None
-        self.min_h, self.next_diag, self.tick_start = math.inf, 0.0, None
+        self.overruns = OverrunMonitor(self.period)
+        self.state_log = StateLog(self.warn)
+        self.state, self.diag_state = 'waiting', None
+        self.min_h, self.next_diag = math.inf, 0.0
         self.tick_inputs = (math.nan, math.nan)
 
     # --------------------------------------------------------------- life cycle
@@ -205,7 +205,7 @@ class FilterBase(TickMixin):
         self.get_logger().info(
             f"filtering {n} joints at {p['rate_hz']:g} Hz, method {p['method']}, "
             f"{len(self.scene)} obstacles in '{self.scene.frame}', N = {self.filter.samples}")
-        for why in self.integrity.values():
+        for why in self.policy.integrity.values():
             self.get_logger().warning(why)
 
     def close(self) -> None:
@@ -317,12 +317,6 @@ class FilterBase(TickMixin):
         except Exception as exc:
             self._refuse('scene', exc)
 
-    def runtime_values(self, config: FilterConfig, timeout: float) -> dict:
-        """The run-time parameters' values; ``samples`` as the count used
-        (0 stands for the count from risk)."""
-        values = {k: getattr(config, k) for k in RUNTIME if k != 'command_timeout'}
-        return dict(values, samples=config.sample_count(), command_timeout=timeout)
-
     def on_set_params(self, params) -> SetParametersResult:
         """Run-time changes: refused without a filter, else :meth:`on_set`."""
         if self.not_ready is not None:
@@ -330,54 +324,21 @@ class FilterBase(TickMixin):
         return self.on_set(params)
 
     def on_set(self, params) -> SetParametersResult:
-        """Run-time changes: valid, and stricter than the values now (each
-        parameter's ``stricter``) unless allow_runtime_relaxation; passthrough
-        only with allow_passthrough."""
+        """Run-time changes, as :class:`RuntimePolicy` decides (all or none)."""
         changes, reason = dynamic_changes(PARAMS, params)
-        timeout = changes.pop('command_timeout', self.timeout)
-        config = self.filter.config
-        old, new, looser = self.runtime_values(config, self.timeout), None, []
-        try:
-            new_config = dataclasses.replace(config, **changes).validate()
-            new = self.runtime_values(new_config, timeout)
-        except ValueError as exc:
-            reason = reason or f'parameter {exc}'
-        if reason is None:
-            looser = [why for k in RUNTIME if (why := loosens(SPECS[k], old[k], new[k]))]
-            to_passthrough = new['method'] == 'passthrough' and old['method'] != 'passthrough'
-            if to_passthrough and not self.allow_passthrough:
-                reason = ("parameter 'method': passthrough does not filter; it needs the "
-                          'start-up flag allow_passthrough:=true')
-            elif looser and not self.allow_relaxation:
-                reason = ('; '.join(looser) + ': a run-time change may only make the filter '
-                          'stricter (start-up flag allow_runtime_relaxation:=true allows it)')
-        if reason:
-            self.warn.warn(f'parameters {reason_kind(reason)}',
-                           f'parameter change refused: {reason}')
-            return SetParametersResult(successful=False, reason=reason)
-        if changes:
-            self.filter.update_config(**changes)
-        self.timeout = self.gate.timeout = timeout
-        parts = [f'{k} {value_text(getattr(config, k))} -> {value_text(v)}'
-                 for k, v in changes.items() if getattr(config, k) != v]
-        if timeout != old['command_timeout']:
-            parts.append(f'command_timeout {old["command_timeout"]:g} -> {timeout:g}')
-        if old['samples'] != new['samples'] and new_config.samples == 0:
-            parts.append(f'samples (from risk) {old["samples"]} -> {new["samples"]}')
-        text = ', '.join(parts)
-        if not text:
-            return SetParametersResult(successful=True)
-        kind = 'LOOSER, allowed by allow_runtime_relaxation' if looser else 'stricter'
-        self.runtime_changes.append(f'{text} ({kind}, at {self.now_s() - self.t0:.1f} s)')
-        if looser:
-            self.integrity['relaxed'] = (f'loosened at run time ({len(self.runtime_changes)} '
-                                         f'changes so far): {"; ".join(looser)}')
-        if new['method'] == 'passthrough':
-            self.integrity['passthrough'] = 'switched to passthrough (unfiltered) at run time'
-        self.get_logger().warning(f'parameters changed at run time: {text} ({kind})')
-        self.diag_state = None  # publish at once
+        d = self.policy.decide(self.filter.config, self.timeout, changes, reason,
+                               self.now_s() - self.t0)
+        if d.refused:
+            self.warn.warn(f'parameters {reason_kind(d.refused)}',
+                           f'parameter change refused: {d.refused}')
+            return SetParametersResult(successful=False, reason=d.refused)
+        if d.config:
+            self.filter.update_config(**d.config)
+        self.timeout = self.gate.timeout = d.timeout
+        if d.text:
+            self.get_logger().warning(f'parameters changed at run time: {d.text} ({d.kind})')
+            self.diag_state = None  # publish at once
         return SetParametersResult(successful=True)
-
 
 class FilterNode(FilterBase, Node):
     """The plain node: filtering from start-up (once the robot is known)."""

@@ -15,7 +15,6 @@ a tick the ROS clock stands still).
 from __future__ import annotations
 
 import math
-import re
 import time
 
 import numpy as np
@@ -23,11 +22,6 @@ import numpy as np
 from cbf_filter.nodes import convert as cv
 from cbf_filter.nodes.command_msgs import trajectory_command, velocity_command
 from cbf_filter.nodes.filter_params import LEVEL
-
-
-def reason_kind(reason: str) -> str:
-    """A reason without its numbers: the log is throttled per kind of reason."""
-    return re.sub(r'\d+(\.\d*)?(e[-+]?\d+)?', '#', reason)
 
 
 class TickMixin:
@@ -78,8 +72,8 @@ class TickMixin:
         if res is not None and math.isfinite(res.h):
             self.min_h = min(self.min_h, res.h)
         self.last = res
-        self.log_state(reason)
-        self.check_overrun(now)
+        self.state_log.log(self.state, reason)
+        self.overruns.check(now, self.now_s())  # both on the timer's (ROS) clock
         self.pub_status.publish(cv.float_array(self.status(now, res, u), cv.STATUS_FIELDS))
         self.publish_diagnostics(res, reason)
 
@@ -117,19 +111,6 @@ class TickMixin:
             which = 'joint state is frozen (header stamp not advancing): last new one'
         return f'{which} is {age * 1e3:.0f} ms old (command_timeout {self.timeout * 1e3:g} ms)'
 
-    def log_state(self, reason: str) -> None:
-        """WARN with the reason, throttled per kind of reason: every change
-        between filtering (fast/constructed) and the other states, and every
-        fallback or stale tick. Entering ``invalid`` was logged by the
-        refusal itself."""
-        group = 'filtering' if self.state in ('fast', 'constructed') else self.state
-        prev, self.group = self.group, group
-        if group != prev and group != 'invalid':
-            self.warn.warn(f'{prev} -> {group}: {reason_kind(reason)}',
-                           f'state {prev} -> {self.state}: {reason}')
-        elif group == prev and group in ('fallback', 'stale'):
-            self.warn.warn(f'{group}: {reason_kind(reason)}', f'state {group}: {reason}')
-
     def publish_command(self, u: np.ndarray, q, stamp_ns: int) -> None:
         """``u``, proven for ``T = command_validity`` from the tick's start
         (``stamp_ns``, ROS clock): as a velocity array that expires at ``T``,
@@ -147,23 +128,6 @@ class TickMixin:
         if self.pub_cmd is None or self.pub_cmd.stopped:
             return
         self.publish_command(np.zeros(self.robot.n), self.q, self.get_clock().now().nanoseconds)
-
-    def check_overrun(self, start: float) -> None:
-        """Count a tick that took longer than its period, or that started more
-        than two periods after the previous one (the executor was blocked),
-        both on the ROS clock ``start`` was read from (the timer's)."""
-        took = self.now_s() - start
-        prev = self.tick_start if self.tick_start is not None else start
-        late, self.tick_start = start - prev, start
-        self.overrun = ''
-        if took > self.period:
-            self.overrun = f'tick overran its period: took {took * 1e3:.1f} ms'
-        elif late > 2 * self.period:
-            self.overrun = f'tick overran its period: started {late * 1e3:.1f} ms after the last'
-        if self.overrun:
-            self.overruns += 1
-            self.last_overrun_ms = max(took, late) * 1e3
-            self.overrun += f' (period {self.period * 1e3:g} ms, {self.overruns} overruns)'
 
     def status(self, now: float, res, u) -> list[float]:
         nan, t = math.nan, (res.times if res is not None else {})
@@ -187,23 +151,24 @@ class TickMixin:
         if self.diag_state == self.state and now < self.next_diag:
             return
         self.diag_state, self.next_diag = self.state, now + self.diag_period
+        changes, integrity = self.policy.changes, self.policy.integrity
         values = {'state': self.state, 'reason': reason, 'method': self.filter.config.method,
                   'fallbacks': self.filter.fallbacks, 'deadlines': self.filter.deadlines,
                   'min_h_m': self.min_h,
-                  'obstacles': len(self.scene), 'overruns': self.overruns,
-                  'last_overrun_ms': self.last_overrun_ms,
-                  'runtime_changes': '; '.join(self.runtime_changes[-20:]) or 'none',
-                  'runtime_change_count': len(self.runtime_changes)}
+                  'obstacles': len(self.scene), 'overruns': self.overruns.count,
+                  'last_overrun_ms': self.overruns.last_ms,
+                  'runtime_changes': '; '.join(changes[-20:]) or 'none',
+                  'runtime_change_count': len(changes)}
         if res is not None:
             values.update(tick_ms=res.times.get('total', math.nan), h_m=res.h,
                           barrier_value_m=res.barrier_value, samples=res.samples,
                           support=res.support, risk_bound=res.risk_bound)
         stamp = self.get_clock().now().to_msg()
         arr = cv.diagnostics(stamp, f'{self.get_fully_qualified_name()}: safety filter',
-                             max(LEVEL[self.state], 1 if self.integrity else 0),
+                             max(LEVEL[self.state], 1 if integrity else 0),
                              f'{self.state}: {reason}'
-                             + (f'; {self.overrun}' if self.overrun else '')
-                             + ''.join(f'; {v}' for v in self.integrity.values()), values)
+                             + (f'; {self.overruns.text}' if self.overruns.text else '')
+                             + ''.join(f'; {v}' for v in integrity.values()), values)
         if self.cloud is not None:  # its own entry: state, reason, counts, size, times
             c = self.cloud.values(now)
             arr.status.extend(cv.diagnostics(

@@ -39,8 +39,9 @@ from trajectory_msgs.msg import JointTrajectory
 from cbf_filter.core.execution import NS, ActiveTrajectory, ExecutionCounts
 from cbf_filter.nodes.command_msgs import command_expiry, trajectory_arrays
 from cbf_filter.nodes.convert import InputError, command_vector, float_array
-from cbf_filter.nodes.params import (Param, StartupError, Throttle, declare, load_scene_param,
-                                     robot_params, run)
+from cbf_filter.nodes.params import (Param, StartupError, declare, load_scene_param, robot_params,
+                                     run)
+from cbf_filter.nodes.throttle import Throttle
 from cbf_filter.nodes.robot_source import start_robot
 
 VELOCITY_TOPIC = '/forward_velocity_controller/commands'
