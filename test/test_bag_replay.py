@@ -87,7 +87,7 @@ def _series(path, topic):
     return np.array(t, dtype=np.int64), np.array(v, dtype=float)
 
 
-EXIT_ZEROS = 3  # filter_node's zero commands on its way out (params.ZeroOnExit), no status
+EXIT_ZEROS = 3  # filter_node's zero commands on its way out (process.ZeroOnExit), no status
 
 
 def _paired_status(cmd_t, st_t, st):

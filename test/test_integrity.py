@@ -6,7 +6,7 @@
   in /diagnostics.
 * The last command filter_node publishes is zero: after SIGINT, SIGTERM (real
   processes), ``rclpy.shutdown()`` from another thread and an uncaught error
-  (in-process, the node class and ``params.run``).
+  (in-process, the node class and ``process.run``).
 * command_watchdog between filter_node and the arm brings the command to
   zero when filter_node is killed with SIGKILL.
 
@@ -224,10 +224,10 @@ def test_rclpy_shutdown_ends_with_zero(ros):
 
 
 def test_uncaught_error_ends_with_zero(ros):
-    """An exception out of a callback ends ``params.run`` (the nodes' main)
+    """An exception out of a callback ends ``process.run`` (the nodes' main)
     with zero velocity as the last command."""
     from cbf_filter.nodes.filter_node import FilterNode
-    from cbf_filter.nodes.params import run
+    from cbf_filter.nodes.process import run
 
     class Failing(FilterNode):
         ticks = 0

@@ -30,7 +30,8 @@ from std_msgs.msg import Float64MultiArray
 
 from cbf_filter.nodes.command_msgs import command_expiry, velocity_command
 from cbf_filter.nodes.convert import InputError, command_vector, diagnostics, float_array
-from cbf_filter.nodes.params import Param, StartupError, ZeroOnExit, declare, run
+from cbf_filter.nodes.params import Param, StartupError, declare
+from cbf_filter.nodes.process import ZeroOnExit, run
 from cbf_filter.nodes.throttle import Throttle
 
 NS = 1_000_000_000
@@ -108,7 +109,7 @@ class CommandWatchdog(Node):
             self.publish_diagnostics()
 
     def close(self) -> None:
-        """On the way out (see params.run): zero velocity, the last command."""
+        """On the way out (see process.run): zero velocity, the last command."""
         self.out.stop()
         self.get_logger().info(f'command_watchdog: exiting: {self._summary()}')
 

@@ -27,7 +27,9 @@ from __future__ import annotations
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from cbf_filter.nodes.filter_node import PARAMS, FilterBase
-from cbf_filter.nodes.params import StartupError, load_robot, load_scene_param, run
+from cbf_filter.nodes.params import StartupError
+from cbf_filter.nodes.process import run
+from cbf_filter.nodes.robot_config import load_robot, load_scene_param
 from cbf_filter.nodes.robot_source import log_robot
 
 __all__ = ['PARAMS', 'LifecycleFilterNode', 'main']

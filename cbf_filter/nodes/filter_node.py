@@ -39,8 +39,9 @@ from cbf_filter.nodes.command_msgs import trajectory_arrays
 from cbf_filter.nodes.filter_params import (FILTER_KEYS, PARAMS, RUNTIME, SPECS, cloud_settings,
                                             validity)
 from cbf_filter.nodes.filter_tick import TickMixin
-from cbf_filter.nodes.params import (StartupError, ZeroOnExit, declare, dynamic_changes,
-                                     load_scene_param, run)
+from cbf_filter.nodes.params import StartupError, declare, dynamic_changes
+from cbf_filter.nodes.process import ZeroOnExit, run
+from cbf_filter.nodes.robot_config import load_scene_param
 from cbf_filter.nodes.policy import OverrunMonitor, RuntimePolicy, StateLog, reason_kind
 from cbf_filter.nodes.throttle import Throttle
 from cbf_filter.nodes.robot_source import report_contacts, start_robot
@@ -179,7 +180,7 @@ class FilterBase(TickMixin):
         the timers, subscriptions and publishers :meth:`open_filter` made."""
         if self.timers_started:
             self.stop_timers()
-        # After stop() the ZeroOnExit's shutdown hook (params.before_shutdown) is a no-op,
+        # After stop() the ZeroOnExit's shutdown hook (process.before_shutdown) is a no-op,
         # so destroying its publisher leaves nothing that would publish later.
         self.close()
         if self.cloud is not None:
@@ -209,7 +210,7 @@ class FilterBase(TickMixin):
             self.get_logger().warning(why)
 
     def close(self) -> None:
-        """On the way out (see params.run) and on release: zero velocity, the
+        """On the way out (see process.run) and on release: zero velocity, the
         last command (none without a filter: nothing was ever commanded)."""
         if self.pub_cmd is not None and not self.pub_cmd.stopped:
             self.publish_zero()

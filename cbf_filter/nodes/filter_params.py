@@ -15,7 +15,8 @@ from cbf_filter.core.cloud.preprocess import CloudConfig
 from cbf_filter.core.methods import METHODS
 from cbf_filter.core.safety_filter import FilterConfig
 from cbf_filter.core.states import STATE_LEVELS
-from cbf_filter.nodes.params import Param, StartupError, robot_params
+from cbf_filter.nodes.params import Param, StartupError
+from cbf_filter.nodes.robot_config import robot_params
 
 _C, _CS = CloudConfig(), CloudSettings()
 #: The cloud input (docs/perception.md); all read-only. cloud_topic empty: no cloud.

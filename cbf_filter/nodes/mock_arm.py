@@ -39,8 +39,9 @@ from trajectory_msgs.msg import JointTrajectory
 from cbf_filter.core.execution import NS, ActiveTrajectory, ExecutionCounts
 from cbf_filter.nodes.command_msgs import command_expiry, trajectory_arrays
 from cbf_filter.nodes.convert import InputError, command_vector, float_array
-from cbf_filter.nodes.params import (Param, StartupError, declare, load_scene_param, robot_params,
-                                     run)
+from cbf_filter.nodes.params import Param, StartupError, declare
+from cbf_filter.nodes.process import run
+from cbf_filter.nodes.robot_config import load_scene_param, robot_params
 from cbf_filter.nodes.throttle import Throttle
 from cbf_filter.nodes.robot_source import start_robot
 
@@ -267,7 +268,7 @@ class MockArm(Node):
         self.exec_pub.publish(float_array(self.counts.values(), ExecutionCounts.labels()))
 
     def close(self) -> None:
-        """On the way out (see params.run): the counts, published and logged."""
+        """On the way out (see process.run): the counts, published and logged."""
         if self.counts is None:
             return
         self.publish_execution()

@@ -5,19 +5,20 @@ range, choices, whether it may change at run time). :func:`declare` declares
 them all with a ``ParameterDescriptor`` (type, ``FloatingPointRange`` /
 ``IntegerRange``, the unit in the description, ``read_only``) and validates
 the start-up values; an invalid value raises :class:`StartupError` with one
-line naming the parameter. :func:`check` validates one runtime change.
-:func:`loosens` tells whether a run-time change goes against a parameter's
-``stricter`` direction. :func:`run` is the common ``main``: start-up errors
-become one line on stderr and exit code 2, Ctrl-C and ``ros2 lifecycle``-free
-shutdown exit 0, and on every way out it calls the node's ``close`` (where
-:class:`ZeroOnExit` sends the last, zero, command).
+line naming the parameter. :func:`check` validates one value,
+:func:`dynamic_changes` a batch of run-time changes, :func:`loosens` tells
+whether a run-time change goes against a parameter's ``stricter`` direction,
+and :func:`markdown_table` renders the docs' tables.
+
+The process (``main``, the zero command on exit) is in
+:mod:`cbf_filter.nodes.process`; which robot and scene a node runs in
+:mod:`cbf_filter.nodes.robot_config`.
 """
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
@@ -244,201 +245,3 @@ def _runtime_text(s: Param) -> str:
     if not s.dynamic:
         return 'no'
     return f'yes; {s.stricter_text()}' if s.stricter else 'yes'
-
-
-def run(make_node: Callable[[], Any], name: str, args=None) -> int:
-    """Init rclpy, build the node, spin; one-line errors, clean exit on Ctrl-C.
-
-    SIGINT/SIGTERM only set a flag: rclpy's own handler raises
-    KeyboardInterrupt wherever the main thread is, which inside a message
-    conversion surfaces as a RuntimeError trace instead of a clean exit."""
-    import signal
-
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
-
-    stop = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.append(True))
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    code = 0
-    try:
-        node = make_node()
-        # The process's executor thread (this one) under SCHED_FIFO when the node
-        # asks for it: only here, where the node is the process, never for a
-        # node built inside another program (a test, an embedding).
-        from cbf_filter.nodes.realtime import set_thread_priority
-        if node.has_parameter('thread_priority'):
-            set_thread_priority(node.get_parameter('thread_priority').value, node.get_logger())
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except StartupError as exc:
-        print(f'[{name}] error: {exc}', file=sys.stderr, flush=True)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            try:
-                getattr(node, 'close', lambda: None)()
-            except Exception:  # shutting down: nothing left to report to
-                pass
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return code
-
-
-# ------------------------------------------------------------ the way out
-def before_shutdown(context, fn: Callable[[], None]) -> None:
-    """Call ``fn`` when ``context`` is shut down from Python (``rclpy.shutdown()``
-    or ``try_shutdown()``, from any thread), *before* it goes down: rclpy's own
-    ``Context.on_shutdown`` callbacks run after it, when nothing can be
-    published any more. ``fn`` must be idempotent; its errors are dropped."""
-    for name in ('shutdown', 'try_shutdown'):
-        def wrapped(*args, _original=getattr(context, name), **kwargs):
-            try:
-                fn()
-            except Exception:  # the shutdown itself must go on
-                pass
-            return _original(*args, **kwargs)
-        setattr(context, name, wrapped)
-
-
-class ZeroOnExit:
-    """A velocity command publisher whose last message is zero.
-
-    ``publish`` forwards until :meth:`stop`, which publishes zero velocity
-    ``repeats`` times (best effort: some subscriber may have missed one) and
-    waits up to ``ack_timeout`` for every reliable subscriber to acknowledge
-    it. ``stop`` runs on every exit the process controls: from
-    :func:`run` (SIGINT, SIGTERM, an uncaught error; through the node's
-    ``close``) and before a shutdown of the node's context
-    (:func:`before_shutdown`). ``n`` (joints) may be set later; None: nothing
-    to send."""
-
-    def __init__(self, node, topic: str, n: int | None, depth: int = 10,
-                 repeats: int = 3, ack_timeout: float = 0.5) -> None:
-        import threading
-
-        from std_msgs.msg import Float64MultiArray
-        self.node, self.n, self.repeats, self.ack_timeout = node, n, repeats, ack_timeout
-        self._msg = Float64MultiArray
-        self.pub = node.create_publisher(Float64MultiArray, topic, depth)
-        self._lock = threading.Lock()  # a tick in another thread must not publish after zero
-        self.stopped = False
-        before_shutdown(node.context, self.stop)
-
-    def __getattr__(self, name: str):  # the rest of the Publisher interface
-        if name == 'pub':
-            raise AttributeError(name)
-        return getattr(self.pub, name)
-
-    def publish(self, msg) -> None:
-        with self._lock:
-            if not self.stopped:
-                self.pub.publish(msg)
-
-    def stop(self) -> None:
-        import time
-
-        from rclpy.duration import Duration
-        with self._lock:
-            if self.stopped:
-                return
-            self.stopped = True
-            if not self.n:
-                return
-            log = self.node.get_logger()
-            try:
-                for k in range(self.repeats):
-                    if k:
-                        time.sleep(0.01)
-                    self.pub.publish(self._msg(data=[0.0] * self.n))
-                acked = self.pub.wait_for_all_acked(Duration(seconds=self.ack_timeout))
-            except Exception as exc:  # e.g. the context is already gone (rcl-level shutdown)
-                log.error(f'exiting: could not publish zero velocity on {self.pub.topic_name}: '
-                          f'{exc}')
-                return
-            log.warning(f'exiting: zero velocity published {self.repeats} times on '
-                        f'{self.pub.topic_name} ('
-                        + ('acknowledged by every subscriber)' if acked else
-                           f'not acknowledged by every subscriber within {self.ack_timeout:g} s)'))
-
-
-# ------------------------------------------------------------ start-up helpers
-def robot_params(joints_doc: str) -> tuple[Param, ...]:
-    """The parameters that say which robot a node runs (the same in every node).
-
-    Where the URDF comes from: ``robot_description``, else ``urdf_path``,
-    else the ``robot_description`` topic. The SRDF: ``robot_description_semantic``,
-    else ``srdf_path``, else beside the URDF file / in its ``../srdf/``, or
-    (topic route) the ``robot_description_semantic`` topic."""
-    return (
-        Param('joints', [], joints_doc, array=str),
-        Param('robot_description', '', 'URDF XML (ROS convention); empty = urdf_path, or the '
-              'robot_description topic when both are empty'),
-        Param('robot_description_semantic', '', 'SRDF XML (disabled self-collision pairs); '
-              'empty = srdf_path, the SRDF beside the URDF or the robot_description_semantic '
-              'topic'),
-        Param('urdf_path', '', 'URDF file or package:// URI (an SRDF beside it or in ../srdf/ '
-              'is used); empty = robot_description'),
-        Param('srdf_path', '', 'SRDF file or package:// URI; empty = robot_description_semantic, '
-              'found beside the URDF, or the topic'),
-        Param('package_path', [], 'Folders holding package:// packages (a package folder or '
-              'its parent), searched before the ament index (AMENT_PREFIX_PATH)', array=str),
-        Param('collision_geometry', 'hull', 'Collision meshes as their convex hulls '
-              '(conservative, fast) or exact', choices=('hull', 'mesh')),
-        Param('semantic_timeout', 2.0, 'Topic route: how long to wait for '
-              'robot_description_semantic after the URDF, then go on without an SRDF', 's',
-              0.0, 600.0),
-    )
-
-
-def load_robot(p: dict, urdf_xml: str = '', srdf_xml: str = '',
-               topics: tuple[str, str] = ('robot_description', 'robot_description_semantic')):
-    """The robot the parameters ``p`` (see :func:`robot_params`) name, or None
-    when they name none: the topic route, where the caller passes what the
-    ``topics`` gave as ``urdf_xml`` / ``srdf_xml``. Raises :class:`StartupError`."""
-    from cbf_filter.core.description import read_xml
-    from cbf_filter.core.paths import resolve_uri
-    from cbf_filter.core.robot import Robot, RobotLoadError
-
-    dirs = list(p['package_path'])
-    kw = dict(joints=list(p['joints']) or None, package_dirs=dirs,
-              collision_geometry=p['collision_geometry'])
-    try:
-        if p['robot_description_semantic'].strip():
-            kw.update(srdf_xml=p['robot_description_semantic'],
-                      srdf_source='<robot_description_semantic>')
-        elif p['srdf_path'].strip():
-            path = resolve_uri(p['srdf_path'], dirs, 'SRDF')
-            kw.update(srdf_xml=read_xml(path, 'SRDF'), srdf_source=str(path))
-        elif srdf_xml.strip():  # (topic route: no urdf_path)
-            kw.update(srdf_xml=srdf_xml, srdf_source=f'topic {topics[1]}')
-        if p['robot_description'].strip():
-            return Robot(p['robot_description'], source='<robot_description>', **kw)
-        if p['urdf_path'].strip():
-            return Robot.from_file(resolve_uri(p['urdf_path'], dirs, 'URDF'), **kw)
-        if urdf_xml.strip():
-            return Robot(urdf_xml, source=f'topic {topics[0]}', **kw)
-        return None
-    except (RobotLoadError, ValueError, OSError) as exc:
-        raise StartupError(str(exc)) from None
-
-
-def load_scene_param(scene_file: str):
-    """The scene named by a ``scene_file`` parameter ('' = an empty scene)."""
-    from cbf_filter.core.paths import scene_path
-    from cbf_filter.core.scene import Scene, SceneError, load_scene
-
-    if not scene_file.strip():
-        return Scene()
-    try:
-        return load_scene(scene_path(scene_file))
-    except SceneError as exc:
-        raise StartupError(f"parameter 'scene_file': {exc}") from None

@@ -1,6 +1,6 @@
 """Real-time scheduling of a node process's executor thread, where the system permits it.
 
-Applied by :func:`cbf_filter.nodes.params.run` only, so a node built inside
+Applied by :func:`cbf_filter.nodes.process.run` only, so a node built inside
 another program (a test, an embedding) leaves that program's scheduling alone.
 
 Like ros2_control's controller manager (its ``thread_priority``): SCHED_FIFO

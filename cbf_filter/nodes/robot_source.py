@@ -1,6 +1,6 @@
 """The robot of a node: from its parameters or from the ROS graph.
 
-:func:`params.load_robot` gives the robot when the parameters name
+:func:`robot_config.load_robot` gives the robot when the parameters name
 one (``robot_description``, else ``urdf_path``). When they do not, the node
 takes it where ROS publishes it: robot_state_publisher (Jazzy) latches the
 URDF on ``robot_description`` and MoveIt the SRDF on
@@ -31,7 +31,8 @@ from typing import Callable
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from cbf_filter.nodes.params import StartupError, load_robot
+from cbf_filter.nodes.params import StartupError
+from cbf_filter.nodes.robot_config import load_robot
 
 #: The QoS robot_state_publisher and MoveIt publish the descriptions with.
 DESCRIPTION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,

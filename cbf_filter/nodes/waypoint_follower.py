@@ -20,8 +20,9 @@ from std_msgs.msg import Bool, Float64MultiArray
 
 from cbf_filter.planner.follower import FollowerConfig, WaypointFollower as Follower
 from cbf_filter.nodes.convert import InputError, float_array, joint_positions
-from cbf_filter.nodes.params import (Param, StartupError, declare, load_scene_param, robot_params,
-                                     run)
+from cbf_filter.nodes.params import Param, StartupError, declare
+from cbf_filter.nodes.process import run
+from cbf_filter.nodes.robot_config import load_scene_param, robot_params
 from cbf_filter.nodes.throttle import Throttle
 from cbf_filter.nodes.robot_source import start_robot
 from cbf_filter.planner.replan import ReplanConfig, RouteShifter
