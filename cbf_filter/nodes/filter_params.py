@@ -119,12 +119,13 @@ PARAMS = (
           'once one was taken'),
     Param('rate_hz', _D.rate_hz, 'Filter tick rate (dt = 1/rate_hz)', 'Hz', 1.0, 1000.0),
     Param('risk', _D.risk, 'Target violation probability; sets the sample count when '
-          'samples = 0', '1', 0.0, 1.0, True, True, dynamic=True, stricter='lower'),
+          'samples = 0', '1', 0.0, 1.0, open_lo=True, open_hi=True, dynamic=True,
+          stricter='lower'),
     # 'higher' compares the sample counts used: 0 stands for the count from risk.
     Param('samples', _D.samples, 'Samples per tick; 0 = from risk (Lemma 3)', '', 0, 100000,
           dynamic=True, stricter='higher'),
     Param('beta', _D.beta, 'Confidence parameter of the scenario bound', '1', 0.0, 1.0,
-          True, True),
+          open_lo=True, open_hi=True),
     Param('kappa', _D.kappa, 'CBF gain (class-K slope); kappa*dt is capped at 1', '1/s',
           0.0, 1e6, open_lo=True, dynamic=True, stricter='lower'),
     Param('margin', _D.margin, 'Safe set is h >= margin', 'm', 0.0, 1.0),

@@ -17,7 +17,7 @@ The process (``main``, the zero command on exit) is in
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 from typing import Any, Sequence
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -61,6 +61,7 @@ class Param:
     unit: str = ''
     lo: float | None = None
     hi: float | None = None
+    _: KW_ONLY  # the flags and the rest by name: Param(..., open_lo=True), never a bare True
     open_lo: bool = False
     open_hi: bool = False
     choices: tuple[str, ...] = ()
