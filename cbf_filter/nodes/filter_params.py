@@ -8,14 +8,15 @@ node's states to diagnostic levels.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from cbf_filter.core.cloud.monitor import CloudSettings
 from cbf_filter.core.cloud.preprocess import CloudConfig
-from cbf_filter.core.methods import METHODS
-from cbf_filter.core.safety_filter import FilterConfig
+from cbf_filter.core.safety_filter import FILTER_CHECKS, FilterConfig
 from cbf_filter.core.states import STATE_LEVELS
-from cbf_filter.nodes.params import Param, StartupError
+from cbf_filter.nodes.params import Param, StartupError, from_check
 from cbf_filter.nodes.robot_config import robot_params
 
 _C, _CS = CloudConfig(), CloudSettings()
@@ -106,40 +107,48 @@ def cloud_settings(p) -> CloudSettings | None:
 
 
 _D = FilterConfig()
+
+
+def _filter(name: str, description: str, unit: str = '', **kw: Any) -> Param:
+    """A parameter that sets the FilterConfig field ``name``: default
+    (unless ``default=``) and range or choices from the core
+    (``FILTER_CHECKS``); ``within``: the node's own narrower operating range."""
+    default = kw.pop('default', getattr(_D, name))
+    return from_check(name, default, description, unit, FILTER_CHECKS[name], **kw)
+
+
 PARAMS = (
     *robot_params('Joint order of the commands; empty = the URDF\'s movable joints'),
     Param('scene_file', '', 'Scene name (config/scenes/<name>.yaml) or YAML path; empty = no '
           'static obstacles'),
-    Param('method', _D.method, 'Filter method', choices=METHODS, dynamic=True,
-          stricter=('passthrough', 'linearized_sdf|sampled_cbf')),
+    _filter('method', 'Filter method', dynamic=True,
+            stricter=('passthrough', 'linearized_sdf|sampled_cbf')),
     Param('allow_passthrough', False, 'Allow method passthrough (no filtering: benchmarks); '
           'diagnostics stay at WARN once it was used'),
     Param('allow_runtime_relaxation', False, 'Allow run-time parameter changes that loosen '
           'the filter (otherwise only stricter values are taken); diagnostics stay at WARN '
           'once one was taken'),
-    Param('rate_hz', _D.rate_hz, 'Filter tick rate (dt = 1/rate_hz)', 'Hz', 1.0, 1000.0),
-    Param('risk', _D.risk, 'Target violation probability; sets the sample count when '
-          'samples = 0', '1', 0.0, 1.0, open_lo=True, open_hi=True, dynamic=True,
-          stricter='lower'),
+    _filter('rate_hz', 'Filter tick rate (dt = 1/rate_hz)', 'Hz', within=(1.0, 1000.0)),
+    _filter('risk', 'Target violation probability; sets the sample count when samples = 0',
+            '1', dynamic=True, stricter='lower'),
     # 'higher' compares the sample counts used: 0 stands for the count from risk.
-    Param('samples', _D.samples, 'Samples per tick; 0 = from risk (Lemma 3)', '', 0, 100000,
-          dynamic=True, stricter='higher'),
-    Param('beta', _D.beta, 'Confidence parameter of the scenario bound', '1', 0.0, 1.0,
-          open_lo=True, open_hi=True),
-    Param('kappa', _D.kappa, 'CBF gain (class-K slope); kappa*dt is capped at 1', '1/s',
-          0.0, 1e6, open_lo=True, dynamic=True, stricter='lower'),
-    Param('margin', _D.margin, 'Safe set is h >= margin', 'm', 0.0, 1.0),
-    Param('velocity_scale', _D.velocity_scale, 'Fraction of the URDF velocity limits', '1',
-          0.0, 1.0, open_lo=True, dynamic=True, stricter='lower'),
-    Param('latency_factor', _D.latency_factor, 'Reachable ball uses dt * latency_factor', '1',
-          1.0, 100.0),
-    Param('command_validity', 0.0, 'T, the time a command is proven for (at least one '
+    _filter('samples', 'Samples per tick; 0 = from risk (Lemma 3)', dynamic=True,
+            stricter='higher'),
+    _filter('beta', 'Confidence parameter of the scenario bound', '1'),
+    _filter('kappa', 'CBF gain (class-K slope); kappa*dt is capped at 1', '1/s',
+            within=(0.0, 1e6), dynamic=True, stricter='lower'),
+    _filter('margin', 'Safe set is h >= margin', 'm', within=(0.0, 1.0)),
+    _filter('velocity_scale', 'Fraction of the URDF velocity limits', '1', dynamic=True,
+            stricter='lower'),
+    _filter('latency_factor', 'Reachable ball uses dt * latency_factor', '1',
+            within=(1.0, 100.0)),
+    _filter('command_validity', 'T, the time a command is proven for (at least one '
           'period): ~/filtered_command expires at T; ~/filtered_trajectory travels u x T and '
-          'is at rest at T + period/2; 0 = 1.5 periods', 's', 0.0, 1.0),
-    Param('tick_budget', 0.6, 'Fraction of the period a tick may compute; past it the tick '
+          'is at rest at T + period/2; 0 = 1.5 periods', 's'),
+    _filter('tick_budget', 'Fraction of the period a tick may compute; past it the tick '
           'answers on time with a command that needs no construction: the nominal scaled by '
           'the Lipschitz bound, or a certified linearised step (state deadline); '
-          '0 = no deadline', '1', 0.0, 1.0),
+          '0 = no deadline', '1', default=0.6),
     Param('command_out_type', 'trajectory', 'Command output: trajectory publishes '
           '~/filtered_trajectory (JointTrajectory, for joint_trajectory_controller) besides '
           '~/filtered_command; velocity publishes ~/filtered_command only (Float64MultiArray, '
@@ -149,30 +158,26 @@ PARAMS = (
           'permits (one WARN line when not; ros2_control\'s controller manager default); 0 = '
           'off', '', 0, 99),
     Param('seed', _D.seed, 'Sampler seed', '', 0, 2**31 - 1),
-    Param('fallback', _D.fallback, 'Command when the method fails: zero, or recover (one '
-          'linearised-SDF step away, else zero)', choices=('zero', 'recover')),
-    Param('moving_fallback', _D.moving_fallback, 'The fallback when the scene has moving '
-          'obstacles (a stopped arm can still be hit)', choices=('zero', 'recover')),
-    Param('recovery_gain', _D.recovery_gain, 'recover: the step away asks for d_dot >= '
-          'gain x (margin - d) per close pair (soft when the box cannot)', '1/s', 0.0, 1e6,
-          open_lo=True),
-    Param('moving_clearance_time', _D.moving_clearance_time, 'Moving obstacles: also keep '
-          'the distance they travel in this time (at their speed bound)', 's', 0.0, 10.0),
-    Param('verify_rounds', _D.verify_rounds, 'sampled_cbf: rebuilds with the failing point of '
-          'the QP step (its end point, or a dip inside it) added as a sample', '', 0, 20),
-    Param('verify_fraction', _D.verify_fraction, 'sampled_cbf: the end point is accepted '
-          'when its clearance is at least this x margin', '1', 0.0, 1.0),
-    Param('min_ball_scale', _D.min_ball_scale, 'sampled_cbf: smallest scale of the input set '
-          'and reachable ball, which follow the nominal speed (1 = the paper\'s fixed ball)',
-          '1', 0.0, 1.0, open_lo=True),
-    Param('step_per_clearance', _D.step_per_clearance, 'sampled_cbf: near obstacles a body '
-          'moves at most this x clearance + 1 mm per tick; 0 = off', '1', 0.0, 100.0),
-    Param('structure', _D.structure, 'Barrier Hessian structure',
-          choices=('full', 'diagonal', 'aligned')),
-    Param('barrier_form', _D.barrier_form, 'QP barrier row: exact (SOCP) or conservative '
-          'linear (OSQP)', choices=('exact', 'linear')),
-    Param('activation_distance', _D.activation_distance, 'linearized_sdf: pairs closer than '
-          'this get a row', 'm', 0.0, 10.0, open_lo=True),
+    _filter('fallback', 'Command when the method fails: zero, or recover (one '
+            'linearised-SDF step away, else zero)'),
+    _filter('moving_fallback', 'The fallback when the scene has moving obstacles (a stopped '
+            'arm can still be hit)'),
+    _filter('recovery_gain', 'recover: the step away asks for d_dot >= gain x (margin - d) '
+            'per close pair (soft when the box cannot)', '1/s', within=(0.0, 1e6)),
+    _filter('moving_clearance_time', 'Moving obstacles: also keep the distance they travel '
+            'in this time (at their speed bound)', 's', within=(0.0, 10.0)),
+    _filter('verify_rounds', 'sampled_cbf: rebuilds with the failing point of the QP step '
+            '(its end point, or a dip inside it) added as a sample'),
+    _filter('verify_fraction', 'sampled_cbf: the end point is accepted when its clearance is '
+            'at least this x margin', '1'),
+    _filter('min_ball_scale', 'sampled_cbf: smallest scale of the input set and reachable '
+            'ball, which follow the nominal speed (1 = the paper\'s fixed ball)', '1'),
+    _filter('step_per_clearance', 'sampled_cbf: near obstacles a body moves at most this x '
+            'clearance + 1 mm per tick; 0 = off', '1', within=(0.0, 100.0)),
+    _filter('structure', 'Barrier Hessian structure'),
+    _filter('barrier_form', 'QP barrier row: exact (SOCP) or conservative linear (OSQP)'),
+    _filter('activation_distance', 'linearized_sdf: pairs closer than this get a row', 'm',
+            within=(0.0, 10.0)),
     Param('command_timeout', 0.1, 'Zero output when the nominal command or joint state is '
           'older than this (arrival age on the node\'s ROS clock: sim time with '
           'use_sim_time)', 's', 0.0, 10.0, open_lo=True, dynamic=True, stricter='lower'),

@@ -23,6 +23,8 @@ from typing import Any, Sequence
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
 
+from cbf_filter.core.checks import Check, Choice, Number
+
 _TYPES = {
     bool: ParameterType.PARAMETER_BOOL,
     int: ParameterType.PARAMETER_INTEGER,
@@ -112,6 +114,36 @@ class Param:
             d.integer_range = [IntegerRange(from_value=int(self.lo), to_value=int(self.hi),
                                             step=1)]
         return d
+
+
+def from_check(name: str, default: Any, description: str, unit: str, check: Check, *,
+               within: tuple[float, float] | None = None, **kw: Any) -> Param:
+    """The :class:`Param` of a core record's field whose values ``check``
+    (:mod:`cbf_filter.core.checks`) declares: its range or choices are the
+    core's, not written again.
+
+    Args:
+        check: the field's entry of the record's table (e.g. ``FILTER_CHECKS``).
+        within: the node's own closed operating range ``[lo, hi]``, narrower
+            than the core's (rclpy knows only finite, closed ranges); the
+            parameter accepts the intersection of the two.
+        kw: the rest of :class:`Param` (``dynamic``, ``stricter``, ...).
+    Returns:
+        The spec; the core still checks the value again when it builds the record."""
+    if isinstance(check, Choice):
+        return Param(name, default, description, unit, choices=check.options, **kw)
+    assert isinstance(check, Number)
+    lo, hi, open_lo, open_hi = check.lo, check.hi, check.lo_open, check.hi_open
+    if check.zero and check.integer and lo == 1 and not open_lo:
+        lo = 0  # integers: 0 or [1, ...] is [0, ...]
+    elif check.zero:
+        raise ValueError(f'{name}: a range with a separate 0 has no Param form')
+    if within is not None:
+        if lo is None or within[0] > lo:
+            lo, open_lo = within[0], False
+        if hi is None or within[1] < hi:
+            hi, open_hi = within[1], False
+    return Param(name, default, description, unit, lo, hi, open_lo=open_lo, open_hi=open_hi, **kw)
 
 
 def _num(v: float) -> str:
