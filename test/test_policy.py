@@ -123,3 +123,17 @@ def test_throttle_counts_what_it_left_out():
 
 def test_reason_kind_drops_numbers():
     assert reason_kind('1.5e-3 s and 20 ms') == '# s and # ms'
+
+
+def test_policy_and_specs_import_no_ros():
+    """The run-time policy, the parameter specs and the robot loading are
+    importable (and so testable) without ROS."""
+    import subprocess
+    import sys
+    code = ('import sys, cbf_filter.nodes.policy, cbf_filter.nodes.robot_config, '
+            'cbf_filter.nodes.filter_params; '
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('rclpy', 'rcl_interfaces', 'rosidl_runtime_py')))")
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == '[]', out

@@ -20,24 +20,20 @@ import math
 from dataclasses import KW_ONLY, dataclass
 from typing import Any, Sequence
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType)
-
 from cbf_filter.core.checks import Check, Choice, Number
 
-_TYPES = {
-    bool: ParameterType.PARAMETER_BOOL,
-    int: ParameterType.PARAMETER_INTEGER,
-    float: ParameterType.PARAMETER_DOUBLE,
-    str: ParameterType.PARAMETER_STRING,
-}
-_TYPE_NAMES = {
-    ParameterType.PARAMETER_BOOL: 'a bool',
-    ParameterType.PARAMETER_INTEGER: 'an integer',
-    ParameterType.PARAMETER_DOUBLE: 'a double (write 1.0, not 1)',
-    ParameterType.PARAMETER_STRING: 'a string',
-    ParameterType.PARAMETER_STRING_ARRAY: 'a list of strings',
-    ParameterType.PARAMETER_DOUBLE_ARRAY: 'a list of doubles',
+# The ROS message types are imported where a descriptor is made (Param.ptype,
+# Param.descriptor): the specs, their checks and the run-time policy need no ROS.
+_SCALAR_TYPES = {bool: 'bool', int: 'int', float: 'double', str: 'string'}
+_ARRAY_TYPES = {str: 'string[]', float: 'double[]'}
+#: type name -> (rcl_interfaces ParameterType constant, the words for an error line)
+_TYPE_INFO = {
+    'bool': ('PARAMETER_BOOL', 'a bool'),
+    'int': ('PARAMETER_INTEGER', 'an integer'),
+    'double': ('PARAMETER_DOUBLE', 'a double (write 1.0, not 1)'),
+    'string': ('PARAMETER_STRING', 'a string'),
+    'string[]': ('PARAMETER_STRING_ARRAY', 'a list of strings'),
+    'double[]': ('PARAMETER_DOUBLE_ARRAY', 'a list of doubles'),
 }
 
 
@@ -81,12 +77,17 @@ class Param:
         return f'{self.stricter} is stricter' if self.stricter else ''
 
     @property
+    def type_name(self) -> str:
+        """'bool', 'int', 'double', 'string', 'string[]' or 'double[]'."""
+        if self.array is not None:
+            return _ARRAY_TYPES[self.array]
+        return _SCALAR_TYPES[type(self.default)]
+
+    @property
     def ptype(self) -> int:
-        if self.array is str:
-            return ParameterType.PARAMETER_STRING_ARRAY
-        if self.array is float:
-            return ParameterType.PARAMETER_DOUBLE_ARRAY
-        return _TYPES[type(self.default)]
+        """The ``rcl_interfaces/ParameterType`` constant."""
+        from rcl_interfaces.msg import ParameterType
+        return getattr(ParameterType, _TYPE_INFO[self.type_name][0])
 
     def range_text(self, sep: str = ' | ') -> str:
         if self.choices:
@@ -99,7 +100,10 @@ class Param:
         hi = 'inf' if self.hi is None else _num(self.hi)
         return f'{left}{lo}, {hi}{right}'
 
-    def descriptor(self) -> ParameterDescriptor:
+    def descriptor(self):
+        """The ``rcl_interfaces/ParameterDescriptor`` the node declares it with."""
+        from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                        ParameterType)
         desc = self.description + (f' [{self.unit}]' if self.unit else '')
         d = ParameterDescriptor(name=self.name, type=self.ptype, description=desc,
                                 read_only=not self.dynamic,
@@ -158,7 +162,7 @@ def check(spec: Param, value: Any, strict: bool = False) -> str | None:
     if spec.array is not None:
         if not isinstance(value, (list, tuple)) or not all(
                 isinstance(v, spec.array) for v in value):
-            return f"parameter '{name}' must be {_TYPE_NAMES[spec.ptype]}, got {value!r}"
+            return f"parameter '{name}' must be {_TYPE_INFO[spec.type_name][1]}, got {value!r}"
         if spec.array is float and not all(math.isfinite(v) for v in value):
             return f"parameter '{name}' must contain finite numbers, got {list(value)!r}"
         return None
@@ -166,7 +170,7 @@ def check(spec: Param, value: Any, strict: bool = False) -> str | None:
     if not strict and want is float and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)
     if not isinstance(value, want) or (want is int and isinstance(value, bool)):
-        return f"parameter '{name}' must be {_TYPE_NAMES[spec.ptype]}, got {value!r}"
+        return f"parameter '{name}' must be {_TYPE_INFO[spec.type_name][1]}, got {value!r}"
     if spec.choices and value not in spec.choices:
         return f"parameter '{name}' must be one of {', '.join(spec.choices)}, got {value!r}"
     if want in (int, float):
@@ -263,8 +267,7 @@ def markdown_table(specs: Sequence[Param]) -> str:
     rows = ['| name | type | default | unit | range | runtime | description |',
             '|---|---|---|---|---|---|---|']
     for s in specs:
-        t = {bool: 'bool', int: 'int', float: 'double', str: 'string'}[type(s.default)] \
-            if s.array is None else ('string[]' if s.array is str else 'double[]')
+        t = s.type_name
         default = repr(s.default) if isinstance(s.default, str) else str(s.default)
         if isinstance(s.default, bool):
             default = str(s.default).lower()
