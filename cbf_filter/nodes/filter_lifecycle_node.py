@@ -27,7 +27,9 @@ from __future__ import annotations
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from cbf_filter.nodes.filter_node import PARAMS, FilterBase
-from cbf_filter.nodes.params import StartupError, load_robot, load_scene_param, run
+from cbf_filter.nodes.params import StartupError
+from cbf_filter.nodes.process import run
+from cbf_filter.nodes.robot_config import load_robot, load_scene_param
 from cbf_filter.nodes.robot_source import log_robot
 
 __all__ = ['PARAMS', 'LifecycleFilterNode', 'main']
@@ -79,7 +81,7 @@ class LifecycleFilterNode(FilterBase, LifecycleNode):
         if why is not None:
             self.get_logger().error(f'activate refused, staying inactive: {why}')
             return FAILURE
-        self.tick_start = None  # the pause is no overrun
+        self.overruns.resume()  # the pause is no overrun
         self.start_timers()
         self.log_started()
         return SUCCESS
@@ -87,7 +89,8 @@ class LifecycleFilterNode(FilterBase, LifecycleNode):
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.stop_timers()
         self.publish_zero()
-        self.state = self.group = 'waiting'
+        self.state = 'waiting'
+        self.state_log.reset()
         self.get_logger().warning(f'deactivated: zero velocity published on '
                                   f'{self.pub_cmd.topic_name}; not commanding until activated')
         return SUCCESS
