@@ -21,6 +21,7 @@ from cbf_filter.tools.sweep.run import run_sweep, spec_rows
 from cbf_filter.tools.sweep.spec import SpecError, key_id, load_spec, parse_spec
 from cbf_filter.tools.sweep.store import ResultsFile, read_rows
 from cbf_filter.tools.sweep.summary import compare, deterministic, format_table, groups
+from freshproc import in_fresh_process
 
 SHORT = {"scenes": ["ur5_block"], "methods": ["sampled_cbf"], "trial": {"time_limit": 0.2}}
 
@@ -123,11 +124,16 @@ def test_a_sweep_row_is_the_bench_result_of_that_trial(tmp_path):
     assert set(ref) == set(row["result"])  # the bench's whole trial record
 
 
+def quiet_sweep(sw, out, **kw):
+    """run_sweep without progress or log lines (module-level: a spawned child runs it)."""
+    return run_sweep(sw, out, progress=False, log=lambda *_: None, **kw)
+
+
 def test_local_workers_give_the_sequential_results_and_resume(tmp_path, capsys):
     sw = load_spec(spec_file(tmp_path, methods=["sampled_cbf", "linearized_sdf"],
                              seeds={"start": 0, "count": 2}))
     seq, par = tmp_path / "seq.jsonl", tmp_path / "par.jsonl"
-    a = run_sweep(sw, seq, progress=False, log=lambda *_: None)
+    a = in_fresh_process(quiet_sweep, sw, seq)  # in-process, but in a fresh process (freshproc)
     b = run_sweep(sw, par, workers=2, progress=False, log=lambda *_: None)
     assert a.ran == b.ran == 4 and not b.stats.pool_restarts
     n, diff = compare(read_rows(seq), read_rows(par))

@@ -9,6 +9,8 @@ from cbf_filter.tools.sweep.run import run_sweep
 from cbf_filter.tools.sweep.spec import load_spec
 from cbf_filter.tools.sweep.store import read_rows
 from cbf_filter.tools.sweep.summary import compare
+from freshproc import in_fresh_process
+from test_sweep import quiet_sweep
 
 
 def test_ray_gives_the_local_results(tmp_path):
@@ -22,7 +24,7 @@ def test_ray_gives_the_local_results(tmp_path):
         "seeds": [0, 1], "trial": {"time_limit": 0.2}}))
     sw = load_spec(spec)
     seq, ray_out = tmp_path / "seq.jsonl", tmp_path / "ray.jsonl"
-    run_sweep(sw, seq, progress=False, log=lambda *_: None)
+    in_fresh_process(quiet_sweep, sw, seq)  # the sequential reference from a fresh process
     r = run_sweep(sw, ray_out, engine="ray", workers=2, progress=False, log=lambda *_: None)
     assert r.ran == 4 and not r.interrupted
     rows = read_rows(ray_out)

@@ -11,6 +11,7 @@ from arms import cmeel_prefix
 from cbf_filter.nodes.filter_node import PARAMS
 from cbf_filter.tools.sweep import main_tune
 from cbf_filter.tools.sweep.tune import check_params
+from freshproc import in_fresh_process
 from rosproc import start_node, stop_node
 from test_nodes import Probe, ros  # noqa: F401 (ros: the probe node fixture)
 
@@ -30,8 +31,10 @@ def tuned(tmp_path_factory):
         'methods': ['sampled_cbf', 'linearized_sdf', 'passthrough'],
         'trial': {'time_limit': 0.3}, 'grid': {'kappa': [50.0, 100.0]}}))
     out = d / 'ur5_filter.yaml'
-    rc = main_tune([str(spec), '--out', str(out), '--workers', '2', '--budget-ms', '1000',
-                    '--no-progress'])
+    # the dedicated rerun runs in the tuning process and must reproduce the
+    # workers' results exactly: a fresh process, whatever ran before (freshproc)
+    rc = in_fresh_process(main_tune, [str(spec), '--out', str(out), '--workers', '2',
+                                      '--budget-ms', '1000', '--no-progress'])
     return rc, spec, out
 
 
@@ -63,8 +66,9 @@ def test_tune_without_a_qualifying_set_writes_no_params(tuned, tmp_path):
     out.write_text('# an earlier choice\n')  # must not survive a run that rejects every set
     # the same trials (resumed from their results file) against a budget nothing meets
     (tmp_path / 'none.jsonl').write_text(_out.with_suffix('.jsonl').read_text())
-    assert main_tune([str(spec), '--out', str(out), '--workers', '1', '--budget-ms', '0.001',
-                      '--timing-trials', '1', '--no-progress']) == 1
+    assert in_fresh_process(main_tune, [str(spec), '--out', str(out), '--workers', '1',
+                                        '--budget-ms', '0.001', '--timing-trials', '1',
+                                        '--no-progress']) == 1
     assert not out.exists() and 'tick p99' in out.with_suffix('.md').read_text()
 
 
