@@ -58,8 +58,11 @@ def test_rigid_groups_move_together():
 
 def test_bench_main_json_keys(tmp_path):
     out = tmp_path / "r.json"
+    # 2 s of the trial: every key is there as for the whole run (the scene's own
+    # time limit is run by test_bench_table_of_scenes_and_methods)
     rc = main(["--scene", "window", "--method", "passthrough", "--trials", "1", "--seed", "3",
-               "--json", str(out), "--no-progress", "--plot", str(tmp_path / "r.png")])
+               "--json", str(out), "--no-progress", "--plot", str(tmp_path / "r.png"),
+               "--time-limit", "2"])
     assert rc == 0
     d = json.loads(out.read_text())
     assert {"scene", "method", "robot", "trials", "summary"} <= set(d)
