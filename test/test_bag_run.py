@@ -65,6 +65,7 @@ def synthetic(tmp_path_factory):
     from std_msgs.msg import Float64MultiArray, String
     from visualization_msgs.msg import MarkerArray
 
+    from cbf_filter.core.scene.updates import SceneUpdater
     from cbf_filter.nodes import convert as cv
     from cbf_filter.core.paths import default_urdf
     from cbf_filter.core.robot import Robot
@@ -79,7 +80,7 @@ def synthetic(tmp_path_factory):
     scene = scene_from_dict(SCENE, source=str(scene_file))
     filt = SafetyFilter(robot, scene, FilterConfig(kappa=100.0))
     n = robot.n
-    markers = cv.MarkerSet({o.name: o for o in scene.obstacles})
+    markers = SceneUpdater(scene, 256)
     # A second ball beside the path, applied by the node before MARKER_TICK.
     array = MarkerArray(markers=[sphere_marker(1, (0.55, -0.05, 0.45), (0.06, 0.06, 0.06),
                                                ns='live')])
@@ -119,9 +120,8 @@ def synthetic(tmp_path_factory):
             if k == MARKER_TICK - 2:  # logged two ticks before the node applied it
                 w.write(co, serialize_message(array), tk + 10**6)
             if k == MARKER_TICK:  # the node's on_obstacles
-                markers, _ = cv.apply_markers(array.markers, scene.frame, markers, 256)
-                scene = dataclasses.replace(scene, obstacles=list(markers.obstacles.values()),
-                                            version=scene.version + 1)
+                markers.apply(cv.marker_updates(array.markers, scene.frame))
+                scene = markers.scene
                 filt.set_scene(scene)
             if k == CHANGE_TICK:  # the node's on_set, then ~/run_info at the tick
                 filt.update_config(kappa=40.0)

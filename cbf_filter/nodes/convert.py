@@ -3,12 +3,13 @@
 Inputs are checked as they are converted: every problem raises
 :class:`InputError` with one line naming it, so a node can refuse the message
 with a throttled warning and stay up. The only state kept here is what a check
-between consecutive messages needs (:class:`JointStateGate`, :class:`MarkerSet`).
+between consecutive messages needs (:class:`JointStateGate`; the obstacle set is
+:class:`cbf_filter.core.scene.updates.ObstacleSet`).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from functools import partial
 from typing import Sequence
 
 import numpy as np
@@ -19,6 +20,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import Marker, MarkerArray
 
 from cbf_filter.core.scene import Obstacle, Pose, SceneError, obstacle_from_marker_fields
+from cbf_filter.core.scene.updates import MarkerUpdate
 
 
 class InputError(ValueError):
@@ -162,27 +164,12 @@ class JointStateGate:
         return True
 
 
-@dataclass(frozen=True)
-class MarkerUpdate:
-    """What one ``Marker`` asks for: ``action`` is 'add', 'delete' or 'clear'
-    (``key`` is the namespace for 'clear', '' = everything)."""
-
-    action: str
-    key: str
-    obstacle: Obstacle | None = None
-
-
 def marker_key(marker) -> str:
     return f'{marker.ns}/{marker.id}'
 
 
-def marker_update(marker, frame: str) -> MarkerUpdate:
-    """Convert one obstacle marker (CUBE, SPHERE, CYLINDER; ADD, DELETE, DELETEALL)."""
-    key = marker_key(marker)
-    if marker.action == Marker.DELETEALL:
-        return MarkerUpdate('clear', marker.ns)
-    if marker.action == Marker.DELETE:
-        return MarkerUpdate('delete', key)
+def _obstacle(marker, key: str, frame: str) -> Obstacle:
+    """The obstacle an ADD marker (CUBE, SPHERE, CYLINDER) describes."""
     if marker.action != Marker.ADD:
         raise InputError(f"obstacles marker '{key}': action {marker.action} is not "
                          'ADD (0), DELETE (2) or DELETEALL (3)')
@@ -193,26 +180,26 @@ def marker_update(marker, frame: str) -> MarkerUpdate:
     p, o, s = marker.pose.position, marker.pose.orientation, marker.scale
     try:
         pose = Pose.from_marker([p.x, p.y, p.z], [o.x, o.y, o.z, o.w])
-        ob = obstacle_from_marker_fields(key, int(marker.type), [s.x, s.y, s.z], pose)
+        return obstacle_from_marker_fields(key, int(marker.type), [s.x, s.y, s.z], pose)
     except SceneError as exc:
         msg = str(exc)
         raise InputError(msg if key in msg else f"obstacles marker '{key}': {msg}") from None
-    return MarkerUpdate('add', key, ob)
 
 
-@dataclass
-class MarkerSet:
-    """The obstacles a node filters with: ``obstacles`` by name (the
-    scene_file's first, then live markers by ``ns/id``, in insertion order),
-    ``live`` the marker keys among them, ``refused`` marker keys -> reason."""
+def marker_update(marker, frame: str) -> MarkerUpdate:
+    """One obstacle marker as a plain :class:`MarkerUpdate` (ADD, DELETE,
+    DELETEALL; any other action is an 'add' that is refused when built)."""
+    if marker.action == Marker.DELETEALL:
+        return MarkerUpdate('clear', marker.ns)
+    key = marker_key(marker)
+    if marker.action == Marker.DELETE:
+        return MarkerUpdate('delete', key)
+    return MarkerUpdate('add', key, partial(_obstacle, marker, key, frame))
 
-    obstacles: dict[str, Obstacle]
-    live: set[str] = field(default_factory=set)
-    refused: dict[str, str] = field(default_factory=dict)
 
-
-def _cleared(keys, ns: str) -> list[str]:
-    return [k for k in keys if not ns or k.rsplit('/', 1)[0] == ns]
+def marker_updates(markers, frame: str) -> list[MarkerUpdate]:
+    """A ``MarkerArray``'s markers for :func:`cbf_filter.core.scene.updates.apply_updates`."""
+    return [marker_update(m, frame) for m in markers]
 
 
 def cdr_sequence_length(data: bytes) -> int | None:
@@ -222,51 +209,6 @@ def cdr_sequence_length(data: bytes) -> int | None:
     if len(data) < 8 or data[0] != 0 or data[1] not in (0, 1):
         return None
     return int.from_bytes(data[4:8], 'little' if data[1] == 1 else 'big')
-
-
-def apply_markers(markers, frame: str, ms: MarkerSet, limit: int) -> tuple[MarkerSet, list[str]]:
-    """A new :class:`MarkerSet` after one ``MarkerArray`` (``ms`` is not changed)
-    and the keys of the markers refused in it. O(markers + obstacles).
-
-    Raises :class:`InputError` (the whole array refused) if afterwards more than
-    ``limit`` obstacles (scene_file + live + refused markers) would be known;
-    that is decided on the keys alone, before any marker is converted."""
-    static = len(ms.obstacles) - len(ms.live)
-    keys = ms.live | ms.refused.keys()
-    for m in markers:
-        if m.action == Marker.DELETEALL:
-            keys.difference_update(_cleared(keys, m.ns))
-        elif m.action == Marker.DELETE:
-            keys.discard(marker_key(m))
-        else:
-            keys.add(marker_key(m))
-    if static + len(keys) > limit:
-        raise InputError(f'obstacles: a MarkerArray of {len(markers)} markers would make '
-                         f'{static + len(keys)} obstacles, more than max_obstacles {limit}; '
-                         'refused as a whole (the obstacles stay as they were)')
-    new = MarkerSet(dict(ms.obstacles), set(ms.live), dict(ms.refused))
-    refused = []
-    for m in markers:
-        key = marker_key(m)
-        try:
-            up = marker_update(m, frame)
-        except Exception as exc:  # never crash on input
-            new.refused[key] = str(exc)
-            refused.append(key)
-            continue
-        if up.action == 'add':
-            new.obstacles[key] = up.obstacle
-            new.live.add(key)
-            new.refused.pop(key, None)
-            continue
-        gone = [up.key] if up.action == 'delete' else _cleared(new.live | new.refused.keys(),
-                                                               up.key)
-        for k in gone:  # DELETEALL leaves the scene_file's obstacles alone
-            if k in new.live:
-                del new.obstacles[k]
-            new.live.discard(k)
-            new.refused.pop(k, None)
-    return new, refused
 
 
 # -------------------------------------------------------------------- outputs

@@ -34,6 +34,7 @@ from visualization_msgs.msg import MarkerArray
 
 from cbf_filter.core.command import ValidityProfile, hermite_sample
 from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
+from cbf_filter.core.scene.updates import SceneUpdater, too_many_markers
 from cbf_filter.nodes import convert as cv
 from cbf_filter.nodes.command_msgs import trajectory_arrays
 from cbf_filter.nodes.filter_params import (FILTER_KEYS, PARAMS, RUNTIME, SPECS, cloud_settings,
@@ -95,7 +96,7 @@ class FilterBase(TickMixin):
         self.q_lag = 0.0
         self.u_traj = None  # (start ns, times, positions, velocities) of the newest one
         self.errors: dict[str, str] = {}  # 'command' / 'state' / 'marker <key>' -> reason
-        self.markers = None
+        self.markers: SceneUpdater | None = None
         # What the ticks did.
         self.overruns, self.overrun, self.last_overrun_ms = 0, '', math.nan
         self.state, self.group, self.diag_state = 'waiting', 'waiting', None
@@ -116,7 +117,7 @@ class FilterBase(TickMixin):
         self.reset()
         self.robot, self.scene, self.filter = robot, scene, filt
         self.timeout, self.t0 = p['command_timeout'], self.now_s()
-        self.markers = cv.MarkerSet({o.name: o for o in scene.obstacles})
+        self.markers = SceneUpdater(scene, self.max_obstacles)
         self.gate = cv.JointStateGate(robot.joint_names, robot.velocity, robot.continuous,
                                       p['max_jump'], self.timeout)
         # The command's validity: the trajectory ends at rest by then, the
@@ -280,10 +281,9 @@ class FilterBase(TickMixin):
 
     def on_obstacles_raw(self, data: bytes) -> None:
         """Count the markers before paying for deserialization (~0.1 ms each):
-        no valid update needs more than max_obstacles deletes, one DELETEALL
-        and max_obstacles adds."""
+        :func:`too_many_markers` refuses the array unread."""
         n = cv.cdr_sequence_length(data)
-        if n is not None and n > 2 * self.max_obstacles + 1:
+        if too_many_markers(n, self.max_obstacles):
             return self._refuse('obstacles', cv.InputError(
                 f'obstacles: a MarkerArray of {n} markers is more than 2 x max_obstacles '
                 f'{self.max_obstacles} + 1; refused as a whole, unread (the obstacles stay '
@@ -295,22 +295,23 @@ class FilterBase(TickMixin):
         self.on_obstacles(msg)
 
     def on_obstacles(self, msg: MarkerArray) -> None:
+        """One MarkerArray applied by the core's :class:`SceneUpdater` (the
+        path the bag replays take too); refused markers kept as errors."""
+        assert self.markers is not None
         try:
-            new, refused = cv.apply_markers(msg.markers, self.scene.frame, self.markers,
-                                            self.max_obstacles)
+            refused = self.markers.apply(cv.marker_updates(msg.markers, self.scene.frame))
         except Exception as exc:
             return self._refuse('obstacles', exc)
+        why = self.markers.obstacles.refused
         self.errors.pop('obstacles', None)
         for key in [k for k in self.errors if k.startswith('marker ')]:
             del self.errors[key]
-        self.errors.update(('marker ' + k, why) for k, why in new.refused.items())
+        self.errors.update(('marker ' + k, reason) for k, reason in why.items())
         if refused:
             more = f' (and {len(refused) - 1} more markers)' if len(refused) > 1 else ''
-            self.warn.warn('marker ' + refused[0], f'refused: {new.refused[refused[0]]}{more}; '
+            self.warn.warn('marker ' + refused[0], f'refused: {why[refused[0]]}{more}; '
                            'commanding zero velocity until valid input')
-        self.markers = new  # one scene rebuild per MarkerArray, not per marker
-        self.scene = dataclasses.replace(self.scene, obstacles=list(new.obstacles.values()),
-                                         version=self.scene.version + 1)
+        self.scene = self.markers.scene
         try:
             self.filter.set_scene(self.scene)
             self.errors.pop('scene', None)

@@ -2,8 +2,8 @@
 
 Pure Python (numpy, coal, pinocchio, pyyaml, trimesh); no ROS import. The ROS
 node converts ``visualization_msgs/Marker`` messages with
-:func:`obstacle_from_marker_fields` and applies them to a :class:`Scene` with
-:meth:`Scene.add_or_replace`, :meth:`Scene.remove` and :meth:`Scene.clear`.
+:func:`obstacle_from_marker_fields` (inside the plain values of
+:mod:`.updates`) and applies a whole array with :class:`.updates.SceneUpdater`.
 
 Conventions
 -----------

@@ -9,6 +9,7 @@ import sys
 from dataclasses import dataclass, field
 from typing import Any
 
+from cbf_filter.core.scene.updates import SceneUpdater
 from cbf_filter.core.states import HELD_STATES, STATE_CODES
 
 from .common import BagError, _one_line
@@ -55,10 +56,26 @@ def _decode_status_fields(msg) -> dict[str, int]:
     return {lab: i for i, lab in enumerate(labels)} if labels else {"state": 0, "time": 1}
 
 
+def _apply_markers(updater: SceneUpdater, filt, msg, warnings: list[str]) -> None:
+    """One recorded MarkerArray through the node's path; refusals as warnings."""
+    from cbf_filter.nodes import convert as cv
+    try:
+        refused = updater.apply(cv.marker_updates(msg.markers, updater.scene.frame))
+    except Exception as exc:
+        if len(warnings) < 20:
+            warnings.append(f"obstacle markers refused: {_one_line(exc)}")
+        return
+    for key in refused:
+        if len(warnings) < 20:
+            reason = " ".join(updater.obstacles.refused[key].split())
+            warnings.append(f"obstacle marker refused: {reason}")
+    filt.set_scene(updater.scene)
+
+
 def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_topic: str,
              status_topic: str | None, obstacles_topic: str | None, tolerance: float,
              writer: BagWriter | None = None, out_topic: str | None = None,
-             progress: bool = False) -> RefilterResult:
+             progress: bool = False, max_obstacles: int = 256) -> RefilterResult:
     """Step ``filt`` once per recorded filtered command with the joint state and
     nominal command the node had at that tick; optionally copy the bag to
     ``writer`` with the refiltered commands on ``out_topic``.
@@ -68,7 +85,9 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
     recorder's clock by the smallest status delay seen; without one, the
     receive time of the filtered command. The inputs are the latest ones
     received before it. A tick whose status says stale/invalid input (the
-    node then sends zero without calling ``step``) is reproduced as zero."""
+    node then sends zero without calling ``step``) is reproduced as zero.
+    The recorded markers are applied as the node applies them
+    (:class:`SceneUpdater`, ``max_obstacles`` as the node had it)."""
     import numpy as np
 
     robot = filt.robot
@@ -156,27 +175,7 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
         from cbf_filter.core.scene import Scene
         scene = Scene()
         filt.set_scene(scene)
-    live: set[str] = set()
-
-    def apply_markers(msg) -> None:
-        from cbf_filter.nodes import convert as cv
-        for mk in msg.markers:
-            try:
-                up = cv.marker_update(mk, scene.frame)
-            except Exception as exc:
-                if len(warnings) < 20:
-                    warnings.append(f"obstacle marker refused: {_one_line(exc)}")
-                continue
-            if up.action == "add":
-                scene.add_or_replace(up.obstacle)
-                live.add(up.key)
-                continue
-            gone = [up.key] if up.action == "delete" else [
-                k for k in list(live) if not up.key or k.rsplit("/", 1)[0] == up.key]
-            for k in gone:  # DELETEALL leaves the static scene alone, as the node does
-                scene.remove(k)
-                live.discard(k)
-        filt.set_scene(scene)
+    updater = SceneUpdater(scene, max_obstacles)
 
     dec_state = bag.decoder(state_topic)
     dec_nom = bag.decoder(nominal_topic)
@@ -258,7 +257,7 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
             elif m.topic == nominal_topic:
                 state["u"] = np.asarray(dec_nom(m.data).data, dtype=float)
             elif dec_obs is not None and m.topic == obstacles_topic:
-                apply_markers(dec_obs(m.data))
+                _apply_markers(updater, filt, dec_obs(m.data), warnings)
         while k < len(ticks):
             run_tick(ticks[k])
             k += 1

@@ -158,12 +158,12 @@ def refilter_bag(opt: RefilterOptions) -> int:
     writer = BagWriter(opt.out) if opt.out else None
     out_topic = topic["filtered_command"] + REFILTERED_TOPIC_SUFFIX
     ok = False
+    max_obstacles = int(run.first["parameters"].get("max_obstacles", 256)) if run else 256
     try:
         if tick_topic is not None:
             res = refilter_run(bag, filt, tick_topic=tick_topic, configs=configs,
                                first_version=run.first["version"] if run else 0,
-                               max_obstacles=int(run.first["parameters"].get("max_obstacles", 256))
-                               if run else 256,
+                               max_obstacles=max_obstacles,
                                obstacles_topic=topic["obstacles"],
                                filtered_topic=topic["filtered_command"], overrides=changes,
                                tolerance=opt.tolerance, writer=writer, out_topic=out_topic,
@@ -175,7 +175,8 @@ def refilter_bag(opt: RefilterOptions) -> int:
                            filtered_topic=topic["filtered_command"], status_topic=topic["status"],
                            obstacles_topic=topic["obstacles"], tolerance=opt.tolerance,
                            writer=writer, out_topic=out_topic,
-                           progress=bag.message_count() > PROGRESS_THRESHOLD)
+                           progress=bag.message_count() > PROGRESS_THRESHOLD,
+                           max_obstacles=max_obstacles)
         ok = True
     finally:
         if writer is not None:

@@ -13,44 +13,44 @@ from .writer import BagWriter
 
 class _SceneReplay:
     """The obstacle set as the node had it: the recorded MarkerArrays applied
-    in log order, each as the node applies one (convert.apply_markers, one
+    in log order through the node's own path (:class:`SceneUpdater`, one
     version per applied array, refused arrays leave it), up to the version a
     tick record names."""
 
     def __init__(self, filt, max_obstacles: int, arrays: list[bytes]) -> None:
         from collections import deque
 
-        from cbf_filter.nodes import convert as cv
-        self.cv, self.filt, self.limit = cv, filt, max_obstacles
-        self.scene = filt.scene
-        self.markers = cv.MarkerSet({o.name: o for o in self.scene.obstacles})
+        from cbf_filter.core.scene.updates import SceneUpdater
+        self.filt = filt
+        self.updater = SceneUpdater(filt.scene, max_obstacles)
         self.queue = deque(arrays)
+
+    @property
+    def scene(self):
+        return self.updater.scene
 
     def advance(self, version: int) -> bool:
         """Apply arrays until the scene has ``version``; False if it cannot."""
-        import dataclasses
-
         from rclpy.serialization import deserialize_message
         from visualization_msgs.msg import MarkerArray
-        cv = self.cv
-        while self.scene.version < version and self.queue:
+
+        from cbf_filter.core.scene.updates import too_many_markers
+        from cbf_filter.nodes import convert as cv
+        up = self.updater
+        while up.scene.version < version and self.queue:
             data = self.queue.popleft()
-            k = cv.cdr_sequence_length(data)
-            if k is not None and k > 2 * self.limit + 1:
+            if too_many_markers(cv.cdr_sequence_length(data), up.max_obstacles):
                 continue  # the node refuses it unread
             try:
                 msg = deserialize_message(data, MarkerArray)
-                new, _ = cv.apply_markers(msg.markers, self.scene.frame, self.markers, self.limit)
+                up.apply(cv.marker_updates(msg.markers, up.scene.frame))
             except Exception:
                 continue  # refused as a whole: no new version
-            self.markers = new
-            self.scene = dataclasses.replace(self.scene, obstacles=list(new.obstacles.values()),
-                                             version=self.scene.version + 1)
             try:
-                self.filt.set_scene(self.scene)
+                self.filt.set_scene(up.scene)
             except Exception:
                 pass  # the node then holds zero (its tick records say so)
-        return self.scene.version == version
+        return up.scene.version == version
 
 
 def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
