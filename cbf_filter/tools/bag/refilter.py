@@ -40,6 +40,20 @@ class RefilterResult:
     uncompared: list[str] = field(default_factory=list)  # ticks not compared, and why
     checks: list[str] = field(default_factory=list)  # consistency checks of the recording
 
+    @classmethod
+    def from_rows(cls, rows: list[tuple], t0: int, joint_names, tolerance: float,
+                  skipped: int, warnings: list[str], uncompared: list[str] | None = None,
+                  checks: list[str] | None = None) -> "RefilterResult":
+        """From rows (log_time, u_rec, u, held); times relative to ``t0`` (ns)."""
+        import numpy as np
+        n = len(joint_names)
+        shape = (0, n)
+        return cls(np.array([(r[0] - t0) / 1e9 for r in rows]),
+                   np.array([r[1] for r in rows]).reshape(-1, n) if rows else np.zeros(shape),
+                   np.array([r[2] for r in rows]).reshape(-1, n) if rows else np.zeros(shape),
+                   np.array([r[3] for r in rows], dtype=bool), list(joint_names), tolerance,
+                   skipped, warnings, uncompared or [], checks or [])
+
     @property
     def diff(self):
         import numpy as np
@@ -72,6 +86,170 @@ def _apply_markers(updater: SceneUpdater, filt, msg, warnings: list[str]) -> Non
     filt.set_scene(updater.scene)
 
 
+def _check_inputs(bag: Bag, topics: dict, expect: dict[str, str]) -> None:
+    """Each topic of ``expect`` has messages of its type, else :class:`BagError`."""
+    for t, ty in expect.items():
+        if t not in topics or topics[t].count == 0:
+            raise BagError(f"{bag.path}: no messages on {t} (topics: "
+                           f"{', '.join(sorted(k for k, v in topics.items() if v.count)) or 'none'})")
+        if topics[t].type != ty:
+            raise BagError(f"{bag.path}: {t} has type {topics[t].type}, expected {ty}")
+
+
+def _read_status(bag: Bag, status_topic: str) -> tuple[list[int], list[tuple]]:
+    """The status messages with a finite time: log times and (state, time,
+    q_age, horizon), NaN for fields an older node did not publish."""
+    status_t: list[int] = []
+    status_v: list[tuple] = []
+    dec = bag.decoder(status_topic)
+    idx = None
+    for m in bag.raw_messages([status_topic]):
+        msg = dec(m.data)
+        idx = idx or _decode_status_fields(msg)
+        data = list(msg.data)
+        if "state" in idx and "time" in idx and len(data) > max(idx["state"], idx["time"]) \
+                and math.isfinite(data[idx["time"]]):
+            status_t.append(m.log_time)
+            extra = [data[idx[k]] if k in idx and idx[k] < len(data) else math.nan
+                     for k in ("q_age", "horizon")]
+            status_v.append((data[idx["state"]], data[idx["time"]], *extra))
+    return status_t, status_v
+
+
+def _nearest_status(status_t: list[int], period_ns: int, log_time: int) -> int | None:
+    """The status message within half a period of ``log_time``, if any."""
+    k = bisect.bisect_left(status_t, log_time)
+    best = None
+    for j in (k - 1, k):
+        if 0 <= j < len(status_t):
+            d = abs(status_t[j] - log_time)
+            if d < period_ns / 2 and (best is None or d < best[0]):
+                best = (d, j)
+    return best[1] if best else None
+
+
+def _pair_by_order(ticks: list[list], status_t: list[int], period_ns: int) -> None:
+    """Pair commands and statuses by order: the node publishes a tick's command
+    and status back to back (the recorder's receive times jitter under load);
+    find the shift that a recording starting or ending mid-tick introduces."""
+    import statistics
+    best = None
+    for shift in range(-3, 4):
+        d = [abs(tk[1] - status_t[i + shift]) for i, tk in enumerate(ticks)
+             if 0 <= i + shift < len(status_t)]
+        if d and (best is None or statistics.median(d) < best[0]):
+            best = (statistics.median(d), shift)
+    if best is not None and best[0] < period_ns:
+        for i, tk in enumerate(ticks):
+            j = i + best[1]
+            tk[4] = j if 0 <= j < len(status_t) else None
+
+
+def _read_ticks(bag: Bag, filtered_topic: str, n: int, status_t: list[int],
+                status_v: list[tuple], period_ns: int) -> tuple[list[list], int]:
+    """The ticks ``[tick_ns, log_time, publish_time, u_rec, status index]`` in
+    tick order, and how many have a status. A paired tick's time is the
+    node's own (its status ``time``) mapped onto the recorder's clock by the
+    smallest status delay seen."""
+    import numpy as np
+    dec_filt = bag.decoder(filtered_topic)
+    ticks = []
+    for m in bag.raw_messages([filtered_topic]):
+        u_rec = np.asarray(dec_filt(m.data).data, dtype=float)
+        if u_rec.shape != (n,):
+            raise BagError(f"{bag.path}: {filtered_topic} has {u_rec.size} values, "
+                           f"the robot has {n} joints")
+        ticks.append([m.log_time, m.log_time, m.publish_time, u_rec,
+                      _nearest_status(status_t, period_ns, m.log_time)])
+    if status_t and ticks:
+        _pair_by_order(ticks, status_t, period_ns)
+    paired = [tk[4] for tk in ticks if tk[4] is not None]
+    if paired:
+        offset = min(status_t[j] - int(round(status_v[j][1] * 1e9)) for j in paired)
+        for tk in ticks:
+            if tk[4] is not None:
+                tk[0] = int(round(status_v[tk[4]][1] * 1e9)) + offset
+        ticks.sort(key=lambda tk: tk[0])
+    return ticks, len(paired)
+
+
+class BagCopy:
+    """The bag copied to ``writer`` with the refiltered commands on ``out_topic``
+    (a Float64MultiArray, the schema of ``schema_topic``)."""
+
+    def __init__(self, bag: Bag, writer: BagWriter, schema_topic: str, out_topic: str) -> None:
+        from mcap_ros2._dynamic import serialize_dynamic
+        schema = bag.schema_of(schema_topic)
+        self.writer = writer
+        self.encode = serialize_dynamic(schema.name, schema.data.decode())[schema.name]
+        self.chan = {}
+        for t, ti in bag.topics().items():
+            s = bag.schema_of(t)
+            self.chan[t] = writer.add_channel(t, ti.type, s.data.decode() if s else None,
+                                              bag.channel_metadata(t))
+        self.schema_text = schema.data.decode()
+        self.out_topic = out_topic
+        self.out_cid: int | None = None
+
+    def open_out(self) -> None:
+        """Add the refiltered commands' channel (after the copied ones)."""
+        self.out_cid = self.writer.add_channel(self.out_topic, "std_msgs/msg/Float64MultiArray",
+                                               self.schema_text)
+
+    def message(self, m) -> None:
+        self.writer.write(self.chan[m.topic], m.data, m.log_time, m.publish_time, m.sequence)
+
+    def command(self, u, log_time: int, publish_time: int) -> None:
+        assert self.out_cid is not None, "open_out() first"
+        self.writer.write(self.out_cid, self.encode({"layout": {"dim": [], "data_offset": 0},
+                                                     "data": [float(x) for x in u]}),
+                          log_time, publish_time)
+
+
+class _LatestInputs:
+    """The latest joint state (in the robot's joint order) and nominal command."""
+
+    def __init__(self, joint_names: list[str], warnings: list[str]) -> None:
+        self.joint_names, self.warnings = joint_names, warnings
+        self.q = self.u = None
+        self.name_index: tuple[list[str], list[int]] | None = None
+
+    def state(self, js) -> None:
+        import numpy as np
+        names, pos = list(js.name), list(js.position)
+        try:
+            if self.name_index is None or self.name_index[0] != names:
+                index = {nm: i for i, nm in enumerate(names)}
+                self.name_index = (names, [index[jn] for jn in self.joint_names])
+            self.q = np.array([pos[i] for i in self.name_index[1]], dtype=float)
+        except (KeyError, IndexError):
+            self.name_index = None
+            if len(self.warnings) < 20:
+                self.warnings.append(f"a joint state lacks some of "
+                                     f"{', '.join(self.joint_names)}: ignored")
+
+    def nominal(self, msg) -> None:
+        import numpy as np
+        self.u = np.asarray(msg.data, dtype=float)
+
+
+def _step_tick(filt, inputs: _LatestInputs, st, log_time: int, t_first: int):
+    """One tick's command as the node computed it, and whether it held zero."""
+    import numpy as np
+    if st is not None and int(st[0]) in _HELD:  # stale/invalid input: the node held zero
+        u = np.zeros(filt.robot.n)
+        filt.record_command(u)  # (the node's state prediction continues from it)
+        return u, True
+    t = st[1] if st is not None else (log_time - t_first) / 1e9
+    # The node's own prediction age and horizon when it recorded them
+    # (~/status fields q_age, horizon; older bags: none).
+    q_age = st[2] if st is not None and math.isfinite(st[2]) else 0.0
+    hor = st[3] if st is not None and math.isfinite(st[3]) else None
+    u = np.asarray(filt.step(inputs.q, inputs.u, t, q_age, hor,
+                             deadline=replay_deadline(st[0] if st else None)).u, dtype=float)
+    return u, False
+
+
 def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_topic: str,
              status_topic: str | None, obstacles_topic: str | None, tolerance: float,
              writer: BagWriter | None = None, out_topic: str | None = None,
@@ -88,114 +266,58 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
     node then sends zero without calling ``step``) is reproduced as zero.
     The recorded markers are applied as the node applies them
     (:class:`SceneUpdater`, ``max_obstacles`` as the node had it)."""
-    import numpy as np
-
     robot = filt.robot
-    n = robot.n
     topics = bag.topics()
-    expect = {state_topic: "sensor_msgs/msg/JointState", nominal_topic:
-              "std_msgs/msg/Float64MultiArray", filtered_topic: "std_msgs/msg/Float64MultiArray"}
-    for t, ty in expect.items():
-        if t not in topics or topics[t].count == 0:
-            raise BagError(f"{bag.path}: no messages on {t} (topics: "
-                           f"{', '.join(sorted(k for k, v in topics.items() if v.count)) or 'none'})")
-        if topics[t].type != ty:
-            raise BagError(f"{bag.path}: {t} has type {topics[t].type}, expected {ty}")
+    _check_inputs(bag, topics, {state_topic: "sensor_msgs/msg/JointState",
+                                nominal_topic: "std_msgs/msg/Float64MultiArray",
+                                filtered_topic: "std_msgs/msg/Float64MultiArray"})
     warnings: list[str] = []
     have_status = bool(status_topic and topics.get(status_topic) and topics[status_topic].count)
-
-    # Pass 1: the ticks (recorded command, status) -----------------------
-    status_t: list[int] = []
-    status_v: list[tuple[float, float, float, float]] = []  # state, time, q_age, horizon
-    if have_status:
-        dec = bag.decoder(status_topic)
-        idx = None
-        for m in bag.raw_messages([status_topic]):
-            msg = dec(m.data)
-            idx = idx or _decode_status_fields(msg)
-            data = list(msg.data)
-            if "state" in idx and "time" in idx and len(data) > max(idx["state"], idx["time"]) \
-                    and math.isfinite(data[idx["time"]]):
-                status_t.append(m.log_time)
-                extra = [data[idx[k]] if k in idx and idx[k] < len(data) else math.nan
-                         for k in ("q_age", "horizon")]
-                status_v.append((data[idx["state"]], data[idx["time"]], *extra))
-    period_ns = int(1e9 / filt.config.rate_hz)
-
-    def status_for(log_time: int) -> int | None:
-        k = bisect.bisect_left(status_t, log_time)
-        best = None
-        for j in (k - 1, k):
-            if 0 <= j < len(status_t):
-                d = abs(status_t[j] - log_time)
-                if d < period_ns / 2 and (best is None or d < best[0]):
-                    best = (d, j)
-        return best[1] if best else None
-
-    dec_filt = bag.decoder(filtered_topic)
-    ticks = []  # [tick_ns, log_time, publish_time, u_rec, status index]
-    for m in bag.raw_messages([filtered_topic]):
-        u_rec = np.asarray(dec_filt(m.data).data, dtype=float)
-        if u_rec.shape != (n,):
-            raise BagError(f"{bag.path}: {filtered_topic} has {u_rec.size} values, "
-                           f"the robot has {n} joints")
-        ticks.append([m.log_time, m.log_time, m.publish_time, u_rec, status_for(m.log_time)])
-    # The node publishes a tick's command and status back to back, so pair
-    # them by order (the recorder's receive times jitter under load); find the
-    # shift that a recording starting or ending mid-tick introduces.
-    if status_t and ticks:
-        import statistics
-        best = None
-        for shift in range(-3, 4):
-            d = [abs(tk[1] - status_t[i + shift]) for i, tk in enumerate(ticks)
-                 if 0 <= i + shift < len(status_t)]
-            if d and (best is None or statistics.median(d) < best[0]):
-                best = (statistics.median(d), shift)
-        if best is not None and best[0] < period_ns:
-            for i, tk in enumerate(ticks):
-                j = i + best[1]
-                tk[4] = j if 0 <= j < len(status_t) else None
-    paired = [tk[4] for tk in ticks if tk[4] is not None]
-    if paired:
-        offset = min(status_t[j] - int(round(status_v[j][1] * 1e9)) for j in paired)
-        for tk in ticks:
-            if tk[4] is not None:
-                tk[0] = int(round(status_v[tk[4]][1] * 1e9)) + offset
-        ticks.sort(key=lambda tk: tk[0])
-    if have_status and len(paired) < len(ticks):
-        warnings.append(f"{len(ticks) - len(paired)} filtered commands have no {status_topic} "
+    # Pass 1: the ticks (recorded command, status)
+    status_t, status_v = _read_status(bag, status_topic) if have_status else ([], [])
+    ticks, paired = _read_ticks(bag, filtered_topic, robot.n, status_t, status_v,
+                                int(1e9 / filt.config.rate_hz))
+    if have_status and paired < len(ticks):
+        warnings.append(f"{len(ticks) - paired} filtered commands have no {status_topic} "
                         "message of the same tick: not compared")
     if not have_status:
         warnings.append(f"no {status_topic} in the bag: ticks are timed by the receive time of "
                         "the filtered commands and every tick is filtered")
+    # Pass 2: inputs in log-time order, each tick run when its time comes
+    rows, skipped = _run_ticks(bag, filt, ticks, status_t, status_v, topics, warnings,
+                               state_topic=state_topic, nominal_topic=nominal_topic,
+                               obstacles_topic=obstacles_topic, max_obstacles=max_obstacles,
+                               copy=BagCopy(bag, writer, filtered_topic, out_topic or "")
+                               if writer is not None else None, progress=progress)
+    rows.sort(key=lambda r: r[0])
+    return RefilterResult.from_rows(rows, bag.start_ns(), robot.joint_names, tolerance,
+                                    skipped, warnings)
 
-    # The scene: static obstacles plus the recorded markers ---------------
+
+def _scene_updater(filt, max_obstacles: int) -> SceneUpdater:
+    """The scene: static obstacles plus the recorded markers (an empty one if none)."""
     scene = filt.scene
     if scene is None:
         from cbf_filter.core.scene import Scene
         scene = Scene()
         filt.set_scene(scene)
-    updater = SceneUpdater(scene, max_obstacles)
+    return SceneUpdater(scene, max_obstacles)
 
-    dec_state = bag.decoder(state_topic)
-    dec_nom = bag.decoder(nominal_topic)
+
+def _run_ticks(bag: Bag, filt, ticks: list[list], status_t: list[int], status_v: list[tuple],
+               topics: dict, warnings: list[str], *, state_topic: str, nominal_topic: str,
+               obstacles_topic: str | None, max_obstacles: int, copy: BagCopy | None,
+               progress: bool) -> tuple[list[tuple], int]:
+    """Pass 2 of :func:`refilter`: the rows (log_time, u_rec, u, held) and the
+    number of ticks skipped (no inputs yet, or their status not recorded)."""
+    updater = _scene_updater(filt, max_obstacles)
+    inputs = _LatestInputs(list(filt.robot.joint_names), warnings)
+    dec_state, dec_nom = bag.decoder(state_topic), bag.decoder(nominal_topic)
     dec_obs = (bag.decoder(obstacles_topic) if obstacles_topic and topics.get(obstacles_topic)
                and topics[obstacles_topic].count else None)
     need = [state_topic, nominal_topic] + ([obstacles_topic] if dec_obs else [])
-    if writer is not None:
-        from mcap_ros2._dynamic import serialize_dynamic
-        schema = bag.schema_of(filtered_topic)
-        encode = serialize_dynamic(schema.name, schema.data.decode())[schema.name]
-        chan = {}
-        for t, ti in topics.items():
-            s = bag.schema_of(t)
-            chan[t] = writer.add_channel(t, ti.type, s.data.decode() if s else None,
-                                         bag.channel_metadata(t))
-        out_cid = writer.add_channel(out_topic, "std_msgs/msg/Float64MultiArray",
-                                     schema.data.decode())
-
-    # Pass 2: inputs in log-time order, each tick run when its time comes --
-    state = {"q": None, "u": None}
+    if copy is not None:
+        copy.open_out()
     rows: list[tuple[int, Any, Any, bool]] = []
     skipped = 0
     bar = None
@@ -206,70 +328,35 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
 
     def run_tick(tk) -> None:
         nonlocal skipped
-        tick_ns, log_time, publish_time, u_rec, j = tk
+        _, log_time, publish_time, u_rec, j = tk
         if bar is not None:
             bar.update(1)
-        if state["q"] is None or state["u"] is None or (j is None and status_t):
+        if inputs.q is None or inputs.u is None or (j is None and status_t):
             skipped += 1  # no inputs yet, or a tick whose status was not recorded
             return
-        st = status_v[j] if j is not None else None
-        if st is not None and int(st[0]) in _HELD:  # stale/invalid input: the node held zero
-            u, h = np.zeros(n), True
-            filt.record_command(u)  # (the node's state prediction continues from it)
-        else:
-            t = st[1] if st is not None else (log_time - t_first) / 1e9
-            # The node's own prediction age and horizon when it recorded them
-            # (~/status fields q_age, horizon; older bags: none).
-            q_age = st[2] if st is not None and math.isfinite(st[2]) else 0.0
-            hor = st[3] if st is not None and math.isfinite(st[3]) else None
-            u = np.asarray(filt.step(state["q"], state["u"], t, q_age, hor,
-                                     deadline=replay_deadline(st[0] if st else None)).u,
-                           dtype=float)
-            h = False
-        rows.append((log_time, u_rec, u, h))
-        if writer is not None:
-            writer.write(out_cid, encode({"layout": {"dim": [], "data_offset": 0},
-                                          "data": [float(x) for x in u]}),
-                         log_time, publish_time)
+        u, held = _step_tick(filt, inputs, status_v[j] if j is not None else None,
+                             log_time, t_first)
+        rows.append((log_time, u_rec, u, held))
+        if copy is not None:
+            copy.command(u, log_time, publish_time)
 
-    name_index = None
     k = 0
     try:
-        for m in bag.raw_messages(None if writer is not None else need):
+        for m in bag.raw_messages(None if copy is not None else need):
             while k < len(ticks) and ticks[k][0] < m.log_time:
                 run_tick(ticks[k])
                 k += 1
-            if writer is not None:
-                writer.write(chan[m.topic], m.data, m.log_time, m.publish_time, m.sequence)
+            if copy is not None:
+                copy.message(m)
             if m.topic == state_topic:
-                js = dec_state(m.data)
-                names, pos = list(js.name), list(js.position)
-                try:
-                    if name_index is None or name_index[0] != names:
-                        index = {nm: i for i, nm in enumerate(names)}
-                        name_index = (names, [index[jn] for jn in robot.joint_names])
-                    state["q"] = np.array([pos[i] for i in name_index[1]], dtype=float)
-                except (KeyError, IndexError):
-                    name_index = None
-                    if len(warnings) < 20:
-                        warnings.append(f"a joint state lacks some of "
-                                        f"{', '.join(robot.joint_names)}: ignored")
+                inputs.state(dec_state(m.data))
             elif m.topic == nominal_topic:
-                state["u"] = np.asarray(dec_nom(m.data).data, dtype=float)
+                inputs.nominal(dec_nom(m.data))
             elif dec_obs is not None and m.topic == obstacles_topic:
                 _apply_markers(updater, filt, dec_obs(m.data), warnings)
-        while k < len(ticks):
-            run_tick(ticks[k])
-            k += 1
+        for tk in ticks[k:]:
+            run_tick(tk)
     finally:
         if bar is not None:
             bar.close()
-    t0 = t_first
-    rows.sort(key=lambda r: r[0])
-    shape = (0, n)
-    return RefilterResult(
-        np.array([(r[0] - t0) / 1e9 for r in rows]),
-        np.array([r[1] for r in rows]).reshape(-1, n) if rows else np.zeros(shape),
-        np.array([r[2] for r in rows]).reshape(-1, n) if rows else np.zeros(shape),
-        np.array([r[3] for r in rows], dtype=bool), list(robot.joint_names), tolerance,
-        skipped, warnings)
+    return rows, skipped

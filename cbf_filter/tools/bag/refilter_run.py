@@ -8,7 +8,7 @@ from typing import Any
 
 from .common import BagError
 from .reader import Bag
-from .refilter import _HELD, RefilterResult, replay_deadline
+from .refilter import _HELD, RefilterResult, BagCopy, replay_deadline
 from .writer import BagWriter
 
 class _SceneReplay:
@@ -53,6 +53,148 @@ class _SceneReplay:
         return up.scene.version == version
 
 
+def _read_records(bag: Bag, tick_topic: str, n: int) -> list[tuple[int, int, int, dict]]:
+    """The tick records (tick, log_time, publish_time, record) in log order."""
+    from cbf_filter.core import runinfo
+    need = runinfo.TICK_SCALARS + runinfo.TICK_VECTORS
+    dec = bag.decoder(tick_topic)
+    recs = []
+    for m in bag.raw_messages([tick_topic]):
+        msg = dec(m.data)
+        layout = [(d.label, d.size) for d in msg.layout.dim]
+        r = runinfo.decode_tick(layout, list(msg.data))
+        if any(k not in r for k in need):
+            raise BagError(f"{bag.path}: {tick_topic} lacks fields "
+                           f"{[k for k in need if k not in r]}")
+        if len(r["u"]) != n:
+            raise BagError(f"{bag.path}: {tick_topic} has {len(r['u'])} joints, the robot {n}")
+        recs.append((int(r["tick"]), m.log_time, m.publish_time, r))
+    return recs
+
+
+def _one_run(bag: Bag, recs: list, uncompared: list[str]) -> list:
+    """The records of the node's first run, without duplicates; what is not
+    compared (a later run, ticks before the recording, lost ticks) said in
+    ``uncompared``. In log order (one publisher, reliable: its order); a tick
+    index going back means the node restarted."""
+    restart = next((i for i in range(1, len(recs)) if recs[i][0] < recs[i - 1][0]), None)
+    if restart is not None:
+        uncompared.append(f"{len(recs) - restart} ticks of a later run of the node (it "
+                          f"restarted at {(recs[restart][1] - bag.start_ns()) / 1e9:.3f} s)")
+        recs = recs[:restart]
+    if recs and recs[0][0] > 0:
+        uncompared.append(f"{recs[0][0]} ticks before the recording started")
+    gaps = sum(b[0] - a[0] - 1 for a, b in zip(recs, recs[1:]) if b[0] > a[0] + 1)
+    if gaps:
+        uncompared.append(f"{gaps} ticks missing in the bag (the recorder lost them)")
+    if any(b[0] == a[0] for a, b in zip(recs, recs[1:])):
+        recs = [x for i, x in enumerate(recs) if i == 0 or x[0] != recs[i - 1][0]]
+    return recs
+
+
+def _clouds(bag: Bag, recs: list, cloud_topic: str | None, parameters, robot):
+    """The clouds the records name (:class:`~.refilter_cloud.CloudReplay`, None
+    if none) and their stamps."""
+    topics = bag.topics()
+    stamps = {r["cloud_stamp"] for *_, r in recs if math.isfinite(r.get("cloud_stamp", math.nan))}
+    if not stamps:
+        return None, stamps
+    if not (cloud_topic and topics.get(cloud_topic) and topics[cloud_topic].count):
+        raise BagError(f"{bag.path}: the tick records name {len(stamps)} clouds, but the bag "
+                       f"has no messages on the cloud topic {cloud_topic or '(none)'}")
+    from .refilter_cloud import CloudReplay
+    return CloudReplay(bag, cloud_topic, parameters or {}, robot, stamps), stamps
+
+
+def _copy_bag(bag: Bag, writer: BagWriter, tick_topic: str, out_topic: str) -> BagCopy:
+    """The whole bag (messages, metadata, attachments) copied to ``writer``,
+    then the refiltered commands' channel."""
+    copy = BagCopy(bag, writer, tick_topic, out_topic)  # a Float64MultiArray, like the commands
+    for md in bag.metadata():
+        writer.add_metadata(md.name, dict(md.metadata))
+    for at in bag.attachments():
+        writer.add_attachment(at.name, at.media_type, at.data, at.log_time)
+    for m in bag.raw_messages(None):
+        copy.message(m)
+    copy.open_out()
+    return copy
+
+
+class _TickReplay:
+    """Each tick record re-run as the node ran it, with the counts the
+    summary reports."""
+
+    def __init__(self, filt, configs: dict[int, dict], overrides: dict[str, Any],
+                 version: int, scenes: _SceneReplay, clouds) -> None:
+        self.filt, self.configs, self.overrides = filt, configs, overrides
+        self.version, self.scenes, self.clouds = version, scenes, clouds
+        self.missing_cfg: set[int] = set()
+        self.scene_off = self.stepped = self.same_q = self.cloud_off = 0
+
+    def _configure(self, r: dict) -> None:
+        """The configuration and obstacle set versions the record names."""
+        v = int(r["config_version"])
+        if v != self.version:
+            if v in self.configs:
+                try:
+                    self.filt.update_config(**{**self.configs[v], **self.overrides})
+                except ValueError as exc:
+                    raise BagError(f"configuration version {v} with the options: "
+                                   f"filter parameter {exc}") from None
+            else:
+                self.missing_cfg.add(v)
+            self.version = v
+        if not self.scenes.advance(int(r["scene_version"])):
+            self.scene_off += 1
+
+    def run(self, r: dict):
+        """The command, whether the node held zero, and whether the tick's
+        cloud is lost (re-run, not compared)."""
+        import numpy as np
+        filt, n = self.filt, self.filt.robot.n
+        self._configure(r)
+        if int(r["state"]) in _HELD:  # stale/invalid: the node sent zero without step()
+            return np.zeros(n), True, False
+        filt.record_command(np.asarray(r["u_prev"], dtype=float))
+        lost = False
+        if self.clouds is not None and not self.clouds.apply(filt, r):
+            self.cloud_off, lost = self.cloud_off + 1, True
+        try:
+            res = filt.step(np.asarray(r["q"], dtype=float),
+                            np.asarray(r["u_nom"], dtype=float), r["t"], r["q_age"],
+                            r["horizon"], deadline=replay_deadline(r["state"]))
+            u = np.asarray(res.u, dtype=float)
+            self.stepped += 1
+            if res.q_used is not None and np.array_equal(
+                    res.q_used, np.asarray(r["q_used"], dtype=float)):
+                self.same_q += 1
+        except Exception:  # the node sends zero on a filter error too
+            u = np.zeros(n)
+        vmax = filt.robot.velocity * filt.config.velocity_scale
+        u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else np.zeros(n)
+        return u, False, lost
+
+
+def _command_check(bag: Bag, filtered_topic: str | None, recs: list) -> str | None:
+    """How many records' commands are, in order, on ``filtered_topic`` (None
+    without messages there)."""
+    import numpy as np
+    topics = bag.topics()
+    if not (filtered_topic and topics.get(filtered_topic) and topics[filtered_topic].count):
+        return None
+    dec_f = bag.decoder(filtered_topic)
+    sent = [np.asarray(dec_f(m.data).data, dtype=float).tobytes()
+            for m in bag.raw_messages([filtered_topic])]
+    found, j = 0, 0
+    for x in recs:  # in order; a command the recorder lost does not stop the search
+        u = np.asarray(x[3]["u"], dtype=float).tobytes()
+        k = next((k for k in range(j, min(j + 50, len(sent))) if sent[k] == u), None)
+        if k is not None:
+            found, j = found + 1, k + 1
+    return (f"{found} of the {len(recs)} recorded ticks' commands are, in order, "
+            f"among the {len(sent)} messages on {filtered_topic}")
+
+
 def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
                  first_version: int, max_obstacles: int, obstacles_topic: str | None,
                  filtered_topic: str | None, overrides: dict[str, Any], tolerance: float,
@@ -71,158 +213,63 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
     ``filtered_topic``."""
     import numpy as np
 
-    from cbf_filter.core import runinfo
-    robot, n = filt.robot, filt.robot.n
+    robot = filt.robot
     warnings: list[str] = []
-    topics = bag.topics()
-    dec = bag.decoder(tick_topic)
-    recs = []
-    for m in bag.raw_messages([tick_topic]):
-        msg = dec(m.data)
-        layout = [(d.label, d.size) for d in msg.layout.dim]
-        r = runinfo.decode_tick(layout, list(msg.data))
-        if any(k not in r for k in runinfo.TICK_SCALARS + runinfo.TICK_VECTORS):
-            raise BagError(f"{bag.path}: {tick_topic} lacks fields "
-                           f"{[k for k in runinfo.TICK_SCALARS + runinfo.TICK_VECTORS if k not in r]}")
-        if len(r["u"]) != n:
-            raise BagError(f"{bag.path}: {tick_topic} has {len(r['u'])} joints, the robot {n}")
-        recs.append((int(r["tick"]), m.log_time, m.publish_time, r))
     uncompared: list[str] = []
     checks: list[str] = []
-    # In log order (one publisher, reliable: its order); a tick index going
-    # back means the node restarted: its later run is not compared.
-    restart = next((i for i in range(1, len(recs)) if recs[i][0] < recs[i - 1][0]), None)
-    if restart is not None:
-        uncompared.append(f"{len(recs) - restart} ticks of a later run of the node (it "
-                          f"restarted at {(recs[restart][1] - bag.start_ns()) / 1e9:.3f} s)")
-        recs = recs[:restart]
-    if recs and recs[0][0] > 0:
-        uncompared.append(f"{recs[0][0]} ticks before the recording started")
-    gaps = sum(b[0] - a[0] - 1 for a, b in zip(recs, recs[1:]) if b[0] > a[0] + 1)
-    if gaps:
-        uncompared.append(f"{gaps} ticks missing in the bag (the recorder lost them)")
-    dup = sum(1 for a, b in zip(recs, recs[1:]) if b[0] == a[0])
-    if dup:
-        recs = [x for i, x in enumerate(recs) if i == 0 or x[0] != recs[i - 1][0]]
-    clouds = None
-    stamps = {r["cloud_stamp"] for *_, r in recs if math.isfinite(r.get("cloud_stamp", math.nan))}
-    if stamps:
-        if not (cloud_topic and topics.get(cloud_topic) and topics[cloud_topic].count):
-            raise BagError(f"{bag.path}: the tick records name {len(stamps)} clouds, but the bag "
-                           f"has no messages on the cloud topic {cloud_topic or '(none)'}")
-        from .refilter_cloud import CloudReplay
-        clouds = CloudReplay(bag, cloud_topic, parameters or {}, robot, stamps)
+    topics = bag.topics()
+    recs = _one_run(bag, _read_records(bag, tick_topic, robot.n), uncompared)
+    clouds, stamps = _clouds(bag, recs, cloud_topic, parameters, robot)
     arrays = ([m.data for m in bag.raw_messages([obstacles_topic])]
               if obstacles_topic and topics.get(obstacles_topic) else [])
-    scenes = _SceneReplay(filt, max_obstacles, arrays)
-    version = first_version
-    if writer is not None:
-        from mcap_ros2._dynamic import serialize_dynamic
-        schema = bag.schema_of(tick_topic)  # a Float64MultiArray, like the commands
-        chan = {}
-        for t, ti in topics.items():
-            s = bag.schema_of(t)
-            chan[t] = writer.add_channel(t, ti.type, s.data.decode() if s else None,
-                                         bag.channel_metadata(t))
-        for md in bag.metadata():
-            writer.add_metadata(md.name, dict(md.metadata))
-        for at in bag.attachments():
-            writer.add_attachment(at.name, at.media_type, at.data, at.log_time)
-        for m in bag.raw_messages(None):
-            writer.write(chan[m.topic], m.data, m.log_time, m.publish_time, m.sequence)
-        out_cid = writer.add_channel(out_topic, "std_msgs/msg/Float64MultiArray",
-                                     schema.data.decode())
-        encode = serialize_dynamic(schema.name, schema.data.decode())[schema.name]
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(recs), unit="tick", file=sys.stderr, desc="refilter", leave=False)
+    replay = _TickReplay(filt, configs, overrides, first_version,
+                         _SceneReplay(filt, max_obstacles, arrays), clouds)
+    copy = _copy_bag(bag, writer, tick_topic, out_topic or "") if writer is not None else None
     rows = []
-    missing_cfg: set[int] = set()
-    scene_off = stepped = same_q = cloud_off = 0
-    for _, log_time, publish_time, r in recs:
-        if bar is not None:
-            bar.update(1)
-        v = int(r["config_version"])
-        if v != version:
-            if v in configs:
-                try:
-                    filt.update_config(**{**configs[v], **overrides})
-                except ValueError as exc:
-                    raise BagError(f"configuration version {v} with the options: "
-                                   f"filter parameter {exc}") from None
-            else:
-                missing_cfg.add(v)
-            version = v
-        if not scenes.advance(int(r["scene_version"])):
-            scene_off += 1
-        u_rec = np.asarray(r["u"], dtype=float)
-        held = int(r["state"]) in _HELD  # stale/invalid: the node sent zero without step()
-        lost = False  # the tick's cloud is not in the bag: re-run, not compared
-        if held:
-            u = np.zeros(n)
-        else:
-            filt.record_command(np.asarray(r["u_prev"], dtype=float))
-            if clouds is not None and not clouds.apply(filt, r):
-                cloud_off, lost = cloud_off + 1, True
-            try:
-                res = filt.step(np.asarray(r["q"], dtype=float),
-                                np.asarray(r["u_nom"], dtype=float), r["t"], r["q_age"],
-                                r["horizon"], deadline=replay_deadline(r["state"]))
-                u = np.asarray(res.u, dtype=float)
-                stepped += 1
-                if res.q_used is not None and np.array_equal(
-                        res.q_used, np.asarray(r["q_used"], dtype=float)):
-                    same_q += 1
-            except Exception:  # the node sends zero on a filter error too
-                u = np.zeros(n)
-            vmax = robot.velocity * filt.config.velocity_scale
-            u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else np.zeros(n)
+    for _, log_time, publish_time, r in (tqdm_ticks(recs) if progress else recs):
+        u, held, lost = replay.run(r)
         if not lost:
-            rows.append((log_time, u_rec, u, held))
-        if writer is not None:
-            writer.write(out_cid, encode({"layout": {"dim": [], "data_offset": 0},
-                                      "data": [float(x) for x in u]}), log_time, publish_time)
-    if bar is not None:
-        bar.close()
-    if missing_cfg:
-        warnings.append(f"run_info versions {sorted(missing_cfg)} are not in the bag: their "
-                        "ticks ran with the version before")
-    if scene_off:
-        warnings.append(f"{scene_off} ticks name an obstacle set version that the recorded "
-                        f"markers on {obstacles_topic} do not reach (markers before the "
-                        "recording started, or lost)")
-    if cloud_off:
-        # Such a tick filtered with an input the replay does not have: it is re-run
-        # (the sampler's stream stays in step) but its command is not compared.
-        uncompared.append(f"{cloud_off} ticks whose cloud could not be rebuilt (not in the bag: "
-                          f"{clouds.missing}; refused: {'; '.join(clouds.failed) or 'none'})")
+            rows.append((log_time, np.asarray(r["u"], dtype=float), u, held))
+        if copy is not None:
+            copy.command(u, log_time, publish_time)
+    _summarise(replay, obstacles_topic, warnings, uncompared)
     if clouds is not None:
         checks.append(f"{len(stamps)} clouds named by the tick records, read from {cloud_topic}")
-    checks.append(f"the predicted state (q_used) equals the node's on {same_q} of the "
-                  f"{stepped} ticks re-run through step")
+    checks.append(f"the predicted state (q_used) equals the node's on {replay.same_q} of the "
+                  f"{replay.stepped} ticks re-run through step")
     # The recorded commands: the records' own, checked against the command topic.
-    if filtered_topic and topics.get(filtered_topic) and topics[filtered_topic].count:
-        dec_f = bag.decoder(filtered_topic)
-        sent = [np.asarray(dec_f(m.data).data, dtype=float).tobytes()
-                for m in bag.raw_messages([filtered_topic])]
-        found, j = 0, 0
-        for x in recs:  # in order; a command the recorder lost does not stop the search
-            u = np.asarray(x[3]["u"], dtype=float).tobytes()
-            k = next((k for k in range(j, min(j + 50, len(sent))) if sent[k] == u), None)
-            if k is not None:
-                found, j = found + 1, k + 1
-        checks.append(f"{found} of the {len(recs)} recorded ticks' commands are, in order, "
-                     f"among the {len(sent)} messages on {filtered_topic}")
+    found = _command_check(bag, filtered_topic, recs)
+    if found is not None:
+        checks.append(found)
     else:
         warnings.append(f"no messages on {filtered_topic}: the recorded commands are the tick "
                         "records' own")
-    t0 = bag.start_ns()
-    shape = (0, n)
-    res = RefilterResult(
-        np.array([(x[0] - t0) / 1e9 for x in rows]),
-        np.array([x[1] for x in rows]).reshape(-1, n) if rows else np.zeros(shape),
-        np.array([x[2] for x in rows]).reshape(-1, n) if rows else np.zeros(shape),
-        np.array([x[3] for x in rows], dtype=bool), list(robot.joint_names), tolerance,
-        0, warnings, uncompared, checks)
-    return res
+    return RefilterResult.from_rows(rows, bag.start_ns(), robot.joint_names, tolerance, 0,
+                                    warnings, uncompared, checks)
+
+
+def tqdm_ticks(recs: list):
+    """``recs`` with a progress bar (closed at the end)."""
+    from tqdm import tqdm
+    with tqdm(recs, total=len(recs), unit="tick", file=sys.stderr, desc="refilter",
+              leave=False) as bar:
+        yield from bar
+
+
+def _summarise(replay: _TickReplay, obstacles_topic: str | None, warnings: list[str],
+               uncompared: list[str]) -> None:
+    """The replay's counts as warnings and uncompared ticks."""
+    if replay.missing_cfg:
+        warnings.append(f"run_info versions {sorted(replay.missing_cfg)} are not in the bag: "
+                        "their ticks ran with the version before")
+    if replay.scene_off:
+        warnings.append(f"{replay.scene_off} ticks name an obstacle set version that the "
+                        f"recorded markers on {obstacles_topic} do not reach (markers before "
+                        "the recording started, or lost)")
+    if replay.cloud_off:
+        # Such a tick filtered with an input the replay does not have: it is re-run
+        # (the sampler's stream stays in step) but its command is not compared.
+        clouds = replay.clouds
+        uncompared.append(f"{replay.cloud_off} ticks whose cloud could not be rebuilt (not in "
+                          f"the bag: {clouds.missing}; refused: "
+                          f"{'; '.join(clouds.failed) or 'none'})")
