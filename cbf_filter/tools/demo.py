@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cbf_filter.tools.demo_loop import Monitor, ParamChanges, spin_loop
 from cbf_filter.tools.robot_args import RobotFiles, add_robot_args
 
 NODES = ('mock_arm', 'filter_node', 'waypoint_follower')
@@ -136,14 +137,6 @@ def _node_cmd(node: str, params_file: Path, overrides: dict, remaps: dict) -> li
     return cmd
 
 
-def _outcome(future) -> tuple[bool, str]:
-    """(successful, reasons) of a SetParameters call."""
-    if not future.done() or future.result() is None:
-        return False, 'no answer'
-    rs = future.result().results
-    return all(r.successful for r in rs), '; '.join(r.reason for r in rs if r.reason)
-
-
 def _last_diag_int(diag: list, name_part: str, key: str) -> int:
     """The newest integer value ``key`` of a diagnostic status named ``*name_part*``."""
     for msg in reversed(diag):
@@ -174,6 +167,105 @@ def stop(procs: dict, timeout: float = 5.0) -> dict:
     return codes
 
 
+def _demo_env() -> tuple[int, dict]:
+    """A free ROS domain and the environment of the demo's processes."""
+    domain = free_domain_id(avoid=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1')
+    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    return domain, env
+
+
+def _commands(spath: Path, out: Path, rp: dict, method: str, route: str, obstacles: str,
+              extra_params: dict | None, follower_params: dict | None) -> dict[str, list[str]]:
+    """Each node's command line (mock_camera only for ``obstacles`` = cloud)."""
+    from cbf_filter.core.paths import share_dir
+    params_file = share_dir() / 'config' / 'gen3_filter.yaml'
+    route_params, route_remaps, route_nodes = ROUTES[route]
+    filter_scene, cloud_params, camera = spath, {}, None
+    if obstacles not in ('scene', 'cloud'):
+        raise ValueError(f"obstacles: '{obstacles}', must be scene or cloud")
+    if obstacles == 'cloud':
+        filter_scene, cloud_params, camera = cloud_setup(spath, out, rp)
+    return {
+        'mock_arm': _node_cmd('mock_arm', params_file, {**rp, 'scene_file': spath}, {}),
+        'filter_node': _node_cmd('filter_node', params_file,
+                                 {**rp, 'scene_file': filter_scene, 'method': method,
+                                  'allow_passthrough': str(method == 'passthrough').lower(),
+                                  **route_params, **cloud_params, **(extra_params or {})},
+                                 route_remaps),
+        **({'mock_camera': _node_cmd('mock_camera', params_file, camera, {})} if camera else {}),
+        **{n: _node_cmd(n, params_file, {}, {}) for n in route_nodes},
+        'waypoint_follower': _node_cmd('waypoint_follower', params_file,
+                                       {**rp, 'scene_file': spath, **(follower_params or {})},
+                                       {'/waypoint_follower/nominal_command':
+                                        '/filter_node/nominal_command'}),
+    }
+
+
+class _Processes:
+    """The demo's node processes (and the recorder), logging to ``out/logs``."""
+
+    def __init__(self, cmds: dict, env: dict, out: Path) -> None:
+        self.cmds, self.env = cmds, env
+        self.logs = {n: open(out / 'logs' / f'{n}.log', 'w') for n in cmds}  # noqa: SIM115
+        self.procs: dict = {}
+        self.recorder: dict = {}
+
+    def start(self, n: str) -> None:
+        self.procs[n] = subprocess.Popen(self.cmds[n], env=self.env, stdin=subprocess.DEVNULL,
+                                         stdout=self.logs[n], stderr=subprocess.STDOUT,
+                                         start_new_session=True)
+
+    def record(self, record: str, out: Path) -> None:
+        """A separate recorder process on the demo's domain (cbf-filter record)."""
+        self.recorder['recorder'] = subprocess.Popen(
+            [sys.executable, '-m', 'cbf_filter.tools.cli', 'record', str(record), '--overwrite'],
+            env=self.env, stdin=subprocess.DEVNULL,
+            stdout=open(out / 'logs' / 'recorder.log', 'w'),  # noqa: SIM115
+            stderr=subprocess.STDOUT, start_new_session=True)
+        time.sleep(1.0)  # let it subscribe before the motion starts
+
+    def stop(self) -> dict:
+        codes = stop(self.procs, timeout=10.0)  # (a loaded machine: exits take seconds)
+        if self.recorder:
+            codes.update(stop(self.recorder, timeout=10.0))
+        for f in self.logs.values():
+            f.close()
+        return codes
+
+
+def _measure(res: DemoResult, mon: Monitor, t0: float, out: Path, name: str) -> None:
+    """The figures of :class:`DemoResult` from what the monitor heard."""
+    from cbf_filter.core.states import HELD_STATES
+    from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS
+    states, status = mon.states, mon.status
+    res.goal_reached = bool(mon.arrived)
+    res.overruns = _last_diag_int(mon.diag, 'safety filter', 'overruns')
+    if states:
+        res.min_clearance_mm = min(h for _, h in states) * 1e3
+    if not status:
+        return
+    col = {f: i for i, f in enumerate(STATUS_FIELDS)}
+    S = np.array(status, dtype=float)
+    res.status, res.clearance = S, states
+    ok = ~np.isin(S[:, col['state']], [STATE_CODES[s] for s in HELD_STATES])
+    tick = S[ok, col['tick_ms']]
+    tick = tick[np.isfinite(tick)]
+    if tick.size:
+        res.tick_median_ms = float(np.median(tick))
+        res.tick_p99_ms = float(np.percentile(tick, 99))
+    res.ticks = len(S)
+    res.fast_share = float(np.mean(S[:, col['state']] == STATE_CODES['fast']))
+    res.fallbacks = int(np.nanmax(S[:, col['fallbacks']]))
+    res.deadlines = int(np.nanmax(S[:, col['deadlines']]))
+    hs = S[:, col['h']]
+    if np.any(np.isfinite(hs)):
+        res.min_status_h_mm = float(np.nanmin(hs)) * 1e3
+    res.plot = str(plot(S, col, states, t0, out, name, res.method))
+
+
 def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60.0,
         out_dir: str | os.PathLike = 'out', progress: bool = True,
         extra_params: dict | None = None, follower_params: dict | None = None,
@@ -189,15 +281,8 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     ``route``: how the filtered command reaches the arm (:data:`ROUTES`).
     ``obstacles``: ``scene`` (the filter's scene file has them) or ``cloud``
     (only a mock_camera's cloud of them: :func:`cloud_setup`)."""
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Bool, Float64MultiArray
-
     from cbf_filter.core.distance import DistanceModel
-    from cbf_filter.core.states import HELD_STATES
-    from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS, joint_positions
-    from cbf_filter.core.paths import scene_path, share_dir
+    from cbf_filter.core.paths import scene_path
     from cbf_filter.core.safety_filter import obstacle_geometries
     from cbf_filter.core.scene import load_scene
 
@@ -211,174 +296,37 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     robot = robot_files.load(sc, collision_geometry='mesh')
     rp = robot_files.node_params(robot)  # the same robot in every node
     dist = DistanceModel(robot, obstacle_geometries(sc, 0.0))
-    domain = free_domain_id(avoid=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONUNBUFFERED='1')
-    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
-    env.pop('ROS_LOCALHOST_ONLY', None)
-    params_file = share_dir() / 'config' / 'gen3_filter.yaml'
-    route_params, route_remaps, route_nodes = ROUTES[route]
-    filter_scene, cloud_params, camera = spath, {}, None
-    if obstacles not in ('scene', 'cloud'):
-        raise ValueError(f"obstacles: '{obstacles}', must be scene or cloud")
-    if obstacles == 'cloud':
-        filter_scene, cloud_params, camera = cloud_setup(spath, out, rp)
-    cmds = {
-        'mock_arm': _node_cmd('mock_arm', params_file, {**rp, 'scene_file': spath}, {}),
-        'filter_node': _node_cmd('filter_node', params_file,
-                                 {**rp, 'scene_file': filter_scene, 'method': method,
-                                  'allow_passthrough': str(method == 'passthrough').lower(),
-                                  **route_params, **cloud_params, **(extra_params or {})},
-                                 route_remaps),
-        **({'mock_camera': _node_cmd('mock_camera', params_file, camera, {})} if camera else {}),
-        **{n: _node_cmd(n, params_file, {}, {}) for n in route_nodes},
-        'waypoint_follower': _node_cmd('waypoint_follower', params_file,
-                                       {**rp, 'scene_file': spath, **(follower_params or {})},
-                                       {'/waypoint_follower/nominal_command':
-                                        '/filter_node/nominal_command'}),
-    }
-    logs = {n: open(out / 'logs' / f'{n}.log', 'w') for n in cmds}  # noqa: SIM115
+    domain, env = _demo_env()
+    cmds = _commands(spath, out, rp, method, route, obstacles, extra_params, follower_params)
+    procs = _Processes(cmds, env, out)
     res.logs = {n: str(out / 'logs' / f'{n}.log') for n in cmds}
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node('demo_monitor', context=ctx)
-    states, status, arrived = [], [], [False]
-    t_ref = [None]
-
-    def on_state(msg):
-        try:
-            q = joint_positions(msg, robot.joint_names)
-        except ValueError:
-            return
-        t = time.monotonic()
-        states.append((t, dist.h(q)))
-
-    node.create_subscription(JointState, '/joint_states', on_state, 50)
-    node.create_subscription(Float64MultiArray, '/filter_node/status',
-                             lambda m: status.append(list(m.data)), 50)
-    node.create_subscription(Bool, '/waypoint_follower/arrived',
-                             lambda m: arrived.__setitem__(0, arrived[0] or m.data), 10)
-    executor = rclpy.executors.SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    diag = []
-    node.create_subscription(DiagnosticArray, '/diagnostics', diag.append, 10)
-
-    def start(n: str) -> None:
-        procs[n] = subprocess.Popen(cmds[n], env=env, stdin=subprocess.DEVNULL, stdout=logs[n],
-                                    stderr=subprocess.STDOUT, start_new_session=True)
-
-    # The follower starts once the monitor hears the arm and the filter, so
-    # that the whole motion is on record.
-    procs: dict = {}
-    recorder: dict = {}
-    if record:
-        # A separate recorder process on the demo's domain (cbf-filter record).
-        recorder['recorder'] = subprocess.Popen(
-            [sys.executable, '-m', 'cbf_filter.tools.cli', 'record', str(record), '--overwrite'],
-            env=env, stdin=subprocess.DEVNULL, stdout=open(out / 'logs' / 'recorder.log', 'w'),  # noqa: SIM115
-            stderr=subprocess.STDOUT, start_new_session=True)
-        time.sleep(1.0)  # let it subscribe before the motion starts
-    for n in route_nodes:
-        start(n)
-    start('mock_arm')
-    if camera:
-        start('mock_camera')
-    start('filter_node')
-    changes = sorted(param_changes or [], key=lambda c: c[0])
-    pending: list = []
-    if changes:
-        from rcl_interfaces.srv import SetParameters
-        from rclpy.parameter import Parameter
-        set_client = node.create_client(SetParameters, '/filter_node/set_parameters')
-    col = {f: i for i, f in enumerate(STATUS_FIELDS)}
-    names = {v: k for k, v in STATE_CODES.items()}
-    t_start = time.monotonic()
-    next_print, t_arrived = 0.0, None
+    mon = Monitor(domain, robot, dist)
+    t_ref, t_start = None, time.monotonic()
     try:
-        while True:
-            executor.spin_once(timeout_sec=0.05)
-            now = time.monotonic()
-            dead = [n for n, p in procs.items() if p.poll() is not None]
-            if dead:
-                res.error = f'{dead[0]} exited with code {procs[dead[0]].returncode}'
-                break
-            if t_ref[0] is None:
-                if 'waypoint_follower' not in procs and states and diag:
-                    start('waypoint_follower')
-                # With a camera, the run's time starts once the filter has its first
-                # cloud (until then it holds the arm: state waiting).
-                if status and (camera is None or status[-1][0] != STATE_CODES['waiting']):
-                    t_ref[0] = now
-                elif now - t_start > 60.0:
-                    res.error = 'the loop did not start within 60 s'
-                    break
-                continue
-            if changes and now - t_ref[0] >= changes[0][0]:
-                values = changes.pop(0)[1]
-                req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
-                                                        for k, v in values.items()])
-                pending.append((sorted(values), set_client.call_async(req)))
-            if arrived[0] and t_arrived is None:
-                t_arrived = now
-            if (t_arrived is not None and now - t_arrived > 0.5) or now - t_ref[0] > duration:
-                break
-            if progress and now >= next_print and status and not sys.stdout.isatty():
-                s = status[-1]  # a log, not a terminal: one line every 2 s
-                sys.stdout.write(f' t {now - t_ref[0]:5.1f}/{duration:g} s | '
-                                 f'{names.get(int(s[0]), "?")} | h {s[col["h"]] * 1e3:.1f} mm | '
-                                 f'fallbacks {int(s[col["fallbacks"]])}\n')
-                next_print = now + 2.0
-            elif progress and now >= next_print and status:
-                s = status[-1]
-                h = min((h for _, h in states), default=math.nan)
-                sys.stdout.write(
-                    f'\r t {now - t_ref[0]:5.1f}/{duration:g} s | {names.get(int(s[0]), "?"):11s}'
-                    f' | h {s[col["h"]] * 1e3:7.1f} mm (min {h * 1e3:6.1f}) | tick '
-                    f'{s[col["tick_ms"]]:5.2f} ms | fallbacks {int(s[col["fallbacks"]])}   ')
-                sys.stdout.flush()
-                next_print = now + 0.2
-        deadline = time.monotonic() + 5.0
-        while any(not f.done() for _, f in pending) and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        res.param_results = [(k, *_outcome(f)) for k, f in pending]
+        if record:
+            procs.record(record, out)
+        for n in ROUTES[route][2]:
+            procs.start(n)
+        procs.start('mock_arm')
+        if 'mock_camera' in cmds:
+            procs.start('mock_camera')
+        procs.start('filter_node')
+        params = ParamChanges(mon.node, param_changes)
+        t_ref, t_start, res.error = spin_loop(mon, procs, params, 'mock_camera' in cmds,
+                                          duration, progress)
+        res.param_results = params.results(mon.executor)
     finally:
         if progress and sys.stdout.isatty():
             sys.stdout.write('\n')
-        codes = stop(procs, timeout=10.0)  # (a loaded machine: exits take seconds)
-        if recorder:
-            codes.update(stop(recorder, timeout=10.0))
+        codes = procs.stop()
+        if procs.recorder:
             res.record = str(record)
-        for f in logs.values():
-            f.close()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
+        mon.close()
     bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
     if bad and not res.error:
         res.error = 'unclean shutdown: ' + ', '.join(f'{n} exit {c}' for n, c in bad.items())
-    res.elapsed = (time.monotonic() - t_ref[0]) if t_ref[0] else 0.0
-    res.goal_reached = bool(arrived[0])
-    res.overruns = _last_diag_int(diag, 'safety filter', 'overruns')
-    if states:
-        res.min_clearance_mm = min(h for _, h in states) * 1e3
-    if status:
-        S = np.array(status, dtype=float)
-        res.status, res.clearance = S, states
-        ok = ~np.isin(S[:, col['state']], [STATE_CODES[s] for s in HELD_STATES])
-        tick = S[ok, col['tick_ms']]
-        tick = tick[np.isfinite(tick)]
-        if tick.size:
-            res.tick_median_ms = float(np.median(tick))
-            res.tick_p99_ms = float(np.percentile(tick, 99))
-        res.ticks = len(S)
-        res.fast_share = float(np.mean(S[:, col['state']] == STATE_CODES['fast']))
-        res.fallbacks = int(np.nanmax(S[:, col['fallbacks']]))
-        res.deadlines = int(np.nanmax(S[:, col['deadlines']]))
-        hs = S[:, col['h']]
-        if np.any(np.isfinite(hs)):
-            res.min_status_h_mm = float(np.nanmin(hs)) * 1e3
-        res.plot = str(plot(S, col, states, t_ref[0] or t_start, out, sc.name or str(scene),
-                            method))
+    res.elapsed = (time.monotonic() - t_ref) if t_ref else 0.0
+    _measure(res, mon, t_ref or t_start, out, sc.name or str(scene))
     return res
 
 
