@@ -74,35 +74,29 @@ def _parse_set(items: Sequence[str]) -> dict[str, Any]:
     return out
 
 
-def refilter_bag(opt: RefilterOptions) -> int:
-    """Refilter the bag and print the comparison; 1 if ``opt.check`` and some
-    tick differs beyond the tolerance, else 0."""
-    bag = Bag(opt.bag)
-    bag.require_complete(opt.allow_truncated)
-    if opt.out is not None and Path(opt.out).resolve() == bag.path.resolve():
-        raise BagError("--out must differ from the input bag")
-    topics = bag.topics()  # validates the whole index before the slow imports
-
-    from cbf_filter.core.paths import scene_path
-    from ..robot_args import RobotFiles
-    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
-    from cbf_filter.core.scene import Scene, load_scene
-
-    early: list[str] = []
-    run = load_run(bag, early)
-    tr = _resolve_topic
+def _topic_roles(opt: RefilterOptions, run) -> dict[str, str]:
+    """Each role's topic: the option, else the run's, else the default."""
     topic = {}
     for name, role, default in TOPIC_ROLES:
         given = getattr(opt, f"{name.replace('-', '_')}_topic")
-        topic[role] = tr(given) if given else (run.topic(role) if run and run.topic(role)
-                                               else default)
-    ticks = topics.get(topic["tick_input"])
-    tick_topic = topic["tick_input"] if ticks and ticks.count else None
+        topic[role] = _resolve_topic(given) if given else (
+            run.topic(role) if run and run.topic(role) else default)
+    return topic
+
+
+def _changes(opt: RefilterOptions) -> dict[str, Any]:
+    """The filter parameters the options override (--set, --method, --kappa)."""
     changes = _parse_set(opt.set)
     if opt.method is not None:
         changes["method"] = opt.method
     if opt.kappa is not None:
         changes["kappa"] = opt.kappa
+    return changes
+
+
+def _run_configs(run, early: list[str]) -> dict[int, dict]:
+    """The run's filter configurations by version, without parameters unknown here."""
+    from cbf_filter.core.safety_filter import FilterConfig
     known = {f.name for f in fields(FilterConfig)}
     configs = {}
     if run is not None:
@@ -112,11 +106,16 @@ def refilter_bag(opt: RefilterOptions) -> int:
                 early.append(f"the bag's filter parameters {', '.join(unknown)} are unknown "
                              "here: ignored")
             configs[v] = {k: x for k, x in cfg.items() if k in known}
-    try:
-        config = FilterConfig(**{**(configs[run.first["version"]] if run else {}),
-                                 **changes}).validate()
-    except ValueError as exc:
-        raise BagError(f"filter parameter {exc}") from None
+    return configs
+
+
+def _scene_and_robot(opt: RefilterOptions, run, early: list[str]):
+    """The scene (the option's, else the run's, else none), its name, and the
+    robot (the robot options, else the one the node loaded)."""
+    from cbf_filter.core.paths import scene_path
+    from cbf_filter.core.scene import Scene, load_scene
+
+    from ..robot_args import RobotFiles
     try:
         if opt.scene:
             scene, scene_name = load_scene(scene_path(opt.scene)), opt.scene
@@ -137,6 +136,12 @@ def refilter_bag(opt: RefilterOptions) -> int:
             robot = robot_from_run(run.first, opt.package_path)
     except (ValueError, OSError) as exc:
         raise BagError(f"robot: {exc}") from None
+    return scene, scene_name, robot
+
+
+def _source_notes(bag: Bag, run, tick_topic: str | None, topic: dict[str, str],
+                  early: list[str]) -> None:
+    """What the bag lacks (run_info, tick records) and what that means."""
     no_run = ("no run_info of a filter node (robot, scene, parameters, topic roles)")
     no_ticks = f"no tick records ({topic['tick_input']})"
     by_time = "ticks are paired with the inputs by log time and may not reproduce exactly"
@@ -152,46 +157,42 @@ def refilter_bag(opt: RefilterOptions) -> int:
     if tick_topic is None and run is not None and run.topic("cloud"):
         early.append(f"the run had a cloud_topic ({run.topic('cloud')}); without tick records "
                      "its clouds are not replayed: the ticks that used one will differ")
+
+
+def refilter_bag(opt: RefilterOptions) -> int:
+    """Refilter the bag and print the comparison; 1 if ``opt.check`` and some
+    tick differs beyond the tolerance, else 0."""
+    bag = Bag(opt.bag)
+    bag.require_complete(opt.allow_truncated)
+    if opt.out is not None and Path(opt.out).resolve() == bag.path.resolve():
+        raise BagError("--out must differ from the input bag")
+    topics = bag.topics()  # validates the whole index before the slow imports
+
+    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
+
+    early: list[str] = []
+    run = load_run(bag, early)
+    topic = _topic_roles(opt, run)
+    ticks = topics.get(topic["tick_input"])
+    tick_topic = topic["tick_input"] if ticks and ticks.count else None
+    changes = _changes(opt)
+    configs = _run_configs(run, early)
+    try:
+        config = FilterConfig(**{**(configs[run.first["version"]] if run else {}),
+                                 **changes}).validate()
+    except ValueError as exc:
+        raise BagError(f"filter parameter {exc}") from None
+    scene, scene_name, robot = _scene_and_robot(opt, run, early)
+    _source_notes(bag, run, tick_topic, topic, early)
     for w in early:
         print(f"warning: {w}", file=sys.stderr)
     filt = SafetyFilter(robot, scene, config)
-    writer = BagWriter(opt.out) if opt.out else None
-    out_topic = topic["filtered_command"] + REFILTERED_TOPIC_SUFFIX
-    ok = False
-    max_obstacles = int(run.first["parameters"].get("max_obstacles", 256)) if run else 256
-    try:
-        if tick_topic is not None:
-            res = refilter_run(bag, filt, tick_topic=tick_topic, configs=configs,
-                               first_version=run.first["version"] if run else 0,
-                               max_obstacles=max_obstacles,
-                               obstacles_topic=topic["obstacles"],
-                               filtered_topic=topic["filtered_command"], overrides=changes,
-                               tolerance=opt.tolerance, writer=writer, out_topic=out_topic,
-                               progress=bag.message_count() > PROGRESS_THRESHOLD,
-                               cloud_topic=run.topic("cloud") if run else None,
-                               parameters=run.first["parameters"] if run else None)
-        else:
-            res = refilter(bag, filt, state_topic=topic["state"], nominal_topic=topic["nominal"],
-                           filtered_topic=topic["filtered_command"], status_topic=topic["status"],
-                           obstacles_topic=topic["obstacles"], tolerance=opt.tolerance,
-                           writer=writer, out_topic=out_topic,
-                           progress=bag.message_count() > PROGRESS_THRESHOLD,
-                           max_obstacles=max_obstacles)
-        ok = True
-    finally:
-        if writer is not None:
-            writer.close()
-            if not ok:
-                writer.path.unlink(missing_ok=True)
+    res, out_path = _refilter_to(opt, bag, filt, run, topic, tick_topic, configs, changes)
     for w in res.warnings:
         print(f"warning: {w}", file=sys.stderr)
-    T = len(res.times)
-    if T == 0:
+    if len(res.times) == 0:
         raise BagError(f"{bag.path}: no filtered command after both a joint state and a "
                        "nominal command")
-    d = res.diff
-    k = int(d.argmax())
-    tick, joint = divmod(k, d.shape[1])
     c = config
     print(f"refilter {bag.path}: method {c.method}, kappa {c.kappa:g} 1/s, rate {c.rate_hz:g} Hz, "
           f"scene {scene_name} ({len(filt.scene) if filt.scene else 0} obstacles at the end)")
@@ -201,8 +202,61 @@ def refilter_bag(opt: RefilterOptions) -> int:
               f"{run.first['robot'].get('name', '?')}, {len(run.infos)} configuration "
               f"version{'s' if len(run.infos) != 1 else ''})"
               + (f"; overridden: {', '.join(given)}" if given else ""))
+    _print_comparison(res, tick_topic is not None)
+    if opt.report:
+        T = len(res.times)
+        plot_report(res, opt.report, f"{bag.path.name}: recorded vs refiltered ({c.method}, "
+                    f"kappa {c.kappa:g}); {res.beyond}/{T} ticks beyond {res.tolerance:g} rad/s")
+        print(f"report:           {opt.report}")
+    if out_path is not None:
+        print(f"refiltered bag:   {out_path} "
+              f"(topic {topic['filtered_command'] + REFILTERED_TOPIC_SUFFIX})")
+    return 1 if opt.check and res.beyond else 0
+
+
+def _refilter_to(opt: RefilterOptions, bag: Bag, filt, run, topic: dict[str, str],
+                 tick_topic: str | None, configs: dict[int, dict], changes: dict[str, Any]):
+    """The refilter result (from the tick records if there are any, else by
+    log time) and the refiltered bag's path (None without --out; removed if
+    the refilter fails)."""
+    writer = BagWriter(opt.out) if opt.out else None
+    out_topic = topic["filtered_command"] + REFILTERED_TOPIC_SUFFIX
+    ok = False
+    max_obstacles = int(run.first["parameters"].get("max_obstacles", 256)) if run else 256
+    progress = bag.message_count() > PROGRESS_THRESHOLD
+    try:
+        if tick_topic is not None:
+            res = refilter_run(bag, filt, tick_topic=tick_topic, configs=configs,
+                               first_version=run.first["version"] if run else 0,
+                               max_obstacles=max_obstacles,
+                               obstacles_topic=topic["obstacles"],
+                               filtered_topic=topic["filtered_command"], overrides=changes,
+                               tolerance=opt.tolerance, writer=writer, out_topic=out_topic,
+                               progress=progress,
+                               cloud_topic=run.topic("cloud") if run else None,
+                               parameters=run.first["parameters"] if run else None)
+        else:
+            res = refilter(bag, filt, state_topic=topic["state"], nominal_topic=topic["nominal"],
+                           filtered_topic=topic["filtered_command"], status_topic=topic["status"],
+                           obstacles_topic=topic["obstacles"], tolerance=opt.tolerance,
+                           writer=writer, out_topic=out_topic, progress=progress,
+                           max_obstacles=max_obstacles)
+        ok = True
+    finally:
+        if writer is not None:
+            writer.close()
+            if not ok:
+                writer.path.unlink(missing_ok=True)
+    return res, writer.path if writer is not None else None
+
+
+def _print_comparison(res, from_records: bool) -> None:
+    """The ticks compared, the checks and the differences."""
+    T = len(res.times)
+    d = res.diff
+    tick, joint = divmod(int(d.argmax()), d.shape[1])
     held = int(res.held.sum())
-    if tick_topic is not None:
+    if from_records:
         print(f"ticks compared:   {T} of {T} tick records ({held} held at zero by the node for "
               f"stale/invalid input, re-run as zero); not compared: "
               f"{'; '.join(res.uncompared) or 'none'}")
@@ -215,10 +269,3 @@ def refilter_bag(opt: RefilterOptions) -> int:
           f"t = {res.times[tick]:.3f} s)")
     print(f"mean |diff|:      {d.mean():.3e} rad/s")
     print(f"beyond tolerance: {res.beyond} of {T} ticks (tolerance {res.tolerance:g} rad/s)")
-    if opt.report:
-        plot_report(res, opt.report, f"{bag.path.name}: recorded vs refiltered ({c.method}, "
-                    f"kappa {c.kappa:g}); {res.beyond}/{T} ticks beyond {res.tolerance:g} rad/s")
-        print(f"report:           {opt.report}")
-    if writer is not None:
-        print(f"refiltered bag:   {writer.path} (topic {out_topic})")
-    return 1 if opt.check and res.beyond else 0
