@@ -26,11 +26,9 @@ class ReplayOptions:
     allow_truncated: bool = False
 
 
-def replay(opt: ReplayOptions) -> int:
-    """Publish the bag's messages (all, ``opt.topics`` or the filter node's inputs)."""
-    bag = Bag(opt.bag)
-    bag.require_complete(opt.allow_truncated)
-    topics = bag.topics()
+def _replay_topics(opt: ReplayOptions, bag: Bag, topics: dict) -> list[str]:
+    """The topics to publish (all, ``opt.topics`` or the filter node's inputs),
+    those with messages."""
     if opt.inputs and opt.topics:
         raise BagError("give --inputs or --topics, not both")
     if opt.inputs:
@@ -53,21 +51,36 @@ def replay(opt: ReplayOptions) -> int:
     want = [t for t in want if topics[t].count > 0]
     if not want:
         raise BagError(f"{bag.path}: no messages to replay")
-    classes = {t: message_class(topics[t].type) for t in want}
+    return want
+
+
+def _publishers(node, bag: Bag, classes: dict) -> dict:
+    """A reliable publisher per topic; latched (transient local) as recorded."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    pubs = {}
+    for t, cls in classes.items():
+        md = bag.channel_metadata(t)
+        latched = md.get(QOS_DURABILITY_KEY) == "transient_local"
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000 if not latched else 100,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                     else DurabilityPolicy.VOLATILE))
+        pubs[t] = node.create_publisher(cls, t, qos)
+    return pubs
+
+
+def replay(opt: ReplayOptions) -> int:
+    """Publish the bag's messages (all, ``opt.topics`` or the filter node's inputs)."""
+    bag = Bag(opt.bag)
+    bag.require_complete(opt.allow_truncated)
+    topics = bag.topics()
+    want = _replay_topics(opt, bag, topics)
+    classes = {t: message_class(topics[t].type) for t in want}  # (before ROS starts)
 
     from rclpy.duration import Duration
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     with private_node("replay") as (node, executor, stop):
-        pubs = {}
-        for t in want:
-            md = bag.channel_metadata(t)
-            latched = md.get(QOS_DURABILITY_KEY) == "transient_local"
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000 if not latched else 100,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
-                                         else DurabilityPolicy.VOLATILE))
-            pubs[t] = node.create_publisher(classes[t], t, qos)
+        pubs = _publishers(node, bag, classes)
         counts = {t: 0 for t in want}
         total = sum(topics[t].count for t in want)
 
