@@ -295,6 +295,83 @@ def _progress(opt: SoakOptions, out):
                 dynamic_ncols=True)
 
 
+class _SoakRun:
+    """One soak: the scene (jittered), the filter, the ground truth, the
+    nominal command and the tallies, stepped one tick at a time."""
+
+    def __init__(self, opt: SoakOptions, trace: list | None) -> None:
+        from cbf_filter.core.paths import scene_path
+        from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
+        from cbf_filter.core.scene import load_scene
+
+        from .robot_args import RobotFiles
+
+        self.opt, self.trace = opt, trace
+        rng = self.rng = np.random.default_rng(opt.seed)
+        scene = self.scene = load_scene(scene_path(opt.scene))
+        robot = self.robot = RobotFiles(opt.urdf, opt.srdf, tuple(opt.package_path)).load(scene)
+        n = robot.n
+        add_jitter(scene, rng, opt.jitter, opt.part_jitter)
+        self.single = single_piece(scene)
+        cfg = self.cfg = FilterConfig(**{**dict(method=opt.method, samples=opt.samples,
+                                                rate_hz=opt.rate_hz, seed=opt.seed,
+                                                fallback=opt.fallback), **opt.config})
+        self.filt = SafetyFilter(robot, scene, cfg)
+        self.dt, self.vmax = cfg.dt, self.filt.vmax
+        truth = self.truth = Truth(robot, scene)
+        self.q = clear_start(robot, truth.model, np.asarray(
+            scene.start if scene.start is not None else np.zeros(n), float), rng,
+            cfg.margin + 0.01)
+        self.nominal = Nominal(opt, rng, self.vmax,
+                               [self.q.copy()] + [np.asarray(w, float) for w in scene.waypoints])
+        self.warmup = opt.warmup or min(2000, max(1, opt.ticks // 10))
+        self.tally, self.memory = Tally(), MemoryTrace()
+        self.tick_ms = np.empty(opt.ticks)
+        self.next_shuffle = opt.reshuffle
+        self.lower = np.where(np.isfinite(robot.lower), robot.lower, -np.inf)
+        self.upper = np.where(np.isfinite(robot.upper), robot.upper, np.inf)
+        self.clock: RealTime | None = None
+
+    def tick(self, k: int) -> None:
+        """Tick ``k``: the nominal command, the filter, the ground truth along
+        the segment, the arm's motion."""
+        opt, tally, clock, truth, dt = self.opt, self.tally, self.clock, self.truth, self.dt
+        q = self.q
+        t = k * dt if clock is None else clock.wait(k)
+        u_nom, bad = self.nominal.command(q, t, dt)
+        if bad is not None:
+            tally.injected[bad] += 1
+        if opt.reshuffle > 0 and t >= self.next_shuffle and len(self.scene):
+            self.next_shuffle = t + opt.reshuffle
+            if reshuffle(self.scene, truth.model, self.single, q, self.rng):
+                tally.counts["scene_changes"] += 1
+        # -- the filter (real time: the arm moves on while it computes)
+        if clock is not None:
+            q = clock.before_step(q, t)
+        t0 = time.perf_counter()
+        res = self.filt.step(q, u_nom, t)
+        self.tick_ms[k] = (time.perf_counter() - t0) * 1e3
+        u = tally.output(res, bad, self.vmax)
+        # -- ground truth along the segment (robot and obstacles moving)
+        truth.sync(t)
+        if clock is None:  # simulated time: the command acts for exactly dt
+            h_seg, seg_pair = segment_truth(truth.model, truth.placer, q, u * dt, t, dt,
+                                            opt.substeps)
+        else:  # real time: the motion since the last check, under the commands that ran
+            h_seg, seg_pair = clock.worst
+            clock.worst = (math.inf, None)
+        tally.truth(k, h_seg, seg_pair, u)
+        if self.trace is not None:
+            self.trace.append((k, res.path, res.reason, res.h, h_seg,
+                               res.closest.label if res.closest else "",
+                               float(np.linalg.norm(u)), float(np.linalg.norm(u_nom))
+                               if u_nom.shape == (self.robot.n,) else math.nan))
+        q = q + u * dt if clock is None else clock.after_step(q, u, truth.placer)
+        if np.any(q < self.lower - 1e-9) or np.any(q > self.upper + 1e-9):
+            tally.counts["position_limit_ticks"] += 1
+        self.q = q
+
+
 def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dict:
     """Run the soak (module docstring) and return its report (``build_report``).
 
@@ -305,68 +382,17 @@ def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dic
             filter h, true h, closest pair, ‖u‖, ‖u_nom‖).
     """
     from cbf_filter.core.paths import scene_path
-    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
-    from cbf_filter.core.scene import load_scene
 
-    from .robot_args import RobotFiles
-
-    rng = np.random.default_rng(opt.seed)
-    scene = load_scene(scene_path(opt.scene))
-    robot = RobotFiles(opt.urdf, opt.srdf, tuple(opt.package_path)).load(scene)
-    n = robot.n
-    add_jitter(scene, rng, opt.jitter, opt.part_jitter)
-    single = single_piece(scene)
-    cfg = FilterConfig(**{**dict(method=opt.method, samples=opt.samples, rate_hz=opt.rate_hz,
-                                 seed=opt.seed, fallback=opt.fallback), **opt.config})
-    filt = SafetyFilter(robot, scene, cfg)
-    dt, vmax = cfg.dt, filt.vmax
-    truth = Truth(robot, scene)
-    q = clear_start(robot, truth.model, np.asarray(scene.start if scene.start is not None
-                                                   else np.zeros(n), float), rng, cfg.margin + 0.01)
-    nominal = Nominal(opt, rng, vmax, [q.copy()] + [np.asarray(w, float) for w in scene.waypoints])
-    warmup = opt.warmup or min(2000, max(1, opt.ticks // 10))
-    tally, memory = Tally(), MemoryTrace()
-    tick_ms = np.empty(opt.ticks)
-    next_shuffle = opt.reshuffle
-    lower = np.where(np.isfinite(robot.lower), robot.lower, -np.inf)
-    upper = np.where(np.isfinite(robot.upper), robot.upper, np.inf)
+    run = _SoakRun(opt, trace)
+    tally, memory = run.tally, run.memory
     bar = _progress(opt, out)
     memory.sample(0)
     wall0 = time.perf_counter()
-    clock = RealTime(truth.model, cfg, opt.substeps, wall0) if opt.realtime else None
+    clock = run.clock = (RealTime(run.truth.model, run.cfg, opt.substeps, wall0)
+                         if opt.realtime else None)
     for k in range(opt.ticks):
-        t = k * dt if clock is None else clock.wait(k)
-        u_nom, bad = nominal.command(q, t, dt)
-        if bad is not None:
-            tally.injected[bad] += 1
-        if opt.reshuffle > 0 and t >= next_shuffle and len(scene):
-            next_shuffle = t + opt.reshuffle
-            if reshuffle(scene, truth.model, single, q, rng):
-                tally.counts["scene_changes"] += 1
-        # -- the filter (real time: the arm moves on while it computes)
-        if clock is not None:
-            q = clock.before_step(q, t)
-        t0 = time.perf_counter()
-        res = filt.step(q, u_nom, t)
-        tick_ms[k] = (time.perf_counter() - t0) * 1e3
-        u = tally.output(res, bad, vmax)
-        # -- ground truth along the segment (robot and obstacles moving)
-        truth.sync(t)
-        if clock is None:  # simulated time: the command acts for exactly dt
-            h_seg, seg_pair = segment_truth(truth.model, truth.placer, q, u * dt, t, dt,
-                                            opt.substeps)
-        else:  # real time: the motion since the last check, under the commands that ran
-            h_seg, seg_pair = clock.worst
-            clock.worst = (math.inf, None)
-        tally.truth(k, h_seg, seg_pair, u)
-        if trace is not None:
-            trace.append((k, res.path, res.reason, res.h, h_seg, res.closest.label if res.closest
-                          else "", float(np.linalg.norm(u)), float(np.linalg.norm(u_nom))
-                          if u_nom.shape == (n,) else math.nan))
-        q = q + u * dt if clock is None else clock.after_step(q, u, truth.placer)
-        if np.any(q < lower - 1e-9) or np.any(q > upper + 1e-9):
-            tally.counts["position_limit_ticks"] += 1
-        if (k + 1) % opt.memory_every == 0 or k + 1 == warmup:
+        run.tick(k)
+        if (k + 1) % opt.memory_every == 0 or k + 1 == run.warmup:
             memory.sample(k + 1)
         if bar is not None and (k + 1) % 200 == 0:
             bar.update(200)
@@ -377,8 +403,8 @@ def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dic
         bar.update(opt.ticks - bar.n)
         bar.close()
     memory.sample(opt.ticks)
-    return build_report(opt, str(scene_path(opt.scene)), filt, tally, memory, tick_ms, wall,
-                        warmup, clock.report() if clock is not None else None)
+    return build_report(opt, str(scene_path(opt.scene)), run.filt, tally, memory, run.tick_ms,
+                        wall, run.warmup, clock.report() if clock is not None else None)
 
 
 def build_parser() -> argparse.ArgumentParser:
