@@ -19,7 +19,6 @@ filtering, :meth:`FilterBase.release` destroys what the two created.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
