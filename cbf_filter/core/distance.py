@@ -92,6 +92,8 @@ class DistanceModel(CloudPairsMixin):
         # a chain with a joint that is neither revolute nor prismatic).
         self._chain = ChainKinematics.from_robot(robot)
         self.cloud = None
+        # (GeometryData, its result wrappers): see _results
+        self._result_cache: tuple[pin.GeometryData, list] | None = None
         self.set_obstacles(obstacles)
 
     # ---------------------------------------------------------------- set-up
@@ -213,7 +215,7 @@ class DistanceModel(CloudPairsMixin):
         distance took (window scene; 16 µs from the kept list). Made again
         when the ``GeometryData`` or the number of primitive pairs changes."""
         gd = self.geom_data
-        cache = getattr(self, "_result_cache", None)
+        cache = self._result_cache
         if cache is None or cache[0] is not gd or len(cache[1]) != self._n_prim:
             cache = self._result_cache = (gd, list(gd.distanceResults))
         return cache[1]

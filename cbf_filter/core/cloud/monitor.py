@@ -126,8 +126,8 @@ class CloudMonitor:
     def __init__(self, bodies: ArmBodies, settings: CloudSettings) -> None:
         self.bodies = bodies
         self.settings = settings
-        sf = SelfFilter(bodies, settings.padding, settings.scale)
-        self.pipeline = CloudPipeline(settings.config, settings.R, settings.t, sf)
+        self.self_filter = SelfFilter(bodies, settings.padding, settings.scale)
+        self.pipeline = CloudPipeline(settings.config, settings.R, settings.t, self.self_filter)
         self.joints = JointHistory()
         self.snapshot: CloudSnapshot | None = None
         self._refused: tuple[float, str] | None = None  # (stamp, reason) of the newest refusal
@@ -179,7 +179,7 @@ class CloudMonitor:
         clearance = REPRESENTATIONS[s.representation](self.bodies)
         clearance.set_cloud(res.cloud)
         self.snapshot = CloudSnapshot(clearance, stamp, q, len(res.cloud.keys), res.arm_cells,
-                                      res.times_ms, sf.reach if (sf := self.pipeline.self_filter) else 0.0)
+                                      res.times_ms, self.self_filter.reach)
         return None
 
     def state(self, now: float) -> tuple[str, str]:
