@@ -130,6 +130,71 @@ def scene_from_dict(d: Any, source: str = "<dict>", base_dir: str | None = None)
                  name=name, source=source, description=description, robot=robot, srdf=srdf)
 
 
+def _size_fields(d: dict, shape: str, ctx: _Ctx,
+                 base_dir: str | None) -> tuple[dict[str, Any], str]:
+    """The size fields of an obstacle of ``shape`` (checked against the shape,
+    mesh paths resolved from ``base_dir``) as :class:`Obstacle` keywords, and
+    the name the entry gave its mesh path ('mesh' or 'path')."""
+    if "path" in d and "mesh" in d:
+        raise ctx.error("give either field 'path' or field 'mesh', not both")
+    pfield = "mesh" if "mesh" in d else "path"  # the entry's name for a mesh's path
+    fields = dict(d)
+    if "mesh" in fields:
+        fields["path"] = fields.pop("mesh")
+    need = _SHAPE_FIELDS[shape]
+    for fld in _SIZE_FIELDS:
+        if fld == "scale":
+            continue
+        shown = pfield if fld == "path" else fld
+        if fld in need and fld not in fields:
+            raise ctx.error(f"missing field '{shown}' (required for shape '{shape}')")
+        if fld not in need and fld in fields:
+            raise ctx.error(f"field '{shown}' does not apply to shape '{shape}'")
+    if "scale" in fields and shape != "mesh":
+        raise ctx.error(f"field 'scale' does not apply to shape '{shape}'")
+
+    kw: dict[str, Any] = {}
+    if "size" in need:
+        kw["size"] = ctx.vector(fields["size"], "size", 3, positive=True)
+    if "radius" in need:
+        kw["radius"] = ctx.number(fields["radius"], "radius", positive=True)
+    if "length" in need:
+        kw["length"] = ctx.number(fields["length"], "length", positive=True)
+    if "radii" in need:
+        kw["radii"] = ctx.vector(fields["radii"], "radii", 3, positive=True)
+    if shape == "mesh":
+        p = ctx.string(fields["path"], pfield)
+        p = os.path.expanduser(p)
+        if not os.path.isabs(p):
+            p = os.path.join(base_dir or os.getcwd(), p)
+        p = os.path.normpath(p)
+        if not os.path.isfile(p):
+            raise ctx.field_error(pfield, f"names a mesh file that was not found ({p})",
+                                  fields["path"])
+        kw["path"] = p
+        if "scale" in fields:
+            sc = fields["scale"]
+            if isinstance(sc, (int, float)) and not isinstance(sc, bool):
+                kw["scale"] = np.full(3, ctx.number(sc, "scale", positive=True))
+            else:
+                kw["scale"] = ctx.vector(sc, "scale", 3, positive=True)
+    return kw, pfield
+
+
+def _pose_from_dict(d: dict, ctx: _Ctx) -> Pose:
+    """An obstacle's pose: ``position`` with ``rpy`` or ``quaternion`` (not both)."""
+    position = ctx.vector(d.get("position", [0.0, 0.0, 0.0]), "position", 3)
+    if "rpy" in d and "quaternion" in d:
+        raise ctx.error("give either field 'rpy' or field 'quaternion', not both")
+    if "quaternion" in d:
+        q = ctx.vector(d["quaternion"], "quaternion", 4)
+        if np.linalg.norm(q) < 1e-12:
+            raise ctx.field_error("quaternion", "must have non-zero norm", d["quaternion"])
+        return Pose(position, q)
+    rpy = ctx.vector(d.get("rpy", [0.0, 0.0, 0.0]), "rpy", 3)
+    return Pose.from_xyz_rpy(position, rpy)
+
+
 def obstacle_from_dict(d: Any, index: int = 0, source: str = "<dict>",
                        base_dir: str | None = None) -> Obstacle:
     """Build one :class:`Obstacle` from its dictionary form (an ``obstacles`` entry)."""
@@ -153,61 +218,8 @@ def obstacle_from_dict(d: Any, index: int = 0, source: str = "<dict>",
     if "name" not in d:
         ctx = _Ctx(source, f"{label} (name '{name}')")
 
-    if "path" in d and "mesh" in d:
-        raise ctx.error("give either field 'path' or field 'mesh', not both")
-    fields = dict(d)
-    if "mesh" in fields:
-        fields["path"] = fields.pop("mesh")
-    need = _SHAPE_FIELDS[shape]
-    for fld in _SIZE_FIELDS:
-        if fld == "scale":
-            continue
-        shown = "mesh" if fld == "path" and "mesh" in d else fld
-        if fld in need and fld not in fields:
-            raise ctx.error(f"missing field '{shown}' (required for shape '{shape}')")
-        if fld not in need and fld in fields:
-            raise ctx.error(f"field '{shown}' does not apply to shape '{shape}'")
-    if "scale" in fields and shape != "mesh":
-        raise ctx.error(f"field 'scale' does not apply to shape '{shape}'")
-
-    kw: dict[str, Any] = {}
-    if "size" in need:
-        kw["size"] = ctx.vector(fields["size"], "size", 3, positive=True)
-    if "radius" in need:
-        kw["radius"] = ctx.number(fields["radius"], "radius", positive=True)
-    if "length" in need:
-        kw["length"] = ctx.number(fields["length"], "length", positive=True)
-    if "radii" in need:
-        kw["radii"] = ctx.vector(fields["radii"], "radii", 3, positive=True)
-    if shape == "mesh":
-        pfield = "mesh" if "mesh" in d else "path"
-        p = ctx.string(fields["path"], pfield)
-        p = os.path.expanduser(p)
-        if not os.path.isabs(p):
-            p = os.path.join(base_dir or os.getcwd(), p)
-        p = os.path.normpath(p)
-        if not os.path.isfile(p):
-            raise ctx.field_error(pfield, f"names a mesh file that was not found ({p})",
-                                  fields["path"])
-        kw["path"] = p
-        if "scale" in fields:
-            sc = fields["scale"]
-            if isinstance(sc, (int, float)) and not isinstance(sc, bool):
-                kw["scale"] = np.full(3, ctx.number(sc, "scale", positive=True))
-            else:
-                kw["scale"] = ctx.vector(sc, "scale", 3, positive=True)
-
-    position = ctx.vector(d.get("position", [0.0, 0.0, 0.0]), "position", 3)
-    if "rpy" in d and "quaternion" in d:
-        raise ctx.error("give either field 'rpy' or field 'quaternion', not both")
-    if "quaternion" in d:
-        q = ctx.vector(d["quaternion"], "quaternion", 4)
-        if np.linalg.norm(q) < 1e-12:
-            raise ctx.field_error("quaternion", "must have non-zero norm", d["quaternion"])
-        pose = Pose(position, q)
-    else:
-        rpy = ctx.vector(d.get("rpy", [0.0, 0.0, 0.0]), "rpy", 3)
-        pose = Pose.from_xyz_rpy(position, rpy)
+    kw, pfield = _size_fields(d, shape, ctx, base_dir)
+    pose = _pose_from_dict(d, ctx)
 
     motion = None
     if d.get("motion") is not None:
