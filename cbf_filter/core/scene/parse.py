@@ -78,17 +78,41 @@ def scene_from_dict(d: Any, source: str = "<dict>", base_dir: str | None = None)
     robot = ctx.string(d["robot"], "robot") if d.get("robot") is not None else None
     srdf = ctx.string(d["srdf"], "srdf") if d.get("srdf") is not None else None
 
-    joints: list[str] | None = None
-    if d.get("joints") is not None:
-        js = d["joints"]
-        if not isinstance(js, list) or not js:
-            raise ctx.field_error("joints", "must be a non-empty list of joint names", js)
-        joints = [ctx.string(j, f"joints[{i}]") for i, j in enumerate(js)]
-        dup = {j for j in joints if joints.count(j) > 1}
-        if dup:
-            raise ctx.field_error("joints", "has duplicate names", sorted(dup))
+    joints = _joint_names(d, ctx)
+    start, waypoints = _joint_vectors(d, ctx, len(joints) if joints is not None else None)
+    goal_tolerance = ctx.number(d.get("goal_tolerance", 0.02), "goal_tolerance", positive=True)
+    time_limit = ctx.number(d.get("time_limit", 30.0), "time_limit", positive=True)
+    obstacles = _obstacles(d, ctx, source, base_dir)
 
-    n = len(joints) if joints is not None else None
+    return Scene(obstacles=obstacles, frame=frame, joints=joints, start=start,
+                 waypoints=waypoints, goal_tolerance=goal_tolerance, time_limit=time_limit,
+                 name=name, source=source, description=description, robot=robot, srdf=srdf)
+
+
+def _joint_names(d: dict, ctx: _Ctx) -> list[str] | None:
+    """The scene's ``joints`` field: distinct names, or None when absent."""
+    if d.get("joints") is None:
+        return None
+    js = d["joints"]
+    if not isinstance(js, list) or not js:
+        raise ctx.field_error("joints", "must be a non-empty list of joint names", js)
+    joints = [ctx.string(j, f"joints[{i}]") for i, j in enumerate(js)]
+    dup = {j for j in joints if joints.count(j) > 1}
+    if dup:
+        raise ctx.field_error("joints", "has duplicate names", sorted(dup))
+    return joints
+
+
+def _joint_vectors(d: dict, ctx: _Ctx, n: int | None) -> tuple[np.ndarray | None, list[np.ndarray]]:
+    """The ``start`` and ``waypoints`` fields, all of one length.
+
+    Args:
+        n: the required length (the number of named joints), or None: then the
+            first vector given sets it.
+
+    Returns:
+        ``(start or None, waypoints)``.
+    """
     start = None
     if d.get("start") is not None:
         start = ctx.vector(d["start"], "start", n)
@@ -106,10 +130,11 @@ def scene_from_dict(d: Any, source: str = "<dict>", base_dir: str | None = None)
                 raise ctx.field_error(f"waypoints[{i}]", "must not be empty", w)
             n = v.size
             waypoints.append(v)
+    return start, waypoints
 
-    goal_tolerance = ctx.number(d.get("goal_tolerance", 0.02), "goal_tolerance", positive=True)
-    time_limit = ctx.number(d.get("time_limit", 30.0), "time_limit", positive=True)
 
+def _obstacles(d: dict, ctx: _Ctx, source: str, base_dir: str | None) -> list[Obstacle]:
+    """The ``obstacles`` list, each parsed by :func:`obstacle_from_dict`; names unique."""
     obs_data = d.get("obstacles")
     if obs_data is None:
         obs_data = []
@@ -124,10 +149,7 @@ def scene_from_dict(d: Any, source: str = "<dict>", base_dir: str | None = None)
                 f"field 'name' duplicates obstacles[{seen[ob.name]}]")
         seen[ob.name] = i
         obstacles.append(ob)
-
-    return Scene(obstacles=obstacles, frame=frame, joints=joints, start=start,
-                 waypoints=waypoints, goal_tolerance=goal_tolerance, time_limit=time_limit,
-                 name=name, source=source, description=description, robot=robot, srdf=srdf)
+    return obstacles
 
 
 def _size_fields(d: dict, shape: str, ctx: _Ctx,
