@@ -26,9 +26,17 @@ import numpy as np
 
 
 def measure(scene: str = 'window', ticks: int = 2000) -> dict:
+    """Time ``ticks`` calls of a real FilterNode's ``tick()``, record on and off alternately.
+
+    Args:
+        scene: a scene name or file (its start and waypoints drive the loop).
+        ticks: the number of ticks, half of them with the record.
+
+    Returns:
+        The figures :func:`main` prints (milliseconds): medians, p99s and
+        means with and without the record, their ratios, the record's own cost.
+    """
     import rclpy
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
 
     from cbf_filter.nodes.filter_node import FilterNode
     from cbf_filter.core.paths import scene_path, share_dir
@@ -42,53 +50,70 @@ def measure(scene: str = 'window', ticks: int = 2000) -> dict:
     node = None
     try:
         node = FilterNode()
-        rec = node.run_record
-        real_tick, own = rec.tick, []
-
-        def timed_tick(*a, **k):
-            t0 = time.perf_counter()
-            real_tick(*a, **k)
-            own.append(time.perf_counter() - t0)
-
-        def off(*a, **k):
-            return None
-
-        q = np.array(sc.start, dtype=float)
-        goals = [np.asarray(w, dtype=float) for w in sc.waypoints]
-        names = list(node.robot.joint_names)
-        times = {True: [], False: []}
-        stamp = time.time_ns()
-        for k in range(ticks):
-            on = k % 2 == 0
-            rec.tick = timed_tick if on else off
-            if len(goals) > 1 and np.linalg.norm(goals[0] - q) < 0.02:
-                goals.pop(0)
-            goal = goals[0]
-            u_nom = np.clip(2.0 * (goal - q), -0.8, 0.8)
-            stamp += 10_000_000
-            js = JointState(name=names, position=q.tolist())
-            js.header.stamp.sec, js.header.stamp.nanosec = divmod(stamp, 10**9)
-            node.on_state(js)
-            node.on_command(Float64MultiArray(data=u_nom.tolist()))
-            t0 = time.perf_counter()
-            node.tick()
-            times[on].append(time.perf_counter() - t0)
-            q = q + node.filter.last_command * node.period
-        on, off_ = (np.array(times[k]) * 1e3 for k in (True, False))
-        own_ms = np.array(own) * 1e3
-        return {'ticks_on': len(on), 'ticks_off': len(off_),
-                'on_median_ms': float(np.median(on)), 'on_p99_ms': float(np.percentile(on, 99)),
-                'off_median_ms': float(np.median(off_)),
-                'off_p99_ms': float(np.percentile(off_, 99)),
-                'on_mean_ms': float(on.mean()), 'off_mean_ms': float(off_.mean()),
-                'ratio_median': float(np.median(on) / np.median(off_)),
-                'ratio_p99': float(np.percentile(on, 99) / np.percentile(off_, 99)),
-                'record_median_ms': float(np.median(own_ms)),
-                'record_p99_ms': float(np.percentile(own_ms, 99))}
+        times, own = _closed_loop(node, sc, ticks)
+        return _summary(times, own)
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.shutdown()
+
+
+def _closed_loop(node, sc, ticks: int) -> tuple[dict[bool, list[float]], list[float]]:
+    """Drive ``node`` toward the scene's waypoints (q += u·period) for ``ticks`` ticks.
+
+    Returns:
+        ``({record on: tick seconds, record off: tick seconds}, RunRecord.tick seconds)``.
+    """
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    rec = node.run_record
+    real_tick, own = rec.tick, []
+
+    def timed_tick(*a, **k):
+        t0 = time.perf_counter()
+        real_tick(*a, **k)
+        own.append(time.perf_counter() - t0)
+
+    def off(*a, **k):
+        return None
+
+    q = np.array(sc.start, dtype=float)
+    goals = [np.asarray(w, dtype=float) for w in sc.waypoints]
+    names = list(node.robot.joint_names)
+    times: dict[bool, list[float]] = {True: [], False: []}
+    stamp = time.time_ns()
+    for k in range(ticks):
+        on = k % 2 == 0
+        rec.tick = timed_tick if on else off
+        if len(goals) > 1 and np.linalg.norm(goals[0] - q) < 0.02:
+            goals.pop(0)
+        u_nom = np.clip(2.0 * (goals[0] - q), -0.8, 0.8)
+        stamp += 10_000_000
+        js = JointState(name=names, position=q.tolist())
+        js.header.stamp.sec, js.header.stamp.nanosec = divmod(stamp, 10**9)
+        node.on_state(js)
+        node.on_command(Float64MultiArray(data=u_nom.tolist()))
+        t0 = time.perf_counter()
+        node.tick()
+        times[on].append(time.perf_counter() - t0)
+        q = q + node.filter.last_command * node.period
+    return times, own
+
+
+def _summary(times: dict[bool, list[float]], own: list[float]) -> dict:
+    """Milliseconds: median, p99 and mean with (``on``) and without (``off``) the record."""
+    on, off_ = (np.array(times[k]) * 1e3 for k in (True, False))
+    own_ms = np.array(own) * 1e3
+    return {'ticks_on': len(on), 'ticks_off': len(off_),
+            'on_median_ms': float(np.median(on)), 'on_p99_ms': float(np.percentile(on, 99)),
+            'off_median_ms': float(np.median(off_)),
+            'off_p99_ms': float(np.percentile(off_, 99)),
+            'on_mean_ms': float(on.mean()), 'off_mean_ms': float(off_.mean()),
+            'ratio_median': float(np.median(on) / np.median(off_)),
+            'ratio_p99': float(np.percentile(on, 99) / np.percentile(off_, 99)),
+            'record_median_ms': float(np.median(own_ms)),
+            'record_p99_ms': float(np.percentile(own_ms, 99))}
 
 
 def main(argv=None) -> int:
