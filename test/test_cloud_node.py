@@ -1,10 +1,16 @@
 """filter_node with a cloud_topic, as a real process over real DDS: the cloud
 states (waiting, stale, invalid, fresh) on ~/status and in the diagnostics'
 cloud entry, each kind of bad cloud refused with its one-line reason while the
-tick keeps its rate, and a bad camera pose refused at start-up.
+tick keeps its rate, and a bad camera pose refused at start-up; all of it with
+the preprocessing in a worker thread and in a child process
+(``cloud_preprocess``). In process mode: a stalled child makes the cloud stale
+(the reason names the silence), a killed one makes it stale at once with its
+exit code, and a killed filter takes its child with it.
 
 The test process plays planner, arm and camera. Every wait is bounded.
 """
+import os
+import signal
 import time
 
 import numpy as np
@@ -89,12 +95,12 @@ def missing_z() -> PointCloud2:
     return msg
 
 
-@pytest.fixture(scope='module')
-def cloud_node(ros, tmp_path_factory):  # noqa: F811
-    tmp = tmp_path_factory.mktemp('cloud_node')
+@pytest.fixture(scope='module', params=['thread', 'process'])
+def cloud_node(ros, tmp_path_factory, request):  # noqa: F811
+    tmp = tmp_path_factory.mktemp(f'cloud_node_{request.param}')
     probe = CloudProbe(*ros)
     probe.q, probe.u = probe.joint_state(START), np.full(7, 0.05)
-    p = start_node(tmp, 'filter_node', *ARGS)
+    p = start_node(tmp, 'filter_node', *ARGS, '-p', f'cloud_preprocess:={request.param}')
     try:
         assert probe.wait(lambda: probe.status or p.poll() is not None, BOOT), p.log.read_text()
         yield probe, p
@@ -237,3 +243,75 @@ def test_the_managed_node_takes_clouds_and_releases_them_on_cleanup(tmp_path):
             rc = stop_node(p)
     assert rc == 0, p.log.read_text()
     assert 'Traceback' not in p.log.read_text()
+
+
+FRESH = (STATE_CODES['fast'], STATE_CODES['constructed'])
+
+
+def child_pid(probe) -> int:
+    """The preprocessing process's pid, from the diagnostics' cloud entry."""
+    assert probe.wait(lambda: 'pid' in probe.cloud_values().get('cloud_preprocess', ''), 10.0), \
+        probe.cloud_values()
+    return int(probe.cloud_values()['cloud_preprocess'].split('pid ')[1].rstrip(')'))
+
+
+def alive(pid: int) -> bool:
+    """Running (a zombie waiting for its reaper counts as gone)."""
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except FileNotFoundError:
+        return False
+
+
+@pytest.fixture
+def process_node(ros, tmp_path):  # noqa: F811
+    probe = CloudProbe(*ros)
+    probe.q, probe.u = probe.joint_state(START), np.full(7, 0.05)
+    p = start_node(tmp_path, 'filter_node', *ARGS, '-p', 'cloud_preprocess:=process')
+    try:
+        assert probe.wait(lambda: probe.status or p.poll() is not None, BOOT), p.log.read_text()
+        probe.stream = FAR
+        assert probe.wait(lambda: probe.state() in FRESH, 20.0), (probe.cloud_values(),
+                                                                  p.log.read_text()[-2000:])
+        yield probe, p
+    finally:
+        probe.stream = None
+        if p.poll() is None:
+            stop_node(p)
+
+
+def test_a_stalled_then_killed_child_makes_the_cloud_stale_and_the_output_zero(process_node):
+    probe, p = process_node
+    pid = child_pid(probe)
+    os.kill(pid, signal.SIGSTOP)  # stalled: no cloud, no heartbeat
+    try:
+        assert probe.wait_state('stale', 5.0), probe.cloud_values()
+        assert probe.wait_reason('preprocessing process silent for'), probe.cloud_values()
+        assert probe.wait_cmd(lambda c: np.all(c == 0.0), 2.0)
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    assert probe.wait(lambda: probe.state() in FRESH, 10.0), probe.cloud_values()
+    assert probe.wait_cmd(lambda c: np.allclose(c, probe.u), 3.0)
+    k = len(probe.cmds)
+    os.kill(pid, signal.SIGKILL)
+    assert probe.wait_reason('exited with code -9', 5.0), probe.cloud_values()
+    assert probe.state() == STATE_CODES['stale']
+    text = probe.cloud_values()['cloud_reason']
+    assert '\n' not in text and probe.cloud_diag[-1].level == b'\x01', text  # stale: WARN
+    assert probe.wait_cmd(lambda c: np.all(c == 0.0), 2.0)
+    probe.spin(1.0)  # clouds keep coming: nothing revives the dead input, the tick goes on
+    assert probe.state() == STATE_CODES['stale'] and len(probe.cmds) > k + 50
+    assert stop_node(p) == 0, p.log.read_text()[-2000:]
+    assert 'Traceback' not in p.log.read_text()
+
+
+def test_the_child_dies_with_a_killed_filter(process_node):
+    probe, p = process_node
+    pid = child_pid(probe)
+    p.kill()  # SIGKILL: no exit path of the filter runs
+    p.wait(5)
+    end = time.monotonic() + 10.0
+    while time.monotonic() < end and alive(pid):
+        time.sleep(0.1)
+    assert not alive(pid), f'preprocessing process {pid} outlived its filter'

@@ -22,6 +22,7 @@ import os
 import threading
 import time
 from collections import deque
+from typing import Callable
 
 import numpy as np
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -31,7 +32,6 @@ from cbf_filter.core.cloud.arm import ArmBodies
 from cbf_filter.core.cloud.monitor import CloudMonitor, CloudSettings, CloudSnapshot
 from cbf_filter.core.cloud.staleness import cloud_state
 from cbf_filter.nodes.cloud_msg import cdr_header, raw_cloud
-
 
 
 def cloud_qos(best_effort: bool) -> QoSProfile:
@@ -55,51 +55,17 @@ def _lower_priority() -> None:
         pass
 
 
-class CloudInput:
-    """The subscription, the mailbox, the worker thread and the monitor.
+class CloudView:
+    """What the tick reads of a cloud input, in a thread or a process: the
+    state and snapshot of ``self.monitor`` (:meth:`gate`) and the diagnostics
+    entry (:meth:`values`). Subclasses set ``monitor``, ``topic_name``,
+    ``overwritten``, ``last_reason`` and ``handle_ms``."""
 
-    Args:
-        node: the filter node (its subscription and clock).
-        topic: the cloud topic.
-        settings: the monitor's settings (filter_params.cloud_settings).
-        bodies: the arm's collision bodies (self-filter, clearance).
-        max_bytes: a serialized message longer than this is refused unread.
-        best_effort: subscribe best effort (:func:`cloud_qos`).
-    """
-
-    def __init__(self, node, topic: str, settings: CloudSettings, bodies: ArmBodies,
-                 max_bytes: int, best_effort: bool = False) -> None:
-        self.node, self.max_bytes = node, int(max_bytes)
-        self.monitor = CloudMonitor(bodies, settings)
-        self._cv = threading.Condition()
-        self._slot: tuple[bytes, float] | None = None  # (message, arrival s ROS clock)
-        self._joints: deque = deque(maxlen=256)  # (stamp s, q) for the worker
-        self._stop = False
-        self._newest_joint = -math.inf  # stamp of the newest joint state queued
-        self.overwritten = 0
-        self.last_reason = ''  # the newest refusal or drop, one line
-        self.handle_ms = math.nan  # the worker's time for the newest cloud handled
-        self.sub = node.create_subscription(PointCloud2, topic, self.on_raw, cloud_qos(best_effort),
-                                            raw=True)
-        self.thread = threading.Thread(target=self._run, name='cloud_input', daemon=True)
-        self.thread.start()
-
-    # ------------------------------------------------------------ executor side
-    def on_raw(self, data: bytes) -> None:
-        """The subscription's callback (executor thread): into the mailbox."""
-        arrival = self.node.get_clock().now().nanoseconds * 1e-9
-        with self._cv:
-            if self._slot is not None:
-                self.overwritten += 1
-            self._slot = (data, arrival)
-            self._cv.notify()
-
-    def add_joint_state(self, stamp: float, q: np.ndarray) -> None:
-        """A joint state accepted by the node (stamp s; arrival for unstamped)."""
-        with self._cv:
-            self._joints.append((stamp, np.array(q, dtype=float)))
-            self._newest_joint = max(self._newest_joint, stamp)
-            self._cv.notify()
+    monitor: CloudMonitor
+    topic_name: str
+    overwritten: int = 0
+    last_reason: str = ''  # the newest refusal or drop, one line
+    handle_ms: float = math.nan  # the worker's time for the newest cloud handled
 
     def gate(self, now: float) -> tuple[str, str, CloudSnapshot | None]:
         """``(state, reason, snapshot)`` for a tick at ``now`` (s, the stamps'
@@ -131,6 +97,59 @@ class CloudInput:
                        cloud_preprocess_ms=snap.times_ms.get('total', math.nan),
                        cloud_age_s=now - snap.stamp)
         return out
+
+
+class CloudInput(CloudView):
+    """The subscription, the mailbox, the worker thread and the monitor.
+
+    Args:
+        node: the filter node (its subscription and clock).
+        topic: the cloud topic.
+        settings: the monitor's settings (filter_params.cloud_settings).
+        bodies: the arm's collision bodies (self-filter, clearance).
+        max_bytes: a serialized message longer than this is refused unread.
+        best_effort: subscribe best effort (:func:`cloud_qos`).
+        monitor: the monitor to use (default: a new ``CloudMonitor(bodies, settings)``).
+        on_handled: called by the worker after each cloud with its reason
+            (None: accepted); a preprocessing process reports through it.
+    """
+
+    def __init__(self, node, topic: str, settings: CloudSettings, bodies: ArmBodies,
+                 max_bytes: int, best_effort: bool = False, monitor: CloudMonitor | None = None,
+                 on_handled: Callable[[str | None], None] | None = None) -> None:
+        self.node, self.max_bytes = node, int(max_bytes)
+        self.monitor = monitor if monitor is not None else CloudMonitor(bodies, settings)
+        self.on_handled = on_handled
+        self._cv = threading.Condition()
+        self._slot: tuple[bytes, float] | None = None  # (message, arrival s ROS clock)
+        self._joints: deque = deque(maxlen=256)  # (stamp s, q) for the worker
+        self._stop = False
+        self._newest_joint = -math.inf  # stamp of the newest joint state queued
+        self.overwritten = 0
+        self.last_reason = ''
+        self.handle_ms = math.nan
+        self.sub = node.create_subscription(PointCloud2, topic, self.on_raw, cloud_qos(best_effort),
+                                            raw=True)
+        self.topic_name = self.sub.topic_name
+        self.thread = threading.Thread(target=self._run, name='cloud_input', daemon=True)
+        self.thread.start()
+
+    # ------------------------------------------------------------ executor side
+    def on_raw(self, data: bytes) -> None:
+        """The subscription's callback (executor thread): into the mailbox."""
+        arrival = self.node.get_clock().now().nanoseconds * 1e-9
+        with self._cv:
+            if self._slot is not None:
+                self.overwritten += 1
+            self._slot = (data, arrival)
+            self._cv.notify()
+
+    def add_joint_state(self, stamp: float, q: np.ndarray) -> None:
+        """A joint state accepted by the node (stamp s; arrival for unstamped)."""
+        with self._cv:
+            self._joints.append((stamp, np.array(q, dtype=float)))
+            self._newest_joint = max(self._newest_joint, stamp)
+            self._cv.notify()
 
     def close(self) -> None:
         """Stop the worker (it finishes the cloud in hand)."""
@@ -164,6 +183,8 @@ class CloudInput:
                     self.node.get_logger().warning(
                         f'cloud refused: {reason}; commanding zero velocity until a valid cloud',
                         throttle_duration_sec=1.0)
+            if self.on_handled is not None:
+                self.on_handled(reason)
 
     def _await_joints(self, data: bytes) -> None:
         """(Lock held.) A cloud stamped after the newest joint state waits, up

@@ -155,9 +155,11 @@ class FilterBase(TickMixin):
         from cbf_filter.core.cloud.pairs import arm_bodies_for
         from cbf_filter.core.cloud.feed import CloudFeed
         from cbf_filter.nodes.cloud_input import CloudInput
+        from cbf_filter.nodes.cloud_process import CloudProcess
         topic = self.resolve_topic_name(self.p['cloud_topic'])
-        self.cloud = CloudInput(self, topic, self.cloud_settings, arm_bodies_for(robot),
-                                self.p['cloud_max_bytes'], self.p['cloud_best_effort'])
+        kind = CloudProcess if self.p['cloud_preprocess'] == 'process' else CloudInput
+        self.cloud = kind(self, topic, self.cloud_settings, arm_bodies_for(robot),
+                          self.p['cloud_max_bytes'], self.p['cloud_best_effort'])
         self.cloud_feed = CloudFeed(self.cloud_settings.max_obstacle_speed)
         return topic
 

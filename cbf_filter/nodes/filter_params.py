@@ -66,6 +66,10 @@ CLOUD_PARAMS = (
           'a multi-megabyte cloud with any lost fragment)'),
     Param('cloud_max_bytes', 64_000_000, 'Refuse a cloud message larger than this unread '
           '(640x480 x 32-byte points is 9.8 MB)', 'B', 1, 2**31 - 1),
+    Param('cloud_preprocess', 'process', 'Where clouds are received and preprocessed: process '
+          '= a child process that subscribes to cloud_topic itself and sends back the kept '
+          'voxels (the cloud never takes the filter\'s GIL); thread = a worker thread in the '
+          'filter (docs/perception.md: measured)', choices=('process', 'thread')),
 )
 
 

@@ -87,7 +87,7 @@ class TickMixin:
             return None
         state, why, snap = self.cloud.gate(now)
         if state != 'fresh':
-            return state, f'cloud on {self.cloud.sub.topic_name}: {why}'
+            return state, f'cloud on {self.cloud.topic_name}: {why}'
         self.cloud_snap = snap
         return None
 

@@ -38,7 +38,8 @@ def _frame(width: int, height: int) -> np.ndarray:
     return np.stack([uu * z * 0.7, vv * z * 0.7, z], axis=-1).astype(np.float32)
 
 
-def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int) -> dict:
+def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int,
+         mode: str = 'thread') -> dict:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState, PointCloud2
@@ -57,7 +58,8 @@ def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int) -> d
         R, _ = look_at([1.8, 0.0, 0.5], [0.0, 0.0, 0.5])
         quat = [round(float(v), 9) for v in Rotation.from_matrix(R).as_quat()]
         args += ['-p', 'cloud_topic:=/points', '-p', 'cloud_frame:=cam', '-p',
-                 'camera_position:=[1.8, 0.0, 0.5]', '-p', f'camera_quaternion:={quat}']
+                 'camera_position:=[1.8, 0.0, 0.5]', '-p', f'camera_quaternion:={quat}',
+                 '-p', f'cloud_preprocess:={mode}']
     node_proc = subprocess.Popen([sys.executable, '-m', 'cbf_filter.nodes.filter_node',
                                   '--ros-args', *args], env=env, stdin=subprocess.DEVNULL,
                                  stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
@@ -92,7 +94,7 @@ def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int) -> d
                 pc.publish(cloud_message(xyz, 'cam', node.get_clock().now().to_msg()))
             ex.spin_once(timeout_sec=0.001)
             if t_meas is None and status and status[-1][0] in (0.0, 1.0):
-                t_meas, k = now, len(status)  # filtering: measure from here
+                t_meas, k, k_diag = now, len(status), len(diag)  # filtering: measure from here
             if t_meas is not None and now - t_meas > seconds:
                 break
             if t_meas is None and now > end_boot:
@@ -114,6 +116,9 @@ def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int) -> d
            'late': int((gaps > 20.0).sum())}
     if diag:
         v = {kv.key: kv.value for kv in diag[-1].values}
+        at = [float(next((kv.value for kv in d.values if kv.key == 'cloud_accepted'), 'nan'))
+              for d in (diag[k_diag] if k_diag < len(diag) else diag[-1], diag[-1])]
+        out['accepted_per_s'] = (at[1] - at[0]) / seconds
         out.update(accepted=v.get('cloud_accepted'), handle_ms=v.get('cloud_handle_ms'),
                    pre_ms=v.get('cloud_preprocess_ms'), voxels=v.get('cloud_voxels'),
                    dropped=v.get('cloud_dropped'), state=v.get('cloud_state'))
@@ -126,27 +131,31 @@ def main(argv=None) -> int:
     ap.add_argument('--width', type=int, default=640)
     ap.add_argument('--height', type=int, default=480)
     ap.add_argument('--rate', type=float, default=30.0)
+    ap.add_argument('--preprocess', choices=('thread', 'process', 'both'), default='both',
+                    help='cloud_preprocess of the cloud run(s) (default both: one run each)')
     a = ap.parse_args(argv)
     from cbf_filter.tools.demo import free_domain_id
     domain = free_domain_id()
+    modes = ('thread', 'process') if a.preprocess == 'both' else (a.preprocess,)
+    size = f'{a.width}x{a.height} at {a.rate:g} Hz'
     runs = []
-    for name, cloud in (('no cloud_topic', None), (f'{a.width}x{a.height} at {a.rate:g} Hz',
-                                                   (a.width, a.height, a.rate))):
-        r = _run(a.seconds, cloud, domain)
-        line = (f"{name:22s}: {r['ticks']} ticks, tick_ms median {r['tick_med']:.2f} p99 "
+    for name, cloud, mode in (('no cloud_topic', None, 'thread'),
+                              *((f'{size}, {m}', (a.width, a.height, a.rate), m) for m in modes)):
+        r = _run(a.seconds, cloud, domain, mode)
+        line = (f"{name:30s}: {r['ticks']} ticks, tick_ms median {r['tick_med']:.2f} p99 "
                 f"{r['tick_p99']:.2f}; tick interval median {r['gap_med']:.1f} p99 "
                 f"{r['gap_p99']:.1f} ms, {r['late']} over 20 ms")
         if 'accepted' in r:
-            line += (f"; clouds accepted {r['accepted']} (dropped {r['dropped']}, state "
-                     f"{r['state']}), worker {r['handle_ms']} ms per cloud, preprocessing "
-                     f"{r['pre_ms']} ms, {r['voxels']} voxels")
+            line += (f"; clouds accepted {r['accepted']} ({r['accepted_per_s']:.1f}/s; dropped "
+                     f"{r['dropped']}, state {r['state']}), worker {r['handle_ms']} ms per "
+                     f"cloud, preprocessing {r['pre_ms']} ms, {r['voxels']} voxels")
         print(line, flush=True)
-        runs.append(r)
-    a0, a1 = runs
-    print(f"ratio (clouds / none, same invocation): tick_ms median "
-          f"{a1['tick_med'] / a0['tick_med']:.2f}, "
-          f"p99 {a1['tick_p99'] / a0['tick_p99']:.2f}; tick interval p99 "
-          f"{a1['gap_p99'] / a0['gap_p99']:.2f}", flush=True)
+        runs.append((name, r))
+    (_, a0), *rest = runs
+    for name, a1 in rest:
+        print(f"ratio ({name} / none, same invocation): tick_ms median "
+              f"{a1['tick_med'] / a0['tick_med']:.2f}, p99 {a1['tick_p99'] / a0['tick_p99']:.2f};"
+              f" tick interval p99 {a1['gap_p99'] / a0['gap_p99']:.2f}", flush=True)
     return 0
 
 

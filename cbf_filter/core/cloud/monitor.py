@@ -36,7 +36,7 @@ from .arm import ArmBodies
 from .clearance import REPRESENTATIONS, CloudClearance
 from .pipeline import CloudPipeline
 from .pointcloud import CloudFormatError, Points
-from .preprocess import CloudConfig, CloudLimitError
+from .preprocess import CloudConfig, CloudLimitError, VoxelCloud
 from .selffilter import SelfFilter
 from .staleness import age_margin, cloud_state
 
@@ -120,6 +120,21 @@ class CloudSnapshot:
         return age_margin(now - self.stamp, max_obstacle_speed, horizon)
 
 
+@dataclass(frozen=True)
+class CompactCloud:
+    """What an accepted cloud leaves after preprocessing, before its clearance
+    structure: the kept cells, the stamp, the joint state of the self-filter,
+    the arm's cell count, stage times (ms) and the self-filter's reach (m).
+    Small and picklable (a preprocessing process sends this, not the points)."""
+
+    cloud: VoxelCloud
+    stamp: float
+    q: np.ndarray
+    arm_voxels: int
+    times_ms: dict
+    hidden_within: float
+
+
 class CloudMonitor:
     """Accepts clouds, keeps the newest good one, reports the state (module docstring)."""
 
@@ -176,11 +191,39 @@ class CloudMonitor:
             res = self.pipeline.run(pts.xyz, q)
         except CloudLimitError as exc:
             return f"cloud refused: {exc}"
-        clearance = REPRESENTATIONS[s.representation](self.bodies)
-        clearance.set_cloud(res.cloud)
-        self.snapshot = CloudSnapshot(clearance, stamp, q, len(res.cloud.keys), res.arm_cells,
-                                      res.times_ms, self.self_filter.reach)
+        self.snapshot = self.make_snapshot(
+            CompactCloud(res.cloud, stamp, q, res.arm_cells, res.times_ms, self.self_filter.reach))
         return None
+
+    def make_snapshot(self, compact: CompactCloud) -> CloudSnapshot | None:
+        """The snapshot of an accepted cloud, its clearance structure built
+        here. A preprocessing process overrides this to send ``compact`` to
+        the filter (which calls :meth:`snapshot_of` with it) and return None."""
+        return self.snapshot_of(compact)
+
+    def snapshot_of(self, compact: CompactCloud) -> CloudSnapshot:
+        """A :class:`CloudSnapshot` over ``compact`` (this monitor's bodies and
+        representation; the same arrays give the same snapshot in any process)."""
+        clearance = REPRESENTATIONS[self.settings.representation](self.bodies)
+        clearance.set_cloud(compact.cloud)
+        c = compact
+        return CloudSnapshot(clearance, c.stamp, c.q, len(c.cloud.keys), c.arm_voxels, c.times_ms,
+                             c.hidden_within)
+
+    def adopt(self, snapshot: CloudSnapshot | None, refused: tuple[float, str] | None,
+              counts: dict) -> None:
+        """Take the state of a monitor that runs elsewhere (a preprocessing
+        process): its newest snapshot (None: keep ours), its newest refusal
+        and its counts; :meth:`state` then answers for it."""
+        if snapshot is not None:
+            self.snapshot = snapshot
+        self._refused = refused
+        self.counts = dict(counts)
+
+    @property
+    def refused(self) -> tuple[float, str] | None:
+        """``(stamp, reason)`` of the newest cloud when it was refused, else None."""
+        return self._refused
 
     def state(self, now: float) -> tuple[str, str]:
         """``(state, reason)`` at time ``now`` (same clock as the stamps)."""
