@@ -3,8 +3,9 @@ scene has a ball the filter's scene does not) -> filter_node (cloud_topic,
 no scene obstacles) -> mock_arm, the test's nominal driving the bracelet
 into the ball. The true clearance comes from the exact geometry (the ball
 and the arm's collision bodies at mock_arm's joint states): with the cloud
-it stays >= 0 and the arm stops in front of the ball; without the cloud
-topic the same run goes into the ball.
+it stays >= 0 and the arm stops in front of the ball, with the cloud
+preprocessed in a child process (the default) or in a thread; without the
+cloud topic the same run goes into the ball.
 """
 
 import numpy as np
@@ -49,7 +50,8 @@ def clearance(qs: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-def drive(ros, tmp_path, ns: str, with_cloud: bool) -> tuple[np.ndarray, str]:  # noqa: F811
+def drive(ros, tmp_path, ns: str, with_cloud: bool,  # noqa: F811
+          mode: str = 'process') -> tuple[np.ndarray, str]:
     """One run; returns the joint states mock_arm published while driven, and the filter log."""
     node, ex = ros
     states = []
@@ -59,7 +61,7 @@ def drive(ros, tmp_path, ns: str, with_cloud: bool) -> tuple[np.ndarray, str]:  
     scene = tmp_path / 'camera_ball.yaml'
     scene.write_text(SCENE)
     cloud = ['-p', f'cloud_topic:={ns}/points', '-p', 'cloud_frame:=camera_optical_frame',
-             '-p', f'camera_position:={EYE}']
+             '-p', f'camera_position:={EYE}', '-p', f'cloud_preprocess:={mode}']
     procs = [start_node(tmp_path, 'mock_arm', '-r', f'__ns:={ns}', '-p',
                         f'initial_positions:={START}', '-r',
                         f'/joint_trajectory_controller/joint_trajectory:={ns}/filter_node/'
@@ -96,13 +98,16 @@ def drive(ros, tmp_path, ns: str, with_cloud: bool) -> tuple[np.ndarray, str]:  
     return np.array(states[k:]), filt.log.read_text()
 
 
-@pytest.mark.parametrize('with_cloud', [True, False], ids=['cloud', 'no_cloud'])
-def test_the_camera_alone_keeps_the_arm_off_the_ball(ros, tmp_path, with_cloud):  # noqa: F811
-    qs, log = drive(ros, tmp_path, '/loop_cloud' if with_cloud else '/loop_blind', with_cloud)
+@pytest.mark.parametrize('with_cloud, mode', [(True, 'process'), (True, 'thread'),
+                                              (False, 'process')],
+                         ids=['cloud_process', 'cloud_thread', 'no_cloud'])
+def test_the_camera_alone_keeps_the_arm_off_the_ball(ros, tmp_path, with_cloud, mode):  # noqa: F811
+    ns = f'/loop_cloud_{mode}' if with_cloud else '/loop_blind'
+    qs, log = drive(ros, tmp_path, ns, with_cloud, mode)
     assert len(qs) > 200, (len(qs), log[-2000:])
     d = clearance(qs)
     travel = np.abs(qs[-1] - np.array(START)).max()
-    print(f"\n{'with' if with_cloud else 'without'} the cloud: true clearance min "
+    print(f"\n{f'with the cloud ({mode})' if with_cloud else 'without the cloud'}: true clearance min "
           f"{d.min() * 1e3:.1f} mm, end {d[-1] * 1e3:.1f} mm, travel {travel:.3f} rad")
     if with_cloud:
         assert d.min() >= 0.0, (d.min(), log[-3000:])

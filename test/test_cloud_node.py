@@ -51,14 +51,14 @@ class CloudProbe(Probe):
     """Probe plus a camera: ``stream`` (xyz or None) is published at 10 Hz
     with the current time; :meth:`send` publishes one message now."""
 
-    def __init__(self, node, ex) -> None:
-        super().__init__(node, ex)
+    def __init__(self, node, ex, ns: str = '') -> None:
+        super().__init__(node, ex, ns=ns)
         self.pub_cloud = node.create_publisher(PointCloud2, TOPIC, 5)
         self.stream, self._next_cloud = None, 0.0
         self.cloud_diag = []
         node.create_subscription(
             DiagnosticArray, '/diagnostics', lambda m: self.cloud_diag.extend(
-                s for s in m.status if s.name == '/filter_node: cloud'), 50)
+                s for s in m.status if s.name == f'{ns}/filter_node: cloud'), 50)
 
     def now(self) -> Time:
         return self.node.get_clock().now().to_msg()
@@ -266,9 +266,11 @@ def alive(pid: int) -> bool:
 
 @pytest.fixture
 def process_node(ros, tmp_path):  # noqa: F811
-    probe = CloudProbe(*ros)
+    """A filter of its own (namespace /proc: the module's filters may still run)."""
+    probe = CloudProbe(*ros, ns='/proc')
     probe.q, probe.u = probe.joint_state(START), np.full(7, 0.05)
-    p = start_node(tmp_path, 'filter_node', *ARGS, '-p', 'cloud_preprocess:=process')
+    p = start_node(tmp_path, 'filter_node', '-r', '__ns:=/proc', *ARGS, '-p',
+                   'cloud_preprocess:=process')
     try:
         assert probe.wait(lambda: probe.status or p.poll() is not None, BOOT), p.log.read_text()
         probe.stream = FAR

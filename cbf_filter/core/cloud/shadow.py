@@ -43,6 +43,31 @@ def _erode_cube(occ: np.ndarray) -> np.ndarray:
     return out
 
 
+def _sample_cells(cloud: VoxelCloud, origin: np.ndarray, depth: float
+                  ) -> tuple[list[np.ndarray], np.ndarray]:
+    """The cells of the shadow samples, per axis: ``(f, valid)`` with ``f``
+    three (M, S) float arrays of cell indices ``floor((c + s·u − lo) / voxel)``
+    (``u`` the unit ray, ``S`` samples per ray) and ``valid`` (M, S) true for
+    the samples inside the grid. Column by column: the same floating-point
+    operations per sample as on the (M·S, 3) array, at a third of the memory
+    traffic (no strided reductions over rows of three)."""
+    g = cloud.grid
+    ray = cloud.centres - np.asarray(origin, dtype=float)
+    ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-12)
+    steps = np.arange(1, int(np.ceil(2 * depth / g.voxel)) + 1) * (0.5 * g.voxel)
+    f, valid = [], None
+    for a in range(3):
+        fa = cloud.centres[:, a, None] + steps[None, :] * ray[:, a, None]
+        fa -= g.lo[a]
+        fa /= g.voxel
+        np.floor(fa, out=fa)
+        inside = (fa >= 0) & (fa < g.dims[a])
+        valid = inside if valid is None else valid & inside
+        f.append(fa)
+    assert valid is not None  # (three axes)
+    return f, valid
+
+
 def add_shadows(cloud: VoxelCloud, origin: np.ndarray, depth: float) -> tuple[VoxelCloud, int]:
     """``(cloud with the shadow shells, number of shadow cells added)``.
 
@@ -54,22 +79,30 @@ def add_shadows(cloud: VoxelCloud, origin: np.ndarray, depth: float) -> tuple[Vo
     if depth <= 0 or len(cloud.keys) == 0:
         return cloud, 0
     g = cloud.grid
-    ray = cloud.centres - np.asarray(origin, dtype=float)
-    ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-12)
-    steps = np.arange(1, int(np.ceil(2 * depth / g.voxel)) + 1) * (0.5 * g.voxel)
-    P = (cloud.centres[:, None, :] + steps[None, :, None] * ray[:, None, :]).reshape(-1, 3)
-    # cell indices of the samples; those outside the grid are dropped (on
-    # the integers: the same cells as testing lo <= P < hi first)
-    ijk = np.floor((P - g.lo) / g.voxel).astype(np.int64)
-    ijk = ijk[np.all((ijk >= 0) & (ijk < np.array(g.dims)), axis=1)]
+    f, valid = _sample_cells(cloud, origin, depth)
     ny, nz = g.dims[1], g.dims[2]
-    own = np.column_stack([cloud.keys // (ny * nz), (cloud.keys // nz) % ny, cloud.keys % nz])
-    lo = np.minimum(own.min(axis=0), ijk.min(axis=0, initial=1 << 40)) - 1
-    hi = np.maximum(own.max(axis=0), ijk.max(axis=0, initial=-1))
-    occ = np.zeros(tuple(hi - lo + 2), dtype=bool)
-    occ[tuple((ijk - lo).T)] = True
+    own = (cloud.keys // (ny * nz), (cloud.keys // nz) % ny, cloud.keys % nz)
+    # The local box: the kept cells and the samples, one free cell around.
+    # A ray's samples are monotone along each axis, so its first and last
+    # sample bound it (clipped to the grid: samples outside are dropped).
+    lo, hi = np.empty(3, dtype=np.int64), np.empty(3, dtype=np.int64)
+    for a in range(3):
+        ends = np.clip(np.concatenate([f[a][:, 0], f[a][:, -1]]), 0, g.dims[a] - 1)
+        lo[a] = min(int(own[a].min()), int(ends.min())) - 1
+        hi[a] = max(int(own[a].max()), int(ends.max())) + 1
+    shape = tuple(int(v) for v in hi - lo + 1)
+    # flat index in the box of each valid sample; invalid ones go to a spare cell
+    flat = (f[0] - lo[0]) * shape[1]
+    flat += f[1] - lo[1]
+    flat *= shape[2]
+    flat += f[2] - lo[2]
+    size = shape[0] * shape[1] * shape[2]
+    flat[~valid] = size
+    occ = np.zeros(size + 1, dtype=bool)
+    occ[flat.astype(np.intp).ravel()] = True
+    occ = occ[:size].reshape(shape)
     mine = np.zeros_like(occ)
-    mine[tuple((own - lo).T)] = True
+    mine[own[0] - lo[0], own[1] - lo[1], own[2] - lo[2]] = True
     occ |= mine
     # the shell less the kept cells, in increasing key order (C order of
     # (i, j, k) is the order of the keys (i·ny + j)·nz + k)
