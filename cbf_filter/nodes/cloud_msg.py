@@ -9,6 +9,7 @@ in a frame other than the expected one with the frame's name.
 """
 from __future__ import annotations
 
+import struct
 from typing import Callable
 
 import numpy as np
@@ -69,16 +70,82 @@ def cdr_header(data: bytes) -> tuple[int, str] | None:
     return sec * 10**9 + nsec, frame
 
 
+class _CdrReader:
+    """Plain CDR (XCDR1) as rmw writes a message: primitives aligned to their
+    size, counted from the end of the 4-byte encapsulation header."""
+
+    def __init__(self, data, order: str) -> None:
+        self.data, self.pos, self.end = memoryview(data), 4, '<' if order == 'little' else '>'
+
+    def _take(self, fmt: str, size: int):
+        self.pos = 4 + -(-(self.pos - 4) // size) * size  # align
+        if self.pos + size > len(self.data):
+            raise CloudFormatError('serialized PointCloud2 ends early')
+        value = struct.unpack_from(self.end + fmt, self.data, self.pos)[0]
+        self.pos += size
+        return value
+
+    def u8(self) -> int:
+        return self._take('B', 1)
+
+    def u32(self) -> int:
+        return self._take('I', 4)
+
+    def string(self) -> str:
+        n = self.u32()
+        if n < 1 or self.pos + n > len(self.data):
+            raise CloudFormatError('serialized PointCloud2: a string runs past the end')
+        text = bytes(self.data[self.pos:self.pos + n - 1]).decode('utf-8', 'replace')
+        self.pos += n
+        return text
+
+    def octets(self) -> memoryview:
+        n = self.u32()
+        if self.pos + n > len(self.data):
+            raise CloudFormatError(f'field \'data\': {n} bytes announced, '
+                                   f'{len(self.data) - self.pos} in the message')
+        out = self.data[self.pos:self.pos + n]
+        self.pos += n
+        return out
+
+
+def cdr_points(data) -> Points:
+    """The finite x/y/z of a serialized PointCloud2, read from its CDR bytes
+    (no deserialization: the point buffer is a view into ``data``, parsed by
+    :func:`~cbf_filter.core.cloud.pointcloud.parse_xyz` as for a message).
+
+    Layout: Header (stamp sec, nanosec, frame_id), height, width, fields
+    (count; each name, offset, datatype u8, count), is_bigendian, point_step,
+    row_step, data (length, bytes), is_dense. Raises CloudFormatError."""
+    if len(data) < 16 or data[0] != 0 or data[1] not in (0, 1):
+        raise CloudFormatError("field 'header': not readable from the serialized message "
+                               "(not plain CDR)")
+    r = _CdrReader(data, 'little' if data[1] == 1 else 'big')
+    r.u32(), r.u32(), r.string()  # the header (read by cdr_header)
+    height, width = r.u32(), r.u32()
+    n_fields = r.u32()
+    if n_fields > 4096:
+        raise CloudFormatError(f"field 'fields': {n_fields} fields announced")
+    fields = []
+    for _ in range(n_fields):
+        name = r.string()
+        fields.append((name, r.u32(), r.u8(), r.u32()))
+    bigendian = bool(r.u8())
+    point_step, row_step = r.u32(), r.u32()
+    return parse_xyz(fields, point_step, row_step, width, height, bigendian, r.octets())
+
+
 def raw_cloud(data: bytes, max_bytes: int, arrival: float = 0.0,
               frame_id: str = '') -> tuple[float, str, Callable[[], Points]]:
     """A serialized PointCloud2 as :meth:`CloudMonitor.on_cloud` takes it:
     ``(stamp s, frame_id, parse)`` from the header bytes, where ``parse``
-    deserializes and reads the points only when called (the monitor calls it
-    after the rate and frame checks). ``parse`` raises CloudFormatError for a
-    message over ``max_bytes`` (refused unread), an unreadable header (then
-    the stamp is ``arrival`` and the frame ``frame_id``) or bytes that are no
-    PointCloud2. The node and the replay both read clouds through here."""
-    from rclpy.serialization import deserialize_message
+    reads the points only when called (the monitor calls it after the rate and
+    frame checks), straight from the CDR bytes (:func:`cdr_points`: measured
+    here, a 640×480 cloud's deserialization alone cost 3–48 ms, more than its
+    parse). ``parse`` raises CloudFormatError for a message over
+    ``max_bytes`` (refused unread), an unreadable header (then the stamp is
+    ``arrival`` and the frame ``frame_id``) or bytes that are no PointCloud2.
+    The node and the replay both read clouds through here."""
     head = cdr_header(data)
     stamp, frame = (head[0] * 1e-9, head[1]) if head else (arrival, frame_id)
     size = len(data)
@@ -90,9 +157,5 @@ def raw_cloud(data: bytes, max_bytes: int, arrival: float = 0.0,
         if size > max_bytes:
             raise CloudFormatError(f'message of {size} bytes is over cloud_max_bytes '
                                    f'{max_bytes}: refused unread')
-        try:
-            msg = deserialize_message(data, PointCloud2)
-        except Exception as exc:
-            raise CloudFormatError(f'not a PointCloud2: {exc}') from None
-        return cloud_points(msg)
+        return cdr_points(data)
     return stamp, frame, parse
