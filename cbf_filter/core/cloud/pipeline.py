@@ -52,11 +52,12 @@ class CloudPipeline:
         t1 = time.perf_counter()
         cloud = voxelize(P, self.grid, self.cfg.min_points_per_voxel)
         t2 = time.perf_counter()
-        arm = 0
-        if self.self_filter is not None:
+        arm, sf, place = 0, self.self_filter, None
+        if sf is not None:
             if q is None:
                 raise ValueError("cloud pipeline: a self-filter needs the joint state q")
-            mask = self.self_filter.arm_mask(cloud.centres, q, cloud.half_diagonal)
+            place = sf.bodies.placements(q)  # once: both masks are at q
+            mask = sf.mask_at(cloud.centres, *place, cloud.half_diagonal)
             arm = int(mask.sum())
             cloud = cloud.subset(~mask)
         t3 = time.perf_counter()
@@ -65,8 +66,8 @@ class CloudPipeline:
             # falling on the arm is removed like the arm's own cells
             n0 = len(cloud.keys)
             cloud, added = add_shadows(cloud, self.t, self.cfg.shadow_depth)
-            if added and self.self_filter is not None and q is not None:
-                mask = self.self_filter.arm_mask(cloud.centres[n0:], q, cloud.half_diagonal)
+            if added and sf is not None and place is not None:
+                mask = sf.mask_at(cloud.centres[n0:], *place, cloud.half_diagonal)
                 cloud = cloud.subset(np.concatenate([np.ones(n0, dtype=bool), ~mask]))
         t4 = time.perf_counter()
         check_bound(cloud, self.cfg.max_voxels)

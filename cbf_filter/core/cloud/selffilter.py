@@ -73,12 +73,18 @@ class SelfFilter:
         out = np.zeros(len(centres), dtype=bool)
         if thr < 0 or len(centres) == 0:
             return out
+        # |c − t_b|² ≤ (r_b + thr)² for every cell and body at once, as
+        # |c|² − 2 c·t_b + |t_b|² (one matrix product instead of a pass over
+        # the cells per body); the slack covers its rounding, so no cell the
+        # exact test keeps is pruned (the shape test below decides).
+        d2 = (np.einsum("ij,ij->i", centres, centres)[None, :] - 2.0 * (t @ centres.T)
+              + np.einsum("ij,ij->i", t, t)[:, None])
+        limit = (self.radius + thr) ** 2 + 1e-9 * (1.0 + np.abs(d2).max(axis=1, initial=0.0))
         for b, shape in enumerate(self.shapes):
-            d = centres - t[b]
-            near = np.flatnonzero(np.einsum("ij,ij->i", d, d) <= (self.radius[b] + thr) ** 2)
+            near = np.flatnonzero(d2[b] <= limit[b])
             if near.size == 0:
                 continue
-            local = d[near] @ R[b]  # rows: Rᵀ (c − t)
+            local = (centres[near] - t[b]) @ R[b]  # rows: Rᵀ (c − t)
             out[near[shape.sdf(local) <= thr]] = True
         return out
 
