@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import struct
 import subprocess
 import sys
 import time
@@ -43,6 +44,8 @@ def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int,
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState, PointCloud2
+    from builtin_interfaces.msg import Time
+    from rclpy.serialization import serialize_message
     from std_msgs.msg import Float64MultiArray
 
     from cbf_filter.nodes.cloud_msg import cloud_message
@@ -77,11 +80,16 @@ def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int,
     pq = node.create_publisher(JointState, '/joint_states', 10)
     pu = node.create_publisher(Float64MultiArray, '/filter_node/nominal_command', 10)
     pc = node.create_publisher(PointCloud2, '/points', 2)
-    xyz = _frame(cloud[0], cloud[1]) if cloud else None
+    # one message serialized once and restamped in its CDR bytes per publish:
+    # packing and serializing 640x480 points per cloud cost this process
+    # ~70 ms (the camera must keep up with the rate)
+    raw = bytearray(serialize_message(cloud_message(_frame(cloud[0], cloud[1]), 'cam', Time()))) \
+        if cloud else bytearray()
     u = [0.0, 0.02, 0.0, 0.0, 0.0, 0.0, 0.0]
     try:
         end_boot = time.monotonic() + 90.0
         nxt = nxt_c = 0.0
+        published = 0  # clouds published while measuring
         t_meas = None
         while True:
             now = time.monotonic()
@@ -91,7 +99,10 @@ def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int,
                 pu.publish(Float64MultiArray(data=u))
             if cloud and now >= nxt_c:
                 nxt_c = now + 1.0 / cloud[2]
-                pc.publish(cloud_message(xyz, 'cam', node.get_clock().now().to_msg()))
+                ns = node.get_clock().now().nanoseconds
+                struct.pack_into('<iI', raw, 4, ns // 10**9, ns % 10**9)  # header.stamp
+                pc.publish(bytes(raw))
+                published += t_meas is not None
             ex.spin_once(timeout_sec=0.001)
             if t_meas is None and status and status[-1][0] in (0.0, 1.0):
                 t_meas, k, k_diag = now, len(status), len(diag)  # filtering: measure from here
@@ -113,12 +124,13 @@ def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int,
     gaps = np.diff(S[:, col['time']]) * 1e3
     out = {'ticks': len(S), 'tick_med': np.nanmedian(tick), 'tick_p99': np.nanpercentile(tick, 99),
            'gap_med': np.median(gaps), 'gap_p99': np.percentile(gaps, 99),
-           'late': int((gaps > 20.0).sum())}
+           'late': int((gaps > 20.0).sum()), 'published_per_s': published / seconds}
     if diag:
         v = {kv.key: kv.value for kv in diag[-1].values}
-        at = [float(next((kv.value for kv in d.values if kv.key == 'cloud_accepted'), 'nan'))
-              for d in (diag[k_diag] if k_diag < len(diag) else diag[-1], diag[-1])]
-        out['accepted_per_s'] = (at[1] - at[0]) / seconds
+        for key in ('cloud_accepted', 'cloud_received'):
+            at = [float(next((kv.value for kv in d.values if kv.key == key), 'nan'))
+                  for d in (diag[k_diag] if k_diag < len(diag) else diag[-1], diag[-1])]
+            out[f'{key[6:]}_per_s'] = (at[1] - at[0]) / seconds
         out.update(accepted=v.get('cloud_accepted'), handle_ms=v.get('cloud_handle_ms'),
                    pre_ms=v.get('cloud_preprocess_ms'), voxels=v.get('cloud_voxels'),
                    dropped=v.get('cloud_dropped'), state=v.get('cloud_state'))
@@ -146,7 +158,9 @@ def main(argv=None) -> int:
                 f"{r['tick_p99']:.2f}; tick interval median {r['gap_med']:.1f} p99 "
                 f"{r['gap_p99']:.1f} ms, {r['late']} over 20 ms")
         if 'accepted' in r:
-            line += (f"; clouds accepted {r['accepted']} ({r['accepted_per_s']:.1f}/s; dropped "
+            line += (f"; clouds published {r['published_per_s']:.1f}/s, received "
+                     f"{r['received_per_s']:.1f}/s, accepted {r['accepted']} "
+                     f"({r['accepted_per_s']:.1f}/s; dropped "
                      f"{r['dropped']}, state {r['state']}), worker {r['handle_ms']} ms per "
                      f"cloud, preprocessing {r['pre_ms']} ms, {r['voxels']} voxels")
         print(line, flush=True)
