@@ -89,8 +89,12 @@ class CloudProcess(CloudView):
 
     def _start(self, child_conn) -> None:
         _lower_priority()
-        self.proc.start()
-        child_conn.close()  # only the child holds its end: its death is our end of file
+        try:
+            self.proc.start()
+        except Exception as exc:  # (pickling the bodies, no fork): the receiver reports it
+            self.failed = f'cloud preprocessing process did not start: {type(exc).__name__}: {exc}'
+        finally:
+            child_conn.close()  # only the child holds its end: its death is our end of file
 
     # ------------------------------------------------------------ executor side
     def add_joint_state(self, stamp: float, q: np.ndarray) -> None:
@@ -168,7 +172,8 @@ class CloudProcess(CloudView):
             self.monitor.adopt(snap, refused, counts)
         if self._closing:
             return
-        self.proc.join(1.0)
+        if self.proc.pid is not None:
+            self.proc.join(1.0)
         code = self.proc.exitcode
         self.failed = self.failed or (f'cloud preprocessing process (pid {self.proc.pid}) exited '
                                       f'with code {code}: no new cloud')

@@ -98,9 +98,9 @@ def add_shadows(cloud: VoxelCloud, origin: np.ndarray, depth: float) -> tuple[Vo
     flat += f[2] - lo[2]
     size = shape[0] * shape[1] * shape[2]
     flat[~valid] = size
-    occ = np.zeros(size + 1, dtype=bool)
-    occ[flat.astype(np.intp).ravel()] = True
-    occ = occ[:size].reshape(shape)
+    marks = np.zeros(size + 1, dtype=bool)
+    marks[flat.astype(np.intp).ravel()] = True
+    occ = marks[:size].reshape(shape)
     mine = np.zeros_like(occ)
     mine[own[0] - lo[0], own[1] - lo[1], own[2] - lo[2]] = True
     occ |= mine
