@@ -1,17 +1,21 @@
 """What receiving clouds costs filter_node's tick, measured on the real process.
 
-``python -m cbf_filter.tools.cloud_node_bench [--seconds S] [--width W --height H] [--rate R]``
+``python -m cbf_filter.tools.cloud_node_bench [--seconds S] [--width W --height H] [--rate R]
+[--preprocess thread|process|both]``
 
-Runs filter_node (Gen3, no scene obstacles) twice on a ROS domain of its
-own, this process playing arm, planner and camera: joint states and a small
-nominal at 100 Hz, and in the second run organised W×H clouds at R Hz (a
-wall 1.2 m in front of the camera, a box near the arm: ~300 000 points at
-640×480, the camera's NaN-free worst case). Prints per run, from
-``~/status``: the tick's compute time (``tick_ms``) and the interval between
-tick starts (the executor's jitter: what a cloud in the same process would
-steal), median and p99, the overruns, and for the cloud run the clouds
-accepted and the worker's time per cloud (diagnostics). Figures depend on the
-machine's load: compare the two runs of one invocation.
+Runs filter_node (Gen3, no scene obstacles) on a ROS domain of its own, once
+without a cloud and then with organised W×H clouds at R Hz for each
+``cloud_preprocess`` mode asked (default both: a worker thread, a child
+process), this process playing arm, planner and camera: joint states and a
+small nominal at 100 Hz, and the clouds (a wall 1.2 m in front of the camera, a
+box near the arm: ~300 000 points at 640×480, the camera's NaN-free worst
+case; serialized once and restamped in its bytes, so the camera keeps up).
+Prints per run, from ``~/status``: the tick's compute time (``tick_ms``) and
+the interval between tick starts (the executor's jitter: what the cloud's
+work steals from the tick), median and p99, the intervals over 20 ms, and for
+the cloud runs the clouds published, received and accepted per second and the
+worker's time per cloud (diagnostics). Figures depend on the machine's load:
+compare the runs of one invocation.
 """
 from __future__ import annotations
 
