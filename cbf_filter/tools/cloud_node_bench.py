@@ -1,7 +1,7 @@
 """What receiving clouds costs filter_node's tick, measured on the real process.
 
 ``python -m cbf_filter.tools.cloud_node_bench [--seconds S] [--width W --height H] [--rate R]
-[--preprocess thread|process|both]``
+[--preprocess thread|process|both] [--best-effort]``
 
 Runs filter_node (Gen3, no scene obstacles) on a ROS domain of its own, once
 without a cloud and then with organised W×H clouds at R Hz for each
@@ -44,7 +44,7 @@ def _frame(width: int, height: int) -> np.ndarray:
 
 
 def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int,
-         mode: str = 'thread') -> dict:
+         mode: str = 'thread', best_effort: bool = False) -> dict:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState, PointCloud2
@@ -66,7 +66,8 @@ def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int,
         quat = [round(float(v), 9) for v in Rotation.from_matrix(R).as_quat()]
         args += ['-p', 'cloud_topic:=/points', '-p', 'cloud_frame:=cam', '-p',
                  'camera_position:=[1.8, 0.0, 0.5]', '-p', f'camera_quaternion:={quat}',
-                 '-p', f'cloud_preprocess:={mode}']
+                 '-p', f'cloud_preprocess:={mode}', '-p',
+                 f'cloud_best_effort:={str(best_effort).lower()}']
     node_proc = subprocess.Popen([sys.executable, '-m', 'cbf_filter.nodes.filter_node',
                                   '--ros-args', *args], env=env, stdin=subprocess.DEVNULL,
                                  stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
@@ -149,6 +150,8 @@ def main(argv=None) -> int:
     ap.add_argument('--rate', type=float, default=30.0)
     ap.add_argument('--preprocess', choices=('thread', 'process', 'both'), default='both',
                     help='cloud_preprocess of the cloud run(s) (default both: one run each)')
+    ap.add_argument('--best-effort', action='store_true',
+                    help='the filter subscribes best effort (cloud_best_effort)')
     a = ap.parse_args(argv)
     from cbf_filter.tools.demo import free_domain_id
     domain = free_domain_id()
@@ -157,7 +160,7 @@ def main(argv=None) -> int:
     runs = []
     for name, cloud, mode in (('no cloud_topic', None, 'thread'),
                               *((f'{size}, {m}', (a.width, a.height, a.rate), m) for m in modes)):
-        r = _run(a.seconds, cloud, domain, mode)
+        r = _run(a.seconds, cloud, domain, mode, a.best_effort)
         line = (f"{name:30s}: {r['ticks']} ticks, tick_ms median {r['tick_med']:.2f} p99 "
                 f"{r['tick_p99']:.2f}; tick interval median {r['gap_med']:.1f} p99 "
                 f"{r['gap_p99']:.1f} ms, {r['late']} over 20 ms")
