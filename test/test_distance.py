@@ -230,6 +230,37 @@ def test_pair_bounds_are_lower_bounds(scene_name, waypoint, radius):
     assert {dm.pairs[k].kind for k in ids} == {"self", "obstacle"}
 
 
+
+def test_pair_bounds_reuse_the_tick_query_only_while_it_is_current():
+    """_pair_bounds reads the centre's contact normals off the last
+    pair_distances when that query was at the centre and nothing moved or
+    queried since; the bounds are then bit for bit the recomputed ones, and
+    after another query, an obstacle move or a query elsewhere they are
+    recomputed (still lower bounds of the new distances)."""
+    robot = Robot.from_file(ROOT / "urdf" / "gen3.urdf")
+    scene = load_scene(ROOT / "config" / "scenes" / "window.yaml")
+    dm = DistanceModel(robot, obstacle_geometries(scene))
+    q = np.array(scene.waypoints[2], float)
+    Q = _ball(np.random.default_rng(3), q, 0.035, 60)
+    ids = np.arange(len(dm.pairs))
+    d_c = dm.pair_distances(q)
+    reused = dm._pair_bounds(Q, q, d_c, ids)
+    assert dm._full_at is not None  # (the tick's query was still current)
+    dm.pair_gradients(q + 0.05, ids[:3])  # another query: the results are not q's any more
+    assert dm._full_at is None
+    np.testing.assert_array_equal(dm._pair_bounds(Q, q, d_c, ids), reused)
+    dm.pair_distances(q + 0.05)  # a full query elsewhere: not used for q
+    np.testing.assert_array_equal(dm._pair_bounds(Q, q, d_c, ids), reused)
+    moved = [o.placement.copy() for o in obstacle_geometries(scene)]
+    for M in moved:
+        M.translation = M.translation + np.array([0.0, 0.0, 0.01])
+    dm.pair_distances(q)
+    dm.update_placements(moved)  # the obstacles moved after the query
+    assert dm._full_at is None
+    d_m = dm.pair_distances(q)
+    LB = dm._pair_bounds(Q, q, d_m, ids)
+    assert np.all(LB <= np.array([dm.pair_distances(x) for x in Q]))
+
 def test_lipschitz_bound(gen3_dm):
     dm, rng = gen3_dm, np.random.default_rng(11)
     L = np.array([p.lipschitz for p in dm.pairs])

@@ -29,6 +29,7 @@ coal calls.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from operator import attrgetter
 from typing import Sequence
 
@@ -94,12 +95,16 @@ class DistanceModel(CloudPairsMixin):
         self.cloud = None
         # (GeometryData, its result wrappers): see _results
         self._result_cache: tuple[pin.GeometryData, list] | None = None
+        # The configuration at which every pair's result in geom_data is the
+        # latest pair_distances' (None once any other query or move changed some).
+        self._full_at: np.ndarray | None = None
         self.set_obstacles(obstacles)
 
     # ---------------------------------------------------------------- set-up
     def set_obstacles(self, obstacles: Sequence[ObstacleGeometry]) -> None:
         """Rebuild the geometry model for a new obstacle set (not per tick)."""
         r = self.robot
+        self._full_at = None
         gm = pin.GeometryModel()
         for b in r.bodies:
             gm.addGeometryObject(r.geom_model.geometryObjects[b.geom_index].copy())
@@ -174,6 +179,7 @@ class DistanceModel(CloudPairsMixin):
 
     def update_placements(self, placements: Sequence[pin.SE3]) -> None:
         """Move the obstacles (same set, new poses): cheap, per tick if needed."""
+        self._full_at = None
         for gid, M in zip(self._obs_gid, placements):
             self.geom_model.geometryObjects[gid].placement = M
 
@@ -200,8 +206,9 @@ class DistanceModel(CloudPairsMixin):
         """Signed distance of every pair at ``q`` (brute force, all pairs),
         less the pair offsets unless ``raw``."""
         self._set_active(np.ones(self._n_prim, dtype=bool))
-        pin.computeDistances(self.robot.model, self._data, self.geom_model, self.geom_data,
-                             self.robot.to_pin(q))
+        qp = self.robot.to_pin(q)
+        pin.computeDistances(self.robot.model, self._data, self.geom_model, self.geom_data, qp)
+        self._full_at = qp
         d = np.fromiter(map(_MIN_DISTANCE, self._results()), float, self._n_prim)
         if self.cloud is not None:
             d = np.concatenate([d, self.cloud.distances(q)])
@@ -224,6 +231,7 @@ class DistanceModel(CloudPairsMixin):
         """Signed distance at ``q`` of the pairs in ``mask`` only (less the
         pair offsets), in the order of ``np.flatnonzero(mask)``."""
         self._set_active(mask)
+        self._full_at = None
         pin.computeDistances(self.robot.model, self._data, self.geom_model, self.geom_data,
                              self.robot.to_pin(q))
         res = self.geom_data.distanceResults
@@ -295,6 +303,7 @@ class DistanceModel(CloudPairsMixin):
         self._set_active(np.ones(self._n_prim, dtype=bool) if mask is None else mask)
         model, data, gm, gd = self.robot.model, self._data, self.geom_model, self.geom_data
         res = gd.distanceResults
+        self._full_at = None
         QP = self.robot.to_pin(Q)
         out = np.empty(N)
         compute = pin.computeDistances
@@ -348,6 +357,7 @@ class DistanceModel(CloudPairsMixin):
         lb = d_center[cand] - np.abs(q - q_center) @ self._rho[cand].T
         order = np.argsort(lb)
         r = self.robot
+        self._full_at = None
         pin.updateGeometryPlacements(r.model, self._data, self.geom_model, self.geom_data,
                                      r.to_pin(q))
         best, off, dist = np.inf, self.offset, pin.computeDistance
@@ -392,6 +402,7 @@ class DistanceModel(CloudPairsMixin):
         ids = pair_ids[order].tolist()
         model, data, gm, gd = self.robot.model, self._data, self.geom_model, self.geom_data
         place, dist = pin.updateGeometryPlacements, pin.computeDistance
+        self._full_at = None
         off = self.offset.tolist()
         out = np.empty(len(QP))
         for row, stop in enumerate(caps.tolist()):
@@ -443,15 +454,21 @@ class DistanceModel(CloudPairsMixin):
         ids = [int(k) for k in pair_ids]
         pairs = [self.pairs[k] for k in ids]
         m = len(ids)
-        # Contact normals at the centre (coal's normal points from a to b).
-        # Recomputed for the few candidate pairs: reading all ~130 normals of
-        # the tick's pair_distances from Python would cost more.
-        pin.updateGeometryPlacements(r.model, self._data, self.geom_model, self.geom_data,
-                                     r.to_pin(q_center))
+        # Contact normals at the centre (coal's normal points from a to b), of
+        # the candidate pairs only: read off the tick's pair_distances when its
+        # results are still those at q_center (the same coal call made them),
+        # else recomputed.
+        qc = r.to_pin(q_center)
+        if self._full_at is not None and np.array_equal(self._full_at, qc):
+            result = self._results().__getitem__
+        else:
+            self._full_at = None
+            pin.updateGeometryPlacements(r.model, self._data, self.geom_model, self.geom_data, qc)
+            result = partial(pin.computeDistance, self.geom_model, self.geom_data)
         U = np.zeros((m, 3))
         sep = np.zeros(m, dtype=bool)
         for j, k in enumerate(ids):
-            res = pin.computeDistance(self.geom_model, self.geom_data, k)
+            res = result(k)
             if res.min_distance > self.separation_min and self._convex[k]:
                 U[j] = -np.asarray(res.normal)
                 sep[j] = True
@@ -489,6 +506,7 @@ class DistanceModel(CloudPairsMixin):
         ``n`` the unit normal from a to b and ``J`` the point Jacobians."""
         r = self.robot
         qp = r.to_pin(q)
+        self._full_at = None
         # Only the requested pairs (a few of ~130): placements once, then one
         # distance call each (9× cheaper than all pairs in the window scene).
         pin.updateGeometryPlacements(r.model, self._data, self.geom_model, self.geom_data, qp)
