@@ -267,3 +267,35 @@ def test_rebuild_from_the_binding_rows():
     assert full.ok and lean.ok
     assert lean.barrier.d == pytest.approx(full.barrier.d, abs=1e-6)
     assert float(_local(lean)(y_new[None, :])[0]) <= h_new + 1e-6
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_lazy_rows_lowest_are_the_fully_known_lowest(seed):
+    """_LazyRows.lowest: the k rows of lowest ĥ − ideal, in order, as with
+    every row known, refining only rows whose bound could be among them."""
+    from cbf_filter.core.construction import _LazyRows
+    rng = np.random.default_rng(seed)
+    N, k = 300, 23
+    value = rng.normal(size=N)
+    bound = value - rng.exponential(0.5, N)
+    ideal = rng.normal(scale=0.3, size=N)
+    refined = []
+
+    def refine(idx):
+        refined.extend(int(i) for i in idx)
+        return value[idx]
+
+    exact = rng.random(N) < 0.2
+    rhs = np.concatenate([[0.0], np.where(exact, value, bound)])
+    rows = _LazyRows(rhs, N, refine, exact)
+    got = rows.lowest(ideal, k)
+    np.testing.assert_array_equal(got, np.argsort(value - ideal)[:k])
+    assert len(refined) == len(set(refined)) and not exact[refined].any()
+    # Refined: the k lowest bounds, then the rows whose bound is at or below
+    # the k-th lowest value known after that.
+    first = np.argsort(np.where(exact, value, bound) - ideal)[:k]
+    known = exact.copy()
+    known[first] = True
+    kth = np.sort((value - ideal)[known])[k - 1]
+    assert all(i in set(first.tolist()) or bound[i] - ideal[i] <= kth for i in refined)
+    assert len(refined) < N - exact.sum()  # (not every unknown row)

@@ -515,7 +515,9 @@ class _LazyRows:
         """Refine the samples ``idx`` not known yet; returns the refined ones."""
         idx = np.asarray(idx, dtype=int)
         idx = idx[(idx >= 0) & (idx < self.N)]
-        todo = np.unique(idx[~self.exact[idx]])
+        want = np.zeros(self.N, dtype=bool)  # (sorted and unique, as np.unique, for less)
+        want[idx[~self.exact[idx]]] = True
+        todo = np.flatnonzero(want)
         if todo.size:
             vals = self.refine(todo)
             if not np.all(np.isfinite(vals)):
@@ -527,14 +529,23 @@ class _LazyRows:
     def lowest(self, ideal: np.ndarray, k: int) -> np.ndarray:
         """Sample indices of the ``k`` lowest ``ĥ − ideal``, in increasing order
         (``np.argsort`` of the known values; bounds are refined until no
-        unknown row can be among the ``k``)."""
-        extra = k // 2  # the first pass also refines the next few (usually all it takes)
+        unknown row can be among the ``k``): first the ``k`` lowest bounds,
+        then at once every row whose bound is below the ``k``-th lowest known
+        value (a bound only rises to its value, so no other row can enter)."""
+        first = True
         while True:
-            order = np.argsort(self.rhs[1: self.N + 1] - ideal)
+            key = self.rhs[1: self.N + 1] - ideal
+            order = np.argsort(key)
             if self.exact[order[:k]].all():
                 return order[:k]
-            self.ensure(order[:k + extra])
-            extra = 0
+            if first:
+                self.ensure(order[:k])
+                key = self.rhs[1: self.N + 1] - ideal
+                kth = np.partition(key[self.exact], k - 1)[k - 1]
+                self.ensure(np.flatnonzero(~self.exact & (key <= kth)))
+                first = False
+            else:  # (ties only)
+                self.ensure(order[:k])
 
     def settle(self, viol: np.ndarray, F: np.ndarray, z: np.ndarray, vtol: float) -> None:
         """Refine the rows whose bound is violated and update ``viol`` (the

@@ -49,7 +49,9 @@ class LazyBatch:
         rows = np.asarray(rows, dtype=int)
         todo = rows[~self.known[rows]]
         if todo.size:
-            todo = np.unique(todo)
+            want = np.zeros(len(self.known), dtype=bool)  # (np.unique's sorted rows, for less)
+            want[todo] = True
+            todo = np.flatnonzero(want)
             if self._cloud is not None:
                 self.value[todo] = self._with_cloud(todo)
             else:
