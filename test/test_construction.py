@@ -107,6 +107,32 @@ def test_solver_pool_sizes_do_not_change_the_optimum():
         BarrierBuilder(n, ConstructionConfig(slot_step=0))
 
 
+
+@pytest.mark.parametrize("structure", STRUCTURES)
+def test_first_round_pruned_to_its_binding_rows(structure):
+    """Keeping only the first solve's binding rows before adding the violated
+    ones: the same optimum as never dropping a row (and as all rows at once),
+    every row satisfied, on fewer rows in the final solve."""
+    n = 7
+    used = {True: [], False: []}
+    try:
+        for seed, kind in ((0, "planes"), (1, "ball"), (4, "planes"), (5, "ball")):
+            Y, h, hc = _data(n, 368, seed, kind)
+            res = {}
+            for prune in (True, False):
+                BarrierBuilder.prune_first_round = prune
+                # A poor first set (the 16 highest samples): rows get violated.
+                b = BarrierBuilder(n, ConstructionConfig(structure=structure))
+                first = tuple(int(i) + 1 for i in np.argsort(-h)[:16])
+                res[prune] = b.build(Y, h, hc, np.zeros(n), 1.0, 1.0, initial=first)
+                assert res[prune].ok, res[prune].status
+                used[prune].append(res[prune].rows_used)
+            assert res[True].barrier.d == pytest.approx(res[False].barrier.d, abs=1e-5)
+            assert res[True].max_violation <= 1e-6
+    finally:
+        BarrierBuilder.prune_first_round = True
+    assert sum(used[True]) < sum(used[False])
+
 N_ALL = 369
 
 

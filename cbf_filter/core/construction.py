@@ -397,8 +397,19 @@ class BarrierBuilder:
             # the centre row, every other dual zero) dropping zero-dual
             # rows lets the solution wander and the loop cycles. The set
             # only grows (a larger solver is taken from the pool).
+            if rnd == 1 and self.prune_first_round:
+                thresh = cfg.support_dual_tol * max(1.0, float(np.sum(zdual)))
+                active = [a for a, du in zip(active, zdual) if a == 0 or du > thresh]
             active = active + list(bad)
         return z, zdual, status, active, worst, rnd, total_iter
+
+    #: After the first solve, keep only its binding rows (non-zero dual, and
+    #: the centre row) before adding the violated ones; from the second round
+    #: on the set only grows, as before (so it cannot cycle). Of the ~24 rows
+    #: loaded first ~7 bind, and the later solves are on about half the rows
+    #: (window: 28.5 -> 14.6 rows in the final solve). Same program, same
+    #: optimum (every row is still checked); False: never drop rows.
+    prune_first_round = True
 
     def _solved(self, z: np.ndarray, zdual: np.ndarray, active: list, worst: float, rnd: int,
                 total_iter: int, V: np.ndarray | None, center: np.ndarray, radius: float,
