@@ -297,9 +297,9 @@ def test_rebuild_from_the_binding_rows():
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_lazy_rows_lowest_are_the_fully_known_lowest(seed):
-    """_LazyRows.lowest: the k rows of lowest ĥ − ideal, in order, as with
+    """LazyRows.lowest: the k rows of lowest ĥ − ideal, in order, as with
     every row known, refining only rows whose bound could be among them."""
-    from cbf_filter.core.construction import _LazyRows
+    from cbf_filter.core.lazy import LazyRows
     rng = np.random.default_rng(seed)
     N, k = 300, 23
     value = rng.normal(size=N)
@@ -313,7 +313,7 @@ def test_lazy_rows_lowest_are_the_fully_known_lowest(seed):
 
     exact = rng.random(N) < 0.2
     rhs = np.concatenate([[0.0], np.where(exact, value, bound)])
-    rows = _LazyRows(rhs, N, refine, exact)
+    rows = LazyRows(rhs, N, refine, exact)
     got = rows.lowest(ideal, k)
     np.testing.assert_array_equal(got, np.argsort(value - ideal)[:k])
     assert len(refined) == len(set(refined)) and not exact[refined].any()

@@ -50,6 +50,7 @@ import numpy as np
 from scipy import sparse
 
 from .barrier import QuadraticBarrier
+from .lazy import LazyRows
 from .qp import fixed_pattern_csc
 
 __all__ = ["BarrierBuilder", "ConstructionConfig", "ConstructionResult", "QuadraticBarrier"]
@@ -322,7 +323,7 @@ class BarrierBuilder:
             # Rows most likely to bind: the lowest clearance measured against
             # the unconstrained optimum b = (1 − ‖y‖²)/√n (the S-procedure cap).
             ideal = (1.0 - np.einsum("ij,ij->i", Y, Y)) / math.sqrt(self.n)
-            lazy = _LazyRows(rhs, len(h_hat), refine, exact)
+            lazy = LazyRows(rhs, len(h_hat), refine, exact)
             if initial is not None:
                 active = sorted({0, *(int(i) for i in initial if 0 <= int(i) < R)})
             else:
@@ -371,7 +372,7 @@ class BarrierBuilder:
             rhs = np.concatenate([rhs, np.zeros(len(Y))])
         return V, Y, F, rhs
 
-    def _active_set(self, F: np.ndarray, rhs: np.ndarray, active: list, lazy: _LazyRows,
+    def _active_set(self, F: np.ndarray, rhs: np.ndarray, active: list, lazy: LazyRows,
                     vtol: float) -> tuple:
         """Solve on the ``active`` rows, add the violated ones, repeat (at most
         ``max_rounds`` additions). Returns ``(z, zdual, status, active, worst,
@@ -512,56 +513,3 @@ class BarrierBuilder:
     def _fail(self, status: str, t0: float, iters: int = 0, rounds: int = 0) -> ConstructionResult:
         return ConstructionResult(None, status, (time.perf_counter() - t0) * 1e3, iters, rounds, 0, 0)
 
-
-class _LazyRows:
-    """The scenario rows ``rhs[1 : N + 1]`` of :meth:`BarrierBuilder.build`
-    when some are only lower bounds (``exact`` False): refined in place."""
-
-    def __init__(self, rhs: np.ndarray, N: int, refine, exact: np.ndarray | None) -> None:
-        self.rhs, self.N, self.refine = rhs, N, refine
-        self.exact = np.ones(N, dtype=bool) if refine is None or exact is None \
-            else np.asarray(exact, dtype=bool).copy()
-
-    def ensure(self, idx: np.ndarray) -> np.ndarray:
-        """Refine the samples ``idx`` not known yet; returns the refined ones."""
-        idx = np.asarray(idx, dtype=int)
-        idx = idx[(idx >= 0) & (idx < self.N)]
-        want = np.zeros(self.N, dtype=bool)  # (sorted and unique, as np.unique, for less)
-        want[idx[~self.exact[idx]]] = True
-        todo = np.flatnonzero(want)
-        if todo.size:
-            vals = self.refine(todo)
-            if not np.all(np.isfinite(vals)):
-                raise ValueError("non-finite samples")
-            self.rhs[todo + 1] = vals
-            self.exact[todo] = True
-        return todo
-
-    def lowest(self, ideal: np.ndarray, k: int) -> np.ndarray:
-        """Sample indices of the ``k`` lowest ``ĥ − ideal``, in increasing order
-        (``np.argsort`` of the known values; bounds are refined until no
-        unknown row can be among the ``k``): first the ``k`` lowest bounds,
-        then at once every row whose bound is below the ``k``-th lowest known
-        value (a bound only rises to its value, so no other row can enter)."""
-        first = True
-        while True:
-            key = self.rhs[1: self.N + 1] - ideal
-            order = np.argsort(key)
-            if self.exact[order[:k]].all():
-                return order[:k]
-            if first:
-                self.ensure(order[:k])
-                key = self.rhs[1: self.N + 1] - ideal
-                kth = np.partition(key[self.exact], k - 1)[k - 1]
-                self.ensure(np.flatnonzero(~self.exact & (key <= kth)))
-                first = False
-            else:  # (ties only)
-                self.ensure(order[:k])
-
-    def settle(self, viol: np.ndarray, F: np.ndarray, z: np.ndarray, vtol: float) -> None:
-        """Refine the rows whose bound is violated and update ``viol`` (the
-        whole product again: the same bits as with every row known)."""
-        if self.exact.all():
-            return
-        if self.ensure(np.flatnonzero(viol[1: self.N + 1] > vtol)).size:
-            viol[:] = F @ z - self.rhs

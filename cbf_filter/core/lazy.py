@@ -1,7 +1,8 @@
-"""Lazy per-row evaluation of :meth:`DistanceModel.batch_lazy` (see there).
+"""Lazy per-row evaluation of :meth:`DistanceModel.batch_lazy` (see there),
+and the construction's scenario rows over such values (:class:`LazyRows`).
 
-Split from :mod:`.distance` (one concept per file): the bounds are computed
-there, the rows evaluated here on demand.
+Split from :mod:`.distance` and :mod:`.construction` (one concept per file):
+the bounds are computed there, the rows evaluated here on demand.
 """
 
 from __future__ import annotations
@@ -109,3 +110,57 @@ class LazyBatch:
             if missing.size == 0:
                 return
             self.ensure(missing)
+
+
+class LazyRows:
+    """The scenario rows ``rhs[1 : N + 1]`` of :meth:`BarrierBuilder.build`
+    when some are only lower bounds (``exact`` False): refined in place."""
+
+    def __init__(self, rhs: np.ndarray, N: int, refine, exact: np.ndarray | None) -> None:
+        self.rhs, self.N, self.refine = rhs, N, refine
+        self.exact = np.ones(N, dtype=bool) if refine is None or exact is None \
+            else np.asarray(exact, dtype=bool).copy()
+
+    def ensure(self, idx: np.ndarray) -> np.ndarray:
+        """Refine the samples ``idx`` not known yet; returns the refined ones."""
+        idx = np.asarray(idx, dtype=int)
+        idx = idx[(idx >= 0) & (idx < self.N)]
+        want = np.zeros(self.N, dtype=bool)  # (sorted and unique, as np.unique, for less)
+        want[idx[~self.exact[idx]]] = True
+        todo = np.flatnonzero(want)
+        if todo.size:
+            vals = self.refine(todo)
+            if not np.all(np.isfinite(vals)):
+                raise ValueError("non-finite samples")
+            self.rhs[todo + 1] = vals
+            self.exact[todo] = True
+        return todo
+
+    def lowest(self, ideal: np.ndarray, k: int) -> np.ndarray:
+        """Sample indices of the ``k`` lowest ``ĥ − ideal``, in increasing order
+        (``np.argsort`` of the known values; bounds are refined until no
+        unknown row can be among the ``k``): first the ``k`` lowest bounds,
+        then at once every row whose bound is below the ``k``-th lowest known
+        value (a bound only rises to its value, so no other row can enter)."""
+        first = True
+        while True:
+            key = self.rhs[1: self.N + 1] - ideal
+            order = np.argsort(key)
+            if self.exact[order[:k]].all():
+                return order[:k]
+            if first:
+                self.ensure(order[:k])
+                key = self.rhs[1: self.N + 1] - ideal
+                kth = np.partition(key[self.exact], k - 1)[k - 1]
+                self.ensure(np.flatnonzero(~self.exact & (key <= kth)))
+                first = False
+            else:  # (ties only)
+                self.ensure(order[:k])
+
+    def settle(self, viol: np.ndarray, F: np.ndarray, z: np.ndarray, vtol: float) -> None:
+        """Refine the rows whose bound is violated and update ``viol`` (the
+        whole product again: the same bits as with every row known)."""
+        if self.exact.all():
+            return
+        if self.ensure(np.flatnonzero(viol[1: self.N + 1] > vtol)).size:
+            viol[:] = F @ z - self.rhs

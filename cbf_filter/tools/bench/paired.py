@@ -1,0 +1,143 @@
+"""Constructed-tick CPU time of this tree's core against a reference commit's, tick by tick.
+
+``python -m cbf_filter.tools.bench.paired --ref fcb0ef2 --scene window --trials 1``
+runs the bench trials (:func:`.runner.run_bench`, the scene defaults of
+``cbf-filter bench``, method ``sampled_cbf``) once with this tree, keeps the
+inputs of every tick whose path is ``constructed`` (``q``, ``u_nom``, ``t``
+and the last command, which the state prediction reads), then replays each
+of those ticks on two filters in the same process: one from this tree's
+``cbf_filter.core`` and one from the reference commit's (exported with
+``git archive`` and imported under another package name; the core has only
+relative imports). The two alternate which goes first, every tick is run
+``--reps`` times on each and its smallest CPU time (``time.thread_time``) is
+kept, so a drifting load on a shared machine cancels out of the comparison
+far better than between two runs (``compare``), which is what a change of a
+few per cent needs. It prints, per scene, the median, p99 and mean of both
+and how many commands differ bit for bit.
+
+Each replayed tick is the recorded tick of this tree: where the reference
+answers differently the closed loop would have diverged, and the figures
+then compare the reference on this tree's states.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ...core.paths import scene_path
+from ...core.safety_filter import FilterConfig, SafetyFilter
+from ...core.scene import load_scene
+from . import SCENE_FILTER_DEFAULTS
+from .runner import robot_files, run_bench
+
+
+def export_core(commit: str, repo: Path, dest: Path, name: str = "refpkg") -> str:
+    """``cbf_filter/core`` of ``commit`` unpacked as the package ``name.core``
+    under ``dest`` (put ``dest`` on ``sys.path``); returns ``name + '.core'``."""
+    archive = subprocess.run(["git", "-C", str(repo), "archive", commit, "cbf_filter/core"],
+                             check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+    (dest / "cbf_filter").rename(dest / name)
+    (dest / name / "__init__.py").write_text("")
+    return f"{name}.core"
+
+
+def constructed_ticks(scene: str, trials: int, seed: int, kw: dict) -> list[tuple]:
+    """``(q, u_nom, t, last command)`` of every constructed tick of the trials."""
+    ticks: list[tuple] = []
+    step = SafetyFilter.step
+
+    def recording(self, q, u_nom, t=0.0, *a, **k):
+        last = self._u_last.copy()
+        res = step(self, q, u_nom, t, *a, **k)
+        if res.path == "constructed":
+            ticks.append((np.array(q, float), np.array(u_nom, float), t, last))
+        return res
+
+    SafetyFilter.step = recording
+    try:
+        run_bench(scene, FilterConfig(**kw).validate(), trials, seed, progress=False)
+    finally:
+        SafetyFilter.step = step
+    return ticks
+
+
+def make_filter(core: str, scene: str, kw: dict):
+    """A ``SafetyFilter`` of the core package named ``core`` (e.g.
+    ``cbf_filter.core``) for the bench's robot and scene."""
+    sc = load_scene(scene_path(scene))
+    path, srdf = robot_files(sc)
+    rob, scn, sf = (importlib.import_module(f"{core}.{m}") for m in ("robot", "scene", "safety_filter"))
+    robot = rob.Robot.from_file(path, srdf_path=srdf, joints=sc.joints or None, package_dirs=[],
+                                collision_geometry="hull")
+    return sf.SafetyFilter(robot, scn.load_scene(scene_path(scene)), sf.FilterConfig(**kw).validate())
+
+
+def replay(ticks: list[tuple], filters: dict, reps: int) -> tuple[dict, int]:
+    """Each tick on every filter ``reps`` times, alternating the order; the
+    smallest CPU time (ms) per tick and filter, and how many ticks' commands
+    differ between the first two filters."""
+    names = list(filters)
+    best: dict[str, list[float]] = {k: [] for k in names}
+    differing = 0
+    for i, (q, u, t, last) in enumerate(ticks):
+        times: dict[str, list[float]] = {k: [] for k in names}
+        cmds = {}
+        for r in range(reps):
+            for name in (names if (i + r) % 2 == 0 else names[::-1]):
+                f = filters[name]
+                f._u_last = last.copy()  # (the state prediction's input, as recorded)
+                c0 = time.thread_time()
+                cmds[name] = f.step(q, u, t).u
+                times[name].append((time.thread_time() - c0) * 1e3)
+        for name in names:
+            best[name].append(min(times[name]))
+        differing += not np.array_equal(cmds[names[0]], cmds[names[1]])
+    return best, differing
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m cbf_filter.tools.bench.paired",
+                                description=__doc__.split("\n\n")[0])
+    p.add_argument("--ref", required=True, help="reference commit")
+    p.add_argument("--scene", default="window,panda_block,ur5_block")
+    p.add_argument("--trials", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--reps", type=int, default=2, help="runs of each tick per tree (the smallest kept)")
+    a = p.parse_args(argv)
+    if a.reps < 1 or a.trials < 1:
+        p.error("--reps and --trials must be >= 1")
+    here = Path(__file__).resolve().parents[3]
+    with tempfile.TemporaryDirectory(prefix="cbf_paired_") as tmp:
+        ref_core = export_core(a.ref, here, Path(tmp))
+        sys.path.insert(0, tmp)
+        print(f"load average {Path('/proc/loadavg').read_text().split()[0]} at the start")
+        for scene in [s for s in a.scene.split(",") if s]:
+            kw = dict(SCENE_FILTER_DEFAULTS.get(scene_path(scene).stem, {}))
+            kw["method"] = "sampled_cbf"
+            ticks = constructed_ticks(scene, a.trials, a.seed, kw)
+            filters = {"ref": make_filter(ref_core, scene, kw),
+                       "current": make_filter(__package__.rsplit(".", 2)[0] + ".core", scene, kw)}
+            best, differing = replay(ticks, filters, a.reps)
+            o, n = np.array(best["ref"]), np.array(best["current"])
+            if not o.size:
+                print(f"{scene}: no constructed tick")
+                continue
+            print(f"{scene}: {o.size} constructed ticks, commands differing {differing}; CPU ms "
+                  f"(min of {a.reps}) ref -> current: median {np.median(o):.2f} -> {np.median(n):.2f}, "
+                  f"p99 {np.percentile(o, 99):.2f} -> {np.percentile(n, 99):.2f}, mean "
+                  f"{o.mean():.2f} -> {n.mean():.2f} (ratio of means {o.mean() / n.mean():.3f})")
+        print(f"load average {Path('/proc/loadavg').read_text().split()[0]} at the end")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
