@@ -107,6 +107,32 @@ def test_solver_pool_sizes_do_not_change_the_optimum():
         BarrierBuilder(n, ConstructionConfig(slot_step=0))
 
 
+
+@pytest.mark.parametrize("structure", STRUCTURES)
+def test_first_round_pruned_to_its_binding_rows(structure):
+    """Keeping only the first solve's binding rows before adding the violated
+    ones: the same optimum as never dropping a row (and as all rows at once),
+    every row satisfied, on fewer rows in the final solve."""
+    n = 7
+    used = {True: [], False: []}
+    try:
+        for seed, kind in ((0, "planes"), (1, "ball"), (4, "planes"), (5, "ball")):
+            Y, h, hc = _data(n, 368, seed, kind)
+            res = {}
+            for prune in (True, False):
+                BarrierBuilder.prune_first_round = prune
+                # A poor first set (the 16 highest samples): rows get violated.
+                b = BarrierBuilder(n, ConstructionConfig(structure=structure))
+                first = tuple(int(i) + 1 for i in np.argsort(-h)[:16])
+                res[prune] = b.build(Y, h, hc, np.zeros(n), 1.0, 1.0, initial=first)
+                assert res[prune].ok, res[prune].status
+                used[prune].append(res[prune].rows_used)
+            assert res[True].barrier.d == pytest.approx(res[False].barrier.d, abs=1e-5)
+            assert res[True].max_violation <= 1e-6
+    finally:
+        BarrierBuilder.prune_first_round = True
+    assert sum(used[True]) < sum(used[False])
+
 N_ALL = 369
 
 
@@ -267,3 +293,35 @@ def test_rebuild_from_the_binding_rows():
     assert full.ok and lean.ok
     assert lean.barrier.d == pytest.approx(full.barrier.d, abs=1e-6)
     assert float(_local(lean)(y_new[None, :])[0]) <= h_new + 1e-6
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_lazy_rows_lowest_are_the_fully_known_lowest(seed):
+    """LazyRows.lowest: the k rows of lowest ĥ − ideal, in order, as with
+    every row known, refining only rows whose bound could be among them."""
+    from cbf_filter.core.lazy import LazyRows
+    rng = np.random.default_rng(seed)
+    N, k = 300, 23
+    value = rng.normal(size=N)
+    bound = value - rng.exponential(0.5, N)
+    ideal = rng.normal(scale=0.3, size=N)
+    refined = []
+
+    def refine(idx):
+        refined.extend(int(i) for i in idx)
+        return value[idx]
+
+    exact = rng.random(N) < 0.2
+    rhs = np.concatenate([[0.0], np.where(exact, value, bound)])
+    rows = LazyRows(rhs, N, refine, exact)
+    got = rows.lowest(ideal, k)
+    np.testing.assert_array_equal(got, np.argsort(value - ideal)[:k])
+    assert len(refined) == len(set(refined)) and not exact[refined].any()
+    # Refined: the k lowest bounds, then the rows whose bound is at or below
+    # the k-th lowest value known after that.
+    first = np.argsort(np.where(exact, value, bound) - ideal)[:k]
+    known = exact.copy()
+    known[first] = True
+    kth = np.sort((value - ideal)[known])[k - 1]
+    assert all(i in set(first.tolist()) or bound[i] - ideal[i] <= kth for i in refined)
+    assert len(refined) < N - exact.sum()  # (not every unknown row)

@@ -50,6 +50,7 @@ import numpy as np
 from scipy import sparse
 
 from .barrier import QuadraticBarrier
+from .lazy import LazyRows
 from .qp import fixed_pattern_csc
 
 __all__ = ["BarrierBuilder", "ConstructionConfig", "ConstructionResult", "QuadraticBarrier"]
@@ -322,7 +323,7 @@ class BarrierBuilder:
             # Rows most likely to bind: the lowest clearance measured against
             # the unconstrained optimum b = (1 − ‖y‖²)/√n (the S-procedure cap).
             ideal = (1.0 - np.einsum("ij,ij->i", Y, Y)) / math.sqrt(self.n)
-            lazy = _LazyRows(rhs, len(h_hat), refine, exact)
+            lazy = LazyRows(rhs, len(h_hat), refine, exact)
             if initial is not None:
                 active = sorted({0, *(int(i) for i in initial if 0 <= int(i) < R)})
             else:
@@ -371,7 +372,7 @@ class BarrierBuilder:
             rhs = np.concatenate([rhs, np.zeros(len(Y))])
         return V, Y, F, rhs
 
-    def _active_set(self, F: np.ndarray, rhs: np.ndarray, active: list, lazy: _LazyRows,
+    def _active_set(self, F: np.ndarray, rhs: np.ndarray, active: list, lazy: LazyRows,
                     vtol: float) -> tuple:
         """Solve on the ``active`` rows, add the violated ones, repeat (at most
         ``max_rounds`` additions). Returns ``(z, zdual, status, active, worst,
@@ -397,8 +398,19 @@ class BarrierBuilder:
             # the centre row, every other dual zero) dropping zero-dual
             # rows lets the solution wander and the loop cycles. The set
             # only grows (a larger solver is taken from the pool).
+            if rnd == 1 and self.prune_first_round:
+                thresh = cfg.support_dual_tol * max(1.0, float(np.sum(zdual)))
+                active = [a for a, du in zip(active, zdual) if a == 0 or du > thresh]
             active = active + list(bad)
         return z, zdual, status, active, worst, rnd, total_iter
+
+    #: After the first solve, keep only its binding rows (non-zero dual, and
+    #: the centre row) before adding the violated ones; from the second round
+    #: on the set only grows, as before (so it cannot cycle). Of the ~24 rows
+    #: loaded first ~7 bind, and the later solves are on about half the rows
+    #: (window: 28.5 -> 14.6 rows in the final solve). Same program, same
+    #: optimum (every row is still checked); False: never drop rows.
+    prune_first_round = True
 
     def _solved(self, z: np.ndarray, zdual: np.ndarray, active: list, worst: float, rnd: int,
                 total_iter: int, V: np.ndarray | None, center: np.ndarray, radius: float,
@@ -501,45 +513,3 @@ class BarrierBuilder:
     def _fail(self, status: str, t0: float, iters: int = 0, rounds: int = 0) -> ConstructionResult:
         return ConstructionResult(None, status, (time.perf_counter() - t0) * 1e3, iters, rounds, 0, 0)
 
-
-class _LazyRows:
-    """The scenario rows ``rhs[1 : N + 1]`` of :meth:`BarrierBuilder.build`
-    when some are only lower bounds (``exact`` False): refined in place."""
-
-    def __init__(self, rhs: np.ndarray, N: int, refine, exact: np.ndarray | None) -> None:
-        self.rhs, self.N, self.refine = rhs, N, refine
-        self.exact = np.ones(N, dtype=bool) if refine is None or exact is None \
-            else np.asarray(exact, dtype=bool).copy()
-
-    def ensure(self, idx: np.ndarray) -> np.ndarray:
-        """Refine the samples ``idx`` not known yet; returns the refined ones."""
-        idx = np.asarray(idx, dtype=int)
-        idx = idx[(idx >= 0) & (idx < self.N)]
-        todo = np.unique(idx[~self.exact[idx]])
-        if todo.size:
-            vals = self.refine(todo)
-            if not np.all(np.isfinite(vals)):
-                raise ValueError("non-finite samples")
-            self.rhs[todo + 1] = vals
-            self.exact[todo] = True
-        return todo
-
-    def lowest(self, ideal: np.ndarray, k: int) -> np.ndarray:
-        """Sample indices of the ``k`` lowest ``ĥ − ideal``, in increasing order
-        (``np.argsort`` of the known values; bounds are refined until no
-        unknown row can be among the ``k``)."""
-        extra = k // 2  # the first pass also refines the next few (usually all it takes)
-        while True:
-            order = np.argsort(self.rhs[1: self.N + 1] - ideal)
-            if self.exact[order[:k]].all():
-                return order[:k]
-            self.ensure(order[:k + extra])
-            extra = 0
-
-    def settle(self, viol: np.ndarray, F: np.ndarray, z: np.ndarray, vtol: float) -> None:
-        """Refine the rows whose bound is violated and update ``viol`` (the
-        whole product again: the same bits as with every row known)."""
-        if self.exact.all():
-            return
-        if self.ensure(np.flatnonzero(viol[1: self.N + 1] > vtol)).size:
-            viol[:] = F @ z - self.rhs
