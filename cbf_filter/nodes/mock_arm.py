@@ -27,9 +27,11 @@ from __future__ import annotations
 
 import collections
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
@@ -44,6 +46,9 @@ from cbf_filter.nodes.process import run
 from cbf_filter.nodes.robot_config import load_scene_param, robot_params
 from cbf_filter.nodes.throttle import Throttle
 from cbf_filter.nodes.robot_source import start_robot
+
+if TYPE_CHECKING:
+    from cbf_filter.core.robot import Robot
 
 VELOCITY_TOPIC = '/forward_velocity_controller/commands'
 TRAJECTORY_TOPIC = '/joint_trajectory_controller/joint_trajectory'
@@ -88,23 +93,29 @@ class VelocityCommand:
 class MockArm(Node):
     def __init__(self) -> None:
         super().__init__('mock_arm')
-        self.p = declare(self, PARAMS)
-        self.counts: ExecutionCounts | None = None  # None until the robot is known
-        start_robot(self, self.p, self._start)
-
-    def _start(self, robot) -> None:
-        p, self.robot, n = self.p, robot, robot.n
-        self.q = self._initial(p)
-        self.v = np.zeros(n)
+        self.p = p = declare(self, PARAMS)
         self.latency_ns = int(round(p['latency'] * NS))
         self.timeout_ns = int(round(p['command_timeout'] * NS))
         self.cap_s = 5.0 / p['rate_hz']  # longest velocity step after a stall of this process
         self.pending: collections.deque = collections.deque()  # (acts at [ns], command)
         self.mode: VelocityCommand | ActiveTrajectory | None = None
-        self.counts = ExecutionCounts()
         self.logged: set[str] = set()
         self.rng = np.random.default_rng(p['seed'])
         self.warn = Throttle(self.get_logger())
+        # Set by _start once the robot is known (from the parameters or the topics).
+        self.robot: Robot | None = None
+        self.q = self.v = np.zeros(0)  # joint positions and velocities, robot.n each
+        self.counts: ExecutionCounts | None = None
+        self.pub: Publisher | None = None
+        self.exec_pub: Publisher | None = None
+        self.last_ns = 0  # node time [ns] up to which the arm has been integrated
+        start_robot(self, p, self._start)
+
+    def _start(self, robot) -> None:
+        p, self.robot, n = self.p, robot, robot.n
+        self.q = self._initial(p)
+        self.v = np.zeros(n)
+        self.counts = ExecutionCounts()
         self.pub = self.create_publisher(JointState, 'joint_states', 10)
         self.exec_pub = self.create_publisher(Float64MultiArray, '~/execution', EXECUTION_QOS)
         self.create_subscription(Float64MultiArray, VELOCITY_TOPIC, self.on_command, 10)

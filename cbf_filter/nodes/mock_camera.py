@@ -17,9 +17,11 @@ without the arm would not exercise the self-filter it is for).
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from sensor_msgs.msg import JointState, PointCloud2
 
 from cbf_filter.nodes.cloud_msg import cloud_message
@@ -29,6 +31,12 @@ from cbf_filter.nodes.process import run
 from cbf_filter.nodes.robot_config import load_scene_param, robot_params
 from cbf_filter.nodes.throttle import Throttle
 from cbf_filter.nodes.robot_source import start_robot
+
+if TYPE_CHECKING:
+    from cbf_filter.core.cloud.arm import ArmBodies
+    from cbf_filter.core.cloud.camera import DepthCamera
+    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.scene import Scene
 
 PARAMS = (
     *robot_params('Joint order of joint_states; empty = the URDF\'s movable joints'),
@@ -84,8 +92,20 @@ def camera_pose(p: dict) -> tuple[np.ndarray, np.ndarray]:
 class MockCamera(Node):
     def __init__(self) -> None:
         super().__init__('mock_camera')
-        self.p = declare(self, PARAMS)
-        start_robot(self, self.p, self._start)
+        self.p = p = declare(self, PARAMS)
+        self.rng = np.random.default_rng(p['seed'])
+        self.warn = Throttle(self.get_logger())
+        # Set by _start once the robot is known (from the parameters or the topics).
+        self.robot: Robot | None = None
+        self.scene: Scene | None = None  # what the camera sees (scene_file)
+        self.moving: Scene | None = None  # its moving obstacles, cast every frame
+        self.camera: DepthCamera | None = None
+        self.arm: ArmBodies | None = None  # None: render_arm is off
+        self.base: tuple | None = None  # (depth, label) of the static obstacles, cast once
+        self.q: np.ndarray | None = None  # newest joint state (None: none yet)
+        self.t0 = 0.0  # monotonic time [s] the moving obstacles' motion starts at
+        self.pub: Publisher | None = None
+        start_robot(self, p, self._start)
 
     def _start(self, robot) -> None:
         from cbf_filter.core.cloud.arm import ArmBodies
@@ -105,9 +125,6 @@ class MockCamera(Node):
         self.moving = Scene([o for o in self.scene.obstacles if o.is_moving])
         static = Scene([o for o in self.scene.obstacles if not o.is_moving])
         self.base = self.camera.cast(scene_targets(static))
-        self.q: np.ndarray | None = None
-        self.rng = np.random.default_rng(p['seed'])
-        self.warn = Throttle(self.get_logger())
         self.t0 = time.monotonic()
         self.pub = self.create_publisher(PointCloud2, 'points', 2)
         self.create_subscription(JointState, 'joint_states', self.on_joints, 10)

@@ -12,9 +12,11 @@ the route in the workspace against the scene's static obstacles
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
 
 import numpy as np
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 
@@ -26,6 +28,9 @@ from cbf_filter.nodes.robot_config import load_scene_param, robot_params
 from cbf_filter.nodes.throttle import Throttle
 from cbf_filter.nodes.robot_source import start_robot
 from cbf_filter.planner.replan import ReplanConfig, RouteShifter
+
+if TYPE_CHECKING:
+    from cbf_filter.core.robot import Robot
 
 PARAMS = (
     *robot_params('Joint order of the command; empty = the URDF\'s movable joints'),
@@ -49,6 +54,15 @@ class WaypointFollower(Node):
     def __init__(self) -> None:
         super().__init__('waypoint_follower')
         self.p = declare(self, PARAMS)
+        self.warn = Throttle(self.get_logger())
+        # Set by _start once the robot is known (from the parameters or the topics).
+        self.robot: Robot | None = None
+        self.follower: Follower | None = None
+        self.q: np.ndarray | None = None  # newest joint state (None: none yet)
+        self.arrived = False
+        self.t0 = 0  # node time [ns] the route started at
+        self.pub: Publisher | None = None
+        self.pub_arrived: Publisher | None = None
         start_robot(self, self.p, self._start)
 
     def _start(self, robot) -> None:
@@ -72,8 +86,7 @@ class WaypointFollower(Node):
         self.follower = Follower(waypoints, self.robot.velocity, self.robot.continuous,
                                  float(scene.goal_tolerance), cfg, shifter)
         # The node's clock (the timer's: sim time with use_sim_time) times the stall logic.
-        self.q, self.arrived, self.t0 = None, False, self.get_clock().now().nanoseconds
-        self.warn = Throttle(self.get_logger())
+        self.t0 = self.get_clock().now().nanoseconds
         self.pub = self.create_publisher(Float64MultiArray, '~/nominal_command', 10)
         self.pub_arrived = self.create_publisher(Bool, '~/arrived', 10)
         self.create_subscription(JointState, 'joint_states', self.on_state, 10)
