@@ -87,11 +87,38 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{PROG}: error: {' '.join(message.split())}\n")
 
 
+#: subcommands whose own module parses their options: name -> help line
+_DELEGATED = {
+    "bench": "benchmark methods on scenes",
+    "record": "record topics to an MCAP bag",
+    "replay": "replay an MCAP bag",
+    "refilter": "re-run the filter over a recorded bag",
+    "bag-info": "summarise an MCAP bag",
+    "soak": "long-running reliability test",
+    "cloud-bench": "the depth-cloud path on the simulated camera: preprocessing, self-filter, "
+                   "distance queries",
+    "sweep": "parameter sweep over scenes, methods and seeds on all cores or Ray, resumable",
+    "tune": "the parameter set for one arm, as a filter_node params file",
+    "params": "the nodes' parameter tables and topic fields, from the code",
+}
+
+
 def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser: the subcommands parsed here, then those whose
+    module parses the rest of the command line (:data:`_DELEGATED`)."""
     p = _Parser(prog=PROG, description="Sampled control-barrier-function safety filter "
                 "(Ding et al., online CBF construction) for robot-arm joint-velocity commands.")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    _add_samples(sub)
+    _add_example_2d(sub)
+    _add_demo(sub)
+    _add_srdf(sub)
+    for name, text in _DELEGATED.items():
+        sub.add_parser(name, help=f"{text} (options: {PROG} {name} --help)", add_help=False)
+    return p
 
+
+def _add_samples(sub) -> None:
     s = sub.add_parser("samples", help="sample count and risk bounds for a target risk "
                        "(Theorem 2 / Lemma 3 of the paper)")
     s.add_argument("--risk", type=_positive_float, required=True, metavar="EPS",
@@ -101,6 +128,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--dim", type=_positive_int, default=50, metavar="E",
                    help="number of decision variables e (default 50 = n^2+1 for n = 7)")
 
+
+def _add_example_2d(sub) -> None:
     s = sub.add_parser("example-2d", help="the paper's 2-D numerical example (section IV-A): "
                        "barrier, printed H and d, phase portrait")
     s.add_argument("--out", default="example2d.png", metavar="FILE.png",
@@ -109,6 +138,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="number of SDF samples in the ball (default 368)")
     s.add_argument("--seed", type=int, default=0, help="sampler seed (default 0)")
 
+
+def _add_demo(sub) -> None:
     s = sub.add_parser("demo", help="run the closed-loop demo on a scene")
     s.add_argument("--scene", default=None, metavar="S", help="scene name or YAML file")
     s.add_argument("--method", default=None, metavar="M",
@@ -119,6 +150,8 @@ def build_parser() -> argparse.ArgumentParser:
     _load("tools.demo", "add_demo_args", "demo")(s)
     add_robot_args(s)
 
+
+def _add_srdf(sub) -> None:
     s = sub.add_parser("srdf", help="write an SRDF (self-collision pairs to disable) the way "
                        "the MoveIt Setup Assistant computes it",
                        description="Disable link pairs that are Adjacent (joined by a joint), "
@@ -144,30 +177,6 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default=None, metavar="FILE.srdf", help="write here (default stdout)")
     s.add_argument("--package-path", action="append", default=[], metavar="DIR",
                    help="folder holding package:// packages (repeatable)")
-
-    sub.add_parser("bench", help="benchmark methods on scenes (options: cbf-filter bench --help)",
-                   add_help=False)
-    helps = {
-        "record": "record topics to an MCAP bag",
-        "replay": "replay an MCAP bag",
-        "refilter": "re-run the filter over a recorded bag",
-        "bag-info": "summarise an MCAP bag",
-    }
-    for name in _BAG_COMMANDS:
-        sub.add_parser(name, help=f"{helps[name]} (options: cbf-filter {name} --help)",
-                       add_help=False)
-    sub.add_parser("soak", help="long-running reliability test (options: cbf-filter soak --help)",
-                   add_help=False)
-    sub.add_parser("cloud-bench", help="the depth-cloud path on the simulated camera: "
-                   "preprocessing, self-filter, distance queries (options: cbf-filter "
-                   "cloud-bench --help)", add_help=False)
-    sub.add_parser("sweep", help="parameter sweep over scenes, methods and seeds on all cores "
-                   "or Ray, resumable (options: cbf-filter sweep --help)", add_help=False)
-    sub.add_parser("tune", help="the parameter set for one arm, as a filter_node params file "
-                   "(options: cbf-filter tune --help)", add_help=False)
-    sub.add_parser("params", help="the nodes' parameter tables and topic fields, from the code "
-                   "(options: cbf-filter params --help)", add_help=False)
-    return p
 
 
 def _run(args: argparse.Namespace, rest: list[str]) -> int:
