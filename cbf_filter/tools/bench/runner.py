@@ -196,6 +196,76 @@ def trial_world(robot: Robot, scene: Scene, seed: int, start_perturbation: float
     return np.clip(q, robot.lower, robot.upper), perturbed_scene(scene, rng, obstacle_perturbation)
 
 
+@dataclass
+class _TrialLog:
+    """What the ticks of one trial did, tick by tick (a :class:`TrialResult`'s raw data)."""
+
+    ts: list = field(default_factory=list)
+    hs: list = field(default_factory=list)  # true min clearance over the tick (m)
+    bs: list = field(default_factory=list)  # barrier value at the tick's q (m)
+    paths: list = field(default_factory=list)
+    tick_ms: list = field(default_factory=list)
+    built_ms: list = field(default_factory=list)  # ticks that built a barrier
+    stages: dict = field(default_factory=dict)
+    fast: int = 0
+    fallbacks: int = 0
+
+    def add(self, t: float, res, ms: float, h_tick: float) -> None:
+        self.tick_ms.append(ms)
+        if res.path == "constructed":
+            self.built_ms.append(ms)
+        for key, v in res.times.items():
+            self.stages.setdefault(key, []).append(v)
+        self.fast += res.path == "fast"
+        self.fallbacks += res.path == "fallback"
+        self.ts.append(t)
+        self.hs.append(h_tick)
+        self.bs.append(res.barrier_value)
+        self.paths.append(res.path)
+
+    def result(self, seed: int, min_h: float, reached_at: float | None, keep_trace: bool,
+               replans: int, cloud_stats) -> TrialResult:
+        ticks, collided = len(self.tick_ms), min_h < 0.0
+        trace = (TrialTrace(np.array(self.ts), np.array(self.hs), np.array(self.bs), self.paths)
+                 if keep_trace else None)
+        return TrialResult(int(seed), bool(reached_at is not None and not collided),
+                           bool(collided), float(min_h), reached_at, ticks,
+                           _stats(self.tick_ms), self.fast / ticks if ticks else 0.0,
+                           int(self.fallbacks),
+                           {key: float(np.median(v)) for key, v in self.stages.items()}, trace,
+                           replans, self.built_ms, cloud_stats)
+
+
+def _timed_step(filt: SafetyFilter, feed, q: np.ndarray, u_nom: np.ndarray,
+                t: float) -> tuple:
+    """One filter tick as the node runs it, with its wall time [ms]: the
+    newest cloud first (a cloud run), zero until there is one."""
+    snap = feed.update(t, q) if feed is not None else None
+    c0 = time.perf_counter()
+    if snap is not None:
+        filt.set_cloud(snap, feed.speed)
+    if feed is not None and filt.cloud is None:
+        res = filt.zero("waiting for the first cloud")  # the node's 'waiting'
+    else:
+        res = filt.step(q, u_nom, t)
+    return res, (time.perf_counter() - c0) * 1e3
+
+
+def _true_clearance(robot: Robot, sc: Scene, truth_robot: Robot | None):
+    """``h(q, t)``: the true clearance at ``q`` with the moving obstacles
+    placed at time ``t`` (:class:`TrueClearance` on ``truth_robot``'s shapes)."""
+    obs = obstacle_geometries(sc, 0.0)
+    truth = TrueClearance(DistanceModel(robot, obs), DistanceModel(truth_robot, obs)
+                          if truth_robot is not None and truth_robot is not robot else None)
+    moving = sc.has_moving()
+
+    def true_h(q: np.ndarray, t: float) -> float:
+        if moving:
+            truth.update_placements([o.pose_at(t).to_se3() for o in sc.obstacles])
+        return truth(q)
+    return true_h
+
+
 def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
               follower: FollowerConfig | None = None, start_perturbation: float = 0.05,
               obstacle_perturbation: float = 0.005, check_rate: float = 1000.0,
@@ -205,7 +275,9 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
     the true clearance is measured on: the exact meshes when the filter
     uses their hulls, so that "no collision" is about the real shape.
     ``cloud`` (:class:`.cloud.CloudOptions`): the filter sees no primitive
-    obstacle, only the simulated camera's clouds (passthrough needs none)."""
+    obstacle, only the simulated camera's clouds (passthrough needs none).
+    The true clearance of a tick is the minimum over ``ceil(check_rate·dt)``
+    equal sub-steps of ``q + u·s`` (``q̇ = u`` is constant over the tick)."""
     q, sc = trial_world(robot, scene, seed, start_perturbation, obstacle_perturbation)
     waypoints = [scene_joint_order(robot, scene, w) for w in scene.waypoints]
     filt = SafetyFilter(robot, None if cloud is not None else sc, replace(config, seed=int(seed)))
@@ -213,10 +285,7 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
     if cloud is not None and config.method != "passthrough":
         from .cloud import CloudFeed
         feed = CloudFeed(robot, sc, cloud, int(seed))
-    obs = obstacle_geometries(sc, 0.0)
-    truth = TrueClearance(DistanceModel(robot, obs), DistanceModel(truth_robot, obs)
-                          if truth_robot is not None and truth_robot is not robot else None)
-    moving = sc.has_moving()
+    true_h = _true_clearance(robot, sc, truth_robot)
     shifter = None
     if follower is not None and follower.replan.enabled:
         shifter = RouteShifter.for_scene(robot, sc, follower.replan)
@@ -226,61 +295,24 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
     sub = max(1, int(math.ceil(check_rate * dt)))
     limit = scene.time_limit if time_limit is None else time_limit
     max_ticks = int(math.ceil(limit / dt))
-
-    def true_h(qq: np.ndarray, tt: float) -> float:
-        if moving:
-            truth.update_placements([o.pose_at(tt).to_se3() for o in sc.obstacles])
-        return truth(qq)
-
-    ts, hs, bs, paths, tick_ms, built_ms = [], [], [], [], [], []
-    stages: dict[str, list] = {}
-    min_h = true_h(q, 0.0)
-    fast = fallbacks = 0
-    t = 0.0
-    reached_at = None
-    k = 0
+    log, min_h, reached_at = _TrialLog(), true_h(q, 0.0), None
     for k in range(max_ticks):
         t = k * dt
         if fol.arrived(q):
             reached_at = t
             break
-        u_nom = fol.command(q, t)
-        snap = feed.update(t, q) if feed is not None else None
-        c0 = time.perf_counter()
-        if snap is not None:
-            filt.set_cloud(snap, feed.speed)
-        if feed is not None and filt.cloud is None:
-            res = filt.zero("waiting for the first cloud")  # the node's 'waiting'
-        else:
-            res = filt.step(q, u_nom, t)
-        tick_ms.append((time.perf_counter() - c0) * 1e3)
-        if res.path == "constructed":
-            built_ms.append(tick_ms[-1])
-        for key, v in res.times.items():
-            stages.setdefault(key, []).append(v)
-        fast += res.path == "fast"
-        fallbacks += res.path == "fallback"
-        h_tick = math.inf
-        for s in range(1, sub + 1):
-            h_tick = min(h_tick, true_h(q + res.u * (dt * s / sub), t + dt * s / sub))
+        res, ms = _timed_step(filt, feed, q, fol.command(q, t), t)
+        h_tick = min(math.inf, *(true_h(q + res.u * (dt * s / sub), t + dt * s / sub)
+                                 for s in range(1, sub + 1)))
         q = q + res.u * dt
         min_h = min(min_h, h_tick)
-        ts.append(t)
-        hs.append(h_tick)
-        bs.append(res.barrier_value)
-        paths.append(res.path)
+        log.add(t, res, ms, h_tick)
     else:
         if fol.arrived(q):
             reached_at = max_ticks * dt
-    ticks = len(tick_ms)
-    collided = min_h < 0.0
-    trace = TrialTrace(np.array(ts), np.array(hs), np.array(bs), paths) if keep_trace else None
-    return TrialResult(int(seed), bool(reached_at is not None and not collided), bool(collided),
-                       float(min_h), reached_at, ticks, _stats(tick_ms),
-                       fast / ticks if ticks else 0.0, int(fallbacks),
-                       {key: float(np.median(v)) for key, v in stages.items()}, trace,
-                       sum(1 for r in fol.replans if np.any(r[1])),
-                       built_ms, feed.stats if feed is not None else None), tick_ms
+    replans = sum(1 for r in fol.replans if np.any(r[1]))
+    return (log.result(seed, min_h, reached_at, keep_trace, replans,
+                       feed.stats if feed is not None else None), log.tick_ms)
 
 
 def summarize(trials: Sequence[TrialResult], all_ticks: Sequence[float]) -> dict:
