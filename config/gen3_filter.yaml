@@ -80,6 +80,42 @@
     # Refuse an obstacles MarkerArray that would make more obstacles than this (scene_file + markers) [1, 100000]
     max_obstacles: 256
 
+# filter_lifecycle_node (lifecycle:=true in launch/filter.launch.py) is the same filter
+# under its own node name, so it needs its own block: the values of /**/filter_node (see
+# the comments there), kept equal to them by test/test_docs.py.
+/**/filter_lifecycle_node:
+  ros__parameters:
+    scene_file: ""
+    method: "sampled_cbf"
+    allow_passthrough: false
+    allow_runtime_relaxation: false
+    rate_hz: 100.0
+    risk: 0.2
+    samples: 0
+    beta: 0.05
+    kappa: 100.0
+    margin: 0.003
+    velocity_scale: 1.0
+    latency_factor: 1.0
+    seed: 0
+    fallback: "zero"
+    moving_fallback: "recover"
+    recovery_gain: 100.0
+    moving_clearance_time: 0.3
+    verify_rounds: 3
+    verify_fraction: 0.9
+    min_ball_scale: 0.1
+    step_per_clearance: 0.0
+    structure: "aligned"
+    barrier_form: "exact"
+    activation_distance: 0.1
+    command_timeout: 0.1
+    diagnostics_rate_hz: 5.0
+    markers_rate_hz: 10.0
+    max_nominal_factor: 10.0
+    max_jump: 0.2
+    max_obstacles: 256
+
 /**/mock_arm:
   ros__parameters:
     # Scene name or YAML path whose start is the initial configuration (when initial_positions is empty)

@@ -195,6 +195,13 @@ def test_params_file_sets_only_declared_parameters():
         assert not extra, (node, extra)
 
 
+def test_params_file_gives_the_lifecycle_node_the_filter_node_values():
+    """filter_lifecycle_node (the launch file's lifecycle:=true) is the same
+    filter under its own name: its block holds exactly the /**/filter_node values."""
+    blocks = _node_blocks()
+    assert blocks['filter_lifecycle_node'] == blocks['filter_node']
+
+
 # The same name, the same meaning in every node that declares it (their
 # descriptions differ only in what the joint order is the order of).
 _SAME_MEANING = {'joints'}

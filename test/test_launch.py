@@ -34,7 +34,7 @@ import yaml
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from rosproc import probe_node, stop_node
+from rosproc import probe_node, rcl_params, stop_node
 
 ROOT = Path(__file__).resolve().parent.parent
 LAUNCH = ROOT / 'launch' / 'filter.launch.py'
@@ -189,6 +189,18 @@ def test_lifecycle_layout(launch_file):
     assert not any(src == launch_file.WATCHDOG_INPUT for src, _ in plain[1]['remappings'])
     alone = launch_file.node_specs(dict(args, use_watchdog='false'), '/share')
     assert [s['executable'] for s in alone] == ['filter_lifecycle_node']
+
+
+@pytest.mark.parametrize('namespace', ['', 'arm1'])
+def test_the_launched_lifecycle_node_gets_the_filter_node_values(launch_file, namespace):
+    """lifecycle:=true starts filter_lifecycle_node under its own name with the
+    shipped file: as rcl parses that file, it gets what filter_node gets
+    (test_namespaces.py reads the values back from a running one)."""
+    spec = launch_file.node_specs({'lifecycle': 'true', 'namespace': namespace}, str(ROOT))[0]
+    path = ROOT / 'config' / 'gen3_filter.yaml'
+    assert spec['parameters'] == [str(path)]
+    ns = '/' + namespace
+    assert rcl_params(path, spec['name'], ns) == rcl_params(path, 'filter_node', ns)
 
 
 @pytest.mark.parametrize('args, match', [

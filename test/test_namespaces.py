@@ -28,6 +28,7 @@ from rosproc import probe_node, rcl_params, start_node, stop_node
 ROOT = Path(__file__).resolve().parent.parent
 # Values that are not the defaults (checked below against the declarations).
 FILTER_RATE, WATCHDOG_RATE, RENAMED_RATE, SEMANTIC_TIMEOUT = 50.0, 40.0, 25.0, 3.5
+LIFECYCLE_KAPPA = 20.0  # in the /**/filter_lifecycle_node block only
 
 
 @pytest.fixture(scope='module')
@@ -38,6 +39,7 @@ def params_file(tmp_path_factory) -> Path:
     data['/**']['ros__parameters']['semantic_timeout'] = SEMANTIC_TIMEOUT
     data['/**/filter_node']['ros__parameters']['rate_hz'] = FILTER_RATE
     data['/**/command_watchdog']['ros__parameters']['rate_hz'] = WATCHDOG_RATE
+    data['/**/filter_lifecycle_node']['ros__parameters']['kappa'] = LIFECYCLE_KAPPA
     data['/**/my_filter'] = {'ros__parameters': {'rate_hz': RENAMED_RATE}}
     path = tmp_path_factory.mktemp('params') / 'gen3_filter.yaml'
     path.write_text(yaml.safe_dump(data, sort_keys=False))
@@ -74,6 +76,7 @@ def test_test_values_are_not_the_defaults():
     w = {p.name: p.default for p in command_watchdog.PARAMS}
     assert FILTER_RATE != f['rate_hz'] and RENAMED_RATE != f['rate_hz']
     assert SEMANTIC_TIMEOUT != f['semantic_timeout'] and WATCHDOG_RATE != w['rate_hz']
+    assert LIFECYCLE_KAPPA != f['kappa']
 
 
 def _aggregator_filter_analyzer() -> dict:
@@ -142,6 +145,19 @@ def test_every_node_gets_the_shared_block_and_its_own(namespace):
         want = dict(data['/**']['ros__parameters'], **data[f'/**/{node}']['ros__parameters'])
         got = {k: v for k, (_, v) in rcl_params(path, node, namespace).items()}
         assert got == want, node
+
+
+def test_lifecycle_node_reads_its_block(tmp_path, params_file, probe):
+    """A real filter_lifecycle_node (unconfigured: its parameters are declared
+    at start) takes its own block's value and the shared block."""
+    p = start_node(tmp_path, 'filter_lifecycle_node', '--params-file', str(params_file),
+                   '-r', '__ns:=/arm2', gen3=False)
+    try:
+        got = _get(probe, '/arm2/filter_lifecycle_node', ['kappa', 'rate_hz', 'semantic_timeout'])
+    finally:
+        stop_node(p)
+    assert got == {'kappa': LIFECYCLE_KAPPA, 'rate_hz': 100.0,
+                   'semantic_timeout': SEMANTIC_TIMEOUT}, p.log.read_text()
 
 
 def test_command_line_overrides_the_file(tmp_path, params_file, probe):
