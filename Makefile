@@ -1,6 +1,6 @@
 # cbf_filter developer entry points.
 #   make demo    run the demo in a local virtual environment (.venv)
-#   make test    run the lint gate, then the test suite
+#   make test    run the lint gate, then the test suite (TEST_WORKERS=2 processes; 0 = in one)
 #   make lint    ruff (package, tests) and mypy (cbf_filter/core)
 #   make bench   run the timing benchmark
 #   make venv    create/refresh .venv only (a no-op when it is up to date)
@@ -13,6 +13,9 @@ STAMP   := $(VENV)/.installed
 DEPS    := requirements.txt requirements-ray.txt setup.py setup.cfg package.xml
 # What `make lint` checks with ruff (ruff.toml); mypy reads its files from mypy.ini.
 LINTED  := cbf_filter test launch setup.py
+# pytest-xdist workers of `make test` (each its own ROS domain: test/conftest.py);
+# whole modules go to one worker, so that a module's shared process graph starts once.
+TEST_WORKERS ?= 2
 
 # ROS 2 settings for everything run from here: the Fast DDS middleware that
 # requirements.txt installs, and discovery kept on this machine.
@@ -54,7 +57,7 @@ lint: venv
 	$(VENV)/bin/mypy
 
 test: lint
-	$(VPY) -m pytest -q test
+	$(VPY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile test
 
 demo: venv
 	$(VENV)/bin/cbf-filter demo

@@ -188,24 +188,35 @@ def test_overrun_tick_still_returns_a_valid_command(robot, near_scene, monkeypat
     """A distance call that takes 3 periods. The core has no notion of a
     deadline: it returns the (valid, filtered) command and reports the time
     in ``times['total']``; detecting the overrun is the node's job (see the
-    node part and the report of issue 7)."""
+    node part and the report of issue 7). The report is of the tick itself:
+    at least the stall, at most the call's wall time, and the next tick's
+    report does not carry the stall over (whatever the machine's load)."""
     filt = _filter(robot, near_scene)
     u = _nominal(filt)
     period_ms = filt.config.dt * 1e3
     real = DistanceModel.pair_distances
+    stalls = []
 
     def slow(self, q, **kw):
+        stalls.append(q)
         time.sleep(3 * filt.config.dt)
         return real(self, q, **kw)
 
+    def timed_step():
+        t0 = time.perf_counter()
+        res = filt.step(Q0, u)
+        return res, (time.perf_counter() - t0) * 1e3
+
     monkeypatch.setattr(DistanceModel, "pair_distances", slow)
-    res = filt.step(Q0, u)
-    assert res.times["total"] > 3 * period_ms
+    res, wall_ms = timed_step()
+    assert stalls, "the stalled distance call was not made"
+    assert 3 * period_ms * len(stalls) <= res.times["total"] <= wall_ms
     assert np.all(np.isfinite(res.u)) and np.all(np.abs(res.u) <= filt.vmax)
     assert res.path in ("constructed", "fast", "fallback")
     monkeypatch.undo()
-    res = filt.step(Q0, u)
-    assert res.times["total"] < 3 * period_ms
+    n = len(stalls)
+    res, wall_ms = timed_step()
+    assert len(stalls) == n and res.times["total"] <= wall_ms
 
 
 def test_invalid_inputs_count_as_fallbacks_and_recover(robot, near_scene):

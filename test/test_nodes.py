@@ -331,10 +331,18 @@ def test_follower_replans_when_the_arm_is_held(ros, tmp_path):
     """waypoint_follower with replan:=true (shelf_left): an arm that does not
     move although commanded is a deadlock; the node decides on a route (a
     shift, or keeping it) and logs it, and its commands stay inside
-    velocity_scale x the limits. Without replan the same hold logs nothing."""
+    velocity_scale x the limits. Without replan the same hold logs nothing,
+    checked once that node has published twice the judging window's ticks: a
+    replanning node decides at the first tick with a full window of history,
+    and a timer never ticks faster than its rate, so this is at least two
+    windows of the node's time. Ticks and the log line, not fixed waits, so
+    that a loaded machine (fewer ticks a second, a route search of seconds)
+    changes how long the test takes, not what it checks."""
     from cbf_filter.core.paths import default_urdf
     from cbf_filter.core.robot import Robot
+    from cbf_filter.planner.replan import ReplanConfig
     vmax = 0.5 * Robot.from_file(default_urdf()).velocity
+    window_ticks = int(ReplanConfig().window * 100)  # the follower's rate_hz default: 100
     for replan, ns in ((True, '/rp'), (False, '/norp')):
         probe = Probe(*ros, ns=ns)
         cmds = []
@@ -347,8 +355,13 @@ def test_follower_replans_when_the_arm_is_held(ros, tmp_path):
             probe.q = probe.joint_state([-0.0089, -0.4383, 3.1522, -2.1559, 0.0153, 0.1476,
                                          1.5590])  # the scene's start, held there
             assert probe.wait(lambda: len(cmds) > 10, 20.0), 'no nominal command'  # noqa: B023 (waited on here)
-            logged = _log_has(p, 'stalled:', 4.0, probe)
-            assert logged == replan, p.log.read_text()
+            if replan:
+                assert _log_has(p, 'stalled:', 60.0, probe), p.log.read_text()
+            else:
+                # (A tick's log line is written before its command is published.)
+                assert probe.wait(lambda: len(cmds) >= 2 * window_ticks, 60.0), \
+                    f'{len(cmds)} nominal commands'  # noqa: B023 (waited on here)
+                assert 'stalled:' not in p.log.read_text(), p.log.read_text()
             assert all(np.all(np.abs(c) <= vmax + 1e-9) for c in cmds)
         finally:
             stop_node(p)
