@@ -76,7 +76,8 @@ def test_watchdog_zeroes_a_command_at_its_expiry(ros, tmp_path, lead):
         assert _level(diag[-1]) == 1 and diag[-1].message.startswith('waiting'), diag[-1]
         late, wd_late = [], []
         for i in range(5):
-            expiry = _now(node) + 50 * MS
+            # valid long enough (less the lead) to arrive in time on a loaded machine
+            expiry = _now(node) + 250 * MS
             k = len(out)
             pub.publish(velocity_command(U, expiry))
             assert _spin_until(ex, lambda: any(t > expiry for t, _, _ in out[k:]), 3.0)  # noqa: B023

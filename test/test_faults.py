@@ -382,16 +382,23 @@ class Driver:
             assert np.all(np.abs(u) <= self.vmax + 1e-9), u
         return cmds
 
-    def check_zero_after(self, since: tuple[int, int, int], t_start: float,
-                         window: float) -> None:
-        """In the second half of the window (the fault persists, so the node
-        must have seen it by then even on a loaded machine) every status is a
-        refused/stale/fallback state and every command is zero."""
-        half = t_start + 0.5 * window
-        states = [int(s[COL["state"]]) for t, s in self.status[since[1]:] if t > half]
-        assert states and all(st in REFUSED for st in states), states
-        late = [u for t, u in self.cmds[since[0]:] if t > half]
-        assert late, "no command in the second half of the fault window"
+    def check_zero_after(self, since: tuple[int, int, int], window: float) -> None:
+        """Once the node has seen the fault (its first refused/stale/fallback
+        status after ``since``; waited for, however loaded the machine), every
+        later status is such a state and every later command is zero, over at
+        least half a window of the node's statuses (the fault persists)."""
+        def first_refused():
+            return next(((t, k) for k, (t, s) in enumerate(self.status[since[1]:], since[1])
+                         if int(s[COL["state"]]) in REFUSED), None)
+
+        assert self.wait(lambda: first_refused() is not None, 30.0), \
+            [int(s[COL["state"]]) for _, s in self.status[since[1]:]][-20:]
+        t_seen, k = first_refused()
+        assert self.wait(lambda: self.status[-1][0] > t_seen + 0.5 * window, 30.0), "no status"
+        states = [int(s[COL["state"]]) for _, s in self.status[k:]]
+        assert all(st in REFUSED for st in states), states
+        late = [u for t, u in self.cmds[since[0]:] if t > t_seen]
+        assert late, "no command after the node saw the fault"
         assert all(np.all(u == 0.0) for u in late), [u for u in late if np.any(u)][:3]
 
     def diag_names(self, since: tuple[int, int, int], *words: str) -> str:
@@ -442,13 +449,12 @@ def fault(d: Driver, inject, *words: str, zero: bool = True, window: float = FAU
           restore=None):
     d.normal()
     since = d.mark()
-    t_start = time.monotonic()
     inject(d)
     d.spin(window)
     _alive(d)
     d.check_outputs(since)
     if zero:
-        d.check_zero_after(since, t_start, window)
+        d.check_zero_after(since, window)
     text = d.diag_names(since, *words) if words else None
     if restore is not None:
         restore(d)

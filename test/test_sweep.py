@@ -169,12 +169,21 @@ def test_main_writes_table_and_pareto_plot(tmp_path, capsys):
 
 
 # --------------------------------------------------------------------------- real processes
+def _deliverable_sigint() -> None:
+    """In the child before exec: SIGINT at its default and not blocked, as a
+    shell starts a foreground job. Both are inherited, and a pytest-xdist
+    worker's children have been seen to ignore the Ctrl-C below."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _sweep_proc(tmp_path: Path, spec: Path, out: Path, *args: str) -> subprocess.Popen:
     log = open(tmp_path / "sweep.log", "w")  # noqa: SIM115
     p = subprocess.Popen([sys.executable, "-m", "cbf_filter.tools.cli", "sweep", str(spec),
                           "--out", str(out), "--no-progress", *args],
                          stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                         start_new_session=True)  # its own process group, as in a terminal
+                         start_new_session=True,  # its own process group, as in a terminal
+                         preexec_fn=_deliverable_sigint)
     p.logfile = tmp_path / "sweep.log"
     return p
 

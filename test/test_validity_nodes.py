@@ -101,6 +101,7 @@ def test_trajectory_nominal_by_name_and_a_trajectory_out_that_ends_at_rest(ros, 
         assert expiry is not None and 0.03e9 <= expiry - start <= 0.05e9
         p.send_signal(signal.SIGKILL)
         p.wait(10)
+        loop.wait(lambda: False, 0.3)  # what was on its way before the kill arrives
         n = len(loop.trajs)
         loop.wait(lambda: False, 0.3)
         assert len(loop.trajs) == n  # nothing newer
