@@ -103,11 +103,26 @@ def imports_ros(path: Path) -> bool:
     return False
 
 
+#: Under pytest-xdist, these modules (the longest, ~40-90 s each in a two-worker
+#: run on the 2-core VM) are handed out first, longest first, so that the workers
+#: finish together instead of one running a long module at the end alone. Only the
+#: order changes (a plain run keeps pytest's); a module not listed keeps its place
+#: after them.
+LONG_MODULES = ('test_bag_replay', 'test_sweep', 'test_scenes', 'test_nodes', 'test_cloud_bag',
+                'test_faults', 'test_bag_run', 'test_cloud_loop', 'test_sweep_ray',
+                'test_soak', 'test_validity_nodes', 'test_integrity', 'test_arm_nodes')
+
+
 def pytest_collection_modifyitems(config, items) -> None:
     for item in items:
         path = Path(str(item.fspath))
         if path.suffix == '.py' and imports_ros(path):
             item.add_marker(pytest.mark.ros)
+    if os.environ.get('PYTEST_XDIST_WORKER'):
+        rank = {name: k for k, name in enumerate(LONG_MODULES)}
+        # (sorted() is stable: the tests of a module, and the other modules, keep their order)
+        items[:] = sorted(items, key=lambda it: rank.get(Path(str(it.fspath)).stem,
+                                                          len(LONG_MODULES)))
 
 
 @pytest.fixture(scope='session')
