@@ -54,3 +54,21 @@ def test_a_domain_in_use_outside_the_tests_is_skipped(tmp_path):
             pytest.fail(f'domain {d} was claimed although its port is bound')
         with pytest.raises(RuntimeError, match='no free ROS domain'):
             claim_domain(range(d, d + 1), str(tmp_path))
+
+
+def test_two_demos_started_at_once_get_two_domains(monkeypatch):
+    """The demo's own domain (tools/demo.py, 101..232) is held with a lock too:
+    with the candidates in a fixed order both demos would otherwise probe the
+    same free port and take the same domain."""
+    from cbf_filter.tools import demo
+    monkeypatch.setattr(demo.random, 'shuffle', lambda ids: None)  # 101, 102, ... in order
+    a = demo.free_domain_id()
+    try:
+        b = demo.free_domain_id()
+        demo.release_domain(b)
+        assert a != b and 101 <= min(a, b) and max(a, b) <= 232
+    finally:
+        demo.release_domain(a)
+    c = demo.free_domain_id()  # given back: the first free one again
+    demo.release_domain(c)
+    assert c == a

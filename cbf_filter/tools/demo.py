@@ -108,23 +108,50 @@ class DemoResult:
         return not (self.min_clearance_mm > 0.0)
 
 
+#: domain -> its lock file, held while this process's demo runs there
+_DOMAIN_LOCKS: dict[int, object] = {}
+
+
 def free_domain_id(avoid: int | None = None) -> int:
-    """A ROS domain (101..232) with no participant on this host.
+    """A ROS domain (101..232) with no participant on this host, held until
+    :func:`release_domain` (or the end of the process).
 
     Fast DDS's first participant of domain d takes the unicast port
-    7400 + 250 d + 10; if it can be bound, nobody here uses the domain."""
+    7400 + 250 d + 10; if it can be bound, nobody here uses the domain. Two
+    demos started at the same moment (two test workers) could both see it
+    free before either binds it, so the domain is also taken with a lock file,
+    ``<tmp>/cbf_filter_demo_domain_<d>.lock`` (``flock``; the kernel drops it
+    when the process ends, however it ends)."""
+    import fcntl
+    import tempfile
+
     ids = list(range(101, 233))
     random.shuffle(ids)
     for d in ids:
         if d == avoid:
             continue
+        fh = open(os.path.join(tempfile.gettempdir(), f'cbf_filter_demo_domain_{d}.lock'), 'a')  # noqa: SIM115 (held)
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:  # another demo holds it
+            fh.close()
+            continue
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             try:
                 s.bind(('127.0.0.1', 7400 + 250 * d + 10))
             except OSError:
+                fh.close()
                 continue
+        _DOMAIN_LOCKS[d] = fh
         return d
     raise RuntimeError('no free ROS_DOMAIN_ID in 101..232')
+
+
+def release_domain(domain: int) -> None:
+    """Give back a domain of :func:`free_domain_id` (its processes have ended)."""
+    fh = _DOMAIN_LOCKS.pop(domain, None)
+    if fh is not None:
+        fh.close()
 
 
 def _node_cmd(node: str, params_file: Path, overrides: dict, remaps: dict) -> list[str]:
@@ -322,6 +349,7 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
         if procs.recorder:
             res.record = str(record)
         mon.close()
+        release_domain(domain)
     bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
     if bad and not res.error:
         res.error = 'unclean shutdown: ' + ', '.join(f'{n} exit {c}' for n, c in bad.items())
