@@ -65,6 +65,11 @@ ARM_TRAJ = '/joint_trajectory_controller/joint_trajectory'  # what the demo's ar
 # The default topics a demo run publishes (see the module docstring).
 RUN_INFO, TICK_INPUT = '/filter_node/run_info', '/filter_node/tick_input'
 DEMO_TOPICS = {STATE, NOMINAL, ARM_CMD, ARM_TRAJ, DIAG, STATUS, RUN_INFO, TICK_INPUT}
+# The recorder follows /parameter_events once it has the filter's run_info: a
+# node that declares its parameters after that (the follower, late on a loaded
+# machine) lands there too. Only the demo's own nodes may publish it.
+PARAM_EVENTS = '/parameter_events'
+DEMO_NODES = ('/mock_arm', '/filter_node', '/waypoint_follower', '/demo_monitor', '/cbf_filter_')
 TICK = 0.01  # s, rate_hz 100 in config/gen3_filter.yaml
 HELD = 4  # status codes >= 4: stale, invalid (zero, not filtered) and deadline (decided by the clock)
 
@@ -149,7 +154,9 @@ def test_demo_bag_reads_back_with_mcap_ros2(demo_bag):
         elif topic == DIAG:
             assert m.schema.name == 'diagnostic_msgs/msg/DiagnosticArray'
             assert any('filter_node' in s.name for s in msg.status)
-    assert set(counts) == DEMO_TOPICS, sorted(counts)
+        elif topic == PARAM_EVENTS:
+            assert msg.node.startswith(DEMO_NODES), msg.node  # nothing from another domain
+    assert set(counts) - {PARAM_EVENTS} == DEMO_TOPICS, sorted(counts)
     assert '/filter_node/filtered_trajectory' not in counts  # remapped to ARM_TRAJ
     # Same values as published: the demo's monitor subscribed to the status
     # too; every row it got is in the bag, bit for bit and in order.
