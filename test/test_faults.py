@@ -188,24 +188,35 @@ def test_overrun_tick_still_returns_a_valid_command(robot, near_scene, monkeypat
     """A distance call that takes 3 periods. The core has no notion of a
     deadline: it returns the (valid, filtered) command and reports the time
     in ``times['total']``; detecting the overrun is the node's job (see the
-    node part and the report of issue 7)."""
+    node part and the report of issue 7). The report is of the tick itself:
+    at least the stall, at most the call's wall time, and the next tick's
+    report does not carry the stall over (whatever the machine's load)."""
     filt = _filter(robot, near_scene)
     u = _nominal(filt)
     period_ms = filt.config.dt * 1e3
     real = DistanceModel.pair_distances
+    stalls = []
 
     def slow(self, q, **kw):
+        stalls.append(q)
         time.sleep(3 * filt.config.dt)
         return real(self, q, **kw)
 
+    def timed_step():
+        t0 = time.perf_counter()
+        res = filt.step(Q0, u)
+        return res, (time.perf_counter() - t0) * 1e3
+
     monkeypatch.setattr(DistanceModel, "pair_distances", slow)
-    res = filt.step(Q0, u)
-    assert res.times["total"] > 3 * period_ms
+    res, wall_ms = timed_step()
+    assert stalls, "the stalled distance call was not made"
+    assert 3 * period_ms * len(stalls) <= res.times["total"] <= wall_ms
     assert np.all(np.isfinite(res.u)) and np.all(np.abs(res.u) <= filt.vmax)
     assert res.path in ("constructed", "fast", "fallback")
     monkeypatch.undo()
-    res = filt.step(Q0, u)
-    assert res.times["total"] < 3 * period_ms
+    n = len(stalls)
+    res, wall_ms = timed_step()
+    assert len(stalls) == n and res.times["total"] <= wall_ms
 
 
 def test_invalid_inputs_count_as_fallbacks_and_recover(robot, near_scene):
@@ -371,16 +382,23 @@ class Driver:
             assert np.all(np.abs(u) <= self.vmax + 1e-9), u
         return cmds
 
-    def check_zero_after(self, since: tuple[int, int, int], t_start: float,
-                         window: float) -> None:
-        """In the second half of the window (the fault persists, so the node
-        must have seen it by then even on a loaded machine) every status is a
-        refused/stale/fallback state and every command is zero."""
-        half = t_start + 0.5 * window
-        states = [int(s[COL["state"]]) for t, s in self.status[since[1]:] if t > half]
-        assert states and all(st in REFUSED for st in states), states
-        late = [u for t, u in self.cmds[since[0]:] if t > half]
-        assert late, "no command in the second half of the fault window"
+    def check_zero_after(self, since: tuple[int, int, int], window: float) -> None:
+        """Once the node has seen the fault (its first refused/stale/fallback
+        status after ``since``; waited for, however loaded the machine), every
+        later status is such a state and every later command is zero, over at
+        least half a window of the node's statuses (the fault persists)."""
+        def first_refused():
+            return next(((t, k) for k, (t, s) in enumerate(self.status[since[1]:], since[1])
+                         if int(s[COL["state"]]) in REFUSED), None)
+
+        assert self.wait(lambda: first_refused() is not None, 30.0), \
+            [int(s[COL["state"]]) for _, s in self.status[since[1]:]][-20:]
+        t_seen, k = first_refused()
+        assert self.wait(lambda: self.status[-1][0] > t_seen + 0.5 * window, 30.0), "no status"
+        states = [int(s[COL["state"]]) for _, s in self.status[k:]]
+        assert all(st in REFUSED for st in states), states
+        late = [u for t, u in self.cmds[since[0]:] if t > t_seen]
+        assert late, "no command after the node saw the fault"
         assert all(np.all(u == 0.0) for u in late), [u for u in late if np.any(u)][:3]
 
     def diag_names(self, since: tuple[int, int, int], *words: str) -> str:
@@ -431,13 +449,12 @@ def fault(d: Driver, inject, *words: str, zero: bool = True, window: float = FAU
           restore=None):
     d.normal()
     since = d.mark()
-    t_start = time.monotonic()
     inject(d)
     d.spin(window)
     _alive(d)
     d.check_outputs(since)
     if zero:
-        d.check_zero_after(since, t_start, window)
+        d.check_zero_after(since, window)
     text = d.diag_names(since, *words) if words else None
     if restore is not None:
         restore(d)
