@@ -167,7 +167,7 @@ class BarrierBuilder:
 
     def _fixed_rows(self) -> tuple[list, list, list]:
         """Dense rows (A, b) and cones after the scenario block."""
-        n, m = self.n, self.m
+        m = self.m
         A_rows: list[np.ndarray] = []
         b_rows: list[float] = []
         cones = []
@@ -197,40 +197,57 @@ class BarrierBuilder:
             b_rows.append(0.0)
         cones.append(clarabel.SecondOrderConeT(1 + len(self.hpairs)))
         if self.cfg.structure == "full":
-            # svec of M = [[−H − σI, −g/2], [−gᵀ/2, σ − d]], upper triangle by
-            # columns, off-diagonals × √2; s = svec(M) = −A z.
-            hidx = {pair: k for k, pair in enumerate(self.hpairs)}
-            r2 = math.sqrt(2.0)
-            for c in range(n + 1):
-                for r in range(c + 1):
-                    a = np.zeros(m)  # a = −(coefficients of M_rc)
-                    if c < n:
-                        a[self.ih[hidx[(r, c)]]] = 1.0 if r == c else r2
-                        if r == c:
-                            a[self.isig] = 1.0
-                    elif r < n:
-                        a[self.ig[r]] = 0.5 * r2
-                    else:
-                        a[self.isig] = -1.0
-                        a[self.id] = 1.0
-                    A_rows.append(a)
-                    b_rows.append(0.0)
-            cones.append(clarabel.PSDTriangleConeT(n + 1))
+            cones.append(self._psd_rows(A_rows, b_rows))
         else:
-            # 4 D_j t_j ≥ g_j², D_j = −h_j − σ: s = (D_j + t_j, g_j, D_j − t_j)
-            for j in range(n):
-                for sign_t, use_g in ((1.0, False), (0.0, True), (-1.0, False)):
-                    a = np.zeros(m)
-                    if use_g:
-                        a[self.ig[j]] = -1.0
-                    else:
-                        a[self.ih[j]] = 1.0
-                        a[self.isig] = 1.0
-                        a[self.it[j]] = -sign_t
-                    A_rows.append(a)
-                    b_rows.append(0.0)
-                cones.append(clarabel.SecondOrderConeT(3))
+            cones.extend(self._diagonal_rows(A_rows, b_rows))
         return A_rows, b_rows, cones
+
+    def _psd_rows(self, A_rows: list, b_rows: list) -> clarabel.PSDTriangleConeT:
+        """Append the rows of M ⪰ 0 (``structure: full``); return its cone.
+
+        M = [[−H − σI, −g/2], [−gᵀ/2, σ − d]]; the slack is s = svec(M) = −A z,
+        the upper triangle by columns with the off-diagonals × √2 (Clarabel's
+        PSD triangle convention).
+        """
+        n, m = self.n, self.m
+        hidx = {pair: k for k, pair in enumerate(self.hpairs)}
+        r2 = math.sqrt(2.0)
+        for c in range(n + 1):
+            for r in range(c + 1):
+                a = np.zeros(m)  # a = −(coefficients of M_rc)
+                if c < n:
+                    a[self.ih[hidx[(r, c)]]] = 1.0 if r == c else r2
+                    if r == c:
+                        a[self.isig] = 1.0
+                elif r < n:
+                    a[self.ig[r]] = 0.5 * r2
+                else:
+                    a[self.isig] = -1.0
+                    a[self.id] = 1.0
+                A_rows.append(a)
+                b_rows.append(0.0)
+        return clarabel.PSDTriangleConeT(n + 1)
+
+    def _diagonal_rows(self, A_rows: list, b_rows: list) -> list[clarabel.SecondOrderConeT]:
+        """Append the rows of 4 D_j t_j ≥ g_j² per joint (diagonal H); return their cones.
+
+        D_j = −h_j − σ; each is the rotated cone written as the second-order
+        cone s = (D_j + t_j, g_j, D_j − t_j) of size 3.
+        """
+        cones = []
+        for j in range(self.n):
+            for sign_t, use_g in ((1.0, False), (0.0, True), (-1.0, False)):
+                a = np.zeros(self.m)
+                if use_g:
+                    a[self.ig[j]] = -1.0
+                else:
+                    a[self.ih[j]] = 1.0
+                    a[self.isig] = 1.0
+                    a[self.it[j]] = -sign_t
+                A_rows.append(a)
+                b_rows.append(0.0)
+            cones.append(clarabel.SecondOrderConeT(3))
+        return cones
 
     def _settings(self) -> clarabel.DefaultSettings:
         s = clarabel.DefaultSettings()
