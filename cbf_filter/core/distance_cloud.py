@@ -116,7 +116,12 @@ class CloudPairsMixin:
         """The lazy batch's cloud part: the candidate cloud pairs (cloud
         indices) and their bounds ``d_b(q_c) − Σ_j ρ_bj |Δq_j|`` (N, ·)."""
         ks = cand[cand >= self._n_prim]
-        return ks - self._n_prim, d_center[ks][None, :] - self.motion_bound(Q - q_center, ks)
+        LB = d_center[ks][None, :] - self.motion_bound(Q - q_center, ks)
+        # the hulls' directional bound: a sample moving away needs no query
+        js, hull = self._pairs().sample_bounds(Q, q_center, ks - self._n_prim)
+        if hull is not None:
+            LB = np.maximum(LB, hull - self.cloud_margin)
+        return js, LB
 
     def _cloud_rows(self, Q: np.ndarray, js: np.ndarray, LB: np.ndarray,
                     caps: np.ndarray) -> np.ndarray:

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from .arm import ArmBodies
+from .hulls import cluster_hulls
 from .preprocess import VoxelCloud
 from .shapes import exact_min_distance
 
@@ -176,6 +177,8 @@ class KDTreeClearance(CloudClearance):
         self._tree: Any = cKDTree(cloud.centres) if len(cloud.centres) else None
         self._centres = cloud.centres
         self._cap = self.cutoff + float(self.cover_radius.max(initial=0.0))
+        # The clusters' hulls: the filter's bound at the samples (:mod:`.hulls`).
+        self.hulls = cluster_hulls(cloud)
 
     def _sphere_distances(self, X: np.ndarray) -> np.ndarray:
         d, _ = self._tree.query(X, k=1, distance_upper_bound=self._cap)

@@ -42,6 +42,22 @@ import numpy as np
 from ..robot import Robot
 from .arm import ArmBodies
 from .clearance import CloudClearance, KDTreeClearance
+from .hulls import HullBounds, HullTick
+
+
+class CentredIds(np.ndarray):
+    """Cloud pair indices that carry the tick's centre ``q_center`` (the lazy
+    batch hands them back to :meth:`CloudPairs.rows_min` untouched)."""
+
+    q_center: np.ndarray | None = None
+    tick: HullTick | None = None  # the tick's hull bounds, when the cloud has hulls
+
+    @classmethod
+    def of(cls, js: np.ndarray, q_center: np.ndarray, tick: HullTick | None) -> "CentredIds":
+        out = np.asarray(js, dtype=int).view(cls)
+        out.q_center = np.asarray(q_center, dtype=float).copy()
+        out.tick = tick
+        return out
 
 
 def arm_bodies_for(robot: Robot) -> ArmBodies:
@@ -94,6 +110,11 @@ class CloudPairs:
         local = np.einsum("sij,sj->si", ab.local_R[body], clearance.cover_local) + ab.local_t[body]
         self._by_joint = [(int(k), np.flatnonzero(joint == k), local[joint == k])
                           for k in np.unique(joint)]
+        # The samples' bound: the clusters' hulls (coal, directional bound) when
+        # the chain allows batched kinematics; the sphere cover otherwise.
+        hulls = getattr(clearance, "hulls", None)
+        self.hull = (HullBounds(robot, self._chain, self.body, hulls, clearance.half_diagonal)
+                     if hulls is not None and self._chain is not None and len(self.body) else None)
 
     def __len__(self) -> int:
         return len(self.body)
@@ -135,15 +156,37 @@ class CloudPairs:
         value is still below ``stop`` and ``exact_cap``. A result ``≥ stop``
         is only known to be at least ``stop``... or exact; below it is exact."""
         c = self.clearance
-        R, t = self._placements(q)
         if c.size == 0:
             return math.inf
+        if self.hull is not None and len(self.hull.hulls):
+            return self._near_hull(q, js, lb, stop)
+        R, t = self._placements(q)
         X = c._cover_world(R, t)
         val = np.maximum(self._cover_bounds(X, stop)[js], lb)
         best = math.inf
         for j, v, low in zip(js.tolist(), val.tolist(), lb.tolist()):
             if v < min(stop, best) and v < self.exact_cap - c.half_diagonal:
                 v = max(self._exact_one(R, t, j), low)
+            best = min(best, v)
+        return best
+
+    def _near_hull(self, q: np.ndarray, js: np.ndarray, lb: np.ndarray, stop: float) -> float:
+        """:meth:`near` with the hulls as the first bound: the bodies in
+        increasing ``lb``, each body's hull distance (coal) before its exact
+        one, which runs only where the hull bound is below ``min(stop, best)``
+        (and ``exact_cap``). Same results below ``stop``."""
+        hb, h = self.hull, self.clearance.half_diagonal
+        assert hb is not None
+        poses = hb.at(q)
+        best = math.inf
+        for i in np.argsort(lb, kind="stable").tolist():
+            j, low = int(js[i]), float(lb[i])
+            if low >= min(stop, best):
+                return min(best, low)  # the bodies left are at least this far
+            R, t = poses[j]
+            v = max(min(hb._distance(j, R, t, k) for k in range(len(hb.hulls))) - h, low)
+            if v < min(stop, best) and v < self.exact_cap - h:
+                v = max(self._exact_body(*hb.placement(j, R, t), j), low)
             best = min(best, v)
         return best
 
@@ -167,15 +210,19 @@ class CloudPairs:
 
     def _exact_one(self, R: np.ndarray, t: np.ndarray, j: int) -> float:
         """Exact ``d(B_j, C) − h`` (capped at ``exact_cap − h``) at the placements."""
+        b = int(self.clearance.ids[j])
+        return self._exact_body(R[b], t[b], j)
+
+    def _exact_body(self, Rb: np.ndarray, tb: np.ndarray, j: int) -> float:
+        """:meth:`_exact_one` from body ``j``'s own world rotation and origin."""
         c = self.clearance
-        b = int(c.ids[j])
-        shape = c.bodies.shapes[b]
-        idx = c._tree.query_ball_point(t[b], shape.bounding_radius() + self.exact_cap)
+        shape = c.bodies.shapes[int(c.ids[j])]
+        idx = c._tree.query_ball_point(tb, shape.bounding_radius() + self.exact_cap)
         if not idx:
             return self.exact_cap - c.half_diagonal
         from .shapes import exact_min_distance
 
-        d = exact_min_distance(shape, (c._centres[idx] - t[b]) @ R[b])
+        d = exact_min_distance(shape, (c._centres[idx] - tb) @ Rb)
         return min(d, self.exact_cap) - c.half_diagonal
 
     # ----------------------------------------------------------- many samples
@@ -193,7 +240,23 @@ class CloudPairs:
         need = LB < caps[:, None]
         rows = np.flatnonzero(need.any(axis=1))
         out = LB.copy()
-        if rows.size and c.size:
+        tick: HullTick | None = getattr(js, "tick", None)
+        if rows.size and c.size and tick is not None:
+            # Per row: the hulls' minimum over the needed pairs, raised to the
+            # row's smallest bound (both lower bounds of the row's value), and
+            # the pairs not needed at their bounds (all at or above the cap).
+            idx = tick.index(Q[rows])
+            if idx is None:  # rows not of the tick's samples: their own bounds
+                assert self.hull is not None and js.q_center is not None
+                tick = self.hull.tick(Q[rows], js.q_center, np.asarray(js))
+                idx = list(range(rows.size))
+            got = tick.rows(idx, need[rows], caps[rows] + margin)
+            lb = LB[rows]
+            rest = np.where(need[rows], np.inf, lb).min(axis=1)
+            res = out.min(axis=1)
+            res[rows] = np.minimum(np.maximum(got - margin, lb.min(axis=1)), rest)
+            return res
+        elif rows.size and c.size:
             X = self._cover_points(Q[rows])  # (r, S, 3)
             full = np.zeros((rows.size, len(c.ids)), dtype=bool)
             full[:, js] = need[rows]
@@ -203,6 +266,17 @@ class CloudPairs:
             sub[need[rows]] = np.maximum(got[need[rows]], sub[need[rows]])
             out[rows] = sub
         return out.min(axis=1)
+
+    def sample_bounds(self, Q: np.ndarray, q_center: np.ndarray,
+                      js: np.ndarray) -> tuple[CentredIds, np.ndarray | None]:
+        """The cloud pairs ``js`` with the tick's centre and hull bounds (for
+        :meth:`rows_min`), and (N, len(js)) raw lower bounds at the rows of
+        ``Q`` with no coal call per sample (the hulls' directional bound,
+        :class:`.hulls.HullTick`), or None (no hulls: the sphere cover)."""
+        if self.hull is None or self.clearance.size == 0:
+            return CentredIds.of(js, q_center, None), None
+        tick = self.hull.tick(Q, q_center, np.asarray(js))
+        return CentredIds.of(js, q_center, tick), tick.bounds()
 
     def batch(self, Q: np.ndarray, js: np.ndarray) -> np.ndarray:
         """(N, len(js)) raw cover bounds at the rows of ``Q`` (reference form)."""

@@ -133,6 +133,9 @@ class TrialResult:
     replans: int = 0  # route shifts the follower made (0 unless replanning is on)
     constructed_ms: list = field(default_factory=list, repr=False)  # ticks that built a barrier
     cloud: object = field(default=None, repr=False)  # CloudStats of a cloud run (else None)
+    # The tick's CPU time (ms, time.thread_time: this thread's, what a busy
+    # neighbour on the shared cores adds to the wall time stays out of it).
+    cpu_ms: list = field(default_factory=list, repr=False)
 
     @property
     def constructed_tick_ms(self) -> dict:
@@ -232,7 +235,7 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
             truth.update_placements([o.pose_at(tt).to_se3() for o in sc.obstacles])
         return truth(qq)
 
-    ts, hs, bs, paths, tick_ms, built_ms = [], [], [], [], [], []
+    ts, hs, bs, paths, tick_ms, built_ms, cpu_ms = [], [], [], [], [], [], []
     stages: dict[str, list] = {}
     min_h = true_h(q, 0.0)
     fast = fallbacks = 0
@@ -246,7 +249,7 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
             break
         u_nom = fol.command(q, t)
         snap = feed.update(t, q) if feed is not None else None
-        c0 = time.perf_counter()
+        c0, cc0 = time.perf_counter(), time.thread_time()
         if snap is not None:
             filt.set_cloud(snap, feed.speed)
         if feed is not None and filt.cloud is None:
@@ -254,6 +257,7 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
         else:
             res = filt.step(q, u_nom, t)
         tick_ms.append((time.perf_counter() - c0) * 1e3)
+        cpu_ms.append((time.thread_time() - cc0) * 1e3)
         if res.path == "constructed":
             built_ms.append(tick_ms[-1])
         for key, v in res.times.items():
@@ -280,7 +284,7 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
                        fast / ticks if ticks else 0.0, int(fallbacks),
                        {key: float(np.median(v)) for key, v in stages.items()}, trace,
                        sum(1 for r in fol.replans if np.any(r[1])),
-                       built_ms, feed.stats if feed is not None else None), tick_ms
+                       built_ms, feed.stats if feed is not None else None, cpu_ms), tick_ms
 
 
 def summarize(trials: Sequence[TrialResult], all_ticks: Sequence[float]) -> dict:
@@ -289,7 +293,16 @@ def summarize(trials: Sequence[TrialResult], all_ticks: Sequence[float]) -> dict
             "collision_rate": sum(t.collided for t in trials) / K if K else 0.0,
             "min_clearance_m": float(min(t.min_clearance_m for t in trials)) if K else math.nan,
             "tick_ms_median": float(np.median(all_ticks)) if len(all_ticks) else math.nan,
-            "tick_ms_p99": float(np.percentile(all_ticks, 99)) if len(all_ticks) else math.nan}
+            "tick_ms_p99": float(np.percentile(all_ticks, 99)) if len(all_ticks) else math.nan,
+            **_cpu_summary([c for t in trials for c in t.cpu_ms])}
+
+
+def _cpu_summary(cpu: list) -> dict:
+    """The tick's CPU-time median and p99 (ms; none without ticks)."""
+    if not cpu:
+        return {}
+    return {"tick_cpu_ms_median": float(np.median(cpu)),
+            "tick_cpu_ms_p99": float(np.percentile(cpu, 99))}
 
 
 def bench_world(scene_name: str, config: FilterConfig, urdf: str | None = None,

@@ -54,6 +54,16 @@ def cloud_line(o: dict) -> str:
             f"goal not reached) {s['stopped_safely']}/{len(o['trials'])}")
 
 
+def _cpu_ratio(s: dict, ref: dict) -> str:
+    """The same ratios in the tick's CPU time (thread_time), when both runs have it."""
+    if "tick_cpu_ms_median" not in s or "tick_cpu_ms_median" not in ref:
+        return ""
+    return (f"; CPU median {_ratio(s['tick_cpu_ms_median'], ref['tick_cpu_ms_median'])} "
+            f"({s['tick_cpu_ms_median']:.2f} / {ref['tick_cpu_ms_median']:.2f} ms), p99 "
+            f"{_ratio(s['tick_cpu_ms_p99'], ref['tick_cpu_ms_p99'])} "
+            f"({s['tick_cpu_ms_p99']:.2f} / {ref['tick_cpu_ms_p99']:.2f} ms)")
+
+
 def cloud_ratios(outs: list[dict]) -> list[str]:
     """``cloud / primitives`` tick median and p99 per scene and method run both ways."""
     prim = {(o["scene"], o["method"]): o["summary"] for o in outs if o.get("obstacles") != "cloud"}
@@ -66,5 +76,5 @@ def cloud_ratios(outs: list[dict]) -> list[str]:
                          f"{_ratio(s['tick_ms_median'], ref['tick_ms_median'])} "
                          f"({s['tick_ms_median']:.2f} / {ref['tick_ms_median']:.2f} ms), p99 "
                          f"{_ratio(s['tick_ms_p99'], ref['tick_ms_p99'])} "
-                         f"({s['tick_ms_p99']:.2f} / {ref['tick_ms_p99']:.2f} ms)")
+                         f"({s['tick_ms_p99']:.2f} / {ref['tick_ms_p99']:.2f} ms)" + _cpu_ratio(s, ref))
     return lines

@@ -1,0 +1,283 @@
+"""Convex hulls of the cloud's clusters: the cloud's bound at the samples.
+
+Built once per cloud (:func:`cluster_hulls`, in the clearance's build, off
+the tick): the kept cells are split into clusters (26-connected components
+of the voxel grid; when there are more than ``max_clusters``, cells are
+grouped by coarser tiles instead), and each cluster ``C_k`` gets the convex
+hull ``H_k ⊇ C_k`` of its voxel centres as a coal ``ConvexBase``. Since
+``C_k ⊂ H_k``, ``d(B, H_k) ≤ d(B, C_k)``, so for every body ``B``
+
+    min_k d(B, H_k) − h ≤ d(B, C) − h ≤ d(B, points)
+
+(``h`` half a voxel diagonal, :mod:`.clearance`): the hull distance less
+``h`` is a certain lower bound of the distance to the measured points, as
+the sphere cover's is. A cluster whose centres are flat or on a line (no
+3-D hull) is thickened by a cube of half-side ``eps`` around each centre
+first: a larger set, so still a lower bound.
+
+Per tick (:class:`HullBounds`): at the tick's centre ``q_c`` one coal call
+per body and hull gives ``d_bk(q_c)`` and the contact normal ``u_bk`` (from
+the hull to the body). Hull and body are convex, so at a sample ``q_i``
+(the primitives' directional bound, :meth:`DistanceModel._pair_bounds`)
+
+    d_bk(q_i) ≥ d_bk(q_c) + s_b,i(u_bk) − slack
+
+with ``s`` the body's :meth:`~cbf_filter.core.kinematics.BodyMotion.support_shift`;
+in contact (no reliable normal) the isotropic ``d_bk(q_c) − δ_b,i``. A
+sample whose bound is at or above what the caller needs costs no coal call;
+the others get ``d_bk(q_i)`` from coal, in increasing bound, stopping once
+the next bound cannot lower the minimum.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .preprocess import VoxelCloud
+
+
+@dataclass(frozen=True)
+class ClusterHulls:
+    """The hulls ``H_k`` (coal ``ConvexBase``, scene frame) of one cloud and
+    the number of cells each holds."""
+
+    hulls: tuple
+    cells: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.hulls)
+
+
+def cluster_labels(cloud: VoxelCloud, max_clusters: int = 16) -> np.ndarray:
+    """Cluster index (M,) of each kept cell, ``0 … K−1`` with ``K ≤ max_clusters``:
+    the 26-connected components of the occupied cells, or (more of them)
+    the cells grouped by cubic tiles of ``2, 4, 8 …`` cells until few enough."""
+    from scipy import ndimage
+
+    ny, nz = cloud.grid.dims[1], cloud.grid.dims[2]
+    k = cloud.keys
+    ijk = np.column_stack([k // (ny * nz), (k // nz) % ny, k % nz])
+    lo = ijk.min(axis=0)
+    local = ijk - lo
+    occ = np.zeros(tuple(local.max(axis=0) + 1), dtype=bool)
+    occ[tuple(local.T)] = True
+    lab, n = ndimage.label(occ, structure=np.ones((3, 3, 3), dtype=bool))
+    labels = lab[tuple(local.T)] - 1
+    tile = 2
+    while n > max_clusters:
+        _, labels = np.unique(local // tile, axis=0, return_inverse=True)
+        labels = labels.reshape(-1)
+        n = int(labels.max()) + 1
+        tile *= 2
+    return labels
+
+
+def _hull_vertices(P: np.ndarray, eps: float) -> np.ndarray:
+    """Vertices of a 3-D polytope containing the points ``P`` (K, 3): their
+    hull's vertices, or (flat, collinear or fewer than four points) the
+    corners of a cube of half-side ``eps`` about each point."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    if len(P) >= 4:
+        try:
+            return P[ConvexHull(P).vertices]
+        except QhullError:
+            pass
+    corners = np.array([[x, y, z] for x in (-eps, eps) for y in (-eps, eps) for z in (-eps, eps)])
+    V = (P[:, None, :] + corners[None, :, :]).reshape(-1, 3)
+    if len(V) > 64:  # many flat points: reduce them to their (now 3-D) hull first
+        V = V[ConvexHull(V).vertices]
+    return V
+
+
+def cluster_hulls(cloud: VoxelCloud, max_clusters: int = 16) -> ClusterHulls:
+    """The clusters' hulls of ``cloud`` (see the module docstring); none for an
+    empty cloud."""
+    import coal
+
+    if len(cloud.centres) == 0:
+        return ClusterHulls((), np.zeros(0, dtype=int))
+    labels = cluster_labels(cloud, max_clusters)
+    eps = 0.05 * cloud.grid.voxel
+    hulls, cells = [], []
+    order = np.argsort(labels, kind="stable")
+    starts = np.flatnonzero(np.r_[True, np.diff(labels[order]) != 0])
+    for idx in np.split(order, starts[1:]):
+        V = _hull_vertices(np.asarray(cloud.centres[idx], dtype=float), eps)
+        pts = coal.StdVec_Vec3s()
+        for v in V:
+            pts.append(v)
+        hulls.append(coal.ConvexBase.convexHull(pts, False, "Qt"))
+        cells.append(len(idx))
+    return ClusterHulls(tuple(hulls), np.array(cells))
+
+
+class HullBounds:
+    """The hull distances of the moving bodies at one tick (module docstring).
+
+    Args:
+        robot: the filter's robot (its coal geometries).
+        chain: its :class:`~cbf_filter.core.kinematics.ChainKinematics`.
+        body: robot body index of each cloud pair (B,).
+        hulls: the cloud's :class:`ClusterHulls`.
+        half_diagonal: ``h`` (m), subtracted from every hull distance.
+    """
+
+    #: Below this centre distance (m) a pair's normal is not trusted (isotropic bound).
+    separation_min = 1e-4
+    #: Kept below the directional bound (m): coal's normals are converged to ~1e-6.
+    normal_slack = 1e-6
+
+    def __init__(self, robot, chain, body: np.ndarray, hulls: ClusterHulls,
+                 half_diagonal: float) -> None:
+        import coal
+
+        self._chain = chain
+        self._bodies = [robot.bodies[int(b)] for b in body]
+        self._geom = [robot.geom_model.geometryObjects[b.geom_index].geometry for b in self._bodies]
+        gos = [robot.geom_model.geometryObjects[b.geom_index] for b in self._bodies]
+        # each body's frame in its joint's frame
+        self._place = [(np.array(go.placement.rotation), np.array(go.placement.translation))
+                       for go in gos]
+        self._upto = max(b.joint for b in self._bodies)
+        self.hulls = hulls
+        self.h = float(half_diagonal)
+        self._req, self._ident = coal.DistanceRequest(), coal.Transform3s()
+        self._req.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
+        self._centre: tuple[bytes, np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def _poses(self, Q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per cloud body, the joint's rotations (3, 3, N) and origins (3, N) at the rows of ``Q``."""
+        Rs, ts = self._chain._poses(Q, self._upto)
+        return [(Rs[b.joint], ts[b.joint]) for b in self._bodies]
+
+    def placement(self, j: int, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World rotation and origin of body ``j`` from its joint's pose ``R``, ``t``."""
+        Rl, tl = self._place[j]
+        return R @ Rl, R @ tl + t
+
+    def at(self, q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Every body's joint pose (R (3, 3), t (3,)) at one configuration."""
+        return [(R[:, :, 0], t[:, 0]) for R, t in self._poses(np.asarray(q, dtype=float)[None, :])]
+
+    def _distance(self, j: int, R: np.ndarray, t: np.ndarray, k: int, normal: bool = False):
+        """coal distance of body ``j`` (joint pose ``R``, ``t``) to hull ``k``."""
+        import coal
+
+        Rw, tw = self.placement(j, R, t)
+        res = coal.DistanceResult()
+        coal.distance(self._geom[j], coal.Transform3s(Rw, tw),
+                      self.hulls.hulls[k], self._ident, self._req, res)
+        return (res.min_distance, -np.asarray(res.normal)) if normal else res.min_distance
+
+    def centre(self, q_c: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``d_bk(q_c)`` (B, K), the normals ``u_bk`` (B, K, 3) from hull to body,
+        and which pairs are separated (B, K) (trusted normal). Cached per ``q_c``."""
+        key = np.asarray(q_c, dtype=float).tobytes()
+        if self._centre is not None and self._centre[0] == key:
+            return self._centre[1:]
+        B, K = len(self._bodies), len(self.hulls)
+        D, U = np.zeros((B, K)), np.zeros((B, K, 3))
+        for j, (R, t) in enumerate(self.at(q_c)):
+            for k in range(K):
+                D[j, k], U[j, k] = self._distance(j, R, t, k, normal=True)
+        sep = D > self.separation_min
+        self._centre = (key, D, U, sep)
+        return D, U, sep
+
+    def _bounds(self, cols: np.ndarray, poses: list, D: np.ndarray, U: np.ndarray,
+                sep: np.ndarray) -> np.ndarray:
+        """(N, len(cols), K) lower bounds of the hull distances of the bodies
+        ``cols`` at the rows of the poses (joint poses, the centre in column 0).
+
+        :class:`~cbf_filter.core.kinematics.BodyMotion`'s two bounds, for all
+        bodies at once: with ``Δc`` the shift of the body's bounding-sphere
+        centre and ``ρ`` its radius, separated pairs get
+        ``d + u·Δc − ρ ‖(R_i − R_0)ᵀ u‖ − slack`` (``support_shift``), the
+        others ``d − ‖Δc‖ − ρ ‖R_i − R_0‖₂`` (``displacement``)."""
+        bodies = [self._bodies[j] for j in cols.tolist()]
+        R = np.stack([poses[j][0] for j in cols.tolist()])  # (b, 3, 3, N+1)
+        t = np.stack([poses[j][1] for j in cols.tolist()])  # (b, 3, N+1)
+        rho = np.array([b.radius for b in bodies])
+        c = t + np.einsum("brcn,bc->brn", R, np.array([b.local_center for b in bodies]))
+        dc, R0, Ri = c[:, :, 1:] - c[:, :, :1], R[..., 0], R[..., 1:]
+        Ub = U[cols]  # (b, K, 3)
+        V = np.einsum("bscn,bks->bkcn", Ri, Ub) - np.einsum("bks,bsc->bkc", Ub, R0)[..., None]
+        shift = np.einsum("bks,bsn->bkn", Ub, dc) - rho[:, None, None] * np.sqrt(
+            np.einsum("bkcn,bkcn->bkn", V, V)) - 1e-9 - self.normal_slack
+        tr = np.einsum("brc,brcn->bn", R0, Ri)
+        disp = np.sqrt(np.einsum("brn,brn->bn", dc, dc)) + \
+            np.sqrt(np.maximum(3.0 - tr, 0.0)) * rho[:, None] + 1e-9
+        LB = D[cols][:, :, None] + np.where(sep[cols][:, :, None], shift, -disp[:, None, :])
+        return LB.transpose(2, 0, 1)
+
+    def tick(self, Q: np.ndarray, q_c: np.ndarray, js: np.ndarray) -> "HullTick":
+        """The tick's samples ``Q`` (N, n) around ``q_c`` for the cloud pairs
+        ``js``: the joint poses and every (sample, body, hull) directional
+        bound, computed once (batched) for the rows the tick may evaluate."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        js = np.asarray(js, dtype=int)
+        K = len(self.hulls)
+        LB = np.full((len(Q), len(js), K), np.inf)
+        poses: list = []
+        if K and len(Q) and len(js):
+            D, U, sep = self.centre(q_c)
+            poses = self._poses(np.vstack([np.asarray(q_c, dtype=float)[None, :], Q]))
+            LB = self._bounds(js, poses, D, U, sep)
+        return HullTick(self, Q, js, poses, LB)
+
+
+class HullTick:
+    """One tick's hull bounds (:meth:`HullBounds.tick`): ``LB`` (N, len(js), K)
+    raw directional bounds (coal distances, ``h`` not subtracted)."""
+
+    def __init__(self, owner: HullBounds, Q: np.ndarray, js: np.ndarray, poses: list,
+                 LB: np.ndarray) -> None:
+        self.owner, self.js, self.poses, self.LB = owner, js, poses, LB
+        self._row = {q.tobytes(): i for i, q in enumerate(Q)}
+
+    def bounds(self) -> np.ndarray:
+        """(N, len(js)) ``min_k`` bound ``− h`` per sample and cloud pair (inf: no hull)."""
+        K = self.LB.shape[2]
+        if K == 0:
+            return np.full(self.LB.shape[:2], np.inf)
+        return self.LB.min(axis=2) - self.owner.h
+
+    def index(self, Q: np.ndarray) -> list[int] | None:
+        """The tick's row of each row of ``Q`` (None if one is not a sample of it)."""
+        out = [self._row.get(q.tobytes()) for q in np.asarray(Q, dtype=float)]
+        return None if any(i is None for i in out) else out  # type: ignore[return-value]
+
+    def rows(self, idx: list[int], need: np.ndarray, stop: np.ndarray) -> np.ndarray:
+        """(n,) per tick row ``idx`` a lower bound of ``min_{j, k} d_jk(q_i) − h``
+        over the needed pairs (``need`` (n, len(js))), exact where below
+        ``stop`` (n,) (``h``-less raw distances): as the primitives' rows,
+        the (body, hull) pairs in increasing directional bound, coal only
+        while the next bound is below ``min(best, stop)``; a result ``≥ stop``
+        is only known to be at least that. No pair needed: ``inf``."""
+        o = self.owner
+        n, K = len(idx), self.LB.shape[2]
+        out = np.full(n, np.inf)
+        if K == 0 or n == 0:
+            return out
+        LB = self.LB[idx]
+        LB[~need] = np.inf
+        flat = LB.reshape(n, -1)
+        order = np.argsort(flat, axis=1).tolist()
+        lim = (np.asarray(stop, dtype=float) + o.h).tolist()
+        jl = self.js.tolist()
+        for r, (i, row, lbs) in enumerate(zip(idx, order, flat.tolist())):
+            best = math.inf
+            for e in row:
+                lb = lbs[e]
+                if lb >= best or lb >= lim[r]:
+                    best = min(best, lb)  # the pairs left are at least this far
+                    break
+                j = jl[e // K]
+                R, t = self.poses[j]
+                best = min(best, o._distance(j, R[:, :, i + 1], t[:, i + 1], e % K))
+            out[r] = best - o.h
+        return out
