@@ -184,9 +184,13 @@ def test_the_self_filters_reach_is_kept_on_top(setup):
     assert np.allclose(f.distance.pair_distances(q0)[P:], d0 - 0.04)
 
 
-def test_cloud_gradients_match_finite_differences_of_the_exact_distance(setup):
+def test_cloud_gradients_match_finite_differences_of_the_distance(setup):
+    """The gradient of the cloud pair's value (the distance to the cluster's
+    hull, a small blob here: one nearest point, so the distance is smooth)."""
     robot, bodies, _, q0, _ = setup
-    P = _wall_near_wrist(bodies, q0, gap=0.07, spacing=0.01)
+    R, t = bodies.placements(q0)
+    P = t[bodies.moving[-1]] + np.array([[0.07, 0.013, -0.021], [0.075, 0.02, -0.01],
+                                         [0.08, 0.01, -0.03], [0.09, 0.025, -0.02]])
     f = SafetyFilter(robot, None, FilterConfig())
     f.set_cloud(_snapshot(bodies, P))
     dm = f.distance

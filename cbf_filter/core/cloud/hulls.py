@@ -32,7 +32,7 @@ the next bound cannot lower the minimum.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -41,11 +41,12 @@ from .preprocess import VoxelCloud
 
 @dataclass(frozen=True)
 class ClusterHulls:
-    """The hulls ``H_k`` (coal ``ConvexBase``, scene frame) of one cloud and
-    the number of cells each holds."""
+    """The hulls ``H_k`` (coal ``ConvexBase``, scene frame) of one cloud, the
+    number of cells each holds, and a sphere about each (K, 4): centre, radius."""
 
     hulls: tuple
     cells: np.ndarray
+    spheres: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
     def __len__(self) -> int:
         return len(self.hulls)
@@ -102,17 +103,19 @@ def cluster_hulls(cloud: VoxelCloud, max_clusters: int = 16) -> ClusterHulls:
         return ClusterHulls((), np.zeros(0, dtype=int))
     labels = cluster_labels(cloud, max_clusters)
     eps = 0.05 * cloud.grid.voxel
-    hulls, cells = [], []
+    hulls, cells, spheres = [], [], []
     order = np.argsort(labels, kind="stable")
     starts = np.flatnonzero(np.r_[True, np.diff(labels[order]) != 0])
     for idx in np.split(order, starts[1:]):
         V = _hull_vertices(np.asarray(cloud.centres[idx], dtype=float), eps)
+        c = 0.5 * (V.min(axis=0) + V.max(axis=0))
+        spheres.append([*c, float(np.linalg.norm(V - c, axis=1).max())])
         pts = coal.StdVec_Vec3s()
         for v in V:
             pts.append(v)
         hulls.append(coal.ConvexBase.convexHull(pts, False, "Qt"))
         cells.append(len(idx))
-    return ClusterHulls(tuple(hulls), np.array(cells))
+    return ClusterHulls(tuple(hulls), np.array(cells), np.array(spheres).reshape(-1, 4))
 
 
 class HullBounds:
@@ -173,6 +176,74 @@ class HullBounds:
                       self.hulls.hulls[k], self._ident, self._req, res)
         return (res.min_distance, -np.asarray(res.normal)) if normal else res.min_distance
 
+    #: (m) a (body, hull) pair whose bounding spheres are this far apart gets
+    #: the spheres' gap as its value at one configuration (a lower bound), no coal call.
+    far = 0.5
+
+    def gaps(self, poses: list) -> np.ndarray:
+        """(B, K) ``|c_b − c_k| − r_b − r_k``: the bounding spheres' gap of every
+        (body, hull) pair at one configuration's joint poses (a lower bound of
+        their distance)."""
+        sph = self.hulls.spheres
+        c = np.array([R @ b.local_center + t for b, (R, t) in zip(self._bodies, poses)])
+        r = np.array([b.radius for b in self._bodies])
+        return np.linalg.norm(c[:, None, :] - sph[None, :, :3], axis=2) - r[:, None] - sph[None, :, 3]
+
+    def body_min(self, j: int, R: np.ndarray, t: np.ndarray, gap: np.ndarray,
+                 lim: float) -> float:
+        """``min_k d_jk`` (coal units, no ``h``) of body ``j`` at one pose, exact
+        below ``lim``: hulls in increasing sphere gap ``gap`` (K,), coal until
+        the next gap is at or above ``min(best, lim)`` (then at least that)."""
+        best = math.inf
+        for k in np.argsort(gap).tolist():
+            if gap[k] >= min(best, lim):
+                return min(best, float(gap[k]))
+            best = min(best, self._distance(j, R, t, k))
+        return best
+
+    def values(self, q: np.ndarray) -> np.ndarray:
+        """(B,) ``min_k d_bk(q) − h`` of every cloud body at one configuration,
+        exact below :attr:`far` (``inf`` without hulls)."""
+        out = np.full(len(self._bodies), np.inf)
+        if len(self.hulls) == 0:
+            return out
+        poses = self.at(q)
+        G = self.gaps(poses)
+        for j, (R, t) in enumerate(poses):
+            out[j] = self.body_min(j, R, t, G[j], self.far) - self.h
+        return out
+
+    def witness(self, q: np.ndarray, j: int) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """``(d − h, p_body, p_hull, normal)`` of body ``j``'s nearest hull at ``q``
+        (coal's nearest points; the unit normal from the body to the hull)."""
+        import coal
+
+        R, t = self.at(q)[j]
+        Rw, tw = self.placement(j, R, t)
+        best = None
+        for k in range(len(self.hulls)):
+            res = coal.DistanceResult()
+            coal.distance(self._geom[j], coal.Transform3s(Rw, tw), self.hulls.hulls[k],
+                          self._ident, self._req, res)
+            if best is None or res.min_distance < best.min_distance:
+                best = res
+        assert best is not None, "hull witness without hulls"
+        return (best.min_distance - self.h, np.array(best.getNearestPoint1()),
+                np.array(best.getNearestPoint2()), np.array(best.normal))
+
+    def batch(self, Q: np.ndarray, js: np.ndarray) -> np.ndarray:
+        """(N, len(js)) ``min_k d_jk(q_i) − h`` at every row of ``Q`` (reference form)."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        out = np.full((len(Q), len(js)), np.inf)
+        poses = self._poses(Q)
+        for col, j in enumerate(np.asarray(js).tolist()):
+            R, t = poses[j]
+            for i in range(len(Q)):
+                for k in range(len(self.hulls)):
+                    out[i, col] = min(out[i, col],
+                                      self._distance(j, R[:, :, i], t[:, i], k) - self.h)
+        return out
+
     def centre(self, q_c: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``d_bk(q_c)`` (B, K), the normals ``u_bk`` (B, K, 3) from hull to body,
         and which pairs are separated (B, K) (trusted normal). Cached per ``q_c``."""
@@ -180,11 +251,14 @@ class HullBounds:
         if self._centre is not None and self._centre[0] == key:
             return self._centre[1:]
         B, K = len(self._bodies), len(self.hulls)
-        D, U = np.zeros((B, K)), np.zeros((B, K, 3))
-        for j, (R, t) in enumerate(self.at(q_c)):
-            for k in range(K):
+        U = np.zeros((B, K, 3))
+        poses = self.at(q_c)
+        D = self.gaps(poses)  # far pairs keep the spheres' gap (isotropic bound)
+        near = D < self.far
+        for j, (R, t) in enumerate(poses):
+            for k in np.flatnonzero(near[j]).tolist():
                 D[j, k], U[j, k] = self._distance(j, R, t, k, normal=True)
-        sep = D > self.separation_min
+        sep = near & (D > self.separation_min)
         self._centre = (key, D, U, sep)
         return D, U, sep
 

@@ -141,12 +141,16 @@ class CloudPairs:
         return X
 
     def distances(self, q: np.ndarray) -> np.ndarray:
-        """(B,) raw ``d_b(q)`` (no margin): exact within ``exact_cap``. The last
-        configuration is cached (a tick asks for its centre more than once)."""
+        """(B,) raw ``d_b(q)`` (no margin): the hulls' distances (exact within
+        ``HullBounds.far``), or without hulls the exact distances within
+        ``exact_cap``. The last configuration is cached (a tick asks for its
+        centre more than once)."""
         q = np.asarray(q, dtype=float)
         key = q.tobytes()
         if self._cache is None or self._cache[0] != key:
-            self._cache = (key, self.clearance.exact_distances(q, self.exact_cap))
+            hb = self.hull
+            self._cache = (key, hb.values(q) if hb is not None and len(hb.hulls) else
+                           self.clearance.exact_distances(q, self.exact_cap))
         return self._cache[1].copy()
 
     def near(self, q: np.ndarray, js: np.ndarray, lb: np.ndarray, stop: float) -> float:
@@ -158,7 +162,7 @@ class CloudPairs:
         c = self.clearance
         if c.size == 0:
             return math.inf
-        if self.hull is not None and len(self.hull.hulls):
+        if self._hulls():
             return self._near_hull(q, js, lb, stop)
         R, t = self._placements(q)
         X = c._cover_world(R, t)
@@ -170,24 +174,26 @@ class CloudPairs:
             best = min(best, v)
         return best
 
+    def _hulls(self) -> bool:
+        """Whether the values come from the clusters' hulls (module docstring)."""
+        return self.hull is not None and len(self.hull.hulls) > 0
+
     def _near_hull(self, q: np.ndarray, js: np.ndarray, lb: np.ndarray, stop: float) -> float:
-        """:meth:`near` with the hulls as the first bound: the bodies in
-        increasing ``lb``, each body's hull distance (coal) before its exact
-        one, which runs only where the hull bound is below ``min(stop, best)``
-        (and ``exact_cap``). Same results below ``stop``."""
+        """:meth:`near` with the hulls: the bodies in increasing ``lb``, each
+        body's hull distance (coal) until the next bound is at or above
+        ``min(stop, best)``."""
         hb, h = self.hull, self.clearance.half_diagonal
         assert hb is not None
         poses = hb.at(q)
+        G = hb.gaps(poses)
         best = math.inf
         for i in np.argsort(lb, kind="stable").tolist():
             j, low = int(js[i]), float(lb[i])
             if low >= min(stop, best):
                 return min(best, low)  # the bodies left are at least this far
             R, t = poses[j]
-            v = max(min(hb._distance(j, R, t, k) for k in range(len(hb.hulls))) - h, low)
-            if v < min(stop, best) and v < self.exact_cap - h:
-                v = max(self._exact_body(*hb.placement(j, R, t), j), low)
-            best = min(best, v)
+            v = hb.body_min(j, R, t, G[j], min(stop, best) + h) - h
+            best = min(best, max(v, low))
         return best
 
     def _cover_bounds(self, X: np.ndarray, upto: float, sel: np.ndarray | None = None) -> np.ndarray:
@@ -246,9 +252,10 @@ class CloudPairs:
             # row's smallest bound (both lower bounds of the row's value), and
             # the pairs not needed at their bounds (all at or above the cap).
             idx = tick.index(Q[rows])
+            q_c = getattr(js, "q_center", None)
             if idx is None:  # rows not of the tick's samples: their own bounds
-                assert self.hull is not None and js.q_center is not None
-                tick = self.hull.tick(Q[rows], js.q_center, np.asarray(js))
+                assert self.hull is not None and q_c is not None
+                tick = self.hull.tick(Q[rows], q_c, np.asarray(js))
                 idx = list(range(rows.size))
             got = tick.rows(idx, need[rows], caps[rows] + margin)
             lb = LB[rows]
@@ -279,7 +286,11 @@ class CloudPairs:
         return CentredIds.of(js, q_center, tick), tick.bounds()
 
     def batch(self, Q: np.ndarray, js: np.ndarray) -> np.ndarray:
-        """(N, len(js)) raw cover bounds at the rows of ``Q`` (reference form)."""
+        """(N, len(js)) raw values at the rows of ``Q`` (reference form: the
+        hulls' distances, or the cover bounds)."""
+        if self._hulls():
+            assert self.hull is not None
+            return self.hull.batch(Q, js)
         return self.clearance.batch(Q)[:, js]
 
     # ------------------------------------------------------------- witnesses
@@ -292,6 +303,9 @@ class CloudPairs:
 
         c = self.clearance
         b = int(c.ids[j])
+        if c.size and self._hulls():
+            assert self.hull is not None
+            return self.hull.witness(q, j)
         R, t = self._placements(q)
         if c.size == 0:
             return math.inf, t[b].copy(), t[b].copy(), np.zeros(3)
