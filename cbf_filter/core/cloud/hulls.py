@@ -52,10 +52,13 @@ class ClusterHulls:
         return len(self.hulls)
 
 
-def cluster_labels(cloud: VoxelCloud, max_clusters: int = 16) -> np.ndarray:
+def cluster_labels(cloud: VoxelCloud, max_clusters: int = 16, pool: int = 2) -> np.ndarray:
     """Cluster index (M,) of each kept cell, ``0 … K−1`` with ``K ≤ max_clusters``:
-    the 26-connected components of the occupied cells, or (more of them)
-    the cells grouped by cubic tiles of ``2, 4, 8 …`` cells until few enough."""
+    the 26-connected components of the occupied cells on a grid ``pool``
+    times coarser (cells at most ``2·pool − 1`` cells apart join: fewer,
+    larger clusters, and an eighth of the labelling work for ``pool = 2``),
+    or (more of them) the cells grouped by cubic tiles of ``2, 4, 8 …`` cells
+    until few enough."""
     from scipy import ndimage
 
     ny, nz = cloud.grid.dims[1], cloud.grid.dims[2]
@@ -63,10 +66,11 @@ def cluster_labels(cloud: VoxelCloud, max_clusters: int = 16) -> np.ndarray:
     ijk = np.column_stack([k // (ny * nz), (k // nz) % ny, k % nz])
     lo = ijk.min(axis=0)
     local = ijk - lo
-    occ = np.zeros(tuple(local.max(axis=0) + 1), dtype=bool)
-    occ[tuple(local.T)] = True
+    coarse = local // pool
+    occ = np.zeros(tuple(coarse.max(axis=0) + 1), dtype=bool)
+    occ[tuple(coarse.T)] = True
     lab, n = ndimage.label(occ, structure=np.ones((3, 3, 3), dtype=bool))
-    labels = lab[tuple(local.T)] - 1
+    labels = lab[tuple(coarse.T)] - 1
     tile = 2
     while n > max_clusters:
         _, labels = np.unique(local // tile, axis=0, return_inverse=True)
@@ -104,10 +108,15 @@ def cluster_hulls(cloud: VoxelCloud, max_clusters: int = 16) -> ClusterHulls:
     labels = cluster_labels(cloud, max_clusters)
     eps = 0.05 * cloud.grid.voxel
     hulls, cells, spheres = [], [], []
-    order = np.argsort(labels, kind="stable")
+    nz = cloud.grid.dims[2]
+    order = np.lexsort((cloud.keys, labels))  # by cluster, then by key (column, then z)
     starts = np.flatnonzero(np.r_[True, np.diff(labels[order]) != 0])
     for idx in np.split(order, starts[1:]):
-        V = _hull_vertices(np.asarray(cloud.centres[idx], dtype=float), eps)
+        # Only each (x, y) column's lowest and highest cell can be a hull
+        # vertex (the cells between lie on the segment joining them).
+        col = cloud.keys[idx] // nz
+        ends = np.r_[True, col[1:] != col[:-1]] | np.r_[col[1:] != col[:-1], True]
+        V = _hull_vertices(np.asarray(cloud.centres[idx[ends]], dtype=float), eps)
         c = 0.5 * (V.min(axis=0) + V.max(axis=0))
         spheres.append([*c, float(np.linalg.norm(V - c, axis=1).max())])
         pts = coal.StdVec_Vec3s()
@@ -151,6 +160,7 @@ class HullBounds:
         self._req, self._ident = coal.DistanceRequest(), coal.Transform3s()
         self._req.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
         self._centre: tuple[bytes, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._at: tuple[bytes, list] | None = None
 
     def _poses(self, Q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per cloud body, the joint's rotations (3, 3, N) and origins (3, N) at the rows of ``Q``."""
@@ -163,8 +173,13 @@ class HullBounds:
         return R @ Rl, R @ tl + t
 
     def at(self, q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Every body's joint pose (R (3, 3), t (3,)) at one configuration."""
-        return [(R[:, :, 0], t[:, 0]) for R, t in self._poses(np.asarray(q, dtype=float)[None, :])]
+        """Every body's joint pose (R (3, 3), t (3,)) at one configuration, and
+        (cached for the last ``q``: a tick asks for its centre several times)."""
+        q = np.asarray(q, dtype=float)
+        key = q.tobytes()
+        if self._at is None or self._at[0] != key:
+            self._at = (key, [(R[:, :, 0], t[:, 0]) for R, t in self._poses(q[None, :])])
+        return self._at[1]
 
     def _distance(self, j: int, R: np.ndarray, t: np.ndarray, k: int, normal: bool = False):
         """coal distance of body ``j`` (joint pose ``R``, ``t``) to hull ``k``."""
@@ -218,10 +233,14 @@ class HullBounds:
         (coal's nearest points; the unit normal from the body to the hull)."""
         import coal
 
-        R, t = self.at(q)[j]
+        poses = self.at(q)
+        R, t = poses[j]
         Rw, tw = self.placement(j, R, t)
+        gap = self.gaps(poses)[j]
         best = None
-        for k in range(len(self.hulls)):
+        for k in np.argsort(gap).tolist():
+            if best is not None and gap[k] >= best.min_distance:
+                break  # no farther hull can be nearer
             res = coal.DistanceResult()
             coal.distance(self._geom[j], coal.Transform3s(Rw, tw), self.hulls.hulls[k],
                           self._ident, self._req, res)
