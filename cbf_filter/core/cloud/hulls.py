@@ -160,7 +160,11 @@ class HullBounds:
         self._req, self._ident = coal.DistanceRequest(), coal.Transform3s()
         self._req.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
         self._centre: tuple[bytes, np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._at: tuple[bytes, list] | None = None
+        self._at: tuple[bytes, list, np.ndarray] | None = None
+        self._robot, self._data = robot, robot.model.createData()
+        self._jids = [robot.joint_ids[b.joint] for b in self._bodies]  # pinocchio joints
+        self._lc = np.array([b.local_center for b in self._bodies])  # (B, 3) joint frame
+        self._r = np.array([b.radius for b in self._bodies])
 
     def _poses(self, Q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per cloud body, the joint's rotations (3, 3, N) and origins (3, N) at the rows of ``Q``."""
@@ -173,13 +177,24 @@ class HullBounds:
         return R @ Rl, R @ tl + t
 
     def at(self, q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Every body's joint pose (R (3, 3), t (3,)) at one configuration, and
-        (cached for the last ``q``: a tick asks for its centre several times)."""
+        """Every body's joint pose (R (3, 3), t (3,)) at one configuration
+        (pinocchio's forward kinematics: for one row cheaper than the batched
+        chain; cached for the last ``q``, with :meth:`gaps`)."""
+        return self._at_one(q)[0]
+
+    def _at_one(self, q: np.ndarray) -> tuple[list, np.ndarray]:
+        import pinocchio as pin
+
         q = np.asarray(q, dtype=float)
         key = q.tobytes()
         if self._at is None or self._at[0] != key:
-            self._at = (key, [(R[:, :, 0], t[:, 0]) for R, t in self._poses(q[None, :])])
-        return self._at[1]
+            r = self._robot
+            pin.forwardKinematics(r.model, self._data, r.to_pin(q))
+            oMi = self._data.oMi
+            poses = [(np.array(M.rotation), np.array(M.translation))
+                     for M in (oMi[i] for i in self._jids)]
+            self._at = (key, poses, self._gaps(poses))
+        return self._at[1], self._at[2]
 
     def _distance(self, j: int, R: np.ndarray, t: np.ndarray, k: int, normal: bool = False):
         """coal distance of body ``j`` (joint pose ``R``, ``t``) to hull ``k``."""
@@ -195,14 +210,17 @@ class HullBounds:
     #: the spheres' gap as its value at one configuration (a lower bound), no coal call.
     far = 0.5
 
-    def gaps(self, poses: list) -> np.ndarray:
+    def gaps(self, q: np.ndarray) -> np.ndarray:
         """(B, K) ``|c_b − c_k| − r_b − r_k``: the bounding spheres' gap of every
-        (body, hull) pair at one configuration's joint poses (a lower bound of
-        their distance)."""
+        (body, hull) pair at ``q`` (a lower bound of their distance)."""
+        return self._at_one(q)[1]
+
+    def _gaps(self, poses: list) -> np.ndarray:
         sph = self.hulls.spheres
-        c = np.array([R @ b.local_center + t for b, (R, t) in zip(self._bodies, poses)])
-        r = np.array([b.radius for b in self._bodies])
-        return np.linalg.norm(c[:, None, :] - sph[None, :, :3], axis=2) - r[:, None] - sph[None, :, 3]
+        R = np.array([p[0] for p in poses])
+        c = np.einsum("brc,bc->br", R, self._lc) + np.array([p[1] for p in poses])
+        return np.linalg.norm(c[:, None, :] - sph[None, :, :3], axis=2) - \
+            self._r[:, None] - sph[None, :, 3]
 
     def body_min(self, j: int, R: np.ndarray, t: np.ndarray, gap: np.ndarray,
                  lim: float) -> float:
@@ -222,8 +240,7 @@ class HullBounds:
         out = np.full(len(self._bodies), np.inf)
         if len(self.hulls) == 0:
             return out
-        poses = self.at(q)
-        G = self.gaps(poses)
+        poses, G = self._at_one(q)
         for j, (R, t) in enumerate(poses):
             out[j] = self.body_min(j, R, t, G[j], self.far) - self.h
         return out
@@ -233,10 +250,10 @@ class HullBounds:
         (coal's nearest points; the unit normal from the body to the hull)."""
         import coal
 
-        poses = self.at(q)
+        poses, G = self._at_one(q)
         R, t = poses[j]
         Rw, tw = self.placement(j, R, t)
-        gap = self.gaps(poses)[j]
+        gap = G[j]
         best = None
         for k in np.argsort(gap).tolist():
             if best is not None and gap[k] >= best.min_distance:
@@ -271,8 +288,8 @@ class HullBounds:
             return self._centre[1:]
         B, K = len(self._bodies), len(self.hulls)
         U = np.zeros((B, K, 3))
-        poses = self.at(q_c)
-        D = self.gaps(poses)  # far pairs keep the spheres' gap (isotropic bound)
+        poses, G = self._at_one(q_c)
+        D = G.copy()  # far pairs keep the spheres' gap (isotropic bound)
         near = D < self.far
         for j, (R, t) in enumerate(poses):
             for k in np.flatnonzero(near[j]).tolist():
