@@ -133,6 +133,9 @@ class TrialResult:
     replans: int = 0  # route shifts the follower made (0 unless replanning is on)
     constructed_ms: list = field(default_factory=list, repr=False)  # ticks that built a barrier
     cloud: object = field(default=None, repr=False)  # CloudStats of a cloud run (else None)
+    # The tick's CPU time (ms, time.thread_time: this thread's, what a busy
+    # neighbour on the shared cores adds to the wall time stays out of it).
+    cpu_ms: list = field(default_factory=list, repr=False)
 
     @property
     def constructed_tick_ms(self) -> dict:
@@ -206,12 +209,14 @@ class _TrialLog:
     paths: list = field(default_factory=list)
     tick_ms: list = field(default_factory=list)
     built_ms: list = field(default_factory=list)  # ticks that built a barrier
+    cpu_ms: list = field(default_factory=list)  # the tick's CPU time (thread_time)
     stages: dict = field(default_factory=dict)
     fast: int = 0
     fallbacks: int = 0
 
-    def add(self, t: float, res, ms: float, h_tick: float) -> None:
+    def add(self, t: float, res, ms: float, cpu_ms: float, h_tick: float) -> None:
         self.tick_ms.append(ms)
+        self.cpu_ms.append(cpu_ms)
         if res.path == "constructed":
             self.built_ms.append(ms)
         for key, v in res.times.items():
@@ -233,22 +238,27 @@ class _TrialLog:
                            _stats(self.tick_ms), self.fast / ticks if ticks else 0.0,
                            int(self.fallbacks),
                            {key: float(np.median(v)) for key, v in self.stages.items()}, trace,
-                           replans, self.built_ms, cloud_stats)
+                           replans, self.built_ms, cloud_stats, self.cpu_ms)
 
 
 def _timed_step(filt: SafetyFilter, feed, q: np.ndarray, u_nom: np.ndarray,
                 t: float) -> tuple:
-    """One filter tick as the node runs it, with its wall time [ms]: the
-    newest cloud first (a cloud run), zero until there is one."""
+    """One filter tick as the node runs it, with its wall and CPU time [ms]:
+    the newest cloud first (a cloud run), zero until there is one.
+
+    Returns:
+        ``(result, wall ms, CPU ms)``; the CPU time is this thread's
+        (``time.thread_time``), which a busy neighbour on shared cores does not inflate.
+    """
     snap = feed.update(t, q) if feed is not None else None
-    c0 = time.perf_counter()
+    c0, cc0 = time.perf_counter(), time.thread_time()
     if snap is not None:
         filt.set_cloud(snap, feed.speed)
     if feed is not None and filt.cloud is None:
         res = filt.zero("waiting for the first cloud")  # the node's 'waiting'
     else:
         res = filt.step(q, u_nom, t)
-    return res, (time.perf_counter() - c0) * 1e3
+    return res, (time.perf_counter() - c0) * 1e3, (time.thread_time() - cc0) * 1e3
 
 
 def _true_clearance(robot: Robot, sc: Scene, truth_robot: Robot | None):
@@ -301,12 +311,12 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
         if fol.arrived(q):
             reached_at = t
             break
-        res, ms = _timed_step(filt, feed, q, fol.command(q, t), t)
+        res, ms, cpu = _timed_step(filt, feed, q, fol.command(q, t), t)
         h_tick = min(math.inf, *(true_h(q + res.u * (dt * s / sub), t + dt * s / sub)
                                  for s in range(1, sub + 1)))
         q = q + res.u * dt
         min_h = min(min_h, h_tick)
-        log.add(t, res, ms, h_tick)
+        log.add(t, res, ms, cpu, h_tick)
     else:
         if fol.arrived(q):
             reached_at = max_ticks * dt
@@ -321,7 +331,16 @@ def summarize(trials: Sequence[TrialResult], all_ticks: Sequence[float]) -> dict
             "collision_rate": sum(t.collided for t in trials) / K if K else 0.0,
             "min_clearance_m": float(min(t.min_clearance_m for t in trials)) if K else math.nan,
             "tick_ms_median": float(np.median(all_ticks)) if len(all_ticks) else math.nan,
-            "tick_ms_p99": float(np.percentile(all_ticks, 99)) if len(all_ticks) else math.nan}
+            "tick_ms_p99": float(np.percentile(all_ticks, 99)) if len(all_ticks) else math.nan,
+            **_cpu_summary([c for t in trials for c in t.cpu_ms])}
+
+
+def _cpu_summary(cpu: list) -> dict:
+    """The tick's CPU-time median and p99 (ms; none without ticks)."""
+    if not cpu:
+        return {}
+    return {"tick_cpu_ms_median": float(np.median(cpu)),
+            "tick_cpu_ms_p99": float(np.percentile(cpu, 99))}
 
 
 def bench_world(scene_name: str, config: FilterConfig, urdf: str | None = None,
