@@ -56,8 +56,13 @@ lint: venv
 	$(VENV)/bin/ruff check $(LINTED)
 	$(VENV)/bin/mypy
 
+# The tests that start no ROS process and no busy load run on TEST_WORKERS
+# processes; those that do run afterwards in one process: they measure closed
+# loops on the wall clock, which a second worker on two cores would load
+# beyond the condition they test (docs/development.md, Tests).
 test: lint
-	$(VPY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile test
+	$(VPY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not ros and not loaded" test
+	$(VPY) -m pytest -q -m "ros or loaded" test
 
 demo: venv
 	$(VENV)/bin/cbf-filter demo

@@ -20,6 +20,10 @@ from cbf_filter.tools import soak
 from cbf_filter.tools.soak import SoakOptions, run_soak
 
 TICKS = 5000
+# The realtime soak runs two busy processes beside it: its condition is that
+# load, not a second test worker's on top (`make test` runs these alone).
+pytestmark = pytest.mark.loaded
+
 SAMPLES = 138  # Table II: risk 0.5 (the default risk 0.2 gives 368)
 #: RSS growth allowed between the end of warm-up and the end of the run. The
 #: allocator keeps some freed memory and numpy/coal caches settle late, so a
