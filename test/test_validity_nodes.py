@@ -97,8 +97,13 @@ def test_trajectory_nominal_by_name_and_a_trajectory_out_that_ends_at_rest(ros, 
         assert times[-1] == pytest.approx(0.045) and not np.any(vel[-1])  # T + period/2
         assert np.allclose(vel[0], [u[j] for j in JOINTS])
         assert np.allclose(pos[0], Q, atol=0.01)  # the (predicted) state
+        # The velocity array of the same tick expires at its state's stamp + T:
+        # the newest array may come before or after the newest trajectory, so
+        # it is paired with the trajectory that starts at that stamp.
         expiry = command_expiry(loop.cmds[-1])
-        assert expiry is not None and 0.03e9 <= expiry - start <= 0.05e9
+        assert expiry is not None
+        starts = [trajectory_arrays(tr, JOINTS)[0] for _, tr in loop.trajs[-10:]]
+        assert min(abs(expiry - 0.04e9 - s) for s in starts) < 1e6, (expiry, starts)
         p.send_signal(signal.SIGKILL)
         p.wait(10)
         loop.wait(lambda: False, 0.3)  # what was on its way before the kill arrives
