@@ -36,41 +36,41 @@ class TickInput:
         return time.perf_counter() >= self.deadline
 
 
-@dataclass
-class MethodOutput:
-    u: np.ndarray | None
-    path: str  # 'fast' | 'constructed' | 'passthrough' | 'failed' | 'deadline' (out of time)
-    reason: str = ""
-    barrier: QuadraticBarrier | None = None
+@dataclass(kw_only=True)
+class TickFigures:
+    """What a tick's samples and barrier came to: the fields a method's
+    answer and the filter's result share (keyword-only, after each one's own)."""
+
+    barrier: QuadraticBarrier | None = None  # the tick's barrier (path 'constructed' and QP failures)
     barrier_value: float = math.nan
     min_sample_h: float = math.nan
     samples: int = 0
     support: int = 0
     risk_bound: float = math.nan
     times: dict = field(default_factory=dict)
+
+
+@dataclass
+class MethodOutput(TickFigures):
+    u: np.ndarray | None
+    path: str  # 'fast' | 'constructed' | 'passthrough' | 'failed' | 'deadline' (out of time)
+    reason: str = ""
     construction: ConstructionResult | None = None
     end_h: float = math.nan  # sampled_cbf: exact clearance at the end point q + u·horizon (m)
     verify_rounds: int = 0  # sampled_cbf: rebuilds after a violated end point
 
 
 @dataclass(kw_only=True)
-class FilterResult:
+class FilterResult(TickFigures):
     """Everything a user needs to see about one tick (built by keyword: a wide record)."""
 
     u: np.ndarray
     path: str  # 'fast' | 'constructed' | 'fallback' | 'passthrough'
     reason: str
     h: float  # true clearance at q (m)
-    barrier_value: float = math.nan
-    min_sample_h: float = math.nan
-    samples: int = 0
-    support: int = 0
-    risk_bound: float = math.nan
-    times: dict = field(default_factory=dict)
     closest: DistanceReport | None = None
     fallbacks: int = 0
     modified: bool = False  # u differs from the nominal
-    barrier: QuadraticBarrier | None = None  # the tick's barrier (path 'constructed' and QP failures)
     end_h: float = math.nan  # sampled_cbf: checked clearance at q + u·T, less pair offsets (m)
     q_used: np.ndarray | None = None  # the state the tick filtered (q after the prediction)
     deadlines: int = 0  # ticks so far that answered with the deadline command
