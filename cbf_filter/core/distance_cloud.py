@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from .cloud.pairs import CloudPairs
+    from .cloud.pairs import CloudPairs, CloudPairSet
     from .distance import DistanceReport, Pair
     from .robot import Robot
 
@@ -112,9 +112,10 @@ class CloudPairsMixin:
         return out
 
     def _cloud_bounds(self, Q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
-                      cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                      cand: np.ndarray) -> tuple[CloudPairSet, np.ndarray]:
         """The lazy batch's cloud part: the candidate cloud pairs (cloud
-        indices) and their bounds ``d_b(q_c) − Σ_j ρ_bj |Δq_j|`` (N, ·)."""
+        indices, with the tick's centre and hull bounds) and their bounds
+        ``d_b(q_c) − Σ_j ρ_bj |Δq_j|`` (N, ·)."""
         ks = cand[cand >= self._n_prim]
         LB = d_center[ks][None, :] - self.motion_bound(Q - q_center, ks)
         # the hulls' directional bound: a sample moving away needs no query
@@ -123,7 +124,7 @@ class CloudPairsMixin:
             LB = np.maximum(LB, hull - self.cloud_margin)
         return js, LB
 
-    def _cloud_rows(self, Q: np.ndarray, js: np.ndarray, LB: np.ndarray,
+    def _cloud_rows(self, Q: np.ndarray, js: CloudPairSet, LB: np.ndarray,
                     caps: np.ndarray) -> np.ndarray:
         return self._pairs().rows_min(Q, LB, js, caps, self.cloud_margin)
 

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
+    from .cloud.pairs import CloudPairSet
     from .distance import DistanceModel
 
 
@@ -29,7 +30,7 @@ class LazyBatch:
 
     def __init__(self, model: "DistanceModel", Q: np.ndarray, cand: np.ndarray,
                  LB: np.ndarray, caps: np.ndarray,
-                 cloud: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+                 cloud: tuple[CloudPairSet, np.ndarray] | None = None) -> None:
         self._model, self._cand, self._LB, self._caps = model, cand, LB, caps
         self._QP = model.robot.to_pin(Q)
         lbmin = LB.min(axis=1) if LB.shape[1] else np.full(len(Q), np.inf)

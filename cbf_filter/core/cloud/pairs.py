@@ -37,6 +37,8 @@ from __future__ import annotations
 
 import math
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..robot import Robot
@@ -45,19 +47,19 @@ from .clearance import CloudClearance, KDTreeClearance
 from .hulls import HullBounds, HullTick
 
 
-class CentredIds(np.ndarray):
-    """Cloud pair indices that carry the tick's centre ``q_center`` (the lazy
-    batch hands them back to :meth:`CloudPairs.rows_min` untouched)."""
+@dataclass(frozen=True)
+class CloudPairSet:
+    """The cloud pairs of one batch of a tick's samples, with what
+    :meth:`CloudPairs.rows_min` needs to evaluate its rows later: the tick's
+    centre and, when the cloud has hulls, the batch's hull bounds (the lazy
+    batch hands this back untouched)."""
 
-    q_center: np.ndarray | None = None
-    tick: HullTick | None = None  # the tick's hull bounds, when the cloud has hulls
+    ids: np.ndarray  # cloud pair indices (int)
+    q_center: np.ndarray  # the tick's centre
+    tick: HullTick | None  # the batch's hull bounds, when the cloud has hulls
 
-    @classmethod
-    def of(cls, js: np.ndarray, q_center: np.ndarray, tick: HullTick | None) -> "CentredIds":
-        out = np.asarray(js, dtype=int).view(cls)
-        out.q_center = np.asarray(q_center, dtype=float).copy()
-        out.tick = tick
-        return out
+    def __len__(self) -> int:
+        return len(self.ids)
 
 
 def arm_bodies_for(robot: Robot) -> ArmBodies:
@@ -231,7 +233,7 @@ class CloudPairs:
         return min(d, self.exact_cap) - c.half_diagonal
 
     # ----------------------------------------------------------- many samples
-    def rows_min(self, Q: np.ndarray, LB: np.ndarray, js: np.ndarray, caps: np.ndarray,
+    def rows_min(self, Q: np.ndarray, LB: np.ndarray, js: CloudPairSet, caps: np.ndarray,
                  margin: float) -> np.ndarray:
         """Per row of ``Q`` (n, dof) the smallest cloud value less ``margin``
         over the pairs ``js``, given their bounds ``LB`` (n, len(js)) (less the
@@ -245,16 +247,15 @@ class CloudPairs:
         need = LB < caps[:, None]
         rows = np.flatnonzero(need.any(axis=1))
         out = LB.copy()
-        tick: HullTick | None = getattr(js, "tick", None)
+        tick, ids = js.tick, js.ids
         if rows.size and c.size and tick is not None:
             # Per row: the hulls' minimum over the needed pairs, raised to the
             # row's smallest bound (both lower bounds of the row's value), and
             # the pairs not needed at their bounds (all at or above the cap).
             idx = tick.index(Q[rows])
-            q_c = getattr(js, "q_center", None)
             if idx is None:  # rows not of the tick's samples: their own bounds
-                assert self.hull is not None and q_c is not None
-                tick = self.hull.tick(Q[rows], q_c, np.asarray(js))
+                assert self.hull is not None
+                tick = self.hull.tick(Q[rows], js.q_center, ids)
                 idx = list(range(rows.size))
             got = tick.rows(idx, need[rows], caps[rows] + margin)
             lb = LB[rows]
@@ -265,24 +266,25 @@ class CloudPairs:
         elif rows.size and c.size:
             X = self._cover_points(Q[rows])  # (r, S, 3)
             full = np.zeros((rows.size, len(c.ids)), dtype=bool)
-            full[:, js] = need[rows]
+            full[:, ids] = need[rows]
             sel = full[:, c.cover_owner]
-            got = self._cover_bounds(X, float(caps[rows].max()) + margin, sel)[:, js] - margin
+            got = self._cover_bounds(X, float(caps[rows].max()) + margin, sel)[:, ids] - margin
             sub = out[rows]
             sub[need[rows]] = np.maximum(got[need[rows]], sub[need[rows]])
             out[rows] = sub
         return out.min(axis=1)
 
     def sample_bounds(self, Q: np.ndarray, q_center: np.ndarray,
-                      js: np.ndarray) -> tuple[CentredIds, np.ndarray | None]:
+                      js: np.ndarray) -> tuple[CloudPairSet, np.ndarray | None]:
         """The cloud pairs ``js`` with the tick's centre and hull bounds (for
         :meth:`rows_min`), and (N, len(js)) raw lower bounds at the rows of
         ``Q`` with no coal call per sample (the hulls' directional bound,
         :class:`.hulls.HullTick`), or None (no hulls: the sphere cover)."""
+        ids, centre = np.asarray(js, dtype=int), np.array(q_center, dtype=float)
         if self.hull is None or self.clearance.size == 0:
-            return CentredIds.of(js, q_center, None), None
-        tick = self.hull.tick(Q, q_center, np.asarray(js))
-        return CentredIds.of(js, q_center, tick), tick.bounds()
+            return CloudPairSet(ids, centre, None), None
+        tick = self.hull.tick(Q, q_center, ids)
+        return CloudPairSet(ids, centre, tick), tick.bounds()
 
     def batch(self, Q: np.ndarray, js: np.ndarray) -> np.ndarray:
         """(N, len(js)) raw values at the rows of ``Q`` (reference form: the
