@@ -53,21 +53,10 @@ def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int,
     from std_msgs.msg import Float64MultiArray
 
     from cbf_filter.nodes.cloud_msg import cloud_message
-    from cbf_filter.nodes.convert import STATUS_FIELDS
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1')
     env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
-    args = ['-p', 'urdf_path:=package://cbf_filter/urdf/gen3.urdf']
-    if cloud:  # camera 1.8 m in front of the arm, looking back at it (-x)
-        from scipy.spatial.transform import Rotation
-
-        from cbf_filter.core.cloud.camera import look_at
-        R, _ = look_at([1.8, 0.0, 0.5], [0.0, 0.0, 0.5])
-        quat = [round(float(v), 9) for v in Rotation.from_matrix(R).as_quat()]
-        args += ['-p', 'cloud_topic:=/points', '-p', 'cloud_frame:=cam', '-p',
-                 'camera_position:=[1.8, 0.0, 0.5]', '-p', f'camera_quaternion:={quat}',
-                 '-p', f'cloud_preprocess:={mode}', '-p',
-                 f'cloud_best_effort:={str(best_effort).lower()}']
+    args = _filter_args(bool(cloud), mode, best_effort)
     node_proc = subprocess.Popen([sys.executable, '-m', 'cbf_filter.nodes.filter_node',
                                   '--ros-args', *args], env=env, stdin=subprocess.DEVNULL,
                                  stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
@@ -76,7 +65,6 @@ def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int,
     node = rclpy.create_node('cloud_node_bench', context=ctx)
     ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    col = {f: i for i, f in enumerate(STATUS_FIELDS)}
     status, diag = [], []
     node.create_subscription(Float64MultiArray, '/filter_node/status',
                              lambda m: status.append(list(m.data)), 100)
@@ -116,15 +104,45 @@ def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int,
             if t_meas is None and now > end_boot:
                 raise RuntimeError('filter_node did not start filtering within 90 s')
     finally:
-        node_proc.send_signal(2)
-        try:
-            node_proc.wait(15)
-        except subprocess.TimeoutExpired:
-            node_proc.kill()
+        _stop(node_proc)
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
-    S = np.array(status[k:])
+    return _figures(status[k:], diag, k_diag, seconds, published)
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """SIGINT (the node's own shutdown), SIGKILL after 15 s."""
+    proc.send_signal(2)
+    try:
+        proc.wait(15)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
+def _filter_args(cloud: bool, mode: str, best_effort: bool) -> list[str]:
+    """filter_node's parameters: the package's Gen3 and, with a cloud, a camera
+    1.8 m in front of the arm looking back at it (−x) on ``/points``."""
+    args = ['-p', 'urdf_path:=package://cbf_filter/urdf/gen3.urdf']
+    if cloud:
+        from scipy.spatial.transform import Rotation
+
+        from cbf_filter.core.cloud.camera import look_at
+        R, _ = look_at([1.8, 0.0, 0.5], [0.0, 0.0, 0.5])
+        quat = [round(float(v), 9) for v in Rotation.from_matrix(R).as_quat()]
+        args += ['-p', 'cloud_topic:=/points', '-p', 'cloud_frame:=cam', '-p',
+                 'camera_position:=[1.8, 0.0, 0.5]', '-p', f'camera_quaternion:={quat}',
+                 '-p', f'cloud_preprocess:={mode}', '-p',
+                 f'cloud_best_effort:={str(best_effort).lower()}']
+    return args
+
+
+def _figures(status: list, diag: list, k_diag: int, seconds: float, published: int) -> dict:
+    """The run's figures from the measured ``~/status`` rows and the cloud's
+    diagnostics (``k_diag``: the first entry of the measured window)."""
+    from cbf_filter.nodes.convert import STATUS_FIELDS
+    col = {f: i for i, f in enumerate(STATUS_FIELDS)}
+    S = np.array(status)
     tick = S[:, col['tick_ms']]
     gaps = np.diff(S[:, col['time']]) * 1e3
     out = {'ticks': len(S), 'tick_med': np.nanmedian(tick), 'tick_p99': np.nanpercentile(tick, 99),
