@@ -1,4 +1,4 @@
-# The design-phase prototype scene (DESIGN.md, "three traps"): one 5 cm ball
+# The design-phase prototype scene (docs/method.md, "The paper taken literally": the three traps): one 5 cm ball
 # on the straight joint-space path of the wrist from the home pose. The
 # nominal P-controller alone drives the bracelet through the ball.
 name: one_ball
