@@ -114,7 +114,7 @@ class CloudPairsMixin:
     def _cloud_bounds(self, Q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
                       cand: np.ndarray) -> tuple[CloudPairSet, np.ndarray]:
         """The lazy batch's cloud part: the candidate cloud pairs (cloud
-        indices, with the tick's centre and hull bounds) and their bounds
+        indices, with the batch's hull bounds) and their bounds
         ``d_b(q_c) − Σ_j ρ_bj |Δq_j|`` (N, ·)."""
         ks = cand[cand >= self._n_prim]
         LB = d_center[ks][None, :] - self.motion_bound(Q - q_center, ks)
@@ -125,8 +125,9 @@ class CloudPairsMixin:
         return js, LB
 
     def _cloud_rows(self, Q: np.ndarray, js: CloudPairSet, LB: np.ndarray,
-                    caps: np.ndarray) -> np.ndarray:
-        return self._pairs().rows_min(Q, LB, js, caps, self.cloud_margin)
+                    caps: np.ndarray, batch_rows: np.ndarray) -> np.ndarray:
+        """The cloud's part of the lazy batch's rows ``batch_rows`` (``Q``: their samples)."""
+        return self._pairs().rows_min(Q, LB, js, caps, self.cloud_margin, batch_rows)
 
     def _cloud_h_near(self, q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
                       cand: np.ndarray) -> float:

@@ -70,7 +70,7 @@ class LazyBatch:
         assert self._cloud is not None  # (called only with a cloud)
         js, LBc = self._cloud
         caps = self._caps[rows]
-        c = self._model._cloud_rows(self._Q[rows], js, LBc[rows], caps)
+        c = self._model._cloud_rows(self._Q[rows], js, LBc[rows], caps, rows)
         if self._cand.size == 0:
             return c
         prim = self._model._evaluate_rows(self._QP[rows], self._LB[rows], self._cand,

@@ -337,17 +337,15 @@ class HullBounds:
             D, U, sep = self.centre(q_c)
             poses = self._poses(np.vstack([np.asarray(q_c, dtype=float)[None, :], Q]))
             LB = self._bounds(js, poses, D, U, sep)
-        return HullTick(self, Q, js, poses, LB)
+        return HullTick(self, js, poses, LB)
 
 
 class HullTick:
     """One tick's hull bounds (:meth:`HullBounds.tick`): ``LB`` (N, len(js), K)
     raw directional bounds (coal distances, ``h`` not subtracted)."""
 
-    def __init__(self, owner: HullBounds, Q: np.ndarray, js: np.ndarray, poses: list,
-                 LB: np.ndarray) -> None:
+    def __init__(self, owner: HullBounds, js: np.ndarray, poses: list, LB: np.ndarray) -> None:
         self.owner, self.js, self.poses, self.LB = owner, js, poses, LB
-        self._row = {q.tobytes(): i for i, q in enumerate(Q)}
 
     def bounds(self) -> np.ndarray:
         """(N, len(js)) ``min_k`` bound ``− h`` per sample and cloud pair (inf: no hull)."""
@@ -356,12 +354,7 @@ class HullTick:
             return np.full(self.LB.shape[:2], np.inf)
         return self.LB.min(axis=2) - self.owner.h
 
-    def index(self, Q: np.ndarray) -> list[int] | None:
-        """The tick's row of each row of ``Q`` (None if one is not a sample of it)."""
-        out = [self._row.get(q.tobytes()) for q in np.asarray(Q, dtype=float)]
-        return None if any(i is None for i in out) else out  # type: ignore[return-value]
-
-    def rows(self, idx: list[int], need: np.ndarray, stop: np.ndarray) -> np.ndarray:
+    def rows(self, idx: np.ndarray, need: np.ndarray, stop: np.ndarray) -> np.ndarray:
         """(n,) per tick row ``idx`` a lower bound of ``min_{j, k} d_jk(q_i) − h``
         over the needed pairs (``need`` (n, len(js))), exact where below
         ``stop`` (n,) (``h``-less raw distances): as the primitives' rows,

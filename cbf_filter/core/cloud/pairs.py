@@ -50,12 +50,11 @@ from .hulls import HullBounds, HullTick
 @dataclass(frozen=True)
 class CloudPairSet:
     """The cloud pairs of one batch of a tick's samples, with what
-    :meth:`CloudPairs.rows_min` needs to evaluate its rows later: the tick's
-    centre and, when the cloud has hulls, the batch's hull bounds (the lazy
-    batch hands this back untouched)."""
+    :meth:`CloudPairs.rows_min` needs to evaluate its rows later: when the
+    cloud has hulls, the batch's hull bounds (the lazy batch hands this back
+    untouched)."""
 
     ids: np.ndarray  # cloud pair indices (int)
-    q_center: np.ndarray  # the tick's centre
     tick: HullTick | None  # the batch's hull bounds, when the cloud has hulls
 
     def __len__(self) -> int:
@@ -234,10 +233,12 @@ class CloudPairs:
 
     # ----------------------------------------------------------- many samples
     def rows_min(self, Q: np.ndarray, LB: np.ndarray, js: CloudPairSet, caps: np.ndarray,
-                 margin: float) -> np.ndarray:
+                 margin: float, batch_rows: np.ndarray) -> np.ndarray:
         """Per row of ``Q`` (n, dof) the smallest cloud value less ``margin``
         over the pairs ``js``, given their bounds ``LB`` (n, len(js)) (less the
-        margin). Entries with ``LB ≥ cap`` keep ``LB`` (no query); the others
+        margin). ``batch_rows`` (n,): the rows' indices in the batch ``js``
+        was built over (:meth:`sample_bounds`: the rows of its hull bounds).
+        Entries with ``LB ≥ cap`` keep ``LB`` (no query); the others
         get ``max(cover − margin, LB)``; all the sphere centres needed go to
         the KD-tree in one call. Exact where ``< cap``; ``≥ cap`` otherwise."""
         n = len(Q)
@@ -252,12 +253,7 @@ class CloudPairs:
             # Per row: the hulls' minimum over the needed pairs, raised to the
             # row's smallest bound (both lower bounds of the row's value), and
             # the pairs not needed at their bounds (all at or above the cap).
-            idx = tick.index(Q[rows])
-            if idx is None:  # rows not of the tick's samples: their own bounds
-                assert self.hull is not None
-                tick = self.hull.tick(Q[rows], js.q_center, ids)
-                idx = list(range(rows.size))
-            got = tick.rows(idx, need[rows], caps[rows] + margin)
+            got = tick.rows(np.asarray(batch_rows)[rows], need[rows], caps[rows] + margin)
             lb = LB[rows]
             rest = np.where(need[rows], np.inf, lb).min(axis=1)
             res = out.min(axis=1)
@@ -276,15 +272,15 @@ class CloudPairs:
 
     def sample_bounds(self, Q: np.ndarray, q_center: np.ndarray,
                       js: np.ndarray) -> tuple[CloudPairSet, np.ndarray | None]:
-        """The cloud pairs ``js`` with the tick's centre and hull bounds (for
+        """The cloud pairs ``js`` with the batch's hull bounds (for
         :meth:`rows_min`), and (N, len(js)) raw lower bounds at the rows of
         ``Q`` with no coal call per sample (the hulls' directional bound,
         :class:`.hulls.HullTick`), or None (no hulls: the sphere cover)."""
-        ids, centre = np.asarray(js, dtype=int), np.array(q_center, dtype=float)
+        ids = np.asarray(js, dtype=int)
         if self.hull is None or self.clearance.size == 0:
-            return CloudPairSet(ids, centre, None), None
+            return CloudPairSet(ids, None), None
         tick = self.hull.tick(Q, q_center, ids)
-        return CloudPairSet(ids, centre, tick), tick.bounds()
+        return CloudPairSet(ids, tick), tick.bounds()
 
     def batch(self, Q: np.ndarray, js: np.ndarray) -> np.ndarray:
         """(N, len(js)) raw values at the rows of ``Q`` (reference form: the
