@@ -56,3 +56,45 @@ def test_trajectory_errors_name_the_field():
     msg.points[1].velocities = [float('nan'), 1.0]
     with pytest.raises(InputError, match='NaN'):
         trajectory_arrays(msg, ['a', 'b'])
+
+
+def test_a_command_starts_at_publication_but_no_later_than_one_period_after_its_tick():
+    from cbf_filter.core.command import command_start
+    from cbf_filter.core.safety_filter import FilterConfig
+    assert FilterConfig(command_validity=0.015).start_delay == pytest.approx(0.01)
+    assert FilterConfig().start_delay == 0.0  # no validity: one period from the tick, in sim
+    assert command_start(1_000, 1_004, 10) == 1_004  # on time: from publication
+    assert command_start(1_000, 1_018, 10) == 1_010  # later than D: D after the tick
+
+
+class _Clear:
+    """A truth model with one far pair (only the arm's travel matters here)."""
+    pairs = [('a', 'b')]
+
+    def pair_distances(self, q):
+        return np.array([1.0])
+
+
+class _Still:
+    moving = False
+
+
+@pytest.mark.parametrize('compute', [0.004, 0.008, 0.018])
+def test_realtime_arm_executes_a_slow_ticks_whole_step(monkeypatch, compute):
+    """The soak's arm: a command computed for ``compute`` s travels its whole
+    step ``u·T`` when published within one period of its tick, and loses only
+    what it was later than that (anchored at the tick's start, an 18 ms tick
+    kept 0.2 ms of its 15 ms travel, and the arm could not retreat)."""
+    from cbf_filter.core.safety_filter import FilterConfig
+    from cbf_filter.tools import realtime_arm
+    clock = [100.0]
+    monkeypatch.setattr(realtime_arm.time, 'perf_counter', lambda: clock[0])
+    cfg = FilterConfig(command_validity=0.015, tick_budget=0.6)
+    arm = realtime_arm.RealTime(_Clear(), cfg, substeps=2, wall0=100.0)
+    q0, u = np.zeros(2), np.array([1.0, -0.5])
+    arm.tick_start, clock[0] = 100.0, 100.0 + compute
+    q = arm.after_step(q0, u, _Still())
+    arm.tick_start = clock[0] = 100.5  # nothing newer for long: the command came to rest
+    q = arm.after_step(arm.before_step(q, 0.5), np.zeros(2), _Still())
+    lost = max(compute - cfg.start_delay, 0.0)
+    assert np.allclose(q - q0, u * (cfg.horizon - lost))

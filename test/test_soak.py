@@ -92,17 +92,21 @@ def test_cli_main(tmp_path, capsys):
     assert soak.main(["--scene", "no_such_scene", "--ticks", "5", "--no-progress"]) == 2
 
 
-def test_realtime_soak_with_busy_processes_beside_it():
-    """--realtime --load 2: ticks on the wall clock with two busy processes on
-    the cores, the arm executing each command until the next one arrives (at
-    rest after its validity). Late ticks and deadline answers are expected
-    on a loaded machine; a collision is not."""
+@pytest.mark.parametrize("load", [2, 4])
+def test_realtime_soak_with_busy_processes_beside_it(load):
+    """--realtime --load K: ticks on the wall clock with K busy processes on
+    the two cores, the arm executing each command until the next one arrives
+    (at rest after its validity). Late ticks and deadline answers are
+    expected on a loaded machine; a collision is not. At load 4 every tick
+    is late (about 15 ms): with commands anchored at their tick's start the
+    arm executed the tails of their profiles only and the moving balls
+    reached it (docs/safety.md, when the filter is late)."""
     from cbf_filter.tools.load import busy_load
     opt = SoakOptions(ticks=600, samples=SAMPLES, seed=3, substeps=2, progress=False,
-                      warmup=100, realtime=True, bad_rate=0.0, load=2,
+                      warmup=100, realtime=True, bad_rate=0.0, load=load,
                       config={"command_validity": 0.015, "tick_budget": 0.6})
     with busy_load(opt.load) as pids:
-        assert len(pids) == 2
+        assert len(pids) == load
         r = run_soak(opt)
     print(soak.format_report(r))
     rt = r["realtime"]

@@ -87,6 +87,24 @@ class ValidityProfile:
         return t, q[None, :] + phi[:, None] * u[None, :], s[:, None] * u[None, :]
 
 
+def command_start(tick_start: float, published: float, start_delay: float) -> float:
+    """When a command's profile starts: ``min(published, tick_start + D)``.
+
+    Anchoring at the tick's start would hand the arm only the tail of the
+    profile of a tick that computed long (under load the arm then barely
+    moves, and cannot get out of the way of a moving obstacle); anchoring at
+    publication alone would let a very late command act past what its tick
+    verified moving obstacles for. With ``D = FilterConfig.start_delay``
+    the command acts within ``[tick_start, tick_start + D + validity]``.
+
+    Args:
+        tick_start, published: the tick's start and the command's
+            publication, on one clock (any unit: s, or int ns).
+        start_delay: D, in the same unit.
+    """
+    return min(published, tick_start + start_delay)
+
+
 def hermite_sample(times: np.ndarray, positions: np.ndarray | None, velocities: np.ndarray,
                    t: float) -> tuple[np.ndarray | None, np.ndarray]:
     """Sample a trajectory the way a trajectory controller interpolates it.

@@ -97,6 +97,21 @@ class FilterConfig:
         command_validity)``; the routes downstream stop it by ``command_validity``."""
         return max(self.dt * self.latency_factor, self.command_validity)
 
+    @property
+    def start_delay(self) -> float:
+        """D (s): the latest a command starts to act after its tick started.
+
+        The routes that carry a validity (``command_validity > 0``) anchor a
+        command's profile at ``min(publication, tick start + D)`` with
+        ``D = dt``: a tick that computes long still hands the arm its whole
+        step (``u·T``) instead of the tail of a profile that began at the tick
+        start, and a tick later than one period gets a profile that started
+        ``D`` after its tick. So a command acts within ``[t, t + D + T + dt/2]``
+        of its tick's start ``t``, and what moves (known motions, the cloud)
+        is kept clear until then. Without a validity (in-process simulation:
+        every command acts for one period from its tick) ``D = 0``."""
+        return self.dt if self.command_validity > 0 else 0.0
+
     def sample_count(self) -> int:
         return self.samples or sample_count(self.risk, self.beta, self.risk_dim)
 
@@ -355,7 +370,7 @@ class SafetyFilter:
         with its nearest points) and, less the pair offsets, those the method
         keeps (moving obstacles: where they will be at ``t + T``)."""
         if self.cloud is not None:
-            self.distance.set_cloud_margin(self.cloud_margin(t, T))
+            self.distance.set_cloud_margin(self.cloud_margin(t, T + self.config.start_delay))
         if self._moving and self.scene is not None:
             self.distance.update_placements([o.pose_at(t).to_se3() for o in self.scene.obstacles])
         d_now = self.distance.pair_distances(q, raw=True)
@@ -366,12 +381,14 @@ class SafetyFilter:
         if self._moving and self.scene is not None:
             # Known motion: the command must be safe against where the
             # obstacles will be when it has acted, so the SDF is sampled
-            # at t + T. (At t alone the arm only keeps its distance from
+            # at t + D + T (D: start_delay). (At t alone the arm only keeps its distance from
             # the obstacles' current places and an approaching ball walks
             # into it by speed·dt every tick.) The margin below still
             # covers the motion within the tick.
+            # (A command starts acting by start_delay after t.)
+            t_end = t + self.config.start_delay + T
             self.distance.update_placements(
-                [o.pose_at(t + T).to_se3() for o in self.scene.obstacles])
+                [o.pose_at(t_end).to_se3() for o in self.scene.obstacles])
             d_center = self.distance.pair_distances(q)  # less the pair offsets
         return d_now, closest, d_center
 

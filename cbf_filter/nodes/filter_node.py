@@ -77,6 +77,7 @@ class FilterBase(TickMixin):
     def reset(self) -> None:
         """No filter: the state before :meth:`open_filter` and after :meth:`release`."""
         self.robot = self.filter = self.scene = self.gate = self.profile = None
+        self.delay_ns = 0
         self.pub_cmd = self.pub_traj = self.pub_status = self.pub_markers = None
         self.run_record = None
         # The cloud input, what feeds set_cloud, this tick's snapshot and its record.
@@ -123,6 +124,7 @@ class FilterBase(TickMixin):
         # The command's validity: the trajectory ends at rest by then, the
         # velocity array carries its expiry, and the filter verified that long.
         self.profile = ValidityProfile(validity(p), self.period)
+        self.delay_ns = int(round(filt.config.start_delay * 1e9))  # a command starts by then
         before = self._entities()
         self.pub_cmd = ZeroOnExit(self, '~/filtered_command', robot.n)  # zero on the way out
         self.pub_traj = self.create_publisher(JointTrajectory, '~/filtered_trajectory', 10) \

@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from cbf_filter.core.command import command_start
 from cbf_filter.nodes import convert as cv
 from cbf_filter.nodes.command_msgs import trajectory_command, velocity_command
 from cbf_filter.nodes.filter_params import LEVEL
@@ -112,14 +113,16 @@ class TickMixin:
         return f'{which} is {age * 1e3:.0f} ms old (command_timeout {self.timeout * 1e3:g} ms)'
 
     def publish_command(self, u: np.ndarray, q, stamp_ns: int) -> None:
-        """``u``, proven for ``T = command_validity`` from the tick's start
-        (``stamp_ns``, ROS clock): as a velocity array that expires at ``T``,
-        and as a trajectory from ``q`` whose whole travel is ``u·T`` (at rest
-        at ``T + period/2``)."""
-        expiry = stamp_ns + int(round(self.profile.horizon * 1e9))  # full speed: T
+        """``u``, proven for ``T = command_validity`` from its start ``s``:
+        now, or one period after the tick's start (``stamp_ns``, ROS clock)
+        if the tick took longer (``command_start``): as a velocity array that
+        expires at ``s + T``, and as a trajectory from ``q`` stamped ``s``
+        whose whole travel is ``u·T`` (at rest at ``s + T + period/2``)."""
+        start = command_start(stamp_ns, self.get_clock().now().nanoseconds, self.delay_ns)
+        expiry = start + int(round(self.profile.horizon * 1e9))  # full speed: T
         self.pub_cmd.publish(velocity_command(u, expiry))
         if self.pub_traj is not None and q is not None and not self.pub_cmd.stopped:
-            self.pub_traj.publish(trajectory_command(self.robot.joint_names, q, u, stamp_ns,
+            self.pub_traj.publish(trajectory_command(self.robot.joint_names, q, u, start,
                                                      self.profile))
 
     def publish_zero(self) -> None:

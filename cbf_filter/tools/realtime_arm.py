@@ -13,6 +13,8 @@ import time
 
 import numpy as np
 
+from cbf_filter.core.command import ValidityProfile, command_start
+
 
 def segment_truth(truth, placer, q: np.ndarray, step: np.ndarray, t: float, duration: float,
                   substeps: int, phases: np.ndarray | None = None) -> tuple[float, object]:
@@ -34,8 +36,10 @@ class RealTime:
     """Ticks on the wall clock, and an arm that executes each command the way
     joint_trajectory_controller executes ``~/filtered_trajectory``: from the
     moment it is published until the next one is, along its
-    :class:`~cbf_filter.core.command.ValidityProfile` (at rest after the
-    validity). A tick that starts late is not skipped: it starts now.
+    :class:`~cbf_filter.core.command.ValidityProfile`, which starts at
+    :func:`~cbf_filter.core.command.command_start` (its publication, at most
+    one period after its tick started) and is at rest after the validity. A
+    tick that starts late is not skipped: it starts now.
 
     Measured: ticks that started late, commands that reached rest before the
     next one arrived (``expired``), and the time a forward command controller
@@ -43,9 +47,9 @@ class RealTime:
     (``would_outlive_s``: what the enforced routes prevent)."""
 
     def __init__(self, truth, cfg, substeps: int, wall0: float) -> None:
-        from cbf_filter.core.command import ValidityProfile
         self.truth, self.substeps, self.wall0, self.dt = truth, substeps, wall0, cfg.dt
         self.profile = ValidityProfile(cfg.horizon, cfg.dt)
+        self.delay = cfg.start_delay
         self.u = None  # the active command, its tick start and publication (wall s)
         self.start = self.published = wall0
         self.now_t = 0.0
@@ -92,7 +96,8 @@ class RealTime:
                 self.expired += 1
             # A held velocity command without a watchdog runs past its expiry T.
             self.outlive += max(0.0, held - self.profile.horizon)
-        self.u, self.start, self.published = np.asarray(u, float).copy(), self.tick_start, now
+        self.u, self.published = np.asarray(u, float).copy(), now
+        self.start = command_start(self.tick_start, now, self.delay)
         return q
 
     def report(self) -> dict:
