@@ -69,6 +69,8 @@
     activation_distance: 0.1
     # Zero output when the nominal command or joint state is older than this (arrival age on the node's ROS clock: sim time with use_sim_time) [s] (0, 10], runtime
     command_timeout: 0.1
+    # Zero output when the joint state is older than this by its header stamp (arrival age plus the delivery lag): the last command predicts the arm over about one period, not over many commands it may or may not have executed [s] (0, 10]
+    max_state_age: 0.05
     # Rate of /diagnostics (also sent on every state change) [Hz] [0.1, 100]
     diagnostics_rate_hz: 5.0
     # Rate of ~/markers; 0 = off [Hz] [0, 100]
@@ -110,6 +112,7 @@
     barrier_form: "exact"
     activation_distance: 0.1
     command_timeout: 0.1
+    max_state_age: 0.05
     diagnostics_rate_hz: 5.0
     markers_rate_hz: 10.0
     max_nominal_factor: 10.0

@@ -601,6 +601,20 @@ def test_node_state_frozen_stamps(drv):
     fault(drv, inject, "joint state", "frozen")
 
 
+def test_node_state_delivered_late_is_stale(drv):
+    """Joint states that arrive 80 ms after their stamps (an overloaded
+    machine or link): within command_timeout by arrival, but the last command
+    no longer predicts where the arm is; zero past max_state_age (50 ms)."""
+    def stamp():
+        from builtin_interfaces.msg import Time
+        ns = drv.node.get_clock().now().nanoseconds - 80_000_000
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def inject(d):
+        d.stamp_fn = stamp
+    fault(drv, inject, "joint state", "by its stamp", "max_state_age")
+
+
 def test_node_state_jump_outputs_valid(drv):
     def inject(d):
         d.q = Q0.copy()

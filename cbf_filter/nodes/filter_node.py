@@ -91,6 +91,7 @@ class FilterBase(TickMixin):
         self.budget = self.p['tick_budget'] * self.period or math.inf
         self.diag_period = 1.0 / self.p['diagnostics_rate_hz']
         self.max_obstacles, self.max_nominal = self.p['max_obstacles'], self.p['max_nominal_factor']
+        self.max_state_age = self.p['max_state_age']
         # Inputs: the newest accepted ones and their arrival [s, ROS clock].
         self.q = self.u_nom = self.q_time = self.u_time = self.last = None
         self.q_repeat = -math.inf  # arrival of the last joint state that did not advance

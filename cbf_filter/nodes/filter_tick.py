@@ -109,7 +109,11 @@ class TickMixin:
     def stale_reason(self, now: float) -> str | None:
         """Why the inputs are too old at ``now`` (ROS clock), None if fresh."""
         if now - self.u_time <= self.timeout and now - self.q_time <= self.timeout:
-            return None
+            age = now - self.q_time + self.q_lag  # since its stamp
+            if age <= self.max_state_age:
+                return None
+            return (f'joint state is {age * 1e3:.0f} ms old by its stamp (max_state_age '
+                    f'{self.max_state_age * 1e3:g} ms)')
         which, age = max(('nominal command', now - self.u_time),
                          ('joint state', now - self.q_time), key=lambda x: x[1])
         if which == 'joint state' and self.q_repeat > self.q_time:
