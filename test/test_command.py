@@ -99,20 +99,3 @@ def test_realtime_arm_executes_a_slow_ticks_whole_step(monkeypatch, compute):
     lost = max(compute - cfg.start_delay, 0.0)
     assert np.allclose(q - q0, u * (cfg.horizon - lost))
 
-
-def test_compute_lead_averages_the_compute_times_within_its_cap():
-    from cbf_filter.core.command import ComputeLead
-    lead = ComputeLead(0.01)
-    assert lead.seconds == 0.0  # nothing measured yet: the state as read
-    for _ in range(60):
-        lead.add(0.004)
-    assert lead.seconds == pytest.approx(0.004)
-    lead.add(float('nan'))
-    lead.add(-1.0)  # ignored: not a duration
-    assert lead.seconds == pytest.approx(0.004)
-    for _ in range(60):
-        lead.add(0.05)
-    assert lead.seconds == 0.01  # a command starts by D: no longer lead
-    off = ComputeLead(0.0)  # sim time
-    off.add(0.02)
-    assert off.seconds == 0.0

@@ -105,34 +105,6 @@ def command_start(tick_start: float, published: float, start_delay: float) -> fl
     return min(published, tick_start + start_delay)
 
 
-class ComputeLead:
-    """How long after its tick's start a command is expected to take over.
-
-    While a tick computes, the previous command keeps moving the arm; the
-    new one starts from where that left it, not from the state the tick
-    read. Predicting the state over the measurement's age *plus* this lead
-    (``SafetyFilter.step``'s ``q_age``) puts the verified step where the
-    command starts; what remains is the jitter of the compute time, not
-    all of it. The lead is an exponential average of the recent compute
-    times (weight ``weight`` for the newest), at most ``cap`` (the start
-    delay ``D``: a command starts by then) and 0 when ``cap`` is 0.
-    """
-
-    def __init__(self, cap: float, weight: float = 0.25) -> None:
-        self.cap, self.weight = float(cap), float(weight)
-        self.average = 0.0
-
-    @property
-    def seconds(self) -> float:
-        """The expected lead (s), in ``[0, cap]``."""
-        return min(self.average, self.cap)
-
-    def add(self, compute: float) -> None:
-        """A tick took ``compute`` s from its start to its publication."""
-        if math.isfinite(compute) and compute >= 0.0:
-            self.average += self.weight * (min(compute, 10.0 * self.cap) - self.average)
-
-
 def hermite_sample(times: np.ndarray, positions: np.ndarray | None, velocities: np.ndarray,
                    t: float) -> tuple[np.ndarray | None, np.ndarray]:
     """Sample a trajectory the way a trajectory controller interpolates it.

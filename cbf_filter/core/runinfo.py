@@ -60,7 +60,7 @@ TICK_SCALARS: tuple[str, ...] = (
     "tick",            # index of the published command since the node started (0, 1, ...)
     "state",           # ~/status state code (states.STATE_CODES); HELD_STATES: zero sent, step not run
     "t",               # s: step's t (the tick time that keys the sampler and moving obstacles)
-    "q_age",           # s: step's q_age (joint state age + expected compute; nan when step did not run)
+    "q_age",           # s: step's q_age (age of the joint state; nan when step did not run)
     "horizon",         # s: step's horizon (nan when step did not run)
     "scene_version",   # obstacle set version the filter used (+1 per applied MarkerArray)
     "config_version",  # run_info version in force (+1 per accepted configuration change)

@@ -240,7 +240,7 @@ STATUS_FIELDS: tuple[str, ...] = (
     'fallbacks',        # running count
     'correction',       # |u - u_nom| [rad/s]
     'end_h',            # sampled_cbf: checked clearance at q + u*T, less moving-obstacle offsets [m]
-    'q_age',            # s: age of the joint state + expected compute: what the filter predicted over
+    'q_age',            # s: age of the joint state the filter predicted over
     'horizon',          # s: how long this command may act (the filter's T)
     'deadlines',        # running count of ticks answered with the deadline command
 )

@@ -31,7 +31,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
-from cbf_filter.core.command import ComputeLead, ValidityProfile, hermite_sample
+from cbf_filter.core.command import ValidityProfile, hermite_sample
 from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
 from cbf_filter.core.scene.updates import SceneUpdater, too_many_markers
 from cbf_filter.nodes import convert as cv
@@ -78,7 +78,6 @@ class FilterBase(TickMixin):
         """No filter: the state before :meth:`open_filter` and after :meth:`release`."""
         self.robot = self.filter = self.scene = self.gate = self.profile = None
         self.delay_ns = 0
-        self.lead = ComputeLead(0.0)
         self.pub_cmd = self.pub_traj = self.pub_status = self.pub_markers = None
         self.run_record = None
         # The cloud input, what feeds set_cloud, this tick's snapshot and its record.
@@ -127,9 +126,6 @@ class FilterBase(TickMixin):
         # velocity array carries its expiry, and the filter verified that long.
         self.profile = ValidityProfile(validity(p), self.period)
         self.delay_ns = int(round(filt.config.start_delay * 1e9))  # a command starts by then
-        # Sim time stands still inside a tick: no compute lead to predict over.
-        sim = bool(self.get_parameter('use_sim_time').value)
-        self.lead = ComputeLead(0.0 if sim else filt.config.start_delay)
         before = self._entities()
         self.pub_cmd = ZeroOnExit(self, '~/filtered_command', robot.n)  # zero on the way out
         self.pub_traj = self.create_publisher(JointTrajectory, '~/filtered_trajectory', 10) \

@@ -56,10 +56,7 @@ class TickMixin:
                 if self.u_traj is not None:
                     self.u_nom = self.nominal_at(stamp_ns)
                 self.apply_cloud()
-                # The state's age when the command takes over: since its
-                # stamp, plus the expected compute (the arm moves on meanwhile).
-                self.tick_inputs = (now - self.q_time + self.q_lag + self.lead.seconds,
-                                    self.filter.horizon)
+                self.tick_inputs = (now - self.q_time + self.q_lag, self.filter.horizon)
                 res = self.filter.step(self.q, self.u_nom, now - self.t0, *self.tick_inputs,
                                        deadline=start + self.budget)
                 self.state, reason = res.path, res.reason
@@ -71,7 +68,6 @@ class TickMixin:
         u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else np.zeros(n)
         self.filter.record_command(u)  # what the arm executes until the next tick
         self.publish_command(u, res.q_used if res is not None else self.q, stamp_ns)
-        self.lead.add(time.perf_counter() - start)
         self.run_record.tick(cv.STATE_CODES[self.state], now - self.t0, *self.tick_inputs, self.q,
                              self.u_nom, u_prev, res, u, cloud=self.cloud_used)
         if res is not None and math.isfinite(res.h):

@@ -51,8 +51,7 @@ STATUS_DOCS: dict[str, tuple[str, str]] = {
     'correction': ('rad/s', '‖u − u_nom‖'),
     'end_h': ('m', 'sampled_cbf: the exactly checked clearance at the end point q + u·T '
               '(less moving-obstacle offsets); nan when not checked'),
-    'q_age': ('s', 'age of the joint state plus the expected compute time: what the filter '
-              'predicted over (predict_state)'),
+    'q_age': ('s', 'age of the joint state the filter predicted over (predict_state)'),
     'horizon': ('s', "how long this command may act (the filter's T: command_validity)"),
     'deadlines': ('', 'running count of ticks answered with the deadline command'),
 }
@@ -78,8 +77,7 @@ TICK_DOCS: dict[str, str] = {
     'state': 'the `~/status` state code; 4 (stale), 5 (invalid) and 7 (waiting) mean zero was '
              'sent without running the filter',
     't': "step's `t`: the tick time, which keys the sampler and places moving obstacles [s]",
-    'q_age': "step's `q_age`: age of the joint state plus the expected compute time [s] "
-             "(nan when step did not run)",
+    'q_age': "step's `q_age`: age of the joint state [s] (nan when step did not run)",
     'horizon': "step's `horizon` [s] (nan when step did not run)",
     'scene_version': 'obstacle set the filter used (+1 per applied obstacles MarkerArray)',
     'config_version': 'the `~/run_info` version in force (+1 per accepted configuration change)',

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from cbf_filter.core.command import ComputeLead, ValidityProfile, command_start
+from cbf_filter.core.command import ValidityProfile, command_start
 
 
 def segment_truth(truth, placer, q: np.ndarray, step: np.ndarray, t: float, duration: float,
@@ -50,7 +50,6 @@ class RealTime:
         self.truth, self.substeps, self.wall0, self.dt = truth, substeps, wall0, cfg.dt
         self.profile = ValidityProfile(cfg.horizon, cfg.dt)
         self.delay = cfg.start_delay
-        self.lead = ComputeLead(cfg.start_delay)  # the filter's state prediction uses it
         self.u = None  # the active command, its tick start and publication (wall s)
         self.start = self.published = wall0
         self.now_t = 0.0
@@ -99,7 +98,6 @@ class RealTime:
             self.outlive += max(0.0, held - self.profile.horizon)
         self.u, self.published = np.asarray(u, float).copy(), now
         self.start = command_start(self.tick_start, now, self.delay)
-        self.lead.add(now - self.tick_start)
         return q
 
     def report(self) -> dict:

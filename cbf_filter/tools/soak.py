@@ -349,8 +349,7 @@ class _SoakRun:
         if clock is not None:
             q = clock.before_step(q, t)
         t0 = time.perf_counter()
-        # Real time: the state when the command takes over (see ComputeLead).
-        res = self.filt.step(q, u_nom, t, q_age=0.0 if clock is None else clock.lead.seconds)
+        res = self.filt.step(q, u_nom, t)
         self.tick_ms[k] = (time.perf_counter() - t0) * 1e3
         u = tally.output(res, bad, self.vmax)
         # -- ground truth along the segment (robot and obstacles moving)
