@@ -36,7 +36,7 @@ from ...core.paths import scene_path
 from ...core.safety_filter import FilterConfig, SafetyFilter
 from ...core.scene import load_scene
 from . import SCENE_FILTER_DEFAULTS
-from .runner import robot_files, run_bench
+from .runner import robot_files, run_bench, trial_world
 
 
 def export_core(commit: str, repo: Path, dest: Path, name: str = "refpkg") -> str:
@@ -51,15 +51,18 @@ def export_core(commit: str, repo: Path, dest: Path, name: str = "refpkg") -> st
 
 
 def constructed_ticks(scene: str, trials: int, seed: int, kw: dict) -> list[tuple]:
-    """``(q, u_nom, t, last command)`` of every constructed tick of the trials."""
+    """``(q, u_nom, t, last command, trial)`` of every constructed tick of the
+    trials; ``trial`` counts the trials' filters in order (seed ``seed + trial``)."""
     ticks: list[tuple] = []
     step = SafetyFilter.step
+    trial_of: dict[int, int] = {}  # id of each trial's filter -> its trial
 
     def recording(self, q, u_nom, t=0.0, *a, **k):
         last = self._u_last.copy()
         res = step(self, q, u_nom, t, *a, **k)
         if res.path == "constructed":
-            ticks.append((np.array(q, float), np.array(u_nom, float), t, last))
+            trial = trial_of.setdefault(id(self), len(trial_of))
+            ticks.append((np.array(q, float), np.array(u_nom, float), t, last, trial))
         return res
 
     SafetyFilter.step = recording
@@ -70,30 +73,37 @@ def constructed_ticks(scene: str, trials: int, seed: int, kw: dict) -> list[tupl
     return ticks
 
 
-def make_filter(core: str, scene: str, kw: dict):
+def make_filter(core: str, scene: str, kw: dict, seed: int = 0):
     """A ``SafetyFilter`` of the core package named ``core`` (e.g.
-    ``cbf_filter.core``) for the bench's robot and scene."""
+    ``cbf_filter.core``) for the bench's robot and trial ``seed``'s world:
+    the scene perturbed as :func:`.runner.trial_world` perturbs it and the
+    filter seeded as :func:`.runner.run_trial` seeds it (the ticks were
+    recorded there; in the unperturbed scene many replay as fast ticks)."""
     sc = load_scene(scene_path(scene))
     path, srdf = robot_files(sc)
     rob, scn, sf = (importlib.import_module(f"{core}.{m}") for m in ("robot", "scene", "safety_filter"))
     robot = rob.Robot.from_file(path, srdf_path=srdf, joints=sc.joints or None, package_dirs=[],
                                 collision_geometry="hull")
-    return sf.SafetyFilter(robot, scn.load_scene(scene_path(scene)), sf.FilterConfig(**kw).validate())
+    world = trial_world(robot, sc, seed)[1].to_dict()
+    world["name"] = sc.name
+    return sf.SafetyFilter(robot, scn.scene_from_dict(world, source=sc.source),
+                           sf.FilterConfig(**{**kw, "seed": int(seed)}).validate())
 
 
 def replay(ticks: list[tuple], filters: dict, reps: int) -> tuple[dict, int]:
     """Each tick on every filter ``reps`` times, alternating the order; the
     smallest CPU time (ms) per tick and filter, and how many ticks' commands
-    differ between the first two filters."""
+    differ between the first two filters. ``filters[name][trial]`` is the
+    filter of the tick's trial."""
     names = list(filters)
     best: dict[str, list[float]] = {k: [] for k in names}
     differing = 0
-    for i, (q, u, t, last) in enumerate(ticks):
+    for i, (q, u, t, last, trial) in enumerate(ticks):
         times: dict[str, list[float]] = {k: [] for k in names}
         cmds = {}
         for r in range(reps):
             for name in (names if (i + r) % 2 == 0 else names[::-1]):
-                f = filters[name]
+                f = filters[name][trial]
                 f._u_last = last.copy()  # (the state prediction's input, as recorded)
                 c0 = time.thread_time()
                 cmds[name] = f.step(q, u, t).u
@@ -124,8 +134,10 @@ def main(argv: list[str] | None = None) -> int:
             kw = dict(SCENE_FILTER_DEFAULTS.get(scene_path(scene).stem, {}))
             kw["method"] = "sampled_cbf"
             ticks = constructed_ticks(scene, a.trials, a.seed, kw)
-            filters = {"ref": make_filter(ref_core, scene, kw),
-                       "current": make_filter(__package__.rsplit(".", 2)[0] + ".core", scene, kw)}
+            here_core = __package__.rsplit(".", 2)[0] + ".core"
+            seeds = range(a.seed, a.seed + a.trials)
+            filters = {"ref": [make_filter(ref_core, scene, kw, s) for s in seeds],
+                       "current": [make_filter(here_core, scene, kw, s) for s in seeds]}
             best, differing = replay(ticks, filters, a.reps)
             o, n = np.array(best["ref"]), np.array(best["current"])
             if not o.size:
