@@ -25,12 +25,12 @@ def test_reference_core_replays_the_same_ticks(tmp_path):
     try:
         kw = dict(SCENE_FILTER_DEFAULTS.get("window", {}))
         kw["method"] = "sampled_cbf"
-        filters = {"ref": make_filter(name, "window", kw),
-                   "current": make_filter("cbf_filter.core", "window", kw)}
-        assert type(filters["ref"]).__module__ == name + ".safety_filter"
+        filters = {"ref": [make_filter(name, "window", kw)],  # (one trial, seed 0)
+                   "current": [make_filter("cbf_filter.core", "window", kw)]}
+        assert type(filters["ref"][0]).__module__ == name + ".safety_filter"
         sc = load_scene(scene_path("window"))
         q0 = np.array(sc.waypoints[2], float)
-        ticks = [(q0 + 0.002 * k, np.full(len(q0), 0.2), 0.01 * k, np.zeros(len(q0)))
+        ticks = [(q0 + 0.002 * k, np.full(len(q0), 0.2), 0.01 * k, np.zeros(len(q0)), 0)
                  for k in range(4)]
         best, differing = replay(ticks, filters, reps=2)
     finally:
@@ -38,3 +38,19 @@ def test_reference_core_replays_the_same_ticks(tmp_path):
     assert differing == 0
     assert len(best["ref"]) == len(best["current"]) == 4
     assert all(t > 0 for t in best["ref"] + best["current"])
+
+
+def test_replay_filter_has_the_trials_world():
+    """The replay's filter for trial ``seed`` sees that trial's perturbed
+    obstacles and seed (where the ticks were recorded), not the scene file's."""
+    from cbf_filter.tools.bench.runner import trial_world
+
+    kw = dict(SCENE_FILTER_DEFAULTS.get("window", {}))
+    kw["method"] = "sampled_cbf"
+    f = make_filter("cbf_filter.core", "window", kw, seed=3)
+    world = trial_world(f.robot, load_scene(scene_path("window")), 3)[1]
+    plain = load_scene(scene_path("window"))
+    got = [o.to_dict()["position"] for o in f.scene.obstacles]
+    assert got == [o.to_dict()["position"] for o in world.obstacles]
+    assert got != [o.to_dict()["position"] for o in plain.obstacles]
+    assert f.config.seed == 3

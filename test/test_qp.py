@@ -175,3 +175,42 @@ def test_exact_shortcut_when_the_clipped_nominal_is_feasible(seed):
             assert "nominal" not in r.status
             assert _b(H, g, d, alpha * r.u) >= (1 - gamma) * d - 1e-6
     assert 0 < hits < 20
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_exact_projection_is_the_cone_solvers_optimum(seed):
+    """When the nominal's projection onto the barrier's ellipsoid lies in the
+    box it is returned without a solve: on the ellipsoid's boundary (to
+    rounding), the cone solver's optimum to its tolerance and no farther from
+    the nominal; a projection outside the box still goes to the solver."""
+    from cbf_filter.core.qp import ellipsoid_projection
+
+    rng = np.random.default_rng(30 + seed)
+    H, g, d = _barrier(rng, d=rng.uniform(0.05, 0.5))
+    alpha, gamma = rng.uniform(0.3, 1.0), rng.uniform(0.3, 1.0)
+    qp, solver = ExactBarrierQP(N), ExactBarrierQP(N)
+    solver.projection = False
+    projected = boxed = 0
+    for _ in range(40):
+        lo, hi = -rng.uniform(0.1, 4.0, N), rng.uniform(0.1, 4.0, N)
+        u_nom = rng.uniform(-4, 4, N)
+        r, ref = qp.solve(u_nom, lo, hi, H, g, d, alpha, gamma), solver.solve(
+            u_nom, lo, hi, H, g, d, alpha, gamma)
+        assert r.ok and ref.ok and "projection" not in ref.status
+        u_p = ellipsoid_projection(u_nom, -H, g, gamma * d, alpha)
+        if "nominal" in r.status:
+            continue
+        assert u_p is not None
+        inside = bool(np.all(u_p >= lo) and np.all(u_p <= hi))
+        assert ("projection" in r.status) == inside
+        if inside:
+            projected += 1
+            np.testing.assert_array_equal(r.u, u_p)
+            v = alpha * r.u
+            assert abs(_b(H, g, d, v) - (1 - gamma) * d) <= 1e-12  # on the boundary
+            # (the interior-point optimum stops ~1e-5 inside an active cone)
+            np.testing.assert_allclose(r.u, ref.u, atol=1e-4)
+            assert np.linalg.norm(r.u - u_nom) <= np.linalg.norm(ref.u - u_nom) + 1e-12
+        else:
+            boxed += 1
+    assert projected and boxed

@@ -89,12 +89,63 @@ def joint_bounds(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, vmax: np.n
     return lo, hi
 
 
+def ellipsoid_projection(u0: np.ndarray, P: np.ndarray, g: np.ndarray, c: float, alpha: float,
+                         rtol: float = 1e-13, max_iter: int = 40) -> np.ndarray | None:
+    """The point of ``E = {u : α² uᵀPu − α gᵀu ≤ c}`` (``P ≻ 0``) closest to ``u0``.
+
+    With ``P = QΛQᵀ`` and ``x = Qᵀu`` the centre is ``x_c = Qᵀg/(2αΛ)`` and
+    ``E`` is ``Σ α²Λ_i (x_i − x_c,i)² ≤ ρ``, ``ρ = c + α² Σ Λ_i x_c,i²``. The
+    KKT point for a multiplier ``λ ≥ 0`` is ``x(λ) = x_c + (a − x_c)/(1 + 2λα²Λ)``
+    (``a = Qᵀu0``), and ``s(λ) = Σ α²Λ_i (a_i − x_c,i)²/(1 + 2λα²Λ_i)²``
+    decreases to 0; the projection is ``x(λ*)`` with ``s(λ*) = ρ`` (``λ = 0``
+    when ``u0 ∈ E``). ``λ*`` is the root of ``1/√s(λ) − 1/√ρ``, increasing and
+    concave in ``λ`` (the trust-region secular equation): Newton from ``λ = 0``
+    approaches it from below monotonically, in a few steps. Returns None when
+    ``E`` is (nearly) a point or empty, or Newton does not settle to ``rtol``
+    in ``s`` within ``max_iter`` steps (the caller then uses the cone solver)."""
+    lam_, Q = np.linalg.eigh(P)
+    if not lam_[0] > 0.0:
+        return None
+    k = 2.0 * alpha * alpha * lam_
+    xc = (Q.T @ g) / (2.0 * alpha * lam_)
+    rho = c + 0.5 * float(k @ (xc * xc))
+    e = Q.T @ u0 - xc
+    w = 0.5 * k * e * e  # s(λ) = Σ w_i / (1 + k_i λ)²
+    s = float(w.sum())
+    if not rho > 1e-300:
+        return None
+    if s <= rho:
+        return u0.copy()
+    # (Python floats: seven terms a step, where numpy's per-call cost is most of it.)
+    kw = list(zip(k.tolist(), w.tolist()))
+    lam, inv_sqrt_rho = 0.0, rho ** -0.5
+    for _ in range(max_iter):
+        s = half_ds = 0.0  # s(λ) and −½ s'(λ) = Σ w_i k_i/(1 + k_i λ)³
+        for ki, wi in kw:
+            inv = 1.0 / (1.0 + ki * lam)
+            r = wi * inv * inv
+            s += r
+            half_ds += r * ki * inv
+        if abs(s - rho) <= rtol * rho:
+            return Q @ (xc + e / (1.0 + k * lam))
+        # Newton on F(λ) = s^(-1/2) − ρ^(-1/2), F'(λ) = s^(-3/2) · (−½ s'(λ))
+        lam -= (s ** -0.5 - inv_sqrt_rho) * s * math.sqrt(s) / half_ds
+    return None
+
+
 class ExactBarrierQP:
     """Clarabel SOCP with ``n`` variables: box rows and one cone of size n+1."""
 
     #: Return clip(u_nom) without a solve when it meets the barrier row
     #: (False: always solve; tests compare the two).
     shortcut = True
+
+    #: Try the projection of ``u_nom`` onto the barrier's ellipsoid alone
+    #: (:func:`ellipsoid_projection`, no box) first: when it lies in the box
+    #: it is the optimum, for the same reason as the shortcut, and costs
+    #: ~40 µs against ~0.4 ms a Clarabel solve (Panda block: most of the
+    #: constructed ticks' QPs). False: Clarabel whenever the shortcut misses.
+    projection = True
 
     def __init__(self, n: int, tolerance: float = 1e-8) -> None:
         self.n = n
@@ -139,6 +190,11 @@ class ExactBarrierQP:
         if self.shortcut and v @ H @ v + g @ v + gamma * d >= 0.0:
             return QPResult(u_box, "solved (nominal in the barrier set)",
                             (time.perf_counter() - t0) * 1e3)
+        if self.projection:
+            u_p = ellipsoid_projection(np.asarray(u_nom, float), -H, g, gamma * d, alpha)
+            if u_p is not None and np.all(u_p >= lo) and np.all(u_p <= hi):
+                return QPResult(u_p, "solved (projection inside the box)",
+                                (time.perf_counter() - t0) * 1e3)
         A, b = self._A, self._b
         A[2 * n + 1:] = -alpha * L.T
         b[:n] = hi
