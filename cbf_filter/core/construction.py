@@ -147,12 +147,18 @@ class BarrierBuilder:
         self._hj, self._hl = hj, hl
         self._hmult = np.where(hj == hl, 1.0, 2.0)  # yᵀHy = Σ mult·h_jl y_j y_l
 
-    def features(self, Y: np.ndarray) -> np.ndarray:
-        """Rows φ(y) with ``b(y) = φ(y)·z`` (N, m)."""
-        F = np.zeros((Y.shape[0], self.m))
-        F[:, self.ih] = self._hmult * Y[:, self._hj] * Y[:, self._hl]
-        F[:, self.ig] = Y
-        F[:, self.id] = 1.0
+    def features(self, Y: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Rows φ(y) with ``b(y) = φ(y)·z`` (N, m), written into ``out`` when given."""
+        F = np.zeros((Y.shape[0], self.m)) if out is None else out
+        p, n = len(self.hpairs), self.n  # (ih = 0..p−1 and ig = p..p+n−1: slices)
+        if self._diag:
+            np.multiply(Y, Y, out=F[:, :p])  # (= 1·y_j·y_j, the multiplier being 1)
+        else:
+            F[:, :p] = self._hmult * Y[:, self._hj] * Y[:, self._hl]
+        F[:, p: p + n] = Y
+        F[:, p + n] = 1.0
+        if out is not None:
+            F[:, p + n + 1:] = 0.0
         return F
 
     def cbf_features(self, Y: np.ndarray, U: np.ndarray, kappa_dt: float) -> np.ndarray:
@@ -382,7 +388,9 @@ class BarrierBuilder:
             tgt = np.asarray(target, dtype=float)[None, :]
             objective = -self.features(tgt @ V if V is not None else tgt)[0]
         self._objective = objective
-        F = np.vstack([np.eye(1, self.m, self.id), self.features(Y)])
+        F = np.zeros((len(Y) + 1, self.m))  # the centre row (d ≥ … : φ(0) = e_d), then the samples
+        F[0, self.id] = 1.0
+        self.features(Y, F[1:])
         rhs = np.concatenate([[h_center_hat], h_hat])
         if cfg.cbf_rows and U is not None:
             F = np.vstack([F, self.cbf_features(Y, U, cfg.kappa_dt)])
