@@ -40,6 +40,9 @@ class ArmBodies:
         self.reach = np.array([b.reach for b in robot.bodies]).reshape(-1, robot.n)
         self._data = robot.model.createData()
         self._chain = ChainKinematics.from_robot(robot)
+        #: What users of these bodies derive from them once instead of per
+        #: cloud (the filter's hull body table, :class:`~.hulls.HullBodies`).
+        self.derived: dict = {}
 
     def __len__(self) -> int:
         return len(self.shapes)

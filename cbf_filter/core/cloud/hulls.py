@@ -127,6 +127,44 @@ def cluster_hulls(cloud: VoxelCloud, max_clusters: int = 16) -> ClusterHulls:
     return ClusterHulls(tuple(hulls), np.array(cells), np.array(spheres).reshape(-1, 4))
 
 
+class HullBodies:
+    """What :class:`HullBounds` needs of the moving bodies, none of it from the
+    cloud: built once per robot and body set and shared by every cloud's
+    bounds (a new cloud then costs no pinocchio data, coal request or body
+    table: ``set_cloud`` runs in the tick, once per camera frame).
+
+    Args:
+        robot: the filter's robot (its coal geometries).
+        chain: its :class:`~cbf_filter.core.kinematics.ChainKinematics`.
+        body: robot body index of each cloud pair (B,).
+    """
+
+    def __init__(self, robot, chain, body: np.ndarray) -> None:
+        import coal
+
+        self.robot, self.chain = robot, chain
+        self.key = tuple(int(b) for b in body)
+        self.bodies = [robot.bodies[b] for b in self.key]
+        gos = [robot.geom_model.geometryObjects[b.geom_index] for b in self.bodies]
+        self.geom = [go.geometry for go in gos]
+        # each body's frame in its joint's frame
+        self.place = [(np.array(go.placement.rotation), np.array(go.placement.translation))
+                      for go in gos]
+        self.upto = max(b.joint for b in self.bodies)
+        self.req, self.ident = coal.DistanceRequest(), coal.Transform3s()
+        self.req.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
+        # (pinocchio scratch: used and read back within one call, never kept across calls)
+        self.data = robot.model.createData()
+        self.jids = [robot.joint_ids[b.joint] for b in self.bodies]  # pinocchio joints
+        self.lc = np.array([b.local_center for b in self.bodies])  # (B, 3) joint frame
+        self.r = np.array([b.radius for b in self.bodies])
+
+    def fits(self, robot, chain, body: np.ndarray) -> bool:
+        """Whether these are ``robot``'s bodies ``body`` on ``chain``."""
+        return (self.robot is robot and self.chain is chain
+                and self.key == tuple(int(b) for b in body))
+
+
 class HullBounds:
     """The hull distances of the moving bodies at one tick (module docstring).
 
@@ -136,6 +174,8 @@ class HullBounds:
         body: robot body index of each cloud pair (B,).
         hulls: the cloud's :class:`ClusterHulls`.
         half_diagonal: ``h`` (m), subtracted from every hull distance.
+        frames: the bodies' :class:`HullBodies` (shared across clouds; built
+            here when None or not these bodies').
     """
 
     #: Below this centre distance (m) a pair's normal is not trusted (isotropic bound).
@@ -144,27 +184,19 @@ class HullBounds:
     normal_slack = 1e-6
 
     def __init__(self, robot, chain, body: np.ndarray, hulls: ClusterHulls,
-                 half_diagonal: float) -> None:
-        import coal
-
-        self._chain = chain
-        self._bodies = [robot.bodies[int(b)] for b in body]
-        self._geom = [robot.geom_model.geometryObjects[b.geom_index].geometry for b in self._bodies]
-        gos = [robot.geom_model.geometryObjects[b.geom_index] for b in self._bodies]
-        # each body's frame in its joint's frame
-        self._place = [(np.array(go.placement.rotation), np.array(go.placement.translation))
-                       for go in gos]
-        self._upto = max(b.joint for b in self._bodies)
+                 half_diagonal: float, frames: "HullBodies | None" = None) -> None:
+        f = frames if frames is not None and frames.fits(robot, chain, body) else \
+            HullBodies(robot, chain, body)
+        self._chain, self._bodies, self._geom, self._place = f.chain, f.bodies, f.geom, f.place
+        self._upto, self._req, self._ident = f.upto, f.req, f.ident
+        self._robot, self._data, self._jids, self._lc, self._r = f.robot, f.data, f.jids, f.lc, f.r
         self.hulls = hulls
         self.h = float(half_diagonal)
-        self._req, self._ident = coal.DistanceRequest(), coal.Transform3s()
-        self._req.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
         self._centre: tuple[bytes, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._at: tuple[bytes, list, np.ndarray] | None = None
-        self._robot, self._data = robot, robot.model.createData()
-        self._jids = [robot.joint_ids[b.joint] for b in self._bodies]  # pinocchio joints
-        self._lc = np.array([b.local_center for b in self._bodies])  # (B, 3) joint frame
-        self._r = np.array([b.radius for b in self._bodies])
+        # coal's results at the last configuration values() saw, {(j, k): (d, normal)}:
+        # the tick's centre() asks for the same calls (same inputs, same results).
+        self._seen: tuple[bytes, dict] | None = None
 
     def _poses(self, Q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per cloud body, the joint's rotations (3, 3, N) and origins (3, N) at the rows of ``Q``."""
@@ -191,8 +223,9 @@ class HullBounds:
             r = self._robot
             pin.forwardKinematics(r.model, self._data, r.to_pin(q))
             oMi = self._data.oMi
-            poses = [(np.array(M.rotation), np.array(M.translation))
-                     for M in (oMi[i] for i in self._jids)]
+            # (one copy of each joint's homogeneous matrix: half the conversions)
+            Ms = [oMi[i].homogeneous for i in self._jids]
+            poses = [(M[:3, :3], M[:3, 3]) for M in Ms]
             self._at = (key, poses, self._gaps(poses))
         return self._at[1], self._at[2]
 
@@ -223,26 +256,34 @@ class HullBounds:
             self._r[:, None] - sph[None, :, 3]
 
     def body_min(self, j: int, R: np.ndarray, t: np.ndarray, gap: np.ndarray,
-                 lim: float) -> float:
+                 lim: float, seen: dict | None = None) -> float:
         """``min_k d_jk`` (coal units, no ``h``) of body ``j`` at one pose, exact
         below ``lim``: hulls in increasing sphere gap ``gap`` (K,), coal until
-        the next gap is at or above ``min(best, lim)`` (then at least that)."""
+        the next gap is at or above ``min(best, lim)`` (then at least that).
+        ``seen``: gets coal's ``(d, normal)`` of every pair called, by ``(j, k)``."""
         best = math.inf
         for k in np.argsort(gap).tolist():
             if gap[k] >= min(best, lim):
                 return min(best, float(gap[k]))
-            best = min(best, self._distance(j, R, t, k))
+            if seen is None:
+                best = min(best, self._distance(j, R, t, k))
+                continue
+            seen[j, k] = d_n = self._distance(j, R, t, k, normal=True)
+            best = min(best, d_n[0])
         return best
 
     def values(self, q: np.ndarray) -> np.ndarray:
         """(B,) ``min_k d_bk(q) − h`` of every cloud body at one configuration,
-        exact below :attr:`far` (``inf`` without hulls)."""
+        exact below :attr:`far` (``inf`` without hulls). coal's results are
+        kept for :meth:`centre` at the same ``q`` (the tick asks for both)."""
         out = np.full(len(self._bodies), np.inf)
         if len(self.hulls) == 0:
             return out
         poses, G = self._at_one(q)
+        seen: dict = {}
         for j, (R, t) in enumerate(poses):
-            out[j] = self.body_min(j, R, t, G[j], self.far) - self.h
+            out[j] = self.body_min(j, R, t, G[j], self.far, seen) - self.h
+        self._seen = (np.asarray(q, dtype=float).tobytes(), seen)
         return out
 
     def witness(self, q: np.ndarray, j: int) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
@@ -291,9 +332,12 @@ class HullBounds:
         poses, G = self._at_one(q_c)
         D = G.copy()  # far pairs keep the spheres' gap (isotropic bound)
         near = D < self.far
+        seen = self._seen[1] if self._seen is not None and self._seen[0] == key else {}
         for j, (R, t) in enumerate(poses):
             for k in np.flatnonzero(near[j]).tolist():
-                D[j, k], U[j, k] = self._distance(j, R, t, k, normal=True)
+                got = seen.get((j, k))
+                D[j, k], U[j, k] = got if got is not None else \
+                    self._distance(j, R, t, k, normal=True)
         sep = near & (D > self.separation_min)
         self._centre = (key, D, U, sep)
         return D, U, sep

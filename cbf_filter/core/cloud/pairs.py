@@ -44,7 +44,7 @@ import numpy as np
 from ..robot import Robot
 from .arm import ArmBodies
 from .clearance import CloudClearance, KDTreeClearance
-from .hulls import HullBounds, HullTick
+from .hulls import HullBodies, HullBounds, HullTick
 
 
 @dataclass(frozen=True)
@@ -103,22 +103,39 @@ class CloudPairs:
         self._cache: tuple[bytes, np.ndarray] | None = None
         self._placed: tuple[bytes, tuple] | None = None
         self._chain = clearance.bodies._chain
-        # Each cover sphere's centre in its joint's frame, grouped by joint:
-        # the batched kinematics then place only the spheres (rows last).
-        ab = clearance.bodies
-        body = clearance.ids[clearance.cover_owner]
-        joint = ab.joint[body]
-        local = np.einsum("sij,sj->si", ab.local_R[body], clearance.cover_local) + ab.local_t[body]
-        self._by_joint = [(int(k), np.flatnonzero(joint == k), local[joint == k])
-                          for k in np.unique(joint)]
+        self._by_joint_cache: list | None = None
         # The samples' bound: the clusters' hulls (coal, directional bound) when
         # the chain allows batched kinematics; the sphere cover otherwise.
         hulls = getattr(clearance, "hulls", None)
-        self.hull = (HullBounds(robot, self._chain, self.body, hulls, clearance.half_diagonal)
+        self.hull = (HullBounds(robot, self._chain, self.body, hulls, clearance.half_diagonal,
+                                self._frames(clearance.bodies))
                      if hulls is not None and self._chain is not None and len(self.body) else None)
 
     def __len__(self) -> int:
         return len(self.body)
+
+    def _frames(self, bodies: ArmBodies) -> HullBodies:
+        """The hull bounds' body table, built once per robot and body set and
+        kept with the arm's bodies (the monitor's, the same for every cloud)."""
+        key = (id(self.robot), tuple(self.body.tolist()))
+        f = bodies.derived.get(key)
+        if not (isinstance(f, HullBodies) and f.fits(self.robot, self._chain, self.body)):
+            f = bodies.derived[key] = HullBodies(self.robot, self._chain, self.body)
+        return f
+
+    @property
+    def _by_joint(self) -> list:
+        """Each cover sphere's centre in its joint's frame, grouped by joint
+        (the batched kinematics then place only the spheres, rows last): the
+        sphere cover's path only, built on first use."""
+        if self._by_joint_cache is None:
+            c, ab = self.clearance, self.clearance.bodies
+            body = c.ids[c.cover_owner]
+            joint = ab.joint[body]
+            local = np.einsum("sij,sj->si", ab.local_R[body], c.cover_local) + ab.local_t[body]
+            self._by_joint_cache = [(int(k), np.flatnonzero(joint == k), local[joint == k])
+                                    for k in np.unique(joint)]
+        return self._by_joint_cache
 
     # ------------------------------------------------------ one configuration
     def _placements(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
