@@ -153,8 +153,11 @@ class HullBodies:
         self.upto = max(b.joint for b in self.bodies)
         self.req, self.ident = coal.DistanceRequest(), coal.Transform3s()
         self.req.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
-        # (pinocchio scratch: used and read back within one call, never kept across calls)
+        # Scratch, used and read back within one call, never kept across calls:
+        # pinocchio's data, and one coal transform and result set per coal call
+        # (creating them costs as much as the call: same inputs, same results).
         self.data = robot.model.createData()
+        self.tf, self.res = coal.Transform3s(), coal.DistanceResult()
         self.jids = [robot.joint_ids[b.joint] for b in self.bodies]  # pinocchio joints
         self.lc = np.array([b.local_center for b in self.bodies])  # (B, 3) joint frame
         self.r = np.array([b.radius for b in self.bodies])
@@ -190,6 +193,7 @@ class HullBounds:
         self._chain, self._bodies, self._geom, self._place = f.chain, f.bodies, f.geom, f.place
         self._upto, self._req, self._ident = f.upto, f.req, f.ident
         self._robot, self._data, self._jids, self._lc, self._r = f.robot, f.data, f.jids, f.lc, f.r
+        self._tf, self._res = f.tf, f.res
         self.hulls = hulls
         self.h = float(half_diagonal)
         self._centre: tuple[bytes, np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -208,13 +212,11 @@ class HullBounds:
         Rl, tl = self._place[j]
         return R @ Rl, R @ tl + t
 
-    def at(self, q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    def pose_gaps(self, q: np.ndarray) -> tuple[list, np.ndarray]:
         """Every body's joint pose (R (3, 3), t (3,)) at one configuration
         (pinocchio's forward kinematics: for one row cheaper than the batched
-        chain; cached for the last ``q``, with :meth:`gaps`)."""
-        return self._at_one(q)[0]
-
-    def _at_one(self, q: np.ndarray) -> tuple[list, np.ndarray]:
+        chain) and the (B, K) bounding-sphere gaps (:meth:`gaps`); cached for
+        the last ``q``."""
         import pinocchio as pin
 
         q = np.asarray(q, dtype=float)
@@ -223,20 +225,23 @@ class HullBounds:
             r = self._robot
             pin.forwardKinematics(r.model, self._data, r.to_pin(q))
             oMi = self._data.oMi
-            # (one copy of each joint's homogeneous matrix: half the conversions)
-            Ms = [oMi[i].homogeneous for i in self._jids]
-            poses = [(M[:3, :3], M[:3, 3]) for M in Ms]
-            self._at = (key, poses, self._gaps(poses))
+            # (one conversion per joint: its homogeneous matrix)
+            H = np.array([oMi[i].homogeneous for i in self._jids])
+            R, t = np.ascontiguousarray(H[:, :3, :3]), np.ascontiguousarray(H[:, :3, 3])
+            self._at = (key, list(zip(R, t)), self._gaps(R, t))
         return self._at[1], self._at[2]
 
     def _distance(self, j: int, R: np.ndarray, t: np.ndarray, k: int, normal: bool = False):
-        """coal distance of body ``j`` (joint pose ``R``, ``t``) to hull ``k``."""
+        """coal distance of body ``j`` (joint pose ``R``, ``t``) to hull ``k``
+        (and the unit normal from the hull to the body)."""
         import coal
 
         Rw, tw = self.placement(j, R, t)
-        res = coal.DistanceResult()
-        coal.distance(self._geom[j], coal.Transform3s(Rw, tw),
-                      self.hulls.hulls[k], self._ident, self._req, res)
+        tf, res = self._tf, self._res
+        tf.setRotation(Rw)
+        tf.setTranslation(tw)
+        res.clear()  # (coal keeps the smaller of a result's distance and the new one)
+        coal.distance(self._geom[j], tf, self.hulls.hulls[k], self._ident, self._req, res)
         return (res.min_distance, -np.asarray(res.normal)) if normal else res.min_distance
 
     #: (m) a (body, hull) pair whose bounding spheres are this far apart gets
@@ -246,12 +251,12 @@ class HullBounds:
     def gaps(self, q: np.ndarray) -> np.ndarray:
         """(B, K) ``|c_b − c_k| − r_b − r_k``: the bounding spheres' gap of every
         (body, hull) pair at ``q`` (a lower bound of their distance)."""
-        return self._at_one(q)[1]
+        return self.pose_gaps(q)[1]
 
-    def _gaps(self, poses: list) -> np.ndarray:
+    def _gaps(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """:meth:`gaps` from the joint rotations (B, 3, 3) and origins (B, 3)."""
         sph = self.hulls.spheres
-        R = np.array([p[0] for p in poses])
-        c = np.einsum("brc,bc->br", R, self._lc) + np.array([p[1] for p in poses])
+        c = np.einsum("brc,bc->br", R, self._lc) + t
         return np.linalg.norm(c[:, None, :] - sph[None, :, :3], axis=2) - \
             self._r[:, None] - sph[None, :, 3]
 
@@ -279,7 +284,7 @@ class HullBounds:
         out = np.full(len(self._bodies), np.inf)
         if len(self.hulls) == 0:
             return out
-        poses, G = self._at_one(q)
+        poses, G = self.pose_gaps(q)
         seen: dict = {}
         for j, (R, t) in enumerate(poses):
             out[j] = self.body_min(j, R, t, G[j], self.far, seen) - self.h
@@ -291,7 +296,7 @@ class HullBounds:
         (coal's nearest points; the unit normal from the body to the hull)."""
         import coal
 
-        poses, G = self._at_one(q)
+        poses, G = self.pose_gaps(q)
         R, t = poses[j]
         Rw, tw = self.placement(j, R, t)
         gap = G[j]
@@ -329,7 +334,7 @@ class HullBounds:
             return self._centre[1:]
         B, K = len(self._bodies), len(self.hulls)
         U = np.zeros((B, K, 3))
-        poses, G = self._at_one(q_c)
+        poses, G = self.pose_gaps(q_c)
         D = G.copy()  # far pairs keep the spheres' gap (isotropic bound)
         near = D < self.far
         seen = self._seen[1] if self._seen is not None and self._seen[0] == key else {}
@@ -416,7 +421,7 @@ class HullTick:
         order = np.argsort(flat, axis=1).tolist()
         lim = (np.asarray(stop, dtype=float) + o.h).tolist()
         jl = self.js.tolist()
-        for r, (i, row, lbs) in enumerate(zip(idx, order, flat.tolist())):
+        for r, (i, row, lbs) in enumerate(zip(np.asarray(idx).tolist(), order, flat.tolist())):
             best = math.inf
             for e in row:
                 lb = lbs[e]

@@ -202,7 +202,7 @@ class CloudPairs:
         ``min(stop, best)``."""
         hb, h = self.hull, self.clearance.half_diagonal
         assert hb is not None
-        poses, G = hb.at(q), hb.gaps(q)
+        poses, G = hb.pose_gaps(q)
         best = math.inf
         for i in np.argsort(lb, kind="stable").tolist():
             j, low = int(js[i]), float(lb[i])
