@@ -73,9 +73,16 @@ class LazyBatch:
         c = self._model._cloud_rows(self._Q[rows], js, LBc[rows], caps, rows)
         if self._cand.size == 0:
             return c
-        prim = self._model._evaluate_rows(self._QP[rows], self._LB[rows], self._cand,
-                                          np.minimum(caps, c))
-        return np.minimum(prim, c)
+        # A row whose primitive bounds are all at or above min(cap, c) keeps c:
+        # the primitive loop would place the robot and stop before any pair.
+        stop = np.minimum(caps, c)
+        go = self._LB[rows].min(axis=1) < stop
+        out = c.copy()
+        if go.any():
+            sub = rows[go]
+            out[go] = np.minimum(self._model._evaluate_rows(self._QP[sub], self._LB[sub],
+                                                            self._cand, stop[go]), c[go])
+        return out
 
     def all(self) -> np.ndarray:
         """Every row evaluated: exactly ``batch_lazy``'s result (a copy)."""
