@@ -158,6 +158,7 @@ class HullBodies:
         # (creating them costs as much as the call: same inputs, same results).
         self.data = robot.model.createData()
         self.tf, self.res = coal.Transform3s(), coal.DistanceResult()
+        self.fresh = (self.res.cached_gjk_guess.copy(), self.res.cached_support_func_guess.copy())
         self.jids = [robot.joint_ids[b.joint] for b in self.bodies]  # pinocchio joints
         self.lc = np.array([b.local_center for b in self.bodies])  # (B, 3) joint frame
         self.r = np.array([b.radius for b in self.bodies])
@@ -193,7 +194,7 @@ class HullBounds:
         self._chain, self._bodies, self._geom, self._place = f.chain, f.bodies, f.geom, f.place
         self._upto, self._req, self._ident = f.upto, f.req, f.ident
         self._robot, self._data, self._jids, self._lc, self._r = f.robot, f.data, f.jids, f.lc, f.r
-        self._tf, self._res = f.tf, f.res
+        self._tf, self._res, self._fresh = f.tf, f.res, f.fresh
         self.hulls = hulls
         self.h = float(half_diagonal)
         self._centre: tuple[bytes, np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -225,10 +226,13 @@ class HullBounds:
             r = self._robot
             pin.forwardKinematics(r.model, self._data, r.to_pin(q))
             oMi = self._data.oMi
-            # (one conversion per joint: its homogeneous matrix)
-            H = np.array([oMi[i].homogeneous for i in self._jids])
-            R, t = np.ascontiguousarray(H[:, :3, :3]), np.ascontiguousarray(H[:, :3, 3])
-            self._at = (key, list(zip(R, t)), self._gaps(R, t))
+            # (pinocchio's own copies: a rotation in Eigen's column-major
+            # order, which numpy's product with a vector rounds differently
+            # from a row-major copy of the same numbers)
+            poses = [(np.array(M.rotation), np.array(M.translation))
+                     for M in (oMi[i] for i in self._jids)]
+            self._at = (key, poses, self._gaps(np.array([p[0] for p in poses]),
+                                               np.array([p[1] for p in poses])))
         return self._at[1], self._at[2]
 
     def _distance(self, j: int, R: np.ndarray, t: np.ndarray, k: int, normal: bool = False):
@@ -240,7 +244,11 @@ class HullBounds:
         tf, res = self._tf, self._res
         tf.setRotation(Rw)
         tf.setTranslation(tw)
-        res.clear()  # (coal keeps the smaller of a result's distance and the new one)
+        # A fresh result's state: coal keeps the smaller of a result's distance
+        # and the new one, and starts the hull's support search from the
+        # result's cached guess (ties among coplanar cells: another vertex).
+        res.clear()
+        res.cached_gjk_guess, res.cached_support_func_guess = self._fresh
         coal.distance(self._geom[j], tf, self.hulls.hulls[k], self._ident, self._req, res)
         return (res.min_distance, -np.asarray(res.normal)) if normal else res.min_distance
 
