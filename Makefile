@@ -56,13 +56,14 @@ lint: venv
 	$(VENV)/bin/ruff check $(LINTED)
 	$(VENV)/bin/mypy
 
-# The tests that start no ROS process and no busy load run on TEST_WORKERS
-# processes; those that do run afterwards in one process: they measure closed
-# loops on the wall clock, which a second worker on two cores would load
-# beyond the condition they test (docs/development.md, Tests).
+# Everything but the `loaded` tests runs on TEST_WORKERS processes, the ROS
+# process graphs included (their waits are on conditions, bounded for a loaded
+# machine); the `loaded` tests start busy processes on purpose beside a
+# wall-clock loop, so they run afterwards alone, in one process: a second
+# worker would add load beyond the condition they test (docs/development.md, Tests).
 test: lint
-	$(VPY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not ros and not loaded" test
-	$(VPY) -m pytest -q -m "ros or loaded" test
+	$(VPY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not loaded" test
+	$(VPY) -m pytest -q -m loaded test
 
 demo: venv
 	$(VENV)/bin/cbf-filter demo

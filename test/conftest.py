@@ -103,14 +103,16 @@ def imports_ros(path: Path) -> bool:
     return False
 
 
-#: Under pytest-xdist, these modules (the longest, ~40-90 s each in a two-worker
-#: run on the 2-core VM) are handed out first, longest first, so that the workers
-#: finish together instead of one running a long module at the end alone. Only the
-#: order changes (a plain run keeps pytest's); a module not listed keeps its place
-#: after them.
-LONG_MODULES = ('test_bag_replay', 'test_sweep', 'test_scenes', 'test_nodes', 'test_cloud_bag',
-                'test_faults', 'test_bag_run', 'test_cloud_loop', 'test_sweep_ray',
-                'test_soak', 'test_validity_nodes', 'test_integrity', 'test_arm_nodes')
+#: Under pytest-xdist, these modules (the longest: ~35-130 s each run alone on the
+#: 2-core VM, docs/development.md) are handed out first, longest first, so that
+#: the workers finish together instead of one running a long module at the end
+#: alone. Only the order changes (a plain run keeps pytest's); a module not
+#: listed keeps its place after them.
+LONG_MODULES = ('test_nodes', 'test_cloud_loop', 'test_cloud_node', 'test_bag_replay',
+                'test_sweep', 'test_scenes', 'test_integrity', 'test_bag', 'test_soak',
+                'test_sweep_ray', 'test_sweep_tune', 'test_bag_run', 'test_command_routes',
+                'test_cloud_bag', 'test_sim_time', 'test_faults', 'test_arm_nodes',
+                'test_validity_nodes')
 
 
 def pytest_collection_modifyitems(config, items) -> None:

@@ -298,7 +298,9 @@ def test_a_stalled_then_killed_child_makes_the_cloud_stale_and_the_output_zero(p
     k = len(probe.cmds)
     os.kill(pid, signal.SIGKILL)
     assert probe.wait_reason('exited with code -9', 5.0), probe.cloud_values()
-    assert probe.state() == STATE_CODES['stale']
+    # (/diagnostics and ~/status are two topics: the status row of the tick that
+    # saw the exit may arrive after the diagnostics that report it)
+    assert probe.wait_state('stale', 2.0), probe.cloud_values()
     text = probe.cloud_values()['cloud_reason']
     assert '\n' not in text and probe.cloud_diag[-1].level == b'\x01', text  # stale: WARN
     assert probe.wait_cmd(lambda c: np.all(c == 0.0), 2.0)

@@ -24,6 +24,9 @@ JOINTS = [f'joint_{i}' for i in range(1, 8)]
 Q = [0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57]
 U = [0.0, 0.05, 0.0, 0.0, 0.0, 0.0, 0.0]
 T = Transition
+#: s: a publisher made or destroyed in the node's process reaches this
+#: process's graph by discovery, later on a loaded machine; waited for, not assumed.
+GRAPH = 10.0
 
 
 class Supervisor:
@@ -64,6 +67,10 @@ class Supervisor:
 
     def state(self) -> int:
         return self.call(self.get, GetState.Request()).current_state.id
+
+    def publishers(self) -> int:
+        """Publishers of ``~/filtered_command`` in this process's graph cache."""
+        return self.node.count_publishers(f'{NODE}/filtered_command')
 
 
 @pytest.fixture(scope='module')
@@ -119,13 +126,13 @@ def test_configure_activate_deactivate_cleanup_shutdown(ros, tmp_path):
         s.spin(0.5)
         assert s.state() == State.PRIMARY_STATE_UNCONFIGURED
         assert _is_zero(s.cmds[-1])
-        assert s.node.count_publishers(f'{NODE}/filtered_command') == 0
-        assert s.node.count_subscribers('/joint_states') == 0
+        assert s.spin(GRAPH, lambda: s.publishers() == 0), s.publishers()
+        assert s.spin(GRAPH, lambda: s.node.count_subscribers('/joint_states') == 0)
         res = s.call(s.params, SetParameters.Request(parameters=[
             Parameter('kappa', value=5.0).to_parameter_msg()]))
         assert not res.results[0].successful and 'not configured' in res.results[0].reason
         assert s.transition(T.TRANSITION_CONFIGURE), _log(p)
-        assert s.node.count_publishers(f'{NODE}/filtered_command') == 1
+        assert s.spin(GRAPH, lambda: s.publishers() == 1), s.publishers()
         s.spin(0.5)
         assert s.transition(T.TRANSITION_ACTIVATE), _log(p)
         n = len(s.cmds)
@@ -154,7 +161,7 @@ def test_configure_failure_stays_unconfigured(ros, tmp_path, args, gen3, reason)
         s = Supervisor(*ros)
         assert not s.transition(T.TRANSITION_CONFIGURE)
         assert s.state() == State.PRIMARY_STATE_UNCONFIGURED
-        assert s.node.count_publishers(f'{NODE}/filtered_command') == 0
+        assert s.publishers() == 0
     finally:
         stop_node(p)
     log = _log(p)

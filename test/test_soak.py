@@ -20,9 +20,6 @@ from cbf_filter.tools import soak
 from cbf_filter.tools.soak import SoakOptions, run_soak
 
 TICKS = 5000
-# The realtime soak runs two busy processes beside it: its condition is that
-# load, not a second test worker's on top (`make test` runs these alone).
-pytestmark = pytest.mark.loaded
 
 SAMPLES = 138  # Table II: risk 0.5 (the default risk 0.2 gives 368)
 #: RSS growth allowed between the end of warm-up and the end of the run. The
@@ -92,6 +89,10 @@ def test_cli_main(tmp_path, capsys):
     assert soak.main(["--scene", "no_such_scene", "--ticks", "5", "--no-progress"]) == 2
 
 
+# Two busy processes beside it: its condition is that load, not a second test
+# worker's on top (`make test` runs the `loaded` tests alone). The other tests
+# tick on the simulated clock: a worker beside them changes only their time.
+@pytest.mark.loaded
 def test_realtime_soak_with_busy_processes_beside_it():
     """--realtime --load 2: ticks on the wall clock with two busy processes on
     the cores, the arm executing each command until the next one arrives (at

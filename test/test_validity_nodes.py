@@ -152,6 +152,7 @@ def test_a_tick_over_budget_answers_on_time_and_keeps_the_step_clear(ros, tmp_pa
         stop_node(p)
 
 
+@pytest.mark.loaded  # its busy processes are the condition: `make test` runs it alone
 def test_loaded_closed_loop_never_touches(tmp_path):
     """mock_arm -> filter_node -> waypoint_follower (the demo, trajectory route)
     with two busy processes on the two cores for the whole run: ticks run
