@@ -31,7 +31,7 @@ def run(make_node: Callable[[], Any], name: str, args=None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(True))
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
+    node = executor = None
     code = 0
     try:
         node = make_node()
@@ -57,6 +57,11 @@ def run(make_node: Callable[[], Any], name: str, args=None) -> int:
             except Exception:  # shutting down: nothing left to report to
                 pass
             node.destroy_node()
+        if executor is not None:
+            # Its guard conditions go before the context does: left to the
+            # executor's __del__ at exit, after rclpy.shutdown(), they raise
+            # InvalidHandle, printed as an ignored exception's traceback in the log.
+            executor.shutdown()
         if rclpy.ok():
             rclpy.shutdown()
     return code
