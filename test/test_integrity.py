@@ -12,6 +12,7 @@
 
 Every wait is bounded; nothing here asserts on timing.
 """
+import os
 import signal
 import threading
 import time
@@ -248,6 +249,10 @@ def test_uncaught_error_ends_with_zero(ros):
             probe.spin(0.05)
 
     handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    # run() puts its (this) thread under SCHED_FIFO (thread_priority 50) as a
+    # node's process does; restored after, else the rest of this test process
+    # runs real-time and its CPU-bound tests starve everything else on the cores.
+    sched = os.sched_getscheduler(0), os.sched_getparam(0)
     t = threading.Thread(target=feed, daemon=True)
     t.start()
     try:
@@ -259,6 +264,7 @@ def test_uncaught_error_ends_with_zero(ros):
         t.join(5.0)
         for s, h in handlers.items():
             signal.signal(s, h)
+        os.sched_setscheduler(0, *sched)
     probe.spin(0.5)
     assert any(np.allclose(c, U) for _, c in probe.cmds), 'never commanded motion'
     assert is_zero(probe.last_cmd()), probe.cmds[-5:]
