@@ -60,10 +60,11 @@ lint: venv
 # process graphs included (their waits are on conditions, bounded for a loaded
 # machine); the `loaded` tests start busy processes on purpose beside a
 # wall-clock loop, so they run afterwards alone, in one process: a second
-# worker would add load beyond the condition they test (docs/development.md, Tests).
+# worker would add load beyond the condition they test (docs/development.md, Tests);
+# so do the `alone` tests, which match a live run against another by their timing.
 test: lint
-	$(VPY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not loaded" test
-	$(VPY) -m pytest -q -m loaded test
+	$(VPY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not loaded and not alone" test
+	$(VPY) -m pytest -q -m "loaded or alone" test
 
 demo: venv
 	$(VENV)/bin/cbf-filter demo

@@ -179,6 +179,9 @@ def test_demo_bag_reads_back_with_mcap_ros2(demo_bag):
 
 
 # --------------------------------------------------------------- 2. replay
+# Its tolerance counts ticks matched by time between two live runs: a second
+# test worker's load beside it breaks the timing, not the reproduction.
+@pytest.mark.alone
 def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
     """Replay the demo's inputs into a fresh filter_node and compare its
     commands with the demo's (tolerance and why: module docstring)."""
