@@ -119,16 +119,17 @@ def test_clock_stopped_timer_stops(sim):
 
 
 def test_staleness_on_the_sim_clock(sim):
-    """At a tenth of real time, inputs stopped for 0.5 s of wall time are
-    50 ms old on the sim clock: still fresh (command_timeout 0.1 s); after
-    2 s more (250 ms sim) they are stale."""
+    """At a tenth of real time, inputs stopped for 0.2 s of wall time are
+    20 ms old on the sim clock: still fresh (max_state_age 50 ms,
+    command_timeout 100 ms); after 2 s more (220 ms sim) they are stale, and
+    the ages in the reasons are sim milliseconds (wall ones would be 10x)."""
     assert sim.run(40.0, lambda: len(_moving(sim)) >= 20), _log(sim)
     sim.rate, sim.inputs = 0.1, False
-    sim.run(0.5)
+    sim.run(0.2)
     states = [r[COL['state']] for _, r in sim.status[-3:]]
     assert STATE_CODES['stale'] not in states, states
     assert sim.run(4.0, lambda: sim.status[-1][1][COL['state']] == STATE_CODES['stale'])
     assert np.allclose(sim.cmds[-1][1].data, 0.0)
     assert 'joint state is' in _log(sim) or 'nominal command is' in _log(sim)
     ages = [float(w) for w in re.findall(r'is (\d+) ms old', _log(sim))]
-    assert ages and all(100 < a < 1000 for a in ages), ages  # sim ms, not wall ms
+    assert ages and all(50 < a < 450 for a in ages), ages  # sim ms, not wall ms
