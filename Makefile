@@ -48,7 +48,9 @@ $(VPY):
 
 $(STAMP): $(DEPS) | $(VPY)
 	$(VPY) -m pip install --upgrade pip
-	$(VPY) -m pip install -r requirements.txt -r requirements-ray.txt
+	# --no-compile: byte-compiling every installed file (Ray's thousands) took a third of the
+	# install (62 -> 38 s here); Python compiles what is imported, once, on first use.
+	$(VPY) -m pip install --no-compile -r requirements.txt -r requirements-ray.txt
 	$(VPY) -m pip install --no-deps --no-build-isolation -e .
 	@touch $@
 
