@@ -61,7 +61,7 @@ def run(make_node: Callable[[], Any], name: str, args=None) -> int:
             # Its guard conditions go before the context does: left to the
             # executor's __del__ at exit, after rclpy.shutdown(), they raise
             # InvalidHandle, printed as an ignored exception's traceback in the log.
-            executor.shutdown()
+            executor.shutdown(timeout_sec=1.0)  # bounded: the process is on its way out
         if rclpy.ok():
             rclpy.shutdown()
     return code
