@@ -55,7 +55,7 @@ def record(scene: str, kw: dict, seed: int, cloud: bool) -> list[tuple]:
         return set_cloud(self, snap, v)
 
     def step_rec(self, q, u, t=0.0, *a, **k):
-        events.append(("step", np.array(q, float), np.array(u, float), t, self._u_last.copy()))
+        events.append(("step", np.array(q, float), np.array(u, float), t, self.last_command.copy()))
         return step(self, q, u, t, *a, **k)
 
     SafetyFilter.step, SafetyFilter.set_cloud, CloudMonitor.snapshot_of = step_rec, set_rec, snap_rec
@@ -115,7 +115,7 @@ def one_pass(runs: dict, filters: dict, p: int) -> tuple[dict, int]:
             for n in trees if (i + p) % 2 == 0 else trees[::-1]:
                 f, snapshot = filters[n, kind]
                 snap = snapshot(comp) if comp is not None else None
-                f._u_last = last.copy()
+                f.record_command(last)
                 c0 = time.thread_time()
                 if snap is not None:
                     f.set_cloud(snap, v)

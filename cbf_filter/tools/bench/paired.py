@@ -58,7 +58,7 @@ def constructed_ticks(scene: str, trials: int, seed: int, kw: dict) -> list[tupl
     trial_of: dict[int, int] = {}  # id of each trial's filter -> its trial
 
     def recording(self, q, u_nom, t=0.0, *a, **k):
-        last = self._u_last.copy()
+        last = self.last_command.copy()
         res = step(self, q, u_nom, t, *a, **k)
         if res.path == "constructed":
             trial = trial_of.setdefault(id(self), len(trial_of))
@@ -104,7 +104,7 @@ def replay(ticks: list[tuple], filters: dict, reps: int) -> tuple[dict, int]:
         for r in range(reps):
             for name in (names if (i + r) % 2 == 0 else names[::-1]):
                 f = filters[name][trial]
-                f._u_last = last.copy()  # (the state prediction's input, as recorded)
+                f.record_command(last)  # (the state prediction's input, as recorded)
                 c0 = time.thread_time()
                 cmds[name] = f.step(q, u, t).u
                 times[name].append((time.thread_time() - c0) * 1e3)
