@@ -13,6 +13,7 @@ from visualization_msgs.msg import Marker
 
 
 GEN3 = 'package://cbf_filter/urdf/gen3.urdf'
+BOOT = 60.0  # s: a node's first output on a loaded machine (cold imports), not a timing claim
 
 
 def gen3_overrides() -> list:

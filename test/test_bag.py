@@ -63,7 +63,7 @@ PUBLISHER = textwrap.dedent(f'''
     pn = node.create_publisher(Float64MultiArray, {NOMINAL_TOPIC!r}, 10)
     # Wait until every recorder listens: then reliable delivery loses nothing.
     need = int(sys.argv[1])
-    deadline = time.monotonic() + 20.0
+    deadline = time.monotonic() + 60.0
     while (ps.get_subscription_count() < need or pn.get_subscription_count() < need) \\
             and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)

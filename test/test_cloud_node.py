@@ -250,7 +250,7 @@ FRESH = (STATE_CODES['fast'], STATE_CODES['constructed'])
 
 def child_pid(probe) -> int:
     """The preprocessing process's pid, from the diagnostics' cloud entry."""
-    assert probe.wait(lambda: 'pid' in probe.cloud_values().get('cloud_preprocess', ''), 10.0), \
+    assert probe.wait(lambda: 'pid' in probe.cloud_values().get('cloud_preprocess', ''), 30.0), \
         probe.cloud_values()
     return int(probe.cloud_values()['cloud_preprocess'].split('pid ')[1].rstrip(')'))
 
@@ -274,7 +274,7 @@ def process_node(ros, tmp_path):  # noqa: F811
     try:
         assert probe.wait(lambda: probe.status or p.poll() is not None, BOOT), p.log.read_text()
         probe.stream = FAR
-        assert probe.wait(lambda: probe.state() in FRESH, 20.0), (probe.cloud_values(),
+        assert probe.wait(lambda: probe.state() in FRESH, BOOT), (probe.cloud_values(),
                                                                   p.log.read_text()[-2000:])
         yield probe, p
     finally:

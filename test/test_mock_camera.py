@@ -11,7 +11,7 @@ from sensor_msgs.msg import JointState, PointCloud2
 
 from cbf_filter.core.cloud.pointcloud import CloudFormatError
 from cbf_filter.nodes.cloud_msg import cloud_message, cloud_points
-from rosproc import start_node, stop_node
+from rosproc import BOOT, start_node, stop_node
 
 JOINTS = [f'joint_{i}' for i in range(1, 8)]
 Q = [0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57]
@@ -55,7 +55,7 @@ def test_mock_camera_publishes_valid_clouds(tmp_path):
     node.create_subscription(PointCloud2, 'points', got.append, 5)
     pub = node.create_publisher(JointState, 'joint_states', 10)
     try:
-        end = time.monotonic() + 10.0  # until it ticks without a joint state
+        end = time.monotonic() + BOOT  # until it ticks without a joint state
         while time.monotonic() < end and cam.poll() is None \
                 and 'waiting for joint_states' not in cam.log.read_text():
             ex.spin_once(timeout_sec=0.05)
@@ -63,7 +63,7 @@ def test_mock_camera_publishes_valid_clouds(tmp_path):
             ex.spin_once(timeout_sec=0.05)
         assert 'waiting for joint_states' in cam.log.read_text(), cam.log.read_text()
         assert got == [], 'a cloud before the first joint state'
-        end = time.monotonic() + 15.0
+        end = time.monotonic() + 30.0
         while time.monotonic() < end and len(got) < 2:
             pub.publish(JointState(name=JOINTS, position=Q))
             ex.spin_once(timeout_sec=0.05)

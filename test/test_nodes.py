@@ -19,7 +19,7 @@ from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS
-from rosproc import probe_node, sphere_marker, start_node, stop_node
+from rosproc import BOOT, probe_node, sphere_marker, start_node, stop_node
 
 JOINTS = [f'joint_{i}' for i in range(1, 8)]
 START = [0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57]
@@ -169,7 +169,7 @@ def test_nothing_before_inputs_stale_and_clean_shutdown(ros, tmp_path):
     p = start_node(tmp_path, 'filter_node', '-r', '__ns:=/fresh')
     try:
         probe.q = probe.joint_state(START)
-        assert probe.wait(lambda: probe.diag, 20.0), 'filter_node did not come up'
+        assert probe.wait(lambda: probe.diag, BOOT), 'filter_node did not come up'
         assert 'waiting' in probe.diag[-1].message
         probe.spin(1.0)
         assert probe.cmds == [] and probe.status == [], 'published before a nominal command'
@@ -212,7 +212,7 @@ def filt(ros, tmp_path_factory):
     probe = Probe(*ros)
     probe.q = probe.joint_state(START)
     probe.u = np.full(7, 0.2)
-    assert probe.wait(lambda: probe.cmds, 20.0), 'filter_node did not come up'
+    assert probe.wait(lambda: probe.cmds, BOOT), 'filter_node did not come up'
     yield probe, p
     assert stop_node(p) == 0
     assert 'Traceback' not in p.log.read_text()

@@ -28,7 +28,7 @@ PUBLISHER = textwrap.dedent(f'''
     node = rclpy.create_node('ipc_test_publisher')
     pub = node.create_publisher(JointState, {TOPIC!r}, 10)
     msg = JointState(name={NAMES!r}, position={POSITIONS!r})
-    deadline = time.monotonic() + 10.0
+    deadline = time.monotonic() + 40.0
     while time.monotonic() < deadline:
         msg.header.stamp = node.get_clock().now().to_msg()
         pub.publish(msg)
@@ -48,7 +48,7 @@ SUBSCRIBER = textwrap.dedent(f'''
     rclpy.init()
     node = rclpy.create_node('ipc_test_subscriber')
     node.create_subscription(JointState, {TOPIC!r}, got.append, 10)
-    deadline = time.monotonic() + 15.0
+    deadline = time.monotonic() + 60.0
     while not got and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.1)
     node.destroy_node()
@@ -73,7 +73,7 @@ def test_joint_state_between_two_processes(ros_domain_id):
     sub = _start(SUBSCRIBER)
     pub = _start(PUBLISHER)
     try:
-        out, err = sub.communicate(timeout=30)
+        out, err = sub.communicate(timeout=90)
         assert sub.returncode == 0, f'subscriber failed:\n{err}'
     finally:
         for proc in (sub, pub):
