@@ -8,6 +8,9 @@ preprocessed in a child process (the default) or in a thread; without the
 cloud topic the same run goes into the ball.
 """
 
+import functools
+import time
+
 import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
@@ -33,15 +36,35 @@ obstacles:
     position: {BALL.tolist()}
 """
 DRIVE = 12.0  # s of nominal motion: the straight line START -> GOAL takes ~8 s
+BLIND_CAP = 60.0  # s: the blind drive's bound (it ends when the arm is in the ball)
+
+
+class Every:
+    """``pred``, evaluated at most every ``period`` s (False in between)."""
+
+    def __init__(self, period: float, pred) -> None:
+        self.period, self.pred, self.next = period, pred, 0.0
+
+    def __call__(self) -> bool:
+        now = time.monotonic()
+        if now < self.next:
+            return False
+        self.next = now + self.period
+        return bool(self.pred())
 BOOT = 90.0   # s: three processes starting on a loaded machine, not a timing claim
+
+
+@functools.cache
+def _arm():
+    from cbf_filter.core.cloud.arm import ArmBodies
+    from cbf_filter.core.paths import default_urdf
+    from cbf_filter.core.robot import Robot
+    return ArmBodies(Robot.from_file(default_urdf()))
 
 
 def clearance(qs: np.ndarray) -> np.ndarray:
     """Exact distance between the arm's collision bodies and the ball, per row of ``qs``."""
-    from cbf_filter.core.cloud.arm import ArmBodies
-    from cbf_filter.core.paths import default_urdf
-    from cbf_filter.core.robot import Robot
-    arm = ArmBodies(Robot.from_file(default_urdf()))
+    arm = _arm()
     out = []
     for q in qs:
         R, t = arm.placements(np.asarray(q, dtype=float))
@@ -89,7 +112,11 @@ def drive(ros, tmp_path, ns: str, with_cloud: bool,  # noqa: F811
             assert probe.wait(lambda: probe.status and probe.status[-1][0] in (0.0, 1.0), BOOT), \
                 filt.log.read_text()[-3000:]
         k = len(states)
-        probe.spin(DRIVE)
+        if with_cloud:
+            probe.spin(DRIVE)
+        else:  # until it is in the ball: a loaded machine slows the arm (stale states stop it)
+            probe.wait(Every(0.1, lambda: len(states) > k and clearance(states[-1:])[0] < 0.0),
+                       BLIND_CAP)
         probe.u = np.zeros(7)
         probe.spin(0.3)
     finally:

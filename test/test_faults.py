@@ -265,6 +265,8 @@ U_OK = np.array([0.05, -0.05, 0.05, 0.05, -0.05, 0.05, 0.05])
 COL = {f: i for i, f in enumerate(STATUS_FIELDS)}
 NORMAL = (STATE_CODES["fast"], STATE_CODES["constructed"])
 REFUSED = (STATE_CODES["fallback"], STATE_CODES["stale"], STATE_CODES["invalid"])
+SEEN = (STATE_CODES["fallback"], STATE_CODES["invalid"])  # a refused input's own states
+STALE = (STATE_CODES["stale"],)
 NODE_SCENE = """name: far_ball
 frame: base_link
 obstacles:
@@ -315,10 +317,12 @@ class Driver:
         self.u: list[float] | None = list(U_OK)
         self.send_q = True
         self.stamp_fn = None  # None: now
+        self.q_fn = None  # None: self.q in every message
         self._next = 0.0
 
     def state_msg(self) -> JointState:
-        msg = JointState(name=list(self.names), position=[float(v) for v in self.q])
+        q = self.q_fn() if self.q_fn else self.q
+        msg = JointState(name=list(self.names), position=[float(v) for v in q])
         msg.header.stamp = (self.stamp_fn() if self.stamp_fn else
                             self.node.get_clock().now().to_msg())
         return msg
@@ -360,13 +364,22 @@ class Driver:
         return fut.result().results
 
     # -- checks
-    def normal(self, timeout: float = 5.0) -> None:
-        """Valid inputs; wait for a tick in a normal state whose command is U_OK."""
+    def normal(self, timeout: float = 10.0, hold: float = 0.2) -> None:
+        """Valid inputs; wait until the ticks have been in a normal state with
+        the command U_OK for ``hold`` s on end (one such tick may still be on
+        the last test's inputs: a loaded node reads its queue late)."""
         self.reset()
         k = len(self.status)
-        ok = self.wait(lambda: len(self.status) > k and self.status[-1][1][COL["state"]] in NORMAL
-                       and self.cmds and np.allclose(self.cmds[-1][1], U_OK, atol=1e-12),
-                       timeout)
+
+        def held() -> bool:
+            if not (self.cmds and np.allclose(self.cmds[-1][1], U_OK, atol=1e-12)):
+                return False
+            j = len(self.status)
+            while j > k and self.status[j - 1][1][COL["state"]] in NORMAL:
+                j -= 1
+            run = self.status[j:]
+            return bool(run) and run[-1][0] - run[0][0] >= hold
+        ok = self.wait(held, timeout)
         assert ok, f"no recovery: last status {self.status[-1] if self.status else None}, " \
                    f"last diag {self.diag[-1][1] if self.diag else None}"
 
@@ -382,21 +395,30 @@ class Driver:
             assert np.all(np.abs(u) <= self.vmax + 1e-9), u
         return cmds
 
-    def check_zero_after(self, since: tuple[int, int, int], window: float) -> None:
-        """Once the node has seen the fault (its first refused/stale/fallback
-        status after ``since``; waited for, however loaded the machine), every
-        later status is such a state and every later command is zero, over at
-        least half a window of the node's statuses (the fault persists)."""
+    def check_zero_after(self, since: tuple[int, int, int], window: float,
+                         seen: tuple[int, ...] = SEEN) -> None:
+        """Once the node has seen the fault (its first status after ``since``
+        in a state of ``seen``; waited for, however loaded the machine), every
+        later status is a refused/stale/fallback state and every later command
+        is zero, over at least half a window of the node's statuses (the fault
+        persists). ``seen`` is the fault's own state: on a loaded machine a
+        tick may be ``stale`` (a late joint state) before the fault arrives, so
+        a stale fault is seen at the start of the last run of refused states
+        (which must then last half a window)."""
         def first_refused():
-            return next(((t, k) for k, (t, s) in enumerate(self.status[since[1]:], since[1])
-                         if int(s[COL["state"]]) in REFUSED), None)
+            rows = list(enumerate(self.status[since[1]:], since[1]))
+            if seen == STALE:  # the last run of refused states (a loaded node goes stale
+                # for a tick or two before the fault as well)
+                ok = [k for k, (_, s) in rows if int(s[COL["state"]]) not in REFUSED]
+                rows = rows[ok[-1] + 1 - since[1]:] if ok else rows
+            return next(((t, k) for k, (t, s) in rows if int(s[COL["state"]]) in seen), None)
 
         assert self.wait(lambda: first_refused() is not None, 30.0), \
             [int(s[COL["state"]]) for _, s in self.status[since[1]:]][-20:]
         t_seen, k = first_refused()
         assert self.wait(lambda: self.status[-1][0] > t_seen + 0.5 * window, 30.0), "no status"
         states = [int(s[COL["state"]]) for _, s in self.status[k:]]
-        assert all(st in REFUSED for st in states), states
+        assert all(st in REFUSED for st in states), runs(states)
         late = [u for t, u in self.cmds[since[0]:] if t > t_seen]
         assert late, "no command after the node saw the fault"
         assert all(np.all(u == 0.0) for u in late), [u for u in late if np.any(u)][:3]
@@ -420,7 +442,11 @@ def node_scene_file(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def filter_proc(node_scene_file, tmp_path_factory):
-    p = _start_filter(tmp_path_factory.mktemp("faultlog"), "-p", f"scene_file:={node_scene_file}")
+    # tick_budget 0 (no deadline): what these tests check is the input path; on a
+    # loaded machine the deadline's answer (zero when the tick starts late) would
+    # hide it. The deadline has its own tests (test_deadline, test_validity_nodes).
+    p = _start_filter(tmp_path_factory.mktemp("faultlog"), "-p", f"scene_file:={node_scene_file}",
+                      "-p", "tick_budget:=0.0")
     yield p
     stop_node(p)  # clean shutdown is test_nodes.py's business (10 000 markers may wedge it)
 
@@ -441,23 +467,37 @@ def drv(filter_proc, robot):
     rclpy.shutdown(context=ctx)
 
 
+def runs(states: list[int]) -> str:
+    """``[4, 4, 5, 0]`` as ``'stale x2, invalid, fast'`` (a failure message that shows them all)."""
+    names = {v: k for k, v in STATE_CODES.items()}
+    out: list[list] = []
+    for st in states:
+        if out and out[-1][0] == st:
+            out[-1][1] += 1
+        else:
+            out.append([st, 1])
+    return ", ".join(names.get(st, str(st)) + (f" x{n}" if n > 1 else "") for st, n in out)
+
+
 def _alive(d: Driver) -> None:
     assert d.proc.poll() is None, f"filter_node died with code {d.proc.returncode}"
 
 
 def fault(d: Driver, inject, *words: str, zero: bool = True, window: float = FAULT_WINDOW,
-          restore=None):
+          restore=None, seen: tuple[int, ...] = SEEN):
     d.normal()
     since = d.mark()
-    inject(d)
-    d.spin(window)
-    _alive(d)
-    d.check_outputs(since)
-    if zero:
-        d.check_zero_after(since, window)
-    text = d.diag_names(since, *words) if words else None
-    if restore is not None:
-        restore(d)
+    try:
+        inject(d)
+        d.spin(window)
+        _alive(d)
+        d.check_outputs(since)
+        if zero:
+            d.check_zero_after(since, window, seen)
+        text = d.diag_names(since, *words) if words else None
+    finally:  # also after a failed check: the next test starts from valid inputs
+        if restore is not None:
+            restore(d)
     d.normal()
     return text
 
@@ -494,6 +534,7 @@ def test_node_nominal_above_limit_but_plausible_is_clipped(drv):
     clipped to the limit (check_outputs), never refused."""
     def inject(d):
         d.u = list(2.0 * d.vmax)
+    drv.normal()  # (the window starts after the last test's fault is over)
     since = drv.mark()
     fault(drv, inject, zero=False)
     states = {int(s[COL["state"]]) for _, s in drv.status[since[1]:]}
@@ -501,7 +542,7 @@ def test_node_nominal_above_limit_but_plausible_is_clipped(drv):
 
 
 def test_node_nominal_burst_10khz(drv):
-    """1000 valid nominals in ~0.1 s: the node keeps ticking at its rate,
+    """1000 valid nominals in ~0.1 s: the node keeps ticking (not stalled by the queue),
     every output within the limits, no crash."""
     drv.normal()
     since = drv.mark()
@@ -517,14 +558,16 @@ def test_node_nominal_burst_10khz(drv):
     _alive(drv)
     cmds = drv.check_outputs(since)
     span = drv.cmds[-1][0] - drv.cmds[since[0]][0]
-    assert len(cmds) >= 0.5 * 100 * span, (len(cmds), span, burst_s)
+    # it keeps ticking (not one tick per queued message): 100 Hz on an idle
+    # machine, 29 Hz seen beside the cloud loop's camera; a stalled tick gives ~0
+    assert len(cmds) >= 0.1 * 100 * span, (len(cmds), span, burst_s)
     drv.normal()
 
 
 def test_node_nominal_silence(drv):
     def inject(d):
         d.u = None
-    fault(drv, inject, "nominal command", "old")
+    fault(drv, inject, "nominal command", "old", seen=STALE)
 
 
 # ---------------------------------------------------------------- joint_states
@@ -589,7 +632,7 @@ def test_node_state_new_time_base_is_taken(drv):
 def test_node_state_stream_stops(drv):
     def inject(d):
         d.send_q = False
-    fault(drv, inject, "joint state", "old")
+    fault(drv, inject, "joint state", "old", seen=STALE)
 
 
 def test_node_state_frozen_stamps(drv):
@@ -598,40 +641,55 @@ def test_node_state_frozen_stamps(drv):
     def inject(d):
         frozen = d.node.get_clock().now().to_msg()  # newer than any accepted so far
         d.stamp_fn = lambda: frozen
-    fault(drv, inject, "joint state", "frozen")
+    fault(drv, inject, "joint state", "frozen", seen=STALE)
 
 
-def test_node_state_delivered_late_is_stale(drv):
-    """Joint states that arrive 80 ms after their stamps (an overloaded
+@pytest.mark.parametrize("late_ms", [80, 300])
+def test_node_state_delivered_late_is_stale(drv, late_ms):
+    """Joint states that arrive 80 or 300 ms after their stamps (an overloaded
     machine or link): within command_timeout by arrival, but the last command
-    no longer predicts where the arm is; zero past max_state_age (50 ms)."""
-    def stamp():
+    no longer predicts where the arm is; zero past max_state_age (50 ms),
+    also when the delay is beyond command_timeout (100 ms)."""
+    last = [0]
+
+    def stamp():  # a queue building up: stamps still advance (1 ms a message until late_ms)
         from builtin_interfaces.msg import Time
-        ns = drv.node.get_clock().now().nanoseconds - 80_000_000
+        ns = max(drv.node.get_clock().now().nanoseconds - late_ms * 1_000_000,
+                 last[0] + 1_000_000)
+        last[0] = ns
         return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
     def inject(d):
+        last[0] = d.node.get_clock().now().nanoseconds  # (at or after the last stamp sent)
         d.stamp_fn = stamp
-    fault(drv, inject, "joint state", "by its stamp", "max_state_age")
+    fault(drv, inject, "joint state", "by its stamp", "max_state_age", seen=STALE)
+
+
+def _one_jump(d: Driver):
+    """The next joint state 1 rad off on joint_1, then none (``Driver.q_fn``):
+    the baseline stays Q0 (3 consistent messages would move it there, and a
+    loaded node may read all 3 between two ticks: JointStateGate's unit test
+    has that rule)."""
+    def jumped():
+        d.send_q = False  # this message, then silence
+        q = Q0.copy()
+        q[0] += 1.0
+        return q
+    d.q_fn = jumped
 
 
 def test_node_state_jump_outputs_valid(drv):
-    def inject(d):
-        d.q = Q0.copy()
-        d.q[0] += 1.0
-    fault(drv, inject, zero=False)
+    fault(drv, _one_jump, zero=False)
 
 
 def test_node_state_jump_is_diagnosed(drv):
     """1 rad in 10 ms: refused (zero, a diagnostic naming the joint and the
-    jump) until 3 consistent messages make it the new baseline."""
-    def inject(d):
-        d.q = Q0.copy()
-        d.q[0] += 1.0
+    jump), then stale (no state follows)."""
+    drv.normal()
     since = drv.mark()
-    fault(drv, inject, "jump", "joint_1", "+1.000 rad", zero=False)
+    fault(drv, _one_jump, "jump", "joint_1", "+1.000 rad")
     states = [int(s[COL["state"]]) for _, s in drv.status[since[1]:]]
-    assert STATE_CODES["invalid"] in states, states
+    assert STATE_CODES["invalid"] in states, runs(states)
 
 
 # ------------------------------------------------------------------- obstacles

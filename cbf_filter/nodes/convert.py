@@ -98,7 +98,9 @@ class JointStateGate:
     - a stamp older than the last accepted one (both non-zero). A new time
       base (a publisher that restarted its clock) is accepted once its own
       stamps have advanced consistently for more than ``timeout`` seconds;
-      a stream running backwards never is;
+      a stream running backwards never is. The stamps of a new time base are
+      on another clock: :meth:`lag` measures them against the smallest
+      delay seen since it was taken, not against this clock;
     - a jump: some joint moved more than ``max_jump + 3 · v_j · dt`` (``dt``:
       the larger of the stamp and arrival intervals; continuous joints the
       short way round). Once ``confirm`` consecutive messages agree with
@@ -114,6 +116,11 @@ class JointStateGate:
         self.stamp, self.t = 0, 0.0  # last accepted non-zero stamp [ns], its arrival
         self._rebase: tuple[float, int] | None = None  # (since, last stamp) of a new base
         self._cand: list[tuple[np.ndarray, float]] = []  # a jump being confirmed
+        # Offset (s) of the stamps' clock behind this one: None while they are
+        # on this clock (the ROS default: one machine, or synced, or sim time);
+        # set when a new time base is taken, lowered to the smallest delay seen.
+        self.offset: float | None = None
+        self._new_base = False
 
     def _excess(self, q, q0, dt: float) -> tuple[np.ndarray, np.ndarray]:
         d = np.asarray(q, dtype=float) - q0
@@ -135,6 +142,7 @@ class JointStateGate:
                                  f'last accepted one ({s0 * 1e-9:.3f} s, '
                                  f'{(s0 - stamp) * 1e-6:.0f} ms back)')
             s0 = 0  # a new time base: stamp intervals across it mean nothing
+            self._new_base = True
         else:
             self._rebase = None
         dt = max(now - self.t, (stamp - s0) * 1e-9 if stamp and s0 else 0.0)
@@ -157,6 +165,27 @@ class JointStateGate:
                          f'{dt * 1e3:.0f} ms (allowed {allowed[j]:.3f} rad = max_jump + 3 x '
                          f'velocity limit x elapsed); taken as the new position after '
                          f'{self.confirm} consistent messages ({len(c)} so far)')
+
+    def lag(self, stamp: int, clock_ns: int) -> float:
+        """Delivery delay (s, ≥ 0) of the message just accepted with ``stamp``
+        (ns), read at ``clock_ns`` on this node's clock: ``clock − stamp``,
+        less the offset of a time base taken since (0 unstamped). Not capped:
+        a state delivered a second late is a second old.
+
+        Args:
+            stamp: the accepted message's header stamp [ns], 0 when unstamped.
+            clock_ns: this node's clock when it arrived [ns].
+        Returns:
+            The delay [s]: 0 for a stamp ahead of this clock.
+        """
+        if not stamp:
+            return 0.0
+        raw = (clock_ns - stamp) * 1e-9
+        if self._new_base:
+            self.offset, self._new_base = raw, False
+        elif self.offset is not None:
+            self.offset = min(self.offset, raw)
+        return max(raw - (self.offset or 0.0), 0.0)
 
     def _accept(self, q, stamp: int, now: float) -> bool:
         self.q, self.t = np.asarray(q, dtype=float).copy(), now

@@ -240,10 +240,9 @@ class FilterBase(TickMixin):
             self.q, self.q_time = q, now
             if self.cloud is not None:  # the self-filter's history (arrival when unstamped)
                 self.cloud.add_joint_state(stamp * 1e-9 if stamp else now, q)
-            # Age of the measurement when it arrived (stamp vs. this clock),
-            # for the state prediction; 0 for unstamped or implausible stamps.
-            lag = (self.get_clock().now().nanoseconds - stamp) * 1e-9
-            self.q_lag = lag if 0.0 < lag < self.timeout else 0.0
+            # Age of the measurement when it arrived, for the state
+            # prediction and max_state_age (a state delivered late is stale).
+            self.q_lag = self.gate.lag(stamp, self.get_clock().now().nanoseconds)
             self.errors.pop('state', None)
         except Exception as exc:  # never crash on input
             self.q_time = self.q_time or self.now_s()

@@ -1,0 +1,75 @@
+"""JointStateGate, without ROS: repeats, stamps running backwards, jumps and
+their confirmation (the node tests see only what a loaded machine lets them)."""
+import numpy as np
+import pytest
+
+from cbf_filter.nodes.convert import InputError, JointStateGate
+
+MS = 1_000_000  # ns
+
+
+def gate(confirm: int = 3) -> JointStateGate:
+    return JointStateGate(['a', 'b'], [1.0, 1.0], [False, False], max_jump=0.2, timeout=0.1,
+                          confirm=confirm)
+
+
+def test_small_steps_accepted_repeats_are_not_new():
+    g = gate()
+    assert g.check(np.zeros(2), 10 * MS, 0.0)
+    assert g.check(np.array([0.01, 0.0]), 20 * MS, 0.01)
+    assert not g.check(np.array([0.01, 0.0]), 20 * MS, 0.02)  # same stamp: a repeat
+    assert np.allclose(g.q, [0.01, 0.0])
+
+
+def test_a_jump_is_refused_until_confirm_consistent_messages():
+    g = gate()
+    g.check(np.zeros(2), 10 * MS, 0.0)
+    jumped = np.array([1.0, 0.0])
+    for k, t in enumerate((0.01, 0.02), start=1):
+        with pytest.raises(InputError, match=rf"'a' moved \+1.000 rad .* \({k} so far\)"):
+            g.check(jumped, int((t + 0.01) * 1e9), t)
+        assert np.allclose(g.q, 0.0)  # the baseline stays
+    assert g.check(jumped, 40 * MS, 0.03)  # the third agrees: the new baseline
+    assert np.allclose(g.q, jumped)
+    assert g.check(np.array([1.01, 0.0]), 50 * MS, 0.04)
+
+
+def test_alternating_jumps_are_never_confirmed():
+    g = gate()
+    g.check(np.zeros(2), 10 * MS, 0.0)
+    for k in range(10):
+        q = np.array([1.0 if k % 2 else -1.0, 0.0])
+        with pytest.raises(InputError, match=r"\(1 so far\)"):
+            g.check(q, (20 + 10 * k) * MS, 0.01 * (k + 1))
+    assert np.allclose(g.q, 0.0)
+
+
+def test_a_stamp_running_backwards_is_refused():
+    g = gate()
+    g.check(np.zeros(2), 100 * MS, 0.0)
+    with pytest.raises(InputError, match='older than the last accepted one'):
+        g.check(np.zeros(2), 50 * MS, 0.01)
+
+
+def test_lag_is_the_delivery_delay_on_this_clock_and_after_a_new_time_base():
+    g = gate()
+    assert g.check(np.zeros(2), 1000 * MS, 1.0)
+    assert g.lag(1000 * MS, 1300 * MS) == pytest.approx(0.3)  # 300 ms late: not capped
+    assert g.lag(0, 1300 * MS) == 0.0  # unstamped
+    assert g.lag(1400 * MS, 1300 * MS) == 0.0  # ahead of this clock
+    # the publisher restarts its clock 5 s back: refused, then a new time base
+    t, stamp = 1.01, 1010 * MS - 5000 * MS
+    with pytest.raises(InputError, match='older than the last accepted one'):
+        g.check(np.zeros(2), stamp, t)
+    while True:
+        t, stamp = t + 0.01, stamp + 10 * MS
+        try:
+            assert g.check(np.zeros(2), stamp, t)
+            break
+        except InputError:
+            assert t < 1.2
+    clock = int(t * 1e9) + 2 * MS  # delivered 2 ms after its stamp on its own clock
+    assert g.lag(stamp, clock) == 0.0  # the offset: 5.002 s
+    assert g.lag(stamp + 10 * MS, clock + 10 * MS + 80 * MS) == pytest.approx(0.08)
+    assert g.lag(stamp + 20 * MS, clock + 20 * MS - 1 * MS) == 0.0  # 1 ms faster: new offset
+    assert g.lag(stamp + 30 * MS, clock + 30 * MS) == pytest.approx(0.001)
