@@ -65,8 +65,8 @@ lint: venv
 # worker would add load beyond the condition they test (docs/development.md, Tests);
 # so do the `alone` tests, which match a live run against another by their timing.
 test: lint
-	$(VPY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not loaded and not alone" test
-	$(VPY) -m pytest -q -m "loaded or alone" test
+	$(VPY) -m pytest -q --durations=15 -n $(TEST_WORKERS) --dist loadfile -m "not loaded and not alone" test
+	$(VPY) -m pytest -q --durations=10 -m "loaded or alone" test
 
 demo: venv
 	$(VENV)/bin/cbf-filter demo

@@ -13,6 +13,7 @@ from freshproc import in_fresh_process
 from test_sweep import quiet_sweep
 
 
+@pytest.mark.alone  # Ray gives its raylet a fixed 30 s to register: not met beside a second worker
 def test_ray_gives_the_local_results(tmp_path):
     try:
         import ray  # noqa: F401
