@@ -54,6 +54,7 @@ def test_a_stamp_running_backwards_is_refused():
 def test_lag_is_the_delivery_delay_on_this_clock_and_after_a_new_time_base():
     g = gate()
     assert g.check(np.zeros(2), 1000 * MS, 1.0)
+    assert g.lag(1000 * MS, 1002 * MS) == pytest.approx(0.002)  # on this clock
     assert g.lag(1000 * MS, 1300 * MS) == pytest.approx(0.3)  # 300 ms late: not capped
     assert g.lag(0, 1300 * MS) == 0.0  # unstamped
     assert g.lag(1400 * MS, 1300 * MS) == 0.0  # ahead of this clock
@@ -73,3 +74,20 @@ def test_lag_is_the_delivery_delay_on_this_clock_and_after_a_new_time_base():
     assert g.lag(stamp + 10 * MS, clock + 10 * MS + 80 * MS) == pytest.approx(0.08)
     assert g.lag(stamp + 20 * MS, clock + 20 * MS - 1 * MS) == 0.0  # 1 ms faster: new offset
     assert g.lag(stamp + 30 * MS, clock + 30 * MS) == pytest.approx(0.001)
+
+
+def test_a_stream_that_starts_long_ago_is_on_another_clock():
+    """A bag replayed with its original stamps (minutes back): its delays, not its age."""
+    g = gate()
+    past = 1000 * MS
+    clock = past + 300_000 * MS  # five minutes later
+    assert g.check(np.zeros(2), past, 300.0)
+    assert g.lag(past, clock) == 0.0
+    assert g.check(np.zeros(2), past + 10 * MS, 300.01)
+    assert g.lag(past + 10 * MS, clock + 10 * MS + 60 * MS) == pytest.approx(0.06)
+    # a stream that starts on this clock stays on it: 300 ms late later is 300 ms old
+    g = gate()
+    assert g.check(np.zeros(2), clock, 300.0)
+    assert g.lag(clock, clock + 2 * MS) == pytest.approx(0.002)
+    assert g.check(np.zeros(2), clock + 10 * MS, 300.01)
+    assert g.lag(clock + 10 * MS, clock + 310 * MS) == pytest.approx(0.3)

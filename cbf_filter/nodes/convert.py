@@ -98,9 +98,11 @@ class JointStateGate:
     - a stamp older than the last accepted one (both non-zero). A new time
       base (a publisher that restarted its clock) is accepted once its own
       stamps have advanced consistently for more than ``timeout`` seconds;
-      a stream running backwards never is. The stamps of a new time base are
-      on another clock: :meth:`lag` measures them against the smallest
-      delay seen since it was taken, not against this clock;
+      a stream running backwards never is. The stamps of a new time base,
+      like a stream whose first stamp is already older than ``timeout`` (a
+      bag replayed with its original stamps), are on another clock:
+      :meth:`lag` measures them against the smallest delay seen, not
+      against this clock;
     - a jump: some joint moved more than ``max_jump + 3 · v_j · dt`` (``dt``:
       the larger of the stamp and arrival intervals; continuous joints the
       short way round). Once ``confirm`` consecutive messages agree with
@@ -118,9 +120,12 @@ class JointStateGate:
         self._cand: list[tuple[np.ndarray, float]] = []  # a jump being confirmed
         # Offset (s) of the stamps' clock behind this one: None while they are
         # on this clock (the ROS default: one machine, or synced, or sim time);
-        # set when a new time base is taken, lowered to the smallest delay seen.
+        # set when a new time base is taken, or when the first stamped message
+        # is already more than ``timeout`` old (a bag replayed with its
+        # original stamps), then lowered to the smallest delay seen.
         self.offset: float | None = None
         self._new_base = False
+        self._first = True  # no stamped message measured yet
 
     def _excess(self, q, q0, dt: float) -> tuple[np.ndarray, np.ndarray]:
         d = np.asarray(q, dtype=float) - q0
@@ -169,8 +174,10 @@ class JointStateGate:
     def lag(self, stamp: int, clock_ns: int) -> float:
         """Delivery delay (s, ≥ 0) of the message just accepted with ``stamp``
         (ns), read at ``clock_ns`` on this node's clock: ``clock − stamp``,
-        less the offset of a time base taken since (0 unstamped). Not capped:
-        a state delivered a second late is a second old.
+        less the offset of a foreign time base (a restarted clock, or a first
+        stamp already older than ``timeout``: see ``offset``; 0 unstamped).
+        Not capped: on this clock a state delivered a second late is a second
+        old.
 
         Args:
             stamp: the accepted message's header stamp [ns], 0 when unstamped.
@@ -181,9 +188,10 @@ class JointStateGate:
         if not stamp:
             return 0.0
         raw = (clock_ns - stamp) * 1e-9
-        if self._new_base:
+        if self._new_base or (self._first and raw > self.timeout):
             self.offset, self._new_base = raw, False
-        elif self.offset is not None:
+        self._first = False
+        if self.offset is not None:
             self.offset = min(self.offset, raw)
         return max(raw - (self.offset or 0.0), 0.0)
 
