@@ -14,6 +14,7 @@ from visualization_msgs.msg import Marker
 
 GEN3 = 'package://cbf_filter/urdf/gen3.urdf'
 BOOT = 60.0  # s: a node's first output on a loaded machine (cold imports), not a timing claim
+EVENTUALLY = 10.0  # s: a running node's reaction to an input, on a loaded machine (not a timing claim)
 
 
 def gen3_overrides() -> list:

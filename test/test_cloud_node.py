@@ -21,7 +21,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 
 from cbf_filter.nodes.cloud_msg import cloud_message
 from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS
-from rosproc import start_node, stop_node
+from rosproc import EVENTUALLY, start_node, stop_node
 from test_nodes import START, Probe, ros  # noqa: F401 (ros: the probe fixture)
 
 COL = {f: i for i, f in enumerate(STATUS_FIELDS)}
@@ -112,7 +112,7 @@ def cloud_node(ros, tmp_path_factory, request):  # noqa: F811
 def test_no_cloud_yet_is_waiting_with_zero(cloud_node):
     probe, p = cloud_node
     assert probe.wait_state('waiting'), p.log.read_text()
-    assert probe.wait_cmd(lambda c: np.all(c == 0.0), 2.0)
+    assert probe.wait_cmd(lambda c: np.all(c == 0.0), EVENTUALLY)
     assert probe.wait_reason('no cloud received yet'), probe.cloud_values()
     assert probe.cloud_diag[-1].level == b'\x01'
 
@@ -122,13 +122,13 @@ def test_a_cloud_then_none_is_fresh_then_stale(cloud_node):
     probe.stream = FAR
     assert probe.wait(lambda: probe.state() in (STATE_CODES['fast'], STATE_CODES['constructed']),
                       10.0), (probe.state(), probe.cloud_values(), p.log.read_text()[-2000:])
-    assert probe.wait_cmd(lambda c: np.allclose(c, probe.u), 3.0)  # far cloud: unchanged
+    assert probe.wait_cmd(lambda c: np.allclose(c, probe.u), EVENTUALLY)  # far cloud: unchanged
     vals = probe.cloud_values()
     assert int(vals['cloud_accepted']) >= 1 and int(vals['cloud_voxels']) > 0, vals
     probe.stream = None
-    assert probe.wait_state('stale', 3.0), probe.cloud_values()
+    assert probe.wait_state('stale', EVENTUALLY), probe.cloud_values()
     assert probe.wait_reason('cloud_timeout 0.5 s')
-    assert probe.wait_cmd(lambda c: np.all(c == 0.0), 2.0)
+    assert probe.wait_cmd(lambda c: np.all(c == 0.0), EVENTUALLY)
 
 
 @pytest.mark.parametrize('kind, reason', [
@@ -156,7 +156,7 @@ def test_a_bad_cloud_is_refused_with_its_reason_until_a_good_one(cloud_node, kin
     assert probe.wait_reason(reason), probe.cloud_values()
     text = probe.cloud_values()['cloud_reason']
     assert '\n' not in text and probe.cloud_diag[-1].level == b'\x02'
-    assert probe.wait_cmd(lambda c: np.all(c == 0.0), 2.0)
+    assert probe.wait_cmd(lambda c: np.all(c == 0.0), EVENTUALLY)
     assert len(probe.cmds) > k  # the tick went on
     probe.stream = FAR  # the next good cloud ends it
     assert probe.wait(lambda: probe.state() in (STATE_CODES['fast'], STATE_CODES['constructed']),
@@ -290,20 +290,20 @@ def test_a_stalled_then_killed_child_makes_the_cloud_stale_and_the_output_zero(p
     try:
         assert probe.wait_state('stale', 5.0), probe.cloud_values()
         assert probe.wait_reason('preprocessing process silent for'), probe.cloud_values()
-        assert probe.wait_cmd(lambda c: np.all(c == 0.0), 2.0)
+        assert probe.wait_cmd(lambda c: np.all(c == 0.0), EVENTUALLY)
     finally:
         os.kill(pid, signal.SIGCONT)
     assert probe.wait(lambda: probe.state() in FRESH, 10.0), probe.cloud_values()
-    assert probe.wait_cmd(lambda c: np.allclose(c, probe.u), 3.0)
+    assert probe.wait_cmd(lambda c: np.allclose(c, probe.u), EVENTUALLY)
     k = len(probe.cmds)
     os.kill(pid, signal.SIGKILL)
     assert probe.wait_reason('exited with code -9', 5.0), probe.cloud_values()
     # (/diagnostics and ~/status are two topics: the status row of the tick that
     # saw the exit may arrive after the diagnostics that report it)
-    assert probe.wait_state('stale', 2.0), probe.cloud_values()
+    assert probe.wait_state('stale', EVENTUALLY), probe.cloud_values()
     text = probe.cloud_values()['cloud_reason']
     assert '\n' not in text and probe.cloud_diag[-1].level == b'\x01', text  # stale: WARN
-    assert probe.wait_cmd(lambda c: np.all(c == 0.0), 2.0)
+    assert probe.wait_cmd(lambda c: np.all(c == 0.0), EVENTUALLY)
     probe.spin(1.0)  # clouds keep coming: nothing revives the dead input, the tick goes on
     assert probe.state() == STATE_CODES['stale'] and len(probe.cmds) > k + 50
     assert stop_node(p) == 0, p.log.read_text()[-2000:]

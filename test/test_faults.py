@@ -258,7 +258,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS  # noqa: E402
-from rosproc import sphere_marker, start_node, stop_node  # noqa: E402
+from rosproc import EVENTUALLY, sphere_marker, start_node, stop_node  # noqa: E402
 
 JOINTS = [f"joint_{i}" for i in range(1, 8)]
 U_OK = np.array([0.05, -0.05, 0.05, 0.05, -0.05, 0.05, 0.05])
@@ -623,7 +623,7 @@ def test_node_state_new_time_base_is_taken(drv):
     k = len(drv.status)
     assert drv.wait(lambda: any(int(s[COL["state"]]) == STATE_CODES["invalid"]
                                 for _, s in drv.status[k:]), 2.0)
-    assert drv.wait(lambda: drv.status[-1][1][COL["state"]] in NORMAL, 3.0), drv.status[-1]
+    assert drv.wait(lambda: drv.status[-1][1][COL["state"]] in NORMAL, EVENTUALLY), drv.status[-1]
     drv.check_outputs(since)
     drv.diag_names(since, "stamp", "older")
     drv.normal()
@@ -862,7 +862,7 @@ def test_node_ten_thousand_markers_refused(drv):
 
     def restore(d):
         d.markers(_marker(0, action=Marker.DELETEALL, ns="many"))
-        assert d.wait(lambda: d.status[-1][1][COL["state"]] in NORMAL, 3.0), d.status[-1]
+        assert d.wait(lambda: d.status[-1][1][COL["state"]] in NORMAL, EVENTUALLY), d.status[-1]
 
     since = drv.mark()
     fault(drv, inject, "10000 markers", "max_obstacles 256", "refused as a whole",
@@ -898,7 +898,7 @@ def test_node_overrun_many_obstacles_and_shutdown(tmp_path, node_scene_file, rob
         d.spin(0.5)
         d.check_outputs(since)
         d.markers(_marker(0, action=Marker.DELETEALL, ns="many"))
-        assert d.wait(lambda: d.diag[-1][2].get("obstacles") == "1", 3.0), d.diag[-1:]
+        assert d.wait(lambda: d.diag[-1][2].get("obstacles") == "1", EVENTUALLY), d.diag[-1:]
         d.normal(timeout=3.0)
         _alive(d)
     finally:

@@ -25,7 +25,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS
-from rosproc import gen3_overrides, start_node, stop_node
+from rosproc import EVENTUALLY, gen3_overrides, start_node, stop_node
 from test_nodes import START, Probe, is_zero, ros  # noqa: F401 (ros: the probe's fixture)
 
 COL = {f: i for i, f in enumerate(STATUS_FIELDS)}
@@ -94,8 +94,8 @@ def test_runtime_changes_only_tighten_by_default(ros, tmp_path):
                           5.0)
         assert all(ln.startswith('[WARN]') for ln in _warn_lines(p, 'parameter change refused'))
         # nothing was taken: the old bound holds, state fast, no change listed
-        assert probe.wait_cmd(_bounded_by(0.5), 3.0), probe.last_cmd()
-        assert probe.wait(lambda: probe.status[-1][COL['state']] == STATE_CODES['fast'], 3.0)
+        assert probe.wait_cmd(_bounded_by(0.5), EVENTUALLY), probe.last_cmd()
+        assert probe.wait(lambda: probe.status[-1][COL['state']] == STATE_CODES['fast'], EVENTUALLY)
         assert _values(probe.diag[-1])['runtime_changes'] == 'none'
         _tighten(probe, p)
         assert _level(probe.diag[-1]) == 0, probe.diag[-1].message  # tightening is no warning

@@ -19,7 +19,7 @@ from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS
-from rosproc import BOOT, probe_node, sphere_marker, start_node, stop_node
+from rosproc import BOOT, EVENTUALLY, probe_node, sphere_marker, start_node, stop_node
 
 JOINTS = [f'joint_{i}' for i in range(1, 8)]
 START = [0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57]
@@ -179,20 +179,20 @@ def test_nothing_before_inputs_stale_and_clean_shutdown(ros, tmp_path):
         # stale nominal command
         probe.u = None
         t_last = probe.t_last_u
-        assert probe.wait(lambda: is_zero(probe.last_cmd()), 2.0)
+        assert probe.wait(lambda: is_zero(probe.last_cmd()), EVENTUALLY)
         t_zero = next(t for t, c in probe.cmds if t > t_last and is_zero(c))
         assert t_zero - t_last < TIMEOUT + 2 / RATE + 0.08, t_zero - t_last
-        assert probe.wait(lambda: 'nominal command is' in probe.diag[-1].message, 1.0)
-        assert probe.wait(lambda: probe.status[-1][COL['state']] == STATE_CODES['stale'], 1.0)
+        assert probe.wait(lambda: 'nominal command is' in probe.diag[-1].message, EVENTUALLY)
+        assert probe.wait(lambda: probe.status[-1][COL['state']] == STATE_CODES['stale'], EVENTUALLY)
         # recovery, then a stale joint state
         probe.u = u
-        assert probe.wait_cmd(lambda c: np.allclose(c, u), 2.0)
+        assert probe.wait_cmd(lambda c: np.allclose(c, u), EVENTUALLY)
         probe.q = None
         t_last = probe.t_last_q
-        assert probe.wait(lambda: is_zero(probe.last_cmd()), 2.0)
+        assert probe.wait(lambda: is_zero(probe.last_cmd()), EVENTUALLY)
         t_zero = next(t for t, c in probe.cmds if t > t_last and is_zero(c))
         assert t_zero - t_last < TIMEOUT + 2 / RATE + 0.08, t_zero - t_last
-        assert probe.wait(lambda: 'joint state is' in probe.diag[-1].message, 1.0)
+        assert probe.wait(lambda: 'joint state is' in probe.diag[-1].message, EVENTUALLY)
     finally:
         t0 = time.monotonic()
         rc = stop_node(p)
@@ -239,18 +239,18 @@ def test_bad_input_refused_then_recovers(filt, label, which, value, warning):
     probe, p = filt
     good_u, good_q = np.full(7, 0.2), probe.joint_state(START)
     probe.u, probe.q = good_u, good_q
-    assert probe.wait_cmd(lambda c: np.allclose(c, good_u), 3.0)
+    assert probe.wait_cmd(lambda c: np.allclose(c, good_u), EVENTUALLY)
     if which == 'u':
         probe.u = value
     else:
         probe.q = probe.joint_state(*value)
-    assert probe.wait_cmd(is_zero, 2.0), f'{label}: output not zero'
+    assert probe.wait_cmd(is_zero, EVENTUALLY), f'{label}: output not zero'
     probe.spin(0.2)
     assert all(is_zero(c) for _, c in probe.cmds[-10:])
-    assert probe.wait(lambda: probe.status[-1][COL['state']] == STATE_CODES['invalid'], 1.0)
+    assert probe.wait(lambda: probe.status[-1][COL['state']] == STATE_CODES['invalid'], EVENTUALLY)
     assert _log_has(p, warning, 3.0, probe), f'no warning "{warning}"'
     probe.u, probe.q = good_u, good_q
-    assert probe.wait_cmd(lambda c: np.allclose(c, good_u), 2.0), f'{label}: no recovery'
+    assert probe.wait_cmd(lambda c: np.allclose(c, good_u), EVENTUALLY), f'{label}: no recovery'
     assert all(np.all(np.isfinite(c)) for _, c in probe.cmds)
 
 
@@ -264,7 +264,7 @@ def test_runtime_parameters(filt):
                           and np.isclose(c[6], vmax), 2.0)
     (r,) = probe.set_params(method='passthrough')
     assert r.successful, r.reason
-    assert probe.wait(lambda: probe.status[-1][COL['state']] == STATE_CODES['passthrough'], 2.0)
+    assert probe.wait(lambda: probe.status[-1][COL['state']] == STATE_CODES['passthrough'], EVENTUALLY)
     refused = {'risk': 1.0, 'velocity_scale': 0.0, 'method': 'fastest', 'kappa': -1.0,
                'margin': 0.01, 'samples': -5, 'command_timeout': 0.0}
     for name, value in refused.items():
@@ -275,36 +275,36 @@ def test_runtime_parameters(filt):
     assert r.successful
     results = probe.set_params(method='sampled_cbf', samples=100)
     assert all(r.successful for r in results), [r.reason for r in results]
-    assert probe.wait(lambda: probe.status[-1][COL['state']] == STATE_CODES['fast'], 2.0)
-    assert probe.wait_cmd(lambda c: np.allclose(c, 0.2), 2.0)
+    assert probe.wait(lambda: probe.status[-1][COL['state']] == STATE_CODES['fast'], EVENTUALLY)
+    assert probe.wait_cmd(lambda c: np.allclose(c, 0.2), EVENTUALLY)
 
 
 def test_obstacles_change_the_command(filt, near_ball):
     probe, p = filt
     q, u = near_ball
     probe.q, probe.u = probe.joint_state(q), u
-    assert probe.wait_cmd(lambda c: np.allclose(c, u), 3.0), 'no obstacle: expected u_nom'
+    assert probe.wait_cmd(lambda c: np.allclose(c, u), EVENTUALLY), 'no obstacle: expected u_nom'
     probe.pub_obs.publish(marker(1))
-    assert probe.wait_cmd(lambda c: np.linalg.norm(c - u) > 0.1, 2.0), \
+    assert probe.wait_cmd(lambda c: np.linalg.norm(c - u) > 0.1, EVENTUALLY), \
         'the ball did not change the command'
-    assert probe.wait(lambda: probe.status[-1][COL['h']] < 0.01, 1.0)  # the ball is nearest
+    assert probe.wait(lambda: probe.status[-1][COL['h']] < 0.01, EVENTUALLY)  # the ball is nearest
     probe.pub_obs.publish(marker(1, action=Marker.DELETE))
-    assert probe.wait_cmd(lambda c: np.allclose(c, u), 2.0)
+    assert probe.wait_cmd(lambda c: np.allclose(c, u), EVENTUALLY)
     # bad size and foreign frame: refused, zero until corrected or deleted
     probe.pub_obs.publish(marker(2, scale=(-0.1, 0.1, 0.1), pos=(2.0, 2.0, 2.0)))
-    assert probe.wait_cmd(is_zero, 2.0)
+    assert probe.wait_cmd(is_zero, EVENTUALLY)
     assert _log_has(p, "marker 'test/2': scale.x must be positive", 3.0, probe)
     probe.pub_obs.publish(marker(2, pos=(2.0, 2.0, 2.0)))
-    assert probe.wait_cmd(lambda c: np.allclose(c, u), 2.0)
+    assert probe.wait_cmd(lambda c: np.allclose(c, u), EVENTUALLY)
     probe.pub_obs.publish(marker(3, frame='world', pos=(2.0, 2.0, 2.0)))
-    assert probe.wait_cmd(is_zero, 2.0)
+    assert probe.wait_cmd(is_zero, EVENTUALLY)
     assert _log_has(p, "frame 'world' is not the scene frame 'base_link'", 3.0, probe)
     probe.pub_obs.publish(marker(0, action=Marker.DELETEALL, ns=''))
-    assert probe.wait_cmd(lambda c: np.allclose(c, u), 2.0)
+    assert probe.wait_cmd(lambda c: np.allclose(c, u), EVENTUALLY)
     probe.pub_obs.publish(marker(4, mtype=Marker.CUBE, scale=(0.1, 0.1, 0.1)))
-    assert probe.wait_cmd(lambda c: np.linalg.norm(c - u) > 0.1, 2.0)
+    assert probe.wait_cmd(lambda c: np.linalg.norm(c - u) > 0.1, EVENTUALLY)
     probe.pub_obs.publish(marker(0, action=Marker.DELETEALL, ns='test'))
-    assert probe.wait_cmd(lambda c: np.allclose(c, u), 2.0)
+    assert probe.wait_cmd(lambda c: np.allclose(c, u), EVENTUALLY)
 
 
 @pytest.mark.parametrize('args,message', [
