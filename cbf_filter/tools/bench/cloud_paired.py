@@ -19,7 +19,6 @@ commands differ between the trees (0 for a change meant to be exact).
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import sys
 import tempfile
@@ -35,7 +34,7 @@ from ...core.safety_filter import FilterConfig, SafetyFilter
 from ...core.scene import load_scene
 from . import SCENE_FILTER_DEFAULTS
 from .cloud import CloudOptions
-from .paired import export_core
+from .paired import export_core, load_average, paired_parser
 from .runner import robot_files, run_bench
 
 
@@ -127,11 +126,7 @@ def one_pass(runs: dict, filters: dict, p: int) -> tuple[dict, int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m cbf_filter.tools.bench.cloud_paired",
-                                description=__doc__.split("\n\n")[0])
-    p.add_argument("--ref", required=True, help="reference commit")
-    p.add_argument("--scene", default="box_in_path,person_crossing")
-    p.add_argument("--seed", type=int, default=0)
+    p = paired_parser("cbf_filter.tools.bench.cloud_paired", __doc__, "box_in_path,person_crossing")
     p.add_argument("--passes", type=int, default=2, help="replays (the smallest time per tick kept)")
     a = p.parse_args(argv)
     here = Path(__file__).resolve().parents[3]
@@ -142,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
             kw = dict(SCENE_FILTER_DEFAULTS.get(scene_path(scene).stem, {}), method="sampled_cbf")
             runs = {kind: record(scene, kw, a.seed, kind == "cloud") for kind in ("cloud", "prim")}
             print(f"{scene}: {len(runs['cloud'])} cloud ticks, {len(runs['prim'])} primitive "
-                  f"ticks; load average {Path('/proc/loadavg').read_text().split()[0]} at the start")
+                  f"ticks; load average {load_average()} at the start")
             best: dict = {}
             differing = 0
             for k in range(a.passes):
@@ -159,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
                       f" | primitives median {np.median(r):.3f} p99 {np.percentile(r, 99):.2f} ms"
                       f" | ratio median {np.median(c) / np.median(r):.2f}"
                       f" p99 {np.percentile(c, 99) / np.percentile(r, 99):.2f}")
-            print(f"  load average {Path('/proc/loadavg').read_text().split()[0]} at the end")
+            print(f"  load average {load_average()} at the end")
     return 0
 
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import subprocess
 import sys
 import tempfile
@@ -114,13 +115,25 @@ def replay(ticks: list[tuple], filters: dict, reps: int) -> tuple[dict, int]:
     return best, differing
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m cbf_filter.tools.bench.paired",
-                                description=__doc__.split("\n\n")[0])
+def paired_parser(module: str, doc: str, scenes: str) -> argparse.ArgumentParser:
+    """The options both paired benches take: ``--ref``, ``--scene`` (default
+    ``scenes``) and ``--seed``; ``python -m <module>``, described by ``doc``'s
+    first paragraph."""
+    p = argparse.ArgumentParser(prog=f"python -m {module}", description=doc.split("\n\n")[0])
     p.add_argument("--ref", required=True, help="reference commit")
-    p.add_argument("--scene", default="window,panda_block,ur5_block")
-    p.add_argument("--trials", type=int, default=1)
+    p.add_argument("--scene", default=scenes)
     p.add_argument("--seed", type=int, default=0)
+    return p
+
+
+def load_average() -> str:
+    """The 1-minute load average, for the lines that open and close a run."""
+    return f"{os.getloadavg()[0]:.2f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = paired_parser("cbf_filter.tools.bench.paired", __doc__, "window,panda_block,ur5_block")
+    p.add_argument("--trials", type=int, default=1)
     p.add_argument("--reps", type=int, default=2, help="runs of each tick per tree (the smallest kept)")
     a = p.parse_args(argv)
     if a.reps < 1 or a.trials < 1:
@@ -129,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="cbf_paired_") as tmp:
         ref_core = export_core(a.ref, here, Path(tmp))
         sys.path.insert(0, tmp)
-        print(f"load average {Path('/proc/loadavg').read_text().split()[0]} at the start")
+        print(f"load average {load_average()} at the start")
         for scene in [s for s in a.scene.split(",") if s]:
             kw = dict(SCENE_FILTER_DEFAULTS.get(scene_path(scene).stem, {}))
             kw["method"] = "sampled_cbf"
@@ -147,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"(min of {a.reps}) ref -> current: median {np.median(o):.2f} -> {np.median(n):.2f}, "
                   f"p99 {np.percentile(o, 99):.2f} -> {np.percentile(n, 99):.2f}, mean "
                   f"{o.mean():.2f} -> {n.mean():.2f} (ratio of means {o.mean() / n.mean():.3f})")
-        print(f"load average {Path('/proc/loadavg').read_text().split()[0]} at the end")
+        print(f"load average {load_average()} at the end")
     return 0
 
 
