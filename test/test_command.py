@@ -1,4 +1,6 @@
 """The command's validity: the profile that ends at rest and its messages."""
+import math
+
 import numpy as np
 import pytest
 
@@ -58,10 +60,10 @@ def test_trajectory_errors_name_the_field():
         trajectory_arrays(msg, ['a', 'b'])
 
 
-def test_a_command_starts_at_publication_but_no_later_than_one_period_after_its_tick():
+def test_a_velocity_command_starts_at_publication_but_no_later_than_d_after_its_tick():
     from cbf_filter.core.command import command_start
     from cbf_filter.core.safety_filter import FilterConfig
-    assert FilterConfig(command_validity=0.015).start_delay == pytest.approx(0.01)
+    assert FilterConfig(command_validity=0.015).start_delay == pytest.approx(0.02)  # 2 periods
     assert FilterConfig().start_delay == 0.0  # no validity: one period from the tick, in sim
     assert command_start(1_000, 1_004, 10) == 1_004  # on time: from publication
     assert command_start(1_000, 1_018, 10) == 1_010  # later than D: D after the tick
@@ -99,3 +101,77 @@ def test_realtime_arm_executes_a_slow_ticks_whole_step(monkeypatch, compute):
     lost = max(compute - cfg.start_delay, 0.0)
     assert np.allclose(q - q0, u * (cfg.horizon - lost))
 
+
+
+def _executed(segments, profile, a, b, steps=2000):
+    """What an arm that runs each trajectory from its stamp until the next
+    one's moves over [a, b], by fine integration (independent of the plan's
+    closed form)."""
+    ts = np.linspace(a, b, steps + 1)
+    mid = 0.5 * (ts[1:] + ts[:-1])
+    out = np.zeros(len(segments[0][1]))
+    for t, dt in zip(mid, np.diff(ts)):
+        live = [(s, u) for s, u in segments if s <= t]
+        if live:
+            s, u = live[-1]
+            out += u * float(profile.speed(t - s)) * dt
+    return out
+
+
+def test_the_plan_predicts_what_the_sent_trajectories_move_the_arm_by():
+    """q̂(S) = q(τ) + ∫ v: the plan's closed form equals the motion of an arm
+    that runs each trajectory from its stamp, for a measurement older than
+    the last command's start, between ticks, and after a gap in which the
+    last command came to rest."""
+    from cbf_filter.core.command import CommandPlan, ValidityProfile
+    prof = ValidityProfile(0.015, 0.01)
+    plan = CommandPlan(prof)
+    rng = np.random.default_rng(3)
+    segs = []
+    for k in range(6):
+        s, u = 0.02 + 0.01 * k, rng.uniform(-1, 1, 3)
+        plan.push(s, u)
+        segs.append((s, u))
+    q = rng.uniform(-1, 1, 3)
+    for tau, at in ((0.043, 0.09), (0.061, 0.075), (0.02, 0.2), (0.05, 0.05)):
+        want = q + _executed(segs, prof, tau, at)
+        assert np.allclose(plan.predict(q, tau, at), want, atol=1e-4), (tau, at)  # (the sum)
+
+
+def test_one_bad_prediction_is_not_carried_into_the_next():
+    """The prediction is the measurement plus the plan's motion: an error in
+    one measurement moves that tick's prediction only (a prediction fed back
+    into the next one oscillated and grew without bound in a loaded demo)."""
+    from cbf_filter.core.command import CommandPlan, ValidityProfile
+    plan = CommandPlan(ValidityProfile(0.015, 0.01))
+    for k in range(4):
+        plan.push(0.01 * k, np.array([0.5]))
+    good = plan.predict(np.array([1.0]), 0.03, 0.05)
+    bad = plan.predict(np.array([1.1]), 0.03, 0.05)  # a disturbed measurement
+    plan.push(0.04, np.array([0.5]))
+    after = plan.predict(np.array([1.0]), 0.04, 0.06)
+    assert bad - good == pytest.approx(0.1)
+    assert bad - good == pytest.approx(0.1)  # (predict changes nothing in the plan)
+    segs = [(0.01 * k, np.array([0.5])) for k in range(5)]
+    want = 1.0 + _executed(segs, plan.profile, 0.04, 0.06)  # as if the bad one never was
+    assert after == pytest.approx(want, abs=1e-5)
+
+
+def test_the_filter_predicts_from_its_plan_only_on_the_trajectory_route():
+    """record_command with the trajectory's first point: the state is
+    predicted over [t − q_age, t + D] from the plan; without it (velocity
+    route), over q_age with the last command."""
+    from cbf_filter.core.paths import default_urdf
+    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
+    robot = Robot.from_file(default_urdf())
+    q, u = robot.clamp_positions(np.zeros(robot.n)), np.full(robot.n, 0.1)
+    velocity = SafetyFilter(robot, None, FilterConfig(command_validity=0.015))
+    velocity.record_command(u)
+    assert np.allclose(velocity.predict(q, 1.0, 0.005), q + u * 0.005)
+    traj = SafetyFilter(robot, None, FilterConfig(command_validity=0.015))
+    for k in range(3):
+        traj.record_command(u, q, 0.97 + 0.01 * k)  # stamped t + D = 0.99, 1.00, 1.01
+    # From the stamp (0.995) to the next start (1.02): 25 ms of u (each held 10 ms).
+    assert np.allclose(traj.predict(q, 1.0, 0.005), q + u * 0.025)
+    assert np.allclose(traj.predict(q, 1.0, math.nan), q)  # no age: as measured

@@ -87,6 +87,74 @@ class ValidityProfile:
         return t, q[None, :] + phi[:, None] * u[None, :], s[:, None] * u[None, :]
 
 
+@dataclass(frozen=True)
+class PlanSegment:
+    """One sent command: velocity ``u·φ'(t − start)`` from ``start`` on."""
+
+    start: float  # s, on the filter's clock (step's t)
+    u: np.ndarray  # its velocity (rad/s)
+
+
+class CommandPlan:
+    """The trajectories the trajectory route sent, as velocity over time.
+
+    Each command ``k`` of a tick at ``t_k`` is a trajectory stamped ``S_k =
+    t_k + D``; the controller runs command ``k − 1`` until ``S_k`` and then
+    ``k``'s profile, so the arm's velocity at any time is the plan's
+    ``v(t) = u_j·φ'(t − S_j)`` for the newest ``S_j ≤ t``. The state at the
+    next command's start is the measured state plus what the plan commanded
+    since its stamp,
+
+        q̂(S) = q(τ) + ∫_τ^S v(t) dt,
+
+    exact for an arm that executes its trajectories (whatever their first
+    points say), and with no feedback from one prediction to the next: an
+    error (a late trajectory, a lagging drive) is not carried forward, the
+    next measurement replaces it.
+    """
+
+    def __init__(self, profile: ValidityProfile, depth: int = 8) -> None:
+        self.profile = profile
+        self.depth = depth
+        self.segments: list[PlanSegment] = []
+
+    def __len__(self) -> int:
+        return len(self.segments)
+
+    def push(self, start: float, u: np.ndarray) -> None:
+        """A command sent: from ``start`` on it is in force (the newest wins)."""
+        self.segments.append(PlanSegment(float(start), np.array(u, dtype=float)))
+        del self.segments[:-self.depth]
+
+    def travel(self, a: float, b: float) -> np.ndarray:
+        """``∫_a^b v(t) dt`` (rad): each segment over its part of ``[a, b]``
+        (nothing before the oldest kept)."""
+        segs = self.segments
+        out = np.zeros_like(segs[0].u)
+        for i, seg in enumerate(segs):
+            end = segs[i + 1].start if i + 1 < len(segs) else math.inf
+            lo, hi = max(a, seg.start), min(b, end)
+            if hi > lo:
+                out += seg.u * float(self.profile.travel(hi - seg.start)
+                                     - self.profile.travel(lo - seg.start))
+        return out
+
+    def predict(self, q: np.ndarray, tau: float, at: float) -> np.ndarray:
+        """``q̂(at) = q + ∫_τ^at v`` (see the class).
+
+        Args:
+            q: measured joint positions, stamped ``tau`` (s, the plan's clock).
+            tau: the measurement's time.
+            at: when the next command starts.
+        Returns:
+            the predicted positions (n,); ``q`` when the plan is empty.
+        """
+        q = np.asarray(q, dtype=float)
+        if not self.segments or at <= tau:
+            return q
+        return q + self.travel(tau, at)
+
+
 def command_start(tick_start: float, published: float, start_delay: float) -> float:
     """When a command's profile starts: ``min(published, tick_start + D)``.
 

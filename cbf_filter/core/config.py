@@ -80,16 +80,22 @@ class FilterConfig:
 
     @property
     def start_delay(self) -> float:
-        """D (s): a command starts acting by ``D`` after its tick started
-        (:func:`~.command.command_start`: at its publication, at most one
-        period late), so it acts within ``[t, t + D + T + dt/2]`` and what
-        moves is kept clear until then. 0 without a validity (simulation:
-        each command acts for one period from its tick)."""
-        return self.dt if self.command_validity > 0 else 0.0
+        """D (s): a command starts acting ``D`` after its tick started (the
+        trajectory route: exactly then; the velocity route: at its
+        publication, at most ``D`` late, :func:`~.command.command_start`), so
+        it acts within ``[t, t + D + T + dt/2]`` and what moves is kept clear
+        until then. Two periods: a tick that computes up to a period and a
+        half (a constructed tick on a loaded machine) still reaches the
+        controller before its start. 0 without a validity (simulation: each
+        command acts for one period from its tick)."""
+        return START_DELAY_PERIODS * self.dt if self.command_validity > 0 else 0.0
 
     def sample_count(self) -> int:
         return self.samples or sample_count(self.risk, self.beta, self.risk_dim)
 
+
+#: D = this many periods (:attr:`FilterConfig.start_delay`).
+START_DELAY_PERIODS = 2
 
 _POSITIVE = Number(lo=0.0, lo_open=True)
 _NON_NEGATIVE = Number(lo=0.0)

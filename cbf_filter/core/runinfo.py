@@ -80,12 +80,16 @@ TICK_VECTORS: tuple[str, ...] = (
 #: joint state the cloud was self-filtered at. Optional in older bags.
 TICK_CLOUD_SCALARS: tuple[str, ...] = ("cloud_stamp", "cloud_t")
 TICK_CLOUD_VECTORS: tuple[str, ...] = ("cloud_q",)
+#: The trajectory's first point (trajectory route: the command joins the
+#: filter's plan, ``SafetyFilter.record_command``; nan: velocity route). Optional in older bags.
+TICK_PLAN_VECTORS: tuple[str, ...] = ("q_cmd",)
 
 
 def tick_layout(n: int) -> list[tuple[str, int]]:
     """(label, size) of every ``~/tick_input`` field for ``n`` joints."""
     return ([(k, 1) for k in TICK_SCALARS] + [(k, n) for k in TICK_VECTORS]
-            + [(k, 1) for k in TICK_CLOUD_SCALARS] + [(k, n) for k in TICK_CLOUD_VECTORS])
+            + [(k, 1) for k in TICK_CLOUD_SCALARS] + [(k, n) for k in TICK_CLOUD_VECTORS]
+            + [(k, n) for k in TICK_PLAN_VECTORS])
 
 
 def decode_tick(layout: Sequence[tuple[str, int]], data: Sequence[float]) -> dict[str, Any]:

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .command import CommandPlan, ValidityProfile
 from .config import FILTER_CHECKS, FilterConfig
 from .distance import DistanceModel, DistanceReport, ObstacleGeometry
 from .method_api import FilterResult, Method, MethodOutput, StepCertifier, TickInput
@@ -158,6 +159,10 @@ class SafetyFilter:
         self.horizon = c.horizon
         self.radius = reachable_radius(self.vmax, self.horizon)
         self._u_last = np.zeros(self.robot.n)
+        # The trajectory route's commanded positions (record_command with q_cmd):
+        # the state at the next command's start is predicted from them.
+        self.plan = CommandPlan(ValidityProfile(c.command_validity, c.dt)) \
+            if c.command_validity > 0 else None
         self._apply_offsets()  # (they depend on dt and moving_clearance_time)
 
     # --------------------------------------------------------------- tick
@@ -206,10 +211,52 @@ class SafetyFilter:
         filter's own, or a caller's whose call to :meth:`step` failed."""
         self.fallbacks += 1
 
-    def record_command(self, u: np.ndarray) -> None:
+    def record_command(self, u: np.ndarray, q_cmd: np.ndarray | None = None,
+                       t: float = math.nan) -> None:
         """The command actually sent (e.g. zeros on a stale tick); the state
-        prediction of the next tick uses it."""
+        prediction of the next tick uses it.
+
+        Args:
+            u: the velocity sent (rad/s).
+            q_cmd: for a trajectory that starts at ``t + start_delay`` from
+                ``q_cmd`` (the trajectory route), its first point: the command
+                joins the plan (:class:`~.command.CommandPlan`) and the next
+                ticks predict from it (only whether it is given and finite
+                matters here). None: a velocity command (the prediction is
+                ``q + u·age``).
+            t: the tick's time (s, step's ``t``) with ``q_cmd``.
+        """
         self._u_last = np.asarray(u, dtype=float).copy()
+        if self.plan is not None and q_cmd is not None and math.isfinite(t) \
+                and np.all(np.isfinite(q_cmd)):
+            self.plan.push(t + self.config.start_delay, self._u_last)
+
+    def predict(self, q: np.ndarray, t: float, q_age: float) -> np.ndarray:
+        """The state the tick's command starts from (with ``predict_state``).
+
+        With a plan (trajectory route): the measured state plus what the
+        sent trajectories move the arm by from its stamp to the command's
+        start ``t + D``, ``q + ∫ v`` over ``[t − q_age, t + D]``
+        (:meth:`~.command.CommandPlan.predict`).
+        Without: ``q + u_last·min(q_age, T)`` (the arm kept executing the
+        last velocity command, for no longer than it was valid).
+
+        Args:
+            q: measured joint positions (rad), ``q_age`` s old at ``t``.
+            t: the tick's time (s).
+            q_age: the measurement's age (s); nan: no prediction.
+        Returns:
+            the joint positions (n,) the command is verified from.
+        """
+        q = np.asarray(q, dtype=float)
+        if not self.config.predict_state or not math.isfinite(q_age):
+            return q
+        if self.plan is not None and len(self.plan):
+            return self.plan.predict(q, t - max(q_age, 0.0), t + self.config.start_delay)
+        if q_age > 0:
+            c_valid = self.config.command_validity > 0  # commands stop by their validity
+            return q + self._u_last * min(q_age, self.horizon if c_valid else 0.5)
+        return q
 
     def _step(self, q, u_nom, t: float, q_age: float, t0: float, horizon: float | None,
               deadline: float) -> FilterResult:
@@ -222,9 +269,7 @@ class SafetyFilter:
         if u_nom.shape != (n,) or not np.all(np.isfinite(u_nom)):
             self.count_fallback()
             return self.zero(f"invalid nominal command (need {n} finite values)")
-        c_valid = self.config.command_validity > 0  # commands stop by their validity
-        if self.config.predict_state and q_age > 0 and math.isfinite(q_age):
-            q = q + self._u_last * min(q_age, self.horizon if c_valid else 0.5)
+        q = self.predict(q, t, q_age)
         if self.scene is not None and self.scene.version != self._scene_version:
             self.set_scene(self.scene)
         T = self.horizon

@@ -66,10 +66,16 @@ class TickMixin:
         u = res.u if res is not None else np.zeros(n)
         vmax = self.robot.velocity * self.filter.config.velocity_scale
         u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else np.zeros(n)
-        self.filter.record_command(u)  # what the arm executes until the next tick
-        self.publish_command(u, res.q_used if res is not None else self.q, stamp_ns)
+        q_cmd, start = self.command_origin(res, now), self.command_start_ns(stamp_ns)
+        if (late := self.late_reason(stamp_ns, start)) is not None:
+            self.state, reason, u = 'late', late, np.zeros(n)
+        # What the arm executes until the next tick (the plan the next predicts from).
+        self.filter.record_command(u, q_cmd if self.pub_traj is not None else None,
+                                   now - self.t0)
+        self.publish_command(u, q_cmd, start)
         self.run_record.tick(cv.STATE_CODES[self.state], now - self.t0, *self.tick_inputs, self.q,
-                             self.u_nom, u_prev, res, u, cloud=self.cloud_used)
+                             self.u_nom, u_prev, res, u, cloud=self.cloud_used,
+                             q_cmd=q_cmd if self.pub_traj is not None else None)
         if res is not None and math.isfinite(res.h):
             self.min_h = min(self.min_h, res.h)
         self.last = res
@@ -116,13 +122,46 @@ class TickMixin:
             which = 'joint state is frozen (header stamp not advancing): last new one'
         return f'{which} is {age * 1e3:.0f} ms old (command_timeout {self.timeout * 1e3:g} ms)'
 
-    def publish_command(self, u: np.ndarray, q, stamp_ns: int) -> None:
-        """``u``, proven for ``T = command_validity`` from its start ``s``:
-        now, or one period after the tick's start (``stamp_ns``, ROS clock)
-        if the tick took longer (``command_start``): as a velocity array that
-        expires at ``s + T``, and as a trajectory from ``q`` stamped ``s``
-        whose whole travel is ``u·T`` (at rest at ``s + T + period/2``)."""
-        start = command_start(stamp_ns, self.get_clock().now().nanoseconds, self.delay_ns)
+    def command_origin(self, res, now: float) -> np.ndarray | None:
+        """The state the command starts from: the one step verified from (its
+        prediction for the command's start), else the prediction of the
+        measured state (a zero command held where the arm will be)."""
+        if res is not None and res.q_used is not None:
+            return res.q_used
+        if self.q is None or self.q_time is None:
+            return self.q
+        return self.filter.predict(self.q, now - self.t0, now - self.q_time + self.q_lag)
+
+    def command_start_ns(self, stamp_ns: int) -> int:
+        """When the tick's command starts (ROS clock, ns). Trajectory route:
+        always ``D`` (``start_delay``) after the tick's start ``stamp_ns``:
+        the controller runs the previous command until then, so the state
+        there is known from the plan. Velocity route (a forward controller
+        executes on arrival): the publication, at most ``D`` late
+        (``command_start``)."""
+        if self.pub_traj is not None:
+            return stamp_ns + self.delay_ns
+        return command_start(stamp_ns, self.get_clock().now().nanoseconds, self.delay_ns)
+
+    def late_reason(self, stamp_ns: int, start_ns: int) -> str | None:
+        """Why the tick's command must be zero: a trajectory published after
+        its own start (the tick ran past ``start_delay``) would be joined
+        late, with the previous command's motion in the part it skips; zero
+        stops the arm on the previous command's verified path. None: on time."""
+        if self.pub_traj is None or not self.delay_ns:
+            return None
+        now_ns = self.get_clock().now().nanoseconds
+        if now_ns <= start_ns:
+            return None
+        return (f'published {(now_ns - stamp_ns) * 1e-6:.1f} ms after the tick started, '
+                f'past its start (start_delay {self.delay_ns * 1e-6:g} ms): zero')
+
+    def publish_command(self, u: np.ndarray, q, start: int) -> None:
+        """``u``, proven for ``T = command_validity`` from its start ``start``
+        (ns, ROS clock; :meth:`command_start_ns`): as a velocity array that
+        expires at ``start + T``, and as a trajectory from ``q`` stamped
+        ``start`` whose whole travel is ``u·T`` (at rest at ``start + T +
+        period/2``)."""
         expiry = start + int(round(self.profile.horizon * 1e9))  # full speed: T
         self.pub_cmd.publish(velocity_command(u, expiry))
         if self.pub_traj is not None and q is not None and not self.pub_cmd.stopped:

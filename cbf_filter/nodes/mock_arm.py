@@ -12,9 +12,11 @@ Two command inputs, with the semantics of the controllers they are named after
   behaviour (0 = off).
 * ``/joint_trajectory_controller/joint_trajectory`` (JointTrajectory), as
   joint_trajectory_controller: joints mapped by name, a new trajectory
-  replaces the one before, a trajectory that ends in the past when it arrives
-  is rejected, and after the last point the arm holds it at rest. The arm
-  travels exactly the trajectory's own travel (core/execution.py).
+  replaces the one before from its ``header.stamp`` on (stamped ahead, it
+  waits for its stamp while the one in force keeps running; stamp 0: on
+  arrival), a trajectory that ends in the past when it arrives is rejected,
+  and after the last point the arm holds it at rest. The arm travels exactly
+  the trajectory's own travel (core/execution.py).
 
 Whichever input arrived last is in force. Per step: optional command latency,
 the URDF velocity limits, a first-order velocity lag, integration and the
@@ -170,14 +172,23 @@ class MockArm(Node):
                 self._once('nan', f'{exc}: dropped, the previous command keeps running')
             return
         acts = now + self.latency_ns
-        self.pending.append((acts, VelocityCommand(u, acts, command_expiry(msg))))
+        self._queue(acts, VelocityCommand(u, acts, command_expiry(msg)))
 
     def on_trajectory(self, msg: JointTrajectory) -> None:
         now = self._now()
         try:
-            self.pending.append((now + self.latency_ns, self._check_trajectory(msg)))
+            cmd = self._check_trajectory(msg)
         except InputError as exc:
-            self._reject('invalid', str(exc))
+            return self._reject('invalid', str(exc))
+        # Stamped ahead: the one in force runs until the stamp, then this one.
+        self._queue(max(now + self.latency_ns, cmd[0]), cmd)
+
+    def _queue(self, acts: int, cmd) -> None:
+        """``cmd`` takes over at ``acts``; it replaces whatever was queued to
+        take over at or after that time (the newest command wins from its start on)."""
+        while self.pending and self.pending[-1][0] >= acts:
+            self.pending.pop()
+        self.pending.append((acts, cmd))
 
     def _reject(self, kind: str, why: str) -> None:
         self.counts.trajectories_rejected += 1

@@ -69,13 +69,16 @@ STATE_DOCS: dict[str, str] = {
                 'its step over the horizon (zero inside the margin)',
     'waiting': 'cloud_topic is set and no cloud has been accepted yet: zero (nav2\'s '
                'source_timeout semantics: no data, no motion)',
+    'late': 'trajectory route: the tick ran past its command\'s start (start_delay, one '
+            'period after the tick), so its trajectory would be joined late: zero, which '
+            'stops the arm on the previous command\'s verified path',
 }
 
 #: ``~/tick_input`` fields: label -> meaning (sizes come from the layout).
 TICK_DOCS: dict[str, str] = {
     'tick': 'index of the published command since the node started (0, 1, ...)',
     'state': 'the `~/status` state code; 4 (stale), 5 (invalid) and 7 (waiting) mean zero was '
-             'sent without running the filter',
+             'sent without running the filter, 8 (late) zero whatever it answered',
     't': "step's `t`: the tick time, which keys the sampler and places moving obstacles [s]",
     'q_age': "step's `q_age`: age of the joint state [s] (nan when step did not run)",
     'horizon': "step's `horizon` [s] (nan when step did not run)",
@@ -90,6 +93,8 @@ TICK_DOCS: dict[str, str] = {
                    '[s] (nan: no cloud)',
     'cloud_t': 'that cloud\'s stamp on the filter clock of `t`, as given to `set_cloud` [s]',
     'cloud_q': 'the joint state that cloud was self-filtered at [rad] (nan: no cloud)',
+    'q_cmd': "the first point of the command's trajectory, which joined the filter's plan "
+             '[rad] (nan: velocity route)',
 }
 
 _BEGIN = '<!-- BEGIN generated: {} -->'
@@ -169,7 +174,7 @@ def tick_table() -> str:
     labels = [k for k, _ in layout]
     _same_keys('TICK_DOCS', labels, TICK_DOCS)
     ri = run_record.runinfo
-    vectors = ri.TICK_VECTORS + ri.TICK_CLOUD_VECTORS
+    vectors = ri.TICK_VECTORS + ri.TICK_CLOUD_VECTORS + ri.TICK_PLAN_VECTORS
     rows = ['| label | size | meaning |', '|---|---|---|']
     for k, _size in layout:
         rows.append(f'| `{k}` | {"n" if k in vectors else "1"}'

@@ -41,11 +41,13 @@ class RunRecord:
         if self.node.filter.config is not self.config:
             self._guard(self._publish_info)
 
-    def tick(self, *args, cloud=None) -> None:
+    def tick(self, *args, cloud=None, q_cmd=None) -> None:
         """After a published command: ``state, t, q_age, horizon, q, u_nom,
         u_prev, res, u`` (``res`` the FilterResult or None); ``cloud``: the
-        ``(cloud_stamp, cloud_t, cloud_q)`` the tick filtered with (None: no cloud)."""
-        self._guard(self._publish_tick, *args, cloud)
+        ``(cloud_stamp, cloud_t, cloud_q)`` the tick filtered with (None: no
+        cloud); ``q_cmd``: the first point of the command's trajectory when
+        it joined the filter's plan (None: velocity route)."""
+        self._guard(self._publish_tick, *args, cloud, q_cmd)
 
     def _guard(self, fn, *args) -> None:
         try:  # the record must never take the control path down
@@ -76,7 +78,7 @@ class RunRecord:
         self.pub_info.publish(String(data=runinfo.encode(info)))
 
     def _publish_tick(self, state: int, t: float, q_age: float, horizon: float, q, u_nom,
-                      u_prev, res, u, cloud) -> None:
+                      u_prev, res, u, cloud, q_cmd) -> None:
         self.check()
         n, nan = self.node.robot.n, math.nan
         filt = self.node.filter
@@ -88,8 +90,9 @@ class RunRecord:
         data.frombytes(np.concatenate(
             [np.asarray(head, dtype=float)] + [np.full(n, nan) if v is None else
                                                np.asarray(v, dtype=float) for v in vecs]
-            + [np.array([c_stamp, c_t]), np.full(n, nan) if c_q is None else
-               np.asarray(c_q, dtype=float)]).tobytes())
+            + [np.array([c_stamp, c_t])]
+            + [np.full(n, nan) if v is None else np.asarray(v, dtype=float)
+               for v in (c_q, q_cmd)]).tobytes())
         self.msg.data = data
         self.pub_tick.publish(self.msg)
         self.count += 1

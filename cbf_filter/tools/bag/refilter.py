@@ -10,13 +10,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from cbf_filter.core.scene.updates import SceneUpdater
-from cbf_filter.core.states import HELD_STATES, STATE_CODES
+from cbf_filter.core.states import STATE_CODES, ZERO_STATES
 
 from .common import BagError, _one_line
 from .reader import Bag
 from .writer import BagWriter
 
-_HELD = {STATE_CODES[s] for s in HELD_STATES}
+_HELD = {STATE_CODES[s] for s in ZERO_STATES}  # the node sent zero, whatever step answered
 
 
 def replay_deadline(state: float | None) -> float:

@@ -151,10 +151,21 @@ class _TickReplay:
         """The command, whether the node held zero, and whether the tick's
         cloud is lost (re-run, not compared)."""
         import numpy as np
-        filt, n = self.filt, self.filt.robot.n
         self._configure(r)
-        if int(r["state"]) in _HELD:  # stale/invalid: the node sent zero without step()
-            return np.zeros(n), True, False
+        if int(r["state"]) in _HELD:  # stale/invalid/late: the node sent zero
+            out = np.zeros(self.filt.robot.n), True, False
+        else:
+            out = self._step(r)
+        q_cmd = r.get("q_cmd")
+        if q_cmd is not None and np.all(np.isfinite(q_cmd)):  # (the node's plan, as sent)
+            self.filt.record_command(np.asarray(r["u"], dtype=float),
+                                     np.asarray(q_cmd, dtype=float), r["t"])
+        return out
+
+    def _step(self, r: dict):
+        """The tick's step, as the node ran it: ``(u, False, cloud lost)``."""
+        import numpy as np
+        filt, n = self.filt, self.filt.robot.n
         filt.record_command(np.asarray(r["u_prev"], dtype=float))
         lost = False
         if self.clouds is not None and not self.clouds.apply(filt, r):
