@@ -69,8 +69,8 @@ STATE_DOCS: dict[str, str] = {
                 'its step over the horizon (zero inside the margin)',
     'waiting': 'cloud_topic is set and no cloud has been accepted yet: zero (nav2\'s '
                'source_timeout semantics: no data, no motion)',
-    'late': 'trajectory route: the tick ran past its command\'s start (start_delay, one '
-            'period after the tick), so its trajectory would be joined late: zero, which '
+    'late': 'trajectory route: the tick ran past its command\'s start (start_delay, two '
+            'periods after the tick), so its trajectory would be joined late: zero, which '
             'stops the arm on the previous command\'s verified path',
 }
 
