@@ -81,12 +81,12 @@ class _Still:
     moving = False
 
 
-@pytest.mark.parametrize('compute', [0.004, 0.008, 0.018])
-def test_realtime_arm_executes_a_slow_ticks_whole_step(monkeypatch, compute):
-    """The soak's arm: a command computed for ``compute`` s travels its whole
-    step ``u·T`` when published within one period of its tick, and loses only
-    what it was later than that (anchored at the tick's start, an 18 ms tick
-    kept 0.2 ms of its 15 ms travel, and the arm could not retreat)."""
+@pytest.mark.parametrize('compute', [0.004, 0.008, 0.018, 0.025])
+def test_realtime_arm_executes_a_slow_ticks_whole_step_or_nothing(monkeypatch, compute):
+    """The soak's arm: a command is stamped its tick's start + D; computed
+    within D it travels its whole step ``u·T`` from there, while the command
+    before runs until that stamp; published after its stamp it is sent as
+    zero (the node's ``late``) and the arm only finishes the command before."""
     from cbf_filter.core.safety_filter import FilterConfig
     from cbf_filter.tools import realtime_arm
     clock = [100.0]
@@ -95,12 +95,14 @@ def test_realtime_arm_executes_a_slow_ticks_whole_step(monkeypatch, compute):
     arm = realtime_arm.RealTime(_Clear(), cfg, substeps=2, wall0=100.0)
     q0, u = np.zeros(2), np.array([1.0, -0.5])
     arm.tick_start, clock[0] = 100.0, 100.0 + compute
-    q = arm.after_step(q0, u, _Still())
+    sent = arm.send(u)
+    q = arm.after_step(q0, sent, _Still())
+    assert np.allclose(q, q0)  # nothing runs before the stamp 100.0 + D
     arm.tick_start = clock[0] = 100.5  # nothing newer for long: the command came to rest
-    q = arm.after_step(arm.before_step(q, 0.5), np.zeros(2), _Still())
-    lost = max(compute - cfg.start_delay, 0.0)
-    assert np.allclose(q - q0, u * (cfg.horizon - lost))
-
+    q = arm.before_step(q, 0.5)
+    late = compute > cfg.start_delay
+    assert np.allclose(q - q0, 0.0 if late else u * cfg.horizon)
+    assert arm.report()['zeroed_late'] == int(late)
 
 
 def _executed(segments, profile, a, b, steps=2000):

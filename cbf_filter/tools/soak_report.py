@@ -187,7 +187,8 @@ def format_report(r: dict) -> str:
     if "realtime" in r:
         rt = r["realtime"]
         lines.append(f"  real time (--load {r.get('load_processes', 0)}): validity "
-                     f"{rt['validity_s'] * 1e3:g} ms, late ticks {rt['late_ticks']}, deadline "
+                     f"{rt['validity_s'] * 1e3:g} ms, late ticks {rt['late_ticks']}, sent as "
+                     f"zero past their start {rt.get('zeroed_late', 0)}, deadline "
                      f"ticks {r['paths'].get('deadline', 0)}, commands at rest before the next "
                      f"{rt['expired_before_next']}; a held forward-controller command would have "
                      f"outlived its validity by {rt['would_outlive_s'] * 1e3:.0f} ms in all")
