@@ -115,3 +115,20 @@ def test_every_execution_field_is_documented():
     text = (Path(__file__).resolve().parent.parent / 'docs' / 'ros-interface.md').read_text()
     missing = [f for f in ExecutionCounts.labels() if f'| `{f}` |' not in text]
     assert not missing, f'docs/ros-interface.md (mock_arm, ~/execution) lacks {missing}'
+
+
+def test_a_trajectory_stamped_ahead_waits_and_a_newer_command_replaces_the_queued_ones():
+    """mock_arm's queue: commands take over in the order of their takeover
+    times; one queued later replaces every one that would take over at or
+    after it (a zero stamped now drops a trajectory stamped ahead)."""
+    import collections
+
+    from cbf_filter.core.execution import queue_command
+    pending = collections.deque()
+    queue_command(pending, 120, 'k')      # stamped ahead: waits for 120
+    queue_command(pending, 130, 'k+1')    # the next tick's, later still
+    assert list(pending) == [(120, 'k'), (130, 'k+1')]
+    queue_command(pending, 125, 'zero')   # starts before k+1: k+1 is dropped, k kept
+    assert list(pending) == [(120, 'k'), (125, 'zero')]
+    queue_command(pending, 100, 'now')    # on arrival: everything queued is replaced
+    assert list(pending) == [(100, 'now')]

@@ -41,6 +41,25 @@ from cbf_filter.core.command import hermite_sample
 NS = 1_000_000_000
 
 
+def queue_command(pending, acts_ns: int, cmd) -> None:
+    """Queue ``cmd`` to take over at ``acts_ns``: it replaces every command
+    queued to take over at or after that time (the newest wins from its
+    start on), so ``pending`` stays sorted by takeover time.
+
+    A trajectory stamped ahead thus waits for its stamp while the one in
+    force keeps running (joint_trajectory_controller's trajectory replacement
+    in ROS 1); a command queued later but starting earlier drops it.
+
+    Args:
+        pending: a deque of ``(acts_ns, cmd)``, sorted by ``acts_ns``.
+        acts_ns: when ``cmd`` takes over (ns).
+        cmd: the command (any object).
+    """
+    while pending and pending[-1][0] >= acts_ns:
+        pending.pop()
+    pending.append((acts_ns, cmd))
+
+
 def seconds_past(a_ns: int, b_ns: int, deadline_ns: int | None) -> float:
     """Length (s) of the part of the step ``[a, b]`` after ``deadline`` (0 if
     there is no deadline)."""

@@ -40,7 +40,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from cbf_filter.core.execution import NS, ActiveTrajectory, ExecutionCounts
+from cbf_filter.core.execution import NS, ActiveTrajectory, ExecutionCounts, queue_command
 from cbf_filter.nodes.command_msgs import command_expiry, trajectory_arrays
 from cbf_filter.nodes.convert import InputError, command_vector, float_array
 from cbf_filter.nodes.params import Param, StartupError, declare
@@ -184,11 +184,8 @@ class MockArm(Node):
         self._queue(max(now + self.latency_ns, cmd[0]), cmd)
 
     def _queue(self, acts: int, cmd) -> None:
-        """``cmd`` takes over at ``acts``; it replaces whatever was queued to
-        take over at or after that time (the newest command wins from its start on)."""
-        while self.pending and self.pending[-1][0] >= acts:
-            self.pending.pop()
-        self.pending.append((acts, cmd))
+        """``cmd`` takes over at ``acts`` (``core.execution.queue_command``)."""
+        queue_command(self.pending, acts, cmd)
 
     def _reject(self, kind: str, why: str) -> None:
         self.counts.trajectories_rejected += 1
