@@ -4,7 +4,8 @@ A loaded machine is a test condition, not an accident: the filter's timing
 guarantees are checked with other processes competing for the cores. Each
 busy process spins in a plain Python loop in its own session; they are
 killed on every way out of the ``with`` block (and at interpreter exit, if
-the block never closed).
+the block never closed), and each ends by itself once the process that
+started it is gone (killed by a signal that skips both).
 """
 from __future__ import annotations
 
@@ -17,7 +18,13 @@ import subprocess
 import sys
 from collections.abc import Iterator
 
-_SPIN = 'while True: pass'
+# A plain Python loop that ends when its parent is gone (reparented: a
+# `kill` of the run, which skips the with block and atexit, must not leave
+# the machine loaded); the check costs one system call per 10^5 iterations.
+# (The parent's pid is passed in: read at start-up, a parent killed during
+# the child's start-up would already be init.)
+_SPIN = ('import os, sys\nparent = int(sys.argv[1])\nwhile os.getppid() == parent:\n'
+         '    for _ in range(100000):\n        pass\n')
 
 
 def add_load_arg(parser: argparse.ArgumentParser) -> None:
@@ -53,7 +60,8 @@ def busy_load(k: int) -> Iterator[list[int]]:
     atexit.register(_kill, procs)
     try:
         for _ in range(k):
-            procs.append(subprocess.Popen([sys.executable, '-c', _SPIN], stdin=subprocess.DEVNULL,
+            procs.append(subprocess.Popen([sys.executable, '-c', _SPIN, str(os.getpid())],
+                                          stdin=subprocess.DEVNULL,
                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                           start_new_session=True))
         yield [p.pid for p in procs]
