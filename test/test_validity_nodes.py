@@ -96,7 +96,11 @@ def test_trajectory_nominal_by_name_and_a_trajectory_out_that_ends_at_rest(ros, 
         assert list(traj.joint_names) == JOINTS
         assert times[-1] == pytest.approx(0.045) and not np.any(vel[-1])  # T + period/2
         assert np.allclose(vel[0], [u[j] for j in JOINTS])
-        assert np.allclose(pos[0], Q, atol=0.01)  # the (predicted) state
+        # The state predicted for the start: the held measurement Q plus what
+        # the trajectories sent move it by since its stamp (at most its age,
+        # max_state_age 50 ms, plus D = two periods, at the nominal).
+        reach = np.abs([u[j] for j in JOINTS]) * (0.05 + 0.02) + 1e-9
+        assert np.all(np.abs(pos[0] - np.array(Q)) <= reach), pos[0] - np.array(Q)
         # The velocity array of the same tick expires at its state's stamp + T:
         # the newest array may come before or after the newest trajectory, so
         # it is paired with the trajectory that starts at that stamp.
