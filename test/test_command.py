@@ -160,7 +160,7 @@ def test_one_bad_prediction_is_not_carried_into_the_next():
 
 
 def test_the_filter_predicts_from_its_plan_only_on_the_trajectory_route():
-    """record_command with the trajectory's first point: the state is
+    """record_command with the tick time (a trajectory stamped t + D): the state is
     predicted over [t − q_age, t + D] from the plan; without it (velocity
     route), over q_age with the last command."""
     from cbf_filter.core.paths import default_urdf
@@ -173,7 +173,7 @@ def test_the_filter_predicts_from_its_plan_only_on_the_trajectory_route():
     assert np.allclose(velocity.predict(q, 1.0, 0.005), q + u * 0.005)
     traj = SafetyFilter(robot, None, FilterConfig(command_validity=0.015))
     for k in range(3):
-        traj.record_command(u, q, 0.97 + 0.01 * k)  # stamped t + D = 0.99, 1.00, 1.01
+        traj.record_command(u, 0.97 + 0.01 * k)  # stamped t + D = 0.99, 1.00, 1.01
     # From the stamp (0.995) to the next start (1.02): 25 ms of u (each held 10 ms).
     assert np.allclose(traj.predict(q, 1.0, 0.005), q + u * 0.025)
     assert np.allclose(traj.predict(q, 1.0, math.nan), q)  # no age: as measured

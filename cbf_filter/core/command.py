@@ -87,14 +87,6 @@ class ValidityProfile:
         return t, q[None, :] + phi[:, None] * u[None, :], s[:, None] * u[None, :]
 
 
-@dataclass(frozen=True)
-class PlanSegment:
-    """One sent command: velocity ``u·φ'(t − start)`` from ``start`` on."""
-
-    start: float  # s, on the filter's clock (step's t)
-    u: np.ndarray  # its velocity (rad/s)
-
-
 class CommandPlan:
     """The trajectories the trajectory route sent, as velocity over time.
 
@@ -116,28 +108,26 @@ class CommandPlan:
     def __init__(self, profile: ValidityProfile, depth: int = 8) -> None:
         self.profile = profile
         self.depth = depth
-        self.segments: list[PlanSegment] = []
+        self.starts = np.zeros(0)  # (k,) s, on the filter's clock (step's t), increasing
+        self.velocities = np.zeros((0, 0))  # (k, n) rad/s: the commands' u
 
     def __len__(self) -> int:
-        return len(self.segments)
+        return self.starts.size
 
     def push(self, start: float, u: np.ndarray) -> None:
         """A command sent: from ``start`` on it is in force (the newest wins)."""
-        self.segments.append(PlanSegment(float(start), np.array(u, dtype=float)))
-        del self.segments[:-self.depth]
+        u = np.array(u, dtype=float)[None, :]
+        rows = np.vstack([self.velocities, u]) if len(self) else u
+        self.starts = np.append(self.starts, float(start))[-self.depth:]
+        self.velocities = rows[-self.depth:]
 
     def travel(self, a: float, b: float) -> np.ndarray:
-        """``∫_a^b v(t) dt`` (rad): each segment over its part of ``[a, b]``
-        (nothing before the oldest kept)."""
-        segs = self.segments
-        out = np.zeros_like(segs[0].u)
-        for i, seg in enumerate(segs):
-            end = segs[i + 1].start if i + 1 < len(segs) else math.inf
-            lo, hi = max(a, seg.start), min(b, end)
-            if hi > lo:
-                out += seg.u * float(self.profile.travel(hi - seg.start)
-                                     - self.profile.travel(lo - seg.start))
-        return out
+        """``∫_a^b v(t) dt`` (rad): each command over its part of ``[a, b]``,
+        until the next one's start (nothing before the oldest kept)."""
+        s, travel = self.starts, self.profile.travel
+        lo, hi = np.maximum(a, s), np.minimum(b, np.append(s[1:], math.inf))
+        w = np.where(hi > lo, travel(hi - s) - travel(lo - s), 0.0)
+        return (w[:, None] * self.velocities).sum(axis=0)
 
     def predict(self, q: np.ndarray, tau: float, at: float) -> np.ndarray:
         """``q̂(at) = q + ∫_τ^at v`` (see the class).
@@ -150,7 +140,7 @@ class CommandPlan:
             the predicted positions (n,); ``q`` when the plan is empty.
         """
         q = np.asarray(q, dtype=float)
-        if not self.segments or at <= tau:
+        if not len(self) or at <= tau:
             return q
         return q + self.travel(tau, at)
 

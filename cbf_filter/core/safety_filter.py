@@ -159,8 +159,8 @@ class SafetyFilter:
         self.horizon = c.horizon
         self.radius = reachable_radius(self.vmax, self.horizon)
         self._u_last = np.zeros(self.robot.n)
-        # The trajectory route's commanded positions (record_command with q_cmd):
-        # the state at the next command's start is predicted from them.
+        # The trajectory route's commands (record_command with t): the state
+        # at the next command's start is predicted from them.
         self.plan = CommandPlan(ValidityProfile(c.command_validity, c.dt)) \
             if c.command_validity > 0 else None
         self._apply_offsets()  # (they depend on dt and moving_clearance_time)
@@ -211,24 +211,20 @@ class SafetyFilter:
         filter's own, or a caller's whose call to :meth:`step` failed."""
         self.fallbacks += 1
 
-    def record_command(self, u: np.ndarray, q_cmd: np.ndarray | None = None,
-                       t: float = math.nan) -> None:
+    def record_command(self, u: np.ndarray, t: float | None = None) -> None:
         """The command actually sent (e.g. zeros on a stale tick); the state
         prediction of the next tick uses it.
 
         Args:
             u: the velocity sent (rad/s).
-            q_cmd: for a trajectory that starts at ``t + start_delay`` from
-                ``q_cmd`` (the trajectory route), its first point: the command
-                joins the plan (:class:`~.command.CommandPlan`) and the next
-                ticks predict from it (only whether it is given and finite
-                matters here). None: a velocity command (the prediction is
-                ``q + u·age``).
-            t: the tick's time (s, step's ``t``) with ``q_cmd``.
+            t: the tick's time (s, step's ``t``) when ``u`` was sent as a
+                trajectory stamped ``t + start_delay`` (the trajectory route):
+                it joins the plan (:class:`~.command.CommandPlan`) the next
+                ticks predict from. None: a velocity command (the prediction
+                is ``q + u·age``).
         """
         self._u_last = np.asarray(u, dtype=float).copy()
-        if self.plan is not None and q_cmd is not None and math.isfinite(t) \
-                and np.all(np.isfinite(q_cmd)):
+        if self.plan is not None and t is not None and math.isfinite(t):
             self.plan.push(t + self.config.start_delay, self._u_last)
 
     def predict(self, q: np.ndarray, t: float, q_age: float) -> np.ndarray:

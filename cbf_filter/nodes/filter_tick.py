@@ -56,7 +56,7 @@ class TickMixin:
                 if self.u_traj is not None:
                     self.u_nom = self.nominal_at(stamp_ns)
                 self.apply_cloud()
-                self.tick_inputs = (now - self.q_time + self.q_lag, self.filter.horizon)
+                self.tick_inputs = (self.state_age(now), self.filter.horizon)
                 res = self.filter.step(self.q, self.u_nom, now - self.t0, *self.tick_inputs,
                                        deadline=start + self.budget)
                 self.state, reason = res.path, res.reason
@@ -69,13 +69,13 @@ class TickMixin:
         q_cmd, start = self.command_origin(res, now), self.command_start_ns(stamp_ns)
         if (late := self.late_reason(stamp_ns, start)) is not None:
             self.state, reason, u = 'late', late, np.zeros(n)
+        if self.pub_traj is None or q_cmd is None:
+            q_cmd = None  # no trajectory: a velocity command, not part of the plan
         # What the arm executes until the next tick (the plan the next predicts from).
-        self.filter.record_command(u, q_cmd if self.pub_traj is not None else None,
-                                   now - self.t0)
+        self.filter.record_command(u, None if q_cmd is None else now - self.t0)
         self.publish_command(u, q_cmd, start)
         self.run_record.tick(cv.STATE_CODES[self.state], now - self.t0, *self.tick_inputs, self.q,
-                             self.u_nom, u_prev, res, u, cloud=self.cloud_used,
-                             q_cmd=q_cmd if self.pub_traj is not None else None)
+                             self.u_nom, u_prev, res, u, cloud=self.cloud_used, q_cmd=q_cmd)
         if res is not None and math.isfinite(res.h):
             self.min_h = min(self.min_h, res.h)
         self.last = res
@@ -108,10 +108,15 @@ class TickMixin:
         self.cloud_feed.apply(self.filter, snap, stamp)
         self.cloud_used = (snap.stamp, stamp, snap.q)
 
+    def state_age(self, now: float) -> float:
+        """How old the joint state is at ``now`` by its stamp (s): since its
+        arrival plus its delivery delay (``JointStateGate.lag``)."""
+        return now - self.q_time + self.q_lag
+
     def stale_reason(self, now: float) -> str | None:
         """Why the inputs are too old at ``now`` (ROS clock), None if fresh."""
         if now - self.u_time <= self.timeout and now - self.q_time <= self.timeout:
-            age = now - self.q_time + self.q_lag  # since its stamp
+            age = self.state_age(now)
             if age <= self.max_state_age:
                 return None
             return (f'joint state is {age * 1e3:.0f} ms old by its stamp (max_state_age '
@@ -130,7 +135,7 @@ class TickMixin:
             return res.q_used
         if self.q is None or self.q_time is None:
             return self.q
-        return self.filter.predict(self.q, now - self.t0, now - self.q_time + self.q_lag)
+        return self.filter.predict(self.q, now - self.t0, self.state_age(now))
 
     def command_start_ns(self, stamp_ns: int) -> int:
         """When the tick's command starts (ROS clock, ns). Trajectory route:

@@ -172,7 +172,7 @@ class MockArm(Node):
                 self._once('nan', f'{exc}: dropped, the previous command keeps running')
             return
         acts = now + self.latency_ns
-        self._queue(acts, VelocityCommand(u, acts, command_expiry(msg)))
+        queue_command(self.pending, acts, VelocityCommand(u, acts, command_expiry(msg)))
 
     def on_trajectory(self, msg: JointTrajectory) -> None:
         now = self._now()
@@ -181,11 +181,7 @@ class MockArm(Node):
         except InputError as exc:
             return self._reject('invalid', str(exc))
         # Stamped ahead: the one in force runs until the stamp, then this one.
-        self._queue(max(now + self.latency_ns, cmd[0]), cmd)
-
-    def _queue(self, acts: int, cmd) -> None:
-        """``cmd`` takes over at ``acts`` (``core.execution.queue_command``)."""
-        queue_command(self.pending, acts, cmd)
+        queue_command(self.pending, max(now + self.latency_ns, cmd[0]), cmd)
 
     def _reject(self, kind: str, why: str) -> None:
         self.counts.trajectories_rejected += 1

@@ -354,7 +354,7 @@ class _SoakRun:
         u = tally.output(res, bad, self.vmax)
         if clock is not None:  # stamped t + D (zero if late); the filter's plan gets it
             u = clock.send(u)
-            self.filt.record_command(u, q if res.q_used is None else res.q_used, t)
+            self.filt.record_command(u, t)
         # -- ground truth along the segment (robot and obstacles moving)
         truth.sync(t)
         if clock is None:  # simulated time: the command acts for exactly dt

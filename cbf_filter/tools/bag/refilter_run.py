@@ -158,8 +158,7 @@ class _TickReplay:
             out = self._step(r)
         q_cmd = r.get("q_cmd")
         if q_cmd is not None and np.all(np.isfinite(q_cmd)):  # (the node's plan, as sent)
-            self.filt.record_command(np.asarray(r["u"], dtype=float),
-                                     np.asarray(q_cmd, dtype=float), r["t"])
+            self.filt.record_command(np.asarray(r["u"], dtype=float), r["t"])
         return out
 
     def _step(self, r: dict):
