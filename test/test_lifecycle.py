@@ -1,7 +1,7 @@
 """filter_lifecycle_node through the lifecycle_msgs services, as a real process.
 
 The test process plays supervisor, planner and arm: it calls
-``/filter_lifecycle_node/change_state`` and ``get_state``, publishes
+``/<name>/change_state`` and ``get_state`` (each test its own node name), publishes
 ``joint_states`` and ``~/nominal_command`` and reads ``~/filtered_command``
 and ``~/filtered_trajectory``.
 """
@@ -30,17 +30,20 @@ GRAPH = 10.0
 
 
 class Supervisor:
-    def __init__(self, node, ex) -> None:
-        self.node, self.ex = node, ex
-        self.change = node.create_client(ChangeState, f'{NODE}/change_state')
-        self.get = node.create_client(GetState, f'{NODE}/get_state')
-        self.params = node.create_client(SetParameters, f'{NODE}/set_parameters')
+    """Calls the managed node ``name``'s services, publishes its inputs and
+    collects its outputs."""
+
+    def __init__(self, node, ex, name: str = NODE) -> None:
+        self.node, self.ex, self.name = node, ex, name
+        self.change = node.create_client(ChangeState, f'{name}/change_state')
+        self.get = node.create_client(GetState, f'{name}/get_state')
+        self.params = node.create_client(SetParameters, f'{name}/set_parameters')
         self.pub_q = node.create_publisher(JointState, '/joint_states', 10)
-        self.pub_u = node.create_publisher(Float64MultiArray, f'{NODE}/nominal_command', 10)
+        self.pub_u = node.create_publisher(Float64MultiArray, f'{name}/nominal_command', 10)
         self.cmds, self.trajs = [], []
-        node.create_subscription(Float64MultiArray, f'{NODE}/filtered_command',
+        node.create_subscription(Float64MultiArray, f'{name}/filtered_command',
                                  lambda m: self.cmds.append(np.array(m.data)), 50)
-        node.create_subscription(JointTrajectory, f'{NODE}/filtered_trajectory',
+        node.create_subscription(JointTrajectory, f'{name}/filtered_trajectory',
                                  lambda m: self.trajs.append(m), 50)
         self.q = None  # joint state published with the nominal; None: neither
 
@@ -70,7 +73,18 @@ class Supervisor:
 
     def publishers(self) -> int:
         """Publishers of ``~/filtered_command`` in this process's graph cache."""
-        return self.node.count_publishers(f'{NODE}/filtered_command')
+        return self.node.count_publishers(f'{self.name}/filtered_command')
+
+
+def start_managed(ros, tmp_path, *args: str, gen3: bool = True):
+    """filter_lifecycle_node under a name of its own (the test's directory
+    name) and its Supervisor. Why not the default name: the node a previous
+    test stopped can linger in this process's graph cache, so
+    ``wait_for_service`` would pass on it and the request go to a process
+    that is gone."""
+    name = 'lc_' + ''.join(c if c.isalnum() else '_' for c in tmp_path.name)
+    p = start_node(tmp_path, 'filter_lifecycle_node', '-r', f'__node:={name}', *args, gen3=gen3)
+    return p, Supervisor(*ros, name=f'/{name}')
 
 
 @pytest.fixture(scope='module')
@@ -88,9 +102,8 @@ def _is_zero(c) -> bool:
 
 
 def test_configure_activate_deactivate_cleanup_shutdown(ros, tmp_path):
-    p = start_node(tmp_path, 'filter_lifecycle_node')
+    p, s = start_managed(ros, tmp_path)
     try:
-        s = Supervisor(*ros)
         assert s.state() == State.PRIMARY_STATE_UNCONFIGURED
         assert s.transition(T.TRANSITION_CONFIGURE), _log(p)
         assert s.state() == State.PRIMARY_STATE_INACTIVE
@@ -156,9 +169,8 @@ def test_configure_activate_deactivate_cleanup_shutdown(ros, tmp_path):
     (('-p', 'urdf_path:=/nonexistent/arm.urdf'), False, 'arm.urdf'),
 ])
 def test_configure_failure_stays_unconfigured(ros, tmp_path, args, gen3, reason):
-    p = start_node(tmp_path, 'filter_lifecycle_node', *args, gen3=gen3)
+    p, s = start_managed(ros, tmp_path, *args, gen3=gen3)
     try:
-        s = Supervisor(*ros)
         assert not s.transition(T.TRANSITION_CONFIGURE)
         assert s.state() == State.PRIMARY_STATE_UNCONFIGURED
         assert s.publishers() == 0
