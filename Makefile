@@ -48,10 +48,13 @@ $(VPY):
 
 $(STAMP): $(DEPS) | $(VPY)
 	$(VPY) -m pip install --upgrade pip
-	# --no-compile: byte-compiling every installed file (Ray's thousands) took a third of the
-	# install (62 -> 38 s here); Python compiles what is imported, once, on first use.
+	# Installed without pip's one-process byte-compile, then compiled on all cores: with
+	# PYTHONDONTWRITEBYTECODE set (as on this project's machines) Python never writes the
+	# bytecode it compiles at import, so without this every process the suite starts would
+	# compile rclpy, trimesh, scipy, ... again (filter_node's imports: 2.2 -> 1.0 s; docs/development.md).
 	$(VPY) -m pip install --no-compile -r requirements.txt -r requirements-ray.txt
 	$(VPY) -m pip install --no-deps --no-build-isolation -e .
+	$(VPY) -m compileall -q -j0 $(VENV)/lib >/dev/null
 	@touch $@
 
 lint: venv
@@ -65,6 +68,8 @@ lint: venv
 # worker would add load beyond the condition they test (docs/development.md, Tests);
 # so do the `alone` tests, which match a live run against another by their timing.
 test: lint
+	@# the package's and the tests' own bytecode (only changed files are rewritten; see venv)
+	$(VPY) -m compileall -q -j0 $(LINTED) >/dev/null
 	$(VPY) -m pytest -q --durations=15 -n $(TEST_WORKERS) --dist loadfile -m "not loaded and not alone" test
 	$(VPY) -m pytest -q --durations=10 -m "loaded or alone" test
 
