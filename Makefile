@@ -22,6 +22,11 @@ TEST_WORKERS ?= 2
 export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export PIP_NO_INPUT := 1
+# Bytecode is written where Python compiles it (the venv, __pycache__/): with
+# PYTHONDONTWRITEBYTECODE set, as on this project's machines, every process the
+# suite starts compiled rclpy, trimesh, scipy, ... again at import (filter_node's
+# imports 2.2 -> 1.0 s; the two-worker part 9:16 -> 6:41; docs/development.md).
+unexport PYTHONDONTWRITEBYTECODE
 export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
 # Interpreters tried, in order, for a new venv; PYTHON=... overrides.
@@ -48,13 +53,11 @@ $(VPY):
 
 $(STAMP): $(DEPS) | $(VPY)
 	$(VPY) -m pip install --upgrade pip
-	# Installed without pip's one-process byte-compile, then compiled on all cores: with
-	# PYTHONDONTWRITEBYTECODE set (as on this project's machines) Python never writes the
-	# bytecode it compiles at import, so without this every process the suite starts would
-	# compile rclpy, trimesh, scipy, ... again (filter_node's imports: 2.2 -> 1.0 s; docs/development.md).
+	# --no-compile: pip's byte-compile of every installed file (Ray's thousands) took a third
+	# of the install (62 -> 38 s); what is imported is compiled on first import instead (see
+	# PYTHONDONTWRITEBYTECODE above).
 	$(VPY) -m pip install --no-compile -r requirements.txt -r requirements-ray.txt
 	$(VPY) -m pip install --no-deps --no-build-isolation -e .
-	$(VPY) -m compileall -q -j0 $(VENV)/lib >/dev/null
 	@touch $@
 
 lint: venv
@@ -68,8 +71,6 @@ lint: venv
 # worker would add load beyond the condition they test (docs/development.md, Tests);
 # so do the `alone` tests, which match a live run against another by their timing.
 test: lint
-	@# the package's and the tests' own bytecode (only changed files are rewritten; see venv)
-	$(VPY) -m compileall -q -j0 $(LINTED) >/dev/null
 	$(VPY) -m pytest -q --durations=15 -n $(TEST_WORKERS) --dist loadfile -m "not loaded and not alone" test
 	$(VPY) -m pytest -q --durations=10 -m "loaded or alone" test
 

@@ -1,7 +1,7 @@
 """The soak (``cbf-filter soak``) in a CI-sized version (issue 7).
 
 The full run is ``cbf-filter soak --ticks 100000 --scene window_moving``
-(README "Safety guarantees" has its figures). Here: 5 000 ticks (50 s of
+(README "Safety guarantees" has its figures). Here: 3 000 ticks (30 s of
 simulated time at 100 Hz) on the same scene with random commands, random
 obstacle jitter, scene changes and injected garbage, with a reduced sample
 count (``SAMPLES`` = 138, the risk-0.5 row of Table II, instead of the 368
@@ -19,19 +19,20 @@ import pytest
 from cbf_filter.tools import soak
 from cbf_filter.tools.soak import SoakOptions, run_soak
 
-TICKS = 5000
+TICKS = 3000
+WARMUP = 800
 
 SAMPLES = 138  # Table II: risk 0.5 (the default risk 0.2 gives 368)
 #: RSS growth allowed between the end of warm-up and the end of the run. The
-#: allocator keeps some freed memory and numpy/coal caches settle late, so a
-#: few MB is normal; a per-tick leak of even 1 kB would add 5 MB.
-RSS_GROWTH_MB = 8.0
+#: allocator keeps some freed memory and numpy/coal caches settle late
+#: (0.18 MB measured over these 2 200 ticks); a per-tick leak of 1.4 kB adds 3 MB.
+RSS_GROWTH_MB = 3.0
 
 
 @pytest.fixture(scope="module")
 def report():
     r = run_soak(SoakOptions(ticks=TICKS, samples=SAMPLES, seed=7, substeps=2, progress=False,
-                             warmup=1000))
+                             warmup=WARMUP))
     print(soak.format_report(r))
     return r
 
