@@ -120,8 +120,13 @@ def _stop(proc, timeout=20.0):
 def demo_bag(tmp_path_factory):
     from cbf_filter.tools.demo import run
     d = tmp_path_factory.mktemp('demo')
+    # No deadline, as in the replay's node below: the two runs then compute
+    # every constructed tick whole, and the replay compares like with like. With
+    # it, a loaded original answered most of its constructed ticks with the
+    # deadline's step (3 constructed ticks were left in one clean-clone run,
+    # too few for the constructed-tick median).
     res = run(SCENE, 'sampled_cbf', duration=12.0, out_dir=d, progress=False,
-              record=str(d / 'run.mcap'))
+              record=str(d / 'run.mcap'), extra_params={'tick_budget': 0.0})
     logs = {n: open(p).read()[-2000:] for n, p in res.logs.items()}
     assert not res.error, (res.error, logs)
     assert res.record == str(d / 'run.mcap')
@@ -196,8 +201,8 @@ def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
         [sys.executable, '-m', 'cbf_filter.nodes.filter_node', '--ros-args', '--params-file',
          str(share_dir() / 'config' / 'gen3_filter.yaml'),
          '-p', f'scene_file:={scene_path(SCENE)}',
-         # no deadline: its ticks run to the end, whatever the load (the original's
-         # deadline ticks, decided by its own timing, are left out of the comparison)
+         # no deadline, as the original (demo_bag): its ticks run to the end,
+         # whatever the load
          '-p', 'tick_budget:=0.0'],
         env=env, stdin=subprocess.DEVNULL, stdout=node_log, stderr=subprocess.STDOUT)
     # The replayed joint states too: their header stamps align the two runs.
