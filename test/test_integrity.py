@@ -43,6 +43,11 @@ def _values(status) -> dict:
     return {kv.key: kv.value for kv in status.values}
 
 
+def _last(probe: Probe) -> dict:
+    """The key/values of the newest diagnostics status received ({} before any)."""
+    return _values(probe.diag[-1]) if probe.diag else {}
+
+
 def _level(status) -> int:
     return status.level if isinstance(status.level, int) else ord(status.level)
 
@@ -74,8 +79,8 @@ def _tighten(probe: Probe, p) -> None:
         assert probe.wait(lambda: _warn_lines(p, text), 5.0), f'no log line with {text!r}'  # noqa: B023
         (line,) = _warn_lines(p, text)
         assert line.startswith('[WARN]') and 'parameters changed at run time' in line, line
-    assert probe.wait(lambda: all(t in _values(probe.diag[-1]).get('runtime_changes', '')
-                                  for t in LOGGED), 5.0), _values(probe.diag[-1])
+    assert probe.wait(lambda: all(t in _last(probe).get('runtime_changes', '')
+                                  for t in LOGGED), 5.0), _last(probe)
 
 
 def test_runtime_changes_only_tighten_by_default(ros, tmp_path):
@@ -96,7 +101,9 @@ def test_runtime_changes_only_tighten_by_default(ros, tmp_path):
         # nothing was taken: the old bound holds, state fast, no change listed
         assert probe.wait_cmd(_bounded_by(0.5), EVENTUALLY), probe.last_cmd()
         assert probe.wait(lambda: probe.status[-1][COL['state']] == STATE_CODES['fast'], EVENTUALLY)
-        assert _values(probe.diag[-1])['runtime_changes'] == 'none'
+        # (the first diagnostics can arrive after the first commands on a loaded machine)
+        assert probe.wait(lambda: _last(probe).get('runtime_changes') == 'none', EVENTUALLY), \
+            _last(probe)
         _tighten(probe, p)
         assert _level(probe.diag[-1]) == 0, probe.diag[-1].message  # tightening is no warning
     finally:
@@ -125,7 +132,7 @@ def test_runtime_relaxation_only_with_the_flag(ros, tmp_path):
         assert r.successful, r.reason
         assert probe.wait_cmd(_bounded_by(0.3), 5.0), probe.last_cmd()
         assert probe.wait(lambda: 'velocity_scale 1 -> 0.3' in
-                          _values(probe.diag[-1])['runtime_changes'], 5.0)
+                          _last(probe).get('runtime_changes', ''), 5.0)
         d = probe.diag[-1]
         assert _level(d) == 1 and 'loosened at run time' in d.message, d.message
         # STRICTER, WEAKER less passthrough, velocity_scale 0.3
@@ -155,7 +162,7 @@ def test_passthrough_needs_its_flag(ros, tmp_path):
         (r,) = probe.set_params(method='sampled_cbf')  # stricter: no flag needed
         assert r.successful, r.reason
         assert probe.wait(lambda: probe.status[-1][COL['state']] == STATE_CODES['fast'], 5.0)
-        assert probe.wait(lambda: 'sampled_cbf' in _values(probe.diag[-1])['method'], 5.0)
+        assert probe.wait(lambda: 'sampled_cbf' in _last(probe).get('method', ''), 5.0)
         d = probe.diag[-1]
         assert _level(d) == 1 and 'started unfiltered' in d.message, d.message
         (r,) = probe.set_params(method='passthrough')  # looser: refused without the other flag
