@@ -115,6 +115,18 @@ def test_to_pin_from_pin_round_trip(gen3):
     np.testing.assert_allclose(gen3.from_pin(gen3.to_pin(q2)), q, atol=1e-12)
 
 
+def test_to_pin_of_one_configuration_is_its_row_of_the_batch(gen3):
+    """The one-configuration path gives bit for bit the batched rows (the
+    filter's results must not depend on which of the two computed them)."""
+    rng = np.random.default_rng(5)
+    Q = rng.uniform(-20.0, 20.0, (2000, 7)) * rng.choice([1e-6, 1e-2, 1.0], (2000, 1))
+    QP = gen3.to_pin(Q)
+    for q, row in zip(Q, QP):
+        one = gen3.to_pin(q)
+        assert one.shape == (11,) and np.array_equal(one, row)
+    assert gen3.to_pin(list(Q[0])).shape == (11,)
+
+
 def _one_line_naming(exc, *words):
     msg = str(exc.value)
     assert "\n" not in msg and msg.strip() == msg

@@ -385,6 +385,24 @@ def test_static_pose_at():
     assert ob.pose_at(5.0) is ob.pose and ob.max_speed() == 0.0 and not ob.is_moving
 
 
+def test_se3_at_is_pose_at_to_se3_bit_for_bit():
+    """The filter's per-tick placements (se3_at) equal pose_at(t).to_se3()
+    exactly, static or moving, also after the pose is replaced."""
+    rng = np.random.default_rng(2)
+    quat = rng.normal(size=4)  # not normalised: Pose normalises, pose_at again
+    moving = Obstacle("m", "sphere", Pose([0.1, 0.2, 0.3], quat), radius=0.1,
+                      motion=Sinusoid([0.1, 0.05, 0], 0.7, [0.3, 0, 1.0]))
+    static = Obstacle("s", "box", Pose([1, 2, 3], quat[::-1]), size=[0.1, 0.2, 0.3])
+    for ob in (moving, static):
+        for t in rng.uniform(-10, 10, 200):
+            a, b = ob.pose_at(t).to_se3(), ob.se3_at(t)
+            assert np.array_equal(a.rotation, b.rotation)
+            assert np.array_equal(a.translation, b.translation)
+        ob.pose = Pose([0.0, 0.0, 1.0], rng.normal(size=4))  # a new pose: a new rotation
+        a, b = ob.pose_at(1.5).to_se3(), ob.se3_at(1.5)
+        assert np.array_equal(a.rotation, b.rotation) and np.array_equal(a.translation, b.translation)
+
+
 # --------------------------------------------------------------------------- #
 # mesh
 # --------------------------------------------------------------------------- #

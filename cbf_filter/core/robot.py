@@ -387,10 +387,6 @@ class Robot:
     def to_pin(self, q: np.ndarray) -> np.ndarray:
         """Joint angles (n,) or (N, n) -> pinocchio configuration(s) (nq,) or (N, nq)."""
         q = np.asarray(q, dtype=float)
-        single = q.ndim == 1
-        Q = np.atleast_2d(q)
-        out = np.empty((Q.shape[0], len(self._neutral)))
-        out[:] = self._neutral
         # (index arrays made once instead of a loop over joints: called
         # several times per tick; the masks' fancy indexing was most of it)
         ix = getattr(self, "_pin_index", None)
@@ -399,11 +395,24 @@ class Robot:
             ix = self._pin_index = (self.continuous, np.flatnonzero(~c), self.idx_q[~c],
                                     np.flatnonzero(c), self.idx_q[c], self.idx_q[c] + 1)
         _, o, qo, c, qc, qs = ix
+        if q.ndim == 1:
+            # One configuration (up to 15 calls a tick): the same values
+            # without the 2-D copies (17 -> 6 us; bit-identical, test_robot).
+            one = self._neutral.copy()
+            one[qo] = q[o]
+            if c.size:
+                th = q[c]
+                one[qc] = np.cos(th)
+                one[qs] = np.sin(th)
+            return one
+        Q = np.atleast_2d(q)
+        out = np.empty((Q.shape[0], len(self._neutral)))
+        out[:] = self._neutral
         out[:, qo] = Q[:, o]
         if c.size:
             out[:, qc] = np.cos(Q[:, c])
             out[:, qs] = np.sin(Q[:, c])
-        return out[0] if single else out
+        return out
 
     def from_pin(self, qp: np.ndarray) -> np.ndarray:
         """pinocchio configuration(s) -> joint angles."""

@@ -37,7 +37,7 @@ if TYPE_CHECKING:
 def obstacle_geometries(scene: Scene | None, t: float = 0.0) -> list[ObstacleGeometry]:
     if scene is None:
         return []
-    return [ObstacleGeometry(o.name, o.geometry(), o.pose_at(t).to_se3()) for o in scene.obstacles]
+    return [ObstacleGeometry(o.name, o.geometry(), o.se3_at(t)) for o in scene.obstacles]
 
 
 class SafetyFilter:
@@ -288,7 +288,7 @@ class SafetyFilter:
         if self.cloud is not None:
             self.distance.set_cloud_margin(self.cloud_margin(t, T + self.config.start_delay))
         if self._moving and self.scene is not None:
-            self.distance.update_placements([o.pose_at(t).to_se3() for o in self.scene.obstacles])
+            self.distance.update_placements([o.se3_at(t) for o in self.scene.obstacles])
         d_now = self.distance.pair_distances(q, raw=True)
         # Read the nearest points now: the sampling reuses the same results.
         closest = self.distance.pair_report(q, int(np.argmin(d_now)), float(np.min(d_now))) \
@@ -304,7 +304,7 @@ class SafetyFilter:
             # (A command starts acting by start_delay after t.)
             t_end = t + self.config.start_delay + T
             self.distance.update_placements(
-                [o.pose_at(t_end).to_se3() for o in self.scene.obstacles])
+                [o.se3_at(t_end) for o in self.scene.obstacles])
             d_center = self.distance.pair_distances(q)  # less the pair offsets
         return d_now, closest, d_center
 

@@ -271,7 +271,7 @@ def _true_clearance(robot: Robot, sc: Scene, truth_robot: Robot | None):
 
     def true_h(q: np.ndarray, t: float) -> float:
         if moving:
-            truth.update_placements([o.pose_at(t).to_se3() for o in sc.obstacles])
+            truth.update_placements([o.se3_at(t) for o in sc.obstacles])
         return truth(q)
     return true_h
 
