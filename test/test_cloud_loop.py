@@ -35,7 +35,7 @@ obstacles:
     radius: {RADIUS}
     position: {BALL.tolist()}
 """
-DRIVE = 12.0  # s of nominal motion: the straight line START -> GOAL takes ~8 s
+DRIVE = 9.0  # s of nominal motion: the straight line START -> GOAL takes ~8 s (then it pushes)
 BLIND_CAP = 60.0  # s: the blind drive's bound (it ends when the arm is in the ball)
 
 
