@@ -118,15 +118,18 @@ def _stop(proc, timeout=20.0):
 
 @pytest.fixture(scope='module')
 def demo_bag(tmp_path_factory):
+    """The recorded demo, made once per run (``once_per_run``: the alone
+    part of ``make test`` replays the bag the two-worker part recorded)."""
+    from conftest import once_per_run
     from cbf_filter.tools.demo import run
-    d = tmp_path_factory.mktemp('demo')
     # No deadline, as in the replay's node below: the two runs then compute
     # every constructed tick whole, and the replay compares like with like. With
     # it, a loaded original answered most of its constructed ticks with the
     # deadline's step (3 constructed ticks were left in one clean-clone run,
     # too few for the constructed-tick median).
-    res = run(SCENE, 'sampled_cbf', duration=12.0, out_dir=d, progress=False,
-              record=str(d / 'run.mcap'), extra_params={'tick_budget': 0.0})
+    d, res = once_per_run('demo_bag', tmp_path_factory, lambda d: run(
+        SCENE, 'sampled_cbf', duration=12.0, out_dir=d, progress=False,
+        record=str(d / 'run.mcap'), extra_params={'tick_budget': 0.0}))
     logs = {n: open(p).read()[-2000:] for n, p in res.logs.items()}
     assert not res.error, (res.error, logs)
     assert res.record == str(d / 'run.mcap')
