@@ -295,7 +295,6 @@ def test_a_stalled_then_killed_child_makes_the_cloud_stale_and_the_output_zero(p
         os.kill(pid, signal.SIGCONT)
     assert probe.wait(lambda: probe.state() in FRESH, 10.0), probe.cloud_values()
     assert probe.wait_cmd(lambda c: np.allclose(c, probe.u), EVENTUALLY)
-    k = len(probe.cmds)
     os.kill(pid, signal.SIGKILL)
     assert probe.wait_reason('exited with code -9', 5.0), probe.cloud_values()
     # (/diagnostics and ~/status are two topics: the status row of the tick that
@@ -304,8 +303,12 @@ def test_a_stalled_then_killed_child_makes_the_cloud_stale_and_the_output_zero(p
     text = probe.cloud_values()['cloud_reason']
     assert '\n' not in text and probe.cloud_diag[-1].level == b'\x01', text  # stale: WARN
     assert probe.wait_cmd(lambda c: np.all(c == 0.0), EVENTUALLY)
-    probe.spin(1.0)  # clouds keep coming: nothing revives the dead input, the tick goes on
-    assert probe.state() == STATE_CODES['stale'] and len(probe.cmds) > k + 50
+    # Clouds keep coming: nothing revives the dead input, and the tick goes on
+    # (50 more ticks, however long a loaded machine takes for them; one clean
+    # clone's two-worker load gave exactly 50 in the fixed second this waited before).
+    n = len(probe.cmds)
+    assert probe.wait(lambda: len(probe.cmds) > n + 50, EVENTUALLY), (len(probe.cmds), n)
+    assert probe.state() == STATE_CODES['stale'] and np.all(probe.cmds[-1][1] == 0.0)
     assert stop_node(p) == 0, p.log.read_text()[-2000:]
     assert 'Traceback' not in p.log.read_text()
 
