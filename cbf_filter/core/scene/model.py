@@ -256,7 +256,7 @@ class Obstacle:
         """``pose_at(t).to_se3()``, bit for bit, without building a :class:`Pose`
         and its rotation every call (a motion only translates: the rotation is
         that of the pose's quaternion, normalised again as ``pose_at`` does;
-        16 obstacles, twice a tick: 290 -> 60 us)."""
+        16 obstacles, twice a tick: ~270 -> ~90 us)."""
         motion = self.motion
         static = motion is None
         key = self.pose.quaternion.tobytes()
