@@ -67,8 +67,8 @@ def test_soak_memory_is_flat(report):
 
 def test_ground_truth_check_detects_collisions():
     """Without filtering (passthrough) the same loop does collide: the check
-    is not blind."""
-    r = run_soak(SoakOptions(ticks=1500, method="passthrough", seed=7, progress=False,
+    is not blind (300 ticks: the first collision comes at tick 40)."""
+    r = run_soak(SoakOptions(ticks=300, method="passthrough", seed=7, progress=False,
                              bad_rate=0.0))
     assert r["collision_ticks"] > 0
     assert not r["ok"]
