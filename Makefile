@@ -70,14 +70,8 @@ lint: venv
 # wall-clock loop, so they run afterwards alone, in one process: a second
 # worker would add load beyond the condition they test (docs/development.md, Tests);
 # so do the `alone` tests, which match a live run against another by their timing.
-# CBF_TEST_SHARED: a directory of this run's both parts, removed at the end, where a
-# fixture that both need keeps its result (test/conftest.py, once_per_run: the recorded demo
-# of test_bag_replay is made once, not once per part).
 test: lint
-	@set -e; shared=$$(mktemp -d -t cbf_filter_test_XXXXXX); trap 'rm -rf "$$shared"' EXIT; \
-	export CBF_TEST_SHARED="$$shared"; \
-	set -x; \
-	$(VPY) -m pytest -q --durations=15 -n $(TEST_WORKERS) --dist loadfile -m "not loaded and not alone" test; \
+	$(VPY) -m pytest -q --durations=15 -n $(TEST_WORKERS) --dist loadfile -m "not loaded and not alone" test
 	$(VPY) -m pytest -q --durations=10 -m "loaded or alone" test
 
 demo: venv

@@ -111,8 +111,7 @@ def imports_ros(path: Path) -> bool:
 LONG_MODULES = ('test_nodes', 'test_cloud_node', 'test_cloud_loop', 'test_scenes', 'test_sweep',
                 'test_soak', 'test_faults', 'test_integrity', 'test_command_routes',
                 'test_bag_run', 'test_lifecycle', 'test_bag', 'test_arm_nodes', 'test_properties',
-                'test_sim_time', 'test_cloud_bag', 'test_bag_replay', 'test_sweep_tune',
-                'test_validity_nodes')
+                'test_sim_time', 'test_cloud_bag', 'test_sweep_tune', 'test_validity_nodes')
 
 
 def pytest_collection_modifyitems(config, items) -> None:
@@ -125,33 +124,6 @@ def pytest_collection_modifyitems(config, items) -> None:
         # (sorted() is stable: the tests of a module, and the other modules, keep their order)
         items[:] = sorted(items, key=lambda it: rank.get(Path(str(it.fspath)).stem,
                                                           len(LONG_MODULES)))
-
-
-def once_per_run(name: str, tmp_path_factory, make):
-    """``(d, make(d))`` with ``d`` a directory of its own, made once per test run.
-
-    ``make test`` runs pytest twice (the two-worker part, then the alone
-    part) and sets ``CBF_TEST_SHARED`` to a directory of that run: the first
-    call keeps ``d`` there with ``make``'s result (pickled, written last, so
-    an interrupted one is made again) and a later pytest of the same run
-    reads it back. Without the variable (a plain pytest): once per session,
-    in pytest's temporary directory. One process at a time may use a
-    ``name`` (both parts of ``make test`` run one after the other)."""
-    import pickle
-    base = os.environ.get('CBF_TEST_SHARED')
-    if not base:
-        d = tmp_path_factory.mktemp(name)
-        return d, make(d)
-    d = Path(base) / name
-    done = d / 'result.pickle'
-    if done.is_file():
-        return d, pickle.loads(done.read_bytes())
-    d.mkdir(parents=True, exist_ok=True)
-    res = make(d)
-    part = done.with_suffix('.part')
-    part.write_bytes(pickle.dumps(res))
-    part.replace(done)
-    return d, res
 
 
 @pytest.fixture(scope='session')

@@ -54,6 +54,14 @@ import pytest
 from bagtable import topic_counts
 from cbf_filter.tools import bag as bagmod
 
+# The whole module runs `alone` (after the two workers, in one process): the
+# live replay's tolerance counts ticks matched by time between two live runs,
+# and a second worker's load beside either run breaks their timing, not the
+# reproduction (with the demo recorded beside the other worker, one clean clone
+# matched 906 of 1 145 ticks against the 85 %). The other tests share its one
+# recorded demo.
+pytestmark = pytest.mark.alone
+
 SCENE = 'one_ball'
 STATE = '/joint_states'
 NOMINAL = '/filter_node/nominal_command'
@@ -118,18 +126,15 @@ def _stop(proc, timeout=20.0):
 
 @pytest.fixture(scope='module')
 def demo_bag(tmp_path_factory):
-    """The recorded demo, made once per run (``once_per_run``: the alone
-    part of ``make test`` replays the bag the two-worker part recorded)."""
-    from conftest import once_per_run
     from cbf_filter.tools.demo import run
+    d = tmp_path_factory.mktemp('demo')
     # No deadline, as in the replay's node below: the two runs then compute
     # every constructed tick whole, and the replay compares like with like. With
     # it, a loaded original answered most of its constructed ticks with the
     # deadline's step (3 constructed ticks were left in one clean-clone run,
     # too few for the constructed-tick median).
-    d, res = once_per_run('demo_bag', tmp_path_factory, lambda d: run(
-        SCENE, 'sampled_cbf', duration=12.0, out_dir=d, progress=False,
-        record=str(d / 'run.mcap'), extra_params={'tick_budget': 0.0}))
+    res = run(SCENE, 'sampled_cbf', duration=12.0, out_dir=d, progress=False,
+              record=str(d / 'run.mcap'), extra_params={'tick_budget': 0.0})
     logs = {n: open(p).read()[-2000:] for n, p in res.logs.items()}
     assert not res.error, (res.error, logs)
     assert res.record == str(d / 'run.mcap')
@@ -187,9 +192,6 @@ def test_demo_bag_reads_back_with_mcap_ros2(demo_bag):
 
 
 # --------------------------------------------------------------- 2. replay
-# Its tolerance counts ticks matched by time between two live runs: a second
-# test worker's load beside it breaks the timing, not the reproduction.
-@pytest.mark.alone
 def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
     """Replay the demo's inputs into a fresh filter_node and compare its
     commands with the demo's (tolerance and why: module docstring)."""
