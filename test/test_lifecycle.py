@@ -27,6 +27,16 @@ T = Transition
 #: s: a publisher made or destroyed in the node's process reaches this
 #: process's graph by discovery, later on a loaded machine; waited for, not assumed.
 GRAPH = 10.0
+#: s a service call waits for its answer before it is settled or asked again, and how often.
+ANSWER, ATTEMPTS = 7.0, 3
+#: the primary state each transition ends in when taken
+GOAL = {T.TRANSITION_CONFIGURE: State.PRIMARY_STATE_INACTIVE,
+        T.TRANSITION_ACTIVATE: State.PRIMARY_STATE_ACTIVE,
+        T.TRANSITION_DEACTIVATE: State.PRIMARY_STATE_INACTIVE,
+        T.TRANSITION_CLEANUP: State.PRIMARY_STATE_UNCONFIGURED,
+        T.TRANSITION_UNCONFIGURED_SHUTDOWN: State.PRIMARY_STATE_FINALIZED,
+        T.TRANSITION_INACTIVE_SHUTDOWN: State.PRIMARY_STATE_FINALIZED,
+        T.TRANSITION_ACTIVE_SHUTDOWN: State.PRIMARY_STATE_FINALIZED}
 
 
 class Supervisor:
@@ -59,17 +69,35 @@ class Supervisor:
                 return True
         return False
 
-    def call(self, client, request, timeout: float = 20.0):
-        assert client.wait_for_service(timeout_sec=timeout), client.srv_name
+    def ask(self, client, request):
+        """One call: the response, or None when none came within ANSWER s."""
+        assert client.wait_for_service(timeout_sec=20.0), client.srv_name
         future = client.call_async(request)
-        assert self.spin(timeout, future.done), f'{client.srv_name}: no answer'
-        return future.result()
+        return future.result() if self.spin(ANSWER, future.done) else None
 
-    def transition(self, tid: int) -> bool:
-        return self.call(self.change, ChangeState.Request(transition=T(id=tid))).success
+    def query(self, client, request):
+        """The response to a call that changes nothing (asked again if lost)."""
+        for _ in range(ATTEMPTS):
+            if (res := self.ask(client, request)) is not None:
+                return res
+        raise AssertionError(f'{client.srv_name}: no answer in {ATTEMPTS} attempts')
 
     def state(self) -> int:
-        return self.call(self.get, GetState.Request()).current_state.id
+        return self.query(self.get, GetState.Request()).current_state.id
+
+    def transition(self, tid: int) -> bool:
+        """``change_state``'s success. A request or its response can be lost
+        while the two processes still discover each other (a clean clone's
+        run once had no answer in 20 s, with a fresh node name), so a call
+        without an answer is settled by the state: at the transition's goal it
+        was taken, else it is asked again (a refused transition leaves the
+        state as it was, so asking again gives the same refusal)."""
+        for _ in range(ATTEMPTS):
+            if (res := self.ask(self.change, ChangeState.Request(transition=T(id=tid)))) is not None:
+                return res.success
+            if self.state() == GOAL[tid]:
+                return True
+        raise AssertionError(f'{self.change.srv_name}: no answer in {ATTEMPTS} attempts')
 
     def publishers(self) -> int:
         """Publishers of ``~/filtered_command`` in this process's graph cache."""
@@ -141,7 +169,7 @@ def test_configure_activate_deactivate_cleanup_shutdown(ros, tmp_path):
         assert _is_zero(s.cmds[-1])
         assert s.spin(GRAPH, lambda: s.publishers() == 0), s.publishers()
         assert s.spin(GRAPH, lambda: s.node.count_subscribers('/joint_states') == 0)
-        res = s.call(s.params, SetParameters.Request(parameters=[
+        res = s.query(s.params, SetParameters.Request(parameters=[  # refused: changes nothing
             Parameter('kappa', value=5.0).to_parameter_msg()]))
         assert not res.results[0].successful and 'not configured' in res.results[0].reason
         assert s.transition(T.TRANSITION_CONFIGURE), _log(p)
