@@ -41,6 +41,14 @@ def _given(value: _T | None) -> _T:
 # --------------------------------------------------------------------------- #
 # Pose
 # --------------------------------------------------------------------------- #
+def _position(position) -> np.ndarray:
+    """``position`` as a (3,) float array; raises :class:`SceneError` unless 3 finite numbers."""
+    p = np.asarray(position, dtype=float).reshape(-1)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise SceneError(f"pose position must be 3 finite numbers, got {_short(p.tolist())}")
+    return p
+
+
 @dataclass(eq=False)
 class Pose:
     """A rigid pose: ``position`` (3,) and unit quaternion ``quaternion`` (x, y, z, w).
@@ -53,10 +61,8 @@ class Pose:
     quaternion: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.0, 1.0]))
 
     def __post_init__(self) -> None:
-        p = np.asarray(self.position, dtype=float).reshape(-1)
+        p = _position(self.position)
         q = np.asarray(self.quaternion, dtype=float).reshape(-1)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise SceneError(f"pose position must be 3 finite numbers, got {_short(p.tolist())}")
         if q.shape != (4,) or not np.all(np.isfinite(q)):
             raise SceneError(f"pose quaternion must be 4 finite numbers, got {_short(q.tolist())}")
         n = float(np.linalg.norm(q))
@@ -256,19 +262,17 @@ class Obstacle:
         """``pose_at(t).to_se3()``, bit for bit, without building a :class:`Pose`
         and its rotation every call (a motion only translates: the rotation is
         that of the pose's quaternion, normalised again as ``pose_at`` does;
-        16 obstacles, twice a tick: ~270 -> ~90 us)."""
+        16 obstacles, twice a tick: ~270 -> ~105 us)."""
         motion = self.motion
-        static = motion is None
         key = self.pose.quaternion.tobytes()
-        if self._rotation is None or self._rotation[0] != key or self._rotation[1] != static:
-            R = (self.pose if static else Pose(np.zeros(3), self.pose.quaternion.copy())).rotation()
-            self._rotation = (key, static, R)
+        if self._rotation is None or self._rotation[:2] != (key, motion is None):
+            R = (self.pose if motion is None else
+                 Pose(np.zeros(3), self.pose.quaternion.copy())).rotation()
+            self._rotation = (key, motion is None, R)
         if motion is None:
             return pin.SE3(self._rotation[2], self.pose.position.copy())
-        p = self.pose.position + np.asarray(motion.offset(t), dtype=float)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise SceneError(f"pose position must be 3 finite numbers, got {_short(p.tolist())}")
-        return pin.SE3(self._rotation[2], p)
+        return pin.SE3(self._rotation[2],
+                       _position(self.pose.position + np.asarray(motion.offset(t), dtype=float)))
 
     def max_speed(self) -> float:
         """Upper bound on the obstacle's speed [m/s]; 0 for a static one."""
