@@ -75,6 +75,19 @@ def probe_node(name: str):
         rclpy.shutdown(context=ctx)
 
 
+def query_service(client, request, spin_until, answer: float = 7.0, attempts: int = 3):
+    """The response to a call that changes nothing (a read), asked again when
+    none came within ``answer`` s: a request or its response can be lost
+    while two processes still discover each other (a loaded machine's
+    service looked ready, and no answer came in 30 s). ``spin_until(pred,
+    timeout)`` spins the caller's executor until ``pred()`` or the timeout."""
+    for _ in range(attempts):
+        future = client.call_async(request)
+        if spin_until(future.done, answer):
+            return future.result()
+    raise AssertionError(f'{client.srv_name}: no answer in {attempts} attempts of {answer} s')
+
+
 def _param_types() -> dict:
     from rclpy.parameter import Parameter
     return {Parameter.Type.BOOL: 'bool', Parameter.Type.INTEGER: 'int',

@@ -23,7 +23,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.srv import GetParameters
 from rclpy.parameter import parameter_value_to_python
 
-from rosproc import probe_node, rcl_params, start_node, stop_node
+from rosproc import probe_node, query_service, rcl_params, start_node, stop_node
 
 ROOT = Path(__file__).resolve().parent.parent
 # Values that are not the defaults (checked below against the declarations).
@@ -61,11 +61,15 @@ def _get(probe, node_fqn: str, names: list[str], timeout: float = 30.0) -> dict:
         while not client.service_is_ready():
             assert time.monotonic() < end, f'{node_fqn}/get_parameters never appeared'
             ex.spin_once(timeout_sec=0.05)
-        fut = client.call_async(GetParameters.Request(names=names))
-        while not fut.done():
-            assert time.monotonic() < end, f'{node_fqn}/get_parameters did not answer'
-            ex.spin_once(timeout_sec=0.05)
-        return {n: parameter_value_to_python(v) for n, v in zip(names, fut.result().values)}
+
+        def spin_until(pred, wall: float) -> bool:
+            stop = time.monotonic() + wall
+            while not pred() and time.monotonic() < stop:
+                ex.spin_once(timeout_sec=0.05)
+            return pred()
+
+        res = query_service(client, GetParameters.Request(names=names), spin_until)
+        return {n: parameter_value_to_python(v) for n, v in zip(names, res.values)}
     finally:
         node.destroy_client(client)
 
