@@ -96,3 +96,31 @@ def test_hull_values_and_sample_bounds_are_lower_bounds(arm):
     d, pa, pb, n = hb.witness(Q[0], j)
     assert d == pytest.approx(v0[j]) and np.linalg.norm(pb - pa) == pytest.approx(
         abs(d + kd.half_diagonal), abs=1e-6)
+
+
+def test_one_body_on_demand_is_pose_gaps_and_the_step_query_is_exact(arm):
+    """``body_at`` (the step check's query places only the bodies it visits)
+    gives :meth:`pose_gaps`' joint poses bit for bit and its gaps, and the
+    query ``CloudPairs.near`` is the smallest hull value below its stop and
+    at least the stop above it."""
+    from cbf_filter.core.cloud.pairs import CloudPairs
+
+    robot, bodies, q0 = arm
+    rng = np.random.default_rng(5)
+    kd = KDTreeClearance(bodies)
+    kd.set_cloud(voxelize(_cloud(bodies, q0, rng), VoxelGrid.of(CloudConfig()), 1))
+    cp = CloudPairs(robot, kd)
+    hb, js = cp.hull, np.arange(len(cp))
+    for q in q0 + 0.2 * rng.standard_normal((10, robot.n)):
+        pose = hb.body_at(q)  # before pose_gaps caches q: its own kinematics
+        poses, G = hb.pose_gaps(q)
+        for j in js.tolist():
+            R, t, gap = pose(j)
+            assert np.array_equal(R, poses[j][0]) and np.array_equal(t, poses[j][1])
+            assert np.allclose(gap, G[j], atol=1e-12)
+        values = hb.values(q)
+        low = np.full(len(js), -np.inf)
+        assert cp.near(q, js, low, np.inf) == values.min()
+        stop = float(np.sort(values)[1])  # the smallest is below it, the next is not
+        assert cp.near(q, js, low, stop) == values.min()
+        assert cp.near(q, js, low, float(values.min()) - 1e-3) >= float(values.min()) - 1e-3

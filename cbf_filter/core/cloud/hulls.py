@@ -196,6 +196,7 @@ class HullBounds:
         self._robot, self._data, self._jids, self._lc, self._r = f.robot, f.data, f.jids, f.lc, f.r
         self._tf, self._res, self._fresh = f.tf, f.res, f.fresh
         self.hulls = hulls
+        self._sphere_centres = np.ascontiguousarray(hulls.spheres[:, :3])
         self.h = float(half_diagonal)
         self._centre: tuple[bytes, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._at: tuple[bytes, list, np.ndarray] | None = None
@@ -234,6 +235,32 @@ class HullBounds:
             self._at = (key, poses, self._gaps(np.array([p[0] for p in poses]),
                                                np.array([p[1] for p in poses])))
         return self._at[1], self._at[2]
+
+    def body_at(self, q: np.ndarray):
+        """``pose(j) → (R, t, gap)``: body ``j``'s joint pose and its (K,)
+        bounding-sphere gaps at one configuration, computed when asked for
+        (the step check's query usually needs one body, not all of them:
+        pinocchio's forward kinematics once, then only that joint's copies).
+        The same numbers as :meth:`pose_gaps` (its cache when it has ``q``).
+        Use it before the next call on these bounds: it reads the shared
+        pinocchio data."""
+        import pinocchio as pin
+
+        q = np.asarray(q, dtype=float)
+        if self._at is not None and self._at[0] == q.tobytes():
+            poses, G = self._at[1], self._at[2]
+            return lambda j: (*poses[j], G[j])
+        r = self._robot
+        pin.forwardKinematics(r.model, self._data, r.to_pin(q))
+        oMi, jids, lc, r = self._data.oMi, self._jids, self._lc, self._r
+        centres, radii = self._sphere_centres, self.hulls.spheres[:, 3]
+
+        def pose(j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            M = oMi[jids[j]]
+            R, t = np.array(M.rotation), np.array(M.translation)
+            d = centres - (R @ lc[j] + t)  # (the gaps' formula for one body)
+            return R, t, np.sqrt(np.einsum("kr,kr->k", d, d)) - r[j] - radii
+        return pose
 
     def _distance(self, j: int, R: np.ndarray, t: np.ndarray, k: int, normal: bool = False):
         """coal distance of body ``j`` (joint pose ``R``, ``t``) to hull ``k``

@@ -202,14 +202,14 @@ class CloudPairs:
         ``min(stop, best)``."""
         hb, h = self.hull, self.clearance.half_diagonal
         assert hb is not None
-        poses, G = hb.pose_gaps(q)
+        pose = hb.body_at(q)  # (only the bodies visited are placed)
         best = math.inf
         for i in np.argsort(lb, kind="stable").tolist():
             j, low = int(js[i]), float(lb[i])
             if low >= min(stop, best):
                 return min(best, low)  # the bodies left are at least this far
-            R, t = poses[j]
-            v = hb.body_min(j, R, t, G[j], min(stop, best) + h) - h
+            R, t, gap = pose(j)
+            v = hb.body_min(j, R, t, gap, min(stop, best) + h) - h
             best = min(best, max(v, low))
         return best
 
