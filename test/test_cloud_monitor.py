@@ -61,6 +61,25 @@ def test_accepted_cloud_states_and_margin(arm, view):
     assert st == "stale" and "0.600 s old (cloud_timeout 0.5 s)" in reason
 
 
+def test_the_snapshot_brings_the_filters_cloud_pairs(arm, view):
+    """The cloud's pairs are built with the snapshot (off the tick): a filter
+    on the same robot takes them as they are; one on another robot object
+    builds its own over the same clearance, with the same values."""
+    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
+
+    m = _monitor(arm, view)
+    assert m.on_cloud(10.0, "cam", _parser(view[3])) is None
+    snap, q = m.snapshot, view[2]
+    assert snap.pairs is not None and snap.pairs.clearance is snap.clearance
+    same = SafetyFilter(arm.robot, None, FilterConfig())
+    same.set_cloud(snap)
+    assert same.distance.cloud is snap.pairs
+    other = SafetyFilter(Robot.from_file(default_urdf()), None, FilterConfig())
+    other.set_cloud(snap)
+    assert other.distance.cloud is not snap.pairs
+    assert np.array_equal(other.distance.cloud.distances(q), snap.pairs.distances(q))
+
+
 @pytest.mark.parametrize("case, message", [
     ("frame", "cloud in frame 'other', expected 'cam'"),
     ("layout", "cloud refused: field 'z' is missing"),

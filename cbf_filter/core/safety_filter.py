@@ -93,7 +93,10 @@ class SafetyFilter:
             self.cloud, self.cloud_speed = None, 0.0
             self.distance.set_cloud(None)
             return
-        self.distance.set_cloud(CloudPairs(self.robot, snapshot.clearance))
+        pairs = snapshot.pairs
+        if pairs is None or pairs.robot is not self.robot:  # (built with the snapshot: off the tick)
+            pairs = CloudPairs(self.robot, snapshot.clearance)
+        self.distance.set_cloud(pairs)
         self.cloud, self.cloud_speed = snapshot, float(v)
         self._apply_offsets()  # (the pair set may have grown by the cloud's bodies)
 

@@ -33,7 +33,8 @@ from typing import Callable
 import numpy as np
 
 from .arm import ArmBodies
-from .clearance import REPRESENTATIONS, CloudClearance
+from .clearance import REPRESENTATIONS, CloudClearance, KDTreeClearance
+from .pairs import CloudPairs
 from .pipeline import CloudPipeline
 from .pointcloud import CloudFormatError, Points
 from .preprocess import CloudConfig, CloudLimitError, VoxelCloud
@@ -96,6 +97,16 @@ class JointHistory:
         return self._q[best], abs(s[best] - stamp)
 
 
+def pairs_for(clearance: CloudClearance) -> CloudPairs | None:
+    """The filter's cloud pairs over ``clearance``, for the robot its bodies
+    were built on (None for a representation the filter does not take: its
+    ``set_cloud`` then says why). Building them costs ~0.2 ms, which the
+    tick that takes a new cloud no longer pays."""
+    if not isinstance(clearance, KDTreeClearance):
+        return None
+    return CloudPairs(clearance.bodies.robot, clearance)
+
+
 @dataclass(frozen=True)
 class CloudSnapshot:
     """One accepted cloud ready for the tick: its clearance structure, stamp,
@@ -105,7 +116,11 @@ class CloudSnapshot:
     the arm at ``q``, obstacle points included. A filter that keeps the arm
     at least this far from the cloud's points never lets an obstacle get
     that close, so the next cloud's self-filter has nothing of it to remove
-    (:meth:`SafetyFilter.set_cloud` adds it to the margin)."""
+    (:meth:`SafetyFilter.set_cloud` adds it to the margin).
+
+    ``pairs``: the filter's per-body cloud pairs over ``clearance``
+    (:class:`~.pairs.CloudPairs`), built with the snapshot, off the tick
+    (:meth:`CloudMonitor.snapshot_of`); None: ``set_cloud`` builds them."""
 
     clearance: CloudClearance
     stamp: float
@@ -114,6 +129,7 @@ class CloudSnapshot:
     arm_voxels: int
     times_ms: dict
     hidden_within: float = 0.0
+    pairs: CloudPairs | None = None
 
     def margin(self, now: float, max_obstacle_speed: float, horizon: float = 0.0) -> float:
         """``v · (age + horizon)``: the clearance to keep against this cloud."""
@@ -208,7 +224,7 @@ class CloudMonitor:
         clearance.set_cloud(compact.cloud)
         c = compact
         return CloudSnapshot(clearance, c.stamp, c.q, len(c.cloud.keys), c.arm_voxels, c.times_ms,
-                             c.hidden_within)
+                             c.hidden_within, pairs_for(clearance))
 
     def adopt(self, snapshot: CloudSnapshot | None, refused: tuple[float, str] | None,
               counts: dict) -> None:

@@ -15,6 +15,9 @@ smallest CPU time (``time.thread_time``): a drifting load on a shared machine
 then cancels out far better than between two bench runs. Prints the medians,
 p99s, the cloud / primitives ratios per tree and how many cloud ticks'
 commands differ between the trees (0 for a change meant to be exact).
+Then, for this tree, the same figures by the path each tick took (its share
+of the ticks and its median): whether a ratio comes from the cost of each
+kind of tick or from how many ticks take the costly paths.
 """
 
 from __future__ import annotations
@@ -93,13 +96,22 @@ def make(core: str, scene: str, kw: dict, seed: int, cloud: bool):
         k = clr.KDTreeClearance(bodies)
         k.set_cloud(c.cloud)
         return mon.CloudSnapshot(k, c.stamp, c.q, len(c.cloud.keys), c.arm_voxels, c.times_ms,
-                                 c.hidden_within)
+                                 c.hidden_within, *(
+                                     [mon.pairs_for(k)] if hasattr(mon, "pairs_for") else []))
     return f, snapshot
 
 
-def one_pass(runs: dict, filters: dict, p: int) -> tuple[dict, int]:
+def path_label(res) -> str:
+    """What a tick did: its path, the fast path split by what cleared it."""
+    if res.path == "fast":
+        return "fast (bound)" if res.reason.startswith("ball clear") else "fast (samples)"
+    return res.path
+
+
+def one_pass(runs: dict, filters: dict, p: int, labels: dict | None = None) -> tuple[dict, int]:
     """Every tick once on every filter; CPU ms per (tree, kind) and the cloud
-    ticks whose commands differ between the two trees."""
+    ticks whose commands differ between the two trees. ``labels`` gets each
+    tick's :func:`path_label` per (tree, kind)."""
     trees = sorted({n for n, _ in filters})
     times: dict = {key: [] for key in filters}
     M = max(len(t) for t in runs.values())
@@ -120,6 +132,8 @@ def one_pass(runs: dict, filters: dict, p: int) -> tuple[dict, int]:
                     f.set_cloud(snap, v)
                 res = f.zero("waiting") if kind == "cloud" and f.cloud is None else f.step(q, u, t)
                 times[n, kind].append((time.thread_time() - c0) * 1e3)
+                if labels is not None:
+                    labels.setdefault((n, kind), []).append(path_label(res))
                 cmds.append(res.u)
             differing += kind == "cloud" and not np.array_equal(cmds[0], cmds[1])
     return times, differing
@@ -139,11 +153,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{scene}: {len(runs['cloud'])} cloud ticks, {len(runs['prim'])} primitive "
                   f"ticks; load average {load_average()} at the start")
             best: dict = {}
+            labels: dict = {}
             differing = 0
             for k in range(a.passes):
                 filters = {(n, kind): make(c, scene, kw, a.seed, kind == "cloud")
                            for n, c in cores.items() for kind in runs}
-                times, d = one_pass(runs, filters, k)
+                times, d = one_pass(runs, filters, k, labels if k == 0 else None)
                 differing += d
                 for key, v in times.items():
                     best[key] = np.minimum(best[key], v) if key in best else np.array(v)
@@ -154,8 +169,25 @@ def main(argv: list[str] | None = None) -> int:
                       f" | primitives median {np.median(r):.3f} p99 {np.percentile(r, 99):.2f} ms"
                       f" | ratio median {np.median(c) / np.median(r):.2f}"
                       f" p99 {np.percentile(c, 99) / np.percentile(r, 99):.2f}")
+            print_by_path(best, labels)
             print(f"  load average {load_average()} at the end")
     return 0
+
+
+def print_by_path(best: dict, labels: dict, tree: str = "current") -> None:
+    """This tree's cloud and primitive ticks by path: share of the ticks and CPU median."""
+    print(f"  {tree} by path: share of ticks, CPU median (ms) | cloud | primitives | ratio")
+    kinds = ("cloud", "prim")
+    lab = {k: np.array(labels[tree, k]) for k in kinds}
+    for path in sorted(set(lab["cloud"]) | set(lab["prim"])):
+        cells, med = [], []
+        for k in kinds:
+            t = best[tree, k][lab[k] == path]
+            med.append(float(np.median(t)) if t.size else float("nan"))
+            cells.append(f"{100 * t.size / len(lab[k]):5.1f} % {med[-1]:7.3f}" if t.size else
+                         f"{'-':>15s}")
+        ratio = med[0] / med[1] if all(np.isfinite(med)) else float("nan")
+        print(f"    {path:16s} | {cells[0]} | {cells[1]} | {ratio:5.2f}")
 
 
 if __name__ == "__main__":
