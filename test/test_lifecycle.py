@@ -99,6 +99,13 @@ class Supervisor:
                 return True
         raise AssertionError(f'{self.change.srv_name}: no answer in {ATTEMPTS} attempts')
 
+    def zero_last(self) -> bool:
+        """Whether the newest command received is zero. Waited for, not
+        read after a fixed time: a loaded test process can still be working
+        through the commands published before the transition (in order, so
+        once the zero is the newest, every earlier one has arrived)."""
+        return bool(self.cmds) and _is_zero(self.cmds[-1])
+
     def publishers(self) -> int:
         """Publishers of ``~/filtered_command`` in this process's graph cache."""
         return self.node.count_publishers(f'{self.name}/filtered_command')
@@ -154,8 +161,8 @@ def test_configure_activate_deactivate_cleanup_shutdown(ros, tmp_path):
         assert s.spin(20.0, lambda: len(s.cmds) > 20 and np.allclose(s.cmds[-1], U)), s.cmds[-3:]
         # Deactivate: zero (array, and a trajectory at rest at the last state), then silence.
         assert s.transition(T.TRANSITION_DEACTIVATE)
-        s.spin(0.5)
-        assert _is_zero(s.cmds[-1]), s.cmds[-3:]
+        assert s.spin(GRAPH, lambda: s.zero_last() and bool(s.trajs) and np.allclose(
+            [v for pt in s.trajs[-1].points for v in pt.velocities], 0.0)), s.cmds[-3:]
         last = s.trajs[-1]
         assert np.allclose(last.points[0].positions, Q) and np.allclose(
             [v for pt in last.points for v in pt.velocities], 0.0)
@@ -164,9 +171,8 @@ def test_configure_activate_deactivate_cleanup_shutdown(ros, tmp_path):
         assert len(s.cmds) == n, 'commands after deactivate'
         # Cleanup: zero, unconfigured, its topics gone; configure works again.
         assert s.transition(T.TRANSITION_CLEANUP)
-        s.spin(0.5)
+        assert s.spin(GRAPH, s.zero_last), s.cmds[-3:]
         assert s.state() == State.PRIMARY_STATE_UNCONFIGURED
-        assert _is_zero(s.cmds[-1])
         assert s.spin(GRAPH, lambda: s.publishers() == 0), s.publishers()
         assert s.spin(GRAPH, lambda: s.node.count_subscribers('/joint_states') == 0)
         res = s.query(s.params, SetParameters.Request(parameters=[  # refused: changes nothing
@@ -180,9 +186,8 @@ def test_configure_activate_deactivate_cleanup_shutdown(ros, tmp_path):
         assert s.spin(20.0, lambda: len(s.cmds) > n + 10 and np.allclose(s.cmds[-1], U))
         # Shutdown from active: zero, finalized.
         assert s.transition(T.TRANSITION_ACTIVE_SHUTDOWN)
-        s.spin(0.5)
+        assert s.spin(GRAPH, s.zero_last), s.cmds[-3:]
         assert s.state() == State.PRIMARY_STATE_FINALIZED
-        assert _is_zero(s.cmds[-1])
         n = len(s.cmds)
         s.spin(0.5)
         assert len(s.cmds) == n
