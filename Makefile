@@ -29,6 +29,10 @@ export PIP_NO_INPUT := 1
 unexport PYTHONDONTWRITEBYTECODE
 export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
+# What `make venv` installs, and the installer it uses for it (pip when it cannot).
+REQS    := -r requirements.txt -r requirements-ray.txt
+UV_PIN  := uv==0.13.8
+
 # Interpreters tried, in order, for a new venv; PYTHON=... overrides.
 PYTHON_CANDIDATES := python3.11 python3.12 python3.13 python3.10 python3
 
@@ -53,10 +57,14 @@ $(VPY):
 
 $(STAMP): $(DEPS) | $(VPY)
 	$(VPY) -m pip install --upgrade pip
-	# --no-compile: pip's byte-compile of every installed file (Ray's thousands) took a third
-	# of the install (62 -> 38 s); what is imported is compiled on first import instead (see
-	# PYTHONDONTWRITEBYTECODE above).
-	$(VPY) -m pip install --no-compile -r requirements.txt -r requirements-ray.txt
+	# The pinned requirements go in with uv (the same versions: 32-34 s with pip from a warm
+	# cache, 10 s with uv from a cold one, 3.5 s warm; docs/development.md); with pip when uv
+	# cannot (not installable here, or it fails). Neither byte-compiles at install: pip's
+	# compile of every file (Ray's thousands) took a third of its install; what is imported
+	# is compiled on first import instead (see PYTHONDONTWRITEBYTECODE above).
+	{ $(VPY) -m pip install $(UV_PIN) && $(VENV)/bin/uv pip install --python $(VPY) $(REQS); } \
+	  || { echo "uv could not install the requirements: installing them with pip" >&2; \
+	       $(VPY) -m pip install --no-compile $(REQS); }
 	$(VPY) -m pip install --no-deps --no-build-isolation -e .
 	@touch $@
 
