@@ -122,3 +122,27 @@ def test_cvxpy_formulation_has_the_builders_optimum(structure, style):
     d_cvx, _, status = cvxpy_construct(Y, hh, hc, structure, 1e-8, style=style)
     assert res.ok and status == "optimal"
     assert abs(res.barrier.d - d_cvx) <= 1e-5 * max(1.0, abs(d_cvx))
+
+
+def test_cloud_paired_by_path_counts_shares_and_medians(capsys):
+    """The by-path table of ``bench.cloud_paired``: each path's share of the
+    ticks and median per kind, and their ratio (a path one kind lacks: '-')."""
+    from types import SimpleNamespace
+
+    from cbf_filter.tools.bench.cloud_paired import path_label, print_by_path
+
+    def tick(path, reason):
+        return path_label(SimpleNamespace(path=path, reason=reason))
+
+    assert tick("fast", "ball clear (bound)") == "fast (bound)"
+    assert tick("fast", "all samples clear") == "fast (samples)"
+    assert tick("constructed", "barrier active") == "constructed"
+    labels = {("current", "cloud"): ["fast (bound)"] * 3 + ["fallback"],
+              ("current", "prim"): ["fast (bound)", "fast (bound)"]}
+    best = {("current", "cloud"): np.array([1.0, 2.0, 3.0, 9.0]),
+            ("current", "prim"): np.array([0.5, 1.5])}
+    print_by_path(best, labels)
+    rows = {line.split("|")[0].strip(): line for line in capsys.readouterr().out.splitlines()}
+    assert "75.0 %   2.000" in rows["fast (bound)"] and "100.0 %   1.000" in rows["fast (bound)"]
+    assert rows["fast (bound)"].rstrip().endswith("2.00")
+    assert "25.0 %   9.000" in rows["fallback"] and rows["fallback"].rstrip().endswith("nan")

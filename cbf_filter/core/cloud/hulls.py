@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -236,7 +237,7 @@ class HullBounds:
                                                np.array([p[1] for p in poses])))
         return self._at[1], self._at[2]
 
-    def body_at(self, q: np.ndarray):
+    def body_at(self, q: np.ndarray) -> Callable[[int], tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """``pose(j) → (R, t, gap)``: body ``j``'s joint pose and its (K,)
         bounding-sphere gaps at one configuration, computed when asked for
         (the step check's query usually needs one body, not all of them:

@@ -96,7 +96,8 @@ def make(core: str, scene: str, kw: dict, seed: int, cloud: bool):
         k = clr.KDTreeClearance(bodies)
         k.set_cloud(c.cloud)
         return mon.CloudSnapshot(k, c.stamp, c.q, len(c.cloud.keys), c.arm_voxels, c.times_ms,
-                                 c.hidden_within, *(
+                                 c.hidden_within, *(  # (a reference core from before
+                                     # pairs_for builds the pairs in set_cloud, in the tick)
                                      [mon.pairs_for(k)] if hasattr(mon, "pairs_for") else []))
     return f, snapshot
 
