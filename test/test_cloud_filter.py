@@ -103,6 +103,26 @@ def test_samples_between_cloud_points_are_never_falsely_safe(setup):
     assert np.allclose(dm.cloud._cover_points(Q[:5]), c._cover_world(*bodies.placements_batch(Q[:5])))
 
 
+@pytest.mark.parametrize("gap", [0.05, 0.4])
+def test_h_near_with_cloud_and_primitives_is_the_exact_minimum(setup, gap):
+    """The step check's query with both kinds of pair (the group with the lower
+    bound goes first: the cloud near the wall, the window's primitives with
+    the wall far) is the minimum over every candidate pair, bit for bit."""
+    robot, bodies, scene, q0, _ = setup
+    f = SafetyFilter(robot, scene, FilterConfig(method="sampled_cbf"))
+    f.set_cloud(_snapshot(bodies, _wall_near_wrist(bodies, q0, gap=gap)))
+    dm = f.distance
+    d_c = dm.pair_distances(q0)
+    cand = np.ones(len(dm.pairs), dtype=bool)
+    rng = np.random.default_rng(7)
+    cloud_decides = 0
+    for x in q0 + 0.05 * rng.standard_normal((25, robot.n)):
+        d = dm.pair_distances(x)
+        assert dm.h_near(x, q0, d_c, cand) == float(np.min(d))
+        cloud_decides += int(np.argmin(d)) >= dm._n_prim
+    assert cloud_decides == (25 if gap < 0.1 else 0)  # both orders taken
+
+
 def _run(f, q0, q1, ticks=6):
     out, q = [], q0.copy()
     for k in range(ticks):

@@ -351,16 +351,21 @@ class DistanceModel(CloudPairsMixin):
         return self._h_near_prim(q, q_center, d_center, cand)
 
     def _h_near_prim(self, q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
-                     cand: np.ndarray) -> float:
+                     cand: np.ndarray, best: float = np.inf) -> float:
+        """``min(best, h(q) over the primitive pairs cand)``, exact (a pair whose
+        joint-space bound is at or above the running minimum is not queried;
+        none below ``best``: no placement either)."""
         if cand.size == 0:
-            return np.inf
+            return float(best)
         lb = d_center[cand] - np.abs(q - q_center) @ self._rho[cand].T
+        if float(lb.min()) >= best:
+            return float(best)
         order = np.argsort(lb)
         r = self.robot
         self._full_at = None
         pin.updateGeometryPlacements(r.model, self._data, self.geom_model, self.geom_data,
                                      r.to_pin(q))
-        best, off, dist = np.inf, self.offset, pin.computeDistance
+        off, dist = self.offset, pin.computeDistance
         for bound, k in zip(lb[order].tolist(), cand[order].tolist()):
             if bound >= best:
                 break

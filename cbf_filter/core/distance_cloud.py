@@ -50,7 +50,7 @@ class CloudPairsMixin:
         def motion_bound(self, dQ: np.ndarray, pair_ids: np.ndarray) -> np.ndarray: ...
 
         def _h_near_prim(self, q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
-                         cand: np.ndarray) -> float: ...
+                         cand: np.ndarray, best: float = np.inf) -> float: ...
 
         def _point_jacobian(self, body: int, point: np.ndarray) -> np.ndarray: ...
 
@@ -131,17 +131,25 @@ class CloudPairsMixin:
 
     def _cloud_h_near(self, q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
                       cand: np.ndarray) -> float:
-        """``h_near`` with the cloud: the primitive pairs as before, then the
-        cloud bodies whose bound is below the primitive minimum."""
+        """``h_near`` with the cloud: the exact minimum over the primitive and
+        the cloud pairs, the group with the lower bound first and the other
+        only where its bounds are below that group's minimum (the cloud
+        usually decides the step checks near what the camera sees: the
+        primitive pairs then cost no placement and no coal call)."""
         P = self._n_prim
-        best = self._h_near_prim(q, q_center, d_center, cand[cand < P])
-        ks = cand[cand >= P]
-        if ks.size:
-            lb = d_center[ks] - np.abs(q - q_center) @ self._rho[ks].T
-            if float(lb.min()) < best:
-                m = self.cloud_margin
+        prim, ks = cand[cand < P], cand[cand >= P]
+        if ks.size == 0:
+            return self._h_near_prim(q, q_center, d_center, prim)
+        dq = np.abs(q - q_center)
+        lb = d_center[ks] - dq @ self._rho[ks].T
+        m, low = self.cloud_margin, float(lb.min())
+        if prim.size and float((d_center[prim] - dq @ self._rho[prim].T).min()) <= low:
+            best = self._h_near_prim(q, q_center, d_center, prim)
+            if low < best:
                 best = min(best, self._pairs().near(q, ks - P, lb + m, best + m) - m)
-        return float(best)
+            return float(best)
+        best = self._pairs().near(q, ks - P, lb + m, math.inf) - m
+        return float(self._h_near_prim(q, q_center, d_center, prim, best))
 
     def _cloud_report(self, q: np.ndarray, k: int, h: float) -> DistanceReport:
         """The report of cloud pair ``k`` (its witness points) with value ``h``."""
