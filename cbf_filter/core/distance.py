@@ -351,13 +351,16 @@ class DistanceModel(CloudPairsMixin):
         return self._h_near_prim(q, q_center, d_center, cand)
 
     def _h_near_prim(self, q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
-                     cand: np.ndarray, best: float = np.inf) -> float:
+                     cand: np.ndarray, best: float = np.inf,
+                     lb: np.ndarray | None = None) -> float:
         """``min(best, h(q) over the primitive pairs cand)``, exact (a pair whose
-        joint-space bound is at or above the running minimum is not queried;
-        none below ``best``: no placement either)."""
+        joint-space bound ``lb`` — computed here unless given — is at or above
+        the running minimum is not queried; none below ``best``: no placement
+        either)."""
         if cand.size == 0:
             return float(best)
-        lb = d_center[cand] - np.abs(q - q_center) @ self._rho[cand].T
+        if lb is None:
+            lb = d_center[cand] - np.abs(q - q_center) @ self._rho[cand].T
         if float(lb.min()) >= best:
             return float(best)
         order = np.argsort(lb)

@@ -50,7 +50,8 @@ class CloudPairsMixin:
         def motion_bound(self, dQ: np.ndarray, pair_ids: np.ndarray) -> np.ndarray: ...
 
         def _h_near_prim(self, q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
-                         cand: np.ndarray, best: float = np.inf) -> float: ...
+                         cand: np.ndarray, best: float = np.inf,
+                         lb: np.ndarray | None = None) -> float: ...
 
         def _point_jacobian(self, body: int, point: np.ndarray) -> np.ndarray: ...
 
@@ -143,13 +144,14 @@ class CloudPairsMixin:
         dq = np.abs(q - q_center)
         lb = d_center[ks] - dq @ self._rho[ks].T
         m, low = self.cloud_margin, float(lb.min())
-        if prim.size and float((d_center[prim] - dq @ self._rho[prim].T).min()) <= low:
-            best = self._h_near_prim(q, q_center, d_center, prim)
+        lb_prim = d_center[prim] - dq @ self._rho[prim].T
+        if prim.size and float(lb_prim.min()) <= low:
+            best = self._h_near_prim(q, q_center, d_center, prim, lb=lb_prim)
             if low < best:
                 best = min(best, self._pairs().near(q, ks - P, lb + m, best + m) - m)
             return float(best)
         best = self._pairs().near(q, ks - P, lb + m, math.inf) - m
-        return float(self._h_near_prim(q, q_center, d_center, prim, best))
+        return float(self._h_near_prim(q, q_center, d_center, prim, best, lb_prim))
 
     def _cloud_report(self, q: np.ndarray, k: int, h: float) -> DistanceReport:
         """The report of cloud pair ``k`` (its witness points) with value ``h``."""

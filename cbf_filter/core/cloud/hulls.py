@@ -197,7 +197,6 @@ class HullBounds:
         self._robot, self._data, self._jids, self._lc, self._r = f.robot, f.data, f.jids, f.lc, f.r
         self._tf, self._res, self._fresh = f.tf, f.res, f.fresh
         self.hulls = hulls
-        self._sphere_centres = np.ascontiguousarray(hulls.spheres[:, :3])
         self.h = float(half_diagonal)
         self._centre: tuple[bytes, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._at: tuple[bytes, list, np.ndarray] | None = None
@@ -242,7 +241,8 @@ class HullBounds:
         bounding-sphere gaps at one configuration, computed when asked for
         (the step check's query usually needs one body, not all of them:
         pinocchio's forward kinematics once, then only that joint's copies).
-        The same numbers as :meth:`pose_gaps` (its cache when it has ``q``).
+        The same poses as :meth:`pose_gaps` (its cache when it has ``q``), and
+        its gaps to rounding (one body's centre is placed by a matrix product).
         Use it before the next call on these bounds: it reads the shared
         pinocchio data."""
         import pinocchio as pin
@@ -254,13 +254,11 @@ class HullBounds:
         r = self._robot
         pin.forwardKinematics(r.model, self._data, r.to_pin(q))
         oMi, jids, lc, r = self._data.oMi, self._jids, self._lc, self._r
-        centres, radii = self._sphere_centres, self.hulls.spheres[:, 3]
 
         def pose(j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             M = oMi[jids[j]]
             R, t = np.array(M.rotation), np.array(M.translation)
-            d = centres - (R @ lc[j] + t)  # (the gaps' formula for one body)
-            return R, t, np.sqrt(np.einsum("kr,kr->k", d, d)) - r[j] - radii
+            return R, t, self._sphere_gaps(R @ lc[j] + t, r[j])
         return pose
 
     def _distance(self, j: int, R: np.ndarray, t: np.ndarray, k: int, normal: bool = False):
@@ -291,10 +289,14 @@ class HullBounds:
 
     def _gaps(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
         """:meth:`gaps` from the joint rotations (B, 3, 3) and origins (B, 3)."""
+        return self._sphere_gaps(np.einsum("brc,bc->br", R, self._lc) + t, self._r)
+
+    def _sphere_gaps(self, c: np.ndarray, r) -> np.ndarray:
+        """(..., K) ``|c − c_k| − r − r_k`` of bounding spheres centred at ``c``
+        (..., 3) with radii ``r`` (...) against every hull's sphere."""
         sph = self.hulls.spheres
-        c = np.einsum("brc,bc->br", R, self._lc) + t
-        return np.linalg.norm(c[:, None, :] - sph[None, :, :3], axis=2) - \
-            self._r[:, None] - sph[None, :, 3]
+        return np.linalg.norm(c[..., None, :] - sph[:, :3], axis=-1) - \
+            np.asarray(r)[..., None] - sph[:, 3]
 
     def body_min(self, j: int, R: np.ndarray, t: np.ndarray, gap: np.ndarray,
                  lim: float, seen: dict | None = None) -> float:
