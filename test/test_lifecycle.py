@@ -17,7 +17,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from rosproc import probe_node, start_node, stop_node
+from rosproc import probe_node, query_service, start_node, stop_node
 
 NODE = '/filter_lifecycle_node'
 JOINTS = [f'joint_{i}' for i in range(1, 8)]
@@ -77,10 +77,9 @@ class Supervisor:
 
     def query(self, client, request):
         """The response to a call that changes nothing (asked again if lost)."""
-        for _ in range(ATTEMPTS):
-            if (res := self.ask(client, request)) is not None:
-                return res
-        raise AssertionError(f'{client.srv_name}: no answer in {ATTEMPTS} attempts')
+        assert client.wait_for_service(timeout_sec=20.0), client.srv_name
+        return query_service(client, request, lambda pred, wall: self.spin(wall, pred),
+                             ANSWER, ATTEMPTS)
 
     def state(self) -> int:
         return self.query(self.get, GetState.Request()).current_state.id
