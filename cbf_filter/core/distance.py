@@ -353,10 +353,8 @@ class DistanceModel(CloudPairsMixin):
     def _h_near_prim(self, q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
                      cand: np.ndarray, best: float = np.inf,
                      lb: np.ndarray | None = None) -> float:
-        """``min(best, h(q) over the primitive pairs cand)``, exact (a pair whose
-        joint-space bound ``lb`` — computed here unless given — is at or above
-        the running minimum is not queried; none below ``best``: no placement
-        either)."""
+        """``min(best, h(q) over the primitive pairs cand)``, exact: pairs in increasing
+        joint-space bound ``lb`` (computed unless given) until it reaches the minimum."""
         if cand.size == 0:
             return float(best)
         if lb is None:
