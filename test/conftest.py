@@ -15,10 +15,12 @@ processes from code they hand to a child interpreter. ``pytest -m "not ros"``
 runs the others: the core, the in-process closed loops, the docs checks.
 """
 import ast
+import atexit
 import fcntl
 import functools
 import os
 import random
+import shutil
 import socket
 import sys
 import tempfile
@@ -73,6 +75,14 @@ os.environ['RMW_IMPLEMENTATION'] = 'rmw_fastrtps_cpp'
 # value only produces warnings (or overrides the range).
 os.environ.pop('ROS_LOCALHOST_ONLY', None)
 os.environ.pop('ROS_STATIC_PEERS', None)
+
+# The URDF facts cache (cbf_filter.core.urdf_facts) of this run: one new folder for
+# the run, its workers and the nodes they start (they inherit it), removed at the end
+# by the process that made it, so that no test reads what an earlier run stored.
+# test_urdf_facts.py tests the cache itself, each test with a folder of its own.
+if 'CBF_FILTER_CACHE_DIR' not in os.environ:
+    os.environ['CBF_FILTER_CACHE_DIR'] = _cache = tempfile.mkdtemp(prefix='cbf_filter_cache_')
+    atexit.register(shutil.rmtree, _cache, True)
 
 
 #: Imported modules that make a test module ``ros`` (by name, or a package prefix).

@@ -1,9 +1,10 @@
 """Robot model: URDF (file or ``robot_description`` string) -> pinocchio model,
 coal collision bodies, joint order and limits.
 
-yourdfpy parses and validates the URDF first (and resolves ``package://`` mesh
-paths), so that a malformed file is reported in one line instead of a trace
-from deep inside pinocchio. pinocchio then builds the kinematic model and the
+yourdfpy parses and validates the URDF first (``package://`` mesh paths
+resolved by :mod:`.description`; what the model takes from the parse is kept
+between processes by :mod:`.urdf_facts`), so that a malformed file is reported
+in one line instead of a trace from deep inside pinocchio. pinocchio then builds the kinematic model and the
 collision geometry (coal shapes).
 
 The filter works in *joint angles* ``q ∈ R^n`` (one number per configured
@@ -16,7 +17,6 @@ zero with ``pin.buildReducedModel``.
 
 from __future__ import annotations
 
-import io
 import math
 import os
 import xml.etree.ElementTree as ET
@@ -29,6 +29,7 @@ import pinocchio as pin
 
 from .description import (DescriptionError, PackageResolver, check_structure, find_srdf,
                           one_line, read_xml, resolve_collision_meshes, strip_declaration)
+from .urdf_facts import UrdfFacts, urdf_facts
 
 #: Collision geometry the filter uses: ``hull`` replaces every mesh by its
 #: convex hull (contains the mesh, so clearances are never over-estimated;
@@ -79,12 +80,12 @@ def parse_disabled_pairs(srdf_text: str, source: str) -> set[frozenset[str]]:
     return pairs
 
 
-def adjacent_link_pairs(udf) -> set[frozenset[str]]:
+def adjacent_link_pairs(facts: UrdfFacts) -> set[frozenset[str]]:
     """Pairs of links joined by a joint, as the MoveIt Setup Assistant's
     ``Adjacent``: a link without collision geometry is looked through, so a
     hand on a geometry-less flange is adjacent to the link before it."""
-    has_geom = {l.name: bool(l.collisions) for l in udf.robot.links}
-    parent = {j.child: j.parent for j in udf.robot.joints}
+    has_geom = dict(facts.links)
+    parent = {j.child: j.parent for j in facts.joints}
     pairs = set()
     for link, geom in has_geom.items():
         if not geom:
@@ -138,13 +139,13 @@ class Robot:
             xml = resolve_collision_meshes(strip_declaration(urdf_xml), resolver, source)
         except DescriptionError as exc:
             raise RobotLoadError(str(exc)) from None
-        udf = self._validate_with_yourdfpy(xml)
-        self.name = udf.robot.name or ""
+        facts = self._validate_with_yourdfpy(xml)
+        self.name = facts.name
         #: Link pairs joined by a joint (the Setup Assistant's ``Adjacent``).
-        self.adjacent_pairs = adjacent_link_pairs(udf)
+        self.adjacent_pairs = adjacent_link_pairs(facts)
         actuated = [
-            j.name for j in udf.robot.joints
-            if j.type in ("revolute", "continuous", "prismatic") and j.mimic is None
+            j.name for j in facts.joints
+            if j.type in ("revolute", "continuous", "prismatic") and not j.mimic
         ]
         if joints is None or len(joints) == 0:
             joints = actuated
@@ -157,7 +158,7 @@ class Robot:
             raise RobotLoadError(f"{source}: duplicate joint names in {list(joints)}")
         self.joint_names: list[str] = list(joints)
         self.n = len(self.joint_names)
-        self._build_pinocchio(xml, udf)
+        self._build_pinocchio(xml)
         if srdf_xml:
             disabled = parse_disabled_pairs(srdf_xml, srdf_source)
         else:
@@ -165,7 +166,7 @@ class Robot:
             self.notes.append(f"{source}: no SRDF; {len(disabled)} adjacent link pairs are not "
                               "checked for self-collision (give srdf_path, "
                               "robot_description_semantic or --srdf; `cbf-filter srdf` writes one)")
-        self._build_bodies(udf, disabled)
+        self._build_bodies(disabled)
         if not srdf_xml:
             self._exclude_default_contacts()
 
@@ -198,10 +199,10 @@ class Robot:
     def from_string(cls, xml: str, **kwargs) -> "Robot":
         return cls(xml, **kwargs)
 
-    def _validate_with_yourdfpy(self, xml: str):
-        """``xml`` has its collision meshes resolved to absolute paths already."""
-        import yourdfpy
-
+    def _validate_with_yourdfpy(self, xml: str) -> UrdfFacts:
+        """``xml`` has its collision meshes resolved to absolute paths already.
+        yourdfpy's parse comes from the facts cache when another process stored
+        it (:mod:`.urdf_facts`); the checks below run on the facts either way."""
         try:
             check_structure(xml, self.source)
         except ET.ParseError as exc:
@@ -209,25 +210,23 @@ class Robot:
         except DescriptionError as exc:
             raise RobotLoadError(str(exc)) from None
         try:
-            udf = yourdfpy.URDF.load(
-                io.BytesIO(xml.encode()), build_scene_graph=False, load_meshes=False,
-                build_collision_scene_graph=False, load_collision_meshes=False,
-                filename_handler=lambda fn: fn)
+            facts = urdf_facts(xml)
+        except ImportError:
+            raise
         except Exception as exc:  # yourdfpy raises bare ValueError/KeyError/...
             raise RobotLoadError(f"{self.source}: invalid URDF: {_one_line(exc)}") from None
-        if not udf.robot.links:
+        if not facts.links:
             raise RobotLoadError(f"{self.source}: URDF has no links")
-        for j in udf.robot.joints:
-            if j.type in ("revolute", "prismatic") and (j.limit is None or j.limit.lower is None
-                                                       or j.limit.upper is None):
+        for j in facts.joints:
+            if j.type in ("revolute", "prismatic") and (j.lower is None or j.upper is None):
                 raise RobotLoadError(f"{self.source}: joint '{j.name}' has no position limit")
-            if j.type in ("revolute", "prismatic", "continuous") and j.mimic is None:
-                if j.limit is None or j.limit.velocity is None or not j.limit.velocity > 0:
+            if j.type in ("revolute", "prismatic", "continuous") and not j.mimic:
+                if j.velocity is None or not j.velocity > 0:
                     raise RobotLoadError(
                         f"{self.source}: joint '{j.name}': limit velocity must be positive")
-        return udf
+        return facts
 
-    def _build_pinocchio(self, xml: str, udf) -> None:
+    def _build_pinocchio(self, xml: str) -> None:
         try:
             full = pin.buildModelFromXML(xml)
             # Mesh file names are absolute already (resolve_collision_meshes).
@@ -291,7 +290,7 @@ class Robot:
             self.notes.append(f"{self.source}: {hulls} collision meshes replaced by their "
                               "convex hulls (collision_geometry: hull)")
 
-    def _build_bodies(self, udf, disabled: set[frozenset[str]]) -> None:
+    def _build_bodies(self, disabled: set[frozenset[str]]) -> None:
         jid_to_k = {j: k for k, j in enumerate(self._jid)}
         offsets = self._joint_offsets()
         bodies: list[CollisionBody] = []
