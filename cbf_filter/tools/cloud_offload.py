@@ -29,7 +29,9 @@ TICK_CONFIGURATIONS = 20
 
 
 def _preprocess_loop(stop, frame_bytes, shape, R, t, urdf, joints, q, rate, counter, ready):
-    """30 Hz: parse the packed frame, run the pipeline, build the KD-tree."""
+    """30 Hz: parse the packed frame, run the pipeline, build the KD-tree (what the
+    first cloud would import is imported before ``ready``)."""
+    from cbf_filter.core.cloud import import_preprocessing
     from cbf_filter.core.cloud.arm import ArmBodies
     from cbf_filter.core.cloud.clearance import KDTreeClearance
     from cbf_filter.core.cloud.pipeline import CloudPipeline
@@ -42,6 +44,7 @@ def _preprocess_loop(stop, frame_bytes, shape, R, t, urdf, joints, q, rate, coun
     pipe = CloudPipeline(CloudConfig(), R, t, SelfFilter(arm))
     clearance = KDTreeClearance(arm)
     h, w = shape
+    import_preprocessing()
     ready.set()
     period, nxt = 1.0 / rate, time.perf_counter()
     while not stop.is_set():

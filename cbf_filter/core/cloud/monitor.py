@@ -32,6 +32,7 @@ from typing import Callable
 
 import numpy as np
 
+from . import import_preprocessing
 from .arm import ArmBodies
 from .clearance import REPRESENTATIONS, CloudClearance, KDTreeClearance
 from .pairs import CloudPairs
@@ -155,6 +156,7 @@ class CloudMonitor:
     """Accepts clouds, keeps the newest good one, reports the state (module docstring)."""
 
     def __init__(self, bodies: ArmBodies, settings: CloudSettings) -> None:
+        import_preprocessing()
         self.bodies = bodies
         self.settings = settings
         self.self_filter = SelfFilter(bodies, settings.padding, settings.scale)
