@@ -132,4 +132,6 @@ def test_staleness_on_the_sim_clock(sim):
     assert np.allclose(sim.cmds[-1][1].data, 0.0)
     assert 'joint state is' in _log(sim) or 'nominal command is' in _log(sim)
     ages = [float(w) for w in re.findall(r'is (\d+) ms old', _log(sim))]
-    assert ages and all(50 < a < 450 for a in ages), ages  # sim ms, not wall ms
+    # Sim ms, not wall ms (those would be 10x); past max_state_age (50 ms), printed in
+    # whole ms, so an age of 50.4 ms reads 50.
+    assert ages and all(50 <= a < 450 for a in ages), ages
