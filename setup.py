@@ -25,7 +25,7 @@ share = os.path.join('share', package_name)
 data_files = [
     ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
     (share, ['package.xml']),
-    (os.path.join(share, 'config'), _files('config/*.yaml')),
+    (os.path.join(share, 'config'), _files('config/*.yaml') + _files('config/*.xml')),
     (os.path.join(share, 'config', 'scenes'), _files('config/scenes/*.yaml')),
     (os.path.join(share, 'config', 'sweeps'), _files('config/sweeps/*.yaml')),
     (os.path.join(share, 'rosdep'), _files('rosdep/*')),

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import pytest
 
+from cbf_filter.core.paths import local_discovery_profile
+
 #: 1..100: never the default domain 0, well inside the range every RMW maps
 #: to valid UDP ports, and apart from the demo's own (101..232, tools/demo.py).
 DOMAINS = range(1, 101)
@@ -75,6 +77,9 @@ os.environ['RMW_IMPLEMENTATION'] = 'rmw_fastrtps_cpp'
 # value only produces warnings (or overrides the range).
 os.environ.pop('ROS_LOCALHOST_ONLY', None)
 os.environ.pop('ROS_STATIC_PEERS', None)
+# Participants announce themselves every 0.25 s, not 3 s: a node started after another
+# is sometimes heard only at the other's next announcement (config/fastdds_local.xml).
+os.environ.update(local_discovery_profile(os.environ))
 
 # The URDF facts cache (cbf_filter.core.urdf_facts) of this run: one new folder for
 # the run, its workers and the nodes they start (they inherit it), removed at the end

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Mapping
 
 
 def share_dir() -> Path:
@@ -43,3 +44,17 @@ def resolve_uri(uri: str, package_dirs=(), what: str = "file") -> Path:
     from .description import locate
 
     return locate(uri, what, package_dirs) if "://" in uri else Path(uri)
+
+
+#: The variable Fast DDS 2.x (Jazzy's) reads its default XML profiles from, and 3.x's name.
+FASTDDS_PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def local_discovery_profile(env: Mapping[str, str]) -> dict[str, str]:
+    """What the demo and the test suite add to their processes' environment:
+    ``config/fastdds_local.xml`` (a Fast DDS 2.x file) as the default profile
+    (participant announcements every 0.25 s instead of 3 s; the file says why),
+    unless ``env`` names a profile under either name (then nothing: the user's wins)."""
+    if any(env.get(v) for v in FASTDDS_PROFILE_VARIABLES):
+        return {}
+    return {FASTDDS_PROFILE_VARIABLES[0]: str(share_dir() / "config" / "fastdds_local.xml")}

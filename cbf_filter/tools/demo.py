@@ -195,7 +195,12 @@ def stop(procs: dict, timeout: float = 5.0) -> dict:
 
 
 def _demo_env() -> tuple[int, dict]:
-    """A free ROS domain and the environment of the demo's processes."""
+    """A free ROS domain and the environment of the demo's processes (discovery on
+    this host, announced every 0.25 s: :func:`local_discovery_profile`). The profile
+    goes into this process's environment too, for the monitor: both ends of a link
+    must announce often (it takes effect if this process has no participant yet)."""
+    from cbf_filter.core.paths import local_discovery_profile
+    os.environ.update(local_discovery_profile(os.environ))
     domain = free_domain_id(avoid=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1')
