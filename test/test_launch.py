@@ -129,21 +129,12 @@ def test_overrides_are_declared_parameters_of_their_type(launch_file):
             assert type(value) is type(declared[name].default), (name, value)
 
 
-# The filter's trajectory input and output come with the concurrent filter_node
-# change (issue 21); until it is merged, filter_node does not create them.
-# Strict: once it does, these pass and the marks must go.
-_PENDING: set = set()  # (node, topic) remaps the node does not create yet
-
-
 def _remap_cases():
     spec = importlib.util.spec_from_file_location('filter_launch_cases', LAUNCH)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     cases = [('filter_node', t) for t in {**mod.FILTER_REMAPS, **mod.FILTER_DIRECT}]
-    cases += [('command_watchdog', t) for t in mod.WATCHDOG_REMAPS]
-    return [pytest.param(*c, marks=pytest.mark.xfail(strict=True, reason='filter_node change '
-                                                     'pending')) if c in _PENDING else c
-            for c in cases]
+    return cases + [('command_watchdog', t) for t in mod.WATCHDOG_REMAPS]
 
 
 @pytest.mark.parametrize('executable, topic', _remap_cases())
