@@ -1,21 +1,28 @@
-"""The start-up benchmark (tools/bench/startup.py): real node processes, timed to their
-"running" line with the URDF facts cache off and warm."""
+"""The start-up benchmark (tools/bench/startup.py): a real node process timed to its
+"running" line, and the report of both settings."""
 import math
+import os
 
 import pytest
 
 from cbf_filter.tools.bench import startup
 
-pytestmark = pytest.mark.ros  # it starts node processes
+pytestmark = pytest.mark.ros  # it starts a node process
 
 
-def test_startup_bench_times_both_settings_and_reports_the_ratio():
-    res = startup.measure(1, ('mock_arm',), progress=False)
-    times = res['mock_arm']
-    assert len(times['off']) == len(times['cached']) == 1
-    assert all(0.0 < t < 60.0 and math.isfinite(t) for v in times.values() for t in v)
-    text = startup.report(res)
-    assert text.splitlines()[1].startswith('mock_arm') and 'mean of the median ratios' in text
+def test_a_start_is_timed_to_the_running_line(tmp_path):
+    env = dict(os.environ, CBF_FILTER_CACHE_DIR=str(tmp_path / 'cache'))
+    took = startup.start_time('mock_arm', env, tmp_path / 'arm.log')
+    assert math.isfinite(took) and 0.0 < took < 60.0
+    assert startup.READY['mock_arm'] in (tmp_path / 'arm.log').read_text()
+    assert list((tmp_path / 'cache').glob('urdf-*.json'))  # the start went through the cache
+
+
+def test_the_report_gives_medians_p99s_and_their_ratio():
+    res = {'mock_arm': {'off': [2.0, 1.0, 3.0], 'cached': [0.5, 1.0, 1.5]}}
+    lines = startup.report(res).splitlines()
+    assert lines[1].split() == ['mock_arm', '2.00', '2.98', '1.00', '1.49', '0.50', '0.50']
+    assert lines[-1] == 'mean of the median ratios: 0.50'
 
 
 def test_startup_bench_refuses_an_unknown_node(capsys):
