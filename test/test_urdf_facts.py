@@ -69,13 +69,24 @@ def test_a_process_loading_a_stored_urdf_does_not_import_yourdfpy(cache):
     assert run[1] == ['7', '21', 'False']  # the second reads what the first stored
 
 
+def _altered(facts, **joint0) -> str:
+    """``facts`` as stored, with fields of its first joint replaced."""
+    doc = json.loads(facts.to_json())
+    doc['joints'][0].update(joint0)
+    return json.dumps(doc)
+
+
 def test_an_entry_that_is_not_a_stored_one_is_parsed_again_and_rewritten(cache):
     xml = _resolved(default_urdf())
     good = uf.urdf_facts(xml)
     (entry,) = cache.glob('urdf-*.json')
     for bad in ('{not json', json.dumps({'format': 'another', 'name': 'x'}),
                 json.dumps({'format': uf.FORMAT, 'name': 'gen3', 'links': [],
-                            'joints': [{'name': 'j'}]})):
+                            'joints': [{'name': 'j'}]}),
+                _altered(good, velocity='fast'), _altered(good, mimic=0),
+                _altered(good, lower=True), _altered(good, parent=None)):
+        with pytest.raises((ValueError, KeyError, TypeError)):
+            uf.UrdfFacts.from_json(bad)
         entry.write_text(bad)
         assert uf.urdf_facts(xml) == good
         assert uf.UrdfFacts.from_json(entry.read_text()) == good

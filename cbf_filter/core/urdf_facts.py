@@ -19,6 +19,7 @@ cannot be read, or whose content does not have the expected form, counts as abse
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import json
@@ -66,9 +67,33 @@ class UrdfFacts:
         doc = json.loads(text)
         if doc.get("format") != FORMAT:
             raise ValueError("another format")
-        links = tuple((str(n), bool(g)) for n, g in doc["links"])
-        joints = tuple(JointFacts(**j) for j in doc["joints"])
-        return cls(str(doc["name"]), links, joints)
+        links = tuple((_text(n), _flag(g)) for n, g in doc["links"])
+        joints = tuple(JointFacts(_text(j["name"]), _text(j["type"]), _text(j["parent"]),
+                                  _text(j["child"]), _flag(j["mimic"]), _number(j["lower"]),
+                                  _number(j["upper"]), _number(j["velocity"]))
+                       for j in doc["joints"])
+        return cls(_text(doc["name"]), links, joints)
+
+
+def _text(v) -> str:
+    if not isinstance(v, str):
+        raise TypeError("not a string")
+    return v
+
+
+def _flag(v) -> bool:
+    if not isinstance(v, bool):
+        raise TypeError("not a boolean")
+    return v
+
+
+def _number(v) -> float | None:
+    """A limit as stored: a number or null (``bool`` is refused although an ``int``)."""
+    if v is None:
+        return None
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise TypeError("not a number")
+    return float(v)
 
 
 def from_yourdfpy(udf) -> UrdfFacts:
@@ -118,11 +143,15 @@ def _write(path: Path, facts: UrdfFacts) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".urdf-", suffix=".tmp")
+    except OSError:
+        return
+    try:
         with os.fdopen(fd, "w") as fh:
             fh.write(facts.to_json())
         os.replace(tmp, path)
-    except OSError:
-        pass
+    except OSError:  # a full disk, say: no half-written file is left behind
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
 
 
 def parse_with_yourdfpy(xml: str) -> UrdfFacts:
