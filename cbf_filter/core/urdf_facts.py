@@ -6,7 +6,8 @@ that parse (:class:`UrdfFacts`): the robot's name, which links have collision
 geometry, and each joint's type, parent, child, mimic and limits.
 
 Importing yourdfpy costs 0.6-0.9 s of a process's start-up here (it imports trimesh
-and scipy.spatial), about a third of a node's. The parse's outcome depends on
+and scipy.spatial): with this cache a node starts in half the time
+(``python -m cbf_filter.tools.bench.startup``). The parse's outcome depends on
 nothing but the URDF text (collision meshes already resolved to absolute paths; no
 file is opened: meshes are not loaded) and yourdfpy's version. So a successful
 parse's facts are written to ``urdf-<key>.json`` in :func:`cache_dir`, the key being
