@@ -4,8 +4,8 @@ coal collision bodies, joint order and limits.
 yourdfpy parses and validates the URDF first (``package://`` mesh paths
 resolved by :mod:`.description`; what the model takes from the parse is kept
 between processes by :mod:`.urdf_facts`), so that a malformed file is reported
-in one line instead of a trace from deep inside pinocchio. pinocchio then builds the kinematic model and the
-collision geometry (coal shapes).
+in one line instead of a trace from deep inside pinocchio. pinocchio then
+builds the kinematic model and the collision geometry (coal shapes).
 
 The filter works in *joint angles* ``q ∈ R^n`` (one number per configured
 joint). pinocchio represents a continuous joint by ``(cos θ, sin θ)``, so its
