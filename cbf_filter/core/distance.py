@@ -358,7 +358,7 @@ class DistanceModel(CloudPairsMixin):
         if cand.size == 0:
             return float(best)
         if lb is None:
-            lb = d_center[cand] - np.abs(q - q_center) @ self._rho[cand].T
+            lb = d_center[cand] - self.motion_bound(q - q_center, cand)[0]
         if float(lb.min()) >= best:
             return float(best)
         order = np.argsort(lb)

@@ -138,13 +138,12 @@ class CloudPairsMixin:
         usually decides the step checks near what the camera sees: the
         primitive pairs then cost no placement and no coal call)."""
         P = self._n_prim
-        prim, ks = cand[cand < P], cand[cand >= P]
+        is_prim = cand < P
+        lb_all = d_center[cand] - self.motion_bound(q - q_center, cand)[0]
+        prim, ks, lb_prim, lb = cand[is_prim], cand[~is_prim], lb_all[is_prim], lb_all[~is_prim]
         if ks.size == 0:
-            return self._h_near_prim(q, q_center, d_center, prim)
-        dq = np.abs(q - q_center)
-        lb = d_center[ks] - dq @ self._rho[ks].T
+            return self._h_near_prim(q, q_center, d_center, prim, lb=lb_prim)
         m, low = self.cloud_margin, float(lb.min())
-        lb_prim = d_center[prim] - dq @ self._rho[prim].T
         if prim.size and float(lb_prim.min()) <= low:
             best = self._h_near_prim(q, q_center, d_center, prim, lb=lb_prim)
             if low < best:
