@@ -139,7 +139,7 @@ class Robot:
             xml = resolve_collision_meshes(strip_declaration(urdf_xml), resolver, source)
         except DescriptionError as exc:
             raise RobotLoadError(str(exc)) from None
-        facts = self._validate_with_yourdfpy(xml)
+        facts = self._checked_facts(xml)
         self.name = facts.name
         #: Link pairs joined by a joint (the Setup Assistant's ``Adjacent``).
         self.adjacent_pairs = adjacent_link_pairs(facts)
@@ -199,10 +199,11 @@ class Robot:
     def from_string(cls, xml: str, **kwargs) -> "Robot":
         return cls(xml, **kwargs)
 
-    def _validate_with_yourdfpy(self, xml: str) -> UrdfFacts:
-        """``xml`` has its collision meshes resolved to absolute paths already.
-        yourdfpy's parse comes from the facts cache when another process stored
-        it (:mod:`.urdf_facts`); the checks below run on the facts either way."""
+    def _checked_facts(self, xml: str) -> UrdfFacts:
+        """yourdfpy's facts of ``xml`` (collision meshes resolved to absolute paths
+        already), checked: the structure first, then limits on the facts. The parse
+        comes from the facts cache when another process stored it (:mod:`.urdf_facts`);
+        the checks run either way."""
         try:
             check_structure(xml, self.source)
         except ET.ParseError as exc:

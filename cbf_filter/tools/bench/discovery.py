@@ -4,12 +4,13 @@
 ``python -m cbf_filter.tools.bench.discovery --runs 10`` runs, ``--runs`` times for
 each setting and alternating: a fresh interpreter (so that Fast DDS reads its
 profile anew) creates a listener node on a free ROS domain, then starts
-``mock_arm`` and reports the seconds from the arm's "running" log line to the
-listener's first ``joint_states``. ``default``: Fast DDS's own participant
-defaults (announcements every 3 s; the reference); ``local``: the profile of
-:func:`cbf_filter.core.paths.local_discovery_profile`, for both processes. It
-prints the median and p99 of both, their ratio (local / default) and how many
-waits were over 1 s. Discovery is kept on this host (``LOCALHOST``) either way.
+``mock_arm`` and reports the seconds from the arm's "running" log line (that of
+:data:`.startup.READY`) to the listener's first ``joint_states``. ``default``:
+Fast DDS's own participant defaults (announcements every 3 s; the reference);
+``local``: the profile of :func:`cbf_filter.core.paths.local_discovery_profile`,
+for both processes. It prints the median and p99 of both, their ratio
+(local / default) and how many waits were over 1 s. Discovery is kept on this
+host (``LOCALHOST``) either way.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import json, os, re, subprocess, sys, tempfile, time
 import rclpy
 from sensor_msgs.msg import JointState
 from cbf_filter.core.paths import default_urdf, share_dir
+from cbf_filter.tools.bench.startup import READY
 ctx = rclpy.Context()
 rclpy.init(context=ctx)
 node = rclpy.create_node('discovery_probe', context=ctx)
@@ -48,7 +50,8 @@ while not heard and time.time() - t0 < 30.0:
     ex.spin_once(timeout_sec=0.01)
 arm.send_signal(2)
 arm.wait(10)
-m = re.search(r'\[(\d+\.\d+)\] \[mock_arm\]: mock_arm: \d+ joints at', open(log.name).read())
+m = re.search(r'\[(\d+\.\d+)\] \[mock_arm\]: .*' + re.escape(READY['mock_arm']),
+              open(log.name).read())
 os.unlink(log.name)
 print(json.dumps(heard[0] - float(m.group(1)) if heard and m else None))
 '''
