@@ -1,23 +1,31 @@
-"""Launch cbf_filter's filter_node and, by default, its command_watchdog.
+"""Launch cbf_filter's filter_node on one of its two routes to the arm.
 
     ros2 launch cbf_filter filter.launch.py params_file:=my_arm_filter.yaml \\
-        namespace:=arm1 nominal_command:=/servo_node/commands \\
-        velocity_command:=/arm1/my_velocity_controller/commands
+        trajectory_command:=/joint_trajectory_controller/joint_trajectory
+    ros2 launch cbf_filter filter.launch.py params_file:=my_arm_filter.yaml route:=velocity \\
+        velocity_command:=/my_velocity_controller/commands
 
-Arguments (``ros2 launch cbf_filter filter.launch.py --show-args``): the
-parameters file (default: the installed config/gen3_filter.yaml, whose
-``/**/<node>`` keys apply in any namespace), the namespace of both nodes,
-whether to start the watchdog, whether the filter is the managed
-``filter_lifecycle_node`` (``lifecycle:=true``; its transitions are left to a
-lifecycle manager or ``ros2 lifecycle set``), a few parameter overrides (empty: the file's
-value), and where each topic goes. Topic arguments are names as ``-r`` takes
-them: relative ones resolve in the nodes' namespace, ``~/x`` under the node.
+``route`` picks how filtered commands reach the controller:
 
-The Float64MultiArray command goes to ``velocity_command``: through the
-watchdog (which forwards ``filter_node/filtered_command`` and sends zero when
-it goes quiet) or, with ``use_watchdog:=false``, straight from the filter. The
-JointTrajectory command goes to ``trajectory_command`` (for
-joint_trajectory_controller: ``joint_trajectory_controller/joint_trajectory``).
+* ``trajectory`` (the default): the filter's JointTrajectory goes to
+  ``trajectory_command`` (joint_trajectory_controller); each one comes to rest
+  by itself, so no watchdog is started.
+* ``velocity``: ``command_watchdog`` forwards the filter's Float64MultiArray to
+  ``velocity_command`` (a forward velocity controller) and stops the arm when a
+  command expires or the filter goes quiet.
+
+No combination of arguments sends the filter's ``~/filtered_command`` to a
+velocity controller without the watchdog: a forward controller keeps executing
+the last command it got, so a filter that dies would leave the arm moving.
+The former ``use_watchdog`` argument is refused with the line that says so.
+
+Other arguments (``--show-args``): the parameters file (default: the installed
+config/gen3_filter.yaml, whose ``/**/<node>`` keys apply in any namespace), the
+namespace, ``lifecycle:=true`` for the managed ``filter_lifecycle_node`` (its
+transitions are left to a lifecycle manager or ``ros2 lifecycle set``), a few
+parameter overrides (empty: the file's value), and where each topic goes.
+Topic arguments are names as ``-r`` takes them: relative ones resolve in the
+nodes' namespace, ``~/x`` under the node.
 
 The node layout is :func:`node_specs`, plain Python without the launch
 packages (test/test_launch.py checks it); :func:`generate_launch_description`
@@ -33,8 +41,11 @@ PACKAGE = 'cbf_filter'
 ARGUMENTS = {
     'params_file': ('', 'Parameters file; empty = config/gen3_filter.yaml of the package'),
     'namespace': ('', 'Namespace of both nodes; empty = the root namespace'),
-    'use_watchdog': ('true', 'Start command_watchdog between the filter and the velocity '
-                     'controller (true | false)'),
+    'route': ('trajectory', 'How commands reach the arm: trajectory (filter -> '
+              'joint_trajectory_controller) | velocity (filter -> command_watchdog -> forward '
+              'velocity controller)'),
+    'use_watchdog': ('', 'Removed: a velocity controller is only ever fed through the watchdog; '
+                     'use route:=trajectory or route:=velocity'),
     'lifecycle': ('false', 'Start filter_lifecycle_node (a managed node: something must '
                   'configure and activate it) in place of filter_node (true | false)'),
     'scene_file': ('', 'filter_node scene_file override; empty = the parameters file\'s'),
@@ -46,10 +57,10 @@ ARGUMENTS = {
                            '(MoveIt Servo\'s default output type)'),
     'joint_states': ('joint_states', 'Topic of the sensor_msgs/JointState input'),
     'obstacles': ('obstacles', 'Topic of the visualization_msgs/MarkerArray obstacles'),
-    'velocity_command': ('forward_velocity_controller/commands', 'Where the Float64MultiArray '
-                         'command goes (the velocity controller\'s ~/commands)'),
-    'trajectory_command': ('~/filtered_trajectory', 'Where the filter\'s JointTrajectory goes '
-                           '(joint_trajectory_controller/joint_trajectory)'),
+    'velocity_command': ('forward_velocity_controller/commands', 'route:=velocity: where the '
+                         'watchdog sends the command (the velocity controller\'s ~/commands)'),
+    'trajectory_command': ('joint_trajectory_controller/joint_trajectory', 'route:=trajectory: '
+                           'where the filter\'s JointTrajectory goes'),
 }
 
 # The topic names each node uses (as it creates them) -> the argument they are remapped to.
@@ -58,9 +69,11 @@ FILTER_REMAPS = {
     '~/nominal_trajectory': 'nominal_trajectory',
     'joint_states': 'joint_states',
     'obstacles': 'obstacles',
-    '~/filtered_trajectory': 'trajectory_command',
 }
-FILTER_DIRECT = {'~/filtered_command': 'velocity_command'}  # without the watchdog
+# route:=trajectory only: the trajectory goes to the controller. (No route remaps the
+# filter's ~/filtered_command: on the velocity route the watchdog reads it.)
+TRAJECTORY_REMAPS = {'~/filtered_trajectory': 'trajectory_command'}
+ROUTES = ('trajectory', 'velocity')
 WATCHDOG_REMAPS = {'forward_velocity_controller/commands': 'velocity_command'}
 # The watchdog's input, the filter's ~/filtered_command: where it is under each filter name.
 WATCHDOG_INPUT = 'filter_node/filtered_command'
@@ -95,6 +108,18 @@ def _flag(args: dict[str, str], name: str) -> str:
     return value
 
 
+def _route(args: dict[str, str]) -> str:
+    if args['use_watchdog'] != '':
+        raise ValueError('launch argument use_watchdog: removed; the velocity controller is fed '
+                         'only through command_watchdog: use route:=trajectory '
+                         '(joint_trajectory_controller) or route:=velocity (watchdog)')
+    route = args['route'].strip().lower()
+    if route not in ROUTES:
+        raise ValueError(f"launch argument route: {args['route']!r} is not one of "
+                         f"{' | '.join(ROUTES)}")
+    return route
+
+
 def node_specs(args: dict[str, str], share_dir: str) -> list[dict]:
     """The nodes to start, as keyword arguments of ``launch_ros.actions.Node``.
 
@@ -106,13 +131,13 @@ def node_specs(args: dict[str, str], share_dir: str) -> list[dict]:
     if unknown:
         raise ValueError(f'unknown launch arguments: {sorted(unknown)}')
     args = {k: args.get(k, d) for k, (d, _) in ARGUMENTS.items()}
-    watchdog, filter_exe = _flag(args, 'use_watchdog'), FILTERS[_flag(args, 'lifecycle')]
+    route, filter_exe = _route(args), FILTERS[_flag(args, 'lifecycle')]
     params = args['params_file'] or os.path.join(share_dir, 'config', 'gen3_filter.yaml')
-    filter_remaps = dict(FILTER_REMAPS, **({} if watchdog == 'true' else FILTER_DIRECT))
+    filter_remaps = dict(FILTER_REMAPS, **(TRAJECTORY_REMAPS if route == 'trajectory' else {}))
     specs = [dict(executable=filter_exe, name=filter_exe, namespace=args['namespace'],
                   parameters=[params, _overrides(FILTER_OVERRIDES, args)],
                   remappings=_remaps(filter_remaps, args))]
-    if watchdog == 'true':
+    if route == 'velocity':
         specs.append(dict(executable='command_watchdog', name='command_watchdog',
                           namespace=args['namespace'],
                           parameters=[params, _overrides(WATCHDOG_OVERRIDES, args)],

@@ -14,7 +14,9 @@ run here. What can be checked without them:
 - the layout it builds is wired: started as the processes launch_ros would
   start (``--ros-args -r __node:= -r __ns:= --params-file -p -r``), in a
   namespace, the watchdog forwards the filter's command to the remapped
-  controller topic.
+  controller topic;
+- no combination of arguments feeds a velocity controller from the filter
+  without the watchdog in between.
 
 That it is installed into share/cbf_filter/launch is checked by the colcon
 build in test/test_packaging_colcon.py.
@@ -93,18 +95,16 @@ def _topics(executable: str) -> set[str]:
 
 
 def _all_specs(mod) -> list[dict]:
-    """The node specs of both layouts (with and without the watchdog), with
-    every override set."""
+    """The node specs of both routes, with every override set."""
     values = {'scene_file': 'window', 'watchdog_timeout': '0.05', 'watchdog_joint_count': '7'}
-    return (mod.node_specs(dict(values, use_watchdog='true'), '/share')
-            + mod.node_specs(dict(values, use_watchdog='false'), '/share'))
+    return [s for route in mod.ROUTES for s in mod.node_specs(dict(values, route=route), '/share')]
 
 
 def test_parses_and_declares_every_argument_it_reads(launch_file):
     tree = ast.parse(LAUNCH.read_text(encoding='utf-8'))
     assert any(isinstance(n, ast.FunctionDef) and n.name == 'generate_launch_description'
                for n in tree.body)
-    used = set(launch_file.FILTER_REMAPS.values()) | set(launch_file.FILTER_DIRECT.values()) \
+    used = set(launch_file.FILTER_REMAPS.values()) | set(launch_file.TRAJECTORY_REMAPS.values()) \
         | set(launch_file.WATCHDOG_REMAPS.values()) \
         | {a for a, _ in launch_file.FILTER_OVERRIDES.values()} \
         | {a for a, _ in launch_file.WATCHDOG_OVERRIDES.values()}
@@ -133,7 +133,7 @@ def _remap_cases():
     spec = importlib.util.spec_from_file_location('filter_launch_cases', LAUNCH)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    cases = [('filter_node', t) for t in {**mod.FILTER_REMAPS, **mod.FILTER_DIRECT}]
+    cases = [('filter_node', t) for t in {**mod.FILTER_REMAPS, **mod.TRAJECTORY_REMAPS}]
     return cases + [('command_watchdog', t) for t in mod.WATCHDOG_REMAPS]
 
 
@@ -143,7 +143,7 @@ def test_remaps_name_topics_the_node_uses(executable, topic):
 
 
 def test_layouts(launch_file):
-    with_dog = launch_file.node_specs({'namespace': 'arm1',
+    with_dog = launch_file.node_specs({'namespace': 'arm1', 'route': 'velocity',
                                        'velocity_command': '/arm1/vc/commands',
                                        'nominal_command': '/servo_node/commands'}, '/share')
     assert [s['executable'] for s in with_dog] == ['filter_node', 'command_watchdog']
@@ -153,11 +153,37 @@ def test_layouts(launch_file):
     assert not any(src == '~/filtered_command' for src, _ in with_dog[0]['remappings'])
     assert with_dog[1]['remappings'] == [('forward_velocity_controller/commands',
                                           '/arm1/vc/commands')]
-    alone = launch_file.node_specs({'use_watchdog': 'False', 'params_file': 'my.yaml',
-                                    'velocity_command': 'vc/commands'}, '/share')
-    assert [s['executable'] for s in alone] == ['filter_node']
-    assert alone[0]['parameters'] == ['my.yaml']
-    assert ('~/filtered_command', 'vc/commands') in alone[0]['remappings']
+    default = launch_file.node_specs({'params_file': 'my.yaml',
+                                      'velocity_command': 'vc/commands'}, '/share')
+    assert [s['executable'] for s in default] == ['filter_node']  # route:=trajectory
+    assert default[0]['parameters'] == ['my.yaml']
+    assert ('~/filtered_trajectory', 'joint_trajectory_controller/joint_trajectory') \
+        in default[0]['remappings']
+    assert not any(src == '~/filtered_command' for src, _ in default[0]['remappings'])
+
+
+def test_no_arguments_feed_a_velocity_controller_without_the_watchdog(launch_file):
+    """Every route, lifecycle, namespace and topic choice: the filter's
+    Float64MultiArray output is never remapped (only the watchdog reads it),
+    and whatever reaches velocity_command comes from the watchdog."""
+    import itertools
+    seen = 0
+    for route, lc, ns, vc, tc in itertools.product(
+            launch_file.ROUTES, ('true', 'false'), ('', 'arm1'),
+            ('forward_velocity_controller/commands', '/arm1/vc/commands', 'my/commands'),
+            ('joint_trajectory_controller/joint_trajectory', '/vc/commands', '')):
+        specs = launch_file.node_specs({'route': route, 'lifecycle': lc, 'namespace': ns,
+                                        'velocity_command': vc, 'trajectory_command': tc},
+                                       '/share')
+        for spec in specs:
+            for src, dst in spec['remappings']:
+                if spec['executable'] != 'command_watchdog':
+                    assert src != '~/filtered_command' and not src.endswith('filtered_command'), \
+                        (route, lc, spec)
+                    assert dst != vc or src == '~/filtered_trajectory', (route, spec)
+                seen += 1
+        assert (route == 'velocity') == any(s['executable'] == 'command_watchdog' for s in specs)
+    assert seen > 0
 
 
 def test_lifecycle_layout(launch_file):
@@ -165,7 +191,7 @@ def test_lifecycle_layout(launch_file):
     (its topics are filter_node's: both are FilterBase), the watchdog fed from it."""
     from cbf_filter.nodes.filter_lifecycle_node import LifecycleFilterNode
     from cbf_filter.nodes.filter_node import FilterBase
-    args = {'lifecycle': 'true', 'nominal_command': '/servo_node/commands'}
+    args = {'lifecycle': 'true', 'route': 'velocity', 'nominal_command': '/servo_node/commands'}
     managed, plain = (launch_file.node_specs(dict(args, lifecycle=v), '/share')
                       for v in ('true', 'false'))
     assert [s['executable'] for s in managed] == ['filter_lifecycle_node', 'command_watchdog']
@@ -178,7 +204,7 @@ def test_lifecycle_layout(launch_file):
         in managed[1]['remappings']
     assert launch_file.WATCHDOG_INPUT in _topics('command_watchdog')
     assert not any(src == launch_file.WATCHDOG_INPUT for src, _ in plain[1]['remappings'])
-    alone = launch_file.node_specs(dict(args, use_watchdog='false'), '/share')
+    alone = launch_file.node_specs(dict(args, route='trajectory'), '/share')
     assert [s['executable'] for s in alone] == ['filter_lifecycle_node']
 
 
@@ -195,9 +221,11 @@ def test_the_launched_lifecycle_node_gets_the_filter_node_values(launch_file, na
 
 
 @pytest.mark.parametrize('args, match', [
-    ({'use_watchdog': 'maybe'}, 'use_watchdog'),
+    ({'use_watchdog': 'false'}, 'use_watchdog: removed'),
+    ({'use_watchdog': 'true'}, 'route:=velocity'),
+    ({'route': 'direct'}, 'route'),
     ({'lifecycle': 'yes'}, 'lifecycle'),
-    ({'watchdog_timeout': 'fast'}, 'watchdog_timeout'),
+    ({'route': 'velocity', 'watchdog_timeout': 'fast'}, 'watchdog_timeout'),
     ({'nominal': 'x'}, 'unknown'),
 ])
 def test_bad_arguments_are_one_line_errors(launch_file, args, match):
@@ -223,7 +251,8 @@ def ros_args(spec: dict, tmp_path: Path) -> list[str]:
 
 
 def test_layout_is_wired_in_a_namespace(launch_file, tmp_path):
-    specs = launch_file.node_specs({'namespace': 'arm1', 'velocity_command': 'vc/commands',
+    specs = launch_file.node_specs({'namespace': 'arm1', 'route': 'velocity',
+                                    'velocity_command': 'vc/commands',
                                     'watchdog_joint_count': '7'}, str(ROOT))
     procs = []
     for spec in specs:
