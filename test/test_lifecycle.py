@@ -142,21 +142,21 @@ def test_configure_activate_deactivate_cleanup_shutdown(ros, tmp_path):
         assert s.transition(T.TRANSITION_CONFIGURE), _log(p)
         assert s.state() == State.PRIMARY_STATE_INACTIVE
         # Configured, inactive: inputs are taken, nothing is commanded.
-        assert not s.transition(T.TRANSITION_ACTIVATE)  # no joint state yet
-        s.q = [float('nan')] * 7
-        s.spin(1.0)
-        assert not s.transition(T.TRANSITION_ACTIVATE)
-        assert s.state() == State.PRIMARY_STATE_INACTIVE
-        assert not s.cmds, 'commanded while inactive'
-        log = _log(p)
-        assert 'activate refused, staying inactive: no joint state accepted yet' in log, log
-        assert "activate refused, staying inactive: state input refused: joint state position " \
-               "of 'joint_1' is nan" in log, log
-        # Valid inputs: activate, commands flow.
-        s.q = Q
         s.spin(0.5)
+        assert not s.cmds, 'commanded while inactive'
+        # Activate before any joint state (a manager brings the stack up in order): it
+        # succeeds, and the node commands zero until its inputs are valid.
         assert s.transition(T.TRANSITION_ACTIVATE), _log(p)
         assert s.state() == State.PRIMARY_STATE_ACTIVE
+        assert s.spin(GRAPH, lambda: len(s.cmds) > 5), 'no zero while waiting for inputs'
+        assert all(_is_zero(c) for c in s.cmds), s.cmds[-3:]
+        s.q = [float('nan')] * 7  # refused: still zero
+        s.spin(1.0)
+        assert all(_is_zero(c) for c in s.cmds), s.cmds[-3:]
+        log = _log(p)
+        assert 'activated without valid inputs: no joint state accepted yet' in log, log
+        # Valid inputs: commands flow.
+        s.q = Q
         assert s.spin(20.0, lambda: len(s.cmds) > 20 and np.allclose(s.cmds[-1], U)), s.cmds[-3:]
         # Deactivate: zero (array, and a trajectory at rest at the last state), then silence.
         assert s.transition(T.TRANSITION_DEACTIVATE)

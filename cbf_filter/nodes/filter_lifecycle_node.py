@@ -10,12 +10,12 @@ driven by the ``lifecycle_msgs`` services (``~/change_state``,
   a bad scene): FAILURE, the reason logged, the node stays unconfigured. The
   robot from the ``robot_description`` topic is refused here: it comes
   asynchronously, after the transition would have to answer.
-- **activate** starts the tick. Refused (FAILURE, the reason logged) while no
-  joint state has been accepted, the last one is older than
-  ``command_timeout``, or any input is refused (joint state, nominal, obstacle
-  markers, scene): the filter would command zero anyway, and a supervisor
-  should see that it cannot run. A missing nominal is no reason: the tick
-  commands nothing until one arrives (as filter_node does).
+- **activate** starts the tick; it succeeds once configured, as a lifecycle
+  manager that brings a stack up in order expects (the arm's driver often
+  starts after the filter). Without valid inputs (no joint state or nominal
+  yet, a stale one, a refused one) the active node publishes zero every tick
+  and says why in ``/diagnostics``, and activate logs that reason once at WARN.
+  Only what cannot work is refused, at configure (no robot, a bad scene).
 - **deactivate** stops the tick and publishes zero: a zero velocity array
   and (trajectory output) a trajectory at rest at the last joint state.
 - **cleanup** and **shutdown** (from any state) publish zero (the array three
@@ -62,6 +62,14 @@ class LifecycleFilterNode(FilterBase, LifecycleNode):
                                'receiving inputs, not commanding until activated')
         return SUCCESS
 
+    def tick(self) -> None:
+        """filter_node's tick; until both inputs have arrived (where filter_node
+        publishes nothing) the active managed node commands zero."""
+        if self.pub_cmd is not None and not self.pub_cmd.stopped \
+                and (self.q_time is None or self.u_time is None):
+            self.publish_zero()
+        super().tick()
+
     def activation_refusal(self) -> str | None:
         """Why the inputs do not allow filtering now (None: they do)."""
         if self.errors:
@@ -79,8 +87,8 @@ class LifecycleFilterNode(FilterBase, LifecycleNode):
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         why = self.activation_refusal()
         if why is not None:
-            self.get_logger().error(f'activate refused, staying inactive: {why}')
-            return FAILURE
+            self.get_logger().warning(f'activated without valid inputs: {why}; commanding zero '
+                                      'until they are')
         self.overruns.resume()  # the pause is no overrun
         self.start_timers()
         self.log_started()
