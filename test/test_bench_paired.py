@@ -17,7 +17,8 @@ def test_reference_core_replays_the_same_ticks(tmp_path):
     """HEAD's core exported under another name is a separate package whose
     filter gives this tree's commands bit for bit on the same ticks (the tree
     under test is HEAD plus at most uncommitted edits, so a difference would
-    show up as differing ticks, not as an error)."""
+    show up as differing ticks, not as an error); and the comparison is not
+    blind: the same reference core with another margin differs on the same ticks."""
     head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True,
                           text=True, check=True).stdout.strip()
     name = export_core(head, ROOT, tmp_path, "paired_ref_test")
@@ -33,9 +34,14 @@ def test_reference_core_replays_the_same_ticks(tmp_path):
         ticks = [(q0 + 0.002 * k, np.full(len(q0), 0.2), 0.01 * k, np.zeros(len(q0)), 0)
                  for k in range(4)]
         best, differing = replay(ticks, filters, reps=2)
+        other = {"ref": [make_filter(name, "window", dict(kw, margin=kw.get("margin", 0.003)
+                                                          + 0.02))],
+                 "current": [make_filter("cbf_filter.core", "window", kw)]}
+        _, differing_other = replay(ticks, other, reps=1)
     finally:
         sys.path.remove(str(tmp_path))
     assert differing == 0
+    assert differing_other > 0
     assert len(best["ref"]) == len(best["current"]) == 4
     assert all(t > 0 for t in best["ref"] + best["current"])
 

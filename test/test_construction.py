@@ -153,7 +153,9 @@ def test_active_set_converges_with_non_unique_optimum():
 
 
 def test_full_matches_cvxpy():
-    cp = pytest.importorskip("cvxpy")
+    """The one check of the program against an independent modelling tool
+    (cvxpy is pinned in requirements.txt: missing, this test fails, not skips)."""
+    import cvxpy as cp
     n, N = 4, 120
     Y, h, hc = _data(n, N, 6)
     res = _build(n, "full", Y, h, hc)

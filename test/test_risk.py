@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 from fractions import Fraction
 
 import numpy as np
@@ -191,19 +190,17 @@ def test_a_posteriori_bound_values_and_cache():
     # fewer support constraints -> tighter bound than the a-priori one
     assert R.a_posteriori_bound(368, 5, BETA) < 0.5 * R.a_posteriori_bound(368, 50, BETA)
 
+    # The bound is cached per (N, k, β): repeated ticks with the same support
+    # count read it back instead of solving (19) again (its cost: `cbf-filter bench --timing`).
     R._a_posteriori.cache_clear()
-    t0 = time.perf_counter()
     v = R.a_posteriori_bound(368, 7, BETA)
-    t_first = time.perf_counter() - t0
     info0 = R._a_posteriori.cache_info()
+    assert info0.misses == 1 and info0.currsize == 1
     n = 2000
-    t0 = time.perf_counter()
     for _ in range(n):
         assert R.a_posteriori_bound(368, 7, BETA) == v
-    t_cached = (time.perf_counter() - t0) / n
-    assert R._a_posteriori.cache_info().hits >= info0.hits + n
-    assert t_cached < 50e-6
-    assert t_cached < t_first
+    info = R._a_posteriori.cache_info()
+    assert info.hits == info0.hits + n and info.misses == 1
 
 
 # --------------------------------------------------------------------------

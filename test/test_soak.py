@@ -78,15 +78,15 @@ def test_cli_main(tmp_path, capsys):
     out = tmp_path / "soak.json"
     code = soak.main(["--ticks", "30", "--scene", "example_min", "--samples", "20",
                       "--no-progress", "--json", str(out)])
-    assert code in (0, 1)
     data = json.loads(out.read_text())
-    assert data["ticks"] == 30 and data["ok"] == (code == 0)
+    assert code == 0, data  # a seeded 30-tick soak: no collision, NaN or leak (exit 1 if any)
+    assert data["ticks"] == 30 and data["ok"]
     assert "tick time" in capsys.readouterr().out
     assert soak.main(["--ticks", "0"]) == 2
     assert soak.main(["--ticks", "5", "--set", "nonsense=1", "--no-progress"]) == 2
     assert soak.main(["--ticks", "5", "--set", "verify_rounds=abc", "--no-progress"]) == 2
     assert soak.main(["--ticks", "5", "--scene", "example_min", "--samples", "20", "--set",
-                      "verify_rounds=1", "--no-progress"]) in (0, 1)
+                      "verify_rounds=1", "--no-progress"]) == 0
     assert soak.main(["--scene", "no_such_scene", "--ticks", "5", "--no-progress"]) == 2
 
 
@@ -114,5 +114,6 @@ def test_realtime_soak_with_busy_processes_beside_it(load):
     rt = r["realtime"]
     assert r["collision_ticks"] == 0, soak.format_report(r)
     assert r["nan_outputs"] == 0 and r["over_limit_outputs"] == 0
-    assert rt["validity_s"] == 0.015 and rt["late_ticks"] >= 0
+    assert rt["validity_s"] == 0.015
+    assert isinstance(rt["late_ticks"], int) and rt["late_ticks"] <= 600  # counted per tick
     assert sum(r["paths"].values()) == 600
