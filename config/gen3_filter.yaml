@@ -1,27 +1,30 @@
-# cbf_filter node parameters for the Kinova Gen3 (all defaults, with units).
-# Use:  ros2 run cbf_filter filter_node --ros-args --params-file config/gen3_filter.yaml
-# Parameters marked "runtime" may be changed with `ros2 param set`, to stricter
-# values only (lower risk, kappa, velocity_scale, command_timeout; more samples;
-# a method other than passthrough) unless allow_runtime_relaxation is true; the
-# others are read-only once the node runs. Doubles must be written with a decimal
-# point (1.0, not 1): ROS parameters are typed.
+# cbf_filter node parameters for the Kinova Gen3: every parameter of every node, with its
+# description, [unit] and range; the Gen3's values where it needs its own, else the defaults.
+# Generated from the code: python -m cbf_filter.nodes.reference --write config/gen3_filter.yaml
+# Use: ros2 run cbf_filter filter_node --ros-args --params-file config/gen3_filter.yaml
 #
-# Keys apply under any namespace (rcl's wildcards; docs/integration.md#namespaces):
-#   /**                  every node given this file: only the robot parameters, which
-#                        mean the same in every node that declares them (the others
-#                        ignore them);
-#   /**/<node>           that node name in any namespace (/filter_node, /arm1/filter_node);
-#                        rate_hz, command_timeout, scene_file, seed and velocity_scale
-#                        mean different things in different nodes, so they live here.
-# A later matching block overrides an earlier one, and a -p on the command line joins the
-# /** block: /** stays last so that the command line wins. A renamed node (-r __node:=my_filter)
-# still gets the /** block; give it its own block too: /**/my_filter.
+# For your arm, copy this file and set:
+#   joints        (/**) the velocity controller's joint order
+#   urdf_path     (/**) your URDF (or robot_description; both empty: the /robot_description topic)
+#   srdf_path     (/**) your SRDF, if it is not beside the URDF or on /robot_description_semantic
+#   scene_file    (filter_node) the static obstacles of your cell (docs/scenes.md)
+#   cloud_topic   (filter_node) a depth camera's PointCloud2, with camera_position and camera_quaternion (docs/perception.md)
+#   joint_count   (command_watchdog) your number of joints (route:=velocity)
+#
+# "runtime" parameters may be changed with `ros2 param set`, to stricter values only unless
+# allow_runtime_relaxation is true; the others are read-only once the node runs. Doubles need
+# a decimal point (1.0, not 1): ROS parameters are typed.
+#
+# Keys apply under any namespace (docs/integration.md#namespaces): /**/<node> is that node
+# name in any namespace; /** (last, so that -p on the command line wins) reaches every node
+# and holds only the robot parameters, which mean the same in every node. A renamed node
+# (-r __node:=my_filter) needs its own /**/my_filter block.
 
 /**/filter_node:
   ros__parameters:
     # Scene name (config/scenes/<name>.yaml) or YAML path; empty = no static obstacles
     scene_file: ""
-    # Filter method sampled_cbf | linearized_sdf | passthrough, runtime (passthrough < {linearized_sdf, sampled_cbf})
+    # Filter method sampled_cbf | linearized_sdf | passthrough runtime (passthrough < {linearized_sdf, sampled_cbf} (in braces: neither is stricter))
     method: "sampled_cbf"
     # Allow method passthrough (no filtering: benchmarks); diagnostics stay at WARN once it was used
     allow_passthrough: false
@@ -29,27 +32,35 @@
     allow_runtime_relaxation: false
     # Filter tick rate (dt = 1/rate_hz) [Hz] [1, 1000]
     rate_hz: 100.0
-    # Target violation probability; sets the sample count when samples = 0 (0, 1), runtime
+    # Target violation probability; sets the sample count when samples = 0 (0, 1) runtime (lower is stricter)
     risk: 0.2
-    # Samples per tick; 0 = from risk (Lemma 3) [0, 100000], runtime
+    # Samples per tick; 0 = from risk (Lemma 3) [0, 100000] runtime (higher is stricter)
     samples: 0
     # Confidence parameter of the scenario bound (0, 1)
     beta: 0.05
-    # CBF gain (class-K slope); kappa*dt is capped at 1 [1/s] (0, 1e+06], runtime
+    # CBF gain (class-K slope); kappa*dt is capped at 1 [1/s] (0, 1000000] runtime (lower is stricter)
     kappa: 100.0
     # Safe set is h >= margin [m] [0, 1]
     margin: 0.003
-    # Fraction of the URDF velocity limits (0, 1], runtime
+    # Fraction of the URDF velocity limits (0, 1] runtime (lower is stricter)
     velocity_scale: 1.0
     # Reachable ball uses dt * latency_factor [1, 100]
     latency_factor: 1.0
-    # Sampler seed [0, 2.14748e+09]
+    # T, the time a command is proven for (at least one period): ~/filtered_command expires at T; ~/filtered_trajectory travels u x T and is at rest at T + period/2; 0 = 1.5 periods [s] [0, 1]
+    command_validity: 0.0
+    # Fraction of the period a tick may compute; past it the tick answers on time with a command that needs no construction: the nominal scaled by the Lipschitz bound, or a certified linearised step (state deadline); 0 = no deadline [0, 1]
+    tick_budget: 0.6
+    # Command output: trajectory publishes ~/filtered_trajectory (JointTrajectory, for joint_trajectory_controller) besides ~/filtered_command; velocity publishes ~/filtered_command only (Float64MultiArray, for a forward command controller behind command_watchdog) trajectory | velocity
+    command_out_type: "trajectory"
+    # SCHED_FIFO priority of the node's thread when the system permits (one WARN line when not; ros2_control's controller manager default); 0 = off [0, 99]
+    thread_priority: 50
+    # Sampler seed [0, 2147483647]
     seed: 0
     # Command when the method fails: zero, or recover (one linearised-SDF step away, else zero) zero | recover
     fallback: "zero"
     # The fallback when the scene has moving obstacles (a stopped arm can still be hit) zero | recover
     moving_fallback: "recover"
-    # recover: the step away asks for d_dot >= gain x (margin - d) per close pair (soft when the box cannot) [1/s] (0, 1e+06]
+    # recover: the step away asks for d_dot >= gain x (margin - d) per close pair (soft when the box cannot) [1/s] (0, 1000000]
     recovery_gain: 100.0
     # Moving obstacles: also keep the distance they travel in this time (at their speed bound) [s] [0, 10]
     moving_clearance_time: 0.3
@@ -67,7 +78,7 @@
     barrier_form: "exact"
     # linearized_sdf: pairs closer than this get a row [m] (0, 10]
     activation_distance: 0.1
-    # Zero output when the nominal command or joint state is older than this (arrival age on the node's ROS clock: sim time with use_sim_time) [s] (0, 10], runtime
+    # Zero output when the nominal command or joint state is older than this (arrival age on the node's ROS clock: sim time with use_sim_time) [s] (0, 10] runtime (lower is stricter)
     command_timeout: 0.1
     # Zero output when the joint state is older than this by its header stamp (arrival age plus the delivery lag): the last command predicts the arm over about one period, not over many commands it may or may not have executed [s] (0, 10]
     max_state_age: 0.05
@@ -75,16 +86,57 @@
     diagnostics_rate_hz: 5.0
     # Rate of ~/markers; 0 = off [Hz] [0, 100]
     markers_rate_hz: 10.0
-    # Refuse (not clip) a nominal command whose magnitude on a joint exceeds this times its URDF velocity limit [1, 1e+06]
+    # Refuse (not clip) a nominal command whose magnitude on a joint exceeds this times its URDF velocity limit [1, 1000000]
     max_nominal_factor: 10.0
     # Refuse a joint state moving a joint by more than this + 3 x velocity limit x elapsed since the last accepted one [rad] [0, 10]
     max_jump: 0.2
     # Refuse an obstacles MarkerArray that would make more obstacles than this (scene_file + markers) [1, 100000]
     max_obstacles: 256
+    # sensor_msgs/PointCloud2 topic of a depth camera whose points are obstacles; empty = no cloud (the filter sees only the scene and markers)
+    cloud_topic: ""
+    # frame_id the clouds must be stamped in (others are refused, with their frame)
+    cloud_frame: "camera_optical_frame"
+    # Origin of cloud_frame in the scene frame (tf2_echo <scene frame> <cloud_frame>: Translation) [m]
+    camera_position: [0.0, 0.0, 0.0]
+    # Orientation (x, y, z, w) of cloud_frame in the scene frame (tf2_echo: Rotation in Quaternion); normalised, zero refused
+    camera_quaternion: [0.0, 0.0, 0.0, 1.0]
+    # Range crop in the sensor frame: points nearer are dropped [m] [0, 100]
+    cloud_min_range: 0.1
+    # Range crop: points farther are dropped [m] (0, 100]
+    cloud_max_range: 3.0
+    # Workspace box, lower corner (scene frame): points outside are dropped [m]
+    cloud_workspace_min: [-1.2, -1.2, -0.05]
+    # Workspace box, upper corner [m]
+    cloud_workspace_max: [1.2, 1.2, 1.6]
+    # Voxel edge of the cloud filter [m] [0.001, 1]
+    voxel_size: 0.02
+    # Voxels with fewer points are dropped (speckle) [1, 100000]
+    min_points_per_voxel: 2
+    # Refuse a cloud (with the count) that keeps more voxels than this, rather than slow down [1, 10000000]
+    max_voxels: 30000
+    # The unseen space this deep behind every seen cell (away from the camera) counts as occupied: a camera sees only the faces turned to it; 0 = off [m] [0, 10]
+    cloud_shadow_depth: 0.0
+    # Self-filter: cloud points within this of the arm's (scaled) collision bodies are removed (MoveIt's padding) [m] [0, 1]
+    self_filter_padding: 0.05
+    # Self-filter: the bodies are scaled by this first (MoveIt's scale) [1, 10]
+    self_filter_scale: 1.0
+    # Zero output when the newest accepted cloud is older than this (nav2 source_timeout); 0 = never stale [s] [0, 100]
+    cloud_timeout: 0.5
+    # Speed cloud points may have (they carry none): the clearance to the cloud keeps speed x (age + horizon); 1.6 for people (ISO/TS 15066) [m/s] [0, 10]
+    max_obstacle_speed: 0.0
+    # Clouds stamped closer than 1/rate after the last one handled are dropped unread; 0 = no limit [Hz] [0, 1000]
+    cloud_max_rate: 30.0
+    # A cloud is refused when no joint state is this close to its stamp (the self-filter needs the arm where the camera saw it); unstamped joint states count at their arrival [s] [0, 10]
+    joint_tolerance: 0.05
+    # Subscribe cloud_topic best effort (for a camera publishing sensor-data QoS); default reliable, depth 1 (a best-effort reader loses a multi-megabyte cloud with any lost fragment)
+    cloud_best_effort: false
+    # Refuse a cloud message larger than this unread (640x480 x 32-byte points is 9.8 MB) [B] [1, 2147483647]
+    cloud_max_bytes: 64000000
+    # Where clouds are received and preprocessed: process = a child process that subscribes to cloud_topic itself and sends back the kept voxels (the cloud never takes the filter's GIL); thread = a worker thread in the filter (docs/perception.md: measured) process | thread
+    cloud_preprocess: "process"
 
-# filter_lifecycle_node (lifecycle:=true in launch/filter.launch.py) is the same filter
-# under its own node name, so it needs its own block: the values of /**/filter_node (see
-# the comments there), kept equal to them by test/test_docs.py.
+# filter_lifecycle_node (lifecycle:=true in launch/filter.launch.py) is the same filter under
+# its own name: the /**/filter_node values (kept equal by test/test_docs.py).
 /**/filter_lifecycle_node:
   ros__parameters:
     scene_file: ""
@@ -99,6 +151,10 @@
     margin: 0.003
     velocity_scale: 1.0
     latency_factor: 1.0
+    command_validity: 0.0
+    tick_budget: 0.6
+    command_out_type: "trajectory"
+    thread_priority: 50
     seed: 0
     fallback: "zero"
     moving_fallback: "recover"
@@ -118,12 +174,33 @@
     max_nominal_factor: 10.0
     max_jump: 0.2
     max_obstacles: 256
+    cloud_topic: ""
+    cloud_frame: "camera_optical_frame"
+    camera_position: [0.0, 0.0, 0.0]
+    camera_quaternion: [0.0, 0.0, 0.0, 1.0]
+    cloud_min_range: 0.1
+    cloud_max_range: 3.0
+    cloud_workspace_min: [-1.2, -1.2, -0.05]
+    cloud_workspace_max: [1.2, 1.2, 1.6]
+    voxel_size: 0.02
+    min_points_per_voxel: 2
+    max_voxels: 30000
+    cloud_shadow_depth: 0.0
+    self_filter_padding: 0.05
+    self_filter_scale: 1.0
+    cloud_timeout: 0.5
+    max_obstacle_speed: 0.0
+    cloud_max_rate: 30.0
+    joint_tolerance: 0.05
+    cloud_best_effort: false
+    cloud_max_bytes: 64000000
+    cloud_preprocess: "process"
 
 /**/mock_arm:
   ros__parameters:
     # Scene name or YAML path whose start is the initial configuration (when initial_positions is empty)
     scene_file: ""
-    # initial_positions: [...]   # Start configuration, one per joint; empty = scene start or zeros (clamped to the limits) [rad] (an empty list cannot be written in a params file)
+    # initial_positions: [...]   # Start configuration, one per joint; empty = scene start or zeros (clamped to the limits) [rad] (empty by default: an empty list cannot be written in a params file)
     # Integration and joint_states rate [Hz] [1, 2000]
     rate_hz: 100.0
     # First-order velocity lag time constant; 0 = none [s] [0, 10]
@@ -136,7 +213,7 @@
     command_timeout: 0.1
     # Rate of ~/execution (also sent on the way out) [Hz] [0.1, 100]
     execution_rate_hz: 10.0
-    # Noise seed [0, 2.14748e+09]
+    # Noise seed [0, 2147483647]
     seed: 0
 
 /**/waypoint_follower:
@@ -168,7 +245,6 @@
     rate_hz: 100.0
     # Values per command; 0 = the number of joints, else the length of the first command (no zeros before it) [0, 1000]
     joint_count: 7
-    # joints: the /** block's (the command's joint names; checked against joint_count)
     # Rate of /diagnostics (also sent on every state change) [Hz] [0.1, 100]
     diagnostics_rate_hz: 1.0
 
@@ -178,13 +254,13 @@
     scene_file: ""
     # Ray-cast the arm's collision bodies at the newest joint_states (and wait for the first one)
     render_arm: true
-    # Frames per second (static obstacles are cast once; the arm and moving ones per frame: ~3 ms at 160x120, ~30 ms at 640x480 here) [Hz]
+    # Frames per second (static obstacles are cast once; the arm and moving ones per frame: ~3 ms at 160x120, ~30 ms at 640x480 here) [Hz] [0.1, 100]
     rate_hz: 10.0
-    # Image width [px]
+    # Image width [px] [1, 4096]
     width: 160
-    # Image height [px]
+    # Image height [px] [1, 4096]
     height: 120
-    # Horizontal field of view [deg]
+    # Horizontal field of view [deg] [1, 170]
     fov_deg: 70.0
     # Optical frame origin in the scene frame [m]
     camera_position: [1.2, -1.2, 1.0]
@@ -194,19 +270,19 @@
     camera_target: [0.3, 0.0, 0.3]
     # frame_id of the published clouds
     frame_id: "camera_optical_frame"
-    # No return beyond this [m]
+    # No return beyond this [m] [0.1, 100]
     max_range: 4.0
-    # Gaussian noise along each ray [m]
+    # Gaussian noise along each ray [m] [0, 1]
     noise_std: 0.002
-    # Fraction of pixels without a return
+    # Fraction of pixels without a return [0, 0.99]
     dropout: 0.01
-    # Noise seed
+    # Noise seed [0, 2147483647]
     seed: 0
 
 /**:
   ros__parameters:
     # Joint order of the commands; empty = the URDF's movable joints
-    joints: [joint_1, joint_2, joint_3, joint_4, joint_5, joint_6, joint_7]
+    joints: ["joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6", "joint_7"]
     # URDF XML (ROS convention); empty = urdf_path, or the robot_description topic when both are empty
     robot_description: ""
     # SRDF XML (disabled self-collision pairs); empty = srdf_path, the SRDF beside the URDF or the robot_description_semantic topic
@@ -215,7 +291,7 @@
     urdf_path: "package://cbf_filter/urdf/gen3.urdf"
     # SRDF file or package:// URI; empty = robot_description_semantic, found beside the URDF, or the topic
     srdf_path: ""
-    # package_path: [...]   # Folders holding package:// packages (a package folder or its parent), searched before the ament index (AMENT_PREFIX_PATH) (an empty list cannot be written in a params file)
+    # package_path: [...]   # Folders holding package:// packages (a package folder or its parent), searched before the ament index (AMENT_PREFIX_PATH) (empty by default: an empty list cannot be written in a params file)
     # Collision meshes as their convex hulls (conservative, fast) or exact hull | mesh
     collision_geometry: "hull"
     # Topic route: how long to wait for robot_description_semantic after the URDF, then go on without an SRDF [s] [0, 600]

@@ -195,6 +195,32 @@ def test_params_file_sets_only_declared_parameters():
         assert not extra, (node, extra)
 
 
+def test_params_file_is_generated_from_the_parameter_tables():
+    """config/gen3_filter.yaml is what the code renders (regenerate with
+    ``python -m cbf_filter.nodes.reference --write config/gen3_filter.yaml``),
+    and it holds every parameter every node declares: in its node's block, in
+    ``/**`` (the robot parameters), or as a commented line (an empty list,
+    which a params file cannot hold), each with its default unless the Gen3
+    needs its own value."""
+    from cbf_filter.nodes import params_file
+    text = (ROOT / 'config' / 'gen3_filter.yaml').read_text(encoding='utf-8')
+    assert params_file.differences(text) == [], 'regenerate config/gen3_filter.yaml'
+    blocks = _node_blocks()
+    for node in reference.NODES:
+        for p in reference.node_params(node):
+            where = blocks['/**'] if p.name in blocks['/**'] else blocks[node]
+            if p.name not in where:
+                assert isinstance(p.default, list) and not p.default, (node, p.name)
+                assert f'# {p.name}: [...]' in text, (node, p.name)
+                continue
+            want = params_file.GEN3_VALUES.get(node, {}).get(
+                p.name, params_file.GEN3_VALUES['/**'].get(p.name, p.default))
+            assert where[p.name] == want, (node, p.name, where[p.name], want)
+    for block, name, _ in params_file.SET_FOR_YOUR_ARM:  # the list at the top names real ones
+        assert any(p.name == name for n in reference.NODES for p in reference.node_params(n)
+                   if block in ('/**', n)), (block, name)
+
+
 def test_params_file_gives_the_lifecycle_node_the_filter_node_values():
     """filter_lifecycle_node (the launch file's lifecycle:=true) is the same
     filter under its own name: its block holds exactly the /**/filter_node values."""

@@ -239,6 +239,24 @@ def differences(text: str, generated: dict[str, str] | None = None) -> list[str]
     return out
 
 
+def _params_file(write: str | None, check: str | None) -> int:
+    """``--write``/``--check`` of a params file (:mod:`.params_file`)."""
+    from cbf_filter.nodes import params_file
+
+    if write:
+        with open(write, 'w', encoding='utf-8') as fh:
+            fh.write(params_file.render())
+        return 0
+    assert check is not None
+    with open(check, encoding='utf-8') as fh:
+        diffs = params_file.differences(fh.read())
+    for d in diffs:
+        print(f'{check}: {d}', file=sys.stderr)
+    if diffs:
+        print(f'regenerate: python -m cbf_filter.nodes.reference --write {check}', file=sys.stderr)
+    return 1 if diffs else 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog='cbf-filter params',
@@ -249,10 +267,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument('--node', action='append', default=[], metavar='NAME',
                     help=f'only this block or node ({", ".join(NODES)}; repeatable)')
     ap.add_argument('--write', metavar='FILE.md',
-                    help='rewrite the generated blocks of FILE.md in place')
+                    help='rewrite the generated blocks of FILE.md in place (a .yaml file: the '
+                    'whole params file, config/gen3_filter.yaml)')
     ap.add_argument('--check', metavar='FILE.md',
-                    help='exit 1 when the generated blocks of FILE.md differ from the code')
+                    help='exit 1 when the generated blocks of FILE.md (or the .yaml params '
+                    'file) differ from the code')
     args = ap.parse_args(argv)
+    if (args.write or args.check or '').endswith('.yaml'):
+        return _params_file(args.write, args.check)
     if args.write or args.check:
         path = args.write or args.check
         with open(path, encoding='utf-8') as fh:
