@@ -191,3 +191,61 @@ def test_a_stale_import_is_seen(tmp_path, src):
     f = tmp_path / "test_planted.py"
     f.write_text(src)
     assert stale_imports(f)
+
+
+# ------------------------------------------------------------------ private names
+def _private(name: str) -> bool:
+    return name.startswith("_") and not name.startswith("__")
+
+
+def private_uses(root: Path = PKG) -> list[str]:
+    """Uses of another module's private name (``_x``): imported by name
+    (``from m import _x``) or read off an imported module (``m._x``). A name
+    used elsewhere is an API and must say so by its name. (Private
+    attributes reached through an object of another module's class are not
+    seen by this check.)"""
+    modules = {module_name(p, root): p for p in root.rglob("*.py")}
+    bad = []
+    for path in sorted(root.rglob("*.py")):
+        tree = ast.parse(path.read_text(), str(path))
+        aliases: dict[str, str] = {}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                name = module_name(path, root)
+                package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+                base = node.module or ""
+                if node.level:
+                    parts = package.split(".")
+                    base = ".".join(parts[:len(parts) - (node.level - 1)]
+                                    + ([node.module] if node.module else []))
+                for a in node.names:
+                    if _private(a.name) and base.split(".")[0] == root.name:
+                        bad.append(f"{path.relative_to(root.parent)}:{node.lineno}: "
+                                   f"from {base} import {a.name}")
+                    if f"{base}.{a.name}" in modules:
+                        aliases[a.asname or a.name] = f"{base}.{a.name}"
+            elif isinstance(node, ast.Import):
+                aliases.update((a.asname, a.name) for a in node.names
+                               if a.name in modules and a.asname)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
+                    and node.value.id in aliases and _private(node.attr):
+                bad.append(f"{path.relative_to(root.parent)}:{node.lineno}: "
+                           f"{aliases[node.value.id]}.{node.attr}")
+    return bad
+
+
+def test_no_private_name_is_used_outside_its_module():
+    assert private_uses() == []
+
+
+def test_the_private_name_check_sees_one(tmp_path):
+    pkg = tmp_path / "cbf_filter"
+    (pkg / "core").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "core" / "__init__.py").write_text("")
+    (pkg / "core" / "a.py").write_text("def _helper():\n    return 1\n")
+    (pkg / "core" / "b.py").write_text("from .a import _helper\n")
+    (pkg / "core" / "c.py").write_text("from cbf_filter.core import a\nx = a._helper()\n")
+    found = private_uses(pkg)
+    assert len(found) == 2 and "import _helper" in found[0] and "a._helper" in found[1], found

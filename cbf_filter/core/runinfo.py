@@ -114,10 +114,10 @@ def robot_name(urdf: str) -> str:
         return "?"
 
 
-def _plain(v: Any) -> Any:
+def json_plain(v: Any) -> Any:
     """JSON-able: arrays and tuples to lists."""
     if isinstance(v, (list, tuple)) or type(v).__name__ == "array":
-        return [_plain(x) for x in v]
+        return [json_plain(x) for x in v]
     return v
 
 
@@ -129,8 +129,8 @@ def make_run_info(*, node: str, version: int, tick: int, stamp_ns: int,
     return {
         "format": FORMAT, "node": node, "version": int(version), "tick": int(tick),
         "stamp_ns": int(stamp_ns),
-        "parameters": {k: _plain(v) for k, v in sorted(parameters.items())},
-        "filter_config": {k: _plain(v) for k, v in filter_config.items()},
+        "parameters": {k: json_plain(v) for k, v in sorted(parameters.items())},
+        "filter_config": {k: json_plain(v) for k, v in filter_config.items()},
         "robot": {"name": robot_name(robot.urdf_xml), "joints": list(robot.joint_names),
                   "urdf_source": robot.source, "urdf": robot.urdf_xml,
                   "srdf_source": robot.srdf_source or "", "srdf": robot.srdf_xml or "",

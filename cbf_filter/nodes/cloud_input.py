@@ -45,7 +45,7 @@ def cloud_qos(best_effort: bool) -> QoSProfile:
                       else ReliabilityPolicy.RELIABLE)
 
 
-def _lower_priority() -> None:
+def lower_priority() -> None:
     """Normal scheduling for the calling thread (threads inherit SCHED_FIFO
     from the executor thread that started them: the worker must never
     outrank the tick)."""
@@ -160,7 +160,7 @@ class CloudInput(CloudView):
 
     # -------------------------------------------------------------- worker side
     def _run(self) -> None:
-        _lower_priority()
+        lower_priority()
         while True:
             with self._cv:
                 while self._slot is None and not self._stop:

@@ -45,7 +45,7 @@ import numpy as np
 
 from cbf_filter.core.cloud.arm import ArmBodies
 from cbf_filter.core.cloud.monitor import CloudMonitor, CloudSettings, CompactCloud
-from cbf_filter.nodes.cloud_input import CloudView, _lower_priority
+from cbf_filter.nodes.cloud_input import CloudView, lower_priority
 
 #: s between the child's heartbeats; silent 5 heartbeats: reported.
 HEARTBEAT = 0.1
@@ -88,7 +88,7 @@ class CloudProcess(CloudView):
         self._receiver.start()
 
     def _start(self, child_conn) -> None:
-        _lower_priority()
+        lower_priority()
         try:
             self.proc.start()
         except Exception as exc:  # (pickling the bodies, no fork): the receiver reports it
@@ -138,7 +138,7 @@ class CloudProcess(CloudView):
 
     # ------------------------------------------------------------ filter threads
     def _send_loop(self) -> None:
-        _lower_priority()
+        lower_priority()
         while True:
             with self._cv:
                 while not self._out and not self._closing:
@@ -154,7 +154,7 @@ class CloudProcess(CloudView):
                 return
 
     def _recv_loop(self) -> None:
-        _lower_priority()
+        lower_priority()
         while True:
             try:
                 msg = self._conn.recv()
@@ -196,7 +196,7 @@ def child_main(conn, spec: dict) -> None:
     """The child process (spawn target): subscribe, preprocess, report; exit
     on ``('stop',)``, on the pipe's end of file, or when the parent changes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _lower_priority()
+    lower_priority()
     lock = threading.Lock()
     try:
         import rclpy

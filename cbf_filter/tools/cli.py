@@ -28,6 +28,39 @@ class UsageError(Exception):
     """A user-input problem reported as one line with exit status 2."""
 
 
+def parse_set(items: Sequence[str] | None, config_cls: type) -> dict:
+    """``--set FIELD=VALUE`` options as field values of the dataclass
+    ``config_cls`` (e.g. FilterConfig), each converted to the type of the
+    field's default.
+
+    Raises:
+        ValueError: one line naming the option (not FIELD=VALUE, an unknown
+            field, a value that is not of the field's type).
+    """
+    from dataclasses import fields
+
+    defaults = config_cls()
+    types = {f.name: type(getattr(defaults, f.name)) for f in fields(config_cls)}
+    out: dict = {}
+    for item in items or []:
+        k, sep, v = item.partition("=")
+        k = k.strip()
+        if not sep or k not in types:
+            raise ValueError(f"--set {item!r}: expected FIELD=VALUE with FIELD one of "
+                             f"{', '.join(types)}")
+        kind = types[k]
+        try:
+            if kind is bool:
+                if v.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                    raise ValueError(v)
+                out[k] = v.lower() in ("true", "1", "yes")
+            else:
+                out[k] = kind(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"--set {k}={v}: not a valid {kind.__name__}") from None
+    return out
+
+
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     if isinstance(exc, FileNotFoundError) and exc.filename and str(exc.filename) not in text:
@@ -62,11 +95,11 @@ def _finite_float(text: str, minimum: float, strict: bool) -> float:
     return v
 
 
-def _positive_float(text: str) -> float:
+def positive_float(text: str) -> float:
     return _finite_float(text, 0.0, strict=True)
 
 
-def _nonneg_float(text: str) -> float:
+def nonneg_float(text: str) -> float:
     return _finite_float(text, 0.0, strict=False)
 
 
@@ -121,9 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_samples(sub) -> None:
     s = sub.add_parser("samples", help="sample count and risk bounds for a target risk "
                        "(Theorem 2 / Lemma 3 of the paper)")
-    s.add_argument("--risk", type=_positive_float, required=True, metavar="EPS",
+    s.add_argument("--risk", type=positive_float, required=True, metavar="EPS",
                    help="target violation probability, in (0, 1)")
-    s.add_argument("--beta", type=_positive_float, default=0.05, metavar="B",
+    s.add_argument("--beta", type=positive_float, default=0.05, metavar="B",
                    help="confidence parameter beta, in (0, 1) (default 0.05)")
     s.add_argument("--dim", type=_positive_int, default=50, metavar="E",
                    help="number of decision variables e (default 50 = n^2+1 for n = 7)")
@@ -144,7 +177,7 @@ def _add_demo(sub) -> None:
     s.add_argument("--scene", default=None, metavar="S", help="scene name or YAML file")
     s.add_argument("--method", default=None, metavar="M",
                    help="sampled_cbf | linearized_sdf | passthrough")
-    s.add_argument("--duration", type=_positive_float, default=None, metavar="T", help="seconds")
+    s.add_argument("--duration", type=positive_float, default=None, metavar="T", help="seconds")
     s.add_argument("--record", default=None, metavar="OUT.mcap", help="record the run to a bag")
     s.add_argument("--out-dir", default=None, metavar="DIR", help="folder for figures and logs")
     _load("tools.demo", "add_demo_args", "demo")(s)
@@ -160,7 +193,7 @@ def _add_srdf(sub) -> None:
     s.add_argument("urdf", metavar="ROBOT.urdf", help="URDF file or package:// URI")
     s.add_argument("--samples", type=_positive_int, default=1000, metavar="K",
                    help="random configurations for Always/Never (default 1000)")
-    s.add_argument("--always-fraction", type=_positive_float, default=0.95, metavar="F",
+    s.add_argument("--always-fraction", type=positive_float, default=0.95, metavar="F",
                    help="Always: in contact in at least this fraction of the samples "
                         "(default 0.95, the Setup Assistant's)")
     s.add_argument("--never", action="store_true",
@@ -171,7 +204,7 @@ def _add_srdf(sub) -> None:
     s.add_argument("--collision-geometry", choices=("hull", "mesh"), default="hull",
                    help="geometry the contacts are computed on; use the filter's "
                         "(collision_geometry, default hull)")
-    s.add_argument("--padding", type=_nonneg_float, default=0.0, metavar="M",
+    s.add_argument("--padding", type=nonneg_float, default=0.0, metavar="M",
                    help="bodies closer than this (m) count as in contact (default 0)")
     s.add_argument("--seed", type=int, default=0, help="sampler seed (default 0)")
     s.add_argument("--out", default=None, metavar="FILE.srdf", help="write here (default stdout)")

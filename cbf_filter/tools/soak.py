@@ -462,11 +462,11 @@ def main(argv: list[str] | None = None) -> int:
               f"--jitter >= 0", file=sys.stderr)
         return 2
     json_out = ns.json_out
-    from .bench import _parse_set
+    from .bench import parse_set
     from cbf_filter.core.safety_filter import FilterConfig
 
     try:
-        ns.config = _parse_set(ns.config, FilterConfig)
+        ns.config = parse_set(ns.config, FilterConfig)
         if ns.realtime:  # the node's defaults (filter_node PARAMS)
             ns.config = {"command_validity": 1.5 / ns.rate_hz, "tick_budget": 0.6, **ns.config}
         opt = SoakOptions(**{k: v for k, v in vars(ns).items() if k != "json_out"})
@@ -474,7 +474,7 @@ def main(argv: list[str] | None = None) -> int:
         with busy_load(opt.load):
             report = run_soak(opt)
 
-    except SystemExit as exc:  # _parse_set's one-line usage error
+    except SystemExit as exc:  # parse_set's one-line usage error
         print(f"{PROG}: error: {str(exc).removeprefix('bench: ')}", file=sys.stderr)
         return 2
     except (ValueError, OSError) as exc:

@@ -13,15 +13,15 @@ class SceneError(ValueError):
     """A scene file, dictionary or marker is invalid. The message is one line."""
 
 
-class _Ctx:
+class ErrorContext:
     """Builds one-line error messages ``<source>: <entry>: field '<f>' ...``."""
 
     def __init__(self, source: str | None, entry: str | None = None) -> None:
         self.source = source
         self.entry = entry
 
-    def sub(self, entry: str) -> "_Ctx":
-        return _Ctx(self.source, entry)
+    def sub(self, entry: str) -> "ErrorContext":
+        return ErrorContext(self.source, entry)
 
     def prefix(self) -> str:
         parts = [p for p in (self.source, self.entry) if p]
@@ -33,7 +33,7 @@ class _Ctx:
     def field_error(self, fld: str, msg: str, got: Any = None, show: bool = True) -> SceneError:
         text = f"field '{fld}' {msg}"
         if show:
-            text += f", got {_short(got)}"
+            text += f", got {short_repr(got)}"
         return self.error(text)
 
     # -- scalar / vector checks ------------------------------------------- #
@@ -81,7 +81,7 @@ class _Ctx:
     def mapping(self, value: Any, fld: str | None) -> dict:
         if not isinstance(value, dict):
             if fld is None:
-                raise self.error(f"must be a mapping, got {_short(value)}")
+                raise self.error(f"must be a mapping, got {short_repr(value)}")
             raise self.field_error(fld, "must be a mapping", value)
         return value
 
@@ -93,7 +93,7 @@ class _Ctx:
                     f"unknown field '{where}{k}' (allowed: {', '.join(sorted(allowed))})")
 
 
-def _short(value: Any) -> str:
+def short_repr(value: Any) -> str:
     """repr() of a value, on one line and cut to a sane length."""
     text = repr(value).replace("\n", " ")
     return text if len(text) <= 80 else text[:77] + "..."

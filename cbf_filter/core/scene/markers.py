@@ -8,7 +8,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .errors import SceneError, _Ctx, _short
+from .errors import SceneError, ErrorContext, short_repr
 from .model import Obstacle, Pose
 from .motion import Motion
 
@@ -35,7 +35,7 @@ def obstacle_from_marker_fields(name: str, marker_type: str | int, scale: Sequen
     Errors raise :class:`SceneError`, e.g.
     ``obstacles marker 'ns/3': scale.x must be positive finite, got nan``.
     """
-    ctx = _Ctx(None, f"obstacles marker '{name}'")
+    ctx = ErrorContext(None, f"obstacles marker '{name}'")
 
     def bad(msg: str) -> SceneError:
         return ctx.error(msg)
@@ -49,14 +49,14 @@ def obstacle_from_marker_fields(name: str, marker_type: str | int, scale: Sequen
         if mt not in MARKER_TYPES.values():
             raise bad(f"type must be CUBE, SPHERE or CYLINDER, got {marker_type!r}")
     else:
-        raise bad(f"type must be CUBE, SPHERE or CYLINDER, got {_short(marker_type)}")
+        raise bad(f"type must be CUBE, SPHERE or CYLINDER, got {short_repr(marker_type)}")
 
     try:
         sc = [float(v) for v in scale]
     except (TypeError, ValueError):
-        raise bad(f"scale must be 3 numbers, got {_short(scale)}") from None
+        raise bad(f"scale must be 3 numbers, got {short_repr(scale)}") from None
     if len(sc) != 3:
-        raise bad(f"scale must be 3 numbers, got {_short(sc)}")
+        raise bad(f"scale must be 3 numbers, got {short_repr(sc)}")
     for axis, v in zip("xyz", sc):
         if not math.isfinite(v) or v <= 0.0:
             raise bad(f"scale.{axis} must be positive finite, got {v}")

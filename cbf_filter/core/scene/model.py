@@ -13,14 +13,14 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from .errors import SceneError, _Ctx, _short
+from .errors import SceneError, ErrorContext, short_repr
 from .motion import Motion
 
 ShapeName = Literal["box", "sphere", "cylinder", "capsule", "ellipsoid", "mesh"]
 SHAPES: tuple[str, ...] = ("box", "sphere", "cylinder", "capsule", "ellipsoid", "mesh")
 
 #: Size fields each shape requires (and the only size fields it accepts).
-_SHAPE_FIELDS: dict[str, tuple[str, ...]] = {
+SHAPE_FIELDS: dict[str, tuple[str, ...]] = {
     "box": ("size",),
     "sphere": ("radius",),
     "cylinder": ("radius", "length"),
@@ -32,7 +32,7 @@ _SHAPE_FIELDS: dict[str, tuple[str, ...]] = {
 _T = TypeVar("_T")
 
 
-def _given(value: _T | None) -> _T:
+def given_value(value: _T | None) -> _T:
     """A size field the obstacle's shape requires (``Obstacle.__post_init__``
     has checked that it is set)."""
     assert value is not None
@@ -45,7 +45,7 @@ def _position(position) -> np.ndarray:
     """``position`` as a (3,) float array; raises :class:`SceneError` unless 3 finite numbers."""
     p = np.asarray(position, dtype=float).reshape(-1)
     if p.shape != (3,) or not np.all(np.isfinite(p)):
-        raise SceneError(f"pose position must be 3 finite numbers, got {_short(p.tolist())}")
+        raise SceneError(f"pose position must be 3 finite numbers, got {short_repr(p.tolist())}")
     return p
 
 
@@ -64,10 +64,10 @@ class Pose:
         p = _position(self.position)
         q = np.asarray(self.quaternion, dtype=float).reshape(-1)
         if q.shape != (4,) or not np.all(np.isfinite(q)):
-            raise SceneError(f"pose quaternion must be 4 finite numbers, got {_short(q.tolist())}")
+            raise SceneError(f"pose quaternion must be 4 finite numbers, got {short_repr(q.tolist())}")
         n = float(np.linalg.norm(q))
         if n < 1e-12:
-            raise SceneError(f"pose quaternion has zero norm, got {_short(q.tolist())}")
+            raise SceneError(f"pose quaternion has zero norm, got {short_repr(q.tolist())}")
         self.position = p
         self.quaternion = q / n
 
@@ -167,7 +167,7 @@ class Obstacle:
     _rotation: tuple[bytes, bool, np.ndarray] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
-        ctx = _Ctx(None, f"obstacle '{self.name}'")
+        ctx = ErrorContext(None, f"obstacle '{self.name}'")
         ctx.string(self.name, "name")
         if self.shape not in SHAPES:
             raise ctx.field_error("shape", f"must be one of {', '.join(SHAPES)}", self.shape)
@@ -175,7 +175,7 @@ class Obstacle:
             raise ctx.field_error("pose", "must be a Pose", self.pose)
         if self.motion is not None and not isinstance(self.motion, Motion):
             raise ctx.field_error("motion", "must be a Motion or None", self.motion)
-        need = _SHAPE_FIELDS[self.shape]
+        need = SHAPE_FIELDS[self.shape]
         for fld in ("size", "radius", "length", "radii", "path"):
             if fld not in need and getattr(self, fld) is not None:
                 raise ctx.error(f"field '{fld}' does not apply to shape '{self.shape}'")
@@ -201,7 +201,7 @@ class Obstacle:
         if self._geometry is None:
             s = self.shape
             if s == "box":
-                g = coal.Box(*(float(v) for v in _given(self.size)))
+                g = coal.Box(*(float(v) for v in given_value(self.size)))
             elif s == "sphere":
                 g = coal.Sphere(self.radius)
             elif s == "cylinder":
@@ -209,7 +209,7 @@ class Obstacle:
             elif s == "capsule":
                 g = coal.Capsule(self.radius, self.length)
             elif s == "ellipsoid":
-                g = coal.Ellipsoid(*(float(v) for v in _given(self.radii)))
+                g = coal.Ellipsoid(*(float(v) for v in given_value(self.radii)))
             else:
                 verts, faces = self.hull()
                 pts = coal.StdVec_Vec3s()
@@ -231,23 +231,23 @@ class Obstacle:
         if self.shape != "mesh":
             raise SceneError(f"obstacle '{self.name}': hull() is only defined for meshes")
         if self._hull_vertices is None:
-            ctx = _Ctx(None, f"obstacle '{self.name}'")
-            self._hull_vertices, self._hull_faces = _load_hull(_given(self.path), self.scale, ctx)
-        return self._hull_vertices, _given(self._hull_faces)
+            ctx = ErrorContext(None, f"obstacle '{self.name}'")
+            self._hull_vertices, self._hull_faces = load_hull(given_value(self.path), self.scale, ctx)
+        return self._hull_vertices, given_value(self._hull_faces)
 
     def bounding_radius(self) -> float:
         """Radius of a sphere about the pose origin that encloses the shape."""
         s = self.shape
         if s == "box":
-            return 0.5 * float(np.linalg.norm(_given(self.size)))
+            return 0.5 * float(np.linalg.norm(given_value(self.size)))
         if s == "sphere":
-            return float(_given(self.radius))
+            return float(given_value(self.radius))
         if s == "cylinder":
-            return math.hypot(_given(self.radius), 0.5 * _given(self.length))
+            return math.hypot(given_value(self.radius), 0.5 * given_value(self.length))
         if s == "capsule":
-            return 0.5 * _given(self.length) + _given(self.radius)
+            return 0.5 * given_value(self.length) + given_value(self.radius)
         if s == "ellipsoid":
-            return float(np.max(_given(self.radii)))
+            return float(np.max(given_value(self.radii)))
         verts, _ = self.hull()
         return float(np.max(np.linalg.norm(verts, axis=1)))
 
@@ -305,7 +305,7 @@ class Obstacle:
         return d
 
 
-def _load_hull(path: str, scale: np.ndarray, ctx: _Ctx,
+def load_hull(path: str, scale: np.ndarray, ctx: ErrorContext,
                fld: str = "path") -> tuple[np.ndarray, np.ndarray]:
     """Read a mesh file with trimesh, scale it and return its convex hull."""
     import trimesh  # imported lazily: only mesh obstacles need it

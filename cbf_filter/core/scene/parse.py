@@ -10,8 +10,8 @@ from typing import Any, cast
 import numpy as np
 import yaml
 
-from .errors import SceneError, _Ctx
-from .model import _SHAPE_FIELDS, SHAPES, Obstacle, Pose, Scene, ShapeName, _given, _load_hull
+from .errors import SceneError, ErrorContext
+from .model import SHAPE_FIELDS, SHAPES, Obstacle, Pose, Scene, ShapeName, given_value, load_hull
 from .motion import CircularMotion, LinearOscillation, Motion, Sinusoid
 
 _SIZE_FIELDS = ("size", "radius", "length", "radii", "path", "scale")
@@ -34,7 +34,7 @@ _MOTION_KEYS = {
 def load_scene(path: str | os.PathLike) -> Scene:
     """Load a scene YAML file. Raises :class:`SceneError` with a one-line message."""
     src = os.fspath(path)
-    ctx = _Ctx(src)
+    ctx = ErrorContext(src)
     if not os.path.isfile(src):
         raise ctx.error("scene file not found")
     try:
@@ -62,7 +62,7 @@ def scene_from_dict(d: Any, source: str = "<dict>", base_dir: str | None = None)
     Relative mesh paths are resolved against ``base_dir`` (the YAML file's
     folder for :func:`load_scene`; the current directory if None).
     """
-    ctx = _Ctx(source)
+    ctx = ErrorContext(source)
     ctx.mapping(d, None)
     ctx.known_keys(d, _SCENE_KEYS)
 
@@ -89,7 +89,7 @@ def scene_from_dict(d: Any, source: str = "<dict>", base_dir: str | None = None)
                  name=name, source=source, description=description, robot=robot, srdf=srdf)
 
 
-def _joint_names(d: dict, ctx: _Ctx) -> list[str] | None:
+def _joint_names(d: dict, ctx: ErrorContext) -> list[str] | None:
     """The scene's ``joints`` field: distinct names, or None when absent."""
     if d.get("joints") is None:
         return None
@@ -103,7 +103,7 @@ def _joint_names(d: dict, ctx: _Ctx) -> list[str] | None:
     return joints
 
 
-def _joint_vectors(d: dict, ctx: _Ctx, n: int | None) -> tuple[np.ndarray | None, list[np.ndarray]]:
+def _joint_vectors(d: dict, ctx: ErrorContext, n: int | None) -> tuple[np.ndarray | None, list[np.ndarray]]:
     """The ``start`` and ``waypoints`` fields, all of one length.
 
     Args:
@@ -133,7 +133,7 @@ def _joint_vectors(d: dict, ctx: _Ctx, n: int | None) -> tuple[np.ndarray | None
     return start, waypoints
 
 
-def _obstacles(d: dict, ctx: _Ctx, source: str, base_dir: str | None) -> list[Obstacle]:
+def _obstacles(d: dict, ctx: ErrorContext, source: str, base_dir: str | None) -> list[Obstacle]:
     """The ``obstacles`` list, each parsed by :func:`obstacle_from_dict`; names unique."""
     obs_data = d.get("obstacles")
     if obs_data is None:
@@ -145,14 +145,14 @@ def _obstacles(d: dict, ctx: _Ctx, source: str, base_dir: str | None) -> list[Ob
     for i, od in enumerate(obs_data):
         ob = obstacle_from_dict(od, index=i, source=source, base_dir=base_dir)
         if ob.name in seen:
-            raise _Ctx(source, f"obstacles[{i}] (name '{ob.name}')").error(
+            raise ErrorContext(source, f"obstacles[{i}] (name '{ob.name}')").error(
                 f"field 'name' duplicates obstacles[{seen[ob.name]}]")
         seen[ob.name] = i
         obstacles.append(ob)
     return obstacles
 
 
-def _size_fields(d: dict, shape: str, ctx: _Ctx,
+def _size_fields(d: dict, shape: str, ctx: ErrorContext,
                  base_dir: str | None) -> tuple[dict[str, Any], str]:
     """The size fields of an obstacle of ``shape`` (checked against the shape,
     mesh paths resolved from ``base_dir``) as :class:`Obstacle` keywords, and
@@ -163,7 +163,7 @@ def _size_fields(d: dict, shape: str, ctx: _Ctx,
     fields = dict(d)
     if "mesh" in fields:
         fields["path"] = fields.pop("mesh")
-    need = _SHAPE_FIELDS[shape]
+    need = SHAPE_FIELDS[shape]
     for fld in _SIZE_FIELDS:
         if fld == "scale":
             continue
@@ -203,7 +203,7 @@ def _size_fields(d: dict, shape: str, ctx: _Ctx,
     return kw, pfield
 
 
-def _pose_from_dict(d: dict, ctx: _Ctx) -> Pose:
+def _pose_from_dict(d: dict, ctx: ErrorContext) -> Pose:
     """An obstacle's pose: ``position`` with ``rpy`` or ``quaternion`` (not both)."""
     position = ctx.vector(d.get("position", [0.0, 0.0, 0.0]), "position", 3)
     if "rpy" in d and "quaternion" in d:
@@ -221,11 +221,11 @@ def obstacle_from_dict(d: Any, index: int = 0, source: str = "<dict>",
                        base_dir: str | None = None) -> Obstacle:
     """Build one :class:`Obstacle` from its dictionary form (an ``obstacles`` entry)."""
     label = f"obstacles[{index}]"
-    ctx = _Ctx(source, label)
+    ctx = ErrorContext(source, label)
     ctx.mapping(d, None)
     if "name" in d:
         ctx.string(d["name"], "name")
-        ctx = _Ctx(source, f"{label} (name '{d['name']}')")
+        ctx = ErrorContext(source, f"{label} (name '{d['name']}')")
     ctx.known_keys(d, _OBSTACLE_KEYS)
 
     if "shape" in d and "type" in d:
@@ -238,7 +238,7 @@ def obstacle_from_dict(d: Any, index: int = 0, source: str = "<dict>",
         raise ctx.field_error(key, f"must be one of {', '.join(SHAPES)}", shape)
     name = d["name"] if "name" in d else f"{shape}_{index}"
     if "name" not in d:
-        ctx = _Ctx(source, f"{label} (name '{name}')")
+        ctx = ErrorContext(source, f"{label} (name '{name}')")
 
     kw, pfield = _size_fields(d, shape, ctx, base_dir)
     pose = _pose_from_dict(d, ctx)
@@ -251,7 +251,7 @@ def obstacle_from_dict(d: Any, index: int = 0, source: str = "<dict>",
         ob = Obstacle(name=name, shape=cast(ShapeName, shape), pose=pose, motion=motion, **kw)
         if shape == "mesh":
             # load the mesh now so a bad file is reported against this entry
-            ob._hull_vertices, ob._hull_faces = _load_hull(_given(ob.path), ob.scale, ctx, pfield)
+            ob._hull_vertices, ob._hull_faces = load_hull(given_value(ob.path), ob.scale, ctx, pfield)
             ob.geometry()
     except SceneError as exc:
         msg = str(exc)
@@ -261,7 +261,7 @@ def obstacle_from_dict(d: Any, index: int = 0, source: str = "<dict>",
     return ob
 
 
-def motion_from_dict(d: Any, ctx: _Ctx | None = None) -> Motion:
+def motion_from_dict(d: Any, ctx: ErrorContext | None = None) -> Motion:
     """Build a :class:`Motion` from its YAML form (``motion:`` of an obstacle).
 
     * ``{type: sinusoid, amplitude: [ax, ay, az], frequency: f, phase: p}``
@@ -270,7 +270,7 @@ def motion_from_dict(d: Any, ctx: _Ctx | None = None) -> Motion:
     * ``{type: circular, radius: r, frequency: f, normal: [0, 0, 1], phase: p,
       center_offset: [0, 0, 0]}``.
     """
-    ctx = ctx or _Ctx("<dict>")
+    ctx = ctx or ErrorContext("<dict>")
     if not isinstance(d, dict):
         raise ctx.field_error("motion", "must be a mapping", d)
     kind = d.get("type", "sinusoid")

@@ -7,9 +7,9 @@ import os
 import sys
 from typing import Callable
 
-from ..cli import _nonneg_float, _positive_float  # the CLI's argparse number types
+from ..cli import nonneg_float, positive_float  # the CLI's argparse number types
 from ..robot_args import add_robot_args
-from .common import DEFAULT_TOPICS, BagError, _one_line
+from .common import DEFAULT_TOPICS, BagError, error_line
 from .info import info
 from .recorder import RecordOptions, record
 from .refilter_bag import TOPIC_ROLES, RefilterOptions, refilter_bag
@@ -40,7 +40,7 @@ def cmd_record(argv: list[str]) -> int:
                    help="topics to record (default: " + " ".join(DEFAULT_TOPICS) + "; and "
                         "once a filter node's run_info arrives, the topics it names and "
                         "/parameter_events)")
-    p.add_argument("--duration", type=_positive_float, default=None, metavar="T",
+    p.add_argument("--duration", type=positive_float, default=None, metavar="T",
                    help="stop after T seconds (default: until Ctrl-C)")
     p.add_argument("--overwrite", action="store_true", help="replace OUT.mcap if it exists")
     return record(RecordOptions(**vars(p.parse_args(argv))))
@@ -49,7 +49,7 @@ def cmd_record(argv: list[str]) -> int:
 def cmd_replay(argv: list[str]) -> int:
     p = _parser("replay", "Publish the messages of an MCAP bag with their recorded timing.")
     p.add_argument("bag", metavar="IN.mcap")
-    p.add_argument("--rate", type=_positive_float, default=1.0, metavar="R",
+    p.add_argument("--rate", type=positive_float, default=1.0, metavar="R",
                    help="time scale: 2 = twice as fast (default 1)")
     p.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
                    help="replay only these topics (default: all)")
@@ -57,10 +57,10 @@ def cmd_replay(argv: list[str]) -> int:
                    help="replay only the filter node's inputs (its joint state, nominal and "
                         "obstacle topics, named by the bag's run_info) to feed a fresh node")
     p.add_argument("--loop", action="store_true", help="start over at the end (until Ctrl-C)")
-    p.add_argument("--delay", type=_nonneg_float, default=1.0, metavar="D",
+    p.add_argument("--delay", type=nonneg_float, default=1.0, metavar="D",
                    help="seconds between creating the publishers and the first message, "
                         "for discovery (default 1)")
-    p.add_argument("--wait-for-subscribers", type=_nonneg_float, default=0.0, metavar="S",
+    p.add_argument("--wait-for-subscribers", type=nonneg_float, default=0.0, metavar="S",
                    help="first wait up to S seconds until every replayed topic has a "
                         "subscriber (then --delay)")
     p.add_argument("--allow-truncated", action="store_true",
@@ -77,7 +77,7 @@ def cmd_refilter(argv: list[str]) -> int:
     p.add_argument("--method", default=None, metavar="M",
                    help="sampled_cbf | linearized_sdf | passthrough (default: the bag's, "
                         "else sampled_cbf)")
-    p.add_argument("--kappa", type=_positive_float, default=None, metavar="K",
+    p.add_argument("--kappa", type=positive_float, default=None, metavar="K",
                    help="CBF gain in 1/s (default: the bag's, else the FilterConfig default)")
     p.add_argument("--scene", default=None, metavar="S",
                    help="scene name or YAML file (default: the bag's scene file; without "
@@ -89,7 +89,7 @@ def cmd_refilter(argv: list[str]) -> int:
     p.add_argument("--out", default=None, metavar="OUT.mcap",
                    help="write a copy of the bag plus the refiltered commands")
     p.add_argument("--report", default=None, metavar="FILE.png", help="plot the comparison")
-    p.add_argument("--tolerance", type=_nonneg_float, default=1e-6, metavar="TOL",
+    p.add_argument("--tolerance", type=nonneg_float, default=1e-6, metavar="TOL",
                    help="a tick differs when some joint differs by more (rad/s; default 1e-6)")
     p.add_argument("--check", action="store_true",
                    help="exit 1 when some tick differs beyond the tolerance")
@@ -130,7 +130,7 @@ def main(subcommand: str, argv: list[str]) -> int:
     except Exception as exc:  # the contract: never a traceback
         if os.environ.get("CBF_FILTER_DEBUG"):
             raise
-        print(f"cbf-filter {subcommand}: internal error: {_one_line(exc)} "
+        print(f"cbf-filter {subcommand}: internal error: {error_line(exc)} "
               "(CBF_FILTER_DEBUG=1 shows the traceback)", file=sys.stderr)
         return 1
 

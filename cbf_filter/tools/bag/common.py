@@ -39,12 +39,12 @@ class BagError(Exception):
     """A problem the user must fix; ``str()`` is one line."""
 
 
-def _one_line(exc: BaseException) -> str:
+def error_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
-def _fmt_time(ns: int | None) -> str:
+def fmt_time(ns: int | None) -> str:
     if ns is None:
         return "-"
     t = ns / 1e9
@@ -53,7 +53,7 @@ def _fmt_time(ns: int | None) -> str:
         + f" ({t:.3f})"
 
 
-def _fmt_size(n: int) -> str:
+def fmt_size(n: int) -> str:
     for unit in ("B", "KiB", "MiB", "GiB"):
         if n < 1024 or unit == "GiB":
             return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
@@ -61,7 +61,7 @@ def _fmt_size(n: int) -> str:
     return f"{n} B"  # pragma: no cover
 
 
-def _topic_table(rows: Sequence[tuple[str, str, int, str]]) -> list[str]:
+def topic_table(rows: Sequence[tuple[str, str, int, str]]) -> list[str]:
     if not rows:
         return ["  (none)"]
     w0 = max(len(r[0]) for r in rows)
@@ -71,7 +71,7 @@ def _topic_table(rows: Sequence[tuple[str, str, int, str]]) -> list[str]:
             for t, ty, c, extra in rows]
 
 
-def _resolve_topic(name: str) -> str:
+def resolve_topic(name: str) -> str:
     name = name.strip()
     return name if name.startswith("/") else "/" + name
 

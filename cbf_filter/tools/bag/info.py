@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .common import BagError, _fmt_size, _fmt_time, _topic_table
+from .common import BagError, fmt_size, fmt_time, topic_table
 from .reader import Bag
 from .run import Run, load_run
 
@@ -51,12 +51,12 @@ def _run_lines(bag: Bag, run: Run) -> list[str]:
             m = md.metadata
             vals = ", ".join(f"{k[6:]} = {v}" for k, v in sorted(m.items())
                              if k.startswith("param."))
-            changed.append(f"  parameter event at {_fmt_time(int(m.get('log_time_ns', 0)))}: "
+            changed.append(f"  parameter event at {fmt_time(int(m.get('log_time_ns', 0)))}: "
                            f"{m.get('node', '?')} {vals}")
     lines += changed or ["  none"]
     atts = bag.attachments()
     lines.append("attachments: " + ("; ".join(f"{x.name} ({x.media_type}, "
-                                              f"{_fmt_size(len(x.data))})" for x in atts)
+                                              f"{fmt_size(len(x.data))})" for x in atts)
                                     or "none"))
     return lines
 
@@ -71,11 +71,11 @@ def info(path: str) -> int:
     ends = [t.last_ns for t in topics.values() if t.last_ns is not None]
     start, end = (min(starts), max(ends)) if starts else (None, None)
     dur = (end - start) / 1e9 if starts else 0.0
-    lines = [f"file:      {bag.path} ({_fmt_size(bag.path.stat().st_size)})",
+    lines = [f"file:      {bag.path} ({fmt_size(bag.path.stat().st_size)})",
              f"state:     {'complete' if bag.truncated is None else 'TRUNCATED: ' + bag.truncated}",
              f"messages:  {total}",
-             f"start:     {_fmt_time(start)}",
-             f"end:       {_fmt_time(end)}",
+             f"start:     {fmt_time(start)}",
+             f"end:       {fmt_time(end)}",
              f"duration:  {dur:.3f} s",
              f"topics:    {len(topics)}"]
     rows = []
@@ -83,7 +83,7 @@ def info(path: str) -> int:
         span = ((t.last_ns - t.first_ns) / 1e9) if t.count > 1 else 0.0
         rate = f"{(t.count - 1) / span:.1f} Hz" if span > 0 else ""
         rows.append((t.topic, t.type, t.count, rate))
-    print("\n".join(lines + _topic_table(rows)))
+    print("\n".join(lines + topic_table(rows)))
     run = load_run(bag)
     print("\n".join(_run_lines(bag, run)) if run is not None else
           "run:       no run_info of a filter node in this bag (robot, scene, parameters and "

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import os
 
-from .common import BagError, _one_line
+from .common import BagError, error_line
 from .refilter import RefilterResult
 
 def plot_report(res: RefilterResult, path: str | os.PathLike, title: str) -> None:
@@ -36,6 +36,6 @@ def plot_report(res: RefilterResult, path: str | os.PathLike, title: str) -> Non
     try:
         fig.savefig(path, dpi=90)
     except OSError as exc:
-        raise BagError(f"{path}: cannot write the report: {exc.strerror or _one_line(exc)}") from None
+        raise BagError(f"{path}: cannot write the report: {exc.strerror or error_line(exc)}") from None
     finally:
         plt.close(fig)

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
-from .common import MCAP_MAGIC, BagError, _one_line
+from .common import MCAP_MAGIC, BagError, error_line
 
 @dataclass
 class TopicInfo:
@@ -48,7 +48,7 @@ class Bag:
             with open(self.path, "rb") as f:
                 head = f.read(len(MCAP_MAGIC))
         except OSError as exc:
-            raise BagError(f"{self.path}: cannot read: {exc.strerror or _one_line(exc)}") from None
+            raise BagError(f"{self.path}: cannot read: {exc.strerror or error_line(exc)}") from None
         if head != MCAP_MAGIC:
             raise BagError(f"{self.path}: not an MCAP file" + (" (empty)" if not head else ""))
         self.truncated: str | None = None
@@ -57,7 +57,7 @@ class Bag:
             with open(self.path, "rb") as f:
                 self.summary = SeekingReader(f).get_summary()
         except Exception as exc:
-            self.truncated = f"no valid summary section ({_one_line(exc)})"
+            self.truncated = f"no valid summary section ({error_line(exc)})"
         if self.summary is None and self.truncated is None:
             self.truncated = "no summary section"
         self._scan: tuple[dict[int, Any], dict[int, Any], list, str | None] | None = None
@@ -90,7 +90,7 @@ class Bag:
                     elif isinstance(rec, Message):
                         messages.append(rec)
             except Exception as exc:  # the torn end of the file
-                stop = _one_line(exc)
+                stop = error_line(exc)
         self._scan = (schemas, channels, messages, stop)
         return self._scan
 
@@ -183,7 +183,7 @@ class Bag:
         except BagError:
             raise
         except Exception as exc:
-            raise BagError(f"{self.path}: corrupt: {_one_line(exc)}") from None
+            raise BagError(f"{self.path}: corrupt: {error_line(exc)}") from None
 
     def schema_of(self, topic: str):
         """The Schema record of ``topic``'s channel."""
@@ -224,7 +224,7 @@ class Bag:
                 r = SeekingReader(f, validate_crcs=True)
                 return list(r.iter_attachments() if which else r.iter_metadata())
         except Exception as exc:
-            raise BagError(f"{self.path}: corrupt: {_one_line(exc)}") from None
+            raise BagError(f"{self.path}: corrupt: {error_line(exc)}") from None
 
     def decoder(self, topic: str) -> Callable[[bytes], Any]:
         """A function decoding ``topic``'s CDR bytes with the schema in the file."""
@@ -237,7 +237,7 @@ class Bag:
             dec = DecoderFactory().decoder_for("cdr", schema)
         except Exception as exc:
             raise BagError(f"{self.path}: cannot parse the definition of {schema.name}: "
-                           f"{_one_line(exc)}") from None
+                           f"{error_line(exc)}") from None
         if dec is None:
             raise BagError(f"{self.path}: topic {topic}: schema encoding '{schema.encoding}' "
                            "is not ros2msg")
@@ -247,5 +247,5 @@ class Bag:
                 return dec(data)
             except Exception as exc:
                 raise BagError(f"{self.path}: cannot decode a {schema.name} message on "
-                               f"{topic}: {_one_line(exc)}") from None
+                               f"{topic}: {error_line(exc)}") from None
         return decode

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 from .common import (DEFAULT_TOPICS, FLUSH_PERIOD, QOS_DURABILITY_KEY, QOS_RELIABILITY_KEY,
-                     BagError, _one_line, _resolve_topic, _topic_table, private_node)
+                     BagError, error_line, resolve_topic, topic_table, private_node)
 from .schema import has_header, header_stamp_ns, message_class, message_definition
 from .writer import BagWriter
 
@@ -25,7 +25,7 @@ class Recorder:
                  follow_roles: bool = False) -> None:
         self.node = node
         self.writer = writer
-        self.wanted = [_resolve_topic(t) for t in topics]
+        self.wanted = [resolve_topic(t) for t in topics]
         self.subs: dict[str, Any] = {}
         self.error: str | None = None
         self._bad: set[str] = set()
@@ -65,7 +65,7 @@ class Recorder:
         md = {"node": ev.node, "stamp_ns": str(ev.stamp.sec * 10**9 + ev.stamp.nanosec),
               "log_time_ns": str(now)}
         for prm in ev.changed_parameters:
-            md[f"param.{prm.name}"] = json.dumps(runinfo._plain(
+            md[f"param.{prm.name}"] = json.dumps(runinfo.json_plain(
                 parameter_value_to_python(prm.value)))
         self.writer.add_metadata(runinfo.PARAMETER_CHANGE_METADATA, md)
 
@@ -116,7 +116,7 @@ class Recorder:
                         special(data, now)
                     except Exception as exc:  # a malformed message: recorded, not explained
                         if self.error is None:
-                            print(f"warning: {topic}: {_one_line(exc)}", file=sys.stderr)
+                            print(f"warning: {topic}: {error_line(exc)}", file=sys.stderr)
 
             self.subs[topic] = self.node.create_subscription(cls, topic, callback, qos, raw=True)
 
@@ -138,7 +138,7 @@ class RecordOptions:
 
 def record(opt: RecordOptions) -> int:
     """Record until ``opt.duration`` or a signal; prints what was recorded."""
-    topics = list(dict.fromkeys(_resolve_topic(t) for t in (opt.topics or DEFAULT_TOPICS)))
+    topics = list(dict.fromkeys(resolve_topic(t) for t in (opt.topics or DEFAULT_TOPICS)))
 
     writer = BagWriter(opt.out, overwrite=opt.overwrite)
     with private_node("recorder") as (node, executor, stop):
@@ -180,7 +180,7 @@ def record(opt: RecordOptions) -> int:
           f"to {writer.path}")
     rows = [(t, writer.types.get(t, "(not published)"), writer.counts.get(t, 0), "")
             for t in rec.wanted]
-    print("\n".join(_topic_table(rows)))
+    print("\n".join(topic_table(rows)))
     print(f"metadata: {writer.metadata_count} records ({len(rec.run_infos)} run_info of a "
           f"filter node), {writer.attachment_count} attachments")
     if rec.error:

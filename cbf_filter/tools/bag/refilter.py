@@ -12,11 +12,11 @@ from typing import Any
 from cbf_filter.core.scene.updates import SceneUpdater
 from cbf_filter.core.states import STATE_CODES, ZERO_STATES
 
-from .common import BagError, _one_line
+from .common import BagError, error_line
 from .reader import Bag
 from .writer import BagWriter
 
-_HELD = {STATE_CODES[s] for s in ZERO_STATES}  # the node sent zero, whatever step answered
+HELD_STATES = {STATE_CODES[s] for s in ZERO_STATES}  # the node sent zero, whatever step answered
 
 
 def replay_deadline(state: float | None) -> float:
@@ -77,7 +77,7 @@ def _apply_markers(updater: SceneUpdater, filt, msg, warnings: list[str]) -> Non
         refused = updater.apply(cv.marker_updates(msg.markers, updater.scene.frame))
     except Exception as exc:
         if len(warnings) < 20:
-            warnings.append(f"obstacle markers refused: {_one_line(exc)}")
+            warnings.append(f"obstacle markers refused: {error_line(exc)}")
         return
     for key in refused:
         if len(warnings) < 20:
@@ -236,7 +236,7 @@ class _LatestInputs:
 def _step_tick(filt, inputs: _LatestInputs, st, log_time: int, t_first: int):
     """One tick's command as the node computed it, and whether it held zero."""
     import numpy as np
-    if st is not None and int(st[0]) in _HELD:  # stale/invalid input: the node held zero
+    if st is not None and int(st[0]) in HELD_STATES:  # stale/invalid input: the node held zero
         u = np.zeros(filt.robot.n)
         filt.record_command(u)  # (the node's state prediction continues from it)
         return u, True

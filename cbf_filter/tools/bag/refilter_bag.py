@@ -8,7 +8,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Sequence
 
-from .common import PROGRESS_THRESHOLD, REFILTERED_TOPIC_SUFFIX, BagError, _resolve_topic
+from .common import PROGRESS_THRESHOLD, REFILTERED_TOPIC_SUFFIX, BagError, resolve_topic
 from .plots import plot_report
 from .reader import Bag
 from .refilter import refilter
@@ -52,26 +52,14 @@ class RefilterOptions:
 
 
 def _parse_set(items: Sequence[str]) -> dict[str, Any]:
+    """``--set`` as FilterConfig fields (:func:`cbf_filter.tools.cli.parse_set`)."""
     from cbf_filter.core.safety_filter import FilterConfig
-    types = {f.name: type(getattr(FilterConfig(), f.name)) for f in fields(FilterConfig)}
-    out: dict[str, Any] = {}
-    for item in items:
-        if "=" not in item:
-            raise BagError(f"--set {item}: expected NAME=VALUE")
-        k, v = item.split("=", 1)
-        k = k.strip()
-        if k not in types:
-            raise BagError(f"--set {k}: unknown filter parameter (one of {', '.join(types)})")
-        try:
-            if types[k] is bool:
-                if v.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError(v)
-                out[k] = v.lower() in ("true", "1")
-            else:
-                out[k] = types[k](v)
-        except ValueError:
-            raise BagError(f"--set {k}={v}: not a valid {types[k].__name__}") from None
-    return out
+    from cbf_filter.tools.cli import parse_set
+
+    try:
+        return parse_set(items, FilterConfig)
+    except ValueError as exc:
+        raise BagError(str(exc)) from None
 
 
 def _topic_roles(opt: RefilterOptions, run) -> dict[str, str]:
@@ -79,7 +67,7 @@ def _topic_roles(opt: RefilterOptions, run) -> dict[str, str]:
     topic = {}
     for name, role, default in TOPIC_ROLES:
         given = getattr(opt, f"{name.replace('-', '_')}_topic")
-        topic[role] = _resolve_topic(given) if given else (
+        topic[role] = resolve_topic(given) if given else (
             run.topic(role) if run and run.topic(role) else default)
     return topic
 

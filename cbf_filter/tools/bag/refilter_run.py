@@ -8,7 +8,7 @@ from typing import Any
 
 from .common import BagError
 from .reader import Bag
-from .refilter import _HELD, RefilterResult, BagCopy, replay_deadline
+from .refilter import HELD_STATES, RefilterResult, BagCopy, replay_deadline
 from .writer import BagWriter
 
 class _SceneReplay:
@@ -152,7 +152,7 @@ class _TickReplay:
         cloud is lost (re-run, not compared)."""
         import numpy as np
         self._configure(r)
-        if int(r["state"]) in _HELD:  # stale/invalid/late: the node sent zero
+        if int(r["state"]) in HELD_STATES:  # stale/invalid/late: the node sent zero
             out = np.zeros(self.filt.robot.n), True, False
         else:
             out = self._step(r)

@@ -6,7 +6,7 @@ import time
 from dataclasses import dataclass
 from typing import Sequence
 
-from .common import QOS_DURABILITY_KEY, BagError, _resolve_topic, _topic_table, private_node
+from .common import QOS_DURABILITY_KEY, BagError, resolve_topic, topic_table, private_node
 from .reader import Bag
 from .run import load_run
 from .schema import message_class
@@ -41,7 +41,7 @@ def _replay_topics(opt: ReplayOptions, bag: Bag, topics: dict) -> list[str]:
                  ("obstacles", "/obstacles"))]
         want = [t for t in want if t in topics]
     elif opt.topics:
-        want = [_resolve_topic(t) for t in opt.topics]
+        want = [resolve_topic(t) for t in opt.topics]
         missing = [t for t in want if t not in topics]
         if missing:
             raise BagError(f"{bag.path}: has no topic {missing[0]} "
@@ -123,5 +123,5 @@ def replay(opt: ReplayOptions) -> int:
             for pub in pubs.values():
                 node.destroy_publisher(pub)
     print(f"published {sum(counts.values())} messages")
-    print("\n".join(_topic_table([(t, topics[t].type, counts[t], "") for t in want])))
+    print("\n".join(topic_table([(t, topics[t].type, counts[t], "") for t in want])))
     return 0

@@ -5,7 +5,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from .common import CHUNK_SIZE, BagError, _one_line
+from .common import CHUNK_SIZE, BagError, error_line
 from .schema import message_definition, split_type
 
 class BagWriter:
@@ -28,7 +28,7 @@ class BagWriter:
         try:
             self._stream = open(self.path, "wb")
         except OSError as exc:
-            raise BagError(f"{self.path}: cannot write: {exc.strerror or _one_line(exc)}") from None
+            raise BagError(f"{self.path}: cannot write: {exc.strerror or error_line(exc)}") from None
         self._writer = Writer(self._stream, chunk_size=chunk_size, compression=compression)
         try:
             import mcap_ros2

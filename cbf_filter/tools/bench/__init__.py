@@ -31,7 +31,6 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse
 import json
 import sys
-from dataclasses import fields
 
 from ..robot_args import add_robot_args
 
@@ -50,24 +49,14 @@ SCENE_FILTER_DEFAULTS = {
 }
 
 
-def _parse_set(items, config_cls):
-    names = {f.name: f for f in fields(config_cls)}
-    out = {}
-    for it in items or []:
-        k, sep, v = it.partition("=")
-        if not sep or k not in names:
-            raise SystemExit(f"bench: --set {it!r}: expected FIELD=VALUE with FIELD one of "
-                             f"{', '.join(names)}")
-        cur = getattr(config_cls(), k)
-        if isinstance(cur, bool):
-            out[k] = v.lower() in ("1", "true", "yes")
-        elif isinstance(cur, int):
-            out[k] = int(v)
-        elif isinstance(cur, float):
-            out[k] = float(v)
-        else:
-            out[k] = v
-    return out
+def parse_set(items, config_cls):
+    """:func:`cbf_filter.tools.cli.parse_set`, its error as the bench's usage exit."""
+    from cbf_filter.tools.cli import parse_set as parse
+
+    try:
+        return parse(items, config_cls)
+    except ValueError as exc:
+        raise SystemExit(f"bench: {exc}") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -200,7 +189,7 @@ def run_one(args, scene: str, method: str, progress: bool, single: bool = True,
 
     name = scene_path(scene).stem
     kw = dict(SCENE_FILTER_DEFAULTS.get(name, {}))
-    kw.update(_parse_set(args.set, FilterConfig))
+    kw.update(parse_set(args.set, FilterConfig))
     kw["method"] = method
     if args.samples is not None:
         kw["samples"] = args.samples

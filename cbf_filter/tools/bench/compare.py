@@ -38,13 +38,13 @@ _WORKER = r"""
 import json, sys, time
 import numpy as np
 import cbf_filter
-from cbf_filter.tools.bench import SCENE_FILTER_DEFAULTS, _parse_set
+from cbf_filter.tools.bench import SCENE_FILTER_DEFAULTS, parse_set
 from cbf_filter.tools.bench.runner import run_bench
 from cbf_filter.core.paths import scene_path
 from cbf_filter.core.safety_filter import FilterConfig
 scene, method, trials, seed, sets = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5:]
 kw = dict(SCENE_FILTER_DEFAULTS.get(scene_path(scene).stem, {}))
-kw.update(_parse_set(sets, FilterConfig))
+kw.update(parse_set(sets, FilterConfig))
 kw["method"] = method
 # The tick's CPU time too (this thread's, time.thread_time): what a busy
 # neighbour on the same cores adds to the wall time stays out of it.
