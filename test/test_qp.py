@@ -145,6 +145,30 @@ def test_soft_rows_always_give_a_command():
     assert r2.u[0] >= 0.5 - 2e-3
 
 
+def test_soft_rows_never_trade_a_pair_outside_its_margin():
+    """A pair inside its margin asks for more than the box gives (u0 ≥ 2);
+    another pair outside its margin may close at most at its rate (u0 ≤ 0.1,
+    c ≤ 0): that row stays hard, so the least-squares step away stops at 0.1
+    instead of driving the second pair through its margin. Infeasible only
+    when the box excludes zero."""
+    from cbf_filter.core.qp import SoftLinearQP
+
+    g = np.zeros(N)
+    g[0] = 1.0
+    G = np.vstack([g, -g])
+    c = np.array([2.0, -0.1])  # u0 >= 2 (soft), -u0 >= -0.1 (hard)
+    lo, hi = -np.ones(N), np.ones(N)
+    u_nom = np.zeros(N)
+    soft = SoftLinearQP(N, 4)
+    r = soft.solve(u_nom, lo, hi, G, c)
+    assert r.ok and r.u[0] == pytest.approx(0.1, abs=2e-3)
+    c_all_soft = np.array([2.0, 0.05])  # both inside their margins: a compromise
+    r = soft.solve(u_nom, lo, hi, G, c_all_soft)
+    assert r.ok and 0.1 < r.u[0] < 1.0
+    r = soft.solve(u_nom, lo, hi, G, c)  # the slot bounds are reset between solves
+    assert r.ok and r.u[0] == pytest.approx(0.1, abs=2e-3)
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_exact_shortcut_when_the_clipped_nominal_is_feasible(seed):
     """Without a solve, clip(u_nom) is returned exactly when it meets the

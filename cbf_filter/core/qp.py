@@ -261,15 +261,20 @@ class LinearQP:
 
 
 class SoftLinearQP:
-    """The recovery's last resort: the rows ``a_k·u ≥ c_k`` made soft.
+    """The recovery's last resort: the rows that demand motion made soft.
 
-        min_{u, s}  ½ w ‖u − u_nom‖² + ½ ‖s‖²   s.t.  lo ≤ u ≤ hi,  a_k·u + s_k ≥ c_k,  s ≥ 0
+        min_{u, s}  ½ w ‖u − u_nom‖² + ½ ‖s‖²   s.t.  lo ≤ u ≤ hi,  a_k·u + s_k ≥ c_k,
+                    s_k ≥ 0,  s_k = 0 where c_k ≤ 0
 
-    Always feasible (``u`` in the box, ``s`` large enough) and strongly
-    convex, so it always returns the command that meets the demanded
-    clearance rates best in least squares — e.g. when two close pairs pull
-    a link in opposite directions and no command meets both rows. ``w``
-    (small) only breaks ties towards the nominal. OSQP, set up once."""
+    A row with ``c_k > 0`` asks a pair inside the margin to open up; no
+    command may meet all of them (two close pairs pulling a link in opposite
+    directions, a gain the box cannot deliver), so they are met in least
+    squares. A row with ``c_k ≤ 0`` only bounds how fast a pair outside the
+    margin may close, which ``u = 0`` always meets: it stays hard, so the
+    step away from one obstacle cannot be bought by driving a self-collision
+    pair or a static obstacle's pair through its margin. Feasible whenever
+    the box holds 0, and strongly convex; ``w`` (small) only breaks ties
+    towards the nominal. OSQP, set up once."""
 
     def __init__(self, n: int, rows: int, weight: float = 1e-3, tolerance: float = 1e-6) -> None:
         self.n, self.rows = n, rows
@@ -309,6 +314,9 @@ class SoftLinearQP:
         self._l[:n], self._u[:n] = lo, hi
         self._l[n: n + self.rows] = 0.0  # unused slots: 0·u + s ≥ 0
         self._l[n: n + k] = c
+        slack_hi = self._u[n + self.rows:]
+        slack_hi[:] = np.inf
+        slack_hi[:k][c <= 0.0] = 0.0  # rows that 0 meets are hard
         self._q[:n] = -self.weight * np.asarray(u_nom, float)
         self._prob.update(q=self._q, l=self._l, u=self._u, Ax=A.T[self._mask_T])
         res = solve_cold(self._prob)
