@@ -71,6 +71,12 @@
     command_timeout: 0.1
     # Zero output when the joint state is older than this by its header stamp (arrival age plus the delivery lag): the last command predicts the arm over about one period, not over many commands it may or may not have executed [s] (0, 10]
     max_state_age: 0.05
+    # How far a stamp (joint_states, cloud, nominal trajectory) may be ahead of this node's clock; farther is refused as stale with its offset (unsynchronised clocks: docs/safety.md#clocks). Behind, max_state_age, cloud_timeout and a trajectory's last point are the limits [s] [0, 10]
+    clock_tolerance: 0.05
+    # joint_states are stamped on another clock than this node's: their delay is measured against the smallest delay seen, not this clock, so a constant delay is invisible (the state prediction does not cover it); default: every stamp is judged on this clock. Replay a bag with use_sim_time instead
+    accept_foreign_clock: false
+    # A nominal trajectory stamped ahead waits for its stamp (the previous nominal runs until then); one stamped farther ahead of this clock is refused [s] [0, 100]
+    nominal_max_lead: 1.0
     # Rate of /diagnostics (also sent on every state change) [Hz] [0.1, 100]
     diagnostics_rate_hz: 5.0
     # Rate of ~/markers; 0 = off [Hz] [0, 100]
@@ -113,6 +119,9 @@
     activation_distance: 0.1
     command_timeout: 0.1
     max_state_age: 0.05
+    clock_tolerance: 0.05
+    accept_foreign_clock: false
+    nominal_max_lead: 1.0
     diagnostics_rate_hz: 5.0
     markers_rate_hz: 10.0
     max_nominal_factor: 10.0

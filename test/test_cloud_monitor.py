@@ -82,7 +82,7 @@ def test_the_snapshot_brings_the_filters_cloud_pairs(arm, view):
 
 @pytest.mark.parametrize("case, message", [
     ("frame", "cloud in frame 'other', expected 'cam'"),
-    ("layout", "cloud refused: field 'z' is missing"),
+    ("layout", "field 'z' is missing"),
     ("nan", "cloud has no finite point (19200 points, all NaN/Inf)"),
     ("bound", "voxels kept, over the bound max_voxels = 10"),
     ("joints", "nearest joint state 0.400 s away (joint_tolerance 0.05 s)"),
@@ -122,6 +122,55 @@ def test_a_burst_is_dropped_before_any_work(arm, view):
     for k in range(1, 30):  # 1 kHz for 29 ms
         assert m.on_cloud(10.0 + k * 1e-3, "cam", parse).startswith("dropped")
     assert len(calls) == 1 and m.counts["dropped_rate"] == 29 and m.state(10.03)[0] == "fresh"
+
+
+@pytest.mark.parametrize("stamp, message", [
+    (10.0 + 3600.0, "cloud stamped 3600.000 s ahead of this clock (clock_tolerance 0.05 s)"),
+    (10.0 - 3598.8, "cloud stamped 3598.800 s behind this clock (cloud_timeout 0.5 s)"),
+])
+def test_a_cloud_refused_for_its_stamp_does_not_lock_the_next_out(arm, view, stamp, message):
+    """A stamp far from the clock it arrives on is refused (stale, with the
+    offset) before the rate limit sees it: the next good cloud, 1 ms later, is
+    accepted at once."""
+    m = _monitor(arm, view, max_update_rate=30.0)
+    assert m.on_cloud(9.96, "cam", _parser(view[3]), now=9.98) is None
+    reason = m.on_cloud(stamp, "cam", _parser(view[3]), now=10.0)
+    assert reason is not None and message in reason and "docs/safety.md#clocks" in reason
+    assert m.state(10.0) == ("stale", reason)
+    m.add_joint_state(10.0, view[2])
+    assert m.on_cloud(10.0, "cam", _parser(view[3]), now=10.001) is None
+    assert m.state(10.01)[0] == "fresh" and m.counts["refused"] == 1
+
+
+def test_a_cloud_out_of_order_is_refused_not_dropped(arm, view):
+    m = _monitor(arm, view, max_update_rate=30.0)
+    m.add_joint_state(10.0, view[2])
+    assert m.on_cloud(10.0, "cam", _parser(view[3]), now=10.01) is None
+    reason = m.on_cloud(9.95, "cam", _parser(view[3]), now=10.02)
+    assert "0.050 s before the last cloud handled: out of order" in reason
+    assert m.state(10.02) == ("stale", reason)
+
+
+def test_a_byte_swapped_cloud_is_refused_not_emptied(arm, view):
+    """is_bigendian true on little-endian data: refused with the reason, no
+    numpy warning (warnings are errors here), the state invalid."""
+    import warnings
+    m = _monitor(arm, view)
+    m.add_joint_state(10.1, view[2])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        reason = m.on_cloud(10.1, "cam", _parser(view[3], is_bigendian=True))
+    assert reason is not None and "implausible as big-endian floats" in reason, reason
+    assert "field 'is_bigendian' true contradicts the data" in reason
+    assert m.state(10.1) == ("invalid", reason) and m.snapshot is None
+
+
+def test_values_beyond_any_sensor_range_are_refused(arm, view):
+    xyz = view[3].copy()
+    xyz[::2] *= 1e6  # half the points a thousand km away
+    reason = _monitor(arm, view).on_cloud(9.99, "cam", _parser(xyz))
+    assert reason is not None and "beyond 1000 m or subnormal" in reason, reason
+    assert "contradicts" not in reason  # no byte order reads it plausibly
 
 
 def test_joint_history_nearest():

@@ -1,5 +1,7 @@
 """JointStateGate, without ROS: repeats, stamps running backwards, jumps and
 their confirmation (the node tests see only what a loaded machine lets them)."""
+import re
+
 import numpy as np
 import pytest
 
@@ -51,14 +53,21 @@ def test_a_stamp_running_backwards_is_refused():
         g.check(np.zeros(2), 50 * MS, 0.01)
 
 
-def test_lag_is_the_delivery_delay_on_this_clock_and_after_a_new_time_base():
+def test_lag_is_the_delivery_delay_on_this_clock_even_after_a_new_time_base():
     g = gate()
     assert g.check(np.zeros(2), 1000 * MS, 1.0)
     assert g.lag(1000 * MS, 1002 * MS) == pytest.approx(0.002)  # on this clock
     assert g.lag(1000 * MS, 1300 * MS) == pytest.approx(0.3)  # 300 ms late: not capped
     assert g.lag(0, 1300 * MS) == 0.0  # unstamped
     assert g.lag(1400 * MS, 1300 * MS) == 0.0  # ahead of this clock
-    # the publisher restarts its clock 5 s back: refused, then a new time base
+    stamp, t = _new_time_base(g)
+    clock = int(t * 1e9) + 2 * MS
+    # still this clock's view: 5 s behind it (the node refuses it for that: offset_reason)
+    assert g.lag(stamp, clock) == pytest.approx(5.002)
+
+
+def _new_time_base(g: JointStateGate) -> tuple[int, float]:
+    """The publisher restarts its clock 5 s back: refused, then a new time base."""
     t, stamp = 1.01, 1010 * MS - 5000 * MS
     with pytest.raises(InputError, match='older than the last accepted one'):
         g.check(np.zeros(2), stamp, t)
@@ -66,28 +75,49 @@ def test_lag_is_the_delivery_delay_on_this_clock_and_after_a_new_time_base():
         t, stamp = t + 0.01, stamp + 10 * MS
         try:
             assert g.check(np.zeros(2), stamp, t)
-            break
+            return stamp, t
         except InputError:
             assert t < 1.2
-    clock = int(t * 1e9) + 2 * MS  # delivered 2 ms after its stamp on its own clock
-    assert g.lag(stamp, clock) == 0.0  # the offset: 5.002 s
-    assert g.lag(stamp + 10 * MS, clock + 10 * MS + 80 * MS) == pytest.approx(0.08)
-    assert g.lag(stamp + 20 * MS, clock + 20 * MS - 1 * MS) == 0.0  # 1 ms faster: new offset
-    assert g.lag(stamp + 30 * MS, clock + 30 * MS) == pytest.approx(0.001)
 
 
-def test_a_stream_that_starts_long_ago_is_on_another_clock():
-    """A bag replayed with its original stamps (minutes back): its delays, not its age."""
-    g = gate()
+def test_a_foreign_clock_is_measured_against_its_smallest_delay():
+    """accept_foreign_clock: delays on the stamps' own time base (a constant one is invisible)."""
+    g = JointStateGate(['a', 'b'], [1.0, 1.0], [False, False], max_jump=0.2, timeout=0.1,
+                       foreign_clock=True)
     past = 1000 * MS
     clock = past + 300_000 * MS  # five minutes later
     assert g.check(np.zeros(2), past, 300.0)
     assert g.lag(past, clock) == 0.0
     assert g.check(np.zeros(2), past + 10 * MS, 300.01)
     assert g.lag(past + 10 * MS, clock + 10 * MS + 60 * MS) == pytest.approx(0.06)
-    # a stream that starts on this clock stays on it: 300 ms late later is 300 ms old
+    assert g.lag(past + 20 * MS, clock + 20 * MS - 1 * MS) == 0.0  # 1 ms faster: new offset
+    assert g.lag(past + 30 * MS, clock + 30 * MS) == pytest.approx(0.001)
+
+
+def test_on_this_clock_a_stream_that_starts_late_is_as_old_as_its_stamps():
+    """The default: no first-message re-basing; 100 ms behind from the start is 100 ms old."""
     g = gate()
-    assert g.check(np.zeros(2), clock, 300.0)
-    assert g.lag(clock, clock + 2 * MS) == pytest.approx(0.002)
-    assert g.check(np.zeros(2), clock + 10 * MS, 300.01)
-    assert g.lag(clock + 10 * MS, clock + 310 * MS) == pytest.approx(0.3)
+    clock = 300_000 * MS
+    assert g.check(np.zeros(2), clock - 100 * MS, 300.0)
+    assert g.lag(clock - 100 * MS, clock) == pytest.approx(0.1)
+    assert g.check(np.zeros(2), clock - 90 * MS, 300.01)
+    assert g.lag(clock - 90 * MS, clock + 10 * MS) == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize('offset, expect', [
+    (0.100, r'joint_states stamped 0\.100 s behind this clock \(max_state_age 0\.05 s\): '
+            r'delivered late, or unsynchronised clocks\? see docs/safety\.md#clocks'),
+    (-0.100, r'joint_states stamped 0\.100 s ahead of this clock \(clock_tolerance 0\.05 s\)'),
+    (0.5, r'0\.500 s behind'), (-0.5, r'0\.500 s ahead'), (0.04, None), (-0.04, None)])
+def test_offset_reason_names_the_offset_and_the_limit(offset, expect):
+    from cbf_filter.core.stamps import offset_reason
+    why = offset_reason('joint_states', offset, 0.05, 'max_state_age', 0.05)
+    assert (why is None) if expect is None else re.search(expect, why), why
+
+
+def test_trajectory_reason_a_late_end_and_a_far_stamp():
+    from cbf_filter.core.stamps import trajectory_reason
+    assert trajectory_reason('t', 0.5, 1.0, 0.05, 1.0) is None  # running
+    assert trajectory_reason('t', -0.5, 1.0, 0.05, 1.0) is None  # waits for its stamp
+    assert 'past its last point (1.000 s after' in trajectory_reason('t', 1.2, 1.0, 0.05, 1.0)
+    assert '3600.000 s ahead' in trajectory_reason('t', -3600.0, 1.0, 0.05, 1.0)

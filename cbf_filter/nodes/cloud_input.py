@@ -32,6 +32,8 @@ from cbf_filter.core.cloud.arm import ArmBodies
 from cbf_filter.core.cloud.monitor import CloudMonitor, CloudSettings, CloudSnapshot
 from cbf_filter.core.cloud.staleness import cloud_state
 from cbf_filter.nodes.cloud_msg import cdr_header, raw_cloud
+from cbf_filter.nodes.policy import reason_kind
+from cbf_filter.nodes.throttle import Throttle
 
 
 def cloud_qos(best_effort: bool) -> QoSProfile:
@@ -128,6 +130,7 @@ class CloudInput(CloudView):
         self.overwritten = 0
         self.last_reason = ''
         self.handle_ms = math.nan
+        self.warn = Throttle(node.get_logger())  # once a second per kind of reason
         self.sub = node.create_subscription(PointCloud2, topic, self.on_raw, cloud_qos(best_effort),
                                             raw=True)
         self.topic_name = self.sub.topic_name
@@ -180,9 +183,8 @@ class CloudInput(CloudView):
             if reason is not None:
                 self.last_reason = reason
                 if not reason.startswith('dropped'):  # a refusal: the arm is held until the next
-                    self.node.get_logger().warning(
-                        f'cloud refused: {reason}; commanding zero velocity until a valid cloud',
-                        throttle_duration_sec=1.0)
+                    self.warn.warn(reason_kind(reason), f'cloud refused: {reason}; commanding '
+                                   'zero velocity until a valid cloud')
             if self.on_handled is not None:
                 self.on_handled(reason)
 
@@ -205,4 +207,5 @@ class CloudInput(CloudView):
         """One cloud through the monitor; None when accepted, else the reason."""
         stamp, frame, parse = raw_cloud(data, self.max_bytes, arrival,
                                         self.monitor.settings.frame_id)
-        return self.monitor.on_cloud(stamp, frame, parse)
+        # the clock it arrived on judges its stamp (0: sim time before the first /clock)
+        return self.monitor.on_cloud(stamp, frame, parse, arrival or None)

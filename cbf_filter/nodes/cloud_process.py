@@ -74,7 +74,9 @@ class CloudProcess(CloudView):
         spec = {'topic': topic, 'settings': settings, 'bodies': bodies,
                 'max_bytes': int(max_bytes), 'best_effort': bool(best_effort),
                 'name': f'{node.get_name()}_cloud', 'namespace': node.get_namespace(),
-                'parent': os.getpid()}
+                'parent': os.getpid(),
+                # the child's clock judges the cloud stamps: the filter's (sim time too)
+                'use_sim_time': bool(node.get_parameter('use_sim_time').value)}
         self.proc = ctx.Process(target=child_main, args=(child_conn, spec), daemon=True,
                                 name=f'{node.get_name()}_cloud')
         # started from a thread at normal scheduling: a child forked from an
@@ -168,7 +170,7 @@ class CloudProcess(CloudView):
             try:
                 snap = None if compact is None else self.monitor.snapshot_of(compact)
             except Exception as exc:  # a bad snapshot must not end the receiver
-                snap, refused = None, (math.nan, f'cloud snapshot failed: {exc}')
+                snap, refused = None, (math.nan, f'cloud snapshot failed: {exc}', 'invalid')
             self.monitor.adopt(snap, refused, counts)
         if self._closing:
             return
@@ -206,8 +208,10 @@ def child_main(conn, spec: dict) -> None:
         from cbf_filter.nodes.cloud_input import CloudInput
         ctx = rclpy.Context()
         rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+        from rclpy.parameter import Parameter
         node = rclpy.create_node(spec['name'], namespace=spec['namespace'], context=ctx,
-                                 start_parameter_services=False)
+                                 start_parameter_services=False, parameter_overrides=[
+                                     Parameter('use_sim_time', value=spec['use_sim_time'])])
         monitor = _SendingMonitor(spec['bodies'], spec['settings'])
         holder: list = []
 

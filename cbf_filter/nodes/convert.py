@@ -98,11 +98,11 @@ class JointStateGate:
     - a stamp older than the last accepted one (both non-zero). A new time
       base (a publisher that restarted its clock) is accepted once its own
       stamps have advanced consistently for more than ``timeout`` seconds;
-      a stream running backwards never is. The stamps of a new time base,
-      like a stream whose first stamp is already older than ``timeout`` (a
-      bag replayed with its original stamps), are on another clock:
-      :meth:`lag` measures them against the smallest delay seen, not
-      against this clock;
+      a stream running backwards never is. Stamps are on this node's clock
+      (the node judges their offset first: :func:`cbf_filter.core.stamps.offset_reason`)
+      unless ``foreign_clock``: then :meth:`lag` measures them against the
+      smallest delay seen (since the first message, and again after a new
+      time base), so a constant delay is invisible;
     - a jump: some joint moved more than ``max_jump + 3 · v_j · dt`` (``dt``:
       the larger of the stamp and arrival intervals; continuous joints the
       short way round). Once ``confirm`` consecutive messages agree with
@@ -110,22 +110,19 @@ class JointStateGate:
     """
 
     def __init__(self, names: Sequence[str], vmax, continuous, max_jump: float,
-                 timeout: float, confirm: int = 3) -> None:
+                 timeout: float, confirm: int = 3, foreign_clock: bool = False) -> None:
         self.names, self.vmax = list(names), np.asarray(vmax, dtype=float)
         self.continuous = np.asarray(continuous, dtype=bool)
         self.max_jump, self.timeout, self.confirm = max_jump, timeout, confirm
+        self.foreign_clock = foreign_clock
         self.q: np.ndarray | None = None
         self.stamp, self.t = 0, 0.0  # last accepted non-zero stamp [ns], its arrival
         self._rebase: tuple[float, int] | None = None  # (since, last stamp) of a new base
         self._cand: list[tuple[np.ndarray, float]] = []  # a jump being confirmed
-        # Offset (s) of the stamps' clock behind this one: None while they are
-        # on this clock (the ROS default: one machine, or synced, or sim time);
-        # set when a new time base is taken, or when the first stamped message
-        # is already more than ``timeout`` old (a bag replayed with its
-        # original stamps), then lowered to the smallest delay seen.
+        # foreign_clock: the offset (s) of the stamps' clock behind this one,
+        # the smallest delay seen since the first message or the new time base.
         self.offset: float | None = None
         self._new_base = False
-        self._first = True  # no stamped message measured yet
 
     def _excess(self, q, q0, dt: float) -> tuple[np.ndarray, np.ndarray]:
         d = np.asarray(q, dtype=float) - q0
@@ -173,27 +170,26 @@ class JointStateGate:
 
     def lag(self, stamp: int, clock_ns: int) -> float:
         """Delivery delay (s, ≥ 0) of the message just accepted with ``stamp``
-        (ns), read at ``clock_ns`` on this node's clock: ``clock − stamp``,
-        less the offset of a foreign time base (a restarted clock, or a first
-        stamp already older than ``timeout``: see ``offset``; 0 unstamped).
-        Not capped: on this clock a state delivered a second late is a second
-        old.
+        (ns), read at ``clock_ns`` on this node's clock: ``clock − stamp``
+        (the node refused stamps too far from it), or with ``foreign_clock``
+        that less the smallest delay seen on the stamps' time base. Not
+        capped: on this clock a state delivered a second late is a second old.
 
         Args:
             stamp: the accepted message's header stamp [ns], 0 when unstamped.
             clock_ns: this node's clock when it arrived [ns].
         Returns:
-            The delay [s]: 0 for a stamp ahead of this clock.
+            The delay [s]: 0 unstamped, and for a stamp ahead of this clock.
         """
         if not stamp:
             return 0.0
         raw = (clock_ns - stamp) * 1e-9
-        if self._new_base or (self._first and raw > self.timeout):
+        if not self.foreign_clock:
+            return max(raw, 0.0)
+        if self._new_base or self.offset is None:
             self.offset, self._new_base = raw, False
-        self._first = False
-        if self.offset is not None:
-            self.offset = min(self.offset, raw)
-        return max(raw - (self.offset or 0.0), 0.0)
+        self.offset = min(self.offset, raw)
+        return max(raw - self.offset, 0.0)
 
     def _accept(self, q, stamp: int, now: float) -> bool:
         self.q, self.t = np.asarray(q, dtype=float).copy(), now

@@ -33,6 +33,7 @@ from visualization_msgs.msg import MarkerArray
 
 from cbf_filter.core.command import ValidityProfile, hermite_sample
 from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
+from cbf_filter.core.stamps import offset_reason, trajectory_reason
 from cbf_filter.core.scene.updates import SceneUpdater, too_many_markers
 from cbf_filter.nodes import convert as cv
 from cbf_filter.nodes.command_msgs import trajectory_arrays
@@ -91,11 +92,15 @@ class FilterBase(TickMixin):
         self.diag_period = 1.0 / self.p['diagnostics_rate_hz']
         self.max_obstacles, self.max_nominal = self.p['max_obstacles'], self.p['max_nominal_factor']
         self.max_state_age = self.p['max_state_age']
+        self.clock_tolerance = self.p['clock_tolerance']
+        # Inputs refused for their stamps (held as stale): 'state' / 'command' -> reason.
+        self.stamp_faults: dict[str, str] = {}
         # Inputs: the newest accepted ones and their arrival [s, ROS clock].
         self.q = self.u_nom = self.q_time = self.u_time = self.last = None
         self.q_repeat = -math.inf  # arrival of the last joint state that did not advance
         self.q_lag = 0.0
         self.u_traj = None  # (start ns, times, positions, velocities) of the newest one
+        self.u_next = None  # a nominal trajectory stamped ahead, until its start
         self.errors: dict[str, str] = {}  # 'command' / 'state' / 'marker <key>' -> reason
         self.markers: SceneUpdater | None = None
         # What the ticks did.
@@ -121,7 +126,8 @@ class FilterBase(TickMixin):
         self.timeout, self.t0 = p['command_timeout'], self.now_s()
         self.markers = SceneUpdater(scene, self.max_obstacles)
         self.gate = cv.JointStateGate(robot.joint_names, robot.velocity, robot.continuous,
-                                      p['max_jump'], self.timeout)
+                                      p['max_jump'], self.timeout,
+                                      foreign_clock=p['accept_foreign_clock'])
         # The command's validity: the trajectory ends at rest by then, the
         # velocity array carries its expiry, and the filter verified that long.
         self.profile = ValidityProfile(validity(p), self.period)
@@ -224,12 +230,25 @@ class FilterBase(TickMixin):
     # ------------------------------------------------------------------ inputs
     def _refuse(self, key: str, exc: Exception) -> None:
         self.errors[key] = str(exc)
-        self.warn.warn(key, f'refused: {exc}; commanding zero velocity until valid input')
+        self.warn.warn(f'{key}: {reason_kind(str(exc))}',  # a counter per kind of reason
+                       f'refused: {exc}; commanding zero velocity until valid input')
+
+    def _stale_stamp(self, key: str, why: str) -> None:
+        """Refuse a message for its stamp: the input stays as it was (its
+        newest accepted message ages on), the ticks hold the arm as stale
+        with ``why`` until the next message of that input is accepted."""
+        self.stamp_faults[key] = why
+        self.warn.warn(f'{key}: {reason_kind(why)}',
+                       f'refused: {why}; commanding zero velocity until valid input')
 
     def on_state(self, msg: JointState) -> None:
         try:
             q, now = cv.joint_positions(msg, self.robot.joint_names), self.now_s()
-            stamp = cv.stamp_ns(msg.header.stamp)
+            stamp, clock_ns = cv.stamp_ns(msg.header.stamp), self.get_clock().now().nanoseconds
+            if stamp and clock_ns and not self.gate.foreign_clock and (why := offset_reason(
+                    'joint_states', (clock_ns - stamp) * 1e-9, self.max_state_age,
+                    'max_state_age', self.clock_tolerance)) is not None:
+                return self._stale_stamp('state', why)
             if not self.gate.check(q, stamp, now):  # stamps, jumps
                 self.q_repeat = now  # same stamp again: no new measurement
                 return
@@ -242,8 +261,9 @@ class FilterBase(TickMixin):
                 self.cloud.add_joint_state(stamp * 1e-9 if stamp else now, q)
             # Age of the measurement when it arrived, for the state
             # prediction and max_state_age (a state delivered late is stale).
-            self.q_lag = self.gate.lag(stamp, self.get_clock().now().nanoseconds)
+            self.q_lag = self.gate.lag(stamp, clock_ns)
             self.errors.pop('state', None)
+            self.stamp_faults.pop('state', None)
         except Exception as exc:  # never crash on input
             self.q_time = self.q_time or self.now_s()
             self._refuse('state', exc)
@@ -253,8 +273,9 @@ class FilterBase(TickMixin):
             self.u_nom = cv.command_vector(msg, self.robot.n, names=self.robot.joint_names,
                                            bound=self.max_nominal * self.robot.velocity,
                                            factor=self.max_nominal)
-            self.u_time, self.u_traj = self.now_s(), None
+            self.u_time, self.u_traj, self.u_next = self.now_s(), None, None
             self.errors.pop('command', None)
+            self.stamp_faults.pop('command', None)
         except Exception as exc:
             self.u_time = self.u_time or self.now_s()
             self._refuse('command', exc)
@@ -262,7 +283,10 @@ class FilterBase(TickMixin):
     def on_trajectory(self, msg: JointTrajectory) -> None:
         """A nominal trajectory (joint_trajectory_controller semantics: from
         ``header.stamp``, zero = on arrival; at rest after its last point).
-        Every point's velocities must pass the plausibility bound."""
+        Every point's velocities must pass the plausibility bound. One stamped
+        ahead waits for its stamp (the previous nominal runs until then), up
+        to ``nominal_max_lead``; one whose last point is already past (by more
+        than ``clock_tolerance``) is refused, as is one stamped farther ahead."""
         try:
             start, times, pos, vel = trajectory_arrays(msg, self.robot.joint_names,
                                                        'nominal trajectory')
@@ -270,16 +294,33 @@ class FilterBase(TickMixin):
                 cv.check_plausible(row, self.max_nominal * self.robot.velocity,
                                    self.robot.joint_names, self.max_nominal,
                                    'nominal trajectory')
-            self.u_traj = (start or self.get_clock().now().nanoseconds, times, pos, vel)
-            self.u_nom = self.nominal_at(self.get_clock().now().nanoseconds)
+            now_ns = self.get_clock().now().nanoseconds
+            if start and now_ns and (why := trajectory_reason(
+                    'nominal trajectory', (now_ns - start) * 1e-9, float(times[-1]),
+                    self.clock_tolerance, self.p['nominal_max_lead'])) is not None:
+                return self._stale_stamp('command', why)
+            traj = (start or now_ns, times, pos, vel)
+            if traj[0] > now_ns:  # not yet: the previous nominal (or rest) until its stamp
+                self.u_next = traj
+                self.u_nom = self.u_nom if self.u_nom is not None else np.zeros(self.robot.n)
+            else:
+                self.u_traj, self.u_next = traj, None
+                self.u_nom = self.nominal_at(now_ns)
             self.u_time = self.now_s()
             self.errors.pop('command', None)
+            self.stamp_faults.pop('command', None)
         except Exception as exc:
             self.u_time = self.u_time or self.now_s()
             self._refuse('command', exc)
 
     def nominal_at(self, stamp_ns: int) -> np.ndarray:
-        """The nominal trajectory's velocity at ``stamp_ns`` (ROS clock)."""
+        """The nominal at ``stamp_ns`` (ROS clock): the velocity of the
+        trajectory running then (one stamped ahead takes over at its stamp),
+        else the last nominal."""
+        if self.u_next is not None and stamp_ns >= self.u_next[0]:
+            self.u_traj, self.u_next = self.u_next, None
+        if self.u_traj is None:
+            return self.u_nom
         start, times, pos, vel = self.u_traj
         return hermite_sample(times, pos, vel, (stamp_ns - start) * 1e-9)[1]
 

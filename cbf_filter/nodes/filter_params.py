@@ -54,8 +54,9 @@ CLOUD_PARAMS = (
     Param('cloud_timeout', _CS.cloud_timeout, 'Zero output when the newest accepted cloud is '
           'older than this (nav2 source_timeout); 0 = never stale', 's', 0.0, 100.0),
     Param('max_obstacle_speed', _CS.max_obstacle_speed, 'Speed cloud points may have (they '
-          'carry none): the clearance to the cloud keeps speed x (age + horizon); 1.6 for '
-          'people (ISO/TS 15066)', 'm/s', 0.0, 10.0),
+          'carry none): the clearance to the cloud keeps speed x (age + horizon). The default '
+          'is ISO/TS 15066\'s 1.6 m/s for people: lower it only for a cell where nothing the '
+          'camera sees moves faster', 'm/s', 0.0, 10.0),
     Param('cloud_max_rate', _CS.max_update_rate, 'Clouds stamped closer than 1/rate after the '
           'last one handled are dropped unread; 0 = no limit', 'Hz', 0.0, 1000.0),
     Param('joint_tolerance', _CS.joint_tolerance, 'A cloud is refused when no joint state is '
@@ -102,7 +103,7 @@ def cloud_settings(p) -> CloudSettings | None:
         return CloudSettings(pose.rotation(), pose.position, p['cloud_frame'], config,
                              p['self_filter_padding'], p['self_filter_scale'],
                              p['cloud_timeout'], p['max_obstacle_speed'], p['cloud_max_rate'],
-                             p['joint_tolerance'])
+                             p['joint_tolerance'], clock_tolerance=p['clock_tolerance'])
     except ValueError as exc:
         text = str(exc).replace('cloud config ', '').replace('cloud settings ', '')
         for field_name, param in _CLOUD_NAMES.items():
@@ -189,6 +190,19 @@ PARAMS = (
           'header stamp (arrival age plus the delivery lag): the last command predicts the '
           'arm over about one period, not over many commands it may or may not have executed',
           's', 0.0, 10.0, open_lo=True),
+    Param('clock_tolerance', _CS.clock_tolerance, 'How far a stamp (joint_states, cloud, '
+          'nominal trajectory) may be ahead of this node\'s clock; farther is refused as '
+          'stale with its offset (unsynchronised clocks: docs/safety.md#clocks). Behind, '
+          'max_state_age, cloud_timeout and a trajectory\'s last point are the limits', 's',
+          0.0, 10.0),
+    Param('accept_foreign_clock', False, 'joint_states are stamped on another clock than '
+          'this node\'s: their delay is measured against the smallest delay seen, not this '
+          'clock, so a constant delay is invisible (the state prediction does not cover it); '
+          'default: every stamp is judged on this clock. Replay a bag with use_sim_time '
+          'instead'),
+    Param('nominal_max_lead', 1.0, 'A nominal trajectory stamped ahead waits for its stamp '
+          '(the previous nominal runs until then); one stamped farther ahead of this clock is '
+          'refused', 's', 0.0, 100.0),
     Param('diagnostics_rate_hz', 5.0, 'Rate of /diagnostics (also sent on every state '
           'change)', 'Hz', 0.1, 100.0),
     Param('markers_rate_hz', 10.0, 'Rate of ~/markers; 0 = off', 'Hz', 0.0, 100.0),

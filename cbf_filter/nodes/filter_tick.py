@@ -53,7 +53,7 @@ class TickMixin:
             self.state, reason = held
         else:
             try:
-                if self.u_traj is not None:
+                if self.u_traj is not None or self.u_next is not None:
                     self.u_nom = self.nominal_at(stamp_ns)
                 self.apply_cloud()
                 self.tick_inputs = (self.state_age(now), self.filter.horizon)
@@ -114,7 +114,10 @@ class TickMixin:
         return now - self.q_time + self.q_lag
 
     def stale_reason(self, now: float) -> str | None:
-        """Why the inputs are too old at ``now`` (ROS clock), None if fresh."""
+        """Why the inputs are too old at ``now`` (ROS clock), None if fresh: an
+        input whose newest message was refused for its stamp first."""
+        if self.stamp_faults:
+            return next(iter(self.stamp_faults.values()))
         if now - self.u_time <= self.timeout and now - self.q_time <= self.timeout:
             age = self.state_age(now)
             if age <= self.max_state_age:

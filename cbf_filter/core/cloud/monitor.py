@@ -12,20 +12,24 @@ consistent cloud with its own stamp.
 States (:meth:`CloudMonitor.state`), the reason always one line:
 
 * ``waiting``: no cloud accepted yet;
-* ``invalid``: the newest cloud was refused (frame, layout, no finite point,
-  over the voxel bound, no joint state near its stamp) — the filter must not
-  keep using an older one as if nothing happened;
-* ``stale``: the newest accepted cloud is older than ``cloud_timeout``;
+* ``invalid``: the newest cloud was refused (frame, layout, implausible
+  values, no finite point, over the voxel bound, no joint state near its
+  stamp) — the filter must not keep using an older one as if nothing happened;
+* ``stale``: the newest accepted cloud is older than ``cloud_timeout``, or
+  the newest cloud was refused for its stamp (ahead of the clock, older
+  than ``cloud_timeout``, out of order);
 * ``fresh``: usable, with the margin ``max_obstacle_speed · (age + horizon)``.
 
 Clouds arriving faster than ``max_update_rate`` (by stamp) are dropped
 before any work (MoveIt's ``max_update_rate``): a 1 kHz burst costs a
-comparison each.
+comparison each. A cloud refused for its stamp changes nothing the next
+cloud is judged against (:meth:`CloudMonitor.on_cloud`).
 """
 
 from __future__ import annotations
 
 import bisect
+import math
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
@@ -35,6 +39,7 @@ import numpy as np
 from . import import_preprocessing
 from .arm import ArmBodies
 from .clearance import REPRESENTATIONS, CloudClearance, KDTreeClearance
+from ..stamps import offset_reason
 from .pairs import CloudPairs
 from .pipeline import CloudPipeline
 from .pointcloud import CloudFormatError, Points
@@ -43,13 +48,21 @@ from .selffilter import SelfFilter
 from .staleness import age_margin, cloud_state
 
 
+#: m/s: what a cloud point is assumed to move at unless the user says otherwise:
+#: ISO/TS 15066's walking speed of a person (a camera cannot tell what moves).
+PERSON_SPEED = 1.6
+
+
 @dataclass(frozen=True)
 class CloudSettings:
     """What the monitor needs besides the arm (lengths m, times s, speeds m/s).
 
     ``R``, ``t``: the cloud frame's pose in the scene frame; ``frame_id``: the
     frame clouds must be stamped in; ``joint_tolerance``: the largest gap
-    between a cloud's stamp and the joint state used for its self-filter."""
+    between a cloud's stamp and the joint state used for its self-filter;
+    ``max_obstacle_speed``: what the cloud shows may move this fast
+    (:data:`PERSON_SPEED` unless set); ``clock_tolerance``: how far a cloud's
+    stamp may be ahead of the clock it arrives on (behind: ``cloud_timeout``)."""
 
     R: np.ndarray = field(default_factory=lambda: np.eye(3))
     t: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -58,18 +71,19 @@ class CloudSettings:
     padding: float = 0.05
     scale: float = 1.0
     cloud_timeout: float = 0.5
-    max_obstacle_speed: float = 0.0
+    max_obstacle_speed: float = PERSON_SPEED
     max_update_rate: float = 30.0
     joint_tolerance: float = 0.05
     representation: str = "kdtree"
     empty_is_invalid: bool = True
+    clock_tolerance: float = 0.05
 
     def __post_init__(self) -> None:
         if self.representation not in REPRESENTATIONS:
             raise ValueError(f"cloud settings 'representation': '{self.representation}', "
                              f"must be one of {', '.join(REPRESENTATIONS)}")
         for name in ("cloud_timeout", "max_obstacle_speed", "max_update_rate",
-                     "joint_tolerance"):
+                     "joint_tolerance", "clock_tolerance"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"cloud settings '{name}': {getattr(self, name)} must be >= 0")
 
@@ -163,31 +177,54 @@ class CloudMonitor:
         self.pipeline = CloudPipeline(settings.config, settings.R, settings.t, self.self_filter)
         self.joints = JointHistory()
         self.snapshot: CloudSnapshot | None = None
-        self._refused: tuple[float, str] | None = None  # (stamp, reason) of the newest refusal
+        # (stamp, reason, state) of the newest cloud when it was refused
+        self._refused: tuple[float, str, str] | None = None
         self._last_stamp: float | None = None
         self.counts = {"received": 0, "accepted": 0, "dropped_rate": 0, "refused": 0}
 
     def add_joint_state(self, stamp: float, q: np.ndarray) -> None:
         self.joints.add(stamp, q)
 
-    def on_cloud(self, stamp: float, frame_id: str, parse: Callable[[], Points]) -> str | None:
+    def on_cloud(self, stamp: float, frame_id: str, parse: Callable[[], Points],
+                 now: float | None = None) -> str | None:
         """Handle one cloud: ``parse`` gives its points (called only if the cloud
         is not dropped for the rate). Returns None when accepted, else the reason
-        (one line; a refused cloud also sets the ``invalid`` state)."""
+        (one line; a refused cloud also sets the ``invalid`` state, or ``stale``
+        for its stamp, until the next accepted cloud).
+
+        ``now``: the clock the cloud arrived on (s, the stamps' clock; None:
+        no clock, as in a replay of recorded clouds). A stamp more than
+        ``clock_tolerance`` ahead of it, or more than ``cloud_timeout`` behind,
+        is refused before anything else and leaves the rate limit as it was,
+        so the next cloud is judged on its own. The rate limit counts from
+        the last cloud whose stamp passed (accepted or refused for its
+        content); a stamp before that one is refused as out of order."""
         self.counts["received"] += 1
-        rate = self.settings.max_update_rate
-        if rate > 0 and self._last_stamp is not None and stamp - self._last_stamp < 1.0 / rate:
+        s = self.settings
+        if now is not None:
+            why = offset_reason("cloud", now - stamp, s.cloud_timeout or math.inf,
+                                "cloud_timeout", s.clock_tolerance)
+            if why is not None:
+                return self._judged(stamp, why, "stale")
+        rate, last = s.max_update_rate, self._last_stamp
+        if last is not None and stamp < last:
+            return self._judged(stamp, f"cloud stamped {last - stamp:.3f} s before the last "
+                                f"cloud handled: out of order", "stale")
+        if rate > 0 and last is not None and stamp - last < 1.0 / rate:
             self.counts["dropped_rate"] += 1
-            return f"dropped: {stamp - self._last_stamp:.4f} s after the last cloud " \
+            return f"dropped: {stamp - last:.4f} s after the last cloud " \
                    f"(max_update_rate {rate:g} Hz)"
         self._last_stamp = stamp
-        reason = self._process(stamp, frame_id, parse)
+        return self._judged(stamp, self._process(stamp, frame_id, parse), "invalid")
+
+    def _judged(self, stamp: float, reason: str | None, state: str) -> str | None:
+        """Count the cloud accepted (``reason`` None) or refused, the state it sets."""
         if reason is None:
             self.counts["accepted"] += 1
             self._refused = None
         else:
             self.counts["refused"] += 1
-            self._refused = (stamp, reason)
+            self._refused = (stamp, reason, state)
         return reason
 
     def _process(self, stamp: float, frame_id: str, parse: Callable[[], Points]) -> str | None:
@@ -197,7 +234,7 @@ class CloudMonitor:
         try:
             pts = parse()
         except CloudFormatError as exc:
-            return f"cloud refused: {exc}"
+            return str(exc)
         if len(pts.xyz) == 0 and s.empty_is_invalid:
             return f"cloud has no finite point ({pts.received} points, all NaN/Inf)"
         near = self.joints.nearest(stamp)
@@ -208,7 +245,7 @@ class CloudMonitor:
         try:
             res = self.pipeline.run(pts.xyz, q)
         except CloudLimitError as exc:
-            return f"cloud refused: {exc}"
+            return str(exc)
         self.snapshot = self.make_snapshot(
             CompactCloud(res.cloud, stamp, q, res.arm_cells, res.times_ms, self.self_filter.reach))
         return None
@@ -228,7 +265,7 @@ class CloudMonitor:
         return CloudSnapshot(clearance, c.stamp, c.q, len(c.cloud.keys), c.arm_voxels, c.times_ms,
                              c.hidden_within, pairs_for(clearance))
 
-    def adopt(self, snapshot: CloudSnapshot | None, refused: tuple[float, str] | None,
+    def adopt(self, snapshot: CloudSnapshot | None, refused: tuple[float, str, str] | None,
               counts: dict) -> None:
         """Take the state of a monitor that runs elsewhere (a preprocessing
         process): its newest snapshot (None: keep ours), its newest refusal
@@ -239,14 +276,14 @@ class CloudMonitor:
         self.counts = dict(counts)
 
     @property
-    def refused(self) -> tuple[float, str] | None:
-        """``(stamp, reason)`` of the newest cloud when it was refused, else None."""
+    def refused(self) -> tuple[float, str, str] | None:
+        """``(stamp, reason, state)`` of the newest cloud when it was refused, else None."""
         return self._refused
 
     def state(self, now: float) -> tuple[str, str]:
         """``(state, reason)`` at time ``now`` (same clock as the stamps)."""
         if self._refused is not None:
-            return "invalid", self._refused[1]
+            return self._refused[2], self._refused[1]
         snap = self.snapshot
         st = cloud_state(now, None if snap is None else snap.stamp, self.settings.cloud_timeout)
         if st == "waiting":

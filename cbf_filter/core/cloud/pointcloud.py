@@ -9,7 +9,12 @@ an organised cloud's row padding (``row_step > width · point_step``) is cut
 off by viewing the buffer as ``(height, row_step)`` bytes first.
 
 Only float32 x/y/z (``count`` 1) are accepted; every other layout is
-refused with a :class:`CloudFormatError` of one line naming the field.
+refused with a :class:`CloudFormatError` of one line naming the field. So is a
+cloud whose values are no measurements: more than :data:`IMPLAUSIBLE_SHARE`
+of its finite points with a coordinate beyond :data:`PLAUSIBLE_RANGE` or
+subnormal (a failed sensor, a wrong layout, or an ``is_bigendian`` flag that
+contradicts the data: the reason then says the other byte order reads
+plausibly). Such a cloud is not free space, and it is not emptied.
 Points with a NaN or an infinite coordinate (no return, a driver's "invalid"
 marker) are dropped; :attr:`Points.index` keeps the flat pixel index of each
 kept point (row-major), so an organised cloud's points can still be matched
@@ -36,6 +41,18 @@ Field = tuple[str, int, int, int]
 XYZ_FIELDS: tuple[Field, ...] = (("x", 0, FLOAT32, 1), ("y", 4, FLOAT32, 1),
                                  ("z", 8, FLOAT32, 1))
 XYZ_POINT_STEP = 16
+
+
+#: m: no sensor of an arm's cell measures a coordinate this far; beyond it a
+#: value is not a measurement (a byte-swapped float is beyond it about half the time).
+PLAUSIBLE_RANGE = 1000.0
+#: A cloud with more than this share of implausible finite points is refused ...
+IMPLAUSIBLE_SHARE = 0.01
+#: ... counted on every k-th point, k such that about this many are read (a
+#: share of 1 % is seen in 4096 points; a pass over all 300 000 of a 640x480
+#: cloud cost 7 ms here, the sample 0.1 ms).
+PLAUSIBILITY_SAMPLE = 4096
+_TINY = np.finfo(np.float32).tiny  # the smallest normal float32: below it (not 0), subnormal
 
 
 class CloudFormatError(ValueError):
@@ -87,8 +104,19 @@ def _xyz_dtype(fields: Sequence[Field], point_step: int, bigendian: bool) -> np.
                      "itemsize": int(point_step)})
 
 
+def implausible(xyz: np.ndarray) -> tuple[int, int]:
+    """``(implausible, read)``: of the finite points ``xyz`` (N, 3), sampled
+    every k-th (:data:`PLAUSIBILITY_SAMPLE`), how many of those read have a
+    coordinate beyond :data:`PLAUSIBLE_RANGE` or subnormal (no sensor
+    measures those)."""
+    a = np.abs(xyz[::max(1, len(xyz) // PLAUSIBILITY_SAMPLE)])
+    bad = (a > np.float32(PLAUSIBLE_RANGE)) | ((a < _TINY) & (a > 0))
+    return int(np.count_nonzero(bad.any(axis=1))), len(a)
+
+
 def parse_xyz(fields: Sequence[Field], point_step: int, row_step: int, width: int, height: int,
-              is_bigendian: bool, data: bytes | bytearray | memoryview | np.ndarray) -> Points:
+              is_bigendian: bool, data: bytes | bytearray | memoryview | np.ndarray,
+              check: bool = True) -> Points:
     """The finite x/y/z of a PointCloud2 (see the module docstring).
 
     Args:
@@ -100,9 +128,11 @@ def parse_xyz(fields: Sequence[Field], point_step: int, row_step: int, width: in
     Returns:
         :class:`Points` with the NaN/Inf points dropped.
 
+        check: refuse implausible values (module docstring); False reads them.
+
     Raises:
-        CloudFormatError: x, y or z missing or not float32 ×1, or steps and
-            sizes that do not match the buffer.
+        CloudFormatError: x, y or z missing or not float32 ×1, steps and
+            sizes that do not match the buffer, or implausible values.
     """
     if width < 0 or height < 0:
         raise CloudFormatError(f"field 'width'/'height': {width} x {height} is negative")
@@ -124,11 +154,34 @@ def parse_xyz(fields: Sequence[Field], point_step: int, row_step: int, width: in
     rec = np.ascontiguousarray(rows).view(dt).reshape(n)
     x, y, z = rec["x"], rec["y"], rec["z"]
     # NaN and ±inf propagate through the sum (inf − inf is NaN): one test per
-    # point instead of three (a sum overflowing float32 needs |x| ~ 1e38)
-    index = np.flatnonzero(np.isfinite(x + y + z))
+    # point instead of three (a sum overflowing float32 needs |x| ~ 1e38,
+    # itself implausible; the overflow is expected, not warned about)
+    with np.errstate(over="ignore", invalid="ignore"):
+        index = np.flatnonzero(np.isfinite(x + y + z))
     xyz = np.empty((len(index), 3), dtype=np.float32)
     xyz[:, 0], xyz[:, 1], xyz[:, 2] = x[index], y[index], z[index]
+    bad, read = implausible(xyz) if check else (0, 0)
+    if bad > IMPLAUSIBLE_SHARE * read:
+        raise CloudFormatError(_implausible_reason(
+            bad, read, bool(is_bigendian),
+            lambda: parse_xyz(fields, point_step, row_step, width, height, not is_bigendian,
+                              data, check=False)))
     return Points(xyz, index, width, height)
+
+
+def _implausible_reason(bad: int, read: int, bigendian: bool, swapped) -> str:
+    """The one line for a cloud with ``bad`` of ``read`` points implausible;
+    ``swapped()`` parses it in the other byte order, to tell a wrong flag."""
+    order, other = ("big", "little") if bigendian else ("little", "big")
+    why = (f"field 'data': {bad} of {read} finite points read are implausible as {order}-endian "
+           f"floats (a coordinate beyond {PLAUSIBLE_RANGE:g} m or subnormal): refused, not "
+           f"taken as free space")
+    alt = swapped()
+    bad_alt, read_alt = implausible(alt.xyz)
+    if read_alt and bad_alt <= IMPLAUSIBLE_SHARE * read_alt:
+        why += (f"; as {other}-endian they are plausible: field 'is_bigendian' "
+                f"{str(bigendian).lower()} contradicts the data")
+    return why
 
 
 def pack_xyz(xyz: np.ndarray) -> tuple[bytes, int, int]:

@@ -153,7 +153,8 @@ def crop_and_transform(xyz: np.ndarray, R: np.ndarray, t: np.ndarray,
     machine an (N, 3) @ (3, 3) product goes through BLAS and costs more
     than the nine column operations."""
     x, y, z = (np.ascontiguousarray(xyz[:, i], dtype=np.float32) for i in range(3))
-    r2 = x * x + y * y + z * z
+    with np.errstate(over="ignore", invalid="ignore"):  # |p| > 1e19: inf, cropped as far
+        r2 = x * x + y * y + z * z
     idx = np.flatnonzero((r2 >= np.float32(cfg.min_range ** 2))
                          & (r2 <= np.float32(cfg.max_range ** 2)))
     x, y, z = x[idx], y[idx], z[idx]
