@@ -19,9 +19,12 @@ What a live run can and cannot reproduce
   node had them: its commands and status of those ticks are). Replayed, the
   fresh node therefore starts ticking at the first *recorded* nominal; the
   comparison starts there.
-* Replay is open loop and live: the fresh node predicts the state over the
-  measurement's age (arrival time plus header-stamp lag, and the replayed
-  stamps are old, so the lag term is 0 instead of the original ~1 ms), uses
+* Replay is open loop and live, on the bag's clock: ``replay --clock``
+  publishes the recorded time on ``/clock`` and the fresh node runs on
+  ``use_sim_time``, so the replayed stamps are on the clock it reads (the
+  node judges every stamp on its own clock: docs/safety.md, "Clocks"). It
+  predicts the state over the measurement's age (arrival time plus
+  header-stamp lag, on that clock), uses
   its own measured tick periods for the horizon, its timer has its own phase
   against the replayed inputs, and its sampler is keyed by its own tick
   times, not the original node's. Exact reproduction is impossible; the fast-path ticks
@@ -208,7 +211,9 @@ def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
          '-p', f'scene_file:={scene_path(SCENE)}',
          # no deadline, as the original (demo_bag): its ticks run to the end,
          # whatever the load
-         '-p', 'tick_budget:=0.0'],
+         '-p', 'tick_budget:=0.0',
+         # the bag's clock (replay --clock below): the recorded stamps are on it
+         '-p', 'use_sim_time:=true'],
         env=env, stdin=subprocess.DEVNULL, stdout=node_log, stderr=subprocess.STDOUT)
     # The replayed joint states too: their header stamps align the two runs.
     rec = subprocess.Popen(
@@ -225,7 +230,7 @@ def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
         r = subprocess.run(
             # --inputs: the filter node's input topics, by their roles in the bag
             [sys.executable, '-m', 'cbf_filter.tools.cli', 'replay', str(path), '--inputs',
-             '--wait-for-subscribers', '10',
+             '--wait-for-subscribers', '10', '--clock',
              # the second recorder subscribes only once it sees the replay's
              # publishers (it polls every 0.5 s): give it time before the first message
              '--delay', '3'],

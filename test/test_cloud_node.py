@@ -10,6 +10,7 @@ exit code, and a killed filter takes its child with it.
 The test process plays planner, arm and camera. Every wait is bounded.
 """
 import os
+import re
 import signal
 import time
 
@@ -95,6 +96,23 @@ def missing_z() -> PointCloud2:
     return msg
 
 
+def _filtering_then_quiet(probe) -> None:
+    """Good clouds until the tick filters, then none for longer than the rate limit."""
+    probe.stream = FAR
+    assert probe.wait(lambda: probe.state() in (STATE_CODES['fast'], STATE_CODES['constructed']),
+                      10.0), probe.cloud_values()
+    probe.stream = None
+    probe.spin(0.15)  # past the rate limit (30 Hz) since the last good cloud
+
+
+def big_endian_flag() -> PointCloud2:
+    """FAR, little-endian data, flagged big-endian: read as flagged, its values
+    are implausible (without the check the box would vanish: free space)."""
+    msg = cloud_message(FAR, 'cam', Time())
+    msg.is_bigendian = True
+    return msg
+
+
 @pytest.fixture(scope='module', params=['thread', 'process'])
 def cloud_node(ros, tmp_path_factory, request):  # noqa: F811
     tmp = tmp_path_factory.mktemp(f'cloud_node_{request.param}')
@@ -137,19 +155,17 @@ def test_a_cloud_then_none_is_fresh_then_stale(cloud_node):
     ('nan', 'no finite point'),
     ('voxels', 'over the bound max_voxels = 2000'),
     ('huge', 'over cloud_max_bytes 3000000'),
+    ('bigendian', "field 'is_bigendian' true contradicts the data"),
 ])
 def test_a_bad_cloud_is_refused_with_its_reason_until_a_good_one(cloud_node, kind, reason):
     probe, p = cloud_node
-    probe.stream = FAR
-    assert probe.wait(lambda: probe.state() in (STATE_CODES['fast'], STATE_CODES['constructed']),
-                      10.0), probe.cloud_values()
-    probe.stream = None
-    probe.spin(0.15)  # past the rate limit (30 Hz) since the last good cloud
+    _filtering_then_quiet(probe)
     msg = {'frame': lambda: cloud_message(FAR, 'other_frame', Time()),
            'fields': missing_z,
            'nan': lambda: cloud_message(np.full((20, 3), np.nan, np.float32), 'cam', Time()),
            'voxels': lambda: cloud_message(WIDE, 'cam', Time()),
-           'huge': lambda: cloud_message(HUGE, 'cam', Time())}[kind]()
+           'huge': lambda: cloud_message(HUGE, 'cam', Time()),
+           'bigendian': big_endian_flag}[kind]()
     k = len(probe.cmds)
     probe.send(msg)
     assert probe.wait_state('invalid', 5.0), (probe.cloud_values(), p.log.read_text()[-2000:])
@@ -162,6 +178,37 @@ def test_a_bad_cloud_is_refused_with_its_reason_until_a_good_one(cloud_node, kin
     assert probe.wait(lambda: probe.state() in (STATE_CODES['fast'], STATE_CODES['constructed']),
                       5.0), probe.cloud_values()
     probe.stream = None
+
+
+@pytest.mark.parametrize('offset, where', [
+    (3600.0, 's ahead of this clock (clock_tolerance 0.05 s)'),
+    (-3600.0, 's behind this clock (cloud_timeout 0.5 s)'),
+])
+def test_a_cloud_stamped_off_the_clock_is_stale_and_the_next_good_one_is_taken(
+        cloud_node, offset, where):
+    """One cloud an hour ahead (a camera clock running ahead) or behind:
+    refused as stale with its offset, in the log too; the very next good
+    cloud is accepted (before the fix, every later cloud was dropped unread)."""
+    probe, p = cloud_node
+    _filtering_then_quiet(probe)
+    msg = cloud_message(FAR, 'cam', Time())
+    ns = probe.node.get_clock().now().nanoseconds + int(offset * 1e9)
+    msg.header.stamp = Time(sec=ns // 10**9, nanosec=ns % 10**9)
+    probe.pub_cloud.publish(msg)
+    assert probe.wait_state('stale', 5.0), (probe.cloud_values(), p.log.read_text()[-2000:])
+    assert probe.wait_reason(where), probe.cloud_values()
+    told = re.match(r'cloud stamped (\d+\.\d+) s', probe.cloud_values()['cloud_reason'])
+    assert told and abs(float(told.group(1)) - 3600.0) < 1.0, probe.cloud_values()
+    assert probe.wait_cmd(lambda c: np.all(c == 0.0), EVENTUALLY)
+    accepted = int(probe.cloud_values()['cloud_accepted'])
+    probe.spin(0.1)
+    probe.send(cloud_message(FAR, 'cam', Time()))  # one good cloud, stamped now
+    assert probe.wait(lambda: int(probe.cloud_values().get('cloud_accepted', 0)) == accepted + 1,
+                      5.0), probe.cloud_values()
+    assert probe.wait(lambda: probe.state() in (STATE_CODES['fast'], STATE_CODES['constructed']),
+                      5.0), probe.cloud_values()
+    assert re.search(r'cloud refused: cloud stamped \d+\.\d+ ' + re.escape(where),
+                     p.log.read_text()), p.log.read_text()[-2000:]
 
 
 def test_a_1khz_burst_does_not_stall_the_tick(cloud_node):

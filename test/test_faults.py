@@ -246,6 +246,7 @@ def test_invalid_inputs_count_as_fallbacks_and_recover(robot, near_scene):
 # same process, so each one also checks recovery from the previous one.
 # =========================================================================
 import subprocess  # noqa: E402
+from contextlib import contextmanager  # noqa: E402
 
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
@@ -255,6 +256,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS  # noqa: E402
@@ -291,6 +293,8 @@ class Driver:
         self.pub_q = node.create_publisher(JointState, "joint_states", 10)
         self.pub_u = node.create_publisher(Float64MultiArray, "filter_node/nominal_command", 10)
         self.pub_obs = node.create_publisher(MarkerArray, "obstacles", 10)
+        self.pub_traj = node.create_publisher(JointTrajectory, "filter_node/nominal_trajectory",
+                                              10)
         self.cmds: list[tuple[float, np.ndarray]] = []
         self.status: list[tuple[float, np.ndarray]] = []
         self.diag: list[tuple[float, str, dict]] = []
@@ -318,6 +322,7 @@ class Driver:
         self.send_q = True
         self.stamp_fn = None  # None: now
         self.q_fn = None  # None: self.q in every message
+        self.traj_fn = None  # a nominal trajectory to send with every state, or None
         self._next = 0.0
 
     def state_msg(self) -> JointState:
@@ -336,6 +341,8 @@ class Driver:
             self.pub_q.publish(self.state_msg())
         if self.u is not None:
             self.pub_u.publish(Float64MultiArray(data=[float(v) for v in self.u]))
+        if self.traj_fn is not None:
+            self.pub_traj.publish(self.traj_fn())
 
     def spin(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -593,40 +600,36 @@ def test_node_state_nan_position(drv):
 
 
 def test_node_state_stamps_backwards(drv):
-    base = drv.node.get_clock().now().nanoseconds
-    count = [0]
+    """Stamps running back 10 ms a message from now: refused as older than the
+    last accepted one (invalid) while they are near this clock, then stale
+    for their offset (more than max_state_age behind it)."""
+    base, count = [0], [0]
 
     def stamp():
         count[0] += 1
-        ns = base - count[0] * 10_000_000
+        ns = base[0] - count[0] * 10_000_000
         from builtin_interfaces.msg import Time
         return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
     def inject(d):
+        base[0] = d.node.get_clock().now().nanoseconds
         d.stamp_fn = stamp
     fault(drv, inject, "joint state stamp", "older")
 
 
-def test_node_state_new_time_base_is_taken(drv):
-    """A publisher that restarts its clock (stamps 5 s behind, advancing):
-    refused at first, then taken as the new time base after command_timeout
-    of consistently advancing stamps; stamps jumping forward again are fine."""
-    drv.normal()
-    since = drv.mark()
-
+def test_node_state_on_a_restarted_clock_is_stale_with_its_offset(drv):
+    """A publisher that restarts its clock 5 s back (stamps advancing from
+    there) is not on this node's clock: stale with the offset for as long as
+    it lasts (no silent re-basing: docs/safety.md#clocks), normal again on
+    the first state back on this clock."""
     def stamp():
         from builtin_interfaces.msg import Time
         ns = drv.node.get_clock().now().nanoseconds - 5_000_000_000
         return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
-    drv.stamp_fn = stamp
-    k = len(drv.status)
-    assert drv.wait(lambda: any(int(s[COL["state"]]) == STATE_CODES["invalid"]
-                                for _, s in drv.status[k:]), 2.0)
-    assert drv.wait(lambda: drv.status[-1][1][COL["state"]] in NORMAL, EVENTUALLY), drv.status[-1]
-    drv.check_outputs(since)
-    drv.diag_names(since, "stamp", "older")
-    drv.normal()
+    def inject(d):
+        d.stamp_fn = stamp
+    fault(drv, inject, "joint_states stamped 5.0", "s behind this clock", seen=STALE)
 
 
 def test_node_state_stream_stops(drv):
@@ -648,8 +651,9 @@ def test_node_state_frozen_stamps(drv):
 def test_node_state_delivered_late_is_stale(drv, late_ms):
     """Joint states that arrive 80 or 300 ms after their stamps (an overloaded
     machine or link): within command_timeout by arrival, but the last command
-    no longer predicts where the arm is; zero past max_state_age (50 ms),
-    also when the delay is beyond command_timeout (100 ms)."""
+    no longer predicts where the arm is; refused as stale past max_state_age
+    (50 ms) behind this clock, also when the delay is beyond command_timeout
+    (100 ms)."""
     last = [0]
 
     def stamp():  # a queue building up: stamps still advance (1 ms a message until late_ms)
@@ -662,7 +666,7 @@ def test_node_state_delivered_late_is_stale(drv, late_ms):
     def inject(d):
         last[0] = d.node.get_clock().now().nanoseconds  # (at or after the last stamp sent)
         d.stamp_fn = stamp
-    fault(drv, inject, "joint state", "by its stamp", "max_state_age", seen=STALE)
+    fault(drv, inject, "joint_states stamped", "behind this clock", "max_state_age", seen=STALE)
 
 
 def _one_jump(d: Driver):
@@ -877,35 +881,49 @@ def test_node_overrun_many_obstacles_and_shutdown(tmp_path, node_scene_file, rob
     limits, recovers after DELETEALL and exits on SIGINT within 5 s."""
     p = _start_filter(tmp_path, "-r", "__ns:=/ovr", "-p", f"scene_file:={node_scene_file}",
                       "-p", "rate_hz:=1000.0", tag="ovr")
-    ctx = drv.node.context
-    node = rclpy.create_node("overrun_driver", namespace="/ovr", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
     try:
-        d = Driver(node, ex, robot, prefix="/ovr/filter_node")
-        d.proc = p
-        d.normal(timeout=30.0)
-        since = d.mark()
-        d.markers(*_many(255))  # + the scene_file's ball = max_obstacles
-        assert d.wait(lambda: d.diag and d.diag[-1][2].get("obstacles") == "256", 10.0), \
-            d.diag[-1:]
-        k = len(d.diag)
-        assert d.wait(lambda: any("overran" in m for _, m, _ in d.diag[k:]), 5.0), \
-            [m for _, m, _ in d.diag[k:]][-3:]
-        last = d.diag[-1][2]
-        assert int(last["overruns"]) > 0 and float(last["last_overrun_ms"]) > 1.0, last
-        d.diag_names((0, 0, k), "tick overran its period", "period 1 ms", "obstacles=256")
-        d.spin(0.5)
-        d.check_outputs(since)
-        d.markers(_marker(0, action=Marker.DELETEALL, ns="many"))
-        assert d.wait(lambda: d.diag[-1][2].get("obstacles") == "1", EVENTUALLY), d.diag[-1:]
-        d.normal(timeout=3.0)
-        _alive(d)
+        with driver_in(drv.node.context, "/ovr", robot, p) as d:
+            _overruns_counted(d)
     finally:
-        ex.shutdown()
-        node.destroy_node()
         t0 = time.monotonic()
         rc = stop_node(p)
         took = time.monotonic() - t0
     assert rc == 0 and took < 5.0, (rc, took)
     assert "Traceback" not in (tmp_path / "filter_nodeovr.log").read_text()
+
+
+def _overruns_counted(d: Driver) -> None:
+    """256 obstacles at 1 kHz: overruns in the diagnostics, outputs valid, recovery."""
+    d.normal(timeout=30.0)
+    since = d.mark()
+    d.markers(*_many(255))  # + the scene_file's ball = max_obstacles
+    assert d.wait(lambda: d.diag and d.diag[-1][2].get("obstacles") == "256", 10.0), \
+        d.diag[-1:]
+    k = len(d.diag)
+    assert d.wait(lambda: any("overran" in m for _, m, _ in d.diag[k:]), 5.0), \
+        [m for _, m, _ in d.diag[k:]][-3:]
+    last = d.diag[-1][2]
+    assert int(last["overruns"]) > 0 and float(last["last_overrun_ms"]) > 1.0, last
+    d.diag_names((0, 0, k), "tick overran its period", "period 1 ms", "obstacles=256")
+    d.spin(0.5)
+    d.check_outputs(since)
+    d.markers(_marker(0, action=Marker.DELETEALL, ns="many"))
+    assert d.wait(lambda: d.diag[-1][2].get("obstacles") == "1", EVENTUALLY), d.diag[-1:]
+    d.normal(timeout=3.0)
+    _alive(d)
+
+
+@contextmanager
+def driver_in(ctx, ns: str, robot: Robot, proc: subprocess.Popen):
+    """A :class:`Driver` in namespace ``ns`` (for the filter_node ``proc``
+    started there), on the rclpy context ``ctx``: ``with driver_in(...) as d``."""
+    node = rclpy.create_node(f"{ns.strip('/')}_driver", namespace=ns, context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        d = Driver(node, ex, robot, prefix=f"{ns}/filter_node")
+        d.proc = proc
+        yield d
+    finally:
+        ex.shutdown()
+        node.destroy_node()

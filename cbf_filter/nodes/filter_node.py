@@ -245,6 +245,9 @@ class FilterBase(TickMixin):
         try:
             q, now = cv.joint_positions(msg, self.robot.joint_names), self.now_s()
             stamp, clock_ns = cv.stamp_ns(msg.header.stamp), self.get_clock().now().nanoseconds
+            if stamp and stamp == self.gate.stamp:  # a repeat: no new measurement (frozen?)
+                self.q_repeat = now
+                return
             if stamp and clock_ns and not self.gate.foreign_clock and (why := offset_reason(
                     'joint_states', (clock_ns - stamp) * 1e-9, self.max_state_age,
                     'max_state_age', self.clock_tolerance)) is not None:

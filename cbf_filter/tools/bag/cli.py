@@ -65,6 +65,9 @@ def cmd_replay(argv: list[str]) -> int:
                         "subscriber (then --delay)")
     p.add_argument("--allow-truncated", action="store_true",
                    help="replay the complete chunks of a truncated bag")
+    p.add_argument("--clock", action="store_true",
+                   help="publish the bag's time on /clock, for nodes on use_sim_time (the "
+                        "recorded stamps are then on their clock)")
     return replay(ReplayOptions(**vars(p.parse_args(argv))))
 
 

@@ -1,4 +1,9 @@
-"""``replay``: publish a bag's messages with their recorded timing."""
+"""``replay``: publish a bag's messages with their recorded timing.
+
+With ``clock`` it also publishes the bag's time on ``/clock`` (each message's
+log time as it is published, and every :data:`CLOCK_PERIOD` of bag time
+between), so that nodes on ``use_sim_time`` read the recorded stamps on the
+clock they were recorded on (docs/safety.md, "Clocks")."""
 from __future__ import annotations
 
 import sys
@@ -24,6 +29,11 @@ class ReplayOptions:
     delay: float = 1.0
     wait_for_subscribers: float = 0.0
     allow_truncated: bool = False
+    clock: bool = False
+
+
+#: s of bag time between two /clock messages between the messages (--clock).
+CLOCK_PERIOD = 0.005
 
 
 def _replay_topics(opt: ReplayOptions, bag: Bag, topics: dict) -> list[str]:
@@ -84,12 +94,17 @@ def replay(opt: ReplayOptions) -> int:
         counts = {t: 0 for t in want}
         total = sum(topics[t].count for t in want)
 
+        clock = _ClockPublisher(node, opt.rate) if opt.clock else None
+
         def wait_until(deadline: float) -> None:
             while stop["why"] is None:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return
-                executor.spin_once(timeout_sec=min(left, 0.05))
+                step = min(left, 0.05)
+                if clock is not None:
+                    step = min(step, clock.tick())
+                executor.spin_once(timeout_sec=step)
 
         print(f"replaying {total} messages on {len(want)} topics from {bag.path} "
               f"at rate {opt.rate:g}{' (looping)' if opt.loop else ''}", file=sys.stderr)
@@ -102,6 +117,8 @@ def replay(opt: ReplayOptions) -> int:
             if opt.wait_for_subscribers and lonely:
                 print(f"warning: no subscriber on {', '.join(lonely)} after "
                       f"{opt.wait_for_subscribers:g} s; replaying anyway", file=sys.stderr)
+            if clock is not None:  # the bag's first time while discovery runs
+                clock.start(next(iter(bag.raw_messages(want))).log_time, time.monotonic(), 0.0)
             wait_until(time.monotonic() + opt.delay)
             while stop["why"] is None:
                 t0_bag = t0_wall = None
@@ -110,9 +127,13 @@ def replay(opt: ReplayOptions) -> int:
                         break
                     if t0_bag is None:
                         t0_bag, t0_wall = m.log_time, time.monotonic()
+                        if clock is not None:
+                            clock.start(t0_bag, t0_wall, opt.rate)
                     wait_until(t0_wall + (m.log_time - t0_bag) / 1e9 / opt.rate)
                     if stop["why"] is not None:
                         break
+                    if clock is not None:
+                        clock.publish(m.log_time)
                     pubs[m.topic].publish(bytes(m.data))
                     counts[m.topic] += 1
                 if not opt.loop:
@@ -125,3 +146,32 @@ def replay(opt: ReplayOptions) -> int:
     print(f"published {sum(counts.values())} messages")
     print("\n".join(_topic_table([(t, topics[t].type, counts[t], "") for t in want])))
     return 0
+
+
+class _ClockPublisher:
+    """``/clock`` at the bag's time: ``t0_bag`` (ns) at ``t0_wall``
+    (monotonic s), advancing ``rate`` x real time (0: standing)."""
+
+    def __init__(self, node, rate: float) -> None:
+        from rosgraph_msgs.msg import Clock
+        self._msg = Clock
+        self.pub = node.create_publisher(Clock, "/clock", 10)
+        self.rate, self.t0_bag, self.t0_wall, self.last = rate, 0, 0.0, -1
+
+    def start(self, t0_bag: int, t0_wall: float, rate: float) -> None:
+        self.t0_bag, self.t0_wall, self.rate, self.last = t0_bag, t0_wall, rate, -1
+        self.tick()  # (a loop starts the bag's time over)
+
+    def tick(self) -> float:
+        """Publish the bag's time now; the wall seconds until the next one is due."""
+        self.publish(self.t0_bag + int((time.monotonic() - self.t0_wall) * self.rate * 1e9))
+        return CLOCK_PERIOD / self.rate if self.rate > 0 else 0.05
+
+    def publish(self, t_ns: int) -> None:
+        """``t_ns`` on /clock, unless the clock is past it (it runs back only at a loop's start)."""
+        if t_ns < self.last:
+            return
+        from builtin_interfaces.msg import Time
+        self.last = t_ns
+        sec, nsec = divmod(t_ns, 10**9)
+        self.pub.publish(self._msg(clock=Time(sec=sec, nanosec=nsec)))
