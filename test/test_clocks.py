@@ -128,3 +128,33 @@ def test_accept_foreign_clock_hides_a_constant_delay(drv, tmp_path, node_scene_f
             assert 'behind this clock' not in p.log.read_text()
     finally:
         stop_node(p)
+
+
+def test_refusals_are_counted_per_kind_of_reason():
+    """Two kinds of nominal refusal alternating: each log line's "[repeated N
+    more times]" counts its own kind (it once counted every nominal refusal,
+    and was attached to whichever message came next)."""
+    from types import SimpleNamespace
+
+    from cbf_filter.nodes.filter_node import FilterBase
+    from cbf_filter.nodes.throttle import Throttle
+
+    class Log:
+        def __init__(self) -> None:
+            self.lines: list[str] = []
+
+        def warning(self, text: str) -> None:
+            self.lines.append(text)
+
+    log = Log()
+    me = SimpleNamespace(errors={}, warn=Throttle(log, period=3600.0))
+    for k in range(5):
+        FilterBase._refuse(me, 'command', ValueError(f'nominal command value {k} is nan'))
+        FilterBase._refuse(me, 'command', ValueError('nominal command has 6 values'))
+    assert len(log.lines) == 2, log.lines  # one per kind, the rest left out
+    me.warn.period = 0.0
+    FilterBase._refuse(me, 'command', ValueError('nominal command has 6 values'))
+    FilterBase._refuse(me, 'command', ValueError('nominal command value 9 is nan'))
+    assert log.lines[2].startswith('refused: nominal command has 6 values'), log.lines
+    assert '[repeated 4 more times' in log.lines[2], log.lines
+    assert '[repeated 4 more times' in log.lines[3] and 'value 9 is nan' in log.lines[3]
