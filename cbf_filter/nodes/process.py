@@ -92,7 +92,8 @@ class ZeroOnExit:
     middleware confirmed delivery; an unconfirmed delivery is not a lost one
     (measured here with a spinning subscriber and a 2 s wait: Fast DDS
     confirmed 3 of 11 exits in 0.01 s and the other 8 not within 2 s, while
-    the subscriber received every zero in each of the 5 runs that counted). ``stop`` runs on every exit the process controls: from
+    the subscriber received every zero in each of the 5 runs that counted).
+    ``stop`` runs on every exit the process controls: from
     :func:`run` (SIGINT, SIGTERM, an uncaught error; through the node's
     ``close``) and before a shutdown of the node's context
     (:func:`before_shutdown`). ``n`` (joints) may be set later; None: nothing
