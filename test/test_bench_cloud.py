@@ -60,3 +60,24 @@ def test_bad_cloud_options_are_refused():
 
     with pytest.raises(SystemExit):
         build_parser().parse_args(["--scene", "x", "--obstacles", "octomap"])
+
+
+def _crossing(speed: float):
+    cfg = FilterConfig(method="sampled_cbf", samples=138)
+    scene, robot, truth, _ = bench_world("person_crossing", cfg)
+    opts = CloudOptions(width=160, height=120, max_obstacle_speed=speed)
+    return run_trial(robot, scene, cfg, 0, truth_robot=truth, cloud=opts, time_limit=6.0)[0]
+
+
+def test_the_default_obstacle_speed_keeps_the_arm_off_a_person_only_the_camera_sees():
+    """person_crossing (a person walking across the path at up to 0.34 m/s,
+    only in the camera's picture): with filter_node's default
+    max_obstacle_speed (1.6 m/s) the arm waits and stays clear; assuming the
+    points still (0) it walks into the person."""
+    from cbf_filter.nodes.filter_params import SPECS
+    default = SPECS["max_obstacle_speed"].default
+    assert default == pytest.approx(1.6)
+    safe = _crossing(default)
+    assert not safe.collided and safe.min_clearance_m > 0.0, safe.min_clearance_m
+    still = _crossing(0.0)
+    assert still.collided and still.min_clearance_m < 0.0, still.min_clearance_m

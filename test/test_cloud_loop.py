@@ -74,7 +74,7 @@ def clearance(qs: np.ndarray) -> np.ndarray:
 
 
 def drive(ros, tmp_path, ns: str, with_cloud: bool,  # noqa: F811
-          mode: str = 'process') -> tuple[np.ndarray, str]:
+          mode: str = 'process', speed: float = 0.0) -> tuple[np.ndarray, str]:
     """One run; returns the joint states mock_arm published while driven, and the filter log."""
     node, ex = ros
     states = []
@@ -84,7 +84,10 @@ def drive(ros, tmp_path, ns: str, with_cloud: bool,  # noqa: F811
     scene = tmp_path / 'camera_ball.yaml'
     scene.write_text(SCENE)
     cloud = ['-p', f'cloud_topic:={ns}/points', '-p', 'cloud_frame:=camera_optical_frame',
-             '-p', f'camera_position:={EYE}', '-p', f'cloud_preprocess:={mode}']
+             '-p', f'camera_position:={EYE}', '-p', f'cloud_preprocess:={mode}',
+             # the ball stands still and this test is about the cloud's path: its
+             # speed is 0, said explicitly (the default, 1.6 m/s, is for people)
+             '-p', f'max_obstacle_speed:={speed}']
     procs = [start_node(tmp_path, 'mock_arm', '-r', f'__ns:={ns}', '-p',
                         f'initial_positions:={START}', '-r',
                         f'/joint_trajectory_controller/joint_trajectory:={ns}/filter_node/'
