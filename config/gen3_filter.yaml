@@ -128,8 +128,8 @@
     self_filter_scale: 1.0
     # Zero output when the newest accepted cloud is older than this (nav2 source_timeout); 0 = never stale [s] [0, 100]
     cloud_timeout: 0.5
-    # Speed cloud points may have (they carry none): the clearance to the cloud keeps speed x (age + horizon); 1.6 for people (ISO/TS 15066) [m/s] [0, 10]
-    max_obstacle_speed: 0.0
+    # Speed cloud points may have (they carry none): the clearance to the cloud keeps speed x (age + horizon). The default is ISO/TS 15066's 1.6 m/s for people: lower it only for a cell where nothing the camera sees moves faster [m/s] [0, 10]
+    max_obstacle_speed: 1.6
     # Clouds stamped closer than 1/rate after the last one handled are dropped unread; 0 = no limit [Hz] [0, 1000]
     cloud_max_rate: 30.0
     # A cloud is refused when no joint state is this close to its stamp (the self-filter needs the arm where the camera saw it); unstamped joint states count at their arrival [s] [0, 10]
@@ -198,7 +198,7 @@
     self_filter_padding: 0.05
     self_filter_scale: 1.0
     cloud_timeout: 0.5
-    max_obstacle_speed: 0.0
+    max_obstacle_speed: 1.6
     cloud_max_rate: 30.0
     joint_tolerance: 0.05
     cloud_best_effort: false
