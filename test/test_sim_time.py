@@ -17,6 +17,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from cbf_filter.nodes.cloud_msg import cloud_message
 from cbf_filter.nodes.command_msgs import command_expiry
 from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS
 from rosproc import probe_node, start_node, stop_node
@@ -43,6 +44,7 @@ class Sim:
                                  lambda m: self.status.append((self.t, np.array(m.data))), 50)
         self.t = SIM_START
         self.rate, self.inputs, self.lag = 1.0, True, 0.02
+        self.cloud, self.pub_cloud, self._k = None, None, 0  # (N, 3) points sent at 10 Hz
 
     def run(self, wall: float, pred=lambda: False) -> bool:
         """Publish for ``wall`` s (real time): clock every 10 ms, inputs with it."""
@@ -63,6 +65,9 @@ class Sim:
                     js.header.stamp.sec, js.header.stamp.nanosec = divmod(stamp, 10**9)
                     self.pub_q.publish(js)
                     self.pub_u.publish(Float64MultiArray(data=U))
+                    self._k += 1
+                    if self.cloud is not None and self._k % 10 == 0:
+                        self.pub_cloud.publish(cloud_message(self.cloud, 'cam', js.header.stamp))
             self.ex.spin_once(timeout_sec=0.002)
             if pred():
                 return True
@@ -135,3 +140,28 @@ def test_staleness_on_the_sim_clock(sim):
     # Sim ms, not wall ms (those would be 10x); past max_state_age (50 ms), printed in
     # whole ms, so an age of 50.4 ms reads 50.
     assert ages and all(50 <= a < 450 for a in ages), ages
+
+
+def test_a_cloud_on_the_sim_clock_is_taken(tmp_path):
+    """With a cloud preprocessed in its own process (the default), the
+    child judges the cloud stamps on the filter's clock, /clock here: clouds
+    stamped on the sim clock are accepted and the filter filters (on the
+    wall clock they would be 1.8e9 s behind, refused as stale)."""
+    from sensor_msgs.msg import PointCloud2
+    p = start_node(tmp_path, 'filter_node', '-p', 'use_sim_time:=true', '-p',
+                   'command_out_type:=velocity', '-p', 'cloud_topic:=/sim/points', '-p',
+                   'cloud_frame:=cam', '-p', 'camera_position:=[0.0, 0.0, 1.5]')
+    try:
+        with probe_node('test_sim_cloud_probe') as (node, ex):
+            sim = Sim(node, ex)
+            sim.pub_cloud = node.create_publisher(PointCloud2, '/sim/points', 5)
+            g = np.arange(-0.05, 0.0501, 0.01)
+            x, y = np.meshgrid(g, g)  # a small patch far from the arm (scene [1, 1, 1])
+            sim.cloud = np.stack([x.ravel() + 1.0, y.ravel() + 1.0, np.full(x.size, -0.5)],
+                                 axis=1).astype(np.float32)
+            sim.proc = p
+            assert sim.run(60.0, lambda: len(_moving(sim)) >= 20), _log(sim)[-3000:]
+            assert np.allclose(_moving(sim)[-1][1].data, U, atol=1e-9)
+            assert 'ahead of this clock' not in _log(sim) and 'behind this clock' not in _log(sim)
+    finally:
+        stop_node(p)
