@@ -174,6 +174,7 @@ def test_a_bad_cloud_is_refused_with_its_reason_until_a_good_one(cloud_node, kin
     assert '\n' not in text and probe.cloud_diag[-1].level == b'\x02'
     assert probe.wait_cmd(lambda c: np.all(c == 0.0), EVENTUALLY)
     assert len(probe.cmds) > k  # the tick went on
+    assert 'RuntimeWarning' not in p.log.read_text()  # (the byte-swapped values overflowed)
     probe.stream = FAR  # the next good cloud ends it
     assert probe.wait(lambda: probe.state() in (STATE_CODES['fast'], STATE_CODES['constructed']),
                       5.0), probe.cloud_values()
