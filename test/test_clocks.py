@@ -158,3 +158,26 @@ def test_refusals_are_counted_per_kind_of_reason():
     assert log.lines[2].startswith('refused: nominal command has 6 values'), log.lines
     assert '[repeated 4 more times' in log.lines[2], log.lines
     assert '[repeated 4 more times' in log.lines[3] and 'value 9 is nan' in log.lines[3]
+
+
+def test_joint_states_behind_from_the_first_message_are_stale_not_waiting(
+        drv, tmp_path, node_scene_file, robot):  # noqa: F811
+    """The issue's case: a stream 100 ms behind this clock from its very
+    first message. Stale with the offset (not 'waiting', not fresh), zero,
+    and normal on the first state stamped on this clock."""
+    p = _start_filter(tmp_path, '-r', '__ns:=/late', '-p', f'scene_file:={node_scene_file}',
+                      '-p', 'tick_budget:=0.0', tag='_late')
+    try:
+        with driver_in(drv.node.context, '/late', robot, p) as d:
+            d.stamp_fn = _offset_stamp(d, -0.1)
+            assert d.wait(lambda: len(d.status) > 30, 60.0), p.log.read_text()[-2000:]
+            assert all(s[COL['state']] in STALE for _, s in d.status), \
+                [s[COL['state']] for _, s in d.status]
+            assert all(np.all(u == 0.0) for _, u in d.cmds)
+            d.diag_names((0, 0, 0), 'joint_states stamped', 's behind this clock',
+                         'max_state_age')
+            d.stamp_fn = None  # on this clock from now on
+            assert d.wait(lambda: d.status[-1][1][COL['state']] in NORMAL, EVENTUALLY), \
+                d.diag[-1:]
+    finally:
+        stop_node(p)

@@ -238,6 +238,10 @@ class FilterBase(TickMixin):
         newest accepted message ages on), the ticks hold the arm as stale
         with ``why`` until the next message of that input is accepted."""
         self.stamp_faults[key] = why
+        if key == 'state':  # (the first message too: the ticks then say why, not 'waiting')
+            self.q_time = self.q_time or self.now_s()
+        else:
+            self.u_time = self.u_time or self.now_s()
         self.warn.warn(f'{key}: {reason_kind(why)}',
                        f'refused: {why}; commanding zero velocity until valid input')
 
