@@ -70,8 +70,13 @@ def cloud_setup(spath: Path, out: Path, robot_params: dict) -> tuple[Path, dict,
     blind.write_text(yaml.safe_dump(doc))
     R, _ = look_at(c['position'], c['target'])
     quat = [float(v) for v in Rotation.from_matrix(R).as_quat()]  # (x, y, z, w), as tf2_echo
+    # The demo knows what its camera shows (as the bench does): the scene's fastest
+    # obstacle, not filter_node's default for people (1.6 m/s), which a deployment keeps
+    # unless it knows better.
+    from cbf_filter.core.scene import load_scene
     filt = {'cloud_topic': '/points', 'cloud_frame': 'camera_optical_frame',
-            'camera_position': c['position'], 'camera_quaternion': quat}
+            'camera_position': c['position'], 'camera_quaternion': quat,
+            'max_obstacle_speed': float(load_scene(spath).max_obstacle_speed())}
     cam = {**robot_params, 'scene_file': spath, 'camera_position': c['position'],
            'camera_target': c['target'], 'width': c['width'], 'height': c['height'],
            'rate_hz': c['rate_hz']}
