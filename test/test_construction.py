@@ -325,3 +325,19 @@ def test_lazy_rows_lowest_are_the_fully_known_lowest(seed):
     kth = np.sort((value - ideal)[known])[k - 1]
     assert all(i in set(first.tolist()) or bound[i] - ideal[i] <= kth for i in refined)
     assert len(refined) < N - exact.sum()  # (not every unknown row)
+
+
+def test_solver_update_reads_the_fixed_patterns_data():
+    """The values each solve loads into Clarabel (``A.ravel()[data_idx]``) are
+    the entries of the solver's fixed pattern in CSC order (by column, then
+    row), and every nonzero a build can write lies in that pattern."""
+    b = BarrierBuilder(7)
+    pool = b._slots_for(20)
+    A = pool.A.copy()  # (the fixed rows as set up; the scenario rows as a build writes them)
+    b.features(np.random.default_rng(3).standard_normal((20, 7)), A[:20])
+    rows, cols = np.unravel_index(pool.data_idx, A.shape)
+    order = np.lexsort((rows, cols))
+    np.testing.assert_array_equal(order, np.arange(len(order)))
+    inside = np.zeros(A.shape, dtype=bool)
+    inside[rows, cols] = True
+    assert np.all(A[~inside] == 0.0) and A[inside].any()

@@ -412,3 +412,24 @@ def test_pair_distances_read_the_latest_query(gen3_dm):
         req.enable_cached_gjk_guess = False
     for q in Q[::-1]:
         np.testing.assert_array_equal(dm.pair_distances(q, raw=True), one_by_one(q))
+
+
+def test_pair_bounds_of_a_new_candidate_set_are_those_of_a_fresh_model():
+    """The per-candidate-set layout of _pair_bounds (which columns each moving
+    body shifts) is kept between ticks: after bounds of one candidate set,
+    another set's bounds equal those a fresh model computes, bit for bit, and
+    the first set's again equal its first result."""
+    robot = Robot.from_file(ROOT / "urdf" / "gen3.urdf")
+    scene = load_scene(ROOT / "config" / "scenes" / "window.yaml")
+    geoms = obstacle_geometries(scene)
+    dm = DistanceModel(robot, geoms)
+    q = np.array(scene.waypoints[2], float)
+    Q = _ball(np.random.default_rng(5), q, 0.035, 40)
+    d_c = dm.pair_distances(q)
+    every, some = np.arange(len(dm.pairs)), np.flatnonzero(d_c < np.median(d_c))
+    first = dm._pair_bounds(Q, q, d_c, every)
+    other = dm._pair_bounds(Q, q, d_c, some)
+    fresh = DistanceModel(robot, geoms)
+    np.testing.assert_array_equal(other, fresh._pair_bounds(Q, q, fresh.pair_distances(q), some))
+    np.testing.assert_array_equal(dm._pair_bounds(Q, q, d_c, every), first)
+    assert other.shape == (len(Q), len(some)) and 0 < len(some) < len(every)

@@ -96,13 +96,13 @@ class ConstructionResult:
 @dataclass
 class _Slots:
     """One prepared Clarabel solver for a fixed number of scenario rows,
-    with its reused ``A``/``b`` buffers and the CSC update mask."""
+    with its reused ``A``/``b`` buffers and where the CSC data lie in ``A``."""
 
     slots: int
     solver: clarabel.DefaultSolver
     A: np.ndarray
     b: np.ndarray
-    mask_T: np.ndarray
+    data_idx: np.ndarray  # A.ravel()[data_idx] = A.T[mask_T]: the CSC data of the fixed pattern
 
 
 def _triu_pairs(n: int) -> list[tuple[int, int]]:
@@ -303,7 +303,8 @@ class BarrierBuilder:
         qv[self.id] = -1.0
         solver = clarabel.DefaultSolver(P, qv, Acsc, b_buf.copy(),
                                         [clarabel.NonnegativeConeT(slots)] + cones, self._settings())
-        return _Slots(slots, solver, A_buf, b_buf, mask_T)
+        cols, rows = np.nonzero(mask_T)  # (mask_T[c, r]: entry A[r, c], in CSC order)
+        return _Slots(slots, solver, A_buf, b_buf, rows * m + cols)
 
     # ---------------------------------------------------------------- build
     def build(self, Y: np.ndarray, h_hat: np.ndarray, h_center_hat: float, center: np.ndarray,
@@ -523,7 +524,10 @@ class BarrierBuilder:
         A[:k] = Fa
         b[: pool.slots] = 1.0
         b[:k] = ra
-        pool.solver.update(q=self._objective, A=A.T[pool.mask_T], b=b)
+        # Lists, not arrays: Clarabel copies a numpy array element by element
+        # (426 entries of A: 55-78 µs a call, as a list 25 µs; the same doubles).
+        pool.solver.update(q=self._objective.tolist(), A=A.ravel().take(pool.data_idx).tolist(),
+                           b=b.tolist())
         sol = pool.solver.solve()
         status = str(sol.status)
         iters = int(sol.iterations)

@@ -38,7 +38,7 @@ import numpy as np
 import pinocchio as pin
 
 from .distance_cloud import CloudPairsMixin
-from .kinematics import ChainKinematics
+from .kinematics import ChainKinematics, pair_columns
 from .lazy import LazyBatch
 from .robot import Robot
 
@@ -98,6 +98,7 @@ class DistanceModel(CloudPairsMixin):
         # The configuration at which every pair's result in geom_data is the
         # latest pair_distances' (None once any other query or move changed some).
         self._full_at: np.ndarray | None = None
+        self._layout_cache: tuple | None = None  # (candidate bytes, pairs, ids, pair_columns)
         self.set_obstacles(obstacles)
 
     # ---------------------------------------------------------------- set-up
@@ -457,8 +458,12 @@ class DistanceModel(CloudPairsMixin):
         get ``d_p(q_c) − δ_A − δ_B`` with ``δ`` the largest point
         displacement of the body."""
         r = self.robot
-        ids = [int(k) for k in pair_ids]
-        pairs = [self.pairs[k] for k in ids]
+        c = self._layout_cache  # (kinematics.pair_columns changes with the candidate pairs only)
+        if c is None or c[0] != pair_ids.tobytes() or c[1] is not self.pairs:
+            ids = [int(k) for k in pair_ids]
+            c = self._layout_cache = (pair_ids.tobytes(), self.pairs, ids,
+                                      *pair_columns([self.pairs[k] for k in ids], r.bodies))
+        ids, moving, columns = c[2:]
         m = len(ids)
         # Contact normals at the centre (coal's normal points from a to b), of
         # the candidate pairs only: read off the tick's pair_distances when its
@@ -473,30 +478,26 @@ class DistanceModel(CloudPairsMixin):
             result = partial(pin.computeDistance, self.geom_model, self.geom_data)
         U = np.zeros((m, 3))
         sep = np.zeros(m, dtype=bool)
+        convex, smin = self._convex, self.separation_min
         for j, k in enumerate(ids):
             res = result(k)
-            if res.min_distance > self.separation_min and self._convex[k]:
+            if res.min_distance > smin and convex[k]:
                 U[j] = -np.asarray(res.normal)
                 sep[j] = True
         LB = np.repeat((d_center[ids] - np.where(sep, self.normal_slack, 0.0))[:, None],
                        Q.shape[0], axis=1)
-        moving = sorted({b for p in pairs for b in ((p.body_a, p.body_b) if p.kind == "self"
-                                                     else (p.body_a,))
-                         if r.bodies[b].joint >= 0})
         if not moving:
             return LB.T
         assert self._chain is not None  # (lazy_batch calls this only with a chain)
         motions = self._chain.body_motion(Q, q_center, [r.bodies[b] for b in moving])
-        for b, mo in zip(moving, motions):
+        for mo, sides in zip(motions, columns):
             iso = None
-            for sign, cols in ((1.0, [j for j, p in enumerate(pairs) if p.body_a == b]),
-                               (-1.0, [j for j, p in enumerate(pairs)
-                                       if p.kind == "self" and p.body_b == b])):
-                directional = [j for j in cols if sep[j]]
-                if directional:
+            for sign, cols in sides:
+                directional = cols[sep[cols]]
+                if directional.size:
                     LB[directional] += mo.support_shift(sign * U[directional])
-                isotropic = [j for j in cols if not sep[j]]
-                if isotropic:
+                isotropic = cols[~sep[cols]]
+                if isotropic.size:
                     iso = mo.displacement() if iso is None else iso
                     LB[isotropic] -= iso
         return LB.T

@@ -162,3 +162,16 @@ class BodyMotion:
         V -= (U @ self.R0)[:, :, None]  # − R_0ᵀ u
         rot = np.sqrt(np.einsum("mcn,mcn->mn", V, V))
         return U @ self.dc - self.rho * rot - 1e-9
+
+
+def pair_columns(pairs: list, bodies: list) -> tuple[list[int], list[tuple]]:
+    """The moving bodies (joint ≥ 0, sorted) of ``pairs`` (``Pair`` of
+    :mod:`.distance`) and, per moving body, ``((+1, the columns where it is
+    body a), (−1, the columns where it is a self pair's body b))``: which
+    columns of the pair bounds each body's :class:`BodyMotion` shifts, and
+    with which sign of the contact normal."""
+    moving = sorted({b for p in pairs for b in ((p.body_a, p.body_b) if p.kind == "self"
+                                                 else (p.body_a,)) if bodies[b].joint >= 0})
+    a = np.array([p.body_a for p in pairs], dtype=int)
+    b = np.array([p.body_b if p.kind == "self" else -1 for p in pairs], dtype=int)
+    return moving, [((1.0, np.flatnonzero(a == m)), (-1.0, np.flatnonzero(b == m))) for m in moving]

@@ -54,13 +54,14 @@ class BallSampler:
         continues the stream, so consecutive ticks never share samples."""
         if key is not None and self.seed is not None and key != self._key:
             # The exact bits of the time: equal floats, equal streams.
-            self.rng = np.random.default_rng(
-                [int(self.seed), int(np.float64(key).view(np.uint64))])
+            # (default_rng's own steps, without its argument dispatch)
+            self.rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(
+                [int(self.seed), int(np.float64(key).view(np.uint64))])))
             self._key = key
         if self._buf.shape[0] != count:
             self._buf = np.empty((count, self.dim))
         x = self._buf
-        x[:] = self.rng.standard_normal((count, self.dim))
+        self.rng.standard_normal(out=x)  # (the same draws as a new array, in place)
         norms = np.linalg.norm(x, axis=1)
         norms[norms == 0.0] = 1.0
         rho = self.rng.random(count) ** (1.0 / self.dim)
