@@ -54,3 +54,30 @@ def test_replay_filter_has_the_trials_world():
     assert got == [o.to_dict()["position"] for o in world.obstacles]
     assert got != [o.to_dict()["position"] for o in plain.obstacles]
     assert f.config.seed == 3
+
+
+def test_variants_count_builds_and_solves_and_name_bad_settings():
+    """bench.variants: a setting reaches the filter's builder (or method), the
+    defaults replayed twice give the same commands, each build counts at least
+    one solve, and a name that is no setting stops with a message."""
+    import pytest
+
+    from cbf_filter.tools.bench.variants import apply_variant, replay_variants
+
+    kw = dict(SCENE_FILTER_DEFAULTS.get("window", {}))
+    kw["method"] = "sampled_cbf"
+    filters = {v: [make_filter("cbf_filter.core", "window", kw)] for v in ("", "x", "slot_step=4")}
+    apply_variant(filters["slot_step=4"][0], "slot_step=4,prune_first_round=false")
+    b = filters["slot_step=4"][0].method.builder
+    assert b.cfg.slot_step == 4 and b.prune_first_round is False
+    assert filters[""][0].method.builder.cfg.slot_step == 8
+    sc = load_scene(scene_path("window"))
+    q0 = np.array(sc.waypoints[2], float)
+    ticks = [(q0 + 0.002 * k, np.full(len(q0), 0.2), 0.01 * k, np.zeros(len(q0)), 0)
+             for k in range(4)]
+    out = replay_variants(ticks, filters, reps=1)
+    assert out["x"]["differ"] == 0 and out["x"]["max_diff"] == 0.0
+    built = [r for r in out.values() if r["builds_per_tick"] > 0]
+    assert built and all(r["solves_per_build"] >= 1.0 for r in built)
+    with pytest.raises(SystemExit, match="no_such"):
+        apply_variant(filters["x"][0], "no_such=1")
