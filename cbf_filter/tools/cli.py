@@ -198,7 +198,8 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
         ret = run_demo(scene=args.scene, method=args.method, duration=args.duration,
                        record=args.record, out_dir=args.out_dir,
                        robot_files=RobotFiles.from_args(args), load=args.load,
-                       route=args.route, runs=args.runs, obstacles=args.obstacles)
+                       route=args.route, runs=args.runs, obstacles=args.obstacles,
+                       rate=args.rate)
         return ret if isinstance(ret, int) else 0
     if cmd == "srdf":
         return int(_load("core.srdf", "main", cmd)(args) or 0)

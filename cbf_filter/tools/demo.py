@@ -210,8 +210,13 @@ def _demo_env() -> tuple[int, dict]:
 
 
 def _commands(spath: Path, out: Path, rp: dict, method: str, route: str, obstacles: str,
-              extra_params: dict | None, follower_params: dict | None) -> dict[str, list[str]]:
-    """Each node's command line (mock_camera only for ``obstacles`` = cloud)."""
+              extra_params: dict | None, follower_params: dict | None,
+              rate_hz: float | None = None) -> dict[str, list[str]]:
+    """Each node's command line (mock_camera only for ``obstacles`` = cloud).
+    ``rate_hz``: the filter's tick rate and the arm's (integration and
+    ``joint_states``); the follower keeps its own. The filter's validity and
+    deadline follow the period (``command_validity`` 0 = 1.5 periods,
+    ``tick_budget`` a fraction of it)."""
     from cbf_filter.core.paths import share_dir
     params_file = share_dir() / 'config' / 'gen3_filter.yaml'
     route_params, route_remaps, route_nodes = ROUTES[route]
@@ -220,12 +225,13 @@ def _commands(spath: Path, out: Path, rp: dict, method: str, route: str, obstacl
         raise ValueError(f"obstacles: '{obstacles}', must be scene or cloud")
     if obstacles == 'cloud':
         filter_scene, cloud_params, camera = cloud_setup(spath, out, rp)
+    rate = {} if rate_hz is None else {'rate_hz': float(rate_hz)}
     return {
-        'mock_arm': _node_cmd('mock_arm', params_file, {**rp, 'scene_file': spath}, {}),
+        'mock_arm': _node_cmd('mock_arm', params_file, {**rp, 'scene_file': spath, **rate}, {}),
         'filter_node': _node_cmd('filter_node', params_file,
                                  {**rp, 'scene_file': filter_scene, 'method': method,
                                   'allow_passthrough': str(method == 'passthrough').lower(),
-                                  **route_params, **cloud_params, **(extra_params or {})},
+                                  **route_params, **cloud_params, **rate, **(extra_params or {})},
                                  route_remaps),
         **({'mock_camera': _node_cmd('mock_camera', params_file, camera, {})} if camera else {}),
         **{n: _node_cmd(n, params_file, {}, {}) for n in route_nodes},
@@ -303,7 +309,7 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
         extra_params: dict | None = None, follower_params: dict | None = None,
         record: str | None = None, param_changes: list | None = None,
         robot_files: RobotFiles | None = None, route: str = 'trajectory',
-        obstacles: str = 'scene') -> DemoResult:
+        obstacles: str = 'scene', rate_hz: float | None = None) -> DemoResult:
     """Run the loop once and measure it (no printing except the progress line).
 
     ``param_changes``: ``[(seconds after the loop started, {name: value}), ...]``
@@ -312,7 +318,8 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     ``robot_files``: the robot of all the nodes (default: the scene's, else the Gen3).
     ``route``: how the filtered command reaches the arm (:data:`ROUTES`).
     ``obstacles``: ``scene`` (the filter's scene file has them) or ``cloud``
-    (only a mock_camera's cloud of them: :func:`cloud_setup`)."""
+    (only a mock_camera's cloud of them: :func:`cloud_setup`). ``rate_hz``: the
+    filter's and the arm's rate (default: the parameter file's, 100 Hz)."""
     from cbf_filter.core.distance import DistanceModel
     from cbf_filter.core.paths import scene_path
     from cbf_filter.core.safety_filter import obstacle_geometries
@@ -329,7 +336,8 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     rp = robot_files.node_params(robot)  # the same robot in every node
     dist = DistanceModel(robot, obstacle_geometries(sc, 0.0))
     domain, env = _demo_env()
-    cmds = _commands(spath, out, rp, method, route, obstacles, extra_params, follower_params)
+    cmds = _commands(spath, out, rp, method, route, obstacles, extra_params, follower_params,
+                     rate_hz)
     procs = _Processes(cmds, env, out)
     res.logs = {n: str(out / 'logs' / f'{n}.log') for n in cmds}
     mon = Monitor(domain, robot, dist)
@@ -417,7 +425,7 @@ def summary(r: DemoResult) -> str:
 def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
              duration: float = 60.0, record: str | None = None, out_dir: str = 'out',
              robot_files: RobotFiles | None = None, load: int = 0, route: str = 'trajectory',
-             runs: int = 1, obstacles: str = 'scene') -> int:
+             runs: int = 1, obstacles: str = 'scene', rate: float | None = None) -> int:
     """Run the demo ``runs`` times with ``load`` busy processes beside it and
     print each summary (and, for several runs, the tally). ``args`` may be an
     argparse namespace with the same names. Exit code: 0 every run reached
@@ -432,6 +440,7 @@ def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
         load, route = getattr(args, 'load', load) or 0, getattr(args, 'route', route) or route
         runs = getattr(args, 'runs', runs) or runs
         obstacles = getattr(args, 'obstacles', obstacles) or obstacles
+        rate = getattr(args, 'rate', rate)
         if hasattr(args, 'urdf'):
             robot_files = RobotFiles.from_args(args)
     # None from the CLI means "the default".
@@ -446,7 +455,7 @@ def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
                 r = run(scene, method, float(duration), Path(out_dir) / (f'run{k}' if runs > 1
                                                                          else ''),
                         progress=True, record=bag, robot_files=robot_files, route=route,
-                        obstacles=obstacles)
+                        obstacles=obstacles, rate_hz=rate)
             except Exception as exc:  # a summary line beats a trace for a demo
                 print(f'demo failed: {type(exc).__name__}: {exc}', file=sys.stderr)
                 return 2
@@ -471,6 +480,22 @@ def tally(results: list[DemoResult], load: int, route: str) -> str:
             f'{sum(r.deadlines for r in results)}, overruns {sum(r.overruns for r in results)}')
 
 
+def _rate(text: str) -> float:
+    """``--rate``: a tick rate in filter_node's ``rate_hz`` range."""
+    import argparse
+
+    from cbf_filter.nodes.filter_params import SPECS
+    spec = SPECS['rate_hz']
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not spec.lo <= v <= spec.hi:  # (NaN fails too)
+        raise argparse.ArgumentTypeError(f'must be a rate in [{spec.lo:g}, {spec.hi:g}] Hz, '
+                                         f'got {text!r}')
+    return v
+
+
 def add_demo_args(ap) -> None:
     """The demo's options beyond scene/method/duration (shared with the CLI)."""
     from cbf_filter.tools.load import add_load_arg
@@ -479,6 +504,9 @@ def add_demo_args(ap) -> None:
                     help='how the filtered command reaches the arm (default trajectory)')
     ap.add_argument('--runs', type=int, default=1, metavar='R',
                     help='run the demo R times and print the tally (default 1)')
+    ap.add_argument('--rate', type=_rate, default=None, metavar='HZ',
+                    help='the filter\'s and the arm\'s tick rate (default the parameter '
+                         'file\'s, 100 Hz); validity and deadline scale with the period')
     ap.add_argument('--obstacles', default='scene', choices=('scene', 'cloud'),
                     help='scene: the filter has the scene\'s obstacles; cloud: only a mock '
                          'depth camera\'s PointCloud2 of them (default scene)')
