@@ -32,8 +32,7 @@ class LazyBatch:
                  LB: np.ndarray, caps: np.ndarray,
                  cloud: tuple[CloudPairSet, np.ndarray] | None = None) -> None:
         self._model, self._cand, self._LB, self._caps = model, cand, LB, caps
-        # (pinocchio configurations are made for the evaluated rows only: a
-        # tick evaluates ~1 in 6 of its rows; to_pin is elementwise per row)
+        self._QP = model.robot.to_pin(Q)
         lbmin = LB.min(axis=1) if LB.shape[1] else np.full(len(Q), np.inf)
         # The cloud's pairs (cloud indices, bounds (N, ·)): evaluated first per
         # row, their minimum then caps the primitive loop (see ensure).
@@ -45,7 +44,7 @@ class LazyBatch:
         self.evaluated = 0  # rows that needed coal calls
 
     def __len__(self) -> int:
-        return len(self._Q)
+        return len(self._QP)
 
     def ensure(self, rows: np.ndarray) -> np.ndarray:
         """Evaluate the given rows (those not known yet); their values."""
@@ -58,15 +57,11 @@ class LazyBatch:
             if self._cloud is not None:
                 self.value[todo] = self._with_cloud(todo)
             else:
-                self.value[todo] = self._model._evaluate_rows(self._pin(todo), self._LB[todo],
+                self.value[todo] = self._model._evaluate_rows(self._QP[todo], self._LB[todo],
                                                               self._cand, self._caps[todo])
             self.known[todo] = True
             self.evaluated += int(todo.size)
         return self.value[rows]
-
-    def _pin(self, rows: np.ndarray) -> np.ndarray:
-        """The pinocchio configurations of the given rows."""
-        return self._model.robot.to_pin(self._Q[rows])
 
     def _with_cloud(self, rows: np.ndarray) -> np.ndarray:
         """The rows' values with the cloud: its minimum (one KD-tree query for
@@ -85,7 +80,7 @@ class LazyBatch:
         out = c.copy()
         if go.any():
             sub = rows[go]
-            out[go] = np.minimum(self._model._evaluate_rows(self._pin(sub), self._LB[sub],
+            out[go] = np.minimum(self._model._evaluate_rows(self._QP[sub], self._LB[sub],
                                                             self._cand, stop[go]), c[go])
         return out
 
