@@ -81,3 +81,24 @@ def test_variants_count_builds_and_solves_and_name_bad_settings():
     assert built and all(r["solves_per_build"] >= 1.0 for r in built)
     with pytest.raises(SystemExit, match="no_such"):
         apply_variant(filters["x"][0], "no_such=1")
+
+
+def test_doc_block_replaces_only_its_block_and_stamps_the_commit(tmp_path):
+    """doc_block.write_block: a named block's body is replaced, the text
+    around it and other blocks are kept, a missing block is appended; the
+    stamp names the command and this checkout's commit."""
+    from cbf_filter.tools.bench.doc_block import markdown_table, stamp, write_block
+
+    doc = tmp_path / "doc.md"
+    doc.write_text("intro\n<!-- BEGIN measured: a -->\nold a\n<!-- END measured -->\nmiddle\n"
+                   "<!-- BEGIN measured: b -->\nold b\n<!-- END measured -->\nend\n")
+    write_block(doc, "a", markdown_table(["x", "y"], [["1", "2"]]))
+    write_block(doc, "c", "new c")
+    text = doc.read_text()
+    assert "old a" not in text and "| 1 | 2 |" in text and "old b" in text
+    assert text.index("intro") < text.index("| 1 | 2 |") < text.index("middle") < text.index("old b")
+    assert text.rstrip().endswith("<!-- BEGIN measured: c -->\nnew c\n<!-- END measured -->")
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    line = stamp(ROOT, "cmd --x")
+    assert "`cmd --x`" in line and head in line and "cores" in line

@@ -115,6 +115,42 @@ def replay(ticks: list[tuple], filters: dict, reps: int) -> tuple[dict, int]:
     return best, differing
 
 
+class SolveCounter:
+    """Counts ``BarrierBuilder.build`` and ``_solve`` calls per builder while
+    active, for the ``construction`` module of one core (this tree's or the
+    reference's)."""
+
+    def __init__(self, module) -> None:
+        self.module = module
+        self.builds: dict[int, int] = {}
+        self.solves: dict[int, int] = {}
+
+    def __enter__(self) -> "SolveCounter":
+        B = self.module.BarrierBuilder
+        self._orig = B.build, B._solve
+        build, solve = self._orig
+
+        def counted_build(b, *a, **k):
+            self.builds[id(b)] = self.builds.get(id(b), 0) + 1
+            return build(b, *a, **k)
+
+        def counted_solve(b, *a, **k):
+            self.solves[id(b)] = self.solves.get(id(b), 0) + 1
+            return solve(b, *a, **k)
+
+        B.build, B._solve = counted_build, counted_solve
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.module.BarrierBuilder.build, self.module.BarrierBuilder._solve = self._orig
+
+
+    def per_build(self, builders: list) -> tuple[int, float]:
+        """Builds of the given builders, and their solves per build."""
+        builds = sum(self.builds.get(id(b), 0) for b in builders)
+        return builds, sum(self.solves.get(id(b), 0) for b in builders) / max(1, builds)
+
+
 def paired_parser(module: str, doc: str, scenes: str) -> argparse.ArgumentParser:
     """The options both paired benches take: ``--ref``, ``--scene`` (default
     ``scenes``) and ``--seed``; ``python -m <module>``, described by ``doc``'s
@@ -131,36 +167,70 @@ def load_average() -> str:
     return f"{os.getloadavg()[0]:.2f}"
 
 
+def paired_scene(scene: str, ref_core: str, a: argparse.Namespace) -> list[str] | None:
+    """Replay one scene's constructed ticks on both cores; print its line and
+    return its table row (None: no constructed tick)."""
+    kw = dict(SCENE_FILTER_DEFAULTS.get(scene_path(scene).stem, {}))
+    kw["method"] = "sampled_cbf"
+    ticks = constructed_ticks(scene, a.trials, a.seed, kw)
+    here_core = __package__.rsplit(".", 2)[0] + ".core"
+    seeds = range(a.seed, a.seed + a.trials)
+    filters = {"ref": [make_filter(ref_core, scene, kw, s) for s in seeds],
+               "current": [make_filter(here_core, scene, kw, s) for s in seeds]}
+    counters = [SolveCounter(importlib.import_module(f"{c}.construction")) for c in (ref_core, here_core)]
+    with counters[0], counters[1]:
+        best, differing = replay(ticks, filters, a.reps)
+    o, n = np.array(best["ref"]), np.array(best["current"])
+    if not o.size:
+        print(f"{scene}: no constructed tick")
+        return None
+    (bo, so), (bn, sn) = (c.per_build([f.method.builder for f in filters[k]])
+                          for c, k in zip(counters, ("ref", "current")))
+    reps = max(1, len(ticks) * a.reps)
+    print(f"{scene}: {o.size} constructed ticks, commands differing {differing}; CPU ms "
+          f"(min of {a.reps}) ref -> current: median {np.median(o):.2f} -> {np.median(n):.2f}, "
+          f"p99 {np.percentile(o, 99):.2f} -> {np.percentile(n, 99):.2f}, mean "
+          f"{o.mean():.2f} -> {n.mean():.2f} (ratio of means {o.mean() / n.mean():.3f}, of p99 "
+          f"{np.percentile(o, 99) / np.percentile(n, 99):.3f}); builds per tick "
+          f"{bo / reps:.2f} -> {bn / reps:.2f}, solves per build {so:.2f} -> {sn:.2f}")
+    f2 = "{:.2f}".format
+    return [scene, str(o.size), f"{f2(np.median(o))} → {f2(np.median(n))}",
+            f"{f2(np.percentile(o, 99))} → {f2(np.percentile(n, 99))}",
+            f"{f2(o.mean())} → {f2(n.mean())}", f"{o.mean() / n.mean():.3f}",
+            f"{np.percentile(o, 99) / np.percentile(n, 99):.3f}",
+            f"{bo / reps:.2f} → {bn / reps:.2f}", f"{so:.2f} → {sn:.2f}", str(differing)]
+
+
+TABLE_HEADER = ["scene", "constructed ticks", "median (ms CPU) ref → this", "p99", "mean",
+                "ratio of means", "ratio of p99", "builds per tick", "solves per build",
+                "commands differing"]
+
+
 def main(argv: list[str] | None = None) -> int:
     p = paired_parser("cbf_filter.tools.bench.paired", __doc__, "window,panda_block,ur5_block")
     p.add_argument("--trials", type=int, default=1)
     p.add_argument("--reps", type=int, default=2, help="runs of each tick per tree (the smallest kept)")
+    p.add_argument("--write", default=None, metavar="FILE.md",
+                   help="also write the table into FILE.md's block --block (doc_block)")
+    p.add_argument("--block", default="paired", help="the block's name (default paired)")
     a = p.parse_args(argv)
     if a.reps < 1 or a.trials < 1:
         p.error("--reps and --trials must be >= 1")
     here = Path(__file__).resolve().parents[3]
+    rows = []
     with tempfile.TemporaryDirectory(prefix="cbf_paired_") as tmp:
         ref_core = export_core(a.ref, here, Path(tmp))
         sys.path.insert(0, tmp)
         print(f"load average {load_average()} at the start")
         for scene in [s for s in a.scene.split(",") if s]:
-            kw = dict(SCENE_FILTER_DEFAULTS.get(scene_path(scene).stem, {}))
-            kw["method"] = "sampled_cbf"
-            ticks = constructed_ticks(scene, a.trials, a.seed, kw)
-            here_core = __package__.rsplit(".", 2)[0] + ".core"
-            seeds = range(a.seed, a.seed + a.trials)
-            filters = {"ref": [make_filter(ref_core, scene, kw, s) for s in seeds],
-                       "current": [make_filter(here_core, scene, kw, s) for s in seeds]}
-            best, differing = replay(ticks, filters, a.reps)
-            o, n = np.array(best["ref"]), np.array(best["current"])
-            if not o.size:
-                print(f"{scene}: no constructed tick")
-                continue
-            print(f"{scene}: {o.size} constructed ticks, commands differing {differing}; CPU ms "
-                  f"(min of {a.reps}) ref -> current: median {np.median(o):.2f} -> {np.median(n):.2f}, "
-                  f"p99 {np.percentile(o, 99):.2f} -> {np.percentile(n, 99):.2f}, mean "
-                  f"{o.mean():.2f} -> {n.mean():.2f} (ratio of means {o.mean() / n.mean():.3f})")
+            row = paired_scene(scene, ref_core, a)
+            if row is not None:
+                rows.append(row)
         print(f"load average {load_average()} at the end")
+    if a.write:
+        from .doc_block import write_table
+        write_table(Path(a.write), a.block, TABLE_HEADER, rows, "cbf_filter.tools.bench.paired",
+                    argv, f" (reference `{a.ref}`)")
     return 0
 
 

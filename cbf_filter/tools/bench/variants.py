@@ -25,7 +25,7 @@ import numpy as np
 from ...core import construction
 from ...core.paths import scene_path
 from . import SCENE_FILTER_DEFAULTS
-from .paired import constructed_ticks, load_average, make_filter
+from .paired import SolveCounter, constructed_ticks, load_average, make_filter
 
 
 def apply_variant(filt, variant: str) -> None:
@@ -63,33 +63,6 @@ def _parse(text: str, like):
     return type(like)(text)
 
 
-class SolveCounter:
-    """Counts ``BarrierBuilder.build`` and ``_solve`` calls per builder (while active)."""
-
-    def __init__(self) -> None:
-        self.builds: dict[int, int] = {}
-        self.solves: dict[int, int] = {}
-
-    def __enter__(self) -> "SolveCounter":
-        B = construction.BarrierBuilder
-        self._orig = B.build, B._solve
-        build, solve = self._orig
-
-        def counted_build(b, *a, **k):
-            self.builds[id(b)] = self.builds.get(id(b), 0) + 1
-            return build(b, *a, **k)
-
-        def counted_solve(b, *a, **k):
-            self.solves[id(b)] = self.solves.get(id(b), 0) + 1
-            return solve(b, *a, **k)
-
-        B.build, B._solve = counted_build, counted_solve
-        return self
-
-    def __exit__(self, *exc) -> None:
-        construction.BarrierBuilder.build, construction.BarrierBuilder._solve = self._orig
-
-
 def replay_variants(ticks: list[tuple], filters: dict, reps: int) -> dict:
     """Each tick on every setting's filter ``reps`` times (the order alternating);
     per setting the smallest CPU times (ms), builds and solves, and the number
@@ -97,7 +70,7 @@ def replay_variants(ticks: list[tuple], filters: dict, reps: int) -> dict:
     import time
     names = list(filters)
     out = {k: {"ms": [], "differ": 0, "max_diff": 0.0} for k in names}
-    with SolveCounter() as count:
+    with SolveCounter(construction) as count:
         for i, (q, u, t, last, trial) in enumerate(ticks):
             cmds: dict = {}
             best: dict = {}
@@ -116,11 +89,15 @@ def replay_variants(ticks: list[tuple], filters: dict, reps: int) -> dict:
                 out[name]["differ"] += d > 0.0
                 out[name]["max_diff"] = max(out[name]["max_diff"], d)
     for name in names:
-        ids = [id(f.method.builder) for f in filters[name]]
-        builds = sum(count.builds.get(b, 0) for b in ids)
+        builds, per_build = count.per_build([f.method.builder for f in filters[name]])
         out[name]["builds_per_tick"] = builds / max(1, len(ticks) * reps)
-        out[name]["solves_per_build"] = sum(count.solves.get(b, 0) for b in ids) / max(1, builds)
+        out[name]["solves_per_build"] = per_build
     return out
+
+
+HEADER = ["scene", "setting", "constructed ticks", "median (ms CPU)", "p99", "mean",
+          "defaults / this (means)", "builds per tick", "solves per build", "commands differing",
+          "largest difference (rad/s)"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -132,10 +109,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--variant", action="append", default=[], metavar="NAME=VALUE[,...]")
     p.add_argument("--trials", type=int, default=1)
     p.add_argument("--reps", type=int, default=2)
+    p.add_argument("--write", default=None, metavar="FILE.md",
+                   help="also write the table into FILE.md's block --block (doc_block)")
+    p.add_argument("--block", default="variants", help="the block's name (default variants)")
     a = p.parse_args(argv)
     if a.reps < 1 or a.trials < 1:
         p.error("--reps and --trials must be >= 1")
     print(f"load average {load_average()} at the start")
+    rows: list[list[str]] = []
     for scene in [s for s in a.scene.split(",") if s]:
         kw = dict(SCENE_FILTER_DEFAULTS.get(scene_path(scene).stem, {}))
         kw["method"] = "sampled_cbf"
@@ -158,7 +139,16 @@ def main(argv: list[str] | None = None) -> int:
                   f"{ms.mean():.3f} (defaults / this {base / ms.mean():.3f}); builds per tick "
                   f"{r['builds_per_tick']:.2f}, solves per build {r['solves_per_build']:.2f}; "
                   f"commands differing {r['differ']} (largest {r['max_diff']:.1e} rad/s)")
+            rows.append([scene, v or "defaults", str(ms.size), f"{np.median(ms):.2f}",
+                         f"{np.percentile(ms, 99):.2f}", f"{ms.mean():.3f}",
+                         f"{base / ms.mean():.3f}", f"{r['builds_per_tick']:.2f}",
+                         f"{r['solves_per_build']:.2f}", str(r["differ"]), f"{r['max_diff']:.1e}"])
     print(f"load average {load_average()} at the end")
+    if a.write:
+        from pathlib import Path
+
+        from .doc_block import write_table
+        write_table(Path(a.write), a.block, HEADER, rows, "cbf_filter.tools.bench.variants", argv)
     return 0
 
 
