@@ -36,13 +36,14 @@ def _cpu_model() -> str:
 
 
 def stamp(repo: Path, command: str) -> str:
-    """One line: the command, the commit (``+`` uncommitted changes), the UTC
+    """One line: the command, the commit (``+``: uncommitted changes of the code), the UTC
     time, the CPU, its core count and the 1-minute load average now."""
     def git(*args: str) -> str:
         return subprocess.run(['git', '-C', str(repo), *args], capture_output=True, text=True,
                               check=False).stdout.strip()
     commit = git('rev-parse', '--short', 'HEAD') or 'unknown'
-    dirty = '+' if git('status', '--porcelain', '--untracked-files=no') else ''
+    # (the code only: the docs this writes into may be uncommitted)
+    dirty = '+' if git('status', '--porcelain', '--untracked-files=no', '--', 'cbf_filter') else ''
     when = _dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')
     return (f'`{command}` at `{commit}{dirty}`, {when}; {_cpu_model()}, {os.cpu_count()} cores, '
             f'load average {os.getloadavg()[0]:.1f} at the end')
