@@ -65,8 +65,10 @@ class ConstructionConfig:
     tolerance: float = 1e-8  # Clarabel gap/feasibility tolerance
     max_iter: int = 100
     slots: int = 64  # active-set rows prepared for at start-up (more: set up once when first needed)
-    slot_step: int = 8  # one solver per multiple of this many rows (trivial rows are not free)
-    initial_rows: int = 24  # rows loaded first (lowest ĥ against the S-procedure cap)
+    # one solver per multiple of this many rows (trivial rows are not free); 4 and 16 initial
+    # rows against 8 and 24: 2-7 % less CPU a constructed tick (docs/benchmarks.md, bench.variants)
+    slot_step: int = 4
+    initial_rows: int = 16  # rows loaded first (lowest ĥ against the S-procedure cap)
     violation_tol: float = 1e-7  # normalised units (at least the solver tolerance is used)
     max_rounds: int = 8
     cbf_rows: bool = False  # impose (16c) at the samples
@@ -432,9 +434,10 @@ class BarrierBuilder:
 
     #: After the first solve, keep only its binding rows (non-zero dual, and
     #: the centre row) before adding the violated ones; from the second round
-    #: on the set only grows, as before (so it cannot cycle). Of the ~24 rows
-    #: loaded first ~7 bind, and the later solves are on about half the rows
-    #: (window: 28.5 -> 14.6 rows in the final solve). Same program, same
+    #: on the set only grows, as before (so it cannot cycle). Of the rows
+    #: loaded first ~7 bind (of 24, measured with that initial count), and
+    #: the later solves are on about half the rows (window: 28.5 -> 14.6 rows
+    #: in the final solve). Same program, same
     #: optimum (every row is still checked); False: never drop rows.
     prune_first_round = True
 
