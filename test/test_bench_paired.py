@@ -66,11 +66,13 @@ def test_variants_count_builds_and_solves_and_name_bad_settings():
 
     kw = dict(SCENE_FILTER_DEFAULTS.get("window", {}))
     kw["method"] = "sampled_cbf"
-    filters = {v: [make_filter("cbf_filter.core", "window", kw)] for v in ("", "x", "slot_step=4")}
-    apply_variant(filters["slot_step=4"][0], "slot_step=4,prune_first_round=false")
-    b = filters["slot_step=4"][0].method.builder
-    assert b.cfg.slot_step == 4 and b.prune_first_round is False
-    assert filters[""][0].method.builder.cfg.slot_step == 8
+    from cbf_filter.core.construction import ConstructionConfig
+
+    filters = {v: [make_filter("cbf_filter.core", "window", kw)] for v in ("", "x", "slot_step=3")}
+    apply_variant(filters["slot_step=3"][0], "slot_step=3,prune_first_round=false")
+    b = filters["slot_step=3"][0].method.builder
+    assert b.cfg.slot_step == 3 and b.prune_first_round is False
+    assert filters[""][0].method.builder.cfg.slot_step == ConstructionConfig().slot_step != 3
     sc = load_scene(scene_path("window"))
     q0 = np.array(sc.waypoints[2], float)
     ticks = [(q0 + 0.002 * k, np.full(len(q0), 0.2), 0.01 * k, np.zeros(len(q0)), 0)
