@@ -12,8 +12,11 @@ relative imports). The two alternate which goes first, every tick is run
 ``--reps`` times on each and its smallest CPU time (``time.thread_time``) is
 kept, so a drifting load on a shared machine cancels out of the comparison
 far better than between two runs (``compare``), which is what a change of a
-few per cent needs. It prints, per scene, the median, p99 and mean of both
-and how many commands differ bit for bit.
+few per cent needs. It prints, per scene, the median, p99 and mean of both,
+the builds per tick and Clarabel solves per build of each, and how many
+commands differ bit for bit; ``--set FIELD=VALUE`` sets a ``FilterConfig``
+field for both (``rate_hz=200``), ``--write FILE.md`` writes the table into
+a measured block of the docs (:mod:`.doc_block`).
 
 Each replayed tick is the recorded tick of this tree: where the reference
 answers differently the closed loop would have diverged, and the figures
@@ -36,7 +39,7 @@ import numpy as np
 from ...core.paths import scene_path
 from ...core.safety_filter import FilterConfig, SafetyFilter
 from ...core.scene import load_scene
-from . import SCENE_FILTER_DEFAULTS
+from . import SCENE_FILTER_DEFAULTS, _parse_set
 from .runner import robot_files, run_bench, trial_world
 
 
@@ -171,6 +174,7 @@ def paired_scene(scene: str, ref_core: str, a: argparse.Namespace) -> list[str] 
     """Replay one scene's constructed ticks on both cores; print its line and
     return its table row (None: no constructed tick)."""
     kw = dict(SCENE_FILTER_DEFAULTS.get(scene_path(scene).stem, {}))
+    kw.update(_parse_set(a.set, FilterConfig))
     kw["method"] = "sampled_cbf"
     ticks = constructed_ticks(scene, a.trials, a.seed, kw)
     here_core = __package__.rsplit(".", 2)[0] + ".core"
@@ -210,6 +214,8 @@ def main(argv: list[str] | None = None) -> int:
     p = paired_parser("cbf_filter.tools.bench.paired", __doc__, "window,panda_block,ur5_block")
     p.add_argument("--trials", type=int, default=1)
     p.add_argument("--reps", type=int, default=2, help="runs of each tick per tree (the smallest kept)")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="a FilterConfig field for both cores (e.g. rate_hz=200; repeatable)")
     p.add_argument("--write", default=None, metavar="FILE.md",
                    help="also write the table into FILE.md's block --block (doc_block)")
     p.add_argument("--block", default="paired", help="the block's name (default paired)")
