@@ -65,10 +65,12 @@ class ConstructionConfig:
     tolerance: float = 1e-8  # Clarabel gap/feasibility tolerance
     max_iter: int = 100
     slots: int = 64  # active-set rows prepared for at start-up (more: set up once when first needed)
-    # one solver per multiple of this many rows (trivial rows are not free); 4 and 16 initial
-    # rows against 8 and 24: 2-7 % less CPU a constructed tick (docs/benchmarks.md, bench.variants)
-    slot_step: int = 4
-    initial_rows: int = 16  # rows loaded first (lowest ĥ against the S-procedure cap)
+    # one solver per multiple of this many rows (trivial rows are not free). 4 and 16 initial
+    # rows measured 2.7-4 % less CPU a constructed tick (docs/benchmarks.md, bench.variants) but
+    # move commands by up to 1e-4 rad/s, so a bag recorded with 8 and 24 would no longer
+    # refilter exactly: kept at 8 and 24.
+    slot_step: int = 8
+    initial_rows: int = 24  # rows loaded first (lowest ĥ against the S-procedure cap)
     violation_tol: float = 1e-7  # normalised units (at least the solver tolerance is used)
     max_rounds: int = 8
     cbf_rows: bool = False  # impose (16c) at the samples
