@@ -65,7 +65,11 @@ class ConstructionConfig:
     tolerance: float = 1e-8  # Clarabel gap/feasibility tolerance
     max_iter: int = 100
     slots: int = 64  # active-set rows prepared for at start-up (more: set up once when first needed)
-    slot_step: int = 8  # one solver per multiple of this many rows (trivial rows are not free)
+    # one solver per multiple of this many rows (trivial rows are not free). 4 and 16 initial
+    # rows measured 2.7-4 % less CPU a constructed tick (docs/benchmarks.md, bench.variants) but
+    # move commands by up to 1e-4 rad/s, so a bag recorded with 8 and 24 would no longer
+    # refilter exactly: kept at 8 and 24.
+    slot_step: int = 8
     initial_rows: int = 24  # rows loaded first (lowest ĥ against the S-procedure cap)
     violation_tol: float = 1e-7  # normalised units (at least the solver tolerance is used)
     max_rounds: int = 8
@@ -96,13 +100,13 @@ class ConstructionResult:
 @dataclass
 class _Slots:
     """One prepared Clarabel solver for a fixed number of scenario rows,
-    with its reused ``A``/``b`` buffers and the CSC update mask."""
+    with its reused ``A``/``b`` buffers and where the CSC data lie in ``A``."""
 
     slots: int
     solver: clarabel.DefaultSolver
     A: np.ndarray
     b: np.ndarray
-    mask_T: np.ndarray
+    data_idx: np.ndarray  # A.ravel()[data_idx] = A.T[mask_T]: the CSC data of the fixed pattern
 
 
 def _triu_pairs(n: int) -> list[tuple[int, int]]:
@@ -303,7 +307,8 @@ class BarrierBuilder:
         qv[self.id] = -1.0
         solver = clarabel.DefaultSolver(P, qv, Acsc, b_buf.copy(),
                                         [clarabel.NonnegativeConeT(slots)] + cones, self._settings())
-        return _Slots(slots, solver, A_buf, b_buf, mask_T)
+        cols, rows = np.nonzero(mask_T)  # (mask_T[c, r]: entry A[r, c], in CSC order)
+        return _Slots(slots, solver, A_buf, b_buf, rows * m + cols)
 
     # ---------------------------------------------------------------- build
     def build(self, Y: np.ndarray, h_hat: np.ndarray, h_center_hat: float, center: np.ndarray,
@@ -431,9 +436,10 @@ class BarrierBuilder:
 
     #: After the first solve, keep only its binding rows (non-zero dual, and
     #: the centre row) before adding the violated ones; from the second round
-    #: on the set only grows, as before (so it cannot cycle). Of the ~24 rows
-    #: loaded first ~7 bind, and the later solves are on about half the rows
-    #: (window: 28.5 -> 14.6 rows in the final solve). Same program, same
+    #: on the set only grows, as before (so it cannot cycle). Of the rows
+    #: loaded first ~7 bind (of 24, measured with that initial count), and
+    #: the later solves are on about half the rows (window: 28.5 -> 14.6 rows
+    #: in the final solve). Same program, same
     #: optimum (every row is still checked); False: never drop rows.
     prune_first_round = True
 
@@ -523,7 +529,10 @@ class BarrierBuilder:
         A[:k] = Fa
         b[: pool.slots] = 1.0
         b[:k] = ra
-        pool.solver.update(q=self._objective, A=A.T[pool.mask_T], b=b)
+        # Lists, not arrays: Clarabel copies a numpy array element by element
+        # (426 entries of A: 55-78 µs a call, as a list 25 µs; the same doubles).
+        pool.solver.update(q=self._objective.tolist(), A=A.ravel().take(pool.data_idx).tolist(),
+                           b=b.tolist())
         sol = pool.solver.solve()
         status = str(sol.status)
         iters = int(sol.iterations)
