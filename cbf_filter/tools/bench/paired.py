@@ -39,7 +39,7 @@ import numpy as np
 from ...core.paths import scene_path
 from ...core.safety_filter import FilterConfig, SafetyFilter
 from ...core.scene import load_scene
-from . import SCENE_FILTER_DEFAULTS, _parse_set
+from . import SCENE_FILTER_DEFAULTS, parse_set
 from .runner import robot_files, run_bench, trial_world
 
 
@@ -174,7 +174,7 @@ def paired_scene(scene: str, ref_core: str, a: argparse.Namespace) -> list[str] 
     """Replay one scene's constructed ticks on both cores; print its line and
     return its table row (None: no constructed tick)."""
     kw = dict(SCENE_FILTER_DEFAULTS.get(scene_path(scene).stem, {}))
-    kw.update(_parse_set(a.set, FilterConfig))
+    kw.update(parse_set(a.set, FilterConfig))
     kw["method"] = "sampled_cbf"
     ticks = constructed_ticks(scene, a.trials, a.seed, kw)
     here_core = __package__.rsplit(".", 2)[0] + ".core"
