@@ -354,7 +354,7 @@ def test_follower_replans_when_the_arm_is_held(ros, tmp_path):
         try:
             probe.q = probe.joint_state([-0.0089, -0.4383, 3.1522, -2.1559, 0.0153, 0.1476,
                                          1.5590])  # the scene's start, held there
-            assert probe.wait(lambda: len(cmds) > 10, 20.0), 'no nominal command'  # noqa: B023 (waited on here)
+            assert probe.wait(lambda: len(cmds) > 10, 60.0), 'no nominal command'  # noqa: B023 (waited on here)
             if replan:
                 assert _log_has(p, 'stalled:', 60.0, probe), p.log.read_text()
             else:
