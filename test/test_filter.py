@@ -427,8 +427,13 @@ def test_every_checked_field_is_a_field_and_only_free_fields_are_unchecked():
     from cbf_filter.core.safety_filter import FILTER_CHECKS
     names = [f.name for f in dc_fields(FilterConfig)]
     assert set(FILTER_CHECKS) <= set(names)
-    # any value of their type: the seed, e in Lemma 3 (sample_count checks it), two switches
-    assert set(names) - set(FILTER_CHECKS) == {"seed", "risk_dim", "predict_state", "cbf_rows"}
+    # any value of their type: the seed, e in Lemma 3 (sample_count checks it), two switches;
+    # the per-joint lists, which validate() checks itself
+    assert set(names) - set(FILTER_CHECKS) == {"seed", "risk_dim", "predict_state", "cbf_rows",
+                                               "acceleration", "jerk"}
+    for name in ("acceleration", "jerk"):
+        with pytest.raises(ValueError, match=f"^{name}: "):
+            FilterConfig(**{"acceleration": (1.0,), name: (1.0, -2.0)}).validate()
     assert list(FILTER_CHECKS) == [n for n in names if n in FILTER_CHECKS]  # checked in field order
 
 

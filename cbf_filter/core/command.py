@@ -1,19 +1,32 @@
 """How long a filtered command may act, and the motion that enforces it.
 
 A velocity command ``u`` is proven safe for a horizon ``T``: the filter checks
-the straight step ``q → q + u·s`` for ``s ∈ [0, T]``. A driver executes a
+the straight step ``q → q + u·s`` for ``s ∈ [0, S]``. A driver executes a
 command until the next one arrives, so the proof must cover what really
-happens: every command travels at most ``u·T``, whatever comes after it.
+happens: every command travels at most ``u·S``, whatever comes after it,
+with ``S`` from one formula, :func:`verified_travel`::
+
+    S = T + τ/2 + P_c,    τ = max_j |u_j|/a_j,    P_c = 1/controller_rate_hz
+
+``τ`` is the synchronised stop at the joints' acceleration limits ``a``
+(:class:`~.limits.AccelerationLimits`; 0 without limits), ``P_c`` the sample
+and hold of a controller that reads the command once per period (0 for a
+continuous one). Without limits and with a continuous controller, ``S = T``.
 
 * As a trajectory (joint_trajectory_controller): ``u`` held, then a linear
-  ramp to rest (:class:`ValidityProfile`), timed so that its whole travel is
-  exactly ``u·T``; the controller holds the last point at rest when no newer
-  trajectory arrives. The arm is at rest ``T + ramp/2`` after the tick.
+  ramp to rest over ``max(period, τ)`` (:class:`ValidityProfile`, within the
+  limits), timed so that its whole travel is ``u·(T + τ/2)``; a controller
+  that samples it every ``P_c`` and holds the sample travels at most ``u·P_c``
+  more. The controller holds the last point at rest when no newer trajectory
+  arrives.
 * As a velocity array (forward command controllers): the absolute expiry
-  ``t + T`` travels in the message and ``command_watchdog`` zeroes the
-  command at that time; at full speed until then, the travel is ``u·T``.
+  ``t + T`` travels in the message (:meth:`~.safety_filter.SafetyFilter.velocity_expiry`);
+  from it ``command_watchdog`` brakes with
+  :meth:`~.limits.AccelerationLimits.brake_step` at its own rate (zero at once
+  without limits): ``u·T`` at full speed, ``≤ u·τ/2`` braking in steps from
+  their start, and ``≤ u·P_c`` for the controller's hold of each step.
 
-Along the profile the joints move by ``u·φ(t)`` with ``0 ≤ φ(t) ≤ T``:
+Along either route the joints move by ``u·φ(t)`` with ``0 ≤ φ(t) ≤ S``:
 every point reached lies on the verified step.
 """
 
@@ -24,39 +37,81 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .limits import AccelerationLimits
+
+
+def verified_travel(u: np.ndarray, horizon: float, limits: AccelerationLimits | None = None,
+                    controller_period: float = 0.0) -> float:
+    """``S = T + τ/2 + P_c`` (s): how far along ``u`` a command moves the arm
+    when no other follows it, as the factor of ``u`` (the displacement is at
+    most ``u·S``). The one formula the tick's verification, the profile, the
+    routes and the tests use.
+
+    Args:
+        u: the command (rad/s), or the corner ``max(|lo|, |hi|)`` of a box of
+            commands (``τ`` only grows with ``|u_j|``: the box's ``S`` covers
+            every command in it).
+        horizon: ``T`` (s), how long ``u`` is held at full speed.
+        limits: the joints' acceleration limits (None: none, ``τ = 0``).
+        controller_period: ``P_c`` (s), the period at which the controller
+            samples the command and holds it (0: continuous).
+    Returns:
+        ``T + τ/2 + P_c`` with ``τ = max_j |u_j|/a_j``; exactly ``T`` without
+        limits and with ``P_c = 0``.
+    """
+    travel = float(horizon) if limits is None else limits.stop_travel(u, horizon)
+    return travel + float(controller_period) if controller_period else travel
+
 
 @dataclass(frozen=True)
 class ValidityProfile:
-    """Velocity ``u`` for ``hold = T − ramp/2`` s, then linearly to zero at
-    ``validity = T + ramp/2`` s, with ``ramp = period``: the travel
-    ``φ(validity) = T``.
+    """Velocity ``u`` for ``hold``, then linearly to zero over ``ramp =
+    max(period, braking)``: the continuous travel ``φ(validity) = T + τ/2``
+    (``τ = braking``), with ``hold = T + τ/2 − ramp/2``.
+
+    ``braking = τ`` is the command's synchronised stop at the acceleration
+    limits (:meth:`~.limits.AccelerationLimits.braking_time`; 0 without
+    limits: then ``ramp = period``, ``hold = T − period/2`` and the travel is
+    ``T``, as before limits existed). The ramp decelerates joint ``j`` by
+    ``|u_j|/ramp ≤ a_j``. A controller that samples the profile every ``P_c``
+    and holds each sample travels at most ``u·P_c`` more
+    (:func:`verified_travel`).
 
     With ticks on time the next command arrives within the hold when
     ``T ≥ 1.5 × period`` (the arm moves at ``u``, as the filter modelled); a
     late tick costs speed, and a missing one stops the arm at ``validity``.
     """
 
-    horizon: float  # T (s): the verified step; the whole travel is u·T
-    period: float  # the tick period (s): the ramp
+    horizon: float  # T (s): the command's full-speed horizon
+    period: float  # the tick period (s): the shortest ramp
+    braking: float = 0.0  # τ (s): the command's stop at the acceleration limits
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.horizon) and math.isfinite(self.period)
                 and 0 < self.period <= self.horizon):
             raise ValueError(f"validity profile: need 0 < period <= horizon, got period "
                              f"{self.period!r}, horizon {self.horizon!r}")
+        if not (math.isfinite(self.braking) and self.braking >= 0):
+            raise ValueError(f"validity profile: braking must be finite and >= 0, got "
+                             f"{self.braking!r}")
 
     @property
     def ramp(self) -> float:
-        return self.period
+        return max(self.period, self.braking)
+
+    @property
+    def total(self) -> float:
+        """``T + τ/2`` (s): the whole continuous travel, as the factor of ``u``."""
+        return self.horizon + 0.5 * self.braking
 
     @property
     def hold(self) -> float:
-        return self.horizon - 0.5 * self.ramp
+        return self.total - 0.5 * self.ramp
 
     @property
     def validity(self) -> float:
         """When the trajectory is at rest (s from the command's start)."""
-        return self.horizon + 0.5 * self.ramp
+        return self.total + 0.5 * self.ramp
 
     def times(self) -> np.ndarray:
         """Knot times (s from the command's start): start, end of hold, rest."""
@@ -68,10 +123,8 @@ class ValidityProfile:
         return np.clip((self.validity - t) / self.ramp, 0.0, 1.0) * (t >= 0.0)
 
     def travel(self, t: np.ndarray | float) -> np.ndarray:
-        """``φ(t) = ∫₀ᵗ φ'`` (s): the displacement is ``u·φ(t)``; ``φ ≤ T``."""
-        t = np.clip(np.asarray(t, dtype=float), 0.0, self.validity)
-        late = np.maximum(t - self.hold, 0.0)
-        return t - 0.5 * late ** 2 / self.ramp
+        """``φ(t) = ∫₀ᵗ φ'`` (s): the displacement is ``u·φ(t)``; ``φ ≤ T + τ/2``."""
+        return _ramp_travel(np.asarray(t, dtype=float), self.hold, self.ramp, self.validity)
 
     def knots(self, q: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The profile as trajectory points from state ``q``.
@@ -85,6 +138,13 @@ class ValidityProfile:
         phi = self.travel(t)
         s = self.speed(t)
         return t, q[None, :] + phi[:, None] * u[None, :], s[:, None] * u[None, :]
+
+
+def _ramp_travel(t: np.ndarray, hold, ramp, validity) -> np.ndarray:
+    """``φ(t)`` of a hold-then-ramp profile (arrays broadcast: one profile per row)."""
+    t = np.clip(t, 0.0, validity)
+    late = np.maximum(t - hold, 0.0)
+    return t - 0.5 * late ** 2 / ramp
 
 
 class CommandPlan:
@@ -110,21 +170,34 @@ class CommandPlan:
         self.depth = depth
         self.starts = np.zeros(0)  # (k,) s, on the filter's clock (step's t), increasing
         self.velocities = np.zeros((0, 0))  # (k, n) rad/s: the commands' u
+        self.braking = np.zeros(0)  # (k,) s: each command's τ (its profile's ramp)
 
     def __len__(self) -> int:
         return self.starts.size
 
-    def push(self, start: float, u: np.ndarray) -> None:
-        """A command sent: from ``start`` on it is in force (the newest wins)."""
+    def push(self, start: float, u: np.ndarray, braking: float = 0.0) -> None:
+        """A command sent: from ``start`` on it is in force (the newest wins),
+        along the plan's profile with ``braking = τ`` (its stop at the
+        acceleration limits; 0 without)."""
         u = np.array(u, dtype=float)[None, :]
         rows = np.vstack([self.velocities, u]) if len(self) else u
         self.starts = np.append(self.starts, float(start))[-self.depth:]
         self.velocities = rows[-self.depth:]
+        self.braking = np.append(self.braking, float(braking))[-self.depth:]
 
     def travel(self, a: float, b: float) -> np.ndarray:
         """``∫_a^b v(t) dt`` (rad): each command over its part of ``[a, b]``,
         until the next one's start (nothing before the oldest kept)."""
-        s, travel = self.starts, self.profile.travel
+        s, p = self.starts, self.profile
+        if np.any(self.braking):  # each command's own ramp
+            ramp = np.maximum(p.period, self.braking)
+            total = p.horizon + 0.5 * self.braking
+            hold, validity = total - 0.5 * ramp, total + 0.5 * ramp
+
+            def travel(t: np.ndarray) -> np.ndarray:
+                return _ramp_travel(t, hold, ramp, validity)
+        else:
+            travel = p.travel
         lo, hi = np.maximum(a, s), np.minimum(b, np.append(s[1:], math.inf))
         w = np.where(hi > lo, travel(hi - s) - travel(lo - s), 0.0)
         return (w[:, None] * self.velocities).sum(axis=0)

@@ -6,6 +6,7 @@ takes its ranges and choices from :data:`FILTER_CHECKS`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from .checks import Check, Choice, Number, first_violation
@@ -55,6 +56,11 @@ class FilterConfig:
     verify_rounds: int = 3  # sampled_cbf: rebuilds with the step's failing point added as a sample
     verify_fraction: float = 0.9  # sampled_cbf: end point accepted when h ≥ this · margin
     activation_distance: float = 0.1  # linearized_sdf: pairs closer than this (m)
+    # rad/s² per joint in the robot's order (one value: every joint); () = none, inf = that joint
+    acceleration: tuple[float, ...] = ()
+    jerk: tuple[float, ...] = ()  # rad/s³ per joint (reported; () = none given)
+    # Hz at which the downstream controller samples the command and holds it (0 = continuous)
+    controller_rate_hz: float = 0.0
 
     def validate(self) -> "FilterConfig":
         """``self`` if every field passes :data:`FILTER_CHECKS` (and
@@ -66,7 +72,16 @@ class FilterConfig:
         if self.command_validity and self.command_validity < self.dt:
             raise ValueError(f"command_validity: must be 0 or in [1/rate_hz = {self.dt:g}, 1] s, "
                              f"got {self.command_validity!r}")
+        for name in ("acceleration", "jerk"):
+            _check_limits(name, getattr(self, name))
+        if self.jerk and not self.acceleration:
+            raise ValueError("jerk: needs acceleration limits too (acceleration is empty)")
         return self
+
+    @property
+    def controller_period(self) -> float:
+        """``P_c`` (s): the controller's sample-and-hold period, 0 = continuous."""
+        return 1.0 / self.controller_rate_hz if self.controller_rate_hz > 0 else 0.0
 
     @property
     def dt(self) -> float:
@@ -94,6 +109,18 @@ class FilterConfig:
         return self.samples or sample_count(self.risk, self.beta, self.risk_dim)
 
 
+def _check_limits(name: str, values: object) -> None:
+    """``values`` is a tuple (or list) of numbers > 0 (``inf`` allowed), else
+    ValueError naming the field. The count (1 or one per joint) is checked
+    against the robot by the filter."""
+    ok = isinstance(values, (tuple, list)) and all(
+        not isinstance(v, bool) and isinstance(v, (int, float)) and not math.isnan(v) and v > 0
+        for v in values)
+    if not ok:
+        raise ValueError(f"{name}: must be a list of numbers > 0 per joint (inf = not limited, "
+                         f"empty = none), got {values!r}")
+
+
 #: D = this many periods (:attr:`FilterConfig.start_delay`).
 START_DELAY_PERIODS = 2
 
@@ -104,7 +131,8 @@ _FALLBACKS = Choice(("zero", "recover"))
 
 #: What each field of :class:`FilterConfig` accepts, in the order they are
 #: checked (``seed``, ``risk_dim``, ``predict_state`` and ``cbf_rows`` take any
-#: value of their type). ``command_validity`` also has to be at least one period.
+#: value of their type). ``command_validity`` also has to be at least one period;
+#: ``acceleration`` and ``jerk`` (lists) are checked by :meth:`FilterConfig.validate`.
 FILTER_CHECKS: dict[str, Check] = {
     "method": Choice(METHODS),
     "rate_hz": _POSITIVE,
@@ -136,4 +164,5 @@ FILTER_CHECKS: dict[str, Check] = {
     "verify_rounds": Number(lo=0, hi=20, integer=True),
     "verify_fraction": _FRACTION,
     "activation_distance": _POSITIVE,
+    "controller_rate_hz": _NON_NEGATIVE,
 }

@@ -122,14 +122,23 @@ class AccelerationLimits:
             return np.zeros_like(v)
         return v * (1.0 - dt / tau)
 
-    def limit_speed(self, distance: np.ndarray) -> np.ndarray:
-        """``√(2·a_j·δ_j)`` (rad/s): the largest speed toward a position limit
-        ``δ_j ≥ 0`` away from which joint ``j`` still stops before it
-        (``inf`` without a limit; 0 at or past the limit)."""
+    def limit_speed(self, distance: np.ndarray, hold: float = 0.0) -> np.ndarray:
+        """The largest speed toward a position limit ``δ_j ≥ 0`` away from
+        which joint ``j`` still stops before it, after holding the speed for
+        ``hold = H`` s: the root of ``u·H + u²/(2a) = δ``,
+        ``√((a·H)² + 2·a·δ) − a·H`` (``√(2·a_j·δ_j)`` for ``H = 0``; ``inf``
+        without a limit; 0 at or past the limit).
+
+        With ``H ≥ dt/2`` the bound is kept from tick to tick by the rate box:
+        from ``u`` at the bound, ``u − a·dt`` meets it again ``u·dt`` closer."""
         d = np.maximum(np.asarray(distance, dtype=float), 0.0)
+        a = self.acceleration
         with np.errstate(invalid="ignore"):  # inf·0 for an unlimited joint at its limit
-            out = np.sqrt(2.0 * self.acceleration * d)
-        return np.where(np.isfinite(self.acceleration), out, math.inf)
+            if hold > 0:
+                out = np.sqrt((a * hold) ** 2 + 2.0 * a * d) - a * hold
+            else:
+                out = np.sqrt(2.0 * a * d)
+        return np.where(np.isfinite(a), np.maximum(out, 0.0), math.inf)
 
 
 def lagged_velocity(v: np.ndarray, u: np.ndarray, acceleration: np.ndarray, h: float) -> np.ndarray:

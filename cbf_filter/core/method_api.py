@@ -74,7 +74,9 @@ class FilterResult(TickFigures):
     end_h: float = math.nan  # sampled_cbf: checked clearance at q + u·T, less pair offsets (m)
     q_used: np.ndarray | None = None  # the state the tick filtered (q after the prediction)
     deadlines: int = 0  # ticks so far that answered with the deadline command
-    horizon: float = math.nan  # T (s) the command was verified for
+    horizon: float = math.nan  # T (s): the command's full-speed horizon
+    # S (s): the verified segment q + u·s, s ∈ [0, S] (T + τ/2 + P_c, command.verified_travel)
+    travel: float = math.nan
 
 
 class Method(Protocol):

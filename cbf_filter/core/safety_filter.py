@@ -17,9 +17,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .command import CommandPlan, ValidityProfile
+from .command import CommandPlan, ValidityProfile, verified_travel
 from .config import FILTER_CHECKS, FilterConfig
 from .distance import DistanceModel, DistanceReport, ObstacleGeometry
+from .limits import AccelerationLimits
 from .method_api import FilterResult, Method, MethodOutput, StepCertifier, TickInput
 from .methods import METHOD_CLASSES, LinearizedSDF
 from .qp import joint_bounds
@@ -51,6 +52,8 @@ class SafetyFilter:
         self.deadlines = 0
         self.cloud: CloudSnapshot | None = None  # in use (set_cloud)
         self.cloud_speed = 0.0
+        self.limits = self._config_limits()
+        self._v_ref = np.zeros(robot.n)  # the velocity the tick's rate box is centred on
         self.set_scene(scene)
         self._build_method()
 
@@ -133,6 +136,43 @@ class SafetyFilter:
         reach = c.moving_clearance_time + c.dt * c.latency_factor
         dm.set_pair_offsets(np.array([speed.get(p.name_b, 0.0) * reach if p.kind == "obstacle"
                                       else 0.0 for p in dm.pairs]))
+        self.lag_margin = self._lag_margin()
+
+    def _lag_margin(self) -> float:
+        """How far (m) a lagging arm can be from the verified segment: within a
+        period the velocity moves from ``v`` to ``u`` (``|u_j − v_j| ≤ a_j·dt``)
+        at ``a_j``, which leaves joint ``j`` behind ``q + u·s`` by at most
+        ``a_j·dt²/2`` for the rest of the command; every pair's distance then
+        differs by at most ``max_p Σ_j ρ_pj·a_j·dt²/2`` (the Lipschitz bound).
+        The tick keeps this much on top of ``margin``; 0 without limits."""
+        a = self.limits.acceleration
+        dm = self.distance
+        if not self.limits.limited or not dm.pairs:
+            return 0.0
+        lag = np.where(np.isfinite(a), 0.5 * a * self.config.dt ** 2, 0.0)
+        return float(dm.motion_bound(lag, np.arange(len(dm.pairs))).max())
+
+    def _config_limits(self) -> AccelerationLimits:
+        """:class:`~.limits.AccelerationLimits` from ``config.acceleration``
+        and ``config.jerk`` (1 value for every joint, or one per joint)."""
+        c, n = self.config, self.robot.n
+        if not c.acceleration:
+            return AccelerationLimits.none(n)
+        vals = {}
+        for name in ("acceleration", "jerk"):
+            v = tuple(getattr(c, name)) or (math.inf,)
+            if len(v) not in (1, n):
+                raise ValueError(f"{name}: need 1 value or {n} (one per joint: "
+                                 f"{', '.join(self.robot.joint_names)}), got {len(v)}")
+            vals[name] = np.full(n, float(v[0])) if len(v) == 1 else np.array(v, dtype=float)
+        return AccelerationLimits(vals["acceleration"], vals["jerk"], "parameter")
+
+    @property
+    def accounts_stop(self) -> bool:
+        """Whether commands are verified with their stop (acceleration limits)
+        or a controller's hold (``controller_rate_hz``): False = the
+        instant-velocity model, every tick as before limits existed."""
+        return self.limits.limited or self.config.controller_period > 0
 
     def update_config(self, **changes: Any) -> None:
         """Change parameters (validated; effective from the next tick)."""
@@ -141,7 +181,12 @@ class SafetyFilter:
         if unknown:
             raise ValueError(f"{unknown[0]}: unknown filter parameter")
         new = replace(self.config, **changes).validate()
-        self.config = new
+        old, self.config = self.config, new
+        try:
+            self.limits = self._config_limits()
+        except ValueError:
+            self.config = old
+            raise
         self._build_method()
 
     def _build_method(self) -> None:
@@ -168,14 +213,75 @@ class SafetyFilter:
             if c.command_validity > 0 else None
         self._apply_offsets()  # (they depend on dt and moving_clearance_time)
 
+    # ---------------------------------------------------- the command's motion
+    def velocity_expiry(self, u: np.ndarray, horizon: float | None = None) -> float:
+        """``T`` (s after the command's start): the expiry a velocity command
+        ``u`` carries. Until then the arm runs at ``u``; from it
+        ``command_watchdog`` brakes with :meth:`~.limits.AccelerationLimits.brake_step`
+        at its own rate (zero at once without limits). That travels at most
+        ``u·(T + τ/2)`` (stepped braking from the expiry on: ``τ/2 − dt_w/2``),
+        plus ``u·P_c`` for a controller's hold: within
+        :func:`~.command.verified_travel`, which the tick verified.
+
+        Args:
+            u: the command (rad/s); the expiry does not depend on it (kept in
+                the signature: the routes ask per command).
+            horizon: the tick's ``T`` when the caller gave one to :meth:`step`.
+        """
+        del u
+        return self.command_horizon if horizon is None else float(horizon)
+
+    @property
+    def command_horizon(self) -> float:
+        """``T`` of the routes: ``command_validity`` when set, else the
+        filter's horizon (never more than what a tick verifies)."""
+        c = self.config
+        return c.command_validity if c.command_validity > 0 else self.horizon
+
+    def validity_profile(self, u: np.ndarray, horizon: float | None = None) -> ValidityProfile:
+        """The trajectory the trajectory route sends for command ``u``: held,
+        then to rest over ``max(period, τ)``, ``τ = limits.braking_time(u)``
+        (within the acceleration limits); its whole travel ``u·(T + τ/2)``
+        plus a controller's hold ``u·P_c`` is
+        :func:`~.command.verified_travel`, the segment the tick verified.
+        Without limits it is the profile ``ValidityProfile(T, period)``
+        exactly.
+
+        Args:
+            u: the command (rad/s).
+            horizon: ``T`` (s), default :attr:`command_horizon`.
+        """
+        T = self.velocity_expiry(u, horizon)
+        tau = self.limits.braking_time(u) if self.limits.limited else 0.0
+        return ValidityProfile(T, self.config.dt, tau) if tau else ValidityProfile(T, self.config.dt)
+
     # --------------------------------------------------------------- tick
     def zero(self, reason: str, h: float = math.nan) -> FilterResult:
         """The command that is safe by construction for the kinematic model."""
         return FilterResult(u=np.zeros(self.robot.n), path="fallback", reason=reason, h=h,
                             fallbacks=self.fallbacks)
 
+    def stop(self, reason: str, h: float = math.nan) -> FilterResult:
+        """The fallback command: zero without acceleration limits; with them
+        one period of the synchronised stop from the velocity the arm executes
+        (``limits.brake_step(v, dt)``: every joint within ``a_j·dt`` of ``v``).
+
+        Braking keeps the direction of ``v``: the arm stays on the segment the
+        previous tick verified (its command, held and then braked, from where
+        it was), so no new proof is needed against static obstacles. Moving
+        obstacles are covered by the margin kept for their travel until the
+        stop (the tick places them where they are when the arm has stopped,
+        and ``moving_clearance_time`` beyond), not by this command."""
+        if not self.limits.limited:
+            return self.zero(reason, h)
+        u = np.clip(self.limits.brake_step(self._v_ref, self.config.dt), -self.vmax, self.vmax)
+        return FilterResult(u=u, path="fallback", h=h, fallbacks=self.fallbacks,
+                            reason=f"{reason}; braking at the acceleration limits along the "
+                                   f"verified path")
+
     def step(self, q: np.ndarray, u_nom: np.ndarray, t: float = 0.0, q_age: float = 0.0,
-             horizon: float | None = None, deadline: float | None = None) -> FilterResult:
+             horizon: float | None = None, deadline: float | None = None,
+             v_arm: np.ndarray | None = None) -> FilterResult:
         """One tick.
 
         Args:
@@ -192,17 +298,37 @@ class SafetyFilter:
                 deadline when the budget is 0). Past it, the method is cut
                 short and the tick answers with :meth:`deadline_command`.
                 ``-inf`` takes that answer at once (a replay of such a tick).
+            v_arm: the velocity the arm executes now (rad/s, e.g. joint_states
+                velocities) when measured; None (or not finite): the last
+                command sent (:attr:`last_command`). With acceleration limits
+                the command stays within ``a·dt`` of it per joint (the rate
+                box), and the fallback brakes from it (:meth:`stop`).
 
         Returns:
-            The tick's :class:`FilterResult`: a finite command within the limits.
+            The tick's :class:`FilterResult`: a finite command within the
+            velocity limits and (when configured) the acceleration limits.
+            With limits or a controller rate its ``travel`` is the verified
+            segment ``S`` (:func:`~.command.verified_travel`): the command is
+            proven for ``q + u·s``, ``s ∈ [0, S]``, with ``margin`` plus
+            :attr:`lag_margin` to spare.
         """
         t0 = time.perf_counter()
+        self._v_ref = self._executed_velocity(v_arm)
         if deadline is None:
             budget = self.config.tick_budget * self.config.dt
             deadline = t0 + budget if budget > 0 else math.inf
         res = self._step(q, u_nom, t, q_age, t0, horizon, deadline)
         self._u_last = res.u
         return res
+
+    def _executed_velocity(self, v_arm: np.ndarray | None) -> np.ndarray:
+        """The rate box's centre: ``v_arm`` when it is ``n`` finite values,
+        else the last command."""
+        if v_arm is not None:
+            v = np.asarray(v_arm, dtype=float).reshape(-1)
+            if v.shape == (self.robot.n,) and np.all(np.isfinite(v)):
+                return v
+        return self._u_last
 
     @property
     def last_command(self) -> np.ndarray:
@@ -228,7 +354,8 @@ class SafetyFilter:
         """
         self._u_last = np.asarray(u, dtype=float).copy()
         if self.plan is not None and t is not None and math.isfinite(t):
-            self.plan.push(t + self.config.start_delay, self._u_last)
+            tau = self.limits.braking_time(self._u_last) if self.limits.limited else 0.0
+            self.plan.push(t + self.config.start_delay, self._u_last, tau)
 
     def predict(self, q: np.ndarray, t: float, q_age: float) -> np.ndarray:
         """The state the tick's command starts from (with ``predict_state``).
@@ -264,10 +391,10 @@ class SafetyFilter:
         u_nom = np.asarray(u_nom, dtype=float).reshape(-1)
         if q.shape != (n,) or not np.all(np.isfinite(q)):
             self.count_fallback()
-            return self.zero(f"invalid joint positions (need {n} finite values)")
+            return self.stop(f"invalid joint positions (need {n} finite values)")
         if u_nom.shape != (n,) or not np.all(np.isfinite(u_nom)):
             self.count_fallback()
-            return self.zero(f"invalid nominal command (need {n} finite values)")
+            return self.stop(f"invalid nominal command (need {n} finite values)")
         q = self.predict(q, t, q_age)
         if self.scene is not None and self.scene.version != self._scene_version:
             self.set_scene(self.scene)
@@ -276,12 +403,28 @@ class SafetyFilter:
             T = min(horizon, 10.0 * self.horizon)
         d_now, closest = np.array([]), None
         try:
-            d_now, closest, d_center = self._tick_distances(q, t, T)
-            out = self._filter_tick(q, u_nom, t, T, d_center, deadline)
+            S, duration = self._tick_travel(q, T)
+            d_now, closest, d_center = self._tick_distances(q, t, duration)
+            out = self._filter_tick(q, u_nom, t, S, d_center, deadline)
         except Exception as exc:  # never let numerical trouble escape the control path
             out = MethodOutput(None, "failed", f"error: {type(exc).__name__}: {' '.join(str(exc).split())}")
-            d_now = np.array([])
-        return self._result(out, q, u_nom, T, d_now, closest, t0)
+            d_now, S = np.array([]), math.nan
+        return self._result(out, q, u_nom, T, d_now, closest, t0, S)
+
+    def _tick_travel(self, q: np.ndarray, T: float) -> tuple[float, float]:
+        """``(S, duration)`` (s): the segment every command of the tick's box
+        is verified over, ``S = verified_travel(max(|lo|, |hi|), T, limits,
+        P_c)`` (``τ`` grows with ``|u_j|``: the box's corner bounds every
+        command in it), and how long such a command acts, ``T + τ + P_c``
+        (moving obstacles are placed where they are then). Both ``T``
+        without limits and controller rate."""
+        if not self.accounts_stop:
+            return T, T
+        lo, hi = self._bounds(q, self.vmax)
+        corner = np.maximum(np.abs(lo), np.abs(hi))
+        P = self.config.controller_period
+        tau = self.limits.braking_time(corner) if self.limits.limited else 0.0
+        return verified_travel(corner, T, self.limits, P), T + tau + P
 
     def _tick_distances(self, q: np.ndarray, t: float, T: float
                         ) -> tuple[np.ndarray, DistanceReport | None, np.ndarray]:
@@ -335,7 +478,12 @@ class SafetyFilter:
                 scale = float(np.clip(min(scale, step / full), 0.02, 1.0))
         vmax = self.vmax * scale
         lo, hi = self._bounds(q, vmax)
-        radius = self.radius if (scale == 1.0 and T == self.horizon) else reachable_radius(vmax, T)
+        if self.accounts_stop:  # the box itself (rate box, braking speeds) over S
+            radius = max(float(np.linalg.norm(np.maximum(np.abs(lo), np.abs(hi)))) * T,
+                         1e-6 * self.radius)
+        else:
+            radius = self.radius if (scale == 1.0 and T == self.horizon) \
+                else reachable_radius(vmax, T)
         return scale, lo, hi, radius
 
     def _filter_tick(self, q: np.ndarray, u_nom: np.ndarray, t: float, T: float,
@@ -344,7 +492,9 @@ class SafetyFilter:
         recovery step when it has none and the fallback mode asks for one."""
         c = self.config
         scale, lo, hi, radius = self._input_set(q, u_nom, d_center, T)
-        margin = c.margin  # (moving obstacles: their travel is in the pair offsets)
+        # (moving obstacles: their travel is in the pair offsets; a lagging arm's
+        # distance from the segment: lag_margin)
+        margin = c.margin + self.lag_margin if self.lag_margin else c.margin
         tick = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center, t, deadline)
         out = MethodOutput(None, "deadline") if time.perf_counter() >= deadline \
             else self.method.compute(tick)
@@ -366,18 +516,22 @@ class SafetyFilter:
         return out
 
     def _result(self, out: MethodOutput, q: np.ndarray, u_nom: np.ndarray, T: float,
-                d_now: np.ndarray, closest: DistanceReport | None, t0: float) -> FilterResult:
-        """The tick's record: the command (zero when the method has none),
-        the counts, the clearance at ``q`` and the total time since ``t0``."""
+                d_now: np.ndarray, closest: DistanceReport | None, t0: float,
+                S: float = math.nan) -> FilterResult:
+        """The tick's record: the command (:meth:`stop` when the method has
+        none, or one the arm cannot execute), the counts, the clearance at
+        ``q`` and the total time since ``t0``."""
         h = math.inf if self.distance.pairs == [] else math.nan
         if d_now.size:
             h = float(np.min(d_now))
         else:
             closest = None
+        if out.u is not None and self.limits.limited and np.all(np.isfinite(out.u)):
+            out = self._executable(out)
         if out.u is None or not np.all(np.isfinite(out.u)):
             self.count_fallback()
-            res = self.zero(out.reason or "method failed", h)
-            path, u = "fallback", res.u
+            res = self.stop(out.reason or "method failed", h)
+            path, u, out.reason = "fallback", res.u, res.reason
         else:
             u = np.clip(out.u, -self.vmax, self.vmax)
             path = out.path
@@ -393,7 +547,25 @@ class SafetyFilter:
             risk_bound=out.risk_bound, times=times, closest=closest, fallbacks=self.fallbacks,
             modified=bool(not np.array_equal(u, u_nom)), barrier=out.barrier,
             end_h=out.end_h if path in ("fast", "constructed") else math.nan, q_used=q,
-            deadlines=self.deadlines, horizon=T)
+            deadlines=self.deadlines, horizon=T, travel=S if self.accounts_stop else T)
+
+    #: A command may leave the rate box by this much (rad/s, a solver's
+    #: tolerance) and is then clipped into it; farther out it is refused.
+    rate_tolerance = 1e-6
+
+    def _executable(self, out: MethodOutput) -> MethodOutput:
+        """``out`` with its command clipped into the rate box ``v ± a·dt``
+        when it is outside by at most :attr:`rate_tolerance` (solver
+        round-off), or refused (``u = None``: the tick brakes) beyond."""
+        assert out.u is not None
+        lo, hi = self.limits.rate_box(self._v_ref, self.config.dt)
+        excess = float(np.max(np.maximum(lo - out.u, out.u - hi)))
+        if excess <= 0.0:
+            return out
+        if excess > self.rate_tolerance:
+            return dataclasses.replace(out, u=None, reason=f"{out.path}: command beyond the "
+                                       f"acceleration limits by {excess:.3g} rad/s in a period")
+        return dataclasses.replace(out, u=np.clip(out.u, lo, hi))
 
     def _deadline_answer(self, tick: TickInput) -> MethodOutput:
         """Out of time: the deadline command; with moving obstacles and
@@ -443,26 +615,58 @@ class SafetyFilter:
             A command (path ``'deadline'``) within ``[tick.lo, tick.hi]``.
         """
         u = np.clip(tick.u_nom, tick.lo, tick.hi)
+        # With acceleration limits the scale runs from the braking step u_b
+        # (within the rate box; the motion bound is convex in u, so each
+        # pair's bound along u_b + s·(u − u_b) is at most linear in s).
+        limited = self.limits.limited
+        u_b = np.clip(self.stop("").u, tick.lo, tick.hi) if limited else np.zeros_like(u)
         s = 1.0
         dm = self.distance
-        if dm.pairs and np.any(u):
-            travel = dm.motion_bound(u * tick.horizon, np.arange(len(dm.pairs)))[0]
-            slack = tick.d_center - tick.margin
-            moving = travel > 0
+        if dm.pairs and np.any(u != u_b):
+            ids = np.arange(len(dm.pairs))
+            travel = dm.motion_bound(u * tick.horizon, ids)[0]
+            base = dm.motion_bound(u_b * tick.horizon, ids)[0] if limited else 0.0
+            slack = tick.d_center - tick.margin - base
+            moving = travel > base
             if np.any(moving):
-                s = float(np.clip(np.min(slack[moving] / travel[moving]), 0.0, 1.0))
-        u = s * u
+                grow = (travel - base)[moving] if limited else travel[moving]
+                s = float(np.clip(np.min(slack[moving] / grow), 0.0, 1.0))
+        u = u_b + s * (u - u_b) if limited else s * u
         if np.any(u < tick.lo) or np.any(u > tick.hi):  # a state beyond a position limit
-            u, s = np.zeros_like(u), 0.0
-        return MethodOutput(u, "deadline", f"out of time (tick_budget): nominal x {s:.3f}, "
-                            f"clear over {tick.horizon * 1e3:.3g} ms by the Lipschitz bound")
+            u, s = u_b, 0.0
+        toward = "braking step + " if limited else ""
+        return MethodOutput(u, "deadline", f"out of time (tick_budget): {toward}nominal x "
+                            f"{s:.3f}, clear over {tick.horizon * 1e3:.3g} ms by the Lipschitz "
+                            f"bound")
 
     def _bounds(self, q: np.ndarray, vmax: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The velocity box ``±vmax`` intersected with the position-limit barriers."""
+        """The velocity box ``±vmax`` intersected with the position-limit
+        barriers; with acceleration limits also the braking speeds and the
+        rate box (:meth:`_executable_box`)."""
         c = self.config
-        return joint_bounds(q, self.robot.lower + c.joint_limit_margin,
-                            self.robot.upper - c.joint_limit_margin, vmax,
-                            min(c.joint_limit_gain, c.rate_hz))
+        lower, upper = self.robot.lower + c.joint_limit_margin, self.robot.upper - c.joint_limit_margin
+        lo, hi = joint_bounds(q, lower, upper, vmax, min(c.joint_limit_gain, c.rate_hz))
+        if not self.limits.limited:
+            return lo, hi
+        return self._executable_box(q, lo, hi, lower, upper)
+
+    def _executable_box(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                        lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``[lo, hi]`` within what the arm can execute:
+
+        * toward a position limit ``δ_j`` away, ``|u_j| ≤ √((a_j·H)² +
+          2·a_j·δ_j) − a_j·H`` with ``H = T + P_c`` (the command is held that
+          long before it brakes; :meth:`~.limits.AccelerationLimits.limit_speed`);
+        * within a period of the executed velocity ``v``: ``[v − a·dt, v + a·dt]``
+          (:meth:`~.limits.AccelerationLimits.rate_box`). The rate box wins
+          where the two disagree (an arm cannot brake harder than ``a``): the
+          bounds are clipped into it, so ``lo ≤ hi`` always."""
+        lim, c = self.limits, self.config
+        H = self.horizon + c.controller_period
+        hi = np.minimum(hi, lim.limit_speed(upper - q, H))
+        lo = np.maximum(lo, -lim.limit_speed(q - lower, H))
+        rlo, rhi = lim.rate_box(self._v_ref, c.dt)
+        return np.clip(lo, rlo, rhi), np.clip(hi, rlo, rhi)
 
     def _worsens_penetration(self, q: np.ndarray, u: np.ndarray, d_center: np.ndarray) -> str:
         """In penetration the filter may only command what increases clearance
