@@ -17,9 +17,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .command import CommandPlan, ValidityProfile, verified_travel
+from .arm_motion import ArmMotion, executed_velocity
+from .command import CommandPlan, ValidityProfile
 from .config import FILTER_CHECKS, FilterConfig
 from .distance import DistanceModel, DistanceReport, ObstacleGeometry
+from .deadline import lipschitz_scaled
 from .limits import AccelerationLimits
 from .method_api import FilterResult, Method, MethodOutput, StepCertifier, TickInput
 from .methods import METHOD_CLASSES, LinearizedSDF
@@ -52,7 +54,7 @@ class SafetyFilter:
         self.deadlines = 0
         self.cloud: CloudSnapshot | None = None  # in use (set_cloud)
         self.cloud_speed = 0.0
-        self.limits = self._config_limits()
+        self.motion = ArmMotion(robot, self.config)
         self._v_ref = np.zeros(robot.n)  # the velocity the tick's rate box is centred on
         self.set_scene(scene)
         self._build_method()
@@ -136,43 +138,18 @@ class SafetyFilter:
         reach = c.moving_clearance_time + c.dt * c.latency_factor
         dm.set_pair_offsets(np.array([speed.get(p.name_b, 0.0) * reach if p.kind == "obstacle"
                                       else 0.0 for p in dm.pairs]))
-        self.lag_margin = self._lag_margin()
+        self.lag_margin = self.motion.lag_margin(dm)
 
-    def _lag_margin(self) -> float:
-        """How far (m) a lagging arm can be from the verified segment: within a
-        period the velocity moves from ``v`` to ``u`` (``|u_j − v_j| ≤ a_j·dt``)
-        at ``a_j``, which leaves joint ``j`` behind ``q + u·s`` by at most
-        ``a_j·dt²/2`` for the rest of the command; every pair's distance then
-        differs by at most ``max_p Σ_j ρ_pj·a_j·dt²/2`` (the Lipschitz bound).
-        The tick keeps this much on top of ``margin``; 0 without limits."""
-        a = self.limits.acceleration
-        dm = self.distance
-        if not self.limits.limited or not dm.pairs:
-            return 0.0
-        lag = np.where(np.isfinite(a), 0.5 * a * self.config.dt ** 2, 0.0)
-        return float(dm.motion_bound(lag, np.arange(len(dm.pairs))).max())
-
-    def _config_limits(self) -> AccelerationLimits:
-        """:class:`~.limits.AccelerationLimits` from ``config.acceleration``
-        and ``config.jerk`` (1 value for every joint, or one per joint)."""
-        c, n = self.config, self.robot.n
-        if not c.acceleration:
-            return AccelerationLimits.none(n)
-        vals = {}
-        for name in ("acceleration", "jerk"):
-            v = tuple(getattr(c, name)) or (math.inf,)
-            if len(v) not in (1, n):
-                raise ValueError(f"{name}: need 1 value or {n} (one per joint: "
-                                 f"{', '.join(self.robot.joint_names)}), got {len(v)}")
-            vals[name] = np.full(n, float(v[0])) if len(v) == 1 else np.array(v, dtype=float)
-        return AccelerationLimits(vals["acceleration"], vals["jerk"], "parameter")
+    @property
+    def limits(self) -> AccelerationLimits:
+        """The joints' acceleration (and jerk) limits the filter was told
+        (``config.acceleration``, ``jerk``; none when empty)."""
+        return self.motion.limits
 
     @property
     def accounts_stop(self) -> bool:
-        """Whether commands are verified with their stop (acceleration limits)
-        or a controller's hold (``controller_rate_hz``): False = the
-        instant-velocity model, every tick as before limits existed."""
-        return self.limits.limited or self.config.controller_period > 0
+        """:attr:`~.arm_motion.ArmMotion.accounts_stop`."""
+        return self.motion.accounts_stop
 
     def update_config(self, **changes: Any) -> None:
         """Change parameters (validated; effective from the next tick)."""
@@ -181,12 +158,8 @@ class SafetyFilter:
         if unknown:
             raise ValueError(f"{unknown[0]}: unknown filter parameter")
         new = replace(self.config, **changes).validate()
-        old, self.config = self.config, new
-        try:
-            self.limits = self._config_limits()
-        except ValueError:
-            self.config = old
-            raise
+        motion = ArmMotion(self.robot, new)  # (a count that does not fit the robot: refused)
+        self.config, self.motion = new, motion
         self._build_method()
 
     def _build_method(self) -> None:
@@ -215,21 +188,11 @@ class SafetyFilter:
 
     # ---------------------------------------------------- the command's motion
     def velocity_expiry(self, u: np.ndarray, horizon: float | None = None) -> float:
-        """``T`` (s after the command's start): the expiry a velocity command
-        ``u`` carries. Until then the arm runs at ``u``; from it
-        ``command_watchdog`` brakes with :meth:`~.limits.AccelerationLimits.brake_step`
-        at its own rate (zero at once without limits). That travels at most
-        ``u·(T + τ/2)`` (stepped braking from the expiry on: ``τ/2 − dt_w/2``),
-        plus ``u·P_c`` for a controller's hold: within
-        :func:`~.command.verified_travel`, which the tick verified.
-
-        Args:
-            u: the command (rad/s); the expiry does not depend on it (kept in
-                the signature: the routes ask per command).
-            horizon: the tick's ``T`` when the caller gave one to :meth:`step`.
-        """
-        del u
-        return self.command_horizon if horizon is None else float(horizon)
+        """``T`` (s after the command's start): the expiry velocity command
+        ``u`` carries (:meth:`~.arm_motion.ArmMotion.velocity_expiry`);
+        ``horizon``: the tick's ``T`` when the caller gave one to :meth:`step`
+        (default :attr:`command_horizon`)."""
+        return self.motion.velocity_expiry(self.command_horizon if horizon is None else horizon)
 
     @property
     def command_horizon(self) -> float:
@@ -239,21 +202,11 @@ class SafetyFilter:
         return c.command_validity if c.command_validity > 0 else self.horizon
 
     def validity_profile(self, u: np.ndarray, horizon: float | None = None) -> ValidityProfile:
-        """The trajectory the trajectory route sends for command ``u``: held,
-        then to rest over ``max(period, τ)``, ``τ = limits.braking_time(u)``
-        (within the acceleration limits); its whole travel ``u·(T + τ/2)``
-        plus a controller's hold ``u·P_c`` is
-        :func:`~.command.verified_travel`, the segment the tick verified.
-        Without limits it is the profile ``ValidityProfile(T, period)``
-        exactly.
-
-        Args:
-            u: the command (rad/s).
-            horizon: ``T`` (s), default :attr:`command_horizon`.
-        """
-        T = self.velocity_expiry(u, horizon)
-        tau = self.limits.braking_time(u) if self.limits.limited else 0.0
-        return ValidityProfile(T, self.config.dt, tau) if tau else ValidityProfile(T, self.config.dt)
+        """The trajectory the trajectory route sends for command ``u``
+        (:meth:`~.arm_motion.ArmMotion.profile`), held for ``T =``
+        :meth:`velocity_expiry`: exactly ``ValidityProfile(T, period)``
+        without limits."""
+        return self.motion.profile(u, self.velocity_expiry(u, horizon))
 
     # --------------------------------------------------------------- tick
     def zero(self, reason: str, h: float = math.nan) -> FilterResult:
@@ -264,17 +217,12 @@ class SafetyFilter:
     def stop(self, reason: str, h: float = math.nan) -> FilterResult:
         """The fallback command: zero without acceleration limits; with them
         one period of the synchronised stop from the velocity the arm executes
-        (``limits.brake_step(v, dt)``: every joint within ``a_j·dt`` of ``v``).
-
-        Braking keeps the direction of ``v``: the arm stays on the segment the
-        previous tick verified (its command, held and then braked, from where
-        it was), so no new proof is needed against static obstacles. Moving
-        obstacles are covered by the margin kept for their travel until the
-        stop (the tick places them where they are when the arm has stopped,
-        and ``moving_clearance_time`` beyond), not by this command."""
+        (:meth:`~.arm_motion.ArmMotion.brake`), which stays on the segment the
+        previous tick verified (static obstacles; moving ones: the margins kept
+        for their travel until the stop)."""
         if not self.limits.limited:
             return self.zero(reason, h)
-        u = np.clip(self.limits.brake_step(self._v_ref, self.config.dt), -self.vmax, self.vmax)
+        u = self.motion.brake(self._v_ref, self.vmax)
         return FilterResult(u=u, path="fallback", h=h, fallbacks=self.fallbacks,
                             reason=f"{reason}; braking at the acceleration limits along the "
                                    f"verified path")
@@ -306,29 +254,18 @@ class SafetyFilter:
 
         Returns:
             The tick's :class:`FilterResult`: a finite command within the
-            velocity limits and (when configured) the acceleration limits.
-            With limits or a controller rate its ``travel`` is the verified
-            segment ``S`` (:func:`~.command.verified_travel`): the command is
-            proven for ``q + u·s``, ``s ∈ [0, S]``, with ``margin`` plus
-            :attr:`lag_margin` to spare.
+            velocity (and acceleration) limits, proven for ``q + u·s``, ``s ∈
+            [0, travel]`` (:func:`~.command.verified_travel`), ``margin +
+            lag_margin`` clear.
         """
         t0 = time.perf_counter()
-        self._v_ref = self._executed_velocity(v_arm)
+        self._v_ref = executed_velocity(v_arm, self._u_last)
         if deadline is None:
             budget = self.config.tick_budget * self.config.dt
             deadline = t0 + budget if budget > 0 else math.inf
         res = self._step(q, u_nom, t, q_age, t0, horizon, deadline)
         self._u_last = res.u
         return res
-
-    def _executed_velocity(self, v_arm: np.ndarray | None) -> np.ndarray:
-        """The rate box's centre: ``v_arm`` when it is ``n`` finite values,
-        else the last command."""
-        if v_arm is not None:
-            v = np.asarray(v_arm, dtype=float).reshape(-1)
-            if v.shape == (self.robot.n,) and np.all(np.isfinite(v)):
-                return v
-        return self._u_last
 
     @property
     def last_command(self) -> np.ndarray:
@@ -412,19 +349,10 @@ class SafetyFilter:
         return self._result(out, q, u_nom, T, d_now, closest, t0, S)
 
     def _tick_travel(self, q: np.ndarray, T: float) -> tuple[float, float]:
-        """``(S, duration)`` (s): the segment every command of the tick's box
-        is verified over, ``S = verified_travel(max(|lo|, |hi|), T, limits,
-        P_c)`` (``τ`` grows with ``|u_j|``: the box's corner bounds every
-        command in it), and how long such a command acts, ``T + τ + P_c``
-        (moving obstacles are placed where they are then). Both ``T``
-        without limits and controller rate."""
+        """:meth:`~.arm_motion.ArmMotion.tick_travel` of the whole box; ``(T, T)`` without."""
         if not self.accounts_stop:
             return T, T
-        lo, hi = self._bounds(q, self.vmax)
-        corner = np.maximum(np.abs(lo), np.abs(hi))
-        P = self.config.controller_period
-        tau = self.limits.braking_time(corner) if self.limits.limited else 0.0
-        return verified_travel(corner, T, self.limits, P), T + tau + P
+        return self.motion.tick_travel(*self._bounds(q, self.vmax), T)
 
     def _tick_distances(self, q: np.ndarray, t: float, T: float
                         ) -> tuple[np.ndarray, DistanceReport | None, np.ndarray]:
@@ -527,7 +455,7 @@ class SafetyFilter:
         else:
             closest = None
         if out.u is not None and self.limits.limited and np.all(np.isfinite(out.u)):
-            out = self._executable(out)
+            out = self.motion.executable(out, self._v_ref)
         if out.u is None or not np.all(np.isfinite(out.u)):
             self.count_fallback()
             res = self.stop(out.reason or "method failed", h)
@@ -548,24 +476,6 @@ class SafetyFilter:
             modified=bool(not np.array_equal(u, u_nom)), barrier=out.barrier,
             end_h=out.end_h if path in ("fast", "constructed") else math.nan, q_used=q,
             deadlines=self.deadlines, horizon=T, travel=S if self.accounts_stop else T)
-
-    #: A command may leave the rate box by this much (rad/s, a solver's
-    #: tolerance) and is then clipped into it; farther out it is refused.
-    rate_tolerance = 1e-6
-
-    def _executable(self, out: MethodOutput) -> MethodOutput:
-        """``out`` with its command clipped into the rate box ``v ± a·dt``
-        when it is outside by at most :attr:`rate_tolerance` (solver
-        round-off), or refused (``u = None``: the tick brakes) beyond."""
-        assert out.u is not None
-        lo, hi = self.limits.rate_box(self._v_ref, self.config.dt)
-        excess = float(np.max(np.maximum(lo - out.u, out.u - hi)))
-        if excess <= 0.0:
-            return out
-        if excess > self.rate_tolerance:
-            return dataclasses.replace(out, u=None, reason=f"{out.path}: command beyond the "
-                                       f"acceleration limits by {excess:.3g} rad/s in a period")
-        return dataclasses.replace(out, u=np.clip(out.u, lo, hi))
 
     def _deadline_answer(self, tick: TickInput) -> MethodOutput:
         """Out of time: the deadline command; with moving obstacles and
@@ -596,77 +506,30 @@ class SafetyFilter:
         return scaled
 
     def deadline_command(self, tick: TickInput) -> MethodOutput:
-        """The answer of a tick out of time: the nominal, scaled so that the
-        Lipschitz bound alone proves the whole step clear.
-
-        Every pair's distance moves by at most ``Σ_j ρ_pj |Δq_j|`` (see
-        :mod:`.distance`), so with ``u = s·clip(u_nom)`` every point of
-        ``q + u·[0, T]`` keeps ``d_p ≥ margin`` when
-        ``s·Σ_j ρ_pj |u_j| T ≤ d_p(q) − margin`` for every pair:
-        ``s = clip(min_p (d_p − margin) / (Σ_j ρ_pj |u_j| T), 0, 1)``. It
-        needs only the distances the tick computed first (microseconds), and
-        it is zero inside the margin. A replay gets the same command from the
-        same inputs, whenever the live tick ran out of time.
+        """The answer of a tick out of time: the nominal scaled (from the
+        braking step, with acceleration limits) until the Lipschitz bound
+        alone proves the whole segment clear (:func:`~.deadline.lipschitz_scaled`).
 
         Args:
-            tick: the tick's input (``horizon`` is T).
+            tick: the tick's input (``horizon`` is the verified segment ``S``).
 
         Returns:
             A command (path ``'deadline'``) within ``[tick.lo, tick.hi]``.
         """
-        u = np.clip(tick.u_nom, tick.lo, tick.hi)
-        # With acceleration limits the scale runs from the braking step u_b
-        # (within the rate box; the motion bound is convex in u, so each
-        # pair's bound along u_b + s·(u − u_b) is at most linear in s).
-        limited = self.limits.limited
-        u_b = np.clip(self.stop("").u, tick.lo, tick.hi) if limited else np.zeros_like(u)
-        s = 1.0
-        dm = self.distance
-        if dm.pairs and np.any(u != u_b):
-            ids = np.arange(len(dm.pairs))
-            travel = dm.motion_bound(u * tick.horizon, ids)[0]
-            base = dm.motion_bound(u_b * tick.horizon, ids)[0] if limited else 0.0
-            slack = tick.d_center - tick.margin - base
-            moving = travel > base
-            if np.any(moving):
-                grow = (travel - base)[moving] if limited else travel[moving]
-                s = float(np.clip(np.min(slack[moving] / grow), 0.0, 1.0))
-        u = u_b + s * (u - u_b) if limited else s * u
-        if np.any(u < tick.lo) or np.any(u > tick.hi):  # a state beyond a position limit
-            u, s = u_b, 0.0
-        toward = "braking step + " if limited else ""
-        return MethodOutput(u, "deadline", f"out of time (tick_budget): {toward}nominal x "
-                            f"{s:.3f}, clear over {tick.horizon * 1e3:.3g} ms by the Lipschitz "
-                            f"bound")
+        u_b = np.clip(self.motion.brake(self._v_ref, self.vmax), tick.lo, tick.hi) \
+            if self.limits.limited else None
+        return lipschitz_scaled(self.distance, tick, u_b)
 
     def _bounds(self, q: np.ndarray, vmax: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The velocity box ``±vmax`` intersected with the position-limit
         barriers; with acceleration limits also the braking speeds and the
-        rate box (:meth:`_executable_box`)."""
+        rate box (:meth:`~.arm_motion.ArmMotion.executable_box`)."""
         c = self.config
         lower, upper = self.robot.lower + c.joint_limit_margin, self.robot.upper - c.joint_limit_margin
         lo, hi = joint_bounds(q, lower, upper, vmax, min(c.joint_limit_gain, c.rate_hz))
         if not self.limits.limited:
             return lo, hi
-        return self._executable_box(q, lo, hi, lower, upper)
-
-    def _executable_box(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                        lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``[lo, hi]`` within what the arm can execute:
-
-        * toward a position limit ``δ_j`` away, ``|u_j| ≤ √((a_j·H)² +
-          2·a_j·δ_j) − a_j·H`` with ``H = T + P_c`` (the command is held that
-          long before it brakes; :meth:`~.limits.AccelerationLimits.limit_speed`);
-        * within a period of the executed velocity ``v``: ``[v − a·dt, v + a·dt]``
-          (:meth:`~.limits.AccelerationLimits.rate_box`). The rate box wins
-          where the two disagree (an arm cannot brake harder than ``a``): the
-          bounds are clipped into it, so ``lo ≤ hi`` always."""
-        lim, c = self.limits, self.config
-        H = self.horizon + c.controller_period
-        hi = np.minimum(hi, lim.limit_speed(upper - q, H))
-        lo = np.maximum(lo, -lim.limit_speed(q - lower, H))
-        rlo, rhi = lim.rate_box(self._v_ref, c.dt)
-        return np.clip(lo, rlo, rhi), np.clip(hi, rlo, rhi)
+        return self.motion.executable_box(q, lo, hi, lower, upper, self._v_ref, self.horizon)
 
     def _worsens_penetration(self, q: np.ndarray, u: np.ndarray, d_center: np.ndarray) -> str:
         """In penetration the filter may only command what increases clearance

@@ -1,0 +1,179 @@
+"""What an arm with acceleration limits executes, as the filter's tick uses it.
+
+:class:`ArmMotion` holds the filter's :class:`~.limits.AccelerationLimits`
+(from ``FilterConfig.acceleration``, ``jerk``) and the controller's
+sample-and-hold period ``P_c`` (``controller_rate_hz``), and answers, per tick:
+
+* the executable box: the velocity box and position-limit barriers, within
+  the braking speed toward each position limit and within ``a·dt`` of the
+  velocity the arm executes (:meth:`ArmMotion.executable_box`);
+* the segment every command of that box is verified over,
+  ``S = verified_travel(max(|lo|, |hi|), T, limits, P_c)``
+  (:meth:`ArmMotion.tick_travel`, :func:`~.command.verified_travel`);
+* the distance a lagging arm can keep from that segment (:meth:`ArmMotion.lag_margin`);
+* the fallback, one period of the synchronised stop (:meth:`ArmMotion.brake`);
+* the trajectory a command is sent as (:meth:`ArmMotion.profile`).
+
+Without limits and with ``controller_rate_hz = 0`` (:attr:`ArmMotion.accounts_stop`
+False) none of this changes a tick: the instant-velocity model of the paper.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .command import ValidityProfile, verified_travel
+from .limits import AccelerationLimits
+
+if TYPE_CHECKING:
+    from .config import FilterConfig
+    from .distance import DistanceModel
+    from .method_api import MethodOutput
+    from .robot import Robot
+
+
+def config_limits(config: FilterConfig, robot: Robot) -> AccelerationLimits:
+    """:class:`~.limits.AccelerationLimits` from ``config.acceleration`` and
+    ``config.jerk``: empty = none; one value for every joint, or one per joint
+    in the robot's order.
+
+    Raises:
+        ValueError: naming the field, on a count that is neither 1 nor ``n``.
+    """
+    n = robot.n
+    if not config.acceleration:
+        return AccelerationLimits.none(n)
+    vals = {}
+    for name in ("acceleration", "jerk"):
+        v = tuple(getattr(config, name)) or (math.inf,)
+        if len(v) not in (1, n):
+            raise ValueError(f"{name}: need 1 value or {n} (one per joint: "
+                             f"{', '.join(robot.joint_names)}), got {len(v)}")
+        vals[name] = np.full(n, float(v[0])) if len(v) == 1 else np.array(v, dtype=float)
+    return AccelerationLimits(vals["acceleration"], vals["jerk"], "parameter")
+
+
+def executed_velocity(v_arm: np.ndarray | None, last_command: np.ndarray) -> np.ndarray:
+    """The velocity the arm executes, the rate box's centre: ``v_arm`` (a
+    measurement) when it has ``n`` finite values, else the last command sent."""
+    if v_arm is not None:
+        v = np.asarray(v_arm, dtype=float).reshape(-1)
+        if v.shape == last_command.shape and np.all(np.isfinite(v)):
+            return v
+    return last_command
+
+
+class ArmMotion:
+    """The acceleration limits and controller period of one filter configuration."""
+
+    #: A command may leave the rate box by this much (rad/s, a solver's
+    #: tolerance) and is then clipped into it; farther out it is refused.
+    rate_tolerance = 1e-6
+
+    def __init__(self, robot: Robot, config: FilterConfig) -> None:
+        self.robot, self.config = robot, config
+        self.limits = config_limits(config, robot)
+        self.period = config.controller_period  # P_c (s)
+
+    @property
+    def accounts_stop(self) -> bool:
+        """Whether commands are verified with their stop (acceleration limits)
+        or a controller's hold (``controller_rate_hz``): False = the
+        instant-velocity model, every tick as before limits existed."""
+        return self.limits.limited or self.period > 0
+
+    def lag_margin(self, distance: DistanceModel) -> float:
+        """How far (m) a lagging arm can be from the verified segment.
+
+        Within a period the velocity moves from ``v`` to ``u`` (``|u_j − v_j|
+        ≤ a_j·dt``) at ``a_j``, which leaves joint ``j`` behind ``q + u·s`` by
+        at most ``a_j·dt²/2`` for the rest of the command; every pair's
+        distance then differs by at most ``max_p Σ_j ρ_pj·a_j·dt²/2`` (the
+        Lipschitz bound). The tick keeps this much on top of ``margin``; 0
+        without limits."""
+        a = self.limits.acceleration
+        if not self.limits.limited or not distance.pairs:
+            return 0.0
+        lag = np.where(np.isfinite(a), 0.5 * a * self.config.dt ** 2, 0.0)
+        return float(distance.motion_bound(lag, np.arange(len(distance.pairs))).max())
+
+    def executable_box(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, lower: np.ndarray,
+                       upper: np.ndarray, v: np.ndarray, horizon: float
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """``[lo, hi]`` within what the arm can execute:
+
+        * toward a position limit ``δ_j`` away, ``|u_j| ≤ √((a_j·H)² +
+          2·a_j·δ_j) − a_j·H`` with ``H = T + P_c`` (the command is held that
+          long before it brakes; :meth:`~.limits.AccelerationLimits.limit_speed`);
+        * within a period of the executed velocity ``v``: ``[v − a·dt, v + a·dt]``
+          (:meth:`~.limits.AccelerationLimits.rate_box`). The rate box wins
+          where the two disagree (an arm cannot brake harder than ``a``): the
+          bounds are clipped into it, so ``lo ≤ hi`` always.
+
+        Args:
+            q: the tick's joint positions; ``lower``, ``upper`` the limits
+                (less the margin); ``v`` the executed velocity; ``horizon`` T.
+        """
+        lim = self.limits
+        H = horizon + self.period
+        hi = np.minimum(hi, lim.limit_speed(upper - q, H))
+        lo = np.maximum(lo, -lim.limit_speed(q - lower, H))
+        rlo, rhi = lim.rate_box(v, self.config.dt)
+        return np.clip(lo, rlo, rhi), np.clip(hi, rlo, rhi)
+
+    def tick_travel(self, lo: np.ndarray, hi: np.ndarray, T: float) -> tuple[float, float]:
+        """``(S, duration)`` (s) for the tick's whole box ``[lo, hi]``:
+        ``S = verified_travel(max(|lo|, |hi|), T, limits, P_c)`` (``τ`` grows
+        with ``|u_j|``: the corner bounds every command in the box), and how
+        long such a command acts, ``T + τ + P_c`` (moving obstacles are
+        placed where they are then)."""
+        corner = np.maximum(np.abs(lo), np.abs(hi))
+        tau = self.limits.braking_time(corner) if self.limits.limited else 0.0
+        return verified_travel(corner, T, self.limits, self.period), T + tau + self.period
+
+    def brake(self, v: np.ndarray, vmax: np.ndarray) -> np.ndarray:
+        """One period of the synchronised stop from ``v``,
+        ``limits.brake_step(v, dt)`` within ``±vmax``: every joint within
+        ``a_j·dt`` of ``v``, the direction kept (zero without limits)."""
+        return np.clip(self.limits.brake_step(v, self.config.dt), -vmax, vmax)
+
+    def executable(self, out: MethodOutput, v: np.ndarray) -> MethodOutput:
+        """``out`` with its command clipped into the rate box ``v ± a·dt``
+        when it is outside by at most :attr:`rate_tolerance` (solver
+        round-off), or refused (``u = None``: the tick brakes) beyond."""
+        assert out.u is not None
+        lo, hi = self.limits.rate_box(v, self.config.dt)
+        excess = float(np.max(np.maximum(lo - out.u, out.u - hi)))
+        if excess <= 0.0:
+            return out
+        if excess > self.rate_tolerance:
+            return dataclasses.replace(out, u=None, reason=f"{out.path}: command beyond the "
+                                       f"acceleration limits by {excess:.3g} rad/s in a period")
+        return dataclasses.replace(out, u=np.clip(out.u, lo, hi))
+
+    @staticmethod
+    def velocity_expiry(horizon: float) -> float:
+        """The velocity route's expiry: ``T`` after the command's start, for
+        any ``u``. Until then the arm runs at ``u``; from it
+        ``command_watchdog`` brakes with
+        :meth:`~.limits.AccelerationLimits.brake_step` at its own period
+        ``dt_w`` (zero at once without limits): stepped braking from the
+        expiry on travels ``u·(τ/2 − dt_w/2)``, and a controller's hold of
+        each step at most ``u·P_c`` more, so the whole travel stays within
+        :func:`~.command.verified_travel`, the segment the tick verified."""
+        return float(horizon)
+
+    def profile(self, u: np.ndarray, horizon: float) -> ValidityProfile:
+        """The trajectory for command ``u`` held for ``horizon = T``: to rest
+        over ``max(period, τ)``, ``τ = limits.braking_time(u)`` (each joint
+        decelerates by ``|u_j|/ramp ≤ a_j``). Its whole travel ``u·(T + τ/2)``
+        plus a controller's hold ``u·P_c`` is :func:`~.command.verified_travel`,
+        the segment the tick verified (for ``T`` up to the tick's horizon).
+        Exactly ``ValidityProfile(T, period)`` without limits."""
+        tau = self.limits.braking_time(u) if self.limits.limited else 0.0
+        dt = self.config.dt
+        return ValidityProfile(horizon, dt, tau) if tau else ValidityProfile(horizon, dt)
