@@ -11,6 +11,12 @@ cbf_filter.tools.bench.compare``).
     bench --timing [--json OUT.json] [--plot OUT.png] [--repeats R]
     bench --scene box_in_path --obstacles cloud,primitives [--camera WxH] [--camera-rate HZ]
           [--cloud-latency S] [--max-obstacle-speed V] [--voxel M] [--padding M]
+    bench --scene window,shelf_left --arm-acceleration inf,1,2,5,10 [--filter-limits none]
+
+``--arm-acceleration``: the simulated arm limits each joint's acceleration
+(one value in rad/s², ``inf``, or a joint_limits.yaml file; a comma list runs
+each and prints a table whose first row is the timing reference); the filter
+is told the same limits unless ``--filter-limits none``.
 
 ``--obstacles cloud``: the filter sees only a simulated depth camera's
 clouds (:mod:`.cloud`); a comma list runs each and prints the cloud /
@@ -107,6 +113,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--padding", type=float, default=0.05, help="cloud: self-filter padding (m)")
     p.add_argument("--shadow-depth", type=float, default=0.4,
                    help="cloud: unseen space behind each cell counted as occupied (m, 0 = off)")
+    p.add_argument("--arm-acceleration", default=None, type=_accelerations,
+                   help="the simulated arm's acceleration limit: rad/s² (every joint), inf, or "
+                        "a joint_limits.yaml file (package:// allowed); a comma list runs each")
+    p.add_argument("--filter-limits", default="same", choices=("same", "none"),
+                   help="--arm-acceleration: tell the filter the arm's limits (same) or not "
+                        "(none: the instant-velocity model)")
     p.add_argument("--no-progress", action="store_true")
     from cbf_filter.tools.load import add_load_arg
     add_load_arg(p)
@@ -126,6 +138,13 @@ def _methods(text: str) -> list[str]:
         raise argparse.ArgumentTypeError(f"unknown method '{bad[0] if bad else text}' "
                                          f"({', '.join(METHODS)})")
     return ms
+
+
+def _accelerations(text: str) -> list[str]:
+    items = [x.strip() for x in text.split(",") if x.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError(f"'{text}': expected rad/s² values, inf or a file")
+    return items
 
 
 def _obstacles(text: str) -> list[str]:
@@ -169,17 +188,22 @@ def main(argv: list[str] | None = None) -> int:
         print("bench: give --scene NAME_OR_FILE (or --timing)", file=sys.stderr)
         return 2
     scenes = [x for x in args.scene.split(",") if x]
-    runs = [(sc, m, k) for sc in scenes for m in args.method for k in args.obstacles]
+    arms = args.arm_acceleration or [None]
+    runs = [(sc, m, k, a) for sc in scenes for a in arms for m in args.method
+            for k in args.obstacles]
     outs = []
     from cbf_filter.tools.load import busy_load
     with busy_load(args.load):
-        for sc, m, kind in runs:
-            out = run_one(args, sc, m, progress, single=len(runs) == 1, obstacles=kind)
+        for sc, m, kind, arm in runs:
+            out = run_one(args, sc, m, progress, single=len(runs) == 1, obstacles=kind, arm=arm)
             if out is None:
                 return 2
             out["load_processes"] = args.load
             outs.append(out)
-    if len(runs) > 1:
+    if args.arm_acceleration:
+        from .suite import accel_table
+        print(accel_table(outs))
+    elif len(runs) > 1:
         from .suite import cloud_ratios, format_table
         print(format_table(outs))
         for line in cloud_ratios(outs):
@@ -191,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def run_one(args, scene: str, method: str, progress: bool, single: bool = True,
-            obstacles: str = "primitives") -> dict | None:
+            obstacles: str = "primitives", arm: str | None = None) -> dict | None:
     """One scene x method: run, print, plot; the JSON dict (None on bad input)."""
     from cbf_filter.core.paths import scene_path
     from cbf_filter.core.safety_filter import FilterConfig
@@ -218,7 +242,9 @@ def run_one(args, scene: str, method: str, progress: bool, single: bool = True,
                                  start_perturbation=args.start_perturbation,
                                  obstacle_perturbation=args.obstacle_perturbation,
                                  time_limit=args.time_limit,
-                                 cloud=_cloud_options(args) if obstacles == "cloud" else None)
+                                 cloud=_cloud_options(args) if obstacles == "cloud" else None,
+                                 arm_acceleration=arm,
+                                 tell_filter=args.filter_limits == "same")
     except (ValueError, OSError) as exc:
         print(f"bench: {exc}", file=sys.stderr)
         return None
@@ -229,7 +255,10 @@ def run_one(args, scene: str, method: str, progress: bool, single: bool = True,
           f"tick median {s['tick_ms_median']:.2f} ms, p99 {s['tick_ms_p99']:.2f} ms, "
           f"constructed p99 {s['constructed_tick_ms_p99']:.2f} ms ({s['constructed_ticks']} "
           f"ticks); robot {out['robot_name']} ({out['collision_geometry']}), "
-          f"load {s['load_s']:.2f} s" + (" [obstacles: cloud]" if obstacles == "cloud" else ""))
+          f"load {s['load_s']:.2f} s" + (" [obstacles: cloud]" if obstacles == "cloud" else "")
+          + (f"; arm acceleration {arm} (filter told: {args.filter_limits}), peak commanded "
+             f"acceleration {s['peak_accel']:.2f} rad/s² ({s['peak_accel_ratio']:.2f} of the "
+             f"limit), jerk {s['peak_jerk']:.0f} rad/s³" if arm is not None else ""))
     if obstacles == "cloud":
         from .suite import cloud_line
         print(cloud_line(out))

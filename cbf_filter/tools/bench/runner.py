@@ -12,7 +12,13 @@ runs. Per trial:
   the scene is built around; ``ball_3`` or ``block`` move on their own;
 * every tick (``dt = 1/rate``) the follower gives ``u_nom``, the filter
   returns ``u``, and ``q`` is integrated exactly (``q̇ = u`` is constant over
-  the tick);
+  the tick); with ``arm_acceleration`` (rad/s² per joint) the arm lags
+  instead: at ``check_rate`` (1 kHz) ``v ← v + clip(u − v, ±a·h)``, ``q ← q +
+  v·h`` (:func:`~cbf_filter.core.limits.lagged_velocity`), and the filter is
+  given ``v`` as the executed velocity;
+* the peak commanded acceleration ``max |u_k − u_{k−1}|/dt`` and jerk
+  ``max |u_k − 2u_{k−1} + u_{k−2}|/dt²`` (the arm starts at rest), per joint
+  and over the trial, and the peak acceleration over the plant's limit;
 * ground truth: the true signed distance over *all* pairs, from a separate
   :class:`DistanceModel` that never sees the filter's samples, at
   ``check_rate`` (1 kHz) along the executed trajectory, with moving
@@ -34,6 +40,8 @@ from typing import Sequence
 import numpy as np
 
 from cbf_filter.core.distance import DistanceModel
+from cbf_filter.core.limits import (AccelerationLimits, lagged_velocity, limits_from_values,
+                                    load_joint_limits)
 from cbf_filter.planner.follower import FollowerConfig, WaypointFollower
 from cbf_filter.core.paths import default_urdf, resolve_uri, scene_path
 from cbf_filter.planner.replan import RouteShifter
@@ -136,6 +144,10 @@ class TrialResult:
     # The tick's CPU time (ms, time.thread_time: this thread's, what a busy
     # neighbour on the shared cores adds to the wall time stays out of it).
     cpu_ms: list = field(default_factory=list, repr=False)
+    peak_accel: float = math.nan  # rad/s²: max_j,k |u_k − u_{k−1}|_j / dt
+    peak_jerk: float = math.nan  # rad/s³: max_j,k |u_k − 2u_{k−1} + u_{k−2}|_j / dt²
+    # max_j (peak |Δu_j|/dt) / a_j of the plant (≤ 1: within its limits; nan: no limits)
+    peak_accel_ratio: float = math.nan
 
     @property
     def constructed_tick_ms(self) -> dict:
@@ -147,7 +159,9 @@ class TrialResult:
                 "ticks": self.ticks, "tick_ms": self.tick_ms,
                 "fast_path_share": self.fast_path_share, "fallbacks": self.fallbacks,
                 "stage_ms_median": self.stage_ms, "replans": self.replans,
-                "constructed_tick_ms": self.constructed_tick_ms}
+                "constructed_tick_ms": self.constructed_tick_ms,
+                "peak_accel": self.peak_accel, "peak_jerk": self.peak_jerk,
+                "peak_accel_ratio": self.peak_accel_ratio}
 
 
 class TrueClearance:
@@ -211,10 +225,12 @@ class _TrialLog:
     built_ms: list = field(default_factory=list)  # ticks that built a barrier
     cpu_ms: list = field(default_factory=list)  # the tick's CPU time (thread_time)
     stages: dict = field(default_factory=dict)
+    us: list = field(default_factory=list)  # the commands
     fast: int = 0
     fallbacks: int = 0
 
     def add(self, t: float, res, ms: float, cpu_ms: float, h_tick: float) -> None:
+        self.us.append(res.u)
         self.tick_ms.append(ms)
         self.cpu_ms.append(cpu_ms)
         if res.path == "constructed":
@@ -228,8 +244,19 @@ class _TrialLog:
         self.bs.append(res.barrier_value)
         self.paths.append(res.path)
 
+    def peaks(self, dt: float, acceleration: np.ndarray | None) -> tuple[float, float, float]:
+        """``(peak acceleration, peak jerk, peak acceleration / a)`` of the
+        commands (rad/s², rad/s³; from rest: two zero commands before the first)."""
+        if not self.us:
+            return math.nan, math.nan, math.nan
+        U = np.vstack([np.zeros((2, len(self.us[0]))), np.asarray(self.us)])
+        acc = np.abs(np.diff(U, axis=0)).max(axis=0) / dt
+        jerk = float(np.abs(np.diff(U, 2, axis=0)).max()) / dt ** 2
+        ratio = float(np.max(acc / acceleration)) if acceleration is not None else math.nan
+        return float(acc.max()), jerk, ratio
+
     def result(self, seed: int, min_h: float, reached_at: float | None, keep_trace: bool,
-               replans: int, cloud_stats) -> TrialResult:
+               replans: int, cloud_stats, peaks: tuple = (math.nan,) * 3) -> TrialResult:
         ticks, collided = len(self.tick_ms), min_h < 0.0
         trace = (TrialTrace(np.array(self.ts), np.array(self.hs), np.array(self.bs), self.paths)
                  if keep_trace else None)
@@ -238,11 +265,11 @@ class _TrialLog:
                            _stats(self.tick_ms), self.fast / ticks if ticks else 0.0,
                            int(self.fallbacks),
                            {key: float(np.median(v)) for key, v in self.stages.items()}, trace,
-                           replans, self.built_ms, cloud_stats, self.cpu_ms)
+                           replans, self.built_ms, cloud_stats, self.cpu_ms, *peaks)
 
 
 def _timed_step(filt: SafetyFilter, feed, q: np.ndarray, u_nom: np.ndarray,
-                t: float) -> tuple:
+                t: float, v_arm: np.ndarray | None = None) -> tuple:
     """One filter tick as the node runs it, with its wall and CPU time [ms]:
     the newest cloud first (a cloud run), zero until there is one.
 
@@ -257,7 +284,7 @@ def _timed_step(filt: SafetyFilter, feed, q: np.ndarray, u_nom: np.ndarray,
     if feed is not None and filt.cloud is None:
         res = filt.zero("waiting for the first cloud")  # the node's 'waiting'
     else:
-        res = filt.step(q, u_nom, t)
+        res = filt.step(q, u_nom, t) if v_arm is None else filt.step(q, u_nom, t, v_arm=v_arm)
     return res, (time.perf_counter() - c0) * 1e3, (time.thread_time() - cc0) * 1e3
 
 
@@ -280,14 +307,17 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
               follower: FollowerConfig | None = None, start_perturbation: float = 0.05,
               obstacle_perturbation: float = 0.005, check_rate: float = 1000.0,
               time_limit: float | None = None, keep_trace: bool = True,
-              truth_robot: Robot | None = None, cloud=None) -> tuple[TrialResult, list]:
+              truth_robot: Robot | None = None, cloud=None,
+              arm_acceleration: np.ndarray | None = None) -> tuple[TrialResult, list]:
     """One closed-loop trial. ``truth_robot`` (default ``robot``) is the model
     the true clearance is measured on: the exact meshes when the filter
     uses their hulls, so that "no collision" is about the real shape.
     ``cloud`` (:class:`.cloud.CloudOptions`): the filter sees no primitive
     obstacle, only the simulated camera's clouds (passthrough needs none).
     The true clearance of a tick is the minimum over ``ceil(check_rate·dt)``
-    equal sub-steps of ``q + u·s`` (``q̇ = u`` is constant over the tick)."""
+    equal sub-steps of ``q + u·s`` (``q̇ = u`` is constant over the tick), or,
+    with ``arm_acceleration`` (rad/s² per joint, robot order), of the lagging
+    plant's sub-steps (:func:`_lagged_tick`)."""
     q, sc = trial_world(robot, scene, seed, start_perturbation, obstacle_perturbation)
     waypoints = [scene_joint_order(robot, scene, w) for w in scene.waypoints]
     filt = SafetyFilter(robot, None if cloud is not None else sc, replace(config, seed=int(seed)))
@@ -306,15 +336,20 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
     limit = scene.time_limit if time_limit is None else time_limit
     max_ticks = int(math.ceil(limit / dt))
     log, min_h, reached_at = _TrialLog(), true_h(q, 0.0), None
+    v = np.zeros(robot.n)  # the lagging arm's velocity (arm_acceleration)
     for k in range(max_ticks):
         t = k * dt
         if fol.arrived(q):
             reached_at = t
             break
-        res, ms, cpu = _timed_step(filt, feed, q, fol.command(q, t), t)
-        h_tick = min(math.inf, *(true_h(q + res.u * (dt * s / sub), t + dt * s / sub)
-                                 for s in range(1, sub + 1)))
-        q = q + res.u * dt
+        res, ms, cpu = _timed_step(filt, feed, q, fol.command(q, t), t,
+                                   None if arm_acceleration is None else v)
+        if arm_acceleration is None:
+            h_tick = min(math.inf, *(true_h(q + res.u * (dt * s / sub), t + dt * s / sub)
+                                     for s in range(1, sub + 1)))
+            q = q + res.u * dt
+        else:
+            q, v, h_tick = _lagged_tick(q, v, res.u, arm_acceleration, dt, sub, t, true_h)
         min_h = min(min_h, h_tick)
         log.add(t, res, ms, cpu, h_tick)
     else:
@@ -322,7 +357,21 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
             reached_at = max_ticks * dt
     replans = sum(1 for r in fol.replans if np.any(r[1]))
     return (log.result(seed, min_h, reached_at, keep_trace, replans,
-                       feed.stats if feed is not None else None), log.tick_ms)
+                       feed.stats if feed is not None else None,
+                       log.peaks(dt, arm_acceleration)), log.tick_ms)
+
+
+def _lagged_tick(q: np.ndarray, v: np.ndarray, u: np.ndarray, a: np.ndarray, dt: float,
+                 sub: int, t: float, true_h) -> tuple[np.ndarray, np.ndarray, float]:
+    """One tick of the acceleration-limited plant commanded ``u``: ``sub``
+    steps ``h = dt/sub`` of ``v ← lagged_velocity(v, u, a, h)``, ``q ← q +
+    v·h``. Returns ``(q, v, min true clearance over the sub-steps)``."""
+    h, h_min = dt / sub, math.inf
+    for s in range(1, sub + 1):
+        v = lagged_velocity(v, u, a, h)
+        q = q + v * h
+        h_min = min(h_min, true_h(q, t + h * s))
+    return q, v, h_min
 
 
 def summarize(trials: Sequence[TrialResult], all_ticks: Sequence[float]) -> dict:
@@ -367,10 +416,23 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
               urdf: str | None = None, package_paths: Sequence[str] = (),
               follower: FollowerConfig | None = None, progress: bool = True,
               srdf: str | None = None, collision_geometry: str = "hull", cloud=None,
+              arm_acceleration: str | None = None, tell_filter: bool = True,
               **trial_kwargs) -> tuple[dict, list[TrialResult]]:
-    """K trials of one scene and method; returns (JSON dict, trial results)."""
+    """K trials of one scene and method; returns (JSON dict, trial results).
+
+    ``arm_acceleration``: the plant's acceleration limits (:func:`plant_limits`:
+    one value in rad/s², ``inf``, or a joint_limits.yaml file); with
+    ``tell_filter`` the filter is given the same limits (``acceleration``,
+    ``jerk``), else it keeps ``config``'s (the instant-velocity model when
+    none)."""
     scene, robot, truth, load_s = bench_world(scene_name, config, urdf, package_paths, srdf,
                                               collision_geometry)
+    plant = plant_limits(arm_acceleration, robot) if arm_acceleration is not None else None
+    if plant is not None and tell_filter and plant.limited:
+        config = replace(config, acceleration=tuple(plant.acceleration.tolist()),
+                         jerk=tuple(plant.jerk.tolist()) if plant.has_jerk else ()).validate()
+    if plant is not None:
+        trial_kwargs["arm_acceleration"] = plant.acceleration if plant.limited else None
     results, all_ticks = [], []
     seeds = [seed + i for i in range(trials)]
     it = seeds
@@ -389,6 +451,7 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
     summary["constructed_tick_ms_p99"] = (float(np.percentile(built, 99)) if built else math.nan)
     summary["constructed_ticks"] = len(built)
     summary["load_s"] = load_s
+    summary.update(_peaks_summary(results))
     out = {"scene": scene.name, "method": config.method, "robot": robot.source,
            "robot_name": robot.name,
            # what the filter checked: hulls of meshes, exact meshes, or the
@@ -400,6 +463,10 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
            "follower": {"replan": bool(follower is not None and follower.replan.enabled)},
            "samples": config.sample_count() if config.method == "sampled_cbf" else 0,
            "trials": [r.to_json() for r in results], "summary": summary}
+    if plant is not None:  # (a run without a plant limit keeps its JSON)
+        out["arm_acceleration"] = {"spec": str(arm_acceleration), "source": plant.source,
+                                   "acceleration": plant.acceleration.tolist(),
+                                   "jerk": plant.jerk.tolist(), "filter_told": bool(tell_filter)}
     if cloud is not None:  # (a primitives run's JSON stays what it was)
         from .cloud import stats_json
         out["obstacles"] = "cloud"
@@ -408,3 +475,31 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
         # no collision and the goal not reached: stopped in front of what blocks the way
         summary["stopped_safely"] = sum(not r.collided and not r.success for r in results)
     return out, results
+
+
+def plant_limits(spec: str | float, robot: Robot) -> AccelerationLimits:
+    """The bench plant's limits from ``spec``: a number (rad/s², every joint;
+    ``inf`` = the instant-velocity arm) or a MoveIt joint_limits.yaml file
+    (``package://`` allowed; every joint of ``robot`` must be in it).
+
+    Raises:
+        ValueError: one line naming the value or the file, joint and field.
+    """
+    text = str(spec).strip()
+    try:
+        value = float(text)
+    except ValueError:
+        return load_joint_limits(str(resolve_uri(text)), robot.joint_names)
+    if math.isinf(value) and value > 0:
+        return AccelerationLimits.none(robot.n)
+    return limits_from_values([value], robot.joint_names, "--arm-acceleration")
+
+
+def _peaks_summary(trials: Sequence[TrialResult]) -> dict:
+    """The largest peak commanded acceleration, jerk and acceleration / limit
+    over the trials (nan where none)."""
+    def top(name: str) -> float:
+        vals = [getattr(t, name) for t in trials if math.isfinite(getattr(t, name))]
+        return float(max(vals)) if vals else math.nan
+    return {"peak_accel": top("peak_accel"), "peak_jerk": top("peak_jerk"),
+            "peak_accel_ratio": top("peak_accel_ratio")}

@@ -33,7 +33,9 @@ def format_table(outs: list[dict]) -> str:
             f"{s['tick_ms_median']:.2f} | {s['tick_ms_p99']:.2f} | "
             f"{s['constructed_tick_ms_p99']:.2f} | {s['load_s']:.2f} | "
             f"{_ratio(s['tick_ms_median'], ref['tick_ms_median'])} | "
-            f"{_ratio(s['constructed_tick_ms_p99'], ref['constructed_tick_ms_p99'])} |")
+            f"{_ratio(s['constructed_tick_ms_p99'], ref['constructed_tick_ms_p99'])} | "
+            f"{s.get('tick_cpu_ms_p99', math.nan):.2f} | "
+            f"{_ratio(s.get('tick_cpu_ms_p99', math.nan), ref.get('tick_cpu_ms_p99', math.nan))} |")
     return "\n".join(rows)
 
 
@@ -78,3 +80,50 @@ def cloud_ratios(outs: list[dict]) -> list[str]:
                          f"{_ratio(s['tick_ms_p99'], ref['tick_ms_p99'])} "
                          f"({s['tick_ms_p99']:.2f} / {ref['tick_ms_p99']:.2f} ms)" + _cpu_ratio(s, ref))
     return lines
+
+
+def _arm(o: dict) -> str:
+    a = o.get("arm_acceleration")
+    if a is None:
+        return "-"
+    acc = [x for x in a["acceleration"] if math.isfinite(x)]
+    if not acc:
+        return "inf"
+    return f"{min(acc):g}" if min(acc) == max(acc) else f"{min(acc):g}-{max(acc):g} ({a['spec']})"
+
+
+def _time_to_goal(o: dict) -> str:
+    ttg = sorted(t["time_to_goal_s"] for t in o["trials"] if t["success"])
+    return f"{ttg[len(ttg) // 2]:.2f}" if ttg else "-"
+
+
+def accel_table(outs: list[dict]) -> str:
+    """Markdown of an ``--arm-acceleration`` run: scene, method, the arm's
+    limit ``A`` (rad/s²) and whether the filter was told it, success,
+    collisions, min clearance, median time to goal (successful trials), peak
+    commanded acceleration and its ratio to ``A``, peak jerk, and the
+    constructed-tick p99 (wall) and the tick's CPU-time p99, each with its
+    ratio to the first row's (same process)."""
+    ref = outs[0]["summary"]
+    head = ("| scene | method | replan | A (rad/s²) | filter told | success | collisions | "
+            "min clearance (mm) | time to goal (s, median) | peak accel (rad/s²) | "
+            "peak accel / A | peak jerk (rad/s³) | constructed p99 (ms) | "
+            "constructed p99 / ref | tick CPU p99 (ms) | CPU p99 / ref |")
+    rows = [head, "|" + "---|" * (head.count("|") - 1)]
+    for o in outs:
+        s, a = o["summary"], o.get("arm_acceleration") or {}
+        k = len(o["trials"])
+        ok = sum(t["success"] for t in o["trials"])
+        coll = sum(t["collided"] for t in o["trials"])
+        told = ("yes" if a.get("filter_told") else "no") if _arm(o) not in ("-", "inf") else "-"
+        ratio = s.get("peak_accel_ratio", math.nan)
+        rows.append(
+            f"| {o['scene']} | {o['method']} | {'yes' if o['follower']['replan'] else 'no'} | "
+            f"{_arm(o)} | {told} | {ok}/{k} | {coll}/{k} | {s['min_clearance_m'] * 1e3:.2f} | "
+            f"{_time_to_goal(o)} | {s['peak_accel']:.1f} | "
+            f"{f'{ratio:.2f}' if math.isfinite(ratio) else '-'} | {s['peak_jerk']:.0f} | "
+            f"{s['constructed_tick_ms_p99']:.2f} | "
+            f"{_ratio(s['constructed_tick_ms_p99'], ref['constructed_tick_ms_p99'])} | "
+            f"{s.get('tick_cpu_ms_p99', math.nan):.2f} | "
+            f"{_ratio(s.get('tick_cpu_ms_p99', math.nan), ref.get('tick_cpu_ms_p99', math.nan))} |")
+    return "\n".join(rows)
