@@ -146,3 +146,29 @@ def test_cloud_paired_by_path_counts_shares_and_medians(capsys):
     assert "75.0 %   2.000" in rows["fast (bound)"] and "100.0 %   1.000" in rows["fast (bound)"]
     assert rows["fast (bound)"].rstrip().endswith("2.00")
     assert "25.0 %   9.000" in rows["fallback"] and rows["fallback"].rstrip().endswith("nan")
+
+
+def test_bench_arm_acceleration_runs_the_lagging_arm_and_reports_its_peaks(tmp_path, capsys):
+    """``--arm-acceleration inf,2``: the first row commands steps no arm makes
+    (the instant model), the second stays within 2 rad/s² (the filter was
+    told, passthrough clips into the rate box); a joint_limits file is read
+    for the robot's joints."""
+    out = tmp_path / "r.json"
+    rc = main(["--scene", "window", "--method", "passthrough", "--trials", "1",
+               "--time-limit", "1", "--arm-acceleration", "inf,2", "--json", str(out),
+               "--no-progress"])
+    assert rc == 0
+    inf, two = json.loads(out.read_text())
+    assert inf["summary"]["peak_accel"] > 10.0 and two["summary"]["peak_accel"] <= 2.0 + 1e-9
+    assert two["summary"]["peak_accel_ratio"] <= 1.0 + 1e-9
+    assert two["arm_acceleration"]["filter_told"] and two["config"]["acceleration"] == [2.0] * 7
+    assert inf["config"]["acceleration"] == []  # the instant-velocity model: nothing to tell
+    table = [l for l in capsys.readouterr().out.splitlines() if l.startswith("| window")]
+    assert len(table) == 2 and "| 2 | yes |" in table[1]
+    rc = main(["--scene", "window", "--method", "passthrough", "--trials", "1", "--time-limit",
+               "0.2", "--arm-acceleration", "config/gen3_joint_limits.yaml", "--filter-limits",
+               "none", "--json", str(out), "--no-progress"])
+    d = json.loads(out.read_text())
+    assert rc == 0 and d["arm_acceleration"]["acceleration"] == [8.6] * 7
+    assert not d["arm_acceleration"]["filter_told"] and d["config"]["acceleration"] == []
+    assert d["summary"]["peak_accel_ratio"] > 1.0  # not told: it commands what the arm cannot

@@ -451,7 +451,8 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
     summary["constructed_tick_ms_p99"] = (float(np.percentile(built, 99)) if built else math.nan)
     summary["constructed_ticks"] = len(built)
     summary["load_s"] = load_s
-    summary.update(_peaks_summary(results))
+    if plant is not None:  # (a run without a plant limit keeps its JSON)
+        summary.update(_peaks_summary(results))
     out = {"scene": scene.name, "method": config.method, "robot": robot.source,
            "robot_name": robot.name,
            # what the filter checked: hulls of meshes, exact meshes, or the
@@ -463,7 +464,7 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
            "follower": {"replan": bool(follower is not None and follower.replan.enabled)},
            "samples": config.sample_count() if config.method == "sampled_cbf" else 0,
            "trials": [r.to_json() for r in results], "summary": summary}
-    if plant is not None:  # (a run without a plant limit keeps its JSON)
+    if plant is not None:
         out["arm_acceleration"] = {"spec": str(arm_acceleration), "source": plant.source,
                                    "acceleration": plant.acceleration.tolist(),
                                    "jerk": plant.jerk.tolist(), "filter_told": bool(tell_filter)}

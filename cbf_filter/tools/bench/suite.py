@@ -33,9 +33,7 @@ def format_table(outs: list[dict]) -> str:
             f"{s['tick_ms_median']:.2f} | {s['tick_ms_p99']:.2f} | "
             f"{s['constructed_tick_ms_p99']:.2f} | {s['load_s']:.2f} | "
             f"{_ratio(s['tick_ms_median'], ref['tick_ms_median'])} | "
-            f"{_ratio(s['constructed_tick_ms_p99'], ref['constructed_tick_ms_p99'])} | "
-            f"{s.get('tick_cpu_ms_p99', math.nan):.2f} | "
-            f"{_ratio(s.get('tick_cpu_ms_p99', math.nan), ref.get('tick_cpu_ms_p99', math.nan))} |")
+            f"{_ratio(s['constructed_tick_ms_p99'], ref['constructed_tick_ms_p99'])} |")
     return "\n".join(rows)
 
 
