@@ -4,7 +4,6 @@ within ``a·dt`` of the executed velocity on every path, the command's travel
 braking fallback, and a lagging closed loop that collides when the filter
 assumes instant velocity changes and does not when it is told the limits."""
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,24 +11,11 @@ import pytest
 from cbf_filter.core.command import ValidityProfile, hermite_sample, verified_travel
 from cbf_filter.core.distance import DistanceModel
 from cbf_filter.core.limits import AccelerationLimits, lagged_velocity
-from cbf_filter.core.robot import Robot
 from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
-from cbf_filter.core.scene import load_scene
 
-ROOT = Path(__file__).resolve().parent.parent
-Q0 = np.array([0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57])
-Q1 = np.array([0.9, 0.6, 3.14, -1.8, 0.0, 0.96, 1.57])
+from test_filter import Q0, Q1, one_ball, robot  # noqa: F401 (fixtures)
+
 DT, H = 0.01, 0.001  # the filter's period, the plant's step
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return Robot.from_file(ROOT / "urdf" / "gen3.urdf")
-
-
-@pytest.fixture(scope="module")
-def one_ball():
-    return load_scene(ROOT / "config" / "scenes" / "one_ball.yaml")
 
 
 def _lagging_loop(robot, scene, cfg, a, ticks=400, deadline_every=0):
