@@ -148,6 +148,7 @@ class TrialResult:
     peak_jerk: float = math.nan  # rad/s³: max_j,k |u_k − 2u_{k−1} + u_{k−2}|_j / dt²
     # max_j (peak |Δu_j|/dt) / a_j of the plant (≤ 1: within its limits; nan: no limits)
     peak_accel_ratio: float = math.nan
+    constructed_cpu_ms: list = field(default_factory=list, repr=False)  # their CPU time
 
     @property
     def constructed_tick_ms(self) -> dict:
@@ -223,6 +224,7 @@ class _TrialLog:
     paths: list = field(default_factory=list)
     tick_ms: list = field(default_factory=list)
     built_ms: list = field(default_factory=list)  # ticks that built a barrier
+    built_cpu_ms: list = field(default_factory=list)  # their CPU time (thread_time)
     cpu_ms: list = field(default_factory=list)  # the tick's CPU time (thread_time)
     stages: dict = field(default_factory=dict)
     us: list = field(default_factory=list)  # the commands
@@ -235,6 +237,7 @@ class _TrialLog:
         self.cpu_ms.append(cpu_ms)
         if res.path == "constructed":
             self.built_ms.append(ms)
+            self.built_cpu_ms.append(cpu_ms)
         for key, v in res.times.items():
             self.stages.setdefault(key, []).append(v)
         self.fast += res.path == "fast"
@@ -265,7 +268,8 @@ class _TrialLog:
                            _stats(self.tick_ms), self.fast / ticks if ticks else 0.0,
                            int(self.fallbacks),
                            {key: float(np.median(v)) for key, v in self.stages.items()}, trace,
-                           replans, self.built_ms, cloud_stats, self.cpu_ms, *peaks)
+                           replans, self.built_ms, cloud_stats, self.cpu_ms, *peaks,
+                           self.built_cpu_ms)
 
 
 def _timed_step(filt: SafetyFilter, feed, q: np.ndarray, u_nom: np.ndarray,
@@ -453,6 +457,8 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
     summary["load_s"] = load_s
     if plant is not None:  # (a run without a plant limit keeps its JSON)
         summary.update(_peaks_summary(results))
+        cpu = [t for r in results for t in r.constructed_cpu_ms]
+        summary["constructed_tick_cpu_ms_p99"] = float(np.percentile(cpu, 99)) if cpu else math.nan
     out = {"scene": scene.name, "method": config.method, "robot": robot.source,
            "robot_name": robot.name,
            # what the filter checked: hulls of meshes, exact meshes, or the

@@ -95,18 +95,23 @@ def _time_to_goal(o: dict) -> str:
     return f"{ttg[len(ttg) // 2]:.2f}" if ttg else "-"
 
 
+#: The summary's constructed-tick CPU-time p99 (ms; runs with a plant limit).
+CPU = "constructed_tick_cpu_ms_p99"
+
+
 def accel_table(outs: list[dict]) -> str:
     """Markdown of an ``--arm-acceleration`` run: scene, method, the arm's
     limit ``A`` (rad/s²) and whether the filter was told it, success,
     collisions, min clearance, median time to goal (successful trials), peak
     commanded acceleration and its ratio to ``A``, peak jerk, and the
-    constructed-tick p99 (wall) and the tick's CPU-time p99, each with its
-    ratio to the first row's (same process)."""
+    constructed-tick p99, wall and CPU time (``time.thread_time``: what a
+    busy neighbour adds stays out of it), each with its ratio to the first
+    row's (same process)."""
     ref = outs[0]["summary"]
     head = ("| scene | method | replan | A (rad/s²) | filter told | success | collisions | "
             "min clearance (mm) | time to goal (s, median) | peak accel (rad/s²) | "
             "peak accel / A | peak jerk (rad/s³) | constructed p99 (ms) | "
-            "constructed p99 / ref | tick CPU p99 (ms) | CPU p99 / ref |")
+            "constructed p99 / ref | constructed CPU p99 (ms) | CPU p99 / ref |")
     rows = [head, "|" + "---|" * (head.count("|") - 1)]
     for o in outs:
         s, a = o["summary"], o.get("arm_acceleration") or {}
@@ -122,6 +127,5 @@ def accel_table(outs: list[dict]) -> str:
             f"{f'{ratio:.2f}' if math.isfinite(ratio) else '-'} | {s['peak_jerk']:.0f} | "
             f"{s['constructed_tick_ms_p99']:.2f} | "
             f"{_ratio(s['constructed_tick_ms_p99'], ref['constructed_tick_ms_p99'])} | "
-            f"{s.get('tick_cpu_ms_p99', math.nan):.2f} | "
-            f"{_ratio(s.get('tick_cpu_ms_p99', math.nan), ref.get('tick_cpu_ms_p99', math.nan))} |")
+            f"{s.get(CPU, math.nan):.2f} | {_ratio(s.get(CPU, math.nan), ref.get(CPU, math.nan))} |")
     return "\n".join(rows)
