@@ -116,3 +116,17 @@ def test_realtime_soak_with_busy_processes_beside_it(load):
     assert r["nan_outputs"] == 0 and r["over_limit_outputs"] == 0
     assert rt["validity_s"] == 0.015 and rt["late_ticks"] >= 0
     assert sum(r["paths"].values()) == 600
+
+
+def test_soak_on_an_arm_with_acceleration_limits():
+    """``arm_acceleration``: the lagging arm, the filter told; garbage and
+    fallbacks brake (not counted as leaked), every command within a·dt of the
+    arm's velocity, no collision. The same arm with the filter not told
+    gets commands it cannot execute."""
+    opt = dict(ticks=400, samples=SAMPLES, seed=7, progress=False, arm_acceleration="5")
+    r = run_soak(SoakOptions(**opt, bad_rate=0.02))
+    assert r["ok"] and r["filter_told"] and r["over_acceleration_outputs"] == 0
+    assert r["peak_accel"] <= 5.0 * (1 + 1e-9) and r["garbage_injected"] > 0
+    assert r["paths"].get("fallback", 0) > 0 and r["garbage_leaked"] == 0
+    blind = run_soak(SoakOptions(**opt, filter_limits="none", bad_rate=0.0))
+    assert not blind["filter_told"] and blind["peak_accel"] > 10.0

@@ -41,6 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cbf_filter.core.limits import lagged_velocity
+
 from .realtime_arm import RealTime, segment_truth
 from .robot_args import add_robot_args
 from .soak_report import MemoryTrace, Tally, build_report
@@ -202,6 +204,9 @@ class SoakOptions:
     package_path: list = field(default_factory=list)
     realtime: bool = False  # ticks paced on the wall clock; the arm follows each command's profile
     load: int = 0  # busy processes beside the run (main() runs them)
+    # the arm's acceleration limits (rad/s², inf or a joint_limits.yaml; None: the instant arm)
+    arm_acceleration: str | None = None
+    filter_limits: str = "same"  # same: the filter is told the arm's limits; none: not
 
 
 @dataclass
@@ -316,6 +321,9 @@ class _SoakRun:
         cfg = self.cfg = FilterConfig(**{**dict(method=opt.method, samples=opt.samples,
                                                 rate_hz=opt.rate_hz, seed=opt.seed,
                                                 fallback=opt.fallback), **opt.config})
+        self.plant = _Plant.for_options(opt, robot, cfg)
+        if self.plant is not None and self.plant.told:
+            cfg = self.cfg = self.plant.told
         self.filt = SafetyFilter(robot, scene, cfg)
         self.dt, self.vmax = cfg.dt, self.filt.vmax
         truth = self.truth = Truth(robot, scene)
@@ -349,15 +357,19 @@ class _SoakRun:
         if clock is not None:
             q = clock.before_step(q, t)
         t0 = time.perf_counter()
-        res = self.filt.step(q, u_nom, t)
+        plant = self.plant
+        res = self.filt.step(q, u_nom, t) if plant is None else \
+            self.filt.step(q, u_nom, t, v_arm=plant.v)
         self.tick_ms[k] = (time.perf_counter() - t0) * 1e3
-        u = tally.output(res, bad, self.vmax)
+        u = tally.output(res, bad, self.vmax, self.filt.stop("").u)
         if clock is not None:  # stamped t + D (zero if late); the filter's plan gets it
             u = clock.send(u)
             self.filt.record_command(u, t)
         # -- ground truth along the segment (robot and obstacles moving)
         truth.sync(t)
-        if clock is None:  # simulated time: the command acts for exactly dt
+        if plant is not None:  # the lagging arm, checked at each of its 1 kHz steps
+            q_end, h_seg, seg_pair = plant.tick(q, u, t, dt, truth)
+        elif clock is None:  # simulated time: the command acts for exactly dt
             h_seg, seg_pair = segment_truth(truth.model, truth.placer, q, u * dt, t, dt,
                                             opt.substeps)
         else:  # real time: the motion since the last check, under the commands that ran
@@ -369,7 +381,10 @@ class _SoakRun:
                                res.closest.label if res.closest else "",
                                float(np.linalg.norm(u)), float(np.linalg.norm(u_nom))
                                if u_nom.shape == (self.robot.n,) else math.nan))
-        q = q + u * dt if clock is None else clock.after_step(q, u, truth.placer)
+        if plant is not None:
+            q = q_end
+        else:
+            q = q + u * dt if clock is None else clock.after_step(q, u, truth.placer)
         if np.any(q < self.lower - 1e-9) or np.any(q > self.upper + 1e-9):
             tally.counts["position_limit_ticks"] += 1
         self.q = q
@@ -406,8 +421,67 @@ def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dic
         bar.update(opt.ticks - bar.n)
         bar.close()
     memory.sample(opt.ticks)
-    return build_report(opt, str(scene_path(opt.scene)), run.filt, tally, memory, run.tick_ms,
-                        wall, run.warmup, clock.report() if clock is not None else None)
+    report = build_report(opt, str(scene_path(opt.scene)), run.filt, tally, memory, run.tick_ms,
+                          wall, run.warmup, clock.report() if clock is not None else None)
+    if run.plant is not None:
+        report.update(run.plant.report())
+        report["ok"] = report["ok"] and report["over_acceleration_outputs"] == 0
+    return report
+
+
+class _Plant:
+    """The soak's arm with acceleration limits ``a`` (``--arm-acceleration``):
+    per tick, 1 kHz steps of ``v ← lagged_velocity(v, u, a, h)``, ``q ← q +
+    v·h``, the truth at each; it counts commands beyond ``a·dt`` of the
+    velocity the arm had (``over_acceleration_outputs``, must be 0 when the
+    filter is told) and the peak commanded acceleration and jerk."""
+
+    rate_hz = 1000.0
+
+    def __init__(self, limits, told) -> None:
+        self.limits, self.told = limits, told  # told: the filter's config with the limits, or None
+        n = limits.n
+        self.v, self.u1, self.u2 = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.peak_accel, self.peak_jerk, self.over = 0.0, 0.0, 0
+
+    @classmethod
+    def for_options(cls, opt: SoakOptions, robot, cfg) -> "_Plant | None":
+        if opt.arm_acceleration is None:
+            return None
+        if opt.realtime:
+            raise ValueError("--arm-acceleration: simulated time only (not with --realtime)")
+        from .bench.runner import plant_limits
+        lim = plant_limits(opt.arm_acceleration, robot)
+        told = None
+        if opt.filter_limits == "same" and lim.limited:
+            told = replace(cfg, acceleration=tuple(lim.acceleration.tolist()),
+                           jerk=tuple(lim.jerk.tolist()) if lim.has_jerk else ())
+        return cls(lim, told)
+
+    def tick(self, q: np.ndarray, u: np.ndarray, t: float, dt: float, truth):
+        """The arm under command ``u`` for ``dt``: ``(q, min true h, its pair)``."""
+        a = self.limits.acceleration
+        if self.told is not None and np.any(np.abs(u - self.v) > a * dt * (1 + 1e-9) + 1e-12):
+            self.over += 1
+        self.peak_accel = max(self.peak_accel, float(np.max(np.abs(u - self.u1))) / dt)
+        self.peak_jerk = max(self.peak_jerk,
+                             float(np.max(np.abs(u - 2 * self.u1 + self.u2))) / dt ** 2)
+        self.u2, self.u1 = self.u1, u
+        steps = max(1, round(dt * self.rate_hz))
+        h, h_min, pair = dt / steps, math.inf, None
+        for i in range(steps):
+            self.v = lagged_velocity(self.v, u, a, h)
+            hs, p = segment_truth(truth.model, truth.placer, q, self.v * h, t + i * h, h, 1)
+            q = q + self.v * h
+            if hs < h_min:
+                h_min, pair = hs, p
+        return q, h_min, pair
+
+    def report(self) -> dict:
+        a = self.limits.acceleration
+        return {"arm_acceleration": a.tolist(), "filter_told": self.told is not None,
+                "over_acceleration_outputs": self.over, "peak_accel": self.peak_accel,
+                "peak_jerk": self.peak_jerk}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -445,6 +519,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pace the ticks on the wall clock (the arm executes each command from "
                         "its publication to the next, along its validity profile); the filter "
                         "then gets command_validity 1.5 periods and tick_budget 0.6 unless --set")
+    p.add_argument("--arm-acceleration", default=None,
+                   help="the arm limits each joint's acceleration: rad/s², inf or a "
+                        "joint_limits.yaml (a 1 kHz lagging plant; the filter is told)")
+    p.add_argument("--filter-limits", default="same", choices=("same", "none"),
+                   help="--arm-acceleration: tell the filter the arm's limits or not")
     from .load import add_load_arg
     add_load_arg(p)
     add_robot_args(p)
@@ -481,6 +560,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{PROG}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     print(format_report(report))
+    if "peak_accel" in report:
+        print(f"  arm acceleration: filter told {report['filter_told']}, commands beyond a·dt "
+              f"{report['over_acceleration_outputs']}, peak commanded acceleration "
+              f"{report['peak_accel']:.2f} rad/s², jerk {report['peak_jerk']:.0f} rad/s³")
     if json_out:
         Path(json_out).parent.mkdir(parents=True, exist_ok=True)
         Path(json_out).write_text(json.dumps(report, indent=2) + "\n")

@@ -87,10 +87,13 @@ class Tally:
     h_min_true: float = math.inf
     h_min_tick: int = -1
 
-    def output(self, res, bad: str | None, vmax: np.ndarray) -> np.ndarray:
+    def output(self, res, bad: str | None, vmax: np.ndarray,
+               stop: np.ndarray | None = None) -> np.ndarray:
         """Count the tick's answer ``res`` (a ``FilterResult``; ``bad``: the kind
-        of garbage given as the nominal, or None); returns the command the arm
-        executes (zero for a non-finite one)."""
+        of garbage given as the nominal, or None; ``stop``: the filter's
+        fallback command for the tick, zero when not given or without
+        acceleration limits, the braking step with them); returns the command
+        the arm executes (zero for a non-finite one)."""
         n = len(vmax)
         u = res.u
         self.paths[res.path] += 1
@@ -102,7 +105,8 @@ class Tally:
             u = np.zeros(n)
         elif np.any(np.abs(u) > vmax * (1 + 1e-9)):
             self.counts["over_limit_outputs"] += 1
-        if bad not in (None, "huge") and not np.array_equal(u, np.zeros(n)):
+        if bad not in (None, "huge") and not np.array_equal(u, np.zeros(n) if stop is None
+                                                            else stop):
             # (a finite 1e308 is a valid command to the core: it is filtered and clipped)
             self.counts["garbage_leaked"] += 1
         return u
