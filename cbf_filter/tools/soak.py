@@ -41,8 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cbf_filter.core.limits import lagged_velocity
-
+from .lagging_arm import SoakPlant
 from .realtime_arm import RealTime, segment_truth
 from .robot_args import add_robot_args
 from .soak_report import MemoryTrace, Tally, build_report
@@ -321,7 +320,8 @@ class _SoakRun:
         cfg = self.cfg = FilterConfig(**{**dict(method=opt.method, samples=opt.samples,
                                                 rate_hz=opt.rate_hz, seed=opt.seed,
                                                 fallback=opt.fallback), **opt.config})
-        self.plant = _Plant.for_options(opt, robot, cfg)
+        self.plant = SoakPlant.for_options(opt.arm_acceleration, opt.filter_limits == "same",
+                                            opt.realtime, robot, cfg)
         if self.plant is not None and self.plant.told:
             cfg = self.cfg = self.plant.told
         self.filt = SafetyFilter(robot, scene, cfg)
@@ -427,61 +427,6 @@ def run_soak(opt: SoakOptions, out=sys.stderr, trace: list | None = None) -> dic
         report.update(run.plant.report())
         report["ok"] = report["ok"] and report["over_acceleration_outputs"] == 0
     return report
-
-
-class _Plant:
-    """The soak's arm with acceleration limits ``a`` (``--arm-acceleration``):
-    per tick, 1 kHz steps of ``v ← lagged_velocity(v, u, a, h)``, ``q ← q +
-    v·h``, the truth at each; it counts commands beyond ``a·dt`` of the
-    velocity the arm had (``over_acceleration_outputs``, must be 0 when the
-    filter is told) and the peak commanded acceleration and jerk."""
-
-    rate_hz = 1000.0
-
-    def __init__(self, limits, told) -> None:
-        self.limits, self.told = limits, told  # told: the filter's config with the limits, or None
-        n = limits.n
-        self.v, self.u1, self.u2 = np.zeros(n), np.zeros(n), np.zeros(n)
-        self.peak_accel, self.peak_jerk, self.over = 0.0, 0.0, 0
-
-    @classmethod
-    def for_options(cls, opt: SoakOptions, robot, cfg) -> "_Plant | None":
-        if opt.arm_acceleration is None:
-            return None
-        if opt.realtime:
-            raise ValueError("--arm-acceleration: simulated time only (not with --realtime)")
-        from .bench.runner import plant_limits
-        lim = plant_limits(opt.arm_acceleration, robot)
-        told = None
-        if opt.filter_limits == "same" and lim.limited:
-            told = replace(cfg, acceleration=tuple(lim.acceleration.tolist()),
-                           jerk=tuple(lim.jerk.tolist()) if lim.has_jerk else ())
-        return cls(lim, told)
-
-    def tick(self, q: np.ndarray, u: np.ndarray, t: float, dt: float, truth):
-        """The arm under command ``u`` for ``dt``: ``(q, min true h, its pair)``."""
-        a = self.limits.acceleration
-        if self.told is not None and np.any(np.abs(u - self.v) > a * dt * (1 + 1e-9) + 1e-12):
-            self.over += 1
-        self.peak_accel = max(self.peak_accel, float(np.max(np.abs(u - self.u1))) / dt)
-        self.peak_jerk = max(self.peak_jerk,
-                             float(np.max(np.abs(u - 2 * self.u1 + self.u2))) / dt ** 2)
-        self.u2, self.u1 = self.u1, u
-        steps = max(1, round(dt * self.rate_hz))
-        h, h_min, pair = dt / steps, math.inf, None
-        for i in range(steps):
-            self.v = lagged_velocity(self.v, u, a, h)
-            hs, p = segment_truth(truth.model, truth.placer, q, self.v * h, t + i * h, h, 1)
-            q = q + self.v * h
-            if hs < h_min:
-                h_min, pair = hs, p
-        return q, h_min, pair
-
-    def report(self) -> dict:
-        a = self.limits.acceleration
-        return {"arm_acceleration": a.tolist(), "filter_told": self.told is not None,
-                "over_acceleration_outputs": self.over, "peak_accel": self.peak_accel,
-                "peak_jerk": self.peak_jerk}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -13,8 +13,8 @@ runs. Per trial:
 * every tick (``dt = 1/rate``) the follower gives ``u_nom``, the filter
   returns ``u``, and ``q`` is integrated exactly (``q̇ = u`` is constant over
   the tick); with ``arm_acceleration`` (rad/s² per joint) the arm lags
-  instead: at ``check_rate`` (1 kHz) ``v ← v + clip(u − v, ±a·h)``, ``q ← q +
-  v·h`` (:func:`~cbf_filter.core.limits.lagged_velocity`), and the filter is
+  instead: at 1 kHz ``v ← v + clip(u − v, ±a·h)``, ``q ← q + v·h``
+  (:class:`~cbf_filter.tools.lagging_arm.LaggingArm`), and the filter is
   given ``v`` as the executed velocity;
 * the peak commanded acceleration ``max |u_k − u_{k−1}|/dt`` and jerk
   ``max |u_k − 2u_{k−1} + u_{k−2}|/dt²`` (the arm starts at rest), per joint
@@ -40,11 +40,11 @@ from typing import Sequence
 import numpy as np
 
 from cbf_filter.core.distance import DistanceModel
-from cbf_filter.core.limits import (AccelerationLimits, lagged_velocity, limits_from_values,
-                                    load_joint_limits)
+from cbf_filter.core.limits import AccelerationLimits, limits_from_values, load_joint_limits
 from cbf_filter.planner.follower import FollowerConfig, WaypointFollower
 from cbf_filter.core.paths import default_urdf, resolve_uri, scene_path
 from cbf_filter.planner.replan import RouteShifter
+from cbf_filter.tools.lagging_arm import CommandPeaks, LaggingArm
 from cbf_filter.core.description import DescriptionError, locate
 from cbf_filter.core.robot import Robot, RobotLoadError
 from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
@@ -227,12 +227,13 @@ class _TrialLog:
     built_cpu_ms: list = field(default_factory=list)  # their CPU time (thread_time)
     cpu_ms: list = field(default_factory=list)  # the tick's CPU time (thread_time)
     stages: dict = field(default_factory=dict)
-    us: list = field(default_factory=list)  # the commands
+    peaks: CommandPeaks | None = None  # the commands' peak acceleration and jerk
     fast: int = 0
     fallbacks: int = 0
 
     def add(self, t: float, res, ms: float, cpu_ms: float, h_tick: float) -> None:
-        self.us.append(res.u)
+        if self.peaks is not None:
+            self.peaks.add(res.u)
         self.tick_ms.append(ms)
         self.cpu_ms.append(cpu_ms)
         if res.path == "constructed":
@@ -247,19 +248,8 @@ class _TrialLog:
         self.bs.append(res.barrier_value)
         self.paths.append(res.path)
 
-    def peaks(self, dt: float, acceleration: np.ndarray | None) -> tuple[float, float, float]:
-        """``(peak acceleration, peak jerk, peak acceleration / a)`` of the
-        commands (rad/s², rad/s³; from rest: two zero commands before the first)."""
-        if not self.us:
-            return math.nan, math.nan, math.nan
-        U = np.vstack([np.zeros((2, len(self.us[0]))), np.asarray(self.us)])
-        acc = np.abs(np.diff(U, axis=0)).max(axis=0) / dt
-        jerk = float(np.abs(np.diff(U, 2, axis=0)).max()) / dt ** 2
-        ratio = float(np.max(acc / acceleration)) if acceleration is not None else math.nan
-        return float(acc.max()), jerk, ratio
-
     def result(self, seed: int, min_h: float, reached_at: float | None, keep_trace: bool,
-               replans: int, cloud_stats, peaks: tuple = (math.nan,) * 3) -> TrialResult:
+               replans: int, cloud_stats, peaks: tuple | None = None) -> TrialResult:
         ticks, collided = len(self.tick_ms), min_h < 0.0
         trace = (TrialTrace(np.array(self.ts), np.array(self.hs), np.array(self.bs), self.paths)
                  if keep_trace else None)
@@ -268,8 +258,8 @@ class _TrialLog:
                            _stats(self.tick_ms), self.fast / ticks if ticks else 0.0,
                            int(self.fallbacks),
                            {key: float(np.median(v)) for key, v in self.stages.items()}, trace,
-                           replans, self.built_ms, cloud_stats, self.cpu_ms, *peaks,
-                           self.built_cpu_ms)
+                           replans, self.built_ms, cloud_stats, self.cpu_ms,
+                           *(peaks or (math.nan,) * 3), self.built_cpu_ms)
 
 
 def _timed_step(filt: SafetyFilter, feed, q: np.ndarray, u_nom: np.ndarray,
@@ -321,7 +311,7 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
     The true clearance of a tick is the minimum over ``ceil(check_rate·dt)``
     equal sub-steps of ``q + u·s`` (``q̇ = u`` is constant over the tick), or,
     with ``arm_acceleration`` (rad/s² per joint, robot order), of the lagging
-    plant's sub-steps (:func:`_lagged_tick`)."""
+    arm's 1 kHz steps (:class:`~cbf_filter.tools.lagging_arm.LaggingArm`)."""
     q, sc = trial_world(robot, scene, seed, start_perturbation, obstacle_perturbation)
     waypoints = [scene_joint_order(robot, scene, w) for w in scene.waypoints]
     filt = SafetyFilter(robot, None if cloud is not None else sc, replace(config, seed=int(seed)))
@@ -339,21 +329,21 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
     sub = max(1, int(math.ceil(check_rate * dt)))
     limit = scene.time_limit if time_limit is None else time_limit
     max_ticks = int(math.ceil(limit / dt))
-    log, min_h, reached_at = _TrialLog(), true_h(q, 0.0), None
-    v = np.zeros(robot.n)  # the lagging arm's velocity (arm_acceleration)
+    log, min_h, reached_at = _TrialLog(peaks=CommandPeaks(robot.n, dt)), true_h(q, 0.0), None
+    arm = LaggingArm(arm_acceleration) if arm_acceleration is not None else None
     for k in range(max_ticks):
         t = k * dt
         if fol.arrived(q):
             reached_at = t
             break
         res, ms, cpu = _timed_step(filt, feed, q, fol.command(q, t), t,
-                                   None if arm_acceleration is None else v)
-        if arm_acceleration is None:
+                                   None if arm is None else arm.v)
+        if arm is None:
             h_tick = min(math.inf, *(true_h(q + res.u * (dt * s / sub), t + dt * s / sub)
                                      for s in range(1, sub + 1)))
             q = q + res.u * dt
         else:
-            q, v, h_tick = _lagged_tick(q, v, res.u, arm_acceleration, dt, sub, t, true_h)
+            q, h_tick, _ = arm.tick(q, res.u, t, dt, lambda x, s: (true_h(x, s), None))
         min_h = min(min_h, h_tick)
         log.add(t, res, ms, cpu, h_tick)
     else:
@@ -362,20 +352,7 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
     replans = sum(1 for r in fol.replans if np.any(r[1]))
     return (log.result(seed, min_h, reached_at, keep_trace, replans,
                        feed.stats if feed is not None else None,
-                       log.peaks(dt, arm_acceleration)), log.tick_ms)
-
-
-def _lagged_tick(q: np.ndarray, v: np.ndarray, u: np.ndarray, a: np.ndarray, dt: float,
-                 sub: int, t: float, true_h) -> tuple[np.ndarray, np.ndarray, float]:
-    """One tick of the acceleration-limited plant commanded ``u``: ``sub``
-    steps ``h = dt/sub`` of ``v ← lagged_velocity(v, u, a, h)``, ``q ← q +
-    v·h``. Returns ``(q, v, min true clearance over the sub-steps)``."""
-    h, h_min = dt / sub, math.inf
-    for s in range(1, sub + 1):
-        v = lagged_velocity(v, u, a, h)
-        q = q + v * h
-        h_min = min(h_min, true_h(q, t + h * s))
-    return q, v, h_min
+                       log.peaks.figures(arm_acceleration) if log.peaks else None), log.tick_ms)
 
 
 def summarize(trials: Sequence[TrialResult], all_ticks: Sequence[float]) -> dict:
