@@ -197,3 +197,22 @@ def test_the_tick_verifies_the_whole_stop_and_the_controller_hold(robot, one_bal
 def test_bad_limits_are_refused_naming_the_field(robot, bad, match):
     with pytest.raises(ValueError, match=match):
         SafetyFilter(robot, None, FilterConfig(**bad))
+
+
+def test_the_state_prediction_follows_the_lagging_arm_from_its_measured_velocity(robot):
+    """A state ``age`` old with velocity ``v`` measured, the arm commanded
+    ``u``: the filter starts from where the lagging plant is then (the 1 kHz
+    plant integrated), and centres the rate box on its velocity then."""
+    a, age = 2.0, 0.02
+    f = SafetyFilter(robot, None, FilterConfig(acceleration=(a,), method="passthrough"))
+    u = np.array([0.3, -0.2, 0.0, 0.1, 0.0, 0.0, 0.05])
+    f.record_command(u)
+    v = np.array([0.0, 0.0, 0.1, 0.1, -0.1, 0.0, 0.05])
+    q, vp = Q0.copy(), v.copy()
+    for _ in range(round(age / 1e-5)):  # the plant, finely
+        vp = lagged_velocity(vp, u, np.full(robot.n, a), 1e-5)
+        q = q + vp * 1e-5
+    assert np.allclose(f.predict(Q0, 0.0, age, v), q, atol=1e-6)
+    assert np.allclose(f.predict(Q0, 0.0, age), Q0 + u * age)  # not measured: the command's
+    r = f.step(Q0, np.full(robot.n, 5.0), 0.0, q_age=age, v_arm=v)
+    assert np.allclose(r.u, np.minimum(vp + a * DT, robot.velocity), atol=1e-6)

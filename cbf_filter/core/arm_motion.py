@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .command import ValidityProfile, verified_travel
-from .limits import AccelerationLimits
+from .limits import AccelerationLimits, lagged_travel, lagged_velocity
 
 if TYPE_CHECKING:
     from .config import FilterConfig
@@ -85,6 +85,20 @@ class ArmMotion:
         or a controller's hold (``controller_rate_hz``): False = the
         instant-velocity model, every tick as before limits existed."""
         return self.limits.limited or self.period > 0
+
+    def since_measurement(self, v_arm: np.ndarray | None, last: np.ndarray, age: float
+                          ) -> tuple[np.ndarray, np.ndarray | None]:
+        """``(v, Δq)``: the velocity the arm executes when the command starts,
+        and its displacement since the measurement, for a velocity ``v_arm``
+        measured ``age`` s ago while the arm was commanded ``last``: the
+        plant moves from ``v_arm`` toward ``last`` at the limits
+        (:func:`~.limits.lagged_velocity`, :func:`~.limits.lagged_travel`).
+        Without limits, a valid measurement or an age: ``(v_arm or last, None)``."""
+        v = executed_velocity(v_arm, last)
+        if v is last or not self.limits.limited or not (math.isfinite(age) and age > 0):
+            return v, None
+        a = self.limits.acceleration
+        return lagged_velocity(v, last, a, age), lagged_travel(v, last, a, age)
 
     def lag_margin(self, distance: DistanceModel) -> float:
         """How far (m) a lagging arm can be from the verified segment.

@@ -19,7 +19,8 @@ and states the motion they allow (:class:`AccelerationLimits`):
 * a joint at distance ``δ`` from its position limit can still stop in time
   when ``|u_j| ≤ √(2·a_j·δ)`` (:meth:`~AccelerationLimits.limit_speed`);
 * the plant: ``v ← v + clip(u − v, ±a·h)`` over a step ``h``
-  (:func:`lagged_velocity`, used by the mock arm and the bench).
+  (:func:`lagged_velocity`, used by the mock arm and the bench), and its
+  displacement over a time (:func:`lagged_travel`).
 
 A joint with no acceleration limit has ``a_j = inf``: for it every formula
 above reduces to the instant velocity change the filter assumed before.
@@ -147,6 +148,20 @@ def lagged_velocity(v: np.ndarray, u: np.ndarray, acceleration: np.ndarray, h: f
     v = np.asarray(v, dtype=float)
     step = np.asarray(acceleration, dtype=float) * float(h)
     return v + np.clip(np.asarray(u, dtype=float) - v, -step, step)
+
+
+def lagged_travel(v: np.ndarray, u: np.ndarray, acceleration: np.ndarray, t: float) -> np.ndarray:
+    """The displacement over ``t`` of the plant of :func:`lagged_velocity`
+    (``h → 0``) executing ``v`` and commanded ``u``: each joint moves toward
+    ``u_j`` at ``a_j`` for ``s_j = min(t, |u_j − v_j|/a_j)``, then at ``u_j``,
+    ``v_j·s_j + sign(u_j − v_j)·a_j·s_j²/2 + u_j·(t − s_j)`` (``a = inf``: ``u·t``)."""
+    v, u = np.asarray(v, dtype=float), np.asarray(u, dtype=float)
+    a = np.asarray(acceleration, dtype=float)
+    du = u - v
+    limited = np.isfinite(a)
+    s = np.where(limited, np.minimum(t, np.abs(du) / np.where(limited, a, 1.0)), 0.0)
+    ramp = np.where(limited, v * s + np.sign(du) * np.where(limited, a, 0.0) * s ** 2 / 2, 0.0)
+    return ramp + u * (t - s)
 
 
 def _positive(value: Any, where: str) -> float:

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .arm_motion import ArmMotion, executed_velocity
+from .arm_motion import ArmMotion
 from .command import CommandPlan, ValidityProfile
 from .config import FILTER_CHECKS, FilterConfig
 from .distance import DistanceModel, DistanceReport, ObstacleGeometry
@@ -246,11 +246,10 @@ class SafetyFilter:
                 deadline when the budget is 0). Past it, the method is cut
                 short and the tick answers with :meth:`deadline_command`.
                 ``-inf`` takes that answer at once (a replay of such a tick).
-            v_arm: the velocity the arm executes now (rad/s, e.g. joint_states
-                velocities) when measured; None (or not finite): the last
-                command sent (:attr:`last_command`). With acceleration limits
-                the command stays within ``a·dt`` of it per joint (the rate
-                box), and the fallback brakes from it (:meth:`stop`).
+            v_arm: the velocities measured with ``q`` (rad/s, joint_states);
+                None (or not finite): the last command (:attr:`last_command`).
+                With limits the command stays within ``a·dt`` of the arm's
+                velocity (the rate box), and the fallback brakes from it.
 
         Returns:
             The tick's :class:`FilterResult`: a finite command within the
@@ -259,11 +258,11 @@ class SafetyFilter:
             lag_margin`` clear.
         """
         t0 = time.perf_counter()
-        self._v_ref = executed_velocity(v_arm, self._u_last)
+        self._v_ref = self.motion.since_measurement(v_arm, self._u_last, q_age)[0]
         if deadline is None:
             budget = self.config.tick_budget * self.config.dt
             deadline = t0 + budget if budget > 0 else math.inf
-        res = self._step(q, u_nom, t, q_age, t0, horizon, deadline)
+        res = self._step(q, u_nom, t, q_age, t0, horizon, deadline, v_arm)
         self._u_last = res.u
         return res
 
@@ -294,7 +293,8 @@ class SafetyFilter:
             tau = self.limits.braking_time(self._u_last) if self.limits.limited else 0.0
             self.plan.push(t + self.config.start_delay, self._u_last, tau)
 
-    def predict(self, q: np.ndarray, t: float, q_age: float) -> np.ndarray:
+    def predict(self, q: np.ndarray, t: float, q_age: float,
+                v_arm: np.ndarray | None = None) -> np.ndarray:
         """The state the tick's command starts from (with ``predict_state``).
 
         With a plan (trajectory route): the measured state plus what the
@@ -302,12 +302,15 @@ class SafetyFilter:
         start ``t + D``, ``q + ∫ v`` over ``[t − q_age, t + D]``
         (:meth:`~.command.CommandPlan.predict`).
         Without: ``q + u_last·min(q_age, T)`` (the arm kept executing the
-        last velocity command, for no longer than it was valid).
+        last velocity command, for no longer than it was valid); with
+        acceleration limits and a measured ``v_arm``, the lagging arm's way
+        from ``v_arm`` toward ``u_last`` (:meth:`~.arm_motion.ArmMotion.since_measurement`).
 
         Args:
             q: measured joint positions (rad), ``q_age`` s old at ``t``.
             t: the tick's time (s).
             q_age: the measurement's age (s); nan: no prediction.
+            v_arm: the velocities measured with ``q`` (None: not measured).
         Returns:
             the joint positions (n,) the command is verified from.
         """
@@ -318,11 +321,13 @@ class SafetyFilter:
             return self.plan.predict(q, t - max(q_age, 0.0), t + self.config.start_delay)
         if q_age > 0:
             c_valid = self.config.command_validity > 0  # commands stop by their validity
-            return q + self._u_last * min(q_age, self.horizon if c_valid else 0.5)
+            age = min(q_age, self.horizon if c_valid else 0.5)
+            lag = self.motion.since_measurement(v_arm, self._u_last, age)[1]
+            return q + self._u_last * age if lag is None else q + lag
         return q
 
     def _step(self, q, u_nom, t: float, q_age: float, t0: float, horizon: float | None,
-              deadline: float) -> FilterResult:
+              deadline: float, v_arm: np.ndarray | None = None) -> FilterResult:
         n = self.robot.n
         q = np.asarray(q, dtype=float).reshape(-1)
         u_nom = np.asarray(u_nom, dtype=float).reshape(-1)
@@ -332,7 +337,7 @@ class SafetyFilter:
         if u_nom.shape != (n,) or not np.all(np.isfinite(u_nom)):
             self.count_fallback()
             return self.stop(f"invalid nominal command (need {n} finite values)")
-        q = self.predict(q, t, q_age)
+        q = self.predict(q, t, q_age, v_arm)
         if self.scene is not None and self.scene.version != self._scene_version:
             self.set_scene(self.scene)
         T = self.horizon
@@ -506,16 +511,10 @@ class SafetyFilter:
         return scaled
 
     def deadline_command(self, tick: TickInput) -> MethodOutput:
-        """The answer of a tick out of time: the nominal scaled (from the
-        braking step, with acceleration limits) until the Lipschitz bound
-        alone proves the whole segment clear (:func:`~.deadline.lipschitz_scaled`).
-
-        Args:
-            tick: the tick's input (``horizon`` is the verified segment ``S``).
-
-        Returns:
-            A command (path ``'deadline'``) within ``[tick.lo, tick.hi]``.
-        """
+        """The answer of a tick out of time (``tick.horizon`` = the segment
+        ``S``): the nominal scaled (from the braking step, with limits) until
+        the Lipschitz bound alone proves the segment clear; within ``[tick.lo,
+        tick.hi]`` (:func:`~.deadline.lipschitz_scaled`)."""
         u_b = np.clip(self.motion.brake(self._v_ref, self.vmax), tick.lo, tick.hi) \
             if self.limits.limited else None
         return lipschitz_scaled(self.distance, tick, u_b)
