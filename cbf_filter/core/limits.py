@@ -19,7 +19,8 @@ and states the motion they allow (:class:`AccelerationLimits`):
 * a joint at distance ``δ`` from its position limit can still stop in time
   when ``|u_j| ≤ √(2·a_j·δ)`` (:meth:`~AccelerationLimits.limit_speed`);
 * the plant: ``v ← v + clip(u − v, ±a·h)`` over a step ``h``
-  (:func:`lagged_velocity`, used by the mock arm and the bench).
+  (:func:`lagged_velocity`, used by the mock arm and the bench), and its
+  displacement over a time (:func:`lagged_travel`).
 
 A joint with no acceleration limit has ``a_j = inf``: for it every formula
 above reduces to the instant velocity change the filter assumed before.
@@ -122,14 +123,23 @@ class AccelerationLimits:
             return np.zeros_like(v)
         return v * (1.0 - dt / tau)
 
-    def limit_speed(self, distance: np.ndarray) -> np.ndarray:
-        """``√(2·a_j·δ_j)`` (rad/s): the largest speed toward a position limit
-        ``δ_j ≥ 0`` away from which joint ``j`` still stops before it
-        (``inf`` without a limit; 0 at or past the limit)."""
+    def limit_speed(self, distance: np.ndarray, hold: float = 0.0) -> np.ndarray:
+        """The largest speed toward a position limit ``δ_j ≥ 0`` away from
+        which joint ``j`` still stops before it, after holding the speed for
+        ``hold = H`` s: the root of ``u·H + u²/(2a) = δ``,
+        ``√((a·H)² + 2·a·δ) − a·H`` (``√(2·a_j·δ_j)`` for ``H = 0``; ``inf``
+        without a limit; 0 at or past the limit).
+
+        With ``H ≥ dt/2`` the bound is kept from tick to tick by the rate box:
+        from ``u`` at the bound, ``u − a·dt`` meets it again ``u·dt`` closer."""
         d = np.maximum(np.asarray(distance, dtype=float), 0.0)
+        a = self.acceleration
         with np.errstate(invalid="ignore"):  # inf·0 for an unlimited joint at its limit
-            out = np.sqrt(2.0 * self.acceleration * d)
-        return np.where(np.isfinite(self.acceleration), out, math.inf)
+            if hold > 0:
+                out = np.sqrt((a * hold) ** 2 + 2.0 * a * d) - a * hold
+            else:
+                out = np.sqrt(2.0 * a * d)
+        return np.where(np.isfinite(a), np.maximum(out, 0.0), math.inf)
 
 
 def lagged_velocity(v: np.ndarray, u: np.ndarray, acceleration: np.ndarray, h: float) -> np.ndarray:
@@ -138,6 +148,20 @@ def lagged_velocity(v: np.ndarray, u: np.ndarray, acceleration: np.ndarray, h: f
     v = np.asarray(v, dtype=float)
     step = np.asarray(acceleration, dtype=float) * float(h)
     return v + np.clip(np.asarray(u, dtype=float) - v, -step, step)
+
+
+def lagged_travel(v: np.ndarray, u: np.ndarray, acceleration: np.ndarray, t: float) -> np.ndarray:
+    """The displacement over ``t`` of the plant of :func:`lagged_velocity`
+    (``h → 0``) executing ``v`` and commanded ``u``: each joint moves toward
+    ``u_j`` at ``a_j`` for ``s_j = min(t, |u_j − v_j|/a_j)``, then at ``u_j``,
+    ``v_j·s_j + sign(u_j − v_j)·a_j·s_j²/2 + u_j·(t − s_j)`` (``a = inf``: ``u·t``)."""
+    v, u = np.asarray(v, dtype=float), np.asarray(u, dtype=float)
+    a = np.asarray(acceleration, dtype=float)
+    du = u - v
+    limited = np.isfinite(a)
+    s = np.where(limited, np.minimum(t, np.abs(du) / np.where(limited, a, 1.0)), 0.0)
+    ramp = np.where(limited, v * s + np.sign(du) * np.where(limited, a, 0.0) * s ** 2 / 2, 0.0)
+    return ramp + u * (t - s)
 
 
 def _positive(value: Any, where: str) -> float:

@@ -17,9 +17,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .arm_motion import ArmMotion
 from .command import CommandPlan, ValidityProfile
 from .config import FILTER_CHECKS, FilterConfig
 from .distance import DistanceModel, DistanceReport, ObstacleGeometry
+from .deadline import lipschitz_scaled
+from .limits import AccelerationLimits
 from .method_api import FilterResult, Method, MethodOutput, StepCertifier, TickInput
 from .methods import METHOD_CLASSES, LinearizedSDF
 from .qp import joint_bounds
@@ -51,6 +54,8 @@ class SafetyFilter:
         self.deadlines = 0
         self.cloud: CloudSnapshot | None = None  # in use (set_cloud)
         self.cloud_speed = 0.0
+        self.motion = ArmMotion(robot, self.config)
+        self._v_ref = np.zeros(robot.n)  # the velocity the tick's rate box is centred on
         self.set_scene(scene)
         self._build_method()
 
@@ -133,6 +138,18 @@ class SafetyFilter:
         reach = c.moving_clearance_time + c.dt * c.latency_factor
         dm.set_pair_offsets(np.array([speed.get(p.name_b, 0.0) * reach if p.kind == "obstacle"
                                       else 0.0 for p in dm.pairs]))
+        self.lag_margin = self.motion.lag_margin(dm)
+
+    @property
+    def limits(self) -> AccelerationLimits:
+        """The joints' acceleration (and jerk) limits the filter was told
+        (``config.acceleration``, ``jerk``; none when empty)."""
+        return self.motion.limits
+
+    @property
+    def accounts_stop(self) -> bool:
+        """:attr:`~.arm_motion.ArmMotion.accounts_stop`."""
+        return self.motion.accounts_stop
 
     def update_config(self, **changes: Any) -> None:
         """Change parameters (validated; effective from the next tick)."""
@@ -141,7 +158,8 @@ class SafetyFilter:
         if unknown:
             raise ValueError(f"{unknown[0]}: unknown filter parameter")
         new = replace(self.config, **changes).validate()
-        self.config = new
+        motion = ArmMotion(self.robot, new)  # (a count that does not fit the robot: refused)
+        self.config, self.motion = new, motion
         self._build_method()
 
     def _build_method(self) -> None:
@@ -168,14 +186,50 @@ class SafetyFilter:
             if c.command_validity > 0 else None
         self._apply_offsets()  # (they depend on dt and moving_clearance_time)
 
+    # ---------------------------------------------------- the command's motion
+    def velocity_expiry(self, u: np.ndarray, horizon: float | None = None) -> float:
+        """``T`` (s after the command's start): the expiry velocity command
+        ``u`` carries (:meth:`~.arm_motion.ArmMotion.velocity_expiry`);
+        ``horizon``: the tick's ``T`` when the caller gave one to :meth:`step`
+        (default :attr:`command_horizon`)."""
+        return self.motion.velocity_expiry(self.command_horizon if horizon is None else horizon)
+
+    @property
+    def command_horizon(self) -> float:
+        """``T`` of the routes: ``command_validity`` when set, else the
+        filter's horizon (never more than what a tick verifies)."""
+        c = self.config
+        return c.command_validity if c.command_validity > 0 else self.horizon
+
+    def validity_profile(self, u: np.ndarray, horizon: float | None = None) -> ValidityProfile:
+        """The trajectory the trajectory route sends for command ``u``
+        (:meth:`~.arm_motion.ArmMotion.profile`), held for ``T =``
+        :meth:`velocity_expiry`: exactly ``ValidityProfile(T, period)``
+        without limits."""
+        return self.motion.profile(u, self.velocity_expiry(u, horizon))
+
     # --------------------------------------------------------------- tick
     def zero(self, reason: str, h: float = math.nan) -> FilterResult:
         """The command that is safe by construction for the kinematic model."""
         return FilterResult(u=np.zeros(self.robot.n), path="fallback", reason=reason, h=h,
                             fallbacks=self.fallbacks)
 
+    def stop(self, reason: str, h: float = math.nan) -> FilterResult:
+        """The fallback command: zero without acceleration limits; with them
+        one period of the synchronised stop from the velocity the arm executes
+        (:meth:`~.arm_motion.ArmMotion.brake`), which stays on the segment the
+        previous tick verified (static obstacles; moving ones: the margins kept
+        for their travel until the stop)."""
+        if not self.limits.limited:
+            return self.zero(reason, h)
+        u = self.motion.brake(self._v_ref, self.vmax)
+        return FilterResult(u=u, path="fallback", h=h, fallbacks=self.fallbacks,
+                            reason=f"{reason}; braking at the acceleration limits along the "
+                                   f"verified path")
+
     def step(self, q: np.ndarray, u_nom: np.ndarray, t: float = 0.0, q_age: float = 0.0,
-             horizon: float | None = None, deadline: float | None = None) -> FilterResult:
+             horizon: float | None = None, deadline: float | None = None,
+             v_arm: np.ndarray | None = None) -> FilterResult:
         """One tick.
 
         Args:
@@ -192,15 +246,23 @@ class SafetyFilter:
                 deadline when the budget is 0). Past it, the method is cut
                 short and the tick answers with :meth:`deadline_command`.
                 ``-inf`` takes that answer at once (a replay of such a tick).
+            v_arm: the velocities measured with ``q`` (rad/s, joint_states);
+                None (or not finite): the last command (:attr:`last_command`).
+                With limits the command stays within ``a·dt`` of the arm's
+                velocity (the rate box), and the fallback brakes from it.
 
         Returns:
-            The tick's :class:`FilterResult`: a finite command within the limits.
+            The tick's :class:`FilterResult`: a finite command within the
+            velocity (and acceleration) limits, proven for ``q + u·s``, ``s ∈
+            [0, travel]`` (:func:`~.command.verified_travel`), ``margin +
+            lag_margin`` clear.
         """
         t0 = time.perf_counter()
+        self._v_ref = self.motion.since_measurement(v_arm, self._u_last, q_age)[0]
         if deadline is None:
             budget = self.config.tick_budget * self.config.dt
             deadline = t0 + budget if budget > 0 else math.inf
-        res = self._step(q, u_nom, t, q_age, t0, horizon, deadline)
+        res = self._step(q, u_nom, t, q_age, t0, horizon, deadline, v_arm)
         self._u_last = res.u
         return res
 
@@ -228,9 +290,11 @@ class SafetyFilter:
         """
         self._u_last = np.asarray(u, dtype=float).copy()
         if self.plan is not None and t is not None and math.isfinite(t):
-            self.plan.push(t + self.config.start_delay, self._u_last)
+            tau = self.limits.braking_time(self._u_last) if self.limits.limited else 0.0
+            self.plan.push(t + self.config.start_delay, self._u_last, tau)
 
-    def predict(self, q: np.ndarray, t: float, q_age: float) -> np.ndarray:
+    def predict(self, q: np.ndarray, t: float, q_age: float,
+                v_arm: np.ndarray | None = None) -> np.ndarray:
         """The state the tick's command starts from (with ``predict_state``).
 
         With a plan (trajectory route): the measured state plus what the
@@ -238,12 +302,15 @@ class SafetyFilter:
         start ``t + D``, ``q + ∫ v`` over ``[t − q_age, t + D]``
         (:meth:`~.command.CommandPlan.predict`).
         Without: ``q + u_last·min(q_age, T)`` (the arm kept executing the
-        last velocity command, for no longer than it was valid).
+        last velocity command, for no longer than it was valid); with
+        acceleration limits and a measured ``v_arm``, the lagging arm's way
+        from ``v_arm`` toward ``u_last`` (:meth:`~.arm_motion.ArmMotion.since_measurement`).
 
         Args:
             q: measured joint positions (rad), ``q_age`` s old at ``t``.
             t: the tick's time (s).
             q_age: the measurement's age (s); nan: no prediction.
+            v_arm: the velocities measured with ``q`` (None: not measured).
         Returns:
             the joint positions (n,) the command is verified from.
         """
@@ -254,21 +321,23 @@ class SafetyFilter:
             return self.plan.predict(q, t - max(q_age, 0.0), t + self.config.start_delay)
         if q_age > 0:
             c_valid = self.config.command_validity > 0  # commands stop by their validity
-            return q + self._u_last * min(q_age, self.horizon if c_valid else 0.5)
+            age = min(q_age, self.horizon if c_valid else 0.5)
+            lag = self.motion.since_measurement(v_arm, self._u_last, age)[1]
+            return q + self._u_last * age if lag is None else q + lag
         return q
 
     def _step(self, q, u_nom, t: float, q_age: float, t0: float, horizon: float | None,
-              deadline: float) -> FilterResult:
+              deadline: float, v_arm: np.ndarray | None = None) -> FilterResult:
         n = self.robot.n
         q = np.asarray(q, dtype=float).reshape(-1)
         u_nom = np.asarray(u_nom, dtype=float).reshape(-1)
         if q.shape != (n,) or not np.all(np.isfinite(q)):
             self.count_fallback()
-            return self.zero(f"invalid joint positions (need {n} finite values)")
+            return self.stop(f"invalid joint positions (need {n} finite values)")
         if u_nom.shape != (n,) or not np.all(np.isfinite(u_nom)):
             self.count_fallback()
-            return self.zero(f"invalid nominal command (need {n} finite values)")
-        q = self.predict(q, t, q_age)
+            return self.stop(f"invalid nominal command (need {n} finite values)")
+        q = self.predict(q, t, q_age, v_arm)
         if self.scene is not None and self.scene.version != self._scene_version:
             self.set_scene(self.scene)
         T = self.horizon
@@ -276,12 +345,19 @@ class SafetyFilter:
             T = min(horizon, 10.0 * self.horizon)
         d_now, closest = np.array([]), None
         try:
-            d_now, closest, d_center = self._tick_distances(q, t, T)
-            out = self._filter_tick(q, u_nom, t, T, d_center, deadline)
+            S, duration = self._tick_travel(q, T)
+            d_now, closest, d_center = self._tick_distances(q, t, duration)
+            out = self._filter_tick(q, u_nom, t, S, d_center, deadline)
         except Exception as exc:  # never let numerical trouble escape the control path
             out = MethodOutput(None, "failed", f"error: {type(exc).__name__}: {' '.join(str(exc).split())}")
-            d_now = np.array([])
-        return self._result(out, q, u_nom, T, d_now, closest, t0)
+            d_now, S = np.array([]), math.nan
+        return self._result(out, q, u_nom, T, d_now, closest, t0, S)
+
+    def _tick_travel(self, q: np.ndarray, T: float) -> tuple[float, float]:
+        """:meth:`~.arm_motion.ArmMotion.tick_travel` of the whole box; ``(T, T)`` without."""
+        if not self.accounts_stop:
+            return T, T
+        return self.motion.tick_travel(*self._bounds(q, self.vmax), T)
 
     def _tick_distances(self, q: np.ndarray, t: float, T: float
                         ) -> tuple[np.ndarray, DistanceReport | None, np.ndarray]:
@@ -335,7 +411,12 @@ class SafetyFilter:
                 scale = float(np.clip(min(scale, step / full), 0.02, 1.0))
         vmax = self.vmax * scale
         lo, hi = self._bounds(q, vmax)
-        radius = self.radius if (scale == 1.0 and T == self.horizon) else reachable_radius(vmax, T)
+        if self.accounts_stop:  # the box itself (rate box, braking speeds) over S
+            radius = max(float(np.linalg.norm(np.maximum(np.abs(lo), np.abs(hi)))) * T,
+                         1e-6 * self.radius)
+        else:
+            radius = self.radius if (scale == 1.0 and T == self.horizon) \
+                else reachable_radius(vmax, T)
         return scale, lo, hi, radius
 
     def _filter_tick(self, q: np.ndarray, u_nom: np.ndarray, t: float, T: float,
@@ -344,7 +425,9 @@ class SafetyFilter:
         recovery step when it has none and the fallback mode asks for one."""
         c = self.config
         scale, lo, hi, radius = self._input_set(q, u_nom, d_center, T)
-        margin = c.margin  # (moving obstacles: their travel is in the pair offsets)
+        # (moving obstacles: their travel is in the pair offsets; a lagging arm's
+        # distance from the segment: lag_margin)
+        margin = c.margin + self.lag_margin if self.lag_margin else c.margin
         tick = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center, t, deadline)
         out = MethodOutput(None, "deadline") if time.perf_counter() >= deadline \
             else self.method.compute(tick)
@@ -366,18 +449,22 @@ class SafetyFilter:
         return out
 
     def _result(self, out: MethodOutput, q: np.ndarray, u_nom: np.ndarray, T: float,
-                d_now: np.ndarray, closest: DistanceReport | None, t0: float) -> FilterResult:
-        """The tick's record: the command (zero when the method has none),
-        the counts, the clearance at ``q`` and the total time since ``t0``."""
+                d_now: np.ndarray, closest: DistanceReport | None, t0: float,
+                S: float = math.nan) -> FilterResult:
+        """The tick's record: the command (:meth:`stop` when the method has
+        none, or one the arm cannot execute), the counts, the clearance at
+        ``q`` and the total time since ``t0``."""
         h = math.inf if self.distance.pairs == [] else math.nan
         if d_now.size:
             h = float(np.min(d_now))
         else:
             closest = None
+        if out.u is not None and self.limits.limited and np.all(np.isfinite(out.u)):
+            out = self.motion.executable(out, self._v_ref)
         if out.u is None or not np.all(np.isfinite(out.u)):
             self.count_fallback()
-            res = self.zero(out.reason or "method failed", h)
-            path, u = "fallback", res.u
+            res = self.stop(out.reason or "method failed", h)
+            path, u, out.reason = "fallback", res.u, res.reason
         else:
             u = np.clip(out.u, -self.vmax, self.vmax)
             path = out.path
@@ -393,7 +480,7 @@ class SafetyFilter:
             risk_bound=out.risk_bound, times=times, closest=closest, fallbacks=self.fallbacks,
             modified=bool(not np.array_equal(u, u_nom)), barrier=out.barrier,
             end_h=out.end_h if path in ("fast", "constructed") else math.nan, q_used=q,
-            deadlines=self.deadlines, horizon=T)
+            deadlines=self.deadlines, horizon=T, travel=S if self.accounts_stop else T)
 
     def _deadline_answer(self, tick: TickInput) -> MethodOutput:
         """Out of time: the deadline command; with moving obstacles and
@@ -424,45 +511,24 @@ class SafetyFilter:
         return scaled
 
     def deadline_command(self, tick: TickInput) -> MethodOutput:
-        """The answer of a tick out of time: the nominal, scaled so that the
-        Lipschitz bound alone proves the whole step clear.
-
-        Every pair's distance moves by at most ``Σ_j ρ_pj |Δq_j|`` (see
-        :mod:`.distance`), so with ``u = s·clip(u_nom)`` every point of
-        ``q + u·[0, T]`` keeps ``d_p ≥ margin`` when
-        ``s·Σ_j ρ_pj |u_j| T ≤ d_p(q) − margin`` for every pair:
-        ``s = clip(min_p (d_p − margin) / (Σ_j ρ_pj |u_j| T), 0, 1)``. It
-        needs only the distances the tick computed first (microseconds), and
-        it is zero inside the margin. A replay gets the same command from the
-        same inputs, whenever the live tick ran out of time.
-
-        Args:
-            tick: the tick's input (``horizon`` is T).
-
-        Returns:
-            A command (path ``'deadline'``) within ``[tick.lo, tick.hi]``.
-        """
-        u = np.clip(tick.u_nom, tick.lo, tick.hi)
-        s = 1.0
-        dm = self.distance
-        if dm.pairs and np.any(u):
-            travel = dm.motion_bound(u * tick.horizon, np.arange(len(dm.pairs)))[0]
-            slack = tick.d_center - tick.margin
-            moving = travel > 0
-            if np.any(moving):
-                s = float(np.clip(np.min(slack[moving] / travel[moving]), 0.0, 1.0))
-        u = s * u
-        if np.any(u < tick.lo) or np.any(u > tick.hi):  # a state beyond a position limit
-            u, s = np.zeros_like(u), 0.0
-        return MethodOutput(u, "deadline", f"out of time (tick_budget): nominal x {s:.3f}, "
-                            f"clear over {tick.horizon * 1e3:.3g} ms by the Lipschitz bound")
+        """The answer of a tick out of time (``tick.horizon`` = the segment
+        ``S``): the nominal scaled (from the braking step, with limits) until
+        the Lipschitz bound alone proves the segment clear; within ``[tick.lo,
+        tick.hi]`` (:func:`~.deadline.lipschitz_scaled`)."""
+        u_b = np.clip(self.motion.brake(self._v_ref, self.vmax), tick.lo, tick.hi) \
+            if self.limits.limited else None
+        return lipschitz_scaled(self.distance, tick, u_b)
 
     def _bounds(self, q: np.ndarray, vmax: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The velocity box ``±vmax`` intersected with the position-limit barriers."""
+        """The velocity box ``±vmax`` intersected with the position-limit
+        barriers; with acceleration limits also the braking speeds and the
+        rate box (:meth:`~.arm_motion.ArmMotion.executable_box`)."""
         c = self.config
-        return joint_bounds(q, self.robot.lower + c.joint_limit_margin,
-                            self.robot.upper - c.joint_limit_margin, vmax,
-                            min(c.joint_limit_gain, c.rate_hz))
+        lower, upper = self.robot.lower + c.joint_limit_margin, self.robot.upper - c.joint_limit_margin
+        lo, hi = joint_bounds(q, lower, upper, vmax, min(c.joint_limit_gain, c.rate_hz))
+        if not self.limits.limited:
+            return lo, hi
+        return self.motion.executable_box(q, lo, hi, lower, upper, self._v_ref, self.horizon)
 
     def _worsens_penetration(self, q: np.ndarray, u: np.ndarray, d_center: np.ndarray) -> str:
         """In penetration the filter may only command what increases clearance
