@@ -20,7 +20,7 @@
 
 /**/controller_manager:
   ros__parameters:
-    update_rate: 100  # [Hz] int
+    update_rate: 100  # [Hz] int; the filter's controller_rate_hz (config/gen3_filter.yaml) is this
     joint_state_broadcaster:
       type: joint_state_broadcaster/JointStateBroadcaster
     forward_velocity_controller:

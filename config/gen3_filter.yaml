@@ -138,6 +138,7 @@
     execution_rate_hz: 10.0
     # Noise seed [0, 2.14748e+09]
     seed: 0
+    # arm_acceleration: [...]   # The arm's joint acceleration limits: one value or one per joint; empty = the robot's (joint_limits_file, acceleration_limits); [0.0] = none (the velocity changes at once) [rad/s^2] (an empty list cannot be written in a params file)
 
 /**/waypoint_follower:
   ros__parameters:
@@ -164,7 +165,7 @@
     timeout: 0.1
     # Publish the zero this long before a command's expiry (its wake-up and the transport to the controller; see docs/safety.md) [s] [0, 1]
     expiry_lead: 0.0
-    # Rate of the zero commands while no valid command is in force [Hz] [1, 1000]
+    # Rate of the braking and zero commands while no valid command is in force [Hz] [1, 1000]
     rate_hz: 100.0
     # Values per command; 0 = the number of joints, else the length of the first command (no zeros before it) [0, 1000]
     joint_count: 7
@@ -220,3 +221,9 @@
     collision_geometry: "hull"
     # Topic route: how long to wait for robot_description_semantic after the URDF, then go on without an SRDF [s] [0, 600]
     semantic_timeout: 2.0
+    # MoveIt joint_limits.yaml (file or package:// URI): each joint's max_acceleration (and max_jerk); empty = acceleration_limits, or none
+    joint_limits_file: "package://cbf_filter/config/gen3_joint_limits.yaml"
+    # acceleration_limits: [...]   # Joint acceleration limits: one value for every joint or one per joint (robot order); replaces the file's accelerations; empty = from joint_limits_file, or none (the guarantee then assumes instant velocity changes) [rad/s^2] (an empty list cannot be written in a params file)
+    # Update rate of the controller that executes the commands (the controller manager's update_rate): a joint_trajectory_controller samples a trajectory once per period and holds it; 0 = continuous [Hz] [0, 10000]
+    # (config/controllers_example.yaml: update_rate 100)
+    controller_rate_hz: 100.0

@@ -28,6 +28,15 @@ times relative to a trajectory's start are float seconds.
 
   Motion after the last point is *execution past the end*; zero by
   construction, and counted all the same (:class:`ExecutionCounts`).
+
+* An arm that **cannot change its velocity at once** (acceleration limits
+  ``a``, ``core.limits``) executes what its controller commands through
+  :func:`ramp_step`: the velocity moves toward the command at most at ``a``,
+  and the travel over the step is exact for that ramp. A controller that
+  runs at a finite rate (joint_trajectory_controller, forward command
+  controllers: the controller manager's ``update_rate``) samples its input
+  once per period and holds it (:func:`sample_times`,
+  :meth:`ActiveTrajectory.velocity`).
 """
 from __future__ import annotations
 
@@ -37,6 +46,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from cbf_filter.core.command import hermite_sample
+from cbf_filter.core.limits import lagged_velocity
 
 NS = 1_000_000_000
 
@@ -66,6 +76,31 @@ def seconds_past(a_ns: int, b_ns: int, deadline_ns: int | None) -> float:
     if deadline_ns is None:
         return 0.0
     return max(0, b_ns - max(a_ns, deadline_ns)) / NS
+
+
+def ramp_step(v: np.ndarray, target: np.ndarray, acceleration: np.ndarray,
+              dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """One step ``dt`` of an arm at velocity ``v`` commanded ``target``: the
+    velocity moves toward it at most at ``acceleration`` (:func:`lagged_velocity`).
+
+    Returns:
+        ``(velocity after the step, travel over it)``, both (n,); the travel is
+        exact for the ramp (``v·dt + Δ·(dt − t*/2)``, ``Δ`` the change reached
+        at ``t* = |Δ|/a``); ``a = inf`` gives ``(target, target·dt)``.
+    """
+    v = np.asarray(v, dtype=float)
+    a = np.asarray(acceleration, dtype=float)
+    v1 = lagged_velocity(v, target, a, dt)
+    reach = v1 - v
+    t_star = np.divide(np.abs(reach), a, out=np.zeros_like(reach), where=np.isfinite(a))
+    return v1, v * dt + reach * (dt - 0.5 * t_star)
+
+
+def sample_times(a_ns: int, b_ns: int, period_ns: int) -> list[int]:
+    """The controller's update times in ``(a, b)``: the multiples of its period
+    (its loop on the same clock, at an arbitrary but fixed phase)."""
+    first = (a_ns // period_ns + 1) * period_ns
+    return list(range(first, b_ns, period_ns))
 
 
 @dataclass(frozen=True)
@@ -127,6 +162,17 @@ class ActiveTrajectory:
             return v0 * tau + (v1 - v0) * tau ** 2 / (2.0 * span)
         return g(y) - g(x)
 
+    def velocity(self, t_ns: int) -> np.ndarray:
+        """The trajectory's velocity at ``t_ns`` (what a controller with a
+        velocity command interface and no position gains commands): the
+        lead-in before the first point, zero after the last."""
+        s, t0 = self._rel(max(t_ns, self.joined_ns)), float(self.times[0])
+        if s < t0:
+            s_a = self._rel(self.joined_ns)
+            w = (s - s_a) / (t0 - s_a) if t0 > s_a else 1.0
+            return self.v_joined + w * (self.velocities[0] - self.v_joined)
+        return hermite_sample(self.times, self.positions, self.velocities, s)[1]
+
     def displacement(self, a_ns: int, b_ns: int) -> np.ndarray:
         """Joint travel (rad) over the step ``[a, b]``; nothing before ``joined``.
 
@@ -164,6 +210,9 @@ class ExecutionCounts:
     trajectories_rejected: int = 0
     trajectory_steps_past_end: int = 0
     trajectory_seconds_past_end: float = 0.0
+    peak_commanded_acceleration: float = 0.0  # rad/s²: max_j |Δ command_j| / Δt
+    peak_acceleration: float = 0.0  # rad/s²: what the arm executed (at most its limits)
+    peak_velocity_lag: float = 0.0  # rad/s: max_j |command_j − velocity_j| after a step
     _current_past: float = field(default=0.0, repr=False)  # this command's past-expiry time
 
     @classmethod
@@ -195,6 +244,29 @@ class ExecutionCounts:
                                                 self._current_past)
         return {'past_expiry'}
 
+    def command_change(self, du: np.ndarray, dt: float) -> None:
+        """The command changed by ``du`` (n,) over ``dt`` s (one controller
+        period, one integration step, or between two velocity commands)."""
+        if dt > 0 and du.size:
+            self.peak_commanded_acceleration = max(self.peak_commanded_acceleration,
+                                                   float(np.max(np.abs(du))) / dt)
+
+    def executed(self, dv: np.ndarray, dt: float, lag: np.ndarray) -> None:
+        """One step of the arm: velocity change ``dv`` over ``dt``; ``lag``
+        the command less the velocity after it."""
+        if dt > 0 and dv.size:
+            self.peak_acceleration = max(self.peak_acceleration, float(np.max(np.abs(dv))) / dt)
+            self.peak_velocity_lag = max(self.peak_velocity_lag, float(np.max(np.abs(lag))))
+
+    def moved_past_end(self, a_ns: int, b_ns: int, end_ns: int, moved: bool) -> set[str]:
+        """A step ``[a, b]`` of an arm that moved (``moved``) while a trajectory
+        ending at ``end_ns`` was in force: ``{'past_end'}`` when it moved after it."""
+        late = seconds_past(a_ns, b_ns, end_ns)
+        if late <= 0.0 or not moved:
+            return set()
+        self.trajectory_seconds_past_end += late
+        return {'past_end'}
+
     def trajectory_segment(self, traj: ActiveTrajectory, a_ns: int, b_ns: int) -> set[str]:
         """Account one trajectory segment: ``{'past_end'}`` if it moved after the end."""
         late = seconds_past(a_ns, b_ns, traj.end_ns)
@@ -222,4 +294,7 @@ class ExecutionCounts:
                 f'{self.velocity_timeouts} stopped by command_timeout; trajectories: '
                 f'{self.trajectories} accepted, {self.trajectories_rejected} rejected, past their '
                 f'end {self.trajectory_steps_past_end} steps '
-                f'({self.trajectory_seconds_past_end:.3f} s)')
+                f'({self.trajectory_seconds_past_end:.3f} s); peak commanded acceleration '
+                f'{self.peak_commanded_acceleration:.3g} rad/s², executed '
+                f'{self.peak_acceleration:.3g} rad/s², velocity lag {self.peak_velocity_lag:.3g} '
+                'rad/s')

@@ -41,6 +41,21 @@ def velocity_command(u: Sequence[float], valid_until_ns: int | None) -> Float64M
     return msg
 
 
+def joint_velocities(msg, joints: Sequence[str]) -> np.ndarray | None:
+    """The velocities of ``joints`` (in that order) a ``sensor_msgs/JointState``
+    carries, or None when it carries none that can be used (no velocity
+    array, one of another length than ``name``, a joint missing, a NaN/Inf):
+    joint_states need not have velocities."""
+    names, vel = list(msg.name), list(msg.velocity)
+    if not vel or len(vel) != len(names):
+        return None
+    index = {n: i for i, n in enumerate(names)}
+    if any(j not in index for j in joints):
+        return None
+    v = np.array([vel[index[j]] for j in joints], dtype=float)
+    return v if np.all(np.isfinite(v)) else None
+
+
 def command_expiry(msg: Float64MultiArray) -> int | None:
     """The expiry (ns) a velocity command carries, or None when it has none."""
     dims = {d.label: d.size for d in msg.layout.dim}
@@ -71,6 +86,26 @@ def trajectory_command(names: Sequence[str], q: np.ndarray, u: np.ndarray, start
     msg.joint_names = list(names)
     times, P, V = profile.knots(np.asarray(q, dtype=float), np.asarray(u, dtype=float))
     for t, p, v in zip(times, P, V):
+        msg.points.append(JointTrajectoryPoint(positions=p.tolist(), velocities=v.tolist(),
+                                               time_from_start=_duration(float(t))))
+    return msg
+
+
+def braking_trajectory(names: Sequence[str], q: np.ndarray, u: np.ndarray, start_ns: int,
+                       tau: float) -> JointTrajectory:
+    """A stop from velocity ``u`` at state ``q``: linearly to rest over ``tau``
+    s (the synchronised stop at the acceleration limits, travel ``u·tau/2``:
+    two knots whose cubic Hermite interpolation is exactly that ramp); at rest
+    at ``q`` when ``tau`` is 0 (no limits, or ``u`` = 0)."""
+    q, u = np.asarray(q, dtype=float), np.asarray(u, dtype=float)
+    msg = JointTrajectory()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(start_ns), 1_000_000_000)
+    msg.joint_names = list(names)
+    if not (tau > 0 and np.any(u)):
+        points = [(0.0, q, np.zeros_like(q))]
+    else:
+        points = [(0.0, q, u), (tau, q + 0.5 * tau * u, np.zeros_like(u))]
+    for t, p, v in points:
         msg.points.append(JointTrajectoryPoint(positions=p.tolist(), velocities=v.tolist(),
                                                time_from_start=_duration(float(t))))
     return msg

@@ -31,17 +31,17 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
-from cbf_filter.core.command import ValidityProfile, hermite_sample
+from cbf_filter.core.command import hermite_sample
 from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
 from cbf_filter.core.scene.updates import SceneUpdater, too_many_markers
 from cbf_filter.nodes import convert as cv
-from cbf_filter.nodes.command_msgs import trajectory_arrays
-from cbf_filter.nodes.filter_params import (FILTER_KEYS, PARAMS, RUNTIME, SPECS, cloud_settings,
-                                            validity)
+from cbf_filter.nodes.command_msgs import joint_velocities, trajectory_arrays
+from cbf_filter.nodes.filter_params import (FILTER_KEYS, NO_LIMITS_WARNING, PARAMS, RUNTIME,
+                                            SPECS, cloud_settings, limit_config, validity)
 from cbf_filter.nodes.filter_tick import TickMixin
 from cbf_filter.nodes.params import StartupError, declare, dynamic_changes
 from cbf_filter.nodes.process import ZeroOnExit, run
-from cbf_filter.nodes.robot_config import load_scene_param
+from cbf_filter.nodes.robot_config import load_limits, load_scene_param
 from cbf_filter.nodes.policy import OverrunMonitor, RuntimePolicy, StateLog, reason_kind
 from cbf_filter.nodes.throttle import Throttle
 from cbf_filter.nodes.robot_source import report_contacts, start_robot
@@ -76,7 +76,8 @@ class FilterBase(TickMixin):
 
     def reset(self) -> None:
         """No filter: the state before :meth:`open_filter` and after :meth:`release`."""
-        self.robot = self.filter = self.scene = self.gate = self.profile = None
+        self.robot = self.filter = self.scene = self.gate = None
+        self.limits_source = 'none'
         self.delay_ns = 0
         self.pub_cmd = self.pub_traj = self.pub_status = self.pub_markers = None
         self.run_record = None
@@ -93,6 +94,7 @@ class FilterBase(TickMixin):
         self.max_state_age = self.p['max_state_age']
         # Inputs: the newest accepted ones and their arrival [s, ROS clock].
         self.q = self.u_nom = self.q_time = self.u_time = self.last = None
+        self.v_arm = None  # the joint state's velocities, when it carries valid ones
         self.q_repeat = -math.inf  # arrival of the last joint state that did not advance
         self.q_lag = 0.0
         self.u_traj = None  # (start ns, times, positions, velocities) of the newest one
@@ -111,20 +113,20 @@ class FilterBase(TickMixin):
         (not the timers: :meth:`start_timers`). Raises :class:`StartupError`."""
         p = self.p
         p.update((k, self.get_parameter(k).value) for k in RUNTIME)  # as changed at run time
+        limits = load_limits(p, robot.joint_names)
         try:
             filt = SafetyFilter(robot, scene, FilterConfig(**{k: p[k] for k in FILTER_KEYS},
-                                                           command_validity=validity(p)))
+                                                           command_validity=validity(p),
+                                                           **limit_config(limits, p)))
         except ValueError as exc:
             raise StartupError(f'parameter {exc}') from None
         self.reset()
         self.robot, self.scene, self.filter = robot, scene, filt
+        self.limits_source = limits.source  # (the core keeps the values, not the file)
         self.timeout, self.t0 = p['command_timeout'], self.now_s()
         self.markers = SceneUpdater(scene, self.max_obstacles)
         self.gate = cv.JointStateGate(robot.joint_names, robot.velocity, robot.continuous,
                                       p['max_jump'], self.timeout)
-        # The command's validity: the trajectory ends at rest by then, the
-        # velocity array carries its expiry, and the filter verified that long.
-        self.profile = ValidityProfile(validity(p), self.period)
         self.delay_ns = int(round(filt.config.start_delay * 1e9))  # a command starts by then
         before = self._entities()
         self.pub_cmd = ZeroOnExit(self, '~/filtered_command', robot.n)  # zero on the way out
@@ -210,9 +212,22 @@ class FilterBase(TickMixin):
         p, n = self.p, self.robot.n
         self.get_logger().info(
             f"filtering {n} joints at {p['rate_hz']:g} Hz, method {p['method']}, "
-            f"{len(self.scene)} obstacles in '{self.scene.frame}', N = {self.filter.samples}")
+            f"{len(self.scene)} obstacles in '{self.scene.frame}', N = {self.filter.samples}"
+            + self.limits_text())
+        if not self.filter.limits.limited:
+            self.get_logger().warning(NO_LIMITS_WARNING)
         for why in self.policy.integrity.values():
             self.get_logger().warning(why)
+
+    def limits_text(self) -> str:
+        """The acceleration limits and controller rate, for the start-up line."""
+        lim, rate = self.filter.limits, self.p['controller_rate_hz']
+        if not lim.limited:
+            return ''
+        a = sorted(set(np.round(lim.acceleration, 4).tolist()))
+        return (f"; acceleration limits {', '.join(f'{v:g}' for v in a)} rad/s² "
+                f"({self.limits_source})"
+                + (f', controller at {rate:g} Hz' if rate > 0 else ', continuous controller'))
 
     def close(self) -> None:
         """On the way out (see process.run) and on release: zero velocity, the
@@ -238,6 +253,7 @@ class FilterBase(TickMixin):
                 report_contacts(self.get_logger(), self.robot, q, c.moving_fallback
                                 if self.scene.has_moving() else c.fallback)
             self.q, self.q_time = q, now
+            self.v_arm = joint_velocities(msg, self.robot.joint_names)
             if self.cloud is not None:  # the self-filter's history (arrival when unstamped)
                 self.cloud.add_joint_state(stamp * 1e-9 if stamp else now, q)
             # Age of the measurement when it arrived, for the state

@@ -17,7 +17,7 @@ from cbf_filter.core.cloud.preprocess import CloudConfig
 from cbf_filter.core.safety_filter import FILTER_CHECKS, FilterConfig
 from cbf_filter.core.states import STATE_LEVELS
 from cbf_filter.nodes.params import Param, StartupError, from_check
-from cbf_filter.nodes.robot_config import robot_params
+from cbf_filter.nodes.robot_config import limit_params, robot_params
 
 _C, _CS = CloudConfig(), CloudSettings()
 #: The cloud input (docs/perception.md); all read-only. cloud_topic empty: no cloud.
@@ -123,6 +123,7 @@ def _filter(name: str, description: str, unit: str = '', **kw: Any) -> Param:
 
 PARAMS = (
     *robot_params('Joint order of the commands; empty = the URDF\'s movable joints'),
+    *limit_params(),
     Param('scene_file', '', 'Scene name (config/scenes/<name>.yaml) or YAML path; empty = no '
           'static obstacles'),
     _filter('method', 'Filter method', dynamic=True,
@@ -213,6 +214,22 @@ RUNTIME = tuple(s.name for s in PARAMS if s.dynamic)
 #: command_validity 0 means this many periods: the next command on time arrives
 #: within the trajectory's hold (T − period/2 = one period).
 VALIDITY_PERIODS = 1.5
+
+
+def limit_config(limits, p) -> dict[str, Any]:
+    """The FilterConfig fields of the robot's acceleration limits
+    (:func:`~cbf_filter.nodes.robot_config.load_limits`) and ``controller_rate_hz``:
+    no limits are the empty tuples (the instant-velocity model)."""
+    out: dict[str, Any] = {'controller_rate_hz': p['controller_rate_hz']}
+    if limits.limited:
+        out['acceleration'] = tuple(float(a) for a in limits.acceleration)
+    if limits.has_jerk:
+        out['jerk'] = tuple(float(j) for j in limits.jerk)
+    return out
+
+
+NO_LIMITS_WARNING = ('no joint acceleration limits (joint_limits_file, acceleration_limits): '
+                     'the guarantee assumes the arm changes its velocity at once')
 
 
 def validity(p) -> float:

@@ -21,7 +21,8 @@ import numpy as np
 
 from cbf_filter.core.command import command_start
 from cbf_filter.nodes import convert as cv
-from cbf_filter.nodes.command_msgs import trajectory_command, velocity_command
+from cbf_filter.nodes.command_msgs import (braking_trajectory, trajectory_command,
+                                           velocity_command)
 from cbf_filter.nodes.filter_params import LEVEL
 
 
@@ -39,7 +40,7 @@ class TickMixin:
             return self.publish_diagnostics(None, 'waiting for joint_states and '
                                             '~/nominal_command')
         start, stamp_ns = time.perf_counter(), self.get_clock().now().nanoseconds
-        now, n = stamp_ns * 1e-9, self.robot.n
+        now = stamp_ns * 1e-9
         if self.t0 == 0.0:  # sim time without /clock yet at start: count from here
             self.t0 = now
         reason, res, self.tick_inputs = None, None, (math.nan, math.nan)
@@ -58,17 +59,17 @@ class TickMixin:
                 self.apply_cloud()
                 self.tick_inputs = (self.state_age(now), self.filter.horizon)
                 res = self.filter.step(self.q, self.u_nom, now - self.t0, *self.tick_inputs,
-                                       deadline=start + self.budget)
+                                       deadline=start + self.budget, v_arm=self.v_arm)
                 self.state, reason = res.path, res.reason
             except Exception as exc:  # the control path must not die
                 self.filter.count_fallback()
                 self.state, reason = 'fallback', f'filter error: {type(exc).__name__}: {exc}'
-        u = res.u if res is not None else np.zeros(n)
+        u = res.u if res is not None else self.braking()
         vmax = self.robot.velocity * self.filter.config.velocity_scale
-        u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else np.zeros(n)
+        u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else self.braking()
         q_cmd, start = self.command_origin(res, now), self.command_start_ns(stamp_ns)
         if (late := self.late_reason(stamp_ns, start)) is not None:
-            self.state, reason, u = 'late', late, np.zeros(n)
+            self.state, reason, u = 'late', late, self.braking()
         if self.pub_traj is None or q_cmd is None:
             q_cmd = None  # no trajectory: a velocity command, not part of the plan
         # What the arm executes until the next tick (the plan the next predicts from).
@@ -83,6 +84,17 @@ class TickMixin:
         self.overruns.check(now, self.now_s())  # both on the timer's (ROS) clock
         self.pub_status.publish(cv.float_array(self.status(now, res, u), cv.STATUS_FIELDS))
         self.publish_diagnostics(res, reason)
+
+    def braking(self) -> np.ndarray:
+        """The command of a tick that does not filter (stale, invalid or late
+        input, a non-finite answer): zero without acceleration limits; with
+        them one period of the synchronised stop from the last command sent
+        (``brake_step``), so the arm stays on that command's verified path
+        and no joint's command changes by more than ``a_j·dt``."""
+        lim = self.filter.limits
+        if not lim.limited:
+            return np.zeros(self.robot.n)
+        return lim.brake_step(self.filter.last_command, self.period)
 
     def cloud_hold(self, now: float) -> tuple[str, str] | None:
         """``(state, reason)`` when the cloud input holds the arm (no cloud
@@ -162,23 +174,34 @@ class TickMixin:
                 f'past its start (start_delay {self.delay_ns * 1e-6:g} ms): zero')
 
     def publish_command(self, u: np.ndarray, q, start: int) -> None:
-        """``u``, proven for ``T = command_validity`` from its start ``start``
-        (ns, ROS clock; :meth:`command_start_ns`): as a velocity array that
-        expires at ``start + T``, and as a trajectory from ``q`` stamped
-        ``start`` whose whole travel is ``u·T`` (at rest at ``start + T +
-        period/2``)."""
-        expiry = start + int(round(self.profile.horizon * 1e9))  # full speed: T
+        """``u`` from its start ``start`` (ns, ROS clock; :meth:`command_start_ns`),
+        as the core says it travels (``core/command.py`` ``verified_travel``):
+        a velocity array that expires at ``start + T`` (``velocity_expiry``;
+        command_watchdog brakes from then), and a trajectory from ``q``
+        stamped ``start`` along ``validity_profile(u)``: held, then to rest
+        within the acceleration limits."""
+        f = self.filter
+        expiry = start + int(round(f.velocity_expiry(u) * 1e9))  # full speed until then
         self.pub_cmd.publish(velocity_command(u, expiry))
         if self.pub_traj is not None and q is not None and not self.pub_cmd.stopped:
             self.pub_traj.publish(trajectory_command(self.robot.joint_names, q, u, start,
-                                                     self.profile))
+                                                     f.validity_profile(u)))
 
     def publish_zero(self) -> None:
-        """Zero velocity now: the array, and (trajectory output) a trajectory
-        at rest at the last joint state (none before one arrived)."""
+        """Stop now (on the way out, on deactivation): zero velocity on the
+        array; on the trajectory output a trajectory from the predicted state
+        that brings the last command to rest at the acceleration limits
+        (at rest at once without limits; none before a joint state arrived).
+        The process cannot ramp the array after it is gone: docs/safety.md."""
         if self.pub_cmd is None or self.pub_cmd.stopped:
             return
-        self.publish_command(np.zeros(self.robot.n), self.q, self.get_clock().now().nanoseconds)
+        now_ns = self.get_clock().now().nanoseconds
+        self.pub_cmd.publish(velocity_command(np.zeros(self.robot.n), now_ns))
+        q = self.command_origin(None, now_ns * 1e-9)
+        if self.pub_traj is not None and q is not None:
+            u, lim = self.filter.last_command, self.filter.limits
+            tau = lim.braking_time(u) if lim.limited else 0.0
+            self.pub_traj.publish(braking_trajectory(self.robot.joint_names, q, u, now_ns, tau))
 
     def status(self, now: float, res, u) -> list[float]:
         nan, t = math.nan, (res.times if res is not None else {})

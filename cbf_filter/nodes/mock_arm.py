@@ -19,11 +19,18 @@ Two command inputs, with the semantics of the controllers they are named after
   the trajectory's own travel (core/execution.py).
 
 Whichever input arrived last is in force. Per step: optional command latency,
-the URDF velocity limits, a first-order velocity lag, integration and the
-position limits; ``joint_states`` at ``rate_hz`` (optional noise on the
-positions). ``~/execution`` counts what was executed, in particular velocity
-commands executed past the expiry they carry, and trajectory motion past the
-end; the same counts are in the exit log line.
+the URDF velocity limits, a first-order velocity lag, the joint acceleration
+limits (``arm_acceleration``, by default the robot's: ``joint_limits_file`` /
+``acceleration_limits``; the velocity ramps toward the command, exact travel),
+integration and the position limits; ``joint_states`` at ``rate_hz`` with the
+velocity the arm really has (optional noise on the positions). With
+``controller_rate_hz`` the controller samples its input once per period and
+holds it, as ros2_control's controllers do at the controller manager's
+``update_rate``. Without either, a trajectory is travelled exactly.
+``~/execution`` counts what was executed, in particular velocity commands
+executed past the expiry they carry, trajectory motion past the end and the
+peak commanded and executed accelerations; the same counts are in the exit
+log line.
 """
 from __future__ import annotations
 
@@ -40,12 +47,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from cbf_filter.core.execution import NS, ActiveTrajectory, ExecutionCounts, queue_command
+from cbf_filter.core.execution import (NS, ActiveTrajectory, ExecutionCounts, queue_command,
+                                       ramp_step, sample_times)
 from cbf_filter.nodes.command_msgs import command_expiry, trajectory_arrays
 from cbf_filter.nodes.convert import InputError, command_vector, float_array
 from cbf_filter.nodes.params import Param, StartupError, declare
 from cbf_filter.nodes.process import run
-from cbf_filter.nodes.robot_config import load_scene_param, robot_params
+from cbf_filter.nodes.robot_config import (limit_params, load_limits, load_scene_param,
+                                           robot_params)
 from cbf_filter.nodes.throttle import Throttle
 from cbf_filter.nodes.robot_source import start_robot
 
@@ -78,7 +87,14 @@ PARAMS = (
     Param('execution_rate_hz', 10.0, 'Rate of ~/execution (also sent on the way out)', 'Hz',
           0.1, 100.0),
     Param('seed', 0, 'Noise seed', '', 0, 2**31 - 1),
+    *limit_params(),
+    Param('arm_acceleration', [], "The arm's joint acceleration limits: one value or one per "
+          "joint; empty = the robot's (joint_limits_file, acceleration_limits); [0.0] = none "
+          '(the velocity changes at once)', 'rad/s^2', array=float),
 )
+#: The step (ns) at which a continuous controller (controller_rate_hz 0)
+#: follows a trajectory through acceleration limits.
+CONTINUOUS_STEP_NS = 1_000_000
 
 
 @dataclass
@@ -111,12 +127,18 @@ class MockArm(Node):
         self.pub: Publisher | None = None
         self.exec_pub: Publisher | None = None
         self.last_ns = 0  # node time [ns] up to which the arm has been integrated
+        self.accel = np.zeros(0)  # the arm's acceleration limits (inf: none)
+        rate = p['controller_rate_hz']
+        self.period_ns = int(round(NS / rate)) if rate > 0 else 0  # the controller's period
+        self.held = np.zeros(0)  # what the controller commands (held between its updates)
+        self.step_cmd: np.ndarray | None = None  # a trajectory's velocity at the last step
         start_robot(self, p, self._start)
 
     def _start(self, robot) -> None:
         p, self.robot, n = self.p, robot, robot.n
         self.q = self._initial(p)
-        self.v = np.zeros(n)
+        self.v, self.held = np.zeros(n), np.zeros(n)
+        self.accel = self._acceleration(p)
         self.counts = ExecutionCounts()
         self.pub = self.create_publisher(JointState, 'joint_states', 10)
         self.exec_pub = self.create_publisher(Float64MultiArray, '~/execution', EXECUTION_QOS)
@@ -127,7 +149,24 @@ class MockArm(Node):
         self.create_timer(1.0 / p['execution_rate_hz'], self.publish_execution)
         self.get_logger().info(f'mock_arm: {n} joints at {p["rate_hz"]:g} Hz, '
                                f'q0 = {np.round(self.q, 3).tolist()}; commands on '
-                               f'{VELOCITY_TOPIC} and {TRAJECTORY_TOPIC}')
+                               f'{VELOCITY_TOPIC} and {TRAJECTORY_TOPIC}; '
+                               + self._model_text())
+
+    def _acceleration(self, p) -> np.ndarray:
+        """``arm_acceleration``, else the robot's limits (inf: none)."""
+        names = self.robot.joint_names
+        own = list(p['arm_acceleration'])
+        if own == [0.0]:
+            return np.full(len(names), np.inf)
+        limits = load_limits({**p, 'acceleration_limits': own} if own else p, names)
+        return np.array(limits.acceleration, dtype=float)
+
+    def _model_text(self) -> str:
+        acc = ('velocity changes at once' if not np.any(np.isfinite(self.accel)) else
+               f'acceleration limits {np.round(self.accel, 3).tolist()} rad/s²')
+        rate = (f'the controller samples at {NS / self.period_ns:g} Hz' if self.period_ns
+                else 'the controller follows continuously')
+        return f'{acc}, {rate}'
 
     def _initial(self, p) -> np.ndarray:
         n, names = self.robot.n, self.robot.joint_names
@@ -207,6 +246,8 @@ class MockArm(Node):
         """The command takes over at ``at_ns`` (its arrival, after the latency)."""
         if isinstance(cmd, VelocityCommand):
             self.counts.new_velocity_command()
+            if not self.period_ns:  # a continuous controller: the change between commands
+                self._velocity_change(cmd)
             self.mode = cmd
             return
         start, t, P, V = cmd
@@ -217,6 +258,19 @@ class MockArm(Node):
                                 f'{(at_ns - traj.end_ns) / 1e6:.1f} ms before it arrived')
         self.counts.trajectories += 1
         self.mode = traj
+
+    def _velocity_change(self, cmd: VelocityCommand) -> None:
+        """The commanded acceleration of a new velocity command: its change from
+        the one before over the time between their starts (their expiries when
+        both carry one: the filter's ticks, without the transport's jitter)."""
+        old = self.mode
+        if not isinstance(old, VelocityCommand):
+            return
+        if cmd.expiry_ns is not None and old.expiry_ns is not None:
+            dt = (cmd.expiry_ns - old.expiry_ns) / NS
+        else:
+            dt = (cmd.since_ns - old.since_ns) / NS
+        self.counts.command_change(cmd.u - (0 * old.u if old.timed_out else old.u), dt)
 
     # ------------------------------------------------------------ motion
     def tick(self) -> None:
@@ -233,40 +287,94 @@ class MockArm(Node):
                 a = b
             flags |= self._run(a, t1)
             self.counts.end_step((t1 - t0) / NS, flags)
+            self._trajectory_change(t1, (t1 - t0) / NS)
         self._publish_state(t1)
+
+    def _trajectory_change(self, t: int, dt: float) -> None:
+        """A continuous controller's commanded acceleration on a trajectory:
+        its velocity at the end of each step against the step before."""
+        if self.period_ns or not isinstance(self.mode, ActiveTrajectory):
+            self.step_cmd = None
+            return
+        v = self.mode.velocity(t)
+        if self.step_cmd is not None:
+            self.counts.command_change(v - self.step_cmd, dt)
+        self.step_cmd = v
 
     def _run(self, a: int, b: int) -> set[str]:
         """Execute the command in force over ``[a, b]``; the step flags it raises."""
         if b <= a:
             return set()
         dt, mode = (b - a) / NS, self.mode
-        if isinstance(mode, ActiveTrajectory):
+        if isinstance(mode, ActiveTrajectory) and self._exact():
             # the exact travel over the segment, whatever its length
             flags = self.counts.trajectory_segment(mode, a, b)
-            self._integrate(mode.displacement(a, b) / dt, dt)
+            self.held = mode.displacement(a, b) / dt
+            self._integrate(self.held, dt)
             return flags
-        target, flags = np.zeros(self.robot.n), set()
-        if mode is not None and self.timeout_ns and b - mode.since_ns > self.timeout_ns:
-            if not mode.timed_out and np.any(mode.u):
-                self.counts.velocity_timeouts += 1
-            mode.timed_out = True
-        elif mode is not None:
-            target = np.clip(mode.u, -self.robot.velocity, self.robot.velocity)
-            flags = self.counts.velocity_segment(a, b, bool(np.any(target)), mode.expiry_ns)
-        self._integrate(target, min(dt, self.cap_s))
+        flags = set()
+        if isinstance(mode, VelocityCommand):
+            if self.timeout_ns and b - mode.since_ns > self.timeout_ns:
+                if not mode.timed_out and np.any(mode.u):
+                    self.counts.velocity_timeouts += 1
+                mode.timed_out = True
+            elif not mode.timed_out:
+                moving = bool(np.any(mode.u))
+                flags = self.counts.velocity_segment(a, b, moving, mode.expiry_ns)
+        for x, y in self._pieces(a, b, isinstance(mode, ActiveTrajectory)):
+            if self.period_ns == 0 or x % self.period_ns == 0:
+                self._sample(mode, x)
+            moved = self._integrate(self.held, min((y - x) / NS, self.cap_s))
+            if isinstance(mode, ActiveTrajectory):
+                flags |= self.counts.moved_past_end(x, y, mode.end_ns, moved)
         return flags
 
-    def _integrate(self, target: np.ndarray, dt: float) -> None:
-        """Velocity limits, lag ``v += (1 − e^(−dt/τ))(target − v)``, ``q += v dt``,
-        position limits (a joint at a limit stops)."""
+    def _exact(self) -> bool:
+        """Trajectories are travelled exactly (no sampling, no acceleration limits)."""
+        return self.period_ns == 0 and not np.any(np.isfinite(self.accel))
+
+    def _pieces(self, a: int, b: int, trajectory: bool) -> list[tuple[int, int]]:
+        """``[a, b]`` split where the controller updates (``controller_rate_hz``),
+        or (a continuous controller following a trajectory) every millisecond."""
+        if self.period_ns:
+            cuts = sample_times(a, b, self.period_ns)
+        elif trajectory:
+            cuts = list(range(a + CONTINUOUS_STEP_NS, b, CONTINUOUS_STEP_NS))
+        else:
+            cuts = []
+        edges = [a, *cuts, b]
+        return list(zip(edges[:-1], edges[1:]))
+
+    def _sample(self, mode, t: int) -> None:
+        """The controller's update at ``t``: what it commands until its next."""
+        if isinstance(mode, ActiveTrajectory):
+            target = mode.velocity(t)
+        elif isinstance(mode, VelocityCommand) and not mode.timed_out:
+            target = mode.u
+        else:
+            target = np.zeros(self.robot.n)
+        target = np.clip(target, -self.robot.velocity, self.robot.velocity)
+        if self.period_ns:  # (a continuous controller's: per step, in tick)
+            self.counts.command_change(target - self.held, self.period_ns / NS)
+        self.held = target
+
+    def _integrate(self, target: np.ndarray, dt: float) -> bool:
+        """Velocity limits, lag ``v += (1 − e^(−dt/τ))(target − v)``, the
+        acceleration limits (:func:`ramp_step`: exact travel), ``q += travel``,
+        position limits (a joint at a limit stops). True when the arm moved."""
         vmax, tau = self.robot.velocity, self.p['lag_tau']
         target = np.clip(target, -vmax, vmax)
         a = 1.0 if tau <= 0 else 1.0 - np.exp(-dt / tau)
-        self.v = np.clip(self.v + a * (target - self.v), -vmax, vmax)
-        q = self.q + self.v * dt
+        v0 = self.v
+        v, travel = ramp_step(v0, v0 + a * (target - v0), self.accel, dt)
+        self.v = np.clip(v, -vmax, vmax)
+        self.counts.executed(self.v - v0, dt, target - self.v)
+        q = self.q + travel
         clamped = self.robot.clamp_positions(q)
         self.v[clamped != q] = 0.0
+        moved = bool(np.any(clamped != self.q))
         self.q = clamped
+        return moved
 
     # ------------------------------------------------------------ outputs
     def _publish_state(self, t_ns: int) -> None:

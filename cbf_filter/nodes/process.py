@@ -92,7 +92,12 @@ class ZeroOnExit:
     :func:`run` (SIGINT, SIGTERM, an uncaught error; through the node's
     ``close``) and before a shutdown of the node's context
     (:func:`before_shutdown`). ``n`` (joints) may be set later; None: nothing
-    to send."""
+    to send.
+
+    Each zero is valid until its publication (its expiry, ``command_msgs``):
+    a forward command controller executes it at once; command_watchdog does
+    not forward a command that arrives expired and, with acceleration
+    limits, brakes from the last one it forwarded instead."""
 
     def __init__(self, node, topic: str, n: int | None, depth: int = 10,
                  repeats: int = 3, ack_timeout: float = 0.5) -> None:
@@ -100,7 +105,6 @@ class ZeroOnExit:
 
         from std_msgs.msg import Float64MultiArray
         self.node, self.n, self.repeats, self.ack_timeout = node, n, repeats, ack_timeout
-        self._msg = Float64MultiArray
         self.pub = node.create_publisher(Float64MultiArray, topic, depth)
         self._lock = threading.Lock()  # a tick in another thread must not publish after zero
         self.stopped = False
@@ -128,10 +132,12 @@ class ZeroOnExit:
                 return
             log = self.node.get_logger()
             try:
+                from cbf_filter.nodes.command_msgs import velocity_command
                 for k in range(self.repeats):
                     if k:
                         time.sleep(0.01)
-                    self.pub.publish(self._msg(data=[0.0] * self.n))
+                    now = self.node.get_clock().now().nanoseconds
+                    self.pub.publish(velocity_command([0.0] * self.n, now))
                 acked = self.pub.wait_for_all_acked(Duration(seconds=self.ack_timeout))
             except Exception as exc:  # e.g. the context is already gone (rcl-level shutdown)
                 log.error(f'exiting: could not publish zero velocity on {self.pub.topic_name}: '

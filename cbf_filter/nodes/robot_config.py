@@ -1,14 +1,17 @@
 """Which robot and scene a node runs, from its parameters (no ROS):
 :func:`robot_params` declares where the URDF and SRDF come from,
-:func:`load_robot` builds the robot they name, :func:`load_scene_param` the
+:func:`load_robot` builds the robot they name, :func:`limit_params` and
+:func:`load_limits` its joint acceleration limits, :func:`load_scene_param` the
 scene of a ``scene_file`` parameter. The robot from the ROS graph (the
 ``robot_description`` topic) is :mod:`cbf_filter.nodes.robot_source`'s.
 """
 from __future__ import annotations
 
+from typing import Sequence
+
 from cbf_filter.nodes.params import Param, StartupError
 
-__all__ = ['load_robot', 'load_scene_param', 'robot_params']
+__all__ = ['limit_params', 'load_limits', 'load_robot', 'load_scene_param', 'robot_params']
 
 
 def robot_params(joints_doc: str) -> tuple[Param, ...]:
@@ -37,6 +40,58 @@ def robot_params(joints_doc: str) -> tuple[Param, ...]:
               'robot_description_semantic after the URDF, then go on without an SRDF', 's',
               0.0, 600.0),
     )
+
+
+#: The limit parameters' descriptions, one text per fact (every node that
+#: declares them means the same: the params file's ``/**`` block sets them).
+_LIMITS_FILE_DOC = ("MoveIt joint_limits.yaml (file or package:// URI): each joint's "
+                    "max_acceleration (and max_jerk); empty = acceleration_limits, or none")
+_LIMITS_DOC = ("Joint acceleration limits: one value for every joint or one per joint (robot "
+               "order); replaces the file's accelerations; empty = from joint_limits_file, or "
+               "none (the guarantee then assumes instant velocity changes)")
+_CONTROLLER_RATE_DOC = ("Update rate of the controller that executes the commands (the "
+                        "controller manager's update_rate): a joint_trajectory_controller "
+                        "samples a trajectory once per period and holds it; 0 = continuous")
+
+
+def limit_params() -> tuple[Param, ...]:
+    """The parameters that give the robot's joint acceleration limits and the
+    rate of the controller behind the filter (the same in every node)."""
+    return (
+        Param('joint_limits_file', '', _LIMITS_FILE_DOC),
+        Param('acceleration_limits', [], _LIMITS_DOC, 'rad/s^2', array=float),
+        Param('controller_rate_hz', 0.0, _CONTROLLER_RATE_DOC, 'Hz', 0.0, 10000.0),
+    )
+
+
+def load_limits(p: dict, joints: Sequence[str]):
+    """The :class:`~cbf_filter.core.limits.AccelerationLimits` of ``joints``
+    the parameters ``p`` (:func:`limit_params`) name: the file's, with
+    ``acceleration_limits`` (when given) in place of its accelerations; no
+    limits when neither is given. Raises :class:`StartupError`, one line
+    naming the parameter or the file, the joint and the field."""
+    import math
+
+    import numpy as np
+
+    from cbf_filter.core.limits import AccelerationLimits, limits_from_values, load_joint_limits
+    from cbf_filter.core.paths import resolve_uri
+
+    uri, values = p['joint_limits_file'].strip(), list(p['acceleration_limits'])
+    try:
+        given = limits_from_values(values, joints, "parameter 'acceleration_limits'")
+        if not uri:
+            return given
+        path = resolve_uri(uri, list(p.get('package_path', [])),
+                           "parameter 'joint_limits_file': joint limits file")
+        limits = load_joint_limits(str(path), joints)
+    except ValueError as exc:
+        raise StartupError(str(exc)) from None
+    if not values:
+        return limits
+    jerk = limits.jerk if limits.has_jerk else np.full(len(joints), math.inf)
+    return AccelerationLimits(given.acceleration, jerk,
+                              f"parameter 'acceleration_limits' (jerk: {limits.source})")
 
 
 def load_robot(p: dict, urdf_xml: str = '', srdf_xml: str = '',

@@ -95,6 +95,7 @@ class DemoResult:
     overruns: int = 0  # ticks over their period (from the last diagnostics)
     ticks: int = 0
     elapsed: float = 0.0
+    arm: str = ''  # the arm's execution summary (mock_arm's exit line: accelerations)
     plot: str = ''
     error: str = ''
     logs: dict = field(default_factory=dict)
@@ -209,6 +210,30 @@ def _demo_env() -> tuple[int, dict]:
     return domain, env
 
 
+def limits_params(robot) -> dict:
+    """``joint_limits_file`` off (``""``) for a robot whose joints the params
+    file's Gen3 limits do not name: it then runs without acceleration limits
+    (the nodes say so) instead of being refused."""
+    from cbf_filter.core.limits import load_joint_limits
+    from cbf_filter.core.paths import share_dir
+    try:
+        load_joint_limits(str(share_dir() / 'config' / 'gen3_joint_limits.yaml'),
+                          robot.joint_names)
+    except ValueError:
+        return {'joint_limits_file': '""'}
+    return {}
+
+
+def _arm_line(log: Path) -> str:
+    """What mock_arm's exit line says about accelerations ('' without one)."""
+    try:
+        text = log.read_text(encoding='utf-8', errors='replace')
+    except OSError:
+        return ''
+    lines = [ln for ln in text.splitlines() if 'peak commanded acceleration' in ln]
+    return lines[-1].split('; peak ', 1)[-1] if lines else ''
+
+
 def _commands(spath: Path, out: Path, rp: dict, method: str, route: str, obstacles: str,
               extra_params: dict | None, follower_params: dict | None) -> dict[str, list[str]]:
     """Each node's command line (mock_camera only for ``obstacles`` = cloud)."""
@@ -228,7 +253,9 @@ def _commands(spath: Path, out: Path, rp: dict, method: str, route: str, obstacl
                                   **route_params, **cloud_params, **(extra_params or {})},
                                  route_remaps),
         **({'mock_camera': _node_cmd('mock_camera', params_file, camera, {})} if camera else {}),
-        **{n: _node_cmd(n, params_file, {}, {}) for n in route_nodes},
+        **{n: _node_cmd(n, params_file, {k: v for k, v in rp.items()
+                                         if k == 'joint_limits_file'}, {})
+           for n in route_nodes},
         'waypoint_follower': _node_cmd('waypoint_follower', params_file,
                                        {**rp, 'scene_file': spath, **(follower_params or {})},
                                        {'/waypoint_follower/nominal_command':
@@ -326,7 +353,7 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     robot_files = robot_files or RobotFiles()
     # The true clearance is measured on the exact meshes (the filter checks hulls).
     robot = robot_files.load(sc, collision_geometry='mesh')
-    rp = robot_files.node_params(robot)  # the same robot in every node
+    rp = {**robot_files.node_params(robot), **limits_params(robot)}  # the same robot everywhere
     dist = DistanceModel(robot, obstacle_geometries(sc, 0.0))
     domain, env = _demo_env()
     cmds = _commands(spath, out, rp, method, route, obstacles, extra_params, follower_params)
@@ -359,6 +386,7 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     if bad and not res.error:
         res.error = 'unclean shutdown: ' + ', '.join(f'{n} exit {c}' for n, c in bad.items())
     res.elapsed = (time.monotonic() - t_ref) if t_ref else 0.0
+    res.arm = _arm_line(out / 'logs' / 'mock_arm.log')
     _measure(res, mon, t_ref or t_start, out, sc.name or str(scene))
     return res
 
@@ -407,6 +435,8 @@ def summary(r: DemoResult) -> str:
         f'deadline ticks:         {r.deadlines}',
         f'overruns:               {r.overruns}',
     ]
+    if r.arm:
+        lines.append(f'arm (mock_arm):         peak {r.arm}')
     if r.plot:
         lines.append(f'plot:                   {r.plot}')
     if r.record:
