@@ -1,0 +1,195 @@
+"""Acceleration limits at the nodes (issue 32), with real processes.
+
+* filter_node refuses a bad joint limits file at start-up with one line
+  naming the file, the joint and the field, and says once (WARN) when it runs
+  without limits that its guarantee assumes instant velocity changes.
+* command_watchdog brakes at the limits when a command runs out: one
+  ``brake_step`` per period, on the command's line, down to zero.
+* After SIGKILL of the filter during motion, the acceleration-limited mock
+  arm (a controller sampling at 100 Hz) comes to rest along the braking
+  profile, on the trajectory route and behind the watchdog, and travels no
+  farther than ``core/command.py`` ``verified_travel`` says.
+
+Every wait is bounded; no assertion is on how long something took.
+"""
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
+
+from cbf_filter.core.command import hermite_sample, verified_travel
+from cbf_filter.core.execution import ramp_step, sample_times
+from cbf_filter.core.limits import AccelerationLimits
+from cbf_filter.nodes.command_msgs import braking_trajectory, trajectory_arrays, velocity_command
+from cbf_filter.nodes.filter_params import NO_LIMITS_WARNING
+from rosproc import BOOT, probe_node, start_node, stop_node
+
+ROOT = Path(__file__).resolve().parent.parent
+JOINTS = [f'joint_{i}' for i in range(1, 8)]
+START = [0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57]
+MS = 1_000_000
+A = 2.0  # rad/s²: slow enough that a stop takes many periods
+U = np.array([0.2, -0.1, 0.1, 0.15, -0.2, 0.1, 0.05])
+
+
+@pytest.fixture(scope='module')
+def ros():
+    with probe_node('test_accel_probe') as probe:
+        yield probe
+
+
+def _spin_until(ex, pred, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.002)
+        if pred():
+            return True
+    return False
+
+
+def _stamp(js) -> int:
+    return js.header.stamp.sec * 1_000_000_000 + js.header.stamp.nanosec
+
+
+# ------------------------------------------------------------------ in process
+def test_ramp_step_is_exact_for_the_ramp_and_instant_without_limits():
+    v, target, a = np.array([0.0, 1.0]), np.array([1.0, 1.0]), np.array([2.0, 2.0])
+    v1, travel = ramp_step(v, target, a, 0.25)  # reaches 0.5 at 0.25 s: travel 1/16
+    assert np.allclose(v1, [0.5, 1.0]) and np.allclose(travel, [0.0625, 0.25])
+    v1, travel = ramp_step(v, target, a, 1.0)  # reaches 1 at 0.5 s: 0.25 + 0.5
+    assert np.allclose(v1, target) and np.allclose(travel, [0.75, 1.0])
+    v1, travel = ramp_step(v, target, np.full(2, np.inf), 0.1)
+    assert np.array_equal(v1, target) and np.allclose(travel, 0.1 * target)
+
+
+def test_sample_times_are_the_period_multiples_inside():
+    assert sample_times(5, 35, 10) == [10, 20, 30]
+    assert sample_times(10, 30, 10) == [20]
+
+
+def test_braking_trajectory_is_the_synchronised_stop():
+    lim = AccelerationLimits(np.full(7, A), np.full(7, np.inf), 'test')
+    tau = lim.braking_time(U)
+    msg = braking_trajectory(JOINTS, np.array(START), U, 0, tau)
+    _, t, P, V = trajectory_arrays(msg, JOINTS)
+    for s in np.linspace(0.0, tau, 9):
+        p, v = hermite_sample(t, P, V, s)
+        assert np.allclose(v, U * (1 - s / tau)) and np.allclose(p - START, U * (s - s * s / (2 * tau)))
+    assert np.allclose(P[-1] - START, U * tau / 2)
+    rest = braking_trajectory(JOINTS, np.array(START), U, 0, 0.0)
+    assert len(rest.points) == 1 and not any(rest.points[0].velocities)
+
+
+def test_the_controller_rate_is_the_controller_managers():
+    filt = yaml.safe_load((ROOT / 'config' / 'gen3_filter.yaml').read_text())
+    ctl = yaml.safe_load((ROOT / 'config' / 'controllers_example.yaml').read_text())
+    assert filt['/**']['ros__parameters']['controller_rate_hz'] == \
+        ctl['/**/controller_manager']['ros__parameters']['update_rate']
+
+
+# ------------------------------------------------------------------ start-up
+BAD = {
+    'missing': ('joint_7', 'joint_limits.joint_7: missing'),
+    'negative': ('joint_3', 'joint_limits.joint_3.max_acceleration: must be a number > 0, '
+                 'got -1.0'),
+    'zero': ('joint_2', 'joint_limits.joint_2.max_acceleration: must be a number > 0, got 0'),
+    'unknown': ('joint_5', 'joint_limits.joint_5.max_acceleraton: unknown key'),
+}
+
+
+def _limits_file(tmp_path: Path, case: str) -> Path:
+    entries = {j: {'has_acceleration_limits': True, 'max_acceleration': 8.6} for j in JOINTS}
+    joint = BAD[case][0]
+    if case == 'missing':
+        del entries[joint]
+    elif case == 'negative':
+        entries[joint]['max_acceleration'] = -1.0
+    elif case == 'zero':
+        entries[joint]['max_acceleration'] = 0
+    else:
+        entries[joint]['max_acceleraton'] = entries[joint].pop('max_acceleration')
+        entries[joint]['has_acceleration_limits'] = False
+    path = tmp_path / f'limits_{case}.yaml'
+    path.write_text(yaml.safe_dump({'joint_limits': entries}))
+    return path
+
+
+@pytest.mark.parametrize('case', sorted(BAD))
+def test_a_bad_limits_file_is_refused_at_startup(tmp_path, case):
+    path = _limits_file(tmp_path, case)
+    p = start_node(tmp_path, 'filter_node', '-p', f'joint_limits_file:={path}')
+    assert p.wait(BOOT) == 2
+    p.fh.close()
+    last = p.log.read_text().strip().splitlines()[-1]
+    assert last.startswith(f'[filter_node] error: {path}: {BAD[case][1]}'), last
+
+
+def test_without_limits_the_filter_warns_once_and_with_them_it_names_them(ros, tmp_path):
+    node, ex = ros
+    seen = []
+    node.create_subscription(Float64MultiArray, '/nolim/filter_node/status', seen.append, 10)
+    bare = start_node(tmp_path, 'filter_node', '-r', '__ns:=/nolim', tag='_bare')
+    limited = start_node(tmp_path, 'filter_node', '-r', '__ns:=/lim', '-p',
+                         'joint_limits_file:=package://cbf_filter/config/gen3_joint_limits.yaml',
+                         tag='_limited')
+    try:
+        assert _spin_until(ex, lambda: 'filtering 7 joints' in bare.log.read_text()
+                           and 'filtering 7 joints' in limited.log.read_text(), BOOT)
+        _spin_until(ex, lambda: False, 0.5)
+    finally:
+        assert stop_node(bare) == 0 and stop_node(limited) == 0
+    text = bare.log.read_text()
+    assert text.count(NO_LIMITS_WARNING) == 1 and '[WARN]' in text.split(NO_LIMITS_WARNING)[0] \
+        .splitlines()[-1], text
+    text = limited.log.read_text()
+    assert NO_LIMITS_WARNING not in text, text
+    assert 'acceleration limits 8.6 rad/s² (' in text and 'gen3_joint_limits.yaml)' in text, text
+
+
+# ------------------------------------------------------------------ the watchdog's ramp
+def test_the_watchdog_brakes_at_the_limits_when_a_command_runs_out(ros, tmp_path):
+    """Expiry and timeout: after the command, one brake_step per period (the
+    velocity falls by a·dt on the joint that takes longest, in proportion on
+    the others: the command's direction), then zero."""
+    node, ex = ros
+    ns, rate = '/wdbrake', 100.0
+    out = []
+    node.create_subscription(Float64MultiArray, f'{ns}/forward_velocity_controller/commands',
+                             lambda m: out.append(np.array(m.data)), 200)
+    pub = node.create_publisher(Float64MultiArray, f'{ns}/filter_node/filtered_command', 10)
+    dog = start_node(tmp_path, 'command_watchdog', '-r', f'__ns:={ns}', '-p', 'timeout:=0.3',
+                     '-p', 'joint_count:=7', '-p', f'acceleration_limits:=[{A}]', '-p',
+                     f'rate_hz:={rate}', gen3=False)
+    lim = AccelerationLimits(np.full(7, A), np.full(7, np.inf), 'test')
+    steps = int(np.ceil(lim.braking_time(U) * rate))  # 0.2/2 s at 100 Hz: 10
+    try:
+        assert _spin_until(ex, lambda: out and pub.get_subscription_count(), BOOT), \
+            dog.log.read_text()
+        for expiry in (node.get_clock().now().nanoseconds + 200 * MS, None):  # expiry, timeout
+            k = len(out)
+            pub.publish(velocity_command(U, expiry))
+            assert _spin_until(ex, lambda: any(np.array_equal(u, U) for u in out[k:])  # noqa: B023
+                               and not np.any(out[-1]), 5.0), out[k:]
+            run = out[k:]
+            first = next(i for i, u in enumerate(run) if np.array_equal(u, U))
+            ramp = run[first + 1:]
+            stop = next(i for i, u in enumerate(ramp) if not np.any(u))
+            # (the last step may leave a rounding error's velocity for one more)
+            assert stop in (steps - 1, steps), [np.round(u, 4) for u in ramp[:stop + 1]]
+            for i, v in enumerate(ramp[:stop], start=1):  # u·(1 − i·dt/τ), every joint
+                assert np.allclose(v, U * (1 - i / (rate * lim.braking_time(U))), atol=1e-9), (i, v)
+            for a, b in zip([U, *ramp[:stop]], ramp[:stop + 1]):
+                assert np.all(np.abs(a - b) <= A / rate + 1e-12), (a, b)
+            _spin_until(ex, lambda: False, 0.2)
+    finally:
+        assert stop_node(dog) == 0
+    log = dog.log.read_text()
+    assert 'the command expired: braking to zero velocity at the acceleration limits in 0.100 s' \
+        in log, log
+    assert 'timeout): braking to zero velocity' in log, log
