@@ -26,7 +26,8 @@ from trajectory_msgs.msg import JointTrajectory
 from cbf_filter.core.command import hermite_sample, verified_travel
 from cbf_filter.core.execution import ramp_step, sample_times
 from cbf_filter.core.limits import AccelerationLimits
-from cbf_filter.nodes.command_msgs import braking_trajectory, trajectory_arrays, velocity_command
+from cbf_filter.nodes.command_msgs import (braking_trajectory, command_expiry, trajectory_arrays,
+                                           velocity_command)
 from cbf_filter.nodes.filter_params import NO_LIMITS_WARNING
 from rosproc import BOOT, probe_node, start_node, stop_node
 
@@ -193,3 +194,118 @@ def test_the_watchdog_brakes_at_the_limits_when_a_command_runs_out(ros, tmp_path
     assert 'the command expired: braking to zero velocity at the acceleration limits in 0.100 s' \
         in log, log
     assert 'timeout): braking to zero velocity' in log, log
+
+
+# ------------------------------------------------------------------ SIGKILL during motion
+LIMITS = ('-p', f'acceleration_limits:=[{A}]', '-p', 'controller_rate_hz:=100.0')
+T = 0.1  # command_validity: the full-speed horizon of every command (a loaded machine's
+# late delivery must not expire the commands on their way: the bound holds for any T)
+#: command_watchdog's expiry_lead: its wake-up and the transport to the arm, which a
+#: loaded machine makes 10-20 ms (docs/safety.md); the travel bound is the formula's.
+LEAD = 0.03
+#: Input ages a loaded machine's scheduling exceeds (what is tested is the stop, not them).
+AGES = ('-p', 'max_state_age:=0.25', '-p', 'command_timeout:=0.5')
+
+
+class KillLoop:
+    """mock_arm (limited, a 100 Hz controller) <- a route <- filter_node under
+    ``ns``; the test publishes the nominal at 100 Hz and watches the arm."""
+
+    def __init__(self, ros_, tmp_path, route: str) -> None:
+        self.node, self.ex = ros_
+        ns = self.ns = f'/kill{route[0]}'
+        self.states, self.cmds, self.trajs = [], [], []
+        self.node.create_subscription(JointState, f'{ns}/joint_states', self.states.append, 200)
+        self.node.create_subscription(JointTrajectory, f'{ns}/jtc', self.trajs.append, 50)
+        self.node.create_subscription(Float64MultiArray, f'{ns}/filter_node/filtered_command',
+                                      self.cmds.append, 50)
+        self.pub = self.node.create_publisher(Float64MultiArray,
+                                              f'{ns}/filter_node/nominal_command', 10)
+        self.procs = {'arm': start_node(
+            tmp_path, 'mock_arm', '-r', f'__ns:={ns}', '-p', f'initial_positions:={START}',
+            '-p', 'command_timeout:=0.0', *LIMITS, '-r',
+            f'/joint_trajectory_controller/joint_trajectory:={ns}/jtc', '-r',
+            f'/forward_velocity_controller/commands:={ns}/forward_velocity_controller/commands')}
+        if route == 'velocity':
+            self.procs['dog'] = start_node(
+                tmp_path, 'command_watchdog', '-r', f'__ns:={ns}', '-p', 'joint_count:=7',
+                '-p', f'expiry_lead:={LEAD}', '-p', f'acceleration_limits:=[{A}]', gen3=False)
+        self.procs['filter'] = start_node(
+            tmp_path, 'filter_node', '-r', f'__ns:={ns}', '-p', f'command_out_type:={route}',
+            '-p', f'command_validity:={T}', *LIMITS, *AGES, '-r',
+            f'{ns}/filter_node/filtered_trajectory:={ns}/jtc')
+        self.publishing, self._next = True, 0.0
+
+    def spin(self, pred, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            now = time.monotonic()
+            if self.publishing and now >= self._next:
+                self._next = now + 0.01
+                self.pub.publish(Float64MultiArray(data=U.tolist()))
+            self.ex.spin_once(timeout_sec=0.002)
+            if pred():
+                return True
+        return False
+
+    def stop(self) -> None:
+        for p in self.procs.values():
+            stop_node(p)
+
+    def q_at(self, t_ns: int) -> np.ndarray:
+        """The arm's position at ``t_ns``, interpolated between its joint states."""
+        ts = np.array([_stamp(s) for s in self.states], dtype=float)
+        Q = np.array([s.position for s in self.states])
+        return np.array([np.interp(t_ns, ts, Q[:, j]) for j in range(Q.shape[1])])
+
+
+@pytest.mark.parametrize('route', ['trajectory', 'velocity'])
+def test_after_sigkill_the_arm_brakes_along_the_profile_within_the_verified_travel(
+        ros, tmp_path, route):
+    loop = KillLoop(ros, tmp_path, route)
+    lim = AccelerationLimits(np.full(7, A), np.full(7, np.inf), 'test')
+    try:
+        assert loop.spin(lambda: loop.states and np.allclose(loop.states[-1].velocity, U,
+                                                             atol=1e-9), 2 * BOOT), \
+            '\n'.join(p.log.read_text()[-1500:] for p in loop.procs.values())
+        loop.procs['filter'].send_signal(signal.SIGKILL)
+        loop.procs['filter'].wait(10)
+        loop.publishing = False
+        k = len(loop.states)
+        assert loop.spin(lambda: len(loop.states) > k + 5 and all(  # at rest, and stays
+            not np.any(s.velocity) for s in loop.states[-5:]), 10.0), loop.states[-1]
+        # the last command and when it started
+        if route == 'trajectory':
+            start, times, P, V = trajectory_arrays(loop.trajs[-1], JOINTS)
+            u = V[0]
+            slopes = np.abs(np.diff(V, axis=0)) / np.diff(times)[:, None]
+            assert np.all(slopes <= A * (1 + 1e-9)), slopes  # its way to rest: within a
+        else:
+            msg = loop.cmds[-1]
+            u = np.array(msg.data)
+            start = command_expiry(msg) - int(round(T * 1e9))
+        # free space: the nominal, cruising (within the rate box of a lagging arm)
+        assert np.allclose(u, U, atol=A * 0.01), u
+        after = [s for s in loop.states if _stamp(s) >= start]
+        rest = np.array(after[-1].position)
+        travel = rest - loop.q_at(start)
+        S = verified_travel(u, T, lim, 0.01)
+        assert np.all(np.abs(travel) <= np.abs(u) * S + 1e-6), (travel / u, S, [
+            (round((_stamp(x) - start) / 1e6, 1), x.velocity[0], x.position[0])
+            for x in loop.states if _stamp(x) >= start - 50 * MS])
+        # a ramp, not a step: the speed falls through many states, never rising again
+        speed = np.array([np.abs(s.velocity) for s in after])
+        top = int(np.argmax(speed.sum(axis=1)))
+        assert np.all(np.diff(speed[top:], axis=0) <= 1e-9), speed[top:]
+        braking = [v for v in speed[top:] if 0 < v.max() < 0.9 * np.abs(U).max()]
+        assert len(braking) >= 3, speed[top:]
+        print(f'\n{route} route after SIGKILL: travel from the last command\'s start '
+              f'{np.max(np.abs(travel) / np.abs(u)) * 1e3:.1f} ms x u (verified {S * 1e3:.1f} '
+              f'ms x u), {len(braking)} braking joint states')
+    finally:
+        loop.stop()
+    arm_log = loop.procs['arm'].log.read_text()
+    line = next(ln for ln in arm_log.splitlines() if 'mock_arm: exiting' in ln)
+    executed = float(line.split('rad/s², executed ', 1)[1].split(' ', 1)[0])
+    assert executed <= A * (1 + 1e-9), line  # the arm never faster than its limits
+    print(line.split('; peak ', 1)[-1])
