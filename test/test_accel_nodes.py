@@ -30,6 +30,7 @@ from cbf_filter.nodes.command_msgs import (braking_trajectory, command_expiry, t
                                            velocity_command)
 from cbf_filter.nodes.filter_params import NO_LIMITS_WARNING
 from rosproc import BOOT, probe_node, start_node, stop_node
+from test_command_routes import _spin_until, _stamp
 
 ROOT = Path(__file__).resolve().parent.parent
 JOINTS = [f'joint_{i}' for i in range(1, 8)]
@@ -43,19 +44,6 @@ U = np.array([0.2, -0.1, 0.1, 0.15, -0.2, 0.1, 0.05])
 def ros():
     with probe_node('test_accel_probe') as probe:
         yield probe
-
-
-def _spin_until(ex, pred, timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        ex.spin_once(timeout_sec=0.002)
-        if pred():
-            return True
-    return False
-
-
-def _stamp(js) -> int:
-    return js.header.stamp.sec * 1_000_000_000 + js.header.stamp.nanosec
 
 
 # ------------------------------------------------------------------ in process
