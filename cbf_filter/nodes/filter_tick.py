@@ -197,9 +197,10 @@ class TickMixin:
             return
         now_ns = self.get_clock().now().nanoseconds
         self.pub_cmd.publish(velocity_command(np.zeros(self.robot.n), now_ns))
-        q = self.command_origin(None, now_ns * 1e-9)
+        u, lim = self.filter.last_command, self.filter.limits
+        # at rest at the last joint state; braking from where the plan has the arm now
+        q = self.command_origin(None, now_ns * 1e-9) if lim.limited else self.q
         if self.pub_traj is not None and q is not None:
-            u, lim = self.filter.last_command, self.filter.limits
             tau = lim.braking_time(u) if lim.limited else 0.0
             self.pub_traj.publish(braking_trajectory(self.robot.joint_names, q, u, now_ns, tau))
 
