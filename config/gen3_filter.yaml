@@ -4,12 +4,14 @@
 # Use: ros2 run cbf_filter filter_node --ros-args --params-file config/gen3_filter.yaml
 #
 # For your arm, copy this file and set:
-#   joints        (/**) the velocity controller's joint order
-#   urdf_path     (/**) your URDF (or robot_description; both empty: the /robot_description topic)
-#   srdf_path     (/**) your SRDF, if it is not beside the URDF or on /robot_description_semantic
-#   scene_file    (filter_node) the static obstacles of your cell (docs/scenes.md)
-#   cloud_topic   (filter_node) a depth camera's PointCloud2, with camera_position and camera_quaternion (docs/perception.md)
-#   joint_count   (command_watchdog) your number of joints (route:=velocity)
+#   joints             (/**) the velocity controller's joint order
+#   urdf_path          (/**) your URDF (or robot_description; both empty: the /robot_description topic)
+#   srdf_path          (/**) your SRDF, if it is not beside the URDF or on /robot_description_semantic
+#   joint_limits_file  (/**) your MoveIt config's joint_limits.yaml (the joints' acceleration limits; or acceleration_limits)
+#   controller_rate_hz (/**) your controller manager's update_rate
+#   scene_file         (filter_node) the static obstacles of your cell (docs/scenes.md)
+#   cloud_topic        (filter_node) a depth camera's PointCloud2, with camera_position and camera_quaternion (docs/perception.md)
+#   joint_count        (command_watchdog) your number of joints (route:=velocity)
 #
 # "runtime" parameters may be changed with `ros2 param set`, to stricter values only unless
 # allow_runtime_relaxation is true; the others are read-only once the node runs. Doubles need
@@ -17,8 +19,9 @@
 #
 # Keys apply under any namespace (docs/integration.md#namespaces): /**/<node> is that node
 # name in any namespace; /** (last, so that -p on the command line wins) reaches every node
-# and holds only the robot parameters, which mean the same in every node. A renamed node
-# (-r __node:=my_filter) needs its own /**/my_filter block.
+# and holds only the robot parameters (the robot, its acceleration limits, its controller's
+# rate), which mean the same in every node. A renamed node (-r __node:=my_filter) needs its
+# own /**/my_filter block.
 
 /**/filter_node:
   ros__parameters:
@@ -215,7 +218,7 @@
     execution_rate_hz: 10.0
     # Noise seed [0, 2147483647]
     seed: 0
-    # arm_acceleration: [...]   # The arm's joint acceleration limits: one value or one per joint; empty = the robot's (joint_limits_file, acceleration_limits); [0.0] = none (the velocity changes at once) [rad/s^2] (an empty list cannot be written in a params file)
+    # arm_acceleration: [...]   # The arm's joint acceleration limits: one value or one per joint; empty = the robot's (joint_limits_file, acceleration_limits); [0.0] = none (the velocity changes at once) [rad/s^2] (empty by default: an empty list cannot be written in a params file)
 
 /**/waypoint_follower:
   ros__parameters:
@@ -299,7 +302,6 @@
     semantic_timeout: 2.0
     # MoveIt joint_limits.yaml (file or package:// URI): each joint's max_acceleration (and max_jerk); empty = acceleration_limits, or none
     joint_limits_file: "package://cbf_filter/config/gen3_joint_limits.yaml"
-    # acceleration_limits: [...]   # Joint acceleration limits: one value for every joint or one per joint (robot order); replaces the file's accelerations; empty = from joint_limits_file, or none (the guarantee then assumes instant velocity changes) [rad/s^2] (an empty list cannot be written in a params file)
+    # acceleration_limits: [...]   # Joint acceleration limits: one value for every joint or one per joint (robot order); replaces the file's accelerations; empty = from joint_limits_file, or none (the guarantee then assumes instant velocity changes) [rad/s^2] (empty by default: an empty list cannot be written in a params file)
     # Update rate of the controller that executes the commands (the controller manager's update_rate): a joint_trajectory_controller samples a trajectory once per period and holds it; 0 = continuous [Hz] [0, 10000]
-    # (config/controllers_example.yaml: update_rate 100)
     controller_rate_hz: 100.0

@@ -3,8 +3,8 @@
 Every parameter every node declares (``PARAMS`` of each node in
 :data:`reference.NODES`) appears in the file with its description, unit, range
 and default; the Kinova Gen3's own values (:data:`GEN3_VALUES`) replace the
-defaults where the Gen3 needs them. The robot parameters (``robot_params``,
-the same meaning in every node) go into the ``/**`` block, which stays last so
+defaults where the Gen3 needs them. The robot parameters (``robot_params`` and
+``limit_params``, the same meaning in every node) go into the ``/**`` block, which stays last so
 that a ``-p`` on the command line (which joins ``/**``) wins; every other
 parameter goes into its node's ``/**/<node>`` block.
 
@@ -17,13 +17,15 @@ from __future__ import annotations
 import json
 from typing import Any, Sequence
 
-from cbf_filter.nodes.robot_config import robot_params
+from cbf_filter.nodes.robot_config import limit_params, robot_params
 
 GEN3_JOINTS = [f'joint_{i}' for i in range(1, 8)]
 
 #: The Gen3's values where they differ from the declared defaults: block -> name -> value.
 GEN3_VALUES: dict[str, dict[str, Any]] = {
-    '/**': {'joints': GEN3_JOINTS, 'urdf_path': 'package://cbf_filter/urdf/gen3.urdf'},
+    '/**': {'joints': GEN3_JOINTS, 'urdf_path': 'package://cbf_filter/urdf/gen3.urdf',
+            'joint_limits_file': 'package://cbf_filter/config/gen3_joint_limits.yaml',
+            'controller_rate_hz': 100.0},  # config/controllers_example.yaml's update_rate
     'waypoint_follower': {'scene_file': 'window'},
     'command_watchdog': {'joint_count': 7},
 }
@@ -35,6 +37,9 @@ SET_FOR_YOUR_ARM: tuple[tuple[str, str, str], ...] = (
      '/robot_description topic)'),
     ('/**', 'srdf_path', 'your SRDF, if it is not beside the URDF or on '
      '/robot_description_semantic'),
+    ('/**', 'joint_limits_file', "your MoveIt config's joint_limits.yaml (the joints' "
+     'acceleration limits; or acceleration_limits)'),
+    ('/**', 'controller_rate_hz', "your controller manager's update_rate"),
     ('filter_node', 'scene_file', 'the static obstacles of your cell (docs/scenes.md)'),
     ('filter_node', 'cloud_topic', "a depth camera's PointCloud2, with camera_position and "
      'camera_quaternion (docs/perception.md)'),
@@ -56,8 +61,9 @@ HEADER = """\
 #
 # Keys apply under any namespace (docs/integration.md#namespaces): /**/<node> is that node
 # name in any namespace; /** (last, so that -p on the command line wins) reaches every node
-# and holds only the robot parameters, which mean the same in every node. A renamed node
-# (-r __node:=my_filter) needs its own /**/my_filter block.
+# and holds only the robot parameters (the robot, its acceleration limits, its controller's
+# rate), which mean the same in every node. A renamed node (-r __node:=my_filter) needs its
+# own /**/my_filter block.
 """
 
 
@@ -101,8 +107,8 @@ def render(values: dict[str, dict[str, Any]] | None = None) -> str:
     from cbf_filter.nodes import reference
 
     values = GEN3_VALUES if values is None else values
-    shared = {p.name: p for p in robot_params('')}
-    arm = '\n'.join(f'#   {name:<13} ({block}) {why}' for block, name, why in SET_FOR_YOUR_ARM)
+    shared = {p.name: p for p in (*robot_params(''), *limit_params())}
+    arm = '\n'.join(f'#   {name:<18} ({block}) {why}' for block, name, why in SET_FOR_YOUR_ARM)
     out = [HEADER.format(arm=arm)]
     robot_specs: dict[str, Any] = {}
     for node in reference.NODES:
