@@ -59,7 +59,8 @@ class TickMixin:
                 self.apply_cloud()
                 self.tick_inputs = (self.state_age(now), self.filter.horizon)
                 res = self.filter.step(self.q, self.u_nom, now - self.t0, *self.tick_inputs,
-                                       deadline=start + self.budget, v_arm=self.v_arm)
+                                       deadline=start + self.budget,
+                                       v_arm=self.measured_velocity(now))
                 self.state, reason = res.path, res.reason
             except Exception as exc:  # the control path must not die
                 self.filter.count_fallback()
@@ -84,6 +85,17 @@ class TickMixin:
         self.overruns.check(now, self.now_s())  # both on the timer's (ROS) clock
         self.pub_status.publish(cv.float_array(self.status(now, res, u), cv.STATUS_FIELDS))
         self.publish_diagnostics(res, reason)
+
+    def measured_velocity(self, now: float) -> np.ndarray | None:
+        """The joint state's velocities as the velocity the arm executes now,
+        when the state is at most one period old by its stamp; None (the core
+        then takes the last command sent, which an arm within its limits
+        executes) for an older one: a velocity measured before the last
+        commands took effect would centre the rate box on a motion the arm
+        no longer has."""
+        if self.v_arm is None or self.state_age(now) > self.period:
+            return None
+        return self.v_arm
 
     def braking(self) -> np.ndarray:
         """The command of a tick that does not filter (stale, invalid or late
