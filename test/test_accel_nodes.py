@@ -202,8 +202,11 @@ class KillLoop:
     def __init__(self, ros_, tmp_path, route: str) -> None:
         self.node, self.ex = ros_
         ns = self.ns = f'/kill{route[0]}'
-        self.states, self.cmds, self.trajs = [], [], []
+        self.states, self.cmds, self.trajs, self.execution = [], [], [], []
         self.node.create_subscription(JointState, f'{ns}/joint_states', self.states.append, 200)
+        self.node.create_subscription(
+            Float64MultiArray, f'{ns}/mock_arm/execution', lambda m: self.execution.append(
+                dict(zip((d.label for d in m.layout.dim), m.data))), 10)
         self.node.create_subscription(JointTrajectory, f'{ns}/jtc', self.trajs.append, 50)
         self.node.create_subscription(Float64MultiArray, f'{ns}/filter_node/filtered_command',
                                       self.cmds.append, 50)
@@ -240,6 +243,12 @@ class KillLoop:
         for p in self.procs.values():
             stop_node(p)
 
+    def counts(self) -> dict:
+        """The arm's newest ~/execution counts (after a new one arrived)."""
+        k = len(self.execution)
+        assert self.spin(lambda: len(self.execution) > k, 5.0)
+        return self.execution[-1]
+
     def q_at(self, t_ns: int) -> np.ndarray:
         """The arm's position at ``t_ns``, interpolated between its joint states."""
         ts = np.array([_stamp(s) for s in self.states], dtype=float)
@@ -264,7 +273,13 @@ def test_after_sigkill_the_arm_brakes_along_the_profile_within_the_verified_trav
             not np.any(s.velocity) for s in loop.states[-5:]), 10.0), loop.states[-1]
         # the last command and when it started
         if route == 'trajectory':
-            start, times, P, V = trajectory_arrays(loop.trajs[-1], JOINTS)
+            # the newest trajectory the arm took (the test may not have received the
+            # filter's last ones: a killed writer cannot resend what it lost)
+            start = int(round(loop.counts()['last_trajectory_start'] * 1e9))
+            sent = [m for m in loop.trajs if abs(trajectory_arrays(m, JOINTS)[0] - start) < 1000]
+            assert sent or np.allclose(trajectory_arrays(loop.trajs[-1], JOINTS)[2][0], U,
+                                       atol=A * 0.01), 'the test lost the last trajectories'
+            _, times, P, V = trajectory_arrays((sent or loop.trajs)[-1], JOINTS)
             u = V[0]
             slopes = np.abs(np.diff(V, axis=0)) / np.diff(times)[:, None]
             assert np.all(slopes <= A * (1 + 1e-9)), slopes  # its way to rest: within a

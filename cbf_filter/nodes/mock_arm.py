@@ -257,6 +257,7 @@ class MockArm(Node):
                                 f'{start / NS:.3f} s and ends '
                                 f'{(at_ns - traj.end_ns) / 1e6:.1f} ms before it arrived')
         self.counts.trajectories += 1
+        self.counts.last_trajectory_start = traj.start_ns / NS
         self.mode = traj
 
     def _velocity_change(self, cmd: VelocityCommand) -> None:
