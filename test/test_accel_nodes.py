@@ -203,13 +203,14 @@ class KillLoop:
         self.node, self.ex = ros_
         ns = self.ns = f'/kill{route[0]}'
         self.states, self.cmds, self.trajs, self.execution = [], [], [], []
+        self.node.create_subscription(Float64MultiArray,  # what the watchdog forwarded
+                                      f'{ns}/forward_velocity_controller/commands',
+                                      self.cmds.append, 200)
         self.node.create_subscription(JointState, f'{ns}/joint_states', self.states.append, 200)
         self.node.create_subscription(
             Float64MultiArray, f'{ns}/mock_arm/execution', lambda m: self.execution.append(
                 dict(zip((d.label for d in m.layout.dim), m.data))), 10)
         self.node.create_subscription(JointTrajectory, f'{ns}/jtc', self.trajs.append, 50)
-        self.node.create_subscription(Float64MultiArray, f'{ns}/filter_node/filtered_command',
-                                      self.cmds.append, 50)
         self.pub = self.node.create_publisher(Float64MultiArray,
                                               f'{ns}/filter_node/nominal_command', 10)
         self.procs = {'arm': start_node(
@@ -284,7 +285,9 @@ def test_after_sigkill_the_arm_brakes_along_the_profile_within_the_verified_trav
             slopes = np.abs(np.diff(V, axis=0)) / np.diff(times)[:, None]
             assert np.all(slopes <= A * (1 + 1e-9)), slopes  # its way to rest: within a
         else:
-            msg = loop.cmds[-1]
+            # the last command the watchdog forwarded (with its expiry), from the live
+            # watchdog: the test may have lost the killed filter's last ones
+            msg = [m for m in loop.cmds if command_expiry(m) is not None][-1]
             u = np.array(msg.data)
             start = command_expiry(msg) - int(round(T * 1e9))
         # free space: the nominal, cruising (within the rate box of a lagging arm)
