@@ -94,8 +94,8 @@ class FilterBase(TickMixin):
         self.max_state_age = self.p['max_state_age']
         # Inputs: the newest accepted ones and their arrival [s, ROS clock].
         self.q = self.u_nom = self.q_time = self.u_time = self.last = None
-        self.v_arm = None  # the joint state's velocities, when it carries valid ones
-        self.sent: tuple | None = None  # (u, start [ns]) of the last command published
+        self.v_arm = None  # the joint state's velocities, when it carries valid ones (the
+        # core advances them over the state's age: SafetyFilter.step's v_arm)
         self.q_repeat = -math.inf  # arrival of the last joint state that did not advance
         self.q_lag = 0.0
         self.u_traj = None  # (start ns, times, positions, velocities) of the newest one

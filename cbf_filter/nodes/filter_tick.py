@@ -60,7 +60,7 @@ class TickMixin:
                 self.tick_inputs = (self.state_age(now), self.filter.horizon)
                 res = self.filter.step(self.q, self.u_nom, now - self.t0, *self.tick_inputs,
                                        deadline=start + self.budget,
-                                       v_arm=self.arm_velocity(now, stamp_ns))
+                                       v_arm=self.v_arm)
                 self.state, reason = res.path, res.reason
             except Exception as exc:  # the control path must not die
                 self.filter.count_fallback()
@@ -85,33 +85,6 @@ class TickMixin:
         self.overruns.check(now, self.now_s())  # both on the timer's (ROS) clock
         self.pub_status.publish(cv.float_array(self.status(now, res, u), cv.STATUS_FIELDS))
         self.publish_diagnostics(res, reason)
-
-    def arm_velocity(self, now: float, stamp_ns: int) -> np.ndarray | None:
-        """The velocity the arm executes when this tick's command starts: the
-        joint state's velocities when the state is at most one period old by
-        its stamp, else what the commands sent have it doing then
-        (:meth:`commanded_velocity`): a velocity measured before the last
-        commands took effect would centre the rate box on a motion the arm no
-        longer has, and so would the last command once its trajectory (or the
-        watchdog) has braked it."""
-        if self.v_arm is not None and self.state_age(now) <= self.period:
-            return self.v_arm
-        start = stamp_ns + self.delay_ns if self.pub_traj is not None else stamp_ns
-        return self.commanded_velocity(start)
-
-    def commanded_velocity(self, t_ns: int) -> np.ndarray | None:
-        """What the last command sent commands at ``t_ns`` (None before one):
-        its trajectory's velocity along ``validity_profile`` (trajectory
-        route), or ``u`` until its expiry and then command_watchdog's braking
-        (velocity route; zero past the expiry without limits)."""
-        if self.sent is None:
-            return None
-        u, start = self.sent
-        t, f = (t_ns - start) * 1e-9, self.filter
-        if self.pub_traj is not None:
-            return u * float(f.validity_profile(u).speed(t))
-        past = t - f.velocity_expiry(u)
-        return u if past <= 0 else f.limits.brake_step(u, past)
 
     def braking(self) -> np.ndarray:
         """The command of a tick that does not filter (stale, invalid or late
@@ -209,7 +182,6 @@ class TickMixin:
         stamped ``start`` along ``validity_profile(u)``: held, then to rest
         within the acceleration limits."""
         f = self.filter
-        self.sent = (np.array(u, dtype=float), start)
         expiry = start + int(round(f.velocity_expiry(u) * 1e9))  # full speed until then
         self.pub_cmd.publish(velocity_command(u, expiry))
         if self.pub_traj is not None and q is not None and not self.pub_cmd.stopped:
