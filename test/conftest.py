@@ -31,7 +31,7 @@ import pytest
 from cbf_filter.core.paths import local_discovery_profile
 
 #: 1..100: never the default domain 0, well inside the range every RMW maps
-#: to valid UDP ports, and apart from the demo's own (101..232, tools/demo.py).
+#: to valid UDP ports, and apart from the demo's own (101..232, tools/rosprocs.py).
 DOMAINS = range(1, 101)
 _held: list = []  # the lock file of the claimed domain, open for the process's life
 

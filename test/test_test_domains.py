@@ -57,10 +57,10 @@ def test_a_domain_in_use_outside_the_tests_is_skipped(tmp_path):
 
 
 def test_two_demos_started_at_once_get_two_domains(monkeypatch):
-    """The demo's own domain (tools/demo.py, 101..232) is held with a lock too:
+    """The tools' own domain (tools/rosprocs.py, 101..232) is held with a lock too:
     with the candidates in a fixed order both demos would otherwise probe the
     same free port and take the same domain."""
-    from cbf_filter.tools import demo
+    from cbf_filter.tools import rosprocs as demo
     monkeypatch.setattr(demo.random, 'shuffle', lambda ids: None)  # 101, 102, ... in order
     a = demo.free_domain_id()
     try:

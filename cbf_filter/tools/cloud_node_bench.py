@@ -171,7 +171,7 @@ def main(argv=None) -> int:
     ap.add_argument('--best-effort', action='store_true',
                     help='the filter subscribes best effort (cloud_best_effort)')
     a = ap.parse_args(argv)
-    from cbf_filter.tools.demo import free_domain_id
+    from cbf_filter.tools.rosprocs import free_domain_id
     domain = free_domain_id()
     modes = ('thread', 'process') if a.preprocess == 'both' else (a.preprocess,)
     size = f'{a.width}x{a.height} at {a.rate:g} Hz'

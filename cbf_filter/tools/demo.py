@@ -26,9 +26,7 @@ from __future__ import annotations
 
 import math
 import os
-import random
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -39,6 +37,8 @@ import numpy as np
 
 from cbf_filter.tools.demo_loop import Monitor, ParamChanges, spin_loop
 from cbf_filter.tools.robot_args import RobotFiles, add_robot_args
+
+from cbf_filter.tools.rosprocs import free_domain_id, release_domain, stop
 
 NODES = ('mock_arm', 'filter_node', 'waypoint_follower')
 #: The command routes: filter_node parameters and remaps, and extra nodes.
@@ -114,52 +114,6 @@ class DemoResult:
         return not (self.min_clearance_mm > 0.0)
 
 
-#: domain -> its lock file, held while this process's demo runs there
-_DOMAIN_LOCKS: dict[int, object] = {}
-
-
-def free_domain_id(avoid: int | None = None) -> int:
-    """A ROS domain (101..232) with no participant on this host, held until
-    :func:`release_domain` (or the end of the process).
-
-    Fast DDS's first participant of domain d takes the unicast port
-    7400 + 250 d + 10; if it can be bound, nobody here uses the domain. Two
-    demos started at the same moment (two test workers) could both see it
-    free before either binds it, so the domain is also taken with a lock file,
-    ``<tmp>/cbf_filter_demo_domain_<d>.lock`` (``flock``; the kernel drops it
-    when the process ends, however it ends)."""
-    import fcntl
-    import tempfile
-
-    ids = list(range(101, 233))
-    random.shuffle(ids)
-    for d in ids:
-        if d == avoid:
-            continue
-        fh = open(os.path.join(tempfile.gettempdir(), f'cbf_filter_demo_domain_{d}.lock'), 'a')  # noqa: SIM115 (held)
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:  # another demo holds it
-            fh.close()
-            continue
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            try:
-                s.bind(('127.0.0.1', 7400 + 250 * d + 10))
-            except OSError:
-                fh.close()
-                continue
-        _DOMAIN_LOCKS[d] = fh
-        return d
-    raise RuntimeError('no free ROS_DOMAIN_ID in 101..232')
-
-
-def release_domain(domain: int) -> None:
-    """Give back a domain of :func:`free_domain_id` (its processes have ended)."""
-    fh = _DOMAIN_LOCKS.pop(domain, None)
-    if fh is not None:
-        fh.close()
-
-
 def _node_cmd(node: str, params_file: Path, overrides: dict, remaps: dict) -> list[str]:
     cmd = [sys.executable, '-m', f'cbf_filter.nodes.{node}', '--ros-args',
            '--params-file', str(params_file)]
@@ -182,22 +136,6 @@ def _last_diag_int(diag: list, name_part: str, key: str) -> int:
                         except ValueError:
                             return 0
     return 0
-
-
-def stop(procs: dict, timeout: float = 5.0) -> dict:
-    """SIGINT every process, wait up to ``timeout`` s, then kill; exit codes."""
-    for p in procs.values():
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + timeout
-    codes = {}
-    for name, p in procs.items():
-        try:
-            codes[name] = p.wait(max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            codes[name] = p.wait(5.0)
-    return codes
 
 
 def _demo_env() -> tuple[int, dict]:

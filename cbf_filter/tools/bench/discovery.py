@@ -60,7 +60,7 @@ print(json.dumps(heard[0] - float(m.group(1)) if heard and m else None))
 def wait_once(profile: bool) -> float:
     """One fresh probe: seconds from the arm running to the listener hearing it
     (``nan``: not within 30 s)."""
-    from ..demo import free_domain_id, release_domain
+    from ..rosprocs import free_domain_id, release_domain
 
     domain = free_domain_id()
     env = {k: v for k, v in os.environ.items() if k not in FASTDDS_PROFILE_VARIABLES}

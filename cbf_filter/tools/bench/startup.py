@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ...core.paths import default_urdf, share_dir
-from ..demo import free_domain_id, release_domain, stop
+from ..rosprocs import free_domain_id, release_domain, stop
 
 #: Each node's log line that says it has its robot and is running.
 READY = {'mock_arm': 'joints at', 'filter_node': 'filtering ',
