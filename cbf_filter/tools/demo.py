@@ -306,6 +306,10 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     rp = {**robot_files.node_params(robot), **limits_params(robot)}  # the same robot everywhere
     dist = DistanceModel(robot, obstacle_geometries(sc, 0.0))
     domain, env = _demo_env()
+    # The scene's filter settings, as the bench runs it (window: margin 1.5 mm: its 4.2 mm
+    # free per side holds margin + the lag margin of an arm at the Gen3's 8.6 rad/s², 1.65 mm).
+    from cbf_filter.tools.bench import SCENE_FILTER_DEFAULTS
+    extra_params = {**SCENE_FILTER_DEFAULTS.get(sc.name, {}), **(extra_params or {})}
     cmds = _commands(spath, out, rp, method, route, obstacles, extra_params, follower_params,
                      rate_hz)
     procs = _Processes(cmds, env, out)
