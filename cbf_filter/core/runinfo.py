@@ -83,13 +83,16 @@ TICK_CLOUD_VECTORS: tuple[str, ...] = ("cloud_q",)
 #: The trajectory's first point (trajectory route: the command joins the
 #: filter's plan, ``SafetyFilter.record_command``; nan: velocity route). Optional in older bags.
 TICK_PLAN_VECTORS: tuple[str, ...] = ("q_cmd",)
+#: The arm's measured velocity given to step as ``v_arm`` (nan: none, the last
+#: command stands for it). Optional in older bags.
+TICK_ARM_VECTORS: tuple[str, ...] = ("v_arm",)
 
 
 def tick_layout(n: int) -> list[tuple[str, int]]:
     """(label, size) of every ``~/tick_input`` field for ``n`` joints."""
     return ([(k, 1) for k in TICK_SCALARS] + [(k, n) for k in TICK_VECTORS]
             + [(k, 1) for k in TICK_CLOUD_SCALARS] + [(k, n) for k in TICK_CLOUD_VECTORS]
-            + [(k, n) for k in TICK_PLAN_VECTORS])
+            + [(k, n) for k in TICK_PLAN_VECTORS] + [(k, n) for k in TICK_ARM_VECTORS])
 
 
 def decode_tick(layout: Sequence[tuple[str, int]], data: Sequence[float]) -> dict[str, Any]:

@@ -95,6 +95,8 @@ TICK_DOCS: dict[str, str] = {
     'cloud_q': 'the joint state that cloud was self-filtered at [rad] (nan: no cloud)',
     'q_cmd': "the first point of the command's trajectory, which joined the filter's plan "
              '[rad] (nan: velocity route)',
+    'v_arm': "the joint state's velocities given to step as the arm's velocity [rad/s] (nan: "
+             'none; the last command stands for it)',
 }
 
 _BEGIN = '<!-- BEGIN generated: {} -->'

@@ -41,13 +41,14 @@ class RunRecord:
         if self.node.filter.config is not self.config:
             self._guard(self._publish_info)
 
-    def tick(self, *args, cloud=None, q_cmd=None) -> None:
+    def tick(self, *args, cloud=None, q_cmd=None, v_arm=None) -> None:
         """After a published command: ``state, t, q_age, horizon, q, u_nom,
         u_prev, res, u`` (``res`` the FilterResult or None); ``cloud``: the
         ``(cloud_stamp, cloud_t, cloud_q)`` the tick filtered with (None: no
         cloud); ``q_cmd``: the first point of the command's trajectory when
-        it joined the filter's plan (None: velocity route)."""
-        self._guard(self._publish_tick, *args, cloud, q_cmd)
+        it joined the filter's plan (None: velocity route); ``v_arm``: the
+        measured velocity step was given (None: none)."""
+        self._guard(self._publish_tick, *args, cloud, q_cmd, v_arm)
 
     def _guard(self, fn, *args) -> None:
         try:  # the record must never take the control path down
@@ -78,7 +79,7 @@ class RunRecord:
         self.pub_info.publish(String(data=runinfo.encode(info)))
 
     def _publish_tick(self, state: int, t: float, q_age: float, horizon: float, q, u_nom,
-                      u_prev, res, u, cloud, q_cmd) -> None:
+                      u_prev, res, u, cloud, q_cmd, v_arm) -> None:
         self.check()
         n, nan = self.node.robot.n, math.nan
         filt = self.node.filter
@@ -92,7 +93,7 @@ class RunRecord:
                                                np.asarray(v, dtype=float) for v in vecs]
             + [np.array([c_stamp, c_t])]
             + [np.full(n, nan) if v is None else np.asarray(v, dtype=float)
-               for v in (c_q, q_cmd)]).tobytes())
+               for v in (c_q, q_cmd, v_arm)]).tobytes())
         self.msg.data = data
         self.pub_tick.publish(self.msg)
         self.count += 1

@@ -8,7 +8,7 @@ from typing import Any
 
 from .common import BagError
 from .reader import Bag
-from .refilter import HELD_STATES, RefilterResult, BagCopy, replay_deadline
+from .refilter import HELD_STATES, RefilterResult, BagCopy, held_command, replay_deadline
 from .writer import BagWriter
 
 class _SceneReplay:
@@ -152,8 +152,8 @@ class _TickReplay:
         cloud is lost (re-run, not compared)."""
         import numpy as np
         self._configure(r)
-        if int(r["state"]) in HELD_STATES:  # stale/invalid/late: the node sent zero
-            out = np.zeros(self.filt.robot.n), True, False
+        if int(r["state"]) in HELD_STATES:  # stale/invalid/late: zero, or braking
+            out = held_command(self.filt, r["u_prev"]), True, False
         else:
             out = self._step(r)
         q_cmd = r.get("q_cmd")
@@ -164,24 +164,27 @@ class _TickReplay:
     def _step(self, r: dict):
         """The tick's step, as the node ran it: ``(u, False, cloud lost)``."""
         import numpy as np
-        filt, n = self.filt, self.filt.robot.n
+        filt = self.filt
         filt.record_command(np.asarray(r["u_prev"], dtype=float))
         lost = False
         if self.clouds is not None and not self.clouds.apply(filt, r):
             self.cloud_off, lost = self.cloud_off + 1, True
+        v_arm = r.get("v_arm")  # (newer bags: the measured velocity step had)
+        v_arm = np.asarray(v_arm, dtype=float) if v_arm is not None \
+            and np.all(np.isfinite(v_arm)) else None
         try:
             res = filt.step(np.asarray(r["q"], dtype=float),
                             np.asarray(r["u_nom"], dtype=float), r["t"], r["q_age"],
-                            r["horizon"], deadline=replay_deadline(r["state"]))
+                            r["horizon"], deadline=replay_deadline(r["state"]), v_arm=v_arm)
             u = np.asarray(res.u, dtype=float)
             self.stepped += 1
             if res.q_used is not None and np.array_equal(
                     res.q_used, np.asarray(r["q_used"], dtype=float)):
                 self.same_q += 1
-        except Exception:  # the node sends zero on a filter error too
-            u = np.zeros(n)
+        except Exception:  # the node brakes (or sends zero) on a filter error too
+            u = held_command(filt, r["u_prev"])
         vmax = filt.robot.velocity * filt.config.velocity_scale
-        u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else np.zeros(n)
+        u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else held_command(filt, r["u_prev"])
         return u, False, lost
 
 
