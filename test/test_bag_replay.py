@@ -136,8 +136,15 @@ def demo_bag(tmp_path_factory):
     # it, a loaded original answered most of its constructed ticks with the
     # deadline's step (3 constructed ticks were left in one clean-clone run,
     # too few for the constructed-tick median).
+    # No acceleration limits either, here and in the replay's node: the live
+    # replay's tolerance (module docstring) is the instant-velocity model's.
+    # With limits each command also depends on the node's own plan (the rate
+    # box is centred on the velocity the arm has at the command's start), which
+    # a replay ticking at other phases does not reproduce; `refilter --check`
+    # shows exactness with limits (test_bag_run, test_cloud_bag).
     res = run(SCENE, 'sampled_cbf', duration=12.0, out_dir=d, progress=False,
-              record=str(d / 'run.mcap'), extra_params={'tick_budget': 0.0})
+              record=str(d / 'run.mcap'), extra_params={'tick_budget': 0.0},
+              acceleration_limits=False)
     logs = {n: open(p).read()[-2000:] for n, p in res.logs.items()}
     assert not res.error, (res.error, logs)
     assert res.record == str(d / 'run.mcap')
@@ -212,6 +219,7 @@ def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
          # no deadline, as the original (demo_bag): its ticks run to the end,
          # whatever the load
          '-p', 'tick_budget:=0.0',
+         '-p', 'joint_limits_file:=""',  # as the original (demo_bag)
          # the bag's clock (replay --clock below): the recorded stamps are on it
          '-p', 'use_sim_time:=true'],
         env=env, stdin=subprocess.DEVNULL, stdout=node_log, stderr=subprocess.STDOUT)

@@ -279,7 +279,8 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
         extra_params: dict | None = None, follower_params: dict | None = None,
         record: str | None = None, param_changes: list | None = None,
         robot_files: RobotFiles | None = None, route: str = 'trajectory',
-        obstacles: str = 'scene', rate_hz: float | None = None) -> DemoResult:
+        obstacles: str = 'scene', rate_hz: float | None = None,
+        acceleration_limits: bool = True) -> DemoResult:
     """Run the loop once and measure it (no printing except the progress line).
 
     ``param_changes``: ``[(seconds after the loop started, {name: value}), ...]``
@@ -289,7 +290,9 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     ``route``: how the filtered command reaches the arm (:data:`ROUTES`).
     ``obstacles``: ``scene`` (the filter's scene file has them) or ``cloud``
     (only a mock_camera's cloud of them: :func:`cloud_setup`). ``rate_hz``: the
-    filter's and the arm's rate (default: the parameter file's, 100 Hz)."""
+    filter's and the arm's rate (default: the parameter file's, 100 Hz).
+    ``acceleration_limits`` False: every node without the params file's
+    acceleration limits (an arm that changes its velocity at once)."""
     from cbf_filter.core.distance import DistanceModel
     from cbf_filter.core.paths import scene_path
     from cbf_filter.core.safety_filter import obstacle_geometries
@@ -304,6 +307,8 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     # The true clearance is measured on the exact meshes (the filter checks hulls).
     robot = robot_files.load(sc, collision_geometry='mesh')
     rp = {**robot_files.node_params(robot), **limits_params(robot)}  # the same robot everywhere
+    if not acceleration_limits:
+        rp['joint_limits_file'] = '""'
     dist = DistanceModel(robot, obstacle_geometries(sc, 0.0))
     domain, env = _demo_env()
     # The scene's filter settings, as the bench runs it (window: margin 1.5 mm: its 4.2 mm
