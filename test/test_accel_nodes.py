@@ -257,6 +257,10 @@ class KillLoop:
         return np.array([np.interp(t_ns, ts, Q[:, j]) for j in range(Q.shape[1])])
 
 
+# Alone (after the two-worker part, in one process): the mock arm's integration steps
+# and the joint states the travel is read from follow the wall clock; beside a second
+# worker the measured travel of a clean-clone run exceeded the verified one by 1-3 %.
+@pytest.mark.alone
 @pytest.mark.parametrize('route', ['trajectory', 'velocity'])
 def test_after_sigkill_the_arm_brakes_along_the_profile_within_the_verified_travel(
         ros, tmp_path, route):

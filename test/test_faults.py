@@ -875,6 +875,10 @@ def test_node_ten_thousand_markers_refused(drv):
     assert counts == {"1"}, counts
 
 
+# Alone: a 1 kHz filter that overruns on purpose, whose recovery after DELETEALL is
+# waited for 3 s; beside a second worker its joint states arrived more than
+# max_state_age late and it stayed stale (failed twice in the two-worker part).
+@pytest.mark.alone
 def test_node_overrun_many_obstacles_and_shutdown(tmp_path, node_scene_file, robot, drv):
     """A filter at 1 kHz with 256 obstacles overruns its period: the
     diagnostics count it and say so; the node still commands within the
