@@ -165,6 +165,25 @@ def paired_parser(module: str, doc: str, scenes: str) -> argparse.ArgumentParser
     return p
 
 
+def add_replay_args(p: argparse.ArgumentParser, block: str) -> None:
+    """The replay options the paired benches share: ``--trials``, ``--reps``
+    (runs of each tick, the smallest kept), ``--write FILE.md`` and ``--block``
+    (default ``block``), the table written by :mod:`.doc_block`."""
+    p.add_argument("--trials", type=int, default=1)
+    p.add_argument("--reps", type=int, default=2, help="runs of each tick (the smallest kept)")
+    p.add_argument("--write", default=None, metavar="FILE.md",
+                   help="also write the table into FILE.md's block --block (doc_block)")
+    p.add_argument("--block", default=block, help=f"the block's name (default {block})")
+
+
+def parse_replay_args(p: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
+    """``p``'s arguments; a usage error unless ``--reps`` and ``--trials`` are >= 1."""
+    a = p.parse_args(argv)
+    if a.reps < 1 or a.trials < 1:
+        p.error("--reps and --trials must be >= 1")
+    return a
+
+
 def load_average() -> str:
     """The 1-minute load average, for the lines that open and close a run."""
     return f"{os.getloadavg()[0]:.2f}"
@@ -212,16 +231,10 @@ TABLE_HEADER = ["scene", "constructed ticks", "median (ms CPU) ref → this", "p
 
 def main(argv: list[str] | None = None) -> int:
     p = paired_parser("cbf_filter.tools.bench.paired", __doc__, "window,panda_block,ur5_block")
-    p.add_argument("--trials", type=int, default=1)
-    p.add_argument("--reps", type=int, default=2, help="runs of each tick per tree (the smallest kept)")
+    add_replay_args(p, "paired")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="a FilterConfig field for both cores (e.g. rate_hz=200; repeatable)")
-    p.add_argument("--write", default=None, metavar="FILE.md",
-                   help="also write the table into FILE.md's block --block (doc_block)")
-    p.add_argument("--block", default="paired", help="the block's name (default paired)")
-    a = p.parse_args(argv)
-    if a.reps < 1 or a.trials < 1:
-        p.error("--reps and --trials must be >= 1")
+    a = parse_replay_args(p, argv)
     here = Path(__file__).resolve().parents[3]
     rows = []
     with tempfile.TemporaryDirectory(prefix="cbf_paired_") as tmp:

@@ -25,7 +25,8 @@ import numpy as np
 from ...core import construction
 from ...core.paths import scene_path
 from . import SCENE_FILTER_DEFAULTS
-from .paired import SolveCounter, constructed_ticks, load_average, make_filter
+from .paired import (SolveCounter, add_replay_args, constructed_ticks, load_average,
+                     make_filter, parse_replay_args)
 
 
 def apply_variant(filt, variant: str) -> None:
@@ -107,14 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scene", default="window,panda_block,ur5_block")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--variant", action="append", default=[], metavar="NAME=VALUE[,...]")
-    p.add_argument("--trials", type=int, default=1)
-    p.add_argument("--reps", type=int, default=2)
-    p.add_argument("--write", default=None, metavar="FILE.md",
-                   help="also write the table into FILE.md's block --block (doc_block)")
-    p.add_argument("--block", default="variants", help="the block's name (default variants)")
-    a = p.parse_args(argv)
-    if a.reps < 1 or a.trials < 1:
-        p.error("--reps and --trials must be >= 1")
+    add_replay_args(p, "variants")
+    a = parse_replay_args(p, argv)
     print(f"load average {load_average()} at the start")
     rows: list[list[str]] = []
     for scene in [s for s in a.scene.split(",") if s]:
