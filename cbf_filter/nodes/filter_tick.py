@@ -65,12 +65,12 @@ class TickMixin:
             except Exception as exc:  # the control path must not die
                 self.filter.count_fallback()
                 self.state, reason = 'fallback', f'filter error: {type(exc).__name__}: {exc}'
-        u = res.u if res is not None else self.braking(u_prev)
+        u = res.u if res is not None else self.held(u_prev)
         vmax = self.robot.velocity * self.filter.config.velocity_scale
-        u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else self.braking(u_prev)
+        u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else self.held(u_prev)
         q_cmd, start = self.command_origin(res, now), self.command_start_ns(stamp_ns)
         if (late := self.late_reason(stamp_ns, start)) is not None:
-            self.state, reason, u = 'late', late, self.braking(u_prev)
+            self.state, reason, u = 'late', late, self.held(u_prev)
         if self.pub_traj is None or q_cmd is None:
             q_cmd = None  # no trajectory: a velocity command, not part of the plan
         # What the arm executes until the next tick (the plan the next predicts from).
@@ -87,18 +87,12 @@ class TickMixin:
         self.pub_status.publish(cv.float_array(self.status(now, res, u), cv.STATUS_FIELDS))
         self.publish_diagnostics(res, reason)
 
-    def braking(self, last: np.ndarray) -> np.ndarray:
+    def held(self, last: np.ndarray) -> np.ndarray:
         """The command of a tick that does not filter (stale, invalid or late
-        input, a non-finite answer): zero without acceleration limits; with
-        them one period of the synchronised stop from ``last``, the command
-        last sent (``brake_step``; not the answer a late tick computed), so
-        the arm stays on that command's verified path and no joint's command
-        changes by more than ``a_j·dt``. ``refilter`` repeats it
-        (:func:`cbf_filter.tools.bag.refilter.held_command`)."""
-        lim = self.filter.limits
-        if not lim.limited:
-            return np.zeros(self.robot.n)
-        return lim.brake_step(last, self.period)
+        input, a failed step): one period of braking from ``last``, the command
+        sent before (``ArmMotion.brake``: zero without acceleration limits), so
+        the arm stays on its verified path; ``refilter`` repeats it."""
+        return self.filter.motion.brake(last, self.filter.vmax)
 
     def cloud_hold(self, now: float) -> tuple[str, str] | None:
         """``(state, reason)`` when the cloud input holds the arm (no cloud

@@ -233,21 +233,11 @@ class _LatestInputs:
         self.u = np.asarray(msg.data, dtype=float)
 
 
-def held_command(filt, last):
-    """What the node sends on a tick that does not filter (stale, invalid or
-    late input, a filter error): zero, or with acceleration limits one period
-    of braking from ``last``, the command sent before (filter_tick's ``braking``)."""
-    import numpy as np
-    if not filt.limits.limited:
-        return np.zeros(filt.robot.n)
-    return filt.limits.brake_step(np.asarray(last, dtype=float), filt.config.dt)
-
-
 def _step_tick(filt, inputs: _LatestInputs, st, log_time: int, t_first: int):
     """One tick's command as the node computed it, and whether it held zero."""
     import numpy as np
     if st is not None and int(st[0]) in HELD_STATES:  # stale/invalid input: the node held
-        u = np.asarray(held_command(filt, filt.last_command), dtype=float)
+        u = filt.motion.brake(filt.last_command, filt.vmax)
         filt.record_command(u)  # (the node's state prediction continues from it)
         return u, True
     t = st[1] if st is not None else (log_time - t_first) / 1e9

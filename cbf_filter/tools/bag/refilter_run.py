@@ -8,7 +8,7 @@ from typing import Any
 
 from .common import BagError
 from .reader import Bag
-from .refilter import HELD_STATES, RefilterResult, BagCopy, held_command, replay_deadline
+from .refilter import HELD_STATES, RefilterResult, BagCopy, replay_deadline
 from .writer import BagWriter
 
 class _SceneReplay:
@@ -153,7 +153,7 @@ class _TickReplay:
         import numpy as np
         self._configure(r)
         if int(r["state"]) in HELD_STATES:  # stale/invalid/late: zero, or braking
-            out = held_command(self.filt, r["u_prev"]), True, False
+            out = self.filt.motion.brake(r["u_prev"], self.filt.vmax), True, False
         else:
             out = self._step(r)
         q_cmd = r.get("q_cmd")
@@ -182,9 +182,9 @@ class _TickReplay:
                     res.q_used, np.asarray(r["q_used"], dtype=float)):
                 self.same_q += 1
         except Exception:  # the node brakes (or sends zero) on a filter error too
-            u = held_command(filt, r["u_prev"])
+            u = filt.motion.brake(r["u_prev"], filt.vmax)
         vmax = filt.robot.velocity * filt.config.velocity_scale
-        u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else held_command(filt, r["u_prev"])
+        u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else filt.motion.brake(r["u_prev"], filt.vmax)
         return u, False, lost
 
 
