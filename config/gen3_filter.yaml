@@ -75,6 +75,10 @@
     min_ball_scale: 0.1
     # sampled_cbf: near obstacles a body moves at most this x clearance + 1 mm per tick; 0 = off [0, 100]
     step_per_clearance: 0.0
+    # With acceleration limits: the share of the clearance beyond the margin that a command's bend toward a new velocity may use; the rate box (a x dt per tick) narrows near obstacles so the arm turns more slowly there; 0 = always the whole box [0, 1]
+    lag_fraction: 0.25
+    # With acceleration limits: the narrowest rate box, as a fraction of a x dt (0, 1]
+    min_rate_fraction: 0.1
     # Barrier Hessian structure full | diagonal | aligned
     structure: "aligned"
     # QP barrier row: exact (SOCP) or conservative linear (OSQP) exact | linear
@@ -173,6 +177,8 @@
     verify_fraction: 0.9
     min_ball_scale: 0.1
     step_per_clearance: 0.0
+    lag_fraction: 0.25
+    min_rate_fraction: 0.1
     structure: "aligned"
     barrier_form: "exact"
     activation_distance: 0.1

@@ -10,7 +10,8 @@ sample-and-hold period ``P_c`` (``controller_rate_hz``), and answers, per tick:
 * the segment every command of that box is verified over,
   ``S = verified_travel(max(|lo|, |hi|), T, limits, P_c)``
   (:meth:`ArmMotion.tick_travel`, :func:`~.command.verified_travel`);
-* the distance a lagging arm can keep from that segment (:meth:`ArmMotion.lag_margin`);
+* how far a lagging arm can be from that segment, and the rate box's width
+  that keeps it within a share of the clearance (:meth:`ArmMotion.rate_fraction`);
 * the fallback, one period of the synchronised stop (:meth:`ArmMotion.brake`);
 * the trajectory a command is sent as (:meth:`ArmMotion.profile`).
 
@@ -100,31 +101,87 @@ class ArmMotion:
         a = self.limits.acceleration
         return lagged_velocity(v, last, a, age), lagged_travel(v, last, a, age)
 
-    def lag_margin(self, distance: DistanceModel) -> float:
-        """How far (m) a lagging arm can be from the verified segment.
-
-        Within a period the velocity moves from ``v`` to ``u`` (``|u_j − v_j|
-        ≤ a_j·dt``) at ``a_j``, which leaves joint ``j`` behind ``q + u·s`` by
-        at most ``a_j·dt²/2`` for the rest of the command; every pair's
-        distance then differs by at most ``max_p Σ_j ρ_pj·a_j·dt²/2`` (the
-        Lipschitz bound). The tick keeps this much on top of ``margin``; 0
-        without limits."""
+    def lag_gain(self, distance: DistanceModel) -> float:
+        """``Λ = max_p Σ_j ρ_pj·a_j`` (m/s²): how fast a pair's distance can
+        change under the joints' accelerations (the Lipschitz bound; joints
+        without a limit change at once and count 0). 0 without limits."""
         a = self.limits.acceleration
         if not self.limits.limited or not distance.pairs:
             return 0.0
-        lag = np.where(np.isfinite(a), 0.5 * a * self.config.dt ** 2, 0.0)
-        return float(distance.motion_bound(lag, np.arange(len(distance.pairs))).max())
+        a = np.where(np.isfinite(a), a, 0.0)
+        return float(distance.motion_bound(a, np.arange(len(distance.pairs))).max())
+
+    def lag(self, gain: float, c: float, c_prev: float = 1.0) -> float:
+        """The lag (m) of a uniform rate box of fraction ``c`` (the previous
+        change ``c_prev``), by the bound ``Λ`` (``gain``, :meth:`lag_gain`):
+        ``Λ·dt·(c²·dt/2 + (c + c_prev)·P_c)``; :meth:`lag_of` is the exact
+        per-joint form."""
+        dt, P = self.config.dt, self.period
+        return gain * dt * (0.5 * c * c * dt + (c + c_prev) * P)
+
+    def lag_of(self, distance: DistanceModel, w: np.ndarray, w_prev: np.ndarray) -> float:
+        """How far (m) a lagging arm can be from the verified segment when the
+        command differs from the velocity it starts from by at most ``w_j``
+        (rad/s, the rate box's half-widths) and the previous one did by
+        ``w_prev_j``.
+
+        A change ``w_j`` leaves joint ``j`` behind ``q + u·s`` by
+        ``w_j²/(2a_j)`` while it accelerates (the plan's own ramp in, or the
+        arm's lag), plus ``w_j·P_c`` while a sample-and-hold controller has
+        not picked the command up; so does the previous change, whose pick-up
+        may come after the measurement the tick predicts from. Every pair's
+        distance moves by at most ``Σ_j ρ_pj·(w_j²/(2a_j) + (w_j +
+        w_prev_j)·P_c)`` (the Lipschitz bound); 0 without limits. Joints
+        without a limit change at once and count 0."""
+        a = self.limits.acceleration
+        if not self.limits.limited or not distance.pairs:
+            return 0.0
+        fin = np.isfinite(a)
+        w, w_prev = np.where(fin, w, 0.0), np.where(fin, w_prev, 0.0)
+        dev = 0.5 * w * w / np.where(fin, a, 1.0) + (w + w_prev) * self.period
+        return float(distance.motion_bound(dev, np.arange(len(distance.pairs))).max())
+
+    def rate_fraction(self, gain: float, clearance: float, c_prev: float = 1.0) -> float:
+        """The rate box's fraction ``c`` of ``a·dt`` for a tick whose nearest
+        pair is ``clearance`` (m) beyond the margin.
+
+        The bend toward a new command may use ``lag_fraction × clearance``:
+        ``c`` solves ``lag(c) = lag_fraction·clearance`` (:meth:`lag`) within
+        ``[min_rate_fraction, 1]``. Far from obstacles the whole box (``c =
+        1``); near them the command turns more slowly, and the lag margin the
+        tick keeps (:meth:`lag_of`) stays small. ``lag_fraction = 0``:
+        always ``c = 1``.
+        """
+        cfg = self.config
+        full = self.lag(gain, 1.0, c_prev)
+        if full <= 0.0 or cfg.lag_fraction <= 0.0:
+            return 1.0
+        budget = cfg.lag_fraction * max(clearance, 0.0)
+        if budget >= full:
+            return 1.0
+        # lag(c) = A·c² + B·c + B·c_prev with A = Λ·dt²/2, B = Λ·dt·P_c
+        A, B = 0.5 * gain * cfg.dt ** 2, gain * cfg.dt * self.period
+        rest = budget - B * c_prev
+        c = 2.0 * rest / (B + math.sqrt(B * B + 4.0 * A * rest)) if rest > 0 else 0.0
+        return min(max(c, cfg.min_rate_fraction), 1.0)
+
+    def change(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``|u − v|`` within ``a·dt`` per joint: a command's change from the
+        velocity it started from (:meth:`lag_of`'s ``w_prev``)."""
+        return np.minimum(np.abs(u - v), self.limits.acceleration * self.config.dt)
 
     def executable_box(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, lower: np.ndarray,
-                       upper: np.ndarray, v: np.ndarray, horizon: float
-                       ) -> tuple[np.ndarray, np.ndarray]:
-        """``[lo, hi]`` within what the arm can execute:
+                       upper: np.ndarray, v: np.ndarray, horizon: float, rate: float = 1.0
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(lo, hi, w)``: ``[lo, hi]`` within what the arm can execute, and
+        the rate box's half-widths ``w``:
 
         * toward a position limit ``δ_j`` away, ``|u_j| ≤ √((a_j·H)² +
           2·a_j·δ_j) − a_j·H`` with ``H = T + P_c`` (the command is held that
           long before it brakes; :meth:`~.limits.AccelerationLimits.limit_speed`);
-        * within a period of the executed velocity ``v``: ``[v − a·dt, v + a·dt]``
-          (:meth:`~.limits.AccelerationLimits.rate_box`). The rate box wins
+        * within ``w_j`` of the executed velocity ``v``: ``rate·a_j·dt``
+          (``rate`` from :meth:`rate_fraction`), wider where the joint must
+          brake for its position limit, up to ``a_j·dt``. The rate box wins
           where the two disagree (an arm cannot brake harder than ``a``): the
           bounds are clipped into it, so ``lo ≤ hi`` always.
 
@@ -134,10 +191,11 @@ class ArmMotion:
         """
         lim = self.limits
         H = horizon + self.period
-        hi = np.minimum(hi, lim.limit_speed(upper - q, H))
-        lo = np.maximum(lo, -lim.limit_speed(q - lower, H))
-        rlo, rhi = lim.rate_box(v, self.config.dt)
-        return np.clip(lo, rlo, rhi), np.clip(hi, rlo, rhi)
+        top, bottom = lim.limit_speed(upper - q, H), -lim.limit_speed(q - lower, H)
+        full = lim.acceleration * self.config.dt
+        w = np.minimum(np.maximum.reduce([rate * full, v - top, bottom - v]), full)
+        hi, lo = np.minimum(hi, top), np.maximum(lo, bottom)
+        return np.clip(lo, v - w, v + w), np.clip(hi, v - w, v + w), w
 
     def tick_travel(self, lo: np.ndarray, hi: np.ndarray, T: float) -> tuple[float, float]:
         """``(S, duration)`` (s) for the tick's whole box ``[lo, hi]``:
@@ -155,12 +213,12 @@ class ArmMotion:
         ``a_j·dt`` of ``v``, the direction kept (zero without limits)."""
         return np.clip(self.limits.brake_step(v, self.config.dt), -vmax, vmax)
 
-    def executable(self, out: MethodOutput, v: np.ndarray) -> MethodOutput:
-        """``out`` with its command clipped into the rate box ``v ± a·dt``
-        when it is outside by at most :attr:`rate_tolerance` (solver
-        round-off), or refused (``u = None``: the tick brakes) beyond."""
+    def executable(self, out: MethodOutput, v: np.ndarray, w: np.ndarray) -> MethodOutput:
+        """``out`` with its command clipped into the rate box ``v ± w`` when
+        it is outside by at most :attr:`rate_tolerance` (solver round-off), or
+        refused (``u = None``: the tick brakes) beyond."""
         assert out.u is not None
-        lo, hi = self.limits.rate_box(v, self.config.dt)
+        lo, hi = v - w, v + w
         excess = float(np.max(np.maximum(lo - out.u, out.u - hi)))
         if excess <= 0.0:
             return out

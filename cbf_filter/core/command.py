@@ -140,6 +140,33 @@ class ValidityProfile:
         return t, q[None, :] + phi[:, None] * u[None, :], s[:, None] * u[None, :]
 
 
+def _ramp_in_travel(t: np.ndarray, ramp_in: np.ndarray) -> np.ndarray:
+    """``ψ(t) = ∫₀ᵗ (1 − s/t_r)⁺ ds``: ``t − t²/(2t_r)`` up to ``t_r``, then
+    ``t_r/2`` (per row; ``t_r = 0``: 0)."""
+    t = np.clip(t, 0.0, ramp_in)
+    return t - 0.5 * t * t / np.where(ramp_in > 0, ramp_in, 1.0)
+
+
+def ramp_knots(times: np.ndarray, P: np.ndarray, V: np.ndarray, v0: np.ndarray, u: np.ndarray,
+               ramp_in: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Knots of a profile (:meth:`ValidityProfile.knots` for ``u``) that ramps
+    in from ``v0`` over ``ramp_in`` s (``ramp_in`` at most the hold): a knot at
+    ``t_r`` at velocity ``u``, the first at ``v0``, and every position from
+    ``t_r`` on shifted by ``(v₀ − u)·t_r/2``. Cubic Hermite interpolation
+    reproduces the ramp exactly (its velocity is linear in ``t``)."""
+    shift = (v0 - u) * ramp_in
+    P = P + np.where(times[:, None] >= ramp_in, 0.5 * shift[None, :],
+                     (times - 0.5 * times ** 2 / ramp_in)[:, None] * (v0 - u)[None, :])
+    V = V.copy()
+    V[0] = v0
+    k = int(np.searchsorted(times, ramp_in))
+    if k < times.size and times[k] - ramp_in < 1e-9:  # the ramp ends at a knot
+        return times, P, V
+    p_r = P[0] + (0.5 * (v0 + u) * ramp_in)
+    return (np.insert(times, k, ramp_in), np.insert(P, k, p_r, axis=0),
+            np.insert(V, k, u, axis=0))
+
+
 def _ramp_travel(t: np.ndarray, hold, ramp, validity) -> np.ndarray:
     """``φ(t)`` of a hold-then-ramp profile (arrays broadcast: one profile per row)."""
     t = np.clip(t, 0.0, validity)
@@ -171,36 +198,77 @@ class CommandPlan:
         self.starts = np.zeros(0)  # (k,) s, on the filter's clock (step's t), increasing
         self.velocities = np.zeros((0, 0))  # (k, n) rad/s: the commands' u
         self.braking = np.zeros(0)  # (k,) s: each command's τ (its profile's ramp)
+        self.ramp_from = np.zeros((0, 0))  # (k, n) rad/s: the velocity each one ramps in from
+        self.ramp_in = np.zeros(0)  # (k,) s: how long that ramp takes (0: a step)
 
     def __len__(self) -> int:
         return self.starts.size
 
-    def push(self, start: float, u: np.ndarray, braking: float = 0.0) -> None:
+    def push(self, start: float, u: np.ndarray, braking: float = 0.0,
+             ramp_in: float = 0.0) -> None:
         """A command sent: from ``start`` on it is in force (the newest wins),
         along the plan's profile with ``braking = τ`` (its stop at the
-        acceleration limits; 0 without)."""
+        acceleration limits; 0 without). With ``ramp_in > 0`` it starts at
+        the plan's velocity at ``start`` and reaches ``u`` linearly over
+        ``ramp_in`` s (:meth:`ramp_knots`): the velocity the controller is
+        given is then continuous from one command to the next."""
         u = np.array(u, dtype=float)[None, :]
-        rows = np.vstack([self.velocities, u]) if len(self) else u
+        v0 = self.velocity(start)[None, :] if ramp_in > 0 and len(self) else u
+        self.velocities = np.vstack([self.velocities, u])[-self.depth:] if len(self) else u
         self.starts = np.append(self.starts, float(start))[-self.depth:]
-        self.velocities = rows[-self.depth:]
+        self.ramp_from = np.vstack([self.ramp_from, v0])[-self.depth:] \
+            if self.ramp_from.size else v0
         self.braking = np.append(self.braking, float(braking))[-self.depth:]
+        self.ramp_in = np.append(self.ramp_in, float(ramp_in) if v0 is not u else 0.0
+                                 )[-self.depth:]
+
+    def _travel_fn(self):
+        """``φ`` of each kept command's profile (its own ramp to rest)."""
+        p = self.profile
+        if not np.any(self.braking):
+            return p.travel
+        ramp = np.maximum(p.period, self.braking)
+        total = p.horizon + 0.5 * self.braking
+        hold, validity = total - 0.5 * ramp, total + 0.5 * ramp
+        return lambda t: _ramp_travel(t, hold, ramp, validity)
 
     def travel(self, a: float, b: float) -> np.ndarray:
         """``∫_a^b v(t) dt`` (rad): each command over its part of ``[a, b]``,
-        until the next one's start (nothing before the oldest kept)."""
-        s, p = self.starts, self.profile
-        if np.any(self.braking):  # each command's own ramp
-            ramp = np.maximum(p.period, self.braking)
-            total = p.horizon + 0.5 * self.braking
-            hold, validity = total - 0.5 * ramp, total + 0.5 * ramp
-
-            def travel(t: np.ndarray) -> np.ndarray:
-                return _ramp_travel(t, hold, ramp, validity)
-        else:
-            travel = p.travel
+        until the next one's start (nothing before the oldest kept), with its
+        ramp in: ``u·φ(t) + (v₀ − u)·ψ(t)``, ``ψ(t) = t − t²/(2t_r)`` up to
+        ``t_r``, then ``t_r/2``."""
+        s, travel = self.starts, self._travel_fn()
         lo, hi = np.maximum(a, s), np.minimum(b, np.append(s[1:], math.inf))
         w = np.where(hi > lo, travel(hi - s) - travel(lo - s), 0.0)
-        return (w[:, None] * self.velocities).sum(axis=0)
+        out = (w[:, None] * self.velocities).sum(axis=0)
+        if np.any(self.ramp_in):
+            psi = np.where(hi > lo, _ramp_in_travel(hi - s, self.ramp_in)
+                           - _ramp_in_travel(lo - s, self.ramp_in), 0.0)
+            out = out + (psi[:, None] * (self.ramp_from - self.velocities)).sum(axis=0)
+        return out
+
+    def velocity(self, t: float) -> np.ndarray:
+        """The plan's velocity at ``t`` (rad/s): the newest command started by
+        ``t``, on its profile; zero before the oldest kept."""
+        k = int(np.searchsorted(self.starts, t, side="right")) - 1
+        if k < 0:
+            return np.zeros(self.velocities.shape[1]) if self.velocities.size else np.zeros(0)
+        x = t - self.starts[k]
+        p = self.profile
+        ramp = max(p.period, float(self.braking[k]))
+        total = p.horizon + 0.5 * float(self.braking[k])
+        speed = float(np.clip((total + 0.5 * ramp - x) / ramp, 0.0, 1.0))
+        v = self.velocities[k] * speed
+        t_r = float(self.ramp_in[k])
+        if t_r > 0 and x < t_r:
+            v = v + (self.ramp_from[k] - self.velocities[k]) * (1.0 - x / t_r)
+        return v
+
+    def last_ramp(self) -> tuple[np.ndarray, float] | None:
+        """``(v₀, t_r)`` of the newest command when it ramps in, else None."""
+        if not len(self) or self.ramp_in[-1] <= 0:
+            return None
+        return self.ramp_from[-1].copy(), float(self.ramp_in[-1])
 
     def predict(self, q: np.ndarray, tau: float, at: float) -> np.ndarray:
         """``q̂(at) = q + ∫_τ^at v`` (see the class).

@@ -61,6 +61,11 @@ class FilterConfig:
     jerk: tuple[float, ...] = ()  # rad/s³ per joint (reported; () = none given)
     # Hz at which the downstream controller samples the command and holds it (0 = continuous)
     controller_rate_hz: float = 0.0
+    # with acceleration limits: the share of the clearance beyond the margin that a command's
+    # bend toward a new velocity may use (the rate box narrows near obstacles; 0 = the whole a·dt)
+    lag_fraction: float = 0.25
+    # the narrowest rate box, as a fraction of a·dt (the command can always change this much)
+    min_rate_fraction: float = 0.1
 
     def validate(self) -> "FilterConfig":
         """``self`` if every field passes :data:`FILTER_CHECKS` (and
@@ -165,4 +170,6 @@ FILTER_CHECKS: dict[str, Check] = {
     "verify_fraction": _FRACTION,
     "activation_distance": _POSITIVE,
     "controller_rate_hz": _NON_NEGATIVE,
+    "lag_fraction": _FRACTION,
+    "min_rate_fraction": Number(lo=0.0, hi=1.0, lo_open=True),
 }

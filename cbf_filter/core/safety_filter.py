@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .arm_motion import ArmMotion
+from .arm_track import ArmTrack
 from .command import CommandPlan, ValidityProfile
 from .config import FILTER_CHECKS, FilterConfig
 from .distance import DistanceModel, DistanceReport, ObstacleGeometry
@@ -55,7 +56,6 @@ class SafetyFilter:
         self.cloud: CloudSnapshot | None = None  # in use (set_cloud)
         self.cloud_speed = 0.0
         self.motion = ArmMotion(robot, self.config)
-        self._v_ref = np.zeros(robot.n)  # the velocity the tick's rate box is centred on
         self.set_scene(scene)
         self._build_method()
 
@@ -138,7 +138,7 @@ class SafetyFilter:
         reach = c.moving_clearance_time + c.dt * c.latency_factor
         dm.set_pair_offsets(np.array([speed.get(p.name_b, 0.0) * reach if p.kind == "obstacle"
                                       else 0.0 for p in dm.pairs]))
-        self.lag_margin = self.motion.lag_margin(dm)
+        self.lag_gain = self.motion.lag_gain(dm)
 
     @property
     def limits(self) -> AccelerationLimits:
@@ -179,11 +179,7 @@ class SafetyFilter:
         # driver's delay): the ball and the QP's step both use that horizon.
         self.horizon = c.horizon
         self.radius = reachable_radius(self.vmax, self.horizon)
-        self._u_last = np.zeros(self.robot.n)
-        # The trajectory route's commands (record_command with t): the state
-        # at the next command's start is predicted from them.
-        self.plan = CommandPlan(ValidityProfile(c.command_validity, c.dt)) \
-            if c.command_validity > 0 else None
+        self.track = ArmTrack(self.motion, self.horizon)  # the commands sent, the rate box
         self._apply_offsets()  # (they depend on dt and moving_clearance_time)
 
     # ---------------------------------------------------- the command's motion
@@ -222,7 +218,7 @@ class SafetyFilter:
         for their travel until the stop)."""
         if not self.limits.limited:
             return self.zero(reason, h)
-        u = self.motion.brake(self._v_ref, self.vmax)
+        u = self.motion.brake(self.track.v_ref, self.vmax)
         return FilterResult(u=u, path="fallback", h=h, fallbacks=self.fallbacks,
                             reason=f"{reason}; braking at the acceleration limits along the "
                                    f"verified path")
@@ -254,22 +250,27 @@ class SafetyFilter:
         Returns:
             The tick's :class:`FilterResult`: a finite command within the
             velocity (and acceleration) limits, proven for ``q + u·s``, ``s ∈
-            [0, travel]`` (:func:`~.command.verified_travel`), ``margin +
-            lag_margin`` clear.
+            [0, travel]`` (:func:`~.command.verified_travel`), ``margin`` +
+            the lag of its rate box clear (:meth:`~.arm_motion.ArmMotion.rate_fraction`).
         """
         t0 = time.perf_counter()
-        self._v_ref = self.motion.since_measurement(v_arm, self._u_last, q_age)[0]
+        self.track.begin(t, v_arm, q_age)
         if deadline is None:
             budget = self.config.tick_budget * self.config.dt
             deadline = t0 + budget if budget > 0 else math.inf
         res = self._step(q, u_nom, t, q_age, t0, horizon, deadline, v_arm)
-        self._u_last = res.u
+        self.track.end(res.u)
         return res
 
     @property
     def last_command(self) -> np.ndarray:
         """The command the next tick's state prediction starts from."""
-        return self._u_last
+        return self.track.u_last
+
+    @property
+    def plan(self) -> CommandPlan | None:
+        """The trajectory route's sent commands (:attr:`~.arm_track.ArmTrack.plan`)."""
+        return self.track.plan
 
     def count_fallback(self) -> None:
         """Count a tick that answered with a fallback (``fallbacks``): the
@@ -288,10 +289,7 @@ class SafetyFilter:
                 ticks predict from. None: a velocity command (the prediction
                 is ``q + u·age``).
         """
-        self._u_last = np.asarray(u, dtype=float).copy()
-        if self.plan is not None and t is not None and math.isfinite(t):
-            tau = self.limits.braking_time(self._u_last) if self.limits.limited else 0.0
-            self.plan.push(t + self.config.start_delay, self._u_last, tau)
+        self.track.record(u, t, self.validity_profile(u).hold)
 
     def predict(self, q: np.ndarray, t: float, q_age: float,
                 v_arm: np.ndarray | None = None) -> np.ndarray:
@@ -314,17 +312,7 @@ class SafetyFilter:
         Returns:
             the joint positions (n,) the command is verified from.
         """
-        q = np.asarray(q, dtype=float)
-        if not self.config.predict_state or not math.isfinite(q_age):
-            return q
-        if self.plan is not None and len(self.plan):
-            return self.plan.predict(q, t - max(q_age, 0.0), t + self.config.start_delay)
-        if q_age > 0:
-            c_valid = self.config.command_validity > 0  # commands stop by their validity
-            age = min(q_age, self.horizon if c_valid else 0.5)
-            lag = self.motion.since_measurement(v_arm, self._u_last, age)[1]
-            return q + self._u_last * age if lag is None else q + lag
-        return q
+        return self.track.predict(q, t, q_age, v_arm)
 
     def _step(self, q, u_nom, t: float, q_age: float, t0: float, horizon: float | None,
               deadline: float, v_arm: np.ndarray | None = None) -> FilterResult:
@@ -424,10 +412,15 @@ class SafetyFilter:
         """The method's answer (or the deadline command), vetted, and the
         recovery step when it has none and the fallback mode asks for one."""
         c = self.config
-        scale, lo, hi, radius = self._input_set(q, u_nom, d_center, T)
         # (moving obstacles: their travel is in the pair offsets; a lagging arm's
-        # distance from the segment: lag_margin)
-        margin = c.margin + self.lag_margin if self.lag_margin else c.margin
+        # distance from the segment: the lag, which the rate box keeps within a
+        # share of the clearance beyond the margin)
+        track = self.track
+        track.narrow(self.lag_gain, float(d_center.min()) - c.margin if d_center.size
+                     else math.inf)
+        scale, lo, hi, radius = self._input_set(q, u_nom, d_center, T)
+        lag = self.motion.lag_of(self.distance, track.widths, track.w_prev)
+        margin = c.margin + lag if lag else c.margin
         tick = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center, t, deadline)
         out = MethodOutput(None, "deadline") if time.perf_counter() >= deadline \
             else self.method.compute(tick)
@@ -460,7 +453,7 @@ class SafetyFilter:
         else:
             closest = None
         if out.u is not None and self.limits.limited and np.all(np.isfinite(out.u)):
-            out = self.motion.executable(out, self._v_ref)
+            out = self.motion.executable(out, self.track.v_ref, self.track.widths)
         if out.u is None or not np.all(np.isfinite(out.u)):
             self.count_fallback()
             res = self.stop(out.reason or "method failed", h)
@@ -515,7 +508,7 @@ class SafetyFilter:
         ``S``): the nominal scaled (from the braking step, with limits) until
         the Lipschitz bound alone proves the segment clear; within ``[tick.lo,
         tick.hi]`` (:func:`~.deadline.lipschitz_scaled`)."""
-        u_b = np.clip(self.motion.brake(self._v_ref, self.vmax), tick.lo, tick.hi) \
+        u_b = np.clip(self.motion.brake(self.track.v_ref, self.vmax), tick.lo, tick.hi) \
             if self.limits.limited else None
         return lipschitz_scaled(self.distance, tick, u_b)
 
@@ -528,7 +521,10 @@ class SafetyFilter:
         lo, hi = joint_bounds(q, lower, upper, vmax, min(c.joint_limit_gain, c.rate_hz))
         if not self.limits.limited:
             return lo, hi
-        return self.motion.executable_box(q, lo, hi, lower, upper, self._v_ref, self.horizon)
+        tr = self.track
+        lo, hi, tr.widths = self.motion.executable_box(q, lo, hi, lower, upper, tr.v_ref,
+                                                       self.horizon, tr.rate)
+        return lo, hi
 
     def _worsens_penetration(self, q: np.ndarray, u: np.ndarray, d_center: np.ndarray) -> str:
         """In penetration the filter may only command what increases clearance

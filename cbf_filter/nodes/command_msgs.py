@@ -22,7 +22,7 @@ from builtin_interfaces.msg import Duration
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from cbf_filter.core.command import ValidityProfile
+from cbf_filter.core.command import ValidityProfile, ramp_knots
 from cbf_filter.nodes.convert import InputError
 
 VALID_SEC, VALID_NSEC = 'valid_until_sec', 'valid_until_nanosec'
@@ -70,7 +70,8 @@ def _duration(t: float) -> Duration:
 
 
 def trajectory_command(names: Sequence[str], q: np.ndarray, u: np.ndarray, start_ns: int,
-                       profile: ValidityProfile) -> JointTrajectory:
+                       profile: ValidityProfile,
+                       ramp: tuple[np.ndarray, float] | None = None) -> JointTrajectory:
     """The command ``u`` from state ``q`` as a trajectory that ends at rest.
 
     Args:
@@ -80,11 +81,17 @@ def trajectory_command(names: Sequence[str], q: np.ndarray, u: np.ndarray, start
         start_ns: ``header.stamp`` (ns, the publisher's ROS clock); 0 means
             "on arrival" to joint_trajectory_controller.
         profile: hold, ramp and validity.
+        ramp: ``(v₀, t_r)``: the trajectory starts at velocity ``v₀`` and
+            reaches ``u`` linearly over ``t_r`` s (``CommandPlan.last_ramp``);
+            None: it starts at ``u``.
     """
     msg = JointTrajectory()
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(start_ns), 1_000_000_000)
     msg.joint_names = list(names)
-    times, P, V = profile.knots(np.asarray(q, dtype=float), np.asarray(u, dtype=float))
+    u = np.asarray(u, dtype=float)
+    times, P, V = profile.knots(np.asarray(q, dtype=float), u)
+    if ramp is not None:
+        times, P, V = ramp_knots(times, P, V, ramp[0], u, ramp[1])
     for t, p, v in zip(times, P, V):
         msg.points.append(JointTrajectoryPoint(positions=p.tolist(), velocities=v.tolist(),
                                                time_from_start=_duration(float(t))))

@@ -180,6 +180,12 @@ PARAMS = (
             'ball, which follow the nominal speed (1 = the paper\'s fixed ball)', '1'),
     _filter('step_per_clearance', 'sampled_cbf: near obstacles a body moves at most this x '
             'clearance + 1 mm per tick; 0 = off', '1', within=(0.0, 100.0)),
+    _filter('lag_fraction', 'With acceleration limits: the share of the clearance beyond the '
+            'margin that a command\'s bend toward a new velocity may use; the rate box '
+            '(a x dt per tick) narrows near obstacles so the arm turns more slowly there; 0 = '
+            'always the whole box', '1'),
+    _filter('min_rate_fraction', 'With acceleration limits: the narrowest rate box, as a '
+            'fraction of a x dt', '1'),
     _filter('structure', 'Barrier Hessian structure'),
     _filter('barrier_form', 'QP barrier row: exact (SOCP) or conservative linear (OSQP)'),
     _filter('activation_distance', 'linearized_sdf: pairs closer than this get a row', 'm',
@@ -219,7 +225,8 @@ FILTER_KEYS = ('method', 'rate_hz', 'risk', 'samples', 'beta', 'kappa', 'margin'
                'velocity_scale', 'latency_factor', 'seed', 'fallback', 'structure',
                'barrier_form', 'activation_distance', 'min_ball_scale', 'step_per_clearance',
                'moving_fallback', 'recovery_gain', 'moving_clearance_time', 'verify_rounds',
-               'verify_fraction', 'tick_budget')  # (+ command_validity: validity())
+               'verify_fraction', 'tick_budget', 'lag_fraction',
+               'min_rate_fraction')  # (+ command_validity: validity())
 LEVEL = STATE_LEVELS  # (core/states.py: the one table)
 SPECS = {s.name: s for s in PARAMS}
 RUNTIME = tuple(s.name for s in PARAMS if s.dynamic)

@@ -180,13 +180,15 @@ class TickMixin:
         a velocity array that expires at ``start + T`` (``velocity_expiry``;
         command_watchdog brakes from then), and a trajectory from ``q``
         stamped ``start`` along ``validity_profile(u)``: held, then to rest
-        within the acceleration limits."""
+        within the acceleration limits; with limits it ramps in from the
+        plan's velocity at ``start`` (``CommandPlan.last_ramp``)."""
         f = self.filter
         expiry = start + int(round(f.velocity_expiry(u) * 1e9))  # full speed until then
         self.pub_cmd.publish(velocity_command(u, expiry))
         if self.pub_traj is not None and q is not None and not self.pub_cmd.stopped:
+            ramp = f.plan.last_ramp() if f.plan is not None else None
             self.pub_traj.publish(trajectory_command(self.robot.joint_names, q, u, start,
-                                                     f.validity_profile(u)))
+                                                     f.validity_profile(u), ramp))
 
     def publish_zero(self) -> None:
         """Stop now (on the way out, on deactivation): zero velocity on the
