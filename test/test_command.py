@@ -177,3 +177,42 @@ def test_the_filter_predicts_from_its_plan_only_on_the_trajectory_route():
     # From the stamp (0.995) to the next start (1.02): 25 ms of u (each held 10 ms).
     assert np.allclose(traj.predict(q, 1.0, 0.005), q + u * 0.025)
     assert np.allclose(traj.predict(q, 1.0, math.nan), q)  # no age: as measured
+
+
+def test_trajectories_ramp_in_so_the_controller_input_is_continuous_at_any_tick_phase():
+    """With acceleration limits each trajectory starts at the plan's velocity
+    at its stamp and ramps to its command at the limits: the plan sampled at
+    1 kHz (any controller phase) changes by at most ``a·h`` per step, even
+    with jittered ticks whose commands step by ``a·dt`` each, and the
+    trajectory message (its knots, Hermite-interpolated) travels exactly the
+    plan's ramp."""
+    from cbf_filter.core.command import CommandPlan, ramp_knots
+    a, dt, h = 5.0, 0.01, 0.001
+    prof = ValidityProfile(0.015, dt)
+    plan, rng = CommandPlan(prof, depth=64), np.random.default_rng(3)
+    u, starts = np.zeros(2), []
+    for k in range(40):
+        s = k * dt + rng.uniform(-0.004, 0.004)  # jittered starts, still in order
+        u = u + rng.uniform(-a * dt, a * dt, 2)
+        v0 = plan.velocity(s)
+        ramp = float(np.max(np.abs(u - v0)) / a) if len(plan) else 0.0
+        tau = float(np.max(np.abs(u)) / a)  # its stop at the limits
+        hold = ValidityProfile(0.015, dt, tau).hold
+        plan.push(s, u, tau, min(ramp, hold))
+        starts.append(s)
+    ts = np.arange(starts[1], starts[-1], h)
+    V = np.array([plan.velocity(t) for t in ts])
+    assert np.max(np.abs(np.diff(V, axis=0))) <= a * h * (1 + 1e-6) + 1e-12
+    # travel = the integral of the velocity (trapezoid on a fine grid)
+    fine = np.arange(starts[5], starts[9], 1e-5)
+    Vf = np.array([plan.velocity(t) for t in fine])
+    num = np.sum(0.5 * (Vf[1:] + Vf[:-1]) * 1e-5, axis=0)
+    assert np.allclose(plan.travel(fine[0], fine[-1]), num, atol=1e-7)
+    # the newest command's knots: Hermite gives the plan's velocity and travel
+    v0, t_r = plan.last_ramp()
+    last = ValidityProfile(0.015, dt, tau)
+    times, P, Vk = ramp_knots(*last.knots(np.zeros(2), u), v0, u, t_r)
+    for x in (0.0, 0.3 * t_r, t_r, 0.012, last.validity):
+        p, v = hermite_sample(times, P, Vk, x)
+        assert np.allclose(v, plan.velocity(starts[-1] + x), atol=1e-9)
+        assert np.allclose(p, plan.travel(starts[-1], starts[-1] + x), atol=1e-9)
