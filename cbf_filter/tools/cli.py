@@ -123,6 +123,7 @@ class _Parser(argparse.ArgumentParser):
 #: subcommands whose own module parses their options: name -> help line
 _DELEGATED = {
     "bench": "benchmark methods on scenes",
+    "bench-table": "the README's results table from bench JSON files",
     "record": "record topics to an MCAP bag",
     "replay": "replay an MCAP bag",
     "refilter": "re-run the filter over a recorded bag",
@@ -238,6 +239,8 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
         return int(_load("core.srdf", "main", cmd)(args) or 0)
     if cmd == "bench":
         return int(_load("tools.bench", "main", cmd)(rest) or 0)
+    if cmd == "bench-table":
+        return int(_load("tools.bench.table", "main", cmd)(rest) or 0)
     if cmd in _BAG_COMMANDS:
         return int(_load("tools.bag", "main", cmd)(cmd, rest) or 0)
     if cmd == "soak":
@@ -251,7 +254,7 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
     raise UsageError(f"unknown command {cmd!r}")  # pragma: no cover (argparse catches it)
 
 
-_PASSTHROUGH = ("bench", "soak", "params", "cloud-bench", "sweep", "tune") + _BAG_COMMANDS
+_PASSTHROUGH = ("bench", "bench-table", "soak", "params", "cloud-bench", "sweep", "tune") + _BAG_COMMANDS
 
 
 def main(argv: Sequence[str] | None = None) -> int:

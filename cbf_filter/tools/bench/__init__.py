@@ -198,6 +198,10 @@ def main(argv: list[str] | None = None) -> int:
         for line in cloud_ratios(outs):
             print(line)
     if args.json:
+        from .doc_block import provenance
+        measured = provenance()  # the commit, date and machine (cbf-filter bench-table)
+        for out in outs:
+            out["measured"] = measured
         with open(args.json, "w") as f:
             json.dump(outs[0] if len(outs) == 1 else outs, f, indent=1, default=_jsonable)
     return 0

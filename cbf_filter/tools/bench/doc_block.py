@@ -35,18 +35,30 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
-def stamp(repo: Path, command: str) -> str:
-    """One line: the command, the commit (``+``: uncommitted changes of the code), the UTC
-    time, the CPU, its core count and the 1-minute load average now."""
+def provenance(repo: Path | None = None) -> dict:
+    """Where a measurement is made: ``commit`` (``+``: uncommitted changes of the
+    code), ``date`` (UTC), ``machine`` (the CPU and its core count) and ``load``
+    (the 1-minute load average now). A bench JSON carries it as ``measured``."""
+    repo = repo or Path(__file__).resolve().parents[3]
+
     def git(*args: str) -> str:
         return subprocess.run(['git', '-C', str(repo), *args], capture_output=True, text=True,
                               check=False).stdout.strip()
     commit = git('rev-parse', '--short', 'HEAD') or 'unknown'
     # (the code only: the docs this writes into may be uncommitted)
     dirty = '+' if git('status', '--porcelain', '--untracked-files=no', '--', 'cbf_filter') else ''
-    when = _dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')
-    return (f'`{command}` at `{commit}{dirty}`, {when}; {_cpu_model()}, {os.cpu_count()} cores, '
-            f'load average {os.getloadavg()[0]:.1f} at the end')
+    return {'commit': commit + dirty,
+            'date': _dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'),
+            'machine': f'{_cpu_model()}, {os.cpu_count()} cores',
+            'load': round(os.getloadavg()[0], 1)}
+
+
+def stamp(repo: Path, command: str) -> str:
+    """One line: the command, the commit (``+``: uncommitted changes of the code), the UTC
+    time, the CPU, its core count and the 1-minute load average now."""
+    m = provenance(repo)
+    return (f"`{command}` at `{m['commit']}`, {m['date']}; {m['machine']}, "
+            f"load average {m['load']:.1f} at the end")
 
 
 def write_block(path: Path, name: str, body: str) -> None:

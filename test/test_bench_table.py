@@ -1,0 +1,72 @@
+"""``cbf-filter bench-table``: the README's results table from bench JSON files
+(here synthetic ones: no trial is run)."""
+import json
+
+import pytest
+
+from cbf_filter.tools import cli
+from cbf_filter.tools.bench import table
+
+MEASURED = {"commit": "abc1234", "date": "2026-01-02 03:04 UTC", "machine": "Test CPU, 2 cores",
+            "load": 0.3}
+
+
+def _run(scene, method, outcomes, replan=False, robot="gen3", margin=0.0015, clear=0.00135,
+         median=0.55, p99=11.8, measured=MEASURED):
+    """A bench run: ``outcomes`` one of 'ok' (goal), 'stall', 'hit' (collided) per trial."""
+    trials = [{"seed": i, "success": o == "ok", "collided": o == "hit"}
+              for i, o in enumerate(outcomes)]
+    run = {"scene": scene, "method": method, "robot_name": robot, "config": {"margin": margin},
+           "follower": {"replan": replan}, "trials": trials,
+           "summary": {"min_clearance_m": clear, "tick_ms_median": median, "tick_ms_p99": p99}}
+    if measured:
+        run["measured"] = measured
+    return run
+
+
+@pytest.fixture
+def files(tmp_path):
+    plain = [_run("window", "sampled_cbf", ["ok"] * 19 + ["stall"]),
+             _run("window", "linearized_sdf", ["ok"] * 18 + ["stall"] * 2),
+             _run("window", "passthrough", ["hit"] * 17 + ["ok"] * 3)]
+    replan = [_run("window", "sampled_cbf", ["ok"] * 20, replan=True),
+              _run("window", "linearized_sdf", ["ok"] * 19 + ["hit"], replan=True)]
+    robots = [_run("panda_block", "sampled_cbf", ["ok"] * 4, robot="panda", margin=0.003,
+                   clear=0.00227, median=0.18, p99=8.5, measured=None)]
+    out = []
+    for name, runs in (("window.json", plain), ("window_replan.json", replan),
+                       ("robots.json", robots)):
+        (tmp_path / name).write_text(json.dumps(runs if len(runs) > 1 else runs[0]))
+        out.append(tmp_path / name)
+    return out
+
+
+def test_rows_count_each_method_and_follower(files):
+    rows = table.rows([r for _, r in table.load_runs(files)])
+    assert rows == [
+        ["Gen3", "`window`", "19/20 / 20/20", "18/20 / 19/20", "17/20", "1",
+         "1.35 mm (margin 1.5)", "0.55 / 11.8 ms"],
+        ["Panda", "`panda_block`", "4/4 / –", "– / –", "–", "0", "2.27 mm (margin 3)",
+         "0.18 / 8.5 ms"]]
+
+
+def test_write_replaces_the_block_and_stamps_where_the_figures_come_from(files, tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text("# x\n\n<!-- BEGIN measured: results -->\nold table\n"
+                      "<!-- END measured -->\n\nafter\n")
+    assert cli.main(["bench-table", *map(str, files), "--write", str(readme)]) == 0
+    text = readme.read_text()
+    assert "old table" not in text and text.endswith("<!-- END measured -->\n\nafter\n")
+    body = text.split("<!-- BEGIN measured: results -->\n")[1].split("<!-- END measured -->")[0]
+    assert body.startswith("| robot | scene |") and "| Gen3 | `window` | 19/20 / 20/20 |" in body
+    stamp = body.strip().splitlines()[-1]
+    assert stamp.startswith("`cbf-filter bench-table ")
+    assert "`window.json` at `abc1234`, 2026-01-02 03:04 UTC, Test CPU, 2 cores" in stamp
+    assert "`robots.json` at commit, date and machine not recorded" in stamp
+
+
+def test_a_file_that_is_not_a_bench_json_is_refused(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"scene": "window"}))
+    assert cli.main(["bench-table", str(bad)]) == 2
+    assert "bad.json: not a JSON of cbf-filter bench" in capsys.readouterr().err
