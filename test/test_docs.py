@@ -130,7 +130,7 @@ def test_docs_pages_exist_and_open_with_a_summary():
 
 
 def test_readme_is_short():
-    assert len((ROOT / 'README.md').read_text(encoding='utf-8').splitlines()) <= 260
+    assert len((ROOT / 'README.md').read_text(encoding='utf-8').splitlines()) <= 150
 
 
 # ------------------------------------------------------------ rosdep keys
