@@ -30,6 +30,7 @@ def files(tmp_path):
              _run("window", "linearized_sdf", ["ok"] * 18 + ["stall"] * 2),
              _run("window", "passthrough", ["hit"] * 17 + ["ok"] * 3)]
     replan = [_run("window", "sampled_cbf", ["ok"] * 20, replan=True),
+              _run("window", "passthrough", ["hit"] * 20, replan=True),  # not counted again
               _run("window", "linearized_sdf", ["ok"] * 19 + ["hit"], replan=True)]
     robots = [_run("panda_block", "sampled_cbf", ["ok"] * 4, robot="panda", margin=0.003,
                    clear=0.00227, median=0.18, p99=8.5, measured=None)]

@@ -9,7 +9,8 @@ wrote it and, for each file, the commit, date and machine of its runs (the
 ``measured`` field ``bench`` writes; "not recorded" for a file without one).
 
 Columns: for each filter, the trials that reached the goal with the plain
-nominal and with ``--replan``; the trials ``passthrough`` collided in; the
+nominal and with ``--replan``; the trials ``passthrough`` collided in (its plain run, else
+its ``--replan`` one); the
 collisions of both filters together; ``sampled_cbf``'s smallest true clearance
 (with the scene's margin) and its tick median / p99, plain nominal.
 """
@@ -73,8 +74,8 @@ def rows(runs: list[dict]) -> list[list[str]]:
         cells = [ROBOT_NAMES.get(robot, robot), f"`{scene}`"]
         for m in FILTERS:
             cells.append(f"{_reached(one(m, False))} / {_reached(one(m, True))}")
-        passthrough = [r for r in (one("passthrough", False), one("passthrough", True)) if r]
-        cells.append(f"{_collided(passthrough)}/{sum(len(r['trials']) for r in passthrough)}"
+        passthrough = one("passthrough", False) or one("passthrough", True)  # (they agree)
+        cells.append(f"{_collided([passthrough])}/{len(passthrough['trials'])}"
                      if passthrough else "–")
         filtered = [r for r in group if r["method"] in FILTERS]
         cells.append(str(_collided(filtered)) if filtered else "–")
