@@ -292,7 +292,7 @@ class SampledCBF:
     #: solve's binding rows (non-zero dual; 'active': every row it had
     #: loaded). The program is the same (every row is still checked and the
     #: set only grows from there); fewer rows make each rebuild's solve
-    #: cheaper (docs/benchmarks.md, "What changed").
+    #: cheaper (docs/method.md, "Alternatives measured").
     rebuild_from = "binding"
 
     #: A rebuild's new row (the end point that fell short) enters with its
@@ -427,7 +427,7 @@ class SampledCBF:
         the 'nominal' rule's removed part, mapped through the arm's Jacobian,
         drives the wrist down in front of the block; but the target then
         jumps with the tick's random samples, and so does the command
-        (docs/benchmarks.md, "Objectives").
+        (docs/method.md, "Alternatives measured").
 
         Inside the margin (every objective): plus half the ball along the way
         out: ``away`` (unit, from :meth:`contact_away`) when given, else the
