@@ -335,3 +335,49 @@ def test_no_reference_to_notes_outside_the_repository():
     hits = [str(p.relative_to(ROOT)) for p in [ROOT / 'README.md', *PAGES, *_code_files()]
             if name in p.read_text(encoding='utf-8')]
     assert not hits, hits
+
+
+# ------------------------------------------------------------ a manual, not a diary
+#: Pages rewritten by their own owner later (docs/development.md): checked once they are.
+_DIARY_EXEMPT = {'development.md'}
+#: Blocks a command writes (``reference --write``, ``doc_block``): their stamps name commits.
+_BLOCK = re.compile(r'<!-- BEGIN (generated|measured): [^\n]*?-->.*?<!-- END (generated|measured) -->',
+                    re.S)
+_ORDINALS = ('first|second|third|fourth|fifth|sixth|seventh|eighth|ninth|tenth|eleventh|'
+             'twelfth|thirteenth|fourteenth|fifteenth|this|that|previous|earlier|last|next')
+#: How the work was done, not what the package does: rounds of work, the people and
+#: machines that did it. (``verify_rounds`` and "the short way round" are not matched.)
+_SESSION_WORDS = re.compile(r'\brounds\b|\b(?:%s) round\b|\bengineers?\b|\bsessions?\b'
+                            r'|\bthis machine\b' % _ORDINALS, re.I)
+_VM = re.compile(r'\bVMs?\b')
+#: A commit hash: 7 to 40 hex digits with at least one letter and one digit, a word of its own.
+_HASH = re.compile(r'(?<![\w/.-])(?=[0-9a-f]{0,39}[a-f])(?=[0-9a-f]{0,39}[0-9])[0-9a-f]{7,40}'
+                   r'(?![\w-])')
+
+
+def diary_marks(text: str) -> list[str]:
+    """The session vocabulary anywhere in ``text``, and the commit hashes outside its
+    generated and measured blocks (whose stamps say where a table was made)."""
+    found = [m.group(0) for m in _SESSION_WORDS.finditer(text)]
+    found += [m.group(0) for m in _VM.finditer(text)]
+    found += [f'commit {m.group(0)}' for m in _HASH.finditer(_BLOCK.sub('', text))]
+    return found
+
+
+@pytest.mark.parametrize('page', [ROOT / 'README.md', *[p for p in PAGES if p.name not in
+                                                        _DIARY_EXEMPT]], ids=lambda p: p.name)
+def test_pages_speak_of_the_package_not_of_how_it_was_made(page):
+    marks = diary_marks(page.read_text(encoding='utf-8'))
+    assert not marks, (f'{page.relative_to(ROOT)}: {marks} (history goes to CHANGELOG.rst; a '
+                       'figure names its commit only in the stamp of a measured block)')
+
+
+def test_the_diary_rule_catches_what_it_is_for():
+    assert diary_marks('In the ninth round, on this VM, the engineers measured') == [
+        'ninth round', 'engineers', 'VM']
+    assert diary_marks('measured at `04da50c`, this session') == ['session', 'commit 04da50c']
+    stamped = ('<!-- BEGIN measured: x -->\n| a |\n\n`cmd` at `04da50c`\n<!-- END measured -->\n'
+               '<!-- BEGIN generated: y -->\nabc1234\n<!-- END generated -->')
+    assert diary_marks(stamped) == []
+    assert diary_marks('verify_rounds, the short way round, 1e-4, 2026-12-25, 0.4 mm, '
+                       'sha256, deadbeef, 1234567, `--ref HEAD`') == []
