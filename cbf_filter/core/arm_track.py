@@ -26,6 +26,10 @@ from .arm_motion import ArmMotion
 from .command import CommandPlan, ValidityProfile
 
 
+#: s: ramps in shorter than this are steps (knot times are sent in nanoseconds).
+RAMP_RESOLUTION = 1e-6
+
+
 class ArmTrack:
     """The commanded motion of one filter (see the module docstring)."""
 
@@ -86,6 +90,10 @@ class ArmTrack:
         # start: the velocity the controller is given stays continuous
         ramp = min(lim.braking_time(self.u_last - self.plan.velocity(start)), hold) \
             if lim.limited and len(self.plan) else 0.0
+        # (knot times travel in whole nanoseconds: a ramp shorter than a
+        # microsecond is a step, one that ends within one of the hold ends there)
+        ramp = 0.0 if ramp < RAMP_RESOLUTION else \
+            (hold if ramp > hold - RAMP_RESOLUTION else ramp)
         self.plan.push(start, self.u_last, tau, ramp)
 
     def predict(self, q: np.ndarray, t: float, q_age: float,

@@ -160,7 +160,7 @@ def ramp_knots(times: np.ndarray, P: np.ndarray, V: np.ndarray, v0: np.ndarray, 
     V = V.copy()
     V[0] = v0
     k = int(np.searchsorted(times, ramp_in))
-    if k < times.size and times[k] - ramp_in < 1e-9:  # the ramp ends at a knot
+    if k < times.size and times[k] - ramp_in < 1e-6:  # the ramp ends at a knot
         return times, P, V
     p_r = P[0] + (0.5 * (v0 + u) * ramp_in)
     return (np.insert(times, k, ramp_in), np.insert(P, k, p_r, axis=0),
