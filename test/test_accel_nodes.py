@@ -319,3 +319,39 @@ def test_after_sigkill_the_arm_brakes_along_the_profile_within_the_verified_trav
     executed = float(line.split('rad/s², executed ', 1)[1].split(' ', 1)[0])
     assert executed <= A * (1 + 1e-9), line  # the arm never faster than its limits
     print(line.split('; peak ', 1)[-1])
+
+
+@pytest.mark.alone
+def test_when_the_nominal_goes_stale_the_filter_brakes_at_the_limits_on_the_trajectory_route(
+        ros, tmp_path):
+    """The nominal stops (its publisher gone quiet): after command_timeout the
+    filter's ticks are stale and each sends one period of the stop from the
+    last command (``TickMixin.held``) as a trajectory that ramps in from the
+    plan: the arm slows through many joint states, never speeding up, and the
+    controller's input changes by at most ``a`` per update all along (the
+    mock's peak commanded acceleration), the executed one too."""
+    loop = KillLoop(ros, tmp_path, 'trajectory')
+    try:
+        assert loop.spin(lambda: loop.states and np.allclose(loop.states[-1].velocity, U,
+                                                             atol=1e-9), 2 * BOOT), \
+            '\n'.join(p.log.read_text()[-1500:] for p in loop.procs.values())
+        loop.publishing = False
+        k = len(loop.states)
+        assert loop.spin(lambda: len(loop.states) > k + 5 and all(
+            not np.any(s.velocity) for s in loop.states[-5:]), 10.0), loop.states[-1]
+        speed = np.array([np.abs(s.velocity) for s in loop.states[k:]])
+        top = int(np.argmax(speed.sum(axis=1)))
+        assert np.all(np.diff(speed[top:], axis=0) <= 1e-9), speed[top:]
+        braking = [v for v in speed[top:] if 0 < v.max() < 0.9 * np.abs(U).max()]
+        assert len(braking) >= 3, speed[top:]
+        counts = loop.counts()
+    finally:
+        loop.stop()
+    # (a trajectory that reaches the controller after its stamp is joined where
+    # the plan has it then, up to a·delay off the one before: 1 % is 100 us late)
+    assert counts['peak_commanded_acceleration'] <= A * 1.01, counts
+    assert counts['peak_acceleration'] <= A * (1 + 1e-9), counts
+    print(f"\nstale nominal: peak commanded acceleration "
+          f"{counts['peak_commanded_acceleration']:.6g} rad/s² (limit {A})")
+    log = loop.procs['filter'].log.read_text()
+    assert 'stale' in log and 'nominal command' in log, log[-2000:]
