@@ -156,7 +156,11 @@ class ArmMotion:
         full = self.lag(gain, 1.0, c_prev)
         if full <= 0.0 or cfg.lag_fraction <= 0.0:
             return 1.0
-        budget = cfg.lag_fraction * max(clearance, 0.0)
+        if clearance < 0.0:
+            # Inside the margin the construction needs its whole ball to find
+            # the clear side (a narrow box's ball may hold no clear sample).
+            return 1.0
+        budget = cfg.lag_fraction * clearance
         if budget >= full:
             return 1.0
         # lag(c) = A·c² + B·c + B·c_prev with A = Λ·dt²/2, B = Λ·dt·P_c

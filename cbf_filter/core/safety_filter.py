@@ -335,11 +335,26 @@ class SafetyFilter:
         try:
             S, duration = self._tick_travel(q, T)
             d_now, closest, d_center = self._tick_distances(q, t, duration)
+            S = self._narrow(q, T, S, d_center)
             out = self._filter_tick(q, u_nom, t, S, d_center, deadline)
         except Exception as exc:  # never let numerical trouble escape the control path
             out = MethodOutput(None, "failed", f"error: {type(exc).__name__}: {' '.join(str(exc).split())}")
             d_now, S = np.array([]), math.nan
         return self._result(out, q, u_nom, T, d_now, closest, t0, S)
+
+    def _narrow(self, q: np.ndarray, T: float, S: float, d_center: np.ndarray) -> float:
+        """Narrow the rate box so the lag stays a share of the clearance
+        beyond the margin (:meth:`~.arm_track.ArmTrack.narrow`), and return
+        the segment ``S`` of the narrowed box: shorter (its corner is
+        slower), except with moving obstacles, whose places were taken at
+        the whole box's end."""
+        if not self.limits.limited:
+            return S
+        self.track.narrow(self.lag_gain, float(d_center.min()) - self.config.margin
+                          if d_center.size else math.inf)
+        if self.track.rate >= 1.0 or self._reacts_to_motion:
+            return S
+        return self._tick_travel(q, T)[0]
 
     def _tick_travel(self, q: np.ndarray, T: float) -> tuple[float, float]:
         """:meth:`~.arm_motion.ArmMotion.tick_travel` of the whole box; ``(T, T)`` without."""
@@ -411,15 +426,16 @@ class SafetyFilter:
                      d_center: np.ndarray, deadline: float) -> MethodOutput:
         """The method's answer (or the deadline command), vetted, and the
         recovery step when it has none and the fallback mode asks for one."""
-        c = self.config
+        c, track = self.config, self.track
         # (moving obstacles: their travel is in the pair offsets; a lagging arm's
-        # distance from the segment: the lag, which the rate box keeps within a
-        # share of the clearance beyond the margin)
-        track = self.track
-        track.narrow(self.lag_gain, float(d_center.min()) - c.margin if d_center.size
-                     else math.inf)
+        # distance from the segment: the lag of the rate box, _narrow)
         scale, lo, hi, radius = self._input_set(q, u_nom, d_center, T)
         lag = self.motion.lag_of(self.distance, track.widths, track.w_prev)
+        if d_center.size and float(d_center.min()) < c.margin:
+            # Inside the margin the tick only has to get out (its box whole:
+            # ArmMotion.rate_fraction); asking for the lag on top would put
+            # the clear side beyond the ball of an arm at rest.
+            lag = 0.0
         margin = c.margin + lag if lag else c.margin
         tick = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center, t, deadline)
         out = MethodOutput(None, "deadline") if time.perf_counter() >= deadline \
