@@ -154,11 +154,18 @@ def test_bench_arm_acceleration_runs_the_lagging_arm_and_reports_its_peaks(tmp_p
     told, passthrough clips into the rate box); a joint_limits file is read
     for the robot's joints."""
     out = tmp_path / "r.json"
+    doc = tmp_path / "page.md"
+    doc.write_text("# page\n\n<!-- BEGIN measured: acceleration limits -->\nold\n"
+                   "<!-- END measured -->\n\nafter\n")
     rc = main(["--scene", "window", "--method", "passthrough", "--trials", "1",
                "--time-limit", "1", "--arm-acceleration", "inf,2", "--json", str(out),
-               "--no-progress"])
+               "--no-progress", "--write", str(doc)])
     assert rc == 0
     inf, two = json.loads(out.read_text())
+    page = doc.read_text()  # the printed table, stamped with the command that reruns it
+    assert "\nold\n" not in page and page.endswith("after\n") and "| window | passthrough |" in page
+    assert "`cbf-filter bench --scene window --method passthrough" in page
+    assert "--write" not in page and " at `" in page and "cores" in page
     assert inf["summary"]["peak_accel"] > 10.0 and two["summary"]["peak_accel"] <= 2.0 + 1e-9
     assert two["summary"]["peak_accel_ratio"] <= 1.0 + 1e-9
     assert two["arm_acceleration"]["filter_told"] and two["config"]["acceleration"] == [2.0] * 7

@@ -77,6 +77,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", help="write results to this file")
+    p.add_argument("--write", default=None, metavar="FILE.md",
+                   help="with --arm-acceleration: also write the table into FILE.md's "
+                        "measured block --block, stamped with the command, commit and machine")
+    p.add_argument("--block", default="acceleration limits",
+                   help="the block's name (default: acceleration limits)")
     p.add_argument("--plot", help="write a PNG plot to this file")
     p.add_argument("--samples", type=int, default=None, help="N (default: from --risk)")
     p.add_argument("--risk", type=float, default=None, help="target risk ε (default 0.2 → N = 368)")
@@ -192,6 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.arm_acceleration:
         from .suite import accel_table
         print(accel_table(outs))
+        if args.write:
+            _write_accel(args, outs, sys.argv[1:] if argv is None else argv)
     elif len(runs) > 1:
         from .suite import cloud_ratios, format_table
         print(format_table(outs))
@@ -205,6 +212,27 @@ def main(argv: list[str] | None = None) -> int:
         with open(args.json, "w") as f:
             json.dump(outs[0] if len(outs) == 1 else outs, f, indent=1, default=_jsonable)
     return 0
+
+
+def _write_accel(args, outs: list[dict], argv: list[str]) -> None:
+    """The ``--arm-acceleration`` table into ``--write``'s block ``--block``,
+    stamped with the command (without ``--write``/``--block``) and the commit."""
+    import shlex
+    from pathlib import Path
+
+    from .doc_block import stamp, write_block
+    from .suite import accel_table
+    keep, skip = [], False
+    for a in argv:  # the command as a reader reruns it
+        if skip:
+            skip = False
+        elif a in ("--write", "--block"):
+            skip = True
+        elif not a.startswith(("--write=", "--block=")):
+            keep.append(a)
+    repo = Path(__file__).resolve().parents[3]
+    write_block(Path(args.write), args.block, accel_table(outs) + "\n\n"
+                + stamp(repo, "cbf-filter bench " + shlex.join(keep)))
 
 
 def run_one(args, scene: str, method: str, progress: bool, single: bool = True,
