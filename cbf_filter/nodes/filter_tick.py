@@ -71,6 +71,8 @@ class TickMixin:
         q_cmd, start = self.command_origin(res, now), self.command_start_ns(stamp_ns)
         if (late := self.late_reason(stamp_ns, start)) is not None:
             self.state, reason, u = 'late', late, self.held(u_prev)
+            if self.ended(u, start):  # the controller refuses it: the last one runs on
+                q_cmd = None
         if self.pub_traj is None or q_cmd is None:
             q_cmd = None  # no trajectory: a velocity command, not part of the plan
         # What the arm executes until the next tick (the plan the next predicts from).
@@ -173,6 +175,14 @@ class TickMixin:
             return None
         return (f'published {(now_ns - stamp_ns) * 1e-6:.1f} ms after the tick started, '
                 f'past its start (start_delay {self.delay_ns * 1e-6:g} ms): zero')
+
+    def ended(self, u: np.ndarray, start: int) -> bool:
+        """Whether the trajectory of ``u`` from ``start`` (ns) is over now:
+        joint_trajectory_controller rejects a trajectory that ends before it
+        arrives, so one this late is not sent and does not join the plan (the
+        arm runs the last one on, to rest along its verified profile)."""
+        end = start + int(round(self.filter.validity_profile(u).validity * 1e9))
+        return end <= self.get_clock().now().nanoseconds
 
     def publish_command(self, u: np.ndarray, q, start: int) -> None:
         """``u`` from its start ``start`` (ns, ROS clock; :meth:`command_start_ns`),
