@@ -210,7 +210,10 @@ class TickMixin:
             return
         now_ns = self.get_clock().now().nanoseconds
         self.pub_cmd.publish(velocity_command(np.zeros(self.robot.n), now_ns))
-        u, lim = self.filter.last_command, self.filter.limits
+        f = self.filter
+        u, lim = f.last_command, f.limits
+        if lim.limited and f.plan is not None and len(f.plan):
+            u = f.plan.velocity(now_ns * 1e-9 - self.t0)  # (mid-ramp: from where it is)
         # at rest at the last joint state; braking from where the plan has the arm now
         q = self.command_origin(None, now_ns * 1e-9) if lim.limited else self.q
         if self.pub_traj is not None and q is not None:
