@@ -10,7 +10,6 @@ import math
 from dataclasses import dataclass
 
 from .checks import Check, Choice, Number, first_violation
-from .methods import METHODS
 from .risk import sample_count
 
 @dataclass
@@ -120,6 +119,12 @@ def _check_limits(name: str, values: object) -> None:
         raise ValueError(f"{name}: must be a list of numbers > 0 per joint (inf = not limited, "
                          f"empty = none), got {values!r}")
 
+
+#: The values of the ``method`` parameter, in the order the choices are
+#: listed: the names of :data:`.methods.METHOD_CLASSES`, which refuses to
+#: import when the two differ (a configuration is checked before any method
+#: is built, so the names are here, below the methods that read the config).
+METHODS: tuple[str, ...] = ("sampled_cbf", "linearized_sdf", "passthrough")
 
 #: D = this many periods (:attr:`FilterConfig.start_delay`).
 START_DELAY_PERIODS = 2

@@ -13,9 +13,9 @@ from typing import TYPE_CHECKING, ClassVar, Protocol, runtime_checkable
 import numpy as np
 
 if TYPE_CHECKING:
+    from .config import FilterConfig
     from .construction import ConstructionResult, QuadraticBarrier
     from .distance import DistanceModel, DistanceReport
-    from .safety_filter import FilterConfig
 
 
 @dataclass

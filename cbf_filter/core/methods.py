@@ -12,7 +12,8 @@ MethodOutput``, built from the filter's configuration by ``from_config``;
 fallback. A method that can also certify a straight step exactly implements
 :class:`StepCertifier` (the deadline path uses it). :data:`METHOD_CLASSES`
 maps each name to its class; adding a method is its class plus one entry
-there (``METHODS``, the parameter choices and ``SafetyFilter`` follow).
+there and its name in :data:`.config.METHODS` (the parameter's choices;
+``SafetyFilter`` follows).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
+from .config import METHODS, FilterConfig
 from .construction import BarrierBuilder, ConstructionConfig, ConstructionResult, QuadraticBarrier
 from .distance import DistanceModel
 from .method_api import Method, MethodOutput, TickInput
@@ -32,7 +34,6 @@ from .sampling import BallSampler
 
 if TYPE_CHECKING:
     from .lazy import LazyBatch
-    from .safety_filter import FilterConfig
 
 
 class Passthrough:
@@ -513,5 +514,5 @@ class LinearizedSDF:
 #: Every method by its name, in the order the choices are listed.
 METHOD_CLASSES: dict[str, type[Method]] = {
     cls.name: cls for cls in (SampledCBF, LinearizedSDF, Passthrough)}
-#: The values of the ``method`` parameter.
-METHODS: tuple[str, ...] = tuple(METHOD_CLASSES)
+if tuple(METHOD_CLASSES) != METHODS:  # the parameter's choices are declared in .config
+    raise ImportError(f"config.METHODS {METHODS} must name METHOD_CLASSES {tuple(METHOD_CLASSES)}")
