@@ -102,14 +102,14 @@ def test_construction_failure_falls_back_and_recovers(robot, near_scene, monkeyp
 
 
 def _nan_batch(monkeypatch):
-    real = DistanceModel._evaluate_rows  # every sample the sampled method evaluates
+    real = DistanceModel.evaluate_rows  # every sample the sampled method evaluates
 
     def nan_batch(self, QP, *args, **kwargs):
         out = real(self, QP, *args, **kwargs)
         out[::7] = np.nan
         return out
 
-    monkeypatch.setattr(DistanceModel, "_evaluate_rows", nan_batch)
+    monkeypatch.setattr(DistanceModel, "evaluate_rows", nan_batch)
 
 
 def test_nan_samples_fall_back_and_recover(robot, near_scene, monkeypatch):
@@ -137,7 +137,7 @@ def test_exception_inside_the_method_falls_back(robot, near_scene, monkeypatch):
     def boom(self, *a, **k):
         raise RuntimeError("coal exploded")
 
-    monkeypatch.setattr(DistanceModel, "_evaluate_rows", boom)
+    monkeypatch.setattr(DistanceModel, "evaluate_rows", boom)
     res = filt.step(Q0, u)
     _assert_fallback(filt, res, 0, "RuntimeError", "coal exploded")
     monkeypatch.undo()

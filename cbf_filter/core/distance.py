@@ -28,7 +28,6 @@ coal calls.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from functools import partial
 from operator import attrgetter
 from typing import Sequence
@@ -40,44 +39,8 @@ import pinocchio as pin
 from .distance_cloud import CloudPairsMixin
 from .kinematics import ChainKinematics, pair_columns
 from .lazy import LazyBatch
+from .pair import DistanceReport, ObstacleGeometry, Pair
 from .robot import Robot
-
-
-@dataclass(frozen=True)
-class Pair:
-    """One checked pair: ``a`` is always a robot body; ``b`` an obstacle
-    (``kind == 'obstacle'``) or a robot body (``kind == 'self'``)."""
-
-    kind: str
-    name_a: str
-    name_b: str
-    body_a: int
-    body_b: int  # robot body index, or obstacle index for kind == 'obstacle'
-    lipschitz: float
-
-
-@dataclass
-class DistanceReport:
-    """``h`` with the pair that attains it and its nearest points (world)."""
-
-    h: float
-    pair: Pair | None
-    point_a: np.ndarray
-    point_b: np.ndarray
-    normal: np.ndarray  # unit vector from a to b
-
-    @property
-    def label(self) -> str:
-        return f"{self.pair.name_a}-{self.pair.name_b}" if self.pair else "none"
-
-
-@dataclass(frozen=True)
-class ObstacleGeometry:
-    """What distance.py needs of an obstacle: a coal shape and its placement."""
-
-    name: str
-    geometry: object
-    placement: pin.SE3
 
 
 _MIN_DISTANCE = attrgetter("min_distance")  # a result's signed distance
@@ -397,13 +360,22 @@ class DistanceModel(CloudPairsMixin):
             LB = np.maximum(LB, self._pair_bounds(Q, q_center, d_center, cand))
         return LazyBatch(self, Q, cand, LB, caps, cloud)
 
-    def _evaluate_rows(self, QP: np.ndarray, LB: np.ndarray, pair_ids: np.ndarray,
-                       caps: np.ndarray) -> np.ndarray:
-        """The per-row loop of :meth:`batch_lazy`: for each row of ``QP``
-        (pinocchio configurations) the smallest distance over the pairs
-        ``pair_ids`` (row ``i``'s bounds in ``LB[i]``), visiting pairs in
-        increasing bound and stopping once the next bound is at or above
-        ``min(best, caps[i])``."""
+    def evaluate_rows(self, QP: np.ndarray, LB: np.ndarray, pair_ids: np.ndarray,
+                      caps: np.ndarray) -> np.ndarray:
+        """The per-row loop of :meth:`batch_lazy` (what :class:`~.lazy.LazyBatch` asks).
+
+        Pairs are visited in increasing bound, and a row stops once the next
+        bound is at or above ``min(best, caps[i])``.
+
+        Args:
+            QP: pinocchio configurations, one per row.
+            LB: row ``i``'s lower bounds of the pairs, in ``LB[i]``.
+            pair_ids: the pairs (indices of :attr:`pairs`) the bounds are of.
+            caps: per row, the value above which only "at least the cap" is needed.
+
+        Returns:
+            Per row, the smallest distance over the pairs (exact where below its cap).
+        """
         order = np.argsort(LB, axis=1)
         LBs = np.take_along_axis(LB, order, axis=1).tolist()
         ids = pair_ids[order].tolist()

@@ -26,9 +26,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .pair import DistanceReport, Pair
+
 if TYPE_CHECKING:
     from .cloud.pairs import CloudPairs, CloudPairSet
-    from .distance import DistanceReport, Pair
     from .robot import Robot
 
 
@@ -65,8 +66,6 @@ class CloudPairsMixin:
         as one more pair per moving body, or remove it (None: the model is then
         exactly the primitive one again). Cheap when only the cloud changes
         (the pairs stay; a new cloud every camera frame)."""
-        from .distance import Pair
-
         P = self._n_prim
         if cloud is None:
             if self.cloud is not None:
@@ -125,9 +124,21 @@ class CloudPairsMixin:
             LB = np.maximum(LB, hull - self.cloud_margin)
         return js, LB
 
-    def _cloud_rows(self, Q: np.ndarray, js: CloudPairSet, LB: np.ndarray,
-                    caps: np.ndarray, batch_rows: np.ndarray) -> np.ndarray:
-        """The cloud's part of the lazy batch's rows ``batch_rows`` (``Q``: their samples)."""
+    def cloud_rows(self, Q: np.ndarray, js: CloudPairSet, LB: np.ndarray,
+                   caps: np.ndarray, batch_rows: np.ndarray) -> np.ndarray:
+        """The cloud's part of the lazy batch's rows (what :class:`~.lazy.LazyBatch` asks).
+
+        Args:
+            Q: the rows' samples (joint space, one per row).
+            js: the candidate cloud pairs (:meth:`_cloud_bounds`).
+            LB: the rows' lower bounds of those pairs.
+            caps: per row, the value above which only "at least the cap" is needed.
+            batch_rows: the rows' indices in the batch.
+
+        Returns:
+            Per row, the smallest cloud-pair distance less the cloud margin
+            (exact where below its cap).
+        """
         return self._pairs().rows_min(Q, LB, js, caps, self.cloud_margin, batch_rows)
 
     def _cloud_h_near(self, q: np.ndarray, q_center: np.ndarray, d_center: np.ndarray,
@@ -154,8 +165,6 @@ class CloudPairsMixin:
 
     def _cloud_report(self, q: np.ndarray, k: int, h: float) -> DistanceReport:
         """The report of cloud pair ``k`` (its witness points) with value ``h``."""
-        from .distance import DistanceReport
-
         _, pa, pb, nrm = self._pairs().witness(q, k - self._n_prim)
         return DistanceReport(h, self.pairs[k], pa, pb, nrm)
 

@@ -7,13 +7,31 @@ the bounds are computed there, the rows evaluated here on demand.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 if TYPE_CHECKING:
     from .cloud.pairs import CloudPairSet
-    from .distance import DistanceModel
+    from .robot import Robot
+
+
+class RowModel(Protocol):
+    """What a :class:`LazyBatch` asks of the distance model that made it
+    (:class:`~.distance.DistanceModel`): a protocol, so that this module
+    needs nothing of the model's module, which builds lazy batches."""
+
+    robot: Robot
+
+    def evaluate_rows(self, QP: np.ndarray, LB: np.ndarray, pair_ids: np.ndarray,
+                      caps: np.ndarray) -> np.ndarray:
+        """The primitive pairs' per-row minimum below ``caps`` (see the model)."""
+        ...
+
+    def cloud_rows(self, Q: np.ndarray, js: CloudPairSet, LB: np.ndarray,
+                   caps: np.ndarray, batch_rows: np.ndarray) -> np.ndarray:
+        """The cloud pairs' per-row minimum below ``caps`` (see the model)."""
+        ...
 
 
 class LazyBatch:
@@ -28,7 +46,7 @@ class LazyBatch:
     construction loads or finds violated) and the remaining rows keep their
     bound: a row satisfied at its lower bound is satisfied at its value."""
 
-    def __init__(self, model: "DistanceModel", Q: np.ndarray, cand: np.ndarray,
+    def __init__(self, model: RowModel, Q: np.ndarray, cand: np.ndarray,
                  LB: np.ndarray, caps: np.ndarray,
                  cloud: tuple[CloudPairSet, np.ndarray] | None = None) -> None:
         self._model, self._cand, self._LB, self._caps = model, cand, LB, caps
@@ -57,8 +75,8 @@ class LazyBatch:
             if self._cloud is not None:
                 self.value[todo] = self._with_cloud(todo)
             else:
-                self.value[todo] = self._model._evaluate_rows(self._QP[todo], self._LB[todo],
-                                                              self._cand, self._caps[todo])
+                self.value[todo] = self._model.evaluate_rows(self._QP[todo], self._LB[todo],
+                                                             self._cand, self._caps[todo])
             self.known[todo] = True
             self.evaluated += int(todo.size)
         return self.value[rows]
@@ -70,7 +88,7 @@ class LazyBatch:
         assert self._cloud is not None  # (called only with a cloud)
         js, LBc = self._cloud
         caps = self._caps[rows]
-        c = self._model._cloud_rows(self._Q[rows], js, LBc[rows], caps, rows)
+        c = self._model.cloud_rows(self._Q[rows], js, LBc[rows], caps, rows)
         if self._cand.size == 0:
             return c
         # A row whose primitive bounds are all at or above min(cap, c) keeps c:
@@ -80,8 +98,8 @@ class LazyBatch:
         out = c.copy()
         if go.any():
             sub = rows[go]
-            out[go] = np.minimum(self._model._evaluate_rows(self._QP[sub], self._LB[sub],
-                                                            self._cand, stop[go]), c[go])
+            out[go] = np.minimum(self._model.evaluate_rows(self._QP[sub], self._LB[sub],
+                                                           self._cand, stop[go]), c[go])
         return out
 
     def all(self) -> np.ndarray:
