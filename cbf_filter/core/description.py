@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Sequence
 
+from .paths import share_dir
+
 _DECL = re.compile(rb'^\s*<\?xml[^>]*?encoding\s*=\s*["\']([A-Za-z0-9._-]+)["\'][^>]*\?>')
 _DECL_ANY = re.compile(r'^\s*<\?xml[^>]*\?>')
 
@@ -127,7 +129,6 @@ class PackageResolver:
             if (base / pkg).is_dir():
                 return base / pkg
         if pkg == "cbf_filter":  # this package's own data, even from a source tree
-            from .paths import share_dir
             return share_dir()
         return None
 
@@ -172,6 +173,21 @@ def locate(uri: str, what: str, package_dirs: Sequence[str] = (),
     if path is None:
         raise DescriptionError(f"{what} '{uri}' not found (looked in {resolver.where()})")
     return path
+
+
+def resolve_uri(uri: str, package_dirs: Sequence[str] = (), what: str = "file") -> Path:
+    """A robot file named by a path, a ``file://`` or a ``package://`` URI.
+
+    Args:
+        uri: the path or URI as the user gave it.
+        package_dirs: folders searched first for ``package://`` packages.
+        what: the file's kind, named in the error (``URDF``, ``SRDF``).
+
+    Returns:
+        The file (:func:`locate`) for a URI; a plain path as it is (its
+        reader reports a missing file).
+    """
+    return locate(uri, what, package_dirs) if "://" in uri else Path(uri)
 
 
 def resolve_collision_meshes(urdf_xml: str, resolver: PackageResolver, source: str) -> str:

@@ -37,15 +37,6 @@ def scene_path(name_or_file: str) -> Path:
     return share_dir() / "config" / "scenes" / f"{name_or_file}.yaml"
 
 
-def resolve_uri(uri: str, package_dirs=(), what: str = "file") -> Path:
-    """A robot file named by a path, a ``file://`` or a ``package://`` URI
-    (:func:`description.locate`). A plain path is returned as it is: its
-    reader reports a missing file."""
-    from .description import locate
-
-    return locate(uri, what, package_dirs) if "://" in uri else Path(uri)
-
-
 #: The variable Fast DDS 2.x (Jazzy's) reads its default XML profiles from, and 3.x's name.
 FASTDDS_PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 

@@ -160,7 +160,7 @@ def main(args) -> int:
     import sys
     from pathlib import Path
 
-    from .paths import resolve_uri
+    from .description import resolve_uri
     from .robot import Robot
 
     dirs = list(args.package_path)

@@ -75,7 +75,7 @@ def load_limits(p: dict, joints: Sequence[str]):
     import numpy as np
 
     from cbf_filter.core.limits import AccelerationLimits, limits_from_values, load_joint_limits
-    from cbf_filter.core.paths import resolve_uri
+    from cbf_filter.core.description import resolve_uri
 
     uri, values = p['joint_limits_file'].strip(), list(p['acceleration_limits'])
     try:
@@ -100,7 +100,7 @@ def load_robot(p: dict, urdf_xml: str = '', srdf_xml: str = '',
     when they name none: the topic route, where the caller passes what the
     ``topics`` gave as ``urdf_xml`` / ``srdf_xml``. Raises :class:`StartupError`."""
     from cbf_filter.core.description import read_xml
-    from cbf_filter.core.paths import resolve_uri
+    from cbf_filter.core.description import resolve_uri
     from cbf_filter.core.robot import Robot, RobotLoadError
 
     dirs = list(p['package_path'])

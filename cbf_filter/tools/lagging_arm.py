@@ -17,7 +17,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-from cbf_filter.core.limits import lagged_velocity
+from cbf_filter.core.description import resolve_uri
+from cbf_filter.core.limits import (AccelerationLimits, lagged_velocity, limits_from_values,
+                                    load_joint_limits)
+from cbf_filter.core.robot import Robot
 
 
 class CommandPeaks:
@@ -79,6 +82,24 @@ class LaggingArm:
         return q, h_min, worst
 
 
+def plant_limits(spec: str | float, robot: Robot) -> AccelerationLimits:
+    """The bench plant's limits from ``spec``: a number (rad/s², every joint;
+    ``inf`` = the instant-velocity arm) or a MoveIt joint_limits.yaml file
+    (``package://`` allowed; every joint of ``robot`` must be in it).
+
+    Raises:
+        ValueError: one line naming the value or the file, joint and field.
+    """
+    text = str(spec).strip()
+    try:
+        value = float(text)
+    except ValueError:
+        return load_joint_limits(str(resolve_uri(text)), robot.joint_names)
+    if math.isinf(value) and value > 0:
+        return AccelerationLimits.none(robot.n)
+    return limits_from_values([value], robot.joint_names, "--arm-acceleration")
+
+
 class SoakPlant:
     """The soak's arm with acceleration limits (``--arm-acceleration``): a
     :class:`LaggingArm`, the truth at each of its 1 kHz steps,
@@ -103,7 +124,6 @@ class SoakPlant:
             return None
         if realtime:
             raise ValueError("--arm-acceleration: simulated time only (not with --realtime)")
-        from .bench.runner import plant_limits
         lim = plant_limits(spec, robot)
         told = None
         if tell and lim.limited:

@@ -46,7 +46,7 @@ class RobotFiles:
         """The URDF and SRDF files: the options, else the ``robot``/``srdf``
         fields of ``scene`` (a :class:`scene.Scene`), else the Gen3."""
         from .bench.runner import robot_files
-        from cbf_filter.core.paths import resolve_uri
+        from cbf_filter.core.description import resolve_uri
         from cbf_filter.core.scene import Scene
 
         dirs = self.package_path

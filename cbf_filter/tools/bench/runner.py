@@ -40,12 +40,11 @@ from typing import Sequence
 import numpy as np
 
 from cbf_filter.core.distance import DistanceModel
-from cbf_filter.core.limits import AccelerationLimits, limits_from_values, load_joint_limits
 from cbf_filter.planner.follower import FollowerConfig, WaypointFollower
-from cbf_filter.core.paths import default_urdf, resolve_uri, scene_path
+from cbf_filter.core.paths import default_urdf, scene_path
 from cbf_filter.planner.replan import RouteShifter
-from cbf_filter.tools.lagging_arm import CommandPeaks, LaggingArm
-from cbf_filter.core.description import DescriptionError, locate
+from cbf_filter.tools.lagging_arm import CommandPeaks, LaggingArm, plant_limits
+from cbf_filter.core.description import DescriptionError, locate, resolve_uri
 from cbf_filter.core.robot import Robot, RobotLoadError
 from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
 from cbf_filter.core.scene import Scene, load_scene, scene_from_dict
@@ -459,24 +458,6 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
         # no collision and the goal not reached: stopped in front of what blocks the way
         summary["stopped_safely"] = sum(not r.collided and not r.success for r in results)
     return out, results
-
-
-def plant_limits(spec: str | float, robot: Robot) -> AccelerationLimits:
-    """The bench plant's limits from ``spec``: a number (rad/s², every joint;
-    ``inf`` = the instant-velocity arm) or a MoveIt joint_limits.yaml file
-    (``package://`` allowed; every joint of ``robot`` must be in it).
-
-    Raises:
-        ValueError: one line naming the value or the file, joint and field.
-    """
-    text = str(spec).strip()
-    try:
-        value = float(text)
-    except ValueError:
-        return load_joint_limits(str(resolve_uri(text)), robot.joint_names)
-    if math.isinf(value) and value > 0:
-        return AccelerationLimits.none(robot.n)
-    return limits_from_values([value], robot.joint_names, "--arm-acceleration")
 
 
 def _peaks_summary(trials: Sequence[TrialResult]) -> dict:
