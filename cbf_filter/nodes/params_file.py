@@ -1,7 +1,7 @@
 """config/gen3_filter.yaml, generated from the nodes' parameter tables.
 
 Every parameter every node declares (``PARAMS`` of each node in
-:data:`reference.NODES`) appears in the file with its description, unit, range
+:data:`NODES`) appears in the file with its description, unit, range
 and default; the Kinova Gen3's own values (:data:`GEN3_VALUES`) replace the
 defaults where the Gen3 needs them. The robot parameters (``robot_params`` and
 ``limit_params``, the same meaning in every node) go into the ``/**`` block, which stays last so
@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 from typing import Any, Sequence
 
+from cbf_filter.nodes.catalog import NODES, node_params
 from cbf_filter.nodes.robot_config import limit_params, robot_params
 
 GEN3_JOINTS = [f'joint_{i}' for i in range(1, 8)]
@@ -104,16 +105,14 @@ def _block(name: str, specs: Sequence[Any], values: dict[str, Any], comments: bo
 def render(values: dict[str, dict[str, Any]] | None = None) -> str:
     """The params file: the header, each node's block, the lifecycle node's
     copy of filter_node's values, and the ``/**`` block last."""
-    from cbf_filter.nodes import reference
-
     values = GEN3_VALUES if values is None else values
     shared = {p.name: p for p in (*robot_params(''), *limit_params())}
     arm = '\n'.join(f'#   {name:<18} ({block}) {why}' for block, name, why in SET_FOR_YOUR_ARM)
     out = [HEADER.format(arm=arm)]
     robot_specs: dict[str, Any] = {}
-    for node in reference.NODES:
-        specs = [p for p in reference.node_params(node) if p.name not in shared]
-        for p in reference.node_params(node):  # the first node's description (filter_node)
+    for node in NODES:
+        specs = [p for p in node_params(node) if p.name not in shared]
+        for p in node_params(node):  # the first node's description (filter_node)
             if p.name in shared:
                 robot_specs.setdefault(p.name, p)
         out += _block(node, specs, values.get(node, {}), True) + ['']

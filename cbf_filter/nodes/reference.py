@@ -24,14 +24,12 @@ differ from the code (test/test_docs.py does the same).
 from __future__ import annotations
 
 import argparse
-import importlib
 import re
 import sys
 from typing import Any, Sequence
 
-#: The nodes whose parameters are documented, in the order of the docs.
-NODES: tuple[str, ...] = ('filter_node', 'mock_arm', 'waypoint_follower', 'command_watchdog',
-                          'mock_camera')
+from cbf_filter.nodes import params_file
+from cbf_filter.nodes.catalog import NODES, node_params
 
 #: ``~/status`` fields: label -> (unit, meaning).
 STATUS_DOCS: dict[str, tuple[str, str]] = {
@@ -106,11 +104,6 @@ _BLOCK = re.compile(r'<!-- BEGIN generated: (?P<name>[^>]*?) -->\n(?P<body>.*?)<
 
 
 # ------------------------------------------------------------------ tables
-def node_params(node: str) -> Sequence[Any]:
-    """The ``PARAMS`` of ``cbf_filter.nodes.<node>``."""
-    return importlib.import_module(f'cbf_filter.nodes.{node}').PARAMS
-
-
 def _type(p) -> str:
     if p.array is not None:
         return 'string[]' if p.array is str else 'double[]'
@@ -243,8 +236,6 @@ def differences(text: str, generated: dict[str, str] | None = None) -> list[str]
 
 def _params_file(write: str | None, check: str | None) -> int:
     """``--write``/``--check`` of a params file (:mod:`.params_file`)."""
-    from cbf_filter.nodes import params_file
-
     if write:
         with open(write, 'w', encoding='utf-8') as fh:
             fh.write(params_file.render())
