@@ -30,6 +30,7 @@ from cbf_filter.core.safety_filter import FilterConfig, obstacle_geometries
 from cbf_filter.core.sampling import BallSampler, reachable_radius
 from cbf_filter.core.scene import load_scene
 from .runner import load_robot_for, run_trial, scene_joint_order
+from .scene_defaults import SCENE_FILTER_DEFAULTS
 
 SAMPLES = (138, 177, 240, 368, 750, 1513)
 RISKS = (0.5, 0.4, 0.3, 0.2, 0.1, 0.05)
@@ -118,8 +119,8 @@ def tick_breakdown(samples: int, seed: int = 0, structure: str = "aligned",
     same exact samples; only the number of coal calls differs."""
     scene = load_scene(scene_path("window"))
     robot = load_robot_for(scene)
-    from . import SCENE_FILTER_DEFAULTS  # the same configuration as `bench --scene window`
 
+    # the same configuration as `bench --scene window`
     cfg = FilterConfig(**{**SCENE_FILTER_DEFAULTS.get("window", {}), "samples": samples,
                           "structure": structure})
     stages: dict[str, list] = {}
