@@ -249,3 +249,118 @@ def test_the_private_name_check_sees_one(tmp_path):
     (pkg / "core" / "c.py").write_text("from cbf_filter.core import a\nx = a._helper()\n")
     found = private_uses(pkg)
     assert len(found) == 2 and "import _helper" in found[0] and "a._helper" in found[1], found
+
+
+# ------------------------------------------------------------------ import circles
+def import_graph(root: Path = PKG) -> dict[str, dict[str, int]]:
+    """Module -> {package module it imports: the first line that does}, over
+    every module of ``root`` and every import statement (inside functions and
+    ``if TYPE_CHECKING:`` too: a type is a dependency as well).
+
+    ``from X import a`` is an edge to ``X.a`` when that is a module, else to
+    ``X``; a name below a module (``import X.Y`` where ``Y`` is a class) is an
+    edge to ``X``. The package ``__init__`` Python runs before a submodule is
+    not an edge: it is how imports work, not what the module uses."""
+    modules = {module_name(p, root): p for p in root.rglob("*.py")}
+
+    def owner(name: str) -> str | None:
+        while name and name not in modules:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph: dict[str, dict[str, int]] = {}
+    for name, path in modules.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        edges: dict[str, int] = {}
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                mod = node.module or ""
+                if node.level:
+                    base = package.split(".")
+                    mod = ".".join(base[:len(base) - (node.level - 1)] + ([mod] if mod else []))
+                subs = [f"{mod}.{a.name}" for a in node.names if f"{mod}.{a.name}" in modules]
+                targets = subs if len(subs) == len(node.names) else subs + [mod]
+            else:
+                continue
+            for target in map(owner, targets):
+                if target is not None and target != name:
+                    edges.setdefault(target, node.lineno)
+        graph[name] = edges
+    return graph
+
+
+def circles(graph: dict[str, dict[str, int]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's
+    algorithm, iterative: the package is deeper than no recursion limit, but
+    a planted graph need not be), each sorted, in sorted order."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found: list[list[str]] = []
+    for start in sorted(graph):
+        if start in index:
+            continue
+        work = [(start, iter(sorted(graph[start])))]
+        index[start] = low[start] = len(index)
+        stack.append(start)
+        on_stack.add(start)
+        while work:
+            v, children = work[-1]
+            w = next(children, None)
+            if w is not None:
+                if w not in index:
+                    index[w] = low[w] = len(index)
+                    stack.append(w)
+                    on_stack.add(w)
+                    work.append((w, iter(sorted(graph.get(w, {})))))
+                elif w in on_stack:
+                    low[v] = min(low[v], index[w])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[v])
+            if low[v] == index[v]:
+                comp = []
+                while True:
+                    w = stack.pop()
+                    on_stack.discard(w)
+                    comp.append(w)
+                    if w == v:
+                        break
+                if len(comp) > 1:
+                    found.append(sorted(comp))
+    return sorted(found)
+
+
+def _describe(comp: list[str], graph: dict[str, dict[str, int]]) -> str:
+    """One circle with its edges: ``a:12 -> b`` (the line of ``a`` that imports ``b``)."""
+    edges = [f"{a}:{line} -> {b}" for a in comp for b, line in sorted(graph[a].items())
+             if b in comp]
+    return " | ".join(comp) + "\n    " + "\n    ".join(edges)
+
+
+def test_no_import_circle():
+    """Every module can be read (and moved) after the modules it imports: no
+    two modules of the package import each other, directly or around a circle."""
+    graph = import_graph()
+    found = circles(graph)
+    assert not found, "import circles:\n" + "\n".join(_describe(c, graph) for c in found)
+
+
+def test_the_circle_check_sees_one(tmp_path):
+    """A circle through a function-level and a TYPE_CHECKING import is found;
+    a package ``__init__`` importing its own submodule is not one."""
+    pkg = tmp_path / "cbf_filter"
+    (pkg / "core").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "core" / "__init__.py").write_text("from .d import D\n")
+    (pkg / "core" / "a.py").write_text("def f():\n    from .b import g\n")
+    (pkg / "core" / "b.py").write_text("from typing import TYPE_CHECKING\n"
+                                       "if TYPE_CHECKING:\n    from cbf_filter.core.c import C\n")
+    (pkg / "core" / "c.py").write_text("from cbf_filter.core import a\n")
+    (pkg / "core" / "d.py").write_text("from . import c\nD = 1\n")
+    graph = import_graph(pkg)
+    assert circles(graph) == [["cbf_filter.core.a", "cbf_filter.core.b", "cbf_filter.core.c"]]
