@@ -100,7 +100,7 @@ def test_samples_between_cloud_points_are_never_falsely_safe(setup):
     assert np.all(dm.batch(Q[:20], cloud_only) <= exact[:20] + 1e-9)
     # the lean sphere placement of the lazy rows is the clearance module's
     c = dm.cloud.clearance
-    assert np.allclose(dm.cloud._cover_points(Q[:5]), c._cover_world(*bodies.placements_batch(Q[:5])))
+    assert np.allclose(dm.cloud._cover_points(Q[:5]), c.cover_world(*bodies.placements_batch(Q[:5])))
 
 
 @pytest.mark.parametrize("gap", [0.05, 0.4])

@@ -67,7 +67,7 @@ def test_hull_values_and_sample_bounds_are_lower_bounds(arm):
     kd = KDTreeClearance(bodies)
     kd.set_cloud(voxelize(P, VoxelGrid.of(CloudConfig()), 1))
     ids = np.asarray(kd.ids)
-    hb = HullBounds(robot, bodies._chain, ids, kd.hulls, kd.half_diagonal)
+    hb = HullBounds(robot, bodies.chain, ids, kd.hulls, kd.half_diagonal)
     Y = rng.standard_normal((60, robot.n))
     Q = q0 + 0.4 * Y / np.linalg.norm(Y, axis=1, keepdims=True) * rng.random((60, 1))
     js = np.arange(len(ids))

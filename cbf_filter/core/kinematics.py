@@ -86,12 +86,22 @@ class ChainKinematics:
     def joint_poses(self, Q: np.ndarray, upto: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """World rotations (N, 3, 3) and origins (N, 3) of joints ``0..upto``
         at the rows of ``Q`` (N, n)."""
-        Rs, ts = self._poses(Q, upto)
+        Rs, ts = self.joint_poses_rows_last(Q, upto)
         return [R.transpose(2, 0, 1) for R in Rs], [t.T for t in ts]
 
-    def _poses(self, Q: np.ndarray, upto: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
-        """As :meth:`joint_poses` with the rows last: R (3, 3, N), t (3, N)
-        (every elementwise step then runs over contiguous N-vectors)."""
+    def joint_poses_rows_last(self, Q: np.ndarray,
+                              upto: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """:meth:`joint_poses` with the rows last (every elementwise step then
+        runs over contiguous N-vectors): the form the cloud's bounds place
+        their bodies and cover spheres with.
+
+        Args:
+            Q: configurations (N, n), one per row.
+            upto: the last joint whose pose is wanted.
+
+        Returns:
+            Per joint ``0..upto``: world rotations (3, 3, N) and origins (3, N).
+        """
         N = Q.shape[0]
         R = np.repeat(self.root_R[:, :, None], N, axis=2)
         t = np.repeat(self.root_t[:, None], N, axis=1)
@@ -116,7 +126,7 @@ class ChainKinematics:
         """How each body (its bounding sphere's centre and its orientation)
         moves from ``q_center`` to each row of ``Q``."""
         upto = max(b.joint for b in bodies)
-        Rs, ts = self._poses(np.vstack([q_center[None, :], Q]), upto)
+        Rs, ts = self.joint_poses_rows_last(np.vstack([q_center[None, :], Q]), upto)
         out = []
         for b in bodies:
             R, t = Rs[b.joint], ts[b.joint]

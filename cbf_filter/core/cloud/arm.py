@@ -39,7 +39,9 @@ class ArmBodies:
         self.local_t = np.array([M.translation for M in places]).reshape(-1, 3)
         self.reach = np.array([b.reach for b in robot.bodies]).reshape(-1, robot.n)
         self._data = robot.model.createData()
-        self._chain = ChainKinematics.from_robot(robot)
+        #: The batched chain kinematics of the arm (None: a joint neither revolute
+        #: nor prismatic); the cloud pairs place their cover spheres with it.
+        self.chain = ChainKinematics.from_robot(robot)
         #: What users of these bodies derive from them once instead of per
         #: cloud (the filter's hull body table, :class:`~.hulls.HullBodies`).
         self.derived: dict = {}
@@ -73,7 +75,7 @@ class ArmBodies:
         a joint that is neither revolute nor prismatic)."""
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         N, B = Q.shape[0], len(self)
-        if self._chain is None:
+        if self.chain is None:
             out = [self.placements(q) for q in Q]
             return np.array([o[0] for o in out]), np.array([o[1] for o in out])
         R = np.broadcast_to(self.local_R, (N, B, 3, 3)).copy()
@@ -81,7 +83,7 @@ class ArmBodies:
         upto = int(self.joint.max())
         if upto < 0:
             return R, t
-        Rj, tj = self._chain.joint_poses(Q, upto)
+        Rj, tj = self.chain.joint_poses(Q, upto)
         for b, k in enumerate(self.joint):
             if k >= 0:
                 R[:, b] = Rj[k] @ self.local_R[b]

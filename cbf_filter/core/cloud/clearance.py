@@ -96,15 +96,30 @@ class CloudClearance:
         """Lower bounds (M,) of ``d(x, C)`` at the points ``X`` (M, 3), capped."""
         raise NotImplementedError
 
-    def _cover_world(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """Sphere centres (…, S, 3) for body placements ``R`` (…, B, 3, 3), ``t`` (…, B, 3)."""
+    def cover_world(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The cover spheres' centres at the given body placements.
+
+        Args:
+            R: every body's world rotation (…, B, 3, 3).
+            t: every body's world origin (…, B, 3).
+
+        Returns:
+            The sphere centres (…, S, 3), body by body as :meth:`per_body` reads them.
+        """
         Rb = R[..., self.ids[self.cover_owner], :, :]
         tb = t[..., self.ids[self.cover_owner], :]
         return np.einsum("...sij,sj->...si", Rb, self.cover_local) + tb
 
-    def _per_body(self, d: np.ndarray) -> np.ndarray:
-        """Per-body minima (…, B) of sphere bounds (…, S) (the cover is stored
-        body by body, so one ``minimum.reduceat`` does it)."""
+    def per_body(self, d: np.ndarray) -> np.ndarray:
+        """Per-body lower bounds from the spheres' distances (the cover is
+        stored body by body, so one ``minimum.reduceat`` does it).
+
+        Args:
+            d: each sphere centre's distance bound to the cloud (…, S).
+
+        Returns:
+            Per moving body (…, B): the smallest ``d − r_s − h`` over its spheres.
+        """
         lb = d - self.cover_radius - self.half_diagonal
         return np.minimum.reduceat(lb, self._starts, axis=-1)
 
@@ -118,7 +133,7 @@ class CloudClearance:
         """:meth:`body_distances` from all bodies' placements (B, 3, 3), (B, 3)."""
         if self.size == 0:
             return np.full(len(self.ids), np.inf)
-        return self._per_body(self._sphere_distances(self._cover_world(R, t)))
+        return self.per_body(self._sphere_distances(self.cover_world(R, t)))
 
     def batch(self, Q: np.ndarray) -> np.ndarray:
         """Lower bounds (N, B) at each row of ``Q`` (N, n): one query of all
@@ -127,9 +142,9 @@ class CloudClearance:
         if self.size == 0:
             return np.full((Q.shape[0], len(self.ids)), np.inf)
         R, t = self.bodies.placements_batch(Q)
-        X = self._cover_world(R, t)  # (N, S, 3)
+        X = self.cover_world(R, t)  # (N, S, 3)
         d = self._sphere_distances(X.reshape(-1, 3)).reshape(X.shape[:2])
-        return self._per_body(d)
+        return self.per_body(d)
 
     def motion_bound(self, dQ: np.ndarray) -> np.ndarray:
         """``Σ_j ρ_bj |Δq_j|`` (N, B): how far each body's bound can move."""
@@ -153,11 +168,11 @@ class CloudClearance:
         if rows.size == 0 or self.size == 0:
             return LB if self.size else np.full_like(LB, np.inf)
         R, t = self.bodies.placements_batch(Q[rows])
-        X = self._cover_world(R, t)  # (n, S, 3)
+        X = self.cover_world(R, t)  # (n, S, 3)
         sel = need[rows][:, self.cover_owner]  # (n, S): spheres of the bodies still needed
         d = np.full(sel.shape, np.inf)
         d[sel] = self._sphere_distances(X[sel])
-        got = self._per_body(d)
+        got = self.per_body(d)
         out = LB.copy()
         sub = out[rows]
         sub[need[rows]] = got[need[rows]]
@@ -173,16 +188,20 @@ class KDTreeClearance(CloudClearance):
     def _build(self, cloud: VoxelCloud) -> None:
         from scipy.spatial import cKDTree
 
-        # None for an empty cloud (the queries run only while size > 0); scipy is untyped.
-        self._tree: Any = cKDTree(cloud.centres) if len(cloud.centres) else None
-        self._centres = cloud.centres
-        self._cap = self.cutoff + float(self.cover_radius.max(initial=0.0))
+        #: The KD-tree over the voxel centres; None for an empty cloud (the
+        #: queries run only while size > 0); scipy is untyped. The filter's
+        #: cloud pairs (:mod:`.pairs`) query it for exact distances and witnesses.
+        self.tree: Any = cKDTree(cloud.centres) if len(cloud.centres) else None
+        #: The voxel centres (M, 3) the tree indexes.
+        self.centres = cloud.centres
+        #: A sphere query stops here (m): the cutoff plus the largest cover radius.
+        self.query_cap = self.cutoff + float(self.cover_radius.max(initial=0.0))
         # The clusters' hulls: the filter's bound at the samples (:mod:`.hulls`).
         self.hulls = cluster_hulls(cloud)
 
     def _sphere_distances(self, X: np.ndarray) -> np.ndarray:
-        d, _ = self._tree.query(X, k=1, distance_upper_bound=self._cap)
-        return np.minimum(d, self._cap)  # inf: the nearest is at least the cap away
+        d, _ = self.tree.query(X, k=1, distance_upper_bound=self.query_cap)
+        return np.minimum(d, self.query_cap)  # inf: the nearest is at least the cap away
 
     def exact_distances(self, q: np.ndarray, cap: float = 0.1) -> np.ndarray:
         """(B,) ``d(B, C) − h`` exactly (no cover overhang) for the bodies closer
@@ -198,11 +217,11 @@ class KDTreeClearance(CloudClearance):
             if out[j] >= cap - self.half_diagonal:
                 continue
             shape = self.bodies.shapes[b]
-            idx = self._tree.query_ball_point(t[b], shape.bounding_radius() + cap)
+            idx = self.tree.query_ball_point(t[b], shape.bounding_radius() + cap)
             if not idx:
                 out[j] = cap - self.half_diagonal
                 continue
-            d = exact_min_distance(shape, (self._centres[idx] - t[b]) @ R[b])
+            d = exact_min_distance(shape, (self.centres[idx] - t[b]) @ R[b])
             out[j] = min(d, cap) - self.half_diagonal
         return out
 
@@ -221,13 +240,13 @@ class FieldClearance(CloudClearance):
         from scipy.ndimage import distance_transform_edt
 
         g = cloud.grid
-        self._cap = self.cutoff + float(self.cover_radius.max(initial=0.0))
+        self.query_cap = self.cutoff + float(self.cover_radius.max(initial=0.0))
         if len(cloud.keys) == 0:
             return
         ny, nz = g.dims[1], g.dims[2]
         ijk = np.column_stack([cloud.keys // (ny * nz), (cloud.keys // nz) % ny,
                                cloud.keys % nz])
-        grow = int(np.ceil(self._cap / g.voxel))
+        grow = int(np.ceil(self.query_cap / g.voxel))
         lo = np.maximum(ijk.min(0) - grow, 0)
         hi = np.minimum(ijk.max(0) + grow + 1, np.array(g.dims))
         free = np.ones(tuple(hi - lo), dtype=bool)
@@ -246,7 +265,7 @@ class FieldClearance(CloudClearance):
         d = self._D[idx[:, 0], idx[:, 1], idx[:, 2]] - gap
         # outside the field's box every centre is at least the cap away
         outside = np.any((X < self._box[0]) | (X > self._box[1]), axis=1)
-        return np.minimum(np.where(outside, self._cap, d), self._cap)
+        return np.minimum(np.where(outside, self.query_cap, d), self.query_cap)
 
 
 REPRESENTATIONS = {"kdtree": KDTreeClearance, "field": FieldClearance}

@@ -206,7 +206,7 @@ class HullBounds:
 
     def _poses(self, Q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per cloud body, the joint's rotations (3, 3, N) and origins (3, N) at the rows of ``Q``."""
-        Rs, ts = self._chain._poses(Q, self._upto)
+        Rs, ts = self._chain.joint_poses_rows_last(Q, self._upto)
         return [(Rs[b.joint], ts[b.joint]) for b in self._bodies]
 
     def placement(self, j: int, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -102,7 +102,7 @@ class CloudPairs:
         self.rho = clearance.rho
         self._cache: tuple[bytes, np.ndarray] | None = None
         self._placed: tuple[bytes, tuple] | None = None
-        self._chain = clearance.bodies._chain
+        self._chain = clearance.bodies.chain
         self._by_joint_cache: list | None = None
         # The samples' bound: the clusters' hulls (coal, directional bound) when
         # the chain allows batched kinematics; the sphere cover otherwise.
@@ -151,8 +151,8 @@ class CloudPairs:
         c = self.clearance
         if self._chain is None:
             R, t = c.bodies.placements_batch(Q)
-            return c._cover_world(R, t)
-        Rs, ts = self._chain._poses(Q, self._by_joint[-1][0])
+            return c.cover_world(R, t)
+        Rs, ts = self._chain.joint_poses_rows_last(Q, self._by_joint[-1][0])
         X = np.empty((len(Q), len(c.cover_radius), 3))
         for k, idx, P in self._by_joint:
             X[:, idx] = np.einsum("rcn,sc->nsr", Rs[k], P) + ts[k].T[:, None, :]
@@ -183,7 +183,7 @@ class CloudPairs:
         if self._hulls():
             return self._near_hull(q, js, lb, stop)
         R, t = self._placements(q)
-        X = c._cover_world(R, t)
+        X = c.cover_world(R, t)
         val = np.maximum(self._cover_bounds(X, stop)[js], lb)
         best = math.inf
         for j, v, low in zip(js.tolist(), val.tolist(), lb.tolist()):
@@ -220,16 +220,16 @@ class CloudPairs:
         the bound itself, still a lower bound, and a body value ``≥ upto``).
         ``sel`` (…, S): the spheres to query (the others count as infinitely far)."""
         c = self.clearance
-        cap = c._cap
+        cap = c.query_cap
         if math.isfinite(upto):
             cap = min(cap, max(upto, 0.0) + float(c.cover_radius.max()) + c.half_diagonal)
         d = np.full(X.shape[:-1], np.inf)
         if sel is None:
             sel = np.ones(X.shape[:-1], dtype=bool)
         if sel.any():
-            got, _ = c._tree.query(X[sel], k=1, distance_upper_bound=cap)
+            got, _ = c.tree.query(X[sel], k=1, distance_upper_bound=cap)
             d[sel] = np.minimum(got, cap)
-        return c._per_body(d)
+        return c.per_body(d)
 
     def _exact_one(self, R: np.ndarray, t: np.ndarray, j: int) -> float:
         """Exact ``d(B_j, C) − h`` (capped at ``exact_cap − h``) at the placements."""
@@ -240,12 +240,12 @@ class CloudPairs:
         """:meth:`_exact_one` from body ``j``'s own world rotation and origin."""
         c = self.clearance
         shape = c.bodies.shapes[int(c.ids[j])]
-        idx = c._tree.query_ball_point(tb, shape.bounding_radius() + self.exact_cap)
+        idx = c.tree.query_ball_point(tb, shape.bounding_radius() + self.exact_cap)
         if not idx:
             return self.exact_cap - c.half_diagonal
         from .shapes import exact_min_distance
 
-        d = exact_min_distance(shape, (c._centres[idx] - tb) @ Rb)
+        d = exact_min_distance(shape, (c.centres[idx] - tb) @ Rb)
         return min(d, self.exact_cap) - c.half_diagonal
 
     # ----------------------------------------------------------- many samples
@@ -326,18 +326,18 @@ class CloudPairs:
         shape = c.bodies.shapes[b]
         # Any centre's distance bounds the nearest one's: the centre nearest
         # the body's origin, then every centre within that distance of the body.
-        _, i0 = c._tree.query(t[b])
+        _, i0 = c.tree.query(t[b])
         local = lambda P: (np.atleast_2d(P) - t[b]) @ R[b]  # noqa: E731
         from .shapes import exact_distances
 
-        u0 = float(exact_distances(shape, local(c._centres[i0]))[0])
-        idx = np.asarray(c._tree.query_ball_point(t[b], max(u0, 0.0) + shape.bounding_radius()
+        u0 = float(exact_distances(shape, local(c.centres[i0]))[0])
+        idx = np.asarray(c.tree.query_ball_point(t[b], max(u0, 0.0) + shape.bounding_radius()
                                                   + 1e-9), dtype=int)
         if idx.size == 0:
             idx = np.array([i0])
-        d = exact_distances(shape, local(c._centres[idx])) if shape.kind != "convex" \
-            else self._convex_nearest(shape, local(c._centres[idx]))
-        centre = c._centres[int(idx[int(np.argmin(d))])]
+        d = exact_distances(shape, local(c.centres[idx])) if shape.kind != "convex" \
+            else self._convex_nearest(shape, local(c.centres[idx]))
+        centre = c.centres[int(idx[int(np.argmin(d))])]
         geom = self.robot.geom_model.geometryObjects[self.robot.bodies[b].geom_index].geometry
         res = coal.DistanceResult()
         coal.distance(geom, coal.Transform3s(R[b], t[b]), coal.Sphere(1e-12),

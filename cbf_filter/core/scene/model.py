@@ -222,17 +222,27 @@ class Obstacle:
             self._geometry = g
         return self._geometry
 
-    def hull(self) -> tuple[np.ndarray, np.ndarray]:
-        """Mesh only: the scaled convex hull ``(vertices (V,3), faces (F,3))``.
+    def hull(self, ctx: ErrorContext | None = None,
+             fld: str = "path") -> tuple[np.ndarray, np.ndarray]:
+        """Mesh only: the scaled convex hull, read on the first call.
 
-        Raises :class:`SceneError` if the file cannot be read or the hull is
-        degenerate (e.g. a flat mesh).
+        Args:
+            ctx: where an error is reported (the scene file's entry when the
+                parser loads it; default: the obstacle's name).
+            fld: the field named in an error (``path``, or the field that gave it).
+
+        Returns:
+            ``(vertices (V, 3), faces (F, 3))``.
+
+        Raises:
+            SceneError: the file cannot be read or the hull is degenerate (e.g. a flat mesh).
         """
         if self.shape != "mesh":
             raise SceneError(f"obstacle '{self.name}': hull() is only defined for meshes")
         if self._hull_vertices is None:
-            ctx = ErrorContext(None, f"obstacle '{self.name}'")
-            self._hull_vertices, self._hull_faces = load_hull(given_value(self.path), self.scale, ctx)
+            ctx = ctx or ErrorContext(None, f"obstacle '{self.name}'")
+            self._hull_vertices, self._hull_faces = load_hull(given_value(self.path), self.scale,
+                                                              ctx, fld)
         return self._hull_vertices, given_value(self._hull_faces)
 
     def bounding_radius(self) -> float:

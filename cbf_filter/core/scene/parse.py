@@ -11,7 +11,7 @@ import numpy as np
 import yaml
 
 from .errors import SceneError, ErrorContext
-from .model import SHAPE_FIELDS, SHAPES, Obstacle, Pose, Scene, ShapeName, given_value, load_hull
+from .model import SHAPE_FIELDS, SHAPES, Obstacle, Pose, Scene, ShapeName
 from .motion import CircularMotion, LinearOscillation, Motion, Sinusoid
 
 _SIZE_FIELDS = ("size", "radius", "length", "radii", "path", "scale")
@@ -251,7 +251,7 @@ def obstacle_from_dict(d: Any, index: int = 0, source: str = "<dict>",
         ob = Obstacle(name=name, shape=cast(ShapeName, shape), pose=pose, motion=motion, **kw)
         if shape == "mesh":
             # load the mesh now so a bad file is reported against this entry
-            ob._hull_vertices, ob._hull_faces = load_hull(given_value(ob.path), ob.scale, ctx, pfield)
+            ob.hull(ctx, pfield)
             ob.geometry()
     except SceneError as exc:
         msg = str(exc)
