@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from cbf_filter.core.basis import contact_basis
 from cbf_filter.core.construction import BarrierBuilder, ConstructionConfig
 from cbf_filter.core.sampling import BallSampler
 
@@ -223,13 +224,13 @@ def test_contact_basis_spans_the_normals():
     rng = np.random.default_rng(2)
     a, b = rng.standard_normal(7), rng.standard_normal(7)
     normals = np.vstack([a, -3.0 * a + 1e-9, np.zeros(7), b])
-    V = BarrierBuilder.contact_basis(normals)
+    V = contact_basis(normals)
     np.testing.assert_allclose(V.T @ V, np.eye(7), atol=1e-12)
     np.testing.assert_allclose(V[:, 0], a / np.linalg.norm(a), atol=1e-12)
     # b lies in the span of the first two columns
     proj = V[:, :2] @ (V[:, :2].T @ b)
     np.testing.assert_allclose(proj, b, atol=1e-10)
-    assert BarrierBuilder.contact_basis(np.zeros((2, 7))) is None
+    assert contact_basis(np.zeros((2, 7))) is None
 
 
 @pytest.mark.parametrize("tol", [1e-1, 1e-3])

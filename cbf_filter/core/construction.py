@@ -50,6 +50,7 @@ import numpy as np
 from scipy import sparse
 
 from .barrier import QuadraticBarrier
+from .basis import aligned_basis
 from .lazy import LazyRows
 from .qp import fixed_pattern_csc
 
@@ -328,7 +329,7 @@ class BarrierBuilder:
         the solver may return an empty ``B``; maximising ``b`` at a point
         towards larger clearance puts ``B`` where the state can go.
         ``basis`` (n, n orthonormal): the ``aligned`` structure's ``V``
-        (default :meth:`aligned_basis` of the samples). ``initial``: rows to
+        (default :func:`.basis.aligned_basis` of the samples). ``initial``: rows to
         load first instead of the lowest ones (a rebuild after adding a
         sample passes the previous active set plus the new row).
         ``refine`` and ``exact`` (N,): lazily known samples. Where ``exact`` is
@@ -383,7 +384,7 @@ class BarrierBuilder:
         cfg = self.cfg
         V = None
         if cfg.structure == "aligned":
-            V = self.aligned_basis(Y, h_hat) if basis is None else basis
+            V = aligned_basis(Y, h_hat) if basis is None else basis
             Y = Y @ V
             if U is not None:
                 U = U @ V
@@ -410,7 +411,7 @@ class BarrierBuilder:
         cfg, R = self.cfg, len(rhs)
         total_iter = 0
         for rnd in range(1, cfg.max_rounds + 2):
-            z, zdual, status, iters = self._solve(F[active], rhs[active])
+            z, zdual, status, iters = self.solve_active(F[active], rhs[active])
             total_iter += iters
             if z is None:
                 return None, None, status, active, math.nan, rnd, total_iter
@@ -464,64 +465,18 @@ class BarrierBuilder:
                                   rnd, support, len(active), max(0.0, worst), float(z[self.isig]),
                                   tuple(active), binding)
 
-    @staticmethod
-    def aligned_basis(Y: np.ndarray, h_hat: np.ndarray, width: float = 0.2) -> np.ndarray:
-        """Orthonormal ``V`` with ``V e₁`` = the direction in which ``ĥ`` grows,
-        fitted by least squares weighted towards the low samples (the ones
-        that shape the barrier): weights ``exp(−(ĥ − min ĥ)/width)``."""
-        n = Y.shape[1]
-        w = np.exp(-(h_hat - h_hat.min()) / width)
-        X = np.empty((len(Y), n + 1))
-        X[:, :n] = Y
-        X[:, n] = 1.0
-        coef = np.linalg.lstsq(X * w[:, None], h_hat * w, rcond=None)[0][:n]
-        norm = np.linalg.norm(coef)
-        V = np.eye(n)
-        if norm < 1e-12:
-            return V
-        u = coef / norm
-        u[0] -= 1.0
-        uu = u @ u
-        if uu > 1e-24:
-            V -= 2.0 * np.outer(u, u) / uu
-        return V
+    def solve_active(self, Fa: np.ndarray, ra: np.ndarray):
+        """One Clarabel solve of the program over the active rows (the
+        benchmarks count calls to it: solves per build).
 
-    @staticmethod
-    def contact_basis(normals: np.ndarray, min_residual: float = 0.3) -> np.ndarray | None:
-        """Orthonormal ``V`` whose first columns span the given joint-space
-        contact normals (rows, most important first; Gram–Schmidt, a normal
-        whose part orthogonal to the previous ones is below ``min_residual`` of
-        its length adds no axis), completed to a basis. ``None`` if no normal
-        is usable.
+        Args:
+            Fa: the active rows' coefficients (k, m).
+            ra: their right-hand sides (k,).
 
-        Why: in a slot between two surfaces the clearance's gradient flips
-        across the slot, and a least-squares gradient of the samples points
-        anywhere; the two pairs' own gradients are (anti)parallel and give the
-        slot's normal. A second contact (a side wall) gives a second flat axis."""
-        n = normals.shape[1] if normals.ndim == 2 else 0
-        cols: list[np.ndarray] = []
-        for v in normals:
-            nv = float(np.linalg.norm(v))
-            if not math.isfinite(nv) or nv < 1e-12:
-                continue
-            w = v / nv
-            for c in cols:
-                w = w - (c @ w) * c
-            r = float(np.linalg.norm(w))
-            if r >= min_residual:
-                cols.append(w / r)
-            if len(cols) == n:
-                break
-        if not cols:
-            return None
-        A = np.column_stack(cols)
-        # Completion: the complete QR of A keeps A's span in the first columns.
-        Q, R = np.linalg.qr(A, mode="complete")
-        k = A.shape[1]
-        Q[:, :k] *= np.sign(np.diag(R))  # first columns equal A's (|R_ii| = 1)
-        return Q
-
-    def _solve(self, Fa: np.ndarray, ra: np.ndarray):
+        Returns:
+            ``(z, zdual, status, iterations)``; ``z`` and ``zdual`` (the
+            active rows' duals) are None when the solve failed or is not finite.
+        """
         k = Fa.shape[0]
         pool = self._slots_for(k)
         A, b = pool.A, pool.b

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 
 from .config import METHODS, FilterConfig
+from .basis import aligned_basis, contact_basis
 from .construction import BarrierBuilder, ConstructionConfig, ConstructionResult, QuadraticBarrier
 from .distance import DistanceModel
 from .method_api import Method, MethodOutput, TickInput
@@ -174,8 +175,8 @@ class SampledCBF:
                 normals = G[d_ids < tick.margin + 0.5 * ell]  # the pairs B must respect
                 if self.basis == "contacts" and self.builder.cfg.structure == "aligned":
                     # The flat axes of B along the joint-space normals of the
-                    # closest pairs (see BarrierBuilder.contact_basis).
-                    basis = BarrierBuilder.contact_basis(G)
+                    # closest pairs (see basis.contact_basis).
+                    basis = contact_basis(G)
                 if h_c < tick.margin and self.away_from == "contacts":
                     away = self.contact_away(d_ids, G, ell)
         return basis, normals, away
@@ -312,7 +313,7 @@ class SampledCBF:
     #: inside it: 'contacts' (default), the close pairs' joint-space
     #: gradients (:meth:`contact_away`), when they agree on one; 'samples',
     #: the least-squares gradient of every sample's ĥ
-    #: (:meth:`BarrierBuilder.aligned_basis`), which needs every sample
+    #: (:func:`.basis.aligned_basis`), which needs every sample
     #: evaluated exactly (on the UR5 block half of the constructed ticks are
     #: inside the margin, and these ~370 rows cost more than the solves).
     away_from = "contacts"
@@ -324,7 +325,7 @@ class SampledCBF:
         which the clearance grows, from the close pairs' distances ``d`` and
         gradients ``G`` (rows ``∇d_p(q)``): ``Σ_p w_p ∇d_p/‖∇d_p‖`` with
         ``w_p = exp(−(d_p − min d)/(width·ℓ))`` — the weights
-        :meth:`BarrierBuilder.aligned_basis` gives the samples, on the pairs'
+        :func:`.basis.aligned_basis` gives the samples, on the pairs'
         exact first-order clearances instead of a fit. ``None`` when the
         weighted normals cancel (``‖Σ‖ < min_norm · Σ w``: a slot whose two
         walls push opposite ways; the caller then fits the samples) or no
@@ -345,7 +346,7 @@ class SampledCBF:
                             away: np.ndarray | None = None) -> bool:
         """Whether a stage reads every sample's ĥ, not only the rows the
         construction loads: the least-squares gradient of
-        :meth:`BarrierBuilder.aligned_basis` (the target inside the margin
+        :func:`.basis.aligned_basis` (the target inside the margin
         when the contacts give no ``away`` direction, or no contact basis),
         the clear-sample target, the (16c) rows."""
         cfg = self.builder.cfg
@@ -450,7 +451,7 @@ class SampledCBF:
         if h_c < tick.margin:
             # Inside the margin: aim B half-way across the ball, the way the
             # clearance grows (see BarrierBuilder.build).
-            way = away if away is not None else BarrierBuilder.aligned_basis(Y, h_hat)[:, 0]
+            way = away if away is not None else aligned_basis(Y, h_hat)[:, 0]
             y = 0.5 * way if y is None else 0.5 * y + 0.5 * way
         return y
 

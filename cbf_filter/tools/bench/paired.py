@@ -118,10 +118,15 @@ def replay(ticks: list[tuple], filters: dict, reps: int) -> tuple[dict, int]:
     return best, differing
 
 
+#: The builder method one Clarabel solve goes through: ``solve_active``, named
+#: ``_solve`` by a reference core from before it was public.
+SOLVE_METHODS = ("solve_active", "_solve")
+
+
 class SolveCounter:
-    """Counts ``BarrierBuilder.build`` and ``_solve`` calls per builder while
-    active, for the ``construction`` module of one core (this tree's or the
-    reference's)."""
+    """Counts ``BarrierBuilder.build`` and solve calls (:data:`SOLVE_METHODS`)
+    per builder while active, for the ``construction`` module of one core
+    (this tree's or the reference's)."""
 
     def __init__(self, module) -> None:
         self.module = module
@@ -130,7 +135,8 @@ class SolveCounter:
 
     def __enter__(self) -> "SolveCounter":
         B = self.module.BarrierBuilder
-        self._orig = B.build, B._solve
+        self._solve_name = next(n for n in SOLVE_METHODS if hasattr(B, n))
+        self._orig = B.build, getattr(B, self._solve_name)
         build, solve = self._orig
 
         def counted_build(b, *a, **k):
@@ -141,12 +147,14 @@ class SolveCounter:
             self.solves[id(b)] = self.solves.get(id(b), 0) + 1
             return solve(b, *a, **k)
 
-        B.build, B._solve = counted_build, counted_solve
+        B.build = counted_build
+        setattr(B, self._solve_name, counted_solve)
         return self
 
     def __exit__(self, *exc) -> None:
-        self.module.BarrierBuilder.build, self.module.BarrierBuilder._solve = self._orig
-
+        B = self.module.BarrierBuilder
+        B.build = self._orig[0]
+        setattr(B, self._solve_name, self._orig[1])
 
     def per_build(self, builders: list) -> tuple[int, float]:
         """Builds of the given builders, and their solves per build."""

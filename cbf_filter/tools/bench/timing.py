@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 
+from cbf_filter.core.basis import aligned_basis
 from cbf_filter.core.construction import BarrierBuilder, ConstructionConfig
 from cbf_filter.core.distance import DistanceModel
 from cbf_filter.core.methods import SampledCBF
@@ -75,7 +76,7 @@ def cvxpy_construct(Y: np.ndarray, h_hat: np.ndarray, h_c: float, structure: str
         Hm = H
     else:
         if structure == "aligned":
-            V = BarrierBuilder.aligned_basis(Y, h_hat)
+            V = aligned_basis(Y, h_hat)
             Y = Y @ V
         D = cp.Variable(n)
         quad = (Y ** 2) @ D
