@@ -200,14 +200,18 @@ def _private(name: str) -> bool:
 
 def private_uses(root: Path = PKG) -> list[str]:
     """Uses of another module's private name (``_x``): imported by name
-    (``from m import _x``) or read off an imported module (``m._x``). A name
-    used elsewhere is an API and must say so by its name. (Private
-    attributes reached through an object of another module's class are not
-    seen by this check.)"""
+    (``from m import _x``), read off an imported module (``m._x``), or
+    reached through an object (``obj._x``, ``self.part._x``: anything but a
+    bare ``self`` or ``cls``) when ``_x`` is defined in another module of the
+    package (:func:`private_definitions`). A name used elsewhere is an API and
+    must say so by its name."""
     modules = {module_name(p, root): p for p in root.rglob("*.py")}
+    trees = {name: ast.parse(p.read_text(), str(p)) for name, p in modules.items()}
+    defined = {name: private_definitions(tree) for name, tree in trees.items()}
     bad = []
     for path in sorted(root.rglob("*.py")):
-        tree = ast.parse(path.read_text(), str(path))
+        here = module_name(path, root)
+        tree = trees[here]
         aliases: dict[str, str] = {}
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom):
@@ -228,11 +232,33 @@ def private_uses(root: Path = PKG) -> list[str]:
                 aliases.update((a.asname, a.name) for a in node.names
                                if a.name in modules and a.asname)
         for node in ast.walk(tree):
-            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
-                    and node.value.id in aliases and _private(node.attr):
-                bad.append(f"{path.relative_to(root.parent)}:{node.lineno}: "
-                           f"{aliases[node.value.id]}.{node.attr}")
+            if not (isinstance(node, ast.Attribute) and _private(node.attr)):
+                continue
+            where = f"{path.relative_to(root.parent)}:{node.lineno}: "
+            if isinstance(node.value, ast.Name) and node.value.id in aliases:
+                bad.append(where + f"{aliases[node.value.id]}.{node.attr}")
+            elif isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"):
+                continue
+            elif owners := sorted(m for m, names in defined.items()
+                                  if m != here and node.attr in names):
+                bad.append(where + f"{ast.unparse(node.value)}.{node.attr} "
+                           f"(defined in {', '.join(owners)})")
     return bad
+
+
+def private_definitions(tree: ast.Module) -> set[str]:
+    """The private names a module defines: functions, classes and methods,
+    names it assigns (module or class level, annotated fields too) and
+    attributes it assigns on any object (``self._x = ...``)."""
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            out.add(node.name)
+        elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            out.add(node.id)
+        elif isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store):
+            out.add(node.attr)
+    return {n for n in out if _private(n)}
 
 
 def test_no_private_name_is_used_outside_its_module():
@@ -249,6 +275,27 @@ def test_the_private_name_check_sees_one(tmp_path):
     (pkg / "core" / "c.py").write_text("from cbf_filter.core import a\nx = a._helper()\n")
     found = private_uses(pkg)
     assert len(found) == 2 and "import _helper" in found[0] and "a._helper" in found[1], found
+
+
+def test_the_private_name_check_sees_one_through_an_object(tmp_path):
+    """``obj._x`` is found when another module defines ``_x`` (as a method or
+    an attribute), also when this module defines a ``_x`` of its own; a
+    private name of this module only, or one reached through ``self``, is not."""
+    pkg = tmp_path / "cbf_filter"
+    (pkg / "core").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "core" / "__init__.py").write_text("")
+    (pkg / "core" / "a.py").write_text(
+        "class A:\n    def __init__(self):\n        self._tree = 1\n"
+        "    def _rows(self):\n        return self._tree\n")
+    (pkg / "core" / "b.py").write_text(
+        "class B:\n    def __init__(self, a):\n        self.a, self._own = a, 2\n"
+        "    def _rows(self):\n        return self.a._rows()\n"
+        "    def f(self, other):\n        return other._own + self._own + self.a._tree\n")
+    found = private_uses(pkg)
+    assert [f.split(": ", 1)[1] for f in found] == [
+        "self.a._rows (defined in cbf_filter.core.a)",
+        "self.a._tree (defined in cbf_filter.core.a)"], found
 
 
 # ------------------------------------------------------------------ import circles
