@@ -6,8 +6,14 @@ import numpy as np
 import pytest
 
 from cbf_filter.core.basis import contact_basis
-from cbf_filter.core.construction import BarrierBuilder, ConstructionConfig
+from cbf_filter.core.construction import BallFrame, BarrierBuilder, ConstructionConfig, Samples
 from cbf_filter.core.sampling import BallSampler
+
+
+def UNIT(n):
+    """The unit ball at the origin, clearances unscaled (the frame these tests build in)."""
+    return BallFrame(np.zeros(n), 1.0, 1.0)
+
 
 STRUCTURES = ("full", "diagonal", "aligned")
 
@@ -38,7 +44,7 @@ def _local(res):
 
 def _build(n, structure, Y, h, hc, **kw):
     b = BarrierBuilder(n, ConstructionConfig(structure=structure, **kw))
-    return b.build(Y, h, hc, np.zeros(n), 1.0, 1.0)
+    return b.build(Samples(Y, h, hc), UNIT(n))
 
 
 @pytest.mark.parametrize("structure", STRUCTURES)
@@ -97,9 +103,9 @@ def test_solver_pool_sizes_do_not_change_the_optimum():
     Y2, h2, hc2 = _data(n, 200, 1, "ball")
     pooled = BarrierBuilder(n, ConstructionConfig(slots=8, slot_step=8, initial_rows=20))
     assert sorted(pooled._pool) == [8]
-    a = pooled.build(Y, h, hc, np.zeros(n), 1.0, 1.0)
+    a = pooled.build(Samples(Y, h, hc), UNIT(n))
     assert a.ok and a.rows_used > 8 and max(pooled._pool) >= a.rows_used
-    b = pooled.build(Y2, h2, hc2, np.zeros(n), 1.0, 1.0)
+    b = pooled.build(Samples(Y2, h2, hc2), UNIT(n))
     ref_a = _build(n, "aligned", Y, h, hc, slots=N_ALL, initial_rows=N_ALL)
     ref_b = _build(n, "aligned", Y2, h2, hc2)
     assert a.barrier.d == pytest.approx(ref_a.barrier.d, abs=1e-5)
@@ -125,7 +131,7 @@ def test_first_round_pruned_to_its_binding_rows(structure):
                 # A poor first set (the 16 highest samples): rows get violated.
                 b = BarrierBuilder(n, ConstructionConfig(structure=structure))
                 first = tuple(int(i) + 1 for i in np.argsort(-h)[:16])
-                res[prune] = b.build(Y, h, hc, np.zeros(n), 1.0, 1.0, initial=first)
+                res[prune] = b.build(Samples(Y, h, hc), UNIT(n), initial=first)
                 assert res[prune].ok, res[prune].status
                 used[prune].append(res[prune].rows_used)
             assert res[True].barrier.d == pytest.approx(res[False].barrier.d, abs=1e-5)
@@ -203,13 +209,13 @@ def test_cbf_rows_option():
     Y = BallSampler(n, 2).unit(N).copy()
     h = 0.5 + 0.1 * Y[:, 0]
     b = BarrierBuilder(n, ConstructionConfig(structure="full", cbf_rows=True, kappa_dt=1.0))
-    res = b.build(Y, h, 0.5, np.zeros(n), 1.0, 1.0, np.zeros((N, n)))
+    res = b.build(Samples(Y, h, 0.5, np.zeros((N, n))), UNIT(n))
     assert res.ok, res.status
     bv = _local(res)(Y)
     assert np.all(bv >= -1e-6) and np.all(bv <= h + 1e-6)
     # A demanding input may make the program infeasible: a status, never an exception.
     Y, h, hc = _data(n, N, 2)
-    res = b.build(Y, h, hc, np.zeros(n), 1.0, 1.0, np.tile(np.full(n, 0.1), (N, 1)))
+    res = b.build(Samples(Y, h, hc, np.tile(np.full(n, 0.1), (N, 1))), UNIT(n))
     if res.ok:
         B = res.barrier
         grad = 2 * Y @ B.H + B.g
@@ -263,9 +269,8 @@ def test_lazy_rows_give_the_fully_known_result(structure):
 
     basis = np.linalg.qr(rng.standard_normal((n, n)))[0] if structure == "aligned" else None
     b = BarrierBuilder(n, ConstructionConfig(structure=structure))
-    full = b.build(Y, h.copy(), hc, np.zeros(n), 1.0, 1.0, basis=basis)
-    lazy = b.build(Y, lower.copy(), hc, np.zeros(n), 1.0, 1.0, basis=basis,
-                   refine=refine, exact=exact)
+    full = b.build(Samples(Y, h.copy(), hc), UNIT(n), basis=basis)
+    lazy = b.build(Samples(Y, lower.copy(), hc, refine=refine, exact=exact), UNIT(n), basis=basis)
     assert full.ok and lazy.ok
     np.testing.assert_array_equal(lazy.barrier.H, full.barrier.H)
     np.testing.assert_array_equal(lazy.barrier.g, full.barrier.g)
@@ -280,7 +285,7 @@ def test_rebuild_from_the_binding_rows():
     n, N = 7, 368
     Y, h, hc = _data(n, N, 5)
     b = BarrierBuilder(n, ConstructionConfig(structure="aligned"))
-    first = b.build(Y, h, hc, np.zeros(n), 1.0, 1.0)
+    first = b.build(Samples(Y, h, hc), UNIT(n))
     assert first.ok
     assert set(first.binding) <= set(first.active)
     assert 0 < len(first.binding) < len(first.active)
@@ -291,8 +296,8 @@ def test_rebuild_from_the_binding_rows():
     y_new *= min(1.0, 0.9 / max(np.linalg.norm(y_new), 1e-9))
     h_new = float(_local(first)(y_new[None, :])[0]) - 0.05
     Y2, h2 = np.vstack([Y, y_new]), np.append(h, h_new)
-    full = b.build(Y2, h2, hc, np.zeros(n), 1.0, 1.0, initial=first.active + (N + 1,))
-    lean = b.build(Y2, h2, hc, np.zeros(n), 1.0, 1.0, initial=first.binding + (N + 1,))
+    full = b.build(Samples(Y2, h2, hc), UNIT(n), initial=first.active + (N + 1,))
+    lean = b.build(Samples(Y2, h2, hc), UNIT(n), initial=first.binding + (N + 1,))
     assert full.ok and lean.ok
     assert lean.barrier.d == pytest.approx(full.barrier.d, abs=1e-6)
     assert float(_local(lean)(y_new[None, :])[0]) <= h_new + 1e-6

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from cbf_filter.core.distance import DistanceModel
-from cbf_filter.core.methods import SampledCBF
+from cbf_filter.core.sampled_cbf import SampledCBF
 from cbf_filter.core.robot import Robot
 from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
 from cbf_filter.core.scene import load_scene

@@ -239,7 +239,7 @@ def _swing_check(tmp_path, obstacle_radius_out: float):
     small ball at half the swing, ``obstacle_radius_out`` from the axis."""
     from cbf_filter.core.construction import ConstructionConfig
     from cbf_filter.core.method_api import TickInput
-    from cbf_filter.core.methods import SampledCBF
+    from cbf_filter.core.sampled_cbf import SampledCBF
 
     from tinyrobot import TINY  # (its cube, 0.5 m the other way, stays far from the ball)
 
@@ -287,7 +287,7 @@ def test_lazy_rows_change_no_command():
     same ticks give bit for bit the same commands, paths and barriers."""
     import copy
 
-    from cbf_filter.core.methods import SampledCBF
+    from cbf_filter.core.sampled_cbf import SampledCBF
     from cbf_filter.core.paths import scene_path
 
     scene = load_scene(scene_path("window"))
@@ -328,7 +328,7 @@ def test_lazy_rows_change_no_command():
 def test_contact_away_direction():
     """SampledCBF.contact_away: the closest pairs' normalised gradients,
     weighted towards the closest; None when they cancel (a slot)."""
-    from cbf_filter.core.methods import SampledCBF
+    from cbf_filter.core.sampled_cbf import SampledCBF
 
     g1, g2 = np.array([1.0, 0.0, 0.0]), np.array([0.0, 2.0, 0.0])
     ell = 0.01
@@ -349,8 +349,8 @@ def test_away_from_contacts_inside_the_margin(robot, one_ball):
     contacts (default) it is the same direction as the samples' least-squares
     fit in a one-ball scene, and the tick builds a barrier whose end point
     passes the exact check, with a command close to the fitted variant's."""
-    from cbf_filter.core.construction import BarrierBuilder
-    from cbf_filter.core.methods import SampledCBF
+    from cbf_filter.core.basis import aligned_basis
+    from cbf_filter.core.sampled_cbf import SampledCBF
 
     cfg = FilterConfig(margin=0.037)  # h(Q0) = 36.6 mm: inside the margin
     u_nom = 0.3 * (Q1 - Q0) / np.linalg.norm(Q1 - Q0)
@@ -358,7 +358,7 @@ def test_away_from_contacts_inside_the_margin(robot, one_ball):
 
     def spy(self, x, Y, h_hat, h_c, normals, away=None):
         seen[self.away_from] = away if away is not None else \
-            BarrierBuilder.aligned_basis(Y, h_hat)[:, 0]
+            aligned_basis(Y, h_hat)[:, 0]
         return real(self, x, Y, h_hat, h_c, normals, away)
 
     out = {}
@@ -381,7 +381,7 @@ def test_rebuild_overshoot_accepts_in_fewer_rounds():
     and every end point accepted as such passes the exact check."""
     import copy
 
-    from cbf_filter.core.methods import SampledCBF
+    from cbf_filter.core.sampled_cbf import SampledCBF
     from cbf_filter.core.paths import scene_path
 
     scene = load_scene(scene_path("window"))

@@ -43,7 +43,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import clarabel
 import numpy as np
@@ -54,7 +54,8 @@ from .basis import aligned_basis
 from .lazy import LazyRows
 from .qp import fixed_pattern_csc
 
-__all__ = ["BarrierBuilder", "ConstructionConfig", "ConstructionResult", "QuadraticBarrier"]
+__all__ = ["BallFrame", "BarrierBuilder", "ConstructionConfig", "ConstructionResult",
+           "QuadraticBarrier", "Samples"]
 
 
 @dataclass
@@ -96,6 +97,45 @@ class ConstructionResult:
     @property
     def ok(self) -> bool:
         return self.barrier is not None
+
+
+@dataclass
+class Samples:
+    """The scenario rows of one program (17), in the ball's unit coordinates.
+
+    ``h_hat`` are normalised clearances ``(h − margin)/ℓ``. Where ``exact``
+    is False, ``h_hat`` is only a lower bound and ``refine(idx)`` returns the
+    true values of those samples (lazily known samples; None: all exact).
+    """
+
+    Y: np.ndarray  # (N, n) unit-ball coordinates
+    h_hat: np.ndarray  # (N,)
+    h_center_hat: float  # the current state's (y = 0)
+    U: np.ndarray | None = None  # (N, n) inputs per tick (normalised) for the (16c) rows
+    refine: Callable[[np.ndarray], np.ndarray] | None = None
+    exact: np.ndarray | None = None  # (N,) bool
+
+
+@dataclass(frozen=True)
+class BallFrame:
+    """Where the unit ball sits in joint space: ``q = center + radius·y``,
+    clearances in units of ``scale`` (ℓ); the barrier keeps them."""
+
+    center: np.ndarray
+    radius: float
+    scale: float
+
+
+class _ActiveSet(NamedTuple):
+    """The active-set loop's outcome; ``z`` is None when a solve failed."""
+
+    z: np.ndarray | None
+    zdual: np.ndarray | None
+    status: str
+    active: list
+    worst: float
+    rounds: int
+    iterations: int
 
 
 @dataclass
@@ -312,17 +352,12 @@ class BarrierBuilder:
         return _Slots(slots, solver, A_buf, b_buf, rows * m + cols)
 
     # ---------------------------------------------------------------- build
-    def build(self, Y: np.ndarray, h_hat: np.ndarray, h_center_hat: float, center: np.ndarray,
-              radius: float, scale: float, U: np.ndarray | None = None,
-              target: np.ndarray | None = None,
-              basis: np.ndarray | None = None,
-              initial: tuple | None = None,
-              refine: "Callable[[np.ndarray], np.ndarray] | None" = None,
-              exact: np.ndarray | None = None) -> ConstructionResult:
-        """Solve (17) for samples ``Y`` (N, n, unit-ball coordinates) with
-        normalised clearances ``h_hat`` and the current state's ``h_center_hat``.
-        ``U`` (N, n): the per-sample inputs in normalised units per tick for
-        the optional (16c) rows. ``target`` (unit-ball coordinates): maximise
+    def build(self, samples: Samples, frame: BallFrame, target: np.ndarray | None = None,
+              basis: np.ndarray | None = None, initial: tuple | None = None) -> ConstructionResult:
+        """Solve (17) for ``samples`` (:class:`Samples`: the points, their
+        clearances, the state's, optional (16c) inputs ``U``, lazily known
+        values) in the ball ``frame`` (:class:`BallFrame`, kept by the
+        barrier). ``target`` (unit-ball coordinates): maximise
         ``b(target)`` instead of ``d = b(0)``. The filter uses it when the
         state is already inside the margin: there ``d`` is pinned by the
         centre row at a negative value, every ``(H, g)`` is then optimal and
@@ -332,9 +367,7 @@ class BarrierBuilder:
         (default :func:`.basis.aligned_basis` of the samples). ``initial``: rows to
         load first instead of the lowest ones (a rebuild after adding a
         sample passes the previous active set plus the new row).
-        ``refine`` and ``exact`` (N,): lazily known samples. Where ``exact`` is
-        False, ``h_hat`` is only a lower bound and ``refine(idx)`` returns the
-        true values of those samples. A row is refined before it is loaded
+        A lazily known row (``samples.exact`` False) is refined before it is loaded
         into the solver and whenever its bound is violated; a row satisfied
         at a lower bound is satisfied at its value, so the result is that of
         the fully known samples (the same rows are loaded first and the same
@@ -342,17 +375,18 @@ class BarrierBuilder:
         comes back as ``status``."""
         t0 = time.perf_counter()
         cfg = self.cfg
+        h_hat = samples.h_hat
         try:
-            if not np.all(np.isfinite(h_hat)) or not math.isfinite(h_center_hat):
+            if not np.all(np.isfinite(h_hat)) or not math.isfinite(samples.h_center_hat):
                 return self._fail("non-finite samples", t0)
-            V, Y, F, rhs = self._program(Y, h_hat, h_center_hat, U, target, basis)
+            V, Y, F, rhs = self._program(samples, target, basis)
             if not np.all(np.isfinite(F)) or not np.all(np.isfinite(rhs)):
                 return self._fail("non-finite samples", t0)
             R = len(rhs)
             # Rows most likely to bind: the lowest clearance measured against
             # the unconstrained optimum b = (1 − ‖y‖²)/√n (the S-procedure cap).
             ideal = (1.0 - np.einsum("ij,ij->i", Y, Y)) / math.sqrt(self.n)
-            lazy = LazyRows(rhs, len(h_hat), refine, exact)
+            lazy = LazyRows(rhs, len(h_hat), samples.refine, samples.exact)
             if initial is not None:
                 active = sorted({0, *(int(i) for i in initial if 0 <= int(i) < R)})
             else:
@@ -362,26 +396,24 @@ class BarrierBuilder:
             # tolerance 1e-1 its optimum misses rows by ~1e-3 by design, and a
             # 1e-7 test then never converged (every 1e-1 build failed).
             vtol = max(cfg.violation_tol, cfg.tolerance)
-            z, zdual, status, active, worst, rnd, total_iter = self._active_set(F, rhs, active,
-                                                                                lazy, vtol)
-            if z is None:
-                return self._fail(status, t0, total_iter, rnd)
-            if worst > 10 * vtol + 1e-6:
-                return self._fail(f"active set did not converge (violation {worst:.2e})", t0,
-                                  total_iter, rnd)
-            return self._solved(z, zdual, active, worst, rnd, total_iter, V, center, radius,
-                                scale, t0)
+            out = self._active_set(F, rhs, active, lazy, vtol)
+            if out.z is None:
+                return self._fail(out.status, t0, out.iterations, out.rounds)
+            if out.worst > 10 * vtol + 1e-6:
+                return self._fail(f"active set did not converge (violation {out.worst:.2e})", t0,
+                                  out.iterations, out.rounds)
+            return self._solved(out, V, frame, t0)
         except (ValueError, np.linalg.LinAlgError, RuntimeError) as exc:
             return self._fail(f"error: {' '.join(str(exc).split())}", t0)
 
-    def _program(self, Y: np.ndarray, h_hat: np.ndarray, h_center_hat: float,
-                 U: np.ndarray | None, target: np.ndarray | None, basis: np.ndarray | None
+    def _program(self, samples: Samples, target: np.ndarray | None, basis: np.ndarray | None
                  ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray, np.ndarray]:
         """The rows of (17) ``F z ≥ rhs`` (the centre row first, then one per
         sample, then the optional (16c) rows) and the objective (set on
         ``self``), as ``(V, Y, F, rhs)``: ``V`` the aligned basis (or None)
         and ``Y`` the samples in it."""
         cfg = self.cfg
+        Y, h_hat, U = samples.Y, samples.h_hat, samples.U
         V = None
         if cfg.structure == "aligned":
             V = aligned_basis(Y, h_hat) if basis is None else basis
@@ -397,24 +429,23 @@ class BarrierBuilder:
         F = np.zeros((len(Y) + 1, self.m))  # the centre row (d ≥ … : φ(0) = e_d), then the samples
         F[0, self.id] = 1.0
         self.features(Y, F[1:])
-        rhs = np.concatenate([[h_center_hat], h_hat])
+        rhs = np.concatenate([[samples.h_center_hat], h_hat])
         if cfg.cbf_rows and U is not None:
             F = np.vstack([F, self.cbf_features(Y, U, cfg.kappa_dt)])
             rhs = np.concatenate([rhs, np.zeros(len(Y))])
         return V, Y, F, rhs
 
     def _active_set(self, F: np.ndarray, rhs: np.ndarray, active: list, lazy: LazyRows,
-                    vtol: float) -> tuple:
+                    vtol: float) -> _ActiveSet:
         """Solve on the ``active`` rows, add the violated ones, repeat (at most
-        ``max_rounds`` additions). Returns ``(z, zdual, status, active, worst,
-        rounds, iterations)``; ``z`` is None when a solve failed."""
+        ``max_rounds`` additions)."""
         cfg, R = self.cfg, len(rhs)
         total_iter = 0
         for rnd in range(1, cfg.max_rounds + 2):
             z, zdual, status, iters = self.solve_active(F[active], rhs[active])
             total_iter += iters
             if z is None:
-                return None, None, status, active, math.nan, rnd, total_iter
+                return _ActiveSet(None, None, status, active, math.nan, rnd, total_iter)
             viol = F @ z - rhs
             lazy.settle(viol, F, z, vtol)
             worst = float(viol.max())
@@ -433,7 +464,7 @@ class BarrierBuilder:
                 thresh = cfg.support_dual_tol * max(1.0, float(np.sum(zdual)))
                 active = [a for a, du in zip(active, zdual) if a == 0 or du > thresh]
             active = active + list(bad)
-        return z, zdual, status, active, worst, rnd, total_iter
+        return _ActiveSet(z, zdual, status, active, worst, rnd, total_iter)
 
     #: After the first solve, keep only its binding rows (non-zero dual, and
     #: the centre row) before adding the violated ones; from the second round
@@ -444,11 +475,12 @@ class BarrierBuilder:
     #: optimum (every row is still checked); False: never drop rows.
     prune_first_round = True
 
-    def _solved(self, z: np.ndarray, zdual: np.ndarray, active: list, worst: float, rnd: int,
-                total_iter: int, V: np.ndarray | None, center: np.ndarray, radius: float,
-                scale: float, t0: float) -> ConstructionResult:
+    def _solved(self, out: _ActiveSet, V: np.ndarray | None, frame: BallFrame,
+                t0: float) -> ConstructionResult:
         """The barrier of solution ``z`` (back in the original coordinates) and
         its support: the sample rows whose dual exceeds ``support_dual_tol``."""
+        z, zdual, active = out.z, out.zdual, out.active
+        assert z is not None and zdual is not None  # (a solved outcome)
         thresh = self.cfg.support_dual_tol * max(1.0, float(np.sum(zdual)))
         binding = tuple(a for a, du in zip(active, zdual) if du > thresh)
         support = sum(1 for a in binding if a != 0)
@@ -459,11 +491,11 @@ class BarrierBuilder:
         if V is not None:
             H = V @ H @ V.T
             g = V @ g
-        barrier = QuadraticBarrier(H, g, float(z[self.id]), np.array(center, float),
-                                   float(radius), float(scale))
-        return ConstructionResult(barrier, "solved", (time.perf_counter() - t0) * 1e3, total_iter,
-                                  rnd, support, len(active), max(0.0, worst), float(z[self.isig]),
-                                  tuple(active), binding)
+        barrier = QuadraticBarrier(H, g, float(z[self.id]), np.array(frame.center, float),
+                                   float(frame.radius), float(frame.scale))
+        return ConstructionResult(barrier, "solved", (time.perf_counter() - t0) * 1e3,
+                                  out.iterations, out.rounds, support, len(active),
+                                  max(0.0, out.worst), float(z[self.isig]), tuple(active), binding)
 
     def solve_active(self, Fa: np.ndarray, ra: np.ndarray):
         """One Clarabel solve of the program over the active rows (the

@@ -164,11 +164,11 @@ class ExampleResult:
 def build_core(Y: np.ndarray, h: np.ndarray, h_center: float, radius: float,
                structure: str = "full") -> Barrier2D:
     """The barrier from this package's BarrierBuilder, in absolute coordinates."""
-    from cbf_filter.core.construction import BarrierBuilder, ConstructionConfig
+    from cbf_filter.core.construction import BallFrame, BarrierBuilder, ConstructionConfig, Samples
 
     ell = radius ** 2
     builder = BarrierBuilder(2, ConstructionConfig(structure=structure))
-    res = builder.build(Y, h / ell, h_center / ell, np.zeros(2), radius, ell)
+    res = builder.build(Samples(Y, h / ell, h_center / ell), BallFrame(np.zeros(2), radius, ell))
     if not res.ok:
         nan = np.full((2, 2), np.nan)
         return Barrier2D("core", nan, np.full(2, np.nan), math.nan, res.status, res.solve_ms)

@@ -23,9 +23,9 @@ import time
 import numpy as np
 
 from cbf_filter.core.basis import aligned_basis
-from cbf_filter.core.construction import BarrierBuilder, ConstructionConfig
+from cbf_filter.core.construction import BallFrame, BarrierBuilder, ConstructionConfig, Samples
 from cbf_filter.core.distance import DistanceModel
-from cbf_filter.core.methods import SampledCBF
+from cbf_filter.core.sampled_cbf import SampledCBF
 from cbf_filter.core.paths import scene_path
 from cbf_filter.core.safety_filter import FilterConfig, obstacle_geometries
 from cbf_filter.core.sampling import BallSampler, reachable_radius
@@ -99,11 +99,12 @@ def cvxpy_construct(Y: np.ndarray, h_hat: np.ndarray, h_c: float, structure: str
 
 def time_builder(Y, h_hat, h_c, structure: str, tol: float, repeats: int):
     b = BarrierBuilder(Y.shape[1], ConstructionConfig(structure=structure, tolerance=tol))
-    res = b.build(Y, h_hat, h_c, np.zeros(Y.shape[1]), 1.0, 1.0)  # warm-up (slot growth)
+    samples, unit = Samples(Y, h_hat, h_c), BallFrame(np.zeros(Y.shape[1]), 1.0, 1.0)
+    res = b.build(samples, unit)  # warm-up (slot growth)
     ts = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        res = b.build(Y, h_hat, h_c, np.zeros(Y.shape[1]), 1.0, 1.0)
+        res = b.build(samples, unit)
         ts.append((time.perf_counter() - t0) * 1e3)
     return np.array(ts), res
 
