@@ -87,11 +87,11 @@ def synthetic(tmp_path_factory):
 
     def info(version, tick, config):
         return runinfo.make_run_info(
-            node='/filter_node', version=version, tick=tick, stamp_ns=0,
+            runinfo.RunStamp('/filter_node', version, tick, 0),
             parameters={'scene_file': str(scene_file), 'kappa': config.kappa,
                         'max_obstacles': 256},
             filter_config=dataclasses.asdict(config), robot=robot,
-            scene_file=str(scene_file), scene=scene, scene_text=scene_file.read_text(),
+            scene=scene, scene_text=scene_file.read_text(),
             topics={'state': '/joint_states', 'nominal': '/filter_node/nominal_command',
                     'obstacles': '/obstacles', 'filtered_command': '/arm/commands',
                     'status': '/filter_node/status', 'tick_input': '/filter_node/tick_input',

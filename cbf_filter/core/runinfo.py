@@ -29,6 +29,7 @@ import json
 import math
 import os
 import xml.etree.ElementTree as ET
+from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 FORMAT = "cbf_filter.run_info/1"
@@ -124,11 +125,37 @@ def json_plain(v: Any) -> Any:
     return v
 
 
-def make_run_info(*, node: str, version: int, tick: int, stamp_ns: int,
-                  parameters: Mapping[str, Any], filter_config: Mapping[str, Any], robot,
-                  scene_file: str, scene, scene_text: str | None,
+@dataclass(frozen=True)
+class RunStamp:
+    """Which run_info document this is: the node's fully qualified name, the
+    configuration version (+1 per accepted change), the tick count at
+    publication, and the node clock's time then."""
+
+    node: str
+    version: int
+    tick: int
+    stamp_ns: int
+
+
+def make_run_info(stamp: RunStamp, parameters: Mapping[str, Any],
+                  filter_config: Mapping[str, Any], robot, scene, scene_text: str | None,
                   topics: Mapping[str, str]) -> dict[str, Any]:
-    """The run_info document of a node (``robot``: a loaded Robot, ``scene``: its Scene)."""
+    """The run_info document of a node.
+
+    Args:
+        stamp: the document's node, version, tick and time.
+        parameters: every parameter of the node by name.
+        filter_config: the ``FilterConfig`` in force, as a dict.
+        robot: the loaded Robot.
+        scene: the loaded Scene (its ``source`` is the file recorded).
+        scene_text: that file's text (None or '' when it could not be read).
+        topics: the topic of each role (:data:`ROLES`) after remapping.
+
+    Returns:
+        The JSON-able document (:func:`encode`).
+    """
+    node, version, tick, stamp_ns = stamp.node, stamp.version, stamp.tick, stamp.stamp_ns
+    scene_file = scene.source
     return {
         "format": FORMAT, "node": node, "version": int(version), "tick": int(tick),
         "stamp_ns": int(stamp_ns),

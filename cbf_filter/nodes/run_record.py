@@ -6,12 +6,32 @@ from __future__ import annotations
 import array
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 from cbf_filter.core import runinfo
+
+
+@dataclasses.dataclass
+class TickRecord:
+    """One published command as ``~/tick_input`` lays it out (field meanings:
+    :data:`~cbf_filter.nodes.reference.TICK_DOCS`)."""
+
+    state: int  # the ~/status state code
+    t: float  # step's t (s)
+    q_age: float  # step's q_age (s; nan when step did not run)
+    horizon: float  # step's horizon (s; nan when step did not run)
+    q: np.ndarray
+    u_nom: np.ndarray
+    u_prev: np.ndarray
+    res: Any  # the FilterResult, or None when step did not run
+    u: np.ndarray
+    cloud: tuple | None = None  # (cloud_stamp, cloud_t, cloud_q) the tick filtered with
+    q_cmd: np.ndarray | None = None  # the trajectory's first point (None: velocity route)
+    v_arm: np.ndarray | None = None  # the measured velocity step was given
 
 
 class RunRecord:
@@ -48,7 +68,9 @@ class RunRecord:
         cloud); ``q_cmd``: the first point of the command's trajectory when
         it joined the filter's plan (None: velocity route); ``v_arm``: the
         measured velocity step was given (None: none)."""
-        self._guard(self._publish_tick, *args, cloud, q_cmd, v_arm)
+        # (built inside the guard: a wrong call is logged, not raised into the tick)
+        self._guard(lambda: self._publish_tick(TickRecord(*args, cloud=cloud, q_cmd=q_cmd,
+                                                          v_arm=v_arm)))
 
     def _guard(self, fn, *args) -> None:
         try:  # the record must never take the control path down
@@ -70,30 +92,29 @@ class RunRecord:
                         self.scene_text = fh.read()
                 except OSError:
                     pass
-        info = runinfo.make_run_info(
-            node=node.get_fully_qualified_name(), version=self.version, tick=self.count,
-            stamp_ns=node.get_clock().now().nanoseconds, parameters=params,
-            filter_config=dataclasses.asdict(filt.config), robot=node.robot,
-            scene_file=node.scene.source, scene=node.scene, scene_text=self.scene_text,
-            topics=self.topics)
+        stamp = runinfo.RunStamp(node.get_fully_qualified_name(), self.version, self.count,
+                                 node.get_clock().now().nanoseconds)
+        info = runinfo.make_run_info(stamp, parameters=params,
+                                     filter_config=dataclasses.asdict(filt.config),
+                                     robot=node.robot, scene=node.scene,
+                                     scene_text=self.scene_text, topics=self.topics)
         self.pub_info.publish(String(data=runinfo.encode(info)))
 
-    def _publish_tick(self, state: int, t: float, q_age: float, horizon: float, q, u_nom,
-                      u_prev, res, u, cloud, q_cmd, v_arm) -> None:
+    def _publish_tick(self, r: TickRecord) -> None:
         self.check()
         n, nan = self.node.robot.n, math.nan
         filt = self.node.filter
         scene_version = filt.scene.version if filt.scene is not None else -1
-        head = [self.count, state, t, q_age, horizon, scene_version, self.version]
-        vecs = [q, u_nom, u_prev, res.q_used if res is not None else None, u]
-        c_stamp, c_t, c_q = cloud if cloud is not None else (nan, nan, None)
+        head = [self.count, r.state, r.t, r.q_age, r.horizon, scene_version, self.version]
+        vecs = [r.q, r.u_nom, r.u_prev, r.res.q_used if r.res is not None else None, r.u]
+        c_stamp, c_t, c_q = r.cloud if r.cloud is not None else (nan, nan, None)
         data = array.array('d')
         data.frombytes(np.concatenate(
             [np.asarray(head, dtype=float)] + [np.full(n, nan) if v is None else
                                                np.asarray(v, dtype=float) for v in vecs]
             + [np.array([c_stamp, c_t])]
             + [np.full(n, nan) if v is None else np.asarray(v, dtype=float)
-               for v in (c_q, q_cmd, v_arm)]).tobytes())
+               for v in (c_q, r.q_cmd, r.v_arm)]).tobytes())
         self.msg.data = data
         self.pub_tick.publish(self.msg)
         self.count += 1
