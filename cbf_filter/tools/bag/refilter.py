@@ -6,8 +6,8 @@ from __future__ import annotations
 import bisect
 import math
 import sys
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass, field, replace
+from typing import Any, NamedTuple
 
 from cbf_filter.core.scene.updates import SceneUpdater
 from cbf_filter.core.states import STATE_CODES, ZERO_STATES
@@ -17,6 +17,29 @@ from .reader import Bag
 from .writer import BagWriter
 
 HELD_STATES = {STATE_CODES[s] for s in ZERO_STATES}  # the node sent zero, whatever step answered
+
+
+@dataclass(frozen=True)
+class ReplayTopics:
+    """The recorded topics a refilter reads, by role (the node's names after
+    remapping); None: not recorded, or not read."""
+
+    filtered: str  # the node's filtered commands
+    state: str = ""  # joint states (by log time)
+    nominal: str = ""  # nominal commands (by log time)
+    status: str | None = None  # ~/status (by log time)
+    obstacles: str | None = None  # obstacle MarkerArrays
+    tick_input: str = ""  # ~/tick_input (the tick records)
+    cloud: str | None = None  # the node's cloud input (tick records)
+
+
+@dataclass
+class RefilterOutput:
+    """Where a refilter writes the bag copy: ``writer``, with the refiltered
+    commands on ``topic``."""
+
+    writer: BagWriter
+    topic: str
 
 
 def replay_deadline(state: float | None) -> float:
@@ -250,13 +273,12 @@ def _step_tick(filt, inputs: _LatestInputs, st, log_time: int, t_first: int):
     return u, False
 
 
-def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_topic: str,
-             status_topic: str | None, obstacles_topic: str | None, tolerance: float,
-             writer: BagWriter | None = None, out_topic: str | None = None,
-             progress: bool = False, max_obstacles: int = 256) -> RefilterResult:
+def refilter(bag: Bag, filt, topics: ReplayTopics, *, tolerance: float,
+             out: RefilterOutput | None = None, progress: bool = False,
+             max_obstacles: int = 256) -> RefilterResult:
     """Step ``filt`` once per recorded filtered command with the joint state and
     nominal command the node had at that tick; optionally copy the bag to
-    ``writer`` with the refiltered commands on ``out_topic``.
+    ``out`` with the refiltered commands on its topic.
 
     The tick time: with a recorded status topic, the node's own ``time``
     (seconds since it started, the argument it gave ``step``) mapped onto the
@@ -265,17 +287,32 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
     received before it. A tick whose status says stale/invalid input (the
     node then sends zero without calling ``step``) is reproduced as zero.
     The recorded markers are applied as the node applies them
-    (:class:`SceneUpdater`, ``max_obstacles`` as the node had it)."""
+    (:class:`SceneUpdater`, ``max_obstacles`` as the node had it).
+
+    Args:
+        bag: the recording.
+        filt: the filter to step (its configuration and scene as the node's).
+        topics: the recorded topics (state, nominal, filtered, status, obstacles).
+        tolerance: rad/s; a tick differing more counts as beyond.
+        out: copy the bag there, the refiltered commands on its topic (None: no copy).
+        progress: show a progress bar.
+        max_obstacles: the node's ``max_obstacles`` (the markers' cap).
+
+    Returns:
+        The comparison (:class:`RefilterResult`).
+    """
     robot = filt.robot
-    topics = bag.topics()
-    _check_inputs(bag, topics, {state_topic: "sensor_msgs/msg/JointState",
-                                nominal_topic: "std_msgs/msg/Float64MultiArray",
-                                filtered_topic: "std_msgs/msg/Float64MultiArray"})
+    in_bag = bag.topics()
+    status_topic, obstacles_topic = topics.status, topics.obstacles
+    _check_inputs(bag, in_bag, {topics.state: "sensor_msgs/msg/JointState",
+                                topics.nominal: "std_msgs/msg/Float64MultiArray",
+                                topics.filtered: "std_msgs/msg/Float64MultiArray"})
     warnings: list[str] = []
-    have_status = bool(status_topic and topics.get(status_topic) and topics[status_topic].count)
+    have_status = bool(status_topic and in_bag.get(status_topic) and in_bag[status_topic].count)
     # Pass 1: the ticks (recorded command, status)
-    status_t, status_v = _read_status(bag, status_topic) if have_status else ([], [])
-    ticks, paired = _read_ticks(bag, filtered_topic, robot.n, status_t, status_v,
+    status = _Status(*_read_status(bag, status_topic)) if have_status and status_topic \
+        else _Status([], [])
+    ticks, paired = _read_ticks(bag, topics.filtered, robot.n, status.times, status.values,
                                 int(1e9 / filt.config.rate_hz))
     if have_status and paired < len(ticks):
         warnings.append(f"{len(ticks) - paired} filtered commands have no {status_topic} "
@@ -284,11 +321,13 @@ def refilter(bag: Bag, filt, *, state_topic: str, nominal_topic: str, filtered_t
         warnings.append(f"no {status_topic} in the bag: ticks are timed by the receive time of "
                         "the filtered commands and every tick is filtered")
     # Pass 2: inputs in log-time order, each tick run when its time comes
-    rows, skipped = _run_ticks(bag, filt, ticks, status_t, status_v, topics, warnings,
-                               state_topic=state_topic, nominal_topic=nominal_topic,
-                               obstacles_topic=obstacles_topic, max_obstacles=max_obstacles,
-                               copy=BagCopy(bag, writer, filtered_topic, out_topic or "")
-                               if writer is not None else None, progress=progress)
+    markers = bool(obstacles_topic and in_bag.get(obstacles_topic)
+                   and in_bag[obstacles_topic].count)
+    rows, skipped = _run_ticks(bag, filt, ticks, status, warnings,
+                               replace(topics, obstacles=obstacles_topic if markers else None),
+                               max_obstacles=max_obstacles,
+                               copy=BagCopy(bag, out.writer, topics.filtered, out.topic)
+                               if out is not None else None, progress=progress)
     rows.sort(key=lambda r: r[0])
     return RefilterResult.from_rows(rows, bag.start_ns(), robot.joint_names, tolerance,
                                     skipped, warnings)
@@ -304,17 +343,25 @@ def _scene_updater(filt, max_obstacles: int) -> SceneUpdater:
     return SceneUpdater(scene, max_obstacles)
 
 
-def _run_ticks(bag: Bag, filt, ticks: list[list], status_t: list[int], status_v: list[tuple],
-               topics: dict, warnings: list[str], *, state_topic: str, nominal_topic: str,
-               obstacles_topic: str | None, max_obstacles: int, copy: BagCopy | None,
+class _Status(NamedTuple):
+    """The recorded status messages: log times and (state, time, q_age, horizon)."""
+
+    times: list[int]
+    values: list[tuple]
+
+
+def _run_ticks(bag: Bag, filt, ticks: list[list], status: _Status, warnings: list[str],
+               topics: ReplayTopics, *, max_obstacles: int, copy: BagCopy | None,
                progress: bool) -> tuple[list[tuple], int]:
     """Pass 2 of :func:`refilter`: the rows (log_time, u_rec, u, held) and the
-    number of ticks skipped (no inputs yet, or their status not recorded)."""
+    number of ticks skipped (no inputs yet, or their status not recorded).
+    ``topics.obstacles`` is None when no marker was recorded."""
+    status_t, status_v = status
+    state_topic, nominal_topic, obstacles_topic = topics.state, topics.nominal, topics.obstacles
     updater = _scene_updater(filt, max_obstacles)
     inputs = _LatestInputs(list(filt.robot.joint_names), warnings)
     dec_state, dec_nom = bag.decoder(state_topic), bag.decoder(nominal_topic)
-    dec_obs = (bag.decoder(obstacles_topic) if obstacles_topic and topics.get(obstacles_topic)
-               and topics[obstacles_topic].count else None)
+    dec_obs = bag.decoder(obstacles_topic) if obstacles_topic else None
     need = [state_topic, nominal_topic] + ([obstacles_topic] if dec_obs else [])
     if copy is not None:
         copy.open_out()

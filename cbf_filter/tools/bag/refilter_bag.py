@@ -11,8 +11,8 @@ from typing import Any, Sequence
 from .common import PROGRESS_THRESHOLD, REFILTERED_TOPIC_SUFFIX, BagError, resolve_topic
 from .plots import plot_report
 from .reader import Bag
-from .refilter import refilter
-from .refilter_run import refilter_run
+from .refilter import RefilterOutput, ReplayTopics, refilter
+from .refilter_run import RecordedRun, refilter_run
 from .run import load_run, robot_from_run, scene_from_run
 from .writer import BagWriter
 
@@ -208,27 +208,24 @@ def _refilter_to(opt: RefilterOptions, bag: Bag, filt, run, topic: dict[str, str
     log time) and the refiltered bag's path (None without --out; removed if
     the refilter fails)."""
     writer = BagWriter(opt.out) if opt.out else None
-    out_topic = topic["filtered_command"] + REFILTERED_TOPIC_SUFFIX
+    out = RefilterOutput(writer, topic["filtered_command"] + REFILTERED_TOPIC_SUFFIX) \
+        if writer is not None else None
     ok = False
     max_obstacles = int(run.first["parameters"].get("max_obstacles", 256)) if run else 256
     progress = bag.message_count() > PROGRESS_THRESHOLD
+    topics = ReplayTopics(filtered=topic["filtered_command"], state=topic["state"],
+                          nominal=topic["nominal"], status=topic["status"],
+                          obstacles=topic["obstacles"], tick_input=tick_topic or "",
+                          cloud=run.topic("cloud") if run else None)
     try:
         if tick_topic is not None:
-            res = refilter_run(bag, filt, tick_topic=tick_topic, configs=configs,
-                               first_version=run.first["version"] if run else 0,
-                               max_obstacles=max_obstacles,
-                               obstacles_topic=topic["obstacles"],
-                               filtered_topic=topic["filtered_command"], overrides=changes,
-                               tolerance=opt.tolerance, writer=writer, out_topic=out_topic,
-                               progress=progress,
-                               cloud_topic=run.topic("cloud") if run else None,
-                               parameters=run.first["parameters"] if run else None)
+            ran = RecordedRun(configs, run.first["version"] if run else 0,
+                              run.first["parameters"] if run else None, changes)
+            res = refilter_run(bag, filt, topics, ran, max_obstacles=max_obstacles,
+                               tolerance=opt.tolerance, out=out, progress=progress)
         else:
-            res = refilter(bag, filt, state_topic=topic["state"], nominal_topic=topic["nominal"],
-                           filtered_topic=topic["filtered_command"], status_topic=topic["status"],
-                           obstacles_topic=topic["obstacles"], tolerance=opt.tolerance,
-                           writer=writer, out_topic=out_topic, progress=progress,
-                           max_obstacles=max_obstacles)
+            res = refilter(bag, filt, topics, tolerance=opt.tolerance, out=out,
+                           progress=progress, max_obstacles=max_obstacles)
         ok = True
     finally:
         if writer is not None:

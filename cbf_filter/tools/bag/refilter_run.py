@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import math
 import sys
+from dataclasses import dataclass, field
 from typing import Any
 
 from .common import BagError
 from .reader import Bag
-from .refilter import HELD_STATES, RefilterResult, BagCopy, replay_deadline
+from .refilter import (HELD_STATES, BagCopy, RefilterOutput, RefilterResult, ReplayTopics,
+                       replay_deadline)
 from .writer import BagWriter
 
 class _SceneReplay:
@@ -208,23 +210,50 @@ def _command_check(bag: Bag, filtered_topic: str | None, recs: list) -> str | No
             f"among the {len(sent)} messages on {filtered_topic}")
 
 
-def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
-                 first_version: int, max_obstacles: int, obstacles_topic: str | None,
-                 filtered_topic: str | None, overrides: dict[str, Any], tolerance: float,
-                 writer: BagWriter | None = None, out_topic: str | None = None,
-                 progress: bool = False, cloud_topic: str | None = None,
-                 parameters: dict[str, Any] | None = None) -> RefilterResult:
-    """Re-run every recorded tick of ``tick_topic`` (the node's ~/tick_input)
-    in order, exactly as the node ran it: the configuration version and the
-    obstacle set version it names are applied first (run_info configs, plus
-    ``overrides``; recorded markers), the state prediction starts from the
-    recorded previous command, and ``step`` gets the recorded q, u_nom, t,
-    q_age and horizon, and the cloud it names (``cloud_topic``, with the
-    node's ``parameters``: :class:`~.refilter_cloud.CloudReplay`). Ticks the
-    node held at zero (stale/invalid/waiting input) are zero. The recorded
-    command of a tick is the one in its record; it is checked against
-    ``filtered_topic``."""
+@dataclass
+class RecordedRun:
+    """What the bag's run_info says ran, for the replay: each configuration
+    version's ``FilterConfig`` fields, the version of the first record, the
+    node's parameters (its cloud settings); and the user's overrides
+    (``--set``, ``--method``, ``--kappa``), applied over every version."""
+
+    configs: dict[int, dict]
+    first_version: int = 0
+    parameters: dict[str, Any] | None = None
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+
+def refilter_run(bag: Bag, filt, topics: ReplayTopics, ran: RecordedRun, *, max_obstacles: int,
+                 tolerance: float, out: RefilterOutput | None = None,
+                 progress: bool = False) -> RefilterResult:
+    """Re-run every recorded tick of ``topics.tick_input`` (the node's
+    ~/tick_input) in order, exactly as the node ran it: the configuration
+    version and the obstacle set version it names are applied first (the
+    run's configs, plus its overrides; recorded markers), the state
+    prediction starts from the recorded previous command, and ``step`` gets
+    the recorded q, u_nom, t, q_age and horizon, and the cloud it names
+    (``topics.cloud``, with the node's parameters:
+    :class:`~.refilter_cloud.CloudReplay`). Ticks the node held at zero
+    (stale/invalid/waiting input) are zero. The recorded command of a tick is
+    the one in its record; it is checked against ``topics.filtered``.
+
+    Args:
+        bag: the recording.
+        filt: the filter, built with the run's first configuration.
+        topics: the recorded topics (tick_input, obstacles, filtered, cloud).
+        ran: what the run_info says ran (:class:`RecordedRun`).
+        max_obstacles: the node's ``max_obstacles`` (the markers' cap).
+        tolerance: rad/s; a tick differing more counts as beyond.
+        out: copy the bag there, the refiltered commands on its topic (None: no copy).
+        progress: show a progress bar.
+
+    Returns:
+        The comparison (:class:`~.refilter.RefilterResult`).
+    """
     import numpy as np
+
+    tick_topic, obstacles_topic = topics.tick_input, topics.obstacles
+    filtered_topic, cloud_topic = topics.filtered, topics.cloud
 
     robot = filt.robot
     warnings: list[str] = []
@@ -232,12 +261,12 @@ def refilter_run(bag: Bag, filt, *, tick_topic: str, configs: dict[int, dict],
     checks: list[str] = []
     topics = bag.topics()
     recs = _one_run(bag, _read_records(bag, tick_topic, robot.n), uncompared)
-    clouds, stamps = _clouds(bag, recs, cloud_topic, parameters, robot)
+    clouds, stamps = _clouds(bag, recs, cloud_topic, ran.parameters, robot)
     arrays = ([m.data for m in bag.raw_messages([obstacles_topic])]
               if obstacles_topic and topics.get(obstacles_topic) else [])
-    replay = _TickReplay(filt, configs, overrides, first_version,
+    replay = _TickReplay(filt, ran.configs, ran.overrides, ran.first_version,
                          _SceneReplay(filt, max_obstacles, arrays), clouds)
-    copy = _copy_bag(bag, writer, tick_topic, out_topic or "") if writer is not None else None
+    copy = _copy_bag(bag, out.writer, tick_topic, out.topic) if out is not None else None
     rows = []
     for _, log_time, publish_time, r in (tqdm_ticks(recs) if progress else recs):
         u, held, lost = replay.run(r)
