@@ -5,7 +5,7 @@ closed-loop trial of each robot's scene with the filter and without."""
 import numpy as np
 import pytest
 
-from cbf_filter.tools.bench.runner import TrueClearance, load_robot_for, run_trial
+from cbf_filter.tools.bench.runner import TrialOptions, TrueClearance, load_robot_for, run_trial
 from cbf_filter.core.distance import DistanceModel
 from cbf_filter.core.paths import scene_path
 from cbf_filter.core.safety_filter import FilterConfig, obstacle_geometries
@@ -70,8 +70,8 @@ def test_scene_trial(world, method, collides):
     """Without the filter the straight path collides; with it the arm gets to
     the goal without touching the block or itself (seed 0)."""
     scene, hull, mesh = world
-    r, _ = run_trial(hull, scene, FilterConfig(method=method), 0, keep_trace=False,
-                     truth_robot=mesh)
+    r, _ = run_trial(hull, scene, FilterConfig(method=method), 0,
+                     options=TrialOptions(keep_trace=False), truth_robot=mesh)
     assert r.collided is collides
     if not collides:
         assert r.success and r.min_clearance_m > 0.0

@@ -11,7 +11,7 @@ import pytest
 
 from cbf_filter.core.safety_filter import FilterConfig
 from cbf_filter.tools.bench.cloud import CloudOptions
-from cbf_filter.tools.bench.runner import bench_world, run_trial
+from cbf_filter.tools.bench.runner import TrialOptions, bench_world, run_trial
 
 SMALL = CloudOptions(width=160, height=120)
 
@@ -19,7 +19,8 @@ SMALL = CloudOptions(width=160, height=120)
 def _trial(method: str):
     cfg = FilterConfig(method=method, samples=138)
     scene, robot, truth, _ = bench_world("box_in_path", cfg)
-    return run_trial(robot, scene, cfg, 0, truth_robot=truth, cloud=SMALL, time_limit=2.0)[0]
+    return run_trial(robot, scene, cfg, 0, options=TrialOptions(time_limit=2.0), truth_robot=truth,
+                     cloud=SMALL)[0]
 
 
 def test_the_cloud_alone_keeps_the_arm_off_a_box_the_nominal_hits():
@@ -66,7 +67,8 @@ def _crossing(speed: float):
     cfg = FilterConfig(method="sampled_cbf", samples=138)
     scene, robot, truth, _ = bench_world("person_crossing", cfg)
     opts = CloudOptions(width=160, height=120, max_obstacle_speed=speed)
-    return run_trial(robot, scene, cfg, 0, truth_robot=truth, cloud=opts, time_limit=6.0)[0]
+    return run_trial(robot, scene, cfg, 0, options=TrialOptions(time_limit=6.0), truth_robot=truth,
+                     cloud=opts)[0]
 
 
 def test_the_default_obstacle_speed_keeps_the_arm_off_a_person_only_the_camera_sees():

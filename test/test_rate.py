@@ -9,7 +9,7 @@ from cbf_filter.core.scene import load_scene
 from cbf_filter.nodes.filter_params import SPECS, validity
 from cbf_filter.tools import cli, demo
 from cbf_filter.tools.bench import SCENE_FILTER_DEFAULTS
-from cbf_filter.tools.bench.runner import load_robot_for, run_trial
+from cbf_filter.tools.bench.runner import TrialOptions, load_robot_for, run_trial
 
 
 def _param(cmd: list[str], name: str) -> str | None:
@@ -64,7 +64,7 @@ def test_window_closed_loop_at_200_hz_reaches_the_goal_without_contact():
     sc = load_scene(scene_path('window'))
     robot = load_robot_for(sc)
     cfg = FilterConfig(**{**SCENE_FILTER_DEFAULTS['window'], 'rate_hz': 200.0}).validate()
-    res, ticks = run_trial(robot, sc, cfg, 0, keep_trace=False)
+    res, ticks = run_trial(robot, sc, cfg, 0, options=TrialOptions(keep_trace=False))
     assert res.success and not res.collided, (res.success, res.min_clearance_m)
     assert len(ticks) > 2000  # (about 15 s of 5 ms ticks)
     assert len(res.constructed_ms) > 0 and np.all(np.isfinite(res.constructed_ms))

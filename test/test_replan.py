@@ -5,8 +5,9 @@ import pinocchio as pin
 import pytest
 
 from cbf_filter.tools.bench import SCENE_FILTER_DEFAULTS
-from cbf_filter.tools.bench.runner import (FollowerConfig, WaypointFollower, load_robot_for,
-                                     run_trial, scene_joint_order, trial_world)
+from cbf_filter.tools.bench.runner import (FollowerConfig, TrialOptions, WaypointFollower,
+                                           load_robot_for, run_trial, scene_joint_order,
+                                           trial_world)
 from cbf_filter.core.distance import DistanceModel
 from cbf_filter.core.paths import scene_path
 from cbf_filter.planner.replan import ReplanConfig, RouteShifter, shift_directions
@@ -103,5 +104,5 @@ def test_replanning_follower_gets_through_a_trial_the_plain_one_cannot(shelf):
     scene, robot = shelf
     cfg = FilterConfig(**SCENE_FILTER_DEFAULTS["shelf_left"])
     res, _ = run_trial(robot, scene, cfg, 9, FollowerConfig(replan=ReplanConfig(enabled=True)),
-                       keep_trace=False)
+                       TrialOptions(keep_trace=False))
     assert res.success and not res.collided and res.replans >= 1

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cbf_filter.tools.bench import SCENE_FILTER_DEFAULTS
-from cbf_filter.tools.bench.runner import load_robot_for, run_trial, scene_joint_order
+from cbf_filter.tools.bench.runner import TrialOptions, load_robot_for, run_trial, scene_joint_order
 from cbf_filter.core.distance import DistanceModel
 from cbf_filter.core.paths import scene_path
 from cbf_filter.core.safety_filter import FilterConfig, obstacle_geometries
@@ -52,8 +52,8 @@ PASSTHROUGH_TIME = {"window": 3.0, "window_moving": 3.0}
 def test_passthrough_collides(name):
     scene, robot = _load(name)
     res, _ = run_trial(robot, scene, FilterConfig(method="passthrough"), 0,
-                       start_perturbation=0.0, obstacle_perturbation=0.0, keep_trace=False,
-                       time_limit=PASSTHROUGH_TIME.get(name))
+                       options=TrialOptions(0.0, 0.0, keep_trace=False,
+                                            time_limit=PASSTHROUGH_TIME.get(name)))
     assert res.min_clearance_m < 0.0 and res.collided and not res.success
 
 
@@ -61,7 +61,6 @@ def test_passthrough_collides(name):
 def test_sampled_cbf_reaches_goal_without_collision(name):
     scene, robot = _load(name)
     cfg = FilterConfig(method="sampled_cbf", samples=138, margin=MARGIN.get(name, 0.003))
-    res, _ = run_trial(robot, scene, cfg, 0, start_perturbation=0.0, obstacle_perturbation=0.0,
-                       keep_trace=False)
+    res, _ = run_trial(robot, scene, cfg, 0, options=TrialOptions(0.0, 0.0, keep_trace=False))
     assert not res.collided, f"min clearance {res.min_clearance_m * 1e3:.2f} mm"
     assert res.success, f"goal not reached in {scene.time_limit} s"

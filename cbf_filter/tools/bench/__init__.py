@@ -200,7 +200,7 @@ def run_one(args, scene: str, method: str, progress: bool, single: bool = True,
     from cbf_filter.core.paths import scene_path
     from cbf_filter.core.safety_filter import FilterConfig
     from cbf_filter.planner.replan import ReplanConfig
-    from .runner import FollowerConfig, run_bench
+    from .runner import ArmPlant, BenchRobot, FollowerConfig, TrialOptions, run_bench
 
     name = scene_path(scene).stem
     kw = dict(SCENE_FILTER_DEFAULTS.get(name, {}))
@@ -214,17 +214,16 @@ def run_one(args, scene: str, method: str, progress: bool, single: bool = True,
         kw["rate_hz"] = args.rate
     try:
         cfg = FilterConfig(**kw).validate()
-        out, results = run_bench(scene, cfg, args.trials, args.seed, args.urdf,
-                                 args.package_path,
-                                 FollowerConfig(replan=ReplanConfig(enabled=args.replan)),
-                                 progress=progress, srdf=args.srdf,
-                                 collision_geometry=args.collision_geometry,
-                                 start_perturbation=args.start_perturbation,
-                                 obstacle_perturbation=args.obstacle_perturbation,
-                                 time_limit=args.time_limit,
+        robot = BenchRobot(args.urdf, tuple(args.package_path), args.srdf,
+                           args.collision_geometry)
+        options = TrialOptions(args.start_perturbation, args.obstacle_perturbation,
+                               time_limit=args.time_limit)
+        out, results = run_bench(scene, cfg, args.trials, args.seed, robot_spec=robot,
+                                 follower=FollowerConfig(replan=ReplanConfig(enabled=args.replan)),
+                                 progress=progress,
                                  cloud=_cloud_options(args) if obstacles == "cloud" else None,
-                                 arm_acceleration=arm,
-                                 tell_filter=args.filter_limits == "same")
+                                 arm=ArmPlant(arm, args.filter_limits == "same")
+                                 if arm is not None else None, options=options)
     except (ValueError, OSError) as exc:
         print(f"bench: {exc}", file=sys.stderr)
         return None

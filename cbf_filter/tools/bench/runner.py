@@ -115,6 +115,46 @@ def perturbed_scene(scene: Scene, rng: np.random.Generator, amount: float) -> Sc
     return scene_from_dict(d, source=scene.source or "<perturbed>")
 
 
+@dataclass(frozen=True)
+class BenchRobot:
+    """The robot of a benchmark: its URDF (None: the scene's ``robot``, else
+    the package's Gen3), package folders, SRDF, and the collision geometry
+    the filter checks (the true clearance always uses the meshes)."""
+
+    urdf: str | None = None
+    package_paths: tuple[str, ...] = ()
+    srdf: str | None = None
+    collision_geometry: str = "hull"
+
+    def load(self, scene: Scene, collision_geometry: str | None = None) -> Robot:
+        """:func:`load_robot_for` of ``scene`` (``collision_geometry`` overrides this one's)."""
+        return load_robot_for(scene, self.urdf, self.package_paths, self.srdf,
+                              collision_geometry or self.collision_geometry)
+
+
+@dataclass(frozen=True)
+class ArmPlant:
+    """The simulated arm's acceleration limits (:func:`plant_limits`: rad/s²
+    for every joint, ``inf``, or a joint_limits.yaml file) and whether the
+    filter is told them (else it keeps its configuration's)."""
+
+    spec: str
+    tell_filter: bool = True
+
+
+@dataclass(frozen=True)
+class TrialOptions:
+    """How a trial is set up and measured: the random start and obstacle
+    shifts (rad per joint, m), the rate of the true-clearance sub-steps (Hz),
+    the time limit (s; None: the scene's) and whether the trace is kept."""
+
+    start_perturbation: float = 0.05
+    obstacle_perturbation: float = 0.005
+    check_rate: float = 1000.0
+    time_limit: float | None = None
+    keep_trace: bool = True
+
+
 # --------------------------------------------------------------------------- trials
 @dataclass
 class TrialTrace:
@@ -297,12 +337,11 @@ def _true_clearance(robot: Robot, sc: Scene, truth_robot: Robot | None):
 
 
 def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
-              follower: FollowerConfig | None = None, start_perturbation: float = 0.05,
-              obstacle_perturbation: float = 0.005, check_rate: float = 1000.0,
-              time_limit: float | None = None, keep_trace: bool = True,
+              follower: FollowerConfig | None = None, options: TrialOptions | None = None, *,
               truth_robot: Robot | None = None, cloud=None,
               arm_acceleration: np.ndarray | None = None) -> tuple[TrialResult, list]:
-    """One closed-loop trial. ``truth_robot`` (default ``robot``) is the model
+    """One closed-loop trial (``options``: :class:`TrialOptions`, default its
+    defaults). ``truth_robot`` (default ``robot``) is the model
     the true clearance is measured on: the exact meshes when the filter
     uses their hulls, so that "no collision" is about the real shape.
     ``cloud`` (:class:`.cloud.CloudOptions`): the filter sees no primitive
@@ -311,7 +350,8 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
     equal sub-steps of ``q + u·s`` (``q̇ = u`` is constant over the tick), or,
     with ``arm_acceleration`` (rad/s² per joint, robot order), of the lagging
     arm's 1 kHz steps (:class:`~cbf_filter.tools.lagging_arm.LaggingArm`)."""
-    q, sc = trial_world(robot, scene, seed, start_perturbation, obstacle_perturbation)
+    opt = options or TrialOptions()
+    q, sc = trial_world(robot, scene, seed, opt.start_perturbation, opt.obstacle_perturbation)
     waypoints = [scene_joint_order(robot, scene, w) for w in scene.waypoints]
     filt = SafetyFilter(robot, None if cloud is not None else sc, replace(config, seed=int(seed)))
     feed = None
@@ -325,8 +365,8 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
     fol = WaypointFollower(waypoints, robot.velocity, robot.continuous, scene.goal_tolerance,
                            follower, shifter)
     dt = config.dt
-    sub = max(1, int(math.ceil(check_rate * dt)))
-    limit = scene.time_limit if time_limit is None else time_limit
+    sub = max(1, int(math.ceil(opt.check_rate * dt)))
+    limit = scene.time_limit if opt.time_limit is None else opt.time_limit
     max_ticks = int(math.ceil(limit / dt))
     log, min_h, reached_at = _TrialLog(peaks=CommandPeaks(robot.n, dt)), true_h(q, 0.0), None
     arm = LaggingArm(arm_acceleration) if arm_acceleration is not None else None
@@ -349,7 +389,7 @@ def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
         if fol.arrived(q):
             reached_at = max_ticks * dt
     replans = sum(1 for r in fol.replans if np.any(r[1]))
-    return (log.result(seed, min_h, reached_at, keep_trace, replans,
+    return (log.result(seed, min_h, reached_at, opt.keep_trace, replans,
                        feed.stats if feed is not None else None,
                        log.peaks.figures(arm_acceleration) if log.peaks else None), log.tick_ms)
 
@@ -372,9 +412,8 @@ def _cpu_summary(cpu: list) -> dict:
             "tick_cpu_ms_p99": float(np.percentile(cpu, 99))}
 
 
-def bench_world(scene_name: str, config: FilterConfig, urdf: str | None = None,
-                package_paths: Sequence[str] = (), srdf: str | None = None,
-                collision_geometry: str = "hull") -> tuple[Scene, Robot, Robot, float]:
+def bench_world(scene_name: str, config: FilterConfig,
+                robot_spec: BenchRobot = BenchRobot()) -> tuple[Scene, Robot, Robot, float]:
     """What every trial of a benchmark shares: (scene, the filter's robot, the
     robot the true clearance is measured on, load time in s). Also used by
     ``cbf-filter sweep``, so that a sweep's trial is the bench's trial."""
@@ -382,37 +421,47 @@ def bench_world(scene_name: str, config: FilterConfig, urdf: str | None = None,
     if scene.start is None or not scene.waypoints:
         raise ValueError(f"scene '{scene.name}' needs a start and waypoints for the benchmark")
     t_load = time.perf_counter()
-    robot = load_robot_for(scene, urdf, package_paths, srdf, collision_geometry)
+    robot = robot_spec.load(scene)
     SafetyFilter(robot, scene, config)  # what a node does before its first tick
     load_s = time.perf_counter() - t_load
     truth = robot
     if robot.hull_count:
-        truth = load_robot_for(scene, urdf, package_paths, srdf, "mesh")
+        truth = robot_spec.load(scene, "mesh")
         truth.self_pairs = list(robot.self_pairs)  # the same pairs, exact shapes
     return scene, robot, truth, load_s
 
 
-def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int = 0,
-              urdf: str | None = None, package_paths: Sequence[str] = (),
-              follower: FollowerConfig | None = None, progress: bool = True,
-              srdf: str | None = None, collision_geometry: str = "hull", cloud=None,
-              arm_acceleration: str | None = None, tell_filter: bool = True,
-              **trial_kwargs) -> tuple[dict, list[TrialResult]]:
-    """K trials of one scene and method; returns (JSON dict, trial results).
+def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int = 0, *,
+              robot_spec: BenchRobot = BenchRobot(), follower: FollowerConfig | None = None,
+              progress: bool = True, cloud=None, arm: ArmPlant | None = None,
+              options: TrialOptions | None = None) -> tuple[dict, list[TrialResult]]:
+    """K trials of one scene and method.
 
-    ``arm_acceleration``: the plant's acceleration limits (:func:`plant_limits`:
-    one value in rad/s², ``inf``, or a joint_limits.yaml file); with
-    ``tell_filter`` the filter is given the same limits (``acceleration``,
-    ``jerk``), else it keeps ``config``'s (the instant-velocity model when
-    none)."""
-    scene, robot, truth, load_s = bench_world(scene_name, config, urdf, package_paths, srdf,
-                                              collision_geometry)
+    Args:
+        scene_name: a scene name (config/scenes) or file.
+        config: the filter's configuration (its seed is set per trial).
+        trials: K; the seeds are ``seed, seed + 1, ...``.
+        seed: the first trial's seed.
+        robot_spec: the robot (:class:`BenchRobot`).
+        follower: the nominal follower's settings (None: its defaults).
+        progress: show a progress bar.
+        cloud: :class:`.cloud.CloudOptions`: the filter sees only the camera's clouds.
+        arm: the plant's acceleration limits (:class:`ArmPlant`); told to
+            the filter (``acceleration``, ``jerk``) or not (then it keeps
+            ``config``'s: the instant-velocity model when none).
+        options: every trial's :class:`TrialOptions`.
+
+    Returns:
+        (the JSON dict, the trial results).
+    """
+    scene, robot, truth, load_s = bench_world(scene_name, config, robot_spec)
+    arm_acceleration = arm.spec if arm is not None else None
+    tell_filter = arm.tell_filter if arm is not None else True
     plant = plant_limits(arm_acceleration, robot) if arm_acceleration is not None else None
     if plant is not None and tell_filter and plant.limited:
         config = replace(config, acceleration=tuple(plant.acceleration.tolist()),
                          jerk=tuple(plant.jerk.tolist()) if plant.has_jerk else ()).validate()
-    if plant is not None:
-        trial_kwargs["arm_acceleration"] = plant.acceleration if plant.limited else None
+    arm_steps = plant.acceleration if plant is not None and plant.limited else None
     results, all_ticks = [], []
     seeds = [seed + i for i in range(trials)]
     it = seeds
@@ -420,8 +469,8 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
         from tqdm import tqdm
         it = tqdm(seeds, desc=f"{scene.name}/{config.method}", unit="trial", leave=False)
     for s in it:
-        r, tk = run_trial(robot, scene, config, s, follower, truth_robot=truth, cloud=cloud,
-                          **trial_kwargs)
+        r, tk = run_trial(robot, scene, config, s, follower, options, truth_robot=truth,
+                          cloud=cloud, arm_acceleration=arm_steps)
         results.append(r)
         all_ticks.extend(tk)
         if progress:

@@ -30,7 +30,7 @@ from cbf_filter.core.paths import scene_path
 from cbf_filter.core.safety_filter import FilterConfig, obstacle_geometries
 from cbf_filter.core.sampling import BallSampler, reachable_radius
 from cbf_filter.core.scene import load_scene
-from .runner import load_robot_for, run_trial, scene_joint_order
+from .runner import TrialOptions, load_robot_for, run_trial, scene_joint_order
 from .scene_defaults import SCENE_FILTER_DEFAULTS
 
 SAMPLES = (138, 177, 240, 368, 750, 1513)
@@ -139,8 +139,8 @@ def tick_breakdown(samples: int, seed: int = 0, structure: str = "aligned",
 
     SafetyFilter.step = step
     try:
-        res, ticks = run_trial(robot, scene, cfg, seed, start_perturbation=0.0,
-                               obstacle_perturbation=0.0, keep_trace=False)
+        res, ticks = run_trial(robot, scene, cfg, seed,
+                               options=TrialOptions(0.0, 0.0, keep_trace=False))
     finally:
         SafetyFilter.step = orig
     built = np.array(stages.pop("constructed"))

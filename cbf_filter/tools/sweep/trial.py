@@ -17,7 +17,7 @@ import time
 
 from cbf_filter.core.safety_filter import FilterConfig
 
-from ..bench.runner import bench_world, run_trial
+from ..bench.runner import BenchRobot, TrialOptions, bench_world, run_trial
 from .spec import follower_config, key_id
 
 #: worlds loaded by this process: (scene, scene digest, robot options) -> (scene, robot, truth)
@@ -33,9 +33,9 @@ def _world(key: dict, cfg: FilterConfig) -> tuple:
     wkey = (key["scene"], key["scene_sha"], r["urdf"], r["srdf"], tuple(r["package_path"]),
             r["collision_geometry"])
     if wkey not in _WORLDS:
-        scene, robot, truth, _load_s = bench_world(key["scene"], cfg, r["urdf"],
-                                                   r["package_path"], r["srdf"],
-                                                   r["collision_geometry"])
+        spec = BenchRobot(r["urdf"], tuple(r["package_path"]), r["srdf"],
+                          r["collision_geometry"])
+        scene, robot, truth, _load_s = bench_world(key["scene"], cfg, spec)
         _WORLDS[wkey] = (scene, robot, truth)
     return _WORLDS[wkey]
 
@@ -54,11 +54,10 @@ def run_key(key: dict) -> dict:
     cfg = filter_config(key)
     scene, robot, truth = _world(key, cfg)
     tr = key["trial"]
+    options = TrialOptions(tr["start_perturbation"], tr["obstacle_perturbation"],
+                           tr["check_rate"], tr["time_limit"], keep_trace=False)
     res, ticks = run_trial(robot, scene, cfg, key["seed"], follower_config(key["follower"]),
-                           start_perturbation=tr["start_perturbation"],
-                           obstacle_perturbation=tr["obstacle_perturbation"],
-                           check_rate=tr["check_rate"], time_limit=tr["time_limit"],
-                           keep_trace=False, truth_robot=truth)
+                           options, truth_robot=truth)
     return {"id": kid, "key": key, "result": res.to_json(),
             "ticks_ms": [round(t, 3) for t in ticks], "wall_s": time.perf_counter() - t0,
             "cpu_s": time.process_time() - c0,
