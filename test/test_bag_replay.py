@@ -129,7 +129,7 @@ def _stop(proc, timeout=20.0):
 
 @pytest.fixture(scope='module')
 def demo_bag(tmp_path_factory):
-    from cbf_filter.tools.demo import run
+    from cbf_filter.tools.demo import DemoSetup, run
     d = tmp_path_factory.mktemp('demo')
     # No deadline, as in the replay's node below: the two runs then compute
     # every constructed tick whole, and the replay compares like with like. With
@@ -143,8 +143,8 @@ def demo_bag(tmp_path_factory):
     # a replay ticking at other phases does not reproduce; `refilter --check`
     # shows exactness with limits (test_bag_run, test_cloud_bag).
     res = run(SCENE, 'sampled_cbf', duration=12.0, out_dir=d, progress=False,
-              record=str(d / 'run.mcap'), extra_params={'tick_budget': 0.0},
-              acceleration_limits=False)
+              record=str(d / 'run.mcap'),
+              setup=DemoSetup(extra_params={'tick_budget': 0.0}, acceleration_limits=False))
     logs = {n: open(p).read()[-2000:] for n, p in res.logs.items()}
     assert not res.error, (res.error, logs)
     assert res.record == str(d / 'run.mcap')

@@ -225,10 +225,10 @@ ARM_CMD = '/filter_node/filtered_command'  # the demo's trajectory route leaves 
 
 @pytest.fixture(scope='module')
 def live(tmp_path_factory):
-    from cbf_filter.tools.demo import run
+    from cbf_filter.tools.demo import DemoSetup, run
     d = tmp_path_factory.mktemp('live')
     res = run('one_ball', 'sampled_cbf', duration=7.0, out_dir=d, progress=False,
-              record=str(d / 'run.mcap'), param_changes=[(2.5, CHANGE)])
+              record=str(d / 'run.mcap'), setup=DemoSetup(param_changes=[(2.5, CHANGE)]))
     logs = {k: open(p).read()[-2000:] for k, p in res.logs.items()}
     assert not res.error, (res.error, logs)
     assert res.param_results and all(ok for _, ok, _ in res.param_results), res.param_results

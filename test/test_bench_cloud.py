@@ -19,8 +19,8 @@ SMALL = CloudOptions(width=160, height=120)
 def _trial(method: str):
     cfg = FilterConfig(method=method, samples=138)
     scene, robot, truth, _ = bench_world("box_in_path", cfg)
-    return run_trial(robot, scene, cfg, 0, options=TrialOptions(time_limit=2.0), truth_robot=truth,
-                     cloud=SMALL)[0]
+    return run_trial(robot, scene, cfg, 0, options=TrialOptions(time_limit=2.0, cloud=SMALL),
+                     truth_robot=truth)[0]
 
 
 def test_the_cloud_alone_keeps_the_arm_off_a_box_the_nominal_hits():
@@ -67,8 +67,8 @@ def _crossing(speed: float):
     cfg = FilterConfig(method="sampled_cbf", samples=138)
     scene, robot, truth, _ = bench_world("person_crossing", cfg)
     opts = CloudOptions(width=160, height=120, max_obstacle_speed=speed)
-    return run_trial(robot, scene, cfg, 0, options=TrialOptions(time_limit=6.0), truth_robot=truth,
-                     cloud=opts)[0]
+    return run_trial(robot, scene, cfg, 0, options=TrialOptions(time_limit=6.0, cloud=opts),
+                     truth_robot=truth)[0]
 
 
 def test_the_default_obstacle_speed_keeps_the_arm_off_a_person_only_the_camera_sees():

@@ -14,10 +14,10 @@ from test_bag_replay import TICK_INPUT, _figures, _series
 
 @pytest.fixture(scope='module')
 def cloud_bag(tmp_path_factory):
-    from cbf_filter.tools.demo import run
+    from cbf_filter.tools.demo import DemoSetup, run
     d = tmp_path_factory.mktemp('cloud_demo')
     res = run('one_ball', 'sampled_cbf', duration=12.0, out_dir=d, progress=False,
-              record=str(d / 'run.mcap'), obstacles='cloud')
+              record=str(d / 'run.mcap'), setup=DemoSetup(obstacles='cloud'))
     logs = {n: open(p).read()[-2000:] for n, p in res.logs.items()}
     assert not res.error, (res.error, logs)
     assert res.ticks > 300, res

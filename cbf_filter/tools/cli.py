@@ -229,11 +229,12 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
         return int(_load("tools.example2d", "main", cmd)(args) or 0)
     if cmd == "demo":
         run_demo = _load("tools.demo", "run_demo", cmd)
+        setup = _load("tools.demo", "DemoSetup", cmd)(
+            robot_files=RobotFiles.from_args(args), route=args.route, obstacles=args.obstacles,
+            rate_hz=args.rate)
         ret = run_demo(scene=args.scene, method=args.method, duration=args.duration,
-                       record=args.record, out_dir=args.out_dir,
-                       robot_files=RobotFiles.from_args(args), load=args.load,
-                       route=args.route, runs=args.runs, obstacles=args.obstacles,
-                       rate=args.rate)
+                       record=args.record, out_dir=args.out_dir, load=args.load,
+                       runs=args.runs, setup=setup)
         return ret if isinstance(ret, int) else 0
     if cmd == "srdf":
         return int(_load("core.srdf", "main", cmd)(args) or 0)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import threading
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -28,9 +29,26 @@ import numpy as np
 TICK_CONFIGURATIONS = 20
 
 
-def _preprocess_loop(stop, frame_bytes, shape, R, t, urdf, joints, q, rate, counter, ready):
+@dataclass(frozen=True)
+class _Preprocessing:
+    """What the preprocessing worker gets (picklable, for a spawned process):
+    the packed frame and its image shape, the camera pose, the robot's URDF and
+    joints, the arm's configuration and the cloud rate (Hz)."""
+
+    frame_bytes: bytes
+    shape: tuple
+    R: np.ndarray
+    t: np.ndarray
+    urdf: str
+    joints: list
+    q: np.ndarray
+    rate: float
+
+
+def _preprocess_loop(stop, job: _Preprocessing, counter, ready) -> None:
     """30 Hz: parse the packed frame, run the pipeline, build the KD-tree (what the
     first cloud would import is imported before ``ready``)."""
+    frame_bytes, R, t, q, rate = job.frame_bytes, job.R, job.t, job.q, job.rate
     from cbf_filter.core.cloud import import_preprocessing
     from cbf_filter.core.cloud.arm import ArmBodies
     from cbf_filter.core.cloud.clearance import KDTreeClearance
@@ -40,10 +58,10 @@ def _preprocess_loop(stop, frame_bytes, shape, R, t, urdf, joints, q, rate, coun
     from cbf_filter.core.cloud.selffilter import SelfFilter
     from cbf_filter.core.robot import Robot
 
-    arm = ArmBodies(Robot.from_file(urdf, joints=joints))
+    arm = ArmBodies(Robot.from_file(job.urdf, joints=job.joints))
     pipe = CloudPipeline(CloudConfig(), R, t, SelfFilter(arm))
     clearance = KDTreeClearance(arm)
-    h, w = shape
+    h, w = job.shape
     import_preprocessing()
     ready.set()
     period, nxt = 1.0 / rate, time.perf_counter()
@@ -84,7 +102,8 @@ def offload_bench(arm, scene, frame, cam, q, seconds: float) -> dict:
                                for o in scene.obstacles])
     Q = q + np.random.default_rng(2).normal(0.0, 0.1, (TICK_CONFIGURATIONS, len(q)))
     data, _, _ = pack_xyz(frame.xyz)
-    args = (data, frame.label.shape, cam.R, cam.t, robot.source, robot.joint_names, q, 30.0)
+    job = _Preprocessing(data, frame.label.shape, cam.R, cam.t, robot.source, robot.joint_names,
+                         q, 30.0)
     out = {"alone": _ticks(dm, Q, seconds)}
     for name in ("thread", "process"):
         ctx = mp.get_context("spawn")
@@ -92,8 +111,8 @@ def offload_bench(arm, scene, frame, cam, q, seconds: float) -> dict:
             (ctx.Event(), ctx.Event())
         counter = ctx.Value("i", 0)
         target = _preprocess_loop
-        worker = threading.Thread(target=target, args=(stop, *args, counter, ready), daemon=True) \
-            if name == "thread" else ctx.Process(target=target, args=(stop, *args, counter, ready),
+        worker = threading.Thread(target=target, args=(stop, job, counter, ready), daemon=True) \
+            if name == "thread" else ctx.Process(target=target, args=(stop, job, counter, ready),
                                                  daemon=True)
         worker.start()
         ready.wait(60.0)

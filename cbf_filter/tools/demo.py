@@ -30,7 +30,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -81,6 +81,32 @@ def cloud_setup(spath: Path, out: Path, robot_params: dict) -> tuple[Path, dict,
            'camera_target': c['target'], 'width': c['width'], 'height': c['height'],
            'rate_hz': c['rate_hz']}
     return blind, filt, cam
+
+
+@dataclass
+class DemoSetup:
+    """How the demo's nodes are started (every field optional).
+
+    ``robot_files``: the robot of all the nodes (default: the scene's, else
+    the Gen3). ``route``: how the filtered command reaches the arm
+    (:data:`ROUTES`). ``obstacles``: ``scene`` (the filter's scene file has
+    them) or ``cloud`` (only a mock_camera's cloud of them: :func:`cloud_setup`).
+    ``rate_hz``: the filter's and the arm's rate (default: the parameter
+    file's, 100 Hz). ``acceleration_limits`` False: every node without the
+    params file's acceleration limits (an arm that changes its velocity at
+    once). ``extra_params``/``follower_params``: more filter_node /
+    waypoint_follower parameters. ``param_changes``: ``[(seconds after the
+    loop started, {name: value}), ...]`` set on filter_node at run time (its
+    set_parameters service), as ``ros2 param set`` would."""
+
+    robot_files: RobotFiles | None = None
+    route: str = 'trajectory'
+    obstacles: str = 'scene'
+    rate_hz: float | None = None
+    acceleration_limits: bool = True
+    extra_params: dict | None = None
+    follower_params: dict | None = None
+    param_changes: list | None = None
 
 
 @dataclass
@@ -276,23 +302,24 @@ def _measure(res: DemoResult, mon: Monitor, t0: float, out: Path, name: str) -> 
 
 def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60.0,
         out_dir: str | os.PathLike = 'out', progress: bool = True,
-        extra_params: dict | None = None, follower_params: dict | None = None,
-        record: str | None = None, param_changes: list | None = None,
-        robot_files: RobotFiles | None = None, route: str = 'trajectory',
-        obstacles: str = 'scene', rate_hz: float | None = None,
-        acceleration_limits: bool = True) -> DemoResult:
+        record: str | None = None, setup: DemoSetup | None = None) -> DemoResult:
     """Run the loop once and measure it (no printing except the progress line).
 
-    ``param_changes``: ``[(seconds after the loop started, {name: value}), ...]``
-    set on filter_node at run time (its set_parameters service), as ``ros2
-    param set`` would; the outcome of each is in ``param_results``.
-    ``robot_files``: the robot of all the nodes (default: the scene's, else the Gen3).
-    ``route``: how the filtered command reaches the arm (:data:`ROUTES`).
-    ``obstacles``: ``scene`` (the filter's scene file has them) or ``cloud``
-    (only a mock_camera's cloud of them: :func:`cloud_setup`). ``rate_hz``: the
-    filter's and the arm's rate (default: the parameter file's, 100 Hz).
-    ``acceleration_limits`` False: every node without the params file's
-    acceleration limits (an arm that changes its velocity at once)."""
+    Args:
+        scene: the scene name or file.
+        method: filter_node's ``method``.
+        duration: s of loop at most (it stops at the goal).
+        out_dir: where the logs and the plot go.
+        progress: print a progress line.
+        record: record a bag there (None: none).
+        setup: how the nodes are started (:class:`DemoSetup`; default its defaults).
+
+    Returns:
+        The :class:`DemoResult`; the outcome of each run-time parameter
+        change is in ``param_results``.
+    """
+    setup = setup or DemoSetup()
+    route, obstacles, rate_hz = setup.route, setup.obstacles, setup.rate_hz
     from cbf_filter.core.distance import DistanceModel
     from cbf_filter.core.paths import scene_path
     from cbf_filter.core.safety_filter import obstacle_geometries
@@ -303,20 +330,20 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     out = Path(out_dir)
     (out / 'logs').mkdir(parents=True, exist_ok=True)
     sc = load_scene(spath)
-    robot_files = robot_files or RobotFiles()
+    robot_files = setup.robot_files or RobotFiles()
     # The true clearance is measured on the exact meshes (the filter checks hulls).
     robot = robot_files.load(sc, collision_geometry='mesh')
     rp = {**robot_files.node_params(robot), **limits_params(robot)}  # the same robot everywhere
-    if not acceleration_limits:
+    if not setup.acceleration_limits:
         rp['joint_limits_file'] = '""'
     dist = DistanceModel(robot, obstacle_geometries(sc, 0.0))
     domain, env = _demo_env()
     # The scene's filter settings, as the bench runs it (window: margin 1.5 mm: its 4.2 mm
     # free per side holds margin + the lag margin of an arm at the Gen3's 8.6 rad/s², 1.65 mm).
     from cbf_filter.tools.bench import SCENE_FILTER_DEFAULTS
-    extra_params = {**SCENE_FILTER_DEFAULTS.get(sc.name, {}), **(extra_params or {})}
-    cmds = _commands(spath, out, rp, method, route, obstacles, extra_params, follower_params,
-                     rate_hz)
+    extra_params = {**SCENE_FILTER_DEFAULTS.get(sc.name, {}), **(setup.extra_params or {})}
+    cmds = _commands(spath, out, rp, method, route, obstacles, extra_params,
+                     setup.follower_params, rate_hz)
     procs = _Processes(cmds, env, out)
     res.logs = {n: str(out / 'logs' / f'{n}.log') for n in cmds}
     mon = Monitor(domain, robot, dist)
@@ -330,7 +357,7 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
         if 'mock_camera' in cmds:
             procs.start('mock_camera')
         procs.start('filter_node')
-        params = ParamChanges(mon.node, param_changes)
+        params = ParamChanges(mon.node, setup.param_changes)
         t_ref, t_start, res.error = spin_loop(mon, procs, params, 'mock_camera' in cmds,
                                           duration, progress)
         res.param_results = params.results(mon.executor)
@@ -406,13 +433,16 @@ def summary(r: DemoResult) -> str:
 
 def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
              duration: float = 60.0, record: str | None = None, out_dir: str = 'out',
-             robot_files: RobotFiles | None = None, load: int = 0, route: str = 'trajectory',
-             runs: int = 1, obstacles: str = 'scene', rate: float | None = None) -> int:
+             load: int = 0, runs: int = 1, setup: DemoSetup | None = None) -> int:
     """Run the demo ``runs`` times with ``load`` busy processes beside it and
     print each summary (and, for several runs, the tally). ``args`` may be an
-    argparse namespace with the same names. Exit code: 0 every run reached
+    argparse namespace with the same names (and ``route``, ``obstacles``,
+    ``rate``, the robot options for ``setup``). Exit code: 0 every run reached
     the goal without collision, 1 a goal missed or a collision, 2 a run failed."""
     from cbf_filter.tools.load import busy_load
+    setup = setup or DemoSetup()
+    robot_files, route, obstacles, rate = setup.robot_files, setup.route, setup.obstacles, \
+        setup.rate_hz
     if args is not None:
         scene = getattr(args, 'scene', scene) or scene
         method = getattr(args, 'method', method) or method
@@ -428,6 +458,8 @@ def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
     # None from the CLI means "the default".
     scene, method = scene or 'window', method or 'sampled_cbf'
     duration, out_dir = duration or 60.0, out_dir or 'out'
+    setup = replace(setup, robot_files=robot_files, route=route, obstacles=obstacles,
+                    rate_hz=rate)
     results = []
     with busy_load(load):
         for k in range(runs):
@@ -436,8 +468,7 @@ def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
             try:
                 r = run(scene, method, float(duration), Path(out_dir) / (f'run{k}' if runs > 1
                                                                          else ''),
-                        progress=True, record=bag, robot_files=robot_files, route=route,
-                        obstacles=obstacles, rate_hz=rate)
+                        progress=True, record=bag, setup=setup)
             except Exception as exc:  # a summary line beats a trace for a demo
                 print(f'demo failed: {type(exc).__name__}: {exc}', file=sys.stderr)
                 return 2

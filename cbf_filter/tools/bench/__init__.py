@@ -217,11 +217,11 @@ def run_one(args, scene: str, method: str, progress: bool, single: bool = True,
         robot = BenchRobot(args.urdf, tuple(args.package_path), args.srdf,
                            args.collision_geometry)
         options = TrialOptions(args.start_perturbation, args.obstacle_perturbation,
-                               time_limit=args.time_limit)
+                               time_limit=args.time_limit,
+                               cloud=_cloud_options(args) if obstacles == "cloud" else None)
         out, results = run_bench(scene, cfg, args.trials, args.seed, robot_spec=robot,
                                  follower=FollowerConfig(replan=ReplanConfig(enabled=args.replan)),
                                  progress=progress,
-                                 cloud=_cloud_options(args) if obstacles == "cloud" else None,
                                  arm=ArmPlant(arm, args.filter_limits == "same")
                                  if arm is not None else None, options=options)
     except (ValueError, OSError) as exc:

@@ -38,7 +38,7 @@ from ...core.scene import load_scene
 from . import SCENE_FILTER_DEFAULTS
 from .cloud import CloudOptions
 from .paired import export_core, load_average, paired_parser
-from .runner import robot_files, run_bench
+from .runner import TrialOptions, robot_files, run_bench
 
 
 def record(scene: str, kw: dict, seed: int, cloud: bool) -> list[tuple]:
@@ -63,7 +63,7 @@ def record(scene: str, kw: dict, seed: int, cloud: bool) -> list[tuple]:
     SafetyFilter.step, SafetyFilter.set_cloud, CloudMonitor.snapshot_of = step_rec, set_rec, snap_rec
     try:
         run_bench(scene, FilterConfig(**kw).validate(), 1, seed, progress=False,
-                  cloud=CloudOptions() if cloud else None)
+                  options=TrialOptions(cloud=CloudOptions() if cloud else None))
     finally:
         SafetyFilter.step, SafetyFilter.set_cloud, CloudMonitor.snapshot_of = step, set_cloud, snapshot_of
     ticks, pending = [], None

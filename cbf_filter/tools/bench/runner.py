@@ -35,7 +35,7 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -146,13 +146,16 @@ class ArmPlant:
 class TrialOptions:
     """How a trial is set up and measured: the random start and obstacle
     shifts (rad per joint, m), the rate of the true-clearance sub-steps (Hz),
-    the time limit (s; None: the scene's) and whether the trace is kept."""
+    the time limit (s; None: the scene's), whether the trace is kept, and
+    ``cloud`` (:class:`.cloud.CloudOptions`): the filter sees no primitive
+    obstacle, only the simulated camera's clouds (None: the scene's shapes)."""
 
     start_perturbation: float = 0.05
     obstacle_perturbation: float = 0.005
     check_rate: float = 1000.0
     time_limit: float | None = None
     keep_trace: bool = True
+    cloud: Any = None
 
 
 # --------------------------------------------------------------------------- trials
@@ -338,19 +341,20 @@ def _true_clearance(robot: Robot, sc: Scene, truth_robot: Robot | None):
 
 def run_trial(robot: Robot, scene: Scene, config: FilterConfig, seed: int,
               follower: FollowerConfig | None = None, options: TrialOptions | None = None, *,
-              truth_robot: Robot | None = None, cloud=None,
+              truth_robot: Robot | None = None,
               arm_acceleration: np.ndarray | None = None) -> tuple[TrialResult, list]:
     """One closed-loop trial (``options``: :class:`TrialOptions`, default its
     defaults). ``truth_robot`` (default ``robot``) is the model
     the true clearance is measured on: the exact meshes when the filter
     uses their hulls, so that "no collision" is about the real shape.
-    ``cloud`` (:class:`.cloud.CloudOptions`): the filter sees no primitive
-    obstacle, only the simulated camera's clouds (passthrough needs none).
+    With ``options.cloud`` the filter sees only the simulated camera's clouds
+    (passthrough needs none).
     The true clearance of a tick is the minimum over ``ceil(check_rate·dt)``
     equal sub-steps of ``q + u·s`` (``q̇ = u`` is constant over the tick), or,
     with ``arm_acceleration`` (rad/s² per joint, robot order), of the lagging
     arm's 1 kHz steps (:class:`~cbf_filter.tools.lagging_arm.LaggingArm`)."""
     opt = options or TrialOptions()
+    cloud = opt.cloud
     q, sc = trial_world(robot, scene, seed, opt.start_perturbation, opt.obstacle_perturbation)
     waypoints = [scene_joint_order(robot, scene, w) for w in scene.waypoints]
     filt = SafetyFilter(robot, None if cloud is not None else sc, replace(config, seed=int(seed)))
@@ -433,7 +437,7 @@ def bench_world(scene_name: str, config: FilterConfig,
 
 def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int = 0, *,
               robot_spec: BenchRobot = BenchRobot(), follower: FollowerConfig | None = None,
-              progress: bool = True, cloud=None, arm: ArmPlant | None = None,
+              progress: bool = True, arm: ArmPlant | None = None,
               options: TrialOptions | None = None) -> tuple[dict, list[TrialResult]]:
     """K trials of one scene and method.
 
@@ -445,11 +449,11 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
         robot_spec: the robot (:class:`BenchRobot`).
         follower: the nominal follower's settings (None: its defaults).
         progress: show a progress bar.
-        cloud: :class:`.cloud.CloudOptions`: the filter sees only the camera's clouds.
         arm: the plant's acceleration limits (:class:`ArmPlant`); told to
             the filter (``acceleration``, ``jerk``) or not (then it keeps
             ``config``'s: the instant-velocity model when none).
-        options: every trial's :class:`TrialOptions`.
+        options: every trial's :class:`TrialOptions` (``cloud``: the filter
+            sees only the camera's clouds).
 
     Returns:
         (the JSON dict, the trial results).
@@ -470,7 +474,7 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
         it = tqdm(seeds, desc=f"{scene.name}/{config.method}", unit="trial", leave=False)
     for s in it:
         r, tk = run_trial(robot, scene, config, s, follower, options, truth_robot=truth,
-                          cloud=cloud, arm_acceleration=arm_steps)
+                          arm_acceleration=arm_steps)
         results.append(r)
         all_ticks.extend(tk)
         if progress:
@@ -499,6 +503,7 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
         out["arm_acceleration"] = {"spec": str(arm_acceleration), "source": plant.source,
                                    "acceleration": plant.acceleration.tolist(),
                                    "jerk": plant.jerk.tolist(), "filter_told": bool(tell_filter)}
+    cloud = options.cloud if options is not None else None
     if cloud is not None:  # (a primitives run's JSON stays what it was)
         from .cloud import stats_json
         out["obstacles"] = "cloud"

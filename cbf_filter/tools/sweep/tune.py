@@ -269,7 +269,7 @@ def check_closed_loop(sweep, params_path: Path, duration: float | None = None) -
     processes) on each scene of the sweep with the filter parameters of
     ``params_path``; print and append to the evidence whether it reached the
     goal without collision. 0 when every scene did, else 1."""
-    from cbf_filter.tools.demo import run
+    from cbf_filter.tools.demo import DemoSetup, run
 
     params = yaml.safe_load(params_path.read_text())["/**"]["ros__parameters"]
     robot_keys = ("urdf_path", "srdf_path", "joints", "collision_geometry")
@@ -282,7 +282,7 @@ def check_closed_loop(sweep, params_path: Path, duration: float | None = None) -
     for sc in sweep.scenes:
         limit = duration or load_scene(scene_path(sc)).time_limit or 60.0
         r = run(sc, params["method"], float(limit), params_path.parent / f"{params_path.stem}_check",
-                progress=False, extra_params=extra)
+                progress=False, setup=DemoSetup(extra_params=extra))
         good = r.goal_reached and not r.collided and not r.error
         ok &= good
         lines.append(f"| {Path(sc).stem} | {'yes' if r.goal_reached else 'no'} | "
