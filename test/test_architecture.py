@@ -411,3 +411,41 @@ def test_the_circle_check_sees_one(tmp_path):
     (pkg / "core" / "d.py").write_text("from . import c\nD = 1\n")
     graph = import_graph(pkg)
     assert circles(graph) == [["cbf_filter.core.a", "cbf_filter.core.b", "cbf_filter.core.c"]]
+
+
+# ------------------------------------------------------------------ narrow interfaces
+#: A function taking this many parameters (self/cls not counted) wants an
+#: option object: a dataclass of the parameters that belong together.
+MAX_PARAMETERS = 10
+
+
+def wide_functions(root: Path = PKG, limit: int = MAX_PARAMETERS) -> list[str]:
+    """``path:line name (n)`` of every function (methods and nested functions
+    too) with ``limit`` or more named parameters, keyword-only ones included
+    (``*args``/``**kwargs`` not counted)."""
+    wide = []
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            a = node.args
+            names = [x.arg for x in a.posonlyargs + a.args + a.kwonlyargs]
+            if names[:1] in (["self"], ["cls"]):
+                names = names[1:]
+            if len(names) >= limit:
+                wide.append(f"{path.relative_to(root.parent)}:{node.lineno} {node.name} "
+                            f"({len(names)})")
+    return wide
+
+
+def test_no_function_takes_ten_parameters():
+    assert wide_functions() == []
+
+
+def test_the_width_check_sees_one(tmp_path):
+    pkg = tmp_path / "cbf_filter"
+    pkg.mkdir()
+    (pkg / "a.py").write_text(
+        "def narrow(a, b, *, c=1):\n    pass\n"
+        "class A:\n    def wide(self, a, b, c, d, e, f, g, h, i, *, j=0):\n        pass\n")
+    assert wide_functions(pkg) == ["cbf_filter/a.py:4 wide (10)"]
