@@ -1,6 +1,9 @@
 """Helpers for the bag tests: read the topic table that ``cbf-filter record``,
-``replay`` and ``bag-info`` print; the one-ball scene of the offline bags."""
+``replay`` and ``bag-info`` print and the figures ``refilter`` prints; read a
+bag's messages with mcap-ros2-support's reader; the one-ball scene of the
+offline bags."""
 import re
+import warnings
 
 _ROW = re.compile(r'^\s+(/\S+)\s+(\(not published\)|\S+)\s+(\d+)(?:\s+\S+ Hz)?\s*$')
 
@@ -13,6 +16,26 @@ def topic_counts(stdout: str) -> dict[str, int]:
         if m:
             out[m.group(1)] = int(m.group(3))
     return out
+
+
+def refilter_figures(stdout: str) -> dict:
+    """What ``refilter`` printed: ticks compared, max and mean |diff|, ticks
+    beyond the tolerance, and what was not compared (None when not printed)."""
+    m = re.search(r'not compared: (.*)', stdout)
+    return {'compared': int(re.search(r'ticks compared:\s+(\d+)', stdout).group(1)),
+            'max': float(re.search(r'max \|diff\|:\s+(\S+) rad/s', stdout).group(1)),
+            'mean': float(re.search(r'mean \|diff\|:\s+(\S+) rad/s', stdout).group(1)),
+            'beyond': int(re.search(r'beyond tolerance: (\d+) of', stdout).group(1)),
+            'uncompared': m.group(1) if m else None}
+
+
+def read_ros2_messages(path, topics=None):
+    """mcap-ros2-support's own reader (0.6 flags its module as deprecated in
+    favour of make_reader + DecoderFactory, the same decoder)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', DeprecationWarning)
+        from mcap_ros2.reader import read_ros2_messages as read
+    return read(str(path), topics=topics)
 
 
 JOINTS = [f'joint_{i}' for i in range(1, 8)]

@@ -1,11 +1,13 @@
-"""Helpers shared by the node tests (test_nodes.py, test_faults.py): a node
+"""Helpers shared by the node tests (test_nodes.py, test_faults.py, ...): a node
 started as its own process with its output in a log file, stopped with
-SIGINT like ``ros2 run`` on Ctrl-C, a probe node, a params file as rcl reads
-it (:func:`rcl_params`), and RViz sphere markers."""
+SIGINT like ``ros2 run`` on Ctrl-C, a probe node, the loop that drives a
+filter's inputs while spinning it (:class:`InputLoop`), a params file as rcl
+reads it (:func:`rcl_params`), and RViz sphere markers."""
 import os
 import signal
 import subprocess
 import sys
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -15,6 +17,58 @@ from visualization_msgs.msg import Marker
 GEN3 = 'package://cbf_filter/urdf/gen3.urdf'
 BOOT = 60.0  # s: a node's first output on a loaded machine (cold imports), not a timing claim
 EVENTUALLY = 10.0  # s: a running node's reaction to an input, on a loaded machine (not a timing claim)
+
+
+class InputLoop:
+    """Spins a test node's executor while publishing the inputs it drives every
+    10 ms (:meth:`send`, the subclass's; nothing while ``publishing`` is
+    False), the way the node tests watch a filter react."""
+
+    PERIOD = 0.01  # s between two sends (100 Hz, the filter's default rate)
+
+    def __init__(self, node, executor) -> None:
+        self.node, self.ex = node, executor
+        self.publishing, self._next = True, 0.0
+        self.params = None  # a SetParameters client, for set_params
+
+    def send(self) -> None:
+        """Publish the inputs once."""
+        raise NotImplementedError
+
+    def _publish(self) -> None:
+        now = time.monotonic()
+        if not self.publishing or now < self._next:
+            return
+        self._next = now + self.PERIOD
+        self.send()
+
+    def spin(self, seconds: float) -> None:
+        """Spin (and publish) for ``seconds``."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self._publish()
+            self.ex.spin_once(timeout_sec=0.002)
+
+    def wait(self, pred, timeout: float) -> bool:
+        """Spin (and publish) until ``pred()`` holds; False after ``timeout`` s."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            self._publish()
+            self.ex.spin_once(timeout_sec=0.002)
+            if pred():
+                return True
+        return False
+
+    def set_params(self, **values) -> list:
+        """Set parameters through ``self.params`` (spinning meanwhile); their results."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        assert self.params.wait_for_service(timeout_sec=5.0)
+        req = SetParameters.Request(parameters=[
+            Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        fut = self.params.call_async(req)
+        assert self.wait(fut.done, 5.0), 'set_parameters timed out'
+        return fut.result().results
 
 
 def gen3_overrides() -> list:

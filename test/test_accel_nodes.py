@@ -13,7 +13,6 @@
 Every wait is bounded; no assertion is on how long something took.
 """
 import signal
-import time
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +28,7 @@ from cbf_filter.core.limits import AccelerationLimits
 from cbf_filter.nodes.command_msgs import (braking_trajectory, command_expiry, trajectory_arrays,
                                            velocity_command)
 from cbf_filter.nodes.filter_params import NO_LIMITS_WARNING
-from rosproc import BOOT, probe_node, start_node, stop_node
+from rosproc import BOOT, InputLoop, probe_node, start_node, stop_node
 from test_command_routes import _spin_until, _stamp
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -195,12 +194,12 @@ LEAD = 0.03
 AGES = ('-p', 'max_state_age:=0.25', '-p', 'command_timeout:=0.5')
 
 
-class KillLoop:
+class KillLoop(InputLoop):
     """mock_arm (limited, a 100 Hz controller) <- a route <- filter_node under
     ``ns``; the test publishes the nominal at 100 Hz and watches the arm."""
 
     def __init__(self, ros_, tmp_path, route: str) -> None:
-        self.node, self.ex = ros_
+        super().__init__(*ros_)
         ns = self.ns = f'/kill{route[0]}'
         self.states, self.cmds, self.trajs, self.execution = [], [], [], []
         self.node.create_subscription(Float64MultiArray,  # what the watchdog forwarded
@@ -226,19 +225,9 @@ class KillLoop:
             tmp_path, 'filter_node', '-r', f'__ns:={ns}', '-p', f'command_out_type:={route}',
             '-p', f'command_validity:={T}', *LIMITS, *AGES, '-r',
             f'{ns}/filter_node/filtered_trajectory:={ns}/jtc')
-        self.publishing, self._next = True, 0.0
 
-    def spin(self, pred, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            now = time.monotonic()
-            if self.publishing and now >= self._next:
-                self._next = now + 0.01
-                self.pub.publish(Float64MultiArray(data=U.tolist()))
-            self.ex.spin_once(timeout_sec=0.002)
-            if pred():
-                return True
-        return False
+    def send(self) -> None:
+        self.pub.publish(Float64MultiArray(data=U.tolist()))
 
     def stop(self) -> None:
         for p in self.procs.values():
@@ -247,7 +236,7 @@ class KillLoop:
     def counts(self) -> dict:
         """The arm's newest ~/execution counts (after a new one arrived)."""
         k = len(self.execution)
-        assert self.spin(lambda: len(self.execution) > k, 5.0)
+        assert self.wait(lambda: len(self.execution) > k, 5.0)
         return self.execution[-1]
 
     def q_at(self, t_ns: int) -> np.ndarray:
@@ -267,14 +256,14 @@ def test_after_sigkill_the_arm_brakes_along_the_profile_within_the_verified_trav
     loop = KillLoop(ros, tmp_path, route)
     lim = AccelerationLimits(np.full(7, A), np.full(7, np.inf), 'test')
     try:
-        assert loop.spin(lambda: loop.states and np.allclose(loop.states[-1].velocity, U,
+        assert loop.wait(lambda: loop.states and np.allclose(loop.states[-1].velocity, U,
                                                              atol=1e-9), 2 * BOOT), \
             '\n'.join(p.log.read_text()[-1500:] for p in loop.procs.values())
         loop.procs['filter'].send_signal(signal.SIGKILL)
         loop.procs['filter'].wait(10)
         loop.publishing = False
         k = len(loop.states)
-        assert loop.spin(lambda: len(loop.states) > k + 5 and all(  # at rest, and stays
+        assert loop.wait(lambda: len(loop.states) > k + 5 and all(  # at rest, and stays
             not np.any(s.velocity) for s in loop.states[-5:]), 10.0), loop.states[-1]
         # the last command and when it started
         if route == 'trajectory':
@@ -332,12 +321,12 @@ def test_when_the_nominal_goes_stale_the_filter_brakes_at_the_limits_on_the_traj
     mock's peak commanded acceleration), the executed one too."""
     loop = KillLoop(ros, tmp_path, 'trajectory')
     try:
-        assert loop.spin(lambda: loop.states and np.allclose(loop.states[-1].velocity, U,
+        assert loop.wait(lambda: loop.states and np.allclose(loop.states[-1].velocity, U,
                                                              atol=1e-9), 2 * BOOT), \
             '\n'.join(p.log.read_text()[-1500:] for p in loop.procs.values())
         loop.publishing = False
         k = len(loop.states)
-        assert loop.spin(lambda: len(loop.states) > k + 5 and all(
+        assert loop.wait(lambda: len(loop.states) > k + 5 and all(
             not np.any(s.velocity) for s in loop.states[-5:]), 10.0), loop.states[-1]
         speed = np.array([np.abs(s.velocity) for s in loop.states[k:]])
         top = int(np.argmax(speed.sum(axis=1)))

@@ -19,22 +19,12 @@ import numpy as np
 import pytest
 import yaml
 
-from bagtable import BALL_SCENE, topic_counts
+from bagtable import BALL_SCENE, read_ros2_messages, topic_counts
 from cbf_filter.tools import bag as bagmod
 
 # The recorder and replay tests start rclpy processes (child code below).
 pytestmark = pytest.mark.ros
 
-
-
-def read_ros2_messages(path, topics=None):
-    """mcap-ros2-support's own reader (0.6 flags its module as deprecated in
-    favour of make_reader + DecoderFactory, the same decoder)."""
-    import warnings
-    with warnings.catch_warnings():
-        warnings.simplefilter('ignore', DeprecationWarning)
-        from mcap_ros2.reader import read_ros2_messages as read
-    return read(path, topics=topics)
 
 N_MSGS = 150  # per topic, 50 Hz -> 3 s
 JOINTS = [f'joint_{i}' for i in range(1, 8)]

@@ -44,17 +44,15 @@ What a live run can and cannot reproduce
   offline refiltered streams (``--out``) of both show kappa's own effect.
 """
 import os
-import re
 import signal
 import subprocess
 import sys
 import time
-import warnings
 
 import numpy as np
 import pytest
 
-from bagtable import topic_counts
+from bagtable import read_ros2_messages, refilter_figures, topic_counts
 from cbf_filter.tools import bag as bagmod
 
 # The whole module runs `alone` (after the two workers, in one process): the
@@ -83,15 +81,6 @@ PARAM_EVENTS = '/parameter_events'
 DEMO_NODES = ('/mock_arm', '/filter_node', '/waypoint_follower', '/demo_monitor', '/cbf_filter_')
 TICK = 0.01  # s, rate_hz 100 in config/gen3_filter.yaml
 HELD = 4  # status codes >= 4: stale, invalid (zero, not filtered) and deadline (decided by the clock)
-
-
-def read_ros2_messages(path, topics=None):
-    """mcap-ros2-support's own reader (deprecated in 0.6 in favour of
-    make_reader + DecoderFactory, the same decoder)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter('ignore', DeprecationWarning)
-        from mcap_ros2.reader import read_ros2_messages as read
-    return read(str(path), topics=topics)
 
 
 def _series(path, topic):
@@ -313,15 +302,6 @@ def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
 
 
 # ------------------------------------------------------------- 3. refilter
-def _figures(stdout):
-    f = {}
-    f['compared'] = int(re.search(r'ticks compared:\s+(\d+)', stdout).group(1))
-    f['max'] = float(re.search(r'max \|diff\|:\s+(\S+) rad/s', stdout).group(1))
-    f['mean'] = float(re.search(r'mean \|diff\|:\s+(\S+) rad/s', stdout).group(1))
-    f['beyond'] = int(re.search(r'beyond tolerance: (\d+) of', stdout).group(1))
-    return f
-
-
 def test_refilter_live_bag(demo_bag, tmp_path, capsys):
     """No option: robot, scene, parameters and topics from the bag, and every
     tick re-run exactly; another kappa differs (module docstring)."""
@@ -331,10 +311,10 @@ def test_refilter_live_bag(demo_bag, tmp_path, capsys):
     assert bagmod.main('refilter', [str(path), '--check', '--tolerance', '1e-9',
                                     '--out', str(same)]) == 0
     out = capsys.readouterr().out
-    f_same = _figures(out)
+    f_same = refilter_figures(out)
     assert bagmod.main('refilter', [str(path), '--kappa', '10', '--check',
                                     '--out', str(other)]) == 1
-    f_other = _figures(capsys.readouterr().out)
+    f_other = refilter_figures(capsys.readouterr().out)
     print(f'refilter same parameters: {f_same}; kappa 10: {f_other}')
 
     from cbf_filter.core import runinfo

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 import yaml
 
-from bagtable import BALL_SCENE, JOINTS
+from bagtable import BALL_SCENE, JOINTS, refilter_figures
 from cbf_filter.tools import bag as bagmod
 from cbf_filter.core import runinfo
 
@@ -38,15 +38,6 @@ CHANGE_TICK = 60      # ... and kappa 100 -> 40 before this one
 HELD = range(100, 104)
 DEADLINE = (20, 21, 75, 120)  # the node ran out of time (state deadline): replayed as such
 TOL = 1e-9
-
-
-def _figures(stdout):
-    f = {'compared': int(re.search(r'ticks compared:\s+(\d+)', stdout).group(1)),
-         'max': float(re.search(r'max \|diff\|:\s+(\S+) rad/s', stdout).group(1)),
-         'beyond': int(re.search(r'beyond tolerance: (\d+) of', stdout).group(1))}
-    m = re.search(r'not compared: (.*)', stdout)
-    f['uncompared'] = m.group(1) if m else None
-    return f
 
 
 def _tick_msg(values, n):
@@ -156,7 +147,7 @@ def test_synthetic_refilter_without_options_is_exact(synthetic, tmp_path, capsys
     assert bagmod.main('refilter', [str(path), '--check', '--tolerance', str(TOL),
                                     '--out', str(out)]) == 0
     cap = capsys.readouterr()
-    f = _figures(cap.out)
+    f = refilter_figures(cap.out)
     assert f['compared'] == TICKS and f['max'] == 0.0 and f['beyond'] == 0, cap.out
     assert f['uncompared'] == 'none', cap.out
     assert 'from the bag\'s topic /filter_node/run_info' in cap.out
@@ -180,11 +171,11 @@ def test_synthetic_changes_are_needed(synthetic, capsys):
     path, _ = synthetic
     # Overriding kappa with the start value undoes the mid-run change.
     assert bagmod.main('refilter', [str(path), '--check', '--kappa', '100']) == 1
-    assert _figures(capsys.readouterr().out)['beyond'] > 0
+    assert refilter_figures(capsys.readouterr().out)['beyond'] > 0
     # Without the markers the second ball is never there.
     assert bagmod.main('refilter', [str(path), '--check', '--obstacles-topic', '/none']) == 1
     cap = capsys.readouterr()
-    assert _figures(cap.out)['beyond'] > 0
+    assert refilter_figures(cap.out)['beyond'] > 0
     assert re.search(r'\d+ ticks name an obstacle set version that the recorded markers on '
                      r'/none do not reach', cap.err), cap.err
     # Without the tick records (old bags): the options, the log-time pairing,
@@ -262,7 +253,7 @@ def test_live_refilter_without_options_is_exact(live, capsys):
 
     assert bagmod.main('refilter', [str(live), '--check', '--tolerance', str(TOL)]) == 0
     out = capsys.readouterr().out
-    f = _figures(out)
+    f = refilter_figures(out)
     assert f['compared'] == len(recs) and f['max'] <= TOL and f['beyond'] == 0, out
     # Every tick of the node is compared, or the reason is stated.
     last = int(max(r['tick'] for r in recs))
@@ -277,7 +268,7 @@ def test_live_refilter_without_options_is_exact(live, capsys):
     assert re.search(r"q_used\) equals the node's on (\d+) of the \1 ticks", out), out
     # Changed parameters: the difference per tick, as before.
     assert bagmod.main('refilter', [str(live), '--check', '--set', 'velocity_scale=0.5']) == 1
-    assert _figures(capsys.readouterr().out)['beyond'] > 0
+    assert refilter_figures(capsys.readouterr().out)['beyond'] > 0
 
 
 def _spec_records(path):

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from cbf_filter.tools import bag as bagmod
-from test_bag_replay import TICK_INPUT, _figures, _series
+from bagtable import refilter_figures
+from test_bag_replay import TICK_INPUT, _series
 
 
 @pytest.fixture(scope='module')
@@ -42,13 +43,13 @@ def test_refilter_is_exact_with_the_clouds_and_differs_without(cloud_bag, capsys
     assert used.mean() > 0.5, used.mean()
     assert bagmod.main('refilter', [str(path), '--check', '--tolerance', '1e-9']) == 0
     out = capsys.readouterr().out
-    same = _figures(out)
+    same = refilter_figures(out)
     assert same['max'] <= 1e-9 and same['beyond'] == 0, out
     assert 'clouds named by the tick records, read from /points' in out, out
     # The same replay with the clouds withheld: ticks come out otherwise.
     from cbf_filter.tools.bag import refilter_cloud
     monkeypatch.setattr(refilter_cloud.CloudReplay, 'apply', lambda self, filt, r: True)
     assert bagmod.main('refilter', [str(path), '--check', '--tolerance', '1e-9']) == 1
-    blind = _figures(capsys.readouterr().out)
+    blind = refilter_figures(capsys.readouterr().out)
     print(f'\nrefilter with the clouds: {same}; without: {blind}')
     assert blind['beyond'] > 10, blind

@@ -252,7 +252,6 @@ import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
@@ -260,7 +259,7 @@ from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS  # noqa: E402
-from rosproc import EVENTUALLY, sphere_marker, start_node, stop_node  # noqa: E402
+from rosproc import EVENTUALLY, InputLoop, sphere_marker, start_node, stop_node  # noqa: E402
 
 JOINTS = [f"joint_{i}" for i in range(1, 8)]
 U_OK = np.array([0.05, -0.05, 0.05, 0.05, -0.05, 0.05, 0.05])
@@ -284,11 +283,12 @@ def _start_filter(tmp_path, *ros_args: str, tag: str = "") -> subprocess.Popen:
     return start_node(tmp_path, "filter_node", *ros_args, tag=tag)
 
 
-class Driver:
+class Driver(InputLoop):
     """Planner + arm + obstacle source for one filter_node, and its observer."""
 
     def __init__(self, node, executor, robot: Robot, prefix: str = "/filter_node") -> None:
-        self.node, self.ex, self.prefix = node, executor, prefix
+        super().__init__(node, executor)
+        self.prefix = prefix
         self.vmax = robot.velocity
         self.pub_q = node.create_publisher(JointState, "joint_states", 10)
         self.pub_u = node.create_publisher(Float64MultiArray, "filter_node/nominal_command", 10)
@@ -332,11 +332,7 @@ class Driver:
                             self.node.get_clock().now().to_msg())
         return msg
 
-    def _publish(self) -> None:
-        now = time.monotonic()
-        if now < self._next:
-            return
-        self._next = now + 0.01
+    def send(self) -> None:
         if self.send_q:
             self.pub_q.publish(self.state_msg())
         if self.u is not None:
@@ -344,31 +340,8 @@ class Driver:
         if self.traj_fn is not None:
             self.pub_traj.publish(self.traj_fn())
 
-    def spin(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self._publish()
-            self.ex.spin_once(timeout_sec=0.002)
-
-    def wait(self, pred, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            self._publish()
-            self.ex.spin_once(timeout_sec=0.002)
-            if pred():
-                return True
-        return False
-
     def markers(self, *ms: Marker) -> None:
         self.pub_obs.publish(MarkerArray(markers=list(ms)))
-
-    def set_params(self, **values):
-        assert self.params.wait_for_service(timeout_sec=5.0)
-        req = SetParameters.Request(parameters=[
-            Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
-        fut = self.params.call_async(req)
-        assert self.wait(fut.done, 5.0), "set_parameters timed out"
-        return fut.result().results
 
     # -- checks
     def normal(self, timeout: float = 10.0, hold: float = 0.2) -> None:

@@ -13,13 +13,12 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.srv import SetParameters
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS
-from rosproc import BOOT, EVENTUALLY, probe_node, sphere_marker, start_node, stop_node
+from rosproc import BOOT, EVENTUALLY, InputLoop, probe_node, sphere_marker, start_node, stop_node
 
 JOINTS = [f'joint_{i}' for i in range(1, 8)]
 START = [0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57]
@@ -45,11 +44,12 @@ RATE = 100.0
 
 
 # ---------------------------------------------------------------- helpers
-class Probe:
+class Probe(InputLoop):
     """Publishes the inputs of one filter (namespace ``ns``) at 100 Hz while spinning."""
 
     def __init__(self, node, executor, ns: str = '') -> None:
-        self.node, self.ex, self.ns = node, executor, ns
+        super().__init__(node, executor)
+        self.ns = ns
         self.pub_q = node.create_publisher(JointState, f'{ns}/joint_states', 10)
         self.pub_u = node.create_publisher(Float64MultiArray, f'{ns}/filter_node/nominal_command',
                                            10)
@@ -67,37 +67,17 @@ class Probe:
         self.params = node.create_client(SetParameters, f'{ns}/filter_node/set_parameters')
         self.q, self.u = None, None  # what is published (None: nothing)
         self.t_last_u = self.t_last_q = None
-        self._next = 0.0
 
     def joint_state(self, q, names=JOINTS):
         return JointState(name=list(names), position=[float(v) for v in q])
 
-    def _publish(self) -> None:
-        now = time.monotonic()
-        if now < self._next:
-            return
-        self._next = now + 0.01
+    def send(self) -> None:
         if self.q is not None:
             self.pub_q.publish(self.q)
             self.t_last_q = time.monotonic()
         if self.u is not None:
             self.pub_u.publish(Float64MultiArray(data=[float(v) for v in self.u]))
             self.t_last_u = time.monotonic()
-
-    def spin(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self._publish()
-            self.ex.spin_once(timeout_sec=0.002)
-
-    def wait(self, pred, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            self._publish()
-            self.ex.spin_once(timeout_sec=0.002)
-            if pred():
-                return True
-        return False
 
     def last_cmd(self):
         return self.cmds[-1][1] if self.cmds else None
@@ -106,14 +86,6 @@ class Probe:
         """Wait for a command published after now that satisfies ``pred``."""
         k = len(self.cmds)
         return self.wait(lambda: len(self.cmds) > k and pred(self.cmds[-1][1]), timeout)
-
-    def set_params(self, **values) -> list:
-        assert self.params.wait_for_service(timeout_sec=5.0)
-        req = SetParameters.Request(parameters=[
-            Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
-        fut = self.params.call_async(req)
-        assert self.wait(fut.done, 5.0), 'set_parameters timed out'
-        return fut.result().results
 
 
 def marker(mid, scale=(0.1, 0.1, 0.1), pos=BALL, frame='base_link', action=Marker.ADD,

@@ -17,7 +17,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from cbf_filter.core.command import hermite_sample
 from cbf_filter.nodes.command_msgs import command_expiry, trajectory_arrays
 from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS
-from rosproc import probe_node, start_node, stop_node
+from rosproc import InputLoop, probe_node, start_node, stop_node
 
 JOINTS = [f'joint_{i}' for i in range(1, 8)]
 Q = [0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57]
@@ -32,11 +32,12 @@ obstacles:
 """
 
 
-class Loop:
+class Loop(InputLoop):
     """Publishes ``joint_states`` and a nominal at 100 Hz, collects the outputs."""
 
     def __init__(self, node, ex, nominal) -> None:
-        self.node, self.ex, self.nominal = node, ex, nominal
+        super().__init__(node, ex)
+        self.nominal = nominal
         self.pub_q = node.create_publisher(JointState, '/joint_states', 10)
         self.pub_u = node.create_publisher(type(nominal), '/filter_node/' + (
             'nominal_trajectory' if isinstance(nominal, JointTrajectory) else 'nominal_command'), 10)
@@ -47,20 +48,10 @@ class Loop:
                                  lambda m: self.cmds.append(m), 50)
         node.create_subscription(Float64MultiArray, '/filter_node/status',
                                  lambda m: self.status.append(np.array(m.data)), 50)
-        self.publishing, self._next = True, 0.0
 
-    def wait(self, pred, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            now = time.monotonic()
-            if self.publishing and now >= self._next:
-                self._next = now + 0.01
-                self.pub_q.publish(JointState(name=JOINTS, position=Q))
-                self.pub_u.publish(self.nominal)
-            self.ex.spin_once(timeout_sec=0.002)
-            if pred():
-                return True
-        return False
+    def send(self) -> None:
+        self.pub_q.publish(JointState(name=JOINTS, position=Q))
+        self.pub_u.publish(self.nominal)
 
 
 def _servo_like(u_by_joint: dict) -> JointTrajectory:
