@@ -21,7 +21,7 @@ EVENTUALLY = 10.0  # s: a running node's reaction to an input, on a loaded machi
 
 class InputLoop:
     """Spins a test node's executor while publishing the inputs it drives every
-    10 ms (:meth:`send`, the subclass's; nothing while ``publishing`` is
+    10 ms (:meth:`publish_inputs`, the subclass's; nothing while ``publishing`` is
     False), the way the node tests watch a filter react."""
 
     PERIOD = 0.01  # s between two sends (100 Hz, the filter's default rate)
@@ -31,7 +31,7 @@ class InputLoop:
         self.publishing, self._next = True, 0.0
         self.params = None  # a SetParameters client, for set_params
 
-    def send(self) -> None:
+    def publish_inputs(self) -> None:
         """Publish the inputs once."""
         raise NotImplementedError
 
@@ -40,7 +40,7 @@ class InputLoop:
         if not self.publishing or now < self._next:
             return
         self._next = now + self.PERIOD
-        self.send()
+        self.publish_inputs()
 
     def spin(self, seconds: float) -> None:
         """Spin (and publish) for ``seconds``."""

@@ -226,7 +226,7 @@ class KillLoop(InputLoop):
             '-p', f'command_validity:={T}', *LIMITS, *AGES, '-r',
             f'{ns}/filter_node/filtered_trajectory:={ns}/jtc')
 
-    def send(self) -> None:
+    def publish_inputs(self) -> None:
         self.pub.publish(Float64MultiArray(data=U.tolist()))
 
     def stop(self) -> None:

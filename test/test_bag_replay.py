@@ -144,7 +144,7 @@ def demo_bag(tmp_path_factory):
 # ----------------------------------------------------------------- 1. read
 def test_demo_bag_reads_back_with_mcap_ros2(demo_bag):
     path, res = demo_bag
-    from cbf_filter.nodes.convert import STATUS_FIELDS
+    from cbf_filter.nodes.status import STATUS_FIELDS
     joints = [f'joint_{i}' for i in range(1, 8)]
     counts, status_rows = {}, []
     for m in read_ros2_messages(path):
@@ -288,7 +288,7 @@ def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
     # changed the nominal (a constructed tick whose barrier row the clipped
     # nominal meets sends it unchanged) is much larger than the replay's
     # difference there.
-    from cbf_filter.nodes.convert import STATUS_FIELDS
+    from cbf_filter.nodes.status import STATUS_FIELDS
     col = STATUS_FIELDS.index('correction')
     built = (so[j[ok], 0] == 1) & (so[j[ok], col] > 1e-6)
     assert built.sum() > 0, 'no constructed tick changed the nominal near the ball'

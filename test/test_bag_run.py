@@ -57,7 +57,8 @@ def synthetic(tmp_path_factory):
     from visualization_msgs.msg import MarkerArray
 
     from cbf_filter.core.scene.updates import SceneUpdater
-    from cbf_filter.nodes import convert as cv
+    from cbf_filter.core.states import STATE_CODES
+    from cbf_filter.nodes.markers import marker_updates
     from cbf_filter.core.paths import default_urdf
     from cbf_filter.core.robot import Robot
     from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
@@ -111,7 +112,7 @@ def synthetic(tmp_path_factory):
             if k == MARKER_TICK - 2:  # logged two ticks before the node applied it
                 w.write(co, serialize_message(array), tk + 10**6)
             if k == MARKER_TICK:  # the node's on_obstacles
-                markers.apply(cv.marker_updates(array.markers, scene.frame))
+                markers.apply(marker_updates(array.markers, scene.frame))
                 scene = markers.scene
                 filt.set_scene(scene)
             if k == CHANGE_TICK:  # the node's on_set, then ~/run_info at the tick
@@ -126,7 +127,7 @@ def synthetic(tmp_path_factory):
                 res = filt.step(q, u_nom, t, q_age, horizon,
                                 deadline=-math.inf if k in DEADLINE else math.inf)
                 paths[res.path] = paths.get(res.path, 0) + 1
-                state, u, q_used = cv.STATE_CODES[res.path], res.u, res.q_used
+                state, u, q_used = STATE_CODES[res.path], res.u, res.q_used
             filt.record_command(u)
             rec = [k, state, t, q_age, horizon, filt.scene.version, version,
                    *q, *u_nom, *u_prev, *q_used, *u]

@@ -7,7 +7,7 @@ import pytest
 from cbf_filter.core.command import ValidityProfile, hermite_sample
 from cbf_filter.nodes.command_msgs import (command_expiry, trajectory_arrays,
                                            trajectory_command, velocity_command)
-from cbf_filter.nodes.convert import InputError
+from cbf_filter.nodes.inputs import InputError
 
 
 @pytest.mark.parametrize('horizon,period', [(0.03, 0.01), (0.015, 0.01), (0.01, 0.01)])

@@ -53,8 +53,8 @@ def test_a_changed_declaration_is_caught():
 
 
 def test_undocumented_status_field_fails(monkeypatch):
-    from cbf_filter.nodes import convert
-    monkeypatch.setattr(convert, 'STATUS_FIELDS', convert.STATUS_FIELDS + ('new_field',))
+    from cbf_filter.nodes import status
+    monkeypatch.setattr(status, 'STATUS_FIELDS', status.STATUS_FIELDS + ('new_field',))
     with pytest.raises(RuntimeError, match='new_field'):
         reference.status_table()
 

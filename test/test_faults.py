@@ -258,7 +258,8 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
-from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS  # noqa: E402
+from cbf_filter.core.states import STATE_CODES  # noqa: E402
+from cbf_filter.nodes.status import STATUS_FIELDS  # noqa: E402
 from rosproc import EVENTUALLY, InputLoop, sphere_marker, start_node, stop_node  # noqa: E402
 
 JOINTS = [f"joint_{i}" for i in range(1, 8)]
@@ -332,7 +333,7 @@ class Driver(InputLoop):
                             self.node.get_clock().now().to_msg())
         return msg
 
-    def send(self) -> None:
+    def publish_inputs(self) -> None:
         if self.send_q:
             self.pub_q.publish(self.state_msg())
         if self.u is not None:

@@ -5,7 +5,8 @@ import re
 import numpy as np
 import pytest
 
-from cbf_filter.nodes.convert import InputError, JointStateGate
+from cbf_filter.nodes.inputs import InputError
+from cbf_filter.nodes.joint_gate import JointStateGate
 
 MS = 1_000_000  # ns
 

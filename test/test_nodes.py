@@ -17,7 +17,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
-from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS
+from cbf_filter.core.states import STATE_CODES
+from cbf_filter.nodes.status import STATUS_FIELDS
 from rosproc import BOOT, EVENTUALLY, InputLoop, probe_node, sphere_marker, start_node, stop_node
 
 JOINTS = [f'joint_{i}' for i in range(1, 8)]
@@ -71,7 +72,7 @@ class Probe(InputLoop):
     def joint_state(self, q, names=JOINTS):
         return JointState(name=list(names), position=[float(v) for v in q])
 
-    def send(self) -> None:
+    def publish_inputs(self) -> None:
         if self.q is not None:
             self.pub_q.publish(self.q)
             self.t_last_q = time.monotonic()

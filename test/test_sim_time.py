@@ -19,7 +19,8 @@ from std_msgs.msg import Float64MultiArray
 
 from cbf_filter.nodes.cloud_msg import cloud_message
 from cbf_filter.nodes.command_msgs import command_expiry
-from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS
+from cbf_filter.core.states import STATE_CODES
+from cbf_filter.nodes.status import STATUS_FIELDS
 from rosproc import probe_node, start_node, stop_node
 
 JOINTS = [f'joint_{i}' for i in range(1, 8)]

@@ -16,7 +16,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cbf_filter.core.command import hermite_sample
 from cbf_filter.nodes.command_msgs import command_expiry, trajectory_arrays
-from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS
+from cbf_filter.core.states import STATE_CODES
+from cbf_filter.nodes.status import STATUS_FIELDS
 from rosproc import InputLoop, probe_node, start_node, stop_node
 
 JOINTS = [f'joint_{i}' for i in range(1, 8)]
@@ -49,7 +50,7 @@ class Loop(InputLoop):
         node.create_subscription(Float64MultiArray, '/filter_node/status',
                                  lambda m: self.status.append(np.array(m.data)), 50)
 
-    def send(self) -> None:
+    def publish_inputs(self) -> None:
         self.pub_q.publish(JointState(name=JOINTS, position=Q))
         self.pub_u.publish(self.nominal)
 

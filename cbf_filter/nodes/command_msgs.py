@@ -23,7 +23,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cbf_filter.core.command import ValidityProfile, ramp_knots
-from cbf_filter.nodes.convert import InputError
+from cbf_filter.nodes.inputs import InputError
 
 VALID_SEC, VALID_NSEC = 'valid_until_sec', 'valid_until_nanosec'
 

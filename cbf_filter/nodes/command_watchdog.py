@@ -35,7 +35,9 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from cbf_filter.nodes.command_msgs import command_expiry, velocity_command
-from cbf_filter.nodes.convert import InputError, command_vector, diagnostics, float_array
+from cbf_filter.nodes.diagnostics import diagnostics
+from cbf_filter.nodes.inputs import InputError, command_vector
+from cbf_filter.nodes.status import float_array
 from cbf_filter.nodes.params import Param, StartupError, declare
 from cbf_filter.nodes.process import ZeroOnExit, run
 from cbf_filter.nodes.robot_config import limit_params, load_limits

@@ -35,7 +35,10 @@ from cbf_filter.core.command import hermite_sample
 from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
 from cbf_filter.core.stamps import offset_reason, trajectory_reason
 from cbf_filter.core.scene.updates import SceneUpdater, too_many_markers
-from cbf_filter.nodes import convert as cv
+from cbf_filter.nodes.inputs import (InputError, cdr_sequence_length, check_plausible,
+                                      command_vector, joint_positions, stamp_ns)
+from cbf_filter.nodes.joint_gate import JointStateGate
+from cbf_filter.nodes.markers import marker_updates
 from cbf_filter.nodes.command_msgs import joint_velocities, trajectory_arrays
 from cbf_filter.nodes.filter_params import (FILTER_KEYS, NO_LIMITS_WARNING, PARAMS, RUNTIME,
                                             SPECS, cloud_settings, limit_config, validity)
@@ -131,9 +134,9 @@ class FilterBase(TickMixin):
         self.limits_source = limits.source  # (the core keeps the values, not the file)
         self.timeout, self.t0 = p['command_timeout'], self.now_s()
         self.markers = SceneUpdater(scene, self.max_obstacles)
-        self.gate = cv.JointStateGate(robot.joint_names, robot.velocity, robot.continuous,
-                                      p['max_jump'], self.timeout,
-                                      foreign_clock=p['accept_foreign_clock'])
+        self.gate = JointStateGate(robot.joint_names, robot.velocity, robot.continuous,
+                                   p['max_jump'], self.timeout,
+                                   foreign_clock=p['accept_foreign_clock'])
         self.delay_ns = int(round(filt.config.start_delay * 1e9))  # a command starts by then
         before = self._entities()
         self.pub_cmd = ZeroOnExit(self, '~/filtered_command', robot.n)  # zero on the way out
@@ -263,8 +266,8 @@ class FilterBase(TickMixin):
 
     def on_state(self, msg: JointState) -> None:
         try:
-            q, now = cv.joint_positions(msg, self.robot.joint_names), self.now_s()
-            stamp, clock_ns = cv.stamp_ns(msg.header.stamp), self.get_clock().now().nanoseconds
+            q, now = joint_positions(msg, self.robot.joint_names), self.now_s()
+            stamp, clock_ns = stamp_ns(msg.header.stamp), self.get_clock().now().nanoseconds
             if stamp and stamp == self.gate.stamp:  # a repeat: no new measurement (frozen?)
                 self.q_repeat = now
                 return
@@ -294,9 +297,9 @@ class FilterBase(TickMixin):
 
     def on_command(self, msg: Float64MultiArray) -> None:
         try:
-            self.u_nom = cv.command_vector(msg, self.robot.n, names=self.robot.joint_names,
-                                           bound=self.max_nominal * self.robot.velocity,
-                                           factor=self.max_nominal)
+            self.u_nom = command_vector(msg, self.robot.n, names=self.robot.joint_names,
+                                        bound=self.max_nominal * self.robot.velocity,
+                                        factor=self.max_nominal)
             self.u_time, self.u_traj, self.u_next = self.now_s(), None, None
             self.errors.pop('command', None)
             self.stamp_faults.pop('command', None)
@@ -315,9 +318,9 @@ class FilterBase(TickMixin):
             start, times, pos, vel = trajectory_arrays(msg, self.robot.joint_names,
                                                        'nominal trajectory')
             for row in vel:
-                cv.check_plausible(row, self.max_nominal * self.robot.velocity,
-                                   self.robot.joint_names, self.max_nominal,
-                                   'nominal trajectory')
+                check_plausible(row, self.max_nominal * self.robot.velocity,
+                                self.robot.joint_names, self.max_nominal,
+                                'nominal trajectory')
             now_ns = self.get_clock().now().nanoseconds
             if start and now_ns and (why := trajectory_reason(
                     'nominal trajectory', (now_ns - start) * 1e-9, float(times[-1]),
@@ -351,9 +354,9 @@ class FilterBase(TickMixin):
     def on_obstacles_raw(self, data: bytes) -> None:
         """Count the markers before paying for deserialization (~0.1 ms each):
         :func:`too_many_markers` refuses the array unread."""
-        n = cv.cdr_sequence_length(data)
+        n = cdr_sequence_length(data)
         if too_many_markers(n, self.max_obstacles):
-            return self._refuse('obstacles', cv.InputError(
+            return self._refuse('obstacles', InputError(
                 f'obstacles: a MarkerArray of {n} markers is more than 2 x max_obstacles '
                 f'{self.max_obstacles} + 1; refused as a whole, unread (the obstacles stay '
                 'as they were)'))
@@ -368,7 +371,7 @@ class FilterBase(TickMixin):
         path the bag replays take too); refused markers kept as errors."""
         assert self.markers is not None
         try:
-            refused = self.markers.apply(cv.marker_updates(msg.markers, self.scene.frame))
+            refused = self.markers.apply(marker_updates(msg.markers, self.scene.frame))
         except Exception as exc:
             return self._refuse('obstacles', exc)
         why = self.markers.obstacles.refused

@@ -20,7 +20,10 @@ import time
 import numpy as np
 
 from cbf_filter.core.command import command_start
-from cbf_filter.nodes import convert as cv
+from cbf_filter.core.states import STATE_CODES
+from cbf_filter.nodes.diagnostics import diagnostics
+from cbf_filter.nodes.markers import scene_markers
+from cbf_filter.nodes.status import STATUS_FIELDS, float_array
 from cbf_filter.nodes.command_msgs import (braking_trajectory, trajectory_command,
                                            velocity_command)
 from cbf_filter.nodes.filter_params import LEVEL
@@ -76,7 +79,7 @@ class TickMixin:
         # What the arm executes until the next tick (the plan the next predicts from).
         self.filter.record_command(u, None if q_cmd is None else now - self.t0)
         self.publish_command(u, q_cmd, start)
-        self.run_record.tick(cv.STATE_CODES[self.state], now - self.t0, *self.tick_inputs, self.q,
+        self.run_record.tick(STATE_CODES[self.state], now - self.t0, *self.tick_inputs, self.q,
                              self.u_nom, u_prev, res, u, cloud=self.cloud_used, q_cmd=q_cmd,
                              v_arm=self.v_arm if res is not None else None)
         if res is not None and math.isfinite(res.h):
@@ -84,7 +87,7 @@ class TickMixin:
         self.last = res
         self.state_log.log(self.state, reason)
         self.overruns.check(now, self.now_s())  # both on the timer's (ROS) clock
-        self.pub_status.publish(cv.float_array(self.status(now, res, u), cv.STATUS_FIELDS))
+        self.pub_status.publish(float_array(self.status(now, res, u), STATUS_FIELDS))
         self.publish_diagnostics(res, reason)
 
     def held(self, last: np.ndarray) -> np.ndarray:
@@ -212,14 +215,14 @@ class TickMixin:
         corr = float(np.linalg.norm(u - self.u_nom)) if self.u_nom is not None else nan
         vals = (res.h, res.barrier_value, res.min_sample_h, res.samples, res.support,
                 res.risk_bound) if res is not None else (nan,) * 6
-        return [cv.STATE_CODES[self.state], now - self.t0, *vals, t.get('total', nan),
+        return [STATE_CODES[self.state], now - self.t0, *vals, t.get('total', nan),
                 t.get('sampling', nan), t.get('construction', nan), t.get('qp', nan),
                 self.filter.fallbacks, corr, res.end_h if res is not None else nan,
                 *self.tick_inputs, self.filter.deadlines]
 
     def waiting(self, reason: str, error: bool) -> None:
         """Diagnostics before the robot is known (topic route)."""
-        self.pub_diag.publish(cv.diagnostics(
+        self.pub_diag.publish(diagnostics(
             self.get_clock().now().to_msg(), f'{self.get_fully_qualified_name()}: safety filter',
             2 if error else LEVEL['waiting'], f'waiting: {reason}',
             {'state': 'waiting', 'reason': reason}))
@@ -242,14 +245,14 @@ class TickMixin:
                           barrier_value_m=res.barrier_value, samples=res.samples,
                           support=res.support, risk_bound=res.risk_bound)
         stamp = self.get_clock().now().to_msg()
-        arr = cv.diagnostics(stamp, f'{self.get_fully_qualified_name()}: safety filter',
-                             max(LEVEL[self.state], 1 if integrity else 0),
-                             f'{self.state}: {reason}'
-                             + (f'; {self.overruns.text}' if self.overruns.text else '')
-                             + ''.join(f'; {v}' for v in integrity.values()), values)
+        arr = diagnostics(stamp, f'{self.get_fully_qualified_name()}: safety filter',
+                          max(LEVEL[self.state], 1 if integrity else 0),
+                          f'{self.state}: {reason}'
+                          + (f'; {self.overruns.text}' if self.overruns.text else '')
+                          + ''.join(f'; {v}' for v in integrity.values()), values)
         if self.cloud is not None:  # its own entry: state, reason, counts, size, times
             c = self.cloud.values(now)
-            arr.status.extend(cv.diagnostics(
+            arr.status.extend(diagnostics(
                 stamp, f'{self.get_fully_qualified_name()}: cloud',
                 0 if c['cloud_state'] == 'fresh' else LEVEL[c['cloud_state']],
                 f"{c['cloud_state']}: {c['cloud_reason']}", c).status)
@@ -257,6 +260,6 @@ class TickMixin:
 
     def publish_markers(self) -> None:
         closest = self.last.closest if self.last is not None else None
-        self.pub_markers.publish(cv.scene_markers(
+        self.pub_markers.publish(scene_markers(
             self.scene.obstacles, self.now_s() - self.t0, self.scene.frame,
             self.get_clock().now().to_msg(), closest))

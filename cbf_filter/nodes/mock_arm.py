@@ -50,7 +50,8 @@ from trajectory_msgs.msg import JointTrajectory
 from cbf_filter.core.execution import (NS, ActiveTrajectory, ExecutionCounts, queue_command,
                                        ramp_step, sample_times)
 from cbf_filter.nodes.command_msgs import command_expiry, trajectory_arrays
-from cbf_filter.nodes.convert import InputError, command_vector, float_array
+from cbf_filter.nodes.inputs import InputError, command_vector
+from cbf_filter.nodes.status import float_array
 from cbf_filter.nodes.params import Param, StartupError, declare
 from cbf_filter.nodes.process import run
 from cbf_filter.nodes.robot_config import (limit_params, load_limits, load_scene_param,

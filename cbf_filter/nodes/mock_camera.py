@@ -25,7 +25,7 @@ from rclpy.publisher import Publisher
 from sensor_msgs.msg import JointState, PointCloud2
 
 from cbf_filter.nodes.cloud_msg import cloud_message
-from cbf_filter.nodes.convert import InputError, joint_positions
+from cbf_filter.nodes.inputs import InputError, joint_positions
 from cbf_filter.nodes.params import Param, StartupError, declare
 from cbf_filter.nodes.process import run
 from cbf_filter.nodes.robot_config import load_scene_param, robot_params

@@ -9,8 +9,8 @@ docs/ros-interface.md holds blocks of generated Markdown between markers::
 Each block is rendered here from the declarations the nodes run with: the
 parameter tables from every node's ``PARAMS`` (:class:`params.Param`: name,
 type, default, unit, range or choices, read-only or run-time, the stricter
-direction), the ``~/status`` fields from ``convert.STATUS_FIELDS`` and
-``convert.STATE_CODES``, the ``~/tick_input`` fields from the layout
+direction), the ``~/status`` fields from ``status.STATUS_FIELDS`` and
+``core.states.STATE_CODES``, the ``~/tick_input`` fields from the layout
 ``run_record`` publishes. The meaning of each status and tick field is kept
 below (:data:`STATUS_DOCS`, :data:`TICK_DOCS`); a field added to the code
 without a line here (or a line left for a field that is gone) makes the
@@ -143,7 +143,7 @@ def _same_keys(what: str, code: Sequence[str], docs: dict) -> None:
 
 def status_table() -> str:
     """The ``~/status`` fields in order (``data[i]`` labelled ``layout.dim[i].label``)."""
-    from cbf_filter.nodes.convert import STATUS_FIELDS
+    from cbf_filter.nodes.status import STATUS_FIELDS
     _same_keys('STATUS_DOCS', STATUS_FIELDS, STATUS_DOCS)
     rows = ['| i | label | unit | meaning |', '|---|---|---|---|']
     for i, f in enumerate(STATUS_FIELDS):
@@ -154,7 +154,7 @@ def status_table() -> str:
 
 def state_table() -> str:
     """The ``state`` codes."""
-    from cbf_filter.nodes.convert import STATE_CODES
+    from cbf_filter.core.states import STATE_CODES
     _same_keys('STATE_DOCS', list(STATE_CODES), STATE_DOCS)
     rows = ['| code | state | meaning |', '|---|---|---|']
     for name, code in sorted(STATE_CODES.items(), key=lambda kv: kv[1]):

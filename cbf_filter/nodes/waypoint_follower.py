@@ -21,7 +21,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 
 from cbf_filter.planner.follower import FollowerConfig, WaypointFollower as Follower
-from cbf_filter.nodes.convert import InputError, float_array, joint_positions
+from cbf_filter.nodes.inputs import InputError, joint_positions
+from cbf_filter.nodes.status import float_array
 from cbf_filter.nodes.params import Param, StartupError, declare
 from cbf_filter.nodes.process import run
 from cbf_filter.nodes.robot_config import load_scene_param, robot_params

@@ -140,7 +140,7 @@ def _filter_args(cloud: bool, mode: str, best_effort: bool) -> list[str]:
 def _figures(status: list, diag: list, k_diag: int, seconds: float, published: int) -> dict:
     """The run's figures from the measured ``~/status`` rows and the cloud's
     diagnostics (``k_diag``: the first entry of the measured window)."""
-    from cbf_filter.nodes.convert import STATUS_FIELDS
+    from cbf_filter.nodes.status import STATUS_FIELDS
     col = {f: i for i, f in enumerate(STATUS_FIELDS)}
     S = np.array(status)
     tick = S[:, col['tick_ms']]

@@ -273,7 +273,8 @@ class _Processes:
 def _measure(res: DemoResult, mon: Monitor, t0: float, out: Path, name: str) -> None:
     """The figures of :class:`DemoResult` from what the monitor heard."""
     from cbf_filter.core.states import HELD_STATES
-    from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS
+    from cbf_filter.core.states import STATE_CODES
+    from cbf_filter.nodes.status import STATUS_FIELDS
     states, status = mon.states, mon.status
     res.goal_reached = bool(mon.arrived)
     res.overruns = _last_diag_int(mon.diag, 'safety filter', 'overruns')

@@ -41,7 +41,7 @@ class Monitor:
         node.create_subscription(DiagnosticArray, '/diagnostics', self.diag.append, 10)
 
     def on_state(self, msg) -> None:
-        from cbf_filter.nodes.convert import joint_positions
+        from cbf_filter.nodes.inputs import joint_positions
         try:
             q = joint_positions(msg, self.robot.joint_names)
         except ValueError:
@@ -62,7 +62,8 @@ def _progress(now: float, t0: float, duration: float, status: list, states: list
               next_print: float) -> float:
     """The progress line (one line every 2 s to a log, a live line on a
     terminal); the time of the next one."""
-    from cbf_filter.nodes.convert import STATE_CODES, STATUS_FIELDS
+    from cbf_filter.core.states import STATE_CODES
+    from cbf_filter.nodes.status import STATUS_FIELDS
     col = {f: i for i, f in enumerate(STATUS_FIELDS)}
     names = {v: k for k, v in STATE_CODES.items()}
     s = status[-1]
@@ -114,7 +115,7 @@ def spin_loop(mon: Monitor, procs, params: ParamChanges, camera: bool,
     exits: (the time the loop started or None, the time waited from, error).
     The follower starts once the monitor hears the arm and the filter, so
     that the whole motion is on record."""
-    from cbf_filter.nodes.convert import STATE_CODES
+    from cbf_filter.core.states import STATE_CODES
     t_start = time.monotonic()
     t_ref: float | None = None
     next_print, t_arrived = 0.0, None

@@ -1,6 +1,6 @@
 """Obstacle updates -> a :class:`Scene`: the one path by which the node and the
 bag replays apply ``visualization_msgs/MarkerArray`` updates (no ROS import;
-``cbf_filter.nodes.convert.marker_updates`` turns the message into the plain
+``cbf_filter.nodes.markers.marker_updates`` turns the message into the plain
 :class:`MarkerUpdate` values used here).
 
 The obstacle set is the scene_file's (static) obstacles plus the live markers,

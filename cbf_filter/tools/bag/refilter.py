@@ -95,9 +95,9 @@ def _decode_status_fields(msg) -> dict[str, int]:
 
 def _apply_markers(updater: SceneUpdater, filt, msg, warnings: list[str]) -> None:
     """One recorded MarkerArray through the node's path; refusals as warnings."""
-    from cbf_filter.nodes import convert as cv
+    from cbf_filter.nodes.markers import marker_updates
     try:
-        refused = updater.apply(cv.marker_updates(msg.markers, updater.scene.frame))
+        refused = updater.apply(marker_updates(msg.markers, updater.scene.frame))
     except Exception as exc:
         if len(warnings) < 20:
             warnings.append(f"obstacle markers refused: {error_line(exc)}")

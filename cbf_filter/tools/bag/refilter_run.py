@@ -37,15 +37,16 @@ class _SceneReplay:
         from visualization_msgs.msg import MarkerArray
 
         from cbf_filter.core.scene.updates import too_many_markers
-        from cbf_filter.nodes import convert as cv
+        from cbf_filter.nodes.inputs import cdr_sequence_length
+        from cbf_filter.nodes.markers import marker_updates
         up = self.updater
         while up.scene.version < version and self.queue:
             data = self.queue.popleft()
-            if too_many_markers(cv.cdr_sequence_length(data), up.max_obstacles):
+            if too_many_markers(cdr_sequence_length(data), up.max_obstacles):
                 continue  # the node refuses it unread
             try:
                 msg = deserialize_message(data, MarkerArray)
-                up.apply(cv.marker_updates(msg.markers, up.scene.frame))
+                up.apply(marker_updates(msg.markers, up.scene.frame))
             except Exception:
                 continue  # refused as a whole: no new version
             try:
