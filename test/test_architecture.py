@@ -200,14 +200,18 @@ def _private(name: str) -> bool:
 
 def private_uses(root: Path = PKG) -> list[str]:
     """Uses of another module's private name (``_x``): imported by name
-    (``from m import _x``) or read off an imported module (``m._x``). A name
-    used elsewhere is an API and must say so by its name. (Private
-    attributes reached through an object of another module's class are not
-    seen by this check.)"""
+    (``from m import _x``), read off an imported module (``m._x``), or
+    reached through an object (``obj._x``, ``self.part._x``: anything but a
+    bare ``self`` or ``cls``) when ``_x`` is defined in another module of the
+    package (:func:`private_definitions`). A name used elsewhere is an API and
+    must say so by its name."""
     modules = {module_name(p, root): p for p in root.rglob("*.py")}
+    trees = {name: ast.parse(p.read_text(), str(p)) for name, p in modules.items()}
+    defined = {name: private_definitions(tree) for name, tree in trees.items()}
     bad = []
     for path in sorted(root.rglob("*.py")):
-        tree = ast.parse(path.read_text(), str(path))
+        here = module_name(path, root)
+        tree = trees[here]
         aliases: dict[str, str] = {}
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom):
@@ -228,11 +232,33 @@ def private_uses(root: Path = PKG) -> list[str]:
                 aliases.update((a.asname, a.name) for a in node.names
                                if a.name in modules and a.asname)
         for node in ast.walk(tree):
-            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
-                    and node.value.id in aliases and _private(node.attr):
-                bad.append(f"{path.relative_to(root.parent)}:{node.lineno}: "
-                           f"{aliases[node.value.id]}.{node.attr}")
+            if not (isinstance(node, ast.Attribute) and _private(node.attr)):
+                continue
+            where = f"{path.relative_to(root.parent)}:{node.lineno}: "
+            if isinstance(node.value, ast.Name) and node.value.id in aliases:
+                bad.append(where + f"{aliases[node.value.id]}.{node.attr}")
+            elif isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"):
+                continue
+            elif owners := sorted(m for m, names in defined.items()
+                                  if m != here and node.attr in names):
+                bad.append(where + f"{ast.unparse(node.value)}.{node.attr} "
+                           f"(defined in {', '.join(owners)})")
     return bad
+
+
+def private_definitions(tree: ast.Module) -> set[str]:
+    """The private names a module defines: functions, classes and methods,
+    names it assigns (module or class level, annotated fields too) and
+    attributes it assigns on any object (``self._x = ...``)."""
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            out.add(node.name)
+        elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            out.add(node.id)
+        elif isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store):
+            out.add(node.attr)
+    return {n for n in out if _private(n)}
 
 
 def test_no_private_name_is_used_outside_its_module():
@@ -249,3 +275,177 @@ def test_the_private_name_check_sees_one(tmp_path):
     (pkg / "core" / "c.py").write_text("from cbf_filter.core import a\nx = a._helper()\n")
     found = private_uses(pkg)
     assert len(found) == 2 and "import _helper" in found[0] and "a._helper" in found[1], found
+
+
+def test_the_private_name_check_sees_one_through_an_object(tmp_path):
+    """``obj._x`` is found when another module defines ``_x`` (as a method or
+    an attribute), also when this module defines a ``_x`` of its own; a
+    private name of this module only, or one reached through ``self``, is not."""
+    pkg = tmp_path / "cbf_filter"
+    (pkg / "core").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "core" / "__init__.py").write_text("")
+    (pkg / "core" / "a.py").write_text(
+        "class A:\n    def __init__(self):\n        self._tree = 1\n"
+        "    def _rows(self):\n        return self._tree\n")
+    (pkg / "core" / "b.py").write_text(
+        "class B:\n    def __init__(self, a):\n        self.a, self._own = a, 2\n"
+        "    def _rows(self):\n        return self.a._rows()\n"
+        "    def f(self, other):\n        return other._own + self._own + self.a._tree\n")
+    found = private_uses(pkg)
+    assert [f.split(": ", 1)[1] for f in found] == [
+        "self.a._rows (defined in cbf_filter.core.a)",
+        "self.a._tree (defined in cbf_filter.core.a)"], found
+
+
+# ------------------------------------------------------------------ import circles
+def import_graph(root: Path = PKG) -> dict[str, dict[str, int]]:
+    """Module -> {package module it imports: the first line that does}, over
+    every module of ``root`` and every import statement (inside functions and
+    ``if TYPE_CHECKING:`` too: a type is a dependency as well).
+
+    ``from X import a`` is an edge to ``X.a`` when that is a module, else to
+    ``X``; a name below a module (``import X.Y`` where ``Y`` is a class) is an
+    edge to ``X``. The package ``__init__`` Python runs before a submodule is
+    not an edge: it is how imports work, not what the module uses."""
+    modules = {module_name(p, root): p for p in root.rglob("*.py")}
+
+    def owner(name: str) -> str | None:
+        while name and name not in modules:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph: dict[str, dict[str, int]] = {}
+    for name, path in modules.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        edges: dict[str, int] = {}
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                mod = node.module or ""
+                if node.level:
+                    base = package.split(".")
+                    mod = ".".join(base[:len(base) - (node.level - 1)] + ([mod] if mod else []))
+                subs = [f"{mod}.{a.name}" for a in node.names if f"{mod}.{a.name}" in modules]
+                targets = subs if len(subs) == len(node.names) else subs + [mod]
+            else:
+                continue
+            for target in map(owner, targets):
+                if target is not None and target != name:
+                    edges.setdefault(target, node.lineno)
+        graph[name] = edges
+    return graph
+
+
+def circles(graph: dict[str, dict[str, int]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's
+    algorithm, iterative: the package is deeper than no recursion limit, but
+    a planted graph need not be), each sorted, in sorted order."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found: list[list[str]] = []
+    for start in sorted(graph):
+        if start in index:
+            continue
+        work = [(start, iter(sorted(graph[start])))]
+        index[start] = low[start] = len(index)
+        stack.append(start)
+        on_stack.add(start)
+        while work:
+            v, children = work[-1]
+            w = next(children, None)
+            if w is not None:
+                if w not in index:
+                    index[w] = low[w] = len(index)
+                    stack.append(w)
+                    on_stack.add(w)
+                    work.append((w, iter(sorted(graph.get(w, {})))))
+                elif w in on_stack:
+                    low[v] = min(low[v], index[w])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[v])
+            if low[v] == index[v]:
+                comp = []
+                while True:
+                    w = stack.pop()
+                    on_stack.discard(w)
+                    comp.append(w)
+                    if w == v:
+                        break
+                if len(comp) > 1:
+                    found.append(sorted(comp))
+    return sorted(found)
+
+
+def _describe(comp: list[str], graph: dict[str, dict[str, int]]) -> str:
+    """One circle with its edges: ``a:12 -> b`` (the line of ``a`` that imports ``b``)."""
+    edges = [f"{a}:{line} -> {b}" for a in comp for b, line in sorted(graph[a].items())
+             if b in comp]
+    return " | ".join(comp) + "\n    " + "\n    ".join(edges)
+
+
+def test_no_import_circle():
+    """Every module can be read (and moved) after the modules it imports: no
+    two modules of the package import each other, directly or around a circle."""
+    graph = import_graph()
+    found = circles(graph)
+    assert not found, "import circles:\n" + "\n".join(_describe(c, graph) for c in found)
+
+
+def test_the_circle_check_sees_one(tmp_path):
+    """A circle through a function-level and a TYPE_CHECKING import is found;
+    a package ``__init__`` importing its own submodule is not one."""
+    pkg = tmp_path / "cbf_filter"
+    (pkg / "core").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "core" / "__init__.py").write_text("from .d import D\n")
+    (pkg / "core" / "a.py").write_text("def f():\n    from .b import g\n")
+    (pkg / "core" / "b.py").write_text("from typing import TYPE_CHECKING\n"
+                                       "if TYPE_CHECKING:\n    from cbf_filter.core.c import C\n")
+    (pkg / "core" / "c.py").write_text("from cbf_filter.core import a\n")
+    (pkg / "core" / "d.py").write_text("from . import c\nD = 1\n")
+    graph = import_graph(pkg)
+    assert circles(graph) == [["cbf_filter.core.a", "cbf_filter.core.b", "cbf_filter.core.c"]]
+
+
+# ------------------------------------------------------------------ narrow interfaces
+#: A function taking this many parameters (self/cls not counted) wants an
+#: option object: a dataclass of the parameters that belong together.
+MAX_PARAMETERS = 10
+
+
+def wide_functions(root: Path = PKG, limit: int = MAX_PARAMETERS) -> list[str]:
+    """``path:line name (n)`` of every function (methods and nested functions
+    too) with ``limit`` or more named parameters, keyword-only ones included
+    (``*args``/``**kwargs`` not counted)."""
+    wide = []
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            a = node.args
+            names = [x.arg for x in a.posonlyargs + a.args + a.kwonlyargs]
+            if names[:1] in (["self"], ["cls"]):
+                names = names[1:]
+            if len(names) >= limit:
+                wide.append(f"{path.relative_to(root.parent)}:{node.lineno} {node.name} "
+                            f"({len(names)})")
+    return wide
+
+
+def test_no_function_takes_ten_parameters():
+    assert wide_functions() == []
+
+
+def test_the_width_check_sees_one(tmp_path):
+    pkg = tmp_path / "cbf_filter"
+    pkg.mkdir()
+    (pkg / "a.py").write_text(
+        "def narrow(a, b, *, c=1):\n    pass\n"
+        "class A:\n    def wide(self, a, b, c, d, e, f, g, h, i, *, j=0):\n        pass\n")
+    assert wide_functions(pkg) == ["cbf_filter/a.py:4 wide (10)"]

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 import yaml
 
-from bagtable import BALL_SCENE, JOINTS
+from bagtable import BALL_SCENE, JOINTS, refilter_figures
 from cbf_filter.tools import bag as bagmod
 from cbf_filter.core import runinfo
 
@@ -38,15 +38,6 @@ CHANGE_TICK = 60      # ... and kappa 100 -> 40 before this one
 HELD = range(100, 104)
 DEADLINE = (20, 21, 75, 120)  # the node ran out of time (state deadline): replayed as such
 TOL = 1e-9
-
-
-def _figures(stdout):
-    f = {'compared': int(re.search(r'ticks compared:\s+(\d+)', stdout).group(1)),
-         'max': float(re.search(r'max \|diff\|:\s+(\S+) rad/s', stdout).group(1)),
-         'beyond': int(re.search(r'beyond tolerance: (\d+) of', stdout).group(1))}
-    m = re.search(r'not compared: (.*)', stdout)
-    f['uncompared'] = m.group(1) if m else None
-    return f
 
 
 def _tick_msg(values, n):
@@ -66,7 +57,8 @@ def synthetic(tmp_path_factory):
     from visualization_msgs.msg import MarkerArray
 
     from cbf_filter.core.scene.updates import SceneUpdater
-    from cbf_filter.nodes import convert as cv
+    from cbf_filter.core.states import STATE_CODES
+    from cbf_filter.nodes.markers import marker_updates
     from cbf_filter.core.paths import default_urdf
     from cbf_filter.core.robot import Robot
     from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
@@ -87,11 +79,11 @@ def synthetic(tmp_path_factory):
 
     def info(version, tick, config):
         return runinfo.make_run_info(
-            node='/filter_node', version=version, tick=tick, stamp_ns=0,
+            runinfo.RunStamp('/filter_node', version, tick, 0),
             parameters={'scene_file': str(scene_file), 'kappa': config.kappa,
                         'max_obstacles': 256},
             filter_config=dataclasses.asdict(config), robot=robot,
-            scene_file=str(scene_file), scene=scene, scene_text=scene_file.read_text(),
+            scene=scene, scene_text=scene_file.read_text(),
             topics={'state': '/joint_states', 'nominal': '/filter_node/nominal_command',
                     'obstacles': '/obstacles', 'filtered_command': '/arm/commands',
                     'status': '/filter_node/status', 'tick_input': '/filter_node/tick_input',
@@ -120,7 +112,7 @@ def synthetic(tmp_path_factory):
             if k == MARKER_TICK - 2:  # logged two ticks before the node applied it
                 w.write(co, serialize_message(array), tk + 10**6)
             if k == MARKER_TICK:  # the node's on_obstacles
-                markers.apply(cv.marker_updates(array.markers, scene.frame))
+                markers.apply(marker_updates(array.markers, scene.frame))
                 scene = markers.scene
                 filt.set_scene(scene)
             if k == CHANGE_TICK:  # the node's on_set, then ~/run_info at the tick
@@ -135,7 +127,7 @@ def synthetic(tmp_path_factory):
                 res = filt.step(q, u_nom, t, q_age, horizon,
                                 deadline=-math.inf if k in DEADLINE else math.inf)
                 paths[res.path] = paths.get(res.path, 0) + 1
-                state, u, q_used = cv.STATE_CODES[res.path], res.u, res.q_used
+                state, u, q_used = STATE_CODES[res.path], res.u, res.q_used
             filt.record_command(u)
             rec = [k, state, t, q_age, horizon, filt.scene.version, version,
                    *q, *u_nom, *u_prev, *q_used, *u]
@@ -156,7 +148,7 @@ def test_synthetic_refilter_without_options_is_exact(synthetic, tmp_path, capsys
     assert bagmod.main('refilter', [str(path), '--check', '--tolerance', str(TOL),
                                     '--out', str(out)]) == 0
     cap = capsys.readouterr()
-    f = _figures(cap.out)
+    f = refilter_figures(cap.out)
     assert f['compared'] == TICKS and f['max'] == 0.0 and f['beyond'] == 0, cap.out
     assert f['uncompared'] == 'none', cap.out
     assert 'from the bag\'s topic /filter_node/run_info' in cap.out
@@ -180,11 +172,11 @@ def test_synthetic_changes_are_needed(synthetic, capsys):
     path, _ = synthetic
     # Overriding kappa with the start value undoes the mid-run change.
     assert bagmod.main('refilter', [str(path), '--check', '--kappa', '100']) == 1
-    assert _figures(capsys.readouterr().out)['beyond'] > 0
+    assert refilter_figures(capsys.readouterr().out)['beyond'] > 0
     # Without the markers the second ball is never there.
     assert bagmod.main('refilter', [str(path), '--check', '--obstacles-topic', '/none']) == 1
     cap = capsys.readouterr()
-    assert _figures(cap.out)['beyond'] > 0
+    assert refilter_figures(cap.out)['beyond'] > 0
     assert re.search(r'\d+ ticks name an obstacle set version that the recorded markers on '
                      r'/none do not reach', cap.err), cap.err
     # Without the tick records (old bags): the options, the log-time pairing,
@@ -225,10 +217,10 @@ ARM_CMD = '/filter_node/filtered_command'  # the demo's trajectory route leaves 
 
 @pytest.fixture(scope='module')
 def live(tmp_path_factory):
-    from cbf_filter.tools.demo import run
+    from cbf_filter.tools.demo import DemoSetup, run
     d = tmp_path_factory.mktemp('live')
     res = run('one_ball', 'sampled_cbf', duration=7.0, out_dir=d, progress=False,
-              record=str(d / 'run.mcap'), param_changes=[(2.5, CHANGE)])
+              record=str(d / 'run.mcap'), setup=DemoSetup(param_changes=[(2.5, CHANGE)]))
     logs = {k: open(p).read()[-2000:] for k, p in res.logs.items()}
     assert not res.error, (res.error, logs)
     assert res.param_results and all(ok for _, ok, _ in res.param_results), res.param_results
@@ -262,7 +254,7 @@ def test_live_refilter_without_options_is_exact(live, capsys):
 
     assert bagmod.main('refilter', [str(live), '--check', '--tolerance', str(TOL)]) == 0
     out = capsys.readouterr().out
-    f = _figures(out)
+    f = refilter_figures(out)
     assert f['compared'] == len(recs) and f['max'] <= TOL and f['beyond'] == 0, out
     # Every tick of the node is compared, or the reason is stated.
     last = int(max(r['tick'] for r in recs))
@@ -277,7 +269,7 @@ def test_live_refilter_without_options_is_exact(live, capsys):
     assert re.search(r"q_used\) equals the node's on (\d+) of the \1 ticks", out), out
     # Changed parameters: the difference per tick, as before.
     assert bagmod.main('refilter', [str(live), '--check', '--set', 'velocity_scale=0.5']) == 1
-    assert _figures(capsys.readouterr().out)['beyond'] > 0
+    assert refilter_figures(capsys.readouterr().out)['beyond'] > 0
 
 
 def _spec_records(path):

@@ -9,8 +9,8 @@ docs/ros-interface.md holds blocks of generated Markdown between markers::
 Each block is rendered here from the declarations the nodes run with: the
 parameter tables from every node's ``PARAMS`` (:class:`params.Param`: name,
 type, default, unit, range or choices, read-only or run-time, the stricter
-direction), the ``~/status`` fields from ``convert.STATUS_FIELDS`` and
-``convert.STATE_CODES``, the ``~/tick_input`` fields from the layout
+direction), the ``~/status`` fields from ``status.STATUS_FIELDS`` and
+``core.states.STATE_CODES``, the ``~/tick_input`` fields from the layout
 ``run_record`` publishes. The meaning of each status and tick field is kept
 below (:data:`STATUS_DOCS`, :data:`TICK_DOCS`); a field added to the code
 without a line here (or a line left for a field that is gone) makes the
@@ -24,14 +24,12 @@ differ from the code (test/test_docs.py does the same).
 from __future__ import annotations
 
 import argparse
-import importlib
 import re
 import sys
 from typing import Any, Sequence
 
-#: The nodes whose parameters are documented, in the order of the docs.
-NODES: tuple[str, ...] = ('filter_node', 'mock_arm', 'waypoint_follower', 'command_watchdog',
-                          'mock_camera')
+from cbf_filter.nodes import params_file
+from cbf_filter.nodes.catalog import NODES, node_params
 
 #: ``~/status`` fields: label -> (unit, meaning).
 STATUS_DOCS: dict[str, tuple[str, str]] = {
@@ -106,11 +104,6 @@ _BLOCK = re.compile(r'<!-- BEGIN generated: (?P<name>[^>]*?) -->\n(?P<body>.*?)<
 
 
 # ------------------------------------------------------------------ tables
-def node_params(node: str) -> Sequence[Any]:
-    """The ``PARAMS`` of ``cbf_filter.nodes.<node>``."""
-    return importlib.import_module(f'cbf_filter.nodes.{node}').PARAMS
-
-
 def _type(p) -> str:
     if p.array is not None:
         return 'string[]' if p.array is str else 'double[]'
@@ -150,7 +143,7 @@ def _same_keys(what: str, code: Sequence[str], docs: dict) -> None:
 
 def status_table() -> str:
     """The ``~/status`` fields in order (``data[i]`` labelled ``layout.dim[i].label``)."""
-    from cbf_filter.nodes.convert import STATUS_FIELDS
+    from cbf_filter.nodes.status import STATUS_FIELDS
     _same_keys('STATUS_DOCS', STATUS_FIELDS, STATUS_DOCS)
     rows = ['| i | label | unit | meaning |', '|---|---|---|---|']
     for i, f in enumerate(STATUS_FIELDS):
@@ -161,7 +154,7 @@ def status_table() -> str:
 
 def state_table() -> str:
     """The ``state`` codes."""
-    from cbf_filter.nodes.convert import STATE_CODES
+    from cbf_filter.core.states import STATE_CODES
     _same_keys('STATE_DOCS', list(STATE_CODES), STATE_DOCS)
     rows = ['| code | state | meaning |', '|---|---|---|']
     for name, code in sorted(STATE_CODES.items(), key=lambda kv: kv[1]):
@@ -243,8 +236,6 @@ def differences(text: str, generated: dict[str, str] | None = None) -> list[str]
 
 def _params_file(write: str | None, check: str | None) -> int:
     """``--write``/``--check`` of a params file (:mod:`.params_file`)."""
-    from cbf_filter.nodes import params_file
-
     if write:
         with open(write, 'w', encoding='utf-8') as fh:
             fh.write(params_file.render())

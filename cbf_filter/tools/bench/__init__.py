@@ -39,20 +39,7 @@ import json
 import sys
 
 from ..robot_args import add_robot_args
-
-#: FilterConfig changes a scene needs (the scene YAML has no filter section),
-#: the same for every method.
-#: shelf_*: the slot leaves 1.4 mm per side, below the default 3 mm margin.
-#: window*: the window leaves 4.2 mm per side and the trials shift the board
-#: by up to 5 mm; a 3 mm margin leaves ±1.2 mm of play, and trials whose
-#: shift puts the planned in-window waypoint at 0–1.5 mm deadlock at the
-#: window's edge (measured: seeds 4, 15 and 19 of 20). 1.5 mm keeps 2.7 mm.
-SCENE_FILTER_DEFAULTS = {
-    "window": {"margin": 0.0015},
-    "window_moving": {"margin": 0.0015},
-    "shelf_left": {"margin": 0.0005},
-    "shelf_right": {"margin": 0.0005},
-}
+from .scene_defaults import SCENE_FILTER_DEFAULTS
 
 
 def parse_set(items, config_cls):
@@ -241,7 +228,7 @@ def run_one(args, scene: str, method: str, progress: bool, single: bool = True,
     from cbf_filter.core.paths import scene_path
     from cbf_filter.core.safety_filter import FilterConfig
     from cbf_filter.planner.replan import ReplanConfig
-    from .runner import FollowerConfig, run_bench
+    from .runner import ArmPlant, BenchRobot, FollowerConfig, TrialOptions, run_bench
 
     name = scene_path(scene).stem
     kw = dict(SCENE_FILTER_DEFAULTS.get(name, {}))
@@ -255,17 +242,16 @@ def run_one(args, scene: str, method: str, progress: bool, single: bool = True,
         kw["rate_hz"] = args.rate
     try:
         cfg = FilterConfig(**kw).validate()
-        out, results = run_bench(scene, cfg, args.trials, args.seed, args.urdf,
-                                 args.package_path,
-                                 FollowerConfig(replan=ReplanConfig(enabled=args.replan)),
-                                 progress=progress, srdf=args.srdf,
-                                 collision_geometry=args.collision_geometry,
-                                 start_perturbation=args.start_perturbation,
-                                 obstacle_perturbation=args.obstacle_perturbation,
-                                 time_limit=args.time_limit,
-                                 cloud=_cloud_options(args) if obstacles == "cloud" else None,
-                                 arm_acceleration=arm,
-                                 tell_filter=args.filter_limits == "same")
+        robot = BenchRobot(args.urdf, tuple(args.package_path), args.srdf,
+                           args.collision_geometry)
+        options = TrialOptions(args.start_perturbation, args.obstacle_perturbation,
+                               time_limit=args.time_limit,
+                               cloud=_cloud_options(args) if obstacles == "cloud" else None)
+        out, results = run_bench(scene, cfg, args.trials, args.seed, robot_spec=robot,
+                                 follower=FollowerConfig(replan=ReplanConfig(enabled=args.replan)),
+                                 progress=progress,
+                                 arm=ArmPlant(arm, args.filter_limits == "same")
+                                 if arm is not None else None, options=options)
     except (ValueError, OSError) as exc:
         print(f"bench: {exc}", file=sys.stderr)
         return None

@@ -22,14 +22,16 @@ import time
 
 import numpy as np
 
-from cbf_filter.core.construction import BarrierBuilder, ConstructionConfig
+from cbf_filter.core.basis import aligned_basis
+from cbf_filter.core.construction import BallFrame, BarrierBuilder, ConstructionConfig, Samples
 from cbf_filter.core.distance import DistanceModel
-from cbf_filter.core.methods import SampledCBF
+from cbf_filter.core.sampled_cbf import SampledCBF
 from cbf_filter.core.paths import scene_path
 from cbf_filter.core.safety_filter import FilterConfig, obstacle_geometries
 from cbf_filter.core.sampling import BallSampler, reachable_radius
 from cbf_filter.core.scene import load_scene
-from .runner import load_robot_for, run_trial, scene_joint_order
+from .runner import TrialOptions, load_robot_for, run_trial, scene_joint_order
+from .scene_defaults import SCENE_FILTER_DEFAULTS
 
 SAMPLES = (138, 177, 240, 368, 750, 1513)
 RISKS = (0.5, 0.4, 0.3, 0.2, 0.1, 0.05)
@@ -74,7 +76,7 @@ def cvxpy_construct(Y: np.ndarray, h_hat: np.ndarray, h_c: float, structure: str
         Hm = H
     else:
         if structure == "aligned":
-            V = BarrierBuilder.aligned_basis(Y, h_hat)
+            V = aligned_basis(Y, h_hat)
             Y = Y @ V
         D = cp.Variable(n)
         quad = (Y ** 2) @ D
@@ -97,11 +99,12 @@ def cvxpy_construct(Y: np.ndarray, h_hat: np.ndarray, h_c: float, structure: str
 
 def time_builder(Y, h_hat, h_c, structure: str, tol: float, repeats: int):
     b = BarrierBuilder(Y.shape[1], ConstructionConfig(structure=structure, tolerance=tol))
-    res = b.build(Y, h_hat, h_c, np.zeros(Y.shape[1]), 1.0, 1.0)  # warm-up (slot growth)
+    samples, unit = Samples(Y, h_hat, h_c), BallFrame(np.zeros(Y.shape[1]), 1.0, 1.0)
+    res = b.build(samples, unit)  # warm-up (slot growth)
     ts = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        res = b.build(Y, h_hat, h_c, np.zeros(Y.shape[1]), 1.0, 1.0)
+        res = b.build(samples, unit)
         ts.append((time.perf_counter() - t0) * 1e3)
     return np.array(ts), res
 
@@ -118,8 +121,8 @@ def tick_breakdown(samples: int, seed: int = 0, structure: str = "aligned",
     same exact samples; only the number of coal calls differs."""
     scene = load_scene(scene_path("window"))
     robot = load_robot_for(scene)
-    from . import SCENE_FILTER_DEFAULTS  # the same configuration as `bench --scene window`
 
+    # the same configuration as `bench --scene window`
     cfg = FilterConfig(**{**SCENE_FILTER_DEFAULTS.get("window", {}), "samples": samples,
                           "structure": structure})
     stages: dict[str, list] = {}
@@ -136,8 +139,8 @@ def tick_breakdown(samples: int, seed: int = 0, structure: str = "aligned",
 
     SafetyFilter.step = step
     try:
-        res, ticks = run_trial(robot, scene, cfg, seed, start_perturbation=0.0,
-                               obstacle_perturbation=0.0, keep_trace=False)
+        res, ticks = run_trial(robot, scene, cfg, seed,
+                               options=TrialOptions(0.0, 0.0, keep_trace=False))
     finally:
         SafetyFilter.step = orig
     built = np.array(stages.pop("constructed"))
