@@ -19,6 +19,7 @@ import numpy as np
 
 from .arm_motion import ArmMotion
 from .arm_track import ArmTrack
+from .contact import worsens_penetration
 from .command import CommandPlan, ValidityProfile
 from .config import FILTER_CHECKS, FilterConfig
 from .distance import DistanceModel, DistanceReport, ObstacleGeometry
@@ -443,7 +444,7 @@ class SafetyFilter:
         if out.path == "deadline":
             out = dataclasses.replace(self._deadline_answer(tick), times=out.times)
         if out.u is not None and c.method != "passthrough":
-            why = self._worsens_penetration(q, out.u, d_center)
+            why = worsens_penetration(self.distance, q, out.u, d_center)
             if why:
                 out = MethodOutput(None, "failed", why)
         mode = c.moving_fallback if self._reacts_to_motion else c.fallback
@@ -541,20 +542,3 @@ class SafetyFilter:
         lo, hi, tr.widths = self.motion.executable_box(q, lo, hi, lower, upper, tr.v_ref,
                                                        self.horizon, tr.rate)
         return lo, hi
-
-    def _worsens_penetration(self, q: np.ndarray, u: np.ndarray, d_center: np.ndarray) -> str:
-        """In penetration the filter may only command what increases clearance
-        (or stop): every penetrating pair's ``∇d_p·u`` must be ≥ 0 (first
-        order). Returns the reason when ``u`` fails that, else ''."""
-        bad = np.flatnonzero(d_center + self.distance.offset < 0.0)  # true contact
-        if bad.size == 0 or not np.any(u):
-            return ""
-        d, G = self.distance.pair_gradients(q, bad)
-        d = d + self.distance.offset[bad]
-        rate = G @ u
-        worst = int(np.argmin(rate))
-        if rate[worst] >= 0.0:
-            return ""
-        p = self.distance.pairs[int(bad[worst])]
-        return (f"in collision ({p.name_a}-{p.name_b} {d[worst] * 1e3:.1f} mm): the command "
-                f"would reduce clearance")
