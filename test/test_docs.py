@@ -338,16 +338,17 @@ def test_no_reference_to_notes_outside_the_repository():
 
 
 # ------------------------------------------------------------ a manual, not a diary
-#: Pages rewritten by their own owner later (docs/development.md): checked once they are.
-_DIARY_EXEMPT = {'development.md'}
+#: Pages rewritten by their own owner later: checked once they are.
+_DIARY_EXEMPT: set[str] = set()
 #: Blocks a command writes (``reference --write``, ``doc_block``): their stamps name commits.
 _BLOCK = re.compile(r'<!-- BEGIN (generated|measured): [^\n]*?-->.*?<!-- END (generated|measured) -->',
                     re.S)
 _ORDINALS = ('first|second|third|fourth|fifth|sixth|seventh|eighth|ninth|tenth|eleventh|'
              'twelfth|thirteenth|fourteenth|fifteenth|this|that|previous|earlier|last|next')
 #: How the work was done, not what the package does: rounds of work, the people and
-#: machines that did it. (``verify_rounds`` and "the short way round" are not matched.)
-_SESSION_WORDS = re.compile(r'\brounds\b|\b(?:%s) round\b|\bengineers?\b|\bsessions?\b'
+#: machines that did it. (``verify_rounds``, the method's "barrier rounds" and "the short way
+#: round" are not matched.)
+_SESSION_WORDS = re.compile(r'(?<!barrier )\brounds\b|\b(?:%s) round\b|\bengineers?\b|\bsessions?\b'
                             r'|\bthis machine\b' % _ORDINALS, re.I)
 _VM = re.compile(r'\bVMs?\b')
 #: A commit hash: 7 to 40 hex digits with at least one letter and one digit, a word of its own.
