@@ -81,7 +81,7 @@ os.environ.pop('ROS_STATIC_PEERS', None)
 # is sometimes heard only at the other's next announcement (config/fastdds_local.xml).
 os.environ.update(local_discovery_profile(os.environ))
 
-# The URDF facts cache (cbf_filter.core.urdf_facts) of this run: one new folder for
+# The URDF facts cache (cbf_filter.core.robot.urdf_facts) of this run: one new folder for
 # the run, its workers and the nodes they start (they inherit it), removed at the end
 # by the process that made it, so that no test reads what an earlier run stored.
 # test_urdf_facts.py tests the cache itself, each test with a folder of its own.

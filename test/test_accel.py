@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from cbf_filter.core.command import ValidityProfile, hermite_sample, verified_travel
-from cbf_filter.core.distance import DistanceModel
-from cbf_filter.core.limits import AccelerationLimits, lagged_velocity
-from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
+from cbf_filter.core.filter.command import ValidityProfile, hermite_sample, verified_travel
+from cbf_filter.core.distance.model import DistanceModel
+from cbf_filter.core.robot.limits import AccelerationLimits, lagged_velocity
+from cbf_filter.core.filter.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
 
 from test_filter import Q0, Q1, one_ball, robot  # noqa: F401 (fixtures)
 

@@ -8,7 +8,7 @@
 * After SIGKILL of the filter during motion, the acceleration-limited mock
   arm (a controller sampling at 100 Hz) comes to rest along the braking
   profile, on the trajectory route and behind the watchdog, and travels no
-  farther than ``core/command.py`` ``verified_travel`` says.
+  farther than ``core/filter/command.py`` ``verified_travel`` says.
 
 Every wait is bounded; no assertion is on how long something took.
 """
@@ -22,9 +22,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from cbf_filter.core.command import hermite_sample, verified_travel
-from cbf_filter.core.execution import ramp_step, sample_times
-from cbf_filter.core.limits import AccelerationLimits
+from cbf_filter.core.filter.command import hermite_sample, verified_travel
+from cbf_filter.core.filter.execution import ramp_step, sample_times
+from cbf_filter.core.robot.limits import AccelerationLimits
 from cbf_filter.nodes.command_msgs import (braking_trajectory, command_expiry, trajectory_arrays,
                                            velocity_command)
 from cbf_filter.nodes.filter_params import NO_LIMITS_WARNING

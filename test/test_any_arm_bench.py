@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from cbf_filter.tools.bench.runner import TrialOptions, TrueClearance, load_robot_for, run_trial
-from cbf_filter.core.distance import DistanceModel
+from cbf_filter.core.distance.model import DistanceModel
 from cbf_filter.core.paths import scene_path
-from cbf_filter.core.safety_filter import FilterConfig, obstacle_geometries
-from cbf_filter.core.scene import load_scene
+from cbf_filter.core.filter.safety_filter import FilterConfig, obstacle_geometries
+from cbf_filter.core.obstacles.scene import load_scene
 
 SCENES = ("panda_block", "ur5_block")
 

@@ -98,7 +98,7 @@ def test_the_package_root_holds_only_the_parts():
     ("from ..nodes import convert\n", True),
     ("from cbf_filter.tools.bag import main\n", True),
     ("from cbf_filter import tools\n", True),
-    ("from . import robot\nimport numpy\nfrom cbf_filter.core.scene import Scene\n", False),
+    ("from . import robot\nimport numpy\nfrom cbf_filter.core.obstacles.scene import Scene\n", False),
 ])
 def test_the_checker_sees_a_forbidden_import(tmp_path, src, bad):
     """The rule above is only as good as its parser: a planted import is caught."""
@@ -449,3 +449,47 @@ def test_the_width_check_sees_one(tmp_path):
         "def narrow(a, b, *, c=1):\n    pass\n"
         "class A:\n    def wide(self, a, b, c, d, e, f, g, h, i, *, j=0):\n        pass\n")
     assert wide_functions(pkg) == ["cbf_filter/a.py:4 wide (10)"]
+
+
+# ------------------------------------------------------------------ the core's concepts
+#: core's subpackages, in order: each imports only the ones before it (and the shared
+#: leaves below), never a later one.
+CORE_LAYERS = ("robot", "obstacles", "distance", "methods", "filter")
+#: modules of core/ itself, imported by any layer; they import no layer.
+CORE_LEAVES = ("paths", "stamps")
+
+
+def layer_violations(root: Path = PKG) -> list[str]:
+    bad = []
+    for path in sorted((root / "core").rglob("*.py")):
+        parts = path.relative_to(root / "core").with_suffix("").parts
+        here = CORE_LAYERS.index(parts[0]) if parts[0] in CORE_LAYERS else -1
+        for line, mod in imports(path, root):
+            inner = mod.split(".")
+            if inner[:2] != ["cbf_filter", "core"] or len(inner) < 3 or inner[2] not in CORE_LAYERS:
+                continue
+            if CORE_LAYERS.index(inner[2]) > here:
+                bad.append(f"{path.relative_to(root.parent)}:{line}: imports {mod}")
+    return bad
+
+
+def test_core_subpackages_import_only_earlier_ones():
+    assert sorted(p.name for p in (PKG / "core").iterdir() if p.is_dir() and p.name != "__pycache__") \
+        == sorted(CORE_LAYERS)
+    assert sorted(p.stem for p in (PKG / "core").glob("*.py")) == sorted(("__init__", *CORE_LEAVES))
+    assert layer_violations() == []
+
+
+def test_the_layer_check_sees_an_upward_import(tmp_path):
+    fake = tmp_path / "cbf_filter"
+    for sub in ("robot", "distance"):
+        (fake / "core" / sub).mkdir(parents=True)
+        (fake / "core" / sub / "__init__.py").write_text("")
+    (fake / "core" / "robot" / "model.py").write_text("from ..distance.model import D\n")
+    (fake / "core" / "paths.py").write_text("from cbf_filter.core.robot import model\n")
+    (fake / "core" / "distance" / "model.py").write_text("from ..robot import model\nD = 1\n")
+    assert layer_violations(fake) == [
+        "cbf_filter/core/paths.py:1: imports cbf_filter.core.robot",
+        "cbf_filter/core/paths.py:1: imports cbf_filter.core.robot.model",
+        "cbf_filter/core/robot/model.py:1: imports cbf_filter.core.distance.model",
+        "cbf_filter/core/robot/model.py:1: imports cbf_filter.core.distance.model.D"]

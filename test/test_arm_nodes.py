@@ -59,7 +59,7 @@ def test_robot_description_parameter_with_package_uris(ros, tmp_path):  # noqa: 
 
 def _contact_configuration():
     """A Panda pose with two links in contact that no SRDF-less rule excludes."""
-    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.robot.model import Robot
     robot = Robot.from_file(panda_urdf(), joints=PANDA_JOINTS, srdf_path='')
     rng = np.random.default_rng(3)
     for _ in range(2000):

@@ -7,9 +7,9 @@ import shutil
 import numpy as np
 import pytest
 
-import cbf_filter.core.description as description
+import cbf_filter.core.robot.description as description
 from arms import PANDA_JOINTS, UR5_JOINTS, cmeel_prefix, panda_urdf, ur5_urdf
-from cbf_filter.core.robot import Robot, RobotLoadError
+from cbf_filter.core.robot.model import Robot, RobotLoadError
 
 
 @pytest.fixture

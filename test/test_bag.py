@@ -306,9 +306,9 @@ def synthetic(tmp_path_factory):
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
     from cbf_filter.core.paths import default_urdf
-    from cbf_filter.core.robot import Robot
-    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
-    from cbf_filter.core.scene import scene_from_dict
+    from cbf_filter.core.robot.model import Robot
+    from cbf_filter.core.filter.safety_filter import FilterConfig, SafetyFilter
+    from cbf_filter.core.obstacles.scene import scene_from_dict
 
     d = tmp_path_factory.mktemp('syn')
     scene_file = d / 'ball.yaml'

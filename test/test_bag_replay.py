@@ -195,7 +195,7 @@ def test_replay_into_filter_node_reproduces_commands(demo_bag, tmp_path):
     """Replay the demo's inputs into a fresh filter_node and compare its
     commands with the demo's (tolerance and why: module docstring)."""
     from cbf_filter.core.paths import default_urdf, scene_path, share_dir
-    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.robot.model import Robot
 
     path, _ = demo_bag
     out2 = tmp_path / 'out2.mcap'
@@ -317,7 +317,7 @@ def test_refilter_live_bag(demo_bag, tmp_path, capsys):
     f_other = refilter_figures(capsys.readouterr().out)
     print(f'refilter same parameters: {f_same}; kappa 10: {f_other}')
 
-    from cbf_filter.core import runinfo
+    from cbf_filter.core.filter import runinfo
     to, _ = _series(path, ARM_CMD)
     tt, rows = _series(path, TICK_INPUT)
     state = rows[:, runinfo.TICK_SCALARS.index('state')]

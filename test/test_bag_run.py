@@ -29,7 +29,7 @@ import yaml
 
 from bagtable import BALL_SCENE, JOINTS, refilter_figures
 from cbf_filter.tools import bag as bagmod
-from cbf_filter.core import runinfo
+from cbf_filter.core.filter import runinfo
 
 SCENE = dict(BALL_SCENE, name='run_test_ball')
 TICKS, RATE = 140, 100.0
@@ -56,13 +56,13 @@ def synthetic(tmp_path_factory):
     from std_msgs.msg import Float64MultiArray, String
     from visualization_msgs.msg import MarkerArray
 
-    from cbf_filter.core.scene.updates import SceneUpdater
-    from cbf_filter.core.states import STATE_CODES
+    from cbf_filter.core.obstacles.scene.updates import SceneUpdater
+    from cbf_filter.core.filter.states import STATE_CODES
     from cbf_filter.nodes.markers import marker_updates
     from cbf_filter.core.paths import default_urdf
-    from cbf_filter.core.robot import Robot
-    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
-    from cbf_filter.core.scene import scene_from_dict
+    from cbf_filter.core.robot.model import Robot
+    from cbf_filter.core.filter.safety_filter import FilterConfig, SafetyFilter
+    from cbf_filter.core.obstacles.scene import scene_from_dict
     from rosproc import sphere_marker
 
     d = tmp_path_factory.mktemp('run')
@@ -247,7 +247,7 @@ def test_live_refilter_without_options_is_exact(live, capsys):
     first = next(i for i, r in enumerate(recs) if r['config_version'] == 1)
     assert 10 < first < len(recs) - 10, (first, len(recs))
     from cbf_filter.core.paths import default_urdf
-    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.robot.model import Robot
     vmax = Robot.from_file(default_urdf()).velocity
     after = np.array([r['u'] for r in recs if r['config_version'] == 1])
     assert np.all(np.abs(after) <= 0.8 * vmax + 1e-12)  # velocity_scale 0.8 in force
@@ -315,7 +315,7 @@ def _spec_attachment(body):
 
 def test_live_metadata_and_attachments(live):
     from cbf_filter.core.paths import default_urdf
-    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.robot.model import Robot
     robot = Robot.from_file(default_urdf())
     urdf = robot.urdf_xml  # the text the node loaded (the file, as read_xml reads it)
     # 1. The independent reader (top-level Metadata 0x0C and Attachment 0x09 records).

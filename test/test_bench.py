@@ -9,7 +9,7 @@ from cbf_filter.tools.bench import main
 from cbf_filter.tools.bench.runner import (FollowerConfig, WaypointFollower, perturbed_scene,
                                      rigid_group)
 from cbf_filter.core.paths import scene_path
-from cbf_filter.core.scene import load_scene
+from cbf_filter.core.obstacles.scene import load_scene
 
 
 def test_follower_switches_and_scales():

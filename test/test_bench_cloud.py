@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from cbf_filter.core.safety_filter import FilterConfig
+from cbf_filter.core.filter.safety_filter import FilterConfig
 from cbf_filter.tools.bench.cloud import CloudOptions
 from cbf_filter.tools.bench.runner import TrialOptions, bench_world, run_trial
 

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from cbf_filter.core.paths import scene_path
-from cbf_filter.core.scene import load_scene
+from cbf_filter.core.obstacles.scene import load_scene
 from cbf_filter.tools.bench import SCENE_FILTER_DEFAULTS
 from cbf_filter.tools.bench.paired import export_core, make_filter, replay
 
@@ -72,7 +72,7 @@ def test_variants_count_builds_and_solves_and_name_bad_settings():
 
     kw = dict(SCENE_FILTER_DEFAULTS.get("window", {}))
     kw["method"] = "sampled_cbf"
-    from cbf_filter.core.construction import ConstructionConfig
+    from cbf_filter.core.methods.construction import ConstructionConfig
 
     filters = {v: [make_filter("cbf_filter.core", "window", kw)] for v in ("", "x", "slot_step=3")}
     apply_variant(filters["slot_step=3"][0], "slot_step=3,prune_first_round=false")

@@ -75,7 +75,7 @@ def test_missing_module_is_clean(monkeypatch, capsys):
 def test_value_error_from_a_subcommand_is_one_line(monkeypatch, capsys):
     import types
 
-    from cbf_filter.core.robot import RobotLoadError
+    from cbf_filter.core.robot.model import RobotLoadError
 
     def main(argv):
         assert argv == ["--urdf", "x.urdf"]

@@ -1,4 +1,4 @@
-"""Depth-cloud core (cbf_filter/core/cloud): PointCloud2 parsing and every
+"""Depth-cloud core (cbf_filter/core/obstacles/cloud): PointCloud2 parsing and every
 refused layout, crops and voxels, primitive distances and rays against coal,
 the self-filter on the ray caster's ground truth, and the distance bounds
 against the exact distance."""
@@ -10,13 +10,13 @@ import coal
 import numpy as np
 import pytest
 
-from cbf_filter.core.cloud import preprocess as prep
-from cbf_filter.core.cloud.pointcloud import (FLOAT32, FLOAT64, XYZ_FIELDS, CloudFormatError,
+from cbf_filter.core.obstacles.cloud import preprocess as prep
+from cbf_filter.core.obstacles.cloud.pointcloud import (FLOAT32, FLOAT64, XYZ_FIELDS, CloudFormatError,
                                               pack_xyz, parse_xyz)
-from cbf_filter.core.cloud.preprocess import (CloudConfig, CloudLimitError, VoxelGrid,
+from cbf_filter.core.obstacles.cloud.preprocess import (CloudConfig, CloudLimitError, VoxelGrid,
                                               check_bound, crop_and_transform, voxelize)
-from cbf_filter.core.cloud.shapes import Shape, ShapeError
-from cbf_filter.core.cloud.staleness import age_margin, cloud_state, protective_separation
+from cbf_filter.core.obstacles.cloud.shapes import Shape, ShapeError
+from cbf_filter.core.obstacles.cloud.staleness import age_margin, cloud_state, protective_separation
 
 
 def _parse(xyz, **kw):

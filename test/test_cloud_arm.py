@@ -6,17 +6,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbf_filter.core.cloud.arm import ArmBodies
-from cbf_filter.core.cloud.camera import DepthCamera, arm_targets, look_at, scene_targets
-from cbf_filter.core.cloud.clearance import (FieldClearance, KDTreeClearance,
+from cbf_filter.core.obstacles.cloud.arm import ArmBodies
+from cbf_filter.core.obstacles.cloud.camera import DepthCamera, arm_targets, look_at, scene_targets
+from cbf_filter.core.distance.cloud_clearance import (FieldClearance, KDTreeClearance,
                                              exact_body_distances)
-from cbf_filter.core.cloud.groundtruth import measure_self_filter
-from cbf_filter.core.cloud.pipeline import CloudPipeline
-from cbf_filter.core.cloud.preprocess import CloudConfig
-from cbf_filter.core.cloud.selffilter import SelfFilter
+from cbf_filter.core.obstacles.cloud.groundtruth import measure_self_filter
+from cbf_filter.core.obstacles.cloud.pipeline import CloudPipeline
+from cbf_filter.core.obstacles.cloud.preprocess import CloudConfig
+from cbf_filter.core.obstacles.cloud.selffilter import SelfFilter
 from cbf_filter.core.paths import default_urdf, scene_path
-from cbf_filter.core.robot import Robot
-from cbf_filter.core.scene import load_scene
+from cbf_filter.core.robot.model import Robot
+from cbf_filter.core.obstacles.scene import load_scene
 
 
 @pytest.fixture(scope="module")
@@ -57,8 +57,8 @@ def test_no_self_filter_keeps_the_arm(arm, window):
 
 
 def test_occlusion_nearest_hit_wins(arm):
-    from cbf_filter.core.cloud.camera import Target
-    from cbf_filter.core.cloud.shapes import Shape
+    from cbf_filter.core.obstacles.cloud.camera import Target
+    from cbf_filter.core.obstacles.cloud.shapes import Shape
 
     cam = DepthCamera(16, 12, 60.0)  # at the origin looking along +z
     near = Target("near", Shape("sphere", np.array([0.1])), np.eye(3), np.array([0, 0, 1.0]))

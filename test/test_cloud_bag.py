@@ -34,7 +34,7 @@ def test_the_demo_with_only_the_cloud_does_not_collide(cloud_bag):
 
 def test_refilter_is_exact_with_the_clouds_and_differs_without(cloud_bag, capsys, monkeypatch):
     path, _ = cloud_bag
-    from cbf_filter.core import runinfo
+    from cbf_filter.core.filter import runinfo
     from cbf_filter.tools.bag.reader import Bag
     assert Bag(path).topics()['/points'].count > 20  # recorded by default (its role)
     _, rows = _series(path, TICK_INPUT)

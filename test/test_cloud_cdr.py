@@ -14,7 +14,7 @@ from builtin_interfaces.msg import Time
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import PointCloud2, PointField
 
-from cbf_filter.core.cloud.pointcloud import CloudFormatError
+from cbf_filter.core.obstacles.cloud.pointcloud import CloudFormatError
 from cbf_filter.nodes.cloud_msg import cdr_points, cloud_message, cloud_points, raw_cloud
 
 RNG = np.random.default_rng(3)
@@ -77,10 +77,10 @@ def test_a_cut_or_lying_message_is_refused_with_one_line():
 
 
 def test_the_compact_cloud_rebuilds_the_monitors_snapshot():
-    from cbf_filter.core.cloud.arm import ArmBodies
-    from cbf_filter.core.cloud.monitor import CloudMonitor, CloudSettings
+    from cbf_filter.core.obstacles.cloud.arm import ArmBodies
+    from cbf_filter.core.distance.cloud_monitor import CloudMonitor, CloudSettings
     from cbf_filter.core.paths import default_urdf
-    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.robot.model import Robot
     from cbf_filter.nodes.cloud_process import _SendingMonitor
     arm = ArmBodies(Robot.from_file(default_urdf()))
     settings = CloudSettings(t=np.array([1.5, 0.0, 0.5]), frame_id='cam', max_update_rate=0.0)

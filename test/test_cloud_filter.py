@@ -8,15 +8,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbf_filter.core.cloud.clearance import KDTreeClearance
-from cbf_filter.core.cloud.monitor import CloudSnapshot
-from cbf_filter.core.cloud.pairs import CloudPairs, arm_bodies_for
-from cbf_filter.core.cloud.preprocess import CloudConfig, VoxelGrid, voxelize
-from cbf_filter.core.cloud.shapes import exact_min_distance
+from cbf_filter.core.distance.cloud_clearance import KDTreeClearance
+from cbf_filter.core.distance.cloud_monitor import CloudSnapshot
+from cbf_filter.core.distance.cloud_pairs import CloudPairs, arm_bodies_for
+from cbf_filter.core.obstacles.cloud.preprocess import CloudConfig, VoxelGrid, voxelize
+from cbf_filter.core.obstacles.cloud.shapes import exact_min_distance
 from cbf_filter.core.paths import default_urdf, scene_path
-from cbf_filter.core.robot import Robot
-from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
-from cbf_filter.core.scene import load_scene
+from cbf_filter.core.robot.model import Robot
+from cbf_filter.core.filter.safety_filter import FilterConfig, SafetyFilter
+from cbf_filter.core.obstacles.scene import load_scene
 
 
 @pytest.fixture(scope="module")
@@ -186,7 +186,7 @@ def test_the_margin_grows_with_the_clouds_age(setup):
 def test_the_self_filters_reach_is_kept_on_top(setup):
     """A snapshot from the monitor says how close to the arm its self-filter
     removed points; the filter keeps that much more from the cloud."""
-    from cbf_filter.core.cloud.selffilter import SelfFilter
+    from cbf_filter.core.obstacles.cloud.selffilter import SelfFilter
 
     robot, bodies, _, q0, _ = setup
     assert SelfFilter(bodies, padding=0.04).reach == pytest.approx(0.04)

@@ -1,4 +1,4 @@
-"""The clusters' hulls the filter checks the cloud with (core/cloud/hulls.py):
+"""The clusters' hulls the filter checks the cloud with (core/distance/cloud_hulls.py):
 every voxel centre lies in its cluster's hull, the hull distance less half a
 voxel diagonal never exceeds the exact distance to the measured points, the
 per-sample directional bounds never exceed the hull distances, and the rows'
@@ -9,13 +9,13 @@ import coal
 import numpy as np
 import pytest
 
-from cbf_filter.core.cloud.clearance import KDTreeClearance, exact_body_distances
-from cbf_filter.core.cloud.hulls import HullBounds, cluster_hulls, cluster_labels
-from cbf_filter.core.cloud.pairs import arm_bodies_for
-from cbf_filter.core.cloud.preprocess import CloudConfig, VoxelGrid, voxelize
+from cbf_filter.core.distance.cloud_clearance import KDTreeClearance, exact_body_distances
+from cbf_filter.core.distance.cloud_hulls import HullBounds, cluster_hulls, cluster_labels
+from cbf_filter.core.distance.cloud_pairs import arm_bodies_for
+from cbf_filter.core.obstacles.cloud.preprocess import CloudConfig, VoxelGrid, voxelize
 from cbf_filter.core.paths import default_urdf, scene_path
-from cbf_filter.core.robot import Robot
-from cbf_filter.core.scene import load_scene
+from cbf_filter.core.robot.model import Robot
+from cbf_filter.core.obstacles.scene import load_scene
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +103,7 @@ def test_one_body_on_demand_is_pose_gaps_and_the_step_query_is_exact(arm):
     gives :meth:`pose_gaps`' joint poses bit for bit and its gaps, and the
     query ``CloudPairs.near`` is the smallest hull value below its stop and
     at least the stop above it."""
-    from cbf_filter.core.cloud.pairs import CloudPairs
+    from cbf_filter.core.distance.cloud_pairs import CloudPairs
 
     robot, bodies, q0 = arm
     rng = np.random.default_rng(5)

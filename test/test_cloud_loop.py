@@ -56,9 +56,9 @@ BOOT = 90.0   # s: three processes starting on a loaded machine, not a timing cl
 
 @functools.cache
 def _arm():
-    from cbf_filter.core.cloud.arm import ArmBodies
+    from cbf_filter.core.obstacles.cloud.arm import ArmBodies
     from cbf_filter.core.paths import default_urdf
-    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.robot.model import Robot
     return ArmBodies(Robot.from_file(default_urdf()))
 
 
@@ -95,7 +95,7 @@ def drive(ros, tmp_path, ns: str, with_cloud: bool,  # noqa: F811
     if with_cloud:
         from scipy.spatial.transform import Rotation
 
-        from cbf_filter.core.cloud.camera import look_at
+        from cbf_filter.core.obstacles.cloud.camera import look_at
         R, _ = look_at(EYE, TARGET)  # the camera's pose, as tf2_echo gives it
         quat = Rotation.from_matrix(R).as_quat()  # (x, y, z, w)
         cloud += ['-p', f'camera_quaternion:={[float(v) for v in quat]}']

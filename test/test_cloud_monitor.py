@@ -6,14 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbf_filter.core.cloud.arm import ArmBodies
-from cbf_filter.core.cloud.camera import DepthCamera, arm_targets, look_at, scene_targets
-from cbf_filter.core.cloud.monitor import CloudMonitor, CloudSettings, JointHistory
-from cbf_filter.core.cloud.pointcloud import XYZ_FIELDS, pack_xyz, parse_xyz
-from cbf_filter.core.cloud.preprocess import CloudConfig
+from cbf_filter.core.obstacles.cloud.arm import ArmBodies
+from cbf_filter.core.obstacles.cloud.camera import DepthCamera, arm_targets, look_at, scene_targets
+from cbf_filter.core.distance.cloud_monitor import CloudMonitor, CloudSettings, JointHistory
+from cbf_filter.core.obstacles.cloud.pointcloud import XYZ_FIELDS, pack_xyz, parse_xyz
+from cbf_filter.core.obstacles.cloud.preprocess import CloudConfig
 from cbf_filter.core.paths import default_urdf, scene_path
-from cbf_filter.core.robot import Robot
-from cbf_filter.core.scene import load_scene
+from cbf_filter.core.robot.model import Robot
+from cbf_filter.core.obstacles.scene import load_scene
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +65,7 @@ def test_the_snapshot_brings_the_filters_cloud_pairs(arm, view):
     """The cloud's pairs are built with the snapshot (off the tick): a filter
     on the same robot takes them as they are; one on another robot object
     builds its own over the same clearance, with the same values."""
-    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
+    from cbf_filter.core.filter.safety_filter import FilterConfig, SafetyFilter
 
     m = _monitor(arm, view)
     assert m.on_cloud(10.0, "cam", _parser(view[3])) is None

@@ -21,7 +21,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import PointCloud2, PointField
 
 from cbf_filter.nodes.cloud_msg import cloud_message
-from cbf_filter.core.states import STATE_CODES
+from cbf_filter.core.filter.states import STATE_CODES
 from cbf_filter.nodes.status import STATUS_FIELDS
 from rosproc import EVENTUALLY, start_node, stop_node
 from test_nodes import START, Probe, ros  # noqa: F401 (ros: the probe fixture)

@@ -1,4 +1,4 @@
-"""Shadows (core/cloud/shadow.py): the separable erosion is the 3×3×3 cube's,
+"""Shadows (core/obstacles/cloud/shadow.py): the separable erosion is the 3×3×3 cube's,
 and the cells added are exactly the shell of the unseen space behind the kept
 cells (every sampled shadow cell is added or has no free neighbour)."""
 from __future__ import annotations
@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import binary_erosion
 
-from cbf_filter.core.cloud.preprocess import CloudConfig, VoxelGrid, voxelize
-from cbf_filter.core.cloud.shadow import _erode_cube, add_shadows
+from cbf_filter.core.obstacles.cloud.preprocess import CloudConfig, VoxelGrid, voxelize
+from cbf_filter.core.obstacles.cloud.shadow import _erode_cube, add_shadows
 
 
 def test_separable_erosion_is_the_cube_erosion():

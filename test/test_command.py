@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from cbf_filter.core.command import ValidityProfile, hermite_sample
+from cbf_filter.core.filter.command import ValidityProfile, hermite_sample
 from cbf_filter.nodes.command_msgs import (command_expiry, trajectory_arrays,
                                            trajectory_command, velocity_command)
 from cbf_filter.nodes.inputs import InputError
@@ -61,8 +61,8 @@ def test_trajectory_errors_name_the_field():
 
 
 def test_a_velocity_command_starts_at_publication_but_no_later_than_d_after_its_tick():
-    from cbf_filter.core.command import command_start
-    from cbf_filter.core.safety_filter import FilterConfig
+    from cbf_filter.core.filter.command import command_start
+    from cbf_filter.core.filter.safety_filter import FilterConfig
     assert FilterConfig(command_validity=0.015).start_delay == pytest.approx(0.02)  # 2 periods
     assert FilterConfig().start_delay == 0.0  # no validity: one period from the tick, in sim
     assert command_start(1_000, 1_004, 10) == 1_004  # on time: from publication
@@ -87,7 +87,7 @@ def test_realtime_arm_executes_a_slow_ticks_whole_step_or_nothing(monkeypatch, c
     within D it travels its whole step ``u·T`` from there, while the command
     before runs until that stamp; published after its stamp it is sent as
     zero (the node's ``late``) and the arm only finishes the command before."""
-    from cbf_filter.core.safety_filter import FilterConfig
+    from cbf_filter.core.filter.safety_filter import FilterConfig
     from cbf_filter.tools import realtime_arm
     clock = [100.0]
     monkeypatch.setattr(realtime_arm.time, 'perf_counter', lambda: clock[0])
@@ -125,7 +125,7 @@ def test_the_plan_predicts_what_the_sent_trajectories_move_the_arm_by():
     that runs each trajectory from its stamp, for a measurement older than
     the last command's start, between ticks, and after a gap in which the
     last command came to rest."""
-    from cbf_filter.core.command import CommandPlan, ValidityProfile
+    from cbf_filter.core.filter.command import CommandPlan, ValidityProfile
     prof = ValidityProfile(0.015, 0.01)
     plan = CommandPlan(prof)
     rng = np.random.default_rng(3)
@@ -144,7 +144,7 @@ def test_one_bad_prediction_is_not_carried_into_the_next():
     """The prediction is the measurement plus the plan's motion: an error in
     one measurement moves that tick's prediction only (a prediction fed back
     into the next one oscillated and grew without bound in a loaded demo)."""
-    from cbf_filter.core.command import CommandPlan, ValidityProfile
+    from cbf_filter.core.filter.command import CommandPlan, ValidityProfile
     plan = CommandPlan(ValidityProfile(0.015, 0.01))
     for k in range(4):
         plan.push(0.01 * k, np.array([0.5]))
@@ -164,8 +164,8 @@ def test_the_filter_predicts_from_its_plan_only_on_the_trajectory_route():
     predicted over [t − q_age, t + D] from the plan; without it (velocity
     route), over q_age with the last command."""
     from cbf_filter.core.paths import default_urdf
-    from cbf_filter.core.robot import Robot
-    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
+    from cbf_filter.core.robot.model import Robot
+    from cbf_filter.core.filter.safety_filter import FilterConfig, SafetyFilter
     robot = Robot.from_file(default_urdf())
     q, u = robot.clamp_positions(np.zeros(robot.n)), np.full(robot.n, 0.1)
     velocity = SafetyFilter(robot, None, FilterConfig(command_validity=0.015))
@@ -186,7 +186,7 @@ def test_trajectories_ramp_in_so_the_controller_input_is_continuous_at_any_tick_
     with jittered ticks whose commands step by ``a·dt`` each, and the
     trajectory message (its knots, Hermite-interpolated) travels exactly the
     plan's ramp."""
-    from cbf_filter.core.command import CommandPlan, ramp_knots
+    from cbf_filter.core.filter.command import CommandPlan, ramp_knots
     a, dt, h = 5.0, 0.01, 0.001
     prof = ValidityProfile(0.015, dt)
     plan, rng = CommandPlan(prof, depth=64), np.random.default_rng(3)

@@ -23,7 +23,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from cbf_filter.core.command import ValidityProfile
+from cbf_filter.core.filter.command import ValidityProfile
 from cbf_filter.nodes.command_msgs import command_expiry, trajectory_command, velocity_command
 from rosproc import start_node, stop_node
 from test_nodes import JOINTS, START, ros  # noqa: F401 (ros: the probe's fixture)

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from cbf_filter.core.basis import contact_basis
-from cbf_filter.core.construction import BallFrame, BarrierBuilder, ConstructionConfig, Samples
-from cbf_filter.core.sampling import BallSampler
+from cbf_filter.core.methods.basis import contact_basis
+from cbf_filter.core.methods.construction import BallFrame, BarrierBuilder, ConstructionConfig, Samples
+from cbf_filter.core.methods.sampling import BallSampler
 
 
 def UNIT(n):
@@ -307,7 +307,7 @@ def test_rebuild_from_the_binding_rows():
 def test_lazy_rows_lowest_are_the_fully_known_lowest(seed):
     """LazyRows.lowest: the k rows of lowest ĥ − ideal, in order, as with
     every row known, refining only rows whose bound could be among them."""
-    from cbf_filter.core.lazy import LazyRows
+    from cbf_filter.core.distance.lazy import LazyRows
     rng = np.random.default_rng(seed)
     N, k = 300, 23
     value = rng.normal(size=N)

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cbf_filter.core.distance import DistanceModel
-from cbf_filter.core.sampled_cbf import SampledCBF
-from cbf_filter.core.robot import Robot
-from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
-from cbf_filter.core.scene import load_scene
+from cbf_filter.core.distance.model import DistanceModel
+from cbf_filter.core.methods.sampled_cbf import SampledCBF
+from cbf_filter.core.robot.model import Robot
+from cbf_filter.core.filter.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
+from cbf_filter.core.obstacles.scene import load_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -8,10 +8,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cbf_filter.core.distance import DistanceModel, ObstacleGeometry
-from cbf_filter.core.robot import Robot
-from cbf_filter.core.safety_filter import obstacle_geometries
-from cbf_filter.core.scene import load_scene
+from cbf_filter.core.distance.model import DistanceModel, ObstacleGeometry
+from cbf_filter.core.robot.model import Robot
+from cbf_filter.core.filter.safety_filter import obstacle_geometries
+from cbf_filter.core.obstacles.scene import load_scene
 from tinyrobot import TINY
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -1,9 +1,9 @@
-"""core/execution.py: the arm's trajectory travel and its past-expiry accounting."""
+"""core/filter/execution.py: the arm's trajectory travel and its past-expiry accounting."""
 import numpy as np
 import pytest
 
-from cbf_filter.core.command import ValidityProfile
-from cbf_filter.core.execution import NS, ActiveTrajectory, ExecutionCounts, seconds_past
+from cbf_filter.core.filter.command import ValidityProfile
+from cbf_filter.core.filter.execution import NS, ActiveTrajectory, ExecutionCounts, seconds_past
 
 Q = np.array([0.3, -1.0, 2.0])
 U = np.array([1.0, -0.5, 0.25])
@@ -123,7 +123,7 @@ def test_a_trajectory_stamped_ahead_waits_and_a_newer_command_replaces_the_queue
     after it (a zero stamped now drops a trajectory stamped ahead)."""
     import collections
 
-    from cbf_filter.core.execution import queue_command
+    from cbf_filter.core.filter.execution import queue_command
     pending = collections.deque()
     queue_command(pending, 120, 'k')      # stamped ahead: waits for 120
     queue_command(pending, 130, 'k+1')    # the next tick's, later still

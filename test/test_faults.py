@@ -18,14 +18,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from cbf_filter.core.construction import BarrierBuilder, ConstructionResult
-from cbf_filter.core.distance import DistanceModel
+from cbf_filter.core.methods.construction import BarrierBuilder, ConstructionResult
+from cbf_filter.core.distance.model import DistanceModel
 from cbf_filter.core.paths import default_urdf
-from cbf_filter.core import qp as qp_module
-from cbf_filter.core.qp import ExactBarrierQP, QPResult
-from cbf_filter.core.robot import Robot
-from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
-from cbf_filter.core.scene import scene_from_dict
+from cbf_filter.core.methods import qp as qp_module
+from cbf_filter.core.methods.qp import ExactBarrierQP, QPResult
+from cbf_filter.core.robot.model import Robot
+from cbf_filter.core.filter.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
+from cbf_filter.core.obstacles.scene import scene_from_dict
 
 Q0 = np.array([0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57])
 
@@ -258,7 +258,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
-from cbf_filter.core.states import STATE_CODES  # noqa: E402
+from cbf_filter.core.filter.states import STATE_CODES  # noqa: E402
 from cbf_filter.nodes.status import STATUS_FIELDS  # noqa: E402
 from rosproc import EVENTUALLY, InputLoop, sphere_marker, start_node, stop_node  # noqa: E402
 

@@ -5,10 +5,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cbf_filter.core.distance import DistanceModel
-from cbf_filter.core.robot import Robot
-from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
-from cbf_filter.core.scene import Obstacle, Pose, Scene, load_scene
+from cbf_filter.core.distance.model import DistanceModel
+from cbf_filter.core.robot.model import Robot
+from cbf_filter.core.filter.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
+from cbf_filter.core.obstacles.scene import Obstacle, Pose, Scene, load_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 Q0 = np.array([0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57])
@@ -102,7 +102,7 @@ def test_a_tick_depends_on_its_time_not_on_the_ticks_before(robot, one_ball):
         fresh = SafetyFilter(robot, one_ball, cfg)
         assert np.array_equal(fresh.step(qk, uk, tk).u, u)
     # A different time draws other samples (and a repeated one continues the stream).
-    from cbf_filter.core.sampling import BallSampler
+    from cbf_filter.core.methods.sampling import BallSampler
     s = BallSampler(7, 5)
     a = s.unit(50, 0.5).copy()
     assert not np.array_equal(s.unit(50, 0.5), a)
@@ -198,7 +198,7 @@ def test_moving_obstacle_pairs_keep_its_travel(robot):
     """A ball swinging into the arm standing still (zero nominal): the pair
     offset holds its travel over moving_clearance_time, the filter moves the
     arm out of the way, and the true clearance never goes below zero."""
-    from cbf_filter.core.scene import LinearOscillation
+    from cbf_filter.core.obstacles.scene import LinearOscillation
 
     wrist = robot.frame_placement(Q0, "bracelet_link").translation.copy()
     axis = np.array([1.0, 0.0, 0.0])
@@ -237,9 +237,9 @@ def test_moving_obstacle_pairs_keep_its_travel(robot):
 def _swing_check(tmp_path, obstacle_radius_out: float):
     """SampledCBF._check_step for a 0.2 rad swing of the link sphere past a
     small ball at half the swing, ``obstacle_radius_out`` from the axis."""
-    from cbf_filter.core.construction import ConstructionConfig
-    from cbf_filter.core.method_api import TickInput
-    from cbf_filter.core.sampled_cbf import SampledCBF
+    from cbf_filter.core.methods.construction import ConstructionConfig
+    from cbf_filter.core.methods.api import TickInput
+    from cbf_filter.core.methods.sampled_cbf import SampledCBF
 
     from tinyrobot import TINY  # (its cube, 0.5 m the other way, stays far from the ball)
 
@@ -287,7 +287,7 @@ def test_lazy_rows_change_no_command():
     same ticks give bit for bit the same commands, paths and barriers."""
     import copy
 
-    from cbf_filter.core.sampled_cbf import SampledCBF
+    from cbf_filter.core.methods.sampled_cbf import SampledCBF
     from cbf_filter.core.paths import scene_path
 
     scene = load_scene(scene_path("window"))
@@ -328,7 +328,7 @@ def test_lazy_rows_change_no_command():
 def test_contact_away_direction():
     """SampledCBF.contact_away: the closest pairs' normalised gradients,
     weighted towards the closest; None when they cancel (a slot)."""
-    from cbf_filter.core.sampled_cbf import SampledCBF
+    from cbf_filter.core.methods.sampled_cbf import SampledCBF
 
     g1, g2 = np.array([1.0, 0.0, 0.0]), np.array([0.0, 2.0, 0.0])
     ell = 0.01
@@ -349,8 +349,8 @@ def test_away_from_contacts_inside_the_margin(robot, one_ball):
     contacts (default) it is the same direction as the samples' least-squares
     fit in a one-ball scene, and the tick builds a barrier whose end point
     passes the exact check, with a command close to the fitted variant's."""
-    from cbf_filter.core.basis import aligned_basis
-    from cbf_filter.core.sampled_cbf import SampledCBF
+    from cbf_filter.core.methods.basis import aligned_basis
+    from cbf_filter.core.methods.sampled_cbf import SampledCBF
 
     cfg = FilterConfig(margin=0.037)  # h(Q0) = 36.6 mm: inside the margin
     u_nom = 0.3 * (Q1 - Q0) / np.linalg.norm(Q1 - Q0)
@@ -381,7 +381,7 @@ def test_rebuild_overshoot_accepts_in_fewer_rounds():
     and every end point accepted as such passes the exact check."""
     import copy
 
-    from cbf_filter.core.sampled_cbf import SampledCBF
+    from cbf_filter.core.methods.sampled_cbf import SampledCBF
     from cbf_filter.core.paths import scene_path
 
     scene = load_scene(scene_path("window"))
@@ -424,7 +424,7 @@ def test_rebuild_overshoot_accepts_in_fewer_rounds():
 def test_every_checked_field_is_a_field_and_only_free_fields_are_unchecked():
     from dataclasses import fields as dc_fields
 
-    from cbf_filter.core.safety_filter import FILTER_CHECKS
+    from cbf_filter.core.filter.safety_filter import FILTER_CHECKS
     names = [f.name for f in dc_fields(FilterConfig)]
     assert set(FILTER_CHECKS) <= set(names)
     # any value of their type: the seed, e in Lemma 3 (sample_count checks it), two switches;
@@ -458,7 +458,7 @@ def test_checks_table_bounds(field, value, accepted):
 
 
 def test_check_descriptions():
-    from cbf_filter.core.checks import Choice, Number
+    from cbf_filter.core.methods.checks import Choice, Number
     assert Number(lo=0.0, hi=1.0, lo_open=True).describe() == "a finite number in (0, 1]"
     assert Number(lo=1, hi=100000, integer=True, zero=True).describe() == \
         "0 or an integer in [1, 100000]"

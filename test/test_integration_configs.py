@@ -175,7 +175,7 @@ def test_joint_trajectory_controller_block():
 def test_filter_trajectories_end_at_rest():
     """allow_nonzero_velocity_at_trajectory_end false accepts what the filter
     sends: its trajectories end at zero velocity."""
-    from cbf_filter.core.command import ValidityProfile
+    from cbf_filter.core.filter.command import ValidityProfile
     from cbf_filter.nodes.command_msgs import trajectory_command
     names = _filter_joints()
     msg = trajectory_command(names, np.zeros(len(names)), np.full(len(names), 0.3), 0,

@@ -24,7 +24,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from cbf_filter.core.states import STATE_CODES
+from cbf_filter.core.filter.states import STATE_CODES
 from cbf_filter.nodes.status import STATUS_FIELDS
 from rosproc import EVENTUALLY, gen3_overrides, start_node, stop_node
 from test_nodes import START, Probe, is_zero, ros  # noqa: F401 (ros: the probe's fixture)

@@ -1,12 +1,12 @@
-"""Batched chain kinematics (cbf_filter.core.kinematics) against pinocchio, and the
+"""Batched chain kinematics (cbf_filter.core.robot.kinematics) against pinocchio, and the
 body-displacement bound the sampler prunes with."""
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
-from cbf_filter.core.kinematics import ChainKinematics
-from cbf_filter.core.robot import Robot
+from cbf_filter.core.robot.kinematics import ChainKinematics
+from cbf_filter.core.robot.model import Robot
 
 ROOT = Path(__file__).resolve().parent.parent
 

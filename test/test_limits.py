@@ -1,4 +1,4 @@
-"""core.limits: the joint_limits.yaml reader and the braking formulas."""
+"""core.robot.limits: the joint_limits.yaml reader and the braking formulas."""
 from __future__ import annotations
 
 import math
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from cbf_filter.core.limits import (AccelerationLimits, lagged_velocity, limits_from_values,
+from cbf_filter.core.robot.limits import (AccelerationLimits, lagged_velocity, limits_from_values,
                                     load_joint_limits, parse_joint_limits)
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -9,7 +9,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState, PointCloud2
 
-from cbf_filter.core.cloud.pointcloud import CloudFormatError
+from cbf_filter.core.obstacles.cloud.pointcloud import CloudFormatError
 from cbf_filter.nodes.cloud_msg import cloud_message, cloud_points
 from rosproc import BOOT, start_node, stop_node
 
@@ -79,11 +79,11 @@ def test_mock_camera_publishes_valid_clouds(tmp_path):
     pts = cloud_points(msg, 'camera_optical_frame')
     assert 200 < len(pts.xyz) < 80 * 60
     # back in the scene frame, every point is on the crate or on the arm
-    from cbf_filter.core.cloud.arm import ArmBodies
-    from cbf_filter.core.cloud.camera import look_at
-    from cbf_filter.core.cloud.shapes import Shape
+    from cbf_filter.core.obstacles.cloud.arm import ArmBodies
+    from cbf_filter.core.obstacles.cloud.camera import look_at
+    from cbf_filter.core.obstacles.cloud.shapes import Shape
     from cbf_filter.core.paths import default_urdf
-    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.robot.model import Robot
 
     R, t = look_at([1.4, 0.0, 0.5], [0.3, 0.1, 0.4])
     P = pts.xyz.astype(float) @ R.T + t
@@ -97,7 +97,7 @@ def test_mock_camera_publishes_valid_clouds(tmp_path):
 
 
 def test_camera_pose_parameters():
-    from cbf_filter.core.scene import Pose
+    from cbf_filter.core.obstacles.scene import Pose
     from cbf_filter.nodes.mock_camera import camera_pose
     from cbf_filter.nodes.params import StartupError
 

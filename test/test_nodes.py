@@ -17,7 +17,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
-from cbf_filter.core.states import STATE_CODES
+from cbf_filter.core.filter.states import STATE_CODES
 from cbf_filter.nodes.status import STATUS_FIELDS
 from rosproc import BOOT, EVENTUALLY, InputLoop, probe_node, sphere_marker, start_node, stop_node
 
@@ -116,9 +116,9 @@ def near_ball():
     """A configuration just before the ball and the follower's command there,
     found offline with the core: the ball must change this command."""
     from cbf_filter.core.paths import default_urdf
-    from cbf_filter.core.robot import Robot
-    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
-    from cbf_filter.core.scene import scene_from_dict
+    from cbf_filter.core.robot.model import Robot
+    from cbf_filter.core.filter.safety_filter import FilterConfig, SafetyFilter
+    from cbf_filter.core.obstacles.scene import scene_from_dict
 
     import yaml
     robot = Robot.from_file(default_urdf())
@@ -312,7 +312,7 @@ def test_follower_replans_when_the_arm_is_held(ros, tmp_path):
     that a loaded machine (fewer ticks a second, a route search of seconds)
     changes how long the test takes, not what it checks."""
     from cbf_filter.core.paths import default_urdf
-    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.robot.model import Robot
     from cbf_filter.planner.replan import ReplanConfig
     vmax = 0.5 * Robot.from_file(default_urdf()).velocity
     window_ticks = int(ReplanConfig().window * 100)  # the follower's rate_hz default: 100

@@ -111,7 +111,7 @@ def test_python_package_installed(colcon_install):
     site = colcon_install / 'lib' / ver / 'site-packages'
     assert (site / 'cbf_filter' / '__init__.py').is_file()
     assert not (site / 'test').exists()
-    # every subpackage of the layout (core, core/scene, planner, nodes, tools, ...)
+    # every subpackage of the layout (core, core/obstacles/scene, planner, nodes, tools, ...)
     packages = sorted(p.parent.relative_to(REPO) for p in (REPO / 'cbf_filter').rglob('__init__.py'))
     missing = [str(p) for p in packages if not (site / p / '__init__.py').is_file()]
     assert not missing, f'subpackages not installed: {missing}'

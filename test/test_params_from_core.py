@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import pytest
 
-from cbf_filter.core.checks import Choice, Number
-from cbf_filter.core.safety_filter import FILTER_CHECKS
+from cbf_filter.core.methods.checks import Choice, Number
+from cbf_filter.core.filter.safety_filter import FILTER_CHECKS
 from cbf_filter.nodes.filter_params import SPECS
 from cbf_filter.nodes.params import check, from_check
 

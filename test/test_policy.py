@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from cbf_filter.core.safety_filter import FilterConfig
+from cbf_filter.core.filter.safety_filter import FilterConfig
 from cbf_filter.nodes.filter_params import RUNTIME, SPECS
 from cbf_filter.nodes.policy import OverrunMonitor, RuntimePolicy, StateLog, reason_kind
 from cbf_filter.nodes.throttle import Throttle

@@ -30,12 +30,12 @@ import pytest
 from hypothesis import HealthCheck, assume, event, example, given, note, settings
 from hypothesis import strategies as st
 
-from cbf_filter.core.distance import DistanceModel
+from cbf_filter.core.distance.model import DistanceModel
 from cbf_filter.core.paths import default_urdf
-from cbf_filter.core.qp import joint_bounds
-from cbf_filter.core.robot import Robot
-from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
-from cbf_filter.core.scene import scene_from_dict
+from cbf_filter.core.methods.qp import joint_bounds
+from cbf_filter.core.robot.model import Robot
+from cbf_filter.core.filter.safety_filter import FilterConfig, SafetyFilter
+from cbf_filter.core.obstacles.scene import scene_from_dict
 
 SETTINGS = dict(deadline=None, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
@@ -131,7 +131,7 @@ def place(q: np.ndarray, link: str, n: np.ndarray, reach: float, ob: dict, targe
 
 
 def _geoms(scene):
-    from cbf_filter.core.safety_filter import obstacle_geometries
+    from cbf_filter.core.filter.safety_filter import obstacle_geometries
 
     return obstacle_geometries(scene)
 

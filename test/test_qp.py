@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from cbf_filter.core.qp import ExactBarrierQP, LinearQP, joint_bounds
+from cbf_filter.core.methods.qp import ExactBarrierQP, LinearQP, joint_bounds
 
 N = 7
 
@@ -122,7 +122,7 @@ def test_soft_rows_always_give_a_command():
     """Two rows that no command meets together (a link pulled apart): the
     hard QP reports infeasible, the soft one returns the least-squares
     compromise inside the box; feasible rows are met as the hard QP does."""
-    from cbf_filter.core.qp import SoftLinearQP
+    from cbf_filter.core.methods.qp import SoftLinearQP
 
     g = np.zeros(N)
     g[0] = 1.0
@@ -151,7 +151,7 @@ def test_soft_rows_never_trade_a_pair_outside_its_margin():
     c ≤ 0): that row stays hard, so the least-squares step away stops at 0.1
     instead of driving the second pair through its margin. Infeasible only
     when the box excludes zero."""
-    from cbf_filter.core.qp import SoftLinearQP
+    from cbf_filter.core.methods.qp import SoftLinearQP
 
     g = np.zeros(N)
     g[0] = 1.0
@@ -207,7 +207,7 @@ def test_exact_projection_is_the_cone_solvers_optimum(seed):
     box it is returned without a solve: on the ellipsoid's boundary (to
     rounding), the cone solver's optimum to its tolerance and no farther from
     the nominal; a projection outside the box still goes to the solver."""
-    from cbf_filter.core.qp import ellipsoid_projection
+    from cbf_filter.core.methods.qp import ellipsoid_projection
 
     rng = np.random.default_rng(30 + seed)
     H, g, d = _barrier(rng, d=rng.uniform(0.05, 0.5))

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from cbf_filter.core.paths import scene_path
-from cbf_filter.core.safety_filter import FilterConfig
-from cbf_filter.core.scene import load_scene
+from cbf_filter.core.filter.safety_filter import FilterConfig
+from cbf_filter.core.obstacles.scene import load_scene
 from cbf_filter.nodes.filter_params import SPECS, validity
 from cbf_filter.tools import cli, demo
 from cbf_filter.tools.bench import SCENE_FILTER_DEFAULTS

@@ -8,11 +8,11 @@ from cbf_filter.tools.bench import SCENE_FILTER_DEFAULTS
 from cbf_filter.tools.bench.runner import (FollowerConfig, TrialOptions, WaypointFollower,
                                            load_robot_for, run_trial, scene_joint_order,
                                            trial_world)
-from cbf_filter.core.distance import DistanceModel
+from cbf_filter.core.distance.model import DistanceModel
 from cbf_filter.core.paths import scene_path
 from cbf_filter.planner.replan import ReplanConfig, RouteShifter, shift_directions
-from cbf_filter.core.safety_filter import FilterConfig, obstacle_geometries
-from cbf_filter.core.scene import load_scene
+from cbf_filter.core.filter.safety_filter import FilterConfig, obstacle_geometries
+from cbf_filter.core.obstacles.scene import load_scene
 
 
 @pytest.fixture(scope="module")

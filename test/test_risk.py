@@ -1,4 +1,4 @@
-"""Tests for cbf_filter.core.risk: eq. (19), Theorem 2 bounds, Table II."""
+"""Tests for cbf_filter.core.methods.risk: eq. (19), Theorem 2 bounds, Table II."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from cbf_filter.core import risk as R
+from cbf_filter.core.methods import risk as R
 
 BETA = 0.05
 

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cbf_filter.core.robot import Robot, RobotLoadError
+from cbf_filter.core.robot.model import Robot, RobotLoadError
 
 ROOT = Path(__file__).resolve().parent.parent
 URDF = ROOT / "urdf" / "gen3.urdf"

@@ -6,7 +6,7 @@ from arms import UR5_JOINTS, cmeel_prefix, panda_urdf, ur5_urdf
 from cbf_filter.tools import cli
 from cbf_filter.core.paths import default_urdf, scene_path
 from cbf_filter.tools.robot_args import RobotFiles
-from cbf_filter.core.scene import load_scene
+from cbf_filter.core.obstacles.scene import load_scene
 
 
 @pytest.mark.parametrize('cmd', ['demo', 'bench', 'soak', 'refilter'])

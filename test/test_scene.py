@@ -1,4 +1,4 @@
-"""Tests for cbf_filter.core.scene: YAML loading, validation messages, coal shapes,
+"""Tests for cbf_filter.core.obstacles.scene: YAML loading, validation messages, coal shapes,
 moving obstacles, meshes and run-time updates."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import pinocchio as pin
 import pytest
 import yaml
 
-from cbf_filter.core.scene import (
+from cbf_filter.core.obstacles.scene import (
     CircularMotion,
     LinearOscillation,
     Obstacle,

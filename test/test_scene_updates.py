@@ -1,11 +1,11 @@
-"""core/scene/updates.py: marker updates (plain values) -> the obstacle set,
+"""core/obstacles/scene/updates.py: marker updates (plain values) -> the obstacle set,
 with max_obstacles and the refusal reasons; no ROS."""
 from __future__ import annotations
 
 import pytest
 
-from cbf_filter.core.scene import Obstacle, Pose, Scene, SceneError
-from cbf_filter.core.scene.updates import (MarkerUpdate, ObstacleSet, SceneUpdater,
+from cbf_filter.core.obstacles.scene import Obstacle, Pose, Scene, SceneError
+from cbf_filter.core.obstacles.scene.updates import (MarkerUpdate, ObstacleSet, SceneUpdater,
                                            apply_updates, too_many_markers)
 
 

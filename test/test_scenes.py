@@ -9,10 +9,10 @@ import pytest
 
 from cbf_filter.tools.bench import SCENE_FILTER_DEFAULTS
 from cbf_filter.tools.bench.runner import TrialOptions, load_robot_for, run_trial, scene_joint_order
-from cbf_filter.core.distance import DistanceModel
+from cbf_filter.core.distance.model import DistanceModel
 from cbf_filter.core.paths import scene_path
-from cbf_filter.core.safety_filter import FilterConfig, obstacle_geometries
-from cbf_filter.core.scene import load_scene
+from cbf_filter.core.filter.safety_filter import FilterConfig, obstacle_geometries
+from cbf_filter.core.obstacles.scene import load_scene
 
 SCENES = ["window", "window_moving", "shelf_left", "shelf_right"]
 MARGIN = {k: v["margin"] for k, v in SCENE_FILTER_DEFAULTS.items() if "margin" in v}

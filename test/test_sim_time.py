@@ -19,7 +19,7 @@ from std_msgs.msg import Float64MultiArray
 
 from cbf_filter.nodes.cloud_msg import cloud_message
 from cbf_filter.nodes.command_msgs import command_expiry
-from cbf_filter.core.states import STATE_CODES
+from cbf_filter.core.filter.states import STATE_CODES
 from cbf_filter.nodes.status import STATUS_FIELDS
 from rosproc import probe_node, start_node, stop_node
 

@@ -5,8 +5,8 @@ import pytest
 
 from arms import PANDA_JOINTS, panda_urdf
 from cbf_filter.tools import cli
-from cbf_filter.core.robot import Robot
-from cbf_filter.core.srdf import compute_matrix
+from cbf_filter.core.robot.model import Robot
+from cbf_filter.core.robot.srdf import compute_matrix
 
 # base (sphere at the origin) - j1 - mid (far sphere, adjacent to base) - j2 - tip (a
 # sphere 0.15 m out from j2's axis at x = 0.3: it reaches the base only for |q2| > 2.5

@@ -1,4 +1,4 @@
-"""The URDF facts cache (cbf_filter.core.urdf_facts): a robot loaded from stored facts is
+"""The URDF facts cache (cbf_filter.core.robot.urdf_facts): a robot loaded from stored facts is
 the robot yourdfpy's parse gives, without importing yourdfpy; what cannot be trusted
 is parsed again. Every test has a cache folder of its own."""
 import json
@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from arms import PANDA_JOINTS, UR5_JOINTS, panda_urdf, ur5_urdf
-from cbf_filter.core import urdf_facts as uf
-from cbf_filter.core.description import PackageResolver, read_xml, resolve_collision_meshes
+from cbf_filter.core.robot import urdf_facts as uf
+from cbf_filter.core.robot.description import PackageResolver, read_xml, resolve_collision_meshes
 from cbf_filter.core.paths import default_urdf
-from cbf_filter.core.robot import Robot, RobotLoadError
+from cbf_filter.core.robot.model import Robot, RobotLoadError
 
 ARMS = {'gen3': (default_urdf, None), 'panda': (panda_urdf, PANDA_JOINTS),
         'ur5': (ur5_urdf, UR5_JOINTS)}
@@ -60,7 +60,7 @@ def test_stored_facts_are_yourdfpys_and_give_the_same_robot(name, cache, monkeyp
 
 
 def test_a_process_loading_a_stored_urdf_does_not_import_yourdfpy(cache):
-    code = ('import sys; from cbf_filter.core.robot import Robot; '
+    code = ('import sys; from cbf_filter.core.robot.model import Robot; '
             'from cbf_filter.core.paths import default_urdf; r = Robot.from_file(default_urdf()); '
             "print(r.n, len(r.self_pairs), 'yourdfpy' in sys.modules)")
     run = [subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,

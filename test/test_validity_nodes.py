@@ -14,9 +14,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from cbf_filter.core.command import hermite_sample
+from cbf_filter.core.filter.command import hermite_sample
 from cbf_filter.nodes.command_msgs import command_expiry, trajectory_arrays
-from cbf_filter.core.states import STATE_CODES
+from cbf_filter.core.filter.states import STATE_CODES
 from cbf_filter.nodes.status import STATUS_FIELDS
 from rosproc import InputLoop, probe_node, start_node, stop_node
 
@@ -118,11 +118,11 @@ def test_a_tick_over_budget_answers_on_time_and_keeps_the_step_clear(ros, tmp_pa
     time and answers with the deadline command, counted in ~/status, and the
     command's whole step keeps the
     margin (exact distances, in this process)."""
-    from cbf_filter.core.distance import DistanceModel
+    from cbf_filter.core.distance.model import DistanceModel
     from cbf_filter.core.paths import default_urdf
-    from cbf_filter.core.robot import Robot
-    from cbf_filter.core.safety_filter import obstacle_geometries
-    from cbf_filter.core.scene import load_scene
+    from cbf_filter.core.robot.model import Robot
+    from cbf_filter.core.filter.safety_filter import obstacle_geometries
+    from cbf_filter.core.obstacles.scene import load_scene
     scene_file = tmp_path / 'near.yaml'
     scene_file.write_text(BALL_SCENE)
     robot = Robot.from_file(default_urdf())
@@ -155,7 +155,7 @@ def test_a_tick_past_its_start_sends_zero(ros, tmp_path):
     correction is the whole nominal), its trajectory is at rest, and the log
     says why."""
     from cbf_filter.core.paths import default_urdf
-    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.robot.model import Robot
     scene_file = tmp_path / 'near.yaml'
     scene_file.write_text(BALL_SCENE)
     toward = 0.5 * Robot.from_file(default_urdf()).velocity * np.array([1, 1, 0, 1, 0, 0, 0])

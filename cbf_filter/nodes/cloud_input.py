@@ -7,7 +7,7 @@ and puts it in a one-message mailbox; a worker thread (normal scheduling,
 also when the executor thread runs under SCHED_FIFO) reads the header from
 the bytes, then deserializes, parses, crops, voxelizes, self-filters and
 builds the clearance structure through
-:class:`~cbf_filter.core.cloud.monitor.CloudMonitor`. A cloud still in the
+:class:`~cbf_filter.core.distance.cloud_monitor.CloudMonitor`. A cloud still in the
 mailbox when a newer one arrives is replaced (counted as ``overwritten``):
 the worker always takes the newest. The tick reads ``monitor.snapshot``
 once (one reference: a consistent cloud with its stamp) and the state.
@@ -28,9 +28,9 @@ import numpy as np
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 
-from cbf_filter.core.cloud.arm import ArmBodies
-from cbf_filter.core.cloud.monitor import CloudMonitor, CloudSettings, CloudSnapshot
-from cbf_filter.core.cloud.staleness import cloud_state
+from cbf_filter.core.obstacles.cloud.arm import ArmBodies
+from cbf_filter.core.distance.cloud_monitor import CloudMonitor, CloudSettings, CloudSnapshot
+from cbf_filter.core.obstacles.cloud.staleness import cloud_state
 from cbf_filter.nodes.cloud_msg import cdr_header, raw_cloud
 from cbf_filter.nodes.policy import reason_kind
 from cbf_filter.nodes.throttle import Throttle

@@ -1,9 +1,9 @@
-"""sensor_msgs/PointCloud2 <-> arrays: the message side of cbf_filter.core.cloud.
+"""sensor_msgs/PointCloud2 <-> arrays: the message side of cbf_filter.core.obstacles.cloud.
 
 :func:`cloud_message` builds a message from an (H, W, 3) organised or (N, 3)
 array (x, y, z float32, 16-byte points, NaN kept for pixels without a
 return); :func:`cloud_points` reads the finite x/y/z of any message whose
-fields hold float32 x, y, z (core/cloud/pointcloud.py does the work and
+fields hold float32 x, y, z (core/obstacles/cloud/pointcloud.py does the work and
 refuses other layouts with one line naming the field), and refuses a cloud
 in a frame other than the expected one with the frame's name.
 """
@@ -15,7 +15,8 @@ from typing import Callable
 import numpy as np
 from sensor_msgs.msg import PointCloud2, PointField
 
-from cbf_filter.core.cloud.pointcloud import XYZ_FIELDS, CloudFormatError, Points, pack_xyz, parse_xyz
+from cbf_filter.core.obstacles.cloud.pointcloud import (XYZ_FIELDS, CloudFormatError, Points, pack_xyz,
+                                                        parse_xyz)
 
 
 def cloud_message(xyz: np.ndarray, frame_id: str, stamp) -> PointCloud2:
@@ -37,7 +38,7 @@ def cloud_message(xyz: np.ndarray, frame_id: str, stamp) -> PointCloud2:
 
 def cloud_points(msg: PointCloud2, frame_id: str | None = None) -> Points:
     """The finite points of ``msg`` in its own frame. Raises
-    :class:`~cbf_filter.core.cloud.pointcloud.CloudFormatError` (one line) for
+    :class:`~cbf_filter.core.obstacles.cloud.pointcloud.CloudFormatError` (one line) for
     a layout it cannot read or a ``frame_id`` other than the expected one."""
     if frame_id is not None and msg.header.frame_id != frame_id:
         raise CloudFormatError(f"field 'header.frame_id': cloud in frame "
@@ -112,7 +113,7 @@ class _CdrReader:
 def cdr_points(data) -> Points:
     """The finite x/y/z of a serialized PointCloud2, read from its CDR bytes
     (no deserialization: the point buffer is a view into ``data``, parsed by
-    :func:`~cbf_filter.core.cloud.pointcloud.parse_xyz` as for a message).
+    :func:`~cbf_filter.core.obstacles.cloud.pointcloud.parse_xyz` as for a message).
 
     Layout: Header (stamp sec, nanosec, frame_id), height, width, fields
     (count; each name, offset, datatype u8, count), is_bigendian, point_step,

@@ -11,8 +11,8 @@ Here a child process (``multiprocessing``, spawn) does all of the cloud's work:
   bytes each) over a pipe, from a sender thread, so a stalled child can never
   block the executor (the queue drops its oldest entries instead);
 * the child runs the same :class:`~.cloud_input.CloudInput` (mailbox, worker,
-  :class:`~cbf_filter.core.cloud.monitor.CloudMonitor`) and sends back, per
-  handled cloud, only the :class:`~cbf_filter.core.cloud.monitor.CompactCloud`
+  :class:`~cbf_filter.core.distance.cloud_monitor.CloudMonitor`) and sends back, per
+  handled cloud, only the :class:`~cbf_filter.core.distance.cloud_monitor.CompactCloud`
   (the kept voxels: tens of kilobytes), the newest refusal and the counts;
   every 0.1 s a heartbeat carries the counts;
 * a receiver thread in the filter builds the clearance structure over the
@@ -43,8 +43,8 @@ from collections import deque
 
 import numpy as np
 
-from cbf_filter.core.cloud.arm import ArmBodies
-from cbf_filter.core.cloud.monitor import CloudMonitor, CloudSettings, CompactCloud
+from cbf_filter.core.obstacles.cloud.arm import ArmBodies
+from cbf_filter.core.distance.cloud_monitor import CloudMonitor, CloudSettings, CompactCloud
 from cbf_filter.nodes.cloud_input import CloudView, lower_priority
 
 #: s between the child's heartbeats; silent 5 heartbeats: reported.

@@ -9,7 +9,7 @@ clock, in dims a controller ignores (it checks only ``data``'s length)::
     dim[2]  label 'valid_until_nanosec'  size nanoseconds  (stride 0)
 
 ``trajectory_msgs/JointTrajectory`` (joint_trajectory_controller): the
-:class:`~cbf_filter.core.command.ValidityProfile` as three points that end at
+:class:`~cbf_filter.core.filter.command.ValidityProfile` as three points that end at
 rest; ``header.stamp`` is the tick time, so a trajectory that arrives late is
 joined where it should be by then, and ends at the same absolute time.
 """
@@ -22,7 +22,7 @@ from builtin_interfaces.msg import Duration
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from cbf_filter.core.command import ValidityProfile, ramp_knots
+from cbf_filter.core.filter.command import ValidityProfile, ramp_knots
 from cbf_filter.nodes.inputs import InputError
 
 VALID_SEC, VALID_NSEC = 'valid_until_sec', 'valid_until_nanosec'

@@ -5,7 +5,7 @@ Subscribes ``joint_states`` and ``~/nominal_command`` (or
 and publishes ``~/filtered_command`` (and ``~/filtered_trajectory``), plus
 ``~/status`` (every tick), ``/diagnostics`` and ``~/markers``, and for
 recordings ``~/tick_input`` (every tick's inputs, to re-run it exactly) and
-``~/run_info`` (what ran; see cbf_filter/core/runinfo.py). Nothing is
+``~/run_info`` (what ran; see cbf_filter/core/filter/runinfo.py). Nothing is
 commanded before both inputs have arrived; stale or refused input gives zero
 velocity with the reason in diagnostics. Obstacles: the ``scene_file`` plus
 live ``obstacles`` markers, and with ``cloud_topic`` a depth camera's
@@ -31,10 +31,10 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
-from cbf_filter.core.command import hermite_sample
-from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
+from cbf_filter.core.filter.command import hermite_sample
+from cbf_filter.core.filter.safety_filter import FilterConfig, SafetyFilter
 from cbf_filter.core.stamps import offset_reason, trajectory_reason
-from cbf_filter.core.scene.updates import SceneUpdater, too_many_markers
+from cbf_filter.core.obstacles.scene.updates import SceneUpdater, too_many_markers
 from cbf_filter.nodes.inputs import (InputError, cdr_sequence_length, check_plausible,
                                       command_vector, joint_positions, stamp_ns)
 from cbf_filter.nodes.joint_gate import JointStateGate
@@ -167,8 +167,8 @@ class FilterBase(TickMixin):
         """The cloud input when ``cloud_topic`` is set (its resolved name, else None)."""
         if self.cloud_settings is None:
             return None
-        from cbf_filter.core.cloud.pairs import arm_bodies_for
-        from cbf_filter.core.cloud.feed import CloudFeed
+        from cbf_filter.core.distance.cloud_pairs import arm_bodies_for
+        from cbf_filter.core.distance.cloud_feed import CloudFeed
         from cbf_filter.nodes.cloud_input import CloudInput
         from cbf_filter.nodes.cloud_process import CloudProcess
         topic = self.resolve_topic_name(self.p['cloud_topic'])

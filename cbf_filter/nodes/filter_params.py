@@ -3,7 +3,7 @@
 ``PARAMS`` are the :class:`~cbf_filter.nodes.params.Param` declarations,
 from which the node declares its parameters and ``docs/ros-interface.md``'s
 table is generated; ``FILTER_KEYS`` are those passed on to
-:class:`~cbf_filter.core.safety_filter.FilterConfig`; ``LEVEL`` maps the
+:class:`~cbf_filter.core.filter.safety_filter.FilterConfig`; ``LEVEL`` maps the
 node's states to diagnostic levels.
 """
 from __future__ import annotations
@@ -12,10 +12,10 @@ from typing import Any
 
 import numpy as np
 
-from cbf_filter.core.cloud.monitor import CloudSettings
-from cbf_filter.core.cloud.preprocess import CloudConfig
-from cbf_filter.core.safety_filter import FILTER_CHECKS, FilterConfig
-from cbf_filter.core.states import STATE_LEVELS
+from cbf_filter.core.distance.cloud_monitor import CloudSettings
+from cbf_filter.core.obstacles.cloud.preprocess import CloudConfig
+from cbf_filter.core.filter.safety_filter import FILTER_CHECKS, FilterConfig
+from cbf_filter.core.filter.states import STATE_LEVELS
 from cbf_filter.nodes.params import Param, StartupError, from_check
 from cbf_filter.nodes.robot_config import limit_params, robot_params
 
@@ -87,7 +87,7 @@ def cloud_settings(p) -> CloudSettings | None:
     (one line naming the parameter)."""
     if not p.get('cloud_topic'):
         return None
-    from cbf_filter.core.scene import Pose, SceneError
+    from cbf_filter.core.obstacles.scene import Pose, SceneError
     pos, quat = (np.asarray(p[k], dtype=float) for k in ('camera_position', 'camera_quaternion'))
     if pos.shape != (3,):
         raise StartupError(f"parameter 'camera_position' has {pos.size} values, expected 3")
@@ -227,7 +227,7 @@ FILTER_KEYS = ('method', 'rate_hz', 'risk', 'samples', 'beta', 'kappa', 'margin'
                'moving_fallback', 'recovery_gain', 'moving_clearance_time', 'verify_rounds',
                'verify_fraction', 'tick_budget', 'lag_fraction',
                'min_rate_fraction')  # (+ command_validity: validity())
-LEVEL = STATE_LEVELS  # (core/states.py: the one table)
+LEVEL = STATE_LEVELS  # (core/filter/states.py: the one table)
 SPECS = {s.name: s for s in PARAMS}
 RUNTIME = tuple(s.name for s in PARAMS if s.dynamic)
 

@@ -19,8 +19,8 @@ import time
 
 import numpy as np
 
-from cbf_filter.core.command import command_start
-from cbf_filter.core.states import STATE_CODES
+from cbf_filter.core.filter.command import command_start
+from cbf_filter.core.filter.states import STATE_CODES
 from cbf_filter.nodes.diagnostics import diagnostics
 from cbf_filter.nodes.markers import scene_markers
 from cbf_filter.nodes.status import STATUS_FIELDS, float_array
@@ -114,7 +114,7 @@ class TickMixin:
         return None
 
     def apply_cloud(self) -> None:
-        """Give the filter the tick's cloud (core/cloud/feed.py: the path the
+        """Give the filter the tick's cloud (core/distance/cloud_feed.py: the path the
         replay takes too) and note it for the tick record."""
         snap = self.cloud_snap
         if snap is None:
@@ -189,7 +189,7 @@ class TickMixin:
 
     def publish_command(self, u: np.ndarray, q, start: int) -> None:
         """``u`` from its start ``start`` (ns, ROS clock; :meth:`command_start_ns`),
-        as the core says it travels (``core/command.py`` ``verified_travel``):
+        as the core says it travels (``core/filter/command.py`` ``verified_travel``):
         a velocity array that expires at ``start + T`` (``velocity_expiry``;
         command_watchdog brakes from then), and a trajectory from ``q``
         stamped ``start`` along ``validity_profile(u)``: held, then to rest

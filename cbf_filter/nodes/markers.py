@@ -13,8 +13,8 @@ from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point
 from visualization_msgs.msg import Marker, MarkerArray
 
-from cbf_filter.core.scene import Obstacle, Pose, SceneError, obstacle_from_marker_fields
-from cbf_filter.core.scene.updates import MarkerUpdate
+from cbf_filter.core.obstacles.scene import Obstacle, Pose, SceneError, obstacle_from_marker_fields
+from cbf_filter.core.obstacles.scene.updates import MarkerUpdate
 from cbf_filter.nodes.inputs import InputError
 
 
@@ -52,7 +52,7 @@ def marker_update(marker, frame: str) -> MarkerUpdate:
 
 
 def marker_updates(markers, frame: str) -> list[MarkerUpdate]:
-    """A ``MarkerArray``'s markers for :func:`cbf_filter.core.scene.updates.apply_updates`."""
+    """A ``MarkerArray``'s markers for :func:`cbf_filter.core.obstacles.scene.updates.apply_updates`."""
     return [marker_update(m, frame) for m in markers]
 
 

@@ -16,7 +16,7 @@ Two command inputs, with the semantics of the controllers they are named after
   waits for its stamp while the one in force keeps running; stamp 0: on
   arrival), a trajectory that ends in the past when it arrives is rejected,
   and after the last point the arm holds it at rest. The arm travels exactly
-  the trajectory's own travel (core/execution.py).
+  the trajectory's own travel (core/filter/execution.py).
 
 Whichever input arrived last is in force. Per step: optional command latency,
 the URDF velocity limits, a first-order velocity lag, the joint acceleration
@@ -47,7 +47,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from cbf_filter.core.execution import (NS, ActiveTrajectory, ExecutionCounts, queue_command,
+from cbf_filter.core.filter.execution import (NS, ActiveTrajectory, ExecutionCounts, queue_command,
                                        ramp_step, sample_times)
 from cbf_filter.nodes.command_msgs import command_expiry, trajectory_arrays
 from cbf_filter.nodes.inputs import InputError, command_vector
@@ -60,7 +60,7 @@ from cbf_filter.nodes.throttle import Throttle
 from cbf_filter.nodes.robot_source import start_robot
 
 if TYPE_CHECKING:
-    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.robot.model import Robot
 
 VELOCITY_TOPIC = '/forward_velocity_controller/commands'
 TRAJECTORY_TOPIC = '/joint_trajectory_controller/joint_trajectory'

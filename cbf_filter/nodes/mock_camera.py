@@ -1,6 +1,6 @@
 """mock_camera: a pinhole depth camera over a scene file and the arm, publishing PointCloud2.
 
-At ``rate_hz`` it ray-casts (cbf_filter/core/cloud/camera.py) the obstacles
+At ``rate_hz`` it ray-casts (cbf_filter/core/obstacles/cloud/camera.py) the obstacles
 of its own ``scene_file`` (which may hold obstacles the filter's scene does
 not: things only the camera knows of; moving ones move with the node's
 time) and, when ``render_arm`` is set, the arm's collision bodies at the
@@ -33,10 +33,10 @@ from cbf_filter.nodes.throttle import Throttle
 from cbf_filter.nodes.robot_source import start_robot
 
 if TYPE_CHECKING:
-    from cbf_filter.core.cloud.arm import ArmBodies
-    from cbf_filter.core.cloud.camera import DepthCamera
-    from cbf_filter.core.robot import Robot
-    from cbf_filter.core.scene import Scene
+    from cbf_filter.core.obstacles.cloud.arm import ArmBodies
+    from cbf_filter.core.obstacles.cloud.camera import DepthCamera
+    from cbf_filter.core.robot.model import Robot
+    from cbf_filter.core.obstacles.scene import Scene
 
 PARAMS = (
     *robot_params('Joint order of joint_states; empty = the URDF\'s movable joints'),
@@ -65,8 +65,8 @@ PARAMS = (
 
 def camera_pose(p: dict) -> tuple[np.ndarray, np.ndarray]:
     """Rotation and origin of the optical frame from the parameters ``p``."""
-    from cbf_filter.core.cloud.camera import look_at
-    from cbf_filter.core.scene import Pose, SceneError
+    from cbf_filter.core.obstacles.cloud.camera import look_at
+    from cbf_filter.core.obstacles.scene import Pose, SceneError
 
     pos = np.asarray(p['camera_position'], dtype=float)
     quat = np.asarray(p['camera_quaternion'], dtype=float)
@@ -108,8 +108,8 @@ class MockCamera(Node):
         start_robot(self, p, self._start)
 
     def _start(self, robot) -> None:
-        from cbf_filter.core.cloud.arm import ArmBodies
-        from cbf_filter.core.cloud.camera import DepthCamera
+        from cbf_filter.core.obstacles.cloud.arm import ArmBodies
+        from cbf_filter.core.obstacles.cloud.camera import DepthCamera
 
         p = self.p
         self.robot = robot
@@ -119,8 +119,8 @@ class MockCamera(Node):
                                   p['noise_std'], p['dropout'])
         self.arm = ArmBodies(robot) if p['render_arm'] else None
         # static obstacles are cast once; every frame adds the arm and the moving ones
-        from cbf_filter.core.cloud.camera import scene_targets
-        from cbf_filter.core.scene import Scene
+        from cbf_filter.core.obstacles.cloud.camera import scene_targets
+        from cbf_filter.core.obstacles.scene import Scene
 
         self.moving = Scene([o for o in self.scene.obstacles if o.is_moving])
         static = Scene([o for o in self.scene.obstacles if not o.is_moving])
@@ -141,7 +141,7 @@ class MockCamera(Node):
             self.warn.warn('joints', f'joint state refused: {exc}')
 
     def tick(self) -> None:
-        from cbf_filter.core.cloud.camera import arm_targets, scene_targets
+        from cbf_filter.core.obstacles.cloud.camera import arm_targets, scene_targets
 
         targets = scene_targets(self.moving, time.monotonic() - self.t0)
         if self.arm is not None:

@@ -20,7 +20,7 @@ import math
 from dataclasses import KW_ONLY, dataclass
 from typing import Any, Sequence
 
-from cbf_filter.core.checks import Check, Choice, Number
+from cbf_filter.core.methods.checks import Check, Choice, Number
 
 # The ROS message types are imported where a descriptor is made (Param.ptype,
 # Param.descriptor): the specs, their checks and the run-time policy need no ROS.
@@ -123,7 +123,7 @@ class Param:
 def from_check(name: str, default: Any, description: str, unit: str, check: Check, *,
                within: tuple[float, float] | None = None, **kw: Any) -> Param:
     """The :class:`Param` of a core record's field whose values ``check``
-    (:mod:`cbf_filter.core.checks`) declares: its range or choices are the
+    (:mod:`cbf_filter.core.methods.checks`) declares: its range or choices are the
     core's, not written again.
 
     Args:

@@ -14,7 +14,7 @@ import re
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
-from cbf_filter.core.safety_filter import FilterConfig
+from cbf_filter.core.filter.safety_filter import FilterConfig
 from cbf_filter.nodes.params import Param, loosens, value_text
 from cbf_filter.nodes.throttle import Throttle
 

@@ -154,7 +154,7 @@ def status_table() -> str:
 
 def state_table() -> str:
     """The ``state`` codes."""
-    from cbf_filter.core.states import STATE_CODES
+    from cbf_filter.core.filter.states import STATE_CODES
     _same_keys('STATE_DOCS', list(STATE_CODES), STATE_DOCS)
     rows = ['| code | state | meaning |', '|---|---|---|']
     for name, code in sorted(STATE_CODES.items(), key=lambda kv: kv[1]):

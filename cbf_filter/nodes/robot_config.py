@@ -65,7 +65,7 @@ def limit_params() -> tuple[Param, ...]:
 
 
 def load_limits(p: dict, joints: Sequence[str]):
-    """The :class:`~cbf_filter.core.limits.AccelerationLimits` of ``joints``
+    """The :class:`~cbf_filter.core.robot.limits.AccelerationLimits` of ``joints``
     the parameters ``p`` (:func:`limit_params`) name: the file's, with
     ``acceleration_limits`` (when given) in place of its accelerations; no
     limits when neither is given. Raises :class:`StartupError`, one line
@@ -74,8 +74,8 @@ def load_limits(p: dict, joints: Sequence[str]):
 
     import numpy as np
 
-    from cbf_filter.core.limits import AccelerationLimits, limits_from_values, load_joint_limits
-    from cbf_filter.core.description import resolve_uri
+    from cbf_filter.core.robot.limits import AccelerationLimits, limits_from_values, load_joint_limits
+    from cbf_filter.core.robot.description import resolve_uri
 
     uri, values = p['joint_limits_file'].strip(), list(p['acceleration_limits'])
     try:
@@ -99,9 +99,9 @@ def load_robot(p: dict, urdf_xml: str = '', srdf_xml: str = '',
     """The robot the parameters ``p`` (see :func:`robot_params`) name, or None
     when they name none: the topic route, where the caller passes what the
     ``topics`` gave as ``urdf_xml`` / ``srdf_xml``. Raises :class:`StartupError`."""
-    from cbf_filter.core.description import read_xml
-    from cbf_filter.core.description import resolve_uri
-    from cbf_filter.core.robot import Robot, RobotLoadError
+    from cbf_filter.core.robot.description import read_xml
+    from cbf_filter.core.robot.description import resolve_uri
+    from cbf_filter.core.robot.model import Robot, RobotLoadError
 
     dirs = list(p['package_path'])
     kw = dict(joints=list(p['joints']) or None, package_dirs=dirs,
@@ -129,7 +129,7 @@ def load_robot(p: dict, urdf_xml: str = '', srdf_xml: str = '',
 def load_scene_param(scene_file: str):
     """The scene named by a ``scene_file`` parameter ('' = an empty scene)."""
     from cbf_filter.core.paths import scene_path
-    from cbf_filter.core.scene import Scene, SceneError, load_scene
+    from cbf_filter.core.obstacles.scene import Scene, SceneError, load_scene
 
     if not scene_file.strip():
         return Scene()

@@ -1,5 +1,5 @@
 """filter_node's ``~/run_info`` and ``~/tick_input`` publishers (layouts:
-:mod:`cbf_filter.core.runinfo`). A recording of them re-runs every tick exactly
+:mod:`cbf_filter.core.filter.runinfo`). A recording of them re-runs every tick exactly
 (``cbf-filter refilter``)."""
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import numpy as np
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
-from cbf_filter.core import runinfo
+from cbf_filter.core.filter import runinfo
 
 
 @dataclasses.dataclass

@@ -1,6 +1,6 @@
 """The labelled ``Float64MultiArray`` outputs: :func:`float_array` (one layout
 dim per field, so a generic tool reads it) and the ``~/status`` fields
-(:data:`STATUS_FIELDS`; the state codes are :data:`cbf_filter.core.states.STATE_CODES`)."""
+(:data:`STATUS_FIELDS`; the state codes are :data:`cbf_filter.core.filter.states.STATE_CODES`)."""
 from __future__ import annotations
 
 from typing import Sequence

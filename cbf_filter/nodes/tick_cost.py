@@ -40,7 +40,7 @@ def measure(scene: str = 'window', ticks: int = 2000) -> dict:
 
     from cbf_filter.nodes.filter_node import FilterNode
     from cbf_filter.core.paths import scene_path, share_dir
-    from cbf_filter.core.scene import load_scene
+    from cbf_filter.core.obstacles.scene import load_scene
 
     spath = scene_path(scene).resolve()
     sc = load_scene(spath)

@@ -31,7 +31,7 @@ from cbf_filter.nodes.robot_source import start_robot
 from cbf_filter.planner.replan import ReplanConfig, RouteShifter
 
 if TYPE_CHECKING:
-    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.robot.model import Robot
 
 PARAMS = (
     *robot_params('Joint order of the command; empty = the URDF\'s movable joints'),

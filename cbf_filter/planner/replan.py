@@ -43,9 +43,9 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
-from cbf_filter.core.distance import DistanceModel
-from cbf_filter.core.robot import Robot
-from cbf_filter.core.safety_filter import obstacle_geometries
+from cbf_filter.core.distance.model import DistanceModel
+from cbf_filter.core.robot.model import Robot
+from cbf_filter.core.filter.safety_filter import obstacle_geometries
 
 
 @dataclass

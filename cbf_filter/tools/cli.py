@@ -222,7 +222,7 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
             raise UsageError(f"--risk must be in (0, 1), got {args.risk:g}")
         if not args.beta < 1:
             raise UsageError(f"--beta must be in (0, 1), got {args.beta:g}")
-        format_report = _load("core.risk", "format_report", cmd)
+        format_report = _load("core.methods.risk", "format_report", cmd)
         print(format_report(args.risk, args.beta, args.dim))
         return 0
     if cmd == "example-2d":
@@ -237,7 +237,7 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
                        runs=args.runs, setup=setup)
         return ret if isinstance(ret, int) else 0
     if cmd == "srdf":
-        return int(_load("core.srdf", "main", cmd)(args) or 0)
+        return int(_load("core.robot.srdf", "main", cmd)(args) or 0)
     if cmd == "bench":
         return int(_load("tools.bench", "main", cmd)(rest) or 0)
     if cmd == "bench-table":

@@ -26,15 +26,15 @@ from typing import Callable, Sequence
 import numpy as np
 from tqdm import tqdm
 
-from cbf_filter.core.cloud import preprocess as prep
-from cbf_filter.core.cloud.arm import ArmBodies
-from cbf_filter.core.cloud.camera import DepthCamera, arm_targets, look_at, scene_targets
-from cbf_filter.core.cloud.clearance import REPRESENTATIONS, exact_body_distances
-from cbf_filter.core.cloud.groundtruth import measure_self_filter
-from cbf_filter.core.cloud.pipeline import CloudPipeline
-from cbf_filter.core.cloud.pointcloud import XYZ_FIELDS, pack_xyz, parse_xyz
-from cbf_filter.core.cloud.preprocess import CloudConfig
-from cbf_filter.core.cloud.selffilter import SelfFilter
+from cbf_filter.core.obstacles.cloud import preprocess as prep
+from cbf_filter.core.obstacles.cloud.arm import ArmBodies
+from cbf_filter.core.obstacles.cloud.camera import DepthCamera, arm_targets, look_at, scene_targets
+from cbf_filter.core.distance.cloud_clearance import REPRESENTATIONS, exact_body_distances
+from cbf_filter.core.obstacles.cloud.groundtruth import measure_self_filter
+from cbf_filter.core.obstacles.cloud.pipeline import CloudPipeline
+from cbf_filter.core.obstacles.cloud.pointcloud import XYZ_FIELDS, pack_xyz, parse_xyz
+from cbf_filter.core.obstacles.cloud.preprocess import CloudConfig
+from cbf_filter.core.obstacles.cloud.selffilter import SelfFilter
 from cbf_filter.tools.robot_args import RobotFiles, add_robot_args
 
 #: Camera placements (eye, target) of the benchmark: beside the arm, and high behind it.
@@ -162,7 +162,7 @@ def _octree_query(arm: ArmBodies, cloud, q, repeats: int) -> dict:
 
 
 def bench_distance(arm: ArmBodies, scene, frames, cfg, sf, samples: int, repeats: int) -> dict:
-    from cbf_filter.core.distance import DistanceModel, ObstacleGeometry
+    from cbf_filter.core.distance.model import DistanceModel, ObstacleGeometry
 
     view, i, cam, frame, q = frames[1] if len(frames) > 1 else frames[0]
     pts = frame.xyz.reshape(-1, 3)
@@ -251,7 +251,7 @@ def _print(res: dict) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     from cbf_filter.core.paths import scene_path
-    from cbf_filter.core.scene import load_scene
+    from cbf_filter.core.obstacles.scene import load_scene
 
     a = parse_args(argv)
     scene = load_scene(scene_path(a.scene))

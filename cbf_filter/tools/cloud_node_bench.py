@@ -127,7 +127,7 @@ def _filter_args(cloud: bool, mode: str, best_effort: bool) -> list[str]:
     if cloud:
         from scipy.spatial.transform import Rotation
 
-        from cbf_filter.core.cloud.camera import look_at
+        from cbf_filter.core.obstacles.cloud.camera import look_at
         R, _ = look_at([1.8, 0.0, 0.5], [0.0, 0.0, 0.5])
         quat = [round(float(v), 9) for v in Rotation.from_matrix(R).as_quat()]
         args += ['-p', 'cloud_topic:=/points', '-p', 'cloud_frame:=cam', '-p',

@@ -49,14 +49,14 @@ def _preprocess_loop(stop, job: _Preprocessing, counter, ready) -> None:
     """30 Hz: parse the packed frame, run the pipeline, build the KD-tree (what the
     first cloud would import is imported before ``ready``)."""
     frame_bytes, R, t, q, rate = job.frame_bytes, job.R, job.t, job.q, job.rate
-    from cbf_filter.core.cloud import import_preprocessing
-    from cbf_filter.core.cloud.arm import ArmBodies
-    from cbf_filter.core.cloud.clearance import KDTreeClearance
-    from cbf_filter.core.cloud.pipeline import CloudPipeline
-    from cbf_filter.core.cloud.pointcloud import XYZ_FIELDS, XYZ_POINT_STEP, parse_xyz
-    from cbf_filter.core.cloud.preprocess import CloudConfig
-    from cbf_filter.core.cloud.selffilter import SelfFilter
-    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.obstacles.cloud.preprocess import import_preprocessing
+    from cbf_filter.core.obstacles.cloud.arm import ArmBodies
+    from cbf_filter.core.distance.cloud_clearance import KDTreeClearance
+    from cbf_filter.core.obstacles.cloud.pipeline import CloudPipeline
+    from cbf_filter.core.obstacles.cloud.pointcloud import XYZ_FIELDS, XYZ_POINT_STEP, parse_xyz
+    from cbf_filter.core.obstacles.cloud.preprocess import CloudConfig
+    from cbf_filter.core.obstacles.cloud.selffilter import SelfFilter
+    from cbf_filter.core.robot.model import Robot
 
     arm = ArmBodies(Robot.from_file(job.urdf, joints=job.joints))
     pipe = CloudPipeline(CloudConfig(), R, t, SelfFilter(arm))
@@ -94,8 +94,8 @@ def _ticks(dm, Q, seconds: float, period: float = 0.01) -> dict:
 def offload_bench(arm, scene, frame, cam, q, seconds: float) -> dict:
     """The three settings of the module docstring; returns their tick figures
     and the clouds preprocessed per second."""
-    from cbf_filter.core.cloud.pointcloud import pack_xyz
-    from cbf_filter.core.distance import DistanceModel, ObstacleGeometry
+    from cbf_filter.core.obstacles.cloud.pointcloud import pack_xyz
+    from cbf_filter.core.distance.model import DistanceModel, ObstacleGeometry
 
     robot = arm.robot
     dm = DistanceModel(robot, [ObstacleGeometry(o.name, o.geometry(), o.pose.to_se3())

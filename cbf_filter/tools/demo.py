@@ -62,7 +62,7 @@ def cloud_setup(spath: Path, out: Path, robot_params: dict) -> tuple[Path, dict,
     import yaml
     from scipy.spatial.transform import Rotation
 
-    from cbf_filter.core.cloud.camera import look_at
+    from cbf_filter.core.obstacles.cloud.camera import look_at
     c = CLOUD_CAMERA
     doc = yaml.safe_load(spath.read_text())
     doc['obstacles'] = []
@@ -73,7 +73,7 @@ def cloud_setup(spath: Path, out: Path, robot_params: dict) -> tuple[Path, dict,
     # The demo knows what its camera shows (as the bench does): the scene's fastest
     # obstacle, not filter_node's default for people (1.6 m/s), which a deployment keeps
     # unless it knows better.
-    from cbf_filter.core.scene import load_scene
+    from cbf_filter.core.obstacles.scene import load_scene
     filt = {'cloud_topic': '/points', 'cloud_frame': 'camera_optical_frame',
             'camera_position': c['position'], 'camera_quaternion': quat,
             'max_obstacle_speed': float(load_scene(spath).max_obstacle_speed())}
@@ -183,7 +183,7 @@ def limits_params(robot) -> dict:
     """``joint_limits_file`` off (``""``) for a robot whose joints the params
     file's Gen3 limits do not name: it then runs without acceleration limits
     (the nodes say so) instead of being refused."""
-    from cbf_filter.core.limits import load_joint_limits
+    from cbf_filter.core.robot.limits import load_joint_limits
     from cbf_filter.core.paths import share_dir
     try:
         load_joint_limits(str(share_dir() / 'config' / 'gen3_joint_limits.yaml'),
@@ -272,8 +272,8 @@ class _Processes:
 
 def _measure(res: DemoResult, mon: Monitor, t0: float, out: Path, name: str) -> None:
     """The figures of :class:`DemoResult` from what the monitor heard."""
-    from cbf_filter.core.states import HELD_STATES
-    from cbf_filter.core.states import STATE_CODES
+    from cbf_filter.core.filter.states import HELD_STATES
+    from cbf_filter.core.filter.states import STATE_CODES
     from cbf_filter.nodes.status import STATUS_FIELDS
     states, status = mon.states, mon.status
     res.goal_reached = bool(mon.arrived)
@@ -321,10 +321,10 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
     """
     setup = setup or DemoSetup()
     route, obstacles, rate_hz = setup.route, setup.obstacles, setup.rate_hz
-    from cbf_filter.core.distance import DistanceModel
+    from cbf_filter.core.distance.model import DistanceModel
     from cbf_filter.core.paths import scene_path
-    from cbf_filter.core.safety_filter import obstacle_geometries
-    from cbf_filter.core.scene import load_scene
+    from cbf_filter.core.filter.safety_filter import obstacle_geometries
+    from cbf_filter.core.obstacles.scene import load_scene
 
     spath = scene_path(scene).resolve()
     res = DemoResult(scene=str(scene), method=method)

@@ -62,7 +62,7 @@ def _progress(now: float, t0: float, duration: float, status: list, states: list
               next_print: float) -> float:
     """The progress line (one line every 2 s to a log, a live line on a
     terminal); the time of the next one."""
-    from cbf_filter.core.states import STATE_CODES
+    from cbf_filter.core.filter.states import STATE_CODES
     from cbf_filter.nodes.status import STATUS_FIELDS
     col = {f: i for i, f in enumerate(STATUS_FIELDS)}
     names = {v: k for k, v in STATE_CODES.items()}
@@ -115,7 +115,7 @@ def spin_loop(mon: Monitor, procs, params: ParamChanges, camera: bool,
     exits: (the time the loop started or None, the time waited from, error).
     The follower starts once the monitor hears the arm and the filter, so
     that the whole motion is on record."""
-    from cbf_filter.core.states import STATE_CODES
+    from cbf_filter.core.filter.states import STATE_CODES
     t_start = time.monotonic()
     t_ref: float | None = None
     next_print, t_arrived = 0.0, None

@@ -23,7 +23,7 @@ What the paper leaves open, and what is chosen here:
 
 Three barriers are computed from the same samples (plus the centre):
 
-1. ``core``: this package's :class:`~cbf_filter.core.construction.BarrierBuilder`
+1. ``core``: this package's :class:`~cbf_filter.core.methods.construction.BarrierBuilder`
    (full ``H``, the general form with a linear term ``g``, docs/method.md
    "Local coordinates and a linear term");
 2. ``paper form``: form (14) itself (``g = 0``), same program otherwise, solved
@@ -164,7 +164,7 @@ class ExampleResult:
 def build_core(Y: np.ndarray, h: np.ndarray, h_center: float, radius: float,
                structure: str = "full") -> Barrier2D:
     """The barrier from this package's BarrierBuilder, in absolute coordinates."""
-    from cbf_filter.core.construction import BallFrame, BarrierBuilder, ConstructionConfig, Samples
+    from cbf_filter.core.methods.construction import BallFrame, BarrierBuilder, ConstructionConfig, Samples
 
     ell = radius ** 2
     builder = BarrierBuilder(2, ConstructionConfig(structure=structure))
@@ -211,7 +211,7 @@ def build_paper_form(X: np.ndarray, h: np.ndarray, radius: float, norm: str = "f
 
 
 def run(samples: int = 368, seed: int = 0, dt: float = 1.0) -> ExampleResult:
-    from cbf_filter.core.sampling import BallSampler
+    from cbf_filter.core.methods.sampling import BallSampler
 
     center = np.zeros(2)
     radius = math.sqrt(U_NORM_SQ) * dt  # eq. (13) at x = 0: max ‖−0 + u‖·dt
@@ -245,7 +245,7 @@ def run(samples: int = 368, seed: int = 0, dt: float = 1.0) -> ExampleResult:
     res.notes["flipped_ok_radius"] = float(rr[np.argmin(ok)] if not ok.all() else radius)
     # Empirical violation probability V(z) = P{x ∈ C : b(x) > h(x)} (Monte
     # Carlo with fresh samples) beside the a-posteriori bound ε̄(c*).
-    from cbf_filter.core.risk import a_posteriori_bound
+    from cbf_filter.core.methods.risk import a_posteriori_bound
 
     Xt = center + radius * BallSampler(2, seed + 12345).unit(100000)
     ht = signed_distance(Xt)

@@ -2,7 +2,7 @@
 acceleration (``--arm-acceleration``), and the peaks of the commands it gets.
 
 :class:`LaggingArm`: at ``rate_hz`` (1 kHz) ``v ← v + clip(u − v, ±a·h)``,
-``q ← q + v·h`` (:func:`~cbf_filter.core.limits.lagged_velocity`), the true
+``q ← q + v·h`` (:func:`~cbf_filter.core.robot.limits.lagged_velocity`), the true
 clearance checked after every step. :class:`CommandPeaks`: the peak commanded
 acceleration ``max |u_k − u_{k−1}|/dt`` per joint and jerk ``max |u_k −
 2u_{k−1} + u_{k−2}|/dt²`` (from rest), kept incrementally (a 100 000-tick soak
@@ -17,10 +17,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-from cbf_filter.core.description import resolve_uri
-from cbf_filter.core.limits import (AccelerationLimits, lagged_velocity, limits_from_values,
+from cbf_filter.core.robot.description import resolve_uri
+from cbf_filter.core.robot.limits import (AccelerationLimits, lagged_velocity, limits_from_values,
                                     load_joint_limits)
-from cbf_filter.core.robot import Robot
+from cbf_filter.core.robot.model import Robot
 
 
 class CommandPeaks:

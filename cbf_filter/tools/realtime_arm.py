@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from cbf_filter.core.command import ValidityProfile
+from cbf_filter.core.filter.command import ValidityProfile
 
 
 def segment_truth(truth, placer, q: np.ndarray, step: np.ndarray, t: float, duration: float,
@@ -37,7 +37,7 @@ class RealTime:
     joint_trajectory_controller executes ``~/filtered_trajectory``: the
     trajectory of a tick that started at ``t`` is stamped ``t + D``
     (``FilterConfig.start_delay``), the one before runs until that stamp,
-    and each runs along its :class:`~cbf_filter.core.command.ValidityProfile`
+    and each runs along its :class:`~cbf_filter.core.filter.command.ValidityProfile`
     (at rest after the validity). A tick that publishes after its own stamp
     sends zero (the node's ``late``). A tick that starts late is not
     skipped: it starts now.

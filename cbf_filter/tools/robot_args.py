@@ -46,8 +46,8 @@ class RobotFiles:
         """The URDF and SRDF files: the options, else the ``robot``/``srdf``
         fields of ``scene`` (a :class:`scene.Scene`), else the Gen3."""
         from .bench.runner import robot_files
-        from cbf_filter.core.description import resolve_uri
-        from cbf_filter.core.scene import Scene
+        from cbf_filter.core.robot.description import resolve_uri
+        from cbf_filter.core.obstacles.scene import Scene
 
         dirs = self.package_path
         urdf = str(resolve_uri(self.urdf, dirs, "URDF")) if self.urdf else None
@@ -56,7 +56,7 @@ class RobotFiles:
 
     def load(self, scene=None, collision_geometry: str = "hull"):
         """The robot, joints from ``scene`` (default: the URDF's movable joints)."""
-        from cbf_filter.core.robot import Robot
+        from cbf_filter.core.robot.model import Robot
 
         urdf, srdf = self.paths(scene)
         joints = scene.joints if scene is not None and scene.joints else None

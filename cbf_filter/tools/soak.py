@@ -52,7 +52,7 @@ PROG = "cbf-filter soak"
 
 # --------------------------------------------------------------- helpers
 def _jitter_motion_cls():
-    from cbf_filter.core.scene import Motion, Sinusoid
+    from cbf_filter.core.obstacles.scene import Motion, Sinusoid
 
     @dataclass(eq=False)
     class Jittered(Motion):
@@ -271,8 +271,8 @@ class Truth:
     own), kept in step with the scene's changes."""
 
     def __init__(self, robot, scene) -> None:
-        from cbf_filter.core.distance import DistanceModel
-        from cbf_filter.core.safety_filter import obstacle_geometries
+        from cbf_filter.core.distance.model import DistanceModel
+        from cbf_filter.core.filter.safety_filter import obstacle_geometries
 
         self.scene, self._geometries = scene, obstacle_geometries
         self.model = DistanceModel(robot, obstacle_geometries(scene, 0.0))
@@ -305,8 +305,8 @@ class _SoakRun:
 
     def __init__(self, opt: SoakOptions, trace: list | None) -> None:
         from cbf_filter.core.paths import scene_path
-        from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
-        from cbf_filter.core.scene import load_scene
+        from cbf_filter.core.filter.safety_filter import FilterConfig, SafetyFilter
+        from cbf_filter.core.obstacles.scene import load_scene
 
         from .robot_args import RobotFiles
 
@@ -487,7 +487,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     json_out = ns.json_out
     from .bench import parse_set
-    from cbf_filter.core.safety_filter import FilterConfig
+    from cbf_filter.core.filter.safety_filter import FilterConfig
 
     try:
         ns.config = parse_set(ns.config, FilterConfig)

@@ -14,11 +14,11 @@ serialized CDR bytes it received; replay publishes those bytes unchanged.
   recorder killed with SIGKILL leaves a file whose complete chunks are still
   readable (it then has no summary section: see below). SIGINT/SIGTERM stop it
   cleanly; the per-topic counts it prints are the counts in the file.
-* ``record`` also turns a filter node's ``~/run_info`` (cbf_filter/core/runinfo.py)
+* ``record`` also turns a filter node's ``~/run_info`` (cbf_filter/core/filter/runinfo.py)
   into MCAP metadata and attachments (robot description, SRDF, scene file)
   and parameter changes on ``/parameter_events`` into metadata; ``bag-info``
   prints them.
-* ``refilter`` runs :class:`~cbf_filter.core.safety_filter.SafetyFilter` offline
+* ``refilter`` runs :class:`~cbf_filter.core.filter.safety_filter.SafetyFilter` offline
   (no DDS) and compares with the recorded commands. With the node's tick
   records (``~/tick_input``) it re-runs every tick in order from what the
   node had (:func:`refilter_run`: configuration and obstacle-set versions,

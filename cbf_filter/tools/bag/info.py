@@ -16,7 +16,7 @@ def _short(v: Any, width: int = 70) -> str:
 def _run_lines(bag: Bag, run: Run) -> list[str]:
     """bag-info's account of what ran: robot, scene, topic roles, parameters
     at start and every change."""
-    from cbf_filter.core import runinfo
+    from cbf_filter.core.filter import runinfo
     first = run.first
     r, sc = first["robot"], first["scene"]
     joints = r.get("joints") or []

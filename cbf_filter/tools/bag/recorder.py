@@ -38,7 +38,7 @@ class Recorder:
         from rclpy.serialization import deserialize_message
         from std_msgs.msg import String
 
-        from cbf_filter.core import runinfo
+        from cbf_filter.core.filter import runinfo
         info = runinfo.decode(deserialize_message(data, String).data)
         if info is None:
             return
@@ -58,7 +58,7 @@ class Recorder:
         from rclpy.parameter import parameter_value_to_python
         from rclpy.serialization import deserialize_message
 
-        from cbf_filter.core import runinfo
+        from cbf_filter.core.filter import runinfo
         ev = deserialize_message(data, ParameterEvent)
         if not ev.changed_parameters:
             return  # new_parameters: the declarations at start-up (the run_info has them)

@@ -9,8 +9,8 @@ import sys
 from dataclasses import dataclass, field, replace
 from typing import Any, NamedTuple
 
-from cbf_filter.core.scene.updates import SceneUpdater
-from cbf_filter.core.states import STATE_CODES, ZERO_STATES
+from cbf_filter.core.obstacles.scene.updates import SceneUpdater
+from cbf_filter.core.filter.states import STATE_CODES, ZERO_STATES
 
 from .common import BagError, error_line
 from .reader import Bag
@@ -337,7 +337,7 @@ def _scene_updater(filt, max_obstacles: int) -> SceneUpdater:
     """The scene: static obstacles plus the recorded markers (an empty one if none)."""
     scene = filt.scene
     if scene is None:
-        from cbf_filter.core.scene import Scene
+        from cbf_filter.core.obstacles.scene import Scene
         scene = Scene()
         filt.set_scene(scene)
     return SceneUpdater(scene, max_obstacles)

@@ -53,7 +53,7 @@ class RefilterOptions:
 
 def _parse_set(items: Sequence[str]) -> dict[str, Any]:
     """``--set`` as FilterConfig fields (:func:`cbf_filter.tools.cli.parse_set`)."""
-    from cbf_filter.core.safety_filter import FilterConfig
+    from cbf_filter.core.filter.safety_filter import FilterConfig
     from cbf_filter.tools.cli import parse_set
 
     try:
@@ -84,7 +84,7 @@ def _changes(opt: RefilterOptions) -> dict[str, Any]:
 
 def _run_configs(run, early: list[str]) -> dict[int, dict]:
     """The run's filter configurations by version, without parameters unknown here."""
-    from cbf_filter.core.safety_filter import FilterConfig
+    from cbf_filter.core.filter.safety_filter import FilterConfig
     known = {f.name for f in fields(FilterConfig)}
     configs = {}
     if run is not None:
@@ -101,7 +101,7 @@ def _scene_and_robot(opt: RefilterOptions, run, early: list[str]):
     """The scene (the option's, else the run's, else none), its name, and the
     robot (the robot options, else the one the node loaded)."""
     from cbf_filter.core.paths import scene_path
-    from cbf_filter.core.scene import Scene, load_scene
+    from cbf_filter.core.obstacles.scene import Scene, load_scene
 
     from ..robot_args import RobotFiles
     try:
@@ -156,7 +156,7 @@ def refilter_bag(opt: RefilterOptions) -> int:
         raise BagError("--out must differ from the input bag")
     topics = bag.topics()  # validates the whole index before the slow imports
 
-    from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter
+    from cbf_filter.core.filter.safety_filter import FilterConfig, SafetyFilter
 
     early: list[str] = []
     run = load_run(bag, early)

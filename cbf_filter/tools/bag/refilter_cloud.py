@@ -6,7 +6,7 @@ header stamp as the node read it; ``cloud_t``: the stamp given to
 replay finds that message in the bag (the run_info's ``cloud`` role), reads
 it through the node's own reader (``cloud_msg.raw_cloud``), rebuilds the
 snapshot with the monitor's code (``feed.rebuild_snapshot``) and gives it to
-the filter through the node's :class:`~cbf_filter.core.cloud.feed.CloudFeed`.
+the filter through the node's :class:`~cbf_filter.core.distance.cloud_feed.CloudFeed`.
 """
 from __future__ import annotations
 
@@ -31,8 +31,8 @@ class CloudReplay:
     """
 
     def __init__(self, bag, topic: str, parameters: dict[str, Any], robot, stamps) -> None:
-        from cbf_filter.core.cloud.pairs import arm_bodies_for
-        from cbf_filter.core.cloud.feed import CloudFeed
+        from cbf_filter.core.distance.cloud_pairs import arm_bodies_for
+        from cbf_filter.core.distance.cloud_feed import CloudFeed
         from cbf_filter.nodes.cloud_msg import raw_cloud
         from cbf_filter.nodes.filter_params import PARAMS, cloud_settings
         from cbf_filter.nodes.params import StartupError
@@ -80,7 +80,7 @@ class CloudReplay:
         refused now)."""
         import numpy as np
 
-        from cbf_filter.core.cloud.feed import rebuild_snapshot
+        from cbf_filter.core.distance.cloud_feed import rebuild_snapshot
         stamp = record.get('cloud_stamp', math.nan)
         if not math.isfinite(stamp):
             return True

@@ -22,7 +22,7 @@ class _SceneReplay:
     def __init__(self, filt, max_obstacles: int, arrays: list[bytes]) -> None:
         from collections import deque
 
-        from cbf_filter.core.scene.updates import SceneUpdater
+        from cbf_filter.core.obstacles.scene.updates import SceneUpdater
         self.filt = filt
         self.updater = SceneUpdater(filt.scene, max_obstacles)
         self.queue = deque(arrays)
@@ -36,7 +36,7 @@ class _SceneReplay:
         from rclpy.serialization import deserialize_message
         from visualization_msgs.msg import MarkerArray
 
-        from cbf_filter.core.scene.updates import too_many_markers
+        from cbf_filter.core.obstacles.scene.updates import too_many_markers
         from cbf_filter.nodes.inputs import cdr_sequence_length
         from cbf_filter.nodes.markers import marker_updates
         up = self.updater
@@ -58,7 +58,7 @@ class _SceneReplay:
 
 def _read_records(bag: Bag, tick_topic: str, n: int) -> list[tuple[int, int, int, dict]]:
     """The tick records (tick, log_time, publish_time, record) in log order."""
-    from cbf_filter.core import runinfo
+    from cbf_filter.core.filter import runinfo
     need = runinfo.TICK_SCALARS + runinfo.TICK_VECTORS
     dec = bag.decoder(tick_topic)
     recs = []

@@ -1,4 +1,4 @@
-"""What ran: the run_info of a filter node, from the bag (cbf_filter/core/runinfo.py),
+"""What ran: the run_info of a filter node, from the bag (cbf_filter/core/filter/runinfo.py),
 and the robot and scene it names."""
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ def load_run(bag: Bag, warnings: list[str] | None = None) -> Run | None:
     """The run_infos of the bag's filter node: from the MCAP metadata the
     recorder wrote, else from a recorded ``*/run_info`` topic (a bag of
     ``ros2 bag record``); None if there are none."""
-    from cbf_filter.core import runinfo
+    from cbf_filter.core.filter import runinfo
     infos: list[dict] = []
     md = [m for m in bag.metadata() if m.name == runinfo.METADATA_NAME]
     source = "metadata"
@@ -61,7 +61,7 @@ def load_run(bag: Bag, warnings: list[str] | None = None) -> Run | None:
 def robot_from_run(info: dict, package_path: Sequence[str] = ()):
     """The robot the node loaded, from the URDF and SRDF texts in the bag
     (``package_path`` is searched first for its meshes)."""
-    from cbf_filter.core.robot import Robot
+    from cbf_filter.core.robot.model import Robot
     r = info["robot"]
     extra = {k: r[k] for k in ("base_dir", "collision_geometry") if r.get(k)}
     return Robot(r["urdf"], source=r.get("urdf_source") or "<robot_description>",
@@ -75,7 +75,7 @@ def scene_from_run(info: dict):
     """The scene the node loaded (its file's text in the bag); empty if none."""
     import yaml
 
-    from cbf_filter.core.scene import Scene, scene_from_dict
+    from cbf_filter.core.obstacles.scene import Scene, scene_from_dict
     sc = info["scene"]
     if not sc.get("text"):
         return Scene()

@@ -86,7 +86,7 @@ class BagWriter:
     def add_run_info(self, info: dict, log_time: int) -> None:
         """A filter node's run_info as metadata, its texts as attachments
         (each text once, again only if it changed)."""
-        from cbf_filter.core import runinfo
+        from cbf_filter.core.filter import runinfo
         self.add_metadata(runinfo.METADATA_NAME, runinfo.to_metadata(info))
         for name, media, data in runinfo.attachments(info):
             if self._attached.get(name) != data:

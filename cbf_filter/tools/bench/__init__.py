@@ -111,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _methods(text: str) -> list[str]:
-    from cbf_filter.core.methods import METHODS
+    from cbf_filter.core.methods.registry import METHODS
 
     ms = [m for m in text.split(",") if m]
     bad = [m for m in ms if m not in METHODS]
@@ -226,7 +226,7 @@ def run_one(args, scene: str, method: str, progress: bool, single: bool = True,
             obstacles: str = "primitives", arm: str | None = None) -> dict | None:
     """One scene x method: run, print, plot; the JSON dict (None on bad input)."""
     from cbf_filter.core.paths import scene_path
-    from cbf_filter.core.safety_filter import FilterConfig
+    from cbf_filter.core.filter.safety_filter import FilterConfig
     from cbf_filter.planner.replan import ReplanConfig
     from .runner import ArmPlant, BenchRobot, FollowerConfig, TrialOptions, run_bench
 

@@ -4,7 +4,7 @@ simulated depth camera.
 Per trial a :class:`CloudFeed` renders the trial's scene (its exact
 geometry, moving obstacles where they are at the frame's time) **and the
 arm** at the true state with the pinhole ray caster of
-:mod:`cbf_filter.core.cloud.camera`, at ``rate_hz`` of the bench's simulated
+:mod:`cbf_filter.core.obstacles.cloud.camera`, at ``rate_hz`` of the bench's simulated
 clock, with noise and dropouts. Each frame goes the way a real cloud goes:
 packed into a PointCloud2 buffer, then :meth:`CloudMonitor.on_cloud` (parse,
 crops, voxels, noise filter, self-filter at the joint state of its stamp,
@@ -33,13 +33,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cbf_filter.core.cloud.camera import DepthCamera, arm_targets, look_at, scene_targets
-from cbf_filter.core.cloud.monitor import CloudMonitor, CloudSettings, CloudSnapshot
-from cbf_filter.core.cloud.pairs import arm_bodies_for
-from cbf_filter.core.cloud.pointcloud import XYZ_FIELDS, pack_xyz, parse_xyz
-from cbf_filter.core.cloud.preprocess import CloudConfig
-from cbf_filter.core.robot import Robot
-from cbf_filter.core.scene import Scene
+from cbf_filter.core.obstacles.cloud.camera import DepthCamera, arm_targets, look_at, scene_targets
+from cbf_filter.core.distance.cloud_monitor import CloudMonitor, CloudSettings, CloudSnapshot
+from cbf_filter.core.distance.cloud_pairs import arm_bodies_for
+from cbf_filter.core.obstacles.cloud.pointcloud import XYZ_FIELDS, pack_xyz, parse_xyz
+from cbf_filter.core.obstacles.cloud.preprocess import CloudConfig
+from cbf_filter.core.robot.model import Robot
+from cbf_filter.core.obstacles.scene import Scene
 
 #: (eye, target) of the camera per scene, base_link (m).
 CAMERAS = {

@@ -31,10 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ...core.cloud.monitor import CloudMonitor
+from ...core.distance.cloud_monitor import CloudMonitor
 from ...core.paths import scene_path
-from ...core.safety_filter import FilterConfig, SafetyFilter
-from ...core.scene import load_scene
+from ...core.filter.safety_filter import FilterConfig, SafetyFilter
+from ...core.obstacles.scene import load_scene
 from . import SCENE_FILTER_DEFAULTS
 from .cloud import CloudOptions
 from .paired import export_core, load_average, paired_parser

@@ -41,14 +41,14 @@ import cbf_filter
 from cbf_filter.tools.bench import SCENE_FILTER_DEFAULTS, parse_set
 from cbf_filter.tools.bench.runner import run_bench
 from cbf_filter.core.paths import scene_path
-from cbf_filter.core.safety_filter import FilterConfig
+from cbf_filter.core.filter.safety_filter import FilterConfig
 scene, method, trials, seed, sets = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5:]
 kw = dict(SCENE_FILTER_DEFAULTS.get(scene_path(scene).stem, {}))
 kw.update(parse_set(sets, FilterConfig))
 kw["method"] = method
 # The tick's CPU time too (this thread's, time.thread_time): what a busy
 # neighbour on the same cores adds to the wall time stays out of it.
-from cbf_filter.core.safety_filter import SafetyFilter
+from cbf_filter.core.filter.safety_filter import SafetyFilter
 cpu_all, cpu_built, _step = [], [], SafetyFilter.step
 def _timed(self, *a, **k):
     c0 = time.thread_time()

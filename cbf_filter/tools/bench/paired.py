@@ -37,8 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from ...core.paths import scene_path
-from ...core.safety_filter import FilterConfig, SafetyFilter
-from ...core.scene import load_scene
+from ...core.filter.safety_filter import FilterConfig, SafetyFilter
+from ...core.obstacles.scene import load_scene
 from . import SCENE_FILTER_DEFAULTS, parse_set
 from .runner import robot_files, run_bench, trial_world
 
@@ -52,6 +52,23 @@ def export_core(commit: str, repo: Path, dest: Path, name: str = "refpkg") -> st
     (dest / "cbf_filter").rename(dest / name)
     (dest / name / "__init__.py").write_text("")
     return f"{name}.core"
+
+
+#: the core modules the bench uses: where they are (core/ by concept), and where a
+#: reference commit from before that layout has them.
+CORE_MODULES = {"robot": ("robot.model", "robot"), "scene": ("obstacles.scene", "scene"),
+                "safety_filter": ("filter.safety_filter", "safety_filter"),
+                "construction": ("methods.construction", "construction")}
+
+
+def core_module(core: str, what: str):
+    """The module ``what`` (a key of :data:`CORE_MODULES`) of the core package ``core``,
+    in this layout or a reference commit's older one."""
+    here, before = CORE_MODULES[what]
+    try:
+        return importlib.import_module(f"{core}.{here}")
+    except ModuleNotFoundError:
+        return importlib.import_module(f"{core}.{before}")
 
 
 def constructed_ticks(scene: str, trials: int, seed: int, kw: dict) -> list[tuple]:
@@ -85,7 +102,7 @@ def make_filter(core: str, scene: str, kw: dict, seed: int = 0):
     recorded there; in the unperturbed scene many replay as fast ticks)."""
     sc = load_scene(scene_path(scene))
     path, srdf = robot_files(sc)
-    rob, scn, sf = (importlib.import_module(f"{core}.{m}") for m in ("robot", "scene", "safety_filter"))
+    rob, scn, sf = (core_module(core, m) for m in ("robot", "scene", "safety_filter"))
     robot = rob.Robot.from_file(path, srdf_path=srdf, joints=sc.joints or None, package_dirs=[],
                                 collision_geometry="hull")
     world = trial_world(robot, sc, seed)[1].to_dict()
@@ -208,7 +225,7 @@ def paired_scene(scene: str, ref_core: str, a: argparse.Namespace) -> list[str] 
     seeds = range(a.seed, a.seed + a.trials)
     filters = {"ref": [make_filter(ref_core, scene, kw, s) for s in seeds],
                "current": [make_filter(here_core, scene, kw, s) for s in seeds]}
-    counters = [SolveCounter(importlib.import_module(f"{c}.construction")) for c in (ref_core, here_core)]
+    counters = [SolveCounter(core_module(c, "construction")) for c in (ref_core, here_core)]
     with counters[0], counters[1]:
         best, differing = replay(ticks, filters, a.reps)
     o, n = np.array(best["ref"]), np.array(best["current"])

@@ -39,15 +39,15 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from cbf_filter.core.distance import DistanceModel
+from cbf_filter.core.distance.model import DistanceModel
 from cbf_filter.planner.follower import FollowerConfig, WaypointFollower
 from cbf_filter.core.paths import default_urdf, scene_path
 from cbf_filter.planner.replan import RouteShifter
 from cbf_filter.tools.lagging_arm import CommandPeaks, LaggingArm, plant_limits
-from cbf_filter.core.description import DescriptionError, locate, resolve_uri
-from cbf_filter.core.robot import Robot, RobotLoadError
-from cbf_filter.core.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
-from cbf_filter.core.scene import Scene, load_scene, scene_from_dict
+from cbf_filter.core.robot.description import DescriptionError, locate, resolve_uri
+from cbf_filter.core.robot.model import Robot, RobotLoadError
+from cbf_filter.core.filter.safety_filter import FilterConfig, SafetyFilter, obstacle_geometries
+from cbf_filter.core.obstacles.scene import Scene, load_scene, scene_from_dict
 
 __all__ = ["FollowerConfig", "WaypointFollower", "run_trial", "run_bench", "bench_world",
            "perturbed_scene", "trial_world"]

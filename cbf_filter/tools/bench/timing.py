@@ -22,14 +22,14 @@ import time
 
 import numpy as np
 
-from cbf_filter.core.basis import aligned_basis
-from cbf_filter.core.construction import BallFrame, BarrierBuilder, ConstructionConfig, Samples
-from cbf_filter.core.distance import DistanceModel
-from cbf_filter.core.sampled_cbf import SampledCBF
+from cbf_filter.core.methods.basis import aligned_basis
+from cbf_filter.core.methods.construction import BallFrame, BarrierBuilder, ConstructionConfig, Samples
+from cbf_filter.core.distance.model import DistanceModel
+from cbf_filter.core.methods.sampled_cbf import SampledCBF
 from cbf_filter.core.paths import scene_path
-from cbf_filter.core.safety_filter import FilterConfig, obstacle_geometries
-from cbf_filter.core.sampling import BallSampler, reachable_radius
-from cbf_filter.core.scene import load_scene
+from cbf_filter.core.filter.safety_filter import FilterConfig, obstacle_geometries
+from cbf_filter.core.methods.sampling import BallSampler, reachable_radius
+from cbf_filter.core.obstacles.scene import load_scene
 from .runner import TrialOptions, load_robot_for, run_trial, scene_joint_order
 from .scene_defaults import SCENE_FILTER_DEFAULTS
 
@@ -126,7 +126,7 @@ def tick_breakdown(samples: int, seed: int = 0, structure: str = "aligned",
     cfg = FilterConfig(**{**SCENE_FILTER_DEFAULTS.get("window", {}), "samples": samples,
                           "structure": structure})
     stages: dict[str, list] = {}
-    from cbf_filter.core.safety_filter import SafetyFilter
+    from cbf_filter.core.filter.safety_filter import SafetyFilter
     orig = SafetyFilter.step
 
     def step(self, q, u, t=0.0, *args, **kwargs):

@@ -6,9 +6,9 @@
 method ``sampled_cbf``), then replays each of them on one filter per setting
 in the same process (:func:`.paired.replay`: the order alternates, every tick
 runs ``--reps`` times on each and its smallest CPU time is kept). A variant
-sets fields of the active set's :class:`~cbf_filter.core.construction.ConstructionConfig`
+sets fields of the active set's :class:`~cbf_filter.core.methods.construction.ConstructionConfig`
 (``initial_rows``, ``slot_step``, ``max_rounds``, ...) or class attributes of
-:class:`~cbf_filter.core.methods.SampledCBF` (``rebuild_from``, ...), comma
+:class:`~cbf_filter.core.methods.registry.SampledCBF` (``rebuild_from``, ...), comma
 separated. It prints, per scene and setting, the median, p99 and mean CPU
 time, the mean builds per tick and solves per build, and how many commands
 differ from the defaults' (and by how much): a setting that changes which rows
@@ -22,7 +22,7 @@ from dataclasses import fields
 
 import numpy as np
 
-from ...core import construction
+from ...core.methods import construction
 from ...core.paths import scene_path
 from . import SCENE_FILTER_DEFAULTS
 from .paired import (SolveCounter, add_replay_args, constructed_ticks, load_average,

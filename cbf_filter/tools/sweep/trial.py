@@ -15,7 +15,7 @@ import os
 import socket
 import time
 
-from cbf_filter.core.safety_filter import FilterConfig
+from cbf_filter.core.filter.safety_filter import FilterConfig
 
 from ..bench.runner import BenchRobot, TrialOptions, bench_world, run_trial
 from .spec import follower_config, key_id

@@ -18,7 +18,7 @@ from pathlib import Path
 import yaml
 
 from cbf_filter.core.paths import scene_path
-from cbf_filter.core.scene import load_scene
+from cbf_filter.core.obstacles.scene import load_scene
 
 from .spec import group_of
 from .summary import Group, format_table, groups, plot_pareto

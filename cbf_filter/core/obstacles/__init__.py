@@ -1,0 +1,2 @@
+"""Obstacle sources: the scene (YAML files and markers) and depth clouds."""
+
