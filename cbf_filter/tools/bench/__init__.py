@@ -111,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _methods(text: str) -> list[str]:
-    from cbf_filter.core.methods.registry import METHODS
+    from cbf_filter.core.methods.config import METHODS
 
     ms = [m for m in text.split(",") if m]
     bad = [m for m in ms if m not in METHODS]

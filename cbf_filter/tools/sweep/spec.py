@@ -44,7 +44,7 @@ import numpy as np
 import yaml
 
 from cbf_filter.core.paths import scene_path, share_dir
-from cbf_filter.core.methods.registry import METHODS
+from cbf_filter.core.methods.config import METHODS
 from cbf_filter.core.filter.safety_filter import FilterConfig
 from cbf_filter.planner.follower import FollowerConfig
 from cbf_filter.planner.replan import ReplanConfig
