@@ -28,7 +28,7 @@ def test_reference_core_replays_the_same_ticks(tmp_path):
         kw["method"] = "sampled_cbf"
         filters = {"ref": [make_filter(name, "window", kw)],  # (one trial, seed 0)
                    "current": [make_filter("cbf_filter.core", "window", kw)]}
-        assert type(filters["ref"][0]).__module__ == name + ".safety_filter"
+        assert type(filters["ref"][0]).__module__ == name + ".filter.safety_filter"
         sc = load_scene(scene_path("window"))
         q0 = np.array(sc.waypoints[2], float)
         ticks = [(q0 + 0.002 * k, np.full(len(q0), 0.2), 0.01 * k, np.zeros(len(q0)), 0)

@@ -38,7 +38,7 @@ def test_cli_demo_passes_the_rate_and_refuses_one_out_of_range(monkeypatch, caps
     seen = {}
     monkeypatch.setattr(demo, 'run_demo', lambda **kw: seen.update(kw) or 0)
     assert cli.main(['demo', '--rate', '200', '--duration', '1']) == 0
-    assert seen['rate'] == 200.0
+    assert seen['setup'].rate_hz == 200.0
     hi = SPECS['rate_hz'].hi
     with pytest.raises(SystemExit) as exc:
         cli.main(['demo', '--rate', str(2 * hi)])
