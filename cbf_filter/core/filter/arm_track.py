@@ -46,7 +46,8 @@ class ArmTrack:
         self.v_ref = np.zeros(n)  # the velocity the tick's rate box is centred on
         self.rate = 1.0  # the tick's rate box, as a fraction of a·dt
         self.widths = full  # its half-widths (rad/s)
-        self.w_prev = full  # the last command's change from its centre
+        self.w_prev = full  # the last command's change from the one before
+        self.sent = np.zeros(n)  # the command recorded last (record)
 
     @property
     def planned(self) -> bool:
@@ -74,14 +75,19 @@ class ArmTrack:
         self.rate = self.motion.rate_fraction(gain, clearance, c_prev)
 
     def end(self, u: np.ndarray) -> None:
-        """The tick answered ``u``."""
+        """The tick answered ``u``. The change the lag counts next is the one
+        from the command before (:meth:`record` sets it again from what was
+        sent, so a replay of the sent commands repeats it whatever ran)."""
+        self.w_prev = self.motion.change(u, self.u_last)
         self.u_last = u
-        self.w_prev = self.motion.change(u, self.v_ref)
 
     def record(self, u: np.ndarray, t: float | None, hold: float) -> None:
         """The command actually sent (:meth:`~.safety_filter.SafetyFilter.record_command`);
         ``hold``: its trajectory's hold (s), the longest ramp in."""
         self.u_last = np.asarray(u, dtype=float).copy()
+        if not np.array_equal(self.u_last, self.sent):  # (a replay records u_prev again)
+            self.w_prev = self.motion.change(self.u_last, self.sent)
+            self.sent = self.u_last
         if self.plan is None or t is None or not math.isfinite(t):
             return
         start, lim = t + self.config.start_delay, self.motion.limits

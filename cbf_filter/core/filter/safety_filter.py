@@ -448,7 +448,9 @@ class SafetyFilter:
             if why:
                 out = MethodOutput(None, "failed", why)
         mode = c.moving_fallback if self._reacts_to_motion else c.fallback
-        if out.u is None and mode == "recover" and time.perf_counter() < deadline:
+        # (not gated by the clock: one small QP, and a tick's answer must not
+        # depend on how fast it ran, or refilter --check could not repeat it)
+        if out.u is None and mode == "recover":
             if scale < 1.0:  # the step away may use the whole velocity box
                 tick.lo, tick.hi = self._bounds(q, self.vmax)
             rec = self.recovery.compute(tick)
