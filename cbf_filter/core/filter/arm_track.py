@@ -94,13 +94,13 @@ class ArmTrack:
         tau = lim.braking_time(self.u_last) if lim.limited else 0.0
         # with limits the trajectory ramps in from the plan's velocity at its
         # start: the velocity the controller is given stays continuous
-        ramp = min(lim.braking_time(self.u_last - self.plan.velocity(start)), hold) \
-            if lim.limited and len(self.plan) else 0.0
+        v0 = self.plan.velocity(start) if lim.limited and len(self.plan) else None
+        ramp = min(lim.braking_time(self.u_last - v0), hold) if v0 is not None else 0.0
         # (knot times travel in whole nanoseconds: a ramp shorter than a
         # microsecond is a step, one that ends within one of the hold ends there)
         ramp = 0.0 if ramp < RAMP_RESOLUTION else \
             (hold if ramp > hold - RAMP_RESOLUTION else ramp)
-        self.plan.push(start, self.u_last, tau, ramp)
+        self.plan.push(start, self.u_last, tau, ramp, v0)
 
     def predict(self, q: np.ndarray, t: float, q_age: float,
                 v_arm: np.ndarray | None = None) -> np.ndarray:

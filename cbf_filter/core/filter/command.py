@@ -205,15 +205,20 @@ class CommandPlan:
         return self.starts.size
 
     def push(self, start: float, u: np.ndarray, braking: float = 0.0,
-             ramp_in: float = 0.0) -> None:
+             ramp_in: float = 0.0, ramp_from: np.ndarray | None = None) -> None:
         """A command sent: from ``start`` on it is in force (the newest wins),
         along the plan's profile with ``braking = τ`` (its stop at the
         acceleration limits; 0 without). With ``ramp_in > 0`` it starts at
         the plan's velocity at ``start`` and reaches ``u`` linearly over
         ``ramp_in`` s (:meth:`ramp_knots`): the velocity the controller is
-        given is then continuous from one command to the next."""
+        given is then continuous from one command to the next (``ramp_from``:
+        that velocity, when the caller already has it)."""
         u = np.array(u, dtype=float)[None, :]
-        v0 = self.velocity(start)[None, :] if ramp_in > 0 and len(self) else u
+        if ramp_in > 0 and len(self):
+            v0 = (self.velocity(start) if ramp_from is None else
+                  np.asarray(ramp_from, dtype=float))[None, :]
+        else:
+            v0 = u
         self.velocities = np.vstack([self.velocities, u])[-self.depth:] if len(self) else u
         self.starts = np.append(self.starts, float(start))[-self.depth:]
         self.ramp_from = np.vstack([self.ramp_from, v0])[-self.depth:] \
@@ -254,10 +259,8 @@ class CommandPlan:
         if k < 0:
             return np.zeros(self.velocities.shape[1]) if self.velocities.size else np.zeros(0)
         x = t - self.starts[k]
-        p = self.profile
-        ramp = max(p.period, float(self.braking[k]))
-        total = p.horizon + 0.5 * float(self.braking[k])
-        speed = float(np.clip((total + 0.5 * ramp - x) / ramp, 0.0, 1.0))
+        p = self.profile  # (command k's own stop: its ramp to rest)
+        speed = float(ValidityProfile(p.horizon, p.period, float(self.braking[k])).speed(x))
         v = self.velocities[k] * speed
         t_r = float(self.ramp_in[k])
         if t_r > 0 and x < t_r:
