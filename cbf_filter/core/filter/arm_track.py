@@ -85,11 +85,16 @@ class ArmTrack:
         """The command actually sent (:meth:`~.safety_filter.SafetyFilter.record_command`);
         ``hold``: its trajectory's hold (s), the longest ramp in."""
         self.u_last = np.asarray(u, dtype=float).copy()
-        if not np.array_equal(self.u_last, self.sent):  # (a replay records u_prev again)
+        planned = self.plan is not None and t is not None and math.isfinite(t)
+        # A trajectory always counts (its change from the one before, 0 when
+        # equal, whatever the tick computed); an array equal to the last one
+        # sent is a replay's repeat of u_prev and changes nothing.
+        if planned or not np.array_equal(self.u_last, self.sent):
             self.w_prev = self.motion.change(self.u_last, self.sent)
             self.sent = self.u_last
-        if self.plan is None or t is None or not math.isfinite(t):
+        if not planned:
             return
+        assert self.plan is not None and t is not None  # (planned)
         start, lim = t + self.config.start_delay, self.motion.limits
         tau = lim.braking_time(self.u_last) if lim.limited else 0.0
         # with limits the trajectory ramps in from the plan's velocity at its
