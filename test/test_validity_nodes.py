@@ -148,12 +148,13 @@ def test_a_tick_over_budget_answers_on_time_and_keeps_the_step_clear(ros, tmp_pa
 
 
 def test_a_tick_past_its_start_sends_zero(ros, tmp_path):
-    """rate_hz 500: a trajectory starts D = start_delay = 4 ms after its tick,
-    and a tick that builds a barrier near the ball (command_validity 0.2 s: the
-    step reaches it; no deadline: tick_budget 0) mostly takes longer than
-    that. Such a tick is ``late``: its command is zero (the status row's
-    correction is the whole nominal), its trajectory is at rest, and the log
-    says why."""
+    """rate_hz 1000: a trajectory starts D = start_delay = 2 ms after its
+    tick, and a tick that builds a barrier near the ball from 4 000 samples
+    (command_validity 0.2 s: the step reaches it; no deadline: tick_budget 0)
+    takes longer than that (with the default N = 368 at 500 Hz, D = 4 ms, a
+    fast machine with a real-time thread built most barriers in time). Such a
+    tick is ``late``: its command is zero (the status row's correction is the
+    whole nominal), its trajectory is at rest, and the log says why."""
     from cbf_filter.core.paths import default_urdf
     from cbf_filter.core.robot.model import Robot
     scene_file = tmp_path / 'near.yaml'
@@ -161,7 +162,8 @@ def test_a_tick_past_its_start_sends_zero(ros, tmp_path):
     toward = 0.5 * Robot.from_file(default_urdf()).velocity * np.array([1, 1, 0, 1, 0, 0, 0])
     loop = Loop(*ros, Float64MultiArray(data=toward.tolist()))
     p = start_node(tmp_path, 'filter_node', '-p', f'scene_file:={scene_file}',
-                   '-p', 'rate_hz:=500.0', '-p', 'tick_budget:=0.0', '-p', 'command_validity:=0.2')
+                   '-p', 'rate_hz:=1000.0', '-p', 'samples:=4000', '-p', 'tick_budget:=0.0',
+                   '-p', 'command_validity:=0.2')
     late = STATE_CODES['late']
     try:
         assert loop.wait(lambda: sum(s[COL['state']] == late for s in loop.status) > 5, 30.0), \
@@ -173,7 +175,7 @@ def test_a_tick_past_its_start_sends_zero(ros, tmp_path):
                    if all(not any(pt.velocities) for pt in m.points)]
         assert at_rest and all(np.allclose(pt.positions, m.points[0].positions)
                                for m in at_rest for pt in m.points)
-        assert 'past its start (start_delay 4 ms): zero' in p.log.read_text()
+        assert 'past its start (start_delay 2 ms): zero' in p.log.read_text()
     finally:
         assert stop_node(p) == 0
 
