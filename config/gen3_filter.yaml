@@ -79,6 +79,8 @@
     lag_fraction: 0.25
     # With acceleration limits: the narrowest rate box, as a fraction of a x dt (0, 1]
     min_rate_fraction: 0.1
+    # sampled_cbf: a constructed tick first tries the previous barrier with only d refitted to its samples and keeps it where it passes the nominal unchanged and the step verifies (support 1); false = build every time
+    reuse_barrier: true
     # Barrier Hessian structure full | diagonal | aligned
     structure: "aligned"
     # QP barrier row: exact (SOCP) or conservative linear (OSQP) exact | linear
@@ -179,6 +181,7 @@
     step_per_clearance: 0.0
     lag_fraction: 0.25
     min_rate_fraction: 0.1
+    reuse_barrier: true
     structure: "aligned"
     barrier_form: "exact"
     activation_distance: 0.1

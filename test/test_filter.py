@@ -430,7 +430,7 @@ def test_every_checked_field_is_a_field_and_only_free_fields_are_unchecked():
     # any value of their type: the seed, e in Lemma 3 (sample_count checks it), two switches;
     # the per-joint lists, which validate() checks itself
     assert set(names) - set(FILTER_CHECKS) == {"seed", "risk_dim", "predict_state", "cbf_rows",
-                                               "acceleration", "jerk"}
+                                               "reuse_barrier", "acceleration", "jerk"}
     for name in ("acceleration", "jerk"):
         with pytest.raises(ValueError, match=f"^{name}: "):
             FilterConfig(**{"acceleration": (1.0,), name: (1.0, -2.0)}).validate()

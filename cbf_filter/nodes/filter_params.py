@@ -186,6 +186,9 @@ PARAMS = (
             'always the whole box', '1'),
     _filter('min_rate_fraction', 'With acceleration limits: the narrowest rate box, as a '
             'fraction of a x dt', '1'),
+    Param('reuse_barrier', _D.reuse_barrier, 'sampled_cbf: a constructed tick first tries the '
+          'previous barrier with only d refitted to its samples and keeps it where it passes '
+          'the nominal unchanged and the step verifies (support 1); false = build every time'),
     _filter('structure', 'Barrier Hessian structure'),
     _filter('barrier_form', 'QP barrier row: exact (SOCP) or conservative linear (OSQP)'),
     _filter('activation_distance', 'linearized_sdf: pairs closer than this get a row', 'm',
@@ -226,7 +229,7 @@ FILTER_KEYS = ('method', 'rate_hz', 'risk', 'samples', 'beta', 'kappa', 'margin'
                'barrier_form', 'activation_distance', 'min_ball_scale', 'step_per_clearance',
                'moving_fallback', 'recovery_gain', 'moving_clearance_time', 'verify_rounds',
                'verify_fraction', 'tick_budget', 'lag_fraction',
-               'min_rate_fraction')  # (+ command_validity: validity())
+               'min_rate_fraction', 'reuse_barrier')  # (+ command_validity: validity())
 LEVEL = STATE_LEVELS  # (core/filter/states.py: the one table)
 SPECS = {s.name: s for s in PARAMS}
 RUNTIME = tuple(s.name for s in PARAMS if s.dynamic)

@@ -231,7 +231,7 @@ class TickMixin:
         return [STATE_CODES[self.state], now - self.t0, *vals, t.get('total', nan),
                 t.get('sampling', nan), t.get('construction', nan), t.get('qp', nan),
                 self.filter.fallbacks, corr, res.end_h if res is not None else nan,
-                *self.tick_inputs, self.filter.deadlines]
+                *self.tick_inputs, self.filter.deadlines, self.filter.kept]
 
     def waiting(self, reason: str, error: bool) -> None:
         """Diagnostics before the robot is known (topic route)."""
@@ -248,6 +248,7 @@ class TickMixin:
         changes, integrity = self.policy.changes, self.policy.integrity
         values = {'state': self.state, 'reason': reason, 'method': self.filter.config.method,
                   'fallbacks': self.filter.fallbacks, 'deadlines': self.filter.deadlines,
+                  'kept': self.filter.kept,
                   'min_h_m': self.min_h,
                   'obstacles': len(self.scene), 'overruns': self.overruns.count,
                   'last_overrun_ms': self.overruns.last_ms,

@@ -52,6 +52,8 @@ STATUS_DOCS: dict[str, tuple[str, str]] = {
     'q_age': ('s', 'age of the joint state the filter predicted over (predict_state)'),
     'horizon': ('s', "how long this command may act (the filter's T: command_validity)"),
     'deadlines': ('', 'running count of ticks answered with the deadline command'),
+    'kept': ('', 'running count of constructed ticks that kept the previous barrier, d '
+             'refitted (reuse_barrier; support 1)'),
 }
 
 #: ``state`` codes of ``~/status`` and of the diagnostics value ``state``.
@@ -95,6 +97,8 @@ TICK_DOCS: dict[str, str] = {
              '[rad] (nan: velocity route)',
     'v_arm': "the joint state's velocities given to step as the arm's velocity [rad/s] (nan: "
              'none; the last command stands for it)',
+    'kept_from': 'the barrier the tick kept (reuse_barrier), as it was offered: H row by row, '
+                 'g, centre, d, radius, scale (n² + 2n + 3 values; nan: it kept none)',
 }
 
 _BEGIN = '<!-- BEGIN generated: {} -->'

@@ -114,7 +114,9 @@ class RunRecord:
                                                np.asarray(v, dtype=float) for v in vecs]
             + [np.array([c_stamp, c_t])]
             + [np.full(n, nan) if v is None else np.asarray(v, dtype=float)
-               for v in (c_q, r.q_cmd, r.v_arm)]).tobytes())
+               for v in (c_q, r.q_cmd, r.v_arm)]
+            + [kept.to_vector() if (kept := getattr(r.res, 'kept_from', None)) is not None
+               else np.full(runinfo.barrier_size(n), nan)]).tobytes())
         self.msg.data = data
         self.pub_tick.publish(self.msg)
         self.count += 1

@@ -39,4 +39,5 @@ STATUS_FIELDS: tuple[str, ...] = (
     'q_age',            # s: age of the joint state the filter predicted over
     'horizon',          # s: how long this command may act (the filter's T)
     'deadlines',        # running count of ticks answered with the deadline command
+    'kept',             # running count of constructed ticks that kept the previous barrier
 )

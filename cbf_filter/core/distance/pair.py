@@ -50,3 +50,10 @@ class ObstacleGeometry:
     name: str
     geometry: object
     placement: pin.SE3
+
+
+def obstacle_geometries(scene, t: float = 0.0) -> list[ObstacleGeometry]:
+    """The obstacles of a :class:`~..obstacles.scene.Scene` (None: none) placed at time ``t``."""
+    if scene is None:
+        return []
+    return [ObstacleGeometry(o.name, o.geometry(), o.se3_at(t)) for o in scene.obstacles]

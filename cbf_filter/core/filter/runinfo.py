@@ -87,13 +87,25 @@ TICK_PLAN_VECTORS: tuple[str, ...] = ("q_cmd",)
 #: The arm's measured velocity given to step as ``v_arm`` (nan: none, the last
 #: command stands for it). Optional in older bags.
 TICK_ARM_VECTORS: tuple[str, ...] = ("v_arm",)
+#: The barrier a constructed tick kept (``reuse_barrier``: the previous one, as
+#: offered, before its ``d`` was refitted; ``QuadraticBarrier.to_vector``'s
+#: ``n² + 2n + 3`` values; nan: the tick kept none). A replay offers it to
+#: that tick and no other, so it keeps where the node kept and builds where the
+#: node built, in a bag that begins late too. Optional in older bags.
+TICK_BARRIER_VECTORS: tuple[str, ...] = ("kept_from",)
+
+
+def barrier_size(n: int) -> int:
+    """``kept_from``'s size for ``n`` joints (``QuadraticBarrier.to_vector``)."""
+    return n * n + 2 * n + 3
 
 
 def tick_layout(n: int) -> list[tuple[str, int]]:
     """(label, size) of every ``~/tick_input`` field for ``n`` joints."""
     return ([(k, 1) for k in TICK_SCALARS] + [(k, n) for k in TICK_VECTORS]
             + [(k, 1) for k in TICK_CLOUD_SCALARS] + [(k, n) for k in TICK_CLOUD_VECTORS]
-            + [(k, n) for k in TICK_PLAN_VECTORS] + [(k, n) for k in TICK_ARM_VECTORS])
+            + [(k, n) for k in TICK_PLAN_VECTORS] + [(k, n) for k in TICK_ARM_VECTORS]
+            + [(k, barrier_size(n)) for k in TICK_BARRIER_VECTORS])
 
 
 def decode_tick(layout: Sequence[tuple[str, int]], data: Sequence[float]) -> dict[str, Any]:

@@ -22,7 +22,8 @@ from .arm_track import ArmTrack
 from .contact import worsens_penetration
 from .command import CommandPlan, ValidityProfile
 from ..methods.config import FILTER_CHECKS, FilterConfig
-from ..distance.model import DistanceModel, DistanceReport, ObstacleGeometry
+from ..distance.model import DistanceModel, DistanceReport
+from ..distance.pair import obstacle_geometries
 from .deadline import lipschitz_scaled
 from ..robot.limits import AccelerationLimits
 from ..methods.api import FilterResult, Method, MethodOutput, StepCertifier, TickInput
@@ -37,12 +38,7 @@ __all__ = ["FILTER_CHECKS", "FilterConfig", "SafetyFilter", "obstacle_geometries
 
 if TYPE_CHECKING:
     from ..distance.cloud_monitor import CloudSnapshot
-
-
-def obstacle_geometries(scene: Scene | None, t: float = 0.0) -> list[ObstacleGeometry]:
-    if scene is None:
-        return []
-    return [ObstacleGeometry(o.name, o.geometry(), o.se3_at(t)) for o in scene.obstacles]
+    from ..methods.barrier import QuadraticBarrier
 
 
 class SafetyFilter:
@@ -54,6 +50,7 @@ class SafetyFilter:
         self.distance = DistanceModel(robot)
         self.fallbacks = 0
         self.deadlines = 0
+        self.kept = 0  # constructed ticks that kept the previous barrier (reuse_barrier)
         self.cloud: CloudSnapshot | None = None  # in use (set_cloud)
         self.cloud_speed = 0.0
         self.motion = ArmMotion(robot, self.config)
@@ -143,8 +140,7 @@ class SafetyFilter:
 
     @property
     def limits(self) -> AccelerationLimits:
-        """The joints' acceleration (and jerk) limits the filter was told
-        (``config.acceleration``, ``jerk``; none when empty)."""
+        """The acceleration (and jerk) limits the filter was told (``config``)."""
         return self.motion.limits
 
     @property
@@ -167,17 +163,14 @@ class SafetyFilter:
         c = self.config
         self.samples = c.sample_count()
         self.method: Method = METHOD_CLASSES[c.method].from_config(self.distance, c, self.samples)
-        # Zero velocity is safe only while nothing moves: with moving
-        # obstacles a stopped arm can still be hit, so there the fallback
-        # first tries a linearised-SDF step away (moving_fallback).
+        # Zero velocity is safe only while nothing moves (a stopped arm can be hit):
+        # then the fallback first tries a linearised-SDF step away (moving_fallback).
         self.recovery = LinearizedSDF(self.distance, c.recovery_gain, c.activation_distance,
                                       soft=True)
-        # A tick out of time may slide along the walls with a linearised step
-        # that the method certifies exactly (sampled_cbf's step check).
+        # A tick out of time may slide along the walls with a linearised step (certified).
         self.linear_step = LinearizedSDF(self.distance, c.kappa, c.activation_distance)
         self.vmax = self.robot.velocity * c.velocity_scale
-        # The command may act for up to dt·latency_factor (late ticks, a
-        # driver's delay): the ball and the QP's step both use that horizon.
+        # The ball and the QP's step use the horizon a command may act for.
         self.horizon = c.horizon
         self.radius = reachable_radius(self.vmax, self.horizon)
         self.track = ArmTrack(self.motion, self.horizon)  # the commands sent, the rate box
@@ -277,6 +270,13 @@ class SafetyFilter:
         """Count a tick that answered with a fallback (``fallbacks``): the
         filter's own, or a caller's whose call to :meth:`step` failed."""
         self.fallbacks += 1
+
+    def offer_barrier(self, barrier: QuadraticBarrier | None) -> None:
+        """The barrier the next :meth:`step` may keep (``reuse_barrier``): a
+        replay gives each tick the one it kept (``FilterResult.kept_from``), or None."""
+        keeper = getattr(self.method, "keeper", None)
+        if keeper is not None:
+            keeper.last = barrier
 
     def record_command(self, u: np.ndarray, t: float | None = None) -> None:
         """The command actually sent (e.g. zeros on a stale tick); the state
@@ -484,12 +484,16 @@ class SafetyFilter:
                 self.count_fallback()
             elif path == "deadline":
                 self.deadlines += 1
+            elif out.kept:
+                self.kept += 1
         times = dict(out.times)
         times["total"] = (time.perf_counter() - t0) * 1e3
         return FilterResult(
             u=u, path=path, reason=out.reason, h=h, barrier_value=out.barrier_value,
             min_sample_h=out.min_sample_h, samples=out.samples, support=out.support,
             risk_bound=out.risk_bound, times=times, closest=closest, fallbacks=self.fallbacks,
+            kept=out.kept and path == "constructed",
+            kept_from=out.kept_from if out.kept and path == "constructed" else None,
             modified=bool(not np.array_equal(u, u_nom)), barrier=out.barrier,
             end_h=out.end_h if path in ("fast", "constructed") else math.nan, q_used=q,
             deadlines=self.deadlines, horizon=T, travel=S if self.accounts_stop else T)

@@ -48,6 +48,8 @@ class TickFigures:
     support: int = 0
     risk_bound: float = math.nan
     times: dict = field(default_factory=dict)
+    kept: bool = False  # sampled_cbf: the previous barrier, d refitted, instead of a new one
+    kept_from: QuadraticBarrier | None = None  # that previous barrier, as it was offered
 
 
 @dataclass

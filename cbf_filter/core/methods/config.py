@@ -65,6 +65,9 @@ class FilterConfig:
     lag_fraction: float = 0.25
     # the narrowest rate box, as a fraction of a·dt (the command can always change this much)
     min_rate_fraction: float = 0.1
+    # sampled_cbf: a constructed tick first tries the previous barrier with only d refitted to
+    # its samples, and keeps it when it passes the nominal unchanged (False: always build)
+    reuse_barrier: bool = True
 
     def validate(self) -> "FilterConfig":
         """``self`` if every field passes :data:`FILTER_CHECKS` (and

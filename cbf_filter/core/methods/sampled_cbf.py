@@ -21,6 +21,7 @@ from .construction import (BallFrame, BarrierBuilder, ConstructionConfig, Constr
 from ..distance.model import DistanceModel
 from .api import MethodOutput, TickInput
 from .qp import ExactBarrierQP, LinearQP
+from .reuse import BarrierKeeper
 from .risk import a_posteriori_bound
 from .sampling import BallSampler
 
@@ -42,6 +43,7 @@ class SampledOptions:
     basis: str = "contacts"
     contacts: int = 3
     objective: str = "nominal"
+    reuse_barrier: bool = True  # try the previous barrier first (.reuse)
 
 
 @dataclass
@@ -76,7 +78,7 @@ class SampledCBF:
         options = SampledOptions(c.barrier_form, c.h_scale, c.solver_tolerance,
                                  verify_rounds=c.verify_rounds,
                                  verify_fraction=c.verify_fraction, basis=c.basis,
-                                 objective=c.objective)
+                                 objective=c.objective, reuse_barrier=c.reuse_barrier)
         return cls(distance, samples, c.beta, c.kappa, c.seed, cc, options)
 
     def __init__(self, distance: DistanceModel, samples: int, beta: float, kappa: float,
@@ -110,6 +112,8 @@ class SampledCBF:
         self.builder = BarrierBuilder(n, construction)
         self.exact_qp = ExactBarrierQP(n, o.qp_tolerance)
         self.linear_qp = LinearQP(n, 1)
+        self.reuse_barrier = o.reuse_barrier
+        self.keeper = BarrierKeeper(construction.epsilon)
         # Eq. (19) costs ~2 ms per new (N, k); fill the cache off the hot path
         # for every support count the program can have (≤ its variable count).
         for k in range(min(samples, self.builder.m + 1)):
@@ -164,7 +168,57 @@ class SampledCBF:
             known[:] = True
         target = self._target(tick, Y, h_hat, h_c, normals, away)
         rounds = _Rounds(Y, h_hat, known, U, ell, h_c, target, basis)
-        return self._construct(tick, rounds, cand, lazy, hmin, times)
+        t_keep = time.perf_counter()
+        kept = self._keep(tick, rounds, cand, lazy)
+        times["reuse"] = (time.perf_counter() - t_keep) * 1e3
+        if kept is not None:
+            kept.min_sample_h, kept.times = hmin, times
+            return kept
+        out = self._construct(tick, rounds, cand, lazy, hmin, times)
+        if out.path in ("constructed", "failed"):  # (not 'deadline': a replay never gets there)
+            self.keeper.last = out.barrier if out.path == "constructed" else None
+        return out
+
+    def _keep(self, tick: TickInput, p: _Rounds, cand: np.ndarray, lazy: LazyBatch
+              ) -> MethodOutput | None:
+        """The previous barrier, ``d`` refitted to this tick's rows
+        (:class:`~.reuse.BarrierKeeper`), when the state is inside it, it
+        passes the nominal unchanged (the QP's shortcut: no new barrier could
+        come closer to it) and the step's end point verifies; else None (the
+        tick builds). Outside the margin only (inside it the barrier must
+        reach the way out). Support 1: only ``d`` is fitted to these samples."""
+        if not self.reuse_barrier or self.keeper.last is None or p.h_c < tick.margin \
+                or p.U is not None or self.barrier_form != "exact":
+            return None
+
+        def refine(idx: np.ndarray) -> np.ndarray:
+            # Not written into p: the construction that may follow starts from the
+            # same rows as one that never tried (a replay without this barrier
+            # builds the same); the lazy batch keeps the values it computed.
+            return (lazy.ensure(idx) - tick.margin) / p.ell
+
+        known = np.append(p.known, [True] * (len(p.Y) - len(p.known)))
+        fit = self.keeper.offer(tick.q, tick.radius, p.ell, p.Y, p.h_hat.copy(), known,
+                                (p.h_c - tick.margin) / p.ell, refine)
+        if fit is None:
+            return None
+        # The exact QP's shortcut (ExactBarrierQP.solve): clip(u_nom) is the
+        # optimum when it meets the barrier row vᵀHv + gᵀv + γd ≥ 0, v = α·u.
+        u = np.clip(tick.u_nom, tick.lo, tick.hi)
+        v = u * (tick.horizon / tick.radius)
+        if not v @ fit.H @ v + fit.g @ v + min(1.0, self.kappa * tick.horizon) * fit.d >= 0.0:
+            return None
+        if tick.late():
+            return MethodOutput(None, "deadline")
+        h_end, _ = self._check_step(tick, cand, p.h_c, u)
+        if h_end < self.verify_fraction * tick.margin:
+            return None
+        B = QuadraticBarrier(fit.H, fit.g, fit.d, tick.q.copy(), tick.radius, p.ell)
+        offered, self.keeper.last = self.keeper.last, B
+        return MethodOutput(u, "constructed", "barrier kept (d refitted)", barrier=B,
+                            barrier_value=float(B.value(tick.q)), samples=self.samples,
+                            support=1, kept=True, kept_from=offered, end_h=h_end,
+                            risk_bound=a_posteriori_bound(self.samples, 1, self.beta))
 
     def _sample(self, tick: TickInput) -> tuple[np.ndarray, float, np.ndarray, LazyBatch]:
         """The ``N`` unit samples ``y`` (``q = q_c + r·y``), the scale ``ℓ``

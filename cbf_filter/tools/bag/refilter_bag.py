@@ -82,6 +82,11 @@ def _changes(opt: RefilterOptions) -> dict[str, Any]:
     return changes
 
 
+#: FilterConfig fields added with a default that changes what a tick does,
+#: and the value in force before they existed.
+LEGACY_DEFAULTS: dict[str, object] = {"reuse_barrier": False}
+
+
 def _run_configs(run, early: list[str]) -> dict[int, dict]:
     """The run's filter configurations by version, without parameters unknown here."""
     from cbf_filter.core.filter.safety_filter import FilterConfig
@@ -93,7 +98,8 @@ def _run_configs(run, early: list[str]) -> dict[int, dict]:
             if unknown:
                 early.append(f"the bag's filter parameters {', '.join(unknown)} are unknown "
                              "here: ignored")
-            configs[v] = {k: x for k, x in cfg.items() if k in known}
+            # A field the recording predates ran as it did then, not as today's default.
+            configs[v] = {**LEGACY_DEFAULTS, **{k: x for k, x in cfg.items() if k in known}}
     return configs
 
 

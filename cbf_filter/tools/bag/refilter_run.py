@@ -167,11 +167,16 @@ class _TickReplay:
     def _step(self, r: dict):
         """The tick's step, as the node ran it: ``(u, False, cloud lost)``."""
         import numpy as np
+
+        from cbf_filter.core.methods.barrier import QuadraticBarrier
         filt = self.filt
         filt.record_command(np.asarray(r["u_prev"], dtype=float))
         lost = False
         if self.clouds is not None and not self.clouds.apply(filt, r):
             self.cloud_off, lost = self.cloud_off + 1, True
+        # The barrier the node kept on this tick, and on no other (older bags: none).
+        filt.offer_barrier(QuadraticBarrier.from_vector(r["kept_from"])
+                           if r.get("kept_from") is not None else None)
         v_arm = r.get("v_arm")  # (newer bags: the measured velocity step had)
         v_arm = np.asarray(v_arm, dtype=float) if v_arm is not None \
             and np.all(np.isfinite(v_arm)) else None

@@ -191,6 +191,7 @@ class TrialResult:
     # max_j (peak |Δu_j|/dt) / a_j of the plant (≤ 1: within its limits; nan: no limits)
     peak_accel_ratio: float = math.nan
     constructed_cpu_ms: list = field(default_factory=list, repr=False)  # their CPU time
+    kept: int = 0  # constructed ticks that kept the previous barrier (reuse_fraction)
 
     @property
     def constructed_tick_ms(self) -> dict:
@@ -204,7 +205,7 @@ class TrialResult:
                 "stage_ms_median": self.stage_ms, "replans": self.replans,
                 "constructed_tick_ms": self.constructed_tick_ms,
                 "peak_accel": self.peak_accel, "peak_jerk": self.peak_jerk,
-                "peak_accel_ratio": self.peak_accel_ratio}
+                "peak_accel_ratio": self.peak_accel_ratio, "kept": self.kept}
 
 
 class TrueClearance:
@@ -272,6 +273,7 @@ class _TrialLog:
     peaks: CommandPeaks | None = None  # the commands' peak acceleration and jerk
     fast: int = 0
     fallbacks: int = 0
+    kept: int = 0
 
     def add(self, t: float, res, ms: float, cpu_ms: float, h_tick: float) -> None:
         if self.peaks is not None:
@@ -284,6 +286,7 @@ class _TrialLog:
         for key, v in res.times.items():
             self.stages.setdefault(key, []).append(v)
         self.fast += res.path == "fast"
+        self.kept += res.kept
         self.fallbacks += res.path == "fallback"
         self.ts.append(t)
         self.hs.append(h_tick)
@@ -295,13 +298,15 @@ class _TrialLog:
         ticks, collided = len(self.tick_ms), min_h < 0.0
         trace = (TrialTrace(np.array(self.ts), np.array(self.hs), np.array(self.bs), self.paths)
                  if keep_trace else None)
-        return TrialResult(int(seed), bool(reached_at is not None and not collided),
+        out = TrialResult(int(seed), bool(reached_at is not None and not collided),
                            bool(collided), float(min_h), reached_at, ticks,
                            _stats(self.tick_ms), self.fast / ticks if ticks else 0.0,
                            int(self.fallbacks),
                            {key: float(np.median(v)) for key, v in self.stages.items()}, trace,
                            replans, self.built_ms, cloud_stats, self.cpu_ms,
                            *(peaks or (math.nan,) * 3), self.built_cpu_ms)
+        out.kept = self.kept
+        return out
 
 
 def _timed_step(filt: SafetyFilter, feed, q: np.ndarray, u_nom: np.ndarray,

@@ -43,7 +43,7 @@ def apply_variant(filt, variant: str) -> None:
             raise SystemExit(f"variants: {item!r}: expected NAME=VALUE")
         if key in names:
             setattr(cfg, key, _parse(text, getattr(cfg, key)))
-        elif hasattr(type(method), key):
+        elif hasattr(method, key):
             setattr(method, key, _parse(text, getattr(method, key)))
         elif hasattr(construction.BarrierBuilder, key):
             builder_attrs[key] = _parse(text, getattr(construction.BarrierBuilder, key))
