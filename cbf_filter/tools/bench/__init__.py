@@ -261,7 +261,8 @@ def run_one(args, scene: str, method: str, progress: bool, single: bool = True,
           f"{s['collision_rate'] * 100:.0f}%, min clearance {s['min_clearance_m'] * 1e3:.2f} mm, "
           f"tick median {s['tick_ms_median']:.2f} ms, p99 {s['tick_ms_p99']:.2f} ms, "
           f"constructed p99 {s['constructed_tick_ms_p99']:.2f} ms ({s['constructed_ticks']} "
-          f"ticks); robot {out['robot_name']} ({out['collision_geometry']}), "
+          f"ticks, {s['kept_ticks']} kept the barrier); robot {out['robot_name']} "
+          f"({out['collision_geometry']}), "
           f"load {s['load_s']:.2f} s" + (" [obstacles: cloud]" if obstacles == "cloud" else "")
           + (f"; arm acceleration {arm} (filter told: {args.filter_limits}), peak commanded "
              f"acceleration {s['peak_accel']:.2f} rad/s² ({s['peak_accel_ratio']:.2f} of the "

@@ -111,6 +111,20 @@ def make_filter(core: str, scene: str, kw: dict, seed: int = 0):
                            sf.FilterConfig(**{**kw, "seed": int(seed)}).validate())
 
 
+def kept_barrier(f):
+    """The barrier ``f``'s method would offer its next tick (``reuse_barrier``;
+    None for a method, or a reference core, that keeps none)."""
+    return getattr(getattr(f.method, "keeper", None), "last", None)
+
+
+def restore_kept(f, barrier) -> None:
+    """Give ``f``'s method ``barrier`` to offer again: every repetition of a
+    tick starts from what the first one had, not from the tick's own barrier."""
+    keeper = getattr(f.method, "keeper", None)
+    if keeper is not None:
+        keeper.last = barrier
+
+
 def replay(ticks: list[tuple], filters: dict, reps: int) -> tuple[dict, int]:
     """Each tick on every filter ``reps`` times, alternating the order; the
     smallest CPU time (ms) per tick and filter, and how many ticks' commands
@@ -122,9 +136,11 @@ def replay(ticks: list[tuple], filters: dict, reps: int) -> tuple[dict, int]:
     for i, (q, u, t, last, trial) in enumerate(ticks):
         times: dict[str, list[float]] = {k: [] for k in names}
         cmds = {}
+        kept = {k: kept_barrier(filters[k][trial]) for k in names}
         for r in range(reps):
             for name in (names if (i + r) % 2 == 0 else names[::-1]):
                 f = filters[name][trial]
+                restore_kept(f, kept[name])
                 f.record_command(last)  # (the state prediction's input, as recorded)
                 c0 = time.thread_time()
                 cmds[name] = f.step(q, u, t).u

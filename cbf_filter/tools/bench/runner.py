@@ -488,6 +488,7 @@ def run_bench(scene_name: str, config: FilterConfig, trials: int = 20, seed: int
     built = [t for r in results for t in r.constructed_ms]
     summary["constructed_tick_ms_p99"] = (float(np.percentile(built, 99)) if built else math.nan)
     summary["constructed_ticks"] = len(built)
+    summary["kept_ticks"] = sum(r.kept for r in results)  # of them, barrier kept
     summary["load_s"] = load_s
     if plant is not None:  # (a run without a plant limit keeps its JSON)
         summary.update(_peaks_summary(results))

@@ -25,8 +25,8 @@ import numpy as np
 from ...core.methods import construction
 from ...core.paths import scene_path
 from . import SCENE_FILTER_DEFAULTS
-from .paired import (SolveCounter, add_replay_args, constructed_ticks, load_average,
-                     make_filter, parse_replay_args)
+from .paired import (SolveCounter, add_replay_args, constructed_ticks, kept_barrier,
+                     load_average, make_filter, parse_replay_args, restore_kept)
 
 
 def apply_variant(filt, variant: str) -> None:
@@ -75,9 +75,11 @@ def replay_variants(ticks: list[tuple], filters: dict, reps: int) -> dict:
         for i, (q, u, t, last, trial) in enumerate(ticks):
             cmds: dict = {}
             best: dict = {}
+            kept = {k: kept_barrier(filters[k][trial]) for k in names}
             for r in range(reps):
                 for name in (names if (i + r) % 2 == 0 else names[::-1]):
                     f = filters[name][trial]
+                    restore_kept(f, kept[name])
                     f.record_command(last)
                     c0 = time.thread_time()
                     res = f.step(q, u, t)
