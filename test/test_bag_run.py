@@ -120,6 +120,7 @@ def synthetic(tmp_path_factory):
                 version = 1
             u_prev = filt.last_command
             t, q_age, horizon = 0.5 + k / RATE, 0.001 * (k % 4), 0.015
+            kept = np.full(runinfo.barrier_size(n), np.nan)
             if k in HELD:  # stale input: zero, step() not called
                 state, u, q_used = 4, np.zeros(n), np.full(n, np.nan)
                 q_age = horizon = float('nan')
@@ -128,9 +129,12 @@ def synthetic(tmp_path_factory):
                                 deadline=-math.inf if k in DEADLINE else math.inf)
                 paths[res.path] = paths.get(res.path, 0) + 1
                 state, u, q_used = STATE_CODES[res.path], res.u, res.q_used
+                if res.kept_from is not None:  # (the node records the barrier it kept)
+                    kept = res.kept_from.to_vector()
+                    paths['kept'] = paths.get('kept', 0) + 1
             filt.record_command(u)
             rec = [k, state, t, q_age, horizon, filt.scene.version, version,
-                   *q, *u_nom, *u_prev, *q_used, *u]
+                   *q, *u_nom, *u_prev, *q_used, *u, *np.full(2 + 3 * n, np.nan), *kept]
             w.write(cf, serialize_message(Float64MultiArray(data=u.tolist())), tk)
             w.write(ct, serialize_message(_tick_msg(rec, n)), tk + 10**5)
             if k == CHANGE_TICK:  # received after the tick's record
@@ -139,6 +143,7 @@ def synthetic(tmp_path_factory):
             q = q + u / RATE
     assert paths.get('constructed', 0) > 20, paths  # the filter is active
     assert paths.get('deadline', 0) == len(DEADLINE), paths
+    assert paths.get('kept', 0) > 0, paths  # ticks that kept the previous barrier
     return path, scene_file
 
 
