@@ -123,6 +123,8 @@ class DemoResult:
     fast_share: float = math.nan
     fallbacks: int = 0
     deadlines: int = 0  # ticks answered with the deadline command
+    constructed: int = 0  # ticks that built or kept a barrier
+    kept: int = 0  # of them, the previous barrier kept (reuse_barrier)
     overruns: int = 0  # ticks over their period (from the last diagnostics)
     ticks: int = 0
     elapsed: float = 0.0
@@ -295,6 +297,8 @@ def _measure(res: DemoResult, mon: Monitor, t0: float, out: Path, name: str) -> 
     res.fast_share = float(np.mean(S[:, col['state']] == STATE_CODES['fast']))
     res.fallbacks = int(np.nanmax(S[:, col['fallbacks']]))
     res.deadlines = int(np.nanmax(S[:, col['deadlines']]))
+    res.constructed = int(np.sum(S[:, col['state']] == STATE_CODES['constructed']))
+    res.kept = int(np.nanmax(S[:, col['kept']]))
     hs = S[:, col['h']]
     if np.any(np.isfinite(hs)):
         res.min_status_h_mm = float(np.nanmin(hs)) * 1e3
@@ -421,6 +425,7 @@ def summary(r: DemoResult) -> str:
         f'fast-path ticks:        {r.fast_share * 100:.1f} %',
         f'fallbacks:              {r.fallbacks}',
         f'deadline ticks:         {r.deadlines}',
+        f'constructed ticks:      {r.constructed} ({r.kept} kept the barrier)',
         f'overruns:               {r.overruns}',
     ]
     if r.arm:
