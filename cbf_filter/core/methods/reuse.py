@@ -74,7 +74,8 @@ def sprocedure_cap(H: np.ndarray, g: np.ndarray, epsilon: float, points: int = 9
 
 def refit_d(H: np.ndarray, g: np.ndarray, cap: float, Y: np.ndarray, h_hat: np.ndarray,
             known: np.ndarray, h_center_hat: float,
-            refine: Callable[[np.ndarray], np.ndarray]) -> tuple[float, int]:
+            refine: Callable[[np.ndarray], np.ndarray],
+            wanted: Callable[[float], bool] | None = None) -> tuple[float, int]:
     """The largest ``d ≤ cap`` with ``yᵢᵀHyᵢ + gᵀyᵢ + d ≤ ĥᵢ`` at every row
     and ``d ≤ ĥ_c`` (the centre row), and how many rows it refined.
 
@@ -87,6 +88,9 @@ def refit_d(H: np.ndarray, g: np.ndarray, cap: float, Y: np.ndarray, h_hat: np.n
         known: (N,) bool.
         h_center_hat: the state's normalised clearance.
         refine: exact normalised clearances of the rows it is given.
+        wanted: whether a ``d`` would be of use to the caller, increasing in
+            ``d``: asked first at the upper bound the exact rows give, and
+            ``-inf`` is returned without refining anything when it says no.
 
     Returns:
         ``(d, refined)``. A row known only by a lower bound matters only while
@@ -96,6 +100,10 @@ def refit_d(H: np.ndarray, g: np.ndarray, cap: float, Y: np.ndarray, h_hat: np.n
     slack = np.asarray(h_hat, dtype=float) - (np.einsum("ij,jk,ik->i", Y, H, Y) + Y @ g)
     exact = np.asarray(known, dtype=bool).copy()
     bound = min(cap, h_center_hat)
+    if exact.any():
+        bound = min(bound, float(slack[exact].min()))
+    if wanted is not None and not wanted(bound):
+        return -math.inf, 0
     refined = 0
     while True:
         best = min(bound, float(slack[exact].min())) if exact.any() else bound
@@ -120,7 +128,9 @@ class BarrierKeeper:
 
     def offer(self, center: np.ndarray, radius: float, scale: float, Y: np.ndarray,
               h_hat: np.ndarray, known: np.ndarray, h_center_hat: float,
-              refine: Callable[[np.ndarray], np.ndarray]) -> Refit | None:
+              refine: Callable[[np.ndarray], np.ndarray],
+              admits: Callable[[np.ndarray, np.ndarray, float], bool] | None = None
+              ) -> Refit | None:
         """The last barrier refitted to this tick's rows (:func:`refit_d`), or
         None when there is none, it leaves ``‖H‖_F ≤ 1`` or the S-procedure at
         every ``d``, or the state is not inside it (``d ≤ 0``).
@@ -128,6 +138,9 @@ class BarrierKeeper:
         Args:
             center, radius, scale: this tick's ball and ``ℓ``.
             Y, h_hat, known, h_center_hat, refine: its rows, as :func:`refit_d` takes them.
+            admits: whether the caller can use ``(H, g, d)`` (increasing in
+                ``d``): a barrier it could not use even at the largest ``d``
+                the exact rows allow is refused before any row is refined.
         """
         if self.last is None:
             return None
@@ -137,5 +150,8 @@ class BarrierKeeper:
         cap = sprocedure_cap(H, g, self.epsilon)
         if not np.isfinite(cap):
             return None
-        d, refined = refit_d(H, g, cap, Y, h_hat, known, h_center_hat, refine)
-        return Refit(H, g, d, refined) if d > 0.0 else None
+        wanted = None if admits is None else (lambda d: d > 0.0 and admits(H, g, d))
+        d, refined = refit_d(H, g, cap, Y, h_hat, known, h_center_hat, refine, wanted)
+        if not d > 0.0 or (admits is not None and not admits(H, g, d)):
+            return None
+        return Refit(H, g, d, refined)

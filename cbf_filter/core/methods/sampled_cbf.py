@@ -197,16 +197,19 @@ class SampledCBF:
             # builds the same); the lazy batch keeps the values it computed.
             return (lazy.ensure(idx) - tick.margin) / p.ell
 
-        known = np.append(p.known, [True] * (len(p.Y) - len(p.known)))
-        fit = self.keeper.offer(tick.q, tick.radius, p.ell, p.Y, p.h_hat.copy(), known,
-                                (p.h_c - tick.margin) / p.ell, refine)
-        if fit is None:
-            return None
         # The exact QP's shortcut (ExactBarrierQP.solve): clip(u_nom) is the
         # optimum when it meets the barrier row vᵀHv + gᵀv + γd ≥ 0, v = α·u.
         u = np.clip(tick.u_nom, tick.lo, tick.hi)
         v = u * (tick.horizon / tick.radius)
-        if not v @ fit.H @ v + fit.g @ v + min(1.0, self.kappa * tick.horizon) * fit.d >= 0.0:
+        gamma = min(1.0, self.kappa * tick.horizon)
+
+        def passes(H: np.ndarray, g: np.ndarray, d: float) -> bool:
+            return bool(v @ H @ v + g @ v + gamma * d >= 0.0)
+
+        known = np.append(p.known, [True] * (len(p.Y) - len(p.known)))
+        fit = self.keeper.offer(tick.q, tick.radius, p.ell, p.Y, p.h_hat.copy(), known,
+                                (p.h_c - tick.margin) / p.ell, refine, passes)
+        if fit is None:
             return None
         if tick.late():
             return MethodOutput(None, "deadline")
