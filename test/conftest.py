@@ -4,8 +4,9 @@ Importing this file (pytest does so before collecting any test) gives the
 test process its own ROS 2 domain, with discovery kept on this host: a plain
 run has one, and under pytest-xdist (``make test`` runs ``-n 2``) every worker
 claims its own, so that workers and parallel runs on one machine do not hear
-each other (:func:`claim_domain`). It is set in ``os.environ`` so that every
-node created in-process and every subprocess started by a test inherits it.
+each other (``claim_domain`` of ``cbf_filter.tools.rosprocs``). It is set in
+``os.environ`` so that every node created in-process and every subprocess
+started by a test inherits it.
 
 The ``ros`` marker (registered in setup.cfg) goes on every test of a module
 that imports rclpy (except ``rclpy.serialization``, plain CDR bytes), launch,
@@ -16,12 +17,9 @@ runs the others: the core, the in-process closed loops, the docs checks.
 """
 import ast
 import atexit
-import fcntl
 import functools
 import os
-import random
 import shutil
-import socket
 import sys
 import tempfile
 from pathlib import Path
@@ -29,46 +27,13 @@ from pathlib import Path
 import pytest
 
 from cbf_filter.core.paths import local_discovery_profile
+from cbf_filter.tools.rosprocs import TEST_DOMAINS, TEST_LOCK_PREFIX, claim_domain
 
-#: 1..100: never the default domain 0, well inside the range every RMW maps
-#: to valid UDP ports, and apart from the demo's own (101..232, tools/rosprocs.py).
-DOMAINS = range(1, 101)
-_held: list = []  # the lock file of the claimed domain, open for the process's life
-
-
-def claim_domain(domains=DOMAINS, lock_dir: str | None = None) -> int:
-    """A ROS domain no other test process on this host holds, kept until exit.
-
-    Tried in a random order (a new one each run): the first whose lock file
-    (``<tmp>/cbf_filter_test_domain_<d>.lock``) this process can lock and
-    whose first Fast DDS participant port (7400 + 250 d + 10) is free, i.e.
-    no process holds the lock and no participant runs there. The lock is
-    released by the kernel when the process ends, however it ends. Two
-    workers of one run, or two runs side by side, therefore never share a
-    domain (a pid-derived id, ``1 + pid % 100``, could)."""
-    order = list(domains)
-    random.SystemRandom().shuffle(order)
-    lock_dir = lock_dir or tempfile.gettempdir()
-    os.makedirs(lock_dir, exist_ok=True)
-    for d in order:
-        fh = open(os.path.join(lock_dir, f'cbf_filter_test_domain_{d}.lock'), 'a')  # noqa: SIM115 (held)
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            fh.close()
-            continue
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            try:
-                s.bind(('127.0.0.1', 7400 + 250 * d + 10))
-            except OSError:  # a participant of another program uses it
-                fh.close()
-                continue
-        _held.append(fh)
-        return d
-    raise RuntimeError(f'no free ROS domain in {domains.start}..{domains.stop - 1}')
-
-
-ROS_DOMAIN_ID = claim_domain()
+# The run's domain: one of rosprocs.TEST_DOMAINS (1..100, apart from the tools' own), held
+# by a lock file (rosprocs.TEST_LOCK_PREFIX) until this process ends, so that two workers of
+# one run, or two runs side by side, never share a domain (a pid-derived id, 1 + pid % 100,
+# could) and a domain another program uses is skipped.
+ROS_DOMAIN_ID = claim_domain(TEST_DOMAINS, TEST_LOCK_PREFIX)
 
 os.environ['ROS_DOMAIN_ID'] = str(ROS_DOMAIN_ID)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'

@@ -4,7 +4,6 @@ SIGINT like ``ros2 run`` on Ctrl-C, a probe node, the loop that drives a
 filter's inputs while spinning it (:class:`InputLoop`), a params file as rcl
 reads it (:func:`rcl_params`), and RViz sphere markers."""
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -12,6 +11,8 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from visualization_msgs.msg import Marker
+
+from cbf_filter.tools.rosprocs import stop
 
 
 GEN3 = 'package://cbf_filter/urdf/gen3.urdf'
@@ -97,15 +98,9 @@ def start_node(tmp_path: Path, node: str, *args: str, tag: str = '', gen3: bool 
 
 
 def stop_node(p: subprocess.Popen, timeout: float = 8.0) -> int | None:
-    """SIGINT, then kill after ``timeout``; the exit code (None if killed)."""
-    if p.poll() is None:
-        p.send_signal(signal.SIGINT)
-    try:
-        rc = p.wait(timeout)
-    except subprocess.TimeoutExpired:
-        p.kill()
-        p.wait(5)
-        rc = None
+    """A node of :func:`start_node` stopped (``rosprocs.stop``: SIGINT, then
+    kill after ``timeout``) and its log closed; the exit code (None if killed)."""
+    rc = stop({'node': p}, timeout)['node']
     p.fh.close()
     return rc
 

@@ -1,4 +1,5 @@
-"""The ROS domain of a test process (test/conftest.py, ``claim_domain``).
+"""The ROS domain of a test process (test/conftest.py) and of a tool
+(``cbf_filter.tools.rosprocs.claim_domain``, which both use).
 
 Workers of one ``pytest -n 2`` run and runs side by side on one machine each
 hold a domain of their own: a domain is taken with a lock file that the
@@ -13,16 +14,23 @@ from pathlib import Path
 
 import pytest
 
-from conftest import DOMAINS, ROS_DOMAIN_ID, claim_domain
+from conftest import ROS_DOMAIN_ID
 
-HERE = Path(__file__).resolve().parent
+from cbf_filter.tools import rosprocs
+from cbf_filter.tools.rosprocs import TEST_DOMAINS as DOMAINS, TEST_LOCK_PREFIX
+
+
+def claim_domain(domains: range = DOMAINS, lock_dir: str | None = None) -> int:
+    """A domain claimed as conftest.py claims the run's (its range, its lock files)."""
+    return rosprocs.claim_domain(domains, TEST_LOCK_PREFIX, lock_dir)
 
 
 def _claim_in_child(domains: range, lock_dir: Path) -> subprocess.CompletedProcess:
     """claim_domain(domains, lock_dir) in a fresh interpreter (its own locks)."""
-    code = ('import sys; sys.path.insert(0, sys.argv[1]); from conftest import claim_domain; '
-            f'print(claim_domain(range({domains.start}, {domains.stop}), sys.argv[2]))')
-    return subprocess.run([sys.executable, '-c', code, str(HERE), str(lock_dir)],
+    code = ('import sys; from cbf_filter.tools.rosprocs import claim_domain, TEST_LOCK_PREFIX; '
+            f'print(claim_domain(range({domains.start}, {domains.stop}), TEST_LOCK_PREFIX, '
+            'sys.argv[1]))')
+    return subprocess.run([sys.executable, '-c', code, str(lock_dir)],
                           capture_output=True, text=True, timeout=120)
 
 
@@ -57,18 +65,27 @@ def test_a_domain_in_use_outside_the_tests_is_skipped(tmp_path):
 
 
 def test_two_demos_started_at_once_get_two_domains(monkeypatch):
-    """The tools' own domain (tools/rosprocs.py, 101..232) is held with a lock too:
+    """The tools' own domain (rosprocs.TOOL_DOMAINS, 101..232) is held with a lock too:
     with the candidates in a fixed order both demos would otherwise probe the
     same free port and take the same domain."""
-    from cbf_filter.tools import rosprocs as demo
-    monkeypatch.setattr(demo.random, 'shuffle', lambda ids: None)  # 101, 102, ... in order
-    a = demo.free_domain_id()
+    monkeypatch.setattr(rosprocs._RNG, 'shuffle', lambda ids: None)  # 101, 102, ... in order
+    a = rosprocs.claim_domain()
     try:
-        b = demo.free_domain_id()
-        demo.release_domain(b)
-        assert a != b and 101 <= min(a, b) and max(a, b) <= 232
+        b = rosprocs.claim_domain()
+        rosprocs.release_domain(b)
+        assert a != b and {a, b} <= set(rosprocs.TOOL_DOMAINS)
     finally:
-        demo.release_domain(a)
-    c = demo.free_domain_id()  # given back: the first free one again
-    demo.release_domain(c)
+        rosprocs.release_domain(a)
+    c = rosprocs.claim_domain()  # given back: the first free one again
+    rosprocs.release_domain(c)
     assert c == a
+    assert not set(rosprocs.TOOL_DOMAINS) & set(DOMAINS)  # a demo never takes a test's domain
+
+
+def test_avoid_is_never_taken(tmp_path):
+    """``avoid`` (the demo passes its caller's ROS_DOMAIN_ID) is not taken even
+    when it is free: the only candidate, avoided, leaves none."""
+    d = claim_domain(lock_dir=str(tmp_path / 'probe'))  # one whose port is free
+    with pytest.raises(RuntimeError, match='no free ROS domain'):
+        rosprocs.claim_domain(range(d, d + 1), TEST_LOCK_PREFIX, str(tmp_path), avoid=d)
+    assert rosprocs.claim_domain(range(d, d + 1), TEST_LOCK_PREFIX, str(tmp_path)) == d

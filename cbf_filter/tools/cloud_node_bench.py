@@ -28,6 +28,8 @@ import time
 
 import numpy as np
 
+from cbf_filter.tools.rosprocs import claim_domain, stop
+
 START = [0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57]
 JOINTS = [f'joint_{i}' for i in range(1, 8)]
 
@@ -104,20 +106,11 @@ def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int,
             if t_meas is None and now > end_boot:
                 raise RuntimeError('filter_node did not start filtering within 90 s')
     finally:
-        _stop(node_proc)
+        stop({'filter_node': node_proc}, timeout=15.0)  # SIGINT: the node's own shutdown
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
     return _figures(status[k:], diag, k_diag, seconds, published)
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    """SIGINT (the node's own shutdown), SIGKILL after 15 s."""
-    proc.send_signal(2)
-    try:
-        proc.wait(15)
-    except subprocess.TimeoutExpired:
-        proc.kill()
 
 
 def _filter_args(cloud: bool, mode: str, best_effort: bool) -> list[str]:
@@ -171,8 +164,7 @@ def main(argv=None) -> int:
     ap.add_argument('--best-effort', action='store_true',
                     help='the filter subscribes best effort (cloud_best_effort)')
     a = ap.parse_args(argv)
-    from cbf_filter.tools.rosprocs import free_domain_id
-    domain = free_domain_id()
+    domain = claim_domain()
     modes = ('thread', 'process') if a.preprocess == 'both' else (a.preprocess,)
     size = f'{a.width}x{a.height} at {a.rate:g} Hz'
     runs = []

@@ -38,7 +38,7 @@ import numpy as np
 from cbf_filter.tools.demo_loop import Monitor, ParamChanges, spin_loop
 from cbf_filter.tools.robot_args import RobotFiles, add_robot_args
 
-from cbf_filter.tools.rosprocs import free_domain_id, release_domain, stop
+from cbf_filter.tools.rosprocs import claim_domain, release_domain, stop
 
 NODES = ('mock_arm', 'filter_node', 'waypoint_follower')
 #: The command routes: filter_node parameters and remaps, and extra nodes.
@@ -171,7 +171,7 @@ def _demo_env() -> tuple[int, dict]:
     must announce often (it takes effect if this process has no participant yet)."""
     from cbf_filter.core.paths import local_discovery_profile
     os.environ.update(local_discovery_profile(os.environ))
-    domain = free_domain_id(avoid=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
+    domain = claim_domain(avoid=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1')
     env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
@@ -372,7 +372,8 @@ def run(scene: str = 'window', method: str = 'sampled_cbf', duration: float = 60
         release_domain(domain)
     bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
     if bad and not res.error:
-        res.error = 'unclean shutdown: ' + ', '.join(f'{n} exit {c}' for n, c in bad.items())
+        res.error = 'unclean shutdown: ' + ', '.join(  # (None: killed, no exit after SIGINT)
+            f'{n} ' + ('killed' if c is None else f'exit {c}') for n, c in bad.items())
     res.elapsed = (time.monotonic() - t_ref) if t_ref else 0.0
     res.arm = _arm_line(out / 'logs' / 'mock_arm.log')
     _measure(res, mon, t_ref or t_start, out, sc.name or str(scene))

@@ -32,6 +32,7 @@ import rclpy
 from sensor_msgs.msg import JointState
 from cbf_filter.core.paths import default_urdf, share_dir
 from cbf_filter.tools.bench.startup import READY
+from cbf_filter.tools.rosprocs import stop
 ctx = rclpy.Context()
 rclpy.init(context=ctx)
 node = rclpy.create_node('discovery_probe', context=ctx)
@@ -48,8 +49,7 @@ arm = subprocess.Popen([sys.executable, '-m', 'cbf_filter.nodes.mock_arm', '--ro
 t0 = time.time()
 while not heard and time.time() - t0 < 30.0:
     ex.spin_once(timeout_sec=0.01)
-arm.send_signal(2)
-arm.wait(10)
+stop({'mock_arm': arm}, timeout=10.0)
 m = re.search(r'\[(\d+\.\d+)\] \[mock_arm\]: .*' + re.escape(READY['mock_arm']),
               open(log.name).read())
 os.unlink(log.name)
@@ -60,9 +60,9 @@ print(json.dumps(heard[0] - float(m.group(1)) if heard and m else None))
 def wait_once(profile: bool) -> float:
     """One fresh probe: seconds from the arm running to the listener hearing it
     (``nan``: not within 30 s)."""
-    from ..rosprocs import free_domain_id, release_domain
+    from ..rosprocs import claim_domain, release_domain
 
-    domain = free_domain_id()
+    domain = claim_domain()
     env = {k: v for k, v in os.environ.items() if k not in FASTDDS_PROFILE_VARIABLES}
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1')

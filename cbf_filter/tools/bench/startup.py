@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ...core.paths import default_urdf, share_dir
-from ..rosprocs import free_domain_id, release_domain, stop
+from ..rosprocs import claim_domain, release_domain, stop
 
 #: Each node's log line that says it has its robot and is running.
 READY = {'mock_arm': 'joints at', 'filter_node': 'filtering ',
@@ -56,7 +56,7 @@ def measure(runs: int, nodes: tuple[str, ...] = tuple(READY), progress: bool = T
     """``{node: {'off': [s, ...], 'cached': [s, ...]}}``: ``runs`` starts of each."""
     from tqdm import tqdm
 
-    domain = free_domain_id()
+    domain = claim_domain()
     out: dict = {n: {'off': [], 'cached': []} for n in nodes}
     with tempfile.TemporaryDirectory(prefix='cbf_filter_startup_') as tmp:
         base = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1',
