@@ -105,6 +105,32 @@ def test_realtime_arm_executes_a_slow_ticks_whole_step_or_nothing(monkeypatch, c
     assert arm.report()['zeroed_late'] == int(late)
 
 
+def test_realtime_arm_counts_a_tick_late_only_past_a_whole_period(monkeypatch):
+    """The soak's ``late_ticks``: a tick that starts more than one period after
+    it was due is late (and starts now, not skipped); one that starts early
+    sleeps to its due time, one a little behind starts at once, neither late."""
+    from cbf_filter.core.filter.safety_filter import FilterConfig
+    from cbf_filter.tools import realtime_arm
+    clock, slept = [100.0], []
+
+    def sleep(s: float) -> None:  # the fake clock moves by what is slept
+        slept.append(s)
+        clock[0] += s
+
+    monkeypatch.setattr(realtime_arm.time, 'perf_counter', lambda: clock[0])
+    monkeypatch.setattr(realtime_arm.time, 'sleep', sleep)
+    cfg = FilterConfig(command_validity=0.015)
+    arm = realtime_arm.RealTime(_Clear(), cfg, substeps=2, wall0=100.0)
+    dt = cfg.dt
+    clock[0] = 100.0 + 2 * dt - 0.004  # tick 2 asked for early: it waits for its due time
+    assert arm.wait(2) == pytest.approx(2 * dt) and slept == [pytest.approx(0.004)]
+    clock[0] = 100.0 + 3 * dt + 0.5 * dt  # half a period behind: not late
+    assert arm.wait(3) == pytest.approx(3.5 * dt) and arm.report()['late_ticks'] == 0
+    clock[0] = 100.0 + 4 * dt + 1.5 * dt  # more than a period behind: late, starts now
+    assert arm.wait(4) == pytest.approx(5.5 * dt) and arm.report()['late_ticks'] == 1
+    assert len(slept) == 1
+
+
 def _executed(segments, profile, a, b, steps=2000):
     """What an arm that runs each trajectory from its stamp until the next
     one's moves over [a, b], by fine integration (independent of the plan's

@@ -115,7 +115,8 @@ def test_realtime_soak_with_busy_processes_beside_it(load):
     assert r["collision_ticks"] == 0, soak.format_report(r)
     assert r["nan_outputs"] == 0 and r["over_limit_outputs"] == 0
     assert rt["validity_s"] == 0.015
-    assert isinstance(rt["late_ticks"], int) and rt["late_ticks"] <= 600  # counted per tick
+    # How many ticks were late depends on the machine (a speed, for a benchmark);
+    # what counts as late is test_command.py's fake-clock test of RealTime.wait.
     assert sum(r["paths"].values()) == 600
 
 
