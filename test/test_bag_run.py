@@ -185,8 +185,9 @@ def test_synthetic_changes_are_needed(synthetic, capsys):
     assert re.search(r'\d+ ticks name an obstacle set version that the recorded markers on '
                      r'/none do not reach', cap.err), cap.err
     # Without the tick records (old bags): the options, the log-time pairing,
-    # and one line saying what is missing.
-    assert bagmod.main('refilter', [str(path), '--tick-topic', '/none']) in (0, 1)
+    # and one line saying what is missing. Without --check, 1 is only an
+    # internal error (refilter_bag.main): it must be 0.
+    assert bagmod.main('refilter', [str(path), '--tick-topic', '/none']) == 0
     cap = capsys.readouterr()
     lines = [ln for ln in cap.err.splitlines() if 'no tick records (/none)' in ln]
     assert len(lines) == 1 and 'paired with the inputs by log time' in lines[0], cap.err

@@ -13,7 +13,8 @@ pytestmark = pytest.mark.ros  # it starts a node process
 def test_a_start_is_timed_to_the_running_line(tmp_path):
     env = dict(os.environ, CBF_FILTER_CACHE_DIR=str(tmp_path / 'cache'))
     took = startup.start_time('mock_arm', env, tmp_path / 'arm.log')
-    assert math.isfinite(took) and 0.0 < took < 60.0
+    # nan: no running line within start_time's timeout (a finite time is within it)
+    assert math.isfinite(took), (tmp_path / 'arm.log').read_text()
     assert startup.READY['mock_arm'] in (tmp_path / 'arm.log').read_text()
     assert list((tmp_path / 'cache').glob('urdf-*.json'))  # the start went through the cache
 

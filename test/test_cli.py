@@ -36,10 +36,11 @@ def test_samples_other_dim_and_beta():
     assert p.returncode == 0 and "samples N = 138" in p.stdout
 
 
-def test_console_script_if_installed(venv_bin):
+def test_console_script_is_installed_and_runs(venv_bin):
+    # setup.cfg declares it and `make venv` installs it beside the interpreter:
+    # missing, packaging is broken (a skip here would pass over that).
     exe = venv_bin / "cbf-filter"
-    if not exe.exists():
-        pytest.skip("console script not installed")
+    assert exe.exists(), f"{exe}: the console script is not installed (make venv)"
     p = subprocess.run([str(exe), "samples", "--risk", "0.1"], capture_output=True, text=True,
                        timeout=60)
     assert p.returncode == 0 and "samples N = 750" in p.stdout

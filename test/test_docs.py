@@ -265,8 +265,6 @@ def _named_paths():
 
 
 def test_paths_named_in_the_docs_exist():
-    if not (ROOT / 'cbf_filter' / 'core').is_dir():
-        pytest.skip('the docs name the subpackage layout (cbf_filter/core, ...), not in this tree')
     bad = []
     for page, p in _named_paths():
         rel = p if p.startswith(('cbf_filter/', 'test/')) else f'cbf_filter/{p}'
@@ -278,8 +276,6 @@ def test_paths_named_in_the_docs_exist():
 
 
 def test_modules_named_in_the_docs_exist():
-    if not (ROOT / 'cbf_filter' / 'core').is_dir():
-        pytest.skip('the docs name the subpackage layout (cbf_filter.tools, ...), not in this tree')
     import importlib.util
     bad = []
     for page in [ROOT / 'README.md', *PAGES]:
