@@ -28,7 +28,12 @@ import time
 
 import numpy as np
 
+from cbf_filter.core.filter.states import STATE_CODES
 from cbf_filter.tools.rosprocs import claim_domain, stop
+
+#: The states of a tick that ran the filter (a cloud tick on a loaded machine
+#: may answer with the deadline command or the fallback: it is still filtering).
+FILTERING = tuple(float(STATE_CODES[s]) for s in ('fast', 'constructed', 'deadline', 'fallback'))
 
 START = [0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57]
 JOINTS = [f'joint_{i}' for i in range(1, 8)]
@@ -90,7 +95,11 @@ def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int,
             now = time.monotonic()
             if now >= nxt:
                 nxt = now + 0.01
-                pq.publish(JointState(name=JOINTS, position=START))
+                js = JointState(name=JOINTS, position=START)
+                # stamped on the node's clock: the filter self-filters each cloud at
+                # the joint state of its stamp
+                js.header.stamp = node.get_clock().now().to_msg()
+                pq.publish(js)
                 pu.publish(Float64MultiArray(data=u))
             if cloud and now >= nxt_c:
                 nxt_c = now + 1.0 / cloud[2]
@@ -99,7 +108,7 @@ def _run(seconds: float, cloud: tuple[int, int, float] | None, domain: int,
                 pc.publish(bytes(raw))
                 published += t_meas is not None
             ex.spin_once(timeout_sec=0.001)
-            if t_meas is None and status and status[-1][0] in (0.0, 1.0):
+            if t_meas is None and status and status[-1][0] in FILTERING:
                 t_meas, k, k_diag = now, len(status), len(diag)  # filtering: measure from here
             if t_meas is not None and now - t_meas > seconds:
                 break
