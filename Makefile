@@ -25,7 +25,7 @@ export PIP_NO_INPUT := 1
 # Bytecode is written where Python compiles it (the venv, __pycache__/): with
 # PYTHONDONTWRITEBYTECODE set, as on this project's machines, every process the
 # suite starts compiled rclpy, trimesh, scipy, ... again at import (filter_node's
-# imports 2.2 -> 1.0 s; the two-worker part 9:16 -> 6:41; docs/development.md).
+# imports 2.2 -> 1.0 s; the two-worker part of `make test` 9:16 -> 6:41 when measured).
 unexport PYTHONDONTWRITEBYTECODE
 export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
