@@ -72,11 +72,11 @@ def test_bench_main_json_keys(tmp_path):
     assert set(t["tick_ms"]) >= {"median", "p99", "max"}
     assert set(d["summary"]) == {"success_rate", "collision_rate", "min_clearance_m",
                                  "tick_ms_median", "tick_ms_p99", "constructed_tick_ms_p99",
-                                 "constructed_ticks", "load_s", "tick_cpu_ms_median",
-                                 "tick_cpu_ms_p99"}
+                                 "constructed_ticks", "kept_ticks", "load_s",
+                                 "tick_cpu_ms_median", "tick_cpu_ms_p99"}
     assert 0 < d["summary"]["tick_cpu_ms_median"] <= d["summary"]["tick_cpu_ms_p99"]
     assert d["robot_name"] == "gen3" and d["collision_geometry"] == "primitives"
-    assert d["summary"]["constructed_ticks"] == 0  # passthrough builds no barrier
+    assert d["summary"]["constructed_ticks"] == d["summary"]["kept_ticks"] == 0  # passthrough
     assert 0 < d["summary"]["load_s"] < 60
     assert t["seed"] == 3 and (tmp_path / "r.png").stat().st_size > 0
     assert d["follower"] == {"replan": False} and t["replans"] == 0

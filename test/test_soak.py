@@ -76,12 +76,20 @@ def test_ground_truth_check_detects_collisions():
 
 def test_cli_main(tmp_path, capsys):
     out = tmp_path / "soak.json"
+    page = tmp_path / "page.md"
+    page.write_text("# page\n\n<!-- BEGIN measured: soak -->\nold\n<!-- END measured -->\nafter\n")
     code = soak.main(["--ticks", "30", "--scene", "example_min", "--samples", "20",
-                      "--no-progress", "--json", str(out)])
+                      "--no-progress", "--json", str(out), "--write", str(page)])
     data = json.loads(out.read_text())
     assert code == 0, data  # a seeded 30-tick soak: no collision, NaN or leak (exit 1 if any)
     assert data["ticks"] == 30 and data["ok"]
     assert "tick time" in capsys.readouterr().out
+    text = page.read_text()  # the figures replace the block, stamped with the command
+    assert "old" not in text and text.endswith("<!-- END measured -->\nafter\n")
+    assert "| collision ticks (true h < 0) | 0 |" in text
+    assert f"| min true h | {data['min_true_h_m'] * 1e3:.2f} mm |" in text
+    assert "`cbf-filter soak --ticks 30 --scene example_min --samples 20 --no-progress --json " \
+        f"{out}` at `" in text
     assert soak.main(["--ticks", "0"]) == 2
     assert soak.main(["--ticks", "5", "--set", "nonsense=1", "--no-progress"]) == 2
     assert soak.main(["--ticks", "5", "--set", "verify_rounds=abc", "--no-progress"]) == 2

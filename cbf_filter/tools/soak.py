@@ -459,6 +459,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", dest="config", action="append", metavar="FIELD=VALUE", default=[],
                    help="any other FilterConfig field (repeatable)")
     p.add_argument("--json", dest="json_out", default=None, help="write the report here")
+    p.add_argument("--write", default=None, metavar="FILE.md",
+                   help="also write the figures into FILE.md's measured block --block")
+    p.add_argument("--block", default="soak", help="the block's name (default soak)")
     p.add_argument("--no-progress", dest="progress", action="store_false")
     p.add_argument("--realtime", action="store_true",
                    help="pace the ticks on the wall clock (the arm executes each command from "
@@ -485,7 +488,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{PROG}: error: need --ticks >= 1, --substeps >= 1, 0 <= --bad-rate <= 1, "
               f"--jitter >= 0", file=sys.stderr)
         return 2
-    json_out = ns.json_out
+    json_out, write, block = ns.json_out, ns.write, ns.block
     from .bench import parse_set
     from cbf_filter.core.filter.safety_filter import FilterConfig
 
@@ -493,7 +496,8 @@ def main(argv: list[str] | None = None) -> int:
         ns.config = parse_set(ns.config, FilterConfig)
         if ns.realtime:  # the node's defaults (filter_node PARAMS)
             ns.config = {"command_validity": 1.5 / ns.rate_hz, "tick_budget": 0.6, **ns.config}
-        opt = SoakOptions(**{k: v for k, v in vars(ns).items() if k != "json_out"})
+        opt = SoakOptions(**{k: v for k, v in vars(ns).items()
+                             if k not in ("json_out", "write", "block")})
         from .load import busy_load
         with busy_load(opt.load):
             report = run_soak(opt)
@@ -512,6 +516,11 @@ def main(argv: list[str] | None = None) -> int:
     if json_out:
         Path(json_out).parent.mkdir(parents=True, exist_ok=True)
         Path(json_out).write_text(json.dumps(report, indent=2) + "\n")
+    if write:
+        from .bench.doc_block import write_measured
+        from .soak_report import report_table
+        write_measured(Path(write), block, report_table(report), "cbf-filter soak",
+                       list(sys.argv[1:] if argv is None else argv))
     return 0 if report["ok"] else 1
 
 

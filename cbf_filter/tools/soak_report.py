@@ -157,6 +157,7 @@ def build_report(opt, scene_file: str, filt, tally: Tally, memory: MemoryTrace,
         "min_true_h_tick": tally.h_min_tick,
         "paths": dict(tally.paths),
         "fallbacks": filt.fallbacks,
+        "kept": filt.kept,
         "fallback_reasons": dict(tally.reasons.most_common(10)),
         "tick_ms": {"median": float(np.median(tick_ms)), "p99": float(np.percentile(tick_ms, 99)),
                     "max": float(np.max(tick_ms)), "mean": float(np.mean(tick_ms))},
@@ -205,3 +206,25 @@ def format_report(r: dict) -> str:
     lines.append("  result: " + ("OK" if r["ok"] else "FAILED (collision, NaN, over-limit or "
                                  "leaked garbage)"))
     return "\n".join(lines)
+
+
+def report_table(r: dict) -> str:
+    """The report's figures as the Markdown table docs/safety.md shows ("Soak")."""
+    from .bench.doc_block import markdown_table
+    m, tm = r["memory"], r["tick_ms"]
+    paths = r["paths"]
+    rows = [
+        ["NaN outputs / over-limit outputs / garbage leaked",
+         f"{r['nan_outputs']} / {r['over_limit_outputs']} / {r['garbage_leaked']} "
+         f"({r['garbage_injected']} injected)"],
+        ["collision ticks (true h < 0)", str(r["collision_ticks"])],
+        ["min true h", f"{r['min_true_h_m'] * 1e3:.2f} mm"],
+        ["paths", ", ".join(f"{k} {v}" for k, v in sorted(paths.items()))],
+        ["constructed ticks that kept the barrier", str(r.get("kept", 0))],
+        ["tick time median / p99 / max", f"{tm['median']:.2f} / {tm['p99']:.1f} / {tm['max']:.1f} ms"],
+        ["RSS after warm-up → end", f"{m['rss_after_warmup_mb']:.1f} → {m['rss_end_mb']:.1f} MB "
+         f"({m['rss_slope_mb_per_10k_ticks']:+.2f} MB per 10 000 ticks)"],
+        ["wall time", f"{r['wall_s'] / 60:.0f} min"],
+    ]
+    return markdown_table(["figure", f"{r['ticks']} ticks, N = {r['samples']}, seed {r['seed']}"],
+                          rows)

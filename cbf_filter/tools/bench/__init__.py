@@ -204,22 +204,11 @@ def main(argv: list[str] | None = None) -> int:
 def _write_accel(args, outs: list[dict], argv: list[str]) -> None:
     """The ``--arm-acceleration`` table into ``--write``'s block ``--block``,
     stamped with the command (without ``--write``/``--block``) and the commit."""
-    import shlex
     from pathlib import Path
 
-    from .doc_block import stamp, write_block
+    from .doc_block import write_measured
     from .suite import accel_table
-    keep, skip = [], False
-    for a in argv:  # the command as a reader reruns it
-        if skip:
-            skip = False
-        elif a in ("--write", "--block"):
-            skip = True
-        elif not a.startswith(("--write=", "--block=")):
-            keep.append(a)
-    repo = Path(__file__).resolve().parents[3]
-    write_block(Path(args.write), args.block, accel_table(outs) + "\n\n"
-                + stamp(repo, "cbf-filter bench " + shlex.join(keep)))
+    write_measured(Path(args.write), args.block, accel_table(outs), "cbf-filter bench", argv)
 
 
 def run_one(args, scene: str, method: str, progress: bool, single: bool = True,

@@ -92,3 +92,25 @@ def write_table(path: Path, block: str, header: list[str], rows: list[list[str]]
     cmd = f'python -m {module} ' + shlex.join(argv if argv is not None else sys.argv[1:])
     repo = Path(__file__).resolve().parents[3]
     write_block(path, block, markdown_table(header, rows) + '\n\n' + stamp(repo, cmd) + note)
+
+
+def rerun_command(prog: str, argv: list[str]) -> str:
+    """``prog`` with ``argv`` as a reader reruns it: without ``--write`` and
+    ``--block`` (and their values)."""
+    import shlex
+    keep, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a in ("--write", "--block"):
+            skip = True
+        elif not a.startswith(("--write=", "--block=")):
+            keep.append(a)
+    return f"{prog} {shlex.join(keep)}"
+
+
+def write_measured(path: Path, block: str, body: str, prog: str, argv: list[str]) -> None:
+    """``body`` as the block ``block`` of ``path``, stamped with the command
+    that reran it (:func:`rerun_command`), this checkout's commit and the machine."""
+    repo = Path(__file__).resolve().parents[3]
+    write_block(path, block, body + "\n\n" + stamp(repo, rerun_command(prog, argv)))
