@@ -92,7 +92,6 @@ class FilterBase(TickMixin):
         self.timers_started = False
         self.timeout, self.t0 = self.p['command_timeout'], 0.0
         self.period = 1.0 / self.p['rate_hz']
-        self.budget = self.p['tick_budget'] * self.period or math.inf
         self.diag_period = 1.0 / self.p['diagnostics_rate_hz']
         self.max_obstacles, self.max_nominal = self.p['max_obstacles'], self.p['max_nominal_factor']
         self.max_state_age = self.p['max_state_age']

@@ -62,7 +62,7 @@ class TickMixin:
                 self.apply_cloud()
                 self.tick_inputs = (self.state_age(now), self.filter.horizon)
                 res = self.filter.step(self.q, self.u_nom, now - self.t0, *self.tick_inputs,
-                                       deadline=start + self.budget,
+                                       deadline=start + self.filter.config.budget,
                                        v_arm=self.v_arm)
                 self.state, reason = res.path, res.reason
             except Exception as exc:  # the control path must not die

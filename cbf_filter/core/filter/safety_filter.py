@@ -250,8 +250,7 @@ class SafetyFilter:
         t0 = time.perf_counter()
         self.track.begin(t, v_arm, q_age)
         if deadline is None:
-            budget = self.config.tick_budget * self.config.dt
-            deadline = t0 + budget if budget > 0 else math.inf
+            deadline = t0 + self.config.budget
         res = self._step(q, u_nom, t, q_age, t0, horizon, deadline, v_arm)
         self.track.end(res.u)
         return res

@@ -95,6 +95,17 @@ class FilterConfig:
         return 1.0 / self.rate_hz
 
     @property
+    def budget(self) -> float:
+        """s a tick may compute (``tick_budget`` of the period; ``inf``: no deadline)."""
+        return self.tick_budget * self.dt if self.tick_budget > 0 else math.inf
+
+    @property
+    def gamma(self) -> float:
+        """``γ = min(1, κ·dt)``: the CBF rate per tick (a larger κ·dt would ask
+        for more than the whole barrier value in one step)."""
+        return cbf_gamma(self.kappa, self.dt)
+
+    @property
     def horizon(self) -> float:
         """T (s): how long a command is proven for, ``max(dt·latency_factor,
         command_validity)``; the routes downstream stop it by ``command_validity``."""
@@ -114,6 +125,12 @@ class FilterConfig:
 
     def sample_count(self) -> int:
         return self.samples or sample_count(self.risk, self.beta, self.risk_dim)
+
+
+def cbf_gamma(kappa: float, horizon: float) -> float:
+    """``γ = min(1, κ·T)`` of the barrier condition ``b(q + uT) ≥ (1 − γ) b(q)``
+    for a step held ``T`` (s)."""
+    return min(1.0, kappa * horizon)
 
 
 def _check_limits(name: str, values: object) -> None:

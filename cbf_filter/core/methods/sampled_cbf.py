@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 
 from .basis import aligned_basis, contact_basis
-from .config import FilterConfig
+from .config import FilterConfig, cbf_gamma
 from .construction import (BallFrame, BarrierBuilder, ConstructionConfig, ConstructionResult,
                            QuadraticBarrier, Samples)
 from ..distance.model import DistanceModel
@@ -74,7 +74,7 @@ class SampledCBF:
     def from_config(cls, distance: DistanceModel, config: FilterConfig, samples: int) -> SampledCBF:
         c = config
         cc = ConstructionConfig(structure=c.structure, tolerance=c.solver_tolerance,
-                                cbf_rows=c.cbf_rows, kappa_dt=min(1.0, c.kappa * c.dt))
+                                cbf_rows=c.cbf_rows, kappa_dt=c.gamma)
         options = SampledOptions(c.barrier_form, c.h_scale, c.solver_tolerance,
                                  verify_rounds=c.verify_rounds,
                                  verify_fraction=c.verify_fraction, basis=c.basis,
@@ -201,7 +201,7 @@ class SampledCBF:
         # optimum when it meets the barrier row vᵀHv + gᵀv + γd ≥ 0, v = α·u.
         u = np.clip(tick.u_nom, tick.lo, tick.hi)
         v = u * (tick.horizon / tick.radius)
-        gamma = min(1.0, self.kappa * tick.horizon)
+        gamma = cbf_gamma(self.kappa, tick.horizon)
 
         def passes(H: np.ndarray, g: np.ndarray, d: float) -> bool:
             return bool(v @ H @ v + g @ v + gamma * d >= 0.0)
@@ -536,7 +536,7 @@ class SampledCBF:
         return y
 
     def _solve_qp(self, B: QuadraticBarrier, tick: TickInput):
-        gamma = min(1.0, self.kappa * tick.horizon)
+        gamma = cbf_gamma(self.kappa, tick.horizon)
         alpha = tick.horizon / tick.radius
         if self.barrier_form == "exact":
             return self.exact_qp.solve(tick.u_nom, tick.lo, tick.hi, B.H, B.g, B.d, alpha, gamma)
