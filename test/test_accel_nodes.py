@@ -336,11 +336,15 @@ def test_when_the_nominal_goes_stale_the_filter_brakes_at_the_limits_on_the_traj
         counts = loop.counts()
     finally:
         loop.stop()
-    # (a trajectory that reaches the controller after its stamp is joined where
-    # the plan has it then, up to a·delay off the one before: 1 % is 100 us late)
-    assert counts['peak_commanded_acceleration'] <= A * 1.01, counts
+    # A trajectory continues the one before at its stamp; one that reaches the
+    # controller after its stamp is joined mid-way, where the two (each changing
+    # by at most a) differ by up to 2a·late: one update of P then asks for up to
+    # a·(1 + 2·late/P). The mock measures how late trajectories arrived.
+    late = counts['trajectory_latest_join']
+    assert counts['peak_commanded_acceleration'] <= A * (1.01 + 2.0 * late / 0.01), counts
     assert counts['peak_acceleration'] <= A * (1 + 1e-9), counts
     print(f"\nstale nominal: peak commanded acceleration "
-          f"{counts['peak_commanded_acceleration']:.6g} rad/s² (limit {A})")
+          f"{counts['peak_commanded_acceleration']:.6g} rad/s² (limit {A}), latest join "
+          f"{late * 1e3:.2f} ms")
     log = loop.procs['filter'].log.read_text()
     assert 'stale' in log and 'nominal command' in log, log[-2000:]

@@ -259,6 +259,9 @@ class MockArm(Node):
                                 f'{(at_ns - traj.end_ns) / 1e6:.1f} ms before it arrived')
         self.counts.trajectories += 1
         self.counts.last_trajectory_start = traj.start_ns / NS
+        if start and at_ns > traj.start_ns:
+            self.counts.trajectory_latest_join = max(self.counts.trajectory_latest_join,
+                                                     (at_ns - traj.start_ns) / NS)
         self.mode = traj
 
     def _velocity_change(self, cmd: VelocityCommand) -> None:

@@ -214,6 +214,8 @@ class ExecutionCounts:
     peak_acceleration: float = 0.0  # rad/s²: what the arm executed (at most its limits)
     peak_velocity_lag: float = 0.0  # rad/s: max_j |command_j − velocity_j| after a step
     last_trajectory_start: float = 0.0  # s (the arm's clock): the newest trajectory's start
+    # s: the longest a trajectory arrived after its start (the controller joins it mid-way)
+    trajectory_latest_join: float = 0.0
     _current_past: float = field(default=0.0, repr=False)  # this command's past-expiry time
 
     @classmethod
