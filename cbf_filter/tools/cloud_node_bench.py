@@ -28,12 +28,12 @@ import time
 
 import numpy as np
 
-from cbf_filter.core.filter.states import STATE_CODES
+from cbf_filter.core.filter.states import STATE_CODES, ZERO_STATES
 from cbf_filter.tools.rosprocs import claim_domain, stop
 
-#: The states of a tick that ran the filter (a cloud tick on a loaded machine
-#: may answer with the deadline command or the fallback: it is still filtering).
-FILTERING = tuple(float(STATE_CODES[s]) for s in ('fast', 'constructed', 'deadline', 'fallback'))
+#: The states of a tick whose command came from the filter (a cloud tick on a
+#: loaded machine may answer with the deadline command or the fallback).
+FILTERING = tuple(float(c) for s, c in STATE_CODES.items() if s not in ZERO_STATES)
 
 START = [0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57]
 JOINTS = [f'joint_{i}' for i in range(1, 8)]

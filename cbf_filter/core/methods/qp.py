@@ -167,6 +167,14 @@ class ExactBarrierQP:
         s.max_threads = 1
         self._solver = clarabel.DefaultSolver(P, np.zeros(n), Acsc, self._b.copy(), cones, s)
 
+    @staticmethod
+    def meets_row(u: np.ndarray, H: np.ndarray, g: np.ndarray, d: float, alpha: float,
+                  gamma: float) -> bool:
+        """Whether ``u`` meets the barrier row ``vᵀHv + gᵀv + γd ≥ 0``, ``v = α·u``
+        (the exact form of ``b(q + uT) ≥ (1 − γ) b(q)``)."""
+        v = alpha * u
+        return bool(v @ H @ v + g @ v + gamma * d >= 0.0)
+
     def solve(self, u_nom: np.ndarray, lo: np.ndarray, hi: np.ndarray, H: np.ndarray, g: np.ndarray,
               d: float, alpha: float, gamma: float) -> QPResult:
         """``alpha = dt/r`` maps a velocity to a normalised step; ``gamma = κ dt``."""
@@ -186,8 +194,7 @@ class ExactBarrierQP:
         # vᵀHv + gᵀv + γd ≥ 0 at v = α·clip(u_nom). Most constructed ticks
         # (window scene: 9 in 10) need no solve.
         u_box = np.clip(np.asarray(u_nom, float), lo, hi)
-        v = alpha * u_box
-        if self.shortcut and v @ H @ v + g @ v + gamma * d >= 0.0:
+        if self.shortcut and self.meets_row(u_box, H, g, d, alpha, gamma):
             return QPResult(u_box, "solved (nominal in the barrier set)",
                             (time.perf_counter() - t0) * 1e3)
         if self.projection:

@@ -106,14 +106,14 @@ def refit_d(H: np.ndarray, g: np.ndarray, cap: float, Y: np.ndarray, h_hat: np.n
         return -math.inf, 0
     refined = 0
     while True:
-        best = min(bound, float(slack[exact].min())) if exact.any() else bound
-        idx = np.flatnonzero(~exact & (slack < best))
+        idx = np.flatnonzero(~exact & (slack < bound))
         if idx.size == 0:
-            return min(best, float(slack.min())), refined
+            return min(bound, float(slack.min())), refined
         old = h_hat[idx]  # (a copy: refine may write the exact values into h_hat)
         slack[idx] += refine(idx) - old
         exact[idx] = True
         refined += idx.size
+        bound = min(bound, float(slack[idx].min()))
 
 
 class BarrierKeeper:

@@ -198,13 +198,12 @@ class SampledCBF:
             return (lazy.ensure(idx) - tick.margin) / p.ell
 
         # The exact QP's shortcut (ExactBarrierQP.solve): clip(u_nom) is the
-        # optimum when it meets the barrier row vᵀHv + gᵀv + γd ≥ 0, v = α·u.
+        # optimum when it meets the barrier row.
         u = np.clip(tick.u_nom, tick.lo, tick.hi)
-        v = u * (tick.horizon / tick.radius)
-        gamma = cbf_gamma(self.kappa, tick.horizon)
+        alpha, gamma = tick.horizon / tick.radius, cbf_gamma(self.kappa, tick.horizon)
 
         def passes(H: np.ndarray, g: np.ndarray, d: float) -> bool:
-            return bool(v @ H @ v + g @ v + gamma * d >= 0.0)
+            return ExactBarrierQP.meets_row(u, H, g, d, alpha, gamma)
 
         known = np.append(p.known, [True] * (len(p.Y) - len(p.known)))
         fit = self.keeper.offer(tick.q, tick.radius, p.ell, p.Y, p.h_hat.copy(), known,
