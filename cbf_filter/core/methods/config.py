@@ -68,6 +68,9 @@ class FilterConfig:
     # sampled_cbf: a constructed tick first tries the previous barrier with only d refitted to
     # its samples, and keeps it when it passes the nominal unchanged (False: always build)
     reuse_barrier: bool = True
+    # sampled_cbf, m/s²: 0 = the paper's linear rate b(q + uS) ≥ (1 − κS)·b(q); > 0 = the
+    # braking-distance rate ḃ ≥ −√(2·a_h·b) with this a_h (measured against it: method.md)
+    barrier_deceleration: float = 0.0
 
     def validate(self) -> "FilterConfig":
         """``self`` if every field passes :data:`FILTER_CHECKS` (and
@@ -197,4 +200,5 @@ FILTER_CHECKS: dict[str, Check] = {
     "controller_rate_hz": _NON_NEGATIVE,
     "lag_fraction": _FRACTION,
     "min_rate_fraction": Number(lo=0.0, hi=1.0, lo_open=True),
+    "barrier_deceleration": _NON_NEGATIVE,
 }

@@ -44,6 +44,8 @@ class SampledOptions:
     contacts: int = 3
     objective: str = "nominal"
     reuse_barrier: bool = True  # try the previous barrier first (.reuse)
+    # m/s²: > 0 replaces the linear rate by the braking-distance rate (barrier_gamma)
+    barrier_deceleration: float = 0.0
 
 
 @dataclass
@@ -78,7 +80,8 @@ class SampledCBF:
         options = SampledOptions(c.barrier_form, c.h_scale, c.solver_tolerance,
                                  verify_rounds=c.verify_rounds,
                                  verify_fraction=c.verify_fraction, basis=c.basis,
-                                 objective=c.objective, reuse_barrier=c.reuse_barrier)
+                                 objective=c.objective, reuse_barrier=c.reuse_barrier,
+                                 barrier_deceleration=c.barrier_deceleration)
         return cls(distance, samples, c.beta, c.kappa, c.seed, cc, options)
 
     def __init__(self, distance: DistanceModel, samples: int, beta: float, kappa: float,
@@ -113,6 +116,7 @@ class SampledCBF:
         self.exact_qp = ExactBarrierQP(n, o.qp_tolerance)
         self.linear_qp = LinearQP(n, 1)
         self.reuse_barrier = o.reuse_barrier
+        self.barrier_deceleration = o.barrier_deceleration
         self.keeper = BarrierKeeper(construction.epsilon)
         # Eq. (19) costs ~2 ms per new (N, k); fill the cache off the hot path
         # for every support count the program can have (≤ its variable count).
@@ -200,9 +204,10 @@ class SampledCBF:
         # The exact QP's shortcut (ExactBarrierQP.solve): clip(u_nom) is the
         # optimum when it meets the barrier row.
         u = np.clip(tick.u_nom, tick.lo, tick.hi)
-        alpha, gamma = tick.horizon / tick.radius, cbf_gamma(self.kappa, tick.horizon)
+        alpha = tick.horizon / tick.radius
 
         def passes(H: np.ndarray, g: np.ndarray, d: float) -> bool:
+            gamma = self.barrier_gamma(tick.horizon, d * p.ell)
             return ExactBarrierQP.meets_row(u, H, g, d, alpha, gamma)
 
         known = np.append(p.known, [True] * (len(p.Y) - len(p.known)))
@@ -534,8 +539,24 @@ class SampledCBF:
             y = 0.5 * way if y is None else 0.5 * y + 0.5 * way
         return y
 
+    def barrier_gamma(self, horizon: float, b_q: float) -> float:
+        """``γ`` of the QP's row ``b(q + u·S) ≥ (1 − γ)·b(q)`` for a segment
+        ``S = horizon`` (s) and the barrier's value ``b_q = b(q)`` (m).
+
+        The paper's linear rate: ``γ = min(1, κ·S)``. With
+        ``barrier_deceleration`` ``a_h > 0``, the braking-distance rate ``ḃ ≥
+        −√(2·a_h·b)`` over the segment instead: ``γ = min(1, S·√(2·a_h/b_q))``
+        (the clearance may fall only as fast as braking at ``a_h`` could still
+        stop it at the boundary).
+        """
+        if self.barrier_deceleration <= 0.0:
+            return cbf_gamma(self.kappa, horizon)
+        if b_q <= 0.0:
+            return 1.0
+        return min(1.0, horizon * math.sqrt(2.0 * self.barrier_deceleration / b_q))
+
     def _solve_qp(self, B: QuadraticBarrier, tick: TickInput):
-        gamma = cbf_gamma(self.kappa, tick.horizon)
+        gamma = self.barrier_gamma(tick.horizon, B.scale * B.d)
         alpha = tick.horizon / tick.radius
         if self.barrier_form == "exact":
             return self.exact_qp.solve(tick.u_nom, tick.lo, tick.hi, B.H, B.g, B.d, alpha, gamma)
