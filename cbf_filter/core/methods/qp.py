@@ -220,6 +220,25 @@ class ExactBarrierQP:
         return QPResult(np.clip(u, lo, hi), "solved", ms)
 
 
+def osqp_problem(P: sparse.csc_matrix, q: np.ndarray, A: sparse.csc_matrix, lower: np.ndarray,
+                 upper: np.ndarray, tolerance: float, max_iter: int) -> osqp.OSQP:
+    """An OSQP problem set up once with this module's settings (``RHO``, no
+    polishing, warm starts); each tick only updates its vectors and ``Ax``."""
+    prob = osqp.OSQP()
+    prob.setup(P, q, A, lower.copy(), upper.copy(), verbose=False, rho=RHO, eps_abs=tolerance,
+               eps_rel=tolerance, polishing=False, warm_starting=True, max_iter=max_iter)
+    return prob
+
+
+def most_demanding(G: np.ndarray, c: np.ndarray, rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(G, c)`` with at most ``rows`` rows of ``G·u ≥ c``: the ones with the
+    largest ``c`` (the most demanding) when there are more."""
+    if G.shape[0] <= rows:
+        return G, c
+    order = np.argsort(c)[::-1][:rows]
+    return G[order], c[order]
+
+
 class LinearQP:
     """OSQP with the box and up to ``rows`` linear rows ``a_k·u ≥ c_k``."""
 
@@ -232,21 +251,13 @@ class LinearQP:
         self._l = np.full(n + rows, -np.inf)
         self._u = np.full(n + rows, np.inf)
         self._l[:n], self._u[:n] = -1.0, 1.0
-        self._prob = osqp.OSQP()
-        self._prob.setup(P, np.zeros(n), Acsc, self._l.copy(), self._u.copy(), verbose=False,
-                         rho=RHO, eps_abs=tolerance, eps_rel=tolerance, polishing=False,
-                         warm_starting=True,
-                         max_iter=4000)
+        self._prob = osqp_problem(P, np.zeros(n), Acsc, self._l, self._u, tolerance, 4000)
 
     def solve(self, u_nom: np.ndarray, lo: np.ndarray, hi: np.ndarray, G: np.ndarray,
               c: np.ndarray) -> QPResult:
-        t0 = time.perf_counter()
-        n, k = self.n, G.shape[0]
-        if k > self.rows:
-            order = np.argsort(c)[::-1][: self.rows]  # keep the most demanding rows
-            G, c = G[order], c[order]
-            k = self.rows
-        A = self._A
+        t0, n = time.perf_counter(), self.n
+        G, c = most_demanding(G, c, self.rows)
+        k, A = G.shape[0], self._A
         A[n:] = 0.0
         A[n: n + k] = G
         self._l[:n], self._u[:n] = lo, hi
@@ -301,21 +312,13 @@ class SoftLinearQP:
         self._u = np.full(n + 2 * rows, np.inf)
         self._l[:n], self._u[:n] = -1.0, 1.0
         self._q = np.zeros(m)
-        self._prob = osqp.OSQP()
-        self._prob.setup(P, self._q.copy(), Acsc, self._l.copy(), self._u.copy(), verbose=False,
-                         rho=RHO, eps_abs=tolerance, eps_rel=tolerance, polishing=False,
-                         warm_starting=True,
-                         max_iter=10000)
+        self._prob = osqp_problem(P, self._q.copy(), Acsc, self._l, self._u, tolerance, 10000)
 
     def solve(self, u_nom: np.ndarray, lo: np.ndarray, hi: np.ndarray, G: np.ndarray,
               c: np.ndarray) -> QPResult:
-        t0 = time.perf_counter()
-        n, k = self.n, G.shape[0]
-        if k > self.rows:
-            order = np.argsort(c)[::-1][: self.rows]
-            G, c = G[order], c[order]
-            k = self.rows
-        A = self._A
+        t0, n = time.perf_counter(), self.n
+        G, c = most_demanding(G, c, self.rows)
+        k, A = G.shape[0], self._A
         A[n: n + self.rows, :n] = 0.0
         A[n: n + k, :n] = G
         self._l[:n], self._u[:n] = lo, hi
