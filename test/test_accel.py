@@ -4,6 +4,7 @@ within ``a·dt`` of the executed velocity on every path, the command's travel
 braking fallback, and a lagging closed loop that collides when the filter
 assumes instant velocity changes and does not when it is told the limits."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -216,3 +217,44 @@ def test_the_state_prediction_follows_the_lagging_arm_from_its_measured_velocity
     assert np.allclose(f.predict(Q0, 0.0, age), Q0 + u * age)  # not measured: the command's
     r = f.step(Q0, np.full(robot.n, 5.0), 0.0, q_age=age, v_arm=v)
     assert np.allclose(r.u, np.minimum(vp + a * DT, robot.velocity), atol=1e-6)
+
+
+def _jerk_loop(robot, scene, cfg, a, ticks=300):
+    """The one_ball approach on a plant limited to ``a``: the commands, the
+    executed velocities they started from, the paths, the least true clearance."""
+    f = SafetyFilter(robot, scene, cfg)
+    dm = DistanceModel(robot, obstacle_geometries(scene))
+    q, v, us, vs, paths, hmin = Q0.copy(), np.zeros(robot.n), [], [], [], math.inf
+    for k in range(ticks):
+        u_nom = np.clip(2.0 * (Q1 - q), -robot.velocity, robot.velocity)
+        vs.append(v)
+        r = f.step(q, u_nom, k * DT, v_arm=v)
+        us.append(r.u)
+        paths.append(r.path)
+        for _ in range(round(DT / H)):
+            v = lagged_velocity(v, r.u, np.full(robot.n, a), H)
+            q = q + v * H
+            hmin = min(hmin, dm.h(q))
+    return np.array(us), np.array(vs), np.array(paths), hmin
+
+
+def test_jerk_limits_bound_the_methods_commands_and_never_the_braking(robot, one_ball):
+    """A jerk limit narrows the method's box to ``2·u_last − u_before ± j·dt²``
+    (here 0.01 rad/s against the rate box's 0.05): no collision; every
+    command the method answers is within ``j`` per joint (or on the rate
+    box's edge, where the box holds no such command); only the braking
+    fallback, which the guarantee needs at the full ``a``, may exceed it."""
+    a, j = 5.0, 100.0
+    cfg = FilterConfig(acceleration=(a,), lag_fraction=0.0)  # the whole rate box, a·dt
+    free, _, _, _ = _jerk_loop(robot, one_ball, cfg, a)
+    us, vs, paths, hmin = _jerk_loop(robot, one_ball, replace(cfg, jerk=(j,)), a)
+    assert hmin >= 0.0
+    jerk = lambda u: np.abs(u[2:] - 2.0 * u[1:-1] + u[:-2]) / DT ** 2  # noqa: E731
+    assert np.max(jerk(free)) > 5.0 * j  # what the limit has to stop
+    method = np.isin(paths[2:], ("fast", "constructed"))
+    within = jerk(us) <= j * (1.0 + 1e-6)
+    edge = np.abs(us[2:] - vs[2:]) >= a * DT - 1e-9
+    assert np.all((within | edge)[method])
+    assert np.mean(np.all(within, axis=1)[method]) > 0.95 and method.mean() > 0.6
+    assert np.all(paths[2:][~np.all(within, axis=1)] != "deadline")
+    assert np.linalg.norm(np.sum(us, axis=0) * DT) > 0.3  # and the arm went on

@@ -201,6 +201,24 @@ class ArmMotion:
         hi, lo = np.minimum(hi, top), np.maximum(lo, bottom)
         return np.clip(lo, v - w, v + w), np.clip(hi, v - w, v + w), w
 
+    def jerk_box(self, lo: np.ndarray, hi: np.ndarray, u_last: np.ndarray,
+                 delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The part of ``[lo, hi]`` whose commands change by at most ``j·dt²``
+        per joint from the last change ``δ = u_last − u_before`` (commanded
+        jerk ``|u − 2·u_last + u_before|/dt² ≤ j``); where none does, the
+        point of ``[lo, hi]`` nearest to it (``lo ≤ hi`` stays true).
+
+        Only the method's box: the braking the guarantee relies on (the
+        fallback, the deadline answer, the recovery step, a dead filter's
+        trajectory) keeps the whole rate box, so a jerk limit never costs
+        the stop the proof assumes.
+        """
+        J = self.limits.jerk * self.config.dt ** 2
+        centre = u_last + delta
+        jlo = np.where(np.isfinite(J), centre - J, -np.inf)
+        jhi = np.where(np.isfinite(J), centre + J, np.inf)
+        return np.clip(jlo, lo, hi), np.clip(jhi, lo, hi)
+
     def tick_travel(self, lo: np.ndarray, hi: np.ndarray, T: float) -> tuple[float, float]:
         """``(S, duration)`` (s) for the tick's whole box ``[lo, hi]``:
         ``S = verified_travel(max(|lo|, |hi|), T, limits, P_c)`` (``τ`` grows

@@ -18,10 +18,12 @@ around it:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
+from ..methods.api import TickInput
 from .arm_motion import ArmMotion
 from .command import CommandPlan, ValidityProfile
 
@@ -47,6 +49,7 @@ class ArmTrack:
         self.rate = 1.0  # the tick's rate box, as a fraction of a·dt
         self.widths = full  # its half-widths (rad/s)
         self.w_prev = full  # the last command's change from the one before
+        self.delta = np.zeros(n)  # the same change, signed (the jerk box's centre)
         self.sent = np.zeros(n)  # the command recorded last (record)
 
     @property
@@ -55,6 +58,16 @@ class ArmTrack:
         them, and the arm has acceleration limits: the rate box is then
         centred on the plan's velocity."""
         return self.plan is not None and len(self.plan) > 0 and self.motion.limits.limited
+
+    def method_tick(self, tick: TickInput) -> TickInput:
+        """The tick as the method sees it: with jerk limits its box narrowed to
+        :meth:`~.arm_motion.ArmMotion.jerk_box` around the last command and
+        its change ``δ`` (the fallbacks and the deadline answer keep
+        ``tick``'s whole box); else ``tick``."""
+        if not self.motion.limits.has_jerk:
+            return tick
+        lo, hi = self.motion.jerk_box(tick.lo, tick.hi, self.u_last, self.delta)
+        return dataclasses.replace(tick, lo=lo, hi=hi)
 
     def begin(self, t: float, v_arm: np.ndarray | None, q_age: float) -> None:
         """A tick at ``t`` starts: its centre ``v₀``; the rate box whole until
@@ -79,6 +92,7 @@ class ArmTrack:
         from the command before (:meth:`record` sets it again from what was
         sent, so a replay of the sent commands repeats it whatever ran)."""
         self.w_prev = self.motion.change(u, self.u_last)
+        self.delta = u - self.u_last
         self.u_last = u
 
     def record(self, u: np.ndarray, t: float | None, hold: float) -> None:
@@ -91,6 +105,7 @@ class ArmTrack:
         # sent is a replay's repeat of u_prev and changes nothing.
         if planned or not np.array_equal(self.u_last, self.sent):
             self.w_prev = self.motion.change(self.u_last, self.sent)
+            self.delta = self.u_last - self.sent
             self.sent = self.u_last
         if not planned:
             return

@@ -439,7 +439,7 @@ class SafetyFilter:
         margin = c.margin + lag if lag else c.margin
         tick = TickInput(q, u_nom, lo, hi, T, radius, margin, d_center, t, deadline)
         out = MethodOutput(None, "deadline") if time.perf_counter() >= deadline \
-            else self.method.compute(tick)
+            else self.method.compute(track.method_tick(tick))
         if out.path == "deadline":
             out = dataclasses.replace(self._deadline_answer(tick), times=out.times)
         if out.u is not None and c.method != "passthrough":
