@@ -71,3 +71,28 @@ def test_a_file_that_is_not_a_bench_json_is_refused(tmp_path, capsys):
     bad.write_text(json.dumps({"scene": "window"}))
     assert cli.main(["bench-table", str(bad)]) == 2
     assert "bad.json: not a JSON of cbf-filter bench" in capsys.readouterr().err
+
+
+def test_detail_has_a_row_per_scene_filter_and_follower(files, tmp_path):
+    runs = [r for _, r in table.load_runs(files)]
+    for r in runs:  # what bench writes per trial beyond _run's
+        for t in r["trials"]:
+            t.update(ticks=100, fast_path_share=0.5 if r["method"] == "sampled_cbf" else 0.0,
+                     time_to_goal_s=15.0 + t["seed"] if t["success"] else None,
+                     replans=1 if t["seed"] == 0 else 0)
+    body, line = table.detail(runs)
+    assert body[0] == ["`window`", "sampled_cbf", "IV-B", "19/20", "0/20", "1", "1.35",
+                       "0.55 / 11.8", "50 %", "24.0", "19", "—"]
+    assert body[1][:6] == ["`window`", "linearized_sdf", "IV-B", "18/20", "0/20", "2"]
+    assert body[1][10] == "18, 19"
+    # the replanning follower after the plain one; the collided trial is not a stall
+    assert body[3][:6] == ["`window`", "linearized_sdf", "replan", "19/20", "1/20", "0"]
+    assert body[2][11] == "1" and body[2][10] == "—"
+    assert [r[0] for r in body] == ["`window`"] * 4 + ["`panda_block`"]
+    assert line.startswith("`passthrough` collided in `window` 17/20")
+    out = tmp_path / "bench.md"
+    out.write_text("<!-- BEGIN measured: gen3 scenes -->\nold\n<!-- END measured -->\n")
+    assert cli.main(["bench-table", "--detail", *map(str, files), "--write", str(out)]) == 0
+    text = out.read_text()
+    assert "| scene | method | follower |" in text and "old" not in text
+    assert "`passthrough` collided in `window` 17/20" in text

@@ -13,6 +13,12 @@ nominal and with ``--replan``; the trials ``passthrough`` collided in (its plain
 its ``--replan`` one); the
 collisions of both filters together; ``sampled_cbf``'s smallest true clearance
 (with the scene's margin) and its tick median / p99, plain nominal.
+
+``--detail`` writes the per-run table of docs/benchmarks.md instead: one row per
+scene, filter and follower, with the stalled trials (no collision, no goal),
+the share of all ticks on the fast path, the median time to goal of the
+trials that got there, the seeds that failed and the route shifts of a
+replanning follower; ``passthrough`` runs are summed under it.
 """
 
 from __future__ import annotations
@@ -28,6 +34,11 @@ ROBOT_NAMES = {"gen3": "Gen3", "panda": "Panda", "ur5": "UR5"}
 HEADER = ["robot", "scene", "`sampled_cbf` reached, nominal / replan",
           "`linearized_sdf` reached, nominal / replan", "`passthrough` collided",
           "collisions, both filters", "`sampled_cbf` min clearance", "tick median / p99"]
+
+
+DETAIL_HEADER = ["scene", "method", "follower", "success", "collided", "stalled",
+                 "min clearance (mm)", "tick median / p99 (ms)", "fast path",
+                 "median time to goal (s)", "failed seeds", "route shifts"]
 
 
 def load_runs(paths: list[Path]) -> list[tuple[Path, dict]]:
@@ -92,6 +103,42 @@ def rows(runs: list[dict]) -> list[list[str]]:
     return table
 
 
+def _median(xs: list[float]) -> float | None:
+    xs = sorted(xs)
+    if not xs:
+        return None
+    k = len(xs) // 2
+    return xs[k] if len(xs) % 2 else 0.5 * (xs[k - 1] + xs[k])
+
+
+def detail_row(run: dict) -> list[str]:
+    """One run (a scene, a filter, a follower) as a row of :data:`DETAIL_HEADER`."""
+    trials, s, replan = run["trials"], run["summary"], _replan(run)
+    ok = [t for t in trials if t["success"]]
+    failed = [str(t["seed"]) for t in trials if not t["success"]]
+    ticks = sum(t.get("ticks", 0) for t in trials)
+    fast = sum(t.get("fast_path_share", 0.0) * t.get("ticks", 0) for t in trials) / max(ticks, 1)
+    goal = _median([t["time_to_goal_s"] for t in ok if t.get("time_to_goal_s") is not None])
+    return [f"`{run['scene']}`", run["method"], "replan" if replan else "IV-B",
+            f"{len(ok)}/{len(trials)}", f"{_collided([run])}/{len(trials)}",
+            str(sum(not t["success"] and not t["collided"] for t in trials)),
+            f"{1000 * s['min_clearance_m']:.2f}",
+            f"{s['tick_ms_median']:.2f} / {s['tick_ms_p99']:.1f}", f"{100 * fast:.0f} %",
+            f"{goal:.1f}" if goal is not None else "–", ", ".join(failed) or "—",
+            str(sum(t.get("replans", 0) for t in trials)) if replan else "—"]
+
+
+def detail(runs: list[dict]) -> tuple[list[list[str]], str]:
+    """The filters' rows, by scene then follower, and a line on ``passthrough``."""
+    order = {scene: i for i, scene in enumerate(dict.fromkeys(r["scene"] for r in runs))}
+    filtered = sorted((r for r in runs if r["method"] in FILTERS),
+                      key=lambda r: (order[r["scene"]], _replan(r)))
+    through = [r for r in runs if r["method"] == "passthrough" and not _replan(r)]
+    line = "; ".join(f"`{r['scene']}` {_collided([r])}/{len(r['trials'])} "
+                     f"(down to {1000 * r['summary']['min_clearance_m']:.1f} mm)" for r in through)
+    return [detail_row(r) for r in filtered], (f"`passthrough` collided in {line}." if line else "")
+
+
 def sources(runs: list[tuple[Path, dict]]) -> str:
     """Where the figures come from: each file's commit, date and machine."""
     by_file: dict[str, set[str]] = {}
@@ -108,7 +155,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("json", nargs="+", type=Path, help="files written by cbf-filter bench --json")
     p.add_argument("--write", type=Path, default=None, metavar="FILE.md",
                    help="replace the block --block of FILE.md with the table")
-    p.add_argument("--block", default="results", help="the block's name (default results)")
+    p.add_argument("--block", default=None,
+                   help="the block's name (default results, with --detail gen3 scenes)")
+    p.add_argument("--detail", action="store_true",
+                   help="one row per scene, filter and follower (docs/benchmarks.md's table)")
     return p
 
 
@@ -117,13 +167,19 @@ def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     runs = load_runs(a.json)
     from .doc_block import markdown_table, stamp, write_block
-    table = markdown_table(HEADER, rows([r for _, r in runs]))
-    print(table)
+    extra = ""
+    if a.detail:
+        body, extra = detail([r for _, r in runs])
+        table = markdown_table(DETAIL_HEADER, body)
+    else:
+        table = markdown_table(HEADER, rows([r for _, r in runs]))
+    print(table + (f"\n\n{extra}" if extra else ""))
     if a.write:
         repo = Path(__file__).resolve().parents[3]
         note = (stamp(repo, "cbf-filter bench-table " + shlex.join(argv))
-                + f". Figures: {sources(runs)}.")
-        write_block(a.write, a.block, table + "\n\n" + note)
+                + f". Figures: {sources(runs)}." + (f" {extra}" if extra else ""))
+        block = a.block or ("gen3 scenes" if a.detail else "results")
+        write_block(a.write, block, table + "\n\n" + note)
     return 0
 
 
