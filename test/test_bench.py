@@ -102,6 +102,16 @@ def test_bench_table_of_scenes_and_methods(tmp_path, capsys):
     table = [l for l in capsys.readouterr().out.splitlines() if l.startswith("| ")]
     assert len(table) == 3 and "| window | passthrough | 0/1 | 1/1 |" in table[1]
     assert table[1].split("|")[-3].strip() == "1.00"
+    doc = tmp_path / "bench.md"  # --write puts that table into the page's block
+    doc.write_text("<!-- BEGIN measured: other arms -->\nold\n<!-- END measured -->\n")
+    assert main(["--scene", "window,ur5_block", "--method", "passthrough", "--trials", "1",
+                 "--no-progress", "--write", str(doc), "--block", "other arms"]) == 0
+    page = doc.read_text()
+    assert "old" not in page and "| window | passthrough | 0/1 | 1/1 |" in page
+    assert "`cbf-filter bench --scene window,ur5_block" in page and "--write" not in page
+    assert main(["--scene", "window", "--method", "passthrough", "--trials", "1",
+                 "--no-progress", "--write", str(doc)]) == 2  # one run: no table to write
+    assert "--write needs a table" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         main(["--scene", "window", "--method", "sampled_cbf,bogus"])
     assert e.value.code == 2

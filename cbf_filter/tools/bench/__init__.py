@@ -65,10 +65,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", help="write results to this file")
     p.add_argument("--write", default=None, metavar="FILE.md",
-                   help="with --arm-acceleration: also write the table into FILE.md's "
-                        "measured block --block, stamped with the command, commit and machine")
-    p.add_argument("--block", default="acceleration limits",
-                   help="the block's name (default: acceleration limits)")
+                   help="also write the printed table (several runs, or --arm-acceleration) "
+                        "into FILE.md's measured block --block, stamped with the command, "
+                        "commit and machine")
+    p.add_argument("--block", default=None,
+                   help="the block's name (default: acceleration limits with "
+                        "--arm-acceleration, else bench)")
     p.add_argument("--plot", help="write a PNG plot to this file")
     p.add_argument("--samples", type=int, default=None, help="N (default: from --risk)")
     p.add_argument("--risk", type=float, default=None, help="target risk ε (default 0.2 → N = 368)")
@@ -181,16 +183,23 @@ def main(argv: list[str] | None = None) -> int:
                 return 2
             out["load_processes"] = args.load
             outs.append(out)
+    table = None
     if args.arm_acceleration:
         from .suite import accel_table
-        print(accel_table(outs))
-        if args.write:
-            _write_accel(args, outs, sys.argv[1:] if argv is None else argv)
+        table = accel_table(outs)
+        print(table)
     elif len(runs) > 1:
         from .suite import cloud_ratios, format_table
-        print(format_table(outs))
+        table = format_table(outs)
+        print(table)
         for line in cloud_ratios(outs):
             print(line)
+    if args.write:
+        if table is None:
+            print("bench: --write needs a table: several scenes or methods, or "
+                  "--arm-acceleration", file=sys.stderr)
+            return 2
+        _write_table(args, table, sys.argv[1:] if argv is None else argv)
     if args.json:
         from .doc_block import provenance
         measured = provenance()  # the commit, date and machine (cbf-filter bench-table)
@@ -201,14 +210,15 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _write_accel(args, outs: list[dict], argv: list[str]) -> None:
-    """The ``--arm-acceleration`` table into ``--write``'s block ``--block``,
+def _write_table(args, table: str, argv: list[str]) -> None:
+    """The printed table into ``--write``'s block ``--block`` (default
+    "acceleration limits" with ``--arm-acceleration``, else "bench"),
     stamped with the command (without ``--write``/``--block``) and the commit."""
     from pathlib import Path
 
     from .doc_block import write_measured
-    from .suite import accel_table
-    write_measured(Path(args.write), args.block, accel_table(outs), "cbf-filter bench", argv)
+    block = args.block or ("acceleration limits" if args.arm_acceleration else "bench")
+    write_measured(Path(args.write), block, table, "cbf-filter bench", argv)
 
 
 def run_one(args, scene: str, method: str, progress: bool, single: bool = True,
