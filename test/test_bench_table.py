@@ -96,3 +96,17 @@ def test_detail_has_a_row_per_scene_filter_and_follower(files, tmp_path):
     text = out.read_text()
     assert "| scene | method | follower |" in text and "old" not in text
     assert "`passthrough` collided in `window` 17/20" in text
+
+
+def test_the_timing_table_keeps_the_rows_at_one_tolerance():
+    from cbf_filter.tools.bench import timing
+    row = dict(structure="aligned", samples=368, risk=0.2, construction_ms_median=2.84,
+               cvxpy_ms_median=468.3, ratio=164.8, cvxpy_vectorised_ms_median=15.5,
+               ratio_vectorised=5.4, paper_ms=22.3)
+    res = {"rows": [dict(row, tolerance=1e-5), dict(row, tolerance=1e-9, samples=999),
+                    dict(row, tolerance=1e-5, samples=50, risk=None, paper_ms=None)]}
+    lines = timing.markdown(res).splitlines()
+    assert lines[0].startswith("| H | N | risk | tolerance | builder median (ms) |")
+    assert lines[2] == "| aligned | 368 | 0.2 | 1e-05 | 2.84 | 468.3 | 164.8 | 15.5 | 5.4 | 22.3 |"
+    assert len(lines) == 4 and "| 50 | 0 |" in lines[3]
+    assert lines[3].endswith("| – |")

@@ -65,7 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", help="write results to this file")
     p.add_argument("--write", default=None, metavar="FILE.md",
-                   help="also write the printed table (several runs, or --arm-acceleration) "
+                   help="also write the printed table (several runs, --arm-acceleration or "
+                        "--timing) "
                         "into FILE.md's measured block --block, stamped with the command, "
                         "commit and machine")
     p.add_argument("--block", default=None,
@@ -160,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
                                 tuple(s for s in args.structures.split(",") if s),
                                 progress=progress)
         print(timing.format_table(res))
+        if args.write:
+            _write_table(args, timing.markdown(res), sys.argv[1:] if argv is None else argv)
         if args.json:
             with open(args.json, "w") as f:
                 json.dump(res, f, indent=1, default=_jsonable)
@@ -212,12 +215,15 @@ def main(argv: list[str] | None = None) -> int:
 
 def _write_table(args, table: str, argv: list[str]) -> None:
     """The printed table into ``--write``'s block ``--block`` (default
-    "acceleration limits" with ``--arm-acceleration``, else "bench"),
+    "construction timing" with ``--timing``, "acceleration limits" with
+    ``--arm-acceleration``, else "bench"; the timing table keeps the rows at
+    tolerance 1e-5),
     stamped with the command (without ``--write``/``--block``) and the commit."""
     from pathlib import Path
 
     from .doc_block import write_measured
-    block = args.block or ("acceleration limits" if args.arm_acceleration else "bench")
+    block = args.block or ("construction timing" if args.timing else
+                           "acceleration limits" if args.arm_acceleration else "bench")
     write_measured(Path(args.write), block, table, "cbf-filter bench", argv)
 
 

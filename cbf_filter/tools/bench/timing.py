@@ -245,3 +245,20 @@ def format_table(result: dict) -> str:
                          f"({t['ratio_total_constructed_median']:.2f}x), whole tick p99 "
                          f"{t['reference_total_p99']:.2f} ({t['ratio_total_p99']:.2f}x)")
     return "\n".join(lines)
+
+
+def markdown(result: dict, tolerance: float = 1e-5) -> str:
+    """The rows at ``tolerance`` as docs/benchmarks.md's table (``bench
+    --timing --write``): the builder's median against CVXPY's per-scenario
+    and vectorised programs, and the paper's Table II."""
+    from .doc_block import markdown_table
+    header = ["H", "N", "risk", "tolerance", "builder median (ms)", "CVXPY per scenario (ms)",
+              "ratio", "CVXPY vectorised (ms)", "ratio", "paper (ms)"]
+    rows = [[r["structure"], str(r["samples"]), f"{r['risk'] or 0:g}", f"{r['tolerance']:g}",
+             f"{r['construction_ms_median']:.2f}", f"{r['cvxpy_ms_median']:.1f}",
+             f"{r['ratio']:.1f}", f"{r['cvxpy_vectorised_ms_median']:.1f}",
+             f"{r['ratio_vectorised']:.1f}",
+             f"{r['paper_ms']:.1f}" if r["paper_ms"] else "–"]
+            for r in result["rows"] if math.isclose(r["tolerance"], tolerance)]
+    return markdown_table(header, rows)
+
