@@ -103,7 +103,7 @@ def test_the_timing_table_keeps_the_rows_at_one_tolerance():
     row = dict(structure="aligned", samples=368, risk=0.2, construction_ms_median=2.84,
                cvxpy_ms_median=468.3, ratio=164.8, cvxpy_vectorised_ms_median=15.5,
                ratio_vectorised=5.4, paper_ms=22.3)
-    res = {"rows": [dict(row, tolerance=1e-5), dict(row, tolerance=1e-9, samples=999),
+    res = {"tick_ms": {}, "rows": [dict(row, tolerance=1e-5), dict(row, tolerance=1e-9, samples=999),
                     dict(row, tolerance=1e-5, samples=50, risk=None, paper_ms=None)]}
     lines = timing.markdown(res).splitlines()
     assert lines[0].startswith("| H | N | risk | tolerance | builder median (ms) |")

@@ -231,6 +231,13 @@ def format_table(result: dict) -> str:
                      f"{r['cvxpy_ms_median']:8.1f} {r['ratio']:6.1f} "
                      f"{r['cvxpy_vectorised_ms_median']:7.1f} {r['ratio_vectorised']:6.1f} "
                      f"{r['paper_ms'] or math.nan:6.1f}")
+    return "\n".join(lines + tick_lines(result))
+
+
+def tick_lines(result: dict) -> list[str]:
+    """The whole window tick per ``N`` (its stages, and the reference run's
+    ratios where one ran), one line each."""
+    lines = []
     for N, t in result["tick_ms"].get("by_samples", {}).items():
         lines.append(f"window tick, N={N}: sampling {t['sampling']:.2f} / construction "
                      f"{t['construction']:.2f} / QP {t['qp']:.2f} ms (medians over constructed ticks); "
@@ -244,13 +251,14 @@ def format_table(result: dict) -> str:
                          f"median {t['reference_total_constructed_median']:.2f} "
                          f"({t['ratio_total_constructed_median']:.2f}x), whole tick p99 "
                          f"{t['reference_total_p99']:.2f} ({t['ratio_total_p99']:.2f}x)")
-    return "\n".join(lines)
+    return lines
 
 
 def markdown(result: dict, tolerance: float = 1e-5) -> str:
     """The rows at ``tolerance`` as docs/benchmarks.md's table (``bench
     --timing --write``): the builder's median against CVXPY's per-scenario
-    and vectorised programs, and the paper's Table II."""
+    and vectorised programs, and the paper's Table II; then the whole
+    window tick per ``N`` (:func:`tick_lines`), one bullet each."""
     from .doc_block import markdown_table
     header = ["H", "N", "risk", "tolerance", "builder median (ms)", "CVXPY per scenario (ms)",
               "ratio", "CVXPY vectorised (ms)", "ratio", "paper (ms)"]
@@ -260,5 +268,6 @@ def markdown(result: dict, tolerance: float = 1e-5) -> str:
              f"{r['ratio_vectorised']:.1f}",
              f"{r['paper_ms']:.1f}" if r["paper_ms"] else "–"]
             for r in result["rows"] if math.isclose(r["tolerance"], tolerance)]
-    return markdown_table(header, rows)
+    ticks = "".join(f"\n- {line.strip()}" for line in tick_lines(result))
+    return markdown_table(header, rows) + (f"\n{ticks}" if ticks else "")
 
