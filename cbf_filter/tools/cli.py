@@ -234,7 +234,8 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
             rate_hz=args.rate)
         ret = run_demo(scene=args.scene, method=args.method, duration=args.duration,
                        record=args.record, out_dir=args.out_dir, load=args.load,
-                       runs=args.runs, setup=setup)
+                       runs=args.runs, setup=setup,
+                       write=(args.write, args.block, args.argv) if args.write else None)
         return ret if isinstance(ret, int) else 0
     if cmd == "srdf":
         return int(_load("core.robot.srdf", "main", cmd)(args) or 0)
@@ -271,6 +272,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    args.argv = argv[1:]  # the subcommand's own line (a measured block's stamp)
     try:
         return _run(args, rest)
     except (UsageError, ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError,

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from cbf_filter.tools.demo_loop import Monitor, ParamChanges, spin_loop
+from cbf_filter.tools.demo_tally import add_write_args, tally, write_tally
 from cbf_filter.tools.robot_args import RobotFiles, add_robot_args
 
 from cbf_filter.tools.rosprocs import claim_domain, release_domain, stop
@@ -440,11 +441,14 @@ def summary(r: DemoResult) -> str:
 
 def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
              duration: float = 60.0, record: str | None = None, out_dir: str = 'out',
-             load: int = 0, runs: int = 1, setup: DemoSetup | None = None) -> int:
+             load: int = 0, runs: int = 1, setup: DemoSetup | None = None,
+             write: tuple[str, str, list[str]] | None = None) -> int:
     """Run the demo ``runs`` times with ``load`` busy processes beside it and
     print each summary (and, for several runs, the tally). ``args`` may be an
     argparse namespace with the same names (and ``route``, ``obstacles``,
-    ``rate``, the robot options for ``setup``). Exit code: 0 every run reached
+    ``rate``, the robot options for ``setup``, and ``write``, ``block``,
+    ``argv``). ``write``: ``(FILE.md, block, argv)`` to write the tally into
+    (:func:`~.demo_tally.write_tally`). Exit code: 0 every run reached
     the goal without collision, 1 a goal missed or a collision, 2 a run failed."""
     from cbf_filter.tools.load import busy_load
     setup = setup or DemoSetup()
@@ -462,6 +466,8 @@ def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
         rate = getattr(args, 'rate', rate)
         if hasattr(args, 'urdf'):
             robot_files = RobotFiles.from_args(args)
+        if getattr(args, 'write', None):
+            write = (args.write, args.block, args.argv)
     # None from the CLI means "the default".
     scene, method = scene or 'window', method or 'sampled_cbf'
     duration, out_dir = duration or 60.0, out_dir or 'out'
@@ -484,20 +490,11 @@ def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
             results.append(r)
     if runs > 1:
         print(tally(results, load, route))
+        if write is not None:
+            write_tally(write[0], write[1], results, load, route, write[2])
     if any(r.error for r in results):
         return 2
     return 0 if all(r.goal_reached and not r.collided for r in results) else 1
-
-
-def tally(results: list[DemoResult], load: int, route: str) -> str:
-    """One line over several runs: collisions, goals, the smallest clearance."""
-    worst = min(r.min_clearance_mm for r in results)
-    p99 = max(r.tick_p99_ms for r in results)
-    return (f'{len(results)} runs (--load {load}, route {route}): '
-            f'{sum(r.collided for r in results)} collisions, '
-            f'{sum(r.goal_reached for r in results)} reached the goal, min true clearance '
-            f'{worst:.2f} mm, worst tick p99 {p99:.1f} ms, deadline ticks '
-            f'{sum(r.deadlines for r in results)}, overruns {sum(r.overruns for r in results)}')
 
 
 def _rate(text: str) -> float:
@@ -527,6 +524,7 @@ def add_demo_args(ap) -> None:
     ap.add_argument('--rate', type=_rate, default=None, metavar='HZ',
                     help='the filter\'s and the arm\'s tick rate (default the parameter '
                          'file\'s, 100 Hz); validity and deadline scale with the period')
+    add_write_args(ap)
     ap.add_argument('--obstacles', default='scene', choices=('scene', 'cloud'),
                     help='scene: the filter has the scene\'s obstacles; cloud: only a mock '
                          'depth camera\'s PointCloud2 of them (default scene)')
@@ -543,7 +541,9 @@ def main(argv=None) -> int:
     ap.add_argument('--record', default=None, metavar='OUT.mcap')
     add_demo_args(ap)
     add_robot_args(ap)
-    return run_demo(ap.parse_args(argv))
+    args = ap.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
+    return run_demo(args)
 
 
 if __name__ == '__main__':

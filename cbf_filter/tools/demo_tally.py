@@ -1,0 +1,49 @@
+"""What several demo runs add up to: the tally line ``demo --runs R`` prints,
+and the same as a table row that ``demo --write FILE.md`` puts into a page's
+measured block (stamped with the command, commit and machine)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+HEADER = ["runs", "route", "--load", "collisions", "reached the goal", "min true clearance (mm)",
+          "worst tick p99 (ms)", "deadline ticks", "overruns", "ticks"]
+
+
+def tally(results: Sequence, load: int, route: str) -> str:
+    """One line over several runs (``DemoResult``): collisions, goals, the
+    smallest clearance, the worst tick p99, deadline answers and overruns."""
+    worst = min(r.min_clearance_mm for r in results)
+    p99 = max(r.tick_p99_ms for r in results)
+    return (f'{len(results)} runs (--load {load}, route {route}): '
+            f'{sum(r.collided for r in results)} collisions, '
+            f'{sum(r.goal_reached for r in results)} reached the goal, min true clearance '
+            f'{worst:.2f} mm, worst tick p99 {p99:.1f} ms, deadline ticks '
+            f'{sum(r.deadlines for r in results)}, overruns {sum(r.overruns for r in results)}')
+
+
+def tally_row(results: Sequence, load: int, route: str) -> list[str]:
+    """The tally as a row of :data:`HEADER`."""
+    return [str(len(results)), route, str(load), str(sum(r.collided for r in results)),
+            str(sum(r.goal_reached for r in results)),
+            f'{min(r.min_clearance_mm for r in results):.2f}',
+            f'{max(r.tick_p99_ms for r in results):.1f}',
+            str(sum(r.deadlines for r in results)), str(sum(r.overruns for r in results)),
+            str(sum(r.ticks for r in results))]
+
+
+def add_write_args(ap) -> None:
+    """``--write FILE.md`` and ``--block NAME`` of ``demo --runs``."""
+    ap.add_argument('--write', default=None, metavar='FILE.md',
+                    help='with --runs: also write the tally into FILE.md\'s measured block '
+                         '--block, stamped with the command, commit and machine')
+    ap.add_argument('--block', default='demo', help='the block\'s name (default demo)')
+
+
+def write_tally(path: str, block: str, results: Sequence, load: int, route: str,
+                argv: list[str]) -> None:
+    """The tally's table into ``path``'s measured block ``block``."""
+    from cbf_filter.tools.bench.doc_block import markdown_table, write_measured
+    write_measured(Path(path), block, markdown_table(HEADER, [tally_row(results, load, route)]),
+                   'cbf-filter demo', argv)
