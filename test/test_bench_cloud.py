@@ -39,13 +39,19 @@ def test_the_cloud_alone_keeps_the_arm_off_a_box_the_nominal_hits():
 def test_cli_cloud_run_prints_the_ratio_and_writes_json(tmp_path, capsys):
     from cbf_filter.tools.bench import main
 
-    out = tmp_path / "b.json"
+    out, page = tmp_path / "b.json", tmp_path / "p.md"
+    page.write_text("<!-- BEGIN measured: bench -->\nold\n<!-- END measured -->\n")
     rc = main(["--scene", "box_in_path", "--obstacles", "cloud,primitives", "--trials", "1",
                "--camera", "160x120", "--time-limit", "0.5", "--samples", "138",
-               "--no-progress", "--json", str(out)])
+               "--no-progress", "--json", str(out), "--write", str(page)])
     assert rc == 0
     text = capsys.readouterr().out
     assert "tick median cloud / primitives" in text and "preprocessing median" in text
+    # the written block keeps the cloud's line under the table
+    written = page.read_text()
+    assert "| box_in_path | sampled_cbf |" in written and "old" not in written
+    assert "\n\n- box_in_path / sampled_cbf: cloud 160x120 at 30 Hz" in written
+    assert "- box_in_path / sampled_cbf: tick median cloud / primitives" in written
     runs = json.loads(out.read_text())
     cloud = next(r for r in runs if r.get("obstacles") == "cloud")
     prim = next(r for r in runs if r.get("obstacles") is None)

@@ -192,11 +192,15 @@ def main(argv: list[str] | None = None) -> int:
         table = accel_table(outs)
         print(table)
     elif len(runs) > 1:
-        from .suite import cloud_ratios, format_table
+        from .suite import cloud_line, cloud_ratios, format_table
         table = format_table(outs)
         print(table)
         for line in cloud_ratios(outs):
             print(line)
+        # (a written cloud run keeps what its table has no column for)
+        notes = [f"{o['scene']} / {o['method']}: {cloud_line(o).strip()}"
+                 for o in outs if o.get("obstacles") == "cloud"] + cloud_ratios(outs)
+        table += "\n" + "".join(f"\n- {n}" for n in notes) if notes else ""
     if args.write:
         if table is None:
             print("bench: --write needs a table: several scenes or methods, or "
