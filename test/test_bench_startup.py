@@ -30,3 +30,14 @@ def test_startup_bench_refuses_an_unknown_node(capsys):
     with pytest.raises(SystemExit):
         startup.main(['--nodes', 'mock_arm,nobody'])
     assert "'nobody' is not one of" in capsys.readouterr().err
+
+
+def test_the_markdown_tables_of_start_up_and_discovery():
+    res = {'mock_arm': {'off': [2.0, 1.0, 3.0], 'cached': [0.5, 1.0, 1.5]}}
+    lines = startup.markdown(res).splitlines()
+    assert lines[0] == '| node | facts cache off: median / p99 [s] | cached: median / p99 [s] |'
+    assert lines[2] == '| mock_arm | 2.00 / 2.98 | 1.00 / 1.49 |'
+    from cbf_filter.tools.bench import discovery
+    lines = discovery.markdown({'default': [0.03, 2.9, 0.04], 'local': [0.01, 0.1, 0.02]})
+    assert '| Fast DDS default (announcements every 3 s) | 0.040 | 2.843 | 1 of 3 |' in lines
+    assert '| `fastdds_local.xml` (every 0.25 s) | 0.020 | 0.098 | 0 of 3 |' in lines

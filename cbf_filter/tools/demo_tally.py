@@ -35,10 +35,8 @@ def tally_row(results: Sequence, load: int, route: str) -> list[str]:
 
 def add_write_args(ap) -> None:
     """``--write FILE.md`` and ``--block NAME`` of ``demo --runs``."""
-    ap.add_argument('--write', default=None, metavar='FILE.md',
-                    help='with --runs: also write the tally into FILE.md\'s measured block '
-                         '--block, stamped with the command, commit and machine')
-    ap.add_argument('--block', default='demo', help='the block\'s name (default demo)')
+    from cbf_filter.tools.bench.doc_block import add_write_args as add
+    add(ap, 'demo')
 
 
 def write_tally(path: str, block: str, results: Sequence, load: int, route: str,

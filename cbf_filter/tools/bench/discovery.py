@@ -20,10 +20,12 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 
 from ...core.paths import FASTDDS_PROFILE_VARIABLES, local_discovery_profile
+from .doc_block import add_write_args, write_measured
 
 #: The fresh interpreter's work: listener, arm, the wait (printed as JSON).
 _PROBE = r'''
@@ -81,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='python -m cbf_filter.tools.bench.discovery',
                                  description=__doc__.splitlines()[0])
     ap.add_argument('--runs', type=int, default=10, help='probes per setting (default 10)')
+    add_write_args(ap, 'discovery')
     a = ap.parse_args(argv)
     if a.runs < 1:
         ap.error('--runs must be at least 1')
@@ -102,7 +105,20 @@ def main(argv: list[str] | None = None) -> int:
     d, lo = np.asarray(res['default']), np.asarray(res['local'])
     print(f'ratio local / default: median {np.median(lo) / np.median(d):.3f}, '
           f'p99 {np.percentile(lo, 99) / np.percentile(d, 99):.3f}')
+    if a.write:
+        write_measured(Path(a.write), a.block, markdown(res),
+                       'python -m cbf_filter.tools.bench.discovery', list(argv or sys.argv[1:]))
     return 0
+
+
+def markdown(res: dict[str, list[float]]) -> str:
+    """The waits per setting as a Markdown table (``--write``)."""
+    from .doc_block import markdown_table
+    names = {'default': 'Fast DDS default (announcements every 3 s)',
+             'local': '`fastdds_local.xml` (every 0.25 s)'}
+    rows = [[names[m], f'{np.median(w):.3f}', f'{np.percentile(w, 99):.3f}',
+             f'{int(np.sum(np.asarray(w) > 1.0))} of {len(w)}'] for m, w in res.items()]
+    return markdown_table(['discovery setting', 'median [s]', 'p99 [s]', 'waits over 1 s'], rows)
 
 
 if __name__ == '__main__':

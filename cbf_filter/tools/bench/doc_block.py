@@ -114,3 +114,13 @@ def write_measured(path: Path, block: str, body: str, prog: str, argv: list[str]
     that reran it (:func:`rerun_command`), this checkout's commit and the machine."""
     repo = Path(__file__).resolve().parents[3]
     write_block(path, block, body + "\n\n" + stamp(repo, rerun_command(prog, argv)))
+
+
+def add_write_args(ap, block: str) -> None:
+    """``--write FILE.md`` and ``--block NAME`` (default ``block``) of a
+    command that prints a measured table (:func:`write_measured`)."""
+    ap.add_argument('--write', default=None, metavar='FILE.md',
+                    help="also write the table into FILE.md's measured block --block, stamped "
+                         'with the command, commit and machine')
+    ap.add_argument('--block', default=block, help=f"the block's name (default {block})")
+

@@ -25,6 +25,7 @@ import numpy as np
 
 from ...core.paths import default_urdf, share_dir
 from ..rosprocs import claim_domain, release_domain, stop
+from .doc_block import add_write_args, write_measured
 
 #: Each node's log line that says it has its robot and is running.
 READY = {'mock_arm': 'joints at', 'filter_node': 'filtering ',
@@ -91,12 +92,23 @@ def report(res: dict) -> str:
     return '\n'.join(lines)
 
 
+def markdown(res: dict) -> str:
+    """:func:`report` as a Markdown table (``--write``)."""
+    from .doc_block import markdown_table
+    rows = [[n, f"{np.median(r['off']):.2f} / {np.percentile(r['off'], 99):.2f}",
+             f"{np.median(r['cached']):.2f} / {np.percentile(r['cached'], 99):.2f}"]
+            for n, r in res.items()]
+    return markdown_table(['node', 'facts cache off: median / p99 [s]',
+                           'cached: median / p99 [s]'], rows)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='python -m cbf_filter.tools.bench.startup',
                                  description=__doc__.splitlines()[0])
     ap.add_argument('--runs', type=int, default=5, help='starts per node and setting (default 5)')
     ap.add_argument('--nodes', default=','.join(READY),
                     help=f'comma-separated, of {", ".join(READY)} (default all)')
+    add_write_args(ap, 'node start-up')
     a = ap.parse_args(argv)
     nodes = tuple(n for n in a.nodes.split(',') if n)
     bad = [n for n in nodes if n not in READY]
@@ -109,6 +121,9 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 1
     print(report(res))
+    if a.write:
+        write_measured(Path(a.write), a.block, markdown(res),
+                       'python -m cbf_filter.tools.bench.startup', list(argv or sys.argv[1:]))
     return 0
 
 
