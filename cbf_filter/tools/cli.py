@@ -231,11 +231,11 @@ def _run(args: argparse.Namespace, rest: list[str]) -> int:
         run_demo = _load("tools.demo", "run_demo", cmd)
         setup = _load("tools.demo", "DemoSetup", cmd)(
             robot_files=RobotFiles.from_args(args), route=args.route, obstacles=args.obstacles,
-            rate_hz=args.rate)
+            rate_hz=args.rate, tally_to=(args.write, args.block, args.argv) if args.write
+            else None)
         ret = run_demo(scene=args.scene, method=args.method, duration=args.duration,
                        record=args.record, out_dir=args.out_dir, load=args.load,
-                       runs=args.runs, setup=setup,
-                       write=(args.write, args.block, args.argv) if args.write else None)
+                       runs=args.runs, setup=setup)
         return ret if isinstance(ret, int) else 0
     if cmd == "srdf":
         return int(_load("core.robot.srdf", "main", cmd)(args) or 0)

@@ -108,6 +108,8 @@ class DemoSetup:
     extra_params: dict | None = None
     follower_params: dict | None = None
     param_changes: list | None = None
+    # (FILE.md, block, argv): where demo --runs writes its tally (demo_tally.write_tally)
+    tally_to: tuple[str, str, list[str]] | None = None
 
 
 @dataclass
@@ -441,14 +443,12 @@ def summary(r: DemoResult) -> str:
 
 def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
              duration: float = 60.0, record: str | None = None, out_dir: str = 'out',
-             load: int = 0, runs: int = 1, setup: DemoSetup | None = None,
-             write: tuple[str, str, list[str]] | None = None) -> int:
+             load: int = 0, runs: int = 1, setup: DemoSetup | None = None) -> int:
     """Run the demo ``runs`` times with ``load`` busy processes beside it and
     print each summary (and, for several runs, the tally). ``args`` may be an
     argparse namespace with the same names (and ``route``, ``obstacles``,
     ``rate``, the robot options for ``setup``, and ``write``, ``block``,
-    ``argv``). ``write``: ``(FILE.md, block, argv)`` to write the tally into
-    (:func:`~.demo_tally.write_tally`). Exit code: 0 every run reached
+    ``argv``: ``setup.tally_to``). Exit code: 0 every run reached
     the goal without collision, 1 a goal missed or a collision, 2 a run failed."""
     from cbf_filter.tools.load import busy_load
     setup = setup or DemoSetup()
@@ -467,7 +467,7 @@ def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
         if hasattr(args, 'urdf'):
             robot_files = RobotFiles.from_args(args)
         if getattr(args, 'write', None):
-            write = (args.write, args.block, args.argv)
+            setup = replace(setup, tally_to=(args.write, args.block, args.argv))
     # None from the CLI means "the default".
     scene, method = scene or 'window', method or 'sampled_cbf'
     duration, out_dir = duration or 60.0, out_dir or 'out'
@@ -490,8 +490,8 @@ def run_demo(args=None, *, scene: str = 'window', method: str = 'sampled_cbf',
             results.append(r)
     if runs > 1:
         print(tally(results, load, route))
-        if write is not None:
-            write_tally(write[0], write[1], results, load, route, write[2])
+        if setup.tally_to is not None:
+            write_tally(*setup.tally_to[:2], results, load, route, setup.tally_to[2])
     if any(r.error for r in results):
         return 2
     return 0 if all(r.goal_reached and not r.collided for r in results) else 1

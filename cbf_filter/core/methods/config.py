@@ -136,6 +136,23 @@ def cbf_gamma(kappa: float, horizon: float) -> float:
     return min(1.0, kappa * horizon)
 
 
+def barrier_gamma(kappa: float, deceleration: float, horizon: float, b_q: float) -> float:
+    """``γ`` of the QP's row ``b(q + u·S) ≥ (1 − γ)·b(q)`` for a segment
+    ``S = horizon`` (s) and the barrier's value ``b_q = b(q)`` (m).
+
+    The paper's linear rate: ``γ = min(1, κ·S)``. With a deceleration ``a_h =
+    deceleration > 0`` (``barrier_deceleration``), the braking-distance rate
+    ``ḃ ≥ −√(2·a_h·b)`` over the segment instead: ``γ = min(1, S·√(2·a_h/b_q))``
+    (the clearance may fall only as fast as braking at ``a_h`` could still stop
+    it at the boundary).
+    """
+    if deceleration <= 0.0:
+        return cbf_gamma(kappa, horizon)
+    if b_q <= 0.0:
+        return 1.0
+    return min(1.0, horizon * math.sqrt(2.0 * deceleration / b_q))
+
+
 def _check_limits(name: str, values: object) -> None:
     """``values`` is a tuple (or list) of numbers > 0 (``inf`` allowed), else
     ValueError naming the field. The count (1 or one per joint) is checked

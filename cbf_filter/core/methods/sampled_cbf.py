@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 
 from .basis import aligned_basis, contact_basis
-from .config import FilterConfig, cbf_gamma
+from .config import FilterConfig, barrier_gamma
 from .construction import (BallFrame, BarrierBuilder, ConstructionConfig, ConstructionResult,
                            QuadraticBarrier, Samples)
 from ..distance.model import DistanceModel
@@ -44,8 +44,7 @@ class SampledOptions:
     contacts: int = 3
     objective: str = "nominal"
     reuse_barrier: bool = True  # try the previous barrier first (.reuse)
-    # m/s²: > 0 replaces the linear rate by the braking-distance rate (barrier_gamma)
-    barrier_deceleration: float = 0.0
+    barrier_deceleration: float = 0.0  # m/s² (config.barrier_gamma)
 
 
 @dataclass
@@ -100,23 +99,15 @@ class SampledCBF:
         """
         o = options or SampledOptions()
         n = distance.robot.n
-        self.distance = distance
-        self.samples = samples
-        self.beta = beta
-        self.kappa = kappa
-        self.h_scale = o.h_scale
-        self.barrier_form = o.barrier_form
-        self.verify_rounds = o.verify_rounds
-        self.verify_fraction = o.verify_fraction
-        self.basis = o.basis
-        self.objective = o.objective
-        self.contacts = o.contacts
+        self.distance, self.samples, self.beta, self.kappa = distance, samples, beta, kappa
+        self.h_scale, self.barrier_form, self.basis = o.h_scale, o.barrier_form, o.basis
+        self.verify_rounds, self.verify_fraction = o.verify_rounds, o.verify_fraction
+        self.objective, self.contacts = o.objective, o.contacts
+        self.reuse_barrier, self.barrier_deceleration = o.reuse_barrier, o.barrier_deceleration
         self.sampler = BallSampler(n, seed)
         self.builder = BarrierBuilder(n, construction)
         self.exact_qp = ExactBarrierQP(n, o.qp_tolerance)
         self.linear_qp = LinearQP(n, 1)
-        self.reuse_barrier = o.reuse_barrier
-        self.barrier_deceleration = o.barrier_deceleration
         self.keeper = BarrierKeeper(construction.epsilon)
         # Eq. (19) costs ~2 ms per new (N, k); fill the cache off the hot path
         # for every support count the program can have (≤ its variable count).
@@ -540,20 +531,8 @@ class SampledCBF:
         return y
 
     def barrier_gamma(self, horizon: float, b_q: float) -> float:
-        """``γ`` of the QP's row ``b(q + u·S) ≥ (1 − γ)·b(q)`` for a segment
-        ``S = horizon`` (s) and the barrier's value ``b_q = b(q)`` (m).
-
-        The paper's linear rate: ``γ = min(1, κ·S)``. With
-        ``barrier_deceleration`` ``a_h > 0``, the braking-distance rate ``ḃ ≥
-        −√(2·a_h·b)`` over the segment instead: ``γ = min(1, S·√(2·a_h/b_q))``
-        (the clearance may fall only as fast as braking at ``a_h`` could still
-        stop it at the boundary).
-        """
-        if self.barrier_deceleration <= 0.0:
-            return cbf_gamma(self.kappa, horizon)
-        if b_q <= 0.0:
-            return 1.0
-        return min(1.0, horizon * math.sqrt(2.0 * self.barrier_deceleration / b_q))
+        """:func:`~.config.barrier_gamma` with this method's κ and ``a_h``."""
+        return barrier_gamma(self.kappa, self.barrier_deceleration, horizon, b_q)
 
     def _solve_qp(self, B: QuadraticBarrier, tick: TickInput):
         gamma = self.barrier_gamma(tick.horizon, B.scale * B.d)
