@@ -79,9 +79,9 @@ class LifecycleFilterNode(FilterBase, LifecycleNode):
         if self.q is None:
             return f'no joint state accepted yet on {topic}'
         age = self.now_s() - self.q_time
-        if age > self.timeout:
+        if age > self.settings.timeout:
             return (f'the last joint state on {topic} is {age * 1e3:.0f} ms old '
-                    f'(command_timeout {self.timeout * 1e3:g} ms)')
+                    f'(command_timeout {self.settings.timeout * 1e3:g} ms)')
         return None
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:

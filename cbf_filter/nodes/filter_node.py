@@ -39,6 +39,7 @@ from cbf_filter.nodes.inputs import (InputError, cdr_sequence_length, check_plau
                                       command_vector, joint_positions, stamp_ns)
 from cbf_filter.nodes.joint_gate import JointStateGate
 from cbf_filter.nodes.markers import marker_updates
+from cbf_filter.nodes.node_state import Settings
 from cbf_filter.nodes.command_msgs import joint_velocities, trajectory_arrays
 from cbf_filter.nodes.filter_params import (FILTER_KEYS, NO_LIMITS_WARNING, PARAMS, RUNTIME,
                                             SPECS, cloud_settings, limit_config, validity)
@@ -82,7 +83,6 @@ class FilterBase(TickMixin):
         """No filter: the state before :meth:`open_filter` and after :meth:`release`."""
         self.robot = self.filter = self.scene = self.gate = None
         self.limits_source = 'none'
-        self.delay_ns = 0
         self.pub_cmd = self.pub_traj = self.pub_status = self.pub_markers = None
         self.run_record = None
         # The cloud input, what feeds set_cloud, this tick's snapshot and its record.
@@ -90,12 +90,8 @@ class FilterBase(TickMixin):
         self.created: list = []  # (destroy, entity) of everything open_filter made
         self.timer_entities: list = []  # (destroy, entity) of start_timers' timers
         self.timers_started = False
-        self.timeout, self.t0 = self.p['command_timeout'], 0.0
-        self.period = 1.0 / self.p['rate_hz']
-        self.diag_period = 1.0 / self.p['diagnostics_rate_hz']
-        self.max_obstacles, self.max_nominal = self.p['max_obstacles'], self.p['max_nominal_factor']
-        self.max_state_age = self.p['max_state_age']
-        self.clock_tolerance = self.p['clock_tolerance']
+        self.settings = Settings.from_params(self.p)
+        self.t0 = 0.0
         # Inputs refused for their stamps (held as stale): 'state' / 'command' -> reason.
         self.stamp_faults: dict[str, str] = {}
         # Inputs: the newest accepted ones and their arrival [s, ROS clock].
@@ -109,7 +105,7 @@ class FilterBase(TickMixin):
         self.errors: dict[str, str] = {}  # 'command' / 'state' / 'marker <key>' -> reason
         self.markers: SceneUpdater | None = None
         # What the ticks did.
-        self.overruns = OverrunMonitor(self.period)
+        self.overruns = OverrunMonitor(self.settings.period)
         self.state_log = StateLog(self.warn)
         self.state, self.diag_state = 'waiting', None
         self.min_h, self.next_diag = math.inf, 0.0
@@ -131,12 +127,12 @@ class FilterBase(TickMixin):
         self.reset()
         self.robot, self.scene, self.filter = robot, scene, filt
         self.limits_source = limits.source  # (the core keeps the values, not the file)
-        self.timeout, self.t0 = p['command_timeout'], self.now_s()
-        self.markers = SceneUpdater(scene, self.max_obstacles)
+        self.t0 = self.now_s()  # (reset took the settings from p as updated above)
+        self.markers = SceneUpdater(scene, self.settings.max_obstacles)
         self.gate = JointStateGate(robot.joint_names, robot.velocity, robot.continuous,
-                                   p['max_jump'], self.timeout,
+                                   p['max_jump'], self.settings.timeout,
                                    foreign_clock=p['accept_foreign_clock'])
-        self.delay_ns = int(round(filt.config.start_delay * 1e9))  # a command starts by then
+        self.settings.delay_ns = int(round(filt.config.start_delay * 1e9))
         before = self._entities()
         self.pub_cmd = ZeroOnExit(self, '~/filtered_command', robot.n)  # zero on the way out
         self.pub_traj = self.create_publisher(JointTrajectory, '~/filtered_trajectory', 10) \
@@ -180,7 +176,7 @@ class FilterBase(TickMixin):
     def start_timers(self) -> None:
         """Start filtering: the tick and marker timers."""
         before = self._entities()
-        self.create_timer(self.period, self.tick)
+        self.create_timer(self.settings.period, self.tick)
         if self.p['markers_rate_hz'] > 0:
             self.create_timer(1.0 / self.p['markers_rate_hz'], self.publish_markers)
         self.timer_entities = self._new_entities(before)
@@ -271,8 +267,8 @@ class FilterBase(TickMixin):
                 self.q_repeat = now
                 return
             if stamp and clock_ns and not self.gate.foreign_clock and (why := offset_reason(
-                    'joint_states', (clock_ns - stamp) * 1e-9, self.max_state_age,
-                    'max_state_age', self.clock_tolerance)) is not None:
+                    'joint_states', (clock_ns - stamp) * 1e-9, self.settings.max_state_age,
+                    'max_state_age', self.settings.clock_tolerance)) is not None:
                 return self._stale_stamp('state', why)
             if not self.gate.check(q, stamp, now):  # stamps, jumps
                 self.q_repeat = now  # same stamp again: no new measurement
@@ -297,8 +293,8 @@ class FilterBase(TickMixin):
     def on_command(self, msg: Float64MultiArray) -> None:
         try:
             self.u_nom = command_vector(msg, self.robot.n, names=self.robot.joint_names,
-                                        bound=self.max_nominal * self.robot.velocity,
-                                        factor=self.max_nominal)
+                                        bound=self.settings.max_nominal * self.robot.velocity,
+                                        factor=self.settings.max_nominal)
             self.u_time, self.u_traj, self.u_next = self.now_s(), None, None
             self.errors.pop('command', None)
             self.stamp_faults.pop('command', None)
@@ -317,13 +313,13 @@ class FilterBase(TickMixin):
             start, times, pos, vel = trajectory_arrays(msg, self.robot.joint_names,
                                                        'nominal trajectory')
             for row in vel:
-                check_plausible(row, self.max_nominal * self.robot.velocity,
-                                self.robot.joint_names, self.max_nominal,
+                check_plausible(row, self.settings.max_nominal * self.robot.velocity,
+                                self.robot.joint_names, self.settings.max_nominal,
                                 'nominal trajectory')
             now_ns = self.get_clock().now().nanoseconds
             if start and now_ns and (why := trajectory_reason(
                     'nominal trajectory', (now_ns - start) * 1e-9, float(times[-1]),
-                    self.clock_tolerance, self.p['nominal_max_lead'])) is not None:
+                    self.settings.clock_tolerance, self.p['nominal_max_lead'])) is not None:
                 return self._stale_stamp('command', why)
             traj = (start or now_ns, times, pos, vel)
             if traj[0] > now_ns:  # not yet: the previous nominal (or rest) until its stamp
@@ -354,10 +350,10 @@ class FilterBase(TickMixin):
         """Count the markers before paying for deserialization (~0.1 ms each):
         :func:`too_many_markers` refuses the array unread."""
         n = cdr_sequence_length(data)
-        if too_many_markers(n, self.max_obstacles):
+        if too_many_markers(n, self.settings.max_obstacles):
             return self._refuse('obstacles', InputError(
                 f'obstacles: a MarkerArray of {n} markers is more than 2 x max_obstacles '
-                f'{self.max_obstacles} + 1; refused as a whole, unread (the obstacles stay '
+                f'{self.settings.max_obstacles} + 1; refused as a whole, unread (the obstacles stay '
                 'as they were)'))
         try:
             msg = deserialize_message(data, MarkerArray)
@@ -398,7 +394,7 @@ class FilterBase(TickMixin):
     def on_set(self, params) -> SetParametersResult:
         """Run-time changes, as :class:`RuntimePolicy` decides (all or none)."""
         changes, reason = dynamic_changes(PARAMS, params)
-        d = self.policy.decide(self.filter.config, self.timeout, changes, reason,
+        d = self.policy.decide(self.filter.config, self.settings.timeout, changes, reason,
                                self.now_s() - self.t0)
         if d.refused:
             self.warn.warn(f'parameters {reason_kind(d.refused)}',
@@ -406,7 +402,7 @@ class FilterBase(TickMixin):
             return SetParametersResult(successful=False, reason=d.refused)
         if d.config:
             self.filter.update_config(**d.config)
-        self.timeout = self.gate.timeout = d.timeout
+        self.settings.timeout = self.gate.timeout = d.timeout
         if d.text:
             self.get_logger().warning(f'parameters changed at run time: {d.text} ({d.kind})')
             self.diag_state = None  # publish at once
@@ -418,7 +414,7 @@ class FilterNode(FilterBase, Node):
     def __init__(self, **node_args) -> None:  # node_args: rclpy Node's (context, namespace, ...)
         super().__init__('filter_node', **node_args)
         self.initial_scene = load_scene_param(self.p['scene_file'])
-        start_robot(self, self.p, self._start, self.waiting, self.diag_period)
+        start_robot(self, self.p, self._start, self.waiting, self.settings.diag_period)
 
     def _start(self, robot) -> None:
         self.open_filter(robot, self.initial_scene)

@@ -131,19 +131,20 @@ class TickMixin:
     def stale_reason(self, now: float) -> str | None:
         """Why the inputs are too old at ``now`` (ROS clock), None if fresh: an
         input whose newest message was refused for its stamp first."""
+        s = self.settings
         if self.stamp_faults:
             return next(iter(self.stamp_faults.values()))
-        if now - self.u_time <= self.timeout and now - self.q_time <= self.timeout:
+        if now - self.u_time <= s.timeout and now - self.q_time <= s.timeout:
             age = self.state_age(now)
-            if age <= self.max_state_age:
+            if age <= s.max_state_age:
                 return None
             return (f'joint state is {age * 1e3:.0f} ms old by its stamp (max_state_age '
-                    f'{self.max_state_age * 1e3:g} ms)')
+                    f'{s.max_state_age * 1e3:g} ms)')
         which, age = max(('nominal command', now - self.u_time),
                          ('joint state', now - self.q_time), key=lambda x: x[1])
         if which == 'joint state' and self.q_repeat > self.q_time:
             which = 'joint state is frozen (header stamp not advancing): last new one'
-        return f'{which} is {age * 1e3:.0f} ms old (command_timeout {self.timeout * 1e3:g} ms)'
+        return f'{which} is {age * 1e3:.0f} ms old (command_timeout {s.timeout * 1e3:g} ms)'
 
     def command_origin(self, res, now: float) -> np.ndarray | None:
         """The state the command starts from: the one step verified from (its
@@ -163,21 +164,21 @@ class TickMixin:
         executes on arrival): the publication, at most ``D`` late
         (``command_start``)."""
         if self.pub_traj is not None:
-            return stamp_ns + self.delay_ns
-        return command_start(stamp_ns, self.get_clock().now().nanoseconds, self.delay_ns)
+            return stamp_ns + self.settings.delay_ns
+        return command_start(stamp_ns, self.get_clock().now().nanoseconds, self.settings.delay_ns)
 
     def late_reason(self, stamp_ns: int, start_ns: int) -> str | None:
         """Why the tick's command must be zero: a trajectory published after
         its own start (the tick ran past ``start_delay``) would be joined
         late, with the previous command's motion in the part it skips; zero
         stops the arm on the previous command's verified path. None: on time."""
-        if self.pub_traj is None or not self.delay_ns:
+        if self.pub_traj is None or not self.settings.delay_ns:
             return None
         now_ns = self.get_clock().now().nanoseconds
         if now_ns <= start_ns:
             return None
         return (f'published {(now_ns - stamp_ns) * 1e-6:.1f} ms after the tick started, '
-                f'past its start (start_delay {self.delay_ns * 1e-6:g} ms): zero')
+                f'past its start (start_delay {self.settings.delay_ns * 1e-6:g} ms): zero')
 
     def ended(self, u: np.ndarray, start: int) -> bool:
         """Whether the trajectory of ``u`` from ``start`` (ns) is over now:
@@ -244,7 +245,7 @@ class TickMixin:
         now = self.now_s()
         if self.diag_state == self.state and now < self.next_diag:
             return
-        self.diag_state, self.next_diag = self.state, now + self.diag_period
+        self.diag_state, self.next_diag = self.state, now + self.settings.diag_period
         changes, integrity = self.policy.changes, self.policy.integrity
         values = {'state': self.state, 'reason': reason, 'method': self.filter.config.method,
                   'fallbacks': self.filter.fallbacks, 'deadlines': self.filter.deadlines,

@@ -97,7 +97,7 @@ def _closed_loop(node, sc, ticks: int) -> tuple[dict[bool, list[float]], list[fl
         t0 = time.perf_counter()
         node.tick()
         times[on].append(time.perf_counter() - t0)
-        q = q + node.filter.last_command * node.period
+        q = q + node.filter.last_command * node.settings.period
     return times, own
 
 
