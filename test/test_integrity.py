@@ -229,7 +229,7 @@ def test_rclpy_shutdown_ends_with_zero(ros):
         node.destroy_node()
         ctx.try_shutdown()
     assert is_zero(probe.last_cmd()), probe.cmds[-5:]
-    assert node.pub_cmd.stopped
+    assert node.out.cmd.stopped
 
 
 def test_uncaught_error_ends_with_zero(ros):

@@ -65,7 +65,7 @@ class LifecycleFilterNode(FilterBase, LifecycleNode):
     def tick(self) -> None:
         """filter_node's tick; until both inputs have arrived (where filter_node
         publishes nothing) the active managed node commands zero."""
-        if self.pub_cmd is not None and not self.pub_cmd.stopped \
+        if self.out.cmd is not None and not self.out.cmd.stopped \
                 and (self.q_time is None or self.u_time is None):
             self.publish_zero()
         super().tick()
@@ -100,7 +100,7 @@ class LifecycleFilterNode(FilterBase, LifecycleNode):
         self.state = 'waiting'
         self.state_log.reset()
         self.get_logger().warning(f'deactivated: zero velocity published on '
-                                  f'{self.pub_cmd.topic_name}; not commanding until activated')
+                                  f'{self.out.cmd.topic_name}; not commanding until activated')
         return SUCCESS
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:

@@ -39,7 +39,7 @@ from cbf_filter.nodes.inputs import (InputError, cdr_sequence_length, check_plau
                                       command_vector, joint_positions, stamp_ns)
 from cbf_filter.nodes.joint_gate import JointStateGate
 from cbf_filter.nodes.markers import marker_updates
-from cbf_filter.nodes.node_state import Settings
+from cbf_filter.nodes.node_state import Outputs, Settings
 from cbf_filter.nodes.command_msgs import joint_velocities, trajectory_arrays
 from cbf_filter.nodes.filter_params import (FILTER_KEYS, NO_LIMITS_WARNING, PARAMS, RUNTIME,
                                             SPECS, cloud_settings, limit_config, validity)
@@ -83,8 +83,7 @@ class FilterBase(TickMixin):
         """No filter: the state before :meth:`open_filter` and after :meth:`release`."""
         self.robot = self.filter = self.scene = self.gate = None
         self.limits_source = 'none'
-        self.pub_cmd = self.pub_traj = self.pub_status = self.pub_markers = None
-        self.run_record = None
+        self.out = Outputs()
         # The cloud input, what feeds set_cloud, this tick's snapshot and its record.
         self.cloud = self.cloud_feed = self.cloud_snap = self.cloud_used = None
         self.created: list = []  # (destroy, entity) of everything open_filter made
@@ -134,11 +133,11 @@ class FilterBase(TickMixin):
                                    foreign_clock=p['accept_foreign_clock'])
         self.settings.delay_ns = int(round(filt.config.start_delay * 1e9))
         before = self._entities()
-        self.pub_cmd = ZeroOnExit(self, '~/filtered_command', robot.n)  # zero on the way out
-        self.pub_traj = self.create_publisher(JointTrajectory, '~/filtered_trajectory', 10) \
+        self.out.cmd = ZeroOnExit(self, '~/filtered_command', robot.n)  # zero on the way out
+        self.out.traj = self.create_publisher(JointTrajectory, '~/filtered_trajectory', 10) \
             if p['command_out_type'] == 'trajectory' else None
-        self.pub_status = self.create_publisher(Float64MultiArray, '~/status', 10)
-        self.pub_markers = self.create_publisher(MarkerArray, '~/markers', 1)
+        self.out.status = self.create_publisher(Float64MultiArray, '~/status', 10)
+        self.out.markers = self.create_publisher(MarkerArray, '~/markers', 1)
         # Depth 1: a tick that ran late must see the newest state, not a queue.
         self.create_subscription(JointState, 'joint_states', self.on_state, 1)
         self.create_subscription(Float64MultiArray, '~/nominal_command', self.on_command, 1)
@@ -147,14 +146,14 @@ class FilterBase(TickMixin):
         self.create_subscription(MarkerArray, 'obstacles', self.on_obstacles_raw, 10, raw=True)
         cloud_topic = self.open_cloud(robot)
         # What ran (~/run_info) and what each tick decided on (~/tick_input).
-        self.run_record = RunRecord(self, {
+        self.out.record = RunRecord(self, {
             'state': self.resolve_topic_name('joint_states'),
             'nominal': self.resolve_topic_name('~/nominal_command'),
             'obstacles': self.resolve_topic_name('obstacles'),
             **({'cloud': cloud_topic} if cloud_topic else {}),
-            'filtered_command': self.pub_cmd.topic_name, 'status': self.pub_status.topic_name,
-            **({'filtered_trajectory': self.pub_traj.topic_name} if self.pub_traj else {}),
-            'diagnostics': self.pub_diag.topic_name, 'markers': self.pub_markers.topic_name})
+            'filtered_command': self.out.cmd.topic_name, 'status': self.out.status.topic_name,
+            **({'filtered_trajectory': self.out.traj.topic_name} if self.out.traj else {}),
+            'diagnostics': self.pub_diag.topic_name, 'markers': self.out.markers.topic_name})
         self.created = self._new_entities(before)
         self.not_ready = None
 
@@ -237,9 +236,9 @@ class FilterBase(TickMixin):
     def close(self) -> None:
         """On the way out (see process.run) and on release: zero velocity, the
         last command (none without a filter: nothing was ever commanded)."""
-        if self.pub_cmd is not None and not self.pub_cmd.stopped:
+        if self.out.cmd is not None and not self.out.cmd.stopped:
             self.publish_zero()
-            self.pub_cmd.stop()
+            self.out.cmd.stop()
 
     # ------------------------------------------------------------------ inputs
     def _refuse(self, key: str, exc: Exception) -> None:

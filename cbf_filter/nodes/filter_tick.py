@@ -37,7 +37,7 @@ class TickMixin:
         return self.get_clock().now().nanoseconds * 1e-9
 
     def tick(self) -> None:
-        if self.pub_cmd is None or self.pub_cmd.stopped:  # released, or zero was the last
+        if self.out.cmd is None or self.out.cmd.stopped:  # released, or zero was the last
             return
         if self.q_time is None or self.u_time is None:
             return self.publish_diagnostics(None, 'waiting for joint_states and '
@@ -76,12 +76,12 @@ class TickMixin:
             self.state, reason, u = 'late', late, self.held(u_prev)
             if self.ended(u, start):  # the controller refuses it: the last one runs on
                 q_cmd = None
-        if self.pub_traj is None or q_cmd is None:
+        if self.out.traj is None or q_cmd is None:
             q_cmd = None  # no trajectory: a velocity command, not part of the plan
         # What the arm executes until the next tick (the plan the next predicts from).
         self.filter.record_command(u, None if q_cmd is None else now - self.t0)
         self.publish_command(u, q_cmd, start)
-        self.run_record.tick(STATE_CODES[self.state], now - self.t0, *self.tick_inputs, self.q,
+        self.out.record.tick(STATE_CODES[self.state], now - self.t0, *self.tick_inputs, self.q,
                              self.u_nom, u_prev, res, u, cloud=self.cloud_used, q_cmd=q_cmd,
                              v_arm=self.v_arm if res is not None else None)
         if res is not None and math.isfinite(res.h):
@@ -89,7 +89,7 @@ class TickMixin:
         self.last = res
         self.state_log.log(self.state, reason)
         self.overruns.check(now, self.now_s())  # both on the timer's (ROS) clock
-        self.pub_status.publish(float_array(self.status(now, res, u), STATUS_FIELDS))
+        self.out.status.publish(float_array(self.status(now, res, u), STATUS_FIELDS))
         self.publish_diagnostics(res, reason)
 
     def held(self, last: np.ndarray) -> np.ndarray:
@@ -163,7 +163,7 @@ class TickMixin:
         there is known from the plan. Velocity route (a forward controller
         executes on arrival): the publication, at most ``D`` late
         (``command_start``)."""
-        if self.pub_traj is not None:
+        if self.out.traj is not None:
             return stamp_ns + self.settings.delay_ns
         return command_start(stamp_ns, self.get_clock().now().nanoseconds, self.settings.delay_ns)
 
@@ -172,7 +172,7 @@ class TickMixin:
         its own start (the tick ran past ``start_delay``) would be joined
         late, with the previous command's motion in the part it skips; zero
         stops the arm on the previous command's verified path. None: on time."""
-        if self.pub_traj is None or not self.settings.delay_ns:
+        if self.out.traj is None or not self.settings.delay_ns:
             return None
         now_ns = self.get_clock().now().nanoseconds
         if now_ns <= start_ns:
@@ -198,10 +198,10 @@ class TickMixin:
         plan's velocity at ``start`` (``CommandPlan.last_ramp``)."""
         f = self.filter
         expiry = start + int(round(f.velocity_expiry(u) * 1e9))  # full speed until then
-        self.pub_cmd.publish(velocity_command(u, expiry))
-        if self.pub_traj is not None and q is not None and not self.pub_cmd.stopped:
+        self.out.cmd.publish(velocity_command(u, expiry))
+        if self.out.traj is not None and q is not None and not self.out.cmd.stopped:
             ramp = f.plan.last_ramp() if f.plan is not None else None
-            self.pub_traj.publish(trajectory_command(self.robot.joint_names, q, u, start,
+            self.out.traj.publish(trajectory_command(self.robot.joint_names, q, u, start,
                                                      f.validity_profile(u), ramp))
 
     def publish_zero(self) -> None:
@@ -210,19 +210,19 @@ class TickMixin:
         that brings the last command to rest at the acceleration limits
         (at rest at once without limits; none before a joint state arrived).
         The process cannot ramp the array after it is gone: docs/safety.md."""
-        if self.pub_cmd is None or self.pub_cmd.stopped:
+        if self.out.cmd is None or self.out.cmd.stopped:
             return
         now_ns = self.get_clock().now().nanoseconds
-        self.pub_cmd.publish(velocity_command(np.zeros(self.robot.n), now_ns))
+        self.out.cmd.publish(velocity_command(np.zeros(self.robot.n), now_ns))
         f = self.filter
         u, lim = f.last_command, f.limits
         if lim.limited and f.plan is not None and len(f.plan):
             u = f.plan.velocity(now_ns * 1e-9 - self.t0)  # (mid-ramp: from where it is)
         # at rest at the last joint state; braking from where the plan has the arm now
         q = self.command_origin(None, now_ns * 1e-9) if lim.limited else self.q
-        if self.pub_traj is not None and q is not None:
+        if self.out.traj is not None and q is not None:
             tau = lim.braking_time(u) if lim.limited else 0.0
-            self.pub_traj.publish(braking_trajectory(self.robot.joint_names, q, u, now_ns, tau))
+            self.out.traj.publish(braking_trajectory(self.robot.joint_names, q, u, now_ns, tau))
 
     def status(self, now: float, res, u) -> list[float]:
         nan, t = math.nan, (res.times if res is not None else {})
@@ -275,6 +275,6 @@ class TickMixin:
 
     def publish_markers(self) -> None:
         closest = self.last.closest if self.last is not None else None
-        self.pub_markers.publish(scene_markers(
+        self.out.markers.publish(scene_markers(
             self.scene.obstacles, self.now_s() - self.t0, self.scene.frame,
             self.get_clock().now().to_msg(), closest))

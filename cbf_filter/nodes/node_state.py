@@ -7,9 +7,13 @@ filter keeps nothing of the one before.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-__all__ = ['Settings']
+if TYPE_CHECKING:
+    from cbf_filter.nodes.process import ZeroOnExit
+    from cbf_filter.nodes.run_record import RunRecord
+
+__all__ = ['Outputs', 'Settings']
 
 
 @dataclass
@@ -31,3 +35,15 @@ class Settings:
         return cls(p['command_timeout'], 1.0 / p['rate_hz'], 1.0 / p['diagnostics_rate_hz'],
                    p['max_obstacles'], p['max_nominal_factor'], p['max_state_age'],
                    p['clock_tolerance'])
+
+
+@dataclass
+class Outputs:
+    """The publishers of a built filter (None before ``open_filter``) and
+    its recording; ``/diagnostics`` is the node's, it reports without a filter too."""
+
+    cmd: ZeroOnExit | None = None  # ~/filtered_command, zero on the way out
+    traj: Any = None  # ~/filtered_trajectory (command_out_type trajectory only)
+    status: Any = None  # ~/status
+    markers: Any = None  # ~/markers
+    record: RunRecord | None = None  # ~/run_info and ~/tick_input

@@ -67,7 +67,7 @@ def _closed_loop(node, sc, ticks: int) -> tuple[dict[bool, list[float]], list[fl
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    rec = node.run_record
+    rec = node.out.record
     real_tick, own = rec.tick, []
 
     def timed_tick(*a, **k):
