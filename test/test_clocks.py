@@ -137,6 +137,7 @@ def test_refusals_are_counted_per_kind_of_reason():
     from types import SimpleNamespace
 
     from cbf_filter.nodes.filter_node import FilterBase
+    from cbf_filter.nodes.node_state import Inputs
     from cbf_filter.nodes.throttle import Throttle
 
     class Log:
@@ -147,7 +148,7 @@ def test_refusals_are_counted_per_kind_of_reason():
             self.lines.append(text)
 
     log = Log()
-    me = SimpleNamespace(errors={}, warn=Throttle(log, period=3600.0))
+    me = SimpleNamespace(inputs=Inputs(), warn=Throttle(log, period=3600.0))
     for k in range(5):
         FilterBase._refuse(me, 'command', ValueError(f'nominal command value {k} is nan'))
         FilterBase._refuse(me, 'command', ValueError('nominal command has 6 values'))

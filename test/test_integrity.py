@@ -243,7 +243,7 @@ def test_uncaught_error_ends_with_zero(ros):
 
         def tick(self):
             super().tick()
-            if self.u_nom is not None:
+            if self.inputs.u_nom is not None:
                 Failing.ticks += 1
                 if Failing.ticks == 30:
                     raise RuntimeError('injected')

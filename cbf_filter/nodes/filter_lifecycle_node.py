@@ -66,19 +66,19 @@ class LifecycleFilterNode(FilterBase, LifecycleNode):
         """filter_node's tick; until both inputs have arrived (where filter_node
         publishes nothing) the active managed node commands zero."""
         if self.out.cmd is not None and not self.out.cmd.stopped \
-                and (self.q_time is None or self.u_time is None):
+                and (self.inputs.q_time is None or self.inputs.u_time is None):
             self.publish_zero()
         super().tick()
 
     def activation_refusal(self) -> str | None:
         """Why the inputs do not allow filtering now (None: they do)."""
-        if self.errors:
-            key, why = next(iter(self.errors.items()))
+        if self.inputs.errors:
+            key, why = next(iter(self.inputs.errors.items()))
             return f'{key} input refused: {why}'
         topic = self.resolve_topic_name('joint_states')
-        if self.q is None:
+        if self.inputs.q is None:
             return f'no joint state accepted yet on {topic}'
-        age = self.now_s() - self.q_time
+        age = self.now_s() - self.inputs.q_time
         if age > self.settings.timeout:
             return (f'the last joint state on {topic} is {age * 1e3:.0f} ms old '
                     f'(command_timeout {self.settings.timeout * 1e3:g} ms)')

@@ -39,7 +39,7 @@ from cbf_filter.nodes.inputs import (InputError, cdr_sequence_length, check_plau
                                       command_vector, joint_positions, stamp_ns)
 from cbf_filter.nodes.joint_gate import JointStateGate
 from cbf_filter.nodes.markers import marker_updates
-from cbf_filter.nodes.node_state import Outputs, Settings
+from cbf_filter.nodes.node_state import Inputs, Outputs, Settings
 from cbf_filter.nodes.command_msgs import joint_velocities, trajectory_arrays
 from cbf_filter.nodes.filter_params import (FILTER_KEYS, NO_LIMITS_WARNING, PARAMS, RUNTIME,
                                             SPECS, cloud_settings, limit_config, validity)
@@ -81,7 +81,7 @@ class FilterBase(TickMixin):
 
     def reset(self) -> None:
         """No filter: the state before :meth:`open_filter` and after :meth:`release`."""
-        self.robot = self.filter = self.scene = self.gate = None
+        self.robot = self.filter = self.scene = None
         self.limits_source = 'none'
         self.out = Outputs()
         # The cloud input, what feeds set_cloud, this tick's snapshot and its record.
@@ -91,18 +91,8 @@ class FilterBase(TickMixin):
         self.timers_started = False
         self.settings = Settings.from_params(self.p)
         self.t0 = 0.0
-        # Inputs refused for their stamps (held as stale): 'state' / 'command' -> reason.
-        self.stamp_faults: dict[str, str] = {}
-        # Inputs: the newest accepted ones and their arrival [s, ROS clock].
-        self.q = self.u_nom = self.q_time = self.u_time = self.last = None
-        self.v_arm = None  # the joint state's velocities, when it carries valid ones (the
-        # core advances them over the state's age: SafetyFilter.step's v_arm)
-        self.q_repeat = -math.inf  # arrival of the last joint state that did not advance
-        self.q_lag = 0.0
-        self.u_traj = None  # (start ns, times, positions, velocities) of the newest one
-        self.u_next = None  # a nominal trajectory stamped ahead, until its start
-        self.errors: dict[str, str] = {}  # 'command' / 'state' / 'marker <key>' -> reason
-        self.markers: SceneUpdater | None = None
+        self.inputs = Inputs()
+        self.last = None
         # What the ticks did.
         self.overruns = OverrunMonitor(self.settings.period)
         self.state_log = StateLog(self.warn)
@@ -127,8 +117,8 @@ class FilterBase(TickMixin):
         self.robot, self.scene, self.filter = robot, scene, filt
         self.limits_source = limits.source  # (the core keeps the values, not the file)
         self.t0 = self.now_s()  # (reset took the settings from p as updated above)
-        self.markers = SceneUpdater(scene, self.settings.max_obstacles)
-        self.gate = JointStateGate(robot.joint_names, robot.velocity, robot.continuous,
+        self.inputs.markers = SceneUpdater(scene, self.settings.max_obstacles)
+        self.inputs.gate = JointStateGate(robot.joint_names, robot.velocity, robot.continuous,
                                    p['max_jump'], self.settings.timeout,
                                    foreign_clock=p['accept_foreign_clock'])
         self.settings.delay_ns = int(round(filt.config.start_delay * 1e9))
@@ -242,7 +232,7 @@ class FilterBase(TickMixin):
 
     # ------------------------------------------------------------------ inputs
     def _refuse(self, key: str, exc: Exception) -> None:
-        self.errors[key] = str(exc)
+        self.inputs.errors[key] = str(exc)
         self.warn.warn(f'{key}: {reason_kind(str(exc))}',  # a counter per kind of reason
                        f'refused: {exc}; commanding zero velocity until valid input')
 
@@ -250,55 +240,58 @@ class FilterBase(TickMixin):
         """Refuse a message for its stamp: the input stays as it was (its
         newest accepted message ages on), the ticks hold the arm as stale
         with ``why`` until the next message of that input is accepted."""
-        self.stamp_faults[key] = why
+        inp = self.inputs
+        inp.stamp_faults[key] = why
         if key == 'state':  # (the first message too: the ticks then say why, not 'waiting')
-            self.q_time = self.q_time or self.now_s()
+            inp.q_time = inp.q_time or self.now_s()
         else:
-            self.u_time = self.u_time or self.now_s()
+            inp.u_time = inp.u_time or self.now_s()
         self.warn.warn(f'{key}: {reason_kind(why)}',
                        f'refused: {why}; commanding zero velocity until valid input')
 
     def on_state(self, msg: JointState) -> None:
+        inp = self.inputs
         try:
             q, now = joint_positions(msg, self.robot.joint_names), self.now_s()
             stamp, clock_ns = stamp_ns(msg.header.stamp), self.get_clock().now().nanoseconds
-            if stamp and stamp == self.gate.stamp:  # a repeat: no new measurement (frozen?)
-                self.q_repeat = now
+            if stamp and stamp == inp.gate.stamp:  # a repeat: no new measurement (frozen?)
+                inp.q_repeat = now
                 return
-            if stamp and clock_ns and not self.gate.foreign_clock and (why := offset_reason(
+            if stamp and clock_ns and not inp.gate.foreign_clock and (why := offset_reason(
                     'joint_states', (clock_ns - stamp) * 1e-9, self.settings.max_state_age,
                     'max_state_age', self.settings.clock_tolerance)) is not None:
                 return self._stale_stamp('state', why)
-            if not self.gate.check(q, stamp, now):  # stamps, jumps
-                self.q_repeat = now  # same stamp again: no new measurement
+            if not inp.gate.check(q, stamp, now):  # stamps, jumps
+                inp.q_repeat = now  # same stamp again: no new measurement
                 return
-            if self.q is None:
+            if inp.q is None:
                 c = self.filter.config
                 report_contacts(self.get_logger(), self.robot, q, c.moving_fallback
                                 if self.scene.has_moving() else c.fallback)
-            self.q, self.q_time = q, now
-            self.v_arm = joint_velocities(msg, self.robot.joint_names)
+            inp.q, inp.q_time = q, now
+            inp.v_arm = joint_velocities(msg, self.robot.joint_names)
             if self.cloud is not None:  # the self-filter's history (arrival when unstamped)
                 self.cloud.add_joint_state(stamp * 1e-9 if stamp else now, q)
             # Age of the measurement when it arrived, for the state
             # prediction and max_state_age (a state delivered late is stale).
-            self.q_lag = self.gate.lag(stamp, clock_ns)
-            self.errors.pop('state', None)
-            self.stamp_faults.pop('state', None)
+            inp.q_lag = inp.gate.lag(stamp, clock_ns)
+            inp.errors.pop('state', None)
+            inp.stamp_faults.pop('state', None)
         except Exception as exc:  # never crash on input
-            self.q_time = self.q_time or self.now_s()
+            inp.q_time = inp.q_time or self.now_s()
             self._refuse('state', exc)
 
     def on_command(self, msg: Float64MultiArray) -> None:
+        inp = self.inputs
         try:
-            self.u_nom = command_vector(msg, self.robot.n, names=self.robot.joint_names,
-                                        bound=self.settings.max_nominal * self.robot.velocity,
-                                        factor=self.settings.max_nominal)
-            self.u_time, self.u_traj, self.u_next = self.now_s(), None, None
-            self.errors.pop('command', None)
-            self.stamp_faults.pop('command', None)
+            inp.u_nom = command_vector(msg, self.robot.n, names=self.robot.joint_names,
+                                       bound=self.settings.max_nominal * self.robot.velocity,
+                                       factor=self.settings.max_nominal)
+            inp.u_time, inp.u_traj, inp.u_next = self.now_s(), None, None
+            inp.errors.pop('command', None)
+            inp.stamp_faults.pop('command', None)
         except Exception as exc:
-            self.u_time = self.u_time or self.now_s()
+            inp.u_time = inp.u_time or self.now_s()
             self._refuse('command', exc)
 
     def on_trajectory(self, msg: JointTrajectory) -> None:
@@ -308,6 +301,7 @@ class FilterBase(TickMixin):
         ahead waits for its stamp (the previous nominal runs until then), up
         to ``nominal_max_lead``; one whose last point is already past (by more
         than ``clock_tolerance``) is refused, as is one stamped farther ahead."""
+        inp = self.inputs
         try:
             start, times, pos, vel = trajectory_arrays(msg, self.robot.joint_names,
                                                        'nominal trajectory')
@@ -322,27 +316,28 @@ class FilterBase(TickMixin):
                 return self._stale_stamp('command', why)
             traj = (start or now_ns, times, pos, vel)
             if traj[0] > now_ns:  # not yet: the previous nominal (or rest) until its stamp
-                self.u_next = traj
-                self.u_nom = self.u_nom if self.u_nom is not None else np.zeros(self.robot.n)
+                inp.u_next = traj
+                inp.u_nom = inp.u_nom if inp.u_nom is not None else np.zeros(self.robot.n)
             else:
-                self.u_traj, self.u_next = traj, None
-                self.u_nom = self.nominal_at(now_ns)
-            self.u_time = self.now_s()
-            self.errors.pop('command', None)
-            self.stamp_faults.pop('command', None)
+                inp.u_traj, inp.u_next = traj, None
+                inp.u_nom = self.nominal_at(now_ns)
+            inp.u_time = self.now_s()
+            inp.errors.pop('command', None)
+            inp.stamp_faults.pop('command', None)
         except Exception as exc:
-            self.u_time = self.u_time or self.now_s()
+            inp.u_time = inp.u_time or self.now_s()
             self._refuse('command', exc)
 
     def nominal_at(self, stamp_ns: int) -> np.ndarray:
         """The nominal at ``stamp_ns`` (ROS clock): the velocity of the
         trajectory running then (one stamped ahead takes over at its stamp),
         else the last nominal."""
-        if self.u_next is not None and stamp_ns >= self.u_next[0]:
-            self.u_traj, self.u_next = self.u_next, None
-        if self.u_traj is None:
-            return self.u_nom
-        start, times, pos, vel = self.u_traj
+        inp = self.inputs
+        if inp.u_next is not None and stamp_ns >= inp.u_next[0]:
+            inp.u_traj, inp.u_next = inp.u_next, None
+        if inp.u_traj is None:
+            return inp.u_nom
+        start, times, pos, vel = inp.u_traj
         return hermite_sample(times, pos, vel, (stamp_ns - start) * 1e-9)[1]
 
     def on_obstacles_raw(self, data: bytes) -> None:
@@ -363,24 +358,25 @@ class FilterBase(TickMixin):
     def on_obstacles(self, msg: MarkerArray) -> None:
         """One MarkerArray applied by the core's :class:`SceneUpdater` (the
         path the bag replays take too); refused markers kept as errors."""
-        assert self.markers is not None
+        inp = self.inputs
+        assert inp.markers is not None
         try:
-            refused = self.markers.apply(marker_updates(msg.markers, self.scene.frame))
+            refused = inp.markers.apply(marker_updates(msg.markers, self.scene.frame))
         except Exception as exc:
             return self._refuse('obstacles', exc)
-        why = self.markers.obstacles.refused
-        self.errors.pop('obstacles', None)
-        for key in [k for k in self.errors if k.startswith('marker ')]:
-            del self.errors[key]
-        self.errors.update(('marker ' + k, reason) for k, reason in why.items())
+        why = inp.markers.obstacles.refused
+        inp.errors.pop('obstacles', None)
+        for key in [k for k in inp.errors if k.startswith('marker ')]:
+            del inp.errors[key]
+        inp.errors.update(('marker ' + k, reason) for k, reason in why.items())
         if refused:
             more = f' (and {len(refused) - 1} more markers)' if len(refused) > 1 else ''
             self.warn.warn('marker ' + refused[0], f'refused: {why[refused[0]]}{more}; '
                            'commanding zero velocity until valid input')
-        self.scene = self.markers.scene
+        self.scene = inp.markers.scene
         try:
             self.filter.set_scene(self.scene)
-            self.errors.pop('scene', None)
+            inp.errors.pop('scene', None)
         except Exception as exc:
             self._refuse('scene', exc)
 
@@ -401,7 +397,7 @@ class FilterBase(TickMixin):
             return SetParametersResult(successful=False, reason=d.refused)
         if d.config:
             self.filter.update_config(**d.config)
-        self.settings.timeout = self.gate.timeout = d.timeout
+        self.settings.timeout = self.inputs.gate.timeout = d.timeout
         if d.text:
             self.get_logger().warning(f'parameters changed at run time: {d.text} ({d.kind})')
             self.diag_state = None  # publish at once

@@ -39,7 +39,7 @@ class TickMixin:
     def tick(self) -> None:
         if self.out.cmd is None or self.out.cmd.stopped:  # released, or zero was the last
             return
-        if self.q_time is None or self.u_time is None:
+        if self.inputs.q_time is None or self.inputs.u_time is None:
             return self.publish_diagnostics(None, 'waiting for joint_states and '
                                             '~/nominal_command')
         start, stamp_ns = time.perf_counter(), self.get_clock().now().nanoseconds
@@ -49,21 +49,21 @@ class TickMixin:
         reason, res, self.tick_inputs = None, None, (math.nan, math.nan)
         self.cloud_used = None
         u_prev = self.filter.last_command
-        if self.errors:
-            self.state, reason = 'invalid', next(iter(self.errors.values()))
+        if self.inputs.errors:
+            self.state, reason = 'invalid', next(iter(self.inputs.errors.values()))
         elif (why := self.stale_reason(now)) is not None:
             self.state, reason = 'stale', why
         elif (held := self.cloud_hold(now)) is not None:
             self.state, reason = held
         else:
             try:
-                if self.u_traj is not None or self.u_next is not None:
-                    self.u_nom = self.nominal_at(stamp_ns)
+                if self.inputs.u_traj is not None or self.inputs.u_next is not None:
+                    self.inputs.u_nom = self.nominal_at(stamp_ns)
                 self.apply_cloud()
                 self.tick_inputs = (self.state_age(now), self.filter.horizon)
-                res = self.filter.step(self.q, self.u_nom, now - self.t0, *self.tick_inputs,
+                res = self.filter.step(self.inputs.q, self.inputs.u_nom, now - self.t0, *self.tick_inputs,
                                        deadline=start + self.filter.config.budget,
-                                       v_arm=self.v_arm)
+                                       v_arm=self.inputs.v_arm)
                 self.state, reason = res.path, res.reason
             except Exception as exc:  # the control path must not die
                 self.filter.count_fallback()
@@ -81,9 +81,9 @@ class TickMixin:
         # What the arm executes until the next tick (the plan the next predicts from).
         self.filter.record_command(u, None if q_cmd is None else now - self.t0)
         self.publish_command(u, q_cmd, start)
-        self.out.record.tick(STATE_CODES[self.state], now - self.t0, *self.tick_inputs, self.q,
-                             self.u_nom, u_prev, res, u, cloud=self.cloud_used, q_cmd=q_cmd,
-                             v_arm=self.v_arm if res is not None else None)
+        self.out.record.tick(STATE_CODES[self.state], now - self.t0, *self.tick_inputs, self.inputs.q,
+                             self.inputs.u_nom, u_prev, res, u, cloud=self.cloud_used, q_cmd=q_cmd,
+                             v_arm=self.inputs.v_arm if res is not None else None)
         if res is not None and math.isfinite(res.h):
             self.min_h = min(self.min_h, res.h)
         self.last = res
@@ -126,23 +126,23 @@ class TickMixin:
     def state_age(self, now: float) -> float:
         """How old the joint state is at ``now`` by its stamp (s): since its
         arrival plus its delivery delay (``JointStateGate.lag``)."""
-        return now - self.q_time + self.q_lag
+        return now - self.inputs.q_time + self.inputs.q_lag
 
     def stale_reason(self, now: float) -> str | None:
         """Why the inputs are too old at ``now`` (ROS clock), None if fresh: an
         input whose newest message was refused for its stamp first."""
-        s = self.settings
-        if self.stamp_faults:
-            return next(iter(self.stamp_faults.values()))
-        if now - self.u_time <= s.timeout and now - self.q_time <= s.timeout:
+        s, inp = self.settings, self.inputs
+        if inp.stamp_faults:
+            return next(iter(inp.stamp_faults.values()))
+        if now - inp.u_time <= s.timeout and now - inp.q_time <= s.timeout:
             age = self.state_age(now)
             if age <= s.max_state_age:
                 return None
             return (f'joint state is {age * 1e3:.0f} ms old by its stamp (max_state_age '
                     f'{s.max_state_age * 1e3:g} ms)')
-        which, age = max(('nominal command', now - self.u_time),
-                         ('joint state', now - self.q_time), key=lambda x: x[1])
-        if which == 'joint state' and self.q_repeat > self.q_time:
+        which, age = max(('nominal command', now - inp.u_time),
+                         ('joint state', now - inp.q_time), key=lambda x: x[1])
+        if which == 'joint state' and inp.q_repeat > inp.q_time:
             which = 'joint state is frozen (header stamp not advancing): last new one'
         return f'{which} is {age * 1e3:.0f} ms old (command_timeout {s.timeout * 1e3:g} ms)'
 
@@ -152,9 +152,9 @@ class TickMixin:
         measured state (a zero command held where the arm will be)."""
         if res is not None and res.q_used is not None:
             return res.q_used
-        if self.q is None or self.q_time is None:
-            return self.q
-        return self.filter.predict(self.q, now - self.t0, self.state_age(now))
+        if self.inputs.q is None or self.inputs.q_time is None:
+            return self.inputs.q
+        return self.filter.predict(self.inputs.q, now - self.t0, self.state_age(now))
 
     def command_start_ns(self, stamp_ns: int) -> int:
         """When the tick's command starts (ROS clock, ns). Trajectory route:
@@ -219,14 +219,14 @@ class TickMixin:
         if lim.limited and f.plan is not None and len(f.plan):
             u = f.plan.velocity(now_ns * 1e-9 - self.t0)  # (mid-ramp: from where it is)
         # at rest at the last joint state; braking from where the plan has the arm now
-        q = self.command_origin(None, now_ns * 1e-9) if lim.limited else self.q
+        q = self.command_origin(None, now_ns * 1e-9) if lim.limited else self.inputs.q
         if self.out.traj is not None and q is not None:
             tau = lim.braking_time(u) if lim.limited else 0.0
             self.out.traj.publish(braking_trajectory(self.robot.joint_names, q, u, now_ns, tau))
 
     def status(self, now: float, res, u) -> list[float]:
         nan, t = math.nan, (res.times if res is not None else {})
-        corr = float(np.linalg.norm(u - self.u_nom)) if self.u_nom is not None else nan
+        corr = float(np.linalg.norm(u - self.inputs.u_nom)) if self.inputs.u_nom is not None else nan
         vals = (res.h, res.barrier_value, res.min_sample_h, res.samples, res.support,
                 res.risk_bound) if res is not None else (nan,) * 6
         return [STATE_CODES[self.state], now - self.t0, *vals, t.get('total', nan),

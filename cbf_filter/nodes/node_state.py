@@ -6,14 +6,19 @@ filter keeps nothing of the one before.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    import numpy as np
+
+    from cbf_filter.core.obstacles.scene.updates import SceneUpdater
+    from cbf_filter.nodes.joint_gate import JointStateGate
     from cbf_filter.nodes.process import ZeroOnExit
     from cbf_filter.nodes.run_record import RunRecord
 
-__all__ = ['Outputs', 'Settings']
+__all__ = ['Inputs', 'Outputs', 'Settings']
 
 
 @dataclass
@@ -35,6 +40,30 @@ class Settings:
         return cls(p['command_timeout'], 1.0 / p['rate_hz'], 1.0 / p['diagnostics_rate_hz'],
                    p['max_obstacles'], p['max_nominal_factor'], p['max_state_age'],
                    p['clock_tolerance'])
+
+
+@dataclass
+class Inputs:
+    """The newest accepted joint state and nominal, their arrival [s, ROS
+    clock], and why an input is refused. None: nothing accepted yet."""
+
+    gate: JointStateGate | None = None  # the joint states' stamp and jump checks
+    markers: SceneUpdater | None = None  # the live obstacles applied to the scene
+    q: np.ndarray | None = None
+    u_nom: np.ndarray | None = None
+    q_time: float | None = None
+    u_time: float | None = None
+    # The joint state's velocities when it carries valid ones (the core
+    # advances them over the state's age: SafetyFilter.step's v_arm).
+    v_arm: np.ndarray | None = None
+    q_repeat: float = -math.inf  # arrival of the last joint state that did not advance
+    q_lag: float = 0.0  # the state's age when it arrived (JointStateGate.lag)
+    u_traj: tuple | None = None  # (start ns, times, positions, velocities) of the newest one
+    u_next: tuple | None = None  # a nominal trajectory stamped ahead, until its start
+    # Refused for their stamps (held as stale): 'state' / 'command' -> reason.
+    stamp_faults: dict[str, str] = field(default_factory=dict)
+    # Refused outright: 'command' / 'state' / 'obstacles' / 'scene' / 'marker <key>' -> reason.
+    errors: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass
