@@ -89,7 +89,7 @@ class LifecycleFilterNode(FilterBase, LifecycleNode):
         if why is not None:
             self.get_logger().warning(f'activated without valid inputs: {why}; commanding zero '
                                       'until they are')
-        self.overruns.resume()  # the pause is no overrun
+        self.ticks.overruns.resume()  # the pause is no overrun
         self.start_timers()
         self.log_started()
         return SUCCESS
@@ -97,8 +97,8 @@ class LifecycleFilterNode(FilterBase, LifecycleNode):
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.stop_timers()
         self.publish_zero()
-        self.state = 'waiting'
-        self.state_log.reset()
+        self.ticks.state = 'waiting'
+        self.ticks.state_log.reset()
         self.get_logger().warning(f'deactivated: zero velocity published on '
                                   f'{self.out.cmd.topic_name}; not commanding until activated')
         return SUCCESS

@@ -19,8 +19,6 @@ filtering, :meth:`FilterBase.release` destroys what the two created.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
@@ -39,7 +37,7 @@ from cbf_filter.nodes.inputs import (InputError, cdr_sequence_length, check_plau
                                       command_vector, joint_positions, stamp_ns)
 from cbf_filter.nodes.joint_gate import JointStateGate
 from cbf_filter.nodes.markers import marker_updates
-from cbf_filter.nodes.node_state import Inputs, Outputs, Settings
+from cbf_filter.nodes.node_state import Inputs, Outputs, Settings, TickState
 from cbf_filter.nodes.command_msgs import joint_velocities, trajectory_arrays
 from cbf_filter.nodes.filter_params import (FILTER_KEYS, NO_LIMITS_WARNING, PARAMS, RUNTIME,
                                             SPECS, cloud_settings, limit_config, validity)
@@ -90,15 +88,8 @@ class FilterBase(TickMixin):
         self.timer_entities: list = []  # (destroy, entity) of start_timers' timers
         self.timers_started = False
         self.settings = Settings.from_params(self.p)
-        self.t0 = 0.0
         self.inputs = Inputs()
-        self.last = None
-        # What the ticks did.
-        self.overruns = OverrunMonitor(self.settings.period)
-        self.state_log = StateLog(self.warn)
-        self.state, self.diag_state = 'waiting', None
-        self.min_h, self.next_diag = math.inf, 0.0
-        self.tick_inputs = (math.nan, math.nan)
+        self.ticks = TickState(OverrunMonitor(self.settings.period), StateLog(self.warn))
 
     # --------------------------------------------------------------- life cycle
     def open_filter(self, robot, scene) -> None:
@@ -116,7 +107,7 @@ class FilterBase(TickMixin):
         self.reset()
         self.robot, self.scene, self.filter = robot, scene, filt
         self.limits_source = limits.source  # (the core keeps the values, not the file)
-        self.t0 = self.now_s()  # (reset took the settings from p as updated above)
+        self.ticks.t0 = self.now_s()  # (reset took the settings from p as updated above)
         self.inputs.markers = SceneUpdater(scene, self.settings.max_obstacles)
         self.inputs.gate = JointStateGate(robot.joint_names, robot.velocity, robot.continuous,
                                    p['max_jump'], self.settings.timeout,
@@ -390,7 +381,7 @@ class FilterBase(TickMixin):
         """Run-time changes, as :class:`RuntimePolicy` decides (all or none)."""
         changes, reason = dynamic_changes(PARAMS, params)
         d = self.policy.decide(self.filter.config, self.settings.timeout, changes, reason,
-                               self.now_s() - self.t0)
+                               self.now_s() - self.ticks.t0)
         if d.refused:
             self.warn.warn(f'parameters {reason_kind(d.refused)}',
                            f'parameter change refused: {d.refused}')
@@ -400,7 +391,7 @@ class FilterBase(TickMixin):
         self.settings.timeout = self.inputs.gate.timeout = d.timeout
         if d.text:
             self.get_logger().warning(f'parameters changed at run time: {d.text} ({d.kind})')
-            self.diag_state = None  # publish at once
+            self.ticks.diag_state = None  # publish at once
         return SetParametersResult(successful=True)
 
 class FilterNode(FilterBase, Node):

@@ -42,53 +42,53 @@ class TickMixin:
         if self.inputs.q_time is None or self.inputs.u_time is None:
             return self.publish_diagnostics(None, 'waiting for joint_states and '
                                             '~/nominal_command')
+        inp, ticks = self.inputs, self.ticks
         start, stamp_ns = time.perf_counter(), self.get_clock().now().nanoseconds
         now = stamp_ns * 1e-9
-        if self.t0 == 0.0:  # sim time without /clock yet at start: count from here
-            self.t0 = now
-        reason, res, self.tick_inputs = None, None, (math.nan, math.nan)
+        if ticks.t0 == 0.0:  # sim time without /clock yet at start: count from here
+            ticks.t0 = now
+        reason, res, ticks.step_inputs = None, None, (math.nan, math.nan)
         self.cloud_used = None
         u_prev = self.filter.last_command
-        if self.inputs.errors:
-            self.state, reason = 'invalid', next(iter(self.inputs.errors.values()))
+        if inp.errors:
+            ticks.state, reason = 'invalid', next(iter(inp.errors.values()))
         elif (why := self.stale_reason(now)) is not None:
-            self.state, reason = 'stale', why
+            ticks.state, reason = 'stale', why
         elif (held := self.cloud_hold(now)) is not None:
-            self.state, reason = held
+            ticks.state, reason = held
         else:
             try:
-                if self.inputs.u_traj is not None or self.inputs.u_next is not None:
-                    self.inputs.u_nom = self.nominal_at(stamp_ns)
+                if inp.u_traj is not None or inp.u_next is not None:
+                    inp.u_nom = self.nominal_at(stamp_ns)
                 self.apply_cloud()
-                self.tick_inputs = (self.state_age(now), self.filter.horizon)
-                res = self.filter.step(self.inputs.q, self.inputs.u_nom, now - self.t0, *self.tick_inputs,
-                                       deadline=start + self.filter.config.budget,
-                                       v_arm=self.inputs.v_arm)
-                self.state, reason = res.path, res.reason
+                ticks.step_inputs = (self.state_age(now), self.filter.horizon)
+                res = self.filter.step(inp.q, inp.u_nom, now - ticks.t0, *ticks.step_inputs,
+                                       deadline=start + self.filter.config.budget, v_arm=inp.v_arm)
+                ticks.state, reason = res.path, res.reason
             except Exception as exc:  # the control path must not die
                 self.filter.count_fallback()
-                self.state, reason = 'fallback', f'filter error: {type(exc).__name__}: {exc}'
+                ticks.state, reason = 'fallback', f'filter error: {type(exc).__name__}: {exc}'
         u = res.u if res is not None else self.held(u_prev)
         vmax = self.robot.velocity * self.filter.config.velocity_scale
         u = np.clip(u, -vmax, vmax) if np.all(np.isfinite(u)) else self.held(u_prev)
         q_cmd, start = self.command_origin(res, now), self.command_start_ns(stamp_ns)
         if (late := self.late_reason(stamp_ns, start)) is not None:
-            self.state, reason, u = 'late', late, self.held(u_prev)
+            ticks.state, reason, u = 'late', late, self.held(u_prev)
             if self.ended(u, start):  # the controller refuses it: the last one runs on
                 q_cmd = None
         if self.out.traj is None or q_cmd is None:
             q_cmd = None  # no trajectory: a velocity command, not part of the plan
         # What the arm executes until the next tick (the plan the next predicts from).
-        self.filter.record_command(u, None if q_cmd is None else now - self.t0)
+        self.filter.record_command(u, None if q_cmd is None else now - ticks.t0)
         self.publish_command(u, q_cmd, start)
-        self.out.record.tick(STATE_CODES[self.state], now - self.t0, *self.tick_inputs, self.inputs.q,
-                             self.inputs.u_nom, u_prev, res, u, cloud=self.cloud_used, q_cmd=q_cmd,
-                             v_arm=self.inputs.v_arm if res is not None else None)
+        self.out.record.tick(STATE_CODES[ticks.state], now - ticks.t0, *ticks.step_inputs, inp.q,
+                             inp.u_nom, u_prev, res, u, cloud=self.cloud_used, q_cmd=q_cmd,
+                             v_arm=inp.v_arm if res is not None else None)
         if res is not None and math.isfinite(res.h):
-            self.min_h = min(self.min_h, res.h)
-        self.last = res
-        self.state_log.log(self.state, reason)
-        self.overruns.check(now, self.now_s())  # both on the timer's (ROS) clock
+            ticks.min_h = min(ticks.min_h, res.h)
+        ticks.last = res
+        ticks.state_log.log(ticks.state, reason)
+        ticks.overruns.check(now, self.now_s())  # both on the timer's (ROS) clock
         self.out.status.publish(float_array(self.status(now, res, u), STATUS_FIELDS))
         self.publish_diagnostics(res, reason)
 
@@ -119,7 +119,7 @@ class TickMixin:
         snap = self.cloud_snap
         if snap is None:
             return
-        stamp = snap.stamp - self.t0  # on the clock of step's t
+        stamp = snap.stamp - self.ticks.t0  # on the clock of step's t
         self.cloud_feed.apply(self.filter, snap, stamp)
         self.cloud_used = (snap.stamp, stamp, snap.q)
 
@@ -154,7 +154,7 @@ class TickMixin:
             return res.q_used
         if self.inputs.q is None or self.inputs.q_time is None:
             return self.inputs.q
-        return self.filter.predict(self.inputs.q, now - self.t0, self.state_age(now))
+        return self.filter.predict(self.inputs.q, now - self.ticks.t0, self.state_age(now))
 
     def command_start_ns(self, stamp_ns: int) -> int:
         """When the tick's command starts (ROS clock, ns). Trajectory route:
@@ -217,7 +217,7 @@ class TickMixin:
         f = self.filter
         u, lim = f.last_command, f.limits
         if lim.limited and f.plan is not None and len(f.plan):
-            u = f.plan.velocity(now_ns * 1e-9 - self.t0)  # (mid-ramp: from where it is)
+            u = f.plan.velocity(now_ns * 1e-9 - self.ticks.t0)  # (mid-ramp: from where it is)
         # at rest at the last joint state; braking from where the plan has the arm now
         q = self.command_origin(None, now_ns * 1e-9) if lim.limited else self.inputs.q
         if self.out.traj is not None and q is not None:
@@ -229,10 +229,10 @@ class TickMixin:
         corr = float(np.linalg.norm(u - self.inputs.u_nom)) if self.inputs.u_nom is not None else nan
         vals = (res.h, res.barrier_value, res.min_sample_h, res.samples, res.support,
                 res.risk_bound) if res is not None else (nan,) * 6
-        return [STATE_CODES[self.state], now - self.t0, *vals, t.get('total', nan),
+        return [STATE_CODES[self.ticks.state], now - self.ticks.t0, *vals, t.get('total', nan),
                 t.get('sampling', nan), t.get('construction', nan), t.get('qp', nan),
                 self.filter.fallbacks, corr, res.end_h if res is not None else nan,
-                *self.tick_inputs, self.filter.deadlines, self.filter.kept]
+                *self.ticks.step_inputs, self.filter.deadlines, self.filter.kept]
 
     def waiting(self, reason: str, error: bool) -> None:
         """Diagnostics before the robot is known (topic route)."""
@@ -242,17 +242,17 @@ class TickMixin:
             {'state': 'waiting', 'reason': reason}))
 
     def publish_diagnostics(self, res, reason: str) -> None:
-        now = self.now_s()
-        if self.diag_state == self.state and now < self.next_diag:
+        now, ticks = self.now_s(), self.ticks
+        if ticks.diag_state == ticks.state and now < ticks.next_diag:
             return
-        self.diag_state, self.next_diag = self.state, now + self.settings.diag_period
+        ticks.diag_state, ticks.next_diag = ticks.state, now + self.settings.diag_period
         changes, integrity = self.policy.changes, self.policy.integrity
-        values = {'state': self.state, 'reason': reason, 'method': self.filter.config.method,
+        values = {'state': ticks.state, 'reason': reason, 'method': self.filter.config.method,
                   'fallbacks': self.filter.fallbacks, 'deadlines': self.filter.deadlines,
                   'kept': self.filter.kept,
-                  'min_h_m': self.min_h,
-                  'obstacles': len(self.scene), 'overruns': self.overruns.count,
-                  'last_overrun_ms': self.overruns.last_ms,
+                  'min_h_m': ticks.min_h,
+                  'obstacles': len(self.scene), 'overruns': ticks.overruns.count,
+                  'last_overrun_ms': ticks.overruns.last_ms,
                   'runtime_changes': '; '.join(changes[-20:]) or 'none',
                   'runtime_change_count': len(changes)}
         if res is not None:
@@ -261,9 +261,9 @@ class TickMixin:
                           support=res.support, risk_bound=res.risk_bound)
         stamp = self.get_clock().now().to_msg()
         arr = diagnostics(stamp, f'{self.get_fully_qualified_name()}: safety filter',
-                          max(LEVEL[self.state], 1 if integrity else 0),
-                          f'{self.state}: {reason}'
-                          + (f'; {self.overruns.text}' if self.overruns.text else '')
+                          max(LEVEL[ticks.state], 1 if integrity else 0),
+                          f'{ticks.state}: {reason}'
+                          + (f'; {ticks.overruns.text}' if ticks.overruns.text else '')
                           + ''.join(f'; {v}' for v in integrity.values()), values)
         if self.cloud is not None:  # its own entry: state, reason, counts, size, times
             c = self.cloud.values(now)
@@ -274,7 +274,7 @@ class TickMixin:
         self.pub_diag.publish(arr)
 
     def publish_markers(self) -> None:
-        closest = self.last.closest if self.last is not None else None
+        closest = self.ticks.last.closest if self.ticks.last is not None else None
         self.out.markers.publish(scene_markers(
-            self.scene.obstacles, self.now_s() - self.t0, self.scene.frame,
+            self.scene.obstacles, self.now_s() - self.ticks.t0, self.scene.frame,
             self.get_clock().now().to_msg(), closest))

@@ -15,10 +15,11 @@ if TYPE_CHECKING:
 
     from cbf_filter.core.obstacles.scene.updates import SceneUpdater
     from cbf_filter.nodes.joint_gate import JointStateGate
+    from cbf_filter.nodes.policy import OverrunMonitor, StateLog
     from cbf_filter.nodes.process import ZeroOnExit
     from cbf_filter.nodes.run_record import RunRecord
 
-__all__ = ['Inputs', 'Outputs', 'Settings']
+__all__ = ['Inputs', 'Outputs', 'Settings', 'TickState']
 
 
 @dataclass
@@ -76,3 +77,19 @@ class Outputs:
     status: Any = None  # ~/status
     markers: Any = None  # ~/markers
     record: RunRecord | None = None  # ~/run_info and ~/tick_input
+
+
+@dataclass
+class TickState:
+    """What the ticks did: the state each decided on and what diagnostics
+    and markers report of them."""
+
+    overruns: OverrunMonitor
+    state_log: StateLog
+    t0: float = 0.0  # the ROS time [s] the filter counts step's t from
+    state: str = 'waiting'
+    diag_state: str | None = None  # the state diagnostics last published (None: publish)
+    next_diag: float = 0.0  # when they publish again in the same state
+    min_h: float = math.inf  # the least clearance any tick had
+    step_inputs: tuple[float, float] = (math.nan, math.nan)  # (state age, horizon) of the step
+    last: Any = None  # the newest step result (its closest pair for the markers)
