@@ -37,7 +37,7 @@ from cbf_filter.nodes.inputs import (InputError, cdr_sequence_length, check_plau
                                       command_vector, joint_positions, stamp_ns)
 from cbf_filter.nodes.joint_gate import JointStateGate
 from cbf_filter.nodes.markers import marker_updates
-from cbf_filter.nodes.node_state import Inputs, Outputs, Settings, TickState
+from cbf_filter.nodes.node_state import CloudState, Inputs, Outputs, Settings, TickState
 from cbf_filter.nodes.command_msgs import joint_velocities, trajectory_arrays
 from cbf_filter.nodes.filter_params import (FILTER_KEYS, NO_LIMITS_WARNING, PARAMS, RUNTIME,
                                             SPECS, cloud_settings, limit_config, validity)
@@ -61,7 +61,7 @@ class FilterBase(TickMixin):
     def __init__(self, name: str, **node_args) -> None:  # node_args: rclpy Node's
         super().__init__(name, **node_args)
         self.p = p = declare(self, PARAMS)
-        self.cloud_settings = cloud_settings(p)  # None: no cloud_topic
+        self.cloud = CloudState(cloud_settings(p))  # settings None: no cloud_topic
         if p['method'] == 'passthrough' and not p['allow_passthrough']:
             raise StartupError("parameter 'method': passthrough does not filter; it needs "
                                'allow_passthrough:=true')
@@ -82,8 +82,7 @@ class FilterBase(TickMixin):
         self.robot = self.filter = self.scene = None
         self.limits_source = 'none'
         self.out = Outputs()
-        # The cloud input, what feeds set_cloud, this tick's snapshot and its record.
-        self.cloud = self.cloud_feed = self.cloud_snap = self.cloud_used = None
+        self.cloud = CloudState(self.cloud.settings)  # (read once, in __init__)
         self.created: list = []  # (destroy, entity) of everything open_filter made
         self.timer_entities: list = []  # (destroy, entity) of start_timers' timers
         self.timers_started = False
@@ -140,7 +139,8 @@ class FilterBase(TickMixin):
 
     def open_cloud(self, robot) -> str | None:
         """The cloud input when ``cloud_topic`` is set (its resolved name, else None)."""
-        if self.cloud_settings is None:
+        cloud = self.cloud
+        if cloud.settings is None:
             return None
         from cbf_filter.core.distance.cloud_pairs import arm_bodies_for
         from cbf_filter.core.distance.cloud_feed import CloudFeed
@@ -148,9 +148,9 @@ class FilterBase(TickMixin):
         from cbf_filter.nodes.cloud_process import CloudProcess
         topic = self.resolve_topic_name(self.p['cloud_topic'])
         kind = CloudProcess if self.p['cloud_preprocess'] == 'process' else CloudInput
-        self.cloud = kind(self, topic, self.cloud_settings, arm_bodies_for(robot),
-                          self.p['cloud_max_bytes'], self.p['cloud_best_effort'])
-        self.cloud_feed = CloudFeed(self.cloud_settings.max_obstacle_speed)
+        cloud.input = kind(self, topic, cloud.settings, arm_bodies_for(robot),
+                           self.p['cloud_max_bytes'], self.p['cloud_best_effort'])
+        cloud.feed = CloudFeed(cloud.settings.max_obstacle_speed)
         return topic
 
     def start_timers(self) -> None:
@@ -175,8 +175,8 @@ class FilterBase(TickMixin):
         # After stop() the ZeroOnExit's shutdown hook (process.before_shutdown) is a no-op,
         # so destroying its publisher leaves nothing that would publish later.
         self.close()
-        if self.cloud is not None:
-            self.cloud.close()
+        if self.cloud.input is not None:
+            self.cloud.input.close()
         for destroy, entity in self.created:
             destroy(entity)
         self.reset()
@@ -261,8 +261,8 @@ class FilterBase(TickMixin):
                                 if self.scene.has_moving() else c.fallback)
             inp.q, inp.q_time = q, now
             inp.v_arm = joint_velocities(msg, self.robot.joint_names)
-            if self.cloud is not None:  # the self-filter's history (arrival when unstamped)
-                self.cloud.add_joint_state(stamp * 1e-9 if stamp else now, q)
+            if self.cloud.input is not None:  # the self-filter's history (arrival when unstamped)
+                self.cloud.input.add_joint_state(stamp * 1e-9 if stamp else now, q)
             # Age of the measurement when it arrived, for the state
             # prediction and max_state_age (a state delivered late is stale).
             inp.q_lag = inp.gate.lag(stamp, clock_ns)

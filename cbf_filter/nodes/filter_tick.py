@@ -48,7 +48,7 @@ class TickMixin:
         if ticks.t0 == 0.0:  # sim time without /clock yet at start: count from here
             ticks.t0 = now
         reason, res, ticks.step_inputs = None, None, (math.nan, math.nan)
-        self.cloud_used = None
+        self.cloud.used = None
         u_prev = self.filter.last_command
         if inp.errors:
             ticks.state, reason = 'invalid', next(iter(inp.errors.values()))
@@ -82,7 +82,7 @@ class TickMixin:
         self.filter.record_command(u, None if q_cmd is None else now - ticks.t0)
         self.publish_command(u, q_cmd, start)
         self.out.record.tick(STATE_CODES[ticks.state], now - ticks.t0, *ticks.step_inputs, inp.q,
-                             inp.u_nom, u_prev, res, u, cloud=self.cloud_used, q_cmd=q_cmd,
+                             inp.u_nom, u_prev, res, u, cloud=self.cloud.used, q_cmd=q_cmd,
                              v_arm=inp.v_arm if res is not None else None)
         if res is not None and math.isfinite(res.h):
             ticks.min_h = min(ticks.min_h, res.h)
@@ -102,26 +102,26 @@ class TickMixin:
     def cloud_hold(self, now: float) -> tuple[str, str] | None:
         """``(state, reason)`` when the cloud input holds the arm (no cloud
         yet: waiting; older than cloud_timeout: stale; the newest refused:
-        invalid), None when the tick may filter (then ``self.cloud_snap`` is
+        invalid), None when the tick may filter (then ``self.cloud.snap`` is
         the one snapshot it uses; None without a cloud_topic)."""
-        self.cloud_snap = None
-        if self.cloud is None:
+        self.cloud.snap = None
+        if self.cloud.input is None:
             return None
-        state, why, snap = self.cloud.gate(now)
+        state, why, snap = self.cloud.input.gate(now)
         if state != 'fresh':
-            return state, f'cloud on {self.cloud.topic_name}: {why}'
-        self.cloud_snap = snap
+            return state, f'cloud on {self.cloud.input.topic_name}: {why}'
+        self.cloud.snap = snap
         return None
 
     def apply_cloud(self) -> None:
         """Give the filter the tick's cloud (core/distance/cloud_feed.py: the path the
         replay takes too) and note it for the tick record."""
-        snap = self.cloud_snap
+        snap = self.cloud.snap
         if snap is None:
             return
         stamp = snap.stamp - self.ticks.t0  # on the clock of step's t
-        self.cloud_feed.apply(self.filter, snap, stamp)
-        self.cloud_used = (snap.stamp, stamp, snap.q)
+        self.cloud.feed.apply(self.filter, snap, stamp)
+        self.cloud.used = (snap.stamp, stamp, snap.q)
 
     def state_age(self, now: float) -> float:
         """How old the joint state is at ``now`` by its stamp (s): since its
@@ -265,8 +265,8 @@ class TickMixin:
                           f'{ticks.state}: {reason}'
                           + (f'; {ticks.overruns.text}' if ticks.overruns.text else '')
                           + ''.join(f'; {v}' for v in integrity.values()), values)
-        if self.cloud is not None:  # its own entry: state, reason, counts, size, times
-            c = self.cloud.values(now)
+        if self.cloud.input is not None:  # its own entry: state, reason, counts, size, times
+            c = self.cloud.input.values(now)
             arr.status.extend(diagnostics(
                 stamp, f'{self.get_fully_qualified_name()}: cloud',
                 0 if c['cloud_state'] == 'fresh' else LEVEL[c['cloud_state']],

@@ -10,16 +10,18 @@ import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # (the cloud's modules are imported only when there is a cloud_topic)
     import numpy as np
 
+    from cbf_filter.core.distance.cloud_feed import CloudFeed
+    from cbf_filter.core.distance.cloud_monitor import CloudSettings
     from cbf_filter.core.obstacles.scene.updates import SceneUpdater
     from cbf_filter.nodes.joint_gate import JointStateGate
     from cbf_filter.nodes.policy import OverrunMonitor, StateLog
     from cbf_filter.nodes.process import ZeroOnExit
     from cbf_filter.nodes.run_record import RunRecord
 
-__all__ = ['Inputs', 'Outputs', 'Settings', 'TickState']
+__all__ = ['CloudState', 'Inputs', 'Outputs', 'Settings', 'TickState']
 
 
 @dataclass
@@ -93,3 +95,14 @@ class TickState:
     min_h: float = math.inf  # the least clearance any tick had
     step_inputs: tuple[float, float] = (math.nan, math.nan)  # (state age, horizon) of the step
     last: Any = None  # the newest step result (its closest pair for the markers)
+
+
+@dataclass
+class CloudState:
+    """The depth camera's cloud, when ``cloud_topic`` is set (else all None)."""
+
+    settings: CloudSettings | None  # the node's for its life, from its parameters
+    input: Any = None  # CloudInput or CloudProcess: the preprocessed clouds
+    feed: CloudFeed | None = None  # what gives the filter its cloud (set_cloud)
+    snap: Any = None  # the CloudSnapshot the current tick uses
+    used: tuple[float, float, np.ndarray] | None = None  # its record: (stamp, t, q)
