@@ -37,7 +37,8 @@ from cbf_filter.nodes.inputs import (InputError, cdr_sequence_length, check_plau
                                       command_vector, joint_positions, stamp_ns)
 from cbf_filter.nodes.joint_gate import JointStateGate
 from cbf_filter.nodes.markers import marker_updates
-from cbf_filter.nodes.node_state import CloudState, Inputs, Outputs, Settings, TickState
+from cbf_filter.nodes.node_state import (CloudState, Entities, Inputs, Outputs, Settings,
+                                         TickState)
 from cbf_filter.nodes.command_msgs import joint_velocities, trajectory_arrays
 from cbf_filter.nodes.filter_params import (FILTER_KEYS, NO_LIMITS_WARNING, PARAMS, RUNTIME,
                                             SPECS, cloud_settings, limit_config, validity)
@@ -83,9 +84,7 @@ class FilterBase(TickMixin):
         self.limits_source = 'none'
         self.out = Outputs()
         self.cloud = CloudState(self.cloud.settings)  # (read once, in __init__)
-        self.created: list = []  # (destroy, entity) of everything open_filter made
-        self.timer_entities: list = []  # (destroy, entity) of start_timers' timers
-        self.timers_started = False
+        self.entities = Entities()
         self.settings = Settings.from_params(self.p)
         self.inputs = Inputs()
         self.ticks = TickState(OverrunMonitor(self.settings.period), StateLog(self.warn))
@@ -112,7 +111,7 @@ class FilterBase(TickMixin):
                                    p['max_jump'], self.settings.timeout,
                                    foreign_clock=p['accept_foreign_clock'])
         self.settings.delay_ns = int(round(filt.config.start_delay * 1e9))
-        before = self._entities()
+        before = self._entity_ids()
         self.out.cmd = ZeroOnExit(self, '~/filtered_command', robot.n)  # zero on the way out
         self.out.traj = self.create_publisher(JointTrajectory, '~/filtered_trajectory', 10) \
             if p['command_out_type'] == 'trajectory' else None
@@ -134,7 +133,7 @@ class FilterBase(TickMixin):
             'filtered_command': self.out.cmd.topic_name, 'status': self.out.status.topic_name,
             **({'filtered_trajectory': self.out.traj.topic_name} if self.out.traj else {}),
             'diagnostics': self.pub_diag.topic_name, 'markers': self.out.markers.topic_name})
-        self.created = self._new_entities(before)
+        self.entities.opened = self._new_entities(before)
         self.not_ready = None
 
     def open_cloud(self, robot) -> str | None:
@@ -155,34 +154,34 @@ class FilterBase(TickMixin):
 
     def start_timers(self) -> None:
         """Start filtering: the tick and marker timers."""
-        before = self._entities()
+        before = self._entity_ids()
         self.create_timer(self.settings.period, self.tick)
         if self.p['markers_rate_hz'] > 0:
             self.create_timer(1.0 / self.p['markers_rate_hz'], self.publish_markers)
-        self.timer_entities = self._new_entities(before)
-        self.timers_started = True
+        self.entities.timers = self._new_entities(before)
+        self.entities.timers_started = True
 
     def stop_timers(self) -> None:
-        for destroy, entity in self.timer_entities:
+        for destroy, entity in self.entities.timers:
             destroy(entity)
-        self.timer_entities, self.timers_started = [], False
+        self.entities.timers, self.entities.timers_started = [], False
 
     def release(self, why: str) -> None:
         """Zero velocity (once, acknowledged: :class:`ZeroOnExit`), then destroy
         the timers, subscriptions and publishers :meth:`open_filter` made."""
-        if self.timers_started:
+        if self.entities.timers_started:
             self.stop_timers()
         # After stop() the ZeroOnExit's shutdown hook (process.before_shutdown) is a no-op,
         # so destroying its publisher leaves nothing that would publish later.
         self.close()
         if self.cloud.input is not None:
             self.cloud.input.close()
-        for destroy, entity in self.created:
+        for destroy, entity in self.entities.opened:
             destroy(entity)
         self.reset()
         self.not_ready = why
 
-    def _entities(self) -> set[int]:
+    def _entity_ids(self) -> set[int]:
         return {id(e) for e in (*self.publishers, *self.subscriptions, *self.timers)}
 
     def _new_entities(self, before: set[int]) -> list:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Callable
 
 if TYPE_CHECKING:  # (the cloud's modules are imported only when there is a cloud_topic)
     import numpy as np
@@ -21,7 +21,7 @@ if TYPE_CHECKING:  # (the cloud's modules are imported only when there is a clou
     from cbf_filter.nodes.process import ZeroOnExit
     from cbf_filter.nodes.run_record import RunRecord
 
-__all__ = ['CloudState', 'Inputs', 'Outputs', 'Settings', 'TickState']
+__all__ = ['CloudState', 'Entities', 'Inputs', 'Outputs', 'Settings', 'TickState']
 
 
 @dataclass
@@ -106,3 +106,13 @@ class CloudState:
     feed: CloudFeed | None = None  # what gives the filter its cloud (set_cloud)
     snap: Any = None  # the CloudSnapshot the current tick uses
     used: tuple[float, float, np.ndarray] | None = None  # its record: (stamp, t, q)
+
+
+@dataclass
+class Entities:
+    """``(destroy, entity)`` of the ROS entities the filter made, to destroy
+    them again: those of ``open_filter`` and those of ``start_timers``."""
+
+    opened: list[tuple[Callable, Any]] = field(default_factory=list)
+    timers: list[tuple[Callable, Any]] = field(default_factory=list)
+    timers_started: bool = False
