@@ -57,7 +57,9 @@ __all__ = ['PARAMS', 'FilterBase', 'FilterNode', 'main']
 class FilterBase(TickMixin):
     """The filter of a node (mixed in before ``rclpy.node.Node`` or
     ``rclpy.lifecycle.LifecycleNode``). Every attribute is set here; those of
-    a configured filter are None until :meth:`open_filter`."""
+    a configured filter are None until :meth:`open_filter`. What changes
+    together is kept together (:mod:`cbf_filter.nodes.node_state`):
+    ``settings``, ``inputs``, ``out``, ``ticks``, ``cloud``, ``entities``."""
 
     def __init__(self, name: str, **node_args) -> None:  # node_args: rclpy Node's
         super().__init__(name, **node_args)
