@@ -229,7 +229,7 @@ def test_rclpy_shutdown_ends_with_zero(ros):
         node.destroy_node()
         ctx.try_shutdown()
     assert is_zero(probe.last_cmd()), probe.cmds[-5:]
-    assert node.pub_cmd.stopped
+    assert node.out.cmd.stopped
 
 
 def test_uncaught_error_ends_with_zero(ros):
@@ -243,7 +243,7 @@ def test_uncaught_error_ends_with_zero(ros):
 
         def tick(self):
             super().tick()
-            if self.u_nom is not None:
+            if self.inputs.u_nom is not None:
                 Failing.ticks += 1
                 if Failing.ticks == 30:
                     raise RuntimeError('injected')

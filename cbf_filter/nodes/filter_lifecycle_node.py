@@ -65,23 +65,23 @@ class LifecycleFilterNode(FilterBase, LifecycleNode):
     def tick(self) -> None:
         """filter_node's tick; until both inputs have arrived (where filter_node
         publishes nothing) the active managed node commands zero."""
-        if self.pub_cmd is not None and not self.pub_cmd.stopped \
-                and (self.q_time is None or self.u_time is None):
+        if self.out.cmd is not None and not self.out.cmd.stopped \
+                and (self.inputs.q_time is None or self.inputs.u_time is None):
             self.publish_zero()
         super().tick()
 
     def activation_refusal(self) -> str | None:
         """Why the inputs do not allow filtering now (None: they do)."""
-        if self.errors:
-            key, why = next(iter(self.errors.items()))
+        if self.inputs.errors:
+            key, why = next(iter(self.inputs.errors.items()))
             return f'{key} input refused: {why}'
         topic = self.resolve_topic_name('joint_states')
-        if self.q is None:
+        if self.inputs.q is None:
             return f'no joint state accepted yet on {topic}'
-        age = self.now_s() - self.q_time
-        if age > self.timeout:
+        age = self.now_s() - self.inputs.q_time
+        if age > self.settings.timeout:
             return (f'the last joint state on {topic} is {age * 1e3:.0f} ms old '
-                    f'(command_timeout {self.timeout * 1e3:g} ms)')
+                    f'(command_timeout {self.settings.timeout * 1e3:g} ms)')
         return None
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -89,7 +89,7 @@ class LifecycleFilterNode(FilterBase, LifecycleNode):
         if why is not None:
             self.get_logger().warning(f'activated without valid inputs: {why}; commanding zero '
                                       'until they are')
-        self.overruns.resume()  # the pause is no overrun
+        self.ticks.overruns.resume()  # the pause is no overrun
         self.start_timers()
         self.log_started()
         return SUCCESS
@@ -97,10 +97,10 @@ class LifecycleFilterNode(FilterBase, LifecycleNode):
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.stop_timers()
         self.publish_zero()
-        self.state = 'waiting'
-        self.state_log.reset()
+        self.ticks.state = 'waiting'
+        self.ticks.state_log.reset()
         self.get_logger().warning(f'deactivated: zero velocity published on '
-                                  f'{self.pub_cmd.topic_name}; not commanding until activated')
+                                  f'{self.out.cmd.topic_name}; not commanding until activated')
         return SUCCESS
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:

@@ -19,8 +19,6 @@ filtering, :meth:`FilterBase.release` destroys what the two created.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
@@ -39,6 +37,8 @@ from cbf_filter.nodes.inputs import (InputError, cdr_sequence_length, check_plau
                                       command_vector, joint_positions, stamp_ns)
 from cbf_filter.nodes.joint_gate import JointStateGate
 from cbf_filter.nodes.markers import marker_updates
+from cbf_filter.nodes.node_state import (CloudState, Entities, Inputs, Outputs, Settings,
+                                         TickState)
 from cbf_filter.nodes.command_msgs import joint_velocities, trajectory_arrays
 from cbf_filter.nodes.filter_params import (FILTER_KEYS, NO_LIMITS_WARNING, PARAMS, RUNTIME,
                                             SPECS, cloud_settings, limit_config, validity)
@@ -57,12 +57,14 @@ __all__ = ['PARAMS', 'FilterBase', 'FilterNode', 'main']
 class FilterBase(TickMixin):
     """The filter of a node (mixed in before ``rclpy.node.Node`` or
     ``rclpy.lifecycle.LifecycleNode``). Every attribute is set here; those of
-    a configured filter are None until :meth:`open_filter`."""
+    a configured filter are None until :meth:`open_filter`. What changes
+    together is kept together (:mod:`cbf_filter.nodes.node_state`):
+    ``settings``, ``inputs``, ``out``, ``ticks``, ``cloud``, ``entities``."""
 
     def __init__(self, name: str, **node_args) -> None:  # node_args: rclpy Node's
         super().__init__(name, **node_args)
         self.p = p = declare(self, PARAMS)
-        self.cloud_settings = cloud_settings(p)  # None: no cloud_topic
+        self.cloud = CloudState(cloud_settings(p))  # settings None: no cloud_topic
         if p['method'] == 'passthrough' and not p['allow_passthrough']:
             raise StartupError("parameter 'method': passthrough does not filter; it needs "
                                'allow_passthrough:=true')
@@ -80,40 +82,14 @@ class FilterBase(TickMixin):
 
     def reset(self) -> None:
         """No filter: the state before :meth:`open_filter` and after :meth:`release`."""
-        self.robot = self.filter = self.scene = self.gate = None
+        self.robot = self.filter = self.scene = None
         self.limits_source = 'none'
-        self.delay_ns = 0
-        self.pub_cmd = self.pub_traj = self.pub_status = self.pub_markers = None
-        self.run_record = None
-        # The cloud input, what feeds set_cloud, this tick's snapshot and its record.
-        self.cloud = self.cloud_feed = self.cloud_snap = self.cloud_used = None
-        self.created: list = []  # (destroy, entity) of everything open_filter made
-        self.timer_entities: list = []  # (destroy, entity) of start_timers' timers
-        self.timers_started = False
-        self.timeout, self.t0 = self.p['command_timeout'], 0.0
-        self.period = 1.0 / self.p['rate_hz']
-        self.diag_period = 1.0 / self.p['diagnostics_rate_hz']
-        self.max_obstacles, self.max_nominal = self.p['max_obstacles'], self.p['max_nominal_factor']
-        self.max_state_age = self.p['max_state_age']
-        self.clock_tolerance = self.p['clock_tolerance']
-        # Inputs refused for their stamps (held as stale): 'state' / 'command' -> reason.
-        self.stamp_faults: dict[str, str] = {}
-        # Inputs: the newest accepted ones and their arrival [s, ROS clock].
-        self.q = self.u_nom = self.q_time = self.u_time = self.last = None
-        self.v_arm = None  # the joint state's velocities, when it carries valid ones (the
-        # core advances them over the state's age: SafetyFilter.step's v_arm)
-        self.q_repeat = -math.inf  # arrival of the last joint state that did not advance
-        self.q_lag = 0.0
-        self.u_traj = None  # (start ns, times, positions, velocities) of the newest one
-        self.u_next = None  # a nominal trajectory stamped ahead, until its start
-        self.errors: dict[str, str] = {}  # 'command' / 'state' / 'marker <key>' -> reason
-        self.markers: SceneUpdater | None = None
-        # What the ticks did.
-        self.overruns = OverrunMonitor(self.period)
-        self.state_log = StateLog(self.warn)
-        self.state, self.diag_state = 'waiting', None
-        self.min_h, self.next_diag = math.inf, 0.0
-        self.tick_inputs = (math.nan, math.nan)
+        self.out = Outputs()
+        self.cloud = CloudState(self.cloud.settings)  # (read once, in __init__)
+        self.entities = Entities()
+        self.settings = Settings.from_params(self.p)
+        self.inputs = Inputs()
+        self.ticks = TickState(OverrunMonitor(self.settings.period), StateLog(self.warn))
 
     # --------------------------------------------------------------- life cycle
     def open_filter(self, robot, scene) -> None:
@@ -131,18 +107,18 @@ class FilterBase(TickMixin):
         self.reset()
         self.robot, self.scene, self.filter = robot, scene, filt
         self.limits_source = limits.source  # (the core keeps the values, not the file)
-        self.timeout, self.t0 = p['command_timeout'], self.now_s()
-        self.markers = SceneUpdater(scene, self.max_obstacles)
-        self.gate = JointStateGate(robot.joint_names, robot.velocity, robot.continuous,
-                                   p['max_jump'], self.timeout,
+        self.ticks.t0 = self.now_s()  # (reset took the settings from p as updated above)
+        self.inputs.markers = SceneUpdater(scene, self.settings.max_obstacles)
+        self.inputs.gate = JointStateGate(robot.joint_names, robot.velocity, robot.continuous,
+                                   p['max_jump'], self.settings.timeout,
                                    foreign_clock=p['accept_foreign_clock'])
-        self.delay_ns = int(round(filt.config.start_delay * 1e9))  # a command starts by then
-        before = self._entities()
-        self.pub_cmd = ZeroOnExit(self, '~/filtered_command', robot.n)  # zero on the way out
-        self.pub_traj = self.create_publisher(JointTrajectory, '~/filtered_trajectory', 10) \
+        self.settings.delay_ns = int(round(filt.config.start_delay * 1e9))
+        before = self._entity_ids()
+        self.out.cmd = ZeroOnExit(self, '~/filtered_command', robot.n)  # zero on the way out
+        self.out.traj = self.create_publisher(JointTrajectory, '~/filtered_trajectory', 10) \
             if p['command_out_type'] == 'trajectory' else None
-        self.pub_status = self.create_publisher(Float64MultiArray, '~/status', 10)
-        self.pub_markers = self.create_publisher(MarkerArray, '~/markers', 1)
+        self.out.status = self.create_publisher(Float64MultiArray, '~/status', 10)
+        self.out.markers = self.create_publisher(MarkerArray, '~/markers', 1)
         # Depth 1: a tick that ran late must see the newest state, not a queue.
         self.create_subscription(JointState, 'joint_states', self.on_state, 1)
         self.create_subscription(Float64MultiArray, '~/nominal_command', self.on_command, 1)
@@ -151,20 +127,21 @@ class FilterBase(TickMixin):
         self.create_subscription(MarkerArray, 'obstacles', self.on_obstacles_raw, 10, raw=True)
         cloud_topic = self.open_cloud(robot)
         # What ran (~/run_info) and what each tick decided on (~/tick_input).
-        self.run_record = RunRecord(self, {
+        self.out.record = RunRecord(self, {
             'state': self.resolve_topic_name('joint_states'),
             'nominal': self.resolve_topic_name('~/nominal_command'),
             'obstacles': self.resolve_topic_name('obstacles'),
             **({'cloud': cloud_topic} if cloud_topic else {}),
-            'filtered_command': self.pub_cmd.topic_name, 'status': self.pub_status.topic_name,
-            **({'filtered_trajectory': self.pub_traj.topic_name} if self.pub_traj else {}),
-            'diagnostics': self.pub_diag.topic_name, 'markers': self.pub_markers.topic_name})
-        self.created = self._new_entities(before)
+            'filtered_command': self.out.cmd.topic_name, 'status': self.out.status.topic_name,
+            **({'filtered_trajectory': self.out.traj.topic_name} if self.out.traj else {}),
+            'diagnostics': self.pub_diag.topic_name, 'markers': self.out.markers.topic_name})
+        self.entities.opened = self._new_entities(before)
         self.not_ready = None
 
     def open_cloud(self, robot) -> str | None:
         """The cloud input when ``cloud_topic`` is set (its resolved name, else None)."""
-        if self.cloud_settings is None:
+        cloud = self.cloud
+        if cloud.settings is None:
             return None
         from cbf_filter.core.distance.cloud_pairs import arm_bodies_for
         from cbf_filter.core.distance.cloud_feed import CloudFeed
@@ -172,41 +149,41 @@ class FilterBase(TickMixin):
         from cbf_filter.nodes.cloud_process import CloudProcess
         topic = self.resolve_topic_name(self.p['cloud_topic'])
         kind = CloudProcess if self.p['cloud_preprocess'] == 'process' else CloudInput
-        self.cloud = kind(self, topic, self.cloud_settings, arm_bodies_for(robot),
-                          self.p['cloud_max_bytes'], self.p['cloud_best_effort'])
-        self.cloud_feed = CloudFeed(self.cloud_settings.max_obstacle_speed)
+        cloud.input = kind(self, topic, cloud.settings, arm_bodies_for(robot),
+                           self.p['cloud_max_bytes'], self.p['cloud_best_effort'])
+        cloud.feed = CloudFeed(cloud.settings.max_obstacle_speed)
         return topic
 
     def start_timers(self) -> None:
         """Start filtering: the tick and marker timers."""
-        before = self._entities()
-        self.create_timer(self.period, self.tick)
+        before = self._entity_ids()
+        self.create_timer(self.settings.period, self.tick)
         if self.p['markers_rate_hz'] > 0:
             self.create_timer(1.0 / self.p['markers_rate_hz'], self.publish_markers)
-        self.timer_entities = self._new_entities(before)
-        self.timers_started = True
+        self.entities.timers = self._new_entities(before)
+        self.entities.timers_started = True
 
     def stop_timers(self) -> None:
-        for destroy, entity in self.timer_entities:
+        for destroy, entity in self.entities.timers:
             destroy(entity)
-        self.timer_entities, self.timers_started = [], False
+        self.entities.timers, self.entities.timers_started = [], False
 
     def release(self, why: str) -> None:
         """Zero velocity (once, acknowledged: :class:`ZeroOnExit`), then destroy
         the timers, subscriptions and publishers :meth:`open_filter` made."""
-        if self.timers_started:
+        if self.entities.timers_started:
             self.stop_timers()
         # After stop() the ZeroOnExit's shutdown hook (process.before_shutdown) is a no-op,
         # so destroying its publisher leaves nothing that would publish later.
         self.close()
-        if self.cloud is not None:
-            self.cloud.close()
-        for destroy, entity in self.created:
+        if self.cloud.input is not None:
+            self.cloud.input.close()
+        for destroy, entity in self.entities.opened:
             destroy(entity)
         self.reset()
         self.not_ready = why
 
-    def _entities(self) -> set[int]:
+    def _entity_ids(self) -> set[int]:
         return {id(e) for e in (*self.publishers, *self.subscriptions, *self.timers)}
 
     def _new_entities(self, before: set[int]) -> list:
@@ -241,13 +218,13 @@ class FilterBase(TickMixin):
     def close(self) -> None:
         """On the way out (see process.run) and on release: zero velocity, the
         last command (none without a filter: nothing was ever commanded)."""
-        if self.pub_cmd is not None and not self.pub_cmd.stopped:
+        if self.out.cmd is not None and not self.out.cmd.stopped:
             self.publish_zero()
-            self.pub_cmd.stop()
+            self.out.cmd.stop()
 
     # ------------------------------------------------------------------ inputs
     def _refuse(self, key: str, exc: Exception) -> None:
-        self.errors[key] = str(exc)
+        self.inputs.errors[key] = str(exc)
         self.warn.warn(f'{key}: {reason_kind(str(exc))}',  # a counter per kind of reason
                        f'refused: {exc}; commanding zero velocity until valid input')
 
@@ -255,55 +232,58 @@ class FilterBase(TickMixin):
         """Refuse a message for its stamp: the input stays as it was (its
         newest accepted message ages on), the ticks hold the arm as stale
         with ``why`` until the next message of that input is accepted."""
-        self.stamp_faults[key] = why
+        inp = self.inputs
+        inp.stamp_faults[key] = why
         if key == 'state':  # (the first message too: the ticks then say why, not 'waiting')
-            self.q_time = self.q_time or self.now_s()
+            inp.q_time = inp.q_time or self.now_s()
         else:
-            self.u_time = self.u_time or self.now_s()
+            inp.u_time = inp.u_time or self.now_s()
         self.warn.warn(f'{key}: {reason_kind(why)}',
                        f'refused: {why}; commanding zero velocity until valid input')
 
     def on_state(self, msg: JointState) -> None:
+        inp = self.inputs
         try:
             q, now = joint_positions(msg, self.robot.joint_names), self.now_s()
             stamp, clock_ns = stamp_ns(msg.header.stamp), self.get_clock().now().nanoseconds
-            if stamp and stamp == self.gate.stamp:  # a repeat: no new measurement (frozen?)
-                self.q_repeat = now
+            if stamp and stamp == inp.gate.stamp:  # a repeat: no new measurement (frozen?)
+                inp.q_repeat = now
                 return
-            if stamp and clock_ns and not self.gate.foreign_clock and (why := offset_reason(
-                    'joint_states', (clock_ns - stamp) * 1e-9, self.max_state_age,
-                    'max_state_age', self.clock_tolerance)) is not None:
+            if stamp and clock_ns and not inp.gate.foreign_clock and (why := offset_reason(
+                    'joint_states', (clock_ns - stamp) * 1e-9, self.settings.max_state_age,
+                    'max_state_age', self.settings.clock_tolerance)) is not None:
                 return self._stale_stamp('state', why)
-            if not self.gate.check(q, stamp, now):  # stamps, jumps
-                self.q_repeat = now  # same stamp again: no new measurement
+            if not inp.gate.check(q, stamp, now):  # stamps, jumps
+                inp.q_repeat = now  # same stamp again: no new measurement
                 return
-            if self.q is None:
+            if inp.q is None:
                 c = self.filter.config
                 report_contacts(self.get_logger(), self.robot, q, c.moving_fallback
                                 if self.scene.has_moving() else c.fallback)
-            self.q, self.q_time = q, now
-            self.v_arm = joint_velocities(msg, self.robot.joint_names)
-            if self.cloud is not None:  # the self-filter's history (arrival when unstamped)
-                self.cloud.add_joint_state(stamp * 1e-9 if stamp else now, q)
+            inp.q, inp.q_time = q, now
+            inp.v_arm = joint_velocities(msg, self.robot.joint_names)
+            if self.cloud.input is not None:  # the self-filter's history (arrival when unstamped)
+                self.cloud.input.add_joint_state(stamp * 1e-9 if stamp else now, q)
             # Age of the measurement when it arrived, for the state
             # prediction and max_state_age (a state delivered late is stale).
-            self.q_lag = self.gate.lag(stamp, clock_ns)
-            self.errors.pop('state', None)
-            self.stamp_faults.pop('state', None)
+            inp.q_lag = inp.gate.lag(stamp, clock_ns)
+            inp.errors.pop('state', None)
+            inp.stamp_faults.pop('state', None)
         except Exception as exc:  # never crash on input
-            self.q_time = self.q_time or self.now_s()
+            inp.q_time = inp.q_time or self.now_s()
             self._refuse('state', exc)
 
     def on_command(self, msg: Float64MultiArray) -> None:
+        inp = self.inputs
         try:
-            self.u_nom = command_vector(msg, self.robot.n, names=self.robot.joint_names,
-                                        bound=self.max_nominal * self.robot.velocity,
-                                        factor=self.max_nominal)
-            self.u_time, self.u_traj, self.u_next = self.now_s(), None, None
-            self.errors.pop('command', None)
-            self.stamp_faults.pop('command', None)
+            inp.u_nom = command_vector(msg, self.robot.n, names=self.robot.joint_names,
+                                       bound=self.settings.max_nominal * self.robot.velocity,
+                                       factor=self.settings.max_nominal)
+            inp.u_time, inp.u_traj, inp.u_next = self.now_s(), None, None
+            inp.errors.pop('command', None)
+            inp.stamp_faults.pop('command', None)
         except Exception as exc:
-            self.u_time = self.u_time or self.now_s()
+            inp.u_time = inp.u_time or self.now_s()
             self._refuse('command', exc)
 
     def on_trajectory(self, msg: JointTrajectory) -> None:
@@ -313,51 +293,53 @@ class FilterBase(TickMixin):
         ahead waits for its stamp (the previous nominal runs until then), up
         to ``nominal_max_lead``; one whose last point is already past (by more
         than ``clock_tolerance``) is refused, as is one stamped farther ahead."""
+        inp = self.inputs
         try:
             start, times, pos, vel = trajectory_arrays(msg, self.robot.joint_names,
                                                        'nominal trajectory')
             for row in vel:
-                check_plausible(row, self.max_nominal * self.robot.velocity,
-                                self.robot.joint_names, self.max_nominal,
+                check_plausible(row, self.settings.max_nominal * self.robot.velocity,
+                                self.robot.joint_names, self.settings.max_nominal,
                                 'nominal trajectory')
             now_ns = self.get_clock().now().nanoseconds
             if start and now_ns and (why := trajectory_reason(
                     'nominal trajectory', (now_ns - start) * 1e-9, float(times[-1]),
-                    self.clock_tolerance, self.p['nominal_max_lead'])) is not None:
+                    self.settings.clock_tolerance, self.p['nominal_max_lead'])) is not None:
                 return self._stale_stamp('command', why)
             traj = (start or now_ns, times, pos, vel)
             if traj[0] > now_ns:  # not yet: the previous nominal (or rest) until its stamp
-                self.u_next = traj
-                self.u_nom = self.u_nom if self.u_nom is not None else np.zeros(self.robot.n)
+                inp.u_next = traj
+                inp.u_nom = inp.u_nom if inp.u_nom is not None else np.zeros(self.robot.n)
             else:
-                self.u_traj, self.u_next = traj, None
-                self.u_nom = self.nominal_at(now_ns)
-            self.u_time = self.now_s()
-            self.errors.pop('command', None)
-            self.stamp_faults.pop('command', None)
+                inp.u_traj, inp.u_next = traj, None
+                inp.u_nom = self.nominal_at(now_ns)
+            inp.u_time = self.now_s()
+            inp.errors.pop('command', None)
+            inp.stamp_faults.pop('command', None)
         except Exception as exc:
-            self.u_time = self.u_time or self.now_s()
+            inp.u_time = inp.u_time or self.now_s()
             self._refuse('command', exc)
 
     def nominal_at(self, stamp_ns: int) -> np.ndarray:
         """The nominal at ``stamp_ns`` (ROS clock): the velocity of the
         trajectory running then (one stamped ahead takes over at its stamp),
         else the last nominal."""
-        if self.u_next is not None and stamp_ns >= self.u_next[0]:
-            self.u_traj, self.u_next = self.u_next, None
-        if self.u_traj is None:
-            return self.u_nom
-        start, times, pos, vel = self.u_traj
+        inp = self.inputs
+        if inp.u_next is not None and stamp_ns >= inp.u_next[0]:
+            inp.u_traj, inp.u_next = inp.u_next, None
+        if inp.u_traj is None:
+            return inp.u_nom
+        start, times, pos, vel = inp.u_traj
         return hermite_sample(times, pos, vel, (stamp_ns - start) * 1e-9)[1]
 
     def on_obstacles_raw(self, data: bytes) -> None:
         """Count the markers before paying for deserialization (~0.1 ms each):
         :func:`too_many_markers` refuses the array unread."""
         n = cdr_sequence_length(data)
-        if too_many_markers(n, self.max_obstacles):
+        if too_many_markers(n, self.settings.max_obstacles):
             return self._refuse('obstacles', InputError(
                 f'obstacles: a MarkerArray of {n} markers is more than 2 x max_obstacles '
-                f'{self.max_obstacles} + 1; refused as a whole, unread (the obstacles stay '
+                f'{self.settings.max_obstacles} + 1; refused as a whole, unread (the obstacles stay '
                 'as they were)'))
         try:
             msg = deserialize_message(data, MarkerArray)
@@ -368,24 +350,25 @@ class FilterBase(TickMixin):
     def on_obstacles(self, msg: MarkerArray) -> None:
         """One MarkerArray applied by the core's :class:`SceneUpdater` (the
         path the bag replays take too); refused markers kept as errors."""
-        assert self.markers is not None
+        inp = self.inputs
+        assert inp.markers is not None
         try:
-            refused = self.markers.apply(marker_updates(msg.markers, self.scene.frame))
+            refused = inp.markers.apply(marker_updates(msg.markers, self.scene.frame))
         except Exception as exc:
             return self._refuse('obstacles', exc)
-        why = self.markers.obstacles.refused
-        self.errors.pop('obstacles', None)
-        for key in [k for k in self.errors if k.startswith('marker ')]:
-            del self.errors[key]
-        self.errors.update(('marker ' + k, reason) for k, reason in why.items())
+        why = inp.markers.obstacles.refused
+        inp.errors.pop('obstacles', None)
+        for key in [k for k in inp.errors if k.startswith('marker ')]:
+            del inp.errors[key]
+        inp.errors.update(('marker ' + k, reason) for k, reason in why.items())
         if refused:
             more = f' (and {len(refused) - 1} more markers)' if len(refused) > 1 else ''
             self.warn.warn('marker ' + refused[0], f'refused: {why[refused[0]]}{more}; '
                            'commanding zero velocity until valid input')
-        self.scene = self.markers.scene
+        self.scene = inp.markers.scene
         try:
             self.filter.set_scene(self.scene)
-            self.errors.pop('scene', None)
+            inp.errors.pop('scene', None)
         except Exception as exc:
             self._refuse('scene', exc)
 
@@ -398,18 +381,18 @@ class FilterBase(TickMixin):
     def on_set(self, params) -> SetParametersResult:
         """Run-time changes, as :class:`RuntimePolicy` decides (all or none)."""
         changes, reason = dynamic_changes(PARAMS, params)
-        d = self.policy.decide(self.filter.config, self.timeout, changes, reason,
-                               self.now_s() - self.t0)
+        d = self.policy.decide(self.filter.config, self.settings.timeout, changes, reason,
+                               self.now_s() - self.ticks.t0)
         if d.refused:
             self.warn.warn(f'parameters {reason_kind(d.refused)}',
                            f'parameter change refused: {d.refused}')
             return SetParametersResult(successful=False, reason=d.refused)
         if d.config:
             self.filter.update_config(**d.config)
-        self.timeout = self.gate.timeout = d.timeout
+        self.settings.timeout = self.inputs.gate.timeout = d.timeout
         if d.text:
             self.get_logger().warning(f'parameters changed at run time: {d.text} ({d.kind})')
-            self.diag_state = None  # publish at once
+            self.ticks.diag_state = None  # publish at once
         return SetParametersResult(successful=True)
 
 class FilterNode(FilterBase, Node):
@@ -418,7 +401,7 @@ class FilterNode(FilterBase, Node):
     def __init__(self, **node_args) -> None:  # node_args: rclpy Node's (context, namespace, ...)
         super().__init__('filter_node', **node_args)
         self.initial_scene = load_scene_param(self.p['scene_file'])
-        start_robot(self, self.p, self._start, self.waiting, self.diag_period)
+        start_robot(self, self.p, self._start, self.waiting, self.settings.diag_period)
 
     def _start(self, robot) -> None:
         self.open_filter(robot, self.initial_scene)
