@@ -62,8 +62,23 @@ def test_write_replaces_the_block_and_stamps_where_the_figures_come_from(files, 
     assert body.startswith("| robot | scene |") and "| Gen3 | `window` | 19/20 / 20/20 |" in body
     stamp = body.strip().splitlines()[-1]
     assert stamp.startswith("`cbf-filter bench-table ")
-    assert "`window.json` at `abc1234`, 2026-01-02 03:04 UTC, Test CPU, 2 cores" in stamp
-    assert "`robots.json` at commit, date and machine not recorded" in stamp
+    # files of one commit and machine together; "--write" not in the command to rerun
+    assert ("`window.json`, `window_replan.json` at `abc1234`, 2026-01-02 03:04 UTC, Test CPU, "
+            "2 cores, load average 0.3") in stamp
+    assert "`robots.json`: commit, date and machine not recorded" in stamp
+    assert "--write" not in stamp
+
+
+def test_sources_give_the_span_of_dates_and_loads():
+    a = {"commit": "abc1234", "machine": "CPU, 2 cores", "date": "2026-01-02 03:04 UTC",
+         "load": 0.3}
+    b = dict(a, date="2026-01-02 04:00 UTC", load=2.5)
+    runs = [(table.Path("x.json"), {"measured": a}), (table.Path("y.json"), {"measured": b}),
+            (table.Path("z.json"), {"measured": dict(a, commit="def5678")})]
+    assert table.sources(runs) == (
+        "`x.json`, `y.json` at `abc1234`, 2026-01-02 03:04 UTC–2026-01-02 04:00 UTC, CPU, "
+        "2 cores, load average 0.3–2.5; `z.json` at `def5678`, 2026-01-02 03:04 UTC, CPU, "
+        "2 cores, load average 0.3")
 
 
 def test_a_file_that_is_not_a_bench_json_is_refused(tmp_path, capsys):

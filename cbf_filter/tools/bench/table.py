@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
 import sys
 from pathlib import Path
 
@@ -140,14 +139,28 @@ def detail(runs: list[dict]) -> tuple[list[list[str]], str]:
 
 
 def sources(runs: list[tuple[Path, dict]]) -> str:
-    """Where the figures come from: each file's commit, date and machine."""
-    by_file: dict[str, set[str]] = {}
+    """Where the figures come from: per commit and machine, the files, the
+    span of their dates and of the machine's load average."""
+    groups: dict[tuple[str, str], dict] = {}
     for path, run in runs:
         m = run.get("measured")
-        where = (f"`{m['commit']}`, {m['date']}, {m['machine']}, load average {m['load']}"
-                 if m else "commit, date and machine not recorded")
-        by_file.setdefault(path.name, set()).add(where)
-    return "; ".join(f"`{name}` at {' and '.join(sorted(w))}" for name, w in by_file.items())
+        key = (m["commit"], m["machine"]) if m else ("", "")
+        g = groups.setdefault(key, {"files": [], "dates": [], "loads": []})
+        if path.name not in g["files"]:
+            g["files"].append(path.name)
+        if m:
+            g["dates"].append(m["date"])
+            g["loads"].append(float(m["load"]))
+    out = []
+    for (commit, machine), g in groups.items():
+        files = ", ".join(f"`{f}`" for f in g["files"])
+        if not commit:
+            out.append(f"{files}: commit, date and machine not recorded")
+            continue
+        span = lambda xs, f: f(min(xs)) if min(xs) == max(xs) else f"{f(min(xs))}–{f(max(xs))}"  # noqa: E731
+        out.append(f"{files} at `{commit}`, {span(g['dates'], str)}, {machine}, load average "
+                   f"{span(g['loads'], lambda x: f'{x:.1f}')}")
+    return "; ".join(out)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -166,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     a = build_parser().parse_args(argv)
     runs = load_runs(a.json)
-    from .doc_block import markdown_table, stamp, write_block
+    from .doc_block import markdown_table, rerun_command, stamp, write_block
     extra = ""
     if a.detail:
         body, extra = detail([r for _, r in runs])
@@ -176,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     print(table + (f"\n\n{extra}" if extra else ""))
     if a.write:
         repo = Path(__file__).resolve().parents[3]
-        note = (stamp(repo, "cbf-filter bench-table " + shlex.join(argv))
+        note = (stamp(repo, rerun_command("cbf-filter bench-table", argv))
                 + f". Figures: {sources(runs)}." + (f" {extra}" if extra else ""))
         block = a.block or ("gen3 scenes" if a.detail else "results")
         write_block(a.write, block, table + "\n\n" + note)
