@@ -198,8 +198,9 @@ def main(argv: list[str] | None = None) -> int:
         for line in cloud_ratios(outs):
             print(line)
         # (a written cloud run keeps what its table has no column for)
-        notes = [f"{o['scene']} / {o['method']}: {cloud_line(o).strip()}"
-                 for o in outs if o.get("obstacles") == "cloud"] + cloud_ratios(outs)
+        notes = [f"{o['scene']} / {o['method']}: {cloud_line(o).strip()}" for o in outs
+                 if o.get("obstacles") == "cloud" and o["method"] != "passthrough"] \
+            + cloud_ratios(outs)  # (passthrough reads no cloud)
         table += "\n" + "".join(f"\n- {n}" for n in notes) if notes else ""
     if args.write:
         if table is None:
