@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..vectors import finite_vector
+
 #: Grids up to this many cells count points with ``np.bincount`` (8 MB of counts) ...
 DENSE_CELLS = 1 << 23
 #: ... when there are at least ``cells / DENSE_RATIO`` points: below that the
@@ -46,8 +48,8 @@ class CloudLimitError(ValueError):
 
 
 def _vec3(v, name: str) -> np.ndarray:
-    a = np.asarray(v, dtype=float).reshape(-1)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
+    a, ok = finite_vector(v)
+    if not ok:
         raise ValueError(f"cloud config '{name}': need 3 finite numbers, got {v!r}")
     return a
 

@@ -13,6 +13,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
+from ..vectors import finite_vector
 from .errors import SceneError, ErrorContext, short_repr
 from .motion import Motion
 
@@ -43,8 +44,8 @@ def given_value(value: _T | None) -> _T:
 # --------------------------------------------------------------------------- #
 def _position(position) -> np.ndarray:
     """``position`` as a (3,) float array; raises :class:`SceneError` unless 3 finite numbers."""
-    p = np.asarray(position, dtype=float).reshape(-1)
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
+    p, ok = finite_vector(position)
+    if not ok:
         raise SceneError(f"pose position must be 3 finite numbers, got {short_repr(p.tolist())}")
     return p
 
