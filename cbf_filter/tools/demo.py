@@ -268,8 +268,8 @@ class _Processes:
 
     def stop(self) -> dict:
         codes = stop(self.procs, timeout=10.0)  # (a loaded machine: exits take seconds)
-        if self.recorder:
-            codes.update(stop(self.recorder, timeout=10.0))
+        if self.recorder:  # (it writes the bag's summary on its way out)
+            codes.update(stop(self.recorder, timeout=30.0))
         for f in self.logs.values():
             f.close()
         return codes

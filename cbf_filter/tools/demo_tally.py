@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Sequence
 
 HEADER = ["runs", "route", "--load", "collisions", "reached the goal", "min true clearance (mm)",
-          "worst tick p99 (ms)", "deadline ticks", "overruns", "ticks"]
+          "worst tick p99 (ms)", "deadline ticks", "overruns", "ticks", "runs with an error"]
 
 
 def tally(results: Sequence, load: int, route: str) -> str:
@@ -20,7 +20,8 @@ def tally(results: Sequence, load: int, route: str) -> str:
             f'{sum(r.collided for r in results)} collisions, '
             f'{sum(r.goal_reached for r in results)} reached the goal, min true clearance '
             f'{worst:.2f} mm, worst tick p99 {p99:.1f} ms, deadline ticks '
-            f'{sum(r.deadlines for r in results)}, overruns {sum(r.overruns for r in results)}')
+            f'{sum(r.deadlines for r in results)}, overruns {sum(r.overruns for r in results)}, '
+            f'runs with an error {_errors(results)}')
 
 
 def tally_row(results: Sequence, load: int, route: str) -> list[str]:
@@ -30,7 +31,14 @@ def tally_row(results: Sequence, load: int, route: str) -> list[str]:
             f'{min(r.min_clearance_mm for r in results):.2f}',
             f'{max(r.tick_p99_ms for r in results):.1f}',
             str(sum(r.deadlines for r in results)), str(sum(r.overruns for r in results)),
-            str(sum(r.ticks for r in results))]
+            str(sum(r.ticks for r in results)), _errors(results)]
+
+
+def _errors(results: Sequence) -> str:
+    """How many runs reported an error (an unclean shutdown, a process that
+    failed), with the distinct errors: the table must not hide them."""
+    errs = [r.error for r in results if r.error]
+    return f"{len(errs)}" + (f" ({'; '.join(sorted(set(errs)))})" if errs else "")
 
 
 def add_write_args(ap) -> None:

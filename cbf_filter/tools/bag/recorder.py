@@ -169,8 +169,14 @@ def record(opt: RecordOptions) -> int:
                     next_progress = now + 1.0
                 executor.spin_once(timeout_sec=0.05)
         finally:
-            rec.close()
-            writer.close()
+            # (said before the slow part, so that a recorder stopped by force
+            # shows in its log where it was)
+            print(f"stopping ({stop['why'] or 'error'}): closing {writer.path}", file=sys.stderr,
+                  flush=True)
+            try:
+                rec.close()
+            finally:
+                writer.close()  # the summary, whatever destroying the subscriptions did
     if interactive:
         print(file=sys.stderr)
     elapsed = time.monotonic() - t_start
