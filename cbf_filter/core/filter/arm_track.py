@@ -95,15 +95,17 @@ class ArmTrack:
         self.delta = u - self.u_last
         self.u_last = u
 
-    def record(self, u: np.ndarray, t: float | None, hold: float) -> None:
+    def record(self, u: np.ndarray, t: float | None, hold: float, repeat: bool = False) -> None:
         """The command actually sent (:meth:`~.safety_filter.SafetyFilter.record_command`);
-        ``hold``: its trajectory's hold (s), the longest ramp in."""
+        ``hold``: its trajectory's hold (s), the longest ramp in; ``repeat``:
+        the caller seeds the command sent before (a replay's ``u_prev``)."""
         self.u_last = np.asarray(u, dtype=float).copy()
         planned = self.plan is not None and t is not None and math.isfinite(t)
-        # A trajectory always counts (its change from the one before, 0 when
-        # equal, whatever the tick computed); an array equal to the last one
-        # sent is a replay's repeat of u_prev and changes nothing.
-        if planned or not np.array_equal(self.u_last, self.sent):
+        # What was sent counts, its change from the one before (0 when equal),
+        # never the change of what the tick computed: a late tick's command
+        # (computed against the clock) is not what a replay computes. Only a
+        # repeat of the command sent before changes nothing.
+        if planned or not repeat or not np.array_equal(self.u_last, self.sent):
             self.w_prev = self.motion.change(self.u_last, self.sent)
             self.delta = self.u_last - self.sent
             self.sent = self.u_last

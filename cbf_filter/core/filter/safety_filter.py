@@ -277,7 +277,7 @@ class SafetyFilter:
         if keeper is not None:
             keeper.last = barrier
 
-    def record_command(self, u: np.ndarray, t: float | None = None) -> None:
+    def record_command(self, u: np.ndarray, t: float | None = None, repeat: bool = False) -> None:
         """The command actually sent (e.g. zeros on a stale tick); the state
         prediction of the next tick uses it.
 
@@ -286,10 +286,11 @@ class SafetyFilter:
             t: the tick's time (s, step's ``t``) when ``u`` was sent as a
                 trajectory stamped ``t + start_delay`` (the trajectory route):
                 it joins the plan (:class:`~.command.CommandPlan`) the next
-                ticks predict from. None: a velocity command (the prediction
-                is ``q + u·age``).
+                ticks predict from. None: a velocity command (``q + u·age``).
+            repeat: ``u`` is the command sent before, given again to seed a
+                tick replayed on its own (equal to it: nothing changes).
         """
-        self.track.record(u, t, self.validity_profile(u).hold)
+        self.track.record(u, t, self.validity_profile(u).hold, repeat)
 
     def predict(self, q: np.ndarray, t: float, q_age: float,
                 v_arm: np.ndarray | None = None) -> np.ndarray:

@@ -159,9 +159,11 @@ class _TickReplay:
             out = self.filt.motion.brake(r["u_prev"], self.filt.vmax), True, False
         else:
             out = self._step(r)
+        # What the node recorded after every tick: the command sent, joining the
+        # plan when it went out as a trajectory (a finite q_cmd).
         q_cmd = r.get("q_cmd")
-        if q_cmd is not None and np.all(np.isfinite(q_cmd)):  # (the node's plan, as sent)
-            self.filt.record_command(np.asarray(r["u"], dtype=float), r["t"])
+        planned = q_cmd is not None and np.all(np.isfinite(q_cmd))
+        self.filt.record_command(np.asarray(r["u"], dtype=float), r["t"] if planned else None)
         return out
 
     def _step(self, r: dict):
@@ -170,7 +172,8 @@ class _TickReplay:
 
         from cbf_filter.core.methods.barrier import QuadraticBarrier
         filt = self.filt
-        filt.record_command(np.asarray(r["u_prev"], dtype=float))
+        # (a no-op after a replayed tick; the command before a bag's first record)
+        filt.record_command(np.asarray(r["u_prev"], dtype=float), repeat=True)
         lost = False
         if self.clouds is not None and not self.clouds.apply(filt, r):
             self.cloud_off, lost = self.cloud_off + 1, True

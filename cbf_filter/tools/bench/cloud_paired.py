@@ -127,7 +127,7 @@ def one_pass(runs: dict, filters: dict, p: int, labels: dict | None = None) -> t
             for n in trees if (i + p) % 2 == 0 else trees[::-1]:
                 f, snapshot = filters[n, kind]
                 snap = snapshot(comp) if comp is not None else None
-                f.record_command(last)
+                f.record_command(last, repeat=True)
                 c0 = time.thread_time()
                 if snap is not None:
                     f.set_cloud(snap, v)

@@ -141,7 +141,7 @@ def replay(ticks: list[tuple], filters: dict, reps: int) -> tuple[dict, int]:
             for name in (names if (i + r) % 2 == 0 else names[::-1]):
                 f = filters[name][trial]
                 restore_kept(f, kept[name])
-                f.record_command(last)  # (the state prediction's input, as recorded)
+                f.record_command(last)  # (the state prediction's input, as recorded; a reference tree's too)
                 c0 = time.thread_time()
                 cmds[name] = f.step(q, u, t).u
                 times[name].append((time.thread_time() - c0) * 1e3)

@@ -80,7 +80,7 @@ def replay_variants(ticks: list[tuple], filters: dict, reps: int) -> dict:
                 for name in (names if (i + r) % 2 == 0 else names[::-1]):
                     f = filters[name][trial]
                     restore_kept(f, kept[name])
-                    f.record_command(last)
+                    f.record_command(last, repeat=True)
                     c0 = time.thread_time()
                     res = f.step(q, u, t)
                     ms = (time.thread_time() - c0) * 1e3
