@@ -258,3 +258,31 @@ def test_jerk_limits_bound_the_methods_commands_and_never_the_braking(robot, one
     assert np.mean(np.all(within, axis=1)[method]) > 0.95 and method.mean() > 0.6
     assert np.all(paths[2:][~np.all(within, axis=1)] != "deadline")
     assert np.linalg.norm(np.sum(us, axis=0) * DT) > 0.3  # and the arm went on
+
+
+def test_the_lag_counts_what_was_sent_not_what_a_late_tick_computed(robot, one_ball):
+    """A late tick sends the held command, not the one it computed: two filters
+    that computed different commands on that tick but sent the same one carry
+    the same state into the next tick and answer it alike (what makes a replay
+    exact after a late tick, where the node computed against its clock)."""
+    cfg = FilterConfig(acceleration=(2.0,))
+    node, replay = SafetyFilter(robot, one_ball, cfg), SafetyFilter(robot, one_ball, cfg)
+    zero = np.zeros(robot.n)
+    u_nom = np.clip(2.0 * (Q1 - Q0), -robot.velocity, robot.velocity)
+    for f in (node, replay):
+        f.record_command(zero)
+    a = node.step(Q0, u_nom, 0.0, v_arm=zero)
+    b = replay.step(Q0, 0.01 * u_nom, 0.0, v_arm=zero)  # computed otherwise (no clock)
+    assert not np.allclose(a.u, b.u)
+    for f in (node, replay):  # both send the held command: zero, equal to the one before
+        f.record_command(zero)
+    assert np.array_equal(node.track.w_prev, replay.track.w_prev)
+    assert np.array_equal(node.track.w_prev, zero)
+    x, y = node.step(Q0, u_nom, DT, v_arm=zero), replay.step(Q0, u_nom, DT, v_arm=zero)
+    assert np.array_equal(x.u, y.u) and x.path == y.path
+    # A replay's seeding repeat of the command sent before changes nothing.
+    w = x.u.copy()
+    node.record_command(w)
+    before = node.track.w_prev.copy()
+    node.record_command(w, repeat=True)
+    assert np.array_equal(node.track.w_prev, before)
