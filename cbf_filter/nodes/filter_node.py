@@ -161,12 +161,11 @@ class FilterBase(TickMixin):
         if self.p['markers_rate_hz'] > 0:
             self.create_timer(1.0 / self.p['markers_rate_hz'], self.publish_markers)
         self.entities.timers = self._new_entities(before)
-        self.entities.timers_started = True
 
     def stop_timers(self) -> None:
         for destroy, entity in self.entities.timers:
             destroy(entity)
-        self.entities.timers, self.entities.timers_started = [], False
+        self.entities.timers = []
 
     def release(self, why: str) -> None:
         """Zero velocity (once, acknowledged: :class:`ZeroOnExit`), then destroy

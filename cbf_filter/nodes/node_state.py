@@ -115,4 +115,8 @@ class Entities:
 
     opened: list[tuple[Callable, Any]] = field(default_factory=list)
     timers: list[tuple[Callable, Any]] = field(default_factory=list)
-    timers_started: bool = False
+
+    @property
+    def timers_started(self) -> bool:
+        """``start_timers`` made the tick timer (and not ``stop_timers`` since)."""
+        return bool(self.timers)

@@ -35,10 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
+from cbf_filter.tools.bench.doc_block import add_write_args
 from cbf_filter.tools.demo_loop import Monitor, ParamChanges, spin_loop
-from cbf_filter.tools.demo_tally import add_write_args, tally, write_tally
+from cbf_filter.tools.demo_tally import tally, write_tally
 from cbf_filter.tools.robot_args import RobotFiles, add_robot_args
-
 from cbf_filter.tools.rosprocs import claim_domain, release_domain, stop
 
 NODES = ('mock_arm', 'filter_node', 'waypoint_follower')
@@ -524,7 +524,7 @@ def add_demo_args(ap) -> None:
     ap.add_argument('--rate', type=_rate, default=None, metavar='HZ',
                     help='the filter\'s and the arm\'s tick rate (default the parameter '
                          'file\'s, 100 Hz); validity and deadline scale with the period')
-    add_write_args(ap)
+    add_write_args(ap, 'demo')
     ap.add_argument('--obstacles', default='scene', choices=('scene', 'cloud'),
                     help='scene: the filter has the scene\'s obstacles; cloud: only a mock '
                          'depth camera\'s PointCloud2 of them (default scene)')

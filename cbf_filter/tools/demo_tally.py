@@ -12,20 +12,17 @@ HEADER = ["runs", "route", "--load", "collisions", "reached the goal", "min true
 
 
 def tally(results: Sequence, load: int, route: str) -> str:
-    """One line over several runs (``DemoResult``): collisions, goals, the
-    smallest clearance, the worst tick p99, deadline answers and overruns."""
-    worst = min(r.min_clearance_mm for r in results)
-    p99 = max(r.tick_p99_ms for r in results)
-    return (f'{len(results)} runs (--load {load}, route {route}): '
-            f'{sum(r.collided for r in results)} collisions, '
-            f'{sum(r.goal_reached for r in results)} reached the goal, min true clearance '
-            f'{worst:.2f} mm, worst tick p99 {p99:.1f} ms, deadline ticks '
-            f'{sum(r.deadlines for r in results)}, overruns {sum(r.overruns for r in results)}, '
-            f'runs with an error {_errors(results)}')
+    """One line over several runs (``DemoResult``): :func:`tally_row`'s
+    figures, as ``demo --runs`` prints them."""
+    n, _, _, coll, goal, worst, p99, dead, over, _, errs = tally_row(results, load, route)
+    return (f'{n} runs (--load {load}, route {route}): {coll} collisions, {goal} reached the '
+            f'goal, min true clearance {worst} mm, worst tick p99 {p99} ms, deadline ticks '
+            f'{dead}, overruns {over}, runs with an error {errs}')
 
 
 def tally_row(results: Sequence, load: int, route: str) -> list[str]:
-    """The tally as a row of :data:`HEADER`."""
+    """The tally as a row of :data:`HEADER`: collisions, goals, the smallest
+    clearance, the worst tick p99, deadline answers, overruns, ticks, errors."""
     return [str(len(results)), route, str(load), str(sum(r.collided for r in results)),
             str(sum(r.goal_reached for r in results)),
             f'{min(r.min_clearance_mm for r in results):.2f}',
@@ -39,12 +36,6 @@ def _errors(results: Sequence) -> str:
     failed), with the distinct errors: the table must not hide them."""
     errs = [r.error for r in results if r.error]
     return f"{len(errs)}" + (f" ({'; '.join(sorted(set(errs)))})" if errs else "")
-
-
-def add_write_args(ap) -> None:
-    """``--write FILE.md`` and ``--block NAME`` of ``demo --runs``."""
-    from cbf_filter.tools.bench.doc_block import add_write_args as add
-    add(ap, 'demo')
 
 
 def write_tally(path: str, block: str, results: Sequence, load: int, route: str,

@@ -213,11 +213,9 @@ class ArmMotion:
         trajectory) keeps the whole rate box, so a jerk limit never costs
         the stop the proof assumes.
         """
-        J = self.limits.jerk * self.config.dt ** 2
+        J = self.limits.jerk * self.config.dt ** 2  # (inf where not limited: the whole box)
         centre = u_last + delta
-        jlo = np.where(np.isfinite(J), centre - J, -np.inf)
-        jhi = np.where(np.isfinite(J), centre + J, np.inf)
-        return np.clip(jlo, lo, hi), np.clip(jhi, lo, hi)
+        return np.clip(centre - J, lo, hi), np.clip(centre + J, lo, hi)
 
     def tick_travel(self, lo: np.ndarray, hi: np.ndarray, T: float) -> tuple[float, float]:
         """``(S, duration)`` (s) for the tick's whole box ``[lo, hi]``:

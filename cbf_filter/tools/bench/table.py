@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import sys
 from pathlib import Path
 
@@ -102,14 +103,6 @@ def rows(runs: list[dict]) -> list[list[str]]:
     return table
 
 
-def _median(xs: list[float]) -> float | None:
-    xs = sorted(xs)
-    if not xs:
-        return None
-    k = len(xs) // 2
-    return xs[k] if len(xs) % 2 else 0.5 * (xs[k - 1] + xs[k])
-
-
 def detail_row(run: dict) -> list[str]:
     """One run (a scene, a filter, a follower) as a row of :data:`DETAIL_HEADER`."""
     trials, s, replan = run["trials"], run["summary"], _replan(run)
@@ -117,7 +110,8 @@ def detail_row(run: dict) -> list[str]:
     failed = [str(t["seed"]) for t in trials if not t["success"]]
     ticks = sum(t.get("ticks", 0) for t in trials)
     fast = sum(t.get("fast_path_share", 0.0) * t.get("ticks", 0) for t in trials) / max(ticks, 1)
-    goal = _median([t["time_to_goal_s"] for t in ok if t.get("time_to_goal_s") is not None])
+    times = [t["time_to_goal_s"] for t in ok if t.get("time_to_goal_s") is not None]
+    goal = statistics.median(times) if times else None
     return [f"`{run['scene']}`", run["method"], "replan" if replan else "IV-B",
             f"{len(ok)}/{len(trials)}", f"{_collided([run])}/{len(trials)}",
             str(sum(not t["success"] and not t["collided"] for t in trials)),
@@ -157,10 +151,15 @@ def sources(runs: list[tuple[Path, dict]]) -> str:
         if not commit:
             out.append(f"{files}: commit, date and machine not recorded")
             continue
-        span = lambda xs, f: f(min(xs)) if min(xs) == max(xs) else f"{f(min(xs))}–{f(max(xs))}"  # noqa: E731
-        out.append(f"{files} at `{commit}`, {span(g['dates'], str)}, {machine}, load average "
-                   f"{span(g['loads'], lambda x: f'{x:.1f}')}")
+        out.append(f"{files} at `{commit}`, {_span(g['dates'], str)}, {machine}, load average "
+                   f"{_span(g['loads'], lambda x: f'{x:.1f}')}")
     return "; ".join(out)
+
+
+def _span(xs: list, fmt) -> str:
+    """``min–max`` of ``xs`` as ``fmt`` writes them (one value when they agree)."""
+    lo, hi = min(xs), max(xs)
+    return fmt(lo) if lo == hi else f"{fmt(lo)}–{fmt(hi)}"
 
 
 def build_parser() -> argparse.ArgumentParser:
